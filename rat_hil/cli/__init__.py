@@ -1,0 +1,1 @@
+"""The `rat-hil` command: one module per verb (lerobot style), imported lazily."""

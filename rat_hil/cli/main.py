@@ -1,0 +1,41 @@
+"""Entry point of `rat-hil`. Each verb lives in rat_hil/cli/<verb>.py with add_parser/main."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: verb -> (module, one-line help). Modules are imported only when their verb runs.
+VERBS: dict[str, tuple[str, str]] = {
+    "run": ("rat_hil.cli.run", "run a policy (or the open-loop gait) on a robot backend"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from rat_hil import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="rat-hil", description="Hardware-in-the-loop toolkit for the rat robot."
+    )
+    parser.add_argument("--version", action="version", version=f"rat-hil {__version__}")
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    for verb, (module_name, help_text) in VERBS.items():
+        module = importlib.import_module(module_name)
+        module.add_parser(sub.add_parser(verb, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    module = importlib.import_module(VERBS[args.verb][0])
+    try:
+        return int(module.main(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

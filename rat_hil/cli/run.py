@@ -1,0 +1,161 @@
+"""`rat-hil run --backend sim`: run a policy on the twin and summarise the episodes."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", choices=["sim"], default="sim", help="robot backend")
+    p.add_argument("--terrain", choices=TERRAINS, default="plane")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    p.add_argument(
+        "--policy",
+        type=Path,
+        help="ONNX policy (default: the terrain's shipped policy, else the open-loop gait)",
+    )
+    p.add_argument("--gait", action="store_true", help="use the open-loop trot gait")
+    p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
+    p.add_argument("--video", type=Path, help="render the run headless to out.mp4 or out.gif")
+    p.add_argument(
+        "--viewer",
+        choices=["auto", "on", "off"],
+        default="auto",
+        help="live MuJoCo viewer (auto: when a display is present and --json is not given)",
+    )
+
+
+def resolve_controller(args: argparse.Namespace, cluster_s: float) -> Any:
+    from rat_hil.policies import shipped_policy
+    from rat_hil.policy import GaitController, OnnxPolicy
+
+    if args.gait:
+        return GaitController(cluster_s)
+    if args.policy is not None:
+        return OnnxPolicy(args.policy)
+    shipped = shipped_policy(args.terrain)
+    return OnnxPolicy(shipped) if shipped is not None else GaitController(cluster_s)
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        print("error: --episodes must be at least 1", file=sys.stderr)
+        return 2
+    if args.video is not None:
+        from rat_hil.render import ensure_headless_gl
+
+        ensure_headless_gl()
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from rat_hil.env import RatEnv
+    from rat_hil.policy import PolicyLoadError
+    from rat_hil.runner import run_episode
+
+    err = Console(stderr=True)
+    env = RatEnv(args.terrain, render_mode="rgb_array" if args.video else None)
+    try:
+        controller = resolve_controller(args, env.timing.cluster_s)
+    except PolicyLoadError as exc:
+        err.print(f"[red]error:[/red] {exc}")
+        return 2
+
+    viewer = None
+    want_viewer = args.viewer == "on" or (
+        args.viewer == "auto" and bool(os.environ.get("DISPLAY")) and not args.json
+    )
+    if want_viewer:
+        import mujoco.viewer
+
+        twin = env.robot.twin  # type: ignore[attr-defined]
+        viewer = mujoco.viewer.launch_passive(twin.model, twin.data)
+
+    frames: list[Any] = []
+    frame_every = max(1, round(env.timing.tick_hz / env.timing.n_step / 30))
+    summaries = []
+    total = args.episodes * env.timing.episode_clusters
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} clusters"),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        console=err,
+        transient=args.json,
+    )
+
+    def on_cluster(episode: int, obs: Any, reward: float, info: dict[str, Any]) -> None:
+        progress.update(
+            task,
+            advance=1,
+            status=f"ep {episode + 1} x={info.get('forward_distance_m', 0.0):+.3f} m",
+        )
+        if args.video is not None and info["clusters"] % frame_every == 0:
+            frames.append(env.render())
+        if viewer is not None:
+            if not viewer.is_running():
+                raise KeyboardInterrupt
+            viewer.sync()
+            time.sleep(env.timing.cluster_s)
+
+    try:
+        with progress:
+            task = progress.add_task(f"{args.terrain}", total=total, status="")
+            for episode in range(args.episodes):
+                summary = run_episode(
+                    env, controller, args.seed + episode, episode=episode, on_cluster=on_cluster
+                )
+                summaries.append(summary)
+                # Episodes that end early leave the bar short; count them as done.
+                done = (episode + 1) * env.timing.episode_clusters
+                progress.update(task, completed=done)
+    finally:
+        if viewer is not None:
+            viewer.close()
+        env.close()
+
+    if args.video is not None:
+        from rat_hil.render import write_video
+
+        write_video(args.video, frames, fps=env.timing.tick_hz / env.timing.n_step / frame_every)
+
+    report = {
+        "backend": args.backend,
+        "terrain": args.terrain,
+        "policy": controller.name,
+        "episodes": [s.as_dict() for s in summaries],
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print_summary(report)
+    return 0
+
+
+def print_summary(report: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"rat-hil run: {report['terrain']} with {report['policy']}")
+    for col in ("episode", "seed", "distance m", "velocity cm/s", "reward", "end", "success"):
+        table.add_column(col, justify="right")
+    for i, ep in enumerate(report["episodes"]):
+        table.add_row(
+            str(i + 1),
+            str(ep["seed"]),
+            f"{ep['forward_distance_m']:.3f}",
+            f"{ep['mean_forward_velocity_cm_s']:.2f}",
+            f"{ep['episode_reward']:.1f}",
+            ep["termination"],
+            "yes" if ep["success"] else "no",
+        )
+    Console().print(table)

@@ -1,0 +1,159 @@
+"""The gymnasium env: builds the state s_t (eq. 6) and the reward from a ClusterState.
+
+The same class runs on any Robot (the twin or the firmware over a link), so training,
+evaluation and deployment share one observation layout.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rat_hil.cluster import ClusterState
+from rat_hil.config import N_SERVOS, STATE_SIZE, RewardConfig, TimingConfig
+from rat_hil.reward import Reward, RewardTerms
+from rat_hil.robot.base import Robot, check_action
+
+#: Names of the 23 state entries, in order (eq. 6). The policy contract stores this list.
+OBS_LAYOUT: tuple[str, ...] = (
+    *(f"action_{i}" for i in range(N_SERVOS)),
+    "reward",
+    "vel_x", "vel_y", "vel_z",
+    "gyro_x", "gyro_y", "gyro_z",
+    "quat_w", "quat_x", "quat_y", "quat_z",
+    "contact_fl", "contact_fr", "contact_rl", "contact_rr",
+)  # fmt: skip
+assert len(OBS_LAYOUT) == STATE_SIZE
+
+
+def make_state(action: np.ndarray, reward: float, cluster: ClusterState) -> np.ndarray:
+    """s_t = (a_t, r, V_vel, V_gyro, V_Q, c_F) as float32 (eq. 6)."""
+    return np.concatenate(
+        [
+            np.asarray(action, np.float32),
+            np.array([reward], np.float32),
+            np.asarray(cluster.vel, np.float32),
+            np.asarray(cluster.gyro, np.float32),
+            np.asarray(cluster.quat, np.float32),
+            np.asarray(cluster.contact, np.float32),
+        ]
+    )
+
+
+class RatEnv(gym.Env):
+    """One RL step = one time cluster of `n_step` ticks holding one action."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        terrain: str = "plane",
+        *,
+        n_step: int = 5,
+        obs_mode: str = "mean",
+        tick_hz: float = 60.0,
+        episode_ticks: int = 2000,
+        reward_config: RewardConfig | None = None,
+        reset_noise: float = 0.02,
+        robot: Robot | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__()
+        if robot is None:
+            from rat_hil.robot.sim import SimRobot
+
+            timing = TimingConfig(tick_hz, n_step, obs_mode, episode_ticks)
+            robot = SimRobot(terrain, timing, reset_noise=reset_noise)
+        else:
+            info = robot.info
+            timing = TimingConfig(info.tick_hz, info.n_step, info.obs_mode, episode_ticks)
+        self.robot = robot
+        self.terrain = terrain
+        self.timing = timing
+        self.reward_config = reward_config or RewardConfig()
+        self.reward = Reward(self.reward_config, timing)
+        self.render_mode = render_mode
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (STATE_SIZE,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (N_SERVOS,), np.float32)
+        self._prev_action = np.zeros(N_SERVOS)
+        self._clusters = 0
+        self._renderer: Any = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        robot_seed = int(self.np_random.integers(0, 2**31 - 1))
+        cluster = self.robot.reset(seed=robot_seed)
+        self._prev_action = np.zeros(N_SERVOS)
+        self._clusters = 0
+        obs = make_state(self._prev_action, 0.0, cluster)
+        return obs, self._info(cluster, None, "")
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        action = check_action(action)
+        cluster = self.robot.step(action)
+        terms = self.reward(cluster, action, self._prev_action)
+        self._prev_action = action
+        self._clusters += 1
+        reached_end = bool(
+            "forward_distance" in cluster.truth
+            and cluster.truth["position"][0] >= float(cluster.truth["end_mark_x"])
+        )
+        termination = ""
+        if terms.trapped:
+            termination = "trap"
+        elif terms.fallen:
+            termination = "fall"
+        elif reached_end:
+            termination = "course_end"
+        terminated = bool(termination)
+        truncated = not terminated and self._clusters >= self.timing.episode_clusters
+        if truncated:
+            termination = "time_limit"
+        obs = make_state(action, terms.total, cluster)
+        info = self._info(cluster, terms, termination)
+        return obs, float(terms.total), terminated, truncated, info
+
+    def _info(
+        self, cluster: ClusterState, terms: RewardTerms | None, termination: str
+    ) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "cluster_id": cluster.cluster_id,
+            "n_air": cluster.n_air,
+            "flags": cluster.flags,
+            "clusters": self._clusters,
+            "sim_time_s": self._clusters * self.timing.cluster_s,
+            "termination": termination,
+        }
+        if "forward_distance" in cluster.truth:
+            info["forward_distance_m"] = float(cluster.truth["forward_distance"])
+            info["position"] = cluster.truth["position"]
+        if terms is not None:
+            info["forward_velocity_m_s"] = terms.forward_velocity_m_s
+            info["reward_terms"] = {
+                "forward": terms.forward, "trap": terms.trap, "energy": terms.energy
+            }
+        return info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        twin = getattr(self.robot, "twin", None)
+        if twin is None:
+            raise RuntimeError("rendering needs a simulated robot (backend sim)")
+        if self._renderer is None:
+            from rat_hil.render import TwinRenderer
+
+            self._renderer = TwinRenderer(twin)
+        return self._renderer.frame()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.robot.close()
