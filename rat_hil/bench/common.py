@@ -1,0 +1,50 @@
+"""Shared helpers for benchmarks: machine description and result files."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+RESULTS_DIR = Path(__file__).resolve().parents[2] / "docs" / "results"
+
+
+def machine() -> dict[str, Any]:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def command_line() -> str:
+    return "python -m " + (sys.argv[0].split("/site-packages/")[-1] if sys.argv else "")
+
+
+def write_result(name: str, command: str, data: dict[str, Any], markdown: str) -> Path:
+    """Write docs/results/<name>.json and .md; returns the markdown path."""
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    record = {"command": command, "date": stamp, "machine": machine(), **data}
+    (RESULTS_DIR / f"{name}.json").write_text(json.dumps(record, indent=2) + "\n")
+    m = record["machine"]
+    header = (
+        f"Command: `{command}`  \nDate: {stamp}  \n"
+        f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, {m['platform']}\n\n"
+    )
+    path = RESULTS_DIR / f"{name}.md"
+    path.write_text(header + markdown)
+    return path

@@ -1,0 +1,51 @@
+"""`rat-hil run --backend sim` end to end, as a user runs it (a subprocess)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def rat_hil(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "rat_hil.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={k: v for k, v in os.environ.items() if k != "DISPLAY"},
+    )
+
+
+def test_run_sim_one_episode_json_moves_forward() -> None:
+    proc = rat_hil("run", "--backend", "sim", "--episodes", "1", "--json")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["policy"]
+    (episode,) = report["episodes"]
+    for key in ("forward_distance_m", "mean_forward_velocity_cm_s", "success", "termination"):
+        assert key in episode
+    assert episode["forward_distance_m"] > 0
+
+
+def test_run_human_summary() -> None:
+    proc = rat_hil("run", "--backend", "sim", "--gait", "--terrain", "uphill")
+    assert proc.returncode == 0, proc.stderr
+    assert "velocity cm/s" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--policy", "/nonexistent/policy.onnx"], "policy file not found"),
+        (["--episodes", "0"], "--episodes"),
+        (["--policy", __file__], "not a loadable ONNX model"),
+    ],
+)
+def test_run_bad_input_gives_clear_error(args: list[str], message: str) -> None:
+    proc = rat_hil("run", "--backend", "sim", *args)
+    assert proc.returncode == 2
+    assert message in proc.stderr
