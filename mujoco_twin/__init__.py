@@ -1,0 +1,38 @@
+"""MuJoCo digital twin of the rat robot (import mujoco_twin). Knows nothing of rat_hil.
+
+    from mujoco_twin import Twin
+    twin = Twin("plane")            # 60 Hz ticks, 8 physics steps each
+    twin.set_servo_targets(q)       # 8 angles, rad, ACTUATOR_NAMES order
+    twin.step_tick(); sample = twin.read_sample()
+
+The MJCF files are plain MuJoCo: python -m mujoco.viewer --mjcf=mujoco_twin/scene_plane.xml
+"""
+
+from mujoco_twin.twin import (
+    ACTUATOR_NAMES,
+    DEFAULT_CONTACT_THRESHOLD,
+    DEFAULT_SERVO_SPEED,
+    FOOT_NAMES,
+    SCENES,
+    SERVO_LIMIT_RAD,
+    SensorSample,
+    Twin,
+    load_model,
+    scene_path,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ACTUATOR_NAMES",
+    "DEFAULT_CONTACT_THRESHOLD",
+    "DEFAULT_SERVO_SPEED",
+    "FOOT_NAMES",
+    "SCENES",
+    "SERVO_LIMIT_RAD",
+    "SensorSample",
+    "Twin",
+    "__version__",
+    "load_model",
+    "scene_path",
+]

@@ -1,0 +1,527 @@
+"""Generator of rat.xml and the five scene files from the numbers in this module.
+
+The MJCF files in this folder are written by this script and checked in, so that plain MuJoCo
+(`python -m mujoco.viewer --mjcf=mujoco_twin/scene_plane.xml`) loads them without Python. Edit
+the numbers here, then regenerate:
+
+    /opt/venv/bin/python -m mujoco_twin.build_model
+
+tests/test_twin.py checks that the checked-in files equal what this script writes. Every
+number is explained in mujoco_twin/README.md ("Model numbers").
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+
+# ---------------------------------------------------------------------------------------------
+# Simulation options
+TIMESTEP = 1.0 / 480.0  # 8 physics steps per 1/60 s tick
+NOSLIP_ITERATIONS = 5
+IMPRATIO = 3.0
+
+# Trunk (rigid spine): IMU at the trunk origin, 5.4 cm above the ground when standing.
+IMU_HEIGHT = 0.054
+SHOULDER_X = 0.061  # 122 mm shoulder to hip, trunk centre half way
+HIP_X = -0.061
+SHOULDER_Y = 0.0368
+HIP_Y = 0.0428
+FRONT_BODY_MASS = 0.154
+REAR_BODY_MASS = 0.044
+HEAD_MASS = 0.023
+
+# Servos (both servos of a leg are the same hobby servo type).
+SERVO_KP = 20.0  # N m / rad; full torque at 1.15 deg of error
+SERVO_KV = 0.038  # N m s / rad; stall torque / no-load speed = 0.4 / 10.5 (back-EMF slope)
+SERVO_FORCE = 0.4  # N m
+SERVO_ARMATURE = 1.5e-4  # kg m^2, reflected rotor inertia through the gear train
+SERVO_CTRL = 1.5708  # rad
+REEL_RADIUS = 0.008
+REEL_RANGE = SERVO_CTRL + 0.35  # hard stop of the reel hinge, inside the linear wrap window
+# Angle (rad, towards the front) of the rim site at reel angle 0: centres the reel angle range
+# in the window where the wrap is one continuous arc (measured: linear for about 250 deg).
+RIM_START = 0.59
+
+# Passive joints
+KNEE_DAMPING = 0.005
+ANKLE_STIFFNESS = 0.1
+ANKLE_DAMPING = 0.002
+ANKLE_RANGE_DEG = 70.0
+KNEE_ARMATURE = 2e-6  # numerical regularisation (see README)
+ANKLE_ARMATURE = 1e-6
+FOOT_FRICTION = 1.4
+TIP_RADIUS = 0.0025
+SEG_RADIUS = 0.0015
+CONTACT_SOLREF = "0.005 1"  # stiffer than the default 0.02 s: a 0.23 kg robot on 2.5 mm feet
+
+
+@dataclass(frozen=True)
+class LegSpec:
+    name: str  # fl, fr, rl, rr
+    front: bool
+    x: float
+    y: float
+    joint_height: float  # hip/shoulder axis above ground when standing
+    upper: float
+    lower: float
+    foot: float
+    pickup: float  # tendon pickup on the lower leg, distance from the knee
+    reel_above: float  # reel centre above the hip/shoulder axis (sets the tendon length)
+    knee_stiffness: float
+    ext_deg: float  # interior knee angle at full extension (reel at -pi/2, rope just taut)
+    flex_limit_deg: float  # smallest interior knee angle (mechanical fold stop)
+    tip_dx: float  # foot tip ahead of the joint at the neutral pose
+    mass_upper: float
+    mass_lower: float
+    mass_foot: float
+
+
+def _legs() -> list[LegSpec]:
+    common = dict(mass_upper=0.0009, mass_lower=0.0007, mass_foot=0.0004)
+    front = dict(front=True, joint_height=0.0465, upper=0.0295, lower=0.0225, foot=0.0145,
+                 pickup=0.0145, reel_above=0.019, knee_stiffness=0.135, ext_deg=160.0,
+                 flex_limit_deg=22.0, tip_dx=0.0, **common)
+    rear = dict(front=False, joint_height=0.0555, upper=0.0317, lower=0.0305, foot=0.0205,
+                pickup=0.020, reel_above=0.011, knee_stiffness=0.19, ext_deg=160.0,
+                flex_limit_deg=40.0, tip_dx=0.015, **common)
+    return [
+        LegSpec("fl", x=SHOULDER_X, y=SHOULDER_Y, **front),
+        LegSpec("fr", x=SHOULDER_X, y=-SHOULDER_Y, **front),
+        LegSpec("rl", x=HIP_X, y=HIP_Y, **rear),
+        LegSpec("rr", x=HIP_X, y=-HIP_Y, **rear),
+    ]
+
+
+def _pickup_distance(leg: LegSpec, interior: float) -> float:
+    """Router (on the hip axis) to pickup distance for an interior knee angle (rad)."""
+    a, b = leg.upper, leg.pickup
+    return math.sqrt(a * a + b * b - 2 * a * b * math.cos(interior))
+
+
+def _interior_for_distance(leg: LegSpec, dist: float) -> float:
+    a, b = leg.upper, leg.pickup
+    return math.acos((a * a + b * b - dist * dist) / (2 * a * b))
+
+
+def _u(theta: float) -> np.ndarray:
+    """Unit vector in the x-z plane, theta from straight down, positive towards +x."""
+    return np.array([math.sin(theta), 0.0, -math.cos(theta)])
+
+
+@dataclass
+class LegPose:
+    interior0: float  # interior knee angle at the neutral pose
+    interior_ext: float
+    alpha: float  # upper segment angle from down
+    beta: float  # lower segment
+    gamma: float  # foot
+    knee: np.ndarray
+    ankle: np.ndarray
+    tip: np.ndarray
+
+
+def solve_leg(leg: LegSpec) -> LegPose:
+    """Neutral pose: reel at 0 takes up r*pi/2 less rope than at full extension."""
+    interior_ext = math.radians(leg.ext_deg)
+    d_ext = _pickup_distance(leg, interior_ext)
+    d0 = d_ext - REEL_RADIUS * math.pi / 2
+    interior0 = _interior_for_distance(leg, d0)
+    bend = math.pi - interior0
+    drop = leg.joint_height - TIP_RADIUS  # joint to tip-sphere centre, vertical
+
+    def pose(alpha: float) -> tuple[float, float, float] | None:
+        # front knee points backwards (upper goes down-back), rear knee forwards
+        beta = alpha + bend if leg.front else alpha - bend
+        vert = leg.upper * math.cos(alpha) + leg.lower * math.cos(beta)
+        c = (drop - vert) / leg.foot
+        if not -1.0 <= c <= 1.0:
+            return None
+        gamma = math.acos(c)  # foot points forward-down (paw / plantigrade hind foot)
+        x = leg.upper * math.sin(alpha) + leg.lower * math.sin(beta) + leg.foot * math.sin(gamma)
+        return beta, gamma, x
+
+    best = None
+    for alpha in np.linspace(-1.4, 1.4, 28001):
+        p = pose(float(alpha))
+        if p is None:
+            continue
+        err = abs(p[2] - leg.tip_dx)
+        if best is None or err < best[0]:
+            best = (err, float(alpha), p)
+    assert best is not None and best[0] < 2e-4, (leg.name, best)
+    _, alpha, (beta, gamma, _) = best
+    knee = leg.upper * _u(alpha)
+    ankle = knee + leg.lower * _u(beta)
+    tip = ankle + leg.foot * _u(gamma)
+    return LegPose(interior0, interior_ext, alpha, beta, gamma, knee, ankle, tip)
+
+
+def _f(v: float) -> str:
+    s = f"{v:.6f}".rstrip("0").rstrip(".")
+    return "0" if s in ("-0", "") else s
+
+
+def _v(vec) -> str:
+    return " ".join(_f(float(x)) for x in vec)
+
+
+def _leg_xml(
+    leg: LegSpec, p: LegPose, lmax: float | None, ankle_ref: float
+) -> tuple[str, str, str]:
+    n = leg.name
+    jz = leg.joint_height - IMU_HEIGHT
+    flex_axis = "0 -1 0" if leg.front else "0 1 0"
+    # knee angle 0 = neutral; positive = flexion; extension stop where the rope is just taut
+    # at reel -pi/2 (spring at rest there), flexion stop at the mechanical fold limit.
+    k_ext = -(p.interior_ext - p.interior0)
+    k_flex = p.interior0 - math.radians(leg.flex_limit_deg)
+    rim = (REEL_RADIUS + 0.0003) * np.array([math.sin(RIM_START), 0, math.cos(RIM_START)])
+    pick = p.knee + leg.pickup * _u(p.beta) - p.knee  # in the lower body frame
+    tip_local = p.tip - p.ankle
+    ank = math.radians(ANKLE_RANGE_DEG)
+    body = f"""
+      <body name="{n}_reel" pos="{_v([leg.x, leg.y, jz + leg.reel_above])}">
+        <joint name="{n}_reel" class="servo" range="{_f(-REEL_RANGE)} {_f(REEL_RANGE)}"/>
+        <geom name="{n}_reel" class="reel" mass="0.0005"/>
+        <site name="{n}_rim" pos="{_v(rim)}" size="0.0008"/>
+      </body>
+      <site name="{n}_side" pos="{_v([leg.x + 0.02, leg.y, jz + leg.reel_above])}" size="0.0008"/>
+      <body name="{n}_upper" pos="{_v([leg.x, leg.y, jz])}">
+        <joint name="{n}_hip" class="servo" range="-1.75 1.75"/>
+        <geom name="{n}_upper" class="leg" fromto="0 0 0 {_v(p.knee)}" mass="{_f(leg.mass_upper)}"/>
+        <site name="{n}_router" pos="0 0 0" size="0.0008"/>
+        <body name="{n}_lower" pos="{_v(p.knee)}">
+          <joint name="{n}_knee" class="knee" axis="{flex_axis}"
+                 stiffness="{_f(leg.knee_stiffness)}" springref="{_f(k_ext)}"
+                 range="{_f(k_ext)} {_f(k_flex)}"/>
+          <geom name="{n}_lower" class="leg" fromto="0 0 0 {_v(p.ankle - p.knee)}"
+                mass="{_f(leg.mass_lower)}"/>
+          <site name="{n}_pickup" pos="{_v(pick)}" size="0.0008"/>
+          <body name="{n}_foot" pos="{_v(p.ankle - p.knee)}">
+            <joint name="{n}_ankle" class="ankle" range="{_f(-ank)} {_f(ank)}"
+                   springref="{_f(ankle_ref)}"/>
+            <geom name="{n}_foot" class="leg" fromto="0 0 0 {_v(tip_local)}"
+                  mass="{_f(leg.mass_foot)}"/>
+            <geom name="{n}_tip" class="tip" pos="{_v(tip_local)}"/>
+            <site name="{n}_touch" class="touch" pos="{_v(tip_local)}"/>
+          </body>
+        </body>
+      </body>"""
+    rng = "0 1" if lmax is None else f"0 {_f(lmax)}"
+    tendon = f"""
+    <spatial name="{n}_tendon" class="rope" range="{rng}">
+      <site site="{n}_rim"/>
+      <geom geom="{n}_reel" sidesite="{n}_side"/>
+      <site site="{n}_router"/>
+      <site site="{n}_pickup"/>
+    </spatial>"""
+    kp = SERVO_KP
+    act = f"""
+    <position name="{n}_hip" joint="{n}_hip" class="servo" kp="{_f(kp)}"/>
+    <position name="{n}_reel" joint="{n}_reel" class="servo" kp="{_f(kp)}"/>"""
+    return body, tendon, act
+
+
+def rat_xml(
+    lmax: dict[str, float] | None = None,
+    home_qpos: np.ndarray | None = None,
+    ankle_ref: dict[str, float] | None = None,
+) -> str:
+    legs = _legs()
+    poses = {leg.name: solve_leg(leg) for leg in legs}
+    bodies, tendons, acts = [], [], []
+    for leg in legs:
+        b, t, a = _leg_xml(leg, poses[leg.name], None if lmax is None else lmax[leg.name],
+                           0.0 if ankle_ref is None else ankle_ref[leg.name])
+        bodies.append(b)
+        tendons.append(t)
+        acts.append(a)
+    sensors = "\n".join(
+        f'    <touch name="touch_{leg.name}" site="{leg.name}_touch"/>' for leg in legs
+    )
+    if home_qpos is None:
+        home = f"0 0 {_f(IMU_HEIGHT + 0.0005)} 1 0 0 0" + " 0" * 16
+    else:
+        home = " ".join(f"{x:.7g}" for x in home_qpos)
+    dt = repr(TIMESTEP)
+    return f"""<!-- Rat robot (NeRmo-like tendon-driven quadruped) twin for rat-hil.
+     GENERATED by `python -m mujoco_twin.build_model`; edit the numbers there, not here.
+     Every number is documented in mujoco_twin/README.md. Robot faces +x, z up. -->
+<mujoco model="rat">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{dt}" integrator="implicitfast" cone="elliptic" impratio="{_f(IMPRATIO)}"
+          noslip_iterations="{NOSLIP_ITERATIONS}"/>
+
+  <default>
+    <default class="rat">
+      <geom contype="2" conaffinity="1" condim="3" friction="1 0.005 0.0001"
+            solref="{CONTACT_SOLREF}" rgba="0.55 0.55 0.6 1"/>
+      <site group="4" rgba="1 0.4 0 1"/>
+      <default class="servo">
+        <joint type="hinge" axis="0 -1 0" armature="{_f(SERVO_ARMATURE)}" damping="0.0005"/>
+        <position ctrlrange="{_f(-SERVO_CTRL)} {_f(SERVO_CTRL)}"
+                  forcerange="{_f(-SERVO_FORCE)} {_f(SERVO_FORCE)}" kv="{_f(SERVO_KV)}"/>
+      </default>
+      <default class="knee">
+        <joint type="hinge" damping="{_f(KNEE_DAMPING)}" armature="{_f(KNEE_ARMATURE)}"/>
+      </default>
+      <default class="ankle">
+        <joint type="hinge" axis="0 1 0" stiffness="{_f(ANKLE_STIFFNESS)}" springref="0"
+               damping="{_f(ANKLE_DAMPING)}" armature="{_f(ANKLE_ARMATURE)}"/>
+      </default>
+      <default class="leg">
+        <geom type="capsule" size="{_f(SEG_RADIUS)}" rgba="0.25 0.25 0.28 1"/>
+      </default>
+      <default class="tip">
+        <geom type="sphere" size="{_f(TIP_RADIUS)}" friction="{_f(FOOT_FRICTION)} 0.005 0.0001"
+              rgba="0.8 0.3 0.3 1" mass="0.0001"/>
+      </default>
+      <default class="touch">
+        <site type="sphere" size="{_f(TIP_RADIUS + 0.001)}" group="3" rgba="0.2 0.9 0.2 0.4"/>
+      </default>
+      <default class="reel">
+        <geom type="cylinder" size="{_f(REEL_RADIUS)} 0.002" zaxis="0 1 0" contype="0"
+              conaffinity="0" rgba="0.9 0.75 0.2 1"/>
+      </default>
+      <default class="rope">
+        <tendon limited="true" width="0.0006" rgba="0.95 0.95 0.95 1"
+                solreflimit="0.005 1" solimplimit="0.95 0.99 0.001"/>
+      </default>
+    </default>
+  </default>
+
+  <worldbody>
+    <body name="trunk" childclass="rat" pos="0 0 {_f(IMU_HEIGHT + 0.0005)}">
+      <freejoint name="root"/>
+      <camera name="track" mode="trackcom" pos="0.05 -0.45 0.2" xyaxes="1 0 0 0 0.4 1"/>
+      <geom name="front_body" type="box" size="0.0537 0.029 0.018" pos="0.026 0 0.003"
+            mass="{_f(FRONT_BODY_MASS)}"/>
+      <geom name="rear_body" type="box" size="0.0475 0.031 0.016" pos="-0.075 0 0.003"
+            mass="{_f(REAR_BODY_MASS)}"/>
+      <geom name="head" type="ellipsoid" size="0.0225 0.018 0.016" pos="0.1 0 0.006"
+            mass="{_f(HEAD_MASS)}"/>
+      <site name="imu" pos="0 0 0" size="0.003" group="3"/>
+{"".join(bodies)}
+    </body>
+  </worldbody>
+
+  <tendon>{"".join(tendons)}
+  </tendon>
+
+  <actuator>{"".join(acts)}
+  </actuator>
+
+  <sensor>
+    <accelerometer name="imu_acc" site="imu"/>
+    <gyro name="imu_gyro" site="imu"/>
+    <velocimeter name="imu_vel" site="imu"/>
+    <framequat name="imu_quat" objtype="site" objname="imu"/>
+{sensors}
+  </sensor>
+
+  <keyframe>
+    <key name="home" qpos="{home}" ctrl="0 0 0 0 0 0 0 0"/>
+  </keyframe>
+</mujoco>
+"""
+
+
+def tendon_lengths_at_neutral(xml: str) -> dict[str, float]:
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    out = {}
+    for leg in _legs():
+        tid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, f"{leg.name}_tendon")
+        out[leg.name] = float(data.ten_length[tid])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenes
+SCENE_HEADER = """<!-- {title}
+     GENERATED by `python -m mujoco_twin.build_model`. Robot starts at the origin facing +x.
+     View: python -m mujoco.viewer --mjcf=mujoco_twin/scene_{name}.xml -->
+<mujoco model="rat {name}">
+  <include file="rat.xml"/>
+
+  <statistic center="0.3 0 0.05" extent="0.6"/>
+
+  <visual>
+    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
+    <rgba haze="0.15 0.25 0.35 1"/>
+    <global azimuth="-120" elevation="-20"/>
+  </visual>
+
+  <asset>
+    <texture type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0" width="512"
+             height="3072"/>
+    <texture type="2d" name="groundplane" builtin="checker" mark="edge" rgb1="0.2 0.3 0.4"
+             rgb2="0.1 0.2 0.3" markrgb="0.8 0.8 0.8" width="300" height="300"/>
+    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="10 10"
+              reflectance="0.1"/>
+    <material name="wood" rgba="0.6 0.45 0.3 1"/>
+  </asset>
+
+  <default>
+    <default class="terrain">
+      <geom contype="1" conaffinity="1" condim="3" friction="1 0.005 0.0001" solref="{solref}"
+            material="wood"/>
+    </default>
+  </default>
+
+  <worldbody>
+    <light pos="0 0 1.5" dir="0 0 -1" directional="true"/>
+    <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="1"
+          conaffinity="1" solref="{solref}"/>
+    <site name="end_mark" pos="{end} 0 0.002" size="0.004 0.5 0.002" type="box"
+          rgba="1 0.1 0.1 0.6"/>
+"""
+SCENE_FOOTER = """  </worldbody>
+</mujoco>
+"""
+
+# End marks (x of the trunk/IMU for success), see README "Courses".
+END_MARKS = {"plane": 1.0, "planks": 0.9, "uphill": 0.6, "logs": 1.05, "stairs": 1.15}
+PLANK_XS = (0.3, 0.5, 0.7)
+PLANK_SIZE = (0.05, 0.8, 0.005)  # half sizes: 10 cm along x, 1.6 m along y, 1 cm proud
+UPHILL_START = 0.12
+UPHILL_DEG = 10.0
+UPHILL_LEN = 2.0
+LOG_RADIUS = 0.1
+LOG_SHOW = 0.01
+LOG_PITCH = 0.15  # centre to centre
+LOG_FIRST = 0.15
+LOG_COUNT = 7
+STAIR_START = 0.1
+STAIR_TREAD = 0.15
+STAIR_RISE = 0.01
+STAIR_COUNT = 7
+LANDING = 1.45
+
+
+def scene_xml(name: str) -> str:
+    titles = {
+        "plane": "Plane: the flat basic scenario.",
+        "planks": "S1 Planks: three 1.6 m x 10 cm boards, 1 cm proud, centred at x = 0.3, 0.5, "
+        "0.7 m.",
+        "uphill": "S2 Uphill: 10 deg slope rising along +x from x = 0.12 m.",
+        "logs": "S3 Logs: seven r = 10 cm logs, 1 m long, 15 cm centre to centre, 1 cm showing.",
+        "stairs": "S4 Stairs: seven 15 cm treads rising 1 cm each to 7 cm, then a 1.45 m landing.",
+    }
+    out = SCENE_HEADER.format(title=titles[name], name=name, end=_f(END_MARKS[name]),
+                              solref=CONTACT_SOLREF)
+    g = []
+    if name == "planks":
+        hx, hy, hz = PLANK_SIZE
+        for i, x in enumerate(PLANK_XS):
+            g.append(f'    <geom name="plank{i + 1}" class="terrain" type="box" '
+                     f'size="{_f(hx)} {_f(hy)} {_f(hz)}" pos="{_f(x)} 0 {_f(hz)}"/>')
+    elif name == "uphill":
+        th = math.radians(UPHILL_DEG)
+        hx, hz = UPHILL_LEN / 2, 0.01
+        # top surface's lower edge on the floor at x = UPHILL_START
+        c = np.array([UPHILL_START, 0, 0]) + hx * np.array([math.cos(th), 0, math.sin(th)]) \
+            - hz * np.array([-math.sin(th), 0, math.cos(th)])
+        g.append(f'    <geom name="slope" class="terrain" type="box" size="{_f(hx)} 1 {_f(hz)}" '
+                 f'pos="{_v(c)}" euler="0 {_f(-th)} 0"/>')
+        top = UPHILL_LEN * np.array([math.cos(th), 0, math.sin(th)])
+        top[0] += UPHILL_START
+        g.append(f'    <geom name="top" class="terrain" type="box" size="0.5 1 {_f(top[2] / 2)}" '
+                 f'pos="{_f(top[0] + 0.5 - 0.002)} 0 {_f(top[2] / 2)}"/>')
+    elif name == "logs":
+        for i in range(LOG_COUNT):
+            x = LOG_FIRST + i * LOG_PITCH
+            g.append(f'    <geom name="log{i + 1}" class="terrain" type="cylinder" '
+                     f'size="{_f(LOG_RADIUS)} 0.5" pos="{_f(x)} 0 {_f(LOG_SHOW - LOG_RADIUS)}" '
+                     f'zaxis="0 1 0"/>')
+    elif name == "stairs":
+        for i in range(STAIR_COUNT):
+            h = (i + 1) * STAIR_RISE
+            x0 = STAIR_START + i * STAIR_TREAD
+            g.append(f'    <geom name="tread{i + 1}" class="terrain" type="box" '
+                     f'size="{_f(STAIR_TREAD / 2)} 0.8 {_f(h / 2)}" '
+                     f'pos="{_f(x0 + STAIR_TREAD / 2)} 0 {_f(h / 2)}"/>')
+        x0 = STAIR_START + STAIR_COUNT * STAIR_TREAD
+        h = STAIR_COUNT * STAIR_RISE
+        g.append(f'    <geom name="landing" class="terrain" type="box" '
+                 f'size="{_f(LANDING / 2)} 0.8 {_f(h / 2)}" '
+                 f'pos="{_f(x0 + LANDING / 2)} 0 {_f(h / 2)}"/>')
+    return out + "\n".join(g) + ("\n" if g else "") + SCENE_FOOTER
+
+
+SCENE_NAMES = ("plane", "planks", "uphill", "logs", "stairs")
+
+
+SETTLE_S = 2.0
+
+
+def settle(rat: str, plane: str) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """Stand the robot on the plane at zero servo targets for SETTLE_S; x, y and yaw cleared.
+
+    Used as the "home" keyframe, so that a reset starts in (near) static equilibrium instead of
+    with un-tensioned ropes that kick the preloaded knee springs.
+    """
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        (pathlib.Path(tmp) / "rat.xml").write_text(rat)
+        (pathlib.Path(tmp) / "scene.xml").write_text(plane)
+        model = mujoco.MjModel.from_xml_path(str(pathlib.Path(tmp) / "scene.xml"))
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, 0)
+    mujoco.mj_step(model, data, nstep=round(SETTLE_S / model.opt.timestep))
+    return model, data
+
+
+def home_qpos(data: mujoco.MjData) -> np.ndarray:
+    q = data.qpos.copy()
+    q[0:2] = 0.0
+    w, x, y, z = q[3:7]
+    pitch_only = np.array([w, 0.0, y, 0.0]) if abs(x) + abs(z) < 1e-3 else q[3:7]
+    q[3:7] = pitch_only / np.linalg.norm(pitch_only)
+    return q
+
+
+def build() -> dict[str, str]:
+    """All files as {filename: text}."""
+    # Pass 1: ropes exactly taut at the neutral pose, ankle springs at rest at the neutral pose.
+    lmax = tendon_lengths_at_neutral(rat_xml())
+    plane = scene_xml("plane")
+    model, data = settle(rat_xml(lmax), plane)
+    # Pass 2: the neutral pose is the LOADED standing pose: shorten each rope by its static
+    # stretch and preload each ankle spring by its static deflection (left/right averaged).
+    ankle_ref, lmax2 = {}, {}
+    for leg in _legs():
+        pair = [leg.name[0] + "l", leg.name[0] + "r"]
+        q = [data.qpos[model.joint(f"{n}_ankle").qposadr[0]] for n in pair]
+        st = [data.ten_length[model.tendon(f"{n}_tendon").id] - lmax[n] for n in pair]
+        ankle_ref[leg.name] = -float(np.mean(q))
+        lmax2[leg.name] = lmax[leg.name] - float(np.mean(st))
+    model, data = settle(rat_xml(lmax2, None, ankle_ref), plane)
+    files = {"rat.xml": rat_xml(lmax2, home_qpos(data), ankle_ref)}
+    for name in SCENE_NAMES:
+        files[f"scene_{name}.xml"] = scene_xml(name)
+    return files
+
+
+def main() -> None:
+    for fname, text in build().items():
+        (HERE / fname).write_text(text)
+        print("wrote", HERE / fname)
+    for leg in _legs():
+        p = solve_leg(leg)
+        deg = math.degrees
+        print(leg.name, f"interior0={deg(p.interior0):.1f} alpha={deg(p.alpha):.1f} "
+              f"beta={math.degrees(p.beta):.1f} gamma={math.degrees(p.gamma):.1f} tip={p.tip}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,199 @@
+"""The rat robot's digital twin: the MJCF model stepped one servo tick at a time.
+
+One tick = `n_substeps` physics steps. The servo model (README "Servo model"):
+  * the commanded angle is clipped to the servo range (+-pi/2);
+  * a hobby servo cannot follow a jump: its internal set point slews towards the command at
+    `servo_speed_rad_s` (default 0.1 s per 60 deg), evaluated per physics substep;
+  * an optional dead band (`deadband_rad`): command changes smaller than it are ignored;
+  * the set point drives a MuJoCo position actuator (stiffness kp, back-EMF damping kv, torque
+    limit +-0.4 N m, reflected rotor inertia as joint armature), all in rat.xml.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+
+SCENES: tuple[str, ...] = ("plane", "planks", "uphill", "logs", "stairs")
+FOOT_NAMES: tuple[str, ...] = ("fl", "fr", "rl", "rr")
+#: Action index = 2 * leg + servo (servo 0 = hip/shoulder swing, servo 1 = knee reel).
+ACTUATOR_NAMES: tuple[str, ...] = tuple(f"{f}_{s}" for f in FOOT_NAMES for s in ("hip", "reel"))
+SERVO_LIMIT_RAD = math.pi / 2
+#: Hobby servo no-load speed: 0.1 s per 60 deg.
+DEFAULT_SERVO_SPEED = math.radians(60.0) / 0.1
+#: Touch force (N) above which a foot counts as in contact (the boolean foot sensor).
+DEFAULT_CONTACT_THRESHOLD = 0.05
+HOME_KEY = "home"
+
+
+def scene_path(name: str) -> pathlib.Path:
+    """Path of the scene MJCF for a terrain name (one of SCENES)."""
+    if name not in SCENES:
+        raise ValueError(f"unknown scene {name!r}; choose one of {', '.join(SCENES)}")
+    return HERE / f"scene_{name}.xml"
+
+
+def load_model(name: str) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(scene_path(name)))
+
+
+@dataclass
+class SensorSample:
+    """One tick's sensor reading (IMU in the imu site frame; quat w, x, y, z in world)."""
+
+    t: float
+    acc: np.ndarray  # (3,) m/s^2, specific force (reads +g upwards when at rest)
+    gyro: np.ndarray  # (3,) rad/s
+    vel: np.ndarray  # (3,) m/s, trunk-frame linear velocity
+    quat: np.ndarray  # (4,) orientation of the trunk
+    foot_force: np.ndarray  # (4,) N, normal force at each foot tip (FL, FR, RL, RR)
+    contact: np.ndarray  # (4,) bool, foot_force > contact threshold
+
+
+class Twin:
+    """The twin of one scene. Not thread safe; one instance per worker."""
+
+    def __init__(
+        self,
+        scene: str = "plane",
+        tick_hz: float = 60.0,
+        *,
+        servo_speed_rad_s: float = DEFAULT_SERVO_SPEED,
+        contact_threshold_n: float = DEFAULT_CONTACT_THRESHOLD,
+        deadband_rad: float = 0.0,
+        timestep: float | None = None,
+    ) -> None:
+        if tick_hz <= 0:
+            raise ValueError(f"tick_hz must be positive, got {tick_hz}")
+        if servo_speed_rad_s <= 0:
+            raise ValueError(f"servo_speed_rad_s must be positive, got {servo_speed_rad_s}")
+        self.scene = scene
+        self.tick_hz = float(tick_hz)
+        self.model = load_model(scene)
+        dt = float(timestep) if timestep is not None else float(self.model.opt.timestep)
+        tick_s = 1.0 / self.tick_hz
+        n = round(tick_s / dt)
+        if n < 1 or abs(n * dt - tick_s) > 1e-9 * tick_s:
+            raise ValueError(
+                f"physics timestep {dt!r} s does not divide the {tick_s!r} s tick "
+                f"({tick_hz} Hz) exactly; pass timestep=1/(k*tick_hz), e.g. 1/600 s"
+            )
+        self.n_substeps = n
+        self.model.opt.timestep = tick_s / n  # exact, so n steps are exactly one tick
+        self.data = mujoco.MjData(self.model)
+        self.servo_speed_rad_s = float(servo_speed_rad_s)
+        self.contact_threshold_n = float(contact_threshold_n)
+        self.deadband_rad = float(deadband_rad)
+
+        m = self.model
+        names = tuple(m.actuator(i).name for i in range(m.nu))
+        if names != ACTUATOR_NAMES:
+            raise RuntimeError(f"model actuators {names} != {ACTUATOR_NAMES}")
+        self._servo_qadr = np.array(
+            [m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in range(m.nu)], dtype=np.intp
+        )
+        hinge = mujoco.mjtJoint.mjJNT_HINGE
+        self._leg_qadr = np.array(
+            [m.jnt_qposadr[j] for j in range(m.njnt) if m.jnt_type[j] == hinge], dtype=np.intp
+        )
+
+        def sensor_slice(name: str) -> slice:
+            s = m.sensor(name)
+            return slice(int(s.adr[0]), int(s.adr[0] + s.dim[0]))
+
+        self._s_acc = sensor_slice("imu_acc")
+        self._s_gyro = sensor_slice("imu_gyro")
+        self._s_vel = sensor_slice("imu_vel")
+        self._s_quat = sensor_slice("imu_quat")
+        touch = [int(m.sensor(f"touch_{f}").adr[0]) for f in FOOT_NAMES]
+        if touch != list(range(touch[0], touch[0] + 4)):
+            raise RuntimeError("touch sensors must be consecutive in the model")
+        self._s_touch = slice(touch[0], touch[0] + 4)
+        self._imu = m.site("imu").id
+        self.end_mark_x = float(m.site("end_mark").pos[0])
+        self._key = m.key(HOME_KEY).id
+
+        self._target = np.zeros(m.nu)
+        self._ctrl = np.zeros(m.nu)
+        # per-substep slew limits, 1..n times the per-step maximum, shape (n, 1)
+        self._slew = (np.arange(1, n + 1) * self.servo_speed_rad_s * m.opt.timestep)[:, None]
+        self.reset()
+
+    # -- episode -----------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, *, noise: float = 0.0) -> None:
+        """Put the robot at the origin in the settled neutral standing pose (keyframe "home").
+
+        The keyframe is the state after 2 s of standing at zero targets on the plane, so the
+        robot starts in static equilibrium (no settling needed); all scenes start on flat
+        floor. With noise > 0 every leg joint angle gets a uniform offset in [-noise, noise]
+        rad drawn from `seed` (deterministic for a seed). Servo set points and targets are 0.
+        """
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, self._key)
+        self._target[:] = 0.0
+        self._ctrl[:] = 0.0
+        if noise > 0.0:
+            rng = np.random.default_rng(seed)
+            d.qpos[self._leg_qadr] += rng.uniform(-noise, noise, self._leg_qadr.size)
+        d.ctrl[:] = 0.0
+        mujoco.mj_forward(m, d)
+
+    # -- servos ------------------------------------------------------------------------------
+    def set_servo_targets(self, q_rad: np.ndarray) -> None:
+        """8 servo angles (rad) in ACTUATOR_NAMES order, clipped to +-pi/2."""
+        q = np.asarray(q_rad, dtype=np.float64)
+        if q.shape != (self.model.nu,):
+            raise ValueError(f"expected {self.model.nu} servo targets, got shape {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError("servo targets must be finite")
+        np.clip(q, -SERVO_LIMIT_RAD, SERVO_LIMIT_RAD, out=self._target)
+
+    def step_tick(self) -> None:
+        """Advance one tick: n_substeps physics steps with the servo set points slewing."""
+        m, d = self.model, self.data
+        err = self._target - self._ctrl
+        if self.deadband_rad > 0.0:
+            err[np.abs(err) <= self.deadband_rad] = 0.0
+        # set point after k substeps = ctrl + clip(err, -k*dmax, k*dmax): one op per tick
+        seq = self._ctrl + np.clip(err, -self._slew, self._slew)
+        ctrl = d.ctrl
+        for row in seq:
+            ctrl[:] = row
+            mujoco.mj_step(m, d)
+        self._ctrl[:] = seq[-1]
+
+    # -- readings ----------------------------------------------------------------------------
+    def read_sample(self) -> SensorSample:
+        s = self.data.sensordata
+        force = s[self._s_touch].copy()
+        return SensorSample(
+            t=float(self.data.time),
+            acc=s[self._s_acc].copy(),
+            gyro=s[self._s_gyro].copy(),
+            vel=s[self._s_vel].copy(),
+            quat=s[self._s_quat].copy(),
+            foot_force=force,
+            contact=force > self.contact_threshold_n,
+        )
+
+    def trunk_position(self) -> np.ndarray:
+        """World xyz of the IMU site at the trunk centre."""
+        return self.data.site_xpos[self._imu].copy()
+
+    def servo_positions(self) -> np.ndarray:
+        """Current angles of the 8 actuated joints (rad), ACTUATOR_NAMES order."""
+        return self.data.qpos[self._servo_qadr].copy()
+
+    def servo_setpoints(self) -> np.ndarray:
+        """The slewed servo set points (what the servo's own controller is tracking)."""
+        return self._ctrl.copy()
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
