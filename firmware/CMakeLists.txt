@@ -1,0 +1,86 @@
+# rat-hil firmware: pure C99 core + ports.  See firmware/README.md.
+cmake_minimum_required(VERSION 3.20)
+project(ratfw VERSION 0.1.0 DESCRIPTION "rat robot firmware core" LANGUAGES C)
+
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(RATFW_BUILD_TESTS "Build the C unit tests and the fuzz driver (ctest)" ON)
+option(RATFW_BUILD_HOST "Build ports/host (libratfw shared library)" ON)
+option(RATFW_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(RATFW_LIBFUZZER "Build the libFuzzer target (needs clang)" OFF)
+set(RATFW_FUZZ_ITERATIONS "20000" CACHE STRING "Inputs of the seeded fuzz driver in ctest")
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Debug CACHE STRING "Build type" FORCE)
+endif()
+
+# Warnings are errors everywhere; no FMA contraction so that the filter's float32 results
+# equal the Python reference bit for bit.
+set(RATFW_WARNINGS -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -Wno-sign-conversion
+    -Wstrict-prototypes -Wmissing-prototypes -Wundef -Wdouble-promotion)
+set(RATFW_FP_FLAGS -ffp-contract=off -fno-fast-math)
+if(RATFW_SANITIZE)
+  set(RATFW_SAN_FLAGS -fsanitize=address,undefined -fno-sanitize-recover=all
+      -fno-omit-frame-pointer)
+endif()
+
+# ---- MAVLink C headers, generated from the dialect at build time ---------------------------
+find_package(Python3 COMPONENTS Interpreter REQUIRED)
+execute_process(COMMAND "${Python3_EXECUTABLE}" -c "import pymavlink.generator.mavgen"
+                RESULT_VARIABLE _ratfw_pymavlink OUTPUT_QUIET ERROR_QUIET)
+if(NOT _ratfw_pymavlink EQUAL 0)
+  message(FATAL_ERROR "pymavlink is needed to generate the MAVLink headers, but "
+          "'${Python3_EXECUTABLE}' cannot import it. Install it (pip install pymavlink) or "
+          "point -DPython3_EXECUTABLE= at a Python that has it.")
+endif()
+
+set(RATFW_XML "${CMAKE_CURRENT_SOURCE_DIR}/protocol/rat_hil.xml")
+set(RATFW_MAVLINK_DIR "${CMAKE_CURRENT_BINARY_DIR}/mavlink")
+set(RATFW_MAVLINK_STAMP "${CMAKE_CURRENT_BINARY_DIR}/mavlink.stamp")
+add_custom_command(
+  OUTPUT "${RATFW_MAVLINK_STAMP}"
+  BYPRODUCTS "${RATFW_MAVLINK_DIR}/rat_hil/mavlink.h" "${RATFW_MAVLINK_DIR}/mavlink_types.h"
+  COMMAND "${CMAKE_COMMAND}" -E rm -rf "${RATFW_MAVLINK_DIR}"
+  COMMAND "${Python3_EXECUTABLE}" -m pymavlink.tools.mavgen --lang C --wire-protocol 2.0
+          -o "${RATFW_MAVLINK_DIR}" "${RATFW_XML}"
+  COMMAND "${CMAKE_COMMAND}" -E touch "${RATFW_MAVLINK_STAMP}"
+  DEPENDS "${RATFW_XML}"
+  COMMENT "mavgen: C headers from protocol/rat_hil.xml"
+  VERBATIM)
+add_custom_target(ratfw_mavlink DEPENDS "${RATFW_MAVLINK_STAMP}")
+
+# ---- the core -------------------------------------------------------------------------------
+set(RATFW_CORE_SOURCES
+    core/src/ratfw.c
+    core/src/ratfw_cluster.c
+    core/src/ratfw_servo.c
+    core/src/ratfw_link_mavlink.c)
+
+# Object library once, used by the static library (tests, MCU-like use) and the shared one.
+add_library(ratfw_objects OBJECT ${RATFW_CORE_SOURCES})
+add_dependencies(ratfw_objects ratfw_mavlink)
+set_target_properties(ratfw_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_include_directories(ratfw_objects PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/core/include")
+# Generated code is never edited; it is included as a system directory so that our strict
+# warning set applies to our code only.
+target_include_directories(ratfw_objects SYSTEM PUBLIC "${RATFW_MAVLINK_DIR}")
+target_compile_options(ratfw_objects PRIVATE ${RATFW_WARNINGS})
+target_compile_options(ratfw_objects PUBLIC ${RATFW_FP_FLAGS} ${RATFW_SAN_FLAGS})
+target_link_options(ratfw_objects PUBLIC ${RATFW_SAN_FLAGS})
+
+add_library(ratfw_core STATIC $<TARGET_OBJECTS:ratfw_objects>)
+target_link_libraries(ratfw_core PUBLIC ratfw_objects m)
+
+if(RATFW_BUILD_HOST)
+  add_subdirectory(ports/host)
+endif()
+
+add_subdirectory(tools)
+
+if(RATFW_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,292 @@
+/*
+ * ratfw.h - the rat robot firmware core: time-cluster filter, servo mapping, state machine,
+ * watchdog, late-action / lockstep timing and the host link.
+ *
+ * Pure C99: no I/O, no malloc, no globals.  All state lives in a caller-owned ratfw_t (one
+ * per robot/link).  A port supplies the edges: it calls ratfw_step() (or the split pair
+ * ratfw_tick_begin() / ratfw_tick_end()) once per servo frame, feeds received link bytes to
+ * ratfw_rx() and drains outgoing bytes with ratfw_tx_pop().  Nothing here blocks; every loop
+ * is bounded by a compile-time constant or by the length of the caller's buffer.
+ *
+ * Not reentrant: call all functions of one ratfw_t from one context (or lock around them).
+ *
+ * docs/protocol.md specifies the link, the timing and the state machine.
+ */
+#ifndef RATFW_H
+#define RATFW_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "ratfw/ratfw_cluster.h"
+#include "ratfw/ratfw_link.h"
+#include "ratfw/ratfw_servo.h"
+#include "ratfw/ratfw_version.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- limits and defaults --------------------------------------------------------------- */
+#define RATFW_N_STEP_MIN 1u
+#define RATFW_N_STEP_MAX 16u
+#define RATFW_N_STEP_DEFAULT 5u
+#define RATFW_TICK_HZ_DEFAULT 60.0f
+/** Default watchdog timeout; converted to ticks (rounded up) by ratfw_config_default(). */
+#define RATFW_WATCHDOG_MS_DEFAULT 250u
+/** Consecutive non-finite sensor samples that fault an armed or running firmware. */
+#define RATFW_SENSOR_FAULT_TICKS 5u
+/** Size of the TX ring in bytes; a power of two. Override with -DRATFW_TX_RING_SIZE=... */
+#ifndef RATFW_TX_RING_SIZE
+#define RATFW_TX_RING_SIZE 2048u
+#endif
+/** MAVLink system / component id of the firmware; the host uses system id 255. */
+#define RATFW_SYSTEM_ID_DEFAULT 1u
+#define RATFW_COMPONENT_ID_DEFAULT 1u
+
+/* ---- enums (values equal the dialect's enums; ratfw_link_mavlink.c checks this) --------- */
+enum ratfw_state {
+    RATFW_STATE_DISARMED = 0, /**< servo outputs off (no pulses) */
+    RATFW_STATE_ARMED = 1,    /**< servos at neutral, waiting for the first action */
+    RATFW_STATE_RUNNING = 2,  /**< executing clusters */
+    RATFW_STATE_FAULT = 3     /**< outputs off; needs RATFW_CMD_CLEAR_FAULT */
+};
+
+enum ratfw_flag {
+    RATFW_FLAG_LATE = 1u << 0,
+    RATFW_FLAG_WATCHDOG = 1u << 1,
+    RATFW_FLAG_FAULT = 1u << 2,
+    RATFW_FLAG_ACTION_REJECTED = 1u << 3,
+    RATFW_FLAG_ACTION_CLAMPED = 1u << 4,
+    RATFW_FLAG_SERVO_LIMITED = 1u << 5,
+    RATFW_FLAG_LOCKSTEP = 1u << 6,
+    RATFW_FLAG_SENSOR_INVALID = 1u << 7,
+    RATFW_FLAG_SEQ_GAP = 1u << 8,
+    RATFW_FLAG_ACTION_OVERWRITTEN = 1u << 9,
+    RATFW_FLAG_TX_OVERFLOW = 1u << 10,
+    RATFW_FLAG_HANDSHAKE = 1u << 11
+};
+
+enum ratfw_cmd {
+    RATFW_CMD_ARM = 1,
+    RATFW_CMD_DISARM = 2,
+    RATFW_CMD_CLEAR_FAULT = 3,
+    RATFW_CMD_FAULT = 4,
+    RATFW_CMD_GET_CONFIG = 5,
+    RATFW_CMD_GET_STATUS = 6,
+    RATFW_CMD_RESET_COUNTERS = 7
+};
+
+enum ratfw_result {
+    RATFW_RESULT_ACCEPTED = 0,
+    RATFW_RESULT_DENIED = 1,
+    RATFW_RESULT_INVALID = 2,
+    RATFW_RESULT_UNSUPPORTED = 3,
+    RATFW_RESULT_NO_HANDSHAKE = 4
+};
+
+enum ratfw_fault {
+    RATFW_FAULT_NONE = 0,
+    RATFW_FAULT_SENSOR = 1,
+    RATFW_FAULT_CONFIG = 2,
+    RATFW_FAULT_HOST = 3
+};
+
+enum ratfw_cap {
+    RATFW_CAP_LOCKSTEP = 1u << 0,
+    RATFW_CAP_TELEMETRY = 1u << 1,
+    RATFW_CAP_HIL = 1u << 2,
+    RATFW_CAP_CALIBRATION = 1u << 3,
+    RATFW_CAP_OBS_LAST = 1u << 4
+};
+#define RATFW_CAPABILITIES                                                                  \
+    (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
+     RATFW_CAP_OBS_LAST)
+
+enum ratfw_severity {
+    RATFW_SEV_EMERGENCY = 0,
+    RATFW_SEV_ERROR = 3,
+    RATFW_SEV_WARNING = 4,
+    RATFW_SEV_INFO = 6,
+    RATFW_SEV_DEBUG = 7
+};
+
+/** Results of ratfw_step() / ratfw_tick_begin() / ratfw_tick_end() / ratfw_step_hil(). */
+enum ratfw_step_result {
+    RATFW_STEP_ERROR = -1,       /**< bad arguments or call order; nothing happened */
+    RATFW_STEP_IDLE = 0,         /**< tick consumed outside a cluster (disarmed/armed/fault) */
+    RATFW_STEP_TICK = 1,         /**< tick consumed inside a cluster */
+    RATFW_STEP_CLUSTER_DONE = 2, /**< tick consumed and it closed a cluster */
+    RATFW_STEP_WAITING = 3,      /**< lockstep: waiting for the action; tick not consumed */
+    RATFW_STEP_OPEN = 4,         /**< tick_begin only: tick opened, call ratfw_tick_end() */
+    RATFW_STEP_NO_SAMPLE = 5     /**< step_hil only: no RAT_HIL_SENSOR sample pending */
+};
+
+/* ---- data ------------------------------------------------------------------------------ */
+/** One tick's sensor sample. Foot order FL, FR, RL, RR; contacts bit k = foot k. */
+typedef struct ratfw_sensor_sample {
+    float acc[3];        /**< m/s^2, body frame */
+    float gyro[3];       /**< rad/s, body frame */
+    float vel[3];        /**< m/s, body frame */
+    float quat[4];       /**< (w, x, y, z) */
+    float foot_force[4]; /**< N (or raw sensor value) */
+    uint8_t contacts;
+} ratfw_sensor_sample_t;
+
+/** Servo outputs of one tick. pulse_us == 0 means "no pulse" (servo off). */
+typedef struct ratfw_servo_out {
+    uint16_t pulse_us[RATFW_N_SERVOS];
+    float angle_rad[RATFW_N_SERVOS]; /**< applied (limited) angle; 0 when off */
+    uint32_t tick;                   /**< tick counter of this tick */
+    uint32_t cluster_id;             /**< cluster this tick belongs to (RUNNING) */
+    uint16_t flags;                  /**< ratfw_flags() at this tick */
+    uint8_t state;                   /**< enum ratfw_state */
+    uint8_t enabled;                 /**< 1 if pulses are output */
+    uint8_t tick_in_cluster;         /**< 1..n_step in RUNNING, else 0 */
+} ratfw_servo_out_t;
+
+/** Configuration. tick_hz, robot_id and the ids are fixed at init; the rest may be set
+ *  while DISARMED (RAT_CONFIG_SET / ratfw_set_config()). */
+typedef struct ratfw_config {
+    float tick_hz;
+    uint32_t robot_id;
+    uint16_t watchdog_ticks; /**< 0 = watchdog off */
+    uint8_t n_step;          /**< 1..RATFW_N_STEP_MAX */
+    uint8_t obs_mode;        /**< enum ratfw_obs_mode */
+    uint8_t lockstep;        /**< 1 = wait for each action */
+    uint8_t telemetry;       /**< 1 = RAT_TICK_TELEMETRY every tick */
+    uint8_t hil;             /**< 1 = RAT_HIL_SERVO every tick */
+    uint8_t system_id;
+    uint8_t component_id;
+} ratfw_config_t;
+
+/** Counters (RAT_STATUS carries most of them). */
+typedef struct ratfw_counters {
+    uint32_t rx_frames;        /**< valid frames from the host */
+    uint32_t rx_errors;        /**< frames dropped by the parser */
+    uint32_t rx_ignored;       /**< valid frames not for us (own system id, signed, ...) */
+    uint32_t seq_skipped;      /**< host frames missing by sequence number */
+    uint32_t seq_repeated;     /**< host frames with a repeated sequence number */
+    uint32_t actions;          /**< actions accepted into the pending slot */
+    uint32_t actions_denied;   /**< actions received while not armed */
+    uint32_t overwritten_actions;
+    uint32_t rejected_actions; /**< non-finite actions */
+    uint32_t late_clusters;    /**< clusters that held the previous action */
+    uint32_t clusters;         /**< clusters closed */
+    uint32_t invalid_samples;  /**< non-finite sensor samples */
+    uint32_t tx_frames;        /**< frames queued for TX */
+    uint32_t tx_dropped;       /**< frames dropped, TX ring full */
+    uint32_t watchdog_trips;
+} ratfw_counters_t;
+
+/** The whole firmware state. Caller-owned; treat the fields as private. */
+typedef struct ratfw {
+    ratfw_config_t cfg;
+    ratfw_servo_cal_t cal[RATFW_N_SERVOS];
+    ratfw_cluster_t cluster;
+    ratfw_counters_t cnt;
+    ratfw_cluster_state_t last_cluster;
+    ratfw_sensor_sample_t last_sample; /**< last valid sample (replaces invalid ones) */
+    ratfw_sensor_sample_t hil_sample;  /**< pending RAT_HIL_SENSOR sample */
+    ratfw_servo_out_t out;             /**< outputs of the current (or last) tick */
+    float action[RATFW_N_SERVOS];      /**< action being executed (clamped, finite) */
+    float pend_action[RATFW_N_SERVOS];
+    uint16_t cur_pulse[RATFW_N_SERVOS];
+    float cur_angle[RATFW_N_SERVOS];
+    uint32_t action_id;
+    uint32_t pend_id;
+    uint32_t tick;          /**< ticks consumed */
+    uint32_t calls;         /**< tick_begin calls (wall-clock frames) */
+    uint32_t since_rx;      /**< frames since the last valid host frame */
+    uint32_t hb_countdown;  /**< frames to the next heartbeat */
+    uint32_t hil_tick;      /**< host tick of the pending HIL sample */
+    uint32_t hil_used_tick; /**< host tick of the HIL sample of the open tick */
+    uint16_t action_flags;  /**< flags from taking the cluster's action */
+    uint16_t event_flags;   /**< flags of events since the last cluster state */
+    uint16_t latched_flags; /**< RATFW_FLAG_WATCHDOG until the next arm */
+    uint8_t pend;           /**< 1 if an action is pending */
+    uint8_t pend_rejected;  /**< pending action was non-finite */
+    uint8_t have_action;    /**< 1 once an action ran since arm */
+    uint8_t state;
+    uint8_t fault;
+    uint8_t handshake;      /**< 1 after a RAT_HELLO with our protocol version */
+    uint8_t tick_open;      /**< 1 between tick_begin and tick_end */
+    uint8_t tick_clustered; /**< the open tick belongs to a cluster */
+    uint8_t hil_pending;
+    uint8_t invalid_run;    /**< consecutive invalid samples */
+    uint32_t tx_head;       /**< TX ring write index (free running) */
+    uint32_t tx_tail;       /**< TX ring read index (free running) */
+    uint8_t tx_ring[RATFW_TX_RING_SIZE];
+    ratfw_link_t link;
+} ratfw_t;
+
+/* ---- lifecycle ------------------------------------------------------------------------- */
+/** Defaults: 60 Hz, N_step 5, mean, free running, telemetry and hil off, watchdog 250 ms. */
+void ratfw_config_default(ratfw_config_t *cfg);
+/** Initialise (DISARMED, default calibration). cfg NULL = defaults. Returns RATFW_RESULT_*. */
+int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg);
+/** sizeof(ratfw_t), for bindings that allocate it (ctypes). */
+size_t ratfw_sizeof(void);
+
+/* ---- the tick -------------------------------------------------------------------------- */
+/**
+ * One servo frame: ratfw_tick_begin() then, unless it returned RATFW_STEP_WAITING,
+ * ratfw_tick_end(in).  *out gets the tick's servo outputs (also when waiting: then they
+ * are the outputs being held).  in may be NULL (counts as an invalid sample).
+ */
+int ratfw_step(ratfw_t *fw, const ratfw_sensor_sample_t *in, ratfw_servo_out_t *out);
+/**
+ * First half of a tick: watchdog, heartbeat, cluster boundary (take the pending action,
+ * hold it if late, or wait in lockstep), servo outputs into *out.  Returns
+ * RATFW_STEP_OPEN (call ratfw_tick_end next), RATFW_STEP_WAITING or RATFW_STEP_ERROR.
+ * Use the split form when the sensor sample of a tick is taken after its outputs were
+ * applied (SITL: outputs -> physics -> sample).
+ */
+int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out);
+/** Second half: feed the tick's sample to the filter, close the cluster on its last tick,
+ *  send telemetry.  Returns RATFW_STEP_IDLE, _TICK, _CLUSTER_DONE or _ERROR. */
+int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in);
+/** ratfw_step() with the pending RAT_HIL_SENSOR sample (consumed only if the tick was);
+ *  RATFW_STEP_NO_SAMPLE if none is pending. */
+int ratfw_step_hil(ratfw_t *fw, ratfw_servo_out_t *out);
+
+/* ---- the link -------------------------------------------------------------------------- */
+/** Parse received bytes and handle complete frames; returns the number of valid frames. */
+size_t ratfw_rx(ratfw_t *fw, const uint8_t *bytes, size_t n);
+/** Move up to cap outgoing bytes into buf; returns the number moved. */
+size_t ratfw_tx_pop(ratfw_t *fw, uint8_t *buf, size_t cap);
+/** Outgoing bytes waiting in the TX ring. */
+size_t ratfw_tx_pending(const ratfw_t *fw);
+
+/* ---- logical messages as direct calls (the link uses them; so may ports and tests) ----- */
+/** RAT_HELLO: records the handshake if the version matches. Returns RATFW_RESULT_*. */
+int ratfw_hello(ratfw_t *fw, uint16_t protocol_version);
+/** RAT_COMMAND (without the ACK frame). Returns RATFW_RESULT_*. */
+int ratfw_command(ratfw_t *fw, uint8_t cmd);
+/** Runtime part of a configuration (n_step, obs_mode, lockstep, telemetry, hil,
+ *  watchdog_ticks); only while DISARMED. Returns RATFW_RESULT_*. */
+int ratfw_set_config(ratfw_t *fw, const ratfw_config_t *cfg);
+/** RAT_ACTION: becomes the pending action (taken at the next cluster boundary).
+ *  Non-finite values: accepted but flagged rejected (the last valid action is held). */
+int ratfw_set_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS]);
+/** RAT_CALIB_SET; only while DISARMED. Returns RATFW_RESULT_*. */
+int ratfw_set_calibration(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal);
+/** RAT_HIL_SENSOR: store a sample for ratfw_step_hil(). */
+void ratfw_hil_sample(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick);
+
+/* ---- inspection ------------------------------------------------------------------------ */
+uint8_t ratfw_state(const ratfw_t *fw);
+uint8_t ratfw_fault(const ratfw_t *fw);
+/** Current status flags (latched watchdog, fault, lockstep, handshake). */
+uint16_t ratfw_flags(const ratfw_t *fw);
+const ratfw_config_t *ratfw_config(const ratfw_t *fw);
+const ratfw_counters_t *ratfw_counters(const ratfw_t *fw);
+const ratfw_cluster_state_t *ratfw_last_cluster(const ratfw_t *fw);
+const ratfw_servo_cal_t *ratfw_calibration(const ratfw_t *fw, uint8_t servo);
+uint32_t ratfw_calibration_hash(const ratfw_t *fw);
+uint32_t ratfw_tick_count(const ratfw_t *fw);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* RATFW_H */

@@ -1,0 +1,731 @@
+/*
+ * ratfw.c - firmware core: state machine, cluster timing, watchdog, logical messages, TX ring.
+ * Transport-independent: frames are made and parsed by ratfw_link_*.c.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "ratfw_link_api.h"
+
+/* ---- small helpers ------------------------------------------------------------------------ */
+
+static uint32_t heartbeat_period(const ratfw_t *fw)
+{
+    float p = floorf(fw->cfg.tick_hz + 0.5f);
+    if (!(p >= 1.0f)) {
+        return 1u;
+    }
+    if (p > 100000.0f) {
+        return 100000u;
+    }
+    return (uint32_t)p;
+}
+
+static uint16_t watchdog_ticks_from_ms(uint32_t ms, float tick_hz)
+{
+    /* ceil(ms * tick_hz / 1000), with a little slack so that 250 ms at 60 Hz is 15, not 16 */
+    float t = ceilf((float)ms * tick_hz / 1000.0f - 1e-3f);
+    if (!(t >= 1.0f)) {
+        return 1u;
+    }
+    if (t > 65535.0f) {
+        return 65535u;
+    }
+    return (uint16_t)t;
+}
+
+static int runtime_config_valid(const ratfw_config_t *c)
+{
+    return c->n_step >= RATFW_N_STEP_MIN && c->n_step <= RATFW_N_STEP_MAX &&
+           c->obs_mode <= (uint8_t)RATFW_OBS_LAST && c->lockstep <= 1u && c->telemetry <= 1u &&
+           c->hil <= 1u;
+}
+
+static int config_valid(const ratfw_config_t *c)
+{
+    return isfinite(c->tick_hz) && c->tick_hz >= 1.0f && c->tick_hz <= 10000.0f &&
+           runtime_config_valid(c);
+}
+
+static int sample_finite(const ratfw_sensor_sample_t *s)
+{
+    uint32_t i;
+    for (i = 0u; i < 3u; ++i) {
+        if (!isfinite(s->acc[i]) || !isfinite(s->gyro[i]) || !isfinite(s->vel[i])) {
+            return 0;
+        }
+    }
+    for (i = 0u; i < 4u; ++i) {
+        if (!isfinite(s->quat[i]) || !isfinite(s->foot_force[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Append text / a decimal number to a bounded string buffer. */
+static uint32_t str_put(char *buf, uint32_t pos, uint32_t cap, const char *s)
+{
+    while (*s != '\0' && pos + 1u < cap) {
+        buf[pos++] = *s++;
+    }
+    buf[pos] = '\0';
+    return pos;
+}
+
+static uint32_t str_put_u32(char *buf, uint32_t pos, uint32_t cap, uint32_t v)
+{
+    char tmp[11];
+    uint32_t n = 0u;
+    do {
+        tmp[n++] = (char)('0' + (char)(v % 10u));
+        v /= 10u;
+    } while (v != 0u && n < sizeof tmp);
+    while (n > 0u && pos + 1u < cap) {
+        buf[pos++] = tmp[--n];
+    }
+    buf[pos] = '\0';
+    return pos;
+}
+
+static int armed_or_running(const ratfw_t *fw)
+{
+    return fw->state == (uint8_t)RATFW_STATE_ARMED || fw->state == (uint8_t)RATFW_STATE_RUNNING;
+}
+
+/* ---- outputs ------------------------------------------------------------------------------ */
+
+static void outputs_off(ratfw_t *fw)
+{
+    uint32_t i;
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        fw->cur_pulse[i] = 0u;
+        fw->cur_angle[i] = 0.0f;
+    }
+}
+
+static void outputs_neutral(ratfw_t *fw)
+{
+    uint32_t i;
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        fw->cur_pulse[i] = ratfw_servo_neutral_us(&fw->cal[i]);
+        fw->cur_angle[i] = 0.0f;
+    }
+}
+
+static void fill_out(ratfw_t *fw, uint8_t tick_in_cluster)
+{
+    ratfw_servo_out_t *o = &fw->out;
+    memcpy(o->pulse_us, fw->cur_pulse, sizeof o->pulse_us);
+    memcpy(o->angle_rad, fw->cur_angle, sizeof o->angle_rad);
+    o->tick = fw->tick + 1u;
+    o->cluster_id = fw->action_id;
+    o->flags = (uint16_t)(ratfw_flags(fw) | fw->action_flags | fw->event_flags);
+    o->state = fw->state;
+    o->enabled = (uint8_t)(armed_or_running(fw) ? 1u : 0u);
+    o->tick_in_cluster = tick_in_cluster;
+}
+
+/* ---- state changes ------------------------------------------------------------------------ */
+
+static void drop_run(ratfw_t *fw)
+{
+    fw->pend = 0u;
+    fw->pend_rejected = 0u;
+    fw->have_action = 0u;
+    fw->action_flags = 0u;
+    fw->tick_clustered = 0u;
+    ratfw_cluster_begin(&fw->cluster);
+}
+
+static void do_disarm(ratfw_t *fw)
+{
+    fw->state = (uint8_t)RATFW_STATE_DISARMED;
+    outputs_off(fw);
+    drop_run(fw);
+}
+
+static void do_fault(ratfw_t *fw, uint8_t code, const char *why)
+{
+    char text[50];
+    uint32_t p;
+    fw->state = (uint8_t)RATFW_STATE_FAULT;
+    fw->fault = code;
+    outputs_off(fw);
+    drop_run(fw);
+    p = str_put(text, 0u, sizeof text, "fault: ");
+    (void)str_put(text, p, sizeof text, why);
+    ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
+    ratfw_link_send_status(fw);
+}
+
+static void do_arm(ratfw_t *fw)
+{
+    uint32_t i;
+    fw->state = (uint8_t)RATFW_STATE_ARMED;
+    fw->fault = (uint8_t)RATFW_FAULT_NONE;
+    fw->latched_flags = 0u;
+    fw->event_flags = 0u;
+    fw->since_rx = 0u;
+    fw->invalid_run = 0u;
+    fw->action_id = 0u;
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        fw->action[i] = 0.0f;
+    }
+    drop_run(fw);
+    ratfw_cluster_reset(&fw->cluster);
+    outputs_neutral(fw);
+}
+
+static void watchdog_trip(ratfw_t *fw)
+{
+    char text[50];
+    uint32_t p;
+    fw->cnt.watchdog_trips++;
+    fw->latched_flags = (uint16_t)(fw->latched_flags | RATFW_FLAG_WATCHDOG);
+    do_disarm(fw);
+    p = str_put(text, 0u, sizeof text, "watchdog: no host frame for ");
+    p = str_put_u32(text, p, sizeof text, fw->since_rx);
+    (void)str_put(text, p, sizeof text, " ticks, disarmed");
+    ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
+    ratfw_link_send_status(fw);
+    ratfw_link_send_heartbeat(fw);
+}
+
+/* Take the pending action at a cluster boundary. */
+static void take_action(ratfw_t *fw)
+{
+    uint16_t flags = 0u;
+    uint32_t i;
+    if (fw->pend_rejected) {
+        flags = (uint16_t)(flags | RATFW_FLAG_ACTION_REJECTED);
+    } else {
+        memcpy(fw->action, fw->pend_action, sizeof fw->action);
+    }
+    fw->action_id = fw->pend_id;
+    fw->pend = 0u;
+    fw->pend_rejected = 0u;
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        uint32_t bits =
+            ratfw_servo_map(&fw->cal[i], fw->action[i], &fw->cur_angle[i], &fw->cur_pulse[i]);
+        if (bits & RATFW_MAP_ACTION_CLAMPED) {
+            flags = (uint16_t)(flags | RATFW_FLAG_ACTION_CLAMPED);
+        }
+        if (bits & RATFW_MAP_LIMITED) {
+            flags = (uint16_t)(flags | RATFW_FLAG_SERVO_LIMITED);
+        }
+    }
+    fw->action_flags = flags;
+    fw->have_action = 1u;
+}
+
+/* No action at a free-running boundary: re-execute the current one and flag it. */
+static void hold_action(ratfw_t *fw)
+{
+    fw->action_flags = (uint16_t)(RATFW_FLAG_LATE |
+                                  (fw->action_flags & (RATFW_FLAG_ACTION_CLAMPED |
+                                                       RATFW_FLAG_SERVO_LIMITED)));
+    fw->cnt.late_clusters++;
+}
+
+/* ---- lifecycle ---------------------------------------------------------------------------- */
+
+void ratfw_config_default(ratfw_config_t *cfg)
+{
+    memset(cfg, 0, sizeof *cfg);
+    cfg->tick_hz = RATFW_TICK_HZ_DEFAULT;
+    cfg->robot_id = 0u;
+    cfg->n_step = (uint8_t)RATFW_N_STEP_DEFAULT;
+    cfg->obs_mode = (uint8_t)RATFW_OBS_MEAN;
+    cfg->lockstep = 0u;
+    cfg->telemetry = 0u;
+    cfg->hil = 0u;
+    cfg->system_id = (uint8_t)RATFW_SYSTEM_ID_DEFAULT;
+    cfg->component_id = (uint8_t)RATFW_COMPONENT_ID_DEFAULT;
+    cfg->watchdog_ticks = watchdog_ticks_from_ms(RATFW_WATCHDOG_MS_DEFAULT, cfg->tick_hz);
+}
+
+int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
+{
+    ratfw_config_t c;
+    uint32_t i;
+    int result = (int)RATFW_RESULT_ACCEPTED;
+    if (fw == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (cfg != NULL) {
+        c = *cfg;
+    } else {
+        ratfw_config_default(&c);
+    }
+    if (!config_valid(&c)) {
+        ratfw_config_default(&c);
+        result = (int)RATFW_RESULT_INVALID;
+    }
+    memset(fw, 0, sizeof *fw);
+    fw->cfg = c;
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        ratfw_servo_cal_default(&fw->cal[i]);
+    }
+    ratfw_cluster_init(&fw->cluster, c.obs_mode);
+    fw->last_sample.quat[0] = 1.0f;
+    fw->state = (uint8_t)RATFW_STATE_DISARMED;
+    fw->hb_countdown = 1u; /* first heartbeat with the first frame */
+    outputs_off(fw);
+    fill_out(fw, 0u);
+    ratfw_link_init(fw);
+    return result;
+}
+
+size_t ratfw_sizeof(void)
+{
+    return sizeof(ratfw_t);
+}
+
+/* ---- the tick ----------------------------------------------------------------------------- */
+
+int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out)
+{
+    uint8_t tic = 0u;
+    if (fw == NULL || out == NULL || fw->tick_open) {
+        return (int)RATFW_STEP_ERROR;
+    }
+    fw->calls++;
+    if (fw->since_rx < 0xFFFFFFFFu) {
+        fw->since_rx++;
+    }
+    if (fw->cfg.watchdog_ticks != 0u && armed_or_running(fw) &&
+        fw->since_rx >= (uint32_t)fw->cfg.watchdog_ticks) {
+        watchdog_trip(fw);
+    }
+    if (fw->hb_countdown <= 1u) {
+        fw->hb_countdown = heartbeat_period(fw);
+        ratfw_link_send_heartbeat(fw);
+        ratfw_link_send_status(fw);
+    } else {
+        fw->hb_countdown--;
+    }
+
+    fw->tick_clustered = 0u;
+    if (fw->state == (uint8_t)RATFW_STATE_ARMED) {
+        if (fw->pend) {
+            fw->state = (uint8_t)RATFW_STATE_RUNNING;
+        } else if (fw->cfg.lockstep) {
+            fill_out(fw, 0u);
+            *out = fw->out;
+            return (int)RATFW_STEP_WAITING;
+        }
+    }
+    if (fw->state == (uint8_t)RATFW_STATE_RUNNING) {
+        if (fw->cluster.k == 0u) {
+            if (fw->pend) {
+                take_action(fw);
+            } else if (fw->cfg.lockstep) {
+                fill_out(fw, 0u);
+                *out = fw->out;
+                return (int)RATFW_STEP_WAITING;
+            } else {
+                hold_action(fw);
+            }
+        }
+        fw->tick_clustered = 1u;
+        tic = (uint8_t)(fw->cluster.k + 1u);
+    }
+    fill_out(fw, tic);
+    *out = fw->out;
+    fw->tick_open = 1u;
+    return (int)RATFW_STEP_OPEN;
+}
+
+int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
+{
+    int result = (int)RATFW_STEP_IDLE;
+    if (fw == NULL || !fw->tick_open) {
+        return (int)RATFW_STEP_ERROR;
+    }
+    fw->tick_open = 0u;
+    if (in != NULL && sample_finite(in)) {
+        fw->last_sample = *in;
+        fw->last_sample.contacts = (uint8_t)(in->contacts & RATFW_FEET_MASK);
+        fw->invalid_run = 0u;
+    } else {
+        fw->cnt.invalid_samples++;
+        fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_SENSOR_INVALID);
+        if (fw->invalid_run < 0xFFu) {
+            fw->invalid_run++;
+        }
+        if (fw->invalid_run >= RATFW_SENSOR_FAULT_TICKS && armed_or_running(fw)) {
+            do_fault(fw, (uint8_t)RATFW_FAULT_SENSOR, "invalid sensor samples");
+        }
+    }
+    fw->tick++;
+    if (fw->tick_clustered && fw->state == (uint8_t)RATFW_STATE_RUNNING) {
+        const ratfw_sensor_sample_t *s = &fw->last_sample;
+        ratfw_cluster_add(&fw->cluster, s->vel, s->gyro, s->quat, s->contacts);
+        if (fw->cluster.k >= (uint32_t)fw->cfg.n_step) {
+            uint16_t flags = (uint16_t)(ratfw_flags(fw) | fw->action_flags | fw->event_flags);
+            (void)ratfw_cluster_close(&fw->cluster, fw->action_id, flags, &fw->last_cluster);
+            fw->last_cluster.tick = fw->tick;
+            fw->event_flags = 0u;
+            fw->cnt.clusters++;
+            ratfw_link_send_cluster_state(fw, &fw->last_cluster);
+            result = (int)RATFW_STEP_CLUSTER_DONE;
+        } else {
+            result = (int)RATFW_STEP_TICK;
+        }
+    }
+    fw->tick_clustered = 0u;
+    if (fw->cfg.telemetry) {
+        ratfw_link_send_tick_telemetry(fw, &fw->last_sample, &fw->out);
+    }
+    if (fw->cfg.hil) {
+        ratfw_link_send_hil_servo(fw, &fw->out, fw->hil_used_tick);
+    }
+    return result;
+}
+
+int ratfw_step(ratfw_t *fw, const ratfw_sensor_sample_t *in, ratfw_servo_out_t *out)
+{
+    int r = ratfw_tick_begin(fw, out);
+    if (r != (int)RATFW_STEP_OPEN) {
+        return r;
+    }
+    fw->hil_used_tick = 0u;
+    return ratfw_tick_end(fw, in);
+}
+
+int ratfw_step_hil(ratfw_t *fw, ratfw_servo_out_t *out)
+{
+    ratfw_sensor_sample_t s;
+    int r;
+    if (fw == NULL || out == NULL) {
+        return (int)RATFW_STEP_ERROR;
+    }
+    if (!fw->hil_pending) {
+        return (int)RATFW_STEP_NO_SAMPLE;
+    }
+    r = ratfw_tick_begin(fw, out);
+    if (r != (int)RATFW_STEP_OPEN) {
+        return r;
+    }
+    s = fw->hil_sample;
+    fw->hil_used_tick = fw->hil_tick;
+    fw->hil_pending = 0u;
+    return ratfw_tick_end(fw, &s);
+}
+
+/* ---- link --------------------------------------------------------------------------------- */
+
+size_t ratfw_rx(ratfw_t *fw, const uint8_t *bytes, size_t n)
+{
+    if (fw == NULL || bytes == NULL) {
+        return 0u;
+    }
+    return ratfw_link_rx(fw, bytes, n);
+}
+
+size_t ratfw_tx_pending(const ratfw_t *fw)
+{
+    return fw == NULL ? 0u : (size_t)(fw->tx_head - fw->tx_tail);
+}
+
+int ratfw_core_tx_push(ratfw_t *fw, const uint8_t *frame, size_t len)
+{
+    size_t free_bytes = (size_t)RATFW_TX_RING_SIZE - ratfw_tx_pending(fw);
+    size_t i;
+    if (len > free_bytes) {
+        fw->cnt.tx_dropped++;
+        fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_TX_OVERFLOW);
+        return -1;
+    }
+    for (i = 0u; i < len; ++i) {
+        fw->tx_ring[(fw->tx_head + (uint32_t)i) & (RATFW_TX_RING_SIZE - 1u)] = frame[i];
+    }
+    fw->tx_head += (uint32_t)len;
+    fw->cnt.tx_frames++;
+    return 0;
+}
+
+size_t ratfw_tx_pop(ratfw_t *fw, uint8_t *buf, size_t cap)
+{
+    size_t n, i;
+    if (fw == NULL || buf == NULL) {
+        return 0u;
+    }
+    n = ratfw_tx_pending(fw);
+    if (n > cap) {
+        n = cap;
+    }
+    for (i = 0u; i < n; ++i) {
+        buf[i] = fw->tx_ring[(fw->tx_tail + (uint32_t)i) & (RATFW_TX_RING_SIZE - 1u)];
+    }
+    fw->tx_tail += (uint32_t)n;
+    return n;
+}
+
+/* ---- logical messages --------------------------------------------------------------------- */
+
+int ratfw_hello(ratfw_t *fw, uint16_t protocol_version)
+{
+    if (protocol_version == (uint16_t)RATFW_PROTOCOL_VERSION) {
+        fw->handshake = 1u;
+        return (int)RATFW_RESULT_ACCEPTED;
+    }
+    fw->handshake = 0u;
+    return (int)RATFW_RESULT_INVALID;
+}
+
+int ratfw_command(ratfw_t *fw, uint8_t cmd)
+{
+    switch (cmd) {
+    case RATFW_CMD_ARM:
+        if (fw->state == (uint8_t)RATFW_STATE_FAULT || fw->state == (uint8_t)RATFW_STATE_RUNNING) {
+            return (int)RATFW_RESULT_DENIED;
+        }
+        if (!fw->handshake) {
+            return (int)RATFW_RESULT_NO_HANDSHAKE;
+        }
+        if (fw->state == (uint8_t)RATFW_STATE_DISARMED) {
+            do_arm(fw);
+            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "armed");
+        }
+        return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_DISARM:
+        if (fw->state == (uint8_t)RATFW_STATE_FAULT) {
+            return (int)RATFW_RESULT_DENIED;
+        }
+        if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+            do_disarm(fw);
+            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "disarmed");
+        }
+        return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_CLEAR_FAULT:
+        if (fw->state == (uint8_t)RATFW_STATE_FAULT) {
+            fw->state = (uint8_t)RATFW_STATE_DISARMED;
+            fw->fault = (uint8_t)RATFW_FAULT_NONE;
+            outputs_off(fw);
+            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "fault cleared");
+        }
+        return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_FAULT:
+        do_fault(fw, (uint8_t)RATFW_FAULT_HOST, "requested by host");
+        return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_GET_CONFIG:
+    case RATFW_CMD_GET_STATUS:
+        return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_RESET_COUNTERS:
+        memset(&fw->cnt, 0, sizeof fw->cnt);
+        return (int)RATFW_RESULT_ACCEPTED;
+    default:
+        return (int)RATFW_RESULT_UNSUPPORTED;
+    }
+}
+
+int ratfw_set_config(ratfw_t *fw, const ratfw_config_t *cfg)
+{
+    if (fw == NULL || cfg == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    if (!runtime_config_valid(cfg)) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    fw->cfg.n_step = cfg->n_step;
+    fw->cfg.obs_mode = cfg->obs_mode;
+    fw->cfg.lockstep = cfg->lockstep;
+    fw->cfg.telemetry = cfg->telemetry;
+    fw->cfg.hil = cfg->hil;
+    fw->cfg.watchdog_ticks = cfg->watchdog_ticks;
+    ratfw_cluster_init(&fw->cluster, cfg->obs_mode);
+    return (int)RATFW_RESULT_ACCEPTED;
+}
+
+int ratfw_set_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS])
+{
+    uint32_t i;
+    uint8_t rejected = 0u;
+    if (fw == NULL || action == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (!armed_or_running(fw)) {
+        fw->cnt.actions_denied++;
+        return (int)RATFW_RESULT_DENIED;
+    }
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        if (!isfinite(action[i])) {
+            rejected = 1u;
+        }
+    }
+    if (fw->pend) {
+        fw->cnt.overwritten_actions++;
+        fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_ACTION_OVERWRITTEN);
+    }
+    fw->pend_id = cluster_id;
+    fw->pend_rejected = rejected;
+    if (!rejected) {
+        memcpy(fw->pend_action, action, sizeof fw->pend_action);
+    } else {
+        fw->cnt.rejected_actions++;
+    }
+    fw->pend = 1u;
+    fw->cnt.actions++;
+    return rejected ? (int)RATFW_RESULT_INVALID : (int)RATFW_RESULT_ACCEPTED;
+}
+
+int ratfw_set_calibration(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal)
+{
+    if (fw == NULL || cal == NULL || servo >= RATFW_N_SERVOS) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    if (!ratfw_servo_cal_valid(cal)) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    fw->cal[servo] = *cal;
+    return (int)RATFW_RESULT_ACCEPTED;
+}
+
+void ratfw_hil_sample(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick)
+{
+    if (fw == NULL || s == NULL) {
+        return;
+    }
+    fw->hil_sample = *s;
+    fw->hil_tick = host_tick;
+    fw->hil_pending = 1u;
+}
+
+/* ---- called by the transport -------------------------------------------------------------- */
+
+void ratfw_core_on_host_frame(ratfw_t *fw)
+{
+    fw->since_rx = 0u;
+}
+
+void ratfw_core_on_seq_event(ratfw_t *fw, uint32_t skipped, uint32_t repeated)
+{
+    fw->cnt.seq_skipped += skipped;
+    fw->cnt.seq_repeated += repeated;
+    fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_SEQ_GAP);
+}
+
+void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce)
+{
+    if (ratfw_hello(fw, protocol_version) != (int)RATFW_RESULT_ACCEPTED) {
+        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, "hello: protocol mismatch");
+    }
+    ratfw_link_send_info(fw, nonce);
+}
+
+void ratfw_core_on_command(ratfw_t *fw, uint8_t command)
+{
+    int r = ratfw_command(fw, command);
+    ratfw_link_send_ack(fw, command, (uint8_t)r);
+    if (r == (int)RATFW_RESULT_ACCEPTED) {
+        if (command == (uint8_t)RATFW_CMD_GET_CONFIG) {
+            ratfw_link_send_config(fw);
+        } else if (command == (uint8_t)RATFW_CMD_GET_STATUS) {
+            ratfw_link_send_status(fw);
+        }
+    }
+}
+
+void ratfw_core_on_config_set(ratfw_t *fw, const ratfw_config_t *cfg)
+{
+    int r = ratfw_set_config(fw, cfg);
+    ratfw_link_send_ack(fw, 0u, (uint8_t)r);
+    if (r == (int)RATFW_RESULT_ACCEPTED) {
+        ratfw_link_send_config(fw);
+    }
+}
+
+void ratfw_core_on_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS])
+{
+    (void)ratfw_set_action(fw, cluster_id, action);
+}
+
+void ratfw_core_on_hil_sensor(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick)
+{
+    ratfw_hil_sample(fw, s, host_tick);
+}
+
+void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo)
+{
+    uint8_t i;
+    if (servo == 255u) {
+        for (i = 0u; i < (uint8_t)RATFW_N_SERVOS; ++i) {
+            ratfw_link_send_calib(fw, i, (uint8_t)RATFW_RESULT_ACCEPTED);
+        }
+    } else {
+        ratfw_link_send_calib(fw, servo,
+                              (uint8_t)(servo < RATFW_N_SERVOS ? RATFW_RESULT_ACCEPTED
+                                                               : RATFW_RESULT_INVALID));
+    }
+}
+
+void ratfw_core_on_calib_set(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal)
+{
+    int r = ratfw_set_calibration(fw, servo, cal);
+    ratfw_link_send_calib(fw, servo, (uint8_t)r);
+}
+
+/* ---- inspection --------------------------------------------------------------------------- */
+
+uint8_t ratfw_state(const ratfw_t *fw)
+{
+    return fw->state;
+}
+
+uint8_t ratfw_fault(const ratfw_t *fw)
+{
+    return fw->fault;
+}
+
+uint16_t ratfw_flags(const ratfw_t *fw)
+{
+    uint16_t f = fw->latched_flags;
+    if (fw->state == (uint8_t)RATFW_STATE_FAULT) {
+        f = (uint16_t)(f | RATFW_FLAG_FAULT);
+    }
+    if (fw->cfg.lockstep) {
+        f = (uint16_t)(f | RATFW_FLAG_LOCKSTEP);
+    }
+    if (fw->handshake) {
+        f = (uint16_t)(f | RATFW_FLAG_HANDSHAKE);
+    }
+    return f;
+}
+
+const ratfw_config_t *ratfw_config(const ratfw_t *fw)
+{
+    return &fw->cfg;
+}
+
+const ratfw_counters_t *ratfw_counters(const ratfw_t *fw)
+{
+    return &fw->cnt;
+}
+
+const ratfw_cluster_state_t *ratfw_last_cluster(const ratfw_t *fw)
+{
+    return &fw->last_cluster;
+}
+
+const ratfw_servo_cal_t *ratfw_calibration(const ratfw_t *fw, uint8_t servo)
+{
+    return servo < RATFW_N_SERVOS ? &fw->cal[servo] : NULL;
+}
+
+uint32_t ratfw_calibration_hash(const ratfw_t *fw)
+{
+    return ratfw_servo_cal_hash(fw->cal, RATFW_N_SERVOS);
+}
+
+uint32_t ratfw_tick_count(const ratfw_t *fw)
+{
+    return fw->tick;
+}

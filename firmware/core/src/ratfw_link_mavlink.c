@@ -1,0 +1,426 @@
+/*
+ * ratfw_link_mavlink.c - MAVLink 2 transport of the core's logical messages.
+ *
+ * All framing, CRC (with CRC_EXTRA), packing and unpacking is the code that pymavlink's
+ * mavgen generates from firmware/protocol/rat_hil.xml (build/.../mavlink/rat_hil/).  The
+ * generated parser is used through mavlink_frame_char_buffer(), the variant of
+ * mavlink_parse_char() with caller-supplied buffers, so the parser state lives in the
+ * caller's ratfw_t instead of the static per-channel arrays of mavlink_parse_char().
+ * Packing uses the *_encode_status() variants for the same reason.
+ */
+#include <string.h>
+
+#include "ratfw_link_api.h"
+
+#include "rat_hil/mavlink.h"
+
+/* ---- the core's enums must equal the dialect's (compile-time check) ----------------------- */
+#define RATFW_SAME(name, a, b) typedef char ratfw_same_##name[((long)(a) == (long)(b)) ? 1 : -1]
+RATFW_SAME(proto, RATFW_PROTOCOL_VERSION, RAT_PROTOCOL_VERSION);
+RATFW_SAME(st_disarmed, RATFW_STATE_DISARMED, RAT_STATE_DISARMED);
+RATFW_SAME(st_armed, RATFW_STATE_ARMED, RAT_STATE_ARMED);
+RATFW_SAME(st_running, RATFW_STATE_RUNNING, RAT_STATE_RUNNING);
+RATFW_SAME(st_fault, RATFW_STATE_FAULT, RAT_STATE_FAULT);
+RATFW_SAME(obs_mean, RATFW_OBS_MEAN, RAT_OBS_MODE_MEAN);
+RATFW_SAME(obs_last, RATFW_OBS_LAST, RAT_OBS_MODE_LAST);
+RATFW_SAME(f_late, RATFW_FLAG_LATE, RAT_FLAG_LATE);
+RATFW_SAME(f_wd, RATFW_FLAG_WATCHDOG, RAT_FLAG_WATCHDOG);
+RATFW_SAME(f_fault, RATFW_FLAG_FAULT, RAT_FLAG_FAULT);
+RATFW_SAME(f_rej, RATFW_FLAG_ACTION_REJECTED, RAT_FLAG_ACTION_REJECTED);
+RATFW_SAME(f_clamp, RATFW_FLAG_ACTION_CLAMPED, RAT_FLAG_ACTION_CLAMPED);
+RATFW_SAME(f_lim, RATFW_FLAG_SERVO_LIMITED, RAT_FLAG_SERVO_LIMITED);
+RATFW_SAME(f_lock, RATFW_FLAG_LOCKSTEP, RAT_FLAG_LOCKSTEP);
+RATFW_SAME(f_sens, RATFW_FLAG_SENSOR_INVALID, RAT_FLAG_SENSOR_INVALID);
+RATFW_SAME(f_seq, RATFW_FLAG_SEQ_GAP, RAT_FLAG_SEQ_GAP);
+RATFW_SAME(f_over, RATFW_FLAG_ACTION_OVERWRITTEN, RAT_FLAG_ACTION_OVERWRITTEN);
+RATFW_SAME(f_tx, RATFW_FLAG_TX_OVERFLOW, RAT_FLAG_TX_OVERFLOW);
+RATFW_SAME(f_hs, RATFW_FLAG_HANDSHAKE, RAT_FLAG_HANDSHAKE);
+RATFW_SAME(c_arm, RATFW_CMD_ARM, RAT_CMD_ARM);
+RATFW_SAME(c_disarm, RATFW_CMD_DISARM, RAT_CMD_DISARM);
+RATFW_SAME(c_clear, RATFW_CMD_CLEAR_FAULT, RAT_CMD_CLEAR_FAULT);
+RATFW_SAME(c_fault, RATFW_CMD_FAULT, RAT_CMD_FAULT);
+RATFW_SAME(c_getcfg, RATFW_CMD_GET_CONFIG, RAT_CMD_GET_CONFIG);
+RATFW_SAME(c_getst, RATFW_CMD_GET_STATUS, RAT_CMD_GET_STATUS);
+RATFW_SAME(c_reset, RATFW_CMD_RESET_COUNTERS, RAT_CMD_RESET_COUNTERS);
+RATFW_SAME(r_ok, RATFW_RESULT_ACCEPTED, RAT_RESULT_ACCEPTED);
+RATFW_SAME(r_denied, RATFW_RESULT_DENIED, RAT_RESULT_DENIED);
+RATFW_SAME(r_invalid, RATFW_RESULT_INVALID, RAT_RESULT_INVALID);
+RATFW_SAME(r_unsup, RATFW_RESULT_UNSUPPORTED, RAT_RESULT_UNSUPPORTED);
+RATFW_SAME(r_nohs, RATFW_RESULT_NO_HANDSHAKE, RAT_RESULT_NO_HANDSHAKE);
+RATFW_SAME(flt_none, RATFW_FAULT_NONE, RAT_FAULT_NONE);
+RATFW_SAME(flt_sensor, RATFW_FAULT_SENSOR, RAT_FAULT_SENSOR);
+RATFW_SAME(flt_config, RATFW_FAULT_CONFIG, RAT_FAULT_CONFIG);
+RATFW_SAME(flt_host, RATFW_FAULT_HOST, RAT_FAULT_HOST);
+RATFW_SAME(cap_lock, RATFW_CAP_LOCKSTEP, RAT_CAP_LOCKSTEP);
+RATFW_SAME(cap_tel, RATFW_CAP_TELEMETRY, RAT_CAP_TELEMETRY);
+RATFW_SAME(cap_hil, RATFW_CAP_HIL, RAT_CAP_HIL);
+RATFW_SAME(cap_cal, RATFW_CAP_CALIBRATION, RAT_CAP_CALIBRATION);
+RATFW_SAME(cap_last, RATFW_CAP_OBS_LAST, RAT_CAP_OBS_LAST);
+RATFW_SAME(sev_err, RATFW_SEV_ERROR, RAT_SEVERITY_ERROR);
+RATFW_SAME(sev_info, RATFW_SEV_INFO, RAT_SEVERITY_INFO);
+RATFW_SAME(frame_max, RATFW_LINK_FRAME_MAX, MAVLINK_MAX_PACKET_LEN);
+
+#define RATFW_HOST_NODE 1u
+#define RATFW_FIRMWARE_NODE ((uint8_t)RAT_NODE_FIRMWARE)
+
+/* ---- TX ------------------------------------------------------------------------------------ */
+
+static void send_msg(ratfw_t *fw)
+{
+    ratfw_link_t *L = &fw->link;
+    uint16_t len = mavlink_msg_to_send_buffer(L->tx_frame, &L->tx_msg);
+    (void)ratfw_core_tx_push(fw, L->tx_frame, (size_t)len);
+}
+
+#define RATFW_IDS(fw) (fw)->cfg.system_id, (fw)->cfg.component_id, &(fw)->link.tx_status, \
+                      &(fw)->link.tx_msg
+
+void ratfw_link_send_heartbeat(ratfw_t *fw)
+{
+    mavlink_rat_heartbeat_t m;
+    memset(&m, 0, sizeof m);
+    m.tick = fw->tick;
+    m.flags = ratfw_flags(fw);
+    m.node = RATFW_FIRMWARE_NODE;
+    m.state = fw->state;
+    (void)mavlink_msg_rat_heartbeat_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce)
+{
+    mavlink_rat_info_t m;
+    memset(&m, 0, sizeof m);
+    m.nonce = nonce;
+    m.firmware_version = (uint32_t)RATFW_VERSION_U32;
+    m.robot_id = fw->cfg.robot_id;
+    m.capabilities = (uint32_t)RATFW_CAPABILITIES;
+    m.calibration_hash = ratfw_calibration_hash(fw);
+    m.tick_hz = fw->cfg.tick_hz;
+    m.protocol_version = (uint16_t)RATFW_PROTOCOL_VERSION;
+    m.watchdog_ticks = fw->cfg.watchdog_ticks;
+    m.servo_count = (uint8_t)RATFW_N_SERVOS;
+    m.n_step = fw->cfg.n_step;
+    m.obs_mode = fw->cfg.obs_mode;
+    m.state = fw->state;
+    (void)mavlink_msg_rat_info_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_ack(ratfw_t *fw, uint8_t command, uint8_t result)
+{
+    mavlink_rat_command_ack_t m;
+    memset(&m, 0, sizeof m);
+    m.tick = fw->tick;
+    m.flags = ratfw_flags(fw);
+    m.command = command;
+    m.result = result;
+    m.state = fw->state;
+    (void)mavlink_msg_rat_command_ack_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_config(ratfw_t *fw)
+{
+    mavlink_rat_config_t m;
+    memset(&m, 0, sizeof m);
+    m.tick_hz = fw->cfg.tick_hz;
+    m.watchdog_ticks = fw->cfg.watchdog_ticks;
+    m.n_step = fw->cfg.n_step;
+    m.obs_mode = fw->cfg.obs_mode;
+    m.lockstep = fw->cfg.lockstep;
+    m.telemetry = fw->cfg.telemetry;
+    m.hil = fw->cfg.hil;
+    (void)mavlink_msg_rat_config_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_cluster_state(ratfw_t *fw, const ratfw_cluster_state_t *cs)
+{
+    mavlink_rat_cluster_state_t m;
+    memset(&m, 0, sizeof m);
+    m.cluster_id = cs->cluster_id;
+    m.tick = cs->tick;
+    memcpy(m.vel, cs->vel, sizeof m.vel);
+    memcpy(m.gyro, cs->gyro, sizeof m.gyro);
+    memcpy(m.quat, cs->quat, sizeof m.quat);
+    m.flags = cs->flags;
+    m.n_air = cs->n_air;
+    m.contacts = cs->contacts;
+    m.n_ticks = cs->n_ticks;
+    (void)mavlink_msg_rat_cluster_state_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_tick_telemetry(ratfw_t *fw, const ratfw_sensor_sample_t *s,
+                                    const ratfw_servo_out_t *out)
+{
+    mavlink_rat_tick_telemetry_t m;
+    memset(&m, 0, sizeof m);
+    m.tick = out->tick;
+    m.cluster_id = out->cluster_id;
+    memcpy(m.acc, s->acc, sizeof m.acc);
+    memcpy(m.gyro, s->gyro, sizeof m.gyro);
+    memcpy(m.vel, s->vel, sizeof m.vel);
+    memcpy(m.quat, s->quat, sizeof m.quat);
+    memcpy(m.foot_force, s->foot_force, sizeof m.foot_force);
+    memcpy(m.servo_us, out->pulse_us, sizeof m.servo_us);
+    m.flags = out->flags;
+    m.contacts = s->contacts;
+    m.tick_in_cluster = out->tick_in_cluster;
+    m.state = out->state;
+    (void)mavlink_msg_rat_tick_telemetry_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_hil_servo(ratfw_t *fw, const ratfw_servo_out_t *out, uint32_t hil_tick)
+{
+    mavlink_rat_hil_servo_t m;
+    memset(&m, 0, sizeof m);
+    m.tick = out->tick;
+    m.hil_tick = hil_tick;
+    m.cluster_id = out->cluster_id;
+    memcpy(m.servo_us, out->pulse_us, sizeof m.servo_us);
+    m.flags = out->flags;
+    m.state = out->state;
+    (void)mavlink_msg_rat_hil_servo_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_statustext(ratfw_t *fw, uint8_t severity, const char *text)
+{
+    mavlink_rat_statustext_t m;
+    size_t i;
+    memset(&m, 0, sizeof m);
+    m.tick = fw->tick;
+    m.severity = severity;
+    for (i = 0u; i < sizeof m.text && text[i] != '\0'; ++i) {
+        m.text[i] = text[i];
+    }
+    (void)mavlink_msg_rat_statustext_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_status(ratfw_t *fw)
+{
+    mavlink_rat_status_t m;
+    const ratfw_counters_t *c = &fw->cnt;
+    memset(&m, 0, sizeof m);
+    m.tick = fw->tick;
+    m.rx_frames = c->rx_frames;
+    m.rx_errors = c->rx_errors;
+    m.seq_skipped = c->seq_skipped;
+    m.seq_repeated = c->seq_repeated;
+    m.late_clusters = c->late_clusters;
+    m.rejected_actions = c->rejected_actions;
+    m.tx_dropped = c->tx_dropped;
+    m.flags = ratfw_flags(fw);
+    m.watchdog_trips = (uint16_t)(c->watchdog_trips > 0xFFFFu ? 0xFFFFu : c->watchdog_trips);
+    m.state = fw->state;
+    m.fault = fw->fault;
+    (void)mavlink_msg_rat_status_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_calib(ratfw_t *fw, uint8_t servo, uint8_t result)
+{
+    mavlink_rat_calib_t m;
+    const ratfw_servo_cal_t *cal = ratfw_calibration(fw, servo);
+    memset(&m, 0, sizeof m);
+    m.calibration_hash = ratfw_calibration_hash(fw);
+    if (cal != NULL) {
+        m.centre_us = cal->centre_us;
+        m.us_per_rad = cal->us_per_rad;
+        m.min_rad = cal->min_rad;
+        m.max_rad = cal->max_rad;
+        m.min_us = cal->min_us;
+        m.max_us = cal->max_us;
+        m.direction = cal->direction;
+    }
+    m.servo = servo;
+    m.result = result;
+    (void)mavlink_msg_rat_calib_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+/* ---- RX ------------------------------------------------------------------------------------ */
+
+void ratfw_link_init(ratfw_t *fw)
+{
+    ratfw_link_t *L = &fw->link;
+    memset(L, 0, sizeof *L);
+    L->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
+    L->tx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
+}
+
+static void track_seq(ratfw_t *fw, uint8_t seq)
+{
+    ratfw_link_t *L = &fw->link;
+    if (L->have_seq) {
+        uint8_t expected = (uint8_t)(L->last_seq + 1u);
+        if (seq == L->last_seq) {
+            ratfw_core_on_seq_event(fw, 0u, 1u);
+        } else if (seq != expected) {
+            ratfw_core_on_seq_event(fw, (uint32_t)(uint8_t)(seq - expected), 0u);
+        }
+    }
+    L->last_seq = seq;
+    L->have_seq = 1u;
+}
+
+static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
+{
+    if ((msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u || msg->sysid == fw->cfg.system_id) {
+        /* signing is not used on this link; our own system id is an echo */
+        fw->cnt.rx_ignored++;
+        return;
+    }
+    fw->cnt.rx_frames++;
+    track_seq(fw, msg->seq);
+    ratfw_core_on_host_frame(fw);
+
+    switch (msg->msgid) {
+    case MAVLINK_MSG_ID_RAT_HEARTBEAT:
+        break;
+    case MAVLINK_MSG_ID_RAT_HELLO: {
+        mavlink_rat_hello_t m;
+        mavlink_msg_rat_hello_decode(msg, &m);
+        ratfw_core_on_hello(fw, m.protocol_version, m.nonce);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_COMMAND: {
+        mavlink_rat_command_t m;
+        mavlink_msg_rat_command_decode(msg, &m);
+        ratfw_core_on_command(fw, m.command);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_CONFIG_SET: {
+        mavlink_rat_config_set_t m;
+        ratfw_config_t c = fw->cfg;
+        mavlink_msg_rat_config_set_decode(msg, &m);
+        c.watchdog_ticks = m.watchdog_ticks;
+        c.n_step = m.n_step;
+        c.obs_mode = m.obs_mode;
+        c.lockstep = m.lockstep;
+        c.telemetry = m.telemetry;
+        c.hil = m.hil;
+        ratfw_core_on_config_set(fw, &c);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_ACTION: {
+        mavlink_rat_action_t m;
+        mavlink_msg_rat_action_decode(msg, &m);
+        ratfw_core_on_action(fw, m.cluster_id, m.action);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_HIL_SENSOR: {
+        mavlink_rat_hil_sensor_t m;
+        ratfw_sensor_sample_t s;
+        mavlink_msg_rat_hil_sensor_decode(msg, &m);
+        memcpy(s.acc, m.acc, sizeof s.acc);
+        memcpy(s.gyro, m.gyro, sizeof s.gyro);
+        memcpy(s.vel, m.vel, sizeof s.vel);
+        memcpy(s.quat, m.quat, sizeof s.quat);
+        memcpy(s.foot_force, m.foot_force, sizeof s.foot_force);
+        s.contacts = m.contacts;
+        ratfw_core_on_hil_sensor(fw, &s, m.tick);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_CALIB_GET: {
+        mavlink_rat_calib_get_t m;
+        mavlink_msg_rat_calib_get_decode(msg, &m);
+        ratfw_core_on_calib_get(fw, m.servo);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_CALIB_SET: {
+        mavlink_rat_calib_set_t m;
+        ratfw_servo_cal_t cal;
+        mavlink_msg_rat_calib_set_decode(msg, &m);
+        cal.centre_us = m.centre_us;
+        cal.us_per_rad = m.us_per_rad;
+        cal.min_rad = m.min_rad;
+        cal.max_rad = m.max_rad;
+        cal.min_us = m.min_us;
+        cal.max_us = m.max_us;
+        cal.direction = m.direction;
+        ratfw_core_on_calib_set(fw, m.servo, &cal);
+        break;
+    }
+    default:
+        /* a firmware-to-host message sent to us: valid frame, nothing to do */
+        break;
+    }
+}
+
+static int is_start_byte(uint8_t c)
+{
+    return c == (uint8_t)MAVLINK_STX || c == (uint8_t)MAVLINK_STX_MAVLINK1;
+}
+
+/* The frame in cand[] failed: parse again everything after its start byte, before the
+   bytes still waiting in requeue[]. */
+static void requeue_candidate(ratfw_link_t *L)
+{
+    uint16_t j = 1u;
+    uint16_t k, rest;
+    while (j < L->cand_len && !is_start_byte(L->cand[j])) {
+        ++j;
+    }
+    k = (uint16_t)(L->cand_len - j);
+    rest = (uint16_t)(L->requeue_len - L->requeue_pos);
+    if ((uint32_t)k + rest > (uint32_t)RATFW_LINK_FRAME_MAX) { /* cannot happen; stay bounded */
+        k = (uint16_t)(RATFW_LINK_FRAME_MAX - rest);
+    }
+    memmove(&L->requeue[k], &L->requeue[L->requeue_pos], rest);
+    memcpy(L->requeue, &L->cand[j], k);
+    L->requeue_pos = 0u;
+    L->requeue_len = (uint16_t)(k + rest);
+}
+
+static void parse_byte(ratfw_t *fw, uint8_t c, size_t *frames)
+{
+    ratfw_link_t *L = &fw->link;
+    uint8_t r;
+    if (L->cand_len < (uint16_t)RATFW_LINK_FRAME_MAX) {
+        L->cand[L->cand_len++] = c;
+    }
+    r = mavlink_frame_char_buffer(&L->rx_work, &L->rx_status, c, &L->rx_msg, NULL);
+    if (r == MAVLINK_FRAMING_OK) {
+        L->cand_len = 0u;
+        ++*frames;
+        handle_frame(fw, &L->rx_msg);
+        return;
+    }
+    if (r != MAVLINK_FRAMING_INCOMPLETE || L->rx_status.parse_state == MAVLINK_PARSE_STATE_IDLE ||
+        L->rx_status.parse_state == MAVLINK_PARSE_STATE_UNINIT) {
+        if (r != MAVLINK_FRAMING_INCOMPLETE || L->cand_len > 1u) {
+            fw->cnt.rx_errors++;
+            L->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
+            requeue_candidate(L);
+        }
+        L->cand_len = 0u;
+    }
+}
+
+size_t ratfw_link_rx(ratfw_t *fw, const uint8_t *bytes, size_t n)
+{
+    ratfw_link_t *L = &fw->link;
+    size_t frames = 0u;
+    size_t i = 0u;
+    for (;;) {
+        uint8_t c;
+        if (L->requeue_pos < L->requeue_len) {
+            c = L->requeue[L->requeue_pos++];
+            if (L->requeue_pos == L->requeue_len) {
+                L->requeue_pos = 0u;
+                L->requeue_len = 0u;
+            }
+        } else if (i < n) {
+            c = bytes[i++];
+        } else {
+            break;
+        }
+        parse_byte(fw, c, &frames);
+    }
+    return frames;
+}
