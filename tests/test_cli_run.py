@@ -49,3 +49,17 @@ def test_run_bad_input_gives_clear_error(args: list[str], message: str) -> None:
     proc = rat_hil("run", "--backend", "sim", *args)
     assert proc.returncode == 2
     assert message in proc.stderr
+
+
+def test_run_renders_a_video_headless(tmp_path) -> None:
+    out = tmp_path / "rollout.gif"
+    proc = rat_hil(
+        "run", "--backend", "sim", "--gait", "--episode-ticks", "120", "--video", str(out)
+    )
+    assert proc.returncode == 0, proc.stderr
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(out)
+    assert len(frames) == 120 // 5
+    # A rendered scene, not a blank image: the frame has structure.
+    assert frames[0].std() > 5.0

@@ -19,6 +19,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     p.add_argument(
+        "--episode-ticks", type=int, default=2000, help="episode length E_ts in ticks"
+    )
+    p.add_argument(
         "--policy",
         type=Path,
         help="ONNX policy (default: the terrain's shipped policy, else the open-loop gait)",
@@ -62,7 +65,14 @@ def main(args: argparse.Namespace) -> int:
     from rat_hil.runner import run_episode
 
     err = Console(stderr=True)
-    env = RatEnv(args.terrain, render_mode="rgb_array" if args.video else None)
+    if args.episode_ticks < 5:
+        print("error: --episode-ticks must hold at least one cluster (5 ticks)", file=sys.stderr)
+        return 2
+    env = RatEnv(
+        args.terrain,
+        episode_ticks=args.episode_ticks,
+        render_mode="rgb_array" if args.video else None,
+    )
     try:
         controller = resolve_controller(args, env.timing.cluster_s)
     except PolicyLoadError as exc:
