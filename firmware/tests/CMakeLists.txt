@@ -1,0 +1,33 @@
+# C unit tests and fuzzing of the firmware core (ctest).
+set(RATFW_TEST_WARNINGS -Wall -Wextra -Werror -pedantic)
+
+function(ratfw_test name)
+  add_executable(${name} ${name}.c)
+  target_link_libraries(${name} PRIVATE ratfw_core)
+  target_compile_options(${name} PRIVATE ${RATFW_TEST_WARNINGS})
+  add_test(NAME ${name} COMMAND ${name})
+endfunction()
+
+ratfw_test(test_cluster)
+ratfw_test(test_servo)
+ratfw_test(test_fw)
+ratfw_test(test_link)
+
+# Seeded mutation fuzzer: a short run in ctest, a long run with
+#   <build>/tests/fuzz_rx 1000000 <seed>
+add_executable(fuzz_rx fuzz_rx.c)
+target_link_libraries(fuzz_rx PRIVATE ratfw_core)
+target_compile_options(fuzz_rx PRIVATE ${RATFW_TEST_WARNINGS})
+add_test(NAME fuzz_rx_short COMMAND fuzz_rx ${RATFW_FUZZ_ITERATIONS} 1)
+add_test(NAME fuzz_rx_short_seed2 COMMAND fuzz_rx ${RATFW_FUZZ_ITERATIONS} 2)
+
+if(RATFW_LIBFUZZER)
+  if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "RATFW_LIBFUZZER needs clang (use the host-fuzz preset)")
+  endif()
+  add_executable(fuzz_libfuzzer fuzz_libfuzzer.c)
+  target_link_libraries(fuzz_libfuzzer PRIVATE ratfw_core)
+  target_compile_options(fuzz_libfuzzer PRIVATE ${RATFW_TEST_WARNINGS} -fsanitize=fuzzer)
+  target_link_options(fuzz_libfuzzer PRIVATE -fsanitize=fuzzer)
+  add_test(NAME fuzz_libfuzzer_short COMMAND fuzz_libfuzzer -runs=20000 -seed=1)
+endif()

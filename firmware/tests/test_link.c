@@ -1,0 +1,421 @@
+/* test_link.c - the core through its MAVLink link: handshake, commands, clusters, watchdog,
+ * sequence numbers, HIL, calibration, resynchronisation after garbage. */
+#include "host_side.h"
+#include "ratfw_test.h"
+
+static ratfw_t fw;
+static host_t host;
+
+static ratfw_sensor_sample_t sample(float v)
+{
+    ratfw_sensor_sample_t s;
+    memset(&s, 0, sizeof s);
+    s.vel[0] = v;
+    s.gyro[1] = -v;
+    s.quat[0] = 1.0f;
+    s.contacts = 1u;
+    return s;
+}
+
+static void setup(void)
+{
+    ratfw_init(&fw, NULL);
+    host_init(&host);
+}
+
+static void arm_over_link(void)
+{
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 1234u);
+    host_command(&host, &fw, RAT_CMD_ARM);
+    host_drain(&host, &fw);
+}
+
+static void test_handshake(void)
+{
+    const mavlink_message_t *m;
+    mavlink_rat_info_t info;
+    mavlink_rat_command_ack_t ack;
+    setup();
+    host_command(&host, &fw, RAT_CMD_ARM);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_COMMAND_ACK);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_msg_rat_command_ack_decode(m, &ack);
+        CHECK_EQ_INT(ack.result, RAT_RESULT_NO_HANDSHAKE);
+        CHECK_EQ_INT(ack.command, RAT_CMD_ARM);
+    }
+    CHECK_EQ_INT(host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 0xC0FFEEu) > 0, 1);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_INFO);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_msg_rat_info_decode(m, &info);
+        CHECK_EQ_INT(info.nonce, 0xC0FFEE);
+        CHECK_EQ_INT(info.protocol_version, RAT_PROTOCOL_VERSION);
+        CHECK_EQ_INT(info.firmware_version, RATFW_VERSION_U32);
+        CHECK_EQ_INT(info.servo_count, 8);
+        CHECK_EQ_INT(info.n_step, 5);
+        CHECK_EQ_INT(info.watchdog_ticks, 15);
+        CHECK_NEAR(info.tick_hz, 60.0, 0.0);
+        CHECK_EQ_INT(info.calibration_hash, ratfw_calibration_hash(&fw));
+        CHECK_EQ_INT(info.capabilities, RATFW_CAPABILITIES);
+        CHECK_EQ_INT(m->sysid, RATFW_SYSTEM_ID_DEFAULT);
+    }
+    host_command(&host, &fw, RAT_CMD_ARM);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_COMMAND_ACK);
+    mavlink_msg_rat_command_ack_decode(m, &ack);
+    CHECK_EQ_INT(ack.result, RAT_RESULT_ACCEPTED);
+    CHECK_EQ_INT(ack.state, RAT_STATE_ARMED);
+    CHECK(host_count(&host, MAVLINK_MSG_ID_RAT_STATUSTEXT) >= 1);
+    CHECK_EQ_INT(host.rx_bad, 0);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_frames, 3);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_errors, 0);
+    /* mismatching protocol version: INFO still answers, handshake is withdrawn */
+    host_hello(&host, &fw, 77u, 1u);
+    host_drain(&host, &fw);
+    CHECK_EQ_INT(ratfw_flags(&fw) & RATFW_FLAG_HANDSHAKE, 0);
+}
+
+static void test_clusters_over_link(void)
+{
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s;
+    float a[8] = {0.5f, -0.5f, 0.0f, 0.1f, 1.0f, -1.0f, 0.25f, 0.75f};
+    const mavlink_message_t *m;
+    mavlink_rat_cluster_state_t cs;
+    int k;
+    setup();
+    arm_over_link();
+    host_action(&host, &fw, 100u, a);
+    for (k = 1; k <= 5; ++k) {
+        s = sample((float)k);
+        ratfw_step(&fw, &s, &out);
+    }
+    CHECK_EQ_INT(out.pulse_us[0], 1900);
+    CHECK_EQ_INT(out.pulse_us[5], 700);
+    host_clear(&host);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_CLUSTER_STATE);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        const ratfw_cluster_state_t *c = ratfw_last_cluster(&fw);
+        mavlink_msg_rat_cluster_state_decode(m, &cs);
+        CHECK_EQ_INT(cs.cluster_id, 100);
+        CHECK_EQ_INT(cs.n_ticks, 5);
+        CHECK_EQ_INT(cs.contacts, 1);
+        CHECK_EQ_INT(cs.tick, c->tick);
+        CHECK_FEQ(cs.vel[0], c->vel[0]);
+        CHECK_FEQ(cs.gyro[1], c->gyro[1]);
+        CHECK_NEAR(cs.vel[0], 3.0, 1e-6);
+        CHECK_EQ_INT(cs.flags, c->flags);
+    }
+    /* heartbeat + status come once per second (60 frames) */
+    host_clear(&host);
+    for (k = 0; k < 120; ++k) {
+        s = sample(0.0f);
+        if (k % 5 == 0) {
+            host_action(&host, &fw, (uint32_t)(101 + k / 5), a);
+        }
+        ratfw_step(&fw, &s, &out);
+    }
+    host_drain(&host, &fw);
+    CHECK_EQ_INT(host_count(&host, MAVLINK_MSG_ID_RAT_HEARTBEAT), 2);
+    CHECK_EQ_INT(host_count(&host, MAVLINK_MSG_ID_RAT_STATUS), 2);
+    CHECK_EQ_INT(host_count(&host, MAVLINK_MSG_ID_RAT_CLUSTER_STATE), 24);
+    CHECK_EQ_INT(ratfw_counters(&fw)->late_clusters, 0);
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING);
+}
+
+static void test_watchdog(void)
+{
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s = sample(0.0f);
+    float a[8] = {0};
+    const mavlink_message_t *m;
+    int k;
+    setup();
+    arm_over_link();
+    host_action(&host, &fw, 1u, a);
+    /* heartbeats every 10 frames keep it alive */
+    for (k = 0; k < 200; ++k) {
+        if (k % 10 == 0) {
+            host_heartbeat(&host, &fw);
+        }
+        ratfw_step(&fw, &s, &out);
+    }
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING);
+    host_heartbeat(&host, &fw);
+    for (k = 1; k < 15; ++k) {
+        ratfw_step(&fw, &s, &out);
+        CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING);
+    }
+    host_clear(&host);
+    host_drain(&host, &fw);
+    ratfw_step(&fw, &s, &out); /* 15th silent frame */
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_DISARMED);
+    CHECK_EQ_INT(out.enabled, 0);
+    CHECK_EQ_INT(out.pulse_us[0], 0);
+    CHECK(ratfw_flags(&fw) & RATFW_FLAG_WATCHDOG);
+    CHECK(out.flags & RATFW_FLAG_WATCHDOG);
+    CHECK_EQ_INT(ratfw_counters(&fw)->watchdog_trips, 1);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_STATUS);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_rat_status_t st;
+        mavlink_msg_rat_status_decode(m, &st);
+        CHECK_EQ_INT(st.watchdog_trips, 1);
+        CHECK(st.flags & RAT_FLAG_WATCHDOG);
+        CHECK_EQ_INT(st.state, RAT_STATE_DISARMED);
+    }
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_STATUSTEXT);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_rat_statustext_t t;
+        mavlink_msg_rat_statustext_decode(m, &t);
+        CHECK(strncmp(t.text, "watchdog", 8) == 0);
+    }
+    /* actions after the trip are refused until re-armed; arming clears the latch */
+    host_action(&host, &fw, 2u, a);
+    CHECK_EQ_INT(ratfw_counters(&fw)->actions_denied, 1);
+    host_command(&host, &fw, RAT_CMD_ARM);
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_ARMED);
+    CHECK_EQ_INT(ratfw_flags(&fw) & RATFW_FLAG_WATCHDOG, 0);
+    /* disarmed firmware does not trip */
+    host_command(&host, &fw, RAT_CMD_DISARM);
+    for (k = 0; k < 100; ++k) {
+        ratfw_step(&fw, &s, &out);
+    }
+    CHECK_EQ_INT(ratfw_counters(&fw)->watchdog_trips, 1);
+}
+
+static void test_sequence_numbers(void)
+{
+    setup();
+    host_heartbeat(&host, &fw); /* seq 0 */
+    host_heartbeat(&host, &fw); /* seq 1 */
+    host.tx_status.current_tx_seq = (uint8_t)(host.tx_status.current_tx_seq + 3u);
+    host_heartbeat(&host, &fw); /* seq 5: 3 skipped */
+    CHECK_EQ_INT(ratfw_counters(&fw)->seq_skipped, 3);
+    ratfw_rx(&fw, host.frame, host.frame_len); /* the same frame again */
+    CHECK_EQ_INT(ratfw_counters(&fw)->seq_repeated, 1);
+    host_heartbeat(&host, &fw); /* seq 6 */
+    CHECK_EQ_INT(ratfw_counters(&fw)->seq_skipped, 3);
+    CHECK_EQ_INT(ratfw_counters(&fw)->seq_repeated, 1);
+    /* wrap-around 255 -> 0 is not a gap */
+    host.tx_status.current_tx_seq = 255u;
+    host_heartbeat(&host, &fw);
+    CHECK_EQ_INT(ratfw_counters(&fw)->seq_skipped, 3 + 248);
+    host_heartbeat(&host, &fw);
+    CHECK_EQ_INT(ratfw_counters(&fw)->seq_skipped, 3 + 248);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_frames, 7);
+    /* our own system id (an echo) is ignored */
+    {
+        ratfw_t fw2;
+        mavlink_status_t st;
+        mavlink_message_t msg;
+        uint8_t buf[MAVLINK_MAX_PACKET_LEN];
+        uint16_t n;
+        memset(&st, 0, sizeof st);
+        ratfw_init(&fw2, NULL);
+        mavlink_msg_rat_heartbeat_pack_status(RATFW_SYSTEM_ID_DEFAULT, 1u, &st, &msg, 0u, 0u, 2u,
+                                              0u);
+        n = mavlink_msg_to_send_buffer(buf, &msg);
+        ratfw_rx(&fw2, buf, n);
+        CHECK_EQ_INT(ratfw_counters(&fw2)->rx_frames, 0);
+        CHECK_EQ_INT(ratfw_counters(&fw2)->rx_ignored, 1);
+    }
+}
+
+static void test_config_calib_hil(void)
+{
+    ratfw_servo_out_t out;
+    const mavlink_message_t *m;
+    mavlink_rat_calib_t cal;
+    float a[8] = {0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f};
+    uint32_t h0;
+    setup();
+    host_config(&host, &fw, 0u, 2u, RAT_OBS_MODE_LAST, 1u, 1u, 1u);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_CONFIG);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_rat_config_t c;
+        mavlink_msg_rat_config_decode(m, &c);
+        CHECK_EQ_INT(c.n_step, 2);
+        CHECK_EQ_INT(c.obs_mode, RAT_OBS_MODE_LAST);
+        CHECK_EQ_INT(c.lockstep, 1);
+        CHECK_EQ_INT(c.watchdog_ticks, 0);
+    }
+    host_config(&host, &fw, 0u, 0u, 0u, 0u, 0u, 0u);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_COMMAND_ACK);
+    {
+        mavlink_rat_command_ack_t ack;
+        mavlink_msg_rat_command_ack_decode(m, &ack);
+        CHECK_EQ_INT(ack.result, RAT_RESULT_INVALID);
+        CHECK_EQ_INT(ack.command, 0);
+    }
+    /* calibration */
+    host_clear(&host);
+    mavlink_msg_rat_calib_get_pack_status(HOST_IDS(&host), 255u);
+    host_finish(&host, &fw);
+    host_drain(&host, &fw);
+    CHECK_EQ_INT(host_count(&host, MAVLINK_MSG_ID_RAT_CALIB), 8);
+    h0 = ratfw_calibration_hash(&fw);
+    mavlink_msg_rat_calib_set_pack_status(HOST_IDS(&host), 1490.0f, 500.0f, -1.0f, 1.2f, 800u,
+                                          2200u, 3u, -1);
+    host_finish(&host, &fw);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_CALIB);
+    mavlink_msg_rat_calib_decode(m, &cal);
+    CHECK_EQ_INT(cal.result, RAT_RESULT_ACCEPTED);
+    CHECK_EQ_INT(cal.servo, 3);
+    CHECK_EQ_INT(cal.direction, -1);
+    CHECK_NEAR(cal.centre_us, 1490.0, 0.0);
+    CHECK(cal.calibration_hash != h0);
+    CHECK_EQ_INT(cal.calibration_hash, ratfw_calibration_hash(&fw));
+    mavlink_msg_rat_calib_set_pack_status(HOST_IDS(&host), 1490.0f, -5.0f, -1.0f, 1.2f, 800u,
+                                          2200u, 3u, -1);
+    host_finish(&host, &fw);
+    host_drain(&host, &fw);
+    mavlink_msg_rat_calib_decode(host_last(&host, MAVLINK_MSG_ID_RAT_CALIB), &cal);
+    CHECK_EQ_INT(cal.result, RAT_RESULT_INVALID);
+    CHECK_NEAR(cal.us_per_rad, 500.0, 0.0);
+    /* HIL in lockstep: sample in, servo pulses out */
+    arm_over_link();
+    CHECK_EQ_INT(ratfw_step_hil(&fw, &out), RATFW_STEP_NO_SAMPLE);
+    {
+        float acc[3] = {0.0f, 0.0f, 9.81f}, gyro[3] = {0.1f, 0.2f, 0.3f}, vel[3] = {0.5f, 0, 0};
+        float quat[4] = {1.0f, 0, 0, 0}, ff[4] = {1, 2, 3, 4};
+        mavlink_msg_rat_hil_sensor_pack_status(HOST_IDS(&host), 77u, acc, gyro, vel, quat, ff, 5u);
+        host_finish(&host, &fw);
+        CHECK_EQ_INT(ratfw_step_hil(&fw, &out), RATFW_STEP_WAITING); /* lockstep, no action */
+        CHECK_EQ_INT(fw.hil_pending, 1);
+        host_action(&host, &fw, 9u, a);
+        CHECK_EQ_INT(ratfw_step_hil(&fw, &out), RATFW_STEP_TICK);
+        CHECK_EQ_INT(fw.hil_pending, 0);
+        CHECK_EQ_INT(out.pulse_us[3], 1097); /* 1490 - 500 * pi/4 = 1097.3 */
+        host_clear(&host);
+        host_drain(&host, &fw);
+        m = host_last(&host, MAVLINK_MSG_ID_RAT_HIL_SERVO);
+        CHECK(m != NULL);
+        if (m != NULL) {
+            mavlink_rat_hil_servo_t hs;
+            mavlink_msg_rat_hil_servo_decode(m, &hs);
+            CHECK_EQ_INT(hs.hil_tick, 77);
+            CHECK_EQ_INT(hs.servo_us[0], 1900);
+            CHECK_EQ_INT(hs.servo_us[3], 1097);
+            CHECK_EQ_INT(hs.cluster_id, 9);
+        }
+        m = host_last(&host, MAVLINK_MSG_ID_RAT_TICK_TELEMETRY);
+        CHECK(m != NULL);
+        if (m != NULL) {
+            mavlink_rat_tick_telemetry_t t;
+            mavlink_msg_rat_tick_telemetry_decode(m, &t);
+            CHECK_NEAR(t.acc[2], 9.81, 1e-6);
+            CHECK_NEAR(t.foot_force[3], 4.0, 0.0);
+            CHECK_EQ_INT(t.contacts, 5);
+            CHECK_EQ_INT(t.tick_in_cluster, 1);
+            CHECK_EQ_INT(t.servo_us[0], 1900);
+        }
+    }
+}
+
+/* Garbage of every kind before a valid frame must not lose that frame. */
+static void test_resync(void)
+{
+    uint8_t stream[2048];
+    size_t n = 0u, frames;
+    uint16_t len;
+    uint8_t good[MAVLINK_MAX_PACKET_LEN];
+    uint16_t good_len;
+    setup();
+    good_len = host_heartbeat(&host, NULL);
+    memcpy(good, host.frame, good_len);
+    /* 1: a plausible header with a long length, directly followed by a good frame: the good
+       frame is swallowed as payload, and recovered when the fake frame fails its CRC */
+    stream[n++] = 0x00;
+    stream[n++] = MAVLINK_STX;
+    stream[n++] = 200u;
+    stream[n++] = 0u;
+    stream[n++] = 0u;
+    stream[n++] = 7u;
+    stream[n++] = 255u;
+    stream[n++] = 0u;
+    stream[n++] = 0xF8u;
+    stream[n++] = 0xABu;
+    stream[n++] = 0x00u;
+    memcpy(&stream[n], good, good_len);
+    n += good_len;
+    /* 2: a good frame with one payload byte flipped (bad CRC), then a good frame */
+    len = host_heartbeat(&host, NULL);
+    memcpy(&stream[n], host.frame, len);
+    stream[n + 11] ^= 0x40u;
+    n += len;
+    len = host_heartbeat(&host, NULL);
+    memcpy(&stream[n], host.frame, len);
+    n += len;
+    /* 3: a truncated frame (first half only), then a good frame */
+    len = host_heartbeat(&host, NULL);
+    memcpy(&stream[n], host.frame, len / 2u);
+    n += len / 2u;
+    len = host_heartbeat(&host, NULL);
+    memcpy(&stream[n], host.frame, len);
+    n += len;
+    /* 4: an unknown message id with a valid layout, then a good frame */
+    stream[n++] = MAVLINK_STX;
+    stream[n++] = 1u;
+    stream[n++] = 0u;
+    stream[n++] = 0u;
+    stream[n++] = 0u;
+    stream[n++] = 255u;
+    stream[n++] = 0u;
+    stream[n++] = 0x12u;
+    stream[n++] = 0x34u;
+    stream[n++] = 0x56u;
+    stream[n++] = 0xAAu;
+    stream[n++] = 0x01u;
+    stream[n++] = 0x02u;
+    len = host_heartbeat(&host, NULL);
+    memcpy(&stream[n], host.frame, len);
+    n += len;
+    /* 5: an incompatible-flags header, then a good frame */
+    stream[n++] = MAVLINK_STX;
+    stream[n++] = 4u;
+    stream[n++] = 0x80u;
+    len = host_heartbeat(&host, NULL);
+    memcpy(&stream[n], host.frame, len);
+    n += len;
+    /* the fake length of case 1 swallows everything until 200 payload bytes are in */
+    memset(&stream[n], 0, 300u);
+    n += 300u;
+    frames = ratfw_rx(&fw, stream, n);
+    CHECK_EQ_INT(frames, 5);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_frames, 5);
+    CHECK(ratfw_counters(&fw)->rx_errors >= 4u);
+    CHECK_EQ_INT(fw.link.requeue_len, 0);
+    /* same stream fed byte by byte */
+    setup();
+    frames = 0u;
+    {
+        size_t i;
+        for (i = 0u; i < n; ++i) {
+            frames += ratfw_rx(&fw, &stream[i], 1u);
+        }
+    }
+    CHECK_EQ_INT(frames, 5);
+}
+
+int main(void)
+{
+    RUN(test_handshake);
+    RUN(test_clusters_over_link);
+    RUN(test_watchdog);
+    RUN(test_sequence_numbers);
+    RUN(test_config_calib_hil);
+    RUN(test_resync);
+    TEST_MAIN_END();
+}
