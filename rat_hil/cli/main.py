@@ -9,6 +9,8 @@ import sys
 #: verb -> (module, one-line help). Modules are imported only when their verb runs.
 VERBS: dict[str, tuple[str, str]] = {
     "run": ("rat_hil.cli.run", "run a policy (or the open-loop gait) on a robot backend"),
+    "train": ("rat_hil.cli.train", "train a policy with the paper's time-cluster learner"),
+    "evaluate": ("rat_hil.cli.evaluate", "Table 2: success rate, reward, speed of a policy"),
 }
 
 

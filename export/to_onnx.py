@@ -1,0 +1,134 @@
+"""Minimal torch -> ONNX export of a trained time-cluster policy.
+
+    python -m export.to_onnx RUN_DIR/checkpoint.pt OUT.onnx
+
+Graph: input "state" (batch, 23) float32, the raw state s_t of eq. 6; the running
+observation normalisation of training is baked in ((s - mean) / std, clipped); output
+"action" (batch, 8) = the deterministic Gaussian mean clipped to [-1, 1]. The contract
+(N_step, obs mode, tick rate, training command, code revision, seed, evaluation result) is
+stored in metadata_props. The export issue owns the full contract; this is its minimum.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import subprocess
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+import torch
+from torch import nn
+
+OPSET = 17
+
+
+class _Deployed(nn.Module):
+    def __init__(self, mu: nn.Module, mean: np.ndarray, std: np.ndarray, clip: float) -> None:
+        super().__init__()
+        self.mu = mu
+        self.register_buffer("obs_mean", torch.as_tensor(mean, dtype=torch.float32))
+        self.register_buffer("obs_std", torch.as_tensor(std, dtype=torch.float32))
+        self.clip = float(clip)
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        x = ((state - self.obs_mean) / self.obs_std).clamp(-self.clip, self.clip)
+        return self.mu(x).clamp(-1.0, 1.0)
+
+
+def code_revision() -> str:
+    """git HEAD of the repo this file lives in, or "unknown" outside a checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+            capture_output=True, text=True, timeout=5, check=True,
+        )  # fmt: skip
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mode: str,
+                  tick_hz: float, obs_clip: float,
+                  metadata: dict[str, str] | None = None) -> Path:  # fmt: skip
+    """Write `model.mu` with `rms` normalisation as ONNX at `path`; returns the path."""
+    from rat_hil.config import N_SERVOS, STATE_SIZE
+    from rat_hil.env import OBS_LAYOUT
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    net = _Deployed(model.mu, rms.mean, rms.std, obs_clip).eval()
+    buf = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the legacy exporter warns that it is legacy
+        torch.onnx.export(
+            net, (torch.zeros(1, STATE_SIZE),), buf, input_names=["state"],
+            output_names=["action"], opset_version=OPSET, dynamo=False,
+            dynamic_axes={"state": {0: "batch"}, "action": {0: "batch"}},
+        )  # fmt: skip
+    proto = onnx.load_from_string(buf.getvalue())
+    props = {
+        "rat_hil.contract": "rat-hil-policy/0",
+        "state_layout": json.dumps(list(OBS_LAYOUT)),
+        "state_size": str(STATE_SIZE),
+        "action_size": str(N_SERVOS),
+        "action_scale_rad": str(np.pi / 2),
+        "n_step": str(n_step),
+        "obs_mode": obs_mode,
+        "tick_hz": str(tick_hz),
+        "code_revision": code_revision(),
+        **(metadata or {}),
+    }
+    del proto.metadata_props[:]
+    for key, value in props.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, str(value)
+    proto.producer_name = "rat-hil export.to_onnx"
+    onnx.checker.check_model(proto)
+    path.write_bytes(proto.SerializeToString())
+    return path
+
+
+def export_checkpoint(checkpoint: str | Path, out: str | Path,
+                      extra: dict[str, str] | None = None) -> Path:  # fmt: skip
+    """Export a training checkpoint (rat_hil.training) without re-running training."""
+    from rat_hil.config import N_SERVOS, STATE_SIZE
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.model import ActorCritic
+    from rat_hil.training.normalizer import RunningMeanStd
+
+    d = torch.load(checkpoint, weights_only=False)
+    cfg = TrainConfig.from_dict(d["config"])
+    model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
+    model.load_state_dict(d["model"])
+    rms = RunningMeanStd((STATE_SIZE,))
+    rms.load_state_dict(d["rms"])
+    meta = {"training_command": d.get("command", ""), "seed": str(cfg.seed),
+            "train_config": json.dumps(cfg.as_dict()), "train_clusters": str(d["clusters"]),
+            **(extra or {})}  # fmt: skip
+    return export_policy(
+        model,
+        rms,
+        out,
+        n_step=cfg.n_step,
+        obs_mode=cfg.obs_mode,
+        tick_hz=cfg.tick_hz,
+        obs_clip=cfg.obs_clip,
+        metadata=meta,
+    )
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("checkpoint", type=Path)
+    p.add_argument("out", type=Path)
+    args = p.parse_args()
+    print(export_checkpoint(args.checkpoint, args.out))
+
+
+if __name__ == "__main__":
+    main()

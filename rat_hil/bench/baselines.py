@@ -1,0 +1,288 @@
+"""The paper's Fig. 8 comparison plus the missing ablation, on one simulated-time budget.
+
+    python -m rat_hil.bench.baselines --out RUNS_DIR [--ticks 300000] [--sac-ticks 30000]
+        [--seeds 0,1,2] [--methods ours,last,ppo,a2c,sac] [--jobs 2]
+
+Methods, all on the same twin and reward:
+    ours  the time-cluster learner (rat_hil.training), N_step = 5, obs "mean" (mean + OR)
+    last  the same learner, N_step = 5, obs "last": action held 5 ticks, last tick observed
+    ppo, a2c, sac  stable-baselines3 with default hyper-parameters, N_step = 1 (no cluster)
+
+Progress is counted in simulated seconds (ticks / tick rate), so holding an action for 5
+ticks is not a free 5x; every method gets the same tick budget, except SAC whose per-step
+gradient update makes it ~10x slower in wall-clock (its smaller budget is stated). Each run
+ends with an evaluation of its deterministic policy. Writes docs/results/baselines.{md,json}
+and docs/results/baselines.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+METHODS = ("ours", "last", "ppo", "a2c", "sac")
+LABELS = {
+    "ours": "ours: time cluster (N_step=5, mean+OR)",
+    "last": "ablation: N_step=5, last tick only",
+    "ppo": "SB3 PPO (N_step=1)",
+    "a2c": "SB3 A2C (N_step=1)",
+    "sac": "SB3 SAC (N_step=1)",
+}
+TICK_HZ = 60.0
+#: rows of a run's curve: one per window of this many simulated seconds
+WINDOW_S = 2048 * 5 / TICK_HZ
+
+
+def _run_ours(method: str, seed: int, ticks: int, out: Path, hp: dict[str, Any]) -> dict:
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.learner import Trainer
+
+    cfg = TrainConfig(steps=ticks // 5, seed=seed, n_step=5,
+                      obs_mode="mean" if method == "ours" else "last", n_workers=1,
+                      **hp)  # fmt: skip
+    trainer = Trainer(cfg, out, command=f"python -m rat_hil.bench.baselines ({method})")
+    trainer.train()
+    policy = trainer.export_onnx()
+    rows = [{"sim_time_s": r["sim_time_s"], "wall_s": r["wall_s"],
+             "ep_reward": r["ep_reward"], "ep_forward_velocity_cm_s":
+             r["ep_forward_velocity_cm_s"]} for r in trainer.rows]  # fmt: skip
+    return {"rows": rows, "wall_s": trainer.wall_s, "policy": str(policy)}
+
+
+class _EpisodeLog:
+    """SB3 callback body: collects finished episodes with their simulated time."""
+
+    def __init__(self, n_step: int) -> None:
+        self.n_step = n_step
+        self.rows: list[dict[str, float]] = []
+        self._ret = 0.0
+        self._eps: list[tuple[float, float]] = []
+        self._next = WINDOW_S
+        self.t0 = time.perf_counter()
+
+    def on_step(self, num_timesteps: int, reward: float, done: bool, info: dict) -> None:
+        self._ret += reward
+        if done:
+            sim = float(info.get("sim_time_s", 0.0))
+            v = 100.0 * float(info.get("forward_distance_m", 0.0)) / sim if sim > 0 else 0.0
+            self._eps.append((self._ret, v))
+            self._ret = 0.0
+        sim_total = num_timesteps * self.n_step / TICK_HZ
+        if sim_total >= self._next:
+            self._next += WINDOW_S
+            eps, self._eps = self._eps, []
+            self.rows.append({
+                "sim_time_s": sim_total, "wall_s": time.perf_counter() - self.t0,
+                # The paper's convention: an N_step = 1 episode has 5x the steps, so its
+                # reward is divided by 5 to compare with a cluster episode.
+                "ep_reward": float(np.mean([e[0] for e in eps])) / 5 if eps else math.nan,
+                "ep_forward_velocity_cm_s": float(np.mean([e[1] for e in eps]))
+                if eps else math.nan,
+            })  # fmt: skip
+
+
+def _run_sb3(method: str, seed: int, ticks: int, out: Path) -> dict:
+    import torch
+    from stable_baselines3 import A2C, PPO, SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from rat_hil.env import RatEnv
+
+    torch.set_num_threads(1)
+    log = _EpisodeLog(n_step=1)
+
+    class Cb(BaseCallback):
+        def _on_step(self) -> bool:
+            log.on_step(self.num_timesteps, float(self.locals["rewards"][0]),
+                        bool(self.locals["dones"][0]), self.locals["infos"][0])  # fmt: skip
+            return True
+
+    env = RatEnv("plane", n_step=1)
+    algo = {"ppo": PPO, "a2c": A2C, "sac": SAC}[method]
+    model = algo("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    model.learn(total_timesteps=ticks, callback=Cb())
+    wall = time.perf_counter() - log.t0
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / "model.zip")
+    env.close()
+    return {"rows": log.rows, "wall_s": wall, "policy": str(out / "model.zip")}
+
+
+class _Sb3Controller:
+    def __init__(self, path: str, method: str) -> None:
+        from stable_baselines3 import A2C, PPO, SAC
+
+        self.model = {"ppo": PPO, "a2c": A2C, "sac": SAC}[method].load(path, device="cpu")
+        self.name = path
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, state: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(state, deterministic=True)
+        return np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+
+
+def _evaluate(method: str, policy: str, episodes: int) -> dict[str, float]:
+    from rat_hil.env import RatEnv
+    from rat_hil.evaluation import DEFAULT_EVAL_SEED
+    from rat_hil.policy import OnnxPolicy
+    from rat_hil.runner import run_episode
+
+    if method in ("ours", "last"):
+        env = RatEnv("plane", n_step=5, obs_mode="mean" if method == "ours" else "last")
+        ctrl: Any = OnnxPolicy(policy)
+    else:
+        env = RatEnv("plane", n_step=1)
+        ctrl = _Sb3Controller(policy, method)
+    eps = [run_episode(env, ctrl, DEFAULT_EVAL_SEED + i) for i in range(episodes)]
+    env.close()
+    return {
+        "eval_forward_velocity_cm_s": float(np.mean([e.mean_forward_velocity_cm_s for e in eps])),
+        "eval_distance_m": float(np.mean([e.forward_distance_m for e in eps])),
+        "eval_success_rate": float(np.mean([e.success for e in eps])),
+        "eval_falls_or_traps": int(sum(e.termination in ("fall", "trap") for e in eps)),
+    }
+
+
+def run_one(job: tuple[str, int, int, str, int, dict[str, Any]]) -> dict[str, Any]:
+    method, seed, ticks, out_dir, eval_episodes, hp = job
+    out = Path(out_dir) / f"{method}_s{seed}"
+    result_file = out / "bench.json"
+    if result_file.is_file():  # finished before: the comparison is resumable per run
+        return json.loads(result_file.read_text())
+    t0 = time.perf_counter()
+    if method in ("ours", "last"):
+        res = _run_ours(method, seed, ticks, out, hp)
+    else:
+        res = _run_sb3(method, seed, ticks, out)
+    res.update(method=method, seed=seed, ticks=ticks, sim_time_s=ticks / TICK_HZ,
+               total_wall_s=time.perf_counter() - t0)  # fmt: skip
+    res.update(_evaluate(method, res["policy"], eval_episodes))
+    out.mkdir(parents=True, exist_ok=True)
+    result_file.write_text(json.dumps(res, indent=2))
+    return res
+
+
+def _band(results: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and min/max over seeds of a curve, on the shortest common grid."""
+    n = min(len(r["rows"]) for r in results)
+    x = np.array([results[0]["rows"][i]["sim_time_s"] for i in range(n)])
+    ys = np.array([[r["rows"][i][key] for i in range(n)] for r in results], dtype=float)
+    return x, np.nanmean(ys, 0), np.stack([np.nanmin(ys, 0), np.nanmax(ys, 0)])
+
+
+def plot(results: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for method in METHODS:
+        runs = [r for r in results if r["method"] == method and r["rows"]]
+        if not runs:
+            continue
+        for ax, key in zip(axes, ("ep_forward_velocity_cm_s", "ep_reward"), strict=True):
+            x, mean, band = _band(runs, key)
+            line = ax.plot(x / 60, mean, label=f"{LABELS[method]} ({len(runs)} seeds)")
+            if len(runs) > 1:
+                ax.fill_between(x / 60, band[0], band[1], alpha=0.2, color=line[0].get_color())
+    axes[0].set_ylabel("training episodes: forward velocity (cm/s)")
+    axes[1].set_ylabel("training episode reward (N_step=1 runs divided by 5)")
+    for ax in axes:
+        ax.set_xlabel("simulated time (min)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Plane: mean and min-max band over seeds, equal simulated-time budget")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    lines = [
+        "| method | seeds | simulated time (min) | wall-clock per run (s) | final training "
+        "velocity (cm/s) | eval velocity (cm/s) | eval distance (m) | eval falls/traps |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for method in METHODS:
+        runs = [r for r in results if r["method"] == method]
+        if not runs:
+            continue
+
+        def ms(key: str, rs: list[dict[str, Any]] = runs) -> str:
+            v = np.array([r[key] for r in rs], float)
+            return f"{np.nanmean(v):.2f} ± {np.nanstd(v):.2f}" if len(v) > 1 else f"{v[0]:.2f}"
+
+        for r in runs:
+            last = [x["ep_forward_velocity_cm_s"] for x in r["rows"][-3:]]
+            r["final_train_velocity_cm_s"] = float(np.nanmean(last)) if last else math.nan
+        falls = sum(r["eval_falls_or_traps"] for r in runs)
+        lines.append(
+            f"| {LABELS[method]} | {len(runs)} | {runs[0]['sim_time_s'] / 60:.0f} | "
+            f"{np.mean([r['total_wall_s'] for r in runs]):.0f} | "
+            f"{ms('final_train_velocity_cm_s')} | {ms('eval_forward_velocity_cm_s')} | "
+            f"{ms('eval_distance_m')} | {falls} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--out", type=Path, required=True, help="directory for the runs")
+    p.add_argument("--ticks", type=int, default=300_000, help="tick budget per run")
+    p.add_argument("--sac-ticks", type=int, default=30_000, help="SAC's (smaller) budget")
+    p.add_argument("--seeds", default="0,1,2", help="seeds of ours and the ablation")
+    p.add_argument("--sb3-seeds", default="0", help="seeds of the SB3 baselines")
+    p.add_argument("--methods", default=",".join(METHODS))
+    p.add_argument("--jobs", type=int, default=2, help="runs in parallel (2 cores: at most 2)")
+    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--hp", default="{}", help="JSON TrainConfig overrides for ours and last")
+    p.add_argument("--no-write", action="store_true", help="do not write docs/results")
+    args = p.parse_args(argv)
+    hp = json.loads(args.hp)
+    jobs = []
+    for method in args.methods.split(","):
+        seeds = args.seeds if method in ("ours", "last") else args.sb3_seeds
+        ticks = args.sac_ticks if method == "sac" else args.ticks
+        for s in seeds.split(","):
+            jobs.append((method, int(s), ticks, str(args.out), args.eval_episodes, hp))
+    if args.jobs > 1:
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            results = list(pool.map(run_one, jobs))
+    else:
+        results = [run_one(j) for j in jobs]
+    for r in results:
+        print(f"{r['method']:5s} seed {r['seed']}: eval {r['eval_forward_velocity_cm_s']:.2f} "
+              f"cm/s, wall {r['total_wall_s']:.0f} s", file=sys.stderr)  # fmt: skip
+    if args.no_write:
+        return 0
+    from rat_hil.bench.common import RESULTS_DIR, write_result
+
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    plot(results, RESULTS_DIR / "baselines.png")
+    md = (
+        "# Baselines and ablation on the plane (Fig. 8-like)\n\n"
+        f"Budget: {args.ticks} ticks = {args.ticks / TICK_HZ / 60:.0f} simulated minutes per "
+        f"run; SAC {args.sac_ticks} ticks ({args.sac_ticks / TICK_HZ / 60:.0f} min) because "
+        "of its wall-clock cost. Evaluation: deterministic policy, "
+        f"{args.eval_episodes} episodes of 2000 ticks from seed 10000.\n\n"
+        "![curves](baselines.png)\n\n" + table(results)
+    )
+    command = "python -m rat_hil.bench.baselines " + " ".join(argv or sys.argv[1:])
+    slim = [{k: v for k, v in r.items()} for r in results]
+    write_result("baselines", command, {"runs": slim, "hp": hp}, md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""`rat-hil evaluate POLICY --terrain T --episodes 50 [--json]`: the paper's Table 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("policy", type=Path, help="ONNX policy file")
+    p.add_argument("--terrain", choices=TERRAINS, default="plane")
+    p.add_argument("--episodes", type=int, default=50)
+    p.add_argument("--seed", type=int, default=None, help="seed of the first episode")
+    p.add_argument("--workers", type=int, default=1, help="episodes run in parallel processes")
+    p.add_argument("--json", action="store_true", help="machine-readable result on stdout")
+
+
+def main(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from rat_hil.evaluation import DEFAULT_EVAL_SEED, evaluate
+    from rat_hil.policy import PolicyLoadError
+
+    err = Console(stderr=True)
+    if args.episodes < 1:
+        err.print("[red]error:[/red] --episodes must be at least 1")
+        return 2
+    if not args.policy.is_file():
+        err.print(f"[red]error:[/red] policy file not found: {args.policy}")
+        return 2
+    seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
+    progress = Progress(
+        TextColumn(f"[bold]evaluate {args.terrain}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        console=err,
+        transient=args.json,
+    )
+    done = {"n": 0, "ok": 0}
+
+    def on_episode(summary: object) -> None:
+        done["n"] += 1
+        done["ok"] += bool(summary.success)  # type: ignore[attr-defined]
+        status = f"success {done['ok']}/{done['n']}"
+        progress.update(task, advance=1, status=status)
+
+    try:
+        with progress:
+            task = progress.add_task("eval", total=args.episodes, status="")
+            result = evaluate(
+                args.policy, args.terrain, args.episodes, seed,
+                workers=args.workers, on_episode=on_episode,
+            )  # fmt: skip
+    except PolicyLoadError as exc:
+        err.print(f"[red]error:[/red] {exc}")
+        return 2
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    else:
+        print_table(result.as_dict(with_episodes=False))
+    return 0
+
+
+def print_table(d: dict[str, object]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"rat-hil evaluate: {d['terrain']} ({d['n_episodes']} episodes)")
+    for col in ("success rate %", "episode reward", "velocity cm/s", "terminations"):
+        table.add_column(col, justify="right")
+    table.add_row(
+        f"{100 * float(d['success_rate']):.0f}",  # type: ignore[arg-type]
+        f"{d['mean_episode_reward']:.1f}",
+        f"{d['mean_forward_velocity_cm_s']:.2f}",
+        json.dumps(d["terminations"]),
+    )
+    Console().print(table)
+    print(f"success: {d['success_definition']}", file=sys.stdout)

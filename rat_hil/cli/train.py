@@ -1,0 +1,120 @@
+"""`rat-hil train --terrain T --steps N --seed S --out DIR`: the paper's time-cluster learner.
+
+Running the same command again with the same DIR resumes from DIR/checkpoint.pt. At the end
+the policy is exported to DIR/policy.onnx (optionally evaluated first, the result goes into
+its metadata). torch is imported only inside main(), never when the CLI starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--terrain", choices=TERRAINS, default="plane")
+    p.add_argument("--steps", type=int, default=250_000, help="clusters (RL steps) in total")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="run directory (resumed if present)")
+    p.add_argument("--n-step", type=int, default=5, help="ticks per time cluster (N_step)")
+    p.add_argument("--obs-mode", choices=["mean", "last"], default="mean")
+    p.add_argument("--tick-hz", type=float, default=60.0)
+    p.add_argument("--episode-ticks", type=int, default=2000, help="E_ts")
+    p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes for the envs (speed only; default 1: measured no faster with 2)")  # fmt: skip
+    p.add_argument("--buffer", type=int, default=2048, help="rollout buffer N_B")
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--gamma", type=float, default=0.95, help="discount per cluster")
+    p.add_argument("--gae-lambda", type=float, default=0.95)
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--minibatch", type=int, default=64)
+    p.add_argument("--log-std-init", type=float, default=-1.6)
+    p.add_argument("--ent-coef", type=float, default=0.0)
+    p.add_argument("--init-from", type=Path, help="start from this run's checkpoint.pt")
+    p.add_argument("--checkpoint-every", type=int, default=10, help="updates")
+    p.add_argument(
+        "--eval-episodes", type=int, default=0,
+        help="evaluate the final policy and store the result in its metadata",
+    )  # fmt: skip
+    p.add_argument("--eval-workers", type=int, default=2)
+    p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --out")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.learner import ConfigMismatch, Trainer
+
+    err = Console(stderr=True)
+    workers = args.workers if args.workers is not None else 1
+    try:
+        cfg = TrainConfig(
+            terrain=args.terrain, steps=args.steps, seed=args.seed, n_step=args.n_step,
+            obs_mode=args.obs_mode, tick_hz=args.tick_hz, episode_ticks=args.episode_ticks,
+            n_envs=args.envs, n_workers=workers, buffer_size=args.buffer, lr=args.lr,
+            gamma=args.gamma, gae_lambda=args.gae_lambda,
+            epochs=args.epochs, minibatch=args.minibatch, log_std_init=args.log_std_init,
+            ent_coef=args.ent_coef, checkpoint_every=args.checkpoint_every,
+            init_from=str(args.init_from) if args.init_from else "",
+        )  # fmt: skip
+        command = "rat-hil train " + shlex.join(sys.argv[2:] if len(sys.argv) > 2 else [])
+        trainer = Trainer(cfg, args.out, command=command, resume=not args.fresh)
+    except (ValueError, ConfigMismatch, FileNotFoundError) as exc:
+        err.print(f"[red]error:[/red] {exc}")
+        return 2
+    if trainer.resumed:
+        err.print(f"resuming {args.out} at update {trainer.update} ({trainer.clusters} clusters)")
+    progress = Progress(
+        TextColumn(f"[bold]train {cfg.terrain}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("clusters {task.fields[status]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+        console=err, transient=args.json,
+    )  # fmt: skip
+
+    def on_update(row: dict[str, float]) -> None:
+        progress.update(
+            task, completed=row["clusters"],
+            status=f"R={row['ep_reward']:.1f} v={row['ep_forward_velocity_cm_s']:.2f} cm/s "
+                   f"{row['clusters_per_s']:.0f} cl/s std={row['std']:.2f}",
+        )  # fmt: skip
+
+    with progress:
+        task = progress.add_task("train", total=cfg.n_updates * cfg.buffer_size,
+                                 completed=trainer.clusters, status="")  # fmt: skip
+        summary = trainer.train(on_update=on_update)
+    evaluation = None
+    if args.eval_episodes > 0:
+        from rat_hil.evaluation import evaluate
+
+        trainer.export_onnx()  # evaluate exactly what ships: the ONNX graph
+        res = evaluate(trainer.out / "policy.onnx", cfg.terrain, args.eval_episodes,
+                       workers=args.eval_workers)  # fmt: skip
+        evaluation = res.as_dict(with_episodes=False)
+        (trainer.out / "evaluation.json").write_text(json.dumps(res.as_dict(), indent=2) + "\n")
+    path = trainer.export_onnx(evaluation=evaluation)
+    summary["policy"] = str(path)
+    if evaluation is not None:
+        summary["evaluation"] = {
+            k: evaluation[k]
+            for k in ("success_rate", "mean_episode_reward", "mean_forward_velocity_cm_s")
+        }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        err.print(summary)
+    return 0

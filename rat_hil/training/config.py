@@ -1,0 +1,68 @@
+"""Hyper-parameters of the time-cluster learner; stored in every checkpoint and ONNX file."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+
+@dataclass
+class TrainConfig:
+    terrain: str = "plane"
+    #: Total clusters (RL steps) to collect; with n_step = 1 a cluster is one tick.
+    steps: int = 250_000
+    seed: int = 0
+    # Env (the paper's time cluster: N_step = 5 ticks at 60 Hz, mean + OR)
+    n_step: int = 5
+    obs_mode: str = "mean"
+    tick_hz: float = 60.0
+    episode_ticks: int = 2000
+    reset_noise: float = 0.02
+    # Vectorisation: n_envs fixes the data (and so the result); n_workers only the speed.
+    n_envs: int = 2
+    n_workers: int = 1
+    # Algorithm 1: a buffer of N_B transitions, one update when full, then reset.
+    buffer_size: int = 2048
+    epochs: int = 10
+    minibatch: int = 64
+    lr: float = 3e-4
+    gamma: float = 0.95
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    hidden: int = 64
+    log_std_init: float = -1.6
+    obs_clip: float = 10.0
+    # Bookkeeping
+    checkpoint_every: int = 10  # updates
+    init_from: str = ""  # checkpoint whose weights (and normaliser) start this run
+
+    def __post_init__(self) -> None:
+        if self.buffer_size % self.n_envs:
+            raise ValueError("buffer_size must be a multiple of n_envs")
+        if self.n_workers < 1 or self.n_workers > self.n_envs:
+            raise ValueError("n_workers must be between 1 and n_envs")
+        if self.steps < 1:
+            raise ValueError("steps must be positive")
+
+    @property
+    def rollout_len(self) -> int:
+        """Steps per env in one buffer."""
+        return self.buffer_size // self.n_envs
+
+    @property
+    def n_updates(self) -> int:
+        return -(-self.steps // self.buffer_size)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+    #: Fields that may differ between a run and its resumption without changing the result.
+    RESUME_FREE = ("steps", "n_workers", "checkpoint_every")

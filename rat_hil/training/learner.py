@@ -1,0 +1,286 @@
+"""The paper's learner: PPO-style policy gradient on time clusters (Algorithm 1).
+
+Each iteration fills a rollout buffer of N_B = 2048 transitions (one transition = one
+cluster of N_step ticks holding one action), runs `epochs` passes of clipped-surrogate
+minibatch updates on it, and resets it. Observations are normalised by running statistics
+that are stored in the checkpoint and baked into the exported ONNX graph.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from rat_hil.config import N_SERVOS, STATE_SIZE
+from rat_hil.training.buffer import RolloutBuffer
+from rat_hil.training.config import TrainConfig
+from rat_hil.training.curves import plot_curve, write_csv
+from rat_hil.training.model import ActorCritic
+from rat_hil.training.normalizer import RunningMeanStd
+from rat_hil.training.vec import EnvFn, EpisodeRecord, VecRunner
+
+CHECKPOINT = "checkpoint.pt"
+
+
+def make_rat_env(terrain: str, n_step: int, obs_mode: str, tick_hz: float,
+                 episode_ticks: int, reset_noise: float) -> Any:  # fmt: skip
+    """Top-level (picklable) factory for worker processes."""
+    from rat_hil.env import RatEnv
+
+    return RatEnv(terrain, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz,
+                  episode_ticks=episode_ticks, reset_noise=reset_noise)  # fmt: skip
+
+
+def env_fn_for(cfg: TrainConfig) -> EnvFn:
+    return functools.partial(make_rat_env, cfg.terrain, cfg.n_step, cfg.obs_mode, cfg.tick_hz,
+                             cfg.episode_ticks, cfg.reset_noise)  # fmt: skip
+
+
+class ConfigMismatch(ValueError):
+    pass
+
+
+#: Called after every update with the new curve row.
+UpdateHook = Callable[[dict[str, Any]], None]
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, *, env_fn: EnvFn | None = None,
+                 command: str = "", resume: bool = True) -> None:  # fmt: skip
+        self.cfg = cfg
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.env_fn = env_fn or env_fn_for(cfg)
+        self.command = command
+        torch.set_num_threads(1)  # tiny MLP: threads only add overhead on 2 cores
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, eps=1e-5)
+        self.rms = RunningMeanStd((STATE_SIZE,))
+        self.update = 0
+        self.clusters = 0
+        self.wall_s = 0.0
+        self.rows: list[dict[str, Any]] = []
+        self.env_episodes = [0] * cfg.n_envs
+        self.resumed = False
+        ckpt = self.out / CHECKPOINT
+        if resume and ckpt.is_file():
+            self._load(ckpt)
+            self.resumed = True
+        elif cfg.init_from:
+            self._init_from(Path(cfg.init_from))
+
+    # ---------------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "config": self.cfg.as_dict(), "model": self.model.state_dict(),
+            "opt": self.opt.state_dict(), "rms": self.rms.state_dict(),
+            "np_rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "update": self.update, "clusters": self.clusters, "wall_s": self.wall_s,
+            "rows": self.rows, "env_episodes": self.env_episodes, "command": self.command,
+        }  # fmt: skip
+
+    def save_checkpoint(self) -> Path:
+        path = self.out / CHECKPOINT
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state_dict(), tmp)
+        tmp.replace(path)  # atomic: a kill mid-save leaves the previous checkpoint
+        return path
+
+    def _load(self, path: Path) -> None:
+        d = torch.load(path, weights_only=False)
+        saved = TrainConfig.from_dict(d["config"])
+        diff = {
+            k: (v, getattr(self.cfg, k)) for k, v in saved.as_dict().items()
+            if k not in TrainConfig.RESUME_FREE and getattr(self.cfg, k) != v
+        }  # fmt: skip
+        if diff:
+            raise ConfigMismatch(
+                f"{path} was trained with different settings (saved, requested): {diff}; "
+                "use another --out or the same settings"
+            )
+        self.model.load_state_dict(d["model"])
+        self.opt.load_state_dict(d["opt"])
+        self.rms.load_state_dict(d["rms"])
+        self.rng.bit_generator.state = d["np_rng"]
+        torch.set_rng_state(d["torch_rng"])
+        self.update, self.clusters, self.wall_s = d["update"], d["clusters"], d["wall_s"]
+        self.rows, self.env_episodes = d["rows"], d["env_episodes"]
+
+    def _init_from(self, path: Path) -> None:
+        """Start from another run's policy (e.g. the plane's) but with a fresh optimiser."""
+        d = torch.load(path, weights_only=False)
+        self.model.load_state_dict(d["model"])
+        self.rms.load_state_dict(d["rms"])
+        with torch.no_grad():  # re-open exploration that the source run had narrowed
+            self.model.log_std.clamp_(min=self.cfg.log_std_init)
+
+    # ---------------------------------------------------------------- training
+    def _norm(self, obs: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(self.rms.normalize(obs, self.cfg.obs_clip), dtype=torch.float32)
+
+    def train(self, on_update: UpdateHook | None = None) -> dict[str, Any]:
+        cfg = self.cfg
+        if self.update >= cfg.n_updates:
+            return self.summary()
+        buf = RolloutBuffer(cfg.rollout_len, cfg.n_envs, STATE_SIZE, N_SERVOS)
+        vec = VecRunner(self.env_fn, cfg.n_envs, cfg.n_workers, cfg.seed, self.env_episodes)
+        try:
+            obs = vec.reset()
+            self.rms.update(obs)
+            while self.update < cfg.n_updates:
+                t0 = time.perf_counter()
+                episodes, obs = self._collect(vec, buf, obs)
+                t_roll = time.perf_counter() - t0
+                stats = self._learn(buf)
+                buf.reset()
+                self.update += 1
+                self.clusters += cfg.buffer_size
+                self.wall_s += time.perf_counter() - t0
+                self.env_episodes = vec.episodes()
+                row = self._row(episodes, stats, cfg.buffer_size / max(t_roll, 1e-9))
+                self.rows.append(row)
+                if self.update % cfg.checkpoint_every == 0 or self.update == cfg.n_updates:
+                    self.checkpoint()
+                if on_update is not None:
+                    on_update(row)
+        finally:
+            vec.close()
+        return self.summary()
+
+    def checkpoint(self) -> None:
+        self.save_checkpoint()
+        write_csv(self.out / "curve.csv", self.rows)
+        plot_curve(self.out / "curve.png", self.rows,
+                   f"{self.cfg.terrain}: N_step={self.cfg.n_step}, obs={self.cfg.obs_mode}, "
+                   f"seed={self.cfg.seed}")  # fmt: skip
+
+    def _collect(self, vec: VecRunner, buf: RolloutBuffer,
+                 obs: np.ndarray) -> tuple[list[EpisodeRecord], np.ndarray]:  # fmt: skip
+        cfg = self.cfg
+        episodes: list[EpisodeRecord] = []
+        while not buf.full:
+            x = self._norm(obs)
+            with torch.no_grad():
+                act, logp, val = self.model.act(x)
+            a = act.numpy()
+            results = vec.step(np.clip(a, -1.0, 1.0))  # the env only accepts [-1, 1]
+            rew = np.array([r[1] for r in results], np.float32)
+            done = np.array([r[2] or r[3] for r in results], np.float32)
+            for i, (_, _, term, trunc, final, record) in enumerate(results):
+                if trunc and not term and final is not None:
+                    # A time limit is not a failure: bootstrap from the value of the final obs.
+                    with torch.no_grad():
+                        v_final = self.model.value(self._norm(final[None])).item()
+                    rew[i] += cfg.gamma * v_final
+                if record is not None:
+                    episodes.append(record)
+            buf.add(x.numpy(), a, logp.numpy(), rew, done, val.numpy())
+            obs = np.stack([r[0] for r in results])
+            self.rms.update(obs)
+        with torch.no_grad():
+            last_val = self.model.value(self._norm(obs)).squeeze(-1).numpy()
+        buf.compute_gae(last_val, cfg.gamma, cfg.gae_lambda)
+        return episodes, obs
+
+    def _learn(self, buf: RolloutBuffer) -> dict[str, float]:
+        cfg = self.cfg
+        data = {k: torch.as_tensor(v) for k, v in buf.flat().items()}
+        n = data["obs"].shape[0]
+        pl, vl, ent, kl, cf, count = 0.0, 0.0, 0.0, 0.0, 0.0, 0
+        for _ in range(cfg.epochs):
+            perm = torch.as_tensor(self.rng.permutation(n))
+            for start in range(0, n, cfg.minibatch):
+                idx = perm[start : start + cfg.minibatch]
+                adv = data["adv"][idx]
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                logp, entropy, value = self.model.evaluate(data["obs"][idx], data["act"][idx])
+                ratio = torch.exp(logp - data["logp"][idx])
+                surr = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)
+                policy_loss = -surr.mean()
+                value_loss = 0.5 * (data["ret"][idx] - value).pow(2).mean()
+                loss = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy.mean()
+                self.opt.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
+                self.opt.step()
+                with torch.no_grad():
+                    log_ratio = logp - data["logp"][idx]
+                    kl += float(((ratio - 1) - log_ratio).mean())
+                    cf += float(((ratio - 1).abs() > cfg.clip).float().mean())
+                pl, vl, ent = (
+                    pl + policy_loss.item(),
+                    vl + value_loss.item(),
+                    ent + entropy.mean().item(),
+                )
+                count += 1
+        return {"policy_loss": pl / count, "value_loss": vl / count, "entropy": ent / count,
+                "approx_kl": kl / count, "clip_frac": cf / count}  # fmt: skip
+
+    def _row(self, episodes: list[EpisodeRecord], stats: dict[str, float],
+             clusters_per_s: float) -> dict[str, Any]:  # fmt: skip
+        cfg = self.cfg
+        ticks = self.clusters * cfg.n_step
+
+        def mean(xs: list[float]) -> float:
+            return float(np.mean(xs)) if xs else float("nan")
+
+        return {
+            "update": self.update, "clusters": self.clusters, "ticks": ticks,
+            "sim_time_s": ticks / cfg.tick_hz, "wall_s": self.wall_s,
+            "clusters_per_s": clusters_per_s, "episodes": len(episodes),
+            "ep_reward": mean([e.reward for e in episodes]),
+            "ep_forward_velocity_cm_s": mean([e.forward_velocity_cm_s for e in episodes]),
+            "ep_clusters": mean([float(e.clusters) for e in episodes]),
+            **stats, "std": float(self.model.log_std.detach().exp().mean()),
+        }  # fmt: skip
+
+    def summary(self) -> dict[str, Any]:
+        last = [r for r in self.rows[-5:] if not math.isnan(r["ep_reward"])]
+        return {
+            "terrain": self.cfg.terrain, "seed": self.cfg.seed, "updates": self.update,
+            "clusters": self.clusters, "ticks": self.clusters * self.cfg.n_step,
+            "sim_time_s": self.clusters * self.cfg.n_step / self.cfg.tick_hz,
+            "wall_s": self.wall_s,
+            "final_ep_reward": float(np.mean([r["ep_reward"] for r in last])) if last else None,
+            "final_ep_forward_velocity_cm_s": float(
+                np.mean([r["ep_forward_velocity_cm_s"] for r in last])) if last else None,
+            "out": str(self.out),
+        }  # fmt: skip
+
+    # ---------------------------------------------------------------- export
+    def export_onnx(self, path: str | Path | None = None,
+                    evaluation: dict[str, Any] | None = None) -> Path:  # fmt: skip
+        from export.to_onnx import export_policy
+
+        path = Path(path) if path is not None else self.out / "policy.onnx"
+        meta = {
+            "training_command": self.command,
+            "seed": str(self.cfg.seed),
+            "train_config": json.dumps(self.cfg.as_dict()),
+            "train_clusters": str(self.clusters),
+            "train_wall_s": f"{self.wall_s:.1f}",
+        }
+        if evaluation is not None:
+            meta["evaluation"] = json.dumps(evaluation)
+        export_policy(self.model, self.rms, path, n_step=self.cfg.n_step,
+                      obs_mode=self.cfg.obs_mode, tick_hz=self.cfg.tick_hz,
+                      obs_clip=self.cfg.obs_clip, metadata=meta)  # fmt: skip
+        return path
+
+
+def deterministic_action(model: ActorCritic, rms: RunningMeanStd, obs: np.ndarray,
+                         obs_clip: float) -> np.ndarray:  # fmt: skip
+    """The Gaussian mean for one raw state, clipped (what the ONNX export computes)."""
+    x = torch.as_tensor(rms.normalize(obs, obs_clip), dtype=torch.float32).reshape(1, -1)
+    with torch.no_grad():
+        return np.clip(model.mu(x).numpy().reshape(-1), -1.0, 1.0)

@@ -1,0 +1,105 @@
+"""The time-cluster learner: improvement, determinism, resume, ONNX export, CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from rat_hil.training.config import TrainConfig
+from rat_hil.training.learner import ConfigMismatch, Trainer, deterministic_action
+
+FAST = {"buffer_size": 1024, "epochs": 2, "minibatch": 256, "n_envs": 2, "n_workers": 1}
+
+
+def test_short_run_improves_return_on_the_plane(tmp_path: Path) -> None:
+    # Two full-size updates (2 x 2048 transitions): the return of the episodes collected
+    # after the first update beats the return of those collected before it.
+    cfg = TrainConfig(steps=3 * 2048, seed=0, n_envs=2, n_workers=1)
+    trainer = Trainer(cfg, tmp_path, resume=False)
+    trainer.train()
+    rewards = [r["ep_reward"] for r in trainer.rows]
+    assert len(rewards) == 3
+    assert max(rewards[1:]) > rewards[0]
+
+
+def _weights(t: Trainer) -> np.ndarray:
+    return torch.cat([p.detach().flatten() for p in t.model.parameters()]).numpy()
+
+
+def test_train_is_deterministic_for_a_seed_and_independent_of_workers(tmp_path: Path) -> None:
+    runs = []
+    for i, workers in enumerate((1, 1, 2)):
+        cfg = TrainConfig(steps=1024, seed=3, **{**FAST, "n_workers": workers})
+        t = Trainer(cfg, tmp_path / str(i), resume=False)
+        t.train()
+        runs.append(t)
+    for other in runs[1:]:
+        np.testing.assert_array_equal(_weights(runs[0]), _weights(other))
+        np.testing.assert_array_equal(runs[0].rms.mean, other.rms.mean)
+        assert runs[0].rows[0]["ep_reward"] == other.rows[0]["ep_reward"]
+    t4 = Trainer(TrainConfig(steps=1024, seed=4, **FAST), tmp_path / "s4", resume=False)
+    t4.train()
+    assert not np.array_equal(_weights(runs[0]), _weights(t4))
+
+
+def test_resume_continues_from_the_checkpoint(tmp_path: Path) -> None:
+    cfg = TrainConfig(steps=1024, seed=1, checkpoint_every=1, **FAST)
+    Trainer(cfg, tmp_path).train()
+    assert (tmp_path / "checkpoint.pt").is_file()
+    assert (tmp_path / "curve.csv").is_file() and (tmp_path / "curve.png").is_file()
+    cfg2 = TrainConfig(steps=2048, seed=1, checkpoint_every=1, **FAST)
+    t = Trainer(cfg2, tmp_path)
+    assert t.resumed and t.update == 1
+    t.train()
+    assert t.update == 2 and [r["update"] for r in t.rows] == [1, 2]
+    assert len((tmp_path / "curve.csv").read_text().strip().splitlines()) == 3
+    with pytest.raises(ConfigMismatch, match="seed"):
+        Trainer(TrainConfig(steps=2048, seed=2, **FAST), tmp_path)
+
+
+def test_onnx_export_matches_torch_and_carries_the_contract(tmp_path: Path) -> None:
+    t = Trainer(TrainConfig(steps=1024, seed=0, **FAST), tmp_path, command="rat-hil train x")
+    t.train()
+    path = t.export_onnx(evaluation={"success_rate": 0.5})
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model)
+    assert model.opset_import[0].version == 17
+    meta = {p.key: p.value for p in model.metadata_props}
+    for key in ("training_command", "code_revision", "seed", "n_step", "obs_mode", "tick_hz"):
+        assert meta[key]
+    assert meta["n_step"] == "5" and meta["obs_mode"] == "mean"
+    assert json.loads(meta["evaluation"])["success_rate"] == 0.5
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    (inp,), (out,) = sess.get_inputs(), sess.get_outputs()
+    assert (inp.name, out.name) == ("state", "action")
+    rng = np.random.default_rng(0)
+    states = (rng.normal(size=(16, 23)) * 3).astype(np.float32)
+    (actions,) = sess.run(None, {"state": states})
+    assert actions.shape == (16, 8) and np.all(np.abs(actions) <= 1.0)
+    for s, a in zip(states, actions, strict=True):
+        np.testing.assert_allclose(a, deterministic_action(t.model, t.rms, s, 10.0), atol=1e-5)
+
+
+def test_cli_train_writes_run_dir_and_cli_does_not_import_torch(tmp_path: Path) -> None:
+    from rat_hil.cli.main import main
+
+    out = tmp_path / "run"
+    rc = main(["train", "--steps", "1024", "--buffer", "1024", "--epochs", "1", "--minibatch",
+               "512", "--out", str(out), "--workers", "1", "--json"])  # fmt: skip
+    assert rc == 0
+    for name in ("checkpoint.pt", "curve.csv", "curve.png", "policy.onnx"):
+        assert (out / name).is_file(), name
+    code = (
+        "import sys; from rat_hil.cli.main import build_parser; build_parser(); "
+        "import rat_hil.env, rat_hil.policy, rat_hil.runner, rat_hil.evaluation; "
+        "assert 'torch' not in sys.modules, 'torch imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
