@@ -208,7 +208,7 @@ def _leg_xml(
             <joint name="{n}_ankle" class="ankle" range="{_f(-ank)} {_f(ank)}"
                    springref="{_f(ankle_ref)}"/>
             <geom name="{n}_foot" class="leg" fromto="0 0 0 {_v(tip_local)}"
-                  mass="{_f(leg.mass_foot)}"/>
+                  mass="{_f(leg.mass_foot)}" contype="0" conaffinity="0"/>
             <geom name="{n}_tip" class="tip" pos="{_v(tip_local)}"/>
             <site name="{n}_touch" class="touch" pos="{_v(tip_local)}"/>
           </body>

@@ -77,7 +77,7 @@
             <joint name="fl_ankle" class="ankle" range="-1.22173 1.22173"
                    springref="0.022105"/>
             <geom name="fl_foot" class="leg" fromto="0 0 0 0.009418 0 -0.011025"
-                  mass="0.0004"/>
+                  mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="fl_tip" class="tip" pos="0.009418 0 -0.011025"/>
             <site name="fl_touch" class="touch" pos="0.009418 0 -0.011025"/>
           </body>
@@ -104,7 +104,7 @@
             <joint name="fr_ankle" class="ankle" range="-1.22173 1.22173"
                    springref="0.022105"/>
             <geom name="fr_foot" class="leg" fromto="0 0 0 0.009418 0 -0.011025"
-                  mass="0.0004"/>
+                  mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="fr_tip" class="tip" pos="0.009418 0 -0.011025"/>
             <site name="fr_touch" class="touch" pos="0.009418 0 -0.011025"/>
           </body>
@@ -131,7 +131,7 @@
             <joint name="rl_ankle" class="ankle" range="-1.22173 1.22173"
                    springref="0.123047"/>
             <geom name="rl_foot" class="leg" fromto="0 0 0 0.018875 0 -0.007999"
-                  mass="0.0004"/>
+                  mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="rl_tip" class="tip" pos="0.018875 0 -0.007999"/>
             <site name="rl_touch" class="touch" pos="0.018875 0 -0.007999"/>
           </body>
@@ -158,7 +158,7 @@
             <joint name="rr_ankle" class="ankle" range="-1.22173 1.22173"
                    springref="0.123047"/>
             <geom name="rr_foot" class="leg" fromto="0 0 0 0.018875 0 -0.007999"
-                  mass="0.0004"/>
+                  mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="rr_tip" class="tip" pos="0.018875 0 -0.007999"/>
             <site name="rr_touch" class="touch" pos="0.018875 0 -0.007999"/>
           </body>

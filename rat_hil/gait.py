@@ -1,0 +1,78 @@
+"""Open-loop trot: a phase-oscillator CPG over the 8 servos (pure numpy).
+
+Each leg has a phase theta = 2 pi (f t + phi_leg); the diagonal pairs (FL, RR) and (FR, RL) are
+half a cycle apart. Per leg, in normalised servo units (servo angle = a * pi / 2):
+
+    hip  = hip_offset + hip_amplitude * sin(theta)          (+ swings the foot forward)
+    reel = reel_stance + (reel_swing - reel_stance) * lift(theta)
+
+lift(theta) = max(0, cos(theta + 2 pi lift_lead)) ** lift_sharpness is 1 at (about) mid swing
+(hip moving forward fastest) and 0 during stance, so the reel winds the tendon, flexes the knee
+and lifts the foot while the leg swings forward, and lets the spring extend the knee again for
+the stance. Servo order is the twin's action layout:
+fl_hip, fl_reel, fr_hip, fr_reel, rl_hip, rl_reel, rr_hip, rr_reel.
+
+    gait = TrotGait()
+    a = gait(t)            # (8,) in [-1, 1]
+    a = gait.at(times)     # (n, 8) for an array of times
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Phase of each leg in cycles (FL, FR, RL, RR): diagonal pairs in phase.
+TROT_PHASES = np.array([0.0, 0.5, 0.5, 0.0])
+
+
+@dataclass(frozen=True)
+class TrotGait:
+    """Trot parameters; front/rear values may differ (rear legs are longer, knees mirrored)."""
+
+    frequency: float = 2.0  # Hz, stride frequency
+    hip_amplitude_front: float = 0.25
+    hip_amplitude_rear: float = 0.25
+    hip_offset_front: float = 0.0
+    hip_offset_rear: float = 0.0
+    reel_swing_front: float = 0.8  # reel command at mid swing (knee flexed, foot lifted)
+    reel_swing_rear: float = 0.8
+    reel_stance_front: float = 0.0  # reel command during stance
+    reel_stance_rear: float = 0.0
+    lift_sharpness: float = 1.0
+    #: lift leads mid swing by this fraction of a cycle (the servo and tendon lag behind)
+    lift_lead: float = 0.0
+    #: ramp the amplitudes in over this many seconds from the neutral pose (soft start)
+    ramp_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.frequency <= 0:
+            raise ValueError(f"frequency must be positive, got {self.frequency}")
+        if self.lift_sharpness <= 0:
+            raise ValueError("lift_sharpness must be positive")
+        if self.ramp_s < 0:
+            raise ValueError("ramp_s must be >= 0")
+
+    def at(self, t: np.ndarray | float) -> np.ndarray:
+        """Commands for times t (s): shape t.shape + (8,), each in [-1, 1]."""
+        t = np.asarray(t, dtype=np.float64)
+        theta = 2.0 * np.pi * (self.frequency * t[..., None] + TROT_PHASES)  # (..., 4)
+        front = np.array([True, True, False, False])
+        amp = np.where(front, self.hip_amplitude_front, self.hip_amplitude_rear)
+        off = np.where(front, self.hip_offset_front, self.hip_offset_rear)
+        swing = np.where(front, self.reel_swing_front, self.reel_swing_rear)
+        stance = np.where(front, self.reel_stance_front, self.reel_stance_rear)
+        ramp = np.ones_like(t) if self.ramp_s == 0 else np.clip(t / self.ramp_s, 0.0, 1.0)
+        ramp = ramp[..., None]
+        lead = 2.0 * np.pi * self.lift_lead
+        lift = np.maximum(0.0, np.cos(theta + lead)) ** self.lift_sharpness
+        hip = ramp * (off + amp * np.sin(theta))
+        reel = ramp * (stance + (swing - stance) * lift)
+        out = np.empty(t.shape + (8,))
+        out[..., 0::2] = hip
+        out[..., 1::2] = reel
+        return np.clip(out, -1.0, 1.0)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.at(float(t))

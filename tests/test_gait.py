@@ -1,0 +1,65 @@
+"""The open-loop trot: commands in range, diagonal pairs in phase, walks forward in the twin."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rat_hil.gait import TrotGait
+
+
+def test_commands_in_range_and_shape():
+    gait = TrotGait()
+    t = np.linspace(0.0, 10.0, 2001)
+    a = gait.at(t)
+    assert a.shape == (t.size, 8)
+    assert np.all(a >= -1.0) and np.all(a <= 1.0)
+    assert gait(0.3).shape == (8,)
+    np.testing.assert_array_equal(gait(0.3), a[np.searchsorted(t, 0.3)])
+    big = TrotGait(hip_amplitude_front=2.0, reel_swing_rear=3.0, hip_offset_rear=-0.5)
+    b = big.at(t)
+    assert np.all(np.abs(b) <= 1.0)
+
+
+def test_diagonal_pairs_in_phase_and_soft_start():
+    gait = TrotGait(ramp_s=0.0)
+    a = gait.at(np.linspace(0, 2, 401))
+    fl, fr, rl, rr = (a[:, 2 * k: 2 * k + 2] for k in range(4))
+    np.testing.assert_allclose(fl, rr)  # FL + RR together
+    np.testing.assert_allclose(fr, rl)  # FR + RL together
+    assert not np.allclose(fl, fr)
+    # the reel winds (lifts the foot) while the hip swings forward
+    d_hip = np.gradient(fl[:, 0])
+    assert np.mean(fl[d_hip > 0, 1]) > np.mean(fl[d_hip < 0, 1]) + 0.2
+    assert np.all(TrotGait()(0.0) == 0.0)  # starts at the neutral pose
+
+
+def test_bad_parameters():
+    with pytest.raises(ValueError):
+        TrotGait(frequency=0.0)
+    with pytest.raises(ValueError):
+        TrotGait(ramp_s=-1.0)
+
+
+def test_trot_walks_forward_on_the_plane():
+    from mujoco_twin import Twin
+
+    gait = TrotGait()
+    twin = Twin("plane")
+    twin.reset(seed=0)
+    seconds = 15.0
+    ticks = int(seconds * twin.tick_hz)
+    cmds = gait.at(np.arange(1, ticks + 1) / twin.tick_hz)
+    x0 = twin.trunk_position()[0]
+    min_up = 1.0
+    for k in range(ticks):
+        twin.set_servo_targets(cmds[k] * np.pi / 2)
+        twin.step_tick()
+        if k % 15 == 0:
+            w, x, y, z = twin.read_sample().quat
+            min_up = min(min_up, 1 - 2 * (x * x + y * y))  # z of the trunk's up axis
+    speed = (twin.trunk_position()[0] - x0) / seconds
+    assert speed > 0.005, f"mean forward speed {speed * 100:.2f} cm/s"
+    assert speed < 0.2
+    assert min_up > 0.9  # never tilted more than ~25 deg
+    assert twin.trunk_position()[2] > 0.035  # still standing
