@@ -363,7 +363,10 @@ int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
         const ratfw_sensor_sample_t *s = &fw->last_sample;
         ratfw_cluster_add(&fw->cluster, s->vel, s->gyro, s->quat, s->contacts);
         if (fw->cluster.k >= (uint32_t)fw->cfg.n_step) {
-            uint16_t flags = (uint16_t)(ratfw_flags(fw) | fw->action_flags | fw->event_flags);
+            /* what happened in this cluster; status-only bits (lockstep, handshake) are not
+               repeated here, they are in RAT_STATUS / RAT_HEARTBEAT */
+            uint16_t flags = (uint16_t)((ratfw_flags(fw) & (RATFW_FLAG_WATCHDOG | RATFW_FLAG_FAULT)) |
+                                        fw->action_flags | fw->event_flags);
             (void)ratfw_cluster_close(&fw->cluster, fw->action_id, flags, &fw->last_cluster);
             fw->last_cluster.tick = fw->tick;
             fw->event_flags = 0u;

@@ -1,0 +1,32 @@
+/* ratfw_host.h - host port of the firmware core (shared library libratfw). */
+#ifndef RATFW_HOST_H
+#define RATFW_HOST_H
+
+#include <stddef.h>
+
+#include "ratfw/ratfw.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+enum ratfw_host_type {
+    RATFW_HOST_T_FW = 0,
+    RATFW_HOST_T_SAMPLE = 1,
+    RATFW_HOST_T_SERVO_OUT = 2,
+    RATFW_HOST_T_CLUSTER_STATE = 3,
+    RATFW_HOST_T_CLUSTER = 4,
+    RATFW_HOST_T_SERVO_CAL = 5,
+    RATFW_HOST_T_CONFIG = 6,
+    RATFW_HOST_T_COUNTERS = 7
+};
+
+/** sizeof of a core type (enum ratfw_host_type), 0 for an unknown one. */
+size_t ratfw_host_sizeof(int which);
+/** RATFW_VERSION_U32 of the library. */
+unsigned long ratfw_host_version(void);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* RATFW_HOST_H */

@@ -1,0 +1,635 @@
+"""ctypes binding of the firmware core (libratfw, firmware/ports/host).
+
+The same C code that runs on the robot's MCU, loaded into Python: the time-cluster filter
+(for C-vs-Python parity), the servo mapping (the SITL uses the inverse, pulse -> angle) and
+the whole firmware (``Firmware``: ticks, link bytes in and out), e.g. for the SITL.
+
+Finding the library, in this order:
+  1. ``$RATFW_LIB``: path of a libratfw.so to use as is;
+  2. ``firmware/build/pylib/lib/libratfw.so`` of this source tree, built on demand with
+     cmake (Release, tests off) when it is missing or older than the firmware sources.
+     The build needs cmake, a C compiler and pymavlink (mavgen runs at build time with the
+     Python that runs this module).
+
+    from rat_hil.firmware_lib import Firmware, CCluster, servo_map
+    fw = Firmware(n_step=5, lockstep=True, watchdog_ticks=0)
+"""
+
+from __future__ import annotations
+
+import ctypes as ct
+import fcntl
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rat_hil.cluster import ClusterState
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+FIRMWARE_DIR = REPO_ROOT / "firmware"
+BUILD_DIR = FIRMWARE_DIR / "build" / "pylib"
+LIB_PATH = BUILD_DIR / "lib" / "libratfw.so"
+
+N_SERVOS = 8
+N_FEET = 4
+
+# enum values of ratfw.h (equal to the dialect's, checked at C compile time)
+STATE_DISARMED, STATE_ARMED, STATE_RUNNING, STATE_FAULT = 0, 1, 2, 3
+STATE_NAMES = {0: "disarmed", 1: "armed", 2: "running", 3: "fault"}
+CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_FAULT = 1, 2, 3, 4
+CMD_GET_CONFIG, CMD_GET_STATUS, CMD_RESET_COUNTERS = 5, 6, 7
+RESULT_ACCEPTED, RESULT_DENIED, RESULT_INVALID, RESULT_UNSUPPORTED, RESULT_NO_HANDSHAKE = range(5)
+STEP_ERROR, STEP_IDLE, STEP_TICK, STEP_CLUSTER_DONE = -1, 0, 1, 2
+STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
+OBS_MODES = {"mean": 0, "last": 1}
+MAP_ACTION_CLAMPED, MAP_LIMITED = 1, 2
+PROTOCOL_VERSION = 1
+
+
+# ---- C struct mirrors ------------------------------------------------------------------------
+class SensorSample(ct.Structure):
+    _fields_ = [
+        ("acc", ct.c_float * 3),
+        ("gyro", ct.c_float * 3),
+        ("vel", ct.c_float * 3),
+        ("quat", ct.c_float * 4),
+        ("foot_force", ct.c_float * 4),
+        ("contacts", ct.c_uint8),
+    ]
+
+
+class ServoOut(ct.Structure):
+    _fields_ = [
+        ("pulse_us", ct.c_uint16 * N_SERVOS),
+        ("angle_rad", ct.c_float * N_SERVOS),
+        ("tick", ct.c_uint32),
+        ("cluster_id", ct.c_uint32),
+        ("flags", ct.c_uint16),
+        ("state", ct.c_uint8),
+        ("enabled", ct.c_uint8),
+        ("tick_in_cluster", ct.c_uint8),
+    ]
+
+
+class CClusterState(ct.Structure):
+    _fields_ = [
+        ("cluster_id", ct.c_uint32),
+        ("tick", ct.c_uint32),
+        ("vel", ct.c_float * 3),
+        ("gyro", ct.c_float * 3),
+        ("quat", ct.c_float * 4),
+        ("flags", ct.c_uint16),
+        ("n_air", ct.c_uint16),
+        ("contacts", ct.c_uint8),
+        ("n_ticks", ct.c_uint8),
+    ]
+
+
+class CClusterFilter(ct.Structure):
+    _fields_ = [
+        ("vel", ct.c_float * 3),
+        ("gyro", ct.c_float * 3),
+        ("quat", ct.c_float * 4),
+        ("k", ct.c_uint32),
+        ("n_air", ct.c_uint16),
+        ("contacts", ct.c_uint8),
+        ("obs_mode", ct.c_uint8),
+    ]
+
+
+class ServoCal(ct.Structure):
+    _fields_ = [
+        ("centre_us", ct.c_float),
+        ("us_per_rad", ct.c_float),
+        ("min_rad", ct.c_float),
+        ("max_rad", ct.c_float),
+        ("min_us", ct.c_uint16),
+        ("max_us", ct.c_uint16),
+        ("direction", ct.c_int8),
+    ]
+
+
+class Config(ct.Structure):
+    _fields_ = [
+        ("tick_hz", ct.c_float),
+        ("robot_id", ct.c_uint32),
+        ("watchdog_ticks", ct.c_uint16),
+        ("n_step", ct.c_uint8),
+        ("obs_mode", ct.c_uint8),
+        ("lockstep", ct.c_uint8),
+        ("telemetry", ct.c_uint8),
+        ("hil", ct.c_uint8),
+        ("system_id", ct.c_uint8),
+        ("component_id", ct.c_uint8),
+    ]
+
+
+class Counters(ct.Structure):
+    _fields_ = [
+        (name, ct.c_uint32)
+        for name in (
+            "rx_frames",
+            "rx_errors",
+            "rx_ignored",
+            "seq_skipped",
+            "seq_repeated",
+            "actions",
+            "actions_denied",
+            "overwritten_actions",
+            "rejected_actions",
+            "late_clusters",
+            "clusters",
+            "invalid_samples",
+            "tx_frames",
+            "tx_dropped",
+            "watchdog_trips",
+        )
+    ]
+
+
+_ABI = {  # enum ratfw_host_type -> mirror
+    1: SensorSample,
+    2: ServoOut,
+    3: CClusterState,
+    4: CClusterFilter,
+    5: ServoCal,
+    6: Config,
+    7: Counters,
+}
+
+
+# ---- building and loading --------------------------------------------------------------------
+def _sources() -> list[Path]:
+    files = [FIRMWARE_DIR / "CMakeLists.txt", FIRMWARE_DIR / "protocol" / "rat_hil.xml"]
+    for sub in ("core", "ports/host"):
+        files += [p for p in (FIRMWARE_DIR / sub).rglob("*") if p.suffix in (".c", ".h", ".txt")]
+    return files
+
+
+def _stale(lib: Path) -> bool:
+    if not lib.is_file():
+        return True
+    built = lib.stat().st_mtime
+    return any(p.stat().st_mtime > built for p in _sources() if p.is_file())
+
+
+def build(build_dir: Path = BUILD_DIR, quiet: bool = True) -> Path:
+    """Configure and build libratfw with cmake; returns the library path."""
+    cmake = shutil.which("cmake")
+    if cmake is None:
+        raise RuntimeError("cmake not found: needed to build the firmware library libratfw")
+    build_dir.mkdir(parents=True, exist_ok=True)
+    out = subprocess.DEVNULL if quiet else None
+    cmds = [
+        [
+            cmake,
+            "-S",
+            str(FIRMWARE_DIR),
+            "-B",
+            str(build_dir),
+            "-DCMAKE_BUILD_TYPE=Release",
+            "-DRATFW_BUILD_TESTS=OFF",
+            f"-DPython3_EXECUTABLE={sys.executable}",
+        ],
+        [cmake, "--build", str(build_dir), "--target", "ratfw"],
+    ]
+    for cmd in cmds:
+        proc = subprocess.run(cmd, stdout=out, stderr=subprocess.PIPE, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"building libratfw failed: {' '.join(cmd)}\n{proc.stderr}")
+    return build_dir / "lib" / "libratfw.so"
+
+
+def ensure_built(rebuild: bool = False) -> Path:
+    """Path of the library; builds it when missing or stale (or when rebuild is set)."""
+    env = os.environ.get("RATFW_LIB")
+    if env:
+        return Path(env)
+    BUILD_DIR.mkdir(parents=True, exist_ok=True)
+    with open(BUILD_DIR / ".build.lock", "w") as lock:  # one builder at a time
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if rebuild or _stale(LIB_PATH):
+            build()
+    return LIB_PATH
+
+
+_lib: ct.CDLL | None = None
+
+
+def _declare(lib: ct.CDLL) -> None:
+    p = ct.c_void_p
+    sigs: dict[str, tuple[Any, list[Any]]] = {
+        "ratfw_sizeof": (ct.c_size_t, []),
+        "ratfw_host_sizeof": (ct.c_size_t, [ct.c_int]),
+        "ratfw_host_version": (ct.c_ulong, []),
+        "ratfw_config_default": (None, [ct.POINTER(Config)]),
+        "ratfw_init": (ct.c_int, [p, ct.POINTER(Config)]),
+        "ratfw_step": (ct.c_int, [p, ct.POINTER(SensorSample), ct.POINTER(ServoOut)]),
+        "ratfw_tick_begin": (ct.c_int, [p, ct.POINTER(ServoOut)]),
+        "ratfw_tick_end": (ct.c_int, [p, ct.POINTER(SensorSample)]),
+        "ratfw_step_hil": (ct.c_int, [p, ct.POINTER(ServoOut)]),
+        "ratfw_rx": (ct.c_size_t, [p, ct.c_char_p, ct.c_size_t]),
+        "ratfw_tx_pop": (ct.c_size_t, [p, ct.c_void_p, ct.c_size_t]),
+        "ratfw_tx_pending": (ct.c_size_t, [p]),
+        "ratfw_hello": (ct.c_int, [p, ct.c_uint16]),
+        "ratfw_command": (ct.c_int, [p, ct.c_uint8]),
+        "ratfw_set_config": (ct.c_int, [p, ct.POINTER(Config)]),
+        "ratfw_set_action": (ct.c_int, [p, ct.c_uint32, ct.POINTER(ct.c_float)]),
+        "ratfw_set_calibration": (ct.c_int, [p, ct.c_uint8, ct.POINTER(ServoCal)]),
+        "ratfw_hil_sample": (None, [p, ct.POINTER(SensorSample), ct.c_uint32]),
+        "ratfw_state": (ct.c_uint8, [p]),
+        "ratfw_fault": (ct.c_uint8, [p]),
+        "ratfw_flags": (ct.c_uint16, [p]),
+        "ratfw_config": (ct.POINTER(Config), [p]),
+        "ratfw_counters": (ct.POINTER(Counters), [p]),
+        "ratfw_last_cluster": (ct.POINTER(CClusterState), [p]),
+        "ratfw_calibration": (ct.POINTER(ServoCal), [p, ct.c_uint8]),
+        "ratfw_calibration_hash": (ct.c_uint32, [p]),
+        "ratfw_tick_count": (ct.c_uint32, [p]),
+        "ratfw_cluster_init": (None, [ct.POINTER(CClusterFilter), ct.c_uint8]),
+        "ratfw_cluster_reset": (None, [ct.POINTER(CClusterFilter)]),
+        "ratfw_cluster_begin": (None, [ct.POINTER(CClusterFilter)]),
+        "ratfw_cluster_add": (
+            None,
+            [
+                ct.POINTER(CClusterFilter),
+                ct.POINTER(ct.c_float),
+                ct.POINTER(ct.c_float),
+                ct.POINTER(ct.c_float),
+                ct.c_uint8,
+            ],
+        ),
+        "ratfw_cluster_close": (
+            ct.c_int,
+            [ct.POINTER(CClusterFilter), ct.c_uint32, ct.c_uint16, ct.POINTER(CClusterState)],
+        ),
+        "ratfw_servo_cal_default": (None, [ct.POINTER(ServoCal)]),
+        "ratfw_servo_cal_valid": (ct.c_int, [ct.POINTER(ServoCal)]),
+        "ratfw_servo_map": (
+            ct.c_uint32,
+            [ct.POINTER(ServoCal), ct.c_float, ct.POINTER(ct.c_float), ct.POINTER(ct.c_uint16)],
+        ),
+        "ratfw_servo_angle_to_us": (
+            ct.c_uint32,
+            [ct.POINTER(ServoCal), ct.c_float, ct.POINTER(ct.c_float), ct.POINTER(ct.c_uint16)],
+        ),
+        "ratfw_servo_neutral_us": (ct.c_uint16, [ct.POINTER(ServoCal)]),
+        "ratfw_servo_us_to_angle": (ct.c_float, [ct.POINTER(ServoCal), ct.c_float]),
+        "ratfw_servo_cal_hash": (ct.c_uint32, [ct.POINTER(ServoCal), ct.c_uint32]),
+    }
+    for name, (res, args) in sigs.items():
+        fn = getattr(lib, name)
+        fn.restype = res
+        fn.argtypes = args
+
+
+def load(path: str | os.PathLike[str] | None = None) -> ct.CDLL:
+    """Load (building if needed) libratfw once and check the struct layouts."""
+    global _lib
+    if _lib is not None and path is None:
+        return _lib
+    lib = ct.CDLL(str(path if path is not None else ensure_built()))
+    _declare(lib)
+    for which, mirror in _ABI.items():
+        size = lib.ratfw_host_sizeof(which)
+        if size != ct.sizeof(mirror):
+            raise RuntimeError(
+                f"libratfw ABI mismatch: {mirror.__name__} is {size} bytes in C, "
+                f"{ct.sizeof(mirror)} in Python; rebuild (rat_hil.firmware_lib.ensure_built)"
+            )
+    if path is None:
+        _lib = lib
+    return lib
+
+
+# ---- helpers ---------------------------------------------------------------------------------
+def _f32_array(values: Iterable[float], n: int) -> Any:
+    arr = np.asarray(list(values) if not isinstance(values, np.ndarray) else values, np.float32)
+    if arr.shape != (n,):
+        raise ValueError(f"expected {n} values, got shape {arr.shape}")
+    return (ct.c_float * n)(*arr.tolist())
+
+
+def contact_bits(contact: Any) -> int:
+    """Contact bits from an int mask or a sequence of 4 booleans (FL, FR, RL, RR)."""
+    if isinstance(contact, (int, np.integer)):
+        return int(contact) & 0x0F
+    return int(sum(1 << k for k in range(N_FEET) if bool(contact[k])))
+
+
+def make_sample(reading: Any = None, **fields: Any) -> SensorSample:
+    """A SensorSample from an object or mapping with vel, gyro, quat and contact/contacts
+    (acc and foot_force optional), or from keyword arguments."""
+    data: dict[str, Any] = {}
+    if reading is not None:
+        if isinstance(reading, dict):
+            data.update(reading)
+        else:
+            for name in ("acc", "gyro", "vel", "quat", "foot_force", "contact", "contacts"):
+                if hasattr(reading, name):
+                    data[name] = getattr(reading, name)
+    data.update(fields)
+    s = SensorSample()
+    for name, n in (("acc", 3), ("gyro", 3), ("vel", 3), ("quat", 4), ("foot_force", 4)):
+        if name in data and data[name] is not None:
+            setattr(s, name, _f32_array(data[name], n))
+    if "quat" not in data:
+        s.quat[0] = 1.0
+    c = data.get("contacts", data.get("contact", 0))
+    s.contacts = contact_bits(c)
+    return s
+
+
+def _to_cluster_state(c: CClusterState) -> ClusterState:
+    return ClusterState(
+        cluster_id=int(c.cluster_id),
+        vel=np.array(c.vel[:], np.float32),
+        gyro=np.array(c.gyro[:], np.float32),
+        quat=np.array(c.quat[:], np.float32),
+        contact=np.array([(c.contacts >> k) & 1 for k in range(N_FEET)], bool),
+        n_air=int(c.n_air),
+        n_ticks=int(c.n_ticks),
+        flags=int(c.flags),
+    )
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """Servo outputs of one tick (ratfw_servo_out_t)."""
+
+    pulse_us: np.ndarray  # (8,) uint16, 0 = no pulse
+    angle_rad: np.ndarray  # (8,) float32, applied (limited) angle
+    tick: int
+    cluster_id: int
+    flags: int
+    state: int
+    enabled: bool
+    tick_in_cluster: int
+
+    @classmethod
+    def from_c(cls, o: ServoOut) -> Outputs:
+        return cls(
+            pulse_us=np.array(o.pulse_us[:], np.uint16),
+            angle_rad=np.array(o.angle_rad[:], np.float32),
+            tick=int(o.tick),
+            cluster_id=int(o.cluster_id),
+            flags=int(o.flags),
+            state=int(o.state),
+            enabled=bool(o.enabled),
+            tick_in_cluster=int(o.tick_in_cluster),
+        )
+
+
+# ---- the time-cluster filter -----------------------------------------------------------------
+class CCluster:
+    """The C time-cluster filter, with the interface of rat_hil.cluster.TimeCluster."""
+
+    def __init__(self, mode: str = "mean") -> None:
+        if mode not in OBS_MODES:
+            raise ValueError(f"mode must be one of {tuple(OBS_MODES)}, got {mode!r}")
+        self._lib = load()
+        self.mode = mode
+        self._c = CClusterFilter()
+        self._lib.ratfw_cluster_init(ct.byref(self._c), OBS_MODES[mode])
+
+    @property
+    def k(self) -> int:
+        return int(self._c.k)
+
+    @property
+    def n_air(self) -> int:
+        return int(self._c.n_air)
+
+    def reset(self) -> None:
+        self._lib.ratfw_cluster_reset(ct.byref(self._c))
+
+    def add(self, reading: Any) -> None:
+        s = make_sample(reading)
+        self._lib.ratfw_cluster_add(ct.byref(self._c), s.vel, s.gyro, s.quat, s.contacts)
+
+    def close(self, cluster_id: int, flags: int = 0) -> ClusterState:
+        out = CClusterState()
+        if self._lib.ratfw_cluster_close(ct.byref(self._c), cluster_id, flags, ct.byref(out)):
+            raise RuntimeError("cannot close a time cluster that received no tick")
+        return _to_cluster_state(out)
+
+
+# ---- servo mapping ---------------------------------------------------------------------------
+def servo_cal(
+    centre_us: float = 1500.0,
+    us_per_rad: float | None = None,
+    min_rad: float | None = None,
+    max_rad: float | None = None,
+    min_us: int = 700,
+    max_us: int = 2300,
+    direction: int = 1,
+) -> ServoCal:
+    """A servo calibration; unspecified fields take the firmware defaults."""
+    cal = ServoCal()
+    load().ratfw_servo_cal_default(ct.byref(cal))
+    cal.centre_us = centre_us
+    if us_per_rad is not None:
+        cal.us_per_rad = us_per_rad
+    if min_rad is not None:
+        cal.min_rad = min_rad
+    if max_rad is not None:
+        cal.max_rad = max_rad
+    cal.min_us, cal.max_us, cal.direction = min_us, max_us, direction
+    return cal
+
+
+def _cal(cal: ServoCal | None) -> ServoCal:
+    return cal if cal is not None else servo_cal()
+
+
+def servo_map(action: float, cal: ServoCal | None = None) -> tuple[float, int, int]:
+    """Normalised action -> (applied angle rad, pulse us, RATFW_MAP_* bits)."""
+    q, us = ct.c_float(), ct.c_uint16()
+    bits = load().ratfw_servo_map(ct.byref(_cal(cal)), action, ct.byref(q), ct.byref(us))
+    return q.value, us.value, int(bits)
+
+
+def angle_to_us(angle_rad: float, cal: ServoCal | None = None) -> tuple[float, int, int]:
+    """Angle -> (applied angle rad, pulse us, bits)."""
+    q, us = ct.c_float(), ct.c_uint16()
+    bits = load().ratfw_servo_angle_to_us(ct.byref(_cal(cal)), angle_rad, ct.byref(q), ct.byref(us))
+    return q.value, us.value, int(bits)
+
+
+def us_to_angle(pulse_us: float, cal: ServoCal | None = None) -> float:
+    """Pulse width -> servo angle (the SITL's inverse mapping)."""
+    return float(load().ratfw_servo_us_to_angle(ct.byref(_cal(cal)), pulse_us))
+
+
+def calibration_hash(cals: Sequence[ServoCal]) -> int:
+    arr = (ServoCal * len(cals))(*cals)
+    return int(load().ratfw_servo_cal_hash(arr, len(cals)))
+
+
+# ---- the whole firmware ----------------------------------------------------------------------
+class Firmware:
+    """One firmware instance (a caller-owned ratfw_t) driven from Python.
+
+    Keyword arguments override the defaults of ratfw_config_default(): tick_hz, robot_id,
+    watchdog_ticks (0 = off), n_step, obs_mode ("mean"/"last" or 0/1), lockstep, telemetry,
+    hil, system_id, component_id.
+    """
+
+    def __init__(self, **config: Any) -> None:
+        self._lib = load()
+        size = self._lib.ratfw_sizeof()
+        self._buf = (ct.c_uint64 * ((size + 7) // 8))()  # 8-byte aligned storage
+        self._fw = ct.cast(self._buf, ct.c_void_p)
+        cfg = Config()
+        self._lib.ratfw_config_default(ct.byref(cfg))
+        for key, value in config.items():
+            if key == "obs_mode" and isinstance(value, str):
+                value = OBS_MODES[value]
+            if not hasattr(cfg, key):
+                raise TypeError(f"unknown firmware config field {key!r}")
+            setattr(cfg, key, value)
+        if self._lib.ratfw_init(self._fw, ct.byref(cfg)) != RESULT_ACCEPTED:
+            raise ValueError(f"invalid firmware configuration {config}")
+        self._out = ServoOut()
+        self._tx = ct.create_string_buffer(4096)
+
+    # ticks
+    def step(self, sample: Any = None) -> tuple[int, Outputs]:
+        s = sample if isinstance(sample, SensorSample) or sample is None else make_sample(sample)
+        r = self._lib.ratfw_step(
+            self._fw, ct.byref(s) if s is not None else None, ct.byref(self._out)
+        )
+        return int(r), Outputs.from_c(self._out)
+
+    def tick_begin(self) -> tuple[int, Outputs]:
+        r = self._lib.ratfw_tick_begin(self._fw, ct.byref(self._out))
+        return int(r), Outputs.from_c(self._out)
+
+    def tick_end(self, sample: Any = None) -> int:
+        s = sample if isinstance(sample, SensorSample) or sample is None else make_sample(sample)
+        return int(self._lib.ratfw_tick_end(self._fw, ct.byref(s) if s is not None else None))
+
+    def step_hil(self) -> tuple[int, Outputs]:
+        r = self._lib.ratfw_step_hil(self._fw, ct.byref(self._out))
+        return int(r), Outputs.from_c(self._out)
+
+    # link
+    def rx(self, data: bytes) -> int:
+        data = bytes(data)
+        return int(self._lib.ratfw_rx(self._fw, data, len(data)))
+
+    def tx(self) -> bytes:
+        """Drain every pending outgoing byte."""
+        chunks = []
+        while True:
+            n = self._lib.ratfw_tx_pop(self._fw, self._tx, len(self._tx))
+            if n == 0:
+                return b"".join(chunks)
+            chunks.append(self._tx.raw[:n])
+
+    @property
+    def tx_pending(self) -> int:
+        return int(self._lib.ratfw_tx_pending(self._fw))
+
+    # logical messages as direct calls
+    def hello(self, protocol_version: int = PROTOCOL_VERSION) -> int:
+        return int(self._lib.ratfw_hello(self._fw, protocol_version))
+
+    def command(self, cmd: int) -> int:
+        return int(self._lib.ratfw_command(self._fw, cmd))
+
+    def arm(self) -> int:
+        """Handshake (if not done) and arm."""
+        self.hello()
+        return self.command(CMD_ARM)
+
+    def disarm(self) -> int:
+        return self.command(CMD_DISARM)
+
+    def set_config(self, **changes: Any) -> int:
+        cfg = Config.from_buffer_copy(self._lib.ratfw_config(self._fw).contents)
+        for key, value in changes.items():
+            if key == "obs_mode" and isinstance(value, str):
+                value = OBS_MODES[value]
+            setattr(cfg, key, value)
+        return int(self._lib.ratfw_set_config(self._fw, ct.byref(cfg)))
+
+    def set_action(self, cluster_id: int, action: Sequence[float]) -> int:
+        return int(self._lib.ratfw_set_action(self._fw, cluster_id, _f32_array(action, N_SERVOS)))
+
+    def set_calibration(self, servo: int, cal: ServoCal) -> int:
+        return int(self._lib.ratfw_set_calibration(self._fw, servo, ct.byref(cal)))
+
+    def hil_sample(self, sample: Any, host_tick: int) -> None:
+        s = sample if isinstance(sample, SensorSample) else make_sample(sample)
+        self._lib.ratfw_hil_sample(self._fw, ct.byref(s), host_tick)
+
+    # inspection
+    @property
+    def state(self) -> int:
+        return int(self._lib.ratfw_state(self._fw))
+
+    @property
+    def fault(self) -> int:
+        return int(self._lib.ratfw_fault(self._fw))
+
+    @property
+    def flags(self) -> int:
+        return int(self._lib.ratfw_flags(self._fw))
+
+    @property
+    def tick_count(self) -> int:
+        return int(self._lib.ratfw_tick_count(self._fw))
+
+    @property
+    def config(self) -> dict[str, Any]:
+        c = self._lib.ratfw_config(self._fw).contents
+        return {name: getattr(c, name) for name, _ in Config._fields_}
+
+    @property
+    def counters(self) -> dict[str, int]:
+        c = self._lib.ratfw_counters(self._fw).contents
+        return {name: int(getattr(c, name)) for name, _ in Counters._fields_}
+
+    @property
+    def last_cluster(self) -> ClusterState:
+        return _to_cluster_state(self._lib.ratfw_last_cluster(self._fw).contents)
+
+    @property
+    def last_cluster_tick(self) -> int:
+        return int(self._lib.ratfw_last_cluster(self._fw).contents.tick)
+
+    def calibration(self, servo: int) -> ServoCal:
+        ptr = self._lib.ratfw_calibration(self._fw, servo)
+        if not ptr:
+            raise IndexError(servo)
+        return ServoCal.from_buffer_copy(ptr.contents)
+
+    @property
+    def calibration_hash(self) -> int:
+        return int(self._lib.ratfw_calibration_hash(self._fw))
+
+
+__all__ = [
+    "CCluster",
+    "Firmware",
+    "Outputs",
+    "SensorSample",
+    "ServoCal",
+    "angle_to_us",
+    "build",
+    "calibration_hash",
+    "ensure_built",
+    "load",
+    "make_sample",
+    "servo_cal",
+    "servo_map",
+    "us_to_angle",
+]

@@ -1,0 +1,269 @@
+<?xml version="1.0"?>
+<!--
+  rat_hil MAVLink 2 dialect: the link between the rat-hil host runtime and the rat robot
+  firmware (docs/protocol.md is the specification; this file is the single source of truth
+  for the wire format).  C headers and the Python module are generated from this file by
+  pymavlink's mavgen; neither side has a hand-written codec.
+
+  Message ids live in the private block 44000..44099, which no dialect shipped with
+  pymavlink uses (tests/test_protocol.py checks this).  The dialect is self-contained (it
+  includes no other XML) and defines its own heartbeat, so the wire format depends on this
+  file alone.
+
+  Conventions: host = the rat-hil runtime (system id 255), firmware = the robot MCU or the
+  SITL (system id 1, component id 1).  Foot order FL, FR, RL, RR; bit k of a contact mask is
+  foot k.  Servo order fl_hip, fl_reel, fr_hip, fr_reel, rl_hip, rl_reel, rr_hip, rr_reel.
+  Quaternions are (w, x, y, z).
+-->
+<mavlink>
+  <version>1</version>
+  <dialect>0</dialect>
+  <enums>
+    <enum name="RAT_PROTOCOL">
+      <description>Protocol constants.</description>
+      <entry value="1" name="RAT_PROTOCOL_VERSION">
+        <description>Version of this protocol. Bumped on any incompatible change of messages or semantics; the firmware refuses to arm until a RAT_HELLO with this version was received.</description>
+      </entry>
+    </enum>
+    <enum name="RAT_NODE">
+      <description>Sender of a RAT_HEARTBEAT.</description>
+      <entry value="1" name="RAT_NODE_HOST"><description>The host runtime.</description></entry>
+      <entry value="2" name="RAT_NODE_FIRMWARE"><description>The firmware (MCU or SITL).</description></entry>
+    </enum>
+    <enum name="RAT_STATE">
+      <description>Firmware state machine.</description>
+      <entry value="0" name="RAT_STATE_DISARMED"><description>Servo outputs off (no pulses, servos limp). Configuration and calibration may be changed.</description></entry>
+      <entry value="1" name="RAT_STATE_ARMED"><description>Servos at their neutral (centre) pulse, waiting for the first action.</description></entry>
+      <entry value="2" name="RAT_STATE_RUNNING"><description>Executing actions cluster by cluster.</description></entry>
+      <entry value="3" name="RAT_STATE_FAULT"><description>Servo outputs off after an internal fault; needs RAT_CMD_CLEAR_FAULT.</description></entry>
+    </enum>
+    <enum name="RAT_OBS_MODE">
+      <description>How a cluster state is formed from the ticks of its cluster.</description>
+      <entry value="0" name="RAT_OBS_MODE_MEAN"><description>Incremental mean of vel, gyro, quat and OR of contacts over the cluster (paper eq. 5).</description></entry>
+      <entry value="1" name="RAT_OBS_MODE_LAST"><description>Values and contacts of the last tick of the cluster.</description></entry>
+    </enum>
+    <enum name="RAT_FOOT" bitmask="true">
+      <description>Foot contact bits.</description>
+      <entry value="1" name="RAT_FOOT_FL"><description>Front left.</description></entry>
+      <entry value="2" name="RAT_FOOT_FR"><description>Front right.</description></entry>
+      <entry value="4" name="RAT_FOOT_RL"><description>Rear left.</description></entry>
+      <entry value="8" name="RAT_FOOT_RR"><description>Rear right.</description></entry>
+    </enum>
+    <enum name="RAT_FLAG" bitmask="true">
+      <description>Status flags of a cluster, a tick or the firmware.</description>
+      <entry value="1" name="RAT_FLAG_LATE"><description>The next action was late: the cluster held (re-executed) the previous action.</description></entry>
+      <entry value="2" name="RAT_FLAG_WATCHDOG"><description>The link watchdog tripped (latched until the next arm).</description></entry>
+      <entry value="4" name="RAT_FLAG_FAULT"><description>The firmware is in RAT_STATE_FAULT.</description></entry>
+      <entry value="8" name="RAT_FLAG_ACTION_REJECTED"><description>The action contained a non-finite value and was rejected; the last valid action was held.</description></entry>
+      <entry value="16" name="RAT_FLAG_ACTION_CLAMPED"><description>An action component was outside [-1, 1] and was clamped.</description></entry>
+      <entry value="32" name="RAT_FLAG_SERVO_LIMITED"><description>A servo angle or pulse was limited by its calibration limits.</description></entry>
+      <entry value="64" name="RAT_FLAG_LOCKSTEP"><description>Lockstep mode is on.</description></entry>
+      <entry value="128" name="RAT_FLAG_SENSOR_INVALID"><description>A sensor sample contained a non-finite value (replaced by the previous sample).</description></entry>
+      <entry value="256" name="RAT_FLAG_SEQ_GAP"><description>Host frames were skipped or repeated (sequence numbers) since the previous cluster state.</description></entry>
+      <entry value="512" name="RAT_FLAG_ACTION_OVERWRITTEN"><description>More than one action arrived for one cluster boundary; the newest was used.</description></entry>
+      <entry value="1024" name="RAT_FLAG_TX_OVERFLOW"><description>Outgoing frames were dropped because the TX buffer was full.</description></entry>
+      <entry value="2048" name="RAT_FLAG_HANDSHAKE"><description>A RAT_HELLO with a matching protocol version was received.</description></entry>
+    </enum>
+    <enum name="RAT_FAULT">
+      <description>Fault codes.</description>
+      <entry value="0" name="RAT_FAULT_NONE"><description>No fault.</description></entry>
+      <entry value="1" name="RAT_FAULT_SENSOR"><description>Too many consecutive invalid sensor samples.</description></entry>
+      <entry value="2" name="RAT_FAULT_CONFIG"><description>Invalid configuration or calibration.</description></entry>
+      <entry value="3" name="RAT_FAULT_HOST"><description>Fault requested by the host (RAT_CMD_FAULT).</description></entry>
+    </enum>
+    <enum name="RAT_CMD">
+      <description>Commands of RAT_COMMAND.</description>
+      <entry value="1" name="RAT_CMD_ARM"><description>DISARMED -> ARMED (servos to neutral). Needs a prior handshake and a valid configuration.</description></entry>
+      <entry value="2" name="RAT_CMD_DISARM"><description>Any state except FAULT -> DISARMED (servos off).</description></entry>
+      <entry value="3" name="RAT_CMD_CLEAR_FAULT"><description>FAULT -> DISARMED.</description></entry>
+      <entry value="4" name="RAT_CMD_FAULT"><description>Any state -> FAULT (emergency stop from the host).</description></entry>
+      <entry value="5" name="RAT_CMD_GET_CONFIG"><description>Firmware answers RAT_CONFIG.</description></entry>
+      <entry value="6" name="RAT_CMD_GET_STATUS"><description>Firmware answers RAT_STATUS.</description></entry>
+      <entry value="7" name="RAT_CMD_RESET_COUNTERS"><description>Zero the link and timing counters of RAT_STATUS.</description></entry>
+    </enum>
+    <enum name="RAT_RESULT">
+      <description>Result of a command or set request.</description>
+      <entry value="0" name="RAT_RESULT_ACCEPTED"><description>Done.</description></entry>
+      <entry value="1" name="RAT_RESULT_DENIED"><description>Not allowed in the current state (see the state field).</description></entry>
+      <entry value="2" name="RAT_RESULT_INVALID"><description>Invalid parameter.</description></entry>
+      <entry value="3" name="RAT_RESULT_UNSUPPORTED"><description>Unknown command.</description></entry>
+      <entry value="4" name="RAT_RESULT_NO_HANDSHAKE"><description>No RAT_HELLO with a matching protocol version yet.</description></entry>
+    </enum>
+    <enum name="RAT_CAP" bitmask="true">
+      <description>Firmware capabilities (RAT_INFO.capabilities).</description>
+      <entry value="1" name="RAT_CAP_LOCKSTEP"><description>Lockstep mode.</description></entry>
+      <entry value="2" name="RAT_CAP_TELEMETRY"><description>Per-tick telemetry (RAT_TICK_TELEMETRY).</description></entry>
+      <entry value="4" name="RAT_CAP_HIL"><description>Hardware/software-in-the-loop: accepts RAT_HIL_SENSOR, sends RAT_HIL_SERVO.</description></entry>
+      <entry value="8" name="RAT_CAP_CALIBRATION"><description>Calibration get/set.</description></entry>
+      <entry value="16" name="RAT_CAP_OBS_LAST"><description>Observation mode RAT_OBS_MODE_LAST.</description></entry>
+    </enum>
+    <enum name="RAT_SEVERITY">
+      <description>Severity of RAT_STATUSTEXT (syslog order).</description>
+      <entry value="0" name="RAT_SEVERITY_EMERGENCY"><description>System unusable.</description></entry>
+      <entry value="3" name="RAT_SEVERITY_ERROR"><description>Error.</description></entry>
+      <entry value="4" name="RAT_SEVERITY_WARNING"><description>Warning.</description></entry>
+      <entry value="6" name="RAT_SEVERITY_INFO"><description>Information.</description></entry>
+      <entry value="7" name="RAT_SEVERITY_DEBUG"><description>Debug.</description></entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="44000" name="RAT_HEARTBEAT">
+      <description>Liveness, both ways, 1 Hz. Any valid host frame feeds the firmware watchdog; the host treats a firmware silent for longer than its timeout as a fault.</description>
+      <field type="uint32_t" name="tick">Firmware: tick counter. Host: its own counter (informative).</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Firmware: current status flags. Host: 0.</field>
+      <field type="uint8_t" name="node" enum="RAT_NODE">Sender.</field>
+      <field type="uint8_t" name="state" enum="RAT_STATE">Firmware: state. Host: 0.</field>
+    </message>
+    <message id="44001" name="RAT_HELLO">
+      <description>Host -> firmware: start of the handshake. The firmware answers RAT_INFO.</description>
+      <field type="uint32_t" name="nonce">Arbitrary value, echoed in RAT_INFO.</field>
+      <field type="uint16_t" name="protocol_version">RAT_PROTOCOL_VERSION of the host.</field>
+    </message>
+    <message id="44002" name="RAT_INFO">
+      <description>Firmware -> host: answer to RAT_HELLO.</description>
+      <field type="uint32_t" name="nonce">Nonce of the RAT_HELLO answered.</field>
+      <field type="uint32_t" name="firmware_version">Firmware version, major &lt;&lt; 16 | minor &lt;&lt; 8 | patch.</field>
+      <field type="uint32_t" name="robot_id">Robot identifier (0 = SITL / unknown).</field>
+      <field type="uint32_t" name="capabilities" enum="RAT_CAP" display="bitmask">Capabilities.</field>
+      <field type="uint32_t" name="calibration_hash">FNV-1a 32 hash of the servo calibration table (docs/protocol.md).</field>
+      <field type="float" name="tick_hz" units="Hz">Tick (servo frame) rate.</field>
+      <field type="uint16_t" name="protocol_version">RAT_PROTOCOL_VERSION of the firmware.</field>
+      <field type="uint16_t" name="watchdog_ticks">Watchdog timeout in ticks (0 = off).</field>
+      <field type="uint8_t" name="servo_count">Number of servos.</field>
+      <field type="uint8_t" name="n_step">Ticks per cluster.</field>
+      <field type="uint8_t" name="obs_mode" enum="RAT_OBS_MODE">Observation mode.</field>
+      <field type="uint8_t" name="state" enum="RAT_STATE">Current state.</field>
+    </message>
+    <message id="44003" name="RAT_COMMAND">
+      <description>Host -> firmware: state machine and housekeeping commands. Answered by RAT_COMMAND_ACK.</description>
+      <field type="uint8_t" name="command" enum="RAT_CMD">Command.</field>
+    </message>
+    <message id="44004" name="RAT_COMMAND_ACK">
+      <description>Firmware -> host: result of a RAT_COMMAND or RAT_CONFIG_SET.</description>
+      <field type="uint32_t" name="tick">Firmware tick counter.</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Status flags after the command.</field>
+      <field type="uint8_t" name="command">RAT_CMD value, or 0 for RAT_CONFIG_SET.</field>
+      <field type="uint8_t" name="result" enum="RAT_RESULT">Result.</field>
+      <field type="uint8_t" name="state" enum="RAT_STATE">State after the command.</field>
+    </message>
+    <message id="44005" name="RAT_CONFIG_SET">
+      <description>Host -> firmware: set the run configuration. Only while DISARMED; answered by RAT_COMMAND_ACK (command 0) and, if accepted, RAT_CONFIG.</description>
+      <field type="uint16_t" name="watchdog_ticks">Watchdog timeout in ticks (0 = off).</field>
+      <field type="uint8_t" name="n_step">Ticks per cluster, 1..16.</field>
+      <field type="uint8_t" name="obs_mode" enum="RAT_OBS_MODE">Observation mode.</field>
+      <field type="uint8_t" name="lockstep">1 = lockstep (wait for each action), 0 = free running (hold and flag).</field>
+      <field type="uint8_t" name="telemetry">1 = send RAT_TICK_TELEMETRY every tick, 0 = off.</field>
+      <field type="uint8_t" name="hil">1 = send RAT_HIL_SERVO every tick, 0 = off.</field>
+    </message>
+    <message id="44006" name="RAT_CONFIG">
+      <description>Firmware -> host: the effective run configuration.</description>
+      <field type="float" name="tick_hz" units="Hz">Tick rate (fixed by the firmware).</field>
+      <field type="uint16_t" name="watchdog_ticks">Watchdog timeout in ticks (0 = off).</field>
+      <field type="uint8_t" name="n_step">Ticks per cluster.</field>
+      <field type="uint8_t" name="obs_mode" enum="RAT_OBS_MODE">Observation mode.</field>
+      <field type="uint8_t" name="lockstep">Lockstep on/off.</field>
+      <field type="uint8_t" name="telemetry">Per-tick telemetry on/off.</field>
+      <field type="uint8_t" name="hil">RAT_HIL_SERVO on/off.</field>
+    </message>
+    <message id="44010" name="RAT_ACTION">
+      <description>Host -> firmware: the action of one cluster. Taken at the next cluster boundary; the newest one wins.</description>
+      <field type="uint32_t" name="cluster_id">Cluster id chosen by the host (normally increasing by one).</field>
+      <field type="float[8]" name="action">Normalised servo angles in [-1, 1]; q = a * pi/2 rad. Servo order.</field>
+    </message>
+    <message id="44011" name="RAT_CLUSTER_STATE">
+      <description>Firmware -> host: the product of one cluster, sent after its last tick.</description>
+      <field type="uint32_t" name="cluster_id">Id of the action the cluster executed (the held action's id if RAT_FLAG_LATE).</field>
+      <field type="uint32_t" name="tick">Firmware tick counter after the cluster's last tick.</field>
+      <field type="float[3]" name="vel" units="m/s">Mean (or last) trunk velocity, body frame.</field>
+      <field type="float[3]" name="gyro" units="rad/s">Mean (or last) angular velocity, body frame.</field>
+      <field type="float[4]" name="quat">Mean (or last) orientation quaternion (w, x, y, z); not renormalised.</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Flags of this cluster.</field>
+      <field type="uint16_t" name="n_air">Consecutive clusters (this one included) with no foot contact.</field>
+      <field type="uint8_t" name="contacts" enum="RAT_FOOT" display="bitmask">OR (or last) of the foot contacts over the cluster.</field>
+      <field type="uint8_t" name="n_ticks">Ticks in the cluster.</field>
+    </message>
+    <message id="44012" name="RAT_TICK_TELEMETRY">
+      <description>Firmware -> host: one tick's raw sample and applied servo pulses, every tick while telemetry is on.</description>
+      <field type="uint32_t" name="tick">Firmware tick counter of this tick.</field>
+      <field type="uint32_t" name="cluster_id">Id of the cluster this tick belongs to.</field>
+      <field type="float[3]" name="acc" units="m/s/s">Accelerometer, body frame.</field>
+      <field type="float[3]" name="gyro" units="rad/s">Gyroscope, body frame.</field>
+      <field type="float[3]" name="vel" units="m/s">Velocity, body frame.</field>
+      <field type="float[4]" name="quat">Orientation quaternion (w, x, y, z).</field>
+      <field type="float[4]" name="foot_force">Foot force (N) or raw foot sensor value, foot order.</field>
+      <field type="uint16_t[8]" name="servo_us" units="us">Applied servo pulse widths (0 = off), servo order.</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Flags.</field>
+      <field type="uint8_t" name="contacts" enum="RAT_FOOT" display="bitmask">Foot contacts of this tick.</field>
+      <field type="uint8_t" name="tick_in_cluster">1-based index of this tick in its cluster (0 outside RUNNING).</field>
+      <field type="uint8_t" name="state" enum="RAT_STATE">State.</field>
+    </message>
+    <message id="44020" name="RAT_HIL_SENSOR">
+      <description>Host (twin) -> firmware: one tick's sensor sample, for SITL and HITL. The port feeds it to the next tick.</description>
+      <field type="uint32_t" name="tick">Host's tick counter of this sample.</field>
+      <field type="float[3]" name="acc" units="m/s/s">Accelerometer, body frame.</field>
+      <field type="float[3]" name="gyro" units="rad/s">Gyroscope, body frame.</field>
+      <field type="float[3]" name="vel" units="m/s">Velocity, body frame.</field>
+      <field type="float[4]" name="quat">Orientation quaternion (w, x, y, z).</field>
+      <field type="float[4]" name="foot_force">Foot force (N), foot order.</field>
+      <field type="uint8_t" name="contacts" enum="RAT_FOOT" display="bitmask">Foot contacts.</field>
+    </message>
+    <message id="44021" name="RAT_HIL_SERVO">
+      <description>Firmware -> host (twin): the servo pulses applied in one tick, every consumed tick while hil is on.</description>
+      <field type="uint32_t" name="tick">Firmware tick counter of this tick.</field>
+      <field type="uint32_t" name="hil_tick">Tick of the RAT_HIL_SENSOR sample consumed by this tick.</field>
+      <field type="uint32_t" name="cluster_id">Cluster id of this tick.</field>
+      <field type="uint16_t[8]" name="servo_us" units="us">Applied pulse widths (0 = off), servo order.</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Flags.</field>
+      <field type="uint8_t" name="state" enum="RAT_STATE">State.</field>
+    </message>
+    <message id="44030" name="RAT_STATUSTEXT">
+      <description>Firmware -> host: human-readable event (state changes, faults, watchdog).</description>
+      <field type="uint32_t" name="tick">Firmware tick counter.</field>
+      <field type="uint8_t" name="severity" enum="RAT_SEVERITY">Severity.</field>
+      <field type="char[50]" name="text">Text, NUL-terminated if shorter than 50.</field>
+    </message>
+    <message id="44031" name="RAT_STATUS">
+      <description>Firmware -> host: state and counters, 1 Hz with the heartbeat and on RAT_CMD_GET_STATUS.</description>
+      <field type="uint32_t" name="tick">Firmware tick counter.</field>
+      <field type="uint32_t" name="rx_frames">Valid frames received.</field>
+      <field type="uint32_t" name="rx_errors">Frames dropped by the parser (CRC, length, unknown id).</field>
+      <field type="uint32_t" name="seq_skipped">Host frames missing according to sequence numbers.</field>
+      <field type="uint32_t" name="seq_repeated">Host frames with a repeated sequence number.</field>
+      <field type="uint32_t" name="late_clusters">Clusters that held the previous action.</field>
+      <field type="uint32_t" name="rejected_actions">Actions rejected (non-finite).</field>
+      <field type="uint32_t" name="tx_dropped">Outgoing frames dropped (TX buffer full).</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Status flags.</field>
+      <field type="uint16_t" name="watchdog_trips">Watchdog trips.</field>
+      <field type="uint8_t" name="state" enum="RAT_STATE">State.</field>
+      <field type="uint8_t" name="fault" enum="RAT_FAULT">Fault code (RAT_FAULT_NONE unless FAULT).</field>
+    </message>
+    <message id="44040" name="RAT_CALIB_GET">
+      <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each).</description>
+      <field type="uint8_t" name="servo">Servo index 0..7, or 255.</field>
+    </message>
+    <message id="44041" name="RAT_CALIB_SET">
+      <description>Host -> firmware: set one servo's calibration. Only while DISARMED; always answered by RAT_CALIB (the effective values and the result).</description>
+      <field type="float" name="centre_us" units="us">Pulse width at angle 0.</field>
+      <field type="float" name="us_per_rad">Pulse width change per radian (us/rad), positive.</field>
+      <field type="float" name="min_rad" units="rad">Lower angle limit.</field>
+      <field type="float" name="max_rad" units="rad">Upper angle limit.</field>
+      <field type="uint16_t" name="min_us" units="us">Lower pulse limit.</field>
+      <field type="uint16_t" name="max_us" units="us">Upper pulse limit.</field>
+      <field type="uint8_t" name="servo">Servo index 0..7.</field>
+      <field type="int8_t" name="direction">+1 or -1.</field>
+    </message>
+    <message id="44042" name="RAT_CALIB">
+      <description>Firmware -> host: one servo's calibration (answer to RAT_CALIB_GET and RAT_CALIB_SET).</description>
+      <field type="uint32_t" name="calibration_hash">Hash of the whole table after this change.</field>
+      <field type="float" name="centre_us" units="us">Pulse width at angle 0.</field>
+      <field type="float" name="us_per_rad">Pulse width change per radian (us/rad).</field>
+      <field type="float" name="min_rad" units="rad">Lower angle limit.</field>
+      <field type="float" name="max_rad" units="rad">Upper angle limit.</field>
+      <field type="uint16_t" name="min_us" units="us">Lower pulse limit.</field>
+      <field type="uint16_t" name="max_us" units="us">Upper pulse limit.</field>
+      <field type="uint8_t" name="servo">Servo index.</field>
+      <field type="int8_t" name="direction">+1 or -1.</field>
+      <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_SET was refused (values unchanged).</field>
+    </message>
+  </messages>
+</mavlink>
