@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from rat_hil.config import N_SERVOS, STATE_SIZE
+
+if TYPE_CHECKING:
+    from rat_hil.contract import PolicyContract
+    from rat_hil.robot.base import RobotInfo
 
 
 class Controller(Protocol):
@@ -23,7 +28,12 @@ class PolicyLoadError(Exception):
 
 
 class OnnxPolicy:
-    """A policy exported to ONNX, run with onnxruntime (no torch on the robot computer)."""
+    """A policy exported to ONNX, run with onnxruntime (no torch on the robot computer).
+
+    `contract` is the policy contract from the file's metadata (rat_hil.contract), or None
+    for a file without one: such a file still runs in simulation (with a warning), but
+    `check_robot` refuses it unless forced.
+    """
 
     def __init__(self, path: str | Path) -> None:
         import onnxruntime as ort
@@ -51,10 +61,47 @@ class OnnxPolicy:
                 f"{self.path}: policy maps {in_dim} inputs to {out_dim} outputs, but the "
                 f"robot state has {STATE_SIZE} numbers and there are {N_SERVOS} servos"
             )
+        if inputs[0].type != "tensor(float)":
+            raise PolicyLoadError(
+                f"{self.path}: policy input {inputs[0].name!r} is {inputs[0].type}, "
+                "expected tensor(float) (float32 state)"
+            )
         self._input = inputs[0].name
         self._output = outputs[0].name
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
         self.name = str(self.path)
+        self.contract = self._read_contract()
+
+    def _read_contract(self) -> PolicyContract | None:
+        from rat_hil.contract import CONTRACT_KEY, PolicyContract
+
+        try:
+            contract = PolicyContract.from_metadata(self.metadata)
+        except PolicyLoadError as exc:
+            raise PolicyLoadError(f"{self.path}: {exc}") from exc
+        if contract is None:
+            warnings.warn(
+                f"{self.path} has no policy contract ({CONTRACT_KEY}); it runs in simulation "
+                "but deploy refuses it unless forced. Re-export it with `rat-hil export`.",
+                stacklevel=3,
+            )
+            return None
+        # The contract must describe this very graph; a file whose metadata lies is corrupt.
+        if contract.state_size != STATE_SIZE or contract.n_servos != N_SERVOS:
+            raise PolicyLoadError(
+                f"{self.path}: contract says {contract.state_size} inputs -> "
+                f"{contract.n_servos} outputs, the graph has {STATE_SIZE} -> {N_SERVOS}"
+            )
+        return contract
+
+    def check_robot(self, info: RobotInfo, *, force: bool = False) -> None:
+        """Refuse (ContractMismatch) to run on a robot that the contract does not fit.
+
+        Deploy calls this after the handshake and before arming.
+        """
+        from rat_hil.contract import check_policy_contract
+
+        check_policy_contract(self.contract, info, force=force, policy=str(self.path))
 
     def reset(self) -> None:
         pass

@@ -1,0 +1,200 @@
+"""torch checkpoint (or ONNX file) -> ONNX policy with its full contract.
+
+The graph itself is built by export/to_onnx.py (the training side's exporter: input "state"
+(batch, 23) float32 raw state, normalisation baked in, output "action" (batch, 8), opset 17,
+dynamic batch). This module wraps it: it adds the policy contract (rat_hil.contract) to the
+metadata, checks the graph's interface (names, shapes, dtype, opset) and runs onnx.checker.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import onnx
+
+from rat_hil.config import N_SERVOS, STATE_SIZE
+from rat_hil.contract import PolicyContract, reward_constants
+from rat_hil.policy import PolicyLoadError
+
+#: The ONNX opset of every exported policy (ops used: Sub, Div, Clip, Gemm, Tanh).
+OPSET = 17
+INPUT_NAME = "state"
+OUTPUT_NAME = "action"
+#: Flat keys of the first exporter that the contract supersedes (not copied into `extra`).
+_SUPERSEDED = {
+    "rat_hil.contract", "state_layout", "state_size", "action_size", "action_scale_rad",
+    "n_step", "obs_mode", "tick_hz", "training_command", "code_revision", "seed", "evaluation",
+    "obs_normalisation", "reward_constants",
+}  # fmt: skip
+
+
+class ExportError(Exception):
+    """The model cannot be exported as a rat-hil policy."""
+
+
+def _dim(d: onnx.TensorShapeProto.Dimension) -> int | str:
+    return d.dim_value if d.HasField("dim_value") else d.dim_param or "?"
+
+
+def check_interface(model: onnx.ModelProto) -> None:
+    """The fixed policy interface: one float32 input "state" (batch, 23) -> "action" (batch, 8)."""
+    g = model.graph
+    init_names = {i.name for i in g.initializer}
+    inputs = [i for i in g.input if i.name not in init_names]
+    if len(inputs) != 1 or len(g.output) != 1:
+        raise ExportError(
+            f"expected one input and one output, got {[i.name for i in inputs]} -> "
+            f"{[o.name for o in g.output]}"
+        )
+    ends = ((inputs[0], INPUT_NAME, STATE_SIZE), (g.output[0], OUTPUT_NAME, N_SERVOS))
+    for vi, name, width in ends:
+        t = vi.type.tensor_type
+        dims = [_dim(d) for d in t.shape.dim]
+        if vi.name != name:
+            raise ExportError(f"tensor {vi.name!r} must be named {name!r}")
+        if t.elem_type != onnx.TensorProto.FLOAT:
+            kind = onnx.TensorProto.DataType.Name(t.elem_type)
+            raise ExportError(f"{name!r} must be float32, is {kind}")
+        if len(dims) != 2 or dims[1] != width:
+            raise ExportError(f"{name!r} must have shape (batch, {width}), has {dims}")
+    opset = next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
+    if opset != OPSET:
+        raise ExportError(f"graph uses opset {opset}, the policy contract states opset {OPSET}")
+
+
+def attach_contract(model: onnx.ModelProto, contract: PolicyContract) -> onnx.ModelProto:
+    """Replace the model's metadata by the contract (keeping unrelated keys), then check."""
+    old = {p.key: p.value for p in model.metadata_props}
+    keep = {k: v for k, v in old.items() if k not in _SUPERSEDED}
+    meta = {**keep, **contract.to_metadata()}
+    del model.metadata_props[:]
+    for key in sorted(meta):
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, meta[key]
+    model.producer_name = "rat-hil export"
+    check_interface(model)
+    onnx.checker.check_model(model)
+    return model
+
+
+def _load_evaluation(path: Path | None) -> dict[str, Any] | None:
+    if path is None or not path.is_file():
+        return None
+    d = json.loads(path.read_text())
+    d.pop("episodes", None)  # the per-episode list does not belong in a model file
+    return d
+
+
+def export_checkpoint(
+    checkpoint: str | Path, out: str | Path, *, evaluation: str | Path | None = None
+) -> PolicyContract:
+    """Export a rat_hil.training checkpoint to `out` with its contract; returns the contract.
+
+    The evaluation result is read from `evaluation` or, by default, from evaluation.json next
+    to the checkpoint (what `rat-hil train --eval-episodes` writes).
+    """
+    import torch
+
+    from export import to_onnx
+
+    checkpoint, out = Path(checkpoint), Path(out)
+    to_onnx.export_checkpoint(checkpoint, out)  # the graph and the minimal metadata
+    d = torch.load(checkpoint, weights_only=False)
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.normalizer import RunningMeanStd
+
+    cfg = TrainConfig.from_dict(d["config"])
+    rms = RunningMeanStd((STATE_SIZE,))
+    rms.load_state_dict(d["rms"])
+    eval_path = Path(evaluation) if evaluation else checkpoint.parent / "evaluation.json"
+    model = onnx.load(str(out))
+    old = {p.key: p.value for p in model.metadata_props}
+    contract = PolicyContract(
+        obs_layout=_layout(),
+        n_step=cfg.n_step,
+        obs_mode=cfg.obs_mode,
+        tick_hz=float(cfg.tick_hz),
+        obs_normalisation="baked_in",
+        obs_mean=tuple(float(v) for v in rms.mean),
+        obs_std=tuple(float(v) for v in rms.std),
+        obs_clip=float(cfg.obs_clip),
+        reward=reward_constants(),
+        training_command=str(d.get("command", "")),
+        code_revision=old.get("code_revision", to_onnx.code_revision()),
+        seed=int(cfg.seed),
+        evaluation=_load_evaluation(eval_path),
+        opset=OPSET,
+    )
+    attach_contract(model, contract)
+    onnx.save(model, str(out))
+    return contract
+
+
+def export_onnx(
+    src: str | Path,
+    out: str | Path,
+    *,
+    evaluation: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> PolicyContract:
+    """Re-export an ONNX policy with a full contract (upgrading schema-0 metadata).
+
+    A file without any contract needs n_step, obs_mode and tick_hz in `overrides`.
+    """
+    model = onnx.load(str(src))
+    try:
+        check_interface(model)
+    except ExportError as exc:
+        raise ExportError(f"{src}: {exc}") from exc
+    meta = {p.key: p.value for p in model.metadata_props}
+    try:
+        old = PolicyContract.from_metadata(meta)
+    except PolicyLoadError as exc:
+        raise ExportError(f"{src}: {exc}") from exc
+    fields: dict[str, Any] = {}
+    if old is not None:
+        fields = {k: getattr(old, k) for k in PolicyContract.__dataclass_fields__}
+    fields.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    missing = [k for k in ("n_step", "obs_mode", "tick_hz") if k not in fields]
+    if missing:
+        opts = ", ".join("--" + m.replace("_", "-") for m in missing)
+        raise ExportError(f"{src} has no policy contract; give {opts}")
+    fields.setdefault("obs_layout", _layout())
+    if not fields.get("reward"):
+        fields["reward"] = reward_constants()
+    fields["opset"] = OPSET
+    fields.pop("schema", None)
+    if evaluation is not None:
+        fields["evaluation"] = _load_evaluation(Path(evaluation))
+    contract = PolicyContract(**fields)
+    attach_contract(model, contract)
+    onnx.save(model, str(out))
+    return contract
+
+
+def torch_module(checkpoint: str | Path) -> Any:
+    """The exact torch module that to_onnx exports (normalisation + mean MLP + clip), in eval
+    mode; used by the parity check."""
+    import torch
+
+    from export import to_onnx
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.model import ActorCritic
+    from rat_hil.training.normalizer import RunningMeanStd
+
+    d = torch.load(checkpoint, weights_only=False)
+    cfg = TrainConfig.from_dict(d["config"])
+    model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
+    model.load_state_dict(d["model"])
+    rms = RunningMeanStd((STATE_SIZE,))
+    rms.load_state_dict(d["rms"])
+    # _Deployed is to_onnx's wrapper; reused so that parity tests the graph that ships.
+    return to_onnx._Deployed(model.mu, rms.mean, rms.std, cfg.obs_clip).eval()
+
+
+def _layout() -> tuple[str, ...]:
+    from rat_hil.env import OBS_LAYOUT
+
+    return OBS_LAYOUT

@@ -1,0 +1,293 @@
+"""The policy contract: what a policy assumes about the robot, stored in its ONNX file.
+
+A policy is only meaningful on a robot that builds the same state s_t (eq. 6) with the same
+cluster length, observation mode and tick rate, and that maps actions to servo angles with the
+same scale. The contract records those assumptions at export time, next to where the policy
+came from (training command, code revision, seed, evaluation result). Loading a policy for a
+robot checks the contract against the robot's RobotInfo and refuses a mismatch before
+anything is armed (docs/policy-contract.md).
+
+Storage: one JSON document under the ONNX metadata_props key ``rat_hil.contract`` (the
+source of truth), plus flat, human-readable keys (n_step, tick_hz, ...) for tools such as
+Netron or `python -c "import onnx; ..."`. Files written by the first minimal exporter (which
+stored the string ``rat-hil-policy/0`` under that key and the values as flat keys) are read as
+schema 0. Runtime code: numpy-free and torch-free on purpose.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from rat_hil.config import N_SERVOS, RewardConfig
+from rat_hil.policy import PolicyLoadError
+from rat_hil.robot.base import RobotInfo
+
+#: metadata_props key of the JSON contract.
+CONTRACT_KEY = "rat_hil.contract"
+#: Current schema; bump when a field changes meaning.
+SCHEMA = "rat-hil-policy/1"
+#: What the first exporter wrote under CONTRACT_KEY (flat keys only).
+SCHEMA_V0 = "rat-hil-policy/0"
+
+#: Action a in [-1, 1] -> servo angle q = a * pi/2 (paper eq. 1).
+ACTION_SCALE_RAD = math.pi / 2
+
+#: Units of the raw state entries, per group of OBS_LAYOUT names (the policy's inputs are raw;
+#: any normalisation is inside the graph).
+OBS_UNITS = {
+    "action": "normalised servo angle in [-1, 1] (q = a * action_scale_rad)",
+    "reward": "reward of the previous cluster (eq. 7), dimensionless",
+    "vel": "m/s, trunk frame, cluster mean",
+    "gyro": "rad/s, trunk frame, cluster mean",
+    "quat": "unit quaternion (w, x, y, z), cluster mean, not renormalised",
+    "contact": "0/1, OR over the cluster's ticks",
+}
+
+#: Absolute tolerance when comparing tick rates (floats from JSON and from firmware).
+TICK_HZ_TOL = 1e-6
+
+
+class ContractMismatch(PolicyLoadError):
+    """The policy was made for a robot that differs from this one; it must not be armed."""
+
+    def __init__(self, problems: Sequence[str], policy: str = "") -> None:
+        self.problems = list(problems)
+        head = f"policy {policy} does not fit this robot" if policy else "policy contract mismatch"
+        super().__init__(head + ":\n  - " + "\n  - ".join(self.problems))
+
+
+def default_obs_layout() -> tuple[str, ...]:
+    from rat_hil.env import OBS_LAYOUT  # env imports gymnasium; only when needed
+
+    return OBS_LAYOUT
+
+
+@dataclass(frozen=True)
+class PolicyContract:
+    """Everything a robot must agree with before it runs a policy, and the policy's origin."""
+
+    obs_layout: tuple[str, ...]
+    n_step: int
+    obs_mode: str
+    tick_hz: float
+    n_servos: int = N_SERVOS
+    action_scale_rad: float = ACTION_SCALE_RAD
+    action_clip: tuple[float, float] = (-1.0, 1.0)
+    #: "baked_in": the graph takes the raw state and normalises it itself (obs_mean/obs_std
+    #: are then informational); "none": the graph takes the raw state and never normalises.
+    obs_normalisation: str = "baked_in"
+    obs_mean: tuple[float, ...] | None = None
+    obs_std: tuple[float, ...] | None = None
+    obs_clip: float | None = None
+    reward: dict[str, Any] = field(default_factory=dict)
+    training_command: str = ""
+    code_revision: str = ""
+    seed: int | None = None
+    evaluation: dict[str, Any] | None = None
+    input_name: str = "state"
+    output_name: str = "action"
+    opset: int | None = None
+    schema: str = SCHEMA
+    extra: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def state_size(self) -> int:
+        return len(self.obs_layout)
+
+    # ---- serialisation ------------------------------------------------------------------
+    def to_json(self) -> str:
+        d = asdict(self)
+        d["obs_units"] = OBS_UNITS
+        return json.dumps(d, sort_keys=True)
+
+    def to_metadata(self) -> dict[str, str]:
+        """metadata_props entries: the JSON contract plus flat keys for humans and old tools."""
+        flat: dict[str, str] = {
+            CONTRACT_KEY: self.to_json(),
+            "state_layout": json.dumps(list(self.obs_layout)),
+            "state_size": str(self.state_size),
+            "action_size": str(self.n_servos),
+            "action_scale_rad": repr(self.action_scale_rad),
+            "n_step": str(self.n_step),
+            "obs_mode": self.obs_mode,
+            "tick_hz": repr(self.tick_hz),
+            "obs_normalisation": self.obs_normalisation,
+            "reward_constants": json.dumps(self.reward, sort_keys=True),
+            "training_command": self.training_command,
+            "code_revision": self.code_revision,
+        }
+        if self.seed is not None:
+            flat["seed"] = str(self.seed)
+        if self.evaluation is not None:
+            flat["evaluation"] = json.dumps(self.evaluation, sort_keys=True)
+        # extra never overrides a contract key.
+        return {**self.extra, **flat}
+
+    @classmethod
+    def from_metadata(cls, meta: Mapping[str, str]) -> PolicyContract | None:
+        """The contract in an ONNX file's metadata; None if it has none.
+
+        Raises PolicyLoadError if a contract is present but unreadable.
+        """
+        raw = meta.get(CONTRACT_KEY)
+        if raw is None:
+            return None
+        if raw.strip() == SCHEMA_V0:
+            return cls._from_flat(meta)
+        try:
+            d = json.loads(raw)
+            if not isinstance(d, dict):
+                raise ValueError("not a JSON object")
+            schema = str(d.get("schema", ""))
+            if schema.split("/")[0] != SCHEMA.split("/")[0]:
+                raise ValueError(f"unknown schema {schema!r}")
+            if int(schema.split("/")[1]) > int(SCHEMA.split("/")[1]):
+                raise ValueError(f"schema {schema} is newer than this rat-hil ({SCHEMA})")
+            d.pop("obs_units", None)
+            known = set(cls.__dataclass_fields__)
+            unknown = {k: v for k, v in d.items() if k not in known}
+            d = {k: v for k, v in d.items() if k in known}
+            d["obs_layout"] = tuple(d["obs_layout"])
+            d["action_clip"] = tuple(d.get("action_clip", (-1.0, 1.0)))
+            for key in ("obs_mean", "obs_std"):
+                if d.get(key) is not None:
+                    d[key] = tuple(float(v) for v in d[key])
+            d["n_step"], d["tick_hz"] = int(d["n_step"]), float(d["tick_hz"])
+            d["extra"] = {**d.get("extra", {}), **{k: json.dumps(v) for k, v in unknown.items()}}
+            return cls(**d)
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            raise PolicyLoadError(f"unreadable policy contract ({CONTRACT_KEY}): {exc}") from exc
+
+    @classmethod
+    def _from_flat(cls, meta: Mapping[str, str]) -> PolicyContract:
+        """Schema 0: the minimal exporter's flat keys (no reward constants, no obs stats)."""
+        try:
+            evaluation = json.loads(meta["evaluation"]) if "evaluation" in meta else None
+            seed = int(meta["seed"]) if meta.get("seed", "").lstrip("-").isdigit() else None
+            extra = {
+                k: v for k, v in meta.items()
+                if k in ("train_config", "train_clusters", "train_wall_s")
+            }  # fmt: skip
+            return cls(
+                obs_layout=tuple(json.loads(meta["state_layout"])),
+                n_step=int(meta["n_step"]),
+                obs_mode=meta["obs_mode"],
+                tick_hz=float(meta["tick_hz"]),
+                n_servos=int(meta.get("action_size", N_SERVOS)),
+                action_scale_rad=float(meta.get("action_scale_rad", ACTION_SCALE_RAD)),
+                training_command=meta.get("training_command", ""),
+                code_revision=meta.get("code_revision", ""),
+                seed=seed,
+                evaluation=evaluation,
+                schema=SCHEMA_V0,
+                extra=extra,
+            )
+        except (ValueError, KeyError, TypeError) as exc:
+            raise PolicyLoadError(f"unreadable policy contract ({SCHEMA_V0} keys): {exc}") from exc
+
+    # ---- the check ----------------------------------------------------------------------
+    def mismatches(self, info: RobotInfo, obs_layout: Sequence[str] | None = None) -> list[str]:
+        """Human-readable differences between this contract and a robot (empty: it fits).
+
+        `obs_layout` is the state layout the runtime builds (default: rat_hil.env.OBS_LAYOUT);
+        the robot's RobotInfo has no layout of its own because the host builds s_t from the
+        cluster state.
+        """
+        layout = tuple(obs_layout) if obs_layout is not None else default_obs_layout()
+        out: list[str] = []
+        if self.n_step != info.n_step:
+            out.append(
+                f"n_step: policy was trained with {self.n_step} ticks per cluster, the robot "
+                f"runs {info.n_step}. Configure the robot/firmware for N_step={self.n_step} "
+                f"or use a policy trained with --n-step {info.n_step}."
+            )
+        if abs(self.tick_hz - info.tick_hz) > TICK_HZ_TOL:
+            out.append(
+                f"tick_hz: policy expects a {self.tick_hz:g} Hz servo tick, the robot runs "
+                f"{info.tick_hz:g} Hz. Set the robot's tick rate to {self.tick_hz:g} Hz or "
+                f"re-train at {info.tick_hz:g} Hz."
+            )
+        if self.obs_mode != info.obs_mode:
+            out.append(
+                f"obs_mode: policy observes cluster {self.obs_mode!r} states, the robot "
+                f"reports {info.obs_mode!r}. Switch the robot's cluster mode or use a policy "
+                f"trained with --obs-mode {info.obs_mode}."
+            )
+        if self.n_servos != info.n_servos:
+            out.append(
+                f"n_servos: policy drives {self.n_servos} servos, the robot has "
+                f"{info.n_servos}. This policy is for a different robot."
+            )
+        if tuple(self.obs_layout) != layout:
+            diff = _layout_diff(tuple(self.obs_layout), layout)
+            out.append(
+                f"obs_layout: policy expects {len(self.obs_layout)} state entries, this "
+                f"runtime builds {len(layout)} ({diff}). Re-export the policy with this "
+                "rat-hil version or run it with the version that trained it."
+            )
+        if not math.isclose(self.action_scale_rad, ACTION_SCALE_RAD, rel_tol=1e-9):
+            out.append(
+                f"action_scale_rad: policy maps a=1 to {self.action_scale_rad:.6f} rad, this "
+                f"runtime maps it to {ACTION_SCALE_RAD:.6f} rad (pi/2). Re-export the policy."
+            )
+        if tuple(self.action_clip) != (-1.0, 1.0):
+            out.append(f"action_clip: policy outputs {self.action_clip}, expected (-1, 1).")
+        return out
+
+    def check_against(
+        self, info: RobotInfo, *, obs_layout: Sequence[str] | None = None, policy: str = ""
+    ) -> None:
+        """Raise ContractMismatch (naming each field, both values and the fix) on a mismatch."""
+        problems = self.mismatches(info, obs_layout)
+        if problems:
+            raise ContractMismatch(problems, policy)
+
+
+def _layout_diff(a: tuple[str, ...], b: tuple[str, ...]) -> str:
+    for i, (x, y) in enumerate(zip(a, b, strict=False)):
+        if x != y:
+            return f"first difference at index {i}: policy {x!r}, runtime {y!r}"
+    n = min(len(a), len(b))
+    if len(a) > len(b):
+        return f"policy has extra entries {list(a[n:])}"
+    return f"policy lacks entries {list(b[n:])}"
+
+
+def check_policy_contract(
+    contract: PolicyContract | None,
+    info: RobotInfo,
+    *,
+    force: bool = False,
+    policy: str = "",
+    obs_layout: Sequence[str] | None = None,
+) -> None:
+    """The check deploy runs before arming. A policy without a contract is refused unless
+    `force` (then a warning); a contract mismatch is refused unless `force` as well."""
+    if contract is None:
+        reason = (
+            f"no contract ({CONTRACT_KEY} metadata): n_step, tick rate and state layout "
+            "cannot be checked against the robot. Re-export it with `rat-hil export`, or pass "
+            "--force if you know it fits."
+        )
+        if not force:
+            raise ContractMismatch([reason], policy)
+        warnings.warn(f"policy {policy}: {reason}", stacklevel=2)
+        return
+    problems = contract.mismatches(info, obs_layout)
+    if problems and force:
+        warnings.warn("forced past a contract mismatch: " + "; ".join(problems), stacklevel=2)
+        return
+    if problems:
+        raise ContractMismatch(problems, policy)
+
+
+def reward_constants() -> dict[str, Any]:
+    """The reward constants of this code version, as stored in a contract."""
+    d = RewardConfig().as_dict()
+    d["u_dir"] = list(d["u_dir"])
+    return d
