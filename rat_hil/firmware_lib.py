@@ -207,6 +207,48 @@ def build(build_dir: Path = BUILD_DIR, quiet: bool = True) -> Path:
     return build_dir / "lib" / "libratfw.so"
 
 
+def cmake_build(
+    build_dir: Path,
+    *,
+    build_type: str = "Debug",
+    tests: bool = True,
+    sanitize: bool = False,
+    targets: Sequence[str] = (),
+    extra: Sequence[str] = (),
+) -> Path:
+    """Configure (once) and build the firmware tree in build_dir; returns build_dir.
+
+    Used by the pytest suites (ctest, golden-vector tool).  Serialised with a file lock so
+    that parallel test workers do not build the same tree at once.
+    """
+    cmake = shutil.which("cmake")
+    if cmake is None:
+        raise RuntimeError("cmake not found")
+    build_dir.mkdir(parents=True, exist_ok=True)
+    configure = [
+        cmake,
+        "-S",
+        str(FIRMWARE_DIR),
+        "-B",
+        str(build_dir),
+        f"-DCMAKE_BUILD_TYPE={build_type}",
+        f"-DRATFW_BUILD_TESTS={'ON' if tests else 'OFF'}",
+        f"-DRATFW_SANITIZE={'ON' if sanitize else 'OFF'}",
+        f"-DPython3_EXECUTABLE={sys.executable}",
+        *extra,
+    ]
+    build_cmd = [cmake, "--build", str(build_dir), "--parallel"]
+    for target in targets:
+        build_cmd += ["--target", target]
+    with open(build_dir.parent / f".{build_dir.name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        for cmd in (configure, build_cmd):
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
+    return build_dir
+
+
 def ensure_built(rebuild: bool = False) -> Path:
     """Path of the library; builds it when missing or stale (or when rebuild is set)."""
     env = os.environ.get("RATFW_LIB")
@@ -626,6 +668,7 @@ __all__ = [
     "angle_to_us",
     "build",
     "calibration_hash",
+    "cmake_build",
     "ensure_built",
     "load",
     "make_sample",

@@ -1,1 +1,4 @@
-
+# Host tools (not firmware): the golden-vector generator/decoder used by tests/test_protocol.py.
+add_executable(ratfw_vectors ratfw_vectors.c)
+target_link_libraries(ratfw_vectors PRIVATE ratfw_core)
+target_compile_options(ratfw_vectors PRIVATE -Wall -Wextra -Werror -pedantic)

@@ -11,6 +11,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "run": ("rat_hil.cli.run", "run a policy (or the open-loop gait) on a robot backend"),
     "train": ("rat_hil.cli.train", "train a policy with the paper's time-cluster learner"),
     "evaluate": ("rat_hil.cli.evaluate", "Table 2: success rate, reward, speed of a policy"),
+    "export": ("rat_hil.cli.export", "export a policy to ONNX with its contract (and to C)"),
 }
 
 
