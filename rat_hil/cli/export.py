@@ -1,0 +1,117 @@
+"""`rat-hil export CHECKPOINT -o policy.onnx [--c DIR]`: a policy with its contract (+ C).
+
+CHECKPOINT is a training checkpoint (rat-hil train's DIR/checkpoint.pt) or an existing ONNX
+policy (re-exported with a full contract; `--c` alone then only generates the C). After the
+export, a quick parity check (torch vs onnxruntime, onnxruntime vs the generated C, on random
+states) runs unless --no-check; the full 10,000-state check is `python -m export.parity`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("checkpoint", type=Path, help="checkpoint.pt of rat-hil train, or a .onnx")
+    p.add_argument("-o", "--out", type=Path, help="ONNX file to write (needed for a .pt)")
+    p.add_argument("--c", dest="c_dir", type=Path, help="also write policy.h/policy.c here")
+    p.add_argument("--prefix", default="ratfw_policy", help="C symbol prefix")
+    p.add_argument("--vectors", type=int, default=16, help="C test vectors (0: none)")
+    p.add_argument(
+        "--evaluation", type=Path, help="evaluation JSON (default: next to the checkpoint)"
+    )
+    p.add_argument("--n-step", type=int, help="contract for an ONNX file that has none")
+    p.add_argument("--obs-mode", choices=["mean", "last"])
+    p.add_argument("--tick-hz", type=float)
+    p.add_argument("--check-states", type=int, default=1000, help="states of the quick parity")
+    p.add_argument("--no-check", action="store_true", help="skip the quick parity check")
+    p.add_argument("--json", action="store_true", help="machine-readable report on stdout")
+
+
+def main(args: argparse.Namespace) -> int:
+    from export.onnx_export import ExportError, export_checkpoint, export_onnx
+    from export.to_c import UnsupportedGraph, onnx_to_c
+    from rat_hil.policy import PolicyLoadError
+
+    src: Path = args.checkpoint
+    if not src.is_file():
+        print(f"error: {src} not found", file=sys.stderr)
+        return 2
+    is_onnx = src.suffix == ".onnx"
+    if args.out is None and not (is_onnx and args.c_dir is not None):
+        print("error: give -o OUT.onnx (or --c DIR for an existing .onnx)", file=sys.stderr)
+        return 2
+    report: dict[str, Any] = {"source": str(src)}
+    tmp = tempfile.TemporaryDirectory(prefix="rat_export_")
+    try:
+        out = args.out if args.out is not None else Path(tmp.name) / "policy.onnx"
+        overrides = {"n_step": args.n_step, "obs_mode": args.obs_mode, "tick_hz": args.tick_hz}
+        if is_onnx:
+            contract = export_onnx(src, out, evaluation=args.evaluation, overrides=overrides)
+        else:
+            contract = export_checkpoint(src, out, evaluation=args.evaluation)
+        if args.out is not None:
+            report["onnx"] = str(out)
+        report["contract"] = json.loads(contract.to_json())
+        if args.c_dir is not None:
+            paths = onnx_to_c(out, args.c_dir, prefix=args.prefix, vectors=args.vectors)
+            report["c"] = [str(p) for p in paths]
+        if not args.no_check:
+            report["parity"] = _quick_parity(src, out, args, is_onnx)
+    except (ExportError, UnsupportedGraph, PolicyLoadError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        tmp.cleanup()
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _print_report(report)
+    parity = report.get("parity")
+    if parity is not None and not parity["ok"]:
+        print(f"error: parity above {parity['tolerance']:g}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _quick_parity(src: Path, out: Path, args: argparse.Namespace, is_onnx: bool) -> dict:
+    import numpy as np
+
+    from export.parity import parity, random_states
+
+    module = None
+    if not is_onnx:
+        from export.onnx_export import torch_module
+
+        module = torch_module(src)
+    states = random_states(args.check_states, np.random.default_rng(0))
+    return parity(out, states, torch_module=module, c_dir=args.c_dir)
+
+
+def _print_report(report: dict[str, Any]) -> None:
+    c = report["contract"]
+    if "onnx" in report:
+        print(f"wrote {report['onnx']}")
+    for path in report.get("c", []):
+        print(f"wrote {path}")
+    print(
+        f"contract {c['schema']}: {len(c['obs_layout'])} inputs -> {c['n_servos']} actions "
+        f"(x {c['action_scale_rad']:.4f} rad), N_step {c['n_step']}, {c['obs_mode']}, "
+        f"{c['tick_hz']:g} Hz, seed {c['seed']}, revision {c['code_revision'][:12] or '?'}"
+    )
+    if c.get("evaluation"):
+        e = c["evaluation"]
+        print(f"evaluation: {json.dumps({k: e[k] for k in list(e)[:6]})}")
+    p = report.get("parity")
+    if p is not None:
+        parts = [f"{k[:-8]} {v:.2e}" for k, v in p.items() if k.endswith("_max_abs")]
+        status = "ok" if p["ok"] else "FAILED"
+        print(
+            f"parity on {p['n_states']} random states (max abs): {', '.join(parts)} "
+            f"(tolerance {p['tolerance']:g}: {status})"
+        )
