@@ -1,0 +1,248 @@
+"""The C firmware core: its ctest suite (plain and under ASan/UBSan), and the core through the
+ctypes binding (rat_hil.firmware_lib) against hand-computed values and the Python reference.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rat_hil import firmware_lib as fl
+from rat_hil import protocol
+from rat_hil.cluster import TimeCluster
+from rat_hil.protocol import dialect
+
+REPO = Path(__file__).resolve().parents[1]
+BUILD = REPO / "firmware" / "build"
+
+pytestmark = pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
+
+
+def _ctest(build_dir: Path) -> str:
+    proc = subprocess.run(
+        ["ctest", "--test-dir", str(build_dir), "--output-on-failure"],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return proc.stdout
+
+
+def test_ctest_suite() -> None:
+    build_dir = fl.cmake_build(BUILD / "pytest-debug", build_type="Debug")
+    out = _ctest(build_dir)
+    assert "100% tests passed" in out
+    for name in ("test_cluster", "test_servo", "test_fw", "test_link", "fuzz_rx_short"):
+        assert name in out
+
+
+@pytest.mark.slow
+def test_ctest_suite_asan_ubsan() -> None:
+    build_dir = fl.cmake_build(BUILD / "pytest-asan", build_type="Debug", sanitize=True)
+    assert "100% tests passed" in _ctest(build_dir)
+
+
+def test_core_objects_have_no_globals() -> None:
+    """No mutable state outside the caller-owned ratfw_t (no .data/.bss symbols)."""
+    nm = shutil.which("nm")
+    if nm is None:
+        pytest.skip("needs nm")
+    build_dir = fl.cmake_build(BUILD / "pytest-debug", build_type="Debug")
+    objs = list((build_dir / "CMakeFiles" / "ratfw_objects.dir").rglob("*.o"))
+    assert len(objs) == 4
+    for obj in objs:
+        syms = subprocess.run([nm, str(obj)], capture_output=True, text=True, check=True).stdout
+        mutable = [
+            line
+            for line in syms.splitlines()
+            if line.split()[-2:-1] in (["b"], ["B"], ["d"], ["D"])
+        ]
+        assert not mutable, f"{obj.name}: {mutable}"
+
+
+# ---- the filter --------------------------------------------------------------------------------
+def _reading(vel, gyro, quat, contact) -> SimpleNamespace:
+    return SimpleNamespace(
+        vel=np.asarray(vel, np.float32),
+        gyro=np.asarray(gyro, np.float32),
+        quat=np.asarray(quat, np.float32),
+        contact=np.asarray(contact, bool),
+    )
+
+
+def test_c_filter_hand_values() -> None:
+    c = fl.CCluster("mean")
+    for k in range(1, 5):  # vel x = 1, 2, 3, 4 -> 2.5; contact only on tick 2 (FR)
+        c.add(_reading([k, -k, 0], [0, 0, k * k], [1, 0, 0, 0], [0, k == 2, 0, 0]))
+    s = c.close(7)
+    assert s.cluster_id == 7 and s.n_ticks == 4
+    assert s.vel.tolist() == [2.5, -2.5, 0.0]
+    assert s.gyro[2] == np.float32(7.5)
+    assert s.contact.tolist() == [False, True, False, False] and s.n_air == 0
+    c.add(_reading([0, 0, 0], [0, 0, 0], [1, 0, 0, 0], [0, 0, 0, 0]))
+    assert c.close(8).n_air == 1
+    c.reset()
+    assert c.n_air == 0
+    with pytest.raises(RuntimeError):
+        c.close(9)
+    last = fl.CCluster("last")
+    last.add(_reading([1, 1, 1], [2, 2, 2], [1, 0, 0, 0], [1, 1, 1, 1]))
+    last.add(_reading([3, 3, 3], [4, 4, 4], [0, 1, 0, 0], [0, 0, 0, 0]))
+    s = last.close(1)
+    assert s.vel.tolist() == [3, 3, 3] and s.quat.tolist() == [0, 1, 0, 0]
+    assert not s.contact.any() and s.n_air == 1
+
+
+@pytest.mark.parametrize("mode", ["mean", "last"])
+def test_c_filter_equals_python_reference_bitwise(mode: str) -> None:
+    rng = np.random.default_rng(1234)
+    c, py = fl.CCluster(mode), TimeCluster(mode)
+    for cluster_id in range(300):
+        n = int(rng.integers(1, 17))
+        for _ in range(n):
+            r = _reading(
+                rng.normal(0, 0.5, 3),
+                rng.normal(0, 3.0, 3),
+                rng.normal(0, 1.0, 4),
+                rng.random(4) < (0.02 if cluster_id % 7 == 0 else 0.4),
+            )
+            c.add(r)
+            py.add(r)
+        a, b = c.close(cluster_id), py.close(cluster_id)
+        for name in ("vel", "gyro", "quat"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), (cluster_id, name)
+        assert a.contact.tolist() == b.contact.tolist()
+        assert (a.n_air, a.n_ticks) == (b.n_air, b.n_ticks)
+
+
+# ---- servo mapping -------------------------------------------------------------------------------
+def test_servo_mapping_defaults_and_inverse() -> None:
+    assert fl.servo_map(0.0)[1:] == (1500, 0)
+    assert fl.servo_map(1.0)[1:] == (2300, 0)
+    assert fl.servo_map(-1.0)[1:] == (700, 0)
+    assert fl.servo_map(0.5)[1] == 1900
+    assert fl.servo_map(2.0)[1:] == (2300, fl.MAP_ACTION_CLAMPED)
+    q, us, bits = fl.servo_map(float("nan"))
+    assert (q, us) == (0.0, 1500) and bits & fl.MAP_LIMITED
+    assert math.isclose(fl.servo_map(1.0)[0], math.pi / 2, rel_tol=1e-7)
+    assert math.isclose(fl.us_to_angle(1900), math.pi / 4, rel_tol=1e-6)
+    cal = fl.servo_cal(centre_us=1480.0, direction=-1, min_rad=-1.0, max_us=2200)
+    assert fl.servo_map(0.0, cal)[1] == 1480
+    q, us, bits = fl.servo_map(-1.0, cal)
+    assert q == np.float32(-1.0) and us == round(1480 + 800 / (math.pi / 2)) and bits
+    for a in np.linspace(-0.6, 0.6, 25):
+        q, us, _ = fl.servo_map(float(a), cal)
+        assert abs(fl.us_to_angle(us, cal) - q) <= 0.5 / cal.us_per_rad + 1e-6
+
+
+def test_calibration_hash_python_equals_c() -> None:
+    cals = [fl.servo_cal() for _ in range(8)]
+    assert fl.calibration_hash(cals) == protocol.calibration_hash(
+        [protocol.DEFAULT_SERVO_CALIBRATION] * 8
+    )
+    cals[3] = fl.servo_cal(centre_us=1510.0, direction=-1, us_per_rad=480.0)
+    table = [protocol.DEFAULT_SERVO_CALIBRATION] * 8
+    table[3] = (1510.0, 480.0, *protocol.DEFAULT_SERVO_CALIBRATION[2:6], -1)
+    assert fl.calibration_hash(cals) == protocol.calibration_hash(table)
+
+
+# ---- the whole firmware through ctypes and bytes from pymavlink ----------------------------------
+class Host:
+    """pymavlink on the host side of a Firmware's link."""
+
+    def __init__(self, fw: fl.Firmware) -> None:
+        self.fw = fw
+        self.mav = protocol.host_mavlink()
+        self.rx = dialect.MAVLink(None)
+        self.rx.robust_parsing = True
+
+    def send(self, msg) -> None:
+        frame = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        assert self.fw.rx(frame) == 1
+
+    def recv(self) -> list:
+        msgs = self.rx.parse_buffer(self.fw.tx()) or []
+        assert all(m.get_type() != "BAD_DATA" for m in msgs)
+        return msgs
+
+
+def test_firmware_lockstep_over_pymavlink() -> None:
+    fw = fl.Firmware(lockstep=1, n_step=4, watchdog_ticks=0)
+    host = Host(fw)
+    host.send(host.mav.rat_hello_encode(99, protocol.PROTOCOL_VERSION))
+    host.send(host.mav.rat_command_encode(dialect.RAT_CMD_ARM))
+    msgs = host.recv()
+    assert any(m.get_type() == "RAT_INFO" and m.nonce == 99 for m in msgs)
+    assert fw.state == fl.STATE_ARMED
+    sample = {"vel": [0.2, 0, 0], "gyro": [0, 0, 0.1], "quat": [1, 0, 0, 0], "contact": 0b0101}
+    assert fw.step(sample)[0] == fl.STEP_WAITING and fw.tick_count == 0
+    py = TimeCluster("mean")
+    for cid in range(1, 4):
+        host.send(host.mav.rat_action_encode(cid, [0.1 * cid] * 8))
+        for k in range(4):
+            s = dict(sample, vel=[0.2 * k, cid, 0])
+            result, out = fw.step(s)
+            assert result == (fl.STEP_CLUSTER_DONE if k == 3 else fl.STEP_TICK)
+            assert out.pulse_us[0] == round(1500 + 800 * 0.1 * cid)
+            py.add(_reading(s["vel"], s["gyro"], s["quat"], [1, 0, 1, 0]))
+        assert fw.step(sample)[0] == fl.STEP_WAITING
+        (state,) = [m for m in host.recv() if m.get_type() == "RAT_CLUSTER_STATE"]
+        ref = py.close(cid)
+        assert state.cluster_id == cid and state.n_ticks == 4 and state.contacts == 0b0101
+        assert np.asarray(state.vel, np.float32).tobytes() == ref.vel.tobytes()
+    assert fw.counters["late_clusters"] == 0 and fw.counters["rx_errors"] == 0
+
+
+def test_firmware_free_running_late_and_watchdog() -> None:
+    fw = fl.Firmware(n_step=5)  # default watchdog: 0.25 s = 15 ticks at 60 Hz
+    assert fw.config["watchdog_ticks"] == 15
+    host = Host(fw)
+    host.send(host.mav.rat_hello_encode(1, protocol.PROTOCOL_VERSION))
+    host.send(host.mav.rat_command_encode(dialect.RAT_CMD_ARM))
+    host.send(host.mav.rat_action_encode(1, [0.0] * 8))
+    for _ in range(5):
+        fw.step({})
+    host.send(host.mav.rat_heartbeat_encode(0, 0, dialect.RAT_NODE_HOST, 0))
+    for _ in range(5):  # no new action: the next cluster holds action 1 and is flagged late
+        fw.step({})
+    states = [m for m in host.recv() if m.get_type() == "RAT_CLUSTER_STATE"]
+    assert [s.cluster_id for s in states] == [1, 1]
+    assert states[1].flags & dialect.RAT_FLAG_LATE and not states[0].flags & dialect.RAT_FLAG_LATE
+    for _ in range(4):  # 5 + 4 silent frames since the heartbeat, then 6 more -> 15
+        fw.step({})
+    assert fw.state == fl.STATE_RUNNING
+    for _ in range(6):
+        result, out = fw.step({})
+    assert fw.state == fl.STATE_DISARMED and not out.enabled and not out.pulse_us.any()
+    assert fw.flags & dialect.RAT_FLAG_WATCHDOG and fw.counters["watchdog_trips"] == 1
+    msgs = host.recv()
+    assert any(m.get_type() == "RAT_STATUSTEXT" and m.text.startswith("watchdog") for m in msgs)
+
+
+def test_firmware_resynchronises_after_garbage() -> None:
+    fw = fl.Firmware()
+    mav = protocol.host_mavlink()
+    rng = np.random.default_rng(7)
+    good = 0
+    stream = bytearray()
+    for i in range(200):
+        stream += rng.integers(0, 256, int(rng.integers(0, 40)), dtype=np.uint8).tobytes()
+        if i % 5 == 0:
+            stream += b"\xfd" + bytes([int(rng.integers(0, 256))])  # a fake frame start
+        stream += mav.rat_heartbeat_encode(i, 0, 1, 0).pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        good += 1
+    stream += bytes(600)  # completes any fake frame still open
+    got = fw.rx(bytes(stream))
+    # random garbage may, rarely, contain a frame with a valid CRC that swallows a good one
+    assert good - 2 <= got <= good + 2
+    assert fw.counters["rx_errors"] > 0
+    # after the garbage the parser is in sync: the next frame is received
+    assert fw.rx(mav.rat_heartbeat_encode(0, 0, 1, 0).pack(mav)) == 1
