@@ -21,6 +21,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 from rat_hil.config import N_SERVOS, RewardConfig
@@ -291,3 +292,16 @@ def reward_constants() -> dict[str, Any]:
     d = RewardConfig().as_dict()
     d["u_dir"] = list(d["u_dir"])
     return d
+
+
+def load_policy_for_robot(path: str | Path, info: RobotInfo, *, force: bool = False) -> Any:
+    """Load an ONNX policy and check its contract against `info`: what deploy does after the
+    handshake and before arming. Raises PolicyLoadError (ContractMismatch for a mismatch)."""
+    from rat_hil.policy import OnnxPolicy
+
+    with warnings.catch_warnings():
+        # A missing contract is an error here (unless forced), not a warning.
+        warnings.simplefilter("ignore")
+        policy = OnnxPolicy(path)
+    policy.check_robot(info, force=force)
+    return policy
