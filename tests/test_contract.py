@@ -32,9 +32,11 @@ ROBOT = RobotInfo(backend="link", n_servos=8, tick_hz=60.0, n_step=5, obs_mode="
 
 
 def contract(**kw: object) -> PolicyContract:
-    base = dict(obs_layout=OBS_LAYOUT, n_step=5, obs_mode="mean", tick_hz=60.0,
-                reward=reward_constants(), training_command="rat-hil train --terrain plane",
-                code_revision="abc123", seed=7, evaluation={"success_rate": 0.9}, opset=17)  # fmt: skip
+    base: dict[str, object] = dict(
+        obs_layout=OBS_LAYOUT, n_step=5, obs_mode="mean", tick_hz=60.0, opset=17,
+        reward=reward_constants(), training_command="rat-hil train --terrain plane",
+        code_revision="abc123", seed=7, evaluation={"success_rate": 0.9},
+    )  # fmt: skip
     base.update(kw)
     return PolicyContract(**base)  # type: ignore[arg-type]
 
