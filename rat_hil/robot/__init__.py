@@ -2,7 +2,7 @@
 
 from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
-__all__ = ["Robot", "RobotInfo", "TickRecord", "check_action", "make_sim_robot"]
+__all__ = ["Robot", "RobotInfo", "TickRecord", "check_action", "make_link_robot", "make_sim_robot"]
 
 
 def make_sim_robot(scene: str = "plane", **kwargs: object) -> Robot:
@@ -10,3 +10,10 @@ def make_sim_robot(scene: str = "plane", **kwargs: object) -> Robot:
     from rat_hil.robot.sim import SimRobot
 
     return SimRobot(scene, **kwargs)  # type: ignore[arg-type]
+
+
+def make_link_robot(port: str, **kwargs: object) -> Robot:
+    """The firmware over a link (device path, SITL pty path or pyserial URL)."""
+    from rat_hil.robot.link import LinkRobot
+
+    return LinkRobot(port, **kwargs)  # type: ignore[arg-type]

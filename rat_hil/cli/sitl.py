@@ -1,0 +1,92 @@
+"""`rat-hil sitl`: the firmware core against the twin, its serial side on a pseudo-terminal."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from typing import Any
+
+
+def add_parser(parser: argparse.ArgumentParser) -> None:
+    import mujoco_twin
+
+    parser.add_argument("--terrain", default="plane", choices=mujoco_twin.SCENES)
+    parser.add_argument(
+        "--link", metavar="PATH", help="also make PATH a symlink to the pty (removed on exit)"
+    )
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace every tick at the tick rate (default: lockstep, as fast as the host answers)",
+    )
+    parser.add_argument("--tick-hz", type=float, default=60.0)
+    parser.add_argument(
+        "--servo-input",
+        choices=("pulse", "angle"),
+        default="pulse",
+        help="drive the twin from the pulse widths (default, what a servo sees) "
+        "or from the firmware's float angles (no 1 us quantisation)",
+    )
+    parser.add_argument(
+        "--watchdog-ticks",
+        type=int,
+        default=None,
+        help="firmware watchdog in ticks (default: the firmware's 250 ms)",
+    )
+    parser.add_argument(
+        "--reset-noise",
+        type=float,
+        default=0.0,
+        help="uniform joint noise (rad) at each episode start (arm)",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="seed of the reset noise")
+    parser.add_argument(
+        "--no-truth",
+        action="store_true",
+        help="do not send the twin's ground truth (behave like a robot)",
+    )
+    parser.add_argument(
+        "--events",
+        action="store_true",
+        help="print JSON lines of SITL events (state changes, episodes) to stdout",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from rat_hil.sitl import Sitl, SitlOptions
+
+    def emit(event: dict[str, Any]) -> None:
+        if args.events:
+            print(json.dumps(event), flush=True)
+        elif event["event"] == "state":
+            print(
+                f"sitl: {event['previous']} -> {event['state']} at frame {event['frame']}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    options = SitlOptions(
+        terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
+        servo_input=args.servo_input, watchdog_ticks=args.watchdog_ticks,
+        reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
+    )  # fmt: skip
+    sitl = Sitl(options, on_event=emit)
+    try:
+        path = sitl.open_pty(args.link)
+        print(path, flush=True)  # first line of stdout: the port to give the host
+        mode = "realtime" if args.realtime else "lockstep"
+        print(
+            f"sitl: firmware on {path} ({args.terrain}, {mode}, {args.tick_hz:g} Hz); "
+            "SIGUSR1 pulls the cable, Ctrl-C stops",
+            file=sys.stderr,
+            flush=True,
+        )
+        signal.signal(signal.SIGTERM, lambda *_: sitl.stop())
+        signal.signal(signal.SIGINT, lambda *_: sitl.stop())
+        signal.signal(signal.SIGUSR1, lambda *_: sitl.request_unplug())
+        sitl.run()
+    finally:
+        sitl.close()
+    return 0

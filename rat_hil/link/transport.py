@@ -1,0 +1,163 @@
+"""Byte transports of the link. The codec (codec.py) never sees which one carries its bytes.
+
+SerialTransport covers USB-serial adapters, the SITL's pseudo-terminal and pyserial URLs
+(loop://, socket://, rfc2217://). A CAN transport will implement the same four calls.
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import errno
+import time
+
+from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout
+
+#: Baud rates the link is specified for (docs/protocol.md); others work but are untested.
+DEFAULT_BAUD = 1_000_000
+
+
+class Transport(abc.ABC):
+    """A bidirectional byte stream with bounded waits."""
+
+    name: str = "?"
+
+    @abc.abstractmethod
+    def open(self) -> None: ...
+
+    @abc.abstractmethod
+    def read(self, timeout_s: float) -> bytes:
+        """Bytes available now, waiting at most timeout_s for the first one (b"" on timeout).
+
+        Raises LinkClosed when the other end went away.
+        """
+
+    @abc.abstractmethod
+    def write(self, data: bytes) -> None:
+        """Write all of data. Raises LinkTimeout if the port stays blocked, LinkClosed if gone."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the port; idempotent."""
+
+    @property
+    @abc.abstractmethod
+    def is_open(self) -> bool: ...
+
+
+def _is_url(port: str) -> bool:
+    return "://" in port
+
+
+class SerialTransport(Transport):
+    """pyserial over a device path (/dev/ttyUSB0), a pty path (/dev/pts/7) or a URL (loop://)."""
+
+    #: pyserial's own read timeout; only bounds idle polls, a byte ends the wait at once.
+    _POLL_S = 0.02
+
+    def __init__(self, port: str, baud: int = DEFAULT_BAUD, *, write_timeout_s: float = 1.0):
+        self.port = port
+        self.baud = int(baud)
+        self.write_timeout_s = float(write_timeout_s)
+        self.name = port
+        self._ser = None  # serial.Serial once open
+
+    def open(self) -> None:
+        import serial  # imported here: only the serial transport needs pyserial
+
+        if self._ser is not None:
+            return
+        try:
+            ser = serial.serial_for_url(
+                self.port,
+                baudrate=self.baud,
+                timeout=self._POLL_S,
+                write_timeout=self.write_timeout_s,
+                do_not_open=True,
+            )
+            if not _is_url(self.port):
+                ser.exclusive = True  # a second program on the same port is a fault
+            ser.open()
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise self._open_error(exc) from exc
+        with contextlib.suppress(serial.SerialException, OSError):
+            ser.reset_input_buffer()  # frames queued before we came are stale
+        self._ser = ser
+
+    def _open_error(self, exc: BaseException) -> LinkError:
+        code = getattr(exc, "errno", None)
+        text = str(exc)
+        port = self.port
+        if code == errno.ENOENT or "No such file" in text:
+            return LinkClosed(
+                f"no such port {port!r} (is the robot plugged in? ls /dev/ttyUSB* /dev/ttyACM*;"
+                " for the SITL use the path that `rat-hil sitl` printed)"
+            )
+        if code == errno.EACCES or "Permission denied" in text:
+            return LinkError(
+                f"permission denied on {port!r}: add yourself to the dialout group: "
+                "sudo usermod -aG dialout $USER, then log in again"
+            )
+        if code in (errno.EBUSY, errno.EAGAIN) or "exclusively lock" in text or "busy" in text:
+            return LinkError(
+                f"port {port!r} is busy: another program holds it (a second rat-hil, a serial "
+                f"console, ModemManager?); find it with `lsof {port}` and close it"
+            )
+        return LinkError(f"cannot open port {port!r}: {text}")
+
+    @property
+    def is_open(self) -> bool:
+        return self._ser is not None
+
+    def _require(self):  # type: ignore[no-untyped-def]
+        if self._ser is None:
+            raise LinkClosed(f"port {self.port!r} is not open")
+        return self._ser
+
+    def read(self, timeout_s: float) -> bytes:
+        import serial
+
+        ser = self._require()
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        try:
+            while True:
+                first = ser.read(1)
+                if first:
+                    waiting = ser.in_waiting
+                    return first + (ser.read(waiting) if waiting else b"")
+                if time.monotonic() >= deadline:
+                    return b""
+        except (serial.SerialException, OSError) as exc:
+            raise LinkClosed(
+                f"link on {self.port!r} closed while reading ({exc}); the robot or SITL went "
+                "away (cable, power, process exit)"
+            ) from exc
+
+    def write(self, data: bytes) -> None:
+        import serial
+
+        ser = self._require()
+        try:
+            ser.write(data)
+        except serial.SerialTimeoutException as exc:
+            raise LinkTimeout(
+                f"write to {self.port!r} blocked for {self.write_timeout_s} s (flow control "
+                "stuck or the other end stopped reading)"
+            ) from exc
+        except (serial.SerialException, OSError) as exc:
+            raise LinkClosed(
+                f"link on {self.port!r} closed while writing ({exc}); the robot or SITL went away"
+            ) from exc
+
+    def close(self) -> None:
+        ser, self._ser = self._ser, None
+        if ser is not None:
+            with contextlib.suppress(Exception):  # closing must never raise
+                ser.close()
+
+
+def open_transport(port: str, baud: int = DEFAULT_BAUD) -> Transport:
+    """The transport for a port string (serial for now; can:// will select CAN later)."""
+    transport = SerialTransport(port, baud)
+    transport.open()
+    return transport

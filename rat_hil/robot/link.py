@@ -1,0 +1,389 @@
+"""LinkRobot: the Robot interface over a link to the firmware (a robot or the SITL).
+
+Connecting (the constructor) handshakes and configures: RAT_HELLO -> RAT_INFO (protocol
+version checked, a mismatch is refused naming both versions), disarm if a previous session
+left it armed, RAT_CONFIG_SET (lockstep, N_step, ...). reset() arms (the SITL starts a new
+episode on every arm) and soft-starts at the neutral action; step() sends RAT_ACTION and
+returns the firmware's RAT_CLUSTER_STATE for it. Every wait is bounded (timeout_s); a silent,
+closed or disarmed link raises a LinkError subclass that says what happened.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from rat_hil.cluster import (
+    FLAG_FAULT,
+    FLAG_LATE_ACTION,
+    FLAG_NAN_ACTION,
+    FLAG_WATCHDOG,
+    ClusterState,
+)
+from rat_hil.config import N_FEET, N_SERVOS, OBS_MODES
+from rat_hil.link.codec import Codec, load_dialect
+from rat_hil.link.errors import (
+    FirmwareRefused,
+    LinkClosed,
+    LinkError,
+    LinkTimeout,
+    VersionMismatch,
+)
+from rat_hil.link.transport import DEFAULT_BAUD, SerialTransport, Transport
+from rat_hil.link.truth import SITL_COMPONENT_ID, TruthTracker
+from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
+
+# firmware enums (firmware/protocol/rat_hil.xml)
+STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
+RESULT_NAMES = {0: "ACCEPTED", 1: "DENIED", 2: "INVALID", 3: "UNSUPPORTED", 4: "NO_HANDSHAKE"}
+CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
+_CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last"}
+#: firmware flag bit -> rat_hil.cluster flag (the bits that a ClusterState carries)
+FLAG_MAP = {1: FLAG_LATE_ACTION, 2: FLAG_WATCHDOG, 4: FLAG_FAULT, 8: FLAG_NAN_ACTION}
+NODE_HOST = 1
+_F32 = np.float32
+
+
+def _version_text(v: int) -> str:
+    return f"{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}.{v & 0xFF}"
+
+
+def map_flags(fw_flags: int) -> int:
+    out = 0
+    for bit, flag in FLAG_MAP.items():
+        if fw_flags & bit:
+            out |= flag
+    return out
+
+
+class LinkRobot(Robot):
+    """The firmware over a byte transport. port: device path, pty path or pyserial URL."""
+
+    #: Protocol version this host speaks (tests patch it to provoke a mismatch).
+    protocol_version: int = int(load_dialect().RAT_PROTOCOL_VERSION)
+
+    def __init__(
+        self,
+        port: str,
+        *,
+        baud: int = DEFAULT_BAUD,
+        timeout_s: float = 1.0,
+        connect_timeout_s: float = 3.0,
+        n_step: int | None = None,
+        obs_mode: str | None = None,
+        lockstep: bool = True,
+        watchdog_ticks: int | None = None,
+        telemetry: bool = False,
+        soft_start_clusters: int = 1,
+        transport: Transport | None = None,
+        on_text: Callable[[str], None] | None = None,
+    ) -> None:
+        super().__init__()
+        if soft_start_clusters < 1:
+            raise ValueError("soft_start_clusters must be >= 1 (reset returns a neutral cluster)")
+        if obs_mode is not None and obs_mode not in OBS_MODES:
+            raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+        self.port = port
+        self.timeout_s = float(timeout_s)
+        self.connect_timeout_s = float(connect_timeout_s)
+        self.lockstep = bool(lockstep)
+        self.telemetry = bool(telemetry)
+        self.soft_start_clusters = int(soft_start_clusters)
+        self.on_text = on_text
+        self.codec = Codec()
+        self.truth = TruthTracker()
+        self.texts: deque[str] = deque(maxlen=50)  # firmware RAT_STATUSTEXT, newest last
+        self.status: Any = None  # last RAT_STATUS
+        self.fw_state: int | None = None
+        self.last_firmware_flags = 0
+        self.late_clusters = 0
+        self.is_sitl = False
+        self._inbox: deque[Any] = deque()
+        self._last_rx = time.monotonic()
+        self._cluster_id = 0
+        self._armed = False
+        self._cal = None
+        self.transport = transport or SerialTransport(port, baud)
+        try:
+            self.transport.open()
+            self._fw_info = self._handshake()
+            self._config = self._configure(n_step, obs_mode, watchdog_ticks)
+        except BaseException:
+            self.transport.close()
+            self._closed = True
+            raise
+        self._info = self._make_info()
+
+    # -- info -------------------------------------------------------------------------------
+    @property
+    def info(self) -> RobotInfo:
+        return self._info
+
+    def _make_info(self) -> RobotInfo:
+        i, c = self._fw_info, self._config
+        caps = {name for bit, name in _CAPS.items() if i.capabilities & bit}
+        return RobotInfo(
+            backend="link",
+            n_servos=int(i.servo_count),
+            tick_hz=float(i.tick_hz),
+            n_step=int(c.n_step),
+            obs_mode=OBS_MODES[int(c.obs_mode)],
+            version=f"ratfw/{_version_text(int(i.firmware_version))}",
+            protocol_version=int(i.protocol_version),
+            robot_id=f"{int(i.robot_id):08x}",
+            capabilities=frozenset(caps),
+            calibration_hash=f"{int(i.calibration_hash):08x}",
+        )
+
+    # -- receive ----------------------------------------------------------------------------
+    def _poll(self, timeout_s: float) -> None:
+        data = self.transport.read(timeout_s)
+        if not data:
+            return
+        self._last_rx = time.monotonic()
+        for msg in self.codec.feed(data):
+            self._dispatch(msg)
+
+    def _dispatch(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "RAT_STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+            if msg.get_srcComponent() == SITL_COMPONENT_ID and self.truth.feed(text):
+                self.is_sitl = True
+                return
+            self.texts.append(text)
+            if self.on_text is not None:
+                self.on_text(text)
+            return
+        if kind in ("RAT_HEARTBEAT", "RAT_COMMAND_ACK", "RAT_STATUS", "RAT_INFO"):
+            self.fw_state = int(msg.state)
+        if kind == "RAT_STATUS":
+            self.status = msg
+        elif kind == "RAT_TICK_TELEMETRY":
+            self._telemetry(msg)
+            return
+        if kind in ("RAT_INFO", "RAT_COMMAND_ACK", "RAT_CONFIG", "RAT_CLUSTER_STATE", "RAT_CALIB"):
+            self._inbox.append(msg)
+
+    def _wait(
+        self,
+        accept: Callable[[Any], bool],
+        what: str,
+        timeout_s: float | None = None,
+        *,
+        armed: bool = False,
+    ) -> Any:
+        """The first inbox message that `accept`s, within a bounded time.
+
+        armed=True: fail at once if the firmware reports that it left ARMED/RUNNING.
+        """
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout
+        while True:
+            while self._inbox:
+                msg = self._inbox.popleft()
+                if accept(msg):
+                    return msg
+            if armed and self.fw_state not in (None, 1, 2):
+                raise LinkError(self._disarmed_message(what))
+            left = deadline - time.monotonic()
+            if left <= 0:
+                silent = time.monotonic() - self._last_rx
+                raise LinkTimeout(
+                    f"no {what} from the firmware on {self.port!r} within {timeout:g} s "
+                    f"(last byte {silent:.2f} s ago; firmware state "
+                    f"{STATE_NAMES.get(self.fw_state, '?') if self.fw_state is not None else '?'})"
+                    ": is it powered and running, at the same baud rate, and is the cable in?"
+                )
+            self._poll(min(left, 0.05))
+
+    def _disarmed_message(self, what: str) -> str:
+        state = STATE_NAMES.get(self.fw_state or 0, str(self.fw_state))
+        last = f": {self.texts[-1]!r}" if self.texts else ""
+        return (
+            f"firmware on {self.port!r} is {state} while waiting for {what}{last} "
+            "(watchdog: the host was silent too long; fault: see the text); reset() re-arms"
+        )
+
+    def _send(self, name: str, **fields: Any) -> None:
+        if self.transport is None or not self.transport.is_open:
+            raise LinkClosed(f"link to {self.port!r} is closed")
+        self.transport.write(self.codec.pack(name, **fields))
+
+    # -- connect ----------------------------------------------------------------------------
+    def _handshake(self) -> Any:
+        nonce = int(time.monotonic_ns() & 0xFFFFFFFF)
+        deadline = time.monotonic() + self.connect_timeout_s
+        while True:  # resend: the first HELLO may meet a parser still in someone's garbage
+            self._send("rat_hello", nonce=nonce, protocol_version=self.protocol_version)
+            try:
+                info = self._wait(
+                    lambda m: m.get_type() == "RAT_INFO" and m.nonce == nonce,
+                    "RAT_INFO",
+                    min(0.3, max(0.01, deadline - time.monotonic())),
+                )
+                break
+            except LinkTimeout:
+                if time.monotonic() >= deadline:
+                    raise LinkTimeout(
+                        f"no answer to RAT_HELLO on {self.port!r} within "
+                        f"{self.connect_timeout_s:g} s: is the firmware running (for the SITL: "
+                        "is `rat-hil sitl` still up?) and at the same baud rate?"
+                    ) from None
+        if int(info.protocol_version) != self.protocol_version:
+            raise VersionMismatch(
+                self.protocol_version,
+                int(info.protocol_version),
+                _version_text(int(info.firmware_version)),
+            )
+        if int(info.servo_count) != N_SERVOS:
+            raise LinkError(
+                f"firmware reports {info.servo_count} servos; this host drives {N_SERVOS}"
+            )
+        return info
+
+    def _command(self, command: int, name: str, timeout_s: float | None = None) -> Any:
+        self._send("rat_command", command=command)
+        ack = self._wait(
+            lambda m: m.get_type() == "RAT_COMMAND_ACK" and m.command == command,
+            f"RAT_COMMAND_ACK for {name}",
+            timeout_s,
+        )
+        if int(ack.result) != 0:
+            raise FirmwareRefused(
+                f"firmware refused {name}: {RESULT_NAMES.get(int(ack.result), ack.result)} in "
+                f"state {STATE_NAMES.get(int(ack.state), ack.state)}"
+                + (f" (last text: {self.texts[-1]!r})" if self.texts else "")
+            )
+        return ack
+
+    def _configure(
+        self, n_step: int | None, obs_mode: str | None, watchdog_ticks: int | None
+    ) -> Any:
+        info = self._fw_info
+        if int(info.state) == 3:
+            why = f" ({self.texts[-1]!r})" if self.texts else ""
+            raise LinkError(
+                f"firmware on {self.port!r} is in FAULT{why}; clear it deliberately "
+                "(RAT_CMD_CLEAR_FAULT) after fixing the cause"
+            )
+        if int(info.state) != 0:
+            self._command(CMD_DISARM, "DISARM")  # a previous session left it armed
+        n = int(info.n_step) if n_step is None else int(n_step)
+        wd = int(info.watchdog_ticks) if watchdog_ticks is None else int(watchdog_ticks)
+        if self.lockstep and wd and wd <= n:
+            # in lockstep the cluster's ticks run back to back without a host frame
+            raise ValueError(f"watchdog_ticks ({wd}) must exceed n_step ({n}) in lockstep")
+        mode = int(info.obs_mode) if obs_mode is None else OBS_MODES.index(obs_mode)
+        self._send(
+            "rat_config_set",
+            watchdog_ticks=wd,
+            n_step=n,
+            obs_mode=mode,
+            lockstep=int(self.lockstep),
+            telemetry=int(self.telemetry),
+            hil=0,
+        )
+        ack = self._wait(
+            lambda m: m.get_type() == "RAT_COMMAND_ACK" and m.command == 0,
+            "RAT_COMMAND_ACK for RAT_CONFIG_SET",
+        )
+        if int(ack.result) != 0:
+            raise FirmwareRefused(
+                f"firmware refused the configuration n_step={n} "
+                f"obs_mode={mode} watchdog_ticks={wd}: "
+                f"{RESULT_NAMES.get(int(ack.result), ack.result)}"
+            )
+        return self._wait(lambda m: m.get_type() == "RAT_CONFIG", "RAT_CONFIG")
+
+    # -- the Robot interface ----------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> ClusterState:
+        """Disarm if running, arm (servos to neutral; SITL: new episode), soft start."""
+        del seed  # the robot (or SITL) decides its start pose; see `rat-hil sitl --seed`
+        self._require_open()
+        self._ticks.clear()
+        if self._armed or self.fw_state in (1, 2):
+            self._command(CMD_DISARM, "DISARM")
+            self._armed = False
+        self._inbox.clear()
+        self._command(CMD_ARM, "ARM")
+        self._armed = True
+        self._cluster_id = 0
+        state = None
+        neutral = np.zeros(N_SERVOS)
+        for _ in range(self.soft_start_clusters):
+            state = self._exchange(neutral)
+        assert state is not None
+        return state
+
+    def step(self, action: np.ndarray) -> ClusterState:
+        self._require_open()
+        if not self._armed:
+            raise RuntimeError("LinkRobot.step() before reset(): the firmware is not armed")
+        return self._exchange(check_action(action))
+
+    def keepalive(self) -> None:
+        """A host heartbeat: feeds the firmware watchdog when no action is due for a while."""
+        self._send("rat_heartbeat", tick=self._cluster_id, flags=0, node=NODE_HOST, state=0)
+
+    def _exchange(self, action: np.ndarray) -> ClusterState:
+        cid = self._cluster_id
+        self._send("rat_action", cluster_id=cid, action=[float(v) for v in action.astype(_F32)])
+
+        def mine(m: Any) -> bool:
+            if m.get_type() != "RAT_CLUSTER_STATE":
+                return False
+            if m.cluster_id != cid:
+                self.late_clusters += 1  # free running: the previous action was held
+                return False
+            return True
+
+        msg = self._wait(mine, f"RAT_CLUSTER_STATE for cluster {cid}", armed=True)
+        self._cluster_id = (cid + 1) & 0xFFFFFFFF
+        self.last_firmware_flags = int(msg.flags)
+        bits = int(msg.contacts)
+        return ClusterState(
+            cluster_id=int(msg.cluster_id),
+            vel=np.asarray(msg.vel, _F32),
+            gyro=np.asarray(msg.gyro, _F32),
+            quat=np.asarray(msg.quat, _F32),
+            contact=np.array([bool(bits >> k & 1) for k in range(N_FEET)]),
+            n_air=int(msg.n_air),
+            n_ticks=int(msg.n_ticks),
+            flags=map_flags(int(msg.flags)),
+            truth=self.truth.truth(int(msg.cluster_id)),
+        )
+
+    def _telemetry(self, m: Any) -> None:
+        # servo angles the pulses stand for, with the default calibration (ratfw_servo.h)
+        centre, per_rad, direction = 1500.0, 800.0 / (np.pi / 2), 1.0
+        us = np.asarray(m.servo_us, np.float64)
+        targets = np.where(us > 0, (us - centre) / (direction * per_rad), 0.0)
+        bits = int(m.contacts)
+        self._ticks.append(TickRecord(
+            cluster_id=int(m.cluster_id), t=int(m.tick) / self._fw_info.tick_hz,
+            acc=np.asarray(m.acc, _F32), gyro=np.asarray(m.gyro, _F32),
+            vel=np.asarray(m.vel, _F32), quat=np.asarray(m.quat, _F32),
+            foot_force=np.asarray(m.foot_force, _F32),
+            contact=np.array([bool(bits >> k & 1) for k in range(N_FEET)]),
+            servo_targets=targets,
+        ))  # fmt: skip
+
+    def _require_open(self) -> None:
+        if self._closed:
+            raise LinkClosed(f"LinkRobot on {self.port!r} is closed")
+
+    def _close(self) -> None:
+        """Disarm (bounded, best effort: the firmware's watchdog covers a dead link)."""
+        try:
+            if self.transport.is_open and (self._armed or self.fw_state in (1, 2)):
+                self._command(CMD_DISARM, "DISARM", timeout_s=min(0.5, self.timeout_s))
+        except LinkError:
+            pass
+        finally:
+            self._armed = False
+            self.transport.close()
