@@ -120,9 +120,10 @@ def build_c(c_dir: str | Path, prefix: str = "ratfw_policy", workdir: Path | Non
     shim = workdir / "shim.c"
     shim.write_text(_SHIM.format(header=header, p=prefix, P=prefix.upper()))
     lib = workdir / f"lib{prefix}.so"
-    cmd = [host_cc(), *HOST_CFLAGS, f"-D{prefix.upper()}_TEST_HOOKS", *(extra_flags or []),
-           "-I", str(c_dir),
-           str(c_dir / f"{Path(header).stem}.c"), str(shim), "-o", str(lib)]  # fmt: skip
+    # extra_flags go last so that libraries (-lm) follow the sources.
+    cmd = [host_cc(), *HOST_CFLAGS, f"-D{prefix.upper()}_TEST_HOOKS", "-I", str(c_dir),
+           str(c_dir / f"{Path(header).stem}.c"), str(shim), "-o", str(lib),
+           *(extra_flags or [])]  # fmt: skip
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(

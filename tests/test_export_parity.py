@@ -1,0 +1,117 @@
+"""Parity of one policy as torch, onnxruntime and generated C, to 1e-5 on 10,000 states.
+
+States: 2,000 recorded from a twin rollout (the open-loop gait on the plane) and 8,000 random
+ones that also exceed the training range. The policy is a randomly initialised network of the
+learner's architecture (export.testing.random_checkpoint) exported with `rat-hil export`, and
+each shipped policy when there is one.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mujoco_twin
+from export.onnx_export import torch_module
+from export.parity import (
+    TOLERANCE,
+    build_c,
+    max_abs,
+    ort_run,
+    random_states,
+    recorded_states,
+    torch_run,
+)
+from export.testing import random_checkpoint
+from export.to_c import onnx_to_c
+from rat_hil.cli.main import main as cli
+from rat_hil.policies import shipped_policy
+
+N_STATES, N_RECORDED = 10_000, 2_000
+
+
+@pytest.fixture(scope="module")
+def states() -> np.ndarray:
+    rec = recorded_states(N_RECORDED, "plane", seed=0)
+    x = np.concatenate([rec, random_states(N_STATES - N_RECORDED, np.random.default_rng(1))])
+    assert x.shape == (N_STATES, 23) and x.dtype == np.float32
+    return x
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    tmp = tmp_path_factory.mktemp("export")
+    ckpt = random_checkpoint(tmp / "run" / "checkpoint.pt", seed=3)
+    onnx_path, c_dir = tmp / "policy.onnx", tmp / "c"
+    assert cli(["export", str(ckpt), "-o", str(onnx_path), "--c", str(c_dir), "--no-check"]) == 0
+    return ckpt, onnx_path, c_dir
+
+
+def test_torch_ort_c_agree_on_10000_states(
+    exported: tuple[Path, Path, Path], states: np.ndarray, tmp_path: Path
+) -> None:
+    ckpt, onnx_path, c_dir = exported
+    y_torch = torch_run(torch_module(ckpt), states)
+    y_ort = ort_run(onnx_path, states)
+    y_c = build_c(c_dir, workdir=tmp_path).run(states)
+    # Not a trivial policy: actions spread over the range, some clipped.
+    assert y_ort.std() > 0.2 and np.mean(np.abs(y_ort) == 1.0) > 0.01
+    errors = {"torch-ort": max_abs(y_torch, y_ort), "ort-c": max_abs(y_ort, y_c),
+              "torch-c": max_abs(y_torch, y_c)}  # fmt: skip
+    print(errors)
+    assert all(e <= TOLERANCE for e in errors.values()), errors
+    # The recorded part on its own too (the states a deployed policy actually sees).
+    assert max_abs(y_ort[:N_RECORDED], y_c[:N_RECORDED]) <= TOLERANCE
+
+
+def test_libm_tanh_variant_agrees(
+    exported: tuple[Path, Path, Path], states: np.ndarray, tmp_path: Path
+) -> None:
+    _, onnx_path, c_dir = exported
+    lib = build_c(c_dir, workdir=tmp_path, extra_flags=["-DRATFW_POLICY_USE_LIBM", "-lm"])
+    assert max_abs(ort_run(onnx_path, states), lib.run(states)) <= TOLERANCE
+
+
+def test_own_tanh_error_bound(exported: tuple[Path, Path, Path], tmp_path: Path) -> None:
+    lib = build_c(exported[2], workdir=tmp_path)
+    x = np.concatenate([
+        np.linspace(-12, 12, 100_001, dtype=np.float32),
+        np.float32(2.0) ** -np.arange(1, 60, dtype=np.float32),
+        -(np.float32(2.0) ** -np.arange(1, 60, dtype=np.float32)),
+        np.array([0.0, 2.44140625e-04, 9.0, -9.0, 1e30, -1e30], np.float32),
+    ])  # fmt: skip
+    err = np.abs(lib.tanh(x).astype(np.float64) - np.tanh(x.astype(np.float64)))
+    assert err.max() < 2.5e-7, (err.max(), x[err.argmax()])
+
+
+def test_generated_c_is_freestanding(exported: tuple[Path, Path, Path]) -> None:
+    src = (exported[2] / "policy.c").read_text()
+    header = (exported[2] / "policy.h").read_text()
+    includes = re.findall(r"#include\s+(\S+)", src + header)
+    assert includes == ['"policy.h"', "<math.h>"]  # math.h only under RATFW_POLICY_USE_LIBM
+    assert "#ifdef RATFW_POLICY_USE_LIBM\n#include <math.h>" in src
+    for word in ("malloc", "free(", "double", "printf"):
+        assert word not in src
+    assert "static const float k_w" in src  # weights in flash
+    assert "void ratfw_policy_run(const float in[RATFW_POLICY_N_IN]" in header
+    assert "#define RATFW_POLICY_N_STEP 5" in header
+
+
+def test_c_vectors_header_matches(exported: tuple[Path, Path, Path]) -> None:
+    text = (exported[2] / "policy_vectors.h").read_text()
+    assert "#define RATFW_POLICY_N_VECTORS 16" in text
+
+
+@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
+def test_shipped_policy_ort_vs_c(terrain: str, tmp_path: Path) -> None:
+    path = shipped_policy(terrain)
+    if path is None:
+        pytest.skip(f"no shipped policy for {terrain} yet")
+    x = np.concatenate([recorded_states(N_RECORDED, terrain, policy=path),
+                        random_states(N_STATES - N_RECORDED, np.random.default_rng(2))])  # fmt: skip
+    onnx_to_c(path, tmp_path / "c")
+    y_c = build_c(tmp_path / "c", workdir=tmp_path).run(x)
+    assert max_abs(ort_run(path, x), y_c) <= TOLERANCE
