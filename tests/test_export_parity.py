@@ -110,8 +110,8 @@ def test_shipped_policy_ort_vs_c(terrain: str, tmp_path: Path) -> None:
     path = shipped_policy(terrain)
     if path is None:
         pytest.skip(f"no shipped policy for {terrain} yet")
-    x = np.concatenate([recorded_states(N_RECORDED, terrain, policy=path),
-                        random_states(N_STATES - N_RECORDED, np.random.default_rng(2))])  # fmt: skip
+    rec = recorded_states(N_RECORDED, terrain, policy=path)
+    x = np.concatenate([rec, random_states(N_STATES - N_RECORDED, np.random.default_rng(2))])
     onnx_to_c(path, tmp_path / "c")
     y_c = build_c(tmp_path / "c", workdir=tmp_path).run(x)
     assert max_abs(ort_run(path, x), y_c) <= TOLERANCE
