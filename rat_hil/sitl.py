@@ -16,14 +16,14 @@ running, because then its clock is wall time by definition).
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import errno
-import fcntl
-import hashlib
+import json
 import os
 import select
+import signal
 import subprocess
 import sys
+import threading
 import time
 import tty
 from collections.abc import Callable
@@ -33,294 +33,13 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil import firmware_lib as fwlib
 from rat_hil.link.codec import FIRMWARE_SYSTEM_ID, Codec
 from rat_hil.link.truth import SEVERITY_DEBUG, SITL_COMPONENT_ID, encode_cluster, encode_start
-
-REPO = Path(__file__).resolve().parents[1]
-FIRMWARE_DIR = REPO / "firmware"
-
-N_SERVOS = 8
-
-# ---- ctypes mirror of the public structs of firmware/core/include/ratfw/*.h ---------------
-_f3 = ctypes.c_float * 3
-_f4 = ctypes.c_float * 4
-
-
-class SensorSample(ctypes.Structure):
-    _fields_ = [
-        ("acc", _f3),
-        ("gyro", _f3),
-        ("vel", _f3),
-        ("quat", _f4),
-        ("foot_force", _f4),
-        ("contacts", ctypes.c_uint8),
-    ]
-
-
-class ServoOut(ctypes.Structure):
-    _fields_ = [
-        ("pulse_us", ctypes.c_uint16 * N_SERVOS),
-        ("angle_rad", ctypes.c_float * N_SERVOS),
-        ("tick", ctypes.c_uint32),
-        ("cluster_id", ctypes.c_uint32),
-        ("flags", ctypes.c_uint16),
-        ("state", ctypes.c_uint8),
-        ("enabled", ctypes.c_uint8),
-        ("tick_in_cluster", ctypes.c_uint8),
-    ]
-
-
-class Config(ctypes.Structure):
-    _fields_ = [
-        ("tick_hz", ctypes.c_float),
-        ("robot_id", ctypes.c_uint32),
-        ("watchdog_ticks", ctypes.c_uint16),
-        ("n_step", ctypes.c_uint8),
-        ("obs_mode", ctypes.c_uint8),
-        ("lockstep", ctypes.c_uint8),
-        ("telemetry", ctypes.c_uint8),
-        ("hil", ctypes.c_uint8),
-        ("system_id", ctypes.c_uint8),
-        ("component_id", ctypes.c_uint8),
-    ]
-
-
-class Counters(ctypes.Structure):
-    _fields_ = [
-        (name, ctypes.c_uint32)
-        for name in (
-            "rx_frames", "rx_errors", "rx_ignored", "seq_skipped", "seq_repeated", "actions",
-            "actions_denied", "overwritten_actions", "rejected_actions", "late_clusters",
-            "clusters", "invalid_samples", "tx_frames", "tx_dropped", "watchdog_trips",
-        )
-    ]  # fmt: skip
-
-
-class ClusterStateC(ctypes.Structure):
-    _fields_ = [
-        ("cluster_id", ctypes.c_uint32),
-        ("tick", ctypes.c_uint32),
-        ("vel", _f3),
-        ("gyro", _f3),
-        ("quat", _f4),
-        ("flags", ctypes.c_uint16),
-        ("n_air", ctypes.c_uint16),
-        ("contacts", ctypes.c_uint8),
-        ("n_ticks", ctypes.c_uint8),
-    ]
-
-
-class ClusterC(ctypes.Structure):
-    _fields_ = [
-        ("vel", _f3),
-        ("gyro", _f3),
-        ("quat", _f4),
-        ("k", ctypes.c_uint32),
-        ("n_air", ctypes.c_uint16),
-        ("contacts", ctypes.c_uint8),
-        ("obs_mode", ctypes.c_uint8),
-    ]
-
-
-class ServoCal(ctypes.Structure):
-    _fields_ = [
-        ("centre_us", ctypes.c_float),
-        ("us_per_rad", ctypes.c_float),
-        ("min_rad", ctypes.c_float),
-        ("max_rad", ctypes.c_float),
-        ("min_us", ctypes.c_uint16),
-        ("max_us", ctypes.c_uint16),
-        ("direction", ctypes.c_int8),
-    ]
-
 
 # enum values of ratfw.h
 STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 STATE_DISARMED, STATE_ARMED, STATE_RUNNING, STATE_FAULT = 0, 1, 2, 3
-STEP_ERROR, STEP_IDLE, STEP_TICK, STEP_CLUSTER_DONE, STEP_WAITING, STEP_OPEN = -1, 0, 1, 2, 3, 4
-
-# ---- loading the library ---------------------------------------------------------------------
-_P = ctypes.c_void_p
-
-
-def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
-    """Argument and result types of the functions the SITL and the parity test use."""
-    sig: dict[str, tuple[Any, list[Any]]] = {
-        "ratfw_sizeof": (ctypes.c_size_t, []),
-        "ratfw_config_default": (None, [ctypes.POINTER(Config)]),
-        "ratfw_init": (ctypes.c_int, [_P, ctypes.POINTER(Config)]),
-        "ratfw_tick_begin": (ctypes.c_int, [_P, ctypes.POINTER(ServoOut)]),
-        "ratfw_tick_end": (ctypes.c_int, [_P, ctypes.POINTER(SensorSample)]),
-        "ratfw_rx": (ctypes.c_size_t, [_P, ctypes.c_char_p, ctypes.c_size_t]),
-        "ratfw_tx_pop": (ctypes.c_size_t, [_P, ctypes.c_char_p, ctypes.c_size_t]),
-        "ratfw_tx_pending": (ctypes.c_size_t, [_P]),
-        "ratfw_state": (ctypes.c_uint8, [_P]),
-        "ratfw_fault": (ctypes.c_uint8, [_P]),
-        "ratfw_flags": (ctypes.c_uint16, [_P]),
-        "ratfw_config": (ctypes.POINTER(Config), [_P]),
-        "ratfw_counters": (ctypes.POINTER(Counters), [_P]),
-        "ratfw_last_cluster": (ctypes.POINTER(ClusterStateC), [_P]),
-        "ratfw_tick_count": (ctypes.c_uint32, [_P]),
-        "ratfw_servo_cal_default": (None, [ctypes.POINTER(ServoCal)]),
-        "ratfw_servo_us_to_angle": (ctypes.c_float, [ctypes.POINTER(ServoCal), ctypes.c_float]),
-        "ratfw_cluster_init": (None, [ctypes.POINTER(ClusterC), ctypes.c_uint8]),
-        "ratfw_cluster_reset": (None, [ctypes.POINTER(ClusterC)]),
-        "ratfw_cluster_add": (
-            None,
-            [ctypes.POINTER(ClusterC), _f3, _f3, _f4, ctypes.c_uint8],
-        ),
-        "ratfw_cluster_close": (
-            ctypes.c_int,
-            [ctypes.POINTER(ClusterC), ctypes.c_uint32, ctypes.c_uint16,
-             ctypes.POINTER(ClusterStateC)],
-        ),
-    }  # fmt: skip
-    for name, (restype, argtypes) in sig.items():
-        fn = getattr(lib, name)
-        fn.restype = restype
-        fn.argtypes = argtypes
-    return lib
-
-
-def _source_digest() -> str:
-    """Hash of everything that goes into libratfw, so a changed core is rebuilt."""
-    h = hashlib.sha256()
-    parts = ["CMakeLists.txt", "CMakePresets.json", "core", "ports", "protocol", "tools", "cmake"]
-    for part in parts:
-        root = FIRMWARE_DIR / part
-        files = sorted(root.rglob("*")) if root.is_dir() else [root]
-        for f in files:
-            if f.is_file():
-                h.update(str(f.relative_to(FIRMWARE_DIR)).encode())
-                h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _build_library() -> Path:
-    """Build libratfw.so (Release, no tests) into a per-source cache directory, once."""
-    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "rat-hil"
-    build = cache / f"ratfw-{_source_digest()}"
-    lib = build / "lib" / "libratfw.so"
-    if lib.exists():
-        return lib
-    build.mkdir(parents=True, exist_ok=True)
-    with open(build / ".lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # concurrent test processes build it once
-        if not lib.exists():
-            env = {**os.environ, "CMAKE_BUILD_PARALLEL_LEVEL": "2"}
-            configure = [
-                "cmake", "-S", str(FIRMWARE_DIR), "-B", str(build),
-                "-DCMAKE_BUILD_TYPE=Release", "-DRATFW_BUILD_TESTS=OFF",
-                f"-DPython3_EXECUTABLE={sys.executable}",
-            ]  # fmt: skip
-            for cmd in (configure, ["cmake", "--build", str(build), "--target", "ratfw"]):
-                done = subprocess.run(cmd, capture_output=True, text=True, env=env)
-                if done.returncode != 0:
-                    raise RuntimeError(
-                        f"building libratfw failed: {' '.join(cmd)}\n{done.stdout}{done.stderr}"
-                    )
-    return lib
-
-
-_lib: ctypes.CDLL | None = None
-
-
-def load_firmware_library() -> ctypes.CDLL:
-    """libratfw with our prototypes: $RATFW_LIB, rat_hil.firmware_lib's build, or our build."""
-    global _lib
-    if _lib is not None:
-        return _lib
-    path: str | None = os.environ.get("RATFW_LIB")
-    if path is None:
-        try:  # the firmware owners' binding, when present, decides where the library lives
-            from rat_hil import firmware_lib  # type: ignore[attr-defined]
-
-            for attr in ("library_path", "build_library", "lib_path"):
-                fn = getattr(firmware_lib, attr, None)
-                if callable(fn):
-                    path = str(fn())
-                    break
-        except ImportError:
-            pass
-    if path is None:
-        path = str(_build_library())
-    _lib = _declare(ctypes.CDLL(path))
-    return _lib
-
-
-# ---- the firmware as an object ------------------------------------------------------------------
-class FirmwareCore:
-    """One ratfw_t in a ctypes buffer, with Python-friendly calls."""
-
-    def __init__(
-        self,
-        *,
-        tick_hz: float = 60.0,
-        lockstep: bool = True,
-        watchdog_ticks: int | None = None,
-        n_step: int | None = None,
-    ) -> None:
-        lib = self.lib = load_firmware_library()
-        self._fw = ctypes.create_string_buffer(lib.ratfw_sizeof())
-        self.ptr = ctypes.cast(self._fw, _P)
-        cfg = Config()
-        lib.ratfw_config_default(ctypes.byref(cfg))
-        cfg.tick_hz = tick_hz
-        cfg.lockstep = 1 if lockstep else 0
-        if watchdog_ticks is not None:
-            cfg.watchdog_ticks = watchdog_ticks
-        if n_step is not None:
-            cfg.n_step = n_step
-        result = lib.ratfw_init(self.ptr, ctypes.byref(cfg))
-        if result != 0:
-            raise ValueError(f"ratfw_init refused the configuration (result {result})")
-        self.out = ServoOut()
-        self._sample = SensorSample()
-        self._txbuf = ctypes.create_string_buffer(4096)
-
-    def rx(self, data: bytes) -> int:
-        return int(self.lib.ratfw_rx(self.ptr, data, len(data)))
-
-    def tx_pop(self) -> bytes:
-        chunks = []
-        while True:
-            n = self.lib.ratfw_tx_pop(self.ptr, self._txbuf, len(self._txbuf))
-            if not n:
-                return b"".join(chunks)
-            chunks.append(self._txbuf.raw[:n])
-
-    def tick_begin(self) -> int:
-        return int(self.lib.ratfw_tick_begin(self.ptr, ctypes.byref(self.out)))
-
-    def tick_end(self, sample: Any) -> int:
-        s = self._sample
-        s.acc[:] = [float(v) for v in sample.acc]
-        s.gyro[:] = [float(v) for v in sample.gyro]
-        s.vel[:] = [float(v) for v in sample.vel]
-        s.quat[:] = [float(v) for v in sample.quat]
-        s.foot_force[:] = [float(v) for v in sample.foot_force]
-        s.contacts = sum(1 << k for k in range(4) if sample.contact[k])
-        return int(self.lib.ratfw_tick_end(self.ptr, ctypes.byref(s)))
-
-    @property
-    def state(self) -> int:
-        return int(self.lib.ratfw_state(self.ptr))
-
-    @property
-    def config(self) -> Config:
-        return self.lib.ratfw_config(self.ptr).contents
-
-    @property
-    def counters(self) -> Counters:
-        return self.lib.ratfw_counters(self.ptr).contents
-
-    @property
-    def last_cluster(self) -> ClusterStateC:
-        return self.lib.ratfw_last_cluster(self.ptr).contents
-
-    @property
-    def tick_count(self) -> int:
-        return int(self.lib.ratfw_tick_count(self.ptr))
 
 
 class ServoModel:
@@ -331,14 +50,22 @@ class ServoModel:
     """
 
     def __init__(self) -> None:
-        self.lib = load_firmware_library()
-        self.cal = ServoCal()
-        self.lib.ratfw_servo_cal_default(ctypes.byref(self.cal))
+        self.cal = fwlib.servo_cal()
 
     def angles(self, pulse_us: Any) -> np.ndarray:
-        f = self.lib.ratfw_servo_us_to_angle
-        c = ctypes.byref(self.cal)
-        return np.array([f(c, float(us)) for us in pulse_us], dtype=np.float64)
+        return np.array([fwlib.us_to_angle(float(us), self.cal) for us in pulse_us])
+
+    def chain(self, action: np.ndarray) -> np.ndarray:
+        """Host action -> firmware servo map (float32, 1 us pulses) -> servo angle.
+
+        The twin targets that the SITL applies for an action: with these, SimRobot's physics
+        can be made bitwise identical to the SITL's (tests/test_sitl_link.py).
+        """
+        out = []
+        for a in np.asarray(action, np.float32):
+            _, us, _ = fwlib.servo_map(float(a), self.cal)
+            out.append(fwlib.us_to_angle(float(us), self.cal))
+        return np.array(out)
 
 
 # ---- the SITL -----------------------------------------------------------------------------------
@@ -376,9 +103,11 @@ class Sitl:
         self.on_event = on_event
         self.tick_s = 1.0 / opt.tick_hz
         lockstep = (not opt.realtime) if opt.lockstep is None else opt.lockstep
-        self.fw = FirmwareCore(
-            tick_hz=opt.tick_hz, lockstep=lockstep, watchdog_ticks=opt.watchdog_ticks
-        )
+        config: dict[str, Any] = {"tick_hz": opt.tick_hz, "lockstep": int(lockstep)}
+        if opt.watchdog_ticks is not None:
+            config["watchdog_ticks"] = opt.watchdog_ticks
+        self.fw = fwlib.Firmware(**config)
+        self._fw_lockstep = lockstep
         self.servo = ServoModel()
         self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz)
         self._gain = self.twin.model.actuator_gainprm[:, 0].copy()
@@ -477,8 +206,8 @@ class Sitl:
         self._event(
             "state", state=STATE_NAMES.get(new, str(new)), previous=STATE_NAMES.get(old, str(old)),
             frame=self.frames, tick=self.fw.tick_count, frames_since_host=since,
-            seconds_since_host=since_s, watchdog_trips=int(self.fw.counters.watchdog_trips),
-            watchdog_ticks=int(self.fw.config.watchdog_ticks),
+            seconds_since_host=since_s, watchdog_trips=self.fw.counters["watchdog_trips"],
+            watchdog_ticks=int(self.fw.config["watchdog_ticks"]),
         )  # fmt: skip
         if new == STATE_ARMED and old in (STATE_DISARMED, STATE_FAULT):
             self._new_episode()
@@ -512,7 +241,7 @@ class Sitl:
             del self._out[:cut]
 
     def _pump_tx(self) -> None:
-        data = self.fw.tx_pop()
+        data = self.fw.tx()
         if data:
             self._queue(data)
         if self.master is None or not self._out:
@@ -545,6 +274,7 @@ class Sitl:
         frames = self.fw.rx(data)
         if frames:
             self._host_frame_at = (self.frames, time.monotonic())
+            self._fw_lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
         self._check_state()
         return frames > 0
 
@@ -565,20 +295,19 @@ class Sitl:
     def _frame(self) -> str:
         """One firmware frame; returns "wait", "idle" or "cluster"."""
         fw = self.fw
-        result = fw.tick_begin()
+        result, out = fw.tick_begin()
         self.frames += 1
-        if result != STEP_OPEN:
+        if result != fwlib.STEP_OPEN:
             self._check_state()  # the watchdog trips inside tick_begin
-            if result == STEP_WAITING:
+            if result == fwlib.STEP_WAITING:
                 return "wait"
             raise RuntimeError(f"ratfw_tick_begin returned {result}")
-        out = fw.out
         in_cluster = out.tick_in_cluster > 0
         if out.enabled:
             if self.opt.servo_input == "pulse":
                 targets = self.servo.angles(out.pulse_us)
             else:
-                targets = np.array(out.angle_rad[:], dtype=np.float64)
+                targets = out.angle_rad.astype(np.float64)
             self.twin.set_servo_targets(targets)
             self._set_limp(False)
         else:
@@ -587,10 +316,10 @@ class Sitl:
         self.physics_ticks += 1
         sample = self.twin.read_sample()
         end = fw.tick_end(sample)
-        if end == STEP_CLUSTER_DONE and self.opt.truth:
+        if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
             # truth goes out before the cluster state that is still in the TX ring
             self._send_text(encode_cluster(fw.last_cluster.cluster_id, self.twin.trunk_position()))
-        elif end == STEP_ERROR:
+        elif end == fwlib.STEP_ERROR:
             raise RuntimeError("ratfw_tick_end returned an error")
         self._check_state()
         return "cluster" if in_cluster else "idle"
@@ -640,8 +369,105 @@ class Sitl:
             self._pump_tx()
 
     def _eager_allowed(self) -> bool:
-        return not self.opt.realtime and bool(self.fw.config.lockstep)
+        return not self.opt.realtime and self._fw_lockstep
 
 
 def fw_active(state: int) -> bool:
     return state in (STATE_ARMED, STATE_RUNNING)
+
+
+class SitlProcess:
+    """`rat-hil sitl --events` as a child process (tests, benchmarks, scripts).
+
+    with SitlProcess("plane") as sitl:
+        robot = LinkRobot(sitl.path)
+        ...
+        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED")
+    """
+
+    def __init__(self, terrain: str = "plane", *args: str, link: str | None = None,
+                 start_timeout_s: float = 60.0) -> None:
+        self.argv = [sys.executable, "-m", "rat_hil.cli.main", "sitl", "--terrain", terrain,
+                     "--events", *args]  # fmt: skip
+        if link is not None:
+            self.argv += ["--link", str(link)]
+        self.start_timeout_s = start_timeout_s
+        self.path = ""
+        self.events: list[Event] = []
+        self.stderr: list[str] = []
+        self._cond = threading.Condition()
+        self.proc: subprocess.Popen[str] | None = None
+
+    def __enter__(self) -> SitlProcess:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> str:
+        self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, bufsize=1)  # fmt: skip
+        threading.Thread(target=self._read_stdout, daemon=True).start()
+        threading.Thread(target=self._read_stderr, daemon=True).start()
+        with self._cond:
+            ok = self._cond.wait_for(lambda: self.path or self.proc.poll() is not None,
+                                     self.start_timeout_s)  # fmt: skip
+        if not self.path:
+            self.stop()
+            raise RuntimeError(f"sitl did not start (ok={ok}): {''.join(self.stderr)[-2000:]}")
+        return self.path
+
+    def _read_stdout(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            line = line.strip()
+            with self._cond:
+                if not self.path and line and not line.startswith("{"):
+                    self.path = line
+                elif line.startswith("{"):
+                    self.events.append(json.loads(line))
+                self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    def _read_stderr(self) -> None:
+        assert self.proc is not None and self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.stderr.append(line)
+
+    def wait_event(self, accept: Callable[[Event], bool], timeout_s: float = 5.0,
+                   after: int = 0) -> Event:
+        """The first event (from index `after`) that `accept`s; TimeoutError if none comes."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                for event in self.events[after:]:
+                    if accept(event):
+                        return event
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"no such SITL event within {timeout_s} s; events: "
+                                       f"{self.events[-5:]}")  # fmt: skip
+                self._cond.wait(left)
+
+    def signal(self, sig: int) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(sig)
+
+    def unplug(self) -> None:
+        """Pull the cable: SIGUSR1 makes the SITL close its pty (the firmware runs on)."""
+        self.signal(signal.SIGUSR1)
+
+    def stop(self, timeout_s: float = 10.0) -> int | None:
+        proc = self.proc
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout_s)
+        return proc.returncode

@@ -1,0 +1,141 @@
+"""LinkRobot over the SITL's pty: the env unchanged, SimRobot parity, handshake refusals.
+
+The SITL runs as `python -m rat_hil.cli.main sitl --events` (the path a user takes).
+
+Parity tolerance: the SITL drives the twin with the angle its servo makes of the firmware's
+1 us pulse, so SimRobot is compared with the same servo chain on its twin's targets
+(action -> float32 -> ratfw_servo_map -> pulse -> servo model); with that the two must agree to
+PARITY_ATOL (measured: bitwise, 0.0) for a whole episode of 400 clusters, contacts, n_air and
+the ground-truth position exactly. Without the chain the 1 us quantisation (up to 1.96 mrad
+per servo) is a real difference and the contact-rich dynamics amplify it: only the neutral
+reset cluster is asserted equal then.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rat_hil.cluster import ClusterState
+from rat_hil.env import RatEnv
+from rat_hil.link.errors import LinkClosed, LinkTimeout, VersionMismatch
+from rat_hil.robot.link import LinkRobot
+from rat_hil.robot.sim import SimRobot
+from rat_hil.sitl import ServoModel, SitlProcess
+
+pytestmark = pytest.mark.timeout(120)
+
+#: absolute tolerance on vel, gyro, quat means of SimRobot (with the servo chain) vs SITL
+PARITY_ATOL = 1e-6
+PARITY_CLUSTERS = 400  # one default episode (2000 ticks)
+
+
+@pytest.fixture(scope="module")
+def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlProcess]:
+    link = tmp_path_factory.mktemp("sitl") / "ratlink"
+    with SitlProcess("plane", link=str(link)) as proc:
+        proc.link = link  # type: ignore[attr-defined]
+        yield proc
+
+
+def actions(seed: int, n: int) -> np.ndarray:
+    """A seeded action sequence, float32-representable (what goes over the wire)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1, 1, (n, 8)).astype(np.float32).astype(np.float64)
+
+
+def assert_same(a: ClusterState, b: ClusterState, atol: float, what: str) -> None:
+    assert a.cluster_id == b.cluster_id, what
+    for name in ("vel", "gyro", "quat"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=atol,
+                                   err_msg=f"{what}: {name}")  # fmt: skip
+    assert np.array_equal(a.contact, b.contact), f"{what}: contacts"
+    assert a.n_air == b.n_air and a.n_ticks == b.n_ticks, f"{what}: n_air/n_ticks"
+
+
+def test_link_symlink_points_at_the_pty(sitl: SitlProcess) -> None:
+    link: Path = sitl.link  # type: ignore[attr-defined]
+    assert link.is_symlink() and os.readlink(link) == sitl.path
+    with LinkRobot(str(link)) as robot:  # the symlink is a usable port name
+        assert robot.info.backend == "link"
+
+
+def test_env_runs_unchanged_on_link_robot(sitl: SitlProcess) -> None:
+    robot = LinkRobot(sitl.path)
+    info = robot.info
+    assert (info.n_servos, info.n_step, info.tick_hz, info.protocol_version) == (8, 5, 60.0, 1)
+    assert info.version.startswith("ratfw/") and "lockstep" in info.capabilities
+    env = RatEnv(robot=robot)
+    obs, info0 = env.reset(seed=3)
+    assert obs.shape == (23,) and obs.dtype == np.float32 and info0["cluster_id"] == 0
+    env.action_space.seed(3)
+    for k in range(1, 31):
+        obs, reward, terminated, truncated, step_info = env.step(env.action_space.sample())
+        assert obs.shape == (23,) and np.all(np.isfinite(obs)) and np.isfinite(reward)
+        assert step_info["cluster_id"] == k
+        assert "forward_distance_m" in step_info  # SITL ground truth reached the env
+        if terminated or truncated:
+            env.reset()
+            break
+    env.close()  # closes the robot: disarm
+    sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
+    env.close()  # idempotent
+
+
+def test_sim_and_sitl_agree_cluster_for_cluster(sitl: SitlProcess) -> None:
+    seq = actions(11, PARITY_CLUSTERS)
+    chain = ServoModel().chain
+    sim = SimRobot("plane")
+    raw_twin_targets = sim.twin.set_servo_targets
+    # the SITL's servo chain on SimRobot's targets (q = a pi/2 -> a -> firmware -> pulse -> q)
+    sim.twin.set_servo_targets = lambda q: raw_twin_targets(chain(np.asarray(q) / (np.pi / 2)))
+    with LinkRobot(sitl.path) as link:
+        pairs = [(sim.reset(), link.reset())]
+        pairs += [(sim.step(a), link.step(a)) for a in seq]
+    worst = 0.0
+    for k, (s, c) in enumerate(pairs):
+        assert_same(s, c, PARITY_ATOL, f"cluster {k}")
+        np.testing.assert_allclose(c.truth["position"], s.truth["position"], rtol=0, atol=1e-12)
+        assert float(c.truth["forward_distance"]) == pytest.approx(
+            float(s.truth["forward_distance"]), abs=1e-12
+        )
+        worst = max(worst, *(float(np.abs(getattr(s, n) - getattr(c, n)).max())
+                             for n in ("vel", "gyro", "quat")))  # fmt: skip
+        assert c.flags == s.flags == 0
+    # plain SimRobot: only the neutral reset cluster is free of the pulse quantisation
+    plain = SimRobot("plane")
+    assert_same(plain.reset(), pairs[0][1], PARITY_ATOL, "reset cluster, plain SimRobot")
+    print(f"parity: {len(pairs)} clusters, worst |sim - sitl| = {worst:g}")
+
+
+def test_version_mismatch_is_refused(sitl: SitlProcess, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(LinkRobot, "protocol_version", 99)
+    seen = len(sitl.events)
+    with pytest.raises(VersionMismatch) as err:
+        LinkRobot(sitl.path)
+    text = str(err.value)
+    assert "v99" in text and "v1" in text and "firmware" in text
+    time.sleep(0.1)  # nothing moved: the firmware never left DISARMED
+    assert not [e for e in sitl.events[seen:] if e["event"] == "state"]
+
+
+def test_missing_port_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(LinkClosed, match="no such port.*ttyUSB"):
+        LinkRobot(str(tmp_path / "ttyUSB9"))
+
+
+def test_silent_port_times_out_within_bound(tmp_path: Path) -> None:
+    master, slave = os.openpty()  # a pty nobody answers on
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(LinkTimeout, match="RAT_HELLO"):
+            LinkRobot(os.ttyname(slave), connect_timeout_s=0.5)
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        os.close(master)
+        os.close(slave)
