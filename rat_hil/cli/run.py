@@ -35,6 +35,11 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="live MuJoCo viewer (auto: when a display is present and --json is not given)",
     )
+    p.add_argument(
+        "--log",
+        type=Path,
+        help="write a telemetry log (MCAP: ticks, clusters, actions, timing, events) here",
+    )
 
 
 def resolve_controller(args: argparse.Namespace, cluster_s: float) -> Any:
@@ -78,6 +83,10 @@ def main(args: argparse.Namespace) -> int:
     except PolicyLoadError as exc:
         err.print(f"[red]error:[/red] {exc}")
         return 2
+    writer = recorder = None
+    if args.log is not None:
+        writer, recorder = _open_log(args, env, controller)
+        controller = recorder.wrap(controller)
 
     viewer = None
     want_viewer = args.viewer == "on" or (
@@ -104,6 +113,8 @@ def main(args: argparse.Namespace) -> int:
     )
 
     def on_cluster(episode: int, obs: Any, reward: float, info: dict[str, Any]) -> None:
+        if recorder is not None:
+            recorder.on_cluster(episode, obs, reward, info)
         progress.update(
             task,
             advance=1,
@@ -121,17 +132,28 @@ def main(args: argparse.Namespace) -> int:
         with progress:
             task = progress.add_task(f"{args.terrain}", total=total, status="")
             for episode in range(args.episodes):
+                if recorder is not None:
+                    recorder.next_seed = args.seed + episode
                 summary = run_episode(
                     env, controller, args.seed + episode, episode=episode, on_cluster=on_cluster
                 )
                 summaries.append(summary)
+                if recorder is not None:
+                    recorder.episode_end(summary)
                 # Episodes that end early leave the bar short; count them as done.
                 done = (episode + 1) * env.timing.episode_clusters
                 progress.update(task, completed=done)
+    except BaseException as exc:
+        if writer is not None:  # the log says why it ends here
+            writer.event("error", f"{type(exc).__name__}: {exc}")
+        raise
     finally:
         if viewer is not None:
             viewer.close()
         env.close()
+        if writer is not None:
+            writer.event("run_end", f"{len(summaries)} episodes")
+            writer.close()
 
     if args.video is not None:
         from rat_hil.render import write_video
@@ -149,6 +171,29 @@ def main(args: argparse.Namespace) -> int:
     else:
         print_summary(report)
     return 0
+
+
+def _open_log(args: argparse.Namespace, env: Any, controller: Any) -> tuple[Any, Any]:
+    """The telemetry writer and recorder of `--log`, with the run's context as metadata."""
+    import dataclasses
+
+    from rat_hil.telemetry import RunRecorder, open_run_log
+
+    contract = getattr(controller, "contract", None)
+    writer = open_run_log(
+        args.log,
+        verb="run",
+        backend=args.backend,
+        terrain=args.terrain,
+        episodes=args.episodes,
+        seed=args.seed,
+        policy=controller.name,
+        robot=dataclasses.asdict(env.robot.info),
+        timing=dataclasses.asdict(env.timing),
+        contract=contract.to_json() if contract is not None else "",
+    )
+    writer.event("run_start", f"{args.terrain} with {controller.name}")
+    return writer, RunRecorder(writer, env)
 
 
 def print_summary(report: dict[str, Any]) -> None:
