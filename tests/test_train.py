@@ -14,20 +14,22 @@ import pytest
 import torch
 
 from rat_hil.training.config import TrainConfig
-from rat_hil.training.learner import ConfigMismatch, Trainer, deterministic_action
+from rat_hil.training.learner import ConfigMismatch, Trainer, deterministic_action, policy_score
 
-FAST = {"buffer_size": 1024, "epochs": 2, "minibatch": 256, "n_envs": 2, "n_workers": 1}
+FAST = {"buffer_size": 512, "epochs": 2, "minibatch": 256, "n_envs": 2, "n_workers": 1}
 
 
 def test_short_run_improves_return_on_the_plane(tmp_path: Path) -> None:
-    # Two full-size updates (2 x 2048 transitions): the return of the episodes collected
-    # after the first update beats the return of those collected before it.
-    cfg = TrainConfig(steps=3 * 2048, seed=0, n_envs=2, n_workers=1)
+    # Two full-size updates (2 x 2048 transitions). Training-episode returns are too noisy to
+    # compare after so few updates, so the policy is scored before and after with common
+    # random numbers (same episode seeds, same exploration noise).
+    cfg = TrainConfig(steps=2 * 2048, seed=0, n_envs=2, n_workers=1)
     trainer = Trainer(cfg, tmp_path, resume=False)
+    before = policy_score(trainer)
     trainer.train()
-    rewards = [r["ep_reward"] for r in trainer.rows]
-    assert len(rewards) == 3
-    assert max(rewards[1:]) > rewards[0]
+    after = policy_score(trainer)
+    assert len(trainer.rows) == 2
+    assert after > before + 0.02, (before, after)
 
 
 def _weights(t: Trainer) -> np.ndarray:
@@ -37,7 +39,7 @@ def _weights(t: Trainer) -> np.ndarray:
 def test_train_is_deterministic_for_a_seed_and_independent_of_workers(tmp_path: Path) -> None:
     runs = []
     for i, workers in enumerate((1, 1, 2)):
-        cfg = TrainConfig(steps=1024, seed=3, **{**FAST, "n_workers": workers})
+        cfg = TrainConfig(steps=512, seed=3, **{**FAST, "n_workers": workers})
         t = Trainer(cfg, tmp_path / str(i), resume=False)
         t.train()
         runs.append(t)
@@ -45,28 +47,28 @@ def test_train_is_deterministic_for_a_seed_and_independent_of_workers(tmp_path: 
         np.testing.assert_array_equal(_weights(runs[0]), _weights(other))
         np.testing.assert_array_equal(runs[0].rms.mean, other.rms.mean)
         assert runs[0].rows[0]["ep_reward"] == other.rows[0]["ep_reward"]
-    t4 = Trainer(TrainConfig(steps=1024, seed=4, **FAST), tmp_path / "s4", resume=False)
+    t4 = Trainer(TrainConfig(steps=512, seed=4, **FAST), tmp_path / "s4", resume=False)
     t4.train()
     assert not np.array_equal(_weights(runs[0]), _weights(t4))
 
 
 def test_resume_continues_from_the_checkpoint(tmp_path: Path) -> None:
-    cfg = TrainConfig(steps=1024, seed=1, checkpoint_every=1, **FAST)
+    cfg = TrainConfig(steps=512, seed=1, checkpoint_every=1, **FAST)
     Trainer(cfg, tmp_path).train()
     assert (tmp_path / "checkpoint.pt").is_file()
     assert (tmp_path / "curve.csv").is_file() and (tmp_path / "curve.png").is_file()
-    cfg2 = TrainConfig(steps=2048, seed=1, checkpoint_every=1, **FAST)
+    cfg2 = TrainConfig(steps=1024, seed=1, checkpoint_every=1, **FAST)
     t = Trainer(cfg2, tmp_path)
     assert t.resumed and t.update == 1
     t.train()
     assert t.update == 2 and [r["update"] for r in t.rows] == [1, 2]
     assert len((tmp_path / "curve.csv").read_text().strip().splitlines()) == 3
     with pytest.raises(ConfigMismatch, match="seed"):
-        Trainer(TrainConfig(steps=2048, seed=2, **FAST), tmp_path)
+        Trainer(TrainConfig(steps=1024, seed=2, **FAST), tmp_path)
 
 
 def test_onnx_export_matches_torch_and_carries_the_contract(tmp_path: Path) -> None:
-    t = Trainer(TrainConfig(steps=1024, seed=0, **FAST), tmp_path, command="rat-hil train x")
+    t = Trainer(TrainConfig(steps=512, seed=0, **FAST), tmp_path, command="rat-hil train x")
     t.train()
     path = t.export_onnx(evaluation={"success_rate": 0.5})
     model = onnx.load(str(path))

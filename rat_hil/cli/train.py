@@ -27,7 +27,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episode-ticks", type=int, default=2000, help="E_ts")
     p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")
     p.add_argument("--workers", type=int, default=None,
-                   help="processes for the envs (speed only; default 1: measured no faster with 2)")  # fmt: skip
+                   help="env processes (speed only; default 1: 2 measured no faster)")  # fmt: skip
     p.add_argument("--buffer", type=int, default=2048, help="rollout buffer N_B")
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--gamma", type=float, default=0.95, help="discount per cluster")
@@ -73,7 +73,13 @@ def main(args: argparse.Namespace) -> int:
             ent_coef=args.ent_coef, checkpoint_every=args.checkpoint_every,
             init_from=str(args.init_from) if args.init_from else "",
         )  # fmt: skip
-        command = "rat-hil train " + shlex.join(sys.argv[2:] if len(sys.argv) > 2 else [])
+        if len(sys.argv) > 1 and sys.argv[1] == "train":
+            command = "rat-hil train " + shlex.join(sys.argv[2:])
+        else:  # called as a function (tests): the essential flags
+            command = (
+                f"rat-hil train --terrain {args.terrain} --steps {args.steps} "
+                f"--seed {args.seed} --out {args.out}"
+            )
         trainer = Trainer(cfg, args.out, command=command, resume=not args.fresh)
     except (ValueError, ConfigMismatch, FileNotFoundError) as exc:
         err.print(f"[red]error:[/red] {exc}")

@@ -8,7 +8,8 @@ from typing import Any
 
 CURVE_FIELDS = (
     "update", "clusters", "ticks", "sim_time_s", "wall_s", "clusters_per_s", "episodes",
-    "ep_reward", "ep_forward_velocity_cm_s", "ep_clusters", "policy_loss", "value_loss",
+    "ep_reward", "ep_forward_velocity_cm_s", "ep_clusters", "step_reward", "policy_loss",
+    "value_loss",
     "entropy", "approx_kl", "clip_frac", "std",
 )  # fmt: skip
 

@@ -168,6 +168,7 @@ class Trainer:
                  obs: np.ndarray) -> tuple[list[EpisodeRecord], np.ndarray]:  # fmt: skip
         cfg = self.cfg
         episodes: list[EpisodeRecord] = []
+        self._step_rewards: list[float] = []
         while not buf.full:
             x = self._norm(obs)
             with torch.no_grad():
@@ -175,6 +176,7 @@ class Trainer:
             a = act.numpy()
             results = vec.step(np.clip(a, -1.0, 1.0))  # the env only accepts [-1, 1]
             rew = np.array([r[1] for r in results], np.float32)
+            self._step_rewards.append(float(rew.mean()))
             done = np.array([r[2] or r[3] for r in results], np.float32)
             for i, (_, _, term, trunc, final, record) in enumerate(results):
                 if trunc and not term and final is not None:
@@ -241,6 +243,9 @@ class Trainer:
             "ep_reward": mean([e.reward for e in episodes]),
             "ep_forward_velocity_cm_s": mean([e.forward_velocity_cm_s for e in episodes]),
             "ep_clusters": mean([float(e.clusters) for e in episodes]),
+            # Mean reward per cluster of the whole rollout: unlike episode returns it does
+            # not depend on where episodes happen to end.
+            "step_reward": mean(self._step_rewards),
             **stats, "std": float(self.model.log_std.detach().exp().mean()),
         }  # fmt: skip
 
@@ -284,3 +289,28 @@ def deterministic_action(model: ActorCritic, rms: RunningMeanStd, obs: np.ndarra
     x = torch.as_tensor(rms.normalize(obs, obs_clip), dtype=torch.float32).reshape(1, -1)
     with torch.no_grad():
         return np.clip(model.mu(x).numpy().reshape(-1), -1.0, 1.0)
+
+
+def policy_score(trainer: Trainer, clusters: int = 2048, seed: int = 12345) -> float:
+    """Mean reward per cluster of the stochastic policy on fixed env seeds and fixed noise.
+
+    Common random numbers (same episode seeds, same exploration noise) make scores of two
+    policies comparable with far less variance than training-episode returns.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    env = trainer.env_fn()
+    total, episode = 0.0, 0
+    obs, _ = env.reset(seed=seed)
+    for _ in range(clusters):
+        x = trainer._norm(np.asarray(obs)[None])
+        with torch.no_grad():
+            mu = trainer.model.mu(x)
+            noise = torch.randn(mu.shape, generator=gen)
+            a = (mu + trainer.model.log_std.exp() * noise).numpy().reshape(-1)
+        obs, r, term, trunc, _ = env.step(np.clip(a, -1.0, 1.0))
+        total += float(r)
+        if term or trunc:
+            episode += 1
+            obs, _ = env.reset(seed=seed + episode)
+    env.close()
+    return total / clusters
