@@ -38,7 +38,7 @@ REAR_BODY_MASS = 0.044
 HEAD_MASS = 0.023
 
 # Servos (both servos of a leg are the same hobby servo type).
-SERVO_KP = 20.0  # N m / rad; full torque at 1.15 deg of error
+SERVO_KP = 5.0  # N m / rad; full torque (0.4 N m) at 4.6 deg of error
 SERVO_KV = 0.038  # N m s / rad; stall torque / no-load speed = 0.4 / 10.5 (back-EMF slope)
 SERVO_FORCE = 0.4  # N m
 SERVO_ARMATURE = 1.5e-4  # kg m^2, reflected rotor inertia through the gear train

@@ -75,7 +75,7 @@
           <site name="fl_pickup" pos="0.009761 0 -0.010723" size="0.0008"/>
           <body name="fl_foot" pos="0.015146 0 -0.016639">
             <joint name="fl_ankle" class="ankle" range="-1.22173 1.22173"
-                   springref="0.022105"/>
+                   springref="0.028746"/>
             <geom name="fl_foot" class="leg" fromto="0 0 0 0.009418 0 -0.011025"
                   mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="fl_tip" class="tip" pos="0.009418 0 -0.011025"/>
@@ -102,7 +102,7 @@
           <site name="fr_pickup" pos="0.009761 0 -0.010723" size="0.0008"/>
           <body name="fr_foot" pos="0.015146 0 -0.016639">
             <joint name="fr_ankle" class="ankle" range="-1.22173 1.22173"
-                   springref="0.022105"/>
+                   springref="0.028746"/>
             <geom name="fr_foot" class="leg" fromto="0 0 0 0.009418 0 -0.011025"
                   mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="fr_tip" class="tip" pos="0.009418 0 -0.011025"/>
@@ -129,7 +129,7 @@
           <site name="rl_pickup" pos="-0.015188 0 -0.013012" size="0.0008"/>
           <body name="rl_foot" pos="-0.023162 0 -0.019844">
             <joint name="rl_ankle" class="ankle" range="-1.22173 1.22173"
-                   springref="0.123047"/>
+                   springref="0.119709"/>
             <geom name="rl_foot" class="leg" fromto="0 0 0 0.018875 0 -0.007999"
                   mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="rl_tip" class="tip" pos="0.018875 0 -0.007999"/>
@@ -156,7 +156,7 @@
           <site name="rr_pickup" pos="-0.015188 0 -0.013012" size="0.0008"/>
           <body name="rr_foot" pos="-0.023162 0 -0.019844">
             <joint name="rr_ankle" class="ankle" range="-1.22173 1.22173"
-                   springref="0.123047"/>
+                   springref="0.119709"/>
             <geom name="rr_foot" class="leg" fromto="0 0 0 0.018875 0 -0.007999"
                   mass="0.0004" contype="0" conaffinity="0"/>
             <geom name="rr_tip" class="tip" pos="0.018875 0 -0.007999"/>
@@ -168,25 +168,25 @@
   </worldbody>
 
   <tendon>
-    <spatial name="fl_tendon" class="rope" range="0 0.058871">
+    <spatial name="fl_tendon" class="rope" range="0 0.058875">
       <site site="fl_rim"/>
       <geom geom="fl_reel" sidesite="fl_side"/>
       <site site="fl_router"/>
       <site site="fl_pickup"/>
     </spatial>
-    <spatial name="fr_tendon" class="rope" range="0 0.058871">
+    <spatial name="fr_tendon" class="rope" range="0 0.058875">
       <site site="fr_rim"/>
       <geom geom="fr_reel" sidesite="fr_side"/>
       <site site="fr_router"/>
       <site site="fr_pickup"/>
     </spatial>
-    <spatial name="rl_tendon" class="rope" range="0 0.059674">
+    <spatial name="rl_tendon" class="rope" range="0 0.059678">
       <site site="rl_rim"/>
       <geom geom="rl_reel" sidesite="rl_side"/>
       <site site="rl_router"/>
       <site site="rl_pickup"/>
     </spatial>
-    <spatial name="rr_tendon" class="rope" range="0 0.059674">
+    <spatial name="rr_tendon" class="rope" range="0 0.059678">
       <site site="rr_rim"/>
       <geom geom="rr_reel" sidesite="rr_side"/>
       <site site="rr_router"/>
@@ -195,14 +195,14 @@
   </tendon>
 
   <actuator>
-    <position name="fl_hip" joint="fl_hip" class="servo" kp="20"/>
-    <position name="fl_reel" joint="fl_reel" class="servo" kp="20"/>
-    <position name="fr_hip" joint="fr_hip" class="servo" kp="20"/>
-    <position name="fr_reel" joint="fr_reel" class="servo" kp="20"/>
-    <position name="rl_hip" joint="rl_hip" class="servo" kp="20"/>
-    <position name="rl_reel" joint="rl_reel" class="servo" kp="20"/>
-    <position name="rr_hip" joint="rr_hip" class="servo" kp="20"/>
-    <position name="rr_reel" joint="rr_reel" class="servo" kp="20"/>
+    <position name="fl_hip" joint="fl_hip" class="servo" kp="5"/>
+    <position name="fl_reel" joint="fl_reel" class="servo" kp="5"/>
+    <position name="fr_hip" joint="fr_hip" class="servo" kp="5"/>
+    <position name="fr_reel" joint="fr_reel" class="servo" kp="5"/>
+    <position name="rl_hip" joint="rl_hip" class="servo" kp="5"/>
+    <position name="rl_reel" joint="rl_reel" class="servo" kp="5"/>
+    <position name="rr_hip" joint="rr_hip" class="servo" kp="5"/>
+    <position name="rr_reel" joint="rr_reel" class="servo" kp="5"/>
   </actuator>
 
   <sensor>
@@ -217,6 +217,6 @@
   </sensor>
 
   <keyframe>
-    <key name="home" qpos="0 0 0.05385364 0.9999983 0 0.001843685 0 -0.005085218 -0.0003263708 -0.002757983 -0.01806125 -0.005085 -0.000325152 -0.002756599 -0.01810067 -0.005432253 0.0007732362 -0.002382069 0.0126962 -0.005431891 0.0007722081 -0.002380437 0.01268741" ctrl="0 0 0 0 0 0 0 0"/>
+    <key name="home" qpos="0 0 0.05402092 0.9999975 0 0.002226926 0 -0.01983078 -0.0001704886 -0.01113447 -0.0280663 -0.01983069 -0.0001700066 -0.01113429 -0.02807025 -0.02130593 0.001718747 -0.009930413 0.02273334 -0.0213058 0.001718387 -0.009930219 0.02273215" ctrl="0 0 0 0 0 0 0 0"/>
   </keyframe>
 </mujoco>

@@ -31,12 +31,12 @@ TROT_PHASES = np.array([0.0, 0.5, 0.5, 0.0])
 class TrotGait:
     """Trot parameters; front/rear values may differ (rear legs are longer, knees mirrored)."""
 
-    frequency: float = 2.0  # Hz, stride frequency
-    hip_amplitude_front: float = 0.25
-    hip_amplitude_rear: float = 0.25
+    frequency: float = 1.0  # Hz, stride frequency
+    hip_amplitude_front: float = 0.2
+    hip_amplitude_rear: float = 0.2
     hip_offset_front: float = 0.0
     hip_offset_rear: float = 0.0
-    reel_swing_front: float = 0.8  # reel command at mid swing (knee flexed, foot lifted)
+    reel_swing_front: float = 0.4  # reel command at mid swing (knee flexed, foot lifted)
     reel_swing_rear: float = 0.8
     reel_stance_front: float = 0.0  # reel command during stance
     reel_stance_rear: float = 0.0
@@ -76,3 +76,51 @@ class TrotGait:
 
     def __call__(self, t: float) -> np.ndarray:
         return self.at(float(t))
+
+
+def measure_speed(
+    gait: TrotGait | None = None, scene: str = "plane", seconds: float = 30.0, seed: int = 0
+) -> dict[str, float]:
+    """Run the gait open loop in the twin; mean forward speed and how upright it stayed."""
+    from mujoco_twin import Twin  # only here: the gait itself is pure numpy
+
+    gait = gait or TrotGait()
+    twin = Twin(scene)
+    twin.reset(seed=seed)
+    ticks = int(round(seconds * twin.tick_hz))
+    cmds = gait.at(np.arange(1, ticks + 1) / twin.tick_hz)
+    start = twin.trunk_position()
+    min_up = 1.0
+    for k in range(ticks):
+        twin.set_servo_targets(cmds[k] * (np.pi / 2))
+        twin.step_tick()
+        _, qx, qy, _ = twin.read_sample().quat
+        min_up = min(min_up, 1.0 - 2.0 * (qx * qx + qy * qy))
+    end = twin.trunk_position()
+    return {
+        "speed_m_s": float((end[0] - start[0]) / seconds),
+        "lateral_m": float(end[1] - start[1]),
+        "min_up_z": float(min_up),
+        "final_height_m": float(end[2]),
+        "seconds": float(seconds),
+    }
+
+
+def main() -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Measure the open-loop trot in the twin.")
+    parser.add_argument("--scene", default="plane")
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    r = measure_speed(TrotGait(), args.scene, args.seconds, args.seed)
+    print(
+        f"{args.scene}: {r['speed_m_s'] * 100:.2f} cm/s forward over {r['seconds']:.0f} s, "
+        f"lateral drift {r['lateral_m'] * 100:.1f} cm, min trunk up-z {r['min_up_z']:.3f}, "
+        f"final height {r['final_height_m'] * 1000:.1f} mm"
+    )
+
+
+if __name__ == "__main__":
+    main()

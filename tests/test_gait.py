@@ -42,24 +42,11 @@ def test_bad_parameters():
 
 
 def test_trot_walks_forward_on_the_plane():
-    from mujoco_twin import Twin
+    from rat_hil.gait import measure_speed
 
-    gait = TrotGait()
-    twin = Twin("plane")
-    twin.reset(seed=0)
-    seconds = 15.0
-    ticks = int(seconds * twin.tick_hz)
-    cmds = gait.at(np.arange(1, ticks + 1) / twin.tick_hz)
-    x0 = twin.trunk_position()[0]
-    min_up = 1.0
-    for k in range(ticks):
-        twin.set_servo_targets(cmds[k] * np.pi / 2)
-        twin.step_tick()
-        if k % 15 == 0:
-            w, x, y, z = twin.read_sample().quat
-            min_up = min(min_up, 1 - 2 * (x * x + y * y))  # z of the trunk's up axis
-    speed = (twin.trunk_position()[0] - x0) / seconds
-    assert speed > 0.005, f"mean forward speed {speed * 100:.2f} cm/s"
-    assert speed < 0.2
-    assert min_up > 0.9  # never tilted more than ~25 deg
-    assert twin.trunk_position()[2] > 0.035  # still standing
+    r = measure_speed(TrotGait(), "plane", seconds=15.0, seed=0)
+    assert r["speed_m_s"] > 0.005, f"mean forward speed {r['speed_m_s'] * 100:.2f} cm/s"
+    assert r["speed_m_s"] < 0.2
+    assert r["min_up_z"] > 0.9  # never tilted more than ~25 deg
+    assert r["final_height_m"] > 0.035  # still standing
+    assert abs(r["lateral_m"]) < 0.1

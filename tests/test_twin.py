@@ -120,7 +120,8 @@ def test_reel_flexes_knee_monotonically(leg):
         for _ in range(45):
             twin.step_tick()
         knees.append(twin.data.qpos[knee])
-        assert twin.servo_positions()[2 * leg + 1] == pytest.approx(a, abs=0.03)
+        # the reel servo holds the rope tension with a small load-dependent error (kp)
+        assert twin.servo_positions()[2 * leg + 1] == pytest.approx(a, abs=0.06)
         # the rope is taut (at its limit) at every reel angle
         assert twin.data.ten_length[tendon] == pytest.approx(m.tendon_range[tendon, 1], abs=2e-3)
     d = np.diff(knees)
