@@ -22,7 +22,7 @@ def test_commands_in_range_and_shape():
 
 
 def test_diagonal_pairs_in_phase_and_soft_start():
-    gait = TrotGait(ramp_s=0.0)
+    gait = TrotGait(ramp_s=0.0, reel_swing_front=0.6, reel_swing_rear=0.6)
     a = gait.at(np.linspace(0, 2, 401))
     fl, fr, rl, rr = (a[:, 2 * k: 2 * k + 2] for k in range(4))
     np.testing.assert_allclose(fl, rr)  # FL + RR together
