@@ -12,6 +12,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "train": ("rat_hil.cli.train", "train a policy with the paper's time-cluster learner"),
     "evaluate": ("rat_hil.cli.evaluate", "Table 2: success rate, reward, speed of a policy"),
     "export": ("rat_hil.cli.export", "export a policy to ONNX with its contract (and to C)"),
+    "replay": ("rat_hil.cli.replay", "plot a telemetry log; replay its states through a policy"),
     "sitl": ("rat_hil.cli.sitl", "run the firmware against the twin on a pseudo-terminal"),
 }
 
