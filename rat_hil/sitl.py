@@ -471,3 +471,19 @@ class SitlProcess:
                 proc.kill()
                 proc.wait(timeout_s)
         return proc.returncode
+
+
+def sim_robot_with_servo_chain(terrain: str = "plane") -> Any:
+    """A SimRobot whose twin gets the SITL's servo targets for each action (ServoModel.chain).
+
+    SimRobot sets q = a * pi/2; the SITL sets the angle its servo makes of the firmware's
+    pulse for a. Routing SimRobot's targets through the same chain removes the only physical
+    difference, so its cluster states must equal LinkRobot+SITL's (the parity reference).
+    """
+    from rat_hil.robot.sim import SimRobot
+
+    sim = SimRobot(terrain)
+    chain = ServoModel().chain
+    set_targets = sim.twin.set_servo_targets
+    sim.twin.set_servo_targets = lambda q: set_targets(chain(np.asarray(q) / (np.pi / 2)))
+    return sim

@@ -26,7 +26,7 @@ from rat_hil.env import RatEnv
 from rat_hil.link.errors import LinkClosed, LinkTimeout, VersionMismatch
 from rat_hil.robot.link import LinkRobot
 from rat_hil.robot.sim import SimRobot
-from rat_hil.sitl import ServoModel, SitlProcess
+from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -89,11 +89,7 @@ def test_env_runs_unchanged_on_link_robot(sitl: SitlProcess) -> None:
 
 def test_sim_and_sitl_agree_cluster_for_cluster(sitl: SitlProcess) -> None:
     seq = actions(11, PARITY_CLUSTERS)
-    chain = ServoModel().chain
-    sim = SimRobot("plane")
-    raw_twin_targets = sim.twin.set_servo_targets
-    # the SITL's servo chain on SimRobot's targets (q = a pi/2 -> a -> firmware -> pulse -> q)
-    sim.twin.set_servo_targets = lambda q: raw_twin_targets(chain(np.asarray(q) / (np.pi / 2)))
+    sim = sim_robot_with_servo_chain("plane")  # q = a pi/2 -> a -> firmware -> pulse -> q
     with LinkRobot(sitl.path) as link:
         pairs = [(sim.reset(), link.reset())]
         pairs += [(sim.step(a), link.step(a)) for a in seq]

@@ -16,6 +16,7 @@ import io
 import os
 import sys
 import tempfile
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -113,6 +114,7 @@ class Codec:
         self.mav = self.dialect.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self.stats = CodecStats()
         self._buf = bytearray()
+        self._partial_since: float | None = None  # when the unfinished candidate began
         self._last_seq: dict[tuple[int, int], int] = {}
 
     # -- encode ----------------------------------------------------------------------------
@@ -149,6 +151,8 @@ class Codec:
                 del buf[:start]
             total = _frame_length(buf)
             if total is None or len(buf) < total:
+                if self._partial_since is None:
+                    self._partial_since = time.monotonic()
                 break  # wait for more bytes
             if total < 0:
                 self._reject()
@@ -158,9 +162,25 @@ class Codec:
                 self._reject()
                 continue
             del buf[:total]
+            self._partial_since = None
             self._count(msg)
             out.append(msg)
+        if not buf:
+            self._partial_since = None
         return out
+
+    def expire(self, max_age_s: float) -> list[Any]:
+        """Give up on a candidate frame that has waited for its bytes longer than max_age_s.
+
+        A garbage start marker with a large length byte would otherwise swallow the good frames
+        behind it until enough bytes arrive; this rejects it and re-parses what follows.
+        """
+        since = self._partial_since
+        if since is None or time.monotonic() - since < max_age_s or not self._buf:
+            return []
+        self._partial_since = None
+        self._reject()
+        return self.feed(b"")
 
     def pending_bytes(self) -> int:
         return len(self._buf)

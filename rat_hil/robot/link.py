@@ -45,6 +45,8 @@ _CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_las
 #: firmware flag bit -> rat_hil.cluster flag (the bits that a ClusterState carries)
 FLAG_MAP = {1: FLAG_LATE_ACTION, 2: FLAG_WATCHDOG, 4: FLAG_FAULT, 8: FLAG_NAN_ACTION}
 NODE_HOST = 1
+#: longest MAVLink 2 frame (signed, 255-byte payload): enough zeros to end any candidate
+FLUSH_BYTES = 280
 _F32 = np.float32
 
 
@@ -100,7 +102,12 @@ class LinkRobot(Robot):
         self.status: Any = None  # last RAT_STATUS
         self.fw_state: int | None = None
         self.last_firmware_flags = 0
-        self.late_clusters = 0
+        self.stale_clusters = 0  # cluster states for an older action (held or replayed)
+        self.flushes = 0
+        #: no answer for this long while armed: flush the firmware's parser (see _flush)
+        self.stall_s = 0.05
+        # a partial frame older than this is garbage (3 maximum frames at the baud rate)
+        self._partial_age_s = max(0.05, 3 * FLUSH_BYTES * 10 / baud)
         self.is_sitl = False
         self._inbox: deque[Any] = deque()
         self._last_rx = time.monotonic()
@@ -117,6 +124,8 @@ class LinkRobot(Robot):
             self._closed = True
             raise
         self._info = self._make_info()
+        if not self.lockstep:  # free running: a cluster state takes a cluster to come
+            self.stall_s += 2 * self._info.n_step / self._info.tick_hz
 
     # -- info -------------------------------------------------------------------------------
     @property
@@ -142,10 +151,12 @@ class LinkRobot(Robot):
     # -- receive ----------------------------------------------------------------------------
     def _poll(self, timeout_s: float) -> None:
         data = self.transport.read(timeout_s)
-        if not data:
-            return
-        self._last_rx = time.monotonic()
-        for msg in self.codec.feed(data):
+        if data:
+            self._last_rx = time.monotonic()
+            msgs = self.codec.feed(data)
+        else:
+            msgs = self.codec.expire(self._partial_age_s)
+        for msg in msgs:
             self._dispatch(msg)
 
     def _dispatch(self, msg: Any) -> None:
@@ -166,7 +177,10 @@ class LinkRobot(Robot):
         elif kind == "RAT_TICK_TELEMETRY":
             self._telemetry(msg)
             return
-        if kind in ("RAT_INFO", "RAT_COMMAND_ACK", "RAT_CONFIG", "RAT_CLUSTER_STATE", "RAT_CALIB"):
+        if kind in (
+            "RAT_INFO", "RAT_COMMAND_ACK", "RAT_CONFIG", "RAT_CLUSTER_STATE", "RAT_CALIB",
+            "RAT_STATUS",
+        ):  # fmt: skip
             self._inbox.append(msg)
 
     def _wait(
@@ -182,7 +196,9 @@ class LinkRobot(Robot):
         armed=True: fail at once if the firmware reports that it left ARMED/RUNNING.
         """
         timeout = self.timeout_s if timeout_s is None else timeout_s
-        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        deadline = start + timeout
+        next_flush = start + self.stall_s
         while True:
             while self._inbox:
                 msg = self._inbox.popleft()
@@ -190,7 +206,11 @@ class LinkRobot(Robot):
                     return msg
             if armed and self.fw_state not in (None, 1, 2):
                 raise LinkError(self._disarmed_message(what))
-            left = deadline - time.monotonic()
+            now = time.monotonic()
+            if now >= next_flush:
+                self._flush()  # the firmware may be stuck in a garbage frame: complete it
+                next_flush = now + self.stall_s
+            left = deadline - now
             if left <= 0:
                 silent = time.monotonic() - self._last_rx
                 raise LinkTimeout(
@@ -208,6 +228,13 @@ class LinkRobot(Robot):
             f"firmware on {self.port!r} is {state} while waiting for {what}{last} "
             "(watchdog: the host was silent too long; fault: see the text); reset() re-arms"
         )
+
+    def _flush(self) -> None:
+        """Zeros complete any half-parsed (bad) frame in the firmware's parser, which then
+        re-parses the good frames it swallowed; the heartbeat shows the host is alive."""
+        self.flushes += 1
+        self.transport.write(bytes(FLUSH_BYTES))
+        self.keepalive()
 
     def _send(self, name: str, **fields: Any) -> None:
         if self.transport is None or not self.transport.is_open:
@@ -326,6 +353,16 @@ class LinkRobot(Robot):
             raise RuntimeError("LinkRobot.step() before reset(): the firmware is not armed")
         return self._exchange(check_action(action))
 
+    @property
+    def watchdog_ticks(self) -> int:
+        """The firmware's watchdog (ticks without a host frame before it disarms; 0 = off)."""
+        return int(self._config.watchdog_ticks)
+
+    def request_status(self) -> Any:
+        """RAT_STATUS now (state and link counters of the firmware)."""
+        self._command(CMD_GET_STATUS, "GET_STATUS")
+        return self._wait(lambda m: m.get_type() == "RAT_STATUS", "RAT_STATUS")
+
     def keepalive(self) -> None:
         """A host heartbeat: feeds the firmware watchdog when no action is due for a while."""
         self._send("rat_heartbeat", tick=self._cluster_id, flags=0, node=NODE_HOST, state=0)
@@ -338,7 +375,7 @@ class LinkRobot(Robot):
             if m.get_type() != "RAT_CLUSTER_STATE":
                 return False
             if m.cluster_id != cid:
-                self.late_clusters += 1  # free running: the previous action was held
+                self.stale_clusters += 1  # free running: the previous action was held
                 return False
             return True
 

@@ -1,0 +1,249 @@
+"""Faults on the link, end to end over the SITL's pty; each test asserts the outcome.
+
+Byte-level faults (garbage, bit flips, truncated frames, replayed or skipped sequence numbers)
+are written raw into the pty between valid frames, so they hit the firmware's C receive path.
+The reference for "nothing changed" is SimRobot with the SITL's servo chain, which agrees with
+LinkRobot+SITL bitwise on a clean link (tests/test_sitl_link.py).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from rat_hil.cluster import ClusterState
+from rat_hil.link.errors import LinkClosed, LinkError
+from rat_hil.robot.link import LinkRobot
+from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
+
+pytestmark = pytest.mark.timeout(90)
+
+N_STEPS = 40
+FW_FLAG_SEQ_GAP = 1 << 8
+
+
+@pytest.fixture(scope="module")
+def shared_sitl() -> Iterator[SitlProcess]:
+    """One SITL for the faults that leave it usable."""
+    with SitlProcess("plane") as proc:
+        yield proc
+
+
+@pytest.fixture()
+def own_sitl() -> Iterator[SitlProcess]:
+    """A fresh SITL for the faults that kill, unplug or starve it."""
+    with SitlProcess("plane") as proc:
+        yield proc
+
+
+@pytest.fixture(scope="module")
+def reference() -> tuple[np.ndarray, list[ClusterState]]:
+    rng = np.random.default_rng(5)
+    actions = rng.uniform(-1, 1, (N_STEPS, 8)).astype(np.float32).astype(np.float64)
+    sim = sim_robot_with_servo_chain("plane")
+    states = [sim.reset()] + [sim.step(a) for a in actions]
+    return actions, states
+
+
+def same(a: ClusterState, b: ClusterState) -> bool:
+    return (
+        a.cluster_id == b.cluster_id
+        and all(np.array_equal(getattr(a, n), getattr(b, n)) for n in ("vel", "gyro", "quat"))
+        and np.array_equal(a.contact, b.contact)
+        and a.n_air == b.n_air
+    )
+
+
+def disarm_events(sitl: SitlProcess, after: int) -> list[dict]:
+    return [e for e in sitl.events[after:] if e["event"] == "state" and e["state"] == "DISARMED"]
+
+
+def run_with_injection(
+    sitl: SitlProcess, reference: tuple[np.ndarray, list[ClusterState]], inject
+) -> tuple[LinkRobot, list[ClusterState], list[int]]:
+    """Reset and step the reference actions, calling inject(robot, k) before each step."""
+    actions, _ = reference
+    robot = LinkRobot(sitl.path)
+    robot.request_status()
+    robot._command(7, "RESET_COUNTERS")  # counters of this run only
+    states = [robot.reset()]
+    fw_flags = [robot.last_firmware_flags]
+    for k, a in enumerate(actions):
+        inject(robot, k)
+        states.append(robot.step(a))
+        fw_flags.append(robot.last_firmware_flags)
+    return robot, states, fw_flags
+
+
+def test_garbage_between_frames_changes_nothing(shared_sitl: SitlProcess, reference) -> None:
+    rng = np.random.default_rng(1)
+
+    def inject(robot: LinkRobot, k: int) -> None:
+        junk = bytearray(rng.integers(0, 256, int(rng.integers(1, 120)), dtype=np.uint8))
+        if k % 4 == 0:  # a fake start marker with a long length: it swallows what follows
+            junk[:3] = bytes([0xFD, 0xF0, 0x00])
+        robot.transport.write(bytes(junk))
+
+    robot, states, _ = run_with_injection(shared_sitl, reference, inject)
+    status = robot.request_status()
+    robot.close()
+    assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
+    assert status.rx_errors >= N_STEPS // 4  # the firmware saw and dropped the junk
+    assert status.state == 1 or status.state == 2
+
+
+def test_bit_flips_are_dropped(shared_sitl: SitlProcess, reference) -> None:
+    rng = np.random.default_rng(2)
+
+    def inject(robot: LinkRobot, k: int) -> None:
+        frame = bytearray(robot.codec.pack("rat_action", cluster_id=k + 1, action=[0.9] * 8))
+        bit = int(rng.integers(8, len(frame) * 8))  # any bit after the start marker
+        frame[bit // 8] ^= 1 << (bit % 8)
+        robot.transport.write(bytes(frame))  # a corrupted action that must never run
+
+    robot, states, fw_flags = run_with_injection(shared_sitl, reference, inject)
+    status = robot.request_status()
+    robot.close()
+    assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
+    assert status.rx_errors >= N_STEPS  # every flipped frame failed its CRC (or framing)
+    assert status.seq_skipped >= N_STEPS  # each lost frame shows as a sequence gap
+    assert all(f & FW_FLAG_SEQ_GAP for f in fw_flags[1:])
+
+
+def test_truncated_frames_are_dropped(shared_sitl: SitlProcess, reference) -> None:
+    rng = np.random.default_rng(3)
+
+    def inject(robot: LinkRobot, k: int) -> None:
+        frame = robot.codec.pack("rat_action", cluster_id=k + 1, action=[-0.9] * 8)
+        robot.transport.write(frame[: int(rng.integers(1, len(frame) - 1))])
+
+    robot, states, _ = run_with_injection(shared_sitl, reference, inject)
+    status = robot.request_status()
+    robot.close()
+    assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
+    assert status.rx_errors >= N_STEPS // 2
+
+
+def test_skipped_sequence_numbers_are_flagged(shared_sitl: SitlProcess, reference) -> None:
+    def inject(robot: LinkRobot, k: int) -> None:
+        if k % 5 == 0:
+            robot.codec.mav.seq = (robot.codec.mav.seq + 7) % 256  # 7 frames "lost"
+
+    robot, states, fw_flags = run_with_injection(shared_sitl, reference, inject)
+    status = robot.request_status()
+    robot.close()
+    assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
+    assert status.seq_skipped == 7 * (N_STEPS // 5)
+    gaps = [k for k, f in enumerate(fw_flags) if f & FW_FLAG_SEQ_GAP]
+    assert gaps == [k + 1 for k in range(0, N_STEPS, 5)]  # the cluster after each gap
+
+
+def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: SitlProcess) -> None:
+    robot = LinkRobot(shared_sitl.path)
+    robot._command(7, "RESET_COUNTERS")
+    robot.reset()
+    sent: list[bytes] = []
+    write = robot.transport.write
+
+    def recording_write(data: bytes) -> None:
+        sent.append(data)
+        write(data)
+
+    robot.transport.write = recording_write  # type: ignore[method-assign]
+    heartbeat = robot.codec.pack("rat_heartbeat", tick=0, flags=0, node=1, state=0)
+    for k in range(1, 11):
+        write(heartbeat + heartbeat)  # the same frame (same sequence number) twice
+        state = robot.step(np.zeros(8))
+        assert state.cluster_id == k and robot.last_firmware_flags & FW_FLAG_SEQ_GAP
+        heartbeat = robot.codec.pack("rat_heartbeat", tick=k, flags=0, node=1, state=0)
+    # a replayed action (its frame sent again after its cluster) runs a second cluster with
+    # the old id; the host skips that stale cluster state and stays on its own ids
+    write(sent[-1])
+    time.sleep(0.1)  # let the replay land alone (with the next action it is only overwritten)
+    assert robot.step(np.zeros(8)).cluster_id == 11
+    assert robot.stale_clusters == 1
+    status = robot.request_status()
+    robot.close()
+    assert status.seq_repeated >= 11
+
+
+def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:
+    robot = LinkRobot(own_sitl.path)
+    wd = robot.watchdog_ticks
+    assert wd == 15  # 250 ms at 60 Hz, the firmware default
+    robot.reset()
+    for _ in range(5):
+        robot.step(np.zeros(8))
+    seen = len(own_sitl.events)
+    t0 = time.monotonic()  # the host goes silent now
+    event = own_sitl.wait_event(
+        lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
+    )
+    assert event["watchdog_trips"] == 1
+    assert event["frames_since_host"] <= wd  # within the stated watchdog, in firmware ticks
+    # lockstep: the cluster's ticks after the last action run faster than wall time, the rest
+    # of the frames are paced at 60 Hz (docs/timing.md), so the wall time is at most wd ticks
+    n_step = robot.info.n_step
+    assert 0.9 * (wd - n_step - 1) / 60 <= event["seconds_since_host"] <= wd / 60 + 0.25
+    assert time.monotonic() - t0 < 1.0
+    with pytest.raises(LinkError, match="DISARMED.*watchdog"):
+        robot.step(np.zeros(8))  # the host learns it at once, with the firmware's reason
+    assert robot.reset().cluster_id == 0  # and recovers by re-arming
+    robot.close()
+
+
+def test_host_closing_the_link_mid_run_disarms_the_firmware(own_sitl: SitlProcess) -> None:
+    robot = LinkRobot(own_sitl.path)
+    robot.reset()
+    for _ in range(5):
+        robot.step(np.zeros(8))
+    seen = len(own_sitl.events)
+    robot.transport.close()  # the port goes away without a disarm (host crash, unplug)
+    event = own_sitl.wait_event(
+        lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
+    )
+    assert event["watchdog_trips"] == 1 and event["frames_since_host"] <= 15
+    with pytest.raises(LinkClosed):
+        robot.step(np.zeros(8))
+    robot.close()
+    robot.close()  # idempotent, also after the error
+
+
+def test_link_closed_by_the_robot_side_raises_and_the_firmware_disarms(
+    own_sitl: SitlProcess,
+) -> None:
+    robot = LinkRobot(own_sitl.path, timeout_s=1.0)
+    robot.reset()
+    for _ in range(5):
+        robot.step(np.zeros(8))
+    seen = len(own_sitl.events)
+    own_sitl.unplug()  # the cable is pulled at the robot
+    own_sitl.wait_event(lambda e: e["event"] == "unplugged", 3.0, after=seen)
+    t0 = time.monotonic()
+    with pytest.raises(LinkClosed, match="closed"):
+        for _ in range(100):
+            robot.step(np.zeros(8))
+    assert time.monotonic() - t0 < 1.5  # bounded: at most one timeout_s
+    event = own_sitl.wait_event(
+        lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
+    )
+    assert event["watchdog_trips"] == 1 and event["frames_since_host"] <= 15
+    robot.close()
+
+
+def test_sitl_killed_mid_run_raises_a_clear_error(own_sitl: SitlProcess) -> None:
+    robot = LinkRobot(own_sitl.path, timeout_s=1.0)
+    robot.reset()
+    robot.step(np.zeros(8))
+    assert own_sitl.proc is not None
+    own_sitl.proc.kill()
+    own_sitl.proc.wait(5)
+    t0 = time.monotonic()
+    with pytest.raises(LinkError) as err:
+        robot.step(np.zeros(8))
+    assert time.monotonic() - t0 < 1.5
+    assert isinstance(err.value, LinkClosed) and "went away" in str(err.value)
+    robot.close()
