@@ -90,13 +90,48 @@ def _pymavlink_decode(frame: bytes):
 
 
 # ---- XML and generated module --------------------------------------------------------------
+def _definitions(module) -> dict:
+    """What the wire format depends on: per message id, name, CRC_EXTRA and field layout;
+    plus every enum value."""
+    msgs = {
+        mid: (
+            cls.msgname,
+            cls.crc_extra,
+            tuple(cls.fieldnames),
+            tuple(cls.fieldtypes),
+            tuple(cls.array_lengths),
+            tuple(cls.ordered_fieldnames),
+        )
+        for mid, cls in module.mavlink_map.items()
+    }
+    enums = {
+        name: {int(k): e.name for k, e in entries.items()} for name, entries in module.enums.items()
+    }
+    return {"messages": msgs, "enums": enums}
+
+
+def _load_module(path: Path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_rat_hil_regenerated", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_generated_python_module_matches_xml(tmp_path: Path) -> None:
     out = _generate.generate(_generate.FIRMWARE_XML, tmp_path)
-    committed = _generate.GENERATED_DIR / _generate.MODULE_NAME
-    assert out.read_text() == committed.read_text(), (
+    hint = (
         "rat_hil/protocol/generated/rat_hil.py is out of date with firmware/protocol/"
         "rat_hil.xml: run `python -m rat_hil.protocol`"
     )
+    # the definitions always agree (independent of the pymavlink version) ...
+    assert _definitions(_load_module(out)) == _definitions(dialect), hint
+    # ... and with the pymavlink that generated the committed module, so does the text
+    committed_version = (_generate.GENERATED_DIR / _generate.VERSION_FILE).read_text().strip()
+    if committed_version == _generate.pymavlink_version():
+        committed = _generate.GENERATED_DIR / _generate.MODULE_NAME
+        assert out.read_text() == committed.read_text(), hint
 
 
 def test_package_xml_equals_firmware_xml() -> None:

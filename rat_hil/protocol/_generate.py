@@ -20,6 +20,14 @@ PACKAGE_XML = PACKAGE_DIR / "rat_hil.xml"
 FIRMWARE_XML = PACKAGE_DIR.parents[1] / "firmware" / "protocol" / "rat_hil.xml"
 GENERATED_DIR = PACKAGE_DIR / "generated"
 MODULE_NAME = "rat_hil.py"
+#: Records the pymavlink version that generated the module (output differs across versions).
+VERSION_FILE = "pymavlink_version.txt"
+
+
+def pymavlink_version() -> str:
+    from importlib.metadata import version
+
+    return version("pymavlink")
 
 
 def generate(xml: Path, out_dir: Path) -> Path:
@@ -40,6 +48,7 @@ def generate(xml: Path, out_dir: Path) -> Path:
     if not mavgen.mavgen(opts, [str(src)]):
         raise RuntimeError(f"mavgen failed on {xml}")
     shutil.rmtree(staging)
+    (out_dir / VERSION_FILE).write_text(pymavlink_version() + "\n")
     return out
 
 
