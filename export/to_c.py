@@ -365,7 +365,8 @@ def generate_c(
         "#endif",
         "",
         "/* out = policy(in): raw state s_t (eq. 6) -> normalised action in [-1, 1].",
-        " * Uses static scratch buffers: not reentrant, call from one context. */",
+        " * Uses static scratch buffers: not reentrant, call from one context; in and out",
+        " * must not overlap. */",
         f"void {prefix}_run(const float in[{P}_N_IN], float out[{P}_N_OUT]);",
         "",
         f"#ifdef {P}_TEST_HOOKS",
@@ -408,15 +409,21 @@ def generate_c(
     if _uses(mlp, "affine"):
         c.append("    int j;")
         c.append("    float acc;")
-    c.append(f"    for (i = 0; i < {n_in}; ++i) {{")
-    c.append("        s_buf0[i] = in[i];")
-    c.append("    }")
-    cur = 0  # activations live in s_buf<cur>
+    # Each layer reads `src` and writes `dst`: the first reads `in` directly and the last
+    # writes `out` directly, so there is no copy loop (GCC would turn one into a memcpy call,
+    # a libc dependency).
+    src = "in"
+    last = len(mlp.layers) - 1
     for k, la in enumerate(mlp.layers):
-        x = f"s_buf{cur}"
+        if k == last:
+            dst = "out"
+        elif la.kind == "affine":
+            dst = "s_buf1" if src == "s_buf0" else "s_buf0"
+        else:
+            dst = "s_buf0" if src == "in" else src  # in place
+        x = src
         c.append(f"    /* {k}: {la.node} */")
         if la.kind == "affine":
-            y = f"s_buf{1 - cur}"
             c.append(f"    for (j = 0; j < {la.n_out}; ++j) {{")
             c.append("        acc = 0.0f;")
             c.append(f"        for (i = 0; i < {la.n_in}; ++i) {{")
@@ -426,33 +433,42 @@ def generate_c(
             if la.bias is not None:
                 b = f"k_b{k}[j]" if la.beta == 1.0 else f"{c_float(la.beta)} * k_b{k}[j]"
                 val = f"{val} + {b}"
-            c.append(f"        {y}[j] = {val};")
+            c.append(f"        {dst}[j] = {val};")
             c.append("    }")
-            cur = 1 - cur
+            src = dst
             continue
         c.append(f"    for (i = 0; i < {la.n_out}; ++i) {{")
         if la.kind == "binary":
             assert la.const is not None
             cv = f"k_c{k}[i]" if la.const.size > 1 else f"k_c{k}[0]"
             expr = f"{cv} {la.op} {x}[i]" if la.const_left else f"{x}[i] {la.op} {cv}"
-            c.append(f"        {x}[i] = {expr};")
+            c.append(f"        {dst}[i] = {expr};")
         elif la.kind == "tanh":
-            c.append(f"        {x}[i] = {prefix}_tanh({x}[i]);")
+            c.append(f"        {dst}[i] = {prefix}_tanh({x}[i]);")
         elif la.kind == "sigmoid":
-            c.append(f"        {x}[i] = {prefix}_sigmoid({x}[i]);")
+            c.append(f"        {dst}[i] = {prefix}_sigmoid({x}[i]);")
         elif la.kind == "relu":
-            c.append(f"        {x}[i] = {x}[i] > 0.0f ? {x}[i] : 0.0f;")
+            c.append(f"        {dst}[i] = {x}[i] > 0.0f ? {x}[i] : 0.0f;")
         elif la.kind == "clip":
             # NaN passes through unchanged, as in onnxruntime's Clip; the firmware's own
             # NaN guard handles it.
-            if la.lo is not None:
-                c.append(f"        {x}[i] = {x}[i] < {c_float(la.lo)} ? {c_float(la.lo)} : {x}[i];")
-            if la.hi is not None:
-                c.append(f"        {x}[i] = {x}[i] > {c_float(la.hi)} ? {c_float(la.hi)} : {x}[i];")
+            lo = c_float(la.lo) if la.lo is not None else None
+            hi = c_float(la.hi) if la.hi is not None else None
+            v = f"{x}[i]"
+            if lo is not None and hi is not None:
+                c.append(f"        {dst}[i] = {v} < {lo} ? {lo} : ({v} > {hi} ? {hi} : {v});")
+            elif lo is not None:
+                c.append(f"        {dst}[i] = {v} < {lo} ? {lo} : {v};")
+            elif hi is not None:
+                c.append(f"        {dst}[i] = {v} > {hi} ? {hi} : {v};")
+            else:
+                c.append(f"        {dst}[i] = {v};")
         c.append("    }")
-    c.append(f"    for (i = 0; i < {n_out}; ++i) {{")
-    c.append(f"        out[i] = s_buf{cur}[i];")
-    c.append("    }")
+        src = dst
+    if not mlp.layers:
+        c.append(f"    for (i = 0; i < {n_out}; ++i) {{")
+        c.append("        out[i] = in[i];")
+        c.append("    }")
     c.append("}")
     c.append("")
     return "\n".join(h), "\n".join(c)
