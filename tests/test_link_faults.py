@@ -92,6 +92,9 @@ def test_garbage_between_frames_changes_nothing(shared_sitl: SitlProcess, refere
     robot.close()
     assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
     assert status.rx_errors >= N_STEPS // 4  # the firmware saw and dropped the junk
+    # a swallowed action was recovered by the host's stall flush, not by a timeout
+    assert 1 <= robot.flushes <= 2 * N_STEPS
+    print(f"garbage: rx_errors {status.rx_errors}, host flushes {robot.flushes}")
     assert status.state == 1 or status.state == 2
 
 
