@@ -400,9 +400,7 @@ def generate_c(
     if _uses(mlp, "tanh") or _uses(mlp, "sigmoid"):
         c += [f"#ifdef {P}_TEST_HOOKS", f"float {prefix}_tanh_test(float x)", "{",
               f"    return {prefix}_tanh(x);", "}", "#endif", ""]  # fmt: skip
-    c.append(f"static float s_buf0[{width}];")
-    c.append(f"static float s_buf1[{width}];")
-    c.append("")
+    buffers_at = len(c)  # the scratch buffers that the body uses are declared here
     c.append(f"void {prefix}_run(const float in[{P}_N_IN], float out[{P}_N_OUT])")
     c.append("{")
     c.append("    int i;")
@@ -471,6 +469,9 @@ def generate_c(
         c.append("    }")
     c.append("}")
     c.append("")
+    body = "\n".join(c[buffers_at:])
+    used = [f"static float {b}[{width}];" for b in ("s_buf0", "s_buf1") if b in body]
+    c[buffers_at:buffers_at] = [*used, ""] if used else []
     return "\n".join(h), "\n".join(c)
 
 

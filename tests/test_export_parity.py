@@ -115,3 +115,43 @@ def test_shipped_policy_ort_vs_c(terrain: str, tmp_path: Path) -> None:
     onnx_to_c(path, tmp_path / "c")
     y_c = build_c(tmp_path / "c", workdir=tmp_path).run(x)
     assert max_abs(ort_run(path, x), y_c) <= TOLERANCE
+
+
+def test_other_mlp_ops_match_onnxruntime(tmp_path: Path) -> None:
+    """MatMul + Add, Relu, Sigmoid, Mul, constant-left Sub, one-sided Clip, Identity."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    rng = np.random.default_rng(5)
+
+    def const(name: str, a: np.ndarray) -> onnx.TensorProto:
+        return numpy_helper.from_array(np.asarray(a, np.float32), name)
+
+    inits = [const("w1", rng.normal(0, 0.4, (23, 32))), const("b1", rng.normal(0, 0.1, 32)),
+             const("s", rng.uniform(0.5, 2, 32)), const("c", [0.25]),
+             const("w2", rng.normal(0, 0.4, (32, 8))), const("lo", -0.5)]  # fmt: skip
+    nodes = [
+        helper.make_node("MatMul", ["state", "w1"], ["m"]),
+        helper.make_node("Add", ["m", "b1"], ["a"]),
+        helper.make_node("Relu", ["a"], ["r"]),
+        helper.make_node("Mul", ["r", "s"], ["p"]),
+        helper.make_node("Sub", ["c", "p"], ["q"]),  # constant on the left
+        helper.make_node("Sigmoid", ["q"], ["g"]),
+        helper.make_node("Identity", ["g"], ["g2"]),
+        helper.make_node("Gemm", ["g2", "w2"], ["y"], alpha=0.5),
+        helper.make_node("Clip", ["y", "lo", ""], ["action"]),
+    ]
+    graph = helper.make_graph(
+        nodes, "ops", [helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 23])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 8])], inits,
+    )  # fmt: skip
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    path = tmp_path / "ops.onnx"
+    onnx.save(model, str(path))
+    onnx_to_c(path, tmp_path / "c")
+    x = random_states(5000, np.random.default_rng(6))
+    y_ort = ort_run(path, x)
+    assert np.mean(y_ort == -0.5) > 0.01  # the clip is active
+    assert max_abs(y_ort, build_c(tmp_path / "c", workdir=tmp_path).run(x)) <= TOLERANCE
