@@ -135,3 +135,19 @@ def test_silent_port_times_out_within_bound(tmp_path: Path) -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_realtime_free_running_paces_and_flags_late_actions() -> None:
+    with SitlProcess("plane", "--realtime") as proc:
+        robot = LinkRobot(proc.path, lockstep=False)
+        robot.reset()
+        t0 = time.monotonic()
+        for k in range(1, 13):
+            state = robot.step(np.zeros(8))
+            assert state.cluster_id == k and state.flags == 0
+        per_cluster = (time.monotonic() - t0) / 12
+        assert per_cluster == pytest.approx(5 / 60, rel=0.2)  # the firmware's clock is wall time
+        time.sleep(0.12)  # the host is late by more than a cluster (within the watchdog)
+        assert robot.step(np.zeros(8)).cluster_id == 13
+        assert robot.late_clusters >= 1  # the held cluster was flagged LATE and skipped
+        robot.close()

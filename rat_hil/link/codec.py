@@ -99,6 +99,8 @@ class CodecStats:
     seq_skipped: int = 0  # frames missing by sequence number (per sender)
     seq_repeated: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
+    bytes_by_type: dict[str, int] = field(default_factory=dict)  # received frame bytes
+    bytes_out_by_type: dict[str, int] = field(default_factory=dict)
 
 
 class Codec:
@@ -122,8 +124,11 @@ class Codec:
         """Frame one message with our ids and the next sequence number."""
         frame = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
-        self.stats.frames_out += 1
-        self.stats.bytes_out += len(frame)
+        s = self.stats
+        s.frames_out += 1
+        s.bytes_out += len(frame)
+        name = msg.get_type()
+        s.bytes_out_by_type[name] = s.bytes_out_by_type.get(name, 0) + len(frame)
         return frame
 
     def message(self, name: str, **fields: Any) -> Any:
@@ -163,7 +168,7 @@ class Codec:
                 continue
             del buf[:total]
             self._partial_since = None
-            self._count(msg)
+            self._count(msg, total)
             out.append(msg)
         if not buf:
             self._partial_since = None
@@ -201,11 +206,12 @@ class Codec:
             return None  # cannot check its CRC without CRC_EXTRA: treat as noise
         return msg
 
-    def _count(self, msg: Any) -> None:
+    def _count(self, msg: Any, size: int) -> None:
         s = self.stats
         s.frames += 1
         name = msg.get_type()
         s.by_type[name] = s.by_type.get(name, 0) + 1
+        s.bytes_by_type[name] = s.bytes_by_type.get(name, 0) + size
         key = (msg.get_srcSystem(), msg.get_srcComponent())
         seq = msg.get_seq()
         last = self._last_seq.get(key)

@@ -103,9 +103,11 @@ class LinkRobot(Robot):
         self.fw_state: int | None = None
         self.last_firmware_flags = 0
         self.stale_clusters = 0  # cluster states for an older action (held or replayed)
+        self.late_clusters = 0  # of those, held because our action came late (free running)
         self.flushes = 0
         #: no answer for this long while armed: flush the firmware's parser (see _flush)
         self.stall_s = 0.05
+        self._rtt: float | None = None  # smoothed step round trip (paced SITL, free running)
         # a partial frame older than this is garbage (3 maximum frames at the baud rate)
         self._partial_age_s = max(0.05, 3 * FLUSH_BYTES * 10 / baud)
         self.is_sitl = False
@@ -124,8 +126,6 @@ class LinkRobot(Robot):
             self._closed = True
             raise
         self._info = self._make_info()
-        if not self.lockstep:  # free running: a cluster state takes a cluster to come
-            self.stall_s += 2 * self._info.n_step / self._info.tick_hz
 
     # -- info -------------------------------------------------------------------------------
     @property
@@ -190,6 +190,7 @@ class LinkRobot(Robot):
         timeout_s: float | None = None,
         *,
         armed: bool = False,
+        stall_s: float | None = None,
     ) -> Any:
         """The first inbox message that `accept`s, within a bounded time.
 
@@ -198,7 +199,8 @@ class LinkRobot(Robot):
         timeout = self.timeout_s if timeout_s is None else timeout_s
         start = time.monotonic()
         deadline = start + timeout
-        next_flush = start + self.stall_s
+        stall = self.stall_s if stall_s is None else stall_s
+        next_flush = start + stall
         while True:
             while self._inbox:
                 msg = self._inbox.popleft()
@@ -209,7 +211,7 @@ class LinkRobot(Robot):
             now = time.monotonic()
             if now >= next_flush:
                 self._flush()  # the firmware may be stuck in a garbage frame: complete it
-                next_flush = now + self.stall_s
+                next_flush = now + stall
             left = deadline - now
             if left <= 0:
                 silent = time.monotonic() - self._last_rx
@@ -376,10 +378,18 @@ class LinkRobot(Robot):
                 return False
             if m.cluster_id != cid:
                 self.stale_clusters += 1  # free running: the previous action was held
+                if int(m.flags) & 1:  # RAT_FLAG_LATE
+                    self.late_clusters += 1
                 return False
             return True
 
-        msg = self._wait(mine, f"RAT_CLUSTER_STATE for cluster {cid}", armed=True)
+        t0 = time.monotonic()
+        # a cluster state normally comes after one round trip; stalling past that by 30 ms
+        # means a swallowed frame, and the flush must come well inside the watchdog period
+        stall = self.stall_s if self._rtt is None else max(self.stall_s, self._rtt + 0.03)
+        msg = self._wait(mine, f"RAT_CLUSTER_STATE for cluster {cid}", armed=True, stall_s=stall)
+        rtt = time.monotonic() - t0
+        self._rtt = rtt if self._rtt is None else 0.8 * self._rtt + 0.2 * min(rtt, 2 * self._rtt)
         self._cluster_id = (cid + 1) & 0xFFFFFFFF
         self.last_firmware_flags = int(msg.flags)
         bits = int(msg.contacts)
