@@ -94,6 +94,17 @@ def cortex_m4(c_dir: Path, work: Path) -> dict[str, Any]:
     report: dict[str, Any] = {"available": True, "compiler": version, "flags": " ".join(ARM_FLAGS),
                               "object": sizes, "stack_bytes": stack,
                               "undefined_symbols": [s for s in undefined if s != "U"]}  # fmt: skip
+    # The on-board loop (firmware/policy/ratfw_autonomous.c: state building + reward).
+    fw = Path(__file__).resolve().parents[1] / "firmware"
+    glue = fw / "policy" / "ratfw_autonomous.c"
+    if glue.is_file():
+        gobj = work / "ratfw_autonomous.o"
+        _run([ARM_CC, *ARM_FLAGS, "-I", str(c_dir), "-I", str(fw / "core" / "include"),
+              "-c", str(glue), "-o", str(gobj)])  # fmt: skip
+        report["autonomous_glue"] = _size(gobj)
+        report["autonomous_glue_undefined"] = [
+            x for x in _run(["arm-none-eabi-nm", "-u", str(gobj)]).stdout.split() if x != "U"
+        ]
     # Linked images (newlib nano, no OS): what libm's tanhf would add over the own tanh.
     main_c = work / "main.c"
     main_c.write_text(_MAIN.replace("N_CALLS", "1"))
@@ -223,6 +234,13 @@ def _markdown(d: dict[str, Any]) -> str:
             f"Undefined symbols (runtime library needs): {arm['undefined_symbols'] or 'none'}.",
             "",
         ]  # fmt: skip
+        if "autonomous_glue" in arm:
+            g = arm["autonomous_glue"]
+            lines += [
+                f"On-board loop (firmware/policy/ratfw_autonomous.c: builds s_t and the reward): "
+                f"{g['flash']} B flash, {g['ram']} B RAM (its state struct is caller-owned, "
+                f"{4 * (8 + 8 + 23 + 2) + 8} B); needs {arm['autonomous_glue_undefined']}.", "",
+            ]  # fmt: skip
         lk = arm["linked"]
         if all("flash" in v for v in lk.values()):
             extra = lk["libm_tanhf"]["flash"] - lk["own_tanh"]["flash"]

@@ -315,6 +315,48 @@ static float {p}_sigmoid(float x)
 """
 
 
+def _wrap_comment(text: str, width: int = 92) -> list[str]:
+    words, lines, line = text.split(" "), [], ""
+    for w in words:
+        if line and len(line) + 1 + len(w) > width:
+            lines.append(line)
+            line = w
+        else:
+            line = f"{line} {w}" if line else w
+    lines.append(line)
+    return ["/* " + lines[0], *(" * " + x for x in lines[1:]), " */"]
+
+
+def _reward_macros(P: str, contract: PolicyContract) -> list[str]:
+    """The reward constants of eq. 7-11 (part of the state) for on-board state building."""
+    r = contract.reward
+    need = ("w_vel", "k_trap", "w_energy", "t_vel_m_s", "trap_air_s", "fall_tilt_deg", "u_dir")
+    if not all(k in r for k in need):
+        return ["/* no reward constants in the contract: autonomous mode unavailable */"]
+    import math
+
+    cluster_s = contract.n_step / contract.tick_hz
+    # Same conversion as rat_hil.config.TimingConfig.seconds_to_clusters.
+    trap = max(1, math.ceil(float(r["trap_air_s"]) / cluster_s - 1e-9))
+    u = [float(v) for v in r["u_dir"]]
+    return [
+        "",
+        "/* Reward constants (paper eq. 7-11, rat_hil.config.RewardConfig); the reward of the",
+        " * last cluster is state entry 8, so on-board state building needs them. */",
+        f"#define {P}_HAS_REWARD 1",
+        f"#define {P}_W_VEL {c_float(r['w_vel'])}",
+        f"#define {P}_K_TRAP {c_float(r['k_trap'])}",
+        f"#define {P}_W_ENERGY {c_float(r['w_energy'])}",
+        f"#define {P}_T_VEL {c_float(r['t_vel_m_s'])}",
+        f"#define {P}_TRAP_CLUSTERS {trap}u /* {r['trap_air_s']} s of no contact */",
+        f"#define {P}_FALL_COS {c_float(math.cos(math.radians(float(r['fall_tilt_deg']))))}"
+        f" /* cos({r['fall_tilt_deg']} deg) */",
+        f"#define {P}_U_DIR_X {c_float(u[0])}",
+        f"#define {P}_U_DIR_Y {c_float(u[1])}",
+        f"#define {P}_U_DIR_Z {c_float(u[2])}",
+    ]
+
+
 def _uses(mlp: Mlp, kind: str) -> bool:
     return any(la.kind == kind for la in mlp.layers)
 
@@ -355,9 +397,10 @@ def generate_c(
             f'#define {P}_OBS_MODE "{contract.obs_mode}"',
             f"#define {P}_OBS_MODE_MEAN {1 if contract.obs_mode == 'mean' else 0}",
             f"#define {P}_ACTION_SCALE_RAD {c_float(contract.action_scale_rad)}",
-            "/* state layout: " + ", ".join(f"{i}={n}" for i, n in enumerate(contract.obs_layout)),
-            " */",
-        ]
+            *_wrap_comment("state layout: " + ", ".join(
+                f"{i}={n}" for i, n in enumerate(contract.obs_layout))),
+            *_reward_macros(P, contract),
+        ]  # fmt: skip
     h += [
         "",
         "#ifdef __cplusplus",

@@ -155,3 +155,31 @@ def test_other_mlp_ops_match_onnxruntime(tmp_path: Path) -> None:
     y_ort = ort_run(path, x)
     assert np.mean(y_ort == -0.5) > 0.01  # the clip is active
     assert max_abs(y_ort, build_c(tmp_path / "c", workdir=tmp_path).run(x)) <= TOLERANCE
+
+
+def test_firmware_policy_builds_and_on_board_loop_matches_host(
+    exported: tuple[Path, Path, Path], tmp_path: Path
+) -> None:
+    """firmware/policy with CMake: the generated C against ORT vectors, and the on-board loop
+    (state building + reward + policy in C) against the host loop on twin clusters."""
+    import shutil
+    import subprocess
+
+    from export.autonomous_vectors import record, write_header
+
+    if shutil.which("cmake") is None:
+        pytest.skip("cmake not installed")
+    _, onnx_path, c_dir = exported
+    gen = tmp_path / "gen"
+    shutil.copytree(c_dir, gen)
+    data = record(onnx_path, clusters=200, episode_ticks=400)
+    assert data["reset"].sum() >= 2  # crosses an episode boundary
+    write_header(data, gen / "autonomous_vectors.h", onnx_path.name)
+    src = Path(__file__).resolve().parents[1] / "firmware" / "policy"
+    build = tmp_path / "build"
+    for cmd in (["cmake", "-S", str(src), "-B", str(build), f"-DRATFW_POLICY_DIR={gen}"],
+                ["cmake", "--build", str(build), "-j", "2"],
+                ["ctest", "--test-dir", str(build), "--output-on-failure"]):  # fmt: skip
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert "2 tests passed" in res.stdout or "100% tests passed" in res.stdout
