@@ -154,13 +154,18 @@ class Sitl:
     def unplug(self) -> None:
         """Fault injection: the cable is pulled. The host sees the port vanish; the firmware
         keeps running and sees silence (its watchdog must disarm)."""
+        if self.master is None:
+            return
+        self._close_pty()
+        self._event("unplugged", frame=self.frames)
+
+    def _close_pty(self) -> None:
         for fd in (self.master, self.slave):
             if fd is not None:
                 with contextlib.suppress(OSError):
                     os.close(fd)
         self.master = self.slave = None
         self._out.clear()
-        self._event("unplugged", frame=self.frames)
 
     def request_unplug(self) -> None:
         """unplug() from a signal handler or another thread: done by the loop, race-free."""
@@ -176,7 +181,7 @@ class Sitl:
         self.stop_wake()
 
     def close(self) -> None:
-        self.unplug() if self.master is not None else None
+        self._close_pty()
         if self.link_path is not None:
             try:
                 if self.link_path.is_symlink():

@@ -250,3 +250,38 @@ def test_sitl_killed_mid_run_raises_a_clear_error(own_sitl: SitlProcess) -> None
     assert time.monotonic() - t0 < 1.5
     assert isinstance(err.value, LinkClosed) and "went away" in str(err.value)
     robot.close()
+
+
+def test_host_parser_recovers_every_good_frame_from_a_damaged_stream() -> None:
+    """The other direction (firmware -> host), on the host's codec alone."""
+    from rat_hil.link.codec import Codec
+
+    rng = np.random.default_rng(9)
+    fw = Codec(1, 1)
+    good = [
+        fw.pack("rat_cluster_state", cluster_id=k, tick=5 * k, vel=[0.1, 0.2, 0.3],
+                gyro=[1.0, 2.0, 3.0], quat=[1.0, 0.0, 0.0, 0.0], flags=0, n_air=k,
+                contacts=k & 15, n_ticks=5)
+        for k in range(200)
+    ]  # fmt: skip
+    stream = bytearray()
+    for k, frame in enumerate(good):
+        kind = k % 4
+        if kind == 1:  # garbage with a fake start marker and a long length
+            stream += bytes([0xFD, 0xF0, 0]) + rng.integers(0, 256, 30, dtype=np.uint8).tobytes()
+        elif kind == 2:  # a bit-flipped copy of the next frame
+            bad = bytearray(frame)
+            bit = int(rng.integers(8, len(bad) * 8))
+            bad[bit // 8] ^= 1 << (bit % 8)
+            stream += bad
+        elif kind == 3:  # a truncated frame
+            stream += frame[: int(rng.integers(1, len(frame) - 1))]
+        stream += frame
+    host = Codec()
+    got = []
+    for i in range(0, len(stream), 17):  # arbitrary chunking, as reads deliver it
+        got += host.feed(bytes(stream[i : i + 17]))
+    got += host.expire(0.0)
+    ids = [m.cluster_id for m in got if m.get_type() == "RAT_CLUSTER_STATE"]
+    assert ids == list(range(200))
+    assert host.stats.crc_errors >= 100 and host.stats.seq_skipped == 0

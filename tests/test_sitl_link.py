@@ -23,7 +23,7 @@ import pytest
 
 from rat_hil.cluster import ClusterState
 from rat_hil.env import RatEnv
-from rat_hil.link.errors import LinkClosed, LinkTimeout, VersionMismatch
+from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout, VersionMismatch
 from rat_hil.robot.link import LinkRobot
 from rat_hil.robot.sim import SimRobot
 from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
@@ -151,3 +151,31 @@ def test_realtime_free_running_paces_and_flags_late_actions() -> None:
         assert robot.step(np.zeros(8)).cluster_id == 13
         assert robot.late_clusters >= 1  # the held cluster was flagged LATE and skipped
         robot.close()
+
+
+def test_busy_port_is_a_clear_error(sitl: SitlProcess) -> None:
+    with LinkRobot(sitl.path), pytest.raises(LinkError, match="busy"):
+        LinkRobot(sitl.path)
+
+
+def test_transport_accepts_a_pyserial_url() -> None:
+    from rat_hil.link.codec import Codec
+    from rat_hil.link.transport import SerialTransport
+
+    port = SerialTransport("loop://")
+    port.open()
+    frame = Codec().pack("rat_heartbeat", tick=1, flags=0, node=1, state=0)
+    port.write(frame)
+    got = port.read(0.5)
+    port.close()
+    port.close()
+    assert got == frame and not port.is_open
+
+
+def test_sigterm_exits_cleanly_and_removes_the_symlink(tmp_path: Path) -> None:
+    link = tmp_path / "rat"
+    proc = SitlProcess("plane", link=str(link))
+    proc.start()
+    assert link.is_symlink()
+    assert proc.stop() == 0
+    assert not link.exists() and not link.is_symlink()

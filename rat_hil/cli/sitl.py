@@ -58,6 +58,8 @@ def main(args: argparse.Namespace) -> int:
     from rat_hil.sitl import Sitl, SitlOptions
 
     def emit(event: dict[str, Any]) -> None:
+        if event["event"] == "pty":
+            return  # the path goes out as the first line of stdout, below
         if args.events:
             print(json.dumps(event), flush=True)
         elif event["event"] == "state":
@@ -73,6 +75,10 @@ def main(args: argparse.Namespace) -> int:
         reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
     )  # fmt: skip
     sitl = Sitl(options, on_event=emit)
+    # handlers before the path is printed: whoever read the path may signal at once
+    signal.signal(signal.SIGTERM, lambda *_: sitl.stop())
+    signal.signal(signal.SIGINT, lambda *_: sitl.stop())
+    signal.signal(signal.SIGUSR1, lambda *_: sitl.request_unplug())
     try:
         path = sitl.open_pty(args.link)
         print(path, flush=True)  # first line of stdout: the port to give the host
@@ -83,9 +89,6 @@ def main(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        signal.signal(signal.SIGTERM, lambda *_: sitl.stop())
-        signal.signal(signal.SIGINT, lambda *_: sitl.stop())
-        signal.signal(signal.SIGUSR1, lambda *_: sitl.request_unplug())
         sitl.run()
     finally:
         sitl.close()
