@@ -423,6 +423,7 @@ class RunRecorder:
         self._act_s = math.nan
         self._after_act = math.nan
         self._last_cluster_wall = math.nan
+        self._last_tick: Any = None  # the newest TickRecord already logged
 
     def wrap(self, controller: Any) -> RecordingController:
         return RecordingController(controller, self)
@@ -482,15 +483,27 @@ class RunRecorder:
                      episode=self.episode, summary=data)  # fmt: skip
 
     def _log_ticks(self, cluster_id: int) -> None:
-        robot = self.env.robot
-        recent = robot.ticks()[-4 * int(self.env.timing.n_step) :]  # the history holds 600
-        ticks = [r for r in recent if r.cluster_id == cluster_id]
-        n_step = len(ticks)
-        for k, r in enumerate(ticks):
-            # Tick k of n ends (n - 1 - k) ticks before the cluster's end time.
-            t = self._t - (n_step - 1 - k) * self.cluster_s / max(n_step, 1)
+        """Log the ticks that arrived since the last call. A LinkRobot's per-tick telemetry
+        may arrive after its cluster state, so "new since last time" (by identity in the
+        robot's history) is used rather than "this cluster's id"; after a reset (history
+        cleared) the cluster's own ticks are taken."""
+        ticks = self.env.robot.ticks()
+        start = None
+        if self._last_tick is not None:
+            for i in range(len(ticks) - 1, -1, -1):
+                if ticks[i] is self._last_tick:
+                    start = i + 1
+                    break
+        new = (
+            ticks[start:] if start is not None else [r for r in ticks if r.cluster_id == cluster_id]
+        )
+        if new:
+            self._last_tick = new[-1]
+        tick_s = self.cluster_s / max(int(self.env.timing.n_step), 1)
+        for k, r in enumerate(new):
+            t = self._t - (len(new) - 1 - k) * tick_s  # the newest tick ends at the cluster's end
             self.w.write("/tick", {
-                "episode": self.episode, "cluster": self._cluster, "cluster_id": cluster_id,
+                "episode": self.episode, "cluster": self._cluster, "cluster_id": r.cluster_id,
                 "tick": k, "acc": r.acc, "gyro": r.gyro, "vel": r.vel, "quat": r.quat,
                 "foot_force": r.foot_force, "contact": r.contact,
                 "servo_targets": r.servo_targets,
