@@ -14,7 +14,8 @@ const float` arrays (flash on a Cortex-M), activations live in two static ping-p
 
 tanh: by default the generated code uses its own float32 tanh (exp by range reduction and a
 degree-7 polynomial, see _C_TANH), so no libm is linked; its absolute error against the exact
-tanh is below 2.5e-7 over all floats (measured by tests/test_export_parity.py). Define
+tanh is below 2.5e-7 (max 1.3e-7 on a dense grid over [-12, 12] plus powers of two down to
+2^-59, tests/test_export_parity.py). Define
 RATFW_POLICY_USE_LIBM to use tanhf/expf from <math.h> instead.
 """
 
