@@ -179,3 +179,18 @@ def test_sigterm_exits_cleanly_and_removes_the_symlink(tmp_path: Path) -> None:
     assert link.is_symlink()
     assert proc.stop() == 0
     assert not link.exists() and not link.is_symlink()
+
+
+def test_tick_telemetry_fills_ticks_and_matches_the_cluster(sitl: SitlProcess) -> None:
+    with LinkRobot(sitl.path, telemetry=True) as robot:
+        robot.reset()
+        states = [robot.step(a) for a in actions(4, 6)]
+        robot.keepalive()
+        robot._poll(0.05)  # the last tick's telemetry follows its cluster state
+        ticks = robot.ticks()
+    for state in states:
+        mine = [t for t in ticks if t.cluster_id == state.cluster_id]
+        assert len(mine) == 5
+        np.testing.assert_allclose(np.mean([t.vel for t in mine], axis=0), state.vel, atol=1e-6)
+        assert np.array_equal(np.any([t.contact for t in mine], axis=0), state.contact)
+        assert all(np.all(np.abs(t.servo_targets) <= np.pi / 2) for t in mine)
