@@ -31,18 +31,21 @@ TROT_PHASES = np.array([0.0, 0.5, 0.5, 0.0])
 class TrotGait:
     """Trot parameters; front/rear values may differ (rear legs are longer, knees mirrored)."""
 
-    frequency: float = 1.0  # Hz, stride frequency
-    hip_amplitude_front: float = 0.2
-    hip_amplitude_rear: float = 0.2
-    hip_offset_front: float = 0.0
-    hip_offset_rear: float = 0.0
-    reel_swing_front: float = 0.4  # reel command at mid swing (knee flexed, foot lifted)
-    reel_swing_rear: float = 0.8
-    reel_stance_front: float = 0.0  # reel command during stance
-    reel_stance_rear: float = 0.0
+    # Defaults tuned in the twin (plane) so that the trot walks forward both when sampled every
+    # tick and when held for a 5-tick time cluster (as GaitController does): see the README of
+    # mujoco_twin ("Open-loop gait") for the measured speeds.
+    frequency: float = 0.6  # Hz, stride frequency
+    hip_amplitude_front: float = 0.34
+    hip_amplitude_rear: float = 0.37
+    hip_offset_front: float = 0.2  # legs angled forward a little
+    hip_offset_rear: float = 0.09
+    reel_swing_front: float = 0.76  # reel command at mid swing (knee flexed, foot lifted)
+    reel_swing_rear: float = 0.6
+    reel_stance_front: float = -0.17  # reel during stance: rope paid out, knee extended
+    reel_stance_rear: float = -0.33
     lift_sharpness: float = 1.0
     #: lift leads mid swing by this fraction of a cycle (the servo and tendon lag behind)
-    lift_lead: float = 0.0
+    lift_lead: float = 0.19
     #: ramp the amplitudes in over this many seconds from the neutral pose (soft start)
     ramp_s: float = 1.0
 
@@ -79,16 +82,25 @@ class TrotGait:
 
 
 def measure_speed(
-    gait: TrotGait | None = None, scene: str = "plane", seconds: float = 30.0, seed: int = 0
+    gait: TrotGait | None = None,
+    scene: str = "plane",
+    seconds: float = 30.0,
+    seed: int = 0,
+    hold_ticks: int = 1,
 ) -> dict[str, float]:
-    """Run the gait open loop in the twin; mean forward speed and how upright it stayed."""
+    """Run the gait open loop in the twin; mean forward speed and how upright it stayed.
+
+    hold_ticks > 1 samples the gait once per group of ticks and holds the command (a time
+    cluster: the command is the gait at the end of the group, as GaitController does).
+    """
     from mujoco_twin import Twin  # only here: the gait itself is pure numpy
 
     gait = gait or TrotGait()
     twin = Twin(scene)
     twin.reset(seed=seed)
     ticks = int(round(seconds * twin.tick_hz))
-    cmds = gait.at(np.arange(1, ticks + 1) / twin.tick_hz)
+    k = np.arange(ticks)
+    cmds = gait.at((k // hold_ticks + 1) * hold_ticks / twin.tick_hz)
     start = twin.trunk_position()
     min_up = 1.0
     for k in range(ticks):
@@ -113,10 +125,12 @@ def main() -> None:
     parser.add_argument("--scene", default="plane")
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--hold-ticks", type=int, default=1, help="5 = one command per cluster")
     args = parser.parse_args()
-    r = measure_speed(TrotGait(), args.scene, args.seconds, args.seed)
+    r = measure_speed(TrotGait(), args.scene, args.seconds, args.seed, args.hold_ticks)
     print(
-        f"{args.scene}: {r['speed_m_s'] * 100:.2f} cm/s forward over {r['seconds']:.0f} s, "
+        f"{args.scene} (hold {args.hold_ticks} ticks): {r['speed_m_s'] * 100:.2f} cm/s forward "
+        f"over {r['seconds']:.0f} s, "
         f"lateral drift {r['lateral_m'] * 100:.1f} cm, min trunk up-z {r['min_up_z']:.3f}, "
         f"final height {r['final_height_m'] * 1000:.1f} mm"
     )

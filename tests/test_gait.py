@@ -22,15 +22,23 @@ def test_commands_in_range_and_shape():
 
 
 def test_diagonal_pairs_in_phase_and_soft_start():
-    gait = TrotGait(ramp_s=0.0, reel_swing_front=0.6, reel_swing_rear=0.6)
-    a = gait.at(np.linspace(0, 2, 401))
+    same = dict(hip_amplitude_rear=0.34, hip_offset_rear=0.2, reel_swing_rear=0.76,
+                reel_stance_rear=-0.17)
+    gait = TrotGait(ramp_s=0.0, **same)
+    t = np.arange(2400) / 600.0  # the half period (0.8333 s) is 500 samples
+    a = gait.at(t)
     fl, fr, rl, rr = (a[:, 2 * k: 2 * k + 2] for k in range(4))
     np.testing.assert_allclose(fl, rr)  # FL + RR together
     np.testing.assert_allclose(fr, rl)  # FR + RL together
     assert not np.allclose(fl, fr)
-    # the reel winds (lifts the foot) while the hip swings forward
-    d_hip = np.gradient(fl[:, 0])
-    assert np.mean(fl[d_hip > 0, 1]) > np.mean(fl[d_hip < 0, 1]) + 0.2
+    # FR is FL half a cycle later
+    half = round(0.5 / gait.frequency / (t[1] - t[0]))
+    np.testing.assert_allclose(fr[half:], fl[:-half], atol=1e-9)
+    # the reel winds (lifts the foot) while the hip swings forward, for every leg
+    b = TrotGait(ramp_s=0.0).at(t)
+    for leg in range(4):
+        d_hip = np.gradient(b[:, 2 * leg])
+        assert np.mean(b[d_hip > 0, 2 * leg + 1]) > np.mean(b[d_hip < 0, 2 * leg + 1]) + 0.2
     assert np.all(TrotGait()(0.0) == 0.0)  # starts at the neutral pose
 
 
@@ -41,10 +49,12 @@ def test_bad_parameters():
         TrotGait(ramp_s=-1.0)
 
 
-def test_trot_walks_forward_on_the_plane():
+@pytest.mark.parametrize("hold_ticks", [1, 5])
+def test_trot_walks_forward_on_the_plane(hold_ticks):
+    """Sampled every tick, and held for a 5-tick time cluster as the gait controller does."""
     from rat_hil.gait import measure_speed
 
-    r = measure_speed(TrotGait(), "plane", seconds=15.0, seed=0)
+    r = measure_speed(TrotGait(), "plane", seconds=15.0, seed=0, hold_ticks=hold_ticks)
     assert r["speed_m_s"] > 0.005, f"mean forward speed {r['speed_m_s'] * 100:.2f} cm/s"
     assert r["speed_m_s"] < 0.2
     assert r["min_up_z"] > 0.9  # never tilted more than ~25 deg

@@ -179,3 +179,42 @@ def test_sample_layout_and_time():
     assert twin.time == pytest.approx(1 / 60)
     assert twin.end_mark_x == pytest.approx(build_model.END_MARKS["logs"])
     assert twin.trunk_position()[0] == pytest.approx(0.0, abs=1e-3)
+
+
+def _ground_height(twin: Twin, x: float, y: float = 0.0) -> float:
+    """Height of the terrain under (x, y), by a ray cast from above (robot excluded)."""
+    geomid = np.zeros(1, dtype=np.int32)
+    top = 1.0
+    dist = mujoco.mj_ray(
+        twin.model, twin.data, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), None, 1,
+        twin.model.body("trunk").id, geomid,
+    )
+    return top - dist
+
+
+@pytest.mark.parametrize(
+    ("scene", "points"),
+    [
+        ("plane", [(0.5, 0.0)]),
+        ("planks", [(0.3, 0.01), (0.5, 0.01), (0.7, 0.01), (0.249, 0.0), (0.4, 0.0), (0.76, 0.0)]),
+        ("uphill", [(0.1, 0.0), (0.12 + 0.5, 0.5 * math.tan(math.radians(10)))]),
+        ("logs", [(0.15, 0.01), (0.15 + 6 * 0.15, 0.01), (0.225, 0.0), (1.2, 0.0)]),
+        ("stairs", [(0.05, 0.0), (0.175, 0.01), (0.1 + 6 * 0.15 + 0.075, 0.07), (1.9, 0.07)]),
+    ],
+)
+def test_terrain_dimensions(scene, points):
+    twin = Twin(scene)
+    for x, h in points:
+        assert _ground_height(twin, x) == pytest.approx(h, abs=5e-4), (scene, x)
+        assert _ground_height(twin, x, 0.3) == pytest.approx(h, abs=5e-4), (scene, x)
+    assert twin.end_mark_x == pytest.approx(build_model.END_MARKS[scene])
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_start_pose_is_clear_of_the_terrain(scene):
+    twin = Twin(scene)
+    for _ in range(30):
+        twin.step_tick()
+    assert np.all(twin.read_sample().contact)
+    assert twin.trunk_position()[2] == pytest.approx(0.054, abs=0.003)
+    assert np.linalg.norm(twin.trunk_position()[:2]) < 0.002
