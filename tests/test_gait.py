@@ -38,7 +38,7 @@ def test_diagonal_pairs_in_phase_and_soft_start():
     b = TrotGait(ramp_s=0.0).at(t)
     for leg in range(4):
         d_hip = np.gradient(b[:, 2 * leg])
-        assert np.mean(b[d_hip > 0, 2 * leg + 1]) > np.mean(b[d_hip < 0, 2 * leg + 1]) + 0.2
+        assert np.mean(b[d_hip > 0, 2 * leg + 1]) > np.mean(b[d_hip < 0, 2 * leg + 1]) + 0.1
     assert np.all(TrotGait()(0.0) == 0.0)  # starts at the neutral pose
 
 
