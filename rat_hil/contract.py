@@ -96,6 +96,10 @@ class PolicyContract:
     schema: str = SCHEMA
     extra: dict[str, str] = field(default_factory=dict)
 
+    def env_kwargs(self) -> dict[str, Any]:
+        """RatEnv keyword arguments that reproduce the timing the policy was trained with."""
+        return {"n_step": self.n_step, "obs_mode": self.obs_mode, "tick_hz": self.tick_hz}
+
     @property
     def state_size(self) -> int:
         return len(self.obs_layout)

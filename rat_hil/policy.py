@@ -117,11 +117,12 @@ class GaitController:
 
     name = "open-loop-trot"
 
-    def __init__(self, cluster_s: float) -> None:
+    def __init__(self, cluster_s: float | None = None) -> None:
+        from rat_hil.config import TimingConfig
         from rat_hil.gait import TrotGait
 
         self.gait = TrotGait()
-        self.cluster_s = cluster_s
+        self.cluster_s = TimingConfig().cluster_s if cluster_s is None else cluster_s
         self._t = 0.0
 
     def reset(self) -> None:

@@ -42,16 +42,16 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )
 
 
-def resolve_controller(args: argparse.Namespace, cluster_s: float) -> Any:
+def resolve_controller(args: argparse.Namespace) -> Any:
     from rat_hil.policies import shipped_policy
     from rat_hil.policy import GaitController, OnnxPolicy
 
     if args.gait:
-        return GaitController(cluster_s)
+        return GaitController()
     if args.policy is not None:
         return OnnxPolicy(args.policy)
     shipped = shipped_policy(args.terrain)
-    return OnnxPolicy(shipped) if shipped is not None else GaitController(cluster_s)
+    return OnnxPolicy(shipped) if shipped is not None else GaitController()
 
 
 def main(args: argparse.Namespace) -> int:
@@ -73,16 +73,19 @@ def main(args: argparse.Namespace) -> int:
     if args.episode_ticks < 5:
         print("error: --episode-ticks must hold at least one cluster (5 ticks)", file=sys.stderr)
         return 2
+    try:
+        controller = resolve_controller(args)
+    except PolicyLoadError as exc:
+        err.print(f"[red]error:[/red] {exc}")
+        return 2
+    # The env runs at the timing the policy was trained with (N_step 1 baselines, ablations).
+    contract = getattr(controller, "contract", None)
     env = RatEnv(
         args.terrain,
         episode_ticks=args.episode_ticks,
         render_mode="rgb_array" if args.video else None,
+        **(contract.env_kwargs() if contract is not None else {}),
     )
-    try:
-        controller = resolve_controller(args, env.timing.cluster_s)
-    except PolicyLoadError as exc:
-        err.print(f"[red]error:[/red] {exc}")
-        return 2
     writer = recorder = None
     if args.log is not None:
         writer, recorder = _open_log(args, env, controller)
