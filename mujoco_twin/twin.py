@@ -116,6 +116,7 @@ class Twin:
             raise RuntimeError("touch sensors must be consecutive in the model")
         self._s_touch = slice(touch[0], touch[0] + 4)
         self._imu = m.site("imu").id
+        self._tips = np.array([m.geom(f"{f}_tip").id for f in FOOT_NAMES], dtype=np.intp)
         self.end_mark_x = float(m.site("end_mark").pos[0])
         self._key = m.key(HOME_KEY).id
 
@@ -132,7 +133,8 @@ class Twin:
         The keyframe is the state after 2 s of standing at zero targets on the plane, so the
         robot starts in static equilibrium (no settling needed); all scenes start on flat
         floor. With noise > 0 every leg joint angle gets a uniform offset in [-noise, noise]
-        rad drawn from `seed` (deterministic for a seed). Servo set points and targets are 0.
+        rad drawn from `seed` (deterministic for a seed), and the trunk is raised if that put a
+        foot tip into the floor. Servo set points and targets are 0.
         """
         m, d = self.model, self.data
         mujoco.mj_resetDataKeyframe(m, d, self._key)
@@ -141,6 +143,11 @@ class Twin:
         if noise > 0.0:
             rng = np.random.default_rng(seed)
             d.qpos[self._leg_qadr] += rng.uniform(-noise, noise, self._leg_qadr.size)
+            # keep the perturbed feet out of the (flat) floor the robot starts on
+            mujoco.mj_kinematics(m, d)
+            lowest = np.min(d.geom_xpos[self._tips, 2] - m.geom_size[self._tips, 0])
+            if lowest < 0.0:
+                d.qpos[2] -= lowest
         d.ctrl[:] = 0.0
         mujoco.mj_forward(m, d)
 
