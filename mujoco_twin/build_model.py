@@ -368,6 +368,7 @@ SCENE_HEADER = """<!-- {title}
     <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="10 10"
               reflectance="0.1"/>
     <material name="wood" rgba="0.6 0.45 0.3 1"/>
+    <material name="wood_dark" rgba="0.45 0.33 0.22 1"/>
   </asset>
 
   <default>
@@ -381,8 +382,9 @@ SCENE_HEADER = """<!-- {title}
     <light pos="0 0 1.5" dir="0 0 -1" directional="true"/>
     <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="1"
           conaffinity="1" solref="{solref}"/>
-    <site name="end_mark" pos="{end} 0 0.002" size="0.004 0.5 0.002" type="box"
-          rgba="1 0.1 0.1 0.6"/>
+    <!-- course end: success when the imu x reaches end_mark's x (a translucent gate) -->
+    <site name="end_mark" pos="{end} 0 0.15" size="0.002 0.5 0.15" type="box"
+          rgba="1 0.1 0.1 0.25"/>
 """
 SCENE_FOOTER = """  </worldbody>
 </mujoco>
@@ -439,16 +441,18 @@ def scene_xml(name: str) -> str:
     elif name == "logs":
         for i in range(LOG_COUNT):
             x = LOG_FIRST + i * LOG_PITCH
+            mat = ' material="wood_dark"' if i % 2 == 0 else ""
             g.append(f'    <geom name="log{i + 1}" class="terrain" type="cylinder" '
                      f'size="{_f(LOG_RADIUS)} 0.5" pos="{_f(x)} 0 {_f(LOG_SHOW - LOG_RADIUS)}" '
-                     f'zaxis="0 1 0"/>')
+                     f'zaxis="0 1 0"{mat}/>')
     elif name == "stairs":
         for i in range(STAIR_COUNT):
             h = (i + 1) * STAIR_RISE
             x0 = STAIR_START + i * STAIR_TREAD
+            mat = ' material="wood_dark"' if i % 2 == 0 else ""
             g.append(f'    <geom name="tread{i + 1}" class="terrain" type="box" '
                      f'size="{_f(STAIR_TREAD / 2)} 0.8 {_f(h / 2)}" '
-                     f'pos="{_f(x0 + STAIR_TREAD / 2)} 0 {_f(h / 2)}"/>')
+                     f'pos="{_f(x0 + STAIR_TREAD / 2)} 0 {_f(h / 2)}"{mat}/>')
         x0 = STAIR_START + STAIR_COUNT * STAIR_TREAD
         h = STAIR_COUNT * STAIR_RISE
         g.append(f'    <geom name="landing" class="terrain" type="box" '

@@ -20,6 +20,7 @@
     <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="10 10"
               reflectance="0.1"/>
     <material name="wood" rgba="0.6 0.45 0.3 1"/>
+    <material name="wood_dark" rgba="0.45 0.33 0.22 1"/>
   </asset>
 
   <default>
@@ -33,7 +34,8 @@
     <light pos="0 0 1.5" dir="0 0 -1" directional="true"/>
     <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="1"
           conaffinity="1" solref="0.005 1"/>
-    <site name="end_mark" pos="1 0 0.002" size="0.004 0.5 0.002" type="box"
-          rgba="1 0.1 0.1 0.6"/>
+    <!-- course end: success when the imu x reaches end_mark's x (a translucent gate) -->
+    <site name="end_mark" pos="1 0 0.15" size="0.002 0.5 0.15" type="box"
+          rgba="1 0.1 0.1 0.25"/>
   </worldbody>
 </mujoco>

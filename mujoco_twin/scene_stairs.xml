@@ -20,6 +20,7 @@
     <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="10 10"
               reflectance="0.1"/>
     <material name="wood" rgba="0.6 0.45 0.3 1"/>
+    <material name="wood_dark" rgba="0.45 0.33 0.22 1"/>
   </asset>
 
   <default>
@@ -33,15 +34,16 @@
     <light pos="0 0 1.5" dir="0 0 -1" directional="true"/>
     <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="1"
           conaffinity="1" solref="0.005 1"/>
-    <site name="end_mark" pos="1.15 0 0.002" size="0.004 0.5 0.002" type="box"
-          rgba="1 0.1 0.1 0.6"/>
-    <geom name="tread1" class="terrain" type="box" size="0.075 0.8 0.005" pos="0.175 0 0.005"/>
+    <!-- course end: success when the imu x reaches end_mark's x (a translucent gate) -->
+    <site name="end_mark" pos="1.15 0 0.15" size="0.002 0.5 0.15" type="box"
+          rgba="1 0.1 0.1 0.25"/>
+    <geom name="tread1" class="terrain" type="box" size="0.075 0.8 0.005" pos="0.175 0 0.005" material="wood_dark"/>
     <geom name="tread2" class="terrain" type="box" size="0.075 0.8 0.01" pos="0.325 0 0.01"/>
-    <geom name="tread3" class="terrain" type="box" size="0.075 0.8 0.015" pos="0.475 0 0.015"/>
+    <geom name="tread3" class="terrain" type="box" size="0.075 0.8 0.015" pos="0.475 0 0.015" material="wood_dark"/>
     <geom name="tread4" class="terrain" type="box" size="0.075 0.8 0.02" pos="0.625 0 0.02"/>
-    <geom name="tread5" class="terrain" type="box" size="0.075 0.8 0.025" pos="0.775 0 0.025"/>
+    <geom name="tread5" class="terrain" type="box" size="0.075 0.8 0.025" pos="0.775 0 0.025" material="wood_dark"/>
     <geom name="tread6" class="terrain" type="box" size="0.075 0.8 0.03" pos="0.925 0 0.03"/>
-    <geom name="tread7" class="terrain" type="box" size="0.075 0.8 0.035" pos="1.075 0 0.035"/>
+    <geom name="tread7" class="terrain" type="box" size="0.075 0.8 0.035" pos="1.075 0 0.035" material="wood_dark"/>
     <geom name="landing" class="terrain" type="box" size="0.725 0.8 0.035" pos="1.875 0 0.035"/>
   </worldbody>
 </mujoco>
