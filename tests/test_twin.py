@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import mujoco
 import numpy as np
@@ -57,13 +58,19 @@ def test_mass_and_size():
     assert 0.22 < m.body_subtreemass[trunk] < 0.35
 
 
+_NUMBER = re.compile(r"-?\d+\.?\d*(?:e-?\d+)?")
+
+
 def test_generated_files_are_up_to_date():
-
-
+    """The checked-in XML equals the generator's output (numbers to 1e-5, since the settled
+    keyframe comes from a simulation whose last digits may differ across CPUs)."""
     for fname, text in build_model.build().items():
-        assert (scene_path("plane").parent / fname).read_text() == text, (
-            f"{fname} is stale: run python -m mujoco_twin.build_model"
-        )
+        stored = (scene_path("plane").parent / fname).read_text()
+        stale = f"{fname} is stale: run python -m mujoco_twin.build_model"
+        assert _NUMBER.sub("#", stored) == _NUMBER.sub("#", text), stale
+        a = np.array([float(x) for x in _NUMBER.findall(stored)])
+        b = np.array([float(x) for x in _NUMBER.findall(text)])
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-5, err_msg=stale)
 
 
 def test_unknown_scene_is_a_clear_error():
