@@ -1,0 +1,143 @@
+"""`rat-hil deploy policy.onnx --port PORT`: run a policy on the robot (or the SITL), safely.
+
+The sequence, the safety chain and the exit codes are in rat_hil/deploy.py and docs/deploy.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _epilog() -> str:
+    from rat_hil.deploy import EXIT_CODES
+
+    codes = "\n".join(f"  {code:>3}  {text}" for code, text in EXIT_CODES.items())
+    return (
+        "sequence: open port -> handshake/version -> contract -> (dry run stops) -> arm, "
+        "neutral,\nblend the policy in -> control loop with safety -> ramp to rest, disarm.\n"
+        "Ctrl-C: ramp to rest and disarm; a second Ctrl-C disarms at once.\n\n"
+        f"exit codes:\n{codes}\n\n"
+        "USB-serial adapters (FTDI): set the latency timer to 1 ms,\n"
+        "  echo 1 | sudo tee /sys/bus/usb-serial/devices/ttyUSB0/latency_timer\n"
+        "  (or setserial /dev/ttyUSB0 low_latency). Details: docs/deploy.md"
+    )
+
+
+def _limit(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError("expected LOW,HIGH, e.g. -0.8,0.8") from exc
+    return lo, hi
+
+
+def _positive_int(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError("must be at least 1")
+    return n
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    from rat_hil.link.transport import DEFAULT_BAUD
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = _epilog()
+    p.add_argument("policy", nargs="?", type=Path, help="ONNX policy with its contract")
+    p.add_argument("--port", required=True,
+                   help="serial device (/dev/ttyUSB0), the SITL's pty path, or a pyserial URL")
+    p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
+    p.add_argument("--clusters", type=_positive_int, metavar="N",
+                   help="stop after N policy clusters (default: run until Ctrl-C)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="every check (port, handshake, version, contract, inference), no arming")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.add_argument("--log", type=Path, metavar="PATH", help="telemetry log (MCAP) of the run")
+    p.add_argument("--lockstep", action="store_true",
+                   help="firmware waits for each action (SITL/tests); default: free running")
+    p.add_argument("--gait", action="store_true",
+                   help="deploy the open-loop trot instead of a policy (bring-up)")
+    p.add_argument("--force", action="store_true",
+                   help="run despite a contract mismatch (warned and logged; dangerous)")
+    p.add_argument("--connect-timeout", type=float, default=3.0, metavar="S",
+                   help="handshake timeout (default 3 s)")
+    p.add_argument("--link-timeout", type=float, default=0.5, metavar="S",
+                   help="no cluster state for this long while armed = link lost (default 0.5)")
+    p.add_argument("--settle", type=float, default=0.5, metavar="S",
+                   help="hold the neutral pose after arming (default 0.5 s)")
+    p.add_argument("--engage", type=float, default=0.5, metavar="S",
+                   help="blend from neutral into the policy over this long (default 0.5 s)")
+    p.add_argument("--ramp", type=float, default=0.5, metavar="S",
+                   help="exit ramp to the rest pose, at least (default 0.5 s)")
+    p.add_argument("--max-delta-per-tick", type=float, metavar="A",
+                   help="largest servo command change per tick, normalised (default 0.2)")
+    p.add_argument("--tilt-limit", type=float, metavar="DEG",
+                   help="tilt stop threshold (default 45 deg for 2 clusters; 75 at once)")
+    p.add_argument("--servo-limit", type=_limit, metavar="LOW,HIGH",
+                   help="normalised servo limits for all servos (default -1,1)")
+    p.add_argument("--deadline-ms", type=float, metavar="MS",
+                   help="host deadline, cluster state in -> action out (default one tick)")
+    p.add_argument("--watchdog-ticks", type=int, metavar="N",
+                   help="firmware watchdog in ticks (default: the firmware's, 250 ms)")
+    p.add_argument("--expect-calibration", metavar="HEX",
+                   help="refuse unless the firmware reports this calibration hash")
+    p.add_argument("--no-tick-telemetry", action="store_true",
+                   help="do not ask the firmware for per-tick telemetry (default: on with --log)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def main(args: argparse.Namespace) -> int:
+    from rat_hil.deploy import DeployOptions, deploy, report_json
+
+    options = DeployOptions(
+        policy=args.policy, port=args.port, baud=args.baud, clusters=args.clusters,
+        dry_run=args.dry_run, log=args.log, lockstep=args.lockstep, gait=args.gait,
+        force=args.force, connect_timeout_s=args.connect_timeout,
+        link_timeout_s=args.link_timeout, settle_s=args.settle, engage_s=args.engage,
+        ramp_s=args.ramp, tick_telemetry=False if args.no_tick_telemetry else None,
+        watchdog_ticks=args.watchdog_ticks, expect_calibration=args.expect_calibration,
+        max_delta_per_tick=args.max_delta_per_tick, tilt_limit_deg=args.tilt_limit,
+        servo_limit=args.servo_limit, deadline_ms=args.deadline_ms,
+        progress_s=0.0 if args.quiet else 2.0,
+    )  # fmt: skip
+
+    def say(text: str) -> None:
+        if not args.quiet or text.startswith(("warning", "error")):
+            print(text, file=sys.stderr, flush=True)
+
+    report = deploy(options, say)
+    if report.exit_code != 0:
+        print(f"error: {report.message}", file=sys.stderr, flush=True)
+    if args.json:
+        print(report_json(report), flush=True)
+    else:
+        _print_summary(report)
+    return report.exit_code
+
+
+def _print_summary(report: object) -> None:
+    from rat_hil.deploy import DeployReport
+
+    assert isinstance(report, DeployReport)
+    t = report.timing
+    lat = t.get("state_to_action", {}) if t else {}
+    inf = t.get("inference", {}) if t else {}
+    lines = [
+        f"deploy: {report.termination} (exit {report.exit_code}): {report.message}",
+        f"  clusters {report.clusters} + exit ramp {report.ramp_clusters}"
+        + (f", forward {report.forward_distance_m:+.3f} m" if report.forward_distance_m
+           is not None else ""),
+    ]  # fmt: skip
+    if lat.get("n"):
+        lines.append(
+            f"  state->action p50 {lat['p50_ms']} / p99 {lat['p99_ms']} / max {lat['max_ms']} ms"
+            f", inference p50 {inf.get('p50_ms')} ms, deadline {t['deadline_ms']} ms missed "
+            f"{t['deadline_misses']}x, late {t['late_clusters']}"
+        )
+    if report.safety:
+        lines.append("  safety: " + ", ".join(f"{k} {v}" for k, v in report.safety.items()))
+    if report.log:
+        lines.append(f"  log: {report.log}")
+    print("\n".join(lines), file=sys.stderr, flush=True)

@@ -1,0 +1,878 @@
+"""`rat-hil deploy`: run an ONNX policy on the robot (or the SITL) over the link, safely.
+
+The sequence (DeploySession.run, docs/deploy.md):
+
+ 1. load the policy file (shape, contract readable)             -> exit 2 on bad input
+ 2. open the port (missing / permission / busy explained)       -> exit 3
+ 3. handshake and version check (LinkRobot)                     -> exit 4
+ 4. contract check against the robot (load_policy_for_robot)    -> exit 5
+    --dry-run stops here: nothing was armed
+ 5. arm and soft start: hold the neutral pose, then blend the policy in
+ 6. control loop: state s_t (RatEnv: make_state and the training reward) -> policy ->
+    safety filter (NaN guard, servo limits, change limit) -> step; tilt/fall stop, link-loss
+    stop, deadline accounting (cluster state in -> next action out)
+ 7. on every exit (end, Ctrl-C/SIGTERM, safety stop, error): ramp to the rest pose, disarm;
+    a lost link gets a disarm attempt (the firmware's watchdog disarms anyway); a second
+    Ctrl-C disarms at once.
+
+Every cluster goes to the telemetry log (RunRecorder) as it happens; events are fsync-ed.
+Runtime code: no torch, no gymnasium beyond rat_hil.env.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import errno
+import gc
+import glob
+import json
+import math
+import os
+import signal
+import stat
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from rat_hil.config import N_SERVOS
+from rat_hil.link.errors import LinkError, VersionMismatch
+from rat_hil.link.transport import DEFAULT_BAUD, SerialTransport, Transport
+from rat_hil.robot.base import Robot, RobotInfo
+from rat_hil.safety import (
+    NEUTRAL_POSE,
+    REST_POSE,
+    FallDetector,
+    SafetyConfig,
+    SafetyFilter,
+    engage,
+    ramp,
+)
+
+# ---- exit codes (docs/deploy.md, `rat-hil deploy --help`) --------------------------------
+EXIT_OK = 0
+EXIT_ERROR = 1  # unexpected error (a bug or an unhandled condition; see the message)
+EXIT_USAGE = 2  # bad arguments or bad input file (missing, not ONNX, wrong shape)
+EXIT_PORT = 3  # the port cannot be opened: missing, permission, busy
+EXIT_HANDSHAKE = 4  # no/failed handshake, protocol version mismatch, firmware refused
+EXIT_CONTRACT = 5  # policy contract (or calibration) does not fit the robot
+EXIT_LINK_LOST = 6  # the link failed while armed (closed, silent, firmware disarmed)
+EXIT_SAFETY = 7  # safety stop: fall/tilt, repeated non-finite policy output
+EXIT_INTERRUPTED = 130  # SIGINT (Ctrl-C), after the ramp and disarm
+EXIT_TERMINATED = 143  # SIGTERM, after the ramp and disarm
+
+EXIT_CODES: dict[int, str] = {
+    EXIT_OK: "ran the requested clusters (or the dry run passed), ramped to rest, disarmed",
+    EXIT_ERROR: "unexpected error",
+    EXIT_USAGE: "usage error or bad policy file (missing, not ONNX, wrong shape)",
+    EXIT_PORT: "port error: missing device, no permission, busy",
+    EXIT_HANDSHAKE: "handshake failed, protocol version mismatch or firmware refused",
+    EXIT_CONTRACT: "policy contract or calibration mismatch (refused before arming)",
+    EXIT_LINK_LOST: "link lost while armed (closed, silent, or the firmware disarmed)",
+    EXIT_SAFETY: "safety stop (fall/tilt, repeated NaN actions); ramped to rest and disarmed",
+    EXIT_INTERRUPTED: "interrupted by Ctrl-C (SIGINT); a second Ctrl-C disarms at once",
+    EXIT_TERMINATED: "terminated by SIGTERM (handled like the first Ctrl-C)",
+}
+
+_CMD_DISARM = 2  # RAT_CMD_DISARM (firmware/protocol/rat_hil.xml)
+_USB_SERIAL_SYSFS = Path("/sys/bus/usb-serial/devices")
+
+
+class DeployError(Exception):
+    """A refusal or failure with its exit code; the message says what to do."""
+
+    def __init__(self, code: int, message: str, reason: str = "") -> None:
+        super().__init__(message)
+        self.code = code
+        self.reason = reason or EXIT_CODES.get(code, "error")
+
+
+class _ImmediateDisarm(BaseException):  # noqa: N818 - a control-flow signal, like KeyboardInterrupt
+    """Second Ctrl-C: unwinds whatever is running; the DISARM frame is already sent."""
+
+
+# ---- port diagnostics (pure helpers, unit-tested) ------------------------------------------
+def serial_devices() -> list[str]:
+    return sorted(glob.glob("/dev/ttyUSB*") + glob.glob("/dev/ttyACM*"))
+
+
+def port_holders(port: str, proc: Path = Path("/proc")) -> list[str]:
+    """'PID (command)' of the processes that have `port` open (best effort, no lsof needed)."""
+    try:
+        target = os.path.realpath(port)
+    except OSError:
+        return []
+    me = os.getpid()
+    out = []
+    for fd_dir in proc.glob("[0-9]*/fd"):
+        pid = int(fd_dir.parent.name)
+        if pid == me:
+            continue
+        try:
+            for fd in fd_dir.iterdir():
+                try:
+                    if os.readlink(fd) == target:
+                        cmd = (fd_dir.parent / "cmdline").read_bytes().replace(b"\0", b" ")
+                        out.append(f"{pid} ({cmd.decode(errors='replace').strip()[:80]})")
+                        break
+                except OSError:
+                    continue
+        except OSError:
+            continue
+    return out
+
+
+def usb_latency_advice(port: str, sysfs: Path = _USB_SERIAL_SYSFS) -> str:
+    """Advice for USB-serial adapters whose latency timer delays every cluster state.
+
+    FTDI adapters hold received bytes up to `latency_timer` ms (default 16 ms, one whole tick
+    at 60 Hz) before sending them to the host; 1 ms is what a control loop wants.
+    """
+    try:
+        name = os.path.basename(os.path.realpath(port))
+    except OSError:
+        return ""
+    if not name.startswith("ttyUSB"):
+        return ""
+    timer = sysfs / name / "latency_timer"
+    try:
+        ms = int(timer.read_text().strip())
+    except (OSError, ValueError):
+        return (
+            f"{port} is a USB-serial adapter ({name}) without a latency_timer in sysfs; if it "
+            "buffers received bytes (many do, for up to 16 ms), try `setserial "
+            f"{port} low_latency`"
+        )
+    if ms <= 1:
+        return ""
+    return (
+        f"{port} ({name}): the USB-serial latency timer is {ms} ms, so every cluster state "
+        f"can wait up to {ms} ms in the adapter (the tick is 16.7 ms). Set it to 1 ms: "
+        f"`echo 1 | sudo tee {timer}` or `setserial {port} low_latency` (a udev rule makes it "
+        "permanent; docs/deploy.md)"
+    )
+
+
+def port_error(port: str, exc: BaseException) -> DeployError:
+    """The exit-3 message for a port that did not open (the transport's error and its cause)."""
+    cause = exc.__cause__ or exc
+    code = getattr(cause, "errno", None)
+    text = f"{exc} {cause}"
+    if code == errno.ENOENT or "No such file" in text or "no such port" in text:
+        devices = serial_devices()
+        found = (
+            "serial devices present: " + ", ".join(devices)
+            if devices
+            else "no /dev/ttyUSB* or /dev/ttyACM* device is present"
+        )
+        return DeployError(
+            EXIT_PORT,
+            f"no such port {port!r} ({found}). Is the robot plugged in and powered "
+            "(`dmesg | tail` shows the adapter)? For the SITL give the path that "
+            "`rat-hil sitl` printed.",
+            "port missing",
+        )
+    if code == errno.EACCES or code == errno.EPERM or "Permission denied" in text:
+        owner = ""
+        try:
+            st = os.stat(port)
+            import grp
+            import pwd
+
+            owner = (
+                f" (owned by {pwd.getpwuid(st.st_uid).pw_name}:"
+                f"{grp.getgrgid(st.st_gid).gr_name}, mode {stat.filemode(st.st_mode)})"
+            )
+        except (OSError, KeyError):
+            pass
+        return DeployError(
+            EXIT_PORT,
+            f"permission denied opening {port!r}{owner}. Serial ports belong to the dialout "
+            "group: sudo usermod -aG dialout $USER, then log out and in again (or run "
+            "`newgrp dialout`); `id` shows your groups.",
+            "port permission",
+        )
+    if code in (errno.EBUSY, errno.EAGAIN) or "lock" in text or "busy" in text:
+        holders = port_holders(port)
+        who = ("held by PID " + ", ".join(holders)) if holders else "held by another program"
+        return DeployError(
+            EXIT_PORT,
+            f"port {port!r} is busy: {who}. Close it (a second rat-hil, a serial console, "
+            f"ModemManager?); `lsof {port}` or `fuser -v {port}` shows who holds it.",
+            "port busy",
+        )
+    return DeployError(EXIT_PORT, f"cannot open port {port!r}: {cause}", "port error")
+
+
+# ---- transport and robot wrappers that time the loop -------------------------------------
+class TimedTransport(Transport):
+    """Delegates to a transport and timestamps reads with data and the first write after
+    mark(): the host's side of the deadline (state bytes in -> action bytes out)."""
+
+    def __init__(self, inner: Transport) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.last_rx = math.nan  # perf_counter of the newest read that returned bytes
+        self.first_tx = math.nan  # perf_counter of the first write after mark()
+        self._marked = False
+
+    def mark(self) -> None:
+        self._marked = True
+        self.first_tx = math.nan
+
+    def open(self) -> None:
+        self.inner.open()
+
+    def read(self, timeout_s: float) -> bytes:
+        data = self.inner.read(timeout_s)
+        if data:
+            self.last_rx = time.perf_counter()
+        return data
+
+    def write(self, data: bytes) -> None:
+        if self._marked:
+            self._marked = False
+            self.first_tx = time.perf_counter()
+        self.inner.write(data)
+
+    def close(self) -> None:
+        self.inner.close()
+
+    @property
+    def is_open(self) -> bool:
+        return self.inner.is_open
+
+
+class _ObservedRobot(Robot):
+    """The LinkRobot as the env sees it, keeping the last cluster and the step timing."""
+
+    def __init__(self, inner: Any, transport: TimedTransport) -> None:
+        super().__init__()
+        self.inner = inner
+        self.transport = transport
+        self.last_cluster: Any = None
+        self.state_at = math.nan  # arrival of the cluster state the next action answers
+        self.latency_s = math.nan  # state in -> action out of the last step
+        self.roundtrip_s = math.nan  # action out -> its cluster state in
+
+    @property
+    def info(self) -> RobotInfo:
+        return self.inner.info
+
+    def reset(self, seed: int | None = None) -> Any:
+        cluster = self.inner.reset(seed)
+        self.last_cluster = cluster
+        self.state_at = self.transport.last_rx
+        return cluster
+
+    def step(self, action: np.ndarray) -> Any:
+        self.transport.mark()
+        cluster = self.inner.step(action)
+        sent, arrived = self.transport.first_tx, self.transport.last_rx
+        self.latency_s = sent - self.state_at
+        self.roundtrip_s = arrived - sent
+        self.state_at = arrived
+        self.last_cluster = cluster
+        return cluster
+
+    def ticks(self) -> list[Any]:
+        return self.inner.ticks()
+
+    def _close(self) -> None:
+        self.inner.close()
+
+
+# ---- options and report --------------------------------------------------------------------
+@dataclass
+class DeployOptions:
+    policy: Path | None
+    port: str
+    baud: int = DEFAULT_BAUD
+    clusters: int | None = None  # None: until Ctrl-C or a stop
+    dry_run: bool = False
+    log: Path | None = None
+    lockstep: bool = False  # a robot runs free; the SITL can wait for the host (tests)
+    gait: bool = False  # the open-loop trot instead of a policy (bring-up)
+    force: bool = False  # past a contract mismatch (warned, logged)
+    connect_timeout_s: float = 3.0
+    link_timeout_s: float = 0.5  # no cluster state for this long while armed: link lost
+    settle_s: float = 0.5  # hold neutral after arming
+    engage_s: float = 0.5  # blend neutral -> policy
+    ramp_s: float = 0.5  # exit ramp to the rest pose (at least; the change limit may add)
+    tick_telemetry: bool | None = None  # per-tick telemetry into the log (default: with --log)
+    watchdog_ticks: int | None = None
+    expect_calibration: str | None = None  # hex hash the firmware must report
+    max_delta_per_tick: float | None = None
+    tilt_limit_deg: float | None = None
+    servo_limit: tuple[float, float] | None = None
+    deadline_ms: float | None = None
+    progress_s: float = 2.0  # a status line to `say` every this many seconds (0: never)
+
+
+@dataclass
+class DeployReport:
+    exit_code: int = EXIT_ERROR
+    termination: str = ""
+    message: str = ""
+    port: str = ""
+    policy: str = ""
+    dry_run: bool = False
+    armed: bool = False
+    clusters: int = 0  # control-loop clusters (policy actions) run
+    ramp_clusters: int = 0  # exit-ramp clusters
+    soft_start_clusters: int = 0
+    robot: dict[str, Any] = field(default_factory=dict)
+    safety: dict[str, int] = field(default_factory=dict)
+    events: dict[str, int] = field(default_factory=dict)
+    timing: dict[str, Any] = field(default_factory=dict)
+    firmware: dict[str, Any] = field(default_factory=dict)
+    forward_distance_m: float | None = None
+    max_tilt_deg: float | None = None
+    warnings: list[str] = field(default_factory=list)
+    log: str | None = None
+    duration_s: float = 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        from rat_hil.telemetry import jsonable
+
+        return jsonable(dataclasses.asdict(self))
+
+
+def _stats_ms(x: list[float]) -> dict[str, float | None]:
+    a = np.asarray([v for v in x if math.isfinite(v)], np.float64) * 1e3
+    if a.size == 0:
+        return {"p50_ms": None, "p99_ms": None, "max_ms": None, "mean_ms": None, "n": 0}
+    return {
+        "p50_ms": round(float(np.percentile(a, 50)), 4),
+        "p99_ms": round(float(np.percentile(a, 99)), 4),
+        "max_ms": round(float(a.max()), 4),
+        "mean_ms": round(float(a.mean()), 4),
+        "n": int(a.size),
+    }
+
+
+# ---- the session ---------------------------------------------------------------------------
+class DeploySession:
+    """One deployment: run() goes through the whole sequence and returns the report."""
+
+    def __init__(self, options: DeployOptions, say: Callable[[str], None] | None = None) -> None:
+        self.opt = options
+        self.say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.report = DeployReport(port=options.port, dry_run=options.dry_run)
+        self.controller: Any = None
+        self.transport: TimedTransport | None = None
+        self.link: Any = None  # LinkRobot
+        self.robot: _ObservedRobot | None = None
+        self.env: Any = None
+        self.writer: Any = None
+        self.recorder: Any = None
+        self.safety: SafetyConfig | None = None
+        self.filter: SafetyFilter | None = None
+        self.fall: FallDetector | None = None
+        self._signal: int = 0  # first SIGINT/SIGTERM received
+        self._immediate = False
+        self._cleanup = False
+        self._obs: Any = None
+        self._old_handlers: dict[int, Any] = {}
+        self._last_applied = NEUTRAL_POSE.copy()
+        self._k = 0  # clusters stepped since arming (control + ramp), the log's cluster index
+        self._latency: list[float] = []
+        self._inference: list[float] = []
+        self._roundtrip: list[float] = []
+        self._misses = 0
+        self._events: dict[str, int] = {}
+        self._status0: Any = None
+        self._t0 = time.monotonic()
+
+    # -- public -------------------------------------------------------------------------------
+    def run(self) -> DeployReport:
+        rep = self.report
+        self._install_signals()
+        try:
+            self._load_policy_file()
+            self._open_port()
+            self._connect()
+            self._check_contract()
+            self._open_log()
+            if self.opt.dry_run:
+                self._dry_run()
+                self._finish(EXIT_OK, "dry_run", "all checks passed; nothing was armed")
+            else:
+                self._check_interrupt_before_arming()
+                self._soft_start()
+                self._control_loop()
+        except DeployError as exc:
+            self._finish(exc.code, exc.reason, str(exc))
+        except _ImmediateDisarm:
+            self._finish(EXIT_INTERRUPTED, "immediate_disarm",
+                         "second Ctrl-C: disarmed at once, no ramp")  # fmt: skip
+        except LinkError as exc:
+            self._finish(EXIT_LINK_LOST, "link_lost", str(exc))
+        except Exception as exc:  # noqa: BLE001 - reported with its type; the robot is made safe
+            self._finish(EXIT_ERROR, "error", f"{type(exc).__name__}: {exc}")
+        finally:
+            self._shutdown()
+            self._restore_signals()
+        rep.duration_s = round(time.monotonic() - self._t0, 3)
+        return rep
+
+    # -- signals ------------------------------------------------------------------------------
+    def _install_signals(self) -> None:
+        try:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old_handlers[sig] = signal.signal(sig, self._on_signal)
+        except ValueError:  # not the main thread (embedded use): no handlers
+            self._old_handlers.clear()
+
+    def _restore_signals(self) -> None:
+        for sig, handler in self._old_handlers.items():
+            signal.signal(sig, handler)
+        self._old_handlers.clear()
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        del frame
+        if not self._signal:
+            self._signal = signum  # graceful: the loop ramps to rest and disarms
+            return
+        if self._immediate:
+            self._send_disarm()  # a third one: disarm again, do not unwind a second time
+            return
+        self._immediate = True
+        self._send_disarm()
+        if not self._cleanup:  # past the exit ramp there is nothing left to cut short
+            raise _ImmediateDisarm
+
+    def _send_disarm(self) -> None:
+        """DISARM now, without waiting: one small frame straight onto the port."""
+        link = self.link
+        if link is None:
+            return
+        # best effort; the firmware's watchdog covers a dead link
+        with contextlib.suppress(Exception):
+            link.transport.write(link.codec.pack("rat_command", command=_CMD_DISARM))
+
+    def _interrupt_code(self) -> int:
+        return EXIT_TERMINATED if self._signal == signal.SIGTERM else EXIT_INTERRUPTED
+
+    def _check_interrupt_before_arming(self) -> None:
+        if self._signal:
+            raise DeployError(self._interrupt_code(), "interrupted before arming; nothing moved",
+                              "interrupted")  # fmt: skip
+
+    # -- 1. the policy file -------------------------------------------------------------------
+    def _load_policy_file(self) -> None:
+        from rat_hil.policy import OnnxPolicy, PolicyLoadError
+
+        if self.opt.gait:
+            self.report.policy = "open-loop-trot"
+            return
+        if self.opt.policy is None:
+            raise DeployError(EXIT_USAGE, "give a policy file (policy.onnx) or --gait", "usage")
+        self.report.policy = str(self.opt.policy)
+        try:
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a missing contract is judged in step 4
+                OnnxPolicy(self.opt.policy)  # shape, dtype and a readable contract, no port yet
+        except PolicyLoadError as exc:
+            raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "bad policy") from exc
+
+    # -- 2. the port --------------------------------------------------------------------------
+    def _open_port(self) -> None:
+        port = self.opt.port
+        inner = SerialTransport(port, self.opt.baud)
+        try:
+            inner.open()
+        except LinkError as exc:
+            raise port_error(port, exc) from exc
+        self.transport = TimedTransport(inner)
+        advice = usb_latency_advice(port)
+        if advice:
+            self.report.warnings.append(advice)
+            self.say(f"warning: {advice}")
+
+    # -- 3. handshake -------------------------------------------------------------------------
+    def _connect(self) -> None:
+        from rat_hil.robot.link import LinkRobot
+
+        assert self.transport is not None
+        opt = self.opt
+        telemetry = (opt.log is not None) if opt.tick_telemetry is None else opt.tick_telemetry
+        try:
+            self.link = LinkRobot(
+                opt.port, baud=opt.baud, timeout_s=opt.link_timeout_s,
+                connect_timeout_s=opt.connect_timeout_s, lockstep=opt.lockstep,
+                watchdog_ticks=opt.watchdog_ticks, telemetry=telemetry,
+                soft_start_clusters=1, transport=self.transport, on_text=self._on_firmware_text,
+            )  # fmt: skip
+        except VersionMismatch as exc:
+            raise DeployError(EXIT_HANDSHAKE, f"refused before arming: {exc}",
+                              "version mismatch") from exc  # fmt: skip
+        except LinkError as exc:
+            raise DeployError(EXIT_HANDSHAKE, f"handshake failed: {exc}", "handshake") from exc
+        except ValueError as exc:
+            raise DeployError(EXIT_USAGE, str(exc), "usage") from exc
+        info = self.link.info
+        self.report.robot = dataclasses.asdict(info)
+        if opt.expect_calibration is not None:
+            want = opt.expect_calibration.lower().removeprefix("0x").zfill(8)
+            if info.calibration_hash != want:
+                raise DeployError(
+                    EXIT_CONTRACT,
+                    f"refused before arming: the robot's calibration hash is "
+                    f"{info.calibration_hash}, expected {want}: upload the calibration of this "
+                    "robot, or check that this is the robot you meant",
+                    "calibration mismatch",
+                )
+        try:
+            self._status0 = self.link.request_status()
+        except LinkError:
+            self._status0 = None
+        self.say(
+            f"deploy: {info.version} on {opt.port} (protocol v{info.protocol_version}, "
+            f"{info.tick_hz:g} Hz, N_step {info.n_step}, obs {info.obs_mode}, "
+            f"{'lockstep' if opt.lockstep else 'free running'}, "
+            f"robot id {info.robot_id}, calibration {info.calibration_hash})"
+        )
+
+    def _on_firmware_text(self, text: str) -> None:
+        self._count("firmware_text")
+        if self.writer is not None:
+            self.writer.write("/event", {"kind": "firmware_text", "message": text, "data": {}})
+
+    # -- 4. contract --------------------------------------------------------------------------
+    def _check_contract(self) -> None:
+        from rat_hil.contract import ContractMismatch, load_policy_for_robot
+        from rat_hil.policy import GaitController, PolicyLoadError
+
+        info = self.link.info
+        if self.opt.gait:
+            self.controller = GaitController(info.n_step / info.tick_hz)
+        else:
+            import warnings
+
+            try:
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    self.controller = load_policy_for_robot(self.opt.policy, info,
+                                                            force=self.opt.force)  # fmt: skip
+                for w in caught:
+                    self.report.warnings.append(str(w.message))
+                    self.say(f"warning: {w.message}")
+            except ContractMismatch as exc:
+                raise DeployError(EXIT_CONTRACT, f"refused before arming: {exc}",
+                                  "contract mismatch") from exc  # fmt: skip
+            except PolicyLoadError as exc:
+                raise DeployError(EXIT_USAGE, f"refused before arming: {exc}",
+                                  "bad policy") from exc  # fmt: skip
+        opt = self.opt
+        overrides: dict[str, Any] = {
+            "max_delta_per_tick": opt.max_delta_per_tick,
+            "tilt_limit_deg": opt.tilt_limit_deg,
+            "deadline_s": None if opt.deadline_ms is None else opt.deadline_ms / 1e3,
+        }
+        if opt.servo_limit is not None:
+            lo, hi = opt.servo_limit
+            overrides["low"], overrides["high"] = (lo,) * N_SERVOS, (hi,) * N_SERVOS
+        try:
+            self.safety = SafetyConfig.for_timing(info.n_step, info.tick_hz, **overrides)
+        except ValueError as exc:
+            raise DeployError(EXIT_USAGE, f"safety limits: {exc}", "usage") from exc
+        self.filter = SafetyFilter(self.safety)
+        self.fall = FallDetector(self.safety)
+
+    # -- log ----------------------------------------------------------------------------------
+    def _open_log(self) -> None:
+        from rat_hil.env import RatEnv
+
+        assert self.link is not None
+        # one "episode" as long as any run can be: deploy decides when to stop, not the env
+        self.robot = _ObservedRobot(self.link, self.transport)  # type: ignore[arg-type]
+        self.env = RatEnv(robot=self.robot, episode_ticks=2**62)
+        if self.opt.log is None:
+            return
+        import platform
+
+        from rat_hil import __version__
+        from rat_hil.telemetry import RunRecorder, TelemetryWriter
+
+        contract = getattr(self.controller, "contract", None)
+        meta = {
+            "argv": sys.argv, "host": platform.node(), "rat_hil_version": __version__,
+            "verb": "deploy", "backend": "link", "port": self.opt.port,
+            "policy": self.report.policy, "robot": self.report.robot,
+            "timing": dataclasses.asdict(self.env.timing),
+            "contract": contract.to_json() if contract is not None else "",
+            "safety": dataclasses.asdict(self.safety) if self.safety else {},
+            "options": {k: str(v) for k, v in dataclasses.asdict(self.opt).items()},
+        }  # fmt: skip
+        self.writer = TelemetryWriter(self.opt.log, metadata=meta, fsync_events=True)
+        self.recorder = RunRecorder(self.writer, self.env, realtime=not self.opt.lockstep)
+        self.report.log = str(self.opt.log)
+        self.writer.event("deploy_start", f"{self.report.policy} on {self.opt.port}",
+                          t=0.0, robot=self.report.robot)  # fmt: skip
+
+    def _event(self, kind: str, message: str = "", *, sync: bool = False, **data: Any) -> None:
+        """Count an event and log it; sync=True flushes (and fsyncs) it at once."""
+        self._count(kind)
+        if self.writer is None:
+            return
+        t = self._k * self.env.timing.cluster_s
+        if sync:
+            self.writer.event(kind, message, t=t, **data)
+        else:  # flushed with the next cluster
+            self.writer.write("/event", {"kind": kind, "message": message, "data": data}, t)
+
+    def _count(self, kind: str) -> None:
+        self._events[kind] = self._events.get(kind, 0) + 1
+
+    # -- dry run ------------------------------------------------------------------------------
+    def _dry_run(self) -> None:
+        from rat_hil.env import make_state
+
+        # a few inferences on states the robot could report: the graph runs and its timing
+        rng = np.random.default_rng(0)
+        zero = make_state(np.zeros(N_SERVOS), 0.0, _neutral_cluster())
+        for i in range(50):
+            s = zero if i == 0 else zero + rng.normal(0, 0.3, zero.shape).astype(np.float32)
+            t0 = time.perf_counter()
+            a = np.asarray(self.controller.act(s), np.float64)
+            self._inference.append(time.perf_counter() - t0)
+            if a.shape != (N_SERVOS,):
+                raise DeployError(EXIT_USAGE, f"policy returned shape {a.shape}", "bad policy")
+        self.say("deploy: dry run: handshake, version, contract and inference OK; not armed")
+
+    # -- 5. soft start ------------------------------------------------------------------------
+    def _soft_start(self) -> None:
+        assert self.safety is not None
+        settle = self.safety.seconds_to_clusters(self.opt.settle_s) if self.opt.settle_s > 0 else 1
+        self.link.soft_start_clusters = settle
+        self.report.soft_start_clusters = settle
+        self.controller.reset()
+        self._event("arming", f"arm, hold neutral for {settle} clusters", sync=True)
+        if self.recorder is not None:
+            # before arming: its event is fsync-ed, which must not delay the first action
+            self.recorder.episode_start()
+        gc.collect()
+        gc.freeze()  # what exists now is never collected: shorter GC pauses in the loop
+        self.report.armed = True  # from here on the exit path must disarm
+        obs, _ = self.env.reset()
+        self._obs = obs
+        self._last_applied = NEUTRAL_POSE.copy()
+        self._event("armed", "soft start done: neutral pose")
+        self.say(f"deploy: armed; neutral for {settle} clusters, then the policy")
+
+    # -- 6. control loop ----------------------------------------------------------------------
+    def _control_loop(self) -> None:
+        assert self.safety is not None and self.filter is not None and self.fall is not None
+        opt = self.opt
+        engage_n = self.safety.seconds_to_clusters(opt.engage_s) if opt.engage_s > 0 else 0
+        name = getattr(self.controller, "name", type(self.controller).__name__)
+        next_progress = time.monotonic() + opt.progress_s if opt.progress_s > 0 else math.inf
+        obs = self._obs
+        while True:
+            if opt.clusters is not None and self.report.clusters >= opt.clusters:
+                self._finish(EXIT_OK, "clusters", f"ran {self.report.clusters} clusters")
+                return
+            if self._signal:
+                name_sig = "SIGTERM" if self._signal == signal.SIGTERM else "SIGINT"
+                self._finish(self._interrupt_code(), "interrupted",
+                             f"{name_sig}: ramped to rest and disarmed")  # fmt: skip
+                return
+            t0 = time.perf_counter()
+            raw = np.asarray(self.controller.act(obs), np.float64).reshape(-1)
+            self._inference.append(time.perf_counter() - t0)
+            k = self.report.clusters + 1
+            result = self.filter(engage(raw, k, engage_n), self._last_applied)
+            if result.nan_stop:
+                raise DeployError(
+                    EXIT_SAFETY,
+                    f"safety stop: the policy returned non-finite actions for "
+                    f"{self.filter.nan_streak} clusters in a row",
+                    "nan",
+                )
+            action = result.action
+            if self.recorder is not None:
+                self.recorder.on_act(obs, action, self._inference[-1], name)
+            if result.events:
+                self._event("safety", ",".join(sorted(result.events)), cluster=self._k + 1,
+                            raw=raw, applied=action)  # fmt: skip
+            obs, reward, _, _, info = self.env.step(action)
+            self._obs = obs
+            self._k += 1
+            self.report.clusters = k
+            self._last_applied = action
+            self._account(info)
+            if self.recorder is not None:
+                self.recorder.on_cluster(0, obs, reward, info)
+            why = self.fall(self.robot.last_cluster)  # type: ignore[union-attr]
+            if why:
+                raise DeployError(EXIT_SAFETY, f"safety stop: {why}", "fall")
+            if time.monotonic() >= next_progress:
+                next_progress += opt.progress_s
+                self._progress()
+
+    def _account(self, info: dict[str, Any]) -> None:
+        """Deadline accounting of the cluster just stepped."""
+        assert self.robot is not None and self.safety is not None
+        lat = self.robot.latency_s
+        self._latency.append(lat)
+        self._roundtrip.append(self.robot.roundtrip_s)
+        if "forward_distance_m" in info:
+            self.report.forward_distance_m = float(info["forward_distance_m"])
+        if math.isfinite(lat) and lat > self.safety.deadline_s:
+            self._misses += 1
+            self._event("deadline_miss", f"state -> action {lat * 1e3:.2f} ms",
+                        cluster=self._k, latency_s=lat)  # fmt: skip
+
+    def _progress(self) -> None:
+        lat = _stats_ms(self._latency[-200:])
+        x = self.report.forward_distance_m
+        total = f"/{self.opt.clusters}" if self.opt.clusters is not None else ""
+        self.say(
+            f"deploy: cluster {self.report.clusters}{total}"
+            + (f"  x {x:+.3f} m" if x is not None else "")
+            + f"  state->action p99 {lat['p99_ms']} ms  misses {self._misses}"
+            + f"  late {self.link.late_clusters}"
+        )
+
+    # -- 7. exit ------------------------------------------------------------------------------
+    def _finish(self, code: int, termination: str, message: str) -> None:
+        """Record the first termination (later ones, e.g. from the exit ramp, do not win)."""
+        rep = self.report
+        if rep.termination:
+            return
+        rep.exit_code, rep.termination, rep.message = code, termination, message
+
+    def _shutdown(self) -> None:
+        rep = self.report
+        link_ok = rep.exit_code not in (EXIT_LINK_LOST,)
+        try:
+            if rep.armed and link_ok and not self._immediate:
+                self._exit_ramp()
+        except _ImmediateDisarm:
+            self._event("immediate_disarm", "second Ctrl-C during the exit ramp", sync=False)
+            if rep.termination in ("clusters", "interrupted"):
+                rep.termination = "immediate_disarm"
+                rep.exit_code = EXIT_INTERRUPTED
+        except LinkError as exc:
+            self._event("link_lost", f"during the exit ramp: {exc}")
+            if rep.exit_code == EXIT_OK:
+                rep.exit_code, rep.termination, rep.message = EXIT_LINK_LOST, "link_lost", str(exc)
+        except Exception as exc:  # noqa: BLE001 - never skip the disarm below
+            self._event("error", f"exit ramp: {type(exc).__name__}: {exc}")
+        self._cleanup = True
+        self._firmware_status(link_ok and not self._immediate)
+        self._disarm_and_close()
+        self._summarise()
+        self._close_log()
+
+    def _exit_ramp(self) -> None:
+        assert self.safety is not None
+        start = self._last_applied
+        n = self.safety.seconds_to_clusters(self.opt.ramp_s) if self.opt.ramp_s > 0 else 1
+        self._event("exit_ramp", f"{rep_reason(self.report)}: ramp to the rest pose",
+                    sync=True, start=start, rest=REST_POSE)  # fmt: skip
+        obs = self._obs
+        for action in ramp(start, REST_POSE, n, self.safety.max_delta_per_cluster):
+            if self.recorder is not None:
+                self.recorder.on_act(obs, action, 0.0, "exit-ramp")
+            obs, reward, _, _, info = self.env.step(action)
+            self._k += 1
+            self.report.ramp_clusters += 1
+            self._last_applied = action
+            self._account(info)
+            if self.recorder is not None:
+                self.recorder.on_cluster(0, obs, reward, info)
+
+    def _firmware_status(self, ask: bool) -> None:
+        if not ask or self.link is None or self._status0 is None:
+            return
+        try:
+            s1 = self.link.request_status()
+        except LinkError:
+            return
+        s0 = self._status0
+        keys = ("rx_frames", "rx_errors", "seq_skipped", "seq_repeated", "late_clusters",
+                "rejected_actions", "tx_dropped", "watchdog_trips")  # fmt: skip
+        self.report.firmware = {k: int(getattr(s1, k)) - int(getattr(s0, k)) for k in keys}
+
+    def _disarm_and_close(self) -> None:
+        link = self.link
+        if link is None:
+            if self.transport is not None:
+                self.transport.close()
+            return
+        try:
+            link.close()  # DISARM with a bounded ack wait (best effort), then close the port
+            if self.report.armed:
+                self._event("disarmed", "DISARM sent, port closed", sync=True)
+        except Exception as exc:  # noqa: BLE001
+            self._event("error", f"disarm: {type(exc).__name__}: {exc}")
+
+    def _summarise(self) -> None:
+        rep = self.report
+        if self.filter is not None:
+            rep.safety = dict(self.filter.counts)
+        if self.fall is not None and rep.armed:
+            rep.max_tilt_deg = round(self.fall.max_tilt_deg, 2)
+        rep.events = dict(self._events)
+        cfg = self.safety
+        tick_s = (1.0 / cfg.tick_hz) if cfg else math.nan
+        cluster_s = cfg.cluster_s if cfg else math.nan
+        lat = [v for v in self._latency if math.isfinite(v)]
+        rep.timing = {
+            "state_to_action": _stats_ms(self._latency),
+            "inference": _stats_ms(self._inference),
+            "roundtrip": _stats_ms(self._roundtrip),
+            "deadline_ms": round(cfg.deadline_s * 1e3, 3) if cfg else None,
+            "deadline_misses": self._misses,
+            "tick_budget_ms": round(tick_s * 1e3, 3),
+            "cluster_budget_ms": round(cluster_s * 1e3, 3),
+            "over_tick_budget": sum(v > tick_s for v in lat),
+            "over_cluster_budget": sum(v > cluster_s for v in lat),
+            "late_clusters": int(getattr(self.link, "late_clusters", 0) or 0),
+            "stale_clusters": int(getattr(self.link, "stale_clusters", 0) or 0),
+            "lockstep": self.opt.lockstep,
+        }
+
+    def _close_log(self) -> None:
+        w = self.writer
+        if w is None:
+            return
+        try:
+            t = self._k * self.env.timing.cluster_s
+            w.event("deploy_end", f"{self.report.termination}: {self.report.message}", t=t,
+                    summary=self.report.as_dict())  # fmt: skip
+            w.close()
+        except Exception:  # noqa: BLE001 - the log must never hide the real outcome
+            pass
+
+
+def rep_reason(rep: DeployReport) -> str:
+    return rep.termination or "end"
+
+
+def _neutral_cluster() -> Any:
+    from rat_hil.cluster import ClusterState
+
+    return ClusterState(
+        cluster_id=0, vel=np.zeros(3, np.float32), gyro=np.zeros(3, np.float32),
+        quat=np.array([1, 0, 0, 0], np.float32), contact=np.ones(4, bool), n_air=0, n_ticks=5,
+    )  # fmt: skip
+
+
+def deploy(options: DeployOptions, say: Callable[[str], None] | None = None) -> DeployReport:
+    """Run one deployment; the report's exit_code is the process exit code."""
+    return DeploySession(options, say).run()
+
+
+def report_json(report: DeployReport) -> str:
+    return json.dumps(report.as_dict(), indent=2)
