@@ -8,18 +8,32 @@
 The MJCF files are plain MuJoCo: python -m mujoco.viewer --mjcf=mujoco_twin/scene_plane.xml
 """
 
-from mujoco_twin.twin import (
+from typing import TYPE_CHECKING, Any
+
+from mujoco_twin.names import (
     ACTUATOR_NAMES,
     DEFAULT_CONTACT_THRESHOLD,
     DEFAULT_SERVO_SPEED,
     FOOT_NAMES,
     SCENES,
     SERVO_LIMIT_RAD,
-    SensorSample,
-    Twin,
-    load_model,
-    scene_path,
 )
+
+if TYPE_CHECKING:
+    from mujoco_twin.twin import SensorSample, Twin, load_model, scene_path
+
+#: Imported on first use, so that `import mujoco_twin` for names does not load MuJoCo (which
+#: fixes its GL backend at import, before a CLI knows whether it will render headless).
+_LAZY = ("SensorSample", "Twin", "load_model", "scene_path")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from mujoco_twin import twin
+
+        return getattr(twin, name)
+    raise AttributeError(f"module 'mujoco_twin' has no attribute {name!r}")
+
 
 __version__ = "0.1.0"
 

@@ -33,10 +33,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from rat_hil.render import ensure_headless_gl
-
-    # MuJoCo picks its GL backend once, at import; without a display only headless GL works.
-    ensure_headless_gl()
     parser = build_parser()
     args = parser.parse_args(argv)
     module = importlib.import_module(VERBS[args.verb][0])

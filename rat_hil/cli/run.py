@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
+from mujoco_twin.names import SCENES as TERRAINS
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
