@@ -1,0 +1,140 @@
+"""`rat-hil deploy` against `rat-hil sitl`, end to end, as separate processes over the pty.
+
+The SITL reports the twin's ground truth (rat_hil/link/truth.py), so "moves forward" is the
+trunk's x displacement in the twin, not an estimate. Every deploy here runs with a bounded
+subprocess timeout and every SITL is stopped by its context manager.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mujoco_twin
+from rat_hil.policies import shipped_policy
+from rat_hil.sitl import SitlProcess
+from rat_hil.telemetry import read_log
+
+pytestmark = pytest.mark.timeout(180)
+
+CLUSTERS = 120  # 10 s of robot time at 60 Hz and N_step 5
+#: forward progress (m) that counts as "moves forward" in CLUSTERS clusters; the paper's
+#: slowest scene (uphill, 1.62 cm/s) makes about 0.16 m in 10 s
+MIN_FORWARD_M = 0.03
+
+
+def run_deploy(*args: str, timeout: float = 120.0) -> tuple[int, dict, str]:
+    cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", *args, "--json", "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    report = json.loads(proc.stdout) if proc.stdout.strip() else {}
+    return proc.returncode, report, proc.stderr
+
+
+def armed_events(sitl: SitlProcess) -> list[dict]:
+    return [e for e in sitl.events if e["event"] == "state" and e["state"] == "ARMED"]
+
+
+def assert_log_holds_every_cluster(path: Path, report: dict) -> None:
+    log = read_log(path)
+    assert log.complete, log.truncation
+    total = report["clusters"] + report["ramp_clusters"]
+    clusters = [m["cluster"] for m in log["/cluster"]]
+    assert clusters == list(range(1, total + 1))
+    assert log.count("/action") == total and log.count("/timing") == total
+    # per-tick telemetry of every cluster; free running adds the ticks of held (late) clusters
+    ticks = log.count("/tick")
+    assert ticks == 5 * total if report["timing"]["lockstep"] else ticks >= 5 * total
+    kinds = [e["kind"] for e in log["/event"]]
+    for kind in ("deploy_start", "armed", "exit_ramp", "disarmed", "deploy_end"):
+        assert kind in kinds, kinds
+    end = log.events("deploy_end")[-1]["data"]["summary"]
+    assert end["clusters"] == report["clusters"] and end["exit_code"] == 0
+    # the cluster states the log holds are the ground truth the SITL reported
+    x = [m["forward_distance_m"] for m in log["/cluster"]]
+    assert all(v is not None for v in x)
+    last_policy = log["/cluster"][report["clusters"] - 1]["forward_distance_m"]
+    assert np.isfinite(last_policy)
+
+
+def check_walk(sitl: SitlProcess, tmp_path: Path, *policy_args: str, mode: str = "--lockstep"):
+    log = tmp_path / "deploy.mcap"
+    args = [*policy_args, "--port", sitl.path, "--clusters", str(CLUSTERS), "--log", str(log)]
+    if mode:
+        args.append(mode)
+    rc, report, err = run_deploy(*args)
+    assert rc == 0, err
+    assert report["termination"] == "clusters" and report["clusters"] == CLUSTERS
+    assert report["armed"] and report["ramp_clusters"] >= 6
+    assert report["forward_distance_m"] > MIN_FORWARD_M, report
+    assert report["events"].get("disarmed") == 1
+    assert report["timing"]["state_to_action"]["n"] == CLUSTERS + report["ramp_clusters"]
+    # the firmware ended disarmed: the SITL saw the state change
+    sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
+    assert_log_holds_every_cluster(log, report)
+    return report
+
+
+@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
+def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Path) -> None:
+    policy = shipped_policy(terrain)
+    if policy is None:
+        pytest.skip(f"no shipped policy rat_hil/policies/{terrain}.onnx yet (being trained)")
+    with SitlProcess(terrain) as sitl:
+        report = check_walk(sitl, tmp_path, str(policy))
+    print(f"{terrain}: {report['forward_distance_m']:.3f} m in {CLUSTERS} clusters, "
+          f"state->action p99 {report['timing']['state_to_action']['p99_ms']} ms")  # fmt: skip
+
+
+def test_open_loop_gait_walks_forward_through_deploy(tmp_path: Path) -> None:
+    """The deploy path itself (no trained policy needed): the bring-up trot walks."""
+    with SitlProcess("plane") as sitl:
+        report = check_walk(sitl, tmp_path, "--gait")
+    assert report["safety"]["nan_replaced"] == 0
+
+
+def test_free_running_deploy_against_realtime_sitl(tmp_path: Path) -> None:
+    """A robot's timing: the firmware free running at 60 Hz, the host must keep up."""
+    policy = shipped_policy("plane")
+    args = (str(policy),) if policy is not None else ("--gait",)
+    log = tmp_path / "rt.mcap"
+    with SitlProcess("plane", "--realtime") as sitl:
+        rc, report, err = run_deploy(*args, "--port", sitl.path, "--clusters", "48",
+                                     "--log", str(log))  # fmt: skip
+    assert rc == 0, err
+    t = report["timing"]
+    assert not t["lockstep"] and t["state_to_action"]["n"] == 48 + report["ramp_clusters"]
+    # on a loaded 2-core CI machine a few clusters may come late; most must not
+    assert t["late_clusters"] <= 5, t
+    print(f"free running: late {t['late_clusters']}, state->action {t['state_to_action']}")
+    assert report["forward_distance_m"] > 0.0
+    assert_log_holds_every_cluster(log, report)
+
+
+def test_dry_run_checks_everything_and_arms_nothing(tmp_path: Path, random_policy: Path) -> None:
+    with SitlProcess("plane") as sitl:
+        rc, report, err = run_deploy(str(random_policy), "--port", sitl.path, "--dry-run",
+                                     "--log", str(tmp_path / "dry.mcap"))  # fmt: skip
+        events = list(sitl.events)
+    assert rc == 0, err
+    assert report["termination"] == "dry_run" and not report["armed"]
+    assert report["clusters"] == 0 and report["timing"]["inference"]["n"] == 50
+    assert report["robot"]["n_step"] == 5 and report["robot"]["protocol_version"] == 1
+    assert not [e for e in events if e["event"] == "state" and e["state"] != "DISARMED"]
+    log = read_log(tmp_path / "dry.mcap")
+    assert log.count("/cluster") == 0 and log.events("deploy_end")
+
+
+@pytest.fixture(scope="module")
+def random_policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A randomly initialised learner network exported with its contract (N_step 5)."""
+    from export.onnx_export import export_checkpoint
+    from export.testing import random_checkpoint
+
+    d = tmp_path_factory.mktemp("policy")
+    export_checkpoint(random_checkpoint(d / "ckpt.pt", seed=3), d / "random.onnx")
+    return d / "random.onnx"
