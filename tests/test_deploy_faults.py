@@ -1,0 +1,387 @@
+"""`rat-hil deploy` under faults and bad input; each test asserts the outcome and its bound.
+
+- the SITL killed mid-run, the robot-side cable pulled: exit 6 within a bound, a clear message,
+  the log complete up to the fault;
+- the host killed with SIGKILL: the firmware's watchdog disarms (measured in frames);
+- a wrong-shape ONNX file, a contract mismatch, a protocol version mismatch: refused before
+  arming (the SITL never reports ARMED);
+- a missing port, a permission problem, a busy port: exit 3 with the documented message;
+- Ctrl-C (and SIGTERM): ramp to rest and disarm; a second Ctrl-C disarms at once;
+- safety stops (tilt, NaN actions): exit 7 after the ramp and disarm.
+
+The open-loop gait drives the runs where the policy is not the point (a random network can
+fall over and end the run early).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rat_hil.cli.main import main as cli_main
+from rat_hil.robot.link import LinkRobot
+from rat_hil.sitl import SitlProcess
+from rat_hil.telemetry import read_log
+
+pytestmark = pytest.mark.timeout(120)
+
+DEPLOY = [sys.executable, "-m", "rat_hil.cli.main", "deploy"]
+#: deploy must notice a dead link within this (link timeout 0.5 s + disarm attempt + exit)
+LINK_LOSS_BOUND_S = 3.0
+
+
+# ---- helpers --------------------------------------------------------------------------------
+class DeployProcess:
+    """`rat-hil deploy ... --json --quiet` as a child process that is always reaped."""
+
+    def __init__(self, *args: str, user: list[str] | None = None) -> None:
+        cmd = [*(user or []), *DEPLOY, *args, "--json", "--quiet"]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)  # fmt: skip
+        self.stdout = self.stderr = ""
+
+    def wait(self, timeout: float = 60.0) -> tuple[int, dict, str]:
+        try:
+            self.stdout, self.stderr = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.stdout, self.stderr = self.proc.communicate()
+            raise
+        report = json.loads(self.stdout) if self.stdout.strip() else {}
+        return self.proc.returncode, report, self.stderr
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.communicate()
+
+
+@pytest.fixture()
+def deploy_procs() -> Iterator[list[DeployProcess]]:
+    procs: list[DeployProcess] = []
+    yield procs
+    for p in procs:
+        p.close()
+
+
+def state_events(sitl: SitlProcess, state: str, after: int = 0) -> list[dict]:
+    return [e for e in sitl.events[after:] if e["event"] == "state" and e["state"] == state]
+
+
+def wait_state(sitl: SitlProcess, state: str, after: int = 0, timeout: float = 20.0) -> dict:
+    return sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == state,
+                           timeout, after=after)  # fmt: skip
+
+
+def in_process(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict, str]:
+    rc = cli_main(["deploy", *args, "--json", "--quiet"])
+    out, err = capsys.readouterr()
+    return rc, json.loads(out), err
+
+
+def assert_log_consecutive(path: Path, report: dict | None = None) -> int:
+    """Every cluster up to the end (or the cut) is in the log, in order; returns the count."""
+    log = read_log(path)
+    clusters = [m["cluster"] for m in log["/cluster"]]
+    assert clusters == list(range(1, len(clusters) + 1))
+    if report:
+        assert len(clusters) == report["clusters"] + report["ramp_clusters"]
+    return len(clusters)
+
+
+@pytest.fixture(scope="module")
+def shared_sitl() -> Iterator[SitlProcess]:
+    """One SITL for the refusals (they must leave it untouched: never armed)."""
+    with SitlProcess("plane") as proc:
+        yield proc
+
+
+def _export(d: Path, name: str, n_step: int) -> Path:
+    from export.onnx_export import export_checkpoint
+    from export.testing import random_checkpoint
+
+    export_checkpoint(random_checkpoint(d / f"{name}.pt", seed=1, n_step=n_step), d / name)
+    return d / name
+
+
+@pytest.fixture(scope="module")
+def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Randomly initialised learner networks exported with their contract, and bad files."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    from export.onnx_export import attach_contract
+    from rat_hil.contract import PolicyContract, reward_constants
+    from rat_hil.env import OBS_LAYOUT
+
+    d = tmp_path_factory.mktemp("policies")
+    out = {"n_step_3": _export(d, "n3.onnx", 3)}
+    # wrong shape: 22 inputs (a state without one entry)
+    x = helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 22])
+    y = helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 8])
+    w = helper.make_tensor("w", TensorProto.FLOAT, [22, 8], np.zeros(22 * 8).tolist())
+    graph = helper.make_graph([helper.make_node("MatMul", ["state", "w"], ["action"])],
+                              "wrong", [x], [y], [w])  # fmt: skip
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]),
+              d / "wrong_shape.onnx")  # fmt: skip
+    out["wrong_shape"] = d / "wrong_shape.onnx"
+    # a policy whose output is NaN: sqrt(0 * s - 1), with a valid contract
+    x = helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 23])
+    w = helper.make_tensor("w", TensorProto.FLOAT, [23, 8], np.zeros(23 * 8).tolist())
+    one = helper.make_tensor("one", TensorProto.FLOAT, [1], [1.0])
+    nodes = [helper.make_node("MatMul", ["state", "w"], ["z"]),
+             helper.make_node("Sub", ["z", "one"], ["m"]),
+             helper.make_node("Sqrt", ["m"], ["action"])]  # fmt: skip
+    graph = helper.make_graph(nodes, "nan", [x], [y], [w, one])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    contract = PolicyContract(obs_layout=OBS_LAYOUT, n_step=5, obs_mode="mean", tick_hz=60.0,
+                              reward=reward_constants(), opset=17)  # fmt: skip
+    onnx.save(attach_contract(model, contract), d / "nan.onnx")
+    out["nan"] = d / "nan.onnx"
+    return out
+
+
+# ---- the link fails while running -----------------------------------------------------------
+def test_sitl_killed_mid_run(tmp_path: Path, deploy_procs: list[DeployProcess]) -> None:
+    log = tmp_path / "killed.mcap"
+    with SitlProcess("plane") as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.path, "--lockstep", "--log", str(log))
+        deploy_procs.append(dep)
+        wait_state(sitl, "RUNNING")
+        time.sleep(0.5)
+        sitl.proc.kill()  # type: ignore[union-attr]
+        t_kill = time.monotonic()
+        rc, report, err = dep.wait(timeout=15)
+        elapsed = time.monotonic() - t_kill
+    assert rc == 6, err
+    assert elapsed < LINK_LOSS_BOUND_S, elapsed
+    assert report["termination"] == "link_lost" and report["ramp_clusters"] == 0
+    assert "error:" in err and "link" in err and sitl.path in err
+    assert report["clusters"] > 10
+    n = assert_log_consecutive(log, report)
+    ends = read_log(log).events("deploy_end")
+    assert ends and ends[-1]["data"]["summary"]["exit_code"] == 6
+    print(f"SITL killed: deploy exited {rc} after {elapsed:.2f} s, {n} clusters logged; "
+          f"{report['message']!r}")  # fmt: skip
+
+
+def test_cable_pulled_at_the_robot(tmp_path: Path, deploy_procs: list[DeployProcess]) -> None:
+    """SIGUSR1 makes the SITL close its pty (the firmware runs on and its watchdog disarms)."""
+    log = tmp_path / "unplug.mcap"
+    with SitlProcess("plane") as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.path, "--log", str(log))
+        deploy_procs.append(dep)
+        wait_state(sitl, "RUNNING")
+        time.sleep(0.3)
+        seen = len(sitl.events)
+        sitl.unplug()
+        t0 = time.monotonic()
+        rc, report, err = dep.wait(timeout=15)
+        elapsed = time.monotonic() - t0
+        disarm = wait_state(sitl, "DISARMED", after=seen, timeout=5)
+    assert rc == 6 and elapsed < LINK_LOSS_BOUND_S, (rc, elapsed, err)
+    assert report["termination"] == "link_lost"
+    assert disarm["watchdog_trips"] >= 1  # nobody could send DISARM: the watchdog did
+    assert_log_consecutive(log, report)
+
+
+def test_host_killed_the_watchdog_disarms(
+    tmp_path: Path, deploy_procs: list[DeployProcess]
+) -> None:
+    log = tmp_path / "host_killed.mcap"
+    with SitlProcess("plane") as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.path, "--log", str(log))  # free running
+        deploy_procs.append(dep)
+        wait_state(sitl, "RUNNING")  # the soft start (0.5 s at neutral) runs first
+        time.sleep(1.5)
+        seen = len(sitl.events)
+        dep.proc.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        dep.proc.wait(10)
+        event = wait_state(sitl, "DISARMED", after=seen, timeout=3)
+        watchdog = int(event["watchdog_ticks"])
+    assert event["watchdog_trips"] == 1
+    assert event["frames_since_host"] <= watchdog == 15  # 250 ms at 60 Hz
+    assert event["seconds_since_host"] <= watchdog / 60 + 0.1
+    assert event["t"] - t_kill < 0.5  # both clocks are CLOCK_MONOTONIC
+    # the log of a SIGKILLed deploy: every cluster up to the last flushed one (about 12 by now)
+    assert assert_log_consecutive(log) >= 6
+    print(f"host killed: watchdog disarmed after {event['frames_since_host']} frames "
+          f"({event['seconds_since_host']} s since the last host frame; watchdog {watchdog})")
+
+
+# ---- refused before arming ------------------------------------------------------------------
+def test_wrong_shape_onnx_is_refused_before_arming(
+    shared_sitl: SitlProcess, policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    seen = len(shared_sitl.events)
+    rc, report, err = in_process(capsys, str(policies["wrong_shape"]), "--port", shared_sitl.path)
+    assert rc == 2 and report["termination"] == "bad policy" and not report["armed"]
+    assert "22 inputs" in report["message"] and "23" in report["message"]
+    assert "refused before arming" in err
+    assert not state_events(shared_sitl, "ARMED", seen)
+
+
+def test_missing_policy_file_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    rc, report, _ = in_process(capsys, "/nonexistent/policy.onnx", "--port", "/dev/null")
+    assert rc == 2 and "not found" in report["message"]
+
+
+def test_contract_mismatch_is_refused_before_arming(
+    shared_sitl: SitlProcess, policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    seen = len(shared_sitl.events)
+    rc, report, err = in_process(capsys, str(policies["n_step_3"]), "--port", shared_sitl.path)
+    time.sleep(0.2)  # let any (wrong) state change reach the event stream
+    assert rc == 5 and report["termination"] == "contract mismatch", err
+    assert "n_step" in report["message"] and "3 ticks" in report["message"]
+    assert "runs 5" in report["message"] and not report["armed"]
+    assert report["robot"]["n_step"] == 5  # the handshake ran: the check is against the robot
+    assert not state_events(shared_sitl, "ARMED", seen)
+
+
+def test_version_mismatch_is_refused_before_arming(
+    shared_sitl: SitlProcess, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(LinkRobot, "protocol_version", 99)
+    seen = len(shared_sitl.events)
+    rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.path)
+    time.sleep(0.2)
+    assert rc == 4 and report["termination"] == "version mismatch"
+    assert "v99" in report["message"] and "v1" in report["message"]
+    assert not state_events(shared_sitl, "ARMED", seen)
+
+
+def test_calibration_mismatch_is_refused_before_arming(
+    shared_sitl: SitlProcess, capsys: pytest.CaptureFixture[str]
+) -> None:
+    seen = len(shared_sitl.events)
+    rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.path,
+                               "--expect-calibration", "0x12345678")  # fmt: skip
+    assert rc == 5 and "909f65bd" in report["message"]
+    assert not state_events(shared_sitl, "ARMED", seen)
+
+
+# ---- the port -------------------------------------------------------------------------------
+def test_missing_port(capsys: pytest.CaptureFixture[str]) -> None:
+    rc, report, err = in_process(capsys, "--gait", "--port", "/dev/ttyUSB_rat_hil_missing")
+    assert rc == 3 and report["termination"] == "port missing"
+    assert "no such port '/dev/ttyUSB_rat_hil_missing'" in err
+    assert "/dev/ttyUSB*" in err or "serial devices present" in err
+
+
+def test_permission_denied(shared_sitl: SitlProcess, deploy_procs: list[DeployProcess]) -> None:
+    """A real EACCES: the SITL's pty (owned by us, mode 0600) opened by an unprivileged user."""
+    if os.geteuid() == 0:
+        if shutil.which("setpriv") is None:
+            pytest.skip("needs setpriv to run deploy as an unprivileged user")
+        user = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"]
+    else:
+        pytest.skip("run as root (uses setpriv to become 'nobody'); as a user chmod 000 works")
+    assert os.stat(shared_sitl.path).st_mode & 0o077 == 0  # only its owner may open it
+    dep = DeployProcess("--gait", "--port", shared_sitl.path, user=user)
+    deploy_procs.append(dep)
+    rc, report, err = dep.wait(timeout=60)
+    assert rc == 3 and report["termination"] == "port permission", err
+    assert "permission denied" in err and "sudo usermod -aG dialout $USER" in err
+    assert "log out and in again" in err
+
+
+def test_busy_port(shared_sitl: SitlProcess, capsys: pytest.CaptureFixture[str]) -> None:
+    import serial
+
+    holder = serial.Serial(shared_sitl.path, exclusive=True)
+    try:
+        rc, report, err = in_process(capsys, "--gait", "--port", shared_sitl.path)
+    finally:
+        holder.close()
+    assert rc == 3 and report["termination"] == "port busy"
+    assert "busy" in err and f"lsof {shared_sitl.path}" in err
+
+
+def test_handshake_timeout_on_a_silent_port(capsys: pytest.CaptureFixture[str]) -> None:
+    """A port that opens but never answers (loop:// echoes our own frames back)."""
+    rc, report, _ = in_process(capsys, "--gait", "--port", "loop://", "--connect-timeout", "0.5")
+    assert rc == 4 and report["termination"] == "handshake"
+    assert "RAT_HELLO" in report["message"]
+
+
+# ---- signals --------------------------------------------------------------------------------
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_ramps_to_rest_and_disarms(
+    sig: int, code: int, tmp_path: Path, deploy_procs: list[DeployProcess]
+) -> None:
+    log = tmp_path / "int.mcap"
+    with SitlProcess("plane") as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.path, "--log", str(log))  # free running
+        deploy_procs.append(dep)
+        wait_state(sitl, "RUNNING")
+        time.sleep(0.5)
+        seen = len(sitl.events)
+        dep.proc.send_signal(sig)
+        rc, report, err = dep.wait(timeout=10)
+        disarm = wait_state(sitl, "DISARMED", after=seen, timeout=3)
+    assert rc == code, err
+    assert report["termination"] == "interrupted" and report["ramp_clusters"] == 6
+    assert disarm["watchdog_trips"] == 0  # the host disarmed it, not the watchdog
+    log_data = read_log(log)
+    assert log_data.complete and log_data.events("exit_ramp") and log_data.events("disarmed")
+    assert_log_consecutive(log, report)
+    # the ramp ends in the rest pose
+    assert np.allclose(log_data["/action"][-1]["action"], 0.0)
+
+
+def test_second_ctrl_c_disarms_at_once(deploy_procs: list[DeployProcess]) -> None:
+    with SitlProcess("plane") as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.path, "--ramp", "2.0")  # a long ramp
+        deploy_procs.append(dep)
+        wait_state(sitl, "RUNNING")
+        time.sleep(0.5)
+        seen = len(sitl.events)
+        dep.proc.send_signal(signal.SIGINT)
+        time.sleep(0.3)  # inside the 2 s ramp
+        dep.proc.send_signal(signal.SIGINT)
+        t2 = time.monotonic()
+        disarm = wait_state(sitl, "DISARMED", after=seen, timeout=3)
+        rc, report, err = dep.wait(timeout=10)
+    assert rc == 130, err
+    assert report["termination"] == "immediate_disarm"
+    assert 0 < report["ramp_clusters"] < 24  # the 2 s ramp was cut short
+    assert disarm["watchdog_trips"] == 0
+    assert -0.01 < disarm["t"] - t2 < 0.2, disarm["t"] - t2  # at once: a frame + scheduling
+    print(f"second Ctrl-C: DISARMED {1e3 * (disarm['t'] - t2):.1f} ms later, "
+          f"after {report['ramp_clusters']} ramp clusters")  # fmt: skip
+
+
+# ---- safety stops ---------------------------------------------------------------------------
+def test_tilt_stop_ramps_and_disarms(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "tilt.mcap"
+    with SitlProcess("plane") as sitl:
+        rc, report, _ = in_process(capsys, "--gait", "--port", sitl.path, "--lockstep",
+                                   "--tilt-limit", "2", "--log", str(log))  # fmt: skip
+        wait_state(sitl, "DISARMED", after=1, timeout=3)
+    assert rc == 7 and report["termination"] == "fall" and "tilt" in report["message"]
+    assert report["ramp_clusters"] >= 6 and report["events"]["disarmed"] == 1
+    assert report["max_tilt_deg"] > 2
+    assert_log_consecutive(log, report)
+
+
+def test_nan_actions_are_held_then_stop(
+    policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with SitlProcess("plane") as sitl:
+        rc, report, _ = in_process(capsys, str(policies["nan"]), "--port", sitl.path,
+                                   "--lockstep")  # fmt: skip
+    assert rc == 7 and report["termination"] == "nan"
+    assert report["safety"]["nan_replaced"] == 3 and report["clusters"] == 2
+    assert report["ramp_clusters"] >= 1 and report["events"]["disarmed"] == 1
