@@ -54,12 +54,12 @@ def test_run_bad_input_gives_clear_error(args: list[str], message: str) -> None:
 def test_run_renders_a_video_headless(tmp_path) -> None:
     out = tmp_path / "rollout.gif"
     proc = rat_hil(
-        "run", "--backend", "sim", "--gait", "--episode-ticks", "120", "--video", str(out)
+        "run", "--backend", "sim", "--gait", "--episode-ticks", "60", "--video", str(out)
     )
     assert proc.returncode == 0, proc.stderr
     import imageio.v2 as imageio
 
     frames = imageio.mimread(out)
-    assert len(frames) == 120 // 5
+    assert len(frames) == 60 // 5
     # A rendered scene, not a blank image: the frame has structure.
     assert frames[0].std() > 5.0
