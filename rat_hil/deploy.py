@@ -386,6 +386,10 @@ class DeploySession:
         self._inference: list[float] = []
         self._roundtrip: list[float] = []
         self._misses = 0
+        #: where the host's time between a cluster state and the next action goes
+        self._phases: dict[str, list[float]] = {
+            "decode_state_reward": [], "log_cluster_and_checks": [], "filter_and_log_action": [],
+        }  # fmt: skip
         self._events: dict[str, int] = {}
         self._status0: Any = None
         self._t0 = time.monotonic()
@@ -688,7 +692,8 @@ class DeploySession:
                 return
             t0 = time.perf_counter()
             raw = np.asarray(self.controller.act(obs), np.float64).reshape(-1)
-            self._inference.append(time.perf_counter() - t0)
+            t_act = time.perf_counter()
+            self._inference.append(t_act - t0)
             k = self.report.clusters + 1
             result = self.filter(engage(raw, k, engage_n), self._last_applied)
             if result.nan_stop:
@@ -704,7 +709,11 @@ class DeploySession:
             if result.events:
                 self._event("safety", ",".join(sorted(result.events)), cluster=self._k + 1,
                             raw=raw, applied=action)  # fmt: skip
+            self._phases["filter_and_log_action"].append(time.perf_counter() - t_act)
             obs, reward, _, _, info = self.env.step(action)
+            t_env = time.perf_counter()
+            # state bytes in -> obs and reward built (LinkRobot decode, make_state, reward)
+            self._phases["decode_state_reward"].append(t_env - self.robot.state_at)  # type: ignore[union-attr]
             self._obs = obs
             self._k += 1
             self.report.clusters = k
@@ -713,6 +722,7 @@ class DeploySession:
             if self.recorder is not None:
                 self.recorder.on_cluster(0, obs, reward, info)
             why = self.fall(self.robot.last_cluster)  # type: ignore[union-attr]
+            self._phases["log_cluster_and_checks"].append(time.perf_counter() - t_env)
             if why:
                 raise DeployError(EXIT_SAFETY, f"safety stop: {why}", "fall")
             if time.monotonic() >= next_progress:
@@ -831,6 +841,7 @@ class DeploySession:
         rep.timing = {
             "state_to_action": _stats_ms(self._latency),
             "inference": _stats_ms(self._inference),
+            "phases": {k: _stats_ms(v) for k, v in self._phases.items()},
             "roundtrip": _stats_ms(self._roundtrip),
             "deadline_ms": round(cfg.deadline_s * 1e3, 3) if cfg else None,
             "deadline_misses": self._misses,
@@ -849,6 +860,13 @@ class DeploySession:
             return
         try:
             t = self._k * self.env.timing.cluster_s
+            rep = self.report
+            if self.recorder is not None and rep.armed:
+                self.recorder.episode_end({
+                    "termination": rep.termination, "clusters": rep.clusters,
+                    "ramp_clusters": rep.ramp_clusters, "exit_code": rep.exit_code,
+                    "forward_distance_m": rep.forward_distance_m,
+                })  # fmt: skip
             w.event("deploy_end", f"{self.report.termination}: {self.report.message}", t=t,
                     summary=self.report.as_dict())  # fmt: skip
             w.close()

@@ -96,6 +96,9 @@ class SafetyConfig:
         kw: dict[str, object] = {"n_step": int(n_step), "tick_hz": float(tick_hz),
                                  "deadline_s": 1.0 / float(tick_hz)}  # fmt: skip
         kw.update({k: v for k, v in overrides.items() if v is not None})
+        limit = kw.get("tilt_limit_deg")
+        if isinstance(limit, (int, float)) and limit > float(kw.get("tilt_hard_deg", 75.0)):  # type: ignore[arg-type]
+            kw["tilt_hard_deg"] = limit  # a higher tilt limit raises the at-once limit with it
         return cls(**kw)  # type: ignore[arg-type]
 
     @property

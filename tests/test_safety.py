@@ -239,3 +239,9 @@ def test_timed_transport_marks_the_first_write_and_the_last_read() -> None:
     assert t.read(0.2) and t.last_rx >= first
     t.close()
     assert not t.is_open
+
+
+def test_a_higher_tilt_limit_raises_the_hard_limit_with_it() -> None:
+    cfg = SafetyConfig.for_timing(5, 60.0, tilt_limit_deg=120.0)
+    assert cfg.tilt_limit_deg == cfg.tilt_hard_deg == 120.0
+    assert SafetyConfig.for_timing(5, 60.0, tilt_limit_deg=10.0).tilt_hard_deg == 75.0
