@@ -406,6 +406,7 @@ class DeploySession:
             self._open_log()
             if self.opt.dry_run:
                 self._dry_run()
+                self._check_interrupt_before_arming()
                 self._finish(EXIT_OK, "dry_run", "all checks passed; nothing was armed")
             else:
                 self._check_interrupt_before_arming()
@@ -779,6 +780,7 @@ class DeploySession:
         except Exception as exc:  # noqa: BLE001 - never skip the disarm below
             self._event("error", f"exit ramp: {type(exc).__name__}: {exc}")
         self._cleanup = True
+        gc.unfreeze()
         self._firmware_status(link_ok and not self._immediate)
         self._disarm_and_close()
         self._summarise()

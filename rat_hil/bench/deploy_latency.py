@@ -138,7 +138,9 @@ def main() -> None:
     lines.append(
         "\nThe machine is shared (2 cores, training jobs running): the tail (p99, max) is "
         "mostly scheduling delay of the deploy process, not work; the phases show where the "
-        "work goes.\n"
+        "work goes. Inference in the loop takes about 20x longer than in a tight loop because "
+        "it runs after an idle wait of most of a cluster (cold caches, an idle vCPU waking "
+        "up), as it does on a robot.\n"
     )
     markdown = "\n".join(lines)
     print(markdown)
