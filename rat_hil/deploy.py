@@ -207,6 +207,13 @@ def port_error(port: str, exc: BaseException) -> DeployError:
             f"ModemManager?); `lsof {port}` or `fuser -v {port}` shows who holds it.",
             "port busy",
         )
+    if code == errno.ENOTTY or "Inappropriate ioctl" in text:
+        return DeployError(
+            EXIT_PORT,
+            f"{port!r} is not a serial port (not a tty): give the robot's serial device or the "
+            "pty path that `rat-hil sitl` printed",
+            "port error",
+        )
     return DeployError(EXIT_PORT, f"cannot open port {port!r}: {cause}", "port error")
 
 
@@ -475,6 +482,8 @@ class DeploySession:
         from rat_hil.policy import OnnxPolicy, PolicyLoadError
 
         if self.opt.gait:
+            if self.opt.policy is not None:
+                raise DeployError(EXIT_USAGE, "give a policy file or --gait, not both", "usage")
             self.report.policy = "open-loop-trot"
             return
         if self.opt.policy is None:

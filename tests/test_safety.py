@@ -245,3 +245,8 @@ def test_a_higher_tilt_limit_raises_the_hard_limit_with_it() -> None:
     cfg = SafetyConfig.for_timing(5, 60.0, tilt_limit_deg=120.0)
     assert cfg.tilt_limit_deg == cfg.tilt_hard_deg == 120.0
     assert SafetyConfig.for_timing(5, 60.0, tilt_limit_deg=10.0).tilt_hard_deg == 75.0
+
+
+def test_port_error_for_a_file_that_is_not_a_tty() -> None:
+    e = port_error("/dev/null", _error(errno.ENOTTY, "Inappropriate ioctl for device"))
+    assert e.code == EXIT_PORT and "not a serial port" in str(e)

@@ -108,9 +108,9 @@ def main(args: argparse.Namespace) -> int:
             print(text, file=sys.stderr, flush=True)
 
     report = deploy(options, say)
-    if report.exit_code != 0:
-        print(f"error: {report.message}", file=sys.stderr, flush=True)
     if args.json:
+        if report.exit_code != 0:
+            print(f"error: {report.message}", file=sys.stderr, flush=True)
         print(report_json(report), flush=True)
     else:
         _print_summary(report)
@@ -124,12 +124,13 @@ def _print_summary(report: object) -> None:
     t = report.timing
     lat = t.get("state_to_action", {}) if t else {}
     inf = t.get("inference", {}) if t else {}
-    lines = [
-        f"deploy: {report.termination} (exit {report.exit_code}): {report.message}",
-        f"  clusters {report.clusters} + exit ramp {report.ramp_clusters}"
-        + (f", forward {report.forward_distance_m:+.3f} m" if report.forward_distance_m
-           is not None else ""),
-    ]  # fmt: skip
+    lines = [f"deploy: {report.termination} (exit {report.exit_code}): {report.message}"]
+    if report.armed:
+        lines.append(
+            f"  clusters {report.clusters} + exit ramp {report.ramp_clusters}"
+            + (f", forward {report.forward_distance_m:+.3f} m (SITL ground truth)"
+               if report.forward_distance_m is not None else "")
+        )  # fmt: skip
     if lat.get("n"):
         lines.append(
             f"  state->action p50 {lat['p50_ms']} / p99 {lat['p99_ms']} / max {lat['max_ms']} ms"
