@@ -25,9 +25,9 @@ def test_short_run_improves_return_on_the_plane(tmp_path: Path) -> None:
     # random numbers (same episode seeds, same exploration noise).
     cfg = TrainConfig(steps=2 * 2048, seed=0, n_envs=2, n_workers=1)
     trainer = Trainer(cfg, tmp_path, resume=False)
-    before = policy_score(trainer)
+    before = policy_score(trainer, clusters=1024)
     trainer.train()
-    after = policy_score(trainer)
+    after = policy_score(trainer, clusters=1024)
     assert len(trainer.rows) == 2
     assert after > before + 0.02, (before, after)
 

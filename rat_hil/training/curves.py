@@ -50,3 +50,37 @@ def plot_curve(path: Path, rows: list[dict[str, Any]], title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def plot_runs(run_dirs: list[Path], out: Path) -> None:
+    """Fig. 7-like: the learning curves of several runs (e.g. one per scene) side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    for d in run_dirs:
+        rows = read_csv(d / "curve.csv")
+        x = [r["clusters"] for r in rows]
+        ax1.plot(x, [r["ep_reward"] for r in rows], label=d.name)
+        ax2.plot(x, [r["ep_forward_velocity_cm_s"] for r in rows], label=d.name)
+    ax1.set_ylabel("training episode reward")
+    ax2.set_ylabel("training forward velocity (cm/s)")
+    for ax in (ax1, ax2):
+        ax.set_xlabel("clusters (this run)")
+        ax.grid(alpha=0.3)
+    ax1.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    p = argparse.ArgumentParser(description="plot the learning curves of run directories")
+    p.add_argument("runs", nargs="+", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    a = p.parse_args()
+    plot_runs(a.runs, a.out)
