@@ -33,8 +33,10 @@ import signal
 import stat
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -220,7 +222,12 @@ def port_error(port: str, exc: BaseException) -> DeployError:
 # ---- transport and robot wrappers that time the loop -------------------------------------
 class TimedTransport(Transport):
     """Delegates to a transport and timestamps reads with data and the first write after
-    mark(): the host's side of the deadline (state bytes in -> action bytes out)."""
+    mark(): the host's side of the deadline (state bytes in -> action bytes out).
+
+    It also runs `pending` work (telemetry writes) at the start of a read: LinkRobot.step
+    writes the action and then reads while the firmware runs the cluster, so the log of the
+    previous cluster is written in that wait instead of delaying the next action.
+    """
 
     def __init__(self, inner: Transport) -> None:
         self.inner = inner
@@ -228,6 +235,22 @@ class TimedTransport(Transport):
         self.last_rx = math.nan  # perf_counter of the newest read that returned bytes
         self.first_tx = math.nan  # perf_counter of the first write after mark()
         self._marked = False
+        self.pending: deque[Callable[[], Any]] = deque()
+        self.pending_error: Exception | None = None  # the first failure of pending work
+        self.pending_s: list[float] = []  # time of each batch of pending work run in a read
+
+    def run_pending(self) -> None:
+        t0 = time.perf_counter()
+        ran = bool(self.pending)
+        while self.pending:
+            work = self.pending.popleft()
+            try:
+                work()
+            except Exception as exc:  # noqa: BLE001 - reported by the session after the step
+                if self.pending_error is None:
+                    self.pending_error = exc
+        if ran:
+            self.pending_s.append(time.perf_counter() - t0)
 
     def mark(self) -> None:
         self._marked = True
@@ -237,6 +260,8 @@ class TimedTransport(Transport):
         self.inner.open()
 
     def read(self, timeout_s: float) -> bytes:
+        if self.pending:
+            self.run_pending()
         data = self.inner.read(timeout_s)
         if data:
             self.last_rx = time.perf_counter()
@@ -395,7 +420,7 @@ class DeploySession:
         self._misses = 0
         #: where the host's time between a cluster state and the next action goes
         self._phases: dict[str, list[float]] = {
-            "decode_state_reward": [], "log_cluster_and_checks": [], "filter_and_log_action": [],
+            "decode_state_reward": [], "checks_and_queue_log": [], "safety_filter": [],
         }  # fmt: skip
         self._events: dict[str, int] = {}
         self._status0: Any = None
@@ -557,9 +582,7 @@ class DeploySession:
         )
 
     def _on_firmware_text(self, text: str) -> None:
-        self._count("firmware_text")
-        if self.writer is not None:
-            self.writer.write("/event", {"kind": "firmware_text", "message": text, "data": {}})
+        self._event("firmware_text", text)
 
     # -- 4. contract --------------------------------------------------------------------------
     def _check_contract(self) -> None:
@@ -634,15 +657,39 @@ class DeploySession:
                           t=0.0, robot=self.report.robot)  # fmt: skip
 
     def _event(self, kind: str, message: str = "", *, sync: bool = False, **data: Any) -> None:
-        """Count an event and log it; sync=True flushes (and fsyncs) it at once."""
+        """Count an event and log it; sync=True writes it now, flushed and fsync-ed (after
+        the deferred log work, to keep the order), else with the next cluster's log work."""
         self._count(kind)
         if self.writer is None:
             return
         t = self._k * self.env.timing.cluster_s
         if sync:
+            self._drain()
             self.writer.event(kind, message, t=t, **data)
-        else:  # flushed with the next cluster
-            self.writer.write("/event", {"kind": kind, "message": message, "data": data}, t)
+        else:
+            msg = {"kind": kind, "message": message, "data": data}
+            self._log(partial(self.writer.write, "/event", msg, t))
+
+    def _log(self, work: Callable[[], Any]) -> None:
+        """Telemetry work, done while waiting for the next cluster state (TimedTransport)."""
+        if self.writer is None:
+            return
+        if self.transport is None:
+            work()
+        else:
+            self.transport.pending.append(work)
+
+    def _drain(self) -> None:
+        """Do the deferred telemetry work now (before phase events, at the end)."""
+        if self.transport is not None:
+            self.transport.run_pending()
+
+    def _check_log(self) -> None:
+        err = self.transport.pending_error if self.transport is not None else None
+        if err is not None:
+            self.transport.pending_error = None  # type: ignore[union-attr]
+            raise DeployError(EXIT_ERROR, f"telemetry log failed: {type(err).__name__}: {err}",
+                              "error")  # fmt: skip
 
     def _count(self, kind: str) -> None:
         self._events[kind] = self._events.get(kind, 0) + 1
@@ -715,11 +762,11 @@ class DeploySession:
                 )
             action = result.action
             if self.recorder is not None:
-                self.recorder.on_act(obs, action, self._inference[-1], name)
+                self._log(partial(self.recorder.on_act, obs, action, self._inference[-1], name))
             if result.events:
                 self._event("safety", ",".join(sorted(result.events)), cluster=self._k + 1,
                             raw=raw, applied=action)  # fmt: skip
-            self._phases["filter_and_log_action"].append(time.perf_counter() - t_act)
+            self._phases["safety_filter"].append(time.perf_counter() - t_act)
             obs, reward, _, _, info = self.env.step(action)
             t_env = time.perf_counter()
             # state bytes in -> obs and reward built (LinkRobot decode, make_state, reward)
@@ -730,9 +777,10 @@ class DeploySession:
             self._last_applied = action
             self._account(info)
             if self.recorder is not None:
-                self.recorder.on_cluster(0, obs, reward, info)
+                self._log(partial(self.recorder.on_cluster, 0, obs, reward, info))
+            self._check_log()
             why = self.fall(self.robot.last_cluster)  # type: ignore[union-attr]
-            self._phases["log_cluster_and_checks"].append(time.perf_counter() - t_env)
+            self._phases["checks_and_queue_log"].append(time.perf_counter() - t_env)
             if why:
                 raise DeployError(EXIT_SAFETY, f"safety stop: {why}", "fall")
             if time.monotonic() >= next_progress:
@@ -790,6 +838,7 @@ class DeploySession:
             self._event("error", f"exit ramp: {type(exc).__name__}: {exc}")
         self._cleanup = True
         gc.unfreeze()
+        self._drain()
         self._firmware_status(link_ok and not self._immediate)
         self._disarm_and_close()
         self._summarise()
@@ -804,14 +853,14 @@ class DeploySession:
         obs = self._obs
         for action in ramp(start, REST_POSE, n, self.safety.max_delta_per_cluster):
             if self.recorder is not None:
-                self.recorder.on_act(obs, action, 0.0, "exit-ramp")
+                self._log(partial(self.recorder.on_act, obs, action, 0.0, "exit-ramp"))
             obs, reward, _, _, info = self.env.step(action)
             self._k += 1
             self.report.ramp_clusters += 1
             self._last_applied = action
             self._account(info)
             if self.recorder is not None:
-                self.recorder.on_cluster(0, obs, reward, info)
+                self._log(partial(self.recorder.on_cluster, 0, obs, reward, info))
 
     def _firmware_status(self, ask: bool) -> None:
         if not ask or self.link is None or self._status0 is None:
@@ -853,6 +902,8 @@ class DeploySession:
             "state_to_action": _stats_ms(self._latency),
             "inference": _stats_ms(self._inference),
             "phases": {k: _stats_ms(v) for k, v in self._phases.items()},
+            # the telemetry written while waiting for the next cluster state (not in latency)
+            "telemetry_in_wait": _stats_ms(self.transport.pending_s if self.transport else []),
             "roundtrip": _stats_ms(self._roundtrip),
             "deadline_ms": round(cfg.deadline_s * 1e3, 3) if cfg else None,
             "deadline_misses": self._misses,
@@ -870,6 +921,7 @@ class DeploySession:
         if w is None:
             return
         try:
+            self._drain()
             t = self._k * self.env.timing.cluster_s
             rep = self.report
             if self.recorder is not None and rep.armed:

@@ -5,9 +5,10 @@
 Runs the real deploy sequence (rat_hil.deploy.DeploySession, free running, as on a robot)
 against `rat-hil sitl --realtime` (the firmware's frames paced at 60 Hz) and reports, per
 cluster, the host's latency from the read that delivered the RAT_CLUSTER_STATE bytes to the
-write of the next RAT_ACTION (decode, state s_t and reward, telemetry, policy, safety filter),
-with and without a telemetry log; onnxruntime's inference time alone; and how many clusters
-the firmware had to hold because the action came late.
+write of the next RAT_ACTION (decode, state s_t and reward, policy, safety filter; the
+telemetry of a cluster is written while waiting for the next one), with and without a log;
+onnxruntime's inference time alone; and how many clusters the firmware had to hold because
+the action came late.
 
 Budgets: a free-running firmware sends the cluster state after a cluster's last tick and takes
 the next action at the following frame, so the host has one tick (16.7 ms at 60 Hz) minus the
@@ -106,7 +107,8 @@ def main() -> None:
         f"{args.terrain}`, {args.clusters} policy clusters per run plus the soft start and the "
         f"exit ramp; policy: {policy_text}. Latency = host time from the read that delivered a "
         "RAT_CLUSTER_STATE to the write of the next RAT_ACTION (LinkRobot decode, state s_t and "
-        "reward, telemetry, policy, safety filter). Budgets at 60 Hz, N_step 5: one tick "
+        "reward, policy, safety filter; the telemetry of a cluster is written while the "
+        "firmware runs the next one). Budgets at 60 Hz, N_step 5: one tick "
         f"{tick_ms:.1f} ms (what a free-running firmware allows: it takes the next action at "
         f"the next frame), one cluster {cluster_ms:.1f} ms.\n",
         "| what | p50 ms | p99 ms | max ms | n |",
@@ -123,6 +125,9 @@ def main() -> None:
         lines.append(_row(f"inference in the loop, {name}", t["inference"]))
         for phase, stats in t["phases"].items():
             lines.append(_row(f"&nbsp;&nbsp;phase {phase}, {name}", stats))
+        if t["telemetry_in_wait"]["n"]:
+            lines.append(_row(f"telemetry written while waiting (not in the latency), {name}",
+                              t["telemetry_in_wait"]))  # fmt: skip
         data["runs"][name] = {
             "timing": t, "latency_ms": run["latency_ms"], "firmware": run["report"]["firmware"],
             "forward_distance_m": run["report"]["forward_distance_m"],
