@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from rat_hil.config import N_SERVOS
-from rat_hil.link.errors import LinkError, VersionMismatch
+from rat_hil.link.errors import FirmwareRefused, LinkError, VersionMismatch
 from rat_hil.link.transport import DEFAULT_BAUD, SerialTransport, Transport
 from rat_hil.robot.base import Robot, RobotInfo
 from rat_hil.safety import (
@@ -449,8 +449,14 @@ class DeploySession:
         except _ImmediateDisarm:
             self._finish(EXIT_INTERRUPTED, "immediate_disarm",
                          "second Ctrl-C: disarmed at once, no ramp")  # fmt: skip
+        except FirmwareRefused as exc:
+            self._finish(EXIT_HANDSHAKE, "firmware refused", str(exc))
         except LinkError as exc:
-            self._finish(EXIT_LINK_LOST, "link_lost", str(exc))
+            wd = getattr(self.link, "watchdog_ticks", 0) if self.link is not None else 0
+            tail = (f"; the firmware's watchdog disarms after {wd} ticks without the host"
+                    if wd else "")  # fmt: skip
+            when = " while armed" if self.report.armed else ""
+            self._finish(EXIT_LINK_LOST, "link_lost", f"link lost{when}: {exc}{tail}")
         except Exception as exc:  # noqa: BLE001 - reported with its type; the robot is made safe
             self._finish(EXIT_ERROR, "error", f"{type(exc).__name__}: {exc}")
         finally:
