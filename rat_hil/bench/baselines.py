@@ -193,7 +193,11 @@ def plot(results: list[dict[str, Any]], path: Path) -> None:
             continue
         for ax, key in zip(axes, ("ep_forward_velocity_cm_s", "ep_reward"), strict=True):
             x, mean, band = _band(runs, key)
-            line = ax.plot(x / 60, mean, label=f"{LABELS[method]} ({len(runs)} seeds)")
+            # A marker keeps a curve with a single window (SAC's small budget) visible.
+            marker = "o" if len(x) < 4 else None
+            line = ax.plot(
+                x / 60, mean, marker=marker, label=f"{LABELS[method]} ({len(runs)} seeds)"
+            )
             if len(runs) > 1:
                 ax.fill_between(x / 60, band[0], band[1], alpha=0.2, color=line[0].get_color())
     axes[0].set_ylabel("training episodes: forward velocity (cm/s)")
@@ -208,11 +212,12 @@ def plot(results: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def table(results: list[dict[str, Any]]) -> str:
+def table(results: list[dict[str, Any]], n_eval: int) -> str:
     lines = [
         "| method | seeds | simulated time (min) | wall-clock per run (s) | final training "
-        "velocity (cm/s) | eval velocity (cm/s) | eval distance (m) | eval falls/traps |",
-        "|---|---|---|---|---|---|---|---|",
+        "velocity (cm/s) | eval velocity (cm/s) | eval distance (m) | eval success % | "
+        "eval falls/traps |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for method in METHODS:
         runs = [r for r in results if r["method"] == method]
@@ -231,7 +236,9 @@ def table(results: list[dict[str, Any]]) -> str:
             f"| {LABELS[method]} | {len(runs)} | {runs[0]['sim_time_s'] / 60:.0f} | "
             f"{np.mean([r['total_wall_s'] for r in runs]):.0f} | "
             f"{ms('final_train_velocity_cm_s')} | {ms('eval_forward_velocity_cm_s')} | "
-            f"{ms('eval_distance_m')} | {falls} |"
+            f"{ms('eval_distance_m')} | "
+            f"{100 * np.mean([r['eval_success_rate'] for r in runs]):.0f} | {falls} / "
+            f"{len(runs) * n_eval} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -276,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
         f"run; SAC {args.sac_ticks} ticks ({args.sac_ticks / TICK_HZ / 60:.0f} min) because "
         "of its wall-clock cost. Evaluation: deterministic policy, "
         f"{args.eval_episodes} episodes of 2000 ticks from seed 10000.\n\n"
-        "![curves](baselines.png)\n\n" + table(results)
+        "![curves](baselines.png)\n\n" + table(results, args.eval_episodes)
     )
     command = "python -m rat_hil.bench.baselines " + " ".join(argv or sys.argv[1:])
     slim = [{k: v for k, v in r.items()} for r in results]
