@@ -45,6 +45,8 @@ STATE_DISARMED, STATE_ARMED, STATE_RUNNING, STATE_FAULT = 0, 1, 2, 3
 STATE_NAMES = {0: "disarmed", 1: "armed", 2: "running", 3: "fault"}
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_FAULT = 1, 2, 3, 4
 CMD_GET_CONFIG, CMD_GET_STATUS, CMD_RESET_COUNTERS = 5, 6, 7
+CMD_SITL_RESET = 8
+CAP_SITL, CAP_SITL_TRUTH = 1 << 5, 1 << 6
 RESULT_ACCEPTED, RESULT_DENIED, RESULT_INVALID, RESULT_UNSUPPORTED, RESULT_NO_HANDSHAKE = range(5)
 STEP_ERROR, STEP_IDLE, STEP_TICK, STEP_CLUSTER_DONE = -1, 0, 1, 2
 STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
@@ -120,6 +122,7 @@ class Config(ct.Structure):
     _fields_ = [
         ("tick_hz", ct.c_float),
         ("robot_id", ct.c_uint32),
+        ("port_caps", ct.c_uint32),
         ("watchdog_ticks", ct.c_uint16),
         ("n_step", ct.c_uint8),
         ("obs_mode", ct.c_uint8),
@@ -282,6 +285,9 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_tx_pending": (ct.c_size_t, [p]),
         "ratfw_hello": (ct.c_int, [p, ct.c_uint16]),
         "ratfw_command": (ct.c_int, [p, ct.c_uint8]),
+        "ratfw_command_param": (ct.c_int, [p, ct.c_uint8, ct.c_uint32]),
+        "ratfw_sitl_take_reset": (ct.c_int, [p, ct.POINTER(ct.c_uint32)]),
+        "ratfw_capabilities": (ct.c_uint32, [p]),
         "ratfw_set_config": (ct.c_int, [p, ct.POINTER(Config)]),
         "ratfw_set_action": (ct.c_int, [p, ct.c_uint32, ct.POINTER(ct.c_float)]),
         "ratfw_set_calibration": (ct.c_int, [p, ct.c_uint8, ct.POINTER(ServoCal)]),
@@ -584,8 +590,15 @@ class Firmware:
     def hello(self, protocol_version: int = PROTOCOL_VERSION) -> int:
         return int(self._lib.ratfw_hello(self._fw, protocol_version))
 
-    def command(self, cmd: int) -> int:
-        return int(self._lib.ratfw_command(self._fw, cmd))
+    def command(self, cmd: int, param: int = 0) -> int:
+        return int(self._lib.ratfw_command_param(self._fw, cmd, param & 0xFFFFFFFF))
+
+    def sitl_take_reset(self) -> int | None:
+        """The seed of a RAT_CMD_SITL_RESET accepted since the last call, else None."""
+        seed = ct.c_uint32()
+        if self._lib.ratfw_sitl_take_reset(self._fw, ct.byref(seed)):
+            return int(seed.value)
+        return None
 
     def arm(self) -> int:
         """Handshake (if not done) and arm."""
@@ -657,6 +670,11 @@ class Firmware:
     @property
     def calibration_hash(self) -> int:
         return int(self._lib.ratfw_calibration_hash(self._fw))
+
+    @property
+    def capabilities(self) -> int:
+        """RAT_INFO.capabilities: the core's bits and the port's (port_caps)."""
+        return int(self._lib.ratfw_capabilities(self._fw))
 
 
 __all__ = [

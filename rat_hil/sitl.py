@@ -35,7 +35,7 @@ import numpy as np
 
 from rat_hil import firmware_lib as fwlib
 from rat_hil.link.codec import FIRMWARE_SYSTEM_ID, Codec
-from rat_hil.link.truth import SEVERITY_DEBUG, SITL_COMPONENT_ID, encode_cluster, encode_start
+from rat_hil.link.truth import SITL_COMPONENT_ID, truth_fields
 
 # enum values of ratfw.h
 STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
@@ -82,6 +82,7 @@ class SitlOptions:
     lockstep: bool | None = None
     watchdog_ticks: int | None = None
     reset_noise: float = 0.0
+    #: seed of episode k (k = 0, 1, ...) is seed + k, unless the host sent RAT_CMD_SITL_RESET
     seed: int | None = None
     truth: bool = True
 
@@ -106,6 +107,8 @@ class Sitl:
         config: dict[str, Any] = {"tick_hz": opt.tick_hz, "lockstep": int(lockstep)}
         if opt.watchdog_ticks is not None:
             config["watchdog_ticks"] = opt.watchdog_ticks
+        # RAT_INFO says what this is: the SITL (accepts RAT_CMD_SITL_RESET), with truth or not
+        config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
         self.fw = fwlib.Firmware(**config)
         self._fw_lockstep = lockstep
         self.servo = ServoModel()
@@ -115,6 +118,8 @@ class Sitl:
         self._limp = False
         self.codec = Codec(FIRMWARE_SYSTEM_ID, SITL_COMPONENT_ID)
         self.episodes = 0
+        self.episode_seed: int | None = None  # seed of the current episode's start pose
+        self._start = np.zeros(3)
         self.frames = 0  # ratfw_tick_begin calls (the firmware's frame clock)
         self.physics_ticks = 0
         self._host_frame_at: tuple[int, float] | None = None  # (frame, wall time) of last rx
@@ -218,22 +223,28 @@ class Sitl:
             self._new_episode()
 
     def _new_episode(self) -> None:
-        """Arming starts a SITL episode: the twin is put back at the start pose."""
-        seed = None if self.opt.seed is None else self.opt.seed + self.episodes
+        """Arming starts a SITL episode: the twin is put back at the start pose, drawn with
+        the seed of the host's last RAT_CMD_SITL_RESET (LinkRobot.reset(seed)), else with
+        --seed + episode (None without --seed)."""
+        requested = self.fw.sitl_take_reset()
+        if requested is not None:
+            seed: int | None = requested
+        else:
+            seed = None if self.opt.seed is None else self.opt.seed + self.episodes
         self.twin.reset(seed=seed, noise=self.opt.reset_noise)
         self._set_limp(False)
         self.episodes += 1
+        self.episode_seed = seed
         self._start = self.twin.trunk_position().copy()
-        if self.opt.truth:
-            self._send_text(encode_start(self._start, self.twin.end_mark_x))
-        self._event("episode", episode=self.episodes, frame=self.frames)
+        self._event("episode", episode=self.episodes, frame=self.frames, seed=seed,
+                    requested=requested is not None)  # fmt: skip
 
-    def _send_text(self, text: str) -> None:
-        frame = self.codec.pack(
-            "rat_statustext", tick=self.fw.tick_count, severity=SEVERITY_DEBUG,
-            text=text.encode("ascii"),
-        )  # fmt: skip
-        self._queue(frame)
+    def _send_truth(self, cluster_id: int, tick: int) -> None:
+        """RAT_SITL_TRUTH right after the cluster state it belongs to."""
+        self._queue(self.fw.tx())  # the cluster state (and the tick's frames) go first
+        fields = truth_fields(self.twin.trunk_position(), self._start, self.twin.end_mark_x)
+        self._queue(self.codec.pack("rat_sitl_truth", cluster_id=cluster_id, tick=tick,
+                                    episode=self.episodes, **fields))  # fmt: skip
 
     # -- byte pump --------------------------------------------------------------------------------
     def _queue(self, data: bytes) -> None:
@@ -322,8 +333,7 @@ class Sitl:
         sample = self.twin.read_sample()
         end = fw.tick_end(sample)
         if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
-            # truth goes out before the cluster state that is still in the TX ring
-            self._send_text(encode_cluster(fw.last_cluster.cluster_id, self.twin.trunk_position()))
+            self._send_truth(fw.last_cluster.cluster_id, fw.last_cluster_tick)
         elif end == fwlib.STEP_ERROR:
             raise RuntimeError("ratfw_tick_end returned an error")
         self._check_state()

@@ -53,11 +53,20 @@ def _f32_bits(x: float) -> int:
     return struct.unpack("<I", struct.pack("<f", x))[0]
 
 
-def _same(expected, got) -> bool:
-    """Field equality: floats as float32 bit patterns (NaN == NaN), strings, ints, lists."""
+def _f64_bits(x: float) -> int:
+    return struct.unpack("<Q", struct.pack("<d", x))[0]
+
+
+def _same(expected, got, ftype: str = "float") -> bool:
+    """Field equality: floats as float32 (doubles as float64) bit patterns (NaN == NaN),
+    strings, ints, lists."""
     if isinstance(expected, list):
         return len(expected) == len(got) and all(
-            _same(e, g) for e, g in zip(expected, got, strict=True)
+            _same(e, g, ftype) for e, g in zip(expected, got, strict=True)
+        )
+    if ftype == "double":
+        return _f64_bits(float(expected)) == _f64_bits(float(got)) or (
+            math.isnan(float(expected)) and math.isnan(float(got))
         )
     if isinstance(expected, float) or isinstance(got, float):
         return _f32_bits(float(expected)) == _f32_bits(float(got)) or (
@@ -68,6 +77,11 @@ def _same(expected, got) -> bool:
 
 def _message_class(name: str):
     return getattr(dialect, f"MAVLink_{name.lower()}_message")
+
+
+def _ftype(name: str, field: str) -> str:
+    cls = _message_class(name)
+    return cls.fieldtypes[cls.fieldnames.index(field)]
 
 
 def _pymavlink_encode(vec: dict) -> bytes:
@@ -145,7 +159,7 @@ def test_message_ids_private_and_unique() -> None:
     import pymavlink
 
     ids = protocol.MESSAGE_IDS
-    assert len(ids) == 17 and len(set(ids.values())) == 17
+    assert len(ids) == 18 and len(set(ids.values())) == 18
     assert all(44000 <= i <= 44099 for i in ids.values())
     shipped = Path(pymavlink.__file__).parent / "dialects" / "v20"
     taken: set[int] = set()
@@ -197,7 +211,7 @@ def test_pymavlink_decodes_c_frame(vec: dict) -> None:
     assert msg.get_srcSystem() == vec["sysid"] and msg.get_srcComponent() == vec["compid"]
     for field, expected in vec["fields"].items():
         got = getattr(msg, field)
-        assert _same(expected, got), f"{field}: {expected!r} != {got!r}"
+        assert _same(expected, got, _ftype(vec["name"], field)), f"{field}: {expected!r} != {got!r}"
 
 
 def test_c_decodes_pymavlink_frames(vectors_tool: Path) -> None:
@@ -213,7 +227,8 @@ def test_c_decodes_pymavlink_frames(vectors_tool: Path) -> None:
         assert dec["reencoded_equal"], vec["name"]
         assert (dec["name"], dec["seq"], dec["sysid"]) == (vec["name"], vec["seq"], vec["sysid"])
         for field, expected in vec["fields"].items():
-            assert _same(expected, dec["fields"][field]), (vec["name"], field)
+            ftype = _ftype(vec["name"], field)
+            assert _same(expected, dec["fields"][field], ftype), (vec["name"], field)
 
 
 def test_c_decoder_rejects_corrupted_frames(vectors_tool: Path) -> None:

@@ -79,6 +79,7 @@ def test_env_runs_unchanged_on_link_robot(sitl: SitlProcess) -> None:
         assert obs.shape == (23,) and np.all(np.isfinite(obs)) and np.isfinite(reward)
         assert step_info["cluster_id"] == k
         assert "forward_distance_m" in step_info  # SITL ground truth reached the env
+        assert robot.truth_missing == 0
         if terminated or truncated:
             env.reset()
             break
@@ -107,6 +108,26 @@ def test_sim_and_sitl_agree_cluster_for_cluster(sitl: SitlProcess) -> None:
     plain = SimRobot("plane")
     assert_same(plain.reset(), pairs[0][1], PARITY_ATOL, "reset cluster, plain SimRobot")
     print(f"parity: {len(pairs)} clusters, worst |sim - sitl| = {worst:g}")
+
+
+def test_reset_seed_draws_the_twins_start_pose_as_simrobot() -> None:
+    """LinkRobot.reset(seed) -> RAT_CMD_SITL_RESET: the SITL's episode starts from the pose
+    drawn with that seed, so the gym env's seeding works over the link as on SimRobot."""
+    with SitlProcess("plane", "--reset-noise", "0.02") as proc:
+        robot = LinkRobot(proc.path)
+        assert {"sitl", "sitl_truth"} <= robot.info.capabilities and robot.is_sitl
+        a, b, a2 = robot.reset(seed=7), robot.reset(seed=8), robot.reset(seed=7)
+        assert_same(a, a2, 0.0, "same seed")
+        assert not np.array_equal(a.quat, b.quat)  # another start pose
+        sim = SimRobot("plane", reset_noise=0.02)
+        assert_same(sim.reset(seed=7), a, PARITY_ATOL, "SimRobot, seed 7")
+        episodes = [e for e in proc.events if e["event"] == "episode"]
+        assert [(e["seed"], e["requested"]) for e in episodes] == [(7, True), (8, True), (7, True)]
+        # the env: the same seed gives the same first observation as on SimRobot
+        obs_link, _ = RatEnv(robot=robot).reset(seed=3)
+        obs_sim, _ = RatEnv("plane", reset_noise=0.02).reset(seed=3)
+        np.testing.assert_allclose(obs_link, obs_sim, rtol=0, atol=PARITY_ATOL)
+        robot.close()
 
 
 def test_version_mismatch_is_refused(sitl: SitlProcess, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -80,6 +80,7 @@
       <entry value="5" name="RAT_CMD_GET_CONFIG"><description>Firmware answers RAT_CONFIG.</description></entry>
       <entry value="6" name="RAT_CMD_GET_STATUS"><description>Firmware answers RAT_STATUS.</description></entry>
       <entry value="7" name="RAT_CMD_RESET_COUNTERS"><description>Zero the link and timing counters of RAT_STATUS.</description></entry>
+      <entry value="8" name="RAT_CMD_SITL_RESET"><description>SITL only (RAT_CAP_SITL): the next arm starts the twin's episode from the start pose drawn with seed = param. DISARMED only; UNSUPPORTED on a robot.</description></entry>
     </enum>
     <enum name="RAT_RESULT">
       <description>Result of a command or set request.</description>
@@ -96,6 +97,8 @@
       <entry value="4" name="RAT_CAP_HIL"><description>Hardware/software-in-the-loop: accepts RAT_HIL_SENSOR, sends RAT_HIL_SERVO.</description></entry>
       <entry value="8" name="RAT_CAP_CALIBRATION"><description>Calibration get/set.</description></entry>
       <entry value="16" name="RAT_CAP_OBS_LAST"><description>Observation mode RAT_OBS_MODE_LAST.</description></entry>
+      <entry value="32" name="RAT_CAP_SITL"><description>The firmware runs in the SITL against the twin (not a robot); accepts RAT_CMD_SITL_RESET.</description></entry>
+      <entry value="64" name="RAT_CAP_SITL_TRUTH"><description>The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.</description></entry>
     </enum>
     <enum name="RAT_SEVERITY">
       <description>Severity of RAT_STATUSTEXT (syslog order).</description>
@@ -137,6 +140,8 @@
     <message id="44003" name="RAT_COMMAND">
       <description>Host -> firmware: state machine and housekeeping commands. Answered by RAT_COMMAND_ACK.</description>
       <field type="uint8_t" name="command" enum="RAT_CMD">Command.</field>
+      <extensions/>
+      <field type="uint32_t" name="param">Command parameter (RAT_CMD_SITL_RESET: the seed); 0 for the other commands.</field>
     </message>
     <message id="44004" name="RAT_COMMAND_ACK">
       <description>Firmware -> host: result of a RAT_COMMAND or RAT_CONFIG_SET.</description>
@@ -264,6 +269,15 @@
       <field type="uint8_t" name="servo">Servo index.</field>
       <field type="int8_t" name="direction">+1 or -1.</field>
       <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_SET was refused (values unchanged).</field>
+    </message>
+    <message id="44050" name="RAT_SITL_TRUTH">
+      <description>SITL (component 200 of system 1) -> host: the twin's ground truth at the end of a cluster, sent right after its RAT_CLUSTER_STATE. A robot never sends it.</description>
+      <field type="double[3]" name="position" units="m">Trunk position, world frame.</field>
+      <field type="double" name="forward_distance" units="m">Trunk x displacement since the start of the episode.</field>
+      <field type="double" name="end_mark_x" units="m">x of the scene's end mark (course end), world frame.</field>
+      <field type="uint32_t" name="cluster_id">cluster_id of the RAT_CLUSTER_STATE this belongs to.</field>
+      <field type="uint32_t" name="tick">tick of the RAT_CLUSTER_STATE this belongs to.</field>
+      <field type="uint32_t" name="episode">SITL episode (1 for the first arm, +1 per arm).</field>
     </message>
   </messages>
 </mavlink>

@@ -75,7 +75,8 @@ static uint16_t random_frame(uint8_t *buf)
         break;
     case 2:
     case 3:
-        mavlink_msg_rat_command_pack_status(sys, 1u, &gen_status, &m, (uint8_t)rnd_below(10u));
+        mavlink_msg_rat_command_pack_status(sys, 1u, &gen_status, &m, (uint8_t)rnd_below(12u),
+                                            rnd_below(2u) ? 0u : rnd());
         break;
     case 4:
         mavlink_msg_rat_config_set_pack_status(sys, 1u, &gen_status, &m,

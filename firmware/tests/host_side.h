@@ -54,10 +54,15 @@ static uint16_t host_heartbeat(host_t *h, ratfw_t *fw)
     return host_finish(h, fw);
 }
 
+static uint16_t host_command_param(host_t *h, ratfw_t *fw, uint8_t cmd, uint32_t param)
+{
+    mavlink_msg_rat_command_pack_status(HOST_IDS(h), cmd, param);
+    return host_finish(h, fw);
+}
+
 static uint16_t host_command(host_t *h, ratfw_t *fw, uint8_t cmd)
 {
-    mavlink_msg_rat_command_pack_status(HOST_IDS(h), cmd);
-    return host_finish(h, fw);
+    return host_command_param(h, fw, cmd, 0u);
 }
 
 static uint16_t host_action(host_t *h, ratfw_t *fw, uint32_t id, const float a[8])

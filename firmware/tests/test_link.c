@@ -409,9 +409,60 @@ static void test_resync(void)
     CHECK_EQ_INT(frames, 5);
 }
 
+static uint8_t last_ack_result(uint8_t cmd)
+{
+    const mavlink_message_t *m;
+    mavlink_rat_command_ack_t ack;
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_COMMAND_ACK);
+    if (m == NULL) {
+        return 0xFFu;
+    }
+    mavlink_msg_rat_command_ack_decode(m, &ack);
+    return ack.command == cmd ? ack.result : 0xFEu;
+}
+
+/* RAT_CMD_SITL_RESET: only with the SITL capability, only while DISARMED; the seed reaches the
+ * port once; RAT_INFO announces the port's capabilities. */
+static void test_sitl_reset(void)
+{
+    ratfw_config_t c;
+    const mavlink_message_t *m;
+    mavlink_rat_info_t info;
+    uint32_t seed = 0u;
+    setup(); /* a robot: no SITL capability */
+    host_command_param(&host, &fw, RAT_CMD_SITL_RESET, 42u);
+    CHECK_EQ_INT(last_ack_result(RAT_CMD_SITL_RESET), RAT_RESULT_UNSUPPORTED);
+    CHECK_EQ_INT(ratfw_sitl_take_reset(&fw, &seed), 0);
+
+    ratfw_config_default(&c);
+    c.port_caps = RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH | 0x80000000u; /* unknown bit dropped */
+    ratfw_init(&fw, &c);
+    host_init(&host);
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 5u);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_INFO);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_msg_rat_info_decode(m, &info);
+        CHECK_EQ_INT(info.capabilities,
+                     RATFW_CAPABILITIES | RAT_CAP_SITL | RAT_CAP_SITL_TRUTH);
+    }
+    host_command_param(&host, &fw, RAT_CMD_SITL_RESET, 0xDEADBEEFu);
+    CHECK_EQ_INT(last_ack_result(RAT_CMD_SITL_RESET), RAT_RESULT_ACCEPTED);
+    CHECK_EQ_INT(ratfw_sitl_take_reset(&fw, &seed), 1);
+    CHECK_EQ_INT(seed, 0xDEADBEEFu);
+    CHECK_EQ_INT(ratfw_sitl_take_reset(&fw, &seed), 0); /* taken once */
+    host_command(&host, &fw, RAT_CMD_ARM);
+    host_command_param(&host, &fw, RAT_CMD_SITL_RESET, 1u);
+    CHECK_EQ_INT(last_ack_result(RAT_CMD_SITL_RESET), RAT_RESULT_DENIED); /* armed */
+    CHECK_EQ_INT(ratfw_sitl_take_reset(&fw, &seed), 0);
+}
+
 int main(void)
 {
     RUN(test_handshake);
+    RUN(test_sitl_reset);
     RUN(test_clusters_over_link);
     RUN(test_watchdog);
     RUN(test_sequence_numbers);

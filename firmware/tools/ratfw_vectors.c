@@ -43,7 +43,8 @@
     X(rat_status, RAT_STATUS, 0)                                                             \
     X(rat_calib_get, RAT_CALIB_GET, 1)                                                       \
     X(rat_calib_set, RAT_CALIB_SET, 1)                                                       \
-    X(rat_calib, RAT_CALIB, 0)
+    X(rat_calib, RAT_CALIB, 0)                                                               \
+    X(rat_sitl_truth, RAT_SITL_TRUTH, 0)
 
 typedef union any_msg {
 #define X(lname, UNAME, host) mavlink_##lname##_t lname;
@@ -185,6 +186,18 @@ static void put_scalar(const unsigned char *p, mavlink_message_type_t t)
         put_float(v);
         break;
     }
+    case MAVLINK_TYPE_DOUBLE: {
+        double v;
+        memcpy(&v, p, sizeof v);
+        if (isnan(v)) {
+            printf("NaN");
+        } else if (isinf(v)) {
+            printf(v > 0.0 ? "Infinity" : "-Infinity");
+        } else {
+            printf("%.17g", v);
+        }
+        break;
+    }
     default:
         printf("null");
         break;
@@ -291,6 +304,24 @@ static void fill_value(unsigned char *p, mavlink_message_type_t t, int var, unsi
             v = (float)k * 0.1234567f - 1.0f;
             if (var == VAR_ZERO_TAIL) {
                 v = 1.0f / 3.0f;
+            }
+        }
+        memcpy(p, &v, sizeof v);
+        break;
+    }
+    case MAVLINK_TYPE_DOUBLE: {
+        double v;
+        if (var == VAR_EXTREMES) {
+            static const double ext[6] = {0.0, 0.0, 0.0, DBL_MAX, -DBL_MIN, -0.0};
+            unsigned i = k % 6u;
+            v = i == 0u ? (double)NAN : i == 1u ? (double)INFINITY : i == 2u ? -(double)INFINITY : ext[i];
+            if (i == 5u) {
+                v = -(double)k * 1e-320; /* a denormal */
+            }
+        } else {
+            v = (double)k * 0.123456789012345 - 1.0;
+            if (var == VAR_ZERO_TAIL) {
+                v = 1.0 / 3.0;
             }
         }
         memcpy(p, &v, sizeof v);
@@ -531,7 +562,7 @@ static int cmd_session(void)
     mavlink_msg_rat_config_set_pack_status(255u, 190u, &host_st, &host_msg, 0u, 3u,
                                            RAT_OBS_MODE_MEAN, 1u, 1u, 1u);
     session_host("host");
-    mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_ARM);
+    mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_ARM, 0u);
     session_host("host");
     session_tick(0u); /* lockstep: waits for the first action */
     mavlink_msg_rat_action_pack_status(255u, 190u, &host_st, &host_msg, 1u, a1);
@@ -546,9 +577,9 @@ static int cmd_session(void)
     }
     mavlink_msg_rat_calib_get_pack_status(255u, 190u, &host_st, &host_msg, 0u);
     session_host("host");
-    mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_GET_STATUS);
+    mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_GET_STATUS, 0u);
     session_host("host");
-    mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_DISARM);
+    mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_DISARM, 0u);
     session_host("host");
     session_tick(8u);
     printf("\n  ]\n}\n");

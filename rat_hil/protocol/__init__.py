@@ -56,6 +56,7 @@ FIRMWARE_TO_HOST = (
     "RAT_STATUSTEXT",
     "RAT_STATUS",
     "RAT_CALIB",
+    "RAT_SITL_TRUTH",  # the SITL only (component 200)
 )
 
 

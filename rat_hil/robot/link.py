@@ -2,8 +2,9 @@
 
 Connecting (the constructor) handshakes and configures: RAT_HELLO -> RAT_INFO (protocol
 version checked, a mismatch is refused naming both versions), disarm if a previous session
-left it armed, RAT_CONFIG_SET (lockstep, N_step, ...). reset() arms (the SITL starts a new
-episode on every arm) and soft-starts at the neutral action; step() sends RAT_ACTION and
+left it armed, RAT_CONFIG_SET (lockstep, N_step, ...). reset(seed) arms (the SITL starts a new
+episode on every arm, from the start pose drawn with `seed`: RAT_CMD_SITL_RESET) and
+soft-starts at the neutral action; step() sends RAT_ACTION and
 returns the firmware's RAT_CLUSTER_STATE for it. Every wait is bounded (timeout_s); a silent,
 closed or disarmed link raises a LinkError subclass that says what happened.
 """
@@ -34,14 +35,19 @@ from rat_hil.link.errors import (
     VersionMismatch,
 )
 from rat_hil.link.transport import DEFAULT_BAUD, SerialTransport, Transport
-from rat_hil.link.truth import SITL_COMPONENT_ID, TruthTracker
+from rat_hil.link.truth import TruthTracker
 from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
 # firmware enums (firmware/protocol/rat_hil.xml)
 STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 RESULT_NAMES = {0: "ACCEPTED", 1: "DENIED", 2: "INVALID", 3: "UNSUPPORTED", 4: "NO_HANDSHAKE"}
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
-_CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last"}
+CMD_SITL_RESET = 8
+CAP_SITL, CAP_SITL_TRUTH = 32, 64
+_CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last",
+         CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth"}  # fmt: skip
+#: how long to wait for the RAT_SITL_TRUTH that follows a cluster state (same write, normally)
+TRUTH_WAIT_S = 0.25
 #: firmware flag bit -> rat_hil.cluster flag (the bits that a ClusterState carries)
 FLAG_MAP = {1: FLAG_LATE_ACTION, 2: FLAG_WATCHDOG, 4: FLAG_FAULT, 8: FLAG_NAN_ACTION}
 NODE_HOST = 1
@@ -98,6 +104,7 @@ class LinkRobot(Robot):
         self.on_text = on_text
         self.codec = Codec()
         self.truth = TruthTracker()
+        self.truth_missing = 0  # cluster states whose RAT_SITL_TRUTH did not come
         self.texts: deque[str] = deque(maxlen=50)  # firmware RAT_STATUSTEXT, newest last
         self.status: Any = None  # last RAT_STATUS
         self.fw_state: int | None = None
@@ -110,7 +117,8 @@ class LinkRobot(Robot):
         self._rtt: float | None = None  # smoothed step round trip (paced SITL, free running)
         # a partial frame older than this is garbage (3 maximum frames at the baud rate)
         self._partial_age_s = max(0.05, 3 * FLUSH_BYTES * 10 / baud)
-        self.is_sitl = False
+        self.is_sitl = False  # RAT_CAP_SITL: the firmware runs against the twin
+        self._truth = False  # RAT_CAP_SITL_TRUTH: a RAT_SITL_TRUTH follows every cluster state
         self._inbox: deque[Any] = deque()
         self._last_rx = time.monotonic()
         self._cluster_id = 0
@@ -120,6 +128,8 @@ class LinkRobot(Robot):
         try:
             self.transport.open()
             self._fw_info = self._handshake()
+            self.is_sitl = bool(int(self._fw_info.capabilities) & CAP_SITL)
+            self._truth = bool(int(self._fw_info.capabilities) & CAP_SITL_TRUTH)
             self._config = self._configure(n_step, obs_mode, watchdog_ticks)
         except BaseException:
             self.transport.close()
@@ -161,11 +171,11 @@ class LinkRobot(Robot):
 
     def _dispatch(self, msg: Any) -> None:
         kind = msg.get_type()
+        if kind == "RAT_SITL_TRUTH":
+            self.truth.feed(msg)
+            return
         if kind == "RAT_STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
-            if msg.get_srcComponent() == SITL_COMPONENT_ID and self.truth.feed(text):
-                self.is_sitl = True
-                return
             self.texts.append(text)
             if self.on_text is not None:
                 self.on_text(text)
@@ -275,8 +285,10 @@ class LinkRobot(Robot):
             )
         return info
 
-    def _command(self, command: int, name: str, timeout_s: float | None = None) -> Any:
-        self._send("rat_command", command=command)
+    def _command(
+        self, command: int, name: str, timeout_s: float | None = None, param: int = 0
+    ) -> Any:
+        self._send("rat_command", command=command, param=param & 0xFFFFFFFF)
         ack = self._wait(
             lambda m: m.get_type() == "RAT_COMMAND_ACK" and m.command == command,
             f"RAT_COMMAND_ACK for {name}",
@@ -331,14 +343,21 @@ class LinkRobot(Robot):
 
     # -- the Robot interface ----------------------------------------------------------------
     def reset(self, seed: int | None = None) -> ClusterState:
-        """Disarm if running, arm (servos to neutral; SITL: new episode), soft start."""
-        del seed  # the robot (or SITL) decides its start pose; see `rat-hil sitl --seed`
+        """Disarm if running, arm (servos to neutral; SITL: new episode), soft start.
+
+        seed: the SITL starts the episode from the start pose drawn with this seed (its
+        --reset-noise, as SimRobot's reset_noise; RAT_CMD_SITL_RESET, the low 32 bits); None
+        leaves it to the SITL (--seed). A robot cannot be seeded: ignored there.
+        """
         self._require_open()
         self._ticks.clear()
         if self._armed or self.fw_state in (1, 2):
             self._command(CMD_DISARM, "DISARM")
             self._armed = False
         self._inbox.clear()
+        self.truth.clear()
+        if seed is not None and self.is_sitl:
+            self._command(CMD_SITL_RESET, "SITL_RESET", param=int(seed))
         self._command(CMD_ARM, "ARM")
         self._armed = True
         self._cluster_id = 0
@@ -392,6 +411,7 @@ class LinkRobot(Robot):
         self._rtt = rtt if self._rtt is None else 0.8 * self._rtt + 0.2 * min(rtt, 2 * self._rtt)
         self._cluster_id = (cid + 1) & 0xFFFFFFFF
         self.last_firmware_flags = int(msg.flags)
+        truth = self._truth_of(msg) if self._truth else {}
         bits = int(msg.contacts)
         return ClusterState(
             cluster_id=int(msg.cluster_id),
@@ -402,8 +422,21 @@ class LinkRobot(Robot):
             n_air=int(msg.n_air),
             n_ticks=int(msg.n_ticks),
             flags=map_flags(int(msg.flags)),
-            truth=self.truth.truth(int(msg.cluster_id)),
+            truth=truth,
         )
+
+    def _truth_of(self, state: Any) -> dict[str, np.ndarray]:
+        """The RAT_SITL_TRUTH that follows this cluster state (bounded wait; {} if none)."""
+        deadline = time.monotonic() + min(TRUTH_WAIT_S, self.timeout_s)
+        while True:
+            found = self.truth.take(int(state.cluster_id), int(state.tick))
+            if found is not None:
+                return found
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.truth_missing += 1
+                return {}
+            self._poll(min(left, 0.02))
 
     def _telemetry(self, m: Any) -> None:
         # servo angles the pulses stand for, with the default calibration (ratfw_servo.h)

@@ -263,6 +263,7 @@ int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
         result = (int)RATFW_RESULT_INVALID;
     }
     memset(fw, 0, sizeof *fw);
+    c.port_caps &= (uint32_t)RATFW_PORT_CAPS_MASK;
     fw->cfg = c;
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
         ratfw_servo_cal_default(&fw->cal[i]);
@@ -480,6 +481,11 @@ int ratfw_hello(ratfw_t *fw, uint16_t protocol_version)
 
 int ratfw_command(ratfw_t *fw, uint8_t cmd)
 {
+    return ratfw_command_param(fw, cmd, 0u);
+}
+
+int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
+{
     switch (cmd) {
     case RATFW_CMD_ARM:
         if (fw->state == (uint8_t)RATFW_STATE_FAULT || fw->state == (uint8_t)RATFW_STATE_RUNNING) {
@@ -518,6 +524,16 @@ int ratfw_command(ratfw_t *fw, uint8_t cmd)
         return (int)RATFW_RESULT_ACCEPTED;
     case RATFW_CMD_RESET_COUNTERS:
         memset(&fw->cnt, 0, sizeof fw->cnt);
+        return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_SITL_RESET:
+        if ((fw->cfg.port_caps & RATFW_CAP_SITL) == 0u) {
+            return (int)RATFW_RESULT_UNSUPPORTED;
+        }
+        if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+            return (int)RATFW_RESULT_DENIED;
+        }
+        fw->sitl_reset = 1u;
+        fw->sitl_seed = param;
         return (int)RATFW_RESULT_ACCEPTED;
     default:
         return (int)RATFW_RESULT_UNSUPPORTED;
@@ -624,9 +640,21 @@ void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce)
     ratfw_link_send_info(fw, nonce);
 }
 
-void ratfw_core_on_command(ratfw_t *fw, uint8_t command)
+int ratfw_sitl_take_reset(ratfw_t *fw, uint32_t *seed)
 {
-    int r = ratfw_command(fw, command);
+    if (fw == NULL || !fw->sitl_reset) {
+        return 0;
+    }
+    fw->sitl_reset = 0u;
+    if (seed != NULL) {
+        *seed = fw->sitl_seed;
+    }
+    return 1;
+}
+
+void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param)
+{
+    int r = ratfw_command_param(fw, command, param);
     ratfw_link_send_ack(fw, command, (uint8_t)r);
     if (r == (int)RATFW_RESULT_ACCEPTED) {
         if (command == (uint8_t)RATFW_CMD_GET_CONFIG) {
@@ -731,4 +759,9 @@ uint32_t ratfw_calibration_hash(const ratfw_t *fw)
 uint32_t ratfw_tick_count(const ratfw_t *fw)
 {
     return fw->tick;
+}
+
+uint32_t ratfw_capabilities(const ratfw_t *fw)
+{
+    return (uint32_t)RATFW_CAPABILITIES | (fw->cfg.port_caps & (uint32_t)RATFW_PORT_CAPS_MASK);
 }

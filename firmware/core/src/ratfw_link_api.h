@@ -28,7 +28,7 @@ void ratfw_core_on_host_frame(ratfw_t *fw);
 /** Sequence-number anomalies of host frames. */
 void ratfw_core_on_seq_event(ratfw_t *fw, uint32_t skipped, uint32_t repeated);
 void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce);
-void ratfw_core_on_command(ratfw_t *fw, uint8_t command);
+void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param);
 void ratfw_core_on_config_set(ratfw_t *fw, const ratfw_config_t *cfg);
 void ratfw_core_on_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS]);
 void ratfw_core_on_hil_sensor(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick);

@@ -42,6 +42,7 @@ RATFW_SAME(c_fault, RATFW_CMD_FAULT, RAT_CMD_FAULT);
 RATFW_SAME(c_getcfg, RATFW_CMD_GET_CONFIG, RAT_CMD_GET_CONFIG);
 RATFW_SAME(c_getst, RATFW_CMD_GET_STATUS, RAT_CMD_GET_STATUS);
 RATFW_SAME(c_reset, RATFW_CMD_RESET_COUNTERS, RAT_CMD_RESET_COUNTERS);
+RATFW_SAME(c_sitl_reset, RATFW_CMD_SITL_RESET, RAT_CMD_SITL_RESET);
 RATFW_SAME(r_ok, RATFW_RESULT_ACCEPTED, RAT_RESULT_ACCEPTED);
 RATFW_SAME(r_denied, RATFW_RESULT_DENIED, RAT_RESULT_DENIED);
 RATFW_SAME(r_invalid, RATFW_RESULT_INVALID, RAT_RESULT_INVALID);
@@ -56,6 +57,8 @@ RATFW_SAME(cap_tel, RATFW_CAP_TELEMETRY, RAT_CAP_TELEMETRY);
 RATFW_SAME(cap_hil, RATFW_CAP_HIL, RAT_CAP_HIL);
 RATFW_SAME(cap_cal, RATFW_CAP_CALIBRATION, RAT_CAP_CALIBRATION);
 RATFW_SAME(cap_last, RATFW_CAP_OBS_LAST, RAT_CAP_OBS_LAST);
+RATFW_SAME(cap_sitl, RATFW_CAP_SITL, RAT_CAP_SITL);
+RATFW_SAME(cap_truth, RATFW_CAP_SITL_TRUTH, RAT_CAP_SITL_TRUTH);
 RATFW_SAME(sev_err, RATFW_SEV_ERROR, RAT_SEVERITY_ERROR);
 RATFW_SAME(sev_info, RATFW_SEV_INFO, RAT_SEVERITY_INFO);
 RATFW_SAME(frame_max, RATFW_LINK_FRAME_MAX, MAVLINK_MAX_PACKET_LEN);
@@ -94,7 +97,7 @@ void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce)
     m.nonce = nonce;
     m.firmware_version = (uint32_t)RATFW_VERSION_U32;
     m.robot_id = fw->cfg.robot_id;
-    m.capabilities = (uint32_t)RATFW_CAPABILITIES;
+    m.capabilities = ratfw_capabilities(fw);
     m.calibration_hash = ratfw_calibration_hash(fw);
     m.tick_hz = fw->cfg.tick_hz;
     m.protocol_version = (uint16_t)RATFW_PROTOCOL_VERSION;
@@ -291,7 +294,7 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
     case MAVLINK_MSG_ID_RAT_COMMAND: {
         mavlink_rat_command_t m;
         mavlink_msg_rat_command_decode(msg, &m);
-        ratfw_core_on_command(fw, m.command);
+        ratfw_core_on_command(fw, m.command, m.param);
         break;
     }
     case MAVLINK_MSG_ID_RAT_CONFIG_SET: {

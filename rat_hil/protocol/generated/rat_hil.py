@@ -475,8 +475,10 @@ RAT_CMD_GET_STATUS = 6
 enums["RAT_CMD"][6] = EnumEntry("RAT_CMD_GET_STATUS", """Firmware answers RAT_STATUS.""")
 RAT_CMD_RESET_COUNTERS = 7
 enums["RAT_CMD"][7] = EnumEntry("RAT_CMD_RESET_COUNTERS", """Zero the link and timing counters of RAT_STATUS.""")
-RAT_CMD_ENUM_END = 8
-enums["RAT_CMD"][8] = EnumEntry("RAT_CMD_ENUM_END", """""")
+RAT_CMD_SITL_RESET = 8
+enums["RAT_CMD"][8] = EnumEntry("RAT_CMD_SITL_RESET", """SITL only (RAT_CAP_SITL): the next arm starts the twin's episode from the start pose drawn with seed = param. DISARMED only; UNSUPPORTED on a robot.""")
+RAT_CMD_ENUM_END = 9
+enums["RAT_CMD"][9] = EnumEntry("RAT_CMD_ENUM_END", """""")
 
 # RAT_RESULT
 enums["RAT_RESULT"] = Enum()
@@ -507,8 +509,12 @@ RAT_CAP_CALIBRATION = 8
 enums["RAT_CAP"][8] = EnumEntry("RAT_CAP_CALIBRATION", """Calibration get/set.""")
 RAT_CAP_OBS_LAST = 16
 enums["RAT_CAP"][16] = EnumEntry("RAT_CAP_OBS_LAST", """Observation mode RAT_OBS_MODE_LAST.""")
-RAT_CAP_ENUM_END = 17
-enums["RAT_CAP"][17] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_SITL = 32
+enums["RAT_CAP"][32] = EnumEntry("RAT_CAP_SITL", """The firmware runs in the SITL against the twin (not a robot); accepts RAT_CMD_SITL_RESET.""")
+RAT_CAP_SITL_TRUTH = 64
+enums["RAT_CAP"][64] = EnumEntry("RAT_CAP_SITL_TRUTH", """The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.""")
+RAT_CAP_ENUM_END = 65
+enums["RAT_CAP"][65] = EnumEntry("RAT_CAP_ENUM_END", """""")
 
 # RAT_SEVERITY
 enums["RAT_SEVERITY"] = Enum()
@@ -546,6 +552,7 @@ MAVLINK_MSG_ID_RAT_STATUS = 44031
 MAVLINK_MSG_ID_RAT_CALIB_GET = 44040
 MAVLINK_MSG_ID_RAT_CALIB_SET = 44041
 MAVLINK_MSG_ID_RAT_CALIB = 44042
+MAVLINK_MSG_ID_RAT_SITL_TRUTH = 44050
 
 
 class MAVLink_rat_heartbeat_message(MAVLink_message):
@@ -688,30 +695,31 @@ class MAVLink_rat_command_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_RAT_COMMAND
     msgname = "RAT_COMMAND"
-    fieldnames = ["command"]
-    ordered_fieldnames = ["command"]
-    fieldtypes = ["uint8_t"]
+    fieldnames = ["command", "param"]
+    ordered_fieldnames = ["command", "param"]
+    fieldtypes = ["uint8_t", "uint32_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"command": "RAT_CMD"}
     fieldunits_by_name: Dict[str, str] = {}
-    native_format = bytearray(b"<B")
-    orders = [0]
-    lengths = [1]
-    array_lengths = [0]
+    native_format = bytearray(b"<BI")
+    orders = [0, 1]
+    lengths = [1, 1]
+    array_lengths = [0, 0]
     crc_extra = 208
-    unpacker = struct.Struct("<B")
+    unpacker = struct.Struct("<BI")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, command: int):
+    def __init__(self, command: int, param: int = 0):
         MAVLink_message.__init__(self, MAVLink_rat_command_message.id, MAVLink_rat_command_message.msgname)
         self._fieldnames = MAVLink_rat_command_message.fieldnames
         self._instance_field = MAVLink_rat_command_message.instance_field
         self._instance_offset = MAVLink_rat_command_message.instance_offset
         self.command = command
+        self.param = param
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.command), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.command, self.param), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -1302,6 +1310,51 @@ class MAVLink_rat_calib_message(MAVLink_message):
 setattr(MAVLink_rat_calib_message, "name", mavlink_msg_deprecated_name_property())
 
 
+class MAVLink_rat_sitl_truth_message(MAVLink_message):
+    """
+    SITL (component 200 of system 1) -> host: the twin's ground truth
+    at the end of a cluster, sent right after its RAT_CLUSTER_STATE. A
+    robot never sends it.
+    """
+
+    id = MAVLINK_MSG_ID_RAT_SITL_TRUTH
+    msgname = "RAT_SITL_TRUTH"
+    fieldnames = ["position", "forward_distance", "end_mark_x", "cluster_id", "tick", "episode"]
+    ordered_fieldnames = ["position", "forward_distance", "end_mark_x", "cluster_id", "tick", "episode"]
+    fieldtypes = ["double", "double", "double", "uint32_t", "uint32_t", "uint32_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"position": "m", "forward_distance": "m", "end_mark_x": "m"}
+    native_format = bytearray(b"<dddIII")
+    orders = [0, 1, 2, 3, 4, 5]
+    lengths = [3, 1, 1, 1, 1, 1]
+    array_lengths = [3, 0, 0, 0, 0, 0]
+    crc_extra = 141
+    unpacker = struct.Struct("<3dddIII")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, position: Sequence[float], forward_distance: float, end_mark_x: float, cluster_id: int, tick: int, episode: int):
+        MAVLink_message.__init__(self, MAVLink_rat_sitl_truth_message.id, MAVLink_rat_sitl_truth_message.msgname)
+        self._fieldnames = MAVLink_rat_sitl_truth_message.fieldnames
+        self._instance_field = MAVLink_rat_sitl_truth_message.instance_field
+        self._instance_offset = MAVLink_rat_sitl_truth_message.instance_offset
+        self.position = position
+        self.forward_distance = forward_distance
+        self.end_mark_x = end_mark_x
+        self.cluster_id = cluster_id
+        self.tick = tick
+        self.episode = episode
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.position[0], self.position[1], self.position[2], self.forward_distance, self.end_mark_x, self.cluster_id, self.tick, self.episode), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_sitl_truth_message, "name", mavlink_msg_deprecated_name_property())
+
+
 mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_RAT_HEARTBEAT: MAVLink_rat_heartbeat_message,
     MAVLINK_MSG_ID_RAT_HELLO: MAVLink_rat_hello_message,
@@ -1320,6 +1373,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_RAT_CALIB_GET: MAVLink_rat_calib_get_message,
     MAVLINK_MSG_ID_RAT_CALIB_SET: MAVLink_rat_calib_set_message,
     MAVLINK_MSG_ID_RAT_CALIB: MAVLink_rat_calib_message,
+    MAVLINK_MSG_ID_RAT_SITL_TRUTH: MAVLink_rat_sitl_truth_message,
 }
 
 
@@ -1806,25 +1860,27 @@ class MAVLink(object):
         """
         self.send(self.rat_info_encode(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state), force_mavlink1=force_mavlink1)
 
-    def rat_command_encode(self, command: int) -> MAVLink_rat_command_message:
+    def rat_command_encode(self, command: int, param: int = 0) -> MAVLink_rat_command_message:
         """
         Host -> firmware: state machine and housekeeping commands. Answered by
         RAT_COMMAND_ACK.
 
         command                   : Command. (type:uint8_t, values:RAT_CMD)
+        param                     : Command parameter (RAT_CMD_SITL_RESET: the seed); 0 for the other commands. (type:uint32_t)
 
         """
-        return MAVLink_rat_command_message(command)
+        return MAVLink_rat_command_message(command, param)
 
-    def rat_command_send(self, command: int, force_mavlink1: bool = False) -> None:
+    def rat_command_send(self, command: int, param: int = 0, force_mavlink1: bool = False) -> None:
         """
         Host -> firmware: state machine and housekeeping commands. Answered by
         RAT_COMMAND_ACK.
 
         command                   : Command. (type:uint8_t, values:RAT_CMD)
+        param                     : Command parameter (RAT_CMD_SITL_RESET: the seed); 0 for the other commands. (type:uint32_t)
 
         """
-        self.send(self.rat_command_encode(command), force_mavlink1=force_mavlink1)
+        self.send(self.rat_command_encode(command, param), force_mavlink1=force_mavlink1)
 
     def rat_command_ack_encode(self, tick: int, flags: int, command: int, result: int, state: int) -> MAVLink_rat_command_ack_message:
         """
@@ -2235,3 +2291,35 @@ class MAVLink(object):
 
         """
         self.send(self.rat_calib_encode(calibration_hash, centre_us, us_per_rad, min_rad, max_rad, min_us, max_us, servo, direction, result), force_mavlink1=force_mavlink1)
+
+    def rat_sitl_truth_encode(self, position: Sequence[float], forward_distance: float, end_mark_x: float, cluster_id: int, tick: int, episode: int) -> MAVLink_rat_sitl_truth_message:
+        """
+        SITL (component 200 of system 1) -> host: the twin's ground truth at
+        the end of a cluster, sent right after its RAT_CLUSTER_STATE.
+        A robot never sends it.
+
+        position                  : Trunk position, world frame. [m] (type:double)
+        forward_distance          : Trunk x displacement since the start of the episode. [m] (type:double)
+        end_mark_x                : x of the scene's end mark (course end), world frame. [m] (type:double)
+        cluster_id                : cluster_id of the RAT_CLUSTER_STATE this belongs to. (type:uint32_t)
+        tick                      : tick of the RAT_CLUSTER_STATE this belongs to. (type:uint32_t)
+        episode                   : SITL episode (1 for the first arm, +1 per arm). (type:uint32_t)
+
+        """
+        return MAVLink_rat_sitl_truth_message(position, forward_distance, end_mark_x, cluster_id, tick, episode)
+
+    def rat_sitl_truth_send(self, position: Sequence[float], forward_distance: float, end_mark_x: float, cluster_id: int, tick: int, episode: int, force_mavlink1: bool = False) -> None:
+        """
+        SITL (component 200 of system 1) -> host: the twin's ground truth at
+        the end of a cluster, sent right after its RAT_CLUSTER_STATE.
+        A robot never sends it.
+
+        position                  : Trunk position, world frame. [m] (type:double)
+        forward_distance          : Trunk x displacement since the start of the episode. [m] (type:double)
+        end_mark_x                : x of the scene's end mark (course end), world frame. [m] (type:double)
+        cluster_id                : cluster_id of the RAT_CLUSTER_STATE this belongs to. (type:uint32_t)
+        tick                      : tick of the RAT_CLUSTER_STATE this belongs to. (type:uint32_t)
+        episode                   : SITL episode (1 for the first arm, +1 per arm). (type:uint32_t)
+
+        """
+        self.send(self.rat_sitl_truth_encode(position, forward_distance, end_mark_x, cluster_id, tick, episode), force_mavlink1=force_mavlink1)

@@ -74,7 +74,8 @@ enum ratfw_cmd {
     RATFW_CMD_FAULT = 4,
     RATFW_CMD_GET_CONFIG = 5,
     RATFW_CMD_GET_STATUS = 6,
-    RATFW_CMD_RESET_COUNTERS = 7
+    RATFW_CMD_RESET_COUNTERS = 7,
+    RATFW_CMD_SITL_RESET = 8 /**< SITL only: seed (param) of the next arm's twin episode */
 };
 
 enum ratfw_result {
@@ -97,11 +98,16 @@ enum ratfw_cap {
     RATFW_CAP_TELEMETRY = 1u << 1,
     RATFW_CAP_HIL = 1u << 2,
     RATFW_CAP_CALIBRATION = 1u << 3,
-    RATFW_CAP_OBS_LAST = 1u << 4
+    RATFW_CAP_OBS_LAST = 1u << 4,
+    RATFW_CAP_SITL = 1u << 5,      /**< set by the SITL port (ratfw_config_t.port_caps) */
+    RATFW_CAP_SITL_TRUTH = 1u << 6 /**< set by the SITL port: it sends RAT_SITL_TRUTH */
 };
+/** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
      RATFW_CAP_OBS_LAST)
+/** Capability bits a port may announce through ratfw_config_t.port_caps. */
+#define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
 enum ratfw_severity {
     RATFW_SEV_EMERGENCY = 0,
@@ -145,11 +151,12 @@ typedef struct ratfw_servo_out {
     uint8_t tick_in_cluster;         /**< 1..n_step in RUNNING, else 0 */
 } ratfw_servo_out_t;
 
-/** Configuration. tick_hz, robot_id and the ids are fixed at init; the rest may be set
+/** Configuration. tick_hz, robot_id, port_caps and the ids are fixed at init; the rest may be set
  *  while DISARMED (RAT_CONFIG_SET / ratfw_set_config()). */
 typedef struct ratfw_config {
     float tick_hz;
     uint32_t robot_id;
+    uint32_t port_caps;      /**< RATFW_PORT_CAPS_MASK bits the port adds to RAT_INFO */
     uint16_t watchdog_ticks; /**< 0 = watchdog off */
     uint8_t n_step;          /**< 1..RATFW_N_STEP_MAX */
     uint8_t obs_mode;        /**< enum ratfw_obs_mode */
@@ -214,6 +221,8 @@ typedef struct ratfw {
     uint8_t tick_clustered; /**< the open tick belongs to a cluster */
     uint8_t hil_pending;
     uint8_t invalid_run;    /**< consecutive invalid samples */
+    uint8_t sitl_reset;     /**< 1: a RAT_CMD_SITL_RESET is waiting for the port */
+    uint32_t sitl_seed;     /**< its seed */
     uint32_t tx_head;       /**< TX ring write index (free running) */
     uint32_t tx_tail;       /**< TX ring read index (free running) */
     uint8_t tx_ring[RATFW_TX_RING_SIZE];
@@ -261,8 +270,13 @@ size_t ratfw_tx_pending(const ratfw_t *fw);
 /* ---- logical messages as direct calls (the link uses them; so may ports and tests) ----- */
 /** RAT_HELLO: records the handshake if the version matches. Returns RATFW_RESULT_*. */
 int ratfw_hello(ratfw_t *fw, uint16_t protocol_version);
-/** RAT_COMMAND (without the ACK frame). Returns RATFW_RESULT_*. */
+/** RAT_COMMAND (without the ACK frame), param 0. Returns RATFW_RESULT_*. */
 int ratfw_command(ratfw_t *fw, uint8_t cmd);
+/** RAT_COMMAND with its parameter (RATFW_CMD_SITL_RESET: the seed). */
+int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param);
+/** SITL port: take a RAT_CMD_SITL_RESET request. Returns 1 and its seed if one was
+ *  accepted since the last call, else 0. The port applies it at the next arm. */
+int ratfw_sitl_take_reset(ratfw_t *fw, uint32_t *seed);
 /** Runtime part of a configuration (n_step, obs_mode, lockstep, telemetry, hil,
  *  watchdog_ticks); only while DISARMED. Returns RATFW_RESULT_*. */
 int ratfw_set_config(ratfw_t *fw, const ratfw_config_t *cfg);
@@ -285,6 +299,8 @@ const ratfw_cluster_state_t *ratfw_last_cluster(const ratfw_t *fw);
 const ratfw_servo_cal_t *ratfw_calibration(const ratfw_t *fw, uint8_t servo);
 uint32_t ratfw_calibration_hash(const ratfw_t *fw);
 uint32_t ratfw_tick_count(const ratfw_t *fw);
+/** RAT_INFO.capabilities: the core's and the port's. */
+uint32_t ratfw_capabilities(const ratfw_t *fw);
 
 #ifdef __cplusplus
 }
