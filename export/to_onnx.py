@@ -6,7 +6,7 @@ Graph: input "state" (batch, 23) float32, the raw state s_t of eq. 6; the runnin
 observation normalisation of training is baked in ((s - mean) / std, clipped); output
 "action" (batch, 8) = the deterministic Gaussian mean clipped to [-1, 1]. The contract
 (N_step, obs mode, tick rate, training command, code revision, seed, evaluation result) is
-stored in metadata_props. The export issue owns the full contract; this is its minimum.
+stored in metadata_props as the full policy contract (rat_hil.contract, docs/policy-contract.md).
 """
 
 from __future__ import annotations
@@ -71,24 +71,35 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
             dynamic_axes={"state": {0: "batch"}, "action": {0: "batch"}},
         )  # fmt: skip
     proto = onnx.load_from_string(buf.getvalue())
-    props = {
-        "rat_hil.contract": "rat-hil-policy/0",
-        "state_layout": json.dumps(list(OBS_LAYOUT)),
-        "state_size": str(STATE_SIZE),
-        "action_size": str(N_SERVOS),
-        "action_scale_rad": str(np.pi / 2),
-        "n_step": str(n_step),
-        "obs_mode": obs_mode,
-        "tick_hz": str(tick_hz),
-        "code_revision": code_revision(),
-        **(metadata or {}),
-    }
+    # The full policy contract (rat_hil.contract), the one schema that deploy checks.
+    from export.onnx_export import attach_contract
+    from rat_hil.contract import PolicyContract, reward_constants
+
+    extra = dict(metadata or {})
+    evaluation = extra.pop("evaluation", None)
+    seed = extra.pop("seed", None)
+    contract = PolicyContract(
+        obs_layout=tuple(OBS_LAYOUT),
+        n_step=int(n_step),
+        obs_mode=obs_mode,
+        tick_hz=float(tick_hz),
+        n_servos=N_SERVOS,
+        obs_normalisation="baked_in",
+        obs_mean=tuple(float(v) for v in np.asarray(rms.mean).reshape(STATE_SIZE)),
+        obs_std=tuple(float(v) for v in np.asarray(rms.std).reshape(STATE_SIZE)),
+        obs_clip=float(obs_clip),
+        reward=reward_constants(),
+        training_command=str(extra.pop("training_command", "")),
+        code_revision=code_revision(),
+        seed=int(seed) if seed is not None else None,
+        evaluation=json.loads(evaluation) if isinstance(evaluation, str) else evaluation,
+        opset=OPSET,
+    )
     del proto.metadata_props[:]
-    for key, value in props.items():
+    for key, value in extra.items():  # training bookkeeping: train_config, clusters, wall
         entry = proto.metadata_props.add()
         entry.key, entry.value = key, str(value)
-    proto.producer_name = "rat-hil export.to_onnx"
-    onnx.checker.check_model(proto)
+    attach_contract(proto, contract)
     path.write_bytes(proto.SerializeToString())
     return path
 
