@@ -72,19 +72,14 @@ class EvaluationResult:
 
 
 def policy_env_kwargs(policy_path: str | Path) -> dict[str, Any]:
-    """n_step, obs_mode and tick_hz from an ONNX policy's metadata (env defaults if absent)."""
+    """n_step, obs_mode and tick_hz from an ONNX policy's contract (env defaults if absent)."""
     import onnx
 
+    from rat_hil.contract import PolicyContract
+
     model = onnx.load(str(policy_path), load_external_data=False)
-    meta = {p.key: p.value for p in model.metadata_props}
-    kwargs: dict[str, Any] = {}
-    if "n_step" in meta:
-        kwargs["n_step"] = int(meta["n_step"])
-    if "obs_mode" in meta:
-        kwargs["obs_mode"] = meta["obs_mode"]
-    if "tick_hz" in meta:
-        kwargs["tick_hz"] = float(meta["tick_hz"])
-    return kwargs
+    contract = PolicyContract.from_metadata({p.key: p.value for p in model.metadata_props})
+    return contract.env_kwargs() if contract is not None else {}
 
 
 def _episode_task(args: tuple[str, str, dict[str, Any], int]) -> EpisodeSummary:
