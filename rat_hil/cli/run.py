@@ -203,7 +203,9 @@ def print_summary(report: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"rat-hil run: {report['terrain']} with {report['policy']}")
+    policy = str(report["policy"])
+    shown = Path(policy).name if policy.endswith(".onnx") else policy
+    table = Table(title=f"rat-hil run: {report['terrain']} with {shown}")
     for col in ("episode", "seed", "distance m", "velocity cm/s", "reward", "end", "success"):
         table.add_column(col, justify="right")
     for i, ep in enumerate(report["episodes"]):
