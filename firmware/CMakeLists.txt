@@ -12,6 +12,10 @@ option(RATFW_BUILD_HOST "Build ports/host (libratfw shared library)" ON)
 option(RATFW_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(RATFW_LIBFUZZER "Build the libFuzzer target (needs clang)" OFF)
 set(RATFW_FUZZ_ITERATIONS "20000" CACHE STRING "Inputs of the seeded fuzz driver in ctest")
+# On-board policy (autonomous mode): the C that `rat-hil export ... --c DIR` generates, built
+# into the core with firmware/policy/ratfw_autonomous.c.  RATFW_POLICY_DIR (or
+# RATFW_POLICY_ONNX) is read by policy/CMakeLists.txt.
+option(RATFW_WITH_POLICY "Build an on-board policy into the core (RATFW_POLICY_DIR)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Debug CACHE STRING "Build type" FORCE)
@@ -78,6 +82,23 @@ endif()
 add_library(ratfw_core STATIC $<TARGET_OBJECTS:ratfw_objects>)
 target_link_libraries(ratfw_core PUBLIC ratfw_objects m)
 
+if(RATFW_BUILD_TESTS)
+  enable_testing()
+endif()
+
+if(RATFW_WITH_POLICY)
+  if(NOT RATFW_BUILD_TESTS)
+    set(RATFW_POLICY_TESTS OFF CACHE BOOL "Build the policy's C tests" FORCE)
+  endif()
+  add_subdirectory(policy)
+  # the generated policy and the on-board loop: static, position-independent (libratfw.so)
+  set_target_properties(ratfw_policy PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  target_compile_options(ratfw_policy PRIVATE ${RATFW_SAN_FLAGS})
+  target_compile_definitions(ratfw_objects PUBLIC RATFW_WITH_POLICY)
+  target_link_libraries(ratfw_objects PUBLIC ratfw_policy)
+  add_dependencies(ratfw_objects ratfw_policy) # policy.h first when it is generated
+endif()
+
 if(RATFW_BUILD_HOST)
   add_subdirectory(ports/host)
 endif()
@@ -85,6 +106,5 @@ endif()
 add_subdirectory(tools)
 
 if(RATFW_BUILD_TESTS)
-  enable_testing()
   add_subdirectory(tests)
 endif()

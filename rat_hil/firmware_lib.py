@@ -11,6 +11,11 @@ Finding the library, in this order:
      The build needs cmake, a C compiler and pymavlink (mavgen runs at build time with the
      Python that runs this module).
 
+A firmware with an on-board policy (autonomous mode) is a separate library:
+``ensure_built(policy_dir=DIR)`` builds ``firmware/build/pylib-policy-<hash>/`` with
+``-DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=DIR`` (DIR: the output of ``rat-hil export ... --c``)
+and ``Firmware(lib_path=...)`` runs it.
+
     from rat_hil.firmware_lib import Firmware, CCluster, servo_map
     fw = Firmware(n_step=5, lockstep=True, watchdog_ticks=0)
 """
@@ -45,8 +50,8 @@ STATE_DISARMED, STATE_ARMED, STATE_RUNNING, STATE_FAULT = 0, 1, 2, 3
 STATE_NAMES = {0: "disarmed", 1: "armed", 2: "running", 3: "fault"}
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_FAULT = 1, 2, 3, 4
 CMD_GET_CONFIG, CMD_GET_STATUS, CMD_RESET_COUNTERS = 5, 6, 7
-CMD_SITL_RESET = 8
-CAP_SITL, CAP_SITL_TRUTH = 1 << 5, 1 << 6
+CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE = 8, 9, 10
+CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY = 1 << 5, 1 << 6, 1 << 7
 RESULT_ACCEPTED, RESULT_DENIED, RESULT_INVALID, RESULT_UNSUPPORTED, RESULT_NO_HANDSHAKE = range(5)
 STEP_ERROR, STEP_IDLE, STEP_TICK, STEP_CLUSTER_DONE = -1, 0, 1, 2
 STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
@@ -153,6 +158,8 @@ class Counters(ct.Structure):
             "tx_frames",
             "tx_dropped",
             "watchdog_trips",
+            "auto_steps",
+            "auto_nan",
         )
     ]
 
@@ -169,22 +176,43 @@ _ABI = {  # enum ratfw_host_type -> mirror
 
 
 # ---- building and loading --------------------------------------------------------------------
-def _sources() -> list[Path]:
+def _sources(policy_dir: Path | None = None) -> list[Path]:
     files = [FIRMWARE_DIR / "CMakeLists.txt", FIRMWARE_DIR / "protocol" / "rat_hil.xml"]
-    for sub in ("core", "ports/host"):
+    subs = ["core", "ports/host"] + (["policy"] if policy_dir is not None else [])
+    for sub in subs:
         files += [p for p in (FIRMWARE_DIR / sub).rglob("*") if p.suffix in (".c", ".h", ".txt")]
+    if policy_dir is not None:
+        files += [Path(policy_dir) / "policy.c", Path(policy_dir) / "policy.h"]
     return files
 
 
-def _stale(lib: Path) -> bool:
+def _stale(lib: Path, policy_dir: Path | None = None) -> bool:
     if not lib.is_file():
         return True
     built = lib.stat().st_mtime
-    return any(p.stat().st_mtime > built for p in _sources() if p.is_file())
+    return any(p.stat().st_mtime > built for p in _sources(policy_dir) if p.is_file())
 
 
-def build(build_dir: Path = BUILD_DIR, quiet: bool = True) -> Path:
-    """Configure and build libratfw with cmake; returns the library path."""
+def policy_build_dir(policy_dir: str | os.PathLike[str]) -> Path:
+    """Build directory of the libratfw that carries the policy in policy_dir (by content)."""
+    import hashlib
+
+    d = Path(policy_dir)
+    missing = [n for n in ("policy.c", "policy.h") if not (d / n).is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"{d}: no {', '.join(missing)}; generate the policy's C with "
+            "`rat-hil export POLICY.onnx --c DIR` (or python -m export.to_c POLICY.onnx DIR)"
+        )
+    h = hashlib.sha256((d / "policy.c").read_bytes() + (d / "policy.h").read_bytes())
+    return FIRMWARE_DIR / "build" / f"pylib-policy-{h.hexdigest()[:12]}"
+
+
+def build(
+    build_dir: Path = BUILD_DIR, quiet: bool = True, policy_dir: Path | None = None
+) -> Path:
+    """Configure and build libratfw with cmake (with policy_dir: an on-board policy, autonomous
+    mode); returns the library path."""
     cmake = shutil.which("cmake")
     if cmake is None:
         raise RuntimeError("cmake not found: needed to build the firmware library libratfw")
@@ -200,6 +228,11 @@ def build(build_dir: Path = BUILD_DIR, quiet: bool = True) -> Path:
             "-DCMAKE_BUILD_TYPE=Release",
             "-DRATFW_BUILD_TESTS=OFF",
             f"-DPython3_EXECUTABLE={sys.executable}",
+            *(
+                ["-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={Path(policy_dir).resolve()}"]
+                if policy_dir is not None
+                else []
+            ),
         ],
         [cmake, "--build", str(build_dir), "--target", "ratfw"],
     ]
@@ -252,8 +285,23 @@ def cmake_build(
     return build_dir
 
 
-def ensure_built(rebuild: bool = False) -> Path:
-    """Path of the library; builds it when missing or stale (or when rebuild is set)."""
+def ensure_built(
+    rebuild: bool = False, policy_dir: str | os.PathLike[str] | None = None
+) -> Path:
+    """Path of the library; builds it when missing or stale (or when rebuild is set).
+
+    policy_dir: the library with that on-board policy ($RATFW_LIB does not apply).
+    """
+    if policy_dir is not None:
+        pdir = Path(policy_dir)
+        build_dir = policy_build_dir(pdir)
+        lib = build_dir / "lib" / "libratfw.so"
+        build_dir.mkdir(parents=True, exist_ok=True)
+        with open(build_dir / ".build.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if rebuild or _stale(lib, pdir):
+                build(build_dir, policy_dir=pdir)
+        return lib
     env = os.environ.get("RATFW_LIB")
     if env:
         return Path(env)
@@ -266,6 +314,7 @@ def ensure_built(rebuild: bool = False) -> Path:
 
 
 _lib: ct.CDLL | None = None
+_libs: dict[str, ct.CDLL] = {}
 
 
 def _declare(lib: ct.CDLL) -> None:
@@ -288,6 +337,7 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_command_param": (ct.c_int, [p, ct.c_uint8, ct.c_uint32]),
         "ratfw_sitl_take_reset": (ct.c_int, [p, ct.POINTER(ct.c_uint32)]),
         "ratfw_capabilities": (ct.c_uint32, [p]),
+        "ratfw_policy_id": (ct.c_char_p, []),
         "ratfw_set_config": (ct.c_int, [p, ct.POINTER(Config)]),
         "ratfw_set_action": (ct.c_int, [p, ct.c_uint32, ct.POINTER(ct.c_float)]),
         "ratfw_set_calibration": (ct.c_int, [p, ct.c_uint8, ct.POINTER(ServoCal)]),
@@ -343,6 +393,8 @@ def load(path: str | os.PathLike[str] | None = None) -> ct.CDLL:
     global _lib
     if _lib is not None and path is None:
         return _lib
+    if path is not None and str(path) in _libs:
+        return _libs[str(path)]
     lib = ct.CDLL(str(path if path is not None else ensure_built()))
     _declare(lib)
     for which, mirror in _ABI.items():
@@ -354,6 +406,8 @@ def load(path: str | os.PathLike[str] | None = None) -> ct.CDLL:
             )
     if path is None:
         _lib = lib
+    else:
+        _libs[str(path)] = lib
     return lib
 
 
@@ -527,11 +581,12 @@ class Firmware:
 
     Keyword arguments override the defaults of ratfw_config_default(): tick_hz, robot_id,
     watchdog_ticks (0 = off), n_step, obs_mode ("mean"/"last" or 0/1), lockstep, telemetry,
-    hil, system_id, component_id.
+    hil, system_id, component_id, port_caps. lib_path: a libratfw other than the default one
+    (e.g. ensure_built(policy_dir=...), a firmware with an on-board policy).
     """
 
-    def __init__(self, **config: Any) -> None:
-        self._lib = load()
+    def __init__(self, lib_path: str | os.PathLike[str] | None = None, **config: Any) -> None:
+        self._lib = load(lib_path)
         size = self._lib.ratfw_sizeof()
         self._buf = (ct.c_uint64 * ((size + 7) // 8))()  # 8-byte aligned storage
         self._fw = ct.cast(self._buf, ct.c_void_p)
@@ -670,6 +725,11 @@ class Firmware:
     @property
     def calibration_hash(self) -> int:
         return int(self._lib.ratfw_calibration_hash(self._fw))
+
+    @property
+    def policy_id(self) -> str:
+        """Id of the on-board policy ("" for a firmware without one)."""
+        return (self._lib.ratfw_policy_id() or b"").decode("ascii")
 
     @property
     def capabilities(self) -> int:

@@ -85,6 +85,9 @@ class SitlOptions:
     #: seed of episode k (k = 0, 1, ...) is seed + k, unless the host sent RAT_CMD_SITL_RESET
     seed: int | None = None
     truth: bool = True
+    #: directory with the generated C of an on-board policy (rat-hil export --c): the SITL
+    #: runs a libratfw built with it (autonomous mode, RAT_CAP_POLICY)
+    policy_c: str | None = None
 
 
 Event = dict[str, Any]
@@ -109,7 +112,8 @@ class Sitl:
             config["watchdog_ticks"] = opt.watchdog_ticks
         # RAT_INFO says what this is: the SITL (accepts RAT_CMD_SITL_RESET), with truth or not
         config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
-        self.fw = fwlib.Firmware(**config)
+        lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
+        self.fw = fwlib.Firmware(lib_path=lib, **config)
         self._fw_lockstep = lockstep
         self.servo = ServoModel()
         self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz)
@@ -486,6 +490,21 @@ class SitlProcess:
                 proc.kill()
                 proc.wait(timeout_s)
         return proc.returncode
+
+
+def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
+    """Generate an ONNX policy's C (export.to_c) into firmware/build/policies/<id>/; returns
+    the directory (for SitlOptions.policy_c). Needs the export package (onnx)."""
+    import hashlib
+
+    from export.to_c import onnx_to_c
+
+    path = Path(onnx_path)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    out = fwlib.FIRMWARE_DIR / "build" / "policies" / digest
+    if not (out / "policy.c").is_file() or not (out / "policy.h").is_file():
+        onnx_to_c(path, out)
+    return str(out)
 
 
 def sim_robot_with_servo_chain(terrain: str = "plane") -> Any:

@@ -59,7 +59,9 @@ static void test_handshake(void)
         CHECK_EQ_INT(info.watchdog_ticks, 15);
         CHECK_NEAR(info.tick_hz, 60.0, 0.0);
         CHECK_EQ_INT(info.calibration_hash, ratfw_calibration_hash(&fw));
-        CHECK_EQ_INT(info.capabilities, RATFW_CAPABILITIES);
+        CHECK_EQ_INT(info.capabilities, ratfw_capabilities(&fw));
+        CHECK_EQ_INT(info.capabilities & RATFW_CAPABILITIES, RATFW_CAPABILITIES);
+        CHECK_EQ_INT(info.capabilities & (RAT_CAP_SITL | RAT_CAP_SITL_TRUTH), 0);
         CHECK_EQ_INT(m->sysid, RATFW_SYSTEM_ID_DEFAULT);
     }
     host_command(&host, &fw, RAT_CMD_ARM);
@@ -445,7 +447,7 @@ static void test_sitl_reset(void)
     CHECK(m != NULL);
     if (m != NULL) {
         mavlink_msg_rat_info_decode(m, &info);
-        CHECK_EQ_INT(info.capabilities,
+        CHECK_EQ_INT(info.capabilities & ~(uint32_t)RAT_CAP_POLICY,
                      RATFW_CAPABILITIES | RAT_CAP_SITL | RAT_CAP_SITL_TRUTH);
     }
     host_command_param(&host, &fw, RAT_CMD_SITL_RESET, 0xDEADBEEFu);

@@ -36,6 +36,7 @@
     X(rat_config, RAT_CONFIG, 0)                                                             \
     X(rat_action, RAT_ACTION, 1)                                                             \
     X(rat_cluster_state, RAT_CLUSTER_STATE, 0)                                               \
+    X(rat_auto_action, RAT_AUTO_ACTION, 0)                                                   \
     X(rat_tick_telemetry, RAT_TICK_TELEMETRY, 0)                                             \
     X(rat_hil_sensor, RAT_HIL_SENSOR, 1)                                                     \
     X(rat_hil_servo, RAT_HIL_SERVO, 0)                                                       \

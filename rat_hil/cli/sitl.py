@@ -47,6 +47,18 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="do not send the twin's ground truth (behave like a robot)",
     )
+    policy = parser.add_mutually_exclusive_group()
+    policy.add_argument(
+        "--policy-c",
+        metavar="DIR",
+        help="run a firmware with this on-board policy (policy.c/policy.h of "
+        "`rat-hil export ... --c DIR`): autonomous mode, RAT_CMD_AUTO_ENTER",
+    )
+    policy.add_argument(
+        "--policy",
+        metavar="ONNX",
+        help="the same, generating the policy's C from this ONNX file first",
+    )
     parser.add_argument(
         "--events",
         action="store_true",
@@ -55,7 +67,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.sitl import Sitl, SitlOptions
+    from rat_hil.sitl import Sitl, SitlOptions, policy_c_from_onnx
 
     def emit(event: dict[str, Any]) -> None:
         if event["event"] == "pty":
@@ -73,6 +85,7 @@ def main(args: argparse.Namespace) -> int:
         terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
         servo_input=args.servo_input, watchdog_ticks=args.watchdog_ticks,
         reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
+        policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
     )  # fmt: skip
     sitl = Sitl(options, on_event=emit)
     # handlers before the path is printed: whoever read the path may signal at once
@@ -83,6 +96,8 @@ def main(args: argparse.Namespace) -> int:
         path = sitl.open_pty(args.link)
         print(path, flush=True)  # first line of stdout: the port to give the host
         mode = "realtime" if args.realtime else "lockstep"
+        if sitl.fw.policy_id:
+            mode += f", on-board policy {sitl.fw.policy_id}"
         print(
             f"sitl: firmware on {path} ({args.terrain}, {mode}, {args.tick_hz:g} Hz); "
             "SIGUSR1 pulls the cable, Ctrl-C stops",

@@ -63,6 +63,7 @@
       <entry value="512" name="RAT_FLAG_ACTION_OVERWRITTEN"><description>More than one action arrived for one cluster boundary; the newest was used.</description></entry>
       <entry value="1024" name="RAT_FLAG_TX_OVERFLOW"><description>Outgoing frames were dropped because the TX buffer was full.</description></entry>
       <entry value="2048" name="RAT_FLAG_HANDSHAKE"><description>A RAT_HELLO with a matching protocol version was received.</description></entry>
+      <entry value="4096" name="RAT_FLAG_AUTONOMOUS"><description>Autonomous mode: the on-board policy chooses the actions; the host supervises.</description></entry>
     </enum>
     <enum name="RAT_FAULT">
       <description>Fault codes.</description>
@@ -80,6 +81,8 @@
       <entry value="5" name="RAT_CMD_GET_CONFIG"><description>Firmware answers RAT_CONFIG.</description></entry>
       <entry value="6" name="RAT_CMD_GET_STATUS"><description>Firmware answers RAT_STATUS.</description></entry>
       <entry value="7" name="RAT_CMD_RESET_COUNTERS"><description>Zero the link and timing counters of RAT_STATUS.</description></entry>
+      <entry value="9" name="RAT_CMD_AUTO_ENTER"><description>ARMED or RUNNING, free running, firmware built with a policy whose N_step, observation mode and tick rate equal the configuration: from the next cluster boundary the on-board policy chooses the actions (a neutral reset cluster first). INVALID on a mismatch (RAT_STATUSTEXT says which), UNSUPPORTED without a policy.</description></entry>
+      <entry value="10" name="RAT_CMD_AUTO_LEAVE"><description>Leave autonomous mode: the pending on-board action is dropped and the host's actions count again.</description></entry>
       <entry value="8" name="RAT_CMD_SITL_RESET"><description>SITL only (RAT_CAP_SITL): the next arm starts the twin's episode from the start pose drawn with seed = param. DISARMED only; UNSUPPORTED on a robot.</description></entry>
     </enum>
     <enum name="RAT_RESULT">
@@ -99,6 +102,13 @@
       <entry value="16" name="RAT_CAP_OBS_LAST"><description>Observation mode RAT_OBS_MODE_LAST.</description></entry>
       <entry value="32" name="RAT_CAP_SITL"><description>The firmware runs in the SITL against the twin (not a robot); accepts RAT_CMD_SITL_RESET.</description></entry>
       <entry value="64" name="RAT_CAP_SITL_TRUTH"><description>The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.</description></entry>
+      <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
+    </enum>
+    <enum name="RAT_AUTO" bitmask="true">
+      <description>Result bits of one on-board policy step (RAT_AUTO_ACTION.flags).</description>
+      <entry value="1" name="RAT_AUTO_TRAPPED"><description>n_air reached the trap threshold: the firmware disarmed.</description></entry>
+      <entry value="2" name="RAT_AUTO_FALLEN"><description>Trunk tilt above the fall threshold: the firmware disarmed.</description></entry>
+      <entry value="4" name="RAT_AUTO_NAN_ACTION"><description>The policy output was not finite: the previous action is held.</description></entry>
     </enum>
     <enum name="RAT_SEVERITY">
       <description>Severity of RAT_STATUSTEXT (syslog order).</description>
@@ -136,6 +146,8 @@
       <field type="uint8_t" name="n_step">Ticks per cluster.</field>
       <field type="uint8_t" name="obs_mode" enum="RAT_OBS_MODE">Observation mode.</field>
       <field type="uint8_t" name="state" enum="RAT_STATE">Current state.</field>
+      <extensions/>
+      <field type="char[16]" name="policy_id">Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY).</field>
     </message>
     <message id="44003" name="RAT_COMMAND">
       <description>Host -> firmware: state machine and housekeeping commands. Answered by RAT_COMMAND_ACK.</description>
@@ -201,6 +213,15 @@
       <field type="uint8_t" name="contacts" enum="RAT_FOOT" display="bitmask">Foot contacts of this tick.</field>
       <field type="uint8_t" name="tick_in_cluster">1-based index of this tick in its cluster (0 outside RUNNING).</field>
       <field type="uint8_t" name="state" enum="RAT_STATE">State.</field>
+    </message>
+    <message id="44013" name="RAT_AUTO_ACTION">
+      <description>Firmware -> host, autonomous mode: the on-board policy's step after a cluster, sent right after its RAT_CLUSTER_STATE.</description>
+      <field type="uint32_t" name="cluster_id">cluster_id of the RAT_CLUSTER_STATE whose state the policy used.</field>
+      <field type="uint32_t" name="tick">tick of that RAT_CLUSTER_STATE.</field>
+      <field type="uint32_t" name="steps">Policy steps since RAT_CMD_AUTO_ENTER (this one included).</field>
+      <field type="float[23]" name="state">The state s_t built on board (a_t, r, V_vel, V_gyro, V_Q, c_F).</field>
+      <field type="float[8]" name="action">The policy's next action: the action of cluster cluster_id + 1 (the previous one if RAT_AUTO_NAN_ACTION).</field>
+      <field type="uint8_t" name="flags" enum="RAT_AUTO" display="bitmask">Result bits.</field>
     </message>
     <message id="44020" name="RAT_HIL_SENSOR">
       <description>Host (twin) -> firmware: one tick's sensor sample, for SITL and HITL. The port feeds it to the next tick.</description>

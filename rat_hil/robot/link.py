@@ -7,6 +7,11 @@ episode on every arm, from the start pose drawn with `seed`: RAT_CMD_SITL_RESET)
 soft-starts at the neutral action; step() sends RAT_ACTION and
 returns the firmware's RAT_CLUSTER_STATE for it. Every wait is bounded (timeout_s); a silent,
 closed or disarmed link raises a LinkError subclass that says what happened.
+
+Autonomous mode (a firmware built with an on-board policy, RAT_CAP_POLICY): after reset(),
+enter_autonomous() hands the actions to the firmware's policy; supervise() then returns each
+cluster with the state s_t and the action the firmware computed (RAT_AUTO_ACTION) and feeds
+the watchdog; leave_autonomous() gives the actions back to the host (step()).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,10 +48,12 @@ from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 RESULT_NAMES = {0: "ACCEPTED", 1: "DENIED", 2: "INVALID", 3: "UNSUPPORTED", 4: "NO_HANDSHAKE"}
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
-CMD_SITL_RESET = 8
-CAP_SITL, CAP_SITL_TRUTH = 32, 64
+CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE = 8, 9, 10
+CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY = 32, 64, 128
 _CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last",
-         CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth"}  # fmt: skip
+         CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth", CAP_POLICY: "policy"}  # fmt: skip
+#: RAT_AUTO_ACTION.flags
+AUTO_TRAPPED, AUTO_FALLEN, AUTO_NAN_ACTION = 1, 2, 4
 #: how long to wait for the RAT_SITL_TRUTH that follows a cluster state (same write, normally)
 TRUTH_WAIT_S = 0.25
 #: firmware flag bit -> rat_hil.cluster flag (the bits that a ClusterState carries)
@@ -54,6 +62,17 @@ NODE_HOST = 1
 #: longest MAVLink 2 frame (signed, 255-byte payload): enough zeros to end any candidate
 FLUSH_BYTES = 280
 _F32 = np.float32
+
+
+@dataclass(frozen=True)
+class OnboardStep:
+    """One cluster of autonomous mode: what the firmware measured and what its policy did."""
+
+    cluster: ClusterState  # the closed cluster (its action was the policy's, or the reset one)
+    state: np.ndarray  # (23,) float32: s_t as the firmware built it
+    action: np.ndarray  # (8,) float32: the policy's next action (cluster id + 1)
+    flags: int  # RAT_AUTO bits: AUTO_TRAPPED / AUTO_FALLEN (the firmware disarmed), NAN_ACTION
+    steps: int  # policy steps since enter_autonomous()
 
 
 def _version_text(v: int) -> str:
@@ -122,7 +141,10 @@ class LinkRobot(Robot):
         self._inbox: deque[Any] = deque()
         self._last_rx = time.monotonic()
         self._cluster_id = 0
+        self._max_cluster_id = -1  # newest cluster id the firmware reported
         self._armed = False
+        self.autonomous = False
+        self.policy_id = ""  # RAT_INFO.policy_id of a firmware with an on-board policy
         self._cal = None
         self.transport = transport or SerialTransport(port, baud)
         try:
@@ -130,6 +152,8 @@ class LinkRobot(Robot):
             self._fw_info = self._handshake()
             self.is_sitl = bool(int(self._fw_info.capabilities) & CAP_SITL)
             self._truth = bool(int(self._fw_info.capabilities) & CAP_SITL_TRUTH)
+            if int(self._fw_info.capabilities) & CAP_POLICY:
+                self.policy_id = str(getattr(self._fw_info, "policy_id", "") or "")
             self._config = self._configure(n_step, obs_mode, watchdog_ticks)
         except BaseException:
             self.transport.close()
@@ -187,9 +211,11 @@ class LinkRobot(Robot):
         elif kind == "RAT_TICK_TELEMETRY":
             self._telemetry(msg)
             return
+        elif kind == "RAT_CLUSTER_STATE":
+            self._max_cluster_id = max(self._max_cluster_id, int(msg.cluster_id))
         if kind in (
             "RAT_INFO", "RAT_COMMAND_ACK", "RAT_CONFIG", "RAT_CLUSTER_STATE", "RAT_CALIB",
-            "RAT_STATUS",
+            "RAT_STATUS", "RAT_AUTO_ACTION",
         ):  # fmt: skip
             self._inbox.append(msg)
 
@@ -354,6 +380,7 @@ class LinkRobot(Robot):
         if self._armed or self.fw_state in (1, 2):
             self._command(CMD_DISARM, "DISARM")
             self._armed = False
+        self.autonomous = False  # a disarm ends autonomous mode
         self._inbox.clear()
         self.truth.clear()
         if seed is not None and self.is_sitl:
@@ -361,6 +388,7 @@ class LinkRobot(Robot):
         self._command(CMD_ARM, "ARM")
         self._armed = True
         self._cluster_id = 0
+        self._max_cluster_id = -1
         state = None
         neutral = np.zeros(N_SERVOS)
         for _ in range(self.soft_start_clusters):
@@ -372,7 +400,71 @@ class LinkRobot(Robot):
         self._require_open()
         if not self._armed:
             raise RuntimeError("LinkRobot.step() before reset(): the firmware is not armed")
+        if self.autonomous:
+            raise RuntimeError("LinkRobot.step() in autonomous mode: use supervise(), or "
+                               "leave_autonomous() first")  # fmt: skip
         return self._exchange(check_action(action))
+
+    # -- autonomous mode (on-board policy) ---------------------------------------------------
+    def enter_autonomous(self) -> None:
+        """Hand the actions to the firmware's on-board policy (RAT_CMD_AUTO_ENTER).
+
+        Needs reset() first and free running (lockstep=False); the firmware refuses unless its
+        policy's N_step, observation mode and tick rate equal the configuration (the
+        FirmwareRefused message carries its reason). The next cluster is the policy's neutral
+        reset cluster, then the policy's actions.
+        """
+        self._require_open()
+        if not self._armed:
+            raise RuntimeError("enter_autonomous() before reset(): the firmware is not armed")
+        if not int(self._fw_info.capabilities) & CAP_POLICY:
+            raise FirmwareRefused(f"firmware on {self.port!r} has no on-board policy "
+                                  "(RAT_CAP_POLICY): build it with one (rat-hil sitl "
+                                  "--policy-c DIR, CMake -DRATFW_WITH_POLICY=ON)")  # fmt: skip
+        self._command(CMD_AUTO_ENTER, "AUTO_ENTER")
+        self.autonomous = True
+
+    def supervise(self) -> OnboardStep:
+        """The next cluster of autonomous mode, with the firmware's state and action.
+
+        Feeds the watchdog (a heartbeat per call); bounded by timeout_s; raises LinkError if
+        the firmware left ARMED/RUNNING (e.g. its policy reported a fall) before a cluster.
+        """
+        self._require_open()
+        if not self.autonomous:
+            raise RuntimeError("supervise() outside autonomous mode: enter_autonomous() first")
+        self.keepalive()
+        msg = self._wait(lambda m: m.get_type() == "RAT_CLUSTER_STATE", "RAT_CLUSTER_STATE",
+                         armed=True, stall_s=self.timeout_s)  # fmt: skip
+        cid, tick = int(msg.cluster_id), int(msg.tick)
+        auto = self._wait(
+            lambda m: m.get_type() == "RAT_AUTO_ACTION" and (m.cluster_id, m.tick) == (cid, tick),
+            f"RAT_AUTO_ACTION for cluster {cid}", stall_s=self.timeout_s,
+        )  # fmt: skip
+        self.last_firmware_flags = int(msg.flags)
+        flags = int(auto.flags)
+        if flags & (AUTO_FALLEN | AUTO_TRAPPED):
+            self._armed = False  # the firmware disarmed itself
+            self.autonomous = False
+        return OnboardStep(
+            cluster=self._cluster_state(msg),
+            state=np.asarray(auto.state, _F32),
+            action=np.asarray(auto.action, _F32),
+            flags=flags,
+            steps=int(auto.steps),
+        )
+
+    def leave_autonomous(self) -> None:
+        """Give the actions back to the host (RAT_CMD_AUTO_LEAVE); step() works again.
+
+        Until the host's next action the firmware holds the last on-board action (flagged
+        LATE): call step() right away (e.g. a ramp to rest from OnboardStep.action).
+        """
+        self._require_open()
+        self._command(CMD_AUTO_LEAVE, "AUTO_LEAVE")
+        self.autonomous = False
+        # the firmware may already run cluster (newest seen + 1): never reuse an id
+        self._cluster_id = (self._max_cluster_id + 2) & 0xFFFFFFFF
 
     @property
     def watchdog_ticks(self) -> int:
@@ -411,6 +503,9 @@ class LinkRobot(Robot):
         self._rtt = rtt if self._rtt is None else 0.8 * self._rtt + 0.2 * min(rtt, 2 * self._rtt)
         self._cluster_id = (cid + 1) & 0xFFFFFFFF
         self.last_firmware_flags = int(msg.flags)
+        return self._cluster_state(msg)
+
+    def _cluster_state(self, msg: Any) -> ClusterState:
         truth = self._truth_of(msg) if self._truth else {}
         bits = int(msg.contacts)
         return ClusterState(

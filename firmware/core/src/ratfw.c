@@ -7,6 +7,15 @@
 
 #include "ratfw_link_api.h"
 
+#ifdef RATFW_WITH_POLICY
+#include "policy.h"
+#if RATFW_POLICY_OBS_MODE_MEAN
+#define RATFW_AUTO_OBS_MODE ((uint8_t)RATFW_OBS_MEAN)
+#else
+#define RATFW_AUTO_OBS_MODE ((uint8_t)RATFW_OBS_LAST)
+#endif
+#endif
+
 /* ---- small helpers ------------------------------------------------------------------------ */
 
 static uint32_t heartbeat_period(const ratfw_t *fw)
@@ -130,6 +139,9 @@ static void fill_out(ratfw_t *fw, uint8_t tick_in_cluster)
 
 static void drop_run(ratfw_t *fw)
 {
+    fw->auto_mode = 0u;
+    fw->pend_auto = 0u;
+    fw->cur_auto = 0u;
     fw->pend = 0u;
     fw->pend_rejected = 0u;
     fw->have_action = 0u;
@@ -203,7 +215,14 @@ static void take_action(ratfw_t *fw)
         memcpy(fw->action, fw->pend_action, sizeof fw->action);
     }
     fw->action_id = fw->pend_id;
+    fw->cur_auto = fw->pend_auto;
+#ifdef RATFW_WITH_POLICY
+    if (fw->cur_auto && fw->autonomous.first) {
+        fw->cluster.n_air = 0u; /* the reset cluster starts an episode, as RatEnv.reset */
+    }
+#endif
     fw->pend = 0u;
+    fw->pend_auto = 0u;
     fw->pend_rejected = 0u;
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
         uint32_t bits =
@@ -227,6 +246,95 @@ static void hold_action(ratfw_t *fw)
                                                        RATFW_FLAG_SERVO_LIMITED)));
     fw->cnt.late_clusters++;
 }
+
+/* ---- autonomous mode (on-board policy) ------------------------------------------------------ */
+
+#ifdef RATFW_WITH_POLICY
+/* Make an action the pending one on the policy's behalf. */
+static void pend_onboard(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS])
+{
+    memcpy(fw->pend_action, action, sizeof fw->pend_action);
+    fw->pend_id = cluster_id;
+    fw->pend_rejected = 0u;
+    fw->pend_auto = 1u;
+    fw->pend = 1u;
+}
+
+static int auto_enter(ratfw_t *fw)
+{
+    static const float zero[RATFW_N_SERVOS] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    char text[50];
+    uint32_t p;
+    const char *why = NULL;
+    uint32_t have = 0u, want = 0u;
+    if (!armed_or_running(fw)) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    if (fw->cfg.lockstep) {
+        why = "auto: refused, needs free running (lockstep 1)";
+    } else if (fw->cfg.n_step != (uint8_t)RATFW_POLICY_N_STEP) {
+        why = "auto: refused, n_step ";
+        have = fw->cfg.n_step;
+        want = (uint32_t)RATFW_POLICY_N_STEP;
+    } else if (fw->cfg.obs_mode != RATFW_AUTO_OBS_MODE) {
+        why = "auto: refused, obs_mode ";
+        have = fw->cfg.obs_mode;
+        want = RATFW_AUTO_OBS_MODE;
+    } else if (fabsf(fw->cfg.tick_hz - RATFW_POLICY_TICK_HZ) > 1e-4f * RATFW_POLICY_TICK_HZ) {
+        why = "auto: refused, tick_hz ";
+        have = (uint32_t)(fw->cfg.tick_hz + 0.5f);
+        want = (uint32_t)(RATFW_POLICY_TICK_HZ + 0.5f);
+    }
+    if (why != NULL) {
+        p = str_put(text, 0u, sizeof text, why);
+        if (have != want) { /* "n_step 3, policy 5" */
+            p = str_put_u32(text, p, sizeof text, have);
+            p = str_put(text, p, sizeof text, ", policy ");
+            (void)str_put_u32(text, p, sizeof text, want);
+        }
+        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->auto_mode) {
+        return (int)RATFW_RESULT_ACCEPTED;
+    }
+    fw->auto_mode = 1u;
+    ratfw_auto_reset(&fw->autonomous);
+    if (fw->pend) { /* a host action waiting for the boundary gives way to the reset cluster */
+        fw->cnt.overwritten_actions++;
+    }
+    /* the episode's neutral reset cluster (s_0 has a = 0 and r = 0), then the policy */
+    pend_onboard(fw, fw->have_action ? fw->action_id + 1u : 0u, zero);
+    p = str_put(text, 0u, sizeof text, "auto: on-board policy ");
+    (void)str_put(text, p, sizeof text, RATFW_POLICY_ID);
+    ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, text);
+    return (int)RATFW_RESULT_ACCEPTED;
+}
+
+/* A cluster executed by the on-board policy closed: the policy's next step. */
+static void auto_after_cluster(ratfw_t *fw)
+{
+    float next[RATFW_N_SERVOS];
+    const ratfw_cluster_state_t *cs = &fw->last_cluster;
+    unsigned f = ratfw_auto_step(&fw->autonomous, cs, next);
+    fw->cnt.auto_steps++;
+    ratfw_link_send_auto_action(fw, cs, fw->autonomous.state, next, (uint8_t)f,
+                                fw->autonomous.steps);
+    if (f & (RATFW_AUTO_FALLEN | RATFW_AUTO_TRAPPED)) {
+        do_disarm(fw);
+        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_WARNING,
+                                   (f & RATFW_AUTO_FALLEN) ? "auto: fallen, disarmed"
+                                                           : "auto: trapped, disarmed");
+        ratfw_link_send_status(fw);
+        return;
+    }
+    if (f & RATFW_AUTO_NAN_ACTION) {
+        fw->cnt.auto_nan++;
+        fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_ACTION_REJECTED);
+    }
+    pend_onboard(fw, cs->cluster_id + 1u, next);
+}
+#endif
 
 /* ---- lifecycle ---------------------------------------------------------------------------- */
 
@@ -373,6 +481,11 @@ int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
             fw->event_flags = 0u;
             fw->cnt.clusters++;
             ratfw_link_send_cluster_state(fw, &fw->last_cluster);
+#ifdef RATFW_WITH_POLICY
+            if (fw->auto_mode && fw->cur_auto) {
+                auto_after_cluster(fw);
+            }
+#endif
             result = (int)RATFW_STEP_CLUSTER_DONE;
         } else {
             result = (int)RATFW_STEP_TICK;
@@ -525,6 +638,22 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
     case RATFW_CMD_RESET_COUNTERS:
         memset(&fw->cnt, 0, sizeof fw->cnt);
         return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_AUTO_ENTER:
+#ifdef RATFW_WITH_POLICY
+        return auto_enter(fw);
+#else
+        return (int)RATFW_RESULT_UNSUPPORTED;
+#endif
+    case RATFW_CMD_AUTO_LEAVE:
+        if (fw->auto_mode) {
+            fw->auto_mode = 0u;
+            if (fw->pend && fw->pend_auto) {
+                fw->pend = 0u;
+                fw->pend_auto = 0u;
+            }
+            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "auto: left, host actions");
+        }
+        return (int)RATFW_RESULT_ACCEPTED;
     case RATFW_CMD_SITL_RESET:
         if ((fw->cfg.port_caps & RATFW_CAP_SITL) == 0u) {
             return (int)RATFW_RESULT_UNSUPPORTED;
@@ -568,7 +697,7 @@ int ratfw_set_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_
     if (fw == NULL || action == NULL) {
         return (int)RATFW_RESULT_INVALID;
     }
-    if (!armed_or_running(fw)) {
+    if (!armed_or_running(fw) || fw->auto_mode) { /* autonomous: the policy chooses */
         fw->cnt.actions_denied++;
         return (int)RATFW_RESULT_DENIED;
     }
@@ -728,6 +857,9 @@ uint16_t ratfw_flags(const ratfw_t *fw)
     if (fw->handshake) {
         f = (uint16_t)(f | RATFW_FLAG_HANDSHAKE);
     }
+    if (fw->auto_mode) {
+        f = (uint16_t)(f | RATFW_FLAG_AUTONOMOUS);
+    }
     return f;
 }
 
@@ -763,5 +895,18 @@ uint32_t ratfw_tick_count(const ratfw_t *fw)
 
 uint32_t ratfw_capabilities(const ratfw_t *fw)
 {
-    return (uint32_t)RATFW_CAPABILITIES | (fw->cfg.port_caps & (uint32_t)RATFW_PORT_CAPS_MASK);
+    uint32_t caps = (uint32_t)RATFW_CAPABILITIES;
+#ifdef RATFW_WITH_POLICY
+    caps |= (uint32_t)RATFW_CAP_POLICY;
+#endif
+    return caps | (fw->cfg.port_caps & (uint32_t)RATFW_PORT_CAPS_MASK);
+}
+
+const char *ratfw_policy_id(void)
+{
+#ifdef RATFW_WITH_POLICY
+    return RATFW_POLICY_ID;
+#else
+    return "";
+#endif
 }

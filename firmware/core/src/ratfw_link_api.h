@@ -21,6 +21,9 @@ void ratfw_link_send_hil_servo(ratfw_t *fw, const ratfw_servo_out_t *out, uint32
 void ratfw_link_send_statustext(ratfw_t *fw, uint8_t severity, const char *text);
 void ratfw_link_send_status(ratfw_t *fw);
 void ratfw_link_send_calib(ratfw_t *fw, uint8_t servo, uint8_t result);
+void ratfw_link_send_auto_action(ratfw_t *fw, const ratfw_cluster_state_t *cs,
+                                 const float state[23], const float action[RATFW_N_SERVOS],
+                                 uint8_t flags, uint32_t steps);
 
 /* ---- implemented by the core, called by the transport ------------------------------------- */
 /** A valid frame from the host arrived (feeds the watchdog). */

@@ -35,6 +35,7 @@ RATFW_SAME(f_seq, RATFW_FLAG_SEQ_GAP, RAT_FLAG_SEQ_GAP);
 RATFW_SAME(f_over, RATFW_FLAG_ACTION_OVERWRITTEN, RAT_FLAG_ACTION_OVERWRITTEN);
 RATFW_SAME(f_tx, RATFW_FLAG_TX_OVERFLOW, RAT_FLAG_TX_OVERFLOW);
 RATFW_SAME(f_hs, RATFW_FLAG_HANDSHAKE, RAT_FLAG_HANDSHAKE);
+RATFW_SAME(f_auto, RATFW_FLAG_AUTONOMOUS, RAT_FLAG_AUTONOMOUS);
 RATFW_SAME(c_arm, RATFW_CMD_ARM, RAT_CMD_ARM);
 RATFW_SAME(c_disarm, RATFW_CMD_DISARM, RAT_CMD_DISARM);
 RATFW_SAME(c_clear, RATFW_CMD_CLEAR_FAULT, RAT_CMD_CLEAR_FAULT);
@@ -43,6 +44,8 @@ RATFW_SAME(c_getcfg, RATFW_CMD_GET_CONFIG, RAT_CMD_GET_CONFIG);
 RATFW_SAME(c_getst, RATFW_CMD_GET_STATUS, RAT_CMD_GET_STATUS);
 RATFW_SAME(c_reset, RATFW_CMD_RESET_COUNTERS, RAT_CMD_RESET_COUNTERS);
 RATFW_SAME(c_sitl_reset, RATFW_CMD_SITL_RESET, RAT_CMD_SITL_RESET);
+RATFW_SAME(c_auto_enter, RATFW_CMD_AUTO_ENTER, RAT_CMD_AUTO_ENTER);
+RATFW_SAME(c_auto_leave, RATFW_CMD_AUTO_LEAVE, RAT_CMD_AUTO_LEAVE);
 RATFW_SAME(r_ok, RATFW_RESULT_ACCEPTED, RAT_RESULT_ACCEPTED);
 RATFW_SAME(r_denied, RATFW_RESULT_DENIED, RAT_RESULT_DENIED);
 RATFW_SAME(r_invalid, RATFW_RESULT_INVALID, RAT_RESULT_INVALID);
@@ -59,9 +62,16 @@ RATFW_SAME(cap_cal, RATFW_CAP_CALIBRATION, RAT_CAP_CALIBRATION);
 RATFW_SAME(cap_last, RATFW_CAP_OBS_LAST, RAT_CAP_OBS_LAST);
 RATFW_SAME(cap_sitl, RATFW_CAP_SITL, RAT_CAP_SITL);
 RATFW_SAME(cap_truth, RATFW_CAP_SITL_TRUTH, RAT_CAP_SITL_TRUTH);
+RATFW_SAME(cap_policy, RATFW_CAP_POLICY, RAT_CAP_POLICY);
 RATFW_SAME(sev_err, RATFW_SEV_ERROR, RAT_SEVERITY_ERROR);
 RATFW_SAME(sev_info, RATFW_SEV_INFO, RAT_SEVERITY_INFO);
 RATFW_SAME(frame_max, RATFW_LINK_FRAME_MAX, MAVLINK_MAX_PACKET_LEN);
+#ifdef RATFW_WITH_POLICY
+RATFW_SAME(auto_trapped, RATFW_AUTO_TRAPPED, RAT_AUTO_TRAPPED);
+RATFW_SAME(auto_fallen, RATFW_AUTO_FALLEN, RAT_AUTO_FALLEN);
+RATFW_SAME(auto_nan, RATFW_AUTO_NAN_ACTION, RAT_AUTO_NAN_ACTION);
+RATFW_SAME(auto_state, RATFW_AUTO_N_STATE, MAVLINK_MSG_RAT_AUTO_ACTION_FIELD_STATE_LEN);
+#endif
 
 #define RATFW_HOST_NODE 1u
 #define RATFW_FIRMWARE_NODE ((uint8_t)RAT_NODE_FIRMWARE)
@@ -106,6 +116,13 @@ void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce)
     m.n_step = fw->cfg.n_step;
     m.obs_mode = fw->cfg.obs_mode;
     m.state = fw->state;
+    {
+        const char *id = ratfw_policy_id();
+        size_t i;
+        for (i = 0u; i < sizeof m.policy_id && id[i] != '\0'; ++i) {
+            m.policy_id[i] = id[i];
+        }
+    }
     (void)mavlink_msg_rat_info_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
@@ -243,6 +260,22 @@ void ratfw_link_send_calib(ratfw_t *fw, uint8_t servo, uint8_t result)
     m.servo = servo;
     m.result = result;
     (void)mavlink_msg_rat_calib_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
+void ratfw_link_send_auto_action(ratfw_t *fw, const ratfw_cluster_state_t *cs,
+                                 const float state[23], const float action[RATFW_N_SERVOS],
+                                 uint8_t flags, uint32_t steps)
+{
+    mavlink_rat_auto_action_t m;
+    memset(&m, 0, sizeof m);
+    m.cluster_id = cs->cluster_id;
+    m.tick = cs->tick;
+    m.steps = steps;
+    memcpy(m.state, state, sizeof m.state);
+    memcpy(m.action, action, sizeof m.action);
+    m.flags = flags;
+    (void)mavlink_msg_rat_auto_action_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
 

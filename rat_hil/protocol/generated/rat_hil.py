@@ -441,8 +441,10 @@ RAT_FLAG_TX_OVERFLOW = 1024
 enums["RAT_FLAG"][1024] = EnumEntry("RAT_FLAG_TX_OVERFLOW", """Outgoing frames were dropped because the TX buffer was full.""")
 RAT_FLAG_HANDSHAKE = 2048
 enums["RAT_FLAG"][2048] = EnumEntry("RAT_FLAG_HANDSHAKE", """A RAT_HELLO with a matching protocol version was received.""")
-RAT_FLAG_ENUM_END = 2049
-enums["RAT_FLAG"][2049] = EnumEntry("RAT_FLAG_ENUM_END", """""")
+RAT_FLAG_AUTONOMOUS = 4096
+enums["RAT_FLAG"][4096] = EnumEntry("RAT_FLAG_AUTONOMOUS", """Autonomous mode: the on-board policy chooses the actions; the host supervises.""")
+RAT_FLAG_ENUM_END = 4097
+enums["RAT_FLAG"][4097] = EnumEntry("RAT_FLAG_ENUM_END", """""")
 
 # RAT_FAULT
 enums["RAT_FAULT"] = Enum()
@@ -477,8 +479,12 @@ RAT_CMD_RESET_COUNTERS = 7
 enums["RAT_CMD"][7] = EnumEntry("RAT_CMD_RESET_COUNTERS", """Zero the link and timing counters of RAT_STATUS.""")
 RAT_CMD_SITL_RESET = 8
 enums["RAT_CMD"][8] = EnumEntry("RAT_CMD_SITL_RESET", """SITL only (RAT_CAP_SITL): the next arm starts the twin's episode from the start pose drawn with seed = param. DISARMED only; UNSUPPORTED on a robot.""")
-RAT_CMD_ENUM_END = 9
-enums["RAT_CMD"][9] = EnumEntry("RAT_CMD_ENUM_END", """""")
+RAT_CMD_AUTO_ENTER = 9
+enums["RAT_CMD"][9] = EnumEntry("RAT_CMD_AUTO_ENTER", """ARMED or RUNNING, free running, firmware built with a policy whose N_step, observation mode and tick rate equal the configuration: from the next cluster boundary the on-board policy chooses the actions (a neutral reset cluster first). INVALID on a mismatch (RAT_STATUSTEXT says which), UNSUPPORTED without a policy.""")
+RAT_CMD_AUTO_LEAVE = 10
+enums["RAT_CMD"][10] = EnumEntry("RAT_CMD_AUTO_LEAVE", """Leave autonomous mode: the pending on-board action is dropped and the host's actions count again.""")
+RAT_CMD_ENUM_END = 11
+enums["RAT_CMD"][11] = EnumEntry("RAT_CMD_ENUM_END", """""")
 
 # RAT_RESULT
 enums["RAT_RESULT"] = Enum()
@@ -513,8 +519,22 @@ RAT_CAP_SITL = 32
 enums["RAT_CAP"][32] = EnumEntry("RAT_CAP_SITL", """The firmware runs in the SITL against the twin (not a robot); accepts RAT_CMD_SITL_RESET.""")
 RAT_CAP_SITL_TRUTH = 64
 enums["RAT_CAP"][64] = EnumEntry("RAT_CAP_SITL_TRUTH", """The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.""")
-RAT_CAP_ENUM_END = 65
-enums["RAT_CAP"][65] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_POLICY = 128
+enums["RAT_CAP"][128] = EnumEntry("RAT_CAP_POLICY", """The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.""")
+RAT_CAP_ENUM_END = 129
+enums["RAT_CAP"][129] = EnumEntry("RAT_CAP_ENUM_END", """""")
+
+# RAT_AUTO
+enums["RAT_AUTO"] = Enum()
+enums["RAT_AUTO"].bitmask = True
+RAT_AUTO_TRAPPED = 1
+enums["RAT_AUTO"][1] = EnumEntry("RAT_AUTO_TRAPPED", """n_air reached the trap threshold: the firmware disarmed.""")
+RAT_AUTO_FALLEN = 2
+enums["RAT_AUTO"][2] = EnumEntry("RAT_AUTO_FALLEN", """Trunk tilt above the fall threshold: the firmware disarmed.""")
+RAT_AUTO_NAN_ACTION = 4
+enums["RAT_AUTO"][4] = EnumEntry("RAT_AUTO_NAN_ACTION", """The policy output was not finite: the previous action is held.""")
+RAT_AUTO_ENUM_END = 5
+enums["RAT_AUTO"][5] = EnumEntry("RAT_AUTO_ENUM_END", """""")
 
 # RAT_SEVERITY
 enums["RAT_SEVERITY"] = Enum()
@@ -545,6 +565,7 @@ MAVLINK_MSG_ID_RAT_CONFIG = 44006
 MAVLINK_MSG_ID_RAT_ACTION = 44010
 MAVLINK_MSG_ID_RAT_CLUSTER_STATE = 44011
 MAVLINK_MSG_ID_RAT_TICK_TELEMETRY = 44012
+MAVLINK_MSG_ID_RAT_AUTO_ACTION = 44013
 MAVLINK_MSG_ID_RAT_HIL_SENSOR = 44020
 MAVLINK_MSG_ID_RAT_HIL_SERVO = 44021
 MAVLINK_MSG_ID_RAT_STATUSTEXT = 44030
@@ -645,22 +666,22 @@ class MAVLink_rat_info_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_RAT_INFO
     msgname = "RAT_INFO"
-    fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state"]
-    ordered_fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state"]
-    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "float", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t"]
+    fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id"]
+    ordered_fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "float", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "char"]
     fielddisplays_by_name: Dict[str, str] = {"capabilities": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"capabilities": "RAT_CAP", "obs_mode": "RAT_OBS_MODE", "state": "RAT_STATE"}
     fieldunits_by_name: Dict[str, str] = {"tick_hz": "Hz"}
-    native_format = bytearray(b"<IIIIIfHHBBBB")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<IIIIIfHHBBBBc")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 16]
     crc_extra = 197
-    unpacker = struct.Struct("<IIIIIfHHBBBB")
+    unpacker = struct.Struct("<IIIIIfHHBBBB16s")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int):
+    def __init__(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b""):
         MAVLink_message.__init__(self, MAVLink_rat_info_message.id, MAVLink_rat_info_message.msgname)
         self._fieldnames = MAVLink_rat_info_message.fieldnames
         self._instance_field = MAVLink_rat_info_message.instance_field
@@ -677,9 +698,11 @@ class MAVLink_rat_info_message(MAVLink_message):
         self.n_step = n_step
         self.obs_mode = obs_mode
         self.state = state
+        self._policy_id_raw = policy_id
+        self.policy_id = policy_id.split(b"\x00", 1)[0].decode("ascii", errors="replace")
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.nonce, self.firmware_version, self.robot_id, self.capabilities, self.calibration_hash, self.tick_hz, self.protocol_version, self.watchdog_ticks, self.servo_count, self.n_step, self.obs_mode, self.state), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.nonce, self.firmware_version, self.robot_id, self.capabilities, self.calibration_hash, self.tick_hz, self.protocol_version, self.watchdog_ticks, self.servo_count, self.n_step, self.obs_mode, self.state, self._policy_id_raw), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -993,6 +1016,50 @@ class MAVLink_rat_tick_telemetry_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_rat_tick_telemetry_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_rat_auto_action_message(MAVLink_message):
+    """
+    Firmware -> host, autonomous mode: the on-board policy's step
+    after a cluster, sent right after its RAT_CLUSTER_STATE.
+    """
+
+    id = MAVLINK_MSG_ID_RAT_AUTO_ACTION
+    msgname = "RAT_AUTO_ACTION"
+    fieldnames = ["cluster_id", "tick", "steps", "state", "action", "flags"]
+    ordered_fieldnames = ["cluster_id", "tick", "steps", "state", "action", "flags"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "float", "float", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {"flags": "bitmask"}
+    fieldenums_by_name: Dict[str, str] = {"flags": "RAT_AUTO"}
+    fieldunits_by_name: Dict[str, str] = {}
+    native_format = bytearray(b"<IIIffB")
+    orders = [0, 1, 2, 3, 4, 5]
+    lengths = [1, 1, 1, 23, 8, 1]
+    array_lengths = [0, 0, 0, 23, 8, 0]
+    crc_extra = 169
+    unpacker = struct.Struct("<III23f8fB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, cluster_id: int, tick: int, steps: int, state: Sequence[float], action: Sequence[float], flags: int):
+        MAVLink_message.__init__(self, MAVLink_rat_auto_action_message.id, MAVLink_rat_auto_action_message.msgname)
+        self._fieldnames = MAVLink_rat_auto_action_message.fieldnames
+        self._instance_field = MAVLink_rat_auto_action_message.instance_field
+        self._instance_offset = MAVLink_rat_auto_action_message.instance_offset
+        self.cluster_id = cluster_id
+        self.tick = tick
+        self.steps = steps
+        self.state = state
+        self.action = action
+        self.flags = flags
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.cluster_id, self.tick, self.steps, self.state[0], self.state[1], self.state[2], self.state[3], self.state[4], self.state[5], self.state[6], self.state[7], self.state[8], self.state[9], self.state[10], self.state[11], self.state[12], self.state[13], self.state[14], self.state[15], self.state[16], self.state[17], self.state[18], self.state[19], self.state[20], self.state[21], self.state[22], self.action[0], self.action[1], self.action[2], self.action[3], self.action[4], self.action[5], self.action[6], self.action[7], self.flags), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_auto_action_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_rat_hil_sensor_message(MAVLink_message):
@@ -1366,6 +1433,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_RAT_ACTION: MAVLink_rat_action_message,
     MAVLINK_MSG_ID_RAT_CLUSTER_STATE: MAVLink_rat_cluster_state_message,
     MAVLINK_MSG_ID_RAT_TICK_TELEMETRY: MAVLink_rat_tick_telemetry_message,
+    MAVLINK_MSG_ID_RAT_AUTO_ACTION: MAVLink_rat_auto_action_message,
     MAVLINK_MSG_ID_RAT_HIL_SENSOR: MAVLink_rat_hil_sensor_message,
     MAVLINK_MSG_ID_RAT_HIL_SERVO: MAVLink_rat_hil_servo_message,
     MAVLINK_MSG_ID_RAT_STATUSTEXT: MAVLink_rat_statustext_message,
@@ -1820,7 +1888,7 @@ class MAVLink(object):
         """
         self.send(self.rat_hello_encode(nonce, protocol_version), force_mavlink1=force_mavlink1)
 
-    def rat_info_encode(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int) -> MAVLink_rat_info_message:
+    def rat_info_encode(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"") -> MAVLink_rat_info_message:
         """
         Firmware -> host: answer to RAT_HELLO.
 
@@ -1836,11 +1904,12 @@ class MAVLink(object):
         n_step                    : Ticks per cluster. (type:uint8_t)
         obs_mode                  : Observation mode. (type:uint8_t, values:RAT_OBS_MODE)
         state                     : Current state. (type:uint8_t, values:RAT_STATE)
+        policy_id                 : Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY). (type:char)
 
         """
-        return MAVLink_rat_info_message(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state)
+        return MAVLink_rat_info_message(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id)
 
-    def rat_info_send(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, force_mavlink1: bool = False) -> None:
+    def rat_info_send(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", force_mavlink1: bool = False) -> None:
         """
         Firmware -> host: answer to RAT_HELLO.
 
@@ -1856,9 +1925,10 @@ class MAVLink(object):
         n_step                    : Ticks per cluster. (type:uint8_t)
         obs_mode                  : Observation mode. (type:uint8_t, values:RAT_OBS_MODE)
         state                     : Current state. (type:uint8_t, values:RAT_STATE)
+        policy_id                 : Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY). (type:char)
 
         """
-        self.send(self.rat_info_encode(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state), force_mavlink1=force_mavlink1)
+        self.send(self.rat_info_encode(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id), force_mavlink1=force_mavlink1)
 
     def rat_command_encode(self, command: int, param: int = 0) -> MAVLink_rat_command_message:
         """
@@ -2069,6 +2139,36 @@ class MAVLink(object):
 
         """
         self.send(self.rat_tick_telemetry_encode(tick, cluster_id, acc, gyro, vel, quat, foot_force, servo_us, flags, contacts, tick_in_cluster, state), force_mavlink1=force_mavlink1)
+
+    def rat_auto_action_encode(self, cluster_id: int, tick: int, steps: int, state: Sequence[float], action: Sequence[float], flags: int) -> MAVLink_rat_auto_action_message:
+        """
+        Firmware -> host, autonomous mode: the on-board policy's step after a
+        cluster, sent right after its RAT_CLUSTER_STATE.
+
+        cluster_id                : cluster_id of the RAT_CLUSTER_STATE whose state the policy used. (type:uint32_t)
+        tick                      : tick of that RAT_CLUSTER_STATE. (type:uint32_t)
+        steps                     : Policy steps since RAT_CMD_AUTO_ENTER (this one included). (type:uint32_t)
+        state                     : The state s_t built on board (a_t, r, V_vel, V_gyro, V_Q, c_F). (type:float)
+        action                    : The policy's next action: the action of cluster cluster_id + 1 (the previous one if RAT_AUTO_NAN_ACTION). (type:float)
+        flags                     : Result bits. (type:uint8_t, values:RAT_AUTO)
+
+        """
+        return MAVLink_rat_auto_action_message(cluster_id, tick, steps, state, action, flags)
+
+    def rat_auto_action_send(self, cluster_id: int, tick: int, steps: int, state: Sequence[float], action: Sequence[float], flags: int, force_mavlink1: bool = False) -> None:
+        """
+        Firmware -> host, autonomous mode: the on-board policy's step after a
+        cluster, sent right after its RAT_CLUSTER_STATE.
+
+        cluster_id                : cluster_id of the RAT_CLUSTER_STATE whose state the policy used. (type:uint32_t)
+        tick                      : tick of that RAT_CLUSTER_STATE. (type:uint32_t)
+        steps                     : Policy steps since RAT_CMD_AUTO_ENTER (this one included). (type:uint32_t)
+        state                     : The state s_t built on board (a_t, r, V_vel, V_gyro, V_Q, c_F). (type:float)
+        action                    : The policy's next action: the action of cluster cluster_id + 1 (the previous one if RAT_AUTO_NAN_ACTION). (type:float)
+        flags                     : Result bits. (type:uint8_t, values:RAT_AUTO)
+
+        """
+        self.send(self.rat_auto_action_encode(cluster_id, tick, steps, state, action, flags), force_mavlink1=force_mavlink1)
 
     def rat_hil_sensor_encode(self, tick: int, acc: Sequence[float], gyro: Sequence[float], vel: Sequence[float], quat: Sequence[float], foot_force: Sequence[float], contacts: int) -> MAVLink_rat_hil_sensor_message:
         """

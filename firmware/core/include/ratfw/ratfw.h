@@ -23,6 +23,13 @@
 #include "ratfw/ratfw_servo.h"
 #include "ratfw/ratfw_version.h"
 
+/* Built with an on-board policy (CMake -DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=...): the
+ * generated policy.h and firmware/policy/ratfw_autonomous.h.  The define must be the same for
+ * every file that includes this header (CMake makes it a public compile definition). */
+#ifdef RATFW_WITH_POLICY
+#include "ratfw_autonomous.h"
+#endif
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -64,7 +71,8 @@ enum ratfw_flag {
     RATFW_FLAG_SEQ_GAP = 1u << 8,
     RATFW_FLAG_ACTION_OVERWRITTEN = 1u << 9,
     RATFW_FLAG_TX_OVERFLOW = 1u << 10,
-    RATFW_FLAG_HANDSHAKE = 1u << 11
+    RATFW_FLAG_HANDSHAKE = 1u << 11,
+    RATFW_FLAG_AUTONOMOUS = 1u << 12
 };
 
 enum ratfw_cmd {
@@ -75,7 +83,9 @@ enum ratfw_cmd {
     RATFW_CMD_GET_CONFIG = 5,
     RATFW_CMD_GET_STATUS = 6,
     RATFW_CMD_RESET_COUNTERS = 7,
-    RATFW_CMD_SITL_RESET = 8 /**< SITL only: seed (param) of the next arm's twin episode */
+    RATFW_CMD_SITL_RESET = 8, /**< SITL only: seed (param) of the next arm's twin episode */
+    RATFW_CMD_AUTO_ENTER = 9, /**< the on-board policy chooses the actions */
+    RATFW_CMD_AUTO_LEAVE = 10 /**< the host's actions count again */
 };
 
 enum ratfw_result {
@@ -100,7 +110,8 @@ enum ratfw_cap {
     RATFW_CAP_CALIBRATION = 1u << 3,
     RATFW_CAP_OBS_LAST = 1u << 4,
     RATFW_CAP_SITL = 1u << 5,      /**< set by the SITL port (ratfw_config_t.port_caps) */
-    RATFW_CAP_SITL_TRUTH = 1u << 6 /**< set by the SITL port: it sends RAT_SITL_TRUTH */
+    RATFW_CAP_SITL_TRUTH = 1u << 6, /**< set by the SITL port: it sends RAT_SITL_TRUTH */
+    RATFW_CAP_POLICY = 1u << 7      /**< built with an on-board policy (RATFW_WITH_POLICY) */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
@@ -184,6 +195,8 @@ typedef struct ratfw_counters {
     uint32_t tx_frames;        /**< frames queued for TX */
     uint32_t tx_dropped;       /**< frames dropped, TX ring full */
     uint32_t watchdog_trips;
+    uint32_t auto_steps;       /**< on-board policy steps */
+    uint32_t auto_nan;         /**< on-board policy outputs that were not finite */
 } ratfw_counters_t;
 
 /** The whole firmware state. Caller-owned; treat the fields as private. */
@@ -222,7 +235,13 @@ typedef struct ratfw {
     uint8_t hil_pending;
     uint8_t invalid_run;    /**< consecutive invalid samples */
     uint8_t sitl_reset;     /**< 1: a RAT_CMD_SITL_RESET is waiting for the port */
+    uint8_t auto_mode;      /**< 1: autonomous mode (RAT_CMD_AUTO_ENTER) */
+    uint8_t pend_auto;      /**< the pending action is the on-board policy's */
+    uint8_t cur_auto;       /**< the executing action is the on-board policy's */
     uint32_t sitl_seed;     /**< its seed */
+#ifdef RATFW_WITH_POLICY
+    ratfw_auto_t autonomous; /**< the on-board loop (firmware/policy/ratfw_autonomous.h) */
+#endif
     uint32_t tx_head;       /**< TX ring write index (free running) */
     uint32_t tx_tail;       /**< TX ring read index (free running) */
     uint8_t tx_ring[RATFW_TX_RING_SIZE];
@@ -301,6 +320,8 @@ uint32_t ratfw_calibration_hash(const ratfw_t *fw);
 uint32_t ratfw_tick_count(const ratfw_t *fw);
 /** RAT_INFO.capabilities: the core's and the port's. */
 uint32_t ratfw_capabilities(const ratfw_t *fw);
+/** Id of the on-board policy (16 hex digits, NUL-terminated), "" if built without one. */
+const char *ratfw_policy_id(void);
 
 #ifdef __cplusplus
 }

@@ -1,0 +1,101 @@
+"""Autonomous mode: the shipped plane policy's C built into the firmware, end to end.
+
+- the firmware's C test of autonomous mode (firmware/policy/tests/test_auto_mode.c) in a
+  firmware built with -DRATFW_WITH_POLICY=ON and the plane policy's generated C;
+- `rat-hil sitl --policy-c DIR` and a supervise-only host (rat_hil.link.supervise): the twin
+  walks forward on the firmware's actions alone, and every on-board action equals
+  onnxruntime's on the firmware's own state to 1e-5, every on-board state the host's
+  make_state + reward to 1e-5;
+- refusals: lockstep, another policy file, a firmware without a policy.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rat_hil import firmware_lib as fl
+from rat_hil.link.errors import FirmwareRefused
+from rat_hil.link.supervise import file_policy_id, supervise_run
+from rat_hil.policies import shipped_policy
+from rat_hil.robot.link import LinkRobot
+from rat_hil.sitl import SitlProcess
+
+pytestmark = pytest.mark.timeout(300)
+
+PLANE = shipped_policy("plane")
+CLUSTERS = 60  # 5 s of on-board control at 60 Hz and N_step 5
+#: on-board action vs onnxruntime on the same state; on-board state vs the host's
+TOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def plane_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    if PLANE is None:
+        pytest.skip("no shipped plane policy")
+    from export.to_c import onnx_to_c
+
+    out = tmp_path_factory.mktemp("plane_c")
+    onnx_to_c(PLANE, out)
+    fl.ensure_built(policy_dir=out)  # before the SITL starts: it must not build on startup
+    return out
+
+
+def test_firmware_c_test_of_autonomous_mode(plane_c: Path) -> None:
+    build = fl.cmake_build(
+        fl.FIRMWARE_DIR / "build" / "pytest-policy", build_type="Debug",
+        targets=("test_auto_mode",),
+        extra=("-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={plane_c}"),
+    )  # fmt: skip
+    proc = subprocess.run([str(build / "policy" / "test_auto_mode")], capture_output=True,
+                          text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert " 0 failures" in proc.stdout
+
+
+def test_onboard_policy_walks_and_matches_onnxruntime(plane_c: Path) -> None:
+    steps: list = []
+    with SitlProcess("plane", "--policy-c", str(plane_c)) as sitl:
+        rep = supervise_run(sitl.path, PLANE, clusters=CLUSTERS, steps=steps)
+        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
+    assert rep.exit_code == 0, rep.message
+    assert rep.policy_id == file_policy_id(PLANE) == rep.policy_file_id
+    assert rep.clusters == CLUSTERS and rep.ramp_clusters == 6
+    ids = [s.cluster.cluster_id for s in steps]
+    assert ids == list(range(ids[0], ids[0] + CLUSTERS))  # one on-board step per cluster
+    assert [s.steps for s in steps] == list(range(1, CLUSTERS + 1))
+    assert not steps[0].state[:9].any()  # the reset cluster: a = 0, r = 0
+    assert all(s.flags == 0 for s in steps)
+    assert rep.onboard_vs_onnxruntime is not None and rep.onboard_vs_onnxruntime <= TOL
+    assert rep.state_vs_host is not None and rep.state_vs_host <= TOL
+    assert rep.forward_distance_m is not None and rep.forward_distance_m > 0.1  # it walked
+    assert rep.firmware["watchdog_trips"] == 0 and rep.firmware["late_clusters"] <= 2
+    moving = np.array([s.action for s in steps[1:]])
+    assert np.ptp(moving, axis=0).max() > 0.5  # a gait, not a pose
+    print(f"on-board: {rep.forward_distance_m:.3f} m in {CLUSTERS} clusters, "
+          f"|a - ort| {rep.onboard_vs_onnxruntime:.2g}, |s - host| {rep.state_vs_host:.2g}")
+
+
+def test_autonomous_mode_refusals(plane_c: Path) -> None:
+    other = shipped_policy("uphill")
+    with SitlProcess("plane", "--policy-c", str(plane_c)) as sitl:
+        with LinkRobot(sitl.path) as robot:  # lockstep (the default): refused
+            assert "policy" in robot.info.capabilities and robot.policy_id
+            robot.reset()
+            with pytest.raises(FirmwareRefused, match="INVALID.*needs free running"):
+                robot.enter_autonomous()
+            assert robot.step(np.zeros(8)).cluster_id == 1  # host actions still work
+        if other is not None and file_policy_id(other) != file_policy_id(PLANE):
+            seen = len(sitl.events)
+            rep = supervise_run(sitl.path, other, clusters=5)
+            assert rep.exit_code == 5 and "not the same policy" in rep.message
+            assert not [e for e in sitl.events[seen:]
+                        if e["event"] == "state" and e["state"] == "ARMED"]  # fmt: skip
+    with SitlProcess("plane") as sitl, LinkRobot(sitl.path, lockstep=False) as robot:
+        assert "policy" not in robot.info.capabilities and robot.policy_id == ""
+        robot.reset()
+        with pytest.raises(FirmwareRefused, match="no on-board policy"):
+            robot.enter_autonomous()
