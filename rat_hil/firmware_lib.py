@@ -160,6 +160,8 @@ class Counters(ct.Structure):
             "watchdog_trips",
             "auto_steps",
             "auto_nan",
+            "rx_timeouts",
+            "repeated_actions",
         )
     ]
 

@@ -92,9 +92,12 @@ def test_garbage_between_frames_changes_nothing(shared_sitl: SitlProcess, refere
     robot.close()
     assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
     assert status.rx_errors >= N_STEPS // 4  # the firmware saw and dropped the junk
-    # a swallowed action was recovered by the host's stall flush, not by a timeout
-    assert 1 <= robot.flushes <= 2 * N_STEPS
-    print(f"garbage: rx_errors {status.rx_errors}, host flushes {robot.flushes}")
+    # a swallowed action was recovered by the firmware's partial-frame timeout within about
+    # a tick (RAT_CAP_RX_TIMEOUT), not by a host flush (none is written) or a host timeout
+    assert "rx_timeout" in robot.info.capabilities and robot.flushes == 0
+    assert status.rx_timeouts >= N_STEPS // 4 - 2
+    print(f"garbage: rx_errors {status.rx_errors}, rx_timeouts {status.rx_timeouts}, "
+          f"host stalls {robot.stalls}")
     assert status.state == 1 or status.state == 2
 
 
@@ -162,15 +165,19 @@ def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: Sit
         state = robot.step(np.zeros(8))
         assert state.cluster_id == k and robot.last_firmware_flags & FW_FLAG_SEQ_GAP
         heartbeat = robot.codec.pack("rat_heartbeat", tick=k, flags=0, node=1, state=0)
-    # a replayed action (its frame sent again after its cluster) runs a second cluster with
-    # the old id; the host skips that stale cluster state and stays on its own ids
+    # a replayed action (its frame sent again after its cluster, or twice in a row) is dropped
+    # by the firmware (its cluster id is the last one taken): no second cluster runs
     write(sent[-1])
-    time.sleep(0.1)  # let the replay land alone (with the next action it is only overwritten)
-    assert robot.step(np.zeros(8)).cluster_id == 11
-    assert robot.stale_clusters == 1
+    time.sleep(0.1)  # let the replay land alone
+    robot.transport.write = lambda data: write(data + data)  # type: ignore[method-assign]
+    assert robot.step(np.zeros(8)).cluster_id == 11  # its frame twice (one sequence number)
+    robot.transport.write = write  # type: ignore[method-assign]
+    assert robot.step(np.zeros(8)).cluster_id == 12
+    assert robot.stale_clusters == 0  # no cluster with an old id came back
     status = robot.request_status()
     robot.close()
     assert status.seq_repeated >= 11
+    assert status.repeated_actions == 2
 
 
 def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:

@@ -461,9 +461,120 @@ static void test_sitl_reset(void)
     CHECK_EQ_INT(ratfw_sitl_take_reset(&fw, &seed), 0);
 }
 
+/* A partial frame that has not completed within about one tick is dropped and its bytes are
+ * parsed again: a good frame swallowed by a garbage start byte is recovered at the second
+ * frame boundary, without any more bytes from the host. */
+static void test_rx_timeout(void)
+{
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s = sample(0.1f);
+    const float a[8] = {0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f};
+    static const uint8_t fake[3] = {MAVLINK_STX, 240u, 0u}; /* a start byte, length 240 */
+    uint32_t errors;
+    setup();
+    arm_over_link();
+    CHECK(ratfw_capabilities(&fw) & RATFW_CAP_RX_TIMEOUT);
+    errors = ratfw_counters(&fw)->rx_errors;
+    CHECK_EQ_INT(ratfw_rx(&fw, fake, sizeof fake), 0);
+    host_action(&host, &fw, 5u, a); /* swallowed by the fake frame */
+    CHECK_EQ_INT(ratfw_counters(&fw)->actions, 0);
+    CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_IDLE); /* frame 1: still waiting */
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_ARMED);
+    CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_TICK); /* frame 2: dropped, re-parsed */
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 1);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_errors, errors + 1u);
+    CHECK_EQ_INT(ratfw_counters(&fw)->actions, 1);
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING);
+    CHECK_EQ_INT(out.cluster_id, 5);
+    CHECK_EQ_INT(out.pulse_us[0], 1900);
+    CHECK_EQ_INT(fw.link.cand_len, 0);
+    /* a frame cut short: the parser is idle again after two frames */
+    host_heartbeat(&host, NULL);
+    ratfw_rx(&fw, host.frame, 7u);
+    CHECK(fw.link.cand_len > 0u);
+    ratfw_step(&fw, &s, &out);
+    CHECK(fw.link.cand_len > 0u);
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(fw.link.cand_len, 0);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 2);
+    host_heartbeat(&host, NULL);
+    CHECK_EQ_INT(ratfw_rx(&fw, host.frame, host.frame_len), 1);
+    /* a frame that completes within the window is not touched */
+    host_heartbeat(&host, NULL);
+    ratfw_rx(&fw, host.frame, 4u);
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(ratfw_rx(&fw, &host.frame[4], (size_t)(host.frame_len - 4u)), 1);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 2);
+}
+
+static void run_ticks(int n)
+{
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s = sample(0.2f);
+    int k;
+    for (k = 0; k < n; ++k) {
+        ratfw_step(&fw, &s, &out);
+    }
+}
+
+/* A repeated RAT_ACTION (the id of the last or the pending action, or a duplicated frame)
+ * is dropped instead of running another cluster. */
+static void test_repeated_action(void)
+{
+    const float a[8] = {0.1f, 0.1f, 0.1f, 0.1f, 0.1f, 0.1f, 0.1f, 0.1f};
+    const mavlink_message_t *m;
+    mavlink_rat_cluster_state_t cs;
+    mavlink_rat_status_t st;
+    setup();
+    host_config(&host, &fw, 0u, 5u, RAT_OBS_MODE_MEAN, 1u, 0u, 0u); /* lockstep */
+    arm_over_link();
+    host_action(&host, &fw, 1u, a);
+    run_ticks(5);
+    CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 1);
+    host_action(&host, &fw, 1u, a); /* replayed after its cluster: dropped */
+    run_ticks(3);
+    CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 1); /* lockstep waits: nothing ran */
+    CHECK_EQ_INT(ratfw_tick_count(&fw), 5);
+    CHECK_EQ_INT(ratfw_counters(&fw)->repeated_actions, 1);
+    host_action(&host, &fw, 2u, a);
+    host_action(&host, &fw, 2u, a); /* the same id twice before the boundary */
+    ratfw_rx(&fw, host.frame, host.frame_len); /* and the same frame (sequence number) again */
+    CHECK_EQ_INT(ratfw_counters(&fw)->repeated_actions, 3);
+    CHECK_EQ_INT(ratfw_counters(&fw)->overwritten_actions, 0);
+    host_clear(&host);
+    run_ticks(5);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_CLUSTER_STATE);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_msg_rat_cluster_state_decode(m, &cs);
+        CHECK_EQ_INT(cs.cluster_id, 2);
+        CHECK(cs.flags & RAT_FLAG_ACTION_REPEATED);
+        CHECK_EQ_INT(cs.flags & RAT_FLAG_ACTION_OVERWRITTEN, 0);
+    }
+    CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 2);
+    host_command(&host, &fw, RAT_CMD_GET_STATUS);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_STATUS);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_msg_rat_status_decode(m, &st);
+        CHECK_EQ_INT(st.repeated_actions, 3);
+        CHECK_EQ_INT(st.rx_timeouts, 0);
+    }
+    /* after a re-arm the ids start again: id 0 and id 1 are new actions */
+    host_command(&host, &fw, RAT_CMD_DISARM);
+    host_command(&host, &fw, RAT_CMD_ARM);
+    host_action(&host, &fw, 1u, a);
+    run_ticks(5);
+    CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 3);
+}
+
 int main(void)
 {
     RUN(test_handshake);
+    RUN(test_rx_timeout);
+    RUN(test_repeated_action);
     RUN(test_sitl_reset);
     RUN(test_clusters_over_link);
     RUN(test_watchdog);

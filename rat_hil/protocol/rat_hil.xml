@@ -64,6 +64,7 @@
       <entry value="1024" name="RAT_FLAG_TX_OVERFLOW"><description>Outgoing frames were dropped because the TX buffer was full.</description></entry>
       <entry value="2048" name="RAT_FLAG_HANDSHAKE"><description>A RAT_HELLO with a matching protocol version was received.</description></entry>
       <entry value="4096" name="RAT_FLAG_AUTONOMOUS"><description>Autonomous mode: the on-board policy chooses the actions; the host supervises.</description></entry>
+      <entry value="8192" name="RAT_FLAG_ACTION_REPEATED"><description>A repeated RAT_ACTION (the cluster id of the last or the pending action, or a repeated sequence number) was dropped.</description></entry>
     </enum>
     <enum name="RAT_FAULT">
       <description>Fault codes.</description>
@@ -102,6 +103,7 @@
       <entry value="16" name="RAT_CAP_OBS_LAST"><description>Observation mode RAT_OBS_MODE_LAST.</description></entry>
       <entry value="32" name="RAT_CAP_SITL"><description>The firmware runs in the SITL against the twin (not a robot); accepts RAT_CMD_SITL_RESET.</description></entry>
       <entry value="64" name="RAT_CAP_SITL_TRUTH"><description>The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.</description></entry>
+      <entry value="256" name="RAT_CAP_RX_TIMEOUT"><description>The parser drops a partial frame that has not completed within about one tick (1 to 2 frames) and re-parses its bytes: no host flush needed.</description></entry>
       <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
     </enum>
     <enum name="RAT_AUTO" bitmask="true">
@@ -262,6 +264,9 @@
       <field type="uint16_t" name="watchdog_trips">Watchdog trips.</field>
       <field type="uint8_t" name="state" enum="RAT_STATE">State.</field>
       <field type="uint8_t" name="fault" enum="RAT_FAULT">Fault code (RAT_FAULT_NONE unless FAULT).</field>
+      <extensions/>
+      <field type="uint32_t" name="rx_timeouts">Partial frames dropped because they did not complete within about one tick (also counted in rx_errors).</field>
+      <field type="uint32_t" name="repeated_actions">Repeated RAT_ACTIONs dropped.</field>
     </message>
     <message id="44040" name="RAT_CALIB_GET">
       <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each).</description>

@@ -49,9 +49,10 @@ STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 RESULT_NAMES = {0: "ACCEPTED", 1: "DENIED", 2: "INVALID", 3: "UNSUPPORTED", 4: "NO_HANDSHAKE"}
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
 CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE = 8, 9, 10
-CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY = 32, 64, 128
+CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY, CAP_RX_TIMEOUT = 32, 64, 128, 256
 _CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last",
-         CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth", CAP_POLICY: "policy"}  # fmt: skip
+         CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth", CAP_POLICY: "policy",
+         CAP_RX_TIMEOUT: "rx_timeout"}  # fmt: skip
 #: RAT_AUTO_ACTION.flags
 AUTO_TRAPPED, AUTO_FALLEN, AUTO_NAN_ACTION = 1, 2, 4
 #: how long to wait for the RAT_SITL_TRUTH that follows a cluster state (same write, normally)
@@ -130,12 +131,14 @@ class LinkRobot(Robot):
         self.last_firmware_flags = 0
         self.stale_clusters = 0  # cluster states for an older action (held or replayed)
         self.late_clusters = 0  # of those, held because our action came late (free running)
-        self.flushes = 0
+        self.flushes = 0  # 280-zero flushes written (firmware without RAT_CAP_RX_TIMEOUT)
+        self.stalls = 0  # waits that stalled (a heartbeat was sent)
         #: no answer for this long while armed: flush the firmware's parser (see _flush)
         self.stall_s = 0.05
         self._rtt: float | None = None  # smoothed step round trip (paced SITL, free running)
         # a partial frame older than this is garbage (3 maximum frames at the baud rate)
         self._partial_age_s = max(0.05, 3 * FLUSH_BYTES * 10 / baud)
+        self._fw_caps = 0  # RAT_INFO.capabilities
         self.is_sitl = False  # RAT_CAP_SITL: the firmware runs against the twin
         self._truth = False  # RAT_CAP_SITL_TRUTH: a RAT_SITL_TRUTH follows every cluster state
         self._inbox: deque[Any] = deque()
@@ -150,6 +153,7 @@ class LinkRobot(Robot):
         try:
             self.transport.open()
             self._fw_info = self._handshake()
+            self._fw_caps = int(self._fw_info.capabilities)
             self.is_sitl = bool(int(self._fw_info.capabilities) & CAP_SITL)
             self._truth = bool(int(self._fw_info.capabilities) & CAP_SITL_TRUTH)
             if int(self._fw_info.capabilities) & CAP_POLICY:
@@ -268,10 +272,14 @@ class LinkRobot(Robot):
         )
 
     def _flush(self) -> None:
-        """Zeros complete any half-parsed (bad) frame in the firmware's parser, which then
-        re-parses the good frames it swallowed; the heartbeat shows the host is alive."""
-        self.flushes += 1
-        self.transport.write(bytes(FLUSH_BYTES))
+        """A stalled wait: a heartbeat shows the host is alive. A firmware without
+        RAT_CAP_RX_TIMEOUT also gets zeros first: they complete any half-parsed (bad) frame in
+        its parser, which then re-parses the good frames it swallowed. A firmware with it drops
+        such a frame by itself within about one tick."""
+        self.stalls += 1
+        if not self._fw_caps & CAP_RX_TIMEOUT:  # (unknown before the handshake: flush)
+            self.flushes += 1
+            self.transport.write(bytes(FLUSH_BYTES))
         self.keepalive()
 
     def _send(self, name: str, **fields: Any) -> None:

@@ -400,6 +400,7 @@ int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out)
         return (int)RATFW_STEP_ERROR;
     }
     fw->calls++;
+    (void)ratfw_link_on_frame(fw); /* a stale partial frame: drop it, re-parse its bytes */
     if (fw->since_rx < 0xFFFFFFFFu) {
         fw->since_rx++;
     }
@@ -701,6 +702,12 @@ int ratfw_set_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_
         fw->cnt.actions_denied++;
         return (int)RATFW_RESULT_DENIED;
     }
+    if ((fw->have_action && cluster_id == fw->action_id) || (fw->pend && cluster_id == fw->pend_id)) {
+        /* the same action again (a replayed or duplicated frame): it must not run a cluster */
+        fw->cnt.repeated_actions++;
+        fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_ACTION_REPEATED);
+        return (int)RATFW_RESULT_DENIED;
+    }
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
         if (!isfinite(action[i])) {
             rejected = 1u;
@@ -803,8 +810,14 @@ void ratfw_core_on_config_set(ratfw_t *fw, const ratfw_config_t *cfg)
     }
 }
 
-void ratfw_core_on_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS])
+void ratfw_core_on_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS],
+                          int repeated)
 {
+    if (repeated && armed_or_running(fw) && !fw->auto_mode) { /* a duplicated frame */
+        fw->cnt.repeated_actions++;
+        fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_ACTION_REPEATED);
+        return;
+    }
     (void)ratfw_set_action(fw, cluster_id, action);
 }
 

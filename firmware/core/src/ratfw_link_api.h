@@ -10,6 +10,9 @@
 /* ---- implemented by the transport -------------------------------------------------------- */
 void ratfw_link_init(ratfw_t *fw);
 size_t ratfw_link_rx(ratfw_t *fw, const uint8_t *bytes, size_t n);
+/** Once per frame (ratfw_tick_begin): ages a partial frame and drops it when it is too old
+ *  (RATFW_RX_PARTIAL_FRAMES), re-parsing its bytes; returns the frames that recovered. */
+size_t ratfw_link_on_frame(ratfw_t *fw);
 void ratfw_link_send_heartbeat(ratfw_t *fw);
 void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce);
 void ratfw_link_send_ack(ratfw_t *fw, uint8_t command, uint8_t result);
@@ -33,7 +36,9 @@ void ratfw_core_on_seq_event(ratfw_t *fw, uint32_t skipped, uint32_t repeated);
 void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce);
 void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param);
 void ratfw_core_on_config_set(ratfw_t *fw, const ratfw_config_t *cfg);
-void ratfw_core_on_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS]);
+/** repeated: the frame had the same sequence number as the host's previous frame. */
+void ratfw_core_on_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS],
+                          int repeated);
 void ratfw_core_on_hil_sensor(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick);
 void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo);
 void ratfw_core_on_calib_set(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal);

@@ -36,6 +36,8 @@ RATFW_SAME(f_over, RATFW_FLAG_ACTION_OVERWRITTEN, RAT_FLAG_ACTION_OVERWRITTEN);
 RATFW_SAME(f_tx, RATFW_FLAG_TX_OVERFLOW, RAT_FLAG_TX_OVERFLOW);
 RATFW_SAME(f_hs, RATFW_FLAG_HANDSHAKE, RAT_FLAG_HANDSHAKE);
 RATFW_SAME(f_auto, RATFW_FLAG_AUTONOMOUS, RAT_FLAG_AUTONOMOUS);
+RATFW_SAME(f_rep, RATFW_FLAG_ACTION_REPEATED, RAT_FLAG_ACTION_REPEATED);
+RATFW_SAME(cap_rxto, RATFW_CAP_RX_TIMEOUT, RAT_CAP_RX_TIMEOUT);
 RATFW_SAME(c_arm, RATFW_CMD_ARM, RAT_CMD_ARM);
 RATFW_SAME(c_disarm, RATFW_CMD_DISARM, RAT_CMD_DISARM);
 RATFW_SAME(c_clear, RATFW_CMD_CLEAR_FAULT, RAT_CMD_CLEAR_FAULT);
@@ -238,6 +240,8 @@ void ratfw_link_send_status(ratfw_t *fw)
     m.watchdog_trips = (uint16_t)(c->watchdog_trips > 0xFFFFu ? 0xFFFFu : c->watchdog_trips);
     m.state = fw->state;
     m.fault = fw->fault;
+    m.rx_timeouts = c->rx_timeouts;
+    m.repeated_actions = c->repeated_actions;
     (void)mavlink_msg_rat_status_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
@@ -289,30 +293,35 @@ void ratfw_link_init(ratfw_t *fw)
     L->tx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
 }
 
-static void track_seq(ratfw_t *fw, uint8_t seq)
+/* Returns 1 if the frame repeats the previous host frame's sequence number. */
+static int track_seq(ratfw_t *fw, uint8_t seq)
 {
     ratfw_link_t *L = &fw->link;
+    int repeated = 0;
     if (L->have_seq) {
         uint8_t expected = (uint8_t)(L->last_seq + 1u);
         if (seq == L->last_seq) {
             ratfw_core_on_seq_event(fw, 0u, 1u);
+            repeated = 1;
         } else if (seq != expected) {
             ratfw_core_on_seq_event(fw, (uint32_t)(uint8_t)(seq - expected), 0u);
         }
     }
     L->last_seq = seq;
     L->have_seq = 1u;
+    return repeated;
 }
 
 static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
 {
+    int repeated;
     if ((msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u || msg->sysid == fw->cfg.system_id) {
         /* signing is not used on this link; our own system id is an echo */
         fw->cnt.rx_ignored++;
         return;
     }
     fw->cnt.rx_frames++;
-    track_seq(fw, msg->seq);
+    repeated = track_seq(fw, msg->seq);
     ratfw_core_on_host_frame(fw);
 
     switch (msg->msgid) {
@@ -346,7 +355,7 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
     case MAVLINK_MSG_ID_RAT_ACTION: {
         mavlink_rat_action_t m;
         mavlink_msg_rat_action_decode(msg, &m);
-        ratfw_core_on_action(fw, m.cluster_id, m.action);
+        ratfw_core_on_action(fw, m.cluster_id, m.action, repeated);
         break;
     }
     case MAVLINK_MSG_ID_RAT_HIL_SENSOR: {
@@ -417,6 +426,9 @@ static void parse_byte(ratfw_t *fw, uint8_t c, size_t *frames)
 {
     ratfw_link_t *L = &fw->link;
     uint8_t r;
+    if (L->cand_len == 0u) {
+        L->cand_age = 0u; /* a new candidate starts now */
+    }
     if (L->cand_len < (uint16_t)RATFW_LINK_FRAME_MAX) {
         L->cand[L->cand_len++] = c;
     }
@@ -459,4 +471,27 @@ size_t ratfw_link_rx(ratfw_t *fw, const uint8_t *bytes, size_t n)
         parse_byte(fw, c, &frames);
     }
     return frames;
+}
+
+size_t ratfw_link_on_frame(ratfw_t *fw)
+{
+    ratfw_link_t *L = &fw->link;
+    if (L->cand_len == 0u) {
+        return 0u; /* idle: nothing half-received */
+    }
+    if (L->cand_age < 0xFFu) {
+        L->cand_age++;
+    }
+    if (L->cand_age < (uint8_t)RATFW_RX_PARTIAL_FRAMES) {
+        return 0u;
+    }
+    /* The frame has not completed within about one tick: a garbage start byte (perhaps with a
+       large length byte) or a frame cut short. Drop it and parse its bytes again, so that a
+       good frame it swallowed is recovered now instead of when enough bytes have arrived. */
+    fw->cnt.rx_errors++;
+    fw->cnt.rx_timeouts++;
+    L->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
+    requeue_candidate(L);
+    L->cand_len = 0u;
+    return ratfw_link_rx(fw, L->cand, 0u);
 }

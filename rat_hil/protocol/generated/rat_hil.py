@@ -443,8 +443,10 @@ RAT_FLAG_HANDSHAKE = 2048
 enums["RAT_FLAG"][2048] = EnumEntry("RAT_FLAG_HANDSHAKE", """A RAT_HELLO with a matching protocol version was received.""")
 RAT_FLAG_AUTONOMOUS = 4096
 enums["RAT_FLAG"][4096] = EnumEntry("RAT_FLAG_AUTONOMOUS", """Autonomous mode: the on-board policy chooses the actions; the host supervises.""")
-RAT_FLAG_ENUM_END = 4097
-enums["RAT_FLAG"][4097] = EnumEntry("RAT_FLAG_ENUM_END", """""")
+RAT_FLAG_ACTION_REPEATED = 8192
+enums["RAT_FLAG"][8192] = EnumEntry("RAT_FLAG_ACTION_REPEATED", """A repeated RAT_ACTION (the cluster id of the last or the pending action, or a repeated sequence number) was dropped.""")
+RAT_FLAG_ENUM_END = 8193
+enums["RAT_FLAG"][8193] = EnumEntry("RAT_FLAG_ENUM_END", """""")
 
 # RAT_FAULT
 enums["RAT_FAULT"] = Enum()
@@ -521,8 +523,10 @@ RAT_CAP_SITL_TRUTH = 64
 enums["RAT_CAP"][64] = EnumEntry("RAT_CAP_SITL_TRUTH", """The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.""")
 RAT_CAP_POLICY = 128
 enums["RAT_CAP"][128] = EnumEntry("RAT_CAP_POLICY", """The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.""")
-RAT_CAP_ENUM_END = 129
-enums["RAT_CAP"][129] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_RX_TIMEOUT = 256
+enums["RAT_CAP"][256] = EnumEntry("RAT_CAP_RX_TIMEOUT", """The parser drops a partial frame that has not completed within about one tick (1 to 2 frames) and re-parses its bytes: no host flush needed.""")
+RAT_CAP_ENUM_END = 257
+enums["RAT_CAP"][257] = EnumEntry("RAT_CAP_ENUM_END", """""")
 
 # RAT_AUTO
 enums["RAT_AUTO"] = Enum()
@@ -1201,22 +1205,22 @@ class MAVLink_rat_status_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_RAT_STATUS
     msgname = "RAT_STATUS"
-    fieldnames = ["tick", "rx_frames", "rx_errors", "seq_skipped", "seq_repeated", "late_clusters", "rejected_actions", "tx_dropped", "flags", "watchdog_trips", "state", "fault"]
-    ordered_fieldnames = ["tick", "rx_frames", "rx_errors", "seq_skipped", "seq_repeated", "late_clusters", "rejected_actions", "tx_dropped", "flags", "watchdog_trips", "state", "fault"]
-    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fieldnames = ["tick", "rx_frames", "rx_errors", "seq_skipped", "seq_repeated", "late_clusters", "rejected_actions", "tx_dropped", "flags", "watchdog_trips", "state", "fault", "rx_timeouts", "repeated_actions"]
+    ordered_fieldnames = ["tick", "rx_frames", "rx_errors", "seq_skipped", "seq_repeated", "late_clusters", "rejected_actions", "tx_dropped", "flags", "watchdog_trips", "state", "fault", "rx_timeouts", "repeated_actions"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "uint32_t", "uint32_t"]
     fielddisplays_by_name: Dict[str, str] = {"flags": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"flags": "RAT_FLAG", "state": "RAT_STATE", "fault": "RAT_FAULT"}
     fieldunits_by_name: Dict[str, str] = {}
-    native_format = bytearray(b"<IIIIIIIIHHBB")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<IIIIIIIIHHBBII")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 193
-    unpacker = struct.Struct("<IIIIIIIIHHBB")
+    unpacker = struct.Struct("<IIIIIIIIHHBBII")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, tick: int, rx_frames: int, rx_errors: int, seq_skipped: int, seq_repeated: int, late_clusters: int, rejected_actions: int, tx_dropped: int, flags: int, watchdog_trips: int, state: int, fault: int):
+    def __init__(self, tick: int, rx_frames: int, rx_errors: int, seq_skipped: int, seq_repeated: int, late_clusters: int, rejected_actions: int, tx_dropped: int, flags: int, watchdog_trips: int, state: int, fault: int, rx_timeouts: int = 0, repeated_actions: int = 0):
         MAVLink_message.__init__(self, MAVLink_rat_status_message.id, MAVLink_rat_status_message.msgname)
         self._fieldnames = MAVLink_rat_status_message.fieldnames
         self._instance_field = MAVLink_rat_status_message.instance_field
@@ -1233,9 +1237,11 @@ class MAVLink_rat_status_message(MAVLink_message):
         self.watchdog_trips = watchdog_trips
         self.state = state
         self.fault = fault
+        self.rx_timeouts = rx_timeouts
+        self.repeated_actions = repeated_actions
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.tick, self.rx_frames, self.rx_errors, self.seq_skipped, self.seq_repeated, self.late_clusters, self.rejected_actions, self.tx_dropped, self.flags, self.watchdog_trips, self.state, self.fault), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.tick, self.rx_frames, self.rx_errors, self.seq_skipped, self.seq_repeated, self.late_clusters, self.rejected_actions, self.tx_dropped, self.flags, self.watchdog_trips, self.state, self.fault, self.rx_timeouts, self.repeated_actions), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -2256,7 +2262,7 @@ class MAVLink(object):
         """
         self.send(self.rat_statustext_encode(tick, severity, text), force_mavlink1=force_mavlink1)
 
-    def rat_status_encode(self, tick: int, rx_frames: int, rx_errors: int, seq_skipped: int, seq_repeated: int, late_clusters: int, rejected_actions: int, tx_dropped: int, flags: int, watchdog_trips: int, state: int, fault: int) -> MAVLink_rat_status_message:
+    def rat_status_encode(self, tick: int, rx_frames: int, rx_errors: int, seq_skipped: int, seq_repeated: int, late_clusters: int, rejected_actions: int, tx_dropped: int, flags: int, watchdog_trips: int, state: int, fault: int, rx_timeouts: int = 0, repeated_actions: int = 0) -> MAVLink_rat_status_message:
         """
         Firmware -> host: state and counters, 1 Hz with the heartbeat and on
         RAT_CMD_GET_STATUS.
@@ -2273,11 +2279,13 @@ class MAVLink(object):
         watchdog_trips            : Watchdog trips. (type:uint16_t)
         state                     : State. (type:uint8_t, values:RAT_STATE)
         fault                     : Fault code (RAT_FAULT_NONE unless FAULT). (type:uint8_t, values:RAT_FAULT)
+        rx_timeouts               : Partial frames dropped because they did not complete within about one tick (also counted in rx_errors). (type:uint32_t)
+        repeated_actions          : Repeated RAT_ACTIONs dropped. (type:uint32_t)
 
         """
-        return MAVLink_rat_status_message(tick, rx_frames, rx_errors, seq_skipped, seq_repeated, late_clusters, rejected_actions, tx_dropped, flags, watchdog_trips, state, fault)
+        return MAVLink_rat_status_message(tick, rx_frames, rx_errors, seq_skipped, seq_repeated, late_clusters, rejected_actions, tx_dropped, flags, watchdog_trips, state, fault, rx_timeouts, repeated_actions)
 
-    def rat_status_send(self, tick: int, rx_frames: int, rx_errors: int, seq_skipped: int, seq_repeated: int, late_clusters: int, rejected_actions: int, tx_dropped: int, flags: int, watchdog_trips: int, state: int, fault: int, force_mavlink1: bool = False) -> None:
+    def rat_status_send(self, tick: int, rx_frames: int, rx_errors: int, seq_skipped: int, seq_repeated: int, late_clusters: int, rejected_actions: int, tx_dropped: int, flags: int, watchdog_trips: int, state: int, fault: int, rx_timeouts: int = 0, repeated_actions: int = 0, force_mavlink1: bool = False) -> None:
         """
         Firmware -> host: state and counters, 1 Hz with the heartbeat and on
         RAT_CMD_GET_STATUS.
@@ -2294,9 +2302,11 @@ class MAVLink(object):
         watchdog_trips            : Watchdog trips. (type:uint16_t)
         state                     : State. (type:uint8_t, values:RAT_STATE)
         fault                     : Fault code (RAT_FAULT_NONE unless FAULT). (type:uint8_t, values:RAT_FAULT)
+        rx_timeouts               : Partial frames dropped because they did not complete within about one tick (also counted in rx_errors). (type:uint32_t)
+        repeated_actions          : Repeated RAT_ACTIONs dropped. (type:uint32_t)
 
         """
-        self.send(self.rat_status_encode(tick, rx_frames, rx_errors, seq_skipped, seq_repeated, late_clusters, rejected_actions, tx_dropped, flags, watchdog_trips, state, fault), force_mavlink1=force_mavlink1)
+        self.send(self.rat_status_encode(tick, rx_frames, rx_errors, seq_skipped, seq_repeated, late_clusters, rejected_actions, tx_dropped, flags, watchdog_trips, state, fault, rx_timeouts, repeated_actions), force_mavlink1=force_mavlink1)
 
     def rat_calib_get_encode(self, servo: int) -> MAVLink_rat_calib_get_message:
         """

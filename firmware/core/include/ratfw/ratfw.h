@@ -43,6 +43,13 @@ extern "C" {
 #define RATFW_WATCHDOG_MS_DEFAULT 250u
 /** Consecutive non-finite sensor samples that fault an armed or running firmware. */
 #define RATFW_SENSOR_FAULT_TICKS 5u
+/** A partial frame is dropped (and its bytes after the start byte re-parsed) at the
+ *  RATFW_RX_PARTIAL_FRAMES-th frame (ratfw_tick_begin) after its start byte arrived: after 1
+ *  to 2 ticks with the default 2.  Host frames must therefore arrive within one tick: at
+ *  60 Hz the largest (RAT_HIL_SENSOR, 85 bytes) needs >= 51 kbaud. */
+#ifndef RATFW_RX_PARTIAL_FRAMES
+#define RATFW_RX_PARTIAL_FRAMES 2u
+#endif
 /** Size of the TX ring in bytes; a power of two. Override with -DRATFW_TX_RING_SIZE=... */
 #ifndef RATFW_TX_RING_SIZE
 #define RATFW_TX_RING_SIZE 2048u
@@ -72,7 +79,8 @@ enum ratfw_flag {
     RATFW_FLAG_ACTION_OVERWRITTEN = 1u << 9,
     RATFW_FLAG_TX_OVERFLOW = 1u << 10,
     RATFW_FLAG_HANDSHAKE = 1u << 11,
-    RATFW_FLAG_AUTONOMOUS = 1u << 12
+    RATFW_FLAG_AUTONOMOUS = 1u << 12,
+    RATFW_FLAG_ACTION_REPEATED = 1u << 13
 };
 
 enum ratfw_cmd {
@@ -111,12 +119,13 @@ enum ratfw_cap {
     RATFW_CAP_OBS_LAST = 1u << 4,
     RATFW_CAP_SITL = 1u << 5,      /**< set by the SITL port (ratfw_config_t.port_caps) */
     RATFW_CAP_SITL_TRUTH = 1u << 6, /**< set by the SITL port: it sends RAT_SITL_TRUTH */
-    RATFW_CAP_POLICY = 1u << 7      /**< built with an on-board policy (RATFW_WITH_POLICY) */
+    RATFW_CAP_POLICY = 1u << 7,     /**< built with an on-board policy (RATFW_WITH_POLICY) */
+    RATFW_CAP_RX_TIMEOUT = 1u << 8  /**< partial frames time out (RATFW_RX_PARTIAL_FRAMES) */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
-     RATFW_CAP_OBS_LAST)
+     RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT)
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
@@ -197,6 +206,8 @@ typedef struct ratfw_counters {
     uint32_t watchdog_trips;
     uint32_t auto_steps;       /**< on-board policy steps */
     uint32_t auto_nan;         /**< on-board policy outputs that were not finite */
+    uint32_t rx_timeouts;      /**< partial frames dropped by the timeout (in rx_errors too) */
+    uint32_t repeated_actions; /**< repeated RAT_ACTIONs dropped */
 } ratfw_counters_t;
 
 /** The whole firmware state. Caller-owned; treat the fields as private. */
@@ -300,7 +311,9 @@ int ratfw_sitl_take_reset(ratfw_t *fw, uint32_t *seed);
  *  watchdog_ticks); only while DISARMED. Returns RATFW_RESULT_*. */
 int ratfw_set_config(ratfw_t *fw, const ratfw_config_t *cfg);
 /** RAT_ACTION: becomes the pending action (taken at the next cluster boundary).
- *  Non-finite values: accepted but flagged rejected (the last valid action is held). */
+ *  Non-finite values: accepted but flagged rejected (the last valid action is held).
+ *  A repeat (the cluster id of the action taken last or of the pending one) is dropped:
+ *  RATFW_RESULT_DENIED, counted in repeated_actions, flagged ACTION_REPEATED. */
 int ratfw_set_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_N_SERVOS]);
 /** RAT_CALIB_SET; only while DISARMED. Returns RATFW_RESULT_*. */
 int ratfw_set_calibration(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal);

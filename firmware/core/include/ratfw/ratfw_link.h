@@ -38,6 +38,7 @@ typedef struct ratfw_link {
     uint16_t cand_len;
     uint16_t requeue_len;
     uint16_t requeue_pos;
+    uint8_t cand_age;  /**< frames (ratfw_tick_begin) since the candidate's start byte */
     uint8_t last_seq;  /**< sequence number of the last host frame */
     uint8_t have_seq;  /**< 1 once a host frame was seen */
 } ratfw_link_t;
