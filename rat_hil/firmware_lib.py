@@ -129,6 +129,7 @@ class Config(ct.Structure):
         ("robot_id", ct.c_uint32),
         ("port_caps", ct.c_uint32),
         ("watchdog_ticks", ct.c_uint16),
+        ("arm_slew_us", ct.c_uint16),
         ("n_step", ct.c_uint8),
         ("obs_mode", ct.c_uint8),
         ("lockstep", ct.c_uint8),
@@ -340,6 +341,7 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_sitl_take_reset": (ct.c_int, [p, ct.POINTER(ct.c_uint32)]),
         "ratfw_capabilities": (ct.c_uint32, [p]),
         "ratfw_policy_id": (ct.c_char_p, []),
+        "ratfw_frames_since_host": (ct.c_uint32, [p]),
         "ratfw_set_config": (ct.c_int, [p, ct.POINTER(Config)]),
         "ratfw_set_action": (ct.c_int, [p, ct.c_uint32, ct.POINTER(ct.c_float)]),
         "ratfw_set_calibration": (ct.c_int, [p, ct.c_uint8, ct.POINTER(ServoCal)]),
@@ -727,6 +729,11 @@ class Firmware:
     @property
     def calibration_hash(self) -> int:
         return int(self._lib.ratfw_calibration_hash(self._fw))
+
+    @property
+    def frames_since_host(self) -> int:
+        """Watchdog frames since the last valid host frame (not the lockstep cluster ticks)."""
+        return int(self._lib.ratfw_frames_since_host(self._fw))
 
     @property
     def policy_id(self) -> str:

@@ -222,6 +222,7 @@ class Sitl:
             frame=self.frames, tick=self.fw.tick_count, frames_since_host=since,
             seconds_since_host=since_s, watchdog_trips=self.fw.counters["watchdog_trips"],
             watchdog_ticks=int(self.fw.config["watchdog_ticks"]),
+            watchdog_frames=self.fw.frames_since_host,
         )  # fmt: skip
         if new == STATE_ARMED and old in (STATE_DISARMED, STATE_FAULT):
             self._new_episode()

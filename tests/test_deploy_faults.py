@@ -212,6 +212,7 @@ def test_host_killed_the_watchdog_disarms(
         watchdog = int(event["watchdog_ticks"])
     assert event["watchdog_trips"] == 1
     assert event["frames_since_host"] <= watchdog == 15  # 250 ms at 60 Hz
+    assert event["watchdog_frames"] == watchdog  # free running: every frame counts
     assert event["seconds_since_host"] <= watchdog / 60 + 0.1
     assert event["t"] - t_kill < 0.5  # both clocks are CLOCK_MONOTONIC
     # the log of a SIGKILLed deploy: every cluster up to the last flushed one (about 12 by now)

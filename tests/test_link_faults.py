@@ -193,11 +193,15 @@ def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:
         lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
     )
     assert event["watchdog_trips"] == 1
-    assert event["frames_since_host"] <= wd  # within the stated watchdog, in firmware ticks
-    # lockstep: the cluster's ticks after the last action run faster than wall time, the rest
-    # of the frames are paced at 60 Hz (docs/timing.md), so the wall time is at most wd ticks
+    assert event["watchdog_frames"] == wd  # exactly the stated watchdog, in firmware frames
+    # lockstep: the cluster's ticks after the last action run faster than wall time and do
+    # not count; the waiting frames are paced at 60 Hz (docs/timing.md), so the wall time is
+    # the watchdog's, wd / 60 s
     n_step = robot.info.n_step
-    assert 0.9 * (wd - n_step - 1) / 60 <= event["seconds_since_host"] <= wd / 60 + 0.25
+    assert event["frames_since_host"] <= wd + n_step - 1  # the SITL's frames: all of them
+    assert 0.9 * (wd - 1) / 60 <= event["seconds_since_host"] <= wd / 60 + 0.25
+    print(f"watchdog: {event['watchdog_frames']} counted frames, {event['frames_since_host']} "
+          f"SITL frames, {event['seconds_since_host']} s after the last host frame")
     assert time.monotonic() - t0 < 1.0
     with pytest.raises(LinkError, match="DISARMED.*watchdog"):
         robot.step(np.zeros(8))  # the host learns it at once, with the firmware's reason
@@ -215,7 +219,7 @@ def test_host_closing_the_link_mid_run_disarms_the_firmware(own_sitl: SitlProces
     event = own_sitl.wait_event(
         lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
     )
-    assert event["watchdog_trips"] == 1 and event["frames_since_host"] <= 15
+    assert event["watchdog_trips"] == 1 and event["watchdog_frames"] == 15
     with pytest.raises(LinkClosed):
         robot.step(np.zeros(8))
     robot.close()
@@ -240,7 +244,7 @@ def test_link_closed_by_the_robot_side_raises_and_the_firmware_disarms(
     event = own_sitl.wait_event(
         lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
     )
-    assert event["watchdog_trips"] == 1 and event["frames_since_host"] <= 15
+    assert event["watchdog_trips"] == 1 and event["watchdog_frames"] == 15
     robot.close()
 
 

@@ -170,6 +170,20 @@ def test_message_ids_private_and_unique() -> None:
     assert set(protocol.HOST_TO_FIRMWARE) | set(protocol.FIRMWARE_TO_HOST) == set(ids)
 
 
+def test_docs_message_table_matches_the_dialect() -> None:
+    """docs/protocol.md section 3 lists every message with its id and maximum payload size."""
+    size = {"uint8_t": 1, "int8_t": 1, "char": 1, "uint16_t": 2, "int16_t": 2, "uint32_t": 4,
+            "int32_t": 4, "float": 4, "double": 8, "uint64_t": 8, "int64_t": 8}  # fmt: skip
+    text = (REPO / "docs" / "protocol.md").read_text()
+    rows = re.findall(r"^\| (\d{5}) \| (RAT_\w+) \| [^|]+ \| (\d+) \|", text, re.M)
+    documented = {name: (int(mid), int(n)) for mid, name, n in rows}
+    actual = {}
+    for mid, cls in dialect.mavlink_map.items():
+        n = sum(size[t] * (a or 1) for t, a in zip(cls.fieldtypes, cls.array_lengths, strict=True))
+        actual[cls.msgname] = (mid, n)
+    assert documented == actual, "docs/protocol.md section 3 table is out of date"
+
+
 def test_protocol_constants() -> None:
     assert protocol.PROTOCOL_VERSION == dialect.RAT_PROTOCOL_VERSION == 1
     assert firmware_lib.PROTOCOL_VERSION == protocol.PROTOCOL_VERSION

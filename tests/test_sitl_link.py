@@ -70,6 +70,8 @@ def test_env_runs_unchanged_on_link_robot(sitl: SitlProcess) -> None:
     info = robot.info
     assert (info.n_servos, info.n_step, info.tick_hz, info.protocol_version) == (8, 5, 60.0, 1)
     assert info.version.startswith("ratfw/") and "lockstep" in info.capabilities
+    # RAT_INFO/RAT_CONFIG mirrored: the SITL, configured for lockstep
+    assert {"sitl", "sitl_truth", "lockstep_active", "rx_timeout"} <= info.capabilities
     env = RatEnv(robot=robot)
     obs, info0 = env.reset(seed=3)
     assert obs.shape == (23,) and obs.dtype == np.float32 and info0["cluster_id"] == 0
@@ -161,6 +163,7 @@ def test_silent_port_times_out_within_bound(tmp_path: Path) -> None:
 def test_realtime_free_running_paces_and_flags_late_actions() -> None:
     with SitlProcess("plane", "--realtime") as proc:
         robot = LinkRobot(proc.path, lockstep=False)
+        assert "lockstep_active" not in robot.info.capabilities
         robot.reset()
         t0 = time.monotonic()
         for k in range(1, 13):

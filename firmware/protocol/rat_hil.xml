@@ -104,6 +104,7 @@
       <entry value="32" name="RAT_CAP_SITL"><description>The firmware runs in the SITL against the twin (not a robot); accepts RAT_CMD_SITL_RESET.</description></entry>
       <entry value="64" name="RAT_CAP_SITL_TRUTH"><description>The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.</description></entry>
       <entry value="256" name="RAT_CAP_RX_TIMEOUT"><description>The parser drops a partial frame that has not completed within about one tick (1 to 2 frames) and re-parses its bytes: no host flush needed.</description></entry>
+      <entry value="512" name="RAT_CAP_ARM_SLEW"><description>Arming can slew the servos to neutral at a limited rate (RAT_CONFIG_SET.arm_slew_us).</description></entry>
       <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
     </enum>
     <enum name="RAT_AUTO" bitmask="true">
@@ -150,6 +151,7 @@
       <field type="uint8_t" name="state" enum="RAT_STATE">Current state.</field>
       <extensions/>
       <field type="char[16]" name="policy_id">Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY).</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Current status flags (LOCKSTEP: lockstep is on; HANDSHAKE, WATCHDOG, FAULT, AUTONOMOUS).</field>
     </message>
     <message id="44003" name="RAT_COMMAND">
       <description>Host -> firmware: state machine and housekeeping commands. Answered by RAT_COMMAND_ACK.</description>
@@ -173,6 +175,8 @@
       <field type="uint8_t" name="lockstep">1 = lockstep (wait for each action), 0 = free running (hold and flag).</field>
       <field type="uint8_t" name="telemetry">1 = send RAT_TICK_TELEMETRY every tick, 0 = off.</field>
       <field type="uint8_t" name="hil">1 = send RAT_HIL_SERVO every tick, 0 = off.</field>
+      <extensions/>
+      <field type="uint16_t" name="arm_slew_us" units="us">Arm slew: after an arm the pulses move from where they were last commanded to neutral (and to the first actions) by at most this much per tick; 0 = jump (default).</field>
     </message>
     <message id="44006" name="RAT_CONFIG">
       <description>Firmware -> host: the effective run configuration.</description>
@@ -183,6 +187,8 @@
       <field type="uint8_t" name="lockstep">Lockstep on/off.</field>
       <field type="uint8_t" name="telemetry">Per-tick telemetry on/off.</field>
       <field type="uint8_t" name="hil">RAT_HIL_SERVO on/off.</field>
+      <extensions/>
+      <field type="uint16_t" name="arm_slew_us" units="us">Arm slew per tick (0 = jump).</field>
     </message>
     <message id="44010" name="RAT_ACTION">
       <description>Host -> firmware: the action of one cluster. Taken at the next cluster boundary; the newest one wins.</description>

@@ -83,7 +83,8 @@ static uint16_t random_frame(uint8_t *buf)
                                                (uint16_t)rnd_below(100u),
                                                (uint8_t)rnd_below(20u), (uint8_t)rnd_below(3u),
                                                (uint8_t)rnd_below(3u), (uint8_t)rnd_below(3u),
-                                               (uint8_t)rnd_below(3u));
+                                               (uint8_t)rnd_below(3u),
+                                               (uint16_t)(rnd_below(2u) ? 0u : rnd_below(200u)));
         break;
     case 5:
     case 6:

@@ -71,12 +71,19 @@ static uint16_t host_action(host_t *h, ratfw_t *fw, uint32_t id, const float a[8
     return host_finish(h, fw);
 }
 
+static uint16_t host_config_slew(host_t *h, ratfw_t *fw, uint16_t wd, uint8_t n_step,
+                                 uint8_t obs, uint8_t lockstep, uint8_t telemetry, uint8_t hil,
+                                 uint16_t arm_slew_us)
+{
+    mavlink_msg_rat_config_set_pack_status(HOST_IDS(h), wd, n_step, obs, lockstep, telemetry,
+                                           hil, arm_slew_us);
+    return host_finish(h, fw);
+}
+
 static uint16_t host_config(host_t *h, ratfw_t *fw, uint16_t wd, uint8_t n_step, uint8_t obs,
                             uint8_t lockstep, uint8_t telemetry, uint8_t hil)
 {
-    mavlink_msg_rat_config_set_pack_status(HOST_IDS(h), wd, n_step, obs, lockstep, telemetry,
-                                           hil);
-    return host_finish(h, fw);
+    return host_config_slew(h, fw, wd, n_step, obs, lockstep, telemetry, hil, 0u);
 }
 
 /* Collect every frame the firmware queued. */

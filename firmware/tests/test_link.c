@@ -570,9 +570,99 @@ static void test_repeated_action(void)
     CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 3);
 }
 
+/* Lockstep: the ticks inside a cluster run as fast as the SITL's physics and do not count
+ * towards the watchdog, so it may be shorter than a cluster; the waiting frames count. */
+static void test_lockstep_watchdog(void)
+{
+    const float a[8] = {0.2f, 0.2f, 0.2f, 0.2f, 0.2f, 0.2f, 0.2f, 0.2f};
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s = sample(0.0f);
+    const mavlink_message_t *m;
+    mavlink_rat_info_t info;
+    int k;
+    setup();
+    host_config(&host, &fw, 3u, 8u, RAT_OBS_MODE_MEAN, 1u, 0u, 0u); /* watchdog 3 < n_step 8 */
+    arm_over_link();
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 1u);
+    host_drain(&host, &fw);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_INFO);
+    CHECK(m != NULL);
+    if (m != NULL) {
+        mavlink_msg_rat_info_decode(m, &info);
+        CHECK(info.flags & RAT_FLAG_LOCKSTEP);
+        CHECK(info.flags & RAT_FLAG_HANDSHAKE);
+    }
+    host_action(&host, &fw, 1u, a);
+    for (k = 0; k < 8; ++k) {
+        CHECK(ratfw_step(&fw, &s, &out) != RATFW_STEP_WAITING);
+    }
+    CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 1);
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING); /* 8 ticks, only the first counted */
+    CHECK_EQ_INT(ratfw_frames_since_host(&fw), 1);
+    CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_WAITING); /* 2 */
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING);
+    ratfw_step(&fw, &s, &out); /* 3: trips */
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_DISARMED);
+    CHECK_EQ_INT(ratfw_counters(&fw)->watchdog_trips, 1);
+}
+
+/* Arm slew: with arm_slew_us set, a re-arm moves the pulses from where they were last
+ * commanded to neutral by at most arm_slew_us per tick; without it, they jump. */
+static void test_arm_slew(void)
+{
+    const float up[8] = {1.0f, -1.0f, 0.5f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    const float zero[8] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s = sample(0.0f);
+    int k;
+    setup();
+    host_config_slew(&host, &fw, 0u, 5u, RAT_OBS_MODE_MEAN, 0u, 0u, 0u, 100u);
+    host_drain(&host, &fw);
+    CHECK_EQ_INT(ratfw_config(&fw)->arm_slew_us, 100);
+    arm_over_link();
+    ratfw_step(&fw, &s, &out); /* first arm since boot: nothing known, neutral */
+    CHECK_EQ_INT(out.pulse_us[0], 1500);
+    host_action(&host, &fw, 1u, up);
+    for (k = 0; k < 5; ++k) {
+        ratfw_step(&fw, &s, &out);
+    }
+    CHECK_EQ_INT(out.pulse_us[0], 2300);
+    CHECK_EQ_INT(out.pulse_us[1], 700);
+    host_command(&host, &fw, RAT_CMD_DISARM);
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(out.pulse_us[0], 0);
+    host_command(&host, &fw, RAT_CMD_ARM);
+    for (k = 1; k <= 8; ++k) { /* free running, ARMED: the slew runs on the idle ticks */
+        ratfw_step(&fw, &s, &out);
+        CHECK_EQ_INT(out.pulse_us[0], 2300 - 100 * k);
+        CHECK_EQ_INT(out.pulse_us[1], 700 + 100 * k);
+        CHECK_EQ_INT(out.pulse_us[2], k <= 4 ? 1900 - 100 * k : 1500);
+        CHECK_NEAR(out.angle_rad[0], ((float)out.pulse_us[0] - 1500.0f) / (800.0f / 1.5707964f),
+                   1e-5);
+    }
+    CHECK_EQ_INT(fw.slewing, 0);
+    host_action(&host, &fw, 2u, up); /* after the slew: actions are not rate limited */
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(out.pulse_us[0], 2300);
+    /* a slew still running when the first action comes: it goes on towards the action */
+    host_command(&host, &fw, RAT_CMD_DISARM);
+    host_command(&host, &fw, RAT_CMD_ARM);
+    host_action(&host, &fw, 0u, zero);
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(out.pulse_us[0], 2200);
+    /* without the slew the pulses jump */
+    host_command(&host, &fw, RAT_CMD_DISARM);
+    host_config_slew(&host, &fw, 0u, 5u, RAT_OBS_MODE_MEAN, 0u, 0u, 0u, 0u);
+    host_command(&host, &fw, RAT_CMD_ARM);
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(out.pulse_us[0], 1500);
+}
+
 int main(void)
 {
     RUN(test_handshake);
+    RUN(test_lockstep_watchdog);
+    RUN(test_arm_slew);
     RUN(test_rx_timeout);
     RUN(test_repeated_action);
     RUN(test_sitl_reset);

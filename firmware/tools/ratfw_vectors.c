@@ -561,7 +561,7 @@ static int cmd_session(void)
                                       RAT_PROTOCOL_VERSION);
     session_host("host");
     mavlink_msg_rat_config_set_pack_status(255u, 190u, &host_st, &host_msg, 0u, 3u,
-                                           RAT_OBS_MODE_MEAN, 1u, 1u, 1u);
+                                           RAT_OBS_MODE_MEAN, 1u, 1u, 1u, 0u);
     session_host("host");
     mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_ARM, 0u);
     session_host("host");

@@ -49,10 +49,12 @@ STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 RESULT_NAMES = {0: "ACCEPTED", 1: "DENIED", 2: "INVALID", 3: "UNSUPPORTED", 4: "NO_HANDSHAKE"}
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
 CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE = 8, 9, 10
-CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY, CAP_RX_TIMEOUT = 32, 64, 128, 256
+CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY, CAP_RX_TIMEOUT, CAP_ARM_SLEW = 32, 64, 128, 256, 512
 _CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last",
          CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth", CAP_POLICY: "policy",
-         CAP_RX_TIMEOUT: "rx_timeout"}  # fmt: skip
+         CAP_RX_TIMEOUT: "rx_timeout", CAP_ARM_SLEW: "arm_slew"}  # fmt: skip
+#: RobotInfo.capabilities entry of a firmware configured for lockstep (RAT_CONFIG.lockstep)
+LOCKSTEP_ACTIVE = "lockstep_active"
 #: RAT_AUTO_ACTION.flags
 AUTO_TRAPPED, AUTO_FALLEN, AUTO_NAN_ACTION = 1, 2, 4
 #: how long to wait for the RAT_SITL_TRUTH that follows a cluster state (same write, normally)
@@ -105,6 +107,7 @@ class LinkRobot(Robot):
         obs_mode: str | None = None,
         lockstep: bool = True,
         watchdog_ticks: int | None = None,
+        arm_slew_us: int = 0,
         telemetry: bool = False,
         soft_start_clusters: int = 1,
         transport: Transport | None = None,
@@ -120,6 +123,7 @@ class LinkRobot(Robot):
         self.connect_timeout_s = float(connect_timeout_s)
         self.lockstep = bool(lockstep)
         self.telemetry = bool(telemetry)
+        self.arm_slew_us = int(arm_slew_us)
         self.soft_start_clusters = int(soft_start_clusters)
         self.on_text = on_text
         self.codec = Codec()
@@ -173,6 +177,8 @@ class LinkRobot(Robot):
     def _make_info(self) -> RobotInfo:
         i, c = self._fw_info, self._config
         caps = {name for bit, name in _CAPS.items() if i.capabilities & bit}
+        if int(c.lockstep):
+            caps.add(LOCKSTEP_ACTIVE)
         return RobotInfo(
             backend="link",
             n_servos=int(i.servo_count),
@@ -350,9 +356,10 @@ class LinkRobot(Robot):
             self._command(CMD_DISARM, "DISARM")  # a previous session left it armed
         n = int(info.n_step) if n_step is None else int(n_step)
         wd = int(info.watchdog_ticks) if watchdog_ticks is None else int(watchdog_ticks)
-        if self.lockstep and wd and wd <= n:
-            # in lockstep the cluster's ticks run back to back without a host frame
-            raise ValueError(f"watchdog_ticks ({wd}) must exceed n_step ({n}) in lockstep")
+        # (lockstep ticks inside a cluster do not count towards the watchdog: any wd works)
+        if self.arm_slew_us and not int(info.capabilities) & CAP_ARM_SLEW:
+            raise FirmwareRefused(f"firmware on {self.port!r} cannot slew the arm "
+                                  "(no RAT_CAP_ARM_SLEW); use arm_slew_us=0")  # fmt: skip
         mode = int(info.obs_mode) if obs_mode is None else OBS_MODES.index(obs_mode)
         self._send(
             "rat_config_set",
@@ -362,6 +369,7 @@ class LinkRobot(Robot):
             lockstep=int(self.lockstep),
             telemetry=int(self.telemetry),
             hil=0,
+            arm_slew_us=self.arm_slew_us,
         )
         ack = self._wait(
             lambda m: m.get_type() == "RAT_COMMAND_ACK" and m.command == 0,

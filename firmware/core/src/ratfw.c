@@ -104,22 +104,86 @@ static int armed_or_running(const ratfw_t *fw)
 
 /* ---- outputs ------------------------------------------------------------------------------ */
 
+/* The outputs follow the targets at once, unless they are slewing after an arm. */
+static void outputs_follow(ratfw_t *fw)
+{
+    if (!fw->slewing) {
+        memcpy(fw->cur_pulse, fw->tgt_pulse, sizeof fw->cur_pulse);
+        memcpy(fw->cur_angle, fw->tgt_angle, sizeof fw->cur_angle);
+    }
+}
+
+/* Off is never slewed. The pulses of the outputs when they were last on are kept: an arm
+   with a slew starts from them (the servos were last commanded there). */
 static void outputs_off(ratfw_t *fw)
 {
     uint32_t i;
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
-        fw->cur_pulse[i] = 0u;
-        fw->cur_angle[i] = 0.0f;
+        if (fw->cur_pulse[i] != 0u) {
+            fw->last_on_pulse[i] = fw->cur_pulse[i];
+        }
+        fw->tgt_pulse[i] = 0u;
+        fw->tgt_angle[i] = 0.0f;
     }
+    fw->slewing = 0u;
+    outputs_follow(fw);
 }
 
 static void outputs_neutral(ratfw_t *fw)
 {
     uint32_t i;
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
-        fw->cur_pulse[i] = ratfw_servo_neutral_us(&fw->cal[i]);
-        fw->cur_angle[i] = 0.0f;
+        fw->tgt_pulse[i] = ratfw_servo_neutral_us(&fw->cal[i]);
+        fw->tgt_angle[i] = 0.0f;
     }
+    outputs_follow(fw);
+}
+
+/* Arm slew: start from the last commanded pulses (within the servo's limits) instead of
+   jumping to neutral. */
+static void slew_start(ratfw_t *fw)
+{
+    uint32_t i;
+    if (fw->cfg.arm_slew_us == 0u) {
+        return;
+    }
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        const ratfw_servo_cal_t *c = &fw->cal[i];
+        uint16_t us = fw->last_on_pulse[i];
+        if (us == 0u) { /* never on since boot: nothing better known than neutral */
+            us = fw->tgt_pulse[i];
+        }
+        us = us < c->min_us ? c->min_us : us > c->max_us ? c->max_us : us;
+        fw->cur_pulse[i] = us;
+        fw->cur_angle[i] = ratfw_servo_us_to_angle(c, (float)us);
+        if (us != fw->tgt_pulse[i]) {
+            fw->slewing = 1u;
+        }
+    }
+}
+
+/* One consumed tick of the slew: every output moves towards its target by at most
+   arm_slew_us; the slew ends when all have arrived. */
+static void slew_step(ratfw_t *fw)
+{
+    uint32_t i;
+    int32_t step = (int32_t)fw->cfg.arm_slew_us;
+    uint8_t moving = 0u;
+    if (!fw->slewing) {
+        return;
+    }
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        int32_t d = (int32_t)fw->tgt_pulse[i] - (int32_t)fw->cur_pulse[i];
+        d = d > step ? step : d < -step ? -step : d;
+        fw->cur_pulse[i] = (uint16_t)((int32_t)fw->cur_pulse[i] + d);
+        if (fw->cur_pulse[i] == fw->tgt_pulse[i]) {
+            fw->cur_angle[i] = fw->tgt_angle[i];
+        } else {
+            fw->cur_angle[i] = ratfw_servo_us_to_angle(&fw->cal[i], (float)fw->cur_pulse[i]);
+            moving = 1u;
+        }
+    }
+    fw->slewing = moving;
 }
 
 static void fill_out(ratfw_t *fw, uint8_t tick_in_cluster)
@@ -186,7 +250,9 @@ static void do_arm(ratfw_t *fw)
     }
     drop_run(fw);
     ratfw_cluster_reset(&fw->cluster);
+    fw->slewing = 0u;
     outputs_neutral(fw);
+    slew_start(fw);
 }
 
 static void watchdog_trip(ratfw_t *fw)
@@ -226,7 +292,7 @@ static void take_action(ratfw_t *fw)
     fw->pend_rejected = 0u;
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
         uint32_t bits =
-            ratfw_servo_map(&fw->cal[i], fw->action[i], &fw->cur_angle[i], &fw->cur_pulse[i]);
+            ratfw_servo_map(&fw->cal[i], fw->action[i], &fw->tgt_angle[i], &fw->tgt_pulse[i]);
         if (bits & RATFW_MAP_ACTION_CLAMPED) {
             flags = (uint16_t)(flags | RATFW_FLAG_ACTION_CLAMPED);
         }
@@ -236,6 +302,7 @@ static void take_action(ratfw_t *fw)
     }
     fw->action_flags = flags;
     fw->have_action = 1u;
+    outputs_follow(fw);
 }
 
 /* No action at a free-running boundary: re-execute the current one and flag it. */
@@ -400,9 +467,14 @@ int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out)
         return (int)RATFW_STEP_ERROR;
     }
     fw->calls++;
-    (void)ratfw_link_on_frame(fw); /* a stale partial frame: drop it, re-parse its bytes */
-    if (fw->since_rx < 0xFFFFFFFFu) {
-        fw->since_rx++;
+    /* Wall-time frames: all but the lockstep ticks inside a cluster, which run as fast as the
+       SITL's physics (the host waits for the cluster state and is not silent then). Only they
+       age a partial frame and count towards the watchdog. */
+    if (!(fw->cfg.lockstep && fw->state == (uint8_t)RATFW_STATE_RUNNING && fw->cluster.k > 0u)) {
+        (void)ratfw_link_on_frame(fw); /* a stale partial frame: drop it, re-parse its bytes */
+        if (fw->since_rx < 0xFFFFFFFFu) {
+            fw->since_rx++;
+        }
     }
     if (fw->cfg.watchdog_ticks != 0u && armed_or_running(fw) &&
         fw->since_rx >= (uint32_t)fw->cfg.watchdog_ticks) {
@@ -441,6 +513,7 @@ int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out)
         fw->tick_clustered = 1u;
         tic = (uint8_t)(fw->cluster.k + 1u);
     }
+    slew_step(fw);
     fill_out(fw, tic);
     *out = fw->out;
     fw->tick_open = 1u;
@@ -687,6 +760,7 @@ int ratfw_set_config(ratfw_t *fw, const ratfw_config_t *cfg)
     fw->cfg.telemetry = cfg->telemetry;
     fw->cfg.hil = cfg->hil;
     fw->cfg.watchdog_ticks = cfg->watchdog_ticks;
+    fw->cfg.arm_slew_us = cfg->arm_slew_us;
     ratfw_cluster_init(&fw->cluster, cfg->obs_mode);
     return (int)RATFW_RESULT_ACCEPTED;
 }
@@ -904,6 +978,11 @@ uint32_t ratfw_calibration_hash(const ratfw_t *fw)
 uint32_t ratfw_tick_count(const ratfw_t *fw)
 {
     return fw->tick;
+}
+
+uint32_t ratfw_frames_since_host(const ratfw_t *fw)
+{
+    return fw->since_rx;
 }
 
 uint32_t ratfw_capabilities(const ratfw_t *fw)

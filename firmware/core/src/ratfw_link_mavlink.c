@@ -38,6 +38,7 @@ RATFW_SAME(f_hs, RATFW_FLAG_HANDSHAKE, RAT_FLAG_HANDSHAKE);
 RATFW_SAME(f_auto, RATFW_FLAG_AUTONOMOUS, RAT_FLAG_AUTONOMOUS);
 RATFW_SAME(f_rep, RATFW_FLAG_ACTION_REPEATED, RAT_FLAG_ACTION_REPEATED);
 RATFW_SAME(cap_rxto, RATFW_CAP_RX_TIMEOUT, RAT_CAP_RX_TIMEOUT);
+RATFW_SAME(cap_slew, RATFW_CAP_ARM_SLEW, RAT_CAP_ARM_SLEW);
 RATFW_SAME(c_arm, RATFW_CMD_ARM, RAT_CMD_ARM);
 RATFW_SAME(c_disarm, RATFW_CMD_DISARM, RAT_CMD_DISARM);
 RATFW_SAME(c_clear, RATFW_CMD_CLEAR_FAULT, RAT_CMD_CLEAR_FAULT);
@@ -118,6 +119,7 @@ void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce)
     m.n_step = fw->cfg.n_step;
     m.obs_mode = fw->cfg.obs_mode;
     m.state = fw->state;
+    m.flags = ratfw_flags(fw);
     {
         const char *id = ratfw_policy_id();
         size_t i;
@@ -153,6 +155,7 @@ void ratfw_link_send_config(ratfw_t *fw)
     m.lockstep = fw->cfg.lockstep;
     m.telemetry = fw->cfg.telemetry;
     m.hil = fw->cfg.hil;
+    m.arm_slew_us = fw->cfg.arm_slew_us;
     (void)mavlink_msg_rat_config_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
@@ -349,6 +352,7 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
         c.lockstep = m.lockstep;
         c.telemetry = m.telemetry;
         c.hil = m.hil;
+        c.arm_slew_us = m.arm_slew_us;
         ratfw_core_on_config_set(fw, &c);
         break;
     }

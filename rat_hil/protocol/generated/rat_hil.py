@@ -525,8 +525,10 @@ RAT_CAP_POLICY = 128
 enums["RAT_CAP"][128] = EnumEntry("RAT_CAP_POLICY", """The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.""")
 RAT_CAP_RX_TIMEOUT = 256
 enums["RAT_CAP"][256] = EnumEntry("RAT_CAP_RX_TIMEOUT", """The parser drops a partial frame that has not completed within about one tick (1 to 2 frames) and re-parses its bytes: no host flush needed.""")
-RAT_CAP_ENUM_END = 257
-enums["RAT_CAP"][257] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_ARM_SLEW = 512
+enums["RAT_CAP"][512] = EnumEntry("RAT_CAP_ARM_SLEW", """Arming can slew the servos to neutral at a limited rate (RAT_CONFIG_SET.arm_slew_us).""")
+RAT_CAP_ENUM_END = 513
+enums["RAT_CAP"][513] = EnumEntry("RAT_CAP_ENUM_END", """""")
 
 # RAT_AUTO
 enums["RAT_AUTO"] = Enum()
@@ -670,22 +672,22 @@ class MAVLink_rat_info_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_RAT_INFO
     msgname = "RAT_INFO"
-    fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id"]
-    ordered_fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id"]
-    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "float", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "char"]
-    fielddisplays_by_name: Dict[str, str] = {"capabilities": "bitmask"}
-    fieldenums_by_name: Dict[str, str] = {"capabilities": "RAT_CAP", "obs_mode": "RAT_OBS_MODE", "state": "RAT_STATE"}
+    fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id", "flags"]
+    ordered_fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id", "flags"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "float", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "char", "uint16_t"]
+    fielddisplays_by_name: Dict[str, str] = {"capabilities": "bitmask", "flags": "bitmask"}
+    fieldenums_by_name: Dict[str, str] = {"capabilities": "RAT_CAP", "obs_mode": "RAT_OBS_MODE", "state": "RAT_STATE", "flags": "RAT_FLAG"}
     fieldunits_by_name: Dict[str, str] = {"tick_hz": "Hz"}
-    native_format = bytearray(b"<IIIIIfHHBBBBc")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 16]
+    native_format = bytearray(b"<IIIIIfHHBBBBcH")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 16, 0]
     crc_extra = 197
-    unpacker = struct.Struct("<IIIIIfHHBBBB16s")
+    unpacker = struct.Struct("<IIIIIfHHBBBB16sH")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b""):
+    def __init__(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0):
         MAVLink_message.__init__(self, MAVLink_rat_info_message.id, MAVLink_rat_info_message.msgname)
         self._fieldnames = MAVLink_rat_info_message.fieldnames
         self._instance_field = MAVLink_rat_info_message.instance_field
@@ -704,9 +706,10 @@ class MAVLink_rat_info_message(MAVLink_message):
         self.state = state
         self._policy_id_raw = policy_id
         self.policy_id = policy_id.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+        self.flags = flags
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.nonce, self.firmware_version, self.robot_id, self.capabilities, self.calibration_hash, self.tick_hz, self.protocol_version, self.watchdog_ticks, self.servo_count, self.n_step, self.obs_mode, self.state, self._policy_id_raw), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.nonce, self.firmware_version, self.robot_id, self.capabilities, self.calibration_hash, self.tick_hz, self.protocol_version, self.watchdog_ticks, self.servo_count, self.n_step, self.obs_mode, self.state, self._policy_id_raw, self.flags), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -805,22 +808,22 @@ class MAVLink_rat_config_set_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_RAT_CONFIG_SET
     msgname = "RAT_CONFIG_SET"
-    fieldnames = ["watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil"]
-    ordered_fieldnames = ["watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil"]
-    fieldtypes = ["uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t"]
+    fieldnames = ["watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil", "arm_slew_us"]
+    ordered_fieldnames = ["watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil", "arm_slew_us"]
+    fieldtypes = ["uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint16_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"obs_mode": "RAT_OBS_MODE"}
-    fieldunits_by_name: Dict[str, str] = {}
-    native_format = bytearray(b"<HBBBBB")
-    orders = [0, 1, 2, 3, 4, 5]
-    lengths = [1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"arm_slew_us": "us"}
+    native_format = bytearray(b"<HBBBBBH")
+    orders = [0, 1, 2, 3, 4, 5, 6]
+    lengths = [1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0]
     crc_extra = 219
-    unpacker = struct.Struct("<HBBBBB")
+    unpacker = struct.Struct("<HBBBBBH")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int):
+    def __init__(self, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, arm_slew_us: int = 0):
         MAVLink_message.__init__(self, MAVLink_rat_config_set_message.id, MAVLink_rat_config_set_message.msgname)
         self._fieldnames = MAVLink_rat_config_set_message.fieldnames
         self._instance_field = MAVLink_rat_config_set_message.instance_field
@@ -831,9 +834,10 @@ class MAVLink_rat_config_set_message(MAVLink_message):
         self.lockstep = lockstep
         self.telemetry = telemetry
         self.hil = hil
+        self.arm_slew_us = arm_slew_us
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.watchdog_ticks, self.n_step, self.obs_mode, self.lockstep, self.telemetry, self.hil), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.watchdog_ticks, self.n_step, self.obs_mode, self.lockstep, self.telemetry, self.hil, self.arm_slew_us), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -848,22 +852,22 @@ class MAVLink_rat_config_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_RAT_CONFIG
     msgname = "RAT_CONFIG"
-    fieldnames = ["tick_hz", "watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil"]
-    ordered_fieldnames = ["tick_hz", "watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil"]
-    fieldtypes = ["float", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t"]
+    fieldnames = ["tick_hz", "watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil", "arm_slew_us"]
+    ordered_fieldnames = ["tick_hz", "watchdog_ticks", "n_step", "obs_mode", "lockstep", "telemetry", "hil", "arm_slew_us"]
+    fieldtypes = ["float", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint16_t"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"obs_mode": "RAT_OBS_MODE"}
-    fieldunits_by_name: Dict[str, str] = {"tick_hz": "Hz"}
-    native_format = bytearray(b"<fHBBBBB")
-    orders = [0, 1, 2, 3, 4, 5, 6]
-    lengths = [1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"tick_hz": "Hz", "arm_slew_us": "us"}
+    native_format = bytearray(b"<fHBBBBBH")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 39
-    unpacker = struct.Struct("<fHBBBBB")
+    unpacker = struct.Struct("<fHBBBBBH")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, tick_hz: float, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int):
+    def __init__(self, tick_hz: float, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, arm_slew_us: int = 0):
         MAVLink_message.__init__(self, MAVLink_rat_config_message.id, MAVLink_rat_config_message.msgname)
         self._fieldnames = MAVLink_rat_config_message.fieldnames
         self._instance_field = MAVLink_rat_config_message.instance_field
@@ -875,9 +879,10 @@ class MAVLink_rat_config_message(MAVLink_message):
         self.lockstep = lockstep
         self.telemetry = telemetry
         self.hil = hil
+        self.arm_slew_us = arm_slew_us
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.tick_hz, self.watchdog_ticks, self.n_step, self.obs_mode, self.lockstep, self.telemetry, self.hil), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.tick_hz, self.watchdog_ticks, self.n_step, self.obs_mode, self.lockstep, self.telemetry, self.hil, self.arm_slew_us), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -1894,7 +1899,7 @@ class MAVLink(object):
         """
         self.send(self.rat_hello_encode(nonce, protocol_version), force_mavlink1=force_mavlink1)
 
-    def rat_info_encode(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"") -> MAVLink_rat_info_message:
+    def rat_info_encode(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0) -> MAVLink_rat_info_message:
         """
         Firmware -> host: answer to RAT_HELLO.
 
@@ -1911,11 +1916,12 @@ class MAVLink(object):
         obs_mode                  : Observation mode. (type:uint8_t, values:RAT_OBS_MODE)
         state                     : Current state. (type:uint8_t, values:RAT_STATE)
         policy_id                 : Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY). (type:char)
+        flags                     : Current status flags (LOCKSTEP: lockstep is on; HANDSHAKE, WATCHDOG, FAULT, AUTONOMOUS). (type:uint16_t, values:RAT_FLAG)
 
         """
-        return MAVLink_rat_info_message(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id)
+        return MAVLink_rat_info_message(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id, flags)
 
-    def rat_info_send(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", force_mavlink1: bool = False) -> None:
+    def rat_info_send(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0, force_mavlink1: bool = False) -> None:
         """
         Firmware -> host: answer to RAT_HELLO.
 
@@ -1932,9 +1938,10 @@ class MAVLink(object):
         obs_mode                  : Observation mode. (type:uint8_t, values:RAT_OBS_MODE)
         state                     : Current state. (type:uint8_t, values:RAT_STATE)
         policy_id                 : Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY). (type:char)
+        flags                     : Current status flags (LOCKSTEP: lockstep is on; HANDSHAKE, WATCHDOG, FAULT, AUTONOMOUS). (type:uint16_t, values:RAT_FLAG)
 
         """
-        self.send(self.rat_info_encode(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id), force_mavlink1=force_mavlink1)
+        self.send(self.rat_info_encode(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id, flags), force_mavlink1=force_mavlink1)
 
     def rat_command_encode(self, command: int, param: int = 0) -> MAVLink_rat_command_message:
         """
@@ -1984,7 +1991,7 @@ class MAVLink(object):
         """
         self.send(self.rat_command_ack_encode(tick, flags, command, result, state), force_mavlink1=force_mavlink1)
 
-    def rat_config_set_encode(self, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int) -> MAVLink_rat_config_set_message:
+    def rat_config_set_encode(self, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, arm_slew_us: int = 0) -> MAVLink_rat_config_set_message:
         """
         Host -> firmware: set the run configuration. Only while DISARMED;
         answered by RAT_COMMAND_ACK (command 0) and, if accepted,
@@ -1996,11 +2003,12 @@ class MAVLink(object):
         lockstep                  : 1 = lockstep (wait for each action), 0 = free running (hold and flag). (type:uint8_t)
         telemetry                 : 1 = send RAT_TICK_TELEMETRY every tick, 0 = off. (type:uint8_t)
         hil                       : 1 = send RAT_HIL_SERVO every tick, 0 = off. (type:uint8_t)
+        arm_slew_us               : Arm slew: after an arm the pulses move from where they were last commanded to neutral (and to the first actions) by at most this much per tick; 0 = jump (default). [us] (type:uint16_t)
 
         """
-        return MAVLink_rat_config_set_message(watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil)
+        return MAVLink_rat_config_set_message(watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil, arm_slew_us)
 
-    def rat_config_set_send(self, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, force_mavlink1: bool = False) -> None:
+    def rat_config_set_send(self, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, arm_slew_us: int = 0, force_mavlink1: bool = False) -> None:
         """
         Host -> firmware: set the run configuration. Only while DISARMED;
         answered by RAT_COMMAND_ACK (command 0) and, if accepted,
@@ -2012,26 +2020,12 @@ class MAVLink(object):
         lockstep                  : 1 = lockstep (wait for each action), 0 = free running (hold and flag). (type:uint8_t)
         telemetry                 : 1 = send RAT_TICK_TELEMETRY every tick, 0 = off. (type:uint8_t)
         hil                       : 1 = send RAT_HIL_SERVO every tick, 0 = off. (type:uint8_t)
+        arm_slew_us               : Arm slew: after an arm the pulses move from where they were last commanded to neutral (and to the first actions) by at most this much per tick; 0 = jump (default). [us] (type:uint16_t)
 
         """
-        self.send(self.rat_config_set_encode(watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil), force_mavlink1=force_mavlink1)
+        self.send(self.rat_config_set_encode(watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil, arm_slew_us), force_mavlink1=force_mavlink1)
 
-    def rat_config_encode(self, tick_hz: float, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int) -> MAVLink_rat_config_message:
-        """
-        Firmware -> host: the effective run configuration.
-
-        tick_hz                   : Tick rate (fixed by the firmware). [Hz] (type:float)
-        watchdog_ticks            : Watchdog timeout in ticks (0 = off). (type:uint16_t)
-        n_step                    : Ticks per cluster. (type:uint8_t)
-        obs_mode                  : Observation mode. (type:uint8_t, values:RAT_OBS_MODE)
-        lockstep                  : Lockstep on/off. (type:uint8_t)
-        telemetry                 : Per-tick telemetry on/off. (type:uint8_t)
-        hil                       : RAT_HIL_SERVO on/off. (type:uint8_t)
-
-        """
-        return MAVLink_rat_config_message(tick_hz, watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil)
-
-    def rat_config_send(self, tick_hz: float, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, force_mavlink1: bool = False) -> None:
+    def rat_config_encode(self, tick_hz: float, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, arm_slew_us: int = 0) -> MAVLink_rat_config_message:
         """
         Firmware -> host: the effective run configuration.
 
@@ -2042,9 +2036,26 @@ class MAVLink(object):
         lockstep                  : Lockstep on/off. (type:uint8_t)
         telemetry                 : Per-tick telemetry on/off. (type:uint8_t)
         hil                       : RAT_HIL_SERVO on/off. (type:uint8_t)
+        arm_slew_us               : Arm slew per tick (0 = jump). [us] (type:uint16_t)
 
         """
-        self.send(self.rat_config_encode(tick_hz, watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil), force_mavlink1=force_mavlink1)
+        return MAVLink_rat_config_message(tick_hz, watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil, arm_slew_us)
+
+    def rat_config_send(self, tick_hz: float, watchdog_ticks: int, n_step: int, obs_mode: int, lockstep: int, telemetry: int, hil: int, arm_slew_us: int = 0, force_mavlink1: bool = False) -> None:
+        """
+        Firmware -> host: the effective run configuration.
+
+        tick_hz                   : Tick rate (fixed by the firmware). [Hz] (type:float)
+        watchdog_ticks            : Watchdog timeout in ticks (0 = off). (type:uint16_t)
+        n_step                    : Ticks per cluster. (type:uint8_t)
+        obs_mode                  : Observation mode. (type:uint8_t, values:RAT_OBS_MODE)
+        lockstep                  : Lockstep on/off. (type:uint8_t)
+        telemetry                 : Per-tick telemetry on/off. (type:uint8_t)
+        hil                       : RAT_HIL_SERVO on/off. (type:uint8_t)
+        arm_slew_us               : Arm slew per tick (0 = jump). [us] (type:uint16_t)
+
+        """
+        self.send(self.rat_config_encode(tick_hz, watchdog_ticks, n_step, obs_mode, lockstep, telemetry, hil, arm_slew_us), force_mavlink1=force_mavlink1)
 
     def rat_action_encode(self, cluster_id: int, action: Sequence[float]) -> MAVLink_rat_action_message:
         """

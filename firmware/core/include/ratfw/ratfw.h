@@ -120,12 +120,13 @@ enum ratfw_cap {
     RATFW_CAP_SITL = 1u << 5,      /**< set by the SITL port (ratfw_config_t.port_caps) */
     RATFW_CAP_SITL_TRUTH = 1u << 6, /**< set by the SITL port: it sends RAT_SITL_TRUTH */
     RATFW_CAP_POLICY = 1u << 7,     /**< built with an on-board policy (RATFW_WITH_POLICY) */
-    RATFW_CAP_RX_TIMEOUT = 1u << 8  /**< partial frames time out (RATFW_RX_PARTIAL_FRAMES) */
+    RATFW_CAP_RX_TIMEOUT = 1u << 8, /**< partial frames time out (RATFW_RX_PARTIAL_FRAMES) */
+    RATFW_CAP_ARM_SLEW = 1u << 9    /**< arm slews to neutral (ratfw_config_t.arm_slew_us) */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
-     RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT)
+     RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW)
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
@@ -178,6 +179,7 @@ typedef struct ratfw_config {
     uint32_t robot_id;
     uint32_t port_caps;      /**< RATFW_PORT_CAPS_MASK bits the port adds to RAT_INFO */
     uint16_t watchdog_ticks; /**< 0 = watchdog off */
+    uint16_t arm_slew_us;    /**< arm slew, us per tick (0 = outputs jump to neutral) */
     uint8_t n_step;          /**< 1..RATFW_N_STEP_MAX */
     uint8_t obs_mode;        /**< enum ratfw_obs_mode */
     uint8_t lockstep;        /**< 1 = wait for each action */
@@ -222,8 +224,11 @@ typedef struct ratfw {
     ratfw_servo_out_t out;             /**< outputs of the current (or last) tick */
     float action[RATFW_N_SERVOS];      /**< action being executed (clamped, finite) */
     float pend_action[RATFW_N_SERVOS];
-    uint16_t cur_pulse[RATFW_N_SERVOS];
+    uint16_t cur_pulse[RATFW_N_SERVOS]; /**< outputs (slewing towards tgt_* after an arm) */
     float cur_angle[RATFW_N_SERVOS];
+    uint16_t tgt_pulse[RATFW_N_SERVOS]; /**< what the state and action ask for */
+    float tgt_angle[RATFW_N_SERVOS];
+    uint16_t last_on_pulse[RATFW_N_SERVOS]; /**< pulses when the outputs were last on (0: never) */
     uint32_t action_id;
     uint32_t pend_id;
     uint32_t tick;          /**< ticks consumed */
@@ -249,6 +254,7 @@ typedef struct ratfw {
     uint8_t auto_mode;      /**< 1: autonomous mode (RAT_CMD_AUTO_ENTER) */
     uint8_t pend_auto;      /**< the pending action is the on-board policy's */
     uint8_t cur_auto;       /**< the executing action is the on-board policy's */
+    uint8_t slewing;        /**< 1 while the outputs slew after an arm */
     uint32_t sitl_seed;     /**< its seed */
 #ifdef RATFW_WITH_POLICY
     ratfw_auto_t autonomous; /**< the on-board loop (firmware/policy/ratfw_autonomous.h) */
@@ -331,6 +337,9 @@ const ratfw_cluster_state_t *ratfw_last_cluster(const ratfw_t *fw);
 const ratfw_servo_cal_t *ratfw_calibration(const ratfw_t *fw, uint8_t servo);
 uint32_t ratfw_calibration_hash(const ratfw_t *fw);
 uint32_t ratfw_tick_count(const ratfw_t *fw);
+/** Watchdog frames since the last valid host frame (lockstep ticks inside a cluster do not
+ *  count; see docs/protocol.md section 7). */
+uint32_t ratfw_frames_since_host(const ratfw_t *fw);
 /** RAT_INFO.capabilities: the core's and the port's. */
 uint32_t ratfw_capabilities(const ratfw_t *fw);
 /** Id of the on-board policy (16 hex digits, NUL-terminated), "" if built without one. */
