@@ -11,6 +11,10 @@ option(RATFW_BUILD_TESTS "Build the C unit tests and the fuzz driver (ctest)" ON
 option(RATFW_BUILD_HOST "Build ports/host (libratfw shared library)" ON)
 option(RATFW_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(RATFW_LIBFUZZER "Build the libFuzzer target (needs clang)" OFF)
+option(RATFW_BUILD_CORTEX_M "Build ports/cortex-m (needs the arm-none-eabi toolchain file)" OFF)
+# Stack usage and call graphs of the core (.su/.ci next to the objects) for the footprint
+# report (rat_hil/bench/firmware_footprint.py); GCC only.
+option(RATFW_STACK_USAGE "Compile with -fstack-usage -fcallgraph-info=su" OFF)
 set(RATFW_FUZZ_ITERATIONS "20000" CACHE STRING "Inputs of the seeded fuzz driver in ctest")
 # On-board policy (autonomous mode): the C that `rat-hil export ... --c DIR` generates, built
 # into the core with firmware/policy/ratfw_autonomous.c.  RATFW_POLICY_DIR (or
@@ -66,14 +70,24 @@ set(RATFW_CORE_SOURCES
 # Object library once, used by the static library (tests, MCU-like use) and the shared one.
 add_library(ratfw_objects OBJECT ${RATFW_CORE_SOURCES})
 add_dependencies(ratfw_objects ratfw_mavlink)
-set_target_properties(ratfw_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_CROSSCOMPILING) # the host's shared library; an MCU image is not PIC
+  set_target_properties(ratfw_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+endif()
 target_include_directories(ratfw_objects PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/core/include")
 # Generated code is never edited; it is included as a system directory so that our strict
 # warning set applies to our code only.
 target_include_directories(ratfw_objects SYSTEM PUBLIC "${RATFW_MAVLINK_DIR}")
 target_compile_options(ratfw_objects PRIVATE ${RATFW_WARNINGS})
+# Signing is not used on this link (signed frames are ignored, docs/protocol.md section 2):
+# leave MAVLink's SHA-256 signing and signature check out of the core (same behaviour with
+# no signing state, 1.6 KiB less flash on a Cortex-M4).
+target_compile_definitions(ratfw_objects PRIVATE MAVLINK_NO_SIGN_PACKET
+                           MAVLINK_NO_SIGNATURE_CHECK)
 target_compile_options(ratfw_objects PUBLIC ${RATFW_FP_FLAGS} ${RATFW_SAN_FLAGS})
 target_link_options(ratfw_objects PUBLIC ${RATFW_SAN_FLAGS})
+if(RATFW_STACK_USAGE)
+  target_compile_options(ratfw_objects PRIVATE -fstack-usage -fcallgraph-info=su)
+endif()
 if(RATFW_LIBFUZZER)
   # coverage instrumentation of the core for libFuzzer (the target links -fsanitize=fuzzer)
   target_compile_options(ratfw_objects PRIVATE -fsanitize=fuzzer-no-link)
@@ -92,8 +106,13 @@ if(RATFW_WITH_POLICY)
   endif()
   add_subdirectory(policy)
   # the generated policy and the on-board loop: static, position-independent (libratfw.so)
-  set_target_properties(ratfw_policy PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  if(NOT CMAKE_CROSSCOMPILING)
+    set_target_properties(ratfw_policy PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  endif()
   target_compile_options(ratfw_policy PRIVATE ${RATFW_SAN_FLAGS})
+  if(RATFW_STACK_USAGE)
+    target_compile_options(ratfw_policy PRIVATE -fstack-usage -fcallgraph-info=su)
+  endif()
   target_compile_definitions(ratfw_objects PUBLIC RATFW_WITH_POLICY)
   target_link_libraries(ratfw_objects PUBLIC ratfw_policy)
   add_dependencies(ratfw_objects ratfw_policy) # policy.h first when it is generated
@@ -102,8 +121,13 @@ endif()
 if(RATFW_BUILD_HOST)
   add_subdirectory(ports/host)
 endif()
+if(RATFW_BUILD_CORTEX_M)
+  add_subdirectory(ports/cortex-m)
+endif()
 
-add_subdirectory(tools)
+if(NOT CMAKE_CROSSCOMPILING)
+  add_subdirectory(tools) # host tools (golden vectors)
+endif()
 
 if(RATFW_BUILD_TESTS)
   add_subdirectory(tests)

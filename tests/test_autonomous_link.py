@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -54,6 +55,18 @@ def test_firmware_c_test_of_autonomous_mode(plane_c: Path) -> None:
                           text=True)  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert " 0 failures" in proc.stdout
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc")
+def test_cortex_m_image_with_the_policy(plane_c: Path) -> None:
+    from rat_hil.bench.firmware_footprint import build, elf_sizes
+
+    elf = build(fl.FIRMWARE_DIR / "build" / "pytest-cortex-m4-policy", plane_c)
+    sizes = elf_sizes(elf)
+    assert 25_000 < sizes["flash"] < 64 * 1024, sizes  # the MLP's weights are most of it
+    syms = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
+                          check=True).stdout  # fmt: skip
+    assert " ratfw_policy_run\n" in syms and " ratfw_auto_step\n" in syms
 
 
 def test_onboard_policy_walks_and_matches_onnxruntime(plane_c: Path) -> None:

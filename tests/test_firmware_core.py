@@ -66,6 +66,23 @@ def test_core_objects_have_no_globals() -> None:
         assert not mutable, f"{obj.name}: {mutable}"
 
 
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc")
+def test_cortex_m_port_builds_the_whole_core() -> None:
+    """ports/cortex-m: the core and the port cross-compile warning-free (-Werror) for a
+    Cortex-M4F and link into an image that fits a small MCU."""
+    from rat_hil.bench.firmware_footprint import build, elf_sizes, symbol_size
+
+    elf = build(BUILD / "pytest-cortex-m4")
+    sizes = elf_sizes(elf)
+    assert sizes["flash"] < 32 * 1024 and sizes["ram_static"] < 16 * 1024, sizes
+    assert (symbol_size(elf, "g_fw") or 0) > 4096  # the ratfw_t
+    syms = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
+                          check=True).stdout  # fmt: skip
+    for name in ("ratfw_tick_begin", "ratfw_link_rx", "ratfw_cluster_close", "ratfw_servo_map",
+                 "ratfw_port_uart_rx_isr", "ratfw_port_timer_isr", "Reset_Handler"):  # fmt: skip
+        assert f" {name}\n" in syms, name
+
+
 # ---- the filter --------------------------------------------------------------------------------
 def _reading(vel, gyro, quat, contact) -> SimpleNamespace:
     return SimpleNamespace(

@@ -1,0 +1,37 @@
+/*
+ * board_stub.c - weak empty board hooks (ratfw_port.h), so that the port links without a
+ * board: the footprint build.  A board file defines the same functions (strong symbols) with
+ * its UART, timer, PWM and sensor code and calls the ratfw_port_*_isr() entry points from its
+ * interrupt handlers.
+ */
+#include "ratfw_port.h"
+
+#define RATFW_WEAK __attribute__((weak))
+
+RATFW_WEAK void board_init(void)
+{
+}
+
+RATFW_WEAK uint32_t board_robot_id(void)
+{
+    return 0u;
+}
+
+RATFW_WEAK int board_read_sample(ratfw_sensor_sample_t *s)
+{
+    (void)s;
+    return 0;
+}
+
+RATFW_WEAK void board_write_pulses(const uint16_t pulse_us[RATFW_N_SERVOS])
+{
+    (void)pulse_us;
+}
+
+RATFW_WEAK void board_uart_kick_tx(void)
+{
+}
+
+RATFW_WEAK void board_idle(void)
+{
+}

@@ -1,0 +1,159 @@
+/*
+ * main.c - Cortex-M port of the firmware core: UART rings, the frame hook and the main loop
+ * (ratfw_port.h).  Static memory only: the firmware state, the two rings.
+ */
+#include <string.h>
+
+#include "ratfw_port.h"
+
+static ratfw_t g_fw;
+static volatile uint8_t g_rx_buf[RATFW_PORT_RX_RING];
+static volatile uint8_t g_tx_buf[RATFW_PORT_TX_RING];
+static ratfw_port_ring_t g_rx = {0u, 0u, g_rx_buf, RATFW_PORT_RX_RING - 1u};
+static ratfw_port_ring_t g_tx = {0u, 0u, g_tx_buf, RATFW_PORT_TX_RING - 1u};
+static volatile uint32_t g_frames_due; /* incremented by the timer interrupt */
+static ratfw_port_stats_t g_stats;
+static uint32_t g_frames_done; /* frames the main loop has run (or dropped) */
+
+typedef char ratfw_port_rx_pow2[(RATFW_PORT_RX_RING & (RATFW_PORT_RX_RING - 1u)) == 0u ? 1 : -1];
+typedef char ratfw_port_tx_pow2[(RATFW_PORT_TX_RING & (RATFW_PORT_TX_RING - 1u)) == 0u ? 1 : -1];
+
+static uint32_t ring_used(const ratfw_port_ring_t *r)
+{
+    return r->head - r->tail;
+}
+
+static int ring_put(ratfw_port_ring_t *r, uint8_t b)
+{
+    uint32_t head = r->head;
+    if (head - r->tail > r->mask) {
+        return 0; /* full */
+    }
+    r->buf[head & r->mask] = b;
+    r->head = head + 1u; /* publish after the byte (both volatile: not reordered) */
+    return 1;
+}
+
+static int ring_get(ratfw_port_ring_t *r, uint8_t *b)
+{
+    uint32_t tail = r->tail;
+    if (r->head == tail) {
+        return 0;
+    }
+    *b = r->buf[tail & r->mask];
+    r->tail = tail + 1u;
+    return 1;
+}
+
+/* ---- interrupt side ------------------------------------------------------------------------ */
+
+void ratfw_port_uart_rx_isr(uint8_t byte)
+{
+    if (!ring_put(&g_rx, byte)) {
+        g_stats.rx_overflow++;
+    }
+}
+
+int ratfw_port_uart_tx_isr(uint8_t *byte)
+{
+    return ring_get(&g_tx, byte);
+}
+
+void ratfw_port_timer_isr(void)
+{
+    g_frames_due++;
+}
+
+/* ---- main loop ----------------------------------------------------------------------------- */
+
+static void pump_rx(void)
+{
+    uint8_t chunk[64];
+    uint32_t n = 0u;
+    uint8_t b;
+    while (n < sizeof chunk && ring_get(&g_rx, &b)) {
+        chunk[n++] = b;
+    }
+    if (n > 0u) {
+        (void)ratfw_rx(&g_fw, chunk, n);
+    }
+}
+
+static void pump_tx(void)
+{
+    uint8_t chunk[64];
+    uint32_t space = g_tx.mask + 1u - ring_used(&g_tx);
+    size_t n, i;
+    if (space == 0u) {
+        return;
+    }
+    n = ratfw_tx_pop(&g_fw, chunk, space < sizeof chunk ? space : sizeof chunk);
+    for (i = 0u; i < n; ++i) {
+        (void)ring_put(&g_tx, chunk[i]); /* fits: space was checked */
+    }
+    if (n > 0u) {
+        board_uart_kick_tx();
+    }
+}
+
+static void run_frame(void)
+{
+    ratfw_sensor_sample_t s;
+    ratfw_servo_out_t out;
+    int have;
+    memset(&s, 0, sizeof s);
+    have = board_read_sample(&s);
+    if (!have) {
+        g_stats.no_sample++;
+    }
+    (void)ratfw_step(&g_fw, have ? &s : NULL, &out);
+    board_write_pulses(out.pulse_us);
+    g_stats.frames++;
+}
+
+int ratfw_port_work_pending(void)
+{
+    return ring_used(&g_rx) != 0u || g_frames_due != g_frames_done;
+}
+
+void ratfw_port_run(void)
+{
+    ratfw_config_t cfg;
+    board_init();
+    ratfw_config_default(&cfg);
+    cfg.robot_id = board_robot_id();
+    (void)ratfw_init(&g_fw, &cfg);
+    g_frames_done = g_frames_due;
+    for (;;) {
+        uint32_t due = g_frames_due;
+        pump_rx();
+        if (due != g_frames_done) {
+            if (due - g_frames_done > 1u) { /* the loop fell behind: run one, drop the rest */
+                g_stats.frames_late += due - g_frames_done - 1u;
+            }
+            g_frames_done = due;
+            pump_rx(); /* everything received up to the frame */
+            run_frame();
+        }
+        pump_tx();
+        if (!ratfw_port_work_pending()) {
+            board_idle();
+        }
+    }
+}
+
+const ratfw_port_stats_t *ratfw_port_stats(void)
+{
+    return &g_stats;
+}
+
+ratfw_t *ratfw_port_firmware(void)
+{
+    return &g_fw;
+}
+
+int main(void)
+{
+    ratfw_port_run();
+    return 0;
+}

@@ -1,0 +1,77 @@
+/*
+ * ratfw_port.h - the Cortex-M port of the firmware core: what a board supplies and what its
+ * interrupt handlers call.  No vendor HAL: the board code (clocks, UART, timer, PWM, IMU,
+ * foot sensors) sits behind the board_* hooks; board_stub.c has empty weak defaults so that
+ * the image links and its footprint can be measured without a board.
+ *
+ *   UART RX interrupt  -> ratfw_port_uart_rx_isr(byte)        (bytes into the RX ring)
+ *   UART TX interrupt  -> ratfw_port_uart_tx_isr(&byte)       (next byte of the TX ring)
+ *   60 Hz timer        -> ratfw_port_timer_isr()              (one servo frame is due)
+ *   main loop (main.c) -> RX ring -> ratfw_rx(); per frame: board_read_sample() ->
+ *                         ratfw_step() -> board_write_pulses(); ratfw_tx_pop() -> TX ring
+ *
+ * The core runs in the main loop only (it is not reentrant); the interrupt handlers touch the
+ * rings and a frame counter, nothing else.
+ */
+#ifndef RATFW_PORT_H
+#define RATFW_PORT_H
+
+#include <stdint.h>
+
+#include "ratfw/ratfw.h"
+
+/** Ring sizes in bytes, powers of two.  RX: a tick of bytes at 1 Mbaud is 1.7 kB. */
+#ifndef RATFW_PORT_RX_RING
+#define RATFW_PORT_RX_RING 2048u
+#endif
+#ifndef RATFW_PORT_TX_RING
+#define RATFW_PORT_TX_RING 1024u
+#endif
+
+/** Single-producer single-consumer byte ring (one side in an interrupt handler). */
+typedef struct ratfw_port_ring {
+    volatile uint32_t head; /**< written by the producer only */
+    volatile uint32_t tail; /**< written by the consumer only */
+    volatile uint8_t *buf;
+    uint32_t mask;
+} ratfw_port_ring_t;
+
+typedef struct ratfw_port_stats {
+    uint32_t rx_overflow;  /**< bytes lost: RX ring full */
+    uint32_t frames;       /**< frames run */
+    uint32_t frames_late;  /**< frames the main loop ran late (more than one due at once) */
+    uint32_t no_sample;    /**< frames without a sensor sample (fed to the core as invalid) */
+} ratfw_port_stats_t;
+
+/* ---- called by the board's interrupt handlers -------------------------------------------- */
+void ratfw_port_uart_rx_isr(uint8_t byte);
+/** Returns 1 and the next byte to send, or 0 when the TX ring is empty (disable the TX IRQ). */
+int ratfw_port_uart_tx_isr(uint8_t *byte);
+void ratfw_port_timer_isr(void);
+
+/* ---- supplied by the board (weak empty defaults in board_stub.c) ------------------------- */
+/** Clocks, UART at the link's baud rate, the 60 Hz frame timer, PWM outputs off. */
+void board_init(void);
+/** Robot identifier for RAT_INFO (e.g. from the MCU's unique id); 0 = unknown. */
+uint32_t board_robot_id(void);
+/** Read this frame's sensor sample (IMU, velocity estimate, foot sensors); 0 if none. */
+int board_read_sample(ratfw_sensor_sample_t *s);
+/** Set the servo PWM pulse widths (us, 0 = no pulse) for the next PWM period. */
+void board_write_pulses(const uint16_t pulse_us[RATFW_N_SERVOS]);
+/** New bytes are in the TX ring: enable the UART's TX-empty interrupt. */
+void board_uart_kick_tx(void);
+/** Nothing to do until the next interrupt. An interrupt can come between the main loop's
+ *  check and this call, so a board sleeps as: disable interrupts; if
+ *  (!ratfw_port_work_pending()) WFI; enable interrupts (WFI wakes on a pending interrupt even
+ *  while they are masked). */
+void board_idle(void);
+
+/* ---- inspection --------------------------------------------------------------------------- */
+const ratfw_port_stats_t *ratfw_port_stats(void);
+ratfw_t *ratfw_port_firmware(void);
+/** 1 if received bytes or a due frame wait for the main loop. */
+int ratfw_port_work_pending(void);
+/** The main loop; never returns. */
+void ratfw_port_run(void);
+
+#endif /* RATFW_PORT_H */
