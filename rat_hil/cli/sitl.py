@@ -41,7 +41,13 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         help="uniform joint noise (rad) at each episode start (arm)",
     )
-    parser.add_argument("--seed", type=int, default=None, help="seed of the reset noise")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of the reset noise of episode k: SEED + k (a host's RAT_CMD_SITL_RESET, "
+        "LinkRobot.reset(seed), overrides it for the next arm)",
+    )
     parser.add_argument(
         "--no-truth",
         action="store_true",
