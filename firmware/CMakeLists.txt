@@ -12,6 +12,10 @@ option(RATFW_BUILD_HOST "Build ports/host (libratfw shared library)" ON)
 option(RATFW_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(RATFW_LIBFUZZER "Build the libFuzzer target (needs clang)" OFF)
 option(RATFW_BUILD_CORTEX_M "Build ports/cortex-m (needs the arm-none-eabi toolchain file)" OFF)
+option(RATFW_BUILD_TOOLS "Build the host tools (golden-vector generator)" ON)
+# The Python package build (scikit-build-core, pyproject.toml) sets this: libratfw and the
+# firmware sources are installed into rat_hil/_native of the wheel.
+option(RATFW_PYTHON_PACKAGE "Install libratfw and the sources into the Python package" OFF)
 # Stack usage and call graphs of the core (.su/.ci next to the objects) for the footprint
 # report (rat_hil/bench/firmware_footprint.py); GCC only.
 option(RATFW_STACK_USAGE "Compile with -fstack-usage -fcallgraph-info=su" OFF)
@@ -125,8 +129,17 @@ if(RATFW_BUILD_CORTEX_M)
   add_subdirectory(ports/cortex-m)
 endif()
 
-if(NOT CMAKE_CROSSCOMPILING)
+if(RATFW_BUILD_TOOLS AND NOT CMAKE_CROSSCOMPILING)
   add_subdirectory(tools) # host tools (golden vectors)
+endif()
+
+if(RATFW_PYTHON_PACKAGE)
+  # rat_hil/firmware_lib.py loads rat_hil/_native/libratfw.so; the sources let an installed
+  # rat-hil build a firmware with an on-board policy into the user's cache directory.
+  install(TARGETS ratfw LIBRARY DESTINATION rat_hil/_native)
+  install(FILES CMakeLists.txt CMakePresets.json DESTINATION rat_hil/_native/firmware)
+  install(DIRECTORY core protocol policy cmake DESTINATION rat_hil/_native/firmware)
+  install(DIRECTORY ports/host DESTINATION rat_hil/_native/firmware/ports)
 endif()
 
 if(RATFW_BUILD_TESTS)

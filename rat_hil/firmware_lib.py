@@ -6,13 +6,18 @@ the whole firmware (``Firmware``: ticks, link bytes in and out), e.g. for the SI
 
 Finding the library, in this order:
   1. ``$RATFW_LIB``: path of a libratfw.so to use as is;
-  2. ``firmware/build/pylib/lib/libratfw.so`` of this source tree, built on demand with
-     cmake (Release, tests off) when it is missing or older than the firmware sources.
-     The build needs cmake, a C compiler and pymavlink (mavgen runs at build time with the
-     Python that runs this module).
+  2. in a source checkout (``firmware/`` beside the package, also an editable install):
+     ``firmware/build/pylib/lib/libratfw.so``, built on demand with cmake (Release, tests off)
+     when it is missing or older than the firmware sources;
+  3. an installed package: ``rat_hil/_native/libratfw.so``, built by the wheel build
+     (scikit-build-core runs firmware/CMakeLists.txt at ``pip install`` time).
+  Nothing is ever built into site-packages at run time: builds of an installed package (the
+  on-board-policy variants below) go to the user's cache directory (platformdirs), from the
+  firmware sources the wheel carries in ``rat_hil/_native/firmware``. A build needs cmake, a C
+  compiler and pymavlink (mavgen runs with the Python that runs this module).
 
 A firmware with an on-board policy (autonomous mode) is a separate library:
-``ensure_built(policy_dir=DIR)`` builds ``firmware/build/pylib-policy-<hash>/`` with
+``ensure_built(policy_dir=DIR)`` builds ``<build root>/pylib-policy-<hash>/`` with
 ``-DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=DIR`` (DIR: the output of ``rat-hil export ... --c``)
 and ``Firmware(lib_path=...)`` runs it.
 
@@ -37,9 +42,29 @@ import numpy as np
 
 from rat_hil.cluster import ClusterState
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-FIRMWARE_DIR = REPO_ROOT / "firmware"
-BUILD_DIR = FIRMWARE_DIR / "build" / "pylib"
+PACKAGE_DIR = Path(__file__).resolve().parent
+REPO_ROOT = PACKAGE_DIR.parent
+#: what the wheel build installs: libratfw.so and a copy of the firmware sources
+NATIVE_DIR = PACKAGE_DIR / "_native"
+INSTALLED_LIB = NATIVE_DIR / "libratfw.so"
+#: a source checkout (or an editable install of one) builds from its own firmware/ tree
+SOURCE_CHECKOUT = (REPO_ROOT / "firmware" / "CMakeLists.txt").is_file()
+FIRMWARE_DIR = REPO_ROOT / "firmware" if SOURCE_CHECKOUT else NATIVE_DIR / "firmware"
+
+
+def _build_root() -> Path:
+    """Where libratfw builds go: firmware/build in a checkout, else the user's cache."""
+    if SOURCE_CHECKOUT:
+        return FIRMWARE_DIR / "build"
+    import platformdirs
+
+    from rat_hil import __version__
+
+    return Path(platformdirs.user_cache_dir("rat-hil")) / f"firmware-{__version__}"
+
+
+BUILD_ROOT = _build_root()
+BUILD_DIR = BUILD_ROOT / "pylib"
 LIB_PATH = BUILD_DIR / "lib" / "libratfw.so"
 
 N_SERVOS = 8
@@ -208,7 +233,7 @@ def policy_build_dir(policy_dir: str | os.PathLike[str]) -> Path:
             "`rat-hil export POLICY.onnx --c DIR` (or python -m export.to_c POLICY.onnx DIR)"
         )
     h = hashlib.sha256((d / "policy.c").read_bytes() + (d / "policy.h").read_bytes())
-    return FIRMWARE_DIR / "build" / f"pylib-policy-{h.hexdigest()[:12]}"
+    return BUILD_ROOT / f"pylib-policy-{h.hexdigest()[:12]}"
 
 
 def build(
@@ -230,6 +255,7 @@ def build(
             str(build_dir),
             "-DCMAKE_BUILD_TYPE=Release",
             "-DRATFW_BUILD_TESTS=OFF",
+            "-DRATFW_BUILD_TOOLS=OFF",
             f"-DPython3_EXECUTABLE={sys.executable}",
             *(
                 ["-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={Path(policy_dir).resolve()}"]
@@ -308,6 +334,8 @@ def ensure_built(
     env = os.environ.get("RATFW_LIB")
     if env:
         return Path(env)
+    if not SOURCE_CHECKOUT and INSTALLED_LIB.is_file() and not rebuild:
+        return INSTALLED_LIB  # built by pip install; the package's sources cannot change
     BUILD_DIR.mkdir(parents=True, exist_ok=True)
     with open(BUILD_DIR / ".build.lock", "w") as lock:  # one builder at a time
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -326,6 +354,7 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_sizeof": (ct.c_size_t, []),
         "ratfw_host_sizeof": (ct.c_size_t, [ct.c_int]),
         "ratfw_host_version": (ct.c_ulong, []),
+        "ratfw_host_field": (ct.c_char_p, [ct.c_int, ct.c_uint, ct.POINTER(ct.c_size_t)]),
         "ratfw_config_default": (None, [ct.POINTER(Config)]),
         "ratfw_init": (ct.c_int, [p, ct.POINTER(Config)]),
         "ratfw_step": (ct.c_int, [p, ct.POINTER(SensorSample), ct.POINTER(ServoOut)]),
@@ -401,18 +430,48 @@ def load(path: str | os.PathLike[str] | None = None) -> ct.CDLL:
         return _libs[str(path)]
     lib = ct.CDLL(str(path if path is not None else ensure_built()))
     _declare(lib)
-    for which, mirror in _ABI.items():
-        size = lib.ratfw_host_sizeof(which)
-        if size != ct.sizeof(mirror):
-            raise RuntimeError(
-                f"libratfw ABI mismatch: {mirror.__name__} is {size} bytes in C, "
-                f"{ct.sizeof(mirror)} in Python; rebuild (rat_hil.firmware_lib.ensure_built)"
-            )
+    problems = abi_mismatches(lib)
+    if problems:
+        raise RuntimeError(
+            "libratfw ABI mismatch (the ctypes mirrors in rat_hil/firmware_lib.py and the C "
+            "headers differ; rebuild with rat_hil.firmware_lib.ensure_built(rebuild=True) or "
+            "update the mirror):\n  " + "\n  ".join(problems)
+        )
     if path is None:
         _lib = lib
     else:
         _libs[str(path)] = lib
     return lib
+
+
+def c_fields(lib: ct.CDLL, which: int) -> list[tuple[str, int]]:
+    """(name, offset) of each field of a core type, as the C compiler laid it out."""
+    out: list[tuple[str, int]] = []
+    offset = ct.c_size_t()
+    while (name := lib.ratfw_host_field(which, len(out), ct.byref(offset))) is not None:
+        out.append((name.decode(), offset.value))
+    return out
+
+
+def abi_mismatches(lib: ct.CDLL) -> list[str]:
+    """Differences between the ctypes mirrors and the C structs: size, field names, offsets."""
+    problems = []
+    for which, mirror in _ABI.items():
+        size = lib.ratfw_host_sizeof(which)
+        if size != ct.sizeof(mirror):
+            problems.append(
+                f"{mirror.__name__} is {size} bytes in C, {ct.sizeof(mirror)} in Python"
+            )
+        py = [(name, getattr(mirror, name).offset) for name, *_ in mirror._fields_]
+        c = c_fields(lib, which)
+        if py != c:
+            pairs = enumerate(zip(c, py, strict=False))
+            diff = next(
+                (f"field {i}: C {a}, Python {b}" for i, (a, b) in pairs if a != b),
+                f"C has {len(c)} fields, Python {len(py)}",
+            )
+            problems.append(f"{mirror.__name__} layout differs ({diff}, as (name, offset))")
+    return problems
 
 
 # ---- helpers ---------------------------------------------------------------------------------

@@ -494,15 +494,16 @@ class SitlProcess:
 
 
 def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
-    """Generate an ONNX policy's C (export.to_c) into firmware/build/policies/<id>/; returns
-    the directory (for SitlOptions.policy_c). Needs the export package (onnx)."""
+    """Generate an ONNX policy's C (export.to_c) into <build root>/policies/<id>/ (firmware/build
+    in a checkout, the user's cache otherwise); returns the directory (for
+    SitlOptions.policy_c). Needs the export package (onnx)."""
     import hashlib
 
     from export.to_c import onnx_to_c
 
     path = Path(onnx_path)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    out = fwlib.FIRMWARE_DIR / "build" / "policies" / digest
+    out = fwlib.BUILD_ROOT / "policies" / digest
     if not (out / "policy.c").is_file() or not (out / "policy.h").is_file():
         onnx_to_c(path, out)
     return str(out)

@@ -46,9 +46,14 @@ def assert_log_holds_every_cluster(path: Path, report: dict) -> None:
     clusters = [m["cluster"] for m in log["/cluster"]]
     assert clusters == list(range(1, total + 1))
     assert log.count("/action") == total and log.count("/timing") == total
-    # per-tick telemetry of every cluster; free running adds the ticks of held (late) clusters
+    # per-tick telemetry of every cluster; free running adds the ticks of held (late) clusters.
+    # In lockstep the firmware may also run a tick while armed before its first action arrives
+    # (it depends on scheduling: seen on a loaded machine); that tick is real and logged too.
     ticks = log.count("/tick")
-    assert ticks == 5 * total if report["timing"]["lockstep"] else ticks >= 5 * total
+    if report["timing"]["lockstep"]:
+        assert 5 * total <= ticks <= 5 * total + 5, (ticks, total)
+    else:
+        assert ticks >= 5 * total, (ticks, total)
     kinds = [e["kind"] for e in log["/event"]]
     for kind in ("deploy_start", "armed", "exit_ramp", "disarmed", "deploy_end"):
         assert kind in kinds, kinds

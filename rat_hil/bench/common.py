@@ -6,7 +6,7 @@ import json
 import os
 import platform
 import sys
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +37,7 @@ def command_line() -> str:
 def write_result(name: str, command: str, data: dict[str, Any], markdown: str) -> Path:
     """Write docs/results/<name>.json and .md; returns the markdown path."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     record = {"command": command, "date": stamp, "machine": machine(), **data}
     (RESULTS_DIR / f"{name}.json").write_text(json.dumps(record, indent=2) + "\n")
     m = record["machine"]

@@ -4,7 +4,8 @@ add_library(ratfw SHARED $<TARGET_OBJECTS:ratfw_objects> ratfw_host.c)
 target_include_directories(ratfw PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}")
 target_compile_options(ratfw PRIVATE ${RATFW_WARNINGS})
 target_link_libraries(ratfw PUBLIC ratfw_objects m)
-set_target_properties(ratfw PROPERTIES
-  LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/lib"
-  VERSION ${PROJECT_VERSION}
-  SOVERSION ${PROJECT_VERSION_MAJOR})
+set_target_properties(ratfw PROPERTIES LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/lib")
+if(NOT RATFW_PYTHON_PACKAGE) # a wheel holds one file, not a chain of soname symlinks
+  set_target_properties(ratfw PROPERTIES VERSION ${PROJECT_VERSION}
+                        SOVERSION ${PROJECT_VERSION_MAJOR})
+endif()

@@ -1,6 +1,113 @@
-/* ratfw_host.c - host-port extras of libratfw: struct sizes, so that bindings (ctypes in
- * rat_hil/firmware_lib.py) can check their mirror of the C layout before using it. */
+/* ratfw_host.c - host-port extras of libratfw: struct sizes and field offsets, so that
+ * bindings (ctypes in rat_hil/firmware_lib.py) can check their mirror of the C layout, field by
+ * field, before using it. */
 #include "ratfw_host.h"
+
+#include <stddef.h>
+
+typedef struct {
+    const char *name;
+    size_t offset;
+} field_t;
+
+/* One row per field, in declaration order; the binding checks names and offsets. */
+#define FIELD(type, member) { #member, offsetof(type, member) }
+
+static const field_t k_sample[] = {
+    FIELD(ratfw_sensor_sample_t, acc),        FIELD(ratfw_sensor_sample_t, gyro),
+    FIELD(ratfw_sensor_sample_t, vel),        FIELD(ratfw_sensor_sample_t, quat),
+    FIELD(ratfw_sensor_sample_t, foot_force), FIELD(ratfw_sensor_sample_t, contacts),
+};
+static const field_t k_servo_out[] = {
+    FIELD(ratfw_servo_out_t, pulse_us),   FIELD(ratfw_servo_out_t, angle_rad),
+    FIELD(ratfw_servo_out_t, tick),       FIELD(ratfw_servo_out_t, cluster_id),
+    FIELD(ratfw_servo_out_t, flags),      FIELD(ratfw_servo_out_t, state),
+    FIELD(ratfw_servo_out_t, enabled),    FIELD(ratfw_servo_out_t, tick_in_cluster),
+};
+static const field_t k_cluster_state[] = {
+    FIELD(ratfw_cluster_state_t, cluster_id), FIELD(ratfw_cluster_state_t, tick),
+    FIELD(ratfw_cluster_state_t, vel),        FIELD(ratfw_cluster_state_t, gyro),
+    FIELD(ratfw_cluster_state_t, quat),       FIELD(ratfw_cluster_state_t, flags),
+    FIELD(ratfw_cluster_state_t, n_air),      FIELD(ratfw_cluster_state_t, contacts),
+    FIELD(ratfw_cluster_state_t, n_ticks),
+};
+static const field_t k_cluster[] = {
+    FIELD(ratfw_cluster_t, vel),   FIELD(ratfw_cluster_t, gyro),
+    FIELD(ratfw_cluster_t, quat),  FIELD(ratfw_cluster_t, k),
+    FIELD(ratfw_cluster_t, n_air), FIELD(ratfw_cluster_t, contacts),
+    FIELD(ratfw_cluster_t, obs_mode),
+};
+static const field_t k_servo_cal[] = {
+    FIELD(ratfw_servo_cal_t, centre_us), FIELD(ratfw_servo_cal_t, us_per_rad),
+    FIELD(ratfw_servo_cal_t, min_rad),   FIELD(ratfw_servo_cal_t, max_rad),
+    FIELD(ratfw_servo_cal_t, min_us),    FIELD(ratfw_servo_cal_t, max_us),
+    FIELD(ratfw_servo_cal_t, direction),
+};
+static const field_t k_config[] = {
+    FIELD(ratfw_config_t, tick_hz),        FIELD(ratfw_config_t, robot_id),
+    FIELD(ratfw_config_t, port_caps),      FIELD(ratfw_config_t, watchdog_ticks),
+    FIELD(ratfw_config_t, arm_slew_us),    FIELD(ratfw_config_t, n_step),
+    FIELD(ratfw_config_t, obs_mode),       FIELD(ratfw_config_t, lockstep),
+    FIELD(ratfw_config_t, telemetry),      FIELD(ratfw_config_t, hil),
+    FIELD(ratfw_config_t, system_id),      FIELD(ratfw_config_t, component_id),
+};
+static const field_t k_counters[] = {
+    FIELD(ratfw_counters_t, rx_frames),        FIELD(ratfw_counters_t, rx_errors),
+    FIELD(ratfw_counters_t, rx_ignored),       FIELD(ratfw_counters_t, seq_skipped),
+    FIELD(ratfw_counters_t, seq_repeated),     FIELD(ratfw_counters_t, actions),
+    FIELD(ratfw_counters_t, actions_denied),   FIELD(ratfw_counters_t, overwritten_actions),
+    FIELD(ratfw_counters_t, rejected_actions), FIELD(ratfw_counters_t, late_clusters),
+    FIELD(ratfw_counters_t, clusters),         FIELD(ratfw_counters_t, invalid_samples),
+    FIELD(ratfw_counters_t, tx_frames),        FIELD(ratfw_counters_t, tx_dropped),
+    FIELD(ratfw_counters_t, watchdog_trips),   FIELD(ratfw_counters_t, auto_steps),
+    FIELD(ratfw_counters_t, auto_nan),         FIELD(ratfw_counters_t, rx_timeouts),
+    FIELD(ratfw_counters_t, repeated_actions),
+};
+
+#define N_OF(a) (sizeof(a) / sizeof((a)[0]))
+
+static const field_t *fields_of(int which, size_t *n)
+{
+    switch (which) {
+    case RATFW_HOST_T_SAMPLE:
+        *n = N_OF(k_sample);
+        return k_sample;
+    case RATFW_HOST_T_SERVO_OUT:
+        *n = N_OF(k_servo_out);
+        return k_servo_out;
+    case RATFW_HOST_T_CLUSTER_STATE:
+        *n = N_OF(k_cluster_state);
+        return k_cluster_state;
+    case RATFW_HOST_T_CLUSTER:
+        *n = N_OF(k_cluster);
+        return k_cluster;
+    case RATFW_HOST_T_SERVO_CAL:
+        *n = N_OF(k_servo_cal);
+        return k_servo_cal;
+    case RATFW_HOST_T_CONFIG:
+        *n = N_OF(k_config);
+        return k_config;
+    case RATFW_HOST_T_COUNTERS:
+        *n = N_OF(k_counters);
+        return k_counters;
+    default:
+        *n = 0u;
+        return NULL;
+    }
+}
+
+const char *ratfw_host_field(int which, unsigned index, size_t *offset)
+{
+    size_t n = 0u;
+    const field_t *f = fields_of(which, &n);
+    if (f == NULL || index >= n) {
+        return NULL;
+    }
+    if (offset != NULL) {
+        *offset = f[index].offset;
+    }
+    return f[index].name;
+}
 
 size_t ratfw_host_sizeof(int which)
 {

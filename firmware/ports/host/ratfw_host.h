@@ -23,6 +23,9 @@ enum ratfw_host_type {
 
 /** sizeof of a core type (enum ratfw_host_type), 0 for an unknown one. */
 size_t ratfw_host_sizeof(int which);
+/** Field `index` (declaration order) of a mirrored type: its name, and its offset in *offset;
+ *  NULL past the last field or for a type without a table (RATFW_HOST_T_FW is opaque). */
+const char *ratfw_host_field(int which, unsigned index, size_t *offset);
 /** RATFW_VERSION_U32 of the library. */
 unsigned long ratfw_host_version(void);
 

@@ -1,0 +1,40 @@
+"""The ctypes view of the C structs (rat_hil/firmware_lib.py) against the compiled headers:
+sizes, and each field's name and offset as the C compiler laid them out."""
+
+from __future__ import annotations
+
+import ctypes as ct
+
+import pytest
+
+from rat_hil import firmware_lib as fl
+
+
+def test_every_mirror_matches_the_c_layout_field_by_field() -> None:
+    lib = fl.load()
+    assert fl.abi_mismatches(lib) == []
+    for which, mirror in fl._ABI.items():
+        c = fl.c_fields(lib, which)
+        assert [name for name, _ in c] == [name for name, *_ in mirror._fields_], mirror
+
+
+def test_a_mirror_with_swapped_fields_of_equal_size_is_caught(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Same size, same field types, two fields swapped: a size check alone would pass."""
+    fields = list(fl.ServoCal._fields_)
+    fields[2], fields[3] = fields[3], fields[2]  # min_rad <-> max_rad
+    swapped = type("ServoCal", (ct.Structure,), {"_fields_": fields})
+    assert ct.sizeof(swapped) == ct.sizeof(fl.ServoCal)
+    monkeypatch.setitem(fl._ABI, 5, swapped)
+    problems = fl.abi_mismatches(fl.load())
+    assert len(problems) == 1 and "ServoCal layout differs" in problems[0], problems
+    assert "min_rad" in problems[0] and "max_rad" in problems[0]
+
+
+def test_a_mirror_missing_its_last_field_is_caught(monkeypatch: pytest.MonkeyPatch) -> None:
+    short = type("Counters", (ct.Structure,), {"_fields_": fl.Counters._fields_[:-1]})
+    monkeypatch.setitem(fl._ABI, 7, short)
+    problems = fl.abi_mismatches(fl.load())
+    assert any("bytes in C" in p for p in problems)
+    assert any("Counters layout differs" in p and "fields" in p for p in problems), problems
