@@ -37,6 +37,20 @@ def __getattr__(name: str) -> Any:
 
 __version__ = "0.1.0"
 
+
+def physics_version() -> str:
+    """The installed MuJoCo release: what the twin's numbers (and every result) depend on.
+
+    Read from the package metadata, so asking does not import MuJoCo (see _LAZY above)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("mujoco")
+    except PackageNotFoundError:  # e.g. a MuJoCo built from source onto sys.path
+        import mujoco
+
+        return str(mujoco.__version__)
+
 __all__ = [
     "ACTUATOR_NAMES",
     "DEFAULT_CONTACT_THRESHOLD",
@@ -48,5 +62,6 @@ __all__ = [
     "Twin",
     "__version__",
     "load_model",
+    "physics_version",
     "scene_path",
 ]

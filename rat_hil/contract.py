@@ -104,6 +104,27 @@ class PolicyContract:
     def state_size(self) -> int:
         return len(self.obs_layout)
 
+    def physics_warning(self, running: Mapping[str, str] | None = None) -> str | None:
+        """Why the recorded evaluation may not hold here: it ran on another MuJoCo release
+        (a minor release changes the physics), or its release was not recorded. None: same."""
+        if not self.evaluation:
+            return None
+        if running is None:
+            from rat_hil.provenance import physics_versions
+
+            running = physics_versions()
+        recorded = str(self.evaluation.get("mujoco_version", "") or "")
+        if recorded == running["mujoco"]:
+            return None
+        rate = self.evaluation.get("success_rate")
+        what = f" ({100 * float(rate):.0f} % success)" if isinstance(rate, int | float) else ""
+        was = f"MuJoCo {recorded}" if recorded else "an unrecorded MuJoCo release"
+        return (
+            f"its recorded evaluation{what} ran on {was}, this is MuJoCo {running['mujoco']}: "
+            "results may differ. Re-evaluate with `rat-hil evaluate POLICY --record` "
+            "(docs/releases.md)."
+        )
+
     # ---- serialisation ------------------------------------------------------------------
     def to_json(self) -> str:
         d = asdict(self)
@@ -296,6 +317,32 @@ def reward_constants() -> dict[str, Any]:
     d = RewardConfig().as_dict()
     d["u_dir"] = list(d["u_dir"])
     return d
+
+
+def write_contract(path: str | Path, contract: PolicyContract) -> None:
+    """Replace the contract in an ONNX file's metadata, in place; the graph and weights stay
+    byte for byte. The file is written next to itself and renamed, so a crash loses nothing."""
+    import os
+
+    import onnx
+
+    path = Path(path)
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as exc:  # onnx raises DecodeError and others for a corrupt file
+        raise PolicyLoadError(f"{path}: not a readable ONNX model ({exc})") from exc
+    keep = {p.key: p.value for p in model.metadata_props}
+    old = PolicyContract.from_metadata(keep)
+    if old is not None:  # drop the old flat keys; extra (unknown) keys are kept
+        for key in old.to_metadata():
+            keep.pop(key, None)
+    keep.update(contract.to_metadata())
+    del model.metadata_props[:]
+    for key in sorted(keep):
+        model.metadata_props.add(key=key, value=keep[key])
+    tmp = path.with_name(f".{path.name}.tmp")
+    onnx.save(model, str(tmp))
+    os.replace(tmp, path)
 
 
 def load_policy_for_robot(path: str | Path, info: RobotInfo, *, force: bool = False) -> Any:

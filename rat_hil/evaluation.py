@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.provenance import physics_versions, portable_path
 from rat_hil.runner import EpisodeSummary, run_episode
 
 #: Evaluation seeds start here, far from the training runs' reset seeds.
@@ -35,6 +36,8 @@ class EvaluationResult:
     policy: str
     seed: int
     episodes: list[EpisodeSummary] = field(default_factory=list)
+    #: the physics the episodes ran on (MuJoCo's release changes the numbers)
+    versions: dict[str, str] = field(default_factory=physics_versions)
 
     @property
     def success_rate(self) -> float:
@@ -65,6 +68,7 @@ class EvaluationResult:
                 for t in sorted({e.termination for e in self.episodes})
             },
             "success_definition": SUCCESS_DEFINITION,
+            "mujoco_version": self.versions.get("mujoco", ""),
         }
         if with_episodes:
             d["episodes"] = [e.as_dict() for e in self.episodes]
@@ -107,7 +111,7 @@ def evaluate(
     """Run `episodes` episodes with seeds seed, seed+1, ...; results do not depend on workers."""
     # The policy's contract first; explicit env_kwargs (e.g. a shorter episode) on top.
     kwargs = {**policy_env_kwargs(policy_path), **(env_kwargs or {})}
-    result = EvaluationResult(terrain, str(policy_path), seed)
+    result = EvaluationResult(terrain, portable_path(policy_path), seed)
     seeds = [seed + i for i in range(episodes)]
     if workers <= 1:
         from rat_hil.env import RatEnv

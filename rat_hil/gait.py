@@ -87,17 +87,19 @@ def measure_speed(
     seconds: float = 30.0,
     seed: int = 0,
     hold_ticks: int = 1,
+    noise: float = 0.0,
 ) -> dict[str, float]:
     """Run the gait open loop in the twin; mean forward speed and how upright it stayed.
 
     hold_ticks > 1 samples the gait once per group of ticks and holds the command (a time
     cluster: the command is the gait at the end of the group, as GaitController does).
+    noise: the start pose's joint noise (rad, drawn from seed; Twin.reset).
     """
     from mujoco_twin import Twin  # only here: the gait itself is pure numpy
 
     gait = gait or TrotGait()
     twin = Twin(scene)
-    twin.reset(seed=seed)
+    twin.reset(seed=seed, noise=noise)
     ticks = int(round(seconds * twin.tick_hz))
     k = np.arange(ticks)
     cmds = gait.at((k // hold_ticks + 1) * hold_ticks / twin.tick_hz)

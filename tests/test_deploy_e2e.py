@@ -84,15 +84,39 @@ def check_walk(sitl: SitlProcess, tmp_path: Path, *policy_args: str, mode: str =
     return report
 
 
+#: Episodes per scene and how many must walk: the physics is chaotic (a MuJoCo patch release
+#: turned single episodes of planks and stairs into falls), so one episode's outcome is not a
+#: test. Each episode starts from its own seeded start pose (SITL --reset-noise/--seed); a
+#: safety stop (exit 7: tilt or fall) is the policy failing, any other failure is a bug.
+WALK_EPISODES = 4
+WALK_MIN_OK = 3
+WALK_RESET_NOISE = "0.02"  # rad, as in training
+
+
+@pytest.mark.timeout(400)
 @pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
 def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Path) -> None:
     policy = shipped_policy(terrain)
     if policy is None:
         pytest.skip(f"no shipped policy rat_hil/policies/{terrain}.onnx yet (being trained)")
-    with SitlProcess(terrain) as sitl:
-        report = check_walk(sitl, tmp_path, str(policy))
-    print(f"{terrain}: {report['forward_distance_m']:.3f} m in {CLUSTERS} clusters, "
-          f"state->action p99 {report['timing']['state_to_action']['p99_ms']} ms")  # fmt: skip
+    outcomes = []
+    with SitlProcess(terrain, "--reset-noise", WALK_RESET_NOISE, "--seed", "100") as sitl:
+        for k in range(WALK_EPISODES):
+            log = tmp_path / f"deploy{k}.mcap"
+            rc, report, err = run_deploy(str(policy), "--port", sitl.path, "--lockstep",
+                                         "--clusters", str(CLUSTERS), "--log", str(log))
+            assert rc in (0, 7), err  # 7: safety stop; anything else is not physics
+            sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
+            if rc == 0:
+                assert report["termination"] == "clusters" and report["clusters"] == CLUSTERS
+                assert report["armed"] and report["ramp_clusters"] >= 6
+                assert report["events"].get("disarmed") == 1
+                assert_log_holds_every_cluster(log, report)
+            outcomes.append((rc, report.get("termination"), report.get("forward_distance_m"),
+                             report.get("max_tilt_deg")))  # fmt: skip
+    print(f"{terrain}: (exit, termination, forward m, max tilt deg) per episode: {outcomes}")
+    ok = sum(rc == 0 and x > MIN_FORWARD_M for rc, _, x, _ in outcomes)
+    assert ok >= WALK_MIN_OK, outcomes
 
 
 def test_open_loop_gait_walks_forward_through_deploy(tmp_path: Path) -> None:

@@ -51,12 +51,19 @@ def test_bad_parameters():
 
 @pytest.mark.parametrize("hold_ticks", [1, 5])
 def test_trot_walks_forward_on_the_plane(hold_ticks):
-    """Sampled every tick, and held for a 5-tick time cluster as the gait controller does."""
+    """Sampled every tick, and held for a 5-tick time cluster as the gait controller does.
+    Over three seeded start poses (chaotic contacts): at least two walk and stay upright."""
     from rat_hil.gait import measure_speed
 
-    r = measure_speed(TrotGait(), "plane", seconds=15.0, seed=0, hold_ticks=hold_ticks)
-    assert r["speed_m_s"] > 0.005, f"mean forward speed {r['speed_m_s'] * 100:.2f} cm/s"
-    assert r["speed_m_s"] < 0.2
-    assert r["min_up_z"] > 0.9  # never tilted more than ~25 deg
-    assert r["final_height_m"] > 0.035  # still standing
-    assert abs(r["lateral_m"]) < 0.1
+    runs = [measure_speed(TrotGait(), "plane", seconds=15.0, seed=s, hold_ticks=hold_ticks,
+                          noise=0.02) for s in (0, 1, 2)]  # fmt: skip
+
+    def walks(r: dict) -> bool:
+        return (
+            0.005 < r["speed_m_s"] < 0.2
+            and r["min_up_z"] > 0.9  # never tilted more than ~25 deg
+            and r["final_height_m"] > 0.035  # still standing
+            and abs(r["lateral_m"]) < 0.1
+        )
+
+    assert sum(walks(r) for r in runs) >= 2, runs

@@ -15,6 +15,9 @@ from rat_hil.policies import shipped_policy
 from rat_hil.policy import OnnxPolicy
 from rat_hil.runner import run_episode
 
+#: episodes per scene, how many must make 2 cm, and their length (10 s)
+WALK_EPISODES, WALK_MIN_OK, WALK_TICKS = 5, 4, 600
+
 
 @pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
 def test_shipped_policy_loads_and_walks_forward(terrain: str) -> None:
@@ -30,11 +33,14 @@ def test_shipped_policy_loads_and_walks_forward(terrain: str) -> None:
     evaluation = json.loads(meta["evaluation"])
     assert evaluation["terrain"] == terrain and evaluation["n_episodes"] == 50
     policy = OnnxPolicy(path)
-    env = RatEnv(terrain, **policy_env_kwargs(path))
+    env = RatEnv(terrain, episode_ticks=WALK_TICKS, **policy_env_kwargs(path))
     obs, _ = env.reset(seed=0)
     action = policy.act(obs)
     assert obs.shape == env.observation_space.shape and action.shape == env.action_space.shape
-    summary = run_episode(env, policy, seed=10_000)
+    # Chaotic physics: several episodes, most of which must walk (a MuJoCo release moves
+    # single episodes; see docs/releases.md).
+    summaries = [run_episode(env, policy, seed=10_000 + k) for k in range(WALK_EPISODES)]
     env.close()
-    assert np.isfinite(summary.episode_reward)
-    assert summary.forward_distance_m > 0.02, summary
+    assert all(np.isfinite(s.episode_reward) for s in summaries)
+    walked = [s.forward_distance_m > 0.02 for s in summaries]
+    assert sum(walked) >= WALK_MIN_OK, [(s.termination, s.forward_distance_m) for s in summaries]

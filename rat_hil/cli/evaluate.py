@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
 
@@ -17,6 +18,11 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="seed of the first episode")
     p.add_argument("--workers", type=int, default=1, help="episodes run in parallel processes")
     p.add_argument("--json", action="store_true", help="machine-readable result on stdout")
+    p.add_argument(
+        "--record",
+        action="store_true",
+        help="write the result (with the MuJoCo release) into the policy's contract, in place",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -34,6 +40,7 @@ def main(args: argparse.Namespace) -> int:
         err.print(f"[red]error:[/red] policy file not found: {args.policy}")
         return 2
     seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
+    warn_physics(args.policy, err)
     progress = Progress(
         TextColumn(f"[bold]evaluate {args.terrain}"),
         BarColumn(),
@@ -65,6 +72,38 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(result.as_dict(), indent=2))
     else:
         print_table(result.as_dict(with_episodes=False))
+    if args.record:
+        return record(args.policy, result.as_dict(with_episodes=False), err)
+    return 0
+
+
+def warn_physics(policy: Path, err: Any) -> None:
+    """Say so when the policy's recorded evaluation ran on another MuJoCo release."""
+    from rat_hil.policy import OnnxPolicy, PolicyLoadError
+
+    try:
+        contract = OnnxPolicy(policy).contract
+    except PolicyLoadError:
+        return  # the evaluation itself reports the error
+    note = contract.physics_warning() if contract is not None else None
+    if note:
+        err.print(f"[yellow]warning:[/yellow] {policy.name}: {note}")
+
+
+def record(policy: Path, evaluation: dict[str, Any], err: Any) -> int:
+    """Store the evaluation in the policy's contract (weights unchanged)."""
+    import dataclasses
+
+    from rat_hil.contract import write_contract
+    from rat_hil.policy import OnnxPolicy
+
+    contract = OnnxPolicy(policy).contract
+    if contract is None:
+        err.print(f"[red]error:[/red] {policy} has no contract to record into; "
+                  "give it one with `rat-hil export`")  # fmt: skip
+        return 2
+    write_contract(policy, dataclasses.replace(contract, evaluation=evaluation))
+    err.print(f"recorded the evaluation (MuJoCo {evaluation['mujoco_version']}) in {policy}")
     return 0
 
 

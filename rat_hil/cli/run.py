@@ -80,6 +80,9 @@ def main(args: argparse.Namespace) -> int:
         return 2
     # The env runs at the timing the policy was trained with (N_step 1 baselines, ablations).
     contract = getattr(controller, "contract", None)
+    note = contract.physics_warning() if contract is not None else None
+    if note:
+        err.print(f"[yellow]warning:[/yellow] {Path(controller.name).name}: {note}")
     env = RatEnv(
         args.terrain,
         episode_ticks=args.episode_ticks,

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 from pathlib import Path
 
@@ -58,6 +57,7 @@ def main(args: argparse.Namespace) -> int:
         TimeRemainingColumn,
     )
 
+    from rat_hil.provenance import portable_command, portable_path
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.learner import ConfigMismatch, Trainer
 
@@ -74,11 +74,11 @@ def main(args: argparse.Namespace) -> int:
             init_from=str(args.init_from) if args.init_from else "",
         )  # fmt: skip
         if len(sys.argv) > 1 and sys.argv[1] == "train":
-            command = "rat-hil train " + shlex.join(sys.argv[2:])
+            command = "rat-hil train " + portable_command(sys.argv[2:])
         else:  # called as a function (tests): the essential flags
             command = (
                 f"rat-hil train --terrain {args.terrain} --steps {args.steps} "
-                f"--seed {args.seed} --out {args.out}"
+                f"--seed {args.seed} --out {portable_path(args.out)}"
             )
         trainer = Trainer(cfg, args.out, command=command, resume=not args.fresh)
     except (ValueError, ConfigMismatch, FileNotFoundError) as exc:

@@ -266,12 +266,16 @@ class Trainer:
     def export_onnx(self, path: str | Path | None = None,
                     evaluation: dict[str, Any] | None = None) -> Path:  # fmt: skip
         from export.to_onnx import export_policy
+        from rat_hil.provenance import portable_path
 
         path = Path(path) if path is not None else self.out / "policy.onnx"
+        cfg = self.cfg.as_dict()
+        if cfg.get("init_from"):  # shipped metadata names no path of this machine
+            cfg["init_from"] = portable_path(cfg["init_from"])
         meta = {
             "training_command": self.command,
             "seed": str(self.cfg.seed),
-            "train_config": json.dumps(self.cfg.as_dict()),
+            "train_config": json.dumps(cfg),
             "train_clusters": str(self.clusters),
             "train_wall_s": f"{self.wall_s:.1f}",
         }
