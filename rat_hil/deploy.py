@@ -65,6 +65,8 @@ EXIT_PORT = 3  # the port cannot be opened: missing, permission, busy
 EXIT_HANDSHAKE = 4  # no/failed handshake, protocol version mismatch, firmware refused
 EXIT_CONTRACT = 5  # policy contract (or calibration) does not fit the robot
 EXIT_LINK_LOST = 6  # the link failed while armed (closed, silent, firmware disarmed)
+#: policy runs on the neutral state before arming (warm caches: the first action is on time)
+WARM_UP_INFERENCES = 20
 EXIT_SAFETY = 7  # safety stop: fall/tilt, repeated non-finite policy output
 EXIT_INTERRUPTED = 130  # SIGINT (Ctrl-C), after the ramp and disarm
 EXIT_TERMINATED = 143  # SIGTERM, after the ramp and disarm
@@ -441,6 +443,7 @@ class DeploySession:
                 self._check_interrupt_before_arming()
                 self._finish(EXIT_OK, "dry_run", "all checks passed; nothing was armed")
             else:
+                self._warm_up()
                 self._check_interrupt_before_arming()
                 self._soft_start()
                 self._control_loop()
@@ -715,6 +718,18 @@ class DeploySession:
             if a.shape != (N_SERVOS,):
                 raise DeployError(EXIT_USAGE, f"policy returned shape {a.shape}", "bad policy")
         self.say("deploy: dry run: handshake, version, contract and inference OK; not armed")
+
+    def _warm_up(self) -> None:
+        """Run the policy on the neutral state before arming: a first inference allocates
+        (onnxruntime's arena, numpy paths) and took longer than the one tick a free-running
+        firmware leaves for the first action, which then came late (docs/timing.md)."""
+        from rat_hil.env import make_state
+
+        zero = make_state(np.zeros(N_SERVOS), 0.0, _neutral_cluster())
+        for _ in range(WARM_UP_INFERENCES):
+            a = np.asarray(self.controller.act(zero), np.float64)
+        if a.shape != (N_SERVOS,):
+            raise DeployError(EXIT_USAGE, f"policy returned shape {a.shape}", "bad policy")
 
     # -- 5. soft start ------------------------------------------------------------------------
     def _soft_start(self) -> None:

@@ -37,6 +37,9 @@ from rat_hil import firmware_lib as fwlib
 from rat_hil.link.codec import FIRMWARE_SYSTEM_ID, Codec
 from rat_hil.link.truth import SITL_COMPONENT_ID, truth_fields
 
+#: A frame that starts later than this after its slot moves the frame clock (docs/timing.md)
+FRAME_SLIP_S = 0.002
+
 # enum values of ratfw.h
 STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 STATE_DISARMED, STATE_ARMED, STATE_RUNNING, STATE_FAULT = 0, 1, 2, 3
@@ -379,12 +382,13 @@ class Sitl:
             now = time.monotonic()
             if eager or now >= next_frame:
                 kind = self._frame()
-                if eager:
+                if eager or now - next_frame > FRAME_SLIP_S:
+                    # Started late (the SITL was descheduled): the clock slips instead of
+                    # running catch-up frames back to back, which would leave the host less
+                    # than the tick after a cluster state that a robot's timer gives it.
                     next_frame = now + tick_s
                 else:
                     next_frame += tick_s
-                    if now - next_frame > 0.25:  # far behind (machine stalled): resync
-                        next_frame = now + tick_s
                 eager = kind == "cluster" and self._eager_allowed()
             self._pump_tx()
 
