@@ -298,7 +298,10 @@ class Sitl:
         frames = self.fw.rx(data)
         if frames:
             self._host_frame_at = (self.frames, time.monotonic())
-            self._fw_lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
+            lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
+            if lockstep != self._fw_lockstep:
+                self._event("mode", lockstep=lockstep, frame=self.frames)
+            self._fw_lockstep = lockstep
         self._check_state()
         return frames > 0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
@@ -30,6 +31,19 @@ def machine() -> dict[str, Any]:
     }
 
 
+def versions() -> dict[str, str]:
+    """The package versions a benchmark's numbers depend on (docs/releases.md)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from rat_hil.provenance import physics_versions
+
+    out = dict(physics_versions())
+    for name in ("onnxruntime", "numpy", "torch"):
+        with contextlib.suppress(PackageNotFoundError):  # torch: only with the [train] extra
+            out[name] = version(name)
+    return out
+
+
 def command_line() -> str:
     return "python -m " + (sys.argv[0].split("/site-packages/")[-1] if sys.argv else "")
 
@@ -38,12 +52,15 @@ def write_result(name: str, command: str, data: dict[str, Any], markdown: str) -
     """Write docs/results/<name>.json and .md; returns the markdown path."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
-    record = {"command": command, "date": stamp, "machine": machine(), **data}
+    record = {"command": command, "date": stamp, "machine": machine(), "versions": versions(),
+              **data}  # fmt: skip
     (RESULTS_DIR / f"{name}.json").write_text(json.dumps(record, indent=2) + "\n")
     m = record["machine"]
+    v = ", ".join(f"{k} {val}" for k, val in record["versions"].items())
     header = (
         f"Command: `{command}`  \nDate: {stamp}  \n"
-        f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, {m['platform']}\n\n"
+        f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, {m['platform']}  \n"
+        f"Versions: {v}\n\n"
     )
     path = RESULTS_DIR / f"{name}.md"
     path.write_text(header + markdown)

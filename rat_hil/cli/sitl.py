@@ -86,6 +86,9 @@ def main(args: argparse.Namespace) -> int:
                 file=sys.stderr,
                 flush=True,
             )
+        elif event["event"] == "mode":
+            mode = "lockstep" if event["lockstep"] else f"free running ({args.tick_hz:g} Hz)"
+            print(f"sitl: the host set the firmware to {mode}", file=sys.stderr, flush=True)
 
     options = SitlOptions(
         terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
@@ -101,7 +104,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         path = sitl.open_pty(args.link)
         print(path, flush=True)  # first line of stdout: the port to give the host
-        mode = "realtime" if args.realtime else "lockstep"
+        # the mode it starts in; the host's RAT_CONFIG_SET decides (deploy: free running)
+        mode = "realtime" if args.realtime else "starts in lockstep, the host may switch it"
         if sitl.fw.policy_id:
             mode += f", on-board policy {sitl.fw.policy_id}"
         print(
