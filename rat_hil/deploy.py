@@ -681,8 +681,12 @@ class DeploySession:
 
     def _log(self, work: Callable[[], Any]) -> None:
         """Telemetry work, done while waiting for the next cluster state (TimedTransport)."""
-        if self.writer is None:
-            return
+        if self.writer is not None:
+            self._defer(work)
+
+    def _defer(self, work: Callable[[], Any]) -> None:
+        """Work that is not on the way from a cluster state to the next action (telemetry,
+        progress lines): done while waiting for the next cluster state."""
         if self.transport is None:
             work()
         else:
@@ -806,7 +810,7 @@ class DeploySession:
                 raise DeployError(EXIT_SAFETY, f"safety stop: {why}", "fall")
             if time.monotonic() >= next_progress:
                 next_progress += opt.progress_s
-                self._progress()
+                self._defer(self._progress)  # not between this state and the next action
 
     def _account(self, info: dict[str, Any]) -> None:
         """Deadline accounting of the cluster just stepped."""
