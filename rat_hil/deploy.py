@@ -33,6 +33,7 @@ import signal
 import stat
 import sys
 import time
+import traceback
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -461,6 +462,8 @@ class DeploySession:
             when = " while armed" if self.report.armed else ""
             self._finish(EXIT_LINK_LOST, "link_lost", f"link lost{when}: {exc}{tail}")
         except Exception as exc:  # noqa: BLE001 - reported with its type; the robot is made safe
+            if os.environ.get("RAT_HIL_TRACEBACK"):  # for developers: where it came from
+                traceback.print_exc()
             self._finish(EXIT_ERROR, "error", f"{type(exc).__name__}: {exc}")
         finally:
             self._shutdown()

@@ -88,12 +88,14 @@ def check_walk(sitl: SitlProcess, tmp_path: Path, *policy_args: str, mode: str =
 #: turned single episodes of planks and stairs into falls), so one episode's outcome is not a
 #: test. Each episode starts from its own seeded start pose (SITL --reset-noise/--seed); a
 #: safety stop (exit 7: tilt or fall) is the policy failing, any other failure is a bug.
-WALK_EPISODES = 4
+#: Margin: half must walk. Measured on MuJoCo 4.1.0 (4 episodes per scene): planks and logs 3
+#: of 4, the others 4 of 4; with a per-episode chance of 0.8, 3 of 6 fails 1.7 % of releases.
+WALK_EPISODES = 6
 WALK_MIN_OK = 3
 WALK_RESET_NOISE = "0.02"  # rad, as in training
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
 def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Path) -> None:
     policy = shipped_policy(terrain)

@@ -153,6 +153,7 @@ class LinkRobot(Robot):
         self.autonomous = False
         self.policy_id = ""  # RAT_INFO.policy_id of a firmware with an on-board policy
         self._cal = None
+        self._fw_info: Any = None  # RAT_INFO of the handshake
         self.transport = transport or SerialTransport(port, baud)
         try:
             self.transport.open()
@@ -219,7 +220,9 @@ class LinkRobot(Robot):
         if kind == "RAT_STATUS":
             self.status = msg
         elif kind == "RAT_TICK_TELEMETRY":
-            self._telemetry(msg)
+            # before our handshake it is an earlier session's telemetry still in flight
+            if self._fw_info is not None:
+                self._telemetry(msg)
             return
         elif kind == "RAT_CLUSTER_STATE":
             self._max_cluster_id = max(self._max_cluster_id, int(msg.cluster_id))
