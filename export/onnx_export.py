@@ -15,7 +15,7 @@ from typing import Any
 import onnx
 
 from rat_hil.config import N_SERVOS, STATE_SIZE
-from rat_hil.contract import PolicyContract, reward_constants
+from rat_hil.contract import PolicyContract, reward_constants, terrain_from_metadata
 from rat_hil.policy import PolicyLoadError
 
 #: The ONNX opset of every exported policy (ops used: Sub, Div, Clip, Gemm, Tanh).
@@ -26,7 +26,7 @@ OUTPUT_NAME = "action"
 _SUPERSEDED = {
     "rat_hil.contract", "state_layout", "state_size", "action_size", "action_scale_rad",
     "n_step", "obs_mode", "tick_hz", "training_command", "code_revision", "seed", "evaluation",
-    "obs_normalisation", "reward_constants",
+    "obs_normalisation", "reward_constants", "terrain",
 }  # fmt: skip
 
 
@@ -87,28 +87,59 @@ def _load_evaluation(path: Path | None) -> dict[str, Any] | None:
     return d
 
 
+def load_model(path: str | Path) -> onnx.ModelProto:
+    """onnx.load, failing like `rat-hil run`/`deploy` do on a file that is not ONNX."""
+    try:
+        return onnx.load(str(path))
+    except Exception as exc:  # noqa: BLE001 - protobuf DecodeError, OSError, ...
+        raise ExportError(f"{path}: not a loadable ONNX model ({exc})") from exc
+
+
+def load_checkpoint(checkpoint: str | Path) -> dict[str, Any]:
+    """A `rat-hil train` checkpoint (torch), or ExportError saying why it is not one."""
+    try:
+        import torch
+    except ImportError as exc:
+        raise ExportError(
+            f"exporting a checkpoint needs torch: pip install 'rat-hil[train]' ({exc})"
+        ) from exc
+    try:
+        d = torch.load(checkpoint, weights_only=False)
+        if not isinstance(d, dict) or not {"config", "model", "rms"} <= set(d):
+            raise ValueError("no config/model/rms entries")
+    except Exception as exc:  # noqa: BLE001 - unpickling raises many unrelated types
+        raise ExportError(
+            f"{checkpoint}: not a readable `rat-hil train` checkpoint ({exc})"
+        ) from exc
+    return d
+
+
 def export_checkpoint(
-    checkpoint: str | Path, out: str | Path, *, evaluation: str | Path | None = None
+    checkpoint: str | Path,
+    out: str | Path,
+    *,
+    evaluation: str | Path | None = None,
+    default_evaluation: bool = True,
 ) -> PolicyContract:
     """Export a rat_hil.training checkpoint to `out` with its contract; returns the contract.
 
-    The evaluation result is read from `evaluation` or, by default, from evaluation.json next
-    to the checkpoint (what `rat-hil train --eval-episodes` writes).
+    The evaluation result is read from `evaluation` or, if `default_evaluation`, from
+    evaluation.json next to the checkpoint (what `rat-hil train --eval-episodes` writes).
     """
-    import torch
-
     from export import to_onnx
 
     checkpoint, out = Path(checkpoint), Path(out)
+    d = load_checkpoint(checkpoint)
     to_onnx.export_checkpoint(checkpoint, out)  # the graph and the minimal metadata
-    d = torch.load(checkpoint, weights_only=False)
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.normalizer import RunningMeanStd
 
     cfg = TrainConfig.from_dict(d["config"])
     rms = RunningMeanStd((STATE_SIZE,))
     rms.load_state_dict(d["rms"])
-    eval_path = Path(evaluation) if evaluation else checkpoint.parent / "evaluation.json"
+    eval_path: Path | None = Path(evaluation) if evaluation else None
+    if eval_path is None and default_evaluation:
+        eval_path = checkpoint.parent / "evaluation.json"
     model = onnx.load(str(out))
     old = {p.key: p.value for p in model.metadata_props}
     contract = PolicyContract(
@@ -121,6 +152,7 @@ def export_checkpoint(
         obs_std=tuple(float(v) for v in rms.std),
         obs_clip=float(cfg.obs_clip),
         reward=reward_constants(),
+        terrain=str(cfg.terrain),
         training_command=str(d.get("command", "")),
         code_revision=old.get("code_revision", to_onnx.code_revision()),
         seed=int(cfg.seed),
@@ -138,12 +170,14 @@ def export_onnx(
     *,
     evaluation: str | Path | None = None,
     overrides: dict[str, Any] | None = None,
+    keep_evaluation: bool = True,
 ) -> PolicyContract:
     """Re-export an ONNX policy with a full contract (upgrading schema-0 metadata).
 
-    A file without any contract needs n_step, obs_mode and tick_hz in `overrides`.
+    A file without any contract needs n_step, obs_mode and tick_hz in `overrides`. The
+    source's evaluation is carried over if `keep_evaluation` (and no `evaluation` is given).
     """
-    model = onnx.load(str(src))
+    model = load_model(src)
     try:
         check_interface(model)
     except ExportError as exc:
@@ -162,6 +196,10 @@ def export_onnx(
         opts = ", ".join("--" + m.replace("_", "-") for m in missing)
         raise ExportError(f"{src} has no policy contract; give {opts}")
     fields.setdefault("obs_layout", _layout())
+    if not fields.get("terrain"):
+        fields["terrain"] = terrain_from_metadata(meta)
+    if not keep_evaluation:
+        fields["evaluation"] = None
     if not fields.get("reward"):
         fields["reward"] = reward_constants()
     fields["opset"] = OPSET

@@ -73,7 +73,7 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
     proto = onnx.load_from_string(buf.getvalue())
     # The full policy contract (rat_hil.contract), the one schema that deploy checks.
     from export.onnx_export import attach_contract
-    from rat_hil.contract import PolicyContract, reward_constants
+    from rat_hil.contract import PolicyContract, reward_constants, terrain_from_metadata
 
     extra = dict(metadata or {})
     evaluation = extra.pop("evaluation", None)
@@ -89,6 +89,7 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
         obs_std=tuple(float(v) for v in np.asarray(rms.std).reshape(STATE_SIZE)),
         obs_clip=float(obs_clip),
         reward=reward_constants(),
+        terrain=terrain_from_metadata(extra),  # the scene of the train_config
         training_command=str(extra.pop("training_command", "")),
         code_revision=code_revision(),
         seed=int(seed) if seed is not None else None,

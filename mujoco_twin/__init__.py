@@ -20,11 +20,11 @@ from mujoco_twin.names import (
 )
 
 if TYPE_CHECKING:
-    from mujoco_twin.twin import SensorSample, Twin, load_model, scene_path
+    from mujoco_twin.twin import SensorSample, Twin, check_tick_hz, load_model, scene_path
 
 #: Imported on first use, so that `import mujoco_twin` for names does not load MuJoCo (which
 #: fixes its GL backend at import, before a CLI knows whether it will render headless).
-_LAZY = ("SensorSample", "Twin", "load_model", "scene_path")
+_LAZY = ("SensorSample", "Twin", "check_tick_hz", "load_model", "scene_path")
 
 
 def __getattr__(name: str) -> Any:
@@ -47,6 +47,7 @@ __all__ = [
     "SensorSample",
     "Twin",
     "__version__",
+    "check_tick_hz",
     "load_model",
     "scene_path",
 ]

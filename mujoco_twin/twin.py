@@ -42,6 +42,34 @@ def load_model(name: str) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(scene_path(name)))
 
 
+def substeps_per_tick(tick_hz: float, timestep: float) -> int:
+    """Physics steps per servo tick. A tick must be a whole number of physics steps (the
+    servo targets change only between ticks); otherwise ValueError naming the rates that
+    work."""
+    if not tick_hz > 0:
+        raise ValueError(f"tick rate must be positive, got {tick_hz:g} Hz")
+    tick_s = 1.0 / tick_hz
+    n = round(tick_s / timestep)
+    if n >= 1 and abs(n * timestep - tick_s) <= 1e-9 * tick_s:
+        return n
+    physics_hz = 1.0 / timestep
+    steps = physics_hz / tick_hz
+    near = sorted({max(1, int(steps)), int(steps) + 1})
+    options = " or ".join(f"{physics_hz / k:.4g} Hz ({k} steps)" for k in near)
+    raise ValueError(
+        f"tick rate {tick_hz:g} Hz: a tick must be a whole number of the twin's physics "
+        f"steps of {timestep * 1e3:.4g} ms ({physics_hz:.4g} Hz), and {physics_hz:.4g}/"
+        f"{tick_hz:g} = {steps:.4g} is not whole. Tick rates that work are "
+        f"{physics_hz:.4g}/k Hz: near this one {options}; the robot's is 60 Hz"
+    )
+
+
+def check_tick_hz(tick_hz: float, scene: str = "plane") -> int:
+    """substeps_per_tick at the scene's own physics timestep (what Twin(scene, tick_hz) will
+    use): lets a CLI refuse a tick rate before it builds anything."""
+    return substeps_per_tick(tick_hz, float(load_model(scene).opt.timestep))
+
+
 @dataclass
 class SensorSample:
     """One tick's sensor reading (IMU in the imu site frame; quat w, x, y, z in world)."""
@@ -68,21 +96,17 @@ class Twin:
         deadband_rad: float = 0.0,
         timestep: float | None = None,
     ) -> None:
-        if tick_hz <= 0:
-            raise ValueError(f"tick_hz must be positive, got {tick_hz}")
         if servo_speed_rad_s <= 0:
             raise ValueError(f"servo_speed_rad_s must be positive, got {servo_speed_rad_s}")
         self.scene = scene
         self.tick_hz = float(tick_hz)
         self.model = load_model(scene)
         dt = float(timestep) if timestep is not None else float(self.model.opt.timestep)
+        try:
+            n = substeps_per_tick(self.tick_hz, dt)
+        except ValueError as exc:  # in code, another physics step is an option too
+            raise ValueError(f"{exc} (or pass timestep=1/(k*tick_hz))") from None
         tick_s = 1.0 / self.tick_hz
-        n = round(tick_s / dt)
-        if n < 1 or abs(n * dt - tick_s) > 1e-9 * tick_s:
-            raise ValueError(
-                f"physics timestep {dt!r} s does not divide the {tick_s!r} s tick "
-                f"({tick_hz} Hz) exactly; pass timestep=1/(k*tick_hz), e.g. 1/600 s"
-            )
         self.n_substeps = n
         self.model.opt.timestep = tick_s / n  # exact, so n steps are exactly one tick
         self.data = mujoco.MjData(self.model)

@@ -86,6 +86,10 @@ class PolicyContract:
     obs_std: tuple[float, ...] | None = None
     obs_clip: float | None = None
     reward: dict[str, Any] = field(default_factory=dict)
+    #: the scene (mujoco_twin.SCENES) the policy was trained on; "" when unknown (old files).
+    #: Not checked against the robot (a policy may be tried on another scene); run/evaluate
+    #: default to it and deploy warns when the SITL reports another one.
+    terrain: str = ""
     training_command: str = ""
     code_revision: str = ""
     seed: int | None = None
@@ -126,6 +130,8 @@ class PolicyContract:
             "training_command": self.training_command,
             "code_revision": self.code_revision,
         }
+        if self.terrain:
+            flat["terrain"] = self.terrain
         if self.seed is not None:
             flat["seed"] = str(self.seed)
         if self.evaluation is not None:
@@ -163,6 +169,8 @@ class PolicyContract:
                 if d.get(key) is not None:
                     d[key] = tuple(float(v) for v in d[key])
             d["n_step"], d["tick_hz"] = int(d["n_step"]), float(d["tick_hz"])
+            # files exported before the field existed: the trainer's train_config says it
+            d["terrain"] = str(d.get("terrain") or terrain_from_metadata(meta))
             d["extra"] = {**d.get("extra", {}), **{k: json.dumps(v) for k, v in unknown.items()}}
             return cls(**d)
         except (ValueError, KeyError, TypeError, IndexError) as exc:
@@ -180,6 +188,7 @@ class PolicyContract:
             }  # fmt: skip
             return cls(
                 obs_layout=tuple(json.loads(meta["state_layout"])),
+                terrain=terrain_from_metadata(meta),
                 n_step=int(meta["n_step"]),
                 obs_mode=meta["obs_mode"],
                 tick_hz=float(meta["tick_hz"]),
@@ -251,6 +260,27 @@ class PolicyContract:
         problems = self.mismatches(info, obs_layout)
         if problems:
             raise ContractMismatch(problems, policy)
+
+
+def terrain_from_metadata(meta: Mapping[str, str]) -> str:
+    """The training scene recorded in an ONNX file's metadata: the contract's `terrain` (JSON,
+    else the flat key), else the `terrain` of the trainer's `train_config` JSON (files exported
+    before the contract had the field); "" when none says."""
+    raw = meta.get(CONTRACT_KEY, "")
+    if raw.strip().startswith("{"):
+        try:
+            terrain = json.loads(raw).get("terrain", "")
+        except (ValueError, AttributeError):
+            terrain = ""
+        if terrain:
+            return str(terrain)
+    if meta.get("terrain"):
+        return str(meta["terrain"])
+    try:
+        config = json.loads(meta.get("train_config", "{}"))
+    except ValueError:
+        return ""
+    return str(config.get("terrain", "")) if isinstance(config, dict) else ""
 
 
 def _layout_diff(a: tuple[str, ...], b: tuple[str, ...]) -> str:

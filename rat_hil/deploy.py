@@ -72,7 +72,7 @@ EXIT_TERMINATED = 143  # SIGTERM, after the ramp and disarm
 EXIT_CODES: dict[int, str] = {
     EXIT_OK: "ran the requested clusters (or the dry run passed), ramped to rest, disarmed",
     EXIT_ERROR: "unexpected error",
-    EXIT_USAGE: "usage error or bad policy file (missing, not ONNX, wrong shape)",
+    EXIT_USAGE: "usage error, bad policy file (missing, not ONNX, wrong shape), dead SITL link",
     EXIT_PORT: "port error: missing device, no permission, busy",
     EXIT_HANDSHAKE: "handshake failed, protocol version mismatch or firmware refused",
     EXIT_CONTRACT: "policy contract or calibration mismatch (refused before arming)",
@@ -158,6 +158,24 @@ def usb_latency_advice(port: str, sysfs: Path = _USB_SERIAL_SYSFS) -> str:
         f"can wait up to {ms} ms in the adapter (the tick is 16.7 ms). Set it to 1 ms: "
         f"`echo 1 | sudo tee {timer}` or `setserial {port} low_latency` (a udev rule makes it "
         "permanent; docs/deploy.md)"
+    )
+
+
+def dead_link_error(port: str) -> DeployError | None:
+    """The exit-2 refusal of a port that is a symlink to nothing: what `rat-hil sitl --link`
+    leaves behind when the SITL was killed (SIGKILL skips its cleanup). None otherwise."""
+    if not os.path.islink(port) or os.path.exists(port):
+        return None
+    try:
+        target = os.readlink(port)
+    except OSError:
+        target = "?"
+    return DeployError(
+        EXIT_USAGE,
+        f"{port!r} is a dead SITL link: a symlink to {target}, which no longer exists (the "
+        f"`rat-hil sitl --link {port}` that made it has stopped). Start the SITL again "
+        f"(`rat-hil sitl --link {port}` replaces the old link) or give the robot's port",
+        "dead link",
     )
 
 
@@ -532,6 +550,9 @@ class DeploySession:
     # -- 2. the port --------------------------------------------------------------------------
     def _open_port(self) -> None:
         port = self.opt.port
+        dead = dead_link_error(port)
+        if dead is not None:
+            raise dead
         inner = SerialTransport(port, self.opt.baud)
         try:
             inner.open()
@@ -580,8 +601,9 @@ class DeploySession:
             self._status0 = self.link.request_status()
         except LinkError:
             self._status0 = None
+        scene = f", scene {info.scene}" if info.scene else ""
         self.say(
-            f"deploy: {info.version} on {opt.port} (protocol v{info.protocol_version}, "
+            f"deploy: {info.version} on {opt.port}{scene} (protocol v{info.protocol_version}, "
             f"{info.tick_hz:g} Hz, N_step {info.n_step}, obs {info.obs_mode}, "
             f"{'lockstep' if opt.lockstep else 'free running'}, "
             f"robot id {info.robot_id}, calibration {info.calibration_hash})"
@@ -615,6 +637,7 @@ class DeploySession:
             except PolicyLoadError as exc:
                 raise DeployError(EXIT_USAGE, f"refused before arming: {exc}",
                                   "bad policy") from exc  # fmt: skip
+            self._warn_scene(info)
         opt = self.opt
         overrides: dict[str, Any] = {
             "max_delta_per_tick": opt.max_delta_per_tick,
@@ -630,6 +653,20 @@ class DeploySession:
             raise DeployError(EXIT_USAGE, f"safety limits: {exc}", "usage") from exc
         self.filter = SafetyFilter(self.safety)
         self.fall = FallDetector(self.safety)
+
+    def _warn_scene(self, info: RobotInfo) -> None:
+        """A policy may run on another scene than its training one (a warning, not a refusal:
+        trying a policy elsewhere is legitimate); only a SITL reports its scene."""
+        contract = getattr(self.controller, "contract", None)
+        trained = contract.terrain if contract is not None else ""
+        if not (trained and info.scene) or trained == info.scene:
+            return
+        text = (
+            f"the policy was trained on {trained}, the SITL runs {info.scene}: expect "
+            f"other results than its evaluation (`rat-hil sitl --terrain {trained}` matches it)"
+        )
+        self.report.warnings.append(text)
+        self.say(f"warning: {text}")
 
     # -- log ----------------------------------------------------------------------------------
     def _open_log(self) -> None:

@@ -76,8 +76,12 @@ def policy_env_kwargs(policy_path: str | Path) -> dict[str, Any]:
     import onnx
 
     from rat_hil.contract import PolicyContract
+    from rat_hil.policy import PolicyLoadError
 
-    model = onnx.load(str(policy_path), load_external_data=False)
+    try:
+        model = onnx.load(str(policy_path), load_external_data=False)
+    except Exception as exc:  # noqa: BLE001 - protobuf DecodeError, OSError, ...
+        raise PolicyLoadError(f"{policy_path}: not a loadable ONNX model ({exc})") from exc
     contract = PolicyContract.from_metadata({p.key: p.value for p in model.metadata_props})
     return contract.env_kwargs() if contract is not None else {}
 

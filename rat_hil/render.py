@@ -41,18 +41,44 @@ def ensure_headless_gl() -> None:
         os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
 
-def write_video(path: Path, frames: list[np.ndarray], fps: float) -> None:
-    """Write frames to .mp4 (imageio-ffmpeg) or .gif (imageio)."""
-    try:
-        import imageio.v2 as imageio
-    except ImportError as exc:  # pragma: no cover - depends on extras
-        raise SystemExit(
-            "writing a video needs imageio: pip install 'rat-hil[video]'"
-        ) from exc
+#: file suffix -> the module that writes it (rat-hil[video] installs both)
+VIDEO_WRITERS = {".gif": "imageio", ".mp4": "imageio_ffmpeg"}
+
+
+class VideoTargetError(ValueError):
+    """A --video path that cannot be written (checked before anything is simulated)."""
+
+
+def check_video_target(path: Path) -> None:
+    """Raise VideoTargetError unless a video can be written to `path`: a known suffix, the
+    writer installed, an existing directory. Cheap; run it before rendering anything."""
+    import importlib
+
     suffix = path.suffix.lower()
-    if suffix == ".gif":
+    if suffix not in VIDEO_WRITERS:
+        raise VideoTargetError(
+            f"--video {path}: the file must end in {' or '.join(VIDEO_WRITERS)}, "
+            f"not {suffix or 'nothing'!r}"
+        )
+    for module in ("imageio", VIDEO_WRITERS[suffix]):
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise VideoTargetError(
+                f"--video {path}: writing a {suffix} video needs {module} ({exc}): "
+                "pip install 'rat-hil[video]'"
+            ) from exc
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise VideoTargetError(f"--video {path}: directory {parent} does not exist")
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    """Write frames to .mp4 (imageio-ffmpeg) or .gif (imageio); check_video_target first."""
+    check_video_target(path)
+    import imageio.v2 as imageio
+
+    if path.suffix.lower() == ".gif":
         imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
-    elif suffix == ".mp4":
-        imageio.mimsave(path, frames, fps=fps, macro_block_size=16)
     else:
-        raise SystemExit(f"--video must end in .mp4 or .gif, got {path.name}")
+        imageio.mimsave(path, frames, fps=fps, macro_block_size=16)

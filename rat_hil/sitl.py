@@ -35,7 +35,12 @@ import numpy as np
 
 from rat_hil import firmware_lib as fwlib
 from rat_hil.link.codec import FIRMWARE_SYSTEM_ID, Codec
-from rat_hil.link.truth import SITL_COMPONENT_ID, truth_fields
+from rat_hil.link.truth import (
+    RAT_INFO_MSGID_BYTES,
+    SITL_COMPONENT_ID,
+    scene_text,
+    truth_fields,
+)
 
 # enum values of ratfw.h
 STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
@@ -244,9 +249,25 @@ class Sitl:
         self._event("episode", episode=self.episodes, frame=self.frames, seed=seed,
                     requested=requested is not None)  # fmt: skip
 
+    def _queue_fw_tx(self) -> None:
+        """The firmware's pending frames; after a RAT_INFO (a host's handshake) the SITL's
+        scene (rat_hil.link.truth.SCENE_TEXT_PREFIX), so the host knows it before arming."""
+        data = self.fw.tx()
+        if not data:
+            return
+        self._queue(data)
+        # fw.tx() returns whole frames; the byte pre-filter spares a parse of every chunk
+        if RAT_INFO_MSGID_BYTES in data and any(
+            m.get_type() == "RAT_INFO" for m in Codec(dialect=self.codec.dialect).feed(data)
+        ):
+            text = scene_text(self.opt.terrain).encode()
+            info = self.codec.dialect.RAT_SEVERITY_INFO
+            self._queue(self.codec.pack("rat_statustext", tick=self.fw.tick_count,
+                                        severity=info, text=text))  # fmt: skip
+
     def _send_truth(self, cluster_id: int, tick: int) -> None:
         """RAT_SITL_TRUTH right after the cluster state it belongs to."""
-        self._queue(self.fw.tx())  # the cluster state (and the tick's frames) go first
+        self._queue_fw_tx()  # the cluster state (and the tick's frames) go first
         fields = truth_fields(self.twin.trunk_position(), self._start, self.twin.end_mark_x)
         self._queue(self.codec.pack("rat_sitl_truth", cluster_id=cluster_id, tick=tick,
                                     episode=self.episodes, **fields))  # fmt: skip
@@ -262,9 +283,7 @@ class Sitl:
             del self._out[:cut]
 
     def _pump_tx(self) -> None:
-        data = self.fw.tx()
-        if data:
-            self._queue(data)
+        self._queue_fw_tx()
         if self.master is None or not self._out:
             return
         try:

@@ -43,7 +43,6 @@ def _positive_int(text: str) -> int:
 def add_parser(p: argparse.ArgumentParser) -> None:
     from rat_hil.link.transport import DEFAULT_BAUD
 
-    p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.epilog = _epilog()
     p.add_argument("policy", nargs="?", type=Path, help="ONNX policy with its contract")
     p.add_argument("--port", required=True,

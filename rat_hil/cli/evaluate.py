@@ -5,16 +5,28 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
-TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
+from mujoco_twin.names import SCENES as TERRAINS
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
+    from rat_hil.evaluation import DEFAULT_EVAL_SEED
+
     p.add_argument("policy", type=Path, help="ONNX policy file")
-    p.add_argument("--terrain", choices=TERRAINS, default="plane")
-    p.add_argument("--episodes", type=int, default=50)
-    p.add_argument("--seed", type=int, default=None, help="seed of the first episode")
+    p.add_argument(
+        "--terrain",
+        choices=TERRAINS,
+        help="scene to evaluate on (default: the scene the policy was trained on, else plane)",
+    )
+    p.add_argument("--episodes", type=int, default=50, help="evaluation episodes")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help=f"seed of the first episode (default: {DEFAULT_EVAL_SEED}, far from training's)",
+    )
     p.add_argument("--workers", type=int, default=1, help="episodes run in parallel processes")
     p.add_argument("--json", action="store_true", help="machine-readable result on stdout")
 
@@ -23,20 +35,28 @@ def main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from rat_hil.cli.options import DEFAULT_TERRAIN, policy_terrain
     from rat_hil.evaluation import DEFAULT_EVAL_SEED, evaluate
-    from rat_hil.policy import PolicyLoadError
+    from rat_hil.policy import OnnxPolicy, PolicyLoadError
 
     err = Console(stderr=True)
     if args.episodes < 1:
         err.print("[red]error:[/red] --episodes must be at least 1")
         return 2
-    if not args.policy.is_file():
-        err.print(f"[red]error:[/red] policy file not found: {args.policy}")
+    try:  # the checks of `run`/`deploy` (exists, ONNX, shape, contract) before any episode
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a missing contract is fine in simulation
+            policy = OnnxPolicy(args.policy)
+    except PolicyLoadError as exc:
+        err.print(f"[red]error:[/red] {exc}", highlight=False)
         return 2
+    if args.terrain is None:
+        args.terrain = policy_terrain(policy) or DEFAULT_TERRAIN
     seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
+    # fits 80 columns: "evaluate plane ━━━━━━━━━━━━━━━━━━━━ 12/50 success 11/12 0:01:05"
     progress = Progress(
         TextColumn(f"[bold]evaluate {args.terrain}"),
-        BarColumn(),
+        BarColumn(bar_width=20),
         MofNCompleteColumn(),
         TextColumn("{task.fields[status]}"),
         TimeElapsedColumn(),
@@ -79,7 +99,13 @@ def print_table(d: dict[str, object]) -> None:
         f"{100 * float(d['success_rate']):.0f}",  # type: ignore[arg-type]
         f"{d['mean_episode_reward']:.1f}",
         f"{d['mean_forward_velocity_cm_s']:.2f}",
-        json.dumps(d["terminations"]),
+        terminations_text(d["terminations"]),  # type: ignore[arg-type]
     )
     Console().print(table)
     print(f"success: {d['success_definition']}", file=sys.stdout)
+
+
+def terminations_text(counts: dict[str, int]) -> str:
+    """'course_end 45, fall 3, trap 2': how the episodes ended, most frequent first."""
+    ranked = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+    return ", ".join(f"{name} {n}" for name, n in ranked) or "-"

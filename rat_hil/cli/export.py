@@ -17,17 +17,33 @@ from typing import Any
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
+    from mujoco_twin.names import SCENES
+
     p.add_argument("checkpoint", type=Path, help="checkpoint.pt of rat-hil train, or a .onnx")
     p.add_argument("-o", "--out", type=Path, help="ONNX file to write (needed for a .pt)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite an existing --out file; its evaluation is dropped (it described the "
+        "overwritten policy: run `rat-hil evaluate` again, or give --evaluation)",
+    )
     p.add_argument("--c", dest="c_dir", type=Path, help="also write policy.h/policy.c here")
     p.add_argument("--prefix", default="ratfw_policy", help="C symbol prefix")
     p.add_argument("--vectors", type=int, default=16, help="C test vectors (0: none)")
     p.add_argument(
-        "--evaluation", type=Path, help="evaluation JSON (default: next to the checkpoint)"
+        "--evaluation",
+        type=Path,
+        help="evaluation JSON (default: evaluation.json next to a checkpoint, or the ONNX "
+        "file's own)",
     )
-    p.add_argument("--n-step", type=int, help="contract for an ONNX file that has none")
-    p.add_argument("--obs-mode", choices=["mean", "last"])
-    p.add_argument("--tick-hz", type=float)
+    p.add_argument("--n-step", type=int, help="N_step for an ONNX file without a contract")
+    p.add_argument(
+        "--obs-mode", choices=["mean", "last"], help="obs mode for an ONNX file without one"
+    )
+    p.add_argument("--tick-hz", type=float, help="tick rate for an ONNX file without one")
+    p.add_argument(
+        "--terrain", choices=SCENES, help="training scene for an ONNX file that does not say"
+    )
     p.add_argument("--check-states", type=int, default=1000, help="states of the quick parity")
     p.add_argument("--no-check", action="store_true", help="skip the quick parity check")
     p.add_argument("--json", action="store_true", help="machine-readable report on stdout")
@@ -46,17 +62,38 @@ def main(args: argparse.Namespace) -> int:
     if args.out is None and not (is_onnx and args.c_dir is not None):
         print("error: give -o OUT.onnx (or --c DIR for an existing .onnx)", file=sys.stderr)
         return 2
+    if args.terrain is not None and not is_onnx:
+        print("error: --terrain is for an ONNX file; a checkpoint records its scene",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    overwrite = args.out is not None and args.out.exists()
+    if overwrite and not args.force:
+        print(
+            f"error: {args.out} exists; not overwriting its policy and contract. Give another "
+            "-o, or --force to overwrite it (its evaluation is then dropped)",
+            file=sys.stderr,
+        )
+        return 2
     report: dict[str, Any] = {"source": str(src)}
     tmp = tempfile.TemporaryDirectory(prefix="rat_export_")
     try:
         out = args.out if args.out is not None else Path(tmp.name) / "policy.onnx"
-        overrides = {"n_step": args.n_step, "obs_mode": args.obs_mode, "tick_hz": args.tick_hz}
+        overrides = {
+            "n_step": args.n_step, "obs_mode": args.obs_mode, "tick_hz": args.tick_hz,
+            "terrain": args.terrain,
+        }  # fmt: skip
+        # An overwritten file's evaluation is stale: only an explicit --evaluation goes in.
         if is_onnx:
-            contract = export_onnx(src, out, evaluation=args.evaluation, overrides=overrides)
+            contract = export_onnx(src, out, evaluation=args.evaluation, overrides=overrides,
+                                   keep_evaluation=not overwrite)  # fmt: skip
         else:
-            contract = export_checkpoint(src, out, evaluation=args.evaluation)
+            contract = export_checkpoint(src, out, evaluation=args.evaluation,
+                                         default_evaluation=not overwrite)  # fmt: skip
         if args.out is not None:
             report["onnx"] = str(out)
+        if overwrite:
+            report["overwrote"] = str(out)
+            report["evaluation_dropped"] = args.evaluation is None
         report["contract"] = json.loads(contract.to_json())
         if args.c_dir is not None:
             paths = onnx_to_c(out, args.c_dir, prefix=args.prefix, vectors=args.vectors)
@@ -96,13 +133,16 @@ def _quick_parity(src: Path, out: Path, args: argparse.Namespace, is_onnx: bool)
 def _print_report(report: dict[str, Any]) -> None:
     c = report["contract"]
     if "onnx" in report:
-        print(f"wrote {report['onnx']}")
+        print(f"wrote {report['onnx']}" + (" (overwritten)" if "overwrote" in report else ""))
+    if report.get("evaluation_dropped"):
+        print("evaluation dropped (it described the overwritten policy): run `rat-hil evaluate`")
     for path in report.get("c", []):
         print(f"wrote {path}")
     print(
         f"contract {c['schema']}: {len(c['obs_layout'])} inputs -> {c['n_servos']} actions "
         f"(x {c['action_scale_rad']:.4f} rad), N_step {c['n_step']}, {c['obs_mode']}, "
-        f"{c['tick_hz']:g} Hz, seed {c['seed']}, revision {c['code_revision'][:12] or '?'}"
+        f"{c['tick_hz']:g} Hz, trained on {c.get('terrain') or '?'}, seed {c['seed']}, "
+        f"revision {c['code_revision'][:12] or '?'}"
     )
     if c.get("evaluation"):
         e = c["evaluation"]

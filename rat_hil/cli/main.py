@@ -20,6 +20,7 @@ VERBS: dict[str, tuple[str, str]] = {
 
 def build_parser() -> argparse.ArgumentParser:
     from rat_hil import __version__
+    from rat_hil.cli.options import HelpFormatter
 
     parser = argparse.ArgumentParser(
         prog="rat-hil", description="Hardware-in-the-loop toolkit for the rat robot."
@@ -28,7 +29,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
     for verb, (module_name, help_text) in VERBS.items():
         module = importlib.import_module(module_name)
-        module.add_parser(sub.add_parser(verb, help=help_text, description=help_text))
+        verb_parser = sub.add_parser(
+            verb, help=help_text, description=help_text, formatter_class=HelpFormatter
+        )
+        module.add_parser(verb_parser)
     return parser
 
 

@@ -11,12 +11,17 @@ from pathlib import Path
 from typing import Any
 
 from mujoco_twin.names import SCENES as TERRAINS
+from rat_hil.cli.options import DEFAULT_TERRAIN, policy_terrain
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=["sim"], default="sim", help="robot backend")
-    p.add_argument("--terrain", choices=TERRAINS, default="plane")
-    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument(
+        "--terrain",
+        choices=TERRAINS,
+        help="scene to run on (default: the scene the --policy was trained on, else plane)",
+    )
+    p.add_argument("--episodes", type=int, default=1, help="episodes, seeds SEED, SEED+1, ...")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     p.add_argument(
         "--episode-ticks", type=int, default=2000, help="episode length E_ts in ticks"
@@ -43,13 +48,20 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def resolve_controller(args: argparse.Namespace) -> Any:
+    """The controller of the run; sets args.terrain when it was not given (the --policy's
+    training scene, else plane)."""
     from rat_hil.policies import shipped_policy
     from rat_hil.policy import GaitController, OnnxPolicy
 
+    if args.policy is not None and not args.gait:
+        policy = OnnxPolicy(args.policy)
+        if args.terrain is None:
+            args.terrain = policy_terrain(policy) or DEFAULT_TERRAIN
+        return policy
+    if args.terrain is None:
+        args.terrain = DEFAULT_TERRAIN
     if args.gait:
         return GaitController()
-    if args.policy is not None:
-        return OnnxPolicy(args.policy)
     shipped = shipped_policy(args.terrain)
     return OnnxPolicy(shipped) if shipped is not None else GaitController()
 
@@ -59,11 +71,16 @@ def main(args: argparse.Namespace) -> int:
         print("error: --episodes must be at least 1", file=sys.stderr)
         return 2
     if args.video is not None:
-        from rat_hil.render import ensure_headless_gl
+        from rat_hil.render import VideoTargetError, check_video_target, ensure_headless_gl
 
+        try:  # before anything is simulated: a run must not end in an unwritable video
+            check_video_target(args.video)
+        except VideoTargetError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         ensure_headless_gl()
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from rat_hil.env import RatEnv
     from rat_hil.policy import PolicyLoadError
@@ -104,12 +121,14 @@ def main(args: argparse.Namespace) -> int:
     frames: list[Any] = []
     frame_every = max(1, round(env.timing.tick_hz / env.timing.n_step / 30))
     summaries = []
-    total = args.episodes * env.timing.episode_clusters
+    planned = env.timing.episode_clusters  # an episode that ends early has fewer
+    total = args.episodes * planned
+    # fits 80 columns: "plane ━━━━━━━━━━━━━━━━━━━━ 123/400 clusters ep 1/1 x=+0.123 m 0:00:05"
     progress = Progress(
         TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} clusters"),
-        TextColumn("{task.fields[status]}"),
+        BarColumn(bar_width=20),
+        MofNCompleteColumn(),
+        TextColumn("clusters {task.fields[status]}"),
         TimeElapsedColumn(),
         console=err,
         transient=args.json,
@@ -121,7 +140,8 @@ def main(args: argparse.Namespace) -> int:
         progress.update(
             task,
             advance=1,
-            status=f"ep {episode + 1} x={info.get('forward_distance_m', 0.0):+.3f} m",
+            status=f"ep {episode + 1}/{args.episodes} "
+            f"x={info.get('forward_distance_m', 0.0):+.3f} m",
         )
         if args.video is not None and info["clusters"] % frame_every == 0:
             frames.append(env.render())
@@ -143,9 +163,10 @@ def main(args: argparse.Namespace) -> int:
                 summaries.append(summary)
                 if recorder is not None:
                     recorder.episode_end(summary)
-                # Episodes that end early leave the bar short; count them as done.
-                done = (episode + 1) * env.timing.episode_clusters
-                progress.update(task, completed=done)
+                # An episode that ended early had fewer clusters than planned: the total
+                # shrinks by the difference, so the bar counts the real clusters, no jump.
+                total -= max(0, planned - summary.clusters)
+                progress.update(task, total=total)
     except BaseException as exc:
         if writer is not None:  # the log says why it ends here
             writer.event("error", f"{type(exc).__name__}: {exc}")
@@ -161,7 +182,9 @@ def main(args: argparse.Namespace) -> int:
     if args.video is not None:
         from rat_hil.render import write_video
 
-        write_video(args.video, frames, fps=env.timing.tick_hz / env.timing.n_step / frame_every)
+        fps = env.timing.tick_hz / env.timing.n_step / frame_every
+        write_video(args.video, frames, fps=fps)
+        err.print(f"wrote {args.video} ({len(frames)} frames, {len(frames) / fps:.1f} s)")
 
     report = {
         "backend": args.backend,

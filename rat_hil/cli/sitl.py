@@ -6,22 +6,33 @@ import argparse
 import json
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
     import mujoco_twin
 
-    parser.add_argument("--terrain", default="plane", choices=mujoco_twin.SCENES)
     parser.add_argument(
-        "--link", metavar="PATH", help="also make PATH a symlink to the pty (removed on exit)"
+        "--terrain", default="plane", choices=mujoco_twin.SCENES, help="the twin's scene"
+    )
+    parser.add_argument(
+        "--link",
+        metavar="PATH",
+        help="also make PATH a symlink to the pty (removed on exit; an old symlink there is "
+        "replaced, any other file is refused)",
     )
     parser.add_argument(
         "--realtime",
         action="store_true",
         help="pace every tick at the tick rate (default: lockstep, as fast as the host answers)",
     )
-    parser.add_argument("--tick-hz", type=float, default=60.0)
+    parser.add_argument(
+        "--tick-hz",
+        type=float,
+        default=60.0,
+        help="servo tick rate (Hz); a tick must be a whole number of the twin's physics steps",
+    )
     parser.add_argument(
         "--servo-input",
         choices=("pulse", "angle"),
@@ -39,7 +50,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         "--reset-noise",
         type=float,
         default=0.0,
-        help="uniform joint noise (rad) at each episode start (arm)",
+        help="uniform joint noise (rad) at each episode start (arm); 0: no noise",
     )
     parser.add_argument(
         "--seed",
@@ -72,8 +83,36 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def link_problem(link: str) -> str:
+    """Why --link PATH cannot become the pty's symlink ("" if it can)."""
+    path = Path(link)
+    if path.is_symlink():
+        return ""  # an old link (a SITL that was killed): replaced
+    if path.exists():
+        kind = "a directory" if path.is_dir() else "a file"
+        return (
+            f"--link {link}: {kind} exists there and is not a symlink; not replacing it. "
+            "Give a free path (e.g. /tmp/rat) or remove it"
+        )
+    if not path.parent.is_dir():
+        return f"--link {link}: directory {path.parent} does not exist"
+    return ""
+
+
 def main(args: argparse.Namespace) -> int:
+    import mujoco_twin
     from rat_hil.sitl import Sitl, SitlOptions, policy_c_from_onnx
+
+    # usage errors first, before the firmware is built or anything opened
+    problem = link_problem(args.link) if args.link is not None else ""
+    if not problem:
+        try:
+            mujoco_twin.check_tick_hz(args.tick_hz, args.terrain)
+        except ValueError as exc:
+            problem = f"--tick-hz {args.tick_hz:g}: {exc}"
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
 
     def emit(event: dict[str, Any]) -> None:
         if event["event"] == "pty":
@@ -99,7 +138,11 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, lambda *_: sitl.stop())
     signal.signal(signal.SIGUSR1, lambda *_: sitl.request_unplug())
     try:
-        path = sitl.open_pty(args.link)
+        try:
+            path = sitl.open_pty(args.link)
+        except OSError as exc:  # a race with the check above, or no permission there
+            print(f"error: --link {args.link}: {exc}", file=sys.stderr)
+            return 2
         print(path, flush=True)  # first line of stdout: the port to give the host
         mode = "realtime" if args.realtime else "lockstep"
         if sitl.fw.policy_id:

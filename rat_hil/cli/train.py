@@ -13,36 +13,41 @@ import shlex
 import sys
 from pathlib import Path
 
-TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
-
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--terrain", choices=TERRAINS, default="plane")
+    from mujoco_twin.names import SCENES
+
+    p.add_argument("--terrain", choices=SCENES, default="plane", help="scene to train on")
     p.add_argument("--steps", type=int, default=250_000, help="clusters (RL steps) in total")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of weights, noise and resets")
     p.add_argument("--out", type=Path, required=True, help="run directory (resumed if present)")
     p.add_argument("--n-step", type=int, default=5, help="ticks per time cluster (N_step)")
-    p.add_argument("--obs-mode", choices=["mean", "last"], default="mean")
-    p.add_argument("--tick-hz", type=float, default=60.0)
-    p.add_argument("--episode-ticks", type=int, default=2000, help="E_ts")
+    p.add_argument(
+        "--obs-mode", choices=["mean", "last"], default="mean",
+        help="cluster state: mean over the cluster's ticks, or its last tick (ablation)",
+    )  # fmt: skip
+    p.add_argument("--tick-hz", type=float, default=60.0, help="servo tick rate (Hz)")
+    p.add_argument("--episode-ticks", type=int, default=2000, help="episode length E_ts (ticks)")
     p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")
     p.add_argument("--workers", type=int, default=None,
                    help="env processes (speed only; default 1: 2 measured no faster)")  # fmt: skip
     p.add_argument("--buffer", type=int, default=2048, help="rollout buffer N_B")
-    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate")
     p.add_argument("--gamma", type=float, default=0.95, help="discount per cluster")
-    p.add_argument("--gae-lambda", type=float, default=0.95)
-    p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--minibatch", type=int, default=64)
-    p.add_argument("--log-std-init", type=float, default=-1.6)
-    p.add_argument("--ent-coef", type=float, default=0.0)
+    p.add_argument("--gae-lambda", type=float, default=0.95, help="GAE lambda")
+    p.add_argument("--epochs", type=int, default=10, help="passes over the buffer per update")
+    p.add_argument("--minibatch", type=int, default=64, help="minibatch size of the update")
+    p.add_argument("--log-std-init", type=float, default=-1.6,
+                   help="initial log std of the Gaussian policy (exploration)")  # fmt: skip
+    p.add_argument("--ent-coef", type=float, default=0.0, help="entropy bonus coefficient")
     p.add_argument("--init-from", type=Path, help="start from this run's checkpoint.pt")
-    p.add_argument("--checkpoint-every", type=int, default=10, help="updates")
+    p.add_argument("--checkpoint-every", type=int, default=10,
+                   help="write DIR/checkpoint.pt every this many updates")  # fmt: skip
     p.add_argument(
         "--eval-episodes", type=int, default=0,
-        help="evaluate the final policy and store the result in its metadata",
+        help="evaluate the final policy and store the result in its metadata (0: no evaluation)",
     )  # fmt: skip
-    p.add_argument("--eval-workers", type=int, default=2)
+    p.add_argument("--eval-workers", type=int, default=2, help="processes of that evaluation")
     p.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --out")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -54,14 +59,29 @@ def main(args: argparse.Namespace) -> int:
         MofNCompleteColumn,
         Progress,
         TextColumn,
-        TimeElapsedColumn,
         TimeRemainingColumn,
     )
 
+    import mujoco_twin
     from rat_hil.training.config import TrainConfig
-    from rat_hil.training.learner import ConfigMismatch, Trainer
 
     err = Console(stderr=True)
+    try:
+        from rat_hil.training.learner import ConfigMismatch, Trainer
+    except ImportError as exc:
+        if (exc.name or "").split(".")[0] != "torch":
+            raise
+        err.print(
+            f"[red]error:[/red] rat-hil train needs torch ({exc}); it is in the train extra: "
+            "pip install 'rat-hil[train]' (or, in a checkout, pip install -e '.[train]')",
+            highlight=False,
+        )
+        return 2
+    try:
+        mujoco_twin.check_tick_hz(args.tick_hz, args.terrain)
+    except ValueError as exc:
+        err.print(f"[red]error:[/red] --tick-hz {args.tick_hz:g}: {exc}", highlight=False)
+        return 2
     workers = args.workers if args.workers is not None else 1
     try:
         cfg = TrainConfig(
@@ -86,17 +106,19 @@ def main(args: argparse.Namespace) -> int:
         return 2
     if trainer.resumed:
         err.print(f"resuming {args.out} at update {trainer.update} ({trainer.clusters} clusters)")
+    # fits 80 columns: "train plane ━━━━━━━━━━━━━━━━ 4096/250000 R 12.3 v 15.2 cm/s 850/s 0:25:11"
+    # (the per-update numbers, std included, are in DIR/curve.csv)
     progress = Progress(
-        TextColumn(f"[bold]train {cfg.terrain}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("clusters {task.fields[status]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+        TextColumn(f"[bold]train {cfg.terrain}"), BarColumn(bar_width=16), MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"), TimeRemainingColumn(),
         console=err, transient=args.json,
     )  # fmt: skip
 
     def on_update(row: dict[str, float]) -> None:
         progress.update(
             task, completed=row["clusters"],
-            status=f"R={row['ep_reward']:.1f} v={row['ep_forward_velocity_cm_s']:.2f} cm/s "
-                   f"{row['clusters_per_s']:.0f} cl/s std={row['std']:.2f}",
+            status=f"R {row['ep_reward']:.1f} v {row['ep_forward_velocity_cm_s']:.1f} cm/s "
+                   f"{row['clusters_per_s']:.0f}/s",
         )  # fmt: skip
 
     with progress:
@@ -122,5 +144,40 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        err.print(summary)
+        print_summary(summary)
     return 0
+
+
+#: summary key -> (row label, format) of the human-readable table
+_SUMMARY_ROWS: dict[str, tuple[str, str]] = {
+    "terrain": ("terrain", "{}"),
+    "seed": ("seed", "{}"),
+    "updates": ("updates", "{}"),
+    "clusters": ("clusters", "{:,}"),
+    "sim_time_s": ("simulated time", "{:,.0f} s"),
+    "wall_s": ("wall-clock time", "{:,.0f} s"),
+    "final_ep_reward": ("episode reward (last 5 updates)", "{:.1f}"),
+    "final_ep_forward_velocity_cm_s": ("velocity (last 5 updates)", "{:.2f} cm/s"),
+    "policy": ("policy", "{}"),
+    "out": ("run directory", "{}"),
+}
+
+
+def print_summary(summary: dict[str, object]) -> None:
+    """The train summary as a two-column table on stdout (`--json` prints the dict itself)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="rat-hil train", show_header=False)
+    table.add_column("", style="bold")
+    table.add_column("", overflow="fold")
+    for key, (label, fmt) in _SUMMARY_ROWS.items():
+        value = summary.get(key)
+        table.add_row(label, "-" if value is None else fmt.format(value))
+    evaluation = summary.get("evaluation")
+    if isinstance(evaluation, dict):
+        table.add_row("evaluation success", f"{100 * evaluation['success_rate']:.0f} %")
+        table.add_row("evaluation reward", f"{evaluation['mean_episode_reward']:.1f}")
+        table.add_row("evaluation velocity",
+                      f"{evaluation['mean_forward_velocity_cm_s']:.2f} cm/s")  # fmt: skip
+    Console().print(table)

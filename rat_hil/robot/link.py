@@ -41,7 +41,7 @@ from rat_hil.link.errors import (
     VersionMismatch,
 )
 from rat_hil.link.transport import DEFAULT_BAUD, SerialTransport, Transport
-from rat_hil.link.truth import TruthTracker
+from rat_hil.link.truth import TruthTracker, scene_of_text
 from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
 # firmware enums (firmware/protocol/rat_hil.xml)
@@ -152,6 +152,7 @@ class LinkRobot(Robot):
         self._armed = False
         self.autonomous = False
         self.policy_id = ""  # RAT_INFO.policy_id of a firmware with an on-board policy
+        self.sitl_scene = ""  # the SITL's scene (rat_hil.link.truth.SCENE_TEXT_PREFIX)
         self._cal = None
         self.transport = transport or SerialTransport(port, baud)
         try:
@@ -190,6 +191,7 @@ class LinkRobot(Robot):
             robot_id=f"{int(i.robot_id):08x}",
             capabilities=frozenset(caps),
             calibration_hash=f"{int(i.calibration_hash):08x}",
+            scene=self.sitl_scene,
         )
 
     # -- receive ----------------------------------------------------------------------------
@@ -210,6 +212,10 @@ class LinkRobot(Robot):
             return
         if kind == "RAT_STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+            scene = scene_of_text(text, msg.get_srcComponent())
+            if scene is not None:  # the SITL's scene, sent after RAT_INFO: not a firmware text
+                self.sitl_scene = scene
+                return
             self.texts.append(text)
             if self.on_text is not None:
                 self.on_text(text)
