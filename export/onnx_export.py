@@ -126,10 +126,10 @@ def export_checkpoint(
     The evaluation result is read from `evaluation` or, if `default_evaluation`, from
     evaluation.json next to the checkpoint (what `rat-hil train --eval-episodes` writes).
     """
+    checkpoint, out = Path(checkpoint), Path(out)
+    d = load_checkpoint(checkpoint)  # first: it explains a missing torch or a bad file
     from export import to_onnx
 
-    checkpoint, out = Path(checkpoint), Path(out)
-    d = load_checkpoint(checkpoint)
     to_onnx.export_checkpoint(checkpoint, out)  # the graph and the minimal metadata
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.normalizer import RunningMeanStd

@@ -6,7 +6,8 @@ from pathlib import Path
 
 
 def random_checkpoint(path: str | Path, *, seed: int = 0, n_step: int = 5,
-                      obs_mode: str = "mean", tick_hz: float = 60.0) -> Path:  # fmt: skip
+                      obs_mode: str = "mean", tick_hz: float = 60.0,
+                      terrain: str = "plane") -> Path:  # fmt: skip
     """A checkpoint in rat_hil.training's format with the learner's architecture (ActorCritic,
     hidden 64) and random weights and normaliser statistics.
 
@@ -25,7 +26,8 @@ def random_checkpoint(path: str | Path, *, seed: int = 0, n_step: int = 5,
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    cfg = TrainConfig(seed=seed, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz)
+    cfg = TrainConfig(terrain=terrain, seed=seed, n_step=n_step, obs_mode=obs_mode,
+                      tick_hz=tick_hz)  # fmt: skip
     model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
     with torch.no_grad():
         torch.nn.init.normal_(model.mu[-1].weight, 0.0, 0.3)

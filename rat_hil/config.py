@@ -25,6 +25,8 @@ STATE_SIZE = N_SERVOS + 1 + 3 + 3 + 4 + N_FEET
 #: Observation modes of a cluster: "mean" is the paper's time cluster (incremental mean and
 #: contact OR); "last" holds the action for N_step ticks but observes only the last tick.
 OBS_MODES = ("mean", "last")
+#: Evaluation seeds start here, far from the training runs' reset seeds.
+DEFAULT_EVAL_SEED = 10_000
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.config import DEFAULT_EVAL_SEED
 from rat_hil.runner import EpisodeSummary, run_episode
-
-#: Evaluation seeds start here, far from the training runs' reset seeds.
-DEFAULT_EVAL_SEED = 10_000
 
 SUCCESS_DEFINITION = (
     "the trunk reaches the scene's end mark (mujoco_twin, x >= end_mark_x) within the "

@@ -83,7 +83,7 @@ def test_unknown_scene_is_a_clear_error():
 def test_timestep_must_divide_the_tick():
     twin = Twin("plane")
     assert twin.n_substeps * twin.model.opt.timestep == pytest.approx(1 / 60, rel=1e-12)
-    with pytest.raises(ValueError, match="does not divide"):
+    with pytest.raises(ValueError, match="whole number of the twin's physics steps"):
         Twin("plane", tick_hz=100.0)  # 1/480 s does not divide 10 ms
     assert Twin("plane", tick_hz=100.0, timestep=1 / 600).n_substeps == 6
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import warnings
 from pathlib import Path
 
@@ -12,7 +11,7 @@ from mujoco_twin.names import SCENES as TERRAINS
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    from rat_hil.evaluation import DEFAULT_EVAL_SEED
+    from rat_hil.config import DEFAULT_EVAL_SEED
 
     p.add_argument("policy", type=Path, help="ONNX policy file")
     p.add_argument(
@@ -33,6 +32,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from rat_hil.cli.options import DEFAULT_TERRAIN, policy_terrain
@@ -48,7 +48,7 @@ def main(args: argparse.Namespace) -> int:
             warnings.simplefilter("ignore")  # a missing contract is fine in simulation
             policy = OnnxPolicy(args.policy)
     except PolicyLoadError as exc:
-        err.print(f"[red]error:[/red] {exc}", highlight=False)
+        err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
     if args.terrain is None:
         args.terrain = policy_terrain(policy) or DEFAULT_TERRAIN
@@ -79,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
                 workers=args.workers, on_episode=on_episode,
             )  # fmt: skip
     except PolicyLoadError as exc:
-        err.print(f"[red]error:[/red] {exc}")
+        err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
     if args.json:
         print(json.dumps(result.as_dict(), indent=2))
@@ -90,6 +90,7 @@ def main(args: argparse.Namespace) -> int:
 
 def print_table(d: dict[str, object]) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     table = Table(title=f"rat-hil evaluate: {d['terrain']} ({d['n_episodes']} episodes)")
@@ -101,8 +102,9 @@ def print_table(d: dict[str, object]) -> None:
         f"{d['mean_forward_velocity_cm_s']:.2f}",
         terminations_text(d["terminations"]),  # type: ignore[arg-type]
     )
-    Console().print(table)
-    print(f"success: {d['success_definition']}", file=sys.stdout)
+    console = Console()
+    console.print(table)
+    console.print(escape(f"success: {d['success_definition']}"), highlight=False)  # wrapped
 
 
 def terminations_text(counts: dict[str, int]) -> str:

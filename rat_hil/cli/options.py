@@ -19,7 +19,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS):
+        no_default = action.default is None or action.default is False
+        if no_default or action.default is argparse.SUPPRESS or "default" in text.lower():
             return text
         return super()._get_help_string(action)
 

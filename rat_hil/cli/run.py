@@ -80,6 +80,7 @@ def main(args: argparse.Namespace) -> int:
             return 2
         ensure_headless_gl()
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from rat_hil.env import RatEnv
@@ -93,7 +94,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         controller = resolve_controller(args)
     except PolicyLoadError as exc:
-        err.print(f"[red]error:[/red] {exc}")
+        err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
     # The env runs at the timing the policy was trained with (N_step 1 baselines, ablations).
     contract = getattr(controller, "contract", None)
@@ -103,6 +104,19 @@ def main(args: argparse.Namespace) -> int:
         render_mode="rgb_array" if args.video else None,
         **(contract.env_kwargs() if contract is not None else {}),
     )
+    if args.video is not None:
+        try:  # one frame now: a missing GL library fails here, not after the episodes
+            env.reset(seed=args.seed)
+            env.render()
+        except Exception as exc:  # noqa: BLE001 - PyOpenGL/MuJoCo raise many types
+            env.close()
+            err.print(
+                f"[red]error:[/red] --video: headless rendering failed ({type(exc).__name__}: "
+                f"{escape(str(exc))}). It needs OSMesa (Debian: apt install libosmesa6) or, "
+                "with a GPU, EGL (MUJOCO_GL=egl)",
+                highlight=False,
+            )
+            return 2
     writer = recorder = None
     if args.log is not None:
         writer, recorder = _open_log(args, env, controller)
@@ -184,7 +198,8 @@ def main(args: argparse.Namespace) -> int:
 
         fps = env.timing.tick_hz / env.timing.n_step / frame_every
         write_video(args.video, frames, fps=fps)
-        err.print(f"wrote {args.video} ({len(frames)} frames, {len(frames) / fps:.1f} s)")
+        err.print(escape(f"wrote {args.video} ({len(frames)} frames, {len(frames) / fps:.1f} s)"),
+                  highlight=False)  # fmt: skip
 
     report = {
         "backend": args.backend,

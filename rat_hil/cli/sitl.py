@@ -57,7 +57,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         help="seed of the reset noise of episode k: SEED + k (a host's RAT_CMD_SITL_RESET, "
-        "LinkRobot.reset(seed), overrides it for the next arm)",
+        "LinkRobot.reset(seed), overrides it for the next arm; default: unseeded)",
     )
     parser.add_argument(
         "--no-truth",

@@ -54,6 +54,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -72,15 +73,19 @@ def main(args: argparse.Namespace) -> int:
         if (exc.name or "").split(".")[0] != "torch":
             raise
         err.print(
-            f"[red]error:[/red] rat-hil train needs torch ({exc}); it is in the train extra: "
-            "pip install 'rat-hil[train]' (or, in a checkout, pip install -e '.[train]')",
+            "[red]error:[/red] "
+            + escape(
+                f"rat-hil train needs torch ({exc}); it is in the train extra: "
+                "pip install 'rat-hil[train]' (or, in a checkout, pip install -e '.[train]')"
+            ),
             highlight=False,
         )
         return 2
     try:
         mujoco_twin.check_tick_hz(args.tick_hz, args.terrain)
     except ValueError as exc:
-        err.print(f"[red]error:[/red] --tick-hz {args.tick_hz:g}: {exc}", highlight=False)
+        err.print(f"[red]error:[/red] --tick-hz {args.tick_hz:g}: {escape(str(exc))}",
+                  highlight=False)  # fmt: skip
         return 2
     workers = args.workers if args.workers is not None else 1
     try:
