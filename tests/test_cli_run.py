@@ -57,6 +57,7 @@ def test_run_renders_a_video_headless(tmp_path) -> None:
         "run", "--backend", "sim", "--gait", "--episode-ticks", "60", "--video", str(out)
     )
     assert proc.returncode == 0, proc.stderr
+    assert f"wrote {out} (12 frames" in proc.stderr  # says where the video went
     import imageio.v2 as imageio
 
     frames = imageio.mimread(out)

@@ -198,8 +198,9 @@ def main(args: argparse.Namespace) -> int:
 
         fps = env.timing.tick_hz / env.timing.n_step / frame_every
         write_video(args.video, frames, fps=fps)
-        err.print(escape(f"wrote {args.video} ({len(frames)} frames, {len(frames) / fps:.1f} s)"),
-                  highlight=False)  # fmt: skip
+        # plain print: a path must not be wrapped at the terminal width
+        print(f"wrote {args.video} ({len(frames)} frames, {len(frames) / fps:.1f} s)",
+              file=sys.stderr)  # fmt: skip
 
     report = {
         "backend": args.backend,
