@@ -297,14 +297,20 @@ def test_deploy_on_a_dead_sitl_link_says_so(tmp_path: Path) -> None:
     from rat_hil.sitl import SitlProcess
 
     link = tmp_path / "rat"
-    sitl = SitlProcess("plane", link=str(link))
-    sitl.start()
-    try:
-        assert link.is_symlink() and link.exists()
-    finally:
-        sitl.signal(signal.SIGKILL)  # no cleanup: the symlink stays, its pty is gone
-        sitl.stop()
-    assert link.is_symlink() and not link.exists()
+    for _ in range(5):
+        sitl = SitlProcess("plane", link=str(link))
+        sitl.start()
+        try:
+            assert link.is_symlink() and link.exists()
+        finally:
+            sitl.signal(signal.SIGKILL)  # no cleanup: the symlink stays, its pty is gone
+            sitl.stop()
+        assert link.is_symlink()
+        if not link.exists():
+            break
+        # another process (tests run in parallel) got the same /dev/pts number at once
+    else:
+        pytest.skip("the killed SITL's pty number was reused every time")
     proc = rat_hil("deploy", "--gait", "--port", str(link), "--json", "--quiet", timeout=120)
     assert_usage_error(proc, "dead SITL link", f"rat-hil sitl --link {link}")
     assert json.loads(proc.stdout)["termination"] == "dead link"
