@@ -17,11 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.config import DEFAULT_EVAL_SEED
 from rat_hil.provenance import physics_versions, portable_path
 from rat_hil.runner import EpisodeSummary, run_episode
-
-#: Evaluation seeds start here, far from the training runs' reset seeds.
-DEFAULT_EVAL_SEED = 10_000
 
 SUCCESS_DEFINITION = (
     "the trunk reaches the scene's end mark (mujoco_twin, x >= end_mark_x) within the "
@@ -80,8 +78,12 @@ def policy_env_kwargs(policy_path: str | Path) -> dict[str, Any]:
     import onnx
 
     from rat_hil.contract import PolicyContract
+    from rat_hil.policy import PolicyLoadError
 
-    model = onnx.load(str(policy_path), load_external_data=False)
+    try:
+        model = onnx.load(str(policy_path), load_external_data=False)
+    except Exception as exc:  # noqa: BLE001 - protobuf DecodeError, OSError, ...
+        raise PolicyLoadError(f"{policy_path}: not a loadable ONNX model ({exc})") from exc
     contract = PolicyContract.from_metadata({p.key: p.value for p in model.metadata_props})
     return contract.env_kwargs() if contract is not None else {}
 
