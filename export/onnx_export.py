@@ -15,7 +15,7 @@ from typing import Any
 import onnx
 
 from rat_hil.config import N_SERVOS, STATE_SIZE
-from rat_hil.contract import PolicyContract, reward_constants
+from rat_hil.contract import PolicyContract, default_obs_sources, reward_constants
 from rat_hil.policy import PolicyLoadError
 
 #: The ONNX opset of every exported policy (ops used: Sub, Div, Clip, Gemm, Tanh).
@@ -116,6 +116,7 @@ def export_checkpoint(
         n_step=cfg.n_step,
         obs_mode=cfg.obs_mode,
         tick_hz=float(cfg.tick_hz),
+        obs_sources=default_obs_sources(cfg.obs_mode),
         obs_normalisation="baked_in",
         obs_mean=tuple(float(v) for v in rms.mean),
         obs_std=tuple(float(v) for v in rms.std),

@@ -64,6 +64,7 @@ add_custom_target(ratfw_mavlink DEPENDS "${RATFW_MAVLINK_STAMP}")
 set(RATFW_CORE_SOURCES
     core/src/ratfw.c
     core/src/ratfw_cluster.c
+    core/src/ratfw_estimator.c
     core/src/ratfw_servo.c
     core/src/ratfw_link_mavlink.c)
 

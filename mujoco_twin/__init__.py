@@ -20,11 +20,13 @@ from mujoco_twin.names import (
 )
 
 if TYPE_CHECKING:
+    from mujoco_twin.imu import ImuModel, ImuSpec
     from mujoco_twin.twin import SensorSample, Twin, load_model, scene_path
 
 #: Imported on first use, so that `import mujoco_twin` for names does not load MuJoCo (which
 #: fixes its GL backend at import, before a CLI knows whether it will render headless).
 _LAZY = ("SensorSample", "Twin", "load_model", "scene_path")
+_LAZY_IMU = ("ImuModel", "ImuSpec")
 
 
 def __getattr__(name: str) -> Any:
@@ -32,6 +34,10 @@ def __getattr__(name: str) -> Any:
         from mujoco_twin import twin
 
         return getattr(twin, name)
+    if name in _LAZY_IMU:
+        from mujoco_twin import imu
+
+        return getattr(imu, name)
     raise AttributeError(f"module 'mujoco_twin' has no attribute {name!r}")
 
 
@@ -42,6 +48,8 @@ __all__ = [
     "DEFAULT_CONTACT_THRESHOLD",
     "DEFAULT_SERVO_SPEED",
     "FOOT_NAMES",
+    "ImuModel",
+    "ImuSpec",
     "SCENES",
     "SERVO_LIMIT_RAD",
     "SensorSample",

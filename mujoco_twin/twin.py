@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from mujoco_twin.imu import ImuModel, ImuSpec
 from mujoco_twin.names import (
     ACTUATOR_NAMES,
     DEFAULT_CONTACT_THRESHOLD,
@@ -53,6 +54,10 @@ class SensorSample:
     quat: np.ndarray  # (4,) orientation of the trunk
     foot_force: np.ndarray  # (4,) N, normal force at each foot tip (FL, FR, RL, RR)
     contact: np.ndarray  # (4,) bool, foot_force > contact threshold
+    #: with an IMU model (Twin(imu=...)): the driver's tick sample, the mean of the tick's
+    #: substep readings (sensor frame, with noise, bias, scale error, saturation); else None
+    imu_acc: np.ndarray | None = None
+    imu_gyro: np.ndarray | None = None
 
 
 class Twin:
@@ -67,6 +72,7 @@ class Twin:
         contact_threshold_n: float = DEFAULT_CONTACT_THRESHOLD,
         deadband_rad: float = 0.0,
         timestep: float | None = None,
+        imu: ImuSpec | None = None,
     ) -> None:
         if tick_hz <= 0:
             raise ValueError(f"tick_hz must be positive, got {tick_hz}")
@@ -119,6 +125,10 @@ class Twin:
         self.end_mark_x = float(m.site("end_mark").pos[0])
         self._key = m.key(HOME_KEY).id
 
+        #: the IMU error model (None: only the exact acc/gyro of read_sample)
+        self.imu = ImuModel(imu, 1.0 / m.opt.timestep) if imu is not None else None
+        self._imu_exact = np.zeros((n, 6))  # exact readings of the last tick's substeps
+        self._imu_tick: np.ndarray | None = None  # their noisy samples, (n, 6)
         self._target = np.zeros(m.nu)
         self._ctrl = np.zeros(m.nu)
         # per-substep slew limits, 1..n times the per-step maximum, shape (n, 1)
@@ -149,6 +159,9 @@ class Twin:
                 d.qpos[2] -= lowest
         d.ctrl[:] = 0.0
         mujoco.mj_forward(m, d)
+        if self.imu is not None:
+            self.imu.reset(seed)
+            self._imu_tick = None
 
     # -- servos ------------------------------------------------------------------------------
     def set_servo_targets(self, q_rad: np.ndarray) -> None:
@@ -169,15 +182,32 @@ class Twin:
         # set point after k substeps = ctrl + clip(err, -k*dmax, k*dmax): one op per tick
         seq = self._ctrl + np.clip(err, -self._slew, self._slew)
         ctrl = d.ctrl
-        for row in seq:
-            ctrl[:] = row
-            mujoco.mj_step(m, d)
+        if self.imu is None:
+            for row in seq:
+                ctrl[:] = row
+                mujoco.mj_step(m, d)
+        else:
+            s, exact = d.sensordata, self._imu_exact
+            for k, row in enumerate(seq):
+                ctrl[:] = row
+                mujoco.mj_step(m, d)
+                # mj_step's sensors are those of the state it started from: one per substep
+                exact[k, :3] = s[self._s_acc]
+                exact[k, 3:] = s[self._s_gyro]
+            self._imu_tick = self.imu.sample(exact)
         self._ctrl[:] = seq[-1]
 
     # -- readings ----------------------------------------------------------------------------
     def read_sample(self) -> SensorSample:
         s = self.data.sensordata
         force = s[self._s_touch].copy()
+        imu_acc = imu_gyro = None
+        if self.imu is not None:
+            if self._imu_tick is None:  # nothing sampled since reset: one sample of now
+                now = np.concatenate([s[self._s_acc], s[self._s_gyro]])[None, :]
+                self._imu_tick = self.imu.sample(now)
+            mean = self._imu_tick.mean(axis=0)  # the driver's average of the FIFO
+            imu_acc, imu_gyro = mean[:3], mean[3:]
         return SensorSample(
             t=float(self.data.time),
             acc=s[self._s_acc].copy(),
@@ -186,6 +216,8 @@ class Twin:
             quat=s[self._s_quat].copy(),
             foot_force=force,
             contact=force > self.contact_threshold_n,
+            imu_acc=imu_acc,
+            imu_gyro=imu_gyro,
         )
 
     def trunk_position(self) -> np.ndarray:
@@ -195,6 +227,10 @@ class Twin:
     def servo_positions(self) -> np.ndarray:
         """Current angles of the 8 actuated joints (rad), ACTUATOR_NAMES order."""
         return self.data.qpos[self._servo_qadr].copy()
+
+    def imu_substep_samples(self) -> np.ndarray | None:
+        """The IMU's readings of the last tick's substeps, (n_substeps, 6), or None."""
+        return None if self._imu_tick is None else self._imu_tick.copy()
 
     def servo_setpoints(self) -> np.ndarray:
         """The slewed servo set points (what the servo's own controller is tracking)."""

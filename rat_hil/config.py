@@ -23,8 +23,11 @@ N_FEET = 4
 STATE_SIZE = N_SERVOS + 1 + 3 + 3 + 4 + N_FEET
 
 #: Observation modes of a cluster: "mean" is the paper's time cluster (incremental mean and
-#: contact OR); "last" holds the action for N_step ticks but observes only the last tick.
-OBS_MODES = ("mean", "last")
+#: contact OR); "last" holds the action for N_step ticks but observes only the last tick;
+#: "estimated" is the time cluster of the robot's own estimate (velocity from IMU and legs,
+#: bias-corrected gyro, attitude with yaw relative to the start; rat_hil/estimation,
+#: docs/estimation.md) instead of the twin's velocimeter and true pose. Index = firmware value.
+OBS_MODES = ("mean", "last", "estimated")
 
 
 @dataclass(frozen=True)

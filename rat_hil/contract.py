@@ -52,6 +52,42 @@ OBS_UNITS = {
 #: Absolute tolerance when comparing tick rates (floats from JSON and from firmware).
 TICK_HZ_TOL = 1e-6
 
+#: Sources of observed quantities. "twin:*" exist only on the twin (SimRobot) and in the SITL
+#: (which feeds the twin's velocimeter and pose into the firmware's sensor sample); a robot
+#: has an IMU, foot sensors and, with RAT_CAP_ESTIMATOR, the on-board estimator.
+SRC_VELOCIMETER = "twin:velocimeter"
+SRC_TRUE_POSE = "twin:pose"
+SRC_TWIN_GYRO = "twin:gyro"  # the exact gyro (no noise, no bias): the paper's observation
+SRC_FOOT = "foot_sensor"
+PRIVILEGED_SOURCES = frozenset({SRC_VELOCIMETER, SRC_TRUE_POSE, SRC_TWIN_GYRO})
+
+
+def estimator_source(what: str = "") -> str:
+    from rat_hil.estimation.params import ESTIMATOR_ID
+
+    return f"estimator:{ESTIMATOR_ID}" + (f":{what}" if what else "")
+
+
+def default_obs_sources(obs_mode: str) -> dict[str, str]:
+    """Where each observed group comes from in an observation mode (and for contracts that
+    predate obs_sources: they were all trained on the twin's privileged sensors)."""
+    if obs_mode == "estimated":
+        est = estimator_source()
+        return {"vel": est, "gyro": est, "quat": estimator_source("heading_relative"),
+                "contact": SRC_FOOT, "reward": est}  # fmt: skip
+    return {"vel": SRC_VELOCIMETER, "gyro": SRC_TWIN_GYRO, "quat": SRC_TRUE_POSE,
+            "contact": SRC_FOOT, "reward": SRC_VELOCIMETER}  # fmt: skip
+
+
+def robot_sources(info: RobotInfo) -> frozenset[str]:
+    """The sources a robot can provide (RobotInfo.backend and capabilities)."""
+    out = {SRC_FOOT}
+    if info.backend == "sim" or "sitl" in info.capabilities:
+        out |= PRIVILEGED_SOURCES
+    if info.backend == "sim" or "estimator" in info.capabilities:
+        out |= {estimator_source(), estimator_source("heading_relative")}
+    return frozenset(out)
+
 
 class ContractMismatch(PolicyLoadError):
     """The policy was made for a robot that differs from this one; it must not be armed."""
@@ -93,12 +129,19 @@ class PolicyContract:
     input_name: str = "state"
     output_name: str = "action"
     opset: int | None = None
+    #: group of OBS_UNITS -> where it comes from (default_obs_sources); None: older contracts,
+    #: read as default_obs_sources(obs_mode)
+    obs_sources: dict[str, str] | None = None
     schema: str = SCHEMA
     extra: dict[str, str] = field(default_factory=dict)
 
     def env_kwargs(self) -> dict[str, Any]:
         """RatEnv keyword arguments that reproduce the timing the policy was trained with."""
         return {"n_step": self.n_step, "obs_mode": self.obs_mode, "tick_hz": self.tick_hz}
+
+    def sources(self) -> dict[str, str]:
+        """obs_sources, or what an older contract's obs_mode implies."""
+        return dict(self.obs_sources) if self.obs_sources else default_obs_sources(self.obs_mode)
 
     @property
     def state_size(self) -> int:
@@ -122,6 +165,7 @@ class PolicyContract:
             "obs_mode": self.obs_mode,
             "tick_hz": repr(self.tick_hz),
             "obs_normalisation": self.obs_normalisation,
+            "obs_sources": json.dumps(self.sources(), sort_keys=True),
             "reward_constants": json.dumps(self.reward, sort_keys=True),
             "training_command": self.training_command,
             "code_revision": self.code_revision,
@@ -163,6 +207,8 @@ class PolicyContract:
                 if d.get(key) is not None:
                     d[key] = tuple(float(v) for v in d[key])
             d["n_step"], d["tick_hz"] = int(d["n_step"]), float(d["tick_hz"])
+            if d.get("obs_sources") is not None:
+                d["obs_sources"] = {str(k): str(v) for k, v in dict(d["obs_sources"]).items()}
             d["extra"] = {**d.get("extra", {}), **{k: json.dumps(v) for k, v in unknown.items()}}
             return cls(**d)
         except (ValueError, KeyError, TypeError, IndexError) as exc:
@@ -242,6 +288,23 @@ class PolicyContract:
             )
         if tuple(self.action_clip) != (-1.0, 1.0):
             out.append(f"action_clip: policy outputs {self.action_clip}, expected (-1, 1).")
+        have = robot_sources(info)
+        missing = {k: v for k, v in sorted(self.sources().items()) if v not in have}
+        if missing:
+            what = ", ".join(f"{k} from {v!r}" for k, v in missing.items())
+            privileged = any(v in PRIVILEGED_SOURCES for v in missing.values())
+            fix = (
+                "A robot has no velocimeter and no absolute heading: use a policy trained "
+                "with --obs-mode estimated (velocity and attitude from the on-board "
+                "estimator), or run this one on the twin (--backend sim) or the SITL."
+                if privileged
+                else "Flash a firmware with the estimator (RAT_CAP_ESTIMATOR) or use a "
+                "policy trained on sources this robot has."
+            )
+            out.append(
+                f"obs_sources: the policy observes {what}, which this {info.backend} robot "
+                f"({info.version}) cannot provide. {fix}"
+            )
         return out
 
     def check_against(

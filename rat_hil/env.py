@@ -6,6 +6,7 @@ evaluation and deployment share one observation layout.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -42,8 +43,25 @@ def make_state(action: np.ndarray, reward: float, cluster: ClusterState) -> np.n
     )
 
 
+def truth_view(cluster: ClusterState) -> ClusterState | None:
+    """The cluster with the twin's true mean velocity, gyro and attitude in place of the
+    estimate (observation mode "estimated" on SimRobot), or None without that truth."""
+    t = cluster.truth
+    if not all(k in t for k in ("vel", "gyro", "quat")):
+        return None
+    return dataclasses.replace(cluster, vel=t["vel"], gyro=t["gyro"], quat=t["quat"])
+
+
 class RatEnv(gym.Env):
-    """One RL step = one time cluster of `n_step` ticks holding one action."""
+    """One RL step = one time cluster of `n_step` ticks holding one action.
+
+    Observation mode "estimated": the state's velocity, gyro and attitude are the robot's own
+    estimate, and so is its reward entry (eq. 6: the robot must compute it at deployment).
+    The reward returned to the learner and the termination use the twin's truth when the robot
+    has it (SimRobot): a learning signal from the estimate would reward the estimator's errors
+    (e.g. a velocity drift) and end episodes on estimated falls. info["reward_source"] says
+    which was used.
+    """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
@@ -98,6 +116,10 @@ class RatEnv(gym.Env):
         action = check_action(action)
         cluster = self.robot.step(action)
         terms = self.reward(cluster, action, self._prev_action)
+        state_reward = terms.total  # the reward entry of s_t: what the robot can compute
+        truth = truth_view(cluster) if self.timing.obs_mode == "estimated" else None
+        if truth is not None:
+            terms = self.reward(truth, action, self._prev_action)
         self._prev_action = action
         self._clusters += 1
         reached_end = bool(
@@ -115,8 +137,9 @@ class RatEnv(gym.Env):
         truncated = not terminated and self._clusters >= self.timing.episode_clusters
         if truncated:
             termination = "time_limit"
-        obs = make_state(action, terms.total, cluster)
+        obs = make_state(action, state_reward, cluster)
         info = self._info(cluster, terms, termination)
+        info["reward_source"] = "truth" if truth is not None else "state"
         return obs, float(terms.total), terminated, truncated, info
 
     def _info(

@@ -16,6 +16,7 @@ running, because then its clock is wall time by definition).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import json
 import os
@@ -116,7 +117,12 @@ class Sitl:
         self.fw = fwlib.Firmware(lib_path=lib, **config)
         self._fw_lockstep = lockstep
         self.servo = ServoModel()
-        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz)
+        # The IMU model always runs; its readings replace the exact acc/gyro of the sample only
+        # when the firmware estimates (RAT_OBS_MODE_ESTIMATED), so that the other modes stay
+        # the paper's privileged observation, unchanged.
+        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz,
+                                     imu=mujoco_twin.ImuSpec())  # fmt: skip
+        self._imu_started = False  # the IMU was re-seeded at the episode's first cluster tick
         self._gain = self.twin.model.actuator_gainprm[:, 0].copy()
         self._bias = self.twin.model.actuator_biasprm[:, 1:3].copy()
         self._limp = False
@@ -237,6 +243,7 @@ class Sitl:
         else:
             seed = None if self.opt.seed is None else self.opt.seed + self.episodes
         self.twin.reset(seed=seed, noise=self.opt.reset_noise)
+        self._imu_started = False
         self._set_limp(False)
         self.episodes += 1
         self.episode_seed = seed
@@ -333,9 +340,16 @@ class Sitl:
             self._set_limp(False)
         else:
             self._set_limp(True)
+        if in_cluster and not self._imu_started and self.twin.imu is not None:
+            # The frames between the arm and the first action are a timing accident of the
+            # link; the IMU's stream starts with the episode's first cluster, as on SimRobot.
+            self.twin.imu.reset(self.episode_seed)
+            self._imu_started = True
         self.twin.step_tick()
         self.physics_ticks += 1
         sample = self.twin.read_sample()
+        if int(fw.config["obs_mode"]) == fwlib.OBS_MODES["estimated"]:
+            sample = dataclasses.replace(sample, acc=sample.imu_acc, gyro=sample.imu_gyro)
         end = fw.tick_end(sample)
         if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
             self._send_truth(fw.last_cluster.cluster_id, fw.last_cluster_tick)

@@ -9,6 +9,7 @@ function(ratfw_test name)
 endfunction()
 
 ratfw_test(test_cluster)
+ratfw_test(test_estimator)
 ratfw_test(test_servo)
 ratfw_test(test_fw)
 ratfw_test(test_link)

@@ -15,6 +15,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from rat_hil.config import OBS_MODES
+
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", type=Path, help="checkpoint.pt of rat-hil train, or a .onnx")
@@ -26,7 +28,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         "--evaluation", type=Path, help="evaluation JSON (default: next to the checkpoint)"
     )
     p.add_argument("--n-step", type=int, help="contract for an ONNX file that has none")
-    p.add_argument("--obs-mode", choices=["mean", "last"])
+    p.add_argument("--obs-mode", choices=list(OBS_MODES))
     p.add_argument("--tick-hz", type=float)
     p.add_argument("--check-states", type=int, default=1000, help="states of the quick parity")
     p.add_argument("--no-check", action="store_true", help="skip the quick parity check")

@@ -13,6 +13,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from rat_hil.config import OBS_MODES
+
 TERRAINS = ("plane", "planks", "uphill", "logs", "stairs")
 
 
@@ -22,7 +24,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True, help="run directory (resumed if present)")
     p.add_argument("--n-step", type=int, default=5, help="ticks per time cluster (N_step)")
-    p.add_argument("--obs-mode", choices=["mean", "last"], default="mean")
+    p.add_argument("--obs-mode", choices=list(OBS_MODES), default="mean",
+                   help="mean: the paper's (twin velocimeter and pose); estimated: the robot's "
+                   "own estimate (deployable, docs/estimation.md)")
     p.add_argument("--tick-hz", type=float, default=60.0)
     p.add_argument("--episode-ticks", type=int, default=2000, help="E_ts")
     p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")

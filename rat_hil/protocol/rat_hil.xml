@@ -41,6 +41,7 @@
       <description>How a cluster state is formed from the ticks of its cluster.</description>
       <entry value="0" name="RAT_OBS_MODE_MEAN"><description>Incremental mean of vel, gyro, quat and OR of contacts over the cluster (paper eq. 5).</description></entry>
       <entry value="1" name="RAT_OBS_MODE_LAST"><description>Values and contacts of the last tick of the cluster.</description></entry>
+      <entry value="2" name="RAT_OBS_MODE_ESTIMATED"><description>Incremental mean and contact OR as MEAN, of the on-board estimator's vel, bias-corrected gyro and heading-relative quat instead of the sample's vel, gyro and quat (RAT_CAP_ESTIMATOR).</description></entry>
     </enum>
     <enum name="RAT_FOOT" bitmask="true">
       <description>Foot contact bits.</description>
@@ -104,6 +105,7 @@
       <entry value="32" name="RAT_CAP_SITL"><description>The firmware runs in the SITL against the twin (not a robot); accepts RAT_CMD_SITL_RESET.</description></entry>
       <entry value="64" name="RAT_CAP_SITL_TRUTH"><description>The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.</description></entry>
       <entry value="256" name="RAT_CAP_RX_TIMEOUT"><description>The parser drops a partial frame that has not completed within about one tick (1 to 2 frames) and re-parses its bytes: no host flush needed.</description></entry>
+      <entry value="1024" name="RAT_CAP_ESTIMATOR"><description>On-board state estimator (attitude and body velocity from IMU, contacts and servo angles): RAT_OBS_MODE_ESTIMATED.</description></entry>
       <entry value="512" name="RAT_CAP_ARM_SLEW"><description>Arming can slew the servos to neutral at a limited rate (RAT_CONFIG_SET.arm_slew_us).</description></entry>
       <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
     </enum>

@@ -50,9 +50,11 @@ RESULT_NAMES = {0: "ACCEPTED", 1: "DENIED", 2: "INVALID", 3: "UNSUPPORTED", 4: "
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
 CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE = 8, 9, 10
 CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY, CAP_RX_TIMEOUT, CAP_ARM_SLEW = 32, 64, 128, 256, 512
+CAP_ESTIMATOR = 1024
 _CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last",
          CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth", CAP_POLICY: "policy",
-         CAP_RX_TIMEOUT: "rx_timeout", CAP_ARM_SLEW: "arm_slew"}  # fmt: skip
+         CAP_RX_TIMEOUT: "rx_timeout", CAP_ARM_SLEW: "arm_slew",
+         CAP_ESTIMATOR: "estimator"}  # fmt: skip
 #: RobotInfo.capabilities entry of a firmware configured for lockstep (RAT_CONFIG.lockstep)
 LOCKSTEP_ACTIVE = "lockstep_active"
 #: RAT_AUTO_ACTION.flags

@@ -1,6 +1,15 @@
-"""SimRobot: the MuJoCo twin driven tick by tick, with the Python time cluster."""
+"""SimRobot: the MuJoCo twin driven tick by tick, with the Python time cluster.
+
+Observation mode "estimated" (docs/estimation.md): the twin gets an IMU model (BMI088-like
+noise, bias, scale error; the driver's average of the 480 Hz samples) and every tick runs the
+firmware's C estimator (libratfw through ctypes) on what a robot measures: the IMU sample, the
+contacts and the servo angles the firmware would command for the action. The cluster means
+that estimate; the twin's velocimeter and pose go to `truth` only (rewards, evaluation).
+"""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -10,6 +19,14 @@ from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
 #: Normalised action -> servo angle (paper eq. 1: a = 2q / pi).
 ACTION_TO_RAD = np.pi / 2
+
+
+@dataclass(frozen=True)
+class _Reading:
+    vel: np.ndarray
+    gyro: np.ndarray
+    quat: np.ndarray
+    contact: np.ndarray
 
 
 class SimRobot(Robot):
@@ -26,9 +43,19 @@ class SimRobot(Robot):
         import mujoco_twin  # imported here so that deploy never needs it
 
         self.timing = timing or TimingConfig()
-        self.twin = mujoco_twin.Twin(scene, tick_hz=self.timing.tick_hz)
+        self.estimated = self.timing.obs_mode == "estimated"
+        imu = mujoco_twin.ImuSpec() if self.estimated else None
+        self.twin = mujoco_twin.Twin(scene, tick_hz=self.timing.tick_hz, imu=imu)
         self.reset_noise = reset_noise
         self._cluster = TimeCluster(self.timing.obs_mode)
+        self._truth_cluster = TimeCluster("mean") if self.estimated else None
+        self._estimator = None
+        caps = {"ground_truth", "render"}
+        if self.estimated:
+            from rat_hil.estimation.c_estimator import CEstimator
+
+            self._estimator = CEstimator(self.timing.tick_hz)
+            caps.add("estimator")
         self._cluster_id = 0
         self._start = np.zeros(3)
         self._info = RobotInfo(
@@ -39,7 +66,7 @@ class SimRobot(Robot):
             obs_mode=self.timing.obs_mode,
             version=f"mujoco-twin/{mujoco_twin.__version__}",
             scene=scene,
-            capabilities=frozenset({"ground_truth", "render"}),
+            capabilities=frozenset(caps),
         )
 
     @property
@@ -49,6 +76,10 @@ class SimRobot(Robot):
     def reset(self, seed: int | None = None) -> ClusterState:
         self.twin.reset(seed=seed, noise=self.reset_noise)
         self._cluster.reset()
+        if self._truth_cluster is not None:
+            self._truth_cluster.reset()
+        if self._estimator is not None:
+            self._estimator.reset()  # as the firmware at the first action after arming
         self._ticks.clear()
         self._cluster_id = 0
         self._start = self.twin.trunk_position().copy()
@@ -61,27 +92,63 @@ class SimRobot(Robot):
         twin = self.twin
         targets = action * ACTION_TO_RAD
         twin.set_servo_targets(targets)
+        commanded = firmware_angles(action) if self._estimator is not None else targets
         for _ in range(self.timing.n_step):
             twin.step_tick()
             sample = twin.read_sample()
-            self._cluster.add(sample)
+            acc, gyro, vel, quat = sample.acc, sample.gyro, sample.vel, sample.quat
+            if self._estimator is not None:
+                assert self._truth_cluster is not None
+                assert sample.imu_acc is not None and sample.imu_gyro is not None
+                self._truth_cluster.add(sample)
+                acc, gyro = sample.imu_acc, sample.imu_gyro
+                est = self._estimator.step(acc, gyro, sample.contact, commanded)
+                vel, quat = est.vel, est.quat
+                self._cluster.add(_Reading(vel, est.gyro, quat, sample.contact))
+            else:
+                self._cluster.add(sample)
             self._ticks.append(
                 TickRecord(
                     cluster_id=self._cluster_id,
                     t=sample.t,
-                    acc=sample.acc,
-                    gyro=sample.gyro,
-                    vel=sample.vel,
-                    quat=sample.quat,
+                    acc=acc,
+                    gyro=gyro,
+                    vel=vel,
+                    quat=quat,
                     foot_force=sample.foot_force,
                     contact=sample.contact,
                     servo_targets=targets,
                 )
             )
         state = self._cluster.close(self._cluster_id)
+        if self._truth_cluster is not None:
+            truth = self._truth_cluster.close(self._cluster_id)
+            state.truth.update(vel=truth.vel, gyro=truth.gyro, quat=truth.quat)
         self._cluster_id += 1
         position = twin.trunk_position().copy()
         state.truth["position"] = position
         state.truth["forward_distance"] = np.array(position[0] - self._start[0])
         state.truth["end_mark_x"] = np.array(twin.end_mark_x)
         return state
+
+
+def firmware_angles(action: np.ndarray) -> np.ndarray:
+    """The servo angles (float32) the firmware commands for an action, default calibration:
+    what its estimator gets as leg-kinematics input (ratfw_servo_map)."""
+    from rat_hil import firmware_lib as fwlib
+
+    cal = _default_cal()
+    return np.array([fwlib.servo_map(float(a), cal)[0] for a in np.asarray(action, np.float32)],
+                    np.float32)  # fmt: skip
+
+
+_CAL = None
+
+
+def _default_cal() -> object:
+    global _CAL
+    if _CAL is None:
+        from rat_hil import firmware_lib as fwlib
+
+        _CAL = fwlib.servo_cal()
+    return _CAL

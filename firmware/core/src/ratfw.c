@@ -46,7 +46,7 @@ static uint16_t watchdog_ticks_from_ms(uint32_t ms, float tick_hz)
 static int runtime_config_valid(const ratfw_config_t *c)
 {
     return c->n_step >= RATFW_N_STEP_MIN && c->n_step <= RATFW_N_STEP_MAX &&
-           c->obs_mode <= (uint8_t)RATFW_OBS_LAST && c->lockstep <= 1u && c->telemetry <= 1u &&
+           c->obs_mode <= (uint8_t)RATFW_OBS_ESTIMATED && c->lockstep <= 1u && c->telemetry <= 1u &&
            c->hil <= 1u;
 }
 
@@ -280,6 +280,11 @@ static void take_action(ratfw_t *fw)
     } else {
         memcpy(fw->action, fw->pend_action, sizeof fw->action);
     }
+    if (!fw->have_action) {
+        /* the episode's first cluster (the neutral reset cluster, robot standing): the
+           estimator calibrates on its ticks; yaw 0 is the heading now */
+        ratfw_est_reset(&fw->est);
+    }
     fw->action_id = fw->pend_id;
     fw->cur_auto = fw->pend_auto;
 #ifdef RATFW_WITH_POLICY
@@ -444,6 +449,7 @@ int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
         ratfw_servo_cal_default(&fw->cal[i]);
     }
     ratfw_cluster_init(&fw->cluster, c.obs_mode);
+    ratfw_est_init(&fw->est, c.tick_hz);
     fw->last_sample.quat[0] = 1.0f;
     fw->state = (uint8_t)RATFW_STATE_DISARMED;
     fw->hb_countdown = 1u; /* first heartbeat with the first frame */
@@ -544,7 +550,13 @@ int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
     fw->tick++;
     if (fw->tick_clustered && fw->state == (uint8_t)RATFW_STATE_RUNNING) {
         const ratfw_sensor_sample_t *s = &fw->last_sample;
-        ratfw_cluster_add(&fw->cluster, s->vel, s->gyro, s->quat, s->contacts);
+        ratfw_est_step(&fw->est, s->acc, s->gyro, s->contacts, fw->out.angle_rad, &fw->est_out);
+        if (fw->cfg.obs_mode == (uint8_t)RATFW_OBS_ESTIMATED) {
+            const ratfw_est_out_t *o = &fw->est_out;
+            ratfw_cluster_add(&fw->cluster, o->vel, o->gyro, o->quat, s->contacts);
+        } else {
+            ratfw_cluster_add(&fw->cluster, s->vel, s->gyro, s->quat, s->contacts);
+        }
         if (fw->cluster.k >= (uint32_t)fw->cfg.n_step) {
             /* what happened in this cluster; status-only bits (lockstep, handshake) are not
                repeated here, they are in RAT_STATUS / RAT_HEARTBEAT */

@@ -21,6 +21,10 @@ size_t ratfw_host_sizeof(int which)
         return sizeof(ratfw_config_t);
     case RATFW_HOST_T_COUNTERS:
         return sizeof(ratfw_counters_t);
+    case RATFW_HOST_T_ESTIMATOR:
+        return sizeof(ratfw_est_t);
+    case RATFW_HOST_T_EST_OUT:
+        return sizeof(ratfw_est_out_t);
     default:
         return 0u;
     }

@@ -18,7 +18,9 @@ enum ratfw_host_type {
     RATFW_HOST_T_CLUSTER = 4,
     RATFW_HOST_T_SERVO_CAL = 5,
     RATFW_HOST_T_CONFIG = 6,
-    RATFW_HOST_T_COUNTERS = 7
+    RATFW_HOST_T_COUNTERS = 7,
+    RATFW_HOST_T_ESTIMATOR = 8,
+    RATFW_HOST_T_EST_OUT = 9
 };
 
 /** sizeof of a core type (enum ratfw_host_type), 0 for an unknown one. */

@@ -19,6 +19,7 @@
 #include <stdint.h>
 
 #include "ratfw/ratfw_cluster.h"
+#include "ratfw/ratfw_estimator.h"
 #include "ratfw/ratfw_link.h"
 #include "ratfw/ratfw_servo.h"
 #include "ratfw/ratfw_version.h"
@@ -121,12 +122,13 @@ enum ratfw_cap {
     RATFW_CAP_SITL_TRUTH = 1u << 6, /**< set by the SITL port: it sends RAT_SITL_TRUTH */
     RATFW_CAP_POLICY = 1u << 7,     /**< built with an on-board policy (RATFW_WITH_POLICY) */
     RATFW_CAP_RX_TIMEOUT = 1u << 8, /**< partial frames time out (RATFW_RX_PARTIAL_FRAMES) */
-    RATFW_CAP_ARM_SLEW = 1u << 9    /**< arm slews to neutral (ratfw_config_t.arm_slew_us) */
+    RATFW_CAP_ARM_SLEW = 1u << 9,   /**< arm slews to neutral (ratfw_config_t.arm_slew_us) */
+    RATFW_CAP_ESTIMATOR = 1u << 10  /**< on-board estimator, RATFW_OBS_ESTIMATED */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
-     RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW)
+     RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW | RATFW_CAP_ESTIMATOR)
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
@@ -217,6 +219,8 @@ typedef struct ratfw {
     ratfw_config_t cfg;
     ratfw_servo_cal_t cal[RATFW_N_SERVOS];
     ratfw_cluster_t cluster;
+    ratfw_est_t est;         /**< state estimator, reset at the first action after an arm */
+    ratfw_est_out_t est_out; /**< its output of the last tick */
     ratfw_counters_t cnt;
     ratfw_cluster_state_t last_cluster;
     ratfw_sensor_sample_t last_sample; /**< last valid sample (replaces invalid ones) */

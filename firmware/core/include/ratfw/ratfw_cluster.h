@@ -26,7 +26,8 @@ extern "C" {
 #define RATFW_FEET_MASK 0x0Fu
 
 /** Observation modes (values equal RAT_OBS_MODE of the dialect). */
-enum ratfw_obs_mode { RATFW_OBS_MEAN = 0, RATFW_OBS_LAST = 1 };
+/** ESTIMATED clusters like MEAN; the firmware feeds it the estimator's values (ratfw.h). */
+enum ratfw_obs_mode { RATFW_OBS_MEAN = 0, RATFW_OBS_LAST = 1, RATFW_OBS_ESTIMATED = 2 };
 
 /** The product of one time cluster. */
 typedef struct ratfw_cluster_state {

@@ -1,0 +1,369 @@
+/* ratfw_estimator.c - attitude and body-velocity estimator (see ratfw_estimator.h).
+ * Operation for operation the equations of rat_hil/estimation/reference.py. */
+#include "ratfw/ratfw_estimator.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "ratfw/ratfw_estimator_params.h"
+
+#define NX RATFW_EST_NX
+
+static float clampf(float v, float lo, float hi)
+{
+    return v < lo ? lo : v > hi ? hi : v;
+}
+
+static void cross3(const float a[3], const float b[3], float out[3])
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static float norm3(const float a[3])
+{
+    return sqrtf(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+}
+
+/* Rotation matrix (trunk -> world) of a unit quaternion (w, x, y, z). */
+static void quat_matrix(const float q[4], float r[3][3])
+{
+    const float w = q[0], x = q[1], y = q[2], z = q[3];
+    r[0][0] = 1.0f - 2.0f * (y * y + z * z);
+    r[0][1] = 2.0f * (x * y - w * z);
+    r[0][2] = 2.0f * (x * z + w * y);
+    r[1][0] = 2.0f * (x * y + w * z);
+    r[1][1] = 1.0f - 2.0f * (x * x + z * z);
+    r[1][2] = 2.0f * (y * z - w * x);
+    r[2][0] = 2.0f * (x * z - w * y);
+    r[2][1] = 2.0f * (y * z + w * x);
+    r[2][2] = 1.0f - 2.0f * (x * x + y * y);
+}
+
+/* Shortest rotation taking the measured up direction to world +z (zero yaw). */
+static void quat_from_gravity(const float acc[3], float q[4])
+{
+    float n = norm3(acc), ax, ay, az, m;
+    q[0] = 1.0f;
+    q[1] = q[2] = q[3] = 0.0f;
+    if (!(n >= 1e-6f)) {
+        return;
+    }
+    ax = acc[0] / n;
+    ay = acc[1] / n;
+    az = acc[2] / n;
+    if (az < -0.999f) {
+        q[0] = 0.0f;
+        q[1] = 1.0f;
+        return;
+    }
+    q[0] = 1.0f + az;
+    q[1] = ay;
+    q[2] = -ax;
+    q[3] = 0.0f;
+    m = sqrtf(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    q[0] /= m;
+    q[1] /= m;
+    q[2] /= m;
+}
+
+/* Foot tips (trunk frame) of the servo set points: cubic polynomials in (hip, reel). */
+static void legs(const float s[RATFW_N_SERVOS], float feet[RATFW_N_FEET][3])
+{
+    uint32_t leg, axis, i;
+    for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
+        const float h = s[2u * leg], r = s[2u * leg + 1u];
+        float b[RATFW_EST_LEG_TERMS];
+        b[0] = 1.0f;
+        b[1] = h;
+        b[2] = r;
+        b[3] = h * h;
+        b[4] = h * r;
+        b[5] = r * r;
+        b[6] = h * h * h;
+        b[7] = h * h * r;
+        b[8] = h * r * r;
+        b[9] = r * r * r;
+        for (axis = 0u; axis < 3u; ++axis) {
+            float acc = 0.0f;
+            for (i = 0u; i < RATFW_EST_LEG_TERMS; ++i) {
+                acc += ratfw_est_leg_poly[leg][axis][i] * b[i];
+            }
+            feet[leg][axis] = acc;
+        }
+    }
+}
+
+void ratfw_est_init(ratfw_est_t *e, float tick_hz)
+{
+    memset(e, 0, sizeof *e);
+    e->dt = (tick_hz > 0.0f) ? 1.0f / tick_hz : 1.0f / 60.0f;
+    ratfw_est_reset(e);
+}
+
+void ratfw_est_reset(ratfw_est_t *e)
+{
+    const float dt = e->dt;
+    uint32_t i;
+    memset(e, 0, sizeof *e);
+    e->dt = dt;
+    e->q[0] = 1.0f;
+    for (i = 0u; i < 3u; ++i) {
+        e->P[i][i] = RATFW_EST_P0_VEL * RATFW_EST_P0_VEL;
+        e->P[i + 3u][i + 3u] = RATFW_EST_P0_ACC_BIAS * RATFW_EST_P0_ACC_BIAS;
+    }
+}
+
+static void output(const ratfw_est_t *e, const float gyro[3], ratfw_est_out_t *out)
+{
+    float r[3][3];
+    uint32_t i;
+    quat_matrix(e->q, r);
+    for (i = 0u; i < 3u; ++i) { /* R^T v */
+        out->vel[i] = r[0][i] * e->x[0] + r[1][i] * e->x[1] + r[2][i] * e->x[2];
+        out->gyro[i] = gyro[i] - e->gyro_bias[i];
+    }
+    memcpy(out->quat, e->q, sizeof out->quat);
+}
+
+/* c = a * b (NX x NX) */
+static void matmul(float a[NX][NX], float b[NX][NX], float c[NX][NX])
+{
+    uint32_t i, j, k;
+    for (i = 0u; i < NX; ++i) {
+        for (j = 0u; j < NX; ++j) {
+            float s = 0.0f;
+            for (k = 0u; k < NX; ++k) {
+                s += a[i][k] * b[k][j];
+            }
+            c[i][j] = s;
+        }
+    }
+}
+
+/* c = a * b^T (NX x NX) */
+static void matmul_t(float a[NX][NX], float b[NX][NX], float c[NX][NX])
+{
+    uint32_t i, j, k;
+    for (i = 0u; i < NX; ++i) {
+        for (j = 0u; j < NX; ++j) {
+            float s = 0.0f;
+            for (k = 0u; k < NX; ++k) {
+                s += a[i][k] * b[j][k];
+            }
+            c[i][j] = s;
+        }
+    }
+}
+
+/* Kalman predict: x = F x + B u, P = F P F^T + Q (F = [[I, -R dt], [0, I]]). */
+static void kf_predict(ratfw_est_t *e, float r[3][3], const float u[3])
+{
+    float f[NX][NX], t[NX][NX], x[NX];
+    const float dt = e->dt;
+    uint32_t i, j;
+    memset(f, 0, sizeof f);
+    for (i = 0u; i < NX; ++i) {
+        f[i][i] = 1.0f;
+    }
+    for (i = 0u; i < 3u; ++i) {
+        for (j = 0u; j < 3u; ++j) {
+            f[i][j + 3u] = -r[i][j] * dt;
+        }
+    }
+    for (i = 0u; i < NX; ++i) {
+        float s = 0.0f;
+        for (j = 0u; j < NX; ++j) {
+            s += f[i][j] * e->x[j];
+        }
+        x[i] = s;
+    }
+    for (i = 0u; i < 3u; ++i) {
+        x[i] += dt * u[i];
+    }
+    memcpy(e->x, x, sizeof x);
+    matmul(f, e->P, t);
+    matmul_t(t, f, e->P);
+    for (i = 0u; i < 3u; ++i) {
+        e->P[i][i] += RATFW_EST_Q_VEL * dt;
+        e->P[i + 3u][i + 3u] += RATFW_EST_Q_ACC_BIAS * dt;
+    }
+}
+
+/* Kalman update with a velocity measurement z (world frame), H = [I 0], R = rz I, in the
+   Joseph form (filterpy's KalmanFilter.update). */
+static void kf_update(ratfw_est_t *e, const float z[3], float rz)
+{
+    float s[3][3], si[3][3], k[NX][3], a[NX][NX], t[NX][NX], y[3], det;
+    uint32_t i, j, m;
+    for (i = 0u; i < 3u; ++i) {
+        for (j = 0u; j < 3u; ++j) {
+            s[i][j] = e->P[i][j];
+        }
+        s[i][i] += rz;
+    }
+    /* inverse of the 3x3 innovation covariance by its adjugate */
+    si[0][0] = s[1][1] * s[2][2] - s[1][2] * s[2][1];
+    si[0][1] = s[0][2] * s[2][1] - s[0][1] * s[2][2];
+    si[0][2] = s[0][1] * s[1][2] - s[0][2] * s[1][1];
+    si[1][0] = s[1][2] * s[2][0] - s[1][0] * s[2][2];
+    si[1][1] = s[0][0] * s[2][2] - s[0][2] * s[2][0];
+    si[1][2] = s[0][2] * s[1][0] - s[0][0] * s[1][2];
+    si[2][0] = s[1][0] * s[2][1] - s[1][1] * s[2][0];
+    si[2][1] = s[0][1] * s[2][0] - s[0][0] * s[2][1];
+    si[2][2] = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+    det = s[0][0] * si[0][0] + s[0][1] * si[1][0] + s[0][2] * si[2][0];
+    if (!(det > 0.0f) || !isfinite(det)) {
+        return; /* not positive definite: skip the correction */
+    }
+    for (i = 0u; i < 3u; ++i) {
+        for (j = 0u; j < 3u; ++j) {
+            si[i][j] /= det;
+        }
+    }
+    for (i = 0u; i < NX; ++i) { /* K = P H^T S^-1 */
+        for (j = 0u; j < 3u; ++j) {
+            float acc = 0.0f;
+            for (m = 0u; m < 3u; ++m) {
+                acc += e->P[i][m] * si[m][j];
+            }
+            k[i][j] = acc;
+        }
+    }
+    for (i = 0u; i < 3u; ++i) {
+        y[i] = z[i] - e->x[i];
+    }
+    for (i = 0u; i < NX; ++i) {
+        e->x[i] += k[i][0] * y[0] + k[i][1] * y[1] + k[i][2] * y[2];
+    }
+    for (i = 0u; i < NX; ++i) { /* A = I - K H */
+        for (j = 0u; j < NX; ++j) {
+            a[i][j] = (i == j ? 1.0f : 0.0f) - (j < 3u ? k[i][j] : 0.0f);
+        }
+    }
+    matmul(a, e->P, t);
+    matmul_t(t, a, e->P);
+    for (i = 0u; i < NX; ++i) { /* + K R K^T */
+        for (j = 0u; j < NX; ++j) {
+            e->P[i][j] += rz * (k[i][0] * k[j][0] + k[i][1] * k[j][1] + k[i][2] * k[j][2]);
+        }
+    }
+}
+
+void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uint8_t contacts,
+                    const float angle[RATFW_N_SERVOS], ratfw_est_out_t *out)
+{
+    const float dt = e->dt;
+    float feet[RATFW_N_FEET][3], feet_dot[RATFW_N_FEET][3];
+    float up[3], err[3] = {0.0f, 0.0f, 0.0f}, omega[3], wc[3], dq[4], r[3][3], u[3];
+    float a_norm, qn, step;
+    uint32_t i, leg, n;
+    const float w = e->q[0], x = e->q[1], y = e->q[2], z = e->q[3];
+
+    if (e->k < RATFW_EST_INIT_TICKS) { /* 0. the reset cluster: attitude from gravity */
+        float mean[3];
+        e->k += 1u;
+        for (i = 0u; i < 3u; ++i) {
+            e->acc_sum[i] += acc[i];
+            mean[i] = e->acc_sum[i] / (float)e->k;
+        }
+        quat_from_gravity(mean, e->q);
+        memcpy(e->servo, angle, sizeof e->servo);
+        legs(e->servo, e->feet);
+        e->prev_contacts = contacts;
+        output(e, gyro, out);
+        return;
+    }
+    if (e->k < 0xFFFFFFFFu) {
+        e->k += 1u;
+    }
+    /* 1. servo set points, foot tips and their velocities in the trunk frame */
+    step = RATFW_EST_SERVO_SPEED * dt;
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        e->servo[i] = e->servo[i] + clampf(angle[i] - e->servo[i], -step, step);
+    }
+    legs(e->servo, feet);
+    for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
+        for (i = 0u; i < 3u; ++i) {
+            feet_dot[leg][i] = (feet[leg][i] - e->feet[leg][i]) / dt;
+        }
+    }
+    memcpy(e->feet, feet, sizeof e->feet);
+
+    /* 2. attitude: Mahony */
+    up[0] = 2.0f * (x * z - w * y);
+    up[1] = 2.0f * (y * z + w * x);
+    up[2] = w * w - x * x - y * y + z * z;
+    a_norm = norm3(acc);
+    if (fabsf(a_norm - RATFW_EST_GRAVITY) <= RATFW_EST_ACC_GATE * RATFW_EST_GRAVITY) {
+        float an[3];
+        for (i = 0u; i < 3u; ++i) {
+            an[i] = acc[i] / a_norm;
+        }
+        cross3(an, up, err);
+        for (i = 0u; i < 3u; ++i) {
+            e->gyro_bias[i] = e->gyro_bias[i] - RATFW_EST_MAHONY_KI * dt * err[i];
+        }
+    }
+    for (i = 0u; i < 3u; ++i) {
+        omega[i] = gyro[i] - e->gyro_bias[i];
+        wc[i] = omega[i] + RATFW_EST_MAHONY_KP * err[i];
+    }
+    dq[0] = 0.5f * dt * (-x * wc[0] - y * wc[1] - z * wc[2]);
+    dq[1] = 0.5f * dt * (w * wc[0] + y * wc[2] - z * wc[1]);
+    dq[2] = 0.5f * dt * (w * wc[1] - x * wc[2] + z * wc[0]);
+    dq[3] = 0.5f * dt * (w * wc[2] + x * wc[1] - y * wc[0]);
+    for (i = 0u; i < 4u; ++i) {
+        e->q[i] = e->q[i] + dq[i];
+    }
+    qn = sqrtf(e->q[0] * e->q[0] + e->q[1] * e->q[1] + e->q[2] * e->q[2] + e->q[3] * e->q[3]);
+    for (i = 0u; i < 4u; ++i) {
+        e->q[i] /= qn;
+    }
+    quat_matrix(e->q, r);
+
+    /* 3. velocity: predict with the rotated accelerometer */
+    for (i = 0u; i < 3u; ++i) {
+        u[i] = r[i][0] * acc[0] + r[i][1] * acc[1] + r[i][2] * acc[2];
+    }
+    u[2] -= RATFW_EST_GRAVITY;
+    kf_predict(e, r, u);
+
+    /* 4. stance feet: v_trunk = -(r_dot + omega x r), mean over the feet in contact */
+    n = 0u;
+    {
+        const uint8_t stance = (uint8_t)(contacts & e->prev_contacts);
+        float vb[3] = {0.0f, 0.0f, 0.0f}, zw[3], c[3];
+        for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
+            if ((stance >> leg) & 1u) {
+                cross3(omega, feet[leg], c);
+                for (i = 0u; i < 3u; ++i) {
+                    vb[i] += -(feet_dot[leg][i] + c[i]);
+                }
+                n++;
+            }
+        }
+        if (n > 0u) {
+            const float nf = (float)n;
+            for (i = 0u; i < 3u; ++i) {
+                vb[i] /= nf;
+            }
+            for (i = 0u; i < 3u; ++i) {
+                zw[i] = r[i][0] * vb[0] + r[i][1] * vb[1] + r[i][2] * vb[2];
+            }
+            kf_update(e, zw, RATFW_EST_R_LEG * RATFW_EST_R_LEG / nf);
+        }
+        e->prev_contacts = contacts;
+    }
+    output(e, gyro, out);
+}
+
+void ratfw_est_biases(const ratfw_est_t *e, float acc_bias[3], float gyro_bias[3])
+{
+    uint32_t i;
+    for (i = 0u; i < 3u; ++i) {
+        acc_bias[i] = e->x[i + 3u];
+        gyro_bias[i] = e->gyro_bias[i];
+    }
+}

@@ -1,0 +1,284 @@
+"""The state estimator on twin traces: accuracy, C vs Python, cost, and what it does to the
+shipped policies.
+
+    python -m rat_hil.bench.estimator [--ticks 2000] [--episodes 20] [--no-policies]
+
+Per scene, the twin (BMI088-like IMU model) is driven by the scene's shipped policy on its
+privileged observation (so it walks as trained) and the C estimator (libratfw) runs on what a
+robot measures. Reported against the twin's truth: the RMS error of the cluster-mean
+trunk-frame velocity per axis (clusters of N_step = 5 ticks, as the policy sees it) beside the
+zero-velocity baseline of the same clusters, the tilt RMS error per tick, the max |C - Python
+reference| over all outputs, and the tilt of an independent filter (imufusion) on the same
+samples. Cost: ratfw_estimator.c built for a Cortex-M4F (arm-none-eabi-gcc -Os, hard float):
+flash and RAM; instructions per tick counted with callgrind on this host (x86-64, -O2), as no
+Cortex-M simulator is at hand. Then every shipped policy is evaluated with the privileged and
+with the estimated observation on the same seeds. Writes docs/results/estimation.{md,json}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rat_hil.bench.common import write_result
+
+REPO = Path(__file__).resolve().parents[2]
+CORE = REPO / "firmware" / "core"
+M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os",
+            "-ffunction-sections", "-fdata-sections", "-ffp-contract=off", "-std=c99"]  # fmt: skip
+N_STEP = 5
+
+
+def rms(v: np.ndarray, axis: int | None = None) -> Any:
+    return np.sqrt(np.mean(np.square(v), axis=axis))
+
+
+def cluster_means(x: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Means over consecutive N_step-tick clusters (episodes start on cluster boundaries)."""
+    out, i, n = [], 0, x.shape[0]
+    while i < n:
+        j = min(i + N_STEP, n)
+        out.append(x[i:j].mean(axis=0))
+        i = j
+    assert all(s % N_STEP == 0 for s in np.flatnonzero(starts))
+    return np.array(out)
+
+
+def scene_accuracy(scene: str, ticks: int, seed: int) -> dict[str, Any]:
+    from rat_hil.estimation.c_estimator import CEstimator
+    from rat_hil.estimation.compare import imufusion_quats, tilt_error_deg
+    from rat_hil.estimation.reference import ReferenceEstimator
+    from rat_hil.estimation.traces import record
+
+    trace = record(scene, ticks, seed)
+    c, py = CEstimator(), ReferenceEstimator()
+    cv, cq, bias, diff = [], [], [], 0.0
+    for t in range(trace.ticks):
+        if trace.episode_start[t]:
+            c.reset()
+            py.reset()
+        args = (trace.acc[t].astype(np.float32).astype(float),
+                trace.gyro[t].astype(np.float32).astype(float), trace.contact[t],
+                trace.angles[t].astype(float))  # fmt: skip
+        a, b = c.step(*args), py.step(*args)
+        for k in ("vel", "gyro", "quat", "acc_bias", "gyro_bias"):
+            diff = max(diff, float(np.abs(np.asarray(getattr(a, k), float) - getattr(b, k)).max()))
+        cv.append(a.vel)
+        cq.append(a.quat)
+        bias.append(b.gyro_bias)
+    est_v, est_q = np.array(cv, float), np.array(cq, float)
+    tilt = tilt_error_deg(est_q, trace.quat)
+    fusion_q = imufusion_quats(trace.acc, trace.gyro, trace.episode_start)
+    fusion = None if fusion_q is None else tilt_error_deg(fusion_q, trace.quat)
+    est_c = cluster_means(est_v, trace.episode_start)
+    true_c = cluster_means(trace.vel, trace.episode_start)
+    return {
+        "vel_rmse_m_s": [round(float(v), 4) for v in rms(est_c - true_c, axis=0)],
+        "zero_baseline_vel_rmse_m_s": [round(float(v), 4) for v in rms(true_c, axis=0)],
+        "true_forward_speed_m_s": round(float(np.mean(true_c[:, 0])), 4),
+        "tilt_rmse_deg": round(float(rms(tilt)), 3),
+        "tilt_max_deg": round(float(tilt.max()), 2),
+        "imufusion_tilt_rmse_deg": None if fusion is None else round(float(rms(fusion)), 3),
+        "c_vs_python_max_abs": float(f"{diff:.3g}"),
+        "ticks": trace.ticks,
+        "episodes": int(trace.episode_start.sum()),
+        "stance_fraction": round(float(trace.contact.any(axis=1).mean()), 3),
+    }
+
+
+# ---- cost -------------------------------------------------------------------------------------
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "ratfw/ratfw_estimator.h"
+/* replays a trace (float32 records: acc 3, gyro 3, angles 8, contacts as float) */
+int main(int argc, char **argv)
+{
+    FILE *f = fopen(argv[1], "rb");
+    float rec[15];
+    ratfw_est_t e;
+    ratfw_est_out_t o;
+    double sink = 0.0;
+    long n = 0;
+    (void)argc;
+    ratfw_est_init(&e, 60.0f);
+    while (fread(rec, sizeof rec, 1, f) == 1) {
+        ratfw_est_step(&e, rec, rec + 3, (uint8_t)rec[14], rec + 6, &o);
+        sink += (double)o.vel[0];
+        n++;
+    }
+    fclose(f);
+    printf("%ld %g\n", n, sink);
+    return 0;
+}
+"""
+
+
+def host_instructions(trace: Any) -> dict[str, Any] | None:
+    """Instructions per ratfw_est_step call (callgrind, x86-64, gcc -O2)."""
+    if shutil.which("valgrind") is None or shutil.which("cc") is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        bits = trace.contact @ (1 << np.arange(4))
+        recs = np.hstack([trace.acc, trace.gyro, trace.angles, bits[:, None]]).astype(np.float32)
+        recs.tofile(d / "trace.bin")
+        (d / "drv.c").write_text(DRIVER)
+        exe = d / "drv"
+        subprocess.run(["cc", "-O2", "-ffp-contract=off", "-std=c99", f"-I{CORE / 'include'}",
+                        str(d / "drv.c"), str(CORE / "src" / "ratfw_estimator.c"), "-lm",
+                        "-o", str(exe)], check=True)  # fmt: skip
+        out = d / "cg.out"
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                        "--toggle-collect=ratfw_est_step", str(exe), str(d / "trace.bin")],
+                       check=True, capture_output=True)  # fmt: skip
+        text = out.read_text()
+        total = sum(int(x) for x in re.findall(r"^summary:\s+(\d+)", text, re.M))
+        return {"instructions_per_tick": round(total / len(recs)), "ticks": len(recs),
+                "tool": "valgrind callgrind, x86-64, cc -O2"}  # fmt: skip
+
+
+def m4_footprint() -> dict[str, Any] | None:
+    if shutil.which("arm-none-eabi-gcc") is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        obj = Path(tmp) / "est.o"
+        subprocess.run(["arm-none-eabi-gcc", *M4_FLAGS, f"-I{CORE / 'include'}", "-c",
+                        str(CORE / "src" / "ratfw_estimator.c"), "-o", str(obj)], check=True)
+        size = subprocess.run(["arm-none-eabi-size", "-A", str(obj)], check=True,
+                              capture_output=True, text=True).stdout  # fmt: skip
+        flash = sum(int(m.group(2)) for m in re.finditer(r"^(\.text\S*|\.rodata\S*)\s+(\d+)",
+                                                         size, re.M))  # fmt: skip
+        probe = Path(tmp) / "probe.c"
+        probe.write_text('#include "ratfw/ratfw_estimator.h"\n'
+                         "char size_of_est[sizeof(ratfw_est_t)];\n")  # fmt: skip
+        subprocess.run(["arm-none-eabi-gcc", *M4_FLAGS, f"-I{CORE / 'include'}", "-c",
+                        str(probe), "-o", str(Path(tmp) / "probe.o")], check=True)
+        nm = subprocess.run(["arm-none-eabi-nm", "-S", str(Path(tmp) / "probe.o")], check=True,
+                            capture_output=True, text=True).stdout  # fmt: skip
+        ram = int(re.search(r"^\S+\s+(\S+)\s+\w\s+size_of_est", nm, re.M).group(1), 16)
+        ver = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True,
+                             text=True).stdout.splitlines()[0]  # fmt: skip
+        return {"flash_bytes": flash, "ram_bytes_state": ram, "compiler": ver,
+                "flags": " ".join(M4_FLAGS)}  # fmt: skip
+
+
+# ---- policies -----------------------------------------------------------------------------------
+def policy_success(episodes: int, seed: int) -> dict[str, Any]:
+    import mujoco_twin
+    from rat_hil.evaluation import evaluate
+    from rat_hil.policies import shipped_policy
+
+    out: dict[str, Any] = {}
+    for scene in mujoco_twin.SCENES:
+        path = shipped_policy(scene)
+        if path is None:
+            continue
+        row: dict[str, Any] = {}
+        for mode in ("mean", "estimated"):
+            r = evaluate(path, scene, episodes, seed, env_kwargs={"obs_mode": mode})
+            row[mode] = {"success_rate": r.success_rate,
+                         "velocity_cm_s": round(r.mean_forward_velocity_cm_s, 2),
+                         "falls": sum(e.termination == "fall" for e in r.episodes)}  # fmt: skip
+        out[scene] = row
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    import mujoco
+
+    import mujoco_twin
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=3000, help="ticks per scene trace")
+    ap.add_argument("--episodes", type=int, default=20, help="evaluation episodes per mode")
+    ap.add_argument("--seed", type=int, default=10000)
+    ap.add_argument("--no-policies", action="store_true")
+    args = ap.parse_args(argv)
+    scenes = {s: scene_accuracy(s, args.ticks, args.seed + k)
+              for k, s in enumerate(mujoco_twin.SCENES)}  # fmt: skip
+    for s, r in scenes.items():
+        print(s, r)
+    from rat_hil.estimation.traces import record
+
+    cost = {"cortex_m4f": m4_footprint(), "host": host_instructions(record("plane", 1200, 1))}
+    print(cost)
+    policies = None if args.no_policies else policy_success(args.episodes, args.seed)
+    try:
+        import imufusion
+
+        fusion_version = getattr(imufusion, "__version__", "installed")
+    except ImportError:
+        fusion_version = None
+    data = {"scenes": scenes, "cost": cost, "policies": policies,
+            "policy_episodes": args.episodes, "versions": {
+                "mujoco": mujoco.__version__, "imufusion": fusion_version,
+                "twin": mujoco_twin.__version__}}  # fmt: skip
+    cmd = "python -m rat_hil.bench.estimator" + (f" --ticks {args.ticks}" if args.ticks != 3000
+                                                  else "")  # fmt: skip
+    if args.episodes != 20:
+        cmd += f" --episodes {args.episodes}"
+    if args.no_policies:
+        cmd += " --no-policies"
+    path = write_result("estimation", cmd, data, markdown(data))
+    print(f"wrote {path.relative_to(REPO)}")
+
+
+def markdown(d: dict[str, Any]) -> str:
+    v = d["versions"]
+    lines = [
+        "# State estimator on twin traces (docs/estimation.md)",
+        "",
+        f"MuJoCo {v['mujoco']}, mujoco_twin {v['twin']}, imufusion {v['imufusion']}. IMU model: "
+        "mujoco_twin.ImuSpec() (BMI088-like). Each scene: the shipped policy on its privileged "
+        "observation drives the twin; the C estimator runs on the IMU samples, contacts and "
+        "commanded servo angles. Velocity: RMS error of the cluster-mean (5 ticks) trunk-frame "
+        "velocity against the twin's velocimeter; 'zeros' is the RMS of the true cluster "
+        "velocity (the error of observing 0). Tilt: per tick, angle between estimated and "
+        "true up direction.",
+        "",
+        "| scene | vel RMSE x / y / z (m/s) | zeros x / y / z | true fwd speed "
+        "| tilt RMSE (max) deg | imufusion tilt RMSE | C vs Python max abs |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for s, r in d["scenes"].items():
+        f = lambda xs: " / ".join(f"{x:.3f}" for x in xs)  # noqa: E731
+        lines.append(f"| {s} | {f(r['vel_rmse_m_s'])} | {f(r['zero_baseline_vel_rmse_m_s'])} | "
+                     f"{r['true_forward_speed_m_s']:.3f} | {r['tilt_rmse_deg']:.2f} "
+                     f"({r['tilt_max_deg']:.1f}) | {r['imufusion_tilt_rmse_deg']} | "
+                     f"{r['c_vs_python_max_abs']:.2g} |")  # fmt: skip
+    c = d["cost"]
+    lines += ["", "## Cost", ""]
+    if c["cortex_m4f"]:
+        m = c["cortex_m4f"]
+        lines.append(f"- Cortex-M4F ({m['compiler']}, `{m['flags']}`): ratfw_estimator.c "
+                     f"{m['flash_bytes']} B flash (.text + .rodata), state ratfw_est_t "
+                     f"{m['ram_bytes_state']} B RAM (inside ratfw_t).")  # fmt: skip
+    if c["host"]:
+        h = c["host"]
+        lines.append(f"- Instructions per tick: {h['instructions_per_tick']} ({h['tool']}, "
+                     f"{h['ticks']} ticks of a plane trace). Not a Cortex-M4F count: no "
+                     "simulator here; the M4F's single-precision FPU executes the same float32 "
+                     "operations, so the count is indicative, not measured.")  # fmt: skip
+    if d["policies"]:
+        lines += ["", f"## Shipped policies, privileged vs estimated observation "
+                      f"({d['policy_episodes']} episodes each, seeds from 10000)", "",
+                  "| scene | privileged success | speed cm/s | estimated success | speed cm/s "
+                  "| falls (est.) |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for s, r in d["policies"].items():
+            a, b = r["mean"], r["estimated"]
+            lines.append(f"| {s} | {a['success_rate']:.0%} | {a['velocity_cm_s']:.1f} | "
+                         f"{b['success_rate']:.0%} | {b['velocity_cm_s']:.1f} | {b['falls']} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()

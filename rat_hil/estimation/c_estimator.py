@@ -1,0 +1,86 @@
+"""ctypes binding of the firmware's estimator (ratfw_estimator.c in libratfw).
+
+    est = CEstimator(tick_hz=60.0)
+    out = est.step(acc, gyro, contacts, angles)   # EstimatorOutput, float32 values
+
+The same C code as on the MCU; SimRobot's "estimated" observation runs it, so the sim path and
+the firmware path (SITL, robot) share one estimator.
+"""
+
+from __future__ import annotations
+
+import ctypes as ct
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from rat_hil import firmware_lib as fwlib
+from rat_hil.estimation.reference import EstimatorOutput, contact_array
+
+_HOST_T_ESTIMATOR, _HOST_T_EST_OUT = 8, 9
+
+
+class EstOut(ct.Structure):
+    _fields_ = [("vel", ct.c_float * 3), ("gyro", ct.c_float * 3), ("quat", ct.c_float * 4)]
+
+
+_F3 = ct.c_float * 3
+_F8 = ct.c_float * fwlib.N_SERVOS
+_declared: set[int] = set()
+
+
+def _lib() -> Any:
+    lib = fwlib.load()
+    if id(lib) not in _declared:
+        p = ct.c_void_p
+        lib.ratfw_est_init.argtypes = [p, ct.c_float]
+        lib.ratfw_est_init.restype = None
+        lib.ratfw_est_reset.argtypes = [p]
+        lib.ratfw_est_reset.restype = None
+        lib.ratfw_est_step.argtypes = [p, _F3, _F3, ct.c_uint8, _F8, ct.POINTER(EstOut)]
+        lib.ratfw_est_step.restype = None
+        lib.ratfw_est_biases.argtypes = [p, _F3, _F3]
+        lib.ratfw_est_biases.restype = None
+        if lib.ratfw_host_sizeof(_HOST_T_EST_OUT) != ct.sizeof(EstOut):
+            raise RuntimeError("libratfw ABI mismatch: ratfw_est_out_t; rebuild the library")
+        _declared.add(id(lib))
+    return lib
+
+
+def _bits(contacts: int | Sequence[bool] | np.ndarray) -> int:
+    c = contact_array(contacts)
+    return int(sum(1 << k for k in range(4) if c[k]))
+
+
+class CEstimator:
+    """The C estimator with Python-side state storage (ratfw_est_t, caller-owned)."""
+
+    def __init__(self, tick_hz: float = 60.0) -> None:
+        self._lib = _lib()
+        self._buf = ct.create_string_buffer(int(self._lib.ratfw_host_sizeof(_HOST_T_ESTIMATOR)))
+        self._e = ct.cast(self._buf, ct.c_void_p)
+        self._out = EstOut()
+        self._acc, self._gyro, self._ang = _F3(), _F3(), _F8()
+        self._lib.ratfw_est_init(self._e, float(tick_hz))
+
+    def reset(self) -> None:
+        self._lib.ratfw_est_reset(self._e)
+
+    def step(self, acc: Any, gyro: Any, contacts: int | Sequence[bool] | np.ndarray,
+             angles: Any) -> EstimatorOutput:  # fmt: skip
+        self._acc[:] = [float(v) for v in acc]
+        self._gyro[:] = [float(v) for v in gyro]
+        self._ang[:] = [float(v) for v in angles]
+        self._lib.ratfw_est_step(self._e, self._acc, self._gyro, _bits(contacts), self._ang,
+                                 ct.byref(self._out))  # fmt: skip
+        ab, gb = _F3(), _F3()
+        self._lib.ratfw_est_biases(self._e, ab, gb)
+        o = self._out
+        return EstimatorOutput(
+            vel=np.array(o.vel[:], np.float32),
+            gyro=np.array(o.gyro[:], np.float32),
+            quat=np.array(o.quat[:], np.float32),
+            acc_bias=np.array(ab[:], np.float32),
+            gyro_bias=np.array(gb[:], np.float32),
+        )

@@ -1,0 +1,177 @@
+"""Python reference of the MCU's state estimator (firmware/core/src/ratfw_estimator.c).
+
+The same filter, the same equations, in float64; the velocity filter is filterpy's
+KalmanFilter. tests/test_estimator_parity.py holds the C core to this on twin traces of all
+five scenes. Per tick (dt = 1 / tick rate), with the driver's IMU sample (acc, gyro in the
+trunk frame), the foot contacts and the servo angles the firmware commanded:
+
+0. the first INIT_TICKS ticks after reset (the neutral reset cluster): attitude = the rotation
+   taking the mean accelerometer direction to world up with zero yaw (the heading at reset is
+   the zero of yaw), velocity 0, gyro bias 0 (the robot is not still enough in that cluster
+   to calibrate it: the start pose settles at 2-4 deg/s; Mahony's integral learns the tilt
+   axes, the yaw-axis bias is unobservable without a magnetometer);
+1. servo set point model: s += clip(cmd - s, +-servo_speed * dt) (the servos' slew);
+   foot tip r_i = poly_i(s_hip, s_reel) (leg_geometry.py), r_dot_i = (r_i - r_i_prev) / dt;
+2. attitude, Mahony: v = R^T e_z; if |a| is within acc_gate of g: e = a/|a| x v,
+   b -= ki * e * dt; w = gyro - b; q += dt/2 * q x (0, w + kp * e); q /= |q|;
+3. velocity KF, x = (v_world, b_acc_body), predict:
+   v += (R (a - b_acc) - g e_z) dt  (F = [[I, -R dt], [0, I]], B u = (R a - g e_z) dt),
+   P = F P F^T + diag(q_vel dt I, q_acc_bias dt I);
+4. stance correction with the feet in contact this tick and the one before (n of them; a
+   touch-down tick is an impact, its foot still moves): z = R * mean_i(-(r_dot_i + w x r_i)),
+   H = [I 0], R_z = r_leg^2 / n I (Joseph-form update, as filterpy's);
+5. output: body velocity R^T v, gyro - b, q (yaw relative to the heading at reset).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from rat_hil.estimation.fit_legs import basis
+from rat_hil.estimation.leg_geometry import LEG_POLY
+from rat_hil.estimation.params import DEFAULT_PARAMS, EstimatorParams
+
+#: Ticks at the start of an episode that calibrate the gyro bias and the initial attitude.
+INIT_TICKS = 5
+
+
+@dataclass(frozen=True)
+class EstimatorOutput:
+    vel: np.ndarray  # (3,) m/s, trunk frame
+    gyro: np.ndarray  # (3,) rad/s, bias-corrected
+    quat: np.ndarray  # (4,) w, x, y, z; yaw relative to the heading at reset
+    acc_bias: np.ndarray  # (3,) m/s^2, the filter's accelerometer bias
+    gyro_bias: np.ndarray  # (3,) rad/s
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def quat_from_gravity(acc: np.ndarray) -> np.ndarray:
+    """Shortest rotation taking the measured up direction (body) to world +z: zero yaw."""
+    n = float(np.linalg.norm(acc))
+    if n < 1e-6:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    ax, ay, az = acc / n
+    if az < -0.999:  # upside down: any half turn about a horizontal axis
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    q = np.array([1.0 + az, ay, -ax, 0.0])
+    return q / np.linalg.norm(q)
+
+
+def contact_array(contacts: int | Sequence[bool] | np.ndarray) -> np.ndarray:
+    if isinstance(contacts, (int, np.integer)):
+        return np.array([bool(int(contacts) >> k & 1) for k in range(4)])
+    return np.asarray(contacts, bool)
+
+
+class ReferenceEstimator:
+    """Attitude (Mahony) + body velocity (linear KF, filterpy) from IMU and leg kinematics."""
+
+    def __init__(self, tick_hz: float = 60.0, params: EstimatorParams = DEFAULT_PARAMS) -> None:
+        self.dt = 1.0 / float(tick_hz)
+        self.p = params
+        self.poly = np.asarray(LEG_POLY, float)  # (4, 3, 10)
+        self.kf = KalmanFilter(dim_x=6, dim_z=3)
+        self.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+        self.reset()
+
+    def reset(self) -> None:
+        p = self.p
+        self.k = 0
+        self.q = np.array([1.0, 0.0, 0.0, 0.0])
+        self.bg = np.zeros(3)
+        self.acc_sum = np.zeros(3)
+        self.servo = np.zeros(8)
+        self.feet = np.zeros((4, 3))
+        self.prev_contact = np.zeros(4, bool)
+        self.kf.x = np.zeros((6, 1))
+        self.kf.P = np.diag([p.p0_vel**2] * 3 + [p.p0_acc_bias**2] * 3)
+
+    def legs(self, s: np.ndarray) -> np.ndarray:
+        """Foot tips (4, 3) in the trunk frame for servo set points s (8,)."""
+        out = np.empty((4, 3))
+        for leg in range(4):
+            out[leg] = self.poly[leg] @ basis(s[2 * leg], s[2 * leg + 1])
+        return out
+
+    def step(self, acc: np.ndarray, gyro: np.ndarray, contacts: int | Sequence[bool],
+             angles: np.ndarray) -> EstimatorOutput:  # fmt: skip
+        p, dt = self.p, self.dt
+        acc = np.asarray(acc, float)
+        gyro = np.asarray(gyro, float)
+        cmd = np.asarray(angles, float)
+        if self.k < INIT_TICKS:  # 0. standing: calibrate
+            self.k += 1
+            self.acc_sum += acc
+            self.q = quat_from_gravity(self.acc_sum / self.k)
+            self.servo = cmd.copy()
+            self.feet = self.legs(self.servo)
+            self.prev_contact = contact_array(contacts)
+            return self._output(gyro)
+        # 1. servo set points and foot velocities in the trunk frame
+        step = p.servo_speed * dt
+        self.servo = self.servo + np.clip(cmd - self.servo, -step, step)
+        feet = self.legs(self.servo)
+        feet_dot = (feet - self.feet) / dt
+        self.feet = feet
+        # 2. attitude
+        q = self.q
+        w, x, y, z = q
+        up = np.array([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z])
+        norm = float(np.linalg.norm(acc))
+        e = np.zeros(3)
+        if abs(norm - p.gravity) <= p.acc_gate * p.gravity:
+            e = np.cross(acc / norm, up)
+            self.bg = self.bg - p.mahony_ki * dt * e
+        omega = gyro - self.bg
+        wc = omega + p.mahony_kp * e
+        dq = 0.5 * dt * np.array([
+            -x * wc[0] - y * wc[1] - z * wc[2],
+            w * wc[0] + y * wc[2] - z * wc[1],
+            w * wc[1] - x * wc[2] + z * wc[0],
+            w * wc[2] + x * wc[1] - y * wc[0],
+        ])  # fmt: skip
+        q = q + dq
+        self.q = q / np.linalg.norm(q)
+        rot = quat_to_matrix(self.q)
+        # 3. velocity predict
+        f = np.eye(6)
+        f[:3, 3:] = -rot * dt
+        b = np.vstack([np.eye(3) * dt, np.zeros((3, 3))])
+        u = (rot @ acc - np.array([0.0, 0.0, p.gravity])).reshape(3, 1)
+        qn = np.diag([p.q_vel * dt] * 3 + [p.q_acc_bias * dt] * 3)
+        self.kf.predict(u=u, B=b, F=f, Q=qn)
+        # 4. stance correction
+        now = contact_array(contacts)
+        stance = now & self.prev_contact
+        self.prev_contact = now
+        n = int(stance.sum())
+        if n > 0:
+            vb = -(feet_dot[stance] + np.cross(omega, feet[stance]))
+            zm = (rot @ vb.mean(axis=0)).reshape(3, 1)
+            self.kf.update(zm, R=np.eye(3) * (p.r_leg**2 / n), H=self.H)
+        return self._output(gyro)
+
+    def _output(self, gyro: np.ndarray) -> EstimatorOutput:
+        rot = quat_to_matrix(self.q)
+        v = self.kf.x[:3, 0]
+        return EstimatorOutput(
+            vel=rot.T @ v,
+            gyro=gyro - self.bg,
+            quat=self.q.copy(),
+            acc_bias=self.kf.x[3:, 0].copy(),
+            gyro_bias=self.bg.copy(),
+        )
