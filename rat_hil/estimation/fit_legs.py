@@ -61,7 +61,7 @@ def write(coef: np.ndarray, stats: dict[str, float], path: Path = OUT) -> None:
         for axis in range(3):
             vals = [f"{v:.9e}" for v in coef[leg, axis]]
             axes.append("        (\n" + "".join(
-                "            " + ", ".join(vals[i:i + 5]) + ",\n" for i in (0, 5)
+                "            " + ", ".join(vals[i:i + 4]) + ",\n" for i in (0, 4, 8)
             ) + "        ),")
         rows.append("    (\n" + "\n".join(axes) + "\n    ),")
     text = (
