@@ -27,8 +27,12 @@ from rat_hil.env import OBS_LAYOUT
 from rat_hil.policy import OnnxPolicy, PolicyLoadError
 from rat_hil.robot.base import RobotInfo
 
+#: the firmware in the SITL: it feeds the twin's velocimeter and pose into the sensor sample, so
+#: it can run the privileged policies these tests build (a plain link robot refuses them:
+#: tests/test_estimated_observation.py)
 ROBOT = RobotInfo(backend="link", n_servos=8, tick_hz=60.0, n_step=5, obs_mode="mean",
-                  version="ratfw/0.1.0", protocol_version=1)  # fmt: skip
+                  version="ratfw/0.1.0", protocol_version=1,
+                  capabilities=frozenset({"sitl"}))  # fmt: skip
 
 
 def contract(**kw: object) -> PolicyContract:

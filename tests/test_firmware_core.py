@@ -55,7 +55,7 @@ def test_core_objects_have_no_globals() -> None:
         pytest.skip("needs nm")
     build_dir = fl.cmake_build(BUILD / "pytest-debug", build_type="Debug")
     objs = list((build_dir / "CMakeFiles" / "ratfw_objects.dir").rglob("*.o"))
-    assert len(objs) == 4
+    assert len(objs) == 5  # ratfw, cluster, estimator, servo, link
     for obj in objs:
         syms = subprocess.run([nm, str(obj)], capture_output=True, text=True, check=True).stdout
         mutable = [

@@ -397,8 +397,10 @@ RAT_OBS_MODE_MEAN = 0
 enums["RAT_OBS_MODE"][0] = EnumEntry("RAT_OBS_MODE_MEAN", """Incremental mean of vel, gyro, quat and OR of contacts over the cluster (paper eq. 5).""")
 RAT_OBS_MODE_LAST = 1
 enums["RAT_OBS_MODE"][1] = EnumEntry("RAT_OBS_MODE_LAST", """Values and contacts of the last tick of the cluster.""")
-RAT_OBS_MODE_ENUM_END = 2
-enums["RAT_OBS_MODE"][2] = EnumEntry("RAT_OBS_MODE_ENUM_END", """""")
+RAT_OBS_MODE_ESTIMATED = 2
+enums["RAT_OBS_MODE"][2] = EnumEntry("RAT_OBS_MODE_ESTIMATED", """Incremental mean and contact OR as MEAN, of the on-board estimator's vel, bias-corrected gyro and heading-relative quat instead of the sample's vel, gyro and quat (RAT_CAP_ESTIMATOR).""")
+RAT_OBS_MODE_ENUM_END = 3
+enums["RAT_OBS_MODE"][3] = EnumEntry("RAT_OBS_MODE_ENUM_END", """""")
 
 # RAT_FOOT
 enums["RAT_FOOT"] = Enum()
@@ -527,8 +529,10 @@ RAT_CAP_RX_TIMEOUT = 256
 enums["RAT_CAP"][256] = EnumEntry("RAT_CAP_RX_TIMEOUT", """The parser drops a partial frame that has not completed within about one tick (1 to 2 frames) and re-parses its bytes: no host flush needed.""")
 RAT_CAP_ARM_SLEW = 512
 enums["RAT_CAP"][512] = EnumEntry("RAT_CAP_ARM_SLEW", """Arming can slew the servos to neutral at a limited rate (RAT_CONFIG_SET.arm_slew_us).""")
-RAT_CAP_ENUM_END = 513
-enums["RAT_CAP"][513] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_ESTIMATOR = 1024
+enums["RAT_CAP"][1024] = EnumEntry("RAT_CAP_ESTIMATOR", """On-board state estimator (attitude and body velocity from IMU, contacts and servo angles): RAT_OBS_MODE_ESTIMATED.""")
+RAT_CAP_ENUM_END = 1025
+enums["RAT_CAP"][1025] = EnumEntry("RAT_CAP_ENUM_END", """""")
 
 # RAT_AUTO
 enums["RAT_AUTO"] = Enum()
