@@ -522,16 +522,17 @@ def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
     return str(out)
 
 
-def sim_robot_with_servo_chain(terrain: str = "plane") -> Any:
+def sim_robot_with_servo_chain(terrain: str = "plane", obs_mode: str = "mean") -> Any:
     """A SimRobot whose twin gets the SITL's servo targets for each action (ServoModel.chain).
 
     SimRobot sets q = a * pi/2; the SITL sets the angle its servo makes of the firmware's
     pulse for a. Routing SimRobot's targets through the same chain removes the only physical
     difference, so its cluster states must equal LinkRobot+SITL's (the parity reference).
     """
+    from rat_hil.config import TimingConfig
     from rat_hil.robot.sim import SimRobot
 
-    sim = SimRobot(terrain)
+    sim = SimRobot(terrain, TimingConfig(obs_mode=obs_mode))
     chain = ServoModel().chain
     set_targets = sim.twin.set_servo_targets
     sim.twin.set_servo_targets = lambda q: set_targets(chain(np.asarray(q) / (np.pi / 2)))
