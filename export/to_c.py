@@ -397,6 +397,7 @@ def generate_c(
             f"#define {P}_TICK_HZ {c_float(contract.tick_hz)}",
             f'#define {P}_OBS_MODE "{contract.obs_mode}"',
             f"#define {P}_OBS_MODE_MEAN {1 if contract.obs_mode == 'mean' else 0}",
+            f"#define {P}_OBS_MODE_ESTIMATED {1 if contract.obs_mode == 'estimated' else 0}",
             f"#define {P}_ACTION_SCALE_RAD {c_float(contract.action_scale_rad)}",
             *_wrap_comment("state layout: " + ", ".join(
                 f"{i}={n}" for i, n in enumerate(contract.obs_layout))),

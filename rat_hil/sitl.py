@@ -116,6 +116,7 @@ class Sitl:
         lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
         self.fw = fwlib.Firmware(lib_path=lib, **config)
         self._fw_lockstep = lockstep
+        self._fw_estimated = False  # RAT_OBS_MODE_ESTIMATED: the firmware gets the IMU samples
         self.servo = ServoModel()
         # The IMU model always runs; its readings replace the exact acc/gyro of the sample only
         # when the firmware estimates (RAT_OBS_MODE_ESTIMATED), so that the other modes stay
@@ -302,7 +303,9 @@ class Sitl:
         frames = self.fw.rx(data)
         if frames:
             self._host_frame_at = (self.frames, time.monotonic())
-            self._fw_lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
+            config = self.fw.config  # RAT_CONFIG_SET may change it
+            self._fw_lockstep = bool(config["lockstep"])
+            self._fw_estimated = int(config["obs_mode"]) == fwlib.OBS_MODES["estimated"]
         self._check_state()
         return frames > 0
 
@@ -348,7 +351,7 @@ class Sitl:
         self.twin.step_tick()
         self.physics_ticks += 1
         sample = self.twin.read_sample()
-        if int(fw.config["obs_mode"]) == fwlib.OBS_MODES["estimated"]:
+        if self._fw_estimated:
             sample = dataclasses.replace(sample, acc=sample.imu_acc, gyro=sample.imu_gyro)
         end = fw.tick_end(sample)
         if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
