@@ -80,7 +80,7 @@ CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY = 1 << 5, 1 << 6, 1 << 7
 RESULT_ACCEPTED, RESULT_DENIED, RESULT_INVALID, RESULT_UNSUPPORTED, RESULT_NO_HANDSHAKE = range(5)
 STEP_ERROR, STEP_IDLE, STEP_TICK, STEP_CLUSTER_DONE = -1, 0, 1, 2
 STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
-OBS_MODES = {"mean": 0, "last": 1}
+OBS_MODES = {"mean": 0, "last": 1, "estimated": 2}
 MAP_ACTION_CLAMPED, MAP_LIMITED = 1, 2
 PROTOCOL_VERSION = 1
 
@@ -192,6 +192,15 @@ class Counters(ct.Structure):
     ]
 
 
+class EstOut(ct.Structure):
+    """ratfw_est_out_t: the estimator's output of one tick (rat_hil.estimation.c_estimator)."""
+
+    _fields_ = [("vel", ct.c_float * 3), ("gyro", ct.c_float * 3), ("quat", ct.c_float * 4)]
+
+
+#: enum ratfw_host_type values of the opaque (size-only) estimator state and its output
+HOST_T_ESTIMATOR, HOST_T_EST_OUT = 8, 9
+
 _ABI = {  # enum ratfw_host_type -> mirror
     1: SensorSample,
     2: ServoOut,
@@ -200,6 +209,7 @@ _ABI = {  # enum ratfw_host_type -> mirror
     5: ServoCal,
     6: Config,
     7: Counters,
+    HOST_T_EST_OUT: EstOut,
 }
 
 

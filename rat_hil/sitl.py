@@ -16,6 +16,7 @@ running, because then its clock is wall time by definition).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import json
 import os
@@ -123,8 +124,14 @@ class Sitl:
         lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
         self.fw = fwlib.Firmware(lib_path=lib, **config)
         self._fw_lockstep = lockstep
+        self._fw_estimated = False  # RAT_OBS_MODE_ESTIMATED: the firmware gets the IMU samples
         self.servo = ServoModel()
-        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz)
+        # The IMU model always runs; its readings replace the exact acc/gyro of the sample only
+        # when the firmware estimates (RAT_OBS_MODE_ESTIMATED), so that the other modes stay
+        # the paper's privileged observation, unchanged.
+        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz,
+                                     imu=mujoco_twin.ImuSpec())  # fmt: skip
+        self._imu_started = False  # the IMU was re-seeded at the episode's first cluster tick
         self._gain = self.twin.model.actuator_gainprm[:, 0].copy()
         self._bias = self.twin.model.actuator_biasprm[:, 1:3].copy()
         self._limp = False
@@ -245,6 +252,7 @@ class Sitl:
         else:
             seed = None if self.opt.seed is None else self.opt.seed + self.episodes
         self.twin.reset(seed=seed, noise=self.opt.reset_noise)
+        self._imu_started = False
         self._set_limp(False)
         self.episodes += 1
         self.episode_seed = seed
@@ -317,10 +325,12 @@ class Sitl:
         frames = self.fw.rx(data)
         if frames:
             self._host_frame_at = (self.frames, time.monotonic())
-            lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
+            config = self.fw.config  # RAT_CONFIG_SET may change it
+            lockstep = bool(config["lockstep"])
             if lockstep != self._fw_lockstep:
                 self._event("mode", lockstep=lockstep, frame=self.frames)
             self._fw_lockstep = lockstep
+            self._fw_estimated = int(config["obs_mode"]) == fwlib.OBS_MODES["estimated"]
         self._check_state()
         return frames > 0
 
@@ -358,9 +368,16 @@ class Sitl:
             self._set_limp(False)
         else:
             self._set_limp(True)
+        if in_cluster and not self._imu_started and self.twin.imu is not None:
+            # The frames between the arm and the first action are a timing accident of the
+            # link; the IMU's stream starts with the episode's first cluster, as on SimRobot.
+            self.twin.imu.reset(self.episode_seed)
+            self._imu_started = True
         self.twin.step_tick()
         self.physics_ticks += 1
         sample = self.twin.read_sample()
+        if self._fw_estimated:
+            sample = dataclasses.replace(sample, acc=sample.imu_acc, gyro=sample.imu_gyro)
         end = fw.tick_end(sample)
         if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
             self._send_truth(fw.last_cluster.cluster_id, fw.last_cluster_tick)
@@ -535,16 +552,17 @@ def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
     return str(out)
 
 
-def sim_robot_with_servo_chain(terrain: str = "plane") -> Any:
+def sim_robot_with_servo_chain(terrain: str = "plane", obs_mode: str = "mean") -> Any:
     """A SimRobot whose twin gets the SITL's servo targets for each action (ServoModel.chain).
 
     SimRobot sets q = a * pi/2; the SITL sets the angle its servo makes of the firmware's
     pulse for a. Routing SimRobot's targets through the same chain removes the only physical
     difference, so its cluster states must equal LinkRobot+SITL's (the parity reference).
     """
+    from rat_hil.config import TimingConfig
     from rat_hil.robot.sim import SimRobot
 
-    sim = SimRobot(terrain)
+    sim = SimRobot(terrain, TimingConfig(obs_mode=obs_mode))
     chain = ServoModel().chain
     set_targets = sim.twin.set_servo_targets
     sim.twin.set_servo_targets = lambda q: set_targets(chain(np.asarray(q) / (np.pi / 2)))

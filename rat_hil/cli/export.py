@@ -15,6 +15,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from rat_hil.config import OBS_MODES
+
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     from mujoco_twin.names import SCENES
@@ -38,7 +40,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--n-step", type=int, help="N_step for an ONNX file without a contract")
     p.add_argument(
-        "--obs-mode", choices=["mean", "last"], help="obs mode for an ONNX file without one"
+        "--obs-mode", choices=list(OBS_MODES), help="obs mode for an ONNX file without one"
     )
     p.add_argument("--tick-hz", type=float, help="tick rate for an ONNX file without one")
     p.add_argument(

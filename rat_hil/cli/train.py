@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from rat_hil.config import OBS_MODES
+
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     from mujoco_twin.names import SCENES
@@ -22,8 +24,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="run directory (resumed if present)")
     p.add_argument("--n-step", type=int, default=5, help="ticks per time cluster (N_step)")
     p.add_argument(
-        "--obs-mode", choices=["mean", "last"], default="mean",
-        help="cluster state: mean over the cluster's ticks, or its last tick (ablation)",
+        "--obs-mode", choices=list(OBS_MODES), default="mean",
+        help="cluster state: mean over the cluster's ticks (the paper's, twin velocimeter and "
+        "pose), last (its last tick, ablation), estimated (the robot's own estimate, "
+        "deployable: docs/estimation.md)",
     )  # fmt: skip
     p.add_argument("--tick-hz", type=float, default=60.0, help="servo tick rate (Hz)")
     p.add_argument("--episode-ticks", type=int, default=2000, help="episode length E_ts (ticks)")

@@ -64,6 +64,12 @@ static const field_t k_counters[] = {
     FIELD(ratfw_counters_t, repeated_actions),
 };
 
+static const field_t k_est_out[] = {
+    FIELD(ratfw_est_out_t, vel),
+    FIELD(ratfw_est_out_t, gyro),
+    FIELD(ratfw_est_out_t, quat),
+};
+
 #define N_OF(a) (sizeof(a) / sizeof((a)[0]))
 
 static const field_t *fields_of(int which, size_t *n)
@@ -90,6 +96,9 @@ static const field_t *fields_of(int which, size_t *n)
     case RATFW_HOST_T_COUNTERS:
         *n = N_OF(k_counters);
         return k_counters;
+    case RATFW_HOST_T_EST_OUT:
+        *n = N_OF(k_est_out);
+        return k_est_out;
     default:
         *n = 0u;
         return NULL;
@@ -128,6 +137,10 @@ size_t ratfw_host_sizeof(int which)
         return sizeof(ratfw_config_t);
     case RATFW_HOST_T_COUNTERS:
         return sizeof(ratfw_counters_t);
+    case RATFW_HOST_T_ESTIMATOR:
+        return sizeof(ratfw_est_t);
+    case RATFW_HOST_T_EST_OUT:
+        return sizeof(ratfw_est_out_t);
     default:
         return 0u;
     }
