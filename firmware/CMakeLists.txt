@@ -12,6 +12,7 @@ option(RATFW_BUILD_HOST "Build ports/host (libratfw shared library)" ON)
 option(RATFW_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(RATFW_LIBFUZZER "Build the libFuzzer target (needs clang)" OFF)
 option(RATFW_BUILD_CORTEX_M "Build ports/cortex-m (needs the arm-none-eabi toolchain file)" OFF)
+option(RATFW_BUILD_QEMU "Build ports/qemu-netduinoplus2, the HITL image (arm-none-eabi)" OFF)
 # Stack usage and call graphs of the core (.su/.ci next to the objects) for the footprint
 # report (rat_hil/bench/firmware_footprint.py); GCC only.
 option(RATFW_STACK_USAGE "Compile with -fstack-usage -fcallgraph-info=su" OFF)
@@ -123,6 +124,9 @@ if(RATFW_BUILD_HOST)
 endif()
 if(RATFW_BUILD_CORTEX_M)
   add_subdirectory(ports/cortex-m)
+endif()
+if(RATFW_BUILD_QEMU)
+  add_subdirectory(ports/qemu-netduinoplus2)
 endif()
 
 if(NOT CMAKE_CROSSCOMPILING)

@@ -11,6 +11,10 @@ Timing (docs/timing.md): the firmware counts frames, not seconds. Frames outside
 watchdog keeps its meaning in lockstep; cluster ticks run as fast as the physics allows in
 lockstep (default) and at the tick rate with realtime=True (or when the firmware is free
 running, because then its clock is wall time by definition).
+
+TwinBridge holds what the SITL and the HITL (rat_hil/hitl.py: the firmware image on an
+emulated Cortex-M4) share: the host's pty, the twin with its servo model, limp servos, episodes
+and ground truth, events, and this frame schedule. A subclass supplies the firmware.
 """
 
 from __future__ import annotations
@@ -93,8 +97,10 @@ class SitlOptions:
 Event = dict[str, Any]
 
 
-class Sitl:
-    """Firmware + twin + pty. run() loops until stop(); safe to stop() from another thread."""
+class TwinBridge:
+    """The host's pty, the twin and the frame schedule; a subclass supplies the firmware:
+    _feed_host (host bytes in), _firmware_out (bytes to the host), _frame (one firmware frame),
+    _fw_state. run() loops until stop(); safe to stop() from another thread."""
 
     def __init__(
         self, options: SitlOptions | None = None, on_event: Callable[[Event], None] | None = None
@@ -106,15 +112,8 @@ class Sitl:
             raise ValueError(f"servo_input must be 'pulse' or 'angle', got {opt.servo_input!r}")
         self.on_event = on_event
         self.tick_s = 1.0 / opt.tick_hz
-        lockstep = (not opt.realtime) if opt.lockstep is None else opt.lockstep
-        config: dict[str, Any] = {"tick_hz": opt.tick_hz, "lockstep": int(lockstep)}
-        if opt.watchdog_ticks is not None:
-            config["watchdog_ticks"] = opt.watchdog_ticks
-        # RAT_INFO says what this is: the SITL (accepts RAT_CMD_SITL_RESET), with truth or not
-        config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
-        lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
-        self.fw = fwlib.Firmware(lib_path=lib, **config)
-        self._fw_lockstep = lockstep
+        #: the firmware's lockstep setting as last known (RAT_CONFIG_SET may change it)
+        self._fw_lockstep = (not opt.realtime) if opt.lockstep is None else opt.lockstep
         self.servo = ServoModel()
         self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz)
         self._gain = self.twin.model.actuator_gainprm[:, 0].copy()
@@ -124,10 +123,9 @@ class Sitl:
         self.episodes = 0
         self.episode_seed: int | None = None  # seed of the current episode's start pose
         self._start = np.zeros(3)
-        self.frames = 0  # ratfw_tick_begin calls (the firmware's frame clock)
+        self.frames = 0  # firmware frames (ratfw_tick_begin calls: the firmware's frame clock)
         self.physics_ticks = 0
         self._host_frame_at: tuple[int, float] | None = None  # (frame, wall time) of last rx
-        self._state = self.fw.state
         self._out = bytearray()
         self.out_dropped = 0
         self._stop = False
@@ -139,6 +137,22 @@ class Sitl:
         self.slave: int | None = None
         self.slave_path = ""
         self.link_path: Path | None = None
+
+    # -- what a firmware backend supplies ----------------------------------------------------
+    def _fw_state(self) -> int:
+        raise NotImplementedError
+
+    def _feed_host(self, data: bytes) -> int:
+        """Give received host bytes to the firmware; returns the valid frames among them."""
+        raise NotImplementedError
+
+    def _firmware_out(self) -> bytes:
+        """Bytes the firmware sent to the host since the last call (truth included)."""
+        raise NotImplementedError
+
+    def _frame(self) -> str:
+        """One firmware frame; returns "wait", "idle" or "cluster"."""
+        raise NotImplementedError
 
     # -- pty ------------------------------------------------------------------------------------
     def open_pty(self, link: str | os.PathLike[str] | None = None) -> str:
@@ -207,31 +221,10 @@ class Sitl:
         if self.on_event is not None:
             self.on_event({"event": kind, "t": round(time.monotonic(), 6), **fields})
 
-    def _check_state(self) -> None:
-        new = self.fw.state
-        old, self._state = self._state, new
-        if new == old:
-            return
-        since = None
-        since_s = None
-        if self._host_frame_at is not None:
-            since = self.frames - self._host_frame_at[0]
-            since_s = round(time.monotonic() - self._host_frame_at[1], 4)
-        self._event(
-            "state", state=STATE_NAMES.get(new, str(new)), previous=STATE_NAMES.get(old, str(old)),
-            frame=self.frames, tick=self.fw.tick_count, frames_since_host=since,
-            seconds_since_host=since_s, watchdog_trips=self.fw.counters["watchdog_trips"],
-            watchdog_ticks=int(self.fw.config["watchdog_ticks"]),
-            watchdog_frames=self.fw.frames_since_host,
-        )  # fmt: skip
-        if new == STATE_ARMED and old in (STATE_DISARMED, STATE_FAULT):
-            self._new_episode()
-
-    def _new_episode(self) -> None:
-        """Arming starts a SITL episode: the twin is put back at the start pose, drawn with
-        the seed of the host's last RAT_CMD_SITL_RESET (LinkRobot.reset(seed)), else with
+    def _new_episode(self, requested: int | None) -> None:
+        """Arming starts an episode: the twin is put back at the start pose, drawn with the
+        seed of the host's last RAT_CMD_SITL_RESET (LinkRobot.reset(seed)), else with
         --seed + episode (None without --seed)."""
-        requested = self.fw.sitl_take_reset()
         if requested is not None:
             seed: int | None = requested
         else:
@@ -244,12 +237,11 @@ class Sitl:
         self._event("episode", episode=self.episodes, frame=self.frames, seed=seed,
                     requested=requested is not None)  # fmt: skip
 
-    def _send_truth(self, cluster_id: int, tick: int) -> None:
-        """RAT_SITL_TRUTH right after the cluster state it belongs to."""
-        self._queue(self.fw.tx())  # the cluster state (and the tick's frames) go first
+    def _truth_frame(self, cluster_id: int, tick: int) -> bytes:
+        """RAT_SITL_TRUTH of the twin now, for the cluster state (cluster_id, tick)."""
         fields = truth_fields(self.twin.trunk_position(), self._start, self.twin.end_mark_x)
-        self._queue(self.codec.pack("rat_sitl_truth", cluster_id=cluster_id, tick=tick,
-                                    episode=self.episodes, **fields))  # fmt: skip
+        return self.codec.pack("rat_sitl_truth", cluster_id=cluster_id, tick=tick,
+                               episode=self.episodes, **fields)  # fmt: skip
 
     # -- byte pump --------------------------------------------------------------------------------
     def _queue(self, data: bytes) -> None:
@@ -262,7 +254,7 @@ class Sitl:
             del self._out[:cut]
 
     def _pump_tx(self) -> None:
-        data = self.fw.tx()
+        data = self._firmware_out()
         if data:
             self._queue(data)
         if self.master is None or not self._out:
@@ -292,11 +284,9 @@ class Sitl:
             raise
         if not data:
             return False
-        frames = self.fw.rx(data)
+        frames = self._feed_host(data)
         if frames:
             self._host_frame_at = (self.frames, time.monotonic())
-            self._fw_lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
-        self._check_state()
         return frames > 0
 
     # -- physics ----------------------------------------------------------------------------------
@@ -313,36 +303,23 @@ class Sitl:
             m.actuator_biasprm[:, 1:3] = self._bias
         self._limp = limp
 
-    def _frame(self) -> str:
-        """One firmware frame; returns "wait", "idle" or "cluster"."""
-        fw = self.fw
-        result, out = fw.tick_begin()
-        self.frames += 1
-        if result != fwlib.STEP_OPEN:
-            self._check_state()  # the watchdog trips inside tick_begin
-            if result == fwlib.STEP_WAITING:
-                return "wait"
-            raise RuntimeError(f"ratfw_tick_begin returned {result}")
-        in_cluster = out.tick_in_cluster > 0
-        if out.enabled:
-            if self.opt.servo_input == "pulse":
-                targets = self.servo.angles(out.pulse_us)
+    def _physics_tick(self, enabled: bool, pulse_us: Any, angle_rad: Any = None) -> Any:
+        """One tick of the twin under these outputs; returns its sensor sample.
+
+        Outputs off (no pulses): limp servos. The servo input is the angle the servo makes of
+        the pulse (servo_input "pulse"), or the firmware's float angle ("angle")."""
+        if enabled:
+            if self.opt.servo_input == "pulse" or angle_rad is None:
+                targets = self.servo.angles(pulse_us)
             else:
-                targets = out.angle_rad.astype(np.float64)
+                targets = np.asarray(angle_rad, np.float64)
             self.twin.set_servo_targets(targets)
             self._set_limp(False)
         else:
             self._set_limp(True)
         self.twin.step_tick()
         self.physics_ticks += 1
-        sample = self.twin.read_sample()
-        end = fw.tick_end(sample)
-        if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
-            self._send_truth(fw.last_cluster.cluster_id, fw.last_cluster_tick)
-        elif end == fwlib.STEP_ERROR:
-            raise RuntimeError("ratfw_tick_end returned an error")
-        self._check_state()
-        return "cluster" if in_cluster else "idle"
+        return self.twin.read_sample()
 
     # -- main loop --------------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> None:
@@ -373,7 +350,7 @@ class Sitl:
                 and self.master in readable
                 and self._read_rx()
                 and self._eager_allowed()
-                and fw_active(self.fw.state)
+                and fw_active(self._fw_state())
             ):
                 eager = True  # an action may have arrived: the waiting boundary can go on
             now = time.monotonic()
@@ -396,6 +373,83 @@ def fw_active(state: int) -> bool:
     return state in (STATE_ARMED, STATE_RUNNING)
 
 
+class Sitl(TwinBridge):
+    """The firmware core (libratfw through ctypes) + the twin + the host's pty."""
+
+    def __init__(
+        self, options: SitlOptions | None = None, on_event: Callable[[Event], None] | None = None
+    ) -> None:
+        super().__init__(options, on_event)
+        opt = self.opt
+        config: dict[str, Any] = {"tick_hz": opt.tick_hz, "lockstep": int(self._fw_lockstep)}
+        if opt.watchdog_ticks is not None:
+            config["watchdog_ticks"] = opt.watchdog_ticks
+        # RAT_INFO says what this is: the SITL (accepts RAT_CMD_SITL_RESET), with truth or not
+        config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
+        lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
+        self.fw = fwlib.Firmware(lib_path=lib, **config)
+        self._state = self.fw.state
+
+    def _fw_state(self) -> int:
+        return self.fw.state
+
+    def _check_state(self) -> None:
+        new = self.fw.state
+        old, self._state = self._state, new
+        if new == old:
+            return
+        since = None
+        since_s = None
+        if self._host_frame_at is not None:
+            since = self.frames - self._host_frame_at[0]
+            since_s = round(time.monotonic() - self._host_frame_at[1], 4)
+        self._event(
+            "state", state=STATE_NAMES.get(new, str(new)), previous=STATE_NAMES.get(old, str(old)),
+            frame=self.frames, tick=self.fw.tick_count, frames_since_host=since,
+            seconds_since_host=since_s, watchdog_trips=self.fw.counters["watchdog_trips"],
+            watchdog_ticks=int(self.fw.config["watchdog_ticks"]),
+            watchdog_frames=self.fw.frames_since_host,
+        )  # fmt: skip
+        if new == STATE_ARMED and old in (STATE_DISARMED, STATE_FAULT):
+            self._new_episode(self.fw.sitl_take_reset())
+
+    def _feed_host(self, data: bytes) -> int:
+        frames = self.fw.rx(data)
+        if frames:
+            self._fw_lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
+        self._check_state()
+        return frames
+
+    def _firmware_out(self) -> bytes:
+        return self.fw.tx()
+
+    def _send_truth(self, cluster_id: int, tick: int) -> None:
+        """RAT_SITL_TRUTH right after the cluster state it belongs to."""
+        self._queue(self.fw.tx())  # the cluster state (and the tick's frames) go first
+        self._queue(self._truth_frame(cluster_id, tick))
+
+    def _frame(self) -> str:
+        """One firmware frame; returns "wait", "idle" or "cluster"."""
+        fw = self.fw
+        result, out = fw.tick_begin()
+        self.frames += 1
+        if result != fwlib.STEP_OPEN:
+            self._check_state()  # the watchdog trips inside tick_begin
+            if result == fwlib.STEP_WAITING:
+                return "wait"
+            raise RuntimeError(f"ratfw_tick_begin returned {result}")
+        in_cluster = out.tick_in_cluster > 0
+        sample = self._physics_tick(bool(out.enabled), out.pulse_us, out.angle_rad)
+        end = fw.tick_end(sample)
+        if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
+            self._send_truth(fw.last_cluster.cluster_id, fw.last_cluster_tick)
+        elif end == fwlib.STEP_ERROR:
+            raise RuntimeError("ratfw_tick_end returned an error")
+        self._check_state()
+        return "cluster" if in_cluster else "idle"
+
+
+
 class SitlProcess:
     """`rat-hil sitl --events` as a child process (tests, benchmarks, scripts).
 
@@ -405,9 +459,12 @@ class SitlProcess:
         sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED")
     """
 
+    #: the rat-hil verb it runs (rat_hil.hitl.HitlProcess: "hitl")
+    verb = "sitl"
+
     def __init__(self, terrain: str = "plane", *args: str, link: str | None = None,
                  start_timeout_s: float = 60.0) -> None:
-        self.argv = [sys.executable, "-m", "rat_hil.cli.main", "sitl", "--terrain", terrain,
+        self.argv = [sys.executable, "-m", "rat_hil.cli.main", self.verb, "--terrain", terrain,
                      "--events", *args]  # fmt: skip
         if link is not None:
             self.argv += ["--link", str(link)]
@@ -435,7 +492,8 @@ class SitlProcess:
                                      self.start_timeout_s)  # fmt: skip
         if not self.path:
             self.stop()
-            raise RuntimeError(f"sitl did not start (ok={ok}): {''.join(self.stderr)[-2000:]}")
+            raise RuntimeError(f"{self.verb} did not start (ok={ok}): "
+                               f"{''.join(self.stderr)[-2000:]}")  # fmt: skip
         return self.path
 
     def _read_stdout(self) -> None:
@@ -467,7 +525,7 @@ class SitlProcess:
                         return event
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise TimeoutError(f"no such SITL event within {timeout_s} s; events: "
+                    raise TimeoutError(f"no such {self.verb} event within {timeout_s} s; events: "
                                        f"{self.events[-5:]}")  # fmt: skip
                 self._cond.wait(left)
 

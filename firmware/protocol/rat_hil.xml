@@ -250,6 +250,32 @@
       <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Flags.</field>
       <field type="uint8_t" name="state" enum="RAT_STATE">State.</field>
     </message>
+    <message id="44022" name="RAT_HIL_FRAME">
+      <description>HITL simulator bus only (a board's second UART, never the host link), board -> simulator: its report after each half of a frame (phase 1 after ratfw_tick_begin, followed by RAT_HIL_SERVO when a tick was opened; phase 2 after ratfw_tick_end; phase 4 after a RAT_HIL_CLOCK feed), with instruction counts.</description>
+      <field type="uint32_t" name="frame">Frame number (the simulator's; in timer mode the board's).</field>
+      <field type="uint32_t" name="host_bytes">Host-link bytes received so far.</field>
+      <field type="uint32_t" name="tick">Ticks consumed after this phase.</field>
+      <field type="uint32_t" name="cluster_id">Cluster id of the frame's tick.</field>
+      <field type="uint32_t" name="episode">Arms so far (an episode starts at each arm).</field>
+      <field type="uint32_t" name="seed">Seed of the RAT_CMD_SITL_RESET taken at the last arm (if seeded).</field>
+      <field type="uint32_t" name="insn_begin">Instructions in ratfw_tick_begin of this frame.</field>
+      <field type="uint32_t" name="insn_end">Instructions in ratfw_tick_end of this frame.</field>
+      <field type="uint32_t" name="insn_rx">Instructions in ratfw_rx since the previous report.</field>
+      <field type="uint32_t" name="insn_policy">Instructions in the on-board policy step of this frame.</field>
+      <field type="uint16_t" name="rx_frames">Valid host frames those ratfw_rx calls parsed.</field>
+      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">ratfw_flags() after this phase.</field>
+      <field type="uint8_t" name="phase">1 after tick_begin, 2 after tick_end, 4 after a feed.</field>
+      <field type="uint8_t" name="result">The RATFW_STEP_* result of this phase.</field>
+      <field type="uint8_t" name="state" enum="RAT_STATE">State after this phase.</field>
+      <field type="uint8_t" name="tick_in_cluster">1..n_step in a cluster, else 0.</field>
+      <field type="uint8_t" name="seeded">1 if the last arm took a RAT_CMD_SITL_RESET seed.</field>
+    </message>
+    <message id="44023" name="RAT_HIL_CLOCK">
+      <description>HITL simulator bus only, simulator -> board: the frame clock. The first one picks the board's clock (command 3: its own timer; else the simulator's).</description>
+      <field type="uint32_t" name="frame">Frame number.</field>
+      <field type="uint32_t" name="host_bytes">Host-link bytes the simulator forwarded to the board before this; the board feeds exactly those to the core first.</field>
+      <field type="uint8_t" name="command">0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes.</field>
+    </message>
     <message id="44030" name="RAT_STATUSTEXT">
       <description>Firmware -> host: human-readable event (state changes, faults, watchdog).</description>
       <field type="uint32_t" name="tick">Firmware tick counter.</field>

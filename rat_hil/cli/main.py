@@ -14,6 +14,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "export": ("rat_hil.cli.export", "export a policy to ONNX with its contract (and to C)"),
     "replay": ("rat_hil.cli.replay", "plot a telemetry log; replay its states through a policy"),
     "sitl": ("rat_hil.cli.sitl", "run the firmware against the twin on a pseudo-terminal"),
+    "hitl": ("rat_hil.cli.hitl", "run the firmware image in QEMU (Cortex-M4F) against the twin"),
     "deploy": ("rat_hil.cli.deploy", "deploy an ONNX policy to the robot over the link, safely"),
 }
 

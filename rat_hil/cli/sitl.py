@@ -6,6 +6,7 @@ import argparse
 import json
 import signal
 import sys
+from collections.abc import Callable
 from typing import Any
 
 
@@ -75,6 +76,20 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from rat_hil.sitl import Sitl, SitlOptions, policy_c_from_onnx
 
+    options = SitlOptions(
+        terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
+        servo_input=args.servo_input, watchdog_ticks=args.watchdog_ticks,
+        reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
+        policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
+    )  # fmt: skip
+    return serve(lambda emit: Sitl(options, on_event=emit), args, "sitl", "firmware")
+
+
+def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argparse.Namespace,
+          name: str, what: str) -> int:
+    """Run a TwinBridge (the SITL or the HITL) on its pty until SIGTERM/SIGINT; prints the pty
+    path as the first line of stdout, events as JSON lines with --events."""
+
     def emit(event: dict[str, Any]) -> None:
         if event["event"] == "pty":
             return  # the path goes out as the first line of stdout, below
@@ -82,35 +97,31 @@ def main(args: argparse.Namespace) -> int:
             print(json.dumps(event), flush=True)
         elif event["event"] == "state":
             print(
-                f"sitl: {event['previous']} -> {event['state']} at frame {event['frame']}",
+                f"{name}: {event['previous']} -> {event['state']} at frame {event['frame']}",
                 file=sys.stderr,
                 flush=True,
             )
 
-    options = SitlOptions(
-        terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
-        servo_input=args.servo_input, watchdog_ticks=args.watchdog_ticks,
-        reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
-        policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
-    )  # fmt: skip
-    sitl = Sitl(options, on_event=emit)
+    bridge = make(emit)
     # handlers before the path is printed: whoever read the path may signal at once
-    signal.signal(signal.SIGTERM, lambda *_: sitl.stop())
-    signal.signal(signal.SIGINT, lambda *_: sitl.stop())
-    signal.signal(signal.SIGUSR1, lambda *_: sitl.request_unplug())
+    signal.signal(signal.SIGTERM, lambda *_: bridge.stop())
+    signal.signal(signal.SIGINT, lambda *_: bridge.stop())
+    signal.signal(signal.SIGUSR1, lambda *_: bridge.request_unplug())
     try:
-        path = sitl.open_pty(args.link)
+        path = bridge.open_pty(args.link)
         print(path, flush=True)  # first line of stdout: the port to give the host
         mode = "realtime" if args.realtime else "lockstep"
-        if sitl.fw.policy_id:
-            mode += f", on-board policy {sitl.fw.policy_id}"
+        policy_id = getattr(getattr(bridge, "fw", None), "policy_id", "") or getattr(
+            bridge, "policy_id", "")
+        if policy_id:
+            mode += f", on-board policy {policy_id}"
         print(
-            f"sitl: firmware on {path} ({args.terrain}, {mode}, {args.tick_hz:g} Hz); "
+            f"{name}: {what} on {path} ({args.terrain}, {mode}, {bridge.opt.tick_hz:g} Hz); "
             "SIGUSR1 pulls the cable, Ctrl-C stops",
             file=sys.stderr,
             flush=True,
         )
-        sitl.run()
+        bridge.run()
     finally:
-        sitl.close()
+        bridge.close()
     return 0

@@ -5,6 +5,7 @@
 #include <string.h>
 
 #include "ratfw_port.h"
+#include "ratfw_port_ring.h"
 
 static ratfw_t g_fw;
 static volatile uint8_t g_rx_buf[RATFW_PORT_RX_RING];
@@ -18,45 +19,18 @@ static uint32_t g_frames_done; /* frames the main loop has run (or dropped) */
 typedef char ratfw_port_rx_pow2[(RATFW_PORT_RX_RING & (RATFW_PORT_RX_RING - 1u)) == 0u ? 1 : -1];
 typedef char ratfw_port_tx_pow2[(RATFW_PORT_TX_RING & (RATFW_PORT_TX_RING - 1u)) == 0u ? 1 : -1];
 
-static uint32_t ring_used(const ratfw_port_ring_t *r)
-{
-    return r->head - r->tail;
-}
-
-static int ring_put(ratfw_port_ring_t *r, uint8_t b)
-{
-    uint32_t head = r->head;
-    if (head - r->tail > r->mask) {
-        return 0; /* full */
-    }
-    r->buf[head & r->mask] = b;
-    r->head = head + 1u; /* publish after the byte (both volatile: not reordered) */
-    return 1;
-}
-
-static int ring_get(ratfw_port_ring_t *r, uint8_t *b)
-{
-    uint32_t tail = r->tail;
-    if (r->head == tail) {
-        return 0;
-    }
-    *b = r->buf[tail & r->mask];
-    r->tail = tail + 1u;
-    return 1;
-}
-
 /* ---- interrupt side ------------------------------------------------------------------------ */
 
 void ratfw_port_uart_rx_isr(uint8_t byte)
 {
-    if (!ring_put(&g_rx, byte)) {
+    if (!ratfw_ring_put(&g_rx, byte)) {
         g_stats.rx_overflow++;
     }
 }
 
 int ratfw_port_uart_tx_isr(uint8_t *byte)
 {
-    return ring_get(&g_tx, byte);
+    return ratfw_ring_get(&g_tx, byte);
 }
 
 void ratfw_port_timer_isr(void)
@@ -71,7 +45,7 @@ static void pump_rx(void)
     uint8_t chunk[64];
     uint32_t n = 0u;
     uint8_t b;
-    while (n < sizeof chunk && ring_get(&g_rx, &b)) {
+    while (n < sizeof chunk && ratfw_ring_get(&g_rx, &b)) {
         chunk[n++] = b;
     }
     if (n > 0u) {
@@ -82,14 +56,14 @@ static void pump_rx(void)
 static void pump_tx(void)
 {
     uint8_t chunk[64];
-    uint32_t space = g_tx.mask + 1u - ring_used(&g_tx);
+    uint32_t space = g_tx.mask + 1u - ratfw_ring_used(&g_tx);
     size_t n, i;
     if (space == 0u) {
         return;
     }
     n = ratfw_tx_pop(&g_fw, chunk, space < sizeof chunk ? space : sizeof chunk);
     for (i = 0u; i < n; ++i) {
-        (void)ring_put(&g_tx, chunk[i]); /* fits: space was checked */
+        (void)ratfw_ring_put(&g_tx, chunk[i]); /* fits: space was checked */
     }
     if (n > 0u) {
         board_uart_kick_tx();
@@ -113,7 +87,7 @@ static void run_frame(void)
 
 int ratfw_port_work_pending(void)
 {
-    return ring_used(&g_rx) != 0u || g_frames_due != g_frames_done;
+    return ratfw_ring_used(&g_rx) != 0u || g_frames_due != g_frames_done;
 }
 
 void ratfw_port_run(void)
