@@ -65,7 +65,10 @@ CROSS_GCC = "arm-none-eabi-gcc"
 IMAGE_TARGET = "ratfw_hitl"
 TOOLCHAIN_FILE = fwlib.FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
 #: RAT_HIL_CLOCK.command and RAT_HIL_FRAME.phase
-PHASE_FRAME, PHASE_BEGIN, PHASE_END, PHASE_TIMER, PHASE_FEED = 0, 1, 2, 3, 4
+PHASE_FRAME, PHASE_BEGIN, PHASE_END, PHASE_TIMER, PHASE_FEED, PHASE_BOOT = 0, 1, 2, 3, 4, 5
+PHASE_SEMIHOST = 6
+#: the simulator bus in lockstep: named pipes in QEMU's working directory (hitl_board.c)
+PIPE_TO_BOARD, PIPE_FROM_BOARD = "hitl_to_board", "hitl_from_board"
 #: ratfw_step results (ratfw.h)
 STEP_OPEN, STEP_WAITING, STEP_CLUSTER_DONE = fwlib.STEP_OPEN, fwlib.STEP_WAITING, 2
 FLAG_LOCKSTEP = 64
@@ -117,11 +120,19 @@ def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
 
 class Qemu:
     """QEMU running the image; its USART1 (host link) and USART2 (simulator bus) are unix
-    sockets that QEMU connects to at start."""
+    sockets that QEMU connects to at start, and two named pipes can carry the simulator bus
+    through semihosting instead (use_pipes(): lockstep, whole messages per call)."""
 
     def __init__(self, elf: Path, icount: str | None = "shift=0,sleep=off") -> None:
         check_tools()
         self._dir = tempfile.mkdtemp(prefix="rat-hitl-")
+        for name in (PIPE_TO_BOARD, PIPE_FROM_BOARD):
+            os.mkfifo(os.path.join(self._dir, name))
+        # read-write opens never block and keep the pipes open whoever comes first
+        self.pipe_out = os.open(os.path.join(self._dir, PIPE_TO_BOARD), os.O_RDWR)
+        self.pipe_in = os.open(os.path.join(self._dir, PIPE_FROM_BOARD),
+                               os.O_RDWR | os.O_NONBLOCK)  # fmt: skip
+        self.piped = False
         listeners = {}
         for name in ("uart", "sim"):
             sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -132,11 +143,12 @@ class Qemu:
         self.argv = [
             QEMU, "-M", QEMU_MACHINE, "-kernel", str(elf), "-display", "none",
             "-monitor", "none", *(["-icount", icount] if icount else []),
+            "-semihosting-config", "enable=on,target=native",
             "-chardev", f"socket,id=uart,path={self._dir}/uart",
             "-chardev", f"socket,id=sim,path={self._dir}/sim",
             "-serial", "chardev:uart", "-serial", "chardev:sim",
         ]  # fmt: skip
-        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL,
+        self.proc = subprocess.Popen(self.argv, stdin=subprocess.DEVNULL, cwd=self._dir,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
         try:
             self.uart = self._accept(listeners["uart"])
@@ -149,6 +161,43 @@ class Qemu:
                 sock.close()
         for sock in (self.uart, self.sim):
             sock.setblocking(False)
+        # QEMU's USART drops bytes that arrive before the board enabled it: wait for its word
+        self.boot = self._read_boot()
+
+    def send(self, data: bytes) -> None:
+        """To the board on the simulator bus."""
+        if self.piped:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self.pipe_out, view):]
+        else:
+            self.sim.sendall(data)
+
+    def recv(self, timeout_s: float) -> bytes | None:
+        """From the board on the simulator bus; None if nothing came within timeout_s."""
+        src = self.pipe_in if self.piped else self.sim
+        ready, _, _ = select.select([src], [], [], timeout_s)
+        if not ready:
+            return None
+        try:
+            data = os.read(src, 65536) if self.piped else self.sim.recv(65536)
+        except BlockingIOError:
+            return None
+        if not data:
+            raise RuntimeError(f"{QEMU} closed the simulator bus: {self.stderr_text()}")
+        return data
+
+    def _read_boot(self) -> Any:
+        codec = Codec()
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and self.proc.poll() is None:
+            ready, _, _ = select.select([self.sim], [], [], 0.2)
+            if ready:
+                for msg in codec.feed(self.sim.recv(4096)):
+                    if msg.get_type() == "RAT_HIL_FRAME" and int(msg.phase) == PHASE_BOOT:
+                        return msg
+        self.close()
+        raise RuntimeError(f"the firmware in {QEMU} did not boot: {self.stderr_text()}")
 
     def _accept(self, listener: socket.socket) -> socket.socket:
         deadline = time.monotonic() + 20.0
@@ -167,6 +216,9 @@ class Qemu:
         return text or f"exit {self.proc.returncode}"
 
     def close(self) -> None:
+        for fd in (self.pipe_in, self.pipe_out):
+            with contextlib.suppress(OSError):
+                os.close(fd)
         for name in ("uart", "sim"):
             sock = getattr(self, name, None)
             if sock is not None:
@@ -256,20 +308,23 @@ class Hitl(TwinBridge):
         self.policy_id = ""
         if self.timer_mode:
             self._sim_send(PHASE_TIMER, 0)
+        else:  # lockstep: the bus moves to the semihosting pipes (whole messages per call)
+            self._sim_send(PHASE_SEMIHOST, 0)
+            self.qemu.piped = True
+            ack = self._sim_wait("RAT_HIL_FRAME", PHASE_SEMIHOST)
+            if int(ack.result) != 1:
+                raise RuntimeError("the board could not open the semihosting pipes")
 
     # -- the simulator bus ---------------------------------------------------------------------
     def _sim_send(self, command: int, frame: int) -> None:
-        self.qemu.sim.sendall(self.sim_codec.pack(
+        self.qemu.send(self.sim_codec.pack(
             "rat_hil_clock", frame=frame & 0xFFFFFFFF, host_bytes=self.host_bytes & 0xFFFFFFFF,
             command=command))  # fmt: skip
 
     def _sim_recv(self, timeout_s: float) -> bool:
-        ready, _, _ = select.select([self.qemu.sim], [], [], timeout_s)
-        if not ready:
+        data = self.qemu.recv(timeout_s)
+        if data is None:
             return False
-        data = self.qemu.sim.recv(65536)
-        if not data:
-            raise RuntimeError(f"{QEMU} closed the simulator bus: {self.qemu.stderr_text()}")
         self._inbox += self.sim_codec.feed(data)
         return True
 
@@ -350,7 +405,7 @@ class Hitl(TwinBridge):
         servo = self._sim_wait("RAT_HIL_SERVO")
         pulses = np.asarray(servo.servo_us, np.float64)
         sample = fwlib.make_sample(self._physics_tick(bool(np.any(pulses > 0)), pulses))
-        self.qemu.sim.sendall(self.sim_codec.pack(
+        self.qemu.send(self.sim_codec.pack(
             "rat_hil_sensor", tick=int(begin.frame), acc=list(sample.acc), gyro=list(sample.gyro),
             vel=list(sample.vel), quat=list(sample.quat), foot_force=list(sample.foot_force),
             contacts=int(sample.contacts)))  # fmt: skip

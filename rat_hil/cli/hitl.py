@@ -17,8 +17,14 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--realtime",
         action="store_true",
+        help="pace every frame at the tick rate, as `rat-hil sitl --realtime` (default: "
+        "lockstep, the SITL's frame schedule, as fast as the host and QEMU answer)",
+    )
+    parser.add_argument(
+        "--board-timer",
+        action="store_true",
         help="the board's SysTick (60 Hz of QEMU's virtual time) clocks the frames, free "
-        "running (default: lockstep, the SITL's frame schedule, as fast as the host answers)",
+        "running; the twin's sample must arrive within the frame",
     )
     parser.add_argument(
         "--reset-noise", type=float, default=0.0,
@@ -59,5 +65,6 @@ def main(args: argparse.Namespace) -> int:
         seed=args.seed,
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
     )  # fmt: skip
-    return serve(lambda emit: Hitl(options, on_event=emit), args, "hitl",
+    return serve(lambda emit: Hitl(options, on_event=emit, board_timer=args.board_timer), args,
+                 "hitl",
                  "firmware image in QEMU netduinoplus2")  # fmt: skip

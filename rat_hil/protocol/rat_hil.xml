@@ -264,7 +264,7 @@
       <field type="uint32_t" name="insn_policy">Instructions in the on-board policy step of this frame.</field>
       <field type="uint16_t" name="rx_frames">Valid host frames those ratfw_rx calls parsed.</field>
       <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">ratfw_flags() after this phase.</field>
-      <field type="uint8_t" name="phase">1 after tick_begin, 2 after tick_end, 4 after a feed.</field>
+      <field type="uint8_t" name="phase">1 after tick_begin, 2 after tick_end, 4 after a feed, 5 booted (the UARTs are on: the simulator may send), 6 the bus moved to semihosting (result 1) or could not (0).</field>
       <field type="uint8_t" name="result">The RATFW_STEP_* result of this phase.</field>
       <field type="uint8_t" name="state" enum="RAT_STATE">State after this phase.</field>
       <field type="uint8_t" name="tick_in_cluster">1..n_step in a cluster, else 0.</field>
@@ -274,7 +274,7 @@
       <description>HITL simulator bus only, simulator -> board: the frame clock. The first one picks the board's clock (command 3: its own timer; else the simulator's).</description>
       <field type="uint32_t" name="frame">Frame number.</field>
       <field type="uint32_t" name="host_bytes">Host-link bytes the simulator forwarded to the board before this; the board feeds exactly those to the core first.</field>
-      <field type="uint8_t" name="command">0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes.</field>
+      <field type="uint8_t" name="command">0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip).</field>
     </message>
     <message id="44030" name="RAT_STATUSTEXT">
       <description>Firmware -> host: human-readable event (state changes, faults, watchdog).</description>

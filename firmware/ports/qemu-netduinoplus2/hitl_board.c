@@ -76,8 +76,16 @@
 #define HITL_SYSTEM_ID 1u
 #define HITL_COMPONENT_ID 201u
 
-/* RAT_HIL_CLOCK.command (0, 3, 4) and RAT_HIL_FRAME.phase (1, 2, 4) */
-enum hitl_phase { PHASE_TRIGGER = 0, PHASE_BEGIN = 1, PHASE_END = 2, PHASE_TIMER = 3, PHASE_FEED = 4 };
+/* RAT_HIL_CLOCK.command (0, 3, 4) and RAT_HIL_FRAME.phase (1, 2, 4, 5) */
+enum hitl_phase {
+    PHASE_TRIGGER = 0,
+    PHASE_BEGIN = 1,
+    PHASE_END = 2,
+    PHASE_TIMER = 3,
+    PHASE_FEED = 4,
+    PHASE_BOOT = 5,
+    PHASE_SEMIHOST = 6
+};
 enum hitl_clock { CLOCK_NONE = 0, CLOCK_SIM = 1, CLOCK_TIMER = 2 };
 
 /* ---- state (static: one board per image) ------------------------------------------------ */
@@ -93,6 +101,8 @@ typedef struct hitl_sim {
     mavlink_status_t rx_status, tx_status;
     uint8_t frame[MAVLINK_MAX_PACKET_LEN];
     uint8_t clock;           /* enum hitl_clock */
+    uint8_t semihost;        /* 1: the bus runs over semihosting files, not USART2 */
+    int32_t sh_in, sh_out;   /* their handles */
     uint8_t trigger;         /* 1: a frame trigger waits, 2: a feed request */
     uint8_t have_sample;     /* 1: sample holds RAT_HIL_SENSOR of tick sample_tick */
     uint32_t trigger_frame;  /* frame number of the trigger */
@@ -199,10 +209,45 @@ static void pump_host_tx(void)
     }
 }
 
+/* ---- semihosting (QEMU -semihosting-config enable=on,target=native) ----------------------- */
+#define SYS_OPEN 0x01u
+#define SYS_WRITE 0x05u
+#define SYS_READ 0x06u
+/* The simulator bus in lockstep: two named pipes in QEMU's working directory.  QEMU's USART
+   model takes one byte per round trip of its main loop (measured 80-120 us per byte on a
+   loaded host: 10 ms for one RAT_HIL_SENSOR); a semihosting call moves a whole message. */
+#define HITL_SH_IN "hitl_to_board"
+#define HITL_SH_OUT "hitl_from_board"
+
+static int32_t semihost(uint32_t op, const void *arg)
+{
+    register uint32_t r0 __asm__("r0") = op;
+    register const void *r1 __asm__("r1") = arg;
+    __asm__ volatile("bkpt 0xAB" : "+r"(r0) : "r"(r1) : "memory");
+    return (int32_t)r0;
+}
+
+static int32_t sh_open(const char *name, uint32_t mode)
+{
+    uint32_t args[3];
+    args[0] = (uint32_t)(uintptr_t)name;
+    args[1] = mode;
+    args[2] = (uint32_t)strlen(name);
+    return semihost(SYS_OPEN, args);
+}
+
 static void sim_send(void)
 {
     uint16_t len = mavlink_msg_to_send_buffer(g_sim.frame, &g_sim.tx);
-    uart_write(USART2_BASE, g_sim.frame, len);
+    if (g_sim.semihost) {
+        uint32_t args[3];
+        args[0] = (uint32_t)g_sim.sh_out;
+        args[1] = (uint32_t)(uintptr_t)g_sim.frame;
+        args[2] = len;
+        (void)semihost(SYS_WRITE, args);
+    } else {
+        uart_write(USART2_BASE, g_sim.frame, len);
+    }
 }
 
 /* ---- host link: bytes into the core, episodes --------------------------------------------- */
@@ -266,6 +311,11 @@ static void sim_handle(const mavlink_message_t *msg)
             g_sim.trigger_bytes = m.host_bytes;
         } else if (m.command == (uint8_t)PHASE_TIMER && g_sim.clock == (uint8_t)CLOCK_NONE) {
             g_sim.clock = (uint8_t)CLOCK_TIMER;
+        } else if (m.command == (uint8_t)PHASE_SEMIHOST && g_sim.clock == (uint8_t)CLOCK_NONE) {
+            g_sim.sh_in = sh_open(HITL_SH_IN, 0u);   /* "r" */
+            g_sim.sh_out = sh_open(HITL_SH_OUT, 4u); /* "w" */
+            g_sim.semihost = g_sim.sh_in >= 0 && g_sim.sh_out >= 0 ? 1u : 0u;
+            g_sim.clock = (uint8_t)CLOCK_SIM;
         }
     } else if (msg->msgid == MAVLINK_MSG_ID_RAT_HIL_SENSOR) {
         mavlink_rat_hil_sensor_t m;
@@ -282,16 +332,38 @@ static void sim_handle(const mavlink_message_t *msg)
     }
 }
 
+static void sim_parse(uint8_t b)
+{
+    if (mavlink_frame_char_buffer(&g_sim.work, &g_sim.rx_status, b, &g_sim.msg, NULL) ==
+        MAVLINK_FRAMING_OK) {
+        sim_handle(&g_sim.msg);
+    }
+}
+
 static void poll_sim(void)
 {
     uint8_t b;
     while (ratfw_ring_get(&g_sim_rx, &b)) {
-        if (mavlink_frame_char_buffer(&g_sim.work, &g_sim.rx_status, b, &g_sim.msg, NULL) ==
-            MAVLINK_FRAMING_OK) {
-            sim_handle(&g_sim.msg);
-        }
+        sim_parse(b);
     }
     uart_rx_resume(USART2_BASE);
+}
+
+/* Semihosting: block until the simulator sends (it always does: the bus is request/answer). */
+static void sim_read_blocking(void)
+{
+    static uint8_t chunk[128];
+    uint32_t args[3];
+    int32_t left;
+    uint32_t i, n;
+    args[0] = (uint32_t)g_sim.sh_in;
+    args[1] = (uint32_t)(uintptr_t)chunk;
+    args[2] = sizeof chunk;
+    left = semihost(SYS_READ, args); /* bytes not read */
+    n = left < 0 || (uint32_t)left > sizeof chunk ? 0u : (uint32_t)(sizeof chunk - (uint32_t)left);
+    for (i = 0u; i < n; ++i) {
+        sim_parse(chunk[i]);
+    }
 }
 
 static void report(uint8_t phase, uint32_t frame, int result, const ratfw_servo_out_t *out,
@@ -375,7 +447,11 @@ static const ratfw_sensor_sample_t *read_sample(uint32_t frame)
         if (g_sim.clock == (uint8_t)CLOCK_TIMER && g_systicks != g_wait_systick) {
             return NULL;
         }
-        idle_unless(sample_ready);
+        if (g_sim.semihost) {
+            sim_read_blocking();
+        } else {
+            idle_unless(sample_ready);
+        }
     }
 }
 
@@ -448,6 +524,11 @@ int main(void)
     counter_init();
     uart_init(USART1_BASE, USART1_IRQ);
     uart_init(USART2_BASE, USART2_IRQ);
+    {   /* QEMU's USART drops what arrives before it is enabled: say that it is */
+        ratfw_servo_out_t none;
+        memset(&none, 0, sizeof none);
+        report((uint8_t)PHASE_BOOT, 0u, 0, &none, 0u, 0u);
+    }
 
     /* The simulator's first RAT_HIL_CLOCK picks the clock; the core starts after it. */
     while (g_sim.clock == (uint8_t)CLOCK_NONE) {
@@ -468,6 +549,11 @@ int main(void)
         SYST_CSR = 7u; /* processor clock, interrupt, enable */
     }
     g_wait_systick = g_systicks;
+    if (g_sim.clock == (uint8_t)CLOCK_SIM) {
+        ratfw_servo_out_t none;
+        memset(&none, 0, sizeof none);
+        report((uint8_t)PHASE_SEMIHOST, 0u, g_sim.semihost, &none, 0u, 0u);
+    }
 
     for (;;) {
         poll_sim();
@@ -500,6 +586,10 @@ int main(void)
             }
         }
         pump_host_tx();
-        idle_unless(sim_ready);
+        if (g_sim.semihost) {
+            sim_read_blocking();
+        } else {
+            idle_unless(sim_ready);
+        }
     }
 }

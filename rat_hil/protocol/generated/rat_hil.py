@@ -2373,7 +2373,7 @@ class MAVLink(object):
         insn_policy               : Instructions in the on-board policy step of this frame. (type:uint32_t)
         rx_frames                 : Valid host frames those ratfw_rx calls parsed. (type:uint16_t)
         flags                     : ratfw_flags() after this phase. (type:uint16_t, values:RAT_FLAG)
-        phase                     : 1 after tick_begin, 2 after tick_end, 4 after a feed. (type:uint8_t)
+        phase                     : 1 after tick_begin, 2 after tick_end, 4 after a feed, 5 booted (the UARTs are on: the simulator may send), 6 the bus moved to semihosting (result 1) or could not (0). (type:uint8_t)
         result                    : The RATFW_STEP_* result of this phase. (type:uint8_t)
         state                     : State after this phase. (type:uint8_t, values:RAT_STATE)
         tick_in_cluster           : 1..n_step in a cluster, else 0. (type:uint8_t)
@@ -2402,7 +2402,7 @@ class MAVLink(object):
         insn_policy               : Instructions in the on-board policy step of this frame. (type:uint32_t)
         rx_frames                 : Valid host frames those ratfw_rx calls parsed. (type:uint16_t)
         flags                     : ratfw_flags() after this phase. (type:uint16_t, values:RAT_FLAG)
-        phase                     : 1 after tick_begin, 2 after tick_end, 4 after a feed. (type:uint8_t)
+        phase                     : 1 after tick_begin, 2 after tick_end, 4 after a feed, 5 booted (the UARTs are on: the simulator may send), 6 the bus moved to semihosting (result 1) or could not (0). (type:uint8_t)
         result                    : The RATFW_STEP_* result of this phase. (type:uint8_t)
         state                     : State after this phase. (type:uint8_t, values:RAT_STATE)
         tick_in_cluster           : 1..n_step in a cluster, else 0. (type:uint8_t)
@@ -2419,7 +2419,7 @@ class MAVLink(object):
 
         frame                     : Frame number. (type:uint32_t)
         host_bytes                : Host-link bytes the simulator forwarded to the board before this; the board feeds exactly those to the core first. (type:uint32_t)
-        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes. (type:uint8_t)
+        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip). (type:uint8_t)
 
         """
         return MAVLink_rat_hil_clock_message(frame, host_bytes, command)
@@ -2432,7 +2432,7 @@ class MAVLink(object):
 
         frame                     : Frame number. (type:uint32_t)
         host_bytes                : Host-link bytes the simulator forwarded to the board before this; the board feeds exactly those to the core first. (type:uint32_t)
-        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes. (type:uint8_t)
+        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip). (type:uint8_t)
 
         """
         self.send(self.rat_hil_clock_encode(frame, host_bytes, command), force_mavlink1=force_mavlink1)
