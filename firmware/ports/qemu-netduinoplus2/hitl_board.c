@@ -500,6 +500,17 @@ static void counter_init(void)
     g_insn_overhead = insn_now() - a;
 }
 
+/** Self-check of the counter, reported at boot: a loop of exactly 2 x HITL_CAL_LOOPS
+ *  instructions (subs, bne), measured. */
+#define HITL_CAL_LOOPS 1000u
+static uint32_t counter_check(void)
+{
+    uint32_t n = HITL_CAL_LOOPS;
+    uint32_t t0 = insn_now();
+    __asm__ volatile("1:\n\tsubs %0, %0, #1\n\tbne 1b" : "+r"(n) : : "cc");
+    return insn_since(t0);
+}
+
 /* Lockstep mode waits for the simulator (host bytes wait for its trigger); timer mode for
    anything. */
 static int sim_ready(void)
@@ -527,7 +538,7 @@ int main(void)
     {   /* QEMU's USART drops what arrives before it is enabled: say that it is */
         ratfw_servo_out_t none;
         memset(&none, 0, sizeof none);
-        report((uint8_t)PHASE_BOOT, 0u, 0, &none, 0u, 0u);
+        report((uint8_t)PHASE_BOOT, 0u, 0, &none, counter_check(), g_insn_overhead);
     }
 
     /* The simulator's first RAT_HIL_CLOCK picks the clock; the core starts after it. */

@@ -1,0 +1,167 @@
+"""HITL: the firmware image on QEMU's netduinoplus2 (Cortex-M4F) against the twin.
+
+- the board's instruction counter counts instructions (a 2000-instruction loop, at boot);
+- SITL vs HITL parity: the same seeded episodes of the shipped plane policy (host side,
+  lockstep) give bitwise the same cluster states, contacts, n_air, flags and ground truth.
+  Expected bitwise and asserted so: the core does the cluster filter and the servo mapping in
+  float32 without FMA contraction (-ffp-contract=off, both builds), IEEE single on both CPUs
+  (the M4F's FPU without flush-to-zero), and the board feeds the host's bytes between the same
+  frames as the SITL (RAT_HIL_CLOCK.host_bytes); the twin and the servo model are the same
+  Python objects;
+- `rat-hil deploy` against `rat-hil hitl` (separate processes, the pty), and an on-board
+  policy episode (the plane policy compiled into the image, autonomous mode);
+- clear errors when QEMU or the cross compiler is missing.
+
+Skipped, with the reason, where qemu-system-arm or arm-none-eabi-gcc is not installed.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rat_hil import hitl
+from rat_hil.cluster import ClusterState
+from rat_hil.env import RatEnv
+from rat_hil.policies import shipped_policy
+from rat_hil.policy import OnnxPolicy
+from rat_hil.robot.link import LinkRobot
+from rat_hil.sitl import SitlProcess
+
+
+def _unavailable() -> str | None:
+    try:
+        hitl.check_tools()
+    except hitl.HitlUnavailable as exc:
+        return str(exc)
+    return None
+
+
+needs_hitl = pytest.mark.skipif(_unavailable() is not None, reason=str(_unavailable()))
+pytestmark = pytest.mark.timeout(300)
+
+PLANE = shipped_policy("plane")
+SEEDS = (1, 2, 3)
+PARITY_CLUSTERS = 30
+RESET_NOISE = "0.02"
+
+
+@pytest.fixture(scope="module")
+def image() -> Path:
+    if _unavailable() is not None:
+        pytest.skip(str(_unavailable()))
+    return hitl.build_image()  # before the processes start: they must not build on startup
+
+
+@pytest.fixture(scope="module")
+def hitl_proc(image: Path) -> Iterator[hitl.HitlProcess]:
+    with hitl.HitlProcess("plane", "--reset-noise", RESET_NOISE) as proc:
+        yield proc
+
+
+def policy_episode(port: str, seed: int, clusters: int) -> list[ClusterState]:
+    """The shipped plane policy on the host (lockstep), its cluster states."""
+    assert PLANE is not None
+    robot = LinkRobot(port)
+    states: list[ClusterState] = []
+    step = robot.step
+    robot.step = lambda a: states.append(step(a)) or states[-1]  # type: ignore[method-assign]
+    env = RatEnv(robot=robot)
+    policy = OnnxPolicy(PLANE)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(clusters):
+        obs, _, terminated, truncated, _ = env.step(policy.act(obs))
+        if terminated or truncated:
+            break
+    env.close()
+    return states
+
+
+@needs_hitl
+def test_the_instruction_counter_counts_instructions(image: Path) -> None:
+    qemu = hitl.Qemu(image)
+    try:
+        boot = qemu.boot
+    finally:
+        qemu.close()
+    # subs + bne, 1000 times, between two reads of TIM2 (QEMU -icount shift=0: 1 ns each)
+    assert 2000 <= int(boot.insn_begin) <= 2004, boot
+    assert int(boot.insn_end) <= 4  # two back-to-back reads
+
+
+@needs_hitl
+@pytest.mark.skipif(PLANE is None, reason="no shipped plane policy")
+def test_sitl_and_hitl_give_the_same_cluster_states(hitl_proc: hitl.HitlProcess) -> None:
+    with SitlProcess("plane", "--reset-noise", RESET_NOISE) as sitl:
+        ref = {s: policy_episode(sitl.path, s, PARITY_CLUSTERS) for s in SEEDS}
+        sitl_seeds = [e["seed"] for e in sitl.events if e["event"] == "episode"]
+    for seed in SEEDS:
+        got = policy_episode(hitl_proc.path, seed, PARITY_CLUSTERS)
+        assert len(got) == len(ref[seed]) >= 10, seed
+        for k, (a, b) in enumerate(zip(ref[seed], got, strict=True)):
+            what = f"seed {seed} cluster {k}"
+            assert a.cluster_id == b.cluster_id and a.n_air == b.n_air, what
+            assert a.flags == b.flags and a.n_ticks == b.n_ticks, what
+            for name in ("vel", "gyro", "quat"):  # bitwise: float32 bit patterns
+                assert np.array_equal(getattr(a, name).view(np.uint32),
+                                      getattr(b, name).view(np.uint32)), f"{what}: {name}"
+            assert np.array_equal(a.contact, b.contact), what
+            assert np.array_equal(a.truth["position"], b.truth["position"]), what
+    # the same start poses: the env's seeds reached both twins (RAT_CMD_SITL_RESET)
+    episodes = [e for e in hitl_proc.events if e["event"] == "episode"]
+    assert [e["seed"] for e in episodes[-len(SEEDS):]] == sitl_seeds[-len(SEEDS):]
+    assert all(e["requested"] for e in episodes[-len(SEEDS):])
+
+
+@needs_hitl
+def test_deploy_against_hitl(hitl_proc: hitl.HitlProcess) -> None:
+    args = [str(PLANE)] if PLANE is not None else ["--gait"]
+    cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", *args, "--port", hitl_proc.path,
+           "--clusters", "24", "--lockstep", "--json", "--quiet"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["termination"] == "clusters" and report["clusters"] == 24
+    assert report["forward_distance_m"] > 0.03, report  # the twin's truth, through the relay
+    hitl_proc.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
+
+
+@needs_hitl
+@pytest.mark.skipif(PLANE is None, reason="no shipped plane policy")
+def test_onboard_policy_episode_in_hitl(tmp_path: Path) -> None:
+    from export.to_c import onnx_to_c
+
+    from rat_hil.link.supervise import supervise_run
+
+    assert PLANE is not None
+    onnx_to_c(PLANE, tmp_path)
+    hitl.build_image(tmp_path)
+    steps: list = []
+    with hitl.HitlProcess("plane", "--policy-c", str(tmp_path)) as proc:
+        rep = supervise_run(proc.path, PLANE, clusters=24, steps=steps)
+    assert rep.exit_code == 0, rep.message
+    assert rep.clusters == 24 and [s.steps for s in steps] == list(range(1, 25))
+    # the Cortex-M4F's float32 MLP against onnxruntime on the same states (SITL: 2.4e-7)
+    assert rep.onboard_vs_onnxruntime is not None and rep.onboard_vs_onnxruntime <= 1e-5
+    assert rep.forward_distance_m is not None and rep.forward_distance_m > 0.05
+    costs = [e for e in proc.events if e["event"] == "costs"][-1]
+    assert costs["policy_step"]["n"] >= 24
+    assert 20_000 < costs["policy_step"]["mean"] < 100_000  # measured 45.4k instructions
+
+
+def test_missing_tools_are_a_clear_error(monkeypatch: pytest.MonkeyPatch,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(hitl.shutil, "which", lambda name: None)
+    with pytest.raises(hitl.HitlUnavailable, match="qemu-system-arm.*apt-get install"):
+        hitl.check_tools()
+    from rat_hil.cli.main import main
+
+    assert main(["hitl"]) == 2
+    err = capsys.readouterr().err
+    assert "qemu-system-arm" in err and "arm-none-eabi-gcc" in err and "rat-hil sitl" in err
