@@ -136,7 +136,6 @@ def test_deploy_against_hitl(hitl_proc: hitl.HitlProcess) -> None:
 @pytest.mark.skipif(PLANE is None, reason="no shipped plane policy")
 def test_onboard_policy_episode_in_hitl(tmp_path: Path) -> None:
     from export.to_c import onnx_to_c
-
     from rat_hil.link.supervise import supervise_run
 
     assert PLANE is not None
