@@ -309,7 +309,7 @@ class Hitl(TwinBridge):
         if self.timer_mode:
             self._sim_send(PHASE_TIMER, 0)
         else:  # lockstep: the bus moves to the semihosting pipes (whole messages per call)
-            self._sim_send(PHASE_SEMIHOST, 0)
+            self._sim_send(PHASE_SEMIHOST, int(self._fw_lockstep))  # frame: initial lockstep
             self.qemu.piped = True
             ack = self._sim_wait("RAT_HIL_FRAME", PHASE_SEMIHOST)
             if int(ack.result) != 1:

@@ -27,11 +27,9 @@ import numpy as np
 import pytest
 
 from rat_hil import hitl
+from rat_hil.bench.hitl import policy_episode as bench_episode
 from rat_hil.cluster import ClusterState
-from rat_hil.env import RatEnv
 from rat_hil.policies import shipped_policy
-from rat_hil.policy import OnnxPolicy
-from rat_hil.robot.link import LinkRobot
 from rat_hil.sitl import SitlProcess
 
 
@@ -68,19 +66,7 @@ def hitl_proc(image: Path) -> Iterator[hitl.HitlProcess]:
 def policy_episode(port: str, seed: int, clusters: int) -> list[ClusterState]:
     """The shipped plane policy on the host (lockstep), its cluster states."""
     assert PLANE is not None
-    robot = LinkRobot(port)
-    states: list[ClusterState] = []
-    step = robot.step
-    robot.step = lambda a: states.append(step(a)) or states[-1]  # type: ignore[method-assign]
-    env = RatEnv(robot=robot)
-    policy = OnnxPolicy(PLANE)
-    obs, _ = env.reset(seed=seed)
-    for _ in range(clusters):
-        obs, _, terminated, truncated, _ = env.step(policy.act(obs))
-        if terminated or truncated:
-            break
-    env.close()
-    return states
+    return bench_episode(port, PLANE, seed, clusters)
 
 
 @needs_hitl

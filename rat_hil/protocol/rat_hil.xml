@@ -274,7 +274,7 @@
       <description>HITL simulator bus only, simulator -> board: the frame clock. The first one picks the board's clock (command 3: its own timer; else the simulator's).</description>
       <field type="uint32_t" name="frame">Frame number.</field>
       <field type="uint32_t" name="host_bytes">Host-link bytes the simulator forwarded to the board before this; the board feeds exactly those to the core first.</field>
-      <field type="uint8_t" name="command">0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip).</field>
+      <field type="uint8_t" name="command">0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip), frame = the firmware's initial lockstep setting (0/1).</field>
     </message>
     <message id="44030" name="RAT_STATUSTEXT">
       <description>Firmware -> host: human-readable event (state changes, faults, watchdog).</description>

@@ -102,6 +102,7 @@ typedef struct hitl_sim {
     uint8_t frame[MAVLINK_MAX_PACKET_LEN];
     uint8_t clock;           /* enum hitl_clock */
     uint8_t semihost;        /* 1: the bus runs over semihosting files, not USART2 */
+    uint8_t lockstep;        /* the core's lockstep setting at init (simulator clock) */
     int32_t sh_in, sh_out;   /* their handles */
     uint8_t trigger;         /* 1: a frame trigger waits, 2: a feed request */
     uint8_t have_sample;     /* 1: sample holds RAT_HIL_SENSOR of tick sample_tick */
@@ -305,6 +306,9 @@ static void sim_handle(const mavlink_message_t *msg)
         mavlink_msg_rat_hil_clock_decode(msg, &m);
         if ((m.command == (uint8_t)PHASE_TRIGGER || m.command == (uint8_t)PHASE_FEED) &&
             g_sim.clock != (uint8_t)CLOCK_TIMER) {
+            if (g_sim.clock == (uint8_t)CLOCK_NONE) {
+                g_sim.lockstep = 1u;
+            }
             g_sim.clock = (uint8_t)CLOCK_SIM;
             g_sim.trigger = m.command == (uint8_t)PHASE_TRIGGER ? 1u : 2u;
             g_sim.trigger_frame = m.frame;
@@ -316,6 +320,7 @@ static void sim_handle(const mavlink_message_t *msg)
             g_sim.sh_out = sh_open(HITL_SH_OUT, 4u); /* "w" */
             g_sim.semihost = g_sim.sh_in >= 0 && g_sim.sh_out >= 0 ? 1u : 0u;
             g_sim.clock = (uint8_t)CLOCK_SIM;
+            g_sim.lockstep = m.frame != 0u ? 1u : 0u; /* the SITL's start setting */
         }
     } else if (msg->msgid == MAVLINK_MSG_ID_RAT_HIL_SENSOR) {
         mavlink_rat_hil_sensor_t m;
@@ -549,7 +554,7 @@ int main(void)
         }
     }
     ratfw_config_default(&cfg);
-    cfg.lockstep = g_sim.clock == (uint8_t)CLOCK_SIM ? 1u : 0u;
+    cfg.lockstep = g_sim.clock == (uint8_t)CLOCK_SIM ? g_sim.lockstep : 0u;
     /* a simulated robot: RAT_CMD_SITL_RESET seeds the twin, the simulator sends the truth */
     cfg.port_caps = RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH;
     (void)ratfw_init(&g_fw, &cfg);

@@ -2419,7 +2419,7 @@ class MAVLink(object):
 
         frame                     : Frame number. (type:uint32_t)
         host_bytes                : Host-link bytes the simulator forwarded to the board before this; the board feeds exactly those to the core first. (type:uint32_t)
-        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip). (type:uint8_t)
+        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip), frame = the firmware's initial lockstep setting (0/1). (type:uint8_t)
 
         """
         return MAVLink_rat_hil_clock_message(frame, host_bytes, command)
@@ -2432,7 +2432,7 @@ class MAVLink(object):
 
         frame                     : Frame number. (type:uint32_t)
         host_bytes                : Host-link bytes the simulator forwarded to the board before this; the board feeds exactly those to the core first. (type:uint32_t)
-        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip). (type:uint8_t)
+        command                   : 0 run a frame, 3 run on the board's timer instead, 4 only feed the host bytes, 6 move the bus to the semihosting named pipes hitl_to_board / hitl_from_board (QEMU: a whole message per call instead of a byte per USART round trip), frame = the firmware's initial lockstep setting (0/1). (type:uint8_t)
 
         """
         self.send(self.rat_hil_clock_encode(frame, host_bytes, command), force_mavlink1=force_mavlink1)

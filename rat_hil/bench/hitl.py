@@ -1,0 +1,304 @@
+"""HITL on QEMU's netduinoplus2: cost on the chip, SITL vs HITL parity, a 200-cluster deploy.
+
+    python -m rat_hil.bench.hitl [--clusters 200] [--seeds 3] [--parity-clusters 60]
+
+Builds the HITL image (firmware/ports/qemu-netduinoplus2, arm-none-eabi-gcc -Os) without and
+with the shipped plane policy on board and measures, in `rat-hil hitl` processes:
+
+- flash and static RAM of both images (arm-none-eabi-size, rat_hil.bench.firmware_footprint);
+- instructions on the chip (QEMU -icount shift=0, TIM2 read around each call by the board,
+  self-checked at boot on a 2000-instruction loop): per tick (ratfw_tick_begin +
+  ratfw_tick_end), per tick that closes a cluster, per cluster, per on-board policy step
+  (ratfw_auto_step: state, reward, MLP), per host frame parsed (ratfw_rx, by message type);
+- SITL vs HITL: the plane policy on the host, lockstep, the same seeds: cluster states compared
+  bit for bit; wall time per cluster of each;
+- `rat-hil deploy plane.onnx --clusters 200 --lockstep` against `rat-hil hitl`, and against
+  `rat-hil sitl` as the baseline of the same run;
+- an on-board policy episode (autonomous mode, free running) in HITL.
+
+Writes docs/results/hitl.{md,json}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rat_hil.bench.common import write_result
+from rat_hil.cluster import ClusterState
+
+RESET_NOISE = "0.02"
+
+
+def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[ClusterState]:
+    """An ONNX policy on the host against a firmware on `port` (lockstep, RatEnv seeded with
+    `seed`); the cluster states of its steps."""
+    from rat_hil.env import RatEnv
+    from rat_hil.policy import OnnxPolicy
+    from rat_hil.robot.link import LinkRobot
+
+    robot = LinkRobot(port)
+    states: list[ClusterState] = []
+    step = robot.step
+    robot.step = lambda a: states.append(step(a)) or states[-1]  # type: ignore[method-assign]
+    env = RatEnv(robot=robot)
+    act = OnnxPolicy(policy).act
+    obs, _ = env.reset(seed=seed)
+    for _ in range(clusters):
+        obs, _, terminated, truncated, _ = env.step(act(obs))
+        if terminated or truncated:
+            break
+    env.close()
+    return states
+
+
+def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:
+    """Bitwise comparison of two episodes' cluster states."""
+    same = len(a) == len(b)
+    worst = 0.0
+    for x, y in zip(a, b, strict=False):
+        for name in ("vel", "gyro", "quat"):
+            u, v = getattr(x, name), getattr(y, name)
+            same &= bool(np.array_equal(u.view(np.uint32), v.view(np.uint32)))
+            worst = max(worst, float(np.abs(u.astype(np.float64) - v).max()))
+        same &= bool(np.array_equal(x.contact, y.contact)) and x.n_air == y.n_air
+        same &= x.flags == y.flags and x.cluster_id == y.cluster_id
+        same &= bool(np.array_equal(x.truth.get("position"), y.truth.get("position")))
+    return {"clusters": [len(a), len(b)], "bitwise_equal": bool(same), "max_abs_diff": worst}
+
+
+def deploy(port: str, policy: Path, clusters: int) -> dict[str, Any]:
+    cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", str(policy), "--port", port,
+           "--clusters", str(clusters), "--lockstep", "--json", "--quiet"]  # fmt: skip
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    wall = time.monotonic() - t0
+    rep = json.loads(proc.stdout) if proc.stdout.strip() else {}
+    return {
+        "exit_code": proc.returncode, "termination": rep.get("termination"),
+        "clusters": rep.get("clusters"), "ramp_clusters": rep.get("ramp_clusters"),
+        "forward_distance_m": rep.get("forward_distance_m"), "wall_s": round(wall, 2),
+        "state_to_action": rep.get("timing", {}).get("state_to_action"),
+        "stderr": proc.stderr[-500:] if proc.returncode else "",
+    }  # fmt: skip
+
+
+def costs_of(proc: Any) -> dict[str, Any]:
+    found = [e for e in proc.events if e["event"] == "costs"]
+    if not found:
+        raise RuntimeError("the hitl process reported no costs")
+    return {k: v for k, v in found[-1].items() if k not in ("event", "t")}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    from export.to_c import onnx_to_c
+    from rat_hil import hitl
+    from rat_hil.bench.firmware_footprint import elf_sizes, symbol_size
+    from rat_hil.link.supervise import supervise_run
+    from rat_hil.policies import shipped_policy
+    from rat_hil.sitl import SitlProcess
+
+    hitl.check_tools()
+    policy = shipped_policy("plane")
+    if policy is None:
+        raise RuntimeError("no shipped plane policy (rat_hil/policies/plane.onnx)")
+    out: dict[str, Any] = {"policy": "rat_hil/policies/plane.onnx"}
+    tmp = Path(tempfile.mkdtemp(prefix="hitl-bench-"))
+    onnx_to_c(policy, tmp)
+    images = {"core + board": hitl.build_image(), "core + board + plane policy":
+              hitl.build_image(tmp)}  # fmt: skip
+    out["images"] = {name: {**elf_sizes(elf), "ratfw_t": symbol_size(elf, "g_fw")}
+                     for name, elf in images.items()}  # fmt: skip
+    qemu = hitl.Qemu(images["core + board"])
+    out["counter_check"] = {"loop_instructions": 2000, "measured": int(qemu.boot.insn_begin),
+                            "read_overhead": int(qemu.boot.insn_end)}  # fmt: skip
+    qemu.close()
+
+    # parity: the same seeded episodes in the SITL and in the HITL
+    seeds = list(range(1, args.seeds + 1))
+    episodes: dict[str, dict[int, list[ClusterState]]] = {}
+    wall: dict[str, float] = {}
+    for name, cls in (("sitl", SitlProcess), ("hitl", hitl.HitlProcess)):
+        with cls("plane", "--reset-noise", RESET_NOISE) as proc:
+            t0 = time.monotonic()
+            episodes[name] = {s: policy_episode(proc.path, policy, s, args.parity_clusters)
+                              for s in seeds}  # fmt: skip
+            n = sum(len(v) for v in episodes[name].values())
+            wall[name] = (time.monotonic() - t0) / max(1, n)
+        if name == "hitl":
+            out["costs_parity_run"] = costs_of(proc)
+    out["parity"] = {
+        "seeds": seeds, "reset_noise": float(RESET_NOISE),
+        "per_seed": {s: compare(episodes["sitl"][s], episodes["hitl"][s]) for s in seeds},
+        "wall_ms_per_cluster": {k: round(1e3 * v, 2) for k, v in wall.items()},
+    }  # fmt: skip
+
+    # the deploy, HITL and the SITL baseline
+    out["deploy"] = {}
+    for name, cls in (("hitl", hitl.HitlProcess), ("sitl", SitlProcess)):
+        with cls("plane") as proc:
+            out["deploy"][name] = deploy(proc.path, policy, args.clusters)
+        if name == "hitl":
+            out["costs"] = costs_of(proc)
+
+    # the on-board policy in the image (autonomous mode, free running at 60 Hz)
+    with hitl.HitlProcess("plane", "--policy-c", str(tmp)) as proc:
+        rep = supervise_run(proc.path, policy, clusters=args.onboard_clusters)
+    out["onboard"] = {
+        "exit_code": rep.exit_code, "clusters": rep.clusters,
+        "onboard_vs_onnxruntime": rep.onboard_vs_onnxruntime, "state_vs_host": rep.state_vs_host,
+        "forward_distance_m": rep.forward_distance_m, "costs": costs_of(proc),
+    }  # fmt: skip
+    return out
+
+
+def _s(stat: dict[str, Any] | None) -> str:
+    if not stat:
+        return "-"
+    return f"{stat['mean']:,.0f} (p50 {stat['p50']:,}, min {stat['min']:,}, max {stat['max']:,})"
+
+
+def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
+    c, pc = r["costs"], r["onboard"]["costs"]
+    cc = r["counter_check"]
+    lines = [
+        "# HITL: the firmware image on an emulated Cortex-M4F",
+        "",
+        "`rat-hil hitl` (rat_hil/hitl.py) runs the image of firmware/ports/qemu-netduinoplus2 "
+        "(the unchanged core + a board whose servo and sensor drivers are the simulator; "
+        "arm-none-eabi-gcc `-Os`, `-ffp-contract=off`, `-Werror`) on QEMU's `netduinoplus2` "
+        "(STM32F405) and the twin on the host. Host link: USART1 relayed to a pty. Simulator "
+        "bus: RAT_HIL_CLOCK / RAT_HIL_FRAME / RAT_HIL_SERVO / RAT_HIL_SENSOR, in lockstep over "
+        "semihosting named pipes (QEMU's USART model moves one byte per main-loop round trip, "
+        "80-120 us per byte on this machine; a semihosting call moves a message).",
+        "",
+        "## Cost on the chip (instructions)",
+        "",
+        "QEMU `-icount shift=0`: the virtual clock advances 1 ns per guest instruction; the board "
+        "reads TIM2 (1 GHz) before and after each call and subtracts the cost of a read. "
+        f"Self-check at boot: a loop of exactly 2000 instructions measures {cc['measured']} "
+        f"(read overhead {cc['read_overhead']}), so the counts are exact to about 3 "
+        "instructions. Instructions, not cycles: a Cortex-M4 at 168 MHz needs roughly 1.1-1.5 "
+        "cycles per instruction plus flash wait states (no cycle model in QEMU; DWT CYCCNT is "
+        "not emulated).",
+        "",
+        f"From the {args.clusters}-cluster deploy (plane policy on the host, lockstep) and the "
+        f"on-board episode ({r['onboard']['clusters']} clusters):",
+        "",
+        "| what | instructions: mean (p50, min, max) |",
+        "|---|---|",
+        f"| tick inside a cluster (ratfw_tick_begin + ratfw_tick_end) | {_s(c['tick'])} |",
+        f"| tick that closes a cluster (+ filter close, RAT_CLUSTER_STATE) | "
+        f"{_s(c['tick_closing_cluster'])} |",
+        f"| cluster (N_step = 5 ticks) | {_s(c['cluster'])} |",
+        f"| idle tick (disarmed / armed) | {_s(c['idle_tick'])} |",
+        f"| on-board policy step (ratfw_auto_step: s_t, reward, MLP) | {_s(pc['policy_step'])} |",
+        f"| on-board cluster (policy step included) | {_s(pc['cluster'])} |",
+    ]
+    for kind, stat in c["rx_by_type"].items():
+        lines.append(f"| parse + handle one host frame, {kind} (ratfw_rx) | {_s(stat)} |")
+    lines += [
+        f"| ratfw_rx per valid host frame, all | {c['rx_per_frame']:,.0f} |",
+        "",
+        "At 168 MHz a cluster of host-driven ticks is "
+        f"{c['cluster']['mean'] / 168e6 * 1e6:.0f} us of instructions per 83.3 ms; with the "
+        f"on-board policy {pc['cluster']['mean'] / 168e6 * 1e6:.0f} us. The per-tick maxima are "
+        "the 1 Hz heartbeat + RAT_STATUS frames.",
+        "",
+        "## Image size",
+        "",
+        "| image | flash | static RAM | sizeof(ratfw_t) |",
+        "|---|---|---|---|",
+    ]
+    for name, s in r["images"].items():
+        lines.append(f"| {name} | {s['flash']:,} B | {s['ram_static']:,} B | {s['ratfw_t']:,} B |")
+    p = r["parity"]
+    lines += [
+        "",
+        "(The board adds its simulator-bus codec and a 2 KiB second RX ring to the footprint of "
+        "ports/cortex-m: docs/results/firmware_footprint.md.)",
+        "",
+        "## SITL vs HITL",
+        "",
+        f"The plane policy on the host, lockstep, `--reset-noise {p['reset_noise']}`, "
+        f"`RatEnv.reset(seed)` with seeds {p['seeds']}, up to {args.parity_clusters} clusters "
+        "each; cluster states (vel, gyro, quat as float32 bit patterns, contacts, n_air, flags) "
+        "and the ground-truth position compared:",
+        "",
+        "| seed | clusters (SITL, HITL) | bitwise equal | max abs diff |",
+        "|---|---|---|---|",
+    ]
+    for seed, v in p["per_seed"].items():
+        equal = "yes" if v["bitwise_equal"] else "NO"
+        lines.append(f"| {seed} | {v['clusters'][0]}, {v['clusters'][1]} | {equal} | "
+                     f"{v['max_abs_diff']:g} |")  # fmt: skip
+    w = p["wall_ms_per_cluster"]
+    lines += [
+        "",
+        "Bitwise is what the design gives: the core's float32 filter and servo mapping without "
+        "FMA contraction on both CPUs (IEEE single, no flush-to-zero on the M4F), the board "
+        "feeds the host's bytes between the same frames as the SITL (RAT_HIL_CLOCK.host_bytes), "
+        "and the twin and the servo model are the same code.",
+        "",
+        f"Wall time per cluster (policy on the host, lockstep): SITL {w['sitl']} ms, HITL "
+        f"{w['hitl']} ms ({w['hitl'] / w['sitl']:.1f}x).",
+        "",
+        f"## {args.clusters}-cluster deploy",
+        "",
+        f"`rat-hil deploy plane.onnx --clusters {args.clusters} --lockstep` against each:",
+        "",
+        "| against | exit | termination | clusters (+ ramp) | forward (m) | wall (s) | "
+        "state -> action p50 / p99 (ms) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, d in r["deploy"].items():
+        sa = d["state_to_action"] or {}
+        fwd = d["forward_distance_m"]
+        lines.append(
+            f"| rat-hil {name} | {d['exit_code']} | {d['termination']} | {d['clusters']} "
+            f"(+{d['ramp_clusters']}) | {fwd if fwd is None else round(fwd, 3)} | {d['wall_s']} |"
+            f" {sa.get('p50_ms')} / {sa.get('p99_ms')} |"
+        )
+    o = r["onboard"]
+    lines += [
+        "",
+        "## On-board policy in HITL",
+        "",
+        f"`rat-hil hitl --policy-c DIR` (the plane policy compiled into the image), "
+        f"`python -m rat_hil.link.supervise`: exit {o['exit_code']}, {o['clusters']} on-board "
+        f"clusters, forward {o['forward_distance_m']:.3f} m, on-board action vs onnxruntime on "
+        f"the same states {o['onboard_vs_onnxruntime']:.2g}, on-board state vs the host's "
+        f"{o['state_vs_host']:.2g}. Free running: the firmware's frames are paced at 60 Hz by "
+        "the host (as `rat-hil sitl`), so this episode is not bitwise repeatable (nor is it in "
+        "the SITL).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--clusters", type=int, default=200, help="clusters of the deploy")
+    p.add_argument("--seeds", type=int, default=3, help="seeds of the parity episodes")
+    p.add_argument("--parity-clusters", type=int, default=60)
+    p.add_argument("--onboard-clusters", type=int, default=60)
+    args = p.parse_args(argv)
+    results = run(args)
+    command = "python -m rat_hil.bench.hitl" + ("" if argv is None and len(sys.argv) == 1 else
+                                                " " + " ".join(argv or sys.argv[1:]))  # fmt: skip
+    path = write_result("hitl", command, {"args": vars(args), **results},
+                        markdown(results, args))  # fmt: skip
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
