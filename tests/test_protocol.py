@@ -159,7 +159,7 @@ def test_message_ids_private_and_unique() -> None:
     import pymavlink
 
     ids = protocol.MESSAGE_IDS
-    assert len(ids) == 19 and len(set(ids.values())) == 19
+    assert len(ids) == 21 and len(set(ids.values())) == 21
     assert all(44000 <= i <= 44099 for i in ids.values())
     shipped = Path(pymavlink.__file__).parent / "dialects" / "v20"
     taken: set[int] = set()

@@ -44,6 +44,7 @@ HOST_TO_FIRMWARE = (
     "RAT_HIL_SENSOR",
     "RAT_CALIB_GET",
     "RAT_CALIB_SET",
+    "RAT_HIL_CLOCK",  # the HITL simulator's bus only (rat_hil/hitl.py)
 )
 FIRMWARE_TO_HOST = (
     "RAT_HEARTBEAT",
@@ -58,6 +59,7 @@ FIRMWARE_TO_HOST = (
     "RAT_STATUS",
     "RAT_CALIB",
     "RAT_SITL_TRUTH",  # the SITL only (component 200)
+    "RAT_HIL_FRAME",  # the HITL board's simulator bus only
 )
 
 
