@@ -34,8 +34,10 @@ instruction) and the board reads TIM2 at 1 GHz around each call: exact instructi
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import os
+import re
 import select
 import shutil
 import socket
@@ -113,9 +115,26 @@ def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
     if policy_dir is not None:
         extra += ["-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={Path(policy_dir).resolve()}"]
     build_dir = image_build_dir(policy_dir)
+    elf = build_dir / "ports" / "qemu-netduinoplus2" / f"{IMAGE_TARGET}.elf"
+    if (build_dir / "CMakeCache.txt").is_file():
+        # configured: the build alone (it re-runs CMake itself when a CMakeLists changed);
+        # a configure under load costs seconds per start
+        with open(build_dir.parent / f".{build_dir.name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            proc = subprocess.run(["cmake", "--build", str(build_dir), "--target", IMAGE_TARGET],
+                                  capture_output=True, text=True)  # fmt: skip
+        if proc.returncode == 0:
+            return elf
     fwlib.cmake_build(build_dir, build_type="MinSizeRel", tests=False, targets=[IMAGE_TARGET],
                       extra=extra)  # fmt: skip
-    return build_dir / "ports" / "qemu-netduinoplus2" / f"{IMAGE_TARGET}.elf"
+    return elf
+
+
+def policy_id_of(policy_dir: str | os.PathLike[str]) -> str:
+    """RATFW_POLICY_ID of a generated policy.h (what the image announces in RAT_INFO)."""
+    m = re.search(r'#define RATFW_POLICY_ID "([0-9a-f]*)"',
+                  (Path(policy_dir) / "policy.h").read_text())  # fmt: skip
+    return m.group(1) if m else ""
 
 
 class Qemu:
@@ -304,16 +323,25 @@ class Hitl(TwinBridge):
         self._state = 0
         self._truth_by_tick: dict[int, bytes] = {}
         self._inbox: list[Any] = []
+        # a chip's timer: a frame more than a period late is dropped, not caught up (as
+        # ports/cortex-m/main.c), so a slow emulation never runs a burst of frames that would
+        # eat the host's watchdog budget
+        self.max_lag_s = self.tick_s
         self.costs = HitlCosts()
-        self.policy_id = ""
-        if self.timer_mode:
-            self._sim_send(PHASE_TIMER, 0)
-        else:  # lockstep: the bus moves to the semihosting pipes (whole messages per call)
-            self._sim_send(PHASE_SEMIHOST, int(self._fw_lockstep))  # frame: initial lockstep
-            self.qemu.piped = True
-            ack = self._sim_wait("RAT_HIL_FRAME", PHASE_SEMIHOST)
-            if int(ack.result) != 1:
-                raise RuntimeError("the board could not open the semihosting pipes")
+        #: the on-board policy's id (its policy.h), "" without one
+        self.policy_id = policy_id_of(opt.policy_c) if opt.policy_c else ""
+        try:
+            if self.timer_mode:
+                self._sim_send(PHASE_TIMER, 0)
+            else:  # lockstep: the bus moves to the semihosting pipes (whole messages per call)
+                self._sim_send(PHASE_SEMIHOST, int(self._fw_lockstep))  # frame: initial lockstep
+                self.qemu.piped = True
+                ack = self._sim_wait("RAT_HIL_FRAME", PHASE_SEMIHOST)
+                if int(ack.result) != 1:
+                    raise RuntimeError("the board could not open the semihosting pipes")
+        except BaseException:
+            self.qemu.close()
+            raise
 
     # -- the simulator bus ---------------------------------------------------------------------
     def _sim_send(self, command: int, frame: int) -> None:

@@ -137,6 +137,8 @@ class TwinBridge:
         self.slave: int | None = None
         self.slave_path = ""
         self.link_path: Path | None = None
+        #: paced frames later than this are skipped, not caught up (machine stalled)
+        self.max_lag_s = 0.25
 
     # -- what a firmware backend supplies ----------------------------------------------------
     def _fw_state(self) -> int:
@@ -360,7 +362,7 @@ class TwinBridge:
                     next_frame = now + tick_s
                 else:
                     next_frame += tick_s
-                    if now - next_frame > 0.25:  # far behind (machine stalled): resync
+                    if now - next_frame > self.max_lag_s:  # far behind (stalled): resync
                         next_frame = now + tick_s
                 eager = kind == "cluster" and self._eager_allowed()
             self._pump_tx()
@@ -556,12 +558,12 @@ def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
     the directory (for SitlOptions.policy_c). Needs the export package (onnx)."""
     import hashlib
 
-    from export.to_c import onnx_to_c
-
     path = Path(onnx_path)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
     out = fwlib.FIRMWARE_DIR / "build" / "policies" / digest
     if not (out / "policy.c").is_file() or not (out / "policy.h").is_file():
+        from export.to_c import onnx_to_c  # (onnx: seconds to import; only when needed)
+
         onnx_to_c(path, out)
     return str(out)
 

@@ -83,6 +83,29 @@ def test_the_instruction_counter_counts_instructions(image: Path) -> None:
 
 @needs_hitl
 @pytest.mark.skipif(PLANE is None, reason="no shipped plane policy")
+def test_onboard_policy_episode_in_hitl() -> None:
+    """(Before the tests that keep a HITL process running: it would share the CPU.)"""
+    from rat_hil.link.supervise import supervise_run
+    from rat_hil.sitl import policy_c_from_onnx
+
+    assert PLANE is not None
+    policy_c = policy_c_from_onnx(PLANE)  # firmware/build/policies/<its hash>: built once
+    hitl.build_image(policy_c)
+    steps: list = []
+    with hitl.HitlProcess("plane", "--policy-c", policy_c) as proc:
+        rep = supervise_run(proc.path, PLANE, clusters=24, steps=steps)
+    assert rep.exit_code == 0, rep.message
+    assert rep.clusters == 24 and [s.steps for s in steps] == list(range(1, 25))
+    # the Cortex-M4F's float32 MLP against onnxruntime on the same states (SITL: 2.4e-7)
+    assert rep.onboard_vs_onnxruntime is not None and rep.onboard_vs_onnxruntime <= 1e-5
+    assert rep.forward_distance_m is not None and rep.forward_distance_m > 0.05
+    costs = [e for e in proc.events if e["event"] == "costs"][-1]
+    assert costs["policy_step"]["n"] >= 24
+    assert 20_000 < costs["policy_step"]["mean"] < 100_000  # measured 45.4k instructions
+
+
+@needs_hitl
+@pytest.mark.skipif(PLANE is None, reason="no shipped plane policy")
 def test_sitl_and_hitl_give_the_same_cluster_states(hitl_proc: hitl.HitlProcess) -> None:
     with SitlProcess("plane", "--reset-noise", RESET_NOISE) as sitl:
         ref = {s: policy_episode(sitl.path, s, PARITY_CLUSTERS) for s in SEEDS}
@@ -116,28 +139,6 @@ def test_deploy_against_hitl(hitl_proc: hitl.HitlProcess) -> None:
     assert report["termination"] == "clusters" and report["clusters"] == 24
     assert report["forward_distance_m"] > 0.03, report  # the twin's truth, through the relay
     hitl_proc.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
-
-
-@needs_hitl
-@pytest.mark.skipif(PLANE is None, reason="no shipped plane policy")
-def test_onboard_policy_episode_in_hitl(tmp_path: Path) -> None:
-    from export.to_c import onnx_to_c
-    from rat_hil.link.supervise import supervise_run
-
-    assert PLANE is not None
-    onnx_to_c(PLANE, tmp_path)
-    hitl.build_image(tmp_path)
-    steps: list = []
-    with hitl.HitlProcess("plane", "--policy-c", str(tmp_path)) as proc:
-        rep = supervise_run(proc.path, PLANE, clusters=24, steps=steps)
-    assert rep.exit_code == 0, rep.message
-    assert rep.clusters == 24 and [s.steps for s in steps] == list(range(1, 25))
-    # the Cortex-M4F's float32 MLP against onnxruntime on the same states (SITL: 2.4e-7)
-    assert rep.onboard_vs_onnxruntime is not None and rep.onboard_vs_onnxruntime <= 1e-5
-    assert rep.forward_distance_m is not None and rep.forward_distance_m > 0.05
-    costs = [e for e in proc.events if e["event"] == "costs"][-1]
-    assert costs["policy_step"]["n"] >= 24
-    assert 20_000 < costs["policy_step"]["mean"] < 100_000  # measured 45.4k instructions
 
 
 def test_missing_tools_are_a_clear_error(monkeypatch: pytest.MonkeyPatch,

@@ -25,7 +25,6 @@ import argparse
 import json
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -99,20 +98,18 @@ def costs_of(proc: Any) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from export.to_c import onnx_to_c
     from rat_hil import hitl
     from rat_hil.bench.firmware_footprint import elf_sizes, symbol_size
     from rat_hil.link.supervise import supervise_run
     from rat_hil.policies import shipped_policy
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sitl import SitlProcess, policy_c_from_onnx
 
     hitl.check_tools()
     policy = shipped_policy("plane")
     if policy is None:
         raise RuntimeError("no shipped plane policy (rat_hil/policies/plane.onnx)")
     out: dict[str, Any] = {"policy": "rat_hil/policies/plane.onnx"}
-    tmp = Path(tempfile.mkdtemp(prefix="hitl-bench-"))
-    onnx_to_c(policy, tmp)
+    tmp = Path(policy_c_from_onnx(policy))  # firmware/build/policies/<its hash>
     images = {"core + board": hitl.build_image(), "core + board + plane policy":
               hitl.build_image(tmp)}  # fmt: skip
     out["images"] = {name: {**elf_sizes(elf), "ratfw_t": symbol_size(elf, "g_fw")}

@@ -111,8 +111,7 @@ def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argpars
         path = bridge.open_pty(args.link)
         print(path, flush=True)  # first line of stdout: the port to give the host
         mode = "realtime" if args.realtime else "lockstep"
-        policy_id = getattr(getattr(bridge, "fw", None), "policy_id", "") or getattr(
-            bridge, "policy_id", "")
+        policy_id = bridge.fw.policy_id if hasattr(bridge, "fw") else bridge.policy_id
         if policy_id:
             mode += f", on-board policy {policy_id}"
         print(
