@@ -16,6 +16,7 @@ option(RATFW_BUILD_TOOLS "Build the host tools (golden-vector generator)" ON)
 # The Python package build (scikit-build-core, pyproject.toml) sets this: libratfw and the
 # firmware sources are installed into rat_hil/_native of the wheel.
 option(RATFW_PYTHON_PACKAGE "Install libratfw and the sources into the Python package" OFF)
+option(RATFW_BUILD_QEMU "Build ports/qemu-netduinoplus2, the HITL image (arm-none-eabi)" OFF)
 # Stack usage and call graphs of the core (.su/.ci next to the objects) for the footprint
 # report (rat_hil/bench/firmware_footprint.py); GCC only.
 option(RATFW_STACK_USAGE "Compile with -fstack-usage -fcallgraph-info=su" OFF)
@@ -128,6 +129,9 @@ if(RATFW_BUILD_HOST)
 endif()
 if(RATFW_BUILD_CORTEX_M)
   add_subdirectory(ports/cortex-m)
+endif()
+if(RATFW_BUILD_QEMU)
+  add_subdirectory(ports/qemu-netduinoplus2)
 endif()
 
 if(RATFW_BUILD_TOOLS AND NOT CMAKE_CROSSCOMPILING)
