@@ -144,7 +144,8 @@ if(RATFW_PYTHON_PACKAGE)
   install(TARGETS ratfw LIBRARY DESTINATION rat_hil/_native)
   install(FILES CMakeLists.txt CMakePresets.json DESTINATION rat_hil/_native/firmware)
   install(DIRECTORY core protocol policy cmake DESTINATION rat_hil/_native/firmware)
-  install(DIRECTORY ports/host DESTINATION rat_hil/_native/firmware/ports)
+  install(DIRECTORY ports/host ports/cortex-m ports/qemu-netduinoplus2
+          DESTINATION rat_hil/_native/firmware/ports) # the HITL image builds from these
 endif()
 
 if(RATFW_BUILD_TESTS)

@@ -100,7 +100,7 @@ def check_tools() -> None:
 
 
 def image_build_dir(policy_dir: str | os.PathLike[str] | None = None) -> Path:
-    root = fwlib.FIRMWARE_DIR / "build"
+    root = fwlib.BUILD_ROOT  # firmware/build in a checkout, the user's cache when installed
     if policy_dir is None:
         return root / "hitl"
     digest = hashlib.sha256(str(Path(policy_dir).resolve()).encode()).hexdigest()[:12]
