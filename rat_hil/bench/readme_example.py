@@ -4,7 +4,8 @@
 
 Each run starts `rat-hil sitl --terrain T --link PATH` (as the README says: no flags, so the
 SITL starts in lockstep and deploy switches the firmware to free running) and then
-`rat-hil deploy rat_hil/policies/T.onnx --port PATH --clusters N --json`, both as separate
+`rat-hil deploy rat_hil/policies/T.onnx --port PATH --clusters N --json` (not --quiet: the
+progress lines are printed as in the README), both as separate
 processes. Per run: exit code, termination, clusters, late clusters (held by the firmware
 because the action came after the boundary), the host's state -> action latency and the
 largest trunk tilt. Writes docs/results/readme_example.{md,json}.
@@ -33,7 +34,7 @@ def one_run(terrain: str, clusters: int, work: Path, index: int) -> dict[str, An
     t0 = time.perf_counter()
     with SitlProcess(terrain, link=str(link)):
         cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", str(policy),
-               "--port", str(link), "--clusters", str(clusters), "--json", "--quiet"]  # fmt: skip
+               "--port", str(link), "--clusters", str(clusters), "--json"]  # fmt: skip
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=clusters + 120)
     report = json.loads(proc.stdout) if proc.stdout.strip() else {}
     timing = report.get("timing", {})
