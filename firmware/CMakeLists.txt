@@ -55,7 +55,7 @@ add_custom_command(
   COMMAND "${Python3_EXECUTABLE}" -m pymavlink.tools.mavgen --lang C --wire-protocol 2.0
           -o "${RATFW_MAVLINK_DIR}" "${RATFW_XML}"
   COMMAND "${CMAKE_COMMAND}" -E touch "${RATFW_MAVLINK_STAMP}"
-  DEPENDS "${RATFW_XML}"
+  DEPENDS "${RATFW_XML}" "${CMAKE_CURRENT_SOURCE_DIR}/protocol/minimal.xml"
   COMMENT "mavgen: C headers from protocol/rat_hil.xml"
   VERBATIM)
 add_custom_target(ratfw_mavlink DEPENDS "${RATFW_MAVLINK_STAMP}")
@@ -78,11 +78,16 @@ target_include_directories(ratfw_objects PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/cor
 # warning set applies to our code only.
 target_include_directories(ratfw_objects SYSTEM PUBLIC "${RATFW_MAVLINK_DIR}")
 target_compile_options(ratfw_objects PRIVATE ${RATFW_WARNINGS})
-# Signing is not used on this link (signed frames are ignored, docs/protocol.md section 2):
-# leave MAVLink's SHA-256 signing and signature check out of the core (same behaviour with
-# no signing state, 1.6 KiB less flash on a Cortex-M4).
-target_compile_definitions(ratfw_objects PRIVATE MAVLINK_NO_SIGN_PACKET
-                           MAVLINK_NO_SIGNATURE_CHECK)
+# MAVLink 2 signing: the firmware verifies the host's signatures with the library's SHA-256
+# check (docs/protocol.md section 13); its own frames go out unsigned, so the signing of
+# outgoing packets stays out of the core.
+target_compile_definitions(ratfw_objects PRIVATE MAVLINK_NO_SIGN_PACKET)
+# The watchdog may be switched off from the link (RAT_CONFIG_SET watchdog_ticks 0) only in a
+# debug build made for that; never in the SITL's or the robot's firmware.
+option(RATFW_ALLOW_WATCHDOG_OFF "Debug build: the link may switch the watchdog off" OFF)
+if(RATFW_ALLOW_WATCHDOG_OFF)
+  target_compile_definitions(ratfw_objects PUBLIC RATFW_ALLOW_WATCHDOG_OFF)
+endif()
 target_compile_options(ratfw_objects PUBLIC ${RATFW_FP_FLAGS} ${RATFW_SAN_FLAGS})
 target_link_options(ratfw_objects PUBLIC ${RATFW_SAN_FLAGS})
 if(RATFW_STACK_USAGE)

@@ -53,7 +53,7 @@ from rat_hil.safety import (
     FallDetector,
     SafetyConfig,
     SafetyFilter,
-    engage,
+    engage_weight,
     ramp,
 )
 
@@ -525,7 +525,8 @@ class DeploySession:
 
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a missing contract is judged in step 4
-                OnnxPolicy(self.opt.policy)  # shape, dtype and a readable contract, no port yet
+                # signature, dtype, a readable contract and a test inference, no port yet
+                OnnxPolicy(self.opt.policy).check_inference()
         except PolicyLoadError as exc:
             raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "bad policy") from exc
 
@@ -710,7 +711,7 @@ class DeploySession:
         for i in range(50):
             s = zero if i == 0 else zero + rng.normal(0, 0.3, zero.shape).astype(np.float32)
             t0 = time.perf_counter()
-            a = np.asarray(self.controller.act(s), np.float64)
+            a = np.asarray(self.controller.act_raw(s), np.float64)
             self._inference.append(time.perf_counter() - t0)
             if a.shape != (N_SERVOS,):
                 raise DeployError(EXIT_USAGE, f"policy returned shape {a.shape}", "bad policy")
@@ -754,11 +755,11 @@ class DeploySession:
                              f"{name_sig}: ramped to rest and disarmed")  # fmt: skip
                 return
             t0 = time.perf_counter()
-            raw = np.asarray(self.controller.act(obs), np.float64).reshape(-1)
+            raw = np.asarray(self.controller.act_raw(obs), np.float64).reshape(-1)
             t_act = time.perf_counter()
             self._inference.append(t_act - t0)
             k = self.report.clusters + 1
-            result = self.filter(engage(raw, k, engage_n), self._last_applied)
+            result = self.filter(raw, self._last_applied, engage_weight(k, engage_n))
             if result.nan_stop:
                 raise DeployError(
                     EXIT_SAFETY,

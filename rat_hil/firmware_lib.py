@@ -58,6 +58,7 @@ STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
 OBS_MODES = {"mean": 0, "last": 1}
 MAP_ACTION_CLAMPED, MAP_LIMITED = 1, 2
 PROTOCOL_VERSION = 1
+KEY_LEN = 32  # MAVLink 2 signing key (RATFW_KEY_LEN)
 
 
 # ---- C struct mirrors ------------------------------------------------------------------------
@@ -163,6 +164,14 @@ class Counters(ct.Structure):
             "auto_nan",
             "rx_timeouts",
             "repeated_actions",
+            "rx_unsigned",
+            "rx_bad_signature",
+            "rx_replayed",
+            "rx_foreign",
+            "no_session",
+            "rate_limited",
+            "sessions",
+            "unsigned_stops",
         )
     ]
 
@@ -180,7 +189,7 @@ _ABI = {  # enum ratfw_host_type -> mirror
 
 # ---- building and loading --------------------------------------------------------------------
 def _sources(policy_dir: Path | None = None) -> list[Path]:
-    files = [FIRMWARE_DIR / "CMakeLists.txt", FIRMWARE_DIR / "protocol" / "rat_hil.xml"]
+    files = [FIRMWARE_DIR / "CMakeLists.txt", *sorted((FIRMWARE_DIR / "protocol").glob("*.xml"))]
     subs = ["core", "ports/host"] + (["policy"] if policy_dir is not None else [])
     for sub in subs:
         files += [p for p in (FIRMWARE_DIR / sub).rglob("*") if p.suffix in (".c", ".h", ".txt")]
@@ -336,6 +345,12 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_tx_pop": (ct.c_size_t, [p, ct.c_void_p, ct.c_size_t]),
         "ratfw_tx_pending": (ct.c_size_t, [p]),
         "ratfw_hello": (ct.c_int, [p, ct.c_uint16]),
+        "ratfw_session_open": (ct.c_int, [p]),
+        "ratfw_session_end": (None, [p]),
+        "ratfw_set_signing_key": (None, [p, ct.c_char_p, ct.c_uint64]),
+        "ratfw_take_signing_key": (ct.c_int, [p, ct.c_char_p, ct.POINTER(ct.c_uint64)]),
+        "ratfw_signing_timestamp": (ct.c_uint64, [p]),
+        "ratfw_paired": (ct.c_int, [p]),
         "ratfw_command": (ct.c_int, [p, ct.c_uint8]),
         "ratfw_command_param": (ct.c_int, [p, ct.c_uint8, ct.c_uint32]),
         "ratfw_sitl_take_reset": (ct.c_int, [p, ct.POINTER(ct.c_uint32)]),
@@ -660,9 +675,37 @@ class Firmware:
         return None
 
     def arm(self) -> int:
-        """Handshake (if not done) and arm."""
-        self.hello()
+        """Open a session (if none is open) and arm."""
+        if not self.session_open:
+            self.hello()
         return self.command(CMD_ARM)
+
+    @property
+    def session_open(self) -> bool:
+        return bool(self._lib.ratfw_session_open(self._fw))
+
+    # signing (the port's side: load the stored key, store a new one)
+    def set_signing_key(self, key: bytes, timestamp: int = 0) -> None:
+        """Load a 32-byte key (all zero: unpaired) and the newest timestamp seen."""
+        if len(key) != KEY_LEN:
+            raise ValueError(f"a signing key has {KEY_LEN} bytes, got {len(key)}")
+        self._lib.ratfw_set_signing_key(self._fw, bytes(key), int(timestamp))
+
+    def take_signing_key(self) -> tuple[bytes, int] | None:
+        """(key, timestamp) set by RAT_SETUP_SIGNING since the last call, else None."""
+        buf = ct.create_string_buffer(KEY_LEN)
+        ts = ct.c_uint64()
+        if self._lib.ratfw_take_signing_key(self._fw, buf, ct.byref(ts)):
+            return buf.raw[:KEY_LEN], int(ts.value)
+        return None
+
+    @property
+    def signing_timestamp(self) -> int:
+        return int(self._lib.ratfw_signing_timestamp(self._fw))
+
+    @property
+    def paired(self) -> bool:
+        return bool(self._lib.ratfw_paired(self._fw))
 
     def disarm(self) -> int:
         return self.command(CMD_DISARM)

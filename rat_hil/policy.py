@@ -50,22 +50,7 @@ class OnnxPolicy:
         except Exception as exc:  # onnxruntime raises several unrelated types
             raise PolicyLoadError(f"{self.path}: not a loadable ONNX model ({exc})") from exc
         inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
-        if len(inputs) != 1 or len(outputs) < 1:
-            raise PolicyLoadError(
-                f"{self.path}: expected one input and one output, got "
-                f"{[i.name for i in inputs]} -> {[o.name for o in outputs]}"
-            )
-        in_dim, out_dim = inputs[0].shape[-1], outputs[0].shape[-1]
-        if in_dim != STATE_SIZE or out_dim != N_SERVOS:
-            raise PolicyLoadError(
-                f"{self.path}: policy maps {in_dim} inputs to {out_dim} outputs, but the "
-                f"robot state has {STATE_SIZE} numbers and there are {N_SERVOS} servos"
-            )
-        if inputs[0].type != "tensor(float)":
-            raise PolicyLoadError(
-                f"{self.path}: policy input {inputs[0].name!r} is {inputs[0].type}, "
-                "expected tensor(float) (float32 state)"
-            )
+        check_signature(self.path, inputs, outputs)
         self._input = inputs[0].name
         self._output = outputs[0].name
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
@@ -106,10 +91,95 @@ class OnnxPolicy:
     def reset(self) -> None:
         pass
 
-    def act(self, state: np.ndarray) -> np.ndarray:
+    def act_raw(self, state: np.ndarray) -> np.ndarray:
+        """The graph's output as it is: not clipped, possibly out of range or not finite.
+
+        Deploy's safety chain (rat_hil.safety) takes this, so that a non-finite entry is
+        caught before any clipping could turn +inf into +1, and out-of-range entries are
+        counted as clamped.
+        """
         x = np.asarray(state, np.float32).reshape(1, STATE_SIZE)
         (y,) = self.session.run([self._output], {self._input: x})
-        return np.clip(np.asarray(y, np.float64).reshape(N_SERVOS), -1.0, 1.0)
+        y = np.asarray(y, np.float64)
+        if y.size != N_SERVOS:
+            raise PolicyLoadError(
+                f"{self.path}: the graph returned {y.size} values of shape {y.shape}, "
+                f"not {N_SERVOS} (its declared output shape is wrong)"
+            )
+        return y.reshape(N_SERVOS)
+
+    def act(self, state: np.ndarray) -> np.ndarray:
+        """The action clipped to [-1, 1]; a non-finite entry stays NaN (never becomes +-1)."""
+        y = self.act_raw(state)
+        return np.where(np.isfinite(y), np.clip(y, -1.0, 1.0), np.nan)
+
+    def check_inference(self) -> np.ndarray:
+        """One inference on the neutral state (before arming): the graph runs and returns
+        exactly 8 finite values. Raises PolicyLoadError otherwise."""
+        try:
+            y = self.act_raw(neutral_state())
+        except PolicyLoadError:
+            raise
+        except Exception as exc:  # onnxruntime raises several unrelated types
+            raise PolicyLoadError(
+                f"{self.path}: test inference on the neutral state failed ({exc})"
+            ) from exc
+        if not np.all(np.isfinite(y)):
+            raise PolicyLoadError(
+                f"{self.path}: test inference on the neutral state returned non-finite "
+                f"actions {y.tolist()}"
+            )
+        return y
+
+
+def neutral_state() -> np.ndarray:
+    """s_t of a robot standing still in the neutral pose (eq. 6 layout, rat_hil.env.make_state):
+    action 0, reward 0, velocity and gyro 0, quaternion (1, 0, 0, 0), all feet on the ground."""
+    s = np.zeros(STATE_SIZE, np.float32)
+    s[N_SERVOS + 1 + 6] = 1.0  # quaternion w
+    s[-4:] = 1.0  # contacts
+    return s
+
+
+def _dim_text(d: object) -> str:
+    return repr(d) if isinstance(d, str) else str(d)
+
+
+def check_signature(path: Path, inputs: list, outputs: list) -> None:
+    """The ONNX signature a policy must have: one float input [batch, 23] and a first output
+    [batch, 8], rank 2, batch symbolic or 1 (the host runs one state at a time)."""
+    if len(inputs) != 1 or len(outputs) < 1:
+        raise PolicyLoadError(
+            f"{path}: expected one input and one output, got "
+            f"{[i.name for i in inputs]} -> {[o.name for o in outputs]}"
+        )
+    want = {"input": STATE_SIZE, "output": N_SERVOS}
+    for kind, arg in (("input", inputs[0]), ("output", outputs[0])):
+        shape = list(arg.shape) if arg.shape is not None else []
+        text = "[" + ", ".join(_dim_text(d) for d in shape) + "]"
+        if len(shape) != 2:
+            raise PolicyLoadError(
+                f"{path}: policy {kind} {arg.name!r} has shape {text} (rank {len(shape)}); "
+                f"expected rank 2: [batch, {want[kind]}]"
+            )
+        batch, width = shape
+        if not (batch is None or isinstance(batch, str) or batch == 1):
+            raise PolicyLoadError(
+                f"{path}: policy {kind} {arg.name!r} has a fixed batch of {batch} ({text}); "
+                "expected a symbolic batch or 1"
+            )
+        if width != want[kind]:
+            raise PolicyLoadError(
+                f"{path}: policy maps {_dim_text(inputs[0].shape[-1]) if inputs[0].shape else '?'}"
+                f" inputs to {_dim_text(outputs[0].shape[-1]) if outputs[0].shape else '?'} "
+                f"outputs, but the robot state has {STATE_SIZE} numbers and there are "
+                f"{N_SERVOS} servos ({kind} {arg.name!r} is {text})"
+            )
+    if inputs[0].type != "tensor(float)":
+        raise PolicyLoadError(
+            f"{path}: policy input {inputs[0].name!r} is {inputs[0].type}, "
+            "expected tensor(float) (float32 state)"
+        )
 
 
 class GaitController:
@@ -131,3 +201,5 @@ class GaitController:
     def act(self, state: np.ndarray) -> np.ndarray:
         self._t += self.cluster_s
         return np.asarray(self.gait(self._t), np.float64)
+
+    act_raw = act

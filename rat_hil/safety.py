@@ -7,11 +7,17 @@ into per-cluster limits here, in one place (SafetyConfig.for_timing).
 
 The chain (rat_hil.deploy runs it on every policy output, in this order):
 
-    raw action -> NaN guard -> servo limits (clamp) -> change limit (per cluster) -> applied
+    raw action -> NaN guard -> servo limits (clamp) -> soft-start blend -> change limit
+    (per cluster) -> applied
 
-- NaN guard: a non-finite entry is replaced by the last applied value of that servo (hold
-  the pose); `nan_stop_after` consecutive clusters with a non-finite output stop the run.
-- Servo limits: per-servo [low, high] in normalised units (default the full [-1, 1]).
+- The raw action is the graph's output as it is (OnnxPolicy.act_raw): nothing clips it
+  before the guard, so +inf cannot become +1.
+- NaN guard: a non-finite entry (NaN, +-inf) is replaced by the last applied value of that
+  servo (hold the pose); `nan_stop_after` consecutive clusters with a non-finite output stop
+  the run.
+- Servo limits: per-servo [low, high] in normalised units (default the full [-1, 1]); an
+  entry outside them counts as `clamped`.
+- Soft-start blend (`engage`): weight w in [0, 1] towards the neutral pose, after the clamp.
 - Change limit: |applied - last applied| <= max_delta_per_tick * n_step per servo. The default
   per-tick limit is about twice the hobby servos' speed (0.1 s per 60 deg = 0.111 per tick
   at 60 Hz): it only removes jumps that the servo could not follow anyway (a full -1 -> +1
@@ -131,7 +137,10 @@ class SafetyFilter:
         default_factory=lambda: {CLAMPED: 0, RATE_LIMITED: 0, NAN_REPLACED: 0}
     )
 
-    def __call__(self, raw: Sequence[float] | np.ndarray, last: np.ndarray) -> FilterResult:
+    def __call__(
+        self, raw: Sequence[float] | np.ndarray, last: np.ndarray, weight: float = 1.0
+    ) -> FilterResult:
+        """weight: the soft-start blend towards the neutral pose (1 = the policy alone)."""
         cfg = self.config
         last = np.asarray(last, np.float64)
         a = np.asarray(raw, np.float64).reshape(-1)
@@ -150,6 +159,8 @@ class SafetyFilter:
         clamped = np.clip(a, low, high)
         if np.any(clamped != a):
             events.add(CLAMPED)
+        if weight < 1.0:
+            clamped = NEUTRAL_POSE + max(0.0, float(weight)) * (clamped - NEUTRAL_POSE)
         step = cfg.max_delta_per_cluster
         # the last applied action is inside the limits, so the result stays inside them too
         limited = np.clip(clamped, last - step, last + step)
@@ -205,6 +216,13 @@ def ramp(
         n = max(n, math.ceil(dist / max_delta_per_cluster - 1e-12))
     for k in range(1, n + 1):
         yield b.copy() if k == n else a + (b - a) * (k / n)
+
+
+def engage_weight(k: int, clusters: int) -> float:
+    """Soft start: the policy's weight in cluster k (1-based) of a blend over `clusters`."""
+    if clusters <= 0 or k >= clusters:
+        return 1.0
+    return max(0.0, k / clusters)
 
 
 def engage(raw: np.ndarray, k: int, clusters: int, pose: np.ndarray = NEUTRAL_POSE) -> np.ndarray:

@@ -88,6 +88,9 @@ class SitlOptions:
     #: directory with the generated C of an on-board policy (rat-hil export --c): the SITL
     #: runs a libratfw built with it (autonomous mode, RAT_CAP_POLICY)
     policy_c: str | None = None
+    #: the SITL's signing key storage (the robot keeps it in flash): 32-byte key + 8-byte
+    #: little-endian newest timestamp; missing = unpaired. `rat-hil pair` writes it.
+    key_file: str | None = None
 
 
 Event = dict[str, Any]
@@ -114,6 +117,7 @@ class Sitl:
         config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
         lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
         self.fw = fwlib.Firmware(lib_path=lib, **config)
+        self._load_key()
         self._fw_lockstep = lockstep
         self.servo = ServoModel()
         self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz)
@@ -189,7 +193,41 @@ class Sitl:
         self._stop = True
         self.stop_wake()
 
+    # -- signing key (the port's storage: a file here, flash on the robot) ---------------------
+    def _load_key(self) -> None:
+        path = self.opt.key_file
+        if path is None or not os.path.exists(path):
+            return
+        blob = Path(path).read_bytes()
+        if len(blob) != fwlib.KEY_LEN + 8:
+            raise ValueError(f"--key-file {path}: not a SITL key file ({len(blob)} bytes)")
+        ts = int.from_bytes(blob[fwlib.KEY_LEN :], "little")
+        self.fw.set_signing_key(blob[: fwlib.KEY_LEN], ts)
+
+    def _store_key(self, timestamp_only: bool = False) -> None:
+        """Write a key that RAT_SETUP_SIGNING set (or, at exit, the newest timestamp: a
+        replay of older frames after a restart is refused)."""
+        path = self.opt.key_file
+        if path is None:
+            return
+        new = self.fw.take_signing_key()
+        if new is None and not (timestamp_only and os.path.exists(path)):
+            return
+        if new is None:
+            key = Path(path).read_bytes()[: fwlib.KEY_LEN]
+            ts = self.fw.signing_timestamp
+        else:
+            key, ts = new
+            self._event("paired" if any(key) else "unpaired", frame=self.frames)
+        tmp = f"{path}.tmp"
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(key + int(ts).to_bytes(8, "little"))
+        os.replace(tmp, path)
+
     def close(self) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            self._store_key(timestamp_only=True)
         self._close_pty()
         if self.link_path is not None:
             try:
@@ -293,6 +331,7 @@ class Sitl:
         if not data:
             return False
         frames = self.fw.rx(data)
+        self._store_key()
         if frames:
             self._host_frame_at = (self.frames, time.monotonic())
             self._fw_lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
@@ -519,6 +558,39 @@ def sim_robot_with_servo_chain(terrain: str = "plane") -> Any:
 
     sim = SimRobot(terrain)
     chain = ServoModel().chain
+    limit = FirmwareActionLimit(sim.timing.n_step)
     set_targets = sim.twin.set_servo_targets
-    sim.twin.set_servo_targets = lambda q: set_targets(chain(np.asarray(q) / (np.pi / 2)))
+    sim.twin.set_servo_targets = lambda q: set_targets(chain(limit(np.asarray(q) / (np.pi / 2))))
+    reset = sim.reset
+
+    def reset_both(seed: int | None = None) -> Any:
+        limit.reset()  # an arm: the firmware's previous action is neutral
+        return reset(seed)
+
+    sim.reset = reset_both  # type: ignore[method-assign]
     return sim
+
+
+class FirmwareActionLimit:
+    """The firmware's own limit on a host action (ratfw.c limit_host_action), in float32 as
+    there: clamp to [-1, 1], then to within 0.2 * n_step of the previous cluster's action."""
+
+    def __init__(self, n_step: int) -> None:
+        per_tick = np.float32(_dialect().RAT_MAX_DELTA_PER_TICK_MILLI) / np.float32(1000.0)
+        self.delta = np.float32(per_tick * np.float32(n_step))
+        self.prev = np.zeros(fwlib.N_SERVOS, np.float32)
+
+    def reset(self) -> None:
+        self.prev[:] = 0.0
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        a = np.clip(np.asarray(action, np.float32), np.float32(-1.0), np.float32(1.0))
+        a = np.clip(a, self.prev - self.delta, self.prev + self.delta).astype(np.float32)
+        self.prev = a
+        return a
+
+
+def _dialect() -> Any:
+    from rat_hil.protocol import dialect
+
+    return dialect

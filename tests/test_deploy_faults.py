@@ -135,19 +135,32 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]),
               d / "wrong_shape.onnx")  # fmt: skip
     out["wrong_shape"] = d / "wrong_shape.onnx"
-    # a policy whose output is NaN: sqrt(0 * s - 1), with a valid contract
+    # Policies that are fine on the neutral state (the test inference before arming passes)
+    # and go bad as soon as the robot moves: m = |s| . W sums |vel| and |gyro| (0 at rest).
+    # NaN: sqrt(-m); +inf: exp(1e9 m); out of range: 3 + 0 m (finite, always clamped).
     x = helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 23])
-    w = helper.make_tensor("w", TensorProto.FLOAT, [23, 8], np.zeros(23 * 8).tolist())
-    one = helper.make_tensor("one", TensorProto.FLOAT, [1], [1.0])
-    nodes = [helper.make_node("MatMul", ["state", "w"], ["z"]),
-             helper.make_node("Sub", ["z", "one"], ["m"]),
-             helper.make_node("Sqrt", ["m"], ["action"])]  # fmt: skip
-    graph = helper.make_graph(nodes, "nan", [x], [y], [w, one])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    motion = np.zeros((23, 8))
+    motion[9:15, :] = 1.0  # vel (3) and gyro (3) rows of s_t
+    w = helper.make_tensor("w", TensorProto.FLOAT, [23, 8], motion.ravel().tolist())
     contract = PolicyContract(obs_layout=OBS_LAYOUT, n_step=5, obs_mode="mean", tick_hz=60.0,
                               reward=reward_constants(), opset=17)  # fmt: skip
-    onnx.save(attach_contract(model, contract), d / "nan.onnx")
-    out["nan"] = d / "nan.onnx"
+    tails = {
+        "nan": [helper.make_node("Neg", ["m"], ["n"]), helper.make_node("Sqrt", ["n"], ["action"])],
+        "inf": [helper.make_node("Mul", ["m", "big"], ["n"]),
+                helper.make_node("Exp", ["n"], ["action"])],
+        "clamped": [helper.make_node("Mul", ["m", "zero"], ["n"]),
+                    helper.make_node("Add", ["n", "three"], ["action"])],
+    }  # fmt: skip
+    consts = [helper.make_tensor("big", TensorProto.FLOAT, [1], [1e9]),
+              helper.make_tensor("zero", TensorProto.FLOAT, [1], [0.0]),
+              helper.make_tensor("three", TensorProto.FLOAT, [1], [3.0])]  # fmt: skip
+    for name, tail in tails.items():
+        nodes = [helper.make_node("Abs", ["state"], ["a"]),
+                 helper.make_node("MatMul", ["a", "w"], ["m"]), *tail]  # fmt: skip
+        graph = helper.make_graph(nodes, name, [x], [y], [w, *consts])
+        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+        onnx.save(attach_contract(model, contract), d / f"{name}.onnx")
+        out[name] = d / f"{name}.onnx"
     return out
 
 
@@ -333,6 +346,7 @@ def test_ctrl_c_ramps_to_rest_and_disarms(
         rc, report, err = dep.wait(timeout=10)
         disarm = wait_state(sitl, "DISARMED", after=seen, timeout=3)
     assert rc == code, err
+    assert "error" not in err and "deploy: interrupted" in err  # the user stopped it
     assert report["termination"] == "interrupted" and report["ramp_clusters"] == 6
     assert disarm["watchdog_trips"] == 0  # the host disarmed it, not the watchdog
     log_data = read_log(log)
@@ -377,12 +391,43 @@ def test_tilt_stop_ramps_and_disarms(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert_log_consecutive(log, report)
 
 
+@pytest.mark.parametrize("name", ["nan", "inf"])
 def test_nan_actions_are_held_then_stop(
+    policies: dict[str, Path], capsys: pytest.CaptureFixture[str], name: str
+) -> None:
+    """NaN and +inf alike: caught before any clipping (+inf never becomes +1), held, then a
+    safety stop after three clusters in a row."""
+    with SitlProcess("plane") as sitl:
+        rc, report, _ = in_process(capsys, str(policies[name]), "--port", sitl.path,
+                                   "--lockstep")  # fmt: skip
+    assert rc == 7 and report["termination"] == "nan"
+    assert report["safety"]["clamped"] == 0  # nothing was clipped: it was all held
+    assert report["safety"]["nan_replaced"] == 3 and report["clusters"] == 2
+    assert report["ramp_clusters"] >= 1 and report["events"]["disarmed"] == 1
+
+
+def test_out_of_range_outputs_are_counted_as_clamped(
     policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
     with SitlProcess("plane") as sitl:
-        rc, report, _ = in_process(capsys, str(policies["nan"]), "--port", sitl.path,
-                                   "--lockstep")  # fmt: skip
-    assert rc == 7 and report["termination"] == "nan"
-    assert report["safety"]["nan_replaced"] == 3 and report["clusters"] == 2
-    assert report["ramp_clusters"] >= 1 and report["events"]["disarmed"] == 1
+        rc, report, _ = in_process(capsys, str(policies["clamped"]), "--port", sitl.path,
+                                   "--lockstep", "--clusters", "8")  # fmt: skip
+    assert rc == 0, report["message"]
+    assert report["safety"]["clamped"] == 8 and report["safety"]["nan_replaced"] == 0
+
+
+# ---- option ranges ----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "args",
+    [["--watchdog-ticks", "70000"], ["--watchdog-ticks", "1"], ["--watchdog-ticks", "31"],
+     ["--link-timeout", "0"], ["--link-timeout", "nan"], ["--baud", "-5"], ["--ramp", "-1"],
+     ["--tilt-limit", "200"], ["--max-delta-per-tick", "0"], ["--servo-limit", "0.5,1"],
+     ["--deadline-ms", "inf"], ["--clusters", "0"]],
+)  # fmt: skip
+def test_out_of_range_options_are_usage_errors(
+    args: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["deploy", "--gait", "--port", "/nonexistent/tty", *args])
+    assert exc.value.code == 2
+    assert "error: argument" in capsys.readouterr().err

@@ -296,3 +296,133 @@ def test_host_parser_recovers_every_good_frame_from_a_damaged_stream() -> None:
     ids = [m.cluster_id for m in got if m.get_type() == "RAT_CLUSTER_STATE"]
     assert ids == list(range(200))
     assert host.stats.crc_errors >= 100 and host.stats.seq_skipped == 0
+
+
+def test_host_parser_rescans_a_burst_of_fake_start_bytes_at_once() -> None:
+    """After k fake start bytes (each with a large length) the good frame behind them is
+    decoded by the same feed() call: the parser rescans from the next start byte instead of
+    waiting for each candidate to time out (k x 50 ms before)."""
+    from rat_hil.link.codec import Codec
+
+    fw = Codec(1, 1)
+    good = [fw.pack("rat_heartbeat", tick=k, flags=0, node=2, state=0) for k in range(20)]
+    host = Codec()
+    got = []
+    for k, frame in enumerate(good):
+        junk = bytes([0xFE] * (50 + 10 * k)) if k % 2 else bytes([0xFD, 0xF0, 0x00] * 30)
+        got += host.feed(junk + frame)  # no expire(): nothing may wait for a timeout
+    assert [m.tick for m in got] == list(range(20))
+    assert host.stats.crc_errors > 0
+
+
+class CorruptingTransport:
+    """Delegates to a transport and flips one byte in a share of the reads (seeded): lost or
+    damaged cluster states, as a noisy cable makes them."""
+
+    def __init__(self, inner, share: float, seed: int) -> None:
+        self.inner, self.share = inner, share
+        self.rng = np.random.default_rng(seed)
+        self.name = inner.name
+        self.corrupted = 0
+
+    def open(self) -> None:
+        self.inner.open()
+
+    def read(self, timeout_s: float) -> bytes:
+        data = self.inner.read(timeout_s)
+        if data and self.rng.random() < self.share:
+            b = bytearray(data)
+            b[int(self.rng.integers(0, len(b)))] ^= 0x5A
+            self.corrupted += 1
+            data = bytes(b)
+        return data
+
+    def write(self, data: bytes) -> None:
+        self.inner.write(data)
+
+    def close(self) -> None:
+        self.inner.close()
+
+    @property
+    def is_open(self) -> bool:
+        return self.inner.is_open
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_lockstep_recovers_lost_cluster_states_without_timeouts(
+    shared_sitl: SitlProcess, seed: int
+) -> None:
+    """5 % of the reads corrupted: every lost cluster state is asked for again
+    (RAT_CMD_RESEND_STATE, the action resent) and the run never hits the link timeout."""
+    from rat_hil.link.transport import SerialTransport
+
+    transport = CorruptingTransport(SerialTransport(shared_sitl.path), 0.05, seed)
+    robot = LinkRobot(shared_sitl.path, transport=transport, timeout_s=2.0)  # type: ignore[arg-type]
+    assert "resend_state" in robot.info.capabilities
+    rng = np.random.default_rng(seed)
+    robot.reset()
+    t0 = time.monotonic()
+    ids = []
+    for _ in range(600):
+        ids.append(robot.step(rng.uniform(-0.3, 0.3, 8)).cluster_id)  # raises on a timeout
+    elapsed = time.monotonic() - t0
+    robot.close()
+    assert ids == list(range(1, 601))
+    assert transport.corrupted >= 10 and robot.resent_actions >= 1
+    # each recovery costs one stall (~50 ms), not the 2 s link timeout
+    assert elapsed < 600 * 0.02 + robot.resent_actions * 0.5
+    print(f"seed {seed}: {transport.corrupted} corrupted reads, {robot.resent_actions} "
+          f"recoveries, {elapsed:.1f} s for 600 clusters")
+
+
+class FakeFirmware:
+    """A transport that answers RAT_HELLO with a RAT_INFO carrying chosen values (a broken or
+    foreign firmware); the rest of the handshake never starts if the values are refused."""
+
+    name = "fake"
+
+    def __init__(self, **info: object) -> None:
+        from rat_hil.link.codec import Codec
+
+        self.fw = Codec(1, 1)
+        self.host = Codec(255, 190)  # parses what the host writes
+        self.info = {"firmware_version": 0x000100, "robot_id": 0, "capabilities": 0,
+                     "calibration_hash": 0, "tick_hz": 60.0, "protocol_version": 1,
+                     "watchdog_ticks": 15, "servo_count": 8, "n_step": 5, "obs_mode": 0,
+                     "state": 0, "policy_id": b"", "flags": 0, **info}  # fmt: skip
+        self.out = b""
+        self.opened = False
+
+    def open(self) -> None:
+        self.opened = True
+
+    def read(self, timeout_s: float) -> bytes:
+        out, self.out = self.out, b""
+        if not out:
+            time.sleep(min(timeout_s, 0.01))
+        return out
+
+    def write(self, data: bytes) -> None:
+        for m in self.host.feed(data):
+            if m.get_type() == "RAT_HELLO":
+                self.out += self.fw.pack("rat_info", nonce=m.nonce, **self.info)
+
+    def close(self) -> None:
+        self.opened = False
+
+    @property
+    def is_open(self) -> bool:
+        return self.opened
+
+
+@pytest.mark.parametrize(
+    ("info", "words"),
+    [({"tick_hz": float("nan")}, "tick_hz nan"), ({"obs_mode": 7}, "obs_mode 7"),
+     ({"n_step": 0}, "n_step 0"), ({"tick_hz": 1e9}, "tick_hz"), ({"state": 9}, "state 9")],
+)  # fmt: skip
+def test_invalid_values_from_the_firmware_are_a_clear_handshake_error(
+    info: dict, words: str
+) -> None:
+    with pytest.raises(LinkError, match="reported invalid values in RAT_INFO") as err:
+        LinkRobot("fake", transport=FakeFirmware(**info), connect_timeout_s=1.0)  # type: ignore[arg-type]
+    assert words in str(err.value)

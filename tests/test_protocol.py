@@ -153,21 +153,30 @@ def test_package_xml_equals_firmware_xml() -> None:
         "rat_hil/protocol/rat_hil.xml differs from firmware/protocol/rat_hil.xml: "
         "run `python -m rat_hil.protocol`"
     )
+    for name in _generate.INCLUDES:  # the included standard set, unmodified, in both places
+        assert (protocol.XML_PATH.parent / name).read_bytes() == (
+            _generate.FIRMWARE_XML.parent / name
+        ).read_bytes(), f"run `python -m rat_hil.protocol` ({name})"
 
 
 def test_message_ids_private_and_unique() -> None:
     import pymavlink
 
-    ids = protocol.MESSAGE_IDS
-    assert len(ids) == 19 and len(set(ids.values())) == 19
+    ids = {name: i for name, i in protocol.MESSAGE_IDS.items() if name.startswith("RAT_")}
+    assert len(ids) == 20 and len(set(ids.values())) == 20
     assert all(44000 <= i <= 44099 for i in ids.values())
+    # the one standard message, from the included minimal.xml: generic tools see the robot
+    assert set(protocol.MESSAGE_IDS) - set(ids) == {"HEARTBEAT"}
+    assert protocol.MESSAGE_IDS["HEARTBEAT"] == 0
     shipped = Path(pymavlink.__file__).parent / "dialects" / "v20"
     taken: set[int] = set()
     for xml in shipped.glob("*.xml"):
         taken |= {int(m) for m in re.findall(r'<message id="(\d+)"', xml.read_text())}
     assert taken, "pymavlink ships no dialect XML to compare with"
     assert not taken & set(ids.values())
-    assert set(protocol.HOST_TO_FIRMWARE) | set(protocol.FIRMWARE_TO_HOST) == set(ids)
+    assert set(protocol.HOST_TO_FIRMWARE) | set(protocol.FIRMWARE_TO_HOST) == set(
+        protocol.MESSAGE_IDS
+    )
 
 
 def test_docs_message_table_matches_the_dialect() -> None:
@@ -175,7 +184,7 @@ def test_docs_message_table_matches_the_dialect() -> None:
     size = {"uint8_t": 1, "int8_t": 1, "char": 1, "uint16_t": 2, "int16_t": 2, "uint32_t": 4,
             "int32_t": 4, "float": 4, "double": 8, "uint64_t": 8, "int64_t": 8}  # fmt: skip
     text = (REPO / "docs" / "protocol.md").read_text()
-    rows = re.findall(r"^\| (\d{5}) \| (RAT_\w+) \| [^|]+ \| (\d+) \|", text, re.M)
+    rows = re.findall(r"^\| (\d{1,5}) \| ((?:RAT_)?[A-Z_]+) \| [^|]+ \| (\d+) \|", text, re.M)
     documented = {name: (int(mid), int(n)) for mid, name, n in rows}
     actual = {}
     for mid, cls in dialect.mavlink_map.items():
@@ -308,10 +317,13 @@ def test_session_decodes_and_matches_python_reference() -> None:
         assert state.contacts == expected.contact_bits
         assert state.n_ticks == 3
     assert states[0].n_air == 0  # ticks 1..3 include tick 3 with contacts
-    # HIL servo pulses of cluster 1: a = 0.5 -> 1900 us, 1.5 is clamped to 2300 us
+    # HIL servo pulses of cluster 1: a = 0.5 -> 1900 us; 1.5 is clamped to 1, and the
+    # firmware's own change limit (0.2 per tick, 0.6 per cluster of 3 from neutral) takes
+    # +-1 to +-0.6 -> 1980 / 1020 us
     hil = [m for m in out if m.get_type() == "RAT_HIL_SERVO"]
-    assert list(hil[0].servo_us) == [1900, 1100, 1700, 1300, 2300, 700, 1500, 2300]
+    assert list(hil[0].servo_us) == [1900, 1100, 1700, 1300, 1980, 1020, 1500, 1980]
     assert states[0].flags & dialect.RAT_FLAG_ACTION_CLAMPED
+    assert states[0].flags & dialect.RAT_FLAG_RATE_LIMITED
     assert "RAT_CALIB" in types and "RAT_STATUS" in types and "RAT_STATUSTEXT" in types
     assert (
         acks[-1].command == dialect.RAT_CMD_DISARM and acks[-1].state == dialect.RAT_STATE_DISARMED

@@ -118,6 +118,28 @@ def test_filter_replaces_nan_by_the_last_value_and_stops_after_a_streak() -> Non
     assert f.counts[NAN_REPLACED] == 3
 
 
+def test_filter_catches_inf_before_any_clipping_and_counts_clamps() -> None:
+    """+inf must be held (the last value), never clipped to +1; finite values outside the
+    limits are clamped and counted."""
+    f = SafetyFilter(SafetyConfig(max_delta_per_tick=1.0))
+    last = np.full(8, 0.1)
+    raw = np.array([np.inf, -np.inf, 3.0, -3.0, 0.5, 0.0, 0.0, 0.0])
+    r = f(raw, last)
+    assert r.action[0] == 0.1 and r.action[1] == 0.1  # held, not +-1
+    assert r.action[2] == 1.0 and r.action[3] == -1.0
+    assert r.events == {NAN_REPLACED, CLAMPED}
+    assert f.counts[CLAMPED] == 1 and f.counts[NAN_REPLACED] == 1
+    f(np.full(8, 1.5), last)
+    assert f.counts[CLAMPED] == 2
+
+
+def test_soft_start_weight_blends_after_the_clamp() -> None:
+    f = SafetyFilter(SafetyConfig(max_delta_per_tick=1.0))
+    r = f(np.full(8, 4.0), np.zeros(8), weight=0.25)  # clamp to 1, then a quarter of it
+    np.testing.assert_allclose(r.action, 0.25)
+    assert CLAMPED in r.events
+
+
 def test_filter_refuses_the_wrong_width() -> None:
     with pytest.raises(ValueError, match="8 values"):
         SafetyFilter(SafetyConfig())(np.zeros(7), np.zeros(8))

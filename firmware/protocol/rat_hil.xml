@@ -6,9 +6,10 @@
   pymavlink's mavgen; neither side has a hand-written codec.
 
   Message ids live in the private block 44000..44099, which no dialect shipped with
-  pymavlink uses (tests/test_protocol.py checks this).  The dialect is self-contained (it
-  includes no other XML) and defines its own heartbeat, so the wire format depends on this
-  file alone.
+  pymavlink uses (tests/test_protocol.py checks this).  The dialect includes the standard
+  minimal set (minimal.xml beside this file, an unmodified copy of MAVLink's: HEARTBEAT, id
+  0), which the firmware sends beside RAT_HEARTBEAT so that generic MAVLink tools see it; the
+  wire format depends on these two files alone.
 
   Conventions: host = the rat-hil runtime (system id 255), firmware = the robot MCU or the
   SITL (system id 1, component id 1).  Foot order FL, FR, RL, RR; bit k of a contact mask is
@@ -16,6 +17,7 @@
   Quaternions are (w, x, y, z).
 -->
 <mavlink>
+  <include>minimal.xml</include>
   <version>1</version>
   <dialect>0</dialect>
   <enums>
@@ -23,6 +25,18 @@
       <description>Protocol constants.</description>
       <entry value="1" name="RAT_PROTOCOL_VERSION">
         <description>Version of this protocol. Bumped on any incompatible change of messages or semantics; the firmware refuses to arm until a RAT_HELLO with this version was received.</description>
+      </entry>
+      <entry value="2" name="RAT_WATCHDOG_TICKS_MIN">
+        <description>Shortest watchdog the firmware accepts (ticks); RAT_CONFIG_SET outside RAT_WATCHDOG_TICKS_MIN..RAT_WATCHDOG_TICKS_MAX is INVALID (0 = off only in a debug build).</description>
+      </entry>
+      <entry value="30" name="RAT_WATCHDOG_TICKS_MAX">
+        <description>Longest watchdog the firmware accepts (ticks).</description>
+      </entry>
+      <entry value="200" name="RAT_MAX_DELTA_PER_TICK_MILLI">
+        <description>The firmware's own change limit of host actions, in thousandths of the normalised range per tick: |a - previous| &lt;= 0.2 * n_step per cluster and servo (RAT_FLAG_RATE_LIMITED).</description>
+      </entry>
+      <entry value="15" name="RAT_WATCHDOG_TICKS_DEFAULT">
+        <description>Watchdog of a new session (ticks, 250 ms at 60 Hz) until its RAT_CONFIG_SET; nothing of a previous session survives.</description>
       </entry>
     </enum>
     <enum name="RAT_NODE">
@@ -65,6 +79,8 @@
       <entry value="2048" name="RAT_FLAG_HANDSHAKE"><description>A RAT_HELLO with a matching protocol version was received.</description></entry>
       <entry value="4096" name="RAT_FLAG_AUTONOMOUS"><description>Autonomous mode: the on-board policy chooses the actions; the host supervises.</description></entry>
       <entry value="8192" name="RAT_FLAG_ACTION_REPEATED"><description>A repeated RAT_ACTION (the cluster id of the last or the pending action, or a repeated sequence number) was dropped.</description></entry>
+      <entry value="16384" name="RAT_FLAG_PAIRED"><description>The firmware has a signing key: it accepts only frames signed with it (MAVLink 2 signing) for anything that could move the robot or change its configuration.</description></entry>
+      <entry value="32768" name="RAT_FLAG_RATE_LIMITED"><description>The firmware's own per-cluster change limit limited the action of this cluster.</description></entry>
     </enum>
     <enum name="RAT_FAULT">
       <description>Fault codes.</description>
@@ -84,6 +100,8 @@
       <entry value="7" name="RAT_CMD_RESET_COUNTERS"><description>Zero the link and timing counters of RAT_STATUS.</description></entry>
       <entry value="9" name="RAT_CMD_AUTO_ENTER"><description>ARMED or RUNNING, free running, firmware built with a policy whose N_step, observation mode and tick rate equal the configuration: from the next cluster boundary the on-board policy chooses the actions (a neutral reset cluster first). INVALID on a mismatch (RAT_STATUSTEXT says which), UNSUPPORTED without a policy.</description></entry>
       <entry value="10" name="RAT_CMD_AUTO_LEAVE"><description>Leave autonomous mode: the pending on-board action is dropped and the host's actions count again.</description></entry>
+      <entry value="11" name="RAT_CMD_RESEND_STATE"><description>Send the last RAT_CLUSTER_STATE again (a host that lost it asks instead of waiting for its timeout). Read-only.</description></entry>
+      <entry value="12" name="RAT_CMD_SETUP_SIGNING"><description>Not sent as a RAT_COMMAND: the command value of the RAT_COMMAND_ACK that answers RAT_SETUP_SIGNING.</description></entry>
       <entry value="8" name="RAT_CMD_SITL_RESET"><description>SITL only (RAT_CAP_SITL): the next arm starts the twin's episode from the start pose drawn with seed = param. DISARMED only; UNSUPPORTED on a robot.</description></entry>
     </enum>
     <enum name="RAT_RESULT">
@@ -105,6 +123,9 @@
       <entry value="64" name="RAT_CAP_SITL_TRUTH"><description>The SITL sends RAT_SITL_TRUTH after every RAT_CLUSTER_STATE.</description></entry>
       <entry value="256" name="RAT_CAP_RX_TIMEOUT"><description>The parser drops a partial frame that has not completed within about one tick (1 to 2 frames) and re-parses its bytes: no host flush needed.</description></entry>
       <entry value="512" name="RAT_CAP_ARM_SLEW"><description>Arming can slew the servos to neutral at a limited rate (RAT_CONFIG_SET.arm_slew_us).</description></entry>
+      <entry value="1024" name="RAT_CAP_RESEND_STATE"><description>RAT_CMD_RESEND_STATE.</description></entry>
+      <entry value="2048" name="RAT_CAP_SESSION"><description>Sessions: a RAT_HELLO opens one for its sender; arming, actions, configuration and calibration are accepted from that sender only, inside it.</description></entry>
+      <entry value="4096" name="RAT_CAP_SIGNING"><description>MAVLink 2 signing (SHA-256, timestamps): RAT_SETUP_SIGNING pairs a key; with a key, only signed frames may open a session or act in it.</description></entry>
       <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
     </enum>
     <enum name="RAT_AUTO" bitmask="true">
@@ -273,6 +294,14 @@
       <extensions/>
       <field type="uint32_t" name="rx_timeouts">Partial frames dropped because they did not complete within about one tick (also counted in rx_errors).</field>
       <field type="uint32_t" name="repeated_actions">Repeated RAT_ACTIONs dropped.</field>
+      <field type="uint32_t" name="rx_unsigned">Frames refused because they were not signed while the firmware is paired.</field>
+      <field type="uint32_t" name="rx_bad_signature">Signed frames refused because the signature was wrong (another key, altered).</field>
+      <field type="uint32_t" name="rx_replayed">Correctly signed frames refused because their timestamp was not newer than the last one of their stream (a replay).</field>
+      <field type="uint32_t" name="rx_foreign">Valid frames from a sender other than the session's host (ignored; they do not feed the watchdog).</field>
+      <field type="uint32_t" name="no_session">Requests refused because no session was open (arm, actions, configuration, calibration).</field>
+      <field type="uint32_t" name="rate_limited">Clusters whose action the firmware's change limit limited.</field>
+      <field type="uint32_t" name="sessions">Sessions opened since boot.</field>
+      <field type="uint32_t" name="unsigned_stops">Unsigned or foreign DISARM / FAULT commands obeyed (a stop is always allowed: it fails safe).</field>
     </message>
     <message id="44040" name="RAT_CALIB_GET">
       <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each).</description>
@@ -301,6 +330,11 @@
       <field type="uint8_t" name="servo">Servo index.</field>
       <field type="int8_t" name="direction">+1 or -1.</field>
       <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_SET was refused (values unchanged).</field>
+    </message>
+    <message id="44060" name="RAT_SETUP_SIGNING">
+      <description>Host -> firmware (rat-hil pair): set the MAVLink 2 signing key. Accepted while DISARMED from an unpaired firmware, or signed with the current key; answered by RAT_COMMAND_ACK (command RAT_CMD_SETUP_SIGNING). The port stores the key (SITL: a file, MCU: flash). An all-zero key unpairs (signed with the current key only).</description>
+      <field type="uint64_t" name="initial_timestamp">MAVLink signing timestamp (10 us units since 2015-01-01 UTC) the firmware starts from.</field>
+      <field type="uint8_t[32]" name="secret_key">The new secret key.</field>
     </message>
     <message id="44050" name="RAT_SITL_TRUTH">
       <description>SITL (component 200 of system 1) -> host: the twin's ground truth at the end of a cluster, sent right after its RAT_CLUSTER_STATE. A robot never sends it.</description>

@@ -114,13 +114,13 @@ static void test_run_clusters(void)
         CHECK_NEAR(cs->gyro[2], 5.0, 1e-5); /* mean of k + 2 */
         CHECK_EQ_INT(cs->flags & RATFW_FLAG_LATE, 0);
     }
-    /* next action arrives in time */
-    fill(a, -1.0f);
+    /* next action arrives in time (a change within the firmware's limit, 1.0 per cluster) */
+    fill(a, -0.5f);
     ratfw_set_action(&fw, 8u, a);
     for (k = 1; k <= 5; ++k) {
         s = sample(0.0f, 0u);
         ratfw_step(&fw, &s, &out);
-        CHECK_EQ_INT(out.pulse_us[5], 700);
+        CHECK_EQ_INT(out.pulse_us[5], 1100);
     }
     CHECK_EQ_INT(ratfw_last_cluster(&fw)->cluster_id, 8);
     CHECK_EQ_INT(ratfw_last_cluster(&fw)->n_air, 1);
@@ -128,7 +128,7 @@ static void test_run_clusters(void)
     for (k = 1; k <= 5; ++k) {
         s = sample(0.0f, 0u);
         CHECK(ratfw_step(&fw, &s, &out) >= RATFW_STEP_TICK);
-        CHECK_EQ_INT(out.pulse_us[5], 700);
+        CHECK_EQ_INT(out.pulse_us[5], 1100);
     }
     CHECK_EQ_INT(ratfw_last_cluster(&fw)->cluster_id, 8);
     CHECK(ratfw_last_cluster(&fw)->flags & RATFW_FLAG_LATE);
@@ -140,7 +140,7 @@ static void test_run_clusters(void)
     ratfw_step(&fw, &s, &out); /* tick 1 of a held cluster */
     ratfw_set_action(&fw, 9u, a);
     ratfw_step(&fw, &s, &out);
-    CHECK_EQ_INT(out.pulse_us[0], 700);
+    CHECK_EQ_INT(out.pulse_us[0], 1100);
     CHECK_EQ_INT(out.cluster_id, 8);
     for (k = 3; k <= 5; ++k) {
         ratfw_step(&fw, &s, &out);
@@ -166,7 +166,10 @@ static void test_run_clusters(void)
     CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_IDLE);
     CHECK_EQ_INT(out.enabled, 0);
     CHECK_EQ_INT(out.pulse_us[0], 0);
-    /* re-arm resets n_air */
+    /* the disarm ended the session: arming needs a new hello; re-arm resets n_air */
+    CHECK_EQ_INT(ratfw_session_open(&fw), 0);
+    CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_ARM), RATFW_RESULT_NO_HANDSHAKE);
+    CHECK_EQ_INT(ratfw_hello(&fw, RATFW_PROTOCOL_VERSION), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_ARM), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(fw.cluster.n_air, 0);
 }
@@ -178,7 +181,7 @@ static void test_nan_and_clamp(void)
     float a[8];
     int k;
     init_armed(0u, 2u);
-    fill(a, 0.5f);
+    fill(a, 0.4f); /* the firmware's limit at n_step 2: 0.4 per cluster */
     ratfw_set_action(&fw, 1u, a);
     ratfw_step(&fw, &s, &out);
     ratfw_step(&fw, &s, &out);
@@ -186,8 +189,8 @@ static void test_nan_and_clamp(void)
     CHECK_EQ_INT(ratfw_set_action(&fw, 2u, a), RATFW_RESULT_INVALID);
     for (k = 0; k < 2; ++k) {
         ratfw_step(&fw, &s, &out);
-        CHECK_EQ_INT(out.pulse_us[4], 1900); /* last valid held */
-        CHECK_EQ_INT(out.pulse_us[0], 1900);
+        CHECK_EQ_INT(out.pulse_us[4], 1820); /* last valid held */
+        CHECK_EQ_INT(out.pulse_us[0], 1820);
         CHECK_EQ_INT(out.cluster_id, 2);
     }
     CHECK(ratfw_last_cluster(&fw)->flags & RATFW_FLAG_ACTION_REJECTED);
@@ -196,15 +199,32 @@ static void test_nan_and_clamp(void)
     a[0] = -INFINITY;
     ratfw_set_action(&fw, 3u, a);
     ratfw_step(&fw, &s, &out);
-    CHECK_EQ_INT(out.pulse_us[1], 1900); /* inf is rejected as well */
+    CHECK_EQ_INT(out.pulse_us[1], 1820); /* inf is rejected as well */
     fill(a, 1.5f);
     ratfw_step(&fw, &s, &out);
     ratfw_set_action(&fw, 4u, a);
     ratfw_step(&fw, &s, &out);
-    CHECK_EQ_INT(out.pulse_us[1], 2300);
+    CHECK_EQ_INT(out.pulse_us[1], 2140); /* clamped to 1, then limited to 0.4 + 0.4 */
     ratfw_step(&fw, &s, &out);
     CHECK(ratfw_last_cluster(&fw)->flags & RATFW_FLAG_ACTION_CLAMPED);
+    CHECK(ratfw_last_cluster(&fw)->flags & RATFW_FLAG_RATE_LIMITED);
     CHECK_EQ_INT(ratfw_last_cluster(&fw)->flags & RATFW_FLAG_ACTION_REJECTED, 0);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rate_limited, 1);
+    ratfw_set_action(&fw, 5u, a);
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(out.pulse_us[1], 2300); /* the next cluster reaches the clamp */
+    ratfw_step(&fw, &s, &out);
+    CHECK(ratfw_last_cluster(&fw)->flags & RATFW_FLAG_ACTION_CLAMPED);
+    CHECK_EQ_INT(ratfw_last_cluster(&fw)->flags & RATFW_FLAG_RATE_LIMITED, 0);
+    /* a jump from +1 to -1 is spread over 5 clusters at 0.4 each */
+    fill(a, -1.0f);
+    for (k = 0; k < 5; ++k) {
+        ratfw_set_action(&fw, 6u + (uint32_t)k, a);
+        ratfw_step(&fw, &s, &out);
+        CHECK_EQ_INT(out.pulse_us[3], k < 4 ? 2300 - 320 * (k + 1) : 700);
+        ratfw_step(&fw, &s, &out);
+    }
+    CHECK_EQ_INT(ratfw_counters(&fw)->rate_limited, 5);
 }
 
 static void test_lockstep(void)
@@ -291,6 +311,9 @@ static void test_faults(void)
     CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_DISARM), RATFW_RESULT_DENIED);
     CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_CLEAR_FAULT), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_DISARMED);
+    /* the fault ended the session */
+    CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_ARM), RATFW_RESULT_NO_HANDSHAKE);
+    CHECK_EQ_INT(ratfw_hello(&fw, RATFW_PROTOCOL_VERSION), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_ARM), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_FAULT), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_fault(&fw), RATFW_FAULT_HOST);

@@ -30,6 +30,14 @@ static void arm_over_link(void)
     host_drain(&host, &fw);
 }
 
+/* A new session (hello) with a configuration, then arm: what a host does after a disarm. */
+static void session_arm(uint16_t wd, uint8_t n_step, uint8_t lockstep, uint16_t slew)
+{
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 99u);
+    host_config_slew(&host, &fw, wd, n_step, RAT_OBS_MODE_MEAN, lockstep, 0u, 0u, slew);
+    host_command(&host, &fw, RAT_CMD_ARM);
+}
+
 static void test_handshake(void)
 {
     const mavlink_message_t *m;
@@ -179,10 +187,15 @@ static void test_watchdog(void)
         mavlink_msg_rat_statustext_decode(m, &t);
         CHECK(strncmp(t.text, "watchdog", 8) == 0);
     }
-    /* actions after the trip are refused until re-armed; arming clears the latch */
+    /* the trip ended the session: actions and ARM are refused until a new hello; arming
+       clears the latch */
+    CHECK_EQ_INT(ratfw_session_open(&fw), 0);
     host_action(&host, &fw, 2u, a);
-    CHECK_EQ_INT(ratfw_counters(&fw)->actions_denied, 1);
+    CHECK_EQ_INT(ratfw_counters(&fw)->no_session, 1);
     host_command(&host, &fw, RAT_CMD_ARM);
+    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_DISARMED);
+    CHECK_EQ_INT(ratfw_counters(&fw)->no_session, 2);
+    arm_over_link();
     CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_ARMED);
     CHECK_EQ_INT(ratfw_flags(&fw) & RATFW_FLAG_WATCHDOG, 0);
     /* disarmed firmware does not trip */
@@ -196,7 +209,7 @@ static void test_watchdog(void)
 static void test_sequence_numbers(void)
 {
     setup();
-    host_heartbeat(&host, &fw); /* seq 0 */
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 1u); /* seq 0: only the session's host is tracked */
     host_heartbeat(&host, &fw); /* seq 1 */
     host.tx_status.current_tx_seq = (uint8_t)(host.tx_status.current_tx_seq + 3u);
     host_heartbeat(&host, &fw); /* seq 5: 3 skipped */
@@ -236,10 +249,18 @@ static void test_config_calib_hil(void)
     ratfw_servo_out_t out;
     const mavlink_message_t *m;
     mavlink_rat_calib_t cal;
-    float a[8] = {0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f};
+    float a[8] = {0.4f, 0.4f, 0.4f, 0.4f, 0.4f, 0.4f, 0.4f, 0.4f}; /* the limit at n_step 2 */
     uint32_t h0;
     setup();
-    host_config(&host, &fw, 0u, 2u, RAT_OBS_MODE_LAST, 1u, 1u, 1u);
+    /* no session: configuration and calibration are refused */
+    host_config(&host, &fw, 30u, 2u, RAT_OBS_MODE_LAST, 1u, 1u, 1u);
+    mavlink_msg_rat_calib_set_pack_status(HOST_IDS(&host), 1490.0f, 500.0f, -1.0f, 1.2f, 800u,
+                                          2200u, 3u, -1);
+    host_finish(&host, &fw);
+    CHECK_EQ_INT(ratfw_counters(&fw)->no_session, 2);
+    CHECK_EQ_INT(ratfw_config(&fw)->n_step, 5);
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 1u);
+    host_config(&host, &fw, 30u, 2u, RAT_OBS_MODE_LAST, 1u, 1u, 1u);
     host_drain(&host, &fw);
     m = host_last(&host, MAVLINK_MSG_ID_RAT_CONFIG);
     CHECK(m != NULL);
@@ -249,9 +270,24 @@ static void test_config_calib_hil(void)
         CHECK_EQ_INT(c.n_step, 2);
         CHECK_EQ_INT(c.obs_mode, RAT_OBS_MODE_LAST);
         CHECK_EQ_INT(c.lockstep, 1);
-        CHECK_EQ_INT(c.watchdog_ticks, 0);
+        CHECK_EQ_INT(c.watchdog_ticks, 30);
     }
-    host_config(&host, &fw, 0u, 0u, 0u, 0u, 0u, 0u);
+    /* the watchdog cannot be switched off or set outside 2..30 from the link */
+    {
+        static const uint16_t bad_wd[4] = {0u, 1u, 31u, 65535u};
+        int i;
+        for (i = 0; i < 4; ++i) {
+            mavlink_rat_command_ack_t ack;
+            host_clear(&host);
+            host_config(&host, &fw, bad_wd[i], 2u, RAT_OBS_MODE_LAST, 1u, 1u, 1u);
+            host_drain(&host, &fw);
+            mavlink_msg_rat_command_ack_decode(host_last(&host, MAVLINK_MSG_ID_RAT_COMMAND_ACK),
+                                               &ack);
+            CHECK_EQ_INT(ack.result, RAT_RESULT_INVALID);
+            CHECK_EQ_INT(ratfw_config(&fw)->watchdog_ticks, 30);
+        }
+    }
+    host_config(&host, &fw, 30u, 0u, 0u, 0u, 0u, 0u);
     host_drain(&host, &fw);
     m = host_last(&host, MAVLINK_MSG_ID_RAT_COMMAND_ACK);
     {
@@ -287,7 +323,7 @@ static void test_config_calib_hil(void)
     CHECK_EQ_INT(cal.result, RAT_RESULT_INVALID);
     CHECK_NEAR(cal.us_per_rad, 500.0, 0.0);
     /* HIL in lockstep: sample in, servo pulses out */
-    arm_over_link();
+    host_command(&host, &fw, RAT_CMD_ARM);
     CHECK_EQ_INT(ratfw_step_hil(&fw, &out), RATFW_STEP_NO_SAMPLE);
     {
         float acc[3] = {0.0f, 0.0f, 9.81f}, gyro[3] = {0.1f, 0.2f, 0.3f}, vel[3] = {0.5f, 0, 0};
@@ -299,7 +335,7 @@ static void test_config_calib_hil(void)
         host_action(&host, &fw, 9u, a);
         CHECK_EQ_INT(ratfw_step_hil(&fw, &out), RATFW_STEP_TICK);
         CHECK_EQ_INT(fw.hil_pending, 0);
-        CHECK_EQ_INT(out.pulse_us[3], 1097); /* 1490 - 500 * pi/4 = 1097.3 */
+        CHECK_EQ_INT(out.pulse_us[3], 1176); /* 1490 - 500 * 0.2 pi = 1175.8 */
         host_clear(&host);
         host_drain(&host, &fw);
         m = host_last(&host, MAVLINK_MSG_ID_RAT_HIL_SERVO);
@@ -308,8 +344,8 @@ static void test_config_calib_hil(void)
             mavlink_rat_hil_servo_t hs;
             mavlink_msg_rat_hil_servo_decode(m, &hs);
             CHECK_EQ_INT(hs.hil_tick, 77);
-            CHECK_EQ_INT(hs.servo_us[0], 1900);
-            CHECK_EQ_INT(hs.servo_us[3], 1097);
+            CHECK_EQ_INT(hs.servo_us[0], 1820);
+            CHECK_EQ_INT(hs.servo_us[3], 1176);
             CHECK_EQ_INT(hs.cluster_id, 9);
         }
         m = host_last(&host, MAVLINK_MSG_ID_RAT_TICK_TELEMETRY);
@@ -321,7 +357,7 @@ static void test_config_calib_hil(void)
             CHECK_NEAR(t.foot_force[3], 4.0, 0.0);
             CHECK_EQ_INT(t.contacts, 5);
             CHECK_EQ_INT(t.tick_in_cluster, 1);
-            CHECK_EQ_INT(t.servo_us[0], 1900);
+            CHECK_EQ_INT(t.servo_us[0], 1820);
         }
     }
 }
@@ -434,6 +470,9 @@ static void test_sitl_reset(void)
     uint32_t seed = 0u;
     setup(); /* a robot: no SITL capability */
     host_command_param(&host, &fw, RAT_CMD_SITL_RESET, 42u);
+    CHECK_EQ_INT(last_ack_result(RAT_CMD_SITL_RESET), RAT_RESULT_NO_HANDSHAKE);
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 5u);
+    host_command_param(&host, &fw, RAT_CMD_SITL_RESET, 42u);
     CHECK_EQ_INT(last_ack_result(RAT_CMD_SITL_RESET), RAT_RESULT_UNSUPPORTED);
     CHECK_EQ_INT(ratfw_sitl_take_reset(&fw, &seed), 0);
 
@@ -526,8 +565,7 @@ static void test_repeated_action(void)
     mavlink_rat_cluster_state_t cs;
     mavlink_rat_status_t st;
     setup();
-    host_config(&host, &fw, 0u, 5u, RAT_OBS_MODE_MEAN, 1u, 0u, 0u); /* lockstep */
-    arm_over_link();
+    session_arm(30u, 5u, 1u, 0u); /* lockstep */
     host_action(&host, &fw, 1u, a);
     run_ticks(5);
     CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 1);
@@ -562,9 +600,9 @@ static void test_repeated_action(void)
         CHECK_EQ_INT(st.repeated_actions, 3);
         CHECK_EQ_INT(st.rx_timeouts, 0);
     }
-    /* after a re-arm the ids start again: id 0 and id 1 are new actions */
+    /* after a re-arm (a new session) the ids start again: id 0 and id 1 are new actions */
     host_command(&host, &fw, RAT_CMD_DISARM);
-    host_command(&host, &fw, RAT_CMD_ARM);
+    session_arm(30u, 5u, 1u, 0u);
     host_action(&host, &fw, 1u, a);
     run_ticks(5);
     CHECK_EQ_INT(ratfw_counters(&fw)->clusters, 3);
@@ -581,17 +619,19 @@ static void test_lockstep_watchdog(void)
     mavlink_rat_info_t info;
     int k;
     setup();
-    host_config(&host, &fw, 3u, 8u, RAT_OBS_MODE_MEAN, 1u, 0u, 0u); /* watchdog 3 < n_step 8 */
-    arm_over_link();
-    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 1u);
+    session_arm(3u, 8u, 1u, 0u); /* watchdog 3 < n_step 8 */
+    host_command(&host, &fw, RAT_CMD_GET_STATUS);
     host_drain(&host, &fw);
-    m = host_last(&host, MAVLINK_MSG_ID_RAT_INFO);
+    m = host_last(&host, MAVLINK_MSG_ID_RAT_STATUS);
     CHECK(m != NULL);
     if (m != NULL) {
-        mavlink_msg_rat_info_decode(m, &info);
-        CHECK(info.flags & RAT_FLAG_LOCKSTEP);
-        CHECK(info.flags & RAT_FLAG_HANDSHAKE);
+        mavlink_rat_status_t st;
+        mavlink_msg_rat_status_decode(m, &st);
+        CHECK(st.flags & RAT_FLAG_LOCKSTEP);
+        CHECK(st.flags & RAT_FLAG_HANDSHAKE);
+        CHECK_EQ_INT(st.sessions, 1);
     }
+    (void)info;
     host_action(&host, &fw, 1u, a);
     for (k = 0; k < 8; ++k) {
         CHECK(ratfw_step(&fw, &s, &out) != RATFW_STEP_WAITING);
@@ -616,10 +656,9 @@ static void test_arm_slew(void)
     ratfw_sensor_sample_t s = sample(0.0f);
     int k;
     setup();
-    host_config_slew(&host, &fw, 0u, 5u, RAT_OBS_MODE_MEAN, 0u, 0u, 0u, 100u);
+    session_arm(30u, 5u, 0u, 100u);
     host_drain(&host, &fw);
     CHECK_EQ_INT(ratfw_config(&fw)->arm_slew_us, 100);
-    arm_over_link();
     ratfw_step(&fw, &s, &out); /* first arm since boot: nothing known, neutral */
     CHECK_EQ_INT(out.pulse_us[0], 1500);
     host_action(&host, &fw, 1u, up);
@@ -631,7 +670,7 @@ static void test_arm_slew(void)
     host_command(&host, &fw, RAT_CMD_DISARM);
     ratfw_step(&fw, &s, &out);
     CHECK_EQ_INT(out.pulse_us[0], 0);
-    host_command(&host, &fw, RAT_CMD_ARM);
+    session_arm(30u, 5u, 0u, 100u);
     for (k = 1; k <= 8; ++k) { /* free running, ARMED: the slew runs on the idle ticks */
         ratfw_step(&fw, &s, &out);
         CHECK_EQ_INT(out.pulse_us[0], 2300 - 100 * k);
@@ -646,14 +685,13 @@ static void test_arm_slew(void)
     CHECK_EQ_INT(out.pulse_us[0], 2300);
     /* a slew still running when the first action comes: it goes on towards the action */
     host_command(&host, &fw, RAT_CMD_DISARM);
-    host_command(&host, &fw, RAT_CMD_ARM);
+    session_arm(30u, 5u, 0u, 100u);
     host_action(&host, &fw, 0u, zero);
     ratfw_step(&fw, &s, &out);
     CHECK_EQ_INT(out.pulse_us[0], 2200);
     /* without the slew the pulses jump */
     host_command(&host, &fw, RAT_CMD_DISARM);
-    host_config_slew(&host, &fw, 0u, 5u, RAT_OBS_MODE_MEAN, 0u, 0u, 0u, 0u);
-    host_command(&host, &fw, RAT_CMD_ARM);
+    session_arm(30u, 5u, 0u, 0u);
     ratfw_step(&fw, &s, &out);
     CHECK_EQ_INT(out.pulse_us[0], 1500);
 }

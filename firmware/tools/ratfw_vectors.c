@@ -27,6 +27,7 @@
 
 /* Every message of the dialect: X(lower_name, UPPER_NAME, sent_by_host). */
 #define RAT_MESSAGES(X)                                                                      \
+    X(heartbeat, HEARTBEAT, 0)                                                               \
     X(rat_heartbeat, RAT_HEARTBEAT, 1)                                                       \
     X(rat_hello, RAT_HELLO, 1)                                                               \
     X(rat_info, RAT_INFO, 0)                                                                 \
@@ -45,7 +46,8 @@
     X(rat_calib_get, RAT_CALIB_GET, 1)                                                       \
     X(rat_calib_set, RAT_CALIB_SET, 1)                                                       \
     X(rat_calib, RAT_CALIB, 0)                                                               \
-    X(rat_sitl_truth, RAT_SITL_TRUTH, 0)
+    X(rat_sitl_truth, RAT_SITL_TRUTH, 0)                                                     \
+    X(rat_setup_signing, RAT_SETUP_SIGNING, 1)
 
 typedef union any_msg {
 #define X(lname, UNAME, host) mavlink_##lname##_t lname;
@@ -181,6 +183,12 @@ static void put_scalar(const unsigned char *p, mavlink_message_type_t t)
         printf("%ld", (long)v);
         break;
     }
+    case MAVLINK_TYPE_UINT64_T: {
+        uint64_t v;
+        memcpy(&v, p, sizeof v);
+        printf("%llu", (unsigned long long)v);
+        break;
+    }
     case MAVLINK_TYPE_FLOAT: {
         float v;
         memcpy(&v, p, sizeof v);
@@ -292,6 +300,11 @@ static void fill_value(unsigned char *p, mavlink_message_type_t t, int var, unsi
         memcpy(p, &v, sizeof v);
         break;
     }
+    case MAVLINK_TYPE_UINT64_T: {
+        uint64_t v = var == VAR_EXTREMES ? UINT64_MAX : 0x0102030405060708ull * k;
+        memcpy(p, &v, sizeof v);
+        break;
+    }
     case MAVLINK_TYPE_FLOAT: {
         float v;
         if (var == VAR_EXTREMES) {
@@ -354,6 +367,9 @@ static void fill_message(const mavlink_message_info_t *info, int var, any_msg_t 
         for (e = 0u; e < (fi->array_length ? fi->array_length : 1u); ++e) {
             fill_value(p + e * type_size(fi->type), fi->type, var, f, e);
         }
+    }
+    if (info->msgid == MAVLINK_MSG_ID_HEARTBEAT) {
+        u->heartbeat.mavlink_version = 3u; /* not writable: the packer always puts 3 */
     }
 }
 
@@ -560,8 +576,9 @@ static int cmd_session(void)
     mavlink_msg_rat_hello_pack_status(255u, 190u, &host_st, &host_msg, 0x12345678u,
                                       RAT_PROTOCOL_VERSION);
     session_host("host");
-    mavlink_msg_rat_config_set_pack_status(255u, 190u, &host_st, &host_msg, 0u, 3u,
-                                           RAT_OBS_MODE_MEAN, 1u, 1u, 1u, 0u);
+    mavlink_msg_rat_config_set_pack_status(255u, 190u, &host_st, &host_msg,
+                                           RAT_WATCHDOG_TICKS_MAX, 3u, RAT_OBS_MODE_MEAN, 1u,
+                                           1u, 1u, 0u);
     session_host("host");
     mavlink_msg_rat_command_pack_status(255u, 190u, &host_st, &host_msg, RAT_CMD_ARM, 0u);
     session_host("host");

@@ -6,6 +6,7 @@ The sequence, the safety chain and the exit codes are in rat_hil/deploy.py and d
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -30,13 +31,64 @@ def _limit(text: str) -> tuple[float, float]:
         lo, hi = (float(v) for v in text.split(","))
     except ValueError as exc:
         raise argparse.ArgumentTypeError("expected LOW,HIGH, e.g. -0.8,0.8") from exc
+    if not -1.0 <= lo <= 0.0 <= hi <= 1.0:
+        raise argparse.ArgumentTypeError(f"need -1 <= LOW <= 0 <= HIGH <= 1, got {text}")
     return lo, hi
 
 
 def _positive_int(text: str) -> int:
-    n = int(text)
+    n = _int(text)
     if n < 1:
         raise argparse.ArgumentTypeError("must be at least 1")
+    return n
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
+
+
+def _float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from exc
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return v
+
+
+def _seconds(lo: float, hi: float, *, open_low: bool = False):  # type: ignore[no-untyped-def]
+    """A float in [lo, hi] ((lo, hi] with open_low): an out-of-range value is exit 2."""
+
+    def parse(text: str) -> float:
+        v = _float(text)
+        if not ((v > lo) if open_low else (v >= lo)) or v > hi:
+            left = "(" if open_low else "["
+            raise argparse.ArgumentTypeError(f"must be in {left}{lo:g}, {hi:g}], got {v:g}")
+        return v
+
+    return parse
+
+
+def _watchdog_ticks(text: str) -> int:
+    from rat_hil.protocol.limits import WATCHDOG_TICKS_MAX, WATCHDOG_TICKS_MIN
+
+    n = _int(text)
+    if n != 0 and not WATCHDOG_TICKS_MIN <= n <= WATCHDOG_TICKS_MAX:
+        raise argparse.ArgumentTypeError(
+            f"must be {WATCHDOG_TICKS_MIN}..{WATCHDOG_TICKS_MAX} ticks (the firmware's range), "
+            f"got {n}; 0 (off) only a debug firmware accepts"
+        )
+    return n
+
+
+def _baud(text: str) -> int:
+    n = _int(text)
+    if not 1200 <= n <= 20_000_000:
+        raise argparse.ArgumentTypeError(f"must be 1200..20000000, got {n}")
     return n
 
 
@@ -48,7 +100,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("policy", nargs="?", type=Path, help="ONNX policy with its contract")
     p.add_argument("--port", required=True,
                    help="serial device (/dev/ttyUSB0), the SITL's pty path, or a pyserial URL")
-    p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
+    p.add_argument("--baud", type=_baud, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
     p.add_argument("--clusters", type=_positive_int, metavar="N",
                    help="stop after N policy clusters (default: run until Ctrl-C)")
     p.add_argument("--dry-run", action="store_true",
@@ -61,26 +113,28 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="deploy the open-loop trot instead of a policy (bring-up)")
     p.add_argument("--force", action="store_true",
                    help="run despite a contract mismatch (warned and logged; dangerous)")
-    p.add_argument("--connect-timeout", type=float, default=3.0, metavar="S",
+    p.add_argument("--connect-timeout", type=_seconds(0, 600, open_low=True), default=3.0,
+                   metavar="S",
                    help="handshake timeout (default 3 s)")
-    p.add_argument("--link-timeout", type=float, default=0.5, metavar="S",
+    p.add_argument("--link-timeout", type=_seconds(0, 60, open_low=True), default=0.5, metavar="S",
                    help="no cluster state for this long while armed = link lost (default 0.5)")
-    p.add_argument("--settle", type=float, default=0.5, metavar="S",
+    p.add_argument("--settle", type=_seconds(0, 60), default=0.5, metavar="S",
                    help="hold the neutral pose after arming (default 0.5 s)")
-    p.add_argument("--engage", type=float, default=0.5, metavar="S",
+    p.add_argument("--engage", type=_seconds(0, 60), default=0.5, metavar="S",
                    help="blend from neutral into the policy over this long (default 0.5 s)")
-    p.add_argument("--ramp", type=float, default=0.5, metavar="S",
+    p.add_argument("--ramp", type=_seconds(0, 60), default=0.5, metavar="S",
                    help="exit ramp to the rest pose, at least (default 0.5 s)")
-    p.add_argument("--max-delta-per-tick", type=float, metavar="A",
+    p.add_argument("--max-delta-per-tick", type=_seconds(0, 2, open_low=True), metavar="A",
                    help="largest servo command change per tick, normalised (default 0.2)")
-    p.add_argument("--tilt-limit", type=float, metavar="DEG",
+    p.add_argument("--tilt-limit", type=_seconds(0, 180, open_low=True), metavar="DEG",
                    help="tilt stop threshold (default 45 deg for 2 clusters; 75 at once)")
     p.add_argument("--servo-limit", type=_limit, metavar="LOW,HIGH",
                    help="normalised servo limits for all servos (default -1,1)")
-    p.add_argument("--deadline-ms", type=float, metavar="MS",
+    p.add_argument("--deadline-ms", type=_seconds(0, 10000, open_low=True), metavar="MS",
                    help="host deadline, cluster state in -> action out (default one tick)")
-    p.add_argument("--watchdog-ticks", type=int, metavar="N",
-                   help="firmware watchdog in ticks (default: the firmware's, 250 ms)")
+    p.add_argument("--watchdog-ticks", type=_watchdog_ticks, metavar="N",
+                   help="firmware watchdog in ticks, 2..30 (default 15 = 250 ms at 60 Hz, set "
+                        "explicitly in every session); 0 = off, debug firmware only")
     p.add_argument("--expect-calibration", metavar="HEX",
                    help="refuse unless the firmware reports this calibration hash")
     p.add_argument("--no-tick-telemetry", action="store_true",
@@ -89,7 +143,13 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.deploy import DeployOptions, deploy, report_json
+    from rat_hil.deploy import (
+        EXIT_INTERRUPTED,
+        EXIT_TERMINATED,
+        DeployOptions,
+        deploy,
+        report_json,
+    )
 
     options = DeployOptions(
         policy=args.policy, port=args.port, baud=args.baud, clusters=args.clusters,
@@ -109,7 +169,10 @@ def main(args: argparse.Namespace) -> int:
 
     report = deploy(options, say)
     if args.json:
-        if report.exit_code != 0:
+        if report.exit_code in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+            # the user stopped it: not an error (the report says how it ended)
+            print(f"deploy: {report.termination}: {report.message}", file=sys.stderr, flush=True)
+        elif report.exit_code != 0:
             print(f"error: {report.message}", file=sys.stderr, flush=True)
         print(report_json(report), flush=True)
     else:

@@ -31,9 +31,15 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--watchdog-ticks",
-        type=int,
+        type=_watchdog_ticks,
         default=None,
-        help="firmware watchdog in ticks (default: the firmware's 250 ms)",
+        help="watchdog every session starts with, 2..30 ticks (default 15 = 250 ms)",
+    )
+    parser.add_argument(
+        "--key-file",
+        metavar="PATH",
+        help="the SITL's signing key storage (a robot keeps it in flash); `rat-hil pair` "
+        "writes it; missing: unpaired (unsigned frames accepted)",
     )
     parser.add_argument(
         "--reset-noise",
@@ -72,6 +78,20 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _watchdog_ticks(text: str) -> int:
+    from rat_hil.protocol.limits import WATCHDOG_TICKS_MAX, WATCHDOG_TICKS_MIN
+
+    try:
+        n = int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from exc
+    if not WATCHDOG_TICKS_MIN <= n <= WATCHDOG_TICKS_MAX:
+        raise argparse.ArgumentTypeError(
+            f"must be {WATCHDOG_TICKS_MIN}..{WATCHDOG_TICKS_MAX} ticks, got {n}"
+        )
+    return n
+
+
 def main(args: argparse.Namespace) -> int:
     from rat_hil.sitl import Sitl, SitlOptions, policy_c_from_onnx
 
@@ -92,6 +112,7 @@ def main(args: argparse.Namespace) -> int:
         servo_input=args.servo_input, watchdog_ticks=args.watchdog_ticks,
         reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
+        key_file=args.key_file,
     )  # fmt: skip
     sitl = Sitl(options, on_event=emit)
     # handlers before the path is printed: whoever read the path may signal at once

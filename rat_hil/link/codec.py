@@ -119,6 +119,24 @@ class Codec:
         self._partial_since: float | None = None  # when the unfinished candidate began
         self._last_seq: dict[tuple[int, int], int] = {}
 
+    # -- signing ---------------------------------------------------------------------------
+    def setup_signing(self, key: bytes, link_id: int = 0) -> None:
+        """Sign every frame from now on (MAVLink 2 signing, pymavlink's), starting from the
+        current time, so that the firmware, which refuses timestamps it has seen, takes them.
+        Received frames may be unsigned (the firmware does not sign)."""
+        from rat_hil.link.keys import signing_timestamp_now
+
+        sig = self.mav.signing
+        sig.secret_key = bytes(key)
+        sig.link_id = int(link_id)
+        sig.sign_outgoing = True
+        sig.timestamp = max(int(sig.timestamp), signing_timestamp_now())
+        sig.allow_unsigned_callback = lambda mav, msg_id: True
+
+    @property
+    def signing(self) -> bool:
+        return bool(self.mav.signing.sign_outgoing)
+
     # -- encode ----------------------------------------------------------------------------
     def encode(self, msg: Any) -> bytes:
         """Frame one message with our ids and the next sequence number."""
@@ -156,6 +174,15 @@ class Codec:
                 del buf[:start]
             total = _frame_length(buf)
             if total is None or len(buf) < total:
+                skip = self._later_frame(buf)
+                if skip > 0:
+                    # a complete, valid frame starts inside this unfinished candidate: the
+                    # candidate is garbage (a fake start byte); drop it now, not by a timeout
+                    self.stats.crc_errors += 1
+                    self.stats.skipped_bytes += skip - 1
+                    del buf[:skip]
+                    self._partial_since = None
+                    continue
                 if self._partial_since is None:
                     self._partial_since = time.monotonic()
                 break  # wait for more bytes
@@ -186,6 +213,29 @@ class Codec:
         self._partial_since = None
         self._reject()
         return self.feed(b"")
+
+    def _later_frame(self, buf: bytearray) -> int:
+        """Offset of the first start byte after buf[0] at which a complete valid frame begins,
+        or 0. A real frame never contains another whole valid frame (CRC-16 with CRC_EXTRA
+        over a dialect message id), so finding one proves the unfinished candidate is bad."""
+        j = 0
+        while True:
+            j = _find_start(buf, j + 1)
+            if j < 0:
+                return 0
+            total = _frame_length(buf, j)
+            if total is None or total < 0 or len(buf) - j < total:
+                continue
+            if self._decode_quiet(bytearray(buf[j : j + total])) is not None:
+                return j
+
+    def _decode_quiet(self, frame: bytearray) -> Any | None:
+        d = self.dialect
+        try:
+            msg = self.mav.decode(frame)
+        except (d.MAVError, IndexError, ValueError, TypeError):
+            return None
+        return None if isinstance(msg, d.MAVLink_unknown) else msg
 
     def pending_bytes(self) -> int:
         return len(self._buf)
@@ -223,8 +273,8 @@ class Codec:
         self._last_seq[key] = seq
 
 
-def _find_start(buf: bytearray) -> int:
-    a, b = buf.find(_V2), buf.find(_V1)
+def _find_start(buf: bytearray, start: int = 0) -> int:
+    a, b = buf.find(_V2, start), buf.find(_V1, start)
     if a < 0:
         return b
     if b < 0:
@@ -232,15 +282,16 @@ def _find_start(buf: bytearray) -> int:
     return min(a, b)
 
 
-def _frame_length(buf: bytearray) -> int | None:
-    """Length of the frame that starts at buf[0]; None if unknown yet, -1 if impossible."""
-    if buf[0] == _V2:
-        if len(buf) < 3:
+def _frame_length(buf: bytearray, at: int = 0) -> int | None:
+    """Length of the frame that starts at buf[at]; None if unknown yet, -1 if impossible."""
+    n = len(buf) - at
+    if buf[at] == _V2:
+        if n < 3:
             return None
-        incompat = buf[2]
+        incompat = buf[at + 2]
         if incompat & ~_SIGNED:
             return -1  # unknown incompatibility flag: not a frame we can parse
-        return 10 + buf[1] + 2 + (_SIG_LEN if incompat & _SIGNED else 0)
-    if len(buf) < 2:
+        return 10 + buf[at + 1] + 2 + (_SIG_LEN if incompat & _SIGNED else 0)
+    if n < 2:
         return None
-    return 6 + buf[1] + 2
+    return 6 + buf[at + 1] + 2

@@ -44,8 +44,10 @@ HOST_TO_FIRMWARE = (
     "RAT_HIL_SENSOR",
     "RAT_CALIB_GET",
     "RAT_CALIB_SET",
+    "RAT_SETUP_SIGNING",  # rat-hil pair
 )
 FIRMWARE_TO_HOST = (
+    "HEARTBEAT",  # the standard one (minimal.xml), for generic MAVLink tools
     "RAT_HEARTBEAT",
     "RAT_INFO",
     "RAT_COMMAND_ACK",

@@ -19,6 +19,8 @@ PACKAGE_XML = PACKAGE_DIR / "rat_hil.xml"
 #: The single source of truth, next to the firmware (exists in a source tree only).
 FIRMWARE_XML = PACKAGE_DIR.parents[1] / "firmware" / "protocol" / "rat_hil.xml"
 GENERATED_DIR = PACKAGE_DIR / "generated"
+#: XML files the dialect includes (beside it, in firmware/protocol/ and in the package).
+INCLUDES = ("minimal.xml",)
 MODULE_NAME = "rat_hil.py"
 #: Records the pymavlink version that generated the module (output differs across versions).
 VERSION_FILE = "pymavlink_version.txt"
@@ -41,6 +43,8 @@ def generate(xml: Path, out_dir: Path) -> Path:
     staging.mkdir(exist_ok=True)
     src = staging / "rat_hil.xml"
     shutil.copyfile(xml, src)
+    for name in INCLUDES:  # mavgen resolves includes beside the XML
+        shutil.copyfile(xml.parent / name, staging / name)
     out = out_dir / MODULE_NAME
     opts = mavgen.Opts(
         str(out), wire_protocol=mavgen.mavparse.PROTOCOL_2_0, language="Python3", validate=True
@@ -58,3 +62,5 @@ def regenerate() -> None:
         raise FileNotFoundError(f"{FIRMWARE_XML} not found (regenerate from a source tree)")
     generate(FIRMWARE_XML, GENERATED_DIR)
     shutil.copyfile(FIRMWARE_XML, PACKAGE_XML)
+    for name in INCLUDES:
+        shutil.copyfile(FIRMWARE_XML.parent / name, PACKAGE_DIR / name)

@@ -16,6 +16,7 @@ the watchdog; leave_autonomous() gives the actions back to the host (step()).
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -42,17 +43,22 @@ from rat_hil.link.errors import (
 )
 from rat_hil.link.transport import DEFAULT_BAUD, SerialTransport, Transport
 from rat_hil.link.truth import TruthTracker
+from rat_hil.protocol.limits import WATCHDOG_TICKS_DEFAULT
 from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
 # firmware enums (firmware/protocol/rat_hil.xml)
 STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 RESULT_NAMES = {0: "ACCEPTED", 1: "DENIED", 2: "INVALID", 3: "UNSUPPORTED", 4: "NO_HANDSHAKE"}
 CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
-CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE = 8, 9, 10
+CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE, CMD_RESEND_STATE = 8, 9, 10, 11
 CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY, CAP_RX_TIMEOUT, CAP_ARM_SLEW = 32, 64, 128, 256, 512
+CAP_RESEND, CAP_SESSION, CAP_SIGNING = 1024, 2048, 4096
+#: RAT_FLAG bits of RAT_INFO.flags
+FLAG_HANDSHAKE, FLAG_PAIRED = 2048, 16384
 _CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last",
          CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth", CAP_POLICY: "policy",
-         CAP_RX_TIMEOUT: "rx_timeout", CAP_ARM_SLEW: "arm_slew"}  # fmt: skip
+         CAP_RX_TIMEOUT: "rx_timeout", CAP_ARM_SLEW: "arm_slew", CAP_RESEND: "resend_state",
+         CAP_SESSION: "session", CAP_SIGNING: "signing"}  # fmt: skip
 #: RobotInfo.capabilities entry of a firmware configured for lockstep (RAT_CONFIG.lockstep)
 LOCKSTEP_ACTIVE = "lockstep_active"
 #: RAT_AUTO_ACTION.flags
@@ -90,6 +96,31 @@ def map_flags(fw_flags: int) -> int:
     return out
 
 
+#: what a firmware may report in RAT_INFO / RAT_CONFIG (docs/protocol.md): field -> (lo, hi)
+REPORTED_RANGES: dict[str, tuple[float, float]] = {
+    "tick_hz": (1.0, 10000.0), "n_step": (1, 16), "obs_mode": (0, len(OBS_MODES) - 1),
+    "state": (0, 3), "lockstep": (0, 1), "telemetry": (0, 1), "hil": (0, 1),
+}  # fmt: skip
+
+
+def check_reported(msg: Any, port: str) -> None:
+    """Refuse (LinkError, a handshake error) a RAT_INFO or RAT_CONFIG whose values are not
+    finite or out of their documented range, before anything uses them."""
+    bad = []
+    for name, (lo, hi) in REPORTED_RANGES.items():
+        if not hasattr(msg, name):
+            continue
+        v = float(getattr(msg, name))
+        if not (math.isfinite(v) and lo <= v <= hi):
+            bad.append(f"{name} {getattr(msg, name)!r} (valid {lo:g}..{hi:g})")
+    if bad:
+        raise LinkError(
+            f"firmware on {port!r} reported invalid values in {msg.get_type()}: "
+            + ", ".join(bad) + "; it is not a rat-hil firmware of this protocol, or it is "
+            "broken: reflash it"
+        )
+
+
 class LinkRobot(Robot):
     """The firmware over a byte transport. port: device path, pty path or pyserial URL."""
 
@@ -112,6 +143,7 @@ class LinkRobot(Robot):
         soft_start_clusters: int = 1,
         transport: Transport | None = None,
         on_text: Callable[[str], None] | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
         super().__init__()
         if soft_start_clusters < 1:
@@ -137,6 +169,7 @@ class LinkRobot(Robot):
         self.late_clusters = 0  # of those, held because our action came late (free running)
         self.flushes = 0  # 280-zero flushes written (firmware without RAT_CAP_RX_TIMEOUT)
         self.stalls = 0  # waits that stalled (a heartbeat was sent)
+        self.resent_actions = 0  # actions sent again after a stall (with RAT_CMD_RESEND_STATE)
         #: no answer for this long while armed: flush the firmware's parser (see _flush)
         self.stall_s = 0.05
         self._rtt: float | None = None  # smoothed step round trip (paced SITL, free running)
@@ -153,16 +186,18 @@ class LinkRobot(Robot):
         self.autonomous = False
         self.policy_id = ""  # RAT_INFO.policy_id of a firmware with an on-board policy
         self._cal = None
+        self._signing_key = signing_key
+        self._want = (n_step, obs_mode, watchdog_ticks)  # what every session configures
+        self._session_fresh = False  # a session is open and nothing has armed in it yet
         self.transport = transport or SerialTransport(port, baud)
         try:
             self.transport.open()
-            self._fw_info = self._handshake()
+            self._open_session()
             self._fw_caps = int(self._fw_info.capabilities)
             self.is_sitl = bool(int(self._fw_info.capabilities) & CAP_SITL)
             self._truth = bool(int(self._fw_info.capabilities) & CAP_SITL_TRUTH)
             if int(self._fw_info.capabilities) & CAP_POLICY:
                 self.policy_id = str(getattr(self._fw_info, "policy_id", "") or "")
-            self._config = self._configure(n_step, obs_mode, watchdog_ticks)
         except BaseException:
             self.transport.close()
             self._closed = True
@@ -237,6 +272,7 @@ class LinkRobot(Robot):
         *,
         armed: bool = False,
         stall_s: float | None = None,
+        on_stall: Callable[[], None] | None = None,
     ) -> Any:
         """The first inbox message that `accept`s, within a bounded time.
 
@@ -256,7 +292,8 @@ class LinkRobot(Robot):
                 raise LinkError(self._disarmed_message(what))
             now = time.monotonic()
             if now >= next_flush:
-                self._flush()  # the firmware may be stuck in a garbage frame: complete it
+                # the firmware may be stuck in a garbage frame, or a frame was lost
+                (on_stall or self._flush)()
                 next_flush = now + stall
             left = deadline - now
             if left <= 0:
@@ -288,12 +325,64 @@ class LinkRobot(Robot):
             self.transport.write(bytes(FLUSH_BYTES))
         self.keepalive()
 
-    def _send(self, name: str, **fields: Any) -> None:
+    def _require_link(self) -> None:
         if self.transport is None or not self.transport.is_open:
             raise LinkClosed(f"link to {self.port!r} is closed")
+
+    def _send(self, name: str, **fields: Any) -> None:
+        self._require_link()
         self.transport.write(self.codec.pack(name, **fields))
 
     # -- connect ----------------------------------------------------------------------------
+    def _open_session(self) -> None:
+        """HELLO (signed if the firmware is paired) and the configuration: a new session.
+
+        The firmware ends a session on every disarm, so reset() opens a new one each time;
+        nothing of an earlier session (configuration, watchdog) carries over.
+        """
+        self._fw_info = self._handshake()
+        if int(self._fw_info.capabilities) & CAP_SESSION and not self._session_opened(
+            self._fw_info
+        ):
+            self._fw_info = self._signed_handshake(self._fw_info)
+        self._config = self._configure(*self._want)
+        self._session_fresh = True
+
+    @staticmethod
+    def _session_opened(info: Any) -> bool:
+        return bool(int(getattr(info, "flags", 0)) & FLAG_HANDSHAKE)
+
+    def _signed_handshake(self, info: Any) -> Any:
+        """The firmware is paired (it identified itself but opened no session): sign."""
+        from rat_hil.link.keys import key_path, load_key
+
+        robot = int(info.robot_id)
+        if not int(info.flags) & FLAG_PAIRED:
+            raise LinkError(
+                f"firmware on {self.port!r} opened no session for our RAT_HELLO "
+                f"(flags {int(info.flags):#06x})"
+            )
+        if self.codec.signing:
+            raise LinkError(
+                f"firmware on {self.port!r} (robot {robot:08x}) refused our signed RAT_HELLO: "
+                f"it is paired with another key than {key_path(robot)}; pair it again "
+                f"(`rat-hil pair --port {self.port}`, needs the current key or an unpaired "
+                "robot)"
+            )
+        key = self._signing_key if self._signing_key is not None else load_key(robot)
+        if key is None:
+            raise LinkError(
+                f"firmware on {self.port!r} (robot {robot:08x}) is paired: it only obeys "
+                f"signed frames, and this host has no key for it ({key_path(robot)} is "
+                f"missing): run `rat-hil pair --port {self.port}` on the host that holds the "
+                "key, or copy that key here"
+            )
+        self.codec.setup_signing(key)
+        info = self._handshake()
+        if not self._session_opened(info):
+            self._signed_handshake(info)  # raises: the key does not match
+        return info
+
     def _handshake(self) -> Any:
         nonce = int(time.monotonic_ns() & 0xFFFFFFFF)
         deadline = time.monotonic() + self.connect_timeout_s
@@ -323,6 +412,7 @@ class LinkRobot(Robot):
             raise LinkError(
                 f"firmware reports {info.servo_count} servos; this host drives {N_SERVOS}"
             )
+        check_reported(info, self.port)
         return info
 
     def _command(
@@ -352,10 +442,11 @@ class LinkRobot(Robot):
                 f"firmware on {self.port!r} is in FAULT{why}; clear it deliberately "
                 "(RAT_CMD_CLEAR_FAULT) after fixing the cause"
             )
-        if int(info.state) != 0:
+        if int(info.state) != 0 and not int(info.capabilities) & CAP_SESSION:
             self._command(CMD_DISARM, "DISARM")  # a previous session left it armed
         n = int(info.n_step) if n_step is None else int(n_step)
-        wd = int(info.watchdog_ticks) if watchdog_ticks is None else int(watchdog_ticks)
+        # set explicitly in every session: never a value an earlier session left behind
+        wd = WATCHDOG_TICKS_DEFAULT if watchdog_ticks is None else int(watchdog_ticks)
         # (lockstep ticks inside a cluster do not count towards the watchdog: any wd works)
         if self.arm_slew_us and not int(info.capabilities) & CAP_ARM_SLEW:
             raise FirmwareRefused(f"firmware on {self.port!r} cannot slew the arm "
@@ -381,7 +472,9 @@ class LinkRobot(Robot):
                 f"obs_mode={mode} watchdog_ticks={wd}: "
                 f"{RESULT_NAMES.get(int(ack.result), ack.result)}"
             )
-        return self._wait(lambda m: m.get_type() == "RAT_CONFIG", "RAT_CONFIG")
+        config = self._wait(lambda m: m.get_type() == "RAT_CONFIG", "RAT_CONFIG")
+        check_reported(config, self.port)
+        return config
 
     # -- the Robot interface ----------------------------------------------------------------
     def reset(self, seed: int | None = None) -> ClusterState:
@@ -397,6 +490,9 @@ class LinkRobot(Robot):
             self._command(CMD_DISARM, "DISARM")
             self._armed = False
         self.autonomous = False  # a disarm ends autonomous mode
+        if not self._session_fresh and self._fw_caps & CAP_SESSION:
+            self._open_session()  # the disarm (or the watchdog) ended the last session
+        self._session_fresh = False
         self._inbox.clear()
         self.truth.clear()
         if seed is not None and self.is_sitl:
@@ -498,7 +594,6 @@ class LinkRobot(Robot):
 
     def _exchange(self, action: np.ndarray) -> ClusterState:
         cid = self._cluster_id
-        self._send("rat_action", cluster_id=cid, action=[float(v) for v in action.astype(_F32)])
 
         def mine(m: Any) -> bool:
             if m.get_type() != "RAT_CLUSTER_STATE":
@@ -510,13 +605,37 @@ class LinkRobot(Robot):
                 return False
             return True
 
+        frame = self.codec.message("rat_action", cluster_id=cid,
+                                   action=[float(v) for v in action.astype(_F32)])  # fmt: skip
+        self._require_link()
+        self.transport.write(self.codec.encode(frame))
+
+        def recover() -> None:
+            """A stall: our action or its cluster state was lost. Send the action again (the
+            firmware drops it as repeated if it has it: same cluster id) and ask for the last
+            cluster state again (RAT_CMD_RESEND_STATE), so a lost frame costs one stall, not
+            the link timeout."""
+            self._flush()
+            self.resent_actions += 1
+            self.transport.write(self.codec.encode(frame))
+            if self._fw_caps & CAP_RESEND:
+                self._send("rat_command", command=CMD_RESEND_STATE, param=0)
+
         t0 = time.monotonic()
         # a cluster state normally comes after one round trip; stalling past that by 30 ms
         # means a swallowed frame, and the flush must come well inside the watchdog period
         stall = self.stall_s if self._rtt is None else max(self.stall_s, self._rtt + 0.03)
-        msg = self._wait(mine, f"RAT_CLUSTER_STATE for cluster {cid}", armed=True, stall_s=stall)
+        # ... and always well inside the watchdog period, which silence would trip
+        wd = int(self._config.watchdog_ticks)
+        if wd:
+            stall = min(stall, 0.4 * wd / float(self._fw_info.tick_hz))
+        resent = self.resent_actions
+        msg = self._wait(mine, f"RAT_CLUSTER_STATE for cluster {cid}", armed=True, stall_s=stall,
+                         on_stall=recover)  # fmt: skip
         rtt = time.monotonic() - t0
-        self._rtt = rtt if self._rtt is None else 0.8 * self._rtt + 0.2 * min(rtt, 2 * self._rtt)
+        if self.resent_actions == resent:  # a recovered step says nothing about the link
+            self._rtt = (rtt if self._rtt is None
+                         else 0.8 * self._rtt + 0.2 * min(rtt, 2 * self._rtt))  # fmt: skip
         self._cluster_id = (cid + 1) & 0xFFFFFFFF
         self.last_firmware_flags = int(msg.flags)
         return self._cluster_state(msg)
@@ -539,14 +658,19 @@ class LinkRobot(Robot):
     def _truth_of(self, state: Any) -> dict[str, np.ndarray]:
         """The RAT_SITL_TRUTH that follows this cluster state (bounded wait; {} if none)."""
         deadline = time.monotonic() + min(TRUTH_WAIT_S, self.timeout_s)
+        next_keepalive = time.monotonic() + self.stall_s
         while True:
             found = self.truth.take(int(state.cluster_id), int(state.tick))
             if found is not None:
                 return found
-            left = deadline - time.monotonic()
+            now = time.monotonic()
+            left = deadline - now
             if left <= 0:
                 self.truth_missing += 1
                 return {}
+            if now >= next_keepalive:  # a lost truth frame must not starve the watchdog
+                self.keepalive()
+                next_keepalive = now + self.stall_s
             self._poll(min(left, 0.02))
 
     def _telemetry(self, m: Any) -> None:

@@ -50,6 +50,17 @@ static int runtime_config_valid(const ratfw_config_t *c)
            c->hil <= 1u;
 }
 
+/* A watchdog the link may set: the range, or 0 (off) in a debug build only. */
+static int watchdog_settable(uint16_t ticks)
+{
+#ifdef RATFW_ALLOW_WATCHDOG_OFF
+    if (ticks == 0u) {
+        return 1;
+    }
+#endif
+    return ticks >= RATFW_WATCHDOG_TICKS_MIN && ticks <= RATFW_WATCHDOG_TICKS_MAX;
+}
+
 static int config_valid(const ratfw_config_t *c)
 {
     return isfinite(c->tick_hz) && c->tick_hz >= 1.0f && c->tick_hz <= 10000.0f &&
@@ -221,10 +232,47 @@ static void do_disarm(ratfw_t *fw)
     drop_run(fw);
 }
 
+/* Close the session: nothing of it survives into the next one (the runtime configuration
+   returns to the port's, a pending SITL reset and the last cluster state are dropped). The
+   robot is disarmed unless it is in FAULT (which stays until cleared in a new session). */
+static void end_session(ratfw_t *fw)
+{
+    const ratfw_config_t *b = &fw->boot_cfg;
+    if (armed_or_running(fw)) {
+        do_disarm(fw);
+    }
+    memset(&fw->session, 0, sizeof fw->session);
+    fw->cfg.watchdog_ticks = b->watchdog_ticks;
+    fw->cfg.arm_slew_us = b->arm_slew_us;
+    fw->cfg.n_step = b->n_step;
+    fw->cfg.obs_mode = b->obs_mode;
+    fw->cfg.lockstep = b->lockstep;
+    fw->cfg.telemetry = b->telemetry;
+    fw->cfg.hil = b->hil;
+    ratfw_cluster_init(&fw->cluster, fw->cfg.obs_mode);
+    fw->sitl_reset = 0u;
+    fw->hil_pending = 0u;
+    memset(&fw->last_cluster, 0, sizeof fw->last_cluster);
+}
+
+static void open_session(ratfw_t *fw, uint32_t nonce, uint8_t sysid, uint8_t compid,
+                         uint8_t link_id)
+{
+    end_session(fw);
+    fw->session.open = 1u;
+    fw->session.nonce = nonce;
+    fw->session.sysid = sysid;
+    fw->session.compid = compid;
+    fw->session.link_id = link_id;
+    fw->since_rx = 0u;
+    fw->cnt.sessions++;
+}
+
 static void do_fault(ratfw_t *fw, uint8_t code, const char *why)
 {
     char text[50];
     uint32_t p;
+    end_session(fw);
     fw->state = (uint8_t)RATFW_STATE_FAULT;
     fw->fault = code;
     outputs_off(fw);
@@ -248,6 +296,7 @@ static void do_arm(ratfw_t *fw)
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
         fw->action[i] = 0.0f;
     }
+    memset(&fw->last_cluster, 0, sizeof fw->last_cluster);
     drop_run(fw);
     ratfw_cluster_reset(&fw->cluster);
     fw->slewing = 0u;
@@ -261,13 +310,42 @@ static void watchdog_trip(ratfw_t *fw)
     uint32_t p;
     fw->cnt.watchdog_trips++;
     fw->latched_flags = (uint16_t)(fw->latched_flags | RATFW_FLAG_WATCHDOG);
-    do_disarm(fw);
+    end_session(fw); /* disarms: the host is gone, a new one must say hello */
     p = str_put(text, 0u, sizeof text, "watchdog: no host frame for ");
     p = str_put_u32(text, p, sizeof text, fw->since_rx);
     (void)str_put(text, p, sizeof text, " ticks, disarmed");
     ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
     ratfw_link_send_status(fw);
     ratfw_link_send_heartbeat(fw);
+}
+
+/* The firmware's own limits on a host action, whatever the host checked: each value clamped
+   to [-1, 1], then to within RATFW_MAX_DELTA_PER_TICK_MILLI / 1000 * n_step of the action
+   executed before (neutral after an arm). The calibration's angle and pulse limits follow in
+   ratfw_servo_map. The on-board policy is firmware code and is not limited here. */
+static uint16_t limit_host_action(ratfw_t *fw, float action[RATFW_N_SERVOS])
+{
+    const float d = (float)RATFW_MAX_DELTA_PER_TICK_MILLI / 1000.0f * (float)fw->cfg.n_step;
+    uint16_t flags = 0u;
+    uint32_t i;
+    for (i = 0u; i < RATFW_N_SERVOS; ++i) {
+        float prev = fw->action[i]; /* executed before: neutral (0) after an arm */
+        float a = action[i];
+        float lo = prev - d, hi = prev + d;
+        if (a < -1.0f || a > 1.0f) {
+            a = a < -1.0f ? -1.0f : 1.0f;
+            flags = (uint16_t)(flags | RATFW_FLAG_ACTION_CLAMPED);
+        }
+        if (a < lo || a > hi) {
+            a = a < lo ? lo : hi;
+            flags = (uint16_t)(flags | RATFW_FLAG_RATE_LIMITED);
+        }
+        action[i] = a;
+    }
+    if (flags & RATFW_FLAG_RATE_LIMITED) {
+        fw->cnt.rate_limited++;
+    }
+    return flags;
 }
 
 /* Take the pending action at a cluster boundary. */
@@ -278,6 +356,9 @@ static void take_action(ratfw_t *fw)
     if (fw->pend_rejected) {
         flags = (uint16_t)(flags | RATFW_FLAG_ACTION_REJECTED);
     } else {
+        if (!fw->pend_auto) {
+            flags = (uint16_t)(flags | limit_host_action(fw, fw->pend_action));
+        }
         memcpy(fw->action, fw->pend_action, sizeof fw->action);
     }
     fw->action_id = fw->pend_id;
@@ -388,7 +469,7 @@ static void auto_after_cluster(ratfw_t *fw)
     ratfw_link_send_auto_action(fw, cs, fw->autonomous.state, next, (uint8_t)f,
                                 fw->autonomous.steps);
     if (f & (RATFW_AUTO_FALLEN | RATFW_AUTO_TRAPPED)) {
-        do_disarm(fw);
+        end_session(fw); /* disarms */
         ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_WARNING,
                                    (f & RATFW_AUTO_FALLEN) ? "auto: fallen, disarmed"
                                                            : "auto: trapped, disarmed");
@@ -440,6 +521,7 @@ int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
     memset(fw, 0, sizeof *fw);
     c.port_caps &= (uint32_t)RATFW_PORT_CAPS_MASK;
     fw->cfg = c;
+    fw->boot_cfg = c;
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
         ratfw_servo_cal_default(&fw->cal[i]);
     }
@@ -479,6 +561,9 @@ int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out)
     if (fw->cfg.watchdog_ticks != 0u && armed_or_running(fw) &&
         fw->since_rx >= (uint32_t)fw->cfg.watchdog_ticks) {
         watchdog_trip(fw);
+    } else if (fw->session.open && fw->since_rx >= RATFW_SESSION_IDLE_FRAMES &&
+               !armed_or_running(fw)) {
+        end_session(fw); /* link loss while disarmed */
     }
     if (fw->hb_countdown <= 1u) {
         fw->hb_countdown = heartbeat_period(fw);
@@ -659,11 +744,23 @@ size_t ratfw_tx_pop(ratfw_t *fw, uint8_t *buf, size_t cap)
 int ratfw_hello(ratfw_t *fw, uint16_t protocol_version)
 {
     if (protocol_version == (uint16_t)RATFW_PROTOCOL_VERSION) {
-        fw->handshake = 1u;
+        open_session(fw, 0u, 0u, 0u, 0u);
         return (int)RATFW_RESULT_ACCEPTED;
     }
-    fw->handshake = 0u;
+    end_session(fw);
     return (int)RATFW_RESULT_INVALID;
+}
+
+void ratfw_session_end(ratfw_t *fw)
+{
+    if (fw != NULL) {
+        end_session(fw);
+    }
+}
+
+int ratfw_session_open(const ratfw_t *fw)
+{
+    return fw != NULL && fw->session.open;
 }
 
 int ratfw_command(ratfw_t *fw, uint8_t cmd)
@@ -678,7 +775,7 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
         if (fw->state == (uint8_t)RATFW_STATE_FAULT || fw->state == (uint8_t)RATFW_STATE_RUNNING) {
             return (int)RATFW_RESULT_DENIED;
         }
-        if (!fw->handshake) {
+        if (!fw->session.open) {
             return (int)RATFW_RESULT_NO_HANDSHAKE;
         }
         if (fw->state == (uint8_t)RATFW_STATE_DISARMED) {
@@ -694,6 +791,7 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
             do_disarm(fw);
             ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "disarmed");
         }
+        end_session(fw); /* a disarm ends the session */
         return (int)RATFW_RESULT_ACCEPTED;
     case RATFW_CMD_CLEAR_FAULT:
         if (fw->state == (uint8_t)RATFW_STATE_FAULT) {
@@ -709,6 +807,9 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
     case RATFW_CMD_GET_CONFIG:
     case RATFW_CMD_GET_STATUS:
         return (int)RATFW_RESULT_ACCEPTED;
+    case RATFW_CMD_RESEND_STATE:
+        return fw->last_cluster.n_ticks > 0u ? (int)RATFW_RESULT_ACCEPTED
+                                             : (int)RATFW_RESULT_DENIED;
     case RATFW_CMD_RESET_COUNTERS:
         memset(&fw->cnt, 0, sizeof fw->cnt);
         return (int)RATFW_RESULT_ACCEPTED;
@@ -751,7 +852,7 @@ int ratfw_set_config(ratfw_t *fw, const ratfw_config_t *cfg)
     if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
         return (int)RATFW_RESULT_DENIED;
     }
-    if (!runtime_config_valid(cfg)) {
+    if (!runtime_config_valid(cfg) || !watchdog_settable(cfg->watchdog_ticks)) {
         return (int)RATFW_RESULT_INVALID;
     }
     fw->cfg.n_step = cfg->n_step;
@@ -842,12 +943,77 @@ void ratfw_core_on_seq_event(ratfw_t *fw, uint32_t skipped, uint32_t repeated)
     fw->event_flags = (uint16_t)(fw->event_flags | RATFW_FLAG_SEQ_GAP);
 }
 
-void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce)
+void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce,
+                         const ratfw_sender_t *from)
 {
-    if (ratfw_hello(fw, protocol_version) != (int)RATFW_RESULT_ACCEPTED) {
+    if (!from->authentic) {
+        /* paired and not correctly signed: identify ourselves (RAT_INFO, flag PAIRED), but
+           open no session and leave the current one alone */
+    } else if (protocol_version == (uint16_t)RATFW_PROTOCOL_VERSION) {
+        open_session(fw, nonce, from->sysid, from->compid, from->link_id);
+    } else {
+        end_session(fw);
         ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, "hello: protocol mismatch");
     }
     ratfw_link_send_info(fw, nonce);
+}
+
+int ratfw_core_from_host(const ratfw_t *fw, const ratfw_sender_t *from)
+{
+    const ratfw_session_t *s = &fw->session;
+    return from->authentic && s->open && from->sysid == s->sysid &&
+           from->compid == s->compid && from->link_id == s->link_id;
+}
+
+void ratfw_core_on_setup_signing(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN],
+                                 uint64_t timestamp, const ratfw_sender_t *from)
+{
+    uint8_t result = (uint8_t)RATFW_RESULT_ACCEPTED;
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        result = (uint8_t)RATFW_RESULT_DENIED;
+    } else if (fw->link.paired && !(from->authentic && from->is_signed)) {
+        result = (uint8_t)RATFW_RESULT_DENIED; /* re-keying needs the current key */
+    } else {
+        uint64_t ts = ratfw_signing_timestamp(fw);
+        ratfw_set_signing_key(fw, key, timestamp > ts ? timestamp : ts);
+        fw->key_changed = 1u;
+        end_session(fw);
+        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO,
+                                   fw->link.paired ? "signing: paired" : "signing: unpaired");
+    }
+    ratfw_link_send_ack(fw, (uint8_t)RATFW_CMD_SETUP_SIGNING, result);
+}
+
+void ratfw_set_signing_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp)
+{
+    if (fw != NULL && key != NULL) {
+        ratfw_link_set_key(fw, key, timestamp);
+    }
+}
+
+int ratfw_take_signing_key(ratfw_t *fw, uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp)
+{
+    if (fw == NULL || !fw->key_changed) {
+        return 0;
+    }
+    fw->key_changed = 0u;
+    if (key != NULL) {
+        memcpy(key, fw->link.signing.secret_key, RATFW_KEY_LEN);
+    }
+    if (timestamp != NULL) {
+        *timestamp = fw->link.signing.timestamp;
+    }
+    return 1;
+}
+
+uint64_t ratfw_signing_timestamp(const ratfw_t *fw)
+{
+    return fw == NULL ? 0u : fw->link.signing.timestamp;
+}
+
+int ratfw_paired(const ratfw_t *fw)
+{
+    return fw != NULL && fw->link.paired;
 }
 
 int ratfw_sitl_take_reset(ratfw_t *fw, uint32_t *seed)
@@ -871,6 +1037,8 @@ void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param)
             ratfw_link_send_config(fw);
         } else if (command == (uint8_t)RATFW_CMD_GET_STATUS) {
             ratfw_link_send_status(fw);
+        } else if (command == (uint8_t)RATFW_CMD_RESEND_STATE) {
+            ratfw_link_send_cluster_state(fw, &fw->last_cluster);
         }
     }
 }
@@ -941,8 +1109,11 @@ uint16_t ratfw_flags(const ratfw_t *fw)
     if (fw->cfg.lockstep) {
         f = (uint16_t)(f | RATFW_FLAG_LOCKSTEP);
     }
-    if (fw->handshake) {
+    if (fw->session.open) {
         f = (uint16_t)(f | RATFW_FLAG_HANDSHAKE);
+    }
+    if (fw->link.paired) {
+        f = (uint16_t)(f | RATFW_FLAG_PAIRED);
     }
     if (fw->auto_mode) {
         f = (uint16_t)(f | RATFW_FLAG_AUTONOMOUS);

@@ -9,6 +9,8 @@
 
 /* ---- implemented by the transport -------------------------------------------------------- */
 void ratfw_link_init(ratfw_t *fw);
+/** Set the signing key (all zero: unpaired) and the newest timestamp seen. */
+void ratfw_link_set_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp);
 size_t ratfw_link_rx(ratfw_t *fw, const uint8_t *bytes, size_t n);
 /** Once per frame (ratfw_tick_begin): ages a partial frame and drops it when it is too old
  *  (RATFW_RX_PARTIAL_FRAMES), re-parsing its bytes; returns the frames that recovered. */
@@ -29,11 +31,24 @@ void ratfw_link_send_auto_action(ratfw_t *fw, const ratfw_cluster_state_t *cs,
                                  uint8_t flags, uint32_t steps);
 
 /* ---- implemented by the core, called by the transport ------------------------------------- */
+/** Who sent a frame, as the transport established it. */
+typedef struct ratfw_sender {
+    uint8_t sysid;
+    uint8_t compid;
+    uint8_t link_id;   /**< signing link id (0 if unsigned) */
+    uint8_t is_signed; /**< the frame carried a signature */
+    uint8_t authentic; /**< unpaired, or signed with our key and newer than its stream */
+} ratfw_sender_t;
+/** 1 if the frame comes from the session's host (authentic, same ids and link id). */
+int ratfw_core_from_host(const ratfw_t *fw, const ratfw_sender_t *from);
+void ratfw_core_on_setup_signing(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN],
+                                 uint64_t timestamp, const ratfw_sender_t *from);
 /** A valid frame from the host arrived (feeds the watchdog). */
 void ratfw_core_on_host_frame(ratfw_t *fw);
 /** Sequence-number anomalies of host frames. */
 void ratfw_core_on_seq_event(ratfw_t *fw, uint32_t skipped, uint32_t repeated);
-void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce);
+void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce,
+                         const ratfw_sender_t *from);
 void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param);
 void ratfw_core_on_config_set(ratfw_t *fw, const ratfw_config_t *cfg);
 /** repeated: the frame had the same sequence number as the host's previous frame. */

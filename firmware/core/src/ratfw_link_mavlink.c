@@ -69,6 +69,18 @@ RATFW_SAME(cap_policy, RATFW_CAP_POLICY, RAT_CAP_POLICY);
 RATFW_SAME(sev_err, RATFW_SEV_ERROR, RAT_SEVERITY_ERROR);
 RATFW_SAME(sev_info, RATFW_SEV_INFO, RAT_SEVERITY_INFO);
 RATFW_SAME(frame_max, RATFW_LINK_FRAME_MAX, MAVLINK_MAX_PACKET_LEN);
+RATFW_SAME(wd_min, RATFW_WATCHDOG_TICKS_MIN, RAT_WATCHDOG_TICKS_MIN);
+RATFW_SAME(wd_max, RATFW_WATCHDOG_TICKS_MAX, RAT_WATCHDOG_TICKS_MAX);
+RATFW_SAME(wd_default, RATFW_WATCHDOG_TICKS_DEFAULT, RAT_WATCHDOG_TICKS_DEFAULT);
+RATFW_SAME(max_delta, RATFW_MAX_DELTA_PER_TICK_MILLI, RAT_MAX_DELTA_PER_TICK_MILLI);
+RATFW_SAME(f_paired, RATFW_FLAG_PAIRED, RAT_FLAG_PAIRED);
+RATFW_SAME(f_rate, RATFW_FLAG_RATE_LIMITED, RAT_FLAG_RATE_LIMITED);
+RATFW_SAME(c_resend, RATFW_CMD_RESEND_STATE, RAT_CMD_RESEND_STATE);
+RATFW_SAME(c_signing, RATFW_CMD_SETUP_SIGNING, RAT_CMD_SETUP_SIGNING);
+RATFW_SAME(cap_resend, RATFW_CAP_RESEND_STATE, RAT_CAP_RESEND_STATE);
+RATFW_SAME(cap_session, RATFW_CAP_SESSION, RAT_CAP_SESSION);
+RATFW_SAME(cap_signing, RATFW_CAP_SIGNING, RAT_CAP_SIGNING);
+RATFW_SAME(key_len, RATFW_KEY_LEN, MAVLINK_MSG_RAT_SETUP_SIGNING_FIELD_SECRET_KEY_LEN);
 #ifdef RATFW_WITH_POLICY
 RATFW_SAME(auto_trapped, RATFW_AUTO_TRAPPED, RAT_AUTO_TRAPPED);
 RATFW_SAME(auto_fallen, RATFW_AUTO_FALLEN, RAT_AUTO_FALLEN);
@@ -91,6 +103,29 @@ static void send_msg(ratfw_t *fw)
 #define RATFW_IDS(fw) (fw)->cfg.system_id, (fw)->cfg.component_id, &(fw)->link.tx_status, \
                       &(fw)->link.tx_msg
 
+/* The standard HEARTBEAT (id 0, minimal.xml) beside our own, so that generic MAVLink tools
+   (mavutil, QGroundControl, MAVProxy) see the robot: a generic ground-rover-like vehicle with
+   no autopilot of theirs; base_mode says whether the servos are armed. */
+static void send_standard_heartbeat(ratfw_t *fw)
+{
+    mavlink_heartbeat_t h;
+    memset(&h, 0, sizeof h);
+    h.type = (uint8_t)MAV_TYPE_GENERIC;
+    h.autopilot = (uint8_t)MAV_AUTOPILOT_INVALID;
+    h.custom_mode = fw->state;
+    if (fw->state == (uint8_t)RATFW_STATE_ARMED || fw->state == (uint8_t)RATFW_STATE_RUNNING) {
+        h.base_mode = (uint8_t)(MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED);
+        h.system_status = (uint8_t)MAV_STATE_ACTIVE;
+    } else {
+        h.base_mode = (uint8_t)MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        h.system_status = fw->state == (uint8_t)RATFW_STATE_FAULT ? (uint8_t)MAV_STATE_CRITICAL
+                                                                   : (uint8_t)MAV_STATE_STANDBY;
+    }
+    h.mavlink_version = 3u;
+    (void)mavlink_msg_heartbeat_encode_status(RATFW_IDS(fw), &h);
+    send_msg(fw);
+}
+
 void ratfw_link_send_heartbeat(ratfw_t *fw)
 {
     mavlink_rat_heartbeat_t m;
@@ -101,6 +136,7 @@ void ratfw_link_send_heartbeat(ratfw_t *fw)
     m.state = fw->state;
     (void)mavlink_msg_rat_heartbeat_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
+    send_standard_heartbeat(fw);
 }
 
 void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce)
@@ -245,6 +281,14 @@ void ratfw_link_send_status(ratfw_t *fw)
     m.fault = fw->fault;
     m.rx_timeouts = c->rx_timeouts;
     m.repeated_actions = c->repeated_actions;
+    m.rx_unsigned = c->rx_unsigned;
+    m.rx_bad_signature = c->rx_bad_signature;
+    m.rx_replayed = c->rx_replayed;
+    m.rx_foreign = c->rx_foreign;
+    m.no_session = c->no_session;
+    m.rate_limited = c->rate_limited;
+    m.sessions = c->sessions;
+    m.unsigned_stops = c->unsigned_stops;
     (void)mavlink_msg_rat_status_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
@@ -315,17 +359,165 @@ static int track_seq(ratfw_t *fw, uint8_t seq)
     return repeated;
 }
 
+void ratfw_link_set_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp)
+{
+    ratfw_link_t *L = &fw->link;
+    uint32_t i;
+    uint8_t any = 0u;
+    for (i = 0u; i < RATFW_KEY_LEN; ++i) {
+        any = (uint8_t)(any | key[i]);
+    }
+    memcpy(L->signing.secret_key, key, RATFW_KEY_LEN);
+    L->signing.timestamp = timestamp;
+    L->signing.flags = 0u; /* verify only: our own frames go out unsigned */
+    L->signing.accept_unsigned_callback = NULL;
+    memset(&L->streams, 0, sizeof L->streams);
+    L->paired = any ? 1u : 0u;
+}
+
+/* Is the frame authentic? Unpaired: every frame is. Paired: it must carry a signature made
+   with our key (the MAVLink C library's SHA-256 check) and a timestamp newer than the last
+   one of its stream (sysid, compid, link id). A stream the firmware has not seen since boot
+   must also be newer than the newest timestamp seen at all (the library alone would accept
+   one up to a minute old: a replay right after a reboot). Counts what it refuses. */
+static int authenticate(ratfw_t *fw, const mavlink_message_t *msg, ratfw_sender_t *from)
+{
+    ratfw_link_t *L = &fw->link;
+    from->sysid = msg->sysid;
+    from->compid = msg->compid;
+    from->is_signed = (uint8_t)((msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u);
+    from->link_id = from->is_signed ? msg->signature[0] : 0u;
+    from->authentic = 0u;
+    if (!L->paired) {
+        from->authentic = 1u;
+        return 1;
+    }
+    if (!from->is_signed) {
+        fw->cnt.rx_unsigned++;
+        return 0;
+    }
+    {
+        uint64_t ts = 0u;
+        uint64_t newest = L->signing.timestamp; /* before the check moves it */
+        uint16_t i;
+        int known = 0;
+        for (i = 0u; i < 6u; ++i) {
+            ts |= (uint64_t)msg->signature[1u + i] << (8u * i);
+        }
+        for (i = 0u; i < L->streams.num_signing_streams && i < MAVLINK_MAX_SIGNING_STREAMS; ++i) {
+            const struct __mavlink_signing_stream *st = &L->streams.stream[i];
+            if (st->sysid == msg->sysid && st->compid == msg->compid &&
+                st->link_id == from->link_id) {
+                known = 1;
+            }
+        }
+        if (!mavlink_signature_check(&L->signing, &L->streams, msg)) {
+            if (L->signing.last_status == MAVLINK_SIGNING_STATUS_BAD_SIGNATURE) {
+                fw->cnt.rx_bad_signature++;
+            } else {
+                fw->cnt.rx_replayed++;
+            }
+            return 0;
+        }
+        if (!known && ts <= newest) {
+            /* correctly signed but not newer than what this firmware already saw */
+            L->streams.num_signing_streams--; /* forget the stream the check just added */
+            fw->cnt.rx_replayed++;
+            return 0;
+        }
+    }
+    from->authentic = 1u;
+    return 1;
+}
+
+enum frame_kind { KIND_READ, KIND_STOP, KIND_HELLO, KIND_PAIR, KIND_SESSION };
+
+/* What a frame may do, by message: read-only requests and stops are obeyed from anyone (a
+   stop fails safe); a hello opens a session; pairing has its own rule; everything else could
+   move the robot or change its configuration and is accepted from the session's host only. */
+static enum frame_kind frame_kind(const mavlink_message_t *msg)
+{
+    switch (msg->msgid) {
+    case MAVLINK_MSG_ID_RAT_HELLO:
+        return KIND_HELLO;
+    case MAVLINK_MSG_ID_RAT_SETUP_SIGNING:
+        return KIND_PAIR;
+    case MAVLINK_MSG_ID_RAT_CALIB_GET:
+        return KIND_READ;
+    case MAVLINK_MSG_ID_RAT_COMMAND: {
+        uint8_t cmd = mavlink_msg_rat_command_get_command(msg);
+        if (cmd == (uint8_t)RAT_CMD_GET_CONFIG || cmd == (uint8_t)RAT_CMD_GET_STATUS ||
+            cmd == (uint8_t)RAT_CMD_RESEND_STATE) {
+            return KIND_READ;
+        }
+        if (cmd == (uint8_t)RAT_CMD_DISARM || cmd == (uint8_t)RAT_CMD_FAULT) {
+            return KIND_STOP;
+        }
+        return KIND_SESSION;
+    }
+    default:
+        return KIND_SESSION; /* heartbeat (feeds the watchdog), actions, config, calibration */
+    }
+}
+
+/* A session-only request without a session: say so, so that a host knows to say hello. */
+static void refuse_no_session(ratfw_t *fw, const mavlink_message_t *msg)
+{
+    fw->cnt.no_session++;
+    switch (msg->msgid) {
+    case MAVLINK_MSG_ID_RAT_COMMAND:
+        ratfw_link_send_ack(fw, mavlink_msg_rat_command_get_command(msg),
+                            (uint8_t)RAT_RESULT_NO_HANDSHAKE);
+        break;
+    case MAVLINK_MSG_ID_RAT_CONFIG_SET:
+        ratfw_link_send_ack(fw, 0u, (uint8_t)RAT_RESULT_NO_HANDSHAKE);
+        break;
+    case MAVLINK_MSG_ID_RAT_CALIB_SET:
+        ratfw_link_send_calib(fw, mavlink_msg_rat_calib_set_get_servo(msg),
+                              (uint8_t)RAT_RESULT_NO_HANDSHAKE);
+        break;
+    default:
+        break;
+    }
+}
+
 static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
 {
-    int repeated;
-    if ((msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u || msg->sysid == fw->cfg.system_id) {
-        /* signing is not used on this link; our own system id is an echo */
+    int repeated = 0;
+    int host;
+    ratfw_sender_t from;
+    enum frame_kind kind;
+    if (msg->sysid == fw->cfg.system_id) { /* our own system id is an echo */
         fw->cnt.rx_ignored++;
         return;
     }
     fw->cnt.rx_frames++;
-    repeated = track_seq(fw, msg->seq);
-    ratfw_core_on_host_frame(fw);
+    if (msg->msgid == MAVLINK_MSG_ID_HEARTBEAT) { /* a generic MAVLink node: nothing to do */
+        fw->cnt.rx_ignored++;
+        return;
+    }
+    (void)authenticate(fw, msg, &from);
+    kind = frame_kind(msg);
+    host = ratfw_core_from_host(fw, &from);
+    if (kind == KIND_SESSION) {
+        if (!from.authentic) {
+            return; /* counted by authenticate() */
+        }
+        if (!fw->session.open) {
+            refuse_no_session(fw, msg);
+            return;
+        }
+        if (!host) {
+            fw->cnt.rx_foreign++;
+            return;
+        }
+    }
+    if (host) { /* only the session's host is tracked and feeds the watchdog */
+        repeated = track_seq(fw, msg->seq);
+        ratfw_core_on_host_frame(fw);
+    } else if (kind == KIND_STOP) {
+        fw->cnt.unsigned_stops++;
+    }
 
     switch (msg->msgid) {
     case MAVLINK_MSG_ID_RAT_HEARTBEAT:
@@ -333,7 +525,17 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
     case MAVLINK_MSG_ID_RAT_HELLO: {
         mavlink_rat_hello_t m;
         mavlink_msg_rat_hello_decode(msg, &m);
-        ratfw_core_on_hello(fw, m.protocol_version, m.nonce);
+        ratfw_core_on_hello(fw, m.protocol_version, m.nonce, &from);
+        if (ratfw_core_from_host(fw, &from)) { /* a new session: its first sequence number */
+            fw->link.have_seq = 0u;
+            (void)track_seq(fw, msg->seq);
+        }
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_SETUP_SIGNING: {
+        mavlink_rat_setup_signing_t m;
+        mavlink_msg_rat_setup_signing_decode(msg, &m);
+        ratfw_core_on_setup_signing(fw, m.secret_key, m.initial_timestamp, &from);
         break;
     }
     case MAVLINK_MSG_ID_RAT_COMMAND: {

@@ -41,6 +41,22 @@ extern "C" {
 #define RATFW_TICK_HZ_DEFAULT 60.0f
 /** Default watchdog timeout; converted to ticks (rounded up) by ratfw_config_default(). */
 #define RATFW_WATCHDOG_MS_DEFAULT 250u
+/** Watchdog range the link may set (RAT_CONFIG_SET), in ticks; equal to the dialect's
+ *  RAT_WATCHDOG_TICKS_MIN/MAX/DEFAULT (checked at compile time in ratfw_link_mavlink.c).
+ *  0 (off) is accepted from the link only in a debug build (RATFW_ALLOW_WATCHDOG_OFF); a
+ *  port's own init configuration may use 0 (a harness that calls the API without a link). */
+#define RATFW_WATCHDOG_TICKS_MIN 2u
+#define RATFW_WATCHDOG_TICKS_MAX 30u
+#define RATFW_WATCHDOG_TICKS_DEFAULT 15u
+/** Firmware's own change limit of host actions: |a - previous| <= this / 1000 * n_step per
+ *  cluster and servo (0.2 per tick: twice the hobby servos' speed, the host's default).
+ *  Equal to the dialect's RAT_MAX_DELTA_PER_TICK_MILLI. */
+#define RATFW_MAX_DELTA_PER_TICK_MILLI 200u
+/** A session with no frame from its host for this many frames while DISARMED ends (link
+ *  loss; while armed the watchdog ends it much sooner). 30 s at 60 Hz. */
+#define RATFW_SESSION_IDLE_FRAMES 1800u
+/** Length of the MAVLink 2 signing key. */
+#define RATFW_KEY_LEN 32u
 /** Consecutive non-finite sensor samples that fault an armed or running firmware. */
 #define RATFW_SENSOR_FAULT_TICKS 5u
 /** A partial frame is dropped (and its bytes after the start byte re-parsed) at the
@@ -80,7 +96,9 @@ enum ratfw_flag {
     RATFW_FLAG_TX_OVERFLOW = 1u << 10,
     RATFW_FLAG_HANDSHAKE = 1u << 11,
     RATFW_FLAG_AUTONOMOUS = 1u << 12,
-    RATFW_FLAG_ACTION_REPEATED = 1u << 13
+    RATFW_FLAG_ACTION_REPEATED = 1u << 13,
+    RATFW_FLAG_PAIRED = 1u << 14,      /**< a signing key is set: unsigned frames refused */
+    RATFW_FLAG_RATE_LIMITED = 1u << 15 /**< the firmware's change limit limited the action */
 };
 
 enum ratfw_cmd {
@@ -93,7 +111,9 @@ enum ratfw_cmd {
     RATFW_CMD_RESET_COUNTERS = 7,
     RATFW_CMD_SITL_RESET = 8, /**< SITL only: seed (param) of the next arm's twin episode */
     RATFW_CMD_AUTO_ENTER = 9, /**< the on-board policy chooses the actions */
-    RATFW_CMD_AUTO_LEAVE = 10 /**< the host's actions count again */
+    RATFW_CMD_AUTO_LEAVE = 10, /**< the host's actions count again */
+    RATFW_CMD_RESEND_STATE = 11, /**< send the last cluster state again */
+    RATFW_CMD_SETUP_SIGNING = 12 /**< ack command of RAT_SETUP_SIGNING (not a RAT_COMMAND) */
 };
 
 enum ratfw_result {
@@ -121,12 +141,16 @@ enum ratfw_cap {
     RATFW_CAP_SITL_TRUTH = 1u << 6, /**< set by the SITL port: it sends RAT_SITL_TRUTH */
     RATFW_CAP_POLICY = 1u << 7,     /**< built with an on-board policy (RATFW_WITH_POLICY) */
     RATFW_CAP_RX_TIMEOUT = 1u << 8, /**< partial frames time out (RATFW_RX_PARTIAL_FRAMES) */
-    RATFW_CAP_ARM_SLEW = 1u << 9    /**< arm slews to neutral (ratfw_config_t.arm_slew_us) */
+    RATFW_CAP_ARM_SLEW = 1u << 9,   /**< arm slews to neutral (ratfw_config_t.arm_slew_us) */
+    RATFW_CAP_RESEND_STATE = 1u << 10, /**< RATFW_CMD_RESEND_STATE */
+    RATFW_CAP_SESSION = 1u << 11,      /**< sessions bound to the host that said hello */
+    RATFW_CAP_SIGNING = 1u << 12       /**< MAVLink 2 signing (RAT_SETUP_SIGNING) */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
-     RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW)
+     RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW | RATFW_CAP_RESEND_STATE |  \
+     RATFW_CAP_SESSION | RATFW_CAP_SIGNING)
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
@@ -210,11 +234,32 @@ typedef struct ratfw_counters {
     uint32_t auto_nan;         /**< on-board policy outputs that were not finite */
     uint32_t rx_timeouts;      /**< partial frames dropped by the timeout (in rx_errors too) */
     uint32_t repeated_actions; /**< repeated RAT_ACTIONs dropped */
+    uint32_t rx_unsigned;      /**< unsigned frames refused while paired */
+    uint32_t rx_bad_signature; /**< signed frames with a wrong signature */
+    uint32_t rx_replayed;      /**< correctly signed frames with an old timestamp (replays) */
+    uint32_t rx_foreign;       /**< valid frames from a sender other than the session's host */
+    uint32_t no_session;       /**< session-only requests refused: no session open */
+    uint32_t rate_limited;     /**< clusters whose host action the change limit limited */
+    uint32_t sessions;         /**< sessions opened */
+    uint32_t unsigned_stops;   /**< DISARM / FAULT obeyed from outside the session */
 } ratfw_counters_t;
+
+/** The session: opened by a RAT_HELLO (signed, if paired), bound to its sender; ARM, actions,
+ *  configuration and calibration are accepted inside it only. Ends on disarm, fault, the
+ *  watchdog, link loss (RATFW_SESSION_IDLE_FRAMES) or a new HELLO; nothing of it survives. */
+typedef struct ratfw_session {
+    uint32_t nonce;  /**< of the HELLO that opened it */
+    uint8_t open;
+    uint8_t sysid;   /**< the host's MAVLink system id */
+    uint8_t compid;  /**< and component id */
+    uint8_t link_id; /**< signing link id of its frames (0 unsigned) */
+} ratfw_session_t;
 
 /** The whole firmware state. Caller-owned; treat the fields as private. */
 typedef struct ratfw {
     ratfw_config_t cfg;
+    ratfw_config_t boot_cfg; /**< the port's configuration: what every session starts from */
+    ratfw_session_t session;
     ratfw_servo_cal_t cal[RATFW_N_SERVOS];
     ratfw_cluster_t cluster;
     ratfw_counters_t cnt;
@@ -245,7 +290,7 @@ typedef struct ratfw {
     uint8_t have_action;    /**< 1 once an action ran since arm */
     uint8_t state;
     uint8_t fault;
-    uint8_t handshake;      /**< 1 after a RAT_HELLO with our protocol version */
+    uint8_t key_changed;    /**< 1: a new signing key waits for the port (ratfw_take_key) */
     uint8_t tick_open;      /**< 1 between tick_begin and tick_end */
     uint8_t tick_clustered; /**< the open tick belongs to a cluster */
     uint8_t hil_pending;
@@ -304,8 +349,25 @@ size_t ratfw_tx_pop(ratfw_t *fw, uint8_t *buf, size_t cap);
 size_t ratfw_tx_pending(const ratfw_t *fw);
 
 /* ---- logical messages as direct calls (the link uses them; so may ports and tests) ----- */
-/** RAT_HELLO: records the handshake if the version matches. Returns RATFW_RESULT_*. */
+/** RAT_HELLO as a direct call: opens a session (for the port itself, system id 0) if the
+ *  version matches, ending any previous one. Returns RATFW_RESULT_*. */
 int ratfw_hello(ratfw_t *fw, uint16_t protocol_version);
+/** End the session (disarms; the configuration returns to the port's). */
+void ratfw_session_end(ratfw_t *fw);
+/** 1 while a session is open. */
+int ratfw_session_open(const ratfw_t *fw);
+
+/* ---- signing (the port stores the key: SITL a file, MCU flash) ---------------------------- */
+/** Load the key at boot (from the port's storage) with the newest timestamp it saw; an all-zero
+ *  key unpairs. From then on only frames signed with it open sessions and act in them. */
+void ratfw_set_signing_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp);
+/** Port: take a key set by RAT_SETUP_SIGNING since the last call (1, and the key and timestamp
+ *  to store), else 0. */
+int ratfw_take_signing_key(ratfw_t *fw, uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp);
+/** The newest signing timestamp seen (the port persists it: replays after a reboot). */
+uint64_t ratfw_signing_timestamp(const ratfw_t *fw);
+/** 1 if a signing key is set. */
+int ratfw_paired(const ratfw_t *fw);
 /** RAT_COMMAND (without the ACK frame), param 0. Returns RATFW_RESULT_*. */
 int ratfw_command(ratfw_t *fw, uint8_t cmd);
 /** RAT_COMMAND with its parameter (RATFW_CMD_SITL_RESET: the seed). */

@@ -38,6 +38,9 @@ typedef struct ratfw_link {
     uint16_t cand_len;
     uint16_t requeue_len;
     uint16_t requeue_pos;
+    mavlink_signing_t signing;          /**< key and newest timestamp (MAVLink 2 signing) */
+    mavlink_signing_streams_t streams;  /**< per-sender timestamps: replays are refused */
+    uint8_t paired;    /**< 1: a key is set, frames must be signed with it */
     uint8_t cand_age;  /**< frames (ratfw_tick_begin) since the candidate's start byte */
     uint8_t last_seq;  /**< sequence number of the last host frame */
     uint8_t have_seq;  /**< 1 once a host frame was seen */

@@ -1,0 +1,73 @@
+"""Per-robot MAVLink 2 signing keys on the host (`rat-hil pair` writes them, LinkRobot reads them).
+
+A key lives in the user's data directory (platformdirs), one directory per robot, beside the
+robot's calibration: ``<data dir>/robots/<robot id, 8 hex digits>/signing.key`` (32 bytes,
+mode 0600). ``$RAT_HIL_DATA_DIR`` replaces the data directory (tests, several users on one
+machine). The SITL reports robot id 0, so every SITL shares ``robots/00000000``.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import time
+from pathlib import Path
+
+#: Length of a MAVLink 2 signing key.
+KEY_LEN = 32
+#: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
+_EPOCH_2015 = 1420070400
+DATA_DIR_ENV = "RAT_HIL_DATA_DIR"
+
+
+def data_dir() -> Path:
+    env = os.environ.get(DATA_DIR_ENV)
+    if env:
+        return Path(env)
+    import platformdirs
+
+    return Path(platformdirs.user_data_dir("rat-hil", appauthor=False))
+
+
+def robot_dir(robot_id: int) -> Path:
+    """Where this host keeps what belongs to one robot (signing key, calibration)."""
+    return data_dir() / "robots" / f"{int(robot_id) & 0xFFFFFFFF:08x}"
+
+
+def key_path(robot_id: int) -> Path:
+    return robot_dir(robot_id) / "signing.key"
+
+
+def load_key(robot_id: int) -> bytes | None:
+    """The key this host paired with the robot, or None."""
+    path = key_path(robot_id)
+    try:
+        key = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    if len(key) != KEY_LEN:
+        raise ValueError(f"{path} is not a signing key ({len(key)} bytes, expected {KEY_LEN})")
+    return key
+
+
+def save_key(robot_id: int, key: bytes) -> Path:
+    """Store a key (owner read/write only), atomically."""
+    if len(key) != KEY_LEN:
+        raise ValueError(f"a signing key has {KEY_LEN} bytes, got {len(key)}")
+    path = key_path(robot_id)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(key)
+    os.replace(tmp, path)
+    return path
+
+
+def new_key() -> bytes:
+    return secrets.token_bytes(KEY_LEN)
+
+
+def signing_timestamp_now() -> int:
+    """The MAVLink signing timestamp of this moment (10 us units since 2015)."""
+    return int((time.time() - _EPOCH_2015) * 100_000)
