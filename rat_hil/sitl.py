@@ -332,8 +332,9 @@ class Sitl:
             return False
         frames = self.fw.rx(data)
         self._store_key()
-        if frames:
+        if frames and self.fw.frames_since_host == 0:  # the session's host, not just anyone
             self._host_frame_at = (self.frames, time.monotonic())
+        if frames:
             self._fw_lockstep = bool(self.fw.config["lockstep"])  # RAT_CONFIG_SET may change it
         self._check_state()
         return frames > 0

@@ -173,6 +173,7 @@
       <extensions/>
       <field type="char[16]" name="policy_id">Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY).</field>
       <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Current status flags (LOCKSTEP: lockstep is on; HANDSHAKE, WATCHDOG, FAULT, AUTONOMOUS).</field>
+      <field type="uint32_t" name="session_nonce">Nonce of the RAT_HELLO that opened the current session (0: none). Equal to nonce: this hello opened it; a paired firmware opens none for an unsigned hello.</field>
     </message>
     <message id="44003" name="RAT_COMMAND">
       <description>Host -> firmware: state machine and housekeeping commands. Answered by RAT_COMMAND_ACK.</description>

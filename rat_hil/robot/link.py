@@ -345,12 +345,19 @@ class LinkRobot(Robot):
             self._fw_info
         ):
             self._fw_info = self._signed_handshake(self._fw_info)
+        if int(self._fw_info.capabilities) & CAP_SESSION and not self._session_opened(
+            self._fw_info
+        ):
+            raise LinkError(f"firmware on {self.port!r} opened no session for our RAT_HELLO")
         self._config = self._configure(*self._want)
         self._session_fresh = True
 
     @staticmethod
     def _session_opened(info: Any) -> bool:
-        return bool(int(getattr(info, "flags", 0)) & FLAG_HANDSHAKE)
+        """Did this very hello open the session (not someone's earlier one)?"""
+        return bool(int(getattr(info, "flags", 0)) & FLAG_HANDSHAKE) and int(
+            getattr(info, "session_nonce", 0)
+        ) == int(info.nonce)
 
     def _signed_handshake(self, info: Any) -> Any:
         """The firmware is paired (it identified itself but opened no session): sign."""
@@ -695,7 +702,7 @@ class LinkRobot(Robot):
     def _close(self) -> None:
         """Disarm (bounded, best effort: the firmware's watchdog covers a dead link)."""
         try:
-            if self.transport.is_open and (self._armed or self.fw_state in (1, 2)):
+            if self.transport.is_open:  # armed or not: the DISARM also ends our session
                 self._command(CMD_DISARM, "DISARM", timeout_s=min(0.5, self.timeout_s))
         except LinkError:
             pass

@@ -156,6 +156,7 @@ void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce)
     m.obs_mode = fw->cfg.obs_mode;
     m.state = fw->state;
     m.flags = ratfw_flags(fw);
+    m.session_nonce = fw->session.open ? fw->session.nonce : 0u;
     {
         const char *id = ratfw_policy_id();
         size_t i;
@@ -379,8 +380,23 @@ void ratfw_link_set_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64_t 
    with our key (the MAVLink C library's SHA-256 check) and a timestamp newer than the last
    one of its stream (sysid, compid, link id). A stream the firmware has not seen since boot
    must also be newer than the newest timestamp seen at all (the library alone would accept
-   one up to a minute old: a replay right after a reboot). Counts what it refuses. */
-static int authenticate(ratfw_t *fw, const mavlink_message_t *msg, ratfw_sender_t *from)
+   one up to a minute old: a replay right after a reboot). Sets *why (counted only where a
+   frame is refused: read-only requests and stops do not need to be authentic). */
+enum auth_result { AUTH_OK, AUTH_UNSIGNED, AUTH_BAD_SIGNATURE, AUTH_REPLAY };
+
+static void count_refusal(ratfw_t *fw, enum auth_result why)
+{
+    if (why == AUTH_UNSIGNED) {
+        fw->cnt.rx_unsigned++;
+    } else if (why == AUTH_BAD_SIGNATURE) {
+        fw->cnt.rx_bad_signature++;
+    } else if (why == AUTH_REPLAY) {
+        fw->cnt.rx_replayed++;
+    }
+}
+
+static enum auth_result authenticate(ratfw_t *fw, const mavlink_message_t *msg,
+                                     ratfw_sender_t *from)
 {
     ratfw_link_t *L = &fw->link;
     from->sysid = msg->sysid;
@@ -390,11 +406,10 @@ static int authenticate(ratfw_t *fw, const mavlink_message_t *msg, ratfw_sender_
     from->authentic = 0u;
     if (!L->paired) {
         from->authentic = 1u;
-        return 1;
+        return AUTH_OK;
     }
     if (!from->is_signed) {
-        fw->cnt.rx_unsigned++;
-        return 0;
+        return AUTH_UNSIGNED;
     }
     {
         uint64_t ts = 0u;
@@ -412,22 +427,18 @@ static int authenticate(ratfw_t *fw, const mavlink_message_t *msg, ratfw_sender_
             }
         }
         if (!mavlink_signature_check(&L->signing, &L->streams, msg)) {
-            if (L->signing.last_status == MAVLINK_SIGNING_STATUS_BAD_SIGNATURE) {
-                fw->cnt.rx_bad_signature++;
-            } else {
-                fw->cnt.rx_replayed++;
-            }
-            return 0;
+            return L->signing.last_status == MAVLINK_SIGNING_STATUS_BAD_SIGNATURE
+                       ? AUTH_BAD_SIGNATURE
+                       : AUTH_REPLAY;
         }
         if (!known && ts <= newest) {
             /* correctly signed but not newer than what this firmware already saw */
             L->streams.num_signing_streams--; /* forget the stream the check just added */
-            fw->cnt.rx_replayed++;
-            return 0;
+            return AUTH_REPLAY;
         }
     }
     from->authentic = 1u;
-    return 1;
+    return AUTH_OK;
 }
 
 enum frame_kind { KIND_READ, KIND_STOP, KIND_HELLO, KIND_PAIR, KIND_SESSION };
@@ -487,6 +498,7 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
     int host;
     ratfw_sender_t from;
     enum frame_kind kind;
+    enum auth_result auth;
     if (msg->sysid == fw->cfg.system_id) { /* our own system id is an echo */
         fw->cnt.rx_ignored++;
         return;
@@ -496,12 +508,16 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
         fw->cnt.rx_ignored++;
         return;
     }
-    (void)authenticate(fw, msg, &from);
+    auth = authenticate(fw, msg, &from);
     kind = frame_kind(msg);
     host = ratfw_core_from_host(fw, &from);
+    if (kind == KIND_HELLO || kind == KIND_PAIR) {
+        count_refusal(fw, auth); /* a hello that opens no session, a pairing needing the key */
+    }
     if (kind == KIND_SESSION) {
-        if (!from.authentic) {
-            return; /* counted by authenticate() */
+        if (auth != AUTH_OK) {
+            count_refusal(fw, auth);
+            return;
         }
         if (!fw->session.open) {
             refuse_no_session(fw, msg);
@@ -512,7 +528,7 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
             return;
         }
     }
-    if (host) { /* only the session's host is tracked and feeds the watchdog */
+    if (host && msg->msgid != MAVLINK_MSG_ID_RAT_HELLO) { /* the session host feeds the watchdog */
         repeated = track_seq(fw, msg->seq);
         ratfw_core_on_host_frame(fw);
     } else if (kind == KIND_STOP) {

@@ -51,8 +51,10 @@ static int last_text_starts(const char *prefix)
     return strncmp(t.text, prefix, strlen(prefix)) == 0;
 }
 
+/* A new session (a disarm ended the last one) with this configuration. */
 static void configure(uint8_t n_step, uint8_t lockstep)
 {
+    host_hello(&host, &fw, RAT_PROTOCOL_VERSION, 10u);
     host_config(&host, &fw, 15u, n_step, RAT_OBS_MODE_MEAN, lockstep, 0u, 0u);
     host_drain(&host, &fw);
 }

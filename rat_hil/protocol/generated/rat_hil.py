@@ -1194,22 +1194,22 @@ class MAVLink_rat_info_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_RAT_INFO
     msgname = "RAT_INFO"
-    fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id", "flags"]
-    ordered_fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id", "flags"]
-    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "float", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "char", "uint16_t"]
+    fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id", "flags", "session_nonce"]
+    ordered_fieldnames = ["nonce", "firmware_version", "robot_id", "capabilities", "calibration_hash", "tick_hz", "protocol_version", "watchdog_ticks", "servo_count", "n_step", "obs_mode", "state", "policy_id", "flags", "session_nonce"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint32_t", "uint32_t", "uint32_t", "float", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "char", "uint16_t", "uint32_t"]
     fielddisplays_by_name: Dict[str, str] = {"capabilities": "bitmask", "flags": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"capabilities": "RAT_CAP", "obs_mode": "RAT_OBS_MODE", "state": "RAT_STATE", "flags": "RAT_FLAG"}
     fieldunits_by_name: Dict[str, str] = {"tick_hz": "Hz"}
-    native_format = bytearray(b"<IIIIIfHHBBBBcH")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 16, 0]
+    native_format = bytearray(b"<IIIIIfHHBBBBcHI")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 16, 0, 0]
     crc_extra = 197
-    unpacker = struct.Struct("<IIIIIfHHBBBB16sH")
+    unpacker = struct.Struct("<IIIIIfHHBBBB16sHI")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0):
+    def __init__(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0, session_nonce: int = 0):
         MAVLink_message.__init__(self, MAVLink_rat_info_message.id, MAVLink_rat_info_message.msgname)
         self._fieldnames = MAVLink_rat_info_message.fieldnames
         self._instance_field = MAVLink_rat_info_message.instance_field
@@ -1229,9 +1229,10 @@ class MAVLink_rat_info_message(MAVLink_message):
         self._policy_id_raw = policy_id
         self.policy_id = policy_id.split(b"\x00", 1)[0].decode("ascii", errors="replace")
         self.flags = flags
+        self.session_nonce = session_nonce
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.nonce, self.firmware_version, self.robot_id, self.capabilities, self.calibration_hash, self.tick_hz, self.protocol_version, self.watchdog_ticks, self.servo_count, self.n_step, self.obs_mode, self.state, self._policy_id_raw, self.flags), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.nonce, self.firmware_version, self.robot_id, self.capabilities, self.calibration_hash, self.tick_hz, self.protocol_version, self.watchdog_ticks, self.servo_count, self.n_step, self.obs_mode, self.state, self._policy_id_raw, self.flags, self.session_nonce), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -2523,7 +2524,7 @@ class MAVLink(object):
         """
         self.send(self.rat_hello_encode(nonce, protocol_version), force_mavlink1=force_mavlink1)
 
-    def rat_info_encode(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0) -> MAVLink_rat_info_message:
+    def rat_info_encode(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0, session_nonce: int = 0) -> MAVLink_rat_info_message:
         """
         Firmware -> host: answer to RAT_HELLO.
 
@@ -2541,11 +2542,12 @@ class MAVLink(object):
         state                     : Current state. (type:uint8_t, values:RAT_STATE)
         policy_id                 : Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY). (type:char)
         flags                     : Current status flags (LOCKSTEP: lockstep is on; HANDSHAKE, WATCHDOG, FAULT, AUTONOMOUS). (type:uint16_t, values:RAT_FLAG)
+        session_nonce             : Nonce of the RAT_HELLO that opened the current session (0: none). Equal to nonce: this hello opened it; a paired firmware opens none for an unsigned hello. (type:uint32_t)
 
         """
-        return MAVLink_rat_info_message(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id, flags)
+        return MAVLink_rat_info_message(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id, flags, session_nonce)
 
-    def rat_info_send(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0, force_mavlink1: bool = False) -> None:
+    def rat_info_send(self, nonce: int, firmware_version: int, robot_id: int, capabilities: int, calibration_hash: int, tick_hz: float, protocol_version: int, watchdog_ticks: int, servo_count: int, n_step: int, obs_mode: int, state: int, policy_id: bytes = b"", flags: int = 0, session_nonce: int = 0, force_mavlink1: bool = False) -> None:
         """
         Firmware -> host: answer to RAT_HELLO.
 
@@ -2563,9 +2565,10 @@ class MAVLink(object):
         state                     : Current state. (type:uint8_t, values:RAT_STATE)
         policy_id                 : Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY). (type:char)
         flags                     : Current status flags (LOCKSTEP: lockstep is on; HANDSHAKE, WATCHDOG, FAULT, AUTONOMOUS). (type:uint16_t, values:RAT_FLAG)
+        session_nonce             : Nonce of the RAT_HELLO that opened the current session (0: none). Equal to nonce: this hello opened it; a paired firmware opens none for an unsigned hello. (type:uint32_t)
 
         """
-        self.send(self.rat_info_encode(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id, flags), force_mavlink1=force_mavlink1)
+        self.send(self.rat_info_encode(nonce, firmware_version, robot_id, capabilities, calibration_hash, tick_hz, protocol_version, watchdog_ticks, servo_count, n_step, obs_mode, state, policy_id, flags, session_nonce), force_mavlink1=force_mavlink1)
 
     def rat_command_encode(self, command: int, param: int = 0) -> MAVLink_rat_command_message:
         """

@@ -1,0 +1,35 @@
+"""`rat-hil pair --port PORT`: set a robot's MAVLink 2 signing key (rat_hil/link/pairing.py)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_parser(p: argparse.ArgumentParser) -> None:
+    from rat_hil.link.transport import DEFAULT_BAUD
+
+    p.add_argument("--port", required=True, help="serial device or the SITL's pty path")
+    p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
+    p.add_argument("--unpair", action="store_true",
+                   help="remove the robot's key (needs the current key): it obeys unsigned "
+                        "frames again")  # fmt: skip
+    p.add_argument("--timeout", type=float, default=3.0, metavar="S", help="answer timeout")
+
+
+def main(args: argparse.Namespace) -> int:
+    from rat_hil.link.errors import LinkError
+    from rat_hil.link.pairing import pair
+
+    try:
+        res = pair(args.port, baud=args.baud, unpair=args.unpair, timeout_s=args.timeout)
+    except LinkError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 4
+    if res.unpaired:
+        print(f"pair: robot {res.robot_id:08x} unpaired" if res.was_paired
+              else f"pair: robot {res.robot_id:08x} was not paired")  # fmt: skip
+    else:
+        what = "re-keyed" if res.was_paired else "paired"
+        print(f"pair: robot {res.robot_id:08x} {what}; key in {res.key_path}")
+    return 0
