@@ -235,7 +235,7 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
             + ". Callees without a frame in the call graph, counted as 0 B: "
             + (", ".join(st["unmeasured_callees"]) or "none")
             + " (newlib leaf functions; `__indirect_call` is MAVLink's accept_unsigned_callback "
-            "pointer, never set because signing is not used).",
+            "pointer, never set: the firmware judges unsigned frames itself, after the parser).",
         ]
         if st["not_static"]:
             lines.append("Functions with a dynamic frame: " + ", ".join(st["not_static"]) + ".")

@@ -32,6 +32,19 @@ RATFW_WEAK void board_uart_kick_tx(void)
 {
 }
 
+RATFW_WEAK int board_load_signing_key(uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp)
+{
+    (void)key;
+    (void)timestamp;
+    return 0;
+}
+
+RATFW_WEAK void board_store_signing_key(const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp)
+{
+    (void)key;
+    (void)timestamp;
+}
+
 RATFW_WEAK void board_idle(void)
 {
 }

@@ -75,7 +75,12 @@ static void pump_rx(void)
         chunk[n++] = b;
     }
     if (n > 0u) {
+        uint8_t key[RATFW_KEY_LEN];
+        uint64_t ts;
         (void)ratfw_rx(&g_fw, chunk, n);
+        if (ratfw_take_signing_key(&g_fw, key, &ts)) { /* paired (or unpaired) just now */
+            board_store_signing_key(key, ts);
+        }
     }
 }
 
@@ -123,6 +128,13 @@ void ratfw_port_run(void)
     ratfw_config_default(&cfg);
     cfg.robot_id = board_robot_id();
     (void)ratfw_init(&g_fw, &cfg);
+    {
+        uint8_t key[RATFW_KEY_LEN];
+        uint64_t ts = 0u;
+        if (board_load_signing_key(key, &ts)) {
+            ratfw_set_signing_key(&g_fw, key, ts);
+        }
+    }
     g_frames_done = g_frames_due;
     for (;;) {
         uint32_t due = g_frames_due;

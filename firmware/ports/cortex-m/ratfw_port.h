@@ -60,6 +60,15 @@ int board_read_sample(ratfw_sensor_sample_t *s);
 void board_write_pulses(const uint16_t pulse_us[RATFW_N_SERVOS]);
 /** New bytes are in the TX ring: enable the UART's TX-empty interrupt. */
 void board_uart_kick_tx(void);
+/** The MAVLink signing key and the newest signing timestamp seen, from flash (boot); 0 if the
+ *  robot was never paired. Keep the key where a debugger cannot read it on a production board
+ *  (read-out protection); erasing it (physical access) is how a robot is unpaired without the
+ *  key. */
+int board_load_signing_key(uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp);
+/** Store a new key (RAT_SETUP_SIGNING, `rat-hil pair`) and its timestamp in flash. Called from
+ *  the main loop, disarmed; it may take a flash page erase. Boards should also store the
+ *  timestamp now and then (ratfw_signing_timestamp) so replays after a reboot are refused. */
+void board_store_signing_key(const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp);
 /** Nothing to do until the next interrupt. An interrupt can come between the main loop's
  *  check and this call, so a board sleeps as: disable interrupts; if
  *  (!ratfw_port_work_pending()) WFI; enable interrupts (WFI wakes on a pending interrupt even
