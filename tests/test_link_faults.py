@@ -92,10 +92,12 @@ def test_garbage_between_frames_changes_nothing(shared_sitl: SitlProcess, refere
     robot.close()
     assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
     assert status.rx_errors >= N_STEPS // 4  # the firmware saw and dropped the junk
-    # a swallowed action was recovered by the firmware's partial-frame timeout within about
-    # a tick (RAT_CAP_RX_TIMEOUT), not by a host flush (none is written) or a host timeout
+    # a swallowed action was recovered by the firmware itself within a tick: its parser finds
+    # the complete action inside the fake candidate at the next frame (or, if the action is
+    # not complete yet, the partial-frame timeout drops the candidate), not by a host flush
+    # (none is written) or a host timeout; no host stall either
     assert "rx_timeout" in robot.info.capabilities and robot.flushes == 0
-    assert status.rx_timeouts >= N_STEPS // 4 - 2
+    assert status.rx_timeouts <= 2 and robot.stalls == 0
     print(f"garbage: rx_errors {status.rx_errors}, rx_timeouts {status.rx_timeouts}, "
           f"host stalls {robot.stalls}")
     assert status.state == 1 or status.state == 2

@@ -334,3 +334,27 @@ def test_an_unsigned_stop_is_obeyed(paired: SitlProcess) -> None:
     assert "DISARMED" in states(paired, seen)
     assert robot.request_status().unsigned_stops == 1  # (GET_STATUS: read-only, allowed)
     robot.close()
+
+
+# ---- standard MAVLink interoperability -----------------------------------------------------------
+def test_generic_mavlink_tools_see_the_robot(tmp_path: Path) -> None:
+    """pymavlink's mavutil with the standard `common` dialect (not ours) finds the robot by its
+    standard HEARTBEAT and takes it for a vehicle (target system 1); the state is in
+    custom_mode and SAFETY_ARMED in base_mode."""
+    script = (
+        "import os, sys, json\n"
+        "os.environ['MAVLINK20'] = '1'\n"
+        "from pymavlink import mavutil\n"
+        "mavutil.set_dialect('common')\n"
+        "m = mavutil.mavlink_connection(sys.argv[1], baud=1000000)\n"
+        "hb = m.wait_heartbeat(timeout=5)\n"
+        "print(json.dumps({'type': hb.type, 'autopilot': hb.autopilot, 'base_mode': hb.base_mode,"
+        " 'custom_mode': hb.custom_mode, 'target': [m.target_system, m.target_component]}))\n"
+    )
+    with SitlProcess("plane") as sitl:
+        out = subprocess.run([sys.executable, "-c", script, sitl.path], capture_output=True,
+                             text=True, timeout=60)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    hb = json.loads(out.stdout)
+    assert hb["target"][0] == 1 and hb["type"] == 0 and hb["custom_mode"] == 0  # DISARMED
+    assert not hb["base_mode"] & 128  # MAV_MODE_FLAG_SAFETY_ARMED: not armed

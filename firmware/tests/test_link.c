@@ -517,17 +517,18 @@ static void test_rx_timeout(void)
     CHECK_EQ_INT(ratfw_rx(&fw, fake, sizeof fake), 0);
     host_action(&host, &fw, 5u, a); /* swallowed by the fake frame */
     CHECK_EQ_INT(ratfw_counters(&fw)->actions, 0);
-    CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_IDLE); /* frame 1: still waiting */
-    CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_ARMED);
-    CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_TICK); /* frame 2: dropped, re-parsed */
-    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 1);
+    /* frame 1: the whole action lies inside the fake candidate: it is dropped at once (no
+       timeout needed, see test_start_byte_burst) */
+    CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_TICK);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 0);
     CHECK_EQ_INT(ratfw_counters(&fw)->rx_errors, errors + 1u);
     CHECK_EQ_INT(ratfw_counters(&fw)->actions, 1);
     CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING);
     CHECK_EQ_INT(out.cluster_id, 5);
     CHECK_EQ_INT(out.pulse_us[0], 1900);
     CHECK_EQ_INT(fw.link.cand_len, 0);
-    /* a frame cut short: the parser is idle again after two frames */
+    /* a frame cut short (nothing complete inside): the timeout makes the parser idle again
+       after two frames */
     host_heartbeat(&host, NULL);
     ratfw_rx(&fw, host.frame, 7u);
     CHECK(fw.link.cand_len > 0u);
@@ -535,7 +536,7 @@ static void test_rx_timeout(void)
     CHECK(fw.link.cand_len > 0u);
     ratfw_step(&fw, &s, &out);
     CHECK_EQ_INT(fw.link.cand_len, 0);
-    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 2);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 1);
     host_heartbeat(&host, NULL);
     CHECK_EQ_INT(ratfw_rx(&fw, host.frame, host.frame_len), 1);
     /* a frame that completes within the window is not touched */
@@ -543,7 +544,7 @@ static void test_rx_timeout(void)
     ratfw_rx(&fw, host.frame, 4u);
     ratfw_step(&fw, &s, &out);
     CHECK_EQ_INT(ratfw_rx(&fw, &host.frame[4], (size_t)(host.frame_len - 4u)), 1);
-    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 2);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 1);
 }
 
 static void run_ticks(int n)
@@ -758,6 +759,31 @@ static void test_signing(void)
     host.tx_status.signing = NULL;
 }
 
+/* A burst of fake start bytes (each would wait for a long frame) in front of a good action:
+ * the next frame finds the complete frame inside the unfinished candidate and drops what is in
+ * front of it at once, instead of one partial-frame timeout per fake start byte. */
+static void test_start_byte_burst(void)
+{
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s = sample(0.1f);
+    const float a[8] = {0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f};
+    uint8_t burst[120];
+    size_t i;
+    setup();
+    arm_over_link();
+    for (i = 0u; i < sizeof burst; ++i) {
+        burst[i] = (i % 3u == 0u) ? (uint8_t)MAVLINK_STX : (i % 3u == 1u) ? 0xFEu : 0xF0u;
+    }
+    ratfw_rx(&fw, burst, sizeof burst);
+    host_action(&host, &fw, 5u, a); /* lies inside the first fake candidate */
+    CHECK_EQ_INT(ratfw_counters(&fw)->actions, 0);
+    CHECK_EQ_INT(ratfw_step(&fw, &s, &out), RATFW_STEP_TICK); /* frame 1: found and taken */
+    CHECK_EQ_INT(ratfw_counters(&fw)->actions, 1);
+    CHECK_EQ_INT(out.cluster_id, 5);
+    CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 0);
+    CHECK_EQ_INT(fw.link.cand_len, 0);
+}
+
 int main(void)
 {
     RUN(test_handshake);
@@ -772,5 +798,6 @@ int main(void)
     RUN(test_config_calib_hil);
     RUN(test_resync);
     RUN(test_signing);
+    RUN(test_start_byte_burst);
     TEST_MAIN_END();
 }

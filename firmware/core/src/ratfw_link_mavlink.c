@@ -104,14 +104,15 @@ static void send_msg(ratfw_t *fw)
                       &(fw)->link.tx_msg
 
 /* The standard HEARTBEAT (id 0, minimal.xml) beside our own, so that generic MAVLink tools
-   (mavutil, QGroundControl, MAVProxy) see the robot: a generic ground-rover-like vehicle with
-   no autopilot of theirs; base_mode says whether the servos are armed. */
+   (mavutil, QGroundControl, MAVProxy) see the robot: a MAV_TYPE_GENERIC vehicle with a
+   generic autopilot; base_mode says whether the servos are armed, custom_mode is RAT_STATE.
+   Their commands are not ours: refused like any other frame from outside the session. */
 static void send_standard_heartbeat(ratfw_t *fw)
 {
     mavlink_heartbeat_t h;
     memset(&h, 0, sizeof h);
     h.type = (uint8_t)MAV_TYPE_GENERIC;
-    h.autopilot = (uint8_t)MAV_AUTOPILOT_INVALID;
+    h.autopilot = (uint8_t)MAV_AUTOPILOT_GENERIC; /* INVALID would make mavutil ignore it */
     h.custom_mode = fw->state;
     if (fw->state == (uint8_t)RATFW_STATE_ARMED || fw->state == (uint8_t)RATFW_STATE_RUNNING) {
         h.base_mode = (uint8_t)(MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED);
@@ -695,11 +696,57 @@ size_t ratfw_link_rx(ratfw_t *fw, const uint8_t *bytes, size_t n)
     return frames;
 }
 
+/* Offset of the first start byte after cand[0] at which a complete, valid frame lies inside
+   the unfinished candidate, or 0. A real frame never contains a whole other valid frame (CRC
+   with CRC_EXTRA over a known message id), so finding one proves the candidate is garbage (a
+   fake start byte, perhaps one of a burst). The shadow parse uses the packing scratch as its
+   buffer (nothing is being packed during a frame's receive bookkeeping). */
+static uint16_t later_frame_start(ratfw_link_t *L)
+{
+    uint16_t j, k;
+    for (j = 1u; j < L->cand_len; ++j) {
+        mavlink_status_t st;
+        if (!is_start_byte(L->cand[j])) {
+            continue;
+        }
+        memset(&st, 0, sizeof st);
+        st.parse_state = MAVLINK_PARSE_STATE_IDLE;
+        for (k = j; k < L->cand_len; ++k) {
+            uint8_t r = mavlink_frame_char_buffer(&L->tx_msg, &st, L->cand[k], NULL, NULL);
+            if (r == MAVLINK_FRAMING_OK) {
+                return j;
+            }
+            if (r != MAVLINK_FRAMING_INCOMPLETE || st.parse_state == MAVLINK_PARSE_STATE_IDLE) {
+                break;
+            }
+        }
+    }
+    return 0u;
+}
+
 size_t ratfw_link_on_frame(ratfw_t *fw)
 {
     ratfw_link_t *L = &fw->link;
+    uint16_t j;
     if (L->cand_len == 0u) {
         return 0u; /* idle: nothing half-received */
+    }
+    j = later_frame_start(L);
+    if (j > 0u) {
+        /* drop the garbage before the good frame now, not one timeout per fake start byte */
+        uint16_t rest = (uint16_t)(L->requeue_len - L->requeue_pos);
+        uint16_t n = (uint16_t)(L->cand_len - j);
+        if ((uint32_t)n + rest > (uint32_t)RATFW_LINK_FRAME_MAX) { /* cannot happen: stay bounded */
+            n = (uint16_t)(RATFW_LINK_FRAME_MAX - rest);
+        }
+        fw->cnt.rx_errors++;
+        L->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
+        memmove(&L->requeue[n], &L->requeue[L->requeue_pos], rest);
+        memcpy(L->requeue, &L->cand[j], n);
+        L->requeue_pos = 0u;
+        L->requeue_len = (uint16_t)(n + rest);
+        L->cand_len = 0u;
+        return ratfw_link_rx(fw, L->cand, 0u);
     }
     if (L->cand_age < 0xFFu) {
         L->cand_age++;
