@@ -359,22 +359,29 @@ def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     from rat_hil.link.transport import SerialTransport
 
     transport = CorruptingTransport(SerialTransport(shared_sitl.path), 0.05, seed)
-    robot = LinkRobot(shared_sitl.path, transport=transport, timeout_s=2.0)  # type: ignore[arg-type]
-    assert "resend_state" in robot.info.capabilities
-    rng = np.random.default_rng(seed)
-    robot.reset()
-    t0 = time.monotonic()
-    ids = []
-    for _ in range(600):
-        ids.append(robot.step(rng.uniform(-0.3, 0.3, 8)).cluster_id)  # raises on a timeout
-    elapsed = time.monotonic() - t0
-    robot.close()
+    # the longest watchdog (0.5 s): this is about lost frames, not about a host starved of CPU
+    robot = LinkRobot(shared_sitl.path, transport=transport, timeout_s=2.0,  # type: ignore[arg-type]
+                      watchdog_ticks=30)  # fmt: skip
+    try:
+        assert "resend_state" in robot.info.capabilities
+        rng = np.random.default_rng(seed)
+        robot.reset()
+        t0 = time.monotonic()
+        ids, longest = [], 0.0
+        for _ in range(600):
+            t = time.monotonic()
+            ids.append(robot.step(rng.uniform(-0.3, 0.3, 8)).cluster_id)  # raises on a timeout
+            longest = max(longest, time.monotonic() - t)
+        elapsed = time.monotonic() - t0
+    finally:
+        robot.close()
     assert ids == list(range(1, 601))
     assert transport.corrupted >= 10 and robot.resent_actions >= 1
-    # each recovery costs one stall (~50 ms), not the 2 s link timeout
-    assert elapsed < 600 * 0.02 + robot.resent_actions * 0.5
+    # each recovery costs a stall (at most 0.4 watchdog periods = 0.1 s) and a round trip,
+    # never the 2 s link timeout
+    assert longest < 1.0, longest
     print(f"seed {seed}: {transport.corrupted} corrupted reads, {robot.resent_actions} "
-          f"recoveries, {elapsed:.1f} s for 600 clusters")
+          f"recoveries, {elapsed:.1f} s for 600 clusters, longest step {longest * 1e3:.0f} ms")
 
 
 class FakeFirmware:

@@ -505,6 +505,7 @@ class LinkRobot(Robot):
         if seed is not None and self.is_sitl:
             self._command(CMD_SITL_RESET, "SITL_RESET", param=int(seed))
         self._command(CMD_ARM, "ARM")
+        self._ticks.clear()  # telemetry of idle ticks before the arm is not this episode's
         self._armed = True
         self._cluster_id = 0
         self._max_cluster_id = -1
