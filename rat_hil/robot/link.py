@@ -682,6 +682,8 @@ class LinkRobot(Robot):
             self._poll(min(left, 0.02))
 
     def _telemetry(self, m: Any) -> None:
+        if int(m.state) not in (1, 2):
+            return  # an idle tick while DISARMED/FAULT belongs to no episode
         # servo angles the pulses stand for, with the default calibration (ratfw_servo.h)
         centre, per_rad, direction = 1500.0, 800.0 / (np.pi / 2), 1.0
         us = np.asarray(m.servo_us, np.float64)
