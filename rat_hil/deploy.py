@@ -54,7 +54,7 @@ from rat_hil.safety import (
     FallDetector,
     SafetyConfig,
     SafetyFilter,
-    engage,
+    engage_weight,
     ramp,
 )
 
@@ -549,7 +549,8 @@ class DeploySession:
 
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a missing contract is judged in step 4
-                OnnxPolicy(self.opt.policy)  # shape, dtype and a readable contract, no port yet
+                # signature, dtype, a readable contract and a test inference, no port yet
+                OnnxPolicy(self.opt.policy).check_inference()
         except PolicyLoadError as exc:
             raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "bad policy") from exc
 
@@ -749,15 +750,15 @@ class DeploySession:
 
     # -- dry run ------------------------------------------------------------------------------
     def _dry_run(self) -> None:
-        from rat_hil.env import make_state
+        from rat_hil.policy import neutral_state
 
         # a few inferences on states the robot could report: the graph runs and its timing
         rng = np.random.default_rng(0)
-        zero = make_state(np.zeros(N_SERVOS), 0.0, _neutral_cluster())
+        zero = neutral_state()
         for i in range(50):
             s = zero if i == 0 else zero + rng.normal(0, 0.3, zero.shape).astype(np.float32)
             t0 = time.perf_counter()
-            a = np.asarray(self.controller.act(s), np.float64)
+            a = np.asarray(self.controller.act_raw(s), np.float64)
             self._inference.append(time.perf_counter() - t0)
             if a.shape != (N_SERVOS,):
                 raise DeployError(EXIT_USAGE, f"policy returned shape {a.shape}", "bad policy")
@@ -767,9 +768,9 @@ class DeploySession:
         """Run the policy on the neutral state before arming: a first inference allocates
         (onnxruntime's arena, numpy paths) and took longer than the one tick a free-running
         firmware leaves for the first action, which then came late (docs/timing.md)."""
-        from rat_hil.env import make_state
+        from rat_hil.policy import neutral_state
 
-        zero = make_state(np.zeros(N_SERVOS), 0.0, _neutral_cluster())
+        zero = neutral_state()
         for _ in range(WARM_UP_INFERENCES):
             a = np.asarray(self.controller.act(zero), np.float64)
         if a.shape != (N_SERVOS,):
@@ -813,11 +814,11 @@ class DeploySession:
                              f"{name_sig}: ramped to rest and disarmed")  # fmt: skip
                 return
             t0 = time.perf_counter()
-            raw = np.asarray(self.controller.act(obs), np.float64).reshape(-1)
+            raw = np.asarray(self.controller.act_raw(obs), np.float64).reshape(-1)
             t_act = time.perf_counter()
             self._inference.append(t_act - t0)
             k = self.report.clusters + 1
-            result = self.filter(engage(raw, k, engage_n), self._last_applied)
+            result = self.filter(raw, self._last_applied, engage_weight(k, engage_n))
             if result.nan_stop:
                 raise DeployError(
                     EXIT_SAFETY,
@@ -936,7 +937,10 @@ class DeploySession:
             return
         s0 = self._status0
         keys = ("rx_frames", "rx_errors", "seq_skipped", "seq_repeated", "late_clusters",
-                "rejected_actions", "tx_dropped", "watchdog_trips")  # fmt: skip
+                "rejected_actions", "tx_dropped", "watchdog_trips", "repeated_actions",
+                # what the firmware refused from anyone but this session's host
+                "rx_unsigned", "rx_bad_signature", "rx_replayed", "rx_foreign", "no_session",
+                "unsigned_stops", "rate_limited")  # fmt: skip
         self.report.firmware = {k: int(getattr(s1, k)) - int(getattr(s0, k)) for k in keys}
 
     def _disarm_and_close(self) -> None:
@@ -1004,15 +1008,6 @@ class DeploySession:
 
 def rep_reason(rep: DeployReport) -> str:
     return rep.termination or "end"
-
-
-def _neutral_cluster() -> Any:
-    from rat_hil.cluster import ClusterState
-
-    return ClusterState(
-        cluster_id=0, vel=np.zeros(3, np.float32), gyro=np.zeros(3, np.float32),
-        quat=np.array([1, 0, 0, 0], np.float32), contact=np.ones(4, bool), n_air=0, n_ticks=5,
-    )  # fmt: skip
 
 
 def deploy(options: DeployOptions, say: Callable[[str], None] | None = None) -> DeployReport:

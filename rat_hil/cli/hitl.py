@@ -10,7 +10,8 @@ import sys
 def add_parser(parser: argparse.ArgumentParser) -> None:
     import mujoco_twin
 
-    parser.add_argument("--terrain", default="plane", choices=mujoco_twin.SCENES)
+    parser.add_argument("--terrain", default="plane", choices=mujoco_twin.SCENES,
+                        help="the twin's scene (default: plane)")  # fmt: skip
     parser.add_argument(
         "--link", metavar="PATH", help="also make PATH a symlink to the pty (removed on exit)"
     )
@@ -28,7 +29,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--reset-noise", type=float, default=0.0,
-        help="uniform joint noise (rad) at each episode start (arm)",
+        help="uniform joint noise (rad) at each episode start (arm; default 0.0)",
     )  # fmt: skip
     parser.add_argument(
         "--seed", type=int, default=None,

@@ -16,6 +16,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "sitl": ("rat_hil.cli.sitl", "run the firmware against the twin on a pseudo-terminal"),
     "hitl": ("rat_hil.cli.hitl", "run the firmware image in QEMU (Cortex-M4F) against the twin"),
     "deploy": ("rat_hil.cli.deploy", "deploy an ONNX policy to the robot over the link, safely"),
+    "pair": ("rat_hil.cli.pair", "give a robot a new MAVLink 2 signing key, kept on this host"),
 }
 
 

@@ -61,7 +61,11 @@ static const field_t k_counters[] = {
     FIELD(ratfw_counters_t, tx_frames),        FIELD(ratfw_counters_t, tx_dropped),
     FIELD(ratfw_counters_t, watchdog_trips),   FIELD(ratfw_counters_t, auto_steps),
     FIELD(ratfw_counters_t, auto_nan),         FIELD(ratfw_counters_t, rx_timeouts),
-    FIELD(ratfw_counters_t, repeated_actions),
+    FIELD(ratfw_counters_t, repeated_actions), FIELD(ratfw_counters_t, rx_unsigned),
+    FIELD(ratfw_counters_t, rx_bad_signature), FIELD(ratfw_counters_t, rx_replayed),
+    FIELD(ratfw_counters_t, rx_foreign),       FIELD(ratfw_counters_t, no_session),
+    FIELD(ratfw_counters_t, rate_limited),     FIELD(ratfw_counters_t, sessions),
+    FIELD(ratfw_counters_t, unsigned_stops),
 };
 
 static const field_t k_est_out[] = {
