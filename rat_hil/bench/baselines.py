@@ -37,8 +37,6 @@ LABELS = {
     "sac": "SB3 SAC (N_step=1)",
 }
 TICK_HZ = 60.0
-#: rows of a run's curve: one per window of this many simulated seconds
-WINDOW_S = 2048 * 5 / TICK_HZ
 
 
 def _run_ours(method: str, seed: int, ticks: int, out: Path, hp: dict[str, Any]) -> dict:
@@ -57,78 +55,13 @@ def _run_ours(method: str, seed: int, ticks: int, out: Path, hp: dict[str, Any])
     return {"rows": rows, "wall_s": trainer.wall_s, "policy": str(policy)}
 
 
-class _EpisodeLog:
-    """SB3 callback body: collects finished episodes with their simulated time."""
-
-    def __init__(self, n_step: int) -> None:
-        self.n_step = n_step
-        self.rows: list[dict[str, float]] = []
-        self._ret = 0.0
-        self._eps: list[tuple[float, float]] = []
-        self._next = WINDOW_S
-        self.t0 = time.perf_counter()
-
-    def on_step(self, num_timesteps: int, reward: float, done: bool, info: dict) -> None:
-        self._ret += reward
-        if done:
-            sim = float(info.get("sim_time_s", 0.0))
-            v = 100.0 * float(info.get("forward_distance_m", 0.0)) / sim if sim > 0 else 0.0
-            self._eps.append((self._ret, v))
-            self._ret = 0.0
-        sim_total = num_timesteps * self.n_step / TICK_HZ
-        if sim_total >= self._next:
-            self._next += WINDOW_S
-            eps, self._eps = self._eps, []
-            self.rows.append({
-                "sim_time_s": sim_total, "wall_s": time.perf_counter() - self.t0,
-                # The paper's convention: an N_step = 1 episode has 5x the steps, so its
-                # reward is divided by 5 to compare with a cluster episode.
-                "ep_reward": float(np.mean([e[0] for e in eps])) / 5 if eps else math.nan,
-                "ep_forward_velocity_cm_s": float(np.mean([e[1] for e in eps]))
-                if eps else math.nan,
-            })  # fmt: skip
-
-
 def _run_sb3(method: str, seed: int, ticks: int, out: Path) -> dict:
-    import torch
-    from stable_baselines3 import A2C, PPO, SAC
-    from stable_baselines3.common.callbacks import BaseCallback
+    from rat_hil.training.sb3 import train_sb3
 
-    from rat_hil.env import RatEnv
-
-    torch.set_num_threads(1)
-    log = _EpisodeLog(n_step=1)
-
-    class Cb(BaseCallback):
-        def _on_step(self) -> bool:
-            log.on_step(self.num_timesteps, float(self.locals["rewards"][0]),
-                        bool(self.locals["dones"][0]), self.locals["infos"][0])  # fmt: skip
-            return True
-
-    env = RatEnv("plane", n_step=1)
-    algo = {"ppo": PPO, "a2c": A2C, "sac": SAC}[method]
-    model = algo("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
-    model.learn(total_timesteps=ticks, callback=Cb())
-    wall = time.perf_counter() - log.t0
-    out.mkdir(parents=True, exist_ok=True)
-    model.save(out / "model.zip")
-    env.close()
-    return {"rows": log.rows, "wall_s": wall, "policy": str(out / "model.zip")}
-
-
-class _Sb3Controller:
-    def __init__(self, path: str, method: str) -> None:
-        from stable_baselines3 import A2C, PPO, SAC
-
-        self.model = {"ppo": PPO, "a2c": A2C, "sac": SAC}[method].load(path, device="cpu")
-        self.name = path
-
-    def reset(self) -> None:
-        pass
-
-    def act(self, state: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(state, deterministic=True)
-        return np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+    res = train_sb3(method, out, seed=seed, ticks=ticks)
+    res.pop("model")
+    res.pop("ticks")
+    return res
 
 
 def _evaluate(method: str, policy: str, episodes: int) -> dict[str, float]:
@@ -136,13 +69,14 @@ def _evaluate(method: str, policy: str, episodes: int) -> dict[str, float]:
     from rat_hil.evaluation import DEFAULT_EVAL_SEED
     from rat_hil.policy import OnnxPolicy
     from rat_hil.runner import run_episode
+    from rat_hil.training.sb3 import Sb3Controller
 
     if method in ("ours", "last"):
         env = RatEnv("plane", n_step=5, obs_mode="mean" if method == "ours" else "last")
         ctrl: Any = OnnxPolicy(policy)
     else:
         env = RatEnv("plane", n_step=1)
-        ctrl = _Sb3Controller(policy, method)
+        ctrl = Sb3Controller(policy, method)
     eps = [run_episode(env, ctrl, DEFAULT_EVAL_SEED + i) for i in range(episodes)]
     env.close()
     return {

@@ -15,6 +15,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "replay": ("rat_hil.cli.replay", "plot a telemetry log; replay its states through a policy"),
     "sitl": ("rat_hil.cli.sitl", "run the firmware against the twin on a pseudo-terminal"),
     "deploy": ("rat_hil.cli.deploy", "deploy an ONNX policy to the robot over the link, safely"),
+    "sweep": ("rat_hil.cli.sweep", "train a grid of scenes x seeds x methods on Ray; report it"),
 }
 
 
