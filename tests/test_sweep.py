@@ -23,13 +23,13 @@ eval_episodes = 2
 episode_ticks = 300
 
 [budget]
-default = 5120    # ours: 1024 clusters = 2 updates of 512
-sb3_a2c = 5120    # 2 curve rows of 2560 ticks
+default = 2560    # ours: 512 clusters = 2 updates of 256
+sb3_a2c = 2560    # 2 curve rows of 1280 ticks (the simulated time of one update)
 
 [trainer]
-buffer_size = 512
+buffer_size = 256
 epochs = 2
-minibatch = 256
+minibatch = 128
 """
 
 
@@ -121,7 +121,7 @@ def test_tiny_sweep_on_ray_isolates_failures_resumes_and_reports(tmp_path: Path)
         assert (ours / name).is_file(), name
     assert not (ours / "error.txt").exists()
     result = json.loads((ours / "result.json").read_text())
-    assert result["trained_clusters"] == 1024 and len(result["curve"]) == 2
+    assert result["trained_clusters"] == 512 and len(result["curve"]) == 2
     assert result["evaluation"]["n_episodes"] == 2
     assert cli([*args, "--resume"]) == 0  # all finished: nothing to do
 
@@ -131,5 +131,22 @@ def test_tiny_sweep_on_ray_isolates_failures_resumes_and_reports(tmp_path: Path)
     for g in record["groups"]:
         assert g["eval_episodes"] == 2 and 0 <= g["success_ci"][0] <= g["success_ci"][1] <= 1
         assert len(g["curves"]["velocity"]["sim_time_s"]) == 2
-        assert g["curves"]["velocity"]["sim_time_s"][-1] == pytest.approx(5120 / 60)
+        assert g["curves"]["velocity"]["sim_time_s"][-1] == pytest.approx(2560 / 60)
     assert (out / "report.png").stat().st_size > 10_000 and (out / "report.md").is_file()
+
+
+def test_without_ray_the_sweep_says_how_to_install_it_and_nothing_else_needs_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import subprocess
+    import sys
+
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY)
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    assert cli(["sweep", str(config), "--out", str(tmp_path / "s")]) == 2
+    assert "rat-hil[sweep]" in capsys.readouterr().err.replace("\n", "")
+    code = ("import sys; from rat_hil.cli.main import build_parser; build_parser(); "
+            "import rat_hil.sweep.report, rat_hil.sweep.trial; print('ray' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

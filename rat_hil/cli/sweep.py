@@ -33,6 +33,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from rich.console import Console
+    from rich.markup import escape  # messages name [sweep], [budget]: not rich markup
 
     err = Console(stderr=True)
     if args.config == "report":
@@ -48,7 +49,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         cfg = sweep_config.load(path)
     except sweep_config.SweepConfigError as exc:
-        err.print(f"[red]error:[/red] {exc}")
+        err.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     out = args.out or Path("runs") / "sweep" / path.stem
     stored = out / STORED_CONFIG
@@ -68,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
 
         import_ray()
     except RayMissing as exc:
-        err.print(f"[red]error:[/red] {exc}")
+        err.print(f"[red]error:[/red] {escape(str(exc))}")
         return 2
     out.mkdir(parents=True, exist_ok=True)
     stored.write_text(path.read_text())
@@ -76,7 +77,8 @@ def main(args: argparse.Namespace) -> int:
     err.print(f"finished {len(outcome.done)}, skipped (finished before) {len(outcome.skipped)}, "
               f"failed {len(outcome.failed)}")  # fmt: skip
     for tid, why in outcome.failed.items():
-        err.print(f"  [red]FAILED[/red] {tid}: {why} (traceback: {out / tid / 'error.txt'})")
+        err.print(f"  [red]FAILED[/red] {escape(tid)}: {escape(why)} "
+                  f"(traceback: {escape(str(out / tid / 'error.txt'))})")
     if not outcome.failed:
         err.print(f"report: rat-hil sweep report {out}")
     return outcome.exit_code

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from rat_hil.sweep.config import SweepConfig, Trial
@@ -142,7 +143,7 @@ def _watch(ray: Any, pending: dict[Any, Trial], board: Any, root: Path, n_trials
                     result = ray.get(ref)
                 except Exception as exc:  # noqa: BLE001 - any failure of a trial is its own
                     outcome.failed[trial.trial_id] = _short(exc)
-                    console.print(f"[red]failed[/] {trial.trial_id}: {_short(exc)}")
+                    console.print(f"[red]failed[/] {trial.trial_id}: {escape(_short(exc))}")
                     continue
                 _store_result(root, trial, result)
                 outcome.done.append(trial.trial_id)
