@@ -30,7 +30,7 @@ from typing import Any
 #: method -> (learner, what it is). "ours" and "last" are rat_hil.training's time-cluster
 #: learner; the sb3_* baselines run at N_step = 1 (rat_hil.training.sb3).
 METHODS: dict[str, str] = {
-    "ours": "time cluster (N_step=5, mean+OR)",
+    "ours": "ours: time cluster (N_step=5, mean+OR)",
     "last": "ablation: N_step=5, last tick only",
     "sb3_ppo": "SB3 PPO (N_step=1)",
     "sb3_a2c": "SB3 A2C (N_step=1)",

@@ -87,7 +87,8 @@ def band(trials: list[dict[str, Any]], key: str) -> dict[str, list[float]]:
         return {"sim_time_s": [], "mean": [], "low": [], "high": []}
     end = min(c[-1, 0] for c in curves)  # the grid every seed covers
     grid = np.array([x for x in curves[0][:, 0] if x <= end])
-    ys = np.array([np.interp(grid, c[:, 0], c[:, 1]) for c in curves])
+    # before a seed's first finished episode it has no value (not its first one, held)
+    ys = np.array([np.interp(grid, c[:, 0], c[:, 1], left=np.nan) for c in curves])
     stats = [mean_ci(ys[:, i]) for i in range(len(grid))]
     mean = np.array([m for m, _ in stats])
     half = np.nan_to_num(np.array([h for _, h in stats]), nan=0.0)
