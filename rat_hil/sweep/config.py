@@ -124,7 +124,7 @@ def _need(cond: bool, msg: str) -> None:
 
 
 def parse(data: dict[str, Any], source: str = "config") -> SweepConfig:
-    from rat_hil.cli.train import TERRAINS
+    from mujoco_twin.names import SCENES
     from rat_hil.training.config import TrainConfig
 
     unknown = set(data) - {"sweep", "budget", "trainer"}
@@ -134,8 +134,8 @@ def parse(data: dict[str, Any], source: str = "config") -> SweepConfig:
     known = {"scenes", "seeds", "methods", "randomisation", "eval_episodes", "episode_ticks"}
     _need(not set(sw) - known, f"{source}: unknown key(s) in [sweep]: {sorted(set(sw) - known)}")
     scenes = list(sw.get("scenes", ["plane"]))
-    bad = [s for s in scenes if s not in TERRAINS]
-    _need(not bad, f"{source}: unknown scene(s) {bad}; choose from {list(TERRAINS)}")
+    bad = [s for s in scenes if s not in SCENES]
+    _need(not bad, f"{source}: unknown scene(s) {bad}; choose from {list(SCENES)}")
     seeds = sw.get("seeds", [0])
     _need(isinstance(seeds, list) and seeds and all(isinstance(s, int) for s in seeds),
           f"{source}: [sweep] seeds must be a non-empty list of integers")  # fmt: skip
