@@ -23,7 +23,13 @@ import pytest
 
 from rat_hil.cluster import ClusterState
 from rat_hil.env import RatEnv
-from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout, VersionMismatch
+from rat_hil.link.errors import (
+    FirmwareRefused,
+    LinkClosed,
+    LinkError,
+    LinkTimeout,
+    VersionMismatch,
+)
 from rat_hil.robot.link import LinkRobot
 from rat_hil.robot.sim import SimRobot
 from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
@@ -217,4 +223,53 @@ def test_tick_telemetry_fills_ticks_and_matches_the_cluster(sitl: SitlProcess) -
         assert len(mine) == 5
         np.testing.assert_allclose(np.mean([t.vel for t in mine], axis=0), state.vel, atol=1e-6)
         assert np.array_equal(np.any([t.contact for t in mine], axis=0), state.contact)
-        assert all(np.all(np.abs(t.servo_targets) <= np.pi / 2) for t in mine)
+
+
+def skewed_calibration(servo: int) -> tuple[float, float, float, float, int, int, int]:
+    """A valid, clearly non-default calibration: other centre, scale and direction."""
+    return (1400.0 + 25.0 * servo, 420.0 + 10.0 * servo, -np.pi / 2, np.pi / 2, 400, 2600,
+            -1 if servo % 2 else 1)  # fmt: skip
+
+
+def test_tick_telemetry_decodes_the_commanded_action_with_the_uploaded_calibration() -> None:
+    """servo_targets are the angles the firmware commanded: with a non-default calibration
+    uploaded (RAT_CALIB_SET), they must equal the executed action * pi/2 to half a
+    microsecond; the default decode would be off by up to 0.7 rad here."""
+    from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, calibration_hash
+    from rat_hil.sitl import FirmwareActionLimit
+
+    with SitlProcess("plane") as proc:
+        with LinkRobot(proc.path) as robot:
+            assert robot.calibration == (DEFAULT_SERVO_CALIBRATION,) * 8
+            for k in range(8):
+                robot.set_calibration(k, skewed_calibration(k))
+            table = robot.calibration
+            assert robot.info.calibration_hash == f"{calibration_hash(table):08x}" != "909f65bd"
+        with LinkRobot(proc.path, telemetry=True) as robot:  # a new session reads it back
+            assert robot.calibration == table
+            assert robot.info.calibration_hash == f"{calibration_hash(table):08x}"
+            limit = FirmwareActionLimit(robot.info.n_step)
+            robot.reset()
+            sent = actions(5, 8)
+            executed = {0: np.zeros(8)}  # the reset cluster is neutral
+            for a in sent:
+                executed[robot.step(a).cluster_id] = limit(a).astype(np.float64)
+            robot.keepalive()
+            robot._poll(0.05)  # the last tick's telemetry follows its cluster state
+            ticks = robot.ticks()
+            with pytest.raises(FirmwareRefused, match="DENIED.*only while DISARMED"):
+                robot.set_calibration(0, DEFAULT_SERVO_CALIBRATION)  # armed: refused
+            assert robot.calibration == table
+    half_us = np.array([0.5 / c[1] for c in table]) + 1e-6  # pulses are whole microseconds
+    default_off = 0.0
+    for cid, a in executed.items():
+        mine = [t for t in ticks if t.cluster_id == cid]
+        assert len(mine) == 5, cid
+        for t in mine:
+            np.testing.assert_array_less(np.abs(t.servo_targets - a * np.pi / 2), half_us)
+            # the pulses back from the targets, decoded as the old code did (default table)
+            us = [c[0] + c[6] * c[1] * q for c, q in zip(table, t.servo_targets, strict=True)]
+            centre, per_rad = DEFAULT_SERVO_CALIBRATION[:2]
+            old = (np.array(us) - centre) / per_rad
+            default_off = max(default_off, float(np.abs(old - a * np.pi / 2).max()))
+    assert default_off > 0.5  # the test discriminates: the old decode fails it

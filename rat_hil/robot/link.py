@@ -2,7 +2,10 @@
 
 Connecting (the constructor) handshakes and configures: RAT_HELLO -> RAT_INFO (protocol
 version checked, a mismatch is refused naming both versions), disarm if a previous session
-left it armed, RAT_CONFIG_SET (lockstep, N_step, ...). reset(seed) arms (the SITL starts a new
+left it armed, RAT_CONFIG_SET (lockstep, N_step, ...), then RAT_CALIB_GET: the firmware's
+servo calibration, checked against its hash, decodes the per-tick telemetry's pulses into
+angles (read again when RAT_INFO reports another hash; set_calibration() writes one servo's,
+while disarmed). reset(seed) arms (the SITL starts a new
 episode on every arm, from the start pose drawn with `seed`: RAT_CMD_SITL_RESET) and
 soft-starts at the neutral action; step() sends RAT_ACTION and
 returns the firmware's RAT_CLUSTER_STATE for it. Every wait is bounded (timeout_s); a silent,
@@ -25,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil import firmware_lib as fwlib
 from rat_hil.cluster import (
     FLAG_FAULT,
     FLAG_LATE_ACTION,
@@ -43,6 +47,7 @@ from rat_hil.link.errors import (
 )
 from rat_hil.link.transport import DEFAULT_BAUD, SerialTransport, Transport
 from rat_hil.link.truth import TruthTracker, scene_of_text
+from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, calibration_hash
 from rat_hil.protocol.limits import WATCHDOG_TICKS_DEFAULT
 from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
@@ -53,9 +58,10 @@ CMD_ARM, CMD_DISARM, CMD_CLEAR_FAULT, CMD_GET_STATUS = 1, 2, 3, 6
 CMD_SITL_RESET, CMD_AUTO_ENTER, CMD_AUTO_LEAVE, CMD_RESEND_STATE = 8, 9, 10, 11
 CAP_SITL, CAP_SITL_TRUTH, CAP_POLICY, CAP_RX_TIMEOUT, CAP_ARM_SLEW = 32, 64, 128, 256, 512
 CAP_RESEND, CAP_SESSION, CAP_SIGNING, CAP_ESTIMATOR = 1024, 2048, 4096, 8192
+CAP_CALIBRATION = 8
 #: RAT_FLAG bits of RAT_INFO.flags
 FLAG_HANDSHAKE, FLAG_PAIRED = 2048, 16384
-_CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", 8: "calibration", 16: "obs_last",
+_CAPS = {1: "lockstep", 2: "telemetry", 4: "hil", CAP_CALIBRATION: "calibration", 16: "obs_last",
          CAP_SITL: "sitl", CAP_SITL_TRUTH: "sitl_truth", CAP_POLICY: "policy",
          CAP_RX_TIMEOUT: "rx_timeout", CAP_ARM_SLEW: "arm_slew", CAP_RESEND: "resend_state",
          CAP_SESSION: "session", CAP_SIGNING: "signing", CAP_ESTIMATOR: "estimator"}  # fmt: skip
@@ -70,6 +76,12 @@ FLAG_MAP = {1: FLAG_LATE_ACTION, 2: FLAG_WATCHDOG, 4: FLAG_FAULT, 8: FLAG_NAN_AC
 NODE_HOST = 1
 #: longest MAVLink 2 frame (signed, 255-byte payload): enough zeros to end any candidate
 FLUSH_BYTES = 280
+#: RAT_CALIB_GET.servo that asks for every servo's RAT_CALIB
+CALIB_ALL_SERVOS = 255
+#: one servo's calibration as the protocol carries it and rat_hil.protocol.calibration_hash
+#: hashes it: (centre_us, us_per_rad, min_rad, max_rad, min_us, max_us, direction)
+CAL_FIELDS = ("centre_us", "us_per_rad", "min_rad", "max_rad", "min_us", "max_us", "direction")
+ServoCalibration = tuple[float, float, float, float, int, int, int]
 _F32 = np.float32
 
 
@@ -186,7 +198,11 @@ class LinkRobot(Robot):
         self.autonomous = False
         self.policy_id = ""  # RAT_INFO.policy_id of a firmware with an on-board policy
         self.sitl_scene = ""  # the SITL's scene (rat_hil.link.truth.SCENE_TEXT_PREFIX)
-        self._cal = None
+        #: the firmware's servo calibration (RAT_CALIB_GET after the handshake; refreshed by
+        #: set_calibration and whenever RAT_INFO reports another hash): the telemetry decode
+        self._cal: list[fwlib.ServoCal] = []
+        self._cal_table: tuple[ServoCalibration, ...] = ()
+        self._info: RobotInfo | None = None
         self._fw_info: Any = None  # RAT_INFO of the handshake
         self._signing_key = signing_key
         self._want = (n_step, obs_mode, watchdog_ticks)  # what every session configures
@@ -200,6 +216,7 @@ class LinkRobot(Robot):
             self._truth = bool(int(self._fw_info.capabilities) & CAP_SITL_TRUTH)
             if int(self._fw_info.capabilities) & CAP_POLICY:
                 self.policy_id = str(getattr(self._fw_info, "policy_id", "") or "")
+            self._sync_calibration()
         except BaseException:
             self.transport.close()
             self._closed = True
@@ -209,6 +226,7 @@ class LinkRobot(Robot):
     # -- info -------------------------------------------------------------------------------
     @property
     def info(self) -> RobotInfo:
+        assert self._info is not None  # set at the end of the constructor
         return self._info
 
     def _make_info(self) -> RobotInfo:
@@ -226,7 +244,8 @@ class LinkRobot(Robot):
             protocol_version=int(i.protocol_version),
             robot_id=f"{int(i.robot_id):08x}",
             capabilities=frozenset(caps),
-            calibration_hash=f"{int(i.calibration_hash):08x}",
+            # the table we read (set_calibration changes it after the handshake's RAT_INFO)
+            calibration_hash=f"{calibration_hash(self._cal_table):08x}",
             scene=self.sitl_scene,
         )
 
@@ -360,6 +379,10 @@ class LinkRobot(Robot):
             raise LinkError(f"firmware on {self.port!r} opened no session for our RAT_HELLO")
         self._config = self._configure(*self._want)
         self._session_fresh = True
+        if self._cal_table and calibration_hash(self._cal_table) != int(
+            self._fw_info.calibration_hash
+        ):
+            self._sync_calibration()  # someone changed it between our sessions
 
     @staticmethod
     def _session_opened(info: Any) -> bool:
@@ -491,6 +514,83 @@ class LinkRobot(Robot):
         config = self._wait(lambda m: m.get_type() == "RAT_CONFIG", "RAT_CONFIG")
         check_reported(config, self.port)
         return config
+
+    # -- calibration ----------------------------------------------------------------------
+    @property
+    def calibration(self) -> tuple[ServoCalibration, ...]:
+        """The firmware's servo calibration, servo 0..7 (CAL_FIELDS each), as last read."""
+        return self._cal_table
+
+    def read_calibration(self) -> tuple[ServoCalibration, ...]:
+        """RAT_CALIB_GET for all servos: the firmware's table, checked against its hash."""
+        self._require_open()
+        self._sync_calibration()
+        return self._cal_table
+
+    def set_calibration(self, servo: int, cal: ServoCalibration) -> ServoCalibration:
+        """RAT_CALIB_SET one servo; returns the values the firmware now holds.
+
+        The firmware takes it only while DISARMED and in our session (FirmwareRefused with its
+        reason otherwise: DENIED while armed, INVALID for values it cannot use).
+        """
+        self._require_open()
+        if not 0 <= int(servo) < N_SERVOS:
+            raise ValueError(f"servo must be 0..{N_SERVOS - 1}, got {servo}")
+        if not self._armed and not self._session_fresh and self._fw_caps & CAP_SESSION:
+            self._open_session()  # a disarm ended the last session; a new one never arms
+        values = dict(zip(CAL_FIELDS, cal, strict=True))
+        self._send("rat_calib_set", servo=int(servo), **values)
+        msg = self._wait(lambda m: m.get_type() == "RAT_CALIB" and int(m.servo) == int(servo),
+                         f"RAT_CALIB for servo {servo}")  # fmt: skip
+        if int(msg.result) != 0:
+            state = STATE_NAMES.get(self.fw_state, "?") if self.fw_state is not None else "?"
+            why = {1: "the firmware changes its calibration only while DISARMED",
+                   2: "the values are not a valid calibration (docs/protocol.md section 8)",
+                   4: "no session: open one (a new LinkRobot) first"}  # fmt: skip
+            raise FirmwareRefused(
+                f"firmware on {self.port!r} refused the calibration of servo {servo} "
+                f"{values}: {RESULT_NAMES.get(int(msg.result), msg.result)} in state {state}"
+                f" ({why.get(int(msg.result), 'see the firmware text')}); nothing changed"
+            )
+        self._sync_calibration()  # the whole table and its hash, as the firmware holds them
+        return self._cal_table[int(servo)]
+
+    def _sync_calibration(self) -> None:
+        """Read every servo's RAT_CALIB; refuse a table whose hash is not the one reported.
+
+        A firmware without RAT_CAP_CALIBRATION drives its servos with the default table."""
+        if not self._fw_caps & CAP_CALIBRATION:
+            self._set_table((DEFAULT_SERVO_CALIBRATION,) * N_SERVOS)
+            return
+        self._send("rat_calib_get", servo=CALIB_ALL_SERVOS)
+        got: dict[int, Any] = {}
+        while len(got) < N_SERVOS:
+            msg = self._wait(
+                lambda m: m.get_type() == "RAT_CALIB" and 0 <= int(m.servo) < N_SERVOS
+                and int(m.servo) not in got,
+                f"RAT_CALIB (servo calibration, {len(got)} of {N_SERVOS} received)",
+            )  # fmt: skip
+            got[int(msg.servo)] = msg
+        table = tuple(
+            (float(m.centre_us), float(m.us_per_rad), float(m.min_rad), float(m.max_rad),
+             int(m.min_us), int(m.max_us), int(m.direction))
+            for m in (got[k] for k in range(N_SERVOS))
+        )  # fmt: skip
+        reported = {int(m.calibration_hash) for m in got.values()}
+        mine = calibration_hash(table)
+        if reported != {mine}:
+            raise LinkError(
+                f"firmware on {self.port!r} sent a servo calibration whose hash is "
+                f"{mine:08x}, but it reports {', '.join(f'{h:08x}' for h in sorted(reported))}: "
+                "it changed while being read, or the link corrupts frames; connect again"
+            )
+        self._set_table(table)
+
+    def _set_table(self, table: tuple[ServoCalibration, ...]) -> None:
+        self._cal_table = table
+        self._cal = [fwlib.servo_cal(*c) for c in table]
+        if self._info is not None:
+            self._info = self._make_info()  # RobotInfo.calibration_hash: what is loaded now
 
     # -- the Robot interface ----------------------------------------------------------------
     def reset(self, seed: int | None = None) -> ClusterState:
@@ -693,10 +793,9 @@ class LinkRobot(Robot):
     def _telemetry(self, m: Any) -> None:
         if int(m.state) not in (1, 2):
             return  # an idle tick while DISARMED/FAULT belongs to no episode
-        # servo angles the pulses stand for, with the default calibration (ratfw_servo.h)
-        centre, per_rad, direction = 1500.0, 800.0 / (np.pi / 2), 1.0
-        us = np.asarray(m.servo_us, np.float64)
-        targets = np.where(us > 0, (us - centre) / (direction * per_rad), 0.0)
+        # the servo angles the pulses stand for, with the firmware's calibration (0: output off)
+        targets = np.array([fwlib.us_to_angle(float(us), cal) if us > 0 else 0.0
+                            for us, cal in zip(m.servo_us, self._cal, strict=True)])  # fmt: skip
         bits = int(m.contacts)
         self._ticks.append(TickRecord(
             cluster_id=int(m.cluster_id), t=int(m.tick) / self._fw_info.tick_hz,
