@@ -635,6 +635,11 @@ def servo_cal(
     return cal
 
 
+def servo_cal_valid(cal: ServoCal) -> bool:
+    """Whether the firmware would take this calibration (ratfw_servo_cal_valid)."""
+    return bool(load().ratfw_servo_cal_valid(ct.byref(cal)))
+
+
 def _cal(cal: ServoCal | None) -> ServoCal:
     return cal if cal is not None else servo_cal()
 
@@ -872,6 +877,7 @@ __all__ = [
     "load",
     "make_sample",
     "servo_cal",
+    "servo_cal_valid",
     "servo_map",
     "us_to_angle",
 ]

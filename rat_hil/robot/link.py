@@ -81,7 +81,7 @@ CALIB_ALL_SERVOS = 255
 #: one servo's calibration as the protocol carries it and rat_hil.protocol.calibration_hash
 #: hashes it: (centre_us, us_per_rad, min_rad, max_rad, min_us, max_us, direction)
 CAL_FIELDS = ("centre_us", "us_per_rad", "min_rad", "max_rad", "min_us", "max_us", "direction")
-ServoCalibration = tuple[float, float, float, float, int, int, int]
+CalRow = tuple[float, float, float, float, int, int, int]
 _F32 = np.float32
 
 
@@ -201,7 +201,7 @@ class LinkRobot(Robot):
         #: the firmware's servo calibration (RAT_CALIB_GET after the handshake; refreshed by
         #: set_calibration and whenever RAT_INFO reports another hash): the telemetry decode
         self._cal: list[fwlib.ServoCal] = []
-        self._cal_table: tuple[ServoCalibration, ...] = ()
+        self._cal_table: tuple[CalRow, ...] = ()
         self._info: RobotInfo | None = None
         self._fw_info: Any = None  # RAT_INFO of the handshake
         self._signing_key = signing_key
@@ -517,17 +517,17 @@ class LinkRobot(Robot):
 
     # -- calibration ----------------------------------------------------------------------
     @property
-    def calibration(self) -> tuple[ServoCalibration, ...]:
+    def calibration(self) -> tuple[CalRow, ...]:
         """The firmware's servo calibration, servo 0..7 (CAL_FIELDS each), as last read."""
         return self._cal_table
 
-    def read_calibration(self) -> tuple[ServoCalibration, ...]:
+    def read_calibration(self) -> tuple[CalRow, ...]:
         """RAT_CALIB_GET for all servos: the firmware's table, checked against its hash."""
         self._require_open()
         self._sync_calibration()
         return self._cal_table
 
-    def set_calibration(self, servo: int, cal: ServoCalibration) -> ServoCalibration:
+    def set_calibration(self, servo: int, cal: CalRow) -> CalRow:
         """RAT_CALIB_SET one servo; returns the values the firmware now holds.
 
         The firmware takes it only while DISARMED and in our session (FirmwareRefused with its
@@ -586,7 +586,7 @@ class LinkRobot(Robot):
             )
         self._set_table(table)
 
-    def _set_table(self, table: tuple[ServoCalibration, ...]) -> None:
+    def _set_table(self, table: tuple[CalRow, ...]) -> None:
         self._cal_table = table
         self._cal = [fwlib.servo_cal(*c) for c in table]
         if self._info is not None:
