@@ -68,6 +68,10 @@ class CalibrationError(ValueError):
         super().__init__(f"{where}: {problem}; {fix}")
 
 
+class CalibrationMismatch(CalibrationError):
+    """A usable calibration that does not fit this robot (another robot's, another hash)."""
+
+
 @dataclass(frozen=True)
 class ServoCalibration:
     """One servo: the firmware's calibration table row (docs/protocol.md section 8)."""
@@ -272,7 +276,7 @@ def loads(
     except (KeyError, TypeError, ValueError) as exc:
         raise CalibrationError(path, f"has invalid content: {exc}", RECALIBRATE) from None
     if robot_id is not None and cal.robot_id != robot_id & 0xFFFFFFFF:
-        raise CalibrationError(path, f"belongs to robot {cal.robot_hex}, not to robot "
+        raise CalibrationMismatch(path, f"belongs to robot {cal.robot_hex}, not to robot "
                                f"{robot_id & 0xFFFFFFFF:08x}",
                                "give this robot's file, or " + RECALIBRATE)  # fmt: skip
     return cal

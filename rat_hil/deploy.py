@@ -2,10 +2,13 @@
 
 The sequence (DeploySession.run, docs/deploy.md):
 
- 1. load the policy file (shape, contract readable)             -> exit 2 on bad input
+ 1. load the policy file (shape, contract readable) and the
+    calibration file (--calibration PATH: corrupt, outdated)    -> exit 2 on bad input
  2. open the port (missing / permission / busy explained)       -> exit 3
  3. handshake and version check (LinkRobot)                     -> exit 4
- 4. contract check against the robot (load_policy_for_robot)    -> exit 5
+ 4. contract check against the robot (load_policy_for_robot);
+    the firmware's calibration hash against the file's (or an
+    upload with --upload-calibration, disarmed)                 -> exit 5
     --dry-run stops here: nothing was armed
  5. arm and soft start: hold the neutral pose, then blend the policy in
  6. control loop: state s_t (RatEnv: make_state and the training reward) -> policy ->
@@ -75,7 +78,8 @@ EXIT_TERMINATED = 143  # SIGTERM, after the ramp and disarm
 EXIT_CODES: dict[int, str] = {
     EXIT_OK: "ran the requested clusters (or the dry run passed), ramped to rest, disarmed",
     EXIT_ERROR: "unexpected error",
-    EXIT_USAGE: "usage error, bad policy file (missing, not ONNX, wrong shape), dead SITL link",
+    EXIT_USAGE: "usage error, bad policy file (missing, not ONNX, wrong shape), bad calibration "
+                "file (missing, corrupt, outdated schema), dead SITL link",
     EXIT_PORT: "port error: missing device, no permission, busy",
     EXIT_HANDSHAKE: "handshake failed, protocol version mismatch or firmware refused",
     EXIT_CONTRACT: "policy contract or calibration mismatch (refused before arming)",
@@ -342,6 +346,10 @@ class _ObservedRobot(Robot):
 
 
 # ---- options and report --------------------------------------------------------------------
+#: DeployOptions.calibration (--calibration auto): the robot's own file in the data directory
+CALIBRATION_AUTO = "auto"
+
+
 @dataclass
 class DeployOptions:
     policy: Path | None
@@ -361,6 +369,10 @@ class DeployOptions:
     tick_telemetry: bool | None = None  # per-tick telemetry into the log (default: with --log)
     watchdog_ticks: int | None = None
     expect_calibration: str | None = None  # hex hash the firmware must report
+    #: the robot's calibration file (calibration.file): a path, or "auto" for the robot's own
+    #: file in the data directory (by RAT_INFO.robot_id); the firmware must hold its servo table
+    calibration: str | None = None
+    upload_calibration: bool = False  # upload the file's servo table if the firmware differs
     max_delta_per_tick: float | None = None
     tilt_limit_deg: float | None = None
     servo_limit: tuple[float, float] | None = None
@@ -388,6 +400,8 @@ class DeployReport:
     forward_distance_m: float | None = None
     max_tilt_deg: float | None = None
     warnings: list[str] = field(default_factory=list)
+    #: {"file", "hash", "uploaded"} when a calibration file was checked (--calibration)
+    calibration: dict[str, Any] = field(default_factory=dict)
     log: str | None = None
     duration_s: float = 0.0
 
@@ -453,6 +467,7 @@ class DeploySession:
         self._install_signals()
         try:
             self._load_policy_file()
+            self._load_calibration_file()
             self._open_port()
             self._connect()
             self._check_contract()
@@ -554,6 +569,24 @@ class DeploySession:
         except PolicyLoadError as exc:
             raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "bad policy") from exc
 
+    def _load_calibration_file(self) -> None:
+        """A --calibration PATH is read and checked before the port opens (a robot's own file,
+        "auto", needs its robot id: read after the handshake)."""
+        self._calibration: Any = None
+        path = self.opt.calibration
+        if self.opt.upload_calibration and path is None:
+            raise DeployError(EXIT_USAGE, "--upload-calibration needs --calibration PATH|auto "
+                              "(the file whose servo table to upload)", "usage")  # fmt: skip
+        if path is None or path == CALIBRATION_AUTO:
+            return
+        from calibration.file import CalibrationError, load
+
+        try:
+            self._calibration = load(path)
+        except CalibrationError as exc:
+            raise DeployError(EXIT_USAGE, f"refused before arming: {exc}",
+                              "bad calibration") from exc  # fmt: skip
+
     # -- 2. the port --------------------------------------------------------------------------
     def _open_port(self) -> None:
         port = self.opt.port
@@ -604,6 +637,7 @@ class DeploySession:
                     "robot, or check that this is the robot you meant",
                     "calibration mismatch",
                 )
+        self._check_calibration()
         try:
             self._status0 = self.link.request_status()
         except LinkError:
@@ -615,6 +649,48 @@ class DeploySession:
             f"{'lockstep' if opt.lockstep else 'free running'}, "
             f"robot id {info.robot_id}, calibration {info.calibration_hash})"
         )
+
+    def _check_calibration(self) -> None:
+        """Step 4: the firmware must hold the robot's calibration file's servo table, or get
+        it uploaded (--upload-calibration; disarmed, before anything arms)."""
+        opt = self.opt
+        if opt.calibration is None:
+            return
+        from calibration.file import (
+            CalibrationError,
+            CalibrationMismatch,
+            calibration_path,
+            load_for_robot,
+        )
+        from calibration.upload import upload, verify
+
+        robot_id = int(self.link.info.robot_id, 16)
+        try:
+            if opt.calibration == CALIBRATION_AUTO:
+                self._calibration = load_for_robot(robot_id)
+                source = str(calibration_path(robot_id))
+            else:
+                source = str(opt.calibration)
+            cal = self._calibration
+            uploaded = False
+            try:
+                digest = verify(self.link, cal, source)
+            except CalibrationMismatch:
+                if not opt.upload_calibration or opt.dry_run:  # a dry run changes nothing
+                    raise
+                self.say(f"deploy: uploading the servo calibration of {source}")
+                digest = upload(self.link, cal, source)
+                uploaded = True
+        except CalibrationMismatch as exc:
+            raise DeployError(EXIT_CONTRACT, f"refused before arming: {exc}",
+                              "calibration mismatch") from exc  # fmt: skip
+        except CalibrationError as exc:
+            raise DeployError(EXIT_USAGE, f"refused before arming: {exc}",
+                              "bad calibration") from exc  # fmt: skip
+        self.report.calibration = {"file": source, "hash": digest, "uploaded": uploaded}
+        self.report.robot = dataclasses.asdict(self.link.info)  # the hash after an upload
+        self.say(f"deploy: calibration {digest} of {source} "
+                 f"{'uploaded' if uploaded else 'matches the firmware'}")  # fmt: skip
 
     def _on_firmware_text(self, text: str) -> None:
         self._event("firmware_text", text)

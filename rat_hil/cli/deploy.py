@@ -136,6 +136,13 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                         "explicitly in every session); 0 = off, debug firmware only")
     p.add_argument("--expect-calibration", metavar="HEX",
                    help="refuse unless the firmware reports this calibration hash")
+    p.add_argument("--calibration", metavar="PATH|auto",
+                   help="the robot's calibration file (auto: its own in the data directory, "
+                        "by robot id); refuse unless the firmware holds its servo table "
+                        "(default: no file check)")
+    p.add_argument("--upload-calibration", action="store_true",
+                   help="with --calibration: upload its servo table if the firmware holds "
+                        "another, before arming (default: off, verify only; never in a dry run)")
     p.add_argument("--no-tick-telemetry", action="store_true",
                    help="do not ask the firmware for per-tick telemetry (default: on with --log)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -157,6 +164,7 @@ def main(args: argparse.Namespace) -> int:
         link_timeout_s=args.link_timeout, settle_s=args.settle, engage_s=args.engage,
         ramp_s=args.ramp, tick_telemetry=False if args.no_tick_telemetry else None,
         watchdog_ticks=args.watchdog_ticks, expect_calibration=args.expect_calibration,
+        calibration=args.calibration, upload_calibration=args.upload_calibration,
         max_delta_per_tick=args.max_delta_per_tick, tilt_limit_deg=args.tilt_limit,
         servo_limit=args.servo_limit, deadline_ms=args.deadline_ms,
         progress_s=0.0 if args.quiet else 2.0,

@@ -1,0 +1,157 @@
+"""A calibration file's servo table onto the SITL's firmware, and deploy's check of it.
+
+The firmware is the real C core behind the SITL's pty; nothing is simulated on the host side.
+Uploads are refused while armed (by the firmware); deploy refuses a mismatching, foreign,
+corrupt or missing calibration before anything arms, with the exit codes of docs/deploy.md
+(2 bad input file, 5 mismatch).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from calibration.file import Calibration, CalibrationMismatch, ServoCalibration
+from calibration.upload import upload, verify
+from rat_hil.cli.main import main as cli_main
+from rat_hil.link.errors import FirmwareRefused
+from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+from rat_hil.robot.link import LinkRobot
+from rat_hil.sitl import SitlProcess
+
+pytestmark = pytest.mark.timeout(120)
+
+DEFAULT_HASH = "909f65bd"  # docs/protocol.md section 8
+
+
+def skewed(robot_id: int = 0, shift_us: float = 0.0) -> Calibration:
+    servos = tuple(
+        ServoCalibration(neutral_us=1450.0 + 10 * k + shift_us, direction=-1 if k % 2 else 1,
+                         us_per_rad=480.0 + k, min_rad=-1.5, max_rad=1.5, min_us=600,
+                         max_us=2400)  # fmt: skip
+        for k in range(8)
+    )
+    return Calibration(robot_id=robot_id, servos=servos)
+
+
+def default_calibration() -> Calibration:
+    row = ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)
+    return Calibration(robot_id=0, servos=(row,) * 8)
+
+
+@pytest.fixture()
+def sitl() -> Iterator[SitlProcess]:
+    """A SITL of its own: these tests change its calibration."""
+    with SitlProcess("plane") as proc:
+        yield proc
+
+
+def armed_events(sitl: SitlProcess, after: int) -> list[dict]:
+    return [e for e in sitl.events[after:] if e["event"] == "state" and e["state"] == "ARMED"]
+
+
+def test_upload_sets_the_table_and_its_hash_and_it_stays(sitl: SitlProcess) -> None:
+    cal = skewed()
+    with LinkRobot(sitl.path) as robot:
+        assert robot.info.calibration_hash == DEFAULT_HASH
+        with pytest.raises(CalibrationMismatch, match=f"firmware.*holds {DEFAULT_HASH}"):
+            verify(robot, cal)
+        digest = upload(robot, cal)
+        assert digest == f"{cal.firmware_hash():08x}" == robot.info.calibration_hash
+        assert robot.calibration == cal.firmware_table()
+    with LinkRobot(sitl.path) as robot:  # the firmware keeps it across sessions
+        assert verify(robot, cal) == digest
+        assert robot.calibration == cal.firmware_table()
+
+
+def test_upload_is_refused_while_armed_and_changes_nothing(sitl: SitlProcess) -> None:
+    with LinkRobot(sitl.path) as robot:
+        robot.reset()  # armed
+        with pytest.raises(FirmwareRefused, match="DENIED.*only while DISARMED"):
+            upload(robot, skewed())
+        assert robot.read_calibration() == default_calibration().firmware_table()
+        assert robot.info.calibration_hash == DEFAULT_HASH
+
+
+def test_another_robots_file_is_refused_before_anything_is_sent(sitl: SitlProcess) -> None:
+    with LinkRobot(sitl.path) as robot:
+        for action in (upload, verify):
+            with pytest.raises(CalibrationMismatch,
+                               match="belongs to robot 00000005.*is robot 00000000"):
+                action(robot, skewed(robot_id=5))
+        assert robot.read_calibration() == default_calibration().firmware_table()
+
+
+# ---- deploy ---------------------------------------------------------------------------------
+def deploy(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict]:
+    rc = cli_main(["deploy", "--gait", *args, "--json", "--quiet"])
+    out, _ = capsys.readouterr()
+    return rc, json.loads(out)
+
+
+def test_deploy_refuses_a_mismatch_before_arming_then_uploads_on_request(
+    sitl: SitlProcess, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = skewed().save(tmp_path / "robot.toml")
+    seen = len(sitl.events)
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path))
+    assert rc == 5 and report["termination"] == "calibration mismatch", report
+    assert str(path) in report["message"] and "--upload-calibration" in report["message"]
+    assert not report["armed"]
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run",
+                        "--upload-calibration")  # fmt: skip
+    assert rc == 5, report  # a dry run never uploads
+    time.sleep(0.2)
+    assert not armed_events(sitl, seen)
+    want = f"{skewed().firmware_hash():08x}"
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path),
+                        "--upload-calibration", "--lockstep", "--clusters", "3")  # fmt: skip
+    assert rc == 0, report
+    assert report["calibration"] == {"file": str(path), "hash": want, "uploaded": True}
+    assert report["robot"]["calibration_hash"] == want
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run")
+    assert rc == 0 and report["calibration"]["uploaded"] is False, report
+
+
+def test_deploy_finds_the_robots_own_file_by_robot_id(
+    sitl: SitlProcess, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("RAT_HIL_DATA_DIR", str(tmp_path / "data"))
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", "auto", "--dry-run")
+    assert rc == 2 and report["termination"] == "bad calibration", report
+    assert "no calibration for robot 00000000" in report["message"]
+    assert "rat-hil calibrate" in report["message"]
+    path = default_calibration().save()  # the SITL is robot 00000000
+    assert path.is_relative_to(tmp_path / "data" / "robots" / "00000000")
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", "auto", "--dry-run")
+    assert rc == 0 and report["calibration"]["hash"] == DEFAULT_HASH, report
+    assert report["calibration"]["file"] == str(path)
+
+
+def test_deploy_refuses_a_corrupt_file_before_opening_the_port(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = skewed().save(tmp_path / "robot.toml")
+    path.write_text(path.read_text().replace("neutral_us = 1450.0", "neutral_us = 1451.0"))
+    rc, report = deploy(capsys, "--port", str(tmp_path / "ttyUSB_missing"), "--calibration",
+                        str(path))  # fmt: skip
+    assert rc == 2 and report["termination"] == "bad calibration", report  # not 3: no port
+    assert "edited after it was written" in report["message"]
+    rc, report = deploy(capsys, "--port", str(tmp_path / "ttyUSB_missing"),
+                        "--upload-calibration")  # fmt: skip
+    assert rc == 2 and "--upload-calibration needs --calibration" in report["message"]
+
+
+def test_deploy_refuses_another_robots_file(
+    sitl: SitlProcess, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = default_calibration()
+    path = Calibration(robot_id=0x77, servos=path.servos).save(tmp_path / "other.toml")
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path),
+                        "--upload-calibration", "--dry-run")  # fmt: skip
+    assert rc == 5 and "belongs to robot 00000077" in report["message"], report
