@@ -56,18 +56,73 @@ STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 STATE_DISARMED, STATE_ARMED, STATE_RUNNING, STATE_FAULT = 0, 1, 2, 3
 
 
+#: --miscalibrate: the largest injected servo zero error (rad) and scale error (fraction)
+MISCAL_ZERO_RAD = 0.3
+MISCAL_SCALE = 0.10
+
+
+@dataclass(frozen=True)
+class ServoErrors:
+    """Known errors of the twin's servos (`rat-hil sitl --miscalibrate SEED`): servo k turns
+    to direction[k] * scale[k] * q_nominal + zero_rad[k] for a pulse whose nominal (default
+    calibration) angle is q_nominal, as a servo mounted off by a spline tooth, reversed, or
+    with another gear ratio would."""
+
+    seed: int
+    zero_rad: tuple[float, ...]
+    direction: tuple[int, ...]
+    scale: tuple[float, ...]
+
+    @classmethod
+    def draw(cls, seed: int) -> ServoErrors:
+        rng = np.random.default_rng(seed)
+        n = fwlib.N_SERVOS
+        zero = rng.uniform(-MISCAL_ZERO_RAD, MISCAL_ZERO_RAD, n)
+        direction = rng.choice([-1, 1], n)
+        scale = rng.uniform(1.0 - MISCAL_SCALE, 1.0 + MISCAL_SCALE, n)
+        return cls(int(seed), tuple(map(float, zero)), tuple(map(int, direction)),
+                   tuple(map(float, scale)))  # fmt: skip
+
+    def ideal_calibration(self) -> list[dict[str, float]]:
+        """Per servo, the calibration that makes the commanded angle the servo's angle:
+        direction d, us_per_rad = k0 / s, neutral_us = 1500 - z * d * us_per_rad (k0, 1500:
+        the default's us per rad and centre)."""
+        nominal = fwlib.servo_cal()
+        out = []
+        for z, d, s in zip(self.zero_rad, self.direction, self.scale, strict=True):
+            per_rad = float(nominal.us_per_rad) / s
+            out.append({"neutral_us": float(nominal.centre_us) - z * d * per_rad,
+                        "direction": d, "us_per_rad": per_rad})  # fmt: skip
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        import mujoco_twin
+
+        ideal = self.ideal_calibration()
+        return {"seed": self.seed, "servos": [
+            {"servo": k, "name": name, "zero_rad": self.zero_rad[k],
+             "direction": self.direction[k], "scale": self.scale[k], "ideal": ideal[k]}
+            for k, name in enumerate(mujoco_twin.ACTUATOR_NAMES)]}  # fmt: skip
+
+
 class ServoModel:
-    """What the twin's (physical) servos do with a pulse: the default calibration, inverted.
+    """What the twin's (physical) servos do with a pulse: the default calibration, inverted
+    (and, with errors, turned by them).
 
     Deliberately not the firmware's current calibration: a wrong calibration uploaded to the
     firmware moves the twin wrongly, as it would move a real robot wrongly.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, errors: ServoErrors | None = None) -> None:
         self.cal = fwlib.servo_cal()
+        self.errors = errors
 
     def angles(self, pulse_us: Any) -> np.ndarray:
-        return np.array([fwlib.us_to_angle(float(us), self.cal) for us in pulse_us])
+        q = np.array([fwlib.us_to_angle(float(us), self.cal) for us in pulse_us])
+        if self.errors is None:
+            return q
+        e = self.errors
+        return np.asarray(e.direction) * np.asarray(e.scale) * q + np.asarray(e.zero_rad)
 
     def chain(self, action: np.ndarray) -> np.ndarray:
         """Host action -> firmware servo map (float32, 1 us pulses) -> servo angle.
@@ -75,11 +130,8 @@ class ServoModel:
         The twin targets that the SITL applies for an action: with these, SimRobot's physics
         can be made bitwise identical to the SITL's (tests/test_sitl_link.py).
         """
-        out = []
-        for a in np.asarray(action, np.float32):
-            _, us, _ = fwlib.servo_map(float(a), self.cal)
-            out.append(fwlib.us_to_angle(float(us), self.cal))
-        return np.array(out)
+        pulses = [fwlib.servo_map(float(a), self.cal)[1] for a in np.asarray(action, np.float32)]
+        return self.angles(pulses)
 
 
 # ---- the SITL -----------------------------------------------------------------------------------
@@ -105,6 +157,8 @@ class SitlOptions:
     #: the SITL's signing key storage (the robot keeps it in flash): 32-byte key + 8-byte
     #: little-endian newest timestamp; missing = unpaired. `rat-hil pair` writes it.
     key_file: str | None = None
+    #: apply ServoErrors.draw(miscalibrate) to the twin's servos (a miscalibrated robot)
+    miscalibrate: int | None = None
 
 
 Event = dict[str, Any]
@@ -127,7 +181,11 @@ class TwinBridge:
         self.tick_s = 1.0 / opt.tick_hz
         #: the firmware's lockstep setting as last known (RAT_CONFIG_SET may change it)
         self._fw_lockstep = (not opt.realtime) if opt.lockstep is None else opt.lockstep
-        self.servo = ServoModel()
+        if opt.miscalibrate is not None and opt.servo_input != "pulse":
+            raise ValueError("miscalibrate acts on what the servos make of the pulses: it needs "
+                             "servo_input 'pulse'")  # fmt: skip
+        errors = None if opt.miscalibrate is None else ServoErrors.draw(opt.miscalibrate)
+        self.servo = ServoModel(errors)
         # The IMU model always runs; its readings replace the exact acc/gyro of the sample only
         # when the firmware estimates (RAT_OBS_MODE_ESTIMATED), so that the other modes stay
         # the paper's privileged observation, unchanged.

@@ -84,6 +84,20 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         help="the same, generating the policy's C from this ONNX file first",
     )
     parser.add_argument(
+        "--miscalibrate",
+        type=int,
+        metavar="SEED",
+        help="give the twin's servos known random errors drawn from SEED (zero +-0.3 rad, "
+        "direction flips, scale +-10 %%), written to --miscalibration-file (default: none)",
+    )
+    parser.add_argument(
+        "--miscalibration-file",
+        metavar="PATH",
+        default="sitl-miscalibration.json",
+        help="where --miscalibrate writes the injected errors as JSON "
+        "(default sitl-miscalibration.json)",
+    )
+    parser.add_argument(
         "--events",
         action="store_true",
         help="print JSON lines of SITL events (state changes, episodes) to stdout",
@@ -131,16 +145,25 @@ def main(args: argparse.Namespace) -> int:
             mujoco_twin.check_tick_hz(args.tick_hz, args.terrain)
         except ValueError as exc:
             problem = f"--tick-hz {args.tick_hz:g}: {exc}"
+    if not problem and args.miscalibrate is not None and args.servo_input != "pulse":
+        problem = "--miscalibrate acts on the pulses: it needs --servo-input pulse"
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
+    if args.miscalibrate is not None:
+        from rat_hil.sitl import ServoErrors
+
+        errors = ServoErrors.draw(args.miscalibrate).as_dict()
+        Path(args.miscalibration_file).write_text(json.dumps(errors, indent=1) + "\n")
+        print(f"sitl: servo errors of seed {args.miscalibrate} in {args.miscalibration_file}",
+              file=sys.stderr)
 
     options = SitlOptions(
         terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
         servo_input=args.servo_input, watchdog_ticks=args.watchdog_ticks,
         reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
-        key_file=args.key_file,
+        key_file=args.key_file, miscalibrate=args.miscalibrate,
     )  # fmt: skip
     return serve(lambda emit: Sitl(options, on_event=emit), args, "sitl", "firmware")
 

@@ -705,6 +705,27 @@ class LinkRobot(Robot):
         self._command(CMD_GET_STATUS, "GET_STATUS")
         return self._wait(lambda m: m.get_type() == "RAT_STATUS", "RAT_STATUS")
 
+    def disarm(self) -> None:
+        """DISARM now (servos off); ends the session: reset() or set_calibration() opens a
+        new one."""
+        self._require_open()
+        self._command(CMD_DISARM, "DISARM")
+        self._armed = False
+        self.autonomous = False
+        self._session_fresh = False
+
+    def idle(self, seconds: float) -> None:
+        """Wait this long without an action (a human at the keyboard): heartbeats feed the
+        watchdog, and what the firmware sends is received (telemetry, texts, state)."""
+        self._require_open()
+        deadline = time.monotonic() + seconds
+        while True:
+            self.keepalive()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            self._poll(min(left, self.stall_s))
+
     def keepalive(self) -> None:
         """A host heartbeat: feeds the firmware watchdog when no action is due for a while."""
         self._send("rat_heartbeat", tick=self._cluster_id, flags=0, node=NODE_HOST, state=0)

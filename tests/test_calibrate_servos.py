@@ -1,0 +1,143 @@
+"""`rat-hil calibrate --only servos` on a deliberately miscalibrated SITL.
+
+The SITL's servos get known random errors (`--miscalibrate SEED`: zero +-0.3 rad, direction
+flips, scale +-10 %); a scripted operator (tests/calibration_operator.py) that looks at the
+twin's servos jogs each to the two reference poses. The recovered calibration must match the
+injected errors (zero to 5 mrad, direction always, scale to 1 %), and once uploaded the
+twin's servos must follow the policy's angles. Nothing moves before the operator confirms;
+a decline or abort writes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from calibration_operator import ScriptedOperator, sitl_in_thread
+
+from calibration.file import load
+from calibration.servos import fit_servo
+from rat_hil.cli import calibrate as cli
+from rat_hil.cli.main import build_parser
+from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+from rat_hil.robot.link import LinkRobot
+from rat_hil.sitl import ServoErrors, SitlProcess
+
+pytestmark = pytest.mark.timeout(300)
+
+ZERO_TOL_RAD = 0.005  # issue 11's goal is 0.02
+SCALE_TOL = 0.01
+FOLLOW_TOL_RAD = 0.02  # |servo angle - a pi/2| after calibration, over a = -0.9..0.9
+
+
+def calibrate(path: str, out: Path, op: ScriptedOperator, *extra: str) -> int:
+    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
+                                      "--out", str(out), *extra])  # fmt: skip
+    return cli.main(args, operator=op)
+
+
+def zero_error_rad(errors: ServoErrors, k: int, neutral_us: float) -> float:
+    """The angle servo k turns to when commanded to 0 with this neutral pulse."""
+    k0, centre = DEFAULT_SERVO_CALIBRATION[1], DEFAULT_SERVO_CALIBRATION[0]
+    return errors.direction[k] * errors.scale[k] * (neutral_us - centre) / k0 + errors.zero_rad[k]
+
+
+def servo_angles_for(robot: LinkRobot, sitl: object, action: np.ndarray) -> np.ndarray:
+    for _ in range(3):  # the firmware's change limit and the servo's slew: 3 clusters
+        robot.step(action)
+    return sitl.twin.servo_setpoints()  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_servo_calibration_recovers_the_injected_errors(seed: int, tmp_path: Path) -> None:
+    errors = ServoErrors.draw(seed)
+    out = tmp_path / "cal.toml"
+    with sitl_in_thread(miscalibrate=seed) as (sitl, path, events):
+        probe = np.array([-0.9, 0.9, 0.5, -0.5, 0.0, 0.7, -0.7, 0.3])
+        with LinkRobot(path) as robot:  # before: the servos do not do what they are told
+            robot.reset()
+            before = servo_angles_for(robot, sitl, probe) - probe * np.pi / 2
+        assert np.abs(before).max() > 0.2
+        op = ScriptedOperator(sitl.twin.servo_setpoints)
+        assert calibrate(path, out, op, "--json") == cli.EXIT_OK
+        assert len(op.questions) == 2  # arm, then write
+        cal = load(out, robot_id=0)
+        ideal = errors.ideal_calibration()
+        for k, s in enumerate(cal.servos):
+            assert s.direction == errors.direction[k], k
+            assert abs(zero_error_rad(errors, k, s.neutral_us)) <= ZERO_TOL_RAD, k
+            assert s.us_per_rad == pytest.approx(ideal[k]["us_per_rad"], rel=SCALE_TOL), k
+        with LinkRobot(path) as robot:  # uploaded: the firmware holds the file's table
+            assert robot.info.calibration_hash == f"{cal.firmware_hash():08x}"
+            robot.reset()
+            after = servo_angles_for(robot, sitl, probe) - probe * np.pi / 2
+        assert np.abs(after).max() <= FOLLOW_TOL_RAD, after
+    print(f"seed {seed}: {op.presses} key presses; |angle - commanded| before "
+          f"{np.abs(before).max():.3f} rad, after {np.abs(after).max():.4f} rad")
+
+
+def test_nothing_moves_before_the_operator_confirms(tmp_path: Path) -> None:
+    out = tmp_path / "cal.toml"
+    with sitl_in_thread(miscalibrate=3) as (sitl, path, events):
+        op = ScriptedOperator(sitl.twin.servo_setpoints, answers=[False])
+        assert calibrate(path, out, op) == cli.EXIT_ABORTED
+        assert op.presses == 0 and not out.exists()
+        assert not [e for e in events if e["event"] == "state" and e["state"] == "ARMED"]
+        assert sitl.episodes == 0  # never armed: the twin's servos got no pulse
+        # declined at the end: jogged, but nothing uploaded or written
+        op = ScriptedOperator(sitl.twin.servo_setpoints, answers=[True, False])
+        assert calibrate(path, out, op) == cli.EXIT_ABORTED
+        assert op.presses > 0 and not out.exists()
+        with LinkRobot(path) as robot:
+            assert robot.calibration == (DEFAULT_SERVO_CALIBRATION,) * 8
+
+
+def test_abort_disarms_and_writes_nothing(tmp_path: Path) -> None:
+    class Aborting(ScriptedOperator):
+        def key(self, servo, name, pose, idle):  # type: ignore[no-untyped-def]
+            return "abort" if servo == 2 else super().key(servo, name, pose, idle)
+
+    out = tmp_path / "cal.toml"
+    with sitl_in_thread(miscalibrate=4) as (sitl, path, events):
+        op = Aborting(sitl.twin.servo_setpoints)
+        assert calibrate(path, out, op) == cli.EXIT_ABORTED
+        assert not out.exists()
+        states = [e["state"] for e in events if e["event"] == "state"]
+        assert states[-1] == "DISARMED" and "ARMED" in states
+
+
+def test_wrong_robot_id_is_refused_before_anything_moves(tmp_path: Path) -> None:
+    with sitl_in_thread() as (sitl, path, events):
+        op = ScriptedOperator(sitl.twin.servo_setpoints)
+        args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "2a",
+                                          "--out", str(tmp_path / "c.toml")])  # fmt: skip
+        assert cli.main(args, operator=op) == cli.EXIT_USAGE
+        assert not op.questions and sitl.episodes == 0
+
+
+def test_fit_from_two_pulses() -> None:
+    c = fit_servo(1400, 1150)  # the pulse fell by 250 us over 0.5 rad: reversed, 500 us/rad
+    assert (c.neutral_us, c.direction, c.us_per_rad) == (1400.0, -1, 500.0)
+    assert (c.min_us, c.max_us) == (614, 2186)  # +-pi/2 around the neutral
+
+
+def test_cli_terminal_declined_on_stdin_moves_nothing(tmp_path: Path) -> None:
+    """The real terminal path: `rat-hil calibrate` reading 'n' from stdin."""
+    with SitlProcess("plane", "--miscalibrate", "5", "--miscalibration-file",
+                     str(tmp_path / "errors.json")) as proc:  # fmt: skip
+        injected = json.loads((tmp_path / "errors.json").read_text())
+        assert injected == ServoErrors.draw(5).as_dict()
+        assert len(injected["servos"]) == 8 and "ideal" in injected["servos"][0]
+        run = subprocess.run(
+            [sys.executable, "-m", "rat_hil.cli.main", "calibrate", "--port", proc.path,
+             "--robot-id", "00000000", "--out", str(tmp_path / "c.toml")],
+            input="n\n", capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert run.returncode == cli.EXIT_ABORTED, run.stderr
+        assert "ARMED" in run.stderr and "nothing was armed" in run.stderr
+        assert not (tmp_path / "c.toml").exists()
+        assert not [e for e in proc.events if e["event"] == "state" and e["state"] == "ARMED"]
