@@ -273,3 +273,19 @@ def test_tick_telemetry_decodes_the_commanded_action_with_the_uploaded_calibrati
             old = (np.array(us) - centre) / per_rad
             default_off = max(default_off, float(np.abs(old - a * np.pi / 2).max()))
     assert default_off > 0.5  # the test discriminates: the old decode fails it
+
+
+def test_idle_keeps_an_armed_robot_armed_past_the_watchdog(sitl: SitlProcess) -> None:
+    """LinkRobot.idle (a human at the keyboard during calibration): heartbeats feed the
+    watchdog; without them the firmware disarms within its watchdog period."""
+    with LinkRobot(sitl.path) as robot:
+        robot.reset()
+        wd_s = robot.watchdog_ticks / robot.info.tick_hz
+        seen = len(sitl.events)
+        robot.idle(4 * wd_s)
+        assert robot.fw_state in (1, 2)
+        assert robot.step(np.zeros(8)).cluster_id == 1  # the same episode goes on
+        assert not [e for e in sitl.events[seen:] if e["event"] == "state"]
+        time.sleep(4 * wd_s)  # silent: the watchdog disarms
+        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0,
+                        after=seen)  # fmt: skip
