@@ -400,6 +400,8 @@ class DeployReport:
     forward_distance_m: float | None = None
     max_tilt_deg: float | None = None
     warnings: list[str] = field(default_factory=list)
+    #: the safety filter's per-servo limits (normalised): --servo-limit and the calibration's
+    servo_limits: dict[str, list[float]] = field(default_factory=dict)
     #: {"file", "hash", "uploaded"} when a calibration file was checked (--calibration)
     calibration: dict[str, Any] = field(default_factory=dict)
     log: str | None = None
@@ -727,9 +729,25 @@ class DeploySession:
             "tilt_limit_deg": opt.tilt_limit_deg,
             "deadline_s": None if opt.deadline_ms is None else opt.deadline_ms / 1e3,
         }
-        if opt.servo_limit is not None:
-            lo, hi = opt.servo_limit
-            overrides["low"], overrides["high"] = (lo,) * N_SERVOS, (hi,) * N_SERVOS
+        lo, hi = opt.servo_limit if opt.servo_limit is not None else (-1.0, 1.0)
+        # the firmware's calibration limits each servo too: the filter clamps to both
+        from calibration.limits import action_limits
+
+        cal_lo, cal_hi = action_limits(self.link.calibration)
+        low = tuple(max(lo, c) for c in cal_lo)
+        high = tuple(min(hi, c) for c in cal_hi)
+        overrides["low"], overrides["high"] = low, high
+        self.report.servo_limits = {"low": list(low), "high": list(high)}
+        for k, (a, b) in enumerate(zip(low, high, strict=True)):
+            if not a <= 0.0 <= b:
+                raise DeployError(
+                    EXIT_CONTRACT,
+                    f"refused before arming: servo {k} may only move in [{a:g}, {b:g}] "
+                    f"(normalised; --servo-limit and the firmware's calibration, whose angle "
+                    f"range is [{cal_lo[k]:g}, {cal_hi[k]:g}]): the neutral pose 0 that soft "
+                    "start and the exit ramp go to is outside it; fix the calibration",
+                    "calibration mismatch",
+                )
         try:
             self.safety = SafetyConfig.for_timing(info.n_step, info.tick_hz, **overrides)
         except ValueError as exc:

@@ -8,11 +8,13 @@ corrupt or missing calibration before anything arms, with the exit codes of docs
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from calibration.file import Calibration, CalibrationMismatch, ServoCalibration
@@ -155,3 +157,37 @@ def test_deploy_refuses_another_robots_file(
     rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path),
                         "--upload-calibration", "--dry-run")  # fmt: skip
     assert rc == 5 and "belongs to robot 00000077" in report["message"], report
+
+
+def test_action_limits_of_a_table() -> None:
+    from calibration.limits import action_limits
+
+    assert action_limits([DEFAULT_SERVO_CALIBRATION] * 8) == ((-1.0,) * 8, (1.0,) * 8)
+    row = (1000.0, 400.0, -1.2, 0.5, 700, 1200, -1)  # a reversed servo, narrow pulses
+    (lo,), (hi,) = action_limits([row])
+    # reversed: the pulse 1200 us is the angle (1200 - 1000) / -400 = -0.5 rad (the low end),
+    # 700 us is +0.75 rad, beyond the angle limit 0.5 rad (the high end)
+    assert lo == pytest.approx(-0.5 / (np.pi / 2), abs=1e-6)
+    assert hi == pytest.approx(0.5 / (np.pi / 2), abs=1e-6)
+
+
+def test_deploy_clamps_to_the_calibrations_range(
+    sitl: SitlProcess, capsys: pytest.CaptureFixture[str]
+) -> None:
+    narrow = default_calibration()
+    first = dataclasses.replace(narrow.servos[0], max_rad=0.3)  # servo 0: at most 0.3 rad
+    narrow = dataclasses.replace(narrow, servos=(first, *narrow.servos[1:]))
+    with LinkRobot(sitl.path) as robot:
+        upload(robot, narrow)
+    rc, report = deploy(capsys, "--port", sitl.path, "--lockstep", "--clusters", "30")
+    assert rc == 0, report
+    high = report["servo_limits"]["high"]
+    assert high[0] == pytest.approx(0.3 / (np.pi / 2), abs=1e-6) and high[1:] == [1.0] * 7
+    assert report["servo_limits"]["low"] == [-1.0] * 8
+    assert report["safety"]["clamped"] > 0  # the trot swings servo 0 further
+    # a range that excludes the neutral pose: refused before arming
+    off = dataclasses.replace(narrow.servos[0], min_rad=0.1, max_rad=0.3)
+    with LinkRobot(sitl.path) as robot:
+        upload(robot, dataclasses.replace(narrow, servos=(off, *narrow.servos[1:])))
+    rc, report = deploy(capsys, "--port", sitl.path, "--dry-run")
+    assert rc == 5 and "servo 0 may only move in" in report["message"], report
