@@ -134,6 +134,10 @@ class ServoModel:
         return self.angles(pulses)
 
 
+#: a servo's fields in the SITL's calibration store, in fwlib.servo_cal's argument order
+STORE_FIELDS = ("centre_us", "us_per_rad", "min_rad", "max_rad", "min_us", "max_us", "direction")
+
+
 # ---- the SITL -----------------------------------------------------------------------------------
 @dataclass
 class SitlOptions:
@@ -159,6 +163,10 @@ class SitlOptions:
     key_file: str | None = None
     #: apply ServoErrors.draw(miscalibrate) to the twin's servos (a miscalibrated robot)
     miscalibrate: int | None = None
+    #: the SITL's calibration storage (the robot keeps it in flash): the firmware's servo
+    #: table as JSON, loaded at start and written whenever RAT_CALIB_SET changes it;
+    #: missing = the default table
+    calibration_store: str | None = None
 
 
 Event = dict[str, Any]
@@ -487,6 +495,7 @@ class Sitl(TwinBridge):
         lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
         self.fw = fwlib.Firmware(lib_path=lib, **config)
         self._load_key()
+        self._load_calibration()
         self._state = self.fw.state
 
     def close(self) -> None:
@@ -526,6 +535,41 @@ class Sitl(TwinBridge):
             f.write(key + int(ts).to_bytes(8, "little"))
         os.replace(tmp, path)
 
+    # -- calibration storage (the port's: a file here, flash on the robot) -------------------
+    def _load_calibration(self) -> None:
+        self._cal_hash = self.fw.calibration_hash
+        path = self.opt.calibration_store
+        if path is None or not os.path.exists(path):
+            return
+        try:
+            rows = json.loads(Path(path).read_text())["servos"]
+            if len(rows) != fwlib.N_SERVOS:
+                raise ValueError(f"{len(rows)} servos")
+            for k, row in enumerate(rows):
+                cal = fwlib.servo_cal(*(row[f] for f in STORE_FIELDS))
+                if self.fw.set_calibration(k, cal) != fwlib.RESULT_ACCEPTED:
+                    raise ValueError(f"servo {k}: the firmware refuses {row}")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"--calibration-store {path}: not a SITL calibration store "
+                             f"({exc}); delete it to start from the default table") from exc
+        self._cal_hash = self.fw.calibration_hash
+
+    def _store_calibration(self) -> None:
+        """Write the table when RAT_CALIB_SET changed it (as a robot writes its flash)."""
+        path = self.opt.calibration_store
+        if path is None or self.fw.calibration_hash == self._cal_hash:
+            return
+        self._cal_hash = self.fw.calibration_hash
+        rows = []
+        for k in range(fwlib.N_SERVOS):
+            cal = self.fw.calibration(k)
+            rows.append({f: getattr(cal, f) for f in STORE_FIELDS})
+        tmp = f"{path}.tmp"
+        Path(tmp).write_text(json.dumps({"calibration_hash": f"{self._cal_hash:08x}",
+                                         "servos": rows}, indent=1) + "\n")  # fmt: skip
+        os.replace(tmp, path)
+        self._event("calibration_stored", hash=f"{self._cal_hash:08x}", frame=self.frames)
+
     def _from_session_host(self) -> bool:
         return self.fw.frames_since_host == 0  # the session's host, not just anyone
 
@@ -555,6 +599,7 @@ class Sitl(TwinBridge):
     def _feed_host(self, data: bytes) -> int:
         frames = self.fw.rx(data)
         self._store_key()  # RAT_SETUP_SIGNING may have set a key: the port stores it
+        self._store_calibration()  # and RAT_CALIB_SET a servo's calibration
         if frames:
             config = self.fw.config  # RAT_CONFIG_SET may change it
             lockstep = bool(config["lockstep"])

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -191,3 +193,23 @@ def test_deploy_clamps_to_the_calibrations_range(
         upload(robot, dataclasses.replace(narrow, servos=(off, *narrow.servos[1:])))
     rc, report = deploy(capsys, "--port", sitl.path, "--dry-run")
     assert rc == 5 and "servo 0 may only move in" in report["message"], report
+
+
+def test_the_sitl_keeps_an_uploaded_calibration_across_restarts(tmp_path: Path) -> None:
+    store = tmp_path / "sitl-calibration.json"
+    cal = skewed()
+    with SitlProcess("plane", "--calibration-store", str(store)) as proc:
+        with LinkRobot(proc.path) as robot:
+            assert robot.info.calibration_hash == DEFAULT_HASH and not store.exists()
+            upload(robot, cal)
+        proc.wait_event(lambda e: e["event"] == "calibration_stored", 5.0)
+    with SitlProcess("plane", "--calibration-store", str(store)) as proc:  # a power cycle
+        robot = LinkRobot(proc.path)
+        assert verify(robot, cal) == f"{cal.firmware_hash():08x}"
+        robot.close()
+    store.write_text("{not json")
+    run = subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "sitl",
+                          "--calibration-store", str(store)],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert run.returncode == 2 and "not a SITL calibration store" in run.stderr, run.stderr
+    assert "Traceback" not in run.stderr

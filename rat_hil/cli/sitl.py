@@ -98,6 +98,12 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         "(default sitl-miscalibration.json)",
     )
     parser.add_argument(
+        "--calibration-store",
+        metavar="PATH",
+        help="the SITL's calibration storage (a robot keeps it in flash): loaded at start, "
+        "written when a host uploads a calibration; missing: the default table",
+    )
+    parser.add_argument(
         "--events",
         action="store_true",
         help="print JSON lines of SITL events (state changes, episodes) to stdout",
@@ -164,6 +170,7 @@ def main(args: argparse.Namespace) -> int:
         reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
         key_file=args.key_file, miscalibrate=args.miscalibrate,
+        calibration_store=args.calibration_store,
     )  # fmt: skip
     return serve(lambda emit: Sitl(options, on_event=emit), args, "sitl", "firmware")
 
@@ -189,7 +196,11 @@ def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argpars
             mode = "lockstep" if event["lockstep"] else f"free running ({hz:g} Hz)"
             print(f"{name}: the host set the firmware to {mode}", file=sys.stderr, flush=True)
 
-    bridge = make(emit)
+    try:
+        bridge = make(emit)
+    except ValueError as exc:  # a bad storage file (--key-file, --calibration-store)
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     # handlers before the path is printed: whoever read the path may signal at once
     signal.signal(signal.SIGTERM, lambda *_: bridge.stop())
     signal.signal(signal.SIGINT, lambda *_: bridge.stop())
