@@ -232,6 +232,11 @@ def report(rows: list, policy_rows: list, reference: list, a: Any) -> str:
     for seed, before, after in policy_rows:
         lines.append(f"| {seed} | default table | {_policy_cells(before)} |")
         lines.append(f"| {seed} | calibrated | {_policy_cells(after)} |")
+    if policy_rows:
+        before = [e for _, b, _ in policy_rows for e in b]
+        after = [e for _, _, c in policy_rows for e in c]
+        lines.append(f"| all | default table | {_policy_cells(before)} |")
+        lines.append(f"| all | calibrated | {_policy_cells(after)} |")
     return "\n".join(lines) + "\n"
 
 
