@@ -738,14 +738,13 @@ class DeploySession:
         high = tuple(min(hi, c) for c in cal_hi)
         overrides["low"], overrides["high"] = low, high
         self.report.servo_limits = {"low": list(low), "high": list(high)}
-        for k, (a, b) in enumerate(zip(low, high, strict=True)):
-            if not a <= 0.0 <= b:
+        for k, (a, b) in enumerate(zip(cal_lo, cal_hi, strict=True)):
+            if not a <= 0.0 <= b:  # (a --servo-limit without 0 is SafetyConfig's usage error)
                 raise DeployError(
                     EXIT_CONTRACT,
-                    f"refused before arming: servo {k} may only move in [{a:g}, {b:g}] "
-                    f"(normalised; --servo-limit and the firmware's calibration, whose angle "
-                    f"range is [{cal_lo[k]:g}, {cal_hi[k]:g}]): the neutral pose 0 that soft "
-                    "start and the exit ramp go to is outside it; fix the calibration",
+                    f"refused before arming: the firmware's calibration lets servo {k} move "
+                    f"only in [{a:g}, {b:g}] (normalised): the neutral pose 0 that soft start "
+                    "and the exit ramp go to is outside it; fix the robot's calibration",
                     "calibration mismatch",
                 )
         try:

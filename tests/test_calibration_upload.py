@@ -192,7 +192,7 @@ def test_deploy_clamps_to_the_calibrations_range(
     with LinkRobot(sitl.path) as robot:
         upload(robot, dataclasses.replace(narrow, servos=(off, *narrow.servos[1:])))
     rc, report = deploy(capsys, "--port", sitl.path, "--dry-run")
-    assert rc == 5 and "servo 0 may only move in" in report["message"], report
+    assert rc == 5 and "lets servo 0 move only in" in report["message"], report
 
 
 def test_the_sitl_keeps_an_uploaded_calibration_across_restarts(tmp_path: Path) -> None:

@@ -812,8 +812,9 @@ class LinkRobot(Robot):
             self._poll(min(left, 0.02))
 
     def _telemetry(self, m: Any) -> None:
-        if int(m.state) not in (1, 2):
-            return  # an idle tick while DISARMED/FAULT belongs to no episode
+        if int(m.state) not in (1, 2) or not self._cal:
+            return  # an idle tick while DISARMED/FAULT belongs to no episode (nor one before
+            # the calibration is read: the connection is still being set up)
         # the servo angles the pulses stand for, with the firmware's calibration (0: output off)
         targets = np.array([fwlib.us_to_angle(float(us), cal) if us > 0 else 0.0
                             for us, cal in zip(m.servo_us, self._cal, strict=True)])  # fmt: skip
