@@ -318,6 +318,7 @@ class Hitl(TwinBridge):
         self.qemu = Qemu(self.elf, "shift=0,sleep=on" if self.timer_mode else "shift=0,sleep=off")
         self.sim_codec = Codec(src_component=SIM_COMPONENT_ID)
         self._uart_codec = Codec()  # splits the firmware's host-link bytes into frames
+        self._uart_rx = bytearray()  # host-link bytes read from the board, not yet relayed
         self._host_codec = Codec()  # names the host's frames (cost per message type)
         self.host_bytes = 0
         self._state = 0
@@ -350,7 +351,20 @@ class Hitl(TwinBridge):
             command=command))  # fmt: skip
 
     def _sim_recv(self, timeout_s: float) -> bool:
-        data = self.qemu.recv(timeout_s)
+        """The board's next simulator-bus bytes. Meanwhile its host-link output is read
+        into a buffer: QEMU sends that one byte per socket write, so a few hundred unread
+        bytes (eight RAT_CALIB answers) fill the socket and stall the board's UART, and the
+        board would never send the report we wait for."""
+        src = self.qemu.pipe_in if self.qemu.piped else self.qemu.sim
+        deadline = time.monotonic() + timeout_s
+        while True:
+            ready, _, _ = select.select([src, self.qemu.uart], [], [],
+                                        max(0.0, deadline - time.monotonic()))  # fmt: skip
+            if self.qemu.uart in ready:
+                self._drain_uart()
+            if src in ready or time.monotonic() >= deadline:
+                break
+        data = self.qemu.recv(0.0) if src in ready else None
         if data is None:
             return False
         self._inbox += self.sim_codec.feed(data)
@@ -399,15 +413,22 @@ class Hitl(TwinBridge):
         self._on_report(rep)
         return int(rep.rx_frames)
 
-    def _firmware_out(self) -> bytes:
-        out = bytearray()
+    def _drain_uart(self) -> None:
+        """Move what the board sent on the host link into self._uart_rx (no parsing)."""
         while True:
             try:
                 data = self.qemu.uart.recv(65536)
             except BlockingIOError:
-                break
+                return
             if not data:
-                break
+                return
+            self._uart_rx += data
+
+    def _firmware_out(self) -> bytes:
+        out = bytearray()
+        self._drain_uart()
+        data, self._uart_rx = bytes(self._uart_rx), bytearray()
+        if data:
             for msg in self._uart_codec.feed(data):
                 out += msg.get_msgbuf()
                 if msg.get_type() == "RAT_CLUSTER_STATE":

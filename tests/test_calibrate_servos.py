@@ -141,3 +141,23 @@ def test_cli_terminal_declined_on_stdin_moves_nothing(tmp_path: Path) -> None:
         assert "ARMED" in run.stderr and "nothing was armed" in run.stderr
         assert not (tmp_path / "c.toml").exists()
         assert not [e for e in proc.events if e["event"] == "state" and e["state"] == "ARMED"]
+
+
+def test_cli_terminal_jogs_from_stdin_and_declines_to_write(tmp_path: Path) -> None:
+    """The terminal operator end to end: arm, keys for every servo, then 'n' at the end."""
+    per_servo = ["ok", *["++"] * 10, "-", "ok"]  # ZERO where it is; PLUS 199 us further
+    keys = "\n".join(["y", *per_servo * 8, "n"]) + "\n"
+    out = tmp_path / "c.toml"
+    with SitlProcess("plane") as proc:
+        run = subprocess.run(
+            [sys.executable, "-m", "rat_hil.cli.main", "calibrate", "--port", proc.path,
+             "--robot-id", "0", "--out", str(out)],
+            input=keys, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        states = [e["state"] for e in proc.events if e["event"] == "state"]
+    assert run.returncode == cli.EXIT_ABORTED, run.stderr
+    assert "nothing was uploaded or written" in run.stderr and not out.exists()
+    # the table it showed: 199 us over 0.5 rad, from the default table's 1500 us neutral
+    assert run.stderr.count("neutral   1500 us  direction +1   398.0 us/rad") == 8, run.stderr
+    assert states[:2] == ["ARMED", "RUNNING"] or "ARMED" in states
+    assert states[-1] == "DISARMED"

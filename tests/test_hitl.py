@@ -141,6 +141,27 @@ def test_deploy_against_hitl(hitl_proc: hitl.HitlProcess) -> None:
     hitl_proc.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
 
 
+@needs_hitl
+def test_calibration_through_the_emulated_chip(hitl_proc: hitl.HitlProcess) -> None:
+    """RAT_CALIB_GET 255 (eight RAT_CALIB in one burst, which once stalled the relay: QEMU
+    writes the UART byte by byte and the unread socket filled) and RAT_CALIB_SET on the MCU."""
+    from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, calibration_hash
+    from rat_hil.robot.link import LinkRobot
+
+    skewed = (1450.0, 480.0, -1.5, 1.5, 600, 2400, -1)
+    with LinkRobot(hitl_proc.path) as robot:
+        assert robot.calibration == (DEFAULT_SERVO_CALIBRATION,) * 8
+        robot.set_calibration(3, skewed)
+    try:
+        with LinkRobot(hitl_proc.path) as robot:  # a new session reads it back
+            assert robot.calibration[3] == skewed
+            assert robot.info.calibration_hash == f"{calibration_hash(robot.calibration):08x}"
+    finally:
+        with LinkRobot(hitl_proc.path) as robot:  # the other tests expect the default table
+            robot.set_calibration(3, DEFAULT_SERVO_CALIBRATION)
+            assert robot.info.calibration_hash == "909f65bd"
+
+
 def test_missing_tools_are_a_clear_error(monkeypatch: pytest.MonkeyPatch,
                                          capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setattr(hitl.shutil, "which", lambda name: None)
