@@ -130,10 +130,10 @@ def jog_servos(
     robot.reset()
     action = np.zeros(N_SERVOS)
     results = []
-    for k in servos:
+    for i, k in enumerate(servos):
         actions, pulses, presses = [], [], 0
         for pose in POSES:
-            operator.say(f"servo {k} ({names[k]}): {pose.text}")
+            operator.say(f"[{i + 1}/{len(servos)}] servo {k} ({names[k]}): {pose.text}")
             n = 0
             while True:
                 key = operator.key(k, names[k], pose, robot.idle)

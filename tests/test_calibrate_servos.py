@@ -159,5 +159,4 @@ def test_cli_terminal_jogs_from_stdin_and_declines_to_write(tmp_path: Path) -> N
     assert "nothing was uploaded or written" in run.stderr and not out.exists()
     # the table it showed: 199 us over 0.5 rad, from the default table's 1500 us neutral
     assert run.stderr.count("neutral   1500 us  direction +1   398.0 us/rad") == 8, run.stderr
-    assert states[:2] == ["ARMED", "RUNNING"] or "ARMED" in states
-    assert states[-1] == "DISARMED"
+    assert "ARMED" in states and states[-1] == "DISARMED"  # it moved only after the "y"
