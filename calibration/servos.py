@@ -153,6 +153,10 @@ def jog_servos(
                 if new == action[k]:
                     operator.say(f"servo {k} is at the end of its command range (action "
                                  f"{new:+.3f})")  # fmt: skip
+                elif fwlib.servo_map(new, table[k])[2] & fwlib.MAP_LIMITED:
+                    operator.say(f"servo {k} is at a limit of the robot's current calibration "
+                                 f"({fwlib.servo_map(new, table[k])[1]} us): if the pose is "
+                                 "beyond it, upload a wider table (e.g. the default) first")
                 action[k] = new
                 for _ in range(SETTLE_CLUSTERS):
                     robot.step(action)

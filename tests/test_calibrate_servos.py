@@ -160,3 +160,22 @@ def test_cli_terminal_jogs_from_stdin_and_declines_to_write(tmp_path: Path) -> N
     # the table it showed: 199 us over 0.5 rad, from the default table's 1500 us neutral
     assert run.stderr.count("neutral   1500 us  direction +1   398.0 us/rad") == 8, run.stderr
     assert "ARMED" in states and states[-1] == "DISARMED"  # it moved only after the "y"
+
+
+def test_a_narrow_current_table_is_reported_and_the_jog_gives_up(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The jog moves through the robot's current table: a pose beyond its limits cannot be
+    reached; the operator is told why, and after MAX_KEYS_PER_POSE nothing is written."""
+    import calibration.servos as servos
+
+    monkeypatch.setattr(servos, "MAX_KEYS_PER_POSE", 100)
+    narrow = (1500.0, DEFAULT_SERVO_CALIBRATION[1], -0.05, 0.05, 700, 2300, 1)
+    out = tmp_path / "c.toml"
+    with sitl_in_thread() as (sitl, path, events):
+        with LinkRobot(path) as robot:
+            robot.set_calibration(0, narrow)
+        op = ScriptedOperator(sitl.twin.servo_setpoints)
+        assert calibrate(path, out, op) == cli.EXIT_ABORTED
+    assert any("at a limit of the robot's current calibration" in t for t in op.said)
+    assert not out.exists() and op.presses > 100
