@@ -112,3 +112,37 @@ def test_autonomous_mode_refusals(plane_c: Path) -> None:
         robot.reset()
         with pytest.raises(FirmwareRefused, match="no on-board policy"):
             robot.enter_autonomous()
+
+
+def test_onboard_policy_path_uses_the_uploaded_calibration(plane_c: Path, tmp_path: Path) -> None:
+    """The on-board policy's actions go through the firmware's servo table: on a SITL with
+    known servo errors (--miscalibrate) it only walks once the matching table is uploaded."""
+    import math
+
+    from calibration.file import Calibration, ServoCalibration
+    from calibration.upload import upload
+    from rat_hil.sitl import ServoErrors
+
+    seed = 2  # the plane policy does not walk with these errors (docs/results/calibration.md)
+    rows = []
+    for k, ideal in enumerate(ServoErrors.draw(seed).ideal_calibration()):
+        c, d, per_rad = ideal["neutral_us"], int(ideal["direction"]), ideal["us_per_rad"]
+        ends = sorted(c + d * per_rad * q for q in (-math.pi / 2, math.pi / 2))
+        rows.append(ServoCalibration(neutral_us=c, direction=d, us_per_rad=per_rad,
+                                     min_rad=-math.pi / 2, max_rad=math.pi / 2,
+                                     min_us=max(400, math.floor(ends[0])),
+                                     max_us=min(2600, math.ceil(ends[1]))))  # fmt: skip
+        assert rows[k].min_us <= c <= rows[k].max_us
+    cal = Calibration(robot_id=0, servos=tuple(rows))
+    with SitlProcess("plane", "--policy-c", str(plane_c), "--miscalibrate", str(seed),
+                     "--miscalibration-file", str(tmp_path / "errors.json")) as sitl:  # fmt: skip
+        before = supervise_run(sitl.path, PLANE, clusters=CLUSTERS)
+        with LinkRobot(sitl.path) as robot:
+            upload(robot, cal)
+        after = supervise_run(sitl.path, PLANE, clusters=CLUSTERS)
+    assert after.exit_code == 0, after.message
+    assert after.forward_distance_m is not None and after.forward_distance_m > 0.1
+    walked_before = before.forward_distance_m or 0.0
+    assert before.exit_code != 0 or walked_before < 0.5 * after.forward_distance_m, before
+    print(f"on-board, seed {seed}: {walked_before:.3f} m (exit {before.exit_code}) on the "
+          f"default table, {after.forward_distance_m:.3f} m calibrated")
