@@ -64,10 +64,11 @@ class ScriptedOperator:
 
 
 @contextlib.contextmanager
-def sitl_in_thread(**options: Any) -> Iterator[tuple[Sitl, str, list[dict]]]:
-    """The SITL in this process (its twin is the truth the operator looks at), on its pty."""
+def sitl_in_thread(bridge: type = Sitl, **options: Any) -> Iterator[tuple[Any, str, list[dict]]]:
+    """The SITL (or, bridge=rat_hil.hitl.Hitl, the HITL) in this process (its twin is the
+    truth the operator looks at), on its pty."""
     events: list[dict] = []
-    sitl = Sitl(SitlOptions(terrain="plane", **options), on_event=events.append)
+    sitl = bridge(SitlOptions(terrain="plane", **options), on_event=events.append)
     path = sitl.open_pty()
     thread = threading.Thread(target=sitl.run, daemon=True)
     thread.start()

@@ -172,3 +172,29 @@ def test_missing_tools_are_a_clear_error(monkeypatch: pytest.MonkeyPatch,
     assert main(["hitl"]) == 2
     err = capsys.readouterr().err
     assert "qemu-system-arm" in err and "arm-none-eabi-gcc" in err and "rat-hil sitl" in err
+
+
+@needs_hitl
+def test_servo_calibration_on_the_emulated_chip(tmp_path: Path) -> None:
+    """`rat-hil calibrate --only servos` against the firmware image in QEMU with miscalibrated
+    twin servos (the scripted operator looks at the HITL's twin): the same recovery as on the
+    SITL (tests/test_calibrate_servos.py), through the MCU's servo mapping."""
+    from calibration_operator import ScriptedOperator, sitl_in_thread
+
+    from calibration.file import load
+    from rat_hil.cli import calibrate as cli
+    from rat_hil.cli.main import build_parser
+    from rat_hil.sitl import ServoErrors
+
+    seed, out = 3, tmp_path / "cal.toml"
+    with sitl_in_thread(hitl.Hitl, miscalibrate=seed) as (bridge, path, _):
+        op = ScriptedOperator(bridge.twin.servo_setpoints)
+        args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
+                                          "--out", str(out)])  # fmt: skip
+        assert cli.main(args, operator=op) == cli.EXIT_OK
+    errors, cal = ServoErrors.draw(seed), load(out)
+    k0, centre = 800.0 / (np.pi / 2), 1500.0
+    for k, s in enumerate(cal.servos):
+        assert s.direction == errors.direction[k]
+        zero = errors.direction[k] * errors.scale[k] * (s.neutral_us - centre) / k0
+        assert abs(zero + errors.zero_rad[k]) <= 0.005, k

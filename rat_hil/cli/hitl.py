@@ -9,7 +9,9 @@ import sys
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
     import mujoco_twin
+    from rat_hil.cli.sitl import add_miscalibration_args
 
+    add_miscalibration_args(parser)
     parser.add_argument("--terrain", default="plane", choices=mujoco_twin.SCENES,
                         help="the twin's scene (default: plane)")  # fmt: skip
     parser.add_argument(
@@ -52,7 +54,7 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.cli.sitl import serve
+    from rat_hil.cli.sitl import serve, write_miscalibration
     from rat_hil.hitl import Hitl, HitlUnavailable, check_tools
     from rat_hil.sitl import SitlOptions, policy_c_from_onnx
 
@@ -61,10 +63,12 @@ def main(args: argparse.Namespace) -> int:
     except HitlUnavailable as exc:
         print(f"rat-hil hitl: {exc}", file=sys.stderr)
         return 2
+    write_miscalibration(args)
     options = SitlOptions(
         terrain=args.terrain, realtime=args.realtime, reset_noise=args.reset_noise,
         seed=args.seed,
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
+        miscalibrate=args.miscalibrate,
     )  # fmt: skip
     return serve(lambda emit: Hitl(options, on_event=emit, board_timer=args.board_timer), args,
                  "hitl",

@@ -83,6 +83,22 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         metavar="ONNX",
         help="the same, generating the policy's C from this ONNX file first",
     )
+    add_miscalibration_args(parser)
+    parser.add_argument(
+        "--calibration-store",
+        metavar="PATH",
+        help="the SITL's calibration storage (a robot keeps it in flash): loaded at start, "
+        "written when a host uploads a calibration; missing: the default table",
+    )
+    parser.add_argument(
+        "--events",
+        action="store_true",
+        help="print JSON lines of SITL events (state changes, episodes) to stdout",
+    )
+
+
+def add_miscalibration_args(parser: argparse.ArgumentParser) -> None:
+    """--miscalibrate SEED and --miscalibration-file (the SITL's and the HITL's)."""
     parser.add_argument(
         "--miscalibrate",
         type=int,
@@ -97,17 +113,18 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         help="where --miscalibrate writes the injected errors as JSON "
         "(default sitl-miscalibration.json)",
     )
-    parser.add_argument(
-        "--calibration-store",
-        metavar="PATH",
-        help="the SITL's calibration storage (a robot keeps it in flash): loaded at start, "
-        "written when a host uploads a calibration; missing: the default table",
-    )
-    parser.add_argument(
-        "--events",
-        action="store_true",
-        help="print JSON lines of SITL events (state changes, episodes) to stdout",
-    )
+
+
+def write_miscalibration(args: argparse.Namespace) -> None:
+    """With --miscalibrate: the injected errors into --miscalibration-file."""
+    if args.miscalibrate is None:
+        return
+    from rat_hil.sitl import ServoErrors
+
+    errors = ServoErrors.draw(args.miscalibrate).as_dict()
+    Path(args.miscalibration_file).write_text(json.dumps(errors, indent=1) + "\n")
+    print(f"servo errors of seed {args.miscalibrate} in {args.miscalibration_file}",
+          file=sys.stderr)
 
 
 def link_problem(link: str) -> str:
@@ -156,13 +173,7 @@ def main(args: argparse.Namespace) -> int:
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
-    if args.miscalibrate is not None:
-        from rat_hil.sitl import ServoErrors
-
-        errors = ServoErrors.draw(args.miscalibrate).as_dict()
-        Path(args.miscalibration_file).write_text(json.dumps(errors, indent=1) + "\n")
-        print(f"sitl: servo errors of seed {args.miscalibrate} in {args.miscalibration_file}",
-              file=sys.stderr)
+    write_miscalibration(args)
 
     options = SitlOptions(
         terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
