@@ -1,10 +1,15 @@
 """Calibration of the rat robot's servos, IMU and foot sensors (import calibration).
 
-calibration.file: the per-robot calibration file (TOML, schema SCHEMA, content hash) kept in
-the user's data directory; load() refuses a corrupt, foreign or outdated file with a
-CalibrationError. The firmware carries the servo part (RAT_CALIB_GET/SET, docs/protocol.md
-section 8) and reports its hash in RAT_INFO; calibration.upload writes a file's servo
-table to the firmware and checks that hash.
+- calibration.file: the per-robot calibration file (TOML, schema SCHEMA, content hash) kept
+  in the user's data directory; load() refuses a corrupt, foreign or outdated file with a
+  CalibrationError.
+- calibration.upload: a file's servo table onto the firmware (RAT_CALIB_SET, disarmed) and
+  the check of the hash the firmware reports (RAT_INFO, RAT_CALIB).
+- calibration.servos: the servo procedure of `rat-hil calibrate` (jog to reference poses).
+- calibration.limits: the action range a firmware table lets each servo move in (deploy's
+  safety filter clamps to it).
+
+The IMU and foot-sensor procedures are not built yet (docs/calibration.md).
 """
 
 from calibration.file import (
