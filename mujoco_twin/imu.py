@@ -51,6 +51,9 @@ class ImuSpec:
     #: (extrinsic x, y, z); readings are in the sensor frame (the board's mounting matrix is
     #: calibration, calibration/)
     mount_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: a fixed part of the gyro bias (rad/s per axis), added to the turn-on draw at every
+    #: reset: what a calibration can measure once (`rat-hil sitl --miscalibrate` injects it)
+    gyro_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @staticmethod
     def ideal() -> ImuSpec:
@@ -97,6 +100,7 @@ class ImuModel:
         self.bias = self._rng.standard_normal(6) * np.array(
             [s.acc_bias_sigma] * 3 + [s.gyro_bias_sigma] * 3
         )
+        self.bias[3:] += np.asarray(s.gyro_offset, np.float64)
         self.scale = self._rng.standard_normal(6) * np.array(
             [s.acc_scale_sigma] * 3 + [s.gyro_scale_sigma] * 3
         )

@@ -105,6 +105,34 @@ class ServoErrors:
             for k, name in enumerate(mujoco_twin.ACTUATOR_NAMES)]}  # fmt: skip
 
 
+#: --miscalibrate: the largest injected fixed gyro bias (rad/s per axis)
+MISCAL_GYRO_BIAS = 0.05
+
+
+@dataclass(frozen=True)
+class ImuErrors:
+    """Known IMU errors of a miscalibrated twin: a fixed gyro bias per axis (on top of the IMU
+    model's turn-on bias, drawn at every episode as a real part's). Drawn from its own stream
+    of the seed, so the servo errors of a seed are the same with or without it."""
+
+    seed: int
+    gyro_bias: tuple[float, float, float]
+
+    @classmethod
+    def draw(cls, seed: int) -> ImuErrors:
+        rng = np.random.default_rng([int(seed), 1])
+        bias = rng.uniform(-MISCAL_GYRO_BIAS, MISCAL_GYRO_BIAS, 3)
+        return cls(int(seed), (float(bias[0]), float(bias[1]), float(bias[2])))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"gyro_bias_rad_s": list(self.gyro_bias)}
+
+
+def miscalibration(seed: int) -> dict[str, Any]:
+    """What `--miscalibrate SEED` injects, as its JSON file holds it."""
+    return {**ServoErrors.draw(seed).as_dict(), "imu": ImuErrors.draw(seed).as_dict()}
+
+
 class ServoModel:
     """What the twin's (physical) servos do with a pulse: the default calibration, inverted
     (and, with errors, turned by them).
@@ -197,8 +225,10 @@ class TwinBridge:
         # The IMU model always runs; its readings replace the exact acc/gyro of the sample only
         # when the firmware estimates (RAT_OBS_MODE_ESTIMATED), so that the other modes stay
         # the paper's privileged observation, unchanged.
-        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz,
-                                     imu=mujoco_twin.ImuSpec())  # fmt: skip
+        imu = mujoco_twin.ImuSpec()
+        if opt.miscalibrate is not None:
+            imu = dataclasses.replace(imu, gyro_offset=ImuErrors.draw(opt.miscalibrate).gyro_bias)
+        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz, imu=imu)
         self._imu_started = False  # the IMU was re-seeded at the episode's first cluster tick
         self._fw_estimated = False  # RAT_OBS_MODE_ESTIMATED: the firmware gets the IMU samples
         self._gain = self.twin.model.actuator_gainprm[:, 0].copy()

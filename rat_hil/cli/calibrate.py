@@ -1,22 +1,26 @@
-"""`rat-hil calibrate --port PORT --robot-id ID [--only servos]`: calibrate a robot, guided.
+"""`rat-hil calibrate --port PORT --robot-id ID [--only servos|imu]`: calibrate a robot, guided.
 
-The servo step (calibration/servos.py) jogs each servo to two reference poses; nothing moves
-before the operator confirms, Ctrl-C or "abort" disarms and writes nothing, and the result is
-uploaded to the firmware (disarmed) and saved to the robot's calibration file only after a
-second confirmation. The IMU and foot-sensor steps are not built yet.
+servos (calibration/servos.py): each servo is jogged to two reference poses; the result is
+uploaded to the firmware (disarmed) and saved. imu (calibration/imu.py): the gyro bias of
+the robot standing still; saved to the file only (the firmware takes no IMU calibration yet).
+Nothing moves before the operator confirms, Ctrl-C or "abort" disarms and writes nothing, and
+nothing is uploaded or written before a second confirmation. The accelerometer, mounting and
+foot-sensor steps are not built yet.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 #: exit codes: 0 written; 1 declined or aborted (nothing written); 2 usage / wrong robot;
 #: 3 link or firmware error; 130 Ctrl-C (disarmed, nothing written)
 EXIT_OK, EXIT_ABORTED, EXIT_USAGE, EXIT_LINK, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-STEPS = ("servos",)  # imu and feet: not built yet (issue 11)
+STEPS = ("servos", "imu")  # imu: the gyro bias; accelerometer, mounting, feet: not built yet
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
@@ -27,7 +31,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="the robot's id (8 hex digits as `rat-hil deploy --dry-run` prints it; "
                         "the SITL is 00000000): refused if the firmware reports another")
     p.add_argument("--only", choices=STEPS, default="servos",
-                   help="the step to run (default servos; IMU and feet are not built yet)")
+                   help="the step to run (default servos; imu: the gyro bias only)")
     p.add_argument("--out", type=Path, metavar="PATH",
                    help="calibration file to write (default: the robot's own file in the data "
                         "directory, which deploy --calibration auto reads)")
@@ -35,69 +39,116 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
 
 
-def main(args: argparse.Namespace, operator: object = None) -> int:
-    from calibration.file import Calibration, CalibrationError, calibration_path, load
-    from calibration.file import parse_robot_id as parse
-    from calibration.servos import Aborted, TerminalOperator, jog_servos
-    from calibration.upload import upload
-    from rat_hil.link.errors import LinkError
+def _say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def _connect(args: argparse.Namespace) -> Any:
+    """The link for the step: the IMU step wants tick telemetry of the IMU's readings (on the
+    SITL only observation mode "estimated" gets them; a firmware without an estimator sends
+    its IMU as it is)."""
+    from rat_hil.link.errors import FirmwareRefused
     from rat_hil.robot.link import LinkRobot
 
-    def say(text: str) -> None:
-        print(text, file=sys.stderr, flush=True)
+    if args.only != "imu":
+        return LinkRobot(args.port, baud=args.baud)
+    try:
+        return LinkRobot(args.port, baud=args.baud, telemetry=True, obs_mode="estimated")
+    except FirmwareRefused:
+        return LinkRobot(args.port, baud=args.baud, telemetry=True)
+
+
+def main(args: argparse.Namespace, operator: object = None) -> int:
+    from calibration.file import CalibrationError, calibration_path, load
+    from calibration.file import parse_robot_id as parse
+    from calibration.servos import Aborted, TerminalOperator
+    from rat_hil.link.errors import LinkError
 
     try:
         robot_id = parse(args.robot_id)
     except ValueError as exc:
-        say(f"error: --robot-id: {exc}")
+        _say(f"error: --robot-id: {exc}")
         return EXIT_USAGE
     out = args.out if args.out is not None else calibration_path(robot_id)
-    op = operator if operator is not None else TerminalOperator()
+    op: Any = operator if operator is not None else TerminalOperator()
     robot = None
     try:
-        robot = LinkRobot(args.port, baud=args.baud)
+        robot = _connect(args)
         reported = int(robot.info.robot_id, 16)
         if reported != robot_id:
-            say(f"error: the firmware on {args.port!r} is robot {reported:08x}, not "
-                f"{robot_id:08x} (--robot-id): check the port, or give its id")
+            _say(f"error: the firmware on {args.port!r} is robot {reported:08x}, not "
+                 f"{robot_id:08x} (--robot-id): check the port, or give its id")
             return EXIT_USAGE
-        jogs = jog_servos(robot, op)  # type: ignore[arg-type]
         previous = None
         if out.exists():
             try:
                 previous = load(out, robot_id)
-            except CalibrationError as exc:  # its IMU/feet parts cannot be kept
-                say(f"warning: {exc}")
-        cal = Calibration(robot_id=robot_id, servos=tuple(j.calibration for j in jogs),
-                          imu=previous.imu if previous else None,
-                          feet=previous.feet if previous else None)  # fmt: skip
-        for j in jogs:
-            c = j.calibration
-            say(f"  servo {j.servo} {j.name:8s} neutral {c.neutral_us:6.0f} us  direction "
-                f"{c.direction:+d}  {c.us_per_rad:6.1f} us/rad  range {c.min_us}..{c.max_us} us")
-        if not op.confirm(f"Upload this servo calibration (hash {cal.firmware_hash():08x}) to "
-                          f"the robot and write {out}?", robot.idle):  # type: ignore[attr-defined]
-            say("calibrate: not confirmed: nothing was uploaded or written")
-            return EXIT_ABORTED
-        digest = upload(robot, cal, str(out))
-        cal.save(out)
-        say(f"calibrate: robot {robot_id:08x}: calibration {digest} uploaded and written to {out}")
-        if args.json:
-            print(json.dumps({
-                "robot_id": f"{robot_id:08x}", "file": str(out), "calibration_hash": digest,
-                "servos": [{"servo": j.servo, "name": j.name, "pulse_us": list(j.pulse_us),
-                            "keys": j.keys, **vars(j.calibration)} for j in jogs],
-            }, indent=1))  # fmt: skip
-        return EXIT_OK
+            except CalibrationError as exc:  # its other parts cannot be kept
+                _say(f"warning: {exc}")
+        step = _servos if args.only == "servos" else _imu
+        return step(robot, op, robot_id, out, previous, args.json)
     except Aborted as exc:
-        say(f"calibrate: {exc}; the robot is disarmed, nothing was written")
+        _say(f"calibrate: {exc}; the robot is disarmed, nothing was written")
         return EXIT_ABORTED
     except KeyboardInterrupt:
-        say("calibrate: interrupted: the robot is disarmed, nothing was written")
+        _say("calibrate: interrupted: the robot is disarmed, nothing was written")
         return EXIT_INTERRUPTED
     except (LinkError, CalibrationError) as exc:
-        say(f"error: {exc}; the robot is disarmed (or its watchdog disarms it), nothing written")
+        _say(f"error: {exc}; the robot is disarmed (or its watchdog disarms it), nothing written")
         return EXIT_LINK
     finally:
         if robot is not None:
             robot.close()  # disarms
+
+
+def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool) -> int:
+    from calibration.file import Calibration
+    from calibration.servos import jog_servos
+    from calibration.upload import upload
+
+    jogs = jog_servos(robot, op)
+    cal = Calibration(robot_id=robot_id, servos=tuple(j.calibration for j in jogs),
+                      imu=previous.imu if previous else None,
+                      feet=previous.feet if previous else None)  # fmt: skip
+    for j in jogs:
+        c = j.calibration
+        _say(f"  servo {j.servo} {j.name:8s} neutral {c.neutral_us:6.0f} us  direction "
+             f"{c.direction:+d}  {c.us_per_rad:6.1f} us/rad  range {c.min_us}..{c.max_us} us")
+    if not op.confirm(f"Upload this servo calibration (hash {cal.firmware_hash():08x}) to "
+                      f"the robot and write {out}?", robot.idle):  # fmt: skip
+        _say("calibrate: not confirmed: nothing was uploaded or written")
+        return EXIT_ABORTED
+    digest = upload(robot, cal, str(out))
+    cal.save(out)
+    _say(f"calibrate: robot {robot_id:08x}: calibration {digest} uploaded and written to {out}")
+    if as_json:
+        print(json.dumps({
+            "robot_id": f"{robot_id:08x}", "file": str(out), "calibration_hash": digest,
+            "servos": [{"servo": j.servo, "name": j.name, "pulse_us": list(j.pulse_us),
+                        "keys": j.keys, **vars(j.calibration)} for j in jogs],
+        }, indent=1))  # fmt: skip
+    return EXIT_OK
+
+
+def _imu(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool) -> int:
+    from calibration.file import Calibration, ImuCalibration
+    from calibration.imu import measure_gyro_bias
+
+    res = measure_gyro_bias(robot, op)
+    _say(f"  gyro bias {[round(b, 5) for b in res.bias]} rad/s (std "
+         f"{[round(s, 5) for s in res.std]} over {res.ticks} ticks, try {res.tries})")
+    base = previous.imu if previous is not None and previous.imu is not None else ImuCalibration()
+    imu = dataclasses.replace(base, gyro_bias=res.bias)
+    cal = Calibration(robot_id=robot_id, servos=previous.servos if previous else None, imu=imu,
+                      feet=previous.feet if previous else None)  # fmt: skip
+    if not op.confirm(f"Write this gyro bias to {out} (the firmware takes no IMU calibration "
+                      "yet: the file only)?", robot.idle):  # fmt: skip
+        _say("calibrate: not confirmed: nothing was written")
+        return EXIT_ABORTED
+    cal.save(out)
+    _say(f"calibrate: robot {robot_id:08x}: gyro bias written to {out}")
+    if as_json:
+        print(json.dumps({"robot_id": f"{robot_id:08x}", "file": str(out),
+                          "imu": {"gyro_bias": list(res.bias), "std": list(res.std),
+                                  "ticks": res.ticks, "tries": res.tries}}, indent=1))  # fmt: skip
+    return EXIT_OK

@@ -103,8 +103,9 @@ def add_miscalibration_args(parser: argparse.ArgumentParser) -> None:
         "--miscalibrate",
         type=int,
         metavar="SEED",
-        help="give the twin's servos known random errors drawn from SEED (zero +-0.3 rad, "
-        "direction flips, scale +-10 %%), written to --miscalibration-file (default: none)",
+        help="give the twin known random errors drawn from SEED (servos: zero +-0.3 rad, "
+        "direction flips, scale +-10 %%; IMU: gyro bias +-0.05 rad/s), written to "
+        "--miscalibration-file (default: none)",
     )
     parser.add_argument(
         "--miscalibration-file",
@@ -119,11 +120,11 @@ def write_miscalibration(args: argparse.Namespace) -> None:
     """With --miscalibrate: the injected errors into --miscalibration-file."""
     if args.miscalibrate is None:
         return
-    from rat_hil.sitl import ServoErrors
+    from rat_hil.sitl import miscalibration
 
-    errors = ServoErrors.draw(args.miscalibrate).as_dict()
+    errors = miscalibration(args.miscalibrate)
     Path(args.miscalibration_file).write_text(json.dumps(errors, indent=1) + "\n")
-    print(f"servo errors of seed {args.miscalibrate} in {args.miscalibration_file}",
+    print(f"servo and IMU errors of seed {args.miscalibrate} in {args.miscalibration_file}",
           file=sys.stderr)
 
 
