@@ -6,10 +6,12 @@
 - calibration.upload: a file's servo table onto the firmware (RAT_CALIB_SET, disarmed) and
   the check of the hash the firmware reports (RAT_INFO, RAT_CALIB).
 - calibration.servos: the servo procedure of `rat-hil calibrate` (jog to reference poses).
+- calibration.imu: the gyro bias of the robot standing still (`--only imu`).
 - calibration.limits: the action range a firmware table lets each servo move in (deploy's
   safety filter clamps to it).
 
-The IMU and foot-sensor procedures are not built yet (docs/calibration.md).
+The accelerometer, mounting and foot-sensor procedures are not built yet
+(docs/calibration.md).
 """
 
 from calibration.file import (

@@ -7,10 +7,10 @@ gyro's standard deviation must stay under STILL_GYRO_STD (the BMI088-like model'
 is about 1.3 mrad/s, a slight touch is tens) and its drift between the window's halves under
 STILL_GYRO_DRIFT; a refused window is measured again, up to GYRO_TRIES times.
 
-Accuracy: the mean of 120 ticks of 8 samples each; with the model's noise (about 4 mrad/s
-per sample) that is 0.1 mrad/s, far under the 0.005 rad/s goal; the true rate of a robot at
-rest is well under that. Only the fixed part of a bias survives a power cycle: a part's
-turn-on bias changes at every start (the firmware's estimator tracks what is left).
+Accuracy: the mean of 120 ticks of 8 samples each; the model's noise (about 4 mrad/s per
+sample) alone leaves 0.1 mrad/s; measured at most 1.2 mrad/s on 20 miscalibrated SITLs
+(docs/results/calibration.md), under the 0.005 rad/s goal. Only the fixed part of a bias
+survives a power cycle: a part's turn-on bias changes at every start.
 
 Not built yet: the accelerometer's 6-orientation offsets and scales and the mounting rotation
 (the file keeps what it had, identity by default), and the firmware using any of it.

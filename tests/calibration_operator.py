@@ -95,6 +95,21 @@ def calibrate_in_sitl(sitl: Sitl, path: str, out: str) -> int:
     return op.presses
 
 
+def gyro_in_sitl(sitl: Sitl, path: str, out: str) -> tuple[np.ndarray, np.ndarray]:
+    """`rat-hil calibrate --only imu` here: (recovered gyro bias, the IMU model's bias)."""
+    from calibration.file import load
+    from rat_hil.cli import calibrate as cli
+    from rat_hil.cli.main import build_parser
+
+    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
+                                      "--only", "imu", "--out", out])  # fmt: skip
+    rc = cli.main(args, operator=ScriptedOperator(sitl.twin.servo_setpoints))
+    if rc != cli.EXIT_OK:
+        raise RuntimeError(f"calibrate --only imu exited {rc}")
+    truth = sitl.twin.imu.bias[3:].copy()
+    return np.array(load(out).imu.gyro_bias), truth
+
+
 def servo_errors(seed: int, cal: Any) -> list[dict[str, float]]:
     """Recovered vs injected, per servo: zero (rad at a commanded 0), direction, scale."""
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
@@ -151,7 +166,10 @@ def main() -> None:
                 out = f"{tmp}/cal-{seed}.toml"
                 presses = calibrate_in_sitl(sitl, path, out)
                 after = policy_episodes(path, a.episodes) if runs else []
+                gyro, gyro_truth = gyro_in_sitl(sitl, path, out)
             errs = servo_errors(seed, load(out))
+            errs[0]["gyro_err"] = float(np.abs(gyro - gyro_truth).max())
+            errs[0]["gyro_bias"] = float(np.abs(gyro_truth).max())
             rows.append((seed, presses, errs, time.monotonic() - t0))
             if runs:
                 policy_rows.append((seed, before, after))
@@ -178,8 +196,10 @@ def report(rows: list, policy_rows: list, reference: list, a: Any) -> str:
     injected = np.array([abs(e["injected_zero_rad"]) for _, _, errs, _ in rows for e in errs])
     scale = np.array([abs(e["scale_err"]) for _, _, errs, _ in rows for e in errs])
     dirs = sum(e["direction_ok"] for _, _, errs, _ in rows for e in errs)
+    gyro_err = np.array([errs[0]["gyro_err"] for _, _, errs, _ in rows])
+    gyro_bias = np.array([errs[0]["gyro_bias"] for _, _, errs, _ in rows])
     lines = [
-        "# Servo calibration on a deliberately miscalibrated SITL",
+        "# Calibration on a deliberately miscalibrated SITL",
         "",
         "Measured with `python tests/calibration_operator.py --seeds "
         f"{a.seeds} --policy-seeds {a.policy_seeds} --episodes {a.episodes}` "
@@ -201,18 +221,26 @@ def report(rows: list, policy_rows: list, reference: list, a: Any) -> str:
         f"| direction right | {sum(1 for _, _, errs, _ in rows for e in errs)}"
         f" servos, about half flipped | {dirs}/{zero.size} | always |",
         f"| scale error, max abs | <= 10 % | {100 * scale.max():.2f} % | |",
+        f"| gyro bias, max abs (rad/s; `--only imu`) | {gyro_bias.max():.4f} | "
+        f"{gyro_err.max():.5f} | <= 0.005 |",
+        "",
+        "The gyro bias is the IMU model's (its turn-on bias of the episode plus the injected "
+        "fixed part, up to 0.05 rad/s per axis), read from the twin after the step; the step "
+        "arms the robot at its neutral pose, lets it settle 1.5 s and averages 2 s of tick "
+        "telemetry after a stillness check (calibration/imu.py).",
         "",
         "Per seed (max over its 8 servos; key presses of the whole procedure; wall time of "
         "the seed including its policy runs):",
         "",
         "| seed | max abs zero error (rad) | max abs scale error | directions right | key "
-        "presses | s |",
-        "|---|---|---|---|---|---|",
+        "presses | gyro bias error (rad/s) | s |",
+        "|---|---|---|---|---|---|---|",
     ]
     for seed, presses, errs, secs in rows:
         lines.append(f"| {seed} | {max(abs(e['zero_rad']) for e in errs):.4f} | "
                      f"{100 * max(abs(e['scale_err']) for e in errs):.2f} % | "
-                     f"{sum(e['direction_ok'] for e in errs)}/8 | {presses} | {secs:.0f} |")
+                     f"{sum(e['direction_ok'] for e in errs)}/8 | {presses} | "
+                     f"{errs[0]['gyro_err']:.5f} | {secs:.0f} |")
     lines += [
         "",
         "The zero is a whole microsecond (about 2 mrad at 500 us/rad) and the operator stops "
