@@ -256,8 +256,9 @@ class Qemu:
 class HitlCosts:
     """Instruction counts reported by the board (exact with -icount shift=0)."""
 
-    #: consumed ticks: (state, tick_in_cluster, tick_begin, tick_end, policy step, closed)
-    ticks: list[tuple[int, int, int, int, int, bool]] = field(default_factory=list)
+    #: consumed ticks: (state, tick_in_cluster, tick_begin, tick_end, policy step, estimator
+    #: step, closed); the policy and estimator steps run inside tick_end
+    ticks: list[tuple[int, int, int, int, int, int, bool]] = field(default_factory=list)
     #: feeds of host bytes: (instructions in ratfw_rx, valid frames, message types)
     rx: list[tuple[int, int, tuple[str, ...]]] = field(default_factory=list)
 
@@ -273,7 +274,7 @@ class HitlCosts:
         clusters, acc = [], 0
         for t in running:
             acc += t[2] + t[3]
-            if t[5]:
+            if t[6]:
                 clusters.append(acc)
                 acc = 0
         per_type: dict[str, list[int]] = {}
@@ -282,12 +283,13 @@ class HitlCosts:
                 per_type.setdefault(types[0], []).append(insn)
         frames_total = sum(f for _, f, _ in self.rx)
         return {
-            "tick": stats([t[2] + t[3] for t in running if not t[5]]),
-            "tick_closing_cluster": stats([t[2] + t[3] - t[4] for t in running if t[5]]),
+            "tick": stats([t[2] + t[3] for t in running if not t[6]]),
+            "tick_closing_cluster": stats([t[2] + t[3] - t[4] for t in running if t[6]]),
             "tick_begin": stats([t[2] for t in running]),
             "tick_end": stats([t[3] for t in running]),
             "cluster": stats(clusters),
             "policy_step": stats([t[4] for t in running if t[4] > 0]),
+            "estimator_step": stats([t[5] for t in running if t[5] > 0]),
             "idle_tick": stats([t[2] + t[3] for t in self.ticks if t[1] == 0]),
             "rx_per_frame": (round(sum(i for i, _, _ in self.rx) / frames_total, 1)
                              if frames_total else None),
@@ -410,6 +412,8 @@ class Hitl(TwinBridge):
                 break
             for msg in self._uart_codec.feed(data):
                 out += msg.get_msgbuf()
+                if msg.get_type() == "RAT_CONFIG":  # the configuration the firmware took
+                    self._fw_estimated = int(msg.obs_mode) == fwlib.OBS_MODES["estimated"]
                 if msg.get_type() == "RAT_CLUSTER_STATE":
                     truth = self._truth_by_tick.pop(int(msg.tick), None)
                     if truth is not None:
@@ -432,7 +436,9 @@ class Hitl(TwinBridge):
             raise RuntimeError(f"ratfw_tick_begin on the board returned {result}")
         servo = self._sim_wait("RAT_HIL_SERVO")
         pulses = np.asarray(servo.servo_us, np.float64)
-        sample = fwlib.make_sample(self._physics_tick(bool(np.any(pulses > 0)), pulses))
+        in_cluster = int(begin.tick_in_cluster) > 0
+        sample = fwlib.make_sample(self._physics_tick(bool(np.any(pulses > 0)), pulses,
+                                                      in_cluster=in_cluster))  # fmt: skip
         self.qemu.send(self.sim_codec.pack(
             "rat_hil_sensor", tick=int(begin.frame), acc=list(sample.acc), gyro=list(sample.gyro),
             vel=list(sample.vel), quat=list(sample.quat), foot_force=list(sample.foot_force),
@@ -444,7 +450,8 @@ class Hitl(TwinBridge):
                                                                    int(end.tick))  # fmt: skip
         self.costs.ticks.append((int(end.state), int(begin.tick_in_cluster),
                                  int(begin.insn_begin), int(end.insn_end),
-                                 int(end.insn_policy), closed))  # fmt: skip
+                                 int(end.insn_policy), int(end.insn_estimator),
+                                 closed))  # fmt: skip
         self._on_report(end)
         return "cluster" if int(begin.tick_in_cluster) > 0 else "idle"
 

@@ -286,6 +286,7 @@
       <field type="uint32_t" name="insn_end">Instructions in ratfw_tick_end of this frame.</field>
       <field type="uint32_t" name="insn_rx">Instructions in ratfw_rx since the previous report.</field>
       <field type="uint32_t" name="insn_policy">Instructions in the on-board policy step of this frame.</field>
+      <field type="uint32_t" name="insn_estimator">Instructions in the on-board state estimator step (ratfw_est_step) of this frame (the core runs it on every tick of a cluster, whatever the observation mode).</field>
       <field type="uint16_t" name="rx_frames">Valid host frames those ratfw_rx calls parsed.</field>
       <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">ratfw_flags() after this phase.</field>
       <field type="uint8_t" name="phase">1 after tick_begin, 2 after tick_end, 4 after a feed, 5 booted (the UARTs are on: the simulator may send), 6 the bus moved to semihosting (result 1) or could not (0).</field>

@@ -59,6 +59,29 @@ def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[Cl
     return states
 
 
+def estimated_episode(port: str, seed: int, clusters: int) -> list[ClusterState]:
+    """The open-loop trot against a firmware on `port` configured for the on-board estimator
+    (RAT_OBS_MODE_ESTIMATED: the twin sends the IMU model's samples); its cluster states."""
+    from rat_hil.env import RatEnv
+    from rat_hil.policy import GaitController
+    from rat_hil.robot.link import LinkRobot
+
+    robot = LinkRobot(port, obs_mode="estimated")
+    states: list[ClusterState] = []
+    step = robot.step
+    robot.step = lambda a: states.append(step(a)) or states[-1]  # type: ignore[method-assign]
+    env = RatEnv(robot=robot)
+    gait = GaitController()
+    obs, _ = env.reset(seed=seed)
+    gait.reset()
+    for _ in range(clusters):
+        obs, _, terminated, truncated, _ = env.step(gait.act(obs))
+        if terminated or truncated:
+            break
+    env.close()
+    return states
+
+
 def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:
     """Bitwise comparison of two episodes' cluster states."""
     same = len(a) == len(b)
@@ -138,6 +161,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "wall_ms_per_cluster": {k: round(1e3 * v, 2) for k, v in wall.items()},
     }  # fmt: skip
 
+    # the on-board estimator: the same seeded trot in both, estimated observation mode
+    estimated: dict[str, list[ClusterState]] = {}
+    for name, cls in (("sitl", SitlProcess), ("hitl", hitl.HitlProcess)):
+        with cls("plane", "--reset-noise", RESET_NOISE) as proc:
+            estimated[name] = estimated_episode(proc.path, 1, args.parity_clusters)
+        if name == "hitl":
+            out["costs_estimated"] = costs_of(proc)
+    out["parity_estimated"] = compare(estimated["sitl"], estimated["hitl"])
+
     # the deploy, HITL and the SITL baseline
     out["deploy"] = {}
     for name, cls in (("hitl", hitl.HitlProcess), ("sitl", SitlProcess)):
@@ -164,7 +196,7 @@ def _s(stat: dict[str, Any] | None) -> str:
 
 
 def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
-    c, pc = r["costs"], r["onboard"]["costs"]
+    c, pc, ec = r["costs"], r["onboard"]["costs"], r["costs_estimated"]
     cc = r["counter_check"]
     lines = [
         "# HITL: the firmware image on an emulated Cortex-M4F",
@@ -199,6 +231,12 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         f"| idle tick (disarmed / armed) | {_s(c['idle_tick'])} |",
         f"| on-board policy step (ratfw_auto_step: s_t, reward, MLP) | {_s(pc['policy_step'])} |",
         f"| on-board cluster (policy step included) | {_s(pc['cluster'])} |",
+        f"| on-board estimator step (ratfw_est_step: attitude + velocity KF; in every tick "
+        f"of a cluster, whatever the observation mode), the trot in estimated mode (IMU "
+        f"model samples) | {_s(ec['estimator_step'])} |",
+        f"| the same, the deploy above (mean mode, the twin's exact acc/gyro) | "
+        f"{_s(c['estimator_step'])} |",
+        f"| cluster in estimated mode (estimator included) | {_s(ec['cluster'])} |",
     ]
     for kind, stat in c["rx_by_type"].items():
         lines.append(f"| parse + handle one host frame, {kind} (ratfw_rx) | {_s(stat)} |")
@@ -209,6 +247,11 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         f"{c['cluster']['mean'] / 168e6 * 1e6:.0f} us of instructions per 83.3 ms; with the "
         f"on-board policy {pc['cluster']['mean'] / 168e6 * 1e6:.0f} us. The per-tick maxima are "
         "the 1 Hz heartbeat + RAT_STATUS frames.",
+        "",
+        f"The state estimator is most of a cluster tick: {c['estimator_step']['mean']:,.0f} of "
+        f"the {c['tick']['mean']:,.0f} instructions (mean) in the deploy; it runs whatever the "
+        "observation mode (ratfw_tick_end), also in the mean mode where nothing reads its "
+        "output: a saving of that size is open for a port that never estimates.",
         "",
         "## Image size",
         "",
@@ -237,6 +280,12 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         equal = "yes" if v["bitwise_equal"] else "NO"
         lines.append(f"| {seed} | {v['clusters'][0]}, {v['clusters'][1]} | {equal} | "
                      f"{v['max_abs_diff']:g} |")  # fmt: skip
+    pe = r["parity_estimated"]
+    lines += [
+        f"| 1, the open-loop trot, estimated observation mode (on-board estimator, IMU model) "
+        f"| {pe['clusters'][0]}, {pe['clusters'][1]} | "
+        f"{'yes' if pe['bitwise_equal'] else 'NO'} | {pe['max_abs_diff']:g} |",
+    ]
     w = p["wall_ms_per_cluster"]
     lines += [
         "",

@@ -15,6 +15,8 @@ target_compile_options(ratfw_hitl PRIVATE ${RATFW_WARNINGS})
 # the board packs and parses the simulator bus with the generated MAVLink code, as the core
 target_compile_definitions(ratfw_hitl PRIVATE MAVLINK_NO_SIGN_PACKET MAVLINK_NO_SIGNATURE_CHECK)
 target_link_libraries(ratfw_hitl PRIVATE ratfw_core)
+# instruction count of the estimator step without touching the core (hitl_board.c)
+target_link_options(ratfw_hitl PRIVATE -Wl,--wrap=ratfw_est_step)
 if(RATFW_WITH_POLICY)
   # instruction count of the on-board policy step without touching the core (hitl_board.c)
   target_link_options(ratfw_hitl PRIVATE -Wl,--wrap=ratfw_auto_step)

@@ -121,6 +121,7 @@ typedef struct hitl_counts {
     uint32_t insn_rx;     /* instructions in ratfw_rx since the last report */
     uint32_t rx_frames;   /* valid frames of those calls */
     uint32_t insn_policy; /* instructions in ratfw_auto_step during this frame */
+    uint32_t insn_est;    /* instructions in ratfw_est_step during this frame */
 } hitl_counts_t;
 
 static hitl_sim_t g_sim;
@@ -156,6 +157,23 @@ unsigned __wrap_ratfw_auto_step(ratfw_auto_t *a, const ratfw_cluster_state_t *cs
     return r;
 }
 #endif
+
+/* The estimator step, counted the same way (-Wl,--wrap=ratfw_est_step): it runs inside
+   ratfw_tick_end on every tick of a cluster. */
+void __real_ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3],
+                           uint8_t contacts, const float angle_rad[RATFW_N_SERVOS],
+                           ratfw_est_out_t *out);
+void __wrap_ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3],
+                           uint8_t contacts, const float angle_rad[RATFW_N_SERVOS],
+                           ratfw_est_out_t *out);
+void __wrap_ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3],
+                           uint8_t contacts, const float angle_rad[RATFW_N_SERVOS],
+                           ratfw_est_out_t *out)
+{
+    uint32_t t0 = insn_now();
+    __real_ratfw_est_step(e, acc, gyro, contacts, angle_rad, out);
+    g_cnt.insn_est += insn_since(t0);
+}
 
 /* ---- interrupts ------------------------------------------------------------------------- */
 /* A full ring stops reading: the interrupt is masked and QEMU's USART holds the next byte
@@ -387,6 +405,7 @@ static void report(uint8_t phase, uint32_t frame, int result, const ratfw_servo_
     m.insn_end = insn_end;
     m.insn_rx = g_cnt.insn_rx;
     m.insn_policy = g_cnt.insn_policy;
+    m.insn_estimator = g_cnt.insn_est;
     m.rx_frames = (uint16_t)(g_cnt.rx_frames > 0xFFFFu ? 0xFFFFu : g_cnt.rx_frames);
     m.flags = ratfw_flags(&g_fw);
     m.phase = phase;
@@ -467,6 +486,7 @@ static void run_frame(uint32_t frame)
     uint32_t insn_begin;
     int r;
     g_cnt.insn_policy = 0u;
+    g_cnt.insn_est = 0u;
     r = ratfw_tick_begin(&g_fw, &out);
     insn_begin = insn_since(t0);
     g_cnt.state = ratfw_state(&g_fw); /* the watchdog may disarm here (no episode) */
