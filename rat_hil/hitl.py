@@ -325,6 +325,7 @@ class Hitl(TwinBridge):
         self._state = 0
         self._truth_by_tick: dict[int, bytes] = {}
         self._inbox: list[Any] = []
+        self._uart_rx = bytearray()  # the board's host-link bytes not yet given to the host
         # a chip's timer: a frame more than a period late is dropped, not caught up (as
         # ports/cortex-m/main.c), so a slow emulation never runs a burst of frames that would
         # eat the host's watchdog budget
@@ -352,11 +353,32 @@ class Hitl(TwinBridge):
             command=command))  # fmt: skip
 
     def _sim_recv(self, timeout_s: float) -> bool:
-        data = self.qemu.recv(timeout_s)
+        # Drain the host link while waiting for the board: QEMU's USART writes each byte as
+        # its own socket message, so a few hundred unread bytes fill the socket, and then
+        # QEMU (the board inside uart_write) waits for us while we wait for the board's
+        # report: a stall until ANSWER_TIMEOUT_S.
+        src = self.qemu.pipe_in if self.qemu.piped else self.qemu.sim
+        readable, _, _ = select.select([src, self.qemu.uart], [], [], timeout_s)
+        if self.qemu.uart in readable:
+            self._drain_uart()
+        if src not in readable:
+            return False
+        data = self.qemu.recv(0.0)
         if data is None:
             return False
         self._inbox += self.sim_codec.feed(data)
         return True
+
+    def _drain_uart(self) -> None:
+        """Move what the board sent on the host link into _uart_rx (see _sim_recv)."""
+        while True:
+            try:
+                data = self.qemu.uart.recv(65536)
+            except BlockingIOError:
+                return
+            if not data:
+                return
+            self._uart_rx += data
 
     def _sim_wait(self, kind: str, phase: int | None = None) -> Any:
         """The next message of this kind (and phase) from the board; bounded."""
@@ -403,13 +425,9 @@ class Hitl(TwinBridge):
 
     def _firmware_out(self) -> bytes:
         out = bytearray()
-        while True:
-            try:
-                data = self.qemu.uart.recv(65536)
-            except BlockingIOError:
-                break
-            if not data:
-                break
+        self._drain_uart()
+        data, self._uart_rx = bytes(self._uart_rx), bytearray()
+        if data:
             for msg in self._uart_codec.feed(data):
                 out += msg.get_msgbuf()
                 if msg.get_type() == "RAT_CONFIG":  # the configuration the firmware took
