@@ -9,9 +9,11 @@ with the shipped plane policy on board and measures, in `rat-hil hitl` processes
 - instructions on the chip (QEMU -icount shift=0, TIM2 read around each call by the board,
   self-checked at boot on a 2000-instruction loop): per tick (ratfw_tick_begin +
   ratfw_tick_end), per tick that closes a cluster, per cluster, per on-board policy step
-  (ratfw_auto_step: state, reward, MLP), per host frame parsed (ratfw_rx, by message type);
-- SITL vs HITL: the plane policy on the host, lockstep, the same seeds: cluster states compared
-  bit for bit; wall time per cluster of each;
+  (ratfw_auto_step: state, reward, MLP), per estimator step (ratfw_est_step), per host frame
+  parsed (ratfw_rx, by message type), unsigned and signed (after `rat-hil pair`);
+- SITL vs HITL: the plane policy on the host, lockstep, the same seeds, and the open-loop trot
+  in the estimated observation mode: cluster states compared bit for bit; wall time per
+  cluster of each;
 - `rat-hil deploy plane.onnx --clusters 200 --lockstep` against `rat-hil hitl`, and against
   `rat-hil sitl` as the baseline of the same run;
 - an on-board policy episode (autonomous mode, free running) in HITL.
@@ -23,8 +25,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -97,11 +101,12 @@ def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:
     return {"clusters": [len(a), len(b)], "bitwise_equal": bool(same), "max_abs_diff": worst}
 
 
-def deploy(port: str, policy: Path, clusters: int) -> dict[str, Any]:
+def deploy(port: str, policy: Path, clusters: int,
+           env: dict[str, str] | None = None) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", str(policy), "--port", port,
            "--clusters", str(clusters), "--lockstep", "--json", "--quiet"]  # fmt: skip
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     wall = time.monotonic() - t0
     rep = json.loads(proc.stdout) if proc.stdout.strip() else {}
     return {
@@ -123,6 +128,7 @@ def costs_of(proc: Any) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from rat_hil import hitl
     from rat_hil.bench.firmware_footprint import elf_sizes, symbol_size
+    from rat_hil.link.keys import DATA_DIR_ENV
     from rat_hil.link.supervise import supervise_run
     from rat_hil.policies import shipped_policy
     from rat_hil.sitl import SitlProcess, policy_c_from_onnx
@@ -178,6 +184,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if name == "hitl":
             out["costs"] = costs_of(proc)
 
+    # signing on the chip: the same deploy after `rat-hil pair` (every host frame signed, the
+    # core checks SHA-256 signatures and timestamps); keys in a temporary data dir
+    with tempfile.TemporaryDirectory() as keys:
+        env = {**os.environ, DATA_DIR_ENV: keys}
+        with hitl.HitlProcess("plane") as proc:
+            subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "pair", "--port",
+                            proc.path], env=env, check=True, capture_output=True,
+                           timeout=120)  # fmt: skip
+            out["deploy_signed"] = deploy(proc.path, policy, args.clusters, env=env)
+        out["costs_signed"] = costs_of(proc)
+
     # the on-board policy in the image (autonomous mode, free running at 60 Hz)
     with hitl.HitlProcess("plane", "--policy-c", str(tmp)) as proc:
         rep = supervise_run(proc.path, policy, clusters=args.onboard_clusters)
@@ -193,6 +210,21 @@ def _s(stat: dict[str, Any] | None) -> str:
     if not stat:
         return "-"
     return f"{stat['mean']:,.0f} (p50 {stat['p50']:,}, min {stat['min']:,}, max {stat['max']:,})"
+
+
+def _signing_text(c: dict[str, Any], signed: dict[str, Any], dep: dict[str, Any]) -> str:
+    plain, sig = c["rx_by_type"].get("RAT_ACTION"), signed["rx_by_type"].get("RAT_ACTION")
+    if not plain or not sig:
+        return "(no RAT_ACTION frame attributable in one of the deploys: no signing cost)"
+    extra = sig["p50"] - plain["p50"]
+    return (
+        f"Signing on the chip: the same deploy after `rat-hil pair` (exit {dep['exit_code']}, "
+        f"{dep['clusters']} clusters) costs {sig['p50']:,} instead of {plain['p50']:,} "
+        f"instructions per RAT_ACTION (p50): **{extra:,} instructions per signed frame**, "
+        f"{extra / 168e6 * 1e6:.0f} us at 168 MHz; at 12 host frames a second "
+        f"{12 * extra / 168e6 * 100:.2f} % of the chip (docs/results/signing_cost.md has the "
+        "x86 callgrind count of the same code)."
+    )
 
 
 def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
@@ -240,6 +272,11 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
     ]
     for kind, stat in c["rx_by_type"].items():
         lines.append(f"| parse + handle one host frame, {kind} (ratfw_rx) | {_s(stat)} |")
+    sc = r["costs_signed"]["rx_by_type"]
+    for kind in ("RAT_ACTION", "RAT_HEARTBEAT"):
+        if kind in sc:
+            lines.append(f"| the same, {kind}, signed (paired robot: SHA-256 and timestamp "
+                         f"checked) | {_s(sc[kind])} |")  # fmt: skip
     lines += [
         f"| ratfw_rx per valid host frame, all | {c['rx_per_frame']:,.0f} |",
         "",
@@ -247,6 +284,8 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         f"{c['cluster']['mean'] / 168e6 * 1e6:.0f} us of instructions per 83.3 ms; with the "
         f"on-board policy {pc['cluster']['mean'] / 168e6 * 1e6:.0f} us. The per-tick maxima are "
         "the 1 Hz heartbeat + RAT_STATUS frames.",
+        "",
+        _signing_text(c, r["costs_signed"], r["deploy_signed"]),
         "",
         f"The state estimator is most of a cluster tick: {c['estimator_step']['mean']:,.0f} of "
         f"the {c['tick']['mean']:,.0f} instructions (mean) in the deploy; it runs whatever the "
