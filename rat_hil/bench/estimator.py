@@ -264,9 +264,10 @@ def markdown(d: dict[str, Any]) -> str:
     if c["host"]:
         h = c["host"]
         lines.append(f"- Instructions per tick: {h['instructions_per_tick']} ({h['tool']}, "
-                     f"{h['ticks']} ticks of a plane trace). Not a Cortex-M4F count: no "
-                     "simulator here; the M4F's single-precision FPU executes the same float32 "
-                     "operations, so the count is indicative, not measured.")  # fmt: skip
+                     f"{h['ticks']} ticks of a plane trace): x86-64 instructions. On the "
+                     "Cortex-M4F itself the step is counted exactly in HITL (QEMU, the "
+                     "firmware image): docs/results/hitl.md, `python -m "
+                     "rat_hil.bench.hitl`.")  # fmt: skip
     if d["policies"]:
         lines += ["", f"## Shipped policies, privileged vs estimated observation "
                       f"({d['policy_episodes']} episodes each, seeds from 10000)", "",
