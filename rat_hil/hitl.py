@@ -256,8 +256,9 @@ class Qemu:
 class HitlCosts:
     """Instruction counts reported by the board (exact with -icount shift=0)."""
 
-    #: consumed ticks: (state, tick_in_cluster, tick_begin, tick_end, policy step, closed)
-    ticks: list[tuple[int, int, int, int, int, bool]] = field(default_factory=list)
+    #: consumed ticks: (state, tick_in_cluster, tick_begin, tick_end, policy step, estimator
+    #: step, closed); the policy and estimator steps run inside tick_end
+    ticks: list[tuple[int, int, int, int, int, int, bool]] = field(default_factory=list)
     #: feeds of host bytes: (instructions in ratfw_rx, valid frames, message types)
     rx: list[tuple[int, int, tuple[str, ...]]] = field(default_factory=list)
 
@@ -273,7 +274,7 @@ class HitlCosts:
         clusters, acc = [], 0
         for t in running:
             acc += t[2] + t[3]
-            if t[5]:
+            if t[6]:
                 clusters.append(acc)
                 acc = 0
         per_type: dict[str, list[int]] = {}
@@ -282,12 +283,13 @@ class HitlCosts:
                 per_type.setdefault(types[0], []).append(insn)
         frames_total = sum(f for _, f, _ in self.rx)
         return {
-            "tick": stats([t[2] + t[3] for t in running if not t[5]]),
-            "tick_closing_cluster": stats([t[2] + t[3] - t[4] for t in running if t[5]]),
+            "tick": stats([t[2] + t[3] for t in running if not t[6]]),
+            "tick_closing_cluster": stats([t[2] + t[3] - t[4] for t in running if t[6]]),
             "tick_begin": stats([t[2] for t in running]),
             "tick_end": stats([t[3] for t in running]),
             "cluster": stats(clusters),
             "policy_step": stats([t[4] for t in running if t[4] > 0]),
+            "estimator_step": stats([t[5] for t in running if t[5] > 0]),
             "idle_tick": stats([t[2] + t[3] for t in self.ticks if t[1] == 0]),
             "rx_per_frame": (round(sum(i for i, _, _ in self.rx) / frames_total, 1)
                              if frames_total else None),
@@ -318,12 +320,12 @@ class Hitl(TwinBridge):
         self.qemu = Qemu(self.elf, "shift=0,sleep=on" if self.timer_mode else "shift=0,sleep=off")
         self.sim_codec = Codec(src_component=SIM_COMPONENT_ID)
         self._uart_codec = Codec()  # splits the firmware's host-link bytes into frames
-        self._uart_rx = bytearray()  # host-link bytes read from the board, not yet relayed
         self._host_codec = Codec()  # names the host's frames (cost per message type)
         self.host_bytes = 0
         self._state = 0
         self._truth_by_tick: dict[int, bytes] = {}
         self._inbox: list[Any] = []
+        self._uart_rx = bytearray()  # the board's host-link bytes not yet given to the host
         # a chip's timer: a frame more than a period late is dropped, not caught up (as
         # ports/cortex-m/main.c), so a slow emulation never runs a burst of frames that would
         # eat the host's watchdog budget
@@ -351,24 +353,32 @@ class Hitl(TwinBridge):
             command=command))  # fmt: skip
 
     def _sim_recv(self, timeout_s: float) -> bool:
-        """The board's next simulator-bus bytes. Meanwhile its host-link output is read
-        into a buffer: QEMU sends that one byte per socket write, so a few hundred unread
-        bytes (eight RAT_CALIB answers) fill the socket and stall the board's UART, and the
-        board would never send the report we wait for."""
+        # Drain the host link while waiting for the board: QEMU's USART writes each byte as
+        # its own socket message, so a few hundred unread bytes fill the socket, and then
+        # QEMU (the board inside uart_write) waits for us while we wait for the board's
+        # report: a stall until ANSWER_TIMEOUT_S.
         src = self.qemu.pipe_in if self.qemu.piped else self.qemu.sim
-        deadline = time.monotonic() + timeout_s
-        while True:
-            ready, _, _ = select.select([src, self.qemu.uart], [], [],
-                                        max(0.0, deadline - time.monotonic()))  # fmt: skip
-            if self.qemu.uart in ready:
-                self._drain_uart()
-            if src in ready or time.monotonic() >= deadline:
-                break
-        data = self.qemu.recv(0.0) if src in ready else None
+        readable, _, _ = select.select([src, self.qemu.uart], [], [], timeout_s)
+        if self.qemu.uart in readable:
+            self._drain_uart()
+        if src not in readable:
+            return False
+        data = self.qemu.recv(0.0)
         if data is None:
             return False
         self._inbox += self.sim_codec.feed(data)
         return True
+
+    def _drain_uart(self) -> None:
+        """Move what the board sent on the host link into _uart_rx (see _sim_recv)."""
+        while True:
+            try:
+                data = self.qemu.uart.recv(65536)
+            except BlockingIOError:
+                return
+            if not data:
+                return
+            self._uart_rx += data
 
     def _sim_wait(self, kind: str, phase: int | None = None) -> Any:
         """The next message of this kind (and phase) from the board; bounded."""
@@ -413,17 +423,6 @@ class Hitl(TwinBridge):
         self._on_report(rep)
         return int(rep.rx_frames)
 
-    def _drain_uart(self) -> None:
-        """Move what the board sent on the host link into self._uart_rx (no parsing)."""
-        while True:
-            try:
-                data = self.qemu.uart.recv(65536)
-            except BlockingIOError:
-                return
-            if not data:
-                return
-            self._uart_rx += data
-
     def _firmware_out(self) -> bytes:
         out = bytearray()
         self._drain_uart()
@@ -431,6 +430,8 @@ class Hitl(TwinBridge):
         if data:
             for msg in self._uart_codec.feed(data):
                 out += msg.get_msgbuf()
+                if msg.get_type() == "RAT_CONFIG":  # the configuration the firmware took
+                    self._fw_estimated = int(msg.obs_mode) == fwlib.OBS_MODES["estimated"]
                 if msg.get_type() == "RAT_CLUSTER_STATE":
                     truth = self._truth_by_tick.pop(int(msg.tick), None)
                     if truth is not None:
@@ -453,7 +454,9 @@ class Hitl(TwinBridge):
             raise RuntimeError(f"ratfw_tick_begin on the board returned {result}")
         servo = self._sim_wait("RAT_HIL_SERVO")
         pulses = np.asarray(servo.servo_us, np.float64)
-        sample = fwlib.make_sample(self._physics_tick(bool(np.any(pulses > 0)), pulses))
+        in_cluster = int(begin.tick_in_cluster) > 0
+        sample = fwlib.make_sample(self._physics_tick(bool(np.any(pulses > 0)), pulses,
+                                                      in_cluster=in_cluster))  # fmt: skip
         self.qemu.send(self.sim_codec.pack(
             "rat_hil_sensor", tick=int(begin.frame), acc=list(sample.acc), gyro=list(sample.gyro),
             vel=list(sample.vel), quat=list(sample.quat), foot_force=list(sample.foot_force),
@@ -465,7 +468,8 @@ class Hitl(TwinBridge):
                                                                    int(end.tick))  # fmt: skip
         self.costs.ticks.append((int(end.state), int(begin.tick_in_cluster),
                                  int(begin.insn_begin), int(end.insn_end),
-                                 int(end.insn_policy), closed))  # fmt: skip
+                                 int(end.insn_policy), int(end.insn_estimator),
+                                 closed))  # fmt: skip
         self._on_report(end)
         return "cluster" if int(begin.tick_in_cluster) > 0 else "idle"
 

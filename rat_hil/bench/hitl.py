@@ -9,9 +9,11 @@ with the shipped plane policy on board and measures, in `rat-hil hitl` processes
 - instructions on the chip (QEMU -icount shift=0, TIM2 read around each call by the board,
   self-checked at boot on a 2000-instruction loop): per tick (ratfw_tick_begin +
   ratfw_tick_end), per tick that closes a cluster, per cluster, per on-board policy step
-  (ratfw_auto_step: state, reward, MLP), per host frame parsed (ratfw_rx, by message type);
-- SITL vs HITL: the plane policy on the host, lockstep, the same seeds: cluster states compared
-  bit for bit; wall time per cluster of each;
+  (ratfw_auto_step: state, reward, MLP), per estimator step (ratfw_est_step), per host frame
+  parsed (ratfw_rx, by message type), unsigned and signed (after `rat-hil pair`);
+- SITL vs HITL: the plane policy on the host, lockstep, the same seeds, and the open-loop trot
+  in the estimated observation mode: cluster states compared bit for bit; wall time per
+  cluster of each;
 - `rat-hil deploy plane.onnx --clusters 200 --lockstep` against `rat-hil hitl`, and against
   `rat-hil sitl` as the baseline of the same run;
 - an on-board policy episode (autonomous mode, free running) in HITL.
@@ -23,8 +25,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -59,6 +63,29 @@ def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[Cl
     return states
 
 
+def estimated_episode(port: str, seed: int, clusters: int) -> list[ClusterState]:
+    """The open-loop trot against a firmware on `port` configured for the on-board estimator
+    (RAT_OBS_MODE_ESTIMATED: the twin sends the IMU model's samples); its cluster states."""
+    from rat_hil.env import RatEnv
+    from rat_hil.policy import GaitController
+    from rat_hil.robot.link import LinkRobot
+
+    robot = LinkRobot(port, obs_mode="estimated")
+    states: list[ClusterState] = []
+    step = robot.step
+    robot.step = lambda a: states.append(step(a)) or states[-1]  # type: ignore[method-assign]
+    env = RatEnv(robot=robot)
+    gait = GaitController()
+    obs, _ = env.reset(seed=seed)
+    gait.reset()
+    for _ in range(clusters):
+        obs, _, terminated, truncated, _ = env.step(gait.act(obs))
+        if terminated or truncated:
+            break
+    env.close()
+    return states
+
+
 def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:
     """Bitwise comparison of two episodes' cluster states."""
     same = len(a) == len(b)
@@ -74,11 +101,12 @@ def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:
     return {"clusters": [len(a), len(b)], "bitwise_equal": bool(same), "max_abs_diff": worst}
 
 
-def deploy(port: str, policy: Path, clusters: int) -> dict[str, Any]:
+def deploy(port: str, policy: Path, clusters: int,
+           env: dict[str, str] | None = None) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", str(policy), "--port", port,
            "--clusters", str(clusters), "--lockstep", "--json", "--quiet"]  # fmt: skip
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     wall = time.monotonic() - t0
     rep = json.loads(proc.stdout) if proc.stdout.strip() else {}
     return {
@@ -100,6 +128,7 @@ def costs_of(proc: Any) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from rat_hil import hitl
     from rat_hil.bench.firmware_footprint import elf_sizes, symbol_size
+    from rat_hil.link.keys import DATA_DIR_ENV
     from rat_hil.link.supervise import supervise_run
     from rat_hil.policies import shipped_policy
     from rat_hil.sitl import SitlProcess, policy_c_from_onnx
@@ -138,6 +167,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "wall_ms_per_cluster": {k: round(1e3 * v, 2) for k, v in wall.items()},
     }  # fmt: skip
 
+    # the on-board estimator: the same seeded trot in both, estimated observation mode
+    estimated: dict[str, list[ClusterState]] = {}
+    for name, cls in (("sitl", SitlProcess), ("hitl", hitl.HitlProcess)):
+        with cls("plane", "--reset-noise", RESET_NOISE) as proc:
+            estimated[name] = estimated_episode(proc.path, 1, args.parity_clusters)
+        if name == "hitl":
+            out["costs_estimated"] = costs_of(proc)
+    out["parity_estimated"] = compare(estimated["sitl"], estimated["hitl"])
+
     # the deploy, HITL and the SITL baseline
     out["deploy"] = {}
     for name, cls in (("hitl", hitl.HitlProcess), ("sitl", SitlProcess)):
@@ -145,6 +183,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             out["deploy"][name] = deploy(proc.path, policy, args.clusters)
         if name == "hitl":
             out["costs"] = costs_of(proc)
+
+    # signing on the chip: the same deploy after `rat-hil pair` (every host frame signed, the
+    # core checks SHA-256 signatures and timestamps); keys in a temporary data dir
+    with tempfile.TemporaryDirectory() as keys:
+        env = {**os.environ, DATA_DIR_ENV: keys}
+        with hitl.HitlProcess("plane") as proc:
+            subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "pair", "--port",
+                            proc.path], env=env, check=True, capture_output=True,
+                           timeout=120)  # fmt: skip
+            out["deploy_signed"] = deploy(proc.path, policy, args.clusters, env=env)
+        out["costs_signed"] = costs_of(proc)
 
     # the on-board policy in the image (autonomous mode, free running at 60 Hz)
     with hitl.HitlProcess("plane", "--policy-c", str(tmp)) as proc:
@@ -163,8 +212,23 @@ def _s(stat: dict[str, Any] | None) -> str:
     return f"{stat['mean']:,.0f} (p50 {stat['p50']:,}, min {stat['min']:,}, max {stat['max']:,})"
 
 
+def _signing_text(c: dict[str, Any], signed: dict[str, Any], dep: dict[str, Any]) -> str:
+    plain, sig = c["rx_by_type"].get("RAT_ACTION"), signed["rx_by_type"].get("RAT_ACTION")
+    if not plain or not sig:
+        return "(no RAT_ACTION frame attributable in one of the deploys: no signing cost)"
+    extra = sig["p50"] - plain["p50"]
+    return (
+        f"Signing on the chip: the same deploy after `rat-hil pair` (exit {dep['exit_code']}, "
+        f"{dep['clusters']} clusters) costs {sig['p50']:,} instead of {plain['p50']:,} "
+        f"instructions per RAT_ACTION (p50): **{extra:,} instructions per signed frame**, "
+        f"{extra / 168e6 * 1e6:.0f} us at 168 MHz; at 12 host frames a second "
+        f"{12 * extra / 168e6 * 100:.2f} % of the chip (docs/results/signing_cost.md has the "
+        "x86 callgrind count of the same code)."
+    )
+
+
 def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
-    c, pc = r["costs"], r["onboard"]["costs"]
+    c, pc, ec = r["costs"], r["onboard"]["costs"], r["costs_estimated"]
     cc = r["counter_check"]
     lines = [
         "# HITL: the firmware image on an emulated Cortex-M4F",
@@ -199,9 +263,20 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         f"| idle tick (disarmed / armed) | {_s(c['idle_tick'])} |",
         f"| on-board policy step (ratfw_auto_step: s_t, reward, MLP) | {_s(pc['policy_step'])} |",
         f"| on-board cluster (policy step included) | {_s(pc['cluster'])} |",
+        f"| on-board estimator step (ratfw_est_step: attitude + velocity KF; in every tick "
+        f"of a cluster, whatever the observation mode), the trot in estimated mode (IMU "
+        f"model samples) | {_s(ec['estimator_step'])} |",
+        f"| the same, the deploy above (mean mode, the twin's exact acc/gyro) | "
+        f"{_s(c['estimator_step'])} |",
+        f"| cluster in estimated mode (estimator included) | {_s(ec['cluster'])} |",
     ]
     for kind, stat in c["rx_by_type"].items():
         lines.append(f"| parse + handle one host frame, {kind} (ratfw_rx) | {_s(stat)} |")
+    sc = r["costs_signed"]["rx_by_type"]
+    for kind in ("RAT_ACTION", "RAT_HEARTBEAT"):
+        if kind in sc:
+            lines.append(f"| the same, {kind}, signed (paired robot: SHA-256 and timestamp "
+                         f"checked) | {_s(sc[kind])} |")  # fmt: skip
     lines += [
         f"| ratfw_rx per valid host frame, all | {c['rx_per_frame']:,.0f} |",
         "",
@@ -209,6 +284,13 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         f"{c['cluster']['mean'] / 168e6 * 1e6:.0f} us of instructions per 83.3 ms; with the "
         f"on-board policy {pc['cluster']['mean'] / 168e6 * 1e6:.0f} us. The per-tick maxima are "
         "the 1 Hz heartbeat + RAT_STATUS frames.",
+        "",
+        _signing_text(c, r["costs_signed"], r["deploy_signed"]),
+        "",
+        f"The state estimator is most of a cluster tick: {c['estimator_step']['mean']:,.0f} of "
+        f"the {c['tick']['mean']:,.0f} instructions (mean) in the deploy; it runs whatever the "
+        "observation mode (ratfw_tick_end), also in the mean mode where nothing reads its "
+        "output: a saving of that size is open for a port that never estimates.",
         "",
         "## Image size",
         "",
@@ -237,6 +319,12 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         equal = "yes" if v["bitwise_equal"] else "NO"
         lines.append(f"| {seed} | {v['clusters'][0]}, {v['clusters'][1]} | {equal} | "
                      f"{v['max_abs_diff']:g} |")  # fmt: skip
+    pe = r["parity_estimated"]
+    lines += [
+        f"| 1, the open-loop trot, estimated observation mode (on-board estimator, IMU model) "
+        f"| {pe['clusters'][0]}, {pe['clusters'][1]} | "
+        f"{'yes' if pe['bitwise_equal'] else 'NO'} | {pe['max_abs_diff']:g} |",
+    ]
     w = p["wall_ms_per_cluster"]
     lines += [
         "",
