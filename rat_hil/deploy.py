@@ -447,6 +447,7 @@ class DeploySession:
         self._signal: int = 0  # first SIGINT/SIGTERM received
         self._immediate = False
         self._cleanup = False
+        self._policy_contract: Any = None  # the policy file's contract (step 1), if it has one
         self._obs: Any = None
         self._old_handlers: dict[int, Any] = {}
         self._last_applied = NEUTRAL_POSE.copy()
@@ -567,7 +568,9 @@ class DeploySession:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # a missing contract is judged in step 4
                 # signature, dtype, a readable contract and a test inference, no port yet
-                OnnxPolicy(self.opt.policy).check_inference()
+                policy = OnnxPolicy(self.opt.policy)
+                policy.check_inference()
+            self._policy_contract = policy.contract
         except PolicyLoadError as exc:
             raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "bad policy") from exc
 
@@ -627,7 +630,7 @@ class DeploySession:
             raise DeployError(EXIT_HANDSHAKE, f"handshake failed: {exc}", "handshake") from exc
         except ValueError as exc:
             raise DeployError(EXIT_USAGE, str(exc), "usage") from exc
-        info = self.link.info
+        info = self._configure_for_policy(self.link.info)
         self.report.robot = dataclasses.asdict(info)
         if opt.expect_calibration is not None:
             want = opt.expect_calibration.lower().removeprefix("0x").zfill(8)
@@ -651,6 +654,23 @@ class DeploySession:
             f"{'lockstep' if opt.lockstep else 'free running'}, "
             f"robot id {info.robot_id}, calibration {info.calibration_hash})"
         )
+
+    def _configure_for_policy(self, info: RobotInfo) -> RobotInfo:
+        """The firmware computes the cluster state the policy observes, where it can (an
+        estimated-observation policy needs the on-board estimator). Only the observation
+        mode: N_step is the robot's timing, and a policy of another N_step is refused in
+        step 4, as is a mode the firmware lacks, with the reason."""
+        contract = self._policy_contract
+        if contract is None or info.obs_mode == contract.obs_mode:
+            return info
+        needs = {"estimated": "estimator", "last": "obs_last"}.get(contract.obs_mode)
+        if needs is not None and needs not in info.capabilities:
+            return info
+        try:
+            return self.link.configure(obs_mode=contract.obs_mode)
+        except LinkError as exc:
+            raise DeployError(EXIT_HANDSHAKE, "handshake failed: the firmware refused the "
+                              f"policy's observation mode: {exc}", "handshake") from exc
 
     def _check_calibration(self) -> None:
         """Step 4: the firmware must hold the robot's calibration file's servo table, or get

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import mujoco_twin
-from rat_hil.policies import shipped_policy
+from rat_hil.policies import deployable_policy, shipped_policy
 from rat_hil.sitl import SitlProcess
 from rat_hil.telemetry import read_log
 
@@ -86,11 +86,14 @@ def check_walk(sitl: SitlProcess, tmp_path: Path, *policy_args: str, mode: str =
 
 #: Episodes per scene and how many must walk: the physics is chaotic (a MuJoCo patch release
 #: turned single episodes of planks and stairs into falls), so one episode's outcome is not a
-#: test. Each episode starts from its own seeded start pose (SITL --reset-noise/--seed); a
-#: safety stop (exit 7: tilt or fall) is the policy failing, any other failure is a bug.
-#: Margin: half must walk. Measured on MuJoCo 4.1.0 (4 episodes per scene): planks and logs 3
-#: of 4, the others 4 of 4; with a per-episode chance of 0.8, 3 of 6 fails 1.7 % of releases.
-WALK_EPISODES = 6
+#: test. Each episode starts from its own seeded start pose (SITL --reset-noise/--seed), but
+#: the ticks between the arm and the first action depend on the host's timing, so the same
+#: seeds do not repeat an outcome; a safety stop (exit 7: tilt > 45 deg or fall) is the policy
+#: failing, any other failure is a bug. Measured on MuJoCo 4.1.0 (2026-12-16, 6 runs of 6
+#: episodes): stairs, the weakest, 23 of 36 episodes walked (64 %; single runs 2 to 6 of 6);
+#: planks and logs about 3 of 4, plane and uphill all. Margin: 3 of 10; at 64 % per episode
+#: that fails 0.6 % of runs (binomial; runs scatter more than that, so it is not a bound).
+WALK_EPISODES = 10
 WALK_MIN_OK = 3
 WALK_RESET_NOISE = "0.02"  # rad, as in training
 
@@ -119,6 +122,26 @@ def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Pat
     print(f"{terrain}: (exit, termination, forward m, max tilt deg) per episode: {outcomes}")
     ok = sum(rc == 0 and x > MIN_FORWARD_M for rc, _, x, _ in outcomes)
     assert ok >= WALK_MIN_OK, outcomes
+
+
+@pytest.mark.timeout(600)
+def test_deployable_plane_policy_walks_forward_through_deploy(tmp_path: Path) -> None:
+    """The plane policy trained on the estimated observation: the SITL's firmware runs the
+    on-board estimator on the twin's IMU model (deploy configures the obs mode from the
+    contract), the same margin as the privileged policies."""
+    policy = deployable_policy("plane")
+    if policy is None:
+        pytest.skip("no rat_hil/policies/estimated/plane.onnx")
+    outcomes = []
+    with SitlProcess("plane", "--reset-noise", WALK_RESET_NOISE, "--seed", "100") as sitl:
+        for _ in range(WALK_EPISODES):
+            rc, report, err = run_deploy(str(policy), "--port", sitl.path, "--lockstep",
+                                         "--clusters", str(CLUSTERS))  # fmt: skip
+            assert rc in (0, 7), err
+            sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
+            outcomes.append((rc, report.get("forward_distance_m")))
+    print(f"estimated plane: (exit, forward m) per episode: {outcomes}")
+    assert sum(rc == 0 and x > MIN_FORWARD_M for rc, x in outcomes) >= WALK_MIN_OK, outcomes
 
 
 def test_open_loop_gait_walks_forward_through_deploy(tmp_path: Path) -> None:

@@ -41,7 +41,7 @@ def test_docs_and_results_hold_no_machine_path(path: Path) -> None:
 
 
 def test_shipped_policies_metadata_holds_no_machine_path() -> None:
-    policies = sorted((REPO / "rat_hil" / "policies").glob("*.onnx"))
+    policies = sorted((REPO / "rat_hil" / "policies").rglob("*.onnx"))
     assert policies
     for path in policies:
         model = onnx.load(str(path), load_external_data=False)

@@ -695,6 +695,18 @@ class LinkRobot(Robot):
         # the firmware may already run cluster (newest seen + 1): never reuse an id
         self._cluster_id = (self._max_cluster_id + 2) & 0xFFFFFFFF
 
+    def configure(self, *, n_step: int | None = None, obs_mode: str | None = None) -> RobotInfo:
+        """Set N_step and/or the observation mode (disarmed), e.g. to a policy's contract;
+        every later session of this robot configures the same. FirmwareRefused if the
+        firmware cannot (an observation mode it lacks)."""
+        self._require_open()
+        want_n, want_mode, wd = self._want
+        self._want = (want_n if n_step is None else n_step,
+                      want_mode if obs_mode is None else obs_mode, wd)  # fmt: skip
+        self._config = self._configure(*self._want)
+        self._info = self._make_info()
+        return self._info
+
     @property
     def watchdog_ticks(self) -> int:
         """The firmware's watchdog (ticks without a host frame before it disarms; 0 = off)."""
