@@ -82,9 +82,10 @@ def budget(
     per_s_clusters = tick_hz / n_step
     down = sent.get("RAT_ACTION", 0) / n  # host -> firmware
     up = received.get("RAT_CLUSTER_STATE", 0) / n  # firmware -> host
-    truth = received.get("RAT_STATUSTEXT", 0) / n  # SITL only (ground truth)
-    # 1 Hz RAT_HEARTBEAT + RAT_STATUS from the firmware, amortised over a second's clusters
-    housekeeping = sum(received.get(k, 0) for k in ("RAT_HEARTBEAT", "RAT_STATUS"))
+    truth = received.get("RAT_SITL_TRUTH", 0) / n  # SITL only (ground truth)
+    # 1 Hz heartbeats (the standard one and RAT_HEARTBEAT) + RAT_STATUS from the firmware,
+    # amortised over a second's clusters
+    housekeeping = sum(received.get(k, 0) for k in ("HEARTBEAT", "RAT_HEARTBEAT", "RAT_STATUS"))
     rows = {}
     for baud in BAUDS:
         cap = baud / 10.0  # bytes/s, 8N1
@@ -159,9 +160,9 @@ def main() -> None:
         "|---|---|---|",
         f"| host -> firmware | RAT_ACTION | {b['action_bytes_per_cluster']:.1f} |",
         f"| firmware -> host | RAT_CLUSTER_STATE | {b['cluster_state_bytes_per_cluster']:.1f} |",
-        f"| firmware -> host | RAT_HEARTBEAT + RAT_STATUS (1 Hz) | "
+        f"| firmware -> host | HEARTBEAT + RAT_HEARTBEAT + RAT_STATUS (1 Hz) | "
         f"{b['housekeeping_bytes_per_s'] / b['clusters_per_s']:.1f} (amortised) |",
-        f"| SITL -> host | ground truth (RAT_STATUSTEXT, SITL only) | "
+        f"| SITL -> host | ground truth (RAT_SITL_TRUTH, SITL only) | "
         f"{b['sitl_truth_bytes_per_cluster']:.1f} |",
         f"| firmware -> host | RAT_TICK_TELEMETRY (opt-in, per tick) | "
         f"{tel_bytes['bytes_per_tick'] * n_step:.1f} ({tel_bytes['bytes_per_tick']:.1f}/tick) |",
