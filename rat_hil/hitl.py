@@ -192,9 +192,14 @@ class Qemu:
         else:
             self.sim.sendall(data)
 
+    @property
+    def bus(self) -> int | socket.socket:
+        """What the simulator bus reads from now: the semihosting pipe or USART2's socket."""
+        return self.pipe_in if self.piped else self.sim
+
     def recv(self, timeout_s: float) -> bytes | None:
         """From the board on the simulator bus; None if nothing came within timeout_s."""
-        src = self.pipe_in if self.piped else self.sim
+        src = self.bus
         ready, _, _ = select.select([src], [], [], timeout_s)
         if not ready:
             return None
@@ -357,11 +362,10 @@ class Hitl(TwinBridge):
         # its own socket message, so a few hundred unread bytes fill the socket, and then
         # QEMU (the board inside uart_write) waits for us while we wait for the board's
         # report: a stall until ANSWER_TIMEOUT_S.
-        src = self.qemu.pipe_in if self.qemu.piped else self.qemu.sim
-        readable, _, _ = select.select([src, self.qemu.uart], [], [], timeout_s)
+        readable, _, _ = select.select([self.qemu.bus, self.qemu.uart], [], [], timeout_s)
         if self.qemu.uart in readable:
             self._drain_uart()
-        if src not in readable:
+        if self.qemu.bus not in readable:
             return False
         data = self.qemu.recv(0.0)
         if data is None:

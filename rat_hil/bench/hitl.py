@@ -41,19 +41,15 @@ from rat_hil.cluster import ClusterState
 RESET_NOISE = "0.02"
 
 
-def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[ClusterState]:
-    """An ONNX policy on the host against a firmware on `port` (lockstep, RatEnv seeded with
-    `seed`); the cluster states of its steps."""
+def recorded_episode(robot: Any, act: Any, seed: int, clusters: int) -> list[ClusterState]:
+    """`act` (state -> action) driving `robot` through RatEnv seeded with `seed`, up to
+    `clusters` steps; the cluster states of its steps."""
     from rat_hil.env import RatEnv
-    from rat_hil.policy import OnnxPolicy
-    from rat_hil.robot.link import LinkRobot
 
-    robot = LinkRobot(port)
     states: list[ClusterState] = []
     step = robot.step
     robot.step = lambda a: states.append(step(a)) or states[-1]  # type: ignore[method-assign]
     env = RatEnv(robot=robot)
-    act = OnnxPolicy(policy).act
     obs, _ = env.reset(seed=seed)
     for _ in range(clusters):
         obs, _, terminated, truncated, _ = env.step(act(obs))
@@ -63,27 +59,23 @@ def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[Cl
     return states
 
 
+def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[ClusterState]:
+    """An ONNX policy on the host against a firmware on `port` (lockstep, RatEnv seeded with
+    `seed`); the cluster states of its steps."""
+    from rat_hil.policy import OnnxPolicy
+    from rat_hil.robot.link import LinkRobot
+
+    return recorded_episode(LinkRobot(port), OnnxPolicy(policy).act, seed, clusters)
+
+
 def estimated_episode(port: str, seed: int, clusters: int) -> list[ClusterState]:
     """The open-loop trot against a firmware on `port` configured for the on-board estimator
     (RAT_OBS_MODE_ESTIMATED: the twin sends the IMU model's samples); its cluster states."""
-    from rat_hil.env import RatEnv
     from rat_hil.policy import GaitController
     from rat_hil.robot.link import LinkRobot
 
-    robot = LinkRobot(port, obs_mode="estimated")
-    states: list[ClusterState] = []
-    step = robot.step
-    robot.step = lambda a: states.append(step(a)) or states[-1]  # type: ignore[method-assign]
-    env = RatEnv(robot=robot)
-    gait = GaitController()
-    obs, _ = env.reset(seed=seed)
-    gait.reset()
-    for _ in range(clusters):
-        obs, _, terminated, truncated, _ = env.step(gait.act(obs))
-        if terminated or truncated:
-            break
-    env.close()
-    return states
+    gait = GaitController()  # starts at t = 0, as after reset()
+    return recorded_episode(LinkRobot(port, obs_mode="estimated"), gait.act, seed, clusters)
 
 
 def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:

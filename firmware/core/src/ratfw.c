@@ -234,24 +234,30 @@ static void do_disarm(ratfw_t *fw)
     drop_run(fw);
 }
 
+/* The part of the configuration a host may change (RAT_CONFIG_SET) taken from src: a new
+   host configuration, or the port's boot configuration when a session ends. */
+static void take_runtime_config(ratfw_t *fw, const ratfw_config_t *src)
+{
+    fw->cfg.n_step = src->n_step;
+    fw->cfg.obs_mode = src->obs_mode;
+    fw->cfg.lockstep = src->lockstep;
+    fw->cfg.telemetry = src->telemetry;
+    fw->cfg.hil = src->hil;
+    fw->cfg.watchdog_ticks = src->watchdog_ticks;
+    fw->cfg.arm_slew_us = src->arm_slew_us;
+    ratfw_cluster_init(&fw->cluster, fw->cfg.obs_mode);
+}
+
 /* Close the session: nothing of it survives into the next one (the runtime configuration
    returns to the port's, a pending SITL reset and the last cluster state are dropped). The
    robot is disarmed unless it is in FAULT (which stays until cleared in a new session). */
 static void end_session(ratfw_t *fw)
 {
-    const ratfw_config_t *b = &fw->boot_cfg;
     if (armed_or_running(fw)) {
         do_disarm(fw);
     }
     memset(&fw->session, 0, sizeof fw->session);
-    fw->cfg.watchdog_ticks = b->watchdog_ticks;
-    fw->cfg.arm_slew_us = b->arm_slew_us;
-    fw->cfg.n_step = b->n_step;
-    fw->cfg.obs_mode = b->obs_mode;
-    fw->cfg.lockstep = b->lockstep;
-    fw->cfg.telemetry = b->telemetry;
-    fw->cfg.hil = b->hil;
-    ratfw_cluster_init(&fw->cluster, fw->cfg.obs_mode);
+    take_runtime_config(fw, &fw->boot_cfg);
     fw->sitl_reset = 0u;
     fw->hil_pending = 0u;
     memset(&fw->last_cluster, 0, sizeof fw->last_cluster);
@@ -869,14 +875,7 @@ int ratfw_set_config(ratfw_t *fw, const ratfw_config_t *cfg)
     if (!runtime_config_valid(cfg) || !watchdog_settable(cfg->watchdog_ticks)) {
         return (int)RATFW_RESULT_INVALID;
     }
-    fw->cfg.n_step = cfg->n_step;
-    fw->cfg.obs_mode = cfg->obs_mode;
-    fw->cfg.lockstep = cfg->lockstep;
-    fw->cfg.telemetry = cfg->telemetry;
-    fw->cfg.hil = cfg->hil;
-    fw->cfg.watchdog_ticks = cfg->watchdog_ticks;
-    fw->cfg.arm_slew_us = cfg->arm_slew_us;
-    ratfw_cluster_init(&fw->cluster, cfg->obs_mode);
+    take_runtime_config(fw, cfg);
     return (int)RATFW_RESULT_ACCEPTED;
 }
 
