@@ -331,7 +331,8 @@ class Twin:
             raise ValueError(f"expected {self.model.nu} servo targets, got shape {q.shape}")
         if not np.all(np.isfinite(q)):
             raise ValueError("servo targets must be finite")
-        np.clip(q, -SERVO_LIMIT_RAD, SERVO_LIMIT_RAD, out=self._target)
+        np.maximum(q, -SERVO_LIMIT_RAD, out=self._target)  # the clip, without np.clip's cost
+        np.minimum(self._target, SERVO_LIMIT_RAD, out=self._target)
 
     def step_tick(self) -> None:
         """Advance one tick: n_substeps physics steps with the servo set points slewing."""
@@ -344,7 +345,9 @@ class Twin:
         if self.deadband_rad > 0.0:
             err[np.abs(err) <= self.deadband_rad] = 0.0
         # set point after k substeps = ctrl + clip(err, -k*dmax, k*dmax): one op per tick
-        seq = self._ctrl + np.clip(err, -self._slew, self._slew)
+        seq = np.maximum(err, -self._slew)  # clip(err, -slew, slew) without np.clip's wrapper
+        np.minimum(seq, self._slew, out=seq)
+        seq += self._ctrl
         ctrl = d.ctrl
         if self.imu is None:
             for row in seq:

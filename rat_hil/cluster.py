@@ -12,6 +12,7 @@ so that the two agree to float32 rounding on the same tick trace:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -57,6 +58,12 @@ class ClusterState:
         return int(sum(1 << k for k in range(N_FEET) if self.contact[k]))
 
 
+@functools.cache
+def _weights(k: int) -> tuple[np.float32, np.float32]:
+    """Eq. 5's weights of the k-th reading, as the C filter computes them in float32."""
+    return _F32(k - 1) / _F32(k), _F32(1.0) / _F32(k)
+
+
 class TimeCluster:
     """Incremental time-cluster filter; caller feeds ticks, then closes the cluster.
 
@@ -72,9 +79,9 @@ class TimeCluster:
 
     def _begin(self) -> None:
         self.k = 0
-        self._vel = np.zeros(3, _F32)
-        self._gyro = np.zeros(3, _F32)
-        self._quat = np.zeros(4, _F32)
+        # vel, gyro, quat in one float32 vector: one multiply-add per tick instead of three
+        # (element-wise the same float32 operations, so the same numbers)
+        self._mean = np.zeros(10, _F32)
         self._contact = np.zeros(N_FEET, bool)
 
     def reset(self) -> None:
@@ -85,20 +92,17 @@ class TimeCluster:
     def add(self, reading: TickReading) -> None:
         """Feed one tick (eq. 5 for the means, OR for the contacts)."""
         self.k += 1
-        vel = np.asarray(reading.vel, _F32)
-        gyro = np.asarray(reading.gyro, _F32)
-        quat = np.asarray(reading.quat, _F32)
-        contact = np.asarray(reading.contact, bool)
+        x = np.concatenate((reading.vel, reading.gyro, reading.quat), dtype=_F32)
         if self.mode == "last":
-            self._vel, self._gyro, self._quat = vel.copy(), gyro.copy(), quat.copy()
-            self._contact = contact.copy()
+            self._mean = x
+            self._contact = np.array(reading.contact, bool)
             return
-        w_old = _F32(self.k - 1) / _F32(self.k)
-        w_new = _F32(1.0) / _F32(self.k)
-        self._vel = w_old * self._vel + w_new * vel
-        self._gyro = w_old * self._gyro + w_new * gyro
-        self._quat = w_old * self._quat + w_new * quat
-        self._contact |= contact
+        w_old, w_new = _weights(self.k)
+        mean = self._mean
+        mean *= w_old
+        x *= w_new
+        mean += x
+        self._contact |= np.asarray(reading.contact, bool)
 
     def close(self, cluster_id: int, flags: int = 0) -> ClusterState:
         """End the cluster: update n_air (eq. 10) and return its state."""
@@ -107,9 +111,9 @@ class TimeCluster:
         self.n_air = 0 if self._contact.any() else self.n_air + 1
         state = ClusterState(
             cluster_id=cluster_id,
-            vel=self._vel.copy(),
-            gyro=self._gyro.copy(),
-            quat=self._quat.copy(),
+            vel=self._mean[0:3].copy(),
+            gyro=self._mean[3:6].copy(),
+            quat=self._mean[6:10].copy(),
             contact=self._contact.copy(),
             n_air=self.n_air,
             n_ticks=self.k,

@@ -20,7 +20,8 @@ def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     norm = float(np.linalg.norm(q))
     if not np.isfinite(norm) or norm < 1e-9:
         return np.eye(3)
-    w, x, y, z = q / norm
+    # Python floats: the same float64 arithmetic as numpy scalars, without their call cost
+    w, x, y, z = (q / norm).tolist()
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -30,16 +31,20 @@ def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     )
 
 
-def forward_velocity(state: ClusterState, u_dir: tuple[float, float, float]) -> float:
-    """V_vel . u_dir with the trunk-frame mean velocity rotated into the world frame."""
-    v_world = quat_to_matrix(state.quat) @ np.asarray(state.vel, dtype=np.float64)
+def forward_velocity(
+    state: ClusterState, u_dir: tuple[float, float, float], rot: np.ndarray | None = None
+) -> float:
+    """V_vel . u_dir with the trunk-frame mean velocity rotated into the world frame
+    (rot: quat_to_matrix(state.quat), if the caller has it already)."""
+    rot = quat_to_matrix(state.quat) if rot is None else rot
+    v_world = rot @ np.asarray(state.vel, dtype=np.float64)
     return float(v_world @ np.asarray(u_dir, dtype=np.float64))
 
 
-def tilt_deg(state: ClusterState) -> float:
+def tilt_deg(state: ClusterState, rot: np.ndarray | None = None) -> float:
     """Angle between the trunk's up axis and world vertical."""
-    up_z = quat_to_matrix(state.quat)[2, 2]
-    return float(np.degrees(np.arccos(np.clip(up_z, -1.0, 1.0))))
+    up_z = float((quat_to_matrix(state.quat) if rot is None else rot)[2, 2])
+    return float(np.degrees(np.arccos(min(max(up_z, -1.0), 1.0))))
 
 
 @dataclass(frozen=True)
@@ -67,11 +72,12 @@ class Reward:
         self, state: ClusterState, action: np.ndarray, prev_action: np.ndarray
     ) -> RewardTerms:
         cfg = self.config
-        v_fwd = forward_velocity(state, cfg.u_dir)
+        rot = quat_to_matrix(state.quat)
+        v_fwd = forward_velocity(state, cfg.u_dir, rot)
         # eq. 8: above T_vel the robot is tumbling, not walking, so it is punished.
         r_forward = cfg.w_vel * v_fwd if v_fwd < cfg.t_vel_m_s else -cfg.w_vel
         trapped = state.n_air >= self.trap_clusters  # eq. 9
-        fallen = tilt_deg(state) > cfg.fall_tilt_deg
+        fallen = tilt_deg(state, rot) > cfg.fall_tilt_deg
         # r_trap "punishes overturning" too: a fall ends the episode with the same penalty.
         r_trap = -cfg.k_trap if (trapped or fallen) else 0.0
         change = np.abs(np.asarray(action, np.float64) - np.asarray(prev_action, np.float64))

@@ -121,6 +121,6 @@ def check_action(action: np.ndarray) -> np.ndarray:
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (N_SERVOS,):
         raise ValueError(f"action must have shape ({N_SERVOS},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"action contains NaN or inf: {a}")
-    return np.clip(a, -1.0, 1.0)
+    return np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip, without its wrapper's cost
