@@ -2,11 +2,12 @@
 
     python -m rat_hil.bench.robustness [--policy P ...] [--terrain plane] [--episodes 50]
         [--conditions nominal,mass_x0.8,...] [--episode-ticks 2000] [--workers 1]
-        [--json out.json] [--no-write]
+        [--profile legacy|realistic] [--json out.json] [--no-write]
 
-Every condition is a TwinParams (mujoco_twin/params.py) derived from the legacy twin the
-shipped policies were trained on, applied through the twin's own parameters
-(Twin.set_params), never by editing the policy. Every cell runs the same episode seeds
+Every condition is a TwinParams (mujoco_twin/params.py) derived from the twin profile the
+policy was trained on (its metadata's twin_profile; legacy for the shipped policies; --profile
+overrides), applied through the twin's own parameters (Twin.set_params), never by editing
+the policy. Every cell runs the same episode seeds
 (seed, seed+1, ...: rat_hil.evaluation.evaluate), so the conditions differ only in the twin.
 
 Writes docs/results/robustness.{md,json} (unless --no-write or --json);
@@ -61,7 +62,7 @@ def _combined(p: TwinParams) -> TwinParams:
 
 
 PERTURBATIONS: tuple[Perturbation, ...] = (
-    Perturbation("nominal", "the legacy twin (what the shipped policies were trained on)", (),
+    Perturbation("nominal", "the policy's own twin profile, unperturbed", (),
                  lambda p: p),
     Perturbation("mass_x0.8", "every robot body's mass and inertia x0.8", ("mass_scale",),
                  _scaled("mass_scale", 0.8)),
@@ -114,18 +115,31 @@ def observes_imu(policy: str | Path) -> bool:
     return policy_env_kwargs(policy).get("obs_mode") == "estimated"
 
 
+def base_profile(policy: str | Path) -> str:
+    """The twin profile the policy was trained on (its metadata; legacy when absent)."""
+    import onnx
+
+    from rat_hil.evaluation import policy_profile
+
+    model = onnx.load(str(policy), load_external_data=False)
+    return policy_profile({m.key: m.value for m in model.metadata_props})
+
+
 def run(policies: list[Path], terrain: str, conditions: list[str], episodes: int, seed: int,
-        *, episode_ticks: int | None = None, workers: int = 1,
+        *, episode_ticks: int | None = None, workers: int = 1, profile: str | None = None,
         progress: Any = None) -> list[dict[str, Any]]:  # fmt: skip
-    """One row per (policy, condition): the same seeds in every cell."""
+    """One row per (policy, condition): the same seeds in every cell. The conditions derive
+    from `profile` (default: each policy's own twin profile)."""
+    from mujoco_twin.params import PROFILES
     from rat_hil.evaluation import evaluate
     from rat_hil.provenance import portable_path
 
     rows = []
     for policy in policies:
         imu = observes_imu(policy)
+        base = profile or base_profile(policy)
         for name in conditions:
-            env_kwargs: dict[str, Any] = {"twin_params": condition_params(name)}
+            env_kwargs: dict[str, Any] = {"twin_params": condition_params(name, PROFILES[base])}
             if episode_ticks is not None:
                 env_kwargs["episode_ticks"] = episode_ticks
             task = None
@@ -149,7 +163,7 @@ def run(policies: list[Path], terrain: str, conditions: list[str], episodes: int
                 "mean_forward_velocity_cm_s": round(d["mean_forward_velocity_cm_s"], 2),
                 "std_forward_velocity_cm_s": round(d["std_forward_velocity_cm_s"], 2),
                 "terminations": d["terminations"], "policy": portable_path(policy),
-                "observes_imu": imu,
+                "observes_imu": imu, "profile": base,
             })  # fmt: skip
     return rows
 
@@ -165,15 +179,17 @@ def markdown(rows: list[dict[str, Any]], args: argparse.Namespace, wall_s: float
     policies = list(dict.fromkeys(r["policy"] for r in rows))
     conditions = list(dict.fromkeys(r["condition"] for r in rows))
     cell = {(r["policy"], r["condition"]): r for r in rows}
+    profiles = {r["policy"]: r.get("profile", "legacy") for r in rows}
     n = args.episodes
     lines = [
         f"# Robustness of the shipped policies ({args.terrain})",
         "",
         f"The twin, {n} episodes per cell, seeds {args.seed}..{args.seed + n - 1} (the same in "
         "every cell), success = the end mark without a trap or a fall (docs/learning.md). "
-        "Every condition is a `TwinParams` (mujoco_twin/params.py) derived from the legacy "
-        "twin the policies were trained on, applied through the twin's own parameters; "
-        "the definitions are `rat_hil/bench/robustness.py` `PERTURBATIONS`.",
+        "Every condition is a `TwinParams` (mujoco_twin/params.py) derived from the twin "
+        "profile the policy was trained on (" + ", ".join(
+            f"`{p}`: {profiles[p]}" for p in policies) + "), applied through the twin's own "
+        "parameters; the definitions are `rat_hil/bench/robustness.py` `PERTURBATIONS`.",
         "",
         "| condition | what | " + " | ".join(f"`{p}` success % / cm/s" for p in policies) + " |",
         "|---|---|" + "---:|" * len(policies),
@@ -209,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from mujoco_twin.params import PROFILES
     from rat_hil.bench.common import write_result
     from rat_hil.policies import deployable_policy, shipped_policy
 
@@ -224,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episode-ticks", type=int, default=None,
                    help="episode length (default: the env's 2000 ticks)")  # fmt: skip
     p.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
+    p.add_argument("--profile", default=None, choices=sorted(PROFILES),
+                   help="base twin of every condition (default: each policy's own profile)")
     p.add_argument("--json", type=Path, default=None,
                    help="write the JSON here instead of docs/results/")  # fmt: skip
     args = p.parse_args(argv)
@@ -245,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     with progress:
         rows = run(policies, args.terrain, conditions, args.episodes, args.seed,
                    episode_ticks=args.episode_ticks, workers=args.workers,
-                   progress=progress)  # fmt: skip
+                   profile=args.profile, progress=progress)  # fmt: skip
     wall = time.perf_counter() - t0
     data = {"rows": rows, "seed": args.seed, "wall_s": round(wall, 1)}
     if args.json is not None:
@@ -258,11 +277,14 @@ def main(argv: list[str] | None = None) -> int:
     for policy in args.policy or []:
         command += f" --policy {portable_path(policy)}"
     defaults = {"terrain": "plane", "episodes": 50, "seed": DEFAULT_EVAL_SEED,
-                "conditions": ",".join(BY_NAME), "episode_ticks": None, "workers": 1}
+                "conditions": ",".join(BY_NAME), "episode_ticks": None, "workers": 1,
+                "profile": None}
     for k, default in defaults.items():
         if getattr(args, k) != default:
             command += f" --{k.replace('_', '-')} {getattr(args, k)}"
-    path = write_result("robustness", command, data, markdown(rows, args, wall))
+    # one file per scene: robustness.md is the plane's (the first one measured)
+    name = "robustness" if args.terrain == "plane" else f"robustness_{args.terrain}"
+    path = write_result(name, command, data, markdown(rows, args, wall))
     err.print(f"wrote {path}")
     return 0
 
