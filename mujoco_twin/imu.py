@@ -87,6 +87,7 @@ class ImuModel:
         self._white *= math.sqrt(self.sample_hz / 2.0)
         self._walk = np.array([s.acc_bias_walk] * 3 + [s.gyro_bias_walk] * 3) * math.sqrt(dt)
         self._range = np.array([s.acc_range] * 3 + [s.gyro_range] * 3)
+        self._neg_range = -self._range
         m = spec.mount_matrix()
         self._mount_t = np.zeros((6, 6))
         self._mount_t[:3, :3] = m.T
@@ -118,4 +119,5 @@ class ImuModel:
         bias = self.bias + np.cumsum(z[0] * self._walk, axis=0)
         self.bias = bias[-1].copy()
         y = (exact @ self._mount_t.T) * (1.0 + self.scale) + bias + z[1] * self._white
-        return np.clip(y, -self._range, self._range)
+        np.maximum(y, self._neg_range, out=y)  # the clip to the full-scale range, unwrapped
+        return np.minimum(y, self._range, out=y)

@@ -183,6 +183,9 @@ class Twin:
 
         self._s_acc = sensor_slice("imu_acc")
         self._s_gyro = sensor_slice("imu_gyro")
+        # acc then gyro, adjacent in sensordata (the model builds them so): one copy per substep
+        adjacent = self._s_gyro.start == self._s_acc.stop
+        self._s_imu6 = slice(self._s_acc.start, self._s_gyro.stop) if adjacent else None
         self._s_vel = sensor_slice("imu_vel")
         self._s_quat = sensor_slice("imu_quat")
         self._s_touch_of: dict[str, slice] = {}
@@ -354,33 +357,37 @@ class Twin:
                 ctrl[:] = row
                 mujoco.mj_step(m, d)
         else:
-            s, exact = d.sensordata, self._imu_exact
+            s, exact, imu6 = d.sensordata, self._imu_exact, self._s_imu6
             for k, row in enumerate(seq):
                 ctrl[:] = row
                 mujoco.mj_step(m, d)
                 # mj_step's sensors are those of the state it started from: one per substep
-                exact[k, :3] = s[self._s_acc]
-                exact[k, 3:] = s[self._s_gyro]
+                if imu6 is not None:
+                    exact[k] = s[imu6]
+                else:
+                    exact[k, :3] = s[self._s_acc]
+                    exact[k, 3:] = s[self._s_gyro]
             self._imu_tick = self.imu.sample(exact)
         self._ctrl[:] = seq[-1]
 
     # -- readings ----------------------------------------------------------------------------
     def read_sample(self) -> SensorSample:
-        s = self.data.sensordata
-        force = s[self._s_touch].copy()
+        s = self.data.sensordata.copy()  # one copy; the fields are views of it
+        force = s[self._s_touch]
         imu_acc = imu_gyro = None
         if self.imu is not None:
             if self._imu_tick is None:  # nothing sampled since reset: one sample of now
                 now = np.concatenate([s[self._s_acc], s[self._s_gyro]])[None, :]
                 self._imu_tick = self.imu.sample(now)
-            mean = self._imu_tick.mean(axis=0)  # the driver's average of the FIFO
+            # the driver's average of the FIFO (ndarray.mean's own sum and division, unwrapped)
+            mean = np.add.reduce(self._imu_tick, axis=0) / self._imu_tick.shape[0]
             imu_acc, imu_gyro = mean[:3], mean[3:]
         return SensorSample(
             t=float(self.data.time),
-            acc=s[self._s_acc].copy(),
-            gyro=s[self._s_gyro].copy(),
-            vel=s[self._s_vel].copy(),
-            quat=s[self._s_quat].copy(),
+            acc=s[self._s_acc],
+            gyro=s[self._s_gyro],
+            vel=s[self._s_vel],
+            quat=s[self._s_quat],
             foot_force=force,
             contact=force > self.contact_threshold_n,
             imu_acc=imu_acc,

@@ -42,8 +42,8 @@ def _lib() -> Any:
 
 
 def _bits(contacts: int | Sequence[bool] | np.ndarray) -> int:
-    c = contact_array(contacts)
-    return int(sum(1 << k for k in range(4) if c[k]))
+    c = contact_array(contacts).tolist()
+    return (c[0] << 0) | (c[1] << 1) | (c[2] << 2) | (c[3] << 3)
 
 
 class CEstimator:
@@ -63,18 +63,18 @@ class CEstimator:
 
     def step(self, acc: Any, gyro: Any, contacts: int | Sequence[bool] | np.ndarray,
              angles: Any) -> EstimatorOutput:  # fmt: skip
-        self._acc[:] = [float(v) for v in acc]
-        self._gyro[:] = [float(v) for v in gyro]
-        self._ang[:] = [float(v) for v in angles]
+        self._acc[:] = np.asarray(acc, np.float64).tolist()
+        self._gyro[:] = np.asarray(gyro, np.float64).tolist()
+        self._ang[:] = np.asarray(angles, np.float64).tolist()
         self._lib.ratfw_est_step(self._e, self._acc, self._gyro, _bits(contacts), self._ang,
                                  ct.byref(self._out))  # fmt: skip
         ab, gb = _F3(), _F3()
         self._lib.ratfw_est_biases(self._e, ab, gb)
         o = self._out
-        return EstimatorOutput(
-            vel=np.array(o.vel[:], np.float32),
-            gyro=np.array(o.gyro[:], np.float32),
-            quat=np.array(o.quat[:], np.float32),
-            acc_bias=np.array(ab[:], np.float32),
-            gyro_bias=np.array(gb[:], np.float32),
+        return EstimatorOutput(  # copies of the C floats, bit for bit
+            vel=np.frombuffer(o.vel, np.float32).copy(),
+            gyro=np.frombuffer(o.gyro, np.float32).copy(),
+            quat=np.frombuffer(o.quat, np.float32).copy(),
+            acc_bias=np.frombuffer(ab, np.float32).copy(),
+            gyro_bias=np.frombuffer(gb, np.float32).copy(),
         )

@@ -9,7 +9,7 @@ from __future__ import annotations
 import abc
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -34,9 +34,9 @@ class RobotInfo:
     calibration_hash: str = ""
 
 
-@dataclass(frozen=True)
-class TickRecord:
-    """One tick as seen by the robot: its sensor sample and the applied servo targets."""
+class TickRecord(NamedTuple):
+    """One tick as seen by the robot: its sensor sample and the applied servo targets.
+    (Immutable like a frozen dataclass, at a tenth of its construction cost: one per tick.)"""
 
     cluster_id: int
     t: float
