@@ -66,29 +66,34 @@ add_custom_command(
 add_custom_target(ratfw_mavlink DEPENDS "${RATFW_MAVLINK_STAMP}")
 
 # ---- the core -------------------------------------------------------------------------------
+# The core proper (ratfw_objects) builds without any transport: it reaches its link through
+# the ops table in ratfw_t (core/src/ratfw_link_api.h). The transports are ratfw_link_objects.
 set(RATFW_CORE_SOURCES
     core/src/ratfw.c
     core/src/ratfw_cluster.c
     core/src/ratfw_estimator.c
     core/src/ratfw_imu_calib.c
-    core/src/ratfw_servo.c
+    core/src/ratfw_servo.c)
+set(RATFW_LINK_SOURCES
     core/src/ratfw_link_mavlink.c)
 
-# Object library once, used by the static library (tests, MCU-like use) and the shared one.
+# Object libraries once, used by the static library (tests, MCU-like use) and the shared one.
 add_library(ratfw_objects OBJECT ${RATFW_CORE_SOURCES})
-add_dependencies(ratfw_objects ratfw_mavlink)
+add_library(ratfw_link_objects OBJECT ${RATFW_LINK_SOURCES})
+target_link_libraries(ratfw_link_objects PUBLIC ratfw_objects)
+add_dependencies(ratfw_objects ratfw_mavlink) # ratfw.h includes the generated mavlink_types.h
+add_dependencies(ratfw_link_objects ratfw_mavlink)
 if(NOT CMAKE_CROSSCOMPILING) # the host's shared library; an MCU image is not PIC
-  set_target_properties(ratfw_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  set_target_properties(ratfw_objects ratfw_link_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
 endif()
 target_include_directories(ratfw_objects PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/core/include")
 # Generated code is never edited; it is included as a system directory so that our strict
 # warning set applies to our code only.
 target_include_directories(ratfw_objects SYSTEM PUBLIC "${RATFW_MAVLINK_DIR}")
-target_compile_options(ratfw_objects PRIVATE ${RATFW_WARNINGS})
 # MAVLink 2 signing: the firmware verifies the host's signatures with the library's SHA-256
 # check (docs/protocol.md section 13); its own frames go out unsigned, so the signing of
 # outgoing packets stays out of the core.
-target_compile_definitions(ratfw_objects PRIVATE MAVLINK_NO_SIGN_PACKET)
+target_compile_definitions(ratfw_link_objects PRIVATE MAVLINK_NO_SIGN_PACKET)
 # The watchdog may be switched off from the link (RAT_CONFIG_SET watchdog_ticks 0) only in a
 # debug build made for that; never in the SITL's or the robot's firmware.
 option(RATFW_ALLOW_WATCHDOG_OFF "Debug build: the link may switch the watchdog off" OFF)
@@ -97,16 +102,22 @@ if(RATFW_ALLOW_WATCHDOG_OFF)
 endif()
 target_compile_options(ratfw_objects PUBLIC ${RATFW_FP_FLAGS} ${RATFW_SAN_FLAGS})
 target_link_options(ratfw_objects PUBLIC ${RATFW_SAN_FLAGS})
-if(RATFW_STACK_USAGE)
-  target_compile_options(ratfw_objects PRIVATE -fstack-usage -fcallgraph-info=su)
-endif()
-if(RATFW_LIBFUZZER)
-  # coverage instrumentation of the core for libFuzzer (the target links -fsanitize=fuzzer)
-  target_compile_options(ratfw_objects PRIVATE -fsanitize=fuzzer-no-link)
-endif()
+foreach(_t ratfw_objects ratfw_link_objects)
+  target_compile_options(${_t} PRIVATE ${RATFW_WARNINGS})
+  if(RATFW_STACK_USAGE)
+    target_compile_options(${_t} PRIVATE -fstack-usage -fcallgraph-info=su)
+  endif()
+  if(RATFW_LIBFUZZER)
+    # coverage instrumentation of the core for libFuzzer (the target links -fsanitize=fuzzer)
+    target_compile_options(${_t} PRIVATE -fsanitize=fuzzer-no-link)
+  endif()
+endforeach()
 
-add_library(ratfw_core STATIC $<TARGET_OBJECTS:ratfw_objects>)
+add_library(ratfw_core STATIC $<TARGET_OBJECTS:ratfw_objects> $<TARGET_OBJECTS:ratfw_link_objects>)
 target_link_libraries(ratfw_core PUBLIC ratfw_objects m)
+# The core without a transport (tests/test_nolink.c: it builds and ticks with a port's table).
+add_library(ratfw_core_nolink STATIC $<TARGET_OBJECTS:ratfw_objects>)
+target_link_libraries(ratfw_core_nolink PUBLIC ratfw_objects m)
 
 if(RATFW_BUILD_TESTS)
   enable_testing()

@@ -39,7 +39,7 @@ def test_ctest_suite() -> None:
     out = _ctest(build_dir)
     assert "100% tests passed" in out
     for name in ("test_cluster", "test_servo", "test_fw", "test_link", "test_imu_calib",
-                 "fuzz_rx_short"):
+                 "test_nolink", "fuzz_rx_short"):
         assert name in out
 
 
@@ -55,15 +55,20 @@ def test_core_objects_have_no_globals() -> None:
     if nm is None:
         pytest.skip("needs nm")
     build_dir = fl.cmake_build(BUILD / "pytest-debug", build_type="Debug")
-    objs = list((build_dir / "CMakeFiles" / "ratfw_objects.dir").rglob("*.o"))
-    assert len(objs) == 6  # ratfw, cluster, estimator, imu_calib, servo, link
+    core = sorted((build_dir / "CMakeFiles" / "ratfw_objects.dir").rglob("*.o"))
+    links = sorted((build_dir / "CMakeFiles" / "ratfw_link_objects.dir").rglob("*.o"))
+    assert [o.name.split(".")[0] for o in core] == [
+        "ratfw", "ratfw_cluster", "ratfw_estimator", "ratfw_imu_calib", "ratfw_servo"]  # fmt: skip
+    assert "ratfw_link_mavlink" in [o.name.split(".")[0] for o in links]
+    objs = core + links
     for obj in objs:
-        syms = subprocess.run([nm, str(obj)], capture_output=True, text=True, check=True).stdout
-        mutable = [
-            line
-            for line in syms.splitlines()
-            if line.split()[-2:-1] in (["b"], ["B"], ["d"], ["D"])
-        ]
+        syms = subprocess.run([nm, "-f", "sysv", str(obj)], capture_output=True, text=True,
+                              check=True).stdout  # fmt: skip
+        rows = [[c.strip() for c in line.split("|")] for line in syms.splitlines() if "|" in line]
+        # a const table of function pointers (a transport's ops) is .data.rel.ro in PIC code:
+        # written once by the loader's relocation, read-only after
+        mutable = [r for r in rows if r[2] in ("b", "B", "d", "D")
+                   and not r[6].startswith(".data.rel.ro")]  # fmt: skip
         assert not mutable, f"{obj.name}: {mutable}"
 
 
@@ -79,7 +84,7 @@ def test_cortex_m_port_builds_the_whole_core() -> None:
     assert (symbol_size(elf, "g_fw") or 0) > 4096  # the ratfw_t
     syms = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
                           check=True).stdout  # fmt: skip
-    for name in ("ratfw_tick_begin", "ratfw_link_rx", "ratfw_cluster_close", "ratfw_servo_map",
+    for name in ("ratfw_tick_begin", "ratfw_link_mavlink", "ratfw_cluster_close", "ratfw_servo_map",
                  "ratfw_port_uart_rx_isr", "ratfw_port_timer_isr", "Reset_Handler"):  # fmt: skip
         assert f" {name}\n" in syms, name
 

@@ -15,6 +15,13 @@ ratfw_test(test_fw)
 ratfw_test(test_link)
 ratfw_test(test_imu_calib)
 
+# The core without a transport: a recording ops table of the test is its link.
+add_executable(test_nolink test_nolink.c)
+target_link_libraries(test_nolink PRIVATE ratfw_core_nolink)
+target_include_directories(test_nolink PRIVATE "${PROJECT_SOURCE_DIR}/core/src")
+target_compile_options(test_nolink PRIVATE ${RATFW_TEST_WARNINGS})
+add_test(NAME test_nolink COMMAND test_nolink)
+
 # Seeded mutation fuzzer: a short run in ctest, a long run with
 #   <build>/tests/fuzz_rx 1000000 <seed>
 add_executable(fuzz_rx fuzz_rx.c)

@@ -132,7 +132,7 @@ static void fuzz_one(fuzz_ctx_t *c, const uint8_t *data, size_t size, fuzz_stats
         }
         got = ratfw_rx(&c->fw, &data[pos], chunk);
         st->frames += got;
-        if (c->fw.link.requeue_len != 0u || c->fw.link.cand_len > RATFW_LINK_FRAME_MAX) {
+        if (c->fw.link.mavlink.requeue_len != 0u || c->fw.link.mavlink.cand_len > RATFW_LINK_FRAME_MAX) {
             FUZZ_FAIL("parser buffers out of range");
         }
         pos += chunk;
@@ -153,8 +153,8 @@ static void fuzz_one(fuzz_ctx_t *c, const uint8_t *data, size_t size, fuzz_stats
     /* resynchronisation: zeros until the parser is idle, then a frame must get through */
     for (guard = 0u; guard < 4u * RATFW_LINK_FRAME_MAX; ++guard) {
         static const uint8_t zero = 0u;
-        if (c->fw.link.rx_status.parse_state <= MAVLINK_PARSE_STATE_IDLE &&
-            c->fw.link.requeue_len == 0u) {
+        if (c->fw.link.mavlink.rx_status.parse_state <= MAVLINK_PARSE_STATE_IDLE &&
+            c->fw.link.mavlink.requeue_len == 0u) {
             break;
         }
         st->frames += ratfw_rx(&c->fw, &zero, 1u);

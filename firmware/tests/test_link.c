@@ -434,7 +434,7 @@ static void test_resync(void)
     CHECK_EQ_INT(frames, 5);
     CHECK_EQ_INT(ratfw_counters(&fw)->rx_frames, 5);
     CHECK(ratfw_counters(&fw)->rx_errors >= 4u);
-    CHECK_EQ_INT(fw.link.requeue_len, 0);
+    CHECK_EQ_INT(fw.link.mavlink.requeue_len, 0);
     /* same stream fed byte by byte */
     setup();
     frames = 0u;
@@ -526,16 +526,16 @@ static void test_rx_timeout(void)
     CHECK_EQ_INT(ratfw_state(&fw), RATFW_STATE_RUNNING);
     CHECK_EQ_INT(out.cluster_id, 5);
     CHECK_EQ_INT(out.pulse_us[0], 1900);
-    CHECK_EQ_INT(fw.link.cand_len, 0);
+    CHECK_EQ_INT(fw.link.mavlink.cand_len, 0);
     /* a frame cut short (nothing complete inside): the timeout makes the parser idle again
        after two frames */
     host_heartbeat(&host, NULL);
     ratfw_rx(&fw, host.frame, 7u);
-    CHECK(fw.link.cand_len > 0u);
+    CHECK(fw.link.mavlink.cand_len > 0u);
     ratfw_step(&fw, &s, &out);
-    CHECK(fw.link.cand_len > 0u);
+    CHECK(fw.link.mavlink.cand_len > 0u);
     ratfw_step(&fw, &s, &out);
-    CHECK_EQ_INT(fw.link.cand_len, 0);
+    CHECK_EQ_INT(fw.link.mavlink.cand_len, 0);
     CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 1);
     host_heartbeat(&host, NULL);
     CHECK_EQ_INT(ratfw_rx(&fw, host.frame, host.frame_len), 1);
@@ -781,7 +781,7 @@ static void test_start_byte_burst(void)
     CHECK_EQ_INT(ratfw_counters(&fw)->actions, 1);
     CHECK_EQ_INT(out.cluster_id, 5);
     CHECK_EQ_INT(ratfw_counters(&fw)->rx_timeouts, 0);
-    CHECK_EQ_INT(fw.link.cand_len, 0);
+    CHECK_EQ_INT(fw.link.mavlink.cand_len, 0);
 }
 
 int main(void)

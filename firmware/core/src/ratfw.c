@@ -1,6 +1,7 @@
 /*
  * ratfw.c - firmware core: state machine, cluster timing, watchdog, logical messages, TX ring.
- * Transport-independent: frames are made and parsed by ratfw_link_*.c.
+ * Transport-independent: it fills the logical messages and decides which received ones act;
+ * the transport in fw->link_ops (ratfw_link_api.h) makes and parses the frames.
  */
 #include <math.h>
 #include <string.h>
@@ -114,6 +115,135 @@ static int armed_or_running(const ratfw_t *fw)
 {
     return fw->state == (uint8_t)RATFW_STATE_ARMED || fw->state == (uint8_t)RATFW_STATE_RUNNING;
 }
+
+/* ---- what the core sends: it fills the logical message, the transport frames it ---------- */
+
+static void send_heartbeat(ratfw_t *fw)
+{
+    ratfw_msg_heartbeat_t m;
+    memset(&m, 0, sizeof m);
+    m.tick = fw->tick;
+    m.flags = ratfw_flags(fw);
+    m.state = fw->state;
+    fw->link_ops->send_heartbeat(fw, &m);
+}
+
+static void send_info(ratfw_t *fw, uint32_t nonce)
+{
+    ratfw_msg_info_t m;
+    const char *id = ratfw_policy_id();
+    size_t i;
+    memset(&m, 0, sizeof m);
+    m.nonce = nonce;
+    m.firmware_version = (uint32_t)RATFW_VERSION_U32;
+    m.robot_id = fw->cfg.robot_id;
+    m.capabilities = ratfw_capabilities(fw);
+    m.calibration_hash = ratfw_calibration_hash(fw);
+    m.tick_hz = fw->cfg.tick_hz;
+    m.protocol_version = (uint16_t)RATFW_PROTOCOL_VERSION;
+    m.watchdog_ticks = fw->cfg.watchdog_ticks;
+    m.servo_count = (uint8_t)RATFW_N_SERVOS;
+    m.n_step = fw->cfg.n_step;
+    m.obs_mode = fw->cfg.obs_mode;
+    m.state = fw->state;
+    m.flags = ratfw_flags(fw);
+    m.session_nonce = fw->session.open ? fw->session.nonce : 0u;
+    for (i = 0u; i < sizeof m.policy_id && id[i] != '\0'; ++i) {
+        m.policy_id[i] = id[i];
+    }
+    fw->link_ops->send_info(fw, &m);
+}
+
+static void send_ack(ratfw_t *fw, uint8_t command, uint8_t result)
+{
+    ratfw_msg_ack_t m;
+    memset(&m, 0, sizeof m);
+    m.tick = fw->tick;
+    m.flags = ratfw_flags(fw);
+    m.command = command;
+    m.result = result;
+    m.state = fw->state;
+    fw->link_ops->send_ack(fw, &m);
+}
+
+static void send_config(ratfw_t *fw)
+{
+    fw->link_ops->send_config(fw, &fw->cfg);
+}
+
+static void send_cluster_state(ratfw_t *fw, const ratfw_cluster_state_t *cs)
+{
+    fw->link_ops->send_cluster_state(fw, cs);
+}
+
+static void send_tick_telemetry(ratfw_t *fw, const ratfw_sensor_sample_t *s,
+                                const ratfw_servo_out_t *out)
+{
+    fw->link_ops->send_tick_telemetry(fw, s, out);
+}
+
+static void send_hil_servo(ratfw_t *fw, const ratfw_servo_out_t *out, uint32_t hil_tick)
+{
+    fw->link_ops->send_hil_servo(fw, out, hil_tick);
+}
+
+static void send_statustext(ratfw_t *fw, uint8_t severity, const char *text)
+{
+    fw->link_ops->send_statustext(fw, fw->tick, severity, text);
+}
+
+static void send_status(ratfw_t *fw)
+{
+    ratfw_msg_status_t m;
+    memset(&m, 0, sizeof m);
+    m.tick = fw->tick;
+    m.flags = ratfw_flags(fw);
+    m.state = fw->state;
+    m.fault = fw->fault;
+    m.cnt = fw->cnt;
+    fw->link_ops->send_status(fw, &m);
+}
+
+static void send_calib(ratfw_t *fw, uint8_t servo, uint8_t result)
+{
+    ratfw_msg_calib_t m;
+    const ratfw_servo_cal_t *cal = ratfw_calibration(fw, servo);
+    memset(&m, 0, sizeof m);
+    m.calibration_hash = ratfw_calibration_hash(fw);
+    if (cal != NULL) {
+        m.cal = *cal;
+    }
+    m.servo = servo;
+    m.result = result;
+    fw->link_ops->send_calib(fw, &m);
+}
+
+static void send_calib_imu(ratfw_t *fw, uint8_t result)
+{
+    ratfw_msg_calib_imu_t m;
+    memset(&m, 0, sizeof m);
+    m.imu_calibration_hash = ratfw_imu_calibration_hash(fw);
+    m.v = *ratfw_imu_calibration(fw);
+    m.result = result;
+    fw->link_ops->send_calib_imu(fw, &m);
+}
+
+#ifdef RATFW_WITH_POLICY
+static void send_auto_action(ratfw_t *fw, const ratfw_cluster_state_t *cs,
+                             const float state[23], const float action[RATFW_N_SERVOS],
+                             uint8_t flags, uint32_t steps)
+{
+    ratfw_msg_auto_action_t m;
+    memset(&m, 0, sizeof m);
+    m.cluster_id = cs->cluster_id;
+    m.tick = cs->tick;
+    m.steps = steps;
+    m.state = state;
+    m.action = action;
+    m.flags = flags;
+    fw->link_ops->send_auto_action(fw, &m);
+}
+#endif
 
 /* ---- outputs ------------------------------------------------------------------------------ */
 
@@ -287,8 +417,8 @@ static void do_fault(ratfw_t *fw, uint8_t code, const char *why)
     drop_run(fw);
     p = str_put(text, 0u, sizeof text, "fault: ");
     (void)str_put(text, p, sizeof text, why);
-    ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
-    ratfw_link_send_status(fw);
+    send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
+    send_status(fw);
 }
 
 static void do_arm(ratfw_t *fw)
@@ -322,9 +452,9 @@ static void watchdog_trip(ratfw_t *fw)
     p = str_put(text, 0u, sizeof text, "watchdog: no host frame for ");
     p = str_put_u32(text, p, sizeof text, fw->since_rx);
     (void)str_put(text, p, sizeof text, " ticks, disarmed");
-    ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
-    ratfw_link_send_status(fw);
-    ratfw_link_send_heartbeat(fw);
+    send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
+    send_status(fw);
+    send_heartbeat(fw);
 }
 
 /* The firmware's own limits on a host action, whatever the host checked: each value clamped
@@ -453,7 +583,7 @@ static int auto_enter(ratfw_t *fw)
             p = str_put(text, p, sizeof text, ", policy ");
             (void)str_put_u32(text, p, sizeof text, want);
         }
-        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
+        send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, text);
         return (int)RATFW_RESULT_INVALID;
     }
     if (fw->auto_mode) {
@@ -468,7 +598,7 @@ static int auto_enter(ratfw_t *fw)
     pend_onboard(fw, fw->have_action ? fw->action_id + 1u : 0u, zero);
     p = str_put(text, 0u, sizeof text, "auto: on-board policy ");
     (void)str_put(text, p, sizeof text, RATFW_POLICY_ID);
-    ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, text);
+    send_statustext(fw, (uint8_t)RATFW_SEV_INFO, text);
     return (int)RATFW_RESULT_ACCEPTED;
 }
 
@@ -479,14 +609,14 @@ static void auto_after_cluster(ratfw_t *fw)
     const ratfw_cluster_state_t *cs = &fw->last_cluster;
     unsigned f = ratfw_auto_step(&fw->autonomous, cs, next);
     fw->cnt.auto_steps++;
-    ratfw_link_send_auto_action(fw, cs, fw->autonomous.state, next, (uint8_t)f,
+    send_auto_action(fw, cs, fw->autonomous.state, next, (uint8_t)f,
                                 fw->autonomous.steps);
     if (f & (RATFW_AUTO_FALLEN | RATFW_AUTO_TRAPPED)) {
         end_session(fw); /* disarms */
-        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_WARNING,
+        send_statustext(fw, (uint8_t)RATFW_SEV_WARNING,
                                    (f & RATFW_AUTO_FALLEN) ? "auto: fallen, disarmed"
                                                            : "auto: trapped, disarmed");
-        ratfw_link_send_status(fw);
+        send_status(fw);
         return;
     }
     if (f & RATFW_AUTO_NAN_ACTION) {
@@ -514,12 +644,12 @@ void ratfw_config_default(ratfw_config_t *cfg)
     cfg->watchdog_ticks = watchdog_ticks_from_ms(RATFW_WATCHDOG_MS_DEFAULT, cfg->tick_hz);
 }
 
-int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
+int ratfw_init_link(ratfw_t *fw, const ratfw_config_t *cfg, const ratfw_link_ops_t *link)
 {
     ratfw_config_t c;
     uint32_t i;
     int result = (int)RATFW_RESULT_ACCEPTED;
-    if (fw == NULL) {
+    if (fw == NULL || link == NULL) {
         return (int)RATFW_RESULT_INVALID;
     }
     if (cfg != NULL) {
@@ -546,8 +676,26 @@ int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
     fw->hb_countdown = 1u; /* first heartbeat with the first frame */
     outputs_off(fw);
     fill_out(fw, 0u);
-    ratfw_link_init(fw);
+    fw->link_ops = link;
+    fw->link_ops->init(fw);
     return result;
+}
+
+int ratfw_set_link(ratfw_t *fw, const ratfw_link_ops_t *link)
+{
+    uint64_t freshness;
+    if (fw == NULL || link == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (armed_or_running(fw)) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    end_session(fw);
+    freshness = fw->link_ops->freshness(fw);
+    fw->link_ops = link;
+    link->init(fw);
+    link->set_key(fw, freshness);
+    return (int)RATFW_RESULT_ACCEPTED;
 }
 
 size_t ratfw_sizeof(void)
@@ -568,7 +716,7 @@ int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out)
        SITL's physics (the host waits for the cluster state and is not silent then). Only they
        age a partial frame and count towards the watchdog. */
     if (!(fw->cfg.lockstep && fw->state == (uint8_t)RATFW_STATE_RUNNING && fw->cluster.k > 0u)) {
-        (void)ratfw_link_on_frame(fw); /* a stale partial frame: drop it, re-parse its bytes */
+        (void)fw->link_ops->on_frame(fw); /* a stale partial frame: drop it, re-parse its bytes */
         if (fw->since_rx < 0xFFFFFFFFu) {
             fw->since_rx++;
         }
@@ -582,8 +730,8 @@ int ratfw_tick_begin(ratfw_t *fw, ratfw_servo_out_t *out)
     }
     if (fw->hb_countdown <= 1u) {
         fw->hb_countdown = heartbeat_period(fw);
-        ratfw_link_send_heartbeat(fw);
-        ratfw_link_send_status(fw);
+        send_heartbeat(fw);
+        send_status(fw);
     } else {
         fw->hb_countdown--;
     }
@@ -665,7 +813,7 @@ int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
             fw->last_cluster.tick = fw->tick;
             fw->event_flags = 0u;
             fw->cnt.clusters++;
-            ratfw_link_send_cluster_state(fw, &fw->last_cluster);
+            send_cluster_state(fw, &fw->last_cluster);
 #ifdef RATFW_WITH_POLICY
             if (fw->auto_mode && fw->cur_auto) {
                 auto_after_cluster(fw);
@@ -678,10 +826,10 @@ int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
     }
     fw->tick_clustered = 0u;
     if (fw->cfg.telemetry) {
-        ratfw_link_send_tick_telemetry(fw, &fw->last_sample, &fw->out);
+        send_tick_telemetry(fw, &fw->last_sample, &fw->out);
     }
     if (fw->cfg.hil) {
-        ratfw_link_send_hil_servo(fw, &fw->out, fw->hil_used_tick);
+        send_hil_servo(fw, &fw->out, fw->hil_used_tick);
     }
     return result;
 }
@@ -723,7 +871,7 @@ size_t ratfw_rx(ratfw_t *fw, const uint8_t *bytes, size_t n)
     if (fw == NULL || bytes == NULL) {
         return 0u;
     }
-    return ratfw_link_rx(fw, bytes, n);
+    return fw->link_ops->rx(fw, bytes, n);
 }
 
 size_t ratfw_tx_pending(const ratfw_t *fw)
@@ -806,7 +954,7 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
         }
         if (fw->state == (uint8_t)RATFW_STATE_DISARMED) {
             do_arm(fw);
-            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "armed");
+            send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "armed");
         }
         return (int)RATFW_RESULT_ACCEPTED;
     case RATFW_CMD_DISARM:
@@ -815,7 +963,7 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
         }
         if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
             do_disarm(fw);
-            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "disarmed");
+            send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "disarmed");
         }
         end_session(fw); /* a disarm ends the session */
         return (int)RATFW_RESULT_ACCEPTED;
@@ -824,7 +972,7 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
             fw->state = (uint8_t)RATFW_STATE_DISARMED;
             fw->fault = (uint8_t)RATFW_FAULT_NONE;
             outputs_off(fw);
-            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "fault cleared");
+            send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "fault cleared");
         }
         return (int)RATFW_RESULT_ACCEPTED;
     case RATFW_CMD_FAULT:
@@ -852,7 +1000,7 @@ int ratfw_command_param(ratfw_t *fw, uint8_t cmd, uint32_t param)
                 fw->pend = 0u;
                 fw->pend_auto = 0u;
             }
-            ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "auto: left, host actions");
+            send_statustext(fw, (uint8_t)RATFW_SEV_INFO, "auto: left, host actions");
         }
         return (int)RATFW_RESULT_ACCEPTED;
     case RATFW_CMD_SITL_RESET:
@@ -962,9 +1110,97 @@ void ratfw_hil_sample(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host
 
 /* ---- called by the transport -------------------------------------------------------------- */
 
-void ratfw_core_on_host_frame(ratfw_t *fw)
+static void count_refusal(ratfw_t *fw, enum ratfw_auth why)
 {
-    fw->since_rx = 0u;
+    if (why == RATFW_AUTH_UNSIGNED) {
+        fw->cnt.rx_unsigned++;
+    } else if (why == RATFW_AUTH_BAD_SIGNATURE) {
+        fw->cnt.rx_bad_signature++;
+    } else if (why == RATFW_AUTH_REPLAY) {
+        fw->cnt.rx_replayed++;
+    }
+}
+
+enum msg_kind { KIND_READ, KIND_STOP, KIND_HELLO, KIND_PAIR, KIND_SESSION };
+
+/* What a message may do: read-only requests and stops are obeyed from anyone (a stop fails
+   safe); a hello opens a session; pairing has its own rule; everything else could move the
+   robot or change its configuration and is accepted from the session's host only. */
+static enum msg_kind msg_kind(enum ratfw_msg msg, uint8_t arg)
+{
+    switch (msg) {
+    case RATFW_MSG_HELLO:
+        return KIND_HELLO;
+    case RATFW_MSG_SETUP_SIGNING:
+        return KIND_PAIR;
+    case RATFW_MSG_CALIB_GET:
+        return KIND_READ;
+    case RATFW_MSG_COMMAND:
+        if (arg == (uint8_t)RATFW_CMD_GET_CONFIG || arg == (uint8_t)RATFW_CMD_GET_STATUS ||
+            arg == (uint8_t)RATFW_CMD_RESEND_STATE) {
+            return KIND_READ;
+        }
+        if (arg == (uint8_t)RATFW_CMD_DISARM || arg == (uint8_t)RATFW_CMD_FAULT) {
+            return KIND_STOP;
+        }
+        return KIND_SESSION;
+    default:
+        return KIND_SESSION; /* heartbeat (feeds the watchdog), actions, config, calibration */
+    }
+}
+
+/* A session-only request without a session: say so, so that a host knows to say hello. */
+static void refuse_no_session(ratfw_t *fw, enum ratfw_msg msg, uint8_t arg)
+{
+    fw->cnt.no_session++;
+    switch (msg) {
+    case RATFW_MSG_COMMAND:
+        send_ack(fw, arg, (uint8_t)RATFW_RESULT_NO_HANDSHAKE);
+        break;
+    case RATFW_MSG_CONFIG_SET:
+        send_ack(fw, 0u, (uint8_t)RATFW_RESULT_NO_HANDSHAKE);
+        break;
+    case RATFW_MSG_CALIB_SET:
+        send_calib(fw, arg, (uint8_t)RATFW_RESULT_NO_HANDSHAKE);
+        break;
+    case RATFW_MSG_CALIB_IMU_SET:
+        send_calib_imu(fw, (uint8_t)RATFW_RESULT_NO_HANDSHAKE);
+        break;
+    default:
+        break;
+    }
+}
+
+int ratfw_core_admit(ratfw_t *fw, enum ratfw_msg msg, uint8_t arg, enum ratfw_auth auth,
+                     const ratfw_sender_t *from)
+{
+    enum msg_kind kind = msg_kind(msg, arg);
+    int host = ratfw_core_from_host(fw, from);
+    if (kind == KIND_HELLO || kind == KIND_PAIR) {
+        count_refusal(fw, auth); /* a hello that opens no session, a pairing needing the key */
+    }
+    if (kind == KIND_SESSION) {
+        if (auth != RATFW_AUTH_OK) {
+            count_refusal(fw, auth);
+            return (int)RATFW_ADMIT_REFUSED;
+        }
+        if (!fw->session.open) {
+            refuse_no_session(fw, msg, arg);
+            return (int)RATFW_ADMIT_REFUSED;
+        }
+        if (!host) {
+            fw->cnt.rx_foreign++;
+            return (int)RATFW_ADMIT_REFUSED;
+        }
+    }
+    if (host && msg != RATFW_MSG_HELLO) { /* the session host feeds the watchdog */
+        fw->since_rx = 0u;
+        return (int)RATFW_ADMIT_HOST;
+    }
+    if (kind == KIND_STOP) {
+        fw->cnt.unsigned_stops++;
+    }
+    return (int)RATFW_ADMIT_OTHER;
 }
 
 void ratfw_core_on_seq_event(ratfw_t *fw, uint32_t skipped, uint32_t repeated)
@@ -984,9 +1220,9 @@ void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce,
         open_session(fw, nonce, from->sysid, from->compid, from->link_id);
     } else {
         end_session(fw);
-        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, "hello: protocol mismatch");
+        send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, "hello: protocol mismatch");
     }
-    ratfw_link_send_info(fw, nonce);
+    send_info(fw, nonce);
 }
 
 int ratfw_core_from_host(const ratfw_t *fw, const ratfw_sender_t *from)
@@ -1002,24 +1238,32 @@ void ratfw_core_on_setup_signing(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN],
     uint8_t result = (uint8_t)RATFW_RESULT_ACCEPTED;
     if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
         result = (uint8_t)RATFW_RESULT_DENIED;
-    } else if (fw->link.paired && !(from->authentic && from->is_signed)) {
+    } else if (fw->paired && !(from->authentic && from->is_signed)) {
         result = (uint8_t)RATFW_RESULT_DENIED; /* re-keying needs the current key */
     } else {
         uint64_t ts = ratfw_signing_timestamp(fw);
         ratfw_set_signing_key(fw, key, timestamp > ts ? timestamp : ts);
         fw->key_changed = 1u;
         end_session(fw);
-        ratfw_link_send_statustext(fw, (uint8_t)RATFW_SEV_INFO,
-                                   fw->link.paired ? "signing: paired" : "signing: unpaired");
+        send_statustext(fw, (uint8_t)RATFW_SEV_INFO,
+                                   fw->paired ? "signing: paired" : "signing: unpaired");
     }
-    ratfw_link_send_ack(fw, (uint8_t)RATFW_CMD_SETUP_SIGNING, result);
+    send_ack(fw, (uint8_t)RATFW_CMD_SETUP_SIGNING, result);
 }
 
 void ratfw_set_signing_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp)
 {
-    if (fw != NULL && key != NULL) {
-        ratfw_link_set_key(fw, key, timestamp);
+    uint32_t i;
+    uint8_t any = 0u;
+    if (fw == NULL || key == NULL) {
+        return;
     }
+    for (i = 0u; i < RATFW_KEY_LEN; ++i) {
+        any = (uint8_t)(any | key[i]);
+    }
+    memcpy(fw->key, key, RATFW_KEY_LEN);
+    fw->paired = any ? 1u : 0u;
+    fw->link_ops->set_key(fw, timestamp);
 }
 
 int ratfw_take_signing_key(ratfw_t *fw, uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp)
@@ -1029,22 +1273,22 @@ int ratfw_take_signing_key(ratfw_t *fw, uint8_t key[RATFW_KEY_LEN], uint64_t *ti
     }
     fw->key_changed = 0u;
     if (key != NULL) {
-        memcpy(key, fw->link.signing.secret_key, RATFW_KEY_LEN);
+        memcpy(key, fw->key, RATFW_KEY_LEN);
     }
     if (timestamp != NULL) {
-        *timestamp = fw->link.signing.timestamp;
+        *timestamp = fw->link_ops->freshness(fw);
     }
     return 1;
 }
 
 uint64_t ratfw_signing_timestamp(const ratfw_t *fw)
 {
-    return fw == NULL ? 0u : fw->link.signing.timestamp;
+    return fw == NULL ? 0u : fw->link_ops->freshness(fw);
 }
 
 int ratfw_paired(const ratfw_t *fw)
 {
-    return fw != NULL && fw->link.paired;
+    return fw != NULL && fw->paired;
 }
 
 int ratfw_sitl_take_reset(ratfw_t *fw, uint32_t *seed)
@@ -1062,14 +1306,14 @@ int ratfw_sitl_take_reset(ratfw_t *fw, uint32_t *seed)
 void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param)
 {
     int r = ratfw_command_param(fw, command, param);
-    ratfw_link_send_ack(fw, command, (uint8_t)r);
+    send_ack(fw, command, (uint8_t)r);
     if (r == (int)RATFW_RESULT_ACCEPTED) {
         if (command == (uint8_t)RATFW_CMD_GET_CONFIG) {
-            ratfw_link_send_config(fw);
+            send_config(fw);
         } else if (command == (uint8_t)RATFW_CMD_GET_STATUS) {
-            ratfw_link_send_status(fw);
+            send_status(fw);
         } else if (command == (uint8_t)RATFW_CMD_RESEND_STATE) {
-            ratfw_link_send_cluster_state(fw, &fw->last_cluster);
+            send_cluster_state(fw, &fw->last_cluster);
         }
     }
 }
@@ -1077,9 +1321,9 @@ void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param)
 void ratfw_core_on_config_set(ratfw_t *fw, const ratfw_config_t *cfg)
 {
     int r = ratfw_set_config(fw, cfg);
-    ratfw_link_send_ack(fw, 0u, (uint8_t)r);
+    send_ack(fw, 0u, (uint8_t)r);
     if (r == (int)RATFW_RESULT_ACCEPTED) {
-        ratfw_link_send_config(fw);
+        send_config(fw);
     }
 }
 
@@ -1103,13 +1347,13 @@ void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo)
 {
     uint8_t i;
     if (servo == RATFW_CALIB_GET_IMU) {
-        ratfw_link_send_calib_imu(fw, (uint8_t)RATFW_RESULT_ACCEPTED);
+        send_calib_imu(fw, (uint8_t)RATFW_RESULT_ACCEPTED);
     } else if (servo == 255u) {
         for (i = 0u; i < (uint8_t)RATFW_N_SERVOS; ++i) {
-            ratfw_link_send_calib(fw, i, (uint8_t)RATFW_RESULT_ACCEPTED);
+            send_calib(fw, i, (uint8_t)RATFW_RESULT_ACCEPTED);
         }
     } else {
-        ratfw_link_send_calib(fw, servo,
+        send_calib(fw, servo,
                               (uint8_t)(servo < RATFW_N_SERVOS ? RATFW_RESULT_ACCEPTED
                                                                : RATFW_RESULT_INVALID));
     }
@@ -1118,13 +1362,13 @@ void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo)
 void ratfw_core_on_calib_set(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal)
 {
     int r = ratfw_set_calibration(fw, servo, cal);
-    ratfw_link_send_calib(fw, servo, (uint8_t)r);
+    send_calib(fw, servo, (uint8_t)r);
 }
 
 void ratfw_core_on_calib_imu_set(ratfw_t *fw, const ratfw_imu_cal_values_t *v)
 {
     int r = ratfw_set_imu_calibration(fw, v);
-    ratfw_link_send_calib_imu(fw, (uint8_t)r);
+    send_calib_imu(fw, (uint8_t)r);
 }
 
 /* ---- inspection --------------------------------------------------------------------------- */
@@ -1151,7 +1395,7 @@ uint16_t ratfw_flags(const ratfw_t *fw)
     if (fw->session.open) {
         f = (uint16_t)(f | RATFW_FLAG_HANDSHAKE);
     }
-    if (fw->link.paired) {
+    if (fw->paired) {
         f = (uint16_t)(f | RATFW_FLAG_PAIRED);
     }
     if (fw->auto_mode) {

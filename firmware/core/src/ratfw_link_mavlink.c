@@ -91,117 +91,110 @@ RATFW_SAME(auto_nan, RATFW_AUTO_NAN_ACTION, RAT_AUTO_NAN_ACTION);
 RATFW_SAME(auto_state, RATFW_AUTO_N_STATE, MAVLINK_MSG_RAT_AUTO_ACTION_FIELD_STATE_LEN);
 #endif
 
-#define RATFW_HOST_NODE 1u
-#define RATFW_FIRMWARE_NODE ((uint8_t)RAT_NODE_FIRMWARE)
+RATFW_SAME(node_fw, RATFW_NODE_FIRMWARE, RAT_NODE_FIRMWARE);
 
 /* ---- TX ------------------------------------------------------------------------------------ */
 
 static void send_msg(ratfw_t *fw)
 {
-    ratfw_link_t *L = &fw->link;
+    ratfw_link_t *L = &fw->link.mavlink;
     uint16_t len = mavlink_msg_to_send_buffer(L->tx_frame, &L->tx_msg);
     (void)ratfw_core_tx_push(fw, L->tx_frame, (size_t)len);
 }
 
-#define RATFW_IDS(fw) (fw)->cfg.system_id, (fw)->cfg.component_id, &(fw)->link.tx_status, \
-                      &(fw)->link.tx_msg
+#define RATFW_IDS(fw) (fw)->cfg.system_id, (fw)->cfg.component_id, &(fw)->link.mavlink.tx_status, \
+                      &(fw)->link.mavlink.tx_msg
 
 /* The standard HEARTBEAT (id 0, minimal.xml) beside our own, so that generic MAVLink tools
    (mavutil, QGroundControl, MAVProxy) see the robot: a MAV_TYPE_GENERIC vehicle with a
    generic autopilot; base_mode says whether the servos are armed, custom_mode is RAT_STATE.
    Their commands are not ours: refused like any other frame from outside the session. */
-static void send_standard_heartbeat(ratfw_t *fw)
+static void send_standard_heartbeat(ratfw_t *fw, uint8_t state)
 {
     mavlink_heartbeat_t h;
     memset(&h, 0, sizeof h);
     h.type = (uint8_t)MAV_TYPE_GENERIC;
     h.autopilot = (uint8_t)MAV_AUTOPILOT_GENERIC; /* INVALID would make mavutil ignore it */
-    h.custom_mode = fw->state;
-    if (fw->state == (uint8_t)RATFW_STATE_ARMED || fw->state == (uint8_t)RATFW_STATE_RUNNING) {
+    h.custom_mode = state;
+    if (state == (uint8_t)RATFW_STATE_ARMED || state == (uint8_t)RATFW_STATE_RUNNING) {
         h.base_mode = (uint8_t)(MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_CUSTOM_MODE_ENABLED);
         h.system_status = (uint8_t)MAV_STATE_ACTIVE;
     } else {
         h.base_mode = (uint8_t)MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-        h.system_status = fw->state == (uint8_t)RATFW_STATE_FAULT ? (uint8_t)MAV_STATE_CRITICAL
-                                                                   : (uint8_t)MAV_STATE_STANDBY;
+        h.system_status = state == (uint8_t)RATFW_STATE_FAULT ? (uint8_t)MAV_STATE_CRITICAL
+                                                               : (uint8_t)MAV_STATE_STANDBY;
     }
     h.mavlink_version = 3u;
     (void)mavlink_msg_heartbeat_encode_status(RATFW_IDS(fw), &h);
     send_msg(fw);
 }
 
-void ratfw_link_send_heartbeat(ratfw_t *fw)
+static void mav_send_heartbeat(ratfw_t *fw, const ratfw_msg_heartbeat_t *hb)
 {
     mavlink_rat_heartbeat_t m;
     memset(&m, 0, sizeof m);
-    m.tick = fw->tick;
-    m.flags = ratfw_flags(fw);
-    m.node = RATFW_FIRMWARE_NODE;
-    m.state = fw->state;
+    m.tick = hb->tick;
+    m.flags = hb->flags;
+    m.node = (uint8_t)RATFW_NODE_FIRMWARE;
+    m.state = hb->state;
     (void)mavlink_msg_rat_heartbeat_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
-    send_standard_heartbeat(fw);
+    send_standard_heartbeat(fw, hb->state);
 }
 
-void ratfw_link_send_info(ratfw_t *fw, uint32_t nonce)
+static void mav_send_info(ratfw_t *fw, const ratfw_msg_info_t *i)
 {
     mavlink_rat_info_t m;
     memset(&m, 0, sizeof m);
-    m.nonce = nonce;
-    m.firmware_version = (uint32_t)RATFW_VERSION_U32;
-    m.robot_id = fw->cfg.robot_id;
-    m.capabilities = ratfw_capabilities(fw);
-    m.calibration_hash = ratfw_calibration_hash(fw);
-    m.tick_hz = fw->cfg.tick_hz;
-    m.protocol_version = (uint16_t)RATFW_PROTOCOL_VERSION;
-    m.watchdog_ticks = fw->cfg.watchdog_ticks;
-    m.servo_count = (uint8_t)RATFW_N_SERVOS;
-    m.n_step = fw->cfg.n_step;
-    m.obs_mode = fw->cfg.obs_mode;
-    m.state = fw->state;
-    m.flags = ratfw_flags(fw);
-    m.session_nonce = fw->session.open ? fw->session.nonce : 0u;
-    {
-        const char *id = ratfw_policy_id();
-        size_t i;
-        for (i = 0u; i < sizeof m.policy_id && id[i] != '\0'; ++i) {
-            m.policy_id[i] = id[i];
-        }
-    }
+    m.nonce = i->nonce;
+    m.firmware_version = i->firmware_version;
+    m.robot_id = i->robot_id;
+    m.capabilities = i->capabilities;
+    m.calibration_hash = i->calibration_hash;
+    m.tick_hz = i->tick_hz;
+    m.protocol_version = i->protocol_version;
+    m.watchdog_ticks = i->watchdog_ticks;
+    m.servo_count = i->servo_count;
+    m.n_step = i->n_step;
+    m.obs_mode = i->obs_mode;
+    m.state = i->state;
+    m.flags = i->flags;
+    m.session_nonce = i->session_nonce;
+    memcpy(m.policy_id, i->policy_id, sizeof m.policy_id);
     (void)mavlink_msg_rat_info_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
 
-void ratfw_link_send_ack(ratfw_t *fw, uint8_t command, uint8_t result)
+static void mav_send_ack(ratfw_t *fw, const ratfw_msg_ack_t *a)
 {
     mavlink_rat_command_ack_t m;
     memset(&m, 0, sizeof m);
-    m.tick = fw->tick;
-    m.flags = ratfw_flags(fw);
-    m.command = command;
-    m.result = result;
-    m.state = fw->state;
+    m.tick = a->tick;
+    m.flags = a->flags;
+    m.command = a->command;
+    m.result = a->result;
+    m.state = a->state;
     (void)mavlink_msg_rat_command_ack_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
 
-void ratfw_link_send_config(ratfw_t *fw)
+static void mav_send_config(ratfw_t *fw, const ratfw_config_t *cfg)
 {
     mavlink_rat_config_t m;
     memset(&m, 0, sizeof m);
-    m.tick_hz = fw->cfg.tick_hz;
-    m.watchdog_ticks = fw->cfg.watchdog_ticks;
-    m.n_step = fw->cfg.n_step;
-    m.obs_mode = fw->cfg.obs_mode;
-    m.lockstep = fw->cfg.lockstep;
-    m.telemetry = fw->cfg.telemetry;
-    m.hil = fw->cfg.hil;
-    m.arm_slew_us = fw->cfg.arm_slew_us;
+    m.tick_hz = cfg->tick_hz;
+    m.watchdog_ticks = cfg->watchdog_ticks;
+    m.n_step = cfg->n_step;
+    m.obs_mode = cfg->obs_mode;
+    m.lockstep = cfg->lockstep;
+    m.telemetry = cfg->telemetry;
+    m.hil = cfg->hil;
+    m.arm_slew_us = cfg->arm_slew_us;
     (void)mavlink_msg_rat_config_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
 
-void ratfw_link_send_cluster_state(ratfw_t *fw, const ratfw_cluster_state_t *cs)
+static void mav_send_cluster_state(ratfw_t *fw, const ratfw_cluster_state_t *cs)
 {
     mavlink_rat_cluster_state_t m;
     memset(&m, 0, sizeof m);
@@ -218,7 +211,7 @@ void ratfw_link_send_cluster_state(ratfw_t *fw, const ratfw_cluster_state_t *cs)
     send_msg(fw);
 }
 
-void ratfw_link_send_tick_telemetry(ratfw_t *fw, const ratfw_sensor_sample_t *s,
+static void mav_send_tick_telemetry(ratfw_t *fw, const ratfw_sensor_sample_t *s,
                                     const ratfw_servo_out_t *out)
 {
     mavlink_rat_tick_telemetry_t m;
@@ -239,7 +232,7 @@ void ratfw_link_send_tick_telemetry(ratfw_t *fw, const ratfw_sensor_sample_t *s,
     send_msg(fw);
 }
 
-void ratfw_link_send_hil_servo(ratfw_t *fw, const ratfw_servo_out_t *out, uint32_t hil_tick)
+static void mav_send_hil_servo(ratfw_t *fw, const ratfw_servo_out_t *out, uint32_t hil_tick)
 {
     mavlink_rat_hil_servo_t m;
     memset(&m, 0, sizeof m);
@@ -253,12 +246,12 @@ void ratfw_link_send_hil_servo(ratfw_t *fw, const ratfw_servo_out_t *out, uint32
     send_msg(fw);
 }
 
-void ratfw_link_send_statustext(ratfw_t *fw, uint8_t severity, const char *text)
+static void mav_send_statustext(ratfw_t *fw, uint32_t tick, uint8_t severity, const char *text)
 {
     mavlink_rat_statustext_t m;
     size_t i;
     memset(&m, 0, sizeof m);
-    m.tick = fw->tick;
+    m.tick = tick;
     m.severity = severity;
     for (i = 0u; i < sizeof m.text && text[i] != '\0'; ++i) {
         m.text[i] = text[i];
@@ -267,12 +260,12 @@ void ratfw_link_send_statustext(ratfw_t *fw, uint8_t severity, const char *text)
     send_msg(fw);
 }
 
-void ratfw_link_send_status(ratfw_t *fw)
+static void mav_send_status(ratfw_t *fw, const ratfw_msg_status_t *st)
 {
     mavlink_rat_status_t m;
-    const ratfw_counters_t *c = &fw->cnt;
+    const ratfw_counters_t *c = &st->cnt;
     memset(&m, 0, sizeof m);
-    m.tick = fw->tick;
+    m.tick = st->tick;
     m.rx_frames = c->rx_frames;
     m.rx_errors = c->rx_errors;
     m.seq_skipped = c->seq_skipped;
@@ -280,10 +273,10 @@ void ratfw_link_send_status(ratfw_t *fw)
     m.late_clusters = c->late_clusters;
     m.rejected_actions = c->rejected_actions;
     m.tx_dropped = c->tx_dropped;
-    m.flags = ratfw_flags(fw);
+    m.flags = st->flags;
     m.watchdog_trips = (uint16_t)(c->watchdog_trips > 0xFFFFu ? 0xFFFFu : c->watchdog_trips);
-    m.state = fw->state;
-    m.fault = fw->fault;
+    m.state = st->state;
+    m.fault = st->fault;
     m.rx_timeouts = c->rx_timeouts;
     m.repeated_actions = c->repeated_actions;
     m.rx_unsigned = c->rx_unsigned;
@@ -298,63 +291,57 @@ void ratfw_link_send_status(ratfw_t *fw)
     send_msg(fw);
 }
 
-void ratfw_link_send_calib(ratfw_t *fw, uint8_t servo, uint8_t result)
+static void mav_send_calib(ratfw_t *fw, const ratfw_msg_calib_t *c)
 {
     mavlink_rat_calib_t m;
-    const ratfw_servo_cal_t *cal = ratfw_calibration(fw, servo);
     memset(&m, 0, sizeof m);
-    m.calibration_hash = ratfw_calibration_hash(fw);
-    if (cal != NULL) {
-        m.centre_us = cal->centre_us;
-        m.us_per_rad = cal->us_per_rad;
-        m.min_rad = cal->min_rad;
-        m.max_rad = cal->max_rad;
-        m.min_us = cal->min_us;
-        m.max_us = cal->max_us;
-        m.direction = cal->direction;
-    }
-    m.servo = servo;
-    m.result = result;
+    m.calibration_hash = c->calibration_hash;
+    m.centre_us = c->cal.centre_us;
+    m.us_per_rad = c->cal.us_per_rad;
+    m.min_rad = c->cal.min_rad;
+    m.max_rad = c->cal.max_rad;
+    m.min_us = c->cal.min_us;
+    m.max_us = c->cal.max_us;
+    m.direction = c->cal.direction;
+    m.servo = c->servo;
+    m.result = c->result;
     (void)mavlink_msg_rat_calib_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
 
-void ratfw_link_send_calib_imu(ratfw_t *fw, uint8_t result)
+static void mav_send_calib_imu(ratfw_t *fw, const ratfw_msg_calib_imu_t *c)
 {
     mavlink_rat_calib_imu_t m;
-    const ratfw_imu_cal_values_t *v = ratfw_imu_calibration(fw);
     memset(&m, 0, sizeof m);
-    m.imu_calibration_hash = ratfw_imu_calibration_hash(fw);
-    memcpy(m.gyro_bias, v->gyro_bias, sizeof m.gyro_bias);
-    memcpy(m.acc_offset, v->acc_offset, sizeof m.acc_offset);
-    memcpy(m.acc_scale, v->acc_scale, sizeof m.acc_scale);
-    memcpy(m.mounting, v->mounting, sizeof m.mounting);
-    m.result = result;
+    m.imu_calibration_hash = c->imu_calibration_hash;
+    memcpy(m.gyro_bias, c->v.gyro_bias, sizeof m.gyro_bias);
+    memcpy(m.acc_offset, c->v.acc_offset, sizeof m.acc_offset);
+    memcpy(m.acc_scale, c->v.acc_scale, sizeof m.acc_scale);
+    memcpy(m.mounting, c->v.mounting, sizeof m.mounting);
+    m.result = c->result;
     (void)mavlink_msg_rat_calib_imu_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
 
-void ratfw_link_send_auto_action(ratfw_t *fw, const ratfw_cluster_state_t *cs,
-                                 const float state[23], const float action[RATFW_N_SERVOS],
-                                 uint8_t flags, uint32_t steps)
+static void mav_send_auto_action(ratfw_t *fw, const ratfw_msg_auto_action_t *a)
 {
     mavlink_rat_auto_action_t m;
     memset(&m, 0, sizeof m);
-    m.cluster_id = cs->cluster_id;
-    m.tick = cs->tick;
-    m.steps = steps;
-    memcpy(m.state, state, sizeof m.state);
-    memcpy(m.action, action, sizeof m.action);
-    m.flags = flags;
+    m.cluster_id = a->cluster_id;
+    m.tick = a->tick;
+    m.steps = a->steps;
+    memcpy(m.state, a->state, sizeof m.state);
+    memcpy(m.action, a->action, sizeof m.action);
+    m.flags = a->flags;
     (void)mavlink_msg_rat_auto_action_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
 
 /* ---- RX ------------------------------------------------------------------------------------ */
 
-void ratfw_link_init(ratfw_t *fw)
+static void mav_init(ratfw_t *fw)
 {
-    ratfw_link_t *L = &fw->link;
+    ratfw_link_t *L = &fw->link.mavlink;
     memset(L, 0, sizeof *L);
     L->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
     L->tx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
@@ -363,7 +350,7 @@ void ratfw_link_init(ratfw_t *fw)
 /* Returns 1 if the frame repeats the previous host frame's sequence number. */
 static int track_seq(ratfw_t *fw, uint8_t seq)
 {
-    ratfw_link_t *L = &fw->link;
+    ratfw_link_t *L = &fw->link.mavlink;
     int repeated = 0;
     if (L->have_seq) {
         uint8_t expected = (uint8_t)(L->last_seq + 1u);
@@ -379,56 +366,43 @@ static int track_seq(ratfw_t *fw, uint8_t seq)
     return repeated;
 }
 
-void ratfw_link_set_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp)
+/* The core set fw->key / fw->paired: the library's check verifies with a copy. */
+static void mav_set_key(ratfw_t *fw, uint64_t timestamp)
 {
-    ratfw_link_t *L = &fw->link;
-    uint32_t i;
-    uint8_t any = 0u;
-    for (i = 0u; i < RATFW_KEY_LEN; ++i) {
-        any = (uint8_t)(any | key[i]);
-    }
-    memcpy(L->signing.secret_key, key, RATFW_KEY_LEN);
+    ratfw_link_t *L = &fw->link.mavlink;
+    memcpy(L->signing.secret_key, fw->key, RATFW_KEY_LEN);
     L->signing.timestamp = timestamp;
     L->signing.flags = 0u; /* verify only: our own frames go out unsigned */
     L->signing.accept_unsigned_callback = NULL;
     memset(&L->streams, 0, sizeof L->streams);
-    L->paired = any ? 1u : 0u;
+}
+
+static uint64_t mav_freshness(const ratfw_t *fw)
+{
+    return fw->link.mavlink.signing.timestamp;
 }
 
 /* Is the frame authentic? Unpaired: every frame is. Paired: it must carry a signature made
    with our key (the MAVLink C library's SHA-256 check) and a timestamp newer than the last
    one of its stream (sysid, compid, link id). A stream the firmware has not seen since boot
    must also be newer than the newest timestamp seen at all (the library alone would accept
-   one up to a minute old: a replay right after a reboot). Sets *why (counted only where a
-   frame is refused: read-only requests and stops do not need to be authentic). */
-enum auth_result { AUTH_OK, AUTH_UNSIGNED, AUTH_BAD_SIGNATURE, AUTH_REPLAY };
-
-static void count_refusal(ratfw_t *fw, enum auth_result why)
+   one up to a minute old: a replay right after a reboot). The core counts the verdict only
+   where a frame is refused: read-only requests and stops do not need to be authentic. */
+static enum ratfw_auth authenticate(ratfw_t *fw, const mavlink_message_t *msg,
+                                    ratfw_sender_t *from)
 {
-    if (why == AUTH_UNSIGNED) {
-        fw->cnt.rx_unsigned++;
-    } else if (why == AUTH_BAD_SIGNATURE) {
-        fw->cnt.rx_bad_signature++;
-    } else if (why == AUTH_REPLAY) {
-        fw->cnt.rx_replayed++;
-    }
-}
-
-static enum auth_result authenticate(ratfw_t *fw, const mavlink_message_t *msg,
-                                     ratfw_sender_t *from)
-{
-    ratfw_link_t *L = &fw->link;
+    ratfw_link_t *L = &fw->link.mavlink;
     from->sysid = msg->sysid;
     from->compid = msg->compid;
     from->is_signed = (uint8_t)((msg->incompat_flags & MAVLINK_IFLAG_SIGNED) != 0u);
     from->link_id = from->is_signed ? msg->signature[0] : 0u;
     from->authentic = 0u;
-    if (!L->paired) {
+    if (!fw->paired) {
         from->authentic = 1u;
-        return AUTH_OK;
+        return RATFW_AUTH_OK;
     }
     if (!from->is_signed) {
-        return AUTH_UNSIGNED;
+        return RATFW_AUTH_UNSIGNED;
     }
     {
         uint64_t ts = 0u;
@@ -447,80 +421,59 @@ static enum auth_result authenticate(ratfw_t *fw, const mavlink_message_t *msg,
         }
         if (!mavlink_signature_check(&L->signing, &L->streams, msg)) {
             return L->signing.last_status == MAVLINK_SIGNING_STATUS_BAD_SIGNATURE
-                       ? AUTH_BAD_SIGNATURE
-                       : AUTH_REPLAY;
+                       ? RATFW_AUTH_BAD_SIGNATURE
+                       : RATFW_AUTH_REPLAY;
         }
         if (!known && ts <= newest) {
             /* correctly signed but not newer than what this firmware already saw */
             L->streams.num_signing_streams--; /* forget the stream the check just added */
-            return AUTH_REPLAY;
+            return RATFW_AUTH_REPLAY;
         }
     }
     from->authentic = 1u;
-    return AUTH_OK;
+    return RATFW_AUTH_OK;
 }
 
-enum frame_kind { KIND_READ, KIND_STOP, KIND_HELLO, KIND_PAIR, KIND_SESSION };
-
-/* What a frame may do, by message: read-only requests and stops are obeyed from anyone (a
-   stop fails safe); a hello opens a session; pairing has its own rule; everything else could
-   move the robot or change its configuration and is accepted from the session's host only. */
-static enum frame_kind frame_kind(const mavlink_message_t *msg)
+/* The core's name of a host message, and the argument its admission rules look at. */
+static enum ratfw_msg msg_of(const mavlink_message_t *msg, uint8_t *arg)
 {
+    *arg = 0u;
     switch (msg->msgid) {
+    case MAVLINK_MSG_ID_RAT_HEARTBEAT:
+        return RATFW_MSG_HEARTBEAT;
     case MAVLINK_MSG_ID_RAT_HELLO:
-        return KIND_HELLO;
+        return RATFW_MSG_HELLO;
     case MAVLINK_MSG_ID_RAT_SETUP_SIGNING:
-        return KIND_PAIR;
-    case MAVLINK_MSG_ID_RAT_CALIB_GET:
-        return KIND_READ;
-    case MAVLINK_MSG_ID_RAT_COMMAND: {
-        uint8_t cmd = mavlink_msg_rat_command_get_command(msg);
-        if (cmd == (uint8_t)RAT_CMD_GET_CONFIG || cmd == (uint8_t)RAT_CMD_GET_STATUS ||
-            cmd == (uint8_t)RAT_CMD_RESEND_STATE) {
-            return KIND_READ;
-        }
-        if (cmd == (uint8_t)RAT_CMD_DISARM || cmd == (uint8_t)RAT_CMD_FAULT) {
-            return KIND_STOP;
-        }
-        return KIND_SESSION;
-    }
-    default:
-        return KIND_SESSION; /* heartbeat (feeds the watchdog), actions, config, calibration */
-    }
-}
-
-/* A session-only request without a session: say so, so that a host knows to say hello. */
-static void refuse_no_session(ratfw_t *fw, const mavlink_message_t *msg)
-{
-    fw->cnt.no_session++;
-    switch (msg->msgid) {
+        return RATFW_MSG_SETUP_SIGNING;
     case MAVLINK_MSG_ID_RAT_COMMAND:
-        ratfw_link_send_ack(fw, mavlink_msg_rat_command_get_command(msg),
-                            (uint8_t)RAT_RESULT_NO_HANDSHAKE);
-        break;
+        *arg = mavlink_msg_rat_command_get_command(msg);
+        return RATFW_MSG_COMMAND;
     case MAVLINK_MSG_ID_RAT_CONFIG_SET:
-        ratfw_link_send_ack(fw, 0u, (uint8_t)RAT_RESULT_NO_HANDSHAKE);
-        break;
+        return RATFW_MSG_CONFIG_SET;
+    case MAVLINK_MSG_ID_RAT_ACTION:
+        return RATFW_MSG_ACTION;
+    case MAVLINK_MSG_ID_RAT_HIL_SENSOR:
+        return RATFW_MSG_HIL_SENSOR;
+    case MAVLINK_MSG_ID_RAT_CALIB_GET:
+        return RATFW_MSG_CALIB_GET;
     case MAVLINK_MSG_ID_RAT_CALIB_SET:
-        ratfw_link_send_calib(fw, mavlink_msg_rat_calib_set_get_servo(msg),
-                              (uint8_t)RAT_RESULT_NO_HANDSHAKE);
-        break;
+        *arg = mavlink_msg_rat_calib_set_get_servo(msg);
+        return RATFW_MSG_CALIB_SET;
     case MAVLINK_MSG_ID_RAT_CALIB_IMU_SET:
-        ratfw_link_send_calib_imu(fw, (uint8_t)RAT_RESULT_NO_HANDSHAKE);
-        break;
+        return RATFW_MSG_CALIB_IMU_SET;
     default:
-        break;
+        return RATFW_MSG_OTHER;
     }
 }
 
 static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
 {
     int repeated = 0;
-    int host;
+    int admit;
+    uint8_t arg;
     ratfw_sender_t from;
-    enum frame_kind kind;
-    enum auth_result auth;
+    enum ratfw_msg which;
+    enum ratfw_auth auth;
     if (msg->sysid == fw->cfg.system_id) { /* our own system id is an echo */
         fw->cnt.rx_ignored++;
         return;
@@ -531,30 +484,13 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
         return;
     }
     auth = authenticate(fw, msg, &from);
-    kind = frame_kind(msg);
-    host = ratfw_core_from_host(fw, &from);
-    if (kind == KIND_HELLO || kind == KIND_PAIR) {
-        count_refusal(fw, auth); /* a hello that opens no session, a pairing needing the key */
+    which = msg_of(msg, &arg);
+    admit = ratfw_core_admit(fw, which, arg, auth, &from);
+    if (admit == (int)RATFW_ADMIT_REFUSED) {
+        return;
     }
-    if (kind == KIND_SESSION) {
-        if (auth != AUTH_OK) {
-            count_refusal(fw, auth);
-            return;
-        }
-        if (!fw->session.open) {
-            refuse_no_session(fw, msg);
-            return;
-        }
-        if (!host) {
-            fw->cnt.rx_foreign++;
-            return;
-        }
-    }
-    if (host && msg->msgid != MAVLINK_MSG_ID_RAT_HELLO) { /* the session host feeds the watchdog */
+    if (admit == (int)RATFW_ADMIT_HOST) {
         repeated = track_seq(fw, msg->seq);
-        ratfw_core_on_host_frame(fw);
-    } else if (kind == KIND_STOP) {
-        fw->cnt.unsigned_stops++;
     }
 
     switch (msg->msgid) {
@@ -565,7 +501,7 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
         mavlink_msg_rat_hello_decode(msg, &m);
         ratfw_core_on_hello(fw, m.protocol_version, m.nonce, &from);
         if (ratfw_core_from_host(fw, &from)) { /* a new session: its first sequence number */
-            fw->link.have_seq = 0u;
+            fw->link.mavlink.have_seq = 0u;
             (void)track_seq(fw, msg->seq);
         }
         break;
@@ -679,7 +615,7 @@ static void requeue_candidate(ratfw_link_t *L)
 
 static void parse_byte(ratfw_t *fw, uint8_t c, size_t *frames)
 {
-    ratfw_link_t *L = &fw->link;
+    ratfw_link_t *L = &fw->link.mavlink;
     uint8_t r;
     if (L->cand_len == 0u) {
         L->cand_age = 0u; /* a new candidate starts now */
@@ -705,9 +641,9 @@ static void parse_byte(ratfw_t *fw, uint8_t c, size_t *frames)
     }
 }
 
-size_t ratfw_link_rx(ratfw_t *fw, const uint8_t *bytes, size_t n)
+static size_t mav_rx(ratfw_t *fw, const uint8_t *bytes, size_t n)
 {
-    ratfw_link_t *L = &fw->link;
+    ratfw_link_t *L = &fw->link.mavlink;
     size_t frames = 0u;
     size_t i = 0u;
     for (;;) {
@@ -756,9 +692,9 @@ static uint16_t later_frame_start(ratfw_link_t *L)
     return 0u;
 }
 
-size_t ratfw_link_on_frame(ratfw_t *fw)
+static size_t mav_on_frame(ratfw_t *fw)
 {
-    ratfw_link_t *L = &fw->link;
+    ratfw_link_t *L = &fw->link.mavlink;
     uint16_t j;
     if (L->cand_len == 0u) {
         return 0u; /* idle: nothing half-received */
@@ -778,7 +714,7 @@ size_t ratfw_link_on_frame(ratfw_t *fw)
         L->requeue_pos = 0u;
         L->requeue_len = (uint16_t)(n + rest);
         L->cand_len = 0u;
-        return ratfw_link_rx(fw, L->cand, 0u);
+        return mav_rx(fw, L->cand, 0u);
     }
     if (L->cand_age < 0xFFu) {
         L->cand_age++;
@@ -794,5 +730,22 @@ size_t ratfw_link_on_frame(ratfw_t *fw)
     L->rx_status.parse_state = MAVLINK_PARSE_STATE_IDLE;
     requeue_candidate(L);
     L->cand_len = 0u;
-    return ratfw_link_rx(fw, L->cand, 0u);
+    return mav_rx(fw, L->cand, 0u);
+}
+
+/* ---- the ops table ------------------------------------------------------------------------- */
+
+const ratfw_link_ops_t ratfw_link_mavlink = {
+    mav_init,           mav_set_key,          mav_freshness,
+    mav_rx,             mav_on_frame,         mav_send_heartbeat,
+    mav_send_info,      mav_send_ack,         mav_send_config,
+    mav_send_cluster_state, mav_send_tick_telemetry, mav_send_hil_servo,
+    mav_send_statustext, mav_send_status,     mav_send_calib,
+    mav_send_calib_imu, mav_send_auto_action,
+};
+
+/* The default link: the core with this transport. */
+int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
+{
+    return ratfw_init_link(fw, cfg, &ratfw_link_mavlink);
 }

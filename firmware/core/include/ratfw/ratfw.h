@@ -22,6 +22,7 @@
 #include "ratfw/ratfw_estimator.h"
 #include "ratfw/ratfw_imu_calib.h"
 #include "ratfw/ratfw_link.h"
+#include "ratfw/ratfw_link_can.h"
 #include "ratfw/ratfw_servo.h"
 #include "ratfw/ratfw_version.h"
 
@@ -158,6 +159,9 @@ enum ratfw_cap {
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
+/** RAT_HEARTBEAT.node of the firmware (the dialect's RAT_NODE_FIRMWARE). */
+#define RATFW_NODE_FIRMWARE 2u
+
 enum ratfw_severity {
     RATFW_SEV_EMERGENCY = 0,
     RATFW_SEV_ERROR = 3,
@@ -259,6 +263,12 @@ typedef struct ratfw_session {
     uint8_t link_id; /**< signing link id of its frames (0 unsigned) */
 } ratfw_session_t;
 
+/** A transport's table of callbacks (core/src/ratfw_link_api.h); the core calls its link
+ *  only through it. ratfw_link_mavlink (the default of ratfw_init) and ratfw_link_can. */
+typedef struct ratfw_link_ops ratfw_link_ops_t;
+extern const ratfw_link_ops_t ratfw_link_mavlink;
+extern const ratfw_link_ops_t ratfw_link_can;
+
 /** The whole firmware state. Caller-owned; treat the fields as private. */
 typedef struct ratfw {
     ratfw_config_t cfg;
@@ -314,14 +324,29 @@ typedef struct ratfw {
     uint32_t tx_head;       /**< TX ring write index (free running) */
     uint32_t tx_tail;       /**< TX ring read index (free running) */
     uint8_t tx_ring[RATFW_TX_RING_SIZE];
-    ratfw_link_t link;
+    const ratfw_link_ops_t *link_ops; /**< the transport (ratfw_init_link, ratfw_set_link) */
+    uint8_t key[RATFW_KEY_LEN];       /**< signing key (all zero: unpaired) */
+    uint8_t paired;                   /**< 1: a key is set, host frames must be signed */
+    union ratfw_links {               /**< the state of the transport in use */
+        ratfw_link_t mavlink;
+        ratfw_link_can_t can;
+    } link;
 } ratfw_t;
 
 /* ---- lifecycle ------------------------------------------------------------------------- */
 /** Defaults: 60 Hz, N_step 5, mean, free running, telemetry and hil off, watchdog 250 ms. */
 void ratfw_config_default(ratfw_config_t *cfg);
-/** Initialise (DISARMED, default calibration). cfg NULL = defaults. Returns RATFW_RESULT_*. */
+/** Initialise (DISARMED, default calibration) with the MAVLink link. cfg NULL = defaults.
+ *  Returns RATFW_RESULT_*. (Defined by the MAVLink transport, ratfw_link_mavlink.c.) */
 int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg);
+/** ratfw_init with the given transport (&ratfw_link_mavlink, &ratfw_link_can, or a port's
+ *  own); link NULL is RATFW_RESULT_INVALID (fw untouched). */
+int ratfw_init_link(ratfw_t *fw, const ratfw_config_t *cfg, const ratfw_link_ops_t *link);
+/** Change the transport: ends the session, resets the link state and hands the signing key
+ *  on with the old link's freshness (a CAN link takes a MAVLink timestamp above 2^32 - 1 as
+ *  2^32 - 1: set the key again with the CAN counter). Only while DISARMED (else
+ *  RATFW_RESULT_DENIED). */
+int ratfw_set_link(ratfw_t *fw, const ratfw_link_ops_t *link);
 /** sizeof(ratfw_t), for bindings that allocate it (ctypes). */
 size_t ratfw_sizeof(void);
 

@@ -1,10 +1,11 @@
 /*
- * ratfw_link.h - state of the transport layer (MAVLink 2 over a byte stream).
+ * ratfw_link.h - state of the MAVLink transport (MAVLink 2 over a byte stream).
  *
  * The core (ratfw.c) deals in logical messages only; this transport (ratfw_link_mavlink.c)
  * turns bytes into them and them into bytes, with the parser and packer that pymavlink's
- * mavgen generates from firmware/protocol/rat_hil.xml.  A CAN transport replaces this file
- * and ratfw_link_mavlink.c, with the same logical messages (see ratfw_link_api.h).
+ * mavgen generates from firmware/protocol/rat_hil.xml.  The CAN transport's state is
+ * ratfw_link_can.h; ratfw_t holds the one in use (a union), the core reaches it through
+ * the ops table of core/src/ratfw_link_api.h.
  *
  * mavlink_types.h is generated (copied by mavgen into the build tree); it holds only the
  * generic frame and parser types, no dialect.
@@ -40,7 +41,6 @@ typedef struct ratfw_link {
     uint16_t requeue_pos;
     mavlink_signing_t signing;          /**< key and newest timestamp (MAVLink 2 signing) */
     mavlink_signing_streams_t streams;  /**< per-sender timestamps: replays are refused */
-    uint8_t paired;    /**< 1: a key is set, frames must be signed with it */
     uint8_t cand_age;  /**< frames (ratfw_tick_begin) since the candidate's start byte */
     uint8_t last_seq;  /**< sequence number of the last host frame */
     uint8_t have_seq;  /**< 1 once a host frame was seen */
