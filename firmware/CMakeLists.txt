@@ -65,6 +65,28 @@ add_custom_command(
   VERBATIM)
 add_custom_target(ratfw_mavlink DEPENDS "${RATFW_MAVLINK_STAMP}")
 
+# ---- CAN frame layouts, generated from the DBC at build time (cantools) ------------------------
+execute_process(COMMAND "${Python3_EXECUTABLE}" -c "import cantools"
+                RESULT_VARIABLE _ratfw_cantools OUTPUT_QUIET ERROR_QUIET)
+if(NOT _ratfw_cantools EQUAL 0)
+  message(FATAL_ERROR "cantools is needed to generate the CAN frame code, but "
+          "'${Python3_EXECUTABLE}' cannot import it. Install it (pip install cantools) or "
+          "point -DPython3_EXECUTABLE= at a Python that has it.")
+endif()
+set(RATFW_DBC "${CMAKE_CURRENT_SOURCE_DIR}/protocol/rat_hil.dbc")
+set(RATFW_CAN_DIR "${CMAKE_CURRENT_BINARY_DIR}/can")
+# --node FIRMWARE: pack functions for what the firmware sends, unpack for what it receives
+# (no SITL truth, the only double signals, so no double arithmetic on the MCU either).
+add_custom_command(
+  OUTPUT "${RATFW_CAN_DIR}/rat_hil_can.c" "${RATFW_CAN_DIR}/rat_hil_can.h"
+  COMMAND "${CMAKE_COMMAND}" -E make_directory "${RATFW_CAN_DIR}"
+  COMMAND "${Python3_EXECUTABLE}" -m cantools generate_c_source --database-name rat_hil_can
+          --node FIRMWARE -o "${RATFW_CAN_DIR}" "${RATFW_DBC}"
+  DEPENDS "${RATFW_DBC}"
+  COMMENT "cantools: C frame code from protocol/rat_hil.dbc"
+  VERBATIM)
+add_custom_target(ratfw_can_gen DEPENDS "${RATFW_CAN_DIR}/rat_hil_can.c")
+
 # ---- the core -------------------------------------------------------------------------------
 # The core proper (ratfw_objects) builds without any transport: it reaches its link through
 # the ops table in ratfw_t (core/src/ratfw_link_api.h). The transports are ratfw_link_objects.
@@ -75,14 +97,18 @@ set(RATFW_CORE_SOURCES
     core/src/ratfw_imu_calib.c
     core/src/ratfw_servo.c)
 set(RATFW_LINK_SOURCES
-    core/src/ratfw_link_mavlink.c)
+    core/src/ratfw_link_mavlink.c
+    "${RATFW_CAN_DIR}/rat_hil_can.c")
 
 # Object libraries once, used by the static library (tests, MCU-like use) and the shared one.
 add_library(ratfw_objects OBJECT ${RATFW_CORE_SOURCES})
 add_library(ratfw_link_objects OBJECT ${RATFW_LINK_SOURCES})
 target_link_libraries(ratfw_link_objects PUBLIC ratfw_objects)
 add_dependencies(ratfw_objects ratfw_mavlink) # ratfw.h includes the generated mavlink_types.h
-add_dependencies(ratfw_link_objects ratfw_mavlink)
+add_dependencies(ratfw_link_objects ratfw_mavlink ratfw_can_gen)
+# The generated CAN code compiles clean with the core's warning set (checked by the build:
+# -Werror); only its header is a system include, like MAVLink's.
+target_include_directories(ratfw_link_objects SYSTEM PRIVATE "${RATFW_CAN_DIR}")
 if(NOT CMAKE_CROSSCOMPILING) # the host's shared library; an MCU image is not PIC
   set_target_properties(ratfw_objects ratfw_link_objects PROPERTIES POSITION_INDEPENDENT_CODE ON)
 endif()

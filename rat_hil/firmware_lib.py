@@ -257,7 +257,9 @@ _ABI = {  # enum ratfw_host_type -> mirror
 
 # ---- building and loading --------------------------------------------------------------------
 def _sources(policy_dir: Path | None = None) -> list[Path]:
-    files = [FIRMWARE_DIR / "CMakeLists.txt", *sorted((FIRMWARE_DIR / "protocol").glob("*.xml"))]
+    protocol = FIRMWARE_DIR / "protocol"
+    files = [FIRMWARE_DIR / "CMakeLists.txt", *sorted(protocol.glob("*.xml")),
+             *sorted(protocol.glob("*.dbc"))]  # fmt: skip
     subs = ["core", "ports/host"] + (["policy"] if policy_dir is not None else [])
     for sub in subs:
         files += [p for p in (FIRMWARE_DIR / sub).rglob("*") if p.suffix in (".c", ".h", ".txt")]
