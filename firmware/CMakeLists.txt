@@ -98,6 +98,7 @@ set(RATFW_CORE_SOURCES
     core/src/ratfw_servo.c)
 set(RATFW_LINK_SOURCES
     core/src/ratfw_link_mavlink.c
+    core/src/ratfw_link_can.c
     "${RATFW_CAN_DIR}/rat_hil_can.c")
 
 # Object libraries once, used by the static library (tests, MCU-like use) and the shared one.

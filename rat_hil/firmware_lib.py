@@ -104,6 +104,10 @@ STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
 OBS_MODES = {"mean": 0, "last": 1, "estimated": 2}
 MAP_ACTION_CLAMPED, MAP_LIMITED = 1, 2
 KEY_LEN = 32  # MAVLink 2 signing key (RATFW_KEY_LEN)
+#: the transports of ratfw_host_set_link (enum ratfw_host_link)
+LINKS = {"mavlink": 0, "can": 1}
+#: bytes of one CAN frame record in ratfw_rx / the TX ring (RATFW_CAN_RECORD_LEN, docs/can.md)
+CAN_RECORD_LEN = 13
 
 
 # ---- C struct mirrors ------------------------------------------------------------------------
@@ -408,6 +412,7 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_sizeof": (ct.c_size_t, []),
         "ratfw_host_sizeof": (ct.c_size_t, [ct.c_int]),
         "ratfw_host_version": (ct.c_ulong, []),
+        "ratfw_host_set_link": (ct.c_int, [p, ct.c_int]),
         "ratfw_host_field": (ct.c_char_p, [ct.c_int, ct.c_uint, ct.POINTER(ct.c_size_t)]),
         "ratfw_config_default": (None, [ct.POINTER(Config)]),
         "ratfw_init": (ct.c_int, [p, ct.POINTER(Config)]),
@@ -728,10 +733,15 @@ class Firmware:
     Keyword arguments override the defaults of ratfw_config_default(): tick_hz, robot_id,
     watchdog_ticks (0 = off), n_step, obs_mode ("mean"/"last" or 0/1), lockstep, telemetry,
     hil, system_id, component_id, port_caps. lib_path: a libratfw other than the default one
-    (e.g. ensure_built(policy_dir=...), a firmware with an on-board policy).
+    (e.g. ensure_built(policy_dir=...), a firmware with an on-board policy). link: the
+    transport, "mavlink" (bytes of MAVLink 2 frames) or "can" (13-byte CAN frame records,
+    docs/can.md) in rx() and out of tx().
     """
 
-    def __init__(self, lib_path: str | os.PathLike[str] | None = None, **config: Any) -> None:
+    def __init__(
+        self, lib_path: str | os.PathLike[str] | None = None, link: str = "mavlink",
+        **config: Any,
+    ) -> None:  # fmt: skip
         self._lib = load(lib_path)
         size = self._lib.ratfw_sizeof()
         self._buf = (ct.c_uint64 * ((size + 7) // 8))()  # 8-byte aligned storage
@@ -746,6 +756,11 @@ class Firmware:
             setattr(cfg, key, value)
         if self._lib.ratfw_init(self._fw, ct.byref(cfg)) != RESULT_ACCEPTED:
             raise ValueError(f"invalid firmware configuration {config}")
+        if link not in LINKS:
+            raise ValueError(f"link must be one of {tuple(LINKS)}, got {link!r}")
+        if link != "mavlink" and self._lib.ratfw_host_set_link(self._fw, LINKS[link]) != 0:
+            raise RuntimeError(f"the firmware refused the {link} link")
+        self.link = link
         self._out = ServoOut()
         self._tx = ct.create_string_buffer(4096)
 
@@ -773,6 +788,16 @@ class Firmware:
     def rx(self, data: bytes) -> int:
         data = bytes(data)
         return int(self._lib.ratfw_rx(self._fw, data, len(data)))
+
+    def set_link(self, link: str) -> int:
+        """Change the transport ("mavlink" or "can"; disarmed only, ends the session):
+        RESULT_ACCEPTED, RESULT_DENIED while armed."""
+        if link not in LINKS:
+            raise ValueError(f"link must be one of {tuple(LINKS)}, got {link!r}")
+        r = int(self._lib.ratfw_host_set_link(self._fw, LINKS[link]))
+        if r == RESULT_ACCEPTED:
+            self.link = link
+        return r
 
     def tx(self) -> bytes:
         """Drain every pending outgoing byte."""

@@ -160,6 +160,18 @@ size_t ratfw_host_sizeof(int which)
     }
 }
 
+int ratfw_host_set_link(ratfw_t *fw, int which)
+{
+    switch (which) {
+    case RATFW_HOST_LINK_MAVLINK:
+        return ratfw_set_link(fw, &ratfw_link_mavlink);
+    case RATFW_HOST_LINK_CAN:
+        return ratfw_set_link(fw, &ratfw_link_can);
+    default:
+        return (int)RATFW_RESULT_INVALID;
+    }
+}
+
 unsigned long ratfw_host_version(void)
 {
     return (unsigned long)RATFW_VERSION_U32;

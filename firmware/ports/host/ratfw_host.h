@@ -29,6 +29,10 @@ size_t ratfw_host_sizeof(int which);
 /** Field `index` (declaration order) of a mirrored type: its name, and its offset in *offset;
  *  NULL past the last field or for a type without a table (RATFW_HOST_T_FW is opaque). */
 const char *ratfw_host_field(int which, unsigned index, size_t *offset);
+/** Transports of ratfw_host_set_link. */
+enum ratfw_host_link { RATFW_HOST_LINK_MAVLINK = 0, RATFW_HOST_LINK_CAN = 1 };
+/** ratfw_set_link(fw, the transport `which`): RATFW_RESULT_* (INVALID for an unknown one). */
+int ratfw_host_set_link(ratfw_t *fw, int which);
 /** RATFW_VERSION_U32 of the library. */
 unsigned long ratfw_host_version(void);
 

@@ -1,0 +1,366 @@
+"""The firmware's CAN transport (firmware/core/src/ratfw_link_can.c, docs/can.md) through the
+ctypes binding: 13-byte frame records encoded and decoded here with cantools on the DBC, so
+the C side (cantools' generated code) and the host side (cantools' Python codec) meet on the
+one schema. The same inputs on the MAVLink link give the same logical messages.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import cantools
+import pytest
+
+from rat_hil import firmware_lib as fl
+from rat_hil.link.codec import Codec
+
+ROOT = Path(__file__).resolve().parent.parent
+DB = cantools.database.load_file(str(ROOT / "firmware" / "protocol" / "rat_hil.dbc"))
+AUTH = DB.get_message_by_name("RAT_AUTH")
+EXTENDED, ERROR = 1 << 31, 1 << 30
+KEY = bytes(range(1, 33))
+
+
+def _segments(name: str, sender: str) -> list[Any]:
+    segs = [m for m in DB.messages
+            if m.dbc.attributes["RatMessage"].value == name and m.senders == [sender]]  # fmt: skip
+    return sorted(segs, key=lambda m: m.frame_id)
+
+
+def record(frame_id: int, data: bytes) -> bytes:
+    return struct.pack("<IB", frame_id, len(data)) + bytes(data).ljust(8, b"\0")
+
+
+def encode(name: str, sender: str = "HOST", **fields: Any) -> list[tuple[int, bytes]]:
+    """(identifier, data) of each segment of a logical message; arrays as lists."""
+    flat: dict[str, Any] = {}
+    for k, v in fields.items():
+        if isinstance(v, (list, tuple, bytes)):
+            flat.update({f"{k}_{i}": x for i, x in enumerate(v)})
+        else:
+            flat[k] = v
+    out = []
+    for m in _segments(name, sender):
+        values = {s.name: flat.get(s.name, 0) for s in m.signals}
+        out.append((m.frame_id, m.encode(values, strict=False)))
+    return out
+
+
+def records(name: str, sender: str = "HOST", **fields: Any) -> bytes:
+    return b"".join(record(i, d) for i, d in encode(name, sender, **fields))
+
+
+def auth(segments: list[tuple[int, bytes]], counter: int, key: bytes = KEY) -> bytes:
+    """The RAT_AUTH record that follows a host message while paired (docs/can.md)."""
+    h = hashlib.sha256(key)
+    for frame_id, data in segments:
+        h.update(struct.pack("<H", frame_id) + bytes(data).ljust(8, b"\0"))
+    h.update(struct.pack("<I", counter))
+    mac = struct.unpack("<I", h.digest()[:4])[0]
+    return record(AUTH.frame_id, AUTH.encode({"counter": counter, "mac": mac}))
+
+
+def signed(name: str, counter: int, key: bytes = KEY, **fields: Any) -> bytes:
+    segs = encode(name, **fields)
+    return b"".join(record(i, d) for i, d in segs) + auth(segs, counter, key)
+
+
+def decode(tx: bytes) -> list[tuple[str, dict[str, Any]]]:
+    """The firmware's records as logical messages (name, fields with arrays as lists)."""
+    assert len(tx) % fl.CAN_RECORD_LEN == 0
+    out: list[tuple[str, dict[str, Any]]] = []
+    parts: dict[str, Any] = {}
+    for at in range(0, len(tx), fl.CAN_RECORD_LEN):
+        frame_id, dlc = struct.unpack_from("<IB", tx, at)
+        m = DB.get_message_by_frame_id(frame_id)
+        assert m.senders == ["FIRMWARE"] and dlc == m.length, m.name
+        seg = m.dbc.attributes["RatSegment"].value
+        if seg == 0:
+            parts = {}
+        parts.update(m.decode(tx[at + 5:at + 5 + dlc], decode_choices=False))
+        if seg == m.dbc.attributes["RatSegments"].value - 1:
+            arrays: dict[str, list[Any]] = defaultdict(list)
+            fields: dict[str, Any] = {}
+            for k, v in parts.items():
+                base, _, idx = k.rpartition("_")
+                if base and idx.isdigit() and f"{base}_0" in parts:
+                    arrays[base].append(v)
+                else:
+                    fields[k] = v
+            fields.update(arrays)
+            out.append((m.dbc.attributes["RatMessage"].value, fields))
+    return out
+
+
+def of(msgs: list[tuple[str, dict[str, Any]]], name: str) -> list[dict[str, Any]]:
+    return [f for n, f in msgs if n == name]
+
+
+def text(fields: dict[str, Any]) -> str:
+    return bytes(fields["text"]).rstrip(b"\0").decode()
+
+
+SAMPLE = {"vel": [0.25, -0.5, 0.0], "gyro": [0.0, 0.0, 0.125], "quat": [1, 0, 0, 0],
+          "contact": 0b1011}  # fmt: skip
+
+
+def fresh(**config: Any) -> fl.Firmware:
+    fw = fl.Firmware(link="can", **config)
+    fw.step(SAMPLE)  # the first heartbeat and status
+    fw.tx()
+    return fw
+
+
+def test_link_is_chosen_and_only_while_disarmed() -> None:
+    fw = fl.Firmware(link="can")
+    assert fw.link == "can"
+    fw.step(SAMPLE)
+    names = [n for n, _ in decode(fw.tx())]
+    assert names == ["RAT_HEARTBEAT", "RAT_STATUS"]  # records, not MAVLink bytes
+    fw.arm()
+    assert fw.set_link("mavlink") == fl.RESULT_DENIED
+    fw.disarm()
+    assert fw.set_link("mavlink") == fl.RESULT_ACCEPTED and fw.link == "mavlink"
+    with pytest.raises(ValueError):
+        fl.Firmware(link="usb")
+
+
+def test_hello_info_config_arm_and_clusters() -> None:
+    fw = fresh()
+    assert fw.rx(records("RAT_HELLO", nonce=0xCAFE, protocol_version=fl.PROTOCOL_VERSION)) == 1
+    info = of(decode(fw.tx()), "RAT_INFO")
+    assert len(info) == 1 and info[0]["nonce"] == info[0]["session_nonce"] == 0xCAFE
+    assert info[0]["protocol_version"] == fl.PROTOCOL_VERSION
+    assert info[0]["capabilities"] == fw.capabilities and info[0]["servo_count"] == 8
+    assert fw.session_open
+
+    fw.rx(records("RAT_CONFIG_SET", watchdog_ticks=20, n_step=4, obs_mode=1, lockstep=0,
+                  telemetry=1, hil=0, arm_slew_us=0))  # fmt: skip
+    msgs = decode(fw.tx())
+    assert of(msgs, "RAT_COMMAND_ACK")[0]["command"] == 0
+    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
+    cfg = of(msgs, "RAT_CONFIG")[0]
+    got = (cfg["n_step"], cfg["obs_mode"], cfg["watchdog_ticks"], cfg["telemetry"])
+    assert got == (4, 1, 20, 1)
+    assert cfg["tick_hz"] == pytest.approx(60.0)
+
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM, param=0))
+    msgs = decode(fw.tx())
+    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
+    assert text(of(msgs, "RAT_STATUSTEXT")[0]) == "armed"
+    assert fw.state == fl.STATE_ARMED
+
+    action = [0.1, -0.1, 0.05, 0.0, 0.0, 0.0, 0.0, -0.05]
+    for cid in (1, 2):
+        assert fw.rx(records("RAT_ACTION", cluster_id=cid, action=action)) == 1
+        for _ in range(4):
+            fw.step(SAMPLE)
+        msgs = decode(fw.tx())
+        cs = of(msgs, "RAT_CLUSTER_STATE")
+        assert len(cs) == 1 and cs[0]["cluster_id"] == cid and cs[0]["n_ticks"] == 4
+        assert cs[0]["vel"] == [0.25, -0.5, 0.0] and cs[0]["contacts"] == 0b1011
+        assert len(of(msgs, "RAT_TICK_TELEMETRY")) == 4  # telemetry on: one per tick
+    assert fw.state == fl.STATE_RUNNING
+    assert fw.counters["rx_errors"] == fw.counters["rx_foreign"] == 0
+
+
+def test_same_logical_messages_as_the_serial_link() -> None:
+    """One script on both links: the firmware says the same things (the link only frames)."""
+    codec = Codec()
+
+    def run(link: str) -> list[tuple[str, dict[str, Any]]]:
+        fw = fl.Firmware(link=link, robot_id=7)
+        if link == "can":
+            send = [records("RAT_HELLO", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
+                    records("RAT_COMMAND", command=fl.CMD_ARM),
+                    records("RAT_ACTION", cluster_id=1, action=[0.2] * 8),
+                    records("RAT_CALIB_GET", servo=3)]  # fmt: skip
+        else:
+            send = [codec.pack("rat_hello", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
+                    codec.pack("rat_command", command=fl.CMD_ARM, param=0),
+                    codec.pack("rat_action", cluster_id=1, action=[0.2] * 8),
+                    codec.pack("rat_calib_get", servo=3)]  # fmt: skip
+        out = b""
+        for data in send:
+            fw.rx(data)
+            out += fw.tx()
+        for _ in range(5):
+            fw.step(SAMPLE)
+            out += fw.tx()
+        if link == "can":
+            return decode(out)
+        msgs = []
+        for m in Codec(1, 1).feed(out):
+            if m.get_type().startswith("RAT_"):
+                d = m.to_dict()
+                d.pop("mavpackettype")
+                msgs.append((m.get_type(), d))
+        return msgs
+
+    can, serial = run("can"), run("mavlink")
+    assert [n for n, _ in can] == [n for n, _ in serial]
+    for (name, a), (_, b) in zip(can, serial, strict=True):
+        if name == "RAT_INFO":
+            a["policy_id"] = bytes(a["policy_id"]).rstrip(b"\0").decode()
+        if name == "RAT_STATUSTEXT":
+            a["text"] = text(a)
+        if name == "RAT_STATUS":  # the links count their own frames differently
+            continue
+        for k, v in b.items():
+            assert _bits(a[k]) == _bits(v), (name, k, a[k], v)
+
+
+def _bits(v: Any) -> Any:
+    """Floats as their float32 bits (the links carry float32 unchanged)."""
+    if isinstance(v, list):
+        return [_bits(x) for x in v]
+    return struct.pack("<f", v) if isinstance(v, float) else v
+
+
+def test_paired_good_auth_opens_bad_mac_replay_and_unsigned_are_refused() -> None:
+    fw = fresh()
+    fw.set_signing_key(KEY, 100)
+    assert fw.paired and fw.signing_timestamp == 100
+    # unsigned hello while paired: identified (RAT_INFO), no session, counted
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
+    fw.step(SAMPLE)
+    fw.step(SAMPLE)  # no RAT_AUTH within the partial-message timeout: unsigned
+    info = of(decode(fw.tx()), "RAT_INFO")
+    assert info and info[0]["session_nonce"] == 0 and not fw.session_open
+    assert fw.counters["rx_unsigned"] == 1
+    # a signed hello opens the session
+    fw.rx(signed("RAT_HELLO", 101, nonce=2, protocol_version=fl.PROTOCOL_VERSION))
+    assert fw.session_open and fw.signing_timestamp == 101
+    assert of(decode(fw.tx()), "RAT_INFO")[0]["session_nonce"] == 2
+    # ARM with a wrong key: bad signature, refused
+    fw.rx(signed("RAT_COMMAND", 102, key=bytes(32 * [7]), command=fl.CMD_ARM))
+    assert fw.counters["rx_bad_signature"] == 1 and fw.state == fl.STATE_DISARMED
+    # a replayed counter: refused
+    arm = signed("RAT_COMMAND", 101, command=fl.CMD_ARM)
+    fw.rx(arm)
+    assert fw.counters["rx_replayed"] == 1 and fw.state == fl.STATE_DISARMED
+    # an altered message after its MAC: bad signature
+    segs = encode("RAT_COMMAND", command=fl.CMD_ARM)
+    mac = auth(segs, 103)
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_CLEAR_FAULT) + mac)
+    assert fw.counters["rx_bad_signature"] == 2
+    # missing auth: the next host message arrives first -> the first is unsigned
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    fw.rx(signed("RAT_HEARTBEAT", 104, node=1))
+    assert fw.counters["rx_unsigned"] == 2 and fw.state == fl.STATE_DISARMED
+    # the right one acts
+    fw.rx(signed("RAT_COMMAND", 105, command=fl.CMD_ARM))
+    assert fw.state == fl.STATE_ARMED and fw.signing_timestamp == 105
+    fw.tx()
+    # the same frames again (a replay of the whole exchange) do nothing more
+    fw.disarm()
+    fw.rx(signed("RAT_HELLO", 101, nonce=2, protocol_version=fl.PROTOCOL_VERSION))
+    assert not fw.session_open and fw.counters["rx_replayed"] == 2  # a hello: counted only
+    # a stop needs no signature (it fails safe)
+    fw.rx(signed("RAT_HELLO", 106, nonce=3, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_COMMAND", 107, command=fl.CMD_ARM))
+    assert fw.state == fl.STATE_ARMED
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_DISARM))
+    fw.step(SAMPLE)
+    fw.step(SAMPLE)
+    assert fw.state == fl.STATE_DISARMED and fw.counters["unsigned_stops"] == 1
+    # unpaired, RAT_AUTH frames are ignored
+    fw.set_signing_key(bytes(32), 0)
+    ignored = fw.counters["rx_ignored"]
+    fw.rx(signed("RAT_HELLO", 1, nonce=9, protocol_version=fl.PROTOCOL_VERSION))
+    assert fw.session_open and fw.counters["rx_ignored"] == ignored + 1
+
+
+def test_pairing_over_can_sets_the_counter() -> None:
+    fw = fresh()
+    fw.rx(records("RAT_SETUP_SIGNING", initial_timestamp=500, secret_key=list(KEY)))
+    msgs = decode(fw.tx())
+    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
+    assert fw.paired and fw.take_signing_key() == (KEY, 500)
+    fw.rx(signed("RAT_HELLO", 500, nonce=4, protocol_version=fl.PROTOCOL_VERSION))
+    assert not fw.session_open and fw.counters["rx_replayed"] == 1  # not newer than 500
+    fw.rx(signed("RAT_HELLO", 501, nonce=4, protocol_version=fl.PROTOCOL_VERSION))
+    assert fw.session_open
+
+
+def test_foreign_ids_and_error_frames_are_ignored() -> None:
+    fw = fresh()
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    fw.tx()
+    before = fw.counters
+    # another firmware's cluster state, the SITL's truth, an extended id, a low id
+    junk = (records("RAT_CLUSTER_STATE", sender="FIRMWARE", cluster_id=3)
+            + records("RAT_SITL_TRUTH", sender="SITL", cluster_id=3)
+            + record(EXTENDED | 0x101, b"\1" * 8) + record(0x7F, b"\0"))  # fmt: skip
+    fw.rx(junk)
+    after = fw.counters
+    assert after["rx_foreign"] - before["rx_foreign"] == 7 + 7 + 1 + 1
+    # error frames and remote frames: ignored, nothing else moves
+    fw.rx(record(ERROR | 0x101, b"\xff" * 8) + record((1 << 29) | 0x100, b""))
+    end = fw.counters
+    assert end["rx_ignored"] - after["rx_ignored"] == 2
+    assert {k: v for k, v in end.items() if k != "rx_ignored"} == {
+        k: v for k, v in after.items() if k != "rx_ignored"}  # fmt: skip
+    assert fw.state == fl.STATE_ARMED and fw.tx() == b""
+    # none of it fed the watchdog: only the host's frames do
+    for _ in range(15):  # the default watchdog: 15 frames
+        fw.rx(junk)
+        fw.step(SAMPLE)
+    assert fw.state == fl.STATE_DISARMED and fw.counters["watchdog_trips"] == 1
+
+
+def test_out_of_order_segment_drops_the_message() -> None:
+    fw = fresh()
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    segs = [record(i, d) for i, d in encode("RAT_ACTION", cluster_id=1, action=[0.1] * 8)]
+    assert len(segs) == 5
+    errors = fw.counters["rx_errors"]
+    assert fw.rx(segs[0] + segs[2] + segs[1] + segs[3] + segs[4]) == 0
+    assert fw.counters["actions"] == 0 and fw.counters["rx_errors"] > errors
+    # a segment repeated (a retransmission): dropped too
+    assert fw.rx(segs[0] + segs[1] + segs[1] + segs[2] + segs[3] + segs[4]) == 0
+    assert fw.counters["actions"] == 0
+    # in order, split across rx calls at odd byte counts: taken
+    data = b"".join(segs)
+    assert fw.rx(data[:20]) + fw.rx(data[20:47]) + fw.rx(data[47:]) == 1
+    assert fw.counters["actions"] == 1
+
+
+def test_partial_message_times_out() -> None:
+    fw = fresh()
+    segs = [record(i, d) for i, d in encode("RAT_ACTION", cluster_id=1, action=[0.1] * 8)]
+    fw.rx(b"".join(segs[:3]))
+    fw.step(SAMPLE)
+    assert fw.counters["rx_timeouts"] == 0
+    fw.step(SAMPLE)
+    assert fw.counters["rx_timeouts"] == 1
+    fw.rx(b"".join(segs[3:]))  # the rest, too late: orphans
+    assert fw.counters["actions"] == 0
+
+
+def test_short_segment_is_an_error() -> None:
+    fw = fresh()
+    (frame_id, data), = encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION)
+    assert fw.rx(record(frame_id, data[:3])) == 0
+    assert not fw.session_open and fw.counters["rx_errors"] == 1
+
+
+def test_heartbeats_keep_the_watchdog_fed() -> None:
+    fw = fresh(watchdog_ticks=15)
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    for _ in range(60):
+        fw.rx(records("RAT_HEARTBEAT", node=1))
+        fw.step(SAMPLE)
+    assert fw.state == fl.STATE_ARMED
+    for _ in range(15):
+        fw.step(SAMPLE)
+    assert fw.state == fl.STATE_DISARMED and fw.counters["watchdog_trips"] == 1
+    texts = [text(f) for f in of(decode(fw.tx()), "RAT_STATUSTEXT")]
+    assert any(t.startswith("watchdog: no host frame for 15 ticks") for t in texts)
