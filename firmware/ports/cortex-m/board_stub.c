@@ -32,6 +32,15 @@ RATFW_WEAK void board_uart_kick_tx(void)
 {
 }
 
+RATFW_WEAK int board_link_can(void)
+{
+    return 0;
+}
+
+RATFW_WEAK void board_can_kick_tx(void)
+{
+}
+
 RATFW_WEAK int board_load_signing_key(uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp)
 {
     (void)key;

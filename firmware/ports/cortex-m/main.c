@@ -1,6 +1,7 @@
 /*
- * main.c - Cortex-M port of the firmware core: UART rings, the frame hook and the main loop
- * (ratfw_port.h).  Static memory only: the firmware state, the two rings.
+ * main.c - Cortex-M port of the firmware core: UART (or CAN) rings, the frame hook and the main
+ * loop (ratfw_port.h).  Static memory only: the firmware state, the two rings.  With the host
+ * link on CAN the rings carry 13-byte frame records (docs/can.md) instead of UART bytes.
  */
 #include <string.h>
 
@@ -15,6 +16,7 @@ static ratfw_port_ring_t g_tx = {0u, 0u, g_tx_buf, RATFW_PORT_TX_RING - 1u};
 static volatile uint32_t g_frames_due; /* incremented by the timer interrupt */
 static ratfw_port_stats_t g_stats;
 static uint32_t g_frames_done; /* frames the main loop has run (or dropped) */
+static uint8_t g_can;          /* 1: the host link is CAN (board_link_can) */
 
 typedef char ratfw_port_rx_pow2[(RATFW_PORT_RX_RING & (RATFW_PORT_RX_RING - 1u)) == 0u ? 1 : -1];
 typedef char ratfw_port_tx_pow2[(RATFW_PORT_TX_RING & (RATFW_PORT_TX_RING - 1u)) == 0u ? 1 : -1];
@@ -36,6 +38,42 @@ int ratfw_port_uart_tx_isr(uint8_t *byte)
 void ratfw_port_timer_isr(void)
 {
     g_frames_due++;
+}
+
+void ratfw_port_can_rx_isr(uint32_t id, uint8_t dlc, const uint8_t *data)
+{
+    uint8_t i;
+    if (g_rx.mask + 1u - ratfw_ring_used(&g_rx) < RATFW_CAN_RECORD_LEN) {
+        g_stats.rx_overflow++; /* the whole record or nothing: the core stays in step */
+        return;
+    }
+    if (dlc > 8u) {
+        dlc = 8u;
+    }
+    for (i = 0u; i < 4u; ++i) {
+        (void)ratfw_ring_put(&g_rx, (uint8_t)(id >> (8u * i)));
+    }
+    (void)ratfw_ring_put(&g_rx, dlc);
+    for (i = 0u; i < 8u; ++i) {
+        (void)ratfw_ring_put(&g_rx, i < dlc ? data[i] : 0u);
+    }
+}
+
+int ratfw_port_can_tx_isr(uint32_t *id, uint8_t *dlc, uint8_t data[8])
+{
+    uint8_t rec[RATFW_CAN_RECORD_LEN];
+    uint32_t i;
+    if (ratfw_ring_used(&g_tx) < RATFW_CAN_RECORD_LEN) {
+        return 0; /* the main loop is still moving the rest of the record in */
+    }
+    for (i = 0u; i < RATFW_CAN_RECORD_LEN; ++i) {
+        (void)ratfw_ring_get(&g_tx, &rec[i]);
+    }
+    *id = (uint32_t)rec[0] | ((uint32_t)rec[1] << 8) | ((uint32_t)rec[2] << 16) |
+          ((uint32_t)rec[3] << 24);
+    *dlc = rec[4];
+    memcpy(data, &rec[5], 8u);
+    return 1;
 }
 
 /* ---- main loop ----------------------------------------------------------------------------- */
@@ -71,7 +109,11 @@ static void pump_tx(void)
         (void)ratfw_ring_put(&g_tx, chunk[i]); /* fits: space was checked */
     }
     if (n > 0u) {
-        board_uart_kick_tx();
+        if (g_can) {
+            board_can_kick_tx();
+        } else {
+            board_uart_kick_tx();
+        }
     }
 }
 
@@ -101,7 +143,8 @@ void ratfw_port_run(void)
     board_init();
     ratfw_config_default(&cfg);
     cfg.robot_id = board_robot_id();
-    (void)ratfw_init(&g_fw, &cfg);
+    g_can = (uint8_t)(board_link_can() ? 1u : 0u);
+    (void)ratfw_init_link(&g_fw, &cfg, g_can ? &ratfw_link_can : &ratfw_link_mavlink);
     {
         uint8_t key[RATFW_KEY_LEN];
         uint64_t ts = 0u;

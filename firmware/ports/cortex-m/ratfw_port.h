@@ -6,6 +6,9 @@
  *
  *   UART RX interrupt  -> ratfw_port_uart_rx_isr(byte)        (bytes into the RX ring)
  *   UART TX interrupt  -> ratfw_port_uart_tx_isr(&byte)       (next byte of the TX ring)
+ * or, with the host link on a CAN peripheral (board_link_can() returns 1; docs/can.md):
+ *   CAN RX interrupt   -> ratfw_port_can_rx_isr(id, dlc, data)  (a frame record into the ring)
+ *   CAN TX interrupt   -> ratfw_port_can_tx_isr(&id, &dlc, data) (next frame to a mailbox)
  *   60 Hz timer        -> ratfw_port_timer_isr()              (one servo frame is due)
  *   main loop (main.c) -> RX ring -> ratfw_rx(); per frame: board_read_sample() ->
  *                         ratfw_step() -> board_write_pulses(); ratfw_tx_pop() -> TX ring
@@ -37,7 +40,7 @@ typedef struct ratfw_port_ring {
 } ratfw_port_ring_t;
 
 typedef struct ratfw_port_stats {
-    uint32_t rx_overflow;  /**< bytes lost: RX ring full */
+    uint32_t rx_overflow;  /**< bytes (UART) or frames (CAN) lost: RX ring full */
     uint32_t frames;       /**< frames run */
     uint32_t frames_late;  /**< frames the main loop ran late (more than one due at once) */
     uint32_t no_sample;    /**< frames without a sensor sample (fed to the core as invalid) */
@@ -48,6 +51,13 @@ void ratfw_port_uart_rx_isr(uint8_t byte);
 /** Returns 1 and the next byte to send, or 0 when the TX ring is empty (disable the TX IRQ). */
 int ratfw_port_uart_tx_isr(uint8_t *byte);
 void ratfw_port_timer_isr(void);
+/** A received CAN frame: id as the frame record has it (11-bit or 29-bit identifier, bit 31
+ *  extended, bit 30 error frame, bit 29 remote frame; ratfw_link_can.h), dlc 0..8, data[dlc].
+ *  The whole record goes into the RX ring, or none of it (counted in rx_overflow). */
+void ratfw_port_can_rx_isr(uint32_t id, uint8_t dlc, const uint8_t *data);
+/** Returns 1 and the next frame to send (id as above, dlc, data[8]), or 0 when no whole frame
+ *  waits (disable the TX-mailbox-empty IRQ; board_can_kick_tx re-enables it). */
+int ratfw_port_can_tx_isr(uint32_t *id, uint8_t *dlc, uint8_t data[8]);
 
 /* ---- supplied by the board (weak empty defaults in board_stub.c) ------------------------- */
 /** Clocks, UART at the link's baud rate, the 60 Hz frame timer, PWM outputs off. */
@@ -60,7 +70,12 @@ int board_read_sample(ratfw_sensor_sample_t *s);
 void board_write_pulses(const uint16_t pulse_us[RATFW_N_SERVOS]);
 /** New bytes are in the TX ring: enable the UART's TX-empty interrupt. */
 void board_uart_kick_tx(void);
-/** The MAVLink signing key and the newest signing timestamp seen, from flash (boot); 0 if the
+/** 1 if the host link is the board's CAN peripheral (the core then uses ratfw_link_can:
+ *  frame records in the rings instead of UART bytes), 0 for the UART (the default). */
+int board_link_can(void);
+/** New frames are in the TX ring: enable the CAN TX-mailbox-empty interrupt. */
+void board_can_kick_tx(void);
+/** The MAVLink signing key (on CAN: the RAT_AUTH key and counter) and the newest signing timestamp seen, from flash (boot); 0 if the
  *  robot was never paired. Keep the key where a debugger cannot read it on a production board
  *  (read-out protection); erasing it (physical access) is how a robot is unpaired without the
  *  key. */
