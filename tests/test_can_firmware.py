@@ -364,3 +364,40 @@ def test_heartbeats_keep_the_watchdog_fed() -> None:
     assert fw.state == fl.STATE_DISARMED and fw.counters["watchdog_trips"] == 1
     texts = [text(f) for f in of(decode(fw.tx()), "RAT_STATUSTEXT")]
     assert any(t.startswith("watchdog: no host frame for 15 ticks") for t in texts)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_random_records_keep_the_firmware_sane(seed: int) -> None:
+    """Random frames (mostly host identifiers, any DLC, good and broken segments) and ticks:
+    every frame the firmware sends decodes with the DBC and the servo pulses stay zero or
+    within the servo's limits; afterwards a good hello still opens a session."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    fw = fresh()
+    key_pairs = [encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION),
+                 encode("RAT_COMMAND", command=fl.CMD_ARM),
+                 encode("RAT_ACTION", cluster_id=1, action=[0.3] * 8)]  # fmt: skip
+    cal = fl.servo_cal()
+    for i in range(3000):
+        r = rng.random()
+        if r < 0.3:  # a valid message's segments, sometimes cut or shuffled
+            segs = list(key_pairs[int(rng.integers(len(key_pairs)))])
+            if rng.random() < 0.3:
+                rng.shuffle(segs)
+            data = b"".join(record(f, d) for f, d in segs[: int(rng.integers(1, len(segs) + 1))])
+        else:
+            frame_id = int(rng.choice([rng.integers(0x100, 0x180), rng.integers(0, 1 << 32)]))
+            dlc = int(rng.integers(0, 10))
+            data = struct.pack("<IB", frame_id, dlc) + rng.bytes(8)
+        fw.rx(data)
+        if i % 7 == 0:
+            _, out = fw.step(SAMPLE)
+            on = out.pulse_us[out.pulse_us > 0]
+            assert ((on >= cal.min_us) & (on <= cal.max_us)).all()
+        decode(fw.tx())  # every record sent is a DBC message of the firmware, DLC exact
+    fw.step(SAMPLE)
+    fw.step(SAMPLE)  # any partial message has timed out
+    fw.tx()
+    fw.rx(records("RAT_HELLO", nonce=77, protocol_version=fl.PROTOCOL_VERSION))
+    assert of(decode(fw.tx()), "RAT_INFO")[0]["session_nonce"] == 77
