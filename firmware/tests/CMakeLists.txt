@@ -30,6 +30,13 @@ target_compile_options(fuzz_rx PRIVATE ${RATFW_TEST_WARNINGS})
 add_test(NAME fuzz_rx_short COMMAND fuzz_rx ${RATFW_FUZZ_ITERATIONS} 1)
 add_test(NAME fuzz_rx_short_seed2 COMMAND fuzz_rx ${RATFW_FUZZ_ITERATIONS} 2)
 
+# Seeded random frame records into the CAN transport (ratfw_link_can.c).
+add_executable(fuzz_can fuzz_can.c)
+target_link_libraries(fuzz_can PRIVATE ratfw_core)
+target_compile_options(fuzz_can PRIVATE ${RATFW_TEST_WARNINGS})
+add_test(NAME fuzz_can_short COMMAND fuzz_can ${RATFW_FUZZ_ITERATIONS} 1)
+add_test(NAME fuzz_can_short_seed2 COMMAND fuzz_can ${RATFW_FUZZ_ITERATIONS} 2)
+
 if(RATFW_LIBFUZZER)
   if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
     message(FATAL_ERROR "RATFW_LIBFUZZER needs clang (use the host-fuzz preset)")
