@@ -38,3 +38,20 @@ def test_a_mirror_missing_its_last_field_is_caught(monkeypatch: pytest.MonkeyPat
     problems = fl.abi_mismatches(fl.load())
     assert any("bytes in C" in p for p in problems)
     assert any("Counters layout differs" in p and "fields" in p for p in problems), problems
+
+
+def test_link_choice_matches_the_c_enum() -> None:
+    """firmware_lib.LINKS are enum ratfw_host_link's values: each is a transport the library
+    switches to (the CAN one sends 13-byte records, firmware_lib.CAN_RECORD_LEN), any other
+    value is refused."""
+    lib = fl.load()
+    for name, which in fl.LINKS.items():
+        fw = fl.Firmware()
+        assert lib.ratfw_host_set_link(fw._fw, which) == fl.RESULT_ACCEPTED, name
+        fw.step()  # the first frame sends a heartbeat and a status
+        sent = fw.tx()
+        if name == "can":
+            assert sent and len(sent) % fl.CAN_RECORD_LEN == 0
+        else:
+            assert sent[:1] == b"\xfd"  # a MAVLink 2 frame
+    assert lib.ratfw_host_set_link(fw._fw, max(fl.LINKS.values()) + 1) == fl.RESULT_INVALID
