@@ -15,6 +15,13 @@ ratfw_test(test_fw)
 ratfw_test(test_link)
 ratfw_test(test_imu_calib)
 
+# The core without a transport: a recording ops table of the test is its link.
+add_executable(test_nolink test_nolink.c)
+target_link_libraries(test_nolink PRIVATE ratfw_core_nolink)
+target_include_directories(test_nolink PRIVATE "${PROJECT_SOURCE_DIR}/core/src")
+target_compile_options(test_nolink PRIVATE ${RATFW_TEST_WARNINGS})
+add_test(NAME test_nolink COMMAND test_nolink)
+
 # Seeded mutation fuzzer: a short run in ctest, a long run with
 #   <build>/tests/fuzz_rx 1000000 <seed>
 add_executable(fuzz_rx fuzz_rx.c)
@@ -22,6 +29,13 @@ target_link_libraries(fuzz_rx PRIVATE ratfw_core)
 target_compile_options(fuzz_rx PRIVATE ${RATFW_TEST_WARNINGS})
 add_test(NAME fuzz_rx_short COMMAND fuzz_rx ${RATFW_FUZZ_ITERATIONS} 1)
 add_test(NAME fuzz_rx_short_seed2 COMMAND fuzz_rx ${RATFW_FUZZ_ITERATIONS} 2)
+
+# Seeded random frame records into the CAN transport (ratfw_link_can.c).
+add_executable(fuzz_can fuzz_can.c)
+target_link_libraries(fuzz_can PRIVATE ratfw_core)
+target_compile_options(fuzz_can PRIVATE ${RATFW_TEST_WARNINGS})
+add_test(NAME fuzz_can_short COMMAND fuzz_can ${RATFW_FUZZ_ITERATIONS} 1)
+add_test(NAME fuzz_can_short_seed2 COMMAND fuzz_can ${RATFW_FUZZ_ITERATIONS} 2)
 
 if(RATFW_LIBFUZZER)
   if(NOT CMAKE_C_COMPILER_ID MATCHES "Clang")
