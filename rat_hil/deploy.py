@@ -167,6 +167,8 @@ def port_error(port: str, exc: BaseException) -> DeployError:
     cause = exc.__cause__ or exc
     code = getattr(cause, "errno", None)
     text = f"{exc} {cause}"
+    if "no such CAN interface" in text:  # (socketcan://: no device file to list)
+        return DeployError(EXIT_PORT, str(exc), "port missing")
     if code == errno.ENOENT or "No such file" in text or "no such port" in text:
         devices = serial_devices()
         found = (

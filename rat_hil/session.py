@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from rat_hil.config import N_SERVOS
-from rat_hil.link.transport import Transport
+from rat_hil.link.transport import Transport, codec_for
 from rat_hil.robot.base import Robot, RobotInfo
 
 # ---- exit codes (docs/deploy.md, `rat-hil deploy --help`) --------------------------------
@@ -118,6 +118,9 @@ class TimedTransport(Transport):
     @property
     def is_open(self) -> bool:
         return self.inner.is_open
+
+    def default_codec(self) -> Any:
+        return codec_for(self.inner)  # what the wrapped transport carries
 
 
 class _ObservedRobot(Robot):

@@ -294,15 +294,24 @@ def test_missing_port(capsys: pytest.CaptureFixture[str]) -> None:
     assert "/dev/ttyUSB*" in err or "serial devices present" in err
 
 
-@pytest.mark.parametrize("port", ["slcan:///dev/ttyACM0", "socketcan://can0", "can://0"])
 def test_a_transport_that_does_not_exist_is_a_usage_error(
-    capsys: pytest.CaptureFixture[str], port: str
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    rc, report, err = in_process(capsys, "--gait", "--port", "can://0")
+    assert rc == 2 and report["termination"] == "usage", err
+    assert "serial://" in err and "slcan://" in err  # it lists what is supported
+
+
+@pytest.mark.parametrize(("port", "words"), [
+    ("slcan:///dev/ttyACM_rat_hil_missing", "no such port 'slcan:///dev/ttyACM_rat_hil_missing'"),
+    ("socketcan://rat_missing0", "no such CAN interface 'rat_missing0'"),
+])  # fmt: skip
+def test_missing_can_adapter_or_interface(
+    capsys: pytest.CaptureFixture[str], port: str, words: str
 ) -> None:
     rc, report, err = in_process(capsys, "--gait", "--port", port)
-    assert rc == 2 and report["termination"] == "usage", err
-    assert "serial://" in err  # it lists what is supported
-    if port.startswith(("slcan", "socketcan")):
-        assert "CAN transport not available yet" in err
+    assert rc == 3 and report["termination"] == "port missing", err
+    assert words in err
 
 
 def test_permission_denied(shared_sitl: SitlProcess, deploy_procs: list[DeployProcess]) -> None:

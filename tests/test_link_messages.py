@@ -162,17 +162,20 @@ def test_port_strings_pick_their_transport() -> None:
     assert isinstance(loop, SerialTransport) and loop.port == "loop://"
 
 
-@pytest.mark.parametrize("port", ["slcan:///dev/ttyACM0", "socketcan://can0"])
-def test_can_urls_are_reserved_with_a_clear_error(port: str) -> None:
-    assert BACKENDS[port.split("://")[0]] is None
-    with pytest.raises(LinkError, match=r"CAN transport not available yet.*supported: serial://"):
-        transport_for(port)
-    with pytest.raises(LinkError, match="CAN transport not available yet"):
-        LinkRobot(port)  # the same table: the robot never guesses
+@pytest.mark.parametrize("port", ["slcan:///dev/ttyACM_rat_missing", "socketcan://rat_missing0"])
+def test_can_urls_pick_the_can_transport(port: str) -> None:
+    from rat_hil.link.can_transport import CanTransport
+
+    assert BACKENDS[port.split("://")[0]][1] == "CanTransport"
+    assert isinstance(transport_for(port), CanTransport)
+    robot = LinkRobot(port)  # the same table: the robot never guesses
+    assert isinstance(robot.transport, CanTransport) and robot.codec.name == "can"
+    with pytest.raises(LinkClosed, match="no such"):
+        robot.connect()
 
 
 def test_unknown_scheme_lists_the_supported_ones() -> None:
-    with pytest.raises(LinkError, match=r"unknown transport 'can'.*serial://, loop://"):
+    with pytest.raises(LinkError, match=r"unknown transport 'can'.*serial://, loop://.*slcan://"):
         transport_for("can://0")
 
 

@@ -1,12 +1,13 @@
 """Byte transports of the link. The codec (codec.py) never sees which one carries its bytes.
 
 SerialTransport covers USB-serial adapters, the SITL's pseudo-terminal and pyserial URLs
-(loop://, socket://, rfc2217://). A CAN transport will implement the same four calls.
+(loop://, socket://, rfc2217://); CanTransport (can_transport.py) carries CAN frames as
+13-byte records over python-can (slcan://, socketcan://).
 
 A port string picks its transport (transport_for): a bare path is serial, a URL's scheme
-looks up BACKENDS (as python-can's interface names pick a bus class). slcan:// and
-socketcan:// are reserved for the CAN link (issue 13) and refused with a clear error until it
-exists.
+looks up BACKENDS (as python-can's interface names pick a bus class: module and class name,
+imported when used). The transport names the codec that reads what it carries
+(Transport.default_codec), so one table picks both.
 """
 
 from __future__ import annotations
@@ -14,7 +15,9 @@ from __future__ import annotations
 import abc
 import contextlib
 import errno
+import importlib
 import time
+from typing import Any
 
 from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout
 
@@ -49,6 +52,17 @@ class Transport(abc.ABC):
     @abc.abstractmethod
     def is_open(self) -> bool: ...
 
+    @classmethod
+    def from_port(cls, port: str, baud: int = DEFAULT_BAUD) -> Transport:
+        """The (not yet opened) transport of a port string of this backend."""
+        raise NotImplementedError(f"{cls.__name__} is not made from a port string")
+
+    def default_codec(self) -> Any:
+        """A new LinkCodec for what this transport carries (MAVLink bytes by default)."""
+        from rat_hil.link.codec import MavlinkCodec  # (codec.py does not import transport)
+
+        return MavlinkCodec()
+
 
 def _is_url(port: str) -> bool:
     return "://" in port
@@ -66,6 +80,10 @@ class SerialTransport(Transport):
         self.write_timeout_s = float(write_timeout_s)
         self.name = port
         self._ser = None  # serial.Serial once open
+
+    @classmethod
+    def from_port(cls, port: str, baud: int = DEFAULT_BAUD) -> SerialTransport:
+        return cls(port, baud)
 
     def open(self) -> None:
         import serial  # imported here: only the serial transport needs pyserial
@@ -164,19 +182,22 @@ class SerialTransport(Transport):
 #: --port help of every CLI that talks to a robot (one text, one table)
 PORT_HELP = (
     "serial device (/dev/ttyUSB0), the SITL's pty path, or a URL: serial://PATH, loop://, "
-    "socket://HOST:PORT, rfc2217://HOST:PORT (slcan://PATH and socketcan://IFACE are reserved "
-    "for the CAN link, not available yet)"
+    "socket://HOST:PORT, rfc2217://HOST:PORT; CAN: slcan://PATH[?bitrate=N] (a Lawicel "
+    "adapter or `rat-hil sitl --can`; 500000 bit/s by default), socketcan://IFACE"
 )
-#: URL scheme -> transport class, or None for a scheme reserved but not implemented yet.
-#: pyserial's own URL handlers are serial too (a socket or loopback carrying the same bytes).
-BACKENDS: dict[str, type[Transport] | None] = {
-    "serial": SerialTransport,  # serial:///dev/ttyUSB0, the same as the bare path
-    "loop": SerialTransport,
-    "socket": SerialTransport,
-    "rfc2217": SerialTransport,
-    "spy": SerialTransport,
-    "slcan": None,  # CAN over a Lawicel serial adapter (python-can's "slcan"): issue 13
-    "socketcan": None,  # Linux SocketCAN interface, e.g. socketcan://can0: issue 13
+_SERIAL = ("rat_hil.link.transport", "SerialTransport")
+_CAN = ("rat_hil.link.can_transport", "CanTransport")
+#: URL scheme -> (module, transport class), as python-can's BACKENDS: imported when used, so
+#: a serial link never imports python-can. pyserial's own URL handlers are serial too (a
+#: socket or loopback carrying the same bytes).
+BACKENDS: dict[str, tuple[str, str]] = {
+    "serial": _SERIAL,  # serial:///dev/ttyUSB0, the same as the bare path
+    "loop": _SERIAL,
+    "socket": _SERIAL,
+    "rfc2217": _SERIAL,
+    "spy": _SERIAL,
+    "slcan": _CAN,  # CAN over a Lawicel serial adapter (python-can's "slcan")
+    "socketcan": _CAN,  # Linux SocketCAN interface, e.g. socketcan://can0
 }
 #: schemes whose path goes to the transport without the scheme (serial:///dev/x -> /dev/x)
 _STRIP_SCHEME = {"serial"}
@@ -190,30 +211,33 @@ def split_port(port: str) -> tuple[str, str]:
     return scheme.lower(), rest
 
 
+def backend(scheme: str) -> type[Transport]:
+    """The transport class of a URL scheme (KeyError if none)."""
+    module, name = BACKENDS[scheme]
+    return getattr(importlib.import_module(module), name)
+
+
 def transport_for(port: str, baud: int = DEFAULT_BAUD) -> Transport:
     """The (not yet opened) transport a port string names; LinkError for a scheme that no
-    transport implements, listing the ones that exist."""
+    transport implements, listing the ones that exist, or a malformed port string."""
     scheme, rest = split_port(port)
     if scheme not in BACKENDS:
         raise LinkError(
             f"unknown transport {scheme!r} in port {port!r}: give a serial device or pty path "
             f"(/dev/ttyUSB0), or a URL with one of {supported_schemes()}"
         )
-    cls = BACKENDS[scheme]
-    if cls is None:
-        raise LinkError(
-            f"CAN transport not available yet: {port!r} ({scheme}://) is reserved for the CAN "
-            f"link, which this rat-hil does not implement; supported: {supported_schemes()} "
-            "or a bare serial path"
-        )
-    target = rest if scheme in _STRIP_SCHEME else port
-    if cls is SerialTransport:
-        return SerialTransport(target, baud)
-    return cls(target)  # type: ignore[call-arg]
+    return backend(scheme).from_port(rest if scheme in _STRIP_SCHEME else port, baud)
 
 
 def supported_schemes() -> str:
-    return ", ".join(f"{k}://" for k, v in BACKENDS.items() if v is not None)
+    return ", ".join(f"{k}://" for k in BACKENDS)
+
+
+def codec_for(transport: Any) -> Any:
+    """A new LinkCodec for what `transport` carries (its default_codec; MAVLink for a
+    transport-like object without one, e.g. a test double)."""
+    make = getattr(transport, "default_codec", None)
+    return make() if callable(make) else Transport.default_codec(transport)
 
 
 def open_transport(port: str, baud: int = DEFAULT_BAUD) -> Transport:

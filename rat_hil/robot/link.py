@@ -44,7 +44,7 @@ from rat_hil.cluster import (
 )
 from rat_hil.config import N_FEET, N_SERVOS, OBS_MODES
 from rat_hil.link import messages as lm
-from rat_hil.link.codec import LinkCodec, MavlinkCodec
+from rat_hil.link.codec import LinkCodec
 from rat_hil.link.errors import (
     FirmwareRefused,
     LinkClosed,
@@ -52,7 +52,7 @@ from rat_hil.link.errors import (
     LinkTimeout,
     VersionMismatch,
 )
-from rat_hil.link.transport import DEFAULT_BAUD, Transport, transport_for
+from rat_hil.link.transport import DEFAULT_BAUD, Transport, codec_for, transport_for
 from rat_hil.link.truth import SITL_COMPONENT_ID, TruthTracker, scene_of_text
 from rat_hil.protocol import (  # noqa: F401 - AUTO_*, STATE_NAMES: re-exported for callers
     AUTO_FALLEN,
@@ -162,7 +162,8 @@ class LinkRobot(Robot):
     """The firmware over (transport, codec); construction does no I/O, connect() does.
 
     transport: a Transport, or a port string that names one (transport_for: a device path,
-    a pty path, a pyserial URL; baud applies to serial). codec: MavlinkCodec() by default.
+    a pty path, a pyserial URL, a CAN URL; baud applies to serial). codec: the transport's
+    (Transport.default_codec: MavlinkCodec on serial) by default.
     `with LinkRobot(...) as robot:` connects on entry; otherwise call connect() (it returns
     the robot: `robot = LinkRobot(port).connect()`).
     """
@@ -204,7 +205,8 @@ class LinkRobot(Robot):
         self.arm_slew_us = int(arm_slew_us)
         self.soft_start_clusters = int(soft_start_clusters)
         self.on_text = on_text
-        self.codec: LinkCodec = codec if codec is not None else MavlinkCodec()
+        # the codec of what the transport carries (MAVLink bytes, CAN frame records)
+        self.codec: LinkCodec = codec if codec is not None else codec_for(transport)
         self.truth = TruthTracker()
         self.truth_missing = 0  # cluster states whose RAT_SITL_TRUTH did not come
         self.texts: deque[str] = deque(maxlen=50)  # firmware RAT_STATUSTEXT, newest last
