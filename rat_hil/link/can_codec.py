@@ -1,0 +1,341 @@
+"""CanCodec: the logical messages of the host link <-> CAN frame records, with cantools on
+the DBC (firmware/protocol/rat_hil.dbc, the CAN link's one schema; docs/can.md).
+
+Each logical message is the dialect message of the same fields (codec.MAVLINK_NAMES); on CAN
+that is the DBC messages whose attribute RatMessage names it, segment RatSegment k of
+RatSegments n, sent by one node (HOST, FIRMWARE, SITL: the DBC's senders, so the host's and
+the firmware's heartbeat, and the firmware's and the SITL's status text, are different
+identifiers). Array fields are the signals <field>_<i>, char[] fields their bytes.
+
+Receive: the segments of one sender's message arrive in order (one TX FIFO per node); a
+segment out of order drops the partial message (rx_errors), a partial message older than
+expire()'s age is dropped (expired), error frames and frames that are no segment the host
+receives (foreign identifiers, another host's frames) are counted and dropped.
+
+Signing (docs/can.md, "RAT_AUTH, exactly"): every host message is followed by RAT_AUTH
+(counter u32, mac u32 = the first 4 bytes, little-endian, of SHA-256(key || (id u16 LE ||
+data[8]) per segment || counter u32 LE)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rat_hil.link import messages as lm
+from rat_hil.link.can_record import RECORD_LEN, Frame, RecordBuffer, frame_of
+from rat_hil.link.codec import MAVLINK_NAMES, LinkCodec
+
+REPO = Path(__file__).resolve().parents[2]
+DBC_PATH = REPO / "firmware" / "protocol" / "rat_hil.dbc"
+#: the DBC's nodes (BU_) and what each end of the link receives
+HOST, FIRMWARE, SITL = "HOST", "FIRMWARE", "SITL"
+RECEIVES = {HOST: (FIRMWARE, SITL), FIRMWARE: (HOST,), SITL: (HOST,)}
+#: the DBC message (RatMessage) that authenticates the host message before it
+AUTH = "RAT_AUTH"
+
+_db_cache: dict[Path, Any] = {}
+
+
+def load_dbc(path: Path = DBC_PATH) -> Any:
+    """The cantools database of the DBC (loaded once per process)."""
+    import cantools
+
+    db = _db_cache.get(path)
+    if db is None:
+        db = _db_cache[path] = cantools.database.load_file(str(path))
+    return db
+
+
+def _attr(msg: Any, name: str) -> Any:
+    return msg.dbc.attributes[name].value
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One logical message as one sender's segments (cantools messages, in order)."""
+
+    cls: type
+    sender: str
+    segments: tuple[Any, ...]
+    #: field -> its signals (one for a scalar, n for an array / char[n]); str fields as bytes
+    signals: dict[str, tuple[str, ...]]
+    text_fields: frozenset[str]
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(int(m.frame_id) for m in self.segments)
+
+
+def layouts(db: Any | None = None) -> dict[tuple[type, str], Layout]:
+    """(logical class, sender) -> its Layout, for every DBC message of the host link."""
+    db = db or load_dbc()
+    by_name = {name: cls for cls, name in MAVLINK_NAMES.items()}
+    groups: dict[tuple[str, str], list[Any]] = {}
+    for m in db.messages:
+        groups.setdefault((_attr(m, "RatMessage"), m.senders[0]), []).append(m)
+    out: dict[tuple[type, str], Layout] = {}
+    for (name, sender), segs in groups.items():
+        cls = by_name.get(name)
+        if cls is None:
+            continue  # RAT_AUTH: not a logical message
+        segs.sort(key=lambda m: _attr(m, "RatSegment"))
+        if [_attr(m, "RatSegment") for m in segs] != list(range(_attr(segs[0], "RatSegments"))):
+            raise ValueError(f"DBC: {name} from {sender} has segments "
+                             f"{[_attr(m, 'RatSegment') for m in segs]}")  # fmt: skip
+        names = [s.name for m in segs for s in m.signals]
+        signals: dict[str, tuple[str, ...]] = {}
+        text = set()
+        for f in dataclasses.fields(cls):
+            if f.name in names:
+                signals[f.name] = (f.name,)
+                continue
+            elems = tuple(n for n in names if n.rsplit("_", 1)[0] == f.name
+                          and n.rsplit("_", 1)[1].isdigit())  # fmt: skip
+            if elems:
+                signals[f.name] = tuple(sorted(elems, key=lambda n: int(n.rsplit("_", 1)[1])))
+                if f.type == "str" or f.type is str:
+                    text.add(f.name)
+        out[(cls, sender)] = Layout(cls, sender, tuple(segs), signals, frozenset(text))
+    return out
+
+
+@dataclass
+class CanCodecStats:
+    """Counters of one CanCodec (the CAN analogue of codec.CodecStats)."""
+
+    frames: int = 0  # frame records received
+    messages: int = 0  # logical messages assembled
+    frames_out: int = 0
+    messages_out: int = 0
+    bytes_in: int = 0
+    bytes_out: int = 0
+    rx_errors: int = 0  # segments out of order, short frames, undecodable messages
+    expired: int = 0  # partial messages given up by expire()
+    error_frames: int = 0  # error frames the bus reported
+    foreign: int = 0  # identifiers outside the DBC, extended or remote frames
+    not_for_us: int = 0  # DBC frames this end does not receive (another host's, our echo)
+    auth_frames: int = 0  # RAT_AUTH frames seen (not ours to check: the firmware does)
+    by_type: dict[str, int] = field(default_factory=dict)
+    frames_out_by_type: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class _Partial:
+    layout: Layout
+    data: list[bytes]
+    since: float
+
+
+class CanCodec(LinkCodec):
+    """Logical messages <-> 13-byte frame records of the DBC, as one node (HOST by default;
+    the SITL encodes as SITL; a test's firmware end as FIRMWARE)."""
+
+    name = "can"
+    #: a partial message waits for at most this many bytes (the longest message's records)
+    max_frame_bytes = 0
+
+    def __init__(self, node: str = HOST, db: Any | None = None) -> None:
+        if node not in RECEIVES:
+            raise ValueError(f"node must be one of {sorted(RECEIVES)}, got {node!r}")
+        self.node = node
+        self.db = db or load_dbc()
+        all_layouts = layouts(self.db)
+        self._tx = {cls: lay for (cls, sender), lay in all_layouts.items() if sender == node}
+        self._rx: dict[int, tuple[Layout, int]] = {}
+        for lay in all_layouts.values():
+            if lay.sender in RECEIVES[node]:
+                for k, fid in enumerate(lay.ids):
+                    self._rx[fid] = (lay, k)
+        self._known = {int(m.frame_id) for m in self.db.messages}
+        auth = self.db.get_message_by_name(AUTH)
+        self._auth = auth
+        self._auth_id = int(auth.frame_id)
+        self.max_frame_bytes = RECORD_LEN * max(len(lay.segments) for lay in all_layouts.values())
+        self.stats = CanCodecStats()
+        self._buf = RecordBuffer()
+        self._partial: dict[str, _Partial] = {}  # per sender: one message at a time
+        self._key: bytes | None = None
+        self.counter = 0  # RAT_AUTH counter of the last signed message
+
+    # -- encode -----------------------------------------------------------------------------
+    def frames(self, msg: lm.Message) -> list[Frame]:
+        """The frames of one message (segments, then RAT_AUTH when signing)."""
+        lay = self._tx.get(type(msg))
+        if lay is None:
+            raise TypeError(f"{type(msg).__name__} is not a message that {self.node} sends on "
+                            "the CAN link")  # fmt: skip
+        values: dict[str, Any] = {}
+        for f, sigs in lay.signals.items():
+            v = getattr(msg, f)
+            if f in lay.text_fields:
+                raw = str(v).encode("ascii")[: len(sigs)].ljust(len(sigs), b"\0")
+                values.update(zip(sigs, raw, strict=True))
+            elif len(sigs) == 1 and sigs[0] == f:
+                values[f] = v
+            else:
+                if len(v) != len(sigs):
+                    raise ValueError(f"{type(msg).__name__}.{f}: {len(v)} values, the DBC has "
+                                     f"{len(sigs)}")  # fmt: skip
+                values.update(zip(sigs, v, strict=True))
+        out = []
+        for seg in lay.segments:
+            part = {s.name: values[s.name] for s in seg.signals}
+            out.append(Frame(int(seg.frame_id), bytes(seg.encode(part, strict=False))))
+        if self._key is not None:
+            out.append(self._auth_frame(out))
+        return out
+
+    def encode(self, msg: lm.Message) -> bytes:
+        frames = self.frames(msg)
+        data = b"".join(f.record() for f in frames)
+        s = self.stats
+        s.messages_out += 1
+        s.frames_out += len(frames)
+        s.bytes_out += len(data)
+        name = type(msg).__name__
+        s.frames_out_by_type[name] = s.frames_out_by_type.get(name, 0) + len(frames)
+        return data
+
+    # -- signing ----------------------------------------------------------------------------
+    @property
+    def signing(self) -> bool:
+        return self._key is not None
+
+    def setup_signing(self, key: bytes, link_id: int = 0, counter: int | None = None) -> None:
+        """Follow every message with RAT_AUTH from now on. counter: the last counter used with
+        this key (the next message carries counter + 1); default: a clock-based start
+        (auth_counter_now) above anything sent earlier from this host, unless this codec
+        already signed with a higher one."""
+        if len(key) != 32:
+            raise ValueError(f"a signing key has 32 bytes, not {len(key)}")
+        self._key = bytes(key)
+        start = auth_counter_now() if counter is None else int(counter)
+        self.counter = max(self.counter, start) & 0xFFFFFFFF
+
+    def _auth_frame(self, segments: list[Frame]) -> Frame:
+        assert self._key is not None
+        if self.counter >= 0xFFFFFFFF:
+            raise OverflowError("RAT_AUTH counter exhausted: pair the robot again (new key)")
+        self.counter += 1
+        mac = auth_mac(self._key, segments, self.counter)
+        data = self._auth.encode({"counter": self.counter, "mac": mac}, strict=False)
+        return Frame(self._auth_id, bytes(data))
+
+    # -- decode -----------------------------------------------------------------------------
+    def feed(self, data: bytes) -> list[lm.Message]:
+        self.stats.bytes_in += len(data)
+        out: list[lm.Message] = []
+        now = time.monotonic()
+        for record in self._buf.feed(data):
+            msg = self._frame(record, now)
+            if msg is not None:
+                out.append(msg)
+        return out
+
+    def _frame(self, record: bytes, now: float) -> lm.Message | None:
+        s = self.stats
+        s.frames += 1
+        try:
+            f = frame_of(record)
+        except ValueError:
+            s.rx_errors += 1
+            return None
+        if f.error:
+            s.error_frames += 1
+            return None
+        if f.extended or f.remote or f.can_id not in self._known:
+            s.foreign += 1
+            return None
+        if f.can_id == self._auth_id:
+            s.auth_frames += 1
+            return None
+        hit = self._rx.get(f.can_id)
+        if hit is None:
+            s.not_for_us += 1
+            return None
+        lay, k = hit
+        seg = lay.segments[k]
+        partial = self._partial.get(lay.sender)
+        if k == 0:
+            if partial is not None:  # the sender started another message: that one is lost
+                s.rx_errors += 1
+            partial = self._partial[lay.sender] = _Partial(lay, [], now)
+        elif partial is None or partial.layout is not lay or len(partial.data) != k:
+            if partial is not None:
+                del self._partial[lay.sender]
+            s.rx_errors += 1  # out of order: the partial message and this segment go
+            return None
+        if len(f.data) < seg.length:
+            del self._partial[lay.sender]
+            s.rx_errors += 1  # shorter than the segment: refused, as by the firmware
+            return None
+        partial.data.append(f.data)
+        if len(partial.data) < len(lay.segments):
+            return None
+        del self._partial[lay.sender]
+        return self._assemble(lay, partial.data)
+
+    def _assemble(self, lay: Layout, data: list[bytes]) -> lm.Message | None:
+        values: dict[str, Any] = {}
+        try:
+            for seg, d in zip(lay.segments, data, strict=True):
+                values.update(seg.decode(d[: seg.length], decode_choices=False))
+        except Exception:  # noqa: BLE001 - cantools raises several kinds for bad data
+            self.stats.rx_errors += 1
+            return None
+        fields: dict[str, Any] = {}
+        for f, sigs in lay.signals.items():
+            if f in lay.text_fields:
+                raw = bytes(int(values[n]) for n in sigs)
+                fields[f] = raw.split(b"\0", 1)[0].decode("ascii", "replace")
+            elif len(sigs) == 1 and sigs[0] == f:
+                fields[f] = values[f]
+            else:
+                fields[f] = tuple(values[n] for n in sigs)
+        if lay.cls is lm.StatusText:
+            fields["from_sitl"] = lay.sender == SITL
+        s = self.stats
+        s.messages += 1
+        name = lay.cls.__name__
+        s.by_type[name] = s.by_type.get(name, 0) + 1
+        return lay.cls(**fields)
+
+    def expire(self, max_age_s: float) -> list[lm.Message]:
+        now = time.monotonic()
+        for sender, p in list(self._partial.items()):
+            if now - p.since >= max_age_s:
+                del self._partial[sender]
+                self.stats.expired += 1
+                self.stats.rx_errors += 1
+        return []
+
+    def pending_segments(self) -> int:
+        return sum(len(p.data) for p in self._partial.values())
+
+
+def auth_mac(key: bytes, segments: list[Frame], counter: int) -> int:
+    """RAT_AUTH's mac of a message's segments (docs/can.md, "RAT_AUTH, exactly")."""
+    h = hashlib.sha256(key)
+    for f in segments:
+        h.update(struct.pack("<H", f.can_id) + f.data.ljust(8, b"\0"))
+    h.update(struct.pack("<I", counter & 0xFFFFFFFF))
+    return int.from_bytes(h.digest()[:4], "little")
+
+
+#: RAT_AUTH counters per second that auth_counter_now() allows for (docs/can.md)
+AUTH_COUNTER_HZ = 64
+#: auth_counter_now()'s epoch (2026-01-01 UTC): 2^32 / 64 Hz lasts 2.1 years from it
+AUTH_COUNTER_EPOCH = 1_767_225_600
+
+
+def auth_counter_now() -> int:
+    """A RAT_AUTH counter start above the one of any earlier run at up to AUTH_COUNTER_HZ
+    signed messages per second on average (a clock, as MAVLink's signing timestamp, in the
+    32 bits RAT_AUTH has)."""
+    return max(0, int((time.time() - AUTH_COUNTER_EPOCH) * AUTH_COUNTER_HZ)) & 0xFFFFFFFF
