@@ -41,6 +41,7 @@ import numpy as np
 
 from rat_hil import firmware_lib as fwlib
 from rat_hil.link.codec import Codec
+from rat_hil.link.messages import SitlTruth, StatusText
 from rat_hil.link.truth import (
     RAT_INFO_MSGID_BYTES,
     SITL_COMPONENT_ID,
@@ -297,6 +298,11 @@ class SitlOptions:
     #: table as JSON, loaded at start and written whenever RAT_CALIB_SET changes it;
     #: missing = the default table
     calibration_store: str | None = None
+    #: the firmware's CAN link, and a Lawicel (slcan) adapter on the pty instead of raw
+    #: bytes (rat_hil.sitl_can; the host: --port slcan://PATH)
+    can: bool = False
+    #: more nodes on the SITL's CAN bus, each an slcan adapter on its own pty linked here
+    can_nodes: tuple[str, ...] = ()
 
 
 Event = dict[str, Any]
@@ -361,6 +367,9 @@ class TwinBridge:
         os.set_blocking(self._wake_w, False)
         self.master: int | None = None
         self.slave: int | None = None
+        #: more ports of the robot's bus (the CAN SITL's --can-node ptys): read and pumped by
+        #: run() beside the host's pty; their records go to _feed_node
+        self.side_ports: list[Any] = []
         self.slave_path = ""
         self.link_path: Path | None = None
         #: a paced frame that starts later than this after its slot moves the schedule: the
@@ -383,6 +392,10 @@ class TwinBridge:
         """Whether the frames just fed came from the session's host (they fed the watchdog);
         a backend that cannot tell says yes."""
         return True
+
+    def _feed_node(self, records: bytes) -> int:
+        """Records from another node of the bus (side_ports) for the firmware."""
+        return 0
 
     def _frame(self) -> str:
         """One firmware frame; returns "wait", "idle" or "cluster"."""
@@ -439,6 +452,8 @@ class TwinBridge:
 
     def close(self) -> None:
         self._close_pty()
+        for side in self.side_ports:
+            side.close()
         if self.link_path is not None:
             try:
                 if self.link_path.is_symlink():
@@ -477,6 +492,12 @@ class TwinBridge:
     def _truth_frame(self, cluster_id: int, tick: int) -> bytes:
         """RAT_SITL_TRUTH of the twin now, for the cluster state (cluster_id, tick)."""
         fields = truth_fields(self.twin.trunk_position(), self._start, self.twin.end_mark_x)
+        bus = getattr(self, "can_bus", None)
+        if bus is not None:  # the CAN SITL: its frames through the DBC (cantools)
+            fields["position"] = tuple(fields["position"])
+            bus.sitl_message(SitlTruth(cluster_id=cluster_id, tick=tick, episode=self.episodes,
+                                       **fields))  # fmt: skip
+            return bus.take(0)
         return self.codec.pack("rat_sitl_truth", cluster_id=cluster_id, tick=tick,
                                episode=self.episodes, **fields)  # fmt: skip
 
@@ -494,6 +515,8 @@ class TwinBridge:
         data = self._firmware_out()
         if data:
             self._queue(data)
+        for side in self.side_ports:
+            side.pump()
         if self.master is None or not self._out:
             return
         try:
@@ -629,6 +652,7 @@ class TwinBridge:
                 break
             timeout = 0.0 if eager else max(0.0, next_frame - now)
             rlist = [self._wake_r] if self.master is None else [self._wake_r, self.master]
+            rlist += [p.master for p in self.side_ports if p.master is not None]
             wlist = [self.master] if self.master is not None and self._out else []
             readable, _, _ = select.select(rlist, wlist, [], timeout)
             if self._wake_r in readable:
@@ -646,6 +670,9 @@ class TwinBridge:
                 and fw_active(self._fw_state())
             ):
                 eager = True  # an action may have arrived: the waiting boundary can go on
+            for side in self.side_ports:
+                if side.master is not None and side.master in readable:
+                    self._feed_node(side.read())
             now = time.monotonic()
             if eager or now >= next_frame:
                 kind = self._frame()
@@ -682,6 +709,18 @@ class Sitl(TwinBridge):
         config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
         lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
         self.fw = fwlib.Firmware(lib_path=lib, **config)
+        self.can_bus: Any = None  # rat_hil.sitl_can.SitlCanBus with --can
+        if opt.can:
+            from rat_hil.sitl_can import NodePty, SitlCanBus
+
+            if not hasattr(self.fw, "set_link"):
+                raise ValueError("--can: this firmware library has no CAN link "
+                                 "(firmware/core/src/ratfw_link_can.c)")  # fmt: skip
+            self.fw.set_link("can")
+            self.can_bus = SitlCanBus()
+            self.side_ports = [NodePty(self.can_bus, link) for link in opt.can_nodes]
+        elif opt.can_nodes:
+            raise ValueError("--can-node needs --can (a node of the SITL's CAN bus)")
         self._load_key()
         self._load_calibration()
         self._state = self.fw.state
@@ -799,7 +838,18 @@ class Sitl(TwinBridge):
             self._new_episode(self.fw.sitl_take_reset())
 
     def _feed_host(self, data: bytes) -> int:
-        frames = self.fw.rx(data)
+        if self.can_bus is not None:  # the adapter's: answers to the host, frames to the bus
+            data = self.can_bus.from_node(0, data)
+        return self._feed_firmware(data)
+
+    def _feed_node(self, records: bytes) -> int:
+        frames = self._feed_firmware(records) if records else 0
+        if frames and self._from_session_host():
+            self._host_frame_at = (self.frames, time.monotonic())
+        return frames
+
+    def _feed_firmware(self, data: bytes) -> int:
+        frames = self.fw.rx(data) if data else 0
         self._store_key()  # RAT_SETUP_SIGNING may have set a key: the port stores it
         self._store_calibration()  # and RAT_CALIB_SET a servo's calibration
         if frames:
@@ -816,6 +866,13 @@ class Sitl(TwinBridge):
         """The firmware's pending frames; after a RAT_INFO (a host's handshake) the SITL's
         scene (rat_hil.link.truth.SCENE_TEXT_PREFIX), so the host knows it before arming."""
         data = self.fw.tx()
+        bus = self.can_bus
+        if bus is not None:  # records onto the bus; the host's adapter turns them into lines
+            if bus.from_firmware(data):
+                bus.sitl_message(StatusText(tick=self.fw.tick_count,
+                                            severity=self.codec.dialect.RAT_SEVERITY_INFO,
+                                            text=scene_text(self.opt.terrain), from_sitl=True))
+            return bus.take(0)
         # fw.tx() returns whole frames; the byte pre-filter spares a parse of every chunk
         if data and RAT_INFO_MSGID_BYTES in data and any(
             m.get_type() == "RAT_INFO" for m in Codec(dialect=self.codec.dialect).feed(data)

@@ -1,4 +1,5 @@
-"""`rat-hil sitl`: the firmware core against the twin, its serial side on a pseudo-terminal."""
+"""`rat-hil sitl`: the firmware core against the twin, its serial side on a pseudo-terminal
+(with --can: its CAN link, an slcan adapter on the pseudo-terminal)."""
 
 from __future__ import annotations
 
@@ -27,6 +28,20 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         "--realtime",
         action="store_true",
         help="pace every tick at the tick rate (default: lockstep, as fast as the host answers)",
+    )
+    parser.add_argument(
+        "--can",
+        action="store_true",
+        help="the firmware's CAN link: the pty is a Lawicel (slcan) adapter on the SITL's CAN "
+        "bus; the host uses --port slcan://PATH (docs/can.md)",
+    )
+    parser.add_argument(
+        "--can-node",
+        metavar="PATH",
+        action="append",
+        default=[],
+        help="with --can: one more slcan adapter on the same bus, its pty linked at PATH (a "
+        "second host, a foreign node, a bus reader); repeatable",
     )
     parser.add_argument(
         "--tick-hz",
@@ -208,6 +223,10 @@ def main(args: argparse.Namespace) -> int:
             mujoco_twin.check_tick_hz(args.tick_hz, args.terrain)
         except ValueError as exc:
             problem = f"--tick-hz {args.tick_hz:g}: {exc}"
+    for node in args.can_node:
+        problem = problem or link_problem(node).replace("--link", "--can-node")
+    if not problem and args.can_node and not args.can:
+        problem = "--can-node needs --can (it is a node of the SITL's CAN bus)"
     if not problem and args.miscalibrate is not None and args.servo_input != "pulse":
         problem = "--miscalibrate acts on the pulses: it needs --servo-input pulse"
     if problem:
@@ -221,9 +240,11 @@ def main(args: argparse.Namespace) -> int:
         reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
         key_file=args.key_file, miscalibrate=args.miscalibrate,
-        calibration_store=args.calibration_store,
+        calibration_store=args.calibration_store, can=args.can,
+        can_nodes=tuple(args.can_node),
     )  # fmt: skip
-    return serve(lambda emit: Sitl(options, on_event=emit), args, "sitl", "firmware")
+    what = "firmware (CAN link, slcan adapter)" if args.can else "firmware"
+    return serve(lambda emit: Sitl(options, on_event=emit), args, "sitl", what)
 
 
 def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argparse.Namespace,
