@@ -437,6 +437,12 @@ class TwinBridge:
         self.master = self.slave = None
         self._out.clear()
 
+    def _handle_requests(self) -> None:
+        """What other threads or signal handlers asked for (request_unplug, ...)."""
+        if self._unplug_requested:
+            self._unplug_requested = False
+            self.unplug()
+
     def request_unplug(self) -> None:
         """unplug() from a signal handler or another thread: done by the loop, race-free."""
         self._unplug_requested = True
@@ -658,9 +664,7 @@ class TwinBridge:
             if self._wake_r in readable:
                 with contextlib.suppress(BlockingIOError):
                     os.read(self._wake_r, 64)
-                if self._unplug_requested:
-                    self._unplug_requested = False
-                    self.unplug()
+                self._handle_requests()
                 continue
             if (
                 self.master is not None
@@ -724,6 +728,24 @@ class Sitl(TwinBridge):
         self._load_key()
         self._load_calibration()
         self._state = self.fw.state
+
+    # -- CAN bus faults (--can; SIGUSR2) ------------------------------------------------------
+    def request_bus_off(self) -> None:
+        """From a signal handler: a bus-off episode (sitl_can.BUS_OFF_S) at the next loop."""
+        self._bus_off_requested = True
+        self.stop_wake()
+
+    def _handle_requests(self) -> None:
+        super()._handle_requests()
+        if getattr(self, "_bus_off_requested", False):
+            self._bus_off_requested = False
+            bus = self.can_bus
+            if bus is None:
+                return
+            records = bus.start_bus_off()  # the error frames that drove it there
+            self.fw.rx(records)
+            self._event("bus_off", frame=self.frames, seconds=bus.bus_off_s,
+                        error_frames=len(records) // 13)  # fmt: skip
 
     def close(self) -> None:
         with contextlib.suppress(OSError, ValueError):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import time
 import tty
 from pathlib import Path
 
@@ -22,6 +23,11 @@ from rat_hil.link.slcan_adapter import SlcanAdapter
 
 #: bytes a node's output may hold before the oldest are dropped (a node that does not read)
 _NODE_BUFFER = 1 << 16
+#: a bus-off episode (SIGUSR2 to `rat-hil sitl --can`): error frames, then nothing crosses
+#: the bus for this long (a controller's recovery takes 128 x 11 recessive bits once the
+#: fault is gone; the fault, a short or a missing terminator, lasts this long)
+BUS_OFF_S = 1.0
+BUS_OFF_ERROR_FRAMES = 32  # transmit error counter +8 per error: 256 is bus off
 
 
 class SitlCanBus:
@@ -34,8 +40,22 @@ class SitlCanBus:
         self.codec = CanCodec(SITL)
         self._info_id = layouts()[(lm.Info, FIRMWARE)].ids[0]
         self._from_fw = RecordBuffer()
-        self.bus_off = False
+        self.bus_off_s = BUS_OFF_S
+        self._off_until = 0.0
+        self.bus_off_episodes = 0
         self.frames = 0  # frames that crossed the bus
+
+    @property
+    def bus_off(self) -> bool:
+        return time.monotonic() < self._off_until
+
+    def start_bus_off(self) -> bytes:
+        """Fault injection: error frames, then bus off for bus_off_s; returns the error
+        frames' records for the firmware (the nodes' adapters flag them: F)."""
+        records = b"".join(self.error_frame() for _ in range(BUS_OFF_ERROR_FRAMES))
+        self._off_until = time.monotonic() + self.bus_off_s
+        self.bus_off_episodes += 1
+        return records
 
     def add_node(self) -> int:
         self.adapters.append(SlcanAdapter(serial_number=f"RAT{len(self.adapters)}"))

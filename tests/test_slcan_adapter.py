@@ -192,3 +192,39 @@ def test_can_transport_over_the_adapter(pty_adapter: PtyAdapter) -> None:
     finally:
         t.close()
     t.close()  # idempotent
+
+
+def test_the_sitl_bus_reaches_every_node_and_the_firmware() -> None:
+    from rat_hil.link import messages as lm
+    from rat_hil.link.can_codec import FIRMWARE, CanCodec
+    from rat_hil.sitl_can import BUS_OFF_ERROR_FRAMES, SitlCanBus
+
+    bus = SitlCanBus(nodes=2)
+    for k in (0, 1):
+        bus.from_node(k, b"S6\rO\r")
+        assert bus.take(k) == b"\r\r"
+    to_fw = bus.from_node(1, b"t3FF1AA\r")  # a foreign node's frame: firmware and host see it
+    assert to_fw == Frame(0x3FF, b"\xaa").record()
+    assert bus.take(1) == b"z\r" and bus.take(0) == b"t3FF1AA\r"
+    info = lm.Info(nonce=1, firmware_version=2, robot_id=3, capabilities=4, calibration_hash=5,
+                   tick_hz=60.0, protocol_version=1, watchdog_ticks=15, servo_count=8,
+                   n_step=5, obs_mode=0, state=0)  # fmt: skip
+    fw = CanCodec(FIRMWARE)
+    assert bus.from_firmware(fw.encode(info))  # a handshake answer: the SITL adds its scene
+    assert not bus.from_firmware(fw.encode(lm.Heartbeat(tick=1, node=2)))
+    lines = bus.take(0)
+    assert lines == bus.take(1) and lines.count(b"\r") == 8  # Info's 7 segments + heartbeat
+    bus.sitl_message(lm.StatusText(tick=0, severity=6, text="sitl scene plane", from_sitl=True))
+    host = CanCodec()
+    text = bus.take(0)
+    recs = b"".join(
+        Frame(int(line[1:4], 16), bytes.fromhex(line[5 : 5 + 2 * int(line[4:5])].decode()))
+        .record() for line in text.split(b"\r") if line
+    )  # fmt: skip
+    assert host.feed(recs) == [lm.StatusText(tick=0, severity=6, text="sitl scene plane",
+                                             from_sitl=True)]  # fmt: skip
+    errors = bus.start_bus_off()
+    assert len(errors) == 13 * BUS_OFF_ERROR_FRAMES and bus.bus_off
+    bus.take(0)
+    assert bus.from_node(0, b"t1011AA\r") == b"" and bus.take(0) == b"z\r"  # nothing crosses
+    assert not bus.from_firmware(fw.encode(info)) and bus.take(0) == b""

@@ -277,6 +277,8 @@ def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argpars
     signal.signal(signal.SIGTERM, lambda *_: bridge.stop())
     signal.signal(signal.SIGINT, lambda *_: bridge.stop())
     signal.signal(signal.SIGUSR1, lambda *_: bridge.request_unplug())
+    if getattr(bridge, "can_bus", None) is not None:  # a bus-off episode (docs/can.md)
+        signal.signal(signal.SIGUSR2, lambda *_: bridge.request_bus_off())
     try:
         try:
             path = bridge.open_pty(args.link)

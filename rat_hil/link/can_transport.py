@@ -83,6 +83,7 @@ class CanTransport(Transport):
         self.frames_in = 0
         self.frames_out = 0
         self.error_frames = 0  # error frames the bus reported
+        self.error_frames_refused = 0  # error-frame records given to write(): not sendable
 
     @classmethod
     def from_port(cls, port: str, baud: int = 0) -> CanTransport:
@@ -199,6 +200,9 @@ class CanTransport(Transport):
         bus = self._require()
         for record in self._out.feed(data):
             f = frame_of(record)
+            if f.error:  # only a controller signals one (python-can would send a data frame)
+                self.error_frames_refused += 1
+                continue
             msg = can.Message(arbitration_id=f.can_id, is_extended_id=f.extended,
                               is_remote_frame=f.remote, is_error_frame=f.error,
                               dlc=f.length, data=None if f.remote else f.data)  # fmt: skip
