@@ -169,3 +169,27 @@ def test_signing_appends_rat_auth_with_the_specified_mac() -> None:
     assert fw.stats.auth_frames == 1
     host.setup_signing(key, counter=5)  # never goes back
     assert struct.unpack("<II", frame_of(_records(host.encode(msg))[-1]).data)[0] == 1003
+
+
+def test_auth_counters_never_repeat_across_codecs(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from rat_hil.link import keys
+
+    monkeypatch.setenv(keys.DATA_DIR_ENV, str(tmp_path))
+    monkeypatch.setattr(keys, "AUTH_COUNTER_BLOCK", 4)
+    key = bytes(range(1, 33))
+    msg = lm.Heartbeat(tick=1, node=1)
+
+    def counters(codec: CanCodec, n: int) -> list[int]:
+        return [struct.unpack("<I", frame_of(_records(codec.encode(msg))[-1]).data[:4])[0]
+                for _ in range(n)]  # fmt: skip
+
+    a = CanCodec()
+    a.setup_signing(key)
+    first = counters(a, 10)  # crosses two reservations
+    assert first == list(range(first[0], first[0] + 10))
+    b = CanCodec()  # another run of the host with the same key
+    b.setup_signing(key)
+    assert counters(b, 1)[0] > first[-1]
+    other = CanCodec()  # another key: its own counter
+    other.setup_signing(bytes(32))
+    assert counters(other, 1) == [1]

@@ -162,6 +162,7 @@ class CanCodec(LinkCodec):
         self._partial: dict[str, _Partial] = {}  # per sender: one message at a time
         self._key: bytes | None = None
         self.counter = 0  # RAT_AUTH counter of the last signed message
+        self._limit: int | None = None  # end of the reserved counters (None: caller's)
 
     # -- encode -----------------------------------------------------------------------------
     def frames(self, msg: lm.Message) -> list[Frame]:
@@ -209,19 +210,29 @@ class CanCodec(LinkCodec):
 
     def setup_signing(self, key: bytes, link_id: int = 0, counter: int | None = None) -> None:
         """Follow every message with RAT_AUTH from now on. counter: the last counter used with
-        this key (the next message carries counter + 1); default: a clock-based start
-        (auth_counter_now) above anything sent earlier from this host, unless this codec
-        already signed with a higher one."""
-        if len(key) != 32:
-            raise ValueError(f"a signing key has 32 bytes, not {len(key)}")
+        this key (the next message carries counter + 1); default: above every counter this
+        host used with the key (rat_hil.link.keys.reserve_auth_counters, blocks persisted in
+        the data directory). Never goes back below a counter this codec signed with."""
+        from rat_hil.link import keys
+
+        if len(key) != keys.KEY_LEN:
+            raise ValueError(f"a signing key has {keys.KEY_LEN} bytes, not {len(key)}")
         self._key = bytes(key)
-        start = auth_counter_now() if counter is None else int(counter)
+        if counter is None:
+            first, self._limit = keys.reserve_auth_counters(self._key, self.counter + 1)
+            start = first - 1
+        else:
+            start, self._limit = int(counter), None
         self.counter = max(self.counter, start) & 0xFFFFFFFF
 
     def _auth_frame(self, segments: list[Frame]) -> Frame:
         assert self._key is not None
-        if self.counter >= 0xFFFFFFFF:
+        if self.counter >= 0xFFFFFFFE:
             raise OverflowError("RAT_AUTH counter exhausted: pair the robot again (new key)")
+        if self._limit is not None and self.counter + 1 >= self._limit:
+            from rat_hil.link import keys
+
+            _, self._limit = keys.reserve_auth_counters(self._key, self.counter + 1)
         self.counter += 1
         mac = auth_mac(self._key, segments, self.counter)
         data = self._auth.encode({"counter": self.counter, "mac": mac}, strict=False)
@@ -326,16 +337,3 @@ def auth_mac(key: bytes, segments: list[Frame], counter: int) -> int:
         h.update(struct.pack("<H", f.can_id) + f.data.ljust(8, b"\0"))
     h.update(struct.pack("<I", counter & 0xFFFFFFFF))
     return int.from_bytes(h.digest()[:4], "little")
-
-
-#: RAT_AUTH counters per second that auth_counter_now() allows for (docs/can.md)
-AUTH_COUNTER_HZ = 64
-#: auth_counter_now()'s epoch (2026-01-01 UTC): 2^32 / 64 Hz lasts 2.1 years from it
-AUTH_COUNTER_EPOCH = 1_767_225_600
-
-
-def auth_counter_now() -> int:
-    """A RAT_AUTH counter start above the one of any earlier run at up to AUTH_COUNTER_HZ
-    signed messages per second on average (a clock, as MAVLink's signing timestamp, in the
-    32 bits RAT_AUTH has)."""
-    return max(0, int((time.time() - AUTH_COUNTER_EPOCH) * AUTH_COUNTER_HZ)) & 0xFFFFFFFF

@@ -71,3 +71,33 @@ def new_key() -> bytes:
 def signing_timestamp_now() -> int:
     """The MAVLink signing timestamp of this moment (10 us units since 2015)."""
     return int((time.time() - _EPOCH_2015) * 100_000)
+
+
+#: RAT_AUTH counters reserved per write of the counter file (docs/can.md)
+AUTH_COUNTER_BLOCK = 1024
+
+
+def auth_counter_path(key: bytes) -> Path:
+    """Where this host keeps the CAN link's RAT_AUTH counter of a key (named by a digest of
+    the key, not the key)."""
+    import hashlib
+
+    return data_dir() / "can-auth" / hashlib.sha256(b"rat-hil can counter" + key).hexdigest()[:16]
+
+
+def reserve_auth_counters(key: bytes, above: int = 0) -> tuple[int, int]:
+    """(first, limit): counters first..limit-1 are this process's to use with `key`; every
+    counter an earlier reservation handed out is below first. Persisted before returning, so
+    a crash never reuses one (the firmware refuses a counter it has seen)."""
+    path = auth_counter_path(key)
+    try:
+        stored = int(path.read_text().strip() or 0)
+    except (OSError, ValueError):
+        stored = 0
+    first = max(stored, int(above))
+    limit = min(first + AUTH_COUNTER_BLOCK, 0xFFFFFFFF)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(f"{limit}\n")
+    os.replace(tmp, path)
+    return first, limit
