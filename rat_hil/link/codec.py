@@ -344,6 +344,11 @@ class LinkCodec(abc.ABC):
     def setup_signing(self, key: bytes, link_id: int = 0) -> None:
         raise NotImplementedError(f"the {self.name} codec cannot sign frames")
 
+    def initial_freshness(self) -> int:
+        """RAT_SETUP_SIGNING.initial_timestamp for a new key: the freshness value the firmware
+        starts from (it takes only newer ones)."""
+        return 0
+
 
 def _wire(value: Any) -> Any:
     """A logical field value as pymavlink takes it (tuples as lists, str as ASCII bytes)."""
@@ -448,3 +453,8 @@ class MavlinkCodec(LinkCodec):
 
     def setup_signing(self, key: bytes, link_id: int = 0) -> None:
         self.framer.setup_signing(key, link_id)
+
+    def initial_freshness(self) -> int:
+        from rat_hil.link.keys import signing_timestamp_now
+
+        return signing_timestamp_now()  # the MAVLink signing timestamp of now

@@ -1,4 +1,5 @@
-"""`rat-hil pair`: give a robot (or the SITL) a new MAVLink 2 signing key and keep it here.
+"""`rat-hil pair`: give a robot (or the SITL) a new signing key and keep it here (MAVLink 2
+signing on serial, RAT_AUTH on CAN: the transport's codec).
 
     1. RAT_HELLO, unsigned: the firmware identifies itself (RAT_INFO: robot id, PAIRED flag)
        whether or not it is paired; an unsigned hello opens no session on a paired robot.
@@ -21,15 +22,16 @@ from dataclasses import dataclass
 from typing import Any
 
 from rat_hil.link import keys
-from rat_hil.link.codec import Codec
+from rat_hil.link import messages as lm
 from rat_hil.link.errors import FirmwareRefused, LinkError, LinkTimeout
-from rat_hil.link.transport import DEFAULT_BAUD, Transport, open_transport
+from rat_hil.link.transport import DEFAULT_BAUD, Transport, codec_for, open_transport
 from rat_hil.protocol import (
     CAP_SIGNING,
     CMD_DISARM,
     CMD_SETUP_SIGNING,
     FLAG_HANDSHAKE,
     FLAG_PAIRED,
+    PROTOCOL_VERSION,
 )
 from rat_hil.protocol import RESULT_NAMES as RESULTS
 
@@ -43,14 +45,15 @@ class PairResult:
 
 
 class _Peer:
-    """Bounded request/answer over a transport with our own codec (no session needed)."""
+    """Bounded request/answer over a transport with our own codec (no session needed): the
+    codec of what the transport carries (MAVLink, CAN frames)."""
 
     def __init__(self, transport: Transport, port: str) -> None:
         self.transport, self.port = transport, port
-        self.codec = Codec()
+        self.codec = codec_for(transport)
 
-    def send(self, name: str, **fields: Any) -> None:
-        self.transport.write(self.codec.pack(name, **fields))
+    def send(self, msg: lm.Message) -> None:
+        self.transport.write(self.codec.encode(msg))
 
     def wait(self, accept: Callable[[Any], bool], what: str, timeout_s: float) -> Any:
         deadline = time.monotonic() + timeout_s
@@ -61,23 +64,22 @@ class _Peer:
         raise LinkTimeout(f"no {what} from the firmware on {self.port!r} within {timeout_s:g} s")
 
     def hello(self, timeout_s: float) -> Any:
-        version = int(self.codec.dialect.RAT_PROTOCOL_VERSION)
         deadline = time.monotonic() + timeout_s
         while True:
             nonce = int(time.monotonic_ns() & 0xFFFFFFFF)
-            self.send("rat_hello", nonce=nonce, protocol_version=version)
+            self.send(lm.Hello(nonce=nonce, protocol_version=PROTOCOL_VERSION))
             left = min(0.3, max(0.05, deadline - time.monotonic()))
             try:
-                return self.wait(lambda m, n=nonce: m.get_type() == "RAT_INFO" and m.nonce == n,
+                return self.wait(lambda m, n=nonce: isinstance(m, lm.Info) and m.nonce == n,
                                  "RAT_INFO", left)  # fmt: skip
             except LinkTimeout:
                 if time.monotonic() >= deadline:
                     raise
 
     def setup_signing(self, key: bytes, timeout_s: float) -> int:
-        self.send("rat_setup_signing", initial_timestamp=keys.signing_timestamp_now(),
-                  secret_key=list(key))  # fmt: skip
-        ack = self.wait(lambda m: m.get_type() == "RAT_COMMAND_ACK"
+        self.send(lm.SetupSigning(initial_timestamp=self.codec.initial_freshness(),
+                                  secret_key=tuple(key)))  # fmt: skip
+        ack = self.wait(lambda m: isinstance(m, lm.CommandAck)
                         and int(m.command) == CMD_SETUP_SIGNING,
                         "RAT_COMMAND_ACK for RAT_SETUP_SIGNING", timeout_s)  # fmt: skip
         return int(ack.result)
@@ -134,7 +136,7 @@ def pair(port: str, *, baud: int = DEFAULT_BAUD, unpair: bool = False,
         info = check.hello(timeout_s)
         if not (int(info.flags) & FLAG_HANDSHAKE and int(info.session_nonce) == int(info.nonce)):
             raise LinkError(f"robot {robot:08x} took the key but refused a hello signed with it")
-        check.send("rat_command", command=CMD_DISARM, param=0)  # close that session
+        check.send(lm.Command(command=CMD_DISARM, param=0))  # close that session
         return PairResult(robot, str(final), was_paired=was_paired)
     finally:
         if transport is None:
