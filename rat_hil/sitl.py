@@ -951,11 +951,18 @@ class SitlProcess:
         if link is not None:
             self.argv += ["--link", str(link)]
         self.start_timeout_s = start_timeout_s
+        #: the SITL's CAN link (--can): the host's port is slcan://<pty>
+        self.can = "--can" in args
         self.path = ""
         self.events: list[Event] = []
         self.stderr: list[str] = []
         self._cond = threading.Condition()
         self.proc: subprocess.Popen[str] | None = None
+
+    @property
+    def port(self) -> str:
+        """The --port a host gives for this SITL (the pty, or slcan://pty with --can)."""
+        return f"slcan://{self.path}" if self.can else self.path
 
     def __enter__(self) -> SitlProcess:
         self.start()

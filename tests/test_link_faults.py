@@ -13,10 +13,14 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from links import LINKS, serial_only, sitl_args
 
 from rat_hil.cluster import ClusterState
+from rat_hil.link.can_codec import CanCodec
+from rat_hil.link.can_record import RECORD_LEN, Frame
 from rat_hil.link.errors import LinkClosed, LinkError
 from rat_hil.link.messages import Action, Heartbeat
+from rat_hil.link.transport import codec_for, transport_for
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
 
@@ -26,17 +30,23 @@ N_STEPS = 40
 FW_FLAG_SEQ_GAP = 1 << 8
 
 
+@pytest.fixture(scope="module", params=LINKS)
+def link(request: pytest.FixtureRequest) -> str:
+    """The link every SITL test here runs on: serial (MAVLink) and slcan (CAN)."""
+    return request.param
+
+
 @pytest.fixture(scope="module")
-def shared_sitl() -> Iterator[SitlProcess]:
+def shared_sitl(link: str) -> Iterator[SitlProcess]:
     """One SITL for the faults that leave it usable."""
-    with SitlProcess("plane") as proc:
+    with SitlProcess("plane", *sitl_args(link)) as proc:
         yield proc
 
 
 @pytest.fixture()
-def own_sitl() -> Iterator[SitlProcess]:
+def own_sitl(link: str) -> Iterator[SitlProcess]:
     """A fresh SITL for the faults that kill, unplug or starve it."""
-    with SitlProcess("plane") as proc:
+    with SitlProcess("plane", *sitl_args(link)) as proc:
         yield proc
 
 
@@ -67,7 +77,7 @@ def run_with_injection(
 ) -> tuple[LinkRobot, list[ClusterState], list[int]]:
     """Reset and step the reference actions, calling inject(robot, k) before each step."""
     actions, _ = reference
-    robot = LinkRobot(sitl.path).connect()
+    robot = LinkRobot(sitl.port).connect()
     robot.request_status()
     robot._command(7, "RESET_COUNTERS")  # counters of this run only
     states = [robot.reset()]
@@ -80,6 +90,7 @@ def run_with_injection(
 
 
 def test_garbage_between_frames_changes_nothing(shared_sitl: SitlProcess, reference) -> None:
+    serial_only(shared_sitl, "bytes between MAVLink frames (CAN: lost segments, foreign frames)")
     rng = np.random.default_rng(1)
 
     def inject(robot: LinkRobot, k: int) -> None:
@@ -105,6 +116,7 @@ def test_garbage_between_frames_changes_nothing(shared_sitl: SitlProcess, refere
 
 
 def test_bit_flips_are_dropped(shared_sitl: SitlProcess, reference) -> None:
+    serial_only(shared_sitl, "CAN drops a corrupted frame by its CRC-15 (CAN: error frames)")
     rng = np.random.default_rng(2)
 
     def inject(robot: LinkRobot, k: int) -> None:
@@ -123,6 +135,7 @@ def test_bit_flips_are_dropped(shared_sitl: SitlProcess, reference) -> None:
 
 
 def test_truncated_frames_are_dropped(shared_sitl: SitlProcess, reference) -> None:
+    serial_only(shared_sitl, "CAN frames arrive whole (CAN: lost segments)")
     rng = np.random.default_rng(3)
 
     def inject(robot: LinkRobot, k: int) -> None:
@@ -137,6 +150,7 @@ def test_truncated_frames_are_dropped(shared_sitl: SitlProcess, reference) -> No
 
 
 def test_skipped_sequence_numbers_are_flagged(shared_sitl: SitlProcess, reference) -> None:
+    serial_only(shared_sitl, "MAVLink sequence numbers")
     def inject(robot: LinkRobot, k: int) -> None:
         if k % 5 == 0:
             mav = robot.codec.framer.mav  # MAVLink-specific: its sequence number
@@ -152,7 +166,8 @@ def test_skipped_sequence_numbers_are_flagged(shared_sitl: SitlProcess, referenc
 
 
 def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: SitlProcess) -> None:
-    robot = LinkRobot(shared_sitl.path).connect()
+    serial_only(shared_sitl, "MAVLink sequence numbers (CAN: test_can_repeated_action_is_dropped)")
+    robot = LinkRobot(shared_sitl.port).connect()
     robot._command(7, "RESET_COUNTERS")
     robot.reset()
     sent: list[bytes] = []
@@ -185,7 +200,7 @@ def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: Sit
 
 
 def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:
-    robot = LinkRobot(own_sitl.path).connect()
+    robot = LinkRobot(own_sitl.port).connect()
     wd = robot.watchdog_ticks
     assert wd == 15  # 250 ms at 60 Hz, the firmware default
     robot.reset()
@@ -214,7 +229,7 @@ def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:
 
 
 def test_host_closing_the_link_mid_run_disarms_the_firmware(own_sitl: SitlProcess) -> None:
-    robot = LinkRobot(own_sitl.path).connect()
+    robot = LinkRobot(own_sitl.port).connect()
     robot.reset()
     for _ in range(5):
         robot.step(np.zeros(8))
@@ -233,7 +248,7 @@ def test_host_closing_the_link_mid_run_disarms_the_firmware(own_sitl: SitlProces
 def test_link_closed_by_the_robot_side_raises_and_the_firmware_disarms(
     own_sitl: SitlProcess,
 ) -> None:
-    robot = LinkRobot(own_sitl.path, timeout_s=1.0).connect()
+    robot = LinkRobot(own_sitl.port, timeout_s=1.0).connect()
     robot.reset()
     for _ in range(5):
         robot.step(np.zeros(8))
@@ -253,7 +268,7 @@ def test_link_closed_by_the_robot_side_raises_and_the_firmware_disarms(
 
 
 def test_sitl_killed_mid_run_raises_a_clear_error(own_sitl: SitlProcess) -> None:
-    robot = LinkRobot(own_sitl.path, timeout_s=1.0).connect()
+    robot = LinkRobot(own_sitl.port, timeout_s=1.0).connect()
     robot.reset()
     robot.step(np.zeros(8))
     assert own_sitl.proc is not None
@@ -320,14 +335,22 @@ def test_host_parser_rescans_a_burst_of_fake_start_bytes_at_once() -> None:
 
 
 class CorruptingTransport:
-    """Delegates to a transport and flips one byte in a share of the reads (seeded): lost or
-    damaged cluster states, as a noisy cable makes them."""
+    """Delegates to a transport and damages a share of the reads (seeded): lost or damaged
+    cluster states. Serial: one byte flipped, as a noisy cable does. CAN: one frame lost (a
+    corrupted frame never reaches a CAN receiver, its CRC-15 drops it; what an adapter loses
+    in an overrun is gone)."""
 
     def __init__(self, inner, share: float, seed: int) -> None:
+        from rat_hil.link.can_transport import CanTransport
+
         self.inner, self.share = inner, share
         self.rng = np.random.default_rng(seed)
         self.name = inner.name
+        self.frames = isinstance(inner, CanTransport)
         self.corrupted = 0
+
+    def default_codec(self):  # type: ignore[no-untyped-def]
+        return codec_for(self.inner)
 
     def open(self) -> None:
         self.inner.open()
@@ -336,7 +359,11 @@ class CorruptingTransport:
         data = self.inner.read(timeout_s)
         if data and self.rng.random() < self.share:
             b = bytearray(data)
-            b[int(self.rng.integers(0, len(b)))] ^= 0x5A
+            if self.frames:
+                k = int(self.rng.integers(0, len(b) // RECORD_LEN)) * RECORD_LEN
+                del b[k : k + RECORD_LEN]
+            else:
+                b[int(self.rng.integers(0, len(b)))] ^= 0x5A
             self.corrupted += 1
             data = bytes(b)
         return data
@@ -356,11 +383,10 @@ class CorruptingTransport:
 def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     shared_sitl: SitlProcess, seed: int
 ) -> None:
-    """5 % of the reads corrupted: every lost cluster state is asked for again
-    (RAT_CMD_RESEND_STATE, the action resent) and the run never hits the link timeout."""
-    from rat_hil.link.transport import SerialTransport
-
-    transport = CorruptingTransport(SerialTransport(shared_sitl.path), 0.05, seed)
+    """5 % of the reads corrupted (serial) or missing a frame (CAN): every lost cluster state
+    is asked for again (RAT_CMD_RESEND_STATE, the action resent) and the run never hits the
+    link timeout."""
+    transport = CorruptingTransport(transport_for(shared_sitl.port), 0.05, seed)
     # the longest watchdog (0.5 s): this is about lost frames, not about a host starved of CPU
     robot = LinkRobot(transport, timeout_s=2.0,  # type: ignore[arg-type]
                       watchdog_ticks=30).connect()  # fmt: skip
@@ -437,3 +463,155 @@ def test_invalid_values_from_the_firmware_are_a_clear_handshake_error(
     with pytest.raises(LinkError, match="reported invalid values in Info") as err:
         LinkRobot(FakeFirmware(**info), connect_timeout_s=1.0).connect()  # type: ignore[arg-type]
     assert words in str(err.value)
+
+
+# ---- CAN only: what a bus adds (frames of other nodes, lost segments, bus-off) -------------
+def can_only(sitl: SitlProcess) -> None:
+    if not sitl.can:
+        pytest.skip("CAN link only")
+
+
+def _records(frames: list[Frame]) -> bytes:
+    return b"".join(f.record() for f in frames)
+
+
+def test_can_lost_segments_and_foreign_frames_change_nothing(
+    shared_sitl: SitlProcess, reference
+) -> None:
+    """Before every step: a host message that lost its tail (an action for the next cluster,
+    full deflection: it must never run), a segment without its head, and frames of the other
+    ranges, an extended and a remote frame. The firmware drops them all."""
+    can_only(shared_sitl)
+    actions = CanCodec().frames  # the host's own layout (ids from the DBC)
+
+    def inject(robot: LinkRobot, k: int) -> None:
+        bad = actions(Action(cluster_id=k + 1, action=(0.9,) * 8))
+        robot.transport.write(_records(bad[:2]))  # segments 0, 1; the rest lost
+        robot.transport.write(_records([bad[3]]))  # a segment without its predecessor
+        robot.transport.write(_records([
+            Frame(0x050, b"\x01\x02"), Frame(0x3FF, bytes(8)), Frame(0x201, bytes(8)),
+            Frame(0x300, bytes(8)), Frame(0x101, bytes(8), extended=True),
+            Frame(0x100, remote=True, dlc=5)]))  # fmt: skip
+
+    robot, states, _ = run_with_injection(shared_sitl, reference, inject)
+    status = robot.request_status()
+    robot.close()
+    assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
+    assert status.rx_foreign >= 5 * N_STEPS  # other ranges and the extended identifier
+    assert status.rx_errors >= N_STEPS  # the headless segments (and the lost tails)
+    assert status.state in (1, 2)
+    print(f"CAN junk: rx_foreign {status.rx_foreign}, rx_errors {status.rx_errors}")
+
+
+def test_can_repeated_action_is_dropped(shared_sitl: SitlProcess) -> None:
+    can_only(shared_sitl)
+    robot = LinkRobot(shared_sitl.port).connect()
+    robot._command(7, "RESET_COUNTERS")
+    robot.reset()
+    sent: list[bytes] = []
+    write = robot.transport.write
+
+    def recording_write(data: bytes) -> None:
+        sent.append(data)
+        write(data)
+
+    robot.transport.write = recording_write  # type: ignore[method-assign]
+    for k in range(1, 6):
+        assert robot.step(np.zeros(8)).cluster_id == k
+    write(sent[-1])  # the last action's frames again, after its cluster
+    time.sleep(0.1)
+    robot.transport.write = lambda data: write(data + data)  # type: ignore[method-assign]
+    assert robot.step(np.zeros(8)).cluster_id == 6  # its frames twice in a row
+    robot.transport.write = write  # type: ignore[method-assign]
+    assert robot.step(np.zeros(8)).cluster_id == 7
+    assert robot.stale_clusters == 0
+    status = robot.request_status()
+    robot.close()
+    assert status.repeated_actions == 2
+
+
+def test_can_a_foreign_node_on_the_bus_changes_nothing(link: str, tmp_path, reference) -> None:  # type: ignore[no-untyped-def]
+    """A second slcan adapter on the SITL's bus (--can-node), driven by python-can: it floods
+    identifiers of no rat-hil range and of the firmware's range at about 200 frames/s while
+    the host steps, and it reads the bus: an independent python-can + cantools reader that
+    decodes the firmware's cluster states with the DBC."""
+    if link != "slcan":
+        pytest.skip("CAN link only")
+    import threading
+
+    import can
+
+    from rat_hil.link.can_codec import load_dbc
+
+    node = tmp_path / "node"
+    db = load_dbc()
+    state_0 = db.get_message_by_name("RAT_CLUSTER_STATE_0").frame_id
+    with SitlProcess("plane", "--can", "--can-node", str(node)) as sitl:
+        bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
+        stop = threading.Event()
+        seen: list[int] = []
+        sent = [0]
+
+        def flood() -> None:
+            k = 0
+            while not stop.is_set():
+                ident = (0x3FF, 0x050, 0x201, 0x7FF)[k % 4]
+                bus.send(can.Message(arbitration_id=ident, data=bytes([k & 0xFF] * 8),
+                                     is_extended_id=False))  # fmt: skip
+                sent[0] += 1
+                k += 1
+                msg = bus.recv(0.005)
+                while msg is not None:
+                    if msg.arbitration_id == state_0:
+                        seen.append(db.decode_message(state_0, bytes(msg.data))["cluster_id"])
+                    msg = bus.recv(0.0)
+
+        thread = threading.Thread(target=flood, daemon=True)
+        thread.start()
+        try:
+            robot, states, _ = run_with_injection(sitl, reference, lambda r, k: None)
+            status = robot.request_status()
+            host_foreign = robot.codec.stats.foreign + robot.codec.stats.not_for_us
+            robot.close()
+        finally:
+            stop.set()
+            thread.join(2)
+            bus.shutdown()
+    assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
+    assert sent[0] >= 20 and status.rx_foreign >= 10
+    assert host_foreign >= 10  # the host's codec saw the node's frames and dropped them
+    # the independent reader decoded the firmware's cluster states of this run, in order
+    run = [c for c in seen if c <= N_STEPS]
+    assert run[-N_STEPS:] == list(range(1, N_STEPS + 1)), seen
+    print(f"foreign node: {sent[0]} frames sent, firmware rx_foreign {status.rx_foreign}, "
+          f"host dropped {host_foreign}, reader decoded {len(seen)} cluster states")
+
+
+def test_can_bus_off_disarms_and_the_link_recovers(own_sitl: SitlProcess) -> None:
+    """SIGUSR2: a burst of error frames, then the bus off for a second (sitl_can.BUS_OFF_S).
+    The host sees silence and fails within its timeout, the firmware's watchdog disarms; once
+    the bus is back a new connection runs."""
+    can_only(own_sitl)
+    import signal
+
+    robot = LinkRobot(own_sitl.port, timeout_s=0.5).connect()
+    robot.reset()
+    for _ in range(5):
+        robot.step(np.zeros(8))
+    seen = len(own_sitl.events)
+    own_sitl.signal(signal.SIGUSR2)
+    off = own_sitl.wait_event(lambda e: e["event"] == "bus_off", 3.0, after=seen)
+    t0 = time.monotonic()
+    with pytest.raises(LinkError):
+        for _ in range(100):
+            robot.step(np.zeros(8))
+    assert time.monotonic() - t0 < 1.5  # bounded: one link timeout and a stall
+    event = own_sitl.wait_event(
+        lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
+    )
+    assert event["watchdog_trips"] >= 1 and off["error_frames"] >= 16
+    robot.close()
+    time.sleep(max(0.0, off["seconds"] - (time.monotonic() - t0)) + 0.1)
+    with LinkRobot(own_sitl.port) as again:  # the bus is back
+        again.reset()
+        assert again.step(np.zeros(8)).cluster_id == 1
