@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from links import LINKS, sitl_args
 
 import mujoco_twin
 from rat_hil.policies import deployable_policy, shipped_policy
@@ -68,7 +69,7 @@ def assert_log_holds_every_cluster(path: Path, report: dict) -> None:
 
 def check_walk(sitl: SitlProcess, tmp_path: Path, *policy_args: str, mode: str = "--lockstep"):
     log = tmp_path / "deploy.mcap"
-    args = [*policy_args, "--port", sitl.path, "--clusters", str(CLUSTERS), "--log", str(log)]
+    args = [*policy_args, "--port", sitl.port, "--clusters", str(CLUSTERS), "--log", str(log)]
     if mode:
         args.append(mode)
     rc, report, err = run_deploy(*args)
@@ -144,20 +145,23 @@ def test_deployable_plane_policy_walks_forward_through_deploy(tmp_path: Path) ->
     assert sum(rc == 0 and x > MIN_FORWARD_M for rc, x in outcomes) >= WALK_MIN_OK, outcomes
 
 
-def test_open_loop_gait_walks_forward_through_deploy(tmp_path: Path) -> None:
-    """The deploy path itself (no trained policy needed): the bring-up trot walks."""
-    with SitlProcess("plane") as sitl:
+@pytest.mark.parametrize("link", LINKS)
+def test_open_loop_gait_walks_forward_through_deploy(link: str, tmp_path: Path) -> None:
+    """The deploy path itself (no trained policy needed): the bring-up trot walks, over the
+    serial link and over CAN (slcan)."""
+    with SitlProcess("plane", *sitl_args(link)) as sitl:
         report = check_walk(sitl, tmp_path, "--gait")
     assert report["safety"]["nan_replaced"] == 0
 
 
-def test_free_running_deploy_against_realtime_sitl(tmp_path: Path) -> None:
+@pytest.mark.parametrize("link", LINKS)
+def test_free_running_deploy_against_realtime_sitl(link: str, tmp_path: Path) -> None:
     """A robot's timing: the firmware free running at 60 Hz, the host must keep up."""
     policy = shipped_policy("plane")
     args = (str(policy),) if policy is not None else ("--gait",)
     log = tmp_path / "rt.mcap"
-    with SitlProcess("plane", "--realtime") as sitl:
-        rc, report, err = run_deploy(*args, "--port", sitl.path, "--clusters", "48",
+    with SitlProcess("plane", "--realtime", *sitl_args(link)) as sitl:
+        rc, report, err = run_deploy(*args, "--port", sitl.port, "--clusters", "48",
                                      "--log", str(log))  # fmt: skip
     assert rc == 0, err
     t = report["timing"]
@@ -169,9 +173,12 @@ def test_free_running_deploy_against_realtime_sitl(tmp_path: Path) -> None:
     assert_log_holds_every_cluster(log, report)
 
 
-def test_dry_run_checks_everything_and_arms_nothing(tmp_path: Path, random_policy: Path) -> None:
-    with SitlProcess("plane") as sitl:
-        rc, report, err = run_deploy(str(random_policy), "--port", sitl.path, "--dry-run",
+@pytest.mark.parametrize("link", LINKS)
+def test_dry_run_checks_everything_and_arms_nothing(
+    link: str, tmp_path: Path, random_policy: Path
+) -> None:
+    with SitlProcess("plane", *sitl_args(link)) as sitl:
+        rc, report, err = run_deploy(str(random_policy), "--port", sitl.port, "--dry-run",
                                      "--log", str(tmp_path / "dry.mcap"))  # fmt: skip
         events = list(sitl.events)
     assert rc == 0, err

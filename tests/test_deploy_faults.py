@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from links import LINKS, serial_only, sitl_args
 
 from rat_hil.cli.main import main as cli_main
 from rat_hil.robot.link import LinkRobot
@@ -99,10 +100,16 @@ def assert_log_consecutive(path: Path, report: dict | None = None) -> int:
     return len(clusters)
 
 
+@pytest.fixture(scope="module", params=LINKS)
+def link(request: pytest.FixtureRequest) -> str:
+    """The link of the tests that take it: serial (MAVLink) and slcan (CAN)."""
+    return request.param
+
+
 @pytest.fixture(scope="module")
-def shared_sitl() -> Iterator[SitlProcess]:
+def shared_sitl(link: str) -> Iterator[SitlProcess]:
     """One SITL for the refusals (they must leave it untouched: never armed)."""
-    with SitlProcess("plane") as proc:
+    with SitlProcess("plane", *sitl_args(link)) as proc:
         yield proc
 
 
@@ -165,10 +172,12 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 # ---- the link fails while running -----------------------------------------------------------
-def test_sitl_killed_mid_run(tmp_path: Path, deploy_procs: list[DeployProcess]) -> None:
+def test_sitl_killed_mid_run(
+    link: str, tmp_path: Path, deploy_procs: list[DeployProcess]
+) -> None:
     log = tmp_path / "killed.mcap"
-    with SitlProcess("plane") as sitl:
-        dep = DeployProcess("--gait", "--port", sitl.path, "--lockstep", "--log", str(log))
+    with SitlProcess("plane", *sitl_args(link)) as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.port, "--lockstep", "--log", str(log))
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
         time.sleep(0.5)
@@ -188,11 +197,13 @@ def test_sitl_killed_mid_run(tmp_path: Path, deploy_procs: list[DeployProcess]) 
           f"{report['message']!r}")  # fmt: skip
 
 
-def test_cable_pulled_at_the_robot(tmp_path: Path, deploy_procs: list[DeployProcess]) -> None:
+def test_cable_pulled_at_the_robot(
+    link: str, tmp_path: Path, deploy_procs: list[DeployProcess]
+) -> None:
     """SIGUSR1 makes the SITL close its pty (the firmware runs on and its watchdog disarms)."""
     log = tmp_path / "unplug.mcap"
-    with SitlProcess("plane") as sitl:
-        dep = DeployProcess("--gait", "--port", sitl.path, "--log", str(log))
+    with SitlProcess("plane", *sitl_args(link)) as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.port, "--log", str(log))
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
         time.sleep(0.3)
@@ -209,11 +220,11 @@ def test_cable_pulled_at_the_robot(tmp_path: Path, deploy_procs: list[DeployProc
 
 
 def test_host_killed_the_watchdog_disarms(
-    tmp_path: Path, deploy_procs: list[DeployProcess]
+    link: str, tmp_path: Path, deploy_procs: list[DeployProcess]
 ) -> None:
     log = tmp_path / "host_killed.mcap"
-    with SitlProcess("plane") as sitl:
-        dep = DeployProcess("--gait", "--port", sitl.path, "--log", str(log))  # free running
+    with SitlProcess("plane", *sitl_args(link)) as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.port, "--log", str(log))  # free running
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")  # the soft start (0.5 s at neutral) runs first
         time.sleep(1.5)
@@ -239,7 +250,7 @@ def test_wrong_shape_onnx_is_refused_before_arming(
     shared_sitl: SitlProcess, policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
     seen = len(shared_sitl.events)
-    rc, report, err = in_process(capsys, str(policies["wrong_shape"]), "--port", shared_sitl.path)
+    rc, report, err = in_process(capsys, str(policies["wrong_shape"]), "--port", shared_sitl.port)
     assert rc == 2 and report["termination"] == "bad policy" and not report["armed"]
     assert "22 inputs" in report["message"] and "23" in report["message"]
     assert "refused before arming" in err
@@ -255,7 +266,7 @@ def test_contract_mismatch_is_refused_before_arming(
     shared_sitl: SitlProcess, policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
     seen = len(shared_sitl.events)
-    rc, report, err = in_process(capsys, str(policies["n_step_3"]), "--port", shared_sitl.path)
+    rc, report, err = in_process(capsys, str(policies["n_step_3"]), "--port", shared_sitl.port)
     time.sleep(0.2)  # let any (wrong) state change reach the event stream
     assert rc == 5 and report["termination"] == "contract mismatch", err
     assert "n_step" in report["message"] and "3 ticks" in report["message"]
@@ -269,7 +280,7 @@ def test_version_mismatch_is_refused_before_arming(
 ) -> None:
     monkeypatch.setattr(LinkRobot, "protocol_version", 99)
     seen = len(shared_sitl.events)
-    rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.path)
+    rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.port)
     time.sleep(0.2)
     assert rc == 4 and report["termination"] == "version mismatch"
     assert "v99" in report["message"] and "v1" in report["message"]
@@ -280,7 +291,7 @@ def test_calibration_mismatch_is_refused_before_arming(
     shared_sitl: SitlProcess, capsys: pytest.CaptureFixture[str]
 ) -> None:
     seen = len(shared_sitl.events)
-    rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.path,
+    rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.port,
                                "--expect-calibration", "0x12345678")  # fmt: skip
     assert rc == 5 and "909f65bd" in report["message"]
     assert not state_events(shared_sitl, "ARMED", seen)
@@ -316,6 +327,7 @@ def test_missing_can_adapter_or_interface(
 
 def test_permission_denied(shared_sitl: SitlProcess, deploy_procs: list[DeployProcess]) -> None:
     """A real EACCES: the SITL's pty (owned by us, mode 0600) opened by an unprivileged user."""
+    serial_only(shared_sitl, "the serial port's permission message")
     if os.geteuid() == 0:
         if shutil.which("setpriv") is None:
             pytest.skip("needs setpriv to run deploy as an unprivileged user")
@@ -323,7 +335,7 @@ def test_permission_denied(shared_sitl: SitlProcess, deploy_procs: list[DeployPr
     else:
         pytest.skip("run as root (uses setpriv to become 'nobody'); as a user chmod 000 works")
     assert os.stat(shared_sitl.path).st_mode & 0o077 == 0  # only its owner may open it
-    dep = DeployProcess("--gait", "--port", shared_sitl.path, user=user)
+    dep = DeployProcess("--gait", "--port", shared_sitl.port, user=user)
     deploy_procs.append(dep)
     rc, report, err = dep.wait(timeout=60)
     assert rc == 3 and report["termination"] == "port permission", err
@@ -332,11 +344,12 @@ def test_permission_denied(shared_sitl: SitlProcess, deploy_procs: list[DeployPr
 
 
 def test_busy_port(shared_sitl: SitlProcess, capsys: pytest.CaptureFixture[str]) -> None:
+    serial_only(shared_sitl, "python-can's slcan opens its port without an exclusive lock")
     import serial
 
     holder = serial.Serial(shared_sitl.path, exclusive=True)
     try:
-        rc, report, err = in_process(capsys, "--gait", "--port", shared_sitl.path)
+        rc, report, err = in_process(capsys, "--gait", "--port", shared_sitl.port)
     finally:
         holder.close()
     assert rc == 3 and report["termination"] == "port busy"
@@ -353,11 +366,11 @@ def test_handshake_timeout_on_a_silent_port(capsys: pytest.CaptureFixture[str]) 
 # ---- signals --------------------------------------------------------------------------------
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_ctrl_c_ramps_to_rest_and_disarms(
-    sig: int, code: int, tmp_path: Path, deploy_procs: list[DeployProcess]
+    link: str, sig: int, code: int, tmp_path: Path, deploy_procs: list[DeployProcess]
 ) -> None:
     log = tmp_path / "int.mcap"
-    with SitlProcess("plane") as sitl:
-        dep = DeployProcess("--gait", "--port", sitl.path, "--log", str(log))  # free running
+    with SitlProcess("plane", *sitl_args(link)) as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.port, "--log", str(log))  # free running
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
         time.sleep(0.5)
@@ -376,9 +389,9 @@ def test_ctrl_c_ramps_to_rest_and_disarms(
     assert np.allclose(log_data["/action"][-1]["action"], 0.0)
 
 
-def test_second_ctrl_c_disarms_at_once(deploy_procs: list[DeployProcess]) -> None:
-    with SitlProcess("plane") as sitl:
-        dep = DeployProcess("--gait", "--port", sitl.path, "--ramp", "2.0")  # a long ramp
+def test_second_ctrl_c_disarms_at_once(link: str, deploy_procs: list[DeployProcess]) -> None:
+    with SitlProcess("plane", *sitl_args(link)) as sitl:
+        dep = DeployProcess("--gait", "--port", sitl.port, "--ramp", "2.0")  # a long ramp
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
         time.sleep(0.5)

@@ -114,7 +114,10 @@ class CanTransport(Transport):
             # Arduino's DTR); a pty (the SITL) has no board to reset
             kwargs.setdefault("sleep_after_open", 0.0 if _is_pty(self.channel) else 2.0)
         try:
-            self._bus = can.Bus(interface=self.interface, channel=self.channel, **kwargs)
+            if self.interface == "slcan":
+                self._bus = _slcan_bus_class()(channel=self.channel, **kwargs)
+            else:
+                self._bus = can.Bus(interface=self.interface, channel=self.channel, **kwargs)
         except (can.CanError, OSError, ValueError) as exc:
             raise self._open_error(exc) from exc
         self._out.clear()
@@ -219,6 +222,46 @@ class CanTransport(Transport):
             except (can.CanError, OSError) as exc:
                 raise LinkClosed(f"CAN bus {self.name!r} failed while writing ({exc})") from exc
             self.frames_out += 1
+
+
+_SLCAN_BUS: Any = None
+
+
+def _slcan_bus_class() -> Any:
+    """python-can's slcan Bus, reading what is waiting in one call.
+
+    python-can 4.6's slcanBus._read takes its serial port one byte per read (two system calls
+    a byte, about 30 a frame): at the tick telemetry's 780 frames/s that alone starves a
+    loaded host. This subclass keeps all of python-can's slcan (open, bit rate, the frame
+    parser, send) and only reads the waiting bytes at once; it returns the same lines.
+    """
+    global _SLCAN_BUS
+    if _SLCAN_BUS is None:
+        import serial
+        from can.exceptions import error_check
+        from can.interfaces.slcan import slcanBus
+
+        class BufferedSlcanBus(slcanBus):  # type: ignore[misc, valid-type]
+            def _read(self, timeout: float | None) -> str | None:
+                deadline = serial.Timeout(timeout)
+                buf = self._buffer
+                with error_check("Could not read from serial device"):
+                    while True:
+                        ends = [i for i in (buf.find(self._OK), buf.find(self._ERROR)) if i >= 0]
+                        if ends:
+                            end = min(ends) + 1
+                            line = buf[:end].decode()
+                            del buf[:end]
+                            return line
+                        port = self.serialPortOrig
+                        data = port.read(max(1, port.in_waiting))
+                        if data:
+                            buf.extend(data)
+                        elif deadline.expired():
+                            return None
+
+        _SLCAN_BUS = BufferedSlcanBus
+    return _SLCAN_BUS
 
 
 def _is_pty(path: str) -> bool:
