@@ -712,15 +712,11 @@ class Sitl(TwinBridge):
         # RAT_INFO says what this is: the SITL (accepts RAT_CMD_SITL_RESET), with truth or not
         config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
         lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
-        self.fw = fwlib.Firmware(lib_path=lib, **config)
+        self.fw = fwlib.Firmware(lib_path=lib, link="can" if opt.can else "mavlink", **config)
         self.can_bus: Any = None  # rat_hil.sitl_can.SitlCanBus with --can
         if opt.can:
             from rat_hil.sitl_can import NodePty, SitlCanBus
 
-            if not hasattr(self.fw, "set_link"):
-                raise ValueError("--can: this firmware library has no CAN link "
-                                 "(firmware/core/src/ratfw_link_can.c)")  # fmt: skip
-            self.fw.set_link("can")
             self.can_bus = SitlCanBus()
             self.side_ports = [NodePty(self.can_bus, link) for link in opt.can_nodes]
         elif opt.can_nodes:

@@ -180,7 +180,7 @@ def test_sitl_killed_mid_run(
         dep = DeployProcess("--gait", "--port", sitl.port, "--lockstep", "--log", str(log))
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
-        time.sleep(0.5)
+        time.sleep(1.0)  # (CAN with the tick telemetry runs about half the clusters a second)
         sitl.proc.kill()  # type: ignore[union-attr]
         t_kill = time.monotonic()
         rc, report, err = dep.wait(timeout=15)

@@ -580,9 +580,9 @@ def test_can_a_foreign_node_on_the_bus_changes_nothing(link: str, tmp_path, refe
     assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
     assert sent[0] >= 20 and status.rx_foreign >= 10
     assert host_foreign >= 10  # the host's codec saw the node's frames and dropped them
-    # the independent reader decoded the firmware's cluster states of this run, in order
-    run = [c for c in seen if c <= N_STEPS]
-    assert run[-N_STEPS:] == list(range(1, N_STEPS + 1)), seen
+    # the independent reader decoded every cluster state of this run, in order (a state the
+    # host asked for again, RAT_CMD_RESEND_STATE, comes twice)
+    assert list(dict.fromkeys(seen)) == list(range(N_STEPS + 1)), seen
     print(f"foreign node: {sent[0]} frames sent, firmware rx_foreign {status.rx_foreign}, "
           f"host dropped {host_foreign}, reader decoded {len(seen)} cluster states")
 

@@ -28,7 +28,15 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.link import messages as lm
-from rat_hil.link.can_record import RECORD_LEN, Frame, RecordBuffer, frame_of
+from rat_hil.link.can_record import (
+    FLAG_ERROR,
+    FLAG_EXTENDED,
+    FLAG_REMOTE,
+    ID_MASK,
+    RECORD_LEN,
+    Frame,
+    RecordBuffer,
+)
 from rat_hil.link.codec import MAVLINK_NAMES, LinkCodec
 
 REPO = Path(__file__).resolve().parents[2]
@@ -40,6 +48,7 @@ RECEIVES = {HOST: (FIRMWARE, SITL), FIRMWARE: (HOST,), SITL: (HOST,)}
 AUTH = "RAT_AUTH"
 
 _db_cache: dict[Path, Any] = {}
+_HEAD = struct.Struct("<IB")  # a record's identifier word and dlc
 
 
 def load_dbc(path: Path = DBC_PATH) -> Any:
@@ -252,21 +261,19 @@ class CanCodec(LinkCodec):
     def _frame(self, record: bytes, now: float) -> lm.Message | None:
         s = self.stats
         s.frames += 1
-        try:
-            f = frame_of(record)
-        except ValueError:
-            s.rx_errors += 1
-            return None
-        if f.error:
+        # (unpacked here, not through can_record.frame_of: this runs for every frame)
+        word, dlc = _HEAD.unpack_from(record)
+        if word & FLAG_ERROR:
             s.error_frames += 1
             return None
-        if f.extended or f.remote or f.can_id not in self._known:
+        can_id = word & ID_MASK
+        if word & (FLAG_EXTENDED | FLAG_REMOTE) or can_id not in self._known or dlc > 8:
             s.foreign += 1
             return None
-        if f.can_id == self._auth_id:
+        if can_id == self._auth_id:
             s.auth_frames += 1
             return None
-        hit = self._rx.get(f.can_id)
+        hit = self._rx.get(can_id)
         if hit is None:
             s.not_for_us += 1
             return None
@@ -282,11 +289,11 @@ class CanCodec(LinkCodec):
                 del self._partial[lay.sender]
             s.rx_errors += 1  # out of order: the partial message and this segment go
             return None
-        if len(f.data) < seg.length:
+        if dlc < seg.length:
             del self._partial[lay.sender]
             s.rx_errors += 1  # shorter than the segment: refused, as by the firmware
             return None
-        partial.data.append(f.data)
+        partial.data.append(record[5 : 5 + dlc])
         if len(partial.data) < len(lay.segments):
             return None
         del self._partial[lay.sender]

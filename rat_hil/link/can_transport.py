@@ -16,10 +16,18 @@ from __future__ import annotations
 
 import contextlib
 import os
+import struct
 from typing import Any
 from urllib.parse import parse_qs
 
-from rat_hil.link.can_record import ID_MASK, Frame, RecordBuffer, frame_of
+from rat_hil.link.can_record import (
+    FLAG_ERROR,
+    FLAG_EXTENDED,
+    FLAG_REMOTE,
+    ID_MASK,
+    RecordBuffer,
+    frame_of,
+)
 from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout
 from rat_hil.link.transport import Transport
 
@@ -29,6 +37,7 @@ DEFAULT_BITRATE = 500_000
 _DRAIN = 256
 #: query parameters a CAN port string may carry
 _QUERY = {"bitrate"}
+_RECORD = struct.Struct("<IB8s")  # can_record's layout (struct pads data to 8 bytes)
 
 
 def parse_can_port(port: str) -> tuple[str, str, int | None]:
@@ -166,15 +175,20 @@ class CanTransport(Transport):
 
     # -- frames <-> records ---------------------------------------------------------------
     def _record(self, msg: Any) -> bytes:
+        # (packed here, not through can_record.Frame: this runs for every received frame)
+        word = int(msg.arbitration_id) & ID_MASK
+        if msg.is_extended_id:
+            word |= FLAG_EXTENDED
         if msg.is_error_frame:
+            word |= FLAG_ERROR
             self.error_frames += 1
+        if msg.is_remote_frame:
+            word |= FLAG_REMOTE
+            data = b""
+        else:
+            data = bytes(msg.data)[:8]
         self.frames_in += 1
-        data = b"" if msg.is_remote_frame else bytes(msg.data)[:8]
-        return Frame(
-            can_id=int(msg.arbitration_id) & ID_MASK, data=data, extended=bool(msg.is_extended_id),
-            error=bool(msg.is_error_frame), remote=bool(msg.is_remote_frame),
-            dlc=min(int(msg.dlc), 8),
-        ).record()  # fmt: skip
+        return _RECORD.pack(word, min(int(msg.dlc), 8), data)
 
     def read(self, timeout_s: float) -> bytes:
         import can

@@ -21,10 +21,19 @@ a real adapter, and is counted. bus_off (fault injection) stops all traffic both
 
 from __future__ import annotations
 
+import struct
 import time
 from dataclasses import dataclass, field
 
-from rat_hil.link.can_record import Frame, RecordBuffer, frame_of
+from rat_hil.link.can_record import (
+    FLAG_ERROR,
+    FLAG_EXTENDED,
+    FLAG_REMOTE,
+    RECORD_LEN,
+    STD_ID_MASK,
+    Frame,
+    frame_of,
+)
 
 OK = b"\r"
 ERROR = b"\x07"
@@ -39,6 +48,9 @@ STATUS_OVERRUN = 0x08
 STATUS_ERROR_PASSIVE = 0x20
 STATUS_ARBITRATION_LOST = 0x40
 STATUS_BUS_ERROR = 0x80
+_RECORD = struct.Struct("<IB8s")
+#: record identifier bits that make a frame other than a standard data frame
+_NOT_PLAIN = (FLAG_ERROR | FLAG_EXTENDED | FLAG_REMOTE) | ~STD_ID_MASK & 0xFFFFFFFF
 #: longest command line a Lawicel adapter takes (T + 8 id + 1 dlc + 16 data, with margin)
 _MAX_LINE = 64
 
@@ -177,12 +189,16 @@ class SlcanAdapter:
     # -- bus -> host ----------------------------------------------------------------------
     def to_host(self, records: bytes) -> bytes:
         """ASCII lines for the whole records in `records` (the caller keeps records whole)."""
-        out = bytearray()
-        buf = RecordBuffer()
-        for record in buf.feed(records):
-            out += self.frame_line(frame_of(record))
-        if buf.pending():
+        if len(records) % RECORD_LEN:
             raise ValueError(f"to_host got {len(records)} bytes: not whole 13-byte records")
+        out = bytearray()
+        plain = self.is_open and not self.bus_off and not self.timestamps
+        for word, dlc, data in _RECORD.iter_unpack(records):
+            if plain and not word & _NOT_PLAIN and dlc <= 8:  # the common case, fast
+                out += b"t%03X%d%s\r" % (word, dlc, data[:dlc].hex().upper().encode())
+                self.stats.to_host += 1
+            else:
+                out += self.frame_line(frame_of(_RECORD.pack(word, dlc, data)))
         return bytes(out)
 
     def frame_line(self, f: Frame) -> bytes:
