@@ -573,6 +573,9 @@ def test_can_a_foreign_node_on_the_bus_changes_nothing(link: str, tmp_path, refe
             status = robot.request_status()
             host_foreign = robot.codec.stats.foreign + robot.codec.stats.not_for_us
             robot.close()
+            deadline = time.monotonic() + 5.0  # the reader may be behind the host
+            while N_STEPS not in seen and time.monotonic() < deadline:
+                time.sleep(0.02)
         finally:
             stop.set()
             thread.join(2)
