@@ -618,3 +618,40 @@ def test_can_bus_off_disarms_and_the_link_recovers(own_sitl: SitlProcess) -> Non
     with LinkRobot(own_sitl.port) as again:  # the bus is back
         again.reset()
         assert again.step(np.zeros(8)).cluster_id == 1
+
+
+def test_can_spoofed_host_frames_are_refused_when_paired(link: str, tmp_path, reference,  # type: ignore[no-untyped-def]
+                                                         monkeypatch) -> None:  # fmt: skip
+    """CAN has no sender address: any node can send the host's identifiers. Paired (rat-hil
+    pair over slcan://), the firmware acts only on host messages followed by a valid RAT_AUTH:
+    a foreign node's full-deflection actions with the host's identifiers change nothing."""
+    if link != "slcan":
+        pytest.skip("CAN link only")
+    import can
+
+    from rat_hil.link import keys
+    from rat_hil.link.pairing import pair
+
+    monkeypatch.setenv(keys.DATA_DIR_ENV, str(tmp_path / "data"))
+    node = tmp_path / "node"
+    spoof = CanCodec()  # the host's layout, unsigned: what an attacker on the bus can send
+    with SitlProcess("plane", "--can", "--key-file", str(tmp_path / "sitl.key"),
+                     "--can-node", str(node)) as sitl:  # fmt: skip
+        pair(sitl.port)
+        bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
+        try:
+
+            def inject(robot: LinkRobot, k: int) -> None:
+                for f in spoof.frames(Action(cluster_id=k + 1, action=(1.0, -1.0) * 4)):
+                    bus.send(can.Message(arbitration_id=f.can_id, data=f.data,
+                                         is_extended_id=False))  # fmt: skip
+
+            robot, states, _ = run_with_injection(sitl, reference, inject)
+            assert robot.codec.signing
+            status = robot.request_status()
+            robot.close()
+        finally:
+            bus.shutdown()
+    assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
+    assert status.rx_unsigned >= N_STEPS // 2  # the spoofed actions that fell into the run
+    print(f"spoofed host frames: rx_unsigned {status.rx_unsigned}")
