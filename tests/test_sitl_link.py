@@ -289,3 +289,18 @@ def test_idle_keeps_an_armed_robot_armed_past_the_watchdog(sitl: SitlProcess) ->
         time.sleep(4 * wd_s)  # silent: the watchdog disarms
         sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0,
                         after=seen)  # fmt: skip
+
+
+def test_sim_and_sitl_agree_over_can() -> None:
+    """The same parity over the CAN link (rat-hil sitl --can, python-can's slcan, the DBC):
+    the frames carry float32 fields and the truth's float64 exactly, so nothing changes."""
+    seq = actions(12, 100)
+    sim = sim_robot_with_servo_chain("plane")
+    with SitlProcess("plane", "--can") as can_sitl, LinkRobot(can_sitl.port) as link:
+        assert link.codec.name == "can" and link.transport.name.startswith("slcan://")
+        pairs = [(sim.reset(), link.reset())]
+        pairs += [(sim.step(a), link.step(a)) for a in seq]
+        assert link.truth_missing == 0 and link.sitl_scene == "plane"
+    for k, (s, c) in enumerate(pairs):
+        assert_same(s, c, PARITY_ATOL, f"cluster {k} over CAN")
+        np.testing.assert_allclose(c.truth["position"], s.truth["position"], rtol=0, atol=1e-12)
