@@ -163,6 +163,10 @@ class CanTransport(Transport):
         if bus is not None:
             with contextlib.suppress(Exception):  # closing must never raise
                 bus.shutdown()
+            port = getattr(bus, "serialPortOrig", None)  # slcan: shutdown's "C" may fail first
+            if port is not None:
+                with contextlib.suppress(Exception):
+                    port.close()
 
     @property
     def is_open(self) -> bool:

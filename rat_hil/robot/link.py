@@ -844,19 +844,18 @@ class LinkRobot(Robot):
                 return False
             return True
 
-        frame = self.codec.encode(lm.Action(cluster_id=cid,
-                                            action=tuple(float(v) for v in action.astype(_F32))))
-        self._require_link()
-        self.transport.write(frame)
+        act = lm.Action(cluster_id=cid, action=tuple(float(v) for v in action.astype(_F32)))
+        self._send(act)
 
         def recover() -> None:
             """A stall: our action or its cluster state was lost. Send the action again (the
             firmware drops it as repeated if it has it: same cluster id) and ask for the last
             cluster state again (RAT_CMD_RESEND_STATE), so a lost frame costs one stall, not
-            the link timeout."""
+            the link timeout. Encoded anew: signed, the old frame's freshness (timestamp,
+            RAT_AUTH counter) is older than the heartbeat just sent, a replay."""
             self._flush()
             self.resent_actions += 1
-            self.transport.write(frame)
+            self._send(act)
             if self._fw_caps & CAP_RESEND_STATE:
                 self._send(lm.Command(command=CMD_RESEND_STATE, param=0))
 
