@@ -845,17 +845,20 @@ class LinkRobot(Robot):
             return True
 
         act = lm.Action(cluster_id=cid, action=tuple(float(v) for v in action.astype(_F32)))
-        self._send(act)
+        frame = self.codec.encode(act)
+        self._require_link()
+        self.transport.write(frame)
 
         def recover() -> None:
             """A stall: our action or its cluster state was lost. Send the action again (the
             firmware drops it as repeated if it has it: same cluster id) and ask for the last
             cluster state again (RAT_CMD_RESEND_STATE), so a lost frame costs one stall, not
-            the link timeout. Encoded anew: signed, the old frame's freshness (timestamp,
-            RAT_AUTH counter) is older than the heartbeat just sent, a replay."""
+            the link timeout. Signed, it is encoded anew: the old frame's freshness
+            (timestamp, RAT_AUTH counter) is older than the heartbeat just sent, a replay;
+            unsigned, the same frame (the firmware sees a repeated sequence number)."""
             self._flush()
             self.resent_actions += 1
-            self._send(act)
+            self.transport.write(self.codec.encode(act) if self.codec.signing else frame)
             if self._fw_caps & CAP_RESEND_STATE:
                 self._send(lm.Command(command=CMD_RESEND_STATE, param=0))
 
