@@ -250,8 +250,9 @@ def _slcan_bus_class() -> Any:
 
     python-can 4.6's slcanBus._read takes its serial port one byte per read (two system calls
     a byte, about 30 a frame): at the tick telemetry's 780 frames/s that alone starves a
-    loaded host. This subclass keeps all of python-can's slcan (open, bit rate, the frame
-    parser, send) and only reads the waiting bytes at once; it returns the same lines.
+    loaded host; and it drains the port after every frame it sends. This subclass keeps all
+    of python-can's slcan (open, bit rate, the frame parser and format) and only reads the
+    waiting bytes at once (the same lines) and writes without the drain.
     """
     global _SLCAN_BUS
     if _SLCAN_BUS is None:
@@ -260,6 +261,13 @@ def _slcan_bus_class() -> Any:
         from can.interfaces.slcan import slcanBus
 
         class BufferedSlcanBus(slcanBus):  # type: ignore[misc, valid-type]
+            def _write(self, string: str) -> None:
+                # python-can drains the port (tcdrain) after every command: on a pty that
+                # waits for the reader to be scheduled, five times per action; the kernel
+                # keeps the order without it
+                with error_check("Could not write to serial device"):
+                    self.serialPortOrig.write(string.encode() + self.LINE_TERMINATOR)
+
             def _read(self, timeout: float | None) -> str | None:
                 deadline = serial.Timeout(timeout)
                 buf = self._buffer
