@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -206,7 +207,9 @@ def markdown(data: dict[str, Any]) -> str:
     lines += ["## State -> action and round trip, slcan vs serial (same run)", "",
               f"`rat-hil deploy --gait --lockstep --clusters {data['clusters']}` against a "
               "fresh `rat-hil sitl` (serial) and `rat-hil sitl --can` (slcan://), alternating, "
-              f"{data['rounds']} rounds each. p50 / p99 in ms.", "",
+              f"{data['rounds']} rounds each. p50 / p99 in ms. The machine was shared (1-min "
+              f"load average {data['loadavg'][0]:g} before, {data['loadavg'][1]:g} after, on "
+              "2 cores): the p99s are mostly scheduling, compare the p50s.", "",
               "| round | link | state -> action (host) | action -> state (round trip) | late |",
               "|---|---|---|---|---|"]  # fmt: skip
     for r in lat:
@@ -238,6 +241,7 @@ def main() -> None:
     p.add_argument("--clusters", type=int, default=300)
     p.add_argument("--rounds", type=int, default=2)
     args = p.parse_args()
+    load_before = os.getloadavg()[0]
     latency = []
     for k in range(args.rounds):
         for link in ("serial", "slcan"):
@@ -246,6 +250,7 @@ def main() -> None:
     data = {"clusters": args.clusters, "rounds": args.rounds, "bus_load": bus_load(),
             "latency": latency, "reader": independent_reader(120)}
     data["files_base"], data["files"] = touched_files()
+    data["loadavg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     data["can_versions"] = {n: version(n) for n in ("python-can", "cantools", "pyserial")}
     command = f"python -m rat_hil.bench.can --clusters {args.clusters} --rounds {args.rounds}"
     print(write_result("can", command, data, markdown(data)))
