@@ -293,7 +293,9 @@ def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argpars
             mode += f", on-board policy {policy_id}"
         print(
             f"{name}: {what} on {path} ({args.terrain}, {mode}, {bridge.opt.tick_hz:g} Hz); "
-            "SIGUSR1 pulls the cable, Ctrl-C stops",
+            "SIGUSR1 pulls the cable, "
+            + ("SIGUSR2 bus off, " if getattr(bridge, "can_bus", None) is not None else "")
+            + "Ctrl-C stops",
             file=sys.stderr,
             flush=True,
         )
