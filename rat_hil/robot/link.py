@@ -44,7 +44,7 @@ from rat_hil.cluster import (
 )
 from rat_hil.config import N_FEET, N_SERVOS, OBS_MODES
 from rat_hil.link import messages as lm
-from rat_hil.link.codec import LinkCodec, MavlinkCodec
+from rat_hil.link.codec import LinkCodec
 from rat_hil.link.errors import (
     FirmwareRefused,
     LinkClosed,
@@ -52,7 +52,7 @@ from rat_hil.link.errors import (
     LinkTimeout,
     VersionMismatch,
 )
-from rat_hil.link.transport import DEFAULT_BAUD, Transport, transport_for
+from rat_hil.link.transport import DEFAULT_BAUD, Transport, codec_for, transport_for
 from rat_hil.link.truth import SITL_COMPONENT_ID, TruthTracker, scene_of_text
 from rat_hil.protocol import (  # noqa: F401 - AUTO_*, STATE_NAMES: re-exported for callers
     AUTO_FALLEN,
@@ -162,7 +162,8 @@ class LinkRobot(Robot):
     """The firmware over (transport, codec); construction does no I/O, connect() does.
 
     transport: a Transport, or a port string that names one (transport_for: a device path,
-    a pty path, a pyserial URL; baud applies to serial). codec: MavlinkCodec() by default.
+    a pty path, a pyserial URL, a CAN URL; baud applies to serial). codec: the transport's
+    (Transport.default_codec: MavlinkCodec on serial) by default.
     `with LinkRobot(...) as robot:` connects on entry; otherwise call connect() (it returns
     the robot: `robot = LinkRobot(port).connect()`).
     """
@@ -204,7 +205,8 @@ class LinkRobot(Robot):
         self.arm_slew_us = int(arm_slew_us)
         self.soft_start_clusters = int(soft_start_clusters)
         self.on_text = on_text
-        self.codec: LinkCodec = codec if codec is not None else MavlinkCodec()
+        # the codec of what the transport carries (MAVLink bytes, CAN frame records)
+        self.codec: LinkCodec = codec if codec is not None else codec_for(transport)
         self.truth = TruthTracker()
         self.truth_missing = 0  # cluster states whose RAT_SITL_TRUTH did not come
         self.texts: deque[str] = deque(maxlen=50)  # firmware RAT_STATUSTEXT, newest last
@@ -842,8 +844,8 @@ class LinkRobot(Robot):
                 return False
             return True
 
-        frame = self.codec.encode(lm.Action(cluster_id=cid,
-                                            action=tuple(float(v) for v in action.astype(_F32))))
+        act = lm.Action(cluster_id=cid, action=tuple(float(v) for v in action.astype(_F32)))
+        frame = self.codec.encode(act)
         self._require_link()
         self.transport.write(frame)
 
@@ -851,10 +853,12 @@ class LinkRobot(Robot):
             """A stall: our action or its cluster state was lost. Send the action again (the
             firmware drops it as repeated if it has it: same cluster id) and ask for the last
             cluster state again (RAT_CMD_RESEND_STATE), so a lost frame costs one stall, not
-            the link timeout."""
+            the link timeout. Signed, it is encoded anew: the old frame's freshness
+            (timestamp, RAT_AUTH counter) is older than the heartbeat just sent, a replay;
+            unsigned, the same frame (the firmware sees a repeated sequence number)."""
             self._flush()
             self.resent_actions += 1
-            self.transport.write(frame)
+            self.transport.write(self.codec.encode(act) if self.codec.signing else frame)
             if self._fw_caps & CAP_RESEND_STATE:
                 self._send(lm.Command(command=CMD_RESEND_STATE, param=0))
 
