@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from calibration.imu import record
-from calibration.servos import STANDING, Aborted, Operator, Placement
+from calibration.servos import LIFTED, STANDING, Aborted, Operator
 from mujoco_twin.names import FOOT_NAMES  # the telemetry's foot order
 
 FEET_SETTLE_S = 1.0
@@ -35,9 +35,6 @@ THRESHOLD_FRACTION = 0.3
 #: the least separation of loaded and unloaded (N), and in units of the readings' noise
 MIN_SEPARATION_N = 0.1
 MARGIN_SIGMAS = 6.0
-
-LIFTED = Placement("lifted", "LIFT the robot by its trunk, all four feet free in the air, "
-                   "and hold it still", (0.0, 0.0, 1.0))  # fmt: skip
 
 
 class MarginTooSmall(ValueError):

@@ -1,4 +1,4 @@
-"""Servo calibration by jogging: neutral pulse, direction and us per radian of each servo.
+"""Servo calibration by jogging: neutral pulse, direction, us per radian and safe range.
 
 The operator moves one servo at a time, in small steps, until its leg matches a reference
 pose (docs/calibration.md shows them): first the servo's ZERO pose, then PLUS, REF_RAD from
@@ -11,8 +11,16 @@ mapping), so
 
 Pulses are whole microseconds: at about 500 us/rad the zero is recovered to 1 us (2 mrad) if
 the operator matches each pose to a fine step (FINE_STEP, 1 us with the default table), the
-scale to 1 us in REF_RAD * us_per_rad (0.4 %). The range is not measured: the angle limits are
-the policy's +-pi/2, the pulse limits what they map to, within the firmware's 400..2600 us.
+scale to 1 us in REF_RAD * us_per_rad (0.4 %).
+
+The range (ranges=True): with the robot lifted, each servo is jogged in each sense until its
+leg stops following (a mechanical stop, or the servo's own end of travel) and back until it
+just follows again (the STOP poses). It is jogged through a table of its own (range_row: the
+fitted zero and direction, the firmware's whole 400..2600 us over the action's -1..1), so a
+stop anywhere the firmware can send a pulse is reached, and "+" is the joint's positive
+sense. The range is RANGE_MARGIN_RAD inside the stops, at most the policy's +-pi/2
+(min_rad/max_rad), and the pulses it maps to (min_us/max_us). The robot's table is put back
+before the procedure goes on (or fails).
 
 Safety: nothing moves until the operator confirms (arming); any exception, Ctrl-C or "abort"
 leaves with the robot disarmed (the caller closes the LinkRobot) and nothing written; the
@@ -21,6 +29,7 @@ result is only uploaded and saved after a second confirmation, with the robot di
 
 from __future__ import annotations
 
+import contextlib
 import math
 import select
 import sys
@@ -47,6 +56,9 @@ MAX_KEYS_PER_POSE = 4000
 #: the firmware's absolute pulse range (docs/protocol.md section 8, RATFW_SERVO_ABS_*_US)
 ABS_MIN_US, ABS_MAX_US = 400, 2600
 HALF_PI_F32 = float(np.float32(math.pi / 2))
+#: the safe range ends this far (rad) inside the stops the jog found: a servo held against a
+#: stop stalls (current, heat, a stripped horn); 0.05 rad is about 3 deg
+RANGE_MARGIN_RAD = 0.05
 
 
 @dataclass(frozen=True)
@@ -54,6 +66,8 @@ class Pose:
     name: str
     angle_rad: float  # the joint angle the pose stands for
     text: str  # what the operator is asked to do
+    #: a STOP pose: jog in this sense (-1, +1) until the leg stops following; 0: a reference
+    stop: int = 0
 
 
 POSES = (
@@ -62,6 +76,15 @@ POSES = (
     Pose("plus", REF_RAD, f"move the leg to the PLUS pose, {math.degrees(REF_RAD):.1f} deg "
          "from ZERO in the joint's positive sense (docs/calibration.md: hip leg forward, reel "
          "winding its tendon)"),
+)  # fmt: skip
+_STOP_TEXT = ("jog the leg in the joint's {sense} sense ({what}) until it STOPS FOLLOWING (it no "
+              "longer moves on a key, the servo may buzz: a mechanical stop or the servo's end "
+              "of travel), then back with single steps until it just moves again, then ok")
+STOP_POSES = (
+    Pose("min", -math.pi / 2, _STOP_TEXT.format(sense="NEGATIVE", what="hip backward, reel "
+                                                "unwinding"), stop=-1),
+    Pose("max", math.pi / 2, _STOP_TEXT.format(sense="POSITIVE", what="hip forward, reel "
+                                               "winding"), stop=1),
 )  # fmt: skip
 
 
@@ -80,6 +103,8 @@ class Placement:
 
 STANDING = Placement("standing", "stand the robot on its feet on level ground, then let go",
                      (0.0, 0.0, 1.0), lifted=False)  # fmt: skip
+LIFTED = Placement("lifted", "LIFT the robot by its trunk, all four feet free in the air, "
+                   "and hold it still", (0.0, 0.0, 1.0))  # fmt: skip
 
 
 class Aborted(Exception):
@@ -112,28 +137,59 @@ class ServoJog:
     pulse_us: tuple[int, int]  # the pulses the firmware sent there
     keys: int  # key presses it took
     calibration: ServoCalibration
+    #: the pulses at the STOP poses (min, max: the joint's negative and positive sense), or None
+    stops_us: tuple[int, int] | None = None
 
 
-def fit_servo(pulse_zero: int, pulse_plus: int, ref_rad: float = REF_RAD) -> ServoCalibration:
-    """The calibration of a servo from its pulses at the two reference poses."""
+def fit_servo(
+    pulse_zero: int, pulse_plus: int, ref_rad: float = REF_RAD,
+    stops_us: tuple[int, int] | None = None, margin_rad: float = RANGE_MARGIN_RAD,
+) -> ServoCalibration:  # fmt: skip
+    """The calibration of a servo from its pulses at the two reference poses, and its range
+    from the pulses at its stops (None: the policy's +-pi/2)."""
     delta = float(pulse_plus) - float(pulse_zero)
     if delta == 0.0:
         raise Aborted(f"the servo got the same pulse ({pulse_zero} us) at both reference "
                       "poses: it is not connected, or the poses were not matched")  # fmt: skip
     direction = 1 if delta > 0 else -1
     per_rad = abs(delta) / ref_rad
-    ends = sorted(pulse_zero + direction * per_rad * q for q in (-HALF_PI_F32, HALF_PI_F32))
+    lo, hi = -HALF_PI_F32, HALF_PI_F32
+    if stops_us is not None:
+        q = sorted((float(us) - pulse_zero) / (direction * per_rad) for us in stops_us)
+        lo, hi = max(lo, q[0] + margin_rad), min(hi, q[1] - margin_rad)
+        if not lo < 0.0 < hi:
+            raise Aborted(f"the stops found ({stops_us[0]} and {stops_us[1]} us: "
+                          f"{q[0]:+.3f} and {q[1]:+.3f} rad from the zero) leave no range "
+                          f"around the zero {margin_rad} rad inside them: were the STOP "
+                          "poses jogged in both senses?")  # fmt: skip
+        lo, hi = float(np.float32(lo)), float(np.float32(hi))
+    ends = sorted(pulse_zero + direction * per_rad * q for q in (lo, hi))
+    # a pulse range inside the angle range (rounded inwards) with a range; outwards without
+    # one, as before (the angle limits are then the ones that act)
+    inward = stops_us is not None
     return ServoCalibration(
         neutral_us=float(pulse_zero), direction=direction, us_per_rad=per_rad,
-        min_rad=-HALF_PI_F32, max_rad=HALF_PI_F32,
-        min_us=max(ABS_MIN_US, math.floor(ends[0])), max_us=min(ABS_MAX_US, math.ceil(ends[1])),
+        min_rad=lo, max_rad=hi,
+        # (inwards past float32 noise: 1874.99999 us is 1875)
+        min_us=max(ABS_MIN_US, math.ceil(ends[0] - 1e-3) if inward else math.floor(ends[0])),
+        max_us=min(ABS_MAX_US, math.floor(ends[1] + 1e-3) if inward else math.ceil(ends[1])),
     )  # fmt: skip
 
 
+def range_row(neutral_us: float, direction: int) -> tuple[float, ...]:
+    """The table row a servo's STOP poses are jogged with (the firmware's calibration fields,
+    LinkRobot.calibration's order): its fitted zero at action 0 and direction, so "+" is the
+    joint's positive sense, and the firmware's whole pulse range within the action's -1..1."""
+    c = float(np.float32(neutral_us))
+    per_rad = max(ABS_MAX_US - c, c - ABS_MIN_US) / HALF_PI_F32
+    return (c, per_rad, -HALF_PI_F32, HALF_PI_F32, ABS_MIN_US, ABS_MAX_US, int(direction))
+
+
 def jog_servos(
-    robot: Any, operator: Operator, servos: Sequence[int] = range(8)
+    robot: Any, operator: Operator, servos: Sequence[int] = range(8), ranges: bool = True
 ) -> list[ServoJog]:
-    """Arm (after the operator confirms), jog each servo to ZERO and PLUS, disarm.
+    """Arm (after the operator confirms), jog each servo to ZERO and PLUS, then (ranges) with
+    the robot lifted to its stops in each sense; disarm.
 
     robot: a connected LinkRobot (disarmed). Returns one ServoJog per servo; raises Aborted
     (robot disarmed by the caller's close) if the operator aborts or declines.
@@ -150,50 +206,111 @@ def jog_servos(
         raise Aborted("not confirmed: nothing was armed")
     robot.reset()
     action = np.zeros(N_SERVOS)
-    results = []
+    fits = []
     for i, k in enumerate(servos):
         actions, pulses, presses = [], [], 0
         for pose in POSES:
             operator.say(f"[{i + 1}/{len(servos)}] servo {k} ({names[k]}): {pose.text}")
-            n = 0
-            while True:
-                key = operator.key(k, names[k], pose, robot.idle)
-                if key == OK:
-                    break
-                if key == ABORT:
-                    raise Aborted(f"aborted by the operator at servo {k} ({names[k]})")
-                n += 1
-                if n > MAX_KEYS_PER_POSE:
-                    raise Aborted(f"servo {k} ({names[k]}): no '{OK}' after "
-                                  f"{MAX_KEYS_PER_POSE} steps")  # fmt: skip
-                step = KEYS.get(key)
-                if step is None:
-                    operator.say(f"unknown key {key!r}: use {' '.join(KEYS)} {OK} {ABORT}")
-                    continue
-                new = float(np.float32(np.clip(action[k] + step, -1.0, 1.0)))
-                if new == action[k]:
-                    operator.say(f"servo {k} is at the end of its command range (action "
-                                 f"{new:+.3f})")  # fmt: skip
-                elif fwlib.servo_map(new, table[k])[2] & fwlib.MAP_LIMITED:
-                    operator.say(f"servo {k} is at a limit of the robot's current calibration "
-                                 f"({fwlib.servo_map(new, table[k])[1]} us): if the pose is "
-                                 "beyond it, upload a wider table (e.g. the default) first")
-                action[k] = new
-                for _ in range(SETTLE_CLUSTERS):
-                    robot.step(action)
+            presses += _jog(robot, operator, k, names[k], pose, action, table[k])
             _, us, _ = fwlib.servo_map(float(action[k]), table[k])
             actions.append(float(action[k]))
             pulses.append(int(us))
-            presses += n
             operator.say(f"servo {k} {pose.name}: {us} us")
-        cal = fit_servo(pulses[0], pulses[1])
-        results.append(ServoJog(k, names[k], (actions[0], actions[1]), (pulses[0], pulses[1]),
-                                presses, cal))  # fmt: skip
+        fits.append((k, actions, pulses, presses))
         action[k] = actions[0]  # the leg back to its zero for the next servos
         for _ in range(SETTLE_CLUSTERS):
             robot.step(action)
+    stops: dict[int, tuple[tuple[int, int], int]] = {}
+    if ranges:
+        stops = _jog_stops(robot, operator, [(k, p) for k, _, p, _ in fits], names)
     robot.disarm()
+    results = []
+    for k, actions, pulses, presses in fits:
+        got, more = stops.get(k, (None, 0))
+        cal = fit_servo(pulses[0], pulses[1], stops_us=got)
+        results.append(ServoJog(k, names[k], (actions[0], actions[1]), (pulses[0], pulses[1]),
+                                presses + more, cal, got))  # fmt: skip
     return results
+
+
+def _jog(robot: Any, operator: Operator, k: int, name: str, pose: Pose, action: np.ndarray,
+         cal: Any) -> int:  # fmt: skip
+    """Keys for servo k until the operator says ok at `pose`; action[k] is left there.
+    Returns the key presses."""
+    from rat_hil import firmware_lib as fwlib
+
+    n = 0
+    while True:
+        key = operator.key(k, name, pose, robot.idle)
+        if key == OK:
+            return n
+        if key == ABORT:
+            raise Aborted(f"aborted by the operator at servo {k} ({name})")
+        n += 1
+        if n > MAX_KEYS_PER_POSE:
+            raise Aborted(f"servo {k} ({name}): no '{OK}' after {MAX_KEYS_PER_POSE} steps")
+        step = KEYS.get(key)
+        if step is None:
+            operator.say(f"unknown key {key!r}: use {' '.join(KEYS)} {OK} {ABORT}")
+            continue
+        new = float(np.float32(np.clip(action[k] + step, -1.0, 1.0)))
+        if new == action[k]:
+            operator.say(f"servo {k} is at the end of its command range (action {new:+.3f})")
+        elif fwlib.servo_map(new, cal)[2] & fwlib.MAP_LIMITED and not pose.stop:
+            operator.say(f"servo {k} is at a limit of the robot's current calibration "
+                         f"({fwlib.servo_map(new, cal)[1]} us): if the pose is beyond it, "
+                         "upload a wider table (e.g. the default) first")  # fmt: skip
+        action[k] = new
+        for _ in range(SETTLE_CLUSTERS):
+            robot.step(action)
+
+
+def _jog_stops(robot: Any, operator: Operator, fits: list, names: Sequence[str]
+               ) -> dict[int, tuple[tuple[int, int], int]]:  # fmt: skip
+    """The STOP poses of every servo, the robot lifted, each through its range_row (uploaded
+    while disarmed; the robot's own table is put back at the end, also on failure).
+    Returns servo -> ((pulse at min, pulse at max), key presses)."""
+    from rat_hil import firmware_lib as fwlib
+    from rat_hil.config import N_SERVOS
+
+    original = tuple(robot.calibration)
+    rows = {k: range_row(float(p[0]), 1 if p[1] > p[0] else -1) for k, p in fits}
+    out: dict[int, tuple[tuple[int, int], int]] = {}
+    robot.disarm()
+    try:
+        for k, row in rows.items():
+            robot.set_calibration(k, row)
+        robot.reset()  # armed again: every servo at action 0, the jogged ones at their zero
+        operator.place(LIFTED, robot.idle)
+        action = np.zeros(N_SERVOS)
+        for i, (k, row) in enumerate(rows.items()):
+            cal = fwlib.servo_cal(*row)
+            got, presses = [], 0
+            for pose in STOP_POSES:
+                operator.say(f"[range {i + 1}/{len(rows)}] servo {k} ({names[k]}): {pose.text}")
+                presses += _jog(robot, operator, k, names[k], pose, action, cal)
+                _, us, bits = fwlib.servo_map(float(action[k]), cal)
+                got.append(int(us))
+                end = " (the end of the firmware's pulse range: no stop before it)" if (
+                    bits & fwlib.MAP_LIMITED) else ""  # fmt: skip
+                operator.say(f"servo {k} {pose.name} stop: {us} us{end}")
+                action[k] = 0.0  # back to its zero before the other sense / the next servo
+                for _ in range(SETTLE_CLUSTERS):
+                    robot.step(action)
+            out[k] = ((got[0], got[1]), presses)
+        operator.place(STANDING, robot.idle)  # the robot back on its feet for what follows
+        robot.disarm()
+    finally:
+        _restore(robot, original, rows)
+    return out
+
+
+def _restore(robot: Any, original: Sequence[Sequence[float]], changed: Any) -> None:
+    """Put the robot's table back (disarmed) where the STOP poses changed it."""
+    with contextlib.suppress(Exception):
+        robot.disarm()
+    for k in changed:
+        robot.set_calibration(k, tuple(original[k]))
 
 
 def _servo_names() -> tuple[str, ...]:

@@ -6,6 +6,14 @@ presses keys as a careful human would: one coarse step to see which way the serv
 coarse steps while far, fine steps when near, "ok" within half a fine step. It has no other
 knowledge of the injected errors.
 
+For the STOP poses (the servo's range) it watches the leg itself, the joint's angle
+(Twin.servo_positions, what a human sees): coarse steps in the pose's sense while a step
+moves the leg by at least FOLLOW_FRACTION of what the first one did, then fine steps back
+until one moves it by half a fine step's worth: ok. On the twin the leg stops following where
+the servo's set point does, at the servo's travel end (+-pi/2: the twin clips the command);
+no joint of the default ("legacy") legs has a stop inside it (the hips' are at +-1.75 rad, the
+reels' at +-1.92).
+
 It "places the robot" (IMU faces, feet lifted, standing) with the SITL's own test stand,
 Sitl.hold (SITL-only, no firmware has it): the trunk held still in the air at the
 placement's orientation, or back on its feet.
@@ -24,13 +32,20 @@ import numpy as np
 from calibration.servos import COARSE_STEP, FINE_STEP, OK, Placement, Pose
 from rat_hil.sitl import Fixture, Sitl, SitlOptions
 
+#: a coarse step that moves the leg by less than this fraction of the first one: at the stop
+FOLLOW_FRACTION = 0.25
+
 
 class ScriptedOperator:
     def __init__(self, truth: Callable[[], np.ndarray], answers: Iterable[bool] = (True, True),
-                 sitl: Any = None, misplace: dict[str, Placement] | None = None) -> None:
+                 sitl: Any = None, misplace: dict[str, Placement] | None = None,
+                 leg: Callable[[], np.ndarray] | None = None) -> None:
         """sitl: the bridge whose test stand places the robot; misplace: placements done as
-        another one (a careless operator: e.g. {"lifted": STANDING})."""
+        another one (a careless operator: e.g. {"lifted": STANDING}); leg: the joint angles
+        watched at the STOP poses (default: sitl's twin's)."""
         self.truth = truth
+        self.leg = leg if leg is not None or sitl is None else sitl.twin.servo_positions
+        self._stop: dict[tuple[int, str], dict[str, Any]] = {}
         self.answers = list(answers)
         self.sitl = sitl
         self.misplace = misplace or {}
@@ -49,6 +64,8 @@ class ScriptedOperator:
         return self.answers.pop(0)
 
     def key(self, servo: int, name: str, pose: Pose, idle: Callable[[float], None]) -> str:
+        if pose.stop:
+            return self._stop_key(servo, pose)
         q = float(self.truth()[servo])
         if servo not in self._gain:
             if self._probe is None or self._probe[0] != servo:
@@ -67,6 +84,32 @@ class ScriptedOperator:
         if abs(steps) >= 0.5:
             return self._press("+" if steps > 0 else "-")
         return OK
+
+    def _stop_key(self, servo: int, pose: Pose) -> str:
+        if self.leg is None:
+            raise RuntimeError("this ScriptedOperator has no leg to watch for the STOP poses")
+        q = float(self.leg()[servo])
+        st = self._stop.get((servo, pose.name))
+        if st is None:  # which way does it turn?
+            self._stop[(servo, pose.name)] = {"q": q, "phase": "probe"}
+            return self._press("++")
+        dq, st["q"] = q - st["q"], q
+        if st["phase"] == "probe":
+            if abs(dq) < 1e-4:  # not moving on the first step: already at that stop
+                st["phase"], st["step"], st["out"] = "back", 0.0, "++"
+                return self._press("-")
+            st["out"] = "++" if dq * pose.stop > 0 else "--"
+            st["step"], st["phase"] = abs(dq), "out"
+            return self._press(st["out"])
+        back = "-" if st["out"] == "++" else "+"
+        if st["phase"] == "out":
+            if dq * pose.stop >= FOLLOW_FRACTION * st["step"]:
+                return self._press(st["out"])  # still following
+            st["phase"] = "back"
+            return self._press(back)
+        if abs(dq) >= 0.5 * st["step"] * FINE_STEP / COARSE_STEP:
+            return OK  # it moves again: just inside the stop
+        return self._press(back)
 
     def place(self, placement: Placement, idle: Callable[[float], None]) -> None:
         if self.sitl is None:
@@ -108,7 +151,7 @@ def calibrate_in_sitl(sitl: Sitl, path: str, out: str) -> int:
 
     args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
                                       "--out", out])  # fmt: skip
-    op = ScriptedOperator(sitl.twin.servo_setpoints)
+    op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl)
     rc = cli.main(args, operator=op)
     if rc != cli.EXIT_OK:
         raise RuntimeError(f"calibrate exited {rc}")
@@ -222,6 +265,42 @@ def servo_errors(seed: int, cal: Any) -> list[dict[str, float]]:
         out.append({"zero_rad": d * sc * (s.neutral_us - centre) / k0 + z,
                     "injected_zero_rad": z, "direction_ok": s.direction == d,
                     "scale_err": s.us_per_rad / ideal[k]["us_per_rad"] - 1.0})  # fmt: skip
+    return out
+
+
+def joint_stops(twin: Any) -> list[tuple[float, float]]:
+    """Per servo, the joint angles (rad, the twin's servo frame) where its leg stops following:
+    the servo's travel (+-pi/2, the twin clips the command) within the joint's range."""
+    from mujoco_twin.names import SERVO_LIMIT_RAD
+
+    m = twin.model
+    out = []
+    for q in twin._servo_qadr:  # noqa: SLF001 - the test's view of the twin's truth
+        j = int(np.nonzero(m.jnt_qposadr == q)[0][0])
+        lo, hi = (float(x) for x in m.jnt_range[j])
+        out.append((max(lo, -SERVO_LIMIT_RAD), min(hi, SERVO_LIMIT_RAD)))
+    return out
+
+
+def range_truth(seed: int | None, cal: Any, stops: list[tuple[float, float]]
+                ) -> list[tuple[float, float]]:  # fmt: skip
+    """The range the STOP poses should give (RANGE_MARGIN_RAD inside the stops, at most
+    +-pi/2), in the angles of the recovered calibration `cal`: each joint stop turned into the
+    pulse the miscalibrated servo needs for it (the firmware's 400..2600 us at most)."""
+    from calibration.servos import ABS_MAX_US, ABS_MIN_US, HALF_PI_F32, RANGE_MARGIN_RAD
+    from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+    from rat_hil.sitl import ServoErrors
+
+    centre, k0 = DEFAULT_SERVO_CALIBRATION[0], DEFAULT_SERVO_CALIBRATION[1]
+    e = ServoErrors.draw(seed) if seed is not None else None
+    out = []
+    for k, s in enumerate(cal.servos):
+        d, sc, z = (e.direction[k], e.scale[k], e.zero_rad[k]) if e else (1, 1.0, 0.0)
+        pulses = [min(ABS_MAX_US, max(ABS_MIN_US, centre + k0 * (q - z) / (d * sc)))
+                  for q in stops[k]]  # fmt: skip
+        q = sorted((p - s.neutral_us) / (s.direction * s.us_per_rad) for p in pulses)
+        out.append((max(-HALF_PI_F32, q[0] + RANGE_MARGIN_RAD),
+                    min(HALF_PI_F32, q[1] - RANGE_MARGIN_RAD)))  # fmt: skip
     return out
 
 

@@ -1,7 +1,8 @@
 """`rat-hil calibrate --port PORT --robot-id ID [--only servos|imu|feet]`: calibrate, guided.
 
-servos (calibration/servos.py): each servo is jogged to two reference poses; the result is
-uploaded to the firmware (disarmed) and saved. imu (calibration/imu.py): the gyro bias of
+servos (calibration/servos.py): each servo is jogged to two reference poses and, the robot
+lifted, to its stops in each sense (its safe range; --no-range: the policy's +-pi/2); the
+result is uploaded to the firmware (disarmed) and saved. imu (calibration/imu.py): the gyro bias of
 the robot standing still, the accelerometer's offset and scale from six orientations and the
 mounting tilt from the level one. feet (calibration/feet.py): lifted vs standing readings ->
 a contact threshold per foot, with a margin check. The imu part is uploaded (RAT_CALIB_IMU_SET,
@@ -38,6 +39,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, metavar="PATH",
                    help="calibration file to write (default: the robot's own file in the data "
                         "directory, which deploy --calibration auto reads)")
+    p.add_argument("--no-range", action="store_true",
+                   help="servos: skip the STOP poses (the range is then the policy's +-pi/2)")
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
 
@@ -90,7 +93,10 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
                 previous = load(out, robot_id)
             except CalibrationError as exc:  # its other parts cannot be kept
                 _say(f"warning: {exc}")
-        step = {"servos": _servos, "imu": _imu, "feet": _feet}[args.only]
+        if args.only == "servos":
+            return _servos(robot, op, robot_id, out, previous, args.json,
+                           ranges=not args.no_range)  # fmt: skip
+        step = {"imu": _imu, "feet": _feet}[args.only]
         return step(robot, op, robot_id, out, previous, args.json)
     except Aborted as exc:
         _say(f"calibrate: {exc}; the robot is disarmed, nothing was written")
@@ -106,19 +112,22 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
             robot.close()  # disarms
 
 
-def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool) -> int:
+def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool,
+            ranges: bool = True) -> int:  # fmt: skip
     from calibration.file import Calibration
     from calibration.servos import jog_servos
     from calibration.upload import upload
 
-    jogs = jog_servos(robot, op)
+    jogs = jog_servos(robot, op, ranges=ranges)
     cal = Calibration(robot_id=robot_id, servos=tuple(j.calibration for j in jogs),
                       imu=previous.imu if previous else None,
                       feet=previous.feet if previous else None)  # fmt: skip
     for j in jogs:
         c = j.calibration
         _say(f"  servo {j.servo} {j.name:8s} neutral {c.neutral_us:6.0f} us  direction "
-             f"{c.direction:+d}  {c.us_per_rad:6.1f} us/rad  range {c.min_us}..{c.max_us} us")
+             f"{c.direction:+d}  {c.us_per_rad:6.1f} us/rad  range {c.min_rad:+.3f}.."
+             f"{c.max_rad:+.3f} rad, {c.min_us}..{c.max_us} us"
+             + (f" (stops at {j.stops_us[0]} and {j.stops_us[1]} us)" if j.stops_us else ""))
     if not op.confirm(f"Upload this servo calibration (hash {cal.firmware_hash():08x}) to "
                       f"the robot and write {out}?", robot.idle):  # fmt: skip
         _say("calibrate: not confirmed: nothing was uploaded or written")
@@ -130,6 +139,7 @@ def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_jso
         print(json.dumps({
             "robot_id": f"{robot_id:08x}", "file": str(out), "calibration_hash": digest,
             "servos": [{"servo": j.servo, "name": j.name, "pulse_us": list(j.pulse_us),
+                        "stops_us": list(j.stops_us) if j.stops_us else None,
                         "keys": j.keys, **vars(j.calibration)} for j in jogs],
         }, indent=1))  # fmt: skip
     return EXIT_OK
