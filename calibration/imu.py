@@ -178,12 +178,13 @@ def quat_matrix(q: Sequence[float]) -> np.ndarray:
 
 
 # ---- the procedure -----------------------------------------------------------------------------
-def record(robot: Any, seconds: float) -> list[Any]:
-    """Hold the neutral pose for `seconds`; the tick telemetry of those clusters."""
+def record(robot: Any, seconds: float, action: Any = None) -> list[Any]:
+    """Hold the neutral pose (or `action`) for `seconds`; the tick telemetry of those
+    clusters."""
     from rat_hil.config import N_SERVOS
 
     info = robot.info
-    neutral = np.zeros(N_SERVOS)
+    neutral = np.zeros(N_SERVOS) if action is None else np.asarray(action, np.float64)
     first = None
     for _ in range(int(np.ceil(seconds * info.tick_hz / info.n_step))):
         state = robot.step(neutral)

@@ -30,6 +30,7 @@ result is only uploaded and saved after a second confirmation, with the robot di
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import select
 import sys
@@ -139,6 +140,8 @@ class ServoJog:
     calibration: ServoCalibration
     #: the pulses at the STOP poses (min, max: the joint's negative and positive sense), or None
     stops_us: tuple[int, int] | None = None
+    #: the IMU's check of a hip's zero (calibration/refine.py), or None
+    tilt_check: Any = None
 
 
 def fit_servo(
@@ -186,10 +189,13 @@ def range_row(neutral_us: float, direction: int) -> tuple[float, ...]:
 
 
 def jog_servos(
-    robot: Any, operator: Operator, servos: Sequence[int] = range(8), ranges: bool = True
-) -> list[ServoJog]:
+    robot: Any, operator: Operator, servos: Sequence[int] = range(8), ranges: bool = True,
+    tilt_check: bool = False,
+) -> list[ServoJog]:  # fmt: skip
     """Arm (after the operator confirms), jog each servo to ZERO and PLUS, then (ranges) with
-    the robot lifted to its stops in each sense; disarm.
+    the robot lifted to its stops in each sense, then (tilt_check, all 8 servos jogged; robot
+    with tick telemetry of its IMU) standing, the IMU's check of the hips' zeros
+    (calibration/refine.py); disarm.
 
     robot: a connected LinkRobot (disarmed). Returns one ServoJog per servo; raises Aborted
     (robot disarmed by the caller's close) if the operator aborts or declines.
@@ -223,13 +229,21 @@ def jog_servos(
     stops: dict[int, tuple[tuple[int, int], int]] = {}
     if ranges:
         stops = _jog_stops(robot, operator, [(k, p) for k, _, p, _ in fits], names)
-    robot.disarm()
     results = []
     for k, actions, pulses, presses in fits:
         got, more = stops.get(k, (None, 0))
         cal = fit_servo(pulses[0], pulses[1], stops_us=got)
         results.append(ServoJog(k, names[k], (actions[0], actions[1]), (pulses[0], pulses[1]),
                                 presses + more, cal, got))  # fmt: skip
+    if tilt_check and [r.servo for r in results] == list(range(N_SERVOS)):
+        from calibration.refine import check_hips
+
+        if ranges:
+            robot.reset()  # the STOP poses disarmed to put the robot's table back
+        checks = {c.servo: c for c in check_hips(robot, operator,
+                                                 [r.calibration for r in results])}
+        results = [dataclasses.replace(r, tilt_check=checks.get(r.servo)) for r in results]
+    robot.disarm()
     return results
 
 

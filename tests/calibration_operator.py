@@ -39,11 +39,15 @@ FOLLOW_FRACTION = 0.25
 class ScriptedOperator:
     def __init__(self, truth: Callable[[], np.ndarray], answers: Iterable[bool] = (True, True),
                  sitl: Any = None, misplace: dict[str, Placement] | None = None,
-                 leg: Callable[[], np.ndarray] | None = None) -> None:
+                 leg: Callable[[], np.ndarray] | None = None,
+                 misjudge: dict[int, float] | None = None) -> None:
         """sitl: the bridge whose test stand places the robot; misplace: placements done as
         another one (a careless operator: e.g. {"lifted": STANDING}); leg: the joint angles
-        watched at the STOP poses (default: sitl's twin's)."""
+        watched at the STOP poses (default: sitl's twin's); misjudge: servo -> rad by which
+        this operator sees that servo's reference poses wrongly (a leg judged vertical that
+        is not)."""
         self.truth = truth
+        self.misjudge = misjudge or {}
         self.leg = leg if leg is not None or sitl is None else sitl.twin.servo_positions
         self._stop: dict[tuple[int, str], dict[str, Any]] = {}
         self.answers = list(answers)
@@ -78,7 +82,8 @@ class ScriptedOperator:
             self._gain[servo] = dq
             self._probe = None
         fine = self._gain[servo] * FINE_STEP / COARSE_STEP  # rad per "+"
-        steps = (pose.angle_rad - q) / fine  # signed, in "+" presses
+        target = pose.angle_rad + self.misjudge.get(servo, 0.0)
+        steps = (target - q) / fine  # signed, in "+" presses
         if abs(steps) >= COARSE_STEP / FINE_STEP:
             return self._press("++" if steps > 0 else "--")
         if abs(steps) >= 0.5:
@@ -143,19 +148,31 @@ def sitl_in_thread(bridge: type = Sitl, **options: Any) -> Iterator[tuple[Any, s
 # ---- docs/results/calibration.md ---------------------------------------------------------------
 #: a seed whose procedure fails (exit code) is run again from the start, at most this often
 SEED_TRIES = 3
+#: the results' careless operator: hips whose reference poses it sees this far off (rad)
+MISJUDGE = {0: 0.08, 2: -0.05, 4: 0.05, 6: -0.08}
 
-def calibrate_in_sitl(sitl: Sitl, path: str, out: str) -> int:
-    """`rat-hil calibrate --only servos` on this SITL with the scripted operator."""
+def calibrate_in_sitl(sitl: Sitl, path: str, out: str, misjudge: dict[int, float] | None = None
+                      ) -> tuple[int, dict[int, dict[str, Any]]]:  # fmt: skip
+    """`rat-hil calibrate --only servos --json` on this SITL with the scripted operator
+    (misjudge: ScriptedOperator's). Returns the key presses and each hip's tilt check (the
+    JSON's: zero_error_rad, diff_rad, flagged)."""
+    import io
+    import json
+
     from rat_hil.cli import calibrate as cli
     from rat_hil.cli.main import build_parser
 
     args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--out", out])  # fmt: skip
-    op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl)
-    rc = cli.main(args, operator=op)
+                                      "--out", out, "--json"])  # fmt: skip
+    op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl, misjudge=misjudge)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(args, operator=op)
     if rc != cli.EXIT_OK:
         raise RuntimeError(f"calibrate exited {rc}")
-    return op.presses
+    checks = {s["servo"]: s["tilt_check"]
+              for s in json.loads(buf.getvalue())["servos"] if s["tilt_check"]}  # fmt: skip
+    return op.presses, checks
 
 
 def imu_in_sitl(sitl: Sitl, path: str, out: str) -> dict[str, float]:
@@ -251,8 +268,10 @@ def upload_ideal_servos(path: str, seed: int) -> Any:
     return cal
 
 
-def servo_errors(seed: int, cal: Any) -> list[dict[str, float]]:
-    """Recovered vs injected, per servo: zero (rad at a commanded 0), direction, scale."""
+def servo_errors(seed: int, cal: Any, stops: list[tuple[float, float]] | None = None
+                 ) -> list[dict[str, float]]:  # fmt: skip
+    """Recovered vs injected, per servo: zero (rad at a commanded 0), direction, scale, and
+    (stops: joint_stops of the twin) the range's ends against range_truth."""
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
     from rat_hil.sitl import ServoErrors
 
@@ -265,6 +284,10 @@ def servo_errors(seed: int, cal: Any) -> list[dict[str, float]]:
         out.append({"zero_rad": d * sc * (s.neutral_us - centre) / k0 + z,
                     "injected_zero_rad": z, "direction_ok": s.direction == d,
                     "scale_err": s.us_per_rad / ideal[k]["us_per_rad"] - 1.0})  # fmt: skip
+    if stops is not None:
+        for e, s, want in zip(out, cal.servos, range_truth(seed, cal, stops), strict=True):
+            e["range_err"] = max(abs(s.min_rad - want[0]), abs(s.max_rad - want[1]))
+            e["range"] = (s.min_rad, s.max_rad)
     return out
 
 
@@ -330,6 +353,9 @@ def main() -> None:
     p.add_argument("--policy-seeds", type=int, default=20,
                    help="seeds with the plane policy runs (default 20)")
     p.add_argument("--episodes", type=int, default=10, help="policy episodes (default 10)")
+    p.add_argument("--check-seeds", type=int, default=5,
+                   help="seeds with a second servo calibration by a careless operator "
+                        "(MISJUDGE), for the tilt check's flags (default 5)")
     p.add_argument("--out", type=Path, default=Path("docs/results/calibration.md"),
                    help="where to write (default docs/results/calibration.md)")
     p.add_argument("--estimator", action="store_true",
@@ -356,10 +382,16 @@ def main() -> None:
                     with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
                         before = policy_episodes(path, a.episodes) if runs else []
                         out = f"{tmp}/cal-{seed}.toml"
-                        presses = calibrate_in_sitl(sitl, path, out)
+                        presses, checks = calibrate_in_sitl(sitl, path, out)
+                        stops = joint_stops(sitl.twin)
                         after = policy_episodes(path, a.episodes) if runs else []
                         imu = imu_in_sitl(sitl, path, out)
                         feet = feet_in_sitl(sitl, path, out)
+                        misjudged = None
+                        if seed <= a.check_seeds:  # last: it uploads a misjudged table
+                            mis = f"{tmp}/mis-{seed}.toml"
+                            _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
+                            misjudged = (servo_errors(seed, load(mis)), mis_checks)
                     break
                 except RuntimeError as exc:  # a step's exit code or a LinkError: on a loaded
                     # machine the firmware's watchdog (15 ticks) can trip while descheduled
@@ -367,7 +399,14 @@ def main() -> None:
                         raise
                     retried.append((seed, str(exc)))
                     print(f"seed {seed}: {exc}; again", flush=True)
-            errs = servo_errors(seed, load(out))
+            errs = servo_errors(seed, load(out), stops)
+            for k, c in checks.items():
+                errs[k]["check_err"] = c["zero_error_rad"] - errs[k]["zero_rad"]
+                errs[k]["flagged"] = c["flagged"]
+            if misjudged is not None:
+                for k, c in misjudged[1].items():
+                    errs[k]["mis"] = (misjudged[0][k]["zero_rad"], c["zero_error_rad"],
+                                      c["flagged"])  # fmt: skip
             errs[0].update(imu)
             errs[0].update(feet)
             rows.append((seed, presses, errs, time.monotonic() - t0))
@@ -409,11 +448,28 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         return [errs[0][key] for _, _, errs, _ in rows]
 
     gyro_err, gyro_bias = col("gyro_err"), col("gyro_bias")
+    from calibration.refine import CHECK_RAD as CHECK
+    from calibration.servos import RANGE_MARGIN_RAD as RANGE_MARGIN
+
+    all_errs = [e for _, _, errs, _ in rows for e in errs]
+    rng = np.array([e["range_err"] for e in all_errs])
+    chk = np.array([e["check_err"] for e in all_errs if "check_err" in e])
+    flagged = sum(bool(e.get("flagged")) for e in all_errs)
+    mis = [e["mis"] for e in all_errs if "mis" in e]
+
+    def mis_row(m: float) -> str:
+        got = [x for x in mis if abs(abs(x[0]) - m) < 0.01]
+        if not got:
+            return "(none run)"
+        err = max(abs(est - true) for true, est, _ in got)
+        return f"{sum(f for _, _, f in got)}/{len(got)}; {err:.4f}"
+
     lines = [
         "# Calibration on a deliberately miscalibrated SITL",
         "",
         "Measured with `python tests/calibration_operator.py --seeds "
-        f"{a.seeds} --policy-seeds {a.policy_seeds} --episodes {a.episodes}` "
+        f"{a.seeds} --policy-seeds {a.policy_seeds} --episodes {a.episodes} --check-seeds "
+        f"{a.check_seeds}` "
         f"on {_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil {rat_hil.__version__}, MuJoCo "
         f"{physics_version()}, numpy {np.__version__}, Python {platform.python_version()}, "
         f"{platform.machine()}, {os.cpu_count()} cores). For each seed the SITL's servos "
@@ -434,6 +490,15 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         f"| direction right | {sum(1 for _, _, errs, _ in rows for e in errs)}"
         f" servos, about half flipped | {dirs}/{zero.size} | always |",
         f"| scale error, max abs | <= 10 % | {100 * scale.max():.2f} % | |",
+        f"| range ends vs the twin's stops less {RANGE_MARGIN:.2f} rad, max abs (rad) | "
+        f"stops at the servo travel, +-pi/2 | {rng.max():.4f} | |",
+        f"| tilt check, good zeros: estimate - true zero error, max abs (rad; {chk.size} "
+        f"hips) | | {np.abs(chk).max():.4f} (std {chk.std():.4f}) | |",
+        f"| tilt check, good zeros flagged (> {CHECK:.2f} rad) | | {flagged}/{chk.size} | "
+        "none |",
+        *[f"| tilt check, hips misjudged by {m:.2f} rad (seeds 1..{a.check_seeds}): "
+          f"flagged; estimate - true, max abs (rad) | | {mis_row(m)} | all |"
+          for m in sorted({abs(v) for v in MISJUDGE.values()})],
         f"| gyro bias, max abs (rad/s; `--only imu`) | {gyro_bias.max():.4f} | "
         f"{gyro_err.max():.5f} | <= 0.005 |",
         f"| accelerometer bias, max abs (m/s^2) | {col('acc_bias').max():.3f} | "
@@ -479,22 +544,41 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         "Per seed (max over its 8 servos; key presses of the whole procedure; wall time of "
         "the seed including its policy runs):",
         "",
-        "| seed | max abs zero error (rad) | max abs scale error | directions right | key "
-        "presses | gyro bias error (rad/s) | accel bias error (m/s^2) | tilt error (deg) | "
-        "foot offset error (N) | s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| seed | max abs zero error (rad) | max abs scale error | directions right | range "
+        "error (rad) | tilt check error (rad) | key presses | gyro bias error (rad/s) | accel "
+        "bias error (m/s^2) | tilt error (deg) | foot offset error (N) | s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for seed, presses, errs, secs in rows:
         e0 = errs[0]
         lines.append(f"| {seed} | {max(abs(e['zero_rad']) for e in errs):.4f} | "
                      f"{100 * max(abs(e['scale_err']) for e in errs):.2f} % | "
-                     f"{sum(e['direction_ok'] for e in errs)}/8 | {presses} | "
+                     f"{sum(e['direction_ok'] for e in errs)}/8 | "
+                     f"{max(e['range_err'] for e in errs):.4f} | "
+                     f"{max(abs(e.get('check_err', 0.0)) for e in errs):.4f} | {presses} | "
                      f"{e0['gyro_err']:.5f} | {e0['acc_err']:.4f} | {e0['tilt_err_deg']:.3f} | "
                      f"{e0['foot_offset_err']:.4f} | {secs:.0f} |")
     lines += [
         "",
         "The zero is a whole microsecond (about 2 mrad at 500 us/rad) and the operator stops "
         "within half a fine step (1 us), so the zero error is bounded by pulse quantisation. "
+        "Range: the robot lifted (the SITL's test stand), each servo jogged through a table "
+        "of its own (its fitted zero and direction over the firmware's 400..2600 us) until "
+        "the scripted operator sees the joint's angle stop following (a coarse step moving it "
+        "by less than a quarter of the first) and back until it moves again; the range is "
+        f"{RANGE_MARGIN} rad inside, at most +-pi/2. The default twin has no joint stop inside "
+        "a servo's travel, so the stops found are the travel's ends (+-pi/2 of the joint, "
+        "where the twin clips the command): the expected range is those, turned into the "
+        "recovered calibration's angles through the injected errors, less the margin "
+        "(tests/test_calibrate_servo_range.py adds stops inside the travel). Tilt check "
+        "(calibration/refine.py): standing, each hip swung +-0.3 rad about its jogged zero, "
+        "the accelerometer's tilt difference fitted to the twin's prediction (TWIN_TILT); "
+        "error: its estimate of the hip's zero error minus the true one. Its scatter is about "
+        "ten times the jog's own error, so it checks the jog and does not refine it: it flags "
+        f"a hip estimated more than {CHECK} rad off. The careless operator (MISJUDGE, seeds "
+        f"1..{a.check_seeds}, a second calibration after the other steps) sees the hips' "
+        "reference poses "
+        + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items()) + " off. "
         "What this does not show: a human's accuracy at matching a reference pose by eye, "
         "and the servo's behaviour under load (the operator reads the servo's own set point, "
         "as of a robot on its stand).",

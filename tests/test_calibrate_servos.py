@@ -69,7 +69,8 @@ def test_servo_calibration_recovers_the_injected_errors(seed: int, tmp_path: Pat
         op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl)
         assert calibrate(path, out, op, "--json") == cli.EXIT_OK
         assert len(op.questions) == 2  # arm, then write
-        assert op.placed == ["lifted", "standing"]  # the STOP poses, then back on its feet
+        # the STOP poses, back on its feet, and standing for the tilt check
+        assert op.placed == ["lifted", "standing", "standing"]
         cal = load(out, robot_id=0)
         ideal = errors.ideal_calibration()
         want = range_truth(seed, cal, joint_stops(sitl.twin))
@@ -101,7 +102,8 @@ def test_nothing_moves_before_the_operator_confirms(tmp_path: Path) -> None:
         # poses were jogged through is gone again
         op = ScriptedOperator(sitl.twin.servo_setpoints, answers=[True, False], sitl=sitl)
         assert calibrate(path, out, op) == cli.EXIT_ABORTED
-        assert op.presses > 0 and not out.exists() and op.placed == ["lifted", "standing"]
+        assert op.presses > 0 and not out.exists()
+        assert op.placed == ["lifted", "standing", "standing"]
         with LinkRobot(path) as robot:
             assert robot.read_calibration() == (DEFAULT_SERVO_CALIBRATION,) * 8
 
@@ -182,7 +184,8 @@ def test_cli_terminal_jogs_from_stdin_and_declines_to_write(tmp_path: Path) -> N
     per_servo = ["ok", *["++"] * 10, "-", "ok"]  # ZERO where it is; PLUS 199 us further
     # the STOP poses: 10 coarse steps each way (275 us in the STOP jog's table: +-0.69 rad)
     stops = [*["--"] * 10, "ok", *["++"] * 10, "ok"]
-    keys = "\n".join(["y", *per_servo * 8, "", *stops * 8, "", "n"]) + "\n"
+    # Enter at "lifted", at "standing" after the stops and at the tilt check's "standing"
+    keys = "\n".join(["y", *per_servo * 8, "", *stops * 8, "", "", "n"]) + "\n"
     out = tmp_path / "c.toml"
     with SitlProcess("plane") as proc:
         run = subprocess.run(

@@ -41,6 +41,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                         "directory, which deploy --calibration auto reads)")
     p.add_argument("--no-range", action="store_true",
                    help="servos: skip the STOP poses (the range is then the policy's +-pi/2)")
+    p.add_argument("--no-tilt-check", action="store_true",
+                   help="servos: skip the IMU's check of the hips' zeros (robot standing, each "
+                        "hip swung +-0.3 rad)")
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
 
@@ -50,13 +53,13 @@ def _say(text: str) -> None:
 
 
 def _connect(args: argparse.Namespace) -> Any:
-    """The link for the step: the IMU step wants tick telemetry of the IMU's readings (on the
-    SITL only observation mode "estimated" gets them; a firmware without an estimator sends
-    its IMU as it is)."""
+    """The link for the step: the IMU step and the servo step's tilt check want tick
+    telemetry of the IMU's readings (on the SITL only observation mode "estimated" gets them;
+    a firmware without an estimator sends its IMU as it is)."""
     from rat_hil.link.errors import FirmwareRefused
     from rat_hil.robot.link import LinkRobot
 
-    if args.only == "servos":
+    if args.only == "servos" and args.no_tilt_check:
         return LinkRobot(args.port, baud=args.baud).connect()
     if args.only == "feet":
         return LinkRobot(args.port, baud=args.baud, telemetry=True).connect()
@@ -95,7 +98,7 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
                 _say(f"warning: {exc}")
         if args.only == "servos":
             return _servos(robot, op, robot_id, out, previous, args.json,
-                           ranges=not args.no_range)  # fmt: skip
+                           ranges=not args.no_range, tilt=not args.no_tilt_check)  # fmt: skip
         step = {"imu": _imu, "feet": _feet}[args.only]
         return step(robot, op, robot_id, out, previous, args.json)
     except Aborted as exc:
@@ -113,12 +116,12 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
 
 
 def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool,
-            ranges: bool = True) -> int:  # fmt: skip
+            ranges: bool = True, tilt: bool = True) -> int:  # fmt: skip
     from calibration.file import Calibration
     from calibration.servos import jog_servos
     from calibration.upload import upload
 
-    jogs = jog_servos(robot, op, ranges=ranges)
+    jogs = jog_servos(robot, op, ranges=ranges, tilt_check=tilt)
     cal = Calibration(robot_id=robot_id, servos=tuple(j.calibration for j in jogs),
                       imu=previous.imu if previous else None,
                       feet=previous.feet if previous else None)  # fmt: skip
@@ -128,8 +131,11 @@ def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_jso
              f"{c.direction:+d}  {c.us_per_rad:6.1f} us/rad  range {c.min_rad:+.3f}.."
              f"{c.max_rad:+.3f} rad, {c.min_us}..{c.max_us} us"
              + (f" (stops at {j.stops_us[0]} and {j.stops_us[1]} us)" if j.stops_us else ""))
+    flagged = [j.servo for j in jogs if j.tilt_check is not None and j.tilt_check.flagged]
+    warn = (f" The IMU's tilt check flags servo(s) {', '.join(map(str, flagged))}: their zero "
+            "looks off (answer n and calibrate again)." if flagged else "")  # fmt: skip
     if not op.confirm(f"Upload this servo calibration (hash {cal.firmware_hash():08x}) to "
-                      f"the robot and write {out}?", robot.idle):  # fmt: skip
+                      f"the robot and write {out}?{warn}", robot.idle):  # fmt: skip
         _say("calibrate: not confirmed: nothing was uploaded or written")
         return EXIT_ABORTED
     digest = upload(robot, cal, str(out))
@@ -140,6 +146,10 @@ def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_jso
             "robot_id": f"{robot_id:08x}", "file": str(out), "calibration_hash": digest,
             "servos": [{"servo": j.servo, "name": j.name, "pulse_us": list(j.pulse_us),
                         "stops_us": list(j.stops_us) if j.stops_us else None,
+                        "tilt_check": None if j.tilt_check is None else {
+                            "diff_rad": list(j.tilt_check.diff),
+                            "zero_error_rad": j.tilt_check.zero_error_rad,
+                            "flagged": j.tilt_check.flagged},
                         "keys": j.keys, **vars(j.calibration)} for j in jogs],
         }, indent=1))  # fmt: skip
     return EXIT_OK

@@ -1,0 +1,69 @@
+"""The servo step's tilt check (calibration/refine.py): the IMU's view of the trunk while each
+hip swings +-0.3 rad about its jogged zero, on a miscalibrated SITL.
+
+The twin model it compares with (TWIN_TILT) is measured again here; a careful scripted
+operator's zeros (about 1 mrad off) pass, and one who misjudges two hips by MISJUDGE_RAD is
+caught on those two and only those.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from calibration_operator import ScriptedOperator, calibrate_in_sitl, servo_errors, sitl_in_thread
+
+from calibration.file import ServoCalibration, load
+from calibration.refine import CHECK_RAD, HIPS, TWIN_TILT, measure_model
+from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+from rat_hil.robot.link import LinkRobot
+
+pytestmark = pytest.mark.timeout(300)
+
+#: |estimate - the jogged zero's true error| (rad) of good zeros: up to 0.04 on seeds 1..4
+#: while this was written (seed 1's front-left hip; 0.015 on seeds 2 and 4)
+EST_TOL_RAD = 0.04
+#: the misjudged hips' error: CHECK_RAD (0.05) and a margin; their estimates were within
+#: 0.015 rad of the truth at 0.05 rad on seeds 1..3
+MISJUDGE_RAD = 0.08
+#: TWIN_TILT measured again on an error-free SITL: its tilt differences (rad) to this, the
+#: slopes to this fraction (the IMU model's noise and turn-on draws differ from run to run)
+MODEL_D0_TOL_RAD = 0.004
+MODEL_SLOPE_TOL = 0.2
+
+
+def test_the_twin_model_is_the_twins() -> None:
+    with sitl_in_thread() as (sitl, path, _):
+        op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl)
+        fits = [ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)] * 8
+        with LinkRobot(path, telemetry=True, obs_mode="estimated") as robot:
+            robot.reset()
+            model = measure_model(robot, op, fits)
+    for k in HIPS:
+        (d0, s, _), (want_d0, want_s, _) = model[k], TWIN_TILT[k]
+        assert np.abs(np.subtract(d0, want_d0)).max() <= MODEL_D0_TOL_RAD, (k, d0, want_d0)
+        assert np.linalg.norm(np.subtract(s, want_s)) <= MODEL_SLOPE_TOL * np.linalg.norm(
+            want_s), (k, s, want_s)  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", [2, 4])
+def test_the_tilt_check_passes_good_zeros_and_flags_misjudged_ones(
+    seed: int, tmp_path: Path
+) -> None:
+    misjudge = {0: MISJUDGE_RAD, 6: -MISJUDGE_RAD}
+    for mis in ({}, misjudge):
+        out = tmp_path / f"cal-{len(mis)}.toml"
+        with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
+            _, checks = calibrate_in_sitl(sitl, path, str(out), misjudge=mis)
+        truth = servo_errors(seed, load(out, robot_id=0))
+        assert sorted(checks) == list(HIPS)
+        for k in HIPS:
+            err = truth[k]["zero_rad"]  # the jogged zero's true error
+            assert abs(err - mis.get(k, 0.0)) <= 0.005, (k, err)  # the operator did so
+            got = checks[k]["zero_error_rad"]
+            if k not in mis:
+                assert abs(got - err) <= EST_TOL_RAD, (mis, k, got, err)
+            else:  # the same sign, and beyond the flag
+                assert got * err > 0 and abs(got) > CHECK_RAD, (mis, k, got, err)
+            assert checks[k]["flagged"] == (k in mis), (mis, k, got, CHECK_RAD)
