@@ -169,31 +169,39 @@ def measure_model(robot: Any, operator: Operator, fits: Sequence[ServoCalibratio
     return out
 
 
+class _Unattended:
+    """The operator of measure_model on the SITL: it starts standing, nobody places it."""
+
+    def say(self, text: str) -> None:
+        pass
+
+    def place(self, placement: Any, idle: Any) -> None:
+        pass
+
+
+def twin_model(path: str) -> Model:
+    """TWIN_TILT measured on the error-free SITL (default table) on the pty `path`."""
+    from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+    from rat_hil.robot.link import LinkRobot
+
+    fits = [ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)] * 8
+    with LinkRobot(path, telemetry=True, obs_mode="estimated") as robot:
+        robot.reset()
+        return measure_model(robot, _Unattended(), fits)  # type: ignore[arg-type]
+
+
 def main() -> None:
     """Print TWIN_TILT measured on an error-free SITL in this process."""
     import threading
 
-    from calibration.servos import Placement
-    from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
-    from rat_hil.robot.link import LinkRobot
     from rat_hil.sitl import Sitl, SitlOptions
-
-    class Quiet:
-        def say(self, text: str) -> None:
-            pass
-
-        def place(self, placement: Placement, idle: Any) -> None:
-            pass  # the SITL starts standing
 
     sitl = Sitl(SitlOptions(terrain="plane"))
     path = sitl.open_pty()
     thread = threading.Thread(target=sitl.run, daemon=True)
     thread.start()
     try:
-        fits = [ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)] * 8
-        with LinkRobot(path, telemetry=True, obs_mode="estimated") as robot:
-            robot.reset()
-            model = measure_model(robot, Quiet(), fits)  # type: ignore[arg-type]
+        model = twin_model(path)
     finally:
         sitl.stop()
         thread.join(10)

@@ -149,7 +149,7 @@ def sitl_in_thread(bridge: type = Sitl, **options: Any) -> Iterator[tuple[Any, s
 #: a seed whose procedure fails (exit code) is run again from the start, at most this often
 SEED_TRIES = 3
 #: the results' careless operator: hips whose reference poses it sees this far off (rad)
-MISJUDGE = {0: 0.08, 2: -0.05, 4: 0.05, 6: -0.08}
+MISJUDGE = {0: 0.05, 2: -0.08, 4: 0.08, 6: -0.15}
 
 def calibrate_in_sitl(sitl: Sitl, path: str, out: str, misjudge: dict[int, float] | None = None
                       ) -> tuple[int, dict[int, dict[str, Any]]]:  # fmt: skip

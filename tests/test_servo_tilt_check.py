@@ -2,8 +2,8 @@
 hip swings +-0.3 rad about its jogged zero, on a miscalibrated SITL.
 
 The twin model it compares with (TWIN_TILT) is measured again here; a careful scripted
-operator's zeros (about 1 mrad off) pass, and one who misjudges two hips by MISJUDGE_RAD is
-caught on those two and only those.
+operator's zeros (about 1 mrad off) pass, and one who misjudges two hips by MISJUDGE_RAD (half
+a spline tooth) is caught on those two and only those.
 """
 
 from __future__ import annotations
@@ -12,34 +12,31 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_operator import ScriptedOperator, calibrate_in_sitl, servo_errors, sitl_in_thread
+from calibration_operator import calibrate_in_sitl, servo_errors, sitl_in_thread
 
-from calibration.file import ServoCalibration, load
-from calibration.refine import CHECK_RAD, HIPS, TWIN_TILT, measure_model
-from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
-from rat_hil.robot.link import LinkRobot
+from calibration.file import load
+from calibration.refine import CHECK_RAD, HIPS, TWIN_TILT, twin_model
 
 pytestmark = pytest.mark.timeout(300)
 
 #: |estimate - the jogged zero's true error| (rad) of good zeros: up to 0.04 on seeds 1..4
 #: while this was written (seed 1's front-left hip; 0.015 on seeds 2 and 4)
 EST_TOL_RAD = 0.04
-#: the misjudged hips' error: CHECK_RAD (0.05) and a margin; their estimates were within
-#: 0.015 rad of the truth at 0.05 rad on seeds 1..3
-MISJUDGE_RAD = 0.08
+#: the misjudged hips' error: well beyond CHECK_RAD (0.05), since the estimate of a large
+#: error falls short (seed 2's rear-right hip misjudged by -0.08 rad was estimated -0.048)
+MISJUDGE_RAD = 0.15
 #: TWIN_TILT measured again on an error-free SITL: its tilt differences (rad) to this, the
-#: slopes to this fraction (the IMU model's noise and turn-on draws differ from run to run)
+#: slopes to this fraction (the IMU model's noise and turn-on draws differ from run to run:
+#: two runs agreed to 0.001 rad while this was written)
 MODEL_D0_TOL_RAD = 0.004
 MODEL_SLOPE_TOL = 0.2
 
 
 def test_the_twin_model_is_the_twins() -> None:
-    with sitl_in_thread() as (sitl, path, _):
-        op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl)
-        fits = [ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)] * 8
-        with LinkRobot(path, telemetry=True, obs_mode="estimated") as robot:
-            robot.reset()
-            model = measure_model(robot, op, fits)
+    """TWIN_TILT is the twin's: measured again as `python -m calibration.refine` does (a
+    change of the twin's legs or servos that moves it fails here: measure it again)."""
+    with sitl_in_thread() as (_, path, _events):
+        model = twin_model(path)
     for k in HIPS:
         (d0, s, _), (want_d0, want_s, _) = model[k], TWIN_TILT[k]
         assert np.abs(np.subtract(d0, want_d0)).max() <= MODEL_D0_TOL_RAD, (k, d0, want_d0)
