@@ -58,6 +58,7 @@ class ScriptedOperator:
         self.said: list[str] = []
         self.presses = 0
         self._gain: dict[int, float] = {}  # servo -> rad per "++" (signed)
+        self._last_fine: dict[int, str] = {}  # servo -> its last fine key at this pose
         self._probe: tuple[int, float] | None = None
 
     def say(self, text: str) -> None:
@@ -87,7 +88,15 @@ class ScriptedOperator:
         if abs(steps) >= COARSE_STEP / FINE_STEP:
             return self._press("++" if steps > 0 else "--")
         if abs(steps) >= 0.5:
-            return self._press("+" if steps > 0 else "-")
+            key = "+" if steps > 0 else "-"
+            # a fine step finer than the pulse's 1 us (a table of fewer than 800 us per pi/2)
+            # cannot always land within half of it: back and forth, it is as near as it gets
+            if self._last_fine.get(servo) == {"+": "-", "-": "+"}[key]:
+                self._last_fine.pop(servo)
+                return OK
+            self._last_fine[servo] = key
+            return self._press(key)
+        self._last_fine.pop(servo, None)
         return OK
 
     def _stop_key(self, servo: int, pose: Pose) -> str:
@@ -799,11 +808,12 @@ def range_rows(seeds: Iterable[int], check_seeds: int, tmp: str) -> tuple[list, 
                     out = f"{tmp}/cal-{seed}.toml"
                     presses, checks = calibrate_in_sitl(sitl, path, out)
                     stops = joint_stops(sitl.twin)
-                    misjudged = None
-                    if seed <= check_seeds:
+                misjudged = None
+                if seed <= check_seeds:  # a robot of its own: from the default table
+                    with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
                         mis = f"{tmp}/mis-{seed}.toml"
                         _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
-                        misjudged = (servo_errors(seed, load(mis)), mis_checks)
+                    misjudged = (servo_errors(seed, load(mis)), mis_checks)
                 break
             except RuntimeError as exc:  # as main(): the watchdog on a loaded machine
                 if attempt == SEED_TRIES:
@@ -896,8 +906,8 @@ def range_report(rows: list, retried: list, a: Any) -> str:
                          f"{sum(f for *_, f in got)}/{len(got)}; {err:.4f} |")
     lines += [
         "",
-        f"The careless operator (seeds 1..{a.check_seeds}, a second calibration in the same "
-        "SITL) sees the hips' reference poses off by "
+        f"The careless operator (seeds 1..{a.check_seeds}, a second calibration of a fresh "
+        "SITL with the same errors) sees the hips' reference poses off by "
         + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items()) + ".",
         "",
         f"Seeds run again from the start after a step failed ({len(retried)}): "
