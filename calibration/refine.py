@@ -18,7 +18,8 @@ It is a CHECK, not a refinement: on the miscalibrated SITL its estimate is off t
 up to about 0.04 rad (docs/results/calibration.md; the four feet on the floor do not come
 back to the same stance after every swing), ten to forty times the jog's own error, so it
 flags a hip whose zero looks off by more than CHECK_RAD (a pose matched wrongly by eye, a horn
-slipped) and changes nothing.
+slipped) and changes nothing. Beyond the model's +-MODEL_ERROR_RAD the estimate falls short
+(a rear-right hip 0.15 rad off was estimated 0.08), still beyond CHECK_RAD.
 
 Only the hips: a reel's zero moves the leg's length to first order at its zero, and the tilt
 it makes is the same for any zero error to first order (nothing to tell it by).
@@ -60,7 +61,7 @@ TWIN_TILT: Model = {
     6: ((0.05669, -0.05011), (0.50526, -0.23971), (1.79601, -2.02376)),
 }
 #: a hip whose estimated zero error exceeds this (rad) is flagged (module doc): the estimate's
-#: error on good zeros was up to 0.04 rad over seeds 1..4 of the miscalibrated SITL
+#: error on good zeros was up to 0.041 rad over seeds 1..8 of the miscalibrated SITL
 CHECK_RAD = 0.05
 
 

@@ -19,9 +19,10 @@ from calibration.refine import CHECK_RAD, HIPS, TWIN_TILT, twin_model
 
 pytestmark = pytest.mark.timeout(300)
 
-#: |estimate - the jogged zero's true error| (rad) of good zeros: up to 0.04 on seeds 1..4
-#: while this was written (seed 1's front-left hip; 0.015 on seeds 2 and 4)
-EST_TOL_RAD = 0.04
+#: |estimate - the jogged zero's true error| (rad) of good zeros: up to 0.041 over seeds 1..8
+#: (docs/results/calibration.md: seed 4's front-left hip; RMS 0.014); at CHECK_RAD, so a
+#: good zero within it is never flagged
+EST_TOL_RAD = 0.05
 #: the misjudged hips' error: well beyond CHECK_RAD (0.05), since the estimate of a large
 #: error falls short (seed 2's rear-right hip misjudged by -0.08 rad was estimated -0.048)
 MISJUDGE_RAD = 0.15
