@@ -188,7 +188,7 @@ def test_servo_calibration_on_the_emulated_chip(tmp_path: Path) -> None:
 
     seed, out = 3, tmp_path / "cal.toml"
     with sitl_in_thread(hitl.Hitl, miscalibrate=seed) as (bridge, path, _):
-        op = ScriptedOperator(bridge.twin.servo_setpoints)
+        op = ScriptedOperator(bridge.twin.servo_setpoints, sitl=bridge)  # lifts it for the stops
         args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
                                           "--out", str(out)])  # fmt: skip
         assert cli.main(args, operator=op) == cli.EXIT_OK
