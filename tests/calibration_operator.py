@@ -6,6 +6,14 @@ presses keys as a careful human would: one coarse step to see which way the serv
 coarse steps while far, fine steps when near, "ok" within half a fine step. It has no other
 knowledge of the injected errors.
 
+For the STOP poses (the servo's range) it watches the leg itself, the joint's angle
+(Twin.servo_positions, what a human sees): coarse steps in the pose's sense while a step
+moves the leg by at least FOLLOW_FRACTION of what the first one did, then fine steps back
+until one moves it by half a fine step's worth: ok. On the twin the leg stops following where
+the servo's set point does, at the servo's travel end (+-pi/2: the twin clips the command);
+no joint of the default ("legacy") legs has a stop inside it (the hips' are at +-1.75 rad, the
+reels' at +-1.92).
+
 It "places the robot" (IMU faces, feet lifted, standing) with the SITL's own test stand,
 Sitl.hold (SITL-only, no firmware has it): the trunk held still in the air at the
 placement's orientation, or back on its feet.
@@ -24,13 +32,24 @@ import numpy as np
 from calibration.servos import COARSE_STEP, FINE_STEP, OK, Placement, Pose
 from rat_hil.sitl import Fixture, Sitl, SitlOptions
 
+#: a coarse step that moves the leg by less than this fraction of the first one: at the stop
+FOLLOW_FRACTION = 0.25
+
 
 class ScriptedOperator:
     def __init__(self, truth: Callable[[], np.ndarray], answers: Iterable[bool] = (True, True),
-                 sitl: Any = None, misplace: dict[str, Placement] | None = None) -> None:
+                 sitl: Any = None, misplace: dict[str, Placement] | None = None,
+                 leg: Callable[[], np.ndarray] | None = None,
+                 misjudge: dict[int, float] | None = None) -> None:
         """sitl: the bridge whose test stand places the robot; misplace: placements done as
-        another one (a careless operator: e.g. {"lifted": STANDING})."""
+        another one (a careless operator: e.g. {"lifted": STANDING}); leg: the joint angles
+        watched at the STOP poses (default: sitl's twin's); misjudge: servo -> rad by which
+        this operator sees that servo's reference poses wrongly (a leg judged vertical that
+        is not)."""
         self.truth = truth
+        self.misjudge = misjudge or {}
+        self.leg = leg if leg is not None or sitl is None else sitl.twin.servo_positions
+        self._stop: dict[tuple[int, str], dict[str, Any]] = {}
         self.answers = list(answers)
         self.sitl = sitl
         self.misplace = misplace or {}
@@ -39,6 +58,7 @@ class ScriptedOperator:
         self.said: list[str] = []
         self.presses = 0
         self._gain: dict[int, float] = {}  # servo -> rad per "++" (signed)
+        self._last_fine: dict[int, str] = {}  # servo -> its last fine key at this pose
         self._probe: tuple[int, float] | None = None
 
     def say(self, text: str) -> None:
@@ -49,6 +69,8 @@ class ScriptedOperator:
         return self.answers.pop(0)
 
     def key(self, servo: int, name: str, pose: Pose, idle: Callable[[float], None]) -> str:
+        if pose.stop:
+            return self._stop_key(servo, pose)
         q = float(self.truth()[servo])
         if servo not in self._gain:
             if self._probe is None or self._probe[0] != servo:
@@ -61,12 +83,47 @@ class ScriptedOperator:
             self._gain[servo] = dq
             self._probe = None
         fine = self._gain[servo] * FINE_STEP / COARSE_STEP  # rad per "+"
-        steps = (pose.angle_rad - q) / fine  # signed, in "+" presses
+        target = pose.angle_rad + self.misjudge.get(servo, 0.0)
+        steps = (target - q) / fine  # signed, in "+" presses
         if abs(steps) >= COARSE_STEP / FINE_STEP:
             return self._press("++" if steps > 0 else "--")
         if abs(steps) >= 0.5:
-            return self._press("+" if steps > 0 else "-")
+            key = "+" if steps > 0 else "-"
+            # a fine step finer than the pulse's 1 us (a table of fewer than 800 us per pi/2)
+            # cannot always land within half of it: back and forth, it is as near as it gets
+            if self._last_fine.get(servo) == {"+": "-", "-": "+"}[key]:
+                self._last_fine.pop(servo)
+                return OK
+            self._last_fine[servo] = key
+            return self._press(key)
+        self._last_fine.pop(servo, None)
         return OK
+
+    def _stop_key(self, servo: int, pose: Pose) -> str:
+        if self.leg is None:
+            raise RuntimeError("this ScriptedOperator has no leg to watch for the STOP poses")
+        q = float(self.leg()[servo])
+        st = self._stop.get((servo, pose.name))
+        if st is None:  # which way does it turn?
+            self._stop[(servo, pose.name)] = {"q": q, "phase": "probe"}
+            return self._press("++")
+        dq, st["q"] = q - st["q"], q
+        if st["phase"] == "probe":
+            if abs(dq) < 1e-4:  # not moving on the first step: already at that stop
+                st["phase"], st["step"], st["out"] = "back", 0.0, "++"
+                return self._press("-")
+            st["out"] = "++" if dq * pose.stop > 0 else "--"
+            st["step"], st["phase"] = abs(dq), "out"
+            return self._press(st["out"])
+        back = "-" if st["out"] == "++" else "+"
+        if st["phase"] == "out":
+            if dq * pose.stop >= FOLLOW_FRACTION * st["step"]:
+                return self._press(st["out"])  # still following
+            st["phase"] = "back"
+            return self._press(back)
+        if abs(dq) >= 0.5 * st["step"] * FINE_STEP / COARSE_STEP:
+            return OK  # it moves again: just inside the stop
+        return self._press(back)
 
     def place(self, placement: Placement, idle: Callable[[float], None]) -> None:
         if self.sitl is None:
@@ -100,19 +157,31 @@ def sitl_in_thread(bridge: type = Sitl, **options: Any) -> Iterator[tuple[Any, s
 # ---- docs/results/calibration.md ---------------------------------------------------------------
 #: a seed whose procedure fails (exit code) is run again from the start, at most this often
 SEED_TRIES = 3
+#: the results' careless operator: hips whose reference poses it sees this far off (rad)
+MISJUDGE = {0: 0.05, 2: -0.08, 4: 0.08, 6: -0.15}
 
-def calibrate_in_sitl(sitl: Sitl, path: str, out: str) -> int:
-    """`rat-hil calibrate --only servos` on this SITL with the scripted operator."""
+def calibrate_in_sitl(sitl: Sitl, path: str, out: str, misjudge: dict[int, float] | None = None
+                      ) -> tuple[int, dict[int, dict[str, Any]]]:  # fmt: skip
+    """`rat-hil calibrate --only servos --json` on this SITL with the scripted operator
+    (misjudge: ScriptedOperator's). Returns the key presses and each hip's tilt check (the
+    JSON's: zero_error_rad, diff_rad, flagged)."""
+    import io
+    import json
+
     from rat_hil.cli import calibrate as cli
     from rat_hil.cli.main import build_parser
 
     args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--out", out])  # fmt: skip
-    op = ScriptedOperator(sitl.twin.servo_setpoints)
-    rc = cli.main(args, operator=op)
+                                      "--out", out, "--json"])  # fmt: skip
+    op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl, misjudge=misjudge)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(args, operator=op)
     if rc != cli.EXIT_OK:
         raise RuntimeError(f"calibrate exited {rc}")
-    return op.presses
+    checks = {s["servo"]: s["tilt_check"]
+              for s in json.loads(buf.getvalue())["servos"] if s["tilt_check"]}  # fmt: skip
+    return op.presses, checks
 
 
 def imu_in_sitl(sitl: Sitl, path: str, out: str) -> dict[str, float]:
@@ -208,8 +277,10 @@ def upload_ideal_servos(path: str, seed: int) -> Any:
     return cal
 
 
-def servo_errors(seed: int, cal: Any) -> list[dict[str, float]]:
-    """Recovered vs injected, per servo: zero (rad at a commanded 0), direction, scale."""
+def servo_errors(seed: int, cal: Any, stops: list[tuple[float, float]] | None = None
+                 ) -> list[dict[str, float]]:  # fmt: skip
+    """Recovered vs injected, per servo: zero (rad at a commanded 0), direction, scale, and
+    (stops: joint_stops of the twin) the range's ends against range_truth."""
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
     from rat_hil.sitl import ServoErrors
 
@@ -222,6 +293,46 @@ def servo_errors(seed: int, cal: Any) -> list[dict[str, float]]:
         out.append({"zero_rad": d * sc * (s.neutral_us - centre) / k0 + z,
                     "injected_zero_rad": z, "direction_ok": s.direction == d,
                     "scale_err": s.us_per_rad / ideal[k]["us_per_rad"] - 1.0})  # fmt: skip
+    if stops is not None:
+        for e, s, want in zip(out, cal.servos, range_truth(seed, cal, stops), strict=True):
+            e["range_err"] = max(abs(s.min_rad - want[0]), abs(s.max_rad - want[1]))
+            e["range"] = (s.min_rad, s.max_rad)
+    return out
+
+
+def joint_stops(twin: Any) -> list[tuple[float, float]]:
+    """Per servo, the joint angles (rad, the twin's servo frame) where its leg stops following:
+    the servo's travel (+-pi/2, the twin clips the command) within the joint's range."""
+    from mujoco_twin.names import SERVO_LIMIT_RAD
+
+    m = twin.model
+    out = []
+    for q in twin._servo_qadr:  # noqa: SLF001 - the test's view of the twin's truth
+        j = int(np.nonzero(m.jnt_qposadr == q)[0][0])
+        lo, hi = (float(x) for x in m.jnt_range[j])
+        out.append((max(lo, -SERVO_LIMIT_RAD), min(hi, SERVO_LIMIT_RAD)))
+    return out
+
+
+def range_truth(seed: int | None, cal: Any, stops: list[tuple[float, float]]
+                ) -> list[tuple[float, float]]:  # fmt: skip
+    """The range the STOP poses should give (RANGE_MARGIN_RAD inside the stops, at most
+    +-pi/2), in the angles of the recovered calibration `cal`: each joint stop turned into the
+    pulse the miscalibrated servo needs for it (the firmware's 400..2600 us at most)."""
+    from calibration.servos import ABS_MAX_US, ABS_MIN_US, HALF_PI_F32, RANGE_MARGIN_RAD
+    from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+    from rat_hil.sitl import ServoErrors
+
+    centre, k0 = DEFAULT_SERVO_CALIBRATION[0], DEFAULT_SERVO_CALIBRATION[1]
+    e = ServoErrors.draw(seed) if seed is not None else None
+    out = []
+    for k, s in enumerate(cal.servos):
+        d, sc, z = (e.direction[k], e.scale[k], e.zero_rad[k]) if e else (1, 1.0, 0.0)
+        pulses = [min(ABS_MAX_US, max(ABS_MIN_US, centre + k0 * (q - z) / (d * sc)))
+                  for q in stops[k]]  # fmt: skip
+        q = sorted((p - s.neutral_us) / (s.direction * s.us_per_rad) for p in pulses)
+        out.append((max(-HALF_PI_F32, q[0] + RANGE_MARGIN_RAD),
+                    min(HALF_PI_F32, q[1] - RANGE_MARGIN_RAD)))  # fmt: skip
     return out
 
 
@@ -251,6 +362,9 @@ def main() -> None:
     p.add_argument("--policy-seeds", type=int, default=20,
                    help="seeds with the plane policy runs (default 20)")
     p.add_argument("--episodes", type=int, default=10, help="policy episodes (default 10)")
+    p.add_argument("--check-seeds", type=int, default=5,
+                   help="seeds with a second servo calibration by a careless operator "
+                        "(MISJUDGE), for the tilt check's flags (default 5)")
     p.add_argument("--out", type=Path, default=Path("docs/results/calibration.md"),
                    help="where to write (default docs/results/calibration.md)")
     p.add_argument("--estimator", action="store_true",
@@ -258,7 +372,19 @@ def main() -> None:
                         "--seeds miscalibration seeds, --episodes new episodes each, "
                         "--clusters per episode; rewrites only its section of --out")
     p.add_argument("--clusters", type=int, default=120, help="clusters per estimator episode")
+    p.add_argument("--servo-range", action="store_true",
+                   help="only the servo step's range and tilt check: --seeds seeds, "
+                        "--check-seeds with the careless operator; rewrites only its section")
     a = p.parse_args()
+    if a.servo_range:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows, retried = range_rows(range(1, a.seeds + 1), a.check_seeds, tmp)
+        section = range_report(rows, retried, a)
+        marks = (RANGE_BEGIN, RANGE_END)
+        a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section,
+                                      marks))  # fmt: skip
+        print(f"wrote the servo range section of {a.out}")
+        return
     if a.estimator:
         with tempfile.TemporaryDirectory() as tmp:
             section = estimator_report(estimator_rows(range(1, a.seeds + 1), a.episodes,
@@ -277,10 +403,16 @@ def main() -> None:
                     with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
                         before = policy_episodes(path, a.episodes) if runs else []
                         out = f"{tmp}/cal-{seed}.toml"
-                        presses = calibrate_in_sitl(sitl, path, out)
+                        presses, checks = calibrate_in_sitl(sitl, path, out)
+                        stops = joint_stops(sitl.twin)
                         after = policy_episodes(path, a.episodes) if runs else []
                         imu = imu_in_sitl(sitl, path, out)
                         feet = feet_in_sitl(sitl, path, out)
+                        misjudged = None
+                        if seed <= a.check_seeds:  # last: it uploads a misjudged table
+                            mis = f"{tmp}/mis-{seed}.toml"
+                            _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
+                            misjudged = (servo_errors(seed, load(mis)), mis_checks)
                     break
                 except RuntimeError as exc:  # a step's exit code or a LinkError: on a loaded
                     # machine the firmware's watchdog (15 ticks) can trip while descheduled
@@ -288,7 +420,14 @@ def main() -> None:
                         raise
                     retried.append((seed, str(exc)))
                     print(f"seed {seed}: {exc}; again", flush=True)
-            errs = servo_errors(seed, load(out))
+            errs = servo_errors(seed, load(out), stops)
+            for k, c in checks.items():
+                errs[k]["check_err"] = c["zero_error_rad"] - errs[k]["zero_rad"]
+                errs[k]["flagged"] = c["flagged"]
+            if misjudged is not None:
+                for k, c in misjudged[1].items():
+                    errs[k]["mis"] = (misjudged[0][k]["zero_rad"], c["zero_error_rad"],
+                                      c["flagged"])  # fmt: skip
             errs[0].update(imu)
             errs[0].update(feet)
             rows.append((seed, presses, errs, time.monotonic() - t0))
@@ -298,9 +437,10 @@ def main() -> None:
                   f"{time.monotonic() - t0:.1f} s", flush=True)
         with sitl_in_thread(reset_noise=0.02) as (sitl, path, _):
             reference = policy_episodes(path, a.episodes)
-    kept = a.out.read_text() if a.out.exists() else ""  # the estimator section stays
-    a.out.write_text(with_section(report(rows, policy_rows, reference, a, retried),
-                                  _section(kept)))  # fmt: skip
+    kept = a.out.read_text() if a.out.exists() else ""  # the other sections stay
+    marks = (RANGE_BEGIN, RANGE_END)
+    text = with_section(report(rows, policy_rows, reference, a, retried), _section(kept))
+    a.out.write_text(with_section(text, _section(kept, marks), marks))
     print(f"wrote {a.out}")
 
 
@@ -330,11 +470,28 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         return [errs[0][key] for _, _, errs, _ in rows]
 
     gyro_err, gyro_bias = col("gyro_err"), col("gyro_bias")
+    from calibration.refine import CHECK_RAD as CHECK
+    from calibration.servos import RANGE_MARGIN_RAD as RANGE_MARGIN
+
+    all_errs = [e for _, _, errs, _ in rows for e in errs]
+    rng = np.array([e["range_err"] for e in all_errs])
+    chk = np.array([e["check_err"] for e in all_errs if "check_err" in e])
+    flagged = sum(bool(e.get("flagged")) for e in all_errs)
+    mis = [e["mis"] for e in all_errs if "mis" in e]
+
+    def mis_row(m: float) -> str:
+        got = [x for x in mis if abs(abs(x[0]) - m) < 0.01]
+        if not got:
+            return "(none run)"
+        err = max(abs(est - true) for true, est, _ in got)
+        return f"{sum(f for _, _, f in got)}/{len(got)}; {err:.4f}"
+
     lines = [
         "# Calibration on a deliberately miscalibrated SITL",
         "",
         "Measured with `python tests/calibration_operator.py --seeds "
-        f"{a.seeds} --policy-seeds {a.policy_seeds} --episodes {a.episodes}` "
+        f"{a.seeds} --policy-seeds {a.policy_seeds} --episodes {a.episodes} --check-seeds "
+        f"{a.check_seeds}` "
         f"on {_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil {rat_hil.__version__}, MuJoCo "
         f"{physics_version()}, numpy {np.__version__}, Python {platform.python_version()}, "
         f"{platform.machine()}, {os.cpu_count()} cores). For each seed the SITL's servos "
@@ -355,6 +512,15 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         f"| direction right | {sum(1 for _, _, errs, _ in rows for e in errs)}"
         f" servos, about half flipped | {dirs}/{zero.size} | always |",
         f"| scale error, max abs | <= 10 % | {100 * scale.max():.2f} % | |",
+        f"| range ends vs the twin's stops less {RANGE_MARGIN:.2f} rad, max abs (rad) | "
+        f"stops at the servo travel, +-pi/2 | {rng.max():.4f} | |",
+        f"| tilt check, good zeros: estimate - true zero error, max abs (rad; {chk.size} "
+        f"hips) | | {np.abs(chk).max():.4f} (std {chk.std():.4f}) | |",
+        f"| tilt check, good zeros flagged (> {CHECK:.2f} rad) | | {flagged}/{chk.size} | "
+        "none |",
+        *[f"| tilt check, hips misjudged by {m:.2f} rad (seeds 1..{a.check_seeds}): "
+          f"flagged; estimate - true, max abs (rad) | | {mis_row(m)} | all |"
+          for m in sorted({abs(v) for v in MISJUDGE.values()})],
         f"| gyro bias, max abs (rad/s; `--only imu`) | {gyro_bias.max():.4f} | "
         f"{gyro_err.max():.5f} | <= 0.005 |",
         f"| accelerometer bias, max abs (m/s^2) | {col('acc_bias').max():.3f} | "
@@ -400,22 +566,41 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         "Per seed (max over its 8 servos; key presses of the whole procedure; wall time of "
         "the seed including its policy runs):",
         "",
-        "| seed | max abs zero error (rad) | max abs scale error | directions right | key "
-        "presses | gyro bias error (rad/s) | accel bias error (m/s^2) | tilt error (deg) | "
-        "foot offset error (N) | s |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| seed | max abs zero error (rad) | max abs scale error | directions right | range "
+        "error (rad) | tilt check error (rad) | key presses | gyro bias error (rad/s) | accel "
+        "bias error (m/s^2) | tilt error (deg) | foot offset error (N) | s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for seed, presses, errs, secs in rows:
         e0 = errs[0]
         lines.append(f"| {seed} | {max(abs(e['zero_rad']) for e in errs):.4f} | "
                      f"{100 * max(abs(e['scale_err']) for e in errs):.2f} % | "
-                     f"{sum(e['direction_ok'] for e in errs)}/8 | {presses} | "
+                     f"{sum(e['direction_ok'] for e in errs)}/8 | "
+                     f"{max(e['range_err'] for e in errs):.4f} | "
+                     f"{max(abs(e.get('check_err', 0.0)) for e in errs):.4f} | {presses} | "
                      f"{e0['gyro_err']:.5f} | {e0['acc_err']:.4f} | {e0['tilt_err_deg']:.3f} | "
                      f"{e0['foot_offset_err']:.4f} | {secs:.0f} |")
     lines += [
         "",
         "The zero is a whole microsecond (about 2 mrad at 500 us/rad) and the operator stops "
         "within half a fine step (1 us), so the zero error is bounded by pulse quantisation. "
+        "Range: the robot lifted (the SITL's test stand), each servo jogged through a table "
+        "of its own (its fitted zero and direction over the firmware's 400..2600 us) until "
+        "the scripted operator sees the joint's angle stop following (a coarse step moving it "
+        "by less than a quarter of the first) and back until it moves again; the range is "
+        f"{RANGE_MARGIN} rad inside, at most +-pi/2. The default twin has no joint stop inside "
+        "a servo's travel, so the stops found are the travel's ends (+-pi/2 of the joint, "
+        "where the twin clips the command): the expected range is those, turned into the "
+        "recovered calibration's angles through the injected errors, less the margin "
+        "(tests/test_calibrate_servo_range.py adds stops inside the travel). Tilt check "
+        "(calibration/refine.py): standing, each hip swung +-0.3 rad about its jogged zero, "
+        "the accelerometer's tilt difference fitted to the twin's prediction (TWIN_TILT); "
+        "error: its estimate of the hip's zero error minus the true one. Its scatter is about "
+        "ten times the jog's own error, so it checks the jog and does not refine it: it flags "
+        f"a hip estimated more than {CHECK} rad off. The careless operator (MISJUDGE, seeds "
+        f"1..{a.check_seeds}, a second calibration after the other steps) sees the hips' "
+        "reference poses "
+        + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items()) + " off. "
         "What this does not show: a human's accuracy at matching a reference pose by eye, "
         "and the servo's behaviour under load (the operator reads the servo's own set point, "
         "as of a robot on its stand).",
@@ -587,21 +772,172 @@ def _file_imu_hash(cal: Any) -> int:
     return imu_hash(cal.imu)
 
 
-def _section(text: str) -> str:
-    """The estimator section of a results file ("" if none)."""
-    if EST_BEGIN not in text or EST_END not in text:
+#: marks the section of docs/results/calibration.md that `--servo-range` writes
+RANGE_BEGIN, RANGE_END = "<!-- servo range: begin -->", "<!-- servo range: end -->"
+
+
+def _section(text: str, marks: tuple[str, str] = (EST_BEGIN, EST_END)) -> str:
+    """The section between `marks` of a results file ("" if none; default the estimator's)."""
+    if marks[0] not in text or marks[1] not in text:
         return ""
-    return text[text.index(EST_BEGIN):text.index(EST_END) + len(EST_END)]
+    return text[text.index(marks[0]):text.index(marks[1]) + len(marks[1])]
 
 
-def with_section(text: str, section: str) -> str:
-    """text with its estimator section replaced by (or, without one, followed by) section."""
-    old = _section(text)
+def with_section(text: str, section: str, marks: tuple[str, str] = (EST_BEGIN, EST_END)) -> str:
+    """text with its section between `marks` replaced by (or, without one, followed by)
+    section."""
+    old = _section(text, marks)
     if not section:
         return text
     if old:
         return text.replace(old, section)
     return text.rstrip("\n") + "\n\n" + section + "\n"
+
+
+def range_rows(seeds: Iterable[int], check_seeds: int, tmp: str) -> tuple[list, list]:
+    """Per miscalibration seed: `rat-hil calibrate --only servos` (scripted operator) and its
+    errors (servo_errors with the twin's stops, the tilt check's against the truth), and for
+    seeds <= check_seeds a second calibration by the careless operator (MISJUDGE)."""
+    from calibration.file import load
+
+    rows, retried = [], []
+    for seed in seeds:
+        for attempt in range(1, SEED_TRIES + 1):
+            try:
+                with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
+                    out = f"{tmp}/cal-{seed}.toml"
+                    presses, checks = calibrate_in_sitl(sitl, path, out)
+                    stops = joint_stops(sitl.twin)
+                misjudged = None
+                if seed <= check_seeds:  # a robot of its own: from the default table
+                    with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
+                        mis = f"{tmp}/mis-{seed}.toml"
+                        _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
+                    misjudged = (servo_errors(seed, load(mis)), mis_checks)
+                break
+            except RuntimeError as exc:  # as main(): the watchdog on a loaded machine
+                if attempt == SEED_TRIES:
+                    raise
+                retried.append((seed, str(exc)))
+                print(f"seed {seed}: {exc}; again", flush=True)
+        errs = servo_errors(seed, load(out), stops)
+        for k, c in checks.items():
+            errs[k]["check_err"] = c["zero_error_rad"] - errs[k]["zero_rad"]
+            errs[k]["check"] = c["zero_error_rad"]
+            errs[k]["flagged"] = c["flagged"]
+        if misjudged is not None:
+            for k, c in misjudged[1].items():
+                errs[k]["mis"] = (misjudged[0][k]["zero_rad"], c["zero_error_rad"], c["flagged"])
+        rows.append((seed, presses, errs))
+        print(f"seed {seed}: range err {max(e['range_err'] for e in errs):.4f} rad, tilt "
+              f"check err {max(abs(e.get('check_err', 0)) for e in errs):.4f} rad", flush=True)
+    return rows, retried
+
+
+def range_report(rows: list, retried: list, a: Any) -> str:
+    import datetime as _dt
+    import os
+    import platform
+
+    import rat_hil
+    from calibration.refine import CHECK_RAD, DELTA_RAD
+    from calibration.servos import RANGE_MARGIN_RAD
+    from mujoco_twin import physics_version
+
+    errs = [e for _, _, es in rows for e in es]
+    zero = np.array([abs(e["zero_rad"]) for e in errs])
+    scale = np.array([abs(e["scale_err"]) for e in errs])
+    rng = np.array([e["range_err"] for e in errs])
+    lo = np.array([e["range"][0] for e in errs])
+    hi = np.array([e["range"][1] for e in errs])
+    chk = np.array([e["check_err"] for e in errs if "check_err" in e])
+    flagged = sum(bool(e.get("flagged")) for e in errs)
+    mis = [e["mis"] for e in errs if "mis" in e]
+    lines = [
+        RANGE_BEGIN,
+        "## The servo step's range and tilt check",
+        "",
+        f"Measured with `python tests/calibration_operator.py --servo-range --seeds {a.seeds} "
+        f"--check-seeds {a.check_seeds}` on {_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil "
+        f"{rat_hil.__version__}, MuJoCo {physics_version()}, numpy {np.__version__}, Python "
+        f"{platform.python_version()}, {platform.machine()}, {os.cpu_count()} cores, shared "
+        f"with other jobs). Per miscalibration seed 1..{a.seeds} (`--miscalibrate SEED`, "
+        "start pose noise 0.02 rad): `rat-hil calibrate --only servos` with the scripted "
+        "operator, which now jogs ZERO and PLUS as before, then, the robot lifted (the SITL's "
+        "test stand), each servo's STOP poses (calibration/servos.py: through a table of the "
+        "servo's own, its fitted zero and direction over the firmware's 400..2600 us; the "
+        "operator watches the joint's angle and calls the stop where a coarse step moves it "
+        "by less than a quarter of the first, then steps back until it moves again), and the "
+        f"tilt check (calibration/refine.py: standing, each hip swung +-{DELTA_RAD} rad about "
+        "its jogged zero, the accelerometer's tilt difference fitted to the twin's quadratic "
+        "TWIN_TILT). The rows above this section were measured before the range existed; the "
+        "zero, direction and scale come from the same jog and are measured again here.",
+        "",
+        "The default twin has **no joint stop inside a servo's travel** (hips +-1.75 rad, reels "
+        "+-1.92; the travel is +-pi/2 of the joint, where the twin clips the command), so the "
+        "stops found are the travel's ends. Expected range: those ends turned into the "
+        "recovered calibration's angles through the injected errors (the pulse each needs, "
+        f"within 400..2600 us), {RANGE_MARGIN_RAD} rad inside, at most +-pi/2 "
+        "(tests/calibration_operator.py range_truth; tests/test_calibrate_servo_range.py "
+        "adds stops inside the travel). Tilt check error: its estimate of the hip's zero "
+        "error minus the true one (the angle the servo turns to when commanded to 0).",
+        "",
+        f"Over {len(rows)} seeds x 8 servos = {zero.size} servos ({chk.size} hips):",
+        "",
+        "| quantity | result |",
+        "|---|---|",
+        f"| servo zero, max abs (rad) | {zero.max():.4f} |",
+        f"| direction right | {sum(e['direction_ok'] for e in errs)}/{zero.size} |",
+        f"| scale error, max abs | {100 * scale.max():.2f} % |",
+        f"| range ends vs expected, max abs (rad) | {rng.max():.4f} |",
+        f"| range found: min_rad, max_rad (rad) | {lo.min():.3f}..{lo.max():.3f}, "
+        f"{hi.min():.3f}..{hi.max():.3f} |",
+        f"| tilt check, good zeros: estimate - true, max abs (rad) | {np.abs(chk).max():.4f} "
+        f"(RMS {np.sqrt(np.mean(chk ** 2)):.4f}, mean {chk.mean():+.4f}) |",
+        f"| tilt check, good zeros flagged (estimate beyond {CHECK_RAD} rad) | "
+        f"{flagged}/{chk.size} |",
+    ]
+    for m in sorted({abs(v) for v in MISJUDGE.values()}):
+        got = [x for x in mis if abs(abs(x[0]) - m) < 0.01]
+        if got:
+            err = max(abs(est - true) for true, est, _ in got)
+            lines.append(f"| tilt check, hips misjudged by {m:.2f} rad (seeds "
+                         f"1..{a.check_seeds}): flagged; estimate - true, max abs (rad) | "
+                         f"{sum(f for *_, f in got)}/{len(got)}; {err:.4f} |")
+    lines += [
+        "",
+        f"The careless operator (seeds 1..{a.check_seeds}, a second calibration of a fresh "
+        "SITL with the same errors) sees the hips' reference poses off by "
+        + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items()) + ".",
+        "",
+        f"Seeds run again from the start after a step failed ({len(retried)}): "
+        + ("; ".join(f"seed {k}: {why}" for k, why in retried) or "none")
+        + " (the firmware's watchdog tripping on the loaded machine).",
+        "",
+        "Per seed (max over its servos; tilt check per hip fl fr rl rr: estimate / true, "
+        "mrad; careless operator the same, * flagged):",
+        "",
+        "| seed | zero error (rad) | range error (rad) | key presses | tilt check | careless |",
+        "|---|---|---|---|---|---|",
+    ]
+    for seed, presses, es in rows:
+        hips = [es[k] for k in (0, 2, 4, 6)]
+        good = " ".join(f"{1e3 * h['check']:+.0f}/{1e3 * h['zero_rad']:+.0f}"
+                        + ("*" if h["flagged"] else "") for h in hips)  # fmt: skip
+        bad = " ".join(f"{1e3 * h['mis'][1]:+.0f}/{1e3 * h['mis'][0]:+.0f}"
+                       + ("*" if h["mis"][2] else "") for h in hips) if "mis" in hips[0] else ""
+        lines.append(f"| {seed} | {max(abs(e['zero_rad']) for e in es):.4f} | "
+                     f"{max(e['range_err'] for e in es):.4f} | {presses} | {good} | {bad} |")
+    lines += [
+        "",
+        "The tilt check is a check, not a refinement: its error on good zeros is ten to forty "
+        "times the jog's own (the four feet on the floor do not come back to the same stance "
+        "after every swing, and the twin model is one stance's), so it does not improve on "
+        f"the jog; it flags a hip whose zero is off by more than about {CHECK_RAD} rad plus "
+        "that error, and changes nothing.",
+        RANGE_END,
+    ]
+    return "\n".join(lines)
 
 
 def estimator_report(rows: list[dict], a: Any) -> str:
