@@ -102,3 +102,22 @@ def test_socketcan_on_vcan() -> None:
     finally:
         t.close()
         peer.shutdown()
+
+
+def test_can_port_without_the_can_extra_says_what_to_install(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A base install (no python-can/cantools): a CAN port or `sitl --can` is refused with the
+    pip command, before anything is opened; serial ports are untouched."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name in ("can", "cantools") else real(name, *a))
+    with pytest.raises(LinkError, match=r"python-can and cantools.*pip install 'rat-hil\[can\]'"):
+        transport_for("slcan:///dev/ttyACM0")
+    assert transport_for("/dev/ttyUSB0").name == "/dev/ttyUSB0"
+    from rat_hil.cli.main import main
+
+    assert main(["sitl", "--can"]) == 2
+    assert "pip install 'rat-hil[can]'" in capsys.readouterr().err

@@ -227,6 +227,10 @@ def main(args: argparse.Namespace) -> int:
         problem = problem or link_problem(node).replace("--link", "--can-node")
     if not problem and args.can_node and not args.can:
         problem = "--can-node needs --can (it is a node of the SITL's CAN bus)"
+    if not problem and args.can:
+        from rat_hil.link.transport import BACKENDS, missing_libraries
+
+        problem = missing_libraries(BACKENDS["slcan"])
     if not problem and args.miscalibrate is not None and args.servo_input != "pulse":
         problem = "--miscalibrate acts on the pulses: it needs --servo-input pulse"
     if problem:

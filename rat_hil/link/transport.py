@@ -16,6 +16,7 @@ import abc
 import contextlib
 import errno
 import importlib
+import importlib.util
 import time
 from typing import Any
 
@@ -201,6 +202,21 @@ BACKENDS: dict[str, tuple[str, str]] = {
 }
 #: schemes whose path goes to the transport without the scheme (serial:///dev/x -> /dev/x)
 _STRIP_SCHEME = {"serial"}
+#: what a backend imports beyond the base install, and the extra that brings it
+NEEDS: dict[tuple[str, str], tuple[tuple[str, ...], str]] = {
+    _CAN: (("can", "cantools"), "can"),
+}
+
+
+def missing_libraries(backend_key: tuple[str, str]) -> str:
+    """A message naming what the base install lacks for a backend ("" if nothing)."""
+    modules, extra = NEEDS.get(backend_key, ((), ""))
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if not missing:
+        return ""
+    names = {"can": "python-can", "cantools": "cantools"}
+    return (f"the CAN link needs {' and '.join(names.get(m, m) for m in missing)}, which "
+            f"are not installed: pip install 'rat-hil[{extra}]'")  # fmt: skip
 
 
 def split_port(port: str) -> tuple[str, str]:
@@ -212,8 +228,12 @@ def split_port(port: str) -> tuple[str, str]:
 
 
 def backend(scheme: str) -> type[Transport]:
-    """The transport class of a URL scheme (KeyError if none)."""
+    """The transport class of a URL scheme (KeyError if none; LinkError if the libraries
+    it needs are not installed)."""
     module, name = BACKENDS[scheme]
+    problem = missing_libraries((module, name))
+    if problem:
+        raise LinkError(f"{scheme}://: {problem}")
     return getattr(importlib.import_module(module), name)
 
 
