@@ -126,17 +126,19 @@ def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Pat
 
 
 @pytest.mark.timeout(600)
-def test_deployable_plane_policy_walks_forward_through_deploy(tmp_path: Path) -> None:
+@pytest.mark.parametrize("link", LINKS)
+def test_deployable_plane_policy_walks_forward_through_deploy(link: str, tmp_path: Path) -> None:
     """The plane policy trained on the estimated observation: the SITL's firmware runs the
     on-board estimator on the twin's IMU model (deploy configures the obs mode from the
-    contract), the same margin as the privileged policies."""
+    contract), the same margin as the privileged policies; over serial and over CAN."""
     policy = deployable_policy("plane")
     if policy is None:
         pytest.skip("no rat_hil/policies/estimated/plane.onnx")
     outcomes = []
-    with SitlProcess("plane", "--reset-noise", WALK_RESET_NOISE, "--seed", "100") as sitl:
+    with SitlProcess("plane", *sitl_args(link), "--reset-noise", WALK_RESET_NOISE,
+                     "--seed", "100") as sitl:  # fmt: skip
         for _ in range(WALK_EPISODES):
-            rc, report, err = run_deploy(str(policy), "--port", sitl.path, "--lockstep",
+            rc, report, err = run_deploy(str(policy), "--port", sitl.port, "--lockstep",
                                          "--clusters", str(CLUSTERS))  # fmt: skip
             assert rc in (0, 7), err
             sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
