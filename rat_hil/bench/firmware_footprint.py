@@ -142,7 +142,61 @@ def call_graph(build_dir: Path) -> tuple[dict[str, int], dict[str, set[str]], di
         for name in [c for c in callees if c not in frames and len(by_name.get(c, ())) == 1]:
             callees.discard(name)
             callees.add(by_name[name][0])
+    # a call through a pointer: the core calls its transport through the link-ops table;
+    # each core function's pointer calls go to the slots it names, in every transport's table
+    slots = core_slot_calls()
+    for caller, callees in edges.items():
+        if INDIRECT not in callees:
+            continue
+        name = caller.rsplit(":", 1)[-1]
+        if name in slots:
+            callees.discard(INDIRECT)
+            for fn in slots[name]:
+                callees.update([fn] if fn in frames else by_name.get(fn, [fn]))
     return frames, edges, qualifiers
+
+
+#: GCC's call-graph node of a call through a function pointer
+INDIRECT = "__indirect_call"
+_SRC = FIRMWARE / "core" / "src"
+
+
+def link_ops_tables() -> list[dict[str, str]]:
+    """Every transport's link-ops table: slot -> function (the positional initialisers of
+    `const ratfw_link_ops_t` in firmware/core/src/ratfw_link_*.c, in the struct's order)."""
+    api = (_SRC / "ratfw_link_api.h").read_text()
+    struct = api[api.index("struct ratfw_link_ops {"):]
+    fields = re.findall(r"\(\s*\*\s*(\w+)\s*\)", struct[: struct.index("}")])
+    tables = []
+    for src in sorted(_SRC.glob("ratfw_link_*.c")):
+        for body in re.findall(r"const ratfw_link_ops_t \w+ = \{([^}]*)\}", src.read_text()):
+            tables.append(dict(zip(fields, re.findall(r"[A-Za-z_]\w*", body), strict=True)))
+    return tables
+
+
+def core_slot_calls() -> dict[str, set[str]]:
+    """For each function of ratfw.c that calls `fw->link_ops->SLOT(...)`: the functions those
+    slots hold in any transport's table."""
+    text = (_SRC / "ratfw.c").read_text()
+    tables = link_ops_tables()
+    # a function: its name before "(" at the start of a line, its body up to a "}" line
+    bodies = {m.group(1): m.group(2) for m in re.finditer(
+        r"^[A-Za-z_][\w \*]*?\b(\w+)\([^;{]*\)\s*\{(.*?)^\}", text, re.M | re.S)}
+    used = {fn: set(re.findall(r"link_ops->(\w+)\s*\(", body)) for fn, body in bodies.items()}
+    # GCC inlines the small static senders, so a caller's own node makes their pointer
+    # calls: give each function the slots of the ratfw.c functions it calls, transitively
+    callees = {fn: {c for c in re.findall(r"\b(\w+)\s*\(", body) if c in bodies and c != fn}
+               for fn, body in bodies.items()}  # fmt: skip
+    changed = True
+    while changed:
+        changed = False
+        for fn in bodies:
+            more = set().union(*(used[c] for c in callees[fn])) - used[fn]
+            if more:
+                used[fn] |= more
+                changed = True
+    return {fn: {t[slot] for t in tables for slot in slots}
+            for fn, slots in used.items() if slots}  # fmt: skip
 
 
 def worst_path(
@@ -152,22 +206,28 @@ def worst_path(
     unknown: set[str] = set()
     memo: dict[str, tuple[int, list[str]]] = {}
 
-    def visit(fn: str, active: tuple[str, ...]) -> tuple[int, list[str]]:
+    def visit(fn: str, active: tuple[str, ...]) -> tuple[int, list[str], bool]:
+        """(bytes, path, whether a table function was skipped as already on the path)."""
         if fn in memo:
-            return memo[fn]
+            return (*memo[fn], False)
         if fn in active:
             raise RuntimeError(f"recursion through {fn}: no static stack bound")
         own = frames.get(fn)
         if own is None:
             unknown.add(fn.split(":")[-1])
             own = 0
-        best = (0, [])
+        best: tuple[int, list[str]] = (0, [])
+        skipped = False
         for callee in edges.get(fn, ()):
-            best = max(best, visit(callee, (*active, fn)), key=lambda t: t[0])
-        memo[fn] = (own + best[0], [fn.split(":")[-1], *best[1]])
-        return memo[fn]
+            b, p, s = visit(callee, (*active, fn))
+            skipped |= s
+            best = max(best, (b, p), key=lambda t: t[0])
+        result = (own + best[0], [fn.split(":")[-1], *best[1]])
+        if not skipped:
+            memo[fn] = result
+        return (*result, skipped)
 
-    total, path = visit(root, ())
+    total, path, _ = visit(root, ())
     return total, path, unknown
 
 
@@ -185,6 +245,8 @@ def stack(build_dir: Path) -> dict[str, Any]:
         "main": main_bytes, "main_path": main_path, "isr": isr_bytes, "isr_path": isr_path,
         "exception_frame": EXCEPTION_FRAME, "worst": main_bytes + isr_bytes + EXCEPTION_FRAME,
         "unmeasured_callees": sorted(unknown), "not_static": not_static,
+        "unresolved_pointer_calls": sorted(c.rsplit(":", 1)[-1] for c, v in edges.items()
+                                           if INDIRECT in v),
     }  # fmt: skip
 
 
@@ -234,8 +296,11 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
             + f"; deepest interrupt entry ({st['isr']} B): " + " -> ".join(st["isr_path"])
             + ". Callees without a frame in the call graph, counted as 0 B: "
             + (", ".join(st["unmeasured_callees"]) or "none")
-            + " (newlib leaf functions; `__indirect_call` is MAVLink's accept_unsigned_callback "
-            "pointer, never set: the firmware judges unsigned frames itself, after the parser).",
+            + " (newlib leaf functions and `__indirect_call`, the pointer calls left in "
+            + (", ".join(st["unresolved_pointer_calls"]) or "none")
+            + ": MAVLink's accept_unsigned_callback, never set). The core's calls through the "
+            "link-ops table (`fw->link_ops->SLOT`) count as the deepest of that slot's functions "
+            "in every transport's table.",
         ]
         if st["not_static"]:
             lines.append("Functions with a dynamic frame: " + ", ".join(st["not_static"]) + ".")
