@@ -269,3 +269,19 @@ def test_firmware_resynchronises_after_garbage() -> None:
     assert fw.counters["rx_errors"] > 0
     # after the garbage the parser is in sync: the next frame is received
     assert fw.rx(mav.rat_heartbeat_encode(0, 0, 1, 0).pack(mav)) == 1
+
+
+def test_footprint_stack_bound_follows_the_link_ops_table() -> None:
+    """The stack bound's pointer calls: every transport's table is read in the struct's slot
+    order, and a core function reaches the slots its (inlined) senders call."""
+    from rat_hil.bench.firmware_footprint import core_slot_calls, link_ops_tables
+
+    tables = link_ops_tables()
+    assert len(tables) == 2  # MAVLink and CAN
+    assert {t["send_cluster_state"] for t in tables} == {"mav_send_cluster_state",
+                                                          "can_send_cluster_state"}
+    assert all(t["rx"].endswith("_rx") and t["init"].endswith("_init") for t in tables)
+    calls = core_slot_calls()
+    # ratfw_tick_end sends the cluster state through send_cluster_state(), a static helper
+    assert {"mav_send_cluster_state", "can_send_cluster_state"} <= calls["ratfw_tick_end"]
+    assert calls["ratfw_rx"] == {"mav_rx", "can_rx"}
