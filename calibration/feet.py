@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from calibration.imu import record
-from calibration.servos import LIFTED, STANDING, Aborted, Operator
+from calibration.operator import LIFTED, STANDING, Aborted, Operator
 from mujoco_twin.names import FOOT_NAMES  # the telemetry's foot order
 
 FEET_SETTLE_S = 1.0

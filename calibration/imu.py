@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from calibration.servos import STANDING, Aborted, Operator, Placement
+from calibration.operator import STANDING, Aborted, Operator, Placement
 
 SETTLE_S = 1.5
 GYRO_WINDOW_S = 2.0

@@ -36,7 +36,7 @@ import numpy as np
 
 from calibration.file import ServoCalibration
 from calibration.imu import record
-from calibration.servos import STANDING, Operator
+from calibration.operator import STANDING, Operator
 
 #: the hips, servo indices (mujoco_twin.ACTUATOR_NAMES: fl_hip fl_reel fr_hip fr_reel ...)
 HIPS = (0, 2, 4, 6)

@@ -36,11 +36,12 @@ import select
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
 from calibration.file import ServoCalibration
+from calibration.operator import LIFTED, STANDING, Aborted, Operator, Placement, Pose
 
 #: the second reference pose: this far (rad) from zero in the joint's positive sense
 REF_RAD = 0.5
@@ -62,15 +63,6 @@ HALF_PI_F32 = float(np.float32(math.pi / 2))
 RANGE_MARGIN_RAD = 0.05
 
 
-@dataclass(frozen=True)
-class Pose:
-    name: str
-    angle_rad: float  # the joint angle the pose stands for
-    text: str  # what the operator is asked to do
-    #: a STOP pose: jog in this sense (-1, +1) until the leg stops following; 0: a reference
-    stop: int = 0
-
-
 POSES = (
     Pose("zero", 0.0, "move the leg to the servo's ZERO pose (docs/calibration.md: hip leg "
          "vertical under its shoulder, reel at its neutral tendon length)"),
@@ -87,45 +79,6 @@ STOP_POSES = (
     Pose("max", math.pi / 2, _STOP_TEXT.format(sense="POSITIVE", what="hip forward, reel "
                                                "winding"), stop=1),
 )  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Placement:
-    """Where the operator puts the robot for a measurement (IMU faces, feet lifted)."""
-
-    name: str
-    text: str  # what the operator is asked to do
-    #: the world's up direction in the trunk frame once placed (the trunk frame: x forward,
-    #: y left, z up, as mujoco_twin's)
-    up: tuple[float, float, float]
-    #: held off the floor (by hand or a jig); False: standing on its feet
-    lifted: bool = True
-
-
-STANDING = Placement("standing", "stand the robot on its feet on level ground, then let go",
-                     (0.0, 0.0, 1.0), lifted=False)  # fmt: skip
-LIFTED = Placement("lifted", "LIFT the robot by its trunk, all four feet free in the air, "
-                   "and hold it still", (0.0, 0.0, 1.0))  # fmt: skip
-
-
-class Aborted(Exception):
-    """The operator (or a limit) ended the procedure: nothing was written."""
-
-
-class Operator(Protocol):
-    """Who answers the procedure: a human at a terminal, or a test's scripted operator.
-
-    idle(seconds) must be called while waiting (it feeds the firmware's watchdog)."""
-
-    def say(self, text: str) -> None: ...
-
-    def confirm(self, question: str, idle: Callable[[float], None]) -> bool: ...
-
-    def key(self, servo: int, name: str, pose: Pose, idle: Callable[[float], None]) -> str: ...
-
-    def place(self, placement: Placement, idle: Callable[[float], None]) -> None:
-        """Return once the robot is placed so (raise Aborted to stop)."""
-        ...
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from calibration.servos import COARSE_STEP, FINE_STEP, OK, Placement, Pose
+from calibration.operator import Placement, Pose
+from calibration.servos import COARSE_STEP, FINE_STEP, OK
 from rat_hil.sitl import Fixture, Sitl, SitlOptions
 
 #: a coarse step that moves the leg by less than this fraction of the first one: at the stop

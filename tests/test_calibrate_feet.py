@@ -18,7 +18,7 @@ from calibration_operator import ScriptedOperator, sitl_in_thread, upload_ideal_
 import mujoco_twin
 from calibration.feet import THRESHOLD_FRACTION, MarginTooSmall, thresholds
 from calibration.file import Calibration, ImuCalibration, load
-from calibration.servos import STANDING
+from calibration.operator import STANDING
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.sitl import FootErrors

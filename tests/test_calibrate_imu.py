@@ -27,7 +27,7 @@ from calibration.imu import (
     quat_matrix,
     solve_six,
 )
-from calibration.servos import STANDING
+from calibration.operator import STANDING
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from calibration.imu import FACES
-from calibration.servos import Placement
+from calibration.operator import Placement
 from rat_hil.cli.sitl import read_stand
 from rat_hil.sitl import Fixture, SitlOptions, TwinBridge
 

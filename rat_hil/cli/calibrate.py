@@ -72,7 +72,8 @@ def _connect(args: argparse.Namespace) -> Any:
 def main(args: argparse.Namespace, operator: object = None) -> int:
     from calibration.file import CalibrationError, calibration_path, load
     from calibration.file import parse_robot_id as parse
-    from calibration.servos import Aborted, TerminalOperator
+    from calibration.operator import Aborted
+    from calibration.servos import TerminalOperator
     from rat_hil.link.errors import LinkError
 
     try:
