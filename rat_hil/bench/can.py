@@ -207,9 +207,11 @@ def markdown(data: dict[str, Any]) -> str:
     lines += ["## State -> action and round trip, slcan vs serial (same run)", "",
               f"`rat-hil deploy --gait --lockstep --clusters {data['clusters']}` against a "
               "fresh `rat-hil sitl` (serial) and `rat-hil sitl --can` (slcan://), alternating, "
-              f"{data['rounds']} rounds each. p50 / p99 in ms. The machine was shared (1-min "
-              f"load average {data['loadavg'][0]:g} before, {data['loadavg'][1]:g} after, on "
-              "2 cores): the p99s are mostly scheduling, compare the p50s.", "",
+              f"{data['rounds']} rounds each. p50 / p99 in ms. 1-min load average "
+              f"{data['loadavg'][0]:g} before, {data['loadavg'][1]:g} after, on "
+              f"{os.cpu_count()} cores" + (": the machine was shared, the p99s are mostly "
+              "scheduling, compare the p50s." if max(data["loadavg"]) > 1.5 else
+              " (this bench's own processes)."), "",
               "| round | link | state -> action (host) | action -> state (round trip) | late |",
               "|---|---|---|---|---|"]  # fmt: skip
     for r in lat:
