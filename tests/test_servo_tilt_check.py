@@ -28,8 +28,9 @@ EST_TOL_RAD = 0.05
 MISJUDGE_RAD = 0.15
 #: TWIN_TILT measured again on an error-free SITL: its tilt differences (rad) to this, the
 #: slopes to this fraction (the IMU model's noise and turn-on draws differ from run to run:
-#: two runs agreed to 0.001 rad while this was written)
-MODEL_D0_TOL_RAD = 0.004
+#: two runs agreed to 0.001 rad while this was written, a fresh-clone CI run differed by
+#: 0.0041; 0.012 is three times that and a quarter of the check's own 0.05 rad threshold)
+MODEL_D0_TOL_RAD = 0.012
 MODEL_SLOPE_TOL = 0.2
 
 
