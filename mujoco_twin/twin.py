@@ -183,9 +183,10 @@ class Twin:
 
         self._s_acc = sensor_slice("imu_acc")
         self._s_gyro = sensor_slice("imu_gyro")
-        # acc then gyro, adjacent in sensordata (the model builds them so): one copy per substep
-        adjacent = self._s_gyro.start == self._s_acc.stop
-        self._s_imu6 = slice(self._s_acc.start, self._s_gyro.stop) if adjacent else None
+        # acc then gyro, adjacent in sensordata: one copy per substep
+        if self._s_gyro.start != self._s_acc.stop:
+            raise RuntimeError("imu_acc and imu_gyro must be consecutive in the model")
+        self._s_imu6 = slice(self._s_acc.start, self._s_gyro.stop)
         self._s_vel = sensor_slice("imu_vel")
         self._s_quat = sensor_slice("imu_quat")
         self._s_touch_of: dict[str, slice] = {}
@@ -362,11 +363,7 @@ class Twin:
                 ctrl[:] = row
                 mujoco.mj_step(m, d)
                 # mj_step's sensors are those of the state it started from: one per substep
-                if imu6 is not None:
-                    exact[k] = s[imu6]
-                else:
-                    exact[k, :3] = s[self._s_acc]
-                    exact[k, 3:] = s[self._s_gyro]
+                exact[k] = s[imu6]
             self._imu_tick = self.imu.sample(exact)
         self._ctrl[:] = seq[-1]
 

@@ -165,11 +165,9 @@ def test_skipped_sequence_numbers_are_flagged(shared_sitl: SitlProcess, referenc
     assert gaps == [k + 1 for k in range(0, N_STEPS, 5)]  # the cluster after each gap
 
 
-def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: SitlProcess) -> None:
-    serial_only(shared_sitl, "MAVLink sequence numbers (CAN: test_can_repeated_action_is_dropped)")
-    robot = LinkRobot(shared_sitl.port).connect()
-    robot._command(7, "RESET_COUNTERS")
-    robot.reset()
+
+def record_writes(robot: LinkRobot) -> list[bytes]:
+    """Every write the robot's transport makes from now on, in order (it still sends)."""
     sent: list[bytes] = []
     write = robot.transport.write
 
@@ -178,6 +176,16 @@ def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: Sit
         write(data)
 
     robot.transport.write = recording_write  # type: ignore[method-assign]
+    return sent
+
+
+def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: SitlProcess) -> None:
+    serial_only(shared_sitl, "MAVLink sequence numbers (CAN: test_can_repeated_action_is_dropped)")
+    robot = LinkRobot(shared_sitl.port).connect()
+    robot._command(7, "RESET_COUNTERS")
+    robot.reset()
+    write = robot.transport.write  # the unrecorded write
+    sent = record_writes(robot)
     heartbeat = robot.codec.encode(Heartbeat(tick=0, flags=0, node=1, state=0))
     for k in range(1, 11):
         write(heartbeat + heartbeat)  # the same frame (same sequence number) twice
@@ -508,14 +516,8 @@ def test_can_repeated_action_is_dropped(shared_sitl: SitlProcess) -> None:
     robot = LinkRobot(shared_sitl.port).connect()
     robot._command(7, "RESET_COUNTERS")
     robot.reset()
-    sent: list[bytes] = []
-    write = robot.transport.write
-
-    def recording_write(data: bytes) -> None:
-        sent.append(data)
-        write(data)
-
-    robot.transport.write = recording_write  # type: ignore[method-assign]
+    write = robot.transport.write  # the unrecorded write
+    sent = record_writes(robot)
     for k in range(1, 6):
         assert robot.step(np.zeros(8)).cluster_id == k
     write(sent[-1])  # the last action's frames again, after its cluster
