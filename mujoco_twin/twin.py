@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from mujoco_twin.build_model import REAL_HIP_RANGE
 from mujoco_twin.imu import ImuModel, ImuSpec
@@ -77,6 +78,11 @@ def check_tick_hz(tick_hz: float, scene: str = "plane") -> int:
     use): lets a CLI refuse a tick rate before it builds anything."""
     return substeps_per_tick(tick_hz, float(load_model(scene).opt.timestep))
 
+
+#: what mujoco.rollout restores before a tick's substeps (the state mj_step integrates) and
+#: what it sets at each substep (the actuators' set points)
+_ROLLOUT_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_CTRL)
 
 @dataclass
 class SensorSample:
@@ -209,6 +215,13 @@ class Twin:
         self._target = np.zeros(m.nu)
         self._ctrl = np.zeros(m.nu)
         self._pending: deque[np.ndarray] = deque()  # commands in flight (latency)
+        # a tick's substeps run in one mujoco.rollout call (the loop in C, bit for bit the
+        # mj_step loop it replaces): its buffers, allocated once
+        self._rollout = rollout.Rollout(nthread=0)  # nthread 0: on the calling thread
+        n_state = mujoco.mj_stateSize(m, _ROLLOUT_STATE)
+        self._roll_state0 = np.zeros((1, n_state))
+        self._roll_states = np.zeros((1, n, n_state))
+        self._roll_sensors = np.zeros((1, n, m.nsensordata))
         self._mass_applied = (1.0, 0.0)
         self.params = params
         self.set_params(params)
@@ -352,19 +365,17 @@ class Twin:
         seq = np.maximum(err, -self._slew)  # clip(err, -slew, slew) without np.clip's wrapper
         np.minimum(seq, self._slew, out=seq)
         seq += self._ctrl
-        ctrl = d.ctrl
-        if self.imu is None:
-            for row in seq:
-                ctrl[:] = row
-                mujoco.mj_step(m, d)
-        else:
-            s, exact, imu6 = d.sensordata, self._imu_exact, self._s_imu6
-            for k, row in enumerate(seq):
-                ctrl[:] = row
-                mujoco.mj_step(m, d)
-                # mj_step's sensors are those of the state it started from: one per substep
-                exact[k] = s[imu6]
-            self._imu_tick = self.imu.sample(exact)
+        # the substeps in C: from the full physics state and the solver's warm start of now
+        # (what the next mj_step would start from), with the set point of every substep;
+        # mj_step's sensors are those of the state it started from: one row per substep
+        mujoco.mj_getState(m, d, self._roll_state0[0], _ROLLOUT_STATE)
+        self._rollout.rollout([m], [d], self._roll_state0, seq[None],
+                              control_spec=_ROLLOUT_CONTROL, skip_checks=True,
+                              nstep=self.n_substeps, initial_warmstart=d.qacc_warmstart[None],
+                              state=self._roll_states, sensordata=self._roll_sensors)  # fmt: skip
+        if self.imu is not None:
+            self._imu_exact[:] = self._roll_sensors[0, :, self._s_imu6]
+            self._imu_tick = self.imu.sample(self._imu_exact)
         self._ctrl[:] = seq[-1]
 
     # -- readings ----------------------------------------------------------------------------

@@ -225,3 +225,56 @@ def test_start_pose_is_clear_of_the_terrain(scene):
     assert np.all(twin.read_sample().contact)
     assert twin.trunk_position()[2] == pytest.approx(0.054, abs=0.003)
     assert np.linalg.norm(twin.trunk_position()[:2]) < 0.002
+
+
+@pytest.mark.parametrize("profile", ["legacy", "realistic"])
+def test_rollout_tick_is_the_mj_step_loop_bit_for_bit(profile):
+    """step_tick runs a tick's substeps in one mujoco.rollout call; a twin stepped by the
+    plain Python loop of mj_step it replaced (the same set points, sensors read after every
+    substep) stays on the identical trajectory, IMU samples included, over a walking-like
+    sequence of random commands with the profile's latency and dead band."""
+    from mujoco_twin import ImuSpec
+    from mujoco_twin.params import PROFILES
+
+    params = None if profile == "legacy" else PROFILES[profile]
+    fast, slow = (Twin("stairs", imu=ImuSpec(), params=params) for _ in range(2))
+    fast.reset(seed=5, noise=0.02)
+    slow.reset(seed=5, noise=0.02)
+    start = fast.data.qpos.copy()
+
+    def loop_tick(t: Twin) -> np.ndarray:
+        """The reference: the tick as a loop of mj_step calls, its IMU substep readings."""
+        target = t._target
+        if t._pending:
+            t._pending.append(target.copy())
+            target = t._pending.popleft()
+        err = target - t._ctrl
+        if t.deadband_rad > 0.0:
+            err[np.abs(err) <= t.deadband_rad] = 0.0
+        rows = t._ctrl + np.clip(err, -t._slew, t._slew)
+        exact = np.zeros((t.n_substeps, 6))
+        for k, row in enumerate(rows):
+            t.data.ctrl[:] = row
+            mujoco.mj_step(t.model, t.data)
+            exact[k] = t.data.sensordata[t._s_imu6]
+        t._ctrl[:] = rows[-1]
+        assert t.imu is not None
+        t._imu_tick = t.imu.sample(exact)
+        return exact
+
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        q = rng.uniform(-1.2, 1.2, 8)
+        fast.set_servo_targets(q)
+        slow.set_servo_targets(q)
+        for _ in range(5):
+            fast.step_tick()
+            exact = loop_tick(slow)
+            assert np.array_equal(fast._imu_exact, exact)
+            a, b = fast.read_sample(), slow.read_sample()
+            for field in ("t", "acc", "gyro", "vel", "quat", "foot_force", "imu_acc", "imu_gyro"):
+                assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    assert np.array_equal(fast.data.qpos, slow.data.qpos)
+    assert np.array_equal(fast.data.qvel, slow.data.qvel)
+    assert np.array_equal(fast.data.qacc_warmstart, slow.data.qacc_warmstart)
+    assert np.abs(fast.data.qpos - start).max() > 0.3  # the legs moved: not a still robot

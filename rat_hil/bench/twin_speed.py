@@ -2,11 +2,14 @@
 
     python -m rat_hil.bench.twin_speed [--ticks 20000] [--terrain plane] [--obs-mode mean]
 
-Two physics baselines, both bare `mj_step` calls on the env's own model:
+The physics baselines, bare calls on the env's own model:
 - standing: the robot at zero set points (the robot at rest: few, still contacts);
 - replayed: the env's own episode replayed, the per-substep set points it produced from the
-  same start states. Same trajectory, same contacts, so the same solver work: the ratio
-  env/replayed is what the Python time cluster, reward and env cost on top of the physics.
+  same start states, as a Python loop of mj_step calls and as one `mujoco.rollout` call per
+  tick (how the twin steps since it moved its substep loop into C). Same trajectory, same
+  contacts, so the same solver work: env/replayed rollout is what the Python time cluster,
+  reward and env cost on top of the physics; env/replayed loop is the ratio the issue set
+  its goal on (the physics as a Python caller of mj_step gets it).
   (A walking robot's physics costs ~20 % more than a standing one's, so env/standing
   charges that to the Python.)
 The realtime factor says how much faster than the robot's 60 Hz tick we simulate.
@@ -61,54 +64,76 @@ def env_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> float:
     return len(actions) * env.timing.n_step / elapsed
 
 
-def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> float:
-    """Bare mj_step along the env's own trajectory: record its set points (untimed), then
-    replay them from the same start states (timed)."""
+def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tuple[float, float]:
+    """Bare physics along the env's own trajectory: record its per-substep set points
+    (untimed), then replay them from the same start states (timed), twice: as a Python loop
+    of mj_step calls, and as one mujoco.rollout call per tick (the substep loop in C, as the
+    twin steps). Returns (mj_step loop, rollout) ticks per second."""
     import mujoco
 
     from rat_hil.env import RatEnv
 
     env = RatEnv(terrain, obs_mode=obs_mode)
-    model, data = env.robot.twin.model, env.robot.twin.data
+    twin = env.robot.twin
+    model, data = twin.model, twin.data
     kind = mujoco.mjtState.mjSTATE_INTEGRATION
-    rows: list[np.ndarray] = []
-    starts: list[tuple[int, np.ndarray]] = []  # (first row, state) of every episode
+    ticks_ctrl: list[np.ndarray] = []  # (substeps, nu) set points of every tick
+    starts: list[tuple[int, np.ndarray]] = []  # (first tick, state) of every episode
 
-    real_step = mujoco.mj_step
-    real_reset = env.robot.twin.reset
+    real_rollout = twin._rollout
+    real_reset = twin.reset
 
-    def recording_step(m: Any, d: Any, *args: Any) -> None:
-        rows.append(d.ctrl.copy())
-        real_step(m, d, *args)
+    class RecordingRollout:
+        def rollout(self, *args: Any, **kwargs: Any) -> Any:
+            ticks_ctrl.append(np.array(args[3][0]))
+            return real_rollout.rollout(*args, **kwargs)
 
     def recording_reset(*args: Any, **kwargs: Any) -> None:
         real_reset(*args, **kwargs)
         state = np.empty(mujoco.mj_stateSize(model, kind))
         mujoco.mj_getState(model, data, state, kind)
-        starts.append((len(rows), state))
+        starts.append((len(ticks_ctrl), state))
 
-    mujoco.mj_step = recording_step
-    env.robot.twin.reset = recording_reset  # type: ignore[method-assign]
+    twin._rollout = RecordingRollout()  # type: ignore[assignment]
+    twin.reset = recording_reset  # type: ignore[method-assign]
     try:
         _run_env(env, _episode_actions(ticks, env.timing.n_step))
     finally:
-        mujoco.mj_step = real_step
-        env.robot.twin.reset = real_reset  # type: ignore[method-assign]
+        twin._rollout = real_rollout
+        twin.reset = real_reset  # type: ignore[method-assign]
     end_qpos = data.qpos.copy()
-    ends = [first for first, _ in starts[1:]] + [len(rows)]
+    ends = [first for first, _ in starts[1:]] + [len(ticks_ctrl)]
     ctrl = data.ctrl
+    step = mujoco.mj_step
     t0 = time.perf_counter()
     for (first, state), end in zip(starts, ends, strict=True):
         mujoco.mj_setState(model, data, state, kind)
-        for row in rows[first:end]:
-            ctrl[:] = row
-            real_step(model, data)
-    elapsed = time.perf_counter() - t0
+        for rows in ticks_ctrl[first:end]:
+            for row in rows:
+                ctrl[:] = row
+                step(model, data)
+    loop_s = time.perf_counter() - t0
     # the replay is the env's trajectory: it ends where the env ended, bit for bit
-    assert np.array_equal(data.qpos, end_qpos), "replay left the env's trajectory"
-    n_ticks = len(rows) / env.robot.twin.n_substeps
+    assert np.array_equal(data.qpos, end_qpos), "mj_step replay left the env's trajectory"
+    n_sub = twin.n_substeps
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.zeros((1, mujoco.mj_stateSize(model, full)))
+    states = np.zeros((1, n_sub, state0.shape[1]))
+    sensors = np.zeros((1, n_sub, model.nsensordata))
+    ctrl_spec = int(mujoco.mjtState.mjSTATE_CTRL)
+    t0 = time.perf_counter()
+    for (first, state), end in zip(starts, ends, strict=True):
+        mujoco.mj_setState(model, data, state, kind)
+        for rows in ticks_ctrl[first:end]:
+            mujoco.mj_getState(model, data, state0[0], full)
+            real_rollout.rollout([model], [data], state0, rows[None], control_spec=ctrl_spec,
+                                 skip_checks=True, nstep=n_sub,
+                                 initial_warmstart=data.qacc_warmstart[None], state=states,
+                                 sensordata=sensors)  # fmt: skip
+    rollout_s = time.perf_counter() - t0
+    assert np.array_equal(data.qpos, end_qpos), "rollout replay left the env's trajectory"
     env.close()
-    return n_ticks / elapsed
+    return len(ticks_ctrl) / loop_s, len(ticks_ctrl) / rollout_s
 
 
 def main() -> None:
@@ -120,14 +145,16 @@ def main() -> None:
     args = parser.parse_args()
     from rat_hil.bench.common import write_result
 
-    raw, replayed, env = [], [], []
+    raw, replayed, rolled, env = [], [], [], []
     n_sub = 0
     for _ in range(args.repeats):  # interleaved, so that machine noise hits all alike
         r, n_sub = raw_ticks_per_s(args.terrain, args.ticks)
         raw.append(r)
-        replayed.append(replayed_ticks_per_s(args.terrain, args.ticks, args.obs_mode))
+        loop, roll = replayed_ticks_per_s(args.terrain, args.ticks, args.obs_mode)
+        replayed.append(loop)
+        rolled.append(roll)
         env.append(env_ticks_per_s(args.terrain, args.ticks, args.obs_mode))
-    raw_best, replay_best, env_best = max(raw), max(replayed), max(env)
+    raw_best, replay_best, roll_best, env_best = max(raw), max(replayed), max(rolled), max(env)
     data = {
         "terrain": args.terrain,
         "obs_mode": args.obs_mode,
@@ -135,10 +162,12 @@ def main() -> None:
         "substeps_per_tick": n_sub,
         "raw_mj_step_ticks_per_s": raw,
         "replayed_mj_step_ticks_per_s": replayed,
+        "replayed_rollout_ticks_per_s": rolled,
         "env_ticks_per_s": env,
         "ratio_env_over_raw": env_best / raw_best,
         "ratio_env_over_replayed": env_best / replay_best,
-        "python_us_per_tick": 1e6 / env_best - 1e6 / replay_best,
+        "ratio_env_over_replayed_rollout": env_best / roll_best,
+        "python_us_per_tick": 1e6 / env_best - 1e6 / roll_best,
         "realtime_factor_env": env_best / 60.0,
         "realtime_factor_raw": raw_best / 60.0,
     }
@@ -156,14 +185,18 @@ def main() -> None:
         f"|---|---|---|\n"
         f"| raw `mj_step`, standing ({n_sub} substeps/tick) | {raw_best:.0f} | "
         f"{raw_best / 60:.0f}x |\n"
-        f"| raw `mj_step`, the env's trajectory replayed | {replay_best:.0f} | "
+        f"| raw `mj_step` loop, the env's trajectory replayed | {replay_best:.0f} | "
         f"{replay_best / 60:.0f}x |\n"
+        f"| `mujoco.rollout` per tick, the env's trajectory replayed | {roll_best:.0f} | "
+        f"{roll_best / 60:.0f}x |\n"
         f"| `RatEnv.step` (time cluster, reward, env) | {env_best:.0f} | {env_best / 60:.0f}x |\n\n"
-        f"Ratio env / replayed: **{env_best / replay_best:.2f}** (the same trajectory: "
-        f"{data['python_us_per_tick']:.0f} us of Python per tick); env / standing: "
-        f"{env_best / raw_best:.2f} (a standing robot's physics is cheaper than a walking "
-        f"one's). Same model, same run.\n"
-        f"All runs: standing {runs(raw)}; replayed {runs(replayed)}; env {runs(env)}.\n"
+        f"Ratio env / replayed `mj_step` loop: **{env_best / replay_best:.2f}**; env / replayed "
+        f"rollout (the physics alone, its substep loop in C as the twin runs it): "
+        f"**{env_best / roll_best:.2f}** (the same trajectory: {data['python_us_per_tick']:.0f} "
+        f"us of Python per tick); env / standing: {env_best / raw_best:.2f} (a standing "
+        f"robot's physics is cheaper than a walking one's). Same model, same run.\n"
+        f"All runs: standing {runs(raw)}; replayed loop {runs(replayed)}; replayed rollout "
+        f"{runs(rolled)}; env {runs(env)}.\n"
     )
     mode = "" if args.obs_mode == "mean" else f"_{args.obs_mode}"
     path = write_result(f"twin_speed_{args.terrain}{mode}", command, data, md)
