@@ -25,6 +25,38 @@ set(RATFW_FUZZ_ITERATIONS "20000" CACHE STRING "Inputs of the seeded fuzz driver
 # into the core with firmware/policy/ratfw_autonomous.c.  RATFW_POLICY_DIR (or
 # RATFW_POLICY_ONNX) is read by policy/CMakeLists.txt.
 option(RATFW_WITH_POLICY "Build an on-board policy into the core (RATFW_POLICY_DIR)" OFF)
+# Host links built into the core library: "mavlink;can" (the default; the tests, ports/host
+# and the Python package need both), or one of them for a single-link MCU image (ports/cortex-m:
+# the other link's ~8-11 kB of flash stay out; board_link_can then does not exist).
+set(RATFW_LINKS "mavlink;can" CACHE STRING "Host links in the core library: mavlink, can or both")
+set(_ratfw_known_links mavlink can)
+if(NOT RATFW_LINKS)
+  message(FATAL_ERROR "RATFW_LINKS is empty: give mavlink, can or \"mavlink;can\"")
+endif()
+foreach(_l IN LISTS RATFW_LINKS)
+  if(NOT _l IN_LIST _ratfw_known_links)
+    message(FATAL_ERROR "RATFW_LINKS: unknown link '${_l}' (mavlink, can)")
+  endif()
+endforeach()
+set(RATFW_LINK_MAVLINK 0)
+set(RATFW_LINK_CAN 0)
+if("mavlink" IN_LIST RATFW_LINKS)
+  set(RATFW_LINK_MAVLINK 1)
+endif()
+if("can" IN_LIST RATFW_LINKS)
+  set(RATFW_LINK_CAN 1)
+endif()
+if(NOT (RATFW_LINK_MAVLINK AND RATFW_LINK_CAN))
+  foreach(_o RATFW_BUILD_TESTS RATFW_BUILD_HOST RATFW_PYTHON_PACKAGE)
+    if(${_o})
+      message(FATAL_ERROR "RATFW_LINKS=${RATFW_LINKS}: ${_o} needs both links (the default "
+              "\"mavlink;can\"); a single-link build is for an MCU image: -D${_o}=OFF")
+    endif()
+  endforeach()
+endif()
+if(RATFW_BUILD_QEMU AND NOT RATFW_LINK_MAVLINK)
+  message(FATAL_ERROR "ports/qemu-netduinoplus2 (HITL) talks MAVLink: RATFW_LINKS needs mavlink")
+endif()
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Debug CACHE STRING "Build type" FORCE)
@@ -96,10 +128,13 @@ set(RATFW_CORE_SOURCES
     core/src/ratfw_estimator.c
     core/src/ratfw_imu_calib.c
     core/src/ratfw_servo.c)
-set(RATFW_LINK_SOURCES
-    core/src/ratfw_link_mavlink.c
-    core/src/ratfw_link_can.c
-    "${RATFW_CAN_DIR}/rat_hil_can.c")
+set(RATFW_LINK_SOURCES)
+if(RATFW_LINK_MAVLINK)
+  list(APPEND RATFW_LINK_SOURCES core/src/ratfw_link_mavlink.c)
+endif()
+if(RATFW_LINK_CAN)
+  list(APPEND RATFW_LINK_SOURCES core/src/ratfw_link_can.c "${RATFW_CAN_DIR}/rat_hil_can.c")
+endif()
 
 # Object libraries once, used by the static library (tests, MCU-like use) and the shared one.
 add_library(ratfw_objects OBJECT ${RATFW_CORE_SOURCES})
@@ -142,6 +177,9 @@ endforeach()
 
 add_library(ratfw_core STATIC $<TARGET_OBJECTS:ratfw_objects> $<TARGET_OBJECTS:ratfw_link_objects>)
 target_link_libraries(ratfw_core PUBLIC ratfw_objects m)
+# which links it has, for the ports (ports/cortex-m/ratfw_port.h)
+target_compile_definitions(ratfw_core INTERFACE RATFW_LINK_MAVLINK=${RATFW_LINK_MAVLINK}
+                           RATFW_LINK_CAN=${RATFW_LINK_CAN})
 # The core without a transport (tests/test_nolink.c: it builds and ticks with a port's table).
 add_library(ratfw_core_nolink STATIC $<TARGET_OBJECTS:ratfw_objects>)
 target_link_libraries(ratfw_core_nolink PUBLIC ratfw_objects m)

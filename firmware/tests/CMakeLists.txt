@@ -47,3 +47,24 @@ if(RATFW_LIBFUZZER)
   target_link_options(fuzz_libfuzzer PRIVATE -fsanitize=fuzzer)
   add_test(NAME fuzz_libfuzzer_short COMMAND fuzz_libfuzzer -runs=20000 -seed=1)
 endif()
+
+# The Cortex-M port's flash calibration record (ports/cortex-m/ratfw_port_calib.c) and its
+# main loop (main.c without main(), this test as the board), built for the host with the
+# port's warning set.
+set(RATFW_CM_DIR "${PROJECT_SOURCE_DIR}/ports/cortex-m")
+add_executable(test_port_calib test_port_calib.c "${RATFW_CM_DIR}/ratfw_port_calib.c")
+add_executable(test_port_main test_port_main.c "${RATFW_CM_DIR}/main.c"
+               "${RATFW_CM_DIR}/ratfw_port_calib.c")
+target_compile_definitions(test_port_main PRIVATE RATFW_PORT_NO_MAIN)
+# host_side.h's helpers for the direct-call tests (host_drain, host_action, ...) stay unused
+set_source_files_properties(test_port_main.c PROPERTIES COMPILE_OPTIONS -Wno-unused-function)
+foreach(_t test_port_calib test_port_main)
+  target_link_libraries(${_t} PRIVATE ratfw_core)
+  target_include_directories(${_t} PRIVATE "${RATFW_CM_DIR}")
+  target_compile_options(${_t} PRIVATE ${RATFW_TEST_WARNINGS})
+  add_test(NAME ${_t} COMMAND ${_t})
+endforeach()
+# the port's own sources with the firmware's full warning set, as in the image
+set_source_files_properties("${RATFW_CM_DIR}/main.c" "${RATFW_CM_DIR}/ratfw_port_calib.c"
+                            TARGET_DIRECTORY test_port_calib test_port_main
+                            PROPERTIES COMPILE_OPTIONS "${RATFW_WARNINGS}")

@@ -43,15 +43,20 @@ def _run(cmd: list[str]) -> str:
     return proc.stdout
 
 
-def build(build_dir: Path, policy_dir: Path | None = None) -> Path:
-    """Configure and build ratfw_cm4.elf (fresh); returns its path."""
+#: RATFW_LINKS of the images: both host links (board_link_can picks one at boot), or one
+BOTH_LINKS = "mavlink;can"
+
+
+def build(build_dir: Path, policy_dir: Path | None = None, links: str = BOTH_LINKS) -> Path:
+    """Configure and build ratfw_cm4.elf (fresh) with the host links `links` (RATFW_LINKS);
+    returns its path."""
     if shutil.which("arm-none-eabi-gcc") is None:
         raise RuntimeError("arm-none-eabi-gcc not found (apt-get install gcc-arm-none-eabi)")
     shutil.rmtree(build_dir, ignore_errors=True)
     cmd = [
         "cmake", "-S", str(FIRMWARE), "-B", str(build_dir), "--toolchain", str(TOOLCHAIN),
         "-DCMAKE_BUILD_TYPE=MinSizeRel", "-DRATFW_BUILD_TESTS=OFF", "-DRATFW_BUILD_HOST=OFF",
-        "-DRATFW_BUILD_CORTEX_M=ON", "-DRATFW_STACK_USAGE=ON",
+        "-DRATFW_BUILD_CORTEX_M=ON", "-DRATFW_STACK_USAGE=ON", f"-DRATFW_LINKS={links}",
         f"-DPython3_EXECUTABLE={sys.executable}",
     ]  # fmt: skip
     if policy_dir is not None:

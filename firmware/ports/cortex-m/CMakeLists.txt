@@ -1,12 +1,14 @@
 # ports/cortex-m: the whole core (+ the on-board policy with RATFW_WITH_POLICY) as a
 # Cortex-M4F image, ratfw_cm4.elf, with the minimal port (main.c, startup.c, board_stub.c,
-# cortex_m4.ld).  Build with the toolchain file (cmake/arm-none-eabi.cmake) or the
-# `cortex-m4` preset; `python -m rat_hil.bench.firmware_footprint` reports flash and RAM.
+# cortex_m4.ld; ratfw_port_calib.c: the calibration record in flash).  The host links in the
+# image are RATFW_LINKS (firmware/CMakeLists.txt: "mavlink;can", mavlink or can).  Build with
+# the toolchain file (cmake/arm-none-eabi.cmake) or the `cortex-m4` preset;
+# `python -m rat_hil.bench.firmware_footprint` reports flash and RAM.
 if(NOT CMAKE_C_COMPILER_ID STREQUAL "GNU" OR NOT CMAKE_CROSSCOMPILING)
   message(FATAL_ERROR "ports/cortex-m needs arm-none-eabi-gcc: configure with "
           "--toolchain firmware/cmake/arm-none-eabi.cmake (or the cortex-m4 preset)")
 endif()
-add_executable(ratfw_cm4 main.c startup.c board_stub.c)
+add_executable(ratfw_cm4 main.c startup.c board_stub.c ratfw_port_calib.c)
 set_target_properties(ratfw_cm4 PROPERTIES SUFFIX ".elf")
 target_include_directories(ratfw_cm4 PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
 target_compile_options(ratfw_cm4 PRIVATE ${RATFW_WARNINGS})

@@ -28,18 +28,24 @@ RATFW_WEAK void board_write_pulses(const uint16_t pulse_us[RATFW_N_SERVOS])
     (void)pulse_us;
 }
 
+#if RATFW_LINK_MAVLINK
 RATFW_WEAK void board_uart_kick_tx(void)
 {
 }
+#endif
 
+#if RATFW_LINK_MAVLINK && RATFW_LINK_CAN
 RATFW_WEAK int board_link_can(void)
 {
     return 0;
 }
+#endif
 
+#if RATFW_LINK_CAN
 RATFW_WEAK void board_can_kick_tx(void)
 {
 }
+#endif
 
 RATFW_WEAK int board_load_signing_key(uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp)
 {
@@ -52,6 +58,20 @@ RATFW_WEAK void board_store_signing_key(const uint8_t key[RATFW_KEY_LEN], uint64
 {
     (void)key;
     (void)timestamp;
+}
+
+RATFW_WEAK size_t board_load_calibration(void *blob, size_t cap)
+{
+    (void)blob;
+    (void)cap;
+    return 0u; /* nothing stored: the default table */
+}
+
+RATFW_WEAK int board_store_calibration(const void *blob, size_t n)
+{
+    (void)blob;
+    (void)n;
+    return 0; /* no flash: not written */
 }
 
 RATFW_WEAK void board_idle(void)

@@ -1,11 +1,14 @@
 /*
- * main.c - Cortex-M port of the firmware core: UART (or CAN) rings, the frame hook and the main
- * loop (ratfw_port.h).  Static memory only: the firmware state, the two rings.  With the host
- * link on CAN the rings carry 13-byte frame records (docs/can.md) instead of UART bytes.
+ * main.c - Cortex-M port of the firmware core: UART (or CAN) rings, the frame hook, the
+ * calibration in flash and the main loop (ratfw_port.h).  Static memory only: the firmware
+ * state, the two rings.  With the host link on CAN the rings carry 13-byte frame records
+ * (docs/can.md) instead of UART bytes.  Built with RATFW_PORT_NO_MAIN for the host test
+ * (firmware/tests/test_port_main.c), which drives ratfw_port_init / ratfw_port_poll.
  */
 #include <string.h>
 
 #include "ratfw_port.h"
+#include "ratfw_port_calib.h"
 #include "ratfw_port_ring.h"
 
 static ratfw_t g_fw;
@@ -16,13 +19,17 @@ static ratfw_port_ring_t g_tx = {0u, 0u, g_tx_buf, RATFW_PORT_TX_RING - 1u};
 static volatile uint32_t g_frames_due; /* incremented by the timer interrupt */
 static ratfw_port_stats_t g_stats;
 static uint32_t g_frames_done; /* frames the main loop has run (or dropped) */
-static uint8_t g_can;          /* 1: the host link is CAN (board_link_can) */
+#if RATFW_LINK_MAVLINK && RATFW_LINK_CAN
+static uint8_t g_can; /* 1: the host link is CAN (board_link_can) */
+#endif
+static ratfw_port_calib_store_t g_cal; /* what the flash holds, and when to write it */
 
 typedef char ratfw_port_rx_pow2[(RATFW_PORT_RX_RING & (RATFW_PORT_RX_RING - 1u)) == 0u ? 1 : -1];
 typedef char ratfw_port_tx_pow2[(RATFW_PORT_TX_RING & (RATFW_PORT_TX_RING - 1u)) == 0u ? 1 : -1];
 
 /* ---- interrupt side ------------------------------------------------------------------------ */
 
+#if RATFW_LINK_MAVLINK
 void ratfw_port_uart_rx_isr(uint8_t byte)
 {
     if (!ratfw_ring_put(&g_rx, byte)) {
@@ -34,12 +41,14 @@ int ratfw_port_uart_tx_isr(uint8_t *byte)
 {
     return ratfw_ring_get(&g_tx, byte);
 }
+#endif
 
 void ratfw_port_timer_isr(void)
 {
     g_frames_due++;
 }
 
+#if RATFW_LINK_CAN
 void ratfw_port_can_rx_isr(uint32_t id, uint8_t dlc, const uint8_t *data)
 {
     uint8_t i;
@@ -75,6 +84,7 @@ int ratfw_port_can_tx_isr(uint32_t *id, uint8_t *dlc, uint8_t data[8])
     memcpy(data, &rec[5], 8u);
     return 1;
 }
+#endif
 
 /* ---- main loop ----------------------------------------------------------------------------- */
 
@@ -109,11 +119,17 @@ static void pump_tx(void)
         (void)ratfw_ring_put(&g_tx, chunk[i]); /* fits: space was checked */
     }
     if (n > 0u) {
+#if RATFW_LINK_MAVLINK && RATFW_LINK_CAN
         if (g_can) {
             board_can_kick_tx();
         } else {
             board_uart_kick_tx();
         }
+#elif RATFW_LINK_CAN
+        board_can_kick_tx();
+#else
+        board_uart_kick_tx();
+#endif
     }
 }
 
@@ -132,19 +148,54 @@ static void run_frame(void)
     g_stats.frames++;
 }
 
+/* After a frame: the calibration to flash if it changed and settled, DISARMED only. */
+static void store_calibration(void)
+{
+    uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
+    size_t n = ratfw_port_calib_poll(&g_cal, &g_fw, rec, sizeof rec);
+    if (n == 0u) {
+        return;
+    }
+    if (board_store_calibration(rec, n)) {
+        ratfw_port_calib_stored(&g_cal);
+        g_stats.calib_stored++;
+    } else {
+        g_stats.calib_store_failed++;
+    }
+}
+
+static void load_calibration(void)
+{
+    uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
+    size_t n = board_load_calibration(rec, sizeof rec);
+    /* a board returning more than cap is broken: treat it as nothing readable */
+    g_stats.calib_load = (uint32_t)ratfw_port_calib_unpack(&g_fw, rec, n <= sizeof rec ? n : 0u);
+    ratfw_port_calib_store_init(&g_cal, &g_fw);
+}
+
 int ratfw_port_work_pending(void)
 {
     return ratfw_ring_used(&g_rx) != 0u || g_frames_due != g_frames_done;
 }
 
-void ratfw_port_run(void)
+void ratfw_port_init(void)
 {
     ratfw_config_t cfg;
+    /* as at reset (the host test boots more than once; on the MCU these are zero already) */
+    memset(&g_stats, 0, sizeof g_stats);
+    g_rx.head = g_rx.tail = 0u;
+    g_tx.head = g_tx.tail = 0u;
     board_init();
     ratfw_config_default(&cfg);
     cfg.robot_id = board_robot_id();
+#if RATFW_LINK_MAVLINK && RATFW_LINK_CAN
     g_can = (uint8_t)(board_link_can() ? 1u : 0u);
     (void)ratfw_init_link(&g_fw, &cfg, g_can ? &ratfw_link_can : &ratfw_link_mavlink);
+#elif RATFW_LINK_CAN
+    (void)ratfw_init_link(&g_fw, &cfg, &ratfw_link_can);
+#else
+    (void)ratfw_init_link(&g_fw, &cfg, &ratfw_link_mavlink);
+#endif
     {
         uint8_t key[RATFW_KEY_LEN];
         uint64_t ts = 0u;
@@ -152,22 +203,34 @@ void ratfw_port_run(void)
             ratfw_set_signing_key(&g_fw, key, ts);
         }
     }
+    load_calibration();
     g_frames_done = g_frames_due;
+}
+
+void ratfw_port_poll(void)
+{
+    uint32_t due = g_frames_due;
+    pump_rx();
+    if (due != g_frames_done) {
+        if (due - g_frames_done > 1u) { /* the loop fell behind: run one, drop the rest */
+            g_stats.frames_late += due - g_frames_done - 1u;
+        }
+        g_frames_done = due;
+        pump_rx(); /* everything received up to the frame */
+        run_frame();
+        store_calibration();
+    }
+    pump_tx();
+    if (!ratfw_port_work_pending()) {
+        board_idle();
+    }
+}
+
+void ratfw_port_run(void)
+{
+    ratfw_port_init();
     for (;;) {
-        uint32_t due = g_frames_due;
-        pump_rx();
-        if (due != g_frames_done) {
-            if (due - g_frames_done > 1u) { /* the loop fell behind: run one, drop the rest */
-                g_stats.frames_late += due - g_frames_done - 1u;
-            }
-            g_frames_done = due;
-            pump_rx(); /* everything received up to the frame */
-            run_frame();
-        }
-        pump_tx();
-        if (!ratfw_port_work_pending()) {
-            board_idle();
-        }
+        ratfw_port_poll();
     }
 }
 
@@ -181,8 +244,10 @@ ratfw_t *ratfw_port_firmware(void)
     return &g_fw;
 }
 
+#ifndef RATFW_PORT_NO_MAIN
 int main(void)
 {
     ratfw_port_run();
     return 0;
 }
+#endif
