@@ -72,21 +72,81 @@ def test_core_objects_have_no_globals() -> None:
         assert not mutable, f"{obj.name}: {mutable}"
 
 
+#: RATFW_LINKS -> (flash limit, symbols the image must have, symbols it must not have)
+_CM4_IMAGES = {
+    "mavlink": (32 * 1024, ("ratfw_link_mavlink", "ratfw_port_uart_rx_isr"),
+                ("ratfw_link_can", "ratfw_port_can_rx_isr", "board_link_can")),
+    "can": (32 * 1024, ("ratfw_link_can", "ratfw_port_can_rx_isr"),
+            ("ratfw_link_mavlink", "ratfw_port_uart_rx_isr", "board_link_can")),
+    "mavlink;can": (48 * 1024, ("ratfw_link_mavlink", "ratfw_link_can", "board_link_can",
+                                "ratfw_port_uart_rx_isr", "ratfw_port_can_rx_isr"), ()),
+}  # fmt: skip
+
+
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc")
-def test_cortex_m_port_builds_the_whole_core() -> None:
-    """ports/cortex-m: the core and the port cross-compile warning-free (-Werror) for a
-    Cortex-M4F and link into an image that fits a small MCU."""
+@pytest.mark.parametrize("links", list(_CM4_IMAGES))
+def test_cortex_m_port_builds_the_whole_core(links: str) -> None:
+    """ports/cortex-m: the core, the port and the flash calibration record cross-compile
+    warning-free (-Werror) for a Cortex-M4F with each choice of host links (RATFW_LINKS), and
+    the image has exactly the links chosen.
+
+    Flash limits: a board with one host link (a UART or a CAN bus) builds a single-link image,
+    and that is the one that must fit a small MCU, 32 KiB (21.9 kB MAVLink only, 25.0 kB CAN
+    only when measured; docs/results/firmware_footprint.md). The both-links image (the default,
+    board_link_can() picks one at boot) is for boards that offer both and have the flash: its
+    limit is 48 KiB, about 15 kB above the 32.8 kB measured, the room for the protocol to grow
+    (a second transport would not fit 32 KiB: each costs 8-11 kB). Static RAM < 16 KiB for all.
+    """
     from rat_hil.bench.firmware_footprint import build, elf_sizes, symbol_size
 
-    elf = build(BUILD / "pytest-cortex-m4")
+    limit, has, lacks = _CM4_IMAGES[links]
+    elf = build(BUILD / f"pytest-cortex-m4-{links.replace(';', '-')}", links=links)
     sizes = elf_sizes(elf)
-    assert sizes["flash"] < 32 * 1024 and sizes["ram_static"] < 16 * 1024, sizes
+    assert sizes["flash"] < limit and sizes["ram_static"] < 16 * 1024, sizes
     assert (symbol_size(elf, "g_fw") or 0) > 4096  # the ratfw_t
     syms = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
                           check=True).stdout  # fmt: skip
-    for name in ("ratfw_tick_begin", "ratfw_link_mavlink", "ratfw_cluster_close", "ratfw_servo_map",
-                 "ratfw_port_uart_rx_isr", "ratfw_port_timer_isr", "Reset_Handler"):  # fmt: skip
+    for name in ("ratfw_tick_begin", "ratfw_cluster_close", "ratfw_servo_map",
+                 "ratfw_port_timer_isr", "ratfw_port_calib_unpack", "ratfw_port_calib_poll",
+                 "Reset_Handler", *has):  # fmt: skip
         assert f" {name}\n" in syms, name
+    for name in lacks:
+        assert f" {name}\n" not in syms, name
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc")
+def test_single_link_port_refuses_a_board_that_picks_the_link() -> None:
+    """A MAVLink-only image has no board_link_can and no CAN entry points: a board file that
+    picks its link at run time, or drives the CAN ISR entry points, does not compile."""
+    import tempfile
+
+    from rat_hil.bench.firmware_footprint import build
+
+    build_dir = BUILD / "pytest-cortex-m4-mavlink"
+    if not (build_dir / "ports" / "cortex-m" / "ratfw_cm4.elf").exists():
+        build(build_dir, links="mavlink")
+    fw_dir = REPO / "firmware"
+    inc = ["-I", str(fw_dir / "ports" / "cortex-m"), "-I", str(fw_dir / "core" / "include"),
+           "-I", str(build_dir / "mavlink")]  # fmt: skip
+    boards = {
+        "picks": "int board_link_can(void) { return 1; }\n",
+        "can_isr": "void f(void);\nvoid f(void) { ratfw_port_can_rx_isr(1u, 0u, 0); }\n",
+        "uart_isr": "void f(void);\nvoid f(void) { ratfw_port_uart_rx_isr(1u); }\n",
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, body in boards.items():
+            src = Path(tmp) / f"{name}.c"
+            src.write_text('#include "ratfw_port.h"\n' + body)
+            proc = subprocess.run(["arm-none-eabi-gcc", "-std=c99", "-Wall", "-Werror", "-c",
+                                   "-DRATFW_LINK_MAVLINK=1", "-DRATFW_LINK_CAN=0", *inc,
+                                   str(src), "-o", str(Path(tmp) / f"{name}.o")],
+                                  capture_output=True, text=True)  # fmt: skip
+            if name == "uart_isr":  # the link the image has
+                assert proc.returncode == 0, proc.stderr
+            else:
+                assert proc.returncode != 0, name
+            if name == "picks":
+                assert 'poisoned "board_link_can"' in proc.stderr, proc.stderr
 
 
 # ---- the filter --------------------------------------------------------------------------------

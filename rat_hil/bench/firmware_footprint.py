@@ -2,9 +2,10 @@
 
     python -m rat_hil.bench.firmware_footprint [--policy POLICY.onnx] [--no-policy]
 
-Builds the `cortex-m4` image twice with arm-none-eabi-gcc (-mcpu=cortex-m4 -mthumb
+Builds the `cortex-m4` image with arm-none-eabi-gcc (-mcpu=cortex-m4 -mthumb
 -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os, -ffunction-sections + --gc-sections, newlib nano):
-the core alone and the core with an on-board policy (default: the shipped plane policy,
+the core with each choice of host links (RATFW_LINKS: MAVLink + CAN, MAVLink only, CAN only)
+and the core (both links) with an on-board policy (default: the shipped plane policy,
 translated with rat_hil.policy_c). Reports the image's flash (.isr_vector + .text/.rodata +
 .data initialisers) and static RAM (.data + .bss) from `arm-none-eabi-size`, per module from
 the linker map, sizeof(ratfw_t) on the target, and the worst-case stack from GCC's
@@ -28,8 +29,10 @@ from rat_hil.bench.common import write_result
 REPO = Path(__file__).resolve().parents[2]
 FIRMWARE = REPO / "firmware"
 TOOLCHAIN = FIRMWARE / "cmake" / "arm-none-eabi.cmake"
-#: the ports/cortex-m entry points that a board's interrupt handlers call
-ISR_ENTRIES = ("ratfw_port_uart_rx_isr", "ratfw_port_uart_tx_isr", "ratfw_port_timer_isr")
+#: the ports/cortex-m entry points that a board's interrupt handlers call (an image has those
+#: of its links)
+ISR_ENTRIES = ("ratfw_port_uart_rx_isr", "ratfw_port_uart_tx_isr", "ratfw_port_timer_isr",
+               "ratfw_port_can_rx_isr", "ratfw_port_can_tx_isr")  # fmt: skip
 #: Cortex-M4F exception entry with the FPU context (lazy stacking reserves it): 26 words
 EXCEPTION_FRAME = 104
 
@@ -240,7 +243,7 @@ def stack(build_dir: Path) -> dict[str, Any]:
     frames, edges, qualifiers = call_graph(build_dir)
     main_bytes, main_path, unknown = worst_path("main", frames, edges)
     isr = []
-    for entry in ISR_ENTRIES:
+    for entry in [e for e in ISR_ENTRIES if e in frames]:
         b, p, u = worst_path(entry, frames, edges)
         isr.append((b, p))
         unknown |= u
@@ -255,9 +258,18 @@ def stack(build_dir: Path) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def measure(build_dir: Path, policy_dir: Path | None) -> dict[str, Any]:
-    elf = build(build_dir, policy_dir)
+#: the images without a policy: name, RATFW_LINKS, build directory under firmware/build
+LINK_IMAGES = (
+    ("core + port, MAVLink + CAN", BOTH_LINKS, "cortex-m4"),
+    ("core + port, MAVLink only", "mavlink", "cortex-m4-mavlink"),
+    ("core + port, CAN only", "can", "cortex-m4-can"),
+)
+
+
+def measure(build_dir: Path, policy_dir: Path | None, links: str = BOTH_LINKS) -> dict[str, Any]:
+    elf = build(build_dir, policy_dir, links)
     return {
+        "links": links.split(";"),
         "sizes": elf_sizes(elf),
         "ratfw_t": symbol_size(elf, "g_fw"),
         "modules": map_by_module(elf.with_suffix(".map")),
@@ -269,23 +281,31 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
     lines = [
         "# Firmware footprint on a Cortex-M4F",
         "",
-        "`firmware/ports/cortex-m` (minimal port: UART rings, frame hook, main loop, startup, "
-        "weak board stubs; no vendor HAL), arm-none-eabi-gcc "
+        "`firmware/ports/cortex-m` (minimal port: UART or CAN rings, frame hook, main loop, "
+        "the calibration record in flash, startup, weak board stubs; no vendor HAL), "
+        "arm-none-eabi-gcc "
         "`-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -ffunction-sections "
         "-fdata-sections`, `--gc-sections`, newlib nano, the firmware's warning set and "
         "`-ffp-contract=off`. Flash = vector table + code + read-only data + .data "
         "initialisers; static RAM = .data + .bss (the firmware state `ratfw_t` with its 2 KiB "
-        "TX ring, the port's 2 KiB RX and 1 KiB TX UART rings); the 4 KiB stack reserve of the "
-        "linker script is extra. Build: `cmake --preset cortex-m4 && cmake --build --preset "
-        "cortex-m4` (with a policy: `-DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=DIR`).",
+        "TX ring, the port's 2 KiB RX and 1 KiB TX rings); the 4 KiB stack reserve of the "
+        "linker script is extra. The host links are a build choice, `-DRATFW_LINKS=` "
+        "`\"mavlink;can\"` (the default: `board_link_can()` picks one at boot), `mavlink` or "
+        "`can` (a board with one host link). Build: `cmake --preset cortex-m4 && cmake "
+        "--build --preset cortex-m4` (one link: add `-DRATFW_LINKS=mavlink`; with a policy: "
+        "`-DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=DIR`). Limits checked by "
+        "tests/test_firmware_core.py: a single-link image < 32 KiB flash (a small MCU), the "
+        "both-links image < 48 KiB; static RAM < 16 KiB.",
         "",
-        "| image | flash | static RAM | sizeof(ratfw_t) | worst stack (main + ISR + frame) |",
-        "|---|---|---|---|---|",
+        "| image | links | flash | static RAM | sizeof(ratfw_t) "
+        "| worst stack (main + ISR + frame) |",
+        "|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         s, st = r["sizes"], r["stack"]
         lines.append(
-            f"| {name} | {s['flash']:,} B | {s['ram_static']:,} B | {r['ratfw_t']:,} B | "
+            f"| {name} | {' + '.join(r['links'])} | {s['flash']:,} B | {s['ram_static']:,} B | "
+            f"{r['ratfw_t']:,} B | "
             f"{st['worst']} B ({st['main']} + {st['isr']} + {st['exception_frame']}) |"
         )
     for name, r in results.items():
@@ -295,7 +315,7 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
         st = r["stack"]
         lines += [
             "",
-            "(main.c's RAM is the firmware state `g_fw`, a `ratfw_t`, and the UART rings.)",
+            "(main.c's RAM is the firmware state `g_fw`, a `ratfw_t`, and the rings.)",
             "",
             f"Deepest stack path from main ({st['main']} B): " + " -> ".join(st["main_path"])
             + f"; deepest interrupt entry ({st['isr']} B): " + " -> ".join(st["isr_path"])
@@ -322,7 +342,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     results: dict[str, Any] = {}
     root = FIRMWARE / "build"
-    results["core + port"] = measure(root / "cortex-m4", None)
+    for name, links, sub in LINK_IMAGES:
+        results[name] = measure(root / sub, None, links)
     policy = None
     if not args.no_policy:
         from rat_hil.policies import shipped_policy
@@ -335,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
             policy = str(resolved.relative_to(REPO) if resolved.is_relative_to(REPO) else onnx)
             with tempfile.TemporaryDirectory() as tmp:
                 onnx_to_c(onnx, tmp)
-                results["core + port + on-board policy"] = measure(
+                results["core + port + on-board policy, MAVLink + CAN"] = measure(
                     root / "cortex-m4-policy", Path(tmp)
                 )
     command = "python -m rat_hil.bench.firmware_footprint" + (
