@@ -91,7 +91,7 @@ def test_cortex_m_port_builds_the_whole_core(links: str) -> None:
     the image has exactly the links chosen.
 
     Flash limits: a board with one host link (a UART or a CAN bus) builds a single-link image,
-    and that is the one that must fit a small MCU, 32 KiB (21.9 kB MAVLink only, 25.0 kB CAN
+    and that is the one that must fit a small MCU, 32 KiB (21.8 kB MAVLink only, 25.0 kB CAN
     only when measured; docs/results/firmware_footprint.md). The both-links image (the default,
     board_link_can() picks one at boot) is for boards that offer both and have the flash: its
     limit is 48 KiB, about 15 kB above the 32.8 kB measured, the room for the protocol to grow

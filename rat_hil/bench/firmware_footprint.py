@@ -151,8 +151,11 @@ def call_graph(build_dir: Path) -> tuple[dict[str, int], dict[str, set[str]], di
             callees.discard(name)
             callees.add(by_name[name][0])
     # a call through a pointer: the core calls its transport through the link-ops table;
-    # each core function's pointer calls go to the slots it names, in every transport's table
-    slots = core_slot_calls()
+    # each core function's pointer calls go to the slots it names, in the table of every
+    # transport built into the image (RATFW_LINKS: one with no function in the graph is not)
+    built = [tb for tb in link_ops_tables()
+             if any(fn in frames or fn in by_name for fn in tb.values())]  # fmt: skip
+    slots = core_slot_calls(built)
     for caller, callees in edges.items():
         if INDIRECT not in callees:
             continue
@@ -182,11 +185,12 @@ def link_ops_tables() -> list[dict[str, str]]:
     return tables
 
 
-def core_slot_calls() -> dict[str, set[str]]:
+def core_slot_calls(tables: list[dict[str, str]] | None = None) -> dict[str, set[str]]:
     """For each function of ratfw.c that calls `fw->link_ops->SLOT(...)`: the functions those
-    slots hold in any transport's table."""
+    slots hold in any of the transports' tables (default: all, link_ops_tables())."""
     text = (_SRC / "ratfw.c").read_text()
-    tables = link_ops_tables()
+    if tables is None:
+        tables = link_ops_tables()
     # a function: its name before "(" at the start of a line, its body up to a "}" line
     bodies = {m.group(1): m.group(2) for m in re.finditer(
         r"^[A-Za-z_][\w \*]*?\b(\w+)\([^;{]*\)\s*\{(.*?)^\}", text, re.M | re.S)}
@@ -321,11 +325,14 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
             + f"; deepest interrupt entry ({st['isr']} B): " + " -> ".join(st["isr_path"])
             + ". Callees without a frame in the call graph, counted as 0 B: "
             + (", ".join(st["unmeasured_callees"]) or "none")
-            + " (newlib leaf functions and `__indirect_call`, the pointer calls left in "
-            + (", ".join(st["unresolved_pointer_calls"]) or "none")
-            + ": MAVLink's accept_unsigned_callback, never set). The core's calls through the "
-            "link-ops table (`fw->link_ops->SLOT`) count as the deepest of that slot's functions "
-            "in every transport's table.",
+            + " (newlib leaf functions"
+            + (" and `__indirect_call`, the pointer calls left in "
+               + ", ".join(st["unresolved_pointer_calls"])
+               + ": MAVLink's accept_unsigned_callback, never set"
+               if st["unresolved_pointer_calls"] else "")
+            + "). The core's calls through the link-ops table (`fw->link_ops->SLOT`) count as "
+            "the deepest of that slot's functions in the table of every transport in the "
+            "image.",
         ]
         if st["not_static"]:
             lines.append("Functions with a dynamic frame: " + ", ".join(st["not_static"]) + ".")

@@ -11,6 +11,12 @@
 #include "ratfw_port_calib.h"
 #include "ratfw_port_ring.h"
 
+#if defined(__GNUC__)
+#define RATFW_PORT_NOINLINE __attribute__((noinline))
+#else
+#define RATFW_PORT_NOINLINE
+#endif
+
 static ratfw_t g_fw;
 static volatile uint8_t g_rx_buf[RATFW_PORT_RX_RING];
 static volatile uint8_t g_tx_buf[RATFW_PORT_TX_RING];
@@ -148,8 +154,10 @@ static void run_frame(void)
     g_stats.frames++;
 }
 
-/* After a frame: the calibration to flash if it changed and settled, DISARMED only. */
-static void store_calibration(void)
+/* After a frame: the calibration to flash if it changed and settled, DISARMED only. Not
+   inlined into the main loop, so that its 232-byte record is not on the stack under
+   ratfw_step (the worst-case stack is the deeper of the two, not their sum). */
+static RATFW_PORT_NOINLINE void store_calibration(void)
 {
     uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
     size_t n = ratfw_port_calib_poll(&g_cal, &g_fw, rec, sizeof rec);
@@ -164,7 +172,7 @@ static void store_calibration(void)
     }
 }
 
-static void load_calibration(void)
+static RATFW_PORT_NOINLINE void load_calibration(void)
 {
     uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
     size_t n = board_load_calibration(rec, sizeof rec);
