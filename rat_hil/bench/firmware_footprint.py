@@ -2,9 +2,10 @@
 
     python -m rat_hil.bench.firmware_footprint [--policy POLICY.onnx] [--no-policy]
 
-Builds the `cortex-m4` image twice with arm-none-eabi-gcc (-mcpu=cortex-m4 -mthumb
+Builds the `cortex-m4` image with arm-none-eabi-gcc (-mcpu=cortex-m4 -mthumb
 -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os, -ffunction-sections + --gc-sections, newlib nano):
-the core alone and the core with an on-board policy (default: the shipped plane policy,
+the core with each choice of host links (RATFW_LINKS: MAVLink + CAN, MAVLink only, CAN only)
+and the core (both links) with an on-board policy (default: the shipped plane policy,
 translated with rat_hil.policy_c). Reports the image's flash (.isr_vector + .text/.rodata +
 .data initialisers) and static RAM (.data + .bss) from `arm-none-eabi-size`, per module from
 the linker map, sizeof(ratfw_t) on the target, and the worst-case stack from GCC's
@@ -28,8 +29,10 @@ from rat_hil.bench.common import write_result
 REPO = Path(__file__).resolve().parents[2]
 FIRMWARE = REPO / "firmware"
 TOOLCHAIN = FIRMWARE / "cmake" / "arm-none-eabi.cmake"
-#: the ports/cortex-m entry points that a board's interrupt handlers call
-ISR_ENTRIES = ("ratfw_port_uart_rx_isr", "ratfw_port_uart_tx_isr", "ratfw_port_timer_isr")
+#: the ports/cortex-m entry points that a board's interrupt handlers call (an image has those
+#: of its links)
+ISR_ENTRIES = ("ratfw_port_uart_rx_isr", "ratfw_port_uart_tx_isr", "ratfw_port_timer_isr",
+               "ratfw_port_can_rx_isr", "ratfw_port_can_tx_isr")  # fmt: skip
 #: Cortex-M4F exception entry with the FPU context (lazy stacking reserves it): 26 words
 EXCEPTION_FRAME = 104
 
@@ -43,15 +46,20 @@ def _run(cmd: list[str]) -> str:
     return proc.stdout
 
 
-def build(build_dir: Path, policy_dir: Path | None = None) -> Path:
-    """Configure and build ratfw_cm4.elf (fresh); returns its path."""
+#: RATFW_LINKS of the images: both host links (board_link_can picks one at boot), or one
+BOTH_LINKS = "mavlink;can"
+
+
+def build(build_dir: Path, policy_dir: Path | None = None, links: str = BOTH_LINKS) -> Path:
+    """Configure and build ratfw_cm4.elf (fresh) with the host links `links` (RATFW_LINKS);
+    returns its path."""
     if shutil.which("arm-none-eabi-gcc") is None:
         raise RuntimeError("arm-none-eabi-gcc not found (apt-get install gcc-arm-none-eabi)")
     shutil.rmtree(build_dir, ignore_errors=True)
     cmd = [
         "cmake", "-S", str(FIRMWARE), "-B", str(build_dir), "--toolchain", str(TOOLCHAIN),
         "-DCMAKE_BUILD_TYPE=MinSizeRel", "-DRATFW_BUILD_TESTS=OFF", "-DRATFW_BUILD_HOST=OFF",
-        "-DRATFW_BUILD_CORTEX_M=ON", "-DRATFW_STACK_USAGE=ON",
+        "-DRATFW_BUILD_CORTEX_M=ON", "-DRATFW_STACK_USAGE=ON", f"-DRATFW_LINKS={links}",
         f"-DPython3_EXECUTABLE={sys.executable}",
     ]  # fmt: skip
     if policy_dir is not None:
@@ -143,8 +151,11 @@ def call_graph(build_dir: Path) -> tuple[dict[str, int], dict[str, set[str]], di
             callees.discard(name)
             callees.add(by_name[name][0])
     # a call through a pointer: the core calls its transport through the link-ops table;
-    # each core function's pointer calls go to the slots it names, in every transport's table
-    slots = core_slot_calls()
+    # each core function's pointer calls go to the slots it names, in the table of every
+    # transport built into the image (RATFW_LINKS: one with no function in the graph is not)
+    built = [tb for tb in link_ops_tables()
+             if any(fn in frames or fn in by_name for fn in tb.values())]  # fmt: skip
+    slots = core_slot_calls(built)
     for caller, callees in edges.items():
         if INDIRECT not in callees:
             continue
@@ -174,11 +185,12 @@ def link_ops_tables() -> list[dict[str, str]]:
     return tables
 
 
-def core_slot_calls() -> dict[str, set[str]]:
+def core_slot_calls(tables: list[dict[str, str]] | None = None) -> dict[str, set[str]]:
     """For each function of ratfw.c that calls `fw->link_ops->SLOT(...)`: the functions those
-    slots hold in any transport's table."""
+    slots hold in any of the transports' tables (default: all, link_ops_tables())."""
     text = (_SRC / "ratfw.c").read_text()
-    tables = link_ops_tables()
+    if tables is None:
+        tables = link_ops_tables()
     # a function: its name before "(" at the start of a line, its body up to a "}" line
     bodies = {m.group(1): m.group(2) for m in re.finditer(
         r"^[A-Za-z_][\w \*]*?\b(\w+)\([^;{]*\)\s*\{(.*?)^\}", text, re.M | re.S)}
@@ -235,7 +247,7 @@ def stack(build_dir: Path) -> dict[str, Any]:
     frames, edges, qualifiers = call_graph(build_dir)
     main_bytes, main_path, unknown = worst_path("main", frames, edges)
     isr = []
-    for entry in ISR_ENTRIES:
+    for entry in [e for e in ISR_ENTRIES if e in frames]:
         b, p, u = worst_path(entry, frames, edges)
         isr.append((b, p))
         unknown |= u
@@ -250,9 +262,18 @@ def stack(build_dir: Path) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def measure(build_dir: Path, policy_dir: Path | None) -> dict[str, Any]:
-    elf = build(build_dir, policy_dir)
+#: the images without a policy: name, RATFW_LINKS, build directory under firmware/build
+LINK_IMAGES = (
+    ("core + port, MAVLink + CAN", BOTH_LINKS, "cortex-m4"),
+    ("core + port, MAVLink only", "mavlink", "cortex-m4-mavlink"),
+    ("core + port, CAN only", "can", "cortex-m4-can"),
+)
+
+
+def measure(build_dir: Path, policy_dir: Path | None, links: str = BOTH_LINKS) -> dict[str, Any]:
+    elf = build(build_dir, policy_dir, links)
     return {
+        "links": links.split(";"),
         "sizes": elf_sizes(elf),
         "ratfw_t": symbol_size(elf, "g_fw"),
         "modules": map_by_module(elf.with_suffix(".map")),
@@ -264,23 +285,31 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
     lines = [
         "# Firmware footprint on a Cortex-M4F",
         "",
-        "`firmware/ports/cortex-m` (minimal port: UART rings, frame hook, main loop, startup, "
-        "weak board stubs; no vendor HAL), arm-none-eabi-gcc "
+        "`firmware/ports/cortex-m` (minimal port: UART or CAN rings, frame hook, main loop, "
+        "the calibration record in flash, startup, weak board stubs; no vendor HAL), "
+        "arm-none-eabi-gcc "
         "`-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -ffunction-sections "
         "-fdata-sections`, `--gc-sections`, newlib nano, the firmware's warning set and "
         "`-ffp-contract=off`. Flash = vector table + code + read-only data + .data "
         "initialisers; static RAM = .data + .bss (the firmware state `ratfw_t` with its 2 KiB "
-        "TX ring, the port's 2 KiB RX and 1 KiB TX UART rings); the 4 KiB stack reserve of the "
-        "linker script is extra. Build: `cmake --preset cortex-m4 && cmake --build --preset "
-        "cortex-m4` (with a policy: `-DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=DIR`).",
+        "TX ring, the port's 2 KiB RX and 1 KiB TX rings); the 4 KiB stack reserve of the "
+        "linker script is extra. The host links are a build choice, `-DRATFW_LINKS=` "
+        "`\"mavlink;can\"` (the default: `board_link_can()` picks one at boot), `mavlink` or "
+        "`can` (a board with one host link). Build: `cmake --preset cortex-m4 && cmake "
+        "--build --preset cortex-m4` (one link: add `-DRATFW_LINKS=mavlink`; with a policy: "
+        "`-DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=DIR`). Limits checked by "
+        "tests/test_firmware_core.py: a single-link image < 32 KiB flash (a small MCU), the "
+        "both-links image < 48 KiB; static RAM < 16 KiB.",
         "",
-        "| image | flash | static RAM | sizeof(ratfw_t) | worst stack (main + ISR + frame) |",
-        "|---|---|---|---|---|",
+        "| image | links | flash | static RAM | sizeof(ratfw_t) "
+        "| worst stack (main + ISR + frame) |",
+        "|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         s, st = r["sizes"], r["stack"]
         lines.append(
-            f"| {name} | {s['flash']:,} B | {s['ram_static']:,} B | {r['ratfw_t']:,} B | "
+            f"| {name} | {' + '.join(r['links'])} | {s['flash']:,} B | {s['ram_static']:,} B | "
+            f"{r['ratfw_t']:,} B | "
             f"{st['worst']} B ({st['main']} + {st['isr']} + {st['exception_frame']}) |"
         )
     for name, r in results.items():
@@ -290,17 +319,20 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
         st = r["stack"]
         lines += [
             "",
-            "(main.c's RAM is the firmware state `g_fw`, a `ratfw_t`, and the UART rings.)",
+            "(main.c's RAM is the firmware state `g_fw`, a `ratfw_t`, and the rings.)",
             "",
             f"Deepest stack path from main ({st['main']} B): " + " -> ".join(st["main_path"])
             + f"; deepest interrupt entry ({st['isr']} B): " + " -> ".join(st["isr_path"])
             + ". Callees without a frame in the call graph, counted as 0 B: "
             + (", ".join(st["unmeasured_callees"]) or "none")
-            + " (newlib leaf functions and `__indirect_call`, the pointer calls left in "
-            + (", ".join(st["unresolved_pointer_calls"]) or "none")
-            + ": MAVLink's accept_unsigned_callback, never set). The core's calls through the "
-            "link-ops table (`fw->link_ops->SLOT`) count as the deepest of that slot's functions "
-            "in every transport's table.",
+            + " (newlib leaf functions"
+            + (" and `__indirect_call`, the pointer calls left in "
+               + ", ".join(st["unresolved_pointer_calls"])
+               + ": MAVLink's accept_unsigned_callback, never set"
+               if st["unresolved_pointer_calls"] else "")
+            + "). The core's calls through the link-ops table (`fw->link_ops->SLOT`) count as "
+            "the deepest of that slot's functions in the table of every transport in the "
+            "image.",
         ]
         if st["not_static"]:
             lines.append("Functions with a dynamic frame: " + ", ".join(st["not_static"]) + ".")
@@ -317,7 +349,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     results: dict[str, Any] = {}
     root = FIRMWARE / "build"
-    results["core + port"] = measure(root / "cortex-m4", None)
+    for name, links, sub in LINK_IMAGES:
+        results[name] = measure(root / sub, None, links)
     policy = None
     if not args.no_policy:
         from rat_hil.policies import shipped_policy
@@ -330,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
             policy = str(resolved.relative_to(REPO) if resolved.is_relative_to(REPO) else onnx)
             with tempfile.TemporaryDirectory() as tmp:
                 onnx_to_c(onnx, tmp)
-                results["core + port + on-board policy"] = measure(
+                results["core + port + on-board policy, MAVLink + CAN"] = measure(
                     root / "cortex-m4-policy", Path(tmp)
                 )
     command = "python -m rat_hil.bench.firmware_footprint" + (
