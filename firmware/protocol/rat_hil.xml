@@ -129,6 +129,7 @@
       <entry value="4096" name="RAT_CAP_SIGNING"><description>MAVLink 2 signing (SHA-256, timestamps): RAT_SETUP_SIGNING pairs a key; with a key, only signed frames may open a session or act in it.</description></entry>
       <entry value="8192" name="RAT_CAP_ESTIMATOR"><description>On-board state estimator (attitude and body velocity from IMU, contacts and servo angles): RAT_OBS_MODE_ESTIMATED.</description></entry>
       <entry value="16384" name="RAT_CAP_IMU_CALIBRATION"><description>IMU calibration (RAT_CALIB_IMU_SET, RAT_CALIB_GET servo 254): the firmware corrects every IMU sample before its estimator.</description></entry>
+      <entry value="32768" name="RAT_CAP_FOOT_CALIBRATION"><description>Foot calibration (RAT_CALIB_FEET_SET, RAT_CALIB_GET servo 253): the firmware derives each calibrated foot's contact bit from its force reading and threshold.</description></entry>
       <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
     </enum>
     <enum name="RAT_AUTO" bitmask="true">
@@ -335,8 +336,8 @@
       <field type="uint32_t" name="unsigned_stops">Unsigned or foreign DISARM / FAULT commands obeyed (a stop is always allowed: it fails safe).</field>
     </message>
     <message id="44040" name="RAT_CALIB_GET">
-      <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION).</description>
-      <field type="uint8_t" name="servo">Servo index 0..7, 255 (all servos) or 254 (the IMU).</field>
+      <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION).</description>
+      <field type="uint8_t" name="servo">Servo index 0..7, 255 (all servos), 254 (the IMU) or 253 (the feet).</field>
     </message>
     <message id="44041" name="RAT_CALIB_SET">
       <description>Host -> firmware: set one servo's calibration. Only while DISARMED; always answered by RAT_CALIB (the effective values and the result).</description>
@@ -377,6 +378,16 @@
       <field type="float[3]" name="acc_scale">Accelerometer scale per IMU axis.</field>
       <field type="float[4]" name="mounting">Unit quaternion (w, x, y, z): IMU frame -> trunk frame.</field>
       <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_IMU_SET was refused (values unchanged).</field>
+    </message>
+    <message id="44045" name="RAT_CALIB_FEET_SET">
+      <description>Host -> firmware: set the foot calibration, a contact threshold per foot: contact bit k = foot_force[k] > threshold[k] (the sample's reading, as RAT_TICK_TELEMETRY reports it) instead of the port's contact bit. NaN = no threshold for that foot (the port's bit, the default). Only while DISARMED; always answered by RAT_CALIB_FEET (the effective values and the result).</description>
+      <field type="float[4]" name="threshold" units="N">Contact threshold per foot (FL, FR, RL, RR) in the sensor's reading, |threshold| at most 1000, or NaN.</field>
+    </message>
+    <message id="44046" name="RAT_CALIB_FEET">
+      <description>Firmware -> host: the foot calibration (answer to RAT_CALIB_FEET_SET and to RAT_CALIB_GET servo 253).</description>
+      <field type="uint32_t" name="foot_calibration_hash">FNV-1a 32 of the foot calibration (4 float32 little-endian, thresholds FL, FR, RL, RR; a NaN as 0x7FC00000).</field>
+      <field type="float[4]" name="threshold" units="N">Contact threshold per foot (FL, FR, RL, RR), NaN = the port's contact bit.</field>
+      <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_FEET_SET was refused (values unchanged).</field>
     </message>
     <message id="44060" name="RAT_SETUP_SIGNING">
       <description>Host -> firmware (rat-hil pair): set the MAVLink 2 signing key. Accepted while DISARMED from an unpaired firmware, or signed with the current key; answered by RAT_COMMAND_ACK (command RAT_CMD_SETUP_SIGNING). The port stores the key (SITL: a file, MCU: flash). An all-zero key unpairs (signed with the current key only).</description>

@@ -8,6 +8,7 @@
 typedef struct {
     int init, set_key, rx, on_frame;
     int heartbeat, info, ack, config, cluster, telemetry, hil, text, status, calib, calib_imu;
+    int calib_feet;
     int auto_action;
     size_t rx_bytes;
     uint64_t key_freshness;
@@ -124,6 +125,12 @@ static void r_calib_imu(ratfw_t *fw, const ratfw_msg_calib_imu_t *m)
     (void)m;
     g_rec.calib_imu++;
 }
+static void r_calib_feet(ratfw_t *fw, const ratfw_msg_calib_feet_t *m)
+{
+    (void)fw;
+    (void)m;
+    g_rec.calib_feet++;
+}
 static void r_auto(ratfw_t *fw, const ratfw_msg_auto_action_t *m)
 {
     (void)fw;
@@ -134,7 +141,7 @@ static void r_auto(ratfw_t *fw, const ratfw_msg_auto_action_t *m)
 static const ratfw_link_ops_t k_recording = {
     r_init,      r_set_key, r_freshness, r_rx,   r_on_frame, r_heartbeat,
     r_info,      r_ack,     r_config,    r_cluster, r_telemetry, r_hil,
-    r_text,      r_status,  r_calib,     r_calib_imu, r_auto,
+    r_text,      r_status,  r_calib,     r_calib_imu, r_calib_feet, r_auto,
 };
 
 static ratfw_sensor_sample_t standing(void)

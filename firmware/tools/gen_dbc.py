@@ -37,6 +37,7 @@ HOST_TO_FW = [
     ("RAT_CALIB_GET", "RAT_CALIB_GET", "on demand"),
     ("RAT_CALIB_SET", "RAT_CALIB_SET", "calibration upload"),
     ("RAT_CALIB_IMU_SET", "RAT_CALIB_IMU_SET", "calibration upload"),
+    ("RAT_CALIB_FEET_SET", "RAT_CALIB_FEET_SET", "calibration upload"),
     ("RAT_SETUP_SIGNING", "RAT_SETUP_SIGNING", "rat-hil pair"),
 ]
 FW_TO_HOST = [
@@ -50,6 +51,7 @@ FW_TO_HOST = [
     ("RAT_STATUSTEXT", "RAT_STATUSTEXT", "events"),
     ("RAT_CALIB", "RAT_CALIB", "on demand"),
     ("RAT_CALIB_IMU", "RAT_CALIB_IMU", "on demand"),
+    ("RAT_CALIB_FEET", "RAT_CALIB_FEET", "on demand"),
     ("RAT_TICK_TELEMETRY", "RAT_TICK_TELEMETRY", "tick_hz (60 Hz) when telemetry is on"),
 ]
 SITL_TO_HOST = [

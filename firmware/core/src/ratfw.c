@@ -228,6 +228,76 @@ static void send_calib_imu(ratfw_t *fw, uint8_t result)
     fw->link_ops->send_calib_imu(fw, &m);
 }
 
+static void send_calib_feet(ratfw_t *fw, uint8_t result)
+{
+    ratfw_msg_calib_feet_t m;
+    memset(&m, 0, sizeof m);
+    m.foot_calibration_hash = ratfw_foot_calibration_hash(fw);
+    memcpy(m.threshold, fw->foot_cal.threshold, sizeof m.threshold);
+    m.result = result;
+    fw->link_ops->send_calib_feet(fw, &m);
+}
+
+/* ---- the foot calibration ------------------------------------------------------------- */
+int ratfw_foot_cal_valid(const float threshold[RATFW_N_FEET])
+{
+    uint32_t k;
+    if (threshold == NULL) {
+        return 0;
+    }
+    for (k = 0u; k < RATFW_N_FEET; ++k) {
+        float t = threshold[k];
+        if (!isnan(t) && !(fabsf(t) <= RATFW_FOOT_THRESHOLD_MAX)) { /* also refuses inf */
+            return 0;
+        }
+    }
+    return 1;
+}
+
+uint32_t ratfw_foot_cal_hash(const float threshold[RATFW_N_FEET])
+{
+    uint8_t b[RATFW_N_FEET * 4u];
+    uint32_t k;
+    for (k = 0u; k < RATFW_N_FEET; ++k) {
+        uint32_t u = 0x7FC00000u; /* one NaN, whatever its payload */
+        if (!isnan(threshold[k])) {
+            memcpy(&u, &threshold[k], sizeof u);
+        }
+        b[4u * k] = (uint8_t)(u & 0xFFu);
+        b[4u * k + 1u] = (uint8_t)((u >> 8) & 0xFFu);
+        b[4u * k + 2u] = (uint8_t)((u >> 16) & 0xFFu);
+        b[4u * k + 3u] = (uint8_t)((u >> 24) & 0xFFu);
+    }
+    return ratfw_fnv1a(RATFW_FNV1A_BASIS, b, (uint32_t)sizeof b);
+}
+
+static void foot_cal_default(ratfw_foot_cal_t *c)
+{
+    uint32_t k;
+    for (k = 0u; k < RATFW_N_FEET; ++k) {
+        c->threshold[k] = NAN;
+    }
+    c->mask = 0u;
+}
+
+/* The contact bits of a valid sample: the port's, each calibrated foot's from its reading. */
+static uint8_t foot_contacts(const ratfw_foot_cal_t *c, const ratfw_sensor_sample_t *s)
+{
+    uint8_t bits = (uint8_t)(s->contacts & RATFW_FEET_MASK);
+    uint32_t k;
+    if (c->mask == 0u) {
+        return bits; /* uncalibrated: bitwise the port's */
+    }
+    for (k = 0u; k < RATFW_N_FEET; ++k) {
+        uint8_t bit = (uint8_t)(1u << k);
+        if (c->mask & bit) {
+            bits = (uint8_t)(s->foot_force[k] > c->threshold[k] ? (bits | bit)
+                                                                 : (bits & ~bit));
+        }
+    }
+    return bits;
+}
+
 #ifdef RATFW_WITH_POLICY
 static void send_auto_action(ratfw_t *fw, const ratfw_cluster_state_t *cs,
                              const float state[23], const float action[RATFW_N_SERVOS],
@@ -669,6 +739,7 @@ int ratfw_init_link(ratfw_t *fw, const ratfw_config_t *cfg, const ratfw_link_ops
         ratfw_servo_cal_default(&fw->cal[i]);
     }
     ratfw_imu_cal_default(&fw->imu_cal);
+    foot_cal_default(&fw->foot_cal);
     ratfw_cluster_init(&fw->cluster, c.obs_mode);
     ratfw_est_init(&fw->est, c.tick_hz);
     fw->last_sample.quat[0] = 1.0f;
@@ -777,7 +848,7 @@ int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
     fw->tick_open = 0u;
     if (in != NULL && sample_finite(in)) {
         fw->last_sample = *in;
-        fw->last_sample.contacts = (uint8_t)(in->contacts & RATFW_FEET_MASK);
+        fw->last_sample.contacts = foot_contacts(&fw->foot_cal, in);
         fw->invalid_run = 0u;
     } else {
         fw->cnt.invalid_samples++;
@@ -1098,6 +1169,30 @@ int ratfw_set_imu_calibration(ratfw_t *fw, const ratfw_imu_cal_values_t *v)
                                               : (int)RATFW_RESULT_INVALID;
 }
 
+int ratfw_set_foot_calibration(ratfw_t *fw, const float threshold[RATFW_N_FEET])
+{
+    uint32_t k;
+    if (fw == NULL || threshold == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    if (!ratfw_foot_cal_valid(threshold)) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    fw->foot_cal.mask = 0u;
+    for (k = 0u; k < RATFW_N_FEET; ++k) {
+        if (isnan(threshold[k])) {
+            fw->foot_cal.threshold[k] = NAN;
+        } else {
+            fw->foot_cal.threshold[k] = threshold[k];
+            fw->foot_cal.mask = (uint8_t)(fw->foot_cal.mask | (1u << k));
+        }
+    }
+    return (int)RATFW_RESULT_ACCEPTED;
+}
+
 void ratfw_hil_sample(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick)
 {
     if (fw == NULL || s == NULL) {
@@ -1165,6 +1260,9 @@ static void refuse_no_session(ratfw_t *fw, enum ratfw_msg msg, uint8_t arg)
         break;
     case RATFW_MSG_CALIB_IMU_SET:
         send_calib_imu(fw, (uint8_t)RATFW_RESULT_NO_HANDSHAKE);
+        break;
+    case RATFW_MSG_CALIB_FEET_SET:
+        send_calib_feet(fw, (uint8_t)RATFW_RESULT_NO_HANDSHAKE);
         break;
     default:
         break;
@@ -1348,6 +1446,8 @@ void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo)
     uint8_t i;
     if (servo == RATFW_CALIB_GET_IMU) {
         send_calib_imu(fw, (uint8_t)RATFW_RESULT_ACCEPTED);
+    } else if (servo == RATFW_CALIB_GET_FEET) {
+        send_calib_feet(fw, (uint8_t)RATFW_RESULT_ACCEPTED);
     } else if (servo == 255u) {
         for (i = 0u; i < (uint8_t)RATFW_N_SERVOS; ++i) {
             send_calib(fw, i, (uint8_t)RATFW_RESULT_ACCEPTED);
@@ -1369,6 +1469,12 @@ void ratfw_core_on_calib_imu_set(ratfw_t *fw, const ratfw_imu_cal_values_t *v)
 {
     int r = ratfw_set_imu_calibration(fw, v);
     send_calib_imu(fw, (uint8_t)r);
+}
+
+void ratfw_core_on_calib_feet_set(ratfw_t *fw, const float threshold[RATFW_N_FEET])
+{
+    int r = ratfw_set_foot_calibration(fw, threshold);
+    send_calib_feet(fw, (uint8_t)r);
 }
 
 /* ---- inspection --------------------------------------------------------------------------- */
@@ -1465,4 +1571,14 @@ const char *ratfw_policy_id(void)
 #else
     return "";
 #endif
+}
+
+const float *ratfw_foot_calibration(const ratfw_t *fw)
+{
+    return fw->foot_cal.threshold;
+}
+
+uint32_t ratfw_foot_calibration_hash(const ratfw_t *fw)
+{
+    return ratfw_foot_cal_hash(fw->foot_cal.threshold);
 }

@@ -68,6 +68,12 @@ typedef struct ratfw_msg_calib_imu {
     uint8_t result;
 } ratfw_msg_calib_imu_t;
 
+typedef struct ratfw_msg_calib_feet {
+    uint32_t foot_calibration_hash;
+    float threshold[RATFW_N_FEET]; /**< NaN: the port's contact bit */
+    uint8_t result;
+} ratfw_msg_calib_feet_t;
+
 typedef struct ratfw_msg_auto_action {
     uint32_t cluster_id;
     uint32_t tick;
@@ -104,6 +110,7 @@ struct ratfw_link_ops {
     void (*send_status)(ratfw_t *fw, const ratfw_msg_status_t *m);
     void (*send_calib)(ratfw_t *fw, const ratfw_msg_calib_t *m);
     void (*send_calib_imu)(ratfw_t *fw, const ratfw_msg_calib_imu_t *m);
+    void (*send_calib_feet)(ratfw_t *fw, const ratfw_msg_calib_feet_t *m);
     void (*send_auto_action)(ratfw_t *fw, const ratfw_msg_auto_action_t *m);
 };
 
@@ -129,6 +136,7 @@ enum ratfw_msg {
     RATFW_MSG_CALIB_GET,
     RATFW_MSG_CALIB_SET,
     RATFW_MSG_CALIB_IMU_SET,
+    RATFW_MSG_CALIB_FEET_SET,
     RATFW_MSG_OTHER /**< a firmware-to-host message sent to us */
 };
 
@@ -169,8 +177,11 @@ void ratfw_core_on_action(ratfw_t *fw, uint32_t cluster_id, const float action[R
 void ratfw_core_on_hil_sensor(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick);
 /** RAT_CALIB_GET's servo value that asks for the IMU calibration (RAT_CALIB_IMU). */
 #define RATFW_CALIB_GET_IMU 254u
+/** RAT_CALIB_GET's servo value that asks for the foot calibration (RAT_CALIB_FEET). */
+#define RATFW_CALIB_GET_FEET 253u
 void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo);
 void ratfw_core_on_calib_imu_set(ratfw_t *fw, const ratfw_imu_cal_values_t *v);
+void ratfw_core_on_calib_feet_set(ratfw_t *fw, const float threshold[RATFW_N_FEET]);
 void ratfw_core_on_calib_set(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal);
 /** Queue one whole frame for TX; returns 0, or -1 if it did not fit (then it is dropped). */
 int ratfw_core_tx_push(ratfw_t *fw, const uint8_t *frame, size_t len);

@@ -30,7 +30,8 @@ RATFW_CAN_SAME(c_cfg, ID(RAT_CONFIG_SET_0), ID(RAT_HELLO_0) + 1u);
 RATFW_CAN_SAME(c_cget, ID(RAT_CALIB_GET_0), ID(RAT_CONFIG_SET_1) + 1u);
 RATFW_CAN_SAME(c_cset, ID(RAT_CALIB_SET_0), ID(RAT_CALIB_GET_0) + 1u);
 RATFW_CAN_SAME(c_iset, ID(RAT_CALIB_IMU_SET_0), ID(RAT_CALIB_SET_2) + 1u);
-RATFW_CAN_SAME(c_sign, ID(RAT_SETUP_SIGNING_0), ID(RAT_CALIB_IMU_SET_6) + 1u);
+RATFW_CAN_SAME(c_fset, ID(RAT_CALIB_FEET_SET_0), ID(RAT_CALIB_IMU_SET_6) + 1u);
+RATFW_CAN_SAME(c_sign, ID(RAT_SETUP_SIGNING_0), ID(RAT_CALIB_FEET_SET_1) + 1u);
 RATFW_CAN_SAME(c_segs, RATFW_CAN_RX_SEGMENTS, ID(RAT_CALIB_IMU_SET_6) - ID(RAT_CALIB_IMU_SET_0) + 1u);
 RATFW_CAN_SAME(c_tx, RATFW_CAN_TX_SEGMENTS, ID(RAT_AUTO_ACTION_17) - ID(RAT_AUTO_ACTION_0) + 1u);
 
@@ -52,6 +53,7 @@ static const host_msg_t k_host[] = {
     {ID(RAT_CALIB_GET_0), 1u, (uint8_t)RATFW_MSG_CALIB_GET},
     {ID(RAT_CALIB_SET_0), 3u, (uint8_t)RATFW_MSG_CALIB_SET},
     {ID(RAT_CALIB_IMU_SET_0), 7u, (uint8_t)RATFW_MSG_CALIB_IMU_SET},
+    {ID(RAT_CALIB_FEET_SET_0), 2u, (uint8_t)RATFW_MSG_CALIB_FEET_SET},
     {ID(RAT_SETUP_SIGNING_0), 5u, (uint8_t)RATFW_MSG_SETUP_SIGNING},
 };
 RATFW_CAN_SAME(c_last, ID(RAT_SETUP_SIGNING_4), ID(RAT_SETUP_SIGNING_0) + 4u);
@@ -502,6 +504,19 @@ static size_t finish(ratfw_t *fw, enum ratfw_auth auth)
         }
         return 1u;
     }
+    case RATFW_MSG_CALIB_FEET_SET: {
+        float t[RATFW_N_FEET];
+        UNPACK(0, rat_calib_feet_set_0, t[0] = v_.threshold_0; t[1] = v_.threshold_1);
+        UNPACK(1, rat_calib_feet_set_1, t[2] = v_.threshold_2; t[3] = v_.threshold_3);
+        if (bad) {
+            break;
+        }
+        fw->cnt.rx_frames++;
+        if (ratfw_core_admit(fw, RATFW_MSG_CALIB_FEET_SET, 0u, auth, &from) >= 0) {
+            ratfw_core_on_calib_feet_set(fw, t);
+        }
+        return 1u;
+    }
     case RATFW_MSG_SETUP_SIGNING: {
         uint8_t key[RATFW_KEY_LEN];
         uint64_t ts = 0u;
@@ -684,6 +699,17 @@ static size_t can_on_frame(ratfw_t *fw)
     return 0u;
 }
 
+static void can_send_calib_feet(ratfw_t *fw, const ratfw_msg_calib_feet_t *m)
+{
+    PACK(0u, RAT_CALIB_FEET_0, rat_calib_feet_0,
+         v_.foot_calibration_hash = m->foot_calibration_hash; v_.threshold_0 = m->threshold[0]);
+    PACK(1u, RAT_CALIB_FEET_1, rat_calib_feet_1, v_.threshold_1 = m->threshold[1];
+         v_.threshold_2 = m->threshold[2]);
+    PACK(2u, RAT_CALIB_FEET_2, rat_calib_feet_2, v_.threshold_3 = m->threshold[3];
+         v_.result = m->result);
+    tx_push(fw, 3u);
+}
+
 /* ---- the ops table ------------------------------------------------------------------------- */
 
 const ratfw_link_ops_t ratfw_link_can = {
@@ -692,5 +718,5 @@ const ratfw_link_ops_t ratfw_link_can = {
     can_send_info,      can_send_ack,         can_send_config,
     can_send_cluster_state, can_send_tick_telemetry, can_send_hil_servo,
     can_send_statustext, can_send_status,     can_send_calib,
-    can_send_calib_imu, can_send_auto_action,
+    can_send_calib_imu, can_send_calib_feet, can_send_auto_action,
 };

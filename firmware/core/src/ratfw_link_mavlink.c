@@ -65,6 +65,7 @@ RATFW_SAME(cap_tel, RATFW_CAP_TELEMETRY, RAT_CAP_TELEMETRY);
 RATFW_SAME(cap_hil, RATFW_CAP_HIL, RAT_CAP_HIL);
 RATFW_SAME(cap_cal, RATFW_CAP_CALIBRATION, RAT_CAP_CALIBRATION);
 RATFW_SAME(cap_imu_cal, RATFW_CAP_IMU_CALIBRATION, RAT_CAP_IMU_CALIBRATION);
+RATFW_SAME(cap_foot_cal, RATFW_CAP_FOOT_CALIBRATION, RAT_CAP_FOOT_CALIBRATION);
 RATFW_SAME(cap_last, RATFW_CAP_OBS_LAST, RAT_CAP_OBS_LAST);
 RATFW_SAME(cap_sitl, RATFW_CAP_SITL, RAT_CAP_SITL);
 RATFW_SAME(cap_truth, RATFW_CAP_SITL_TRUTH, RAT_CAP_SITL_TRUTH);
@@ -323,6 +324,17 @@ static void mav_send_calib_imu(ratfw_t *fw, const ratfw_msg_calib_imu_t *c)
     send_msg(fw);
 }
 
+static void mav_send_calib_feet(ratfw_t *fw, const ratfw_msg_calib_feet_t *c)
+{
+    mavlink_rat_calib_feet_t m;
+    memset(&m, 0, sizeof m);
+    m.foot_calibration_hash = c->foot_calibration_hash;
+    memcpy(m.threshold, c->threshold, sizeof m.threshold);
+    m.result = c->result;
+    (void)mavlink_msg_rat_calib_feet_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
 static void mav_send_auto_action(ratfw_t *fw, const ratfw_msg_auto_action_t *a)
 {
     mavlink_rat_auto_action_t m;
@@ -461,6 +473,8 @@ static enum ratfw_msg msg_of(const mavlink_message_t *msg, uint8_t *arg)
         return RATFW_MSG_CALIB_SET;
     case MAVLINK_MSG_ID_RAT_CALIB_IMU_SET:
         return RATFW_MSG_CALIB_IMU_SET;
+    case MAVLINK_MSG_ID_RAT_CALIB_FEET_SET:
+        return RATFW_MSG_CALIB_FEET_SET;
     default:
         return RATFW_MSG_OTHER;
     }
@@ -580,6 +594,14 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
         memcpy(v.acc_scale, m.acc_scale, sizeof v.acc_scale);
         memcpy(v.mounting, m.mounting, sizeof v.mounting);
         ratfw_core_on_calib_imu_set(fw, &v);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_CALIB_FEET_SET: {
+        mavlink_rat_calib_feet_set_t m;
+        float t[RATFW_N_FEET];
+        mavlink_msg_rat_calib_feet_set_decode(msg, &m);
+        memcpy(t, m.threshold, sizeof t);
+        ratfw_core_on_calib_feet_set(fw, t);
         break;
     }
     default:
@@ -741,7 +763,7 @@ const ratfw_link_ops_t ratfw_link_mavlink = {
     mav_send_info,      mav_send_ack,         mav_send_config,
     mav_send_cluster_state, mav_send_tick_telemetry, mav_send_hil_servo,
     mav_send_statustext, mav_send_status,     mav_send_calib,
-    mav_send_calib_imu, mav_send_auto_action,
+    mav_send_calib_imu, mav_send_calib_feet, mav_send_auto_action,
 };
 
 /* The default link: the core with this transport. */

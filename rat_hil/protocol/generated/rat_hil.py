@@ -555,8 +555,10 @@ RAT_CAP_ESTIMATOR = 8192
 enums["RAT_CAP"][8192] = EnumEntry("RAT_CAP_ESTIMATOR", """On-board state estimator (attitude and body velocity from IMU, contacts and servo angles): RAT_OBS_MODE_ESTIMATED.""")
 RAT_CAP_IMU_CALIBRATION = 16384
 enums["RAT_CAP"][16384] = EnumEntry("RAT_CAP_IMU_CALIBRATION", """IMU calibration (RAT_CALIB_IMU_SET, RAT_CALIB_GET servo 254): the firmware corrects every IMU sample before its estimator.""")
-RAT_CAP_ENUM_END = 16385
-enums["RAT_CAP"][16385] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_FOOT_CALIBRATION = 32768
+enums["RAT_CAP"][32768] = EnumEntry("RAT_CAP_FOOT_CALIBRATION", """Foot calibration (RAT_CALIB_FEET_SET, RAT_CALIB_GET servo 253): the firmware derives each calibrated foot's contact bit from its force reading and threshold.""")
+RAT_CAP_ENUM_END = 32769
+enums["RAT_CAP"][32769] = EnumEntry("RAT_CAP_ENUM_END", """""")
 
 # RAT_AUTO
 enums["RAT_AUTO"] = Enum()
@@ -1109,6 +1111,8 @@ MAVLINK_MSG_ID_RAT_CALIB_SET = 44041
 MAVLINK_MSG_ID_RAT_CALIB = 44042
 MAVLINK_MSG_ID_RAT_CALIB_IMU_SET = 44043
 MAVLINK_MSG_ID_RAT_CALIB_IMU = 44044
+MAVLINK_MSG_ID_RAT_CALIB_FEET_SET = 44045
+MAVLINK_MSG_ID_RAT_CALIB_FEET = 44046
 MAVLINK_MSG_ID_RAT_SETUP_SIGNING = 44060
 MAVLINK_MSG_ID_RAT_SITL_TRUTH = 44050
 MAVLINK_MSG_ID_HEARTBEAT = 0
@@ -1900,7 +1904,8 @@ class MAVLink_rat_calib_get_message(MAVLink_message):
     """
     Host -> firmware: request RAT_CALIB for one servo (255 = all
     servos, one RAT_CALIB each; 254 = the IMU calibration, one
-    RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION).
+    RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
+    calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION).
     """
 
     id = MAVLINK_MSG_ID_RAT_CALIB_GET
@@ -2121,6 +2126,90 @@ class MAVLink_rat_calib_imu_message(MAVLink_message):
 setattr(MAVLink_rat_calib_imu_message, "name", mavlink_msg_deprecated_name_property())
 
 
+class MAVLink_rat_calib_feet_set_message(MAVLink_message):
+    """
+    Host -> firmware: set the foot calibration, a contact threshold
+    per foot: contact bit k = foot_force[k] > threshold[k] (the
+    sample's reading, as RAT_TICK_TELEMETRY reports it) instead of the
+    port's contact bit. NaN = no threshold for that foot (the port's
+    bit, the default). Only while DISARMED; always answered by
+    RAT_CALIB_FEET (the effective values and the result).
+    """
+
+    id = MAVLINK_MSG_ID_RAT_CALIB_FEET_SET
+    msgname = "RAT_CALIB_FEET_SET"
+    fieldnames = ["threshold"]
+    ordered_fieldnames = ["threshold"]
+    fieldtypes = ["float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"threshold": "N"}
+    native_format = bytearray(b"<f")
+    orders = [0]
+    lengths = [4]
+    array_lengths = [4]
+    crc_extra = 101
+    unpacker = struct.Struct("<4f")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, threshold: Sequence[float]):
+        MAVLink_message.__init__(self, MAVLink_rat_calib_feet_set_message.id, MAVLink_rat_calib_feet_set_message.msgname)
+        self._fieldnames = MAVLink_rat_calib_feet_set_message.fieldnames
+        self._instance_field = MAVLink_rat_calib_feet_set_message.instance_field
+        self._instance_offset = MAVLink_rat_calib_feet_set_message.instance_offset
+        self.threshold = threshold
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.threshold[0], self.threshold[1], self.threshold[2], self.threshold[3]), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_calib_feet_set_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_rat_calib_feet_message(MAVLink_message):
+    """
+    Firmware -> host: the foot calibration (answer to
+    RAT_CALIB_FEET_SET and to RAT_CALIB_GET servo 253).
+    """
+
+    id = MAVLINK_MSG_ID_RAT_CALIB_FEET
+    msgname = "RAT_CALIB_FEET"
+    fieldnames = ["foot_calibration_hash", "threshold", "result"]
+    ordered_fieldnames = ["foot_calibration_hash", "threshold", "result"]
+    fieldtypes = ["uint32_t", "float", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"result": "RAT_RESULT"}
+    fieldunits_by_name: Dict[str, str] = {"threshold": "N"}
+    native_format = bytearray(b"<IfB")
+    orders = [0, 1, 2]
+    lengths = [1, 4, 1]
+    array_lengths = [0, 4, 0]
+    crc_extra = 119
+    unpacker = struct.Struct("<I4fB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, foot_calibration_hash: int, threshold: Sequence[float], result: int):
+        MAVLink_message.__init__(self, MAVLink_rat_calib_feet_message.id, MAVLink_rat_calib_feet_message.msgname)
+        self._fieldnames = MAVLink_rat_calib_feet_message.fieldnames
+        self._instance_field = MAVLink_rat_calib_feet_message.instance_field
+        self._instance_offset = MAVLink_rat_calib_feet_message.instance_offset
+        self.foot_calibration_hash = foot_calibration_hash
+        self.threshold = threshold
+        self.result = result
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.foot_calibration_hash, self.threshold[0], self.threshold[1], self.threshold[2], self.threshold[3], self.result), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_calib_feet_message, "name", mavlink_msg_deprecated_name_property())
+
+
 class MAVLink_rat_setup_signing_message(MAVLink_message):
     """
     Host -> firmware (rat-hil pair): set the MAVLink 2 signing key.
@@ -2281,6 +2370,8 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_RAT_CALIB: MAVLink_rat_calib_message,
     MAVLINK_MSG_ID_RAT_CALIB_IMU_SET: MAVLink_rat_calib_imu_set_message,
     MAVLINK_MSG_ID_RAT_CALIB_IMU: MAVLink_rat_calib_imu_message,
+    MAVLINK_MSG_ID_RAT_CALIB_FEET_SET: MAVLink_rat_calib_feet_set_message,
+    MAVLINK_MSG_ID_RAT_CALIB_FEET: MAVLink_rat_calib_feet_message,
     MAVLINK_MSG_ID_RAT_SETUP_SIGNING: MAVLink_rat_setup_signing_message,
     MAVLINK_MSG_ID_RAT_SITL_TRUTH: MAVLink_rat_sitl_truth_message,
     MAVLINK_MSG_ID_HEARTBEAT: MAVLink_heartbeat_message,
@@ -3258,9 +3349,11 @@ class MAVLink(object):
         """
         Host -> firmware: request RAT_CALIB for one servo (255 = all servos,
         one RAT_CALIB each; 254 = the IMU calibration, one
-        RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION).
+        RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
+        calibration, one RAT_CALIB_FEET, with
+        RAT_CAP_FOOT_CALIBRATION).
 
-        servo                     : Servo index 0..7, 255 (all servos) or 254 (the IMU). (type:uint8_t)
+        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU) or 253 (the feet). (type:uint8_t)
 
         """
         return MAVLink_rat_calib_get_message(servo)
@@ -3269,9 +3362,11 @@ class MAVLink(object):
         """
         Host -> firmware: request RAT_CALIB for one servo (255 = all servos,
         one RAT_CALIB each; 254 = the IMU calibration, one
-        RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION).
+        RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
+        calibration, one RAT_CALIB_FEET, with
+        RAT_CAP_FOOT_CALIBRATION).
 
-        servo                     : Servo index 0..7, 255 (all servos) or 254 (the IMU). (type:uint8_t)
+        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU) or 253 (the feet). (type:uint8_t)
 
         """
         self.send(self.rat_calib_get_encode(servo), force_mavlink1=force_mavlink1)
@@ -3413,6 +3508,58 @@ class MAVLink(object):
 
         """
         self.send(self.rat_calib_imu_encode(imu_calibration_hash, gyro_bias, acc_offset, acc_scale, mounting, result), force_mavlink1=force_mavlink1)
+
+    def rat_calib_feet_set_encode(self, threshold: Sequence[float]) -> MAVLink_rat_calib_feet_set_message:
+        """
+        Host -> firmware: set the foot calibration, a contact threshold per
+        foot: contact bit k = foot_force[k] > threshold[k] (the
+        sample's reading, as RAT_TICK_TELEMETRY reports it) instead of
+        the port's contact bit. NaN = no threshold for that foot (the
+        port's bit, the default). Only while DISARMED; always answered
+        by RAT_CALIB_FEET (the effective values and the result).
+
+        threshold                 : Contact threshold per foot (FL, FR, RL, RR) in the sensor's reading, |threshold| at most 1000, or NaN. [N] (type:float)
+
+        """
+        return MAVLink_rat_calib_feet_set_message(threshold)
+
+    def rat_calib_feet_set_send(self, threshold: Sequence[float], force_mavlink1: bool = False) -> None:
+        """
+        Host -> firmware: set the foot calibration, a contact threshold per
+        foot: contact bit k = foot_force[k] > threshold[k] (the
+        sample's reading, as RAT_TICK_TELEMETRY reports it) instead of
+        the port's contact bit. NaN = no threshold for that foot (the
+        port's bit, the default). Only while DISARMED; always answered
+        by RAT_CALIB_FEET (the effective values and the result).
+
+        threshold                 : Contact threshold per foot (FL, FR, RL, RR) in the sensor's reading, |threshold| at most 1000, or NaN. [N] (type:float)
+
+        """
+        self.send(self.rat_calib_feet_set_encode(threshold), force_mavlink1=force_mavlink1)
+
+    def rat_calib_feet_encode(self, foot_calibration_hash: int, threshold: Sequence[float], result: int) -> MAVLink_rat_calib_feet_message:
+        """
+        Firmware -> host: the foot calibration (answer to RAT_CALIB_FEET_SET
+        and to RAT_CALIB_GET servo 253).
+
+        foot_calibration_hash        : FNV-1a 32 of the foot calibration (4 float32 little-endian, thresholds FL, FR, RL, RR; a NaN as 0x7FC00000). (type:uint32_t)
+        threshold                 : Contact threshold per foot (FL, FR, RL, RR), NaN = the port's contact bit. [N] (type:float)
+        result                    : RAT_RESULT_ACCEPTED, or why a RAT_CALIB_FEET_SET was refused (values unchanged). (type:uint8_t, values:RAT_RESULT)
+
+        """
+        return MAVLink_rat_calib_feet_message(foot_calibration_hash, threshold, result)
+
+    def rat_calib_feet_send(self, foot_calibration_hash: int, threshold: Sequence[float], result: int, force_mavlink1: bool = False) -> None:
+        """
+        Firmware -> host: the foot calibration (answer to RAT_CALIB_FEET_SET
+        and to RAT_CALIB_GET servo 253).
+
+        foot_calibration_hash        : FNV-1a 32 of the foot calibration (4 float32 little-endian, thresholds FL, FR, RL, RR; a NaN as 0x7FC00000). (type:uint32_t)
+        threshold                 : Contact threshold per foot (FL, FR, RL, RR), NaN = the port's contact bit. [N] (type:float)
+        result                    : RAT_RESULT_ACCEPTED, or why a RAT_CALIB_FEET_SET was refused (values unchanged). (type:uint8_t, values:RAT_RESULT)
+
+        """
+        self.send(self.rat_calib_feet_encode(foot_calibration_hash, threshold, result), force_mavlink1=force_mavlink1)
 
     def rat_setup_signing_encode(self, initial_timestamp: int, secret_key: Sequence[int]) -> MAVLink_rat_setup_signing_message:
         """

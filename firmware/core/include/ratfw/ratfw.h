@@ -149,13 +149,15 @@ enum ratfw_cap {
     RATFW_CAP_SESSION = 1u << 11,      /**< sessions bound to the host that said hello */
     RATFW_CAP_SIGNING = 1u << 12,      /**< MAVLink 2 signing (RAT_SETUP_SIGNING) */
     RATFW_CAP_ESTIMATOR = 1u << 13,    /**< on-board estimator, RATFW_OBS_ESTIMATED */
-    RATFW_CAP_IMU_CALIBRATION = 1u << 14 /**< IMU calibration (ratfw_set_imu_calibration) */
+    RATFW_CAP_IMU_CALIBRATION = 1u << 14, /**< IMU calibration (ratfw_set_imu_calibration) */
+    RATFW_CAP_FOOT_CALIBRATION = 1u << 15 /**< foot thresholds (ratfw_set_foot_calibration) */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
      RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW | RATFW_CAP_RESEND_STATE |  \
-     RATFW_CAP_SESSION | RATFW_CAP_SIGNING | RATFW_CAP_ESTIMATOR | RATFW_CAP_IMU_CALIBRATION)
+     RATFW_CAP_SESSION | RATFW_CAP_SIGNING | RATFW_CAP_ESTIMATOR | RATFW_CAP_IMU_CALIBRATION | \
+     RATFW_CAP_FOOT_CALIBRATION)
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
@@ -191,6 +193,15 @@ typedef struct ratfw_sensor_sample {
     float foot_force[4]; /**< N (or raw sensor value) */
     uint8_t contacts;
 } ratfw_sensor_sample_t;
+
+/** The foot calibration (RAT_CALIB_FEET_SET): contact bit k = foot_force[k] > threshold[k]
+ *  for each foot with a threshold; a NaN threshold (the default, all four) keeps the port's
+ *  bit, so an uncalibrated robot's contacts are bitwise what they were. */
+#define RATFW_FOOT_THRESHOLD_MAX 1000.0f /**< |threshold|: a typo, not a sensor (N or raw) */
+typedef struct ratfw_foot_cal {
+    float threshold[RATFW_N_FEET]; /**< FL, FR, RL, RR; NaN (canonical) = the port's bit */
+    uint8_t mask;                  /**< bit k: foot k has a threshold */
+} ratfw_foot_cal_t;
 
 /** Servo outputs of one tick. pulse_us == 0 means "no pulse" (servo off). */
 typedef struct ratfw_servo_out {
@@ -276,6 +287,7 @@ typedef struct ratfw {
     ratfw_session_t session;
     ratfw_servo_cal_t cal[RATFW_N_SERVOS];
     ratfw_imu_cal_t imu_cal; /**< corrects each IMU sample before the estimator */
+    ratfw_foot_cal_t foot_cal; /**< contact thresholds (none by default) */
     ratfw_cluster_t cluster;
     ratfw_est_t est;         /**< state estimator, reset at the first action after an arm */
     ratfw_est_out_t est_out; /**< its output of the last tick */
@@ -419,6 +431,13 @@ int ratfw_set_action(ratfw_t *fw, uint32_t cluster_id, const float action[RATFW_
 int ratfw_set_calibration(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal);
 /** RAT_CALIB_IMU_SET; only while DISARMED. Returns RATFW_RESULT_*. */
 int ratfw_set_imu_calibration(ratfw_t *fw, const ratfw_imu_cal_values_t *v);
+/** RAT_CALIB_FEET_SET; only while DISARMED; each threshold NaN or finite with
+ *  |threshold| <= RATFW_FOOT_THRESHOLD_MAX (else RATFW_RESULT_INVALID, unchanged). */
+int ratfw_set_foot_calibration(ratfw_t *fw, const float threshold[RATFW_N_FEET]);
+/** 1 if ratfw_set_foot_calibration would take these thresholds (state aside). */
+int ratfw_foot_cal_valid(const float threshold[RATFW_N_FEET]);
+/** FNV-1a 32 of 4 thresholds as float32 little-endian, a NaN as 0x7FC00000. */
+uint32_t ratfw_foot_cal_hash(const float threshold[RATFW_N_FEET]);
 /** RAT_HIL_SENSOR: store a sample for ratfw_step_hil(). */
 void ratfw_hil_sample(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick);
 
@@ -435,6 +454,9 @@ uint32_t ratfw_calibration_hash(const ratfw_t *fw);
 /** The IMU calibration in use (identity by default) and its hash (RAT_CALIB_IMU). */
 const ratfw_imu_cal_values_t *ratfw_imu_calibration(const ratfw_t *fw);
 uint32_t ratfw_imu_calibration_hash(const ratfw_t *fw);
+/** The foot thresholds in use (4, NaN = none) and their hash (RAT_CALIB_FEET). */
+const float *ratfw_foot_calibration(const ratfw_t *fw);
+uint32_t ratfw_foot_calibration_hash(const ratfw_t *fw);
 uint32_t ratfw_tick_count(const ratfw_t *fw);
 /** Watchdog frames since the last valid host frame (lockstep ticks inside a cluster do not
  *  count; see docs/protocol.md section 7). */
