@@ -12,8 +12,10 @@ MARGIN_SIGMAS times the readings' noise (the sum of the two windows' standard de
 otherwise the foot is refused by name with its numbers (a sensor not connected or reversed,
 a foot that did not touch, a robot that was not lifted), and nothing is written.
 
-The threshold is the file's [feet] part; the firmware takes contact bits from its port and no
-threshold yet (the SITL's contact bits are the twin's).
+The threshold is the file's [feet] part, uploaded with RAT_CALIB_FEET_SET (rat_hil/cli/
+calibrate.py, calibration/upload.py): the firmware then makes each foot's contact bit as
+reading > threshold. The readings measured here are the raw ones (RAT_TICK_TELEMETRY's
+foot_force), whatever thresholds the firmware holds.
 """
 
 from __future__ import annotations

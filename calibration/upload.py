@@ -1,23 +1,27 @@
-"""A calibration file's servo table and IMU part onto the firmware, and the check that they
-are there.
+"""A calibration file's servo table, IMU and feet parts onto the firmware, and the check
+that they are there.
 
 upload() writes each servo with RAT_CALIB_SET (the firmware takes it only while DISARMED, in
 the host's session; signed when paired) and reads the whole table back: the firmware's hash
 (RAT_INFO / RAT_CALIB.calibration_hash) must then be the file's. A file with an [imu] part
 also writes it with RAT_CALIB_IMU_SET (same rules), when the firmware reports
 RAT_CAP_IMU_CALIBRATION; its own hash (RAT_CALIB_IMU.imu_calibration_hash) is checked the
-same way. The servo hash stays the servo table's alone: LinkRobot checks every telemetry
-decode table against it. verify() only compares (both hashes).
+same way. A file with a [feet] part writes its thresholds with RAT_CALIB_FEET_SET when the
+firmware reports RAT_CAP_FOOT_CALIBRATION, checked against RAT_CALIB_FEET.foot_calibration_hash.
+The servo hash stays the servo table's alone: LinkRobot checks every telemetry decode table
+against it. verify() only compares (all three hashes).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from calibration.file import Calibration, CalibrationMismatch, ImuCalibration
+from calibration.file import Calibration, CalibrationMismatch, FeetCalibration, ImuCalibration
 
 #: RobotInfo.capabilities name of RAT_CAP_IMU_CALIBRATION (rat_hil.protocol.CAPABILITY_NAMES)
 IMU_CAPABILITY = "imu_calibration"
+#: and of RAT_CAP_FOOT_CALIBRATION
+FOOT_CAPABILITY = "foot_calibration"
 
 
 def firmware_hash_hex(robot: Any) -> str:
@@ -82,9 +86,52 @@ def upload_imu(robot: Any, cal: Calibration, source: str = "") -> str | None:
     return verify_imu(robot, cal, source)
 
 
+def takes_feet(robot: Any) -> bool:
+    """The firmware makes its contact bits from uploaded foot thresholds."""
+    return FOOT_CAPABILITY in robot.info.capabilities
+
+
+def feet_hash(feet: FeetCalibration) -> int:
+    """The hash the firmware reports (RAT_CALIB_FEET) once this [feet] part is uploaded."""
+    from rat_hil.protocol import foot_calibration_hash
+
+    return foot_calibration_hash(feet.threshold)
+
+
+def verify_feet(robot: Any, cal: Calibration, source: str = "") -> str | None:
+    """The firmware applies this file's [feet] thresholds: their hash; None if there is
+    nothing to check (no [feet], or a firmware without RAT_CAP_FOOT_CALIBRATION); else
+    CalibrationMismatch."""
+    if cal.feet is None or not takes_feet(robot):
+        return None
+    want = f"{feet_hash(cal.feet):08x}"
+    have = f"{int(robot.foot_calibration().foot_calibration_hash):08x}"
+    if have != want:
+        raise CalibrationMismatch(
+            source or None,
+            f"its foot thresholds hash to {want}, but the firmware on {robot.port!r} "
+            f"(robot {cal.robot_hex}) applies {have}",
+            "upload them (rat-hil deploy ... --upload-calibration, or rat-hil calibrate --only "
+            "feet, while disarmed), or give the file that belongs to the robot's calibration",
+        )
+    return want
+
+
+def upload_feet(robot: Any, cal: Calibration, source: str = "") -> str | None:
+    """Write the file's [feet] thresholds (disarmed) and check them; their hash, None if not
+    uploaded (no [feet], or a firmware that takes none)."""
+    check_robot(robot, cal, source)
+    if cal.feet is None or not takes_feet(robot):
+        return None
+    from rat_hil.link.messages import FootCalibrationSet
+
+    robot.foot_calibration(FootCalibrationSet(threshold=tuple(cal.feet.threshold)))
+    return verify_feet(robot, cal, source)
+
+
 def verify(robot: Any, cal: Calibration, source: str = "") -> str:
-    """The firmware holds this file's servo table (and applies its [imu] part, when it can):
-    returns the servo table's hash, or CalibrationMismatch."""
+    """The firmware holds this file's servo table (and applies its [imu] and [feet] parts,
+    when it can): returns the servo table's hash, or CalibrationMismatch."""
     check_robot(robot, cal, source)
     want = f"{cal.firmware_hash():08x}"
     have = firmware_hash_hex(robot)
@@ -97,11 +144,13 @@ def verify(robot: Any, cal: Calibration, source: str = "") -> str:
             "file that belongs to the robot's current calibration",
         )
     verify_imu(robot, cal, source)
+    verify_feet(robot, cal, source)
     return want
 
 
 def upload(robot: Any, cal: Calibration, source: str = "") -> str:
-    """Write the file's servo table (and [imu] part) to the firmware (disarmed) and check it;
+    """Write the file's servo table (and [imu] and [feet] parts) to the firmware (disarmed)
+    and check it;
     returns the servo table's hash.
 
     The firmware checks every servo with the same rule the file passed (ratfw_servo_cal_valid),
@@ -113,4 +162,5 @@ def upload(robot: Any, cal: Calibration, source: str = "") -> str:
         robot.set_calibration(servo, row)
     robot.read_calibration()  # the table as the firmware holds it now, with its hash
     upload_imu(robot, cal, source)
+    upload_feet(robot, cal, source)
     return verify(robot, cal, source)

@@ -452,6 +452,10 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_imu_calibration": (ct.POINTER(ImuCal), [p]),
         "ratfw_imu_calibration_hash": (ct.c_uint32, [p]),
         "ratfw_imu_cal_hash": (ct.c_uint32, [ct.POINTER(ImuCal)]),
+        "ratfw_set_foot_calibration": (ct.c_int, [p, ct.POINTER(ct.c_float)]),
+        "ratfw_foot_calibration": (ct.POINTER(ct.c_float), [p]),
+        "ratfw_foot_calibration_hash": (ct.c_uint32, [p]),
+        "ratfw_foot_cal_hash": (ct.c_uint32, [ct.POINTER(ct.c_float)]),
         "ratfw_tick_count": (ct.c_uint32, [p]),
         "ratfw_cluster_init": (None, [ct.POINTER(CClusterFilter), ct.c_uint8]),
         "ratfw_cluster_reset": (None, [ct.POINTER(CClusterFilter)]),
@@ -726,6 +730,12 @@ def imu_calibration_hash(cal: ImuCal) -> int:
     return int(load().ratfw_imu_cal_hash(ct.byref(cal)))
 
 
+def foot_calibration_hash(threshold: Sequence[float]) -> int:
+    """ratfw_foot_cal_hash: what RAT_CALIB_FEET.foot_calibration_hash reports for these
+    thresholds (NaN: none)."""
+    return int(load().ratfw_foot_cal_hash(_f32_array(threshold, N_FEET)))
+
+
 # ---- the whole firmware ----------------------------------------------------------------------
 class Firmware:
     """One firmware instance (a caller-owned ratfw_t) driven from Python.
@@ -887,6 +897,20 @@ class Firmware:
     def imu_calibration_hash(self) -> int:
         return int(self._lib.ratfw_imu_calibration_hash(self._fw))
 
+    def set_foot_calibration(self, threshold: Sequence[float]) -> int:
+        """ratfw_set_foot_calibration: 4 thresholds (NaN: that foot keeps the port's bit)."""
+        return int(self._lib.ratfw_set_foot_calibration(self._fw,
+                                                        _f32_array(threshold, N_FEET)))
+
+    @property
+    def foot_calibration(self) -> tuple[float, ...]:
+        p = self._lib.ratfw_foot_calibration(self._fw)
+        return tuple(float(p[k]) for k in range(N_FEET))
+
+    @property
+    def foot_calibration_hash(self) -> int:
+        return int(self._lib.ratfw_foot_calibration_hash(self._fw))
+
     def hil_sample(self, sample: Any, host_tick: int) -> None:
         s = sample if isinstance(sample, SensorSample) else make_sample(sample)
         self._lib.ratfw_hil_sample(self._fw, ct.byref(s), host_tick)
@@ -961,6 +985,7 @@ __all__ = [
     "ImuCal",
     "imu_cal",
     "imu_calibration_hash",
+    "foot_calibration_hash",
     "angle_to_us",
     "build",
     "calibration_hash",

@@ -23,6 +23,7 @@ import contextlib
 import dataclasses
 import errno
 import json
+import math
 import os
 import queue
 import select
@@ -174,9 +175,16 @@ class ImuErrors:
 
 @dataclass(frozen=True)
 class FootErrors:
-    """Known foot-sensor errors: foot k reports gain[k] * force + offset[k] (N). The contact
-    bits the SITL gives the firmware stay the twin's (mujoco_twin's threshold on the true
-    force): the firmware takes contacts from its port and no threshold."""
+    """Known foot-sensor errors: foot k reports gain[k] * force + offset[k] (N).
+
+    The contact bits the SITL's port gives the firmware are then what an uncalibrated board
+    makes of these readings: reading > the twin's threshold (mujoco_twin's
+    DEFAULT_CONTACT_THRESHOLD, the one the twin applies to the true force). So a miscalibrated
+    robot's contacts are wrong (a positive offset above the threshold: a foot always "on the
+    ground"; a negative one or a low gain: late touch-downs, early lift-offs) until
+    `rat-hil calibrate --only feet` uploads a threshold per foot (RAT_CALIB_FEET_SET), with
+    which the firmware makes the bits itself from the same readings. Without --miscalibrate
+    the sample, contacts included, is the twin's, bitwise."""
 
     seed: int
     offset_n: tuple[float, ...]
@@ -638,9 +646,11 @@ class TwinBridge:
         sample = self.twin.read_sample()
         if self._fw_estimated:
             sample = dataclasses.replace(sample, acc=sample.imu_acc, gyro=sample.imu_gyro)
-        if self.foot_errors is not None:  # the foot sensors' readings (contacts stay the twin's)
-            sample = dataclasses.replace(
-                sample, foot_force=self.foot_errors.reading(sample.foot_force))
+        if self.foot_errors is not None:  # the foot sensors' readings, and an uncalibrated
+            # board's contact bits from them (FootErrors)
+            reading = self.foot_errors.reading(sample.foot_force)
+            sample = dataclasses.replace(sample, foot_force=reading,
+                                         contact=reading > self.twin.contact_threshold_n)
         return sample
 
     # -- main loop --------------------------------------------------------------------------------
@@ -799,17 +809,22 @@ class Sitl(TwinBridge):
             if imu is not None and self.fw.set_imu_calibration(
                     fwlib.imu_cal(**imu)) != fwlib.RESULT_ACCEPTED:
                 raise ValueError(f"imu: the firmware refuses {imu}")
+            feet = data.get("feet")  # absent in an older store: none (null: a foot without)
+            if feet is not None and self.fw.set_foot_calibration(
+                    [math.nan if t is None else float(t) for t in feet["threshold"]]
+            ) != fwlib.RESULT_ACCEPTED:
+                raise ValueError(f"feet: the firmware refuses {feet}")
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(f"--calibration-store {path}: not a SITL calibration store "
                              f"({exc}); delete it to start from the default table") from exc
         self._cal_hash = self._hashes()
 
-    def _hashes(self) -> tuple[int, int]:
-        return self.fw.calibration_hash, self.fw.imu_calibration_hash
+    def _hashes(self) -> tuple[int, int, int]:
+        return self.fw.calibration_hash, self.fw.imu_calibration_hash, self.fw.foot_calibration_hash
 
     def _store_calibration(self) -> None:
-        """Write the table and the IMU calibration when RAT_CALIB_SET / RAT_CALIB_IMU_SET
-        changed them (as a robot writes its flash)."""
+        """Write the table, the IMU and the foot calibration when RAT_CALIB_SET /
+        RAT_CALIB_IMU_SET / RAT_CALIB_FEET_SET changed them (as a robot writes its flash)."""
         path = self.opt.calibration_store
         if path is None or self._hashes() == self._cal_hash:
             return
@@ -824,10 +839,15 @@ class Sitl(TwinBridge):
             "calibration_hash": f"{self._cal_hash[0]:08x}", "servos": rows,
             "imu": {"gyro_bias": list(imu.gyro_bias), "acc_offset": list(imu.acc_offset),
                     "acc_scale": list(imu.acc_scale), "mounting": list(imu.mounting)},
-            "imu_calibration_hash": f"{self._cal_hash[1]:08x}"}, indent=1) + "\n")  # fmt: skip
+            "imu_calibration_hash": f"{self._cal_hash[1]:08x}",
+            # JSON has no NaN: null is a foot without a threshold
+            "feet": {"threshold": [None if math.isnan(t) else t
+                                   for t in self.fw.foot_calibration]},
+            "foot_calibration_hash": f"{self._cal_hash[2]:08x}"}, indent=1) + "\n")  # fmt: skip
         os.replace(tmp, path)
         self._event("calibration_stored", hash=f"{self._cal_hash[0]:08x}",
-                    imu_hash=f"{self._cal_hash[1]:08x}", frame=self.frames)  # fmt: skip
+                    imu_hash=f"{self._cal_hash[1]:08x}", foot_hash=f"{self._cal_hash[2]:08x}",
+                    frame=self.frames)  # fmt: skip
 
     def _from_session_host(self) -> bool:
         return self.fw.frames_since_host == 0  # the session's host, not just anyone

@@ -7,7 +7,8 @@ the robot standing still, the accelerometer's offset and scale from six orientat
 mounting tilt from the level one. feet (calibration/feet.py): lifted vs standing readings ->
 a contact threshold per foot, with a margin check. The imu part is uploaded (RAT_CALIB_IMU_SET,
 disarmed: the firmware corrects its IMU samples with it before its estimator) and saved; the
-feet part is saved to the file only (the firmware takes no foot calibration yet). Nothing moves
+feet part too (RAT_CALIB_FEET_SET: the firmware makes each foot's contact bit from its reading
+and threshold), each checked against the firmware's hash. Nothing moves
 before the operator confirms, Ctrl-C or "abort" disarms and writes nothing, and nothing is
 uploaded or written before a second confirmation.
 """
@@ -198,6 +199,7 @@ def _imu(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: 
 def _feet(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool) -> int:
     from calibration.feet import FOOT_NAMES, measure_feet
     from calibration.file import Calibration, FeetCalibration
+    from calibration.upload import feet_hash, takes_feet, upload_feet
 
     res = measure_feet(robot, op)
     for k, name in enumerate(FOOT_NAMES):
@@ -206,14 +208,21 @@ def _feet(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json:
     cal = Calibration(robot_id=robot_id, servos=previous.servos if previous else None,
                       imu=previous.imu if previous else None,
                       feet=FeetCalibration(res.threshold, res.unloaded, res.loaded))  # fmt: skip
-    if not op.confirm(f"Write these foot thresholds to {out} (the firmware takes no foot "
-                      "calibration yet: the file only)?", robot.idle):  # fmt: skip
-        _say("calibrate: not confirmed: nothing was written")
+    assert cal.feet is not None
+    takes = takes_feet(robot)
+    where = (f"upload these foot thresholds (hash {feet_hash(cal.feet):08x}) to the robot and "
+             f"write {out}" if takes else f"write these foot thresholds to {out} (this firmware "
+             "takes no foot calibration, no RAT_CAP_FOOT_CALIBRATION: update it to use them)")
+    if not op.confirm(where[0].upper() + where[1:] + "?", robot.idle):
+        _say("calibrate: not confirmed: nothing was uploaded or written")
         return EXIT_ABORTED
+    digest = upload_feet(robot, cal, str(out))  # disarmed: measure_feet disarmed at its end
     cal.save(out)
-    _say(f"calibrate: robot {robot_id:08x}: foot thresholds written to {out}")
+    _say(f"calibrate: robot {robot_id:08x}: foot thresholds "
+         f"{'uploaded (hash ' + digest + ') and ' if digest else ''}written to {out}")
     if as_json:
         print(json.dumps({"robot_id": f"{robot_id:08x}", "file": str(out),
+                          "foot_calibration_hash": digest,
                           "feet": {"threshold": list(res.threshold),
                                    "unloaded": list(res.unloaded), "loaded": list(res.loaded),
                                    "noise": list(res.noise)}}, indent=1))  # fmt: skip

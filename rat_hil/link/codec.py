@@ -376,6 +376,7 @@ MAVLINK_NAMES: dict[type, str] = {
     lm.Status: "RAT_STATUS", lm.CalibrationGet: "RAT_CALIB_GET",
     lm.CalibrationSet: "RAT_CALIB_SET", lm.Calibration: "RAT_CALIB",
     lm.ImuCalibrationSet: "RAT_CALIB_IMU_SET", lm.ImuCalibration: "RAT_CALIB_IMU",
+    lm.FootCalibrationSet: "RAT_CALIB_FEET_SET", lm.FootCalibration: "RAT_CALIB_FEET",
     lm.SitlTruth: "RAT_SITL_TRUTH", lm.SetupSigning: "RAT_SETUP_SIGNING",
 }  # fmt: skip
 #: logical fields that MAVLink carries outside the payload (the sender's component id)

@@ -258,6 +258,24 @@ class ImuCalibration:
 
 
 @dataclass(frozen=True)
+class FootCalibrationSet:
+    """Host -> firmware: a contact threshold per foot (disarmed only; NaN = that foot's
+    contact bit stays the port's); answered by FootCalibration. Ask for it with
+    CalibrationGet(servo=rat_hil.protocol.CALIB_FEET)."""
+
+    threshold: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class FootCalibration:
+    """Firmware -> host: the contact thresholds it applies (NaN: none), and their hash."""
+
+    foot_calibration_hash: int
+    threshold: tuple[float, ...]
+    result: int = 0  # of the FootCalibrationSet it answers (0 for a CalibrationGet)
+
+
+@dataclass(frozen=True)
 class SitlTruth:
     """SITL -> host: the twin's ground truth of the cluster (cluster_id, tick); rewards,
     evaluation and tests only, never the policy."""
@@ -282,11 +300,12 @@ class SetupSigning:
 Message = (
     Heartbeat | Hello | Info | Command | CommandAck | ConfigSet | Config | Action
     | ClusterReport | TickTelemetry | OnboardAction | StatusText | Status | CalibrationGet
-    | CalibrationSet | Calibration | ImuCalibrationSet | ImuCalibration | SitlTruth
-    | SetupSigning
+    | CalibrationSet | Calibration | ImuCalibrationSet | ImuCalibration | FootCalibrationSet
+    | FootCalibration | SitlTruth | SetupSigning
 )  # fmt: skip
 MESSAGE_TYPES: tuple[type, ...] = (
     Heartbeat, Hello, Info, Command, CommandAck, ConfigSet, Config, Action, ClusterReport,
     TickTelemetry, OnboardAction, StatusText, Status, CalibrationGet, CalibrationSet,
-    Calibration, ImuCalibrationSet, ImuCalibration, SitlTruth, SetupSigning,
+    Calibration, ImuCalibrationSet, ImuCalibration, FootCalibrationSet, FootCalibration,
+    SitlTruth, SetupSigning,
 )  # fmt: skip

@@ -15,6 +15,7 @@ at build time.  A copy of the XML ships in the package as rat_hil/protocol/rat_h
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import struct
 from collections.abc import Iterable, Sequence
@@ -86,6 +87,7 @@ CAP_SESSION: int = dialect.RAT_CAP_SESSION
 CAP_SIGNING: int = dialect.RAT_CAP_SIGNING
 CAP_ESTIMATOR: int = dialect.RAT_CAP_ESTIMATOR
 CAP_IMU_CALIBRATION: int = dialect.RAT_CAP_IMU_CALIBRATION
+CAP_FOOT_CALIBRATION: int = dialect.RAT_CAP_FOOT_CALIBRATION
 CAPABILITY_NAMES: dict[int, str] = _enum_names("RAT_CAP", lower=True)
 #: RAT_FLAG bits (cluster state, ack, heartbeat and RAT_INFO flags)
 FLAG_LATE: int = dialect.RAT_FLAG_LATE
@@ -105,6 +107,8 @@ NODE_FIRMWARE: int = dialect.RAT_NODE_FIRMWARE
 CALIB_ALL_SERVOS = 255
 #: RAT_CALIB_GET.servo that asks for the IMU calibration (one RAT_CALIB_IMU)
 CALIB_IMU = 254
+#: RAT_CALIB_GET.servo that asks for the foot calibration (one RAT_CALIB_FEET)
+CALIB_FEET = 253
 #: length of RAT_INFO.policy_id: the first hex digits of the policy file's SHA-256
 POLICY_ID_LEN = 16
 
@@ -133,6 +137,7 @@ HOST_TO_FIRMWARE = (
     "RAT_CALIB_GET",
     "RAT_CALIB_SET",
     "RAT_CALIB_IMU_SET",
+    "RAT_CALIB_FEET_SET",
     "RAT_HIL_CLOCK",  # the HITL simulator's bus only (rat_hil/hitl.py)
     "RAT_SETUP_SIGNING",  # rat-hil pair
 )
@@ -150,6 +155,7 @@ FIRMWARE_TO_HOST = (
     "RAT_STATUS",
     "RAT_CALIB",
     "RAT_CALIB_IMU",
+    "RAT_CALIB_FEET",
     "RAT_SITL_TRUTH",  # the SITL only (component 200)
     "RAT_HIL_FRAME",  # the HITL board's simulator bus only
 )
@@ -217,6 +223,17 @@ def imu_calibration_hash(gyro_bias: Sequence[float], acc_offset: Sequence[float]
     return h
 
 
+def foot_calibration_hash(threshold: Sequence[float]) -> int:
+    """FNV-1a 32 of a foot calibration, as the firmware computes it (RAT_CALIB_FEET): the 4
+    thresholds as little-endian float32, a NaN (no threshold) as 0x7FC00000."""
+    h = 0x811C9DC5
+    words = [0x7FC00000 if math.isnan(t) else struct.unpack("<I", struct.pack("<f", t))[0]
+             for t in threshold]  # fmt: skip
+    for byte in struct.pack("<4I", *words):
+        h = ((h ^ byte) * 16777619) & 0xFFFFFFFF
+    return h
+
+
 def _f32(x: float) -> float:
     return float(struct.unpack("<f", struct.pack("<f", x))[0])
 
@@ -251,6 +268,7 @@ __all__ = [
     "XML_PATH",
     "calibration_hash",
     "imu_calibration_hash",
+    "foot_calibration_hash",
     "dialect",
     "firmware_mavlink",
     "host_mavlink",

@@ -59,9 +59,11 @@ from rat_hil.protocol import (  # noqa: F401 - AUTO_*, STATE_NAMES: re-exported 
     AUTO_NAN_ACTION,
     AUTO_TRAPPED,
     CALIB_ALL_SERVOS,
+    CALIB_FEET,
     CALIB_IMU,
     CAP_ARM_SLEW,
     CAP_CALIBRATION,
+    CAP_FOOT_CALIBRATION,
     CAP_IMU_CALIBRATION,
     CAP_POLICY,
     CAP_RESEND_STATE,
@@ -97,7 +99,7 @@ from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 LOCKSTEP_ACTIVE = "lockstep_active"
 #: the messages that answer something the host waits for (the inbox of _wait)
 _ANSWERS = (lm.Info, lm.CommandAck, lm.Config, lm.ClusterReport, lm.Calibration, lm.Status,
-            lm.OnboardAction, lm.ImuCalibration)  # fmt: skip
+            lm.OnboardAction, lm.ImuCalibration, lm.FootCalibration)  # fmt: skip
 #: how long to wait for the RAT_SITL_TRUTH that follows a cluster state (same write, normally)
 TRUTH_WAIT_S = 0.25
 #: firmware flag bit -> rat_hil.cluster flag (the bits that a ClusterState carries)
@@ -629,12 +631,34 @@ class LinkRobot(Robot):
                                             "IMU calibration")  # fmt: skip
         return msg
 
+    def foot_calibration(
+        self, values: lm.FootCalibrationSet | None = None
+    ) -> lm.FootCalibration:
+        """The firmware's foot calibration (RAT_CALIB_GET servo CALIB_FEET); with values, set
+        it first (RAT_CALIB_FEET_SET: disarmed and in our session only, FirmwareRefused
+        otherwise; a refused set changes nothing). Needs RAT_CAP_FOOT_CALIBRATION."""
+        self._require_open()
+        if not self._fw_caps & CAP_FOOT_CALIBRATION:
+            raise FirmwareRefused(f"firmware on {self.port!r} takes no foot calibration "
+                                  "(no RAT_CAP_FOOT_CALIBRATION): update it")  # fmt: skip
+        if values is None:
+            self._send(lm.CalibrationGet(servo=CALIB_FEET))
+        else:
+            self._reopen_session_if_ended()
+            self._send(values)
+        msg = self._wait(lambda m: isinstance(m, lm.FootCalibration), "RAT_CALIB_FEET")
+        if int(msg.result) != 0:
+            raise self._calibration_refused(f"the foot calibration {values}", int(msg.result),
+                                            "foot calibration")  # fmt: skip
+        return msg
+
     def _reopen_session_if_ended(self) -> None:
         if not self._armed and not self._session_fresh and self._fw_caps & CAP_SESSION:
             self._open_session()  # a disarm ended the last session; a new one never arms
 
     def _calibration_refused(self, what: str, result: int, kind: str) -> FirmwareRefused:
-        """The error of a refused RAT_CALIB_SET / RAT_CALIB_IMU_SET (`kind` names the table)."""
+        """The error of a refused RAT_CALIB_SET / RAT_CALIB_IMU_SET / RAT_CALIB_FEET_SET
+        (`kind` names the table)."""
         state = STATE_NAMES.get(self.fw_state, "?") if self.fw_state is not None else "?"
         why = {1: "the firmware changes its calibration only while DISARMED",
                2: f"the values are not a valid {kind} (docs/protocol.md section 8)",
