@@ -373,6 +373,10 @@ def main() -> None:
                         "--seeds miscalibration seeds, --episodes new episodes each, "
                         "--clusters per episode; rewrites only its section of --out")
     p.add_argument("--clusters", type=int, default=120, help="clusters per estimator episode")
+    p.add_argument("--feet", action="store_true",
+                   help="only the firmware's contact bits without / with the uploaded foot "
+                        "calibration: --seeds seeds, --episodes episodes each (standing and "
+                        "walking), --clusters per episode; rewrites only its section")
     p.add_argument("--servo-range", action="store_true",
                    help="only the servo step's range and tilt check: --seeds seeds, "
                         "--check-seeds with the careless operator; rewrites only its section")
@@ -385,6 +389,15 @@ def main() -> None:
         a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section,
                                       marks))  # fmt: skip
         print(f"wrote the servo range section of {a.out}")
+        return
+    if a.feet:
+        with tempfile.TemporaryDirectory() as tmp:
+            section = feet_report(feet_rows(range(1, a.seeds + 1), a.episodes, a.clusters,
+                                            tmp), a)  # fmt: skip
+        marks = (FEET_BEGIN, FEET_END)
+        a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section,
+                                      marks))  # fmt: skip
+        print(f"wrote the foot contacts section of {a.out}")
         return
     if a.estimator:
         with tempfile.TemporaryDirectory() as tmp:
@@ -441,7 +454,9 @@ def main() -> None:
     kept = a.out.read_text() if a.out.exists() else ""  # the other sections stay
     marks = (RANGE_BEGIN, RANGE_END)
     text = with_section(report(rows, policy_rows, reference, a, retried), _section(kept))
-    a.out.write_text(with_section(text, _section(kept, marks), marks))
+    text = with_section(text, _section(kept, marks), marks)
+    feet = (FEET_BEGIN, FEET_END)
+    a.out.write_text(with_section(text, _section(kept, feet), feet))
     print(f"wrote {a.out}")
 
 
@@ -771,6 +786,192 @@ def _file_imu_hash(cal: Any) -> int:
     from calibration.upload import imu_hash
 
     return imu_hash(cal.imu)
+
+
+# ---- the firmware's contact bits without / with the uploaded foot calibration ------------------
+#: marks the section of docs/results/calibration.md that `--feet` writes (report() keeps it)
+FEET_BEGIN, FEET_END = "<!-- foot contacts: begin -->", "<!-- foot contacts: end -->"
+
+
+class ContactSitl(Sitl):
+    """The SITL, recording the twin's true contact bits (its threshold on the true force) at
+    every cluster tick: the truth the firmware's contact bits (from the miscalibrated foot
+    readings) are compared with."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.truth: list[np.ndarray] = []  # (4,) bool per cluster tick
+        self._truth_lock = threading.Lock()
+
+    def _physics_tick(self, enabled: bool, pulse_us: Any, angle_rad: Any = None,
+                      in_cluster: bool = False) -> Any:  # fmt: skip
+        sample = super()._physics_tick(enabled, pulse_us, angle_rad, in_cluster)
+        if in_cluster:
+            contact = np.asarray(sample.contact, bool)
+            e = self.foot_errors
+            if e is not None:  # the reading undone: the true force (exact to ~1e-16 N)
+                force = (np.asarray(sample.foot_force) - np.asarray(e.offset_n)) / np.asarray(
+                    e.gain)
+                contact = force > self.twin.contact_threshold_n
+            with self._truth_lock:
+                self.truth.append(contact)
+        return sample
+
+    def take_truth(self) -> list[np.ndarray]:
+        with self._truth_lock:
+            out, self.truth = self.truth, []
+        return out
+
+
+def contact_errors(sitl: ContactSitl, path: str, seeds: Iterable[int], clusters: int,
+                   policy: Any = None) -> dict[str, float]:
+    """Episodes (lockstep, observation mode "mean") standing (policy None: neutral actions)
+    or walking; per cluster (the reset cluster included) the firmware's contact bits
+    (RAT_CLUSTER_STATE.contacts, the OR over the cluster's ticks) against the OR of the
+    twin's true bits over the same ticks. Returns the share of (cluster, foot) bits that
+    differ, of clusters with any foot differing, and the clusters counted."""
+    from rat_hil.env import make_state
+    from rat_hil.robot.link import LinkRobot
+
+    wrong_bits = wrong_clusters = total = 0
+    with LinkRobot(path, lockstep=True) as robot:
+        n_step = robot.info.n_step
+        for seed in seeds:
+            sitl.take_truth()
+            cs = robot.reset(seed=seed)
+            action = np.zeros(8, np.float32)
+            if policy is not None:
+                policy.reset()
+            states = [cs]
+            for _ in range(clusters):
+                if policy is not None:
+                    action = np.asarray(policy.act(make_state(action, 0.0, cs)), np.float32)
+                cs = robot.step(action)
+                states.append(cs)
+            truth = sitl.take_truth()
+            if len(truth) != n_step * (clusters + 1):
+                raise RuntimeError(f"{len(truth)} cluster ticks for {clusters + 1} clusters")
+            for k, st in enumerate(states):
+                want = np.any(truth[k * n_step:(k + 1) * n_step], axis=0)
+                diff = np.asarray(st.contact, bool) != want
+                wrong_bits += int(diff.sum())
+                wrong_clusters += int(diff.any())
+                total += 1
+    return {"bits": wrong_bits / (4 * total), "clusters": wrong_clusters / total,
+            "n": float(total)}
+
+
+def feet_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str) -> list[dict]:
+    """Per miscalibration seed (servos uploaded with their ideal calibration first, so only
+    the foot sensors are miscalibrated): contact_errors standing and walking (the plane
+    policy) without a foot calibration, then `rat-hil calibrate --only feet` (scripted
+    operator; uploads), the same episodes again."""
+    from rat_hil.policy import OnnxPolicy
+
+    policy = OnnxPolicy(Path(__file__).resolve().parents[1] / "rat_hil/policies/plane.onnx")
+    rows = []
+    for seed in seeds:
+        for attempt in range(1, SEED_TRIES + 1):
+            try:
+                row = feet_row(seed, episodes, clusters, tmp, policy)
+                break
+            except RuntimeError as exc:  # a LinkError: the watchdog on a loaded machine
+                if attempt == SEED_TRIES:
+                    raise
+                print(f"seed {seed}: {exc}; again", flush=True)
+        rows.append(row)
+        print(f"seed {seed}: " + ", ".join(
+            f"{k} bits {v['bits']:.3f} clusters {v['clusters']:.3f}" for k, v in row.items()
+            if isinstance(v, dict) and "bits" in v), flush=True)  # fmt: skip
+    return rows
+
+
+def feet_row(seed: int, episodes: int, clusters: int, tmp: str, policy: Any) -> dict[str, Any]:
+    """One seed of feet_rows."""
+    eps = list(range(100, 100 + episodes))
+    with sitl_in_thread(ContactSitl, miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
+        upload_ideal_servos(path, seed)
+        assert sitl.foot_errors is not None
+        row: dict[str, Any] = {"seed": seed, "offset_max": max(sitl.foot_errors.offset_n)}
+        for when in ("without", "with"):
+            if when == "with":
+                row["calib"] = feet_in_sitl(sitl, path, f"{tmp}/feet-{seed}.toml")
+                row["hash"] = f"{_firmware_feet_hash(path):08x}"
+            row[f"stand_{when}"] = contact_errors(sitl, path, eps, clusters)
+            row[f"walk_{when}"] = contact_errors(sitl, path, eps, clusters, policy)
+    return row
+
+
+def _firmware_feet_hash(path: str) -> int:
+    from rat_hil.robot.link import LinkRobot
+
+    with LinkRobot(path) as robot:
+        return int(robot.foot_calibration().foot_calibration_hash)
+
+
+def feet_report(rows: list[dict], a: Any) -> str:
+    import datetime as _dt
+    import os
+    import platform
+
+    import rat_hil
+    from mujoco_twin import DEFAULT_CONTACT_THRESHOLD, physics_version
+
+    def cells(key: str) -> str:
+        b = np.array([r[key]["bits"] for r in rows])
+        c = np.array([r[key]["clusters"] for r in rows])
+        return f"{100 * b.mean():.1f} % ({100 * b.max():.1f}) | {100 * c.mean():.1f} %"
+
+    lines = [
+        FEET_BEGIN,
+        "## Foot contacts without and with the uploaded foot calibration",
+        "",
+        f"Measured with `python tests/calibration_operator.py --feet --seeds {a.seeds} "
+        f"--episodes {a.episodes} --clusters {a.clusters}` on "
+        f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil {rat_hil.__version__}, MuJoCo "
+        f"{physics_version()}, numpy {np.__version__}, Python {platform.python_version()}, "
+        f"{platform.machine()}, {os.cpu_count()} cores, shared with a training job). Per "
+        f"miscalibration seed 1..{a.seeds}: the servos get their ideal calibration (so only the "
+        "foot sensors are miscalibrated: offset up to 0.1 N, gain up to 20 %); the SITL's port "
+        "gives the firmware an uncalibrated board's contact bits, reading > "
+        f"{DEFAULT_CONTACT_THRESHOLD} N (the twin's own threshold, which its truth applies to "
+        f"the true force). {a.episodes} episodes (seeds 100..) of {a.clusters} clusters "
+        f"({a.clusters * 5 / 60:.0f} s, lockstep, observation mode mean) standing (neutral "
+        "actions) and walking (rat_hil/policies/plane.onnx); every cluster's contact bits as "
+        "the firmware reports them (RAT_CLUSTER_STATE.contacts, OR over the cluster) against "
+        "the OR of the twin's true bits over the same ticks (ContactSitl; the reset cluster "
+        "included). Then `rat-hil calibrate --only feet` runs (scripted operator), uploads "
+        "(RAT_CALIB_FEET_SET; the firmware's RAT_CALIB_FEET hash checked against the file's) "
+        "and the same episodes run again: the firmware's bits are then reading > its "
+        "threshold, 0.3 of the way from the lifted to the standing reading.",
+        "",
+        "Share of (cluster, foot) bits that differ from the truth, mean over the seeds (max) | "
+        "share of clusters with any foot wrong:",
+        "",
+        "| | standing without | | standing with | | walking without | | walking with | |",
+        "|---|---|---|---|---|---|---|---|---|",
+        f"| all seeds | {cells('stand_without')} | {cells('stand_with')} | "
+        f"{cells('walk_without')} | {cells('walk_with')} |",
+        "",
+        "The calibrated threshold is higher than the truth's 0.05 N (about 0.3 of a foot's "
+        "standing load in true newtons), so a touch-down or lift-off whose force stays between "
+        "the two within a cluster is the calibrated firmware's remaining disagreement; a foot "
+        "whose offset is above 0.05 N reads \"on the ground\" all the time without it.",
+        "",
+        "Per seed (share of bits wrong, walking without / with; the largest injected offset):",
+        "",
+        "| seed | largest offset (N) | walking without | walking with | standing without | "
+        "standing with | foot hash |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['seed']} | {r['offset_max']:+.3f} | "
+                     f"{100 * r['walk_without']['bits']:.1f} % | "
+                     f"{100 * r['walk_with']['bits']:.1f} % | "
+                     f"{100 * r['stand_without']['bits']:.1f} % | "
+                     f"{100 * r['stand_with']['bits']:.1f} % | {r['hash']} |")  # fmt: skip
+    lines.append(FEET_END)
+    return "\n".join(lines)
 
 
 #: marks the section of docs/results/calibration.md that `--servo-range` writes

@@ -401,3 +401,32 @@ def test_random_records_keep_the_firmware_sane(seed: int) -> None:
     fw.tx()
     fw.rx(records("RAT_HELLO", nonce=77, protocol_version=fl.PROTOCOL_VERSION))
     assert of(decode(fw.tx()), "RAT_INFO")[0]["session_nonce"] == 77
+
+
+def test_foot_calibration_over_can_session_only_disarmed_only() -> None:
+    """RAT_CALIB_FEET_SET (2 segments) through the CAN receive switch: refused without a
+    session (NO_HANDSHAKE, unchanged), taken in it, read back with RAT_CALIB_GET 253 (NaN,
+    a foot without a threshold, travels as itself), refused while armed."""
+    import math
+
+    fw = fresh()
+    none = fl.foot_calibration_hash([math.nan] * 4)
+    th = [0.25, -0.125, 0.5, math.nan]
+    fw.rx(records("RAT_CALIB_FEET_SET", threshold=th))
+    (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
+    assert got["result"] == fl.RESULT_NO_HANDSHAKE and got["foot_calibration_hash"] == none
+    assert fw.foot_calibration_hash == none and fw.counters["no_session"] == 1
+    fw.rx(records("RAT_HELLO", nonce=5, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(records("RAT_CALIB_FEET_SET", threshold=th))
+    (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
+    assert got["result"] == fl.RESULT_ACCEPTED
+    assert got["foot_calibration_hash"] == fw.foot_calibration_hash == fl.foot_calibration_hash(th)
+    assert got["threshold"][:3] == th[:3] and math.isnan(got["threshold"][3])
+    fw.rx(records("RAT_CALIB_GET", servo=253))
+    (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
+    assert got["foot_calibration_hash"] == fl.foot_calibration_hash(th)
+    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    fw.rx(records("RAT_CALIB_FEET_SET", threshold=[1.0] * 4))
+    (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
+    assert fw.state == fl.STATE_ARMED and got["result"] == fl.RESULT_DENIED
+    assert fw.foot_calibration_hash == fl.foot_calibration_hash(th)
