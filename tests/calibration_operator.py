@@ -892,7 +892,8 @@ def feet_row(seed: int, episodes: int, clusters: int, tmp: str, policy: Any) -> 
     with sitl_in_thread(ContactSitl, miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
         upload_ideal_servos(path, seed)
         assert sitl.foot_errors is not None
-        row: dict[str, Any] = {"seed": seed, "offset_max": max(sitl.foot_errors.offset_n)}
+        row: dict[str, Any] = {"seed": seed, "feet_offset": sitl.foot_errors.offset_n,
+                               "offset_max": max(sitl.foot_errors.offset_n)}
         for when in ("without", "with"):
             if when == "with":
                 row["calib"] = feet_in_sitl(sitl, path, f"{tmp}/feet-{seed}.toml")
@@ -922,6 +923,9 @@ def feet_report(rows: list[dict], a: Any) -> str:
         c = np.array([r[key]["clusters"] for r in rows])
         return f"{100 * b.mean():.1f} % ({100 * b.max():.1f}) | {100 * c.mean():.1f} %"
 
+    wrong = sum(max(r["feet_offset"]) > DEFAULT_CONTACT_THRESHOLD for r in rows)
+    worst_with = max(r["walk_with"]["bits"] for r in rows)
+    worse = sum(r["walk_with"]["bits"] > r["walk_without"]["bits"] for r in rows)
     lines = [
         FEET_BEGIN,
         "## Foot contacts without and with the uploaded foot calibration",
@@ -948,15 +952,22 @@ def feet_report(rows: list[dict], a: Any) -> str:
         "Share of (cluster, foot) bits that differ from the truth, mean over the seeds (max) | "
         "share of clusters with any foot wrong:",
         "",
-        "| | standing without | | standing with | | walking without | | walking with | |",
+        "| | standing without: bits | clusters | standing with: bits | clusters | walking "
+        "without: bits | clusters | walking with: bits | clusters |",
         "|---|---|---|---|---|---|---|---|---|",
         f"| all seeds | {cells('stand_without')} | {cells('stand_with')} | "
         f"{cells('walk_without')} | {cells('walk_with')} |",
         "",
-        "The calibrated threshold is higher than the truth's 0.05 N (about 0.3 of a foot's "
-        "standing load in true newtons), so a touch-down or lift-off whose force stays between "
-        "the two within a cluster is the calibrated firmware's remaining disagreement; a foot "
-        "whose offset is above 0.05 N reads \"on the ground\" all the time without it.",
+        f"Standing, every foot carries its load: no bit is wrong either way. Walking without "
+        f"the calibration, the {wrong} seeds with a foot offset above "
+        f"{DEFAULT_CONTACT_THRESHOLD} N are wrong (that foot reads \"on the ground\" all "
+        "through its swing); a negative offset or a low gain only delays a touch-down by a tick "
+        "or two, which the cluster's OR hides. With it every seed is at most "
+        f"{100 * worst_with:.1f} % of the bits; on {worse} seeds that were (nearly) right "
+        "without, it adds up to that: the calibrated threshold is higher than the truth's "
+        "(about 0.3 of a foot's standing load, in true newtons), so a light, brief touch "
+        "between the two within a cluster is the calibrated firmware's remaining "
+        "disagreement.",
         "",
         "Per seed (share of bits wrong, walking without / with; the largest injected offset):",
         "",
