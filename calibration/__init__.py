@@ -13,7 +13,8 @@
 - calibration.limits: the action range a firmware table lets each servo move in (deploy's
   safety filter clamps to it).
 
-The IMU and feet parts stay in the file: the firmware takes no IMU or foot calibration yet
+calibration.upload puts the servo table, the IMU and the feet parts on the firmware
+(RAT_CALIB_SET, RAT_CALIB_IMU_SET, RAT_CALIB_FEET_SET) and checks their hashes
 (docs/calibration.md).
 """
 

@@ -39,7 +39,7 @@ def test_ctest_suite() -> None:
     out = _ctest(build_dir)
     assert "100% tests passed" in out
     for name in ("test_cluster", "test_servo", "test_fw", "test_link", "test_imu_calib",
-                 "test_nolink", "fuzz_rx_short", "fuzz_can_short"):
+                 "test_foot_calib", "test_nolink", "fuzz_rx_short", "fuzz_can_short"):
         assert name in out
 
 
