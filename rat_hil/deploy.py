@@ -557,7 +557,8 @@ class DeploySession:
             except CalibrationMismatch:
                 if not opt.upload_calibration or opt.dry_run:  # a dry run changes nothing
                     raise
-                self.say(f"deploy: uploading the servo calibration of {source}")
+                self.say(f"deploy: uploading the calibration of {source} (servo table, and "
+                         "its IMU and feet parts when it has them)")
                 digest = upload(self.link, cal, source)
                 uploaded = True
         except CalibrationMismatch as exc:

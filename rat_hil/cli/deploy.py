@@ -140,8 +140,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                         "by robot id); refuse unless the firmware holds its servo table "
                         "(default: no file check)")
     p.add_argument("--upload-calibration", action="store_true",
-                   help="with --calibration: upload its servo table if the firmware holds "
-                        "another, before arming (default: off, verify only; never in a dry run)")
+                   help="with --calibration: upload its servo table (and IMU and feet parts) "
+                        "if the firmware holds another, before arming (default: off, verify "
+                        "only; never in a dry run)")
     p.add_argument("--no-tick-telemetry", action="store_true",
                    help="do not ask the firmware for per-tick telemetry (default: on with --log)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
