@@ -80,9 +80,11 @@ def check_tick_hz(tick_hz: float, scene: str = "plane") -> int:
 
 
 #: what mujoco.rollout restores before a tick's substeps (the state mj_step integrates) and
-#: what it sets at each substep (the actuators' set points)
+#: what it sets at each substep: every user input, not only the actuators' set points, since
+#: rollout resets the inputs it is not given (applied forces -- the SITL's test stand --,
+#: mocap poses, active equalities) to the model's defaults
 _ROLLOUT_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-_ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_CTRL)
+_ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_USER)
 
 @dataclass
 class SensorSample:
@@ -222,6 +224,8 @@ class Twin:
         self._roll_state0 = np.zeros((1, n_state))
         self._roll_states = np.zeros((1, n, n_state))
         self._roll_sensors = np.zeros((1, n, m.nsensordata))
+        # the user inputs of every substep: now's, with the substep's set points (ctrl first)
+        self._roll_inputs = np.zeros((1, n, mujoco.mj_stateSize(m, _ROLLOUT_CONTROL)))
         self._mass_applied = (1.0, 0.0)
         self.params = params
         self.set_params(params)
@@ -369,7 +373,11 @@ class Twin:
         # (what the next mj_step would start from), with the set point of every substep;
         # mj_step's sensors are those of the state it started from: one row per substep
         mujoco.mj_getState(m, d, self._roll_state0[0], _ROLLOUT_STATE)
-        self._rollout.rollout([m], [d], self._roll_state0, seq[None],
+        inputs = self._roll_inputs[0]
+        mujoco.mj_getState(m, d, inputs[0], _ROLLOUT_CONTROL)
+        inputs[1:] = inputs[0]
+        inputs[:, : m.nu] = seq
+        self._rollout.rollout([m], [d], self._roll_state0, self._roll_inputs,
                               control_spec=_ROLLOUT_CONTROL, skip_checks=True,
                               nstep=self.n_substeps, initial_warmstart=d.qacc_warmstart[None],
                               state=self._roll_states, sensordata=self._roll_sensors)  # fmt: skip

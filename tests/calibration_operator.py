@@ -419,9 +419,10 @@ def main() -> None:
                         out = f"{tmp}/cal-{seed}.toml"
                         presses, checks = calibrate_in_sitl(sitl, path, out)
                         stops = joint_stops(sitl.twin)
-                        after = policy_episodes(path, a.episodes) if runs else []
                         imu = imu_in_sitl(sitl, path, out)
                         feet = feet_in_sitl(sitl, path, out)
+                        # the whole calibration uploaded: servos (zero, scale, range), IMU, feet
+                        after = policy_episodes(path, a.episodes) if runs else []
                         misjudged = None
                         if seed <= a.check_seeds:  # last: it uploads a misjudged table
                             mis = f"{tmp}/mis-{seed}.toml"
@@ -624,19 +625,24 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         f"## The shipped plane policy in the miscalibrated SITL ({a.episodes} episodes each)",
         "",
         "Episodes seeded 0..N-1 (start pose noise 0.02 rad, as RatEnv's default); the "
-        "reference row is the SITL without injected errors.",
+        "reference row is the SITL without injected errors. *default tables*: the firmware "
+        "as it boots (default servo table, identity IMU calibration, the port's contact bits, "
+        "which on a miscalibrated SITL come from the foot sensors' wrong readings); "
+        "*calibrated*: after `calibrate --only servos` (zero, direction, scale and the jogged "
+        "safe range, which the safety filter then clamps to), `--only imu` and `--only feet`, "
+        "all three uploaded.",
         "",
         "| seed | calibration | mean forward distance (m) | min..max (m) | success |",
         "|---|---|---|---|---|",
         f"| none | (no errors) | {_policy_cells(reference)} |",
     ]
     for seed, before, after in policy_rows:
-        lines.append(f"| {seed} | default table | {_policy_cells(before)} |")
+        lines.append(f"| {seed} | default tables | {_policy_cells(before)} |")
         lines.append(f"| {seed} | calibrated | {_policy_cells(after)} |")
     if policy_rows:
         before = [e for _, b, _ in policy_rows for e in b]
         after = [e for _, _, c in policy_rows for e in c]
-        lines.append(f"| all | default table | {_policy_cells(before)} |")
+        lines.append(f"| all | default tables | {_policy_cells(before)} |")
         lines.append(f"| all | calibrated | {_policy_cells(after)} |")
     return "\n".join(lines) + "\n"
 

@@ -232,7 +232,8 @@ def test_rollout_tick_is_the_mj_step_loop_bit_for_bit(profile):
     """step_tick runs a tick's substeps in one mujoco.rollout call; a twin stepped by the
     plain Python loop of mj_step it replaced (the same set points, sensors read after every
     substep) stays on the identical trajectory, IMU samples included, over a walking-like
-    sequence of random commands with the profile's latency and dead band."""
+    sequence of random commands with the profile's latency and dead band, and with a force
+    applied to the trunk for a while (rollout resets the user inputs it is not given)."""
     from mujoco_twin import ImuSpec
     from mujoco_twin.params import PROFILES
 
@@ -263,10 +264,16 @@ def test_rollout_tick_is_the_mj_step_loop_bit_for_bit(profile):
         return exact
 
     rng = np.random.default_rng(11)
-    for _ in range(60):
+    trunk = fast.model.body("trunk").id
+    for cluster in range(60):
         q = rng.uniform(-1.2, 1.2, 8)
         fast.set_servo_targets(q)
         slow.set_servo_targets(q)
+        # an applied force for a while, as the SITL's test stand holds the trunk: rollout must
+        # keep every user input, not only the set points
+        force = np.array([0.0, 0.0, 2.0, 0.0, 0.01, 0.0]) if 20 <= cluster < 40 else 0.0
+        fast.data.xfrc_applied[trunk] = force
+        slow.data.xfrc_applied[trunk] = force
         for _ in range(5):
             fast.step_tick()
             exact = loop_tick(slow)
@@ -277,4 +284,5 @@ def test_rollout_tick_is_the_mj_step_loop_bit_for_bit(profile):
     assert np.array_equal(fast.data.qpos, slow.data.qpos)
     assert np.array_equal(fast.data.qvel, slow.data.qvel)
     assert np.array_equal(fast.data.qacc_warmstart, slow.data.qacc_warmstart)
+    assert np.array_equal(fast.data.xfrc_applied, slow.data.xfrc_applied)
     assert np.abs(fast.data.qpos - start).max() > 0.3  # the legs moved: not a still robot
