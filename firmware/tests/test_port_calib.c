@@ -1,8 +1,9 @@
 /* test_port_calib.c - the Cortex-M port's flash calibration record (ports/cortex-m/
    ratfw_port_calib.c), built for the host: a non-default calibration round-trips through an
-   emulated flash page into a fresh ratfw_t; flipped bits, truncation, torn writes, unknown
-   versions and values the core refuses are rejected and leave the default table; the store
-   trigger waits for the calibration to settle and never fires unless DISARMED. */
+   emulated flash page into a fresh ratfw_t (all three tables: servo, IMU, feet); a version 1
+   record (no feet) still loads, feet at their default; flipped bits, truncation, torn writes,
+   unknown versions and values the core refuses are rejected and leave the default tables; the
+   store trigger waits for the calibration to settle and never fires unless DISARMED. */
 #include <math.h>
 
 #include "ratfw/ratfw.h"
@@ -13,7 +14,9 @@
 
 static ratfw_t src, dst; /* tests only: big structs off the stack */
 static uint8_t page[PAGE_LEN];
-static uint32_t default_hash[2];
+static uint32_t default_hash[3];
+/* non-default thresholds, one foot without (NaN: the port's bit) */
+static const float k_feet[RATFW_N_FEET] = {12.5f, NAN, -3.25f, 40.0f};
 
 static void erase(void)
 {
@@ -28,7 +31,8 @@ static void fresh(ratfw_t *fw)
 static int is_default(const ratfw_t *fw)
 {
     return ratfw_calibration_hash(fw) == default_hash[0] &&
-           ratfw_imu_calibration_hash(fw) == default_hash[1];
+           ratfw_imu_calibration_hash(fw) == default_hash[1] &&
+           ratfw_foot_calibration_hash(fw) == default_hash[2];
 }
 
 /* A calibration unlike the default in every field, accepted by the core. */
@@ -58,6 +62,7 @@ static void calibrate(ratfw_t *fw)
     v.mounting[2] = 0.0f;
     v.mounting[3] = 0.0f;
     CHECK_EQ_INT(ratfw_set_imu_calibration(fw, &v), RATFW_RESULT_ACCEPTED);
+    CHECK_EQ_INT(ratfw_set_foot_calibration(fw, k_feet), RATFW_RESULT_ACCEPTED);
 }
 
 static size_t record(uint8_t *rec)
@@ -114,6 +119,13 @@ static void test_round_trip(void)
     CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_LOADED); /* the erased rest is ignored */
     CHECK_EQ_INT(ratfw_calibration_hash(&dst), ratfw_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), ratfw_foot_calibration_hash(&src));
+    for (i = 0; i < (int)RATFW_N_FEET; ++i) { /* the NaN foot stays "none", the rest exact */
+        CHECK_EQ_INT(isnan(ratfw_foot_calibration(&dst)[i]), isnan(k_feet[i]));
+        if (!isnan(k_feet[i])) {
+            CHECK_FEQ(ratfw_foot_calibration(&dst)[i], k_feet[i]);
+        }
+    }
     for (s = 0u; s < RATFW_N_SERVOS; ++s) {
         const ratfw_servo_cal_t *a = ratfw_calibration(&src, s), *b = ratfw_calibration(&dst, s);
         CHECK_FEQ(a->centre_us, b->centre_us);
@@ -127,10 +139,67 @@ static void test_round_trip(void)
     /* the layout of the header comment: little-endian magic and version, and the sections
        are exactly the bytes the core's hashes cover */
     CHECK(rec[0] == 'R' && rec[1] == 'A' && rec[2] == 'T' && rec[3] == 'C');
-    CHECK_EQ_INT(rec[4] | (rec[5] << 8), RATFW_PORT_CALIB_VERSION);
+    CHECK_EQ_INT(rec[4] | (rec[5] << 8), 2);
+    CHECK_EQ_INT(rec[6] | (rec[7] << 8), 236);
+    CHECK_EQ_INT(n, 248);
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 8, 168u), ratfw_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 176, 52u),
                  ratfw_imu_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 228, 16u),
+                 ratfw_foot_calibration_hash(&src));
+    CHECK(rec[232] == 0x00u && rec[233] == 0x00u && rec[234] == 0xC0u && rec[235] == 0x7Fu);
+}
+
+/* A record the version 1 firmware wrote (its layout: no foot section, the CRC at 228). */
+static size_t v1_record(uint8_t *rec)
+{
+    size_t n = record(rec);
+    CHECK_EQ_INT(n, 248);
+    rec[4] = 1u;
+    rec[5] = 0u;
+    rec[6] = 220u;
+    rec[7] = 0u;
+    reseal(rec);
+    return 232u;
+}
+
+static void test_version_1_record(void)
+{
+    uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
+    size_t n = v1_record(rec), k;
+    int short_ok = 0;
+    erase();
+    memcpy(page, rec, n);
+    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+    CHECK_EQ_INT(ratfw_calibration_hash(&dst), ratfw_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), default_hash[2]); /* feet: the default */
+    CHECK(ratfw_foot_calibration_hash(&src) != default_hash[2]);
+    CHECK_EQ_INT(load(n), RATFW_PORT_CALIB_LOADED); /* exactly its 232 bytes */
+    /* over a firmware with thresholds: the record applies whole, the feet to the default */
+    fresh(&dst);
+    calibrate(&dst);
+    CHECK_EQ_INT(ratfw_port_calib_unpack(&dst, page, PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+    CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), default_hash[2]);
+    CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
+    /* a short version 1 record is still refused */
+    for (k = 0u; k < n; ++k) {
+        short_ok += load(k) == RATFW_PORT_CALIB_LOADED;
+    }
+    CHECK_EQ_INT(short_ok, 0);
+    /* the store trigger sees a loaded version 1 record as stored: no rewrite until a change */
+    {
+        ratfw_port_calib_store_t st;
+        uint8_t out[RATFW_PORT_CALIB_MAX_LEN];
+        uint32_t i;
+        size_t m = 0u;
+        CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+        ratfw_port_calib_store_init(&st, &dst);
+        for (i = 0u; i < 5u * RATFW_PORT_CALIB_SETTLE_FRAMES && m == 0u; ++i) {
+            m = ratfw_port_calib_poll(&st, &dst, out, sizeof out);
+        }
+        CHECK_EQ_INT(m, 0);
+    }
 }
 
 static void test_flipped_bits(void)
@@ -187,7 +256,7 @@ static void test_unknown_version(void)
 {
     uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
     size_t n = record(rec);
-    uint16_t versions[3] = {0u, 2u, 0xFFFFu};
+    uint16_t versions[3] = {0u, 3u, 0xFFFFu};
     int i;
     for (i = 0; i < 3; ++i) {
         erase();
@@ -197,12 +266,22 @@ static void test_unknown_version(void)
         reseal(page);
         CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
     }
-    /* version 1 with a longer payload (a table appended without bumping the version) */
+    /* each known version with the other's length (a table appended without bumping the
+       version, or a version 2 missing its feet), and version 2 with a longer payload */
     erase();
     memcpy(page, rec, n);
-    page[6] = (uint8_t)(RATFW_PORT_CALIB_PAYLOAD_V1 + 16u);
-    page[7] = (uint8_t)((RATFW_PORT_CALIB_PAYLOAD_V1 + 16u) >> 8);
-    reseal(page);
+    page[4] = 1u;
+    reseal(page); /* version 1, length 236 */
+    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
+    erase();
+    memcpy(page, rec, n);
+    page[6] = (uint8_t)RATFW_PORT_CALIB_PAYLOAD_V1;
+    reseal(page); /* version 2, length 220 */
+    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
+    erase();
+    memcpy(page, rec, n);
+    page[6] = (uint8_t)(RATFW_PORT_CALIB_PAYLOAD_V2 + 4u);
+    reseal(page); /* version 2, length 240 */
     CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
 }
 
@@ -222,6 +301,9 @@ static void test_refused_values(void)
     size_t n = record(rec);
     const size_t servo5 = RATFW_PORT_CALIB_HEADER_LEN + 5u * RATFW_PORT_CALIB_SERVO_LEN;
     const size_t imu = RATFW_PORT_CALIB_HEADER_LEN + RATFW_N_SERVOS * RATFW_PORT_CALIB_SERVO_LEN;
+    const size_t feet = imu + RATFW_PORT_CALIB_IMU_LEN;
+    const float bad_feet[3] = {2.0f * RATFW_FOOT_THRESHOLD_MAX, -INFINITY, INFINITY};
+    int i;
     /* servo 5's direction 0: servos 0-4 (valid) must not stay applied either */
     erase();
     memcpy(page, rec, n);
@@ -244,6 +326,14 @@ static void test_refused_values(void)
     put_f32(page + imu + 24u, 10.0f);
     reseal(page);
     CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
+    /* a foot threshold the core refuses (out of range, infinite), at the last foot: the
+       servo and IMU parts before it must not stay applied (load checks is_default) */
+    for (i = 0; i < 3; ++i) {
+        memcpy(page, rec, n);
+        put_f32(page + feet + 12u, bad_feet[i]);
+        reseal(page);
+        CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
+    }
     /* a refused record over a calibrated firmware: back to the default table, not half-way */
     fresh(&dst);
     calibrate(&dst);
@@ -307,6 +397,16 @@ static void test_store_trigger(void)
     CHECK_EQ_INT(ratfw_command(&src, RATFW_CMD_DISARM), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), settle);
     ratfw_port_calib_stored(&st);
+    /* the foot thresholds alone are a change too */
+    {
+        float th[RATFW_N_FEET];
+        memcpy(th, k_feet, sizeof th);
+        th[1] = 0.75f;
+        CHECK_EQ_INT(ratfw_set_foot_calibration(&src, th), RATFW_RESULT_ACCEPTED);
+        CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), settle + 1u);
+        ratfw_port_calib_stored(&st);
+        CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), 0);
+    }
     /* back to the default table is a change too (the flash must not keep the old one) */
     fresh(&dst);
     ratfw_port_calib_store_init(&st, &src);
@@ -318,8 +418,10 @@ int main(void)
     fresh(&dst);
     default_hash[0] = ratfw_calibration_hash(&dst);
     default_hash[1] = ratfw_imu_calibration_hash(&dst);
+    default_hash[2] = ratfw_foot_calibration_hash(&dst);
     RUN(test_crc32);
     RUN(test_round_trip);
+    RUN(test_version_1_record);
     RUN(test_flipped_bits);
     RUN(test_truncated_and_torn);
     RUN(test_unknown_version);

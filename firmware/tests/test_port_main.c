@@ -2,7 +2,8 @@
    RATFW_PORT_NO_MAIN) on the host, with this file as the board: its UART is the test (bytes
    into ratfw_port_uart_rx_isr, out of ratfw_port_uart_tx_isr), its 60 Hz timer a call of
    ratfw_port_timer_isr, its flash a RAM page. A calibration uploaded over the link is written
-   once it settled, only while DISARMED, and is back after a reboot; a corrupt page at boot
+   once it settled, only while DISARMED, and is back after a reboot (the foot thresholds
+   alone are an upload too); a corrupt page at boot
    leaves the default table and says so in ratfw_port_stats. */
 #include "ratfw_port.h"
 #include "ratfw_port_calib.h"
@@ -168,7 +169,7 @@ static void command(uint8_t cmd)
     frame();
 }
 
-static uint32_t default_hash;
+static uint32_t default_hash, default_feet_hash;
 
 static void test_boot_empty(void)
 {
@@ -237,6 +238,46 @@ static void test_failed_write_is_retried(void)
     CHECK_EQ_INT(ratfw_port_stats()->calib_stored, 1);
 }
 
+static void test_feet_alone_are_stored(void)
+{
+    const float th[RATFW_N_FEET] = {0.5f, NAN, 2.25f, 7.0f};
+    ratfw_t *fw = ratfw_port_firmware();
+    uint32_t servo, imu, feet;
+    int stores = flash.stores;
+    hello();
+    frames(5u * RATFW_PORT_CALIB_SETTLE_FRAMES, 0);
+    CHECK_EQ_INT(flash.stores, stores); /* the previous test's table is already stored */
+    servo = ratfw_calibration_hash(fw);
+    imu = ratfw_imu_calibration_hash(fw);
+    CHECK(servo != default_hash); /* so the record must carry it along with the feet */
+    host_clear(&host);
+    mavlink_msg_rat_calib_feet_set_pack_status(HOST_IDS(&host), th);
+    host_finish(&host, NULL);
+    send_frame();
+    frame();
+    CHECK_EQ_INT(host_count(&host, MAVLINK_MSG_ID_RAT_CALIB_FEET), 1);
+    CHECK_EQ_INT(mavlink_msg_rat_calib_feet_get_result(host_last(&host,
+                                                                 MAVLINK_MSG_ID_RAT_CALIB_FEET)),
+                 RATFW_RESULT_ACCEPTED);
+    feet = ratfw_foot_calibration_hash(fw);
+    CHECK(feet != default_feet_hash);
+    CHECK_EQ_INT(ratfw_calibration_hash(fw), servo);
+    frames(RATFW_PORT_CALIB_SETTLE_FRAMES, 0);
+    CHECK_EQ_INT(flash.stores, stores + 1);
+    CHECK_EQ_INT(flash.armed_at_store, RATFW_STATE_DISARMED);
+    /* reboot: all three tables back, the NaN foot still without a threshold */
+    ratfw_port_init();
+    fw = ratfw_port_firmware();
+    CHECK_EQ_INT(ratfw_port_stats()->calib_load, RATFW_PORT_CALIB_LOADED);
+    CHECK_EQ_INT(ratfw_foot_calibration_hash(fw), feet);
+    CHECK_EQ_INT(ratfw_calibration_hash(fw), servo);
+    CHECK_EQ_INT(ratfw_imu_calibration_hash(fw), imu);
+    CHECK(isnan(ratfw_foot_calibration(fw)[1]));
+    CHECK_FEQ(ratfw_foot_calibration(fw)[2], 2.25f);
+    frames(5u * RATFW_PORT_CALIB_SETTLE_FRAMES, 0);
+    CHECK_EQ_INT(flash.stores, stores + 1);
+}
+
 static void test_corrupt_page_at_boot(void)
 {
     int stores = flash.stores;
@@ -244,6 +285,7 @@ static void test_corrupt_page_at_boot(void)
     ratfw_port_init();
     CHECK_EQ_INT(ratfw_port_stats()->calib_load, RATFW_PORT_CALIB_BAD_CRC);
     CHECK_EQ_INT(ratfw_calibration_hash(ratfw_port_firmware()), default_hash);
+    CHECK_EQ_INT(ratfw_foot_calibration_hash(ratfw_port_firmware()), default_feet_hash);
     frames(5u * RATFW_PORT_CALIB_SETTLE_FRAMES, 0);
     CHECK_EQ_INT(flash.stores, stores); /* the default table: nothing new to write */
     memset(flash.page, 0xFF, sizeof flash.page); /* an erased page */
@@ -260,10 +302,12 @@ int main(void)
     ratfw_port_init();
     fw = ratfw_port_firmware();
     default_hash = ratfw_calibration_hash(fw);
+    default_feet_hash = ratfw_foot_calibration_hash(fw);
     RUN(test_boot_empty);
     RUN(test_upload_is_stored_once_settled);
     RUN(test_never_while_armed);
     RUN(test_failed_write_is_retried);
+    RUN(test_feet_alone_are_stored);
     RUN(test_corrupt_page_at_boot);
     TEST_MAIN_END();
 }

@@ -4,10 +4,12 @@
  */
 #include "ratfw_port_calib.h"
 
+#include <math.h>
 #include <string.h>
 
 #define OFF_VERSION 4u
 #define OFF_LENGTH 6u
+#define NAN_BITS 0x7FC00000u /* the one NaN ratfw_foot_cal_hash covers */
 
 uint32_t ratfw_port_crc32(const uint8_t *p, size_t n)
 {
@@ -67,8 +69,9 @@ static float get_f32(const uint8_t *p)
 
 size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
 {
-    const size_t body = RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V1;
+    const size_t body = RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V2;
     const ratfw_imu_cal_values_t *imu = ratfw_imu_calibration(fw);
+    const float *feet = ratfw_foot_calibration(fw);
     uint8_t *p = rec;
     uint8_t s;
     int i;
@@ -77,7 +80,7 @@ size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
     }
     p = put_u32(p, RATFW_PORT_CALIB_MAGIC);
     p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_VERSION);
-    p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V1);
+    p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V2);
     for (s = 0u; s < RATFW_N_SERVOS; ++s) {
         const ratfw_servo_cal_t *c = ratfw_calibration(fw, s);
         p = put_f32(p, c->centre_us);
@@ -99,6 +102,9 @@ size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
     }
     for (i = 0; i < 4; ++i) {
         p = put_f32(p, imu->mounting[i]);
+    }
+    for (i = 0; i < (int)RATFW_N_FEET; ++i) {
+        p = isnan(feet[i]) ? put_u32(p, NAN_BITS) : put_f32(p, feet[i]);
     }
     (void)put_u32(p, ratfw_port_crc32(rec, body));
     return body + 4u;
@@ -126,12 +132,25 @@ static int check(const uint8_t *rec, size_t n)
         return (int)RATFW_PORT_CALIB_BAD_CRC;
     }
     /* intact: now a version (and its length) this firmware knows */
-    if (get_u16(rec + OFF_VERSION) != RATFW_PORT_CALIB_VERSION ||
-        len != RATFW_PORT_CALIB_PAYLOAD_V1) {
-        return (int)RATFW_PORT_CALIB_BAD_VERSION;
+    switch (get_u16(rec + OFF_VERSION)) {
+    case 1u:
+        if (len == RATFW_PORT_CALIB_PAYLOAD_V1) {
+            return (int)RATFW_PORT_CALIB_LOADED;
+        }
+        break;
+    case 2u:
+        if (len == RATFW_PORT_CALIB_PAYLOAD_V2) {
+            return (int)RATFW_PORT_CALIB_LOADED;
+        }
+        break;
+    default:
+        break;
     }
+    return (int)RATFW_PORT_CALIB_BAD_VERSION;
     return (int)RATFW_PORT_CALIB_LOADED;
 }
+
+static const float no_feet[RATFW_N_FEET] = {NAN, NAN, NAN, NAN}; /* the default */
 
 static void set_defaults(ratfw_t *fw)
 {
@@ -144,14 +163,18 @@ static void set_defaults(ratfw_t *fw)
     }
     ratfw_imu_cal_values_default(&v);
     (void)ratfw_set_imu_calibration(fw, &v);
+    (void)ratfw_set_foot_calibration(fw, no_feet);
 }
 
 int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
 {
     ratfw_servo_cal_t cal[RATFW_N_SERVOS];
     ratfw_imu_cal_values_t imu;
+    float feet[RATFW_N_FEET];
     const uint8_t *p = rec + RATFW_PORT_CALIB_HEADER_LEN;
     int r = check(rec, n);
+    int v2 = r == (int)RATFW_PORT_CALIB_LOADED &&
+             get_u16(rec + OFF_LENGTH) == RATFW_PORT_CALIB_PAYLOAD_V2;
     int ok = 1;
     uint8_t s;
     int i;
@@ -179,11 +202,18 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
         imu.mounting[i] = get_f32(p + 36 + 4 * i);
     }
     ok = ok && ratfw_imu_cal_valid(&imu);
+    p += RATFW_PORT_CALIB_IMU_LEN;
+    /* version 1 has no foot section (check made the length say which): the default */
+    for (i = 0; i < (int)RATFW_N_FEET; ++i) {
+        feet[i] = v2 ? get_f32(p + 4 * i) : no_feet[i];
+    }
+    ok = ok && ratfw_foot_cal_valid(feet);
     /* checked whole first, so that a refused servo 5 does not leave servos 0-4 applied */
     for (s = 0u; ok && s < RATFW_N_SERVOS; ++s) {
         ok = ratfw_set_calibration(fw, s, &cal[s]) == (int)RATFW_RESULT_ACCEPTED;
     }
     ok = ok && ratfw_set_imu_calibration(fw, &imu) == (int)RATFW_RESULT_ACCEPTED;
+    ok = ok && ratfw_set_foot_calibration(fw, feet) == (int)RATFW_RESULT_ACCEPTED;
     if (!ok) {
         set_defaults(fw);
         return (int)RATFW_PORT_CALIB_REFUSED;
@@ -191,26 +221,33 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     return (int)RATFW_PORT_CALIB_LOADED;
 }
 
+/* The hashes the record covers: servo table, IMU, feet (ratfw_port_calib_store_t). */
+static void hashes(const ratfw_t *fw, uint32_t h[3])
+{
+    h[0] = ratfw_calibration_hash(fw);
+    h[1] = ratfw_imu_calibration_hash(fw);
+    h[2] = ratfw_foot_calibration_hash(fw);
+}
+
 void ratfw_port_calib_store_init(ratfw_port_calib_store_t *st, const ratfw_t *fw)
 {
-    st->stored[0] = st->seen[0] = ratfw_calibration_hash(fw);
-    st->stored[1] = st->seen[1] = ratfw_imu_calibration_hash(fw);
+    hashes(fw, st->stored);
+    memcpy(st->seen, st->stored, sizeof st->seen);
     st->settled = 0u;
 }
 
 size_t ratfw_port_calib_poll(ratfw_port_calib_store_t *st, const ratfw_t *fw, uint8_t *rec,
                              size_t cap)
 {
-    uint32_t h0 = ratfw_calibration_hash(fw);
-    uint32_t h1 = ratfw_imu_calibration_hash(fw);
-    if (h0 != st->seen[0] || h1 != st->seen[1] ||
+    uint32_t h[3];
+    hashes(fw, h);
+    if (memcmp(h, st->seen, sizeof h) != 0 ||
         ratfw_state(fw) != (uint8_t)RATFW_STATE_DISARMED) {
-        st->seen[0] = h0; /* changing, or armed: start the settle period again */
-        st->seen[1] = h1;
+        memcpy(st->seen, h, sizeof h); /* changing, or armed: start the settle period again */
         st->settled = 0u;
         return 0u;
     }
-    if (h0 == st->stored[0] && h1 == st->stored[1]) {
+    if (memcmp(h, st->stored, sizeof h) == 0) {
         return 0u;
     }
     if (++st->settled < RATFW_PORT_CALIB_SETTLE_FRAMES) {
@@ -222,6 +259,5 @@ size_t ratfw_port_calib_poll(ratfw_port_calib_store_t *st, const ratfw_t *fw, ui
 
 void ratfw_port_calib_stored(ratfw_port_calib_store_t *st)
 {
-    st->stored[0] = st->seen[0];
-    st->stored[1] = st->seen[1];
+    memcpy(st->stored, st->seen, sizeof st->stored);
 }

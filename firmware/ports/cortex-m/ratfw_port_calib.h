@@ -15,17 +15,22 @@
  *              us_per_rad, min_rad, max_rad (float32), min_us, max_us (uint16), direction (int8)
  *   176    52  IMU calibration, 13 float32: gyro_bias[3], acc_offset[3], acc_scale[3],
  *              mounting[4] (the bytes ratfw_imu_cal_hash covers)
- *   228     4  CRC-32 (IEEE 802.3, the zlib one) of bytes 0 .. 8 + length - 1
+ *   228    16  foot thresholds, 4 float32 FL, FR, RL, RR; "none" as the NaN 0x7FC00000 (the
+ *              bytes ratfw_foot_cal_hash covers). Version 2 only.
+ *   244     4  CRC-32 (IEEE 802.3, the zlib one) of bytes 0 .. 8 + length - 1
  *
+ * Versions: 1 (length 220, no foot section: the CRC at 228, 232 bytes) and 2 (length 236,
+ * 248 bytes). Written: version 2. A version 1 record (the previous firmware's) loads with the
+ * feet at their default (all NaN), so a firmware update keeps the servo and IMU calibration.
+
  * A torn write or a foreign page fails the magic, length or CRC check; a record from a newer
  * firmware (a version this one does not know) is refused whole.
  *
- * Adding a table (e.g. the foot thresholds): append its section after the IMU section, bump
- * RATFW_PORT_CALIB_VERSION to 2 and RATFW_PORT_CALIB_MAX_LEN by its size, and let
- * ratfw_port_calib_unpack accept both lengths: a version 1 record (written by the previous
- * firmware) keeps the new table at its default, so a firmware update does not lose the servo
- * and IMU calibration. The sections never move, so version 1 offsets stay valid. The store
- * trigger (ratfw_port_calib_poll) then compares the new table's hash too.
+ * Adding a table: append its section after the last one, bump RATFW_PORT_CALIB_VERSION and
+ * RATFW_PORT_CALIB_MAX_LEN by its size, and let ratfw_port_calib_unpack accept the older
+ * (version, length) pairs too, with the new table at its default. The sections never move, so
+ * older offsets stay valid. The store trigger (ratfw_port_calib_poll) then compares the new
+ * table's hash too.
  */
 #ifndef RATFW_PORT_CALIB_H
 #define RATFW_PORT_CALIB_H
@@ -36,17 +41,20 @@
 #include "ratfw/ratfw.h"
 
 #define RATFW_PORT_CALIB_MAGIC 0x43544152u
-#define RATFW_PORT_CALIB_VERSION 1u
+#define RATFW_PORT_CALIB_VERSION 2u /**< written; 1 is still read */
 #define RATFW_PORT_CALIB_HEADER_LEN 8u
 #define RATFW_PORT_CALIB_SERVO_LEN 21u /**< bytes per servo */
 #define RATFW_PORT_CALIB_IMU_LEN 52u
+#define RATFW_PORT_CALIB_FEET_LEN (RATFW_N_FEET * 4u)
 #define RATFW_PORT_CALIB_PAYLOAD_V1 (RATFW_N_SERVOS * RATFW_PORT_CALIB_SERVO_LEN + \
                                      RATFW_PORT_CALIB_IMU_LEN)
+#define RATFW_PORT_CALIB_PAYLOAD_V2 (RATFW_PORT_CALIB_PAYLOAD_V1 + RATFW_PORT_CALIB_FEET_LEN)
 /** The largest record this firmware writes or reads: the flash area a board reserves. */
-#define RATFW_PORT_CALIB_MAX_LEN (RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V1 + 4u)
+#define RATFW_PORT_CALIB_MAX_LEN (RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V2 + 4u)
 
 /** Frames the calibration must stay unchanged (and the firmware DISARMED) before it is
- *  stored: an upload is 8 RAT_CALIB_SET and a RAT_CALIB_IMU_SET, one flash erase for all. */
+ *  stored: an upload is 8 RAT_CALIB_SET, a RAT_CALIB_IMU_SET and a RAT_CALIB_FEET_SET, one
+ *  flash erase for all. */
 #ifndef RATFW_PORT_CALIB_SETTLE_FRAMES
 #define RATFW_PORT_CALIB_SETTLE_FRAMES 30u
 #endif
@@ -73,8 +81,8 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n);
 
 /** When to store: the hashes last stored (or loaded) and the settle count. Caller-owned. */
 typedef struct ratfw_port_calib_store {
-    uint32_t stored[2]; /**< servo table and IMU hashes in flash (at boot: what was loaded) */
-    uint32_t seen[2];   /**< the hashes at the previous poll */
+    uint32_t stored[3]; /**< servo, IMU and foot hashes in flash (at boot: what was loaded) */
+    uint32_t seen[3];   /**< the hashes at the previous poll */
     uint32_t settled;   /**< polls the hashes stayed at seen[] while DISARMED */
 } ratfw_port_calib_store_t;
 
