@@ -203,11 +203,11 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     }
     ok = ok && ratfw_imu_cal_valid(&imu);
     p += RATFW_PORT_CALIB_IMU_LEN;
-    /* version 1 has no foot section (check made the length say which): the default */
+    /* version 1 has no foot section (check made the length say which): the default. Not
+       checked ahead: the core refuses a bad threshold and set_defaults undoes the rest. */
     for (i = 0; i < (int)RATFW_N_FEET; ++i) {
         feet[i] = v2 ? get_f32(p + 4 * i) : no_feet[i];
     }
-    ok = ok && ratfw_foot_cal_valid(feet);
     /* checked whole first, so that a refused servo 5 does not leave servos 0-4 applied */
     for (s = 0u; ok && s < RATFW_N_SERVOS; ++s) {
         ok = ratfw_set_calibration(fw, s, &cal[s]) == (int)RATFW_RESULT_ACCEPTED;
