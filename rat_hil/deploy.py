@@ -541,7 +541,7 @@ class DeploySession:
             calibration_path,
             load_for_robot,
         )
-        from calibration.upload import upload, verify
+        from calibration.upload import takes_feet, takes_imu, upload, verify
 
         robot_id = int(self.link.info.robot_id, 16)
         try:
@@ -567,10 +567,23 @@ class DeploySession:
         except CalibrationError as exc:
             raise DeployError(EXIT_USAGE, f"refused before arming: {exc}",
                               "bad calibration") from exc  # fmt: skip
-        self.report.calibration = {"file": source, "hash": digest, "uploaded": uploaded}
-        self.report.robot = dataclasses.asdict(self.link.info)  # the hash after an upload
-        self.say(f"deploy: calibration {digest} of {source} "
-                 f"{'uploaded' if uploaded else 'matches the firmware'}")  # fmt: skip
+        # what the firmware reports for each table (None: it takes no such table); "hash" is
+        # the servo table's, as before
+        link = self.link
+        hashes = {
+            "servo_hash": str(link.info.calibration_hash),
+            "imu_hash": (f"{int(link.imu_calibration().imu_calibration_hash):08x}"
+                         if takes_imu(link) else None),
+            "feet_hash": (f"{int(link.foot_calibration().foot_calibration_hash):08x}"
+                          if takes_feet(link) else None),
+        }  # fmt: skip
+        self.report.calibration = {"file": source, "hash": digest, "uploaded": uploaded,
+                                   **hashes}  # fmt: skip
+        self.report.robot = dataclasses.asdict(link.info)  # the hash after an upload
+        self.say(f"deploy: calibration of {source} "
+                 f"{'uploaded' if uploaded else 'matches the firmware'} (servo "
+                 f"{hashes['servo_hash']}, imu {hashes['imu_hash'] or '-'}, feet "
+                 f"{hashes['feet_hash'] or '-'})")  # fmt: skip
 
     def _on_firmware_text(self, text: str) -> None:
         self._event("firmware_text", text)

@@ -201,7 +201,8 @@ class DeployReport:
     warnings: list[str] = field(default_factory=list)
     #: the safety filter's per-servo limits (normalised): --servo-limit and the calibration's
     servo_limits: dict[str, list[float]] = field(default_factory=dict)
-    #: {"file", "hash", "uploaded"} when a calibration file was checked (--calibration)
+    #: {"file", "hash", "uploaded", "servo_hash", "imu_hash", "feet_hash"} when a calibration
+    #: file was checked (--calibration); the *_hash are the firmware's (None: no such table)
     calibration: dict[str, Any] = field(default_factory=dict)
     #: the on-board policy's run (rat_hil.pilot.OnboardPilot): ids, shadow check, flags
     onboard: dict[str, Any] = field(default_factory=dict)

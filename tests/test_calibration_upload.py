@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.file import Calibration, CalibrationMismatch, ServoCalibration
-from calibration.upload import upload, verify
+from calibration.file import Calibration, CalibrationMismatch, ImuCalibration, ServoCalibration
+from calibration.upload import imu_hash, upload, verify
 from rat_hil.cli.main import main as cli_main
 from rat_hil.link.errors import FirmwareRefused
-from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, foot_calibration_hash
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sitl import SitlProcess
 
@@ -115,10 +115,15 @@ def test_deploy_refuses_a_mismatch_before_arming_then_uploads_on_request(
     rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path),
                         "--upload-calibration", "--lockstep", "--clusters", "3")  # fmt: skip
     assert rc == 0, report
-    assert report["calibration"] == {"file": str(path), "hash": want, "uploaded": True}
+    # the file has no [imu] or [feet]: the firmware reports its defaults for those
+    imu = f"{imu_hash(ImuCalibration()):08x}"
+    feet = f"{foot_calibration_hash([float('nan')] * 4):08x}"
+    assert report["calibration"] == {"file": str(path), "hash": want, "uploaded": True,
+                                     "servo_hash": want, "imu_hash": imu, "feet_hash": feet}
     assert report["robot"]["calibration_hash"] == want
     rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run")
     assert rc == 0 and report["calibration"]["uploaded"] is False, report
+    assert report["calibration"]["servo_hash"] == want, report
 
 
 def test_deploy_finds_the_robots_own_file_by_robot_id(

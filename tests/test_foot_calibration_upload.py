@@ -108,6 +108,8 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
                    "3"])  # fmt: skip
     report = json.loads(capsys.readouterr()[0])
     assert rc == 0 and report["calibration"]["uploaded"] is True, report
+    assert report["calibration"]["feet_hash"] == f"{feet_hash(other):08x}", report
+    assert report["calibration"]["feet_hash"] != f"{NONE_HASH:08x}"
     with LinkRobot(sitl.path) as robot:
         assert robot.foot_calibration().foot_calibration_hash == feet_hash(other)
 

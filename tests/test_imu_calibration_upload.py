@@ -106,6 +106,10 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
                    "3"])  # fmt: skip
     report = json.loads(capsys.readouterr()[0])
     assert rc == 0 and report["calibration"]["uploaded"] is True, report
+    uploaded = imu_hash(ImuCalibration(gyro_bias=(0.01, 0.0, 0.0)))
+    assert uploaded != IDENTITY_HASH
+    assert report["calibration"]["imu_hash"] == f"{uploaded:08x}", report
+    assert report["calibration"]["servo_hash"] == report["calibration"]["hash"], report
     with LinkRobot(sitl.path) as robot:
         assert robot.imu_calibration().imu_calibration_hash == imu_hash(
             ImuCalibration(gyro_bias=(0.01, 0.0, 0.0)))
