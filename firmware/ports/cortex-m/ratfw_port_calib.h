@@ -17,12 +17,13 @@
  *              mounting[4] (the bytes ratfw_imu_cal_hash covers)
  *   228    16  foot thresholds, 4 float32 FL, FR, RL, RR; "none" as the NaN 0x7FC00000 (the
  *              bytes ratfw_foot_cal_hash covers). Version 2 only.
- *   244     4  CRC-32 (IEEE 802.3, the zlib one) of bytes 0 .. 8 + length - 1
+ *   244     4  CRC-32 (IEEE 802.3, the zlib one) of bytes 0 .. 8 + length - 1 (version 1: at 228)
  *
  * Versions: 1 (length 220, no foot section: the CRC at 228, 232 bytes) and 2 (length 236,
  * 248 bytes). Written: version 2. A version 1 record (the previous firmware's) loads with the
  * feet at their default (all NaN), so a firmware update keeps the servo and IMU calibration.
-
+ * Applied all or nothing: a value the core refuses in any table leaves all three at default.
+ *
  * A torn write or a foreign page fails the magic, length or CRC check; a record from a newer
  * firmware (a version this one does not know) is refused whole.
  *
