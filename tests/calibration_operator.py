@@ -536,7 +536,8 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         f"| tilt check, good zeros flagged (> {CHECK:.2f} rad) | | {flagged}/{chk.size} | "
         "none |",
         *[f"| tilt check, hips misjudged by {m:.2f} rad (seeds 1..{a.check_seeds}): "
-          f"flagged; estimate - true, max abs (rad) | | {mis_row(m)} | all |"
+          f"flagged; estimate - true, max abs (rad) | | {mis_row(m)} | "
+          f"{'about half: at the threshold' if abs(m - CHECK) < 1e-9 else 'all'} |"
           for m in sorted({abs(v) for v in MISJUDGE.values()})],
         f"| gyro bias, max abs (rad/s; `--only imu`) | {gyro_bias.max():.4f} | "
         f"{gyro_err.max():.5f} | <= 0.005 |",
