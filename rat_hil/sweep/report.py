@@ -193,7 +193,12 @@ def plot(summaries: list[dict[str, Any]], path: Path) -> None:
         for ax in axes[row]:
             ax.set_xlabel("simulated time (s)")
             ax.grid(alpha=0.3)
-    fig.suptitle(f"mean over seeds, {100 * CONFIDENCE:.0f} % t-interval band; equal tick budget")
+    budgets = {s["method"]: s["budget_ticks"] for s in summaries}
+    most = max(budgets.values())
+    budget = ("equal tick budget" if len(set(budgets.values())) == 1 else
+              "tick budget " + ", ".join(f"{m} {b:,}" for m, b in budgets.items() if b != most)
+              + f", the others {most:,}")  # fmt: skip
+    fig.suptitle(f"mean over seeds, {100 * CONFIDENCE:.0f} % t-interval band; {budget}")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
