@@ -77,7 +77,9 @@ def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tu
     twin = env.robot.twin
     model, data = twin.model, twin.data
     kind = mujoco.mjtState.mjSTATE_INTEGRATION
-    ticks_ctrl: list[np.ndarray] = []  # (substeps, nu) set points of every tick
+    # every tick's (substeps, user inputs) rows as the twin gave them to rollout: set points
+    # first (mjSTATE_USER order), then the applied forces, mocap and equalities (here unused)
+    ticks_ctrl: list[np.ndarray] = []
     starts: list[tuple[int, np.ndarray]] = []  # (first tick, state) of every episode
 
     real_rollout = twin._rollout
@@ -103,14 +105,14 @@ def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tu
         twin.reset = real_reset  # type: ignore[method-assign]
     end_qpos = data.qpos.copy()
     ends = [first for first, _ in starts[1:]] + [len(ticks_ctrl)]
-    ctrl = data.ctrl
+    ctrl, nu = data.ctrl, model.nu
     step = mujoco.mj_step
     t0 = time.perf_counter()
     for (first, state), end in zip(starts, ends, strict=True):
         mujoco.mj_setState(model, data, state, kind)
         for rows in ticks_ctrl[first:end]:
             for row in rows:
-                ctrl[:] = row
+                ctrl[:] = row[:nu]
                 step(model, data)
     loop_s = time.perf_counter() - t0
     # the replay is the env's trajectory: it ends where the env ended, bit for bit
@@ -120,13 +122,13 @@ def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tu
     state0 = np.zeros((1, mujoco.mj_stateSize(model, full)))
     states = np.zeros((1, n_sub, state0.shape[1]))
     sensors = np.zeros((1, n_sub, model.nsensordata))
-    ctrl_spec = int(mujoco.mjtState.mjSTATE_CTRL)
+    user_spec = int(mujoco.mjtState.mjSTATE_USER)
     t0 = time.perf_counter()
     for (first, state), end in zip(starts, ends, strict=True):
         mujoco.mj_setState(model, data, state, kind)
         for rows in ticks_ctrl[first:end]:
             mujoco.mj_getState(model, data, state0[0], full)
-            real_rollout.rollout([model], [data], state0, rows[None], control_spec=ctrl_spec,
+            real_rollout.rollout([model], [data], state0, rows[None], control_spec=user_spec,
                                  skip_checks=True, nstep=n_sub,
                                  initial_warmstart=data.qacc_warmstart[None], state=states,
                                  sensordata=sensors)  # fmt: skip
