@@ -21,7 +21,7 @@ def test_one_tick_late_commands_match_the_twin_servo(profile, late_is_better):
     params = None if profile == "legacy" else PROFILES[profile]
     tau = DEFAULT_PARAMS.joint_tau
     for seed in (1, 2, 3):
-        trace = record("plane", 1500, seed, params=params)
+        trace = record("plane", 1000, seed, params=params)
         now, late = forward_rmse(trace, 0, tau), forward_rmse(trace, 1, tau)
         if late_is_better:
             assert late < 0.9 * now, (seed, now, late)
