@@ -57,15 +57,24 @@ def verify_imu(robot: Any, cal: Calibration, source: str = "") -> str | None:
     check (no [imu], or a firmware without RAT_CAP_IMU_CALIBRATION); else CalibrationMismatch."""
     if cal.imu is None or not takes_imu(robot):
         return None
-    want = f"{imu_hash(cal.imu):08x}"
-    have = f"{int(robot.imu_calibration().imu_calibration_hash):08x}"
+    return _check_part(robot, cal, source, "its IMU calibration", "it", "imu", imu_hash(cal.imu),
+                       int(robot.imu_calibration().imu_calibration_hash))  # fmt: skip
+
+
+def _check_part(robot: Any, cal: Calibration, source: str, what: str, pronoun: str,
+                only: str, want_hash: int, have_hash: int) -> str:  # fmt: skip
+    """The file's part `what` (calibrate --only `only`) hashes as the firmware reports it:
+    its hash, else CalibrationMismatch."""
+    want, have = f"{want_hash:08x}", f"{have_hash:08x}"
     if have != want:
+        verb = "hashes" if pronoun == "it" else "hash"
         raise CalibrationMismatch(
             source or None,
-            f"its IMU calibration hashes to {want}, but the firmware on {robot.port!r} "
+            f"{what} {verb} to {want}, but the firmware on {robot.port!r} "
             f"(robot {cal.robot_hex}) applies {have}",
-            "upload it (rat-hil deploy ... --upload-calibration, or rat-hil calibrate --only "
-            "imu, while disarmed), or give the file that belongs to the robot's calibration",
+            f"upload {pronoun} (rat-hil deploy ... --upload-calibration, or rat-hil calibrate "
+            f"--only {only}, while disarmed), or give the file that belongs to the robot's "
+            "calibration",
         )
     return want
 
@@ -74,8 +83,13 @@ def upload_imu(robot: Any, cal: Calibration, source: str = "") -> str | None:
     """Write the file's [imu] part (disarmed) and check it; its hash, None if not uploaded
     (no [imu], or a firmware that takes none)."""
     check_robot(robot, cal, source)
+    return verify_imu(robot, cal, source) if _write_imu(robot, cal) else None
+
+
+def _write_imu(robot: Any, cal: Calibration) -> bool:
+    """Send the file's [imu] part; False if there is none or the firmware takes none."""
     if cal.imu is None or not takes_imu(robot):
-        return None
+        return False
     from rat_hil.link.messages import ImuCalibrationSet
 
     imu = cal.imu
@@ -83,7 +97,7 @@ def upload_imu(robot: Any, cal: Calibration, source: str = "") -> str | None:
                                             acc_offset=imu.accel_offset,
                                             acc_scale=imu.accel_scale,
                                             mounting=imu.mounting))  # fmt: skip
-    return verify_imu(robot, cal, source)
+    return True
 
 
 def takes_feet(robot: Any) -> bool:
@@ -104,29 +118,26 @@ def verify_feet(robot: Any, cal: Calibration, source: str = "") -> str | None:
     CalibrationMismatch."""
     if cal.feet is None or not takes_feet(robot):
         return None
-    want = f"{feet_hash(cal.feet):08x}"
-    have = f"{int(robot.foot_calibration().foot_calibration_hash):08x}"
-    if have != want:
-        raise CalibrationMismatch(
-            source or None,
-            f"its foot thresholds hash to {want}, but the firmware on {robot.port!r} "
-            f"(robot {cal.robot_hex}) applies {have}",
-            "upload them (rat-hil deploy ... --upload-calibration, or rat-hil calibrate --only "
-            "feet, while disarmed), or give the file that belongs to the robot's calibration",
-        )
-    return want
+    return _check_part(robot, cal, source, "its foot thresholds", "them", "feet",
+                       feet_hash(cal.feet),
+                       int(robot.foot_calibration().foot_calibration_hash))  # fmt: skip
 
 
 def upload_feet(robot: Any, cal: Calibration, source: str = "") -> str | None:
     """Write the file's [feet] thresholds (disarmed) and check them; their hash, None if not
     uploaded (no [feet], or a firmware that takes none)."""
     check_robot(robot, cal, source)
+    return verify_feet(robot, cal, source) if _write_feet(robot, cal) else None
+
+
+def _write_feet(robot: Any, cal: Calibration) -> bool:
+    """Send the file's [feet] thresholds; False if there are none or the firmware takes none."""
     if cal.feet is None or not takes_feet(robot):
-        return None
+        return False
     from rat_hil.link.messages import FootCalibrationSet
 
     robot.foot_calibration(FootCalibrationSet(threshold=tuple(cal.feet.threshold)))
-    return verify_feet(robot, cal, source)
+    return True
 
 
 def verify(robot: Any, cal: Calibration, source: str = "") -> str:
@@ -161,6 +172,6 @@ def upload(robot: Any, cal: Calibration, source: str = "") -> str:
     for servo, row in enumerate(cal.firmware_table()):
         robot.set_calibration(servo, row)
     robot.read_calibration()  # the table as the firmware holds it now, with its hash
-    upload_imu(robot, cal, source)
-    upload_feet(robot, cal, source)
-    return verify(robot, cal, source)
+    _write_imu(robot, cal)
+    _write_feet(robot, cal)
+    return verify(robot, cal, source)  # every part checked once

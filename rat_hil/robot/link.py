@@ -616,20 +616,9 @@ class LinkRobot(Robot):
         """The firmware's IMU calibration (RAT_CALIB_GET servo CALIB_IMU); with values, set it
         first (RAT_CALIB_IMU_SET: disarmed and in our session only, FirmwareRefused otherwise;
         a refused set changes nothing). Needs RAT_CAP_IMU_CALIBRATION."""
-        self._require_open()
-        if not self._fw_caps & CAP_IMU_CALIBRATION:
-            raise FirmwareRefused(f"firmware on {self.port!r} takes no IMU calibration "
-                                  "(no RAT_CAP_IMU_CALIBRATION): update it")  # fmt: skip
-        if values is None:
-            self._send(lm.CalibrationGet(servo=CALIB_IMU))
-        else:
-            self._reopen_session_if_ended()
-            self._send(values)
-        msg = self._wait(lambda m: isinstance(m, lm.ImuCalibration), "RAT_CALIB_IMU")
-        if int(msg.result) != 0:
-            raise self._calibration_refused(f"the IMU calibration {values}", int(msg.result),
-                                            "IMU calibration")  # fmt: skip
-        return msg
+        return self._calibration_part(values, CAP_IMU_CALIBRATION, "IMU calibration",
+                                      "RAT_CAP_IMU_CALIBRATION", CALIB_IMU, lm.ImuCalibration,
+                                      "RAT_CALIB_IMU")  # fmt: skip
 
     def foot_calibration(
         self, values: lm.FootCalibrationSet | None = None
@@ -637,19 +626,26 @@ class LinkRobot(Robot):
         """The firmware's foot calibration (RAT_CALIB_GET servo CALIB_FEET); with values, set
         it first (RAT_CALIB_FEET_SET: disarmed and in our session only, FirmwareRefused
         otherwise; a refused set changes nothing). Needs RAT_CAP_FOOT_CALIBRATION."""
+        return self._calibration_part(values, CAP_FOOT_CALIBRATION, "foot calibration",
+                                      "RAT_CAP_FOOT_CALIBRATION", CALIB_FEET, lm.FootCalibration,
+                                      "RAT_CALIB_FEET")  # fmt: skip
+
+    def _calibration_part(self, values: Any, cap: int, kind: str, cap_name: str, get: int,
+                          reply: type, reply_name: str) -> Any:  # fmt: skip
+        """Read (RAT_CALIB_GET servo `get`) or set (`values`) one calibration table the
+        firmware announces with `cap`; its reply `reply`, FirmwareRefused if refused."""
         self._require_open()
-        if not self._fw_caps & CAP_FOOT_CALIBRATION:
-            raise FirmwareRefused(f"firmware on {self.port!r} takes no foot calibration "
-                                  "(no RAT_CAP_FOOT_CALIBRATION): update it")  # fmt: skip
+        if not self._fw_caps & cap:
+            raise FirmwareRefused(f"firmware on {self.port!r} takes no {kind} "
+                                  f"(no {cap_name}): update it")  # fmt: skip
         if values is None:
-            self._send(lm.CalibrationGet(servo=CALIB_FEET))
+            self._send(lm.CalibrationGet(servo=get))
         else:
             self._reopen_session_if_ended()
             self._send(values)
-        msg = self._wait(lambda m: isinstance(m, lm.FootCalibration), "RAT_CALIB_FEET")
+        msg = self._wait(lambda m: isinstance(m, reply), reply_name)
         if int(msg.result) != 0:
-            raise self._calibration_refused(f"the foot calibration {values}", int(msg.result),
-                                            "foot calibration")  # fmt: skip
+            raise self._calibration_refused(f"the {kind} {values}", int(msg.result), kind)
         return msg
 
     def _reopen_session_if_ended(self) -> None:
