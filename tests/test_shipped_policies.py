@@ -1,4 +1,5 @@
-"""Each shipped policy loads, matches the env's shapes and contract, and walks forward."""
+"""Each shipped policy loads, matches the env's shapes and contract, and walks forward; each
+randomised deployable policy also passes a short robustness smoke run."""
 
 from __future__ import annotations
 
@@ -9,9 +10,11 @@ import onnx
 import pytest
 
 import mujoco_twin
+from mujoco_twin.params import PROFILES
+from rat_hil.bench.robustness import base_profile, condition_params
 from rat_hil.env import RatEnv
 from rat_hil.evaluation import policy_env_kwargs
-from rat_hil.policies import shipped_policy
+from rat_hil.policies import randomized_policy, shipped_policy
 from rat_hil.policy import OnnxPolicy
 from rat_hil.runner import run_episode
 
@@ -44,3 +47,35 @@ def test_shipped_policy_loads_and_walks_forward(terrain: str) -> None:
     assert all(np.isfinite(s.episode_reward) for s in summaries)
     walked = [s.forward_distance_m > 0.02 for s in summaries]
     assert sum(walked) >= WALK_MIN_OK, [(s.termination, s.forward_distance_m) for s in summaries]
+
+
+#: the smoke run of a randomised policy: conditions, episodes each, how many must make
+#: SMOKE_MIN_M in SMOKE_TICKS (10 s; the policies walk 4-15 cm/s under these conditions:
+#: docs/results/robustness.md), so a policy that stands or falls fails
+SMOKE_CONDITIONS = ("nominal", "combined")
+SMOKE_EPISODES, SMOKE_MIN_OK, SMOKE_TICKS, SMOKE_MIN_M = 4, 3, 600, 0.20
+
+
+@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
+def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terrain: str) -> None:
+    path = randomized_policy(terrain)
+    assert path is not None, f"no rat_hil/policies/randomized/{terrain}.onnx"
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert "--randomize" in meta["training_command"]
+    assert json.loads(meta["randomization"])["servo"]["latency_ticks"] == [0, 2]
+    sources = json.loads(meta["obs_sources"])
+    assert not any("twin" in v for v in sources.values()), sources  # only what a robot has
+    assert json.loads(meta["evaluation"])["n_episodes"] == 50
+    kwargs = policy_env_kwargs(path)
+    policy = OnnxPolicy(path)
+    for condition in SMOKE_CONDITIONS:
+        params = condition_params(condition, PROFILES[base_profile(path)])
+        env = RatEnv(terrain, episode_ticks=SMOKE_TICKS,
+                     **{**kwargs, "twin_params": params})  # fmt: skip
+        # the robustness bench's seeds (10000, ...), a few of them: chaotic physics
+        summaries = [run_episode(env, policy, seed=10_000 + k) for k in range(SMOKE_EPISODES)]
+        env.close()
+        ok = [s.forward_distance_m >= SMOKE_MIN_M and s.termination != "fall"
+              for s in summaries]  # fmt: skip
+        assert sum(ok) >= SMOKE_MIN_OK, (condition, [(s.termination, round(
+            s.forward_distance_m, 3)) for s in summaries])  # fmt: skip

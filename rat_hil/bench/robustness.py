@@ -2,7 +2,8 @@
 
     python -m rat_hil.bench.robustness [--policy P ...] [--terrain plane] [--episodes 50]
         [--conditions nominal,mass_x0.8,...] [--episode-ticks 2000] [--workers 1]
-        [--profile legacy|realistic] [--json out.json] [--no-write]
+        [--profile legacy|realistic] [--json out.json]
+    python -m rat_hil.bench.robustness --summary
 
 Every condition is a TwinParams (mujoco_twin/params.py) derived from the twin profile the
 policy was trained on (its metadata's twin_profile; legacy for the shipped policies; --profile
@@ -10,9 +11,12 @@ overrides), applied through the twin's own parameters (Twin.set_params), never b
 the policy. Every cell runs the same episode seeds
 (seed, seed+1, ...: rat_hil.evaluation.evaluate), so the conditions differ only in the twin.
 
-Writes docs/results/robustness.{md,json} (unless --no-write or --json);
-the JSON is {"rows": [{"condition", "terrain", "episodes", "success_rate",
-"mean_forward_velocity_cm_s", ...}]}.
+Writes docs/results/robustness_<terrain>.{md,json} (unless --json); the JSON is
+{"rows": [{"condition", "terrain", "episodes", "success_rate", "mean_forward_velocity_cm_s",
+...}]}. By default a terrain's policies are its shipped privileged one (the old), its
+deployable one where it ships, and its randomised one (the new: rat_hil/policies/__init__.py).
+--summary reads every scene's file and writes docs/results/robustness.{md,json}: old and new
+side by side, every scene, against the goals of issue 10.
 """
 
 from __future__ import annotations
@@ -219,6 +223,85 @@ def markdown(rows: list[dict[str, Any]], args: argparse.Namespace, wall_s: float
     return "\n".join(lines)
 
 
+#: issue 10's goals for the new policies: nominal and combined success, and every row's
+GOALS = {"nominal": 0.90, "combined": 0.80, "every row": 0.70}
+
+
+def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
+    """Old (privileged) beside new (randomised) policies, every scene, from the scenes'
+    robustness_<scene>.json: (the JSON, the markdown)."""
+    from mujoco_twin import SCENES
+    from rat_hil.bench.common import RESULTS_DIR
+
+    folder = results_dir or RESULTS_DIR
+    old = {t: f"rat_hil/policies/{t}.onnx" for t in SCENES}
+    new = {t: f"rat_hil/policies/randomized/{t}.onnx" for t in SCENES}
+    cells: dict[tuple[str, str, str], dict[str, Any]] = {}
+    dates = {}
+    for t in SCENES:
+        path = folder / f"robustness_{t}.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path} is missing: run python -m rat_hil.bench.robustness "
+                                    f"--terrain {t}")  # fmt: skip
+        record = json.loads(path.read_text())
+        dates[t] = record.get("date", "?")
+        for r in record["rows"]:
+            which = {old[t]: "old", new[t]: "new"}.get(r["policy"])
+            if which is not None:
+                cells[(t, r["condition"], which)] = r
+    missing = [f"{t} ({w})" for t in SCENES for w in ("old", "new")
+               if (t, "nominal", w) not in cells]  # fmt: skip
+    if missing:
+        raise ValueError("no nominal row for " + ", ".join(missing) + ": re-run those scenes")
+
+    def fmt(t: str, c: str, w: str) -> str:
+        r = cells.get((t, c, w))
+        return "" if r is None else (f"{100 * r['success_rate']:.0f} "
+                                     f"({r['mean_forward_velocity_cm_s']:.1f})")  # fmt: skip
+
+    lines = [
+        "# Robustness: the old and the new policies, every scene",
+        "",
+        "Success % (mean forward velocity, cm/s) under each named perturbation of the twin "
+        "(`rat_hil/bench/robustness.py` `PERTURBATIONS`), 50 episodes per cell with the same "
+        "seeds in every cell. **old**: the shipped privileged policies "
+        "(`rat_hil/policies/<scene>.onnx`: the twin's velocimeter and pose, trained on the "
+        "nominal legacy twin); **new**: the randomised deployable ones "
+        "(`rat_hil/policies/randomized/<scene>.onnx`: the on-board estimate, trained with "
+        "rat_hil/training/randomization.toml; docs/results/learning.md). Each scene's own "
+        "file (`robustness_<scene>.md`) has the deployable plane policy too and the "
+        "terminations. Goals (issue 10) for the new: nominal >= 90 %, combined >= 80 %, every "
+        "row >= 70 %; a 50-episode rate's 95 % interval is about +-8 points near 90 %.",
+        "",
+        "| condition | " + " | ".join(f"{t} old | {t} new" for t in SCENES) + " |",
+        "|---|" + "---:|---:|" * len(SCENES),
+    ]
+    conditions = list(dict.fromkeys(c for (_, c, _) in cells))
+    for c in conditions:
+        lines.append(f"| {c} | " + " | ".join(f"{fmt(t, c, 'old')} | {fmt(t, c, 'new')}"
+                                                for t in SCENES) + " |")  # fmt: skip
+    goals: dict[str, dict[str, Any]] = {}
+    for t in SCENES:
+        rows = {c: cells[(t, c, "new")]["success_rate"] for c in conditions
+                if (t, c, "new") in cells}  # fmt: skip
+        worst = min(rows, key=rows.__getitem__)
+        goals[t] = {"nominal": rows["nominal"], "combined": rows.get("combined"),
+                    "worst_row": worst, "worst": rows[worst],
+                    "met": bool(rows["nominal"] >= GOALS["nominal"]
+                                and rows.get("combined", 0.0) >= GOALS["combined"]
+                                and rows[worst] >= GOALS["every row"])}  # fmt: skip
+    lines += ["", "## The new policies against the goals", "",
+              "| scene | nominal | combined | worst row | goals met |", "|---|---:|---:|---|---|"]
+    for t, g in goals.items():
+        comb = "" if g["combined"] is None else f"{100 * g['combined']:.0f} %"
+        lines.append(f"| {t} | {100 * g['nominal']:.0f} % | {comb} | {g['worst_row']} "
+                     f"{100 * g['worst']:.0f} % | {'yes' if g['met'] else 'no'} |")  # fmt: skip
+    lines += ["", "Measured: " + ", ".join(f"{t} {d}" for t, d in dates.items())
+              + " (each scene's command is in its file).", ""]
+    rows_out = [cells[k] | {"which": k[2]} for k in sorted(cells)]
+    return {"rows": rows_out, "goals": goals}, "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     import time
 
@@ -227,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from mujoco_twin.params import PROFILES
     from rat_hil.bench.common import write_result
-    from rat_hil.policies import deployable_policy, shipped_policy
+    from rat_hil.policies import deployable_policy, randomized_policy, shipped_policy
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--policy", action="append", type=Path,
@@ -245,7 +328,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="base twin of every condition (default: each policy's own profile)")
     p.add_argument("--json", type=Path, default=None,
                    help="write the JSON here instead of docs/results/")  # fmt: skip
+    p.add_argument("--summary", action="store_true",
+                   help="write docs/results/robustness.md from the scenes' files and stop")
     args = p.parse_args(argv)
+    if args.summary:
+        from rat_hil.bench.common import write_result
+
+        data, text = summary()
+        path = write_result("robustness", "python -m rat_hil.bench.robustness --summary",
+                            data, text)  # fmt: skip
+        Console(stderr=True).print(f"wrote {path}")
+        return 0
     if args.episodes < 1:
         p.error("--episodes must be at least 1")
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
@@ -253,7 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         p.error(f"unknown condition(s) {', '.join(unknown)}; choose from {', '.join(BY_NAME)}")
     policies = args.policy or [x for x in (shipped_policy(args.terrain),
-                                           deployable_policy(args.terrain)) if x is not None]
+                                           deployable_policy(args.terrain),
+                                           randomized_policy(args.terrain)) if x is not None]
     if not policies:
         p.error(f"no shipped policy for {args.terrain!r}: pass --policy")
     err = Console(stderr=True)
@@ -282,9 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     for k, default in defaults.items():
         if getattr(args, k) != default:
             command += f" --{k.replace('_', '-')} {getattr(args, k)}"
-    # one file per scene: robustness.md is the plane's (the first one measured)
-    name = "robustness" if args.terrain == "plane" else f"robustness_{args.terrain}"
-    path = write_result(name, command, data, markdown(rows, args, wall))
+    path = write_result(f"robustness_{args.terrain}", command, data, markdown(rows, args, wall))
     err.print(f"wrote {path}")
     return 0
 

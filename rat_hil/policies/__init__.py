@@ -2,9 +2,12 @@
 
 - ``<scene>.onnx``: one per scene, the paper's observation (the twin's velocimeter and pose:
   privileged; they run on the twin, the SITL and the HITL, not on a physical robot);
-- ``estimated/<scene>.onnx``: deployable, trained on the robot's own estimate (the on-board
-  estimator's velocity, gyro and heading-relative attitude: obs mode "estimated",
-  docs/estimation.md). So far the plane.
+- ``estimated/plane.onnx``: the first deployable policy, trained on the robot's own estimate
+  (the on-board estimator's velocity, gyro and heading-relative attitude: obs mode
+  "estimated", docs/estimation.md) on the nominal twin;
+- ``randomized/<scene>.onnx``: deployable, one per scene, trained on the estimated observation
+  with domain randomisation (rat_hil/training/randomization.toml, recorded in each file's
+  metadata): the ones to take to a robot (docs/results/learning.md, docs/results/robustness.md).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from pathlib import Path
 
 POLICY_DIR = Path(__file__).resolve().parent
 DEPLOYABLE_DIR = POLICY_DIR / "estimated"
+RANDOMIZED_DIR = POLICY_DIR / "randomized"
 
 
 def shipped_policy(terrain: str) -> Path | None:
@@ -25,4 +29,10 @@ def deployable_policy(terrain: str) -> Path | None:
     """The shipped policy of a terrain that observes only what a robot has (the estimated
     observation), or None if none ships yet."""
     path = DEPLOYABLE_DIR / f"{terrain}.onnx"
+    return path if path.is_file() else None
+
+
+def randomized_policy(terrain: str) -> Path | None:
+    """The shipped deployable policy of a terrain trained with domain randomisation, or None."""
+    path = RANDOMIZED_DIR / f"{terrain}.onnx"
     return path if path.is_file() else None
