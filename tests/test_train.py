@@ -91,6 +91,33 @@ def test_onnx_export_matches_torch_and_carries_the_contract(tmp_path: Path) -> N
         np.testing.assert_allclose(a, deterministic_action(t.model, t.rms, s, 10.0), atol=1e-5)
 
 
+def test_init_from_an_exported_policy_starts_from_its_actor_and_normaliser(
+    tmp_path: Path,
+) -> None:
+    from rat_hil.policies import shipped_policy
+
+    path = shipped_policy("planks")
+    assert path is not None
+    t = Trainer(TrainConfig(steps=512, seed=0, init_from=str(path), **FAST), tmp_path / "a",
+                resume=False)  # fmt: skip
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    states = (np.random.default_rng(1).normal(size=(16, 23)) * 3).astype(np.float32)
+    (actions,) = sess.run(None, {"state": states})
+    for s, a in zip(states, actions, strict=True):  # the same policy, before any update
+        np.testing.assert_allclose(deterministic_action(t.model, t.rms, s, 10.0), a, atol=1e-5)
+    fresh = Trainer(TrainConfig(steps=512, seed=0, **FAST), tmp_path / "b", resume=False)
+    np.testing.assert_array_equal(t.model.value[0].weight.detach(),
+                                  fresh.model.value[0].weight.detach())  # critic: fresh
+    foreign = tmp_path / "foreign.onnx"
+    onnx.save(onnx.helper.make_model(onnx.helper.make_graph(
+        [onnx.helper.make_node("Identity", ["x"], ["y"])], "g",
+        [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
+        [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])])), foreign)
+    with pytest.raises(ValueError, match="not a policy exported by rat-hil"):
+        Trainer(TrainConfig(steps=512, seed=0, init_from=str(foreign), **FAST), tmp_path / "c",
+                resume=False)  # fmt: skip
+
+
 def test_cli_train_writes_run_dir_and_cli_does_not_import_torch(tmp_path: Path) -> None:
     from rat_hil.cli.main import main
 

@@ -44,7 +44,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-std-init", type=float, default=-1.6,
                    help="initial log std of the Gaussian policy (exploration)")  # fmt: skip
     p.add_argument("--ent-coef", type=float, default=0.0, help="entropy bonus coefficient")
-    p.add_argument("--init-from", type=Path, help="start from this run's checkpoint.pt")
+    p.add_argument("--init-from", type=Path,
+                   help="start from this run's checkpoint.pt, or from an exported policy "
+                   "(.onnx: its actor and normaliser, a fresh critic)")  # fmt: skip
     p.add_argument(
         "--randomize", type=Path, default=None, metavar="TOML",
         help="domain randomisation: new twin parameters every episode from these ranges "

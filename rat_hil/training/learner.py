@@ -127,12 +127,41 @@ class Trainer:
         self.rows, self.env_episodes = d["rows"], d["env_episodes"]
 
     def _init_from(self, path: Path) -> None:
-        """Start from another run's policy (e.g. the plane's) but with a fresh optimiser."""
-        d = torch.load(path, weights_only=False)
-        self.model.load_state_dict(d["model"])
-        self.rms.load_state_dict(d["rms"])
+        """Start from another run's policy (e.g. the plane's) but with a fresh optimiser: a
+        run's checkpoint.pt, or an exported policy (.onnx: its actor and observation
+        normaliser, a fresh critic)."""
+        if path.suffix == ".onnx":
+            self._init_from_onnx(path)
+        else:
+            d = torch.load(path, weights_only=False)
+            self.model.load_state_dict(d["model"])
+            self.rms.load_state_dict(d["rms"])
         with torch.no_grad():  # re-open exploration that the source run had narrowed
             self.model.log_std.clamp_(min=self.cfg.log_std_init)
+
+    def _init_from_onnx(self, path: Path) -> None:
+        """The actor and the normaliser of a policy exported by to_onnx (its initialisers are
+        named after the torch parameters: mu.N.weight, obs_mean, obs_std)."""
+        import onnx
+        from onnx import numpy_helper
+
+        weights = {t.name: numpy_helper.to_array(t)
+                   for t in onnx.load(str(path)).graph.initializer}  # fmt: skip
+        actor = {k: v for k, v in self.model.state_dict().items() if k.startswith("mu.")}
+        missing = [k for k in [*actor, "obs_mean", "obs_std"] if k not in weights]
+        if missing:
+            raise ValueError(f"{path}: not a policy exported by rat-hil (no {', '.join(missing)})")
+        for k, v in actor.items():
+            if tuple(weights[k].shape) != tuple(v.shape):
+                raise ValueError(f"{path}: {k} is {weights[k].shape}, the learner's "
+                                 f"{tuple(v.shape)}")  # fmt: skip
+        self.model.load_state_dict({k: torch.as_tensor(weights[k]) for k in actor}, strict=False)
+        std = weights["obs_std"].astype(np.float64)
+        # the normaliser as exported (std = sqrt(var + 1e-8)); a count that lets it follow
+        # the new scene's states within a few updates
+        self.rms.load_state_dict({"mean": weights["obs_mean"].astype(np.float64),
+                                  "var": np.maximum(std**2 - 1e-8, 0.0),
+                                  "count": float(self.cfg.buffer_size)})  # fmt: skip
 
     # ---------------------------------------------------------------- training
     def _norm(self, obs: np.ndarray) -> torch.Tensor:
