@@ -16,6 +16,7 @@ from rat_hil.env import RatEnv
 from rat_hil.evaluation import policy_env_kwargs
 from rat_hil.policies import randomized_policy, shipped_policy
 from rat_hil.policy import OnnxPolicy
+from rat_hil.randomization import Randomization
 from rat_hil.runner import run_episode
 
 #: episodes per scene, how many must make 2 cm, and their length (10 s)
@@ -62,7 +63,8 @@ def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terra
     assert path is not None, f"no rat_hil/policies/randomized/{terrain}.onnx"
     meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert "--randomize" in meta["training_command"]
-    assert json.loads(meta["randomization"])["servo"]["latency_ticks"] == [0, 2]
+    # trained on the shipped ranges (rat_hil/training/randomization.toml), recorded
+    assert json.loads(meta["randomization"]) == Randomization.from_toml().as_dict()
     sources = json.loads(meta["obs_sources"])
     assert not any("twin" in v for v in sources.values()), sources  # only what a robot has
     assert json.loads(meta["evaluation"])["n_episodes"] == 50
