@@ -155,7 +155,8 @@ class Trainer:
             if tuple(weights[k].shape) != tuple(v.shape):
                 raise ValueError(f"{path}: {k} is {weights[k].shape}, the learner's "
                                  f"{tuple(v.shape)}")  # fmt: skip
-        self.model.load_state_dict({k: torch.as_tensor(weights[k]) for k in actor}, strict=False)
+        actor_weights = {k: torch.tensor(weights[k].copy()) for k in actor}  # onnx's: read-only
+        self.model.load_state_dict(actor_weights, strict=False)
         std = weights["obs_std"].astype(np.float64)
         # the normaliser as exported (std = sqrt(var + 1e-8)); a count that lets it follow
         # the new scene's states within a few updates
