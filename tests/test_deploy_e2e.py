@@ -17,7 +17,7 @@ import pytest
 from links import LINKS, sitl_args
 
 import mujoco_twin
-from rat_hil.policies import deployable_policy, shipped_policy
+from rat_hil.policies import deployable_policy, randomized_policy, shipped_policy
 from rat_hil.sitl import SitlProcess
 from rat_hil.telemetry import read_log
 
@@ -126,14 +126,17 @@ def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Pat
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("link", LINKS)
-def test_deployable_plane_policy_walks_forward_through_deploy(link: str, tmp_path: Path) -> None:
-    """The plane policy trained on the estimated observation: the SITL's firmware runs the
-    on-board estimator on the twin's IMU model (deploy configures the obs mode from the
-    contract), the same margin as the privileged policies; over serial and over CAN."""
-    policy = deployable_policy("plane")
-    if policy is None:
-        pytest.skip("no rat_hil/policies/estimated/plane.onnx")
+# both deployable plane policies, each over one link (the suite's time: deploy's code is the
+# same on both links, which the other tests here cover)
+@pytest.mark.parametrize(("link", "which"), [("serial", "randomized"), ("slcan", "estimated")])
+def test_deployable_plane_policy_walks_forward_through_deploy(link: str, which: str,
+                                                              tmp_path: Path) -> None:  # fmt: skip
+    """The plane policies trained on the estimated observation (estimated/: on the nominal
+    twin; randomized/: with domain randomisation): the SITL's firmware runs the on-board
+    estimator on the twin's IMU model (deploy configures the obs mode from the contract), the
+    same margin as the privileged policies."""
+    policy = {"estimated": deployable_policy, "randomized": randomized_policy}[which]("plane")
+    assert policy is not None, f"no rat_hil/policies/{which}/plane.onnx"
     outcomes = []
     with SitlProcess("plane", *sitl_args(link), "--reset-noise", WALK_RESET_NOISE,
                      "--seed", "100") as sitl:  # fmt: skip
@@ -143,7 +146,7 @@ def test_deployable_plane_policy_walks_forward_through_deploy(link: str, tmp_pat
             assert rc in (0, 7), err
             sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
             outcomes.append((rc, report.get("forward_distance_m")))
-    print(f"estimated plane: (exit, forward m) per episode: {outcomes}")
+    print(f"{which} plane: (exit, forward m) per episode: {outcomes}")
     assert sum(rc == 0 and x > MIN_FORWARD_M for rc, x in outcomes) >= WALK_MIN_OK, outcomes
 
 
