@@ -51,10 +51,11 @@ def test_shipped_policy_loads_and_walks_forward(terrain: str) -> None:
 
 
 #: the smoke run of a randomised policy: conditions, episodes each, how many must make
-#: SMOKE_MIN_M in SMOKE_TICKS (10 s; the policies walk 4-15 cm/s under these conditions:
-#: docs/results/robustness.md), so a policy that stands or falls fails
+#: SMOKE_MIN_M in SMOKE_TICKS (10 s) without a fall, so a policy that stands or falls fails.
+#: Measured (MuJoCo 4.1.0): 4 or 5 of 5 on every scene and condition (most reach the end
+#: mark, 0.6-1.2 m; planks and uphill have a time-out at 0.33 m), a margin of one episode.
 SMOKE_CONDITIONS = ("nominal", "combined")
-SMOKE_EPISODES, SMOKE_MIN_OK, SMOKE_TICKS, SMOKE_MIN_M = 4, 3, 600, 0.20
+SMOKE_EPISODES, SMOKE_MIN_OK, SMOKE_TICKS, SMOKE_MIN_M = 5, 3, 600, 0.20
 
 
 @pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
