@@ -14,9 +14,11 @@ import onnx
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-#: absolute paths that are specific to a machine: home and work directories, this checkout
+#: top directories whose absolute paths are specific to a machine: home and work
+#: directories, a container's venv (written as names so that this file names no such path)
+MACHINE_ROOTS = (r"home/[^/\s]+", r"Users/[^/\s]+", "root", "work", "opt/venv")
 MACHINE_PATH = re.compile(
-    r"(?<![\w.~])(/home/[^/\s]+/|/Users/[^/\s]+/|/root/|/work/|/opt/venv/|/tmp/pytest-of-)"
+    r"(?<![\w.~])(" + "|".join(f"/{root}/" for root in MACHINE_ROOTS) + r"|/tmp/pytest-of-)"
 )
 #: every text a user or a tool reads: docs, results, READMEs, the twin's and firmware's docs
 TEXT_GLOBS = ("README.md", "docs/**/*.md", "docs/**/*.json", "*/README.md", "constraints.txt")
@@ -50,6 +52,7 @@ def test_shipped_policies_metadata_holds_no_machine_path() -> None:
 
 
 def test_the_pattern_catches_what_it_is_for() -> None:
-    assert _hits("--out /home/alice/runs/plane") and _hits('"policy": "/work/runs/x.onnx"')
+    for root in ("home/alice", "Users/bob", "root", "work", "opt/venv"):
+        assert _hits(f'--out /{root}/runs/plane "policy": "/{root}/runs/x.onnx"'), root
     assert _hits(f"cd {REPO} && pytest")
     assert not _hits("--link /tmp/rat --out runs/plane rat_hil/policies/plane.onnx")

@@ -12,8 +12,9 @@ import pytest
 import mujoco_twin
 from mujoco_twin.params import PROFILES
 from rat_hil.bench.robustness import base_profile, condition_params
+from rat_hil.config import DEFAULT_EVAL_SEED
 from rat_hil.env import RatEnv
-from rat_hil.evaluation import policy_env_kwargs
+from rat_hil.evaluation import evaluate, policy_env_kwargs
 from rat_hil.policies import randomized_policy, shipped_policy
 from rat_hil.policy import OnnxPolicy
 from rat_hil.randomization import Randomization
@@ -69,15 +70,12 @@ def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terra
     sources = json.loads(meta["obs_sources"])
     assert not any("twin" in v for v in sources.values()), sources  # only what a robot has
     assert json.loads(meta["evaluation"])["n_episodes"] == 50
-    kwargs = policy_env_kwargs(path)
-    policy = OnnxPolicy(path)
     for condition in SMOKE_CONDITIONS:
         params = condition_params(condition, PROFILES[base_profile(path)])
-        env = RatEnv(terrain, episode_ticks=SMOKE_TICKS,
-                     **{**kwargs, "twin_params": params})  # fmt: skip
         # the robustness bench's seeds (10000, ...), a few of them: chaotic physics
-        summaries = [run_episode(env, policy, seed=10_000 + k) for k in range(SMOKE_EPISODES)]
-        env.close()
+        summaries = evaluate(path, terrain, SMOKE_EPISODES, DEFAULT_EVAL_SEED,
+                             env_kwargs={"twin_params": params,
+                                         "episode_ticks": SMOKE_TICKS}).episodes  # fmt: skip
         ok = [s.forward_distance_m >= SMOKE_MIN_M and s.termination != "fall"
               for s in summaries]  # fmt: skip
         assert sum(ok) >= SMOKE_MIN_OK, (condition, [(s.termination, round(

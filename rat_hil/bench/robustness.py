@@ -232,10 +232,14 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
     robustness_<scene>.json: (the JSON, the markdown)."""
     from mujoco_twin import SCENES
     from rat_hil.bench.common import RESULTS_DIR
+    from rat_hil.policies import POLICY_DIR, RANDOMIZED_DIR
+    from rat_hil.provenance import portable_path
 
     folder = results_dir or RESULTS_DIR
-    old = {t: f"rat_hil/policies/{t}.onnx" for t in SCENES}
-    new = {t: f"rat_hil/policies/randomized/{t}.onnx" for t in SCENES}
+    # the rows name each policy relative to the repository the bench ran in
+    repo = RESULTS_DIR.parents[1]
+    old = {t: portable_path(POLICY_DIR / f"{t}.onnx", repo) for t in SCENES}
+    new = {t: portable_path(RANDOMIZED_DIR / f"{t}.onnx", repo) for t in SCENES}
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
     dates = {}
     for t in SCENES:
@@ -332,8 +336,6 @@ def main(argv: list[str] | None = None) -> int:
                    help="write docs/results/robustness.md from the scenes' files and stop")
     args = p.parse_args(argv)
     if args.summary:
-        from rat_hil.bench.common import write_result
-
         data, text = summary()
         path = write_result("robustness", "python -m rat_hil.bench.robustness --summary",
                             data, text)  # fmt: skip

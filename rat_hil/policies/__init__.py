@@ -19,20 +19,22 @@ DEPLOYABLE_DIR = POLICY_DIR / "estimated"
 RANDOMIZED_DIR = POLICY_DIR / "randomized"
 
 
+def _find(folder: Path, terrain: str) -> Path | None:
+    path = folder / f"{terrain}.onnx"
+    return path if path.is_file() else None
+
+
 def shipped_policy(terrain: str) -> Path | None:
     """The shipped (privileged-observation) policy of a terrain, or None if none ships."""
-    path = POLICY_DIR / f"{terrain}.onnx"
-    return path if path.is_file() else None
+    return _find(POLICY_DIR, terrain)
 
 
 def deployable_policy(terrain: str) -> Path | None:
     """The shipped policy of a terrain that observes only what a robot has (the estimated
     observation), or None if none ships yet."""
-    path = DEPLOYABLE_DIR / f"{terrain}.onnx"
-    return path if path.is_file() else None
+    return _find(DEPLOYABLE_DIR, terrain)
 
 
 def randomized_policy(terrain: str) -> Path | None:
     """The shipped deployable policy of a terrain trained with domain randomisation, or None."""
-    path = RANDOMIZED_DIR / f"{terrain}.onnx"
-    return path if path.is_file() else None
+    return _find(RANDOMIZED_DIR, terrain)

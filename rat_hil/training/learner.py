@@ -157,12 +157,9 @@ class Trainer:
                                  f"{tuple(v.shape)}")  # fmt: skip
         actor_weights = {k: torch.tensor(weights[k].copy()) for k in actor}  # onnx's: read-only
         self.model.load_state_dict(actor_weights, strict=False)
-        std = weights["obs_std"].astype(np.float64)
-        # the normaliser as exported (std = sqrt(var + 1e-8)); a count that lets it follow
+        # the normaliser as exported, weighted as one buffer of states so that it follows
         # the new scene's states within a few updates
-        self.rms.load_state_dict({"mean": weights["obs_mean"].astype(np.float64),
-                                  "var": np.maximum(std**2 - 1e-8, 0.0),
-                                  "count": float(self.cfg.buffer_size)})  # fmt: skip
+        self.rms.set_mean_std(weights["obs_mean"], weights["obs_std"], self.cfg.buffer_size)
 
     # ---------------------------------------------------------------- training
     def _norm(self, obs: np.ndarray) -> torch.Tensor:

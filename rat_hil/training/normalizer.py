@@ -6,6 +6,9 @@ from typing import Any
 
 import numpy as np
 
+#: added to the variance before the square root (constant entries must not blow up)
+VAR_EPS = 1e-8
+
 
 class RunningMeanStd:
     def __init__(self, shape: tuple[int, ...], epsilon: float = 1e-4) -> None:
@@ -27,7 +30,15 @@ class RunningMeanStd:
     @property
     def std(self) -> np.ndarray:
         # Constant entries (e.g. a contact that never changes) must not blow up.
-        return np.sqrt(self.var + 1e-8)
+        return np.sqrt(self.var + VAR_EPS)
+
+    def set_mean_std(self, mean: np.ndarray, std: np.ndarray, count: float) -> None:
+        """Make `mean` and `std` (as `std` reports it) this normaliser's, weighted as `count`
+        states: e.g. an exported policy's baked-in normalisation."""
+        std = np.asarray(std, np.float64)
+        self.mean = np.asarray(mean, np.float64).copy()
+        self.var = np.maximum(std**2 - VAR_EPS, 0.0)
+        self.count = float(count)
 
     def normalize(self, x: np.ndarray, clip: float) -> np.ndarray:
         return np.clip((np.asarray(x, np.float64) - self.mean) / self.std, -clip, clip)

@@ -197,7 +197,7 @@ def export_sb3_onnx(model: Any, path: str | Path, *, seed: int, command: str,
     from rat_hil.training.to_onnx import export_policy
 
     identity = RunningMeanStd((STATE_SIZE,))
-    identity.var = np.full(STATE_SIZE, 1.0 - 1e-8)  # std exactly 1: no normalisation
+    identity.set_mean_std(np.zeros(STATE_SIZE), np.ones(STATE_SIZE), identity.count)  # none
     meta = {"training_command": command, "seed": str(seed), **(metadata or {})}
     if evaluation is not None:
         meta["evaluation"] = json.dumps(evaluation)
