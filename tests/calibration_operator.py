@@ -161,19 +161,19 @@ SEED_TRIES = 3
 #: the results' careless operator: hips whose reference poses it sees this far off (rad)
 MISJUDGE = {0: 0.05, 2: -0.08, 4: 0.08, 6: -0.15}
 
-def calibrate_in_sitl(sitl: Sitl, path: str, out: str, misjudge: dict[int, float] | None = None
-                      ) -> tuple[int, dict[int, dict[str, Any]]]:  # fmt: skip
+def calibrate_in_sitl(sitl: Sitl, path: str, out: str, misjudge: dict[int, float] | None = None,
+                      ranges: bool = True) -> tuple[int, dict[int, dict[str, Any]]]:  # fmt: skip
     """`rat-hil calibrate --only servos --json` on this SITL with the scripted operator
-    (misjudge: ScriptedOperator's). Returns the key presses and each hip's tilt check (the
-    JSON's: zero_error_rad, diff_rad, flagged)."""
+    (misjudge: ScriptedOperator's; ranges=False: with --no-range). Returns the key presses and
+    each hip's tilt check (the JSON's: zero_error_rad, diff_rad, flagged)."""
     import io
     import json
 
     from rat_hil.cli import calibrate as cli
     from rat_hil.cli.main import build_parser
 
-    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--out", out, "--json"])  # fmt: skip
+    argv = ["calibrate", "--port", path, "--robot-id", "0", "--out", out, "--json"]
+    args = build_parser().parse_args(argv + ([] if ranges else ["--no-range"]))
     op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl, misjudge=misjudge)
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):

@@ -188,9 +188,11 @@ def test_servo_calibration_on_the_emulated_chip(tmp_path: Path) -> None:
 
     seed, out = 3, tmp_path / "cal.toml"
     with sitl_in_thread(hitl.Hitl, miscalibrate=seed) as (bridge, path, _):
-        op = ScriptedOperator(bridge.twin.servo_setpoints, sitl=bridge)  # lifts it for the stops
+        op = ScriptedOperator(bridge.twin.servo_setpoints, sitl=bridge)
+        # the zeros and directions only: the STOP poses and the tilt check run through the same
+        # mapping and are tested on the SITL (test_calibrate_servo_range, test_servo_tilt_check)
         args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                          "--out", str(out)])  # fmt: skip
+                                          "--out", str(out), "--no-range", "--no-tilt-check"])
         assert cli.main(args, operator=op) == cli.EXIT_OK
     errors, cal = ServoErrors.draw(seed), load(out)
     k0, centre = 800.0 / (np.pi / 2), 1500.0

@@ -4,6 +4,11 @@ hip swings +-0.3 rad about its jogged zero, on a miscalibrated SITL.
 The twin model it compares with (TWIN_TILT) is measured again here; a careful scripted
 operator's zeros (about 1 mrad off) pass, and one who misjudges two hips by MISJUDGE_RAD (half
 a spline tooth) is caught on those two and only those.
+
+The calibrations here skip the STOP poses (--no-range): the range search is
+tests/test_calibrate_servo_range.py's, and it takes more than half of a calibration's time. The
+check does not depend on it: without it, good zeros' estimates were at most 0.021 rad off over
+seeds 1..8 (with it 0.041; EST_TOL_RAD is 0.05).
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ def test_the_tilt_check_passes_good_zeros_and_flags_misjudged_ones(
     for mis in ({}, misjudge):
         out = tmp_path / f"cal-{len(mis)}.toml"
         with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
-            _, checks = calibrate_in_sitl(sitl, path, str(out), misjudge=mis)
+            _, checks = calibrate_in_sitl(sitl, path, str(out), misjudge=mis, ranges=False)
         truth = servo_errors(seed, load(out, robot_id=0))
         assert sorted(checks) == list(HIPS)
         for k in HIPS:

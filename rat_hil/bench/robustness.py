@@ -318,8 +318,8 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--policy", action="append", type=Path,
-                   help="ONNX policy (repeatable; default: the shipped and the deployable "
-                   "policy of the terrain)")  # fmt: skip
+                   help="ONNX policy (repeatable; default: the terrain's shipped, deployable "
+                   "(where it ships) and randomised policies)")  # fmt: skip
     p.add_argument("--terrain", default="plane")
     p.add_argument("--episodes", type=int, default=50, help="episodes per cell")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first episode's seed")

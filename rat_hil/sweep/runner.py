@@ -83,8 +83,11 @@ def _init_ray(ray: Any, address: str | None, cpus: int | None) -> None:
     if address:
         ray.init(address=address, **common)
         return
+    # worker_niceness 0: Ray nices its workers (15) by default, and the trials are the job:
+    # behind any other busy process on the machine they would barely run
     ray.init(num_cpus=cpus or os.cpu_count(), include_dashboard=False,
-             object_store_memory=LOCAL_OBJECT_STORE_BYTES, **common)  # fmt: skip
+             object_store_memory=LOCAL_OBJECT_STORE_BYTES,
+             _system_config={"worker_niceness": 0}, **common)  # fmt: skip
 
 
 def run_sweep(cfg: SweepConfig, root: Path, *, address: str | None = None,
