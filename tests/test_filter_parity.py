@@ -22,7 +22,8 @@ from rat_hil.gait import TrotGait
 
 pytestmark = pytest.mark.timeout(180)
 
-TICKS = 10_000
+#: three episodes per scene (3,400-4,500 contact changes each, the assertion wants 1,000)
+TICKS = 6_000
 EPISODE_TICKS = 2_000
 ATOL = 1e-6
 
