@@ -70,11 +70,12 @@ def trajectory(twin: Twin, ticks: int = 90) -> bytes:
 
 
 def test_default_and_nominal_params_leave_the_twin_as_compiled() -> None:
-    compiled = {n: getattr(load_model("plane"), n).tobytes() for n in model_arrays(Twin("plane"))}
+    plain, model = Twin("plane", imu=ImuSpec()), load_model("plane")  # (once: not per array)
+    compiled = {n: getattr(model, n).tobytes() for n in model_arrays(plain)}
     for params in (None, TwinParams(), TwinParams.legacy(), condition_params("nominal")):
         twin = Twin("plane", params=params, imu=ImuSpec())
         assert model_arrays(twin) == compiled
-        assert twin_state(twin) == twin_state(Twin("plane", imu=ImuSpec()))
+        assert twin_state(twin) == twin_state(plain)
     assert twin.imu is not None and twin.imu.spec == ImuSpec()
 
 
