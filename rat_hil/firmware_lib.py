@@ -27,13 +27,14 @@ and ``Firmware(lib_path=...)`` runs it.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes as ct
 import fcntl
 import os
 import shutil
 import subprocess
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -279,6 +280,21 @@ def _stale(lib: Path, policy_dir: Path | None = None) -> bool:
     return any(p.stat().st_mtime > built for p in _sources(policy_dir) if p.is_file())
 
 
+@contextlib.contextmanager
+def exclusive_lock(path: Path) -> Iterator[None]:
+    """Hold an exclusive lock on the file `path` (created): one process at a time builds or
+    generates what it guards (parallel test workers, two SITLs started together)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+
+
+def dir_lock(directory: Path) -> contextlib.AbstractContextManager[None]:
+    """exclusive_lock on `.<name>.lock` beside `directory`."""
+    return exclusive_lock(directory.parent / f".{directory.name}.lock")
+
+
 def policy_build_dir(policy_dir: str | os.PathLike[str]) -> Path:
     """Build directory of the libratfw that carries the policy in policy_dir (by content)."""
     import hashlib
@@ -363,8 +379,7 @@ def cmake_build(
     build_cmd = [cmake, "--build", str(build_dir), "--parallel"]
     for target in targets:
         build_cmd += ["--target", target]
-    with open(build_dir.parent / f".{build_dir.name}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with dir_lock(build_dir):
         for cmd in (configure, build_cmd):
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
@@ -383,9 +398,7 @@ def ensure_built(
         pdir = Path(policy_dir)
         build_dir = policy_build_dir(pdir)
         lib = build_dir / "lib" / "libratfw.so"
-        build_dir.mkdir(parents=True, exist_ok=True)
-        with open(build_dir / ".build.lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
+        with exclusive_lock(build_dir / ".build.lock"):
             if rebuild or _stale(lib, pdir):
                 build(build_dir, policy_dir=pdir)
         return lib
@@ -394,9 +407,7 @@ def ensure_built(
         return Path(env)
     if not SOURCE_CHECKOUT and INSTALLED_LIB.is_file() and not rebuild:
         return INSTALLED_LIB  # built by pip install; the package's sources cannot change
-    BUILD_DIR.mkdir(parents=True, exist_ok=True)
-    with open(BUILD_DIR / ".build.lock", "w") as lock:  # one builder at a time
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with exclusive_lock(BUILD_DIR / ".build.lock"):  # one builder at a time
         if rebuild or _stale(LIB_PATH):
             build()
     return LIB_PATH

@@ -34,7 +34,6 @@ instruction) and the board reads TIM2 at 1 GHz around each call: exact instructi
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import os
 import re
@@ -119,8 +118,7 @@ def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
     if (build_dir / "CMakeCache.txt").is_file():
         # configured: the build alone (it re-runs CMake itself when a CMakeLists changed);
         # a configure under load costs seconds per start
-        with open(build_dir.parent / f".{build_dir.name}.lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
+        with fwlib.dir_lock(build_dir):
             proc = subprocess.run(["cmake", "--build", str(build_dir), "--target", IMAGE_TARGET],
                                   capture_output=True, text=True)  # fmt: skip
         if proc.returncode == 0:

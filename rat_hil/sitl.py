@@ -22,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
-import fcntl
 import json
 import math
 import os
@@ -1063,9 +1062,7 @@ def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
     SitlOptions.policy_c). Needs onnx."""
     path = Path(onnx_path)
     out = fwlib.BUILD_ROOT / "policies" / policy_id(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out.parent / f".{out.name}.lock", "w") as lock:  # parallel test workers
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with fwlib.dir_lock(out):  # written in place: one generator at a time
         if not (out / "policy.c").is_file() or not (out / "policy.h").is_file():
             from rat_hil.policy_c import onnx_to_c  # (onnx: seconds to import; when needed)
 
