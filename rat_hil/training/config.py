@@ -26,6 +26,8 @@ class TrainConfig:
     epochs: int = 10
     minibatch: int = 64
     lr: float = 3e-4
+    #: learning rate at the last update, reached linearly from `lr` (None: constant `lr`)
+    lr_final: float | None = None
     gamma: float = 0.95
     gae_lambda: float = 0.95
     clip: float = 0.2
@@ -62,6 +64,8 @@ class TrainConfig:
             raise ValueError("n_workers must be between 1 and n_envs")
         if self.steps < 1:
             raise ValueError("steps must be positive")
+        if self.lr_final is not None and not 0.0 <= self.lr_final <= self.lr:
+            raise ValueError(f"lr_final must be between 0 and lr ({self.lr}), got {self.lr_final}")
 
     @property
     def rollout_len(self) -> int:
@@ -71,6 +75,14 @@ class TrainConfig:
     @property
     def n_updates(self) -> int:
         return -(-self.steps // self.buffer_size)
+
+    def lr_at(self, update: int) -> float:
+        """The learning rate of update number `update` (0-based): `lr`, or the linear decay
+        from `lr` to `lr_final` over the run's updates."""
+        if self.lr_final is None:
+            return self.lr
+        frac = min(update / max(self.n_updates - 1, 1), 1.0)
+        return self.lr + (self.lr_final - self.lr) * frac
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -178,6 +178,8 @@ class Trainer:
                 t0 = time.perf_counter()
                 episodes, obs = self._collect(vec, buf, obs)
                 t_roll = time.perf_counter() - t0
+                for group in self.opt.param_groups:
+                    group["lr"] = cfg.lr_at(self.update)
                 stats = self._learn(buf)
                 buf.reset()
                 self.update += 1
