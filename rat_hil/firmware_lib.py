@@ -243,9 +243,18 @@ class EstOut(ct.Structure):
     _fields_ = [("vel", ct.c_float * 3), ("gyro", ct.c_float * 3), ("quat", ct.c_float * 4)]
 
 
+class EstServoModel(ct.Structure):
+    """ratfw_est_servo_model_t: the robot's servos as the estimator's leg odometry models
+    them (rat_hil.estimation.params, the servo_* and joint_tau fields)."""
+
+    _fields_ = [("speed_rad_s", ct.c_float), ("joint_tau_s", ct.c_float),
+                ("latency_ticks", ct.c_uint8)]  # fmt: skip
+
+
 #: enum ratfw_host_type values of the opaque (size-only) estimator state and its output
 HOST_T_ESTIMATOR, HOST_T_EST_OUT = 8, 9
 HOST_T_IMU_CAL = 10
+HOST_T_EST_SERVO_MODEL = 11
 
 _ABI = {  # enum ratfw_host_type -> mirror
     1: SensorSample,
@@ -257,6 +266,7 @@ _ABI = {  # enum ratfw_host_type -> mirror
     7: Counters,
     HOST_T_EST_OUT: EstOut,
     HOST_T_IMU_CAL: ImuCal,
+    HOST_T_EST_SERVO_MODEL: EstServoModel,
 }
 
 

@@ -9,6 +9,7 @@ float64, so they agree to rounding, specified as <= 1e-4 on every output over wh
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from rat_hil.bench.estimator import cluster_means, rms
 from rat_hil.estimation import gen_c
 from rat_hil.estimation.c_estimator import CEstimator
 from rat_hil.estimation.compare import imufusion_quats, tilt_error_deg
+from rat_hil.estimation.params import DEFAULT_PARAMS, SERVO_LATENCY_MAX, EstimatorParams
 from rat_hil.estimation.reference import ReferenceEstimator
 from rat_hil.estimation.traces import Trace, record
 
@@ -32,8 +34,10 @@ def traces() -> dict[str, Trace]:
     return {scene: record(scene, TICKS, seed=100 + k) for k, scene in enumerate(mujoco_twin.SCENES)}
 
 
-def run_both(trace: Trace) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    c, py = CEstimator(), ReferenceEstimator()
+def run_both(trace: Trace, servo_model: EstimatorParams | None = None
+             ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:  # fmt: skip
+    c = CEstimator(servo_model=servo_model)
+    py = ReferenceEstimator(params=servo_model or DEFAULT_PARAMS)
     outs: dict[str, dict[str, list[np.ndarray]]] = {"c": {}, "py": {}}
     for t in range(trace.ticks):
         if trace.episode_start[t]:
@@ -74,6 +78,31 @@ def test_c_matches_the_python_reference(traces: dict[str, Trace], scene: str) ->
     err, zeros = float(rms(est_c - true_c)), float(rms(true_c))
     print(f"{scene}: forward cluster-mean RMSE {err:.3f} m/s, zeros {zeros:.3f}")
     assert err <= 0.10 and err <= 0.5 * zeros
+
+
+@pytest.mark.parametrize("latency", range(1, SERVO_LATENCY_MAX + 1))
+@pytest.mark.parametrize("scene", ["plane", "stairs"])
+def test_c_matches_the_python_reference_with_a_servo_model(
+    traces: dict[str, Trace], scene: str, latency: int
+) -> None:
+    """The servo model is the robot's (ratfw_est_set_servo_model): C and Python agree with
+    the commands late, a slower slew and another joint lag as well."""
+    model = replace(DEFAULT_PARAMS, servo_latency_ticks=latency, servo_speed=8.7,
+                    joint_tau=0.008)  # fmt: skip
+    c, py = run_both(traces[scene], model)
+    worst = {k: float(np.abs(c[k] - py[k]).max()) for k in c}
+    print(f"{scene} latency {latency}: max |C - Python| = {worst}")
+    for key, diff in worst.items():
+        assert diff <= PARITY_ATOL, f"{scene} {key}: |C - Python| = {diff:.3g} > {PARITY_ATOL}"
+    default, _ = run_both(traces[scene])
+    assert float(np.abs(default["vel"] - c["vel"]).max()) > 1e-3  # the model is used
+
+
+def test_c_refuses_a_servo_model_out_of_range() -> None:
+    with pytest.raises(ValueError, match="servo_latency_ticks"):
+        replace(DEFAULT_PARAMS, servo_latency_ticks=SERVO_LATENCY_MAX + 1)
+    with pytest.raises(ValueError, match="servo_speed"):
+        replace(DEFAULT_PARAMS, servo_speed=0.0)
 
 
 @pytest.mark.parametrize("scene", mujoco_twin.SCENES)

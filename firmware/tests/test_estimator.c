@@ -162,6 +162,54 @@ static void test_leg_sweep_gives_forward_velocity(void)
     CHECK_NEAR(o.vel[0], (x0 - x1) / 1.0f, 0.5f * (x0 - x1));
 }
 
+/* The servo model: a command moves the modelled servos latency_ticks later, the model
+   survives resets, and a model out of range is refused (the old one kept). */
+static void test_servo_model_latency(void)
+{
+    ratfw_est_t e;
+    ratfw_est_out_t o;
+    ratfw_est_servo_model_t m, bad;
+    const float acc[3] = {0.0f, 0.0f, G};
+    const float gyro[3] = {0.0f, 0.0f, 0.0f};
+    float angle[RATFW_N_SERVOS] = {0};
+    unsigned lat, t;
+    for (lat = 0u; lat <= RATFW_EST_LATENCY_MAX; ++lat) {
+        ratfw_est_init(&e, 60.0f);
+        ratfw_est_servo_model_default(&m);
+        m.latency_ticks = (uint8_t)lat;
+        CHECK(ratfw_est_set_servo_model(&e, &m) == 0);
+        ratfw_est_reset(&e);
+        CHECK(e.servo_model.latency_ticks == lat);
+        for (t = 0u; t < RATFW_EST_INIT_TICKS; ++t) {
+            ratfw_est_step(&e, acc, gyro, 0x0Fu, zero8, &o);
+        }
+        angle[0] = 0.1f; /* one hip steps; it is commanded from now on */
+        for (t = 0u; t < lat; ++t) {
+            ratfw_est_step(&e, acc, gyro, 0x0Fu, angle, &o);
+            CHECK(e.servo[0] == 0.0f); /* not acting on it yet */
+        }
+        ratfw_est_step(&e, acc, gyro, 0x0Fu, angle, &o);
+        CHECK(e.servo[0] > 0.0f);
+        angle[0] = 0.0f;
+    }
+    ratfw_est_init(&e, 60.0f);
+    ratfw_est_servo_model_default(&m);
+    bad = m;
+    bad.latency_ticks = (uint8_t)(RATFW_EST_LATENCY_MAX + 1u);
+    CHECK(ratfw_est_set_servo_model(&e, &bad) == -1);
+    bad = m;
+    bad.speed_rad_s = 0.0f;
+    CHECK(ratfw_est_set_servo_model(&e, &bad) == -1);
+    bad = m;
+    bad.joint_tau_s = -1e-3f;
+    CHECK(ratfw_est_set_servo_model(&e, &bad) == -1);
+    bad.joint_tau_s = NAN;
+    CHECK(ratfw_est_set_servo_model(&e, &bad) == -1);
+    CHECK(ratfw_est_set_servo_model(&e, NULL) == -1);
+    CHECK(e.servo_model.latency_ticks == m.latency_ticks);
+    CHECK(e.servo_model.speed_rad_s == m.speed_rad_s);
+}
+
 /* Bounded random inputs never make the state non-finite. */
 static void test_random_inputs_stay_finite(void)
 {
@@ -198,6 +246,7 @@ int main(void)
     RUN(test_flight_integrates_the_accelerometer);
     RUN(test_stance_corrects_drift);
     RUN(test_leg_sweep_gives_forward_velocity);
+    RUN(test_servo_model_latency);
     RUN(test_random_inputs_stay_finite);
     TEST_MAIN_END();
 }

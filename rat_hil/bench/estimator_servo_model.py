@@ -31,20 +31,19 @@ JOINT_TAUS = (0.0, 0.008, 0.017, 0.025)
 
 
 def forward_rmse(trace: Any, latency: int, joint_tau: float) -> float:
-    """Cluster-mean forward-velocity RMSE of the reference estimator whose servo model sees
-    each command `latency` ticks late and lags it by `joint_tau`."""
+    """Cluster-mean forward-velocity RMSE of the reference estimator whose servo model
+    (servo_latency_ticks, joint_tau) acts on each command `latency` ticks late and lags it
+    by `joint_tau`."""
     from rat_hil.estimation.params import DEFAULT_PARAMS
     from rat_hil.estimation.reference import ReferenceEstimator
 
-    est = ReferenceEstimator(params=replace(DEFAULT_PARAMS, joint_tau=joint_tau))
-    out, since = [], 0
+    est = ReferenceEstimator(params=replace(DEFAULT_PARAMS, joint_tau=joint_tau,
+                                            servo_latency_ticks=latency))  # fmt: skip
+    out = []
     for t in range(trace.ticks):
         if trace.episode_start[t]:
             est.reset()
-            since = 0
-        # the command of `latency` ticks ago, within the episode (the reset pose before it)
-        cmd = trace.angles[t - min(latency, since)].astype(float)
-        since += 1
+        cmd = trace.angles[t].astype(float)
         out.append(est.step(trace.acc[t], trace.gyro[t], trace.contact[t], cmd).vel)
     err = cluster_means(np.array(out), trace.episode_start) - cluster_means(
         trace.vel, trace.episode_start)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from rat_hil import firmware_lib as fwlib
+from rat_hil.estimation.params import EstimatorParams
 from rat_hil.estimation.reference import EstimatorOutput, contact_array
 
 EstOut = fwlib.EstOut  # the mirror lives with the others; fwlib.load() checks its layout
@@ -37,6 +38,8 @@ def _lib() -> Any:
         lib.ratfw_est_step.restype = None
         lib.ratfw_est_biases.argtypes = [p, _F3, _F3]
         lib.ratfw_est_biases.restype = None
+        lib.ratfw_est_set_servo_model.argtypes = [p, ct.POINTER(fwlib.EstServoModel)]
+        lib.ratfw_est_set_servo_model.restype = ct.c_int
         _declared.add(id(lib))
     return lib
 
@@ -49,7 +52,10 @@ def _bits(contacts: int | Sequence[bool] | np.ndarray) -> int:
 class CEstimator:
     """The C estimator with Python-side state storage (ratfw_est_t, caller-owned)."""
 
-    def __init__(self, tick_hz: float = 60.0) -> None:
+    def __init__(self, tick_hz: float = 60.0, servo_model: EstimatorParams | None = None) -> None:
+        """`servo_model`: the robot's servo model, from these parameters' servo_speed,
+        joint_tau and servo_latency_ticks (the C core's tuning is compiled in; None: the
+        default servo model, the legacy twin's)."""
         self._lib = _lib()
         size = int(self._lib.ratfw_host_sizeof(fwlib.HOST_T_ESTIMATOR))  # ratfw_est_t: opaque
         self._buf = ct.create_string_buffer(size)
@@ -57,6 +63,12 @@ class CEstimator:
         self._out = EstOut()
         self._acc, self._gyro, self._ang = _F3(), _F3(), _F8()
         self._lib.ratfw_est_init(self._e, float(tick_hz))
+        if servo_model is not None:
+            m = fwlib.EstServoModel(servo_model.servo_speed, servo_model.joint_tau,
+                                    servo_model.servo_latency_ticks)  # fmt: skip
+            if self._lib.ratfw_est_set_servo_model(self._e, ct.byref(m)) != 0:
+                raise ValueError(f"the firmware's estimator refused the servo model {m.speed_rad_s}"
+                                 f" rad/s, {m.joint_tau_s} s, {m.latency_ticks} ticks")  # fmt: skip
 
     def reset(self) -> None:
         self._lib.ratfw_est_reset(self._e)

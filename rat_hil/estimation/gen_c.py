@@ -12,7 +12,12 @@ import sys
 from pathlib import Path
 
 from rat_hil.estimation.leg_geometry import LEG_POLY
-from rat_hil.estimation.params import DEFAULT_PARAMS, ESTIMATOR_NAME, ESTIMATOR_VERSION
+from rat_hil.estimation.params import (
+    DEFAULT_PARAMS,
+    ESTIMATOR_NAME,
+    ESTIMATOR_VERSION,
+    SERVO_LATENCY_MAX,
+)
 
 HEADER = (
     Path(__file__).resolve().parents[2]
@@ -44,6 +49,8 @@ def render() -> str:
         f"#define RATFW_EST_P0_ACC_BIAS {_f(p.p0_acc_bias)}",
         f"#define RATFW_EST_SERVO_SPEED {_f(p.servo_speed)}",
         f"#define RATFW_EST_JOINT_TAU {_f(p.joint_tau)}",
+        f"#define RATFW_EST_SERVO_LATENCY_TICKS {p.servo_latency_ticks}u",
+        f"#define RATFW_EST_LATENCY_MAX {SERVO_LATENCY_MAX}u",
         "#define RATFW_EST_LEG_TERMS 10u",
         "",
         "/* foot tip (m, trunk frame) of leg FL, FR, RL, RR, axis x, y, z: cubic in (hip, reel) */",

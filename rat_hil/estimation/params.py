@@ -8,14 +8,20 @@ docs/estimation.md explains each number.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 from mujoco_twin.names import DEFAULT_SERVO_SPEED
+
+if TYPE_CHECKING:
+    from mujoco_twin.params import TwinParams
 
 #: Name and version of the estimator, as policy contracts record it (obs_sources).
 ESTIMATOR_NAME = "ratfw-leg-kf"
 ESTIMATOR_VERSION = 1
 ESTIMATOR_ID = f"{ESTIMATOR_NAME}@{ESTIMATOR_VERSION}"
+#: Longest command latency the servo model holds (ticks; the C core's history length).
+SERVO_LATENCY_MAX = 3
 
 
 @dataclass(frozen=True)
@@ -39,17 +45,38 @@ class EstimatorParams:
     #: initial sigmas of the velocity (m/s) and the accelerometer bias (m/s^2)
     p0_vel: float = 0.05
     p0_acc_bias: float = 0.3
-    #: servo set point model: the servos' no-load speed (the twin's slew), rad/s
+    # The servo model: the robot's servos as the leg odometry predicts them from the
+    # commands (hobby servos report no angle). A property of the robot, set at run time
+    # (ratfw_est_set_servo_model); these defaults are the legacy twin's servo.
+    #: the servos' no-load speed (the twin's slew), rad/s
     servo_speed: float = DEFAULT_SERVO_SPEED
     #: time constant of the joints' first-order lag behind the slewed set point, s (the twin's
     #: servo position loop and the tendon stretch; fitted on twin traces, docs/estimation.md)
     joint_tau: float = 0.017
+    #: ticks between a command and the servo acting on it (the legacy twin's: 0; an MG90S
+    #: behind a 50 Hz PWM frame: 1, mujoco_twin.params ServoModel.realistic)
+    servo_latency_ticks: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if self.servo_speed <= 0.0:
+            raise ValueError(f"servo_speed must be > 0, got {self.servo_speed!r}")
+        lat = self.servo_latency_ticks
+        if not (isinstance(lat, int) and 0 <= lat <= SERVO_LATENCY_MAX):
+            raise ValueError(f"servo_latency_ticks must be a whole number of ticks 0.."
+                             f"{SERVO_LATENCY_MAX}, got {lat!r}")  # fmt: skip
+
+    def with_servo_of(self, twin: TwinParams) -> EstimatorParams:
+        """These parameters with the servo model of a twin's servo (what a robot with those
+        servos would be configured with): its set point slew, command latency, and the
+        joint lag as fitted on the legacy twin (the realistic servo's own lag is not
+        separable from its torque limit; docs/estimation.md)."""
+        servo = twin.servo
+        return replace(self, servo_speed=float(servo.speed_rad_s),
+                       servo_latency_ticks=int(servo.latency_ticks))  # fmt: skip
 
 
 DEFAULT_PARAMS = EstimatorParams()

@@ -10,7 +10,9 @@ trunk frame), the foot contacts and the servo angles the firmware commanded:
    the zero of yaw), velocity 0, gyro bias 0 (the robot is not still enough in that cluster
    to calibrate it: the start pose settles at 2-4 deg/s; Mahony's integral learns the tilt
    axes, the yaw-axis bias is unobservable without a magnetometer);
-1. servo set point model: s += clip(cmd - s, +-servo_speed * dt) (the servos' slew), then
+1. servo model (the robot's): the command the servos act on is the one servo_latency_ticks
+   ago (the first since reset while there are fewer);
+   s += clip(cmd - s, +-servo_speed * dt) (the servos' slew), then
    the joints' lag behind it: j += alpha (s - j), alpha = dt / (joint_tau + dt);
    foot tip r_i = poly_i(j_hip, j_reel) (leg_geometry.py), r_dot_i = (r_i - r_i_prev) / dt;
 2. attitude, Mahony on the specific force itself, not its direction, and not gated:
@@ -30,6 +32,7 @@ trunk frame), the foot contacts and the servo angles the firmware commanded:
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -109,6 +112,7 @@ class ReferenceEstimator:
         self.servo = np.zeros(8)
         self.joint = np.zeros(8)
         self.feet = np.zeros((4, 3))
+        self.cmd_hist: deque[np.ndarray] = deque(maxlen=max(p.servo_latency_ticks, 1))
         self.prev_contact = np.zeros(4, bool)
         self.kf.x = np.zeros((6, 1))
         self.kf.P = np.diag([p.p0_vel**2] * 3 + [p.p0_acc_bias**2] * 3)
@@ -125,7 +129,7 @@ class ReferenceEstimator:
         p, dt = self.p, self.dt
         acc = np.asarray(acc, float)
         gyro = np.asarray(gyro, float)
-        cmd = np.asarray(angles, float)
+        cmd = self._acting(np.asarray(angles, float))
         if self.k < INIT_TICKS:  # 0. standing: calibrate
             self.k += 1
             self.acc_sum += acc
@@ -176,6 +180,16 @@ class ReferenceEstimator:
             zm = (rot @ vb.mean(axis=0)).reshape(3, 1)
             self.kf.update(zm, R=np.eye(3) * (p.r_leg**2 / n), H=self.H)
         return self._output(gyro)
+
+    def _acting(self, cmd: np.ndarray) -> np.ndarray:
+        """The command the servos act on this tick (servo_latency_ticks ago); records cmd."""
+        lat = self.p.servo_latency_ticks
+        if lat == 0:
+            return cmd
+        hist = self.cmd_hist  # newest last, at most lat of them
+        acting = hist[0] if hist else cmd  # the oldest kept: lat ticks ago, or the first
+        hist.append(cmd.copy())
+        return acting
 
     def _output(self, gyro: np.ndarray) -> EstimatorOutput:
         rot = quat_to_matrix(self.q)

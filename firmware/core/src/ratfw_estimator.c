@@ -5,7 +5,6 @@
 #include <math.h>
 #include <string.h>
 
-#include "ratfw/ratfw_estimator_params.h"
 
 #define NX RATFW_EST_NX
 
@@ -95,24 +94,72 @@ static void legs(const float s[RATFW_N_SERVOS], float feet[RATFW_N_FEET][3])
     }
 }
 
+void ratfw_est_servo_model_default(ratfw_est_servo_model_t *model)
+{
+    model->speed_rad_s = RATFW_EST_SERVO_SPEED;
+    model->joint_tau_s = RATFW_EST_JOINT_TAU;
+    model->latency_ticks = (uint8_t)RATFW_EST_SERVO_LATENCY_TICKS;
+}
+
 void ratfw_est_init(ratfw_est_t *e, float tick_hz)
 {
     memset(e, 0, sizeof *e);
     e->dt = (tick_hz > 0.0f) ? 1.0f / tick_hz : 1.0f / 60.0f;
+    ratfw_est_servo_model_default(&e->servo_model);
     ratfw_est_reset(e);
+}
+
+int ratfw_est_set_servo_model(ratfw_est_t *e, const ratfw_est_servo_model_t *model)
+{
+    if (model == NULL || !(isfinite(model->speed_rad_s) && model->speed_rad_s > 0.0f) ||
+        !(isfinite(model->joint_tau_s) && model->joint_tau_s >= 0.0f) ||
+        model->latency_ticks > RATFW_EST_LATENCY_MAX) {
+        return -1;
+    }
+    e->servo_model = *model;
+    ratfw_est_reset(e);
+    return 0;
 }
 
 void ratfw_est_reset(ratfw_est_t *e)
 {
     const float dt = e->dt;
+    const ratfw_est_servo_model_t model = e->servo_model;
     uint32_t i;
     memset(e, 0, sizeof *e);
     e->dt = dt;
+    e->servo_model = model;
     e->q[0] = 1.0f;
     for (i = 0u; i < 3u; ++i) {
         e->P[i][i] = RATFW_EST_P0_VEL * RATFW_EST_P0_VEL;
         e->P[i + 3u][i + 3u] = RATFW_EST_P0_ACC_BIAS * RATFW_EST_P0_ACC_BIAS;
     }
+}
+
+/* The command the servos act on this tick: the one latency_ticks ago, or the first since
+   the reset while there are fewer; then this tick's joins the history. */
+static const float *servo_command(ratfw_est_t *e, const float angle[RATFW_N_SERVOS],
+                                  float acting[RATFW_N_SERVOS])
+{
+    const uint8_t lat = e->servo_model.latency_ticks;
+    uint32_t j;
+    if (lat == 0u) {
+        return angle;
+    }
+    if (e->n_hist == 0u) {
+        memcpy(acting, angle, sizeof(float) * RATFW_N_SERVOS);
+    } else {
+        memcpy(acting, e->cmd_hist[(e->n_hist < lat ? e->n_hist : lat) - 1u],
+               sizeof(float) * RATFW_N_SERVOS);
+    }
+    for (j = RATFW_EST_LATENCY_MAX - 1u; j > 0u; --j) {
+        memcpy(e->cmd_hist[j], e->cmd_hist[j - 1u], sizeof e->cmd_hist[j]);
+    }
+    memcpy(e->cmd_hist[0], angle, sizeof e->cmd_hist[0]);
+    if (e->n_hist < RATFW_EST_LATENCY_MAX) {
+        e->n_hist++;
+    }
+    return acting;
 }
 
 static void output(const ratfw_est_t *e, const float gyro[3], ratfw_est_out_t *out)
@@ -257,9 +304,10 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
     const float dt = e->dt;
     float feet[RATFW_N_FEET][3], feet_dot[RATFW_N_FEET][3];
     float up[3], err[3], omega[3], wc[3], dq[4], r[3][3], u[3];
-    float qn, step, alpha;
+    float qn, step, alpha, acting[RATFW_N_SERVOS];
     uint32_t i, leg, n;
     const float w = e->q[0], x = e->q[1], y = e->q[2], z = e->q[3];
+    const float *cmd = servo_command(e, angle, acting); /* what the servos act on now */
 
     if (e->k < RATFW_EST_INIT_TICKS) { /* 0. the reset cluster: attitude from gravity */
         float mean[3];
@@ -269,8 +317,8 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
             mean[i] = e->acc_sum[i] / (float)e->k;
         }
         quat_from_gravity(mean, e->q);
-        memcpy(e->servo, angle, sizeof e->servo);
-        memcpy(e->joint, angle, sizeof e->joint);
+        memcpy(e->servo, cmd, sizeof e->servo);
+        memcpy(e->joint, cmd, sizeof e->joint);
         legs(e->joint, e->feet);
         e->prev_contacts = contacts;
         output(e, gyro, out);
@@ -280,10 +328,10 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
         e->k += 1u;
     }
     /* 1. servo set points, foot tips and their velocities in the trunk frame */
-    step = RATFW_EST_SERVO_SPEED * dt;
-    alpha = dt / (RATFW_EST_JOINT_TAU + dt);
+    step = e->servo_model.speed_rad_s * dt;
+    alpha = dt / (e->servo_model.joint_tau_s + dt);
     for (i = 0u; i < RATFW_N_SERVOS; ++i) {
-        e->servo[i] = e->servo[i] + clampf(angle[i] - e->servo[i], -step, step);
+        e->servo[i] = e->servo[i] + clampf(cmd[i] - e->servo[i], -step, step);
         e->joint[i] = e->joint[i] + alpha * (e->servo[i] - e->joint[i]);
     }
     legs(e->joint, feet);

@@ -79,6 +79,12 @@ static const field_t k_est_out[] = {
     FIELD(ratfw_est_out_t, quat),
 };
 
+static const field_t k_est_servo_model[] = {
+    FIELD(ratfw_est_servo_model_t, speed_rad_s),
+    FIELD(ratfw_est_servo_model_t, joint_tau_s),
+    FIELD(ratfw_est_servo_model_t, latency_ticks),
+};
+
 #define N_OF(a) (sizeof(a) / sizeof((a)[0]))
 
 static const field_t *fields_of(int which, size_t *n)
@@ -111,6 +117,9 @@ static const field_t *fields_of(int which, size_t *n)
     case RATFW_HOST_T_IMU_CAL:
         *n = N_OF(k_imu_cal);
         return k_imu_cal;
+    case RATFW_HOST_T_EST_SERVO_MODEL:
+        *n = N_OF(k_est_servo_model);
+        return k_est_servo_model;
     default:
         *n = 0u;
         return NULL;
@@ -155,6 +164,8 @@ size_t ratfw_host_sizeof(int which)
         return sizeof(ratfw_est_out_t);
     case RATFW_HOST_T_IMU_CAL:
         return sizeof(ratfw_imu_cal_values_t);
+    case RATFW_HOST_T_EST_SERVO_MODEL:
+        return sizeof(ratfw_est_servo_model_t);
     default:
         return 0u;
     }

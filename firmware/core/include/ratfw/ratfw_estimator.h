@@ -8,8 +8,8 @@
  *
  *   0. the first RATFW_EST_INIT_TICKS ticks after a reset (the neutral reset cluster):
  *      attitude from the mean accelerometer (zero yaw), velocity and gyro bias 0;
- *   1. servo set point model (slew at the servos' speed, then the joints' first-order lag)
- *      -> foot tips through the fitted tendon-leg geometry (ratfw_estimator_params.h) -> foot
+ *   1. servo model (the command of latency_ticks ago, slewed at the servos' speed, then the
+ *      joints' first-order lag: ratfw_est_servo_model_t, the robot's) -> foot tips through the fitted tendon-leg geometry (ratfw_estimator_params.h) -> foot
  *      velocities in the trunk frame;
  *   2. attitude: Mahony complementary filter with gyro-bias integral, on the specific force
  *      (not its direction, not gated: its world-frame mean over a gait cycle is g);
@@ -26,6 +26,7 @@
 #include <stdint.h>
 
 #include "ratfw/ratfw_cluster.h"
+#include "ratfw/ratfw_estimator_params.h"
 #include "ratfw/ratfw_servo.h"
 
 #ifdef __cplusplus
@@ -35,6 +36,18 @@ extern "C" {
 /** Ticks after a reset that initialise the attitude from the accelerometer. */
 #define RATFW_EST_INIT_TICKS 5u
 #define RATFW_EST_NX 6u
+
+/**
+ * The robot's servos as the leg odometry models them: hobby servos report no angle, so the
+ * estimator predicts it from the commands.  A property of the robot (its servos and PWM
+ * frame), not of the filter: ratfw_est_init() sets the twin's legacy servo (the generated
+ * RATFW_EST_SERVO_* defaults), a port with other servos sets its own.
+ */
+typedef struct ratfw_est_servo_model {
+    float speed_rad_s;     /**< slew of the set point, rad/s (> 0) */
+    float joint_tau_s;     /**< first-order lag of the joint behind the set point, s (>= 0) */
+    uint8_t latency_ticks; /**< ticks between a command and the servo acting on it */
+} ratfw_est_servo_model_t;
 
 /** What the estimator reports for one tick (the cluster filter averages it). */
 typedef struct ratfw_est_out {
@@ -49,6 +62,9 @@ typedef struct ratfw_est {
     float q[4];
     float gyro_bias[3];
     float acc_sum[3];
+    ratfw_est_servo_model_t servo_model; /**< kept by ratfw_est_reset */
+    float cmd_hist[RATFW_EST_LATENCY_MAX][RATFW_N_SERVOS]; /**< [j]: the command j+1 ticks ago */
+    uint8_t n_hist;                /**< commands in cmd_hist since reset (saturates) */
     float servo[RATFW_N_SERVOS];   /**< modelled servo set points, rad */
     float joint[RATFW_N_SERVOS];   /**< modelled joint angles (lagging the set points), rad */
     float feet[RATFW_N_FEET][3];   /**< foot tips of the last tick, trunk frame, m */
@@ -62,6 +78,14 @@ typedef struct ratfw_est {
 void ratfw_est_init(ratfw_est_t *e, float tick_hz);
 /** Start over (attitude from the next ticks' gravity, yaw 0): at every episode start. */
 void ratfw_est_reset(ratfw_est_t *e);
+/**
+ * Set the servo model (kept across resets) and reset.  Returns 0, or -1 (model unchanged)
+ * if a value is out of range: speed not finite and > 0, tau not finite and >= 0, latency
+ * above RATFW_EST_LATENCY_MAX.
+ */
+int ratfw_est_set_servo_model(ratfw_est_t *e, const ratfw_est_servo_model_t *model);
+/** The default servo model (the generated RATFW_EST_SERVO_* values). */
+void ratfw_est_servo_model_default(ratfw_est_servo_model_t *model);
 /**
  * One tick: acc (m/s^2) and gyro (rad/s) of the IMU driver in the trunk frame, contact bits
  * (bit k = foot k), the servo angles the firmware commands this tick (rad, action order).

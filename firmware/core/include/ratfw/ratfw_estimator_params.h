@@ -15,6 +15,8 @@
 #define RATFW_EST_P0_ACC_BIAS 3.000000000e-01f
 #define RATFW_EST_SERVO_SPEED 1.047197551e+01f
 #define RATFW_EST_JOINT_TAU 1.700000000e-02f
+#define RATFW_EST_SERVO_LATENCY_TICKS 0u
+#define RATFW_EST_LATENCY_MAX 3u
 #define RATFW_EST_LEG_TERMS 10u
 
 /* foot tip (m, trunk frame) of leg FL, FR, RL, RR, axis x, y, z: cubic in (hip, reel) */
