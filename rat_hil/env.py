@@ -19,6 +19,7 @@ from rat_hil.robot.base import Robot
 
 if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
+    from rat_hil.estimation.params import EstimatorParams
     from rat_hil.randomization import Randomization
 
 __all__ = ["ENV_ID", "OBS_LAYOUT", "RatEnv", "make_state", "register", "truth_view"]
@@ -43,11 +44,13 @@ class RatEnv(ClusterEpisode, gym.Env):
         render_mode: str | None = None,
         twin_params: TwinParams | None = None,
         randomization: Randomization | None = None,
+        estimator_params: EstimatorParams | None = None,
     ) -> None:
         ClusterEpisode.__init__(
             self, terrain, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz,
             episode_ticks=episode_ticks, reward_config=reward_config, reset_noise=reset_noise,
             robot=robot, twin_params=twin_params, randomization=randomization,
+            estimator_params=estimator_params,
         )  # fmt: skip
         self.render_mode = render_mode
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (STATE_SIZE,), np.float32)

@@ -19,6 +19,7 @@ from rat_hil.robot.base import Robot, check_action
 
 if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
+    from rat_hil.estimation.params import EstimatorParams
     from rat_hil.randomization import Randomization
 
 #: Names of the 23 state entries, in order (eq. 6). The policy contract stores this list.
@@ -80,20 +81,27 @@ class ClusterEpisode:
         robot: Robot | None = None,
         twin_params: TwinParams | None = None,
         randomization: Randomization | None = None,
+        estimator_params: EstimatorParams | None = None,
     ) -> None:
         """`twin_params`: the twin's physical parameters (mujoco_twin.params; None: legacy).
         `randomization`: domain randomisation, new twin parameters drawn at every reset from
-        the episode's seed (rat_hil.randomization; None: off). Both need a simulated robot."""
+        the episode's seed (rat_hil.randomization; None: off). Both need a simulated robot.
+        `estimator_params`: the simulated robot's servo model for the estimated observation
+        (SimRobot; None: the default)."""
         if robot is None:
             from rat_hil.robot.sim import SimRobot
 
             timing = TimingConfig(tick_hz, n_step, obs_mode, episode_ticks)
-            robot = SimRobot(terrain, timing, reset_noise=reset_noise, twin_params=twin_params)
+            robot = SimRobot(terrain, timing, reset_noise=reset_noise, twin_params=twin_params,
+                             estimator_params=estimator_params)  # fmt: skip
         else:
             info = robot.info
             timing = TimingConfig(info.tick_hz, info.n_step, info.obs_mode, episode_ticks)
             if twin_params is not None:
                 self._twin_of(robot).set_params(twin_params)
+            if estimator_params is not None:
+                raise ValueError("estimator_params configures a SimRobot this env builds; "
+                                 "a robot passed in brings its own estimator")  # fmt: skip
         if randomization is not None:
             self._twin_of(robot)  # refuse a link robot now, not at the first reset
         self.randomization = randomization

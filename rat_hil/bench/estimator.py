@@ -86,17 +86,16 @@ def true_feet_velocity(trace: Any) -> np.ndarray:
     return np.array(out)
 
 
-def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -> dict[str, Any]:
-    from mujoco_twin.params import PROFILES
+def run_estimators(trace: Any, params: Any = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """The C estimator and the Python reference on a trace, both with the servo model of
+    `params` (None: the default): the C one's velocities and quaternions per tick, and the
+    largest |C - Python| over every output."""
     from rat_hil.estimation.c_estimator import CEstimator
-    from rat_hil.estimation.compare import imufusion_quats, tilt_error_deg
-    from rat_hil.estimation.reference import INIT_TICKS, ReferenceEstimator
-    from rat_hil.estimation.traces import record
+    from rat_hil.estimation.params import DEFAULT_PARAMS
+    from rat_hil.estimation.reference import ReferenceEstimator
 
-    # legacy: None, the twin's own default, so the committed legacy traces stay bitwise
-    trace = record(scene, ticks, seed, params=None if profile == "legacy" else PROFILES[profile])
-    c, py = CEstimator(), ReferenceEstimator()
-    cv, cq, bias, diff = [], [], [], 0.0
+    c, py = CEstimator(servo_model=params), ReferenceEstimator(params=params or DEFAULT_PARAMS)
+    cv, cq, diff = [], [], 0.0
     for t in range(trace.ticks):
         if trace.episode_start[t]:
             c.reset()
@@ -109,8 +108,29 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
             diff = max(diff, float(np.abs(np.asarray(getattr(a, k), float) - getattr(b, k)).max()))
         cv.append(a.vel)
         cq.append(a.quat)
-        bias.append(b.gyro_bias)
-    est_v, est_q = np.array(cv, float), np.array(cq, float)
+    return np.array(cv, float), np.array(cq, float), diff
+
+
+def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -> dict[str, Any]:
+    """On another profile than legacy also with the servo model of that twin's servo
+    (EstimatorParams.with_servo_of: what a robot with those servos is configured with)."""
+    from mujoco_twin.params import PROFILES
+    from rat_hil.estimation.compare import imufusion_quats, tilt_error_deg
+    from rat_hil.estimation.params import DEFAULT_PARAMS
+    from rat_hil.estimation.reference import INIT_TICKS
+    from rat_hil.estimation.traces import record
+
+    # legacy: None, the twin's own default, so the committed legacy traces stay bitwise
+    trace = record(scene, ticks, seed, params=None if profile == "legacy" else PROFILES[profile])
+    est_v, est_q, diff = run_estimators(trace)
+    servo_model = None
+    if profile != "legacy":
+        model = DEFAULT_PARAMS.with_servo_of(PROFILES[profile])
+        model_v, _, model_diff = run_estimators(trace, model)
+        diff = max(diff, model_diff)
+        servo_model = {"servo_speed_rad_s": round(model.servo_speed, 3),
+                       "servo_latency_ticks": model.servo_latency_ticks,
+                       "joint_tau_s": model.joint_tau}  # fmt: skip
     tilt = tilt_error_deg(est_q, trace.quat)
     since = ticks_since_start(trace.episode_start)
     floor_v = true_feet_velocity(trace)
@@ -118,7 +138,7 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
     fusion = None if fusion_q is None else tilt_error_deg(fusion_q, trace.quat)
     est_c = cluster_means(est_v, trace.episode_start)
     true_c = cluster_means(trace.vel, trace.episode_start)
-    return {
+    out = {
         "vel_rmse_m_s": [round(float(v), 4) for v in rms(est_c - true_c, axis=0)],
         "zero_baseline_vel_rmse_m_s": [round(float(v), 4) for v in rms(true_c, axis=0)],
         "true_forward_speed_m_s": round(float(np.mean(true_c[:, 0])), 4),
@@ -134,6 +154,12 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
         "episodes": int(trace.episode_start.sum()),
         "stance_fraction": round(float(trace.contact.any(axis=1).mean()), 3),
     }
+    if servo_model is not None:
+        model_c = cluster_means(model_v, trace.episode_start)
+        out["servo_model"] = servo_model
+        out["vel_rmse_servo_model_m_s"] = [round(float(v), 4)
+                                           for v in rms(model_c - true_c, axis=0)]  # fmt: skip
+    return out
 
 
 # ---- cost -------------------------------------------------------------------------------------
@@ -217,6 +243,7 @@ def m4_footprint() -> dict[str, Any] | None:
 def policy_success(episodes: int, seed: int, profile: str = "legacy") -> dict[str, Any]:
     import mujoco_twin
     from mujoco_twin.params import PROFILES
+    from rat_hil.estimation.params import DEFAULT_PARAMS
     from rat_hil.evaluation import evaluate
     from rat_hil.policies import shipped_policy
 
@@ -226,10 +253,13 @@ def policy_success(episodes: int, seed: int, profile: str = "legacy") -> dict[st
         if path is None:
             continue
         row: dict[str, Any] = {}
-        for mode in ("mean", "estimated"):
-            kw: dict[str, Any] = {"obs_mode": mode}
+        modes = ["mean", "estimated"] + (["estimated_servo_model"] if profile != "legacy" else [])
+        for mode in modes:
+            kw: dict[str, Any] = {"obs_mode": mode.removesuffix("_servo_model")}
             if profile != "legacy":
                 kw["twin_params"] = PROFILES[profile]
+            if mode == "estimated_servo_model":
+                kw["estimator_params"] = DEFAULT_PARAMS.with_servo_of(PROFILES[profile])
             r = evaluate(path, scene, episodes, seed, env_kwargs=kw)
             row[mode] = {"success_rate": r.success_rate,
                          "velocity_cm_s": round(r.mean_forward_velocity_cm_s, 2),
@@ -319,8 +349,9 @@ def markdown(d: dict[str, Any]) -> str:
         "",
         "| scene | vel RMSE x / y / z (m/s) | true feet x / y / z | zeros x / y / z "
         "| true fwd speed | tilt RMSE (max) deg | after reset | imufusion tilt RMSE "
-        "| C vs Python max abs |" + (" episodes |" if profile != "legacy" else ""),
-        "|---|---|---|---|---|---|---|---|---|" + ("---|" if profile != "legacy" else ""),
+        "| C vs Python max abs |" + (" with the twin's servo model x / y / z | episodes |"
+                                     if profile != "legacy" else ""),
+        "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if profile != "legacy" else ""),
     ]
     for s, r in d["scenes"].items():
         f = lambda xs: " / ".join(f"{x:.3f}" for x in xs)  # noqa: E731
@@ -330,10 +361,17 @@ def markdown(d: dict[str, Any]) -> str:
                      f"({r['tilt_max_deg']:.1f}) | {r['tilt_rmse_after_reset_cluster_deg']:.2f} | "
                      f"{r['imufusion_tilt_rmse_deg']} | "
                      f"{r['c_vs_python_max_abs']:.2g} |"
-                     + (f" {r['episodes']} |" if profile != "legacy" else ""))  # fmt: skip
+                     + (f" {f(r['vel_rmse_servo_model_m_s'])} | {r['episodes']} |"
+                        if profile != "legacy" else ""))  # fmt: skip
     if profile != "legacy":
-        lines += ["", "'episodes': trace episodes in the scene's ticks (an episode ends at "
-                  "2000 ticks, at the end mark or on a fall)."]  # fmt: skip
+        m = next(iter(d["scenes"].values()))["servo_model"]
+        lines += ["", "'with the twin's servo model': the same C estimator configured with the "
+                  f"servo model of this twin's servo (ratfw_est_set_servo_model: latency "
+                  f"{m['servo_latency_ticks']} tick(s), slew {m['servo_speed_rad_s']} rad/s, "
+                  f"joint lag {1e3 * m['joint_tau_s']:g} ms; EstimatorParams.with_servo_of), "
+                  "as a robot with these servos would be; the other columns are the default "
+                  "(legacy) servo model. 'episodes': trace episodes in the scene's ticks (an "
+                  "episode ends at 2000 ticks, at the end mark or on a fall)."]  # fmt: skip
     c = d["cost"] or {"cortex_m4f": None, "host": None}
     if d["cost"]:
         lines += ["", "## Cost", ""]
@@ -353,11 +391,18 @@ def markdown(d: dict[str, Any]) -> str:
         lines += ["", f"## Shipped policies, privileged vs estimated observation "
                       f"({d['policy_episodes']} episodes each, seeds from 10000)", "",
                   "| scene | privileged success | speed cm/s | estimated success | speed cm/s "
-                  "| falls (est.) |", "|---|---|---|---|---|---|"]  # fmt: skip
+                  "| falls (est.) |" + (" estimated, the twin's servo model: success | speed "
+                                        "cm/s | falls |" if profile != "legacy" else ""),
+                  "|---|---|---|---|---|---|" + ("---|---|---|" if profile != "legacy"
+                                                 else "")]  # fmt: skip
         for s, r in d["policies"].items():
             a, b = r["mean"], r["estimated"]
-            lines.append(f"| {s} | {a['success_rate']:.0%} | {a['velocity_cm_s']:.1f} | "
-                         f"{b['success_rate']:.0%} | {b['velocity_cm_s']:.1f} | {b['falls']} |")
+            line = (f"| {s} | {a['success_rate']:.0%} | {a['velocity_cm_s']:.1f} | "
+                    f"{b['success_rate']:.0%} | {b['velocity_cm_s']:.1f} | {b['falls']} |")
+            if "estimated_servo_model" in r:
+                m = r["estimated_servo_model"]
+                line += f" {m['success_rate']:.0%} | {m['velocity_cm_s']:.1f} | {m['falls']} |"
+            lines.append(line)
     lines.append("")
     return "\n".join(lines)
 

@@ -20,6 +20,7 @@ from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
 if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
+    from rat_hil.estimation.params import EstimatorParams
 
 #: Normalised action -> servo angle (paper eq. 1: a = 2q / pi).
 ACTION_TO_RAD = np.pi / 2
@@ -43,8 +44,13 @@ class SimRobot(Robot):
         *,
         reset_noise: float = 0.0,
         twin_params: TwinParams | None = None,
+        estimator_params: EstimatorParams | None = None,
     ) -> None:
-        """`twin_params`: the twin's physical parameters (mujoco_twin.params; None: legacy)."""
+        """`twin_params`: the twin's physical parameters (mujoco_twin.params; None: legacy).
+        `estimator_params`: the robot's servo model for the estimated observation's leg
+        odometry (its servo_* and joint_tau fields; None: the default, the legacy twin's
+        servo; e.g. EstimatorParams().with_servo_of(twin_params) for a robot configured for
+        the twin's own servos)."""
         super().__init__()
         import mujoco_twin  # imported here so that deploy never needs it
 
@@ -62,7 +68,7 @@ class SimRobot(Robot):
         if self.estimated:
             from rat_hil.estimation.c_estimator import CEstimator
 
-            self._estimator = CEstimator(self.timing.tick_hz)
+            self._estimator = CEstimator(self.timing.tick_hz, servo_model=estimator_params)
             caps.add("estimator")
         self._cluster_id = 0
         self._start = np.zeros(3)
