@@ -474,6 +474,7 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_imu_calibration_hash": (ct.c_uint32, [p]),
         "ratfw_imu_cal_hash": (ct.c_uint32, [ct.POINTER(ImuCal)]),
         "ratfw_set_foot_calibration": (ct.c_int, [p, ct.POINTER(ct.c_float)]),
+        "ratfw_set_est_servo_model": (ct.c_int, [p, ct.POINTER(EstServoModel)]),
         "ratfw_foot_calibration": (ct.POINTER(ct.c_float), [p]),
         "ratfw_foot_calibration_hash": (ct.c_uint32, [p]),
         "ratfw_foot_cal_hash": (ct.c_uint32, [ct.POINTER(ct.c_float)]),
@@ -922,6 +923,11 @@ class Firmware:
         """ratfw_set_foot_calibration: 4 thresholds (NaN: that foot keeps the port's bit)."""
         return int(self._lib.ratfw_set_foot_calibration(self._fw,
                                                         _f32_array(threshold, N_FEET)))
+
+    def set_est_servo_model(self, model: EstServoModel) -> int:
+        """ratfw_set_est_servo_model: the robot's servo model for the estimator (the port's
+        job at boot; only while DISARMED)."""
+        return int(self._lib.ratfw_set_est_servo_model(self._fw, ct.byref(model)))
 
     @property
     def foot_calibration(self) -> tuple[float, ...]:

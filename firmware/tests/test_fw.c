@@ -390,6 +390,37 @@ static void test_tx_overflow(void)
     CHECK_EQ_INT(ratfw_tx_pending(&fw), 0);
 }
 
+/* The estimator's servo model is the port's: set while DISARMED (then kept through arming
+   and a new session's reset of the estimator), refused while armed or out of range. */
+static void test_est_servo_model(void)
+{
+    ratfw_config_t c;
+    ratfw_est_servo_model_t m, bad;
+    ratfw_servo_out_t out;
+    ratfw_sensor_sample_t s = sample(0.0f, 0x0Fu);
+    float a[8] = {0};
+    ratfw_config_default(&c);
+    c.watchdog_ticks = 0u;
+    c.obs_mode = (uint8_t)RATFW_OBS_ESTIMATED;
+    CHECK_EQ_INT(ratfw_init(&fw, &c), RATFW_RESULT_ACCEPTED);
+    CHECK_EQ_INT(fw.est.servo_model.latency_ticks, RATFW_EST_SERVO_LATENCY_TICKS);
+    ratfw_est_servo_model_default(&m);
+    m.latency_ticks = 1u;
+    m.joint_tau_s = 0.008f;
+    CHECK_EQ_INT(ratfw_set_est_servo_model(&fw, &m), RATFW_RESULT_ACCEPTED);
+    bad = m;
+    bad.latency_ticks = (uint8_t)(RATFW_EST_LATENCY_MAX + 1u);
+    CHECK_EQ_INT(ratfw_set_est_servo_model(&fw, &bad), RATFW_RESULT_INVALID);
+    CHECK_EQ_INT(ratfw_set_est_servo_model(&fw, NULL), RATFW_RESULT_INVALID);
+    CHECK_EQ_INT(ratfw_hello(&fw, RATFW_PROTOCOL_VERSION), RATFW_RESULT_ACCEPTED);
+    CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_ARM), RATFW_RESULT_ACCEPTED);
+    CHECK_EQ_INT(ratfw_set_est_servo_model(&fw, &bad), RATFW_RESULT_DENIED);
+    ratfw_set_action(&fw, 1u, a);
+    ratfw_step(&fw, &s, &out);
+    CHECK_EQ_INT(fw.est.servo_model.latency_ticks, 1);
+    CHECK(fw.est.servo_model.joint_tau_s == 0.008f);
+}
+
 int main(void)
 {
     RUN(test_defaults);
@@ -400,5 +431,6 @@ int main(void)
     RUN(test_faults);
     RUN(test_config_and_calibration);
     RUN(test_tx_overflow);
+    RUN(test_est_servo_model);
     TEST_MAIN_END();
 }

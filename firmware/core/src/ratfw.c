@@ -1193,6 +1193,18 @@ int ratfw_set_foot_calibration(ratfw_t *fw, const float threshold[RATFW_N_FEET])
     return (int)RATFW_RESULT_ACCEPTED;
 }
 
+int ratfw_set_est_servo_model(ratfw_t *fw, const ratfw_est_servo_model_t *model)
+{
+    if (fw == NULL || model == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    return ratfw_est_set_servo_model(&fw->est, model) == 0 ? (int)RATFW_RESULT_ACCEPTED
+                                                           : (int)RATFW_RESULT_INVALID;
+}
+
 void ratfw_hil_sample(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint32_t host_tick)
 {
     if (fw == NULL || s == NULL) {

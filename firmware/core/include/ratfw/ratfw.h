@@ -434,6 +434,11 @@ int ratfw_set_imu_calibration(ratfw_t *fw, const ratfw_imu_cal_values_t *v);
 /** RAT_CALIB_FEET_SET; only while DISARMED; each threshold NaN or finite with
  *  |threshold| <= RATFW_FOOT_THRESHOLD_MAX (else RATFW_RESULT_INVALID, unchanged). */
 int ratfw_set_foot_calibration(ratfw_t *fw, const float threshold[RATFW_N_FEET]);
+/** The robot's servo model for the estimator's leg odometry (ratfw_est_set_servo_model): a
+ *  property of the port's servos, which the port sets at boot (it survives sessions; no link
+ *  message sets it yet).  Only while DISARMED; RATFW_RESULT_INVALID (unchanged) if out of
+ *  range.  Returns RATFW_RESULT_*. */
+int ratfw_set_est_servo_model(ratfw_t *fw, const ratfw_est_servo_model_t *model);
 /** 1 if ratfw_set_foot_calibration would take these thresholds (state aside). */
 int ratfw_foot_cal_valid(const float threshold[RATFW_N_FEET]);
 /** FNV-1a 32 of 4 thresholds as float32 little-endian, a NaN as 0x7FC00000. */
