@@ -127,6 +127,27 @@ def test_env_state_is_the_estimate_reward_is_the_truth() -> None:
     env.close()
 
 
+def test_the_simulated_robot_takes_its_servo_model() -> None:
+    """estimator_params reaches the SimRobot's C estimator: one tick of command latency
+    changes the estimated velocity, not the twin's truth; a robot passed in is refused it."""
+    from dataclasses import replace
+
+    from rat_hil.estimation.params import DEFAULT_PARAMS
+
+    late = replace(DEFAULT_PARAMS, servo_latency_ticks=1)
+    runs = {}
+    for name, params in (("default", None), ("late", late)):
+        env = RatEnv("plane", obs_mode="estimated", estimator_params=params)
+        env.reset(seed=3)
+        vel = np.array([env.step(a)[0][9:12] for a in actions(3, 20)])  # the state's vel
+        runs[name] = (vel, env.robot.twin.trunk_position())
+        env.close()
+    assert np.abs(runs["default"][0] - runs["late"][0]).max() > 1e-3
+    np.testing.assert_array_equal(runs["default"][1], runs["late"][1])  # the same physics
+    with pytest.raises(ValueError, match="brings its own estimator"):
+        RatEnv("plane", robot=SimRobot("plane", EST), estimator_params=late)
+
+
 def test_default_observation_is_unchanged() -> None:
     """The paper's mode still observes the twin's exact sensors (no IMU model, no estimator)."""
     sim = SimRobot("plane")

@@ -52,6 +52,18 @@ def test_train_is_deterministic_for_a_seed_and_independent_of_workers(tmp_path: 
     assert not np.array_equal(_weights(runs[0]), _weights(t4))
 
 
+def test_learning_rate_decays_linearly_to_lr_final(tmp_path: Path) -> None:
+    cfg = TrainConfig(steps=3 * 512, seed=0, lr=3e-4, lr_final=0.0, **FAST)
+    assert [cfg.lr_at(u) for u in range(3)] == pytest.approx([3e-4, 1.5e-4, 0.0])
+    assert TrainConfig(steps=512, **FAST).lr_at(5) == 3e-4  # default: constant
+    with pytest.raises(ValueError, match="lr_final"):
+        TrainConfig(lr=1e-4, lr_final=1e-3)
+    tiny = {**FAST, "buffer_size": 64, "minibatch": 64, "epochs": 1}
+    t = Trainer(TrainConfig(steps=2 * 64, seed=0, lr=2e-4, lr_final=1e-4, **tiny), tmp_path)
+    t.train()
+    assert t.opt.param_groups[0]["lr"] == pytest.approx(1e-4)  # the last update's
+
+
 def test_resume_continues_from_the_checkpoint(tmp_path: Path) -> None:
     cfg = TrainConfig(steps=512, seed=1, checkpoint_every=1, **FAST)
     Trainer(cfg, tmp_path).train()
