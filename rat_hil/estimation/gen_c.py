@@ -53,7 +53,9 @@ def render() -> str:
         f"#define RATFW_EST_LATENCY_MAX {SERVO_LATENCY_MAX}u",
         "#define RATFW_EST_LEG_TERMS 10u",
         "",
-        "/* foot tip (m, trunk frame) of leg FL, FR, RL, RR, axis x, y, z: cubic in (hip, reel) */",
+        "/* foot tip (m, trunk frame) of leg FL, FR, RL, RR, axis x, y, z: cubic in (hip, reel);",
+        " * for ratfw_estimator.c alone (the public header includes this one for the constants) */",
+        "#ifdef RATFW_EST_LEG_POLY_TABLE",
         "static const float ratfw_est_leg_poly[4][3][RATFW_EST_LEG_TERMS] = {",
     ]
     for leg in LEG_POLY:
@@ -61,7 +63,7 @@ def render() -> str:
         for axis in leg:
             lines.append("        {" + ", ".join(_f(v) for v in axis) + "},")
         lines.append("    },")
-    lines += ["};", "", "#endif /* RATFW_ESTIMATOR_PARAMS_H */", ""]
+    lines += ["};", "#endif", "", "#endif /* RATFW_ESTIMATOR_PARAMS_H */", ""]
     return "\n".join(lines)
 
 

@@ -1,5 +1,6 @@
 /* ratfw_estimator.c - attitude and body-velocity estimator (see ratfw_estimator.h).
  * Operation for operation the equations of rat_hil/estimation/reference.py. */
+#define RATFW_EST_LEG_POLY_TABLE /* the generated leg table is this file's */
 #include "ratfw/ratfw_estimator.h"
 
 #include <math.h>

@@ -9,8 +9,9 @@
  *   0. the first RATFW_EST_INIT_TICKS ticks after a reset (the neutral reset cluster):
  *      attitude from the mean accelerometer (zero yaw), velocity and gyro bias 0;
  *   1. servo model (the command of latency_ticks ago, slewed at the servos' speed, then the
- *      joints' first-order lag: ratfw_est_servo_model_t, the robot's) -> foot tips through the fitted tendon-leg geometry (ratfw_estimator_params.h) -> foot
- *      velocities in the trunk frame;
+ *      joints' first-order lag: ratfw_est_servo_model_t, the robot's) -> foot tips through
+ *      the fitted tendon-leg geometry (ratfw_estimator_params.h) -> foot velocities in the
+ *      trunk frame;
  *   2. attitude: Mahony complementary filter with gyro-bias integral, on the specific force
  *      (not its direction, not gated: its world-frame mean over a gait cycle is g);
  *   3. velocity: linear Kalman filter, x = (v_world[3], accelerometer bias[3]), predicted with

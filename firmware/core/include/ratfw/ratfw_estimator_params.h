@@ -19,7 +19,9 @@
 #define RATFW_EST_LATENCY_MAX 3u
 #define RATFW_EST_LEG_TERMS 10u
 
-/* foot tip (m, trunk frame) of leg FL, FR, RL, RR, axis x, y, z: cubic in (hip, reel) */
+/* foot tip (m, trunk frame) of leg FL, FR, RL, RR, axis x, y, z: cubic in (hip, reel);
+ * for ratfw_estimator.c alone (the public header includes this one for the constants) */
+#ifdef RATFW_EST_LEG_POLY_TABLE
 static const float ratfw_est_leg_poly[4][3][RATFW_EST_LEG_TERMS] = {
     {
         {6.074116430e-02f, 4.395352237e-02f, 1.751429912e-02f, -4.573450625e-04f, -1.102709472e-02f, -3.870041478e-03f, -8.625404992e-03f, -1.042398420e-02f, -6.812156746e-03f, -2.046921577e-03f},
@@ -42,5 +44,6 @@ static const float ratfw_est_leg_poly[4][3][RATFW_EST_LEG_TERMS] = {
         {-5.063745267e-02f, 1.408759528e-02f, 8.951432655e-04f, 1.630592525e-02f, -9.603530959e-03f, 2.405364472e-03f, -1.069257618e-02f, 5.885199134e-03f, 1.533483483e-03f, 9.613621437e-05f},
     },
 };
+#endif
 
 #endif /* RATFW_ESTIMATOR_PARAMS_H */
