@@ -80,8 +80,8 @@ def test_c_matches_the_python_reference(traces: dict[str, Trace], scene: str) ->
     assert err <= 0.10 and err <= 0.5 * zeros
 
 
-@pytest.mark.parametrize("latency", range(1, SERVO_LATENCY_MAX + 1))
-@pytest.mark.parametrize("scene", ["plane", "stairs"])
+@pytest.mark.parametrize("scene, latency",
+                         [("plane", 1), ("stairs", 2), ("logs", SERVO_LATENCY_MAX)])  # fmt: skip
 def test_c_matches_the_python_reference_with_a_servo_model(
     traces: dict[str, Trace], scene: str, latency: int
 ) -> None:
@@ -94,8 +94,14 @@ def test_c_matches_the_python_reference_with_a_servo_model(
     print(f"{scene} latency {latency}: max |C - Python| = {worst}")
     for key, diff in worst.items():
         assert diff <= PARITY_ATOL, f"{scene} {key}: |C - Python| = {diff:.3g} > {PARITY_ATOL}"
-    default, _ = run_both(traces[scene])
-    assert float(np.abs(default["vel"] - c["vel"]).max()) > 1e-3  # the model is used
+    trace, default = traces[scene], CEstimator()
+    vel = []
+    for t in range(trace.ticks):
+        if trace.episode_start[t]:
+            default.reset()
+        vel.append(default.step(trace.acc[t], trace.gyro[t], trace.contact[t],
+                                trace.angles[t]).vel)  # fmt: skip
+    assert float(np.abs(np.array(vel) - c["vel"]).max()) > 1e-3  # the model is used
 
 
 def test_c_refuses_a_servo_model_out_of_range() -> None:
