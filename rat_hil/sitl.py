@@ -311,6 +311,10 @@ class SitlOptions:
     can: bool = False
     #: more nodes on the SITL's CAN bus, each an slcan adapter on its own pty linked here
     can_nodes: tuple[str, ...] = ()
+    #: the firmware's servo model for its estimator, as a robot's port sets it at boot
+    #: (ratfw_set_est_servo_model): command latency in ticks, the default slew and joint lag;
+    #: None: the firmware's default (the legacy twin's servo, latency 0)
+    est_servo_latency: int | None = None
 
 
 Event = dict[str, Any]
@@ -723,6 +727,8 @@ class Sitl(TwinBridge):
         config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
         lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
         self.fw = fwlib.Firmware(lib_path=lib, link="can" if opt.can else "mavlink", **config)
+        if opt.est_servo_latency is not None:
+            self._set_est_servo_model(opt.est_servo_latency)
         self.can_bus: Any = None  # rat_hil.sitl_can.SitlCanBus with --can
         if opt.can:
             from rat_hil.sitl_can import NodePty, SitlCanBus
@@ -734,6 +740,17 @@ class Sitl(TwinBridge):
         self._load_key()
         self._load_calibration()
         self._state = self.fw.state
+
+    def _set_est_servo_model(self, latency_ticks: int) -> None:
+        from dataclasses import replace
+
+        from rat_hil.estimation.params import DEFAULT_PARAMS
+
+        p = replace(DEFAULT_PARAMS, servo_latency_ticks=latency_ticks)  # checks the range
+        model = fwlib.EstServoModel(p.servo_speed, p.joint_tau, p.servo_latency_ticks)
+        if self.fw.set_est_servo_model(model) != fwlib.RESULT_ACCEPTED:
+            raise ValueError(f"the firmware refused the servo model {p.servo_speed} rad/s, "
+                             f"{p.joint_tau} s, {latency_ticks} ticks")  # fmt: skip
 
     # -- CAN bus faults (--can; SIGUSR2) ------------------------------------------------------
     def request_bus_off(self) -> None:
@@ -1070,7 +1087,8 @@ def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
     return str(out)
 
 
-def sim_robot_with_servo_chain(terrain: str = "plane", obs_mode: str = "mean") -> Any:
+def sim_robot_with_servo_chain(terrain: str = "plane", obs_mode: str = "mean",
+                               estimator_params: Any = None) -> Any:
     """A SimRobot whose twin gets the SITL's servo targets for each action (ServoModel.chain).
 
     SimRobot sets q = a * pi/2; the SITL sets the angle its servo makes of the firmware's
@@ -1078,13 +1096,21 @@ def sim_robot_with_servo_chain(terrain: str = "plane", obs_mode: str = "mean") -
     difference, so its cluster states must equal LinkRobot+SITL's (the parity reference).
     """
     from rat_hil.config import TimingConfig
-    from rat_hil.robot.sim import SimRobot
+    from rat_hil.robot.sim import SimRobot, firmware_angles
 
-    sim = SimRobot(terrain, TimingConfig(obs_mode=obs_mode))
+    sim = SimRobot(terrain, TimingConfig(obs_mode=obs_mode), estimator_params=estimator_params)
     chain = ServoModel().chain
     limit = FirmwareActionLimit(sim.timing.n_step)
     set_targets = sim.twin.set_servo_targets
-    sim.twin.set_servo_targets = lambda q: set_targets(chain(limit(np.asarray(q) / (np.pi / 2))))
+    limited: list[np.ndarray] = []  # the action as the firmware executes it, this cluster
+
+    def set_limited_targets(q: np.ndarray) -> None:
+        limited[:] = [limit(np.asarray(q) / (np.pi / 2))]
+        set_targets(chain(limited[0]))
+
+    sim.twin.set_servo_targets = set_limited_targets
+    # the estimator's servo angles are the firmware's too: of the limited action
+    sim.commanded_angles = lambda action: firmware_angles(limited[0])  # type: ignore[method-assign]
     reset = sim.reset
 
     def reset_both(seed: int | None = None) -> Any:

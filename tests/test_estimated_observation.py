@@ -35,8 +35,9 @@ from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
 pytestmark = pytest.mark.timeout(180)
 
 EST = TimingConfig(obs_mode="estimated")
-#: SimRobot vs SITL: the same float32 estimator on the same float64 physics
-PARITY_ATOL = 1e-5
+#: SimRobot vs SITL: the same float32 estimator on the same float64 physics and the same
+#: (rate-limited) servo commands: bit for bit
+PARITY_ATOL = 0.0
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +70,28 @@ def test_simrobot_and_sitl_estimate_the_same_cluster_states(sitl: SitlProcess) -
         # the estimate is not the truth the twin knows (noise, bias, model error)
         assert not np.allclose(pairs[-1][0].vel, pairs[-1][0].truth["vel"], atol=1e-3)
         print(f"seed {seed}: {len(pairs)} clusters, worst |sim - sitl| = {worst:g}")
+
+
+def test_a_servo_model_is_the_same_on_both_paths() -> None:
+    """The robot's servo model set in the firmware (rat-hil sitl --est-servo-latency, as a port
+    sets it) and in SimRobot (estimator_params) gives the same estimated cluster states."""
+    from dataclasses import replace
+
+    from rat_hil.estimation.params import DEFAULT_PARAMS
+
+    late = replace(DEFAULT_PARAMS, servo_latency_ticks=1)
+    seq = actions(4, 40)
+    with SitlProcess("plane", "--est-servo-latency", "1") as proc:
+        sim = sim_robot_with_servo_chain("plane", obs_mode="estimated", estimator_params=late)
+        default = sim_robot_with_servo_chain("plane", obs_mode="estimated")
+        with LinkRobot(proc.path, obs_mode="estimated") as link:
+            pairs = [(sim.reset(seed=5), link.reset(seed=5), default.reset(seed=5))]
+            pairs += [(sim.step(a), link.step(a), default.step(a)) for a in seq]
+    for k, (s, c, _) in enumerate(pairs):
+        for name in ("vel", "gyro", "quat"):
+            np.testing.assert_allclose(getattr(s, name), getattr(c, name), rtol=0,
+                                       atol=PARITY_ATOL, err_msg=f"cluster {k} {name}")  # fmt: skip
+    assert max(float(np.abs(s.vel - d.vel).max()) for s, _, d in pairs) > 1e-3  # it is used
 
 
 def _yawed(sim: SimRobot, yaw_deg: float) -> SimRobot:

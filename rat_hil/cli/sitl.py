@@ -114,6 +114,14 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         "written when a host uploads a calibration; missing: the default table",
     )
     parser.add_argument(
+        "--est-servo-latency",
+        type=int,
+        metavar="TICKS",
+        help="the firmware estimator's servo model: commands act TICKS ticks late (what a "
+        "robot's port sets for its servos; docs/estimation.md 'The servo model'; default: "
+        "the firmware's, 0)",
+    )
+    parser.add_argument(
         "--events",
         action="store_true",
         help="print JSON lines of SITL events (state changes, episodes) to stdout",
@@ -245,7 +253,7 @@ def main(args: argparse.Namespace) -> int:
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
         key_file=args.key_file, miscalibrate=args.miscalibrate,
         calibration_store=args.calibration_store, can=args.can,
-        can_nodes=tuple(args.can_node),
+        can_nodes=tuple(args.can_node), est_servo_latency=args.est_servo_latency,
     )  # fmt: skip
     what = "firmware (CAN link, slcan adapter)" if args.can else "firmware"
     return serve(lambda emit: Sitl(options, on_event=emit), args, "sitl", what)

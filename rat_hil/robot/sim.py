@@ -102,11 +102,17 @@ class SimRobot(Robot):
     def step(self, action: np.ndarray) -> ClusterState:
         return self._run_cluster(check_action(action))
 
+    def commanded_angles(self, action: np.ndarray) -> np.ndarray:
+        """The servo angles the firmware commands for this action: the estimator's
+        leg-odometry input (the SITL parity harness routes them through the firmware's own
+        action limit, like the twin's targets)."""
+        return firmware_angles(action)
+
     def _run_cluster(self, action: np.ndarray) -> ClusterState:
         twin = self.twin
         targets = action * ACTION_TO_RAD
         twin.set_servo_targets(targets)
-        commanded = firmware_angles(action) if self._estimator is not None else targets
+        commanded = self.commanded_angles(action) if self._estimator is not None else targets
         for _ in range(self.timing.n_step):
             twin.step_tick()
             sample = twin.read_sample()
