@@ -71,9 +71,10 @@ class EstimatorParams:
 
     def with_servo_of(self, twin: TwinParams) -> EstimatorParams:
         """These parameters with the servo model of a twin's servo (what a robot with those
-        servos would be configured with): its set point slew, command latency, and the
-        joint lag as fitted on the legacy twin (the realistic servo's own lag is not
-        separable from its torque limit; docs/estimation.md)."""
+        servos would be configured with): its set point slew and command latency; the joint
+        lag stays the one fitted on the legacy twin (with one tick of latency it is also the
+        best of the sweep's lags on four of the realistic twin's five scenes:
+        docs/results/estimator_servo_model_realistic.md)."""
         servo = twin.servo
         return replace(self, servo_speed=float(servo.speed_rad_s),
                        servo_latency_ticks=int(servo.latency_ticks))  # fmt: skip
