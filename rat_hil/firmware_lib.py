@@ -250,6 +250,16 @@ class EstServoModel(ct.Structure):
     _fields_ = [("speed_rad_s", ct.c_float), ("joint_tau_s", ct.c_float),
                 ("latency_ticks", ct.c_uint8)]  # fmt: skip
 
+    @classmethod
+    def of(cls, params: Any) -> EstServoModel:
+        """The servo model of estimator parameters (rat_hil.estimation.params.EstimatorParams:
+        servo_speed, joint_tau, servo_latency_ticks)."""
+        return cls(params.servo_speed, params.joint_tau, params.servo_latency_ticks)
+
+    def __str__(self) -> str:
+        return (f"{self.speed_rad_s:g} rad/s, {self.joint_tau_s:g} s, "
+                f"{self.latency_ticks} ticks")  # fmt: skip
+
 
 #: enum ratfw_host_type values of the opaque (size-only) estimator state and its output
 HOST_T_ESTIMATOR, HOST_T_EST_OUT = 8, 9

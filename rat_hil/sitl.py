@@ -746,11 +746,10 @@ class Sitl(TwinBridge):
 
         from rat_hil.estimation.params import DEFAULT_PARAMS
 
-        p = replace(DEFAULT_PARAMS, servo_latency_ticks=latency_ticks)  # checks the range
-        model = fwlib.EstServoModel(p.servo_speed, p.joint_tau, p.servo_latency_ticks)
+        # EstimatorParams checks the range, with the message the CLI shows
+        model = fwlib.EstServoModel.of(replace(DEFAULT_PARAMS, servo_latency_ticks=latency_ticks))
         if self.fw.set_est_servo_model(model) != fwlib.RESULT_ACCEPTED:
-            raise ValueError(f"the firmware refused the servo model {p.servo_speed} rad/s, "
-                             f"{p.joint_tau} s, {latency_ticks} ticks")  # fmt: skip
+            raise ValueError(f"the firmware refused the servo model {model}")
 
     # -- CAN bus faults (--can; SIGUSR2) ------------------------------------------------------
     def request_bus_off(self) -> None:

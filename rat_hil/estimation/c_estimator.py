@@ -64,11 +64,9 @@ class CEstimator:
         self._acc, self._gyro, self._ang = _F3(), _F3(), _F8()
         self._lib.ratfw_est_init(self._e, float(tick_hz))
         if servo_model is not None:
-            m = fwlib.EstServoModel(servo_model.servo_speed, servo_model.joint_tau,
-                                    servo_model.servo_latency_ticks)  # fmt: skip
+            m = fwlib.EstServoModel.of(servo_model)
             if self._lib.ratfw_est_set_servo_model(self._e, ct.byref(m)) != 0:
-                raise ValueError(f"the firmware's estimator refused the servo model {m.speed_rad_s}"
-                                 f" rad/s, {m.joint_tau_s} s, {m.latency_ticks} ticks")  # fmt: skip
+                raise ValueError(f"the firmware's estimator refused the servo model {m}")
 
     def reset(self) -> None:
         self._lib.ratfw_est_reset(self._e)
