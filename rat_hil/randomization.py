@@ -4,6 +4,7 @@
     params = r.sample(seed)          # a mujoco_twin.params.TwinParams, the same for a seed
     RatEnv("plane", randomization=r)  # a new sample at every reset (off by default)
     replace(r, legs="realistic")      # the same draws on the realistic legs ([twin] legs)
+    replace(r, nominal_share=0.3)     # 30 % of the episodes on the unperturbed twin
 
 Every range is [low, high], drawn uniformly (integer parameters: each whole value equally
 likely) from a numpy Generator of the seed alone, so a sample is reproducible and independent
@@ -36,26 +37,36 @@ SCHEMA: dict[str, dict[str, bool]] = {
 }  # fmt: skip
 
 #: [twin]: settings that are a choice, not a range, and their defaults (a file or a policy's
-#: metadata without [twin] means the legacy legs, what every sample had before it existed)
-TWIN_DEFAULTS: dict[str, str] = {"legs": "legacy"}
+#: metadata without [twin] means the legacy legs and no nominal episodes, what every sample
+#: had before [twin] existed)
+TWIN_DEFAULTS: dict[str, Any] = {"legs": "legacy", "nominal_share": 0.0}
 
 #: a separate stream of the episode seed (never shifts the start-pose or IMU draws)
 _STREAM = 0xD0_4A1
+#: the nominal-share coin's own stream: with a share, the other draws of a seed stay the same
+_NOMINAL_STREAM = 0xD0_4A2
 
 
 @dataclass(frozen=True)
 class Randomization:
     """Ranges {section: {name: (low, high)}}, every SCHEMA entry present, and the [twin]
-    choices (`legs`: the leg geometry of every sample, mujoco_twin.params.LEGS)."""
+    choices: `legs`, the leg geometry of every sample (mujoco_twin.params.LEGS);
+    `nominal_share`, the share of episodes that run the unperturbed twin of those legs (only
+    the start heading drawn), so that training also sees the twin the benchmark's nominal row
+    is (its legacy servo has no torque-speed curve, which every drawn servo has)."""
 
     ranges: dict[str, dict[str, tuple[float, float]]]
     legs: str = TWIN_DEFAULTS["legs"]
+    nominal_share: float = TWIN_DEFAULTS["nominal_share"]
 
     def __post_init__(self) -> None:
         from mujoco_twin.params import LEGS  # lazily, like sample: it imports mujoco
 
         if self.legs not in LEGS:
             raise ValueError(f"[twin] legs must be one of {', '.join(LEGS)}, got {self.legs!r}")
+        if not 0.0 <= self.nominal_share <= 1.0:
+            raise ValueError(f"[twin] nominal_share is a share of the episodes, 0..1, "
+                             f"got {self.nominal_share!r}")  # fmt: skip
         if set(self.ranges) != set(SCHEMA):
             raise ValueError(f"randomisation sections must be {sorted(SCHEMA)}, "
                              f"got {sorted(self.ranges)}")  # fmt: skip
@@ -80,7 +91,13 @@ class Randomization:
                       for sec in d if sec != "twin"}  # fmt: skip
         except (TypeError, IndexError, KeyError) as exc:
             raise ValueError(f"a range is [low, high]: {exc}") from None
-        return Randomization(ranges, legs=twin.get("legs", TWIN_DEFAULTS["legs"]))
+        try:
+            share = float(twin.get("nominal_share", TWIN_DEFAULTS["nominal_share"]))
+        except (TypeError, ValueError):
+            raise ValueError(f"[twin] nominal_share is a number 0..1, "
+                             f"got {twin['nominal_share']!r}") from None  # fmt: skip
+        return Randomization(ranges, legs=twin.get("legs", TWIN_DEFAULTS["legs"]),
+                             nominal_share=share)  # fmt: skip
 
     @staticmethod
     def from_toml(path: str | Path = DEFAULT_RANGES) -> Randomization:
@@ -89,13 +106,16 @@ class Randomization:
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         """The ranges and the [twin] choices as plain JSON (what a policy's metadata records).
-        [twin] only when it is not the default: the legacy JSON stays what it was before
-        [twin] existed, so a run started then resumes (TrainConfig compares the strings)."""
+        A [twin] choice only when it is not the default: the legacy JSON stays what it was
+        before [twin] existed, so a run started then resumes (TrainConfig compares the
+        strings)."""
         d: dict[str, dict[str, Any]] = {
             sec: {k: [lo, hi] for k, (lo, hi) in v.items()} for sec, v in self.ranges.items()
         }
-        if self.legs != TWIN_DEFAULTS["legs"]:
-            d["twin"] = {"legs": self.legs}
+        twin = {k: getattr(self, k) for k, default in TWIN_DEFAULTS.items()
+                if getattr(self, k) != default}  # fmt: skip
+        if twin:
+            d["twin"] = twin
         return d
 
     def to_json(self) -> str:
@@ -117,6 +137,9 @@ class Randomization:
                     draw[sec][name] = (float(rng.uniform(lo, hi)), float(rng.uniform(lo, hi)))
                 else:
                     draw[sec][name] = float(rng.uniform(lo, hi))
+        nominal = np.random.default_rng([int(seed), _NOMINAL_STREAM]).random()
+        if nominal < self.nominal_share:
+            return TwinParams(initial_heading_deg=draw["start"]["heading_deg"], legs=self.legs)
         s, b, i = draw["servo"], draw["body"], draw["imu"]
         servo = ServoModel(
             speed_rad_s=s["speed_rad_s"], stall_torque_nm=s["stall_torque_nm"],

@@ -168,6 +168,34 @@ def test_legs_setting_reaches_the_twin_and_keeps_the_draws(tmp_path: Path) -> No
     assert TP().legs == "legacy"
 
 
+def test_nominal_share_runs_that_share_on_the_unperturbed_twin() -> None:
+    from dataclasses import replace
+
+    from mujoco_twin.params import TwinParams as TP
+
+    base = Randomization.from_toml()
+    assert base.nominal_share == 0.0 and "twin" not in base.as_dict()
+    mixed = replace(base, nominal_share=0.3)
+    seeds = range(400)
+    nominal = [s for s in seeds if mixed.sample(s) == TP(
+        initial_heading_deg=mixed.sample(s).initial_heading_deg)]  # fmt: skip
+    # the share within 5 sigma of 400 coins (sigma 2.3 %); no drawn twin is nominal by chance
+    assert abs(len(nominal) / len(seeds) - 0.3) < 0.115
+    assert not any(base.sample(s) == TP(initial_heading_deg=base.sample(s).initial_heading_deg)
+                   for s in seeds[:50])  # fmt: skip
+    for s in seeds[:50]:  # the other episodes draw what they drew without a share
+        if s not in nominal:
+            assert mixed.sample(s) == base.sample(s)
+        else:  # and the nominal ones keep their start heading draw
+            assert mixed.sample(s).initial_heading_deg == base.sample(s).initial_heading_deg
+    assert Randomization.from_dict(json.loads(mixed.to_json())) == mixed
+    assert mixed.as_dict()["twin"] == {"nominal_share": 0.3}
+    assert all(replace(base, nominal_share=1.0).sample(s).servo == TP().servo for s in seeds[:20])
+    for bad in (-0.1, 1.5, "half"):
+        with pytest.raises(ValueError, match="nominal_share"):
+            Randomization.from_dict({**base.as_dict(), "twin": {"nominal_share": bad}})
+
+
 def test_train_profile_reaches_the_env_the_metadata_and_evaluate(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
