@@ -43,7 +43,7 @@ def with_stops(twin: object) -> None:
         m.jnt_solref[j] = STIFF_STOP
 
 
-@pytest.mark.parametrize("seed", [3, 6])
+@pytest.mark.parametrize("seed", [3, pytest.param(6, marks=pytest.mark.extended)])
 def test_stops_inside_the_travel_are_found_and_honoured(seed: int, tmp_path: Path) -> None:
     out = tmp_path / "cal.toml"
     with sitl_in_thread(miscalibrate=seed) as (sitl, path, events):

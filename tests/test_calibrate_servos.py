@@ -56,7 +56,7 @@ def servo_angles_for(robot: LinkRobot, sitl: object, action: np.ndarray) -> np.n
     return sitl.twin.servo_setpoints()  # type: ignore[attr-defined]
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [1, pytest.param(2, marks=pytest.mark.extended)])
 def test_servo_calibration_recovers_the_injected_errors(seed: int, tmp_path: Path) -> None:
     errors = ServoErrors.draw(seed)
     out = tmp_path / "cal.toml"

@@ -100,7 +100,11 @@ WALK_RESET_NOISE = "0.02"  # rad, as in training
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
+# the plane in the default run, the obstacle scenes in the extended tier (pyproject.toml):
+# the deploy path is the same, only the policy and the physics differ
+@pytest.mark.parametrize("terrain", [
+    t if t == "plane" else pytest.param(t, marks=pytest.mark.extended) for t in mujoco_twin.SCENES
+])  # fmt: skip
 def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Path) -> None:
     policy = shipped_policy(terrain)
     if policy is None:

@@ -51,7 +51,7 @@ def test_the_twin_model_is_the_twins() -> None:
             want_s), (k, s, want_s)  # fmt: skip
 
 
-@pytest.mark.parametrize("seed", [2, 4])
+@pytest.mark.parametrize("seed", [2, pytest.param(4, marks=pytest.mark.extended)])
 def test_the_tilt_check_passes_good_zeros_and_flags_misjudged_ones(
     seed: int, tmp_path: Path
 ) -> None:

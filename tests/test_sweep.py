@@ -74,7 +74,7 @@ def test_intervals() -> None:
     assert math.isnan(mean_ci([1.0])[1])
 
 
-@pytest.mark.parametrize("method", ["a2c", "sac"])
+@pytest.mark.parametrize("method", ["a2c", pytest.param("sac", marks=pytest.mark.extended)])
 def test_sb3_resumes_from_its_checkpoint_and_exports_its_deterministic_action(
     tmp_path: Path, method: str
 ) -> None:
@@ -98,6 +98,7 @@ def test_sb3_resumes_from_its_checkpoint_and_exports_its_deterministic_action(
     np.testing.assert_allclose(onnx_act, np.clip(sb3_act, -1, 1), atol=1e-5)
 
 
+@pytest.mark.extended  # Ray's start-up is most of its 36-85 s
 def test_tiny_sweep_on_ray_isolates_failures_resumes_and_reports(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="ray is not installed: pip install 'rat-hil[sweep]'")
     config = tmp_path / "tiny.toml"
