@@ -64,6 +64,24 @@ def test_learning_rate_decays_linearly_to_lr_final(tmp_path: Path) -> None:
     assert t.opt.param_groups[0]["lr"] == pytest.approx(1e-4)  # the last update's
 
 
+def test_target_kl_ends_an_update_at_the_first_minibatch_past_it(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="target_kl"):
+        TrainConfig(target_kl=0.0)
+    small = {**FAST, "minibatch": 64, "epochs": 4}  # 8 minibatches per epoch, 32 per update
+    rows = {}
+    for kl in (None, 1e-12, 0.01):
+        t = Trainer(TrainConfig(steps=512, seed=0, target_kl=kl, **small), tmp_path / str(kl))
+        t.train()
+        rows[kl] = t.rows[0]
+    # the first minibatch always trains (its KL is 0: the rollout's own policy); a target of
+    # 1e-12 stops at the second, so the update's mean KL is that first one's, exactly 0
+    assert rows[1e-12]["approx_kl"] == 0.0 < rows[0.01]["approx_kl"]
+    assert rows[0.01]["approx_kl"] <= rows[None]["approx_kl"]
+    # the same rollout (the same seed, nothing learnt before it), a different update
+    assert rows[1e-12]["ep_reward"] == rows[None]["ep_reward"]
+    assert rows[1e-12]["policy_loss"] != rows[None]["policy_loss"]
+
+
 def test_resume_continues_from_the_checkpoint(tmp_path: Path) -> None:
     cfg = TrainConfig(steps=512, seed=1, checkpoint_every=1, **FAST)
     Trainer(cfg, tmp_path).train()

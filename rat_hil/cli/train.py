@@ -40,6 +40,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr-final", type=float, default=None,
                    help="decay the learning rate linearly from --lr to this at the last "
                    "update (default: constant)")  # fmt: skip
+    p.add_argument("--target-kl", type=float, default=None,
+                   help="end an update's epochs once a minibatch's KL from the rollout's "
+                   "policy exceeds 1.5 x this (default: every epoch)")  # fmt: skip
     p.add_argument("--gamma", type=float, default=0.95, help="discount per cluster")
     p.add_argument("--gae-lambda", type=float, default=0.95, help="GAE lambda")
     p.add_argument("--epochs", type=int, default=10, help="passes over the buffer per update")
@@ -132,7 +135,7 @@ def main(args: argparse.Namespace) -> int:
             terrain=args.terrain, steps=args.steps, seed=args.seed, n_step=args.n_step,
             obs_mode=args.obs_mode, tick_hz=args.tick_hz, episode_ticks=args.episode_ticks,
             n_envs=args.envs, n_workers=workers, buffer_size=args.buffer, lr=args.lr,
-            lr_final=args.lr_final,
+            lr_final=args.lr_final, target_kl=args.target_kl,
             gamma=args.gamma, gae_lambda=args.gae_lambda,
             epochs=args.epochs, minibatch=args.minibatch, log_std_init=args.log_std_init,
             ent_coef=args.ent_coef, checkpoint_every=args.checkpoint_every,

@@ -28,6 +28,9 @@ class TrainConfig:
     lr: float = 3e-4
     #: learning rate at the last update, reached linearly from `lr` (None: constant `lr`)
     lr_final: float | None = None
+    #: stop an update's passes over the buffer at the first minibatch whose KL from the
+    #: rollout's policy exceeds 1.5 x this, as Stable-Baselines3's target_kl (None: all epochs)
+    target_kl: float | None = None
     gamma: float = 0.95
     gae_lambda: float = 0.95
     clip: float = 0.2
@@ -66,6 +69,8 @@ class TrainConfig:
             raise ValueError("steps must be positive")
         if self.lr_final is not None and not 0.0 <= self.lr_final <= self.lr:
             raise ValueError(f"lr_final must be between 0 and lr ({self.lr}), got {self.lr_final}")
+        if self.target_kl is not None and not self.target_kl > 0:
+            raise ValueError(f"target_kl must be positive, got {self.target_kl}")
 
     @property
     def rollout_len(self) -> int:

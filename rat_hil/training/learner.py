@@ -238,6 +238,7 @@ class Trainer:
         data = {k: torch.as_tensor(v) for k, v in buf.flat().items()}
         n = data["obs"].shape[0]
         pl, vl, ent, kl, cf, count = 0.0, 0.0, 0.0, 0.0, 0.0, 0
+        stop = float("inf") if cfg.target_kl is None else 1.5 * cfg.target_kl
         for _ in range(cfg.epochs):
             perm = torch.as_tensor(self.rng.permutation(n))
             for start in range(0, n, cfg.minibatch):
@@ -245,7 +246,12 @@ class Trainer:
                 adv = data["adv"][idx]
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8)
                 logp, entropy, value = self.model.evaluate(data["obs"][idx], data["act"][idx])
-                ratio = torch.exp(logp - data["logp"][idx])
+                log_ratio = logp - data["logp"][idx]
+                ratio = torch.exp(log_ratio)
+                with torch.no_grad():
+                    mb_kl = float(((ratio - 1) - log_ratio).mean())
+                if mb_kl > stop and count:  # this minibatch's step would go too far
+                    break
                 surr = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)
                 policy_loss = -surr.mean()
                 value_loss = 0.5 * (data["ret"][idx] - value).pow(2).mean()
@@ -255,8 +261,7 @@ class Trainer:
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
                 self.opt.step()
                 with torch.no_grad():
-                    log_ratio = logp - data["logp"][idx]
-                    kl += float(((ratio - 1) - log_ratio).mean())
+                    kl += mb_kl
                     cf += float(((ratio - 1).abs() > cfg.clip).float().mean())
                 pl, vl, ent = (
                     pl + policy_loss.item(),
@@ -264,6 +269,9 @@ class Trainer:
                     ent + entropy.mean().item(),
                 )
                 count += 1
+            else:
+                continue
+            break  # the KL stop ends the update
         return {"policy_loss": pl / count, "value_loss": vl / count, "entropy": ent / count,
                 "approx_kl": kl / count, "clip_frac": cf / count}  # fmt: skip
 
