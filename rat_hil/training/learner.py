@@ -239,39 +239,39 @@ class Trainer:
         n = data["obs"].shape[0]
         pl, vl, ent, kl, cf, count = 0.0, 0.0, 0.0, 0.0, 0.0, 0
         stop = float("inf") if cfg.target_kl is None else 1.5 * cfg.target_kl
-        for _ in range(cfg.epochs):
-            perm = torch.as_tensor(self.rng.permutation(n))
-            for start in range(0, n, cfg.minibatch):
-                idx = perm[start : start + cfg.minibatch]
-                adv = data["adv"][idx]
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                logp, entropy, value = self.model.evaluate(data["obs"][idx], data["act"][idx])
-                log_ratio = logp - data["logp"][idx]
-                ratio = torch.exp(log_ratio)
-                with torch.no_grad():
-                    mb_kl = float(((ratio - 1) - log_ratio).mean())
-                if mb_kl > stop and count:  # this minibatch's step would go too far
-                    break
-                surr = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)
-                policy_loss = -surr.mean()
-                value_loss = 0.5 * (data["ret"][idx] - value).pow(2).mean()
-                loss = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy.mean()
-                self.opt.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
-                self.opt.step()
-                with torch.no_grad():
-                    kl += mb_kl
-                    cf += float(((ratio - 1).abs() > cfg.clip).float().mean())
-                pl, vl, ent = (
-                    pl + policy_loss.item(),
-                    vl + value_loss.item(),
-                    ent + entropy.mean().item(),
-                )
-                count += 1
-            else:
-                continue
-            break  # the KL stop ends the update
+        # every epoch's minibatches in one sequence (each epoch's permutation drawn as it
+        # starts), so that the KL stop ends the whole update with one break
+        minibatches = (perm[start : start + cfg.minibatch]
+                       for _ in range(cfg.epochs)
+                       for perm in [torch.as_tensor(self.rng.permutation(n))]
+                       for start in range(0, n, cfg.minibatch))  # fmt: skip
+        for idx in minibatches:
+            adv = data["adv"][idx]
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            logp, entropy, value = self.model.evaluate(data["obs"][idx], data["act"][idx])
+            log_ratio = logp - data["logp"][idx]
+            ratio = torch.exp(log_ratio)
+            with torch.no_grad():
+                mb_kl = float(((ratio - 1) - log_ratio).mean())
+            if mb_kl > stop and count:  # this minibatch's step would go too far
+                break
+            surr = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)
+            policy_loss = -surr.mean()
+            value_loss = 0.5 * (data["ret"][idx] - value).pow(2).mean()
+            loss = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy.mean()
+            self.opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
+            self.opt.step()
+            with torch.no_grad():
+                kl += mb_kl
+                cf += float(((ratio - 1).abs() > cfg.clip).float().mean())
+            pl, vl, ent = (
+                pl + policy_loss.item(),
+                vl + value_loss.item(),
+                ent + entropy.mean().item(),
+            )
+            count += 1
         return {"policy_loss": pl / count, "value_loss": vl / count, "entropy": ent / count,
                 "approx_kl": kl / count, "clip_frac": cf / count}  # fmt: skip
 
