@@ -568,10 +568,22 @@ def test_can_a_foreign_node_on_the_bus_changes_nothing(link: str, tmp_path, refe
                         seen.append(db.decode_message(state_0, bytes(msg.data))["cluster_id"])
                     msg = bus.recv(0.0)
 
+        run_start: list[int] = []
+
+        def pace(robot: LinkRobot, k: int) -> None:
+            """Step k waits for the node's k-th frame of the run, so that the flood spans the
+            whole run however the threads are scheduled (unpaced, a loaded machine's flood
+            sent as few as 17 frames, all before the run ended)."""
+            if k == 0:
+                run_start.append(sent[0])
+            deadline = time.monotonic() + 5.0
+            while sent[0] < run_start[0] + k and time.monotonic() < deadline:
+                time.sleep(0.001)
+
         thread = threading.Thread(target=flood, daemon=True)
         thread.start()
         try:
-            robot, states, _ = run_with_injection(sitl, reference, lambda r, k: None)
+            robot, states, _ = run_with_injection(sitl, reference, pace)
             status = robot.request_status()
             host_foreign = robot.codec.stats.foreign + robot.codec.stats.not_for_us
             robot.close()
@@ -583,7 +595,7 @@ def test_can_a_foreign_node_on_the_bus_changes_nothing(link: str, tmp_path, refe
             thread.join(2)
             bus.shutdown()
     assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
-    assert sent[0] >= 20 and status.rx_foreign >= 10
+    assert sent[0] - run_start[0] >= N_STEPS - 1 and status.rx_foreign >= N_STEPS // 2
     assert host_foreign >= 10  # the host's codec saw the node's frames and dropped them
     # the independent reader decoded every cluster state of this run, in order (a state the
     # host asked for again, RAT_CMD_RESEND_STATE, comes twice)
