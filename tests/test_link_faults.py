@@ -667,5 +667,10 @@ def test_can_spoofed_host_frames_are_refused_when_paired(link: str, tmp_path, re
         finally:
             bus.shutdown()
     assert all(same(s, r) for s, r in zip(states, reference[1], strict=True))
-    assert status.rx_unsigned >= N_STEPS // 2  # the spoofed actions that fell into the run
-    print(f"spoofed host frames: rx_unsigned {status.rx_unsigned}")
+    # The spoof reached the firmware: whole spoofed actions refused as unsigned (40 of 40 on an
+    # idle machine), the rest broken where their segments interleaved on the bus with the
+    # host's, which share their identifiers (a loaded full-suite run: 11 whole, 266 frame
+    # errors). The state check above is the claim; these only show that the attack happened.
+    assert status.rx_unsigned >= N_STEPS // 8
+    assert status.rx_unsigned + status.rx_errors >= N_STEPS // 2
+    print(f"spoofed host frames: rx_unsigned {status.rx_unsigned}, rx_errors {status.rx_errors}")
