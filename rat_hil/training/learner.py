@@ -12,7 +12,7 @@ import functools
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -233,19 +233,21 @@ class Trainer:
         buf.compute_gae(last_val, cfg.gamma, cfg.gae_lambda)
         return episodes, obs
 
+    def _minibatches(self, n: int) -> Iterator[torch.Tensor]:
+        """Every epoch's minibatch indices in one sequence, each epoch's permutation drawn as
+        that epoch starts: the KL stop in _learn ends the whole update with one break."""
+        for _ in range(self.cfg.epochs):
+            perm = torch.as_tensor(self.rng.permutation(n))
+            for start in range(0, n, self.cfg.minibatch):
+                yield perm[start : start + self.cfg.minibatch]
+
     def _learn(self, buf: RolloutBuffer) -> dict[str, float]:
         cfg = self.cfg
         data = {k: torch.as_tensor(v) for k, v in buf.flat().items()}
         n = data["obs"].shape[0]
         pl, vl, ent, kl, cf, count = 0.0, 0.0, 0.0, 0.0, 0.0, 0
         stop = float("inf") if cfg.target_kl is None else 1.5 * cfg.target_kl
-        # every epoch's minibatches in one sequence (each epoch's permutation drawn as it
-        # starts), so that the KL stop ends the whole update with one break
-        minibatches = (perm[start : start + cfg.minibatch]
-                       for _ in range(cfg.epochs)
-                       for perm in [torch.as_tensor(self.rng.permutation(n))]
-                       for start in range(0, n, cfg.minibatch))  # fmt: skip
-        for idx in minibatches:
+        for idx in self._minibatches(n):
             adv = data["adv"][idx]
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
             logp, entropy, value = self.model.evaluate(data["obs"][idx], data["act"][idx])
@@ -263,8 +265,8 @@ class Trainer:
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
             self.opt.step()
+            kl += mb_kl
             with torch.no_grad():
-                kl += mb_kl
                 cf += float(((ratio - 1).abs() > cfg.clip).float().mean())
             pl, vl, ent = (
                 pl + policy_loss.item(),
