@@ -10,6 +10,7 @@ The MJCF files are plain MuJoCo: python -m mujoco.viewer --mjcf=mujoco_twin/scen
 
 from typing import TYPE_CHECKING, Any
 
+from mujoco_twin.gl import preload_triton_before_osmesa
 from mujoco_twin.names import (
     ACTUATOR_NAMES,
     DEFAULT_CONTACT_THRESHOLD,
@@ -18,6 +19,9 @@ from mujoco_twin.names import (
     SCENES,
     SERVO_LIMIT_RAD,
 )
+
+# Before anything imports mujoco: with MUJOCO_GL=osmesa, triton's LLVM must load first (gl.py).
+preload_triton_before_osmesa()
 
 if TYPE_CHECKING:
     from mujoco_twin.imu import ImuModel, ImuSpec

@@ -3,6 +3,10 @@
 import sys
 from importlib.metadata import PackageNotFoundError, version
 
+# Every rat_hil module that imports mujoco comes after this line: with MUJOCO_GL=osmesa,
+# mujoco_twin loads triton's LLVM before OSMesa's (mujoco_twin/gl.py says why).
+import mujoco_twin  # noqa: F401
+
 try:
     __version__ = version("rat-hil")
 except PackageNotFoundError:  # running from a source tree

@@ -75,6 +75,9 @@ def ensure_headless_gl() -> None:
     if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         os.environ["MUJOCO_GL"] = "osmesa"
         os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+        from mujoco_twin.gl import preload_triton_before_osmesa
+
+        preload_triton_before_osmesa()
 
 
 #: file suffix -> the module that writes it (rat-hil[video] installs both)
