@@ -3,7 +3,8 @@
 Plots (one PNG each): servo targets per tick with the actions per cluster; IMU (gyro,
 velocity, quaternion) per tick with the cluster means; cluster state (foot contacts, n_air,
 reward); loop timing (controller, step and period per cluster). Episode starts are drawn as
-vertical lines. matplotlib is imported only here (an extra on the robot computer).
+vertical lines. matplotlib (a base dependency since `replay` is a documented verb) is imported
+only when plotting.
 """
 
 from __future__ import annotations

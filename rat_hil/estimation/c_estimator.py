@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from rat_hil import firmware_lib as fwlib
+from rat_hil.estimation.output import EstimatorOutput, contact_array
 from rat_hil.estimation.params import EstimatorParams
-from rat_hil.estimation.reference import EstimatorOutput, contact_array
 
 EstOut = fwlib.EstOut  # the mirror lives with the others; fwlib.load() checks its layout
 

@@ -34,25 +34,16 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from rat_hil.estimation.leg_geometry import LEG_POLY
+from rat_hil.estimation.output import EstimatorOutput, contact_array
 from rat_hil.estimation.params import DEFAULT_PARAMS, EstimatorParams
 
 #: Ticks at the start of an episode that calibrate the gyro bias and the initial attitude.
 INIT_TICKS = 5
-
-
-@dataclass(frozen=True)
-class EstimatorOutput:
-    vel: np.ndarray  # (3,) m/s, trunk frame
-    gyro: np.ndarray  # (3,) rad/s, bias-corrected
-    quat: np.ndarray  # (4,) w, x, y, z; yaw relative to the heading at reset
-    acc_bias: np.ndarray  # (3,) m/s^2, the filter's accelerometer bias
-    gyro_bias: np.ndarray  # (3,) rad/s
 
 
 def basis(hip: np.ndarray, reel: np.ndarray) -> np.ndarray:
@@ -86,10 +77,17 @@ def quat_from_gravity(acc: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def contact_array(contacts: int | Sequence[bool] | np.ndarray) -> np.ndarray:
-    if isinstance(contacts, (int, np.integer)):
-        return np.array([bool(int(contacts) >> k & 1) for k in range(4)])
-    return np.asarray(contacts, bool)
+def _kalman_filter(dim_x: int, dim_z: int) -> Any:
+    # filterpy is the [estimation] extra: only this reference (tests, benches) needs it; the
+    # robot path runs the C estimator (c_estimator.py), which the plain install carries.
+    try:
+        from filterpy.kalman import KalmanFilter
+    except ModuleNotFoundError as e:
+        raise ModuleNotFoundError(
+            "the Python reference estimator needs filterpy, the [estimation] extra: "
+            "pip install -c constraints.txt '.[estimation]' in a checkout"
+        ) from e
+    return KalmanFilter(dim_x=dim_x, dim_z=dim_z)
 
 
 class ReferenceEstimator:
@@ -99,7 +97,7 @@ class ReferenceEstimator:
         self.dt = 1.0 / float(tick_hz)
         self.p = params
         self.poly = np.asarray(LEG_POLY, float)  # (4, 3, 10)
-        self.kf = KalmanFilter(dim_x=6, dim_z=3)
+        self.kf = _kalman_filter(dim_x=6, dim_z=3)
         self.H = np.hstack([np.eye(3), np.zeros((3, 3))])
         self.reset()
 
