@@ -206,6 +206,8 @@ if(RATFW_WITH_POLICY)
   add_dependencies(ratfw_objects ratfw_policy) # policy.h first when it is generated
 endif()
 
+# the device drivers (PCA9685, MPU-6050, ADS1x15, GPIO feet, board): library ratdrv, its tests
+add_subdirectory(drivers)
 if(RATFW_BUILD_HOST)
   add_subdirectory(ports/host)
 endif()
@@ -225,7 +227,7 @@ if(RATFW_PYTHON_PACKAGE)
   # rat-hil build a firmware with an on-board policy into the user's cache directory.
   install(TARGETS ratfw LIBRARY DESTINATION rat_hil/_native)
   install(FILES CMakeLists.txt CMakePresets.json DESTINATION rat_hil/_native/firmware)
-  install(DIRECTORY core protocol policy cmake DESTINATION rat_hil/_native/firmware)
+  install(DIRECTORY core protocol policy cmake drivers DESTINATION rat_hil/_native/firmware)
   install(DIRECTORY ports/host ports/cortex-m ports/qemu-netduinoplus2
           DESTINATION rat_hil/_native/firmware/ports) # the HITL image builds from these
 endif()
