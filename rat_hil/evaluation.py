@@ -67,6 +67,13 @@ class EvaluationResult:
             },
             "success_definition": SUCCESS_DEFINITION,
             "mujoco_version": self.versions.get("mujoco", ""),
+            # each episode's outcome, so that a recorded evaluation can be checked on a few
+            # of its seeds (tests/test_recorded_evaluations.py) without running all of them
+            "outcomes": [
+                {"seed": e.seed, "termination": e.termination,
+                 "forward_distance_m": round(e.forward_distance_m, 6)}  # fmt: skip
+                for e in self.episodes
+            ],
         }
         if with_episodes:
             d["episodes"] = [e.as_dict() for e in self.episodes]
