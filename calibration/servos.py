@@ -42,9 +42,10 @@ import numpy as np
 
 from calibration.file import ServoCalibration
 from calibration.operator import LIFTED, STANDING, Aborted, Operator, Placement, Pose
+from calibration.poses import REF_RAD, pose_text
 
-#: the second reference pose: this far (rad) from zero in the joint's positive sense
-REF_RAD = 0.5
+#: the second reference pose is REF_RAD (rad, calibration/poses.py) from zero in the joint's
+#: positive sense
 #: jog steps in normalised action units: 1 and 20 us with the default table (800 us per 1.0)
 FINE_STEP = 1.0 / 800.0
 COARSE_STEP = 20.0 / 800.0
@@ -64,11 +65,10 @@ RANGE_MARGIN_RAD = 0.05
 
 
 POSES = (
-    Pose("zero", 0.0, "move the leg to the servo's ZERO pose (docs/calibration.md: hip leg "
-         "vertical under its shoulder, reel at its neutral tendon length)"),
-    Pose("plus", REF_RAD, f"move the leg to the PLUS pose, {math.degrees(REF_RAD):.1f} deg "
-         "from ZERO in the joint's positive sense (docs/calibration.md: hip leg forward, reel "
-         "winding its tendon)"),
+    Pose("zero", 0.0, "jog the leg to its ZERO pose (the leg as the twin hangs it at servo angle "
+         "0), then ok"),
+    Pose("plus", REF_RAD, f"jog the leg to its PLUS pose, {math.degrees(REF_RAD):.1f} deg from "
+         "ZERO in the joint's positive sense, then ok"),
 )  # fmt: skip
 _STOP_TEXT = ("jog the leg in the joint's {sense} sense ({what}) until it STOPS FOLLOWING (it no "
               "longer moves on a key, the servo may buzz: a mechanical stop or the servo's end "
@@ -167,14 +167,20 @@ def jog_servos(
     action = np.zeros(N_SERVOS)
     fits = []
     for i, k in enumerate(servos):
-        actions, pulses, presses = [], [], 0
+        actions: list[float] = []
+        pulses: list[int] = []
+        presses = 0
         for pose in POSES:
-            operator.say(f"[{i + 1}/{len(servos)}] servo {k} ({names[k]}): {pose.text}")
-            presses += _jog(robot, operator, k, names[k], pose, action, table[k])
+            operator.say(f"[{i + 1}/{len(servos)}] servo {k} ({names[k]}): {pose.text}\n"
+                         f"{pose_text(names[k], pose.name)}")  # fmt: skip
+            presses += _jog(robot, operator, k, names[k], pose, action, table[k],
+                            origin_us=pulses[0] if pulses else None)  # fmt: skip
             _, us, _ = fwlib.servo_map(float(action[k]), table[k])
             actions.append(float(action[k]))
             pulses.append(int(us))
-            operator.say(f"servo {k} {pose.name}: {us} us")
+            operator.say(f"servo {k} {pose.name}: {us} us"
+                         + ("" if len(pulses) > 1 or presses else " (no jog: ZERO is where the "
+                            "robot's current table puts the servo's neutral)"))  # fmt: skip
         fits.append((k, actions, pulses, presses))
         action[k] = actions[0]  # the leg back to its zero for the next servos
         for _ in range(SETTLE_CLUSTERS):
@@ -201,16 +207,29 @@ def jog_servos(
 
 
 def _jog(robot: Any, operator: Operator, k: int, name: str, pose: Pose, action: np.ndarray,
-         cal: Any) -> int:  # fmt: skip
+         cal: Any, origin_us: int | None = None, fit: ServoCalibration | None = None) -> int:
     """Keys for servo k until the operator says ok at `pose`; action[k] is left there.
-    Returns the key presses."""
+    Returns the key presses.
+
+    Before each key the operator is told the pulse being sent and its angle: for a reference
+    pose by the robot's current table `cal` (what the firmware thinks it commands), for a
+    STOP pose from the jogged ZERO by `fit` (the fit of the reference poses). An ok that
+    cannot be the pose is refused at once and the jog goes on (nothing before it is lost):
+    PLUS at ZERO's pulse `origin_us` (the servo was not moved from ZERO), a STOP pose not
+    beyond RANGE_MARGIN_RAD in its sense from the zero (no range would be left inside it)."""
     from rat_hil import firmware_lib as fwlib
 
     n = 0
     while True:
+        q, us, _ = fwlib.servo_map(float(action[k]), cal)
+        operator.say(_command_text(name, pose, us, q, origin_us, fit))
         key = operator.key(k, name, pose, robot.idle)
         if key == OK:
-            return n
+            refusal = _refusal(k, name, pose, us, origin_us, fit)
+            if not refusal:
+                return n
+            operator.say(refusal)
+            continue
         if key == ABORT:
             raise Aborted(f"aborted by the operator at servo {k} ({name})")
         n += 1
@@ -232,6 +251,52 @@ def _jog(robot: Any, operator: Operator, k: int, name: str, pose: Pose, action: 
             robot.step(action)
 
 
+def _from_zero(us: int, fit: ServoCalibration) -> float:
+    """The joint angle (rad) of pulse `us` from the jogged ZERO, by the reference poses' fit."""
+    return (us - fit.neutral_us) / (fit.direction * fit.us_per_rad)
+
+
+def _command_text(name: str, pose: Pose, us: int, q: float, origin_us: int | None,
+                  fit: ServoCalibration | None) -> str:  # fmt: skip
+    """What is being commanded now, for the operator."""
+    if fit is not None:
+        a = _from_zero(us, fit)
+        return (f"  {name} {pose.name}: sending {us} us = {a:+.3f} rad ({math.degrees(a):+.1f} "
+                "deg) from the jogged ZERO")  # fmt: skip
+    text = (f"  {name} {pose.name}: sending {us} us = {q:+.3f} rad ({math.degrees(q):+.1f} deg) "
+            "by the robot's current table")
+    if origin_us is not None:
+        text += (f"; {us - origin_us:+d} us from ZERO (PLUS is {math.degrees(pose.angle_rad):.1f}"
+                 " deg from it)")  # fmt: skip
+    return text
+
+
+def _refusal(k: int, name: str, pose: Pose, us: int, origin_us: int | None,
+             fit: ServoCalibration | None) -> str:  # fmt: skip
+    """Why an ok at this pulse cannot be the pose ("" if it can)."""
+    if not pose.stop:
+        if origin_us is None or us != origin_us:
+            return ""
+        return (f"refused: servo {k} ({name}) is still at {us} us, the pulse of its ZERO, so "
+                f"the leg has not moved: the {pose.name.upper()} pose is "
+                f"{math.degrees(pose.angle_rad):.1f} deg from ZERO. Jog it there (++ / -- and "
+                "+ / -), then ok; its ZERO is kept")  # fmt: skip
+    assert fit is not None
+    sense = "NEGATIVE" if pose.stop < 0 else "POSITIVE"
+    a = _from_zero(us, fit) * pose.stop  # > 0: in the pose's sense
+    if us == round(fit.neutral_us):
+        where = f"is still at its ZERO ({us} us): the leg has not moved"
+    elif a <= RANGE_MARGIN_RAD:
+        where = (f"is at {us} us, {abs(a):.3f} rad from its ZERO on the "
+                 f"{'wrong' if a <= 0 else 'right'} side: a stop there leaves no range "
+                 f"{RANGE_MARGIN_RAD} rad inside it")  # fmt: skip
+    else:
+        return ""
+    return (f"refused: servo {k} ({name}) {where}. The {pose.name.upper()} stop is found "
+            f"by jogging in the joint's {sense} sense until the leg stops following; then ok "
+            "(the poses before it are kept)")
+
+
 def _jog_stops(robot: Any, operator: Operator, fits: list, names: Sequence[str]
                ) -> dict[int, tuple[tuple[int, int], int]]:  # fmt: skip
     """The STOP poses of every servo, the robot lifted, each through its range_row (uploaded
@@ -242,6 +307,7 @@ def _jog_stops(robot: Any, operator: Operator, fits: list, names: Sequence[str]
 
     original = tuple(robot.calibration)
     rows = {k: range_row(float(p[0]), 1 if p[1] > p[0] else -1) for k, p in fits}
+    fits_by_servo = {k: fit_servo(p[0], p[1]) for k, p in fits}  # for the angles shown
     out: dict[int, tuple[tuple[int, int], int]] = {}
     robot.disarm()
     try:
@@ -255,7 +321,8 @@ def _jog_stops(robot: Any, operator: Operator, fits: list, names: Sequence[str]
             got, presses = [], 0
             for pose in STOP_POSES:
                 operator.say(f"[range {i + 1}/{len(rows)}] servo {k} ({names[k]}): {pose.text}")
-                presses += _jog(robot, operator, k, names[k], pose, action, cal)
+                presses += _jog(robot, operator, k, names[k], pose, action, cal,
+                                fit=fits_by_servo[k])
                 _, us, bits = fwlib.servo_map(float(action[k]), cal)
                 got.append(int(us))
                 end = " (the end of the firmware's pulse range: no stop before it)" if (

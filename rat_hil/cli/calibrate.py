@@ -53,21 +53,58 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+#: what a failed connection did: connecting never arms
+NOTHING = "nothing was armed or moved, nothing written"
+
+
+class NotConnected(Exception):
+    """No session with the firmware came about (the port did not open, or nothing answered
+    on it): nothing was armed or moved. code: the exit code (deploy's for the same fault)."""
+
+    def __init__(self, message: str, code: int = EXIT_LINK) -> None:
+        super().__init__(message)
+        self.code = code
+
+
 def _connect(args: argparse.Namespace) -> Any:
     """The link for the step: the IMU step and the servo step's tilt check want tick
     telemetry of the IMU's readings (on the SITL only observation mode "estimated" gets them;
-    a firmware without an estimator sends its IMU as it is)."""
-    from rat_hil.link.errors import FirmwareRefused
+    a firmware without an estimator sends its IMU as it is). Raises NotConnected when no
+    session came about (connecting never arms)."""
+    from rat_hil.deploy import dead_link_error, port_error
+    from rat_hil.link.errors import FirmwareRefused, LinkError
+    from rat_hil.link.transport import split_port
     from rat_hil.robot.link import LinkRobot
 
+    def connect(**kw: Any) -> Any:
+        try:  # a port string no transport takes (e.g. slcan:// without python-can): usage
+            robot = LinkRobot(args.port, baud=args.baud, **kw)
+        except LinkError as exc:
+            raise NotConnected(f"{exc} ({NOTHING})", EXIT_USAGE) from exc
+        try:
+            robot.transport.open()  # apart, so that a port that does not open is said so
+        except LinkError as exc:
+            scheme, path = split_port(args.port)
+            dead = dead_link_error(path) if scheme == "serial" else None
+            why = dead if dead is not None else port_error(args.port, exc)
+            raise NotConnected(f"could not open the port {args.port!r} ({NOTHING}): {why}",
+                               EXIT_USAGE if dead is not None else EXIT_LINK) from exc  # fmt: skip
+        try:
+            return robot.connect()
+        except FirmwareRefused:
+            raise
+        except LinkError as exc:
+            raise NotConnected(f"no session with a firmware on {args.port!r} ({NOTHING}): "
+                               f"{exc}") from exc  # fmt: skip
+
     if args.only == "servos" and args.no_tilt_check:
-        return LinkRobot(args.port, baud=args.baud).connect()
+        return connect()
     if args.only == "feet":
-        return LinkRobot(args.port, baud=args.baud, telemetry=True).connect()
+        return connect(telemetry=True)
     try:
-        return LinkRobot(args.port, baud=args.baud, telemetry=True, obs_mode="estimated").connect()
+        return connect(telemetry=True, obs_mode="estimated")
     except FirmwareRefused:
-        return LinkRobot(args.port, baud=args.baud, telemetry=True).connect()
+        return connect(telemetry=True)
 
 
 def main(args: argparse.Namespace, operator: object = None) -> int:
@@ -103,6 +140,9 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
                            ranges=not args.no_range, tilt=not args.no_tilt_check)  # fmt: skip
         step = {"imu": _imu, "feet": _feet}[args.only]
         return step(robot, op, robot_id, out, previous, args.json)
+    except NotConnected as exc:  # connecting never arms: the robot did not move
+        _say(f"error: {exc}")
+        return exc.code
     except Aborted as exc:
         _say(f"calibrate: {exc}; the robot is disarmed, nothing was written")
         return EXIT_ABORTED
