@@ -387,6 +387,9 @@ class TwinBridge:
         #: a paced frame that starts later than this after its slot moves the schedule: the
         #: clock slips instead of running catch-up frames back to back (docs/timing.md)
         self.max_lag_s = FRAME_SLIP_S
+        #: shows the twin (rat_hil.sitl_view.SitlView: `rat-hil sitl --viewer`), updated by
+        #: run() after each frame, on run()'s thread; None: nothing shown
+        self.view: Any = None
 
     # -- what a firmware backend supplies ----------------------------------------------------
     def _fw_state(self) -> int:
@@ -469,6 +472,9 @@ class TwinBridge:
         self.stop_wake()
 
     def close(self) -> None:
+        if self.view is not None:
+            self.view.close()
+            self.view = None
         self._close_pty()
         for side in self.side_ports:
             side.close()
@@ -694,6 +700,8 @@ class TwinBridge:
             now = time.monotonic()
             if eager or now >= next_frame:
                 kind = self._frame()
+                if self.view is not None:
+                    self.view.update(self.twin)
                 if eager or now - next_frame > self.max_lag_s:
                     # Started late (the process was descheduled): the clock slips instead of
                     # running catch-up frames back to back, which would leave the host less

@@ -122,6 +122,19 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         "the firmware's, 0)",
     )
     parser.add_argument(
+        "--viewer",
+        action="store_true",
+        help="show the twin while a host drives it (e.g. `rat-hil calibrate` jogging a leg): "
+        "MuJoCo's viewer window with a display, else a PNG of the robot's two sides rewritten "
+        "twice a second (--viewer-png)",
+    )
+    parser.add_argument(
+        "--viewer-png",
+        metavar="PATH",
+        help="the viewer's picture as this PNG, also with a display (implies --viewer; "
+        "default without a display: sitl-view.png)",
+    )
+    parser.add_argument(
         "--events",
         action="store_true",
         help="print JSON lines of SITL events (state changes, episodes) to stdout",
@@ -206,6 +219,18 @@ def link_problem(link: str) -> str:
     return ""
 
 
+def png_problem(png: str) -> str:
+    """Why --viewer-png PATH cannot be written ("" if it can)."""
+    path = Path(png)
+    if path.suffix.lower() != ".png":
+        return f"--viewer-png {png}: the file must end in .png"
+    if path.is_dir():
+        return f"--viewer-png {png}: is a directory"
+    if not (path.parent if str(path.parent) else Path(".")).is_dir():
+        return f"--viewer-png {png}: directory {path.parent} does not exist"
+    return ""
+
+
 def _watchdog_ticks(text: str) -> int:
     from rat_hil.protocol.limits import WATCHDOG_TICKS_MAX, WATCHDOG_TICKS_MIN
 
@@ -226,6 +251,13 @@ def main(args: argparse.Namespace) -> int:
 
     # usage errors first, before the firmware is built or anything opened
     problem = link_problem(args.link) if args.link is not None else ""
+    view, where = None, ""
+    if not problem and (args.viewer or args.viewer_png is not None):
+        problem = png_problem(args.viewer_png) if args.viewer_png is not None else ""
+        if not problem:  # before mujoco is imported: it fixes its GL backend then
+            from rat_hil.sitl_view import make_view
+
+            view, where = make_view(args.viewer_png)
     if not problem:
         try:
             mujoco_twin.check_tick_hz(args.tick_hz, args.terrain)
@@ -256,7 +288,15 @@ def main(args: argparse.Namespace) -> int:
         can_nodes=tuple(args.can_node), est_servo_latency=args.est_servo_latency,
     )  # fmt: skip
     what = "firmware (CAN link, slcan adapter)" if args.can else "firmware"
-    return serve(lambda emit: Sitl(options, on_event=emit), args, "sitl", what)
+
+    def make(emit: Callable[[dict[str, Any]], None]) -> Sitl:
+        bridge = Sitl(options, on_event=emit)
+        if view is not None:
+            bridge.view = view
+            print(f"sitl: showing the twin in {where}", file=sys.stderr, flush=True)
+        return bridge
+
+    return serve(make, args, "sitl", what)
 
 
 def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argparse.Namespace,
