@@ -90,8 +90,9 @@ def measure_feet(robot: Any, operator: Operator) -> FeetResult:
         record(robot, FEET_SETTLE_S)
         window = record(robot, FEET_WINDOW_S)
         windows.append([t.foot_force for t in window])
-        operator.say(f"{placement.name}: {np.round(np.mean(windows[-1], axis=0), 3).tolist()} N "
-                     f"over {len(window)} ticks")  # fmt: skip
+        # formatted, not np.round: a float32 rounded still prints as 0.12300000339746475
+        means = ", ".join(f"{v:.3f}" for v in np.mean(windows[-1], axis=0))
+        operator.say(f"{placement.name}: [{means}] N over {len(window)} ticks")
     robot.disarm()
     try:
         return thresholds(windows[0], windows[1])

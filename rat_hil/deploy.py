@@ -28,14 +28,11 @@ Runtime code: no torch, no gymnasium (the state and reward come from rat_hil.epi
 from __future__ import annotations
 
 import dataclasses
-import errno
 import gc
-import glob
 import json
 import math
 import os
 import signal
-import stat
 import sys
 import time
 import traceback
@@ -48,8 +45,13 @@ from typing import Any
 
 from rat_hil.config import N_SERVOS
 from rat_hil.link.errors import FirmwareRefused, LinkError, VersionMismatch
-from rat_hil.link.transport import DEFAULT_BAUD, split_port, transport_for
+from rat_hil.link.transport import DEFAULT_BAUD
 from rat_hil.pilot import WARM_UP_INFERENCES, HostPilot, Pilot  # noqa: F401 - re-exported
+from rat_hil.ports import (  # noqa: F401 - port_error, dead_link_error re-exported
+    dead_link_error,
+    open_port,
+    port_error,
+)
 from rat_hil.robot.base import LinkHealth, Robot, RobotInfo, link_health
 from rat_hil.safety import (
     NEUTRAL_POSE,
@@ -82,37 +84,7 @@ from rat_hil.session import (  # noqa: F401 - the session's names, re-exported f
 _USB_SERIAL_SYSFS = Path("/sys/bus/usb-serial/devices")
 
 
-# ---- port diagnostics (pure helpers, unit-tested) ------------------------------------------
-def serial_devices() -> list[str]:
-    return sorted(glob.glob("/dev/ttyUSB*") + glob.glob("/dev/ttyACM*"))
-
-
-def port_holders(port: str, proc: Path = Path("/proc")) -> list[str]:
-    """'PID (command)' of the processes that have `port` open (best effort, no lsof needed)."""
-    try:
-        target = os.path.realpath(port)
-    except OSError:
-        return []
-    me = os.getpid()
-    out = []
-    for fd_dir in proc.glob("[0-9]*/fd"):
-        pid = int(fd_dir.parent.name)
-        if pid == me:
-            continue
-        try:
-            for fd in fd_dir.iterdir():
-                try:
-                    if os.readlink(fd) == target:
-                        cmd = (fd_dir.parent / "cmdline").read_bytes().replace(b"\0", b" ")
-                        out.append(f"{pid} ({cmd.decode(errors='replace').strip()[:80]})")
-                        break
-                except OSError:
-                    continue
-        except OSError:
-            continue
-    return out
-
-
+# ---- port diagnostics (pure helpers, unit-tested; opening a port: rat_hil.ports) ---------
 def usb_latency_advice(port: str, sysfs: Path = _USB_SERIAL_SYSFS) -> str:
     """Advice for USB-serial adapters whose latency timer delays every cluster state.
 
@@ -142,84 +114,6 @@ def usb_latency_advice(port: str, sysfs: Path = _USB_SERIAL_SYSFS) -> str:
         f"`echo 1 | sudo tee {timer}` or `setserial {port} low_latency` (a udev rule makes it "
         "permanent; docs/deploy.md)"
     )
-
-
-def dead_link_error(port: str) -> DeployError | None:
-    """The exit-2 refusal of a port that is a symlink to nothing: what `rat-hil sitl --link`
-    leaves behind when the SITL was killed (SIGKILL skips its cleanup). None otherwise."""
-    if not os.path.islink(port) or os.path.exists(port):
-        return None
-    try:
-        target = os.readlink(port)
-    except OSError:
-        target = "?"
-    return DeployError(
-        EXIT_USAGE,
-        f"{port!r} is a dead SITL link: a symlink to {target}, which no longer exists (the "
-        f"`rat-hil sitl --link {port}` that made it has stopped). Start the SITL again "
-        f"(`rat-hil sitl --link {port}` replaces the old link) or give the robot's port",
-        "dead link",
-    )
-
-
-def port_error(port: str, exc: BaseException) -> DeployError:
-    """The exit-3 message for a port that did not open (the transport's error and its cause)."""
-    cause = exc.__cause__ or exc
-    code = getattr(cause, "errno", None)
-    text = f"{exc} {cause}"
-    if "no such CAN interface" in text:  # (socketcan://: no device file to list)
-        return DeployError(EXIT_PORT, str(exc), "port missing")
-    if code == errno.ENOENT or "No such file" in text or "no such port" in text:
-        devices = serial_devices()
-        found = (
-            "serial devices present: " + ", ".join(devices)
-            if devices
-            else "no /dev/ttyUSB* or /dev/ttyACM* device is present"
-        )
-        return DeployError(
-            EXIT_PORT,
-            f"no such port {port!r} ({found}). Is the robot plugged in and powered "
-            "(`dmesg | tail` shows the adapter)? For the SITL give the path that "
-            "`rat-hil sitl` printed.",
-            "port missing",
-        )
-    if code == errno.EACCES or code == errno.EPERM or "Permission denied" in text:
-        owner = ""
-        try:
-            st = os.stat(port)
-            import grp
-            import pwd
-
-            owner = (
-                f" (owned by {pwd.getpwuid(st.st_uid).pw_name}:"
-                f"{grp.getgrgid(st.st_gid).gr_name}, mode {stat.filemode(st.st_mode)})"
-            )
-        except (OSError, KeyError):
-            pass
-        return DeployError(
-            EXIT_PORT,
-            f"permission denied opening {port!r}{owner}. Serial ports belong to the dialout "
-            "group: sudo usermod -aG dialout $USER, then log out and in again (or run "
-            "`newgrp dialout`); `id` shows your groups.",
-            "port permission",
-        )
-    if code in (errno.EBUSY, errno.EAGAIN) or "lock" in text or "busy" in text:
-        holders = port_holders(port)
-        who = ("held by PID " + ", ".join(holders)) if holders else "held by another program"
-        return DeployError(
-            EXIT_PORT,
-            f"port {port!r} is busy: {who}. Close it (a second rat-hil, a serial console, "
-            f"ModemManager?); `lsof {port}` or `fuser -v {port}` shows who holds it.",
-            "port busy",
-        )
-    if code == errno.ENOTTY or "Inappropriate ioctl" in text:
-        return DeployError(
-            EXIT_PORT,
-            f"{port!r} is not a serial port (not a tty): give the robot's serial device or the "
-            "pty path that `rat-hil sitl` printed",
-            "port error",
-        )
-    return DeployError(EXIT_PORT, f"cannot open port {port!r}: {cause}", "port error")
 
 
 # ---- options and report --------------------------------------------------------------------
@@ -424,19 +318,7 @@ class DeploySession:
     # -- 2. the port --------------------------------------------------------------------------
     def _open_port(self) -> None:
         port = self.opt.port
-        try:
-            inner = transport_for(port, self.opt.baud)  # the port string picks the transport
-        except LinkError as exc:
-            raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "usage") from exc
-        scheme, path = split_port(port)
-        dead = dead_link_error(path) if scheme == "serial" else None
-        if dead is not None:
-            raise dead
-        try:
-            inner.open()
-        except LinkError as exc:
-            raise port_error(port, exc) from exc
-        self.transport = TimedTransport(inner)
+        self.transport = TimedTransport(open_port(port, self.opt.baud))  # pair's path too
         advice = usb_latency_advice(port)
         if advice:
             self.report.warnings.append(advice)

@@ -21,6 +21,7 @@ from rat_hil.contract import (
     reward_constants,
     terrain_from_metadata,
 )
+from rat_hil.extras import install_command
 from rat_hil.onnx_interface import (
     OPSET,
     ExportError,
@@ -52,7 +53,8 @@ def load_checkpoint(checkpoint: str | Path) -> dict[str, Any]:
         import torch
     except ImportError as exc:
         raise ExportError(
-            f"exporting a checkpoint needs torch: pip install 'rat-hil[train]' ({exc})"
+            f"exporting a checkpoint needs torch ({exc}), the [train] extra: "
+            f"{install_command('train')}"
         ) from exc
     try:
         d = torch.load(checkpoint, weights_only=False)

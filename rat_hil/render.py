@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.extras import install_command
+
 
 class TwinRenderer:
     """Renders frames of a twin from a camera that follows the trunk, its legs as its
@@ -104,8 +106,8 @@ def check_video_target(path: Path) -> None:
             importlib.import_module(module)
         except ImportError as exc:
             raise VideoTargetError(
-                f"--video {path}: writing a {suffix} video needs {module} ({exc}): "
-                "pip install 'rat-hil[video]'"
+                f"--video {path}: writing a {suffix} video needs {module} ({exc}), the "
+                f"[video] extra: {install_command('video')}"
             ) from exc
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():

@@ -2,9 +2,10 @@
 
 Plots (one PNG each): servo targets per tick with the actions per cluster; IMU (gyro,
 velocity, quaternion) per tick with the cluster means; cluster state (foot contacts, n_air,
-reward); loop timing (controller, step and period per cluster). Episode starts are drawn as
-vertical lines. matplotlib (a base dependency since `replay` is a documented verb) is imported
-only when plotting.
+reward); loop timing (controller, step and period per cluster, and a histogram of the periods
+over their usual range: histogram_range). Servos and feet go by the twin's names (fl_hip,
+..., mujoco_twin.names). Episode starts are drawn as vertical lines. matplotlib (a base
+dependency since `replay` is a documented verb) is imported only when plotting.
 """
 
 from __future__ import annotations
@@ -16,9 +17,14 @@ from typing import Any
 
 import numpy as np
 
+from mujoco_twin.names import ACTUATOR_NAMES, FOOT_NAMES
 from rat_hil.telemetry import TelemetryLog
 
-FEET = ("FL", "FR", "RL", "RR")
+#: the timing histogram spans the fastest period to this percentile, plus HIST_HEADROOM of
+#: that spread; slower ones (a first period that waited for the host, a swap-out) go into its
+#: last bin, so one outlier does not squeeze every other period into a single bar
+HIST_PERCENTILE = 95.0
+HIST_HEADROOM = 0.5
 
 
 def _plt() -> Any:
@@ -39,27 +45,40 @@ def _t(log: TelemetryLog, topic: str) -> np.ndarray:
     return log.array(topic, "t")
 
 
-def plot_servo_targets(log: TelemetryLog, path: Path) -> Path:
+def _save(fig: Any, path: Path) -> Path:
+    plt = _plt()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def servo_targets_figure(log: TelemetryLog) -> Any:
+    """One panel per servo, named as the twin names it (fl_hip, ...): the target the servo
+    was given each tick over the action of each cluster."""
     plt = _plt()
     fig, axes = plt.subplots(4, 2, figsize=(12, 9), sharex=True)
     t_tick, q = _t(log, "/tick"), log.array("/tick", "servo_targets")
     t_act, a = _t(log, "/action"), log.array("/action", "action")
     for i, ax in enumerate(axes.flat):
-        if q.size:
-            ax.plot(t_tick, q[:, i], lw=1.0, label="applied target (tick)")
         if a.size:
-            ax.step(t_act, a[:, i] * np.pi / 2, where="post", lw=0.8, ls=":",
-                    label="action x pi/2 (cluster)")  # fmt: skip
-        ax.set_ylabel(f"servo {i} [rad]")
+            # wide and pale beneath the target: the target follows the action, so a thin line
+            # drawn on the same values would be hidden under it
+            ax.step(t_act, a[:, i] * np.pi / 2, where="post", lw=3.0, alpha=0.4, color="C1",
+                    zorder=1, label="action x pi/2 (cluster)")  # fmt: skip
+        if q.size:
+            ax.plot(t_tick, q[:, i], lw=1.0, color="C0", zorder=2, label="applied target (tick)")
+        ax.set_ylabel(f"{ACTUATOR_NAMES[i]} [rad]")
         _episode_lines(ax, log)
     axes[0, 0].legend(fontsize=7, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.suptitle(f"servo targets: {log.path.name}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return fig
+
+
+def plot_servo_targets(log: TelemetryLog, path: Path) -> Path:
+    return _save(servo_targets_figure(log), path)
 
 
 def plot_imu(log: TelemetryLog, path: Path) -> Path:
@@ -101,7 +120,7 @@ def plot_cluster_state(log: TelemetryLog, path: Path) -> Path:
         for k in range(4):
             on = contact[:, k] > 0.5
             axes[0].scatter(t[on], np.full(on.sum(), k), marker="|", s=60)
-    axes[0].set_yticks(range(4), FEET)
+    axes[0].set_yticks(range(4), FOOT_NAMES)
     axes[0].set_ylabel("contact (OR)")
     axes[1].step(t, log.array("/cluster", "n_air"), where="pre")
     axes[1].set_ylabel("n_air [clusters]")
@@ -117,7 +136,19 @@ def plot_cluster_state(log: TelemetryLog, path: Path) -> Path:
     return path
 
 
-def plot_timing(log: TelemetryLog, path: Path) -> Path:
+def histogram_range(values: np.ndarray) -> tuple[float, float]:
+    """(low, high) of the timing histogram: the fastest value to the HIST_PERCENTILE-th
+    percentile plus HIST_HEADROOM of that spread (never past the slowest; at least 5 % of the
+    fastest wide, so equal periods make one bar in a readable range)."""
+    lo, top = float(values.min()), float(values.max())
+    p = float(np.percentile(values, HIST_PERCENTILE))
+    hi = min(top, p + HIST_HEADROOM * (p - lo))
+    return lo, max(hi, lo + max(0.05 * abs(lo), 1e-3))
+
+
+def timing_figure(log: TelemetryLog) -> Any:
+    """Controller, step and period per cluster over time (log scale), and the histogram of the
+    periods over their usual range (histogram_range; slower ones counted in its last bin)."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [3, 1]})
     t = _t(log, "/timing")
@@ -133,15 +164,23 @@ def plot_timing(log: TelemetryLog, path: Path) -> Path:
     axes[0].legend(fontsize=8)
     period = series["period_s"][np.isfinite(series["period_s"])]
     if period.size:
-        axes[1].hist(period, bins=40)
+        lo, hi = histogram_range(period)
+        slow = period[period > hi]
+        axes[1].hist(np.clip(period, lo, hi), bins=40, range=(lo, hi))
+        axes[1].set_xlim(lo, hi)
+        axes[1].set_title(
+            f"periods to {hi:.1f} ms (p{HIST_PERCENTILE:g} + {100 * HIST_HEADROOM:g} %);\n"
+            f"{slow.size} slower (to {slow.max():.0f} ms) in the last bin" if slow.size
+            else f"all {period.size} periods", fontsize=8)  # fmt: skip
     axes[1].set_xlabel("period [ms]")
     realtime = bool(log["/timing"][0].get("realtime")) if log["/timing"] else False
     fig.suptitle(f"loop timing ({'real time' if realtime else 'simulation, not paced'}): "
                  f"{log.path.name}")  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return fig
+
+
+def plot_timing(log: TelemetryLog, path: Path) -> Path:
+    return _save(timing_figure(log), path)
 
 
 def render(log: TelemetryLog, out_dir: str | Path) -> list[Path]:
@@ -222,7 +261,7 @@ def _plot_comparison(log: TelemetryLog, recorded: np.ndarray, replayed: np.ndarr
     for i, ax in enumerate(axes.flat):
         ax.step(t, recorded[:, i], where="post", lw=1.2, label="recorded")
         ax.step(t, replayed[:, i], where="post", lw=0.8, ls="--", label="policy")
-        ax.set_ylabel(f"a{i}")
+        ax.set_ylabel(ACTUATOR_NAMES[i])
         ax.set_ylim(-1.1, 1.1)
     axes[0, 0].legend(fontsize=7)
     err = np.nanmax(np.abs(recorded - replayed))

@@ -58,6 +58,7 @@ from rat_hil.protocol import (
     STATE_RUNNING,
     policy_id,
 )
+from rat_hil.pty_link import PtyLink
 
 #: A paced frame that starts later than this after its slot moves the frame clock
 #: (TwinBridge.max_lag_s; docs/timing.md)
@@ -383,7 +384,8 @@ class TwinBridge:
         #: run() beside the host's pty; their records go to _feed_node
         self.side_ports: list[Any] = []
         self.slave_path = ""
-        self.link_path: Path | None = None
+        #: the --link symlink (removed at close only if it is still this SITL's)
+        self.link: PtyLink | None = None
         #: a paced frame that starts later than this after its slot moves the schedule: the
         #: clock slips instead of running catch-up frames back to back (docs/timing.md)
         self.max_lag_s = FRAME_SLIP_S
@@ -426,13 +428,7 @@ class TwinBridge:
         self.master, self.slave = master, slave  # the SITL keeps the slave open: no EIO churn
         self.slave_path = os.ttyname(slave)
         if link is not None:
-            path = Path(link)
-            if path.is_symlink():
-                path.unlink()
-            elif path.exists():
-                raise FileExistsError(f"--link {path}: exists and is not a symlink; not replacing")
-            path.symlink_to(self.slave_path)
-            self.link_path = path
+            self.link = PtyLink.make(link, self.slave_path)
         self._event("pty", path=self.slave_path, link=str(link) if link else None)
         return self.slave_path
 
@@ -475,16 +471,15 @@ class TwinBridge:
         if self.view is not None:
             self.view.close()
             self.view = None
+        # the link first, while the pty is still ours: once it is closed another SITL may get
+        # the same /dev/pts number and link it; a link a newer SITL replaced stays (PtyLink)
+        if self.link is not None:
+            with contextlib.suppress(OSError):
+                self.link.remove()
+            self.link = None
         self._close_pty()
         for side in self.side_ports:
             side.close()
-        if self.link_path is not None:
-            try:
-                if self.link_path.is_symlink():
-                    self.link_path.unlink()
-            except OSError:
-                pass
-            self.link_path = None
         for fd in (self._wake_r, self._wake_w):
             with contextlib.suppress(OSError):
                 os.close(fd)

@@ -14,12 +14,12 @@ import errno
 import os
 import time
 import tty
-from pathlib import Path
 
 from rat_hil.link import messages as lm
 from rat_hil.link.can_codec import FIRMWARE, SITL, CanCodec, layouts
 from rat_hil.link.can_record import RECORD_LEN, Frame, RecordBuffer
 from rat_hil.link.slcan_adapter import SlcanAdapter
+from rat_hil.pty_link import PtyLink
 
 #: bytes a node's output may hold before the oldest are dropped (a node that does not read)
 _NODE_BUFFER = 1 << 16
@@ -132,15 +132,9 @@ class NodePty:
         self.master: int | None = master
         self.slave: int | None = slave
         self.path = os.ttyname(slave)
-        self.link: Path | None = None
+        self.link: PtyLink | None = None
         if link is not None:
-            p = Path(link)
-            if p.is_symlink():
-                p.unlink()
-            elif p.exists():
-                raise FileExistsError(f"--can-node {p}: exists and is not a symlink")
-            p.symlink_to(self.path)
-            self.link = p
+            self.link = PtyLink.make(link, self.path, "--can-node")
 
     def read(self) -> bytes:
         """Records for the firmware from what this node's host wrote."""
@@ -170,13 +164,12 @@ class NodePty:
             self.bus.put_back(self.index, data[n:])
 
     def close(self) -> None:
+        if self.link is not None:  # before the pty closes, and only if still ours (PtyLink)
+            with contextlib.suppress(OSError):
+                self.link.remove()
+            self.link = None
         for fd in (self.master, self.slave):
             if fd is not None:
                 with contextlib.suppress(OSError):
                     os.close(fd)
         self.master = self.slave = None
-        if self.link is not None:
-            with contextlib.suppress(OSError):
-                if self.link.is_symlink():
-                    self.link.unlink()
-            self.link = None

@@ -9,6 +9,7 @@ its uncalibrated servos seed 7's robot stands on three feet and the margin check
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,14 @@ def test_thresholds_sit_between_lifted_and_standing(seed: int, tmp_path: Path) -
         op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl)
         assert calibrate_feet(path, out, op) == cli.EXIT_OK
     assert op.placed == ["lifted", "standing"]
+    # each placement's mean readings, to the millinewton (float32 telemetry once printed as
+    # 0.12300000339746475)
+    reading = r"-?\d+\.\d{3}"
+    said = [t for t in op.said if t.startswith(("lifted:", "standing:"))]
+    assert len(said) == 2, op.said
+    for text in said:
+        assert re.fullmatch(rf"(lifted|standing): \[{reading}(, {reading}){{3}}\] N over \d+ ticks",
+                            text), text  # fmt: skip
     cal = load(out, robot_id=0)
     assert cal.imu == imu and cal.servos == servos  # kept
     e = FootErrors.draw(seed)

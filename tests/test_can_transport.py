@@ -114,10 +114,12 @@ def test_can_port_without_the_can_extra_says_what_to_install(
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *a: None if name in ("can", "cantools") else real(name, *a))
-    with pytest.raises(LinkError, match=r"python-can and cantools.*pip install 'rat-hil\[can\]'"):
+    needs = r"python-can and cantools.*pip install -c constraints.txt .*'\.\[can\]'"
+    with pytest.raises(LinkError, match=needs):
         transport_for("slcan:///dev/ttyACM0")
     assert transport_for("/dev/ttyUSB0").name == "/dev/ttyUSB0"
     from rat_hil.cli.main import main
 
     assert main(["sitl", "--can"]) == 2
-    assert "pip install 'rat-hil[can]'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "pip install -c constraints.txt" in err and "'.[can]'" in err

@@ -92,13 +92,13 @@ def test_corrupt_onnx_is_the_same_usage_error_in_every_verb(
 
 def test_train_without_torch_names_the_train_extra(tmp_path: Path) -> None:
     proc = rat_hil("train", "--steps", "64", "--out", str(tmp_path / "run"), blocked="torch")
-    assert_usage_error(proc, "needs torch", "pip install 'rat-hil[train]'")
+    assert_usage_error(proc, "needs torch", "pip install -c constraints.txt", "'.[train]'")
     assert not (tmp_path / "run").exists()
     # exporting a checkpoint needs torch as well, and says so the same way
     ckpt = tmp_path / "checkpoint.pt"
     ckpt.write_bytes(b"\0" * 16)
     proc = rat_hil("export", str(ckpt), "-o", str(tmp_path / "p.onnx"), blocked="torch")
-    assert_usage_error(proc, "needs torch", "pip install 'rat-hil[train]'")
+    assert_usage_error(proc, "needs torch", "pip install -c constraints.txt", "'.[train]'")
 
 
 def test_sitl_link_onto_a_regular_file_is_refused(tmp_path: Path) -> None:
@@ -124,8 +124,8 @@ def test_tick_rates_that_are_not_whole_physics_steps_are_explained(tmp_path: Pat
     ("video", "blocked", "needle"),
     [
         ("out.avi", "", "must end in .gif or .mp4"),
-        ("out.gif", "imageio", "pip install 'rat-hil[video]'"),
-        ("out.mp4", "imageio_ffmpeg", "pip install 'rat-hil[video]'"),
+        ("out.gif", "imageio", "[video] extra: pip install -c constraints.txt"),
+        ("out.mp4", "imageio_ffmpeg", "[video] extra: pip install -c constraints.txt"),
         ("missing/out.gif", "", "does not exist"),
     ],
 )
@@ -140,7 +140,7 @@ def test_video_target_is_checked_before_anything_runs(
 
 
 def test_readme_names_the_video_extra() -> None:
-    assert "rat-hil[video]" in (REPO / "README.md").read_text()
+    assert "pip install -c constraints.txt '.[video]'" in (REPO / "README.md").read_text()
 
 
 # ---- the scene of a policy --------------------------------------------------------------------
@@ -337,7 +337,12 @@ def test_every_option_of_every_verb_has_help_and_shows_its_default() -> None:
             has_default = action.default is not None and action.default is not False
             if action.option_strings and has_default:
                 assert "default" in text, f"rat-hil {verb} {name}: help hides its default"
-                assert str(action.default) in text or "default " in text, (verb, name, text)
+                shown = {str(action.default)}
+                if isinstance(action.default, float):
+                    shown.add(f"{action.default:g}")  # "(default: 60)" for 60.0
+                if action.default == []:
+                    shown.add("default: none")  # a repeatable option given no times
+                assert any(v in text for v in shown) or "default " in text, (verb, name, text)
 
 
 def _bar_line(stderr: str, needle: str) -> str:

@@ -100,7 +100,7 @@ def test_sb3_resumes_from_its_checkpoint_and_exports_its_deterministic_action(
 
 @pytest.mark.extended  # Ray's start-up is most of its 36-85 s
 def test_tiny_sweep_on_ray_isolates_failures_resumes_and_reports(tmp_path: Path) -> None:
-    pytest.importorskip("ray", reason="ray is not installed: pip install 'rat-hil[sweep]'")
+    pytest.importorskip("ray", reason="ray is not installed: the [sweep] extra")
     config = tmp_path / "tiny.toml"
     config.write_text(TINY)
     out = tmp_path / "sweep"
@@ -146,7 +146,8 @@ def test_without_ray_the_sweep_says_how_to_install_it_and_nothing_else_needs_it(
     config.write_text(TINY)
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
     assert cli(["sweep", str(config), "--out", str(tmp_path / "s")]) == 2
-    assert "rat-hil[sweep]" in capsys.readouterr().err.replace("\n", "")
+    err = " ".join(capsys.readouterr().err.split())  # rich wraps the message
+    assert "pip install -c constraints.txt" in err and "'.[sweep]'" in err
     code = ("import sys; from rat_hil.cli.main import build_parser; build_parser(); "
             "import rat_hil.sweep.report, rat_hil.sweep.trial; print('ray' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

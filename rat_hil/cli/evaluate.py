@@ -104,7 +104,8 @@ def main(args: argparse.Namespace) -> int:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
     if args.json:
-        print(json.dumps(result.as_dict(), indent=2))
+        # the policy as the user named it (the recorded evaluation keeps the portable path)
+        print(json.dumps({**result.as_dict(), "policy": str(args.policy)}, indent=2))
     else:
         print_table(result.as_dict(with_episodes=False))
     if args.record:

@@ -24,6 +24,13 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
             return text
         return super()._get_help_string(action)
 
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        # whole words only: argparse's textwrap splits at hyphens ("sitl-" / "miscalibration.json")
+        import textwrap
+
+        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width,
+                             break_on_hyphens=False)  # fmt: skip
+
 
 def policy_terrain(policy: Any) -> str:
     """The scene a policy's contract says it was trained on ("" if it does not say)."""

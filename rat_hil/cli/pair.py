@@ -9,6 +9,11 @@ import sys
 def add_parser(p: argparse.ArgumentParser) -> None:
     from rat_hil.link.transport import DEFAULT_BAUD, PORT_HELP
 
+    p.epilog = ("exit codes (deploy's for the same port faults):\n"
+                "    0  paired (or unpaired)\n"
+                "    2  a port string no transport takes, a dead SITL link\n"
+                "    3  the port does not open: missing, no permission, busy, not a tty\n"
+                "    4  no answer, or the firmware refused")  # fmt: skip
     p.add_argument("--port", required=True, help=PORT_HELP)
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
     p.add_argument("--unpair", action="store_true",
@@ -20,12 +25,22 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from rat_hil.link.errors import LinkError
     from rat_hil.link.pairing import pair
+    from rat_hil.ports import open_port
+    from rat_hil.session import EXIT_HANDSHAKE, DeployError
 
+    try:  # deploy's port path: the same exit codes and messages on the same port faults
+        transport = open_port(args.port, args.baud)
+    except DeployError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.code
     try:
-        res = pair(args.port, baud=args.baud, unpair=args.unpair, timeout_s=args.timeout)
+        res = pair(args.port, baud=args.baud, unpair=args.unpair, timeout_s=args.timeout,
+                   transport=transport)  # fmt: skip
     except LinkError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 4
+        return EXIT_HANDSHAKE
+    finally:
+        transport.close()
     if res.unpaired:
         print(f"pair: robot {res.robot_id:08x} unpaired" if res.was_paired
               else f"pair: robot {res.robot_id:08x} was not paired")  # fmt: skip

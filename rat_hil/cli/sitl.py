@@ -41,26 +41,30 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         help="with --can: one more slcan adapter on the same bus, its pty linked at PATH (a "
-        "second host, a foreign node, a bus reader); repeatable",
+        "second host, a foreign node, a bus reader); repeatable (default: none)",
     )
     parser.add_argument(
         "--tick-hz",
         type=float,
         default=60.0,
-        help="servo tick rate (Hz); a tick must be a whole number of the twin's physics steps",
+        metavar="HZ",
+        help="servo tick rate; a tick must be a whole number of the twin's physics steps "
+        "(default: 60)",
     )
     parser.add_argument(
         "--servo-input",
         choices=("pulse", "angle"),
         default="pulse",
-        help="drive the twin from the pulse widths (default, what a servo sees) "
-        "or from the firmware's float angles (no 1 us quantisation)",
+        help="what drives the twin: pulse, the pulse widths a servo sees, or angle, the "
+        "firmware's float angles without the 1 us quantisation (default: pulse)",
     )
     parser.add_argument(
         "--watchdog-ticks",
         type=_watchdog_ticks,
         default=None,
-        help="watchdog every session starts with, 2..30 ticks (default 15 = 250 ms)",
+        metavar="N",
+        help="watchdog every session starts with, 2..30 ticks (default: the firmware's 15, "
+        "250 ms at 60 Hz)",
     )
     parser.add_argument(
         "--key-file",
@@ -72,7 +76,8 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         "--reset-noise",
         type=float,
         default=0.0,
-        help="uniform joint noise (rad) at each episode start (arm); 0: no noise",
+        metavar="RAD",
+        help="uniform joint noise added at each arm, an episode's start (default: 0, no noise)",
     )
     parser.add_argument(
         "--seed",
@@ -150,15 +155,14 @@ def add_miscalibration_args(parser: argparse.ArgumentParser) -> None:
         help="give the twin known random errors drawn from SEED (servos: zero +-0.3 rad, "
         "direction flips, scale +-10 %%; IMU: gyro bias +-0.05 rad/s, accelerometer bias "
         "+-0.3 m/s^2 and scale +-3 %%, mounting tilt <= 5 deg; feet: offset +-0.1 N, gain "
-        "+-20 %%), written to "
-        "--miscalibration-file (default: none)",
+        "+-20 %%), written to --miscalibration-file (default: no errors)",
     )
     parser.add_argument(
         "--miscalibration-file",
         metavar="PATH",
         default="sitl-miscalibration.json",
-        help="where --miscalibrate writes the injected errors as JSON "
-        "(default sitl-miscalibration.json)",
+        help="where --miscalibrate writes the injected errors as JSON (default: "
+        "sitl-miscalibration.json in the working directory)",
     )
 
 

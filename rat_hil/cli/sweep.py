@@ -1,8 +1,8 @@
 """`rat-hil sweep CONFIG.toml [--address ADDR] [--resume] [--out DIR]` and
 `rat-hil sweep report DIR [--json]`: the comparison of learners as Ray tasks (docs/sweep.md).
 
-Ray is an optional extra (`pip install 'rat-hil[sweep]'`), imported only when a sweep runs;
-the report needs no Ray.
+Ray is an optional extra (`pip install -c constraints.txt '.[sweep]'` in a checkout), imported
+only when a sweep runs; the report needs no Ray.
 """
 
 from __future__ import annotations

@@ -83,6 +83,7 @@ def main(args: argparse.Namespace) -> int:
     )
 
     import mujoco_twin
+    from rat_hil.extras import install_command
     from rat_hil.provenance import portable_command, portable_path
     from rat_hil.training.config import TrainConfig
 
@@ -95,8 +96,8 @@ def main(args: argparse.Namespace) -> int:
         err.print(
             "[red]error:[/red] "
             + escape(
-                f"rat-hil train needs torch ({exc}); it is in the train extra: "
-                "pip install 'rat-hil[train]' (or, in a checkout, pip install -e '.[train]')"
+                f"rat-hil train needs torch ({exc}), the [train] extra: "
+                f"{install_command('train')}"
             ),
             highlight=False,
         )

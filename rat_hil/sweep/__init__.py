@@ -5,5 +5,6 @@
     runner.py  the Ray driver: tasks, progress view, failures (the only module importing ray)
     report.py  aggregation over seeds: curves with bands, Table 2 with intervals, JSON
 
-Ray is an optional extra (`pip install rat-hil[sweep]`); only runner.py imports it.
+Ray is an optional extra (`pip install -c constraints.txt '.[sweep]'` in a checkout); only
+runner.py imports it.
 """

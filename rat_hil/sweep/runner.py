@@ -20,6 +20,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from rat_hil.extras import install_command
 from rat_hil.sweep.config import SweepConfig, Trial
 from rat_hil.sweep.trial import RESULT, is_finished, run_trial
 
@@ -27,10 +28,7 @@ from rat_hil.sweep.trial import RESULT, is_finished, run_trial
 CPUS_PER_TRIAL = 1
 #: a small object store: trials return a few kB; Ray's default (30 % of RAM) is for data
 LOCAL_OBJECT_STORE_BYTES = 128 * 2**20
-INSTALL_HINT = (
-    "rat-hil sweep needs Ray, an optional extra: pip install 'rat-hil[sweep]' "
-    "(or pip install 'ray>=2.40,<3')"
-)
+INSTALL_HINT = f"rat-hil sweep needs Ray, the [sweep] extra: {install_command('sweep')}"
 
 
 class RayMissing(RuntimeError):
