@@ -109,7 +109,8 @@ class PngViewer:
 class SitlView:
     """The hook of TwinBridge.run(): update() after each firmware frame syncs the viewer
     `launch(twin)` made (at the first update, on the loop's thread) at most every period_s
-    of `clock`. A window the user closed is no longer synced; the SITL goes on."""
+    of `clock`. A window the user closed, or a viewer that fails (no GL, a full disk), is no
+    longer synced, and says so once; the SITL goes on."""
 
     def __init__(self, launch: Callable[[Any], Viewer], period_s: float,
                  clock: Callable[[], float] = time.monotonic, what: str = "viewer") -> None:
@@ -129,15 +130,22 @@ class SitlView:
         if now < self._next:
             return
         self._next = now + self.period_s
-        if self.viewer is None:
-            self.viewer = self.launch(twin)
-        if not self.viewer.is_running():
-            self.closed = True
-            print(f"sitl: the {self.what} was closed; the SITL goes on", file=sys.stderr,
-                  flush=True)  # fmt: skip
+        try:
+            if self.viewer is None:
+                self.viewer = self.launch(twin)
+            if not self.viewer.is_running():
+                self._stop("was closed")
+                return
+            self.viewer.sync()
+        except Exception as exc:  # noqa: BLE001 - a view that fails must not stop the robot's twin
+            self._stop(f"failed ({type(exc).__name__}: {exc})")
             return
-        self.viewer.sync()
         self.syncs += 1
+
+    def _stop(self, why: str) -> None:
+        self.closed = True
+        print(f"sitl: the {self.what} {why}; it is not shown any more, the SITL goes on",
+              file=sys.stderr, flush=True)  # fmt: skip
 
     def close(self) -> None:
         self.closed = True

@@ -143,9 +143,19 @@ def test_the_view_refreshes_at_its_period_and_stops_when_the_window_closes(
         view.update(twin)
     assert len(shown) == 1 and len(shown[0].hip) == 3  # t = 0, 0.5, 1.0; closed after 3
     assert view.closed and view.syncs == 3
-    assert "the viewer window was closed; the SITL goes on" in capsys.readouterr().err
+    assert "the viewer window was closed; it is not shown any more, the SITL goes on" in (
+        capsys.readouterr().err)  # fmt: skip
     view.close()
     assert shown[0].closed
+
+    def no_window(twin: Any) -> Display:
+        raise RuntimeError("GLFW: no display")  # what launch_passive raises without GL
+
+    failing = SitlView(no_window, period_s=0.5, clock=lambda: now[0])
+    for _ in range(3):
+        failing.update(twin)  # the SITL's loop goes on: nothing raised
+    assert failing.closed and failing.syncs == 0
+    assert capsys.readouterr().err.count("the viewer failed (RuntimeError: GLFW: no display)") == 1
 
 
 def test_the_viewer_choice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
