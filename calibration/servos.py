@@ -237,7 +237,8 @@ def _jog(robot: Any, operator: Operator, k: int, name: str, pose: Pose, action: 
             raise Aborted(f"servo {k} ({name}): no '{OK}' after {MAX_KEYS_PER_POSE} steps")
         step = KEYS.get(key)
         if step is None:
-            operator.say(f"unknown key {key!r}: use {' '.join(KEYS)} {OK} {ABORT}")
+            what = "Enter alone moves nothing" if not key else f"unknown key {key!r}"
+            operator.say(f"{what}: type one of {' '.join(KEYS)} {OK} {ABORT}, then Enter")
             continue
         new = float(np.float32(np.clip(action[k] + step, -1.0, 1.0)))
         if new == action[k]:
@@ -265,10 +266,7 @@ def _command_text(name: str, pose: Pose, us: int, q: float, origin_us: int | Non
                 "deg) from the jogged ZERO")  # fmt: skip
     text = (f"  {name} {pose.name}: sending {us} us = {q:+.3f} rad ({math.degrees(q):+.1f} deg) "
             "by the robot's current table")
-    if origin_us is not None:
-        text += (f"; {us - origin_us:+d} us from ZERO (PLUS is {math.degrees(pose.angle_rad):.1f}"
-                 " deg from it)")  # fmt: skip
-    return text
+    return text if origin_us is None else f"{text}, {us - origin_us:+d} us from ZERO"
 
 
 def _refusal(k: int, name: str, pose: Pose, us: int, origin_us: int | None,

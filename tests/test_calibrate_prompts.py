@@ -106,19 +106,19 @@ def test_the_prompts_show_the_pose_and_the_pulse_and_angle_sent() -> None:
 
 
 class Hasty(ScriptedOperator):
-    """Says ok at once at the first PLUS and the first MIN stop it is asked for (without a
-    jog), then works as the scripted operator."""
+    """Presses Enter alone and then says ok at once at the first PLUS, and ok at once at the
+    first MIN stop it is asked for (without a jog), then works as the scripted operator."""
 
     def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
         super().__init__(*args, **kwargs)
-        self.hasty = {"plus", "min"}
+        self.hasty = {"plus": ["", "ok"], "min": ["ok"]}
         self.prompts_before: dict[str, int] = {}
 
     def key(self, servo: int, name: str, pose: Pose, idle):  # type: ignore[no-untyped-def]
-        if pose.name in self.hasty:
-            self.hasty.discard(pose.name)
+        keys = self.hasty.get(pose.name)
+        if keys:
             self.prompts_before[pose.name] = sum("[" in t and "] servo " in t for t in self.said)
-            return "ok"
+            return keys.pop(0)
         return super().key(servo, name, pose, idle)
 
 
@@ -127,6 +127,7 @@ def test_a_pose_answered_without_a_jog_is_refused_at_once(tmp_path: Path) -> Non
         op = Hasty(sitl.twin.servo_setpoints, sitl=sitl)
         with LinkRobot(path) as robot:
             jogs = jog_servos(robot, op, servos=(0, 1), ranges=True)
+    assert sum(t.startswith("Enter alone moves nothing") for t in op.said) == 1
     refused = [i for i, t in enumerate(op.said) if t.startswith("refused:")]
     assert len(refused) == 2, [op.said[i] for i in refused]
     plus, stop = (op.said[i] for i in refused)

@@ -94,9 +94,10 @@ def transfer_bits(n_wr: int, n_rd: int) -> int:
 
 @dataclass
 class _Storm:
-    left: int
+    left: int | None  # transfers still to fail (None: any number)
     addr: int | None
     kind: type[I2CError]
+    until_s: float | None = None  # bus time at which it ends (None: by count only)
 
 
 @dataclass
@@ -127,12 +128,20 @@ class I2CBus:
         return device
 
     # ---- faults ------------------------------------------------------------------------------
-    def inject_nack(self, count: int, addr: int | None = None) -> None:
-        """The next `count` transfers (to `addr`, or any) are not acknowledged."""
-        self._storms.append(_Storm(count, addr, Nack))
+    def inject_nack(
+        self, count: int | None = None, addr: int | None = None, duration_s: float | None = None
+    ) -> None:
+        """The next `count` transfers (to `addr`, or any), or all of them for `duration_s`
+        of bus time, are not acknowledged."""
+        self._storms.append(_Storm(count, addr, Nack, self._until(duration_s)))
 
-    def inject_timeout(self, count: int, addr: int | None = None) -> None:
-        self._storms.append(_Storm(count, addr, BusTimeout))
+    def inject_timeout(
+        self, count: int | None = None, addr: int | None = None, duration_s: float | None = None
+    ) -> None:
+        self._storms.append(_Storm(count, addr, BusTimeout, self._until(duration_s)))
+
+    def _until(self, duration_s: float | None) -> float | None:
+        return None if duration_s is None else self.t_s + duration_s
 
     def inject_stuck(self, recoverable: bool = True) -> None:
         """A slave holds SDA low; `recover` frees it only if recoverable."""
@@ -162,12 +171,16 @@ class I2CBus:
 
     # ---- transfers ---------------------------------------------------------------------------
     def _fault_for(self, addr: int) -> type[I2CError] | None:
+        self._storms = [
+            s
+            for s in self._storms
+            if (s.left is None or s.left > 0) and (s.until_s is None or self.t_s < s.until_s)
+        ]
         for storm in self._storms:
-            if storm.left > 0 and (storm.addr is None or storm.addr == addr):
-                storm.left -= 1
-                kind = storm.kind
-                self._storms = [s for s in self._storms if s.left > 0]
-                return kind
+            if storm.addr is None or storm.addr == addr:
+                if storm.left is not None:
+                    storm.left -= 1
+                return storm.kind
         return None
 
     def transfer(self, addr: int, wr: bytes = b"", n_rd: int = 0) -> bytes:
