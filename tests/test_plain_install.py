@@ -113,8 +113,8 @@ def test_deploy_log_replay_pair_and_calibrate_against_the_sitl(
 ) -> None:
     policy = POLICIES / "randomized" / "plane.onnx"
     log = tmp_path / "deploy.mcap"
-    r = json.loads(ok(plain("deploy", str(policy), "--port", str(plain_sitl), "--clusters", "30",
-                            "--log", str(log), "--json", "--quiet", tmp=tmp_path)).stdout)  # fmt: skip
+    deploy = ("deploy", str(policy), "--port", str(plain_sitl), "--json", "--quiet")
+    r = json.loads(ok(plain(*deploy, "--clusters", "30", "--log", str(log), tmp=tmp_path)).stdout)
     assert r["exit_code"] == 0 and r["clusters"] == 30
     out = tmp_path / "plots"
     rep = json.loads(ok(plain("replay", str(log), "--out", str(out), "--policy", str(policy),
@@ -122,8 +122,7 @@ def test_deploy_log_replay_pair_and_calibrate_against_the_sitl(
     assert len(rep["plots"]) >= 5 and all(Path(p).stat().st_size > 0 for p in rep["plots"])
     ok(plain("pair", "--port", str(plain_sitl), tmp=tmp_path))
     assert list((tmp_path / "data").rglob("signing.key"))
-    r = json.loads(ok(plain("deploy", str(policy), "--port", str(plain_sitl), "--clusters", "10",
-                            "--json", "--quiet", tmp=tmp_path)).stdout)  # fmt: skip
+    r = json.loads(ok(plain(*deploy, "--clusters", "10", tmp=tmp_path)).stdout)
     assert r["exit_code"] == 0
     # calibrate asks a person at each pose: with no one at stdin it must stop cleanly, having
     # imported everything its steps need (a missing extra would be a traceback before that)
