@@ -32,6 +32,9 @@ MG90S_NO_LOAD_SPEED = math.radians(60.0) / 0.1  # 10.47 rad/s
 MG90S_DEADBAND_RAD = math.radians(5.0 / (2000.0 / 180.0))  # 0.45 deg
 
 
+#: the longest command latency a ServoModel takes, ticks (issue 30's mystery twins reach 3)
+MAX_LATENCY_TICKS = 3
+
 #: the leg geometries of TwinParams.legs
 LEGS = ("legacy", "realistic")
 
@@ -52,7 +55,7 @@ class ServoModel:
     #: (N m s/rad; the legacy twin's stand-in for the back-EMF, 0 with the DC-motor curve)
     kp: float = SERVO_KP
     kv: float = SERVO_KV
-    #: a command takes effect this many ticks after it is set (0, 1, 2)
+    #: a command takes effect this many ticks after it is set (0 .. MAX_LATENCY_TICKS)
     latency_ticks: int = 0
     #: command changes smaller than this (rad) are ignored
     deadband_rad: float = 0.0
@@ -66,8 +69,9 @@ class ServoModel:
             raise ValueError(f"no-load speed must be positive, got {self.no_load_speed_rad_s}")
         if not self.kp > 0 or self.kv < 0:
             raise ValueError(f"need kp > 0 and kv >= 0, got kp {self.kp}, kv {self.kv}")
-        if self.latency_ticks not in (0, 1, 2):
-            raise ValueError(f"latency_ticks must be 0, 1 or 2, got {self.latency_ticks}")
+        if self.latency_ticks not in range(MAX_LATENCY_TICKS + 1):
+            raise ValueError(f"latency_ticks must be 0 .. {MAX_LATENCY_TICKS}, "
+                             f"got {self.latency_ticks}")
         if self.deadband_rad < 0:
             raise ValueError(f"dead band must be >= 0, got {self.deadband_rad}")
 

@@ -188,7 +188,7 @@ def test_realistic_profile_is_an_mg90s_class_servo() -> None:
     assert s.kv == 0.0  # the back-EMF is the curve's: joint damping stall / no-load
     assert s.latency_ticks == 1 and s.deadband_rad > 0
     with pytest.raises(ValueError):
-        ServoModel(latency_ticks=3)
+        ServoModel(latency_ticks=4)  # MAX_LATENCY_TICKS + 1
 
 
 def test_bench_smoke_two_conditions(tmp_path: Path) -> None:

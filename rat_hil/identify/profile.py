@@ -1,0 +1,302 @@
+"""Per-robot twin profiles (issue 30): the twin parameters `rat-hil identify` fitted to one
+robot, kept beside its calibration in the user's data dir (rat_hil.link.keys.robot_dir):
+
+    <data dir>/robots/<robot id>/twin_profile.toml          the robot's current profile
+    <data dir>/robots/<robot id>/twin_profiles/<hash>.toml  every profile it ever had (kept)
+
+The file (TOML, read with tomllib, written with tomli-w):
+
+    schema = 1
+    robot_id = "0000002a"
+    date = 2026-12-24T06:00:00Z
+    tool_version = "rat-hil 0.1.0"
+    hash = "sha256:..."          # of everything else: a hand edit is refused
+    scene = "plane"              # where the excitation ran
+    logs = ["excitation.mcap"]   # the fitted logs (file names only)
+    identifiable = true          # false: the fit could not pin every fitted parameter
+    not_identifiable = []        # the fitted parameters it could not pin
+    [values]                     # every parameter of rat_hil.identify.space, fit units
+    [uncertainty]                # 1 sigma of each fitted parameter (0: held fixed)
+    [residuals]                  # the fit's loss per feature group and in total
+    [fit]                        # optimiser, rollouts, wall time, the latency profile
+
+A profile is named `robot:<robot id>@<first 8 hex of its hash>`: the name a policy trained on
+it records in its contract (rat_hil.config.PROFILE_KEY), and what `--twin` resolves.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from rat_hil.identify.space import ALL, PARAMS, twin_params
+
+SCHEMA = 1
+FILE_NAME = "twin_profile.toml"
+HISTORY_DIR = "twin_profiles"
+NAME_PREFIX = "robot:"
+
+
+class ProfileError(ValueError):
+    """A twin profile that cannot be used; the message says which, why and what to do."""
+
+
+def _robot_hex(robot_id: int | str) -> str:
+    from calibration.file import parse_robot_id
+
+    return f"{parse_robot_id(robot_id):08x}"
+
+
+def profile_path(robot_id: int | str) -> Path:
+    from calibration.file import parse_robot_id
+    from rat_hil.link.keys import robot_dir
+
+    return robot_dir(parse_robot_id(robot_id)) / FILE_NAME
+
+
+def _hash(data: Mapping[str, Any]) -> str:
+    body = {k: v for k, v in data.items() if k != "hash"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), default=str)
+    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass
+class TwinProfile:
+    robot_id: str
+    values: dict[str, float]
+    uncertainty: dict[str, float] = field(default_factory=dict)
+    residuals: dict[str, float] = field(default_factory=dict)
+    fit: dict[str, Any] = field(default_factory=dict)
+    scene: str = "plane"
+    logs: list[str] = field(default_factory=list)
+    not_identifiable: list[str] = field(default_factory=list)
+    date: str = ""
+    tool_version: str = ""
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        self.robot_id = _robot_hex(self.robot_id)
+        missing = [n for n in ALL if n not in self.values]
+        if missing:
+            raise ProfileError(f"twin profile of robot {self.robot_id}: no value for "
+                               f"{', '.join(missing)}")  # fmt: skip
+        for n, v in self.values.items():
+            p = PARAMS.get(n)
+            if p is None:
+                raise ProfileError(f"twin profile: unknown parameter {n!r}")
+            if not (math.isfinite(v) and p.low <= v <= p.high):
+                raise ProfileError(f"twin profile of robot {self.robot_id}: {n} = {v} is "
+                                   f"outside {p.low}..{p.high}")  # fmt: skip
+        if not self.date:
+            self.date = datetime.now(UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
+        if not self.tool_version:
+            import rat_hil
+
+            self.tool_version = f"rat-hil {rat_hil.__version__}"
+
+    @property
+    def identifiable(self) -> bool:
+        return not self.not_identifiable
+
+    def content(self) -> dict[str, Any]:
+        return {
+            "schema": SCHEMA, "robot_id": self.robot_id, "date": self.date,
+            "tool_version": self.tool_version, "scene": self.scene, "logs": list(self.logs),
+            "identifiable": self.identifiable, "not_identifiable": list(self.not_identifiable),
+            "values": {n: float(self.values[n]) for n in ALL},
+            "uncertainty": {n: float(v) for n, v in self.uncertainty.items()},
+            "residuals": {n: float(v) for n, v in self.residuals.items()},
+            "fit": dict(self.fit),
+        }  # fmt: skip
+
+    @property
+    def hash(self) -> str:
+        return _hash(self.content())
+
+    @property
+    def name(self) -> str:
+        """What a policy's contract records: robot:<id>@<8 hex of the hash>."""
+        return f"{NAME_PREFIX}{self.robot_id}@{self.hash.removeprefix('sha256:')[:8]}"
+
+    def twin_params(self) -> Any:
+        """The mujoco_twin TwinParams of this profile."""
+        return twin_params(self.values)
+
+    def to_toml(self) -> str:
+        import tomli_w
+
+        data = self.content()
+        head = {k: data[k] for k in ("schema", "robot_id", "date", "tool_version")}
+        return tomli_w.dumps({**head, "hash": _hash(data),
+                              **{k: v for k, v in data.items() if k not in head}})  # fmt: skip
+
+    def write(self, path: str | os.PathLike[str]) -> Path:
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(self.to_toml())
+        os.replace(tmp, out)
+        self.path = out
+        return out
+
+
+def loads(text: str, path: Path | None = None) -> TwinProfile:
+    where = f"twin profile {path}" if path is not None else "twin profile"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"{where}: not TOML ({exc})") from None
+    if data.get("schema") != SCHEMA:
+        raise ProfileError(f"{where}: schema {data.get('schema')!r}, this rat-hil reads "
+                           f"{SCHEMA}; identify the robot again (rat-hil identify)")  # fmt: skip
+    if data.get("hash") != _hash(data):
+        raise ProfileError(f"{where}: its hash does not match its content (edited after it "
+                           "was written?); identify the robot again")  # fmt: skip
+    try:
+        date = data["date"]
+        prof = TwinProfile(
+            robot_id=data["robot_id"], values=dict(data["values"]),
+            uncertainty=dict(data.get("uncertainty", {})),
+            residuals=dict(data.get("residuals", {})), fit=dict(data.get("fit", {})),
+            scene=data.get("scene", "plane"), logs=list(data.get("logs", [])),
+            not_identifiable=list(data.get("not_identifiable", [])),
+            date=date if isinstance(date, str) else date.isoformat(),
+            tool_version=data["tool_version"], path=path,
+        )  # fmt: skip
+    except (KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ProfileError):
+            raise
+        raise ProfileError(f"{where}: malformed ({type(exc).__name__}: {exc})") from None
+    if prof.content() != {k: v for k, v in data.items() if k != "hash"}:
+        raise ProfileError(f"{where}: fields this rat-hil does not read")
+    return prof
+
+
+def load(path: str | os.PathLike[str]) -> TwinProfile:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ProfileError(f"twin profile {p}: does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProfileError(f"twin profile {p}: cannot be read ({exc})") from None
+    return loads(text, p)
+
+
+def load_for_robot(robot_id: int | str) -> TwinProfile:
+    path = profile_path(robot_id)
+    if not path.exists():
+        raise ProfileError(f"no twin profile of robot {_robot_hex(robot_id)} on this host "
+                           f"({path}): run `rat-hil identify LOG --robot-id "
+                           f"{_robot_hex(robot_id)}` first")  # fmt: skip
+    return load(path)
+
+
+@dataclass
+class SaveReport:
+    path: Path
+    replaced: TwinProfile | None  # the robot's previous profile (kept in the history)
+    kept: Path | None
+    changes: dict[str, tuple[float, float]]  # parameter -> (old, new), the ones that moved
+
+    def lines(self) -> list[str]:
+        if self.replaced is None:
+            return [f"twin profile {self.path} (the robot's first)"]
+        out = [f"twin profile {self.path} replaces {self.replaced.name}, kept as {self.kept}"]
+        out += [f"  {n}: {a:.5g} -> {b:.5g}" for n, (a, b) in self.changes.items()]
+        if not self.changes:
+            out.append("  no parameter changed")
+        return out
+
+
+def save_for_robot(profile: TwinProfile) -> SaveReport:
+    """Write the robot's profile; the one it replaces is kept in the history and the change
+    reported (never a silent replacement). Every profile is also kept in the history under
+    its hash, so a policy's recorded profile name still resolves later."""
+    path = profile_path(profile.robot_id)
+    old: TwinProfile | None = None
+    kept: Path | None = None
+    history = path.parent / HISTORY_DIR
+    if path.exists():
+        try:
+            old = load(path)
+        except ProfileError:
+            old = None  # unreadable: still kept below, byte for byte
+        kept = history / (f"{old.hash.removeprefix('sha256:')[:16]}.toml" if old is not None
+                          else f"unreadable-{datetime.now(UTC):%Y%m%dT%H%M%S}.toml")  # fmt: skip
+        history.mkdir(parents=True, exist_ok=True)
+        if not kept.exists():
+            shutil.copy2(path, kept)
+    profile.write(path)
+    profile.write(history / f"{profile.hash.removeprefix('sha256:')[:16]}.toml")
+    profile.path = path
+    changes: dict[str, tuple[float, float]] = {}
+    if old is not None:
+        for n in ALL:
+            a, b = float(old.values[n]), float(profile.values[n])
+            if not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+                changes[n] = (a, b)
+    return SaveReport(path, old, kept, changes)
+
+
+def resolve(spec: str) -> TwinProfile:
+    """`--twin ROBOT_ID|FILE`: a TOML file (an existing path or a name ending in .toml), a
+    robot id (its current profile on this host) or a recorded name robot:<id>@<hash8> (that
+    exact profile, from the robot's history on this host)."""
+    if spec.startswith(NAME_PREFIX):
+        return by_name(spec)
+    p = Path(spec)
+    if p.suffix == ".toml" or p.exists():
+        return load(p)
+    try:
+        return load_for_robot(spec)
+    except ValueError as exc:
+        if isinstance(exc, ProfileError):
+            raise
+        raise ProfileError(f"--twin {spec}: neither a profile file nor a robot id "
+                           f"({exc})") from None
+
+
+def by_name(name: str) -> TwinProfile:
+    """The profile a policy's contract names (robot:<id>@<hash8>), from this host's store."""
+    body = name.removeprefix(NAME_PREFIX)
+    robot, _, short = body.partition("@")
+    if not short:
+        raise ProfileError(f"twin profile name {name!r}: expected robot:<robot id>@<hash>")
+    current = profile_path(robot)
+    for cand in [current, *sorted((current.parent / HISTORY_DIR).glob(f"{short}*.toml"))]:
+        if cand.exists():
+            try:
+                prof = load(cand)
+            except ProfileError:
+                continue
+            if prof.name == name:
+                return prof
+    raise ProfileError(f"twin profile {name} is not on this host (robot {robot}'s profiles "
+                       f"are in {current.parent}); copy it there or give --twin FILE")  # fmt: skip
+
+
+def is_profile_name(name: str) -> bool:
+    return name.startswith(NAME_PREFIX)
+
+
+def profile_params(name: str) -> Any:
+    """The TwinParams of a profile name: a mujoco_twin.params.PROFILES name or a robot
+    profile's robot:<id>@<hash8>. Raises ValueError (ProfileError) for an unknown one."""
+    from mujoco_twin.params import PROFILES
+
+    if name in PROFILES:
+        return PROFILES[name]
+    if is_profile_name(name):
+        return by_name(name).twin_params()
+    raise ProfileError(f"twin profile {name!r}: one of {', '.join(PROFILES)} or a robot "
+                       "profile robot:<id>@<hash>")  # fmt: skip
