@@ -71,9 +71,9 @@ def _connect(args: argparse.Namespace) -> Any:
     telemetry of the IMU's readings (on the SITL only observation mode "estimated" gets them;
     a firmware without an estimator sends its IMU as it is). Raises NotConnected when no
     session came about (connecting never arms)."""
-    from rat_hil.deploy import dead_link_error, port_error
     from rat_hil.link.errors import FirmwareRefused, LinkError
     from rat_hil.link.transport import split_port
+    from rat_hil.ports import dead_link_error, port_error
     from rat_hil.robot.link import LinkRobot
 
     def connect(**kw: Any) -> Any:
