@@ -233,6 +233,7 @@ class Counters(ct.Structure):
             "rate_limited",
             "sessions",
             "unsigned_stops",
+            "rx_future",
         )
     ]
 
@@ -460,6 +461,8 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_set_signing_key": (None, [p, ct.c_char_p, ct.c_uint64]),
         "ratfw_take_signing_key": (ct.c_int, [p, ct.c_char_p, ct.POINTER(ct.c_uint64)]),
         "ratfw_signing_timestamp": (ct.c_uint64, [p]),
+        "ratfw_set_entropy": (None, [p, ct.c_uint64]),
+        "ratfw_challenge": (ct.c_uint32, [p]),
         "ratfw_paired": (ct.c_int, [p]),
         "ratfw_command": (ct.c_int, [p, ct.c_uint8]),
         "ratfw_command_param": (ct.c_int, [p, ct.c_uint8, ct.c_uint32]),
@@ -896,6 +899,15 @@ class Firmware:
     @property
     def signing_timestamp(self) -> int:
         return int(self._lib.ratfw_signing_timestamp(self._fw))
+
+    def set_entropy(self, seed: int) -> None:
+        """The port's entropy at boot (ratfw_set_entropy): a new session challenge."""
+        self._lib.ratfw_set_entropy(self._fw, int(seed) & 0xFFFFFFFFFFFFFFFF)
+
+    @property
+    def challenge(self) -> int:
+        """The nonce the next signed hello must carry (RAT_INFO.challenge)."""
+        return int(self._lib.ratfw_challenge(self._fw))
 
     @property
     def paired(self) -> bool:

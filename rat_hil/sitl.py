@@ -316,6 +316,9 @@ class SitlOptions:
     #: (ratfw_set_est_servo_model): command latency in ticks, the default slew and joint lag;
     #: None: the firmware's default (the legacy twin's servo, latency 0)
     est_servo_latency: int | None = None
+    #: the twin's physics (a mujoco_twin TwinParams, e.g. a robot's fitted profile: `rat-hil
+    #: sitl --twin`); None: the legacy twin
+    twin_params: Any = None
 
 
 Event = dict[str, Any]
@@ -351,7 +354,8 @@ class TwinBridge:
         if opt.miscalibrate is not None:
             imu = ImuErrors.draw(opt.miscalibrate).spec(imu)
             self.foot_errors = FootErrors.draw(opt.miscalibrate)
-        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz, imu=imu)
+        self.twin = mujoco_twin.Twin(opt.terrain, tick_hz=opt.tick_hz, imu=imu,
+                                     params=opt.twin_params)  # fmt: skip
         # the SITL-only test stand (hold()): requested by another thread, applied by this one
         self._fixture: Fixture | None = None  # what holds the trunk now (this thread's)
         self._fixture_pending = False  # _fixture is to be put in place at the next tick
@@ -779,6 +783,10 @@ class Sitl(TwinBridge):
 
     # -- signing key (the port's storage: a file here, flash on the robot) ---------------------
     def _load_key(self) -> None:
+        self._key_stored_at = (0, 0.0)  # (timestamp, monotonic time) of the last write
+        # the port's entropy at every boot: the session challenge never repeats (a recorded
+        # hello then never opens a session, however the timestamps were kept)
+        self.fw.set_entropy(int.from_bytes(os.urandom(8), "little"))
         path = self.opt.key_file
         if path is None or not os.path.exists(path):
             return
@@ -795,11 +803,17 @@ class Sitl(TwinBridge):
         if path is None:
             return
         new = self.fw.take_signing_key()
+        if new is None and not timestamp_only:
+            # also every second while the newest timestamp moves (the MAVLink guidance:
+            # stored periodically), so that a SIGKILL loses at most a second of it
+            ts, at = self._key_stored_at
+            timestamp_only = time.monotonic() - at >= 1.0 and self.fw.signing_timestamp != ts
         if new is None and not (timestamp_only and os.path.exists(path)):
             return
         if new is None:
             key = Path(path).read_bytes()[: fwlib.KEY_LEN]
             ts = self.fw.signing_timestamp
+            self._key_stored_at = (ts, time.monotonic())
         else:
             key, ts = new
             self._event("paired" if any(key) else "unpaired", frame=self.frames)

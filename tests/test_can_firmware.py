@@ -232,10 +232,13 @@ def test_paired_good_auth_opens_bad_mac_replay_and_unsigned_are_refused() -> Non
     info = of(decode(fw.tx()), "RAT_INFO")
     assert info and info[0]["session_nonce"] == 0 and not fw.session_open
     assert fw.counters["rx_unsigned"] == 1
-    # a signed hello opens the session
-    fw.rx(signed("RAT_HELLO", 101, nonce=2, protocol_version=fl.PROTOCOL_VERSION))
+    # a signed hello with the firmware's challenge (RAT_INFO.challenge) opens the session
+    challenge = info[0]["challenge"]
+    assert challenge == fw.challenge != 0
+    fw.rx(signed("RAT_HELLO", 101, nonce=challenge, protocol_version=fl.PROTOCOL_VERSION))
     assert fw.session_open and fw.signing_timestamp == 101
-    assert of(decode(fw.tx()), "RAT_INFO")[0]["session_nonce"] == 2
+    assert of(decode(fw.tx()), "RAT_INFO")[0]["session_nonce"] == challenge
+    assert fw.challenge != challenge  # used up
     # ARM with a wrong key: bad signature, refused
     fw.rx(signed("RAT_COMMAND", 102, key=bytes(32 * [7]), command=fl.CMD_ARM))
     assert fw.counters["rx_bad_signature"] == 1 and fw.state == fl.STATE_DISARMED
@@ -258,11 +261,14 @@ def test_paired_good_auth_opens_bad_mac_replay_and_unsigned_are_refused() -> Non
     fw.tx()
     # the same frames again (a replay of the whole exchange) do nothing more
     fw.disarm()
-    fw.rx(signed("RAT_HELLO", 101, nonce=2, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 101, nonce=challenge, protocol_version=fl.PROTOCOL_VERSION))
     assert not fw.session_open and fw.counters["rx_replayed"] == 2  # a hello: counted only
+    # a fresh counter but an old challenge: refused as well
+    fw.rx(signed("RAT_HELLO", 106, nonce=challenge, protocol_version=fl.PROTOCOL_VERSION))
+    assert not fw.session_open and fw.counters["rx_replayed"] == 3
     # a stop needs no signature (it fails safe)
-    fw.rx(signed("RAT_HELLO", 106, nonce=3, protocol_version=fl.PROTOCOL_VERSION))
-    fw.rx(signed("RAT_COMMAND", 107, command=fl.CMD_ARM))
+    fw.rx(signed("RAT_HELLO", 107, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_COMMAND", 108, command=fl.CMD_ARM))
     assert fw.state == fl.STATE_ARMED
     fw.rx(records("RAT_COMMAND", command=fl.CMD_DISARM))
     fw.step(SAMPLE)
@@ -281,10 +287,40 @@ def test_pairing_over_can_sets_the_counter() -> None:
     msgs = decode(fw.tx())
     assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
     assert fw.paired and fw.take_signing_key() == (KEY, 500)
-    fw.rx(signed("RAT_HELLO", 500, nonce=4, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 500, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION))
     assert not fw.session_open and fw.counters["rx_replayed"] == 1  # not newer than 500
-    fw.rx(signed("RAT_HELLO", 501, nonce=4, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 501, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION))
     assert fw.session_open
+
+
+def test_a_counter_far_ahead_is_refused_not_adopted() -> None:
+    """Issue 26: one message with RAT_AUTH counter 0xFFFF0000 (the owner's key) is refused
+    and counted, the newest counter stays, and the owner's next session works; after a power
+    cycle a recorded hello (its challenge used up) opens nothing."""
+    fw = fresh()
+    fw.set_signing_key(KEY, 100)
+    fw.set_entropy(1)
+    fw.rx(signed("RAT_COMMAND", 0xFFFF0000, command=fl.CMD_ARM))
+    fw.rx(signed("RAT_HELLO", 0xFFFF0001, nonce=5, protocol_version=fl.PROTOCOL_VERSION))
+    assert fw.counters["rx_future"] == 2 and fw.signing_timestamp == 100
+    texts = [bytes(m["text"]).rstrip(b"\0").decode() for m in of(decode(fw.tx()), "RAT_STATUSTEXT")]
+    assert any("too new, robot at 100" in t for t in texts), texts
+    hello = signed("RAT_HELLO", 101, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION)
+    fw.rx(hello)
+    assert fw.session_open
+    fw.rx(signed("RAT_COMMAND", 102, command=fl.CMD_ARM))
+    assert fw.state == fl.STATE_ARMED
+    # a power cycle that lost the stored counter: the recorded hello opens no session
+    again = fresh()
+    again.set_signing_key(KEY, 100)
+    again.set_entropy(2)
+    again.rx(hello + signed("RAT_COMMAND", 102, command=fl.CMD_ARM))
+    assert not again.session_open and again.state == fl.STATE_DISARMED
+    assert again.counters["rx_replayed"] == 1 and again.counters["no_session"] == 1
+    # a hello with the challenge far ahead (the host's counter file was lost): fresh by it
+    again.rx(signed("RAT_HELLO", 0xFFFF0000, nonce=again.challenge,
+                    protocol_version=fl.PROTOCOL_VERSION))  # fmt: skip
+    assert again.session_open and again.signing_timestamp == 0xFFFF0000
 
 
 def test_foreign_ids_and_error_frames_are_ignored() -> None:

@@ -128,7 +128,8 @@ def test_pairing_makes_the_host_sign_and_the_firmware_refuse_unsigned(
         robot.step(np.zeros(8))
     st = robot.request_status()
     robot.close()
-    assert st.rx_unsigned == 1  # only our own first, unsigned hello (identify, no session)
+    # only our own unsigned hellos (identify, read the challenge): pair's proof, our connect
+    assert st.rx_unsigned == 2
     assert st.rx_bad_signature == st.rx_replayed == st.rx_foreign == 0
     # another host without the key cannot even open a session
     (data_dir / "robots" / "00000000" / "signing.key").rename(data_dir / "stolen.key")

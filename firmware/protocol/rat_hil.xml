@@ -178,6 +178,7 @@
       <field type="char[16]" name="policy_id">Id of the on-board policy (16 hex digits, the first of its ONNX file's SHA-256; empty without RAT_CAP_POLICY).</field>
       <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Current status flags (LOCKSTEP: lockstep is on; HANDSHAKE, WATCHDOG, FAULT, AUTONOMOUS).</field>
       <field type="uint32_t" name="session_nonce">Nonce of the RAT_HELLO that opened the current session (0: none). Equal to nonce: this hello opened it; a paired firmware opens none for an unsigned hello.</field>
+      <field type="uint32_t" name="challenge">The nonce the next RAT_HELLO must carry to open a session on a paired robot (signed); drawn by the firmware from its entropy at boot and again whenever a session opens, so a recorded hello never opens one (docs/protocol.md section 13).</field>
     </message>
     <message id="44003" name="RAT_COMMAND">
       <description>Host -> firmware: state machine and housekeeping commands. Answered by RAT_COMMAND_ACK.</description>
@@ -334,6 +335,7 @@
       <field type="uint32_t" name="rate_limited">Clusters whose action the firmware's change limit limited.</field>
       <field type="uint32_t" name="sessions">Sessions opened since boot.</field>
       <field type="uint32_t" name="unsigned_stops">Unsigned or foreign DISARM / FAULT commands obeyed (a stop is always allowed: it fails safe).</field>
+      <field type="uint32_t" name="rx_future">Correctly signed frames refused because their timestamp (CAN: counter) is too far ahead of the newest accepted (not adopted; docs/protocol.md section 13).</field>
     </message>
     <message id="44040" name="RAT_CALIB_GET">
       <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION).</description>

@@ -234,6 +234,18 @@ class CanCodec(LinkCodec):
             start, self._limit = int(counter), None
         self.counter = max(self.counter, start) & 0xFFFFFFFF
 
+    def sign_above(self, robot_newest: int) -> int:
+        """Continue above the robot's newest RAT_AUTH counter (its refusal of a hello says
+        it: a counter file lost or copied from an older host); reserved and persisted."""
+        from rat_hil.link import keys
+
+        if self._key is None or int(robot_newest) <= self.counter:
+            return 0
+        moved = int(robot_newest) - self.counter
+        first, self._limit = keys.reserve_auth_counters(self._key, int(robot_newest) + 1)
+        self.counter = (first - 1) & 0xFFFFFFFF
+        return moved
+
     def _auth_frame(self, segments: list[Frame]) -> Frame:
         assert self._key is not None
         if self.counter >= 0xFFFFFFFE:

@@ -349,6 +349,13 @@ class LinkCodec(abc.ABC):
         starts from (it takes only newer ones)."""
         return 0
 
+    def sign_above(self, robot_newest: int) -> int:
+        """Sign from above the robot's newest freshness value, as its refusal of a hello
+        reports it ("signing: hello too old, robot at N"; serial: s since 2015, CAN: the
+        counter): the way back for a host whose clock (or counter file) is behind the robot.
+        Returns how far the next frame's freshness moved (0: it was above already)."""
+        return 0
+
 
 def _wire(value: Any) -> Any:
     """A logical field value as pymavlink takes it (tuples as lists, str as ASCII bytes)."""
@@ -459,3 +466,10 @@ class MavlinkCodec(LinkCodec):
         from rat_hil.link.keys import signing_timestamp_now
 
         return signing_timestamp_now()  # the MAVLink signing timestamp of now
+
+    def sign_above(self, robot_newest: int) -> int:
+        sig = self.framer.mav.signing
+        target = (int(robot_newest) + 1) * 100_000  # s -> 10 us units, one second above
+        moved = max(0, target - int(sig.timestamp))
+        sig.timestamp = max(int(sig.timestamp), target)
+        return moved

@@ -64,6 +64,46 @@ def save_key(robot_id: int, key: bytes) -> Path:
     return path
 
 
+def pending_key_path(robot_id: int) -> Path:
+    """A new key `rat-hil pair` sent but the robot has not yet proved (key rotation is a
+    transaction: signing.key stays the current key until the robot accepted a hello signed
+    with the new one)."""
+    return robot_dir(robot_id) / "signing.key.new"
+
+
+def load_pending_key(robot_id: int) -> bytes | None:
+    try:
+        key = pending_key_path(robot_id).read_bytes()
+    except FileNotFoundError:
+        return None
+    return key if len(key) == KEY_LEN else None
+
+
+def save_pending_key(robot_id: int, key: bytes) -> Path:
+    """Write the pending key (0600, atomically) beside the current one, which stays."""
+    if len(key) != KEY_LEN:
+        raise ValueError(f"a signing key has {KEY_LEN} bytes, got {len(key)}")
+    path = pending_key_path(robot_id)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".new.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(key)
+    os.replace(tmp, path)
+    return path
+
+
+def commit_pending_key(robot_id: int) -> Path:
+    """The robot proved the pending key: it becomes the current one (one rename)."""
+    final = key_path(robot_id)
+    os.replace(pending_key_path(robot_id), final)
+    return final
+
+
+def drop_pending_key(robot_id: int) -> None:
+    pending_key_path(robot_id).unlink(missing_ok=True)
+
+
 def new_key() -> bytes:
     return secrets.token_bytes(KEY_LEN)
 

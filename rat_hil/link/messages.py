@@ -55,6 +55,7 @@ class Info:
     policy_id: str = ""  # the on-board policy (RAT_CAP_POLICY), else ""
     flags: int = 0
     session_nonce: int = 0  # the nonce of the hello that opened the current session
+    challenge: int = 0  # the nonce the next signed hello must carry (a paired robot)
 
 
 @dataclass(frozen=True)
@@ -194,6 +195,7 @@ class Status:
     rate_limited: int = 0
     sessions: int = 0
     unsigned_stops: int = 0
+    rx_future: int = 0
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import re
 import time
 from collections import deque
 from collections.abc import Callable
@@ -75,6 +76,7 @@ from rat_hil.protocol import (  # noqa: F401 - AUTO_*, STATE_NAMES: re-exported 
     CMD_ARM,
     CMD_AUTO_ENTER,
     CMD_AUTO_LEAVE,
+    CMD_CLEAR_FAULT,
     CMD_DISARM,
     CMD_GET_STATUS,
     CMD_RESEND_STATE,
@@ -190,6 +192,7 @@ class LinkRobot(Robot):
         soft_start_clusters: int = 1,
         on_text: Callable[[str], None] | None = None,
         signing_key: bytes | None = None,
+        clear_fault: bool = False,
     ) -> None:
         super().__init__()
         if soft_start_clusters < 1:
@@ -244,8 +247,16 @@ class LinkRobot(Robot):
         self._fw_info: lm.Info | None = None  # Info of the handshake
         self._config: lm.Config | None = None
         self._signing_key = signing_key
+        #: a FAULT found at the start of a session is cleared (RAT_CMD_CLEAR_FAULT, in our own
+        #: signed session) instead of refused; cleared_fault then says which
+        self.clear_fault = bool(clear_fault)
+        self.cleared_fault = ""
         self._want = (n_step, obs_mode, watchdog_ticks)  # what every session configures
         self._session_fresh = False  # a session is open and nothing has armed in it yet
+        self._challenge = 0  # RAT_INFO.challenge of the last session: the next hello's nonce
+        self._pending_key: bytes | None = None  # signing.key.new being tried (pair interrupted)
+        self._stale_hello: str | None = None  # "signing: hello too old, robot at N" seen
+        self.clock_resyncs = 0  # times we signed from the robot's newest (our clock behind)
 
     # -- connect ----------------------------------------------------------------------------
     @property
@@ -338,6 +349,8 @@ class LinkRobot(Robot):
                 if scene is not None:  # the SITL's scene, sent after Info: not a firmware text
                     self.sitl_scene = scene
                     return
+                if text.startswith("signing: hello too old"):  # (before its RAT_INFO)
+                    self._stale_hello = text
                 self.texts.append(text)
                 if self.on_text is not None:
                     self.on_text(text)
@@ -436,7 +449,8 @@ class LinkRobot(Robot):
         The firmware ends a session on every disarm, so reset() opens a new one each time;
         nothing of an earlier session (configuration, watchdog) carries over.
         """
-        self._fw_info = self._handshake()
+        # signing already (a later session): the challenge the last RAT_INFO gave us
+        self._fw_info = self._handshake(self._challenge if self.codec.signing else None)
         if int(self._fw_info.capabilities) & CAP_SESSION and not self._session_opened(
             self._fw_info
         ):
@@ -445,6 +459,7 @@ class LinkRobot(Robot):
             self._fw_info
         ):
             raise LinkError(f"firmware on {self.port!r} opened no session for our RAT_HELLO")
+        self._challenge = int(self._fw_info.challenge)  # what the next session's hello carries
         self._config = self._configure(*self._want)
         self._session_fresh = True
         if self._cal_table and calibration_hash(self._cal_table) != int(
@@ -459,7 +474,7 @@ class LinkRobot(Robot):
 
     def _signed_handshake(self, info: lm.Info) -> lm.Info:
         """The firmware is paired (it identified itself but opened no session): sign."""
-        from rat_hil.link.keys import key_path, load_key
+        from rat_hil.link.keys import commit_pending_key, key_path, load_key, load_pending_key
 
         robot = int(info.robot_id)
         if not int(info.flags) & FLAG_PAIRED:
@@ -467,29 +482,81 @@ class LinkRobot(Robot):
                 f"firmware on {self.port!r} opened no session for our RAT_HELLO "
                 f"(flags {int(info.flags):#06x})"
             )
-        if self.codec.signing:
-            raise LinkError(
-                f"firmware on {self.port!r} (robot {robot:08x}) refused our signed RAT_HELLO: "
-                f"it is paired with another key than {key_path(robot)}; pair it again "
-                f"(`rat-hil pair --port {self.port}`, needs the current key or an unpaired "
-                "robot)"
-            )
-        key = self._signing_key if self._signing_key is not None else load_key(robot)
-        if key is None:
-            raise LinkError(
-                f"firmware on {self.port!r} (robot {robot:08x}) is paired: it only obeys "
-                f"signed frames, and this host has no key for it ({key_path(robot)} is "
-                f"missing): run `rat-hil pair --port {self.port}` on the host that holds the "
-                "key, or copy that key here"
-            )
-        self.codec.setup_signing(key)
-        info = self._handshake()
-        if not self._session_opened(info):
-            self._signed_handshake(info)  # raises: the key does not match
-        return info
+        pending = load_pending_key(robot) if self._signing_key is None else None
+        if not self.codec.signing:
+            key = self._signing_key if self._signing_key is not None else load_key(robot)
+            if key is None and pending is not None:  # a first pairing whose ack was lost
+                key, pending = pending, None
+                self._pending_key = key
+            if key is None:
+                raise LinkError(
+                    f"firmware on {self.port!r} (robot {robot:08x}) is paired: it only obeys "
+                    f"signed frames, and this host has no key for it ({key_path(robot)} is "
+                    f"missing): run `rat-hil pair --port {self.port}` on the host that holds "
+                    "the key, or copy that key here"
+                )
+            self.codec.setup_signing(key)
+        # the hello carries the firmware's challenge (a recorded hello never opens a session);
+        # a refusal for the freshness says where the robot is: sign from there, once
+        for _ in range(4):
+            self._stale_hello = None
+            info = self._handshake(int(info.challenge))
+            if self._session_opened(info):
+                if self._pending_key is not None:  # the robot proved the pending key
+                    commit_pending_key(robot)
+                    self._pending_key = None
+                    if self.on_text is not None:
+                        self.on_text(f"host: robot {robot:08x} had the new key of an interrupted "
+                                     f"`rat-hil pair`; it is now {key_path(robot)}")  # fmt: skip
+                return info
+            if self._stale_hello is not None and self._resync(robot, self._stale_hello):
+                continue
+            if pending is None:
+                break
+            # an interrupted re-keying: the robot may have the new key already
+            self.codec.setup_signing(pending)
+            self._pending_key, pending = pending, None
+        raise LinkError(
+            f"firmware on {self.port!r} (robot {robot:08x}) refused our signed RAT_HELLO: "
+            f"it is paired with another key than {key_path(robot)}; pair it again "
+            f"(`rat-hil pair --port {self.port}`, needs the current key or an unpaired "
+            "robot)" + (f"; last text: {self.texts[-1]!r}" if self.texts else "")
+        )
 
-    def _handshake(self) -> lm.Info:
-        nonce = int(time.monotonic_ns() & 0xFFFFFFFF)
+    #: how far ahead of this host's clock a robot's refusal may move our signing freshness
+    #: (an unsigned text could lie; moving ahead is harmless, but bounded)
+    MAX_RESYNC_S = 30 * 86400
+
+    def _resync(self, robot: int, text: str) -> bool:
+        """The firmware refused our hello as older than its newest (our clock is behind it:
+        it jumped back, or another host's was ahead): sign from there. False if the claim is
+        beyond MAX_RESYNC_S (then the error says so)."""
+        from rat_hil.link.keys import signing_timestamp_now
+
+        m = re.search(r"robot at (\d+)", text)
+        if m is None:
+            return False
+        newest = int(m.group(1))
+        if self.codec.name == "mavlink" and newest - signing_timestamp_now() // 100_000 > (
+            self.MAX_RESYNC_S
+        ):
+            raise LinkError(
+                f"robot {robot:08x} on {self.port!r} has accepted signing timestamps up to "
+                f"{newest} s since 2015, more than {self.MAX_RESYNC_S // 86400} days ahead of "
+                "this host's clock: is this host's clock right? (the robot refuses frames older "
+                "than it has seen; re-pair it with `rat-hil pair` from a host whose clock is "
+                "right, or clear its key at the robot)"
+            )
+        moved = self.codec.sign_above(newest)
+        if moved and self.on_text is not None:
+            self.on_text(f"host: the robot's signing clock is ahead of ours ({text!r}); "
+                         "signing from there")  # fmt: skip
+        self.clock_resyncs += 1
+        return moved > 0
+
+    def _handshake(self, nonce: int | None = None) -> lm.Info:
+        if nonce is None:
+            nonce = int(time.monotonic_ns() & 0xFFFFFFFF)
         deadline = time.monotonic() + self.connect_timeout_s
         while True:  # resend: the first HELLO may meet a parser still in someone's garbage
             self._send(lm.Hello(nonce=nonce, protocol_version=self.protocol_version))
@@ -543,10 +610,16 @@ class LinkRobot(Robot):
         info = self._fw_info
         if int(info.state) == 3:
             why = f" ({self.texts[-1]!r})" if self.texts else ""
-            raise LinkError(
-                f"firmware on {self.port!r} is in FAULT{why}; clear it deliberately "
-                "(RAT_CMD_CLEAR_FAULT) after fixing the cause"
-            )
+            if not self.clear_fault:
+                raise LinkError(
+                    f"firmware on {self.port!r} is in FAULT{why}; clear it deliberately "
+                    "after fixing the cause (`rat-hil deploy --clear-fault`, LinkRobot("
+                    "clear_fault=True): RAT_CMD_CLEAR_FAULT in this host's session)"
+                )
+            self._command(CMD_CLEAR_FAULT, "CLEAR_FAULT")
+            self.cleared_fault = f"cleared a FAULT{why or ' (no text)'}"
+            if self.on_text is not None:
+                self.on_text(f"host: robot was in FAULT{why}; cleared it (--clear-fault)")
         if int(info.state) != 0 and not int(info.capabilities) & CAP_SESSION:
             self._command(CMD_DISARM, "DISARM")  # a previous session left it armed
         n = int(info.n_step) if n_step is None else int(n_step)

@@ -148,6 +148,7 @@ static void send_info(ratfw_t *fw, uint32_t nonce)
     m.state = fw->state;
     m.flags = ratfw_flags(fw);
     m.session_nonce = fw->session.open ? fw->session.nonce : 0u;
+    m.challenge = fw->challenge;
     for (i = 0u; i < sizeof m.policy_id && id[i] != '\0'; ++i) {
         m.policy_id[i] = id[i];
     }
@@ -476,6 +477,20 @@ static void open_session(ratfw_t *fw, uint32_t nonce, uint8_t sysid, uint8_t com
     fw->cnt.sessions++;
 }
 
+/* The session challenge: splitmix64 over the port's entropy (ratfw_set_entropy). It need not
+   be secret (only the key holder can sign a hello with it), only never repeat: a new value
+   per session, and per boot from fresh entropy. 0 is never drawn (it means "none"). */
+static void draw_challenge(ratfw_t *fw)
+{
+    do {
+        uint64_t z = (fw->rng += 0x9E3779B97F4A7C15ull);
+        z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+        z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+        z ^= z >> 31;
+        fw->challenge = (uint32_t)(z >> 32) ^ (uint32_t)z;
+    } while (fw->challenge == 0u);
+}
+
 static void do_fault(ratfw_t *fw, uint8_t code, const char *why)
 {
     char text[50];
@@ -749,6 +764,7 @@ int ratfw_init_link(ratfw_t *fw, const ratfw_config_t *cfg, const ratfw_link_ops
     fill_out(fw, 0u);
     fw->link_ops = link;
     fw->link_ops->init(fw);
+    draw_challenge(fw); /* the same after every boot until the port gives entropy */
     return result;
 }
 
@@ -1225,6 +1241,8 @@ static void count_refusal(ratfw_t *fw, enum ratfw_auth why)
         fw->cnt.rx_bad_signature++;
     } else if (why == RATFW_AUTH_REPLAY) {
         fw->cnt.rx_replayed++;
+    } else if (why == RATFW_AUTH_FUTURE) {
+        fw->cnt.rx_future++;
     }
 }
 
@@ -1286,6 +1304,7 @@ int ratfw_core_admit(ratfw_t *fw, enum ratfw_msg msg, uint8_t arg, enum ratfw_au
 {
     enum msg_kind kind = msg_kind(msg, arg);
     int host = ratfw_core_from_host(fw, from);
+    fw->rx_from_host = (uint8_t)(host ? 1u : 0u); /* what acts next: the host's or not */
     if (kind == KIND_HELLO || kind == KIND_PAIR) {
         count_refusal(fw, auth); /* a hello that opens no session, a pairing needing the key */
     }
@@ -1326,13 +1345,37 @@ void ratfw_core_on_hello(ratfw_t *fw, uint16_t protocol_version, uint32_t nonce,
     if (!from->authentic) {
         /* paired and not correctly signed: identify ourselves (RAT_INFO, flag PAIRED), but
            open no session and leave the current one alone */
+    } else if (fw->paired && nonce != fw->challenge) {
+        /* correctly signed but not for this challenge: a hello recorded before (this boot or
+           an earlier one), or a host that did not read RAT_INFO.challenge */
+        fw->cnt.rx_replayed++;
+        send_statustext(fw, (uint8_t)RATFW_SEV_WARNING, "hello: stale challenge, no session");
     } else if (protocol_version == (uint16_t)RATFW_PROTOCOL_VERSION) {
         open_session(fw, nonce, from->sysid, from->compid, from->link_id);
+        draw_challenge(fw); /* used up: the next session needs a new one */
     } else {
         end_session(fw);
         send_statustext(fw, (uint8_t)RATFW_SEV_ERROR, "hello: protocol mismatch");
     }
     send_info(fw, nonce);
+}
+
+uint32_t ratfw_core_challenge(const ratfw_t *fw)
+{
+    return fw->challenge;
+}
+
+void ratfw_core_on_stale_hello(ratfw_t *fw, enum ratfw_auth auth, uint32_t newest,
+                               const char *unit)
+{
+    char text[50];
+    uint32_t p;
+    p = str_put(text, 0u, sizeof text,
+                auth == RATFW_AUTH_FUTURE ? "signing: hello too new, robot at "
+                                          : "signing: hello too old, robot at ");
+    p = str_put_u32(text, p, sizeof text, newest);
+    (void)str_put(text, p, sizeof text, unit);
+    send_statustext(fw, (uint8_t)RATFW_SEV_WARNING, text);
 }
 
 int ratfw_core_from_host(const ratfw_t *fw, const ratfw_sender_t *from)
@@ -1396,6 +1439,20 @@ uint64_t ratfw_signing_timestamp(const ratfw_t *fw)
     return fw == NULL ? 0u : fw->link_ops->freshness(fw);
 }
 
+void ratfw_set_entropy(ratfw_t *fw, uint64_t seed)
+{
+    if (fw == NULL) {
+        return;
+    }
+    fw->rng ^= seed;
+    draw_challenge(fw);
+}
+
+uint32_t ratfw_challenge(const ratfw_t *fw)
+{
+    return fw == NULL ? 0u : fw->challenge;
+}
+
 int ratfw_paired(const ratfw_t *fw)
 {
     return fw != NULL && fw->paired;
@@ -1413,9 +1470,26 @@ int ratfw_sitl_take_reset(ratfw_t *fw, uint32_t *seed)
     return 1;
 }
 
+/* A FAULT from outside the session (anyone on the port, unsigned): make the robot safe, but
+   latch nothing that only a restart or the key could clear. The session's host latches. */
+static int outside_fault(ratfw_t *fw)
+{
+    if (fw->state != (uint8_t)RATFW_STATE_FAULT) {
+        if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+            do_disarm(fw);
+        }
+        end_session(fw);
+        send_statustext(fw, (uint8_t)RATFW_SEV_WARNING,
+                        "stop: fault from outside the session, disarmed");
+    }
+    return (int)RATFW_RESULT_ACCEPTED;
+}
+
 void ratfw_core_on_command(ratfw_t *fw, uint8_t command, uint32_t param)
 {
-    int r = ratfw_command_param(fw, command, param);
+    int r = (command == (uint8_t)RATFW_CMD_FAULT && !fw->rx_from_host)
+                ? outside_fault(fw)
+                : ratfw_command_param(fw, command, param);
     send_ack(fw, command, (uint8_t)r);
     if (r == (int)RATFW_RESULT_ACCEPTED) {
         if (command == (uint8_t)RATFW_CMD_GET_CONFIG) {

@@ -28,6 +28,7 @@ typedef struct ratfw_msg_info {
     uint32_t capabilities;
     uint32_t calibration_hash;
     uint32_t session_nonce;
+    uint32_t challenge;
     float tick_hz;
     uint16_t protocol_version;
     uint16_t watchdog_ticks;
@@ -145,7 +146,8 @@ enum ratfw_auth {
     RATFW_AUTH_OK,            /**< unpaired, or correctly signed and fresh */
     RATFW_AUTH_UNSIGNED,      /**< paired, not signed */
     RATFW_AUTH_BAD_SIGNATURE, /**< paired, signed with something else */
-    RATFW_AUTH_REPLAY         /**< paired, correctly signed, not newer */
+    RATFW_AUTH_REPLAY,        /**< paired, correctly signed, not newer */
+    RATFW_AUTH_FUTURE         /**< paired, correctly signed, too far ahead (not adopted) */
 };
 
 /** ratfw_core_admit's verdicts. */
@@ -161,6 +163,14 @@ enum ratfw_admit {
  *  the servo of RATFW_MSG_CALIB_SET (for the refusal's answer), else 0. */
 int ratfw_core_admit(ratfw_t *fw, enum ratfw_msg msg, uint8_t arg, enum ratfw_auth auth,
                      const ratfw_sender_t *from);
+/** The nonce the next session-opening hello must carry (a transport exempts such a hello
+ *  from the future window: it is fresh by the challenge). */
+uint32_t ratfw_core_challenge(const ratfw_t *fw);
+/** A signed hello refused for its freshness (RATFW_AUTH_REPLAY or _FUTURE): tell the host
+ *  where the robot's freshness is (`newest` in `unit`), so a host whose clock jumped can
+ *  sign from there with its key ("signing: hello too old, robot at N s"). */
+void ratfw_core_on_stale_hello(ratfw_t *fw, enum ratfw_auth auth, uint32_t newest,
+                               const char *unit);
 /** 1 if the frame comes from the session's host (authentic, same ids and link id). */
 int ratfw_core_from_host(const ratfw_t *fw, const ratfw_sender_t *from);
 void ratfw_core_on_setup_signing(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN],

@@ -139,7 +139,8 @@ static void can_send_info(ratfw_t *fw, const ratfw_msg_info_t *m)
          v_.policy_id_10 = C(10); v_.policy_id_11 = C(11); v_.policy_id_12 = C(12);
          v_.policy_id_13 = C(13); v_.policy_id_14 = C(14); v_.policy_id_15 = C(15));
     PACK(6u, RAT_INFO_6, rat_info_6, v_.flags = m->flags; v_.session_nonce = m->session_nonce);
-    tx_push(fw, 7u);
+    PACK(7u, RAT_INFO_7, rat_info_7, v_.challenge = m->challenge);
+    tx_push(fw, 8u);
 }
 #undef C
 
@@ -265,7 +266,8 @@ static void can_send_status(ratfw_t *fw, const ratfw_msg_status_t *m)
          v_.rate_limited = c->rate_limited);
     PACK(9u, RAT_STATUS_9, rat_status_9, v_.sessions = c->sessions;
          v_.unsigned_stops = c->unsigned_stops);
-    tx_push(fw, 10u);
+    PACK(10u, RAT_STATUS_10, rat_status_10, v_.rx_future = c->rx_future);
+    tx_push(fw, 11u);
 }
 
 static void can_send_calib(ratfw_t *fw, const ratfw_msg_calib_t *m)
@@ -577,6 +579,24 @@ static uint32_t mac_of(const ratfw_t *fw, uint32_t counter)
     return get_u32(out);
 }
 
+/* The waiting message is a hello with the current challenge: fresh by the challenge, whatever
+   its counter (a host whose counter file was lost starts far ahead). */
+static int challenge_hello(const ratfw_t *fw)
+{
+    const ratfw_link_can_t *L = &fw->link.can;
+    return L->first_id == ID(RAT_HELLO_0) && get_u32(L->seg[0]) == ratfw_core_challenge(fw);
+}
+
+/* A correctly MAC'd message refused for its counter; a hello also says where the robot's
+   counter is, so that the key's holder can continue above it. */
+static size_t stale(ratfw_t *fw, enum ratfw_auth auth)
+{
+    if (fw->link.can.first_id == ID(RAT_HELLO_0)) {
+        ratfw_core_on_stale_hello(fw, auth, fw->link.can.newest, "");
+    }
+    return finish(fw, auth);
+}
+
 static size_t on_auth(ratfw_t *fw, const uint8_t *data, uint8_t dlc)
 {
     ratfw_link_can_t *L = &fw->link.can;
@@ -594,7 +614,10 @@ static size_t on_auth(ratfw_t *fw, const uint8_t *data, uint8_t dlc)
         return finish(fw, RATFW_AUTH_BAD_SIGNATURE);
     }
     if (a.counter <= L->newest) {
-        return finish(fw, RATFW_AUTH_REPLAY);
+        return stale(fw, RATFW_AUTH_REPLAY);
+    }
+    if (a.counter - L->newest > (uint32_t)RATFW_CAN_FUTURE_WINDOW && !challenge_hello(fw)) {
+        return stale(fw, RATFW_AUTH_FUTURE); /* refused, not adopted (as on serial) */
     }
     L->newest = a.counter;
     return finish(fw, RATFW_AUTH_OK);

@@ -161,6 +161,7 @@ static void mav_send_info(ratfw_t *fw, const ratfw_msg_info_t *i)
     m.state = i->state;
     m.flags = i->flags;
     m.session_nonce = i->session_nonce;
+    m.challenge = i->challenge;
     memcpy(m.policy_id, i->policy_id, sizeof m.policy_id);
     (void)mavlink_msg_rat_info_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
@@ -288,6 +289,7 @@ static void mav_send_status(ratfw_t *fw, const ratfw_msg_status_t *st)
     m.rate_limited = c->rate_limited;
     m.sessions = c->sessions;
     m.unsigned_stops = c->unsigned_stops;
+    m.rx_future = c->rx_future;
     (void)mavlink_msg_rat_status_encode_status(RATFW_IDS(fw), &m);
     send_msg(fw);
 }
@@ -394,12 +396,27 @@ static uint64_t mav_freshness(const ratfw_t *fw)
     return fw->link.mavlink.signing.timestamp;
 }
 
+/* A hello carrying the current challenge (decoded: the payload may sit unaligned). */
+static int challenge_hello(const ratfw_t *fw, const mavlink_message_t *msg)
+{
+    mavlink_rat_hello_t h;
+    if (msg->msgid != MAVLINK_MSG_ID_RAT_HELLO) {
+        return 0;
+    }
+    mavlink_msg_rat_hello_decode(msg, &h);
+    return h.nonce == ratfw_core_challenge(fw);
+}
+
 /* Is the frame authentic? Unpaired: every frame is. Paired: it must carry a signature made
    with our key (the MAVLink C library's SHA-256 check) and a timestamp newer than the last
    one of its stream (sysid, compid, link id). A stream the firmware has not seen since boot
    must also be newer than the newest timestamp seen at all (the library alone would accept
-   one up to a minute old: a replay right after a reboot). The core counts the verdict only
-   where a frame is refused: read-only requests and stops do not need to be authentic. */
+   one up to a minute old: a replay right after a reboot). A timestamp more than
+   RATFW_SIGNING_FUTURE_WINDOW ahead of the newest is refused and not adopted (one frame from a
+   host whose clock jumped would otherwise refuse every later frame of the owner as a replay),
+   unless the frame is a hello with the current challenge: that is fresh by the challenge (a
+   robot that was off for a week). The core counts the verdict only where a frame is refused:
+   read-only requests and stops do not need to be authentic. */
 static enum ratfw_auth authenticate(ratfw_t *fw, const mavlink_message_t *msg,
                                     ratfw_sender_t *from)
 {
@@ -419,7 +436,8 @@ static enum ratfw_auth authenticate(ratfw_t *fw, const mavlink_message_t *msg,
     {
         uint64_t ts = 0u;
         uint64_t newest = L->signing.timestamp; /* before the check moves it */
-        uint16_t i;
+        uint8_t before[6] = {0u, 0u, 0u, 0u, 0u, 0u}; /* the known stream's last timestamp */
+        uint16_t i, at = 0u;
         int known = 0;
         for (i = 0u; i < 6u; ++i) {
             ts |= (uint64_t)msg->signature[1u + i] << (8u * i);
@@ -429,6 +447,8 @@ static enum ratfw_auth authenticate(ratfw_t *fw, const mavlink_message_t *msg,
             if (st->sysid == msg->sysid && st->compid == msg->compid &&
                 st->link_id == from->link_id) {
                 known = 1;
+                at = i;
+                memcpy(before, st->timestamp_bytes, sizeof before);
             }
         }
         if (!mavlink_signature_check(&L->signing, &L->streams, msg)) {
@@ -440,6 +460,16 @@ static enum ratfw_auth authenticate(ratfw_t *fw, const mavlink_message_t *msg,
             /* correctly signed but not newer than what this firmware already saw */
             L->streams.num_signing_streams--; /* forget the stream the check just added */
             return RATFW_AUTH_REPLAY;
+        }
+        if (ts > newest + (uint64_t)RATFW_SIGNING_FUTURE_WINDOW && !challenge_hello(fw, msg)) {
+            /* undo what the check adopted: the newest, and the stream's timestamp */
+            L->signing.timestamp = newest;
+            if (known) {
+                memcpy(L->streams.stream[at].timestamp_bytes, before, sizeof before);
+            } else {
+                L->streams.num_signing_streams--;
+            }
+            return RATFW_AUTH_FUTURE;
         }
     }
     from->authentic = 1u;
@@ -499,6 +529,11 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
     }
     auth = authenticate(fw, msg, &from);
     which = msg_of(msg, &arg);
+    if (which == RATFW_MSG_HELLO && (auth == RATFW_AUTH_REPLAY || auth == RATFW_AUTH_FUTURE)) {
+        /* where the robot's clock is, in s since 2015 (a host whose clock jumped signs
+           from there with its key) */
+        ratfw_core_on_stale_hello(fw, auth, (uint32_t)(mav_freshness(fw) / 100000u), " s");
+    }
     admit = ratfw_core_admit(fw, which, arg, auth, &from);
     if (admit == (int)RATFW_ADMIT_REFUSED) {
         return;

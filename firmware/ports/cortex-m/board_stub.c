@@ -54,6 +54,11 @@ RATFW_WEAK int board_load_signing_key(uint8_t key[RATFW_KEY_LEN], uint64_t *time
     return 0;
 }
 
+RATFW_WEAK uint64_t board_entropy(void)
+{
+    return 0u;
+}
+
 RATFW_WEAK void board_store_signing_key(const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp)
 {
     (void)key;

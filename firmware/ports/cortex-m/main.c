@@ -27,6 +27,7 @@ static ratfw_port_stats_t g_stats;
 static uint32_t g_frames_done; /* frames the main loop has run (or dropped) */
 #if RATFW_LINK_MAVLINK && RATFW_LINK_CAN
 static uint8_t g_can; /* 1: the host link is CAN (board_link_can) */
+static uint64_t g_ts_stored; /* the signing freshness last written to flash */
 #endif
 static ratfw_port_calib_store_t g_cal; /* what the flash holds, and when to write it */
 
@@ -108,7 +109,23 @@ static void pump_rx(void)
         (void)ratfw_rx(&g_fw, chunk, n);
         if (ratfw_take_signing_key(&g_fw, key, &ts)) { /* paired (or unpaired) just now */
             board_store_signing_key(key, ts);
+            g_ts_stored = ts;
         }
+    }
+}
+
+/* The newest signing freshness, now and then (the MAVLink guidance): at most one flash write
+   per minute of signed traffic (serial: 60 s of timestamps; CAN: 4096 counters), only while
+   disarmed (a write may stall for a page erase). Defence in depth: the session challenge
+   (ratfw_set_entropy) is what refuses a recorded session after a power cut. */
+static void store_freshness(void)
+{
+    uint64_t ts = ratfw_signing_timestamp(&g_fw);
+    uint64_t step = g_can ? 4096u : 6000000u;
+    if (ratfw_paired(&g_fw) && ratfw_state(&g_fw) == (uint8_t)RATFW_STATE_DISARMED &&
+        ts > g_ts_stored + step) {
+        board_store_signing_key(g_fw.key, ts);
+        g_ts_stored = ts;
     }
 }
 
@@ -208,8 +225,14 @@ void ratfw_port_init(void)
         uint8_t key[RATFW_KEY_LEN];
         uint64_t ts = 0u;
         if (board_load_signing_key(key, &ts)) {
+            /* one past the stored value, stored again: it never repeats across boots, so the
+               challenges differ even on a board whose board_entropy() has none */
+            ts += 1u;
+            board_store_signing_key(key, ts);
             ratfw_set_signing_key(&g_fw, key, ts);
+            g_ts_stored = ts;
         }
+        ratfw_set_entropy(&g_fw, board_entropy() ^ (ts * 0x9E3779B97F4A7C15ull));
     }
     load_calibration();
     g_frames_done = g_frames_due;
@@ -227,6 +250,7 @@ void ratfw_port_poll(void)
         pump_rx(); /* everything received up to the frame */
         run_frame();
         store_calibration();
+        store_freshness();
     }
     pump_tx();
     if (!ratfw_port_work_pending()) {

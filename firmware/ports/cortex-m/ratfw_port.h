@@ -129,6 +129,10 @@ int board_load_signing_key(uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp);
  *  the main loop, disarmed; it may take a flash page erase. Boards should also store the
  *  timestamp now and then (ratfw_signing_timestamp) so replays after a reboot are refused. */
 void board_store_signing_key(const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp);
+/** Fresh entropy at every boot for the session challenges (ratfw_set_entropy): the MCU's
+ *  TRNG (STM32F4: RNG->DR), or ADC noise. The weak default returns 0; the port then relies on
+ *  the stored timestamp, which it bumps and stores again at every boot. */
+uint64_t board_entropy(void);
 /** Copy the calibration record (ratfw_port_calib.h) from flash into blob, at most cap
  *  (RATFW_PORT_CALIB_MAX_LEN) bytes; returns the bytes copied, 0 if nothing is stored.
  *  Return the whole area reserved for it: the record says its own length, the rest is

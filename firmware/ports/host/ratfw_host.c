@@ -70,7 +70,7 @@ static const field_t k_counters[] = {
     FIELD(ratfw_counters_t, rx_bad_signature), FIELD(ratfw_counters_t, rx_replayed),
     FIELD(ratfw_counters_t, rx_foreign),       FIELD(ratfw_counters_t, no_session),
     FIELD(ratfw_counters_t, rate_limited),     FIELD(ratfw_counters_t, sessions),
-    FIELD(ratfw_counters_t, unsigned_stops),
+    FIELD(ratfw_counters_t, unsigned_stops),   FIELD(ratfw_counters_t, rx_future),
 };
 
 static const field_t k_est_out[] = {

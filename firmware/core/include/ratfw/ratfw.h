@@ -60,6 +60,12 @@ extern "C" {
 #define RATFW_SESSION_IDLE_FRAMES 1800u
 /** Length of the MAVLink 2 signing key. */
 #define RATFW_KEY_LEN 32u
+/** A signed frame whose MAVLink timestamp is more than this ahead of the newest accepted
+ *  (10 us units: 60 s) is refused (rx_future) and not adopted, unless it is a hello with the
+ *  current challenge (fresh by the challenge: a robot that was off for a week). */
+#define RATFW_SIGNING_FUTURE_WINDOW 6000000u
+/** The same for the CAN link's RAT_AUTH counter (one per message: about 9 h at 30/s). */
+#define RATFW_CAN_FUTURE_WINDOW 1000000u
 /** Consecutive non-finite sensor samples that fault an armed or running firmware. */
 #define RATFW_SENSOR_FAULT_TICKS 5u
 /** A partial frame is dropped (and its bytes after the start byte re-parsed) at the
@@ -261,6 +267,7 @@ typedef struct ratfw_counters {
     uint32_t rate_limited;     /**< clusters whose host action the change limit limited */
     uint32_t sessions;         /**< sessions opened */
     uint32_t unsigned_stops;   /**< DISARM / FAULT obeyed from outside the session */
+    uint32_t rx_future;        /**< signed frames too far ahead of the newest (not adopted) */
 } ratfw_counters_t;
 
 /** The session: opened by a RAT_HELLO (signed, if paired), bound to its sender; ARM, actions,
@@ -339,6 +346,9 @@ typedef struct ratfw {
     const ratfw_link_ops_t *link_ops; /**< the transport (ratfw_init_link, ratfw_set_link) */
     uint8_t key[RATFW_KEY_LEN];       /**< signing key (all zero: unpaired) */
     uint8_t paired;                   /**< 1: a key is set, host frames must be signed */
+    uint8_t rx_from_host;             /**< the message being handled is the session host's */
+    uint32_t challenge; /**< the nonce the next signed hello must carry (RAT_INFO.challenge) */
+    uint64_t rng;       /**< the challenge generator's state (ratfw_set_entropy) */
     union ratfw_links {               /**< the state of the transport in use */
         ratfw_link_t mavlink;
         ratfw_link_can_t can;
@@ -410,6 +420,13 @@ void ratfw_set_signing_key(ratfw_t *fw, const uint8_t key[RATFW_KEY_LEN], uint64
 int ratfw_take_signing_key(ratfw_t *fw, uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp);
 /** The newest signing timestamp seen (the port persists it: replays after a reboot). */
 uint64_t ratfw_signing_timestamp(const ratfw_t *fw);
+/** Port, at boot (after ratfw_init and the key): mix entropy (a hardware RNG, /dev/urandom)
+ *  into the generator of the session challenges and draw a new one. A paired firmware opens
+ *  a session only for a signed hello carrying the current challenge, so a recorded session
+ *  never opens one after a power cycle; without fresh entropy at every boot that fails. */
+void ratfw_set_entropy(ratfw_t *fw, uint64_t seed);
+/** The current challenge (RAT_INFO.challenge). */
+uint32_t ratfw_challenge(const ratfw_t *fw);
 /** 1 if a signing key is set. */
 int ratfw_paired(const ratfw_t *fw);
 /** RAT_COMMAND (without the ACK frame), param 0. Returns RATFW_RESULT_*. */
