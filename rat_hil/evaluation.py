@@ -84,20 +84,22 @@ def policy_profile(meta: Mapping[str, str]) -> str:
     """The twin profile an ONNX policy's metadata records (rat-hil train --profile); legacy
     when absent. Raises PolicyLoadError for a name mujoco_twin.params.PROFILES lacks."""
     from mujoco_twin.params import PROFILES
+    from rat_hil.identify.profile import is_profile_name
     from rat_hil.policy import PolicyLoadError
 
     profile = meta.get(PROFILE_KEY, "legacy")
-    if profile not in PROFILES:
+    if profile not in PROFILES and not is_profile_name(profile):  # robot:<id>@<hash>: --twin
         raise PolicyLoadError(f"{PROFILE_KEY} {profile!r} in the metadata is not one of "
                               f"{', '.join(PROFILES)}")  # fmt: skip
     return profile
 
 
 def profile_env_kwargs(profile: str) -> dict[str, Any]:
-    """RatEnv keyword arguments of a twin profile: none for legacy (the env's default twin)."""
-    from mujoco_twin.params import PROFILES
+    """RatEnv keyword arguments of a twin profile: none for legacy (the env's default twin).
+    A robot's profile (robot:<id>@<hash>) comes from this host's store (ProfileError)."""
+    from rat_hil.identify.profile import profile_params
 
-    return {} if profile == "legacy" else {"twin_params": PROFILES[profile]}
+    return {} if profile == "legacy" else {"twin_params": profile_params(profile)}
 
 
 def policy_env_kwargs(policy_path: str | Path) -> dict[str, Any]:

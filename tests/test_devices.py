@@ -336,6 +336,17 @@ def test_board_drives_nothing_before_arm_and_switches_off_on_disarm() -> None:
     assert not any(rig.pca.pulses_us())  # off in the disarming tick
 
 
+def test_board_oe_line_enables_outputs_only_while_armed() -> None:
+    rig, drv = bench.boot(oe=True)
+    run = bench.TickRunner(rig, drv)
+    run.tick([1500] * 8, armed=False)
+    assert rig.pca.oe_high
+    run.tick([1500] * 8, armed=True)
+    assert not rig.pca.oe_high and rig.pca.pulse_us(0) > 0
+    run.tick([1500] * 8, armed=False)
+    assert rig.pca.oe_high
+
+
 def test_fault_cases_end_where_documented() -> None:
     cases = {c["fault"]: c for c in bench.faults()}
     assert set(cases) >= {
@@ -349,6 +360,11 @@ def test_fault_cases_end_where_documented() -> None:
     assert soft["safe_after_ticks"] is None and soft["ended"]["bad_ticks_total"] == 1
     hard = cases["stuck_bus_hard"]
     assert hard["ended"]["board_safe"] and hard["ended"]["last_error"] == "bus_stuck"
+    # over a dead bus the chip keeps the last pulses; the OE line stops them at once
+    assert hard["ended"]["servo_outputs"] == "driven" and hard["ticks_safe_but_servos_driven"] > 0
+    for case in (hard, storm):
+        assert case["with_oe_line"]["ticks_safe_but_servos_driven"] == 0
+        assert case["with_oe_line"]["servo_outputs"] == "full-off"
     fifo = cases["fifo_overflow"]
     assert fifo["ended"]["imu_faults"] == {"fifo_overflow": 1} and not fifo["ended"]["board_safe"]
     assert fifo["valid_samples_after"] == fifo["ticks_after_injection"] - 1

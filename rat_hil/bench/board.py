@@ -60,9 +60,12 @@ def boot(
     dr: int | None = None,
     max_bad_ticks: int = 0,
     who_am_i: int | None = None,
+    oe: bool = False,
 ) -> tuple[Rig, dl.Drivers]:
-    """Models on a bus and the C drivers initialised on it (board included)."""
+    """Models on a bus and the C drivers initialised on it (board included); oe: the
+    PCA9685's OE pin wired to a GPIO the board drives (pulled up: outputs off at power-up)."""
     rig = make_rig(speed_hz, adc)
+    rig.pca.oe_high = oe
     if who_am_i is not None:
         rig.mpu.who_am_i = who_am_i
     drv = dl.Drivers(rig.bus)
@@ -72,7 +75,12 @@ def boot(
         drv.init_adc(dl.ADS1015 if adc == "ADS1015" else dl.ADS1115, schedule, dr=dr)
     else:
         drv.init_gpio_feet()
-    drv.init_board(max_bad_ticks=max_bad_ticks)
+    pca = rig.pca
+
+    def oe_line(enable: bool) -> None:
+        pca.oe_high = not enable
+
+    drv.init_board(max_bad_ticks=max_bad_ticks, oe=oe_line if oe else None)
     return rig, drv
 
 
@@ -325,35 +333,47 @@ def _run_case(
     then: Callable[[Rig, dl.Drivers, TickRunner, float], dict[str, Any]] | None = None,
     who_am_i: int | None = None,
 ) -> dict[str, Any]:
-    rig, drv = boot(who_am_i=who_am_i)
-    run = TickRunner(rig, drv)
-    booted = _state(rig, drv)
-    for _ in range(10):
-        run.tick(NEUTRAL_US, armed=True)
-    t_inject = rig.bus.t_s
-    inject(rig, drv)
-    recs, driven_while_safe = [], 0
-    for _ in range(ticks_after):
-        r = run.tick(NEUTRAL_US, armed=True)
-        r["pulse_max_us"] = max(rig.pca.pulses_us()[: dl.N_SERVOS])
-        driven_while_safe += int(r["safe"] and r["pulse_max_us"] > 0)
-        recs.append(r)
-    safe_at = next((i for i, r in enumerate(recs) if r["safe"]), None)
-    case: dict[str, Any] = {
-        "fault": name,
-        "injected": what,
-        "state_at_boot": {k: booted[k] for k in ("board_safe", "reason", "last_error")},
-        "ticks_after_injection": ticks_after,
-        "valid_samples_after": sum(r["sample"].valid for r in recs),
-        # 0: already safe when the fault was injected (a fault at boot)
-        "safe_after_ticks": 0 if booted["board_safe"] else None if safe_at is None else safe_at + 1,
-        # ticks in the safe state whose servos the chip still drove (the bus could not
-        # reach it to switch them off)
-        "ticks_safe_but_servos_driven": driven_while_safe,
-        "ended": _state(rig, drv),
-    }
-    if then is not None:
-        case.update(then(rig, drv, run, t_inject))
+    """The case without and with the OE line wired; the record is the one without, plus
+    what the OE line changed (`with_oe_line`)."""
+    case: dict[str, Any] = {"fault": name, "injected": what}
+    for oe in (False, True):
+        rig, drv = boot(who_am_i=who_am_i, oe=oe)
+        run = TickRunner(rig, drv)
+        booted = _state(rig, drv)
+        for _ in range(10):
+            run.tick(NEUTRAL_US, armed=True)
+        t_inject = rig.bus.t_s
+        inject(rig, drv)
+        recs, driven_while_safe = [], 0
+        for _ in range(ticks_after):
+            r = run.tick(NEUTRAL_US, armed=True)
+            r["pulse_max_us"] = max(rig.pca.pulses_us()[: dl.N_SERVOS])
+            driven_while_safe += int(r["safe"] and r["pulse_max_us"] > 0)
+            recs.append(r)
+        safe_at = next((i for i, r in enumerate(recs) if r["safe"]), None)
+        rec: dict[str, Any] = {
+            "state_at_boot": {k: booted[k] for k in ("board_safe", "reason", "last_error")},
+            "ticks_after_injection": ticks_after,
+            "valid_samples_after": sum(r["sample"].valid for r in recs),
+            # 0: already safe when the fault was injected (a fault at boot)
+            "safe_after_ticks": 0
+            if booted["board_safe"]
+            else None
+            if safe_at is None
+            else safe_at + 1,
+            # ticks in the safe state whose servos the chip still drove (the bus could not
+            # reach it to switch them off)
+            "ticks_safe_but_servos_driven": driven_while_safe,
+            "ended": _state(rig, drv),
+        }
+        if then is not None:
+            rec.update(then(rig, drv, run, t_inject))
+        if not oe:
+            case.update(rec)
+        else:
+            case["with_oe_line"] = {
+                k: rec[k] for k in ("safe_after_ticks", "ticks_safe_but_servos_driven")
+            } | {"servo_outputs": rec["ended"]["servo_outputs"]}
     return case
 
 
@@ -581,23 +601,28 @@ def markdown(data: dict[str, Any]) -> str:
     lines += ["", "## Fault cases (`faults`)", "",
               "Each injected into a running, armed board (10 ticks in), max_bad_ticks 15.", "",
               "| fault | injected | valid samples after | safe after (ticks) | ticks safe, servos"
-              " still driven | ended: safe, reason, last error | servo outputs at the end |",
+              " still driven (with the OE line) | ended: safe, reason, last error |"
+              " servo outputs at the end (with the OE line) |",
               "|---|---|---|---|---|---|---|"]  # fmt: skip
     for c in data["faults"]:
-        e = c["ended"]
+        e, w = c["ended"], c["with_oe_line"]
         lines.append(
             f"| {c['fault']} | {c['injected']} | {c['valid_samples_after']} / "
             f"{c['ticks_after_injection']} | {c['safe_after_ticks']} | "
-            f"{c['ticks_safe_but_servos_driven']} | {e['board_safe']}, "
-            f"{e['reason']}, {e['last_error']} | {e['servo_outputs']} |"
+            f"{c['ticks_safe_but_servos_driven']} ({w['ticks_safe_but_servos_driven']})"
+            f" | {e['board_safe']}, "
+            f"{e['reason']}, {e['last_error']} | {e['servo_outputs']} "
+            f"({w['servo_outputs']}) |"
         )
     lines += [
         "",
         "While the bus is dead (a NACK storm, SDA stuck for good) the board reaches its safe",
         'state but cannot tell the PCA9685 so: the chip keeps the last pulses ("ticks safe,',
         'servos still driven") until a transfer gets through, which then switches every',
-        "channel full-off. Only a line outside the bus can stop them at once: the PCA9685's",
-        "OE pin on a GPIO with a pull-up (docs/hardware.md; not driven by the drivers yet).",
+        "channel full-off. Only a line outside the bus stops them at once: the PCA9685's OE",
+        "pin on a GPIO with a pull-up, which the board drives (`ratdrv_board_cfg_t.output_enable`:",
+        "off until the first good write after ARM, off in the safe state and when disarmed);",
+        "the figures in brackets are the same cases with that line wired (docs/hardware.md).",
     ]
     if data.get("cortex_m4"):
         cm = data["cortex_m4"]

@@ -43,9 +43,9 @@ def main(args: argparse.Namespace) -> int:
     from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from mujoco_twin.params import PROFILES
     from rat_hil.cli.options import DEFAULT_TERRAIN, policy_terrain, resolve_profile
     from rat_hil.evaluation import DEFAULT_EVAL_SEED, evaluate, policy_profile
+    from rat_hil.identify.profile import profile_params
     from rat_hil.policy import OnnxPolicy, PolicyLoadError
 
     err = Console(stderr=True)
@@ -64,7 +64,8 @@ def main(args: argparse.Namespace) -> int:
     seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
     try:
         profile, note = resolve_profile(args.profile, policy_profile(policy.metadata),
-                                        args.policy.name)  # fmt: skip
+                                        args.policy.name, args.twin)  # fmt: skip
+        twin_params = profile_params(profile)
     except (ValueError, PolicyLoadError) as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
@@ -98,7 +99,7 @@ def main(args: argparse.Namespace) -> int:
             result = evaluate(
                 args.policy, args.terrain, args.episodes, seed,
                 workers=args.workers, on_episode=on_episode,
-                env_kwargs={"twin_params": PROFILES[profile]} if args.profile else None,
+                env_kwargs={"twin_params": twin_params} if args.profile or args.twin else None,
             )  # fmt: skip
     except PolicyLoadError as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)

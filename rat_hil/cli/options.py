@@ -40,23 +40,43 @@ def policy_terrain(policy: Any) -> str:
 
 
 def add_profile_argument(p: argparse.ArgumentParser, default_text: str) -> None:
-    """--profile NAME: a twin profile of mujoco_twin.params.PROFILES (checked in main, so the
-    CLI starts without importing MuJoCo)."""
+    """--profile NAME: a twin profile of mujoco_twin.params.PROFILES, or --twin ROBOT_ID|FILE:
+    a robot's own profile fitted by `rat-hil identify` (checked in main, so the CLI starts
+    without importing MuJoCo)."""
     p.add_argument(
         "--profile", default=None, metavar="NAME",
         help=f"twin profile, legacy or realistic (mujoco_twin/README.md \"Twin parameters\"; "
         f"default: {default_text})",
     )  # fmt: skip
+    add_twin_argument(p)
 
 
-def resolve_profile(asked: str | None, recorded: str, policy: str) -> tuple[str, str | None]:
-    """The profile to simulate and a warning (None: none): `asked` (--profile) if given, else
-    the one the policy was trained on (`recorded`). Raises ValueError for an unknown name."""
+def add_twin_argument(p: argparse.ArgumentParser) -> None:
+    """--twin ROBOT_ID|FILE: a per-robot twin profile (rat_hil/identify/profile.py)."""
+    p.add_argument(
+        "--twin", default=None, metavar="ROBOT_ID|FILE",
+        help="the twin fitted to a robot by `rat-hil identify`: its robot id (its profile in "
+        "this host's data dir) or a twin_profile.toml (docs/identify.md); instead of --profile",
+    )  # fmt: skip
+
+
+def resolve_profile(asked: str | None, recorded: str, policy: str,
+                    twin: str | None = None) -> tuple[str, str | None]:  # fmt: skip
+    """The profile to simulate and a warning (None: none): `asked` (--profile) or `twin`
+    (--twin, a robot's profile: its name robot:<id>@<hash>) if given, else the one the policy
+    was trained on (`recorded`). Raises ValueError for an unknown name, a profile that cannot
+    be read, or both options. The name resolves with rat_hil.identify.profile.profile_params."""
     from mujoco_twin.params import PROFILES
 
+    if twin is not None:
+        if asked is not None:
+            raise ValueError("give --profile or --twin, not both")
+        from rat_hil.identify.profile import resolve
+
+        asked = resolve(twin).name
     if asked is None:
         return recorded, None
-    if asked not in PROFILES:
+    if asked not in PROFILES and twin is None:
         raise ValueError(f"--profile {asked}: one of {', '.join(PROFILES)}")
     if asked == recorded:
         return asked, None

@@ -108,20 +108,22 @@ def main(args: argparse.Namespace) -> int:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
     if args.backend == "link":
-        if args.profile is not None:
-            print("error: --profile needs --backend sim (a link robot is the real one)",
+        if args.profile is not None or args.twin is not None:
+            which = "--profile" if args.profile is not None else "--twin"
+            print(f"error: {which} needs --backend sim (a link robot is the real one)",
                   file=sys.stderr)  # fmt: skip
             return 2
         return _run_on_link(args, controller)
-    from mujoco_twin.params import PROFILES
     from rat_hil.cli.options import resolve_profile
     from rat_hil.evaluation import policy_profile
+    from rat_hil.identify.profile import profile_params
 
     try:  # the open-loop gait records nothing: legacy unless asked
         profile, note = resolve_profile(
             args.profile, policy_profile(getattr(controller, "metadata", {})),
-            Path(controller.name).name,
+            Path(controller.name).name, args.twin,
         )  # fmt: skip
+        twin_params = profile_params(profile)
     except (ValueError, PolicyLoadError) as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
@@ -138,7 +140,7 @@ def main(args: argparse.Namespace) -> int:
         render_mode="rgb_array" if args.video else None,
         **(contract.env_kwargs() if contract is not None else {}),
         # legacy unasked: None, the env's default twin, as before profiles existed
-        twin_params=PROFILES[profile] if args.profile or profile != "legacy" else None,
+        twin_params=twin_params if args.profile or args.twin or profile != "legacy" else None,
     )
     if args.video is not None:
         try:  # one frame now: a missing GL library fails here, not after the episodes

@@ -144,6 +144,9 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="print JSON lines of SITL events (state changes, episodes) to stdout",
     )
+    from rat_hil.cli.options import add_twin_argument
+
+    add_twin_argument(parser)  # the physics of a robot's fitted twin (default: legacy)
 
 
 def add_miscalibration_args(parser: argparse.ArgumentParser) -> None:
@@ -277,6 +280,14 @@ def main(args: argparse.Namespace) -> int:
         problem = missing_libraries(BACKENDS["slcan"])
     if not problem and args.miscalibrate is not None and args.servo_input != "pulse":
         problem = "--miscalibrate acts on the pulses: it needs --servo-input pulse"
+    twin_params = None
+    if not problem and args.twin is not None:
+        from rat_hil.identify.profile import resolve
+
+        try:
+            twin_params = resolve(args.twin).twin_params()
+        except ValueError as exc:
+            problem = str(exc)
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
@@ -290,6 +301,7 @@ def main(args: argparse.Namespace) -> int:
         key_file=args.key_file, miscalibrate=args.miscalibrate,
         calibration_store=args.calibration_store, can=args.can,
         can_nodes=tuple(args.can_node), est_servo_latency=args.est_servo_latency,
+        twin_params=twin_params,
     )  # fmt: skip
     what = "firmware (CAN link, slcan adapter)" if args.can else "firmware"
 

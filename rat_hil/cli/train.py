@@ -110,12 +110,21 @@ def main(args: argparse.Namespace) -> int:
         return 2
     workers = args.workers if args.workers is not None else 1
     from mujoco_twin.params import PROFILES
+    from rat_hil.identify.profile import profile_params
 
     if args.profile is not None and args.profile not in PROFILES:
         err.print(f"[red]error:[/red] --profile {escape(args.profile)}: one of "
                   f"{', '.join(PROFILES)}", highlight=False)  # fmt: skip
         return 2
     profile = args.profile or "legacy"
+    if args.twin is not None:  # a robot's fitted twin: its name goes into the contract
+        from rat_hil.cli.options import resolve_profile
+
+        try:
+            profile, _ = resolve_profile(args.profile, "legacy", "", args.twin)
+        except ValueError as exc:
+            err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
+            return 2
     randomization = ""
     if args.randomize is not None:
         from dataclasses import replace
@@ -128,9 +137,9 @@ def main(args: argparse.Namespace) -> int:
             err.print(f"[red]error:[/red] --randomize {args.randomize}: {escape(str(exc))}",
                       highlight=False)  # fmt: skip
             return 2
-        if args.profile is None:  # the file's legs name the profile (the same names)
+        if args.profile is None and args.twin is None:  # the file's legs name the profile
             profile = rand.legs
-        randomization = replace(rand, legs=PROFILES[profile].legs).to_json()
+        randomization = replace(rand, legs=profile_params(profile).legs).to_json()
     try:
         cfg = TrainConfig(
             terrain=args.terrain, steps=args.steps, seed=args.seed, n_step=args.n_step,

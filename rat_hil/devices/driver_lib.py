@@ -21,7 +21,7 @@ import os
 import shutil
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,6 +72,7 @@ XFER_FN = ct.CFUNCTYPE(
 DELAY_FN = ct.CFUNCTYPE(None, ct.c_void_p, ct.c_uint32)
 RECOVER_FN = ct.CFUNCTYPE(ct.c_int, ct.c_void_p)
 GPIO_FN = ct.CFUNCTYPE(ct.c_int, ct.c_void_p, ct.c_uint16)
+OE_FN = ct.CFUNCTYPE(ct.c_int, ct.c_void_p, ct.c_int)
 
 
 # ---- struct mirrors (ratdrv/*.h) -----------------------------------------------------------
@@ -201,6 +202,8 @@ class BoardCfg(ct.Structure):
         ("max_bad_ticks", ct.c_uint16),
         ("feet", ct.c_uint8),
         ("bus_recovery", ct.c_uint8),
+        ("output_enable", OE_FN),
+        ("oe_ctx", ct.c_void_p),
     ]
 
 
@@ -227,6 +230,7 @@ class BoardState(ct.Structure):
         ("last_error", ct.c_int8),
         ("tick_bad", ct.c_uint8),
         ("armed", ct.c_uint8),
+        ("oe_on", ct.c_uint8),
         ("bad_ticks", ct.c_uint16),
         ("ticks", ct.c_uint32),
         ("bad_ticks_total", ct.c_uint32),
@@ -366,6 +370,9 @@ class Drivers:
         self._delay = DELAY_FN(self._on_delay)
         self._recover = RECOVER_FN(self._on_recover)
         self._gpio = GPIO_FN(self._on_gpio)
+        self._oe = OE_FN(self._on_oe)
+        #: the OE line (with init_board(oe=...)): called with True = outputs enabled
+        self.on_oe: Callable[[bool], None] | None = None
         self.i2c = I2C(self._xfer, self._delay, self._recover, None, 0, 0, 0)
         self.pwm = Pca9685()
         self.imu = Mpu6050()
@@ -397,6 +404,15 @@ class Drivers:
     def _on_gpio(self, _ctx, pin) -> int:  # type: ignore[no-untyped-def]
         v = self.gpio_levels[int(pin) % len(self.gpio_levels)]
         return int(v)
+
+    def _on_oe(self, _ctx, enable) -> int:  # type: ignore[no-untyped-def]
+        try:
+            if self.on_oe is not None:
+                self.on_oe(bool(enable))
+            return OK
+        except BaseException as e:  # noqa: BLE001 - reported after the C call
+            self._error = e
+            return E_NACK
 
     def _check(self, rc: int) -> int:
         if self._error is not None:
@@ -483,8 +499,17 @@ class Drivers:
         )
 
     # ---- the board ---------------------------------------------------------------------------
-    def init_board(self, max_bad_ticks: int = 0, bus_recovery: bool = True) -> int:
+    def init_board(
+        self,
+        max_bad_ticks: int = 0,
+        bus_recovery: bool = True,
+        oe: Callable[[bool], None] | None = None,
+    ) -> int:
+        """oe: the PCA9685's OE line (True: outputs enabled); None: not wired."""
+        self.on_oe = oe
         cfg = BoardCfg(max_bad_ticks, self.feet_kind, int(bus_recovery))
+        if oe is not None:
+            cfg.output_enable = self._oe
         return self._check(
             self.lib.ratdrv_board_init(
                 ct.byref(self.board), ct.byref(cfg), ct.byref(self.i2c), ct.byref(self.pwm),

@@ -13,12 +13,13 @@ written); the general-call software reset (0x00, 0x06) and a power-on reset
 (``power_on_reset``, the fault case "the board reset mid-run").
 ``pulse_us(ch)`` is the high time a servo sees: (OFF - ON) mod 4096 counts of
 (PRE_SCALE + 1) / f_osc each; ``osc_hz`` can be set off the nominal 25 MHz (the internal
-oscillator is untrimmed).
+oscillator is untrimmed). ``oe_high`` is the output-enable pin (active low): high, no pulses
+(OUTNE = 00: the outputs are low); breakouts tie it low, so it starts low.
 
 Left out: EXTCLK (an external clock), the sub-addresses and all-call address (SUBADR1-3,
 ALLCALLADR: the model answers at its own address only), output changes on ACK vs STOP
 (OCH: a write takes effect at once), INVRT and OUTNE (the level when outputs are disabled)
-beyond storing them, the output-enable pin, LED phase timing (only the high time is
+beyond storing them, OUTNE's other levels for OE high, LED phase timing (only the high time is
 reported), reserved registers 0x46-0xF9 (writes ignored, reads 0).
 """
 
@@ -38,6 +39,7 @@ _LAST_LED = LED0_ON_L + 4 * N_CHANNELS - 1  # 0x45
 class PCA9685:
     def __init__(self, osc_hz: float = OSC_HZ) -> None:
         self.osc_hz = osc_hz
+        self.oe_high = False
         self.t_s = 0.0
         self.resets = 0
         self.power_on_reset()
@@ -167,7 +169,7 @@ class PCA9685:
 
     def pulse_us(self, ch: int) -> float:
         """The pulse a servo on channel ch gets now (0: no pulse)."""
-        if not self.running or self.restart_pending:
+        if not self.running or self.restart_pending or self.oe_high:
             return 0.0
         return self.pulse_counts(ch) * self.count_us
 

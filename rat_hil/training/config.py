@@ -45,21 +45,22 @@ class TrainConfig:
     init_from: str = ""  # checkpoint whose weights (and normaliser) start this run
     #: domain randomisation ranges as JSON (rat_hil.randomization; "" = off, the legacy twin)
     randomization: str = ""
-    #: the twin profile (mujoco_twin.params.PROFILES): without randomisation the twin's
+    #: the twin profile (mujoco_twin.params.PROFILES, or a robot's robot:<id>@<hash> from
+    #: `rat-hil identify`, rat_hil/identify/profile.py): without randomisation the twin's
     #: parameters, with it the leg geometry of every sample (its [twin] legs, which must agree)
     profile: str = "legacy"
 
     def __post_init__(self) -> None:
-        from mujoco_twin.params import PROFILES
+        from rat_hil.identify.profile import profile_params
 
-        if self.profile not in PROFILES:
-            raise ValueError(f"profile must be one of {', '.join(PROFILES)}, got {self.profile!r}")
+        # a PROFILES name or a robot's fitted twin, robot:<id>@<hash> (ValueError if neither)
+        params = profile_params(self.profile)
         if self.randomization:
             import json
 
             legs = json.loads(self.randomization).get("twin", {}).get("legs", "legacy")
-            if legs != PROFILES[self.profile].legs:
-                raise ValueError(f"profile {self.profile} has {PROFILES[self.profile].legs} "
+            if legs != params.legs:
+                raise ValueError(f"profile {self.profile} has {params.legs} "
                                  f"legs, the randomisation [twin] legs = {legs!r}")  # fmt: skip
         if self.buffer_size % self.n_envs:
             raise ValueError("buffer_size must be a multiple of n_envs")

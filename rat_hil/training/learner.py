@@ -36,13 +36,13 @@ def make_rat_env(terrain: str, n_step: int, obs_mode: str, tick_hz: float, episo
     """Top-level (picklable) factory for worker processes. `randomization`: the ranges as
     JSON (TrainConfig.randomization), "" for none; `profile`: TrainConfig.profile (with
     randomisation the samples carry its legs, TrainConfig checks that)."""
-    from mujoco_twin.params import PROFILES
     from rat_hil.env import RatEnv
+    from rat_hil.identify.profile import profile_params
     from rat_hil.randomization import Randomization
 
     rand = Randomization.from_dict(json.loads(randomization)) if randomization else None
     # legacy: None, the env's default twin, exactly as before profiles existed
-    params = PROFILES[profile] if rand is None and profile != "legacy" else None
+    params = profile_params(profile) if rand is None and profile != "legacy" else None
     return RatEnv(terrain, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz,
                   episode_ticks=episode_ticks, reset_noise=reset_noise,
                   twin_params=params, randomization=rand)  # fmt: skip

@@ -5,6 +5,16 @@
 
 #define DEFAULT_MAX_BAD_TICKS 15u /* 250 ms at 60 Hz: the core's default watchdog */
 
+static void set_oe(ratdrv_board_t *b, uint8_t on)
+{
+    if (b->cfg.output_enable != NULL) {
+        /* a GPIO write, not the bus: a failure is retried by the next call */
+        if (b->cfg.output_enable(b->cfg.oe_ctx, on) == RATDRV_OK) {
+            b->oe_on = on;
+        }
+    }
+}
+
 static void go_safe(ratdrv_board_t *b, uint8_t reason)
 {
     if (!b->safe) {
@@ -12,6 +22,7 @@ static void go_safe(ratdrv_board_t *b, uint8_t reason)
         b->reason = reason;
     }
     b->safe = 1u;
+    set_oe(b, 0u); /* first: it works with the bus dead */
     (void)ratdrv_pca9685_all_off(b->pwm); /* a reset chip is off already; best effort */
 }
 
@@ -62,6 +73,7 @@ int ratdrv_board_init(ratdrv_board_t *b, const ratdrv_board_cfg_t *cfg, ratdrv_i
     }
     memset(b, 0, sizeof *b);
     b->cfg = *cfg;
+    set_oe(b, 0u); /* nothing before ARM */
     if (b->cfg.max_bad_ticks == 0u) {
         b->cfg.max_bad_ticks = DEFAULT_MAX_BAD_TICKS;
     }
@@ -100,6 +112,7 @@ int ratdrv_board_output(ratdrv_board_t *b, const uint16_t pulse_us[RATDRV_PCA968
     }
     b->tick_bad = 0u;
     if (b->safe || !armed) {
+        set_oe(b, 0u);
         if (b->pwm->driving || (armed == 0 && b->armed)) {
             rc = ratdrv_pca9685_all_off(b->pwm);
         } else if (b->pwm->ready) {
@@ -118,6 +131,8 @@ int ratdrv_board_output(ratdrv_board_t *b, const uint16_t pulse_us[RATDRV_PCA968
     rc = ratdrv_pca9685_write(b->pwm, pulse_us);
     if (rc == RATDRV_E_DEVICE_RESET || rc == RATDRV_E_NOT_READY) {
         go_safe(b, RATDRV_REASON_PWM_RESET);
+    } else if (rc == RATDRV_OK && !b->oe_on) {
+        set_oe(b, 1u); /* after the first good write: never the stale registers */
     }
     note(b, rc);
     return rc;

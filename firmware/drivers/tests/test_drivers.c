@@ -23,6 +23,7 @@ typedef struct fake {
     uint8_t ads_ptr;
     uint16_t fifo_frames; /* frames the MPU reports */
     int nack_left;        /* transfers to NACK */
+    int oe_on;            /* the OE line as the board drives it */
     uint32_t xfers;
 } fake_t;
 
@@ -120,6 +121,12 @@ static int fake_xfer(void *ctx, uint8_t addr, const uint8_t *wr, size_t n_wr, ui
     return RATDRV_E_NACK;
 }
 
+static int oe_write(void *ctx, int enable)
+{
+    ((fake_t *)ctx)->oe_on = enable;
+    return RATDRV_OK;
+}
+
 static void test_math(void)
 {
     ratdrv_pca9685_t d;
@@ -143,12 +150,18 @@ static void test_board(void)
     ratdrv_ads1x15_t adc;
     ratdrv_ads1x15_cfg_t acfg;
     ratdrv_board_t b;
-    ratdrv_board_cfg_t bcfg = {3u, RATDRV_FEET_ADC, 1u};
+    ratdrv_board_cfg_t bcfg;
     ratdrv_board_sample_t s;
     const uint16_t pulses[8] = {1500u, 1500u, 700u, 2300u, 0u, 1000u, 2000u, 3000u};
     int i, rc;
 
     memset(&f, 0, sizeof f);
+    memset(&bcfg, 0, sizeof bcfg);
+    bcfg.max_bad_ticks = 3u;
+    bcfg.feet = RATDRV_FEET_ADC;
+    bcfg.bus_recovery = 1u;
+    bcfg.output_enable = oe_write;
+    bcfg.oe_ctx = &f;
     pca_power_on(&f);
     f.mpu[0x75] = 0x68u;
     f.mpu[0x6B] = 0x40u;
@@ -174,9 +187,11 @@ static void test_board(void)
     CHECK(fabsf(s.imu.gyro[0] - 100.0f / 16.4f * 0.0174532925f) < 1e-5f);
     CHECK(fabsf(s.foot[1] - 0x2000 * 2.048f / 32768.0f) < 1e-6f && s.foot_fresh == 0x0Fu);
     CHECK((f.pca[0x06 + 3] & 0x10u) != 0u);
+    CHECK(f.oe_on == 0);
 
-    /* armed: one burst, clamped, 0 = full-off */
+    /* armed: one burst, clamped, 0 = full-off; OE enables the outputs after it */
     CHECK(ratdrv_board_output(&b, pulses, 1) == RATDRV_OK);
+    CHECK(f.oe_on == 1);
     CHECK(f.pca[0x06 + 2] == (368u & 0xFFu) && f.pca[0x06 + 3] == (368u >> 8));
     CHECK(f.pca[0x06 + 4 * 4 + 3] == 0x10u);
     CHECK(f.pca[0x06 + 4 * 7 + 2] == (ratdrv_pca9685_counts(&pwm, 2300u) & 0xFFu));
@@ -190,6 +205,7 @@ static void test_board(void)
         CHECK(rc == RATDRV_E_NACK && !s.valid);
         CHECK(b.safe == (i == 2));
     }
+    CHECK(f.oe_on == 0); /* the bus is dead, the OE line is not */
     f.nack_left = 0;
     CHECK(b.reason == RATDRV_REASON_BAD_TICKS);
     CHECK(ratdrv_board_output(&b, pulses, 1) == RATDRV_OK);

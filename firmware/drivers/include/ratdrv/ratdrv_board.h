@@ -5,7 +5,9 @@
  * any driver fault is bad; after cfg.max_bad_ticks bad ticks in a row, or at once on a
  * servo-board reset or a failed init, the board is in its safe state: every servo full-off,
  * latched with a reason code until ratdrv_board_recover succeeds (re-initialises everything;
- * only while disarmed). Nothing is driven before the core arms. */
+ * only while disarmed). Nothing is driven before the core arms. With cfg.output_enable (the
+ * PCA9685's OE pin on a GPIO) the outputs are also switched off by that line, which works
+ * when the bus does not: a NACK storm or a stuck bus cannot keep the servos driven. */
 #ifndef RATDRV_BOARD_H
 #define RATDRV_BOARD_H
 
@@ -30,10 +32,18 @@ enum ratdrv_board_reason {
 
 enum ratdrv_feet_kind { RATDRV_FEET_NONE = 0, RATDRV_FEET_ADC = 1, RATDRV_FEET_GPIO = 2 };
 
+/** Drive the PCA9685's OE pin (active low) through a GPIO: enable 1 = outputs on (OE low),
+ *  0 = outputs off (OE high). Returns RATDRV_OK or a negative ratdrv_err. */
+typedef int (*ratdrv_output_enable_fn)(void *ctx, int enable);
+
 typedef struct ratdrv_board_cfg {
     uint16_t max_bad_ticks;   /**< bad ticks in a row before the safe state (0: 15, 250 ms) */
     uint8_t feet;             /**< enum ratdrv_feet_kind */
     uint8_t bus_recovery;     /**< 1: call bus->recover when the bus is stuck */
+    /** optional (NULL: OE not wired): the only way to stop the servos when the bus is dead;
+     *  outputs are enabled only while armed and not safe */
+    ratdrv_output_enable_fn output_enable;
+    void *oe_ctx;
 } ratdrv_board_cfg_t;
 
 typedef struct ratdrv_board_sample {
@@ -56,6 +66,7 @@ typedef struct ratdrv_board {
     int8_t last_error;           /**< the last fault of any driver */
     uint8_t tick_bad;            /**< this tick saw a fault (output or input) */
     uint8_t armed;               /**< what the last output was told */
+    uint8_t oe_on;               /**< the OE line enables the outputs (as last driven) */
     uint16_t bad_ticks;          /**< in a row */
     uint32_t ticks, bad_ticks_total, safe_entries, bus_recoveries;
 } ratdrv_board_t;
