@@ -256,7 +256,7 @@ def resolve(spec: str) -> TwinProfile:
         return by_name(spec)
     p = Path(spec)
     if p.suffix == ".toml" or p.exists():
-        return load(p)
+        return remember(load(p))
     try:
         return load_for_robot(spec)
     except ValueError as exc:
@@ -264,6 +264,19 @@ def resolve(spec: str) -> TwinProfile:
             raise
         raise ProfileError(f"--twin {spec}: neither a profile file nor a robot id "
                            f"({exc})") from None
+
+
+def remember(profile: TwinProfile) -> TwinProfile:
+    """Keep a profile given as a file in its robot's history on this host (unless it is
+    there), so that its name resolves later: in training's worker processes, and when a
+    policy trained on it is evaluated."""
+    kept = profile_path(profile.robot_id).parent / HISTORY_DIR
+    out = kept / f"{profile.hash.removeprefix('sha256:')[:16]}.toml"
+    if not out.exists():
+        path = profile.path
+        profile.write(out)
+        profile.path = path
+    return profile
 
 
 def by_name(name: str) -> TwinProfile:
