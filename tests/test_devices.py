@@ -146,6 +146,8 @@ def test_bus_faults_and_time() -> None:
     bus.transfer(PCA9685_ADDR, b"\x00", 1)
     assert bus.t_s - t0 == pytest.approx(transfer_bits(1, 1) / 100_000.0)
     assert transfer_bits(1, 1) == 9 * 4 + 3  # two addresses, two data bytes, S, Sr, P
+    bus.transfer(PCA9685_ADDR)  # a probe: the address alone, acknowledged
+    assert transfer_bits(0, 0) == 9 + 2 and bus.log[-1].wire_bytes == 1
     with pytest.raises(Nack):
         bus.transfer(0x41, b"\x00", 1)  # nobody there
     bus.inject_nack(2, addr=PCA9685_ADDR)

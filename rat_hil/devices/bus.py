@@ -77,7 +77,7 @@ class Transfer:
 
     @property
     def segments(self) -> int:
-        return (1 if self.wr else 0) + (1 if self.n_rd else 0)
+        return _segments(len(self.wr), self.n_rd)
 
     @property
     def wire_bytes(self) -> int:
@@ -85,11 +85,16 @@ class Transfer:
         return self.segments + len(self.wr) + self.n_rd
 
 
+def _segments(n_wr: int, n_rd: int) -> int:
+    # a write with no data (a probe, SMBus "quick write") still sends its address byte
+    return (1 if n_wr or not n_rd else 0) + (1 if n_rd else 0)
+
+
 def transfer_bits(n_wr: int, n_rd: int) -> int:
-    """SCL periods of a transfer with n_wr bytes written and n_rd read."""
-    segments = (1 if n_wr else 0) + (1 if n_rd else 0)
-    starts = max(segments, 1)
-    return BITS_PER_BYTE * (segments + n_wr + n_rd) + BITS_PER_CONDITION * (starts + 1)
+    """SCL periods of a transfer with n_wr bytes written and n_rd read: one address byte and
+    one START (or repeated START) per segment, one STOP."""
+    segments = _segments(n_wr, n_rd)
+    return BITS_PER_BYTE * (segments + n_wr + n_rd) + BITS_PER_CONDITION * (segments + 1)
 
 
 @dataclass
@@ -184,7 +189,8 @@ class I2CBus:
         return None
 
     def transfer(self, addr: int, wr: bytes = b"", n_rd: int = 0) -> bytes:
-        """Write `wr`, then read `n_rd` bytes (repeated START), one STOP. Raises I2CError."""
+        """Write `wr`, then read `n_rd` bytes (repeated START), one STOP; with neither, only the
+        address is sent (a probe: acknowledged or not). Raises I2CError."""
         wr = bytes(wr)
         rec = Transfer(self.t_s, addr, wr, n_rd)
         self.n_xfers += 1

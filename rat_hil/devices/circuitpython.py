@@ -38,13 +38,8 @@ class BusioI2C:
         return self.bus.scan()
 
     def writeto(self, address: int, buffer: Any, *, start: int = 0, end: int | None = None) -> None:
-        data = bytes(buffer[start:end])
-        if not data:
-            # the probe: an address-only write; the model bus has no zero-length transfer,
-            # so an acknowledged 1-byte read stands for it (same NACK behaviour)
-            self.bus.transfer(address, b"", 1)
-            return
-        self.bus.transfer(address, data, 0)
+        # an empty buffer is I2CDevice's probe: the address alone
+        self.bus.transfer(address, bytes(buffer[start:end]), 0)
 
     def readfrom_into(
         self, address: int, buffer: Any, *, start: int = 0, end: int | None = None
