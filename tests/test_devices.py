@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import random
+import shutil
 
 import numpy as np
 import pytest
@@ -430,3 +431,19 @@ def test_adafruit_probe_sees_missing_devices() -> None:
     del rig.bus.devices[MPU6050_ADDR]
     with pytest.raises(ValueError, match="No I2C device"):
         adafruit_mpu6050.MPU6050(BusioI2C(rig.bus))
+
+
+@pytest.mark.skipif(
+    shutil.which("arm-none-eabi-gcc") is None, reason="needs gcc-arm-none-eabi (Debian)"
+)
+def test_drivers_build_for_the_cortex_m4f_without_globals() -> None:
+    """The firmware's Cortex-M4F toolchain and flags (-Werror): no static RAM, small."""
+    cm = bench.cortex_m4()
+    assert cm is not None
+    assert set(cm["objects"]) == {
+        "ratdrv_i2c", "ratdrv_pca9685", "ratdrv_mpu6050", "ratdrv_ads1x15",
+        "ratdrv_gpio_feet", "ratdrv_board",
+    }  # fmt: skip
+    assert cm["static_ram_bytes_total"] == 0
+    assert 1000 < cm["flash_bytes_total"] < 8 * 1024
+    assert cm["caller_ram_bytes_board_with_adc"] < 1024

@@ -532,6 +532,14 @@ def _traffic_summary(rows: list[dict[str, Any]]) -> list[str]:
     if fit100:
         text += f" and the others take {min(fit100):.0f}-{max(fit100):.0f} % of the tick"
     text += ": the bus runs at 400 kHz (the MPU-6050's maximum; docs/hardware.md)."
+    dev = at400[0]["i2c_bytes_per_tick_by_device"]
+    text += (
+        " The estimate in shared/twin-facts.md was 34 bytes for the servo burst and 96 bytes"
+        f" plus the count for eight FIFO frames; counted here: {dev['pca9685']:.0f} for the"
+        " PCA9685 (the 34-byte burst and the 4-byte MODE1 check) and"
+        f" {dev['mpu6050']:.0f} for the MPU-6050 (8.3 frames of 12 bytes at 500 Hz, the"
+        " FIFO read's 3 bytes of addressing, INT_STATUS 4, FIFO_COUNT 5)."
+    )
     return textwrap.wrap(text, 92)
 
 
