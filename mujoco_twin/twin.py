@@ -103,6 +103,21 @@ class SensorSample:
     imu_gyro: np.ndarray | None = None
 
 
+@dataclass
+class TickBlock:
+    """SensorSample's fields for several ticks, one row per tick (Twin.step_ticks)."""
+
+    t: np.ndarray  # (k,)
+    acc: np.ndarray  # (k, 3)
+    gyro: np.ndarray  # (k, 3)
+    vel: np.ndarray  # (k, 3)
+    quat: np.ndarray  # (k, 4)
+    foot_force: np.ndarray  # (k, 4)
+    contact: np.ndarray  # (k, 4) bool
+    imu_acc: np.ndarray | None = None  # (k, 3)
+    imu_gyro: np.ndarray | None = None
+
+
 class Twin:
     """The twin of one scene. Not thread safe; one instance per worker."""
 
@@ -226,6 +241,7 @@ class Twin:
         self._roll_sensors = np.zeros((1, n, m.nsensordata))
         # the user inputs of every substep: now's, with the substep's set points (ctrl first)
         self._roll_inputs = np.zeros((1, n, mujoco.mj_stateSize(m, _ROLLOUT_CONTROL)))
+        self._block_bufs: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._mass_applied = (1.0, 0.0)
         self.params = params
         self.set_params(params)
@@ -355,9 +371,9 @@ class Twin:
         np.maximum(q, -SERVO_LIMIT_RAD, out=self._target)  # the clip, without np.clip's cost
         np.minimum(self._target, SERVO_LIMIT_RAD, out=self._target)
 
-    def step_tick(self) -> None:
-        """Advance one tick: n_substeps physics steps with the servo set points slewing."""
-        m, d = self.model, self.data
+    def _setpoints(self) -> np.ndarray:
+        """This tick's servo set point at every substep, (n_substeps, nu): the latency queue,
+        dead band and slew applied to the held target; the set point moves on to its last."""
         target = self._target
         if self._pending:  # latency: this tick acts on the command of latency_ticks ago
             self._pending.append(target.copy())
@@ -369,6 +385,13 @@ class Twin:
         seq = np.maximum(err, -self._slew)  # clip(err, -slew, slew) without np.clip's wrapper
         np.minimum(seq, self._slew, out=seq)
         seq += self._ctrl
+        self._ctrl[:] = seq[-1]
+        return seq
+
+    def step_tick(self) -> None:
+        """Advance one tick: n_substeps physics steps with the servo set points slewing."""
+        m, d = self.model, self.data
+        seq = self._setpoints()
         # the substeps in C: from the full physics state and the solver's warm start of now
         # (what the next mj_step would start from), with the set point of every substep;
         # mj_step's sensors are those of the state it started from: one row per substep
@@ -384,7 +407,47 @@ class Twin:
         if self.imu is not None:
             self._imu_exact[:] = self._roll_sensors[0, :, self._s_imu6]
             self._imu_tick = self.imu.sample(self._imu_exact)
-        self._ctrl[:] = seq[-1]
+
+    def step_ticks(self, n_ticks: int, runner: rollout.Rollout | None = None) -> TickBlock:
+        """`n_ticks` ticks of the held target in one mujoco.rollout call: bit for bit
+        n_ticks x (step_tick, read_sample) (tests/test_batch.py), with one C call per time
+        cluster instead of one per tick. `runner`: the Rollout to call (one per thread when
+        several threads step twins; None: this twin's, on the calling thread)."""
+        m, d, n = self.model, self.data, self.n_substeps
+        bufs = self._block_bufs.get(n_ticks)
+        if bufs is None:
+            bufs = (np.zeros((1, n_ticks * n, self._roll_states.shape[2])),
+                    np.zeros((1, n_ticks * n, m.nsensordata)),
+                    np.zeros((1, n_ticks * n, self._roll_inputs.shape[2])))  # fmt: skip
+            self._block_bufs[n_ticks] = bufs
+        states, sensors, inputs = bufs
+        mujoco.mj_getState(m, d, self._roll_state0[0], _ROLLOUT_STATE)
+        rows = inputs[0]
+        mujoco.mj_getState(m, d, rows[0], _ROLLOUT_CONTROL)
+        rows[1:] = rows[0]
+        for k in range(n_ticks):
+            rows[k * n : (k + 1) * n, : m.nu] = self._setpoints()
+        (runner or self._rollout).rollout(
+            [m], [d], self._roll_state0, inputs, control_spec=_ROLLOUT_CONTROL,
+            skip_checks=True, nstep=n_ticks * n, initial_warmstart=d.qacc_warmstart[None],
+            state=states, sensordata=sensors)  # fmt: skip
+        # what read_sample sees after each tick: the sensors of its last substep
+        ends = sensors[0, n - 1 :: n].copy()
+        imu_acc = imu_gyro = None
+        if self.imu is not None:
+            means = np.empty((n_ticks, 6))
+            for k in range(n_ticks):  # tick by tick: the bias walk and the draws in order
+                exact = np.ascontiguousarray(sensors[0, k * n : (k + 1) * n, self._s_imu6])
+                self._imu_tick = self.imu.sample(exact)
+                means[k] = np.add.reduce(self._imu_tick, axis=0) / self._imu_tick.shape[0]
+            imu_acc, imu_gyro = means[:, :3], means[:, 3:]
+        force = ends[:, self._s_touch]
+        return TickBlock(
+            t=states[0, n - 1 :: n, 0].copy(), acc=ends[:, self._s_acc],
+            gyro=ends[:, self._s_gyro], vel=ends[:, self._s_vel], quat=ends[:, self._s_quat],
+            foot_force=force, contact=force > self.contact_threshold_n, imu_acc=imu_acc,
+            imu_gyro=imu_gyro,
+        )  # fmt: skip
 
     # -- readings ----------------------------------------------------------------------------
     def read_sample(self) -> SensorSample:

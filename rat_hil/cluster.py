@@ -104,6 +104,26 @@ class TimeCluster:
         mean += x
         self._contact |= np.asarray(reading.contact, bool)
 
+    def add_ticks(self, vel: np.ndarray, gyro: np.ndarray, quat: np.ndarray,
+                  contact: np.ndarray) -> None:  # fmt: skip
+        """Feed k ticks at once, one row each: the same float32 operations as k add() calls
+        (SimRobot's cluster of one mujoco.rollout call)."""
+        xs = np.concatenate((vel, gyro, quat), axis=1, dtype=_F32)
+        contact = np.asarray(contact, bool)
+        if self.mode == "last":
+            self.k += xs.shape[0]
+            self._mean = xs[-1].copy()
+            self._contact = contact[-1].copy()
+            return
+        mean = self._mean
+        for x in xs:
+            self.k += 1
+            w_old, w_new = _weights(self.k)
+            mean *= w_old
+            x *= w_new
+            mean += x
+        self._contact |= np.logical_or.reduce(contact, axis=0)
+
     def close(self, cluster_id: int, flags: int = 0) -> ClusterState:
         """End the cluster: update n_air (eq. 10) and return its state."""
         if self.k == 0:

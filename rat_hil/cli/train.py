@@ -35,6 +35,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")
     p.add_argument("--workers", type=int, default=None,
                    help="env processes (speed only; default 1: 2 measured no faster)")  # fmt: skip
+    p.add_argument("--threads", type=int, default=0,
+                   help="step the envs batched in this process, their physics on this many "
+                   "threads (one per core; speed only, the same data: "
+                   "docs/results/train_speed.md); 0: --workers")  # fmt: skip
     p.add_argument("--buffer", type=int, default=2048, help="rollout buffer N_B")
     p.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate")
     p.add_argument("--lr-final", type=float, default=None,
@@ -144,7 +148,8 @@ def main(args: argparse.Namespace) -> int:
         cfg = TrainConfig(
             terrain=args.terrain, steps=args.steps, seed=args.seed, n_step=args.n_step,
             obs_mode=args.obs_mode, tick_hz=args.tick_hz, episode_ticks=args.episode_ticks,
-            n_envs=args.envs, n_workers=workers, buffer_size=args.buffer, lr=args.lr,
+            n_envs=args.envs, n_workers=workers, threads=args.threads, buffer_size=args.buffer,
+            lr=args.lr,
             lr_final=args.lr_final, target_kl=args.target_kl,
             gamma=args.gamma, gae_lambda=args.gae_lambda,
             epochs=args.epochs, minibatch=args.minibatch, log_std_init=args.log_std_init,

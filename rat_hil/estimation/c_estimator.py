@@ -24,6 +24,11 @@ EstOut = fwlib.EstOut  # the mirror lives with the others; fwlib.load() checks i
 _F3 = ct.c_float * 3
 _F8 = ct.c_float * fwlib.N_SERVOS
 _declared: set[int] = set()
+#: ratfw_est_step with raw pointers, for step_ticks: the rows of numpy arrays go to C as they
+#: are (the declared argtypes take ctypes arrays, one conversion per argument and tick)
+_STEP_RAW = ct.CFUNCTYPE(None, ct.c_void_p, ct.c_void_p, ct.c_void_p, ct.c_uint8, ct.c_void_p,
+                         ct.c_void_p)  # fmt: skip
+_OUT_FLOATS = ct.sizeof(EstOut) // ct.sizeof(ct.c_float)
 
 
 def _lib() -> Any:
@@ -62,6 +67,7 @@ class CEstimator:
         self._e = ct.cast(self._buf, ct.c_void_p)
         self._out = EstOut()
         self._acc, self._gyro, self._ang = _F3(), _F3(), _F8()
+        self._step_raw: Any = None
         self._lib.ratfw_est_init(self._e, float(tick_hz))
         if servo_model is not None:
             m = fwlib.EstServoModel.of(servo_model)
@@ -70,6 +76,26 @@ class CEstimator:
 
     def reset(self) -> None:
         self._lib.ratfw_est_reset(self._e)
+
+    def step_ticks(self, acc: np.ndarray, gyro: np.ndarray, contacts: np.ndarray,
+                   angles: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """k ticks of `step` with the same commanded angles (one time cluster): acc, gyro
+        (k, 3), contacts (k, 4) bool -> vel (k, 3), gyro (k, 3), quat (k, 4), float32, bit
+        for bit k step() calls (the same float32 inputs, the same C function)."""
+        if self._step_raw is None:
+            self._step_raw = _STEP_RAW(ct.cast(self._lib.ratfw_est_step, ct.c_void_p).value)
+        a32 = np.ascontiguousarray(acc, np.float32)
+        g32 = np.ascontiguousarray(gyro, np.float32)
+        ang = np.ascontiguousarray(angles, np.float32)
+        c = np.asarray(contacts, bool)
+        bits = (c[:, 0] | (c[:, 1] << 1) | (c[:, 2] << 2) | (c[:, 3] << 3)).tolist()
+        k = a32.shape[0]
+        out = np.empty((k, _OUT_FLOATS), np.float32)
+        pa, pg, po, pang = a32.ctypes.data, g32.ctypes.data, out.ctypes.data, ang.ctypes.data
+        step, e = self._step_raw, self._e
+        for i in range(k):
+            step(e, pa + 12 * i, pg + 12 * i, bits[i], pang, po + 4 * _OUT_FLOATS * i)
+        return out[:, 0:3], out[:, 3:6], out[:, 6:10]
 
     def step(self, acc: Any, gyro: Any, contacts: int | Sequence[bool] | np.ndarray,
              angles: Any) -> EstimatorOutput:  # fmt: skip

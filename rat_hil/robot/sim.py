@@ -9,8 +9,7 @@ that estimate; the twin's velocimeter and pose go to `truth` only (rewards, eval
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,14 +23,6 @@ if TYPE_CHECKING:
 
 #: Normalised action -> servo angle (paper eq. 1: a = 2q / pi).
 ACTION_TO_RAD = np.pi / 2
-
-
-@dataclass(frozen=True)
-class _Reading:
-    vel: np.ndarray
-    gyro: np.ndarray
-    quat: np.ndarray
-    contact: np.ndarray
 
 
 class SimRobot(Robot):
@@ -72,6 +63,9 @@ class SimRobot(Robot):
             caps.add("estimator")
         self._cluster_id = 0
         self._start = np.zeros(3)
+        #: the mujoco.rollout object the twin's clusters run on (None: the twin's own, on the
+        #: calling thread); rat_hil.training.batch gives each stepping thread its own
+        self.rollout_runner: Any = None
         self._info = RobotInfo(
             backend="sim",
             n_servos=N_SERVOS,
@@ -112,34 +106,26 @@ class SimRobot(Robot):
         twin = self.twin
         targets = action * ACTION_TO_RAD
         twin.set_servo_targets(targets)
-        commanded = self.commanded_angles(action) if self._estimator is not None else targets
-        for _ in range(self.timing.n_step):
-            twin.step_tick()
-            sample = twin.read_sample()
-            acc, gyro, vel, quat = sample.acc, sample.gyro, sample.vel, sample.quat
-            if self._estimator is not None:
-                assert self._truth_cluster is not None
-                assert sample.imu_acc is not None and sample.imu_gyro is not None
-                self._truth_cluster.add(sample)
-                acc, gyro = sample.imu_acc, sample.imu_gyro
-                est = self._estimator.step(acc, gyro, sample.contact, commanded)
-                vel, quat = est.vel, est.quat
-                self._cluster.add(_Reading(vel, est.gyro, quat, sample.contact))
-            else:
-                self._cluster.add(sample)
+        n = self.timing.n_step
+        # the cluster's ticks in one mujoco.rollout call, bit for bit tick by tick (the SITL's
+        # way: tests/test_batch.py holds that reference)
+        ticks = twin.step_ticks(n, self.rollout_runner)
+        acc, gyro, vel, quat = ticks.acc, ticks.gyro, ticks.vel, ticks.quat
+        if self._estimator is not None:
+            assert self._truth_cluster is not None
+            assert ticks.imu_acc is not None and ticks.imu_gyro is not None
+            self._truth_cluster.add_ticks(vel, gyro, quat, ticks.contact)
+            acc, gyro = ticks.imu_acc, ticks.imu_gyro
+            vel, est_gyro, quat = self._estimator.step_ticks(
+                acc, gyro, ticks.contact, self.commanded_angles(action))
+            self._cluster.add_ticks(vel, est_gyro, quat, ticks.contact)
+        else:
+            self._cluster.add_ticks(vel, gyro, quat, ticks.contact)
+        cid, t, force, contact = self._cluster_id, ticks.t.tolist(), ticks.foot_force, ticks.contact
+        for k in range(n):
             self._ticks.append(
-                TickRecord(
-                    cluster_id=self._cluster_id,
-                    t=sample.t,
-                    acc=acc,
-                    gyro=gyro,
-                    vel=vel,
-                    quat=quat,
-                    foot_force=sample.foot_force,
-                    contact=sample.contact,
-                    servo_targets=targets,
-                )
-            )
+                TickRecord(cid, t[k], acc[k], gyro[k], vel[k], quat[k], force[k], contact[k],
+                           targets))  # fmt: skip
         state = self._cluster.close(self._cluster_id)
         if self._truth_cluster is not None:
             truth = self._truth_cluster.close(self._cluster_id)

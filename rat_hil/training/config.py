@@ -21,6 +21,9 @@ class TrainConfig:
     # Vectorisation: n_envs fixes the data (and so the result); n_workers only the speed.
     n_envs: int = 2
     n_workers: int = 1
+    #: 0: the envs stepped by VecRunner (n_workers); N >= 1: by rat_hil.training.batch, all
+    #: in this process, their physics on N threads (one per core). The same data either way.
+    threads: int = 0
     # Algorithm 1: a buffer of N_B transitions, one update when full, then reset.
     buffer_size: int = 2048
     epochs: int = 10
@@ -66,6 +69,10 @@ class TrainConfig:
             raise ValueError("buffer_size must be a multiple of n_envs")
         if self.n_workers < 1 or self.n_workers > self.n_envs:
             raise ValueError("n_workers must be between 1 and n_envs")
+        if self.threads < 0:
+            raise ValueError(f"threads must be 0 (VecRunner) or positive, got {self.threads}")
+        if self.threads and self.n_workers > 1:
+            raise ValueError("threads steps the envs in this process: n_workers must be 1")
         if self.steps < 1:
             raise ValueError("steps must be positive")
         if self.lr_final is not None and not 0.0 <= self.lr_final <= self.lr:
@@ -99,4 +106,4 @@ class TrainConfig:
         return cls(**{k: v for k, v in d.items() if k in names})
 
     #: Fields that may differ between a run and its resumption without changing the result.
-    RESUME_FREE = ("steps", "n_workers", "checkpoint_every")
+    RESUME_FREE = ("steps", "n_workers", "threads", "checkpoint_every")

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from rat_hil.config import N_SERVOS, PROFILE_KEY, STATE_SIZE
+from rat_hil.training.batch import BatchRunner
 from rat_hil.training.buffer import RolloutBuffer
 from rat_hil.training.config import TrainConfig
 from rat_hil.training.curves import plot_curve, write_csv
@@ -170,7 +171,7 @@ class Trainer:
         if self.update >= cfg.n_updates:
             return self.summary()
         buf = RolloutBuffer(cfg.rollout_len, cfg.n_envs, STATE_SIZE, N_SERVOS)
-        vec = VecRunner(self.env_fn, cfg.n_envs, cfg.n_workers, cfg.seed, self.env_episodes)
+        vec = self.make_runner()
         try:
             obs = vec.reset()
             self.rms.update(obs)
@@ -196,6 +197,14 @@ class Trainer:
             vec.close()
         return self.summary()
 
+    def make_runner(self) -> VecRunner | BatchRunner:
+        """The envs of this run: VecRunner, or with cfg.threads the batched runner (the same
+        transitions, tests/test_batch.py)."""
+        cfg = self.cfg
+        if cfg.threads:
+            return BatchRunner(self.env_fn, cfg.n_envs, cfg.threads, cfg.seed, self.env_episodes)
+        return VecRunner(self.env_fn, cfg.n_envs, cfg.n_workers, cfg.seed, self.env_episodes)
+
     def checkpoint(self) -> None:
         self.save_checkpoint()
         write_csv(self.out / "curve.csv", self.rows)
@@ -203,7 +212,7 @@ class Trainer:
                    f"{self.cfg.terrain}: N_step={self.cfg.n_step}, obs={self.cfg.obs_mode}, "
                    f"seed={self.cfg.seed}")  # fmt: skip
 
-    def _collect(self, vec: VecRunner, buf: RolloutBuffer,
+    def _collect(self, vec: VecRunner | BatchRunner, buf: RolloutBuffer,
                  obs: np.ndarray) -> tuple[list[EpisodeRecord], np.ndarray]:  # fmt: skip
         cfg = self.cfg
         episodes: list[EpisodeRecord] = []

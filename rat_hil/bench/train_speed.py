@@ -1,0 +1,226 @@
+"""Training speed (issue 29 item 4): `rat-hil train` ticks/s on all cores, PPO updates
+included, over the single-core raw `mj_step` rate of the same trajectory, in one run.
+
+    python -m rat_hil.bench.train_speed [--updates 4] [--obs-mode estimated] [--envs 16]
+
+Every configuration is the time-cluster learner (its default hyper-parameters: N_B = 2048,
+10 epochs of minibatch 64) from the same seed on the nominal twin:
+- `default`: what `rat-hil train` runs without options (VecRunner, 2 envs, in-process);
+- `processes`: VecRunner with 2 worker processes over --envs envs (pipes);
+- `threads-1`, `threads-N`: rat_hil.training.batch, --envs envs in this process, a time
+  cluster as one mujoco.rollout call per env, on 1 or N threads (`rat-hil train --threads`).
+The headline run (threads-N) records every env's per-substep set points and episode start
+states as it trains (rat_hil.bench.twin_speed's replay, per env); after training they are
+replayed as a Python loop of bare `mj_step` on one core (the raw rate), and the replay must
+end in each env's final state bit for bit. ratio = training ticks/s / raw ticks/s, where a
+training tick is one of a transition's N_step ticks (the reset clusters' physics is replayed
+but not counted as training).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+
+
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+class _Recorder:
+    """Wraps a twin's step_ticks and reset: the inputs of every cluster, every episode's
+    start state and the final qpos, as the training ran them."""
+
+    def __init__(self, twin: Any) -> None:
+        import mujoco
+
+        self.twin = twin
+        self.rows: list[np.ndarray] = []
+        self.starts: list[tuple[int, np.ndarray]] = []
+        self.kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        real_ticks, real_reset = twin.step_ticks, twin.reset
+
+        def step_ticks(n_ticks: int, runner: Any = None) -> Any:
+            out = real_ticks(n_ticks, runner)
+            self.rows.append(twin._block_bufs[n_ticks][2][0].copy())
+            return out
+
+        def reset(*args: Any, **kwargs: Any) -> None:
+            real_reset(*args, **kwargs)
+            m, d = twin.model, twin.data
+            state = np.empty(mujoco.mj_stateSize(m, self.kind))
+            mujoco.mj_getState(m, d, state, self.kind)
+            self.starts.append((len(self.rows), state))
+
+        twin.step_ticks, twin.reset = step_ticks, reset
+        # the state the runner's construction reset left (the first reset was before us)
+        state = np.empty(mujoco.mj_stateSize(twin.model, self.kind))
+        mujoco.mj_getState(twin.model, twin.data, state, self.kind)
+        self.starts.append((0, state))
+
+    def final_qpos(self) -> np.ndarray:
+        return self.twin.data.qpos.copy()
+
+
+def _replay(recorders: list[_Recorder], finals: list[np.ndarray], scene: str) -> tuple[float, int]:
+    """Bare mj_step along every env's recorded trajectory on one core: (ticks/s, ticks)."""
+    import mujoco
+
+    import mujoco_twin
+
+    twin = mujoco_twin.Twin(scene)  # the nominal model, as the envs' (no randomisation)
+    model, data = twin.model, twin.data
+    n_sub, nu, step = twin.n_substeps, model.nu, mujoco.mj_step
+    ctrl = data.ctrl
+    substeps = 0
+    t0 = time.perf_counter()
+    for rec, final in zip(recorders, finals, strict=True):
+        ends = [first for first, _ in rec.starts[1:]] + [len(rec.rows)]
+        for (first, state), end in zip(rec.starts, ends, strict=True):
+            mujoco.mj_setState(model, data, state, rec.kind)
+            for rows in rec.rows[first:end]:
+                for row in rows:
+                    ctrl[:] = row[:nu]
+                    step(model, data)
+                substeps += rows.shape[0]
+        if not np.array_equal(data.qpos, final):
+            raise AssertionError("the mj_step replay left the training's trajectory")
+    elapsed = time.perf_counter() - t0
+    return substeps / n_sub / elapsed, substeps // n_sub
+
+
+def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_workers: int,
+           threads: int, record: bool) -> dict[str, Any]:  # fmt: skip
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.learner import Trainer
+
+    cfg = TrainConfig(terrain=terrain, obs_mode=obs_mode, seed=0, n_envs=n_envs,
+                      n_workers=n_workers, threads=threads, steps=updates * 2048,
+                      checkpoint_every=10**6)  # fmt: skip
+    recorders: list[_Recorder] = []
+    finals: list[np.ndarray] = []
+
+    class Recording(Trainer):
+        def make_runner(self) -> Any:
+            runner = super().make_runner()
+            if record:
+                recorders.extend(_Recorder(e.unwrapped.robot.twin) for e in runner.envs())
+                real_close = runner.close
+
+                def close() -> None:
+                    finals.extend(r.final_qpos() for r in recorders)
+                    real_close()
+
+                runner.close = close  # type: ignore[method-assign]
+            return runner
+
+    with tempfile.TemporaryDirectory() as out:
+        tr = Recording(cfg, out, resume=False)
+        load0 = _load()
+        t0 = time.perf_counter()
+        tr.train()
+        wall = time.perf_counter() - t0
+        load1 = _load()
+    ticks = tr.clusters * cfg.n_step
+    collect_s = sum(cfg.buffer_size / r["clusters_per_s"] for r in tr.rows)
+    # the learner's clock (collection and updates; not the runner's start-up, which for
+    # worker processes is seconds of imports): what a long run's rate converges to
+    train_s = tr.wall_s
+    result = {
+        "name": name, "n_envs": n_envs, "n_workers": n_workers, "threads": threads,
+        "updates": tr.update, "clusters": tr.clusters, "ticks": ticks, "wall_s": train_s,
+        "wall_with_startup_s": wall, "ticks_per_s": ticks / train_s, "collect_s": collect_s,
+        "update_s": train_s - collect_s,
+        "collect_ticks_per_s": ticks / collect_s, "load_before": load0, "load_after": load1,
+    }  # fmt: skip
+    if record:
+        result["_recorders"], result["_finals"] = recorders, finals
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--updates", type=int, default=4, help="PPO updates per configuration")
+    parser.add_argument("--obs-mode", default="estimated")
+    parser.add_argument("--terrain", default="plane")
+    parser.add_argument("--envs", type=int, default=16)
+    parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
+    parser.add_argument("--skip-baselines", action="store_true",
+                        help="only the headline run and its replay")  # fmt: skip
+    args = parser.parse_args()
+    from rat_hil.bench.common import write_result
+
+    load_start = _load()
+    runs = []
+    if not args.skip_baselines:
+        runs.append(_train("default", args.updates, args.obs_mode, args.terrain, 2, 1, 0, False))
+        runs.append(_train("processes", args.updates, args.obs_mode, args.terrain, args.envs,
+                           2, 0, False))  # fmt: skip
+        runs.append(_train("threads-1", args.updates, args.obs_mode, args.terrain, args.envs,
+                           1, 1, False))  # fmt: skip
+    head = _train(f"threads-{args.threads}", args.updates, args.obs_mode, args.terrain,
+                  args.envs, 1, args.threads, True)  # fmt: skip
+    recorders, finals = head.pop("_recorders"), head.pop("_finals")
+    runs.append(head)
+    raw, replay_ticks = _replay(recorders, finals, args.terrain)
+    load_end = _load()
+    ratio = head["ticks_per_s"] / raw
+    for r in runs:
+        r["ratio_over_raw"] = r["ticks_per_s"] / raw
+    update_us = head["update_s"] / head["clusters"] * 1e6
+    raw_cluster_us = 1e6 / raw * 5
+    cores = os.cpu_count() or 2
+    # collection perfectly parallel and free, the update serial after it
+    ceiling = raw_cluster_us / (raw_cluster_us / cores + update_us)
+    data = {
+        "ratio": ratio, "goal": 1.5, "terrain": args.terrain, "obs_mode": args.obs_mode,
+        "raw_mj_step_ticks_per_s": raw, "replayed_ticks": replay_ticks,
+        "training_ticks_per_s": head["ticks_per_s"], "runs": runs,
+        "update_us_per_cluster": update_us, "raw_us_per_cluster": raw_cluster_us,
+        "ceiling_ratio_with_serial_updates": ceiling,
+        "load_average_start": load_start, "load_average_end": load_end,
+    }  # fmt: skip
+    skip = " --skip-baselines" if args.skip_baselines else ""
+    command = (f"python -m rat_hil.bench.train_speed --updates {args.updates} --obs-mode "
+               f"{args.obs_mode} --terrain {args.terrain} --envs {args.envs} --threads "
+               f"{args.threads}{skip}")  # fmt: skip
+    rows = "\n".join(
+        f"| {r['name']} | {r['n_envs']} | {r['ticks_per_s']:.0f} | {r['collect_ticks_per_s']:.0f} "
+        f"| {r['update_s']:.1f} of {r['wall_s']:.1f} | **{r['ratio_over_raw']:.2f}** | "
+        f"{r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f} |" for r in runs)  # fmt: skip
+    md = (
+        f"# Training speed ({args.terrain}, observation mode {args.obs_mode})\n\n"
+        f"The time-cluster learner (default hyper-parameters) for {args.updates} PPO updates "
+        f"of 2048 clusters per configuration, seed 0, nominal twin. Training ticks/s count "
+        f"the transitions' ticks over the learner's wall clock (every update's collection, "
+        f"policy inference and PPO update; the runner's start-up aside, in the JSON). The "
+        f"raw rate is bare `mj_step` on one core along "
+        f"the headline run's own trajectory (every env, {replay_ticks} ticks, replayed after "
+        f"training; it ends in each env's final state bit for bit): "
+        f"**{raw:.0f} ticks/s**.\n\n"
+        f"| run | envs | training ticks/s | collection ticks/s | update s of wall s | "
+        f"ratio over raw | load average (1 min) |\n|---|---|---|---|---|---|---|\n{rows}\n\n"
+        f"**ratio = {ratio:.2f}** (goal >= 1.5).\n\n"
+        f"The PPO update costs {update_us:.0f} us per cluster, serial (10 epochs x 32 "
+        f"minibatches per 2048 clusters, torch on one thread), against {raw_cluster_us:.0f} us "
+        f"of raw physics per cluster: even with collection perfectly parallel on "
+        f"{cores} cores and free of overhead, serial updates cap the ratio at "
+        f"{ceiling:.2f}.\n\n"
+        f"Load average (1, 5, 15 min) at the start {load_start}, at the end {load_end}: "
+        f"this machine has {cores} cores; a load above ~0.1 at the start means "
+        f"other work (other agents' sessions) shared the cores during the measurement, which "
+        f"slows the multi-core runs more than the single-core replay.\n"
+    )
+    name = "train_speed" if args.obs_mode == "estimated" else f"train_speed_{args.obs_mode}"
+    path = write_result(name, command, data, md)
+    print(md)
+    print(f"written to {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,169 @@
+"""Batched stepping (issue 29 item 4): a time cluster as one mujoco.rollout call and the
+batched, threaded runner give the single env's transitions bit for bit."""
+
+from __future__ import annotations
+
+import functools
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rat_hil.cluster import ClusterState, TimeCluster
+from rat_hil.config import N_SERVOS, TimingConfig
+from rat_hil.robot.sim import ACTION_TO_RAD, SimRobot
+from rat_hil.training.batch import BatchRunner
+from rat_hil.training.learner import make_rat_env
+from rat_hil.training.vec import VecRunner
+
+RANDOMIZATION = Path(__file__).resolve().parents[1] / "rat_hil/training/randomization.toml"
+
+
+def _rand_json() -> str:
+    with RANDOMIZATION.open("rb") as f:
+        return json.dumps(tomllib.load(f))
+
+
+def tick_by_tick_cluster(robot: SimRobot, action: np.ndarray) -> ClusterState:
+    """The reference: SimRobot's cluster as the SITL runs it, one step_tick, read_sample and
+    TimeCluster.add per tick, and the C estimator's step() per tick (the code SimRobot ran
+    before its clusters became one rollout call)."""
+    twin = robot.twin
+    targets = action * ACTION_TO_RAD
+    twin.set_servo_targets(targets)
+    commanded = robot.commanded_angles(action)
+    for _ in range(robot.timing.n_step):
+        twin.step_tick()
+        s = twin.read_sample()
+        if robot._estimator is not None:
+            robot._truth_cluster.add(s)
+            est = robot._estimator.step(s.imu_acc, s.imu_gyro, s.contact, commanded)
+            robot._cluster.add(type(s)(s.t, s.acc, est.gyro, est.vel, est.quat, s.foot_force,
+                                       s.contact))  # fmt: skip
+        else:
+            robot._cluster.add(s)
+    state = robot._cluster.close(robot._cluster_id)
+    if robot._truth_cluster is not None:
+        truth = robot._truth_cluster.close(robot._cluster_id)
+        state.truth.update(vel=truth.vel, gyro=truth.gyro, quat=truth.quat)
+    robot._cluster_id += 1
+    state.truth["position"] = twin.trunk_position().copy()
+    return state
+
+
+def _same_cluster(a: ClusterState, b: ClusterState) -> None:
+    for f in ("vel", "gyro", "quat", "contact"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert (a.n_air, a.n_ticks) == (b.n_air, b.n_ticks)
+    for k in ("vel", "gyro", "quat", "position"):
+        if k in b.truth:
+            np.testing.assert_array_equal(a.truth[k], b.truth[k], err_msg=f"truth {k}")
+
+
+@pytest.mark.parametrize("obs_mode", ["mean", "last", "estimated"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cluster_rollout_is_tick_by_tick(obs_mode: str, seed: int) -> None:
+    from rat_hil.randomization import Randomization
+
+    params = Randomization.from_dict(json.loads(_rand_json())).sample(seed) if seed else None
+    robots = [SimRobot("planks", TimingConfig(60.0, 5, obs_mode), reset_noise=0.02,
+                       twin_params=params) for _ in range(2)]  # fmt: skip
+    for r in robots:
+        r.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        a = rng.uniform(-1, 1, N_SERVOS)
+        _same_cluster(robots[0].step(a), tick_by_tick_cluster(robots[1], a))
+    np.testing.assert_array_equal(robots[0].twin.data.qpos, robots[1].twin.data.qpos)
+    for r in robots:
+        r.close()
+
+
+def test_time_cluster_add_ticks_is_add() -> None:
+    rng = np.random.default_rng(3)
+    rows = rng.normal(size=(7, 10))
+    contact = rng.random((7, 4)) < 0.3
+    for mode in ("mean", "last"):
+        a, b = TimeCluster(mode), TimeCluster(mode)
+        a.add_ticks(rows[:, :3], rows[:, 3:6], rows[:, 6:], contact)
+        for r, c in zip(rows, contact, strict=True):
+            b.add(ClusterState(0, r[:3], r[3:6], r[6:], c, 0, 1))  # a reading's fields
+        sa, sb = a.close(0), b.close(0)
+        _same_cluster(sa, sb)
+
+
+def _transitions(runner: VecRunner | BatchRunner, steps: int, seed: int) -> list[tuple]:
+    rng = np.random.default_rng(seed)
+    out: list[tuple] = [(runner.reset(),)]
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (runner.n_envs, N_SERVOS)).astype(np.float32)
+        out.append(tuple(runner.step(a)))
+    out.append((runner.episodes(),))
+    runner.close()
+    return out
+
+
+def _assert_same(x: object, y: object) -> None:
+    if isinstance(x, np.ndarray):
+        assert isinstance(y, np.ndarray) and x.dtype == y.dtype
+        np.testing.assert_array_equal(x, y)
+    elif isinstance(x, (tuple, list)):
+        assert type(x) is type(y) and len(x) == len(y)  # type: ignore[arg-type]
+        for a, b in zip(x, y, strict=True):  # type: ignore[call-overload]
+            _assert_same(a, b)
+    elif x is not None and hasattr(x, "__dataclass_fields__"):
+        assert x == y or all(
+            _assert_same(getattr(x, f), getattr(y, f)) is None for f in x.__dataclass_fields__
+        )
+    else:
+        assert x == y or (x != x and y != y), (x, y)  # NaN == NaN here
+
+
+@pytest.mark.parametrize(("obs_mode", "randomized", "n_envs", "threads", "seed"), [
+    ("mean", False, 1, 1, 0),
+    ("mean", False, 3, 2, 1),
+    ("estimated", True, 1, 1, 2),
+    ("estimated", True, 4, 2, 3),
+    ("estimated", False, 5, 3, 4),
+])  # fmt: skip
+def test_batched_transitions_are_the_single_envs(obs_mode: str, randomized: bool, n_envs: int,
+                                                 threads: int, seed: int) -> None:  # fmt: skip
+    """Same seeds, same actions: every StepResult (obs, reward, done flags, final obs,
+    episode record) and the episode counters equal VecRunner's, with short episodes so that
+    auto-resets (and, randomised, new twins) happen inside the run."""
+    env_fn = functools.partial(make_rat_env, "planks", 5, obs_mode, 60.0, 60, 0.02,
+                               _rand_json() if randomized else "", "legacy")  # fmt: skip
+    ref = _transitions(VecRunner(env_fn, n_envs, 1, seed), 30, seed)
+    got = _transitions(BatchRunner(env_fn, n_envs, threads, seed), 30, seed)
+    _assert_same(got, ref)
+
+
+def test_trainer_with_threads_is_the_trainer(tmp_path: Path) -> None:
+    """The learner's whole run (weights, normaliser, curve) is the same with --threads 2 as
+    with VecRunner: the batched runner changes where envs run, never the data."""
+    import torch
+
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.learner import Trainer
+
+    out = {}
+    for threads in (0, 2):
+        cfg = TrainConfig(terrain="planks", steps=128, seed=5, obs_mode="estimated", n_envs=4,
+                          buffer_size=64, minibatch=32, epochs=2, episode_ticks=100,
+                          threads=threads)  # fmt: skip
+        tr = Trainer(cfg, tmp_path / f"t{threads}", resume=False)
+        tr.train()
+        out[threads] = (tr.model.state_dict(), tr.rms.state_dict(), tr.rows)
+    (m0, r0, rows0), (m2, r2, rows2) = out[0], out[2]
+    for k in m0:
+        assert torch.equal(m0[k], m2[k]), k
+    np.testing.assert_array_equal(r0["mean"], r2["mean"])
+    np.testing.assert_array_equal(r0["var"], r2["var"])
+    drop = {"wall_s", "clusters_per_s"}  # the only columns that may differ: timing
+
+    def kept(rows: list[dict]) -> str:  # as JSON: NaN (no episode ended) equals NaN
+        return json.dumps([{k: v for k, v in r.items() if k not in drop} for r in rows])
+
+    assert kept(rows0) == kept(rows2)
