@@ -19,6 +19,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "pair": ("rat_hil.cli.pair", "give a robot a new MAVLink 2 signing key, kept on this host"),
     "calibrate": ("rat_hil.cli.calibrate", "calibrate a robot's servos, IMU and feet (guided)"),
     "sweep": ("rat_hil.cli.sweep", "train a grid of scenes x seeds x methods on Ray; report it"),
+    "identify": ("rat_hil.cli.identify", "fit the twin to a robot from its excitation logs"),
 }
 
 
