@@ -208,6 +208,8 @@ endif()
 
 # the device drivers (PCA9685, MPU-6050, ADS1x15, GPIO feet, board): library ratdrv, its tests
 add_subdirectory(drivers)
+# the board layer over the drivers (ports/linux, the Cortex-M driver board, sitl --devices)
+add_subdirectory(ports/board)
 if(RATFW_BUILD_HOST)
   add_subdirectory(ports/host)
 endif()
@@ -228,7 +230,7 @@ if(RATFW_PYTHON_PACKAGE)
   install(TARGETS ratfw LIBRARY DESTINATION rat_hil/_native)
   install(FILES CMakeLists.txt CMakePresets.json DESTINATION rat_hil/_native/firmware)
   install(DIRECTORY core protocol policy cmake drivers DESTINATION rat_hil/_native/firmware)
-  install(DIRECTORY ports/host ports/cortex-m ports/qemu-netduinoplus2
+  install(DIRECTORY ports/host ports/cortex-m ports/qemu-netduinoplus2 ports/board
           DESTINATION rat_hil/_native/firmware/ports) # the HITL image builds from these
 endif()
 

@@ -1104,7 +1104,7 @@ def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
 
 
 def sim_robot_with_servo_chain(terrain: str = "plane", obs_mode: str = "mean",
-                               estimator_params: Any = None) -> Any:
+                               estimator_params: Any = None, chain: Any = None) -> Any:
     """A SimRobot whose twin gets the SITL's servo targets for each action (ServoModel.chain).
 
     SimRobot sets q = a * pi/2; the SITL sets the angle its servo makes of the firmware's
@@ -1115,7 +1115,7 @@ def sim_robot_with_servo_chain(terrain: str = "plane", obs_mode: str = "mean",
     from rat_hil.robot.sim import SimRobot, firmware_angles
 
     sim = SimRobot(terrain, TimingConfig(obs_mode=obs_mode), estimator_params=estimator_params)
-    chain = ServoModel().chain
+    chain = chain or ServoModel().chain  # (sitl --devices: rat_hil.sitl_devices' chain)
     limit = FirmwareActionLimit(sim.timing.n_step)
     set_targets = sim.twin.set_servo_targets
     limited: list[np.ndarray] = []  # the action as the firmware executes it, this cluster

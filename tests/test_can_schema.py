@@ -25,7 +25,8 @@ DBC = ROOT / "firmware" / "protocol" / "rat_hil.dbc"
 #: sender -> its identifier range (docs/can.md)
 RANGES = {"HOST": (0x100, 0x17F), "FIRMWARE": (0x200, 0x2FF), "SITL": (0x300, 0x33F)}
 #: the HITL simulator bus is not the host link (docs/protocol.md section 14)
-NOT_ON_CAN = {"RAT_HIL_SENSOR", "RAT_HIL_SERVO", "RAT_HIL_FRAME", "RAT_HIL_CLOCK"}
+NOT_ON_CAN = {"RAT_HIL_SENSOR", "RAT_HIL_SERVO", "RAT_HIL_FRAME", "RAT_HIL_CLOCK",
+              "RAT_BOARD_STATUS"}  # a port's diagnostics (rat-hil doctor): MAVLink only
 #: dialect base type -> (bits, signed, IEEE float)
 TYPES = {
     "uint8_t": (8, False, False), "int8_t": (8, True, False), "char": (8, False, False),

@@ -28,7 +28,8 @@ from rat_hil.sitl import SitlProcess
 pytestmark = pytest.mark.timeout(120)
 
 #: dialect messages the host link does not carry (docs: rat_hil/link/messages.py)
-NOT_HOST_LINK = {"HEARTBEAT", "RAT_HIL_SENSOR", "RAT_HIL_SERVO", "RAT_HIL_FRAME", "RAT_HIL_CLOCK"}
+NOT_HOST_LINK = {"HEARTBEAT", "RAT_HIL_SENSOR", "RAT_HIL_SERVO", "RAT_HIL_FRAME", "RAT_HIL_CLOCK",
+                 "RAT_BOARD_STATUS"}  # the port's diagnostics: rat-hil doctor reads it raw
 _INT_RANGE = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535),
               "uint32_t": (0, 2**32 - 1), "uint64_t": (0, 2**64 - 1)}  # fmt: skip
 

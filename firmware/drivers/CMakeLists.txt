@@ -26,8 +26,10 @@ target_link_libraries(ratdrv PUBLIC ratdrv_objects)
 # libratdrv.so for ctypes: the drivers against the Python device models
 # (rat_hil/devices/driver_lib.py); lands in <build>/lib/.
 if(RATFW_BUILD_HOST AND NOT CMAKE_CROSSCOMPILING)
-  add_library(ratdrv_host SHARED $<TARGET_OBJECTS:ratdrv_objects> host/ratdrv_host.c)
-  target_link_libraries(ratdrv_host PUBLIC ratdrv_objects)
+  # with the board layer (ports/board: `rat-hil sitl --devices`, rat_hil/sitl_devices.py)
+  add_library(ratdrv_host SHARED $<TARGET_OBJECTS:ratdrv_objects>
+              $<TARGET_OBJECTS:ratboard_objects> host/ratdrv_host.c)
+  target_link_libraries(ratdrv_host PUBLIC ratdrv_objects ratboard_objects)
   target_compile_options(ratdrv_host PRIVATE ${RATFW_WARNINGS})
   set_target_properties(ratdrv_host PROPERTIES OUTPUT_NAME ratdrv
                         LIBRARY_OUTPUT_DIRECTORY "${PROJECT_BINARY_DIR}/lib")

@@ -405,5 +405,34 @@
       <field type="uint32_t" name="tick">tick of the RAT_CLUSTER_STATE this belongs to.</field>
       <field type="uint32_t" name="episode">SITL episode (1 for the first arm, +1 per arm).</field>
     </message>
+    <message id="44070" name="RAT_BOARD_STATUS">
+      <description>Firmware port (component 2 of system 1) -> host, 1 Hz and when the board's safe state changes: what the board layer found and how its drivers fare (rat-hil doctor; docs/hardware.md). Sent by ports whose board has the drivers of firmware/drivers (the Linux port, rat-hil sitl --devices); other ports never send it.</description>
+      <field type="uint32_t" name="tick">Firmware tick counter.</field>
+      <field type="uint32_t" name="board_ticks">Board ticks run since boot.</field>
+      <field type="uint32_t" name="bad_ticks">Board ticks with a driver fault since boot.</field>
+      <field type="uint32_t" name="safe_entries">Times the board went to its safe state (servos full-off).</field>
+      <field type="uint32_t" name="i2c_xfers">I2C transfers tried since boot.</field>
+      <field type="uint32_t" name="i2c_failed">I2C transfers that failed since boot.</field>
+      <field type="uint32_t" name="fifo_overflows">IMU FIFO overflows (each recovered by a FIFO reset).</field>
+      <field type="uint32_t" name="imu_frames">IMU FIFO frames read since boot.</field>
+      <field type="uint32_t[10]" name="faults">Driver faults since boot by kind, summed over the drivers: NACK, timeout, bus stuck, argument, wrong WHO_AM_I, FIFO overflow, device reset, no data, not ready, verify (enum ratdrv_err -1 .. -10).</field>
+      <field type="float" name="pwm_hz" units="Hz">PWM rate of the servo board from the prescale it holds (0: not initialised).</field>
+      <field type="float" name="imu_rate_hz" units="Hz">IMU sample rate as configured (0: not initialised).</field>
+      <field type="float" name="imu_frames_per_tick">FIFO frames averaged into the last tick's sample.</field>
+      <field type="float[4]" name="foot_v" units="V">Foot sensor readings FL, FR, RL, RR (ADC volts; GPIO: 1 pressed, 0 released).</field>
+      <field type="float[4]" name="foot_force" units="N">The same as the force the firmware gets.</field>
+      <field type="uint8_t" name="devices" display="bitmask">Devices up: 1 servo board (PCA9685), 2 IMU (MPU-6050 family), 4 foot ADC (ADS1x15), 8 GPIO feet, 16 PCA9685 OE line wired.</field>
+      <field type="uint8_t" name="pwm_addr">7-bit I2C address of the servo board.</field>
+      <field type="uint8_t" name="imu_addr">7-bit I2C address of the IMU.</field>
+      <field type="uint8_t" name="adc_addr">7-bit I2C address of the foot ADC (0: none).</field>
+      <field type="uint8_t" name="who_am_i">What the IMU's WHO_AM_I read at the last init.</field>
+      <field type="uint8_t" name="pwm_prescale">The servo board's PRE_SCALE.</field>
+      <field type="uint8_t" name="adc_variant">Foot ADC: 0 ADS1015, 1 ADS1115, 255 none.</field>
+      <field type="uint8_t" name="feet_kind">Foot sensors: 0 none, 1 ADC, 2 GPIO switches.</field>
+      <field type="uint8_t" name="safe">1: the board is in its safe state (servos full-off, latched until recovered).</field>
+      <field type="uint8_t" name="reason">Why: 0 none, 1 servo board init, 2 IMU init, 3 foot ADC init, 4 servo board reset, 5 bad ticks in a row.</field>
+      <field type="int8_t" name="last_error">The last driver fault (enum ratdrv_err, 0 none).</field>
+      <field type="uint8_t" name="contacts" display="bitmask">The port's contact bits of the last tick (bit k foot k).</field>
+    </message>
   </messages>
 </mavlink>

@@ -53,7 +53,8 @@
     X(rat_sitl_truth, RAT_SITL_TRUTH, 0)                                                     \
     X(rat_hil_frame, RAT_HIL_FRAME, 0)                                                       \
     X(rat_hil_clock, RAT_HIL_CLOCK, 1)                                                       \
-    X(rat_setup_signing, RAT_SETUP_SIGNING, 1)
+    X(rat_setup_signing, RAT_SETUP_SIGNING, 1)                                               \
+    X(rat_board_status, RAT_BOARD_STATUS, 0)
 
 typedef union any_msg {
 #define X(lname, UNAME, host) mavlink_##lname##_t lname;

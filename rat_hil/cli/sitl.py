@@ -140,6 +140,20 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         "default without a display: sitl-view.png)",
     )
     parser.add_argument(
+        "--devices",
+        action="store_true",
+        help="the firmware with its real drivers (PCA9685, MPU-6050, ADS1115: firmware/drivers "
+        "and ports/board) against register models of the parts fed by the twin, instead of "
+        "the twin's ideal samples; sends RAT_BOARD_STATUS for `rat-hil doctor` "
+        "(docs/hardware.md)",
+    )
+    parser.add_argument(
+        "--pulse-trace",
+        metavar="PATH",
+        help="with --devices: JSON lines of every frame's firmware state and the pulse each "
+        "servo's PCA9685 channel puts out (default: none)",
+    )
+    parser.add_argument(
         "--events",
         action="store_true",
         help="print JSON lines of SITL events (state changes, episodes) to stdout",
@@ -278,6 +292,10 @@ def main(args: argparse.Namespace) -> int:
         from rat_hil.link.transport import BACKENDS, missing_libraries
 
         problem = missing_libraries(BACKENDS["slcan"])
+    if not problem and args.pulse_trace and not args.devices:
+        problem = "--pulse-trace needs --devices (the trace is the PCA9685 model's output)"
+    if not problem and args.devices and args.servo_input != "pulse":
+        problem = "--devices: the servos see the PCA9685's pulses; it needs --servo-input pulse"
     if not problem and args.miscalibrate is not None and args.servo_input != "pulse":
         problem = "--miscalibrate acts on the pulses: it needs --servo-input pulse"
     twin_params = None
@@ -304,9 +322,16 @@ def main(args: argparse.Namespace) -> int:
         twin_params=twin_params,
     )  # fmt: skip
     what = "firmware (CAN link, slcan adapter)" if args.can else "firmware"
+    if args.devices:
+        what += " with its drivers against device models"
 
     def make(emit: Callable[[dict[str, Any]], None]) -> Sitl:
-        bridge = Sitl(options, on_event=emit)
+        if args.devices:
+            from rat_hil.sitl_devices import DeviceSitl
+
+            bridge: Sitl = DeviceSitl(options, on_event=emit, pulse_trace=args.pulse_trace)
+        else:
+            bridge = Sitl(options, on_event=emit)
         if view is not None:
             bridge.view = view
             print(f"sitl: showing the twin in {where}", file=sys.stderr, flush=True)

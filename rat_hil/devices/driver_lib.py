@@ -29,6 +29,7 @@ from rat_hil import firmware_lib
 from rat_hil.devices.bus import BusStuck, BusTimeout, I2CBus, I2CError
 
 DRIVERS_DIR = firmware_lib.FIRMWARE_DIR / "drivers"
+BOARD_DIR = firmware_lib.FIRMWARE_DIR / "ports" / "board"
 BUILD_DIR = firmware_lib.BUILD_ROOT / "pylib-drivers"
 LIB_PATH = BUILD_DIR / "lib" / "libratdrv.so"
 
@@ -244,7 +245,8 @@ _MIRRORS = (I2C, Pca9685, Mpu6050, Ads1x15, GpioFeet, BoardState, BoardSample)
 
 # ---- building and loading ------------------------------------------------------------------
 def _sources() -> list[Path]:
-    return [p for p in DRIVERS_DIR.rglob("*") if p.suffix in (".c", ".h", ".txt")]
+    dirs = (DRIVERS_DIR, BOARD_DIR)  # libratdrv.so has the board layer too
+    return [p for d in dirs for p in d.rglob("*") if p.suffix in (".c", ".h", ".txt")]
 
 
 def build(quiet: bool = True) -> Path:

@@ -153,6 +153,7 @@ FIRMWARE_TO_HOST = (
     "RAT_HIL_SERVO",
     "RAT_STATUSTEXT",
     "RAT_STATUS",
+    "RAT_BOARD_STATUS",  # a port with the board drivers (rat-hil doctor)
     "RAT_CALIB",
     "RAT_CALIB_IMU",
     "RAT_CALIB_FEET",
