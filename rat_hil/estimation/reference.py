@@ -83,9 +83,11 @@ def _kalman_filter(dim_x: int, dim_z: int) -> Any:
     try:
         from filterpy.kalman import KalmanFilter
     except ModuleNotFoundError as e:
+        from rat_hil.extras import install_command
+
         raise ModuleNotFoundError(
             "the Python reference estimator needs filterpy, the [estimation] extra: "
-            "pip install -c constraints.txt '.[estimation]' in a checkout"
+            + install_command("estimation")
         ) from e
     return KalmanFilter(dim_x=dim_x, dim_z=dim_z)
 
