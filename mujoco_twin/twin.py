@@ -477,6 +477,28 @@ class Twin:
         """World xyz of the IMU site at the trunk centre."""
         return self.data.site_xpos[self._imu].copy()
 
+    def ground_heights(self, xy: np.ndarray, top: float = 1.0) -> np.ndarray:
+        """The terrain's height (world z) under each of the points xy (n, 2): a ray down
+        from z = `top` to the first geom that is not the robot's. What only a simulator
+        knows (a privileged teacher's input, rat_hil.training.privileged)."""
+        m, d = self.model, self.data
+        out = np.empty(len(xy))
+        down = np.array([0.0, 0.0, -1.0])
+        geom = np.zeros(1, np.int32)
+        for k, (x, y) in enumerate(np.asarray(xy, np.float64)):
+            z = top
+            while True:
+                dist = mujoco.mj_ray(m, d, np.array([x, y, z]), down, None, 1, -1, geom)
+                if dist < 0:  # nothing below (off every geom): the start plane's height
+                    out[k] = 0.0
+                    break
+                z -= dist
+                if m.body_rootid[m.geom_bodyid[geom[0]]] != self._trunk:
+                    out[k] = z
+                    break
+                z -= 1e-6  # a robot part: look on below it
+        return out
+
     def servo_positions(self) -> np.ndarray:
         """Current angles of the 8 actuated joints (rad), ACTUATOR_NAMES order."""
         return self.data.qpos[self._servo_qadr].copy()

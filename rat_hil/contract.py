@@ -37,6 +37,9 @@ class PolicyLoadError(Exception):
 CONTRACT_KEY = "rat_hil.contract"
 #: Current schema; bump when a field changes meaning.
 SCHEMA = "rat-hil-policy/1"
+#: The schema of a policy with a history input (the `history` field, issue 29): a runtime
+#: that knows only SCHEMA refuses it as newer instead of running it without its history.
+SCHEMA_HISTORY = "rat-hil-policy/2"
 #: What the first exporter wrote under CONTRACT_KEY (flat keys only).
 SCHEMA_V0 = "rat-hil-policy/0"
 
@@ -141,6 +144,13 @@ class PolicyContract:
     obs_sources: dict[str, str] | None = None
     schema: str = SCHEMA
     extra: dict[str, str] = field(default_factory=dict)
+    #: the history input (rat_hil.history.history_spec: length K, order, fill rule, the 23
+    #: names of each entry, the ONNX input's name); None: the policy takes s_t alone
+    history: dict[str, Any] | None = None
+
+    @property
+    def history_len(self) -> int:
+        return int(self.history["length"]) if self.history else 0
 
     def env_kwargs(self) -> dict[str, Any]:
         """RatEnv keyword arguments that reproduce the timing the policy was trained with."""
@@ -225,8 +235,9 @@ class PolicyContract:
             schema = str(d.get("schema", ""))
             if schema.split("/")[0] != SCHEMA.split("/")[0]:
                 raise ValueError(f"unknown schema {schema!r}")
-            if int(schema.split("/")[1]) > int(SCHEMA.split("/")[1]):
-                raise ValueError(f"schema {schema} is newer than this rat-hil ({SCHEMA})")
+            if int(schema.split("/")[1]) > int(SCHEMA_HISTORY.split("/")[1]):
+                raise ValueError(f"schema {schema} is newer than this rat-hil "
+                                 f"({SCHEMA_HISTORY})")  # fmt: skip
             d.pop("obs_units", None)
             known = set(cls.__dataclass_fields__)
             unknown = {k: v for k, v in d.items() if k not in known}
@@ -275,12 +286,14 @@ class PolicyContract:
             raise PolicyLoadError(f"unreadable policy contract ({SCHEMA_V0} keys): {exc}") from exc
 
     # ---- the check ----------------------------------------------------------------------
-    def mismatches(self, info: RobotInfo, obs_layout: Sequence[str] | None = None) -> list[str]:
+    def mismatches(self, info: RobotInfo, obs_layout: Sequence[str] | None = None,
+                   history: Mapping[str, Any] | int | None = 0) -> list[str]:  # fmt: skip
         """Human-readable differences between this contract and a robot (empty: it fits).
 
         `obs_layout` is the state layout the runtime builds (default: rat_hil.episode.OBS_LAYOUT);
         the robot's RobotInfo has no layout of its own because the host builds s_t from the
-        cluster state.
+        cluster state. `history`: the history the runtime feeds the policy (a
+        rat_hil.history.history_spec, or its length; 0 or None: none, as deploy today).
         """
         layout = tuple(obs_layout) if obs_layout is not None else default_obs_layout()
         out: list[str] = []
@@ -321,6 +334,7 @@ class PolicyContract:
             )
         if tuple(self.action_clip) != (-1.0, 1.0):
             out.append(f"action_clip: policy outputs {self.action_clip}, expected (-1, 1).")
+        out += self._history_mismatch(history)
         have = robot_sources(info)
         missing = {k: v for k, v in sorted(self.sources().items()) if v not in have}
         if missing:
@@ -340,11 +354,42 @@ class PolicyContract:
             )
         return out
 
+    def _history_mismatch(self, feed: Mapping[str, Any] | int | None) -> list[str]:
+        """The history the policy takes against the one the runtime feeds."""
+        from rat_hil.history import history_spec
+
+        fed = history_spec(feed) if isinstance(feed, int) else (dict(feed) if feed else None)
+        want = self.history
+        if fed == want or (not fed and not want):
+            return []
+        k_want = int(want["length"]) if want else 0
+        k_fed = int(fed["length"]) if fed else 0
+
+        def says(h: Mapping[str, Any] | None) -> str:
+            if not h:
+                return "no history"
+            fill = str(h.get("fill", "")).replace("_", " ")
+            return (f"the last {h['length']} cluster states ({h.get('order')}, filled with "
+                    f"the {fill} at reset)")  # fmt: skip
+
+        if k_want and not k_fed:
+            fix = (f"Feed its input {want.get('input', 'history')!r} with a ring of the last "
+                   f"{k_want} states (rat_hil.history.HistoryRing: OnnxPolicy does it on the "
+                   "host in run and evaluate; deploy, the SITL and the on-board policy do not "
+                   "yet), or use a policy trained without --history.")  # fmt: skip
+        elif k_fed and not k_want:
+            fix = "Feed it s_t alone, or use a policy trained with that --history."
+        else:
+            fix = (f"Feed it exactly {says(want)}, or use a policy trained with --history "
+                   f"{k_fed}.")  # fmt: skip
+        return [f"history: the policy takes {says(want)}, this runtime feeds {says(fed)}. {fix}"]
+
     def check_against(
-        self, info: RobotInfo, *, obs_layout: Sequence[str] | None = None, policy: str = ""
+        self, info: RobotInfo, *, obs_layout: Sequence[str] | None = None, policy: str = "",
+        history: Mapping[str, Any] | int | None = 0,
     ) -> None:
         """Raise ContractMismatch (naming each field, both values and the fix) on a mismatch."""
-        problems = self.mismatches(info, obs_layout)
+        problems = self.mismatches(info, obs_layout, history)
         if problems:
             raise ContractMismatch(problems, policy)
 
@@ -387,9 +432,11 @@ def check_policy_contract(
     force: bool = False,
     policy: str = "",
     obs_layout: Sequence[str] | None = None,
+    history: Mapping[str, Any] | int | None = 0,
 ) -> None:
     """The check deploy runs before arming. A policy without a contract is refused unless
-    `force` (then a warning); a contract mismatch is refused unless `force` as well."""
+    `force` (then a warning); a contract mismatch is refused unless `force` as well.
+    `history`: what the runtime feeds the policy's history input (0: nothing)."""
     if contract is None:
         reason = (
             f"no contract ({CONTRACT_KEY} metadata): n_step, tick rate and state layout "
@@ -400,7 +447,7 @@ def check_policy_contract(
             raise ContractMismatch([reason], policy)
         warnings.warn(f"policy {policy}: {reason}", stacklevel=2)
         return
-    problems = contract.mismatches(info, obs_layout)
+    problems = contract.mismatches(info, obs_layout, history)
     if problems and force:
         warnings.warn("forced past a contract mismatch: " + "; ".join(problems), stacklevel=2)
         return

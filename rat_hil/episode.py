@@ -115,6 +115,8 @@ class ClusterEpisode:
         self._prev_action = np.zeros(N_SERVOS)
         self._clusters = 0
         self._rng: np.random.Generator | None = None
+        #: the cluster state of the last reset or step (its `truth`: a teacher's input)
+        self.last_cluster: ClusterState | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -125,6 +127,7 @@ class ClusterEpisode:
             self.twin_params = self.randomization.sample(robot_seed)
             self._twin_of(self.robot).set_params(self.twin_params)
         cluster = self.robot.reset(seed=robot_seed)
+        self.last_cluster = cluster
         self._prev_action = np.zeros(N_SERVOS)
         self._clusters = 0
         obs = make_state(self._prev_action, 0.0, cluster)
@@ -135,6 +138,7 @@ class ClusterEpisode:
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         action = check_action(action)
         cluster = self.robot.step(action)
+        self.last_cluster = cluster
         terms = self.reward(cluster, action, self._prev_action)
         state_reward = terms.total  # the reward entry of s_t: what the robot can compute
         truth = truth_view(cluster) if self.timing.obs_mode == "estimated" else None

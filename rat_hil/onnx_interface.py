@@ -31,17 +31,23 @@ def _dim(d: onnx.TensorShapeProto.Dimension) -> int | str:
     return d.dim_value if d.HasField("dim_value") else d.dim_param or "?"
 
 
-def check_interface(model: onnx.ModelProto) -> None:
-    """The fixed policy interface: one float32 input "state" (batch, 23) -> "action" (batch, 8)."""
+def check_interface(model: onnx.ModelProto, history_len: int = 0) -> None:
+    """The fixed policy interface: one float32 input "state" (batch, 23) -> "action" (batch, 8);
+    with a history of K states (rat_hil.history) a second input "history" (batch, K * 23)."""
+    from rat_hil.history import HISTORY_INPUT
+
     g = model.graph
     init_names = {i.name for i in g.initializer}
     inputs = [i for i in g.input if i.name not in init_names]
-    if len(inputs) != 1 or len(g.output) != 1:
+    n_in = 2 if history_len else 1
+    if len(inputs) != n_in or len(g.output) != 1:
         raise ExportError(
-            f"expected one input and one output, got {[i.name for i in inputs]} -> "
+            f"expected {n_in} input(s) and one output, got {[i.name for i in inputs]} -> "
             f"{[o.name for o in g.output]}"
         )
-    ends = ((inputs[0], INPUT_NAME, STATE_SIZE), (g.output[0], OUTPUT_NAME, N_SERVOS))
+    ends = [(inputs[0], INPUT_NAME, STATE_SIZE), (g.output[0], OUTPUT_NAME, N_SERVOS)]
+    if history_len:
+        ends.append((inputs[1], HISTORY_INPUT, history_len * STATE_SIZE))
     for vi, name, width in ends:
         t = vi.type.tensor_type
         dims = [_dim(d) for d in t.shape.dim]
@@ -67,6 +73,6 @@ def attach_contract(model: onnx.ModelProto, contract: PolicyContract) -> onnx.Mo
         entry = model.metadata_props.add()
         entry.key, entry.value = key, meta[key]
     model.producer_name = "rat-hil export"
-    check_interface(model)
+    check_interface(model, contract.history_len)
     onnx.checker.check_model(model)
     return model

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -12,6 +13,7 @@ from rat_hil.config import N_SERVOS, STATE_SIZE
 
 # PolicyLoadError is defined with the contract (the lower module) and re-exported here
 from rat_hil.contract import CONTRACT_KEY, PolicyContract, PolicyLoadError, check_policy_contract
+from rat_hil.history import HistoryRing
 
 if TYPE_CHECKING:
     from rat_hil.robot.base import RobotInfo
@@ -48,12 +50,17 @@ class OnnxPolicy:
         except Exception as exc:  # onnxruntime raises several unrelated types
             raise PolicyLoadError(f"{self.path}: not a loadable ONNX model ({exc})") from exc
         inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
-        check_signature(self.path, inputs, outputs)
-        self._input = inputs[0].name
-        self._output = outputs[0].name
         self.metadata = dict(self.session.get_modelmeta().custom_metadata_map)
         self.name = str(self.path)
         self.contract = self._read_contract()
+        k = self.contract.history_len if self.contract is not None else 0
+        check_signature(self.path, inputs, outputs, k)
+        self._input = inputs[0].name
+        self._output = outputs[0].name
+        #: the ring of the last K states this policy acted on (rat_hil.history), None without
+        #: a history input: OnnxPolicy feeds its own history, reset() starts an episode
+        self.history = HistoryRing(k) if k else None
+        self._history_input = inputs[1].name if k else ""
 
     def _read_contract(self) -> PolicyContract | None:
         try:
@@ -75,15 +82,22 @@ class OnnxPolicy:
             )
         return contract
 
-    def check_robot(self, info: RobotInfo, *, force: bool = False) -> None:
+    def check_robot(self, info: RobotInfo, *, force: bool = False,
+                    history: Mapping[str, Any] | int | None = 0) -> None:  # fmt: skip
         """Refuse (ContractMismatch) to run on a robot that the contract does not fit.
 
-        Deploy calls this after the handshake and before arming.
+        Deploy calls this after the handshake and before arming. `history`: what the
+        caller's loop feeds the policy's history input (0: nothing, deploy today; the
+        contract's `history` when the caller runs episodes through act() with reset() at
+        each start, as run and evaluate do: this object's ring then feeds it).
         """
-        check_policy_contract(self.contract, info, force=force, policy=str(self.path))
+        check_policy_contract(self.contract, info, force=force, policy=str(self.path),
+                              history=history)  # fmt: skip
 
     def reset(self) -> None:
-        pass
+        """A new episode: the history (if the policy has one) restarts at the next state."""
+        if self.history is not None:
+            self.history.reset()
 
     def act_raw(self, state: np.ndarray) -> np.ndarray:
         """The graph's output as it is: not clipped, possibly out of range or not finite.
@@ -93,7 +107,18 @@ class OnnxPolicy:
         counted as clamped.
         """
         x = np.asarray(state, np.float32).reshape(1, STATE_SIZE)
-        (y,) = self.session.run([self._output], {self._input: x})
+        if self.history is None:
+            return self._run(x, None)
+        h = self.history.view(x)
+        y = self._run(x, h)
+        self.history.push(x)
+        return y
+
+    def _run(self, x: np.ndarray, history: np.ndarray | None) -> np.ndarray:
+        feed = {self._input: x}
+        if history is not None:
+            feed[self._history_input] = np.asarray(history, np.float32).reshape(1, -1)
+        (y,) = self.session.run([self._output], feed)
         y = np.asarray(y, np.float64)
         if y.size != N_SERVOS:
             raise PolicyLoadError(
@@ -111,7 +136,9 @@ class OnnxPolicy:
         """One inference on the neutral state (before arming): the graph runs and returns
         exactly 8 finite values. Raises PolicyLoadError otherwise."""
         try:
-            y = self.act_raw(neutral_state())
+            s = neutral_state()  # the ring is not touched: a standing robot's own history
+            k = self.history.length if self.history is not None else 0
+            y = self._run(s.reshape(1, -1), np.tile(s, k) if k else None)
         except PolicyLoadError:
             raise
         except Exception as exc:  # onnxruntime raises several unrelated types
@@ -139,14 +166,25 @@ def _dim_text(d: object) -> str:
     return repr(d) if isinstance(d, str) else str(d)
 
 
-def check_signature(path: Path, inputs: list, outputs: list) -> None:
+def check_signature(path: Path, inputs: list, outputs: list, history_len: int = 0) -> None:
     """The ONNX signature a policy must have: one float input [batch, 23] and a first output
-    [batch, 8], rank 2, batch symbolic or 1 (the host runs one state at a time)."""
-    if len(inputs) != 1 or len(outputs) < 1:
+    [batch, 8], rank 2, batch symbolic or 1 (the host runs one state at a time); a policy
+    whose contract has a history of K states has a second input [batch, K * 23]."""
+    n_in = 2 if history_len else 1
+    if len(inputs) != n_in or len(outputs) < 1:
+        said = f"a history of {history_len} states" if history_len else "no history"
         raise PolicyLoadError(
-            f"{path}: expected one input and one output, got "
-            f"{[i.name for i in inputs]} -> {[o.name for o in outputs]}"
+            f"{path}: expected {n_in} input(s) (its contract says {said}) and one output, "
+            f"got {[i.name for i in inputs]} -> {[o.name for o in outputs]}"
         )
+    if history_len:
+        shape = list(inputs[1].shape) if inputs[1].shape is not None else []
+        if len(shape) != 2 or shape[1] != history_len * STATE_SIZE:
+            raise PolicyLoadError(
+                f"{path}: history input {inputs[1].name!r} has shape {shape}, its contract "
+                f"says [batch, {history_len * STATE_SIZE}] ({history_len} states of "
+                f"{STATE_SIZE})"
+            )
     want = {"input": STATE_SIZE, "output": N_SERVOS}
     for kind, arg in (("input", inputs[0]), ("output", outputs[0])):
         shape = list(arg.shape) if arg.shape is not None else []
@@ -200,14 +238,17 @@ class GaitController:
 
 
 def load_policy_for_robot(
-    path: str | Path, info: RobotInfo, *, force: bool = False
+    path: str | Path, info: RobotInfo, *, force: bool = False,
+    history: Mapping[str, Any] | int | None = 0,
 ) -> OnnxPolicy:
     """Load an ONNX policy and check its contract against `info`: what deploy does after the
     handshake and before arming. Raises PolicyLoadError (ContractMismatch for a mismatch).
-    It lives here, not in rat_hil.contract, so that the contract never imports the policy."""
+    It lives here, not in rat_hil.contract, so that the contract never imports the policy.
+    `history`: what the caller feeds a history input (0, deploy today: a policy with history
+    is refused, naming what it needs)."""
     with warnings.catch_warnings():
         # A missing contract is an error here (unless forced), not a warning.
         warnings.simplefilter("ignore")
         policy = OnnxPolicy(path)
-    policy.check_robot(info, force=force)
+    policy.check_robot(info, force=force, history=history)
     return policy

@@ -14,14 +14,17 @@ from typing import Any
 
 import onnx
 
-from rat_hil.config import N_SERVOS, STATE_SIZE
+from rat_hil.config import N_SERVOS
 from rat_hil.contract import (
+    SCHEMA,
+    SCHEMA_HISTORY,
     PolicyContract,
     default_obs_sources,
     reward_constants,
     terrain_from_metadata,
 )
 from rat_hil.extras import install_command
+from rat_hil.history import history_spec
 from rat_hil.onnx_interface import (
     OPSET,
     ExportError,
@@ -88,7 +91,7 @@ def export_checkpoint(
     from rat_hil.training.normalizer import RunningMeanStd
 
     cfg = TrainConfig.from_dict(d["config"])
-    rms = RunningMeanStd((STATE_SIZE,))
+    rms = RunningMeanStd((cfg.n_obs,))
     rms.load_state_dict(d["rms"])
     eval_path: Path | None = Path(evaluation) if evaluation else None
     if eval_path is None and default_evaluation:
@@ -112,6 +115,8 @@ def export_checkpoint(
         seed=int(cfg.seed),
         evaluation=_load_evaluation(eval_path),
         opset=OPSET,
+        history=history_spec(cfg.history),
+        schema=SCHEMA_HISTORY if cfg.history else SCHEMA,
     )
     attach_contract(model, contract)
     onnx.save(model, str(out))
@@ -132,14 +137,14 @@ def export_onnx(
     source's evaluation is carried over if `keep_evaluation` (and no `evaluation` is given).
     """
     model = load_model(src)
-    try:
-        check_interface(model)
-    except ExportError as exc:
-        raise ExportError(f"{src}: {exc}") from exc
     meta = {p.key: p.value for p in model.metadata_props}
     try:
         old = PolicyContract.from_metadata(meta)
     except PolicyLoadError as exc:
+        raise ExportError(f"{src}: {exc}") from exc
+    try:
+        check_interface(model, old.history_len if old is not None else 0)
+    except ExportError as exc:
         raise ExportError(f"{src}: {exc}") from exc
     fields: dict[str, Any] = {}
     if old is not None:
@@ -157,7 +162,7 @@ def export_onnx(
     if not fields.get("reward"):
         fields["reward"] = reward_constants()
     fields["opset"] = OPSET
-    fields.pop("schema", None)
+    fields["schema"] = SCHEMA_HISTORY if fields.get("history") else SCHEMA
     if evaluation is not None:
         fields["evaluation"] = _load_evaluation(Path(evaluation))
     contract = PolicyContract(**fields)
@@ -178,9 +183,9 @@ def torch_module(checkpoint: str | Path) -> Any:
 
     d = torch.load(checkpoint, weights_only=False)
     cfg = TrainConfig.from_dict(d["config"])
-    model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
+    model = ActorCritic(cfg.n_obs, N_SERVOS, cfg.hidden, cfg.log_std_init)
     model.load_state_dict(d["model"])
-    rms = RunningMeanStd((STATE_SIZE,))
+    rms = RunningMeanStd((cfg.n_obs,))
     rms.load_state_dict(d["rms"])
     # _Deployed is to_onnx's wrapper; reused so that parity tests the graph that ships.
     return to_onnx._Deployed(model.mu, rms.mean, rms.std, cfg.obs_clip).eval()

@@ -14,6 +14,7 @@ import argparse
 import ctypes
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -46,11 +47,22 @@ _SHIM = r"""
 void {p}_batch(const float *in, float *out, int n);
 double {p}_bench(int n);
 
+#ifdef {P}_N_HISTORY
+/* rows of state then history, as the learner observes them (rat_hil.history) */
+#define {P}_ROW ({P}_N_IN + {P}_N_HISTORY)
+#define {P}_CALL(x, y) {p}_run((x), (x) + {P}_N_IN, (y))
+static float s_hist[{P}_N_HISTORY];
+#define {P}_CALL1(x, y) {p}_run((x), s_hist, (y))
+#else
+#define {P}_ROW {P}_N_IN
+#define {P}_CALL(x, y) {p}_run((x), (y))
+#define {P}_CALL1(x, y) {p}_run((x), (y))
+#endif
 void {p}_batch(const float *in, float *out, int n)
 {{
     int k;
     for (k = 0; k < n; ++k) {{
-        {p}_run(in + k * {P}_N_IN, out + k * {P}_N_OUT);
+        {P}_CALL(in + k * {P}_ROW, out + k * {P}_N_OUT);
     }}
 }}
 
@@ -66,7 +78,7 @@ double {p}_bench(int n)
     }}
     clock_gettime(CLOCK_MONOTONIC, &t0);
     for (k = 0; k < n; ++k) {{
-        {p}_run(in, out);
+        {P}_CALL1(in, out);
         in[0] = out[0]; /* a data dependency, so the calls cannot be folded */
     }}
     clock_gettime(CLOCK_MONOTONIC, &t1);
@@ -90,8 +102,11 @@ class CPolicy:
     prefix: str
     workdir: Path
 
+    #: floats per row: the state, and with history the history input after it
+    width: int = STATE_SIZE
+
     def run(self, x: np.ndarray) -> np.ndarray:
-        x = np.ascontiguousarray(x, np.float32).reshape(-1, STATE_SIZE)
+        x = np.ascontiguousarray(x, np.float32).reshape(-1, self.width)
         y = np.zeros((x.shape[0], N_SERVOS), np.float32)
         f = getattr(self.lib, f"{self.prefix}_batch")
         f(x.ctypes.data_as(ctypes.c_void_p), y.ctypes.data_as(ctypes.c_void_p),
@@ -130,7 +145,10 @@ def build_c(c_dir: str | Path, prefix: str = "ratfw_policy", workdir: Path | Non
         raise RuntimeError(
             f"compiling the generated C failed:\n{' '.join(cmd)}\n{res.stderr[-3000:]}"
         )
-    return CPolicy(ctypes.CDLL(str(lib)), prefix, workdir)
+    text = (c_dir / header).read_text()
+    hist = re.search(rf"#define {prefix.upper()}_N_HISTORY (\d+)", text)
+    width = STATE_SIZE + (int(hist.group(1)) if hist else 0)
+    return CPolicy(ctypes.CDLL(str(lib)), prefix, workdir, width)
 
 
 def recorded_states(n: int, terrain: str = "plane", seed: int = 0,
@@ -160,10 +178,15 @@ def recorded_states(n: int, terrain: str = "plane", seed: int = 0,
 
 
 def torch_run(module: Any, x: np.ndarray) -> np.ndarray:
+    """The torch module's actions for rows x (state, then any history: split as the graph's
+    two inputs when x is wider than a state)."""
     import torch
 
+    t = torch.as_tensor(np.asarray(x, np.float32))
     with torch.no_grad():
-        return module(torch.as_tensor(np.asarray(x, np.float32))).numpy().astype(np.float32)
+        y = module(t) if t.shape[1] == STATE_SIZE else module(t[:, :STATE_SIZE],
+                                                              t[:, STATE_SIZE:])  # fmt: skip
+        return y.numpy().astype(np.float32)
 
 
 def max_abs(a: np.ndarray, b: np.ndarray) -> float:

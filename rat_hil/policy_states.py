@@ -31,10 +31,27 @@ def random_states(n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def ort_run(onnx_path: str | Path, x: np.ndarray) -> np.ndarray:
+    """onnxruntime's actions for rows x: the state, then (a policy with history) the history
+    input's floats, as the learner observes them (rat_hil.history)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     s = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
-    (y,) = s.run(None, {s.get_inputs()[0].name: np.asarray(x, np.float32)})
+    x = np.asarray(x, np.float32)
+    feed, at = {}, 0
+    for i in s.get_inputs():  # state, then history: each its columns of x
+        feed[i.name] = x[:, at : at + int(i.shape[1])]
+        at += int(i.shape[1])
+    (y,) = s.run(None, feed)
     return np.asarray(y, np.float32)
+
+
+def onnx_input_width(onnx_path: str | Path) -> int:
+    """The floats of all the graph's inputs together (23, or 23 x (K + 1) with history)."""
+    import onnx
+
+    g = onnx.load(str(onnx_path), load_external_data=False).graph
+    init = {t.name for t in g.initializer}
+    return sum(int(i.type.tensor_type.shape.dim[1].dim_value) for i in g.input
+               if i.name not in init)  # fmt: skip

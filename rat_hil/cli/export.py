@@ -128,7 +128,12 @@ def _quick_parity(src: Path, out: Path, args: argparse.Namespace, is_onnx: bool)
         from rat_hil.policy_export import torch_module
 
         module = torch_module(src)
-    states = random_states(args.check_states, np.random.default_rng(0))
+    from rat_hil.config import STATE_SIZE
+    from rat_hil.policy_states import onnx_input_width
+
+    rows = onnx_input_width(out) // STATE_SIZE  # a policy with history: state + K states
+    states = random_states(args.check_states * rows, np.random.default_rng(0))
+    states = states.reshape(args.check_states, rows * STATE_SIZE)
     return parity(out, states, torch_module=module, c_dir=args.c_dir)
 
 

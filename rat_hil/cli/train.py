@@ -32,6 +32,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument("--tick-hz", type=float, default=60.0, help="servo tick rate (Hz)")
     p.add_argument("--episode-ticks", type=int, default=2000, help="episode length E_ts (ticks)")
+    p.add_argument("--history", type=int, default=0, metavar="K",
+                   help="the policy also observes its last K cluster states (a ring, newest "
+                   "first; the contract's history, the ONNX input 'history'); default 0: s_t "
+                   "alone, the paper's")  # fmt: skip
     p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")
     p.add_argument("--workers", type=int, default=None,
                    help="env processes (speed only; default 1: 2 measured no faster)")  # fmt: skip
@@ -148,6 +152,7 @@ def main(args: argparse.Namespace) -> int:
         cfg = TrainConfig(
             terrain=args.terrain, steps=args.steps, seed=args.seed, n_step=args.n_step,
             obs_mode=args.obs_mode, tick_hz=args.tick_hz, episode_ticks=args.episode_ticks,
+            history=args.history,
             n_envs=args.envs, n_workers=workers, threads=args.threads, buffer_size=args.buffer,
             lr=args.lr,
             lr_final=args.lr_final, target_kl=args.target_kl,

@@ -135,6 +135,7 @@ class SimRobot(Robot):
         state.truth["position"] = position
         state.truth["forward_distance"] = np.array(position[0] - self._start[0])
         state.truth["end_mark_x"] = np.array(twin.end_mark_x)
+        state.truth["foot_force"] = ticks.foot_force.mean(axis=0)  # N, the cluster's mean
         return state
 
 

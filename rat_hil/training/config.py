@@ -18,6 +18,9 @@ class TrainConfig:
     tick_hz: float = 60.0
     episode_ticks: int = 2000
     reset_noise: float = 0.02
+    #: K > 0: the policy also observes its last K cluster states, newest first (rat_hil.history;
+    #: the contract's `history`, the ONNX input "history"); 0: s_t alone, the paper's
+    history: int = 0
     # Vectorisation: n_envs fixes the data (and so the result); n_workers only the speed.
     n_envs: int = 2
     n_workers: int = 1
@@ -65,6 +68,8 @@ class TrainConfig:
             if legs != params.legs:
                 raise ValueError(f"profile {self.profile} has {params.legs} "
                                  f"legs, the randomisation [twin] legs = {legs!r}")  # fmt: skip
+        if self.history < 0:
+            raise ValueError(f"history must be >= 0 clusters, got {self.history}")
         if self.buffer_size % self.n_envs:
             raise ValueError("buffer_size must be a multiple of n_envs")
         if self.n_workers < 1 or self.n_workers > self.n_envs:
@@ -79,6 +84,13 @@ class TrainConfig:
             raise ValueError(f"lr_final must be between 0 and lr ({self.lr}), got {self.lr_final}")
         if self.target_kl is not None and not self.target_kl > 0:
             raise ValueError(f"target_kl must be positive, got {self.target_kl}")
+
+    @property
+    def n_obs(self) -> int:
+        """The learner's observation: s_t and the history ring (STATE_SIZE each)."""
+        from rat_hil.config import STATE_SIZE
+
+        return STATE_SIZE * (1 + self.history)
 
     @property
     def rollout_len(self) -> int:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rat_hil.config import N_SERVOS, PROFILE_KEY, STATE_SIZE
+from rat_hil.config import N_SERVOS, PROFILE_KEY
 from rat_hil.training.batch import BatchRunner
 from rat_hil.training.buffer import RolloutBuffer
 from rat_hil.training.config import TrainConfig
@@ -32,8 +32,8 @@ CHECKPOINT = "checkpoint.pt"
 
 
 def make_rat_env(terrain: str, n_step: int, obs_mode: str, tick_hz: float, episode_ticks: int,
-                 reset_noise: float, randomization: str = "",
-                 profile: str = "legacy") -> Any:  # fmt: skip
+                 reset_noise: float, randomization: str = "", profile: str = "legacy",
+                 history: int = 0) -> Any:  # fmt: skip
     """Top-level (picklable) factory for worker processes. `randomization`: the ranges as
     JSON (TrainConfig.randomization), "" for none; `profile`: TrainConfig.profile (with
     randomisation the samples carry its legs, TrainConfig checks that)."""
@@ -46,13 +46,13 @@ def make_rat_env(terrain: str, n_step: int, obs_mode: str, tick_hz: float, episo
     params = profile_params(profile) if rand is None and profile != "legacy" else None
     return RatEnv(terrain, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz,
                   episode_ticks=episode_ticks, reset_noise=reset_noise,
-                  twin_params=params, randomization=rand)  # fmt: skip
+                  twin_params=params, randomization=rand, history=history)  # fmt: skip
 
 
 def env_fn_for(cfg: TrainConfig) -> EnvFn:
     return functools.partial(make_rat_env, cfg.terrain, cfg.n_step, cfg.obs_mode, cfg.tick_hz,
                              cfg.episode_ticks, cfg.reset_noise, cfg.randomization,
-                             cfg.profile)  # fmt: skip
+                             cfg.profile, cfg.history)  # fmt: skip
 
 
 class ConfigMismatch(ValueError):
@@ -74,9 +74,9 @@ class Trainer:
         torch.set_num_threads(1)  # tiny MLP: threads only add overhead on 2 cores
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
-        self.model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
+        self.model = ActorCritic(cfg.n_obs, N_SERVOS, cfg.hidden, cfg.log_std_init)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, eps=1e-5)
-        self.rms = RunningMeanStd((STATE_SIZE,))
+        self.rms = RunningMeanStd((cfg.n_obs,))
         self.update = 0
         self.clusters = 0
         self.wall_s = 0.0
@@ -170,7 +170,7 @@ class Trainer:
         cfg = self.cfg
         if self.update >= cfg.n_updates:
             return self.summary()
-        buf = RolloutBuffer(cfg.rollout_len, cfg.n_envs, STATE_SIZE, N_SERVOS)
+        buf = RolloutBuffer(cfg.rollout_len, cfg.n_envs, cfg.n_obs, N_SERVOS)
         vec = self.make_runner()
         try:
             obs = vec.reset()
@@ -344,7 +344,8 @@ class Trainer:
             meta["evaluation"] = json.dumps(evaluation)
         export_policy(self.model, self.rms, path, n_step=self.cfg.n_step,
                       obs_mode=self.cfg.obs_mode, tick_hz=self.cfg.tick_hz,
-                      obs_clip=self.cfg.obs_clip, metadata=meta)  # fmt: skip
+                      obs_clip=self.cfg.obs_clip, metadata=meta,
+                      history=self.cfg.history)  # fmt: skip
         return path
 
 

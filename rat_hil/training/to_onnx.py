@@ -35,7 +35,9 @@ class _Deployed(nn.Module):
         self.register_buffer("obs_std", torch.as_tensor(std, dtype=torch.float32))
         self.clip = float(clip)
 
-    def forward(self, state: torch.Tensor) -> torch.Tensor:
+    def forward(self, state: torch.Tensor, history: torch.Tensor | None = None) -> torch.Tensor:
+        if history is not None:  # the learner's observation: s_t, then the ring
+            state = torch.cat([state, history], dim=-1)
         x = ((state - self.obs_mean) / self.obs_std).clamp(-self.clip, self.clip)
         return self.mu(x).clamp(-1.0, 1.0)
 
@@ -53,22 +55,31 @@ def code_revision() -> str:
 
 
 def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mode: str,
-                  tick_hz: float, obs_clip: float,
-                  metadata: dict[str, str] | None = None) -> Path:  # fmt: skip
-    """Write `model.mu` with `rms` normalisation as ONNX at `path`; returns the path."""
+                  tick_hz: float, obs_clip: float, metadata: dict[str, str] | None = None,
+                  history: int = 0) -> Path:  # fmt: skip
+    """Write `model.mu` with `rms` normalisation as ONNX at `path`; returns the path.
+    `history`: K > 0 for a policy that observes s_t and the ring of its last K states (the
+    graph's second input "history", concatenated after s_t as in training)."""
     from rat_hil.config import N_SERVOS, STATE_SIZE
+    from rat_hil.contract import SCHEMA, SCHEMA_HISTORY
     from rat_hil.episode import OBS_LAYOUT
+    from rat_hil.history import HISTORY_INPUT, history_spec
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    n_obs = STATE_SIZE * (1 + history)
     net = _Deployed(model.mu, rms.mean, rms.std, obs_clip).eval()
+    args: tuple[torch.Tensor, ...] = (torch.zeros(1, STATE_SIZE),)
+    names = ["state"]
+    if history:
+        args, names = (*args, torch.zeros(1, n_obs - STATE_SIZE)), [*names, HISTORY_INPUT]
     buf = io.BytesIO()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the legacy exporter warns that it is legacy
         torch.onnx.export(
-            net, (torch.zeros(1, STATE_SIZE),), buf, input_names=["state"],
+            net, args, buf, input_names=names,
             output_names=["action"], opset_version=OPSET, dynamo=False,
-            dynamic_axes={"state": {0: "batch"}, "action": {0: "batch"}},
+            dynamic_axes={**{n: {0: "batch"} for n in names}, "action": {0: "batch"}},
         )  # fmt: skip
     proto = onnx.load_from_string(buf.getvalue())
     # The full policy contract (rat_hil.contract), the one schema that deploy checks.
@@ -84,8 +95,8 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
         tick_hz=float(tick_hz),
         n_servos=N_SERVOS,
         obs_normalisation="baked_in",
-        obs_mean=tuple(float(v) for v in np.asarray(rms.mean).reshape(STATE_SIZE)),
-        obs_std=tuple(float(v) for v in np.asarray(rms.std).reshape(STATE_SIZE)),
+        obs_mean=tuple(float(v) for v in np.asarray(rms.mean).reshape(n_obs)),
+        obs_std=tuple(float(v) for v in np.asarray(rms.std).reshape(n_obs)),
         obs_clip=float(obs_clip),
         reward=reward_constants(),
         terrain=terrain_from_metadata(extra),  # the scene of the train_config
@@ -94,6 +105,8 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
         seed=int(seed) if seed is not None else None,
         evaluation=json.loads(evaluation) if isinstance(evaluation, str) else evaluation,
         opset=OPSET,
+        history=history_spec(history),
+        schema=SCHEMA_HISTORY if history else SCHEMA,
     )
     del proto.metadata_props[:]
     for key, value in extra.items():  # training bookkeeping: train_config, clusters, wall
@@ -107,16 +120,16 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
 def export_checkpoint(checkpoint: str | Path, out: str | Path,
                       extra: dict[str, str] | None = None) -> Path:  # fmt: skip
     """Export a training checkpoint (rat_hil.training) without re-running training."""
-    from rat_hil.config import N_SERVOS, STATE_SIZE
+    from rat_hil.config import N_SERVOS
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.model import ActorCritic
     from rat_hil.training.normalizer import RunningMeanStd
 
     d = torch.load(checkpoint, weights_only=False)
     cfg = TrainConfig.from_dict(d["config"])
-    model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
+    model = ActorCritic(cfg.n_obs, N_SERVOS, cfg.hidden, cfg.log_std_init)
     model.load_state_dict(d["model"])
-    rms = RunningMeanStd((STATE_SIZE,))
+    rms = RunningMeanStd((cfg.n_obs,))
     rms.load_state_dict(d["rms"])
     meta = {"training_command": d.get("command", ""), "seed": str(cfg.seed),
             "train_config": json.dumps(cfg.as_dict()), "train_clusters": str(d["clusters"]),
@@ -130,6 +143,7 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path,
         tick_hz=cfg.tick_hz,
         obs_clip=cfg.obs_clip,
         metadata=meta,
+        history=cfg.history,
     )
 
 
