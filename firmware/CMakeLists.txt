@@ -17,6 +17,9 @@ option(RATFW_BUILD_TOOLS "Build the host tools (golden-vector generator)" ON)
 # firmware sources are installed into rat_hil/_native of the wheel.
 option(RATFW_PYTHON_PACKAGE "Install libratfw and the sources into the Python package" OFF)
 option(RATFW_BUILD_QEMU "Build ports/qemu-netduinoplus2, the HITL image (arm-none-eabi)" OFF)
+# ports/linux, the firmware as a Linux process (native, or cmake/aarch64-linux-gnu.cmake)
+option(RATFW_BUILD_LINUX "Build ports/linux (ratfw-linux)" OFF)
+option(RATFW_LINUX_STATIC "ports/linux: a static executable" OFF)
 # Stack usage and call graphs of the core (.su/.ci next to the objects) for the footprint
 # report (rat_hil/bench/firmware_footprint.py); GCC only.
 option(RATFW_STACK_USAGE "Compile with -fstack-usage -fcallgraph-info=su" OFF)
@@ -219,6 +222,9 @@ endif()
 if(RATFW_BUILD_QEMU)
   add_subdirectory(ports/qemu-netduinoplus2)
 endif()
+if(RATFW_BUILD_LINUX)
+  add_subdirectory(ports/linux)
+endif()
 
 if(RATFW_BUILD_TOOLS AND NOT CMAKE_CROSSCOMPILING)
   add_subdirectory(tools) # host tools (golden vectors)
@@ -231,6 +237,7 @@ if(RATFW_PYTHON_PACKAGE)
   install(FILES CMakeLists.txt CMakePresets.json DESTINATION rat_hil/_native/firmware)
   install(DIRECTORY core protocol policy cmake drivers DESTINATION rat_hil/_native/firmware)
   install(DIRECTORY ports/host ports/cortex-m ports/qemu-netduinoplus2 ports/board
+          ports/linux
           DESTINATION rat_hil/_native/firmware/ports) # the HITL image builds from these
 endif()
 
