@@ -154,6 +154,8 @@ class DeployOptions:
     servo_limit: tuple[float, float] | None = None
     deadline_ms: float | None = None
     progress_s: float = 2.0  # a status line to `say` every this many seconds (0: never)
+    #: clear a FAULT found at the handshake (in our session) instead of refusing; reported
+    clear_fault: bool = False
 
 
 # ---- the session ---------------------------------------------------------------------------
@@ -336,7 +338,8 @@ class DeploySession:
                 self.transport, baud=opt.baud, timeout_s=opt.link_timeout_s,
                 connect_timeout_s=opt.connect_timeout_s, lockstep=opt.lockstep,
                 watchdog_ticks=opt.watchdog_ticks, telemetry=telemetry,
-                soft_start_clusters=1, on_text=self._on_firmware_text).connect()  # fmt: skip
+                soft_start_clusters=1, on_text=self._on_firmware_text,
+                clear_fault=opt.clear_fault).connect()  # fmt: skip
         except VersionMismatch as exc:
             raise DeployError(EXIT_HANDSHAKE, f"refused before arming: {exc}",
                               "version mismatch") from exc  # fmt: skip
@@ -381,6 +384,7 @@ class DeploySession:
             self._status0 = self.health.request_status() if self.health is not None else None
         except LinkError:
             self._status0 = None
+        self._trust_warnings()
         scene = f", scene {info.scene}" if info.scene else ""
         self.say(
             f"deploy: {info.version} on {opt.port}{scene} (protocol v{info.protocol_version}, "
@@ -388,6 +392,27 @@ class DeploySession:
             f"{'lockstep' if opt.lockstep else 'free running'}, "
             f"robot id {info.robot_id}, calibration {info.calibration_hash})"
         )
+
+    def _trust_warnings(self) -> None:
+        """Say loudly what the handshake found about who else can command this robot."""
+        link = self.link
+        cleared = getattr(link, "cleared_fault", "")
+        if cleared:
+            self.report.warnings.append(f"the robot was in FAULT: {cleared} (--clear-fault)")
+            self.say(f"warning: the robot was in FAULT; {cleared} (--clear-fault)")
+        stops = int(getattr(self._status0, "unsigned_stops", 0) or 0)
+        if stops:  # (a stop from outside only disarms: it latches nothing)
+            self.say(f"warning: since boot the firmware obeyed {stops} stop(s) (DISARM/FAULT) "
+                     "from outside a session: someone else on this port stopped it")  # fmt: skip
+        codec = getattr(link, "codec", None)
+        if codec is None or codec.signing or not link.info.capabilities & {"signing"}:
+            return
+        text = (f"robot {link.info.robot_id} on {self.opt.port} is NOT PAIRED: any program "
+                "that can write to this port can open a session with this host's ids, arm it "
+                "and drive its servos (a stranger's hello mid-run disarms this deploy and can "
+                f"arm it again); pair it: `rat-hil pair --port {self.opt.port}`")  # fmt: skip
+        self.report.warnings.append(text)
+        self.say(f"warning: {text}")
 
     def _configure_for_policy(self, info: RobotInfo) -> RobotInfo:
         """The firmware computes the cluster state the policy observes, where it can (an

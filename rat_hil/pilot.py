@@ -172,8 +172,8 @@ class HostPilot:
         if result.nan_stop:
             raise DeployError(
                 EXIT_SAFETY,
-                f"safety stop: the policy returned non-finite actions for "
-                f"{s.filter.nan_streak} clusters in a row",
+                f"safety stop: the policy returned non-finite or far out-of-range actions "
+                f"(|a| > {s.safety.wild_limit:g}) for {s.filter.nan_streak} clusters in a row",
                 "nan",
             )
         if result.events:

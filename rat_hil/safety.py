@@ -12,9 +12,11 @@ The chain (rat_hil.deploy runs it on every policy output, in this order):
 
 - The raw action is the graph's output as it is (OnnxPolicy.act_raw): nothing clips it
   before the guard, so +inf cannot become +1.
-- NaN guard: a non-finite entry (NaN, +-inf) is replaced by the last applied value of that
-  servo (hold the pose); `nan_stop_after` consecutive clusters with a non-finite output stop
-  the run.
+- NaN guard: a non-finite entry (NaN, +-inf), or one far outside [-1, 1] (|a| >
+  `wild_limit`, 2: a policy that returns 5 or 1e30 is broken, not eager; clamping it to +-1
+  would run it at full deflection), is replaced by the last applied value of that servo (hold
+  the pose); `nan_stop_after` consecutive clusters with such an output stop the run (a fault
+  of the policy, issue 26).
 - Servo limits: per-servo [low, high] in normalised units (default the full [-1, 1]); an
   entry outside them counts as `clamped`.
 - Soft-start blend (`engage`): weight w in [0, 1] towards the neutral pose, after the clamp.
@@ -51,6 +53,7 @@ SERVO_SPEED_PER_S = (math.pi / 3 / 0.1) / (math.pi / 2)
 CLAMPED = "clamped"
 RATE_LIMITED = "rate_limited"
 NAN_REPLACED = "nan_replaced"
+WILD_REPLACED = "out_of_range_replaced"
 
 
 @dataclass(frozen=True)
@@ -69,8 +72,11 @@ class SafetyConfig:
     tilt_clusters: int = 2
     #: stop at once beyond this tilt (deg): the robot is on its side or upside down
     tilt_hard_deg: float = 75.0
-    #: stop after this many consecutive clusters whose raw action had a non-finite value
+    #: stop after this many consecutive clusters whose raw action had a non-finite value (or
+    #: one beyond wild_limit)
     nan_stop_after: int = 3
+    #: a raw action entry beyond +-this is a fault of the policy (held, as a non-finite one)
+    wild_limit: float = 2.0
     #: host deadline per cluster: cluster state in -> next action out (s); default one tick,
     #: because a free-running firmware takes the next action at the next frame (see
     #: docs/deploy.md "Deadlines")
@@ -95,6 +101,8 @@ class SafetyConfig:
             raise ValueError("tilt_clusters and nan_stop_after must be >= 1")
         if not self.deadline_s > 0:
             raise ValueError("deadline_s must be positive")
+        if not self.wild_limit >= 1.0:
+            raise ValueError("wild_limit must be >= 1 (the action range is [-1, 1])")
 
     @classmethod
     def for_timing(cls, n_step: int, tick_hz: float, **overrides: object) -> SafetyConfig:
@@ -123,7 +131,7 @@ class SafetyConfig:
 @dataclass(frozen=True)
 class FilterResult:
     action: np.ndarray  # the safe action to apply
-    events: frozenset[str]  # CLAMPED, RATE_LIMITED, NAN_REPLACED
+    events: frozenset[str]  # CLAMPED, RATE_LIMITED, NAN_REPLACED, WILD_REPLACED
     nan_stop: bool = False  # too many non-finite outputs in a row: stop the run
 
 
@@ -134,7 +142,8 @@ class SafetyFilter:
     config: SafetyConfig
     nan_streak: int = 0
     counts: dict[str, int] = field(
-        default_factory=lambda: {CLAMPED: 0, RATE_LIMITED: 0, NAN_REPLACED: 0}
+        default_factory=lambda: {CLAMPED: 0, RATE_LIMITED: 0, NAN_REPLACED: 0,
+                                 WILD_REPLACED: 0}  # fmt: skip
     )
 
     def __call__(
@@ -149,9 +158,11 @@ class SafetyFilter:
             # a graph that returns the wrong width is a fault, not something to repair
             raise ValueError(f"policy action must have {N_SERVOS} values, got {a.shape}")
         bad = ~np.isfinite(a)
-        if bad.any():
-            a = np.where(bad, last, a)
-            events.add(NAN_REPLACED)
+        with np.errstate(invalid="ignore"):
+            wild = np.isfinite(a) & (np.abs(a) > cfg.wild_limit)
+        if bad.any() or wild.any():
+            a = np.where(bad | wild, last, a)
+            events.update(e for e, m in ((NAN_REPLACED, bad), (WILD_REPLACED, wild)) if m.any())
             self.nan_streak += 1
         else:
             self.nan_streak = 0

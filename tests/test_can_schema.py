@@ -50,7 +50,7 @@ def _by_logical(db: cantools.database.can.Database) -> dict[tuple[str, str], lis
     """(dialect message, sender) -> its DBC messages in segment order."""
     out: dict[tuple[str, str], list] = defaultdict(list)
     for m in db.messages:
-        if m.name != "RAT_AUTH":
+        if m.name not in ("RAT_AUTH", "RAT_FW_AUTH"):
             out[(str(_attr(m, "RatMessage")), m.senders[0])].append(m)
     for segs in out.values():
         segs.sort(key=lambda m: int(_attr(m, "RatSegment")))
@@ -89,6 +89,10 @@ def test_ids_in_range_and_consecutive(db: cantools.database.can.Database) -> Non
     assert auth.frame_id == 0x17F and auth.senders == ["HOST"] and auth.length == 8
     assert [(s.name, s.start, s.length, s.is_signed) for s in auth.signals] == [
         ("counter", 0, 32, False), ("mac", 32, 32, False)]  # fmt: skip
+    fw_auth = db.get_message_by_name("RAT_FW_AUTH")  # the firmware's (issue 26): its last id
+    assert fw_auth.frame_id == 0x2FF and fw_auth.senders == ["FIRMWARE"] and fw_auth.length == 8
+    assert [(s.name, s.start, s.length) for s in fw_auth.signals] == [
+        ("counter", 0, 32), ("mac", 32, 32)]  # fmt: skip
     # priorities: a stop or action before everything else of the host, the cluster state
     # before everything else of the firmware
     host = sorted((m for m in db.messages if m.senders == ["HOST"]), key=lambda m: m.frame_id)

@@ -144,7 +144,8 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out["wrong_shape"] = d / "wrong_shape.onnx"
     # Policies that are fine on the neutral state (the test inference before arming passes)
     # and go bad as soon as the robot moves: m = |s| . W sums |vel| and |gyro| (0 at rest).
-    # NaN: sqrt(-m); +inf: exp(1e9 m); out of range: 3 + 0 m (finite, always clamped).
+    # NaN: sqrt(-m); +inf: exp(1e9 m); out of range: 1.5 + 0 m (finite, always clamped);
+    # far out of range: 5 + 0 m (a fault of the policy, held as NaN is: issue 26).
     x = helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 23])
     motion = np.zeros((23, 8))
     motion[9:15, :] = 1.0  # vel (3) and gyro (3) rows of s_t
@@ -157,10 +158,13 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
                 helper.make_node("Exp", ["n"], ["action"])],
         "clamped": [helper.make_node("Mul", ["m", "zero"], ["n"]),
                     helper.make_node("Add", ["n", "three"], ["action"])],
+        "wild": [helper.make_node("Mul", ["m", "zero"], ["n"]),
+                 helper.make_node("Add", ["n", "five"], ["action"])],
     }  # fmt: skip
     consts = [helper.make_tensor("big", TensorProto.FLOAT, [1], [1e9]),
               helper.make_tensor("zero", TensorProto.FLOAT, [1], [0.0]),
-              helper.make_tensor("three", TensorProto.FLOAT, [1], [3.0])]  # fmt: skip
+              helper.make_tensor("three", TensorProto.FLOAT, [1], [1.5]),
+              helper.make_tensor("five", TensorProto.FLOAT, [1], [5.0])]  # fmt: skip
     for name, tail in tails.items():
         nodes = [helper.make_node("Abs", ["state"], ["a"]),
                  helper.make_node("MatMul", ["a", "w"], ["m"]), *tail]  # fmt: skip
@@ -447,6 +451,18 @@ def test_out_of_range_outputs_are_counted_as_clamped(
                                    "--lockstep", "--clusters", "8")  # fmt: skip
     assert rc == 0, report["message"]
     assert report["safety"]["clamped"] == 8 and report["safety"]["nan_replaced"] == 0
+
+
+def test_far_out_of_range_outputs_are_a_policy_fault(
+    policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An output of 5 is not clamped to 1 and run (issue 26): held as a non-finite one is,
+    then a safety stop after three clusters in a row."""
+    with SitlProcess("plane") as sitl:
+        rc, report, _ = in_process(capsys, str(policies["wild"]), "--port", sitl.path,
+                                   "--lockstep")  # fmt: skip
+    assert rc == 7 and report["termination"] == "nan" and "out-of-range" in report["message"]
+    assert report["safety"]["clamped"] == 0 and report["safety"]["out_of_range_replaced"] == 3
 
 
 # ---- option ranges ----------------------------------------------------------------------------

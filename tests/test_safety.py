@@ -23,6 +23,7 @@ from rat_hil.safety import (
     RATE_LIMITED,
     REST_POSE,
     SERVO_SPEED_PER_S,
+    WILD_REPLACED,
     FallDetector,
     SafetyConfig,
     SafetyFilter,
@@ -123,7 +124,7 @@ def test_filter_catches_inf_before_any_clipping_and_counts_clamps() -> None:
     limits are clamped and counted."""
     f = SafetyFilter(SafetyConfig(max_delta_per_tick=1.0))
     last = np.full(8, 0.1)
-    raw = np.array([np.inf, -np.inf, 3.0, -3.0, 0.5, 0.0, 0.0, 0.0])
+    raw = np.array([np.inf, -np.inf, 1.8, -1.8, 0.5, 0.0, 0.0, 0.0])
     r = f(raw, last)
     assert r.action[0] == 0.1 and r.action[1] == 0.1  # held, not +-1
     assert r.action[2] == 1.0 and r.action[3] == -1.0
@@ -135,7 +136,7 @@ def test_filter_catches_inf_before_any_clipping_and_counts_clamps() -> None:
 
 def test_soft_start_weight_blends_after_the_clamp() -> None:
     f = SafetyFilter(SafetyConfig(max_delta_per_tick=1.0))
-    r = f(np.full(8, 4.0), np.zeros(8), weight=0.25)  # clamp to 1, then a quarter of it
+    r = f(np.full(8, 1.5), np.zeros(8), weight=0.25)  # clamp to 1, then a quarter of it
     np.testing.assert_allclose(r.action, 0.25)
     assert CLAMPED in r.events
 
@@ -272,3 +273,19 @@ def test_a_higher_tilt_limit_raises_the_hard_limit_with_it() -> None:
 def test_port_error_for_a_file_that_is_not_a_tty() -> None:
     e = port_error("/dev/null", _error(errno.ENOTTY, "Inappropriate ioctl for device"))
     assert e.code == EXIT_PORT and "not a serial port" in str(e)
+
+
+def test_filter_holds_actions_far_outside_the_range_and_stops_after_a_streak() -> None:
+    """Issue 26: a policy output of 5 or 1e30 is a fault of the policy (held and counted, a
+    streak stops the run), not an action to clamp to +-1 and run."""
+    f = SafetyFilter(SafetyConfig(nan_stop_after=3, max_delta_per_tick=1.0))
+    last = np.full(8, 0.2)
+    for k, wild in enumerate((5.0, -1e30, 2.5), start=1):
+        raw = np.zeros(8)
+        raw[k] = wild
+        r = f(raw, last)
+        assert WILD_REPLACED in r.events and CLAMPED not in r.events
+        assert r.action[k] == 0.2 and r.nan_stop == (k == 3)
+    assert f.counts[WILD_REPLACED] == 3
+    r = f(np.full(8, 1.9), last)  # just outside: clamped, as before
+    assert r.events == {CLAMPED} and f.nan_streak == 0

@@ -176,15 +176,26 @@ def test_owner_deploys_after_a_strangers_unsigned_fault(tmp_path: Path, data_dir
         assert "FAULT" not in states(sitl, seen)
         rc, report, err = deploy(sitl.path)
         assert rc == 0, err
-        # the session's own host still latches FAULT; its next session clears it
+        assert "1 stop(s) (DISARM/FAULT) from outside a session" in err  # deploy says so
+        # the session's own host still latches FAULT; deploy refuses it, or clears it when
+        # asked, and says what it cleared
         robot = LinkRobot(sitl.path).connect()
         robot._command(4, "FAULT")
         robot.transport.close()
-        again = LinkRobot(sitl.path, clear_fault=True).connect()
-        assert again.cleared_fault
-        again.reset()
-        again.step(np.zeros(8))
-        again.close()
+        rc, report, err = deploy(sitl.path)
+        assert rc == 4 and "FAULT" in report["message"] and "--clear-fault" in report["message"]
+        out = subprocess.run([*DEPLOY, "--gait", "--port", sitl.path, "--clusters", "10",
+                              "--json", "--quiet", "--clear-fault"], capture_output=True,
+                             text=True, timeout=120)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        assert any("RAT_FAULT_HOST" in w for w in json.loads(out.stdout)["warnings"])
+
+
+def test_deploy_warns_loudly_on_an_unpaired_robot() -> None:
+    with SitlProcess("plane") as sitl:
+        rc, report, err = deploy(sitl.path, clusters=5)
+    assert rc == 0, err
+    assert "NOT PAIRED" in err and any("NOT PAIRED" in w for w in report["warnings"])
 
 
 # ---- 3. a timestamp far ahead ----------------------------------------------------------------
@@ -292,3 +303,116 @@ def test_a_lost_pairing_frame_or_ack_recovers(tmp_path: Path, data_dir: Path, dr
         assert res.key_path
         rc, report, err = deploy(sitl.path)
         assert rc == 0, err
+
+
+# ---- 6. smaller items ----------------------------------------------------------------------------
+class LyingFirmware:
+    """A transport that acknowledges the host's configuration and then reports another
+    watchdog in RAT_CONFIG (a broken or hostile firmware)."""
+
+    name = "lying"
+
+    def __init__(self, reported_watchdog: int) -> None:
+        self.fw, self.host = Codec(1, 1), Codec(255, 190)
+        self.watchdog = reported_watchdog
+        self.out = b""
+        self.is_open = False
+
+    def open(self) -> None:
+        self.is_open = True
+
+    def close(self) -> None:
+        self.is_open = False
+
+    def read(self, timeout_s: float) -> bytes:
+        out, self.out = self.out, b""
+        if not out:
+            time.sleep(min(timeout_s, 0.01))
+        return out
+
+    def write(self, data: bytes) -> None:
+        for m in self.host.feed(data):
+            if m.get_type() == "RAT_HELLO":
+                self.out += self.fw.pack(
+                    "rat_info", nonce=m.nonce, firmware_version=0x100, robot_id=0,
+                    capabilities=0, calibration_hash=0, tick_hz=60.0, protocol_version=1,
+                    watchdog_ticks=15, servo_count=8, n_step=5, obs_mode=0, state=0,
+                    policy_id=b"", flags=0, session_nonce=0, challenge=0)  # fmt: skip
+            elif m.get_type() == "RAT_CONFIG_SET":
+                self.out += self.fw.pack("rat_command_ack", tick=0, flags=0, command=0,
+                                         result=0, state=0)  # fmt: skip
+                self.out += self.fw.pack(
+                    "rat_config", tick_hz=60.0, watchdog_ticks=self.watchdog,
+                    n_step=m.n_step, obs_mode=m.obs_mode, lockstep=m.lockstep,
+                    telemetry=m.telemetry, hil=0, arm_slew_us=0)  # fmt: skip
+
+
+@pytest.mark.parametrize("reported", [0, 65535, 14])
+def test_a_robot_reporting_another_watchdog_is_not_armed(reported: int) -> None:
+    from rat_hil.link.errors import FirmwareRefused
+
+    with pytest.raises(FirmwareRefused, match="watchdog or timing"):
+        LinkRobot(LyingFirmware(reported), connect_timeout_s=1.0).connect()  # type: ignore[arg-type]
+
+
+def test_free_running_steps_do_not_resend_every_action() -> None:
+    """Free running, a cluster's state comes a whole cluster after its action: waiting for it
+    is not a stall that re-sends the action (it was 132 of 132), and a re-send is encoded
+    anew (the same unsigned frame after a heartbeat counted 255 skipped sequence numbers)."""
+    with SitlProcess("plane", "--realtime") as sitl:
+        robot = LinkRobot(sitl.path, lockstep=False).connect()
+        robot.reset()
+        for _ in range(60):
+            robot.step(np.zeros(8))
+        st = robot.request_status()
+        resent = robot.resent_actions
+        robot.close()
+    assert resent <= 6, resent  # 0 on an idle machine; a loaded one may lose a few
+    assert st.seq_skipped <= resent  # not 255 per re-send
+    print(f"free running, 60 clusters: {resent} actions re-sent, seq_skipped {st.seq_skipped}")
+
+
+# ---- 5. robot-to-host authentication on CAN ------------------------------------------------------
+def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path,
+                                                           data_dir: Path) -> None:  # fmt: skip
+    """A foreign slcan node sends the firmware's RAT_CLUSTER_STATE with a 90 degree roll right
+    before each of the host's actions (so it arrives first), without RAT_FW_AUTH, and with one
+    of a made-up MAC: a paired host takes neither (counted as forged); the states it takes are
+    the firmware's (upright), and the run goes on."""
+    import can
+
+    from rat_hil.link import messages as lm
+    from rat_hil.link.can_codec import FIRMWARE, CanCodec
+
+    forger = CanCodec(FIRMWARE)  # the firmware's layout, as any node can send it
+    roll = (0.7071, 0.7071, 0.0, 0.0)
+    node = tmp_path / "node"
+    with SitlProcess("plane", "--can", "--key-file", str(tmp_path / "sitl.key"),
+                     "--can-node", str(node)) as sitl:  # fmt: skip
+        pair(sitl.port)
+        bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
+        try:
+            robot = LinkRobot(sitl.port).connect()
+            robot.reset()
+            quats = []
+            for k in range(20):
+                fake = lm.ClusterReport(cluster_id=robot._cluster_id, tick=0, vel=(0.0,) * 3,
+                                        gyro=(0.0,) * 3, quat=roll, flags=0, n_air=0,
+                                        contacts=15, n_ticks=5)  # fmt: skip
+                frames = forger.frames(fake)
+                if k % 2:  # with a RAT_FW_AUTH of a made-up MAC
+                    frames.append(type(frames[0])(0x2FF, bytes(range(8))))
+                for f in frames:
+                    bus.send(can.Message(arbitration_id=f.can_id, data=f.data,
+                                         is_extended_id=False))  # fmt: skip
+                time.sleep(0.01)  # (the forgery is on the bus first)
+                quats.append(robot.step(np.zeros(8)).quat)
+            forged = robot.codec.stats.forged
+            ok = robot.codec.stats.fw_auth_ok
+            robot.close()
+        finally:
+            bus.shutdown()
+    q = np.array(quats)
+    assert np.all(np.abs(q[:, 0]) > 0.95), q  # upright: the firmware's states, not the roll
+    assert forged >= 20 and ok >= 20
+    print(f"forged CAN cluster states: {forged} refused, {ok} firmware messages verified")

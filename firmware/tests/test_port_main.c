@@ -56,17 +56,35 @@ void board_can_kick_tx(void)
 {
 }
 
+/* the key record in "flash" (a board without entropy: board_entropy returns 0) */
+static struct {
+    uint8_t key[RATFW_KEY_LEN];
+    uint64_t ts;
+    int stored;
+    int stores;
+} keyrec;
+
 int board_load_signing_key(uint8_t key[RATFW_KEY_LEN], uint64_t *timestamp)
 {
-    (void)key;
-    (void)timestamp;
-    return 0;
+    if (!keyrec.stored) {
+        return 0;
+    }
+    memcpy(key, keyrec.key, RATFW_KEY_LEN);
+    *timestamp = keyrec.ts;
+    return 1;
 }
 
 void board_store_signing_key(const uint8_t key[RATFW_KEY_LEN], uint64_t timestamp)
 {
-    (void)key;
-    (void)timestamp;
+    memcpy(keyrec.key, key, RATFW_KEY_LEN);
+    keyrec.ts = timestamp;
+    keyrec.stored = 1;
+    keyrec.stores++;
+}
+
+uint64_t board_entropy(void)
+{
+    return 0u;
 }
 
 size_t board_load_calibration(void *blob, size_t cap)
@@ -294,6 +312,27 @@ static void test_corrupt_page_at_boot(void)
     CHECK_EQ_INT(ratfw_calibration_hash(ratfw_port_firmware()), default_hash);
 }
 
+/* Issue 26: a board without entropy still draws another challenge at every boot (the stored
+   timestamp is bumped and stored again), so a recorded hello never opens a session. */
+static void test_boots_without_entropy_draw_new_challenges(void)
+{
+    uint32_t c1, c2;
+    memset(&keyrec, 0, sizeof keyrec);
+    memset(keyrec.key, 7, sizeof keyrec.key);
+    keyrec.ts = 1000u;
+    keyrec.stored = 1;
+    ratfw_port_init();
+    c1 = ratfw_challenge(ratfw_port_firmware());
+    CHECK_EQ_INT(keyrec.ts, 1001);
+    CHECK_EQ_INT(keyrec.stores, 1);
+    CHECK(ratfw_paired(ratfw_port_firmware()));
+    ratfw_port_init(); /* a power cycle */
+    c2 = ratfw_challenge(ratfw_port_firmware());
+    CHECK_EQ_INT(keyrec.ts, 1002);
+    CHECK(c1 != c2);
+    memset(&keyrec, 0, sizeof keyrec);
+}
+
 int main(void)
 {
     ratfw_t *fw;
@@ -309,5 +348,6 @@ int main(void)
     RUN(test_failed_write_is_retried);
     RUN(test_feet_alone_are_stored);
     RUN(test_corrupt_page_at_boot);
+    RUN(test_boots_without_entropy_draw_new_challenges);
     TEST_MAIN_END();
 }

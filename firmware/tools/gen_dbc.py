@@ -65,6 +65,9 @@ RANGES = [  # (first id, last id, sender, receiver, messages)
 ]
 AUTH_ID = 0x17F
 AUTH_NAME = "RAT_AUTH"
+#: the firmware's MAC of the message before it (issue 26: robot-to-host authentication)
+FW_AUTH_ID = 0x2FF
+FW_AUTH_NAME = "RAT_FW_AUTH"
 
 #: dialect type -> (bits, signed, IEEE float)
 TYPES = {
@@ -143,11 +146,15 @@ def layout(xml: Path = XML) -> list[Segment]:
                 out.append(Segment(fid, f"{stem}_{k}", message, k, len(segs), sender, receiver,
                                    tuple(sigs), rate))  # fmt: skip
                 fid += 1
-        if fid - 1 > last or (first == 0x100 and fid > AUTH_ID):
+        if fid - 1 > last or (first == 0x100 and fid > AUTH_ID) or (
+            first == 0x200 and fid > FW_AUTH_ID
+        ):
             raise ValueError(f"{sender}: identifiers past 0x{last:X}")
     auth = [Signal("counter", 32, False, False, 0), Signal("mac", 32, False, False, 32)]
     out.append(Segment(AUTH_ID, AUTH_NAME, AUTH_NAME, 0, 1, "HOST", "FIRMWARE", tuple(auth),
                        "after every host message while paired"))  # fmt: skip
+    out.append(Segment(FW_AUTH_ID, FW_AUTH_NAME, FW_AUTH_NAME, 0, 1, "FIRMWARE", "HOST",
+                       tuple(auth), "after every firmware message while paired"))  # fmt: skip
     return out
 
 
@@ -187,6 +194,8 @@ def render(segments: list[Segment]) -> str:
     for seg in segments:
         what = ("SecOC-style freshness counter and truncated SHA-256 MAC of the host message "
                 "before it" if seg.name == AUTH_NAME
+                else "the newest host RAT_AUTH counter the firmware accepted and the truncated "
+                "SHA-256 MAC of the firmware message before it" if seg.name == FW_AUTH_NAME
                 else f"{seg.message} segment {seg.index} of {seg.count}")  # fmt: skip
         lines.append(f'CM_ BO_ {seg.frame_id} "{what}; {seg.rate}";')
     lines += [

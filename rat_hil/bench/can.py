@@ -4,7 +4,8 @@
 
 1. Bus load per cluster from the DBC (firmware/protocol/rat_hil.dbc): every frame a cluster
    puts on the bus (host action, firmware cluster state, SITL truth, per-tick telemetry when
-   on, RAT_AUTH when paired), as classic CAN 2.0A bits with worst-case bit stuffing, at
+   on, RAT_AUTH and the firmware's RAT_FW_AUTH after each message when paired, issue 26),
+   as classic CAN 2.0A bits with worst-case bit stuffing, at
    500 kbit/s and 1 Mbit/s.
 2. Latency over slcan vs serial, alternating in the same run: `rat-hil deploy --gait
    --lockstep` against `rat-hil sitl` and `rat-hil sitl --can` (the deploy's own timing:
@@ -45,10 +46,11 @@ def frame_bits(dlc: int) -> int:
 def bus_load(n_step: int = 5, tick_hz: float = 60.0) -> dict[str, Any]:
     """Frames and worst-case bits per cluster, and the bus load at each bit rate."""
     from rat_hil.link import messages as lm
-    from rat_hil.link.can_codec import AUTH, FIRMWARE, HOST, SITL, layouts, load_dbc
+    from rat_hil.link.can_codec import AUTH, FIRMWARE, FW_AUTH, HOST, SITL, layouts, load_dbc
 
     lays = layouts()
     auth_bits = frame_bits(load_dbc().get_message_by_name(AUTH).length)
+    fw_auth_bits = frame_bits(load_dbc().get_message_by_name(FW_AUTH).length)
 
     def entry(cls: type, sender: str, per_cluster: float) -> dict[str, Any]:
         lay = lays[(cls, sender)]
@@ -62,19 +64,23 @@ def bus_load(n_step: int = 5, tick_hz: float = 60.0) -> dict[str, Any]:
     clusters_hz = tick_hz / n_step
     cases = {
         "robot (action + cluster state)": ["Action", "ClusterReport"],
-        "robot, paired (+ RAT_AUTH)": ["Action", "ClusterReport", "auth"],
+        "robot, paired (+ RAT_AUTH, RAT_FW_AUTH)": ["Action", "ClusterReport", "auth",
+                                                     "fw_auth"],
         "SITL (+ truth)": ["Action", "ClusterReport", "SitlTruth"],
         "robot + tick telemetry": ["Action", "ClusterReport", "TickTelemetry"],
+        "robot + tick telemetry, paired": ["Action", "ClusterReport", "TickTelemetry", "auth",
+                                           "fw_auth", *["fw_auth"] * n_step],
         "SITL + truth + telemetry, paired": ["Action", "ClusterReport", "SitlTruth",
-                                             "TickTelemetry", "auth"],
+                                             "TickTelemetry", "auth", "fw_auth",
+                                             *["fw_auth"] * n_step],
     }  # fmt: skip
     by_name = {r["message"]: r for r in rows}
     loads = []
     for case, parts in cases.items():
         bits = frames = 0.0
         for p in parts:
-            if p == "auth":
-                bits += auth_bits
+            if p in ("auth", "fw_auth"):
+                bits += auth_bits if p == "auth" else fw_auth_bits
                 frames += 1
             else:
                 r = by_name[p]
@@ -85,7 +91,7 @@ def bus_load(n_step: int = 5, tick_hz: float = 60.0) -> dict[str, Any]:
                       **{f"cluster_state_ms_{b // 1000}k": by_name["ClusterReport"]["bits"]
                          / b * 1e3 for b in BITRATES}})  # fmt: skip
     return {"n_step": n_step, "tick_hz": tick_hz, "clusters_hz": clusters_hz, "rows": rows,
-            "auth_bits": auth_bits, "cases": loads}  # fmt: skip
+            "auth_bits": auth_bits, "fw_auth_bits": fw_auth_bits, "cases": loads}  # fmt: skip
 
 
 def deploy_timing(link: str, clusters: int) -> dict[str, Any]:
@@ -192,6 +198,8 @@ def markdown(data: dict[str, Any]) -> str:
         lines.append(f"| {r['message']} | {r['sender']} | {r['ids']} | {r['frames']} | "
                      f"{r['bytes']} | {r['bits']} | {r['per_cluster']:g} |")
     lines.append(f"| RAT_AUTH | HOST | 0x17f | 1 | 8 | {load['auth_bits']} | 1 (paired) |")
+    lines.append(f"| RAT_FW_AUTH | FIRMWARE | 0x2ff | 1 | 8 | {load['fw_auth_bits']} | 1 per "
+                 "firmware message (paired) |")
     lines += ["", "| traffic | frames/cluster | bits/cluster | load at 500 kbit/s | "
               "load at 1 Mbit/s |", "|---|---|---|---|---|"]
     for c in load["cases"]:

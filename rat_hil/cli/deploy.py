@@ -109,6 +109,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="firmware waits for each action (SITL/tests); default: free running")
     p.add_argument("--gait", action="store_true",
                    help="deploy the open-loop trot instead of a policy (bring-up)")
+    p.add_argument("--clear-fault", action="store_true",
+                   help="a robot found in FAULT (latched by a host's FAULT or a sensor fault) "
+                        "is cleared in this host's session, and the report says which fault; "
+                        "default: refuse (exit 4) with the fault's text")
     p.add_argument("--force", action="store_true",
                    help="run despite a contract mismatch (warned and logged; dangerous)")
     p.add_argument("--connect-timeout", type=_seconds(0, 600, open_low=True), default=3.0,
@@ -167,7 +171,7 @@ def main(args: argparse.Namespace) -> int:
         calibration=args.calibration, upload_calibration=args.upload_calibration,
         max_delta_per_tick=args.max_delta_per_tick, tilt_limit_deg=args.tilt_limit,
         servo_limit=args.servo_limit, deadline_ms=args.deadline_ms,
-        progress_s=0.0 if args.quiet else 2.0,
+        progress_s=0.0 if args.quiet else 2.0, clear_fault=args.clear_fault,
     )  # fmt: skip
 
     def say(text: str) -> None:

@@ -13,7 +13,12 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                 "    0  paired (or unpaired)\n"
                 "    2  a port string no transport takes, a dead SITL link\n"
                 "    3  the port does not open: missing, no permission, busy, not a tty\n"
-                "    4  no answer, or the firmware refused")  # fmt: skip
+                "    4  no answer, or the firmware refused\n\n"
+                "why pair: an unpaired robot obeys any program that can write to its port "
+                "(a stranger's hello mid-run disarms the owner's deploy, and 52 ms later it "
+                "can arm and drive the servos); paired, it obeys only frames signed with the "
+                "key kept here. An interrupted pairing (a lost frame or acknowledgement) "
+                "keeps both keys; running pair (or deploy) again finds the robot's.")  # fmt: skip
     p.add_argument("--port", required=True, help=PORT_HELP)
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
     p.add_argument("--unpair", action="store_true",
@@ -45,6 +50,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"pair: robot {res.robot_id:08x} unpaired" if res.was_paired
               else f"pair: robot {res.robot_id:08x} was not paired")  # fmt: skip
     else:
-        what = "re-keyed" if res.was_paired else "paired"
+        what = ("recovered the key of an interrupted pairing" if res.recovered
+                else "re-keyed" if res.was_paired else "paired")
         print(f"pair: robot {res.robot_id:08x} {what}; key in {res.key_path}")
     return 0

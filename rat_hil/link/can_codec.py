@@ -14,7 +14,11 @@ receives (foreign identifiers, another host's frames) are counted and dropped.
 
 Signing (docs/can.md, "RAT_AUTH, exactly"): every host message is followed by RAT_AUTH
 (counter u32, mac u32 = the first 4 bytes, little-endian, of SHA-256(key || (id u16 LE ||
-data[8]) per segment || counter u32 LE)).
+data[8]) per segment || counter u32 LE)). Paired, the firmware follows each of its messages
+with RAT_FW_AUTH (the newest host counter it accepted, and the same MAC of its segments): a
+host that signs holds every cluster state, on-board action and tick telemetry until it
+verifies, and drops one that does not, or that is older than the hello of its session
+(`forged`; issue 26: any node can send the firmware's identifiers).
 """
 
 from __future__ import annotations
@@ -46,6 +50,11 @@ HOST, FIRMWARE, SITL = "HOST", "FIRMWARE", "SITL"
 RECEIVES = {HOST: (FIRMWARE, SITL), FIRMWARE: (HOST,), SITL: (HOST,)}
 #: the DBC message (RatMessage) that authenticates the host message before it
 AUTH = "RAT_AUTH"
+#: ... and the firmware message before it (issue 26)
+FW_AUTH = "RAT_FW_AUTH"
+#: what a signing host takes from the firmware only with a valid RAT_FW_AUTH: what reaches
+#: the safety chain and the policy
+AUTHENTICATED = (lm.ClusterReport, lm.OnboardAction, lm.TickTelemetry)
 
 _db_cache: dict[Path, Any] = {}
 _HEAD = struct.Struct("<IB")  # a record's identifier word and dlc
@@ -130,6 +139,10 @@ class CanCodecStats:
     foreign: int = 0  # identifiers outside the DBC, extended or remote frames
     not_for_us: int = 0  # DBC frames this end does not receive (another host's, our echo)
     auth_frames: int = 0  # RAT_AUTH frames seen (not ours to check: the firmware does)
+    fw_auth_ok: int = 0  # firmware messages whose RAT_FW_AUTH verified
+    #: cluster states (on-board actions, telemetry) dropped while signing: no RAT_FW_AUTH, a
+    #: wrong MAC, or older than our session's hello (a forged or replayed robot message)
+    forged: int = 0
     by_type: dict[str, int] = field(default_factory=dict)
     frames_out_by_type: dict[str, int] = field(default_factory=dict)
 
@@ -165,6 +178,12 @@ class CanCodec(LinkCodec):
         auth = self.db.get_message_by_name(AUTH)
         self._auth = auth
         self._auth_id = int(auth.frame_id)
+        self._fw_auth = self.db.get_message_by_name(FW_AUTH)
+        self._fw_auth_id = int(self._fw_auth.frame_id)
+        #: a firmware message waiting for its RAT_FW_AUTH: (layout, segment data, message)
+        self._held: tuple[Layout, list[bytes], lm.Message] | None = None
+        #: the RAT_AUTH counter of our last hello: firmware messages must echo at least it
+        self.session_floor = 0
         self.max_frame_bytes = RECORD_LEN * max(len(lay.segments) for lay in all_layouts.values())
         self.stats = CanCodecStats()
         self._buf = RecordBuffer()
@@ -199,6 +218,8 @@ class CanCodec(LinkCodec):
             out.append(Frame(int(seg.frame_id), bytes(seg.encode(part, strict=False))))
         if self._key is not None:
             out.append(self._auth_frame(out))
+            if isinstance(msg, lm.Hello):
+                self.session_floor = self.counter
         return out
 
     def encode(self, msg: lm.Message) -> bytes:
@@ -285,11 +306,16 @@ class CanCodec(LinkCodec):
         if can_id == self._auth_id:
             s.auth_frames += 1
             return None
+        if can_id == self._fw_auth_id:
+            return self._fw_authenticated(record, dlc) if self.node == HOST else None
         hit = self._rx.get(can_id)
         if hit is None:
             s.not_for_us += 1
             return None
         lay, k = hit
+        if self._held is not None and lay.sender == FIRMWARE:
+            self._held = None  # the firmware's next message came first: no RAT_FW_AUTH
+            s.forged += 1
         seg = lay.segments[k]
         partial = self._partial.get(lay.sender)
         if k == 0:
@@ -309,7 +335,32 @@ class CanCodec(LinkCodec):
         if len(partial.data) < len(lay.segments):
             return None
         del self._partial[lay.sender]
-        return self._assemble(lay, partial.data)
+        msg = self._assemble(lay, partial.data)
+        if msg is not None and self._key is not None and lay.sender == FIRMWARE and isinstance(
+            msg, AUTHENTICATED
+        ):
+            self._held = (lay, partial.data, msg)  # acts when its RAT_FW_AUTH verifies
+            return None
+        return msg
+
+    def _fw_authenticated(self, record: bytes, dlc: int) -> lm.Message | None:
+        """RAT_FW_AUTH: the held firmware message if its MAC verifies and it echoes a host
+        counter no older than our session's hello; otherwise it is dropped (forged)."""
+        held, self._held = self._held, None
+        if held is None or self._key is None:
+            return None  # (the MAC of a message we take unchecked)
+        lay, data, msg = held
+        try:
+            a = self._fw_auth.decode(bytes(record[5 : 5 + dlc]), decode_choices=False)
+        except Exception:  # noqa: BLE001 - cantools raises several kinds for bad data
+            a = None
+        segs = [Frame(fid, bytes(d)) for fid, d in zip(lay.ids, data, strict=True)]
+        if (a is None or auth_mac(self._key, segs, int(a["counter"])) != int(a["mac"])
+                or int(a["counter"]) < self.session_floor):  # fmt: skip
+            self.stats.forged += 1
+            return None
+        self.stats.fw_auth_ok += 1
+        return msg
 
     def _assemble(self, lay: Layout, data: list[bytes]) -> lm.Message | None:
         values: dict[str, Any] = {}
@@ -337,6 +388,9 @@ class CanCodec(LinkCodec):
         return lay.cls(**fields)
 
     def expire(self, max_age_s: float) -> list[lm.Message]:
+        if self._held is not None:  # its RAT_FW_AUTH follows at once, or never
+            self._held = None
+            self.stats.forged += 1
         now = time.monotonic()
         for sender, p in list(self._partial.items()):
             if now - p.since >= max_age_s:

@@ -94,7 +94,11 @@ from rat_hil.protocol import (  # noqa: F401 - AUTO_*, STATE_NAMES: re-exported 
 from rat_hil.protocol import FLAG_ACTION_REJECTED as _FW_REJECTED
 from rat_hil.protocol import FLAG_FAULT as _FW_FAULT
 from rat_hil.protocol import FLAG_WATCHDOG as _FW_WATCHDOG
-from rat_hil.protocol.limits import WATCHDOG_TICKS_DEFAULT
+from rat_hil.protocol.limits import (
+    WATCHDOG_TICKS_DEFAULT,
+    WATCHDOG_TICKS_MAX,
+    WATCHDOG_TICKS_MIN,
+)
 from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
 #: RobotInfo.capabilities entry of a firmware configured for lockstep (RAT_CONFIG.lockstep)
@@ -609,7 +613,14 @@ class LinkRobot(Robot):
     ) -> Any:
         info = self._fw_info
         if int(info.state) == 3:
-            why = f" ({self.texts[-1]!r})" if self.texts else ""
+            from rat_hil.protocol import dialect
+
+            # which fault (RAT_STATUS.fault; the firmware's text may be long gone)
+            code = int(self.request_status().fault)
+            entry = dialect.enums["RAT_FAULT"].get(code)
+            why = f" {entry.name if entry else code}: {entry.description if entry else '?'}"
+            if self.texts:
+                why += f" ({self.texts[-1]!r})"
             if not self.clear_fault:
                 raise LinkError(
                     f"firmware on {self.port!r} is in FAULT{why}; clear it deliberately "
@@ -617,7 +628,7 @@ class LinkRobot(Robot):
                     "clear_fault=True): RAT_CMD_CLEAR_FAULT in this host's session)"
                 )
             self._command(CMD_CLEAR_FAULT, "CLEAR_FAULT")
-            self.cleared_fault = f"cleared a FAULT{why or ' (no text)'}"
+            self.cleared_fault = f"cleared a FAULT,{why}"
             if self.on_text is not None:
                 self.on_text(f"host: robot was in FAULT{why}; cleared it (--clear-fault)")
         if int(info.state) != 0 and not int(info.capabilities) & CAP_SESSION:
@@ -651,6 +662,18 @@ class LinkRobot(Robot):
             )
         config = self._wait(lambda m: isinstance(m, lm.Config), "RAT_CONFIG")
         check_reported(config, self.port)
+        # what the firmware says it configured must be what we asked: never arm a robot
+        # whose watchdog is off or longer than the protocol allows because it says so
+        asked = {"watchdog_ticks": wd, "n_step": n, "obs_mode": mode}
+        wrong = {k: int(getattr(config, k)) for k, v in asked.items()
+                 if int(getattr(config, k)) != v}  # fmt: skip
+        if wrong or (wd != 0 and not WATCHDOG_TICKS_MIN <= int(config.watchdog_ticks)
+                     <= WATCHDOG_TICKS_MAX):  # fmt: skip
+            raise FirmwareRefused(
+                f"firmware on {self.port!r} reports another configuration than the one it "
+                f"acknowledged: {wrong} (asked {asked}); not arming a robot whose watchdog or "
+                "timing is not what this host set"
+            )
         return config
 
     # -- calibration ----------------------------------------------------------------------
@@ -946,12 +969,16 @@ class LinkRobot(Robot):
             """A stall: our action or its cluster state was lost. Send the action again (the
             firmware drops it as repeated if it has it: same cluster id) and ask for the last
             cluster state again (RAT_CMD_RESEND_STATE), so a lost frame costs one stall, not
-            the link timeout. Signed, it is encoded anew: the old frame's freshness
-            (timestamp, RAT_AUTH counter) is older than the heartbeat just sent, a replay;
-            unsigned, the same frame (the firmware sees a repeated sequence number)."""
+            the link timeout. Encoded anew, signed or not: the old frame's freshness is older
+            than the heartbeat just sent (a replay), and its sequence number would count as
+            255 skipped frames. Free running, a stall before the cluster can have closed only
+            keeps the watchdog fed: the state of cluster k comes a whole cluster after its
+            action (issue 26: every action was sent twice)."""
             self._flush()
+            if time.monotonic() - t0 < expect:
+                return
             self.resent_actions += 1
-            self.transport.write(self.codec.encode(act) if self.codec.signing else frame)
+            self.transport.write(self.codec.encode(act))
             if self._fw_caps & CAP_RESEND_STATE:
                 self._send(lm.Command(command=CMD_RESEND_STATE, param=0))
 
@@ -963,6 +990,10 @@ class LinkRobot(Robot):
         wd = int(self._config.watchdog_ticks)
         if wd:
             stall = min(stall, 0.4 * wd / float(self._fw_info.tick_hz))
+        # free running, the action waits for the next boundary (up to a tick) and its cluster
+        # then runs n_step ticks: only later is its state overdue
+        tick_s = 1.0 / float(self._fw_info.tick_hz)
+        expect = 0.0 if self.lockstep else (int(self._config.n_step) + 1) * tick_s + stall
         resent = self.resent_actions
         msg = self._wait(mine, f"RAT_CLUSTER_STATE for cluster {cid}", armed=True, stall_s=stall,
                          on_stall=recover)  # fmt: skip

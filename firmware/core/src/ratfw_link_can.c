@@ -100,8 +100,43 @@ static void tx_head(ratfw_t *fw, unsigned k, uint32_t id, int len)
     r[4] = (uint8_t)(len > 0 ? len : 0);
 }
 
+/* The MAC of the n records in L->tx: the first 4 bytes of SHA-256(key || (id u16 LE ||
+   data[8]) per record || counter u32 LE), as RAT_AUTH's (docs/can.md). */
+static uint32_t mac_tx(const ratfw_t *fw, unsigned n, uint32_t counter)
+{
+    const uint8_t *r = fw->link.can.tx;
+    mavlink_sha256_ctx ctx;
+    uint8_t buf[10];
+    uint8_t out[6];
+    unsigned k;
+    mavlink_sha256_init(&ctx);
+    mavlink_sha256_update(&ctx, fw->key, RATFW_KEY_LEN);
+    for (k = 0u; k < n; ++k, r += RATFW_CAN_RECORD_LEN) {
+        buf[0] = r[0];
+        buf[1] = (uint8_t)(r[1] & 0x07u); /* the 11-bit identifier */
+        memcpy(&buf[2], &r[5], 8u);
+        mavlink_sha256_update(&ctx, buf, sizeof buf);
+    }
+    put_u32(buf, counter);
+    mavlink_sha256_update(&ctx, buf, 4u);
+    mavlink_sha256_final_48(&ctx, out);
+    return get_u32(out);
+}
+
+/* A message's records into the TX ring, together. Paired, RAT_FW_AUTH follows (issue 26: CAN
+   frames carry no sender, so any node could send the firmware's): its counter is the newest
+   host RAT_AUTH counter accepted, which the host compares with the counter of the hello that
+   opened its session (an older message of the firmware is a replay), and its MAC covers the
+   records as sent. */
 static void tx_push(ratfw_t *fw, unsigned n)
 {
+    if (fw->paired) {
+        struct rat_hil_can_rat_fw_auth_t a;
+        a.counter = fw->link.can.newest;
+        a.mac = mac_tx(fw, n, a.counter);
+        tx_head(fw, n, ID(RAT_FW_AUTH), rat_hil_can_rat_fw_auth_pack(tx_data(fw, n), &a, 8u));
+        ++n;
+    }
     (void)ratfw_core_tx_push(fw, fw->link.can.tx, (size_t)n * RATFW_CAN_RECORD_LEN);
 }
 

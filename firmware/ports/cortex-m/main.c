@@ -27,8 +27,13 @@ static ratfw_port_stats_t g_stats;
 static uint32_t g_frames_done; /* frames the main loop has run (or dropped) */
 #if RATFW_LINK_MAVLINK && RATFW_LINK_CAN
 static uint8_t g_can; /* 1: the host link is CAN (board_link_can) */
-static uint64_t g_ts_stored; /* the signing freshness last written to flash */
+#define RATFW_PORT_CAN g_can
+#elif RATFW_LINK_CAN
+#define RATFW_PORT_CAN 1u
+#else
+#define RATFW_PORT_CAN 0u
 #endif
+static uint64_t g_ts_stored; /* the signing freshness last written to flash */
 static ratfw_port_calib_store_t g_cal; /* what the flash holds, and when to write it */
 
 typedef char ratfw_port_rx_pow2[(RATFW_PORT_RX_RING & (RATFW_PORT_RX_RING - 1u)) == 0u ? 1 : -1];
@@ -121,7 +126,7 @@ static void pump_rx(void)
 static void store_freshness(void)
 {
     uint64_t ts = ratfw_signing_timestamp(&g_fw);
-    uint64_t step = g_can ? 4096u : 6000000u;
+    uint64_t step = RATFW_PORT_CAN ? 4096u : 6000000u;
     if (ratfw_paired(&g_fw) && ratfw_state(&g_fw) == (uint8_t)RATFW_STATE_DISARMED &&
         ts > g_ts_stored + step) {
         board_store_signing_key(g_fw.key, ts);

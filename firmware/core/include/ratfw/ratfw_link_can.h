@@ -40,7 +40,8 @@ typedef struct ratfw_link_can {
     uint8_t age;       /**< frames (ratfw_tick_begin) since its segment 0 */
     uint8_t waiting;   /**< complete, waiting for its RAT_AUTH (paired) */
     uint32_t newest;   /**< newest RAT_AUTH counter accepted */
-    uint8_t tx[RATFW_CAN_TX_SEGMENTS * RATFW_CAN_RECORD_LEN]; /**< one message's records */
+    /** one message's records, and its RAT_FW_AUTH when paired */
+    uint8_t tx[(RATFW_CAN_TX_SEGMENTS + 1u) * RATFW_CAN_RECORD_LEN];
 } ratfw_link_can_t;
 
 #ifdef __cplusplus
