@@ -12,6 +12,20 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     from rat_hil.cli.sitl import add_miscalibration_args
 
     add_miscalibration_args(parser)
+    parser.add_argument(
+        "--board", default="netduinoplus2", choices=("netduinoplus2", "linux-aarch64",
+                                                     "linux-native"),
+        help="netduinoplus2: the Cortex-M4F image in qemu-system-arm, the simulator replacing "
+        "its drivers (default); linux-aarch64: the Linux port (ports/linux) cross-compiled "
+        "with gcc-aarch64-linux-gnu under qemu-aarch64-static, its real drivers on a socket "
+        "bus to the device models fed by the twin; linux-native: the same port built for "
+        "this machine",
+    )  # fmt: skip
+    parser.add_argument(
+        "--pulse-trace", metavar="PATH",
+        help="--board linux-*: JSON lines of every frame's firmware state and the pulse each "
+        "servo's PCA9685 channel puts out (default: none)",
+    )  # fmt: skip
     parser.add_argument("--terrain", default="plane", choices=mujoco_twin.SCENES,
                         help="the twin's scene (default: plane)")  # fmt: skip
     parser.add_argument(
@@ -58,6 +72,11 @@ def main(args: argparse.Namespace) -> int:
     from rat_hil.hitl import Hitl, HitlUnavailable, check_tools
     from rat_hil.sitl import SitlOptions, policy_c_from_onnx
 
+    if args.board != "netduinoplus2":
+        return main_linux(args)
+    if args.pulse_trace:
+        print("rat-hil hitl: --pulse-trace is for --board linux-*", file=sys.stderr)
+        return 2
     try:
         check_tools()
     except HitlUnavailable as exc:
@@ -73,3 +92,30 @@ def main(args: argparse.Namespace) -> int:
     return serve(lambda emit: Hitl(options, on_event=emit, board_timer=args.board_timer), args,
                  "hitl",
                  "firmware image in QEMU netduinoplus2")  # fmt: skip
+
+
+def main_linux(args: argparse.Namespace) -> int:
+    """--board linux-aarch64 / linux-native: the Linux port against the device models."""
+    from rat_hil.cli.sitl import serve, write_miscalibration
+    from rat_hil.hitl_linux import LinuxHitl, LinuxHitlUnavailable, check_tools
+    from rat_hil.sitl import SitlOptions
+
+    problem = ""
+    if args.board_timer:
+        problem = "--board-timer is the Cortex-M board's; the Linux port always runs on its timerfd"
+    elif args.policy or args.policy_c:
+        problem = "--policy / --policy-c: the on-board policy is the Cortex-M image's here"
+    if not problem:
+        try:
+            check_tools(args.board)
+        except LinuxHitlUnavailable as exc:
+            problem = str(exc)
+    if problem:
+        print(f"rat-hil hitl: {problem}", file=sys.stderr)
+        return 2
+    write_miscalibration(args)
+    options = SitlOptions(terrain=args.terrain, realtime=True, reset_noise=args.reset_noise,
+                          seed=args.seed, miscalibrate=args.miscalibrate)  # fmt: skip
+    what = f"Linux port ({args.board}) with its drivers against device models"
+    return serve(lambda emit: LinuxHitl(options, on_event=emit, board=args.board,
+                                        pulse_trace=args.pulse_trace), args, "hitl", what)
