@@ -101,25 +101,46 @@ add_custom_command(
 add_custom_target(ratfw_mavlink DEPENDS "${RATFW_MAVLINK_STAMP}")
 
 # ---- CAN frame layouts, generated from the DBC at build time (cantools) ------------------------
-execute_process(COMMAND "${Python3_EXECUTABLE}" -c "import cantools"
-                RESULT_VARIABLE _ratfw_cantools OUTPUT_QUIET ERROR_QUIET)
-if(NOT _ratfw_cantools EQUAL 0)
-  message(FATAL_ERROR "cantools is needed to generate the CAN frame code, but "
-          "'${Python3_EXECUTABLE}' cannot import it. Install it (pip install cantools) or "
-          "point -DPython3_EXECUTABLE= at a Python that has it.")
-endif()
 set(RATFW_DBC "${CMAKE_CURRENT_SOURCE_DIR}/protocol/rat_hil.dbc")
 set(RATFW_CAN_DIR "${CMAKE_CURRENT_BINARY_DIR}/can")
+# An installed package carries the code its own build generated (protocol/can-generated, with
+# the DBC's hash): the plain install has no cantools (a build requirement, not a runtime one),
+# and `rat-hil hitl` builds the firmware image from the installed sources.
+set(RATFW_CAN_SHIPPED "${CMAKE_CURRENT_SOURCE_DIR}/protocol/can-generated")
+file(SHA256 "${RATFW_DBC}" RATFW_DBC_SHA256)
+execute_process(COMMAND "${Python3_EXECUTABLE}" -c "import cantools"
+                RESULT_VARIABLE _ratfw_cantools OUTPUT_QUIET ERROR_QUIET)
+set(_ratfw_shipped_sha "")
+if(EXISTS "${RATFW_CAN_SHIPPED}/rat_hil.dbc.sha256")
+  file(READ "${RATFW_CAN_SHIPPED}/rat_hil.dbc.sha256" _ratfw_shipped_sha)
+  string(STRIP "${_ratfw_shipped_sha}" _ratfw_shipped_sha)
+endif()
 # --node FIRMWARE: pack functions for what the firmware sends, unpack for what it receives
 # (no SITL truth, the only double signals, so no double arithmetic on the MCU either).
-add_custom_command(
-  OUTPUT "${RATFW_CAN_DIR}/rat_hil_can.c" "${RATFW_CAN_DIR}/rat_hil_can.h"
-  COMMAND "${CMAKE_COMMAND}" -E make_directory "${RATFW_CAN_DIR}"
-  COMMAND "${Python3_EXECUTABLE}" -m cantools generate_c_source --database-name rat_hil_can
-          --node FIRMWARE -o "${RATFW_CAN_DIR}" "${RATFW_DBC}"
-  DEPENDS "${RATFW_DBC}"
-  COMMENT "cantools: C frame code from protocol/rat_hil.dbc"
-  VERBATIM)
+if(_ratfw_cantools EQUAL 0)
+  add_custom_command(
+    OUTPUT "${RATFW_CAN_DIR}/rat_hil_can.c" "${RATFW_CAN_DIR}/rat_hil_can.h"
+    COMMAND "${CMAKE_COMMAND}" -E make_directory "${RATFW_CAN_DIR}"
+    COMMAND "${Python3_EXECUTABLE}" -m cantools generate_c_source --database-name rat_hil_can
+            --node FIRMWARE -o "${RATFW_CAN_DIR}" "${RATFW_DBC}"
+    DEPENDS "${RATFW_DBC}"
+    COMMENT "cantools: C frame code from protocol/rat_hil.dbc"
+    VERBATIM)
+elseif(_ratfw_shipped_sha STREQUAL RATFW_DBC_SHA256)
+  add_custom_command(
+    OUTPUT "${RATFW_CAN_DIR}/rat_hil_can.c" "${RATFW_CAN_DIR}/rat_hil_can.h"
+    COMMAND "${CMAKE_COMMAND}" -E make_directory "${RATFW_CAN_DIR}"
+    COMMAND "${CMAKE_COMMAND}" -E copy "${RATFW_CAN_SHIPPED}/rat_hil_can.c"
+            "${RATFW_CAN_SHIPPED}/rat_hil_can.h" "${RATFW_CAN_DIR}"
+    DEPENDS "${RATFW_DBC}" "${RATFW_CAN_SHIPPED}/rat_hil_can.c"
+    COMMENT "CAN frame code as the package's build generated it from protocol/rat_hil.dbc"
+    VERBATIM)
+else()
+  message(FATAL_ERROR "cantools is needed to generate the CAN frame code, but "
+          "'${Python3_EXECUTABLE}' cannot import it, and no copy generated from this "
+          "protocol/rat_hil.dbc is shipped. Install it (pip install cantools) or "
+          "point -DPython3_EXECUTABLE= at a Python that has it.")
+endif()
 add_custom_target(ratfw_can_gen DEPENDS "${RATFW_CAN_DIR}/rat_hil_can.c")
 
 # ---- the core -------------------------------------------------------------------------------
@@ -236,6 +257,11 @@ if(RATFW_PYTHON_PACKAGE)
   install(TARGETS ratfw LIBRARY DESTINATION rat_hil/_native)
   install(FILES CMakeLists.txt CMakePresets.json DESTINATION rat_hil/_native/firmware)
   install(DIRECTORY core protocol policy cmake drivers DESTINATION rat_hil/_native/firmware)
+  # the CAN code this build generated, for firmware builds from the installed sources
+  file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/rat_hil.dbc.sha256" "${RATFW_DBC_SHA256}\n")
+  install(FILES "${RATFW_CAN_DIR}/rat_hil_can.c" "${RATFW_CAN_DIR}/rat_hil_can.h"
+                "${CMAKE_CURRENT_BINARY_DIR}/rat_hil.dbc.sha256"
+          DESTINATION rat_hil/_native/firmware/protocol/can-generated)
   install(DIRECTORY ports/host ports/cortex-m ports/qemu-netduinoplus2 ports/board
           ports/linux
           DESTINATION rat_hil/_native/firmware/ports) # the HITL image builds from these

@@ -367,6 +367,22 @@ def build(
     return build_dir / "lib" / "libratfw.so"
 
 
+def forget_other_source(build_dir: Path) -> None:
+    """Empty a build dir configured from another source tree (CMake refuses to reuse it).
+
+    An installed package builds in the user's cache, keyed by version only: a second venv with
+    the same version (or a reinstall to another path) finds the first one's CMakeCache.txt."""
+    cache = build_dir / "CMakeCache.txt"
+    if not cache.is_file():
+        return
+    for line in cache.read_text(errors="replace").splitlines():
+        if line.startswith("CMAKE_HOME_DIRECTORY:"):
+            home = Path(line.partition("=")[2])
+            if home.resolve() != FIRMWARE_DIR.resolve():
+                shutil.rmtree(build_dir)
+            return
+
+
 def cmake_build(
     build_dir: Path,
     *,
@@ -384,6 +400,7 @@ def cmake_build(
     cmake = shutil.which("cmake")
     if cmake is None:
         raise RuntimeError("cmake not found")
+    forget_other_source(build_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     configure = [
         cmake,

@@ -115,6 +115,7 @@ def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
         extra += ["-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={Path(policy_dir).resolve()}"]
     build_dir = image_build_dir(policy_dir)
     elf = build_dir / "ports" / "qemu-netduinoplus2" / f"{IMAGE_TARGET}.elf"
+    fwlib.forget_other_source(build_dir)  # else the shortcut below builds the other tree
     if (build_dir / "CMakeCache.txt").is_file():
         # configured: the build alone (it re-runs CMake itself when a CMakeLists changed);
         # a configure under load costs seconds per start

@@ -9,8 +9,10 @@ on a real plain install in a fresh venv (evaluate, run, sitl, deploy --log, repl
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -142,3 +144,59 @@ def test_verbs_that_need_an_extra_name_it_with_the_pins(tmp_path: Path) -> None:
     r = plain("train", "--steps", "64", "--out", str(tmp_path / "run"), tmp=tmp_path)
     assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
     assert "[train]" in r.stderr, r.stderr
+
+
+def _python_without_cantools(tmp: Path) -> Path:
+    """An interpreter wrapper whose `import cantools` fails, as in the plain install."""
+    shadow = tmp / "shadow" / "cantools"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("raise ImportError('not in the plain install')\n")
+    wrapper = tmp / "python-plain"
+    wrapper.write_text(f'#!/bin/sh\nPYTHONPATH="{shadow.parent}" exec "{sys.executable}" "$@"\n')
+    wrapper.chmod(0o755)
+    return wrapper
+
+
+@pytest.mark.skipif(shutil.which("cmake") is None, reason="needs cmake")
+@pytest.mark.parametrize("dbc_matches", [True, False])
+def test_firmware_builds_from_shipped_can_code_without_cantools(
+    dbc_matches: bool, tmp_path: Path
+) -> None:
+    """The installed package carries the CAN code its build generated (protocol/can-generated
+    with the DBC's hash), so `rat-hil hitl` builds its image without cantools; a DBC that no
+    longer matches that code is refused rather than built against it."""
+    src = tmp_path / "firmware"
+    shutil.copytree(REPO / "firmware", src, ignore=shutil.ignore_patterns("build*"))
+    shipped = src / "protocol" / "can-generated"
+    subprocess.run([sys.executable, "-m", "cantools", "generate_c_source", "--database-name",
+                    "rat_hil_can", "--node", "FIRMWARE", "-o", str(shipped),
+                    str(src / "protocol" / "rat_hil.dbc")], check=True)  # fmt: skip
+    digest = hashlib.sha256((src / "protocol" / "rat_hil.dbc").read_bytes()).hexdigest()
+    (shipped / "rat_hil.dbc.sha256").write_text((digest if dbc_matches else "0" * 64) + "\n")
+    build = tmp_path / "build"
+    configure = subprocess.run(
+        ["cmake", "-S", str(src), "-B", str(build), "-DRATFW_BUILD_TESTS=OFF",
+         f"-DPython3_EXECUTABLE={_python_without_cantools(tmp_path)}"],
+        capture_output=True, text=True)  # fmt: skip
+    if not dbc_matches:
+        assert configure.returncode != 0
+        assert "cantools is needed" in configure.stderr, configure.stderr
+        return
+    assert configure.returncode == 0, configure.stderr[-3000:]
+    built = subprocess.run(["cmake", "--build", str(build), "--target", "ratfw_can_gen"],
+                           capture_output=True, text=True)  # fmt: skip
+    assert built.returncode == 0, built.stdout[-3000:] + built.stderr[-3000:]
+    generated = (build / "can" / "rat_hil_can.c").read_bytes()
+    assert generated == (shipped / "rat_hil_can.c").read_bytes()
+
+
+def test_a_build_dir_of_another_source_tree_is_forgotten(tmp_path: Path) -> None:
+    from rat_hil import firmware_lib as fwlib
+
+    ours, theirs = tmp_path / "ours", tmp_path / "theirs"
+    for d, home in ((ours, fwlib.FIRMWARE_DIR), (theirs, tmp_path / "old-venv" / "firmware")):
+        d.mkdir()
+        (d / "CMakeCache.txt").write_text(f"CMAKE_HOME_DIRECTORY:INTERNAL={home}\n")
+    fwlib.forget_other_source(ours)
+    fwlib.forget_other_source(theirs)
+    assert (ours / "CMakeCache.txt").is_file() and not theirs.exists()
