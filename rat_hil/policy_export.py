@@ -86,6 +86,11 @@ def export_checkpoint(
     d = load_checkpoint(checkpoint)  # first: it explains a missing torch or a bad file
     from rat_hil.training import to_onnx
 
+    if d["config"].get("method") == "teacher":
+        raise ExportError(f"{checkpoint} is a privileged teacher: it observes the twin's "
+                          "truth, which no robot has, and is never exported; distil a "
+                          "student from it (rat-hil train --method student)")  # fmt: skip
+
     to_onnx.export_checkpoint(checkpoint, out)  # the graph and the minimal metadata
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.normalizer import RunningMeanStd

@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from rat_hil.cli.options import add_profile_argument
 from rat_hil.config import OBS_MODES
@@ -68,6 +69,17 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_profile_argument(p, "legacy, or the --randomize file's [twin] legs; with --randomize "
                          "it sets the samples' legs, the servo being drawn")
+    p.add_argument(
+        "--method", choices=("time_cluster", "teacher", "student"), default="time_cluster",
+        help="time_cluster: the paper's learner (default); teacher: the same learner observing "
+        "also the twin's truth (true velocity and pose, foot forces, terrain ahead: never "
+        "exported, a teacher only); student: a deployable policy distilled from --teacher on "
+        "its own rollouts (DAgger; s_t of the teacher's obs mode and --history K; the "
+        "teacher's scene, timing and randomisation), fine-tuned after with --init-from",
+    )  # fmt: skip
+    p.add_argument("--teacher", type=Path, help="--method student: the teacher's checkpoint.pt")
+    p.add_argument("--dagger-rounds", type=int, default=5,
+                   help="--method student: DAgger rounds (--steps clusters over them)")  # fmt: skip
     p.add_argument("--checkpoint-every", type=int, default=10,
                    help="write DIR/checkpoint.pt every this many updates")  # fmt: skip
     p.add_argument(
@@ -148,6 +160,8 @@ def main(args: argparse.Namespace) -> int:
         if args.profile is None and args.twin is None:  # the file's legs name the profile
             profile = rand.legs
         randomization = replace(rand, legs=profile_params(profile).legs).to_json()
+    if args.method == "student":
+        return _student(args, err)
     try:
         cfg = TrainConfig(
             terrain=args.terrain, steps=args.steps, seed=args.seed, n_step=args.n_step,
@@ -160,7 +174,7 @@ def main(args: argparse.Namespace) -> int:
             epochs=args.epochs, minibatch=args.minibatch, log_std_init=args.log_std_init,
             ent_coef=args.ent_coef, checkpoint_every=args.checkpoint_every,
             init_from=str(args.init_from) if args.init_from else "",
-            randomization=randomization, profile=profile,
+            randomization=randomization, profile=profile, method=args.method,
         )  # fmt: skip
         if len(sys.argv) > 1 and sys.argv[1] == "train":
             command = "rat-hil train " + portable_command(sys.argv[2:])
@@ -194,6 +208,13 @@ def main(args: argparse.Namespace) -> int:
         task = progress.add_task("train", total=cfg.n_updates * cfg.buffer_size,
                                  completed=trainer.clusters, status="")  # fmt: skip
         summary = trainer.train(on_update=on_update)
+    if cfg.method == "teacher":  # privileged: a checkpoint to distil from, never a policy
+        summary["policy"] = f"none (a teacher): {trainer.out / 'checkpoint.pt'}"
+        if args.json:
+            print(json.dumps(summary, indent=2))
+        else:
+            print_summary(summary)
+        return 0
     evaluation = None
     if args.eval_episodes > 0:
         from rat_hil.evaluation import evaluate
@@ -214,6 +235,43 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print_summary(summary)
+    return 0
+
+
+def _student(args: argparse.Namespace, err: Any) -> int:
+    """--method student: distil --teacher into a deployable student (rat_hil.training.distill)
+    and export it with its history input."""
+    from rat_hil.provenance import portable_command, portable_path
+    from rat_hil.training.distill import DistillConfig, Distiller
+
+    if args.teacher is None:
+        err.print("[red]error:[/red] --method student needs --teacher TEACHER/checkpoint.pt")
+        return 2
+    if args.dagger_rounds < 1 or args.steps < args.dagger_rounds:
+        err.print("[red]error:[/red] --dagger-rounds must be >= 1 and <= --steps")
+        return 2
+    dcfg = DistillConfig(rounds=args.dagger_rounds,
+                         clusters_per_round=args.steps // args.dagger_rounds)  # fmt: skip
+    if sys.argv[1:2] == ["train"]:
+        command = "rat-hil train " + portable_command(sys.argv[2:])
+    else:  # called as a function (tests): the essential flags
+        command = (f"rat-hil train --method student --teacher {portable_path(args.teacher)} "
+                   f"--history {args.history} --steps {args.steps} --seed {args.seed}")  # fmt: skip
+    try:
+        d = Distiller(args.teacher, args.out, history=args.history, seed=args.seed, dcfg=dcfg,
+                      n_envs=args.envs, threads=max(1, args.threads), command=command)  # fmt: skip
+    except (ValueError, FileNotFoundError) as exc:
+        err.print(f"[red]error:[/red] {exc}")
+        return 2
+    summary = d.distill()
+    summary["policy"] = str(d.export_onnx())
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        last = summary["rounds"][-1]
+        print(f"rat-hil train --method student: {summary['clusters']} clusters, "
+              f"{len(summary['rounds'])} DAgger rounds, last round's action MSE against the "
+              f"teacher {last['rollout_mse']:.4f}; policy {summary['policy']}")  # fmt: skip
     return 0
 
 

@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+#: what `rat-hil train --method` can train (TrainConfig.method)
+METHODS = ("time_cluster", "teacher", "student")
+
 
 @dataclass
 class TrainConfig:
@@ -21,6 +24,10 @@ class TrainConfig:
     #: K > 0: the policy also observes its last K cluster states, newest first (rat_hil.history;
     #: the contract's `history`, the ONNX input "history"); 0: s_t alone, the paper's
     history: int = 0
+    #: "time_cluster": the paper's learner on s_t (the default); "teacher": the same learner
+    #: on s_t and the twin's truth (rat_hil.training.privileged; never exported); "student":
+    #: a deployable policy distilled from a teacher (rat_hil.training.distill)
+    method: str = "time_cluster"
     # Vectorisation: n_envs fixes the data (and so the result); n_workers only the speed.
     n_envs: int = 2
     n_workers: int = 1
@@ -68,6 +75,8 @@ class TrainConfig:
             if legs != params.legs:
                 raise ValueError(f"profile {self.profile} has {params.legs} "
                                  f"legs, the randomisation [twin] legs = {legs!r}")  # fmt: skip
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.history < 0:
             raise ValueError(f"history must be >= 0 clusters, got {self.history}")
         if self.buffer_size % self.n_envs:
@@ -90,7 +99,12 @@ class TrainConfig:
         """The learner's observation: s_t and the history ring (STATE_SIZE each)."""
         from rat_hil.config import STATE_SIZE
 
-        return STATE_SIZE * (1 + self.history)
+        n = STATE_SIZE * (1 + self.history)
+        if self.method == "teacher":
+            from rat_hil.training.privileged import N_PRIVILEGED
+
+            n += N_PRIVILEGED
+        return n
 
     @property
     def rollout_len(self) -> int:

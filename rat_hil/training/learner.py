@@ -33,7 +33,7 @@ CHECKPOINT = "checkpoint.pt"
 
 def make_rat_env(terrain: str, n_step: int, obs_mode: str, tick_hz: float, episode_ticks: int,
                  reset_noise: float, randomization: str = "", profile: str = "legacy",
-                 history: int = 0) -> Any:  # fmt: skip
+                 history: int = 0, privileged: bool = False) -> Any:  # fmt: skip
     """Top-level (picklable) factory for worker processes. `randomization`: the ranges as
     JSON (TrainConfig.randomization), "" for none; `profile`: TrainConfig.profile (with
     randomisation the samples carry its legs, TrainConfig checks that)."""
@@ -46,13 +46,14 @@ def make_rat_env(terrain: str, n_step: int, obs_mode: str, tick_hz: float, episo
     params = profile_params(profile) if rand is None and profile != "legacy" else None
     return RatEnv(terrain, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz,
                   episode_ticks=episode_ticks, reset_noise=reset_noise,
-                  twin_params=params, randomization=rand, history=history)  # fmt: skip
+                  twin_params=params, randomization=rand, history=history,
+                  privileged=privileged)  # fmt: skip
 
 
 def env_fn_for(cfg: TrainConfig) -> EnvFn:
     return functools.partial(make_rat_env, cfg.terrain, cfg.n_step, cfg.obs_mode, cfg.tick_hz,
                              cfg.episode_ticks, cfg.reset_noise, cfg.randomization,
-                             cfg.profile, cfg.history)  # fmt: skip
+                             cfg.profile, cfg.history, cfg.method == "teacher")  # fmt: skip
 
 
 class ConfigMismatch(ValueError):
@@ -66,6 +67,10 @@ UpdateHook = Callable[[dict[str, Any]], None]
 class Trainer:
     def __init__(self, cfg: TrainConfig, out_dir: str | Path, *, env_fn: EnvFn | None = None,
                  command: str = "", resume: bool = True) -> None:  # fmt: skip
+        if cfg.method == "student":
+            raise ValueError("a student is distilled from a teacher (rat_hil.training.distill, "
+                             "rat-hil train --method student); fine-tune it with the "
+                             "time-cluster learner: --init-from STUDENT/checkpoint.pt")  # fmt: skip
         self.cfg = cfg
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -326,6 +331,10 @@ class Trainer:
         from rat_hil.provenance import portable_path
         from rat_hil.training.to_onnx import export_policy
 
+        if self.cfg.method == "teacher":
+            raise ValueError("a teacher observes the twin's truth (velocimeter, pose, terrain "
+                             "ahead), which no robot has: it is never exported as a policy; "
+                             "distil a student from its checkpoint (--method student)")  # fmt: skip
         path = Path(path) if path is not None else self.out / "policy.onnx"
         cfg = self.cfg.as_dict()
         if cfg.get("init_from"):  # shipped metadata names no path of this machine
