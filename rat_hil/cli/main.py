@@ -18,6 +18,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "deploy": ("rat_hil.cli.deploy", "deploy an ONNX policy to the robot over the link, safely"),
     "pair": ("rat_hil.cli.pair", "give a robot a new MAVLink 2 signing key, kept on this host"),
     "calibrate": ("rat_hil.cli.calibrate", "calibrate a robot's servos, IMU and feet (guided)"),
+    "doctor": ("rat_hil.cli.doctor", "report what the robot's board found (devices, faults)"),
     "sweep": ("rat_hil.cli.sweep", "train a grid of scenes x seeds x methods on Ray; report it"),
     "identify": ("rat_hil.cli.identify", "fit the twin to a robot from its excitation logs"),
 }
