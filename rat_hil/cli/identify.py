@@ -14,6 +14,8 @@ from pathlib import Path
 
 #: exit codes (rat_hil.session's meanings where they overlap)
 EXIT_OK, EXIT_NOT_IDENTIFIABLE, EXIT_USAGE = 0, 1, 2
+#: the profile's not_identifiable entry for a fit whose twin does not reproduce the logs
+WHOLE = "twin"
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
@@ -143,9 +145,10 @@ def _fit(args: argparse.Namespace, robot: str) -> int:
                           residuals=res.residuals, fit=res.fit_table(),
                           logs=[lg.path.name for lg in loaded],
                           not_identifiable=[*res.not_identifiable,
-                                            *(["fit"] if res.notes else [])])  # fmt: skip
+                                            *([WHOLE] if res.notes else [])])  # fmt: skip
     if not prof.identifiable and not args.accept_partial:
-        what = ", ".join(prof.not_identifiable)
+        what = ", ".join("the twin as a whole (its best loss is too high)" if n == WHOLE else n
+                         for n in prof.not_identifiable)  # fmt: skip
         print(f"identify: not identifiable from these logs: {what}; no profile written (the "
               "robot's last one is unchanged). Record a longer excitation (--length full), "
               "fit fewer --params, or --accept-partial to keep it marked",

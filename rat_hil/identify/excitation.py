@@ -7,12 +7,13 @@ foot sensors show while it runs known commands. The sequence, on flat floor, in 
 2. **steps**: the servos of a pattern step together from neutral and back; patterns "reels"
    (all knees: the trunk bobs), "pitch" (front knees against rear), "roll" (left against
    right), "hips" (all hips: the trunk surges); small steps (0.01-0.03, normalised: near the
-   dead band) on reels and pitch, large ones (+-0.15, +-0.4: the servo's stiffness, speed and
-   torque, and the latency, from the response's shape and onset);
-3. **chirps**: reels, then pitch, swept sinusoidally 0.5 -> 5 Hz at amplitude 0.15 (the
+   dead band) on reels and pitch, large ones (reels and pitch +-0.15 and +-0.4, roll up to
+   +-0.3, hips up to +-0.15: the servo's stiffness, speed and torque, and the latency, from the
+   response's shape and onset);
+3. **chirps**: reels, then pitch, swept sinusoidally 0.5 -> 5 Hz at amplitude 0.1 (the
    trunk's resonance on its legs: stiffness against mass);
 4. **gaits**: the open-loop trot (rat_hil.gait.TrotGait) at 0.6, 1.0 and 1.5 Hz with its
-   amplitudes x1.0, x0.7, x0.5 (contact timing, duty factors, stride frequency: legs,
+   amplitudes x0.4, x0.3, x0.25 (contact timing, duty factors, stride frequency: legs,
    friction, mass distribution);
 5. **stand** again.
 
@@ -51,11 +52,14 @@ PATTERNS: dict[str, tuple[float, ...]] = {
     "hips": (1, 0, 1, 0, 1, 0, 1, 0),
 }
 SMALL_STEPS = (0.01, 0.02, 0.03)
-LARGE_STEPS = (0.15, 0.4)
+#: the large steps of each pattern: what tilts the trunk most (hips, roll) steps least, so
+#: that the mystery twins' trunks stay within the session's tilt limit
+LARGE_STEPS: dict[str, tuple[float, ...]] = {"reels": (0.15, 0.4), "pitch": (0.15, 0.4),
+                                             "roll": (0.15, 0.3), "hips": (0.1, 0.15)}  # fmt: skip
 CHIRP_HZ = (0.5, 5.0)
-CHIRP_AMPLITUDE = 0.15
+CHIRP_AMPLITUDE = 0.1
 #: (stride frequency Hz, amplitude scale) of the open-loop trots
-GAITS = ((0.6, 1.0), (1.0, 0.7), (1.5, 0.5))
+GAITS = ((0.6, 0.4), (1.0, 0.3), (1.5, 0.25))
 #: the largest change of one command to the next (normalised), far below the safety limit
 MAX_CHANGE = 0.4
 
@@ -128,7 +132,7 @@ def excitation(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ,
             for a in SMALL_STEPS if full else SMALL_STEPS[1:]:
                 add(f"{pat}_step_{a:g}", "step", np.vstack([hold(a * p, 0.3), hold(zero, 0.3)]),
                     pattern=pat, amplitude=a)  # fmt: skip
-        for a in LARGE_STEPS:
+        for a in LARGE_STEPS[pat]:
             for sign in (1.0, -1.0):
                 add(f"{pat}_step_{sign * a:+g}", "step",
                     np.vstack([hold(sign * a * p, 0.4), hold(zero, 0.4)]),

@@ -5,7 +5,8 @@ standing pose, then the unlogged neutral lead-in, then every logged tick's servo
 reads its IMU as the robot's driver does (the mean of the tick's substeps); the loss is the
 sum over the feature groups (rat_hil/identify/features.py) of the mean squared residual, each
 scaled by what the log shows. CMA-ES (the `cma` package) searches the box of
-rat_hil/identify/space.py, latency and leg variant as integer variables; its candidates of one
+rat_hil/identify/space.py (from the best of a random sample of it), latency and leg variant as
+integer variables; its candidates of one
 generation run in parallel over `workers` processes. The fit then profiles the latency (the
 best twin at each latency) and the leg variant, and probes each continuous parameter by
 +-PROBE of its box: one whose loss hardly moves, or whose CMA spread stayed wide, is not
@@ -173,11 +174,13 @@ def fit(
     max_rollouts: int = 400,
     workers: int = 2,
     seed: int = 0,
-    sigma0: float = 2.5,
+    sigma0: float = 2.0,
+    n_init: int = 40,
     on_generation: Callable[[int, float, int], None] | None = None,
 ) -> FitResult:
     """Fit `names` (a subset of space.ALL; the others stay at `base`'s, default legacy) to the
-    logs with CMA-ES within `max_rollouts` twin rollouts (each rollout replays every log)."""
+    logs within `max_rollouts` twin rollouts (each rollout replays every log): `n_init`
+    random twins (at most a quarter of the budget), then CMA-ES from the best of them."""
     import cma
 
     from mujoco_twin.params import TwinParams
@@ -201,6 +204,22 @@ def fit(
     history: list[float] = []
     spread = np.full(len(names), math.nan)
     try:
+        # a global look first: random twins over the whole box (and the start), so that CMA-ES
+        # starts in the basin of the best of them rather than the nearest one to the start
+        # (a soft light twin and a stiff heavy one answer a step alike at first sight)
+        rng = np.random.default_rng(seed)
+        n0 = max(0, min(n_init, max_rollouts // 4))
+        xs0 = [np.array(x0, float)] + [np.array([rng.integers(int(a), int(b) + 1) if i in ints
+                                                  else rng.uniform(a, b) for i, (a, b)
+                                                  in enumerate(zip(lo, hi, strict=True))], float)
+                                        for _ in range(n0 - 1)] if n0 else []  # fmt: skip
+        if xs0:
+            res0 = pool.map([({**fixed, **space.from_search(names, x)}, base) for x in xs0])
+            f0 = [r["total"] for r in res0]
+            k0 = int(np.argmin(f0))
+            best, best_x, best_losses = f0[k0], xs0[k0], res0[k0]
+            history.append(best)
+            x0 = best_x
         es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
         while not es.stop() and pool.count + es.popsize <= max_rollouts:
             xs = es.ask()

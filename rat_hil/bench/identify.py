@@ -1,0 +1,237 @@
+"""`rat-hil identify` on mystery twins (issue 30): true vs identified parameters, the fit's
+cost, and how the error falls with the excitation log's length.
+
+    python -m rat_hil.bench.identify [--seeds 0 1 2 3 4] [--rollouts 600] [--workers 2]
+                                     [--length-seed 0] [--lengths 10 20 30]
+
+For each seed: the full excitation on the mystery twin of that seed (mujoco_twin/mystery.py; a
+SimRobot with the IMU model, through deploy's session, logged as MCAP), then the fit of every
+parameter from that log alone (`rat-hil identify LOG --robot-id ID`'s fit, 2 processes). The
+truth is used only to score the fit. Writes docs/results/identify.md and identify.json
+(`{"cases": [{"seed", "param", "true", "identified", ...}], "closed_loop": [...],
+"estimator": [...], ...}`), identify_length.png (median relative error vs log length) and
+identify_traces.png (measured vs fitted traces of the first seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rat_hil.identify import space
+
+ROBOT = "000000b1"
+#: servo and body parameters (the issue's goal: median relative error <= 15 % each)
+SCORED = ("kp", "stall_torque_nm", "t60_s", "deadband_rad", "mass_scale", "com_shift_x_m",
+          "friction_scale")  # fmt: skip
+GOAL_REL = 0.15
+GOAL_LATENCY = 0.8
+NOT_DONE = [
+    "closed_loop: the deployable policies before/after a fine-tune on each identified profile "
+    "(issue 30's stretch goal) was not run",
+    "estimator: the leg table re-fit on the identified twin (fit_legs on the profile) and its "
+    "upload were not built",
+]
+
+
+def run_case(seed: int, log_dir: Path, rollouts: int, workers: int,
+             seconds: float | None = None, log: Path | None = None) -> dict[str, Any]:  # fmt: skip
+    from mujoco_twin import mystery
+    from rat_hil.identify import fit, logs
+    from rat_hil.identify.excitation import record, sim_robot
+
+    if log is None:
+        log = log_dir / f"mystery{seed}.mcap"
+        rep = record(log, robot=sim_robot(mystery.draw(seed), ROBOT), length="full")
+        if rep.exit_code != 0:
+            raise RuntimeError(f"excitation on mystery {seed}: {rep.message}")
+    lg = logs.load(log, ROBOT, seconds)
+    t0 = time.monotonic()
+    res = fit.fit([lg], space.ALL, max_rollouts=rollouts, workers=workers, seed=seed)
+    wall = time.monotonic() - t0
+    true = space.values_of(mystery.draw(seed))
+    cases = [{"seed": seed, "param": n, "true": true[n], "identified": res.values[n],
+              "uncertainty": res.uncertainty[n], "identifiable": n not in res.not_identifiable,
+              "relative_error": space.relative_error(n, true[n], res.values[n])}
+             for n in space.ALL]  # fmt: skip
+    return {"seed": seed, "log": log, "log_s": lg.seconds(), "wall_s": wall,
+            "rollouts": res.rollouts, "loss": res.residuals.get("total", float("nan")),
+            "residuals": res.residuals, "not_identifiable": res.not_identifiable,
+            "latency_profile": res.latency_profile, "cases": cases, "values": res.values,
+            "logs": [lg]}  # fmt: skip
+
+
+def median_error(cases: list[dict[str, Any]], names: tuple[str, ...] = SCORED) -> float:
+    return float(statistics.median(c["relative_error"] for c in cases if c["param"] in names))
+
+
+def plot_length(rows: list[dict[str, Any]], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    secs = [r["seconds"] for r in rows]
+    ax.plot(secs, [100 * r["median_rel_error"] for r in rows], "o-",
+            label="median over the servo and body parameters")  # fmt: skip
+    for n in ("kp", "mass_scale", "stall_torque_nm"):
+        ax.plot(secs, [100 * r["per_param"][n] for r in rows], ".--", lw=0.8, label=n)
+    ax.axhline(100 * GOAL_REL, color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("excitation log length, s")
+    ax.set_ylabel("relative error, %")
+    ax.set_title(f"identification error vs log length (mystery seed {rows[0]['seed']})",
+                 fontsize=10)  # fmt: skip
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rat_hil.bench.common import RESULTS_DIR, write_result
+    from rat_hil.identify.fit import plot
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--rollouts", type=int, default=600)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--length-seed", type=int, default=0)
+    ap.add_argument("--lengths", type=float, nargs="*", default=[10.0, 20.0, 30.0])
+    ap.add_argument("--out", default="identify", help="result name in docs/results")
+    args = ap.parse_args(argv)
+    import sys
+
+    command = " ".join(["python -m rat_hil.bench.identify",
+                        *(argv if argv is not None else sys.argv[1:])])  # fmt: skip
+    fits: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_dir = Path(tmp)
+        for seed in args.seeds:
+            r = run_case(seed, tmp_dir, args.rollouts, args.workers)
+            fits.append(r)
+            print(f"mystery {seed}: {r['rollouts']} rollouts, {r['wall_s']:.0f} s, median "
+                  f"error {100 * median_error(r['cases']):.1f} %, latency "
+                  f"{'exact' if r['cases'][3]['relative_error'] == 0 else 'WRONG'}", flush=True)
+        first = fits[0]
+        plot(first["logs"], first["values"], RESULTS_DIR / f"{args.out}_traces.png")
+        length_rows: list[dict[str, Any]] = []
+        by_seed = {f["seed"]: f for f in fits}
+        if args.lengths and args.length_seed in by_seed:
+            base = by_seed[args.length_seed]
+            for s in sorted(args.lengths):
+                if s >= base["log_s"]:
+                    continue
+                r = run_case(args.length_seed, tmp_dir, args.rollouts, args.workers, s,
+                             base["log"])  # fmt: skip
+                length_rows.append(r)
+                print(f"  {s:g} s of it: median error {100 * median_error(r['cases']):.1f} %",
+                      flush=True)  # fmt: skip
+            length_rows.append(base)
+    study = [{"seed": r["seed"], "seconds": round(r["log_s"], 2),
+              "median_rel_error": median_error(r["cases"]),
+              "per_param": {c["param"]: c["relative_error"] for c in r["cases"]},
+              "rollouts": r["rollouts"], "wall_s": round(r["wall_s"], 1)}
+             for r in length_rows]  # fmt: skip
+    if study:
+        plot_length(study, RESULTS_DIR / f"{args.out}_length.png")
+    cases = [c for f in fits for c in f["cases"]]
+    per_param = {n: float(statistics.median(c["relative_error"] for c in cases
+                                            if c["param"] == n)) for n in SCORED}  # fmt: skip
+    lat = [c for c in cases if c["param"] == "latency_ticks"]
+    legs = [c for c in cases if c["param"] == "legs"]
+    summary = {
+        "median_relative_error": per_param,
+        "servo_body_goal_met": {n: v <= GOAL_REL for n, v in per_param.items()},
+        "latency_exact_share": float(np.mean([c["relative_error"] == 0 for c in lat])),
+        "legs_exact_share": float(np.mean([c["relative_error"] == 0 for c in legs])),
+        "wall_s_per_log": [round(f["wall_s"], 1) for f in fits],
+        "rollouts_per_log": [f["rollouts"] for f in fits],
+        "log_s": [round(f["log_s"], 1) for f in fits],
+    }
+    data = {
+        "cases": cases,
+        "closed_loop": [],
+        "estimator": [],
+        "fits": [{k: f[k] for k in ("seed", "log_s", "wall_s", "rollouts", "loss", "residuals",
+                                     "not_identifiable")} | {"latency_profile":
+                 {str(k): v for k, v in f["latency_profile"].items()}} for f in fits],  # fmt: skip
+        "length_study": study,
+        "summary": summary,
+        "not_done": NOT_DONE,
+    }
+    write_result(args.out, command, data, markdown(data, args))
+    print(f"wrote {RESULTS_DIR / (args.out + '.md')}")
+    return 0
+
+
+def _fmt(name: str, v: float) -> str:
+    if name == "t60_s" and v < space.UNLIMITED_T60_S:
+        return "no limit"
+    if name == "legs":
+        return ("legacy", "realistic")[int(round(v))]
+    if name == "latency_ticks":
+        return f"{int(round(v))}"
+    return f"{v:.4g}"
+
+
+def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
+    s = data["summary"]
+    out = ["# `rat-hil identify` on mystery twins (issue 30)\n",
+           f"{len(data['fits'])} mystery twins (mujoco_twin/mystery.py, seeds "
+           f"{', '.join(str(f['seed']) for f in data['fits'])}); for each, the full excitation "
+           "(rat_hil/identify/excitation.py) on a SimRobot with the IMU model through deploy's "
+           f"session, then a fit of all {len(space.ALL)} parameters from that one log "
+           f"(CMA-ES, at most {args.rollouts} rollouts, {args.workers} processes). The truth "
+           "scores the fit only. Relative errors as rat_hil.identify.space.relative_error "
+           "defines them (CoM against its 3 cm half-range, the dead band against 1 deg where "
+           "it is smaller, an unlimited servo speed exact when the fit says unlimited).\n",
+           "## Against the goals\n",
+           "| parameter | median relative error | goal <= 15 % |", "|---|---|---|"]  # fmt: skip
+    for n, v in s["median_relative_error"].items():
+        out.append(f"| {n} | {100 * v:.1f} % | {'met' if v <= GOAL_REL else 'NOT met'} |")
+    out += ["", f"Latency exact in {100 * s['latency_exact_share']:.0f} % of the twins (goal >= "
+            f"80 %: {'met' if s['latency_exact_share'] >= GOAL_LATENCY else 'NOT met'}); the leg "
+            f"variant right in {100 * s['legs_exact_share']:.0f} %.\n",
+            "## Cost\n",
+            "| seed | log s | rollouts | wall s (2 processes) | best loss | not identifiable |",
+            "|---|---|---|---|---|---|"]  # fmt: skip
+    for f in data["fits"]:
+        out.append(f"| {f['seed']} | {f['log_s']:.1f} | {f['rollouts']} | {f['wall_s']:.0f} | "
+                   f"{f['loss']:.3g} | {', '.join(f['not_identifiable']) or '-'} |")
+    out += ["", "The wall times are on a 2-core machine shared with other jobs (load 3-6 while "
+            "this ran): a quiet machine is faster. Goal: <= 10 minutes per log.\n",
+            "## Per twin: true vs identified\n",
+            "| seed | " + " | ".join(space.ALL) + " |",
+            "|---|" + "---|" * len(space.ALL)]  # fmt: skip
+    for f in data["fits"]:
+        cs = {c["param"]: c for c in data["cases"] if c["seed"] == f["seed"]}
+        out.append(f"| {f['seed']} true | " + " | ".join(_fmt(n, cs[n]["true"])
+                                                        for n in space.ALL) + " |")  # fmt: skip
+        out.append(f"| {f['seed']} fit | " + " | ".join(
+            _fmt(n, cs[n]["identified"]) + ("" if cs[n]["identifiable"] else " (?)")
+            for n in space.ALL) + " |")  # fmt: skip
+    out += ["", "(?) = the fit said this parameter is not identifiable from the log (its "
+            "probes or its CMA spread; rat_hil/identify/fit.py).\n"]
+    if data["length_study"]:
+        out += ["## Error vs log length\n",
+                f"Mystery seed {data['length_study'][0]['seed']}, its log cut to the first N "
+                "seconds (identify_length.png):\n",
+                "| seconds | median relative error | rollouts | wall s |", "|---|---|---|---|"]
+        for r in data["length_study"]:
+            out.append(f"| {r['seconds']:.0f} | {100 * r['median_rel_error']:.1f} % | "
+                       f"{r['rollouts']} | {r['wall_s']:.0f} |")  # fmt: skip
+        out.append("")
+    out += ["![measured vs fitted](identify_traces.png)\n", "## Not done\n"]
+    out += [f"- {t}" for t in data["not_done"]]
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
