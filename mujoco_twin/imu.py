@@ -121,3 +121,23 @@ class ImuModel:
         y = (exact @ self._mount_t.T) * (1.0 + self.scale) + bias + z[1] * self._white
         np.maximum(y, self._neg_range, out=y)  # the clip to the full-scale range, unwrapped
         return np.minimum(y, self._range, out=y)
+
+    def sample_ticks(self, exact: np.ndarray) -> np.ndarray:
+        """sample() of k ticks at once, exact (k, n, 6) -> (k, n, 6): the same draws in the
+        same order and the bias walk chained tick to tick as k sample() calls make them,
+        bit for bit (tests/test_batch.py), in a handful of array operations."""
+        k, n = exact.shape[:2]
+        z = self._rng.standard_normal((k, 2, n, 6))  # one stream: the k calls' draws in turn
+        steps = np.cumsum(z[:, 0] * self._walk, axis=1)  # each tick's own running sum
+        bias = np.empty((k, n, 6))
+        prev = self.bias
+        for i in range(k):  # each tick starts from the last substep's bias, as sample() does
+            np.add(prev, steps[i], out=bias[i])
+            prev = bias[i, -1]
+        self.bias = prev.copy()
+        y = (exact.reshape(k * n, 6) @ self._mount_t.T).reshape(k, n, 6)
+        y *= 1.0 + self.scale
+        y += bias
+        y += z[:, 1] * self._white
+        np.maximum(y, self._neg_range, out=y)
+        return np.minimum(y, self._range, out=y)

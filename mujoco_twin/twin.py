@@ -435,11 +435,11 @@ class Twin:
         ends = sensors[0, n - 1 :: n].copy()
         imu_acc = imu_gyro = None
         if self.imu is not None:
-            means = np.empty((n_ticks, 6))
-            for k in range(n_ticks):  # tick by tick: the bias walk and the draws in order
-                exact = np.ascontiguousarray(sensors[0, k * n : (k + 1) * n, self._s_imu6])
-                self._imu_tick = self.imu.sample(exact)
-                means[k] = np.add.reduce(self._imu_tick, axis=0) / self._imu_tick.shape[0]
+            exact = np.ascontiguousarray(sensors[0, :, self._s_imu6]).reshape(n_ticks, n, 6)
+            samples = self.imu.sample_ticks(exact)
+            self._imu_tick = samples[-1]
+            # each tick's FIFO mean, as read_sample takes it
+            means = np.add.reduce(samples, axis=1) / n
             imu_acc, imu_gyro = means[:, :3], means[:, 3:]
         force = ends[:, self._s_touch]
         return TickBlock(

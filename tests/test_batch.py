@@ -167,3 +167,18 @@ def test_trainer_with_threads_is_the_trainer(tmp_path: Path) -> None:
         return json.dumps([{k: v for k, v in r.items() if k not in drop} for r in rows])
 
     assert kept(rows0) == kept(rows2)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_imu_sample_ticks_is_sample_tick_by_tick(seed: int) -> None:
+    from mujoco_twin.imu import ImuModel, ImuSpec
+
+    spec = ImuSpec(mount_rpy_deg=(1.5, -2.0, 4.0), gyro_offset=(0.01, 0.0, -0.02))
+    a, b = ImuModel(spec, 480.0), ImuModel(spec, 480.0)
+    a.reset(seed)
+    b.reset(seed)
+    exact = np.random.default_rng(seed).normal(0, 5, (5, 8, 6))
+    ref = np.stack([a.sample(np.ascontiguousarray(e)) for e in exact])
+    np.testing.assert_array_equal(b.sample_ticks(exact), ref)
+    np.testing.assert_array_equal(a.bias, b.bias)
+    np.testing.assert_array_equal(a.sample(exact[0]), b.sample(exact[0]))  # same stream after
