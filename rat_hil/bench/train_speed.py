@@ -95,20 +95,20 @@ def _replay(recorders: list[_Recorder], finals: list[np.ndarray], scene: str) ->
 
 
 def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_workers: int,
-           threads: int, record: bool) -> dict[str, Any]:  # fmt: skip
+           threads: int, record: bool, minibatch: int = 64) -> dict[str, Any]:  # fmt: skip
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.learner import Trainer
 
     cfg = TrainConfig(terrain=terrain, obs_mode=obs_mode, seed=0, n_envs=n_envs,
                       n_workers=n_workers, threads=threads, steps=updates * 2048,
-                      checkpoint_every=10**6)  # fmt: skip
+                      checkpoint_every=10**6, minibatch=minibatch)  # fmt: skip
     recorders: list[_Recorder] = []
     finals: list[np.ndarray] = []
 
     class Recording(Trainer):
         def make_runner(self) -> Any:
             runner = super().make_runner()
-            if record:
+            if record and runner.envs():
                 recorders.extend(_Recorder(e.unwrapped.robot.twin) for e in runner.envs())
                 real_close = runner.close
 
@@ -133,6 +133,7 @@ def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_
     train_s = tr.wall_s
     result = {
         "name": name, "n_envs": n_envs, "n_workers": n_workers, "threads": threads,
+        "minibatch": minibatch, "n_step": cfg.n_step,
         "updates": tr.update, "clusters": tr.clusters, "ticks": ticks, "wall_s": train_s,
         "wall_with_startup_s": wall, "ticks_per_s": ticks / train_s, "collect_s": collect_s,
         "update_s": train_s - collect_s,
@@ -156,24 +157,32 @@ def main() -> None:
     from rat_hil.bench.common import write_result
 
     load_start = _load()
-    runs = []
+    t = args.threads
+    plan = [(f"threads-{t}", args.envs, 1, t, 64)]  # the headline: default hyper-parameters
     if not args.skip_baselines:
-        runs.append(_train("default", args.updates, args.obs_mode, args.terrain, 2, 1, 0, False))
-        runs.append(_train("processes", args.updates, args.obs_mode, args.terrain, args.envs,
-                           2, 0, False))  # fmt: skip
-        runs.append(_train("threads-1", args.updates, args.obs_mode, args.terrain, args.envs,
-                           1, 1, False))  # fmt: skip
-    head = _train(f"threads-{args.threads}", args.updates, args.obs_mode, args.terrain,
-                  args.envs, 1, args.threads, True)  # fmt: skip
-    recorders, finals = head.pop("_recorders"), head.pop("_finals")
-    runs.append(head)
-    raw, replay_ticks = _replay(recorders, finals, args.terrain)
+        plan = [("default", 2, 1, 0, 64), ("processes", args.envs, 2, 0, 64),
+                ("threads-1", args.envs, 1, 1, 64), *plan,
+                (f"threads-{t}, minibatch 512", args.envs, 1, t, 512)]  # fmt: skip
+    runs = []
+    for name, n_envs, workers, threads, mb in plan:
+        run = _train(name, args.updates, args.obs_mode, args.terrain, n_envs, workers,
+                     threads, True, mb)  # fmt: skip
+        # every run against bare mj_step along its own trajectory, replayed right after it
+        # (worker processes' envs cannot be recorded: that run uses the headline's)
+        recorders, finals = run.pop("_recorders"), run.pop("_finals")
+        if recorders:
+            run["raw_mj_step_ticks_per_s"], run["replayed_ticks"] = _replay(
+                recorders, finals, args.terrain)
+        runs.append(run)
     load_end = _load()
-    ratio = head["ticks_per_s"] / raw
-    for r in runs:
-        r["ratio_over_raw"] = r["ticks_per_s"] / raw
+    head = next(r for r in runs if r["name"] == f"threads-{t}")
+    for run in runs:
+        run.setdefault("raw_mj_step_ticks_per_s", head["raw_mj_step_ticks_per_s"])
+        run["ratio_over_raw"] = run["ticks_per_s"] / run["raw_mj_step_ticks_per_s"]
+    raw, replay_ticks = head["raw_mj_step_ticks_per_s"], head["replayed_ticks"]
+    ratio = head["ratio_over_raw"]
     update_us = head["update_s"] / head["clusters"] * 1e6
-    raw_cluster_us = 1e6 / raw * 5
+    raw_cluster_us = 1e6 / raw * head["n_step"]
     cores = os.cpu_count() or 2
     # collection perfectly parallel and free, the update serial after it
     ceiling = raw_cluster_us / (raw_cluster_us / cores + update_us)
@@ -191,20 +200,26 @@ def main() -> None:
                f"{args.threads}{skip}")  # fmt: skip
     rows = "\n".join(
         f"| {r['name']} | {r['n_envs']} | {r['ticks_per_s']:.0f} | {r['collect_ticks_per_s']:.0f} "
-        f"| {r['update_s']:.1f} of {r['wall_s']:.1f} | **{r['ratio_over_raw']:.2f}** | "
+        f"| {r['update_s']:.1f} of {r['wall_s']:.1f} | {r['raw_mj_step_ticks_per_s']:.0f} "
+        f"{'' if 'replayed_ticks' in r else ' (the headline run' + chr(39) + 's)'} "
+        f"| **{r['ratio_over_raw']:.2f}** | "
         f"{r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f} |" for r in runs)  # fmt: skip
     md = (
         f"# Training speed ({args.terrain}, observation mode {args.obs_mode})\n\n"
         f"The time-cluster learner (default hyper-parameters) for {args.updates} PPO updates "
         f"of 2048 clusters per configuration, seed 0, nominal twin. Training ticks/s count "
         f"the transitions' ticks over the learner's wall clock (every update's collection, "
-        f"policy inference and PPO update; the runner's start-up aside, in the JSON). The "
-        f"raw rate is bare `mj_step` on one core along "
-        f"the headline run's own trajectory (every env, {replay_ticks} ticks, replayed after "
-        f"training; it ends in each env's final state bit for bit): "
-        f"**{raw:.0f} ticks/s**.\n\n"
+        f"policy inference and PPO update; the runner's start-up aside, in the JSON). Each "
+        f"run's raw rate is bare `mj_step` on one core along that run's own trajectory "
+        f"(every env's, replayed right after the run; it ends in each env's final state bit "
+        f"for bit); the headline run (`threads-{t}`, default hyper-parameters) replayed "
+        f"{replay_ticks} ticks at **{raw:.0f} ticks/s**. The last row changes a "
+        f"hyper-parameter (minibatch 512 instead of 64: 8x fewer gradient steps per "
+        f"update): it shows what the update's cost does to the ratio, it is not the "
+        f"paper's learner.\n\n"
         f"| run | envs | training ticks/s | collection ticks/s | update s of wall s | "
-        f"ratio over raw | load average (1 min) |\n|---|---|---|---|---|---|---|\n{rows}\n\n"
+        f"raw `mj_step` ticks/s, its trajectory | ratio over raw | load average (1 min) |"
+        f"\n|---|---|---|---|---|---|---|---|\n{rows}\n\n"
         f"**ratio = {ratio:.2f}** (goal >= 1.5).\n\n"
         f"The PPO update costs {update_us:.0f} us per cluster, serial (10 epochs x 32 "
         f"minibatches per 2048 clusters, torch on one thread), against {raw_cluster_us:.0f} us "

@@ -162,6 +162,10 @@ class VecRunner:
                 out[i] = e
         return out
 
+    def envs(self) -> list[Any]:
+        """The envs, in index order, when they run in this process (n_workers 1), else []."""
+        return [s.env for s in self._slots]
+
     def _gather(self, parts: list[list[np.ndarray]]) -> np.ndarray:
         out: list[Any] = [None] * self.n_envs
         for group, part in zip(self._groups, parts, strict=True):
