@@ -512,6 +512,120 @@ def cortex_m4() -> dict[str, Any] | None:
     return out
 
 
+# ---- the ports with the drivers: Cortex-M4F image, Linux port jitter, deploys ---------------
+def cortex_m4_images() -> dict[str, Any] | None:
+    """ports/cortex-m's image with the drivers behind its board hooks (ratfw_cm4_drivers.elf)
+    beside the one without (ratfw_cm4.elf), the same build (MinSizeRel, both links)."""
+    import sys
+
+    size = shutil.which("arm-none-eabi-size")
+    if size is None:
+        return None
+    fw = dl.firmware_lib.FIRMWARE_DIR
+    build = dl.firmware_lib.BUILD_ROOT / "bench-board-cm4-images"
+    subprocess.run(["cmake", "-S", str(fw), "-B", str(build), "--toolchain",
+                    str(fw / "cmake" / "arm-none-eabi.cmake"), "-DCMAKE_BUILD_TYPE=MinSizeRel",
+                    "-DRATFW_BUILD_TESTS=OFF", "-DRATFW_BUILD_HOST=OFF", "-DRATFW_BUILD_TOOLS=OFF",
+                    "-DRATFW_BUILD_CORTEX_M=ON", f"-DPython3_EXECUTABLE={sys.executable}"],
+                   check=True, capture_output=True)  # fmt: skip
+    subprocess.run(["cmake", "--build", str(build), "--target", "ratfw_cm4", "ratfw_cm4_drivers"],
+                   check=True, capture_output=True)  # fmt: skip
+    out: dict[str, Any] = {}
+    for name in ("ratfw_cm4", "ratfw_cm4_drivers"):
+        elf = build / "ports" / "cortex-m" / f"{name}.elf"
+        cols = subprocess.run([size, str(elf)], check=True, capture_output=True,
+                              text=True).stdout.splitlines()[1].split()  # fmt: skip
+        text, data, bss = (int(c) for c in cols[:3])
+        out[name] = {"flash_bytes": text + data, "static_ram_bytes": data + bss}
+    out["drivers_flash_bytes"] = (out["ratfw_cm4_drivers"]["flash_bytes"]
+                                  - out["ratfw_cm4"]["flash_bytes"])  # fmt: skip
+    out["drivers_static_ram_bytes"] = (out["ratfw_cm4_drivers"]["static_ram_bytes"]
+                                       - out["ratfw_cm4"]["static_ram_bytes"])  # fmt: skip
+    return out
+
+
+def _stats(values: Sequence[float]) -> dict[str, float]:
+    import numpy as np
+
+    a = np.asarray(values, float)
+    return {"n": int(a.size), "p50": float(np.percentile(a, 50)),
+            "p99": float(np.percentile(a, 99)), "max": float(a.max())}  # fmt: skip
+
+
+def linux_jitter(board: str = "linux-native", seconds: float = 30.0) -> dict[str, Any] | None:
+    """ratfw-linux's frames against the device models (rat_hil.hitl_linux, disarmed: every
+    frame runs the drivers' full I/O over the socket and a twin tick): how late each timerfd
+    wake-up is after its slot, and the frame's work, in microseconds."""
+    from rat_hil.hitl_linux import LinuxHitl, LinuxHitlUnavailable, check_tools
+    from rat_hil.sitl import SitlOptions
+
+    try:
+        check_tools(board)
+    except LinuxHitlUnavailable:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "jitter.txt"
+        h = LinuxHitl(SitlOptions(realtime=True), board=board, jitter_log=str(log))
+        try:
+            h.open_pty()
+            h.run(duration_s=seconds)
+        finally:
+            h.close()
+        rows = [tuple(int(v) for v in line.split()) for line in log.read_text().splitlines()
+                if line.strip()]  # fmt: skip
+    rows = [r for r in rows if len(r) == 2][30:]  # the first half second: start-up
+    late = _stats([r[0] / 1e3 for r in rows])
+    work = _stats([r[1] / 1e3 for r in rows])
+    return {"board": board, "seconds": seconds, "frames": len(rows), "sched": "SCHED_OTHER",
+            "wake_late_us": late, "frame_work_us": work,
+            "real_figure": board == "linux-native"}  # fmt: skip
+
+
+def deploys(clusters: int = 100, seed: int = 3) -> list[dict[str, Any]]:
+    """A `clusters`-cluster `rat-hil deploy` of the deployable plane policy through `sitl
+    --devices` and `hitl --board linux-aarch64`, with what the pulse trace shows."""
+    import json
+    import sys
+
+    from rat_hil.hitl_linux import LinuxHitlUnavailable, check_tools
+    from rat_hil.sitl import SitlProcess
+    from rat_hil.sitl_devices import full_off_outside_arm, read_pulse_trace
+
+    policy = Path(__file__).resolve().parents[1] / "policies" / "randomized" / "plane.onnx"
+    runs: list[tuple[str, str, tuple[str, ...]]] = [("sitl --devices", "sitl", ("--devices",))]
+    try:
+        check_tools("linux-aarch64")
+        runs.append(("hitl --board linux-aarch64", "hitl", ("--board", "linux-aarch64")))
+    except LinuxHitlUnavailable:
+        pass
+    out = []
+    for name, verb, extra in runs:
+
+        class Proc(SitlProcess):
+            pass
+
+        Proc.verb = verb
+        with tempfile.TemporaryDirectory() as tmp:
+            trace = Path(tmp) / "pulses.jsonl"
+            with Proc("plane", *extra, "--pulse-trace", str(trace), "--seed", str(seed),
+                      start_timeout_s=240) as proc:  # fmt: skip
+                r = subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "deploy",
+                                    str(policy), "--port", proc.path, "--clusters",
+                                    str(clusters), "--json"],
+                                   capture_output=True, text=True, timeout=300)  # fmt: skip
+            rep = json.loads(r.stdout)
+            shown = full_off_outside_arm(read_pulse_trace(str(trace)))
+        out.append({
+            "run": name, "command": f"rat-hil {verb} {' '.join(extra)} --seed {seed} "
+            f"--pulse-trace PATH; rat-hil deploy rat_hil/policies/randomized/plane.onnx "
+            f"--port PTY --clusters {clusters}", "exit_code": rep["exit_code"],
+            "termination": rep["termination"], "clusters": rep["clusters"],
+            "forward_distance_m": rep["forward_distance_m"],
+            "late_clusters": rep["timing"]["late_clusters"], "pulse_trace": shown,
+        })  # fmt: skip
+    return out
+
+
 # ---- report ----------------------------------------------------------------------------------
 def _traffic_summary(rows: list[dict[str, Any]]) -> list[str]:
     at400 = [r for r in rows if r["i2c_khz"] == 400]
@@ -647,9 +761,60 @@ def markdown(data: dict[str, Any]) -> str:
             "|---|---|",
             *(f"| {k} | {v['flash_bytes']} |" for k, v in cm["objects"].items()),
         ]
-    lines += ["", "Not measured here: instructions per tick on the Cortex-M4F and the Linux",
-              "port's jitter (issue 28, later items).", ""]  # fmt: skip
+    lines += _ports_markdown(data)
     return "\n".join(lines)
+
+
+def _ports_markdown(data: dict[str, Any]) -> list[str]:
+    lines: list[str] = []
+    im = data.get("cortex_m4_images")
+    if im:
+        a, b = im["ratfw_cm4"], im["ratfw_cm4_drivers"]
+        lines += [
+            "",
+            "## The Cortex-M port with the drivers behind its board hooks",
+            "",
+            f"ratfw_cm4_drivers.elf (ports/cortex-m/board_drivers.c over ports/board) "
+            f"{b['flash_bytes']} bytes of flash and {b['static_ram_bytes']} of static RAM, "
+            f"beside ratfw_cm4.elf's {a['flash_bytes']} / {a['static_ram_bytes']} (both host "
+            f"links, MinSizeRel): the drivers and the board layer add "
+            f"{im['drivers_flash_bytes']} bytes of flash and {im['drivers_static_ram_bytes']} "
+            "of RAM (the board's state). Instructions per tick on the Cortex-M4F: not measured "
+            "yet (issue 28; rat_hil/bench/hitl.py's QEMU -icount method would need an image "
+            "with a bus in it).",
+        ]
+    lines += ["", "## The Linux port's tick jitter (`linux_port`)", ""]
+    for j in data.get("linux_port") or []:
+        if j is None:
+            continue
+        w, k = j["wake_late_us"], j["frame_work_us"]
+        what = ("measured natively (x86-64, this machine, 2 cores shared with other jobs, "
+                "SCHED_OTHER: no --rt)" if j["real_figure"]
+                else "under qemu-aarch64-static: NOT a real figure (user-mode emulation on a "
+                "shared x86-64; it says nothing about a Pi)")  # fmt: skip
+        lines.append(
+            f"- {j['board']}, {what}: {j['frames']} frames at 60 Hz, timerfd wake-up late by "
+            f"p50 {w['p50']:.0f} us, p99 {w['p99']:.0f} us (max {w['max']:.0f}); the frame's "
+            f"work (core, drivers over the socket to the models, the twin's tick on the other "
+            f"side) p50 {k['p50']:.0f} us, p99 {k['p99']:.0f} us (max {k['max']:.0f})."
+        )
+    lines += ["", "## 100-cluster deploys of the deployable plane policy (`deploys`)", "",
+              "| run | exit | clusters | forward m | late clusters | frames before ARM / after"
+              " DISARM | full-off before ARM | full-off after DISARM | pulses while driven us |",
+              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for d in data.get("deploys") or []:
+        t = d["pulse_trace"]
+        lo, hi = t.get("pulse_us_range_while_driven") or (0, 0)
+        lines.append(
+            f"| {d['run']} | {d['exit_code']} | {d['clusters']} | "
+            f"{d['forward_distance_m']:.3f} | {d['late_clusters']} | "
+            f"{t.get('frames_before_arm')} / {t.get('frames_after_disarm')} | "
+            f"{t.get('full_off_before_arm')} | {t.get('full_off_after_disarm')} | "
+            f"{lo:.0f}-{hi:.0f} |"
+        )
+    lines += ["", "Commands in each row's `command` (board.json); the pulse trace is the PCA9685"
+              " model's output per frame (`--pulse-trace`).", ""]  # fmt: skip
+    return lines
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -657,6 +822,7 @@ def main(argv: list[str] | None = None) -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=240)
+    ap.add_argument("--jitter-s", type=float, default=30.0, help="seconds of the jitter run")
     args = ap.parse_args(argv)
     try:
         ref: dict[str, Any] | None = reference()
@@ -667,7 +833,11 @@ def main(argv: list[str] | None = None) -> None:
         "reference": ref,
         "faults": faults(),
         "cortex_m4": cortex_m4(),
-    }
+        "cortex_m4_images": cortex_m4_images(),
+        "linux_port": [linux_jitter("linux-native", args.jitter_s),
+                       linux_jitter("linux-aarch64", min(args.jitter_s, 10.0))],
+        "deploys": deploys(),
+    }  # fmt: skip
     cmd = "python -m rat_hil.bench.board" + (f" --ticks {args.ticks}" if args.ticks != 240 else "")
     print(write_result("board", cmd, data, markdown(data)))
 
