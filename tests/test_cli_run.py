@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -32,9 +33,19 @@ def test_run_sim_one_episode_json_moves_forward() -> None:
 
 
 def test_run_human_summary() -> None:
+    proc = rat_hil("run", "--backend", "sim", "--gait", "--terrain", "uphill", "--json")
+    assert proc.returncode == 0, proc.stderr
+    (want,) = json.loads(proc.stdout)["episodes"]
     proc = rat_hil("run", "--backend", "sim", "--gait", "--terrain", "uphill")
     assert proc.returncode == 0, proc.stderr
     assert "velocity cm/s" in proc.stdout
+    # the table's one row says what the JSON says (same seed, same episode)
+    (row,) = [line for line in proc.stdout.splitlines() if re.match(r"\W*1\W+0\W", line)]
+    cells = [c for c in re.split(r"[\s│|]+", row) if c]
+    assert cells[2:] == [f"{want['forward_distance_m']:.3f}",
+                         f"{want['mean_forward_velocity_cm_s']:.2f}",
+                         f"{want['episode_reward']:.1f}", want["termination"],
+                         "yes" if want["success"] else "no"]  # fmt: skip
 
 
 @pytest.mark.parametrize(

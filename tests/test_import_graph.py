@@ -137,10 +137,14 @@ def test_graph_sees_known_edges() -> None:
     # guards the parser itself: a graph with no edges would pass every check below
     graph = import_graph()
     assert "rat_hil.contract" in graph
-    assert "rat_hil.robot.base" in graph["rat_hil.robot.sim"] or any(
-        e.startswith("rat_hil") for e in graph["rat_hil.robot.sim"]
-    )
-    assert any(e.startswith("rat_hil") for e in graph["export.onnx_export"])
+    assert {"rat_hil.robot.base", "rat_hil.cluster", "mujoco_twin"} <= graph["rat_hil.robot.sim"]
+    assert graph["export.onnx_export"] == {"rat_hil.policy_export"}
+
+
+def test_cycle_finder_finds_a_deliberate_cycle() -> None:
+    # guards _cycles: a finder that never reports would make test_no_import_cycles pass always
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"e"}}
+    assert _cycles(graph) == [["a", "b", "c"]]
 
 
 def test_no_import_cycles() -> None:

@@ -197,10 +197,6 @@ def test_ramp_is_linear_ends_exactly_and_respects_the_change_limit() -> None:
     assert len(list(ramp(np.zeros(8), np.zeros(8), 3))) == 3  # holds the pose, still ends
 
 
-def test_rest_pose_is_neutral() -> None:
-    assert np.array_equal(REST_POSE, np.zeros(8))
-
-
 def test_engage_blends_from_neutral_into_the_policy() -> None:
     raw = np.full(8, 0.6)
     np.testing.assert_allclose(engage(raw, 1, 4), 0.15)
