@@ -325,7 +325,8 @@ def test_every_option_of_every_verb_has_help_and_shows_its_default() -> None:
     parser = build_parser()
     (verbs,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
     assert set(verbs.choices) == {"run", "train", "evaluate", "export", "replay", "sitl",
-                                  "hitl", "deploy", "pair", "sweep", "calibrate"}  # fmt: skip
+                                  "hitl", "deploy", "pair", "sweep", "calibrate", "identify",
+                                  "doctor"}  # fmt: skip
     for verb, sub in verbs.choices.items():
         formatter = sub._get_formatter()
         for action in sub._actions:
