@@ -182,3 +182,28 @@ def test_imu_sample_ticks_is_sample_tick_by_tick(seed: int) -> None:
     np.testing.assert_array_equal(b.sample_ticks(exact), ref)
     np.testing.assert_array_equal(a.bias, b.bias)
     np.testing.assert_array_equal(a.sample(exact[0]), b.sample(exact[0]))  # same stream after
+
+
+def test_overlapped_updates_are_deterministic(tmp_path: Path) -> None:
+    """--overlap (each update while the next buffer is collected by the policy before it):
+    two runs give the same weights and curve, and the lag makes them differ from the
+    serial learner's after the first update."""
+    import torch
+
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.learner import Trainer
+
+    def run(name: str, overlap: bool) -> Trainer:
+        cfg = TrainConfig(terrain="plane", steps=192, seed=2, n_envs=4, buffer_size=64,
+                          minibatch=32, epochs=2, episode_ticks=100, threads=2,
+                          overlap=overlap)  # fmt: skip
+        tr = Trainer(cfg, tmp_path / name, resume=False)
+        tr.train()
+        return tr
+
+    a, b, serial = run("a", True), run("b", True), run("s", False)
+    assert a.update == b.update == 3 and a.clusters == 192
+    for k, v in a.model.state_dict().items():
+        assert torch.equal(v, b.model.state_dict()[k]), k
+    assert json.dumps(a.rows[0]["ep_reward"]) == json.dumps(serial.rows[0]["ep_reward"])
+    assert not torch.equal(a.model.mu[0].weight, serial.model.mu[0].weight)

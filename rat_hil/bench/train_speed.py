@@ -95,13 +95,15 @@ def _replay(recorders: list[_Recorder], finals: list[np.ndarray], scene: str) ->
 
 
 def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_workers: int,
-           threads: int, record: bool, minibatch: int = 64) -> dict[str, Any]:  # fmt: skip
+           threads: int, record: bool, minibatch: int = 64,
+           overlap: bool = False) -> dict[str, Any]:  # fmt: skip
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.learner import Trainer
 
     cfg = TrainConfig(terrain=terrain, obs_mode=obs_mode, seed=0, n_envs=n_envs,
                       n_workers=n_workers, threads=threads, steps=updates * 2048,
-                      checkpoint_every=10**6, minibatch=minibatch)  # fmt: skip
+                      checkpoint_every=10**6, minibatch=minibatch,
+                      overlap=overlap)  # fmt: skip
     recorders: list[_Recorder] = []
     finals: list[np.ndarray] = []
 
@@ -133,7 +135,7 @@ def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_
     train_s = tr.wall_s
     result = {
         "name": name, "n_envs": n_envs, "n_workers": n_workers, "threads": threads,
-        "minibatch": minibatch, "n_step": cfg.n_step,
+        "minibatch": minibatch, "overlap": overlap, "n_step": cfg.n_step,
         "updates": tr.update, "clusters": tr.clusters, "ticks": ticks, "wall_s": train_s,
         "wall_with_startup_s": wall, "ticks_per_s": ticks / train_s, "collect_s": collect_s,
         "update_s": train_s - collect_s,
@@ -158,15 +160,19 @@ def main() -> None:
 
     load_start = _load()
     t = args.threads
-    plan = [(f"threads-{t}", args.envs, 1, t, 64)]  # the headline: default hyper-parameters
+    # (name, envs, worker processes, threads, minibatch, overlap); the headline: the
+    # paper's learner with its default hyper-parameters, batched on every core
+    plan = [(f"threads-{t}", args.envs, 1, t, 64, False)]
     if not args.skip_baselines:
-        plan = [("default", 2, 1, 0, 64), ("processes", args.envs, 2, 0, 64),
-                ("threads-1", args.envs, 1, 1, 64), *plan,
-                (f"threads-{t}, minibatch 512", args.envs, 1, t, 512)]  # fmt: skip
+        plan = [("default", 2, 1, 0, 64, False), ("processes", args.envs, 2, 0, 64, False),
+                ("threads-1", args.envs, 1, 1, 64, False), *plan,
+                (f"threads-{t}, --overlap", args.envs, 1, t, 64, True),
+                (f"threads-{t}, minibatch 512", args.envs, 1, t, 512, False),
+                (f"threads-{t}, minibatch 512, --overlap", args.envs, 1, t, 512, True)]  # fmt: skip
     runs = []
-    for name, n_envs, workers, threads, mb in plan:
+    for name, n_envs, workers, threads, mb, overlap in plan:
         run = _train(name, args.updates, args.obs_mode, args.terrain, n_envs, workers,
-                     threads, True, mb)  # fmt: skip
+                     threads, True, mb, overlap)  # fmt: skip
         # every run against bare mj_step along its own trajectory, replayed right after it
         # (worker processes' envs cannot be recorded: that run uses the headline's)
         recorders, finals = run.pop("_recorders"), run.pop("_finals")
@@ -213,10 +219,11 @@ def main() -> None:
         f"run's raw rate is bare `mj_step` on one core along that run's own trajectory "
         f"(every env's, replayed right after the run; it ends in each env's final state bit "
         f"for bit); the headline run (`threads-{t}`, default hyper-parameters) replayed "
-        f"{replay_ticks} ticks at **{raw:.0f} ticks/s**. The last row changes a "
-        f"hyper-parameter (minibatch 512 instead of 64: 8x fewer gradient steps per "
-        f"update): it shows what the update's cost does to the ratio, it is not the "
-        f"paper's learner.\n\n"
+        f"{replay_ticks} ticks at **{raw:.0f} ticks/s**. The last three rows are not the "
+        f"paper's learner: `--overlap` runs each update while the next buffer is collected "
+        f"by the policy from before it (a one-update lag), minibatch 512 instead of 64 "
+        f"takes 8x fewer gradient steps per update; they show what the serial update costs."
+        f"\n\n"
         f"| run | envs | training ticks/s | collection ticks/s | update s of wall s | "
         f"raw `mj_step` ticks/s, its trajectory | ratio over raw | load average (1 min) |"
         f"\n|---|---|---|---|---|---|---|---|\n{rows}\n\n"

@@ -44,6 +44,10 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                    help="step the envs batched in this process, their physics on this many "
                    "threads (one per core; speed only, the same data: "
                    "docs/results/train_speed.md); 0: --workers")  # fmt: skip
+    p.add_argument("--overlap", action="store_true",
+                   help="run each PPO update while the next buffer is collected with the "
+                   "policy from before it (a one-update lag, not the paper's Algorithm 1; "
+                   "docs/results/train_speed.md)")  # fmt: skip
     p.add_argument("--buffer", type=int, default=2048, help="rollout buffer N_B")
     p.add_argument("--lr", type=float, default=3e-4, help="Adam learning rate")
     p.add_argument("--lr-final", type=float, default=None,
@@ -167,7 +171,8 @@ def main(args: argparse.Namespace) -> int:
             terrain=args.terrain, steps=args.steps, seed=args.seed, n_step=args.n_step,
             obs_mode=args.obs_mode, tick_hz=args.tick_hz, episode_ticks=args.episode_ticks,
             history=args.history,
-            n_envs=args.envs, n_workers=workers, threads=args.threads, buffer_size=args.buffer,
+            n_envs=args.envs, n_workers=workers, threads=args.threads, overlap=args.overlap,
+            buffer_size=args.buffer,
             lr=args.lr,
             lr_final=args.lr_final, target_kl=args.target_kl,
             gamma=args.gamma, gae_lambda=args.gae_lambda,

@@ -34,6 +34,9 @@ class TrainConfig:
     #: 0: the envs stepped by VecRunner (n_workers); N >= 1: by rat_hil.training.batch, all
     #: in this process, their physics on N threads (one per core). The same data either way.
     threads: int = 0
+    #: each PPO update on a thread while the next buffer is collected with the policy from
+    #: before it (a one-update lag; Trainer._train_overlapped): not Algorithm 1, off by default
+    overlap: bool = False
     # Algorithm 1: a buffer of N_B transitions, one update when full, then reset.
     buffer_size: int = 2048
     epochs: int = 10

@@ -180,6 +180,8 @@ class Trainer:
         try:
             obs = vec.reset()
             self.rms.update(obs)
+            if cfg.overlap:
+                self._train_overlapped(vec, buf, obs, on_update)
             while self.update < cfg.n_updates:
                 t0 = time.perf_counter()
                 episodes, obs = self._collect(vec, buf, obs)
@@ -202,6 +204,62 @@ class Trainer:
             vec.close()
         return self.summary()
 
+    def _train_overlapped(self, vec: VecRunner | BatchRunner, buf: RolloutBuffer,
+                          obs: np.ndarray, on_update: UpdateHook | None) -> None:  # fmt: skip
+        """cfg.overlap: each update runs on a thread while the next buffer is collected with
+        the policy from before that update (a copy): the behaviour policy lags the learner by
+        one update, which PPO's ratio to the stored log-probabilities accounts for (as in
+        asynchronous PPO), so physics and update share the cores. Not the paper's Algorithm
+        1 (collect, update, repeat): off by default. Deterministic: the collection's policy
+        and the update's data are fixed before the two start."""
+        import copy
+        import threading
+
+        cfg = self.cfg
+        actor = copy.deepcopy(self.model)  # the behaviour policy of the buffer in collection
+        bufs = [buf, RolloutBuffer(cfg.rollout_len, cfg.n_envs, cfg.n_obs, N_SERVOS)]
+        t0 = time.perf_counter()
+        episodes, obs = self._collect(vec, bufs[0], obs, actor)
+        steps, t_roll = self._step_rewards, time.perf_counter() - t0
+        first_roll, counted = t_roll, False
+        while self.update < cfg.n_updates:
+            t0 = time.perf_counter()
+            full, nxt = bufs[self.update % 2], bufs[(self.update + 1) % 2]
+            for group in self.opt.param_groups:
+                group["lr"] = cfg.lr_at(self.update)
+            out: dict[str, Any] = {}
+
+            def learn(full: RolloutBuffer = full, out: dict[str, Any] = out) -> None:
+                out["stats"] = self._learn(full)
+
+            learner = threading.Thread(target=learn, name="rat-ppo-update")
+            learner.start()
+            more = self.update + 1 < cfg.n_updates
+            try:
+                if more:
+                    t1 = time.perf_counter()
+                    next_episodes, next_obs = self._collect(vec, nxt, obs, actor)
+                    next_steps, next_roll = self._step_rewards, time.perf_counter() - t1
+            finally:
+                learner.join()
+            full.reset()
+            actor.load_state_dict(self.model.state_dict())
+            self.update += 1
+            self.clusters += cfg.buffer_size
+            # the first buffer's collection overlapped nothing: it counts once, here
+            self.wall_s += time.perf_counter() - t0 + (first_roll if not counted else 0.0)
+            counted = True
+            self.env_episodes = vec.episodes()
+            self._step_rewards = steps
+            row = self._row(episodes, out["stats"], cfg.buffer_size / max(t_roll, 1e-9))
+            self.rows.append(row)
+            if self.update % cfg.checkpoint_every == 0 or self.update == cfg.n_updates:
+                self.checkpoint()
+            if on_update is not None:
+                on_update(row)
+            if more:
+                episodes, obs, steps, t_roll = next_episodes, next_obs, next_steps, next_roll
+
     def make_runner(self) -> VecRunner | BatchRunner:
         """The envs of this run: VecRunner, or with cfg.threads the batched runner (the same
         transitions, tests/test_batch.py)."""
@@ -217,25 +275,29 @@ class Trainer:
                    f"{self.cfg.terrain}: N_step={self.cfg.n_step}, obs={self.cfg.obs_mode}, "
                    f"seed={self.cfg.seed}")  # fmt: skip
 
-    def _collect(self, vec: VecRunner | BatchRunner, buf: RolloutBuffer,
-                 obs: np.ndarray) -> tuple[list[EpisodeRecord], np.ndarray]:  # fmt: skip
+    def _collect(
+        self, vec: VecRunner | BatchRunner, buf: RolloutBuffer, obs: np.ndarray,
+        model: ActorCritic | None = None,
+    ) -> tuple[list[EpisodeRecord], np.ndarray]:  # fmt: skip
+        """Fill `buf` acting with `model` (default: the learner's own)."""
         cfg = self.cfg
+        model = self.model if model is None else model
         episodes: list[EpisodeRecord] = []
-        self._step_rewards: list[float] = []
+        step_rewards: list[float] = []
         while not buf.full:
             x = self._norm(obs)
             with torch.no_grad():
-                act, logp, val = self.model.act(x)
+                act, logp, val = model.act(x)
             a = act.numpy()
             results = vec.step(np.clip(a, -1.0, 1.0))  # the env only accepts [-1, 1]
             rew = np.array([r[1] for r in results], np.float32)
-            self._step_rewards.append(float(rew.mean()))
+            step_rewards.append(float(rew.mean()))
             done = np.array([r[2] or r[3] for r in results], np.float32)
             for i, (_, _, term, trunc, final, record) in enumerate(results):
                 if trunc and not term and final is not None:
                     # A time limit is not a failure: bootstrap from the value of the final obs.
                     with torch.no_grad():
-                        v_final = self.model.value(self._norm(final[None])).item()
+                        v_final = model.value(self._norm(final[None])).item()
                     rew[i] += cfg.gamma * v_final
                 if record is not None:
                     episodes.append(record)
@@ -243,8 +305,9 @@ class Trainer:
             obs = np.stack([r[0] for r in results])
             self.rms.update(obs)
         with torch.no_grad():
-            last_val = self.model.value(self._norm(obs)).squeeze(-1).numpy()
+            last_val = model.value(self._norm(obs)).squeeze(-1).numpy()
         buf.compute_gae(last_val, cfg.gamma, cfg.gae_lambda)
+        self._step_rewards = step_rewards
         return episodes, obs
 
     def _minibatches(self, n: int) -> Iterator[torch.Tensor]:
