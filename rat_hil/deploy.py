@@ -765,7 +765,7 @@ class DeploySession:
                 "rejected_actions", "tx_dropped", "watchdog_trips", "repeated_actions",
                 # what the firmware refused from anyone but this session's host
                 "rx_unsigned", "rx_bad_signature", "rx_replayed", "rx_foreign", "no_session",
-                "unsigned_stops", "rate_limited")  # fmt: skip
+                "unsigned_stops", "rate_limited", "rx_future")  # fmt: skip
         self.report.firmware = {k: int(getattr(s1, k)) - int(getattr(s0, k)) for k in keys}
 
     def _disarm_and_close(self) -> None:
