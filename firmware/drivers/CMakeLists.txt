@@ -36,7 +36,7 @@ if(RATFW_BUILD_HOST AND NOT CMAKE_CROSSCOMPILING)
 endif()
 
 if(RATFW_BUILD_TESTS)
-  add_executable(test_drivers tests/test_drivers.c)
+  add_executable(test_drivers tests/test_drivers.c tests/fake_chips.c)
   target_link_libraries(test_drivers PRIVATE ratdrv m)
   target_compile_options(test_drivers PRIVATE -Wall -Wextra -Werror -pedantic)
   add_test(NAME test_drivers COMMAND test_drivers)

@@ -25,3 +25,15 @@ set(_ld "${_cm}/cortex_m4.ld")
 target_link_options(ratfw_hitl PRIVATE "-T${_ld}"
                     "-Wl,-Map=$<TARGET_FILE_DIR:ratfw_hitl>/ratfw_hitl.map" -Wl,--print-memory-usage)
 set_target_properties(ratfw_hitl PROPERTIES LINK_DEPENDS "${_ld}")
+
+# The drivers' instructions per tick on the Cortex-M4F (drivers_bench.c): firmware/drivers and
+# the board layer against the fake chips of the drivers' unit tests, no core; a bare image that
+# prints its counts over semihosting and exits. Run by rat_hil/bench/drivers_cm4.py.
+add_executable(ratdrv_bench drivers_bench.c "${_cm}/startup.c"
+               "${PROJECT_SOURCE_DIR}/drivers/tests/fake_chips.c")
+set_target_properties(ratdrv_bench PROPERTIES SUFFIX ".elf")
+target_include_directories(ratdrv_bench PRIVATE "${PROJECT_SOURCE_DIR}/drivers/tests")
+target_compile_options(ratdrv_bench PRIVATE ${RATFW_WARNINGS})
+target_link_libraries(ratdrv_bench PRIVATE ratboard)
+target_link_options(ratdrv_bench PRIVATE "-T${_ld}")
+set_target_properties(ratdrv_bench PROPERTIES LINK_DEPENDS "${_ld}")
