@@ -3,6 +3,7 @@ the C drivers (firmware/drivers, through rat_hil.devices.driver_lib) against the
 models (rat_hil.devices) on the simulated bus.
 
     python -m rat_hil.bench.board [--ticks 240]
+    python -m rat_hil.bench.board --only cortex_m4_instructions   # one section, the rest kept
 
 Traffic: every transfer the C drivers make in a tick (the PCA9685's MODE1 check and its
 one burst, the MPU-6050's INT_STATUS, FIFO_COUNT and FIFO read, the foot ADC's
@@ -11,7 +12,9 @@ in SCL periods (9 per byte, 1 per START / repeated START / STOP: rat_hil.devices
 100 and 400 kHz, beside the ADC's conversion waits and the 60 Hz tick. Reference: the
 same registers set and read by Adafruit's CircuitPython PCA9685, MPU6050 and ADS1x15
 drivers (the [test] extra) through a busio.I2C adapter. Faults: each case injected into a
-running armed board and the state the drivers and the board ended in.
+running armed board and the state the drivers and the board ended in. Instructions per tick
+on the Cortex-M4F: rat_hil.bench.drivers_cm4 (the drivers and the board layer against fake
+chips in a bare image on QEMU netduinoplus2, -icount shift=0).
 Writes docs/results/board.{md,json}.
 """
 
@@ -544,6 +547,20 @@ def cortex_m4_images() -> dict[str, Any] | None:
     return out
 
 
+def cortex_m4_instructions(command: str = "python -m rat_hil.bench.board") -> dict[str, Any] | None:
+    """The drivers' instructions per tick on the Cortex-M4F (rat_hil.bench.drivers_cm4);
+    None without qemu-system-arm / arm-none-eabi-gcc."""
+    from datetime import UTC, datetime
+
+    from rat_hil.bench import drivers_cm4
+
+    rec = drivers_cm4.measure()
+    if rec is None:
+        return None
+    return {"command": command, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+            **rec}  # fmt: skip
+
+
 def _stats(values: Sequence[float]) -> dict[str, float]:
     import numpy as np
 
@@ -765,6 +782,67 @@ def markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _instructions_markdown(ins: dict[str, Any] | None) -> list[str]:
+    if not ins:
+        return []
+    cc, cal = ins["counter_check"], ins["calibration"]
+
+    def s(st: dict[str, float]) -> str:
+        return f"{st['mean']:.0f} ({st['p50']:.0f}, {st['min']:.0f}, {st['max']:.0f})"
+
+    lines = [
+        "",
+        "## Instructions per tick on the Cortex-M4F (`cortex_m4_instructions`)",
+        "",
+        f"`{ins['command']}` ({ins['date']}): {ins['image']['target']} "
+        "(ports/qemu-netduinoplus2/drivers_bench.c, arm-none-eabi-gcc -Os with the firmware's "
+        "flags and -Werror) links the real drivers and the board layer (ports/board/ratboard.c) "
+        "on an I2C ops table whose leaf is the fake chips of the drivers' unit tests "
+        "(firmware/drivers/tests/fake_chips.c), and runs on QEMU's netduinoplus2 with "
+        "`-icount shift=0`: TIM2 at 1 GHz counts instructions, as in the HITL "
+        "(docs/results/hitl.md). Per tick, armed, 8 servos at 1500 us: ratboard_output (the "
+        "PCA9685's MODE1 check and its burst) and ratboard_input (the MPU-6050's INT_STATUS, "
+        "FIFO_COUNT, FIFO read of 8-9 frames at 500 Hz and their mean; the feet), "
+        f"{ins['setups'][0]['ticks']} ticks per set-up after 5 of warm-up.",
+        "",
+        "The fake is not counted: TIM2 is also read around every call of a leaf behind the ops "
+        "(I2C transfer, delay, GPIO read), and those windows plus the timing wrapper's own "
+        "bookkeeping per call (measured against a leaf that returns at once: "
+        + ", ".join(f"{k} {v['wrapper_bookkeeping']}" for k, v in cal.items())
+        + ' instructions) are subtracted. "drivers" is therefore the tick with a bus leaf '
+        "that costs nothing but its return. Checks: a loop of exactly "
+        f"{cc['loop_instructions']} instructions measures {cc['measured']}; each set-up runs "
+        "a second time with the fake as the bare leaf (no wrapper), and every tick of that "
+        "run measures the wrapped tick less exactly the calibrated bookkeeping ("
+        + ", ".join(f"{x['bare_run_ticks_off_calibration']}" for x in ins["setups"])
+        + " ticks off).",
+        "",
+        "| feet | drivers: instructions per tick, mean (p50, min, max) | PCA9685 (output) |"
+        " IMU + feet (input) | the fake, subtracted | I2C transfers per tick |"
+        " us at 168 MHz, 1.1-1.5 CPI | share of the tick (max, 1.5 CPI) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for x in ins["setups"]:
+        d = x["drivers_instructions_per_tick"]
+        us = d["mean"] / 168.0  # at 1 CPI
+        lines.append(
+            f"| {x['feet']} | {s(d)} | {x['output_instructions_per_tick']['mean']:.0f} | "
+            f"{x['input_instructions_per_tick']['mean']:.0f} | "
+            f"{x['fake_instructions_per_tick']['mean']:.0f} | {x['transfers_per_tick']:.0f} | "
+            f"{1.1 * us:.0f}-{1.5 * us:.0f} | {100 * x['share_of_tick_at_1_5_cpi']:.2f} % |"
+        )
+    lines += [
+        "",
+        "Instructions, not cycles: a 168 MHz Cortex-M4 needs about 1.1-1.5 cycles per "
+        "instruction plus flash wait states (QEMU has no cycle model). Left out: the I2C "
+        "peripheral's own code, its waits and interrupts (the leaf: what the bus costs is "
+        "its time on the wire, the i2c_*_ms fields above) and the ADC's conversion waits; the "
+        "fake's conversions finish at once, so each single-shot channel is polled once (a "
+        "real ADC can need another poll: the traffic's transfers_per_tick).",
+    ]
+    return lines
+
+
 def _ports_markdown(data: dict[str, Any]) -> list[str]:
     lines: list[str] = []
     im = data.get("cortex_m4_images")
@@ -779,10 +857,13 @@ def _ports_markdown(data: dict[str, Any]) -> list[str]:
             f"beside ratfw_cm4.elf's {a['flash_bytes']} / {a['static_ram_bytes']} (both host "
             f"links, MinSizeRel): the drivers and the board layer add "
             f"{im['drivers_flash_bytes']} bytes of flash and {im['drivers_static_ram_bytes']} "
-            "of RAM (the board's state). Instructions per tick on the Cortex-M4F: not measured "
-            "yet (issue 28; rat_hil/bench/hitl.py's QEMU -icount method would need an image "
-            "with a bus in it).",
-        ]
+            "of RAM (the board's state)."
+            + (" Instructions per tick on the Cortex-M4F: the next section."
+               if data.get("cortex_m4_instructions") else
+               " Instructions per tick on the Cortex-M4F: not measured (needs "
+               "qemu-system-arm and arm-none-eabi-gcc)."),
+        ]  # fmt: skip
+    lines += _instructions_markdown(data.get("cortex_m4_instructions"))
     lines += ["", "## The Linux port's tick jitter (`linux_port`)", ""]
     for j in data.get("linux_port") or []:
         if j is None:
@@ -817,13 +898,46 @@ def _ports_markdown(data: dict[str, Any]) -> list[str]:
     return lines
 
 
+def update_section(key: str) -> Path:
+    """Re-measure one section of docs/results/board.json and rewrite board.{json,md}; every
+    other field, the record's command and date included, stays as the full run wrote it
+    (the section carries its own command and date)."""
+    import json
+
+    from rat_hil.bench.common import RESULTS_DIR
+
+    path = RESULTS_DIR / "board.json"
+    record = json.loads(path.read_text())
+    if key == "cortex_m4_instructions":
+        record[key] = cortex_m4_instructions(f"python -m rat_hil.bench.board --only {key}")
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    m = record["machine"]
+    v = ", ".join(f"{k} {val}" for k, val in record["versions"].items())
+    header = (
+        f"Command: `{record['command']}`  \nDate: {record['date']}  \n"
+        f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, {m['platform']}  \n"
+        f"Versions: {v}\n\n"
+    )
+    md = RESULTS_DIR / "board.md"
+    md.write_text(header + markdown(record))
+    return md
+
+
 def main(argv: list[str] | None = None) -> None:
     from rat_hil.bench.common import write_result
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=240)
     ap.add_argument("--jitter-s", type=float, default=30.0, help="seconds of the jitter run")
+    ap.add_argument(
+        "--only",
+        choices=["cortex_m4_instructions"],
+        help="measure this section alone; the other fields of board.json are kept",
+    )
     args = ap.parse_args(argv)
+    if args.only:
+        print(update_section(args.only))
+        return
     try:
         ref: dict[str, Any] | None = reference()
     except ImportError:
@@ -834,6 +948,7 @@ def main(argv: list[str] | None = None) -> None:
         "faults": faults(),
         "cortex_m4": cortex_m4(),
         "cortex_m4_images": cortex_m4_images(),
+        "cortex_m4_instructions": cortex_m4_instructions(),
         "linux_port": [linux_jitter("linux-native", args.jitter_s),
                        linux_jitter("linux-aarch64", min(args.jitter_s, 10.0))],
         "deploys": deploys(),
