@@ -32,6 +32,30 @@ def _load() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
+def _cpu() -> tuple[float, float, float]:
+    """(wall s, the machine's busy CPU s from /proc/stat, this process's and its waited-for
+    children's CPU s): the difference of two, over their wall time, is how many cores other
+    work (other users' processes) kept busy meanwhile."""
+    import resource
+
+    busy = 0.0
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+        # user nice system idle iowait irq softirq steal: all but idle and iowait
+        busy = (sum(fields[:8]) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        pass
+    own = sum(resource.getrusage(who).ru_utime + resource.getrusage(who).ru_stime
+              for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))  # fmt: skip
+    return time.perf_counter(), busy, own
+
+
+def _others(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    """Cores other work kept busy between two _cpu() snapshots."""
+    return max(0.0, ((b[1] - a[1]) - (b[2] - a[2])) / max(b[0] - a[0], 1e-9))
+
+
 class _Recorder:
     """Wraps a twin's step_ticks and reset: the inputs of every cluster, every episode's
     start state and the final qpos, as the training ran them."""
@@ -67,8 +91,10 @@ class _Recorder:
         return self.twin.data.qpos.copy()
 
 
-def _replay(recorders: list[_Recorder], finals: list[np.ndarray], scene: str) -> tuple[float, int]:
-    """Bare mj_step along every env's recorded trajectory on one core: (ticks/s, ticks)."""
+def _replay(recorders: list[_Recorder], finals: list[np.ndarray],
+            scene: str) -> tuple[float, int, float]:  # fmt: skip
+    """Bare mj_step along every env's recorded trajectory on one core: (ticks/s, ticks, CPU
+    us per tick)."""
     import mujoco
 
     import mujoco_twin
@@ -78,7 +104,7 @@ def _replay(recorders: list[_Recorder], finals: list[np.ndarray], scene: str) ->
     n_sub, nu, step = twin.n_substeps, model.nu, mujoco.mj_step
     ctrl = data.ctrl
     substeps = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for rec, final in zip(recorders, finals, strict=True):
         ends = [first for first, _ in rec.starts[1:]] + [len(rec.rows)]
         for (first, state), end in zip(rec.starts, ends, strict=True):
@@ -90,8 +116,9 @@ def _replay(recorders: list[_Recorder], finals: list[np.ndarray], scene: str) ->
                 substeps += rows.shape[0]
         if not np.array_equal(data.qpos, final):
             raise AssertionError("the mj_step replay left the training's trajectory")
-    elapsed = time.perf_counter() - t0
-    return substeps / n_sub / elapsed, substeps // n_sub
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    ticks = substeps // n_sub
+    return substeps / n_sub / elapsed, ticks, cpu / max(ticks, 1) * 1e6
 
 
 def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_workers: int,
@@ -123,11 +150,11 @@ def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_
 
     with tempfile.TemporaryDirectory() as out:
         tr = Recording(cfg, out, resume=False)
-        load0 = _load()
+        load0, cpu0 = _load(), _cpu()
         t0 = time.perf_counter()
         tr.train()
         wall = time.perf_counter() - t0
-        load1 = _load()
+        load1, cpu1 = _load(), _cpu()
     ticks = tr.clusters * cfg.n_step
     collect_s = sum(cfg.buffer_size / r["clusters_per_s"] for r in tr.rows)
     # the learner's clock (collection and updates; not the runner's start-up, which for
@@ -140,6 +167,10 @@ def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_
         "wall_with_startup_s": wall, "ticks_per_s": ticks / train_s, "collect_s": collect_s,
         "update_s": train_s - collect_s,
         "collect_ticks_per_s": ticks / collect_s, "load_before": load0, "load_after": load1,
+        "other_work_cores": _others(cpu0, cpu1),
+        # this process's CPU time (all its threads, and worker processes once joined) per
+        # training tick: what the run costs, whatever else the machine was doing
+        "cpu_us_per_tick": (cpu1[2] - cpu0[2]) / ticks * 1e6,
     }  # fmt: skip
     if record:
         result["_recorders"], result["_finals"] = recorders, finals
@@ -153,12 +184,14 @@ def main() -> None:
     parser.add_argument("--terrain", default="plane")
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
+    parser.add_argument("--repeats", type=int, default=2,
+                        help="runs of every row, interleaved; the best of each is reported")
     parser.add_argument("--skip-baselines", action="store_true",
                         help="only the headline run and its replay")  # fmt: skip
     args = parser.parse_args()
     from rat_hil.bench.common import write_result
 
-    load_start = _load()
+    load_start, cpu_start = _load(), _cpu()
     t = args.threads
     # (name, envs, worker processes, threads, minibatch, overlap); the headline: the
     # paper's learner with its default hyper-parameters, batched on every core
@@ -169,18 +202,30 @@ def main() -> None:
                 (f"threads-{t}, --overlap", args.envs, 1, t, 64, True),
                 (f"threads-{t}, minibatch 512", args.envs, 1, t, 512, False),
                 (f"threads-{t}, minibatch 512, --overlap", args.envs, 1, t, 512, True)]  # fmt: skip
-    runs = []
-    for name, n_envs, workers, threads, mb, overlap in plan:
-        run = _train(name, args.updates, args.obs_mode, args.terrain, n_envs, workers,
-                     threads, True, mb, overlap)  # fmt: skip
-        # every run against bare mj_step along its own trajectory, replayed right after it
-        # (worker processes' envs cannot be recorded: that run uses the headline's)
-        recorders, finals = run.pop("_recorders"), run.pop("_finals")
-        if recorders:
-            run["raw_mj_step_ticks_per_s"], run["replayed_ticks"] = _replay(
-                recorders, finals, args.terrain)
-        runs.append(run)
+    best: dict[str, dict[str, Any]] = {}
+    for _ in range(args.repeats):  # interleaved, so that other work hits every row alike
+        for name, n_envs, workers, threads, mb, overlap in plan:
+            run = _train(name, args.updates, args.obs_mode, args.terrain, n_envs, workers,
+                         threads, True, mb, overlap)  # fmt: skip
+            # every run against bare mj_step along its own trajectory, replayed right after
+            # it (worker processes' envs cannot be recorded: that row uses the headline's)
+            recorders, finals = run.pop("_recorders"), run.pop("_finals")
+            if recorders:
+                (run["raw_mj_step_ticks_per_s"], run["replayed_ticks"],
+                 run["raw_cpu_us_per_tick"]) = _replay(recorders, finals, args.terrain)  # fmt: skip
+            keep = best.setdefault(name, {**run, "all_ticks_per_s": [], "all_raw": [],
+                                          "all_raw_cpu": []})  # fmt: skip
+            keep["all_ticks_per_s"].append(run["ticks_per_s"])
+            keep["all_raw"].append(run.get("raw_mj_step_ticks_per_s"))
+            keep["all_raw_cpu"].append(run.get("raw_cpu_us_per_tick"))
+            if run["ticks_per_s"] >= keep["ticks_per_s"]:
+                keep.update(run)  # the best training run of the row, with its details
+            if run.get("raw_mj_step_ticks_per_s"):  # the best replay, as twin_speed takes it
+                keep["raw_mj_step_ticks_per_s"] = max(r for r in keep["all_raw"] if r)
+                keep["raw_cpu_us_per_tick"] = min(r for r in keep["all_raw_cpu"] if r)
+    runs = list(best.values())
     load_end = _load()
+    others = _others(cpu_start, _cpu())
     head = next(r for r in runs if r["name"] == f"threads-{t}")
     for run in runs:
         run.setdefault("raw_mj_step_ticks_per_s", head["raw_mj_step_ticks_per_s"])
@@ -192,51 +237,68 @@ def main() -> None:
     cores = os.cpu_count() or 2
     # collection perfectly parallel and free, the update serial after it
     ceiling = raw_cluster_us / (raw_cluster_us / cores + update_us)
+    cpu_bound = cores * head["raw_cpu_us_per_tick"] / head["cpu_us_per_tick"]
     data = {
         "ratio": ratio, "goal": 1.5, "terrain": args.terrain, "obs_mode": args.obs_mode,
         "raw_mj_step_ticks_per_s": raw, "replayed_ticks": replay_ticks,
         "training_ticks_per_s": head["ticks_per_s"], "runs": runs,
         "update_us_per_cluster": update_us, "raw_us_per_cluster": raw_cluster_us,
-        "ceiling_ratio_with_serial_updates": ceiling,
+        "ceiling_ratio_with_serial_updates": ceiling, "cpu_bound_ratio": cpu_bound,
         "load_average_start": load_start, "load_average_end": load_end,
+        "other_work_cores": others,
     }  # fmt: skip
+    shared = (
+        f"**Other work (other agents' sessions) was using this machine's cores during the "
+        f"measurement**: {others:.2f} of its {cores} cores on average over the whole "
+        f"benchmark, per row in the table (the machine's busy CPU time from /proc/stat "
+        f"less this benchmark's own). The multi-core rows lose more to it than the "
+        f"single-core replay, so these ratios understate an idle machine's."
+        if others > 0.1 else
+        f"Other work used {others:.2f} cores on average: the machine was otherwise idle."
+    )  # fmt: skip
     skip = " --skip-baselines" if args.skip_baselines else ""
     command = (f"python -m rat_hil.bench.train_speed --updates {args.updates} --obs-mode "
                f"{args.obs_mode} --terrain {args.terrain} --envs {args.envs} --threads "
-               f"{args.threads}{skip}")  # fmt: skip
+               f"{args.threads} --repeats {args.repeats}{skip}")  # fmt: skip
     rows = "\n".join(
         f"| {r['name']} | {r['n_envs']} | {r['ticks_per_s']:.0f} | {r['collect_ticks_per_s']:.0f} "
         f"| {r['update_s']:.1f} of {r['wall_s']:.1f} | {r['raw_mj_step_ticks_per_s']:.0f} "
         f"{'' if 'replayed_ticks' in r else ' (the headline run' + chr(39) + 's)'} "
         f"| **{r['ratio_over_raw']:.2f}** | "
-        f"{r['load_before'][0]:.2f} -> {r['load_after'][0]:.2f} |" for r in runs)  # fmt: skip
+        f"{r['cpu_us_per_tick']:.0f} | {r['other_work_cores']:.2f} |" for r in runs)  # fmt: skip
     md = (
         f"# Training speed ({args.terrain}, observation mode {args.obs_mode})\n\n"
         f"The time-cluster learner (default hyper-parameters) for {args.updates} PPO updates "
-        f"of 2048 clusters per configuration, seed 0, nominal twin. Training ticks/s count "
+        f"of 2048 clusters per configuration, seed 0, nominal twin; each row run "
+        f"{args.repeats} times, interleaved, the best reported (all runs in the JSON). "
+        f"Training ticks/s count "
         f"the transitions' ticks over the learner's wall clock (every update's collection, "
         f"policy inference and PPO update; the runner's start-up aside, in the JSON). Each "
         f"run's raw rate is bare `mj_step` on one core along that run's own trajectory "
         f"(every env's, replayed right after the run; it ends in each env's final state bit "
-        f"for bit); the headline run (`threads-{t}`, default hyper-parameters) replayed "
+        f"for bit; the best replay of the row); the headline run (`threads-{t}`, default "
+        f"hyper-parameters) replayed "
         f"{replay_ticks} ticks at **{raw:.0f} ticks/s**. The last three rows are not the "
         f"paper's learner: `--overlap` runs each update while the next buffer is collected "
         f"by the policy from before it (a one-update lag), minibatch 512 instead of 64 "
         f"takes 8x fewer gradient steps per update; they show what the serial update costs."
         f"\n\n"
         f"| run | envs | training ticks/s | collection ticks/s | update s of wall s | "
-        f"raw `mj_step` ticks/s, its trajectory | ratio over raw | load average (1 min) |"
-        f"\n|---|---|---|---|---|---|---|---|\n{rows}\n\n"
+        f"raw `mj_step` ticks/s, its trajectory | ratio over raw | CPU us per training tick | "
+        f"other work, cores |\n|---|---|---|---|---|---|---|---|---|\n{rows}\n\n"
         f"**ratio = {ratio:.2f}** (goal >= 1.5).\n\n"
+        f"CPU time does not depend on what else the machine runs: the headline run spent "
+        f"{head['cpu_us_per_tick']:.0f} us of CPU per training tick (all its threads), the "
+        f"raw replay {head['raw_cpu_us_per_tick']:.0f} us of CPU per tick, so on {cores} "
+        f"idle cores, perfectly parallel, the ratio could be at most **{cpu_bound:.2f}** "
+        f"(an upper bound, not a measurement).\n\n"
         f"The PPO update costs {update_us:.0f} us per cluster, serial (10 epochs x 32 "
         f"minibatches per 2048 clusters, torch on one thread), against {raw_cluster_us:.0f} us "
         f"of raw physics per cluster: even with collection perfectly parallel on "
         f"{cores} cores and free of overhead, serial updates cap the ratio at "
         f"{ceiling:.2f}.\n\n"
-        f"Load average (1, 5, 15 min) at the start {load_start}, at the end {load_end}: "
-        f"this machine has {cores} cores; a load above ~0.1 at the start means "
-        f"other work (other agents' sessions) shared the cores during the measurement, which "
-        f"slows the multi-core runs more than the single-core replay.\n"
+        f"Load average (1, 5, 15 min) at the start {load_start}, at the end {load_end}, "
+        f"on {cores} cores. {shared}\n"
     )
     name = "train_speed" if args.obs_mode == "estimated" else f"train_speed_{args.obs_mode}"
     path = write_result(name, command, data, md)
