@@ -22,13 +22,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from calibration.imu import record
 from calibration.operator import LIFTED, STANDING, Aborted, Operator
 from mujoco_twin.names import FOOT_NAMES  # the telemetry's foot order
+
+if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that has it)
+    from rat_hil.robot.capabilities import CalibrationRobot
 
 FEET_SETTLE_S = 1.0
 FEET_WINDOW_S = 1.0
@@ -73,7 +76,7 @@ def thresholds(
                       tuple(map(float, ml)), tuple(map(float, noise)))  # fmt: skip
 
 
-def measure_feet(robot: Any, operator: Operator) -> FeetResult:
+def measure_feet(robot: CalibrationRobot, operator: Operator) -> FeetResult:
     """Arm (after the operator confirms), lifted then standing; disarms at the end.
 
     robot: a connected LinkRobot with tick telemetry on. Raises Aborted if declined or if

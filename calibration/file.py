@@ -228,7 +228,7 @@ def parse_robot_id(text: str | int) -> int:
 
 def calibration_path(robot_id: int) -> Path:
     """Where this host keeps a robot's calibration (beside its signing key)."""
-    from rat_hil.link.keys import robot_dir
+    from rat_hil.robot.capabilities import robot_dir
 
     return robot_dir(robot_id) / FILE_NAME
 

@@ -36,11 +36,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from calibration.operator import STANDING, Aborted, Operator, Placement
+
+if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that has it)
+    from rat_hil.robot.capabilities import CalibrationRobot
 
 SETTLE_S = 1.5
 GYRO_WINDOW_S = 2.0
@@ -178,7 +181,7 @@ def quat_matrix(q: Sequence[float]) -> np.ndarray:
 
 
 # ---- the procedure -----------------------------------------------------------------------------
-def record(robot: Any, seconds: float, action: Any = None) -> list[Any]:
+def record(robot: CalibrationRobot, seconds: float, action: Any = None) -> list[Any]:
     """Hold the neutral pose (or `action`) for `seconds`; the tick telemetry of those
     clusters."""
     from rat_hil.config import N_SERVOS
@@ -194,11 +197,11 @@ def record(robot: Any, seconds: float, action: Any = None) -> list[Any]:
     return [t for t in robot.ticks() if first is not None and t.cluster_id >= first]
 
 
-def _settle(robot: Any, seconds: float) -> None:
+def _settle(robot: CalibrationRobot, seconds: float) -> None:
     record(robot, seconds)
 
 
-def measure_gyro(robot: Any, operator: Operator) -> GyroBias:
+def measure_gyro(robot: CalibrationRobot, operator: Operator) -> GyroBias:
     """The gyro bias of an armed robot standing still (step 1 of the module doc)."""
     operator.place(STANDING, robot.idle)
     _settle(robot, SETTLE_S)
@@ -216,7 +219,7 @@ def measure_gyro(robot: Any, operator: Operator) -> GyroBias:
     raise Aborted(f"the robot was never still for {GYRO_WINDOW_S:g} s ({why})")
 
 
-def measure_face(robot: Any, operator: Operator, face: Placement) -> np.ndarray:
+def measure_face(robot: CalibrationRobot, operator: Operator, face: Placement) -> np.ndarray:
     """The mean accelerometer reading of one face, placed, still and the right way up."""
     why = ""
     for attempt in range(1, TRIES + 1):
@@ -244,7 +247,7 @@ def measure_face(robot: Any, operator: Operator, face: Placement) -> np.ndarray:
     raise Aborted(f"face {face.name} failed {TRIES} times ({why})")
 
 
-def measure_accel(robot: Any, operator: Operator) -> AccelCalibration:
+def measure_accel(robot: CalibrationRobot, operator: Operator) -> AccelCalibration:
     """The six faces (step 2) and the mounting from the level one (step 3)."""
     means = {f.name: measure_face(robot, operator, f) for f in FACES}
     try:
@@ -256,7 +259,7 @@ def measure_accel(robot: Any, operator: Operator) -> AccelCalibration:
                             {k: _t3(v) for k, v in means.items()})  # fmt: skip
 
 
-def measure_imu(robot: Any, operator: Operator) -> ImuResult:
+def measure_imu(robot: CalibrationRobot, operator: Operator) -> ImuResult:
     """Arm (after the operator confirms), gyro bias standing, six faces; disarms at the end.
 
     robot: a connected LinkRobot with tick telemetry on (and, on the SITL, observation mode

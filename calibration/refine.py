@@ -7,7 +7,7 @@ L (1 - cos q): the same at +-DELTA_RAD when the zero is right, and by 2 L sin(DE
 more on one side when the zero is off by e. So the difference of the two tilts is a measure
 of e, the twin's physics (a rigid vertical leg it is not: knee spring, feet that roll and
 slide, four feet on a plane) gives what it is at e = 0 and how fast it grows with e
-(TWIN_TILT below, measured on the twin by `python -m calibration.refine`: a quadratic in e,
+(TWIN_TILT below, measured on the twin by `python -m rat_hil.bench.twin_tilt`: a quadratic in e,
 the rear legs' is far from a line). The estimate of e is the e whose predicted difference is
 nearest (least squares) the measured one. The difference of two
 readings of one sensor within seconds does not see its mounting tilt or its bias, so this
@@ -30,13 +30,16 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from calibration.file import ServoCalibration
 from calibration.imu import record
 from calibration.operator import STANDING, Operator
+
+if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that has it)
+    from rat_hil.robot.capabilities import CalibrationRobot
 
 #: the hips, servo indices (mujoco_twin.ACTUATOR_NAMES: fl_hip fl_reel fr_hip fr_reel ...)
 HIPS = (0, 2, 4, 6)
@@ -52,7 +55,7 @@ SEARCH_RAD = 0.2
 Model = dict[int, tuple[tuple[float, float], ...]]
 #: per hip: the tilt difference (roll, pitch; rad) at zero error, its change per rad of zero
 #: error and half its second derivative (d0, s, c: d0 + s e + c e^2), on the twin (legacy
-#: legs, plane). Measured with `python -m calibration.refine` (an error-free SITL, the
+#: legs, plane). Measured with `python -m rat_hil.bench.twin_tilt` (an error-free SITL, the
 #: default table; tests/test_servo_tilt_check.py measures it again)
 TWIN_TILT: Model = {
     0: ((0.00995, -0.00968), (-0.32250, 0.15390), (0.53738, 0.59330)),
@@ -89,7 +92,7 @@ def tilt_of(acc: np.ndarray) -> np.ndarray:
     return np.array([math.atan2(g[1], g[2]), math.atan2(-g[0], math.hypot(g[1], g[2]))])
 
 
-def measure_hip_tilts(robot: Any, operator: Operator, fits: Sequence[ServoCalibration],
+def measure_hip_tilts(robot: CalibrationRobot, operator: Operator, fits: Sequence[ServoCalibration],
                       hips: Sequence[int] = HIPS) -> list[HipTilt]:  # fmt: skip
     """Armed, standing: for each hip the tilt at +DELTA minus the tilt at -DELTA (about the
     jogged zeros `fits`, all servos). robot: a LinkRobot with tick telemetry (the IMU's
@@ -137,7 +140,7 @@ def estimate(tilts: Sequence[HipTilt], model: Model | None = None) -> list[HipCh
     return out
 
 
-def check_hips(robot: Any, operator: Operator, fits: Sequence[ServoCalibration]
+def check_hips(robot: CalibrationRobot, operator: Operator, fits: Sequence[ServoCalibration]
                ) -> list[HipCheck]:  # fmt: skip
     """measure_hip_tilts + estimate, with what the operator is told."""
     checks = estimate(measure_hip_tilts(robot, operator, fits))
@@ -149,7 +152,7 @@ def check_hips(robot: Any, operator: Operator, fits: Sequence[ServoCalibration]
     return checks
 
 
-def measure_model(robot: Any, operator: Operator, fits: Sequence[ServoCalibration],
+def measure_model(robot: CalibrationRobot, operator: Operator, fits: Sequence[ServoCalibration],
                   error_rad: float = MODEL_ERROR_RAD) -> Model:  # fmt: skip
     """TWIN_TILT from a robot whose calibration `fits` is right (an error-free SITL with the
     default table): each hip measured with its zero moved by -error_rad, 0, +error_rad."""
@@ -181,37 +184,12 @@ class _Unattended:
 
 
 def twin_model(path: str) -> Model:
-    """TWIN_TILT measured on the error-free SITL (default table) on the pty `path`."""
+    """TWIN_TILT measured on the error-free SITL (default table) on the pty `path`
+    (`python -m rat_hil.bench.twin_tilt` prints it)."""
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
-    from rat_hil.robot.link import LinkRobot
+    from rat_hil.robot.factory import robot_for
 
     fits = [ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)] * 8
-    with LinkRobot(path, telemetry=True, obs_mode="estimated") as robot:
+    with robot_for(path, telemetry=True, obs_mode="estimated") as robot:
         robot.reset()
         return measure_model(robot, _Unattended(), fits)  # type: ignore[arg-type]
-
-
-def main() -> None:
-    """Print TWIN_TILT measured on an error-free SITL in this process."""
-    import threading
-
-    from rat_hil.sitl import Sitl, SitlOptions
-
-    sitl = Sitl(SitlOptions(terrain="plane"))
-    path = sitl.open_pty()
-    thread = threading.Thread(target=sitl.run, daemon=True)
-    thread.start()
-    try:
-        model = twin_model(path)
-    finally:
-        sitl.stop()
-        thread.join(10)
-        sitl.close()
-    print("TWIN_TILT = {")
-    for k, v in model.items():
-        print(f"    {k}: (" + ", ".join(f"({a:.5f}, {b:.5f})" for a, b in v) + "),")
-    print("}")
-
-
-if __name__ == "__main__":
-    main()

@@ -36,13 +36,16 @@ import select
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
 from calibration.file import ServoCalibration
 from calibration.operator import LIFTED, STANDING, Aborted, Operator, Placement, Pose
 from calibration.poses import REF_RAD, pose_text
+
+if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that has it)
+    from rat_hil.robot.capabilities import CalibrationRobot
 
 #: the second reference pose is REF_RAD (rad, calibration/poses.py) from zero in the joint's
 #: positive sense
@@ -142,8 +145,8 @@ def range_row(neutral_us: float, direction: int) -> tuple[float, ...]:
 
 
 def jog_servos(
-    robot: Any, operator: Operator, servos: Sequence[int] = range(8), ranges: bool = True,
-    tilt_check: bool = False,
+    robot: CalibrationRobot, operator: Operator, servos: Sequence[int] = range(8),
+    ranges: bool = True, tilt_check: bool = False,
 ) -> list[ServoJog]:  # fmt: skip
     """Arm (after the operator confirms), jog each servo to ZERO and PLUS, then (ranges) with
     the robot lifted to its stops in each sense, then (tilt_check, all 8 servos jogged; robot
@@ -206,8 +209,9 @@ def jog_servos(
     return results
 
 
-def _jog(robot: Any, operator: Operator, k: int, name: str, pose: Pose, action: np.ndarray,
-         cal: Any, origin_us: int | None = None, fit: ServoCalibration | None = None) -> int:
+def _jog(robot: CalibrationRobot, operator: Operator, k: int, name: str, pose: Pose,
+         action: np.ndarray, cal: Any, origin_us: int | None = None,
+         fit: ServoCalibration | None = None) -> int:
     """Keys for servo k until the operator says ok at `pose`; action[k] is left there.
     Returns the key presses.
 
@@ -295,7 +299,7 @@ def _refusal(k: int, name: str, pose: Pose, us: int, origin_us: int | None,
             "(the poses before it are kept)")
 
 
-def _jog_stops(robot: Any, operator: Operator, fits: list, names: Sequence[str]
+def _jog_stops(robot: CalibrationRobot, operator: Operator, fits: list, names: Sequence[str]
                ) -> dict[int, tuple[tuple[int, int], int]]:  # fmt: skip
     """The STOP poses of every servo, the robot lifted, each through its range_row (uploaded
     while disarmed; the robot's own table is put back at the end, also on failure).
@@ -337,7 +341,7 @@ def _jog_stops(robot: Any, operator: Operator, fits: list, names: Sequence[str]
     return out
 
 
-def _restore(robot: Any, original: Sequence[Sequence[float]], changed: Any) -> None:
+def _restore(robot: CalibrationRobot, original: Sequence[Sequence[float]], changed: Any) -> None:
     """Put the robot's table back (disarmed) where the STOP poses changed it."""
     with contextlib.suppress(Exception):
         robot.disarm()

@@ -14,9 +14,12 @@ against it. verify() only compares (all three hashes).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from calibration.file import Calibration, CalibrationMismatch, FeetCalibration, ImuCalibration
+
+if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that has it)
+    from rat_hil.robot.capabilities import CalibrationRobot
 
 #: RobotInfo.capabilities name of RAT_CAP_IMU_CALIBRATION (rat_hil.protocol.CAPABILITY_NAMES)
 IMU_CAPABILITY = "imu_calibration"
@@ -24,12 +27,12 @@ IMU_CAPABILITY = "imu_calibration"
 FOOT_CAPABILITY = "foot_calibration"
 
 
-def firmware_hash_hex(robot: Any) -> str:
+def firmware_hash_hex(robot: CalibrationRobot) -> str:
     """The hash of the table the firmware holds (as LinkRobot last read it), 8 hex digits."""
     return str(robot.info.calibration_hash)
 
 
-def check_robot(robot: Any, cal: Calibration, source: str = "") -> None:
+def check_robot(robot: CalibrationRobot, cal: Calibration, source: str = "") -> None:
     """Refuse another robot's calibration (robot ids as RAT_INFO reports them)."""
     robot_id = int(robot.info.robot_id, 16)
     if cal.robot_id != robot_id:
@@ -40,7 +43,7 @@ def check_robot(robot: Any, cal: Calibration, source: str = "") -> None:
                                   f"{robot_id:08x})")  # fmt: skip
 
 
-def takes_imu(robot: Any) -> bool:
+def takes_imu(robot: CalibrationRobot) -> bool:
     """The firmware corrects its IMU samples with an uploaded calibration."""
     return IMU_CAPABILITY in robot.info.capabilities
 
@@ -52,7 +55,7 @@ def imu_hash(imu: ImuCalibration) -> int:
     return imu_calibration_hash(imu.gyro_bias, imu.accel_offset, imu.accel_scale, imu.mounting)
 
 
-def verify_imu(robot: Any, cal: Calibration, source: str = "") -> str | None:
+def verify_imu(robot: CalibrationRobot, cal: Calibration, source: str = "") -> str | None:
     """The firmware applies this file's [imu] part: its hash; None if there is nothing to
     check (no [imu], or a firmware without RAT_CAP_IMU_CALIBRATION); else CalibrationMismatch."""
     if cal.imu is None or not takes_imu(robot):
@@ -61,7 +64,7 @@ def verify_imu(robot: Any, cal: Calibration, source: str = "") -> str | None:
                        int(robot.imu_calibration().imu_calibration_hash))  # fmt: skip
 
 
-def _check_part(robot: Any, cal: Calibration, source: str, what: str, pronoun: str,
+def _check_part(robot: CalibrationRobot, cal: Calibration, source: str, what: str, pronoun: str,
                 only: str, want_hash: int, have_hash: int) -> str:  # fmt: skip
     """The file's part `what` (calibrate --only `only`) hashes as the firmware reports it:
     its hash, else CalibrationMismatch."""
@@ -79,18 +82,18 @@ def _check_part(robot: Any, cal: Calibration, source: str, what: str, pronoun: s
     return want
 
 
-def upload_imu(robot: Any, cal: Calibration, source: str = "") -> str | None:
+def upload_imu(robot: CalibrationRobot, cal: Calibration, source: str = "") -> str | None:
     """Write the file's [imu] part (disarmed) and check it; its hash, None if not uploaded
     (no [imu], or a firmware that takes none)."""
     check_robot(robot, cal, source)
     return verify_imu(robot, cal, source) if _write_imu(robot, cal) else None
 
 
-def _write_imu(robot: Any, cal: Calibration) -> bool:
+def _write_imu(robot: CalibrationRobot, cal: Calibration) -> bool:
     """Send the file's [imu] part; False if there is none or the firmware takes none."""
     if cal.imu is None or not takes_imu(robot):
         return False
-    from rat_hil.link.messages import ImuCalibrationSet
+    from rat_hil.robot.capabilities import ImuCalibrationSet
 
     imu = cal.imu
     robot.imu_calibration(ImuCalibrationSet(gyro_bias=imu.gyro_bias,
@@ -100,7 +103,7 @@ def _write_imu(robot: Any, cal: Calibration) -> bool:
     return True
 
 
-def takes_feet(robot: Any) -> bool:
+def takes_feet(robot: CalibrationRobot) -> bool:
     """The firmware makes its contact bits from uploaded foot thresholds."""
     return FOOT_CAPABILITY in robot.info.capabilities
 
@@ -112,7 +115,7 @@ def feet_hash(feet: FeetCalibration) -> int:
     return foot_calibration_hash(feet.threshold)
 
 
-def verify_feet(robot: Any, cal: Calibration, source: str = "") -> str | None:
+def verify_feet(robot: CalibrationRobot, cal: Calibration, source: str = "") -> str | None:
     """The firmware applies this file's [feet] thresholds: their hash; None if there is
     nothing to check (no [feet], or a firmware without RAT_CAP_FOOT_CALIBRATION); else
     CalibrationMismatch."""
@@ -123,24 +126,24 @@ def verify_feet(robot: Any, cal: Calibration, source: str = "") -> str | None:
                        int(robot.foot_calibration().foot_calibration_hash))  # fmt: skip
 
 
-def upload_feet(robot: Any, cal: Calibration, source: str = "") -> str | None:
+def upload_feet(robot: CalibrationRobot, cal: Calibration, source: str = "") -> str | None:
     """Write the file's [feet] thresholds (disarmed) and check them; their hash, None if not
     uploaded (no [feet], or a firmware that takes none)."""
     check_robot(robot, cal, source)
     return verify_feet(robot, cal, source) if _write_feet(robot, cal) else None
 
 
-def _write_feet(robot: Any, cal: Calibration) -> bool:
+def _write_feet(robot: CalibrationRobot, cal: Calibration) -> bool:
     """Send the file's [feet] thresholds; False if there are none or the firmware takes none."""
     if cal.feet is None or not takes_feet(robot):
         return False
-    from rat_hil.link.messages import FootCalibrationSet
+    from rat_hil.robot.capabilities import FootCalibrationSet
 
     robot.foot_calibration(FootCalibrationSet(threshold=tuple(cal.feet.threshold)))
     return True
 
 
-def verify(robot: Any, cal: Calibration, source: str = "") -> str:
+def verify(robot: CalibrationRobot, cal: Calibration, source: str = "") -> str:
     """The firmware holds this file's servo table (and applies its [imu] and [feet] parts,
     when it can): returns the servo table's hash, or CalibrationMismatch."""
     check_robot(robot, cal, source)
@@ -159,7 +162,7 @@ def verify(robot: Any, cal: Calibration, source: str = "") -> str:
     return want
 
 
-def upload(robot: Any, cal: Calibration, source: str = "") -> str:
+def upload(robot: CalibrationRobot, cal: Calibration, source: str = "") -> str:
     """Write the file's servo table (and [imu] and [feet] parts) to the firmware (disarmed)
     and check it;
     returns the servo table's hash.

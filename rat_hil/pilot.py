@@ -11,21 +11,25 @@ for the action the robot holds next; what differs between runs is only that answ
   it reports the one the firmware computed, checks it in the shadow (onnxruntime on the
   firmware's own state) and feeds the watchdog (`python -m rat_hil.link.supervise`).
 
-A pilot is called with the session (duck-typed: this module must not import rat_hil.deploy).
+A pilot is called with the session, typed as what it may use of it (PilotSession: this module
+must not import rat_hil.deploy); the robot's parts it needs are the robot interface's
+(rat_hil.robot.capabilities.Autonomous).
 """
 
 from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from rat_hil.config import N_SERVOS
-from rat_hil.protocol import policy_id
-from rat_hil.robot.base import RobotInfo
+from rat_hil.protocol import AUTO_FALLEN, AUTO_NAN_ACTION, AUTO_TRAPPED, policy_id
+from rat_hil.robot.base import Robot, RobotInfo
+from rat_hil.robot.capabilities import Autonomous, FirmwareRefused
 from rat_hil.safety import engage_weight
 from rat_hil.session import EXIT_CONTRACT, EXIT_SAFETY, EXIT_USAGE, DeployError
 
@@ -33,36 +37,57 @@ from rat_hil.session import EXIT_CONTRACT, EXIT_SAFETY, EXIT_USAGE, DeployError
 WARM_UP_INFERENCES = 20
 
 
+class PilotSession(Protocol):
+    """What a pilot may use of the control session (rat_hil.deploy.DeploySession)."""
+
+    opt: Any  # DeployOptions (its policy, gait, lockstep, engage_s, clusters, port)
+    report: Any  # DeployReport (policy, warnings, onboard)
+    say: Callable[[str], None]
+    link: Robot | None  # the robot
+    robot: Any  # the robot as the env steps it (last_cluster; stepper: who steps it)
+    controller: Any  # the policy the session logs, if any (set in check)
+    policy_contract: Any  # the policy file's contract (load_file), if it has one
+    safety: Any  # SafetyConfig (after step 4)
+    filter: Any  # SafetyFilter
+    last_applied: np.ndarray  # the action the robot holds now (the exit ramp starts there)
+    cluster_index: int  # clusters stepped since arming (the log's cluster index)
+    inference_s: list[float]
+    phases: dict[str, list[float]]
+
+    def event(self, kind: str, message: str = "", *, sync: bool = False, **data: Any) -> None:
+        ...
+
+
 class Pilot(Protocol):
     """What the session asks of the source of its actions, in the order it asks."""
 
     name: str
 
-    def load_file(self, s: Any) -> None:
+    def load_file(self, s: PilotSession) -> None:
         """Step 1, before the port opens: read and check the policy file, if any."""
 
-    def check(self, s: Any, info: RobotInfo) -> None:
+    def check(self, s: PilotSession, info: RobotInfo) -> None:
         """Step 4, before arming: refuse what does not fit the robot; sets s.controller."""
 
-    def dry_run(self, s: Any) -> None: ...
+    def dry_run(self, s: PilotSession) -> None: ...
 
-    def warm_up(self, s: Any) -> None:
+    def warm_up(self, s: PilotSession) -> None:
         """Before arming: what must not cost time in the first cluster."""
 
-    def begin(self, s: Any) -> None:
+    def begin(self, s: PilotSession) -> None:
         """Armed and at the neutral pose: take over (the first act() follows)."""
 
-    def act(self, s: Any, obs: np.ndarray) -> tuple[np.ndarray, float]:
+    def act(self, s: PilotSession, obs: np.ndarray) -> tuple[np.ndarray, float]:
         """The action the robot holds in the next cluster and the inference time (s)."""
 
-    def after_step(self, s: Any) -> None:
+    def after_step(self, s: PilotSession) -> None:
         """The cluster of the last act() is in (s.robot.last_cluster); may raise a stop."""
 
-    def end(self, s: Any) -> bool:
+    def end(self, s: PilotSession) -> bool:
         """Before the exit ramp: hand the actions back to the host; False if the robot cannot
         be ramped (the firmware disarmed itself)."""
 
-    def summarise(self, s: Any) -> None:
+    def summarise(self, s: PilotSession) -> None:
         """Add the pilot's own results to s.report."""
 
 
@@ -72,7 +97,7 @@ class HostPilot:
     def __init__(self) -> None:
         self.name = "policy"
 
-    def load_file(self, s: Any) -> None:
+    def load_file(self, s: PilotSession) -> None:
         from rat_hil.policy import OnnxPolicy, PolicyLoadError
 
         if s.opt.gait:
@@ -89,11 +114,11 @@ class HostPilot:
                 # signature, dtype, a readable contract and a test inference, no port yet
                 policy = OnnxPolicy(s.opt.policy)
                 policy.check_inference()
-            s._policy_contract = policy.contract
+            s.policy_contract = policy.contract
         except PolicyLoadError as exc:
             raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "bad policy") from exc
 
-    def check(self, s: Any, info: RobotInfo) -> None:
+    def check(self, s: PilotSession, info: RobotInfo) -> None:
         from rat_hil.contract import ContractMismatch
         from rat_hil.policy import GaitController, PolicyLoadError, load_policy_for_robot
 
@@ -117,7 +142,7 @@ class HostPilot:
         self.name = getattr(s.controller, "name", type(s.controller).__name__)
 
     @staticmethod
-    def _warn_scene(s: Any, info: RobotInfo) -> None:
+    def _warn_scene(s: PilotSession, info: RobotInfo) -> None:
         """A policy may run on another scene than its training one (a warning, not a refusal:
         trying a policy elsewhere is legitimate); only a SITL reports its scene."""
         contract = getattr(s.controller, "contract", None)
@@ -131,7 +156,7 @@ class HostPilot:
         s.report.warnings.append(text)
         s.say(f"warning: {text}")
 
-    def dry_run(self, s: Any) -> None:
+    def dry_run(self, s: PilotSession) -> None:
         from rat_hil.policy import neutral_state
 
         # a few inferences on states the robot could report: the graph runs and its timing
@@ -141,12 +166,12 @@ class HostPilot:
             x = zero if i == 0 else zero + rng.normal(0, 0.3, zero.shape).astype(np.float32)
             t0 = time.perf_counter()
             a = np.asarray(s.controller.act_raw(x), np.float64)
-            s._inference.append(time.perf_counter() - t0)
+            s.inference_s.append(time.perf_counter() - t0)
             if a.shape != (N_SERVOS,):
                 raise DeployError(EXIT_USAGE, f"policy returned shape {a.shape}", "bad policy")
         s.say("deploy: dry run: handshake, version, contract and inference OK; not armed")
 
-    def warm_up(self, s: Any) -> None:
+    def warm_up(self, s: PilotSession) -> None:
         """Run the policy on the neutral state before arming: a first inference allocates
         (onnxruntime's arena, numpy paths) and took longer than the one tick a free-running
         firmware leaves for the first action, which then came late (docs/timing.md)."""
@@ -159,16 +184,16 @@ class HostPilot:
             raise DeployError(EXIT_USAGE, f"policy returned shape {a.shape}", "bad policy")
         s.controller.reset()
 
-    def begin(self, s: Any) -> None:
+    def begin(self, s: PilotSession) -> None:
         opt = s.opt
         self._engage_n = s.safety.seconds_to_clusters(opt.engage_s) if opt.engage_s > 0 else 0
 
-    def act(self, s: Any, obs: np.ndarray) -> tuple[np.ndarray, float]:
+    def act(self, s: PilotSession, obs: np.ndarray) -> tuple[np.ndarray, float]:
         t0 = time.perf_counter()
         raw = np.asarray(s.controller.act_raw(obs), np.float64).reshape(-1)
         t_act = time.perf_counter()
         k = s.report.clusters + 1
-        result = s.filter(raw, s._last_applied, engage_weight(k, self._engage_n))
+        result = s.filter(raw, s.last_applied, engage_weight(k, self._engage_n))
         if result.nan_stop:
             raise DeployError(
                 EXIT_SAFETY,
@@ -177,18 +202,18 @@ class HostPilot:
                 "nan",
             )
         if result.events:
-            s._event("safety", ",".join(sorted(result.events)), cluster=s._k + 1,
+            s.event("safety", ",".join(sorted(result.events)), cluster=s.cluster_index + 1,
                      raw=raw, applied=result.action)  # fmt: skip
-        s._phases["safety_filter"].append(time.perf_counter() - t_act)
+        s.phases["safety_filter"].append(time.perf_counter() - t_act)
         return result.action, t_act - t0
 
-    def after_step(self, s: Any) -> None:
+    def after_step(self, s: PilotSession) -> None:
         pass
 
-    def end(self, s: Any) -> bool:
+    def end(self, s: PilotSession) -> bool:
         return True
 
-    def summarise(self, s: Any) -> None:
+    def summarise(self, s: PilotSession) -> None:
         pass
 
 
@@ -250,9 +275,9 @@ class OnboardPilot:
         self.disarmed = ""  # "fallen"/"trapped": the firmware disarmed itself
         self.counts = {"fallen": 0, "trapped": 0, "nan_action": 0}
         self.forward_distance_m: float | None = None  # at the last on-board cluster (SITL)
-        self._robot: Any = None
+        self._robot: Autonomous | None = None
 
-    def load_file(self, s: Any) -> None:
+    def load_file(self, s: PilotSession) -> None:
         if s.opt.gait:
             raise DeployError(EXIT_USAGE, "the on-board policy runs, not the trot", "usage")
         s.report.policy = "onboard" + (f" ({self.policy})" if self.policy is not None else "")
@@ -262,12 +287,12 @@ class OnboardPilot:
                                   f"{str(self.policy)!r}", "bad policy")  # fmt: skip
             self.policy_file_id = policy_id(self.policy)
 
-    def check(self, s: Any, info: RobotInfo) -> None:
+    def check(self, s: PilotSession, info: RobotInfo) -> None:
         from rat_hil.policy import PolicyLoadError
 
         robot = s.link
-        self.policy_id = str(getattr(robot, "policy_id", ""))
-        if "policy" not in info.capabilities or not hasattr(robot, "enter_autonomous"):
+        self.policy_id = str(robot.policy_id) if isinstance(robot, Autonomous) else ""
+        if "policy" not in info.capabilities or not isinstance(robot, Autonomous):
             raise DeployError(EXIT_CONTRACT, "refused before arming: the firmware has no "
                               "on-board policy (RAT_CAP_POLICY)", "refused")  # fmt: skip
         if s.opt.lockstep:
@@ -290,18 +315,17 @@ class OnboardPilot:
                               "contract mismatch") from exc  # fmt: skip
         s.controller = self.shadow.policy
 
-    def dry_run(self, s: Any) -> None:
+    def dry_run(self, s: PilotSession) -> None:
         s.say("supervise: dry run: handshake, version and on-board policy id OK; not armed")
 
-    def warm_up(self, s: Any) -> None:
+    def warm_up(self, s: PilotSession) -> None:
         if self.shadow is not None:  # off the watchdog's path: the first check is not slow
             from rat_hil.policy import neutral_state
 
             self.shadow.policy.act(neutral_state())
 
-    def begin(self, s: Any) -> None:
-        from rat_hil.link.errors import FirmwareRefused
-
+    def begin(self, s: PilotSession) -> None:
+        assert isinstance(s.link, Autonomous)  # (check() refused any other)
         self._robot = s.link
         try:
             s.link.enter_autonomous()  # the next cluster is the policy's neutral reset cluster
@@ -320,12 +344,10 @@ class OnboardPilot:
             self.steps.append(s)
         return s.cluster
 
-    def act(self, s: Any, obs: np.ndarray) -> tuple[np.ndarray, float]:
+    def act(self, s: PilotSession, obs: np.ndarray) -> tuple[np.ndarray, float]:
         return self.last, 0.0
 
-    def after_step(self, s: Any) -> None:
-        from rat_hil.robot.link import AUTO_FALLEN, AUTO_NAN_ACTION, AUTO_TRAPPED
-
+    def after_step(self, s: PilotSession) -> None:
         step = self.step
         if self.shadow is not None:
             self.shadow.check(step)
@@ -343,16 +365,16 @@ class OnboardPilot:
         # the action the firmware holds next (a non-finite one it replaced: NAN_ACTION)
         self.last = np.where(np.isfinite(a), np.clip(a, -1.0, 1.0), self.last)
 
-    def end(self, s: Any) -> bool:
+    def end(self, s: PilotSession) -> bool:
         s.robot.stepper = None
         if self.disarmed:
             return False
-        if getattr(s.link, "autonomous", False):
+        if isinstance(s.link, Autonomous) and s.link.autonomous:
             s.link.leave_autonomous()  # the firmware holds the last on-board action until...
-            s._last_applied = self.last  # ...the exit ramp's first action, from that one
+            s.last_applied = self.last  # ...the exit ramp's first action, from that one
         return True
 
-    def summarise(self, s: Any) -> None:
+    def summarise(self, s: PilotSession) -> None:
         s.report.onboard = {
             "policy_id": self.policy_id,
             "policy_file_id": self.policy_file_id,

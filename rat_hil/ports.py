@@ -1,6 +1,6 @@
 """Opening a `--port` and saying why it did not open: one path for every verb that talks to a
-robot (deploy, run --backend link, pair), so a fault gives the same exit code and message in
-each (docs/deploy.md, "Exit codes"):
+robot (deploy and run --backend link: open_robot; pair: open_port), so a fault gives the same
+exit code and message in each (docs/deploy.md, "Exit codes"):
 
 - a port string no transport takes, a dead `rat-hil sitl --link` symlink: exit 2;
 - a missing device, no permission, a busy port, a file that is not a tty: exit 3.
@@ -20,6 +20,8 @@ from pathlib import Path
 
 from rat_hil.link.errors import LinkError
 from rat_hil.link.transport import DEFAULT_BAUD, Transport, split_port, transport_for
+from rat_hil.robot.base import Robot
+from rat_hil.robot.factory import robot_for
 from rat_hil.session import EXIT_PORT, EXIT_USAGE, DeployError
 
 #: a holder's command line is cut at a word boundary past this many characters
@@ -201,3 +203,23 @@ def open_port(port: str, baud: int = DEFAULT_BAUD) -> Transport:
     except LinkError as exc:
         raise port_error(port, exc) from exc
     return transport
+
+
+def open_robot(port: str, **options: object) -> Robot:
+    """The robot a --port string names (rat_hil.robot.factory.robot_for, `options` to its
+    backend), its channel opened but not yet talked to; or DeployError with the exit code and
+    message of open_port (exit 2: no backend takes the string, bad options, a dead SITL link;
+    exit 3: the port does not open)."""
+    try:
+        robot = robot_for(port, **options)  # the port string picks the backend
+    except (LinkError, ValueError) as exc:
+        raise DeployError(EXIT_USAGE, str(exc), "usage") from exc
+    scheme, path = split_port(port)
+    dead = dead_link_error(path) if scheme == "serial" else None
+    if dead is not None:
+        raise dead
+    try:
+        robot.open()
+    except LinkError as exc:
+        raise port_error(port, exc) from exc
+    return robot

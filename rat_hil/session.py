@@ -1,5 +1,5 @@
 """The control session's parts that do not depend on what drives it: exit codes, the report,
-the timing wrappers of the transport and the robot (rat_hil.deploy.DeploySession runs them;
+the timing wrapper of the robot (rat_hil.deploy.DeploySession runs them;
 rat_hil.pilot says where each cluster's action comes from)."""
 
 from __future__ import annotations
@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from rat_hil.config import N_SERVOS
-from rat_hil.link.transport import Transport, codec_for
 from rat_hil.robot.base import Robot, RobotInfo
+from rat_hil.robot.capabilities import SoftStarting, WireTiming
 
 # ---- exit codes (docs/deploy.md, `rat-hil deploy --help`) --------------------------------
 EXIT_OK = 0
@@ -58,78 +57,15 @@ class _ImmediateDisarm(BaseException):  # noqa: N818 - a control-flow signal, li
     """Second Ctrl-C: unwinds whatever is running; the DISARM frame is already sent."""
 
 
-# ---- transport and robot wrappers that time the loop -------------------------------------
-class TimedTransport(Transport):
-    """Delegates to a transport and timestamps reads with data and the first write after
-    mark(): the host's side of the deadline (state bytes in -> action bytes out).
-
-    It also runs `pending` work (telemetry writes) at the start of a read: LinkRobot.step
-    writes the action and then reads while the firmware runs the cluster, so the log of the
-    previous cluster is written in that wait instead of delaying the next action.
-    """
-
-    def __init__(self, inner: Transport) -> None:
-        self.inner = inner
-        self.name = inner.name
-        self.last_rx = math.nan  # perf_counter of the newest read that returned bytes
-        self.first_tx = math.nan  # perf_counter of the first write after mark()
-        self._marked = False
-        self.pending: deque[Callable[[], Any]] = deque()
-        self.pending_error: Exception | None = None  # the first failure of pending work
-        self.pending_s: list[float] = []  # time of each batch of pending work run in a read
-
-    def run_pending(self) -> None:
-        t0 = time.perf_counter()
-        ran = bool(self.pending)
-        while self.pending:
-            work = self.pending.popleft()
-            try:
-                work()
-            except Exception as exc:  # noqa: BLE001 - reported by the session after the step
-                if self.pending_error is None:
-                    self.pending_error = exc
-        if ran:
-            self.pending_s.append(time.perf_counter() - t0)
-
-    def mark(self) -> None:
-        self._marked = True
-        self.first_tx = math.nan
-
-    def open(self) -> None:
-        self.inner.open()
-
-    def read(self, timeout_s: float) -> bytes:
-        if self.pending:
-            self.run_pending()
-        data = self.inner.read(timeout_s)
-        if data:
-            self.last_rx = time.perf_counter()
-        return data
-
-    def write(self, data: bytes) -> None:
-        if self._marked:
-            self._marked = False
-            self.first_tx = time.perf_counter()
-        self.inner.write(data)
-
-    def close(self) -> None:
-        self.inner.close()
-
-    @property
-    def is_open(self) -> bool:
-        return self.inner.is_open
-
-    def default_codec(self) -> Any:
-        return codec_for(self.inner)  # what the wrapped transport carries
-
-
+# ---- the robot wrapper that times the loop ------------------------------------------------
 class _ObservedRobot(Robot):
     """The robot as the env sees it, keeping the last cluster and the step timing.
 
-    transport: the link's TimedTransport (the state bytes in -> action bytes out deadline);
-    None for a robot without one (SimRobot, in-process): then the step call's own times."""
+    transport: the robot's wire clock (WireTiming: the state bytes in -> action bytes out
+    deadline); None for a robot without one (SimRobot, in-process): then the step call's own
+    times."""
 
-    def __init__(self, inner: Robot, transport: TimedTransport | None) -> None:
+    def __init__(self, inner: Robot, transport: WireTiming | None) -> None:
         super().__init__()
         self.inner = inner
         self.transport = transport
@@ -148,7 +84,7 @@ class _ObservedRobot(Robot):
 
     def reset(self, seed: int | None = None) -> Any:
         cluster = self.inner.reset(seed)
-        if not hasattr(self.inner, "soft_start_clusters"):  # (LinkRobot holds neutral itself)
+        if not isinstance(self.inner, SoftStarting):  # (a firmware holds neutral itself)
             for _ in range(self.soft_start_clusters - 1):
                 cluster = self.inner.step(np.zeros(N_SERVOS))
         self.last_cluster = cluster

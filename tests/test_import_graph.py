@@ -79,19 +79,22 @@ def _resolve(name: str, mods: dict[str, Path]) -> str | None:
     return None
 
 
+def _edges(tree: ast.AST, mod: str, is_pkg: bool, mods: dict[str, Path]) -> set[str]:
+    edges = set()
+    for name in _imported_names(tree, mod, is_pkg):
+        target = _resolve(name, mods)
+        # a module importing its own package's __init__ (`from . import x`) is not an edge
+        if target is not None and target != mod and not mod.startswith(target + "."):
+            edges.add(target)
+    return edges
+
+
 def import_graph() -> dict[str, set[str]]:
     mods = _modules()
     graph: dict[str, set[str]] = {}
     for mod, path in mods.items():
         tree = ast.parse(path.read_text(), filename=str(path))
-        is_pkg = path.name == "__init__.py"
-        edges = set()
-        for name in _imported_names(tree, mod, is_pkg):
-            target = _resolve(name, mods)
-            # a module importing its own package's __init__ (`from . import x`) is not an edge
-            if target is not None and target != mod and not mod.startswith(target + "."):
-                edges.add(target)
-        graph[mod] = edges
+        graph[mod] = _edges(tree, mod, path.name == "__init__.py", mods)
     return graph
 
 
@@ -150,6 +153,54 @@ def test_cycle_finder_finds_a_deliberate_cycle() -> None:
 def test_no_import_cycles() -> None:
     cycles = _cycles(import_graph())
     assert cycles == [], "import cycles:\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
+#: the robot's backends and what is under them: deploy and calibration reach a robot only
+#: through the interface (rat_hil.robot.base, .capabilities) and the factory (.factory)
+ROBOT_BACKENDS = ("rat_hil.link", "rat_hil.robot.link", "rat_hil.robot.link_parts",
+                  "rat_hil.robot.sim")  # fmt: skip
+#: the control session's modules (the deploy side) and the calibration procedures
+INTERFACE_ONLY = ("rat_hil.deploy", "rat_hil.deploy_parts", "rat_hil.session", "rat_hil.pilot",
+                  "rat_hil.safety", "calibration")  # fmt: skip
+
+
+def _within(mod: str, prefixes: tuple[str, ...]) -> bool:
+    return any(mod == p or mod.startswith(p + ".") for p in prefixes)
+
+
+def backend_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every import (module- or function-level) of a backend by deploy or calibration."""
+    return sorted(
+        f"{mod} -> {dep}"
+        for mod, deps in graph.items()
+        if _within(mod, INTERFACE_ONLY)
+        for dep in deps
+        if _within(dep, ROBOT_BACKENDS)
+    )
+
+
+def test_deploy_and_calibration_use_only_the_robot_interface() -> None:
+    bad = backend_imports(import_graph())
+    assert bad == [], "deploy/calibration import a robot backend:\n" + "\n".join(bad)
+
+
+def test_the_interface_rule_fails_on_a_deliberate_violation() -> None:
+    # guards backend_imports and the parser: a module of each side that names a backend,
+    # at module level and inside a function, must be caught
+    mods = _modules()
+    graph = import_graph()
+    violations = {
+        "rat_hil.deploy": "import rat_hil.link.transport\n",
+        "calibration.upload": "def f():\n    from rat_hil.robot.link import LinkRobot\n",
+        "rat_hil.pilot": "def g():\n    from rat_hil.robot import link\n",
+    }
+    for mod, source in violations.items():
+        graph[mod] = graph[mod] | _edges(ast.parse(source), mod, False, mods)
+    assert backend_imports(graph) == [
+        "calibration.upload -> rat_hil.robot.link",
+        "rat_hil.deploy -> rat_hil.link.transport",
+        "rat_hil.pilot -> rat_hil.robot.link",
+    ]
 
 
 def test_rat_hil_does_not_import_export() -> None:

@@ -12,11 +12,11 @@ import pytest
 from rat_hil.cluster import ClusterState
 from rat_hil.deploy import (
     EXIT_PORT,
-    TimedTransport,
     port_error,
     usb_latency_advice,
 )
 from rat_hil.link.errors import LinkError
+from rat_hil.robot.link_parts.timing import TimedTransport  # the link's wire clock
 from rat_hil.safety import (
     CLAMPED,
     NAN_REPLACED,

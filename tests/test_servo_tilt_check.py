@@ -40,7 +40,7 @@ MODEL_SLOPE_TOL = 0.2
 
 
 def test_the_twin_model_is_the_twins() -> None:
-    """TWIN_TILT is the twin's: measured again as `python -m calibration.refine` does (a
+    """TWIN_TILT is the twin's: measured again as `python -m rat_hil.bench.twin_tilt` does (a
     change of the twin's legs or servos that moves it fails here: measure it again)."""
     with sitl_in_thread() as (_, path, _events):
         model = twin_model(path)

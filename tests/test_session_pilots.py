@@ -33,6 +33,7 @@ class OnboardSim(SimRobot):
     def __init__(self, *, fall_at: int | None = None, **kw: object) -> None:
         super().__init__("plane", **kw)  # type: ignore[arg-type]
         self.autonomous = False
+        self.policy_id = ""  # no policy file's id (rat_hil.robot.capabilities.Autonomous)
         self.fall_at = fall_at  # report AUTO_FALLEN (and disarm) at this on-board step
         self.disarmed = False
         self.gait = GaitController(self.info.n_step / self.info.tick_hz)

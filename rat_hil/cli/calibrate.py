@@ -71,18 +71,18 @@ def _connect(args: argparse.Namespace) -> Any:
     telemetry of the IMU's readings (on the SITL only observation mode "estimated" gets them;
     a firmware without an estimator sends its IMU as it is). Raises NotConnected when no
     session came about (connecting never arms)."""
-    from rat_hil.link.errors import FirmwareRefused, LinkError
     from rat_hil.link.transport import split_port
     from rat_hil.ports import dead_link_error, port_error
-    from rat_hil.robot.link import LinkRobot
+    from rat_hil.robot.capabilities import FirmwareRefused, LinkError
+    from rat_hil.robot.factory import robot_for
 
     def connect(**kw: Any) -> Any:
-        try:  # a port string no transport takes (e.g. slcan:// without python-can): usage
-            robot = LinkRobot(args.port, baud=args.baud, **kw)
+        try:  # a port string no backend takes (e.g. slcan:// without python-can): usage
+            robot = robot_for(args.port, baud=args.baud, **kw)
         except LinkError as exc:
             raise NotConnected(f"{exc} ({NOTHING})", EXIT_USAGE) from exc
         try:
-            robot.transport.open()  # apart, so that a port that does not open is said so
+            robot.open()  # apart, so that a port that does not open is said so
         except LinkError as exc:
             scheme, path = split_port(args.port)
             dead = dead_link_error(path) if scheme == "serial" else None

@@ -71,6 +71,16 @@ class Robot(abc.ABC):
     def step(self, action: np.ndarray) -> ClusterState:
         """Hold `action` (8 values in [-1, 1]) for N_step ticks; return the cluster state."""
 
+    def open(self) -> None:  # noqa: B027 - optional hook
+        """Open the channel to the robot without talking to it yet (a link's port), so that a
+        port that does not open is told apart from a robot that does not answer. Nothing to
+        open for an in-process twin."""
+
+    def connect(self) -> Robot:
+        """Open if needed and start the session (a firmware's handshake); returns the robot.
+        Apart from construction (lerobot): building a robot does no I/O. Idempotent."""
+        return self
+
     def ticks(self) -> list[TickRecord]:
         """Recent per-tick samples, oldest first (telemetry, calibration, estimation)."""
         return list(self._ticks)
@@ -86,7 +96,7 @@ class Robot(abc.ABC):
         pass
 
     def __enter__(self) -> Robot:
-        return self
+        return self.connect()
 
     def __exit__(self, *exc: object) -> None:
         self.close()
