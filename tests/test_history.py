@@ -145,8 +145,8 @@ def test_onnx_policy_feeds_the_envs_history(history_run: tuple[Path, Path]) -> N
         policy.reset()
         for _ in range(12):
             a = policy.act(obs[:STATE_SIZE])
-            np.testing.assert_array_equal(
-                a, np.clip(ort_run(path, obs[None])[0].astype(np.float64), -1, 1))
+            want = np.clip(ort_run(path, obs[None])[0].astype(np.float64), -1, 1)
+            np.testing.assert_array_equal(a, want)
             obs, *_ = env.step(a)
     env.close()
     policy.check_inference()  # a neutral state's own history, the ring untouched

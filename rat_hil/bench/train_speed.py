@@ -185,7 +185,7 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
     parser.add_argument("--repeats", type=int, default=2,
-                        help="runs of every row, interleaved; the best of each is reported")
+                        help="runs of each row, interleaved; the best is kept")  # fmt: skip
     parser.add_argument("--skip-baselines", action="store_true",
                         help="only the headline run and its replay")  # fmt: skip
     args = parser.parse_args()
