@@ -145,8 +145,10 @@ def _print_report(report: dict[str, Any]) -> None:
         print("evaluation dropped (it described the overwritten policy): run `rat-hil evaluate`")
     for path in report.get("c", []):
         print(f"wrote {path}")
+    h = c.get("history")
+    hist = f" + a history of {h['length']} states ({h['order']})" if h else ""
     print(
-        f"contract {c['schema']}: {len(c['obs_layout'])} inputs -> {c['n_servos']} actions "
+        f"contract {c['schema']}: {len(c['obs_layout'])} inputs{hist} -> {c['n_servos']} actions "
         f"(x {c['action_scale_rad']:.4f} rad), N_step {c['n_step']}, {c['obs_mode']}, "
         f"{c['tick_hz']:g} Hz, trained on {c.get('terrain') or '?'}, seed {c['seed']}, "
         f"revision {c['code_revision'][:12] or '?'}"
