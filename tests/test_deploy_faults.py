@@ -1,7 +1,12 @@
-"""`rat-hil deploy` under faults and bad input; each test asserts the outcome and its bound.
+"""`rat-hil deploy` under faults and bad input; each test asserts the outcome.
 
-- the SITL killed mid-run, the robot-side cable pulled: exit 6 within a bound, a clear message,
-  the log complete up to the fault;
+Outcomes are counts, states and frames (exit codes, report counters, the SITL's state events
+and frame counts, the log's clusters), never wall-clock durations; how long a link loss, a
+watchdog trip or a second Ctrl-C takes in real time is rat_hil.bench.fault_timing's
+(docs/results/fault_timing.md).
+
+- the SITL killed mid-run, the robot-side cable pulled: exit 6 on the closed port (no link
+  timeout waited out), a clear message, the log complete up to the fault;
 - the host killed with SIGKILL: the firmware's watchdog disarms (measured in frames);
 - a wrong-shape ONNX file, a contract mismatch, a protocol version mismatch: refused before
   arming (the SITL never reports ARMED);
@@ -37,8 +42,6 @@ from rat_hil.telemetry import read_log
 pytestmark = pytest.mark.timeout(120)
 
 DEPLOY = [sys.executable, "-m", "rat_hil.cli.main", "deploy"]
-#: deploy must notice a dead link within this (link timeout 0.5 s + disarm attempt + exit)
-LINK_LOSS_BOUND_S = 3.0
 
 
 # ---- helpers --------------------------------------------------------------------------------
@@ -186,19 +189,18 @@ def test_sitl_killed_mid_run(
         wait_state(sitl, "RUNNING")
         time.sleep(1.0)  # (CAN with the tick telemetry runs about half the clusters a second)
         sitl.proc.kill()  # type: ignore[union-attr]
-        t_kill = time.monotonic()
-        rc, report, err = dep.wait(timeout=15)
-        elapsed = time.monotonic() - t_kill
+        rc, report, err = dep.wait(timeout=15)  # a hang guard
     assert rc == 6, err
-    assert elapsed < LINK_LOSS_BOUND_S, elapsed
     assert report["termination"] == "link_lost" and report["ramp_clusters"] == 0
+    # seen as the port closing (LinkClosed), not as silence waited out (LinkTimeout: "no ...
+    # within")
+    assert "went away" in report["message"] and "within" not in report["message"]
     assert "error:" in err and "link" in err and sitl.path in err
     assert report["clusters"] > 10
     n = assert_log_consecutive(log, report)
     ends = read_log(log).events("deploy_end")
     assert ends and ends[-1]["data"]["summary"]["exit_code"] == 6
-    print(f"SITL killed: deploy exited {rc} after {elapsed:.2f} s, {n} clusters logged; "
-          f"{report['message']!r}")  # fmt: skip
+    print(f"SITL killed: deploy exited {rc}, {n} clusters logged; {report['message']!r}")
 
 
 def test_cable_pulled_at_the_robot(
@@ -213,12 +215,11 @@ def test_cable_pulled_at_the_robot(
         time.sleep(0.3)
         seen = len(sitl.events)
         sitl.unplug()
-        t0 = time.monotonic()
-        rc, report, err = dep.wait(timeout=15)
-        elapsed = time.monotonic() - t0
+        rc, report, err = dep.wait(timeout=15)  # a hang guard
         disarm = wait_state(sitl, "DISARMED", after=seen, timeout=5)
-    assert rc == 6 and elapsed < LINK_LOSS_BOUND_S, (rc, elapsed, err)
+    assert rc == 6, err
     assert report["termination"] == "link_lost"
+    assert "closed" in report["message"] and "within" not in report["message"]  # the port
     assert disarm["watchdog_trips"] >= 1  # nobody could send DISARM: the watchdog did
     assert_log_consecutive(log, report)
 
@@ -230,23 +231,24 @@ def test_host_killed_the_watchdog_disarms(
     with SitlProcess("plane", *sitl_args(link)) as sitl:
         dep = DeployProcess("--gait", "--port", sitl.port, "--log", str(log))  # free running
         deploy_procs.append(dep)
-        wait_state(sitl, "RUNNING")  # the soft start (0.5 s at neutral) runs first
-        time.sleep(1.5)
-        seen = len(sitl.events)
+        running = wait_state(sitl, "RUNNING")  # the soft start (0.5 s at neutral) runs first
+        time.sleep(1.5)  # (a run to kill: the log holds a few flushed clusters by then)
         dep.proc.send_signal(signal.SIGKILL)
-        t_kill = time.monotonic()
         dep.proc.wait(10)
-        event = wait_state(sitl, "DISARMED", after=seen, timeout=3)
+        event = wait_state(sitl, "DISARMED", after=sitl.events.index(running), timeout=3)
         watchdog = int(event["watchdog_ticks"])
-    assert event["watchdog_trips"] == 1
+        after_running = [e["state"] for e in sitl.events[sitl.events.index(running) + 1 :]
+                         if e["event"] == "state"]  # fmt: skip
+    # the deploy was still running when it was killed (it did not exit on its own) and the
+    # first state change of its run is the watchdog's disarm: the trip is the kill's
+    assert dep.proc.returncode == -signal.SIGKILL
+    assert after_running == ["DISARMED"] and event["watchdog_trips"] == 1
     assert event["frames_since_host"] <= watchdog == 15  # 250 ms at 60 Hz
     assert event["watchdog_frames"] == watchdog  # free running: every frame counts
-    assert event["seconds_since_host"] <= watchdog / 60 + 0.1
-    assert event["t"] - t_kill < 0.5  # both clocks are CLOCK_MONOTONIC
     # the log of a SIGKILLed deploy: every cluster up to the last flushed one (about 12 by now)
     assert assert_log_consecutive(log) >= 6
     print(f"host killed: watchdog disarmed after {event['frames_since_host']} frames "
-          f"({event['seconds_since_host']} s since the last host frame; watchdog {watchdog})")
+          f"(watchdog {watchdog})")
 
 
 # ---- refused before arming ------------------------------------------------------------------
@@ -403,16 +405,17 @@ def test_second_ctrl_c_disarms_at_once(link: str, deploy_procs: list[DeployProce
         dep.proc.send_signal(signal.SIGINT)
         time.sleep(0.3)  # inside the 2 s ramp
         dep.proc.send_signal(signal.SIGINT)
-        t2 = time.monotonic()
         disarm = wait_state(sitl, "DISARMED", after=seen, timeout=3)
         rc, report, err = dep.wait(timeout=10)
     assert rc == 130, err
     assert report["termination"] == "immediate_disarm"
     assert 0 < report["ramp_clusters"] < 24  # the 2 s ramp was cut short
-    assert disarm["watchdog_trips"] == 0
-    assert -0.01 < disarm["t"] - t2 < 0.2, disarm["t"] - t2  # at once: a frame + scheduling
-    print(f"second Ctrl-C: DISARMED {1e3 * (disarm['t'] - t2):.1f} ms later, "
-          f"after {report['ramp_clusters']} ramp clusters")  # fmt: skip
+    # the host's own DISARM, in the frame that carried it (the firmware's count of frames
+    # without the host is 0), not the watchdog after silence; the milliseconds from the
+    # signal to it: bench.fault_timing
+    assert disarm["watchdog_trips"] == 0 and disarm["previous"] == "RUNNING"
+    assert disarm["watchdog_frames"] == 0
+    print(f"second Ctrl-C: DISARMED after {report['ramp_clusters']} ramp clusters")
 
 
 # ---- safety stops ---------------------------------------------------------------------------

@@ -1,5 +1,10 @@
 """Faults on the link, end to end over the SITL's pty; each test asserts the outcome.
 
+The outcomes are counts, states and frames (firmware counters, the SITL's frame numbers, cluster
+ids, the host's stall and resend counts), never wall-clock durations: how long a watchdog trip,
+a link loss or a recovery takes in real time is measured by rat_hil.bench.fault_timing
+(docs/results/fault_timing.md).
+
 Byte-level faults (garbage, bit flips, truncated frames, replayed or skipped sequence numbers)
 are written raw into the pty between valid frames, so they hit the firmware's C receive path.
 The reference for "nothing changed" is SimRobot with the SITL's servo chain, which agrees with
@@ -18,7 +23,7 @@ from links import LINKS, serial_only, sitl_args
 from rat_hil.cluster import ClusterState
 from rat_hil.link.can_codec import CanCodec
 from rat_hil.link.can_record import RECORD_LEN, Frame
-from rat_hil.link.errors import LinkClosed, LinkError
+from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout
 from rat_hil.link.messages import Action, Heartbeat
 from rat_hil.link.transport import codec_for, transport_for
 from rat_hil.robot.link import LinkRobot
@@ -195,7 +200,9 @@ def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: Sit
     # a replayed action (its frame sent again after its cluster, or twice in a row) is dropped
     # by the firmware (its cluster id is the last one taken): no second cluster runs
     write(sent[-1])
-    time.sleep(0.1)  # let the replay land alone
+    # the answer comes after the firmware parsed the replay (one stream, in order): it landed
+    # alone and was dropped
+    assert robot.request_status().repeated_actions == 1
     robot.transport.write = lambda data: write(data + data)  # type: ignore[method-assign]
     assert robot.step(np.zeros(8)).cluster_id == 11  # its frame twice (one sequence number)
     robot.transport.write = write  # type: ignore[method-assign]
@@ -214,22 +221,19 @@ def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:
     robot.reset()
     for _ in range(5):
         robot.step(np.zeros(8))
-    seen = len(own_sitl.events)
-    t0 = time.monotonic()  # the host goes silent now
+    seen = len(own_sitl.events)  # the host goes silent now
     event = own_sitl.wait_event(
         lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
     )
     assert event["watchdog_trips"] == 1
     assert event["watchdog_frames"] == wd  # exactly the stated watchdog, in firmware frames
-    # lockstep: the cluster's ticks after the last action run faster than wall time and do
-    # not count; the waiting frames are paced at 60 Hz (docs/timing.md), so the wall time is
-    # the watchdog's, wd / 60 s
+    # lockstep: the rest of the last cluster (up to n_step - 1 ticks after the action) does
+    # not count, the waiting frames do; the SITL's frames are all of them. (That the waiting
+    # frames are paced at 60 Hz, so the trip comes wd / 60 s after the host: bench.fault_timing)
     n_step = robot.info.n_step
-    assert event["frames_since_host"] <= wd + n_step - 1  # the SITL's frames: all of them
-    assert 0.9 * (wd - 1) / 60 <= event["seconds_since_host"] <= wd / 60 + 0.25
+    assert wd <= event["frames_since_host"] <= wd + n_step - 1
     print(f"watchdog: {event['watchdog_frames']} counted frames, {event['frames_since_host']} "
-          f"SITL frames, {event['seconds_since_host']} s after the last host frame")
-    assert time.monotonic() - t0 < 1.0
+          f"SITL frames after the last host frame")
     with pytest.raises(LinkError, match="DISARMED.*watchdog"):
         robot.step(np.zeros(8))  # the host learns it at once, with the firmware's reason
     assert robot.reset().cluster_id == 0  # and recovers by re-arming
@@ -263,11 +267,14 @@ def test_link_closed_by_the_robot_side_raises_and_the_firmware_disarms(
     seen = len(own_sitl.events)
     own_sitl.unplug()  # the cable is pulled at the robot
     own_sitl.wait_event(lambda e: e["event"] == "unplugged", 3.0, after=seen)
-    t0 = time.monotonic()
+    stalls, steps = robot.stalls, 0
     with pytest.raises(LinkClosed, match="closed"):
         for _ in range(100):
             robot.step(np.zeros(8))
-    assert time.monotonic() - t0 < 1.5  # bounded: at most one timeout_s
+            steps += 1
+    # the first step after the unplug fails, on the closed port itself: no step ran on into
+    # the silence and no wait stalled towards the link timeout
+    assert steps == 0 and robot.stalls == stalls
     event = own_sitl.wait_event(
         lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
     )
@@ -282,11 +289,11 @@ def test_sitl_killed_mid_run_raises_a_clear_error(own_sitl: SitlProcess) -> None
     assert own_sitl.proc is not None
     own_sitl.proc.kill()
     own_sitl.proc.wait(5)
-    t0 = time.monotonic()
+    stalls = robot.stalls
     with pytest.raises(LinkError) as err:
         robot.step(np.zeros(8))
-    assert time.monotonic() - t0 < 1.5
     assert isinstance(err.value, LinkClosed) and "went away" in str(err.value)
+    assert robot.stalls == stalls  # seen on the port at once, not after waiting for an answer
     robot.close()
 
 
@@ -394,30 +401,34 @@ def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     """5 % of the reads corrupted (serial) or missing a frame (CAN): every lost cluster state
     is asked for again (RAT_CMD_RESEND_STATE, the action resent) and the run never hits the
     link timeout."""
-    transport = CorruptingTransport(transport_for(shared_sitl.port), 0.05, seed)
+    # clean while connecting and reading the counters (a lost ack is not what this is about)
+    transport = CorruptingTransport(transport_for(shared_sitl.port), 0.0, seed)
     # the longest watchdog (0.5 s): this is about lost frames, not about a host starved of CPU
     robot = LinkRobot(transport, timeout_s=2.0,  # type: ignore[arg-type]
                       watchdog_ticks=30).connect()  # fmt: skip
     try:
         assert "resend_state" in robot.info.capabilities
+        robot._command(7, "RESET_COUNTERS")
         rng = np.random.default_rng(seed)
         robot.reset()
-        t0 = time.monotonic()
-        ids, longest = [], 0.0
-        for _ in range(600):
-            t = time.monotonic()
-            ids.append(robot.step(rng.uniform(-0.3, 0.3, 8)).cluster_id)  # raises on a timeout
-            longest = max(longest, time.monotonic() - t)
-        elapsed = time.monotonic() - t0
+        transport.share = 0.05
+        ids = [robot.step(rng.uniform(-0.3, 0.3, 8)).cluster_id  # raises on a link timeout
+               for _ in range(600)]  # fmt: skip
+        transport.share = 0.0
+        status = robot.request_status()
     finally:
         robot.close()
+    # every step got its own cluster state (a step that waited out the 2 s link timeout would
+    # have raised LinkTimeout): each loss was recovered by a resend
     assert ids == list(range(1, 601))
     assert transport.corrupted >= 10 and robot.resent_actions >= 1
-    # each recovery costs a stall (at most 0.4 watchdog periods = 0.1 s) and a round trip,
-    # never the 2 s link timeout
-    assert longest < 1.0, longest
+    # only reads are damaged, so every resent action reached a firmware that already had it:
+    # it dropped each one as repeated and ran no cluster twice (the time a recovery costs:
+    # bench.fault_timing)
+    assert status.repeated_actions == robot.resent_actions
     print(f"seed {seed}: {transport.corrupted} corrupted reads, {robot.resent_actions} "
-          f"recoveries, {elapsed:.1f} s for 600 clusters, longest step {longest * 1e3:.0f} ms")
+          f"recoveries, {robot.stalls} stalls, firmware repeated_actions "
+          f"{status.repeated_actions}")
 
 
 class FakeFirmware:
@@ -521,7 +532,7 @@ def test_can_repeated_action_is_dropped(shared_sitl: SitlProcess) -> None:
     for k in range(1, 6):
         assert robot.step(np.zeros(8)).cluster_id == k
     write(sent[-1])  # the last action's frames again, after its cluster
-    time.sleep(0.1)
+    assert robot.request_status().repeated_actions == 1  # parsed (in order) and dropped
     robot.transport.write = lambda data: write(data + data)  # type: ignore[method-assign]
     assert robot.step(np.zeros(8)).cluster_id == 6  # its frames twice in a row
     robot.transport.write = write  # type: ignore[method-assign]
@@ -619,15 +630,19 @@ def test_can_bus_off_disarms_and_the_link_recovers(own_sitl: SitlProcess) -> Non
     own_sitl.signal(signal.SIGUSR2)
     off = own_sitl.wait_event(lambda e: e["event"] == "bus_off", 3.0, after=seen)
     t0 = time.monotonic()
-    with pytest.raises(LinkError):
+    steps = 0
+    with pytest.raises(LinkTimeout):
         for _ in range(100):
             robot.step(np.zeros(8))
-    assert time.monotonic() - t0 < 1.5  # bounded: one link timeout and a stall
+            steps += 1
+    assert steps == 0  # the first step into the silence fails (one link timeout), none runs on
     event = own_sitl.wait_event(
         lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3.0, after=seen
     )
     assert event["watchdog_trips"] >= 1 and off["error_frames"] >= 16
     robot.close()
+    # the SITL announces no end of the bus-off: wait out the duration it reported, which
+    # started before t0 (a lower bound, not a race)
     time.sleep(max(0.0, off["seconds"] - (time.monotonic() - t0)) + 0.1)
     with LinkRobot(own_sitl.port) as again:  # the bus is back
         again.reset()

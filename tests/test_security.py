@@ -5,6 +5,11 @@ and writes frames made with pymavlink's generated rat_hil dialect (it has the po
 key). The SITL is paired (`rat-hil pair`, key in a --key-file; the host's copy in a temporary
 RAT_HIL_DATA_DIR). Each test asserts the attack had no effect and that the firmware counter
 that shows the refusal moved (docs/results/security.md has the table).
+
+No sleeps for synchronisation: the attacker has written and exited before the counters are
+read, and the GET_STATUS that reads them is parsed after its frames (one pty, in order); the
+firmware's state in that answer is the state after the attack. Wall-clock timings (the
+watchdog's trip in seconds) are rat_hil.bench.fault_timing's.
 """
 
 from __future__ import annotations
@@ -153,10 +158,10 @@ def test_attack_arm_without_a_session(paired: SitlProcess) -> None:
     peer(paired.path, [forge("rat_command", command=1, param=0),  # ARM alone
                        forge("rat_hello", nonce=7, protocol_version=1),
                        forge("rat_command", command=1, param=0)])  # fmt: skip
-    time.sleep(0.3)
     after = status(paired.path)
     assert "ARMED" not in states(paired, seen)
     assert after.state == 0 and after.rx_unsigned - before.rx_unsigned == 3
+    assert after.sessions == before.sessions  # no session was opened
 
 
 def test_attack_arm_without_a_session_unpaired(tmp_path: Path) -> None:
@@ -169,10 +174,9 @@ def test_attack_arm_without_a_session_unpaired(tmp_path: Path) -> None:
         seen = len(sitl.events)
         before = status(sitl.path)
         peer(sitl.path, [forge("rat_command", command=1, param=0)])
-        time.sleep(0.3)
         after = status(sitl.path)
     assert "ARMED" not in states(sitl, seen)
-    assert after.no_session - before.no_session == 1
+    assert after.state == 0 and after.no_session - before.no_session == 1
 
 
 def test_attack_replayed_signed_hello_and_arm(paired: SitlProcess, tmp_path: Path) -> None:
@@ -189,9 +193,8 @@ def test_attack_replayed_signed_hello_and_arm(paired: SitlProcess, tmp_path: Pat
     seen = len(paired.events)
     before = status(paired.path)
     peer(paired.path, signed)
-    time.sleep(0.3)
     after = status(paired.path)
-    assert "ARMED" not in states(paired, seen)
+    assert "ARMED" not in states(paired, seen) and after.state == 0
     refusable = [f for f in signed if moves_or_configures(f)]
     assert after.rx_replayed - before.rx_replayed == len(refusable) >= 5
     assert after.sessions == before.sessions  # no session was opened
@@ -199,9 +202,9 @@ def test_attack_replayed_signed_hello_and_arm(paired: SitlProcess, tmp_path: Pat
     paired.stop()
     with SitlProcess("plane", "--key-file", str(tmp_path / "sitl.key")) as again:
         peer(again.path, signed)
-        time.sleep(0.3)
         st = status(again.path)
-        assert "ARMED" not in states(again) and st.rx_replayed == len(refusable)
+        assert "ARMED" not in states(again) and st.state == 0
+        assert st.rx_replayed == len(refusable)
         assert st.sessions == 0
 
 
@@ -223,9 +226,7 @@ def test_attack_inject_actions_into_a_running_deploy(
                             "--log", str(log), "--json", "--quiet"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        deadline = time.monotonic() + 30
-        while "RUNNING" not in states(paired) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        paired.wait_event(lambda e: e["event"] == "state" and e["state"] == "RUNNING", 30)
         attack = peer(paired.path, forged + replays * 4, interval=0.05, wait=False)
         out, err = dep.communicate(timeout=60)
         attack.wait(timeout=30)
@@ -250,8 +251,7 @@ def test_attack_rewrite_calibration(paired: SitlProcess) -> None:
     reverse = forge("rat_calib_set", centre_us=1500.0, us_per_rad=509.3, min_rad=-1.5,
                     max_rad=1.5, min_us=700, max_us=2300, servo=3, direction=-1)  # fmt: skip
     peer(paired.path, [reverse])
-    time.sleep(0.2)
-    st = robot.request_status()
+    st = robot.request_status()  # parsed after the forged frame (written first, one pty)
     robot.close()
     assert st.rx_unsigned >= 2  # our first hello and the forged calibration
     check = LinkRobot(paired.path).connect()
@@ -278,33 +278,42 @@ def test_attack_keep_the_watchdog_alive_after_the_host_died(
         beats = [f for f in transport.written if kinds([f]) == ["RAT_HEARTBEAT"]]
         sysid = 255 if with_key else 254  # paired: impersonate the host; else its own ids
         fake = forge("rat_heartbeat", sysid=sysid, tick=0, flags=0, node=1, state=0)
-        attack = peer(sitl.path, [fake, *beats[-3:]], interval=0.05, repeat=15, wait=False)
-        t_end = time.monotonic() + 0.8  # the attacker is up and sending while the host lives
-        while time.monotonic() < t_end:
-            robot.keepalive()
-            time.sleep(0.05)
+        def refused(st) -> int:  # noqa: ANN001 - a RAT_STATUS
+            return st.rx_unsigned + st.rx_replayed + st.rx_foreign
+
+        before = refused(robot.request_status())
+        # unpaired, the host's own beats replayed are the host's (nothing tells them apart:
+        # that is what pairing is for), so only the foreign sender's are sent there
+        frames = [fake, *beats[-3:]] if with_key else [fake] * 4
+        attack = peer(sitl.path, frames, interval=0.05, repeat=15, wait=False)
+        # the host lives until the firmware has refused the attacker's first frame (its
+        # status requests feed the watchdog as its heartbeats do); hang guard: 10 s
+        deadline = time.monotonic() + 10
+        while True:
+            st = robot.request_status()
+            if refused(st) > before:
+                break
+            assert time.monotonic() < deadline, f"the attacker's frames never arrived: {st}"
+            robot.idle(0.05)  # heartbeats while waiting
         seen = len(sitl.events)
         # the host is dead from here: nothing more from it (its port stays open)
-        event = None
-        deadline = time.monotonic() + 5
-        while event is None and time.monotonic() < deadline:
-            found = [e for e in sitl.events[seen:]
-                     if e["event"] == "state" and e["state"] == "DISARMED"]  # fmt: skip
-            event = found[0] if found else None
-            time.sleep(0.02)
+        event = sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED",
+                                5, after=seen)  # fmt: skip
+        attacking = attack.poll() is None  # 15 x 4 frames 50 ms apart: 3 s of them
         attack.wait(timeout=30)
         transport.close()
         st = status(sitl.path)
-    assert event is not None and event["watchdog_trips"] == 1
-    assert event["watchdog_frames"] == 15  # 250 ms at 60 Hz
-    assert 0.2 <= event["seconds_since_host"] <= 0.45, event
+    assert attacking  # the attacker's heartbeats were still coming when the watchdog tripped
+    assert event["watchdog_trips"] == 1
+    # 250 ms at 60 Hz, free running: the frames since the host's last one, all counted; none
+    # of the attacker's restarted the count (its trip in seconds: bench.fault_timing)
+    assert event["watchdog_frames"] == event["frames_since_host"] == 15, event
     if with_key:
         assert st.rx_unsigned >= 10 and st.rx_replayed >= 3
     else:  # from another sender: ignored while the session lasts, refused after it
         assert st.rx_foreign >= 3 and st.rx_foreign + st.no_session >= 10
     print(f"watchdog trip {'(paired)' if with_key else '(unpaired)'}: "
-          f"{event['seconds_since_host'] * 1e3:.0f} ms after the host's last frame, "
-          f"{event['watchdog_frames']} frames")
+          f"{event['watchdog_frames']} frames after the host's last frame")
 
 
 def test_attack_disable_the_watchdog(paired: SitlProcess) -> None:
@@ -330,10 +339,8 @@ def test_an_unsigned_stop_is_obeyed(paired: SitlProcess) -> None:
     robot.step(np.zeros(8))
     seen = len(paired.events)
     peer(paired.path, [forge("rat_command", sysid=42, command=2, param=0)])
-    deadline = time.monotonic() + 3
-    while "DISARMED" not in states(paired, seen) and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert "DISARMED" in states(paired, seen)
+    paired.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3,
+                      after=seen)  # fmt: skip
     assert robot.request_status().unsigned_stops == 1  # (GET_STATUS: read-only, allowed)
     robot.close()
 
