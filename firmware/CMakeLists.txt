@@ -146,14 +146,25 @@ add_custom_target(ratfw_can_gen DEPENDS "${RATFW_CAN_DIR}/rat_hil_can.c")
 # ---- the core -------------------------------------------------------------------------------
 # The core proper (ratfw_objects) builds without any transport: it reaches its link through
 # the ops table in ratfw_t (core/src/ratfw_link_api.h). The transports are ratfw_link_objects.
+# One file per topic (docs/architecture.md, "Firmware core files"); core/src/ratfw_internal.h
+# declares what they share.
 set(RATFW_CORE_SOURCES
     core/src/ratfw.c
+    core/src/ratfw_calib.c
+    core/src/ratfw_config.c
+    core/src/ratfw_outputs.c
+    core/src/ratfw_session.c
+    core/src/ratfw_state.c
+    core/src/ratfw_status.c
+    core/src/ratfw_tick.c
     core/src/ratfw_cluster.c
     core/src/ratfw_estimator.c
     core/src/ratfw_imu_calib.c
     core/src/ratfw_servo.c)
 set(RATFW_LINK_SOURCES)
 if(RATFW_LINK_MAVLINK)
+  # ratfw_init (the core with MAVLink, its default link) exists where that transport does
+  list(APPEND RATFW_CORE_SOURCES core/src/ratfw_init.c)
   list(APPEND RATFW_LINK_SOURCES core/src/ratfw_link_mavlink.c)
 endif()
 if(RATFW_LINK_CAN)

@@ -58,7 +58,9 @@ def test_core_objects_have_no_globals() -> None:
     core = sorted((build_dir / "CMakeFiles" / "ratfw_objects.dir").rglob("*.o"))
     links = sorted((build_dir / "CMakeFiles" / "ratfw_link_objects.dir").rglob("*.o"))
     assert [o.name.split(".")[0] for o in core] == [
-        "ratfw", "ratfw_cluster", "ratfw_estimator", "ratfw_imu_calib", "ratfw_servo"]  # fmt: skip
+        "ratfw", "ratfw_calib", "ratfw_cluster", "ratfw_config", "ratfw_estimator",
+        "ratfw_imu_calib", "ratfw_init", "ratfw_outputs", "ratfw_servo", "ratfw_session",
+        "ratfw_state", "ratfw_status", "ratfw_tick"]  # fmt: skip
     assert "ratfw_link_mavlink" in [o.name.split(".")[0] for o in links]
     objs = core + links
     for obj in objs:

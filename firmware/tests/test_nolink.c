@@ -1,5 +1,6 @@
 /* test_nolink.c - the core builds and runs without any transport (linked against
- * ratfw_core_nolink: no ratfw_link_*.c, so no ratfw_init either). A recording ops table
+ * ratfw_core_nolink: no ratfw_link_*.c; ratfw_init.c, the core with the MAVLink table, is
+ * not pulled in since the test never calls ratfw_init). A recording ops table
  * stands in for the link: it is what a port's own transport would be, and it shows which
  * logical messages the core emits and that received bytes and frame ages reach the link. */
 #include "ratfw_link_api.h"

@@ -172,6 +172,13 @@ INDIRECT = "__indirect_call"
 _SRC = FIRMWARE / "core" / "src"
 
 
+def core_sources() -> list[Path]:
+    """The core's own files (firmware/core/src/ratfw*.c and its private header), without the
+    transports (ratfw_link_*.c)."""
+    files = [p for p in sorted(_SRC.glob("ratfw*.c")) if not p.name.startswith("ratfw_link_")]
+    return [*files, _SRC / "ratfw_internal.h"]
+
+
 def link_ops_tables() -> list[dict[str, str]]:
     """Every transport's link-ops table: slot -> function (the positional initialisers of
     `const ratfw_link_ops_t` in firmware/core/src/ratfw_link_*.c, in the struct's order)."""
@@ -186,9 +193,9 @@ def link_ops_tables() -> list[dict[str, str]]:
 
 
 def core_slot_calls(tables: list[dict[str, str]] | None = None) -> dict[str, set[str]]:
-    """For each function of ratfw.c that calls `fw->link_ops->SLOT(...)`: the functions those
+    """For each function of the core that calls `fw->link_ops->SLOT(...)`: the functions those
     slots hold in any of the transports' tables (default: all, link_ops_tables())."""
-    text = (_SRC / "ratfw.c").read_text()
+    text = "\n".join(p.read_text() for p in core_sources())
     if tables is None:
         tables = link_ops_tables()
     # a function: its name before "(" at the start of a line, its body up to a "}" line
@@ -196,7 +203,7 @@ def core_slot_calls(tables: list[dict[str, str]] | None = None) -> dict[str, set
         r"^[A-Za-z_][\w \*]*?\b(\w+)\([^;{]*\)\s*\{(.*?)^\}", text, re.M | re.S)}
     used = {fn: set(re.findall(r"link_ops->(\w+)\s*\(", body)) for fn, body in bodies.items()}
     # GCC inlines the small static senders, so a caller's own node makes their pointer
-    # calls: give each function the slots of the ratfw.c functions it calls, transitively
+    # calls: give each function the slots of the core functions it calls, transitively
     callees = {fn: {c for c in re.findall(r"\b(\w+)\s*\(", body) if c in bodies and c != fn}
                for fn, body in bodies.items()}  # fmt: skip
     changed = True

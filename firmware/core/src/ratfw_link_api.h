@@ -1,13 +1,14 @@
 /*
- * ratfw_link_api.h - private interface between the core (ratfw.c, logical messages) and a
+ * ratfw_link_api.h - private interface between the core (ratfw*.c, logical messages) and a
  * transport (ratfw_link_mavlink.c, ratfw_link_can.c).  Not installed.
  *
  * The core decides what every message says (the ratfw_msg_*_t below) and which received
  * message may act (ratfw_core_admit); a transport only turns them into frames and frames
  * into calls of ratfw_core_on_*().  The core reaches its transport through the ops table
  * that ratfw_init_link() / ratfw_set_link() put into the caller-owned ratfw_t (callbacks in
- * the style of lwrb), so ratfw.c links against no transport: a transport is one file that
- * exports one table, and its state is its member of the union ratfw_t.link.
+ * the style of lwrb), so the core links against no transport: a transport is one file that
+ * exports one table, and its state is its member of the union ratfw_t.link. (ratfw_init.c,
+ * ratfw_init with the MAVLink table, is built only with that transport.)
  */
 #ifndef RATFW_LINK_API_H
 #define RATFW_LINK_API_H

@@ -800,9 +800,3 @@ const ratfw_link_ops_t ratfw_link_mavlink = {
     mav_send_statustext, mav_send_status,     mav_send_calib,
     mav_send_calib_imu, mav_send_calib_feet, mav_send_auto_action,
 };
-
-/* The default link: the core with this transport. */
-int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg)
-{
-    return ratfw_init_link(fw, cfg, &ratfw_link_mavlink);
-}

@@ -359,7 +359,8 @@ typedef struct ratfw {
 /** Defaults: 60 Hz, N_step 5, mean, free running, telemetry and hil off, watchdog 250 ms. */
 void ratfw_config_default(ratfw_config_t *cfg);
 /** Initialise (DISARMED, default calibration) with the MAVLink link. cfg NULL = defaults.
- *  Returns RATFW_RESULT_*. (Defined by the MAVLink transport, ratfw_link_mavlink.c.) */
+ *  Returns RATFW_RESULT_*. (core/src/ratfw_init.c: in a core built with the MAVLink
+ *  transport only.) */
 int ratfw_init(ratfw_t *fw, const ratfw_config_t *cfg);
 /** ratfw_init with the given transport (&ratfw_link_mavlink, &ratfw_link_can, or a port's
  *  own); link NULL is RATFW_RESULT_INVALID (fw untouched). */
