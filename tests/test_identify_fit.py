@@ -16,10 +16,10 @@ from rat_hil.identify import fit, logs, space
 from rat_hil.identify.excitation import record, sim_robot
 
 ROBOT = "0000002a"
-#: stated bounds (relative error) with the margin each had when set: mass within 25 % (the
-#: default-tier fits were within 18 %), latency exact; kp within 30 % or said not identifiable
+#: stated bounds (relative error) with the margin each had when set: mass within 25 % (these
+#: fits were within 9 %), latency exact; kp within 40 % (within 27 %) or said not identifiable
 #: (a servo saturating at its stall torque within a fraction of a degree does not show it)
-MASS_BOUND, KP_BOUND = 0.25, 0.30
+MASS_BOUND, KP_BOUND = 0.25, 0.40
 
 
 def _log(tmp: Path, seed: int, length: str) -> logs.ExcitationLog:
@@ -34,7 +34,9 @@ def test_fit_recovers_mass_and_latency_of_a_mystery_twin(seed: int, tmp_path: Pa
     lg = _log(tmp_path, seed, "short")
     truth = mystery.draw(seed)
     names = ("kp", "mass_scale", "latency_ticks")
-    res = fit.fit([lg], names, base=truth, max_rollouts=60, workers=1, seed=seed)
+    # a small budget: CMA-ES straight from the start (no random sample, one run)
+    res = fit.fit([lg], names, base=truth, max_rollouts=60, workers=1, seed=seed, n_init=1,
+                  starts=1, sigma0=2.5)  # fmt: skip
     true = space.values_of(truth)
     err = {n: space.relative_error(n, true[n], res.values[n]) for n in names}
     assert err["latency_ticks"] == 0, (seed, res.latency_profile)

@@ -5,13 +5,16 @@ standing pose, then the unlogged neutral lead-in, then every logged tick's servo
 reads its IMU as the robot's driver does (the mean of the tick's substeps); the loss is the
 sum over the feature groups (rat_hil/identify/features.py) of the mean squared residual, each
 scaled by what the log shows. CMA-ES (the `cma` package) searches the box of
-rat_hil/identify/space.py (from the best of a random sample of it), latency and leg variant as
-integer variables; its candidates of one
-generation run in parallel over `workers` processes. The fit then profiles the latency (the
-best twin at each latency) and the leg variant, and probes each continuous parameter by
-+-PROBE of its box: one whose loss hardly moves, or whose CMA spread stayed wide, is not
-identifiable from these logs, and the profile says so (it is still written, marked, unless
-the caller refuses it).
+rat_hil/identify/space.py, latency and leg variant as integer variables, the candidates of
+one generation in parallel over `workers` processes, in two stages: first the servo and body
+on the stand and step segments only (they repeat from standing, so their loss is smooth; the
+log is cut after its last step, half a rollout's cost), starting from the best of a random
+sample of the box (a soft light twin and a stiff heavy one answer a step alike at first
+sight); then everything, the friction too, on the whole log from there. The fit then profiles
+the latency (the best twin at each latency) and the leg variant, and probes each continuous
+parameter by +-PROBE of its box: one whose loss hardly moves, or whose CMA spread stayed wide,
+is not identifiable from these logs, and the fit says so (rat-hil identify then writes no
+profile unless asked to keep it marked).
 """
 
 from __future__ import annotations
@@ -79,13 +82,17 @@ class Replayer:
             acc[i], gyro[i], contact[i] = s.imu_acc, s.imu_gyro, s.contact
         return Trace(acc, gyro, contact)
 
-    def losses(self, values: dict[str, float], base: Any = None) -> dict[str, float]:
+    def losses(self, values: dict[str, float], base: Any = None,
+               groups: Sequence[str] | None = None) -> dict[str, float]:  # fmt: skip
+        """The loss per group (averaged over the logs) and their sum, "total" (over `groups`
+        only, when given)."""
         params = space.twin_params(values, base)
         total: dict[str, float] = {}
         for lg, m, sc in zip(self.logs, self.measured, self.scales, strict=True):
             g = group_losses(self._features(lg, self.replay(params, lg)), m, sc)
             for k, v in g.items():
-                total[k] = total.get(k, 0.0) + v / len(self.logs)
+                if groups is None or k in groups:
+                    total[k] = total.get(k, 0.0) + v / len(self.logs)
         total["total"] = float(sum(total.values()))
         if not math.isfinite(total["total"]):
             total["total"] = 1e6
@@ -100,9 +107,9 @@ def _init_worker(logs: Sequence[ExcitationLog]) -> None:
     _WORKER["replayer"] = Replayer(logs)
 
 
-def _evaluate(task: tuple[dict[str, float], Any]) -> dict[str, float]:
-    values, base = task
-    return _WORKER["replayer"].losses(values, base)
+def _evaluate(task: tuple[dict[str, float], Any, Any]) -> dict[str, float]:
+    values, base, groups = task
+    return _WORKER["replayer"].losses(values, base, groups)
 
 
 # ---- the fit ------------------------------------------------------------------------------
@@ -153,16 +160,127 @@ class _Pool:
             self.ex = None
             self.local = Replayer(logs)
 
-    def map(self, tasks: list[tuple[dict[str, float], Any]]) -> list[dict[str, float]]:
+    def map(self, tasks: list[tuple[dict[str, float], Any]],
+            groups: Sequence[str] | None = None) -> list[dict[str, float]]:  # fmt: skip
         self.count += len(tasks)
         if self.ex is not None:
-            return list(self.ex.map(_evaluate, tasks))
+            return list(self.ex.map(_evaluate, [(v, b, groups) for v, b in tasks]))
         assert self.local is not None
-        return [self.local.losses(v, b) for v, b in tasks]
+        return [self.local.losses(v, b, groups) for v, b in tasks]
 
     def close(self) -> None:
         if self.ex is not None:
             self.ex.shutdown()
+
+
+#: what stage 1 fits on and leaves out (module docstring), and its share of the budget
+STAGE1_GROUPS = ("steps", "small_steps", "stand")
+STAGE2_ONLY = ("friction_scale",)
+STAGE1_SHARE = 0.6
+
+
+def _cut_after_steps(lg: ExcitationLog) -> ExcitationLog | None:
+    """The log up to the end of its last step segment (None: it has no steps)."""
+    steps = [s for s in lg.segments if s.kind == "step"]
+    if not steps:
+        return None
+    end = max(s.start + s.clusters for s in steps) * lg.n_step
+    return lg.truncated(end / lg.tick_hz)
+
+
+def _search(pool: _Pool, names: tuple[str, ...], values: dict[str, float], base: Any,
+            sigma0: float, n_init: int, budget: int, seed: int, groups: Sequence[str] | None,
+            history: list[float], on_generation: Callable[[int, float, int], None] | None,
+            popsize: int | None = None, starts: int = 1,
+            ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:  # fmt: skip
+    """`n_init` random twins over the box (and `values`), then CMA-ES from each of the
+    `starts` best of them (apart by a fifth of the box at least), all within `budget`
+    rollouts of `pool`: the best values, the CMA spread (1 sigma, search units) per
+    parameter of the run that found them, the best losses."""
+    import cma
+
+    fixed = {n: v for n, v in values.items() if n not in names}
+    x0 = space.to_search(names, values)
+    lo = [0.0 if not space.PARAMS[n].integer else space.PARAMS[n].low for n in names]
+    hi = [space.UNIT if not space.PARAMS[n].integer else space.PARAMS[n].high for n in names]
+    ints = [i for i, n in enumerate(names) if space.PARAMS[n].integer]
+    stop_at = pool.count + budget
+
+    def run(xs: list[np.ndarray]) -> list[dict[str, float]]:
+        return pool.map([({**fixed, **space.from_search(names, x)}, base) for x in xs], groups)
+
+    if len(names) == 1:  # CMA-ES needs two dimensions: a grid, then a finer one at its best
+        n = max(3, min(budget // 2, 21))
+        if space.PARAMS[names[0]].integer:
+            grid = np.arange(lo[0], hi[0] + 1.0)
+        else:
+            grid = np.linspace(lo[0], hi[0], n)
+        res = run([np.array([g]) for g in grid])
+        k = int(np.argmin([q["total"] for q in res]))
+        step = float(grid[1] - grid[0]) if grid.size > 1 else 1.0
+        if not space.PARAMS[names[0]].integer and budget - n >= 3:
+            fine = np.linspace(max(grid[k] - step, lo[0]), min(grid[k] + step, hi[0]),
+                               min(budget - n, 11))  # fmt: skip
+            res2 = run([np.array([g]) for g in fine])
+            grid, res, step = np.concatenate([grid, fine]), res + res2, float(fine[1] - fine[0])
+            k = int(np.argmin([q["total"] for q in res]))
+        history.append(res[k]["total"])
+        return ({**fixed, names[0]: space.PARAMS[names[0]].from_search(float(grid[k]))},
+                {names[0]: step}, res[k])
+    # a global look first: random twins over the whole box (and the start), so that CMA-ES
+    # starts in the basin of the best of them rather than the nearest one to the start (a
+    # soft light twin and a stiff heavy one answer a step alike at first sight)
+    rng = np.random.default_rng(seed)
+    n0 = max(1, min(n_init, budget // 4))
+    xs0 = [np.array(x0, float)] + [
+        np.array([rng.integers(int(a), int(b) + 1) if i in ints else rng.uniform(a, b)
+                  for i, (a, b) in enumerate(zip(lo, hi, strict=True))], float)
+        for _ in range(n0 - 1)]  # fmt: skip
+    res0 = run(xs0)
+    f0 = np.array([r["total"] for r in res0])
+    best, best_x, best_losses = math.inf, np.array(x0, float), res0[0]
+    history.append(float(f0.min()))
+    opts: dict[str, Any] = {"bounds": [lo, hi], "verbose": -9, "tolfun": 1e-4}
+    if ints:
+        opts["integer_variables"] = ints
+    if popsize:
+        opts["popsize"] = popsize
+    # CMA-ES from each of the `starts` best samples in turn (each its share of what is left):
+    # a wrong basin holds one run, rarely all of them
+    lam = popsize or 4 + int(3 * math.log(len(names)))  # CMA-ES's default population
+    starts = max(1, min(starts, (stop_at - pool.count) // (8 * lam)))  # 8 generations each
+    order = [int(k) for k in np.argsort(f0)]
+    picks: list[int] = []
+    for k in order:
+        if len(picks) == starts:
+            break
+        if all(np.abs(xs0[k] - xs0[j]).max() > space.UNIT / 5 for j in picks):
+            picks.append(k)
+    sd = np.full(len(names), math.nan)
+    for r, k in enumerate(picks):
+        if f0[k] < best:
+            best, best_x, best_losses = float(f0[k]), xs0[k], res0[k]
+        share = (stop_at - pool.count) // (len(picks) - r)
+        run_stop = pool.count + share
+        es = cma.CMAEvolutionStrategy(xs0[k], sigma0, {**opts, "seed": seed + 1 + r})
+        run_best = math.inf
+        while not es.stop() and pool.count + es.popsize <= run_stop:
+            xs = es.ask()
+            res = run(xs)
+            f = [q["total"] for q in res]
+            es.tell(xs, f)
+            i = int(np.argmin(f))
+            run_best = min(run_best, f[i])
+            if f[i] < best:
+                best, best_x, best_losses = f[i], np.array(xs[i], float), res[i]
+                sd = np.asarray(es.sigma * np.sqrt(np.diag(es.C)), float)
+            history.append(best)
+            if on_generation is not None:
+                on_generation(len(history), best, pool.count)
+        if run_best <= best:  # this run holds the best: its spread is the uncertainty
+            sd = np.asarray(es.sigma * np.sqrt(np.diag(es.C)), float)
+    return ({**fixed, **space.from_search(names, best_x)},
+            {n: float(v) for n, v in zip(names, sd, strict=True)}, best_losses)
 
 
 def fit(
@@ -176,13 +294,14 @@ def fit(
     seed: int = 0,
     sigma0: float = 2.0,
     n_init: int = 40,
+    starts: int = 3,
     on_generation: Callable[[int, float, int], None] | None = None,
 ) -> FitResult:
     """Fit `names` (a subset of space.ALL; the others stay at `base`'s, default legacy) to the
-    logs within `max_rollouts` twin rollouts (each rollout replays every log): `n_init`
-    random twins (at most a quarter of the budget), then CMA-ES from the best of them."""
-    import cma
-
+    logs within `max_rollouts` twin rollouts (each rollout replays every log). Stage 1
+    (STAGE1_SHARE of the budget): `n_init` random twins, then CMA-ES from each of the
+    `starts` best of them in turn, on the stand and step segments only; stage 2: CMA-ES on
+    everything from the best of stage 1."""
     from mujoco_twin.params import TwinParams
 
     t0 = time.monotonic()
@@ -190,51 +309,35 @@ def fit(
     names = tuple(names)
     start_values = {**space.values_of(TwinParams.realistic()), **(start or {})}
     fixed = {n: v for n, v in space.values_of(base).items() if n not in names}
-    x0 = space.to_search(names, start_values)
-    lo = [0.0 if not space.PARAMS[n].integer else space.PARAMS[n].low for n in names]
-    hi = [space.UNIT if not space.PARAMS[n].integer else space.PARAMS[n].high for n in names]
-    ints = [i for i, n in enumerate(names) if space.PARAMS[n].integer]
-    opts: dict[str, Any] = {"bounds": [lo, hi], "seed": seed + 1, "verbose": -9,
-                            "maxfevals": max_rollouts, "tolfun": 1e-4}  # fmt: skip
-    if ints:
-        opts["integer_variables"] = ints
-    pool = _Pool(logs, workers)
-    best_x, best = np.array(x0, float), math.inf
-    best_losses: dict[str, float] = {}
     history: list[float] = []
-    spread = np.full(len(names), math.nan)
+    count = 0
+    # stage 1: the twin's servo and body from the logs' stand and step segments only (their
+    # responses repeat from standing: a smooth loss), on the logs cut after their last step
+    # (half a rollout's cost); the friction, which standing steps do not show, stays put
+    first = tuple(n for n in names if n not in STAGE2_ONLY)
+    cut = [_cut_after_steps(lg) for lg in logs]
+    values = {**start_values, **fixed}  # the fixed ones at the base's, the rest at the start
+    spread: dict[str, float] = {}
+    if first and all(c is not None for c in cut):
+        pool = _Pool([c for c in cut if c is not None], workers)
+        try:
+            values, spread, _ = _search(pool, first, values, base, sigma0, n_init,
+                                        int(max_rollouts * STAGE1_SHARE), seed, STAGE1_GROUPS,
+                                        history, on_generation, starts=starts)  # fmt: skip
+        finally:
+            count += pool.count
+            pool.close()
+        sigma1, n1 = sigma0 / 2.0, 0  # stage 2 refines from there
+    else:
+        sigma1, n1 = sigma0, n_init
+    pool = _Pool(logs, workers)
+    pool.count = count
     try:
-        # a global look first: random twins over the whole box (and the start), so that CMA-ES
-        # starts in the basin of the best of them rather than the nearest one to the start
-        # (a soft light twin and a stiff heavy one answer a step alike at first sight)
-        rng = np.random.default_rng(seed)
-        n0 = max(0, min(n_init, max_rollouts // 4))
-        xs0 = [np.array(x0, float)] + [np.array([rng.integers(int(a), int(b) + 1) if i in ints
-                                                  else rng.uniform(a, b) for i, (a, b)
-                                                  in enumerate(zip(lo, hi, strict=True))], float)
-                                        for _ in range(n0 - 1)] if n0 else []  # fmt: skip
-        if xs0:
-            res0 = pool.map([({**fixed, **space.from_search(names, x)}, base) for x in xs0])
-            f0 = [r["total"] for r in res0]
-            k0 = int(np.argmin(f0))
-            best, best_x, best_losses = f0[k0], xs0[k0], res0[k0]
-            history.append(best)
-            x0 = best_x
-        es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
-        while not es.stop() and pool.count + es.popsize <= max_rollouts:
-            xs = es.ask()
-            tasks = [({**fixed, **space.from_search(names, x)}, base) for x in xs]
-            res = pool.map(tasks)
-            f = [r["total"] for r in res]
-            es.tell(xs, f)
-            k = int(np.argmin(f))
-            if f[k] < best:
-                best, best_x, best_losses = f[k], np.array(xs[k], float), res[k]
-            history.append(best)
-            if on_generation is not None:
-                on_generation(len(history), best, pool.count)
-        spread = np.asarray(es.sigma * np.sqrt(np.diag(es.C)), float)
-        values = {**fixed, **space.from_search(names, best_x)}
+        values, spread2, best_losses = _search(pool, names, values, base, sigma1, n1,
+                                               max_rollouts - count, seed + 7, None, history,
+                                               on_generation)  # fmt: skip
+        spread = {**spread, **spread2}
+        best = best_losses["total"]
         # profiles of the integer parameters: the best twin at each value
         lat_profile: dict[int, float] = {}
         legs_profile: dict[int, float] = {}
@@ -265,7 +368,7 @@ def fit(
     uncertainty = {n: 0.0 for n in space.ALL}
     not_ident: list[str] = []
     notes: list[str] = []
-    for i, n in enumerate(names):
+    for n in names:
         p = space.PARAMS[n]
         if p.integer:
             prof = lat_profile if n == "latency_ticks" else legs_profile
@@ -276,11 +379,12 @@ def fit(
             continue
         x = p.to_search(values[n])
         # 1 sigma in physical units: the CMA spread through the box's map at the estimate
-        hi_v = p.from_search(min(x + spread[i], space.UNIT))
-        lo_v = p.from_search(max(x - spread[i], 0.0))
+        sd = spread.get(n, math.nan)
+        hi_v = p.from_search(min(x + sd, space.UNIT))
+        lo_v = p.from_search(max(x - sd, 0.0))
         uncertainty[n] = float((hi_v - lo_v) / 2.0)
         rise = min(probes[n]) - best
-        if spread[i] > WIDE or rise < FLAT * max(best, 1e-9):
+        if not sd <= WIDE or rise < FLAT * max(best, 1e-9):
             not_ident.append(n)
     if best > BAD_LOSS:
         notes.append(f"the best twin's loss {best:.3g} is above {BAD_LOSS:g}: the twin does not "

@@ -56,7 +56,8 @@ class Param:
 
 
 PARAMS: dict[str, Param] = {p.name: p for p in (
-    Param("kp", "N m/rad", 0.5, 400.0, log=True, doc="servo position-loop stiffness"),
+    Param("kp", "N m/rad", 1.0, 250.0, log=True, doc="servo position-loop stiffness (a "
+          "hobby servo at its stall torque beyond 20 deg of error is not one: >= 1)"),
     Param("stall_torque_nm", "N m", 0.04, 1.0, log=True, doc="servo stall torque"),
     Param("t60_s", "s", 0.0, 0.3, doc="servo set point time for 60 deg (0: no speed limit); "
           "the no-load speed is 60 deg / t60"),
