@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rat_hil.devices import driver_lib
 from rat_hil.devices.mpu6050 import GYRO_LSB_PER_DPS
+from rat_hil.devices.pca9685 import OSC_HZ
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
 from rat_hil.sitl_devices import (
@@ -66,7 +68,12 @@ def check_walk_and_trace(report: dict, trace_path: Path) -> dict:
     assert shown["full_off_before_arm"] and shown["full_off_after_disarm"]
     assert shown["frames_driven_while_armed"] > 5 * CLUSTERS
     lo, hi = shown["pulse_us_range_while_driven"]
-    assert 700 <= lo < hi <= 2300
+    # the calibration's 700-2300 us, as the chip's 12-bit counts give them: the driver rounds a
+    # pulse to the nearest count (4.08 us at the prescale it picks for 60 Hz), so a limit
+    # pulse reads up to half a count beyond it (2301.1 us for 2300)
+    prescale = driver_lib.load().ratdrv_pca9685_prescale(OSC_HZ, 60.0)
+    half_count = (prescale + 1) / OSC_HZ * 1e6 / 2
+    assert 700 - half_count <= lo < hi <= 2300 + half_count
     return shown
 
 
