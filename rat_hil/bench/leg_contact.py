@@ -16,6 +16,7 @@ twin the shipped policies were trained on; realistic: the MG90S-class servo too)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import time
@@ -27,6 +28,7 @@ import mujoco
 import numpy as np
 
 from mujoco_twin.params import MG90S_NO_LOAD_SPEED, PROFILES
+from mujoco_twin.twin import TickBlock
 from rat_hil.config import DEFAULT_EVAL_SEED
 
 DEFAULT_POLICY = Path("rat_hil/policies/plane.onnx")
@@ -56,7 +58,9 @@ class LegContactStats:
 
 
 class _TickRecorder:
-    """Reads a twin's contacts after each tick (wraps Twin.step_tick on the instance)."""
+    """Reads a twin's contacts after each tick (wraps Twin.step_tick on the instance, and
+    Twin.step_ticks, whose one mujoco.rollout call per cluster shows no tick's contacts, by
+    the tick-by-tick path it equals bit for bit)."""
 
     def __init__(self, twin: Any) -> None:
         m = twin.model
@@ -73,6 +77,17 @@ class _TickRecorder:
         self._f6 = np.zeros(6)
         self._jacp = np.zeros((3, m.nv))
         twin.step_tick = self.step_tick
+        twin.step_ticks = self.step_ticks
+
+    def step_ticks(self, n_ticks: int, runner: Any = None) -> TickBlock:
+        samples = []
+        for _ in range(n_ticks):
+            self.step_tick()
+            samples.append(self.twin.read_sample())
+        fields = {f.name: np.array([getattr(r, f.name) for r in samples])
+                  for f in dataclasses.fields(TickBlock)
+                  if getattr(samples[0], f.name) is not None}  # fmt: skip
+        return TickBlock(**fields)
 
     def step_tick(self) -> None:
         self._step()
