@@ -109,3 +109,23 @@ def test_bad_logs_get_one_clear_line(short_logs: dict[int, Path], tmp_path: Path
     assert main(["identify", str(dep), "--robot-id", ROBOT]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("error:") and "no excitation" in err
+
+
+@pytest.mark.timeout(180)
+def test_record_through_the_link_and_the_sitl(tmp_path: Path) -> None:
+    """`rat-hil identify --record --port` on the firmware behind the SITL's pty: the whole
+    session (handshake, soft start, safety filter, exit ramp, disarm), a log the fit takes."""
+    from rat_hil.cli.main import main
+    from rat_hil.sitl import SitlProcess
+
+    log = tmp_path / "sitl.mcap"
+    with SitlProcess("plane") as sitl:
+        args = ["identify", "--record", "--port", sitl.path, "--robot-id", "00000000",
+                "--length", "short", "--log", str(log), "--lockstep"]  # fmt: skip
+        assert main(args) == 0
+        assert main([*args[:4], "--robot-id", "0000002a", *args[6:]]) == 5  # another robot
+    lg = logs.load(log, "00000000")
+    exc = excitation(lg.n_step, lg.tick_hz, "short")
+    logged = lg.targets[lg.first_tick : lg.first_tick + exc.clusters * lg.n_step : lg.n_step]
+    # the firmware's applied targets are the sequence's (its pulses quantise them to 1 us)
+    np.testing.assert_allclose(logged, exc.actions * ACTION_TO_RAD, atol=5e-3)

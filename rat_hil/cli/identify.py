@@ -35,6 +35,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
                      "instead of a robot: tests and the benchmark")  # fmt: skip
     rec.add_argument("--log", type=Path, default=None,
                      help="where the excitation log goes (default: excitation-<robot id>.mcap)")
+    rec.add_argument("--lockstep", action="store_true",
+                     help="the firmware waits for the host every cluster (the SITL only, as "
+                     "deploy --lockstep: no late clusters on a loaded machine)")  # fmt: skip
     rec.add_argument("--length", choices=("full", "short"), default="full",
                      help="the full sequence (~42 s) or the short one (~14 s, quick checks)")
     fit = p.add_argument_group("fitting")
@@ -91,7 +94,7 @@ def _record(args: argparse.Namespace, robot: str) -> int:
                      length=args.length, say=say, expect_robot=robot)  # fmt: skip
     else:
         rep = record(log, port=args.port, length=args.length, say=say, seed=None,
-                     expect_robot=robot)  # fmt: skip
+                     expect_robot=robot, lockstep=args.lockstep)  # fmt: skip
     if rep.exit_code != 0:
         print(f"error: the excitation did not complete ({rep.termination}): {rep.message}",
               file=sys.stderr)  # fmt: skip
