@@ -99,3 +99,28 @@ def test_twin_reaches_the_sitl(fitted: tp.TwinProfile, capsys: pytest.CaptureFix
         sitl.close()
     assert main(["sitl", "--twin", "0000002b"]) == 2
     assert "no twin profile of robot 0000002b" in _err(capsys)
+
+
+def test_randomize_centres_its_ranges_on_the_twin(fitted: tp.TwinProfile, tmp_path: Path) -> None:
+    pytest.importorskip("torch")
+    import onnx
+
+    from rat_hil.cli.main import main
+    from rat_hil.randomization import DEFAULT_RANGES, Randomization, nominal_mass_kg
+
+    out = tmp_path / "run"
+    args = ["train", "--out", str(out), "--steps", "64", "--buffer", "64", "--minibatch", "64",
+            "--epochs", "1", "--episode-ticks", "50", "--twin", ROBOT, "--randomize",
+            str(DEFAULT_RANGES)]  # fmt: skip
+    assert main(args) == 0
+    meta = {m.key: m.value for m in onnx.load(str(out / "policy.onnx")).metadata_props}
+    assert meta["twin_profile"] == fitted.name
+    rand = Randomization.from_dict(json.loads(meta["randomization"]))
+    v = fitted.values
+    lo, hi = rand.ranges["servo"]["kp"]
+    assert lo < v["kp"] < hi and hi - lo >= 4 * 0.5 - 1e-9  # +-2 sigma of its 0.5 at least
+    lo, hi = rand.ranges["body"]["total_mass_kg"]
+    assert lo < v["mass_scale"] * nominal_mass_kg() < hi
+    assert rand.ranges["servo"]["latency_ticks"] == (v["latency_ticks"],) * 2
+    assert rand.legs == ("legacy", "realistic")[int(v["legs"])]
+    assert rand.ranges["imu"] == Randomization.from_toml().ranges["imu"]  # the file's

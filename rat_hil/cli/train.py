@@ -163,6 +163,10 @@ def main(args: argparse.Namespace) -> int:
             return 2
         if args.profile is None and args.twin is None:  # the file's legs name the profile
             profile = rand.legs
+        if args.twin is not None:  # its servo and body ranges centred on the robot's twin
+            from rat_hil.identify.profile import centred_randomization, resolve
+
+            rand = centred_randomization(rand, resolve(args.twin))
         randomization = replace(rand, legs=profile_params(profile).legs).to_json()
     if args.method == "student":
         return _student(args, err)

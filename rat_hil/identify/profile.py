@@ -313,3 +313,56 @@ def profile_params(name: str) -> Any:
         return by_name(name).twin_params()
     raise ProfileError(f"twin profile {name!r}: one of {', '.join(PROFILES)} or a robot "
                        "profile robot:<id>@<hash>")  # fmt: skip
+
+
+#: `rat-hil train --randomize FILE --twin ID`: the servo and body ranges become the profile's
+#: value +- this many of its 1-sigma uncertainties (issue 30: "widened by a factor") ...
+WIDEN = 2.0
+#: ... and at least this fraction of the value either side (a fit's sigma can be tiny)
+MIN_HALF_WIDTH = 0.1
+#: the no-load speed a profile without a speed limit is randomised around, rad/s (the
+#: randomisation's servo always has the DC-motor curve; 100 rad/s is beyond what the legs reach)
+UNLIMITED_SPEED_RAD_S = 100.0
+
+
+def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN) -> Any:
+    """`rand` (a rat_hil.randomization.Randomization) with its servo and body ranges centred
+    on the profile: value +- widen x its uncertainty (at least MIN_HALF_WIDTH of the value),
+    the latency its fitted value (+-1 tick where it was not identifiable), the legs the
+    profile's; the IMU and start ranges stay the file's."""
+    from mujoco_twin.params import LEGS, MAX_LATENCY_TICKS
+    from rat_hil.identify.space import SIXTY_DEG, UNLIMITED_T60_S
+    from rat_hil.randomization import Randomization, nominal_mass_kg
+
+    v, u = profile.values, profile.uncertainty
+
+    def around(name: str, value: float, low: float = 0.0) -> tuple[float, float]:
+        half = max(widen * float(u.get(name, 0.0)), MIN_HALF_WIDTH * abs(value))
+        return (max(value - half, low), value + half)
+
+    kp = around("kp", v["kp"], 0.05)
+    stall = around("stall_torque_nm", v["stall_torque_nm"], 0.01)
+    t60 = v["t60_s"]
+    if t60 < UNLIMITED_T60_S:
+        speed = (UNLIMITED_SPEED_RAD_S * (1 - MIN_HALF_WIDTH),
+                 UNLIMITED_SPEED_RAD_S * (1 + MIN_HALF_WIDTH))  # fmt: skip
+    else:
+        lo_t, hi_t = around("t60_s", t60, UNLIMITED_T60_S)
+        speed = (SIXTY_DEG / hi_t, SIXTY_DEG / lo_t)
+    lat = int(round(v["latency_ticks"]))
+    spread = 1 if "latency_ticks" in profile.not_identifiable else 0
+    mass = tuple(x * nominal_mass_kg() for x in around("mass_scale", v["mass_scale"], 0.1))
+    com_half = max(widen * float(u.get("com_shift_x_m", 0.0)), 0.005)
+    ranges = {**rand.ranges,
+              "servo": {"kp": kp, "stall_torque_nm": stall, "no_load_speed_rad_s": speed,
+                        "speed_rad_s": speed,
+                        "latency_ticks": (float(max(lat - spread, 0)),
+                                          float(min(lat + spread, MAX_LATENCY_TICKS))),
+                        "deadband_rad": around("deadband_rad", v["deadband_rad"])},
+              "body": {"total_mass_kg": mass,
+                       "com_shift_x_m": (v["com_shift_x_m"] - com_half,
+                                         v["com_shift_x_m"] + com_half),
+                       "friction_scale": around("friction_scale", v["friction_scale"],
+                                                0.05)}}  # fmt: skip
+    return Randomization(ranges, legs=LEGS[int(round(v["legs"]))],
+                         nominal_share=rand.nominal_share)  # fmt: skip
