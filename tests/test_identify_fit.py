@@ -80,7 +80,7 @@ def test_a_parameter_the_log_cannot_show_is_said_so(
 @pytest.mark.parametrize("seed", [0, 2])
 def test_full_fit_of_every_parameter(seed: int, tmp_path: Path) -> None:
     lg = _log(tmp_path, seed, "full")
-    res = fit.fit([lg], space.ALL, max_rollouts=600, workers=2, seed=seed)
+    res = fit.fit([lg], space.ALL, max_rollouts=1600, workers=2, seed=seed)  # the bench's
     true = space.values_of(mystery.draw(seed))
     err = {n: space.relative_error(n, true[n], res.values[n]) for n in space.ALL}
     assert err["latency_ticks"] == 0 and err["legs"] == 0, err

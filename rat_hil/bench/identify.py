@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    ap.add_argument("--rollouts", type=int, default=800)
+    ap.add_argument("--rollouts", type=int, default=1600)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--length-seed", type=int, default=0)
     ap.add_argument("--lengths", type=float, nargs="*", default=[10.0, 20.0, 30.0])

@@ -44,7 +44,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     fit.add_argument("--params", default="all",
                      help="comma-separated parameters to fit (rat_hil/identify/space.py), or "
                      "'all'; the others stay at the legacy twin's")  # fmt: skip
-    fit.add_argument("--rollouts", type=int, default=800,
+    fit.add_argument("--rollouts", type=int, default=1600,
                      help="twin rollouts the optimiser may spend (each replays every log)")
     fit.add_argument("--workers", type=int, default=2, help="rollout processes")
     fit.add_argument("--seed", type=int, default=0, help="the optimiser's seed")

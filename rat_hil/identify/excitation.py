@@ -6,8 +6,8 @@ foot sensors show while it runs known commands. The sequence, on flat floor, in 
 1. **stand**: neutral pose, still (the IMU's standing reading: the trunk's tilt, the noise);
 2. **steps**: the servos of a pattern step together from neutral and back; patterns "reels"
    (all knees: the trunk bobs), "pitch" (front knees against rear), "roll" (left against
-   right), "hips" (all hips: the trunk surges); small steps (0.01-0.03, normalised: near the
-   dead band) on reels and pitch, large ones (reels and pitch +-0.15 and +-0.4, roll up to
+   right), "hips" (all hips: the trunk surges); small steps (0.005-0.03, normalised: through
+   the dead band) on reels and pitch, large ones (reels and pitch +-0.15 and +-0.4, roll up to
    +-0.3, hips up to +-0.15: the servo's stiffness, speed and torque, and the latency, from the
    response's shape and onset);
 3. **chirps**: reels, then pitch, swept sinusoidally 0.5 -> 5 Hz at amplitude 0.1 (the
@@ -51,7 +51,11 @@ PATTERNS: dict[str, tuple[float, ...]] = {
     "roll": (0, 1, 0, -1, 0, 1, 0, -1),
     "hips": (1, 0, 1, 0, 1, 0, 1, 0),
 }
-SMALL_STEPS = (0.01, 0.02, 0.03)
+#: the small steps (normalised; 0.005 = 0.45 deg): a staircase through the dead bands of
+#: hobby servos (0.45-1 deg) and beyond, finer on the reels
+SMALL_STEPS: dict[str, tuple[float, ...]] = {"reels": (0.005, 0.01, 0.015, 0.02, 0.025, 0.03),
+                                             "pitch": (0.01, 0.02, 0.03)}  # fmt: skip
+SHORT_SMALL_STEPS = (0.02, 0.03)
 #: the large steps of each pattern: what tilts the trunk most (hips, roll) steps least, so
 #: that the mystery twins' trunks stay within the session's tilt limit
 LARGE_STEPS: dict[str, tuple[float, ...]] = {"reels": (0.15, 0.4), "pitch": (0.15, 0.4),
@@ -129,7 +133,7 @@ def excitation(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ,
     for pat in patterns:
         p = np.array(PATTERNS[pat], float)
         if pat in ("reels", "pitch"):
-            for a in SMALL_STEPS if full else SMALL_STEPS[1:]:
+            for a in SMALL_STEPS[pat] if full else SHORT_SMALL_STEPS:
                 add(f"{pat}_step_{a:g}", "step", np.vstack([hold(a * p, 0.3), hold(zero, 0.3)]),
                     pattern=pat, amplitude=a)  # fmt: skip
         for a in LARGE_STEPS[pat]:

@@ -293,8 +293,8 @@ def fit(
     workers: int = 2,
     seed: int = 0,
     sigma0: float = 2.0,
-    n_init: int = 40,
-    starts: int = 3,
+    n_init: int = 80,
+    starts: int = 4,
     on_generation: Callable[[int, float, int], None] | None = None,
 ) -> FitResult:
     """Fit `names` (a subset of space.ALL; the others stay at `base`'s, default legacy) to the
