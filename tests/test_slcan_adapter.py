@@ -210,10 +210,13 @@ def test_the_sitl_bus_reaches_every_node_and_the_firmware() -> None:
                    tick_hz=60.0, protocol_version=1, watchdog_ticks=15, servo_count=8,
                    n_step=5, obs_mode=0, state=0)  # fmt: skip
     fw = CanCodec(FIRMWARE)
-    assert bus.from_firmware(fw.encode(info))  # a handshake answer: the SITL adds its scene
-    assert not bus.from_firmware(fw.encode(lm.Heartbeat(tick=1, node=2)))
+    info_records, beat_records = fw.encode(info), fw.encode(lm.Heartbeat(tick=1, node=2))
+    assert bus.from_firmware(info_records)  # a handshake answer: the SITL adds its scene
+    assert not bus.from_firmware(beat_records)
     lines = bus.take(0)
-    assert lines == bus.take(1) and lines.count(b"\r") == 8  # Info's 7 segments + heartbeat
+    # one slcan line per frame the firmware sent: Info's segments and the heartbeat
+    frames = (len(info_records) + len(beat_records)) // RECORD_LEN
+    assert frames >= 3 and lines == bus.take(1) and lines.count(b"\r") == frames
     bus.sitl_message(lm.StatusText(tick=0, severity=6, text="sitl scene plane", from_sitl=True))
     host = CanCodec()
     text = bus.take(0)

@@ -45,7 +45,14 @@ def versions() -> dict[str, str]:
 
 
 def command_line() -> str:
-    return "python -m " + (sys.argv[0].split("/site-packages/")[-1] if sys.argv else "")
+    """The command that runs this bench, as a user types it from the repository: `python -m`
+    and the module's dotted name (sys.argv[0] is its file's absolute path), then the
+    arguments with any absolute path made portable."""
+    from rat_hil.provenance import portable_arg, portable_path
+
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    module = spec.name if spec is not None and spec.name else portable_path(sys.argv[0])
+    return " ".join(["python -m", module, *(portable_arg(a) for a in sys.argv[1:])])
 
 
 def write_result(name: str, command: str, data: dict[str, Any], markdown: str) -> Path:
