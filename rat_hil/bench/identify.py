@@ -105,11 +105,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--length-seed", type=int, default=0)
     ap.add_argument("--lengths", type=float, nargs="*", default=[10.0, 20.0, 30.0])
     ap.add_argument("--out", default="identify", help="result name in docs/results")
+    ap.add_argument("--render", action="store_true",
+                    help="only rewrite the markdown from the JSON of the last run")
     args = ap.parse_args(argv)
+    if args.render:
+        import json
+
+        rec = json.loads((RESULTS_DIR / f"{args.out}.json").read_text())
+        args.rollouts = rec["summary"]["rollouts_per_log"][0]
+        text = (RESULTS_DIR / f"{args.out}.md").read_text()
+        header = text[: text.index("# `rat-hil identify`")]
+        (RESULTS_DIR / f"{args.out}.md").write_text(header + markdown(rec, args))
+        return 0
     import sys
 
     command = " ".join(["python -m rat_hil.bench.identify",
                         *(argv if argv is not None else sys.argv[1:])])  # fmt: skip
+    import os
+
+    load0 = os.getloadavg()
     fits: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp_dir = Path(tmp)
@@ -165,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
         "length_study": study,
         "summary": summary,
         "not_done": NOT_DONE,
+        # the machine is shared: the 1-minute load average when the run started and ended
+        "load_average": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
     }
     write_result(args.out, command, data, markdown(data, args))
     print(f"wrote {RESULTS_DIR / (args.out + '.md')}")
@@ -179,6 +195,35 @@ def _fmt(name: str, v: float) -> str:
     if name == "latency_ticks":
         return f"{int(round(v))}"
     return f"{v:.4g}"
+
+
+def reading(data: dict[str, Any]) -> list[str]:
+    """What the numbers say, from the numbers (so that a re-run cannot keep a stale text)."""
+    from rat_hil.identify.fit import BAD_LOSS
+
+    s = data["summary"]
+    met = [n for n, ok in s["servo_body_goal_met"].items() if ok]
+    missed = [n for n, ok in s["servo_body_goal_met"].items() if not ok]
+    out = [f"Goal met for {', '.join(met) or 'none'}; not met for {', '.join(missed) or 'none'}."]
+    flagged = {n: sum(1 for c in data["cases"] if c["param"] == n and not c["identifiable"])
+               for n in space.ALL}  # fmt: skip
+    said = [f"{n} on {k} of {len(data['fits'])}" for n, k in flagged.items() if k]
+    if said:
+        out.append("The fit said these were not identifiable from the log: " + "; ".join(said)
+                   + " (those values are in the table with (?); `rat-hil identify` writes no "
+                   "profile for such a fit unless --accept-partial).")  # fmt: skip
+    bad = [f["seed"] for f in data["fits"] if f["loss"] > BAD_LOSS]
+    if bad:
+        out.append(f"On mystery {', '.join(map(str, bad))} the optimiser did not find the "
+                   f"twin (its best loss is above {BAD_LOSS:g}, the truth's about 0.13): the fit "
+                   "says the twin does not reproduce the log, and its values are not a model.")
+    wrong = [c for c in data["cases"] if c["param"] in SCORED and c["identifiable"]
+             and c["relative_error"] > 2 * GOAL_REL]  # fmt: skip
+    if wrong:
+        out.append("Confidently wrong (said identifiable, error above 30 %): " + ", ".join(
+            f"{c['param']} of mystery {c['seed']} ({100 * c['relative_error']:.0f} %)"
+            for c in wrong) + ".")  # fmt: skip
+    return out
 
 
 def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
@@ -196,6 +241,7 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
            "| parameter | median relative error | goal <= 15 % |", "|---|---|---|"]  # fmt: skip
     for n, v in s["median_relative_error"].items():
         out.append(f"| {n} | {100 * v:.1f} % | {'met' if v <= GOAL_REL else 'NOT met'} |")
+    out += ["", *reading(data), ""]
     out += ["", f"Latency exact in {100 * s['latency_exact_share']:.0f} % of the twins (goal >= "
             f"80 %: {'met' if s['latency_exact_share'] >= GOAL_LATENCY else 'NOT met'}); the leg "
             f"variant right in {100 * s['legs_exact_share']:.0f} %.\n",
@@ -205,8 +251,11 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
     for f in data["fits"]:
         out.append(f"| {f['seed']} | {f['log_s']:.1f} | {f['rollouts']} | {f['wall_s']:.0f} | "
                    f"{f['loss']:.3g} | {', '.join(f['not_identifiable']) or '-'} |")
-    out += ["", "The wall times are on a 2-core machine shared with other jobs (load 3-6 while "
-            "this ran): a quiet machine is faster. Goal: <= 10 minutes per log.\n",
+    load = data.get("load_average")
+    when = (f"1-minute load average {load[0]:g} at the start, {load[1]:g} at the end" if load
+            else "its load was not recorded in this run")  # fmt: skip
+    out += ["", f"The wall times are on a 2-core machine shared with other jobs ({when}): a "
+            "quiet machine is faster. Goal: <= 10 minutes per log.\n",
             "## Per twin: true vs identified\n",
             "| seed | " + " | ".join(space.ALL) + " |",
             "|---|" + "---|" * len(space.ALL)]  # fmt: skip
