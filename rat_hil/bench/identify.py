@@ -215,10 +215,12 @@ def reading(data: dict[str, Any]) -> list[str]:
     bad = [f["seed"] for f in data["fits"] if f["loss"] > BAD_LOSS]
     if bad:
         out.append(f"On mystery {', '.join(map(str, bad))} the optimiser did not find the "
-                   f"twin (its best loss is above {BAD_LOSS:g}, the truth's about 0.13): the fit "
-                   "says the twin does not reproduce the log, and its values are not a model.")
+                   f"twin: its best loss is above rat_hil.identify.fit.BAD_LOSS = {BAD_LOSS:g} "
+                   "(the truth's, where measured, 0.12-0.16), so `rat-hil identify` says the "
+                   "twin does not reproduce the log and writes no profile; its values are in "
+                   "the medians above all the same.")  # fmt: skip
     wrong = [c for c in data["cases"] if c["param"] in SCORED and c["identifiable"]
-             and c["relative_error"] > 2 * GOAL_REL]  # fmt: skip
+             and c["relative_error"] > 2 * GOAL_REL and c["seed"] not in bad]  # fmt: skip
     if wrong:
         out.append("Confidently wrong (said identifiable, error above 30 %): " + ", ".join(
             f"{c['param']} of mystery {c['seed']} ({100 * c['relative_error']:.0f} %)"

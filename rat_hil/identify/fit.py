@@ -40,8 +40,11 @@ PROBE = 1.0
 FLAT = 0.03
 #: a CMA spread (1 sigma, search units) above this leaves the parameter unpinned
 WIDE = 1.5
-#: a best loss above this: the twin does not reproduce the log at all
-BAD_LOSS = 3.0
+#: a best loss above this: the twin does not reproduce the log at all. The truth's own loss
+#: on the mystery twins' logs is 0.12-0.16 (the IMU's noise and residual bias), the fits that
+#: found them 0.18-0.51, the one that did not 2.7 (set after the benchmark run of
+#: docs/results/identify.md, which had it at 3)
+BAD_LOSS = 1.0
 
 
 # ---- replay -------------------------------------------------------------------------------
