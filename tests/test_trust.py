@@ -191,6 +191,43 @@ def test_owner_deploys_after_a_strangers_unsigned_fault(tmp_path: Path, data_dir
         assert any("RAT_FAULT_HOST" in w for w in json.loads(out.stdout)["warnings"])
 
 
+def test_owner_deploys_after_a_strangers_unsigned_fault_on_can(tmp_path: Path,
+                                                                data_dir: Path) -> None:
+    """The same on CAN: a foreign slcan node sends one unsigned RAT_COMMAND FAULT frame (made
+    with cantools from the DBC, not by the host's codec) during the owner's paired session."""
+    import can
+    import cantools
+
+    db = cantools.database.load_file(str(Path(__file__).resolve().parents[1] / "firmware"
+                                         / "protocol" / "rat_hil.dbc"))  # fmt: skip
+    fault = db.get_message_by_name("RAT_COMMAND_0")
+    node = tmp_path / "node"
+    with SitlProcess("plane", "--can", "--key-file", str(tmp_path / "sitl.key"),
+                     "--can-node", str(node)) as sitl:  # fmt: skip
+        pair(sitl.port)
+        robot = LinkRobot(sitl.port).connect()
+        robot.reset()
+        robot.step(np.zeros(8))
+        seen = len(sitl.events)
+        bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
+        try:
+            bus.send(can.Message(arbitration_id=fault.frame_id, is_extended_id=False,
+                                 data=fault.encode({"command": 4, "param": 0})))  # FAULT
+        finally:
+            bus.shutdown()
+        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED",
+                        after=seen)  # fmt: skip
+        robot.transport.close()  # (the owner's process went away; close() would send a stop)
+        robot = LinkRobot(sitl.port).connect()
+        st = robot.request_status()
+        robot.transport.close()
+        assert st.state == 0 and st.fault == 0 and st.unsigned_stops == 1  # safe, not latched
+        assert "FAULT" not in states(sitl, seen)
+        rc, report, err = deploy(sitl.port)
+        assert rc == 0, err
+        assert "1 stop(s) (DISARM/FAULT) from outside a session" in err
+
+
 def test_deploy_warns_loudly_on_an_unpaired_robot() -> None:
     with SitlProcess("plane") as sitl:
         rc, report, err = deploy(sitl.path, clusters=5)
