@@ -15,7 +15,7 @@ import glob
 import os
 import re
 import stat
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from rat_hil.link.errors import LinkError
@@ -186,6 +186,19 @@ def port_error(port: str, exc: BaseException) -> DeployError:
     return DeployError(EXIT_PORT, f"cannot open port {port!r}: {cause}", "port error")
 
 
+def _open_checked(port: str, open_channel: Callable[[], None]) -> None:
+    """Refuse a dead SITL link (exit 2), then open the channel; a port that does not open is
+    port_error's DeployError (exit 3). Shared by open_port and open_robot."""
+    scheme, path = split_port(port)
+    dead = dead_link_error(path) if scheme == "serial" else None
+    if dead is not None:
+        raise dead
+    try:
+        open_channel()
+    except LinkError as exc:
+        raise port_error(port, exc) from exc
+
+
 def open_port(port: str, baud: int = DEFAULT_BAUD) -> Transport:
     """The opened transport a --port string names, or DeployError with its exit code and the
     message that says what to do (exit 2: no transport takes the string, a dead SITL link;
@@ -194,14 +207,7 @@ def open_port(port: str, baud: int = DEFAULT_BAUD) -> Transport:
         transport = transport_for(port, baud)  # the port string picks the transport
     except LinkError as exc:
         raise DeployError(EXIT_USAGE, str(exc), "usage") from exc
-    scheme, path = split_port(port)
-    dead = dead_link_error(path) if scheme == "serial" else None
-    if dead is not None:
-        raise dead
-    try:
-        transport.open()
-    except LinkError as exc:
-        raise port_error(port, exc) from exc
+    _open_checked(port, transport.open)
     return transport
 
 
@@ -214,12 +220,5 @@ def open_robot(port: str, **options: object) -> Robot:
         robot = robot_for(port, **options)  # the port string picks the backend
     except (LinkError, ValueError) as exc:
         raise DeployError(EXIT_USAGE, str(exc), "usage") from exc
-    scheme, path = split_port(port)
-    dead = dead_link_error(path) if scheme == "serial" else None
-    if dead is not None:
-        raise dead
-    try:
-        robot.open()
-    except LinkError as exc:
-        raise port_error(port, exc) from exc
+    _open_checked(port, robot.open)
     return robot

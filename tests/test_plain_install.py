@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from test_cli_edges import BLOCKED_IMPORT
 
 REPO = Path(__file__).resolve().parents[1]
 POLICIES = REPO / "rat_hil" / "policies"
@@ -30,27 +31,10 @@ DEPLOYABLE = sorted((POLICIES / "randomized").glob("*.onnx")) + [POLICIES / "est
 EXTRAS = ("torch,triton,stable_baselines3,filterpy,scipy,imageio,imageio_ffmpeg,can,cantools,"
           "ray,imufusion,pytest")  # fmt: skip
 
-#: the CLI with the extras unimportable; argv[1] names them, the rest are the CLI's arguments
-PLAIN = """
-import sys
-
-class Block:
-    def __init__(self, names):
-        self.names = names
-
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in self.names:
-            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-        return None
-
-sys.meta_path.insert(0, Block(set(sys.argv[1].split(","))))
-from rat_hil.cli.main import main
-sys.exit(main(sys.argv[2:]))
-"""
-
 
 def plain_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-c", PLAIN, EXTRAS, *args]
+    # test_cli_edges' program: argv[1] names the unimportable packages, the rest the CLI's
+    return [sys.executable, "-c", BLOCKED_IMPORT, EXTRAS, *args]
 
 
 def _env(tmp: Path) -> dict[str, str]:
