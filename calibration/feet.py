@@ -66,14 +66,25 @@ def thresholds(
     noise = u.std(axis=0) + w.std(axis=0)
     sep = ml - mu
     need = np.maximum(MIN_SEPARATION_N, MARGIN_SIGMAS * noise)
-    bad = [f"{FOOT_NAMES[k]}: lifted {mu[k]:.3f} N, standing {ml[k]:.3f} N, a separation of "
-           f"{sep[k]:+.3f} N (needs >= {need[k]:.3f})" for k in range(4) if not sep[k] >= need[k]]
+    bad = [
+        f"{FOOT_NAMES[k]}: lifted {mu[k]:.3f} N, standing {ml[k]:.3f} N, a separation of "
+        f"{sep[k]:+.3f} N (needs >= {need[k]:.3f})"
+        for k in range(4)
+        if not sep[k] >= need[k]
+    ]
     if bad:
-        raise MarginTooSmall("foot sensors too close loaded and unloaded for a threshold: "
-                             + "; ".join(bad) + ": check that the robot was lifted clear and "
-                             "then stood on all four feet, and the sensors' wiring")  # fmt: skip
-    return FeetResult(tuple(map(float, mu + THRESHOLD_FRACTION * sep)), tuple(map(float, mu)),
-                      tuple(map(float, ml)), tuple(map(float, noise)))  # fmt: skip
+        raise MarginTooSmall(
+            "foot sensors too close loaded and unloaded for a threshold: "
+            + "; ".join(bad)
+            + ": check that the robot was lifted clear and "
+            "then stood on all four feet, and the sensors' wiring"
+        )
+    return FeetResult(
+        tuple(map(float, mu + THRESHOLD_FRACTION * sep)),
+        tuple(map(float, mu)),
+        tuple(map(float, ml)),
+        tuple(map(float, noise)),
+    )
 
 
 def measure_feet(robot: CalibrationRobot, operator: Operator) -> FeetResult:
@@ -83,8 +94,9 @@ def measure_feet(robot: CalibrationRobot, operator: Operator) -> FeetResult:
     the margin check fails (its message names the feet)."""
     if not operator.confirm(
         "The robot will be ARMED and hold its neutral pose while you lift it by its trunk "
-        "(feet free) and then stand it on level ground (about 2 s each). Go?", robot.idle
-    ):  # fmt: skip
+        "(feet free) and then stand it on level ground (about 2 s each). Go?",
+        robot.idle,
+    ):
         raise Aborted("not confirmed: nothing was armed")
     robot.reset()
     windows = []

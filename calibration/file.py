@@ -57,7 +57,7 @@ from typing import Any
 #: added as required; files of other schemas are refused (calibrate the robot again).
 SCHEMA = 1
 FILE_NAME = "calibration.toml"
-N_SERVOS = 8  # rat_hil.config.N_SERVOS (not imported: keeps this module light)
+N_SERVOS = 8  # rat_hil.core.config.N_SERVOS (not imported: keeps this module light)
 N_FEET = 4
 #: a stored mounting quaternion must be a rotation to this tolerance on its norm
 QUAT_NORM_TOL = 1e-6
@@ -93,14 +93,28 @@ class ServoCalibration:
 
     def firmware_row(self) -> tuple[float, float, float, float, int, int, int]:
         """As RAT_CALIB_SET carries it and rat_hil.protocol.calibration_hash hashes it."""
-        return (self.neutral_us, self.us_per_rad, self.min_rad, self.max_rad, self.min_us,
-                self.max_us, self.direction)  # fmt: skip
+        return (
+            self.neutral_us,
+            self.us_per_rad,
+            self.min_rad,
+            self.max_rad,
+            self.min_us,
+            self.max_us,
+            self.direction,
+        )
 
     @classmethod
     def from_firmware_row(cls, row: Any) -> ServoCalibration:
         centre, per_rad, lo, hi, lo_us, hi_us, direction = row
-        return cls(float(centre), int(direction), float(per_rad), float(lo), float(hi),
-                   int(lo_us), int(hi_us))  # fmt: skip
+        return cls(
+            float(centre),
+            int(direction),
+            float(per_rad),
+            float(lo),
+            float(hi),
+            int(lo_us),
+            int(hi_us),
+        )
 
 
 @dataclass(frozen=True)
@@ -132,8 +146,11 @@ class Calibration:
     # -- what the firmware holds ------------------------------------------------------------
     def firmware_table(self) -> tuple[tuple[float, float, float, float, int, int, int], ...]:
         if self.servos is None:
-            raise CalibrationError(None, f"robot {self.robot_hex} has no servo calibration",
-                                   "run rat-hil calibrate --only servos")  # fmt: skip
+            raise CalibrationError(
+                None,
+                f"robot {self.robot_hex} has no servo calibration",
+                "run rat-hil calibrate --only servos",
+            )
         return tuple(s.firmware_row() for s in self.servos)
 
     def firmware_hash(self) -> int:
@@ -156,13 +173,15 @@ class Calibration:
             "tool_version": self.tool_version,
         }
         if self.servos is not None:
-            data["servo"] = [{"index": k, **dataclasses.asdict(s)}
-                             for k, s in enumerate(self.servos)]  # fmt: skip
+            data["servo"] = [
+                {"index": k, **dataclasses.asdict(s)} for k, s in enumerate(self.servos)
+            ]
         if self.imu is not None:
             data["imu"] = {k: list(v) for k, v in dataclasses.asdict(self.imu).items()}
         if self.feet is not None:
-            data["feet"] = {k: list(v) for k, v in dataclasses.asdict(self.feet).items()
-                            if v is not None}  # fmt: skip
+            data["feet"] = {
+                k: list(v) for k, v in dataclasses.asdict(self.feet).items() if v is not None
+            }
         return data
 
     def content_hash(self) -> str:
@@ -172,9 +191,11 @@ class Calibration:
         import tomli_w  # (only writing needs it)
 
         data = self.content()
-        data = {**{k: data[k] for k in ("schema", "robot_id", "date", "tool_version")},
-                "hash": content_hash(data),
-                **{k: v for k, v in data.items() if k in ("servo", "imu", "feet")}}  # fmt: skip
+        data = {
+            **{k: data[k] for k in ("schema", "robot_id", "date", "tool_version")},
+            "hash": content_hash(data),
+            **{k: v for k, v in data.items() if k in ("servo", "imu", "feet")},
+        }
         return tomli_w.dumps(data)
 
     def save(self, path: str | os.PathLike[str] | None = None) -> Path:
@@ -190,8 +211,9 @@ class Calibration:
 def content_hash(data: dict[str, Any]) -> str:
     """sha256 of the canonical JSON of a file's data (its 'hash' key left out)."""
     body = {k: v for k, v in data.items() if k != "hash"}
-    text = json.dumps(body, sort_keys=True, separators=(",", ":"), default=_json_default,
-                      allow_nan=True)  # fmt: skip
+    text = json.dumps(
+        body, sort_keys=True, separators=(",", ":"), default=_json_default, allow_nan=True
+    )
     return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -219,8 +241,10 @@ def parse_robot_id(text: str | int) -> int:
         try:
             value = int(str(text).strip().lower().removeprefix("0x"), 16)
         except ValueError:
-            raise ValueError(f"robot id {text!r} is not hexadecimal (e.g. 0000002a, as "
-                             "`rat-hil deploy --dry-run` prints it)") from None  # fmt: skip
+            raise ValueError(
+                f"robot id {text!r} is not hexadecimal (e.g. 0000002a, as "
+                "`rat-hil deploy --dry-run` prints it)"
+            ) from None
     if not 0 <= value <= 0xFFFFFFFF:
         raise ValueError(f"robot id {text!r} is outside 32 bits")
     return value
@@ -241,8 +265,9 @@ def load(path: str | os.PathLike[str], robot_id: int | None = None) -> Calibrati
     except FileNotFoundError:
         raise CalibrationError(path, "does not exist", RECALIBRATE) from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(path, f"cannot be read ({exc})",
-                               "check the file, or " + RECALIBRATE) from None  # fmt: skip
+        raise CalibrationError(
+            path, f"cannot be read ({exc})", "check the file, or " + RECALIBRATE
+        ) from None
     return loads(text, path, robot_id)
 
 
@@ -250,9 +275,11 @@ def load_for_robot(robot_id: int) -> Calibration:
     """This robot's file from the data directory."""
     path = calibration_path(robot_id)
     if not path.exists():
-        raise CalibrationError(path, f"no calibration for robot {robot_id & 0xFFFFFFFF:08x} "
-                               "on this host", RECALIBRATE + ", or give the file with "
-                               "--calibration PATH")  # fmt: skip
+        raise CalibrationError(
+            path,
+            f"no calibration for robot {robot_id & 0xFFFFFFFF:08x} on this host",
+            RECALIBRATE + ", or give the file with --calibration PATH",
+        )
     return load(path, robot_id)
 
 
@@ -262,33 +289,49 @@ def loads(
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise CalibrationError(path, f"is corrupt: not valid TOML ({exc})",
-                               "restore it from a backup, or " + RECALIBRATE) from None  # fmt: skip
+        raise CalibrationError(
+            path,
+            f"is corrupt: not valid TOML ({exc})",
+            "restore it from a backup, or " + RECALIBRATE,
+        ) from None
     schema = data.get("schema")
     if not isinstance(schema, int) or isinstance(schema, bool):
-        raise CalibrationError(path, "has no schema number: not a rat-hil calibration file",
-                               "give the robot's calibration.toml, or " + RECALIBRATE)
+        raise CalibrationError(
+            path,
+            "has no schema number: not a rat-hil calibration file",
+            "give the robot's calibration.toml, or " + RECALIBRATE,
+        )
     if schema < SCHEMA:
-        raise CalibrationError(path, f"has the outdated schema {schema} (this rat-hil reads "
-                               f"schema {SCHEMA})", RECALIBRATE)  # fmt: skip
+        raise CalibrationError(
+            path,
+            f"has the outdated schema {schema} (this rat-hil reads schema {SCHEMA})",
+            RECALIBRATE,
+        )
     if schema > SCHEMA:
-        raise CalibrationError(path, f"has schema {schema}, newer than this rat-hil's "
-                               f"({SCHEMA})", "upgrade rat-hil on this host")  # fmt: skip
+        raise CalibrationError(
+            path,
+            f"has schema {schema}, newer than this rat-hil's ({SCHEMA})",
+            "upgrade rat-hil on this host",
+        )
     stored = data.get("hash")
     if not isinstance(stored, str):
         raise CalibrationError(path, "has no hash", "restore it from a backup, or " + RECALIBRATE)
     if content_hash(data) != stored:
-        raise CalibrationError(path, "is corrupt or was edited after it was written (its "
-                               "content does not match its hash)",
-                               "restore it from a backup, or " + RECALIBRATE)  # fmt: skip
+        raise CalibrationError(
+            path,
+            "is corrupt or was edited after it was written (its content does not match its hash)",
+            "restore it from a backup, or " + RECALIBRATE,
+        )
     try:
         cal = _parse(data)
     except (KeyError, TypeError, ValueError) as exc:
         raise CalibrationError(path, f"has invalid content: {exc}", RECALIBRATE) from None
     if robot_id is not None and cal.robot_id != robot_id & 0xFFFFFFFF:
-        raise CalibrationMismatch(path, f"belongs to robot {cal.robot_hex}, not to robot "
-                               f"{robot_id & 0xFFFFFFFF:08x}",
-                               "give this robot's file, or " + RECALIBRATE)  # fmt: skip
+        raise CalibrationMismatch(
+            path,
+            f"belongs to robot {cal.robot_hex}, not to robot {robot_id & 0xFFFFFFFF:08x}",
+            "give this robot's file, or " + RECALIBRATE,
+        )
     return cal
 
 
@@ -315,7 +358,7 @@ def _vector(table: dict[str, Any], key: str, n: int, where: str) -> tuple[float,
 
 
 def _parse(data: dict[str, Any]) -> Calibration:
-    from rat_hil import firmware_lib as fwlib
+    from rat_hil.native import ratfw as fwlib
 
     robot_id = parse_robot_id(str(data["robot_id"]))
     date = data["date"]
@@ -344,11 +387,16 @@ def _parse(data: dict[str, Any]) -> Calibration:
                 max_us=_integer(row, "max_us", where),
             )
             # the firmware's own rule (ratfw_servo_cal_valid) decides what it would take
-            if not (0 <= s.min_us <= 0xFFFF and 0 <= s.max_us <= 0xFFFF
-                    and fwlib.servo_cal_valid(fwlib.servo_cal(*s.firmware_row()))):  # fmt: skip
-                raise ValueError(f"{where} {s} is not a calibration the firmware takes "
-                                 "(direction +-1, us_per_rad > 0, min_rad <= max_rad, 400 <= "
-                                 "min_us <= neutral_us <= max_us <= 2600)")  # fmt: skip
+            if not (
+                0 <= s.min_us <= 0xFFFF
+                and 0 <= s.max_us <= 0xFFFF
+                and fwlib.servo_cal_valid(fwlib.servo_cal(*s.firmware_row()))
+            ):
+                raise ValueError(
+                    f"{where} {s} is not a calibration the firmware takes "
+                    "(direction +-1, us_per_rad > 0, min_rad <= max_rad, 400 <= "
+                    "min_us <= neutral_us <= max_us <= 2600)"
+                )
             parsed.append(s)
         servos = tuple(parsed)
     imu = None
@@ -371,10 +419,18 @@ def _parse(data: dict[str, Any]) -> Calibration:
         if len(readings) == 1:
             raise ValueError("feet: unloaded and loaded come together")
         feet = FeetCalibration(threshold=_vector(t, "threshold", N_FEET, "feet"), **readings)
-        if feet.unloaded is not None and feet.loaded is not None and not all(
-            u < th < lo for u, th, lo in zip(feet.unloaded, feet.threshold, feet.loaded,
-                                             strict=True)):  # fmt: skip
-            raise ValueError(f"feet.threshold {feet.threshold} must lie between unloaded "
-                             f"{feet.unloaded} and loaded {feet.loaded} on every foot")
-    return Calibration(robot_id=robot_id, servos=servos, imu=imu, feet=feet, date=date,
-                       tool_version=tool)  # fmt: skip
+        if (
+            feet.unloaded is not None
+            and feet.loaded is not None
+            and not all(
+                u < th < lo
+                for u, th, lo in zip(feet.unloaded, feet.threshold, feet.loaded, strict=True)
+            )
+        ):
+            raise ValueError(
+                f"feet.threshold {feet.threshold} must lie between unloaded "
+                f"{feet.unloaded} and loaded {feet.loaded} on every foot"
+            )
+    return Calibration(
+        robot_id=robot_id, servos=servos, imu=imu, feet=feet, date=date, tool_version=tool
+    )

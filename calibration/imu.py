@@ -97,9 +97,12 @@ def gyro_bias(gyro: Sequence[Sequence[float]] | np.ndarray) -> tuple[np.ndarray,
 
 
 def _still(
-    samples: Sequence[Sequence[float]] | np.ndarray, std_max: float, drift_max: float,
-    what: str, unit: str,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    samples: Sequence[Sequence[float]] | np.ndarray,
+    std_max: float,
+    drift_max: float,
+    what: str,
+    unit: str,
+) -> tuple[np.ndarray, np.ndarray]:
     g = np.asarray(samples, np.float64)
     if g.ndim != 2 or g.shape[1] != 3 or g.shape[0] < 20:
         raise ValueError(f"need at least 20 samples of 3 axes, got shape {g.shape}")
@@ -107,28 +110,40 @@ def _still(
     half = g.shape[0] // 2
     drift = np.abs(g[:half].mean(axis=0) - g[half:].mean(axis=0))
     if std.max() > std_max or drift.max() > drift_max:
-        raise NotStill(f"the robot moved: {what} std {np.round(std, 4).tolist()} {unit} (limit "
-                       f"{std_max}), drift {np.round(drift, 4).tolist()} {unit} (limit "
-                       f"{drift_max})")  # fmt: skip
+        raise NotStill(
+            f"the robot moved: {what} std {np.round(std, 4).tolist()} {unit} (limit "
+            f"{std_max}), drift {np.round(drift, 4).tolist()} {unit} (limit "
+            f"{drift_max})"
+        )
     return mean, std
 
 
 # ---- the six faces ------------------------------------------------------------------------------
 def _faces() -> tuple[Placement, ...]:
     return (
-        Placement("level", "place the robot LEVEL, on its feet (a level table or jig; the "
-                  "trunk level)", (0.0, 0.0, 1.0)),
-        Placement("upside_down", "place the robot UPSIDE DOWN, on its back, level",
-                  (0.0, 0.0, -1.0)),
-        Placement("nose_down", "hold the robot NOSE DOWN, the front pointing straight at the "
-                  "floor", (-1.0, 0.0, 0.0)),
-        Placement("nose_up", "hold the robot NOSE UP, the front pointing straight up",
-                  (1.0, 0.0, 0.0)),
-        Placement("left_down", "place the robot on its LEFT side, the back vertical",
-                  (0.0, -1.0, 0.0)),
-        Placement("right_down", "place the robot on its RIGHT side, the back vertical",
-                  (0.0, 1.0, 0.0)),
-    )  # fmt: skip
+        Placement(
+            "level",
+            "place the robot LEVEL, on its feet (a level table or jig; the trunk level)",
+            (0.0, 0.0, 1.0),
+        ),
+        Placement(
+            "upside_down", "place the robot UPSIDE DOWN, on its back, level", (0.0, 0.0, -1.0)
+        ),
+        Placement(
+            "nose_down",
+            "hold the robot NOSE DOWN, the front pointing straight at the floor",
+            (-1.0, 0.0, 0.0),
+        ),
+        Placement(
+            "nose_up", "hold the robot NOSE UP, the front pointing straight up", (1.0, 0.0, 0.0)
+        ),
+        Placement(
+            "left_down", "place the robot on its LEFT side, the back vertical", (0.0, -1.0, 0.0)
+        ),
+        Placement(
+            "right_down", "place the robot on its RIGHT side, the back vertical", (0.0, 1.0, 0.0)
+        ),
+    )
 
 
 FACES = _faces()
@@ -145,8 +160,10 @@ def solve_six(means: dict[str, Sequence[float]]) -> tuple[np.ndarray, np.ndarray
     k = np.column_stack([(y[plus[i]] - y[minus[i]]) / (2.0 * G) for i in range(3)])
     scale = np.linalg.norm(k, axis=1)
     if scale.min() < SCALE_RANGE[0] or scale.max() > SCALE_RANGE[1]:
-        raise ValueError(f"accelerometer scale {np.round(scale, 3).tolist()} outside "
-                         f"{SCALE_RANGE}: a face was placed wrongly, or the part is broken")
+        raise ValueError(
+            f"accelerometer scale {np.round(scale, 3).tolist()} outside "
+            f"{SCALE_RANGE}: a face was placed wrongly, or the part is broken"
+        )
     return offset, scale, k
 
 
@@ -173,18 +190,20 @@ def mounting_from_level(
 def quat_matrix(q: Sequence[float]) -> np.ndarray:
     """The rotation matrix of a unit quaternion w, x, y, z."""
     w, x, y, z = (float(v) for v in q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # ---- the procedure -----------------------------------------------------------------------------
 def record(robot: CalibrationRobot, seconds: float, action: Any = None) -> list[Any]:
     """Hold the neutral pose (or `action`) for `seconds`; the tick telemetry of those
     clusters."""
-    from rat_hil.config import N_SERVOS
+    from rat_hil.core.config import N_SERVOS
 
     info = robot.info
     neutral = np.zeros(N_SERVOS) if action is None else np.asarray(action, np.float64)
@@ -214,8 +233,12 @@ def measure_gyro(robot: CalibrationRobot, operator: Operator) -> GyroBias:
             why = str(exc)
             operator.say(f"gyro bias, try {attempt} of {TRIES}: {why}; measuring again")
             continue
-        return GyroBias(tuple(map(float, mean)), tuple(map(float, std)),  # type: ignore[arg-type]
-                        len(window), attempt)  # fmt: skip
+        return GyroBias(
+            tuple(map(float, mean)),
+            tuple(map(float, std)),  # type: ignore[arg-type]
+            len(window),
+            attempt,
+        )
     raise Aborted(f"the robot was never still for {GYRO_WINDOW_S:g} s ({why})")
 
 
@@ -227,19 +250,22 @@ def measure_face(robot: CalibrationRobot, operator: Operator, face: Placement) -
         _settle(robot, FACE_SETTLE_S)
         window = record(robot, FACE_WINDOW_S)
         try:
-            _still([t.gyro for t in window], STILL_GYRO_STD, 2 * STILL_GYRO_DRIFT, "gyro",
-                   "rad/s")  # fmt: skip
-            mean, _ = _still([t.acc for t in window], STILL_ACC_STD, STILL_ACC_DRIFT,
-                             "accelerometer", "m/s^2")  # fmt: skip
+            _still([t.gyro for t in window], STILL_GYRO_STD, 2 * STILL_GYRO_DRIFT, "gyro", "rad/s")
+            mean, _ = _still(
+                [t.acc for t in window], STILL_ACC_STD, STILL_ACC_DRIFT, "accelerometer", "m/s^2"
+            )
         except NotStill as exc:
             why = str(exc)
             operator.say(f"{face.name}, try {attempt} of {TRIES}: {why}; hold it still")
             continue
-        off = np.degrees(np.arccos(np.clip(mean @ np.asarray(face.up) / np.linalg.norm(mean),
-                                           -1.0, 1.0)))  # fmt: skip
+        off = np.degrees(
+            np.arccos(np.clip(mean @ np.asarray(face.up) / np.linalg.norm(mean), -1.0, 1.0))
+        )
         if off > FACE_TOL_DEG:
-            why = (f"gravity reads {np.round(mean, 2).tolist()} m/s^2, {off:.0f} deg from the "
-                   f"expected {face.name} axis (limit {FACE_TOL_DEG:g})")  # fmt: skip
+            why = (
+                f"gravity reads {np.round(mean, 2).tolist()} m/s^2, {off:.0f} deg from the "
+                f"expected {face.name} axis (limit {FACE_TOL_DEG:g})"
+            )
             operator.say(f"{face.name}, try {attempt} of {TRIES}: {why}; place it again")
             continue
         operator.say(f"{face.name}: {np.round(mean, 3).tolist()} m/s^2 over {len(window)} ticks")
@@ -255,8 +281,7 @@ def measure_accel(robot: CalibrationRobot, operator: Operator) -> AccelCalibrati
     except ValueError as exc:
         raise Aborted(str(exc)) from None
     q, tilt = mounting_from_level(means["level"], offset, scale)
-    return AccelCalibration(_t3(offset), _t3(scale), q, tilt,
-                            {k: _t3(v) for k, v in means.items()})  # fmt: skip
+    return AccelCalibration(_t3(offset), _t3(scale), q, tilt, {k: _t3(v) for k, v in means.items()})
 
 
 def measure_imu(robot: CalibrationRobot, operator: Operator) -> ImuResult:
@@ -268,8 +293,9 @@ def measure_imu(robot: CalibrationRobot, operator: Operator) -> ImuResult:
     if not operator.confirm(
         "The robot will be ARMED and hold its neutral pose: first standing still on level "
         "ground (about 4 s, do not touch it), then placed by you in 6 orientations (about 2 s "
-        "each, held still). Go?", robot.idle
-    ):  # fmt: skip
+        "each, held still). Go?",
+        robot.idle,
+    ):
         raise Aborted("not confirmed: nothing was armed")
     robot.reset()
     gyro = measure_gyro(robot, operator)

@@ -1,7 +1,7 @@
 """The normalised action range the firmware's calibration lets each servo move in.
 
 The firmware clamps q = a * pi/2 to [min_rad, max_rad] and the pulse to [min_us, max_us]
-(docs/protocol.md section 8). The host's safety filter (rat_hil.safety) clamps to the same
+(docs/protocol.md section 8). The host's safety filter (rat_hil.deploy.safety) clamps to the same
 range first, so what it counts, rate-limits and logs is what the servos will do.
 """
 
@@ -19,7 +19,7 @@ def action_limits(
     """(low, high) per servo, normalised, of a firmware calibration table (rows as
     LinkRobot.calibration: centre_us, us_per_rad, min_rad, max_rad, min_us, max_us, direction).
     """
-    from rat_hil import firmware_lib as fwlib
+    from rat_hil.native import ratfw as fwlib
 
     low, high = [], []
     for row in table:

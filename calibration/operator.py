@@ -34,10 +34,17 @@ class Placement:
     lifted: bool = True
 
 
-STANDING = Placement("standing", "stand the robot on its feet on level ground, then let go",
-                     (0.0, 0.0, 1.0), lifted=False)  # fmt: skip
-LIFTED = Placement("lifted", "LIFT the robot by its trunk, all four feet free in the air, "
-                   "and hold it still", (0.0, 0.0, 1.0))  # fmt: skip
+STANDING = Placement(
+    "standing",
+    "stand the robot on its feet on level ground, then let go",
+    (0.0, 0.0, 1.0),
+    lifted=False,
+)
+LIFTED = Placement(
+    "lifted",
+    "LIFT the robot by its trunk, all four feet free in the air, and hold it still",
+    (0.0, 0.0, 1.0),
+)
 
 
 class Aborted(Exception):

@@ -32,7 +32,7 @@ LEG_POINTS: dict[tuple[str, str], tuple[Point, ...]] = {
     ("rear", "zero"): ((0.0, 0.0), (19.3, -25.2), (-3.7, -45.2), (14.2, -55.2)),
     ("rear", "hip_plus"): ((0.0, 0.0), (29.0, -12.8), (18.5, -41.5), (39.0, -41.7)),
     ("rear", "reel_plus"): ((0.0, 0.0), (19.3, -25.2), (-7.6, -39.5), (7.5, -53.3)),
-}  # fmt: skip
+}
 #: ticks the twin is given to settle at a pose in measure() (2 s at 60 Hz)
 SETTLE_TICKS = 120
 
@@ -52,8 +52,11 @@ def knee_interior_deg(points: Sequence[Point]) -> float:
 
 def _tip(points: Sequence[Point], axis: str) -> str:
     x, z = points[-1]
-    where = "under" if abs(x) < 2.0 else (f"{abs(x):.0f} mm ahead of" if x > 0 else
-                                         f"{abs(x):.0f} mm behind")  # fmt: skip
+    where = (
+        "under"
+        if abs(x) < 2.0
+        else (f"{abs(x):.0f} mm ahead of" if x > 0 else f"{abs(x):.0f} mm behind")
+    )
     return f"the foot tip {where} the {axis} axis, {-z:.0f} mm below it"
 
 
@@ -66,20 +69,27 @@ def describe(servo_name: str, pose: str) -> str:
     leg = f"{end} {side} leg"
     if kind == "hip":
         if pose == "zero":
-            return (f"{leg} as it hangs at servo angle 0: {_tip(zero, axis)}, the knee "
-                    f"pointing {knee}")
+            return (
+                f"{leg} as it hangs at servo angle 0: {_tip(zero, axis)}, the knee pointing {knee}"
+            )
         plus = LEG_POINTS[(end, "hip_plus")]
-        return (f"{leg} swung {math.degrees(REF_RAD):.1f} deg FORWARD about the {axis} axis "
-                f"from ZERO, knee unchanged: {_tip(plus, axis)}")  # fmt: skip
+        return (
+            f"{leg} swung {math.degrees(REF_RAD):.1f} deg FORWARD about the {axis} axis "
+            f"from ZERO, knee unchanged: {_tip(plus, axis)}"
+        )
     if pose == "zero":
-        return (f"{leg}, {axis} at its ZERO: the rope just taut, the knee at its neutral angle "
-                f"({knee_interior_deg(zero):.0f} deg inside, pointing {knee}): {_tip(zero, axis)}")
+        return (
+            f"{leg}, {axis} at its ZERO: the rope just taut, the knee at its neutral angle "
+            f"({knee_interior_deg(zero):.0f} deg inside, pointing {knee}): {_tip(zero, axis)}"
+        )
     plus = LEG_POINTS[(end, "reel_plus")]
     lift = plus[-1][1] - zero[-1][1]
-    return (f"{leg}: the reel wound {math.degrees(REF_RAD):.1f} deg from ZERO (rope taken up), "
-            f"the knee folded to {knee_interior_deg(plus):.0f} deg inside (ZERO "
-            f"{knee_interior_deg(zero):.0f}), the foot tip {lift:.0f} mm higher: "
-            f"{_tip(plus, axis)}")
+    return (
+        f"{leg}: the reel wound {math.degrees(REF_RAD):.1f} deg from ZERO (rope taken up), "
+        f"the knee folded to {knee_interior_deg(plus):.0f} deg inside (ZERO "
+        f"{knee_interior_deg(zero):.0f}), the foot tip {lift:.0f} mm higher: "
+        f"{_tip(plus, axis)}"
+    )
 
 
 #: the picture's scale: mm per character column and per row (a character is about twice as
@@ -166,8 +176,11 @@ def measure() -> dict[tuple[str, str], tuple[Point, ...]]:
         d.qvel[:6] = 0.0
 
     out: dict[tuple[str, str], tuple[Point, ...]] = {}
-    for pose, hip, reel in (("zero", 0.0, 0.0), ("hip_plus", REF_RAD, 0.0),
-                            ("reel_plus", 0.0, REF_RAD)):  # fmt: skip
+    for pose, hip, reel in (
+        ("zero", 0.0, 0.0),
+        ("hip_plus", REF_RAD, 0.0),
+        ("reel_plus", 0.0, REF_RAD),
+    ):
         twin.set_servo_targets(np.array([hip, reel] * 4))
         for _ in range(SETTLE_TICKS):
             hold()
@@ -177,11 +190,16 @@ def measure() -> dict[tuple[str, str], tuple[Point, ...]]:
         mujoco.mj_forward(m, d)
         for leg in FOOT_NAMES:
             axis = d.xpos[m.body(f"{leg}_upper").id]
-            where = (axis, d.xpos[m.body(f"{leg}_lower").id], d.xpos[m.body(f"{leg}_foot").id],
-                     d.site_xpos[m.site(f"{leg}_touch").id])  # fmt: skip
-            out[(leg, pose)] = tuple((round(float(p[0] - axis[0]) * 1e3, 1),
-                                      round(float(p[2] - axis[2]) * 1e3, 1))
-                                     for p in where)  # fmt: skip
+            where = (
+                axis,
+                d.xpos[m.body(f"{leg}_lower").id],
+                d.xpos[m.body(f"{leg}_foot").id],
+                d.site_xpos[m.site(f"{leg}_touch").id],
+            )
+            out[(leg, pose)] = tuple(
+                (round(float(p[0] - axis[0]) * 1e3, 1), round(float(p[2] - axis[2]) * 1e3, 1))
+                for p in where
+            )
     return out
 
 

@@ -79,7 +79,7 @@ def calibrated_action(q_rad: float, fit: ServoCalibration, table_row: Sequence[f
     """The normalised action that makes the robot's current table (table_row) send the pulse
     the fitted calibration `fit` sends for the angle q_rad (the jog's result is not uploaded
     yet: the refinement moves through the robot's table)."""
-    from rat_hil import firmware_lib as fwlib
+    from rat_hil.native import ratfw as fwlib
 
     us = fit.neutral_us + fit.direction * fit.us_per_rad * q_rad
     q = fwlib.us_to_angle(float(us), fwlib.servo_cal(*table_row))
@@ -92,8 +92,12 @@ def tilt_of(acc: np.ndarray) -> np.ndarray:
     return np.array([math.atan2(g[1], g[2]), math.atan2(-g[0], math.hypot(g[1], g[2]))])
 
 
-def measure_hip_tilts(robot: CalibrationRobot, operator: Operator, fits: Sequence[ServoCalibration],
-                      hips: Sequence[int] = HIPS) -> list[HipTilt]:  # fmt: skip
+def measure_hip_tilts(
+    robot: CalibrationRobot,
+    operator: Operator,
+    fits: Sequence[ServoCalibration],
+    hips: Sequence[int] = HIPS,
+) -> list[HipTilt]:
     """Armed, standing: for each hip the tilt at +DELTA minus the tilt at -DELTA (about the
     jogged zeros `fits`, all servos). robot: a LinkRobot with tick telemetry (the IMU's
     readings: observation mode "estimated" on the SITL). Leaves it armed."""
@@ -102,8 +106,10 @@ def measure_hip_tilts(robot: CalibrationRobot, operator: Operator, fits: Sequenc
     operator.place(STANDING, robot.idle)
     out = []
     for i, k in enumerate(hips):
-        operator.say(f"[tilt {i + 1}/{len(hips)}] servo {k}: swinging the hip "
-                     f"+-{DELTA_RAD} rad about its zero, the robot standing: keep it still")
+        operator.say(
+            f"[tilt {i + 1}/{len(hips)}] servo {k}: swinging the hip "
+            f"+-{DELTA_RAD} rad about its zero, the robot standing: keep it still"
+        )
         tilts = []
         for q in (DELTA_RAD, -DELTA_RAD):
             a = zero.copy()
@@ -114,8 +120,10 @@ def measure_hip_tilts(robot: CalibrationRobot, operator: Operator, fits: Sequenc
         record(robot, SETTLE_S, zero)
         d = tilts[0] - tilts[1]
         out.append(HipTilt(k, (float(d[0]), float(d[1]))))
-        operator.say(f"servo {k}: tilt at +{DELTA_RAD} minus at -{DELTA_RAD}: roll "
-                     f"{math.degrees(d[0]):+.3f} deg, pitch {math.degrees(d[1]):+.3f} deg")
+        operator.say(
+            f"servo {k}: tilt at +{DELTA_RAD} minus at -{DELTA_RAD}: roll "
+            f"{math.degrees(d[0]):+.3f} deg, pitch {math.degrees(d[1]):+.3f} deg"
+        )
     return out
 
 
@@ -140,20 +148,30 @@ def estimate(tilts: Sequence[HipTilt], model: Model | None = None) -> list[HipCh
     return out
 
 
-def check_hips(robot: CalibrationRobot, operator: Operator, fits: Sequence[ServoCalibration]
-               ) -> list[HipCheck]:  # fmt: skip
+def check_hips(
+    robot: CalibrationRobot, operator: Operator, fits: Sequence[ServoCalibration]
+) -> list[HipCheck]:
     """measure_hip_tilts + estimate, with what the operator is told."""
     checks = estimate(measure_hip_tilts(robot, operator, fits))
     for c in checks:
-        verdict = (f"LOOKS OFF: jog servo {c.servo}'s ZERO again" if c.flagged
-                   else f"ok (within {CHECK_RAD} rad)")  # fmt: skip
-        operator.say(f"servo {c.servo} tilt check: zero error {c.zero_error_rad:+.3f} rad "
-                     f"(+-{CHECK_RAD}): {verdict}")
+        verdict = (
+            f"LOOKS OFF: jog servo {c.servo}'s ZERO again"
+            if c.flagged
+            else f"ok (within {CHECK_RAD} rad)"
+        )
+        operator.say(
+            f"servo {c.servo} tilt check: zero error {c.zero_error_rad:+.3f} rad "
+            f"(+-{CHECK_RAD}): {verdict}"
+        )
     return checks
 
 
-def measure_model(robot: CalibrationRobot, operator: Operator, fits: Sequence[ServoCalibration],
-                  error_rad: float = MODEL_ERROR_RAD) -> Model:  # fmt: skip
+def measure_model(
+    robot: CalibrationRobot,
+    operator: Operator,
+    fits: Sequence[ServoCalibration],
+    error_rad: float = MODEL_ERROR_RAD,
+) -> Model:
     """TWIN_TILT from a robot whose calibration `fits` is right (an error-free SITL with the
     default table): each hip measured with its zero moved by -error_rad, 0, +error_rad."""
     import dataclasses
@@ -164,8 +182,9 @@ def measure_model(robot: CalibrationRobot, operator: Operator, fits: Sequence[Se
         for e in (-error_rad, 0.0, error_rad):
             f = list(fits)
             # a jogged zero e rad from the true one: the pulse the true angle e has
-            f[k] = dataclasses.replace(fits[k], neutral_us=fits[k].neutral_us
-                                       + e * fits[k].direction * fits[k].us_per_rad)
+            f[k] = dataclasses.replace(
+                fits[k], neutral_us=fits[k].neutral_us + e * fits[k].direction * fits[k].us_per_rad
+            )
             diffs.append(np.asarray(measure_hip_tilts(robot, operator, f, [k])[0].diff))
         sens = (diffs[2] - diffs[0]) / (2 * error_rad)
         curv = (diffs[2] + diffs[0] - 2 * diffs[1]) / (2 * error_rad**2)

@@ -52,8 +52,7 @@ if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that ha
 #: jog steps in normalised action units: 1 and 20 us with the default table (800 us per 1.0)
 FINE_STEP = 1.0 / 800.0
 COARSE_STEP = 20.0 / 800.0
-KEYS: dict[str, float] = {"+": FINE_STEP, "-": -FINE_STEP, "++": COARSE_STEP,
-                          "--": -COARSE_STEP}  # fmt: skip
+KEYS: dict[str, float] = {"+": FINE_STEP, "-": -FINE_STEP, "++": COARSE_STEP, "--": -COARSE_STEP}
 OK, ABORT = "ok", "abort"
 #: clusters held after each jog step: the servo reaches the new angle (and a human sees it)
 SETTLE_CLUSTERS = 2
@@ -68,20 +67,37 @@ RANGE_MARGIN_RAD = 0.05
 
 
 POSES = (
-    Pose("zero", 0.0, "jog the leg to its ZERO pose (the leg as the twin hangs it at servo angle "
-         "0), then ok"),
-    Pose("plus", REF_RAD, f"jog the leg to its PLUS pose, {math.degrees(REF_RAD):.1f} deg from "
-         "ZERO in the joint's positive sense, then ok"),
-)  # fmt: skip
-_STOP_TEXT = ("jog the leg in the joint's {sense} sense ({what}) until it STOPS FOLLOWING (it no "
-              "longer moves on a key, the servo may buzz: a mechanical stop or the servo's end "
-              "of travel), then back with single steps until it just moves again, then ok")
+    Pose(
+        "zero",
+        0.0,
+        "jog the leg to its ZERO pose (the leg as the twin hangs it at servo angle 0), then ok",
+    ),
+    Pose(
+        "plus",
+        REF_RAD,
+        f"jog the leg to its PLUS pose, {math.degrees(REF_RAD):.1f} deg from "
+        "ZERO in the joint's positive sense, then ok",
+    ),
+)
+_STOP_TEXT = (
+    "jog the leg in the joint's {sense} sense ({what}) until it STOPS FOLLOWING (it no "
+    "longer moves on a key, the servo may buzz: a mechanical stop or the servo's end "
+    "of travel), then back with single steps until it just moves again, then ok"
+)
 STOP_POSES = (
-    Pose("min", -math.pi / 2, _STOP_TEXT.format(sense="NEGATIVE", what="hip backward, reel "
-                                                "unwinding"), stop=-1),
-    Pose("max", math.pi / 2, _STOP_TEXT.format(sense="POSITIVE", what="hip forward, reel "
-                                               "winding"), stop=1),
-)  # fmt: skip
+    Pose(
+        "min",
+        -math.pi / 2,
+        _STOP_TEXT.format(sense="NEGATIVE", what="hip backward, reel unwinding"),
+        stop=-1,
+    ),
+    Pose(
+        "max",
+        math.pi / 2,
+        _STOP_TEXT.format(sense="POSITIVE", what="hip forward, reel winding"),
+        stop=1,
+    ),
+)
 
 
 @dataclass(frozen=True)
@@ -101,15 +117,20 @@ class ServoJog:
 
 
 def fit_servo(
-    pulse_zero: int, pulse_plus: int, ref_rad: float = REF_RAD,
-    stops_us: tuple[int, int] | None = None, margin_rad: float = RANGE_MARGIN_RAD,
-) -> ServoCalibration:  # fmt: skip
+    pulse_zero: int,
+    pulse_plus: int,
+    ref_rad: float = REF_RAD,
+    stops_us: tuple[int, int] | None = None,
+    margin_rad: float = RANGE_MARGIN_RAD,
+) -> ServoCalibration:
     """The calibration of a servo from its pulses at the two reference poses, and its range
     from the pulses at its stops (None: the policy's +-pi/2)."""
     delta = float(pulse_plus) - float(pulse_zero)
     if delta == 0.0:
-        raise Aborted(f"the servo got the same pulse ({pulse_zero} us) at both reference "
-                      "poses: it is not connected, or the poses were not matched")  # fmt: skip
+        raise Aborted(
+            f"the servo got the same pulse ({pulse_zero} us) at both reference "
+            "poses: it is not connected, or the poses were not matched"
+        )
     direction = 1 if delta > 0 else -1
     per_rad = abs(delta) / ref_rad
     lo, hi = -HALF_PI_F32, HALF_PI_F32
@@ -117,22 +138,27 @@ def fit_servo(
         q = sorted((float(us) - pulse_zero) / (direction * per_rad) for us in stops_us)
         lo, hi = max(lo, q[0] + margin_rad), min(hi, q[1] - margin_rad)
         if not lo < 0.0 < hi:
-            raise Aborted(f"the stops found ({stops_us[0]} and {stops_us[1]} us: "
-                          f"{q[0]:+.3f} and {q[1]:+.3f} rad from the zero) leave no range "
-                          f"around the zero {margin_rad} rad inside them: were the STOP "
-                          "poses jogged in both senses?")  # fmt: skip
+            raise Aborted(
+                f"the stops found ({stops_us[0]} and {stops_us[1]} us: "
+                f"{q[0]:+.3f} and {q[1]:+.3f} rad from the zero) leave no range "
+                f"around the zero {margin_rad} rad inside them: were the STOP "
+                "poses jogged in both senses?"
+            )
         lo, hi = float(np.float32(lo)), float(np.float32(hi))
     ends = sorted(pulse_zero + direction * per_rad * q for q in (lo, hi))
     # a pulse range inside the angle range (rounded inwards) with a range; outwards without
     # one, as before (the angle limits are then the ones that act)
     inward = stops_us is not None
     return ServoCalibration(
-        neutral_us=float(pulse_zero), direction=direction, us_per_rad=per_rad,
-        min_rad=lo, max_rad=hi,
+        neutral_us=float(pulse_zero),
+        direction=direction,
+        us_per_rad=per_rad,
+        min_rad=lo,
+        max_rad=hi,
         # (inwards past float32 noise: 1874.99999 us is 1875)
         min_us=max(ABS_MIN_US, math.ceil(ends[0] - 1e-3) if inward else math.floor(ends[0])),
         max_us=min(ABS_MAX_US, math.floor(ends[1] + 1e-3) if inward else math.ceil(ends[1])),
-    )  # fmt: skip
+    )
 
 
 def range_row(neutral_us: float, direction: int) -> tuple[float, ...]:
@@ -145,9 +171,12 @@ def range_row(neutral_us: float, direction: int) -> tuple[float, ...]:
 
 
 def jog_servos(
-    robot: CalibrationRobot, operator: Operator, servos: Sequence[int] = range(8),
-    ranges: bool = True, tilt_check: bool = False,
-) -> list[ServoJog]:  # fmt: skip
+    robot: CalibrationRobot,
+    operator: Operator,
+    servos: Sequence[int] = range(8),
+    ranges: bool = True,
+    tilt_check: bool = False,
+) -> list[ServoJog]:
     """Arm (after the operator confirms), jog each servo to ZERO and PLUS, then (ranges) with
     the robot lifted to its stops in each sense, then (tilt_check, all 8 servos jogged; robot
     with tick telemetry of its IMU) standing, the IMU's check of the hips' zeros
@@ -156,15 +185,16 @@ def jog_servos(
     robot: a connected LinkRobot (disarmed). Returns one ServoJog per servo; raises Aborted
     (robot disarmed by the caller's close) if the operator aborts or declines.
     """
-    from rat_hil import firmware_lib as fwlib
-    from rat_hil.config import N_SERVOS
+    from rat_hil.core.config import N_SERVOS
+    from rat_hil.native import ratfw as fwlib
 
     names = _servo_names()
     table = [fwlib.servo_cal(*row) for row in robot.calibration]  # what the firmware maps with
     if not operator.confirm(
         "The robot will be ARMED: all servos go to their current neutral and then move one "
-        "at a time. Is it on its stand with the legs free?", robot.idle
-    ):  # fmt: skip
+        "at a time. Is it on its stand with the legs free?",
+        robot.idle,
+    ):
         raise Aborted("not confirmed: nothing was armed")
     robot.reset()
     action = np.zeros(N_SERVOS)
@@ -174,16 +204,32 @@ def jog_servos(
         pulses: list[int] = []
         presses = 0
         for pose in POSES:
-            operator.say(f"[{i + 1}/{len(servos)}] servo {k} ({names[k]}): {pose.text}\n"
-                         f"{pose_text(names[k], pose.name)}")  # fmt: skip
-            presses += _jog(robot, operator, k, names[k], pose, action, table[k],
-                            origin_us=pulses[0] if pulses else None)  # fmt: skip
+            operator.say(
+                f"[{i + 1}/{len(servos)}] servo {k} ({names[k]}): {pose.text}\n"
+                f"{pose_text(names[k], pose.name)}"
+            )
+            presses += _jog(
+                robot,
+                operator,
+                k,
+                names[k],
+                pose,
+                action,
+                table[k],
+                origin_us=pulses[0] if pulses else None,
+            )
             _, us, _ = fwlib.servo_map(float(action[k]), table[k])
             actions.append(float(action[k]))
             pulses.append(int(us))
-            operator.say(f"servo {k} {pose.name}: {us} us"
-                         + ("" if len(pulses) > 1 or presses else " (no jog: ZERO is where the "
-                            "robot's current table puts the servo's neutral)"))  # fmt: skip
+            operator.say(
+                f"servo {k} {pose.name}: {us} us"
+                + (
+                    ""
+                    if len(pulses) > 1 or presses
+                    else " (no jog: ZERO is where the "
+                    "robot's current table puts the servo's neutral)"
+                )
+            )
         fits.append((k, actions, pulses, presses))
         action[k] = actions[0]  # the leg back to its zero for the next servos
         for _ in range(SETTLE_CLUSTERS):
@@ -195,23 +241,39 @@ def jog_servos(
     for k, actions, pulses, presses in fits:
         got, more = stops.get(k, (None, 0))
         cal = fit_servo(pulses[0], pulses[1], stops_us=got)
-        results.append(ServoJog(k, names[k], (actions[0], actions[1]), (pulses[0], pulses[1]),
-                                presses + more, cal, got))  # fmt: skip
+        results.append(
+            ServoJog(
+                k,
+                names[k],
+                (actions[0], actions[1]),
+                (pulses[0], pulses[1]),
+                presses + more,
+                cal,
+                got,
+            )
+        )
     if tilt_check and [r.servo for r in results] == list(range(N_SERVOS)):
         from calibration.refine import check_hips
 
         if ranges:
             robot.reset()  # the STOP poses disarmed to put the robot's table back
-        checks = {c.servo: c for c in check_hips(robot, operator,
-                                                 [r.calibration for r in results])}
+        checks = {c.servo: c for c in check_hips(robot, operator, [r.calibration for r in results])}
         results = [dataclasses.replace(r, tilt_check=checks.get(r.servo)) for r in results]
     robot.disarm()
     return results
 
 
-def _jog(robot: CalibrationRobot, operator: Operator, k: int, name: str, pose: Pose,
-         action: np.ndarray, cal: Any, origin_us: int | None = None,
-         fit: ServoCalibration | None = None) -> int:
+def _jog(
+    robot: CalibrationRobot,
+    operator: Operator,
+    k: int,
+    name: str,
+    pose: Pose,
+    action: np.ndarray,
+    cal: Any,
+    origin_us: int | None = None,
+    fit: ServoCalibration | None = None,
+) -> int:
     """Keys for servo k until the operator says ok at `pose`; action[k] is left there.
     Returns the key presses.
 
@@ -221,7 +283,7 @@ def _jog(robot: CalibrationRobot, operator: Operator, k: int, name: str, pose: P
     cannot be the pose is refused at once and the jog goes on (nothing before it is lost):
     PLUS at ZERO's pulse `origin_us` (the servo was not moved from ZERO), a STOP pose not
     beyond RANGE_MARGIN_RAD in its sense from the zero (no range would be left inside it)."""
-    from rat_hil import firmware_lib as fwlib
+    from rat_hil.native import ratfw as fwlib
 
     n = 0
     while True:
@@ -248,9 +310,11 @@ def _jog(robot: CalibrationRobot, operator: Operator, k: int, name: str, pose: P
         if new == action[k]:
             operator.say(f"servo {k} is at the end of its command range (action {new:+.3f})")
         elif fwlib.servo_map(new, cal)[2] & fwlib.MAP_LIMITED and not pose.stop:
-            operator.say(f"servo {k} is at a limit of the robot's current calibration "
-                         f"({fwlib.servo_map(new, cal)[1]} us): if the pose is beyond it, "
-                         "upload a wider table (e.g. the default) first")  # fmt: skip
+            operator.say(
+                f"servo {k} is at a limit of the robot's current calibration "
+                f"({fwlib.servo_map(new, cal)[1]} us): if the pose is beyond it, "
+                "upload a wider table (e.g. the default) first"
+            )
         action[k] = new
         for _ in range(SETTLE_CLUSTERS):
             robot.step(action)
@@ -261,51 +325,64 @@ def _from_zero(us: int, fit: ServoCalibration) -> float:
     return (us - fit.neutral_us) / (fit.direction * fit.us_per_rad)
 
 
-def _command_text(name: str, pose: Pose, us: int, q: float, origin_us: int | None,
-                  fit: ServoCalibration | None) -> str:  # fmt: skip
+def _command_text(
+    name: str, pose: Pose, us: int, q: float, origin_us: int | None, fit: ServoCalibration | None
+) -> str:
     """What is being commanded now, for the operator."""
     if fit is not None:
         a = _from_zero(us, fit)
-        return (f"  {name} {pose.name}: sending {us} us = {a:+.3f} rad ({math.degrees(a):+.1f} "
-                "deg) from the jogged ZERO")  # fmt: skip
-    text = (f"  {name} {pose.name}: sending {us} us = {q:+.3f} rad ({math.degrees(q):+.1f} deg) "
-            "by the robot's current table")
+        return (
+            f"  {name} {pose.name}: sending {us} us = {a:+.3f} rad ({math.degrees(a):+.1f} "
+            "deg) from the jogged ZERO"
+        )
+    text = (
+        f"  {name} {pose.name}: sending {us} us = {q:+.3f} rad ({math.degrees(q):+.1f} deg) "
+        "by the robot's current table"
+    )
     return text if origin_us is None else f"{text}, {us - origin_us:+d} us from ZERO"
 
 
-def _refusal(k: int, name: str, pose: Pose, us: int, origin_us: int | None,
-             fit: ServoCalibration | None) -> str:  # fmt: skip
+def _refusal(
+    k: int, name: str, pose: Pose, us: int, origin_us: int | None, fit: ServoCalibration | None
+) -> str:
     """Why an ok at this pulse cannot be the pose ("" if it can)."""
     if not pose.stop:
         if origin_us is None or us != origin_us:
             return ""
-        return (f"refused: servo {k} ({name}) is still at {us} us, the pulse of its ZERO, so "
-                f"the leg has not moved: the {pose.name.upper()} pose is "
-                f"{math.degrees(pose.angle_rad):.1f} deg from ZERO. Jog it there (++ / -- and "
-                "+ / -), then ok; its ZERO is kept")  # fmt: skip
+        return (
+            f"refused: servo {k} ({name}) is still at {us} us, the pulse of its ZERO, so "
+            f"the leg has not moved: the {pose.name.upper()} pose is "
+            f"{math.degrees(pose.angle_rad):.1f} deg from ZERO. Jog it there (++ / -- and "
+            "+ / -), then ok; its ZERO is kept"
+        )
     assert fit is not None
     sense = "NEGATIVE" if pose.stop < 0 else "POSITIVE"
     a = _from_zero(us, fit) * pose.stop  # > 0: in the pose's sense
     if us == round(fit.neutral_us):
         where = f"is still at its ZERO ({us} us): the leg has not moved"
     elif a <= RANGE_MARGIN_RAD:
-        where = (f"is at {us} us, {abs(a):.3f} rad from its ZERO on the "
-                 f"{'wrong' if a <= 0 else 'right'} side: a stop there leaves no range "
-                 f"{RANGE_MARGIN_RAD} rad inside it")  # fmt: skip
+        where = (
+            f"is at {us} us, {abs(a):.3f} rad from its ZERO on the "
+            f"{'wrong' if a <= 0 else 'right'} side: a stop there leaves no range "
+            f"{RANGE_MARGIN_RAD} rad inside it"
+        )
     else:
         return ""
-    return (f"refused: servo {k} ({name}) {where}. The {pose.name.upper()} stop is found "
-            f"by jogging in the joint's {sense} sense until the leg stops following; then ok "
-            "(the poses before it are kept)")
+    return (
+        f"refused: servo {k} ({name}) {where}. The {pose.name.upper()} stop is found "
+        f"by jogging in the joint's {sense} sense until the leg stops following; then ok "
+        "(the poses before it are kept)"
+    )
 
 
-def _jog_stops(robot: CalibrationRobot, operator: Operator, fits: list, names: Sequence[str]
-               ) -> dict[int, tuple[tuple[int, int], int]]:  # fmt: skip
+def _jog_stops(
+    robot: CalibrationRobot, operator: Operator, fits: list, names: Sequence[str]
+) -> dict[int, tuple[tuple[int, int], int]]:
     """The STOP poses of every servo, the robot lifted, each through its range_row (uploaded
     while disarmed; the robot's own table is put back at the end, also on failure).
     Returns servo -> ((pulse at min, pulse at max), key presses)."""
-    from rat_hil import firmware_lib as fwlib
-    from rat_hil.config import N_SERVOS
+    from rat_hil.core.config import N_SERVOS
+    from rat_hil.native import ratfw as fwlib
 
     original = tuple(robot.calibration)
     rows = {k: range_row(float(p[0]), 1 if p[1] > p[0] else -1) for k, p in fits}
@@ -323,12 +400,16 @@ def _jog_stops(robot: CalibrationRobot, operator: Operator, fits: list, names: S
             got, presses = [], 0
             for pose in STOP_POSES:
                 operator.say(f"[range {i + 1}/{len(rows)}] servo {k} ({names[k]}): {pose.text}")
-                presses += _jog(robot, operator, k, names[k], pose, action, cal,
-                                fit=fits_by_servo[k])
+                presses += _jog(
+                    robot, operator, k, names[k], pose, action, cal, fit=fits_by_servo[k]
+                )
                 _, us, bits = fwlib.servo_map(float(action[k]), cal)
                 got.append(int(us))
-                end = " (the end of the firmware's pulse range: no stop before it)" if (
-                    bits & fwlib.MAP_LIMITED) else ""  # fmt: skip
+                end = (
+                    " (the end of the firmware's pulse range: no stop before it)"
+                    if (bits & fwlib.MAP_LIMITED)
+                    else ""
+                )
                 operator.say(f"servo {k} {pose.name} stop: {us} us{end}")
                 action[k] = 0.0  # back to its zero before the other sense / the next servo
                 for _ in range(SETTLE_CLUSTERS):
@@ -380,12 +461,20 @@ class TerminalOperator:
         return self._line(idle).lower() in ("y", "yes")
 
     def place(self, placement: Placement, idle: Callable[[float], None]) -> None:
-        print(f"[{placement.name}] {placement.text}; Enter when done (or abort): ", end="",
-              file=self.stderr, flush=True)  # fmt: skip
+        print(
+            f"[{placement.name}] {placement.text}; Enter when done (or abort): ",
+            end="",
+            file=self.stderr,
+            flush=True,
+        )
         if self._line(idle).lower() == ABORT:
             raise Aborted(f"aborted by the operator at {placement.name}")
 
     def key(self, servo: int, name: str, pose: Pose, idle: Callable[[float], None]) -> str:
-        print(f"[{name} {pose.name}] + - (1 step) ++ -- (20 steps), ok, abort: ", end="",
-              file=self.stderr, flush=True)  # fmt: skip
+        print(
+            f"[{name} {pose.name}] + - (1 step) ++ -- (20 steps), ok, abort: ",
+            end="",
+            file=self.stderr,
+            flush=True,
+        )
         return self._line(idle)

@@ -36,11 +36,14 @@ def check_robot(robot: CalibrationRobot, cal: Calibration, source: str = "") -> 
     """Refuse another robot's calibration (robot ids as RAT_INFO reports them)."""
     robot_id = int(robot.info.robot_id, 16)
     if cal.robot_id != robot_id:
-        raise CalibrationMismatch(source or None, f"belongs to robot {cal.robot_hex}, but "
-                                  f"the firmware on {robot.port!r} is robot {robot_id:08x}",
-                                  "give this robot's file, or calibrate it "
-                                  f"(rat-hil calibrate --port {robot.port} --robot-id "
-                                  f"{robot_id:08x})")  # fmt: skip
+        raise CalibrationMismatch(
+            source or None,
+            f"belongs to robot {cal.robot_hex}, but "
+            f"the firmware on {robot.port!r} is robot {robot_id:08x}",
+            "give this robot's file, or calibrate it "
+            f"(rat-hil calibrate --port {robot.port} --robot-id "
+            f"{robot_id:08x})",
+        )
 
 
 def takes_imu(robot: CalibrationRobot) -> bool:
@@ -60,12 +63,28 @@ def verify_imu(robot: CalibrationRobot, cal: Calibration, source: str = "") -> s
     check (no [imu], or a firmware without RAT_CAP_IMU_CALIBRATION); else CalibrationMismatch."""
     if cal.imu is None or not takes_imu(robot):
         return None
-    return _check_part(robot, cal, source, "its IMU calibration", "it", "imu", imu_hash(cal.imu),
-                       int(robot.imu_calibration().imu_calibration_hash))  # fmt: skip
+    return _check_part(
+        robot,
+        cal,
+        source,
+        "its IMU calibration",
+        "it",
+        "imu",
+        imu_hash(cal.imu),
+        int(robot.imu_calibration().imu_calibration_hash),
+    )
 
 
-def _check_part(robot: CalibrationRobot, cal: Calibration, source: str, what: str, pronoun: str,
-                only: str, want_hash: int, have_hash: int) -> str:  # fmt: skip
+def _check_part(
+    robot: CalibrationRobot,
+    cal: Calibration,
+    source: str,
+    what: str,
+    pronoun: str,
+    only: str,
+    want_hash: int,
+    have_hash: int,
+) -> str:
     """The file's part `what` (calibrate --only `only`) hashes as the firmware reports it:
     its hash, else CalibrationMismatch."""
     want, have = f"{want_hash:08x}", f"{have_hash:08x}"
@@ -96,10 +115,14 @@ def _write_imu(robot: CalibrationRobot, cal: Calibration) -> bool:
     from rat_hil.robot.capabilities import ImuCalibrationSet
 
     imu = cal.imu
-    robot.imu_calibration(ImuCalibrationSet(gyro_bias=imu.gyro_bias,
-                                            acc_offset=imu.accel_offset,
-                                            acc_scale=imu.accel_scale,
-                                            mounting=imu.mounting))  # fmt: skip
+    robot.imu_calibration(
+        ImuCalibrationSet(
+            gyro_bias=imu.gyro_bias,
+            acc_offset=imu.accel_offset,
+            acc_scale=imu.accel_scale,
+            mounting=imu.mounting,
+        )
+    )
     return True
 
 
@@ -121,9 +144,16 @@ def verify_feet(robot: CalibrationRobot, cal: Calibration, source: str = "") -> 
     CalibrationMismatch."""
     if cal.feet is None or not takes_feet(robot):
         return None
-    return _check_part(robot, cal, source, "its foot thresholds", "them", "feet",
-                       feet_hash(cal.feet),
-                       int(robot.foot_calibration().foot_calibration_hash))  # fmt: skip
+    return _check_part(
+        robot,
+        cal,
+        source,
+        "its foot thresholds",
+        "them",
+        "feet",
+        feet_hash(cal.feet),
+        int(robot.foot_calibration().foot_calibration_hash),
+    )
 
 
 def upload_feet(robot: CalibrationRobot, cal: Calibration, source: str = "") -> str | None:

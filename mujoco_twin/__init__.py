@@ -61,6 +61,7 @@ def physics_version() -> str:
 
         return str(mujoco.__version__)
 
+
 __all__ = [
     "ACTUATOR_NAMES",
     "DEFAULT_CONTACT_THRESHOLD",

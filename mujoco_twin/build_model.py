@@ -85,7 +85,7 @@ LEG_FRICTION = 0.25
 #: friction instead of the larger of the two geoms' (the terrain's 1.0 would hide the 0.25)
 LEG_PRIORITY = 1
 #: the realistic leg geoms' render group: off in MuJoCo's default MjvOption (groups 0-2 on), so
-#: a plain render shows the legacy legs; rat_hil/render.py turns it on for the realistic twin
+#: a plain render shows the legacy legs; rat_hil/sim/render.py turns it on for the realistic twin
 REAL_LEG_GROUP = 3
 
 
@@ -112,12 +112,34 @@ class LegSpec:
 
 def _legs() -> list[LegSpec]:
     common = dict(mass_upper=0.0009, mass_lower=0.0007, mass_foot=0.0004)
-    front = dict(front=True, joint_height=0.0465, upper=0.0295, lower=0.0225, foot=0.0145,
-                 pickup=0.0145, reel_above=0.019, knee_stiffness=0.135, ext_deg=160.0,
-                 flex_limit_deg=22.0, tip_dx=0.0, **common)
-    rear = dict(front=False, joint_height=0.0555, upper=0.0317, lower=0.0305, foot=0.0205,
-                pickup=0.020, reel_above=0.011, knee_stiffness=0.19, ext_deg=160.0,
-                flex_limit_deg=40.0, tip_dx=0.015, **common)
+    front = dict(
+        front=True,
+        joint_height=0.0465,
+        upper=0.0295,
+        lower=0.0225,
+        foot=0.0145,
+        pickup=0.0145,
+        reel_above=0.019,
+        knee_stiffness=0.135,
+        ext_deg=160.0,
+        flex_limit_deg=22.0,
+        tip_dx=0.0,
+        **common,
+    )
+    rear = dict(
+        front=False,
+        joint_height=0.0555,
+        upper=0.0317,
+        lower=0.0305,
+        foot=0.0205,
+        pickup=0.020,
+        reel_above=0.011,
+        knee_stiffness=0.19,
+        ext_deg=160.0,
+        flex_limit_deg=40.0,
+        tip_dx=0.015,
+        **common,
+    )
     return [
         LegSpec("fl", x=SHOULDER_X, y=SHOULDER_Y, **front),
         LegSpec("fr", x=SHOULDER_X, y=-SHOULDER_Y, **front),
@@ -273,8 +295,12 @@ def rat_xml(
     poses = {leg.name: solve_leg(leg) for leg in legs}
     bodies, tendons, acts = [], [], []
     for leg in legs:
-        b, t, a = _leg_xml(leg, poses[leg.name], None if lmax is None else lmax[leg.name],
-                           0.0 if ankle_ref is None else ankle_ref[leg.name])
+        b, t, a = _leg_xml(
+            leg,
+            poses[leg.name],
+            None if lmax is None else lmax[leg.name],
+            0.0 if ankle_ref is None else ankle_ref[leg.name],
+        )
         bodies.append(b)
         tendons.append(t)
         acts.append(a)
@@ -466,46 +492,62 @@ def scene_xml(name: str) -> str:
         "logs": "S3 Logs: seven r = 10 cm logs, 1 m long, 15 cm centre to centre, 1 cm showing.",
         "stairs": "S4 Stairs: seven 15 cm treads rising 1 cm each to 7 cm, then a 1.45 m landing.",
     }
-    out = SCENE_HEADER.format(title=titles[name], name=name, end=_f(END_MARKS[name]),
-                              solref=CONTACT_SOLREF)
+    out = SCENE_HEADER.format(
+        title=titles[name], name=name, end=_f(END_MARKS[name]), solref=CONTACT_SOLREF
+    )
     g = []
     if name == "planks":
         hx, hy, hz = PLANK_SIZE
         for i, x in enumerate(PLANK_XS):
-            g.append(f'    <geom name="plank{i + 1}" class="terrain" type="box" '
-                     f'size="{_f(hx)} {_f(hy)} {_f(hz)}" pos="{_f(x)} 0 {_f(hz)}"/>')
+            g.append(
+                f'    <geom name="plank{i + 1}" class="terrain" type="box" '
+                f'size="{_f(hx)} {_f(hy)} {_f(hz)}" pos="{_f(x)} 0 {_f(hz)}"/>'
+            )
     elif name == "uphill":
         th = math.radians(UPHILL_DEG)
         hx, hz = UPHILL_LEN / 2, 0.01
         # top surface's lower edge on the floor at x = UPHILL_START
-        c = np.array([UPHILL_START, 0, 0]) + hx * np.array([math.cos(th), 0, math.sin(th)]) \
+        c = (
+            np.array([UPHILL_START, 0, 0])
+            + hx * np.array([math.cos(th), 0, math.sin(th)])
             - hz * np.array([-math.sin(th), 0, math.cos(th)])
-        g.append(f'    <geom name="slope" class="terrain" type="box" size="{_f(hx)} 1 {_f(hz)}" '
-                 f'pos="{_v(c)}" euler="0 {_f(-th)} 0"/>')
+        )
+        g.append(
+            f'    <geom name="slope" class="terrain" type="box" size="{_f(hx)} 1 {_f(hz)}" '
+            f'pos="{_v(c)}" euler="0 {_f(-th)} 0"/>'
+        )
         top = UPHILL_LEN * np.array([math.cos(th), 0, math.sin(th)])
         top[0] += UPHILL_START
-        g.append(f'    <geom name="top" class="terrain" type="box" size="0.5 1 {_f(top[2] / 2)}" '
-                 f'pos="{_f(top[0] + 0.5 - 0.002)} 0 {_f(top[2] / 2)}"/>')
+        g.append(
+            f'    <geom name="top" class="terrain" type="box" size="0.5 1 {_f(top[2] / 2)}" '
+            f'pos="{_f(top[0] + 0.5 - 0.002)} 0 {_f(top[2] / 2)}"/>'
+        )
     elif name == "logs":
         for i in range(LOG_COUNT):
             x = LOG_FIRST + i * LOG_PITCH
             mat = ' material="wood_dark"' if i % 2 == 0 else ""
-            g.append(f'    <geom name="log{i + 1}" class="terrain" type="cylinder" '
-                     f'size="{_f(LOG_RADIUS)} 0.5" pos="{_f(x)} 0 {_f(LOG_SHOW - LOG_RADIUS)}" '
-                     f'zaxis="0 1 0"{mat}/>')
+            g.append(
+                f'    <geom name="log{i + 1}" class="terrain" type="cylinder" '
+                f'size="{_f(LOG_RADIUS)} 0.5" pos="{_f(x)} 0 {_f(LOG_SHOW - LOG_RADIUS)}" '
+                f'zaxis="0 1 0"{mat}/>'
+            )
     elif name == "stairs":
         for i in range(STAIR_COUNT):
             h = (i + 1) * STAIR_RISE
             x0 = STAIR_START + i * STAIR_TREAD
             mat = ' material="wood_dark"' if i % 2 == 0 else ""
-            g.append(f'    <geom name="tread{i + 1}" class="terrain" type="box" '
-                     f'size="{_f(STAIR_TREAD / 2)} 0.8 {_f(h / 2)}" '
-                     f'pos="{_f(x0 + STAIR_TREAD / 2)} 0 {_f(h / 2)}"{mat}/>')
+            g.append(
+                f'    <geom name="tread{i + 1}" class="terrain" type="box" '
+                f'size="{_f(STAIR_TREAD / 2)} 0.8 {_f(h / 2)}" '
+                f'pos="{_f(x0 + STAIR_TREAD / 2)} 0 {_f(h / 2)}"{mat}/>'
+            )
         x0 = STAIR_START + STAIR_COUNT * STAIR_TREAD
         h = STAIR_COUNT * STAIR_RISE
-        g.append(f'    <geom name="landing" class="terrain" type="box" '
-                 f'size="{_f(LANDING / 2)} 0.8 {_f(h / 2)}" '
-                 f'pos="{_f(x0 + LANDING / 2)} 0 {_f(h / 2)}"/>')
+        g.append(
+            f'    <geom name="landing" class="terrain" type="box" '
+            f'size="{_f(LANDING / 2)} 0.8 {_f(h / 2)}" '
+            f'pos="{_f(x0 + LANDING / 2)} 0 {_f(h / 2)}"/>'
+        )
     return out + "\n".join(g) + ("\n" if g else "") + SCENE_FOOTER
 
 
@@ -571,8 +613,11 @@ def main() -> None:
     for leg in _legs():
         p = solve_leg(leg)
         deg = math.degrees
-        print(leg.name, f"interior0={deg(p.interior0):.1f} alpha={deg(p.alpha):.1f} "
-              f"beta={math.degrees(p.beta):.1f} gamma={math.degrees(p.gamma):.1f} tip={p.tip}")
+        print(
+            leg.name,
+            f"interior0={deg(p.interior0):.1f} alpha={deg(p.alpha):.1f} "
+            f"beta={math.degrees(p.beta):.1f} gamma={math.degrees(p.gamma):.1f} tip={p.tip}",
+        )
 
 
 if __name__ == "__main__":

@@ -78,7 +78,21 @@ def draw(seed: int) -> TwinParams:
     else:
         speed = HALF_SPEED_RAD_S if kind == "half" else spread
         no_load = speed
-    servo = ServoModel(speed_rad_s=speed, stall_torque_nm=stall, no_load_speed_rad_s=no_load,
-                       kp=kp, kv=0.0, latency_ticks=latency, deadband_rad=deadband)  # fmt: skip
-    return TwinParams(servo=servo, friction_scale=friction, mass_scale=mass, com_shift_x_m=com,
-                      imu_bias_scale=bias, imu_noise_scale=noise, legs=legs)  # fmt: skip
+    servo = ServoModel(
+        speed_rad_s=speed,
+        stall_torque_nm=stall,
+        no_load_speed_rad_s=no_load,
+        kp=kp,
+        kv=0.0,
+        latency_ticks=latency,
+        deadband_rad=deadband,
+    )
+    return TwinParams(
+        servo=servo,
+        friction_scale=friction,
+        mass_scale=mass,
+        com_shift_x_m=com,
+        imu_bias_scale=bias,
+        imu_noise_scale=noise,
+        legs=legs,
+    )

@@ -70,8 +70,9 @@ class ServoModel:
         if not self.kp > 0 or self.kv < 0:
             raise ValueError(f"need kp > 0 and kv >= 0, got kp {self.kp}, kv {self.kv}")
         if self.latency_ticks not in range(MAX_LATENCY_TICKS + 1):
-            raise ValueError(f"latency_ticks must be 0 .. {MAX_LATENCY_TICKS}, "
-                             f"got {self.latency_ticks}")
+            raise ValueError(
+                f"latency_ticks must be 0 .. {MAX_LATENCY_TICKS}, got {self.latency_ticks}"
+            )
         if self.deadband_rad < 0:
             raise ValueError(f"dead band must be >= 0, got {self.deadband_rad}")
 

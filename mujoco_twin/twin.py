@@ -86,6 +86,7 @@ def check_tick_hz(tick_hz: float, scene: str = "plane") -> int:
 _ROLLOUT_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _ROLLOUT_CONTROL = int(mujoco.mjtState.mjSTATE_USER)
 
+
 @dataclass
 class SensorSample:
     """One tick's sensor reading (IMU in the imu site frame; quat w, x, y, z in world)."""
@@ -184,17 +185,23 @@ class Twin:
         }
         # the two leg geometries (TwinParams.legs): the colliding geoms of each, its foot
         # geoms (what the foot sensors see) and its touch sensors
-        parts = {"legacy": ("upper", "lower", "tip"),
-                 "realistic": ("thigh", "shin", "knee", "sole")}  # fmt: skip
-        self._leg_geoms = {k: np.array([m.geom(f"{f}_{p}").id for f in FOOT_NAMES for p in v],
-                                       dtype=np.intp) for k, v in parts.items()}  # fmt: skip
+        parts = {
+            "legacy": ("upper", "lower", "tip"),
+            "realistic": ("thigh", "shin", "knee", "sole"),
+        }
+        self._leg_geoms = {
+            k: np.array([m.geom(f"{f}_{p}").id for f in FOOT_NAMES for p in v], dtype=np.intp)
+            for k, v in parts.items()
+        }
         self._foot_geoms = {
             "legacy": np.array([m.geom(f"{f}_tip").id for f in FOOT_NAMES], dtype=np.intp),
             "realistic": np.array([m.geom(f"{f}_sole").id for f in FOOT_NAMES], dtype=np.intp),
         }
         self._hip_jnt = np.array([m.joint(f"{f}_hip").id for f in FOOT_NAMES], dtype=np.intp)
-        self._collide = (int(m.geom_contype[self._foot_geoms["legacy"][0]]),
-                         int(m.geom_conaffinity[self._foot_geoms["legacy"][0]]))  # fmt: skip
+        self._collide = (
+            int(m.geom_contype[self._foot_geoms["legacy"][0]]),
+            int(m.geom_conaffinity[self._foot_geoms["legacy"][0]]),
+        )
         hinge = mujoco.mjtJoint.mjJNT_HINGE
         self._leg_qadr = np.array(
             [m.jnt_qposadr[j] for j in range(m.njnt) if m.jnt_type[j] == hinge], dtype=np.intp
@@ -292,7 +299,7 @@ class Twin:
 
     def leg_geoms(self, legs: str | None = None) -> np.ndarray:
         """The leg geoms of `legs` (None: the active TwinParams.legs) that collide when it is
-        active: what a render of that twin should show (rat_hil/render.py)."""
+        active: what a render of that twin should show (rat_hil/sim/render.py)."""
         return self._leg_geoms[self.params.legs if legs is None else legs].copy()
 
     def _apply_legs(self, legs: str) -> None:
@@ -400,10 +407,18 @@ class Twin:
         mujoco.mj_getState(m, d, inputs[0], _ROLLOUT_CONTROL)
         inputs[1:] = inputs[0]
         inputs[:, : m.nu] = seq
-        self._rollout.rollout([m], [d], self._roll_state0, self._roll_inputs,
-                              control_spec=_ROLLOUT_CONTROL, skip_checks=True,
-                              nstep=self.n_substeps, initial_warmstart=d.qacc_warmstart[None],
-                              state=self._roll_states, sensordata=self._roll_sensors)  # fmt: skip
+        self._rollout.rollout(
+            [m],
+            [d],
+            self._roll_state0,
+            self._roll_inputs,
+            control_spec=_ROLLOUT_CONTROL,
+            skip_checks=True,
+            nstep=self.n_substeps,
+            initial_warmstart=d.qacc_warmstart[None],
+            state=self._roll_states,
+            sensordata=self._roll_sensors,
+        )
         if self.imu is not None:
             self._imu_exact[:] = self._roll_sensors[0, :, self._s_imu6]
             self._imu_tick = self.imu.sample(self._imu_exact)
@@ -416,9 +431,11 @@ class Twin:
         m, d, n = self.model, self.data, self.n_substeps
         bufs = self._block_bufs.get(n_ticks)
         if bufs is None:
-            bufs = (np.zeros((1, n_ticks * n, self._roll_states.shape[2])),
-                    np.zeros((1, n_ticks * n, m.nsensordata)),
-                    np.zeros((1, n_ticks * n, self._roll_inputs.shape[2])))  # fmt: skip
+            bufs = (
+                np.zeros((1, n_ticks * n, self._roll_states.shape[2])),
+                np.zeros((1, n_ticks * n, m.nsensordata)),
+                np.zeros((1, n_ticks * n, self._roll_inputs.shape[2])),
+            )
             self._block_bufs[n_ticks] = bufs
         states, sensors, inputs = bufs
         mujoco.mj_getState(m, d, self._roll_state0[0], _ROLLOUT_STATE)
@@ -428,9 +445,17 @@ class Twin:
         for k in range(n_ticks):
             rows[k * n : (k + 1) * n, : m.nu] = self._setpoints()
         (runner or self._rollout).rollout(
-            [m], [d], self._roll_state0, inputs, control_spec=_ROLLOUT_CONTROL,
-            skip_checks=True, nstep=n_ticks * n, initial_warmstart=d.qacc_warmstart[None],
-            state=states, sensordata=sensors)  # fmt: skip
+            [m],
+            [d],
+            self._roll_state0,
+            inputs,
+            control_spec=_ROLLOUT_CONTROL,
+            skip_checks=True,
+            nstep=n_ticks * n,
+            initial_warmstart=d.qacc_warmstart[None],
+            state=states,
+            sensordata=sensors,
+        )
         # what read_sample sees after each tick: the sensors of its last substep
         ends = sensors[0, n - 1 :: n].copy()
         imu_acc = imu_gyro = None
@@ -443,11 +468,16 @@ class Twin:
             imu_acc, imu_gyro = means[:, :3], means[:, 3:]
         force = ends[:, self._s_touch]
         return TickBlock(
-            t=states[0, n - 1 :: n, 0].copy(), acc=ends[:, self._s_acc],
-            gyro=ends[:, self._s_gyro], vel=ends[:, self._s_vel], quat=ends[:, self._s_quat],
-            foot_force=force, contact=force > self.contact_threshold_n, imu_acc=imu_acc,
+            t=states[0, n - 1 :: n, 0].copy(),
+            acc=ends[:, self._s_acc],
+            gyro=ends[:, self._s_gyro],
+            vel=ends[:, self._s_vel],
+            quat=ends[:, self._s_quat],
+            foot_force=force,
+            contact=force > self.contact_threshold_n,
+            imu_acc=imu_acc,
             imu_gyro=imu_gyro,
-        )  # fmt: skip
+        )
 
     # -- readings ----------------------------------------------------------------------------
     def read_sample(self) -> SensorSample:

@@ -15,9 +15,9 @@ except PackageNotFoundError:  # running from a source tree
 ENV_ID = "rat_hil/Rat-v0"
 
 # gymnasium 1.x has no plugin entry points, and the deploy path on the robot computer must
-# not import gymnasium, so `import rat_hil.env` registers ENV_ID. A program that has already
+# not import gymnasium, so `import rat_hil.sim.env` registers ENV_ID. A program that has already
 # imported gymnasium (the README's order) gets it registered here too.
 if "gymnasium" in sys.modules:
-    import rat_hil.env  # noqa: F401
+    import rat_hil.sim.env  # noqa: F401
 
 __all__ = ["ENV_ID", "__version__"]

@@ -31,17 +31,22 @@ import numpy as np
 
 from calibration.operator import Placement, Pose
 from calibration.servos import COARSE_STEP, FINE_STEP, OK
-from rat_hil.sitl import Fixture, Sitl, SitlOptions
+from rat_hil.sim.sitl import Fixture, Sitl, SitlOptions
 
 #: a coarse step that moves the leg by less than this fraction of the first one: at the stop
 FOLLOW_FRACTION = 0.25
 
 
 class ScriptedOperator:
-    def __init__(self, truth: Callable[[], np.ndarray], answers: Iterable[bool] = (True, True),
-                 sitl: Any = None, misplace: dict[str, Placement] | None = None,
-                 leg: Callable[[], np.ndarray] | None = None,
-                 misjudge: dict[int, float] | None = None) -> None:
+    def __init__(
+        self,
+        truth: Callable[[], np.ndarray],
+        answers: Iterable[bool] = (True, True),
+        sitl: Any = None,
+        misplace: dict[str, Placement] | None = None,
+        leg: Callable[[], np.ndarray] | None = None,
+        misjudge: dict[int, float] | None = None,
+    ) -> None:
         """sitl: the bridge whose test stand places the robot; misplace: placements done as
         another one (a careless operator: e.g. {"lifted": STANDING}); leg: the joint angles
         watched at the STOP poses (default: sitl's twin's); misjudge: servo -> rad by which
@@ -140,7 +145,7 @@ class ScriptedOperator:
 
 @contextlib.contextmanager
 def sitl_in_thread(bridge: type = Sitl, **options: Any) -> Iterator[tuple[Any, str, list[dict]]]:
-    """The SITL (or, bridge=rat_hil.hitl.Hitl, the HITL) in this process (its twin is the
+    """The SITL (or, bridge=rat_hil.sim.hitl.Hitl, the HITL) in this process (its twin is the
     truth the operator looks at), on its pty."""
     events: list[dict] = []
     sitl = bridge(SitlOptions(terrain="plane", **options), on_event=events.append)
@@ -161,8 +166,10 @@ SEED_TRIES = 3
 #: the results' careless operator: hips whose reference poses it sees this far off (rad)
 MISJUDGE = {0: 0.05, 2: -0.08, 4: 0.08, 6: -0.15}
 
-def calibrate_in_sitl(sitl: Sitl, path: str, out: str, misjudge: dict[int, float] | None = None,
-                      ranges: bool = True) -> tuple[int, dict[int, dict[str, Any]]]:  # fmt: skip
+
+def calibrate_in_sitl(
+    sitl: Sitl, path: str, out: str, misjudge: dict[int, float] | None = None, ranges: bool = True
+) -> tuple[int, dict[int, dict[str, Any]]]:
     """`rat-hil calibrate --only servos --json` on this SITL with the scripted operator
     (misjudge: ScriptedOperator's; ranges=False: with --no-range). Returns the key presses and
     each hip's tilt check (the JSON's: zero_error_rad, diff_rad, flagged)."""
@@ -180,8 +187,9 @@ def calibrate_in_sitl(sitl: Sitl, path: str, out: str, misjudge: dict[int, float
         rc = cli.main(args, operator=op)
     if rc != cli.EXIT_OK:
         raise RuntimeError(f"calibrate exited {rc}")
-    checks = {s["servo"]: s["tilt_check"]
-              for s in json.loads(buf.getvalue())["servos"] if s["tilt_check"]}  # fmt: skip
+    checks = {
+        s["servo"]: s["tilt_check"] for s in json.loads(buf.getvalue())["servos"] if s["tilt_check"]
+    }
     return op.presses, checks
 
 
@@ -191,8 +199,9 @@ def imu_in_sitl(sitl: Sitl, path: str, out: str) -> dict[str, float]:
     from rat_hil.cli import calibrate as cli
     from rat_hil.cli.main import build_parser
 
-    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--only", "imu", "--out", out])  # fmt: skip
+    args = build_parser().parse_args(
+        ["calibrate", "--port", path, "--robot-id", "0", "--only", "imu", "--out", out]
+    )
     rc = cli.main(args, operator=ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl))
     if rc != cli.EXIT_OK:
         raise RuntimeError(f"calibrate --only imu exited {rc}")
@@ -227,8 +236,9 @@ def feet_in_sitl(sitl: Sitl, path: str, out: str) -> dict[str, float]:
     from rat_hil.cli import calibrate as cli
     from rat_hil.cli.main import build_parser
 
-    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--only", "feet", "--out", out])  # fmt: skip
+    args = build_parser().parse_args(
+        ["calibrate", "--port", path, "--robot-id", "0", "--only", "feet", "--out", out]
+    )
     rc = cli.main(args, operator=ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl))
     if rc != cli.EXIT_OK:
         raise RuntimeError(f"calibrate --only feet exited {rc}")
@@ -243,10 +253,13 @@ def feet_in_sitl(sitl: Sitl, path: str, out: str) -> dict[str, float]:
     standing = twin.read_sample().foot_force  # the settled start pose
     th = (np.array(feet.threshold) - offset) / gain / standing  # of that standing load
     weight = float(twin.model.body_subtreemass[twin.model.jnt_bodyid[0]] * 9.81)
-    return {"foot_offset": float(np.abs(offset).max()), "foot_gain": float(np.abs(gain - 1).max()),
-            "foot_offset_err": float(np.abs(lifted - offset).max()),
-            "weight_err": float(abs(((loaded - offset) / gain).sum() / weight - 1.0)),
-            "threshold_fraction": (float(th.min()), float(th.max()))}  # fmt: skip
+    return {
+        "foot_offset": float(np.abs(offset).max()),
+        "foot_gain": float(np.abs(gain - 1).max()),
+        "foot_offset_err": float(np.abs(lifted - offset).max()),
+        "weight_err": float(abs(((loaded - offset) / gain).sum() / weight - 1.0)),
+        "threshold_fraction": (float(th.min()), float(th.max())),
+    }
 
 
 def ideal_servos(seed: int) -> Any:
@@ -255,16 +268,23 @@ def ideal_servos(seed: int) -> Any:
     import math
 
     from calibration.file import Calibration, ServoCalibration
-    from rat_hil.sitl import ServoErrors
+    from rat_hil.sim.sitl import ServoErrors
 
     rows = []
     for ideal in ServoErrors.draw(seed).ideal_calibration():
         c, d, per_rad = ideal["neutral_us"], int(ideal["direction"]), ideal["us_per_rad"]
         ends = sorted(c + d * per_rad * q for q in (-math.pi / 2, math.pi / 2))
-        rows.append(ServoCalibration(neutral_us=c, direction=d, us_per_rad=per_rad,
-                                     min_rad=-math.pi / 2, max_rad=math.pi / 2,
-                                     min_us=max(400, math.floor(ends[0])),
-                                     max_us=min(2600, math.ceil(ends[1]))))  # fmt: skip
+        rows.append(
+            ServoCalibration(
+                neutral_us=c,
+                direction=d,
+                us_per_rad=per_rad,
+                min_rad=-math.pi / 2,
+                max_rad=math.pi / 2,
+                min_us=max(400, math.floor(ends[0])),
+                max_us=min(2600, math.ceil(ends[1])),
+            )
+        )
     return Calibration(robot_id=0, servos=tuple(rows))
 
 
@@ -278,12 +298,13 @@ def upload_ideal_servos(path: str, seed: int) -> Any:
     return cal
 
 
-def servo_errors(seed: int, cal: Any, stops: list[tuple[float, float]] | None = None
-                 ) -> list[dict[str, float]]:  # fmt: skip
+def servo_errors(
+    seed: int, cal: Any, stops: list[tuple[float, float]] | None = None
+) -> list[dict[str, float]]:
     """Recovered vs injected, per servo: zero (rad at a commanded 0), direction, scale, and
     (stops: joint_stops of the twin) the range's ends against range_truth."""
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
-    from rat_hil.sitl import ServoErrors
+    from rat_hil.sim.sitl import ServoErrors
 
     errors = ServoErrors.draw(seed)
     centre, k0 = DEFAULT_SERVO_CALIBRATION[0], DEFAULT_SERVO_CALIBRATION[1]
@@ -291,9 +312,14 @@ def servo_errors(seed: int, cal: Any, stops: list[tuple[float, float]] | None = 
     out = []
     for k, s in enumerate(cal.servos):
         d, sc, z = errors.direction[k], errors.scale[k], errors.zero_rad[k]
-        out.append({"zero_rad": d * sc * (s.neutral_us - centre) / k0 + z,
-                    "injected_zero_rad": z, "direction_ok": s.direction == d,
-                    "scale_err": s.us_per_rad / ideal[k]["us_per_rad"] - 1.0})  # fmt: skip
+        out.append(
+            {
+                "zero_rad": d * sc * (s.neutral_us - centre) / k0 + z,
+                "injected_zero_rad": z,
+                "direction_ok": s.direction == d,
+                "scale_err": s.us_per_rad / ideal[k]["us_per_rad"] - 1.0,
+            }
+        )
     if stops is not None:
         for e, s, want in zip(out, cal.servos, range_truth(seed, cal, stops), strict=True):
             e["range_err"] = max(abs(s.min_rad - want[0]), abs(s.max_rad - want[1]))
@@ -315,33 +341,36 @@ def joint_stops(twin: Any) -> list[tuple[float, float]]:
     return out
 
 
-def range_truth(seed: int | None, cal: Any, stops: list[tuple[float, float]]
-                ) -> list[tuple[float, float]]:  # fmt: skip
+def range_truth(
+    seed: int | None, cal: Any, stops: list[tuple[float, float]]
+) -> list[tuple[float, float]]:
     """The range the STOP poses should give (RANGE_MARGIN_RAD inside the stops, at most
     +-pi/2), in the angles of the recovered calibration `cal`: each joint stop turned into the
     pulse the miscalibrated servo needs for it (the firmware's 400..2600 us at most)."""
     from calibration.servos import ABS_MAX_US, ABS_MIN_US, HALF_PI_F32, RANGE_MARGIN_RAD
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
-    from rat_hil.sitl import ServoErrors
+    from rat_hil.sim.sitl import ServoErrors
 
     centre, k0 = DEFAULT_SERVO_CALIBRATION[0], DEFAULT_SERVO_CALIBRATION[1]
     e = ServoErrors.draw(seed) if seed is not None else None
     out = []
     for k, s in enumerate(cal.servos):
         d, sc, z = (e.direction[k], e.scale[k], e.zero_rad[k]) if e else (1, 1.0, 0.0)
-        pulses = [min(ABS_MAX_US, max(ABS_MIN_US, centre + k0 * (q - z) / (d * sc)))
-                  for q in stops[k]]  # fmt: skip
+        pulses = [
+            min(ABS_MAX_US, max(ABS_MIN_US, centre + k0 * (q - z) / (d * sc))) for q in stops[k]
+        ]
         q = sorted((p - s.neutral_us) / (s.direction * s.us_per_rad) for p in pulses)
-        out.append((max(-HALF_PI_F32, q[0] + RANGE_MARGIN_RAD),
-                    min(HALF_PI_F32, q[1] - RANGE_MARGIN_RAD)))  # fmt: skip
+        out.append(
+            (max(-HALF_PI_F32, q[0] + RANGE_MARGIN_RAD), min(HALF_PI_F32, q[1] - RANGE_MARGIN_RAD))
+        )
     return out
 
 
 def policy_episodes(path: str, episodes: int) -> list[Any]:
-    from rat_hil.env import RatEnv
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.policy.runtime import OnnxPolicy
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.runner import run_episode
+    from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.runner import run_episode
 
     policy = OnnxPolicy(Path(__file__).resolve().parents[1] / "rat_hil/policies/plane.onnx")
     env = RatEnv(robot=LinkRobot(path).connect())
@@ -360,49 +389,65 @@ def main() -> None:
 
     p = argparse.ArgumentParser(description="docs/results/calibration.md")
     p.add_argument("--seeds", type=int, default=20, help="miscalibration seeds (default 20)")
-    p.add_argument("--policy-seeds", type=int, default=20,
-                   help="seeds with the plane policy runs (default 20)")
+    p.add_argument(
+        "--policy-seeds", type=int, default=20, help="seeds with the plane policy runs (default 20)"
+    )
     p.add_argument("--episodes", type=int, default=10, help="policy episodes (default 10)")
-    p.add_argument("--check-seeds", type=int, default=5,
-                   help="seeds with a second servo calibration by a careless operator "
-                        "(MISJUDGE), for the tilt check's flags (default 5)")
-    p.add_argument("--out", type=Path, default=Path("docs/results/calibration.md"),
-                   help="where to write (default docs/results/calibration.md)")
-    p.add_argument("--estimator", action="store_true",
-                   help="only the estimator without / with the uploaded IMU calibration: "
-                        "--seeds miscalibration seeds, --episodes new episodes each, "
-                        "--clusters per episode; rewrites only its section of --out")
+    p.add_argument(
+        "--check-seeds",
+        type=int,
+        default=5,
+        help="seeds with a second servo calibration by a careless operator "
+        "(MISJUDGE), for the tilt check's flags (default 5)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("docs/results/calibration.md"),
+        help="where to write (default docs/results/calibration.md)",
+    )
+    p.add_argument(
+        "--estimator",
+        action="store_true",
+        help="only the estimator without / with the uploaded IMU calibration: "
+        "--seeds miscalibration seeds, --episodes new episodes each, "
+        "--clusters per episode; rewrites only its section of --out",
+    )
     p.add_argument("--clusters", type=int, default=120, help="clusters per estimator episode")
-    p.add_argument("--feet", action="store_true",
-                   help="only the firmware's contact bits without / with the uploaded foot "
-                        "calibration: --seeds seeds, --episodes episodes each (standing and "
-                        "walking), --clusters per episode; rewrites only its section")
-    p.add_argument("--servo-range", action="store_true",
-                   help="only the servo step's range and tilt check: --seeds seeds, "
-                        "--check-seeds with the careless operator; rewrites only its section")
+    p.add_argument(
+        "--feet",
+        action="store_true",
+        help="only the firmware's contact bits without / with the uploaded foot "
+        "calibration: --seeds seeds, --episodes episodes each (standing and "
+        "walking), --clusters per episode; rewrites only its section",
+    )
+    p.add_argument(
+        "--servo-range",
+        action="store_true",
+        help="only the servo step's range and tilt check: --seeds seeds, "
+        "--check-seeds with the careless operator; rewrites only its section",
+    )
     a = p.parse_args()
     if a.servo_range:
         with tempfile.TemporaryDirectory() as tmp:
             rows, retried = range_rows(range(1, a.seeds + 1), a.check_seeds, tmp)
         section = range_report(rows, retried, a)
         marks = (RANGE_BEGIN, RANGE_END)
-        a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section,
-                                      marks))  # fmt: skip
+        a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section, marks))
         print(f"wrote the servo range section of {a.out}")
         return
     if a.feet:
         with tempfile.TemporaryDirectory() as tmp:
-            section = feet_report(feet_rows(range(1, a.seeds + 1), a.episodes, a.clusters,
-                                            tmp), a)  # fmt: skip
+            section = feet_report(feet_rows(range(1, a.seeds + 1), a.episodes, a.clusters, tmp), a)
         marks = (FEET_BEGIN, FEET_END)
-        a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section,
-                                      marks))  # fmt: skip
+        a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section, marks))
         print(f"wrote the foot contacts section of {a.out}")
         return
     if a.estimator:
         with tempfile.TemporaryDirectory() as tmp:
-            section = estimator_report(estimator_rows(range(1, a.seeds + 1), a.episodes,
-                                                      a.clusters, tmp), a)  # fmt: skip
+            section = estimator_report(
+                estimator_rows(range(1, a.seeds + 1), a.episodes, a.clusters, tmp), a
+            )
         a.out.write_text(with_section(a.out.read_text() if a.out.exists() else "", section))
         print(f"wrote the estimator section of {a.out}")
         return
@@ -441,15 +486,21 @@ def main() -> None:
                 errs[k]["flagged"] = c["flagged"]
             if misjudged is not None:
                 for k, c in misjudged[1].items():
-                    errs[k]["mis"] = (misjudged[0][k]["zero_rad"], c["zero_error_rad"],
-                                      c["flagged"])  # fmt: skip
+                    errs[k]["mis"] = (
+                        misjudged[0][k]["zero_rad"],
+                        c["zero_error_rad"],
+                        c["flagged"],
+                    )
             errs[0].update(imu)
             errs[0].update(feet)
             rows.append((seed, presses, errs, time.monotonic() - t0))
             if runs:
                 policy_rows.append((seed, before, after))
-            print(f"seed {seed}: max |zero| {max(abs(e['zero_rad']) for e in errs):.4f} rad, "
-                  f"{time.monotonic() - t0:.1f} s", flush=True)
+            print(
+                f"seed {seed}: max |zero| {max(abs(e['zero_rad']) for e in errs):.4f} rad, "
+                f"{time.monotonic() - t0:.1f} s",
+                flush=True,
+            )
         with sitl_in_thread(reset_noise=0.02) as (sitl, path, _):
             reference = policy_episodes(path, a.episodes)
     kept = a.out.read_text() if a.out.exists() else ""  # the other sections stay
@@ -467,8 +518,9 @@ def _policy_cells(eps: list[Any]) -> str:
     return f"{dist.mean():.3f} | {dist.min():.3f}..{dist.max():.3f} | {ok}/{len(eps)}"
 
 
-def report(rows: list, policy_rows: list, reference: list, a: Any,
-           retried: list[tuple[int, str]] = ()) -> str:  # type: ignore[assignment]
+def report(
+    rows: list, policy_rows: list, reference: list, a: Any, retried: list[tuple[int, str]] = ()
+) -> str:  # type: ignore[assignment]
     import datetime as _dt
     import os
     import platform
@@ -480,6 +532,7 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
     injected = np.array([abs(e["injected_zero_rad"]) for _, _, errs, _ in rows for e in errs])
     scale = np.array([abs(e["scale_err"]) for _, _, errs, _ in rows for e in errs])
     dirs = sum(e["direction_ok"] for _, _, errs, _ in rows for e in errs)
+
     def col(key: str) -> np.ndarray:
         return np.array([errs[0][key] for _, _, errs, _ in rows])
 
@@ -533,12 +586,13 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         f"stops at the servo travel, +-pi/2 | {rng.max():.4f} | |",
         f"| tilt check, good zeros: estimate - true zero error, max abs (rad; {chk.size} "
         f"hips) | | {np.abs(chk).max():.4f} (std {chk.std():.4f}) | |",
-        f"| tilt check, good zeros flagged (> {CHECK:.2f} rad) | | {flagged}/{chk.size} | "
-        "none |",
-        *[f"| tilt check, hips misjudged by {m:.2f} rad (seeds 1..{a.check_seeds}): "
-          f"flagged; estimate - true, max abs (rad) | | {mis_row(m)} | "
-          f"{'about half: at the threshold' if abs(m - CHECK) < 1e-9 else 'all'} |"
-          for m in sorted({abs(v) for v in MISJUDGE.values()})],
+        f"| tilt check, good zeros flagged (> {CHECK:.2f} rad) | | {flagged}/{chk.size} | none |",
+        *[
+            f"| tilt check, hips misjudged by {m:.2f} rad (seeds 1..{a.check_seeds}): "
+            f"flagged; estimate - true, max abs (rad) | | {mis_row(m)} | "
+            f"{'about half: at the threshold' if abs(m - CHECK) < 1e-9 else 'all'} |"
+            for m in sorted({abs(v) for v in MISJUDGE.values()})
+        ],
         f"| gyro bias, max abs (rad/s; `--only imu`) | {gyro_bias.max():.4f} | "
         f"{gyro_err.max():.5f} | <= 0.005 |",
         f"| accelerometer bias, max abs (m/s^2) | {col('acc_bias').max():.3f} | "
@@ -576,7 +630,8 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         "run), so the gain is checked through their sum, the weight.",
         "",
         f"Seeds run again from the start after a step failed ({len(retried)}): "
-        + ("; ".join(f"seed {k}: {why}" for k, why in retried) or "none") + ". The failures "
+        + ("; ".join(f"seed {k}: {why}" for k, why in retried) or "none")
+        + ". The failures "
         "seen while this was written were the firmware's watchdog (15 ticks) tripping on a "
         "loaded machine (the SITL and the host share one Python process here); a seed's "
         "result is its last, complete run.",
@@ -591,13 +646,15 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
     ]
     for seed, presses, errs, secs in rows:
         e0 = errs[0]
-        lines.append(f"| {seed} | {max(abs(e['zero_rad']) for e in errs):.4f} | "
-                     f"{100 * max(abs(e['scale_err']) for e in errs):.2f} % | "
-                     f"{sum(e['direction_ok'] for e in errs)}/8 | "
-                     f"{max(e['range_err'] for e in errs):.4f} | "
-                     f"{max(abs(e.get('check_err', 0.0)) for e in errs):.4f} | {presses} | "
-                     f"{e0['gyro_err']:.5f} | {e0['acc_err']:.4f} | {e0['tilt_err_deg']:.3f} | "
-                     f"{e0['foot_offset_err']:.4f} | {secs:.0f} |")
+        lines.append(
+            f"| {seed} | {max(abs(e['zero_rad']) for e in errs):.4f} | "
+            f"{100 * max(abs(e['scale_err']) for e in errs):.2f} % | "
+            f"{sum(e['direction_ok'] for e in errs)}/8 | "
+            f"{max(e['range_err'] for e in errs):.4f} | "
+            f"{max(abs(e.get('check_err', 0.0)) for e in errs):.4f} | {presses} | "
+            f"{e0['gyro_err']:.5f} | {e0['acc_err']:.4f} | {e0['tilt_err_deg']:.3f} | "
+            f"{e0['foot_offset_err']:.4f} | {secs:.0f} |"
+        )
     lines += [
         "",
         "The zero is a whole microsecond (about 2 mrad at 500 us/rad) and the operator stops "
@@ -618,7 +675,8 @@ def report(rows: list, policy_rows: list, reference: list, a: Any,
         f"a hip estimated more than {CHECK} rad off. The careless operator (MISJUDGE, seeds "
         f"1..{a.check_seeds}, a second calibration after the other steps) sees the hips' "
         "reference poses "
-        + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items()) + " off. "
+        + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items())
+        + " off. "
         "What this does not show: a human's accuracy at matching a reference pose by eye, "
         "and the servo's behaviour under load (the operator reads the servo's own set point, "
         "as of a robot on its stand).",
@@ -662,8 +720,9 @@ class TruthSitl(Sitl):
         self.exact: list[tuple[np.ndarray, np.ndarray]] = []  # (quat, vel) per cluster tick
         self._exact_lock = threading.Lock()
 
-    def _physics_tick(self, enabled: bool, pulse_us: Any, angle_rad: Any = None,
-                      in_cluster: bool = False) -> Any:  # fmt: skip
+    def _physics_tick(
+        self, enabled: bool, pulse_us: Any, angle_rad: Any = None, in_cluster: bool = False
+    ) -> Any:
         sample = super()._physics_tick(enabled, pulse_us, angle_rad, in_cluster)
         if in_cluster:
             with self._exact_lock:
@@ -676,16 +735,17 @@ class TruthSitl(Sitl):
         return out
 
 
-def estimator_errors(sitl: TruthSitl, path: str, seeds: Iterable[int], clusters: int,
-                     policy: Any = None) -> dict[str, float]:
+def estimator_errors(
+    sitl: TruthSitl, path: str, seeds: Iterable[int], clusters: int, policy: Any = None
+) -> dict[str, float]:
     """Episodes (lockstep, observation mode "estimated") standing (policy None: neutral
     actions) or walking; per cluster the estimated attitude and trunk-frame forward velocity
     against the cluster means of the twin's exact values (the reset cluster, where the
     estimator initialises, left out). RMS tilt error (deg), RMS forward-velocity error
     (m/s), and the mean estimated gyro of a robot standing (rad/s, max abs axis)."""
-    from rat_hil.env import make_state
     from rat_hil.estimation.compare import tilt_error_deg
     from rat_hil.robot.link import LinkRobot
+    from rat_hil.sim.env import make_state
 
     tilt, dv, gyro = [], [], []
     with LinkRobot(path, obs_mode="estimated", lockstep=True) as robot:
@@ -705,32 +765,50 @@ def estimator_errors(sitl: TruthSitl, path: str, seeds: Iterable[int], clusters:
             exact = sitl.take_exact()
             if len(exact) != n_step * (clusters + 1):
                 raise RuntimeError(f"{len(exact)} cluster ticks for {clusters + 1} clusters")
-            q_true = np.array([np.mean([q for q, _ in exact[k * n_step:(k + 1) * n_step]], 0)
-                               for k in range(1, clusters + 1)])  # fmt: skip
-            v_true = np.array([np.mean([v for _, v in exact[k * n_step:(k + 1) * n_step]], 0)
-                               for k in range(1, clusters + 1)])  # fmt: skip
+            q_true = np.array(
+                [
+                    np.mean([q for q, _ in exact[k * n_step : (k + 1) * n_step]], 0)
+                    for k in range(1, clusters + 1)
+                ]
+            )
+            v_true = np.array(
+                [
+                    np.mean([v for _, v in exact[k * n_step : (k + 1) * n_step]], 0)
+                    for k in range(1, clusters + 1)
+                ]
+            )
             q_est = np.array([s.quat for s in states], float)
             v_est = np.array([s.vel for s in states], float)
             tilt.append(tilt_error_deg(q_est, q_true))
             dv.append(v_est[:, 0] - v_true[:, 0])
             gyro.append(np.array([s.gyro for s in states], float))
     t, d, g = np.concatenate(tilt), np.concatenate(dv), np.concatenate(gyro)
-    return {"tilt_rms_deg": float(np.sqrt(np.mean(t * t))), "tilt_max_deg": float(t.max()),
-            "vel_rmse": float(np.sqrt(np.mean(d * d))),
-            "gyro_mean": float(np.abs(g.mean(axis=0)).max())}  # fmt: skip
+    return {
+        "tilt_rms_deg": float(np.sqrt(np.mean(t * t))),
+        "tilt_max_deg": float(t.max()),
+        "vel_rmse": float(np.sqrt(np.mean(d * d))),
+        "gyro_mean": float(np.abs(g.mean(axis=0)).max()),
+    }
 
 
 @contextlib.contextmanager
 def truth_sitl(seed: int) -> Iterator[tuple[TruthSitl, str]]:
     """A miscalibrated SITL; --seed 1000 * seed makes the calibration session's IMU turn-on
     draw reproducible (episodes without a requested seed use --seed + episode)."""
-    with sitl_in_thread(TruthSitl, miscalibrate=seed, reset_noise=0.02,
-                        seed=1000 * seed) as (sitl, path, _):  # fmt: skip
+    with sitl_in_thread(TruthSitl, miscalibrate=seed, reset_noise=0.02, seed=1000 * seed) as (
+        sitl,
+        path,
+        _,
+    ):
         yield sitl, path
 
 
-IDENTITY_IMU = {"gyro_bias": (0.0,) * 3, "acc_offset": (0.0,) * 3, "acc_scale": (1.0,) * 3,
-                "mounting": (1.0, 0.0, 0.0, 0.0)}  # fmt: skip
+IDENTITY_IMU = {
+    "gyro_bias": (0.0,) * 3,
+    "acc_offset": (0.0,) * 3,
+    "acc_scale": (1.0,) * 3,
+    "mounting": (1.0, 0.0, 0.0, 0.0),
+}
 
 
 def estimator_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str) -> list[dict]:
@@ -745,11 +823,12 @@ def estimator_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str)
     calibrated since its last power-up)."""
     from calibration.file import load
     from rat_hil.link.messages import ImuCalibrationSet
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.policy.runtime import OnnxPolicy
     from rat_hil.robot.link import LinkRobot
 
-    policy = OnnxPolicy(Path(__file__).resolve().parents[1]
-                        / "rat_hil/policies/estimated/plane.onnx")  # fmt: skip
+    policy = OnnxPolicy(
+        Path(__file__).resolve().parents[1] / "rat_hil/policies/estimated/plane.onnx"
+    )
     rows = []
     for seed in seeds:
         new = range(100, 100 + episodes)
@@ -775,10 +854,16 @@ def estimator_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str)
                 robot.imu_calibration(ImuCalibrationSet(**IDENTITY_IMU))
             measure("without_same", [same])
         rows.append(row)
-        print(f"seed {seed}: " + ", ".join(
-            f"{k} tilt {v['tilt_rms_deg']:.2f} deg vel {v['vel_rmse']:.3f} m/s gyro "
-            f"{v['gyro_mean']:.4f}" for k, v in row.items()
-            if isinstance(v, dict) and "tilt_rms_deg" in v), flush=True)  # fmt: skip
+        print(
+            f"seed {seed}: "
+            + ", ".join(
+                f"{k} tilt {v['tilt_rms_deg']:.2f} deg vel {v['vel_rmse']:.3f} m/s gyro "
+                f"{v['gyro_mean']:.4f}"
+                for k, v in row.items()
+                if isinstance(v, dict) and "tilt_rms_deg" in v
+            ),
+            flush=True,
+        )
     return rows
 
 
@@ -810,15 +895,17 @@ class ContactSitl(Sitl):
         self.truth: list[np.ndarray] = []  # (4,) bool per cluster tick
         self._truth_lock = threading.Lock()
 
-    def _physics_tick(self, enabled: bool, pulse_us: Any, angle_rad: Any = None,
-                      in_cluster: bool = False) -> Any:  # fmt: skip
+    def _physics_tick(
+        self, enabled: bool, pulse_us: Any, angle_rad: Any = None, in_cluster: bool = False
+    ) -> Any:
         sample = super()._physics_tick(enabled, pulse_us, angle_rad, in_cluster)
         if in_cluster:
             contact = np.asarray(sample.contact, bool)
             e = self.foot_errors
             if e is not None:  # the reading undone: the true force (exact to ~1e-16 N)
                 force = (np.asarray(sample.foot_force) - np.asarray(e.offset_n)) / np.asarray(
-                    e.gain)
+                    e.gain
+                )
                 contact = force > self.twin.contact_threshold_n
             with self._truth_lock:
                 self.truth.append(contact)
@@ -830,15 +917,16 @@ class ContactSitl(Sitl):
         return out
 
 
-def contact_errors(sitl: ContactSitl, path: str, seeds: Iterable[int], clusters: int,
-                   policy: Any = None) -> dict[str, float]:
+def contact_errors(
+    sitl: ContactSitl, path: str, seeds: Iterable[int], clusters: int, policy: Any = None
+) -> dict[str, float]:
     """Episodes (lockstep, observation mode "mean") standing (policy None: neutral actions)
     or walking; per cluster (the reset cluster included) the firmware's contact bits
     (RAT_CLUSTER_STATE.contacts, the OR over the cluster's ticks) against the OR of the
     twin's true bits over the same ticks. Returns the share of (cluster, foot) bits that
     differ, of clusters with any foot differing, and the clusters counted."""
-    from rat_hil.env import make_state
     from rat_hil.robot.link import LinkRobot
+    from rat_hil.sim.env import make_state
 
     wrong_bits = wrong_clusters = total = 0
     with LinkRobot(path, lockstep=True) as robot:
@@ -859,13 +947,12 @@ def contact_errors(sitl: ContactSitl, path: str, seeds: Iterable[int], clusters:
             if len(truth) != n_step * (clusters + 1):
                 raise RuntimeError(f"{len(truth)} cluster ticks for {clusters + 1} clusters")
             for k, st in enumerate(states):
-                want = np.any(truth[k * n_step:(k + 1) * n_step], axis=0)
+                want = np.any(truth[k * n_step : (k + 1) * n_step], axis=0)
                 diff = np.asarray(st.contact, bool) != want
                 wrong_bits += int(diff.sum())
                 wrong_clusters += int(diff.any())
                 total += 1
-    return {"bits": wrong_bits / (4 * total), "clusters": wrong_clusters / total,
-            "n": float(total)}
+    return {"bits": wrong_bits / (4 * total), "clusters": wrong_clusters / total, "n": float(total)}
 
 
 def feet_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str) -> list[dict]:
@@ -873,7 +960,7 @@ def feet_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str) -> l
     the foot sensors are miscalibrated): contact_errors standing and walking (the plane
     policy) without a foot calibration, then `rat-hil calibrate --only feet` (scripted
     operator; uploads), the same episodes again."""
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.policy.runtime import OnnxPolicy
 
     policy = OnnxPolicy(Path(__file__).resolve().parents[1] / "rat_hil/policies/plane.onnx")
     rows = []
@@ -887,9 +974,15 @@ def feet_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str) -> l
                     raise
                 print(f"seed {seed}: {exc}; again", flush=True)
         rows.append(row)
-        print(f"seed {seed}: " + ", ".join(
-            f"{k} bits {v['bits']:.3f} clusters {v['clusters']:.3f}" for k, v in row.items()
-            if isinstance(v, dict) and "bits" in v), flush=True)  # fmt: skip
+        print(
+            f"seed {seed}: "
+            + ", ".join(
+                f"{k} bits {v['bits']:.3f} clusters {v['clusters']:.3f}"
+                for k, v in row.items()
+                if isinstance(v, dict) and "bits" in v
+            ),
+            flush=True,
+        )
     return rows
 
 
@@ -899,8 +992,11 @@ def feet_row(seed: int, episodes: int, clusters: int, tmp: str, policy: Any) -> 
     with sitl_in_thread(ContactSitl, miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
         upload_ideal_servos(path, seed)
         assert sitl.foot_errors is not None
-        row: dict[str, Any] = {"seed": seed, "feet_offset": sitl.foot_errors.offset_n,
-                               "offset_max": max(sitl.foot_errors.offset_n)}
+        row: dict[str, Any] = {
+            "seed": seed,
+            "feet_offset": sitl.foot_errors.offset_n,
+            "offset_max": max(sitl.foot_errors.offset_n),
+        }
         for when in ("without", "with"):
             if when == "with":
                 row["calib"] = feet_in_sitl(sitl, path, f"{tmp}/feet-{seed}.toml")
@@ -967,7 +1063,7 @@ def feet_report(rows: list[dict], a: Any) -> str:
         "",
         f"Standing, every foot carries its load: no bit is wrong either way. Walking without "
         f"the calibration, the {wrong} seeds with a foot offset above "
-        f"{DEFAULT_CONTACT_THRESHOLD} N are wrong (that foot reads \"on the ground\" all "
+        f'{DEFAULT_CONTACT_THRESHOLD} N are wrong (that foot reads "on the ground" all '
         "through its swing); a negative offset or a low gain only delays a touch-down by a tick "
         "or two, which the cluster's OR hides. With it every seed is at most "
         f"{100 * worst_with:.1f} % of the bits; on {worse} seeds that were (nearly) right "
@@ -983,11 +1079,13 @@ def feet_report(rows: list[dict], a: Any) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['seed']} | {r['offset_max']:+.3f} | "
-                     f"{100 * r['walk_without']['bits']:.1f} % | "
-                     f"{100 * r['walk_with']['bits']:.1f} % | "
-                     f"{100 * r['stand_without']['bits']:.1f} % | "
-                     f"{100 * r['stand_with']['bits']:.1f} % | {r['hash']} |")  # fmt: skip
+        lines.append(
+            f"| {r['seed']} | {r['offset_max']:+.3f} | "
+            f"{100 * r['walk_without']['bits']:.1f} % | "
+            f"{100 * r['walk_with']['bits']:.1f} % | "
+            f"{100 * r['stand_without']['bits']:.1f} % | "
+            f"{100 * r['stand_with']['bits']:.1f} % | {r['hash']} |"
+        )
     lines.append(FEET_END)
     return "\n".join(lines)
 
@@ -1000,7 +1098,7 @@ def _section(text: str, marks: tuple[str, str] = (EST_BEGIN, EST_END)) -> str:
     """The section between `marks` of a results file ("" if none; default the estimator's)."""
     if marks[0] not in text or marks[1] not in text:
         return ""
-    return text[text.index(marks[0]):text.index(marks[1]) + len(marks[1])]
+    return text[text.index(marks[0]) : text.index(marks[1]) + len(marks[1])]
 
 
 def with_section(text: str, section: str, marks: tuple[str, str] = (EST_BEGIN, EST_END)) -> str:
@@ -1049,8 +1147,11 @@ def range_rows(seeds: Iterable[int], check_seeds: int, tmp: str) -> tuple[list, 
             for k, c in misjudged[1].items():
                 errs[k]["mis"] = (misjudged[0][k]["zero_rad"], c["zero_error_rad"], c["flagged"])
         rows.append((seed, presses, errs))
-        print(f"seed {seed}: range err {max(e['range_err'] for e in errs):.4f} rad, tilt "
-              f"check err {max(abs(e.get('check_err', 0)) for e in errs):.4f} rad", flush=True)
+        print(
+            f"seed {seed}: range err {max(e['range_err'] for e in errs):.4f} rad, tilt "
+            f"check err {max(abs(e.get('check_err', 0)) for e in errs):.4f} rad",
+            flush=True,
+        )
     return rows, retried
 
 
@@ -1113,7 +1214,7 @@ def range_report(rows: list, retried: list, a: Any) -> str:
         f"| range found: min_rad, max_rad (rad) | {lo.min():.3f}..{lo.max():.3f}, "
         f"{hi.min():.3f}..{hi.max():.3f} |",
         f"| tilt check, good zeros: estimate - true, max abs (rad) | {np.abs(chk).max():.4f} "
-        f"(RMS {np.sqrt(np.mean(chk ** 2)):.4f}, mean {chk.mean():+.4f}) |",
+        f"(RMS {np.sqrt(np.mean(chk**2)):.4f}, mean {chk.mean():+.4f}) |",
         f"| tilt check, good zeros flagged (estimate beyond {CHECK_RAD} rad) | "
         f"{flagged}/{chk.size} |",
     ]
@@ -1121,14 +1222,17 @@ def range_report(rows: list, retried: list, a: Any) -> str:
         got = [x for x in mis if abs(abs(x[0]) - m) < 0.01]
         if got:
             err = max(abs(est - true) for true, est, _ in got)
-            lines.append(f"| tilt check, hips misjudged by {m:.2f} rad (seeds "
-                         f"1..{a.check_seeds}): flagged; estimate - true, max abs (rad) | "
-                         f"{sum(f for *_, f in got)}/{len(got)}; {err:.4f} |")
+            lines.append(
+                f"| tilt check, hips misjudged by {m:.2f} rad (seeds "
+                f"1..{a.check_seeds}): flagged; estimate - true, max abs (rad) | "
+                f"{sum(f for *_, f in got)}/{len(got)}; {err:.4f} |"
+            )
     lines += [
         "",
         f"The careless operator (seeds 1..{a.check_seeds}, a second calibration of a fresh "
         "SITL with the same errors) sees the hips' reference poses off by "
-        + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items()) + ".",
+        + ", ".join(f"servo {k} {v:+.2f} rad" for k, v in MISJUDGE.items())
+        + ".",
         "",
         f"Seeds run again from the start after a step failed ({len(retried)}): "
         + ("; ".join(f"seed {k}: {why}" for k, why in retried) or "none")
@@ -1142,12 +1246,22 @@ def range_report(rows: list, retried: list, a: Any) -> str:
     ]
     for seed, presses, es in rows:
         hips = [es[k] for k in (0, 2, 4, 6)]
-        good = " ".join(f"{1e3 * h['check']:+.0f}/{1e3 * h['zero_rad']:+.0f}"
-                        + ("*" if h["flagged"] else "") for h in hips)  # fmt: skip
-        bad = " ".join(f"{1e3 * h['mis'][1]:+.0f}/{1e3 * h['mis'][0]:+.0f}"
-                       + ("*" if h["mis"][2] else "") for h in hips) if "mis" in hips[0] else ""
-        lines.append(f"| {seed} | {max(abs(e['zero_rad']) for e in es):.4f} | "
-                     f"{max(e['range_err'] for e in es):.4f} | {presses} | {good} | {bad} |")
+        good = " ".join(
+            f"{1e3 * h['check']:+.0f}/{1e3 * h['zero_rad']:+.0f}" + ("*" if h["flagged"] else "")
+            for h in hips
+        )
+        bad = (
+            " ".join(
+                f"{1e3 * h['mis'][1]:+.0f}/{1e3 * h['mis'][0]:+.0f}" + ("*" if h["mis"][2] else "")
+                for h in hips
+            )
+            if "mis" in hips[0]
+            else ""
+        )
+        lines.append(
+            f"| {seed} | {max(abs(e['zero_rad']) for e in es):.4f} | "
+            f"{max(e['range_err'] for e in es):.4f} | {presses} | {good} | {bad} |"
+        )
     lines += [
         "",
         "The tilt check is a check, not a refinement: its error on good zeros is ten to forty "
@@ -1232,13 +1346,15 @@ def estimator_report(rows: list[dict], a: Any) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        def pair(key: str, r: dict = r) -> str:
-            return (f"{r[key + '_new']['tilt_rms_deg']:.2f} / "
-                    f"{r[key + '_same']['tilt_rms_deg']:.2f}")  # fmt: skip
 
-        lines.append(f"| {r['seed']} | {r['calib']['tilt_deg']:.2f} | {pair('stand_without')} "
-                     f"| {pair('stand_with')} | {pair('walk_without')} | {pair('walk_with')} "
-                     f"| {r['hash']} |")  # fmt: skip
+        def pair(key: str, r: dict = r) -> str:
+            return f"{r[key + '_new']['tilt_rms_deg']:.2f} / {r[key + '_same']['tilt_rms_deg']:.2f}"
+
+        lines.append(
+            f"| {r['seed']} | {r['calib']['tilt_deg']:.2f} | {pair('stand_without')} "
+            f"| {pair('stand_with')} | {pair('walk_without')} | {pair('walk_with')} "
+            f"| {r['hash']} |"
+        )
     lines.append(EST_END)
     return "\n".join(lines)
 

@@ -2,7 +2,7 @@
 
 - the firmware's C test of autonomous mode (firmware/policy/tests/test_auto_mode.c) in a
   firmware built with -DRATFW_WITH_POLICY=ON and the plane policy's generated C;
-- `rat-hil sitl --policy-c DIR` and a supervise-only host (rat_hil.link.supervise): the twin
+- `rat-hil sitl --policy-c DIR` and a supervise-only host (rat_hil.deploy.supervise): the twin
   walks forward on the firmware's actions alone, and every on-board action equals
   onnxruntime's on the firmware's own state to 1e-5, every on-board state the host's
   make_state + reward to 1e-5;
@@ -18,17 +18,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil import firmware_lib as fl
-from rat_hil.link.errors import FirmwareRefused
-from rat_hil.link.supervise import (
+from rat_hil.deploy.supervise import (
     file_policy_id,
     supervise_report,
     supervise_run,
     supervise_session,
 )
+from rat_hil.link.errors import FirmwareRefused
+from rat_hil.native import ratfw as fl
 from rat_hil.policies import shipped_policy
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -42,7 +42,7 @@ TOL = 1e-5
 def plane_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if PLANE is None:
         pytest.skip("no shipped plane policy")
-    from rat_hil.policy_c import onnx_to_c
+    from rat_hil.policy.to_c import onnx_to_c
 
     out = tmp_path_factory.mktemp("plane_c")
     onnx_to_c(PLANE, out)
@@ -52,12 +52,14 @@ def plane_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_firmware_c_test_of_autonomous_mode(plane_c: Path) -> None:
     build = fl.cmake_build(
-        fl.FIRMWARE_DIR / "build" / "pytest-policy", build_type="Debug",
+        fl.FIRMWARE_DIR / "build" / "pytest-policy",
+        build_type="Debug",
         targets=("test_auto_mode",),
         extra=("-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={plane_c}"),
-    )  # fmt: skip
-    proc = subprocess.run([str(build / "policy" / "test_auto_mode")], capture_output=True,
-                          text=True)  # fmt: skip
+    )
+    proc = subprocess.run(
+        [str(build / "policy" / "test_auto_mode")], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert " 0 failures" in proc.stdout
 
@@ -69,8 +71,9 @@ def test_cortex_m_image_with_the_policy(plane_c: Path) -> None:
     elf = build(fl.FIRMWARE_DIR / "build" / "pytest-cortex-m4-policy", plane_c)
     sizes = elf_sizes(elf)
     assert 25_000 < sizes["flash"] < 64 * 1024, sizes  # the MLP's weights are most of it
-    syms = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
-                          check=True).stdout  # fmt: skip
+    syms = subprocess.run(
+        ["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True
+    ).stdout
     assert " ratfw_policy_run\n" in syms and " ratfw_auto_step\n" in syms
 
 
@@ -93,14 +96,16 @@ def test_onboard_policy_walks_and_matches_onnxruntime(plane_c: Path) -> None:
     assert rep.firmware["watchdog_trips"] == 0 and rep.firmware["late_clusters"] <= 2
     moving = np.array([s.action for s in steps[1:]])
     assert np.ptp(moving, axis=0).max() > 0.5  # a gait, not a pose
-    print(f"on-board: {rep.forward_distance_m:.3f} m in {CLUSTERS} clusters, "
-          f"|a - ort| {rep.onboard_vs_onnxruntime:.2g}, |s - host| {rep.state_vs_host:.2g}")
+    print(
+        f"on-board: {rep.forward_distance_m:.3f} m in {CLUSTERS} clusters, "
+        f"|a - ort| {rep.onboard_vs_onnxruntime:.2g}, |s - host| {rep.state_vs_host:.2g}"
+    )
 
 
 def test_supervise_runs_the_deploy_session(plane_c: Path, tmp_path: Path) -> None:
     """Supervise is deploy's session with the on-board pilot: the same soft start, exit ramp,
     firmware counters, timing, events and telemetry log as `rat-hil deploy`."""
-    from rat_hil.telemetry import read_log
+    from rat_hil.deploy.telemetry import read_log
 
     log = tmp_path / "onboard.mcap"
     with SitlProcess("plane", "--policy-c", str(plane_c)) as sitl:
@@ -136,8 +141,9 @@ def test_autonomous_mode_refusals(plane_c: Path) -> None:
             seen = len(sitl.events)
             rep = supervise_run(sitl.path, other, clusters=5)
             assert rep.exit_code == 5 and "not the same policy" in rep.message
-            assert not [e for e in sitl.events[seen:]
-                        if e["event"] == "state" and e["state"] == "ARMED"]  # fmt: skip
+            assert not [
+                e for e in sitl.events[seen:] if e["event"] == "state" and e["state"] == "ARMED"
+            ]
     with SitlProcess("plane") as sitl, LinkRobot(sitl.path, lockstep=False) as robot:
         assert "policy" not in robot.info.capabilities and robot.policy_id == ""
         robot.reset()
@@ -152,21 +158,35 @@ def test_onboard_policy_path_uses_the_uploaded_calibration(plane_c: Path, tmp_pa
 
     from calibration.file import Calibration, ServoCalibration
     from calibration.upload import upload
-    from rat_hil.sitl import ServoErrors
+    from rat_hil.sim.sitl import ServoErrors
 
     seed = 2  # the plane policy does not walk with these errors (docs/results/calibration.md)
     rows = []
     for k, ideal in enumerate(ServoErrors.draw(seed).ideal_calibration()):
         c, d, per_rad = ideal["neutral_us"], int(ideal["direction"]), ideal["us_per_rad"]
         ends = sorted(c + d * per_rad * q for q in (-math.pi / 2, math.pi / 2))
-        rows.append(ServoCalibration(neutral_us=c, direction=d, us_per_rad=per_rad,
-                                     min_rad=-math.pi / 2, max_rad=math.pi / 2,
-                                     min_us=max(400, math.floor(ends[0])),
-                                     max_us=min(2600, math.ceil(ends[1]))))  # fmt: skip
+        rows.append(
+            ServoCalibration(
+                neutral_us=c,
+                direction=d,
+                us_per_rad=per_rad,
+                min_rad=-math.pi / 2,
+                max_rad=math.pi / 2,
+                min_us=max(400, math.floor(ends[0])),
+                max_us=min(2600, math.ceil(ends[1])),
+            )
+        )
         assert rows[k].min_us <= c <= rows[k].max_us
     cal = Calibration(robot_id=0, servos=tuple(rows))
-    with SitlProcess("plane", "--policy-c", str(plane_c), "--miscalibrate", str(seed),
-                     "--miscalibration-file", str(tmp_path / "errors.json")) as sitl:  # fmt: skip
+    with SitlProcess(
+        "plane",
+        "--policy-c",
+        str(plane_c),
+        "--miscalibrate",
+        str(seed),
+        "--miscalibration-file",
+        str(tmp_path / "errors.json"),
+    ) as sitl:
         before = supervise_run(sitl.path, PLANE, clusters=CLUSTERS)
         with LinkRobot(sitl.path) as robot:
             upload(robot, cal)
@@ -175,5 +195,7 @@ def test_onboard_policy_path_uses_the_uploaded_calibration(plane_c: Path, tmp_pa
     assert after.forward_distance_m is not None and after.forward_distance_m > 0.1
     walked_before = before.forward_distance_m or 0.0
     assert before.exit_code != 0 or walked_before < 0.5 * after.forward_distance_m, before
-    print(f"on-board, seed {seed}: {walked_before:.3f} m (exit {before.exit_code}) on the "
-          f"default table, {after.forward_distance_m:.3f} m calibrated")
+    print(
+        f"on-board, seed {seed}: {walked_before:.3f} m (exit {before.exit_code}) on the "
+        f"default table, {after.forward_distance_m:.3f} m calibrated"
+    )

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil.cluster import ClusterState, TimeCluster
-from rat_hil.config import N_SERVOS, TimingConfig
+from rat_hil.core.cluster import ClusterState, TimeCluster
+from rat_hil.core.config import N_SERVOS, TimingConfig
 from rat_hil.robot.sim import ACTION_TO_RAD, SimRobot
 from rat_hil.training.batch import BatchRunner
 from rat_hil.training.learner import make_rat_env
@@ -40,8 +40,9 @@ def tick_by_tick_cluster(robot: SimRobot, action: np.ndarray) -> ClusterState:
         if robot._estimator is not None:
             robot._truth_cluster.add(s)
             est = robot._estimator.step(s.imu_acc, s.imu_gyro, s.contact, commanded)
-            robot._cluster.add(type(s)(s.t, s.acc, est.gyro, est.vel, est.quat, s.foot_force,
-                                       s.contact))  # fmt: skip
+            robot._cluster.add(
+                type(s)(s.t, s.acc, est.gyro, est.vel, est.quat, s.foot_force, s.contact)
+            )
         else:
             robot._cluster.add(s)
     state = robot._cluster.close(robot._cluster_id)
@@ -65,11 +66,13 @@ def _same_cluster(a: ClusterState, b: ClusterState) -> None:
 @pytest.mark.parametrize("obs_mode", ["mean", "last", "estimated"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_cluster_rollout_is_tick_by_tick(obs_mode: str, seed: int) -> None:
-    from rat_hil.randomization import Randomization
+    from rat_hil.sim.randomization import Randomization
 
     params = Randomization.from_dict(json.loads(_rand_json())).sample(seed) if seed else None
-    robots = [SimRobot("planks", TimingConfig(60.0, 5, obs_mode), reset_noise=0.02,
-                       twin_params=params) for _ in range(2)]  # fmt: skip
+    robots = [
+        SimRobot("planks", TimingConfig(60.0, 5, obs_mode), reset_noise=0.02, twin_params=params)
+        for _ in range(2)
+    ]
     for r in robots:
         r.reset(seed=seed)
     rng = np.random.default_rng(seed)
@@ -121,20 +124,33 @@ def _assert_same(x: object, y: object) -> None:
         assert x == y or (x != x and y != y), (x, y)  # NaN == NaN here
 
 
-@pytest.mark.parametrize(("obs_mode", "randomized", "n_envs", "threads", "seed"), [
-    ("mean", False, 1, 1, 0),
-    ("mean", False, 3, 2, 1),
-    ("estimated", True, 1, 1, 2),
-    ("estimated", True, 4, 2, 3),
-    ("estimated", False, 5, 3, 4),
-])  # fmt: skip
-def test_batched_transitions_are_the_single_envs(obs_mode: str, randomized: bool, n_envs: int,
-                                                 threads: int, seed: int) -> None:  # fmt: skip
+@pytest.mark.parametrize(
+    ("obs_mode", "randomized", "n_envs", "threads", "seed"),
+    [
+        ("mean", False, 1, 1, 0),
+        ("mean", False, 3, 2, 1),
+        ("estimated", True, 1, 1, 2),
+        ("estimated", True, 4, 2, 3),
+        ("estimated", False, 5, 3, 4),
+    ],
+)
+def test_batched_transitions_are_the_single_envs(
+    obs_mode: str, randomized: bool, n_envs: int, threads: int, seed: int
+) -> None:
     """Same seeds, same actions: every StepResult (obs, reward, done flags, final obs,
     episode record) and the episode counters equal VecRunner's, with short episodes so that
     auto-resets (and, randomised, new twins) happen inside the run."""
-    env_fn = functools.partial(make_rat_env, "planks", 5, obs_mode, 60.0, 60, 0.02,
-                               _rand_json() if randomized else "", "legacy")  # fmt: skip
+    env_fn = functools.partial(
+        make_rat_env,
+        "planks",
+        5,
+        obs_mode,
+        60.0,
+        60,
+        0.02,
+        _rand_json() if randomized else "",
+        "legacy",
+    )
     ref = _transitions(VecRunner(env_fn, n_envs, 1, seed), 30, seed)
     got = _transitions(BatchRunner(env_fn, n_envs, threads, seed), 30, seed)
     _assert_same(got, ref)
@@ -150,9 +166,18 @@ def test_trainer_with_threads_is_the_trainer(tmp_path: Path) -> None:
 
     out = {}
     for threads in (0, 2):
-        cfg = TrainConfig(terrain="planks", steps=128, seed=5, obs_mode="estimated", n_envs=4,
-                          buffer_size=64, minibatch=32, epochs=2, episode_ticks=100,
-                          threads=threads)  # fmt: skip
+        cfg = TrainConfig(
+            terrain="planks",
+            steps=128,
+            seed=5,
+            obs_mode="estimated",
+            n_envs=4,
+            buffer_size=64,
+            minibatch=32,
+            epochs=2,
+            episode_ticks=100,
+            threads=threads,
+        )
         tr = Trainer(cfg, tmp_path / f"t{threads}", resume=False)
         tr.train()
         out[threads] = (tr.model.state_dict(), tr.rms.state_dict(), tr.rows)
@@ -194,9 +219,18 @@ def test_overlapped_updates_are_deterministic(tmp_path: Path) -> None:
     from rat_hil.training.learner import Trainer
 
     def run(name: str, overlap: bool) -> Trainer:
-        cfg = TrainConfig(terrain="plane", steps=192, seed=2, n_envs=4, buffer_size=64,
-                          minibatch=32, epochs=2, episode_ticks=100, threads=2,
-                          overlap=overlap)  # fmt: skip
+        cfg = TrainConfig(
+            terrain="plane",
+            steps=192,
+            seed=2,
+            n_envs=4,
+            buffer_size=64,
+            minibatch=32,
+            epochs=2,
+            episode_ticks=100,
+            threads=2,
+            overlap=overlap,
+        )
         tr = Trainer(cfg, tmp_path / name, resume=False)
         tr.train()
         return tr

@@ -2,7 +2,7 @@
 the twin: `rat-hil sitl --devices` (the board layer through libratdrv.so in the SITL) and
 `rat-hil hitl --board linux-aarch64` (the Linux port cross-compiled, under
 qemu-aarch64-static; skipped without gcc-aarch64-linux-gnu / qemu-user-static), `rat-hil
-doctor` against both, and the parity bound of --devices (rat_hil/sitl_devices.py).
+doctor` against both, and the parity bound of --devices (rat_hil/sim/sitl_devices.py).
 
 The real-time runs assert counts, states and frames, never wall-clock."""
 
@@ -23,8 +23,8 @@ from rat_hil.devices import driver_lib
 from rat_hil.devices.mpu6050 import GYRO_LSB_PER_DPS
 from rat_hil.devices.pca9685 import OSC_HZ
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
-from rat_hil.sitl_devices import (
+from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
+from rat_hil.sim.sitl_devices import (
     DeviceBoard,
     device_servo_chain,
     full_off_outside_arm,
@@ -50,9 +50,22 @@ SAFETY_STOP = 7
 
 def deploy(port: str) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-m", "rat_hil.cli.main", "deploy", str(POLICY), "--port", port,
-         "--clusters", str(CLUSTERS), "--json"],
-        capture_output=True, text=True, timeout=240)  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "rat_hil.cli.main",
+            "deploy",
+            str(POLICY),
+            "--port",
+            port,
+            "--clusters",
+            str(CLUSTERS),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     # Free running in real time, the frames' timing enters the physics: a chaotic walk of 2 m
     # on a loaded machine can end in a tilt stop (a fresh-clone CI run fell after 1.8 m). That
     # is the safety chain at work, and the claims below (walks forward, full-off outside ARM)
@@ -64,9 +77,22 @@ def deploy(port: str) -> dict:
 
 
 def doctor(port: str) -> tuple[int, dict]:
-    proc = subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "doctor", "--port", port,
-                           "--json", "--timeout", "5"], capture_output=True, text=True,
-                          timeout=60)  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rat_hil.cli.main",
+            "doctor",
+            "--port",
+            port,
+            "--json",
+            "--timeout",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     return proc.returncode, json.loads(proc.stdout)
 
 
@@ -94,7 +120,10 @@ def check_doctor(code: int, rep: dict) -> None:
     assert code == 0, rep
     d = rep["board"]["devices"]
     assert (d["pca9685"]["address"], d["mpu6050"]["address"], d["feet"]["address"]) == (
-        "0x40", "0x68", "0x48")  # fmt: skip
+        "0x40",
+        "0x68",
+        "0x48",
+    )
     assert d["pca9685"]["up"] and d["mpu6050"]["up"] and d["feet"]["up"]
     assert d["mpu6050"]["who_am_i"] == "0x68" and d["mpu6050"]["sample_rate_hz"] == 500.0
     assert d["pca9685"]["prescale"] == 101 and abs(d["pca9685"]["pwm_hz"] - 59.838) < 0.01
@@ -136,8 +165,10 @@ def test_devices_parity_with_simrobot_up_to_the_sensors_quantisation(
         worst_gyro = max(worst_gyro, float(np.abs(s.gyro - c.gyro).max()))
     assert worst_gyro <= 0.5 * GYRO_LSB + F32_SLACK
     assert worst_gyro > 0.0  # the sensor path is really in the loop
-    print(f"devices parity: {len(pairs)} clusters, worst |gyro| {worst_gyro:.3g} rad/s "
-          f"(half an LSB {0.5 * GYRO_LSB:.3g})")
+    print(
+        f"devices parity: {len(pairs)} clusters, worst |gyro| {worst_gyro:.3g} rad/s "
+        f"(half an LSB {0.5 * GYRO_LSB:.3g})"
+    )
 
 
 def test_devices_sitl_deploys_the_plane_policy_full_off_outside_arm(
@@ -160,7 +191,7 @@ def test_doctor_without_a_board_exits_3() -> None:
 
 def test_a_wrong_who_am_i_leaves_the_board_safe_and_says_so() -> None:
     """The board layer in the SITL's process: an MPU-6500 (0x70) where a 0x68 was expected."""
-    import rat_hil.sitl_devices as sd
+    import rat_hil.sim.sitl_devices as sd
 
     class Wrong(sd.TwinMPU6050):
         def __init__(self) -> None:
@@ -194,8 +225,16 @@ class LinuxHitlProcess(SitlProcess):
 @pytest.mark.skipif(not HAVE_AARCH64, reason="needs gcc-aarch64-linux-gnu and qemu-user-static")
 def test_linux_port_on_aarch64_deploys_the_plane_policy(tmp_path: Path) -> None:
     trace = tmp_path / "pulses.jsonl"
-    with LinuxHitlProcess("plane", "--board", "linux-aarch64", "--pulse-trace", str(trace),
-                          "--seed", str(SEED), start_timeout_s=240) as hitl:  # fmt: skip
+    with LinuxHitlProcess(
+        "plane",
+        "--board",
+        "linux-aarch64",
+        "--pulse-trace",
+        str(trace),
+        "--seed",
+        str(SEED),
+        start_timeout_s=240,
+    ) as hitl:
         check_doctor(*doctor(hitl.path))
         shown = check_walk_and_trace(deploy(hitl.path), trace)
         with LinkRobot(hitl.path) as robot:  # the SITL's interface: capabilities, truth

@@ -22,14 +22,15 @@ from calibration.file import Calibration, ImuCalibration, load
 from calibration.operator import STANDING
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
-from rat_hil.sitl import FootErrors
+from rat_hil.sim.sitl import FootErrors
 
 pytestmark = pytest.mark.timeout(300)
 
 
 def calibrate_feet(path: str, out: Path, op: ScriptedOperator) -> int:
-    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--only", "feet", "--out", str(out)])  # fmt: skip
+    args = build_parser().parse_args(
+        ["calibrate", "--port", path, "--robot-id", "0", "--only", "feet", "--out", str(out)]
+    )
     return cli.main(args, operator=op)
 
 
@@ -49,8 +50,9 @@ def test_thresholds_sit_between_lifted_and_standing(seed: int, tmp_path: Path) -
     said = [t for t in op.said if t.startswith(("lifted:", "standing:"))]
     assert len(said) == 2, op.said
     for text in said:
-        assert re.fullmatch(rf"(lifted|standing): \[{reading}(, {reading}){{3}}\] N over \d+ ticks",
-                            text), text  # fmt: skip
+        assert re.fullmatch(
+            rf"(lifted|standing): \[{reading}(, {reading}){{3}}\] N over \d+ ticks", text
+        ), text
     cal = load(out, robot_id=0)
     assert cal.imu == imu and cal.servos == servos  # kept
     e = FootErrors.draw(seed)
@@ -65,13 +67,16 @@ def test_thresholds_sit_between_lifted_and_standing(seed: int, tmp_path: Path) -
     forces = (standing - offset) / gain
     assert abs(forces.sum() - weight) < 0.03 * weight, (forces, weight)
     # and each foot carries about its share at the settled start pose (measured within 0.02 N)
-    np.testing.assert_allclose(forces, mujoco_twin.Twin("plane").read_sample().foot_force,
-                               atol=0.05)  # fmt: skip
+    np.testing.assert_allclose(
+        forces, mujoco_twin.Twin("plane").read_sample().foot_force, atol=0.05
+    )
     th = np.array(feet.threshold)
     np.testing.assert_allclose(th, lifted + THRESHOLD_FRACTION * (standing - lifted))
     assert np.all((lifted < th) & (th < standing))
-    print(f"seed {seed}: thresholds {np.round(th, 3)} (readings), standing forces "
-          f"{np.round(forces, 3)} N (sum {forces.sum():.3f}, weight {weight:.3f})")
+    print(
+        f"seed {seed}: thresholds {np.round(th, 3)} (readings), standing forces "
+        f"{np.round(forces, 3)} N (sum {forces.sum():.3f}, weight {weight:.3f})"
+    )
 
 
 def test_a_robot_not_lifted_is_refused_by_the_margin_check(
@@ -80,8 +85,7 @@ def test_a_robot_not_lifted_is_refused_by_the_margin_check(
     out = tmp_path / "cal.toml"
     with sitl_in_thread(miscalibrate=2) as (sitl, path, events):
         upload_ideal_servos(path, 2)
-        op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl,
-                              misplace={"lifted": STANDING})  # fmt: skip
+        op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl, misplace={"lifted": STANDING})
         assert calibrate_feet(path, out, op) == cli.EXIT_ABORTED
     err = capsys.readouterr().err
     assert "too close loaded and unloaded" in err and "fl: lifted" in err
@@ -101,8 +105,11 @@ def test_the_margin_check() -> None:
     lifted = rng.normal(0.05, 0.002, (60, 4))
     standing = rng.normal([0.6, 0.6, 0.5, 0.5], 0.002, (60, 4))
     res = thresholds(lifted, standing)
-    np.testing.assert_allclose(res.threshold, 0.05 + THRESHOLD_FRACTION
-                               * (np.array([0.6, 0.6, 0.5, 0.5]) - 0.05), atol=0.002)  # fmt: skip
+    np.testing.assert_allclose(
+        res.threshold,
+        0.05 + THRESHOLD_FRACTION * (np.array([0.6, 0.6, 0.5, 0.5]) - 0.05),
+        atol=0.002,
+    )
     reversed_rr = standing.copy()
     reversed_rr[:, 3] = -standing[:, 3]  # a sensor wired the other way round
     with pytest.raises(MarginTooSmall, match=r"rr: lifted .* separation of -"):

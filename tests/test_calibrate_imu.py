@@ -31,7 +31,7 @@ from calibration.operator import STANDING
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
-from rat_hil.sitl import ImuErrors
+from rat_hil.sim.sitl import ImuErrors
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -43,8 +43,9 @@ SCALE_TOL = 0.005  # (no goal in the issue: a tenth of the injected range's 3 % 
 
 
 def calibrate_imu(path: str, out: Path, op: ScriptedOperator) -> int:
-    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--only", "imu", "--out", str(out)])  # fmt: skip
+    args = build_parser().parse_args(
+        ["calibrate", "--port", path, "--robot-id", "0", "--only", "imu", "--out", str(out)]
+    )
     return cli.main(args, operator=op)
 
 
@@ -88,8 +89,7 @@ def test_a_face_placed_wrongly_is_refused(tmp_path: Path, capsys: pytest.Capture
     out = tmp_path / "cal.toml"
     nose_up = next(f for f in FACES if f.name == "nose_up")
     with sitl_in_thread(miscalibrate=4) as (sitl, path, events):
-        op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl,
-                              misplace={"nose_down": nose_up})  # fmt: skip
+        op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl, misplace={"nose_down": nose_up})
         assert calibrate_imu(path, out, op) == cli.EXIT_ABORTED
     assert op.placed.count("nose_down") == 3 and not out.exists()
     err = capsys.readouterr().err
@@ -101,8 +101,9 @@ def test_a_robot_left_standing_is_not_a_face(tmp_path: Path, capsys: pytest.Capt
     """Not lifted for the upside-down face: gravity on the wrong axis, refused."""
     out = tmp_path / "cal.toml"
     with sitl_in_thread(miscalibrate=4) as (sitl, path, events):
-        op = ScriptedOperator(sitl.twin.servo_setpoints, sitl=sitl,
-                              misplace={"upside_down": STANDING})  # fmt: skip
+        op = ScriptedOperator(
+            sitl.twin.servo_setpoints, sitl=sitl, misplace={"upside_down": STANDING}
+        )
         assert calibrate_imu(path, out, op) == cli.EXIT_ABORTED
     assert not out.exists() and "face upside_down failed" in capsys.readouterr().err
 

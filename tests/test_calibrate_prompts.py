@@ -74,8 +74,9 @@ class Watching(ScriptedOperator):
     def key(self, servo: int, name: str, pose: Pose, idle):  # type: ignore[no-untyped-def]
         m = SENT.search(self.said[-1])
         assert m is not None and m.group(1) == name, self.said[-1]  # said just before the key
-        self.seen.append((name, pose.name, int(m.group(3)), float(m.group(4)),
-                          float(self.truth()[servo])))  # fmt: skip
+        self.seen.append(
+            (name, pose.name, int(m.group(3)), float(m.group(4)), float(self.truth()[servo]))
+        )
         return super().key(servo, name, pose, idle)
 
 
@@ -149,14 +150,16 @@ def test_a_pose_answered_without_a_jog_is_refused_at_once(tmp_path: Path) -> Non
 
 
 def calibrate(port: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
-    args = build_parser().parse_args(["calibrate", "--port", port, "--robot-id", "0",
-                                      "--out", str(tmp_path / "c.toml")])  # fmt: skip
+    args = build_parser().parse_args(
+        ["calibrate", "--port", port, "--robot-id", "0", "--out", str(tmp_path / "c.toml")]
+    )
     code = cli.main(args, operator=ScriptedOperator(lambda: np.zeros(8)))
     return code, capsys.readouterr().err
 
 
-def test_a_port_that_does_not_open_says_nothing_moved(tmp_path: Path,
-                                                      capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_port_that_does_not_open_says_nothing_moved(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     code, err = calibrate("/dev/nonexistent", tmp_path, capsys)
     assert code == cli.EXIT_LINK, err
     assert "could not open the port '/dev/nonexistent'" in err and "no such port" in err

@@ -21,9 +21,9 @@ from calibration.file import load
 from calibration.limits import action_limits
 from calibration.servos import RANGE_MARGIN_RAD
 from rat_hil.cli import calibrate as cli
+from rat_hil.deploy.safety import SafetyConfig, SafetyFilter
 from rat_hil.robot.link import LinkRobot
-from rat_hil.safety import SafetyConfig, SafetyFilter
-from rat_hil.sitl import Fixture
+from rat_hil.sim.sitl import Fixture
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -80,7 +80,7 @@ def test_stops_inside_the_travel_are_found_and_honoured(seed: int, tmp_path: Pat
                     assert abs(stop - joint[k]) >= RANGE_MARGIN_RAD / 2, (k, joint[k], stop)
             robot.disarm()
 
-    # deploy's safety filter (rat_hil/deploy.py: action_limits of the firmware's table)
+    # deploy's safety filter (rat_hil/deploy/session.py: action_limits of the firmware's table)
     # clamps the policy's action to the same range before the firmware sees it (to within
     # a microsecond's angle, 0.002 normalised: the pulse limits are rounded inwards)
     low, high = action_limits(table)

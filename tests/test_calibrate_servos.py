@@ -26,7 +26,7 @@ from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import FootErrors, ImuErrors, ServoErrors, SitlProcess
+from rat_hil.sim.sitl import FootErrors, ImuErrors, ServoErrors, SitlProcess
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -39,8 +39,9 @@ RANGE_TOL_RAD = 0.015
 
 
 def calibrate(path: str, out: Path, op: ScriptedOperator, *extra: str) -> int:
-    args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                      "--out", str(out), *extra])  # fmt: skip
+    args = build_parser().parse_args(
+        ["calibrate", "--port", path, "--robot-id", "0", "--out", str(out), *extra]
+    )
     return cli.main(args, operator=op)
 
 
@@ -86,8 +87,10 @@ def test_servo_calibration_recovers_the_injected_errors(seed: int, tmp_path: Pat
             robot.reset()
             after = servo_angles_for(robot, sitl, probe) - probe * np.pi / 2
         assert np.abs(after).max() <= FOLLOW_TOL_RAD, after
-    print(f"seed {seed}: {op.presses} key presses; |angle - commanded| before "
-          f"{np.abs(before).max():.3f} rad, after {np.abs(after).max():.4f} rad")
+    print(
+        f"seed {seed}: {op.presses} key presses; |angle - commanded| before "
+        f"{np.abs(before).max():.3f} rad, after {np.abs(after).max():.4f} rad"
+    )
 
 
 def test_nothing_moves_before_the_operator_confirms(tmp_path: Path) -> None:
@@ -137,8 +140,9 @@ def test_abort_disarms_and_writes_nothing(tmp_path: Path) -> None:
 def test_wrong_robot_id_is_refused_before_anything_moves(tmp_path: Path) -> None:
     with sitl_in_thread() as (sitl, path, events):
         op = ScriptedOperator(sitl.twin.servo_setpoints)
-        args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "2a",
-                                          "--out", str(tmp_path / "c.toml")])  # fmt: skip
+        args = build_parser().parse_args(
+            ["calibrate", "--port", path, "--robot-id", "2a", "--out", str(tmp_path / "c.toml")]
+        )
         assert cli.main(args, operator=op) == cli.EXIT_USAGE
         assert not op.questions and sitl.episodes == 0
 
@@ -160,18 +164,35 @@ def test_fit_from_two_pulses() -> None:
 
 def test_cli_terminal_declined_on_stdin_moves_nothing(tmp_path: Path) -> None:
     """The real terminal path: `rat-hil calibrate` reading 'n' from stdin."""
-    with SitlProcess("plane", "--miscalibrate", "5", "--miscalibration-file",
-                     str(tmp_path / "errors.json")) as proc:  # fmt: skip
+    with SitlProcess(
+        "plane", "--miscalibrate", "5", "--miscalibration-file", str(tmp_path / "errors.json")
+    ) as proc:
         injected = json.loads((tmp_path / "errors.json").read_text())
-        assert injected == {**ServoErrors.draw(5).as_dict(), "imu": ImuErrors.draw(5).as_dict(),
-                            "feet": FootErrors.draw(5).as_dict()}  # fmt: skip
+        assert injected == {
+            **ServoErrors.draw(5).as_dict(),
+            "imu": ImuErrors.draw(5).as_dict(),
+            "feet": FootErrors.draw(5).as_dict(),
+        }
         assert 0 < injected["imu"]["tilt_deg"] <= 5.0
         assert len(injected["servos"]) == 8 and "ideal" in injected["servos"][0]
         run = subprocess.run(
-            [sys.executable, "-m", "rat_hil.cli.main", "calibrate", "--port", proc.path,
-             "--robot-id", "00000000", "--out", str(tmp_path / "c.toml")],
-            input="n\n", capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "rat_hil.cli.main",
+                "calibrate",
+                "--port",
+                proc.path,
+                "--robot-id",
+                "00000000",
+                "--out",
+                str(tmp_path / "c.toml"),
+            ],
+            input="n\n",
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert run.returncode == cli.EXIT_ABORTED, run.stderr
         assert "ARMED" in run.stderr and "nothing was armed" in run.stderr
         assert not (tmp_path / "c.toml").exists()
@@ -189,10 +210,23 @@ def test_cli_terminal_jogs_from_stdin_and_declines_to_write(tmp_path: Path) -> N
     out = tmp_path / "c.toml"
     with SitlProcess("plane") as proc:
         run = subprocess.run(
-            [sys.executable, "-m", "rat_hil.cli.main", "calibrate", "--port", proc.path,
-             "--robot-id", "0", "--out", str(out)],
-            input=keys, capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "rat_hil.cli.main",
+                "calibrate",
+                "--port",
+                proc.path,
+                "--robot-id",
+                "0",
+                "--out",
+                str(out),
+            ],
+            input=keys,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         states = [e["state"] for e in proc.events if e["event"] == "state"]
     assert run.returncode == cli.EXIT_ABORTED, run.stderr
     assert "nothing was uploaded or written" in run.stderr and not out.exists()

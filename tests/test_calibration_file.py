@@ -28,17 +28,30 @@ from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, calibration_hash
 
 def sample(robot_id: int = 0x2A) -> Calibration:
     servos = tuple(
-        ServoCalibration(neutral_us=1480.5 + 3 * k, direction=-1 if k % 3 == 0 else 1,
-                         us_per_rad=500.25 - k, min_rad=-1.2, max_rad=1.3, min_us=650,
-                         max_us=2350)  # fmt: skip
+        ServoCalibration(
+            neutral_us=1480.5 + 3 * k,
+            direction=-1 if k % 3 == 0 else 1,
+            us_per_rad=500.25 - k,
+            min_rad=-1.2,
+            max_rad=1.3,
+            min_us=650,
+            max_us=2350,
+        )
         for k in range(8)
     )
-    imu = ImuCalibration(gyro_bias=(0.01, -0.02, 0.003), accel_offset=(0.1, -0.2, 0.05),
-                         accel_scale=(1.01, 0.99, 1.0),
-                         mounting=(math.cos(0.02), math.sin(0.02), 0.0, 0.0))  # fmt: skip
-    return Calibration(robot_id=robot_id, servos=servos, imu=imu,
-                       feet=FeetCalibration(threshold=(0.8, 0.9, 1.0, 1.1)),
-                       date=datetime(2026, 12, 16, 9, 0, tzinfo=UTC))  # fmt: skip
+    imu = ImuCalibration(
+        gyro_bias=(0.01, -0.02, 0.003),
+        accel_offset=(0.1, -0.2, 0.05),
+        accel_scale=(1.01, 0.99, 1.0),
+        mounting=(math.cos(0.02), math.sin(0.02), 0.0, 0.0),
+    )
+    return Calibration(
+        robot_id=robot_id,
+        servos=servos,
+        imu=imu,
+        feet=FeetCalibration(threshold=(0.8, 0.9, 1.0, 1.1)),
+        date=datetime(2026, 12, 16, 9, 0, tzinfo=UTC),
+    )
 
 
 @pytest.fixture(autouse=True)
@@ -86,8 +99,11 @@ def refusal(path: Path, robot_id: int | None = None) -> str:
 
 
 def test_missing_file_is_refused_with_the_command_to_run(data_dir: Path) -> None:
-    with pytest.raises(CalibrationError, match=r"no calibration for robot 00000007.*"
-                       r"rat-hil calibrate.*--calibration PATH"):  # fmt: skip
+    with pytest.raises(
+        CalibrationError,
+        match=r"no calibration for robot 00000007.*"
+        r"rat-hil calibrate.*--calibration PATH",
+    ):
         calfile.load_for_robot(7)
     assert "does not exist" in refusal(data_dir / "nothing.toml")
 
@@ -136,13 +152,15 @@ def test_outdated_and_newer_schema_are_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("servo", "field", "value", "words"),
-    [(2, "direction", 0, "not a calibration the firmware takes"),
-     (0, "us_per_rad", -3.0, "not a calibration the firmware takes"),
-     (5, "min_us", 300, "not a calibration the firmware takes"),
-     (1, "neutral_us", 2400.0, "not a calibration the firmware takes"),
-     (4, "max_us", "wide", "is not an integer"),
-     (7, "index", 6, "servo order")],
-)  # fmt: skip
+    [
+        (2, "direction", 0, "not a calibration the firmware takes"),
+        (0, "us_per_rad", -3.0, "not a calibration the firmware takes"),
+        (5, "min_us", 300, "not a calibration the firmware takes"),
+        (1, "neutral_us", 2400.0, "not a calibration the firmware takes"),
+        (4, "max_us", "wide", "is not an integer"),
+        (7, "index", 6, "servo order"),
+    ],
+)
 def test_values_the_firmware_would_not_take_are_refused(
     tmp_path: Path, servo: int, field: str, value: object, words: str
 ) -> None:
@@ -158,19 +176,32 @@ def test_imu_and_feet_values_are_checked(tmp_path: Path) -> None:
     path = sample().save(tmp_path / "c.toml")
     rewrite(path, imu={**tomllib.loads(path.read_text())["imu"], "mounting": [1.0, 0.1, 0, 0]})
     assert "not a unit quaternion" in refusal(path)
-    rewrite(path, imu={**tomllib.loads(path.read_text())["imu"], "mounting": [1.0, 0, 0, 0],
-                       "accel_scale": [1.0, 0.0, 1.0]})  # fmt: skip
+    rewrite(
+        path,
+        imu={
+            **tomllib.loads(path.read_text())["imu"],
+            "mounting": [1.0, 0, 0, 0],
+            "accel_scale": [1.0, 0.0, 1.0],
+        },
+    )
     assert "accel_scale" in refusal(path)
     path = sample().save(tmp_path / "c.toml")
     rewrite(path, feet={"threshold": [1.0, 1.0, 1.0]})
     assert "list of 4 numbers" in refusal(path)
-    rewrite(path, feet={"threshold": [-0.1, 0.2, 0.2, 0.2], "unloaded": [0.0] * 4,
-                        "loaded": [0.5] * 4})  # fmt: skip
+    rewrite(
+        path, feet={"threshold": [-0.1, 0.2, 0.2, 0.2], "unloaded": [0.0] * 4, "loaded": [0.5] * 4}
+    )
     assert "must lie between unloaded" in refusal(path)
     rewrite(path, feet={"threshold": [0.2] * 4, "unloaded": [0.0] * 4})
     assert "come together" in refusal(path)
-    rewrite(path, feet={"threshold": [-0.1, 0.2, 0.2, 0.2], "unloaded": [-0.2] + [0.0] * 3,
-                        "loaded": [0.5] * 4})  # an offset sensor: a negative reading is fine
+    rewrite(
+        path,
+        feet={
+            "threshold": [-0.1, 0.2, 0.2, 0.2],
+            "unloaded": [-0.2] + [0.0] * 3,
+            "loaded": [0.5] * 4,
+        },
+    )  # an offset sensor: a negative reading is fine
     assert calfile.load(path).feet.threshold[0] == -0.1
 
 

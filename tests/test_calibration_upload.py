@@ -25,7 +25,7 @@ from rat_hil.cli.main import main as cli_main
 from rat_hil.link.errors import FirmwareRefused
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, foot_calibration_hash
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -34,9 +34,15 @@ DEFAULT_HASH = "909f65bd"  # docs/protocol.md section 8
 
 def skewed(robot_id: int = 0, shift_us: float = 0.0) -> Calibration:
     servos = tuple(
-        ServoCalibration(neutral_us=1450.0 + 10 * k + shift_us, direction=-1 if k % 2 else 1,
-                         us_per_rad=480.0 + k, min_rad=-1.5, max_rad=1.5, min_us=600,
-                         max_us=2400)  # fmt: skip
+        ServoCalibration(
+            neutral_us=1450.0 + 10 * k + shift_us,
+            direction=-1 if k % 2 else 1,
+            us_per_rad=480.0 + k,
+            min_rad=-1.5,
+            max_rad=1.5,
+            min_us=600,
+            max_us=2400,
+        )
         for k in range(8)
     )
     return Calibration(robot_id=robot_id, servos=servos)
@@ -84,8 +90,9 @@ def test_upload_is_refused_while_armed_and_changes_nothing(sitl: SitlProcess) ->
 def test_another_robots_file_is_refused_before_anything_is_sent(sitl: SitlProcess) -> None:
     with LinkRobot(sitl.path) as robot:
         for action in (upload, verify):
-            with pytest.raises(CalibrationMismatch,
-                               match="belongs to robot 00000005.*is robot 00000000"):
+            with pytest.raises(
+                CalibrationMismatch, match="belongs to robot 00000005.*is robot 00000000"
+            ):
                 action(robot, skewed(robot_id=5))
         assert robot.read_calibration() == default_calibration().firmware_table()
 
@@ -106,20 +113,36 @@ def test_deploy_refuses_a_mismatch_before_arming_then_uploads_on_request(
     assert rc == 5 and report["termination"] == "calibration mismatch", report
     assert str(path) in report["message"] and "--upload-calibration" in report["message"]
     assert not report["armed"]
-    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run",
-                        "--upload-calibration")  # fmt: skip
+    rc, report = deploy(
+        capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run", "--upload-calibration"
+    )
     assert rc == 5, report  # a dry run never uploads
     time.sleep(0.2)
     assert not armed_events(sitl, seen)
     want = f"{skewed().firmware_hash():08x}"
-    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path),
-                        "--upload-calibration", "--lockstep", "--clusters", "3")  # fmt: skip
+    rc, report = deploy(
+        capsys,
+        "--port",
+        sitl.path,
+        "--calibration",
+        str(path),
+        "--upload-calibration",
+        "--lockstep",
+        "--clusters",
+        "3",
+    )
     assert rc == 0, report
     # the file has no [imu] or [feet]: the firmware reports its defaults for those
     imu = f"{imu_hash(ImuCalibration()):08x}"
     feet = f"{foot_calibration_hash([float('nan')] * 4):08x}"
-    assert report["calibration"] == {"file": str(path), "hash": want, "uploaded": True,
-                                     "servo_hash": want, "imu_hash": imu, "feet_hash": feet}
+    assert report["calibration"] == {
+        "file": str(path),
+        "hash": want,
+        "uploaded": True,
+        "servo_hash": want,
+        "imu_hash": imu,
+        "feet_hash": feet,
+    }
     assert report["robot"]["calibration_hash"] == want
     rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run")
     assert rc == 0 and report["calibration"]["uploaded"] is False, report
@@ -127,7 +150,9 @@ def test_deploy_refuses_a_mismatch_before_arming_then_uploads_on_request(
 
 
 def test_deploy_finds_the_robots_own_file_by_robot_id(
-    sitl: SitlProcess, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    sitl: SitlProcess,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.setenv("RAT_HIL_DATA_DIR", str(tmp_path / "data"))
@@ -147,12 +172,12 @@ def test_deploy_refuses_a_corrupt_file_before_opening_the_port(
 ) -> None:
     path = skewed().save(tmp_path / "robot.toml")
     path.write_text(path.read_text().replace("neutral_us = 1450.0", "neutral_us = 1451.0"))
-    rc, report = deploy(capsys, "--port", str(tmp_path / "ttyUSB_missing"), "--calibration",
-                        str(path))  # fmt: skip
+    rc, report = deploy(
+        capsys, "--port", str(tmp_path / "ttyUSB_missing"), "--calibration", str(path)
+    )
     assert rc == 2 and report["termination"] == "bad calibration", report  # not 3: no port
     assert "edited after it was written" in report["message"]
-    rc, report = deploy(capsys, "--port", str(tmp_path / "ttyUSB_missing"),
-                        "--upload-calibration")  # fmt: skip
+    rc, report = deploy(capsys, "--port", str(tmp_path / "ttyUSB_missing"), "--upload-calibration")
     assert rc == 2 and "--upload-calibration needs --calibration" in report["message"]
 
 
@@ -161,8 +186,9 @@ def test_deploy_refuses_another_robots_file(
 ) -> None:
     path = default_calibration()
     path = Calibration(robot_id=0x77, servos=path.servos).save(tmp_path / "other.toml")
-    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path),
-                        "--upload-calibration", "--dry-run")  # fmt: skip
+    rc, report = deploy(
+        capsys, "--port", sitl.path, "--calibration", str(path), "--upload-calibration", "--dry-run"
+    )
     assert rc == 5 and "belongs to robot 00000077" in report["message"], report
 
 
@@ -213,8 +239,11 @@ def test_the_sitl_keeps_an_uploaded_calibration_across_restarts(tmp_path: Path) 
         assert verify(robot, cal) == f"{cal.firmware_hash():08x}"
         robot.close()
     store.write_text("{not json")
-    run = subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "sitl",
-                          "--calibration-store", str(store)],
-                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    run = subprocess.run(
+        [sys.executable, "-m", "rat_hil.cli.main", "sitl", "--calibration-store", str(store)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert run.returncode == 2 and "not a SITL calibration store" in run.stderr, run.stderr
     assert "Traceback" not in run.stderr

@@ -41,8 +41,11 @@ def sample(lay, seed: int):  # type: ignore[no-untyped-def]
                 v = float(rng.uniform(-1e3, 1e3))
                 vals.append(float(np.float32(v)) if s.length == 32 else v)
             else:
-                lo, hi = (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1) if s.is_signed \
+                lo, hi = (
+                    (-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1)
+                    if s.is_signed
                     else (0, (1 << s.length) - 1)
+                )
                 vals.append(ints.randint(lo, hi))
         fields[f.name] = vals[0] if names == (f.name,) else tuple(vals)
     if lay.cls is lm.StatusText:
@@ -54,8 +57,11 @@ def receiver_of(sender: str) -> CanCodec:
     return CanCodec(FIRMWARE if sender == HOST else HOST)
 
 
-@pytest.mark.parametrize("key", sorted(LAYOUTS, key=lambda k: (k[1], k[0].__name__)),
-                         ids=lambda k: f"{k[0].__name__}-{k[1]}")  # fmt: skip
+@pytest.mark.parametrize(
+    "key",
+    sorted(LAYOUTS, key=lambda k: (k[1], k[0].__name__)),
+    ids=lambda k: f"{k[0].__name__}-{k[1]}",
+)
 def test_every_message_round_trips(key) -> None:  # type: ignore[no-untyped-def]
     lay = LAYOUTS[key]
     tx, rx = CanCodec(lay.sender), receiver_of(lay.sender)
@@ -63,9 +69,9 @@ def test_every_message_round_trips(key) -> None:  # type: ignore[no-untyped-def]
         msg = sample(lay, seed)
         data = tx.encode(msg)
         assert len(data) == RECORD_LEN * len(lay.segments)
-        assert [frame_of(data[i : i + RECORD_LEN]).can_id for i in range(0, len(data),
-                                                                          RECORD_LEN)] == list(
-            lay.ids)  # fmt: skip
+        assert [
+            frame_of(data[i : i + RECORD_LEN]).can_id for i in range(0, len(data), RECORD_LEN)
+        ] == list(lay.ids)
         assert rx.feed(data) == [msg]
     assert rx.stats.messages == 5 and rx.stats.rx_errors == 0
 
@@ -102,9 +108,17 @@ def _records(data: bytes) -> list[bytes]:
 
 
 def _report(k: int) -> lm.ClusterReport:
-    return lm.ClusterReport(cluster_id=k, tick=5 * k, vel=(0.5, 0.25, -1.0),
-                            gyro=(1.0, 2.0, 3.0), quat=(1.0, 0.0, 0.0, 0.0), flags=0, n_air=k % 5,
-                            contacts=k & 15, n_ticks=5)  # fmt: skip
+    return lm.ClusterReport(
+        cluster_id=k,
+        tick=5 * k,
+        vel=(0.5, 0.25, -1.0),
+        gyro=(1.0, 2.0, 3.0),
+        quat=(1.0, 0.0, 0.0, 0.0),
+        flags=0,
+        n_air=k % 5,
+        contacts=k & 15,
+        n_ticks=5,
+    )
 
 
 def test_lost_reordered_and_foreign_frames() -> None:
@@ -115,11 +129,13 @@ def test_lost_reordered_and_foreign_frames() -> None:
     stream += good[1][:3]  # a lost tail: the next message's segment 0 restarts
     stream += good[2]
     stream += [good[3][0], good[3][2], good[3][1], *good[3][3:]]  # two segments swapped
-    stream += [Frame(0x40, bytes(8), error=True).record(),  # an error frame (bus-off class)
-               Frame(0x3FF, b"\x01").record(),  # an identifier outside the DBC
-               Frame(0x200, bytes(8), extended=True).record(),  # an extended identifier
-               Frame(0x200, remote=True, dlc=8).record(),  # a remote frame
-               CanCodec(HOST).encode(lm.Command(command=3))]  # another host on the bus
+    stream += [
+        Frame(0x40, bytes(8), error=True).record(),  # an error frame (bus-off class)
+        Frame(0x3FF, b"\x01").record(),  # an identifier outside the DBC
+        Frame(0x200, bytes(8), extended=True).record(),  # an extended identifier
+        Frame(0x200, remote=True, dlc=8).record(),  # a remote frame
+        CanCodec(HOST).encode(lm.Command(command=3)),
+    ]  # another host on the bus
     stream += good[4]
     stream += good[5][:1] + [good[5][1][:4] + bytes([3]) + good[5][1][5:]] + good[5][2:]  # short
     blob = b"".join(stream)
@@ -153,13 +169,16 @@ def test_signing_appends_rat_auth_with_the_specified_mac() -> None:
     recs = [frame_of(r) for r in _records(host.encode(msg))]
     db = load_dbc()
     auth = db.get_message_by_name("RAT_AUTH")
-    assert [f.can_id for f in recs] == [db.get_message_by_name("RAT_HELLO_0").frame_id,
-                                        auth.frame_id]  # fmt: skip
+    assert [f.can_id for f in recs] == [
+        db.get_message_by_name("RAT_HELLO_0").frame_id,
+        auth.frame_id,
+    ]
     counter, mac = struct.unpack("<II", recs[-1].data)
     assert counter == 1001
     blob = key + struct.pack("<H", recs[0].can_id) + recs[0].data.ljust(8, b"\0")
-    expect = int.from_bytes(hashlib.sha256(blob + struct.pack("<I", counter)).digest()[:4],
-                            "little")  # fmt: skip
+    expect = int.from_bytes(
+        hashlib.sha256(blob + struct.pack("<I", counter)).digest()[:4], "little"
+    )
     assert mac == expect
     again = [frame_of(r) for r in _records(host.encode(msg))]
     assert struct.unpack("<II", again[-1].data)[0] == 1002  # strictly increasing
@@ -180,8 +199,10 @@ def test_auth_counters_never_repeat_across_codecs(tmp_path, monkeypatch) -> None
     msg = lm.Heartbeat(tick=1, node=1)
 
     def counters(codec: CanCodec, n: int) -> list[int]:
-        return [struct.unpack("<I", frame_of(_records(codec.encode(msg))[-1]).data[:4])[0]
-                for _ in range(n)]  # fmt: skip
+        return [
+            struct.unpack("<I", frame_of(_records(codec.encode(msg))[-1]).data[:4])[0]
+            for _ in range(n)
+        ]
 
     a = CanCodec()
     a.setup_signing(key)

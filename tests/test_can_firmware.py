@@ -15,8 +15,8 @@ from typing import Any
 import cantools
 import pytest
 
-from rat_hil import firmware_lib as fl
 from rat_hil.link.codec import Codec
+from rat_hil.native import ratfw as fl
 
 ROOT = Path(__file__).resolve().parent.parent
 DB = cantools.database.load_file(str(ROOT / "firmware" / "protocol" / "rat_hil.dbc"))
@@ -26,8 +26,11 @@ KEY = bytes(range(1, 33))
 
 
 def _segments(name: str, sender: str) -> list[Any]:
-    segs = [m for m in DB.messages
-            if m.dbc.attributes["RatMessage"].value == name and m.senders == [sender]]  # fmt: skip
+    segs = [
+        m
+        for m in DB.messages
+        if m.dbc.attributes["RatMessage"].value == name and m.senders == [sender]
+    ]
     return sorted(segs, key=lambda m: m.frame_id)
 
 
@@ -81,7 +84,7 @@ def decode(tx: bytes) -> list[tuple[str, dict[str, Any]]]:
         seg = m.dbc.attributes["RatSegment"].value
         if seg == 0:
             parts = {}
-        parts.update(m.decode(tx[at + 5:at + 5 + dlc], decode_choices=False))
+        parts.update(m.decode(tx[at + 5 : at + 5 + dlc], decode_choices=False))
         if seg == m.dbc.attributes["RatSegments"].value - 1:
             arrays: dict[str, list[Any]] = defaultdict(list)
             fields: dict[str, Any] = {}
@@ -104,8 +107,12 @@ def text(fields: dict[str, Any]) -> str:
     return bytes(fields["text"]).rstrip(b"\0").decode()
 
 
-SAMPLE = {"vel": [0.25, -0.5, 0.0], "gyro": [0.0, 0.0, 0.125], "quat": [1, 0, 0, 0],
-          "contact": 0b1011}  # fmt: skip
+SAMPLE = {
+    "vel": [0.25, -0.5, 0.0],
+    "gyro": [0.0, 0.0, 0.125],
+    "quat": [1, 0, 0, 0],
+    "contact": 0b1011,
+}
 
 
 def fresh(**config: Any) -> fl.Firmware:
@@ -138,8 +145,18 @@ def test_hello_info_config_arm_and_clusters() -> None:
     assert info[0]["capabilities"] == fw.capabilities and info[0]["servo_count"] == 8
     assert fw.session_open
 
-    fw.rx(records("RAT_CONFIG_SET", watchdog_ticks=20, n_step=4, obs_mode=1, lockstep=0,
-                  telemetry=1, hil=0, arm_slew_us=0))  # fmt: skip
+    fw.rx(
+        records(
+            "RAT_CONFIG_SET",
+            watchdog_ticks=20,
+            n_step=4,
+            obs_mode=1,
+            lockstep=0,
+            telemetry=1,
+            hil=0,
+            arm_slew_us=0,
+        )
+    )
     msgs = decode(fw.tx())
     assert of(msgs, "RAT_COMMAND_ACK")[0]["command"] == 0
     assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
@@ -175,15 +192,19 @@ def test_same_logical_messages_as_the_serial_link() -> None:
     def run(link: str) -> list[tuple[str, dict[str, Any]]]:
         fw = fl.Firmware(link=link, robot_id=7)
         if link == "can":
-            send = [records("RAT_HELLO", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
-                    records("RAT_COMMAND", command=fl.CMD_ARM),
-                    records("RAT_ACTION", cluster_id=1, action=[0.2] * 8),
-                    records("RAT_CALIB_GET", servo=3)]  # fmt: skip
+            send = [
+                records("RAT_HELLO", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
+                records("RAT_COMMAND", command=fl.CMD_ARM),
+                records("RAT_ACTION", cluster_id=1, action=[0.2] * 8),
+                records("RAT_CALIB_GET", servo=3),
+            ]
         else:
-            send = [codec.pack("rat_hello", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
-                    codec.pack("rat_command", command=fl.CMD_ARM, param=0),
-                    codec.pack("rat_action", cluster_id=1, action=[0.2] * 8),
-                    codec.pack("rat_calib_get", servo=3)]  # fmt: skip
+            send = [
+                codec.pack("rat_hello", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
+                codec.pack("rat_command", command=fl.CMD_ARM, param=0),
+                codec.pack("rat_action", cluster_id=1, action=[0.2] * 8),
+                codec.pack("rat_calib_get", servo=3),
+            ]
         out = b""
         for data in send:
             fw.rx(data)
@@ -318,8 +339,9 @@ def test_a_counter_far_ahead_is_refused_not_adopted() -> None:
     assert not again.session_open and again.state == fl.STATE_DISARMED
     assert again.counters["rx_replayed"] == 1 and again.counters["no_session"] == 1
     # a hello with the challenge far ahead (the host's counter file was lost): fresh by it
-    again.rx(signed("RAT_HELLO", 0xFFFF0000, nonce=again.challenge,
-                    protocol_version=fl.PROTOCOL_VERSION))  # fmt: skip
+    again.rx(
+        signed("RAT_HELLO", 0xFFFF0000, nonce=again.challenge, protocol_version=fl.PROTOCOL_VERSION)
+    )
     assert again.session_open and again.signing_timestamp == 0xFFFF0000
 
 
@@ -330,9 +352,12 @@ def test_foreign_ids_and_error_frames_are_ignored() -> None:
     fw.tx()
     before = fw.counters
     # another firmware's cluster state, the SITL's truth, an extended id, a low id
-    junk = (records("RAT_CLUSTER_STATE", sender="FIRMWARE", cluster_id=3)
-            + records("RAT_SITL_TRUTH", sender="SITL", cluster_id=3)
-            + record(EXTENDED | 0x101, b"\1" * 8) + record(0x7F, b"\0"))  # fmt: skip
+    junk = (
+        records("RAT_CLUSTER_STATE", sender="FIRMWARE", cluster_id=3)
+        + records("RAT_SITL_TRUTH", sender="SITL", cluster_id=3)
+        + record(EXTENDED | 0x101, b"\1" * 8)
+        + record(0x7F, b"\0")
+    )
     fw.rx(junk)
     after = fw.counters
     assert after["rx_foreign"] - before["rx_foreign"] == 7 + 7 + 1 + 1
@@ -341,7 +366,8 @@ def test_foreign_ids_and_error_frames_are_ignored() -> None:
     end = fw.counters
     assert end["rx_ignored"] - after["rx_ignored"] == 2
     assert {k: v for k, v in end.items() if k != "rx_ignored"} == {
-        k: v for k, v in after.items() if k != "rx_ignored"}  # fmt: skip
+        k: v for k, v in after.items() if k != "rx_ignored"
+    }
     assert fw.state == fl.STATE_ARMED and fw.tx() == b""
     # none of it fed the watchdog: only the host's frames do
     for _ in range(15):  # the default watchdog: 15 frames
@@ -382,7 +408,7 @@ def test_partial_message_times_out() -> None:
 
 def test_short_segment_is_an_error() -> None:
     fw = fresh()
-    (frame_id, data), = encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION)
+    ((frame_id, data),) = encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION)
     assert fw.rx(record(frame_id, data[:3])) == 0
     assert not fw.session_open and fw.counters["rx_errors"] == 1
 
@@ -411,9 +437,11 @@ def test_random_records_keep_the_firmware_sane(seed: int) -> None:
 
     rng = np.random.default_rng(seed)
     fw = fresh()
-    key_pairs = [encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION),
-                 encode("RAT_COMMAND", command=fl.CMD_ARM),
-                 encode("RAT_ACTION", cluster_id=1, action=[0.3] * 8)]  # fmt: skip
+    key_pairs = [
+        encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION),
+        encode("RAT_COMMAND", command=fl.CMD_ARM),
+        encode("RAT_ACTION", cluster_id=1, action=[0.3] * 8),
+    ]
     cal = fl.servo_cal()
     for i in range(3000):
         r = rng.random()

@@ -25,16 +25,27 @@ DBC = ROOT / "firmware" / "protocol" / "rat_hil.dbc"
 #: sender -> its identifier range (docs/can.md)
 RANGES = {"HOST": (0x100, 0x17F), "FIRMWARE": (0x200, 0x2FF), "SITL": (0x300, 0x33F)}
 #: the HITL simulator bus is not the host link (docs/protocol.md section 14)
-NOT_ON_CAN = {"RAT_HIL_SENSOR", "RAT_HIL_SERVO", "RAT_HIL_FRAME", "RAT_HIL_CLOCK",
-              "RAT_BOARD_STATUS"}  # a port's diagnostics (rat-hil doctor): MAVLink only
+NOT_ON_CAN = {
+    "RAT_HIL_SENSOR",
+    "RAT_HIL_SERVO",
+    "RAT_HIL_FRAME",
+    "RAT_HIL_CLOCK",
+    "RAT_BOARD_STATUS",
+}  # a port's diagnostics (rat-hil doctor): MAVLink only
 #: dialect base type -> (bits, signed, IEEE float)
 TYPES = {
-    "uint8_t": (8, False, False), "int8_t": (8, True, False), "char": (8, False, False),
-    "uint16_t": (16, False, False), "int16_t": (16, True, False),
-    "uint32_t": (32, False, False), "int32_t": (32, True, False),
-    "uint64_t": (64, False, False), "int64_t": (64, True, False),
-    "float": (32, True, True), "double": (64, True, True),
-}  # fmt: skip
+    "uint8_t": (8, False, False),
+    "int8_t": (8, True, False),
+    "char": (8, False, False),
+    "uint16_t": (16, False, False),
+    "int16_t": (16, True, False),
+    "uint32_t": (32, False, False),
+    "int32_t": (32, True, False),
+    "uint64_t": (64, False, False),
+    "int64_t": (64, True, False),
+    "float": (32, True, True),
+    "double": (64, True, True),
+}
 
 
 @pytest.fixture(scope="module")
@@ -88,11 +99,15 @@ def test_ids_in_range_and_consecutive(db: cantools.database.can.Database) -> Non
     auth = db.get_message_by_name("RAT_AUTH")
     assert auth.frame_id == 0x17F and auth.senders == ["HOST"] and auth.length == 8
     assert [(s.name, s.start, s.length, s.is_signed) for s in auth.signals] == [
-        ("counter", 0, 32, False), ("mac", 32, 32, False)]  # fmt: skip
+        ("counter", 0, 32, False),
+        ("mac", 32, 32, False),
+    ]
     fw_auth = db.get_message_by_name("RAT_FW_AUTH")  # the firmware's (issue 26): its last id
     assert fw_auth.frame_id == 0x2FF and fw_auth.senders == ["FIRMWARE"] and fw_auth.length == 8
     assert [(s.name, s.start, s.length) for s in fw_auth.signals] == [
-        ("counter", 0, 32), ("mac", 32, 32)]  # fmt: skip
+        ("counter", 0, 32),
+        ("mac", 32, 32),
+    ]
     # priorities: a stop or action before everything else of the host, the cluster state
     # before everything else of the firmware
     host = sorted((m for m in db.messages if m.senders == ["HOST"]), key=lambda m: m.frame_id)
@@ -136,7 +151,10 @@ def test_dbc_carries_the_dialect(db: cantools.database.can.Database) -> None:
                 s = by_name.get(sig)
                 assert s is not None, (name, sender, sig)
                 assert (s.length, s.is_signed, s.is_float) == (bits, signed, is_float), (
-                    name, sig, ftype)  # fmt: skip
+                    name,
+                    sig,
+                    ftype,
+                )
                 assert (s.scale, s.offset) == (1, 0), (name, sig)
         assert [s.name for s in signals] == expected, (name, sender)
 
@@ -144,13 +162,15 @@ def test_dbc_carries_the_dialect(db: cantools.database.can.Database) -> None:
 def test_dbc_is_what_the_generator_writes(monkeypatch: pytest.MonkeyPatch) -> None:
     """The committed DBC is firmware/tools/gen_dbc.py's layout of the committed dialect."""
     spec = importlib.util.spec_from_file_location(
-        "gen_dbc", ROOT / "firmware" / "tools" / "gen_dbc.py")  # fmt: skip
+        "gen_dbc", ROOT / "firmware" / "tools" / "gen_dbc.py"
+    )
     assert spec is not None and spec.loader is not None
     gen = importlib.util.module_from_spec(spec)
     monkeypatch.setitem(sys.modules, "gen_dbc", gen)  # dataclasses look their module up
     spec.loader.exec_module(gen)
     assert DBC.read_text() == gen.render(gen.layout()), (
-        "firmware/protocol/rat_hil.dbc is stale: run python firmware/tools/gen_dbc.py")
+        "firmware/protocol/rat_hil.dbc is stale: run python firmware/tools/gen_dbc.py"
+    )
 
 
 def test_float_signals_round_trip_bit_exact(db: cantools.database.can.Database) -> None:

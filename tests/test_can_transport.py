@@ -19,7 +19,10 @@ from rat_hil.link.transport import BACKENDS, codec_for, transport_for
 def test_can_port_strings() -> None:
     assert parse_can_port("slcan:///dev/ttyACM0") == ("slcan", "/dev/ttyACM0", DEFAULT_BITRATE)
     assert parse_can_port("slcan:///dev/ttyACM0?bitrate=1000000") == (
-        "slcan", "/dev/ttyACM0", 1_000_000)
+        "slcan",
+        "/dev/ttyACM0",
+        1_000_000,
+    )
     assert parse_can_port("socketcan://can0") == ("socketcan", "can0", None)
     t = transport_for("slcan:///dev/ttyACM0")
     assert isinstance(t, CanTransport) and t.interface == "slcan" and not t.is_open
@@ -29,10 +32,15 @@ def test_can_port_strings() -> None:
     assert codec_for(transport_for("/dev/ttyUSB0")).name == "mavlink"
 
 
-@pytest.mark.parametrize(("port", "words"), [
-    ("slcan://", "names no CAN channel"), ("slcan:///dev/x?bitrate=fast", "not a number"),
-    ("slcan:///dev/x?bitrate=123", "one of 10000"), ("slcan:///dev/x?speed=1", "unknown option"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("port", "words"),
+    [
+        ("slcan://", "names no CAN channel"),
+        ("slcan:///dev/x?bitrate=fast", "not a number"),
+        ("slcan:///dev/x?bitrate=123", "one of 10000"),
+        ("slcan:///dev/x?speed=1", "unknown option"),
+    ],
+)
 def test_malformed_can_ports_are_refused(port: str, words: str) -> None:
     with pytest.raises(LinkError, match=words):
         transport_for(port)
@@ -58,15 +66,23 @@ def virtual_pair():  # type: ignore[no-untyped-def]
 
 def test_messages_and_records(virtual_pair) -> None:  # type: ignore[no-untyped-def]
     t, peer = virtual_pair
-    t.write(Frame(0x123, b"\x01\x02\x03").record() + Frame(0x1FFFF, b"\xaa", extended=True)
-            .record() + Frame(0x17F, remote=True, dlc=8).record())  # fmt: skip
+    t.write(
+        Frame(0x123, b"\x01\x02\x03").record()
+        + Frame(0x1FFFF, b"\xaa", extended=True).record()
+        + Frame(0x17F, remote=True, dlc=8).record()
+    )
     got = [peer.recv(1.0) for _ in range(3)]
-    assert [(m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_remote_frame, m.dlc)
-            for m in got] == [(0x123, b"\x01\x02\x03", False, False, 3),
-                              (0x1FFFF, b"\xaa", True, False, 1), (0x17F, b"", False, True, 8)]
+    assert [
+        (m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_remote_frame, m.dlc) for m in got
+    ] == [
+        (0x123, b"\x01\x02\x03", False, False, 3),
+        (0x1FFFF, b"\xaa", True, False, 1),
+        (0x17F, b"", False, True, 8),
+    ]
     peer.send(can.Message(arbitration_id=0x201, data=bytes(range(8)), is_extended_id=False))
-    peer.send(can.Message(arbitration_id=0x40, is_error_frame=True, dlc=8,
-                          data=bytes(8)))  # e.g. bus-off (CAN_ERR_BUSOFF), as socketcan reports
+    peer.send(
+        can.Message(arbitration_id=0x40, is_error_frame=True, dlc=8, data=bytes(8))
+    )  # e.g. bus-off (CAN_ERR_BUSOFF), as socketcan reports
     data = t.read(1.0)
     while len(data) < 2 * RECORD_LEN:
         more = t.read(1.0)
@@ -87,8 +103,10 @@ def test_closed_transport_raises(virtual_pair) -> None:  # type: ignore[no-untyp
         t.write(Frame(0x100).record())
 
 
-@pytest.mark.skipif(not os.path.exists("/sys/class/net/vcan0"),
-                    reason="no vcan0 (sudo modprobe vcan; sudo ip link add dev vcan0 type vcan)")
+@pytest.mark.skipif(
+    not os.path.exists("/sys/class/net/vcan0"),
+    reason="no vcan0 (sudo modprobe vcan; sudo ip link add dev vcan0 type vcan)",
+)
 def test_socketcan_on_vcan() -> None:
     t = transport_for("socketcan://vcan0")
     t.open()
@@ -112,8 +130,11 @@ def test_can_port_without_the_can_extra_says_what_to_install(
     import importlib.util
 
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name in ("can", "cantools") else real(name, *a))
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name in ("can", "cantools") else real(name, *a),
+    )
     needs = r"python-can and cantools.*pip install -c constraints.txt .*'\.\[can\]'"
     with pytest.raises(LinkError, match=needs):
         transport_for("slcan:///dev/ttyACM0")

@@ -150,18 +150,18 @@ def _meta(path: Path) -> dict[str, str]:
 
 @pytest.mark.parametrize("scene", SCENES)
 def test_shipped_policies_name_their_training_scene(scene: str) -> None:
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.policy.runtime import OnnxPolicy
 
     meta = _meta(POLICIES / f"{scene}.onnx")
-    assert json.loads(meta["rat_hil.contract"])["terrain"] == scene  # stored, not derived
+    assert json.loads(meta["rat_hil.core.contract"])["terrain"] == scene  # stored, not derived
     assert meta["terrain"] == scene
     assert OnnxPolicy(POLICIES / f"{scene}.onnx").contract.terrain == scene
 
 
 def test_fill_terrain_changes_the_contract_only(tmp_path: Path) -> None:
     from export.fill_terrain import fill_terrain
-    from rat_hil.contract import CONTRACT_KEY
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.core.contract import CONTRACT_KEY
+    from rat_hil.policy.runtime import OnnxPolicy
 
     # a file as exported before the contract had the field: terrain only in train_config
     path = tmp_path / "old.onnx"
@@ -199,22 +199,31 @@ def test_fill_terrain_changes_the_contract_only(tmp_path: Path) -> None:
 
 
 def test_exporter_records_the_training_scene(tmp_path: Path) -> None:
-    from export.onnx_export import export_checkpoint
-    from export.testing import random_checkpoint
+    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.training.stand_in import random_checkpoint
 
     ckpt = random_checkpoint(tmp_path / "ckpt.pt", seed=2, terrain="stairs")
     contract = export_checkpoint(ckpt, tmp_path / "p.onnx")
     assert contract.terrain == "stairs"
-    assert json.loads(_meta(tmp_path / "p.onnx")["rat_hil.contract"])["terrain"] == "stairs"
+    assert json.loads(_meta(tmp_path / "p.onnx")["rat_hil.core.contract"])["terrain"] == "stairs"
 
 
 def test_run_defaults_to_the_policys_scene() -> None:
-    proc = rat_hil("run", "--policy", str(POLICIES / "logs.onnx"), "--episode-ticks", "10",
-                   "--json")  # fmt: skip
+    proc = rat_hil(
+        "run", "--policy", str(POLICIES / "logs.onnx"), "--episode-ticks", "10", "--json"
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["terrain"] == "logs"
-    proc = rat_hil("run", "--policy", str(POLICIES / "logs.onnx"), "--terrain", "plane",
-                   "--episode-ticks", "10", "--json")  # fmt: skip
+    proc = rat_hil(
+        "run",
+        "--policy",
+        str(POLICIES / "logs.onnx"),
+        "--terrain",
+        "plane",
+        "--episode-ticks",
+        "10",
+        "--json",
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["terrain"] == "plane"  # an explicit --terrain wins
 
@@ -227,13 +236,29 @@ def test_evaluate_defaults_to_the_policys_scene(tmp_path: Path) -> None:
 
 
 def test_deploy_warns_when_the_sitl_runs_another_scene() -> None:
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess("plane") as sitl:
-        other = rat_hil("deploy", str(POLICIES / "logs.onnx"), "--port", sitl.path,
-                        "--dry-run", "--json", "--quiet", timeout=120)  # fmt: skip
-        same = rat_hil("deploy", str(POLICIES / "plane.onnx"), "--port", sitl.path,
-                       "--dry-run", "--json", "--quiet", timeout=120)  # fmt: skip
+        other = rat_hil(
+            "deploy",
+            str(POLICIES / "logs.onnx"),
+            "--port",
+            sitl.path,
+            "--dry-run",
+            "--json",
+            "--quiet",
+            timeout=120,
+        )
+        same = rat_hil(
+            "deploy",
+            str(POLICIES / "plane.onnx"),
+            "--port",
+            sitl.path,
+            "--dry-run",
+            "--json",
+            "--quiet",
+            timeout=120,
+        )
     for proc in (other, same):
         assert proc.returncode == 0, proc.stderr
     report = json.loads(other.stdout)
@@ -248,7 +273,7 @@ def test_deploy_warns_when_the_sitl_runs_another_scene() -> None:
 
 def test_link_robot_learns_the_sitl_scene_and_a_robot_reports_none() -> None:
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess("stairs") as sitl:
         robot = LinkRobot(sitl.path).connect()
@@ -263,7 +288,7 @@ def test_link_robot_learns_the_sitl_scene_and_a_robot_reports_none() -> None:
 def test_export_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     src = tmp_path / "src.onnx"
     shutil.copy(POLICIES / "plane.onnx", src)
-    assert json.loads(_meta(src)["rat_hil.contract"])["evaluation"]  # the shipped evaluation
+    assert json.loads(_meta(src)["rat_hil.core.contract"])["evaluation"]  # the shipped evaluation
     existing = tmp_path / "existing.onnx"
     shutil.copy(POLICIES / "logs.onnx", existing)
     before = existing.read_bytes()
@@ -275,26 +300,34 @@ def test_export_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     proc = rat_hil("export", str(src), "-o", str(existing), "--no-check", "--force")
     assert proc.returncode == 0, proc.stderr
     assert "evaluation dropped" in proc.stdout
-    contract = json.loads(_meta(existing)["rat_hil.contract"])
+    contract = json.loads(_meta(existing)["rat_hil.core.contract"])
     assert contract["evaluation"] is None and "evaluation" not in _meta(existing)
     assert contract["terrain"] == "plane"
 
     evaluation = tmp_path / "evaluation.json"
     evaluation.write_text(json.dumps({"success_rate": 1.0, "n_episodes": 3}))
-    proc = rat_hil("export", str(src), "-o", str(existing), "--no-check", "--force",
-                   "--evaluation", str(evaluation))  # fmt: skip
+    proc = rat_hil(
+        "export",
+        str(src),
+        "-o",
+        str(existing),
+        "--no-check",
+        "--force",
+        "--evaluation",
+        str(evaluation),
+    )
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(_meta(existing)["rat_hil.contract"])["evaluation"]["n_episodes"] == 3
+    assert json.loads(_meta(existing)["rat_hil.core.contract"])["evaluation"]["n_episodes"] == 3
 
     fresh = tmp_path / "fresh.onnx"  # a new file keeps the source's evaluation
     proc = rat_hil("export", str(src), "-o", str(fresh), "--no-check")
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(_meta(fresh)["rat_hil.contract"])["evaluation"]
+    assert json.loads(_meta(fresh)["rat_hil.core.contract"])["evaluation"]
 
 
 # ---- deploy on the link of a killed SITL ------------------------------------------------------
 def test_deploy_on_a_dead_sitl_link_says_so(tmp_path: Path) -> None:
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     link = tmp_path / "rat"
     for _ in range(5):
@@ -324,9 +357,21 @@ def test_every_option_of_every_verb_has_help_and_shows_its_default() -> None:
 
     parser = build_parser()
     (verbs,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-    assert set(verbs.choices) == {"run", "train", "evaluate", "export", "replay", "sitl",
-                                  "hitl", "deploy", "pair", "sweep", "calibrate", "identify",
-                                  "doctor"}  # fmt: skip
+    assert set(verbs.choices) == {
+        "run",
+        "train",
+        "evaluate",
+        "export",
+        "replay",
+        "sitl",
+        "hitl",
+        "deploy",
+        "pair",
+        "sweep",
+        "calibrate",
+        "identify",
+        "doctor",
+    }
     for verb, sub in verbs.choices.items():
         formatter = sub._get_formatter()
         for action in sub._actions:
@@ -379,8 +424,21 @@ def test_evaluate_table_and_bar_are_readable_at_80_columns() -> None:
 def test_train_summary_table_json_and_bar(tmp_path: Path, monkeypatch, capsys) -> None:
     from rat_hil.cli.main import main
 
-    tiny = ["train", "--steps", "256", "--buffer", "256", "--epochs", "1", "--minibatch",
-            "256", "--envs", "1", "--episode-ticks", "100"]  # fmt: skip
+    tiny = [
+        "train",
+        "--steps",
+        "256",
+        "--buffer",
+        "256",
+        "--epochs",
+        "1",
+        "--minibatch",
+        "256",
+        "--envs",
+        "1",
+        "--episode-ticks",
+        "100",
+    ]
     monkeypatch.setenv("COLUMNS", "80")
     assert main([*tiny, "--out", str(tmp_path / "a")]) == 0
     out, err = capsys.readouterr()
@@ -422,8 +480,10 @@ def test_every_runtime_dependency_is_imported_and_the_rest_are_extras() -> None:
         module = _IMPORT_NAMES.get(dist, dist.replace("-", "_"))
         pattern = rf"^\s*(import|from) {re.escape(module)}(\.|\s|$)"
         assert re.search(pattern, sources, re.M), f"{dist} is a runtime dependency, never imported"
-    extras = {name: [_dist_name(r) for r in reqs]
-              for name, reqs in project["optional-dependencies"].items()}  # fmt: skip
+    extras = {
+        name: [_dist_name(r) for r in reqs]
+        for name, reqs in project["optional-dependencies"].items()
+    }
     assert "python-can" not in runtime and "filterpy" not in runtime
     assert {"python-can", "cantools"} <= set(extras["can"])
     assert "filterpy" in extras["estimation"]

@@ -42,10 +42,13 @@ def test_run_human_summary() -> None:
     # the table's one row says what the JSON says (same seed, same episode)
     (row,) = [line for line in proc.stdout.splitlines() if re.match(r"\W*1\W+0\W", line)]
     cells = [c for c in re.split(r"[\s│|]+", row) if c]
-    assert cells[2:] == [f"{want['forward_distance_m']:.3f}",
-                         f"{want['mean_forward_velocity_cm_s']:.2f}",
-                         f"{want['episode_reward']:.1f}", want["termination"],
-                         "yes" if want["success"] else "no"]  # fmt: skip
+    assert cells[2:] == [
+        f"{want['forward_distance_m']:.3f}",
+        f"{want['mean_forward_velocity_cm_s']:.2f}",
+        f"{want['episode_reward']:.1f}",
+        want["termination"],
+        "yes" if want["success"] else "no",
+    ]
 
 
 @pytest.mark.parametrize(

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from rat_hil.cluster import TimeCluster
+from rat_hil.core.cluster import TimeCluster
 
 
 @dataclass

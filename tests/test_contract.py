@@ -13,8 +13,8 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from rat_hil.cli.main import main as cli
-from rat_hil.config import N_SERVOS, STATE_SIZE
-from rat_hil.contract import (
+from rat_hil.core.config import N_SERVOS, STATE_SIZE
+from rat_hil.core.contract import (
     CONTRACT_KEY,
     SCHEMA,
     SCHEMA_V0,
@@ -22,42 +22,64 @@ from rat_hil.contract import (
     PolicyContract,
     reward_constants,
 )
-from rat_hil.env import OBS_LAYOUT
-from rat_hil.policy import OnnxPolicy, PolicyLoadError, load_policy_for_robot
+from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError, load_policy_for_robot
 from rat_hil.robot.base import RobotInfo
+from rat_hil.sim.env import OBS_LAYOUT
 
 #: the firmware in the SITL: it feeds the twin's velocimeter and pose into the sensor sample, so
 #: it can run the privileged policies these tests build (a plain link robot refuses them:
 #: tests/test_estimated_observation.py)
-ROBOT = RobotInfo(backend="link", n_servos=8, tick_hz=60.0, n_step=5, obs_mode="mean",
-                  version="ratfw/0.1.0", protocol_version=1,
-                  capabilities=frozenset({"sitl"}))  # fmt: skip
+ROBOT = RobotInfo(
+    backend="link",
+    n_servos=8,
+    tick_hz=60.0,
+    n_step=5,
+    obs_mode="mean",
+    version="ratfw/0.1.0",
+    protocol_version=1,
+    capabilities=frozenset({"sitl"}),
+)
 
 
 def contract(**kw: object) -> PolicyContract:
     base: dict[str, object] = dict(
-        obs_layout=OBS_LAYOUT, n_step=5, obs_mode="mean", tick_hz=60.0, opset=17,
-        reward=reward_constants(), training_command="rat-hil train --terrain plane",
-        code_revision="abc123", seed=7, evaluation={"success_rate": 0.9},
-    )  # fmt: skip
+        obs_layout=OBS_LAYOUT,
+        n_step=5,
+        obs_mode="mean",
+        tick_hz=60.0,
+        opset=17,
+        reward=reward_constants(),
+        training_command="rat-hil train --terrain plane",
+        code_revision="abc123",
+        seed=7,
+        evaluation={"success_rate": 0.9},
+    )
     base.update(kw)
     return PolicyContract(**base)  # type: ignore[arg-type]
 
 
-def tiny_onnx(path: Path, n_in: int = STATE_SIZE, n_out: int = N_SERVOS,
-              meta: dict[str, str] | None = None, op: str = "Tanh") -> Path:  # fmt: skip
+def tiny_onnx(
+    path: Path,
+    n_in: int = STATE_SIZE,
+    n_out: int = N_SERVOS,
+    meta: dict[str, str] | None = None,
+    op: str = "Tanh",
+) -> Path:
     """state (batch, n_in) -> Gemm -> op -> action (batch, n_out), built without torch."""
     rng = np.random.default_rng(0)
     w = numpy_helper.from_array(rng.normal(0, 0.3, (n_out, n_in)).astype(np.float32), "w")
     b = numpy_helper.from_array(np.zeros(n_out, np.float32), "b")
-    nodes = [helper.make_node("Gemm", ["state", "w", "b"], ["h"], transB=1),
-             helper.make_node(op, ["h"], ["action"])]  # fmt: skip
+    nodes = [
+        helper.make_node("Gemm", ["state", "w", "b"], ["h"], transB=1),
+        helper.make_node(op, ["h"], ["action"]),
+    ]
     graph = helper.make_graph(
-        nodes, "tiny",
+        nodes,
+        "tiny",
         [helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", n_in])],
         [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", n_out])],
         [w, b],
-    )  # fmt: skip
+    )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 8
     for k, v in (meta or {}).items():
@@ -86,9 +108,16 @@ def test_round_trip_through_onnx_file(tmp_path: Path) -> None:
 
 
 def test_schema0_flat_keys_are_read() -> None:
-    meta = {CONTRACT_KEY: SCHEMA_V0, "state_layout": json.dumps(list(OBS_LAYOUT)),
-            "n_step": "3", "obs_mode": "mean", "tick_hz": "60.0", "seed": "4",
-            "training_command": "rat-hil train", "evaluation": '{"success_rate": 1.0}'}  # fmt: skip
+    meta = {
+        CONTRACT_KEY: SCHEMA_V0,
+        "state_layout": json.dumps(list(OBS_LAYOUT)),
+        "n_step": "3",
+        "obs_mode": "mean",
+        "tick_hz": "60.0",
+        "seed": "4",
+        "training_command": "rat-hil train",
+        "evaluation": '{"success_rate": 1.0}',
+    }
     c = PolicyContract.from_metadata(meta)
     assert c is not None and c.schema == SCHEMA_V0 and c.n_step == 3 and c.seed == 4
     assert c.evaluation == {"success_rate": 1.0}
@@ -105,8 +134,11 @@ def test_n_step_mismatch_names_field_values_and_fix() -> None:
 
 def test_layout_mismatch() -> None:
     other = (*OBS_LAYOUT[:9], "height", *OBS_LAYOUT[9:])
-    with pytest.raises(ContractMismatch, match=r"obs_layout: policy expects 24 state entries, "
-                       r"this runtime builds 23 \(first difference at index 9"):  # fmt: skip
+    with pytest.raises(
+        ContractMismatch,
+        match=r"obs_layout: policy expects 24 state entries, "
+        r"this runtime builds 23 \(first difference at index 9",
+    ):
         contract(obs_layout=other).check_against(ROBOT)
     with pytest.raises(ContractMismatch, match="lacks entries"):
         contract(obs_layout=OBS_LAYOUT[:22]).check_against(ROBOT)
@@ -159,7 +191,7 @@ def test_policy_without_contract_warns_and_is_refused_unless_forced(tmp_path: Pa
 
 
 def test_forced_mismatch_warns() -> None:
-    from rat_hil.contract import check_policy_contract
+    from rat_hil.core.contract import check_policy_contract
 
     with pytest.warns(UserWarning, match="forced past a contract mismatch: n_step"):
         check_policy_contract(contract(n_step=1), ROBOT, force=True)
@@ -193,15 +225,39 @@ def test_export_cli_refuses_wrong_shape_and_untranslatable_ops(
     assert cli(["export", str(soft), "--c", str(tmp_path / "c2"), "--no-check"]) == 2
     assert "op Softmax cannot be translated to C" in capsys.readouterr().err
     # No contract and no --n-step etc.: the export says what is missing.
-    assert cli(["export", str(tiny_onnx(tmp_path / "old.onnx")), "-o", str(tmp_path / "x.onnx"),
-                "--no-check"]) == 2  # fmt: skip
+    assert (
+        cli(
+            [
+                "export",
+                str(tiny_onnx(tmp_path / "old.onnx")),
+                "-o",
+                str(tmp_path / "x.onnx"),
+                "--no-check",
+            ]
+        )
+        == 2
+    )
     assert "--n-step, --obs-mode, --tick-hz" in capsys.readouterr().err
 
 
 def test_export_cli_adds_contract_to_old_onnx(tmp_path: Path) -> None:
     out = tmp_path / "new.onnx"
-    code = cli(["export", str(tiny_onnx(tmp_path / "old.onnx")), "-o", str(out), "--n-step", "3",
-                "--obs-mode", "mean", "--tick-hz", "60", "--c", str(tmp_path / "c")])  # fmt: skip
+    code = cli(
+        [
+            "export",
+            str(tiny_onnx(tmp_path / "old.onnx")),
+            "-o",
+            str(out),
+            "--n-step",
+            "3",
+            "--obs-mode",
+            "mean",
+            "--tick-hz",
+            "60",
+            "--c",
+            str(tmp_path / "c"),
+        ]
+    )
     assert code == 0
     onnx.checker.check_model(onnx.load(str(out)))
     with warnings.catch_warnings():

@@ -17,9 +17,9 @@ import pytest
 from links import LINKS, sitl_args
 
 import mujoco_twin
+from rat_hil.deploy.telemetry import read_log
 from rat_hil.policies import deployable_policy, randomized_policy, shipped_policy
-from rat_hil.sitl import SitlProcess
-from rat_hil.telemetry import read_log
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -102,9 +102,13 @@ WALK_RESET_NOISE = "0.02"  # rad, as in training
 @pytest.mark.timeout(600)
 # the plane in the default run, the obstacle scenes in the extended tier (pyproject.toml):
 # the deploy path is the same, only the policy and the physics differ
-@pytest.mark.parametrize("terrain", [
-    t if t == "plane" else pytest.param(t, marks=pytest.mark.extended) for t in mujoco_twin.SCENES
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "terrain",
+    [
+        t if t == "plane" else pytest.param(t, marks=pytest.mark.extended)
+        for t in mujoco_twin.SCENES
+    ],
+)
 def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Path) -> None:
     policy = shipped_policy(terrain)
     if policy is None:
@@ -113,8 +117,16 @@ def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Pat
     with SitlProcess(terrain, "--reset-noise", WALK_RESET_NOISE, "--seed", "100") as sitl:
         for k in range(WALK_EPISODES):
             log = tmp_path / f"deploy{k}.mcap"
-            rc, report, err = run_deploy(str(policy), "--port", sitl.path, "--lockstep",
-                                         "--clusters", str(CLUSTERS), "--log", str(log))
+            rc, report, err = run_deploy(
+                str(policy),
+                "--port",
+                sitl.path,
+                "--lockstep",
+                "--clusters",
+                str(CLUSTERS),
+                "--log",
+                str(log),
+            )
             assert rc in (0, 7), err  # 7: safety stop; anything else is not physics
             sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
             if rc == 0:
@@ -122,8 +134,14 @@ def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Pat
                 assert report["armed"] and report["ramp_clusters"] >= 6
                 assert report["events"].get("disarmed") == 1
                 assert_log_holds_every_cluster(log, report)
-            outcomes.append((rc, report.get("termination"), report.get("forward_distance_m"),
-                             report.get("max_tilt_deg")))  # fmt: skip
+            outcomes.append(
+                (
+                    rc,
+                    report.get("termination"),
+                    report.get("forward_distance_m"),
+                    report.get("max_tilt_deg"),
+                )
+            )
     print(f"{terrain}: (exit, termination, forward m, max tilt deg) per episode: {outcomes}")
     ok = sum(rc == 0 and x > MIN_FORWARD_M for rc, _, x, _ in outcomes)
     assert ok >= WALK_MIN_OK, outcomes
@@ -133,8 +151,9 @@ def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Pat
 # both deployable plane policies, each over one link (the suite's time: deploy's code is the
 # same on both links, which the other tests here cover)
 @pytest.mark.parametrize(("link", "which"), [("serial", "randomized"), ("slcan", "estimated")])
-def test_deployable_plane_policy_walks_forward_through_deploy(link: str, which: str,
-                                                              tmp_path: Path) -> None:  # fmt: skip
+def test_deployable_plane_policy_walks_forward_through_deploy(
+    link: str, which: str, tmp_path: Path
+) -> None:
     """The plane policies trained on the estimated observation (estimated/: on the nominal
     twin; randomized/: with domain randomisation): the SITL's firmware runs the on-board
     estimator on the twin's IMU model (deploy configures the obs mode from the contract), the
@@ -142,11 +161,13 @@ def test_deployable_plane_policy_walks_forward_through_deploy(link: str, which: 
     policy = {"estimated": deployable_policy, "randomized": randomized_policy}[which]("plane")
     assert policy is not None, f"no rat_hil/policies/{which}/plane.onnx"
     outcomes = []
-    with SitlProcess("plane", *sitl_args(link), "--reset-noise", WALK_RESET_NOISE,
-                     "--seed", "100") as sitl:  # fmt: skip
+    with SitlProcess(
+        "plane", *sitl_args(link), "--reset-noise", WALK_RESET_NOISE, "--seed", "100"
+    ) as sitl:
         for _ in range(WALK_EPISODES):
-            rc, report, err = run_deploy(str(policy), "--port", sitl.port, "--lockstep",
-                                         "--clusters", str(CLUSTERS))  # fmt: skip
+            rc, report, err = run_deploy(
+                str(policy), "--port", sitl.port, "--lockstep", "--clusters", str(CLUSTERS)
+            )
             assert rc in (0, 7), err
             sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
             outcomes.append((rc, report.get("forward_distance_m")))
@@ -170,8 +191,9 @@ def test_free_running_deploy_against_realtime_sitl(link: str, tmp_path: Path) ->
     args = (str(policy),) if policy is not None else ("--gait",)
     log = tmp_path / "rt.mcap"
     with SitlProcess("plane", "--realtime", *sitl_args(link)) as sitl:
-        rc, report, err = run_deploy(*args, "--port", sitl.port, "--clusters", "48",
-                                     "--log", str(log))  # fmt: skip
+        rc, report, err = run_deploy(
+            *args, "--port", sitl.port, "--clusters", "48", "--log", str(log)
+        )
     assert rc == 0, err
     t = report["timing"]
     assert not t["lockstep"] and t["state_to_action"]["n"] == 48 + report["ramp_clusters"]
@@ -187,8 +209,14 @@ def test_dry_run_checks_everything_and_arms_nothing(
     link: str, tmp_path: Path, random_policy: Path
 ) -> None:
     with SitlProcess("plane", *sitl_args(link)) as sitl:
-        rc, report, err = run_deploy(str(random_policy), "--port", sitl.port, "--dry-run",
-                                     "--log", str(tmp_path / "dry.mcap"))  # fmt: skip
+        rc, report, err = run_deploy(
+            str(random_policy),
+            "--port",
+            sitl.port,
+            "--dry-run",
+            "--log",
+            str(tmp_path / "dry.mcap"),
+        )
         events = list(sitl.events)
     assert rc == 0, err
     assert report["termination"] == "dry_run" and not report["armed"]
@@ -202,8 +230,8 @@ def test_dry_run_checks_everything_and_arms_nothing(
 @pytest.fixture(scope="module")
 def random_policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A randomly initialised learner network exported with its contract (N_step 5)."""
-    from export.onnx_export import export_checkpoint
-    from export.testing import random_checkpoint
+    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.training.stand_in import random_checkpoint
 
     d = tmp_path_factory.mktemp("policy")
     export_checkpoint(random_checkpoint(d / "ckpt.pt", seed=3), d / "random.onnx")

@@ -35,9 +35,9 @@ import pytest
 from links import LINKS, serial_only, sitl_args
 
 from rat_hil.cli.main import main as cli_main
+from rat_hil.deploy.telemetry import read_log
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
-from rat_hil.telemetry import read_log
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -50,8 +50,7 @@ class DeployProcess:
 
     def __init__(self, *args: str, user: list[str] | None = None) -> None:
         cmd = [*(user or []), *DEPLOY, *args, "--json", "--quiet"]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)  # fmt: skip
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.stdout = self.stderr = ""
 
     def wait(self, timeout: float = 60.0) -> tuple[int, dict, str]:
@@ -83,8 +82,9 @@ def state_events(sitl: SitlProcess, state: str, after: int = 0) -> list[dict]:
 
 
 def wait_state(sitl: SitlProcess, state: str, after: int = 0, timeout: float = 20.0) -> dict:
-    return sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == state,
-                           timeout, after=after)  # fmt: skip
+    return sitl.wait_event(
+        lambda e: e["event"] == "state" and e["state"] == state, timeout, after=after
+    )
 
 
 def in_process(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict, str]:
@@ -117,8 +117,8 @@ def shared_sitl(link: str) -> Iterator[SitlProcess]:
 
 
 def _export(d: Path, name: str, n_step: int) -> Path:
-    from export.onnx_export import export_checkpoint
-    from export.testing import random_checkpoint
+    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.training.stand_in import random_checkpoint
 
     export_checkpoint(random_checkpoint(d / f"{name}.pt", seed=1, n_step=n_step), d / name)
     return d / name
@@ -130,9 +130,9 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     import onnx
     from onnx import TensorProto, helper
 
-    from export.onnx_export import attach_contract
-    from rat_hil.contract import PolicyContract, reward_constants
-    from rat_hil.env import OBS_LAYOUT
+    from rat_hil.core.contract import PolicyContract, reward_constants
+    from rat_hil.policy.export import attach_contract
+    from rat_hil.sim.env import OBS_LAYOUT
 
     d = tmp_path_factory.mktemp("policies")
     out = {"n_step_3": _export(d, "n3.onnx", 3)}
@@ -140,10 +140,13 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     x = helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 22])
     y = helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 8])
     w = helper.make_tensor("w", TensorProto.FLOAT, [22, 8], np.zeros(22 * 8).tolist())
-    graph = helper.make_graph([helper.make_node("MatMul", ["state", "w"], ["action"])],
-                              "wrong", [x], [y], [w])  # fmt: skip
-    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]),
-              d / "wrong_shape.onnx")  # fmt: skip
+    graph = helper.make_graph(
+        [helper.make_node("MatMul", ["state", "w"], ["action"])], "wrong", [x], [y], [w]
+    )
+    onnx.save(
+        helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]),
+        d / "wrong_shape.onnx",
+    )
     out["wrong_shape"] = d / "wrong_shape.onnx"
     # Policies that are fine on the neutral state (the test inference before arming passes)
     # and go bad as soon as the robot moves: m = |s| . W sums |vel| and |gyro| (0 at rest).
@@ -153,24 +156,41 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     motion = np.zeros((23, 8))
     motion[9:15, :] = 1.0  # vel (3) and gyro (3) rows of s_t
     w = helper.make_tensor("w", TensorProto.FLOAT, [23, 8], motion.ravel().tolist())
-    contract = PolicyContract(obs_layout=OBS_LAYOUT, n_step=5, obs_mode="mean", tick_hz=60.0,
-                              reward=reward_constants(), opset=17)  # fmt: skip
+    contract = PolicyContract(
+        obs_layout=OBS_LAYOUT,
+        n_step=5,
+        obs_mode="mean",
+        tick_hz=60.0,
+        reward=reward_constants(),
+        opset=17,
+    )
     tails = {
         "nan": [helper.make_node("Neg", ["m"], ["n"]), helper.make_node("Sqrt", ["n"], ["action"])],
-        "inf": [helper.make_node("Mul", ["m", "big"], ["n"]),
-                helper.make_node("Exp", ["n"], ["action"])],
-        "clamped": [helper.make_node("Mul", ["m", "zero"], ["n"]),
-                    helper.make_node("Add", ["n", "three"], ["action"])],
-        "wild": [helper.make_node("Mul", ["m", "zero"], ["n"]),
-                 helper.make_node("Add", ["n", "five"], ["action"])],
-    }  # fmt: skip
-    consts = [helper.make_tensor("big", TensorProto.FLOAT, [1], [1e9]),
-              helper.make_tensor("zero", TensorProto.FLOAT, [1], [0.0]),
-              helper.make_tensor("three", TensorProto.FLOAT, [1], [1.5]),
-              helper.make_tensor("five", TensorProto.FLOAT, [1], [5.0])]  # fmt: skip
+        "inf": [
+            helper.make_node("Mul", ["m", "big"], ["n"]),
+            helper.make_node("Exp", ["n"], ["action"]),
+        ],
+        "clamped": [
+            helper.make_node("Mul", ["m", "zero"], ["n"]),
+            helper.make_node("Add", ["n", "three"], ["action"]),
+        ],
+        "wild": [
+            helper.make_node("Mul", ["m", "zero"], ["n"]),
+            helper.make_node("Add", ["n", "five"], ["action"]),
+        ],
+    }
+    consts = [
+        helper.make_tensor("big", TensorProto.FLOAT, [1], [1e9]),
+        helper.make_tensor("zero", TensorProto.FLOAT, [1], [0.0]),
+        helper.make_tensor("three", TensorProto.FLOAT, [1], [1.5]),
+        helper.make_tensor("five", TensorProto.FLOAT, [1], [5.0]),
+    ]
     for name, tail in tails.items():
-        nodes = [helper.make_node("Abs", ["state"], ["a"]),
-                 helper.make_node("MatMul", ["a", "w"], ["m"]), *tail]  # fmt: skip
+        nodes = [
+            helper.make_node("Abs", ["state"], ["a"]),
+            helper.make_node("MatMul", ["a", "w"], ["m"]),
+            *tail,
+        ]
         graph = helper.make_graph(nodes, name, [x], [y], [w, *consts])
         model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
         onnx.save(attach_contract(model, contract), d / f"{name}.onnx")
@@ -179,9 +199,7 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 # ---- the link fails while running -----------------------------------------------------------
-def test_sitl_killed_mid_run(
-    link: str, tmp_path: Path, deploy_procs: list[DeployProcess]
-) -> None:
+def test_sitl_killed_mid_run(link: str, tmp_path: Path, deploy_procs: list[DeployProcess]) -> None:
     log = tmp_path / "killed.mcap"
     with SitlProcess("plane", *sitl_args(link)) as sitl:
         dep = DeployProcess("--gait", "--port", sitl.port, "--lockstep", "--log", str(log))
@@ -237,8 +255,11 @@ def test_host_killed_the_watchdog_disarms(
         dep.proc.wait(10)
         event = wait_state(sitl, "DISARMED", after=sitl.events.index(running), timeout=3)
         watchdog = int(event["watchdog_ticks"])
-        after_running = [e["state"] for e in sitl.events[sitl.events.index(running) + 1 :]
-                         if e["event"] == "state"]  # fmt: skip
+        after_running = [
+            e["state"]
+            for e in sitl.events[sitl.events.index(running) + 1 :]
+            if e["event"] == "state"
+        ]
     # the deploy was still running when it was killed (it did not exit on its own) and the
     # first state change of its run is the watchdog's disarm: the trip is the kill's
     assert dep.proc.returncode == -signal.SIGKILL
@@ -247,8 +268,10 @@ def test_host_killed_the_watchdog_disarms(
     assert event["watchdog_frames"] == watchdog  # free running: every frame counts
     # the log of a SIGKILLed deploy: every cluster up to the last flushed one (about 12 by now)
     assert assert_log_consecutive(log) >= 6
-    print(f"host killed: watchdog disarmed after {event['frames_since_host']} frames "
-          f"(watchdog {watchdog})")
+    print(
+        f"host killed: watchdog disarmed after {event['frames_since_host']} frames "
+        f"(watchdog {watchdog})"
+    )
 
 
 # ---- refused before arming ------------------------------------------------------------------
@@ -297,8 +320,9 @@ def test_calibration_mismatch_is_refused_before_arming(
     shared_sitl: SitlProcess, capsys: pytest.CaptureFixture[str]
 ) -> None:
     seen = len(shared_sitl.events)
-    rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.port,
-                               "--expect-calibration", "0x12345678")  # fmt: skip
+    rc, report, _ = in_process(
+        capsys, "--gait", "--port", shared_sitl.port, "--expect-calibration", "0x12345678"
+    )
     assert rc == 5 and "909f65bd" in report["message"]
     assert not state_events(shared_sitl, "ARMED", seen)
 
@@ -319,10 +343,16 @@ def test_a_transport_that_does_not_exist_is_a_usage_error(
     assert "serial://" in err and "slcan://" in err  # it lists what is supported
 
 
-@pytest.mark.parametrize(("port", "words"), [
-    ("slcan:///dev/ttyACM_rat_hil_missing", "no such port 'slcan:///dev/ttyACM_rat_hil_missing'"),
-    ("socketcan://rat_missing0", "no such CAN interface 'rat_missing0'"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("port", "words"),
+    [
+        (
+            "slcan:///dev/ttyACM_rat_hil_missing",
+            "no such port 'slcan:///dev/ttyACM_rat_hil_missing'",
+        ),
+        ("socketcan://rat_missing0", "no such CAN interface 'rat_missing0'"),
+    ],
+)
 def test_missing_can_adapter_or_interface(
     capsys: pytest.CaptureFixture[str], port: str, words: str
 ) -> None:
@@ -422,8 +452,17 @@ def test_second_ctrl_c_disarms_at_once(link: str, deploy_procs: list[DeployProce
 def test_tilt_stop_ramps_and_disarms(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     log = tmp_path / "tilt.mcap"
     with SitlProcess("plane") as sitl:
-        rc, report, _ = in_process(capsys, "--gait", "--port", sitl.path, "--lockstep",
-                                   "--tilt-limit", "2", "--log", str(log))  # fmt: skip
+        rc, report, _ = in_process(
+            capsys,
+            "--gait",
+            "--port",
+            sitl.path,
+            "--lockstep",
+            "--tilt-limit",
+            "2",
+            "--log",
+            str(log),
+        )
         wait_state(sitl, "DISARMED", after=1, timeout=3)
     assert rc == 7 and report["termination"] == "fall" and "tilt" in report["message"]
     assert report["ramp_clusters"] >= 6 and report["events"]["disarmed"] == 1
@@ -438,8 +477,7 @@ def test_nan_actions_are_held_then_stop(
     """NaN and +inf alike: caught before any clipping (+inf never becomes +1), held, then a
     safety stop after three clusters in a row."""
     with SitlProcess("plane") as sitl:
-        rc, report, _ = in_process(capsys, str(policies[name]), "--port", sitl.path,
-                                   "--lockstep")  # fmt: skip
+        rc, report, _ = in_process(capsys, str(policies[name]), "--port", sitl.path, "--lockstep")
     assert rc == 7 and report["termination"] == "nan"
     assert report["safety"]["clamped"] == 0  # nothing was clipped: it was all held
     assert report["safety"]["nan_replaced"] == 3 and report["clusters"] == 2
@@ -450,8 +488,9 @@ def test_out_of_range_outputs_are_counted_as_clamped(
     policies: dict[str, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
     with SitlProcess("plane") as sitl:
-        rc, report, _ = in_process(capsys, str(policies["clamped"]), "--port", sitl.path,
-                                   "--lockstep", "--clusters", "8")  # fmt: skip
+        rc, report, _ = in_process(
+            capsys, str(policies["clamped"]), "--port", sitl.path, "--lockstep", "--clusters", "8"
+        )
     assert rc == 0, report["message"]
     assert report["safety"]["clamped"] == 8 and report["safety"]["nan_replaced"] == 0
 
@@ -462,8 +501,7 @@ def test_far_out_of_range_outputs_are_a_policy_fault(
     """An output of 5 is not clamped to 1 and run (issue 26): held as a non-finite one is,
     then a safety stop after three clusters in a row."""
     with SitlProcess("plane") as sitl:
-        rc, report, _ = in_process(capsys, str(policies["wild"]), "--port", sitl.path,
-                                   "--lockstep")  # fmt: skip
+        rc, report, _ = in_process(capsys, str(policies["wild"]), "--port", sitl.path, "--lockstep")
     assert rc == 7 and report["termination"] == "nan" and "out-of-range" in report["message"]
     assert report["safety"]["clamped"] == 0 and report["safety"]["out_of_range_replaced"] == 3
 
@@ -471,11 +509,21 @@ def test_far_out_of_range_outputs_are_a_policy_fault(
 # ---- option ranges ----------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "args",
-    [["--watchdog-ticks", "70000"], ["--watchdog-ticks", "1"], ["--watchdog-ticks", "31"],
-     ["--link-timeout", "0"], ["--link-timeout", "nan"], ["--baud", "-5"], ["--ramp", "-1"],
-     ["--tilt-limit", "200"], ["--max-delta-per-tick", "0"], ["--servo-limit", "0.5,1"],
-     ["--deadline-ms", "inf"], ["--clusters", "0"]],
-)  # fmt: skip
+    [
+        ["--watchdog-ticks", "70000"],
+        ["--watchdog-ticks", "1"],
+        ["--watchdog-ticks", "31"],
+        ["--link-timeout", "0"],
+        ["--link-timeout", "nan"],
+        ["--baud", "-5"],
+        ["--ramp", "-1"],
+        ["--tilt-limit", "200"],
+        ["--max-delta-per-tick", "0"],
+        ["--servo-limit", "0.5,1"],
+        ["--deadline-ms", "inf"],
+        ["--clusters", "0"],
+    ],
+)
 def test_out_of_range_options_are_usage_errors(
     args: list[str], capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -353,9 +353,13 @@ def test_board_oe_line_enables_outputs_only_while_armed() -> None:
 def test_fault_cases_end_where_documented() -> None:
     cases = {c["fault"]: c for c in bench.faults()}
     assert set(cases) >= {
-        "nack_storm", "stuck_bus_recoverable", "stuck_bus_hard", "fifo_overflow",
-        "pca9685_reset_mid_run", "wrong_who_am_i_at_boot",
-    }  # fmt: skip
+        "nack_storm",
+        "stuck_bus_recoverable",
+        "stuck_bus_hard",
+        "fifo_overflow",
+        "pca9685_reset_mid_run",
+        "wrong_who_am_i_at_boot",
+    }
     storm = cases["nack_storm"]
     assert storm["safe_after_ticks"] == 15 and storm["ended"]["reason"] == "bad_ticks"
     assert storm["ended"]["servo_outputs"] == "full-off"  # once the bus is back
@@ -441,9 +445,13 @@ def test_drivers_build_for_the_cortex_m4f_without_globals() -> None:
     cm = bench.cortex_m4()
     assert cm is not None
     assert set(cm["objects"]) == {
-        "ratdrv_i2c", "ratdrv_pca9685", "ratdrv_mpu6050", "ratdrv_ads1x15",
-        "ratdrv_gpio_feet", "ratdrv_board",
-    }  # fmt: skip
+        "ratdrv_i2c",
+        "ratdrv_pca9685",
+        "ratdrv_mpu6050",
+        "ratdrv_ads1x15",
+        "ratdrv_gpio_feet",
+        "ratdrv_board",
+    }
     assert cm["static_ram_bytes_total"] == 0
     assert 1000 < cm["flash_bytes_total"] < 8 * 1024
     assert cm["caller_ram_bytes_board_with_adc"] < 1024

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from rat_hil.config import STATE_SIZE
-from rat_hil.env import RatEnv
+from rat_hil.core.config import STATE_SIZE
+from rat_hil.sim.env import RatEnv
 from rat_hil.training.config import TrainConfig
 from rat_hil.training.distill import DistillConfig, Distiller, Teacher, action_error
 from rat_hil.training.learner import Trainer
@@ -28,8 +28,9 @@ def test_privileged_observation_is_the_twins_truth() -> None:
         obs, *_ = env.step(np.zeros(8))
     p = dict(zip(PRIVILEGED_LAYOUT, obs[STATE_SIZE:].tolist(), strict=True))
     truth = env.last_cluster.truth  # type: ignore[union-attr]
-    np.testing.assert_allclose([p["true_vel_x"], p["true_vel_y"], p["true_vel_z"]],
-                               truth["vel"], rtol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        [p["true_vel_x"], p["true_vel_y"], p["true_vel_z"]], truth["vel"], rtol=1e-6
+    )
     assert 0.03 < p["trunk_height"] < 0.08  # standing on the flat start
     assert sum(p[f"force_{f}"] for f in ("fl", "fr", "rl", "rr")) > 1.0  # it stands on them
     # the stairs' first step is ahead: the ground rises there, relative to the trunk
@@ -42,8 +43,16 @@ def _teacher(out: Path, seed: int, gain: float = 15.0) -> Path:
     """A teacher checkpoint whose actions depend on its whole observation: an untrained
     teacher network (its normaliser fitted to a rollout, its output layer scaled up so that
     the actions span a useful range) -- distillation must copy whatever the teacher does."""
-    cfg = TrainConfig(terrain="plane", obs_mode="estimated", method="teacher", seed=seed,
-                      steps=64, buffer_size=64, n_envs=2, episode_ticks=600)  # fmt: skip
+    cfg = TrainConfig(
+        terrain="plane",
+        obs_mode="estimated",
+        method="teacher",
+        seed=seed,
+        steps=64,
+        buffer_size=64,
+        n_envs=2,
+        episode_ticks=600,
+    )
     tr = Trainer(cfg, out, resume=False)
     env = tr.env_fn()
     rng = np.random.default_rng(seed)
@@ -62,12 +71,16 @@ def _teacher(out: Path, seed: int, gain: float = 15.0) -> Path:
 
 
 def test_a_teacher_is_never_exported(tmp_path: Path) -> None:
-    from rat_hil.onnx_interface import ExportError
-    from rat_hil.policy_export import export_checkpoint
+    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.policy.onnx_interface import ExportError
 
     path = _teacher(tmp_path / "t", 0)
-    tr = Trainer(TrainConfig(terrain="plane", obs_mode="estimated", method="teacher",
-                             steps=64, buffer_size=64), tmp_path / "t2")  # fmt: skip
+    tr = Trainer(
+        TrainConfig(
+            terrain="plane", obs_mode="estimated", method="teacher", steps=64, buffer_size=64
+        ),
+        tmp_path / "t2",
+    )
     with pytest.raises(ValueError, match="never exported"):
         tr.export_onnx()
     with pytest.raises(ExportError, match="privileged teacher"):
@@ -82,9 +95,14 @@ NOISE = 0.3  # exploration of the DAgger rollouts and of the measurement's: stat
 
 def _distil_and_measure(tmp_path: Path, seed: int) -> tuple[dict, dict]:
     teacher_path = _teacher(tmp_path / f"t{seed}", seed)
-    d = Distiller(teacher_path, tmp_path / f"s{seed}", history=HISTORY, seed=seed, n_envs=4,
-                  dcfg=DistillConfig(rounds=4, clusters_per_round=512, epochs=30,
-                                     minibatch=64, noise=NOISE))  # fmt: skip
+    d = Distiller(
+        teacher_path,
+        tmp_path / f"s{seed}",
+        history=HISTORY,
+        seed=seed,
+        n_envs=4,
+        dcfg=DistillConfig(rounds=4, clusters_per_round=512, epochs=30, minibatch=64, noise=NOISE),
+    )
     teacher = Teacher(teacher_path)
     held_out = [1000 + seed, 2000 + seed]  # never a training reset seed
     before = action_error(d.student_act, teacher, d.env_fn, HISTORY, held_out, 100, NOISE)
@@ -110,11 +128,17 @@ def test_distillation_brings_the_student_to_the_teacher(tmp_path: Path) -> None:
 
 
 def test_student_exports_with_history_and_fine_tunes(tmp_path: Path) -> None:
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.policy.runtime import OnnxPolicy
 
     teacher_path = _teacher(tmp_path / "t", 5)
-    d = Distiller(teacher_path, tmp_path / "s", history=HISTORY, seed=5, n_envs=2,
-                  dcfg=DistillConfig(rounds=1, clusters_per_round=32, epochs=1))  # fmt: skip
+    d = Distiller(
+        teacher_path,
+        tmp_path / "s",
+        history=HISTORY,
+        seed=5,
+        n_envs=2,
+        dcfg=DistillConfig(rounds=1, clusters_per_round=32, epochs=1),
+    )
     d.distill()
     policy = OnnxPolicy(d.export_onnx())
     c = policy.contract
@@ -123,9 +147,15 @@ def test_student_exports_with_history_and_fine_tunes(tmp_path: Path) -> None:
     assert not any(v.startswith("twin:") for v in c.sources().values())
     assert len(c.obs_mean or ()) == STATE_SIZE * (1 + HISTORY)  # no privileged entry
     # the RL fine-tune starts from the student's weights (the time-cluster learner)
-    ft = Trainer(TrainConfig(terrain="plane", obs_mode="estimated", history=HISTORY,
-                             init_from=str(tmp_path / "s" / "checkpoint.pt")),
-                 tmp_path / "ft")  # fmt: skip
+    ft = Trainer(
+        TrainConfig(
+            terrain="plane",
+            obs_mode="estimated",
+            history=HISTORY,
+            init_from=str(tmp_path / "s" / "checkpoint.pt"),
+        ),
+        tmp_path / "ft",
+    )
     for k, v in d.model.mu.state_dict().items():
         assert torch.equal(ft.model.mu.state_dict()[k], v), k
 
@@ -134,12 +164,48 @@ def test_cli_trains_a_teacher_then_a_student(tmp_path: Path) -> None:
     from rat_hil.cli.main import main
 
     t, s = tmp_path / "teacher", tmp_path / "student"
-    assert main(["train", "--method", "teacher", "--obs-mode", "estimated", "--steps", "64",
-                 "--buffer", "64", "--out", str(t), "--json"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "--method",
+                "teacher",
+                "--obs-mode",
+                "estimated",
+                "--steps",
+                "64",
+                "--buffer",
+                "64",
+                "--out",
+                str(t),
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert (t / "checkpoint.pt").is_file() and not (t / "policy.onnx").exists()
-    assert main(["train", "--method", "student", "--teacher", str(t / "checkpoint.pt"),
-                 "--history", str(HISTORY), "--steps", "64", "--dagger-rounds", "2",
-                 "--out", str(s), "--json"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "--method",
+                "student",
+                "--teacher",
+                str(t / "checkpoint.pt"),
+                "--history",
+                str(HISTORY),
+                "--steps",
+                "64",
+                "--dagger-rounds",
+                "2",
+                "--out",
+                str(s),
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert (s / "policy.onnx").is_file() and (s / "distill.json").is_file()
-    assert main(["train", "--method", "student", "--steps", "64", "--out",
-                 str(tmp_path / "x")]) == 2  # fmt: skip
+    assert (
+        main(["train", "--method", "student", "--steps", "64", "--out", str(tmp_path / "x")]) == 2
+    )

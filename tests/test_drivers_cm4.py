@@ -15,8 +15,12 @@ from rat_hil.bench.board import FEET_SETUPS
 HAVE_TOOLS = all(shutil.which(t) for t in ("arm-none-eabi-gcc", "qemu-system-arm", "cmake"))
 #: I2C transfers per tick with conversions that finish at once: PCA9685 MODE1 check + burst,
 #: MPU-6050 INT_STATUS + FIFO_COUNT + one FIFO read; ADC: 3 per channel single-shot, 2 continuous
-TRANSFERS = {"ads1015_single_shot_3300sps": 17, "ads1115_single_shot_860sps": 17,
-             "ads1115_continuous_860sps": 7, "gpio_switches": 5}  # fmt: skip
+TRANSFERS = {
+    "ads1015_single_shot_3300sps": 17,
+    "ads1115_single_shot_860sps": 17,
+    "ads1115_continuous_860sps": 7,
+    "gpio_switches": 5,
+}
 
 
 @pytest.fixture(scope="module")
@@ -65,20 +69,27 @@ def _lines(bare_off: int = 0, with_check: bool = True) -> str:
     out = ["check 2000 2000 1"] if with_check else []
     out += ["cal xfer 21 9", "cal delay 16 5", "cal gpio 16 6"]
     # i, drivers out, drivers in, fake, measured, calls (xfer delay gpio), valid
-    out += ["tick gpio_switches 0 700 1400 1600 3805 5 0 4 1",
-            "tick gpio_switches 1 700 1400 1600 3805 5 0 4 1",
-            "done gpio_switches 0",
-            "bare gpio_switches 0 3636",
-            f"bare gpio_switches 1 {3636 + bare_off}",
-            "done gpio_switches 0"]  # fmt: skip
+    out += [
+        "tick gpio_switches 0 700 1400 1600 3805 5 0 4 1",
+        "tick gpio_switches 1 700 1400 1600 3805 5 0 4 1",
+        "done gpio_switches 0",
+        "bare gpio_switches 0 3636",
+        f"bare gpio_switches 1 {3636 + bare_off}",
+        "done gpio_switches 0",
+    ]
     return "\n".join(out) + "\n"
 
 
 def test_parse_statistics_and_the_bare_run_check() -> None:
     rec = drivers_cm4.parse(_lines())
     (s,) = rec["setups"]
-    assert s["drivers_instructions_per_tick"] == {"n": 2, "mean": 2100, "p50": 2100.0,
-                                                  "min": 2100, "max": 2100}  # fmt: skip
+    assert s["drivers_instructions_per_tick"] == {
+        "n": 2,
+        "mean": 2100,
+        "p50": 2100.0,
+        "min": 2100,
+        "max": 2100,
+    }
     assert s["leaf_calls_per_tick"] == {"xfer": 5, "delay": 0, "gpio": 4}
     # 3805 - 5 * 21 - 4 * 16 = 3636: the bare run agrees
     assert s["bare_run_ticks_off_calibration"] == 0

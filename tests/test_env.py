@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import mujoco_twin
 import rat_hil
-from rat_hil.env import OBS_LAYOUT, RatEnv
+from rat_hil.sim.env import OBS_LAYOUT, RatEnv
 
 
 @pytest.mark.parametrize("terrain", mujoco_twin.SCENES)

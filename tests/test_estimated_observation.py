@@ -18,19 +18,19 @@ import mujoco
 import numpy as np
 import pytest
 
-from rat_hil.config import TimingConfig
-from rat_hil.contract import (
+from rat_hil.core.config import TimingConfig
+from rat_hil.core.contract import (
     ContractMismatch,
     PolicyContract,
     check_policy_contract,
     default_obs_sources,
     reward_constants,
 )
-from rat_hil.env import OBS_LAYOUT, RatEnv
 from rat_hil.robot.base import RobotInfo
 from rat_hil.robot.link import LinkRobot
 from rat_hil.robot.sim import SimRobot
-from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
+from rat_hil.sim.env import OBS_LAYOUT, RatEnv
+from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -62,9 +62,13 @@ def test_simrobot_and_sitl_estimate_the_same_cluster_states(sitl: SitlProcess) -
         worst = 0.0
         for k, (s, c) in enumerate(pairs):
             for name in ("vel", "gyro", "quat"):
-                np.testing.assert_allclose(getattr(s, name), getattr(c, name), rtol=0,
-                                           atol=PARITY_ATOL, err_msg=f"seed {seed} cluster {k} "
-                                           f"{name}")  # fmt: skip
+                np.testing.assert_allclose(
+                    getattr(s, name),
+                    getattr(c, name),
+                    rtol=0,
+                    atol=PARITY_ATOL,
+                    err_msg=f"seed {seed} cluster {k} {name}",
+                )
                 worst = max(worst, float(np.abs(getattr(s, name) - getattr(c, name)).max()))
             assert np.array_equal(s.contact, c.contact)
         # the estimate is not the truth the twin knows (noise, bias, model error)
@@ -89,8 +93,13 @@ def test_a_servo_model_is_the_same_on_both_paths() -> None:
             pairs += [(sim.step(a), link.step(a), default.step(a)) for a in seq]
     for k, (s, c, _) in enumerate(pairs):
         for name in ("vel", "gyro", "quat"):
-            np.testing.assert_allclose(getattr(s, name), getattr(c, name), rtol=0,
-                                       atol=PARITY_ATOL, err_msg=f"cluster {k} {name}")  # fmt: skip
+            np.testing.assert_allclose(
+                getattr(s, name),
+                getattr(c, name),
+                rtol=0,
+                atol=PARITY_ATOL,
+                err_msg=f"cluster {k} {name}",
+            )
     assert max(float(np.abs(s.vel - d.vel).max()) for s, _, d in pairs) > 1e-3  # it is used
 
 
@@ -182,14 +191,26 @@ def test_default_observation_is_unchanged() -> None:
 
 
 def _contract(obs_mode: str) -> PolicyContract:
-    return PolicyContract(obs_layout=OBS_LAYOUT, n_step=5, obs_mode=obs_mode, tick_hz=60.0,
-                          reward=reward_constants(),
-                          obs_sources=default_obs_sources(obs_mode))  # fmt: skip
+    return PolicyContract(
+        obs_layout=OBS_LAYOUT,
+        n_step=5,
+        obs_mode=obs_mode,
+        tick_hz=60.0,
+        reward=reward_constants(),
+        obs_sources=default_obs_sources(obs_mode),
+    )
 
 
 def _robot(obs_mode: str, *caps: str) -> RobotInfo:
-    return RobotInfo(backend="link", n_servos=8, tick_hz=60.0, n_step=5, obs_mode=obs_mode,
-                     version="ratfw/0.1.0", capabilities=frozenset(caps))  # fmt: skip
+    return RobotInfo(
+        backend="link",
+        n_servos=8,
+        tick_hz=60.0,
+        n_step=5,
+        obs_mode=obs_mode,
+        version="ratfw/0.1.0",
+        capabilities=frozenset(caps),
+    )
 
 
 def test_contract_sources_on_each_kind_of_robot() -> None:
@@ -215,10 +236,10 @@ def test_deploy_refuses_a_privileged_policy_on_a_robot_before_arming() -> None:
     import threading
     from pathlib import Path
 
-    from rat_hil.deploy import DeployOptions, deploy
-    from rat_hil.firmware_lib import Firmware
+    from rat_hil.deploy.session import DeployOptions, deploy
+    from rat_hil.native.ratfw import Firmware
     from rat_hil.policies import shipped_policy
-    from rat_hil.sitl import Sitl, SitlOptions
+    from rat_hil.sim.sitl import Sitl, SitlOptions
 
     sitl = Sitl(SitlOptions(terrain="plane", truth=False))
     # what a board's firmware announces: the core's capabilities only (no RAT_CAP_SITL)

@@ -34,8 +34,9 @@ def traces() -> dict[str, Trace]:
     return {scene: record(scene, TICKS, seed=100 + k) for k, scene in enumerate(mujoco_twin.SCENES)}
 
 
-def run_both(trace: Trace, servo_model: EstimatorParams | None = None
-             ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:  # fmt: skip
+def run_both(
+    trace: Trace, servo_model: EstimatorParams | None = None
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     c = CEstimator(servo_model=servo_model)
     py = ReferenceEstimator(params=servo_model or DEFAULT_PARAMS)
     outs: dict[str, dict[str, list[np.ndarray]]] = {"c": {}, "py": {}}
@@ -47,12 +48,18 @@ def run_both(trace: Trace, servo_model: EstimatorParams | None = None
         gyro = trace.gyro[t].astype(np.float32)
         angles = trace.angles[t].astype(np.float32)
         for name, est in (("c", c), ("py", py)):
-            o = est.step(acc.astype(np.float64), gyro.astype(np.float64), trace.contact[t],
-                         angles.astype(np.float64))  # fmt: skip
+            o = est.step(
+                acc.astype(np.float64),
+                gyro.astype(np.float64),
+                trace.contact[t],
+                angles.astype(np.float64),
+            )
             for key in ("vel", "gyro", "quat", "acc_bias", "gyro_bias"):
                 outs[name].setdefault(key, []).append(np.asarray(getattr(o, key), np.float64))
-    return ({k: np.array(v) for k, v in outs["c"].items()},
-            {k: np.array(v) for k, v in outs["py"].items()})  # fmt: skip
+    return (
+        {k: np.array(v) for k, v in outs["c"].items()},
+        {k: np.array(v) for k, v in outs["py"].items()},
+    )
 
 
 def test_generated_header_is_current() -> None:
@@ -80,15 +87,15 @@ def test_c_matches_the_python_reference(traces: dict[str, Trace], scene: str) ->
     assert err <= 0.10 and err <= 0.5 * zeros
 
 
-@pytest.mark.parametrize("scene, latency",
-                         [("plane", 1), ("stairs", 2), ("logs", SERVO_LATENCY_MAX)])  # fmt: skip
+@pytest.mark.parametrize(
+    "scene, latency", [("plane", 1), ("stairs", 2), ("logs", SERVO_LATENCY_MAX)]
+)
 def test_c_matches_the_python_reference_with_a_servo_model(
     traces: dict[str, Trace], scene: str, latency: int
 ) -> None:
     """The servo model is the robot's (ratfw_est_set_servo_model): C and Python agree with
     the commands late, a slower slew and another joint lag as well."""
-    model = replace(DEFAULT_PARAMS, servo_latency_ticks=latency, servo_speed=8.7,
-                    joint_tau=0.008)  # fmt: skip
+    model = replace(DEFAULT_PARAMS, servo_latency_ticks=latency, servo_speed=8.7, joint_tau=0.008)
     c, py = run_both(traces[scene], model)
     worst = {k: float(np.abs(c[k] - py[k]).max()) for k in c}
     print(f"{scene} latency {latency}: max |C - Python| = {worst}")
@@ -99,8 +106,7 @@ def test_c_matches_the_python_reference_with_a_servo_model(
     for t in range(trace.ticks):
         if trace.episode_start[t]:
             default.reset()
-        vel.append(default.step(trace.acc[t], trace.gyro[t], trace.contact[t],
-                                trace.angles[t]).vel)  # fmt: skip
+        vel.append(default.step(trace.acc[t], trace.gyro[t], trace.contact[t], trace.angles[t]).vel)
     assert float(np.abs(np.array(vel) - c["vel"]).max()) > 1e-3  # the model is used
 
 
@@ -122,8 +128,10 @@ def test_attitude_agrees_with_imufusion(traces: dict[str, Trace], scene: str) ->
     theirs = tilt_error_deg(fusion_q, trace.quat)
     between = tilt_error_deg(py["quat"], fusion_q)
     rms = lambda v: float(math.sqrt(np.mean(v**2)))  # noqa: E731
-    print(f"{scene}: tilt RMS ours {rms(ours):.2f} deg, imufusion {rms(theirs):.2f} deg, "
-          f"between {rms(between):.2f} deg")
+    print(
+        f"{scene}: tilt RMS ours {rms(ours):.2f} deg, imufusion {rms(theirs):.2f} deg, "
+        f"between {rms(between):.2f} deg"
+    )
     # the issue's goal is 2 deg; measured 2.2-2.8 deg here (the reset cluster's settling
     # leaves 1.5-2 deg at the start, and the tick-mean accelerometer is 50 deg RMS off
     # vertical while walking; docs/estimation.md), imufusion 2.4-7.4 deg: held to 3.5 deg

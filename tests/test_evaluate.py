@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil.env import RatEnv
-from rat_hil.evaluation import evaluate
-from rat_hil.policy import OnnxPolicy
-from rat_hil.runner import run_episode
+from rat_hil.policy.runtime import OnnxPolicy
+from rat_hil.sim.env import RatEnv
+from rat_hil.sim.evaluation import evaluate
+from rat_hil.sim.runner import run_episode
 
 
 @pytest.fixture(scope="module")

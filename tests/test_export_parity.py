@@ -2,8 +2,8 @@
 
 States: 2,000 recorded from a twin rollout (the open-loop gait on the plane) and 8,000 random
 ones that also exceed the training range. The policy is a randomly initialised network of the
-learner's architecture (export.testing.random_checkpoint) exported with `rat-hil export`, and
-each shipped policy when there is one.
+learner's architecture (rat_hil.training.stand_in.random_checkpoint) exported with
+`rat-hil export`, and each shipped policy when there is one.
 """
 
 from __future__ import annotations
@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 
 import mujoco_twin
-from export.onnx_export import torch_module
-from export.parity import (
+from rat_hil.cli.main import main as cli
+from rat_hil.policies import shipped_policy
+from rat_hil.policy.export import torch_module
+from rat_hil.policy.parity import (
     TOLERANCE,
     build_c,
     max_abs,
@@ -25,10 +27,8 @@ from export.parity import (
     recorded_states,
     torch_run,
 )
-from export.testing import random_checkpoint
-from rat_hil.cli.main import main as cli
-from rat_hil.policies import shipped_policy
-from rat_hil.policy_c import onnx_to_c
+from rat_hil.policy.to_c import onnx_to_c
+from rat_hil.training.stand_in import random_checkpoint
 
 N_STATES, N_RECORDED = 10_000, 2_000
 
@@ -59,8 +59,11 @@ def test_torch_ort_c_agree_on_10000_states(
     y_c = build_c(c_dir, workdir=tmp_path).run(states)
     # Not a trivial policy: actions spread over the range, some clipped.
     assert y_ort.std() > 0.2 and np.mean(np.abs(y_ort) == 1.0) > 0.01
-    errors = {"torch-ort": max_abs(y_torch, y_ort), "ort-c": max_abs(y_ort, y_c),
-              "torch-c": max_abs(y_torch, y_c)}  # fmt: skip
+    errors = {
+        "torch-ort": max_abs(y_torch, y_ort),
+        "ort-c": max_abs(y_ort, y_c),
+        "torch-c": max_abs(y_torch, y_c),
+    }
     print(errors)
     assert all(e <= TOLERANCE for e in errors.values()), errors
     # The recorded part on its own too (the states a deployed policy actually sees).
@@ -77,12 +80,14 @@ def test_libm_tanh_variant_agrees(
 
 def test_own_tanh_error_bound(exported: tuple[Path, Path, Path], tmp_path: Path) -> None:
     lib = build_c(exported[2], workdir=tmp_path)
-    x = np.concatenate([
-        np.linspace(-12, 12, 100_001, dtype=np.float32),
-        np.float32(2.0) ** -np.arange(1, 60, dtype=np.float32),
-        -(np.float32(2.0) ** -np.arange(1, 60, dtype=np.float32)),
-        np.array([0.0, 2.44140625e-04, 9.0, -9.0, 1e30, -1e30], np.float32),
-    ])  # fmt: skip
+    x = np.concatenate(
+        [
+            np.linspace(-12, 12, 100_001, dtype=np.float32),
+            np.float32(2.0) ** -np.arange(1, 60, dtype=np.float32),
+            -(np.float32(2.0) ** -np.arange(1, 60, dtype=np.float32)),
+            np.array([0.0, 2.44140625e-04, 9.0, -9.0, 1e30, -1e30], np.float32),
+        ]
+    )
     err = np.abs(lib.tanh(x).astype(np.float64) - np.tanh(x.astype(np.float64)))
     assert err.max() < 2.5e-7, (err.max(), x[err.argmax()])
 
@@ -127,9 +132,14 @@ def test_other_mlp_ops_match_onnxruntime(tmp_path: Path) -> None:
     def const(name: str, a: np.ndarray) -> onnx.TensorProto:
         return numpy_helper.from_array(np.asarray(a, np.float32), name)
 
-    inits = [const("w1", rng.normal(0, 0.4, (23, 32))), const("b1", rng.normal(0, 0.1, 32)),
-             const("s", rng.uniform(0.5, 2, 32)), const("c", [0.25]),
-             const("w2", rng.normal(0, 0.4, (32, 8))), const("lo", -0.5)]  # fmt: skip
+    inits = [
+        const("w1", rng.normal(0, 0.4, (23, 32))),
+        const("b1", rng.normal(0, 0.1, 32)),
+        const("s", rng.uniform(0.5, 2, 32)),
+        const("c", [0.25]),
+        const("w2", rng.normal(0, 0.4, (32, 8))),
+        const("lo", -0.5),
+    ]
     nodes = [
         helper.make_node("MatMul", ["state", "w1"], ["m"]),
         helper.make_node("Add", ["m", "b1"], ["a"]),
@@ -142,9 +152,12 @@ def test_other_mlp_ops_match_onnxruntime(tmp_path: Path) -> None:
         helper.make_node("Clip", ["y", "lo", ""], ["action"]),
     ]
     graph = helper.make_graph(
-        nodes, "ops", [helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 23])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 8])], inits,
-    )  # fmt: skip
+        nodes,
+        "ops",
+        [helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 23])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 8])],
+        inits,
+    )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 8
     onnx.checker.check_model(model)
@@ -177,9 +190,11 @@ def test_firmware_policy_builds_and_on_board_loop_matches_host(
     write_header(data, gen / "autonomous_vectors.h", onnx_path.name)
     src = Path(__file__).resolve().parents[1] / "firmware" / "policy"
     build = tmp_path / "build"
-    for cmd in (["cmake", "-S", str(src), "-B", str(build), f"-DRATFW_POLICY_DIR={gen}"],
-                ["cmake", "--build", str(build), "-j", "2"],
-                ["ctest", "--test-dir", str(build), "--output-on-failure"]):  # fmt: skip
+    for cmd in (
+        ["cmake", "-S", str(src), "-B", str(build), f"-DRATFW_POLICY_DIR={gen}"],
+        ["cmake", "--build", str(build), "-j", "2"],
+        ["ctest", "--test-dir", str(build), "--output-on-failure"],
+    ):
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert "2 tests passed" in res.stdout or "100% tests passed" in res.stdout

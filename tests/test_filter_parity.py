@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import mujoco_twin
-from rat_hil.cluster import ClusterState, TimeCluster
-from rat_hil.firmware_lib import CCluster
-from rat_hil.gait import TrotGait
+from rat_hil.core.cluster import ClusterState, TimeCluster
+from rat_hil.native.ratfw import CCluster
+from rat_hil.policy.gait import TrotGait
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -113,8 +113,10 @@ def test_c_filter_matches_python_on_twin_trace(traces: dict[str, Trace], scene: 
     worst = compare(py, c)
     air = max(s.n_air for s in py)
     assert air >= 1 and any(not s.contact.all() for s in py)
-    print(f"{scene}: {len(py)} clusters, {changes} contact changes, max n_air {air}, "
-          f"worst |C - Python| {worst:g}")  # fmt: skip
+    print(
+        f"{scene}: {len(py)} clusters, {changes} contact changes, max n_air {air}, "
+        f"worst |C - Python| {worst:g}"
+    )
 
 
 @pytest.mark.parametrize(("mode", "n_step"), [("last", 5), ("mean", 3), ("mean", 1)])

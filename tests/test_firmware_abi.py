@@ -1,4 +1,4 @@
-"""The ctypes view of the C structs (rat_hil/firmware_lib.py) against the compiled headers:
+"""The ctypes view of the C structs (rat_hil/native/ratfw.py) against the compiled headers:
 sizes, and each field's name and offset as the C compiler laid them out."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import ctypes as ct
 
 import pytest
 
-from rat_hil import firmware_lib as fl
+from rat_hil.native import ratfw as fl
 
 
 def test_every_mirror_matches_the_c_layout_field_by_field() -> None:

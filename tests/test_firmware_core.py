@@ -1,5 +1,5 @@
 """The C firmware core: its ctest suite (plain and under ASan/UBSan), and the core through the
-ctypes binding (rat_hil.firmware_lib) against hand-computed values and the Python reference.
+ctypes binding (rat_hil.native.ratfw) against hand-computed values and the Python reference.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from rat_hil import firmware_lib as fl
 from rat_hil import protocol
-from rat_hil.cluster import TimeCluster
+from rat_hil.core.cluster import TimeCluster
+from rat_hil.native import ratfw as fl
 from rat_hil.protocol import dialect
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,8 +38,17 @@ def test_ctest_suite() -> None:
     build_dir = fl.cmake_build(BUILD / "pytest-debug", build_type="Debug")
     out = _ctest(build_dir)
     assert "100% tests passed" in out
-    for name in ("test_cluster", "test_servo", "test_fw", "test_link", "test_imu_calib",
-                 "test_foot_calib", "test_nolink", "fuzz_rx_short", "fuzz_can_short"):
+    for name in (
+        "test_cluster",
+        "test_servo",
+        "test_fw",
+        "test_link",
+        "test_imu_calib",
+        "test_foot_calib",
+        "test_nolink",
+        "fuzz_rx_short",
+        "fuzz_can_short",
+    ):
         assert name in out
 
 
@@ -58,31 +67,59 @@ def test_core_objects_have_no_globals() -> None:
     core = sorted((build_dir / "CMakeFiles" / "ratfw_objects.dir").rglob("*.o"))
     links = sorted((build_dir / "CMakeFiles" / "ratfw_link_objects.dir").rglob("*.o"))
     assert [o.name.split(".")[0] for o in core] == [
-        "ratfw", "ratfw_calib", "ratfw_cluster", "ratfw_config", "ratfw_estimator",
-        "ratfw_imu_calib", "ratfw_init", "ratfw_outputs", "ratfw_servo", "ratfw_session",
-        "ratfw_state", "ratfw_status", "ratfw_tick"]  # fmt: skip
+        "ratfw",
+        "ratfw_calib",
+        "ratfw_cluster",
+        "ratfw_config",
+        "ratfw_estimator",
+        "ratfw_imu_calib",
+        "ratfw_init",
+        "ratfw_outputs",
+        "ratfw_servo",
+        "ratfw_session",
+        "ratfw_state",
+        "ratfw_status",
+        "ratfw_tick",
+    ]
     assert "ratfw_link_mavlink" in [o.name.split(".")[0] for o in links]
     objs = core + links
     for obj in objs:
-        syms = subprocess.run([nm, "-f", "sysv", str(obj)], capture_output=True, text=True,
-                              check=True).stdout  # fmt: skip
+        syms = subprocess.run(
+            [nm, "-f", "sysv", str(obj)], capture_output=True, text=True, check=True
+        ).stdout
         rows = [[c.strip() for c in line.split("|")] for line in syms.splitlines() if "|" in line]
         # a const table of function pointers (a transport's ops) is .data.rel.ro in PIC code:
         # written once by the loader's relocation, read-only after
-        mutable = [r for r in rows if r[2] in ("b", "B", "d", "D")
-                   and not r[6].startswith(".data.rel.ro")]  # fmt: skip
+        mutable = [
+            r for r in rows if r[2] in ("b", "B", "d", "D") and not r[6].startswith(".data.rel.ro")
+        ]
         assert not mutable, f"{obj.name}: {mutable}"
 
 
 #: RATFW_LINKS -> (flash limit, symbols the image must have, symbols it must not have)
 _CM4_IMAGES = {
-    "mavlink": (32 * 1024, ("ratfw_link_mavlink", "ratfw_port_uart_rx_isr"),
-                ("ratfw_link_can", "ratfw_port_can_rx_isr", "board_link_can")),
-    "can": (32 * 1024, ("ratfw_link_can", "ratfw_port_can_rx_isr"),
-            ("ratfw_link_mavlink", "ratfw_port_uart_rx_isr", "board_link_can")),
-    "mavlink;can": (48 * 1024, ("ratfw_link_mavlink", "ratfw_link_can", "board_link_can",
-                                "ratfw_port_uart_rx_isr", "ratfw_port_can_rx_isr"), ()),
-}  # fmt: skip
+    "mavlink": (
+        32 * 1024,
+        ("ratfw_link_mavlink", "ratfw_port_uart_rx_isr"),
+        ("ratfw_link_can", "ratfw_port_can_rx_isr", "board_link_can"),
+    ),
+    "can": (
+        32 * 1024,
+        ("ratfw_link_can", "ratfw_port_can_rx_isr"),
+        ("ratfw_link_mavlink", "ratfw_port_uart_rx_isr", "board_link_can"),
+    ),
+    "mavlink;can": (
+        48 * 1024,
+        (
+            "ratfw_link_mavlink",
+            "ratfw_link_can",
+            "board_link_can",
+            "ratfw_port_uart_rx_isr",
+            "ratfw_port_can_rx_isr",
+        ),
+        (),
+    ),
+}
 
 
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc")
@@ -106,11 +143,19 @@ def test_cortex_m_port_builds_the_whole_core(links: str) -> None:
     sizes = elf_sizes(elf)
     assert sizes["flash"] < limit and sizes["ram_static"] < 16 * 1024, sizes
     assert (symbol_size(elf, "g_fw") or 0) > 4096  # the ratfw_t
-    syms = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True,
-                          check=True).stdout  # fmt: skip
-    for name in ("ratfw_tick_begin", "ratfw_cluster_close", "ratfw_servo_map",
-                 "ratfw_port_timer_isr", "ratfw_port_calib_unpack", "ratfw_port_calib_poll",
-                 "Reset_Handler", *has):  # fmt: skip
+    syms = subprocess.run(
+        ["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True
+    ).stdout
+    for name in (
+        "ratfw_tick_begin",
+        "ratfw_cluster_close",
+        "ratfw_servo_map",
+        "ratfw_port_timer_isr",
+        "ratfw_port_calib_unpack",
+        "ratfw_port_calib_poll",
+        "Reset_Handler",
+        *has,
+    ):
         assert f" {name}\n" in syms, name
     for name in lacks:
         assert f" {name}\n" not in syms, name
@@ -128,8 +173,14 @@ def test_single_link_port_refuses_a_board_that_picks_the_link() -> None:
     if not (build_dir / "ports" / "cortex-m" / "ratfw_cm4.elf").exists():
         build(build_dir, links="mavlink")
     fw_dir = REPO / "firmware"
-    inc = ["-I", str(fw_dir / "ports" / "cortex-m"), "-I", str(fw_dir / "core" / "include"),
-           "-I", str(build_dir / "mavlink")]  # fmt: skip
+    inc = [
+        "-I",
+        str(fw_dir / "ports" / "cortex-m"),
+        "-I",
+        str(fw_dir / "core" / "include"),
+        "-I",
+        str(build_dir / "mavlink"),
+    ]
     boards = {
         "picks": "int board_link_can(void) { return 1; }\n",
         "can_isr": "void f(void);\nvoid f(void) { ratfw_port_can_rx_isr(1u, 0u, 0); }\n",
@@ -139,10 +190,23 @@ def test_single_link_port_refuses_a_board_that_picks_the_link() -> None:
         for name, body in boards.items():
             src = Path(tmp) / f"{name}.c"
             src.write_text('#include "ratfw_port.h"\n' + body)
-            proc = subprocess.run(["arm-none-eabi-gcc", "-std=c99", "-Wall", "-Werror", "-c",
-                                   "-DRATFW_LINK_MAVLINK=1", "-DRATFW_LINK_CAN=0", *inc,
-                                   str(src), "-o", str(Path(tmp) / f"{name}.o")],
-                                  capture_output=True, text=True)  # fmt: skip
+            proc = subprocess.run(
+                [
+                    "arm-none-eabi-gcc",
+                    "-std=c99",
+                    "-Wall",
+                    "-Werror",
+                    "-c",
+                    "-DRATFW_LINK_MAVLINK=1",
+                    "-DRATFW_LINK_CAN=0",
+                    *inc,
+                    str(src),
+                    "-o",
+                    str(Path(tmp) / f"{name}.o"),
+                ],
+                capture_output=True,
+                text=True,
+            )
             if name == "uart_isr":  # the link the image has
                 assert proc.returncode == 0, proc.stderr
             else:
@@ -340,8 +404,10 @@ def test_footprint_stack_bound_follows_the_link_ops_table() -> None:
 
     tables = link_ops_tables()
     assert len(tables) == 2  # MAVLink and CAN
-    assert {t["send_cluster_state"] for t in tables} == {"mav_send_cluster_state",
-                                                          "can_send_cluster_state"}
+    assert {t["send_cluster_state"] for t in tables} == {
+        "mav_send_cluster_state",
+        "can_send_cluster_state",
+    }
     assert all(t["rx"].endswith("_rx") and t["init"].endswith("_init") for t in tables)
     calls = core_slot_calls()
     # ratfw_tick_end sends the cluster state through send_cluster_state(), a static helper

@@ -5,7 +5,7 @@ thresholds are uploaded.
 
 The firmware is the real C core behind the SITL (its pty); the foot readings are the twin's
 forces with `--miscalibrate`'s injected offset and gain, and the SITL's port gives the
-firmware the contact bits an uncalibrated board makes of them (rat_hil.sitl.FootErrors); the
+firmware the contact bits an uncalibrated board makes of them (rat_hil.sim.sitl.FootErrors); the
 truth is the twin's own bits (tests/calibration_operator.py, ContactSitl).
 """
 
@@ -37,16 +37,19 @@ from calibration.upload import feet_hash, takes_feet, upload, upload_feet, verif
 from rat_hil.cli.main import main as cli_main
 from rat_hil.link.errors import FirmwareRefused
 from rat_hil.link.messages import FootCalibrationSet
-from rat_hil.policy import OnnxPolicy
+from rat_hil.policy.runtime import OnnxPolicy
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import FootErrors, SitlProcess
+from rat_hil.sim.sitl import FootErrors, SitlProcess
 
 pytestmark = pytest.mark.timeout(300)
 
 NONE_HASH = 0xDE492465  # docs/protocol.md section 8: four NaN
-FEET = FeetCalibration(threshold=(0.31, 0.28, -0.02, 0.4), unloaded=(0.07, 0.05, -0.1, 0.1),
-                       loaded=(1.1, 0.8, 0.25, 1.2))  # fmt: skip
+FEET = FeetCalibration(
+    threshold=(0.31, 0.28, -0.02, 0.4),
+    unloaded=(0.07, 0.05, -0.1, 0.1),
+    loaded=(1.1, 0.8, 0.25, 1.2),
+)
 PLANE = Path(__file__).resolve().parents[1] / "rat_hil/policies/plane.onnx"
 #: walking, miscalibrated, no foot calibration: at least this share of the firmware's
 #: (cluster, foot) contact bits differ from the twin's truth (seeds with an offset > 0.05 N:
@@ -97,15 +100,39 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
     # deploy goes through calibration.upload: other thresholds are a mismatch (exit 5) ...
     other = FeetCalibration(threshold=(0.2, 0.2, 0.2, 0.2))
     path = with_feet(other).save(tmp_path / "robot.toml")
-    rc = cli_main(["deploy", "--gait", "--port", sitl.path, "--calibration", str(path),
-                   "--json", "--quiet", "--dry-run"])  # fmt: skip
+    rc = cli_main(
+        [
+            "deploy",
+            "--gait",
+            "--port",
+            sitl.path,
+            "--calibration",
+            str(path),
+            "--json",
+            "--quiet",
+            "--dry-run",
+        ]
+    )
     report = json.loads(capsys.readouterr()[0])
     assert rc == 5 and "foot thresholds hash to" in report["message"], report
     assert not report["armed"]
     # ... which --upload-calibration uploads before arming
-    rc = cli_main(["deploy", "--gait", "--port", sitl.path, "--calibration", str(path),
-                   "--json", "--quiet", "--upload-calibration", "--lockstep", "--clusters",
-                   "3"])  # fmt: skip
+    rc = cli_main(
+        [
+            "deploy",
+            "--gait",
+            "--port",
+            sitl.path,
+            "--calibration",
+            str(path),
+            "--json",
+            "--quiet",
+            "--upload-calibration",
+            "--lockstep",
+            "--clusters",
+            "3",
+        ]
+    )
     report = json.loads(capsys.readouterr()[0])
     assert rc == 0 and report["calibration"]["uploaded"] is True, report
     assert report["calibration"]["feet_hash"] == f"{feet_hash(other):08x}", report
@@ -133,8 +160,13 @@ def test_the_sitl_store_keeps_the_foot_table(tmp_path: Path) -> None:
     with SitlProcess("plane", "--calibration-store", str(store)) as proc:
         with LinkRobot(proc.path) as robot:
             upload(robot, cal)
-        proc.wait_event(lambda e: e["event"] == "calibration_stored"
-                        and e.get("foot_hash") == f"{feet_hash(FEET):08x}", 5.0)  # fmt: skip
+        proc.wait_event(
+            lambda e: (
+                e["event"] == "calibration_stored"
+                and e.get("foot_hash") == f"{feet_hash(FEET):08x}"
+            ),
+            5.0,
+        )
     data = json.loads(store.read_text())
     assert data["foot_calibration_hash"] == f"{feet_hash(FEET):08x}"
     with SitlProcess("plane", "--calibration-store", str(store)) as proc:  # a power cycle
@@ -144,8 +176,10 @@ def test_the_sitl_store_keeps_the_foot_table(tmp_path: Path) -> None:
     # an older store (before the foot calibration) loads as none
     del data["feet"], data["foot_calibration_hash"]
     store.write_text(json.dumps(data))
-    with SitlProcess("plane", "--calibration-store", str(store)) as proc, LinkRobot(
-            proc.path) as robot:
+    with (
+        SitlProcess("plane", "--calibration-store", str(store)) as proc,
+        LinkRobot(proc.path) as robot,
+    ):
         assert robot.foot_calibration().foot_calibration_hash == NONE_HASH
         assert robot.info.calibration_hash == f"{cal.firmware_hash():08x}"
 
@@ -168,14 +202,17 @@ def test_the_uploaded_thresholds_fix_the_miscalibrated_contacts(seed: int) -> No
     most WRONG_WITH, in the same episode."""
     assert max(FootErrors.draw(seed).offset_n) > 0.05
     policy = OnnxPolicy(PLANE)
-    with tempfile.TemporaryDirectory() as tmp, sitl_in_thread(
-            ContactSitl, miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        sitl_in_thread(ContactSitl, miscalibrate=seed, reset_noise=0.02) as (sitl, path, _),
+    ):
         upload_ideal_servos(path, seed)
         without = contact_errors(sitl, path, [100], 60, policy)
         feet_in_sitl(sitl, path, f"{tmp}/cal.toml")
         with LinkRobot(path) as robot:  # the step uploaded what it wrote
             assert robot.foot_calibration().foot_calibration_hash == feet_hash(
-                load(f"{tmp}/cal.toml").feet)
+                load(f"{tmp}/cal.toml").feet
+            )
         with_cal = contact_errors(sitl, path, [100], 60, policy)
     print(f"seed {seed}: wrong bits without {without['bits']:.3f}, with {with_cal['bits']:.3f}")
     assert without["bits"] >= WRONG_WITHOUT, without

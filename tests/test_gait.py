@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rat_hil.gait import TrotGait
+from rat_hil.policy.gait import TrotGait
 
 
 def test_commands_in_range_and_shape():
@@ -22,12 +22,13 @@ def test_commands_in_range_and_shape():
 
 
 def test_diagonal_pairs_in_phase_and_soft_start():
-    same = dict(hip_amplitude_rear=0.34, hip_offset_rear=0.2, reel_swing_rear=0.76,
-                reel_stance_rear=-0.17)
+    same = dict(
+        hip_amplitude_rear=0.34, hip_offset_rear=0.2, reel_swing_rear=0.76, reel_stance_rear=-0.17
+    )
     gait = TrotGait(ramp_s=0.0, **same)
     t = np.arange(2400) / 600.0  # the half period (0.8333 s) is 500 samples
     a = gait.at(t)
-    fl, fr, rl, rr = (a[:, 2 * k: 2 * k + 2] for k in range(4))
+    fl, fr, rl, rr = (a[:, 2 * k : 2 * k + 2] for k in range(4))
     np.testing.assert_allclose(fl, rr)  # FL + RR together
     np.testing.assert_allclose(fr, rl)  # FR + RL together
     assert not np.allclose(fl, fr)
@@ -53,10 +54,12 @@ def test_bad_parameters():
 def test_trot_walks_forward_on_the_plane(hold_ticks):
     """Sampled every tick, and held for a 5-tick time cluster as the gait controller does.
     Over three seeded start poses (chaotic contacts): at least two walk and stay upright."""
-    from rat_hil.gait import measure_speed
+    from rat_hil.policy.gait import measure_speed
 
-    runs = [measure_speed(TrotGait(), "plane", seconds=15.0, seed=s, hold_ticks=hold_ticks,
-                          noise=0.02) for s in (0, 1, 2)]  # fmt: skip
+    runs = [
+        measure_speed(TrotGait(), "plane", seconds=15.0, seed=s, hold_ticks=hold_ticks, noise=0.02)
+        for s in (0, 1, 2)
+    ]
 
     def walks(r: dict) -> bool:
         return (

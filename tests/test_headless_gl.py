@@ -18,9 +18,7 @@ import pytest
 
 HAVE_OSMESA = ctypes.util.find_library("OSMesa") is not None
 BACKENDS = [
-    pytest.param(
-        "osmesa", marks=pytest.mark.skipif(not HAVE_OSMESA, reason="needs libosmesa6")
-    ),
+    pytest.param("osmesa", marks=pytest.mark.skipif(not HAVE_OSMESA, reason="needs libosmesa6")),
     "egl",
     None,
 ]
@@ -36,8 +34,18 @@ def _env(gl: str | None) -> dict[str, str]:
 @pytest.mark.parametrize("gl", BACKENDS)
 def test_rat_hil_train_runs_under_each_gl_backend(gl: str | None, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "rat_hil.cli.main", "train", "--terrain", "plane",
-           "--steps", "1024", "--out", str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "rat_hil.cli.main",
+        "train",
+        "--terrain",
+        "plane",
+        "--steps",
+        "1024",
+        "--out",
+        str(out),
+    ]
     r = subprocess.run(cmd, env=_env(gl), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
     assert (out / "policy.onnx").is_file()
@@ -50,8 +58,13 @@ def test_sb3_baseline_trains_under_osmesa(tmp_path: Path) -> None:
         f"r = train_sb3('a2c', {str(tmp_path)!r}, ticks=300, window_s=2.0, episode_ticks=200)\n"
         "print('rows', len(r['rows']))\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], env=_env("osmesa"), capture_output=True,
-                       text=True, timeout=300)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        env=_env("osmesa"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
 
 
@@ -61,22 +74,28 @@ def test_osmesa_loads_triton_before_mujoco_and_renders_after() -> None:
     code = (
         "import sys, rat_hil\n"
         "assert 'triton._C.libtriton' in sys.modules and 'mujoco' not in sys.modules\n"
-        "from rat_hil.render import TwinRenderer\n"
+        "from rat_hil.sim.render import TwinRenderer\n"
         "from mujoco_twin import Twin\n"
         "import torch\n"
         "torch.optim.Adam([torch.nn.Parameter(torch.zeros(2))]).step()\n"
         "frame = TwinRenderer(Twin('plane'), width=64, height=48).frame()\n"
         "print(frame.shape, int(frame.std() > 0))\n"
     )
-    r = subprocess.run([sys.executable, "-c", code], env=_env("osmesa"), capture_output=True,
-                       text=True, timeout=300)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        env=_env("osmesa"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
     assert r.stdout.split()[-1] == "1", r.stdout  # a picture, not a blank frame
 
 
 def test_without_osmesa_nothing_is_preloaded() -> None:
     code = "import sys, rat_hil; print(int('triton._C.libtriton' in sys.modules))"
-    r = subprocess.run([sys.executable, "-c", code], env=_env("egl"), capture_output=True,
-                       text=True, timeout=120)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=_env("egl"), capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "0"

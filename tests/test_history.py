@@ -10,13 +10,13 @@ import numpy as np
 import onnx
 import pytest
 
-from rat_hil.config import N_SERVOS, STATE_SIZE
-from rat_hil.contract import SCHEMA_HISTORY, ContractMismatch, PolicyContract
-from rat_hil.env import OBS_LAYOUT, RatEnv
-from rat_hil.history import HISTORY_INPUT, HistoryRing, history_spec
-from rat_hil.policy import OnnxPolicy, PolicyLoadError, load_policy_for_robot
-from rat_hil.policy_parity import TOLERANCE, parity
-from rat_hil.policy_states import ort_run, random_states
+from rat_hil.core.config import N_SERVOS, STATE_SIZE
+from rat_hil.core.contract import SCHEMA_HISTORY, ContractMismatch, PolicyContract
+from rat_hil.core.history import HISTORY_INPUT, HistoryRing, history_spec
+from rat_hil.policy.parity import TOLERANCE, parity
+from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError, load_policy_for_robot
+from rat_hil.policy.states import ort_run, random_states
+from rat_hil.sim.env import OBS_LAYOUT, RatEnv
 
 K = 3
 
@@ -68,9 +68,18 @@ def history_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     from rat_hil.training.learner import Trainer
 
     out = tmp_path_factory.mktemp("hist_run")
-    cfg = TrainConfig(terrain="plane", steps=128, seed=3, obs_mode="estimated", n_envs=2,
-                      buffer_size=64, minibatch=32, epochs=2, episode_ticks=150,
-                      history=K)  # fmt: skip
+    cfg = TrainConfig(
+        terrain="plane",
+        steps=128,
+        seed=3,
+        obs_mode="estimated",
+        n_envs=2,
+        buffer_size=64,
+        minibatch=32,
+        epochs=2,
+        episode_ticks=150,
+        history=K,
+    )
     tr = Trainer(cfg, out, resume=False)
     tr.train()
     return out / "checkpoint.pt", tr.export_onnx()
@@ -106,10 +115,11 @@ def test_export_records_the_history(history_run: tuple[Path, Path]) -> None:
     assert len(contract.obs_mean or ()) == STATE_SIZE * (K + 1)
 
 
-def test_c_equals_onnx_equals_torch_with_history(history_run: tuple[Path, Path],
-                                                 tmp_path: Path) -> None:  # fmt: skip
-    from rat_hil.policy_c import onnx_to_c
-    from rat_hil.policy_export import torch_module
+def test_c_equals_onnx_equals_torch_with_history(
+    history_run: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from rat_hil.policy.export import torch_module
+    from rat_hil.policy.to_c import onnx_to_c
 
     ckpt, path = history_run
     c_dir = tmp_path / "c"
@@ -119,10 +129,12 @@ def test_c_equals_onnx_equals_torch_with_history(history_run: tuple[Path, Path],
     assert "const float hist[RATFW_POLICY_N_HISTORY]" in header
     assert "k_ratfw_policy_vec_hist" in (c_dir / "policy_vectors.h").read_text()
     rng = np.random.default_rng(1)
-    states = np.concatenate([
-        _recorded(400),
-        random_states(1600 * (K + 1), rng).reshape(1600, -1),
-    ])  # fmt: skip
+    states = np.concatenate(
+        [
+            _recorded(400),
+            random_states(1600 * (K + 1), rng).reshape(1600, -1),
+        ]
+    )
     report = parity(path, states, torch_module=torch_module(ckpt), c_dir=c_dir)
     assert report["ok"], report
     assert report["ort_vs_c_max_abs"] <= TOLERANCE
@@ -153,7 +165,7 @@ def test_onnx_policy_feeds_the_envs_history(history_run: tuple[Path, Path]) -> N
 
 
 def _sim_info() -> object:
-    from rat_hil.config import TimingConfig
+    from rat_hil.core.config import TimingConfig
     from rat_hil.robot.sim import SimRobot
 
     robot = SimRobot("plane", TimingConfig(60.0, 5, "estimated"))
@@ -171,8 +183,9 @@ def test_contract_refuses_a_history_mismatch(history_run: tuple[Path, Path]) -> 
     msg = str(exc.value)
     assert f"history: the policy takes the last {K} cluster states (newest_first" in msg
     assert "this runtime feeds no history" in msg and "HistoryRing" in msg
-    with pytest.raises(ContractMismatch, match=f"feeds the last {K + 1} cluster states.*"
-                                               f"--history {K + 1}"):  # fmt: skip
+    with pytest.raises(
+        ContractMismatch, match=f"feeds the last {K + 1} cluster states.*--history {K + 1}"
+    ):
         load_policy_for_robot(path, info, history=K + 1)  # type: ignore[arg-type]
     spec = dict(history_spec(K) or {}) | {"order": "oldest_first"}
     with pytest.raises(ContractMismatch, match="oldest_first"):
@@ -185,8 +198,9 @@ def test_contract_refuses_a_history_mismatch(history_run: tuple[Path, Path]) -> 
 
 
 def test_a_graph_that_contradicts_its_contracts_history_is_refused(
-        history_run: tuple[Path, Path], tmp_path: Path) -> None:  # fmt: skip
-    from rat_hil.contract import write_contract
+    history_run: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from rat_hil.core.contract import write_contract
 
     _, path = history_run
     lying = tmp_path / "lying.onnx"
@@ -196,16 +210,18 @@ def test_a_graph_that_contradicts_its_contracts_history_is_refused(
     from dataclasses import replace
 
     write_contract(lying, replace(c, history=history_spec(K - 1)))
-    with pytest.raises(PolicyLoadError, match=rf"history input 'history' has shape .*"
-                                              rf"{(K - 1) * STATE_SIZE}"):  # fmt: skip
+    with pytest.raises(
+        PolicyLoadError,
+        match=rf"history input 'history' has shape .*"
+        rf"{(K - 1) * STATE_SIZE}",
+    ):
         OnnxPolicy(lying)
     write_contract(lying, replace(c, history=None))
     with pytest.raises(PolicyLoadError, match="expected 1 input.*no history"):
         OnnxPolicy(lying)
 
 
-def test_export_cli_writes_c_with_history(history_run: tuple[Path, Path],
-                                          tmp_path: Path) -> None:  # fmt: skip
+def test_export_cli_writes_c_with_history(history_run: tuple[Path, Path], tmp_path: Path) -> None:
     from rat_hil.cli.main import main
 
     ckpt, _ = history_run

@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil import hitl
 from rat_hil.bench.hitl import policy_episode as bench_episode
-from rat_hil.cluster import ClusterState
+from rat_hil.core.cluster import ClusterState
 from rat_hil.policies import shipped_policy
-from rat_hil.sitl import SitlProcess
+from rat_hil.sim import hitl
+from rat_hil.sim.sitl import SitlProcess
 
 
 def _unavailable() -> str | None:
@@ -85,8 +85,8 @@ def test_the_instruction_counter_counts_instructions(image: Path) -> None:
 @pytest.mark.skipif(PLANE is None, reason="no shipped plane policy")
 def test_onboard_policy_episode_in_hitl() -> None:
     """(Before the tests that keep a HITL process running: it would share the CPU.)"""
-    from rat_hil.link.supervise import supervise_run
-    from rat_hil.sitl import policy_c_from_onnx
+    from rat_hil.deploy.supervise import supervise_run
+    from rat_hil.sim.sitl import policy_c_from_onnx
 
     assert PLANE is not None
     policy_c = policy_c_from_onnx(PLANE)  # firmware/build/policies/<its hash>: built once
@@ -118,21 +118,34 @@ def test_sitl_and_hitl_give_the_same_cluster_states(hitl_proc: hitl.HitlProcess)
             assert a.cluster_id == b.cluster_id and a.n_air == b.n_air, what
             assert a.flags == b.flags and a.n_ticks == b.n_ticks, what
             for name in ("vel", "gyro", "quat"):  # bitwise: float32 bit patterns
-                assert np.array_equal(getattr(a, name).view(np.uint32),
-                                      getattr(b, name).view(np.uint32)), f"{what}: {name}"
+                assert np.array_equal(
+                    getattr(a, name).view(np.uint32), getattr(b, name).view(np.uint32)
+                ), f"{what}: {name}"
             assert np.array_equal(a.contact, b.contact), what
             assert np.array_equal(a.truth["position"], b.truth["position"]), what
     # the same start poses: the env's seeds reached both twins (RAT_CMD_SITL_RESET)
     episodes = [e for e in hitl_proc.events if e["event"] == "episode"]
-    assert [e["seed"] for e in episodes[-len(SEEDS):]] == sitl_seeds[-len(SEEDS):]
-    assert all(e["requested"] for e in episodes[-len(SEEDS):])
+    assert [e["seed"] for e in episodes[-len(SEEDS) :]] == sitl_seeds[-len(SEEDS) :]
+    assert all(e["requested"] for e in episodes[-len(SEEDS) :])
 
 
 @needs_hitl
 def test_deploy_against_hitl(hitl_proc: hitl.HitlProcess) -> None:
     args = [str(PLANE)] if PLANE is not None else ["--gait"]
-    cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", *args, "--port", hitl_proc.path,
-           "--clusters", "24", "--lockstep", "--json", "--quiet"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "rat_hil.cli.main",
+        "deploy",
+        *args,
+        "--port",
+        hitl_proc.path,
+        "--clusters",
+        "24",
+        "--lockstep",
+        "--json",
+        "--quiet",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
@@ -162,8 +175,9 @@ def test_calibration_through_the_emulated_chip(hitl_proc: hitl.HitlProcess) -> N
             assert robot.info.calibration_hash == "909f65bd"
 
 
-def test_missing_tools_are_a_clear_error(monkeypatch: pytest.MonkeyPatch,
-                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_missing_tools_are_a_clear_error(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.setattr(hitl.shutil, "which", lambda name: None)
     with pytest.raises(hitl.HitlUnavailable, match="qemu-system-arm.*apt-get install"):
         hitl.check_tools()
@@ -184,15 +198,26 @@ def test_servo_calibration_on_the_emulated_chip(tmp_path: Path) -> None:
     from calibration.file import load
     from rat_hil.cli import calibrate as cli
     from rat_hil.cli.main import build_parser
-    from rat_hil.sitl import ServoErrors
+    from rat_hil.sim.sitl import ServoErrors
 
     seed, out = 3, tmp_path / "cal.toml"
     with sitl_in_thread(hitl.Hitl, miscalibrate=seed) as (bridge, path, _):
         op = ScriptedOperator(bridge.twin.servo_setpoints, sitl=bridge)
         # the zeros and directions only: the STOP poses and the tilt check run through the same
         # mapping and are tested on the SITL (test_calibrate_servo_range, test_servo_tilt_check)
-        args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                          "--out", str(out), "--no-range", "--no-tilt-check"])
+        args = build_parser().parse_args(
+            [
+                "calibrate",
+                "--port",
+                path,
+                "--robot-id",
+                "0",
+                "--out",
+                str(out),
+                "--no-range",
+                "--no-tilt-check",
+            ]
+        )
         assert cli.main(args, operator=op) == cli.EXIT_OK
     errors, cal = ServoErrors.draw(seed), load(out)
     k0, centre = 800.0 / (np.pi / 2), 1500.0

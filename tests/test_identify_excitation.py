@@ -23,8 +23,9 @@ def short_logs(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
     out = {}
     for seed in (0, 3, 4):  # half speed soft, half speed stiff, unlimited (mujoco_twin/mystery)
         path = tmp_path_factory.mktemp("exc") / f"m{seed}.mcap"
-        rep = record(path, robot=sim_robot(mystery.draw(seed), ROBOT), length="short",
-                     expect_robot=ROBOT)  # fmt: skip
+        rep = record(
+            path, robot=sim_robot(mystery.draw(seed), ROBOT), length="short", expect_robot=ROBOT
+        )
         assert rep.exit_code == 0, rep.message
         out[seed] = path
     return out
@@ -38,12 +39,14 @@ def test_sequence_is_safe_and_complete(length: str, n_step: int) -> None:
     assert moves.max() <= MAX_CHANGE + 1e-12  # below the safety filter's 0.2 per tick x N_step
     assert np.abs(exc.actions).max() <= 1.0
     kinds = {s.kind for s in exc.segments}
-    assert kinds == ({"stand", "step", "chirp", "gait"} if length == "full"
-                     else {"stand", "step", "gait"})  # fmt: skip
+    assert kinds == (
+        {"stand", "step", "chirp", "gait"} if length == "full" else {"stand", "step", "gait"}
+    )
     ends = [s.start + s.clusters for s in exc.segments]
     assert [s.start for s in exc.segments[1:]] == ends[:-1] and ends[-1] == exc.clusters
-    assert (40.0 if length == "full" else 12.0) <= exc.seconds <= (50.0 if length == "full"
-                                                                   else 16.0)  # fmt: skip
+    assert (
+        (40.0 if length == "full" else 12.0) <= exc.seconds <= (50.0 if length == "full" else 16.0)
+    )
 
 
 def test_record_logs_the_sequence_unchanged_and_replays(short_logs: dict[int, Path]) -> None:
@@ -65,8 +68,9 @@ def test_record_logs_the_sequence_unchanged_and_replays(short_logs: dict[int, Pa
 
 
 def test_record_refuses_another_robot_before_arming(tmp_path: Path) -> None:
-    rep = record(tmp_path / "x.mcap", robot=sim_robot(None, "0000002b"), length="short",
-                 expect_robot=ROBOT)  # fmt: skip
+    rep = record(
+        tmp_path / "x.mcap", robot=sim_robot(None, "0000002b"), length="short", expect_robot=ROBOT
+    )
     assert rep.exit_code == 5 and not rep.armed and "not 0000002a" in rep.message
 
 
@@ -78,8 +82,9 @@ def _one_line_error(path: Path, robot: str = ROBOT, **kw: float) -> str:
     return text
 
 
-def test_bad_logs_get_one_clear_line(short_logs: dict[int, Path], tmp_path: Path,
-                                     capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_bad_logs_get_one_clear_line(
+    short_logs: dict[int, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from rat_hil.cli.main import main
 
     good = short_logs[0]
@@ -99,11 +104,14 @@ def test_bad_logs_get_one_clear_line(short_logs: dict[int, Path], tmp_path: Path
     assert "too short" in _one_line_error(tmp_path / "short.mcap")
     assert "too short" in _one_line_error(good, seconds=4.0)
     # a deploy log (no excitation sequence in it)
-    from rat_hil.deploy import DeployOptions, DeploySession
+    from rat_hil.deploy.session import DeployOptions, DeploySession
 
     dep = tmp_path / "deploy.mcap"
-    DeploySession(DeployOptions(policy=None, port="sim", gait=True, clusters=20, log=dep),
-                  say=lambda _: None, robot=sim_robot(None, ROBOT)).run()  # fmt: skip
+    DeploySession(
+        DeployOptions(policy=None, port="sim", gait=True, clusters=20, log=dep),
+        say=lambda _: None,
+        robot=sim_robot(None, ROBOT),
+    ).run()
     assert "no excitation sequence" in _one_line_error(dep)
     capsys.readouterr()
     assert main(["identify", str(dep), "--robot-id", ROBOT]) == 2
@@ -116,12 +124,23 @@ def test_record_through_the_link_and_the_sitl(tmp_path: Path) -> None:
     """`rat-hil identify --record --port` on the firmware behind the SITL's pty: the whole
     session (handshake, soft start, safety filter, exit ramp, disarm), a log the fit takes."""
     from rat_hil.cli.main import main
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     log = tmp_path / "sitl.mcap"
     with SitlProcess("plane") as sitl:
-        args = ["identify", "--record", "--port", sitl.path, "--robot-id", "00000000",
-                "--length", "short", "--log", str(log), "--lockstep"]  # fmt: skip
+        args = [
+            "identify",
+            "--record",
+            "--port",
+            sitl.path,
+            "--robot-id",
+            "00000000",
+            "--length",
+            "short",
+            "--log",
+            str(log),
+            "--lockstep",
+        ]
         assert main(args) == 0
         assert main([*args[:4], "--robot-id", "0000002a", *args[6:]]) == 5  # another robot
     lg = logs.load(log, "00000000")

@@ -35,14 +35,26 @@ def test_fit_recovers_mass_and_latency_of_a_mystery_twin(seed: int, tmp_path: Pa
     truth = mystery.draw(seed)
     names = ("kp", "mass_scale", "latency_ticks")
     # a small budget: CMA-ES straight from the start (no random sample, one run)
-    res = fit.fit([lg], names, base=truth, max_rollouts=60, workers=1, seed=seed, n_init=1,
-                  starts=1, sigma0=2.5)  # fmt: skip
+    res = fit.fit(
+        [lg],
+        names,
+        base=truth,
+        max_rollouts=60,
+        workers=1,
+        seed=seed,
+        n_init=1,
+        starts=1,
+        sigma0=2.5,
+    )
     true = space.values_of(truth)
     err = {n: space.relative_error(n, true[n], res.values[n]) for n in names}
     assert err["latency_ticks"] == 0, (seed, res.latency_profile)
     assert err["mass_scale"] <= MASS_BOUND, (seed, true["mass_scale"], res.values["mass_scale"])
-    assert err["kp"] <= KP_BOUND or "kp" in res.not_identifiable, (seed, true["kp"],
-                                                                   res.values["kp"])  # fmt: skip
+    assert err["kp"] <= KP_BOUND or "kp" in res.not_identifiable, (
+        seed,
+        true["kp"],
+        res.values["kp"],
+    )
     # the truth is at least as good as what was found (the loss is the fit's own judge)
     best = res.residuals["total"]
     assert fit.Replayer([lg]).losses(true)["total"] <= best * 1.05 + 1e-9
@@ -60,9 +72,22 @@ def test_a_parameter_the_log_cannot_show_is_said_so(
     lg = _log(tmp_path, 0, "short")
     old = tp.TwinProfile(ROBOT, space.values_of(mystery.draw(1)))
     tp.save_for_robot(old)
-    args = ["identify", str(lg.path), "--robot-id", ROBOT, "--params", "friction_scale",
-            "--rollouts", "24", "--workers", "1", "--seconds", "8",
-            "--plot", str(tmp_path / "fit.png")]  # fmt: skip
+    args = [
+        "identify",
+        str(lg.path),
+        "--robot-id",
+        ROBOT,
+        "--params",
+        "friction_scale",
+        "--rollouts",
+        "24",
+        "--workers",
+        "1",
+        "--seconds",
+        "8",
+        "--plot",
+        str(tmp_path / "fit.png"),
+    ]
     assert main(args) == 1
     out = capsys.readouterr()
     assert "not identifiable from these logs: friction_scale" in out.err

@@ -46,9 +46,14 @@ def test_fit_values_round_trip_through_twin_params(seed: int) -> None:
 
 
 def _profile(seed: int, robot: str = "0000002a") -> tp.TwinProfile:
-    return tp.TwinProfile(robot, values_of(mystery.draw(seed)), uncertainty={"kp": 0.3},
-                          residuals={"total": 1.5}, fit={"rollouts": 10, "profile": [1.0, 2.0]},
-                          logs=["a.mcap"])  # fmt: skip
+    return tp.TwinProfile(
+        robot,
+        values_of(mystery.draw(seed)),
+        uncertainty={"kp": 0.3},
+        residuals={"total": 1.5},
+        fit={"rollouts": 10, "profile": [1.0, 2.0]},
+        logs=["a.mcap"],
+    )
 
 
 def test_profile_round_trips_and_is_kept_when_replaced(

@@ -35,11 +35,26 @@ def test_twin_reaches_train_the_contract_evaluate_run_and_warns(
     import onnx
 
     from rat_hil.cli.main import main
-    from rat_hil.evaluation import policy_env_kwargs
+    from rat_hil.sim.evaluation import policy_env_kwargs
 
     out = tmp_path / "run"
-    args = ["train", "--out", str(out), "--steps", "128", "--buffer", "128", "--minibatch",
-            "128", "--epochs", "1", "--episode-ticks", "50", "--twin", ROBOT]  # fmt: skip
+    args = [
+        "train",
+        "--out",
+        str(out),
+        "--steps",
+        "128",
+        "--buffer",
+        "128",
+        "--minibatch",
+        "128",
+        "--epochs",
+        "1",
+        "--episode-ticks",
+        "50",
+        "--twin",
+        ROBOT,
+    ]
     assert main(args) == 0
     policy = out / "policy.onnx"
     meta = {m.key: m.value for m in onnx.load(str(policy)).metadata_props}
@@ -48,8 +63,18 @@ def test_twin_reaches_train_the_contract_evaluate_run_and_warns(
     # evaluate and run simulate the recorded profile unless asked otherwise
     assert policy_env_kwargs(policy)["twin_params"] == fitted.twin_params()
     capsys.readouterr()
-    run = ["run", "--backend", "sim", "--policy", str(policy), "--episode-ticks", "30",
-           "--viewer", "off", "--json"]  # fmt: skip
+    run = [
+        "run",
+        "--backend",
+        "sim",
+        "--policy",
+        str(policy),
+        "--episode-ticks",
+        "30",
+        "--viewer",
+        "off",
+        "--json",
+    ]
     assert main(run) == 0
     assert "was trained on" not in _err(capsys)
     assert main([*run, "--profile", "legacy"]) == 0  # another profile: a warning
@@ -57,8 +82,25 @@ def test_twin_reaches_train_the_contract_evaluate_run_and_warns(
     # a shipped policy (legacy) on the robot's twin, the profile given as a file: a warning
     shipped = Path(__file__).resolve().parents[1] / "rat_hil/policies/estimated/plane.onnx"
     file = fitted.write(tmp_path / "copy" / "twin_profile.toml")
-    assert main(["run", "--backend", "sim", "--policy", str(shipped), "--episode-ticks", "30",
-                 "--viewer", "off", "--json", "--twin", str(file)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "run",
+                "--backend",
+                "sim",
+                "--policy",
+                str(shipped),
+                "--episode-ticks",
+                "30",
+                "--viewer",
+                "off",
+                "--json",
+                "--twin",
+                str(file),
+            ]
+        )
+        == 0
+    )
     assert f"simulating the {fitted.name} one" in _err(capsys)
     assert main([*run, "--twin", ROBOT, "--profile", "legacy"]) == 2  # not both
     assert "not both" in _err(capsys)
@@ -66,10 +108,11 @@ def test_twin_reaches_train_the_contract_evaluate_run_and_warns(
     assert "--twin needs --backend sim" in _err(capsys)
 
 
-def test_twin_reaches_evaluate(fitted: tp.TwinProfile, monkeypatch: pytest.MonkeyPatch,
-                               capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
-    from rat_hil import evaluation
+def test_twin_reaches_evaluate(
+    fitted: tp.TwinProfile, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     from rat_hil.cli.main import main
+    from rat_hil.sim import evaluation
 
     seen: dict[str, object] = {}
     real = evaluation.evaluate
@@ -89,7 +132,7 @@ def test_twin_reaches_evaluate(fitted: tp.TwinProfile, monkeypatch: pytest.Monke
 
 def test_twin_reaches_the_sitl(fitted: tp.TwinProfile, capsys: pytest.CaptureFixture[str]) -> None:
     from rat_hil.cli.main import main
-    from rat_hil.sitl import Sitl, SitlOptions
+    from rat_hil.sim.sitl import Sitl, SitlOptions
 
     sitl = Sitl(SitlOptions(twin_params=tp.resolve(ROBOT).twin_params()))
     try:
@@ -106,12 +149,28 @@ def test_randomize_centres_its_ranges_on_the_twin(fitted: tp.TwinProfile, tmp_pa
     import onnx
 
     from rat_hil.cli.main import main
-    from rat_hil.randomization import DEFAULT_RANGES, Randomization, nominal_mass_kg
+    from rat_hil.sim.randomization import DEFAULT_RANGES, Randomization, nominal_mass_kg
 
     out = tmp_path / "run"
-    args = ["train", "--out", str(out), "--steps", "64", "--buffer", "64", "--minibatch", "64",
-            "--epochs", "1", "--episode-ticks", "50", "--twin", ROBOT, "--randomize",
-            str(DEFAULT_RANGES)]  # fmt: skip
+    args = [
+        "train",
+        "--out",
+        str(out),
+        "--steps",
+        "64",
+        "--buffer",
+        "64",
+        "--minibatch",
+        "64",
+        "--epochs",
+        "1",
+        "--episode-ticks",
+        "50",
+        "--twin",
+        ROBOT,
+        "--randomize",
+        str(DEFAULT_RANGES),
+    ]
     assert main(args) == 0
     meta = {m.key: m.value for m in onnx.load(str(out / "policy.onnx")).metadata_props}
     assert meta["twin_profile"] == fitted.name

@@ -139,9 +139,11 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 def test_graph_sees_known_edges() -> None:
     # guards the parser itself: a graph with no edges would pass every check below
     graph = import_graph()
-    assert "rat_hil.contract" in graph
-    assert {"rat_hil.robot.base", "rat_hil.cluster", "mujoco_twin"} <= graph["rat_hil.robot.sim"]
-    assert graph["export.onnx_export"] == {"rat_hil.policy_export"}
+    assert "rat_hil.core.contract" in graph
+    assert {"rat_hil.robot.base", "rat_hil.core.cluster", "mujoco_twin"} <= graph[
+        "rat_hil.robot.sim"
+    ]
+    assert graph["rat_hil.policy.export"] == {"rat_hil.policy.export"}
 
 
 def test_cycle_finder_finds_a_deliberate_cycle() -> None:
@@ -157,11 +159,16 @@ def test_no_import_cycles() -> None:
 
 #: the robot's backends and what is under them: deploy and calibration reach a robot only
 #: through the interface (rat_hil.robot.base, .capabilities) and the factory (.factory)
-ROBOT_BACKENDS = ("rat_hil.link", "rat_hil.robot.link", "rat_hil.robot.link_parts",
-                  "rat_hil.robot.sim")  # fmt: skip
+ROBOT_BACKENDS = ("rat_hil.link", "rat_hil.robot.link", "rat_hil.robot.link", "rat_hil.robot.sim")
 #: the control session's modules (the deploy side) and the calibration procedures
-INTERFACE_ONLY = ("rat_hil.deploy", "rat_hil.deploy_parts", "rat_hil.session", "rat_hil.pilot",
-                  "rat_hil.safety", "calibration")  # fmt: skip
+INTERFACE_ONLY = (
+    "rat_hil.deploy.session",
+    "rat_hil.deploy",
+    "rat_hil.deploy.control",
+    "rat_hil.deploy.pilot",
+    "rat_hil.deploy.safety",
+    "calibration",
+)
 
 
 def _within(mod: str, prefixes: tuple[str, ...]) -> bool:
@@ -190,16 +197,16 @@ def test_the_interface_rule_fails_on_a_deliberate_violation() -> None:
     mods = _modules()
     graph = import_graph()
     violations = {
-        "rat_hil.deploy": "import rat_hil.link.transport\n",
+        "rat_hil.deploy.session": "import rat_hil.link.transport\n",
         "calibration.upload": "def f():\n    from rat_hil.robot.link import LinkRobot\n",
-        "rat_hil.pilot": "def g():\n    from rat_hil.robot import link\n",
+        "rat_hil.deploy.pilot": "def g():\n    from rat_hil.robot import link\n",
     }
     for mod, source in violations.items():
         graph[mod] = graph[mod] | _edges(ast.parse(source), mod, False, mods)
     assert backend_imports(graph) == [
         "calibration.upload -> rat_hil.robot.link",
-        "rat_hil.deploy -> rat_hil.link.transport",
-        "rat_hil.pilot -> rat_hil.robot.link",
+        "rat_hil.deploy.session -> rat_hil.link.transport",
+        "rat_hil.deploy.pilot -> rat_hil.robot.link",
     ]
 
 
@@ -217,7 +224,8 @@ def test_rat_hil_does_not_import_export() -> None:
 
 def test_deploy_does_not_import_gymnasium() -> None:
     code = (
-        "import sys, rat_hil.deploy, rat_hil.session, rat_hil.pilot, rat_hil.robot.link;"
+        "import sys, rat_hil.deploy.session, rat_hil.deploy.control, rat_hil.deploy.pilot, "
+        "rat_hil.robot.link;"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
         "('gymnasium', 'export', 'torch', 'stable_baselines3'));"
         "assert not bad, bad"
@@ -229,9 +237,9 @@ def test_deploy_does_not_import_gymnasium() -> None:
 
 
 def test_documented_gym_make_paths_register_the_env() -> None:
-    # README: `import gymnasium; import rat_hil.env`; and the older `import gymnasium;
+    # README: `import gymnasium; import rat_hil.sim.env`; and the older `import gymnasium;
     # import rat_hil` order. Each in a fresh interpreter, since registration is global.
-    for imports in ("import gymnasium as gym, rat_hil.env", "import gymnasium as gym, rat_hil"):
+    for imports in ("import gymnasium as gym, rat_hil.sim.env", "import gymnasium as gym, rat_hil"):
         code = f"{imports}; env = gym.make('rat_hil/Rat-v0', n_step=1); env.reset(seed=0)"
         proc = subprocess.run(
             [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=False

@@ -40,15 +40,18 @@ from rat_hil.link.errors import FirmwareRefused
 from rat_hil.link.messages import ImuCalibrationSet
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(300)
 
 IDENTITY_HASH = 0x455E9135  # docs/protocol.md section 8
 GYRO_TOL = 0.005  # rad/s: issue 11's goal for the gyro bias (the IMU's bias walk adds to it)
-IMU = ImuCalibration(gyro_bias=(0.021, -0.034, 0.012), accel_offset=(0.25, -0.11, 0.07),
-                     accel_scale=(1.02, 0.985, 1.01),
-                     mounting=(0.9990482215818578, 0.0436193873653360, 0.0, 0.0))  # fmt: skip
+IMU = ImuCalibration(
+    gyro_bias=(0.021, -0.034, 0.012),
+    accel_offset=(0.25, -0.11, 0.07),
+    accel_scale=(1.02, 0.985, 1.01),
+    mounting=(0.9990482215818578, 0.0436193873653360, 0.0, 0.0),
+)
 
 
 def with_imu(imu: ImuCalibration | None = IMU) -> Calibration:
@@ -73,7 +76,8 @@ def test_the_identity_is_the_default_and_hashes_as_documented(sitl: SitlProcess)
         got = robot.imu_calibration()
         assert got.imu_calibration_hash == IDENTITY_HASH == imu_hash(ImuCalibration())
         assert (got.gyro_bias, got.acc_offset, got.acc_scale, got.mounting) == tuple(
-            IDENTITY_IMU.values())
+            IDENTITY_IMU.values()
+        )
 
 
 def test_upload_and_verify_round_trip_and_deploy_checks_it(
@@ -96,14 +100,38 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
             verify(robot, with_imu(ImuCalibration()))
     # deploy goes through calibration.upload: another [imu] part is a mismatch (exit 5)
     other = with_imu(ImuCalibration(gyro_bias=(0.01, 0.0, 0.0))).save(tmp_path / "robot.toml")
-    rc = cli_main(["deploy", "--gait", "--port", sitl.path, "--calibration", str(other),
-                   "--json", "--quiet", "--dry-run"])  # fmt: skip
+    rc = cli_main(
+        [
+            "deploy",
+            "--gait",
+            "--port",
+            sitl.path,
+            "--calibration",
+            str(other),
+            "--json",
+            "--quiet",
+            "--dry-run",
+        ]
+    )
     report = json.loads(capsys.readouterr()[0])
     assert rc == 5 and "IMU calibration hashes to" in report["message"], report
     assert not report["armed"]
-    rc = cli_main(["deploy", "--gait", "--port", sitl.path, "--calibration", str(other),
-                   "--json", "--quiet", "--upload-calibration", "--lockstep", "--clusters",
-                   "3"])  # fmt: skip
+    rc = cli_main(
+        [
+            "deploy",
+            "--gait",
+            "--port",
+            sitl.path,
+            "--calibration",
+            str(other),
+            "--json",
+            "--quiet",
+            "--upload-calibration",
+            "--lockstep",
+            "--clusters",
+            "3",
+        ]
+    )
     report = json.loads(capsys.readouterr()[0])
     assert rc == 0 and report["calibration"]["uploaded"] is True, report
     uploaded = imu_hash(ImuCalibration(gyro_bias=(0.01, 0.0, 0.0)))
@@ -112,7 +140,8 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
     assert report["calibration"]["servo_hash"] == report["calibration"]["hash"], report
     with LinkRobot(sitl.path) as robot:
         assert robot.imu_calibration().imu_calibration_hash == imu_hash(
-            ImuCalibration(gyro_bias=(0.01, 0.0, 0.0)))
+            ImuCalibration(gyro_bias=(0.01, 0.0, 0.0))
+        )
 
 
 def test_refused_while_armed_and_invalid_values_change_nothing(sitl: SitlProcess) -> None:
@@ -122,8 +151,12 @@ def test_refused_while_armed_and_invalid_values_change_nothing(sitl: SitlProcess
         with pytest.raises(FirmwareRefused, match="DENIED.*only while DISARMED"):
             upload_imu(robot, with_imu(ImuCalibration()))
         robot.disarm()
-        bad = ImuCalibrationSet(gyro_bias=(0.6, 0.0, 0.0), acc_offset=(0.0,) * 3,
-                                acc_scale=(1.0,) * 3, mounting=(1.0, 0.0, 0.0, 0.0))  # fmt: skip
+        bad = ImuCalibrationSet(
+            gyro_bias=(0.6, 0.0, 0.0),
+            acc_offset=(0.0,) * 3,
+            acc_scale=(1.0,) * 3,
+            mounting=(1.0, 0.0, 0.0, 0.0),
+        )
         with pytest.raises(FirmwareRefused, match="INVALID"):
             robot.imu_calibration(bad)  # |gyro bias| > 0.5 rad/s: a typo, not a part
         assert robot.imu_calibration().imu_calibration_hash == imu_hash(IMU)
@@ -140,7 +173,8 @@ def test_the_calibrated_firmware_corrects_the_miscalibrated_imu(seed: int) -> No
         cal = imu_in_sitl(sitl, path, f"{tmp}/cal.toml")
         with LinkRobot(path) as robot:  # the step uploaded what it wrote
             assert robot.imu_calibration().imu_calibration_hash == imu_hash(
-                load(f"{tmp}/cal.toml").imu)
+                load(f"{tmp}/cal.toml").imu
+            )
         same = [sitl.episode_seed]
         with_cal = estimator_errors(sitl, path, same, 36)
         with LinkRobot(path) as robot:
@@ -157,8 +191,19 @@ def test_the_calibrated_firmware_corrects_the_miscalibrated_imu(seed: int) -> No
 def test_a_declined_imu_step_uploads_nothing(tmp_path: Path) -> None:
     with truth_sitl(3) as (sitl, path):
         op = ScriptedOperator(sitl.twin.servo_setpoints, answers=[True, False], sitl=sitl)
-        args = build_parser().parse_args(["calibrate", "--port", path, "--robot-id", "0",
-                                          "--only", "imu", "--out", str(tmp_path / "c.toml")])
+        args = build_parser().parse_args(
+            [
+                "calibrate",
+                "--port",
+                path,
+                "--robot-id",
+                "0",
+                "--only",
+                "imu",
+                "--out",
+                str(tmp_path / "c.toml"),
+            ]
+        )
         assert cli.main(args, operator=op) == cli.EXIT_ABORTED  # measured, then declined
         assert op.questions[-1].startswith("Upload this IMU calibration")
         with LinkRobot(path) as robot:
@@ -172,16 +217,24 @@ def test_the_sitl_keeps_an_uploaded_imu_calibration_across_restarts(tmp_path: Pa
     with SitlProcess("plane", "--calibration-store", str(store)) as proc:
         with LinkRobot(proc.path) as robot:
             upload(robot, cal)
-        proc.wait_event(lambda e: e["event"] == "calibration_stored"
-                        and e.get("imu_hash") == f"{imu_hash(IMU):08x}", 5.0)  # fmt: skip
+        proc.wait_event(
+            lambda e: (
+                e["event"] == "calibration_stored" and e.get("imu_hash") == f"{imu_hash(IMU):08x}"
+            ),
+            5.0,
+        )
     # a power cycle
-    with SitlProcess("plane", "--calibration-store", str(store)) as proc, \
-            LinkRobot(proc.path) as robot:
+    with (
+        SitlProcess("plane", "--calibration-store", str(store)) as proc,
+        LinkRobot(proc.path) as robot,
+    ):
         verify(robot, cal)  # the servo table's hash and the IMU part's
         assert robot.imu_calibration().imu_calibration_hash == imu_hash(IMU)
     data = json.loads(store.read_text())
     del data["imu"]  # a store of an older SITL: the identity
     store.write_text(json.dumps(data))
-    with SitlProcess("plane", "--calibration-store", str(store)) as proc, \
-            LinkRobot(proc.path) as robot:
+    with (
+        SitlProcess("plane", "--calibration-store", str(store)) as proc,
+        LinkRobot(proc.path) as robot,
+    ):
         assert robot.imu_calibration().imu_calibration_hash == IDENTITY_HASH

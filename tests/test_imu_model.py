@@ -22,9 +22,16 @@ GRAVITY_AT_REST = np.array([0.0, 0.0, G, 0.0, 0.0, 0.0])
 
 def quiet(**changes: float) -> ImuSpec:
     """A spec with every error off except `changes`."""
-    base = dict(acc_noise_density=0.0, gyro_noise_density=0.0, acc_bias_sigma=0.0,
-                gyro_bias_sigma=0.0, acc_bias_walk=0.0, gyro_bias_walk=0.0,
-                acc_scale_sigma=0.0, gyro_scale_sigma=0.0)  # fmt: skip
+    base = dict(
+        acc_noise_density=0.0,
+        gyro_noise_density=0.0,
+        acc_bias_sigma=0.0,
+        gyro_bias_sigma=0.0,
+        acc_bias_walk=0.0,
+        gyro_bias_walk=0.0,
+        acc_scale_sigma=0.0,
+        gyro_scale_sigma=0.0,
+    )
     base.update(changes)
     return ImuSpec(**base)
 
@@ -40,23 +47,32 @@ def test_white_noise_density_matches_the_spec_over_seeds() -> None:
         density = np.sqrt(psd[1:-1].mean(axis=0))  # one-sided, flat for white noise
         np.testing.assert_allclose(density, want, rtol=0.10)
         # the per-sample sigma follows from the one-sided density and the Nyquist band
-        np.testing.assert_allclose(np.std(y - GRAVITY_AT_REST, axis=0),
-                                   want * math.sqrt(FS / 2), rtol=0.03)  # fmt: skip
+        np.testing.assert_allclose(
+            np.std(y - GRAVITY_AT_REST, axis=0), want * math.sqrt(FS / 2), rtol=0.03
+        )
 
 
 def test_turn_on_bias_and_scale_are_drawn_with_the_spec_sigma() -> None:
     spec = ImuSpec()
     biases, scales = [], []
     for seed in range(200):
-        imu = ImuModel(quiet(acc_bias_sigma=spec.acc_bias_sigma,
-                             gyro_bias_sigma=spec.gyro_bias_sigma,
-                             acc_scale_sigma=spec.acc_scale_sigma,
-                             gyro_scale_sigma=spec.gyro_scale_sigma), FS)  # fmt: skip
+        imu = ImuModel(
+            quiet(
+                acc_bias_sigma=spec.acc_bias_sigma,
+                gyro_bias_sigma=spec.gyro_bias_sigma,
+                acc_scale_sigma=spec.acc_scale_sigma,
+                gyro_scale_sigma=spec.gyro_scale_sigma,
+            ),
+            FS,
+        )
         imu.reset(seed)
         y = imu.sample(np.tile([1.0, 2.0, G, 0.5, -0.5, 1.0], (10, 1)))
         # no noise: every sample is (1 + scale) * x + bias exactly
-        np.testing.assert_allclose(y, np.tile((1 + imu.scale) * [1.0, 2.0, G, 0.5, -0.5, 1.0]
-                                              + imu.bias, (10, 1)), atol=1e-12)  # fmt: skip
+        np.testing.assert_allclose(
+            y,
+            np.tile((1 + imu.scale) * [1.0, 2.0, G, 0.5, -0.5, 1.0] + imu.bias, (10, 1)),
+            atol=1e-12,
+        )
         biases.append(imu.bias)
         scales.append(imu.scale)
     b, s = np.array(biases), np.array(scales)
@@ -90,8 +106,9 @@ def test_saturation_and_mounting_rotation() -> None:
     np.testing.assert_allclose(y, [2.0, -1.0, 3.0, 0.2, -0.1, 0.3], atol=1e-12)
     sat = ImuModel(quiet(), FS)
     y = sat.sample(np.array([[30 * G, -30 * G, 0.0, 50.0, -50.0, 1.0]]))[0]
-    np.testing.assert_allclose(y, [24 * G, -24 * G, 0.0, math.radians(2000),
-                                   -math.radians(2000), 1.0])  # fmt: skip
+    np.testing.assert_allclose(
+        y, [24 * G, -24 * G, 0.0, math.radians(2000), -math.radians(2000), 1.0]
+    )
 
 
 def test_tick_sample_is_the_mean_of_the_substep_samples() -> None:

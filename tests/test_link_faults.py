@@ -20,14 +20,14 @@ import numpy as np
 import pytest
 from links import LINKS, serial_only, sitl_args
 
-from rat_hil.cluster import ClusterState
+from rat_hil.core.cluster import ClusterState
 from rat_hil.link.can_codec import CanCodec
 from rat_hil.link.can_record import RECORD_LEN, Frame
 from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout
 from rat_hil.link.messages import Action, Heartbeat
 from rat_hil.link.transport import codec_for, transport_for
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
+from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -115,8 +115,10 @@ def test_garbage_between_frames_changes_nothing(shared_sitl: SitlProcess, refere
     # (none is written) or a host timeout; no host stall either
     assert "rx_timeout" in robot.info.capabilities and robot.flushes == 0
     assert status.rx_timeouts <= 2 and robot.stalls == 0
-    print(f"garbage: rx_errors {status.rx_errors}, rx_timeouts {status.rx_timeouts}, "
-          f"host stalls {robot.stalls}")
+    print(
+        f"garbage: rx_errors {status.rx_errors}, rx_timeouts {status.rx_timeouts}, "
+        f"host stalls {robot.stalls}"
+    )
     assert status.state == 1 or status.state == 2
 
 
@@ -156,6 +158,7 @@ def test_truncated_frames_are_dropped(shared_sitl: SitlProcess, reference) -> No
 
 def test_skipped_sequence_numbers_are_flagged(shared_sitl: SitlProcess, reference) -> None:
     serial_only(shared_sitl, "MAVLink sequence numbers")
+
     def inject(robot: LinkRobot, k: int) -> None:
         if k % 5 == 0:
             mav = robot.codec.framer.mav  # MAVLink-specific: its sequence number
@@ -168,7 +171,6 @@ def test_skipped_sequence_numbers_are_flagged(shared_sitl: SitlProcess, referenc
     assert status.seq_skipped == 7 * (N_STEPS // 5)
     gaps = [k for k, f in enumerate(fw_flags) if f & FW_FLAG_SEQ_GAP]
     assert gaps == [k + 1 for k in range(0, N_STEPS, 5)]  # the cluster after each gap
-
 
 
 def record_writes(robot: LinkRobot) -> list[bytes]:
@@ -232,8 +234,10 @@ def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:
     # frames are paced at 60 Hz, so the trip comes wd / 60 s after the host: bench.fault_timing)
     n_step = robot.info.n_step
     assert wd <= event["frames_since_host"] <= wd + n_step - 1
-    print(f"watchdog: {event['watchdog_frames']} counted frames, {event['frames_since_host']} "
-          f"SITL frames after the last host frame")
+    print(
+        f"watchdog: {event['watchdog_frames']} counted frames, {event['frames_since_host']} "
+        f"SITL frames after the last host frame"
+    )
     with pytest.raises(LinkError, match="DISARMED.*watchdog"):
         robot.step(np.zeros(8))  # the host learns it at once, with the firmware's reason
     assert robot.reset().cluster_id == 0  # and recovers by re-arming
@@ -304,11 +308,20 @@ def test_host_parser_recovers_every_good_frame_from_a_damaged_stream() -> None:
     rng = np.random.default_rng(9)
     fw = Codec(1, 1)
     good = [
-        fw.pack("rat_cluster_state", cluster_id=k, tick=5 * k, vel=[0.1, 0.2, 0.3],
-                gyro=[1.0, 2.0, 3.0], quat=[1.0, 0.0, 0.0, 0.0], flags=0, n_air=k,
-                contacts=k & 15, n_ticks=5)
+        fw.pack(
+            "rat_cluster_state",
+            cluster_id=k,
+            tick=5 * k,
+            vel=[0.1, 0.2, 0.3],
+            gyro=[1.0, 2.0, 3.0],
+            quat=[1.0, 0.0, 0.0, 0.0],
+            flags=0,
+            n_air=k,
+            contacts=k & 15,
+            n_ticks=5,
+        )
         for k in range(200)
-    ]  # fmt: skip
+    ]
     stream = bytearray()
     for k, frame in enumerate(good):
         kind = k % 4
@@ -404,16 +417,21 @@ def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     # clean while connecting and reading the counters (a lost ack is not what this is about)
     transport = CorruptingTransport(transport_for(shared_sitl.port), 0.0, seed)
     # the longest watchdog (0.5 s): this is about lost frames, not about a host starved of CPU
-    robot = LinkRobot(transport, timeout_s=2.0,  # type: ignore[arg-type]
-                      watchdog_ticks=30).connect()  # fmt: skip
+    robot = LinkRobot(
+        transport,
+        timeout_s=2.0,  # type: ignore[arg-type]
+        watchdog_ticks=30,
+    ).connect()
     try:
         assert "resend_state" in robot.info.capabilities
         robot._command(7, "RESET_COUNTERS")
         rng = np.random.default_rng(seed)
         robot.reset()
         transport.share = 0.05
-        ids = [robot.step(rng.uniform(-0.3, 0.3, 8)).cluster_id  # raises on a link timeout
-               for _ in range(600)]  # fmt: skip
+        ids = [
+            robot.step(rng.uniform(-0.3, 0.3, 8)).cluster_id  # raises on a link timeout
+            for _ in range(600)
+        ]
         transport.share = 0.0
         status = robot.request_status()
     finally:
@@ -426,9 +444,11 @@ def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     # it dropped each one as repeated and ran no cluster twice (the time a recovery costs:
     # bench.fault_timing)
     assert status.repeated_actions == robot.resent_actions
-    print(f"seed {seed}: {transport.corrupted} corrupted reads, {robot.resent_actions} "
-          f"recoveries, {robot.stalls} stalls, firmware repeated_actions "
-          f"{status.repeated_actions}")
+    print(
+        f"seed {seed}: {transport.corrupted} corrupted reads, {robot.resent_actions} "
+        f"recoveries, {robot.stalls} stalls, firmware repeated_actions "
+        f"{status.repeated_actions}"
+    )
 
 
 class FakeFirmware:
@@ -442,10 +462,22 @@ class FakeFirmware:
 
         self.fw = Codec(1, 1)
         self.host = Codec(255, 190)  # parses what the host writes
-        self.info = {"firmware_version": 0x000100, "robot_id": 0, "capabilities": 0,
-                     "calibration_hash": 0, "tick_hz": 60.0, "protocol_version": 1,
-                     "watchdog_ticks": 15, "servo_count": 8, "n_step": 5, "obs_mode": 0,
-                     "state": 0, "policy_id": b"", "flags": 0, **info}  # fmt: skip
+        self.info = {
+            "firmware_version": 0x000100,
+            "robot_id": 0,
+            "capabilities": 0,
+            "calibration_hash": 0,
+            "tick_hz": 60.0,
+            "protocol_version": 1,
+            "watchdog_ticks": 15,
+            "servo_count": 8,
+            "n_step": 5,
+            "obs_mode": 0,
+            "state": 0,
+            "policy_id": b"",
+            "flags": 0,
+            **info,
+        }
         self.out = b""
         self.opened = False
 
@@ -473,9 +505,14 @@ class FakeFirmware:
 
 @pytest.mark.parametrize(
     ("info", "words"),
-    [({"tick_hz": float("nan")}, "tick_hz nan"), ({"obs_mode": 7}, "obs_mode 7"),
-     ({"n_step": 0}, "n_step 0"), ({"tick_hz": 1e9}, "tick_hz"), ({"state": 9}, "state 9")],
-)  # fmt: skip
+    [
+        ({"tick_hz": float("nan")}, "tick_hz nan"),
+        ({"obs_mode": 7}, "obs_mode 7"),
+        ({"n_step": 0}, "n_step 0"),
+        ({"tick_hz": 1e9}, "tick_hz"),
+        ({"state": 9}, "state 9"),
+    ],
+)
 def test_invalid_values_from_the_firmware_are_a_clear_handshake_error(
     info: dict, words: str
 ) -> None:
@@ -507,10 +544,18 @@ def test_can_lost_segments_and_foreign_frames_change_nothing(
         bad = actions(Action(cluster_id=k + 1, action=(0.9,) * 8))
         robot.transport.write(_records(bad[:2]))  # segments 0, 1; the rest lost
         robot.transport.write(_records([bad[3]]))  # a segment without its predecessor
-        robot.transport.write(_records([
-            Frame(0x050, b"\x01\x02"), Frame(0x3FF, bytes(8)), Frame(0x201, bytes(8)),
-            Frame(0x300, bytes(8)), Frame(0x101, bytes(8), extended=True),
-            Frame(0x100, remote=True, dlc=5)]))  # fmt: skip
+        robot.transport.write(
+            _records(
+                [
+                    Frame(0x050, b"\x01\x02"),
+                    Frame(0x3FF, bytes(8)),
+                    Frame(0x201, bytes(8)),
+                    Frame(0x300, bytes(8)),
+                    Frame(0x101, bytes(8), extended=True),
+                    Frame(0x100, remote=True, dlc=5),
+                ]
+            )
+        )
 
     robot, states, _ = run_with_injection(shared_sitl, reference, inject)
     status = robot.request_status()
@@ -569,8 +614,11 @@ def test_can_a_foreign_node_on_the_bus_changes_nothing(link: str, tmp_path, refe
             k = 0
             while not stop.is_set():
                 ident = (0x3FF, 0x050, 0x201, 0x7FF)[k % 4]
-                bus.send(can.Message(arbitration_id=ident, data=bytes([k & 0xFF] * 8),
-                                     is_extended_id=False))  # fmt: skip
+                bus.send(
+                    can.Message(
+                        arbitration_id=ident, data=bytes([k & 0xFF] * 8), is_extended_id=False
+                    )
+                )
                 sent[0] += 1
                 k += 1
                 msg = bus.recv(0.005)
@@ -611,8 +659,10 @@ def test_can_a_foreign_node_on_the_bus_changes_nothing(link: str, tmp_path, refe
     # the independent reader decoded every cluster state of this run, in order (a state the
     # host asked for again, RAT_CMD_RESEND_STATE, comes twice)
     assert list(dict.fromkeys(seen)) == list(range(N_STEPS + 1)), seen
-    print(f"foreign node: {sent[0]} frames sent, firmware rx_foreign {status.rx_foreign}, "
-          f"host dropped {host_foreign}, reader decoded {len(seen)} cluster states")
+    print(
+        f"foreign node: {sent[0]} frames sent, firmware rx_foreign {status.rx_foreign}, "
+        f"host dropped {host_foreign}, reader decoded {len(seen)} cluster states"
+    )
 
 
 def test_can_bus_off_disarms_and_the_link_recovers(own_sitl: SitlProcess) -> None:
@@ -649,8 +699,12 @@ def test_can_bus_off_disarms_and_the_link_recovers(own_sitl: SitlProcess) -> Non
         assert again.step(np.zeros(8)).cluster_id == 1
 
 
-def test_can_spoofed_host_frames_are_refused_when_paired(link: str, tmp_path, reference,  # type: ignore[no-untyped-def]
-                                                         monkeypatch) -> None:  # fmt: skip
+def test_can_spoofed_host_frames_are_refused_when_paired(
+    link: str,
+    tmp_path,
+    reference,  # type: ignore[no-untyped-def]
+    monkeypatch,
+) -> None:
     """CAN has no sender address: any node can send the host's identifiers. Paired (rat-hil
     pair over slcan://), the firmware acts only on host messages followed by a valid RAT_AUTH:
     a foreign node's full-deflection actions with the host's identifiers change nothing."""
@@ -664,16 +718,18 @@ def test_can_spoofed_host_frames_are_refused_when_paired(link: str, tmp_path, re
     monkeypatch.setenv(keys.DATA_DIR_ENV, str(tmp_path / "data"))
     node = tmp_path / "node"
     spoof = CanCodec()  # the host's layout, unsigned: what an attacker on the bus can send
-    with SitlProcess("plane", "--can", "--key-file", str(tmp_path / "sitl.key"),
-                     "--can-node", str(node)) as sitl:  # fmt: skip
+    with SitlProcess(
+        "plane", "--can", "--key-file", str(tmp_path / "sitl.key"), "--can-node", str(node)
+    ) as sitl:
         pair(sitl.port)
         bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
         try:
 
             def inject(robot: LinkRobot, k: int) -> None:
                 for f in spoof.frames(Action(cluster_id=k + 1, action=(1.0, -1.0) * 4)):
-                    bus.send(can.Message(arbitration_id=f.can_id, data=f.data,
-                                         is_extended_id=False))  # fmt: skip
+                    bus.send(
+                        can.Message(arbitration_id=f.can_id, data=f.data, is_extended_id=False)
+                    )
 
             robot, states, _ = run_with_injection(sitl, reference, inject)
             assert robot.codec.signing

@@ -23,15 +23,26 @@ from rat_hil.link.errors import LinkClosed, LinkError
 from rat_hil.link.transport import BACKENDS, SerialTransport, Transport, transport_for
 from rat_hil.link.truth import SITL_COMPONENT_ID
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(120)
 
 #: dialect messages the host link does not carry (docs: rat_hil/link/messages.py)
-NOT_HOST_LINK = {"HEARTBEAT", "RAT_HIL_SENSOR", "RAT_HIL_SERVO", "RAT_HIL_FRAME", "RAT_HIL_CLOCK",
-                 "RAT_BOARD_STATUS"}  # the port's diagnostics: rat-hil doctor reads it raw
-_INT_RANGE = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535),
-              "uint32_t": (0, 2**32 - 1), "uint64_t": (0, 2**64 - 1)}  # fmt: skip
+NOT_HOST_LINK = {
+    "HEARTBEAT",
+    "RAT_HIL_SENSOR",
+    "RAT_HIL_SERVO",
+    "RAT_HIL_FRAME",
+    "RAT_HIL_CLOCK",
+    "RAT_BOARD_STATUS",
+}  # the port's diagnostics: rat-hil doctor reads it raw
+_INT_RANGE = {
+    "uint8_t": (0, 255),
+    "int8_t": (-128, 127),
+    "uint16_t": (0, 65535),
+    "uint32_t": (0, 2**32 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
 
 
 def _dialect_class(name: str) -> type:
@@ -53,15 +64,18 @@ def _value(ftype: str, length: int, rng: np.random.Generator) -> object:
         vals = tuple(float(x) for x in xs)
     else:
         lo, hi = _INT_RANGE[ftype]
-        vals = tuple(int(rng.integers(lo, hi, endpoint=True, dtype=np.uint64 if hi > 2**63
-                                      else np.int64)) for _ in range(max(length, 1)))  # fmt: skip
+        vals = tuple(
+            int(rng.integers(lo, hi, endpoint=True, dtype=np.uint64 if hi > 2**63 else np.int64))
+            for _ in range(max(length, 1))
+        )
     return vals if length else vals[0]
 
 
 def random_message(cls: type, rng: np.random.Generator) -> lm.Message:
     raw = _dialect_class(MAVLINK_NAMES[cls])
-    types = dict(zip(raw.fieldnames, zip(raw.fieldtypes, raw.array_lengths, strict=True),
-                     strict=True))  # fmt: skip
+    types = dict(
+        zip(raw.fieldnames, zip(raw.fieldtypes, raw.array_lengths, strict=True), strict=True)
+    )
     return cls(**{f: _value(*types[f], rng) for f in _payload_fields(cls)})
 
 
@@ -108,8 +122,11 @@ def test_sitl_texts_and_foreign_frames() -> None:
     assert host.feed(sitl.encode(text)) == [dataclasses.replace(text, from_sitl=True)]
     assert host.feed(fw.encode(text)) == [text]
     # the standard HEARTBEAT is valid MAVLink but no host-link message: dropped, counted
-    standard = protocol.firmware_mavlink().heartbeat_encode(18, 8, 0, 0, 3).pack(
-        protocol.firmware_mavlink())
+    standard = (
+        protocol.firmware_mavlink()
+        .heartbeat_encode(18, 8, 0, 0, 3)
+        .pack(protocol.firmware_mavlink())
+    )
     assert host.feed(standard) == [] and host.dropped == {"HEARTBEAT": 1}
     with pytest.raises(TypeError, match="not a message of the host link"):
         host.encode("RAT_ACTION")  # type: ignore[arg-type]
@@ -117,9 +134,10 @@ def test_sitl_texts_and_foreign_frames() -> None:
 
 
 def test_constants_have_one_owner_the_dialect() -> None:
-    from rat_hil import firmware_lib, sitl
     from rat_hil.link import pairing
+    from rat_hil.native import ratfw as firmware_lib
     from rat_hil.robot import link
+    from rat_hil.sim import sitl
 
     d = protocol.dialect
     assert protocol.STATE_NAMES == {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
@@ -132,11 +150,13 @@ def test_constants_have_one_owner_the_dialect() -> None:
 
 
 def test_default_servo_calibration_is_the_firmwares() -> None:
-    from rat_hil import firmware_lib
+    from rat_hil.native import ratfw as firmware_lib
 
     cal = firmware_lib.servo_cal()  # every field from ratfw_servo_cal_default
-    row = tuple(getattr(cal, f) for f in ("centre_us", "us_per_rad", "min_rad", "max_rad",
-                                          "min_us", "max_us", "direction"))  # fmt: skip
+    row = tuple(
+        getattr(cal, f)
+        for f in ("centre_us", "us_per_rad", "min_rad", "max_rad", "min_us", "max_us", "direction")
+    )
     assert row == protocol.DEFAULT_SERVO_CALIBRATION
     assert firmware_lib.servo_cal(centre_us=1510.0).centre_us == 1510.0
 
@@ -270,8 +290,7 @@ def test_emergency_disarm_is_one_command_frame(sitl: SitlProcess) -> None:
     seen = len(sitl.events)
     robot.emergency_disarm()
     assert MavlinkCodec(1, 1).feed(b"".join(sent)) == [lm.Command(command=protocol.CMD_DISARM)]
-    sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0,
-                    after=seen)  # fmt: skip
+    sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0, after=seen)
     robot.close()
 
 

@@ -1,7 +1,7 @@
 """Nothing committed or shipped names a path of the machine it was made on.
 
 Recorded commands and results use paths relative to the repository (`runs/plane`,
-rat_hil.provenance); an absolute home, work or build directory in a shipped ONNX file's
+rat_hil.core.provenance); an absolute home, work or build directory in a shipped ONNX file's
 metadata or a docs/results file would mean nothing elsewhere and tells who ran it.
 """
 

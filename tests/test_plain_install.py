@@ -28,8 +28,10 @@ DEPLOYABLE = sorted((POLICIES / "randomized").glob("*.onnx")) + [POLICIES / "est
 
 #: the top-level packages of every extra in pyproject.toml (train, video, can, estimation,
 #: sweep, test) and what they pull in: none of them is in the plain install
-EXTRAS = ("torch,triton,stable_baselines3,filterpy,scipy,imageio,imageio_ffmpeg,can,cantools,"
-          "ray,imufusion,pytest")  # fmt: skip
+EXTRAS = (
+    "torch,triton,stable_baselines3,filterpy,scipy,imageio,imageio_ffmpeg,can,cantools,"
+    "ray,imufusion,pytest"
+)
 
 
 def plain_cmd(*args: str) -> list[str]:
@@ -44,8 +46,9 @@ def _env(tmp: Path) -> dict[str, str]:
 
 
 def plain(*args: str, tmp: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(plain_cmd(*args), capture_output=True, text=True, timeout=timeout,
-                          env=_env(tmp))  # fmt: skip
+    return subprocess.run(
+        plain_cmd(*args), capture_output=True, text=True, timeout=timeout, env=_env(tmp)
+    )
 
 
 def ok(proc: subprocess.CompletedProcess[str]) -> subprocess.CompletedProcess[str]:
@@ -56,32 +59,49 @@ def ok(proc: subprocess.CompletedProcess[str]) -> subprocess.CompletedProcess[st
 
 @pytest.mark.parametrize("policy", DEPLOYABLE, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_evaluate_a_deployable_policy(policy: Path, tmp_path: Path) -> None:
-    r = json.loads(ok(plain("evaluate", str(policy), "--episodes", "1", "--json",
-                            tmp=tmp_path)).stdout)  # fmt: skip
+    r = json.loads(
+        ok(plain("evaluate", str(policy), "--episodes", "1", "--json", tmp=tmp_path)).stdout
+    )
     assert r["n_episodes"] == 1
 
 
 def test_run_a_deployable_policy_and_the_default(tmp_path: Path) -> None:
     policy = POLICIES / "randomized" / "logs.onnx"
-    r = json.loads(ok(plain("run", "--backend", "sim", "--policy", str(policy), "--json",
-                            "--viewer", "off", tmp=tmp_path)).stdout)  # fmt: skip
+    r = json.loads(
+        ok(
+            plain(
+                "run",
+                "--backend",
+                "sim",
+                "--policy",
+                str(policy),
+                "--json",
+                "--viewer",
+                "off",
+                tmp=tmp_path,
+            )
+        ).stdout
+    )
     assert r["terrain"] == "logs" and len(r["episodes"]) == 1
     ok(plain("run", "--backend", "sim", "--viewer", "off", tmp=tmp_path))
 
 
 def test_export_an_onnx_file_to_c(tmp_path: Path) -> None:
     out = tmp_path / "c"
-    ok(plain("export", str(POLICIES / "randomized" / "plane.onnx"), "--c", str(out),
-             tmp=tmp_path))  # fmt: skip
+    ok(plain("export", str(POLICIES / "randomized" / "plane.onnx"), "--c", str(out), tmp=tmp_path))
     assert (out / "policy.c").is_file() and (out / "policy.h").is_file()
 
 
 @pytest.fixture
 def plain_sitl(tmp_path: Path) -> Iterator[Path]:
     link = tmp_path / "rat"
-    proc = subprocess.Popen(plain_cmd("sitl", "--terrain", "plane", "--link", str(link)),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env=_env(tmp_path))  # fmt: skip
+    proc = subprocess.Popen(
+        plain_cmd("sitl", "--terrain", "plane", "--link", str(link)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(tmp_path),
+    )
     try:
         for _ in range(600):  # the twin and the firmware core load in ~1 s
             if link.exists() or proc.poll() is not None:
@@ -103,8 +123,20 @@ def test_deploy_log_replay_pair_and_calibrate_against_the_sitl(
     r = json.loads(ok(plain(*deploy, "--clusters", "30", "--log", str(log), tmp=tmp_path)).stdout)
     assert r["exit_code"] == 0 and r["clusters"] == 30
     out = tmp_path / "plots"
-    rep = json.loads(ok(plain("replay", str(log), "--out", str(out), "--policy", str(policy),
-                              "--json", tmp=tmp_path)).stdout)  # fmt: skip
+    rep = json.loads(
+        ok(
+            plain(
+                "replay",
+                str(log),
+                "--out",
+                str(out),
+                "--policy",
+                str(policy),
+                "--json",
+                tmp=tmp_path,
+            )
+        ).stdout
+    )
     assert len(rep["plots"]) >= 5 and all(Path(p).stat().st_size > 0 for p in rep["plots"])
     ok(plain("pair", "--port", str(plain_sitl), tmp=tmp_path))
     assert list((tmp_path / "data").rglob("signing.key"))
@@ -112,10 +144,16 @@ def test_deploy_log_replay_pair_and_calibrate_against_the_sitl(
     assert r["exit_code"] == 0
     # calibrate asks a person at each pose: with no one at stdin it must stop cleanly, having
     # imported everything its steps need (a missing extra would be a traceback before that)
-    cal = subprocess.run(plain_cmd("calibrate", "--port", str(plain_sitl), "--robot-id",
-                                   "00000000", "--only", "feet"),
-                         capture_output=True, text=True, timeout=300, input="",
-                         env=_env(tmp_path))  # fmt: skip
+    cal = subprocess.run(
+        plain_cmd(
+            "calibrate", "--port", str(plain_sitl), "--robot-id", "00000000", "--only", "feet"
+        ),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        input="",
+        env=_env(tmp_path),
+    )
     assert "Traceback" not in cal.stderr and "No module named" not in cal.stderr, cal.stderr
 
 
@@ -152,30 +190,55 @@ def test_firmware_builds_from_shipped_can_code_without_cantools(
     src = tmp_path / "firmware"
     shutil.copytree(REPO / "firmware", src, ignore=shutil.ignore_patterns("build*"))
     shipped = src / "protocol" / "can-generated"
-    subprocess.run([sys.executable, "-m", "cantools", "generate_c_source", "--database-name",
-                    "rat_hil_can", "--node", "FIRMWARE", "-o", str(shipped),
-                    str(src / "protocol" / "rat_hil.dbc")], check=True)  # fmt: skip
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cantools",
+            "generate_c_source",
+            "--database-name",
+            "rat_hil_can",
+            "--node",
+            "FIRMWARE",
+            "-o",
+            str(shipped),
+            str(src / "protocol" / "rat_hil.dbc"),
+        ],
+        check=True,
+    )
     digest = hashlib.sha256((src / "protocol" / "rat_hil.dbc").read_bytes()).hexdigest()
     (shipped / "rat_hil.dbc.sha256").write_text((digest if dbc_matches else "0" * 64) + "\n")
     build = tmp_path / "build"
     configure = subprocess.run(
-        ["cmake", "-S", str(src), "-B", str(build), "-DRATFW_BUILD_TESTS=OFF",
-         f"-DPython3_EXECUTABLE={_python_without_cantools(tmp_path)}"],
-        capture_output=True, text=True)  # fmt: skip
+        [
+            "cmake",
+            "-S",
+            str(src),
+            "-B",
+            str(build),
+            "-DRATFW_BUILD_TESTS=OFF",
+            f"-DPython3_EXECUTABLE={_python_without_cantools(tmp_path)}",
+        ],
+        capture_output=True,
+        text=True,
+    )
     if not dbc_matches:
         assert configure.returncode != 0
         assert "cantools is needed" in configure.stderr, configure.stderr
         return
     assert configure.returncode == 0, configure.stderr[-3000:]
-    built = subprocess.run(["cmake", "--build", str(build), "--target", "ratfw_can_gen"],
-                           capture_output=True, text=True)  # fmt: skip
+    built = subprocess.run(
+        ["cmake", "--build", str(build), "--target", "ratfw_can_gen"],
+        capture_output=True,
+        text=True,
+    )
     assert built.returncode == 0, built.stdout[-3000:] + built.stderr[-3000:]
     generated = (build / "can" / "rat_hil_can.c").read_bytes()
     assert generated == (shipped / "rat_hil_can.c").read_bytes()
 
 
 def test_a_build_dir_of_another_source_tree_is_forgotten(tmp_path: Path) -> None:
-    from rat_hil import firmware_lib as fwlib
+    from rat_hil.native import ratfw as fwlib
 
     ours, theirs = tmp_path / "ours", tmp_path / "theirs"
     for d, home in ((ours, fwlib.FIRMWARE_DIR), (theirs, tmp_path / "old-venv" / "firmware")):

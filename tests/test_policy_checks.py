@@ -15,7 +15,7 @@ import pytest
 from onnx import TensorProto, helper
 
 from rat_hil.cli.main import main as cli_main
-from rat_hil.policy import OnnxPolicy, PolicyLoadError, neutral_state
+from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError, neutral_state
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*has no policy contract")
 
@@ -31,8 +31,9 @@ def _save(path: Path, nodes, inputs, outputs, inits) -> Path:
 def _matmul_policy(path: Path, in_shape: list, out_shape: list, w_shape=(23, 8)) -> Path:
     x = helper.make_tensor_value_info("state", TensorProto.FLOAT, in_shape)
     y = helper.make_tensor_value_info("action", TensorProto.FLOAT, out_shape)
-    w = helper.make_tensor("w", TensorProto.FLOAT, list(w_shape),
-                           np.zeros(np.prod(w_shape)).tolist())  # fmt: skip
+    w = helper.make_tensor(
+        "w", TensorProto.FLOAT, list(w_shape), np.zeros(np.prod(w_shape)).tolist()
+    )
     return _save(path, [helper.make_node("MatMul", ["state", "w"], ["action"])], [x], [y], [w])
 
 
@@ -73,18 +74,25 @@ def bad(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     y = helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 8])
     w = helper.make_tensor("w", TensorProto.FLOAT, [23, 8], np.zeros(23 * 8).tolist())
     minus = helper.make_tensor("minus", TensorProto.FLOAT, [1], [-1.0])
-    nodes = [helper.make_node("MatMul", ["state", "w"], ["z"]),
-             helper.make_node("Add", ["z", "minus"], ["m"]),
-             helper.make_node("Sqrt", ["m"], ["action"])]  # fmt: skip
+    nodes = [
+        helper.make_node("MatMul", ["state", "w"], ["z"]),
+        helper.make_node("Add", ["z", "minus"], ["m"]),
+        helper.make_node("Sqrt", ["m"], ["action"]),
+    ]
     out["nan_at_rest"] = _save(d / "nan_at_rest.onnx", nodes, [x], [y], [w, minus])
     return out
 
 
 @pytest.mark.parametrize(
     ("name", "words"),
-    [("rank3", "rank 3"), ("batch2", "fixed batch of 2"), ("wide_out", "9 outputs"),
-     ("lying", "returned 9 values"), ("nan_at_rest", "non-finite")],
-)  # fmt: skip
+    [
+        ("rank3", "rank 3"),
+        ("batch2", "fixed batch of 2"),
+        ("wide_out", "9 outputs"),
+        ("lying", "returned 9 values"),
+        ("nan_at_rest", "non-finite"),
+    ],
+)
 def test_bad_signatures_are_refused_at_load(bad: dict[str, Path], name: str, words: str) -> None:
     with pytest.raises(PolicyLoadError, match=words):
         OnnxPolicy(bad[name]).check_inference()
@@ -107,12 +115,18 @@ def test_deploy_refuses_them_before_opening_the_port(
 
 
 def test_neutral_state_is_make_states_standing_robot() -> None:
-    from rat_hil.cluster import ClusterState
-    from rat_hil.env import make_state
+    from rat_hil.core.cluster import ClusterState
+    from rat_hil.sim.env import make_state
 
-    cluster = ClusterState(cluster_id=0, vel=np.zeros(3, np.float32), gyro=np.zeros(3, np.float32),
-                           quat=np.array([1, 0, 0, 0], np.float32), contact=np.ones(4, bool),
-                           n_air=0, n_ticks=5)  # fmt: skip
+    cluster = ClusterState(
+        cluster_id=0,
+        vel=np.zeros(3, np.float32),
+        gyro=np.zeros(3, np.float32),
+        quat=np.array([1, 0, 0, 0], np.float32),
+        contact=np.ones(4, bool),
+        n_air=0,
+        n_ticks=5,
+    )
     assert np.array_equal(neutral_state(), make_state(np.zeros(8), 0.0, cluster))
 
 
@@ -120,11 +134,14 @@ def test_act_never_turns_inf_into_one(tmp_path: Path) -> None:
     """act() (run/evaluate) keeps a non-finite output non-finite; act_raw() is untouched."""
     x = helper.make_tensor_value_info("state", TensorProto.FLOAT, ["batch", 23])
     y = helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", 8])
-    big = helper.make_tensor("big", TensorProto.FLOAT, [8],
-                             [np.inf, -np.inf, 3.0, -3.0, 0.5, 0, 0, 0])  # fmt: skip
+    big = helper.make_tensor(
+        "big", TensorProto.FLOAT, [8], [np.inf, -np.inf, 3.0, -3.0, 0.5, 0, 0, 0]
+    )
     w = helper.make_tensor("w", TensorProto.FLOAT, [23, 8], np.zeros(23 * 8).tolist())
-    nodes = [helper.make_node("MatMul", ["state", "w"], ["z"]),
-             helper.make_node("Add", ["z", "big"], ["action"])]  # fmt: skip
+    nodes = [
+        helper.make_node("MatMul", ["state", "w"], ["z"]),
+        helper.make_node("Add", ["z", "big"], ["action"]),
+    ]
     policy = OnnxPolicy(_save(tmp_path / "inf.onnx", nodes, [x], [y], [w, big]))
     raw = policy.act_raw(neutral_state())
     assert raw[0] == np.inf and raw[1] == -np.inf and raw[2] == 3.0

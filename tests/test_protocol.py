@@ -24,8 +24,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil import firmware_lib, protocol
-from rat_hil.cluster import TimeCluster
+from rat_hil import protocol
+from rat_hil.core.cluster import TimeCluster
+from rat_hil.native import ratfw as firmware_lib
 from rat_hil.protocol import _generate, dialect
 
 REPO = Path(__file__).resolve().parents[1]
@@ -181,8 +182,19 @@ def test_message_ids_private_and_unique() -> None:
 
 def test_docs_message_table_matches_the_dialect() -> None:
     """docs/protocol.md section 3 lists every message with its id and maximum payload size."""
-    size = {"uint8_t": 1, "int8_t": 1, "char": 1, "uint16_t": 2, "int16_t": 2, "uint32_t": 4,
-            "int32_t": 4, "float": 4, "double": 8, "uint64_t": 8, "int64_t": 8}  # fmt: skip
+    size = {
+        "uint8_t": 1,
+        "int8_t": 1,
+        "char": 1,
+        "uint16_t": 2,
+        "int16_t": 2,
+        "uint32_t": 4,
+        "int32_t": 4,
+        "float": 4,
+        "double": 8,
+        "uint64_t": 8,
+        "int64_t": 8,
+    }
     text = (REPO / "docs" / "protocol.md").read_text()
     rows = re.findall(r"^\| (\d{1,5}) \| ((?:RAT_)?[A-Z_]+) \| [^|]+ \| (\d+) \|", text, re.M)
     documented = {name: (int(mid), int(n)) for mid, name, n in rows}
@@ -197,7 +209,7 @@ def test_protocol_constants() -> None:
     assert protocol.PROTOCOL_VERSION == dialect.RAT_PROTOCOL_VERSION == 1
     assert firmware_lib.PROTOCOL_VERSION == protocol.PROTOCOL_VERSION
     # flag bits shared with the Python reference filter
-    from rat_hil import cluster
+    from rat_hil.core import cluster
 
     assert cluster.FLAG_LATE_ACTION == dialect.RAT_FLAG_LATE
     assert cluster.FLAG_WATCHDOG == dialect.RAT_FLAG_WATCHDOG

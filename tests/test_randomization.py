@@ -1,4 +1,4 @@
-"""Domain randomisation (rat_hil/randomization.py): seeded, reproducible, within its ranges,
+"""Domain randomisation (rat_hil/sim/randomization.py): seeded, reproducible, within its ranges,
 off by default, applied through the twin's parameters, recorded in a trained policy."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from mujoco_twin.params import TwinParams
-from rat_hil.env import RatEnv
-from rat_hil.randomization import DEFAULT_RANGES, Randomization, nominal_mass_kg
+from rat_hil.sim.env import RatEnv
+from rat_hil.sim.randomization import DEFAULT_RANGES, Randomization, nominal_mass_kg
 
 
 def test_nominal_mass_is_the_models() -> None:
@@ -96,8 +96,11 @@ def test_env_randomises_per_episode_reproducibly_and_is_off_by_default() -> None
     assert twin.params == p
     base = plain.robot.twin.model
     np.testing.assert_allclose(twin.model.geom_friction, base.geom_friction * p.friction_scale)
-    np.testing.assert_allclose(twin.model.body_mass.sum() - base.body_mass.sum(),
-                               (p.mass_scale - 1) * nominal_mass_kg(), rtol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(
+        twin.model.body_mass.sum() - base.body_mass.sum(),
+        (p.mass_scale - 1) * nominal_mass_kg(),
+        rtol=1e-9,
+    )
 
 
 def test_trained_policy_records_the_ranges(tmp_path: Path) -> None:
@@ -108,9 +111,17 @@ def test_trained_policy_records_the_ranges(tmp_path: Path) -> None:
     from rat_hil.training.learner import Trainer
 
     ranges = Randomization.from_toml().to_json()
-    cfg = TrainConfig(steps=256, seed=0, buffer_size=256, epochs=1, minibatch=256,
-                      n_envs=2, n_workers=1, episode_ticks=100,
-                      randomization=ranges)  # fmt: skip
+    cfg = TrainConfig(
+        steps=256,
+        seed=0,
+        buffer_size=256,
+        epochs=1,
+        minibatch=256,
+        n_envs=2,
+        n_workers=1,
+        episode_ticks=100,
+        randomization=ranges,
+    )
     t = Trainer(cfg, tmp_path, resume=False, command="rat-hil train --randomize x")
     t.train()
     meta = {m.key: m.value for m in onnx.load(str(t.export_onnx())).metadata_props}
@@ -177,12 +188,17 @@ def test_nominal_share_runs_that_share_on_the_unperturbed_twin() -> None:
     assert base.nominal_share == 0.0 and "twin" not in base.as_dict()
     mixed = replace(base, nominal_share=0.3)
     seeds = range(400)
-    nominal = [s for s in seeds if mixed.sample(s) == TP(
-        initial_heading_deg=mixed.sample(s).initial_heading_deg)]  # fmt: skip
+    nominal = [
+        s
+        for s in seeds
+        if mixed.sample(s) == TP(initial_heading_deg=mixed.sample(s).initial_heading_deg)
+    ]
     # the share within 5 sigma of 400 coins (sigma 2.3 %); no drawn twin is nominal by chance
     assert abs(len(nominal) / len(seeds) - 0.3) < 0.115
-    assert not any(base.sample(s) == TP(initial_heading_deg=base.sample(s).initial_heading_deg)
-                   for s in seeds[:50])  # fmt: skip
+    assert not any(
+        base.sample(s) == TP(initial_heading_deg=base.sample(s).initial_heading_deg)
+        for s in seeds[:50]
+    )
     for s in seeds[:50]:  # the other episodes draw what they drew without a share
         if s not in nominal:
             assert mixed.sample(s) == base.sample(s)
@@ -205,7 +221,7 @@ def test_train_profile_reaches_the_env_the_metadata_and_evaluate(
     from mujoco_twin.params import PROFILES
     from rat_hil.cli.main import main
     from rat_hil.cli.options import resolve_profile
-    from rat_hil.evaluation import policy_env_kwargs
+    from rat_hil.sim.evaluation import policy_env_kwargs
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.learner import make_rat_env
 
@@ -220,9 +236,25 @@ def test_train_profile_reaches_the_env_the_metadata_and_evaluate(
         TrainConfig(profile="stilts")
 
     out = tmp_path / "run"
-    args = ["train", "--out", str(out), "--steps", "256", "--buffer", "256", "--minibatch",
-            "256", "--epochs", "1", "--episode-ticks", "100", "--randomize",
-            str(DEFAULT_RANGES), "--profile", "realistic"]  # fmt: skip
+    args = [
+        "train",
+        "--out",
+        str(out),
+        "--steps",
+        "256",
+        "--buffer",
+        "256",
+        "--minibatch",
+        "256",
+        "--epochs",
+        "1",
+        "--episode-ticks",
+        "100",
+        "--randomize",
+        str(DEFAULT_RANGES),
+        "--profile",
+        "realistic",
+    ]
     assert main(args) == 0
     policy = out / "policy.onnx"
     meta = {m.key: m.value for m in onnx.load(str(policy)).metadata_props}
@@ -237,8 +269,18 @@ def test_train_profile_reaches_the_env_the_metadata_and_evaluate(
     with pytest.raises(ValueError, match="--profile"):
         resolve_profile("stilts", "legacy", "p")
     capsys.readouterr()
-    run = ["run", "--backend", "sim", "--policy", str(policy), "--episode-ticks", "30",
-           "--viewer", "off", "--json"]  # fmt: skip
+    run = [
+        "run",
+        "--backend",
+        "sim",
+        "--policy",
+        str(policy),
+        "--episode-ticks",
+        "30",
+        "--viewer",
+        "off",
+        "--json",
+    ]
     assert main([*run, "--profile", "legacy"]) == 0
     assert "trained on the realistic twin" in capsys.readouterr().err
     assert main(run) == 0

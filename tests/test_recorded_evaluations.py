@@ -17,7 +17,7 @@ import onnx
 import pytest
 
 from mujoco_twin import physics_version
-from rat_hil.evaluation import evaluate
+from rat_hil.sim.evaluation import evaluate
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = sorted((REPO / "rat_hil" / "policies").rglob("*.onnx"))
@@ -43,8 +43,9 @@ def test_every_shipped_policy_records_its_episodes() -> None:
     for policy in SHIPPED:
         e = recorded(policy)
         assert len(e["outcomes"]) == e["n_episodes"] == 50, policy
-        assert [o["seed"] for o in e["outcomes"]] == list(range(e["first_seed"],
-                                                               e["first_seed"] + 50))  # fmt: skip
+        assert [o["seed"] for o in e["outcomes"]] == list(
+            range(e["first_seed"], e["first_seed"] + 50)
+        )
         successes = sum(o["termination"] == "course_end" for o in e["outcomes"])
         assert successes == round(e["success_rate"] * 50), policy
 
@@ -60,4 +61,6 @@ def test_recorded_outcomes_hold_on_a_few_seeds(policy: Path) -> None:
         # deterministic: the same binary and seed give the same trajectory; 1 mm of slack
         # only for the 6 decimals the record keeps
         assert got.forward_distance_m == pytest.approx(want["forward_distance_m"], abs=1e-3), (
-            want, got)  # fmt: skip
+            want,
+            got,
+        )

@@ -1,4 +1,4 @@
-"""Renders show the active leg geometry of the twin's profile (rat_hil/render.py): the
+"""Renders show the active leg geometry of the twin's profile (rat_hil/sim/render.py): the
 realistic leg volumes for a realistic twin, the legacy render unchanged, the twin's own model
 (the physics) untouched."""
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from mujoco_twin import Twin
 from mujoco_twin.params import TwinParams
-from rat_hil.render import leg_geomgroup, leg_view
+from rat_hil.sim.render import leg_geomgroup, leg_view
 
 DRAWN = np.array(mujoco.MjvOption().geomgroup, dtype=bool)  # MuJoCo's default render groups
 
@@ -60,7 +60,7 @@ def test_viewer_option_follows_the_profile() -> None:
 # a subprocess: the headless GL backend is picked when mujoco is first imported
 _RENDER = textwrap.dedent(
     """
-    from rat_hil.render import TwinRenderer, ensure_headless_gl
+    from rat_hil.sim.render import TwinRenderer, ensure_headless_gl
     ensure_headless_gl()
     import mujoco, numpy as np
     from mujoco_twin import Twin
@@ -78,7 +78,7 @@ _RENDER = textwrap.dedent(
                 assert np.array_equal(img, plain.render()), "legacy render changed"
                 plain.close()
         else:  # every leg geom of both profiles out of the drawn groups
-            from rat_hil.render import leg_view
+            from rat_hil.sim.render import leg_view
             leg_view(twin, r.view_model)
             for k in ("legacy", "realistic"):
                 r.view_model.geom_group[twin.leg_geoms(k)] = 5

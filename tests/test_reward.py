@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from rat_hil.cluster import ClusterState
-from rat_hil.config import RewardConfig, TimingConfig
-from rat_hil.reward import Reward, forward_velocity, tilt_deg
+from rat_hil.core.cluster import ClusterState
+from rat_hil.core.config import RewardConfig, TimingConfig
+from rat_hil.core.reward import Reward, forward_velocity, tilt_deg
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 

@@ -23,8 +23,16 @@ from rat_hil.bench import robustness
 from rat_hil.bench.robustness import BY_NAME, PERTURBATIONS, condition_params
 
 #: model arrays mj_setConst derives from masses and inertias (what a mass change may touch)
-MASS_DERIVED = {"actuator_acc0", "body_invweight0", "body_subtreemass", "cam_poscom0", "dof_M0",
-                "dof_invweight0", "light_poscom0", "tendon_invweight0"}  # fmt: skip
+MASS_DERIVED = {
+    "actuator_acc0",
+    "body_invweight0",
+    "body_subtreemass",
+    "cam_poscom0",
+    "dof_M0",
+    "dof_invweight0",
+    "light_poscom0",
+    "tendon_invweight0",
+}
 #: the model arrays each TwinParams field may change (none: it acts in Twin's own code)
 MODEL_ARRAYS: dict[str, set[str]] = {
     "mass_scale": {"body_mass", "body_inertia"} | MASS_DERIVED,
@@ -40,8 +48,11 @@ MODEL_ARRAYS: dict[str, set[str]] = {
 
 def model_arrays(twin: Twin) -> dict[str, bytes]:
     m = twin.model
-    return {n: getattr(m, n).tobytes() for n in dir(m)
-            if not n.startswith("_") and isinstance(getattr(m, n), np.ndarray)}  # fmt: skip
+    return {
+        n: getattr(m, n).tobytes()
+        for n in dir(m)
+        if not n.startswith("_") and isinstance(getattr(m, n), np.ndarray)
+    }
 
 
 def flat(p: TwinParams) -> dict[str, Any]:
@@ -53,8 +64,13 @@ def flat(p: TwinParams) -> dict[str, Any]:
 def twin_state(twin: Twin) -> tuple[Any, ...]:
     """What Twin keeps outside the model: the servo model's numbers and the IMU's spec."""
     spec = twin.imu.spec if twin.imu is not None else None
-    return (twin.servo_speed_rad_s, twin.deadband_rad, twin.latency_ticks,
-            twin._slew.tobytes(), spec)  # fmt: skip
+    return (
+        twin.servo_speed_rad_s,
+        twin.deadband_rad,
+        twin.latency_ticks,
+        twin._slew.tobytes(),
+        spec,
+    )
 
 
 def trajectory(twin: Twin, ticks: int = 90) -> bytes:
@@ -193,8 +209,18 @@ def test_realistic_profile_is_an_mg90s_class_servo() -> None:
 
 def test_bench_smoke_two_conditions(tmp_path: Path) -> None:
     out = tmp_path / "r.json"
-    code = robustness.main(["--episodes", "2", "--conditions", "nominal,latency_2",
-                            "--episode-ticks", "150", "--json", str(out)])  # fmt: skip
+    code = robustness.main(
+        [
+            "--episodes",
+            "2",
+            "--conditions",
+            "nominal,latency_2",
+            "--episode-ticks",
+            "150",
+            "--json",
+            str(out),
+        ]
+    )
     assert code == 0
     rows = json.loads(out.read_text())["rows"]
     assert {r["condition"] for r in rows} == {"nominal", "latency_2"}

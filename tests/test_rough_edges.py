@@ -25,8 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from rat_hil.ports import command_line
-from rat_hil.sitl import SitlProcess
+from rat_hil.robot.ports import command_line
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -34,8 +34,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def rat_hil(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "rat_hil.cli.main", *args],
-                          capture_output=True, text=True, timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "rat_hil.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def one_line(text: str) -> str:
@@ -91,9 +95,12 @@ def test_a_busy_port_names_its_holder_not_the_sitl_in_pair_and_deploy(tmp_path: 
     script = tmp_path / "hold_the_port.py"
     script.write_text(HOLDER)
     with SitlProcess("plane") as sitl:
-        holder = subprocess.Popen([sys.executable, str(script), sitl.path, "--a-long-option",
-                                   "x" * 100], stdin=subprocess.PIPE,
-                                  stdout=subprocess.PIPE, text=True)  # fmt: skip
+        holder = subprocess.Popen(
+            [sys.executable, str(script), sitl.path, "--a-long-option", "x" * 100],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert holder.stdout is not None and holder.stdout.readline() == "held\n"
             deploy, pair = _deploy_and_pair(sitl.path)
@@ -111,12 +118,18 @@ def test_a_busy_port_names_its_holder_not_the_sitl_in_pair_and_deploy(tmp_path: 
 
 def test_command_lines_read_as_typed() -> None:
     venv = "/home/someone/projects/rat-hil/.venv/bin"
-    assert command_line([f"{venv}/python", f"{venv}/rat-hil", "deploy", "--port", "/tmp/rat"]) \
-        == "rat-hil deploy --port /tmp/rat"  # fmt: skip
-    assert command_line(["/usr/bin/python3", "-m", "rat_hil.cli.main", "sitl"]) \
-        == "python3 -m rat_hil.cli.main sitl"  # fmt: skip
-    assert command_line(["/usr/bin/picocom", "-b", "115200", "/dev/ttyUSB0", ""]) \
-        == "picocom -b 115200 /dev/ttyUSB0"  # fmt: skip
+    assert (
+        command_line([f"{venv}/python", f"{venv}/rat-hil", "deploy", "--port", "/tmp/rat"])
+        == "rat-hil deploy --port /tmp/rat"
+    )
+    assert (
+        command_line(["/usr/bin/python3", "-m", "rat_hil.cli.main", "sitl"])
+        == "python3 -m rat_hil.cli.main sitl"
+    )
+    assert (
+        command_line(["/usr/bin/picocom", "-b", "115200", "/dev/ttyUSB0", ""])
+        == "picocom -b 115200 /dev/ttyUSB0"
+    )
     long = command_line(["screen", *["word"] * 50], limit=40)
     assert long == "screen word word word word word word ..." and len(long) <= 44
     assert command_line([]) == "?"
@@ -124,9 +137,13 @@ def test_command_lines_read_as_typed() -> None:
 
 # ---- install commands keep the pins ----------------------------------------------------------
 #: the text that tells a user how to install an extra
-INSTALL_TEXT = [*sorted((REPO / "rat_hil").rglob("*.py")), *sorted((REPO / "calibration").rglob(
-    "*.py")), *sorted((REPO / "export").rglob("*.py")), REPO / "README.md",
-    *sorted((REPO / "docs").rglob("*.md"))]  # fmt: skip
+INSTALL_TEXT = [
+    *sorted((REPO / "rat_hil").rglob("*.py")),
+    *sorted((REPO / "calibration").rglob("*.py")),
+    *sorted((REPO / "export").rglob("*.py")),
+    REPO / "README.md",
+    *sorted((REPO / "docs").rglob("*.md")),
+]
 EXTRA = re.compile(r"\[\{?[a-z_,]+\}?\]")  # '.[video]', 'rat-hil[can]', '.[{extra}]'
 
 
@@ -144,17 +161,17 @@ def pip_installs_of_extras(text: str) -> list[str]:
 
 
 def test_every_extra_install_command_keeps_the_pins() -> None:
-    commands = {p.relative_to(REPO).as_posix(): pip_installs_of_extras(p.read_text())
-                for p in INSTALL_TEXT}  # fmt: skip
+    commands = {
+        p.relative_to(REPO).as_posix(): pip_installs_of_extras(p.read_text()) for p in INSTALL_TEXT
+    }
     assert sum(map(len, commands.values())) >= 6  # the parser finds them (README, messages)
-    unpinned = {f: [c for c in cs if "-c constraints.txt" not in c]
-                for f, cs in commands.items()}  # fmt: skip
+    unpinned = {f: [c for c in cs if "-c constraints.txt" not in c] for f, cs in commands.items()}
     assert not {f: cs for f, cs in unpinned.items() if cs}
 
 
 def test_the_video_message_gives_a_command_that_keeps_the_pins(tmp_path: Path) -> None:
-    from rat_hil.extras import install_command
-    from rat_hil.render import VideoTargetError, check_video_target
+    from rat_hil.core.extras import install_command
+    from rat_hil.sim.render import VideoTargetError, check_video_target
 
     with pytest.raises(VideoTargetError) as info:
         check_video_target(tmp_path / "out.xyz")
@@ -168,9 +185,22 @@ def test_the_video_message_gives_a_command_that_keeps_the_pins(tmp_path: Path) -
 # ---- evaluate --json, foot readings, sitl --help -----------------------------------------------
 def test_evaluate_json_names_the_policy_by_the_path_given(tmp_path: Path) -> None:
     policy = REPO / "rat_hil" / "policies" / "randomized" / "plane.onnx"
-    proc = subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "evaluate", str(policy),
-                           "--episodes", "1", "--json"], capture_output=True, text=True,
-                          timeout=300, cwd=tmp_path)  # outside the checkout  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rat_hil.cli.main",
+            "evaluate",
+            str(policy),
+            "--episodes",
+            "1",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )  # outside the checkout
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
     assert result["policy"] == str(policy) and result["n_episodes"] == 1
@@ -189,17 +219,27 @@ def _verb_help(monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
 def test_help_never_breaks_a_word_at_its_hyphen(monkeypatch: pytest.MonkeyPatch) -> None:
     helps = _verb_help(monkeypatch)
     assert len(helps) >= 11
-    broken = [f"{verb}: {line}" for verb, text in helps.items() for line in text.splitlines()
-              if re.search(r"[A-Za-z]-$", line)]  # fmt: skip
+    broken = [
+        f"{verb}: {line}"
+        for verb, text in helps.items()
+        for line in text.splitlines()
+        if re.search(r"[A-Za-z]-$", line)
+    ]
     assert not broken
 
 
 def test_sitl_help_shows_each_default_as_it_is(monkeypatch: pytest.MonkeyPatch) -> None:
     text = " ".join(_verb_help(monkeypatch)["sitl"].split())
-    for shown in ("--tick-hz HZ", "(default: 60)", "(default: pulse)", "(default: 0, no noise)",
-                  "(default: the firmware's 15, 250 ms at 60 Hz)", "repeatable (default: none)",
-                  "(default: sitl-miscalibration.json in the working directory)",
-                  "written to --miscalibration-file (default: no errors)"):  # fmt: skip
+    for shown in (
+        "--tick-hz HZ",
+        "(default: 60)",
+        "(default: pulse)",
+        "(default: 0, no noise)",
+        "(default: the firmware's 15, 250 ms at 60 Hz)",
+        "repeatable (default: none)",
+        "(default: sitl-miscalibration.json in the working directory)",
+        "written to --miscalibration-file (default: no errors)",
+    ):
         assert shown in text, shown
     for wrong in ("default: []", "default: 60.0", "default: 0.0", "(default, what a servo"):
         assert wrong not in text, wrong
@@ -210,7 +250,7 @@ def _timing_log(path: Path, periods_ms: list[float]) -> Path:
     """A log as a run writes it: ticks whose targets follow the actions, and the timing."""
     import numpy as np
 
-    from rat_hil.telemetry import TelemetryWriter
+    from rat_hil.deploy.telemetry import TelemetryWriter
 
     action = np.linspace(-0.5, 0.5, 8)
     with TelemetryWriter(path) as w:
@@ -218,12 +258,27 @@ def _timing_log(path: Path, periods_ms: list[float]) -> Path:
             t = k / 12
             w.write("/action", {"cluster": k + 1, "action": action * (k % 3 - 1)}, t=t)
             for j in range(5):  # the servos reached the target: target == action x pi/2
-                w.write("/tick", {"cluster": k + 1, "tick": j,
-                                  "servo_targets": action * (k % 3 - 1) * np.pi / 2},
-                        t=t + j / 60)  # fmt: skip
-            w.write("/timing", {"cluster": k + 1, "act_s": 2e-4, "step_s": 1e-3,
-                                "period_s": period / 1e3, "cluster_s": 5 / 60,
-                                "realtime": True}, t=t)  # fmt: skip
+                w.write(
+                    "/tick",
+                    {
+                        "cluster": k + 1,
+                        "tick": j,
+                        "servo_targets": action * (k % 3 - 1) * np.pi / 2,
+                    },
+                    t=t + j / 60,
+                )
+            w.write(
+                "/timing",
+                {
+                    "cluster": k + 1,
+                    "act_s": 2e-4,
+                    "step_s": 1e-3,
+                    "period_s": period / 1e3,
+                    "cluster_s": 5 / 60,
+                    "realtime": True,
+                },
+                t=t,
+            )
             w.write("/cluster", {"cluster": k + 1, "n_air": 0, "reward": 0.0}, t=t)
     return path
 
@@ -232,8 +287,8 @@ def test_replay_names_the_servos_and_keeps_the_action_line_visible(tmp_path: Pat
     from matplotlib.lines import Line2D
 
     from mujoco_twin.names import ACTUATOR_NAMES
-    from rat_hil.replay import servo_targets_figure
-    from rat_hil.telemetry import read_log
+    from rat_hil.deploy.replay import servo_targets_figure
+    from rat_hil.deploy.telemetry import read_log
 
     fig = servo_targets_figure(read_log(_timing_log(tmp_path / "run.mcap", [83.3] * 30)))
     axes = fig.axes
@@ -248,8 +303,8 @@ def test_replay_names_the_servos_and_keeps_the_action_line_visible(tmp_path: Pat
 
 
 def test_replay_timing_histogram_is_not_flattened_by_one_slow_period(tmp_path: Path) -> None:
-    from rat_hil.replay import timing_figure
-    from rat_hil.telemetry import read_log
+    from rat_hil.deploy.replay import timing_figure
+    from rat_hil.deploy.telemetry import read_log
 
     # one first period that waited 2 s for the host, then 79 periods of 82-85 ms
     periods = [2000.0] + [82.0 + 3.0 * ((k * 7) % 10) / 10 for k in range(79)]

@@ -1,4 +1,4 @@
-"""Unit tests of the deploy safety chain (rat_hil/safety.py) and the port diagnostics."""
+"""Unit tests of the deploy safety chain (rat_hil/deploy/safety.py) and the port diagnostics."""
 
 from __future__ import annotations
 
@@ -9,15 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil.cluster import ClusterState
-from rat_hil.deploy import (
-    EXIT_PORT,
-    port_error,
-    usb_latency_advice,
-)
-from rat_hil.link.errors import LinkError
-from rat_hil.robot.link_parts.timing import TimedTransport  # the link's wire clock
-from rat_hil.safety import (
+from rat_hil.core.cluster import ClusterState
+from rat_hil.deploy.safety import (
     CLAMPED,
     NAN_REPLACED,
     RATE_LIMITED,
@@ -30,13 +23,25 @@ from rat_hil.safety import (
     engage,
     ramp,
 )
+from rat_hil.deploy.session import (
+    EXIT_PORT,
+    port_error,
+    usb_latency_advice,
+)
+from rat_hil.link.errors import LinkError
+from rat_hil.robot.link.timing import TimedTransport  # the link's wire clock
 
 
 def cluster(quat: np.ndarray) -> ClusterState:
     return ClusterState(
-        cluster_id=1, vel=np.zeros(3, np.float32), gyro=np.zeros(3, np.float32),
-        quat=np.asarray(quat, np.float32), contact=np.ones(4, bool), n_air=0, n_ticks=5,
-    )  # fmt: skip
+        cluster_id=1,
+        vel=np.zeros(3, np.float32),
+        gyro=np.zeros(3, np.float32),
+        quat=np.asarray(quat, np.float32),
+        contact=np.ones(4, bool),
+        n_air=0,
+        n_ticks=5,
+    )
 
 
 def tilted(deg: float) -> ClusterState:

@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rat_hil.deploy.telemetry import read_log
 from rat_hil.link.codec import Codec
 from rat_hil.link.errors import FirmwareRefused
 from rat_hil.link.pairing import pair
 from rat_hil.link.transport import SerialTransport
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
-from rat_hil.telemetry import read_log
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(120)
 PEER = [sys.executable, str(Path(__file__).with_name("security_peer.py"))]
@@ -39,11 +39,13 @@ DEFAULT_CAL_HASH = "909f65bd"
 
 
 # ---- helpers --------------------------------------------------------------------------------
-def peer(path: str, frames: list[bytes], interval: float = 0.0, repeat: int = 1,
-         wait: bool = True) -> subprocess.Popen:  # fmt: skip
+def peer(
+    path: str, frames: list[bytes], interval: float = 0.0, repeat: int = 1, wait: bool = True
+) -> subprocess.Popen:
     """Run the attacker process: it writes `frames` into the pty."""
-    proc = subprocess.Popen([*PEER, path, str(interval), str(repeat)], stdin=subprocess.PIPE,
-                            text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [*PEER, path, str(interval), str(repeat)], stdin=subprocess.PIPE, text=True
+    )
     assert proc.stdin is not None
     proc.stdin.write("".join(f.hex() + "\n" for f in frames))
     proc.stdin.close()
@@ -155,9 +157,14 @@ def test_attack_arm_without_a_session(paired: SitlProcess) -> None:
     robot.close()  # disarm: the session ends
     seen = len(paired.events)
     before = status(paired.path)
-    peer(paired.path, [forge("rat_command", command=1, param=0),  # ARM alone
-                       forge("rat_hello", nonce=7, protocol_version=1),
-                       forge("rat_command", command=1, param=0)])  # fmt: skip
+    peer(
+        paired.path,
+        [
+            forge("rat_command", command=1, param=0),  # ARM alone
+            forge("rat_hello", nonce=7, protocol_version=1),
+            forge("rat_command", command=1, param=0),
+        ],
+    )
     after = status(paired.path)
     assert "ARMED" not in states(paired, seen)
     assert after.state == 0 and after.rx_unsigned - before.rx_unsigned == 3
@@ -208,9 +215,7 @@ def test_attack_replayed_signed_hello_and_arm(paired: SitlProcess, tmp_path: Pat
         assert st.sessions == 0
 
 
-def test_attack_inject_actions_into_a_running_deploy(
-    paired: SitlProcess, tmp_path: Path
-) -> None:
+def test_attack_inject_actions_into_a_running_deploy(paired: SitlProcess, tmp_path: Path) -> None:
     """Full-deflection actions (unsigned, and with the host's ids) and replayed signed actions
     of an earlier session, 20 per second into a running `rat-hil deploy`."""
     transport = RecordingTransport(paired.path)
@@ -222,9 +227,23 @@ def test_attack_inject_actions_into_a_running_deploy(
     replays = [f for f in transport.written if f[2] & 1 and kinds([f]) == ["RAT_ACTION"]]
     forged = [forge("rat_action", cluster_id=k, action=[1.0, -1.0] * 4) for k in range(1, 60)]
     log = tmp_path / "deploy.mcap"
-    dep = subprocess.Popen([*DEPLOY, "--gait", "--port", paired.path, "--clusters", "150",
-                            "--log", str(log), "--json", "--quiet"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    dep = subprocess.Popen(
+        [
+            *DEPLOY,
+            "--gait",
+            "--port",
+            paired.path,
+            "--clusters",
+            "150",
+            "--log",
+            str(log),
+            "--json",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         paired.wait_event(lambda e: e["event"] == "state" and e["state"] == "RUNNING", 30)
         attack = peer(paired.path, forged + replays * 4, interval=0.05, wait=False)
@@ -248,8 +267,17 @@ def test_attack_inject_actions_into_a_running_deploy(
 def test_attack_rewrite_calibration(paired: SitlProcess) -> None:
     """Reverse servo 3 (direction -1) while the host is connected (disarmed, in its session)."""
     robot = LinkRobot(paired.path).connect()
-    reverse = forge("rat_calib_set", centre_us=1500.0, us_per_rad=509.3, min_rad=-1.5,
-                    max_rad=1.5, min_us=700, max_us=2300, servo=3, direction=-1)  # fmt: skip
+    reverse = forge(
+        "rat_calib_set",
+        centre_us=1500.0,
+        us_per_rad=509.3,
+        min_rad=-1.5,
+        max_rad=1.5,
+        min_us=700,
+        max_us=2300,
+        servo=3,
+        direction=-1,
+    )
     peer(paired.path, [reverse])
     st = robot.request_status()  # parsed after the forged frame (written first, one pty)
     robot.close()
@@ -278,6 +306,7 @@ def test_attack_keep_the_watchdog_alive_after_the_host_died(
         beats = [f for f in transport.written if kinds([f]) == ["RAT_HEARTBEAT"]]
         sysid = 255 if with_key else 254  # paired: impersonate the host; else its own ids
         fake = forge("rat_heartbeat", sysid=sysid, tick=0, flags=0, node=1, state=0)
+
         def refused(st) -> int:  # noqa: ANN001 - a RAT_STATUS
             return st.rx_unsigned + st.rx_replayed + st.rx_foreign
 
@@ -297,8 +326,9 @@ def test_attack_keep_the_watchdog_alive_after_the_host_died(
             robot.idle(0.05)  # heartbeats while waiting
         seen = len(sitl.events)
         # the host is dead from here: nothing more from it (its port stays open)
-        event = sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED",
-                                5, after=seen)  # fmt: skip
+        event = sitl.wait_event(
+            lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5, after=seen
+        )
         attacking = attack.poll() is None  # 15 x 4 frames 50 ms apart: 3 s of them
         attack.wait(timeout=30)
         transport.close()
@@ -312,14 +342,29 @@ def test_attack_keep_the_watchdog_alive_after_the_host_died(
         assert st.rx_unsigned >= 10 and st.rx_replayed >= 3
     else:  # from another sender: ignored while the session lasts, refused after it
         assert st.rx_foreign >= 3 and st.rx_foreign + st.no_session >= 10
-    print(f"watchdog trip {'(paired)' if with_key else '(unpaired)'}: "
-          f"{event['watchdog_frames']} frames after the host's last frame")
+    print(
+        f"watchdog trip {'(paired)' if with_key else '(unpaired)'}: "
+        f"{event['watchdog_frames']} frames after the host's last frame"
+    )
 
 
 def test_attack_disable_the_watchdog(paired: SitlProcess) -> None:
     """An unsigned RAT_CONFIG_SET watchdog 0; and the host itself asking for 0 or 70000."""
-    peer(paired.path, [forge("rat_config_set", watchdog_ticks=0, n_step=5, obs_mode=0,
-                             lockstep=0, telemetry=0, hil=0, arm_slew_us=0)])  # fmt: skip
+    peer(
+        paired.path,
+        [
+            forge(
+                "rat_config_set",
+                watchdog_ticks=0,
+                n_step=5,
+                obs_mode=0,
+                lockstep=0,
+                telemetry=0,
+                hil=0,
+                arm_slew_us=0,
+            )
+        ],
+    )
     assert status(paired.path).rx_unsigned >= 1
     for ticks in (0, 1, 31, 65535):  # signed and in its session: still refused
         with pytest.raises(FirmwareRefused, match="INVALID"):
@@ -339,8 +384,7 @@ def test_an_unsigned_stop_is_obeyed(paired: SitlProcess) -> None:
     robot.step(np.zeros(8))
     seen = len(paired.events)
     peer(paired.path, [forge("rat_command", sysid=42, command=2, param=0)])
-    paired.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3,
-                      after=seen)  # fmt: skip
+    paired.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 3, after=seen)
     assert robot.request_status().unsigned_stops == 1  # (GET_STATUS: read-only, allowed)
     robot.close()
 
@@ -361,8 +405,9 @@ def test_generic_mavlink_tools_see_the_robot(tmp_path: Path) -> None:
         " 'custom_mode': hb.custom_mode, 'target': [m.target_system, m.target_component]}))\n"
     )
     with SitlProcess("plane") as sitl:
-        out = subprocess.run([sys.executable, "-c", script, sitl.path], capture_output=True,
-                             text=True, timeout=60)  # fmt: skip
+        out = subprocess.run(
+            [sys.executable, "-c", script, sitl.path], capture_output=True, text=True, timeout=60
+        )
     assert out.returncode == 0, out.stderr
     hb = json.loads(out.stdout)
     assert hb["target"][0] == 1 and hb["type"] == 0 and hb["custom_mode"] == 0  # DISARMED

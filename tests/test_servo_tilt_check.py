@@ -47,8 +47,11 @@ def test_the_twin_model_is_the_twins() -> None:
     for k in HIPS:
         (d0, s, _), (want_d0, want_s, _) = model[k], TWIN_TILT[k]
         assert np.abs(np.subtract(d0, want_d0)).max() <= MODEL_D0_TOL_RAD, (k, d0, want_d0)
-        assert np.linalg.norm(np.subtract(s, want_s)) <= MODEL_SLOPE_TOL * np.linalg.norm(
-            want_s), (k, s, want_s)  # fmt: skip
+        assert np.linalg.norm(np.subtract(s, want_s)) <= MODEL_SLOPE_TOL * np.linalg.norm(want_s), (
+            k,
+            s,
+            want_s,
+        )
 
 
 @pytest.mark.parametrize("seed", [2, pytest.param(4, marks=pytest.mark.extended)])

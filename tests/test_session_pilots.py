@@ -2,8 +2,8 @@
 
 OnboardSim is the twin (SimRobot) with an "on-board" policy of its own: the open-loop trot
 computed inside the robot, reported with autonomous mode's API (enter_autonomous, supervise,
-leave_autonomous; LinkRobot's). The session (rat_hil.deploy.DeploySession with
-rat_hil.pilot.OnboardPilot) must run it through the same phases as a host policy: soft start,
+leave_autonomous; LinkRobot's). The session (rat_hil.deploy.session.DeploySession with
+rat_hil.deploy.pilot.OnboardPilot) must run it through the same phases as a host policy: soft start,
 the tilt stop, the exit ramp from the last on-board action to rest (through step(), after
 leaving autonomous mode), and the same report.
 """
@@ -15,14 +15,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rat_hil.deploy import EXIT_CONTRACT, EXIT_OK, EXIT_SAFETY, DeployOptions, deploy
-from rat_hil.pilot import OnboardPilot
-from rat_hil.policy import GaitController
+from rat_hil.deploy.pilot import OnboardPilot
+from rat_hil.deploy.safety import REST_POSE, SafetyConfig
+from rat_hil.deploy.session import EXIT_CONTRACT, EXIT_OK, EXIT_SAFETY, DeployOptions, deploy
+from rat_hil.policy.runtime import GaitController
 from rat_hil.protocol import AUTO_FALLEN
 from rat_hil.robot.base import RobotInfo
 from rat_hil.robot.link import OnboardStep
 from rat_hil.robot.sim import SimRobot
-from rat_hil.safety import REST_POSE, SafetyConfig
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -66,17 +66,25 @@ class OnboardSim(SimRobot):
             self.autonomous, self.disarmed = False, True  # the firmware disarms itself
         self._next = np.asarray(self.gait.act(np.zeros(23, np.float32)), np.float64)
         self.onboard.append(self._next.copy())
-        return OnboardStep(cluster=cluster, state=np.zeros(23, np.float32),
-                           action=self._next.astype(np.float32), flags=flags,
-                           steps=n)  # fmt: skip
+        return OnboardStep(
+            cluster=cluster,
+            state=np.zeros(23, np.float32),
+            action=self._next.astype(np.float32),
+            flags=flags,
+            steps=n,
+        )
 
     def leave_autonomous(self) -> None:
         self.autonomous = False
 
 
 def options(**kw: object) -> DeployOptions:
-    base: dict[str, object] = {"policy": None, "port": "sim:plane", "progress_s": 0.0,
-                               "engage_s": 0.0}  # fmt: skip
+    base: dict[str, object] = {
+        "policy": None,
+        "port": "sim:plane",
+        "progress_s": 0.0,
+        "engage_s": 0.0,
+    }
     base.update(kw)
     return DeployOptions(**base)  # type: ignore[arg-type]
 
@@ -87,8 +95,12 @@ def quiet(_: str) -> None:
 
 def test_onboard_mode_runs_the_sessions_phases_and_report() -> None:
     robot = OnboardSim()
-    rep = deploy(options(clusters=30, settle_clusters=4, ramp_clusters=6), say=quiet,
-                 robot=robot, pilot=OnboardPilot())  # fmt: skip
+    rep = deploy(
+        options(clusters=30, settle_clusters=4, ramp_clusters=6),
+        say=quiet,
+        robot=robot,
+        pilot=OnboardPilot(),
+    )
     assert rep.exit_code == EXIT_OK and rep.termination == "clusters", rep.message
     assert rep.soft_start_clusters == 4 and rep.clusters == 30 and len(robot.onboard) == 30
     # the host sent only the soft start's neutral clusters and the exit ramp
@@ -103,8 +115,11 @@ def test_onboard_mode_runs_the_sessions_phases_and_report() -> None:
     assert rep.onboard["onboard_vs_onnxruntime"] is None  # no policy file: no shadow
     assert rep.forward_distance_m is not None and robot._closed
     # the same report as a host policy's run through the session
-    host = deploy(options(gait=True, clusters=30, settle_clusters=4, ramp_clusters=6),
-                  say=quiet, robot=SimRobot("plane"))  # fmt: skip
+    host = deploy(
+        options(gait=True, clusters=30, settle_clusters=4, ramp_clusters=6),
+        say=quiet,
+        robot=SimRobot("plane"),
+    )
     assert host.exit_code == EXIT_OK, host.message
     assert rep.as_dict().keys() == host.as_dict().keys()
     assert rep.timing.keys() == host.timing.keys()
@@ -118,8 +133,12 @@ def test_tilt_stop_in_onboard_mode_leaves_autonomous_and_ramps(seed: int) -> Non
     # a tilt limit far below what the trot tilts: the session's stop must come, early, and
     # the host must take the actions back to ramp to rest; start poses differ per seed
     robot = OnboardSim(reset_noise=0.02 * (seed + 1))
-    rep = deploy(options(clusters=300, tilt_limit_deg=0.2, settle_clusters=2, seed=seed),
-                 say=quiet, robot=robot, pilot=OnboardPilot())  # fmt: skip
+    rep = deploy(
+        options(clusters=300, tilt_limit_deg=0.2, settle_clusters=2, seed=seed),
+        say=quiet,
+        robot=robot,
+        pilot=OnboardPilot(),
+    )
     assert rep.exit_code == EXIT_SAFETY and rep.termination == "fall", rep.message
     assert "tilt" in rep.message and 0 < rep.clusters < 300
     assert not robot.autonomous and rep.ramp_clusters >= 1
@@ -129,8 +148,9 @@ def test_tilt_stop_in_onboard_mode_leaves_autonomous_and_ramps(seed: int) -> Non
 
 def test_the_robot_disarming_itself_stops_without_a_ramp() -> None:
     robot = OnboardSim(fall_at=5)
-    rep = deploy(options(clusters=50, settle_clusters=2), say=quiet, robot=robot,
-                 pilot=OnboardPilot())  # fmt: skip
+    rep = deploy(
+        options(clusters=50, settle_clusters=2), say=quiet, robot=robot, pilot=OnboardPilot()
+    )
     assert rep.exit_code == EXIT_SAFETY and rep.termination == "fallen", rep.message
     assert rep.clusters == 5 and rep.ramp_clusters == 0 and len(robot.host) == 1
     assert rep.onboard["auto_flags"]["fallen"] == 1
@@ -150,14 +170,31 @@ def test_rat_hil_run_on_a_link_robot_runs_the_session() -> None:
     import subprocess
     import sys
 
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess("plane") as sitl:
         proc = subprocess.run(
-            [sys.executable, "-m", "rat_hil.cli.main", "run", "--backend", "link", "--port",
-             sitl.path, "--gait", "--lockstep", "--episodes", "2", "--episode-ticks", "60",
-             "--json"], capture_output=True, text=True, timeout=180,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "rat_hil.cli.main",
+                "run",
+                "--backend",
+                "link",
+                "--port",
+                sitl.path,
+                "--gait",
+                "--lockstep",
+                "--episodes",
+                "2",
+                "--episode-ticks",
+                "60",
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
         assert proc.returncode == 0, proc.stderr
         armed = [e for e in sitl.events if e["event"] == "state" and e["state"] == "ARMED"]
         disarmed = [e for e in sitl.events if e["event"] == "state" and e["state"] == "DISARMED"]

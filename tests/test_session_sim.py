@@ -1,6 +1,6 @@
 """The deploy session over the Robot interface only, in-process on SimRobot.
 
-The same session that drives a link robot (rat_hil/deploy.py) runs on the twin: checks,
+The same session that drives a link robot (rat_hil/deploy/session.py) runs on the twin: checks,
 soft start, the control loop through the safety filter, the tilt stop, the exit ramp and the
 report. What only a link has (health counters, the emergency disarm) is absent, and the
 session must not need it.
@@ -13,7 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil.deploy import CALIBRATION_AUTO, EXIT_OK, EXIT_SAFETY, EXIT_USAGE, DeployOptions, deploy
+from rat_hil.deploy.session import (
+    CALIBRATION_AUTO,
+    EXIT_OK,
+    EXIT_SAFETY,
+    EXIT_USAGE,
+    DeployOptions,
+    deploy,
+)
 from rat_hil.robot.base import link_health
 from rat_hil.robot.sim import SimRobot
 
@@ -53,8 +60,11 @@ def test_a_sim_robot_has_no_link_health() -> None:
 
 def test_policy_runs_on_the_twin_through_the_session() -> None:
     robot = CountingSim()
-    rep = deploy(options(policy=POLICY, clusters=40, settle_s=0.25, ramp_s=0.25),
-                 say=lambda _: None, robot=robot)  # fmt: skip
+    rep = deploy(
+        options(policy=POLICY, clusters=40, settle_s=0.25, ramp_s=0.25),
+        say=lambda _: None,
+        robot=robot,
+    )
     assert rep.exit_code == EXIT_OK and rep.termination == "clusters", rep.message
     assert rep.armed and rep.clusters == 40 and rep.ramp_clusters >= 1
     # soft start: reset plus neutral clusters, settle_s of them, before the policy
@@ -63,7 +73,7 @@ def test_policy_runs_on_the_twin_through_the_session() -> None:
     assert all(np.array_equal(a, np.zeros(8)) for a in neutral)
     assert robot.steps == rep.soft_start_clusters - 1 + rep.clusters + rep.ramp_clusters
     # the exit ramp ends at the rest pose, and the safety filter limited every change
-    from rat_hil.safety import REST_POSE
+    from rat_hil.deploy.safety import REST_POSE
 
     np.testing.assert_allclose(robot.actions[-1], REST_POSE, atol=1e-9)
     assert rep.forward_distance_m is not None and rep.forward_distance_m > 0.0
@@ -76,20 +86,26 @@ def test_tilt_stop_on_the_twin_ramps_to_rest(seed: int) -> None:
     # a tilt limit far below what walking tilts (a few degrees): the stop must come, early,
     # and the session must still ramp to rest; the start pose noise differs per seed
     robot = SimRobot("plane", reset_noise=0.02 * (seed + 1))
-    rep = deploy(options(gait=True, clusters=300, tilt_limit_deg=0.2, settle_s=0.1),
-                 say=lambda _: None, robot=robot)  # fmt: skip
+    rep = deploy(
+        options(gait=True, clusters=300, tilt_limit_deg=0.2, settle_s=0.1),
+        say=lambda _: None,
+        robot=robot,
+    )
     assert rep.exit_code == EXIT_SAFETY and rep.termination == "fall", rep.message
     assert "tilt" in rep.message and rep.clusters < 300 and rep.ramp_clusters >= 1
 
 
 def test_a_calibration_file_needs_a_link_robot() -> None:
-    rep = deploy(options(gait=True, clusters=1, calibration=CALIBRATION_AUTO),
-                 say=lambda _: None, robot=SimRobot("plane"))  # fmt: skip
+    rep = deploy(
+        options(gait=True, clusters=1, calibration=CALIBRATION_AUTO),
+        say=lambda _: None,
+        robot=SimRobot("plane"),
+    )
     assert rep.exit_code == EXIT_USAGE and not rep.armed and "link robot" in rep.message
 
 
 def test_a_given_link_robot_that_cannot_connect_is_a_handshake_error(tmp_path: Path) -> None:
-    from rat_hil.deploy import EXIT_HANDSHAKE
+    from rat_hil.deploy.session import EXIT_HANDSHAKE
     from rat_hil.robot.link import LinkRobot
 
     robot = LinkRobot(str(tmp_path / "ttyUSB9"))
@@ -100,12 +116,15 @@ def test_a_given_link_robot_that_cannot_connect_is_a_handshake_error(tmp_path: P
 
 def test_the_same_session_on_a_given_link_robot_uses_its_link_health() -> None:
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess("plane") as sitl:
         robot = LinkRobot(sitl.path)  # lockstep: the loaded test machine cannot miss a tick
-        rep = deploy(options(gait=True, clusters=12, lockstep=True, port=sitl.path),
-                     say=lambda _: None, robot=robot)  # fmt: skip
+        rep = deploy(
+            options(gait=True, clusters=12, lockstep=True, port=sitl.path),
+            say=lambda _: None,
+            robot=robot,
+        )
         assert rep.exit_code == EXIT_OK, rep.message
         assert link_health(robot) is robot and rep.clusters == 12 and rep.ramp_clusters >= 1
         # the firmware's counters over the run came through LinkHealth.request_status()

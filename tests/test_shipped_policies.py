@@ -12,13 +12,13 @@ import pytest
 import mujoco_twin
 from mujoco_twin.params import PROFILES
 from rat_hil.bench.robustness import base_profile, condition_params
-from rat_hil.config import DEFAULT_EVAL_SEED
-from rat_hil.env import RatEnv
-from rat_hil.evaluation import evaluate, policy_env_kwargs
+from rat_hil.core.config import DEFAULT_EVAL_SEED
 from rat_hil.policies import randomized_policy, shipped_policy
-from rat_hil.policy import OnnxPolicy
-from rat_hil.randomization import Randomization
-from rat_hil.runner import run_episode
+from rat_hil.policy.runtime import OnnxPolicy
+from rat_hil.sim.env import RatEnv
+from rat_hil.sim.evaluation import evaluate, policy_env_kwargs
+from rat_hil.sim.randomization import Randomization
+from rat_hil.sim.runner import run_episode
 
 #: episodes per scene, how many must make 2 cm, and their length (10 s)
 WALK_EPISODES, WALK_MIN_OK, WALK_TICKS = 5, 4, 600
@@ -73,10 +73,15 @@ def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terra
     for condition in SMOKE_CONDITIONS:
         params = condition_params(condition, PROFILES[base_profile(path)])
         # the robustness bench's seeds (10000, ...), a few of them: chaotic physics
-        summaries = evaluate(path, terrain, SMOKE_EPISODES, DEFAULT_EVAL_SEED,
-                             env_kwargs={"twin_params": params,
-                                         "episode_ticks": SMOKE_TICKS}).episodes  # fmt: skip
-        ok = [s.forward_distance_m >= SMOKE_MIN_M and s.termination != "fall"
-              for s in summaries]  # fmt: skip
-        assert sum(ok) >= SMOKE_MIN_OK, (condition, [(s.termination, round(
-            s.forward_distance_m, 3)) for s in summaries])  # fmt: skip
+        summaries = evaluate(
+            path,
+            terrain,
+            SMOKE_EPISODES,
+            DEFAULT_EVAL_SEED,
+            env_kwargs={"twin_params": params, "episode_ticks": SMOKE_TICKS},
+        ).episodes
+        ok = [s.forward_distance_m >= SMOKE_MIN_M and s.termination != "fall" for s in summaries]
+        assert sum(ok) >= SMOKE_MIN_OK, (
+            condition,
+            [(s.termination, round(s.forward_distance_m, 3)) for s in summaries],
+        )

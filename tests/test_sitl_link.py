@@ -21,8 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil.cluster import ClusterState
-from rat_hil.env import RatEnv
+from rat_hil.core.cluster import ClusterState
 from rat_hil.link.errors import (
     FirmwareRefused,
     LinkClosed,
@@ -32,7 +31,8 @@ from rat_hil.link.errors import (
 )
 from rat_hil.robot.link import LinkRobot
 from rat_hil.robot.sim import SimRobot
-from rat_hil.sitl import SitlProcess, sim_robot_with_servo_chain
+from rat_hil.sim.env import RatEnv
+from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -58,8 +58,9 @@ def actions(seed: int, n: int) -> np.ndarray:
 def assert_same(a: ClusterState, b: ClusterState, atol: float, what: str) -> None:
     assert a.cluster_id == b.cluster_id, what
     for name in ("vel", "gyro", "quat"):
-        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=atol,
-                                   err_msg=f"{what}: {name}")  # fmt: skip
+        np.testing.assert_allclose(
+            getattr(a, name), getattr(b, name), rtol=0, atol=atol, err_msg=f"{what}: {name}"
+        )
     assert np.array_equal(a.contact, b.contact), f"{what}: contacts"
     assert a.n_air == b.n_air and a.n_ticks == b.n_ticks, f"{what}: n_air/n_ticks"
 
@@ -109,8 +110,10 @@ def test_sim_and_sitl_agree_cluster_for_cluster(sitl: SitlProcess) -> None:
         assert float(c.truth["forward_distance"]) == pytest.approx(
             float(s.truth["forward_distance"]), abs=1e-12
         )
-        worst = max(worst, *(float(np.abs(getattr(s, n) - getattr(c, n)).max())
-                             for n in ("vel", "gyro", "quat")))  # fmt: skip
+        worst = max(
+            worst,
+            *(float(np.abs(getattr(s, n) - getattr(c, n)).max()) for n in ("vel", "gyro", "quat")),
+        )
         assert c.flags == s.flags == 0
     # plain SimRobot: only the neutral reset cluster is free of the pulse quantisation
     plain = SimRobot("plane")
@@ -227,8 +230,15 @@ def test_tick_telemetry_fills_ticks_and_matches_the_cluster(sitl: SitlProcess) -
 
 def skewed_calibration(servo: int) -> tuple[float, float, float, float, int, int, int]:
     """A valid, clearly non-default calibration: other centre, scale and direction."""
-    return (1400.0 + 25.0 * servo, 420.0 + 10.0 * servo, -np.pi / 2, np.pi / 2, 400, 2600,
-            -1 if servo % 2 else 1)  # fmt: skip
+    return (
+        1400.0 + 25.0 * servo,
+        420.0 + 10.0 * servo,
+        -np.pi / 2,
+        np.pi / 2,
+        400,
+        2600,
+        -1 if servo % 2 else 1,
+    )
 
 
 def test_tick_telemetry_decodes_the_commanded_action_with_the_uploaded_calibration() -> None:
@@ -236,7 +246,7 @@ def test_tick_telemetry_decodes_the_commanded_action_with_the_uploaded_calibrati
     uploaded (RAT_CALIB_SET), they must equal the executed action * pi/2 to half a
     microsecond; the default decode would be off by up to 0.7 rad here."""
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, calibration_hash
-    from rat_hil.sitl import FirmwareActionLimit
+    from rat_hil.sim.sitl import FirmwareActionLimit
 
     with SitlProcess("plane") as proc:
         with LinkRobot(proc.path) as robot:
@@ -287,8 +297,9 @@ def test_idle_keeps_an_armed_robot_armed_past_the_watchdog(sitl: SitlProcess) ->
         assert robot.step(np.zeros(8)).cluster_id == 1  # the same episode goes on
         assert not [e for e in sitl.events[seen:] if e["event"] == "state"]
         time.sleep(4 * wd_s)  # silent: the watchdog disarms
-        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0,
-                        after=seen)  # fmt: skip
+        sitl.wait_event(
+            lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0, after=seen
+        )
 
 
 def test_sim_and_sitl_agree_over_can() -> None:

@@ -10,7 +10,7 @@ import pytest
 from calibration.imu import FACES
 from calibration.operator import Placement
 from rat_hil.cli.sitl import read_stand
-from rat_hil.sitl import Fixture, SitlOptions, TwinBridge
+from rat_hil.sim.sitl import Fixture, SitlOptions, TwinBridge
 
 NEUTRAL_US = [1500] * 8
 

@@ -1,4 +1,4 @@
-"""`rat-hil sitl --viewer` (rat_hil/sitl_view.py): the twin shown while a host drives it.
+"""`rat-hil sitl --viewer` (rat_hil/sim/sitl_view.py): the twin shown while a host drives it.
 
 Headless, the real thing: a SITL process with --viewer under MUJOCO_GL=osmesa (libosmesa6)
 and no display writes a PNG of the robot's two sides that is rewritten as the legs move
@@ -22,8 +22,8 @@ from calibration_operator import sitl_in_thread
 from rat_hil.cli.main import build_parser
 from rat_hil.cli.sitl import main as sitl_main
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
-from rat_hil.sitl_view import SitlView, make_view
+from rat_hil.sim.sitl import SitlProcess
+from rat_hil.sim.sitl_view import SitlView, make_view
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -33,8 +33,9 @@ def _png(path: Path) -> np.ndarray:
     return np.asarray(imageio.imread(path))
 
 
-def _next_picture(robot: LinkRobot, action: np.ndarray, png: Path, old: bytes | None,
-                  clusters: int = 3000) -> bytes:  # fmt: skip
+def _next_picture(
+    robot: LinkRobot, action: np.ndarray, png: Path, old: bytes | None, clusters: int = 3000
+) -> bytes:
     """Step the robot until the SITL has written a picture other than `old`."""
     for _ in range(clusters):
         robot.step(action)
@@ -144,7 +145,8 @@ def test_the_view_refreshes_at_its_period_and_stops_when_the_window_closes(
     assert len(shown) == 1 and len(shown[0].hip) == 3  # t = 0, 0.5, 1.0; closed after 3
     assert view.closed and view.syncs == 3
     assert "the viewer window was closed; it is not shown any more, the SITL goes on" in (
-        capsys.readouterr().err)  # fmt: skip
+        capsys.readouterr().err
+    )
     view.close()
     assert shown[0].closed
 
@@ -158,8 +160,9 @@ def test_the_view_refreshes_at_its_period_and_stops_when_the_window_closes(
     assert capsys.readouterr().err.count("the viewer failed (RuntimeError: GLFW: no display)") == 1
 
 
-def test_the_viewer_choice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_viewer_choice(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.setenv("MUJOCO_GL", "osmesa")  # (make_view picks a GL backend if unset)
     view, where = make_view(None, display=True)
     assert where == "MuJoCo's viewer window"
@@ -168,8 +171,10 @@ def test_the_viewer_choice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
     view, where = make_view(str(tmp_path / "v.png"), display=True)  # a PNG asked for
     assert where.startswith(str(tmp_path / "v.png"))
     # a PNG that cannot be written is a usage error before anything starts
-    for bad, why in ((tmp_path / "nodir" / "v.png", "does not exist"),
-                     (tmp_path / "v.jpg", "must end in .png")):  # fmt: skip
+    for bad, why in (
+        (tmp_path / "nodir" / "v.png", "does not exist"),
+        (tmp_path / "v.jpg", "must end in .png"),
+    ):
         args = build_parser().parse_args(["sitl", "--viewer-png", str(bad)])
         assert sitl_main(args) == 2
         assert why in capsys.readouterr().err

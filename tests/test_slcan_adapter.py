@@ -52,8 +52,9 @@ class PtyAdapter:
             with self._lock:
                 self.raw += data
                 replies, records = self.adapter.from_host(data)
-                self.bus += [records[i : i + RECORD_LEN] for i in range(0, len(records),
-                                                                       RECORD_LEN)]
+                self.bus += [
+                    records[i : i + RECORD_LEN] for i in range(0, len(records), RECORD_LEN)
+                ]
             if replies:
                 os.write(self.master, replies)
 
@@ -94,8 +95,9 @@ def pty_adapter() -> Iterator[PtyAdapter]:
 
 
 def test_python_can_opens_sets_the_bitrate_and_closes(pty_adapter: PtyAdapter) -> None:
-    bus = can.Bus(interface="slcan", channel=pty_adapter.path, bitrate=1_000_000,
-                  sleep_after_open=0)  # fmt: skip
+    bus = can.Bus(
+        interface="slcan", channel=pty_adapter.path, bitrate=1_000_000, sleep_after_open=0
+    )
     try:
         assert bus.get_version(1.0) == (1, 1)  # (after S and O: the adapter answered those)
         assert bus.get_serial_number(1.0) == "RATS"
@@ -108,34 +110,42 @@ def test_python_can_opens_sets_the_bitrate_and_closes(pty_adapter: PtyAdapter) -
 
 
 def test_frames_cross_both_ways(pty_adapter: PtyAdapter) -> None:
-    bus = can.Bus(interface="slcan", channel=pty_adapter.path, bitrate=500_000,
-                  sleep_after_open=0)  # fmt: skip
+    bus = can.Bus(interface="slcan", channel=pty_adapter.path, bitrate=500_000, sleep_after_open=0)
     try:
         sent = [
             can.Message(arbitration_id=0x123, data=bytes(range(8)), is_extended_id=False),
             can.Message(arbitration_id=0x100, data=b"", is_extended_id=False),
             can.Message(arbitration_id=0x1ABCDE0F, data=b"\xff\x00\x7f", is_extended_id=True),
-            can.Message(arbitration_id=0x17F, is_remote_frame=True, dlc=4,
-                        is_extended_id=False),
-        ]  # fmt: skip
+            can.Message(arbitration_id=0x17F, is_remote_frame=True, dlc=4, is_extended_id=False),
+        ]
         for m in sent:
             bus.send(m)
         got = pty_adapter.wait_bus(len(sent))
         assert [(f.can_id, f.data, f.extended, f.remote, f.length) for f in got] == [
-            (0x123, bytes(range(8)), False, False, 8), (0x100, b"", False, False, 0),
-            (0x1ABCDE0F, b"\xff\x00\x7f", True, False, 3), (0x17F, b"", False, True, 4)]
+            (0x123, bytes(range(8)), False, False, 8),
+            (0x100, b"", False, False, 0),
+            (0x1ABCDE0F, b"\xff\x00\x7f", True, False, 3),
+            (0x17F, b"", False, True, 4),
+        ]
         assert pty_adapter.raw.count(b"t123") == 1  # the real wire format went over the pty
-        back = [Frame(0x200, b"\x01\x02"), Frame(0x2FF, bytes(8)),
-                Frame(0x1FFFFFFF, b"\xaa", extended=True), Frame(0x210, remote=True, dlc=2)]
+        back = [
+            Frame(0x200, b"\x01\x02"),
+            Frame(0x2FF, bytes(8)),
+            Frame(0x1FFFFFFF, b"\xaa", extended=True),
+            Frame(0x210, remote=True, dlc=2),
+        ]
         pty_adapter.adapter.timestamps = True  # python-can ignores the timestamp digits
         pty_adapter.send_to_host(*back)
         recv = [bus.recv(1.0) for _ in back]
         assert all(m is not None for m in recv)
-        assert [(m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_remote_frame)
-                for m in recv] == [(0x200, b"\x01\x02", False, False),
-                                   (0x2FF, bytes(8), False, False),
-                                   (0x1FFFFFFF, b"\xaa", True, False),
-                                   (0x210, b"", False, True)]  # fmt: skip
+        assert [
+            (m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_remote_frame) for m in recv
+        ] == [
+            (0x200, b"\x01\x02", False, False),
+            (0x2FF, bytes(8), False, False),
+            (0x1FFFFFFF, b"\xaa", True, False),
+            (0x210, b"", False, True),
+        ]
     finally:
         bus.shutdown()
 
@@ -197,7 +207,7 @@ def test_can_transport_over_the_adapter(pty_adapter: PtyAdapter) -> None:
 def test_the_sitl_bus_reaches_every_node_and_the_firmware() -> None:
     from rat_hil.link import messages as lm
     from rat_hil.link.can_codec import FIRMWARE, CanCodec
-    from rat_hil.sitl_can import BUS_OFF_ERROR_FRAMES, SitlCanBus
+    from rat_hil.sim.sitl_can import BUS_OFF_ERROR_FRAMES, SitlCanBus
 
     bus = SitlCanBus(nodes=2)
     for k in (0, 1):
@@ -206,9 +216,20 @@ def test_the_sitl_bus_reaches_every_node_and_the_firmware() -> None:
     to_fw = bus.from_node(1, b"t3FF1AA\r")  # a foreign node's frame: firmware and host see it
     assert to_fw == Frame(0x3FF, b"\xaa").record()
     assert bus.take(1) == b"z\r" and bus.take(0) == b"t3FF1AA\r"
-    info = lm.Info(nonce=1, firmware_version=2, robot_id=3, capabilities=4, calibration_hash=5,
-                   tick_hz=60.0, protocol_version=1, watchdog_ticks=15, servo_count=8,
-                   n_step=5, obs_mode=0, state=0)  # fmt: skip
+    info = lm.Info(
+        nonce=1,
+        firmware_version=2,
+        robot_id=3,
+        capabilities=4,
+        calibration_hash=5,
+        tick_hz=60.0,
+        protocol_version=1,
+        watchdog_ticks=15,
+        servo_count=8,
+        n_step=5,
+        obs_mode=0,
+        state=0,
+    )
     fw = CanCodec(FIRMWARE)
     info_records, beat_records = fw.encode(info), fw.encode(lm.Heartbeat(tick=1, node=2))
     assert bus.from_firmware(info_records)  # a handshake answer: the SITL adds its scene
@@ -221,11 +242,13 @@ def test_the_sitl_bus_reaches_every_node_and_the_firmware() -> None:
     host = CanCodec()
     text = bus.take(0)
     recs = b"".join(
-        Frame(int(line[1:4], 16), bytes.fromhex(line[5 : 5 + 2 * int(line[4:5])].decode()))
-        .record() for line in text.split(b"\r") if line
-    )  # fmt: skip
-    assert host.feed(recs) == [lm.StatusText(tick=0, severity=6, text="sitl scene plane",
-                                             from_sitl=True)]  # fmt: skip
+        Frame(int(line[1:4], 16), bytes.fromhex(line[5 : 5 + 2 * int(line[4:5])].decode())).record()
+        for line in text.split(b"\r")
+        if line
+    )
+    assert host.feed(recs) == [
+        lm.StatusText(tick=0, severity=6, text="sitl scene plane", from_sitl=True)
+    ]
     errors = bus.start_bus_off()
     assert len(errors) == 13 * BUS_OFF_ERROR_FRAMES and bus.bus_off
     bus.take(0)

@@ -34,11 +34,16 @@ minibatch = 128
 
 
 def test_config_expands_the_grid_and_budgets() -> None:
-    cfg = parse({
-        "sweep": {"scenes": ["plane", "logs"], "seeds": [0, 1, 2],
-                  "methods": ["ours", "last", "sb3_sac"]},
-        "budget": {"default": 400_000, "sb3_sac": 50_000},
-    })  # fmt: skip
+    cfg = parse(
+        {
+            "sweep": {
+                "scenes": ["plane", "logs"],
+                "seeds": [0, 1, 2],
+                "methods": ["ours", "last", "sb3_sac"],
+            },
+            "budget": {"default": 400_000, "sb3_sac": 50_000},
+        }
+    )
     trials = cfg.trials()
     assert len(trials) == 2 * 3 * 3
     assert len({t.trial_id for t in trials}) == len(trials)
@@ -48,16 +53,19 @@ def test_config_expands_the_grid_and_budgets() -> None:
     assert (sac.ticks, sac.clusters) == (50_000, 50_000)
 
 
-@pytest.mark.parametrize(("data", "match"), [
-    ({"sweep": {"methods": ["ours", "dqn"]}, "budget": {"default": 10}}, "unknown method"),
-    ({"sweep": {"scenes": ["moon"]}, "budget": {"default": 10}}, "unknown scene"),
-    ({"sweep": {}}, "needs default"),
-    ({"sweep": {}, "budget": {"default": 10, "sb3_sac": -1}}, "positive integer"),
-    ({"sweep": {"randomisation": ["heavy"]}, "budget": {"default": 10}}, "randomisation"),
-    ({"sweep": {}, "budget": {"default": 10}, "trainer": {"seed": 3}}, "not TrainConfig"),
-    ({"sweep": {}, "budget": {"default": 10}, "trainer": {"buffer_size": 3}}, "multiple"),
-    ({"sweep": {"seeds": [0, 0]}, "budget": {"default": 10}}, "duplicate"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ({"sweep": {"methods": ["ours", "dqn"]}, "budget": {"default": 10}}, "unknown method"),
+        ({"sweep": {"scenes": ["moon"]}, "budget": {"default": 10}}, "unknown scene"),
+        ({"sweep": {}}, "needs default"),
+        ({"sweep": {}, "budget": {"default": 10, "sb3_sac": -1}}, "positive integer"),
+        ({"sweep": {"randomisation": ["heavy"]}, "budget": {"default": 10}}, "randomisation"),
+        ({"sweep": {}, "budget": {"default": 10}, "trainer": {"seed": 3}}, "not TrainConfig"),
+        ({"sweep": {}, "budget": {"default": 10}, "trainer": {"buffer_size": 3}}, "multiple"),
+        ({"sweep": {"seeds": [0, 0]}, "budget": {"default": 10}}, "duplicate"),
+    ],
+)
 def test_bad_configs_are_refused_with_a_reason(data: dict, match: str) -> None:
     with pytest.raises(SweepConfigError, match=match):
         parse(data)
@@ -80,12 +88,14 @@ def test_sb3_resumes_from_its_checkpoint_and_exports_its_deterministic_action(
 ) -> None:
     from rat_hil.training.sb3 import export_sb3_onnx, train_sb3
 
-    first = train_sb3(method, tmp_path, ticks=300, checkpoint_ticks=150, window_s=2.0,
-                      episode_ticks=200)  # fmt: skip
+    first = train_sb3(
+        method, tmp_path, ticks=300, checkpoint_ticks=150, window_s=2.0, episode_ticks=200
+    )
     assert first["ticks"] == 300 and (tmp_path / "model.zip").is_file()
     rows = len(first["rows"])
-    again = train_sb3(method, tmp_path, ticks=450, checkpoint_ticks=150, window_s=2.0,
-                      episode_ticks=200)  # fmt: skip
+    again = train_sb3(
+        method, tmp_path, ticks=450, checkpoint_ticks=150, window_s=2.0, episode_ticks=200
+    )
     assert again["ticks"] == 450  # continued from 300, not from 0
     assert len(again["rows"]) > rows  # the curve goes on where it stopped
     assert [r["ticks"] for r in again["rows"][:rows]] == [r["ticks"] for r in first["rows"]]
@@ -148,7 +158,9 @@ def test_without_ray_the_sweep_says_how_to_install_it_and_nothing_else_needs_it(
     assert cli(["sweep", str(config), "--out", str(tmp_path / "s")]) == 2
     err = " ".join(capsys.readouterr().err.split())  # rich wraps the message
     assert "pip install -c constraints.txt" in err and "'.[sweep]'" in err
-    code = ("import sys; from rat_hil.cli.main import build_parser; build_parser(); "
-            "import rat_hil.sweep.report, rat_hil.sweep.trial; print('ray' in sys.modules)")
+    code = (
+        "import sys; from rat_hil.cli.main import build_parser; build_parser(); "
+        "import rat_hil.sweep.report, rat_hil.sweep.trial; print('ray' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -15,7 +15,7 @@ import pytest
 from test_contract import contract, tiny_onnx
 
 from rat_hil.cli.main import main as cli
-from rat_hil.telemetry import TelemetryWriter, read_log, recover
+from rat_hil.deploy.telemetry import TelemetryWriter, read_log, recover
 
 
 @pytest.fixture(scope="module")
@@ -25,10 +25,27 @@ def run_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict]
     log = tmp / "run.mcap"
     out = tmp / "report.json"
     code = subprocess.run(
-        [sys.executable, "-m", "rat_hil.cli.main", "run", "--policy", str(policy), "--episodes",
-         "2", "--episode-ticks", "100", "--log", str(log), "--json", "--viewer", "off"],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "rat_hil.cli.main",
+            "run",
+            "--policy",
+            str(policy),
+            "--episodes",
+            "2",
+            "--episode-ticks",
+            "100",
+            "--log",
+            str(log),
+            "--json",
+            "--viewer",
+            "off",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert code.returncode == 0, code.stderr
     out.write_text(code.stdout)
     return log, policy, json.loads(code.stdout)
@@ -50,8 +67,14 @@ def test_run_log_holds_every_cluster_and_tick(run_log: tuple[Path, Path, dict]) 
     cl = log["/cluster"][0]
     assert len(cl["state"]) == 23 and set(cl["reward_terms"]) == {"forward", "trap", "energy"}
     kinds = [e["kind"] for e in log["/event"]]
-    assert kinds == ["run_start", "episode_start", "episode_end", "episode_start",
-                     "episode_end", "run_end"]  # fmt: skip
+    assert kinds == [
+        "run_start",
+        "episode_start",
+        "episode_end",
+        "episode_start",
+        "episode_end",
+        "run_end",
+    ]
     ends = log.events("episode_end")
     assert [e["data"]["summary"]["clusters"] for e in ends] == n_clusters
     meta = log.metadata["rat_hil.run"]
@@ -68,8 +91,13 @@ def test_replay_renders_pngs_and_matches_own_policy(
     assert cli(["replay", str(path), "--out", str(out), "--policy", str(policy), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     names = sorted(Path(p).name for p in report["plots"])
-    assert names == ["cluster_state.png", "imu.png", "policy.png", "servo_targets.png",
-                     "timing.png"]  # fmt: skip
+    assert names == [
+        "cluster_state.png",
+        "imu.png",
+        "policy.png",
+        "servo_targets.png",
+        "timing.png",
+    ]
     for p in report["plots"]:
         data = Path(p).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
@@ -91,7 +119,7 @@ def test_replay_other_policy_differs_and_notes_contract(
 
 _WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from rat_hil.telemetry import TelemetryWriter
+    from rat_hil.deploy.telemetry import TelemetryWriter
     w = TelemetryWriter(sys.argv[1], metadata={"test": "kill"})
     k = 0
     while True:
@@ -106,8 +134,9 @@ _WRITER = textwrap.dedent("""
 
 def test_log_survives_kill_9(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(path)],
-                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _WRITER, str(path)], stdout=subprocess.PIPE, text=True
+    )
     assert proc.stdout is not None
     last = -1
     try:

@@ -109,7 +109,7 @@ def test_onnx_export_matches_torch_and_carries_the_contract(tmp_path: Path) -> N
         assert meta[key]
     assert meta["n_step"] == "5" and meta["obs_mode"] == "mean"
     assert json.loads(meta["evaluation"])["success_rate"] == 0.5
-    assert json.loads(meta["rat_hil.contract"])["terrain"] == "plane"  # from the train config
+    assert json.loads(meta["rat_hil.core.contract"])["terrain"] == "plane"  # from the train config
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     (inp,), (out,) = sess.get_inputs(), sess.get_outputs()
     assert (inp.name, out.name) == ("state", "action")
@@ -128,38 +128,67 @@ def test_init_from_an_exported_policy_starts_from_its_actor_and_normaliser(
 
     path = shipped_policy("planks")
     assert path is not None
-    t = Trainer(TrainConfig(steps=512, seed=0, init_from=str(path), **FAST), tmp_path / "a",
-                resume=False)  # fmt: skip
+    t = Trainer(
+        TrainConfig(steps=512, seed=0, init_from=str(path), **FAST), tmp_path / "a", resume=False
+    )
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     states = (np.random.default_rng(1).normal(size=(16, 23)) * 3).astype(np.float32)
     (actions,) = sess.run(None, {"state": states})
     for s, a in zip(states, actions, strict=True):  # the same policy, before any update
         np.testing.assert_allclose(deterministic_action(t.model, t.rms, s, 10.0), a, atol=1e-5)
     fresh = Trainer(TrainConfig(steps=512, seed=0, **FAST), tmp_path / "b", resume=False)
-    np.testing.assert_array_equal(t.model.value[0].weight.detach(),
-                                  fresh.model.value[0].weight.detach())  # critic: fresh
+    np.testing.assert_array_equal(
+        t.model.value[0].weight.detach(), fresh.model.value[0].weight.detach()
+    )  # critic: fresh
     foreign = tmp_path / "foreign.onnx"
-    onnx.save(onnx.helper.make_model(onnx.helper.make_graph(
-        [onnx.helper.make_node("Identity", ["x"], ["y"])], "g",
-        [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
-        [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])])), foreign)
+    onnx.save(
+        onnx.helper.make_model(
+            onnx.helper.make_graph(
+                [onnx.helper.make_node("Identity", ["x"], ["y"])],
+                "g",
+                [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
+                [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])],
+            )
+        ),
+        foreign,
+    )
     with pytest.raises(ValueError, match="not a policy exported by rat-hil"):
-        Trainer(TrainConfig(steps=512, seed=0, init_from=str(foreign), **FAST), tmp_path / "c",
-                resume=False)  # fmt: skip
+        Trainer(
+            TrainConfig(steps=512, seed=0, init_from=str(foreign), **FAST),
+            tmp_path / "c",
+            resume=False,
+        )
 
 
 def test_cli_train_writes_run_dir_and_cli_does_not_import_torch(tmp_path: Path) -> None:
     from rat_hil.cli.main import main
 
     out = tmp_path / "run"
-    rc = main(["train", "--steps", "1024", "--buffer", "1024", "--epochs", "1", "--minibatch",
-               "512", "--out", str(out), "--workers", "1", "--json"])  # fmt: skip
+    rc = main(
+        [
+            "train",
+            "--steps",
+            "1024",
+            "--buffer",
+            "1024",
+            "--epochs",
+            "1",
+            "--minibatch",
+            "512",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+            "--json",
+        ]
+    )
     assert rc == 0
     for name in ("checkpoint.pt", "curve.csv", "curve.png", "policy.onnx"):
         assert (out / name).is_file(), name
     code = (
         "import sys; from rat_hil.cli.main import build_parser; build_parser(); "
-        "import rat_hil.env, rat_hil.policy, rat_hil.runner, rat_hil.evaluation; "
+        "import rat_hil.sim.env, rat_hil.policy.runtime, rat_hil.sim.runner, "
+        "rat_hil.sim.evaluation; "
         "assert 'torch' not in sys.modules, 'torch imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

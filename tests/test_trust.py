@@ -27,7 +27,7 @@ from rat_hil.link.errors import LinkTimeout
 from rat_hil.link.pairing import pair
 from rat_hil.link.transport import SerialTransport, transport_for
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sitl import SitlProcess
+from rat_hil.sim.sitl import SitlProcess
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_security import (  # noqa: E402 - the attacker helpers of the first trust suite
@@ -52,9 +52,12 @@ def data_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 
 def deploy(port: str, clusters: int = 20) -> tuple[int, dict, str]:
-    out = subprocess.run([*DEPLOY, "--gait", "--port", port, "--clusters", str(clusters),
-                          "--json", "--quiet"], capture_output=True, text=True,
-                         timeout=120)  # fmt: skip
+    out = subprocess.run(
+        [*DEPLOY, "--gait", "--port", port, "--clusters", str(clusters), "--json", "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     return out.returncode, json.loads(out.stdout) if out.stdout.strip() else {}, out.stderr
 
 
@@ -112,8 +115,10 @@ def test_replay_after_a_power_cycle_is_refused(tmp_path: Path, data_dir: Path) -
         # the owner is not locked out
         rc, report, err = deploy(again.path)
         assert rc == 0, err
-    print(f"replay after SIGKILL: {len(refusable)} frames refused (rx_replayed "
-          f"{st.rx_replayed}, no_session {st.no_session}), sessions 0")
+    print(
+        f"replay after SIGKILL: {len(refusable)} frames refused (rx_replayed "
+        f"{st.rx_replayed}, no_session {st.no_session}), sessions 0"
+    )
 
 
 def test_replay_after_a_power_cycle_is_refused_on_can(tmp_path: Path, data_dir: Path) -> None:
@@ -138,7 +143,7 @@ def test_replay_after_a_power_cycle_is_refused_on_can(tmp_path: Path, data_dir: 
         kill(sitl)
         with contextlib.suppress(Exception):  # the bus died with the SITL
             transport.close()
-    frames = [frame_of(records[i:i + RECORD_LEN]) for i in range(0, len(records), RECORD_LEN)]
+    frames = [frame_of(records[i : i + RECORD_LEN]) for i in range(0, len(records), RECORD_LEN)]
     node = tmp_path / "node"
     with SitlProcess("plane", "--can", "--key-file", key_file, "--can-node", str(node)) as again:
         bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
@@ -168,8 +173,7 @@ def test_owner_deploys_after_a_strangers_unsigned_fault(tmp_path: Path, data_dir
         robot.step(np.zeros(8))
         seen = len(sitl.events)
         peer(sitl.path, [forge("rat_command", sysid=42, command=4, param=0)])  # FAULT, 13 B
-        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED",
-                        after=seen)  # fmt: skip
+        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", after=seen)
         robot.transport.close()  # (the owner's process went away)
         st = status(sitl.path)
         assert st.state == 0 and st.fault == 0 and st.unsigned_stops == 1  # safe, not latched
@@ -184,26 +188,42 @@ def test_owner_deploys_after_a_strangers_unsigned_fault(tmp_path: Path, data_dir
         robot.transport.close()
         rc, report, err = deploy(sitl.path)
         assert rc == 4 and "FAULT" in report["message"] and "--clear-fault" in report["message"]
-        out = subprocess.run([*DEPLOY, "--gait", "--port", sitl.path, "--clusters", "10",
-                              "--json", "--quiet", "--clear-fault"], capture_output=True,
-                             text=True, timeout=120)  # fmt: skip
+        out = subprocess.run(
+            [
+                *DEPLOY,
+                "--gait",
+                "--port",
+                sitl.path,
+                "--clusters",
+                "10",
+                "--json",
+                "--quiet",
+                "--clear-fault",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert out.returncode == 0, out.stderr
         assert any("RAT_FAULT_HOST" in w for w in json.loads(out.stdout)["warnings"])
 
 
-def test_owner_deploys_after_a_strangers_unsigned_fault_on_can(tmp_path: Path,
-                                                                data_dir: Path) -> None:
+def test_owner_deploys_after_a_strangers_unsigned_fault_on_can(
+    tmp_path: Path, data_dir: Path
+) -> None:
     """The same on CAN: a foreign slcan node sends one unsigned RAT_COMMAND FAULT frame (made
     with cantools from the DBC, not by the host's codec) during the owner's paired session."""
     import can
     import cantools
 
-    db = cantools.database.load_file(str(Path(__file__).resolve().parents[1] / "firmware"
-                                         / "protocol" / "rat_hil.dbc"))  # fmt: skip
+    db = cantools.database.load_file(
+        str(Path(__file__).resolve().parents[1] / "firmware" / "protocol" / "rat_hil.dbc")
+    )
     fault = db.get_message_by_name("RAT_COMMAND_0")
     node = tmp_path / "node"
-    with SitlProcess("plane", "--can", "--key-file", str(tmp_path / "sitl.key"),
-                     "--can-node", str(node)) as sitl:  # fmt: skip
+    with SitlProcess(
+        "plane", "--can", "--key-file", str(tmp_path / "sitl.key"), "--can-node", str(node)
+    ) as sitl:
         pair(sitl.port)
         robot = LinkRobot(sitl.port).connect()
         robot.reset()
@@ -211,12 +231,16 @@ def test_owner_deploys_after_a_strangers_unsigned_fault_on_can(tmp_path: Path,
         seen = len(sitl.events)
         bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
         try:
-            bus.send(can.Message(arbitration_id=fault.frame_id, is_extended_id=False,
-                                 data=fault.encode({"command": 4, "param": 0})))  # FAULT
+            bus.send(
+                can.Message(
+                    arbitration_id=fault.frame_id,
+                    is_extended_id=False,
+                    data=fault.encode({"command": 4, "param": 0}),
+                )
+            )  # FAULT
         finally:
             bus.shutdown()
-        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED",
-                        after=seen)  # fmt: skip
+        sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", after=seen)
         robot.transport.close()  # (the owner's process went away; close() would send a stop)
         robot = LinkRobot(sitl.port).connect()
         st = robot.request_status()
@@ -243,8 +267,13 @@ def test_owner_deploys_after_one_future_timestamp_frame(tmp_path: Path, data_dir
         assert key is not None
         before = status(sitl.path)
         ahead = keys.signing_timestamp_now() + DAY  # a host whose clock jumped a day ahead
-        peer(sitl.path, [signed(key, ahead, "rat_hello", nonce=5, protocol_version=1),
-                         signed(key, ahead + 1, "rat_command", command=1, param=0)])
+        peer(
+            sitl.path,
+            [
+                signed(key, ahead, "rat_hello", nonce=5, protocol_version=1),
+                signed(key, ahead + 1, "rat_command", command=1, param=0),
+            ],
+        )
         time.sleep(0.3)
         st = status(sitl.path)
         assert st.rx_future == 2 and st.sessions == before.sessions and st.state == 0
@@ -252,8 +281,7 @@ def test_owner_deploys_after_one_future_timestamp_frame(tmp_path: Path, data_dir
         assert rc == 0, err
 
 
-def test_a_host_whose_clock_was_ahead_has_a_keyed_way_back(tmp_path: Path,
-                                                           data_dir: Path) -> None:  # fmt: skip
+def test_a_host_whose_clock_was_ahead_has_a_keyed_way_back(tmp_path: Path, data_dir: Path) -> None:
     """A whole session from a host a day ahead (its hello carried the challenge: adopted); the
     clock is then put right. The robot refuses the hello as too old, says where it is, and
     the host signs from there with its key: deploy works, no re-pair, no re-flash."""
@@ -269,8 +297,7 @@ def test_a_host_whose_clock_was_ahead_has_a_keyed_way_back(tmp_path: Path,
             deadline = time.monotonic() + 3
             info = None
             while info is None and time.monotonic() < deadline:
-                info = next((m for m in c.feed(t.read(0.05)) if m.get_type() == "RAT_INFO"),
-                            None)  # fmt: skip
+                info = next((m for m in c.feed(t.read(0.05)) if m.get_type() == "RAT_INFO"), None)
             assert info is not None
             ahead = keys.signing_timestamp_now() + DAY
             t.write(signed(key, ahead, "rat_hello", nonce=info.challenge, protocol_version=1))
@@ -315,8 +342,9 @@ class Lossy(SerialTransport):
 
 @pytest.mark.parametrize("drop", ["frame", "ack"])
 @pytest.mark.parametrize("first", [True, False])
-def test_a_lost_pairing_frame_or_ack_recovers(tmp_path: Path, data_dir: Path, drop: str,
-                                              first: bool) -> None:  # fmt: skip
+def test_a_lost_pairing_frame_or_ack_recovers(
+    tmp_path: Path, data_dir: Path, drop: str, first: bool
+) -> None:
     """The pairing frame, or its acknowledgement, is lost (first pairing and re-keying): pair
     fails, the host still holds a key the robot has, and the next pair and deploy work."""
     with SitlProcess("plane", "--key-file", str(tmp_path / "sitl.key")) as sitl:
@@ -371,17 +399,39 @@ class LyingFirmware:
         for m in self.host.feed(data):
             if m.get_type() == "RAT_HELLO":
                 self.out += self.fw.pack(
-                    "rat_info", nonce=m.nonce, firmware_version=0x100, robot_id=0,
-                    capabilities=0, calibration_hash=0, tick_hz=60.0, protocol_version=1,
-                    watchdog_ticks=15, servo_count=8, n_step=5, obs_mode=0, state=0,
-                    policy_id=b"", flags=0, session_nonce=0, challenge=0)  # fmt: skip
+                    "rat_info",
+                    nonce=m.nonce,
+                    firmware_version=0x100,
+                    robot_id=0,
+                    capabilities=0,
+                    calibration_hash=0,
+                    tick_hz=60.0,
+                    protocol_version=1,
+                    watchdog_ticks=15,
+                    servo_count=8,
+                    n_step=5,
+                    obs_mode=0,
+                    state=0,
+                    policy_id=b"",
+                    flags=0,
+                    session_nonce=0,
+                    challenge=0,
+                )
             elif m.get_type() == "RAT_CONFIG_SET":
-                self.out += self.fw.pack("rat_command_ack", tick=0, flags=0, command=0,
-                                         result=0, state=0)  # fmt: skip
                 self.out += self.fw.pack(
-                    "rat_config", tick_hz=60.0, watchdog_ticks=self.watchdog,
-                    n_step=m.n_step, obs_mode=m.obs_mode, lockstep=m.lockstep,
-                    telemetry=m.telemetry, hil=0, arm_slew_us=0)  # fmt: skip
+                    "rat_command_ack", tick=0, flags=0, command=0, result=0, state=0
+                )
+                self.out += self.fw.pack(
+                    "rat_config",
+                    tick_hz=60.0,
+                    watchdog_ticks=self.watchdog,
+                    n_step=m.n_step,
+                    obs_mode=m.obs_mode,
+                    lockstep=m.lockstep,
+                    telemetry=m.telemetry,
+                    hil=0,
+                    arm_slew_us=0,
+                )
 
 
 @pytest.mark.parametrize("reported", [0, 65535, 14])
@@ -410,8 +460,7 @@ def test_free_running_steps_do_not_resend_every_action() -> None:
 
 
 # ---- 5. robot-to-host authentication on CAN ------------------------------------------------------
-def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path,
-                                                           data_dir: Path) -> None:  # fmt: skip
+def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path, data_dir: Path) -> None:
     """A foreign slcan node sends the firmware's RAT_CLUSTER_STATE with a 90 degree roll right
     before each of the host's actions (so it arrives first), without RAT_FW_AUTH, and with one
     of a made-up MAC: a paired host takes neither (counted as forged); the states it takes are
@@ -424,8 +473,9 @@ def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path,
     forger = CanCodec(FIRMWARE)  # the firmware's layout, as any node can send it
     roll = (0.7071, 0.7071, 0.0, 0.0)
     node = tmp_path / "node"
-    with SitlProcess("plane", "--can", "--key-file", str(tmp_path / "sitl.key"),
-                     "--can-node", str(node)) as sitl:  # fmt: skip
+    with SitlProcess(
+        "plane", "--can", "--key-file", str(tmp_path / "sitl.key"), "--can-node", str(node)
+    ) as sitl:
         pair(sitl.port)
         bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
         try:
@@ -433,15 +483,24 @@ def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path,
             robot.reset()
             quats = []
             for k in range(20):
-                fake = lm.ClusterReport(cluster_id=robot._cluster_id, tick=0, vel=(0.0,) * 3,
-                                        gyro=(0.0,) * 3, quat=roll, flags=0, n_air=0,
-                                        contacts=15, n_ticks=5)  # fmt: skip
+                fake = lm.ClusterReport(
+                    cluster_id=robot._cluster_id,
+                    tick=0,
+                    vel=(0.0,) * 3,
+                    gyro=(0.0,) * 3,
+                    quat=roll,
+                    flags=0,
+                    n_air=0,
+                    contacts=15,
+                    n_ticks=5,
+                )
                 frames = forger.frames(fake)
                 if k % 2:  # with a RAT_FW_AUTH of a made-up MAC
                     frames.append(type(frames[0])(0x2FF, bytes(range(8))))
                 for f in frames:
-                    bus.send(can.Message(arbitration_id=f.can_id, data=f.data,
-                                         is_extended_id=False))  # fmt: skip
+                    bus.send(
+                        can.Message(arbitration_id=f.can_id, data=f.data, is_extended_id=False)
+                    )
                 time.sleep(0.01)  # (the forgery is on the bus first)
                 quats.append(robot.step(np.zeros(8)).quat)
             forged = robot.codec.stats.forged

@@ -24,7 +24,14 @@ TICK_HZ = 60.0
 
 def test_actuator_names_are_the_action_layout():
     assert ACTUATOR_NAMES == (
-        "fl_hip", "fl_reel", "fr_hip", "fr_reel", "rl_hip", "rl_reel", "rr_hip", "rr_reel",
+        "fl_hip",
+        "fl_reel",
+        "fr_hip",
+        "fr_reel",
+        "rl_hip",
+        "rl_reel",
+        "rr_hip",
+        "rr_reel",
     )
     assert FOOT_NAMES == ("fl", "fr", "rl", "rr")
 
@@ -193,8 +200,14 @@ def _ground_height(twin: Twin, x: float, y: float = 0.0) -> float:
     geomid = np.zeros(1, dtype=np.int32)
     top = 1.0
     dist = mujoco.mj_ray(
-        twin.model, twin.data, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), None, 1,
-        twin.model.body("trunk").id, geomid,
+        twin.model,
+        twin.data,
+        np.array([x, y, top]),
+        np.array([0.0, 0.0, -1.0]),
+        None,
+        1,
+        twin.model.body("trunk").id,
+        geomid,
     )
     return top - dist
 

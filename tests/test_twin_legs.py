@@ -20,8 +20,11 @@ REALISTIC_LEGS = replace(TwinParams(), legs="realistic")
 
 def arrays(twin: Twin) -> dict[str, bytes]:
     m = twin.model
-    return {n: getattr(m, n).tobytes() for n in dir(m)
-            if not n.startswith("_") and isinstance(getattr(m, n), np.ndarray)}  # fmt: skip
+    return {
+        n: getattr(m, n).tobytes()
+        for n in dir(m)
+        if not n.startswith("_") and isinstance(getattr(m, n), np.ndarray)
+    }
 
 
 def trajectory(twin: Twin, ticks: int = 120) -> bytes:
@@ -42,7 +45,10 @@ def test_realistic_legs_change_only_the_leg_geoms_and_hip_stops() -> None:
     twin.set_params(REALISTIC_LEGS)
     after = arrays(twin)
     assert {n for n in compiled if compiled[n] != after[n]} == {
-        "geom_contype", "geom_conaffinity", "jnt_range"}  # fmt: skip
+        "geom_contype",
+        "geom_conaffinity",
+        "jnt_range",
+    }
     legacy = {m.geom(f"{f}_{p}").id for f in FOOT_NAMES for p in ("upper", "lower", "tip")}
     real = {m.geom(f"{f}_{p}").id for f in FOOT_NAMES for p in ("thigh", "shin", "knee", "sole")}
     assert set(np.flatnonzero(m.geom_contype != contype).tolist()) == legacy | real

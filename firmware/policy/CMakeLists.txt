@@ -28,10 +28,10 @@ if(RATFW_POLICY_ONNX)
     OUTPUT "${RATFW_POLICY_DIR}/policy.c" "${RATFW_POLICY_DIR}/policy.h"
            "${RATFW_POLICY_DIR}/policy_vectors.h"
     COMMAND "${CMAKE_COMMAND}" -E env "PYTHONPATH=${_ratfw_repo}"
-            "${Python3_EXECUTABLE}" -m export.to_c "${RATFW_POLICY_ONNX}" "${RATFW_POLICY_DIR}"
+            "${Python3_EXECUTABLE}" -m rat_hil.policy.to_c "${RATFW_POLICY_ONNX}" "${RATFW_POLICY_DIR}"
             --vectors 32
     DEPENDS "${RATFW_POLICY_ONNX}"
-    COMMENT "export.to_c: C policy from ${RATFW_POLICY_ONNX}"
+    COMMENT "rat_hil.policy.to_c: C policy from ${RATFW_POLICY_ONNX}"
     VERBATIM)
 elseif(NOT RATFW_POLICY_DIR)
   message(FATAL_ERROR "set RATFW_POLICY_DIR (output of `rat-hil export ... --c DIR`) "

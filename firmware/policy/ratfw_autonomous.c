@@ -1,6 +1,6 @@
 /*
- * ratfw_autonomous.c - see ratfw_autonomous.h.  Mirrors rat_hil/env.py make_state() and
- * rat_hil/reward.py Reward.__call__() in float32.
+ * ratfw_autonomous.c - see ratfw_autonomous.h.  Mirrors rat_hil/sim/env.py make_state() and
+ * rat_hil/core/reward.py Reward.__call__() in float32.
  */
 #include "ratfw_autonomous.h"
 
@@ -45,7 +45,7 @@ float ratfw_auto_reward(const ratfw_cluster_state_t *cs, const float executed[8]
 {
     /* Rotation body -> world of the (not normalised) mean quaternion: with s = 2 / |q|^2 the
      * usual formula normalises without a square root (no libm).  A degenerate quaternion
-     * counts as identity, as in rat_hil.reward.quat_to_matrix. */
+     * counts as identity, as in rat_hil.core.reward.quat_to_matrix. */
     const float w = cs->quat[0], x = cs->quat[1], y = cs->quat[2], z = cs->quat[3];
     const float n2 = w * w + x * x + y * y + z * z;
     float m[3][3] = {{1.0f, 0.0f, 0.0f}, {0.0f, 1.0f, 0.0f}, {0.0f, 0.0f, 1.0f}};
@@ -97,7 +97,7 @@ unsigned ratfw_auto_step(ratfw_auto_t *a, const ratfw_cluster_state_t *cs,
     unsigned i, flags = 0;
     float r = 0.0f, v = 0.0f;
     float *s = a->state;
-    if (!a->first) { /* the reset cluster has r = 0 (rat_hil.env.RatEnv.reset) */
+    if (!a->first) { /* the reset cluster has r = 0 (rat_hil.sim.env.RatEnv.reset) */
         r = ratfw_auto_reward(cs, a->executed, a->before, &v, &flags);
     }
     for (i = 0; i < RATFW_AUTO_N_ACTION; ++i) {

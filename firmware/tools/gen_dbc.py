@@ -146,8 +146,10 @@ def layout(xml: Path = XML) -> list[Segment]:
                 out.append(Segment(fid, f"{stem}_{k}", message, k, len(segs), sender, receiver,
                                    tuple(sigs), rate))  # fmt: skip
                 fid += 1
-        if fid - 1 > last or (first == 0x100 and fid > AUTH_ID) or (
-            first == 0x200 and fid > FW_AUTH_ID
+        if (
+            fid - 1 > last
+            or (first == 0x100 and fid > AUTH_ID)
+            or (first == 0x200 and fid > FW_AUTH_ID)
         ):
             raise ValueError(f"{sender}: identifiers past 0x{last:X}")
     auth = [Signal("counter", 32, False, False, 0), Signal("mac", 32, False, False, 32)]

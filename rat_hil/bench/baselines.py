@@ -43,15 +43,26 @@ def _run_ours(method: str, seed: int, ticks: int, out: Path, hp: dict[str, Any])
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.learner import Trainer
 
-    cfg = TrainConfig(steps=ticks // 5, seed=seed, n_step=5,
-                      obs_mode="mean" if method == "ours" else "last", n_workers=1,
-                      **hp)  # fmt: skip
+    cfg = TrainConfig(
+        steps=ticks // 5,
+        seed=seed,
+        n_step=5,
+        obs_mode="mean" if method == "ours" else "last",
+        n_workers=1,
+        **hp,
+    )
     trainer = Trainer(cfg, out, command=f"python -m rat_hil.bench.baselines ({method})")
     trainer.train()
     policy = trainer.export_onnx()
-    rows = [{"sim_time_s": r["sim_time_s"], "wall_s": r["wall_s"],
-             "ep_reward": r["ep_reward"], "ep_forward_velocity_cm_s":
-             r["ep_forward_velocity_cm_s"]} for r in trainer.rows]  # fmt: skip
+    rows = [
+        {
+            "sim_time_s": r["sim_time_s"],
+            "wall_s": r["wall_s"],
+            "ep_reward": r["ep_reward"],
+            "ep_forward_velocity_cm_s": r["ep_forward_velocity_cm_s"],
+        }
+        for r in trainer.rows
+    ]
     return {"rows": rows, "wall_s": trainer.wall_s, "policy": str(policy)}
 
 
@@ -65,10 +76,10 @@ def _run_sb3(method: str, seed: int, ticks: int, out: Path) -> dict:
 
 
 def _evaluate(method: str, policy: str, episodes: int) -> dict[str, float]:
-    from rat_hil.env import RatEnv
-    from rat_hil.evaluation import DEFAULT_EVAL_SEED
-    from rat_hil.policy import OnnxPolicy
-    from rat_hil.runner import run_episode
+    from rat_hil.policy.runtime import OnnxPolicy
+    from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.evaluation import DEFAULT_EVAL_SEED
+    from rat_hil.sim.runner import run_episode
     from rat_hil.training.sb3 import Sb3Controller
 
     if method in ("ours", "last"):
@@ -98,8 +109,13 @@ def run_one(job: tuple[str, int, int, str, int, dict[str, Any]]) -> dict[str, An
         res = _run_ours(method, seed, ticks, out, hp)
     else:
         res = _run_sb3(method, seed, ticks, out)
-    res.update(method=method, seed=seed, ticks=ticks, sim_time_s=ticks / TICK_HZ,
-               total_wall_s=time.perf_counter() - t0)  # fmt: skip
+    res.update(
+        method=method,
+        seed=seed,
+        ticks=ticks,
+        sim_time_s=ticks / TICK_HZ,
+        total_wall_s=time.perf_counter() - t0,
+    )
     res.update(_evaluate(method, res["policy"], eval_episodes))
     out.mkdir(parents=True, exist_ok=True)
     result_file.write_text(json.dumps(res, indent=2))
@@ -203,8 +219,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         results = [run_one(j) for j in jobs]
     for r in results:
-        print(f"{r['method']:5s} seed {r['seed']}: eval {r['eval_forward_velocity_cm_s']:.2f} "
-              f"cm/s, wall {r['total_wall_s']:.0f} s", file=sys.stderr)  # fmt: skip
+        print(
+            f"{r['method']:5s} seed {r['seed']}: eval {r['eval_forward_velocity_cm_s']:.2f} "
+            f"cm/s, wall {r['total_wall_s']:.0f} s",
+            file=sys.stderr,
+        )
     if args.no_write:
         return 0
     from rat_hil.bench.common import RESULTS_DIR, write_result

@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from rat_hil.config import DEFAULT_TICK_HZ
+from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.devices import driver_lib as dl
 from rat_hil.devices.bus import Transfer, transfer_bits
 from rat_hil.devices.mpu6050 import STANDARD_GRAVITY
@@ -144,24 +144,28 @@ def traffic(ticks: int = 240, warmup: int = 5) -> list[dict[str, Any]]:
             for r in recs:
                 for k, v in r["bytes_by_device"].items():
                     by_dev[k] = by_dev.get(k, 0.0) + v / ticks
-            rows.append({
-                "feet": name,
-                "i2c_khz": speed / 1e3,
-                "ticks": ticks,
-                "i2c_bytes_per_tick_mean": sum(n_bytes) / ticks,
-                "i2c_bytes_per_tick_max": max(n_bytes),
-                "i2c_bytes_per_tick_by_device": {k: round(v, 2) for k, v in sorted(by_dev.items())},
-                "transfers_per_tick": sum(r["transfers"] for r in recs) / ticks,
-                "i2c_bus_ms_per_tick_mean": sum(bus_ms) / ticks,
-                "i2c_bus_ms_per_tick_max": max(bus_ms),
-                "i2c_tick_busy_ms_mean": sum(busy_ms) / ticks,
-                "i2c_tick_busy_ms_max": max(busy_ms),
-                "tick_ms": TICK_MS,
-                "i2c_bus_share_of_tick_max": max(bus_ms) / TICK_MS,
-                "late_ticks": run.late - late0,
-                "valid_samples": sum(r["sample"].valid for r in recs),
-                "imu_frames_per_tick": sum(r["sample"].n_frames for r in recs) / ticks,
-            })  # fmt: skip
+            rows.append(
+                {
+                    "feet": name,
+                    "i2c_khz": speed / 1e3,
+                    "ticks": ticks,
+                    "i2c_bytes_per_tick_mean": sum(n_bytes) / ticks,
+                    "i2c_bytes_per_tick_max": max(n_bytes),
+                    "i2c_bytes_per_tick_by_device": {
+                        k: round(v, 2) for k, v in sorted(by_dev.items())
+                    },
+                    "transfers_per_tick": sum(r["transfers"] for r in recs) / ticks,
+                    "i2c_bus_ms_per_tick_mean": sum(bus_ms) / ticks,
+                    "i2c_bus_ms_per_tick_max": max(bus_ms),
+                    "i2c_tick_busy_ms_mean": sum(busy_ms) / ticks,
+                    "i2c_tick_busy_ms_max": max(busy_ms),
+                    "tick_ms": TICK_MS,
+                    "i2c_bus_share_of_tick_max": max(bus_ms) / TICK_MS,
+                    "late_ticks": run.late - late0,
+                    "valid_samples": sum(r["sample"].valid for r in recs),
+                    "imu_frames_per_tick": sum(r["sample"].n_frames for r in recs) / ticks,
+                }
+            )
     return rows
 
 
@@ -275,9 +279,15 @@ def reference(seeds: Sequence[int] = (1, 2, 3)) -> dict[str, Any]:
         mpu["max_acc_diff_m_s2"] < 0.01 * lsb_acc
         and mpu["max_gyro_diff_rad_s"] < 0.01 * lsb_gyro
         and mpu["adafruit_reads_c_config"]
-        == {"accelerometer_range": 3, "gyro_range": 3, "filter_bandwidth": 2,
-            "sample_rate_divisor": 1, "clock_source": 1, "sleep": False}
-    )  # fmt: skip
+        == {
+            "accelerometer_range": 3,
+            "gyro_range": 3,
+            "filter_bandwidth": 2,
+            "sample_rate_divisor": 1,
+            "clock_source": 1,
+            "sleep": False,
+        }
+    )
     out["mpu6050"] = mpu
 
     # ADS1015 / ADS1115: the same inputs converted by both drivers
@@ -382,24 +392,35 @@ def _run_case(
 
 def faults() -> list[dict[str, Any]]:
     cases = []
-    cases.append(_run_case(
-        "nack_storm", "every transfer NACKed for 40 ticks (bus.inject_nack on any address)",
-        lambda rig, drv: rig.bus.inject_nack(duration_s=40 / DEFAULT_TICK_HZ), ticks_after=60,
-    ))  # fmt: skip
-    cases.append(_run_case(
-        "stuck_bus_recoverable", "SDA held low by a slave; freed by the bus recovery "
-        "(nine SCL pulses) the board calls",
-        lambda rig, drv: rig.bus.inject_stuck(recoverable=True),
-    ))  # fmt: skip
-    cases.append(_run_case(
-        "stuck_bus_hard", "SDA held low for good (recovery fails)",
-        lambda rig, drv: rig.bus.inject_stuck(recoverable=False),
-    ))  # fmt: skip
-    cases.append(_run_case(
-        "fifo_overflow", "the loop stalls 0.5 s (no tick reads the IMU): 250 frames "
-        "into the 1024-byte FIFO",
-        lambda rig, drv: rig.bus.advance(0.5),
-    ))  # fmt: skip
+    cases.append(
+        _run_case(
+            "nack_storm",
+            "every transfer NACKed for 40 ticks (bus.inject_nack on any address)",
+            lambda rig, drv: rig.bus.inject_nack(duration_s=40 / DEFAULT_TICK_HZ),
+            ticks_after=60,
+        )
+    )
+    cases.append(
+        _run_case(
+            "stuck_bus_recoverable",
+            "SDA held low by a slave; freed by the bus recovery (nine SCL pulses) the board calls",
+            lambda rig, drv: rig.bus.inject_stuck(recoverable=True),
+        )
+    )
+    cases.append(
+        _run_case(
+            "stuck_bus_hard",
+            "SDA held low for good (recovery fails)",
+            lambda rig, drv: rig.bus.inject_stuck(recoverable=False),
+        )
+    )
+    cases.append(
+        _run_case(
+            "fifo_overflow",
+            "the loop stalls 0.5 s (no tick reads the IMU): 250 frames into the 1024-byte FIFO",
+            lambda rig, drv: rig.bus.advance(0.5),
+        )
+    )
 
     def reset_then(rig: Rig, drv: dl.Drivers, run: TickRunner, t0: float) -> dict[str, Any]:
         # channel writes to the reset chip before the board recovered it: none expected
@@ -418,23 +439,42 @@ def faults() -> list[dict[str, Any]]:
             "after_recover": _state(rig, drv),
         }
 
-    cases.append(_run_case(
-        "pca9685_reset_mid_run", "the PCA9685 power-on resets (brown-out of its supply)",
-        lambda rig, drv: rig.pca.power_on_reset(), ticks_after=10, then=reset_then,
-    ))  # fmt: skip
-    cases.append(_run_case(
-        "wrong_who_am_i_at_boot", "the IMU answers WHO_AM_I 0x70 (an MPU-6500, not 0x68)",
-        lambda rig, drv: None, ticks_after=10, who_am_i=0x70,
-    ))  # fmt: skip
-    cases.append(_run_case(
-        "mpu6050_reset_mid_run", "the MPU-6050 power-on resets (asleep, FIFO off)",
-        lambda rig, drv: rig.mpu.power_on_reset(), ticks_after=10,
-    ))  # fmt: skip
-    cases.append(_run_case(
-        "adc_nack_storm", "the foot ADC (0x48) NACKs for 40 ticks",
-        lambda rig, drv: rig.bus.inject_nack(addr=ADS1X15_ADDR, duration_s=40 / DEFAULT_TICK_HZ),
-        ticks_after=60,
-    ))  # fmt: skip
+    cases.append(
+        _run_case(
+            "pca9685_reset_mid_run",
+            "the PCA9685 power-on resets (brown-out of its supply)",
+            lambda rig, drv: rig.pca.power_on_reset(),
+            ticks_after=10,
+            then=reset_then,
+        )
+    )
+    cases.append(
+        _run_case(
+            "wrong_who_am_i_at_boot",
+            "the IMU answers WHO_AM_I 0x70 (an MPU-6500, not 0x68)",
+            lambda rig, drv: None,
+            ticks_after=10,
+            who_am_i=0x70,
+        )
+    )
+    cases.append(
+        _run_case(
+            "mpu6050_reset_mid_run",
+            "the MPU-6050 power-on resets (asleep, FIFO off)",
+            lambda rig, drv: rig.mpu.power_on_reset(),
+            ticks_after=10,
+        )
+    )
+    cases.append(
+        _run_case(
+            "adc_nack_storm",
+            "the foot ADC (0x48) NACKs for 40 ticks",
+            lambda rig, drv: rig.bus.inject_nack(
+                addr=ADS1X15_ADDR, duration_s=40 / DEFAULT_TICK_HZ
+            ),
+            ticks_after=60,
+        )
+    )
     return cases
 
 
@@ -462,17 +502,34 @@ def cortex_m4() -> dict[str, Any] | None:
     if any(v is None for v in tools.values()):
         return None
     fw = dl.firmware_lib.FIRMWARE_DIR
-    subprocess.run(["cmake", "-S", str(fw), "-B", str(CM4_BUILD), "--toolchain",
-                    str(fw / "cmake" / "arm-none-eabi.cmake"), "-DCMAKE_BUILD_TYPE=MinSizeRel",
-                    "-DRATFW_BUILD_TESTS=OFF", "-DRATFW_BUILD_HOST=OFF", "-DRATFW_BUILD_TOOLS=OFF",
-                    f"-DPython3_EXECUTABLE={sys.executable}"],
-                   check=True, capture_output=True)  # fmt: skip
-    subprocess.run(["cmake", "--build", str(CM4_BUILD), "--target", "ratdrv"], check=True,
-                   capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            "cmake",
+            "-S",
+            str(fw),
+            "-B",
+            str(CM4_BUILD),
+            "--toolchain",
+            str(fw / "cmake" / "arm-none-eabi.cmake"),
+            "-DCMAKE_BUILD_TYPE=MinSizeRel",
+            "-DRATFW_BUILD_TESTS=OFF",
+            "-DRATFW_BUILD_HOST=OFF",
+            "-DRATFW_BUILD_TOOLS=OFF",
+            f"-DPython3_EXECUTABLE={sys.executable}",
+        ],
+        check=True,
+        capture_output=True,
+    )
+    subprocess.run(
+        ["cmake", "--build", str(CM4_BUILD), "--target", "ratdrv"], check=True, capture_output=True
+    )
     out: dict[str, Any] = {"objects": {}}
     for obj in sorted((CM4_BUILD / "drivers").rglob("ratdrv_*.c.obj")):
-        cols = subprocess.run([tools["size"], str(obj)], check=True, capture_output=True,
-                              text=True).stdout.splitlines()[1].split()  # fmt: skip
+        cols = (
+            subprocess.run([tools["size"], str(obj)], check=True, capture_output=True, text=True)
+            .stdout.splitlines()[1]
+            .split()
+        )
         text, data, bss = (int(c) for c in cols[:3])
         name = obj.name.removesuffix(".c.obj")
         out["objects"][name] = {"flash_bytes": text + data, "static_ram_bytes": data + bss}
@@ -497,10 +554,25 @@ def cortex_m4() -> dict[str, Any] | None:
             if a.endswith("ratdrv_i2c.c") or a.startswith("-MD"):
                 continue
             cmd.append(a)
-        subprocess.run([*cmd, "-c", str(src), "-o", str(obj)], check=True, capture_output=True,
-                       cwd=entry["directory"])  # fmt: skip
-        subprocess.run([tools["objcopy"], "-O", "binary", "-j", ".rodata.ratdrv_arm_sizes",
-                        str(obj), str(blob)], check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [*cmd, "-c", str(src), "-o", str(obj)],
+            check=True,
+            capture_output=True,
+            cwd=entry["directory"],
+        )
+        subprocess.run(
+            [
+                tools["objcopy"],
+                "-O",
+                "binary",
+                "-j",
+                ".rodata.ratdrv_arm_sizes",
+                str(obj),
+                str(blob),
+            ],
+            check=True,
+            capture_output=True,
+        )
         raw = blob.read_bytes()
     out["state_bytes"] = {
         n: int.from_bytes(raw[4 * i : 4 * i + 4], "little") for i, n in enumerate(_STATE_NAMES)
@@ -526,24 +598,46 @@ def cortex_m4_images() -> dict[str, Any] | None:
         return None
     fw = dl.firmware_lib.FIRMWARE_DIR
     build = dl.firmware_lib.BUILD_ROOT / "bench-board-cm4-images"
-    subprocess.run(["cmake", "-S", str(fw), "-B", str(build), "--toolchain",
-                    str(fw / "cmake" / "arm-none-eabi.cmake"), "-DCMAKE_BUILD_TYPE=MinSizeRel",
-                    "-DRATFW_BUILD_TESTS=OFF", "-DRATFW_BUILD_HOST=OFF", "-DRATFW_BUILD_TOOLS=OFF",
-                    "-DRATFW_BUILD_CORTEX_M=ON", f"-DPython3_EXECUTABLE={sys.executable}"],
-                   check=True, capture_output=True)  # fmt: skip
-    subprocess.run(["cmake", "--build", str(build), "--target", "ratfw_cm4", "ratfw_cm4_drivers"],
-                   check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            "cmake",
+            "-S",
+            str(fw),
+            "-B",
+            str(build),
+            "--toolchain",
+            str(fw / "cmake" / "arm-none-eabi.cmake"),
+            "-DCMAKE_BUILD_TYPE=MinSizeRel",
+            "-DRATFW_BUILD_TESTS=OFF",
+            "-DRATFW_BUILD_HOST=OFF",
+            "-DRATFW_BUILD_TOOLS=OFF",
+            "-DRATFW_BUILD_CORTEX_M=ON",
+            f"-DPython3_EXECUTABLE={sys.executable}",
+        ],
+        check=True,
+        capture_output=True,
+    )
+    subprocess.run(
+        ["cmake", "--build", str(build), "--target", "ratfw_cm4", "ratfw_cm4_drivers"],
+        check=True,
+        capture_output=True,
+    )
     out: dict[str, Any] = {}
     for name in ("ratfw_cm4", "ratfw_cm4_drivers"):
         elf = build / "ports" / "cortex-m" / f"{name}.elf"
-        cols = subprocess.run([size, str(elf)], check=True, capture_output=True,
-                              text=True).stdout.splitlines()[1].split()  # fmt: skip
+        cols = (
+            subprocess.run([size, str(elf)], check=True, capture_output=True, text=True)
+            .stdout.splitlines()[1]
+            .split()
+        )
         text, data, bss = (int(c) for c in cols[:3])
         out[name] = {"flash_bytes": text + data, "static_ram_bytes": data + bss}
-    out["drivers_flash_bytes"] = (out["ratfw_cm4_drivers"]["flash_bytes"]
-                                  - out["ratfw_cm4"]["flash_bytes"])  # fmt: skip
-    out["drivers_static_ram_bytes"] = (out["ratfw_cm4_drivers"]["static_ram_bytes"]
-                                       - out["ratfw_cm4"]["static_ram_bytes"])  # fmt: skip
+    out["drivers_flash_bytes"] = (
+        out["ratfw_cm4_drivers"]["flash_bytes"] - out["ratfw_cm4"]["flash_bytes"]
+    )
+    out["drivers_static_ram_bytes"] = (
+        out["ratfw_cm4_drivers"]["static_ram_bytes"] - out["ratfw_cm4"]["static_ram_bytes"]
+    )
     return out
 
 
@@ -557,24 +651,27 @@ def cortex_m4_instructions(command: str = "python -m rat_hil.bench.board") -> di
     rec = drivers_cm4.measure()
     if rec is None:
         return None
-    return {"command": command, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
-            **rec}  # fmt: skip
+    return {"command": command, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"), **rec}
 
 
 def _stats(values: Sequence[float]) -> dict[str, float]:
     import numpy as np
 
     a = np.asarray(values, float)
-    return {"n": int(a.size), "p50": float(np.percentile(a, 50)),
-            "p99": float(np.percentile(a, 99)), "max": float(a.max())}  # fmt: skip
+    return {
+        "n": int(a.size),
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
 
 
 def linux_jitter(board: str = "linux-native", seconds: float = 30.0) -> dict[str, Any] | None:
-    """ratfw-linux's frames against the device models (rat_hil.hitl_linux, disarmed: every
+    """ratfw-linux's frames against the device models (rat_hil.sim.hitl_linux, disarmed: every
     frame runs the drivers' full I/O over the socket and a twin tick): how late each timerfd
     wake-up is after its slot, and the frame's work, in microseconds."""
-    from rat_hil.hitl_linux import LinuxHitl, LinuxHitlUnavailable, check_tools
-    from rat_hil.sitl import SitlOptions
+    from rat_hil.sim.hitl_linux import LinuxHitl, LinuxHitlUnavailable, check_tools
+    from rat_hil.sim.sitl import SitlOptions
 
     try:
         check_tools(board)
@@ -588,14 +685,23 @@ def linux_jitter(board: str = "linux-native", seconds: float = 30.0) -> dict[str
             h.run(duration_s=seconds)
         finally:
             h.close()
-        rows = [tuple(int(v) for v in line.split()) for line in log.read_text().splitlines()
-                if line.strip()]  # fmt: skip
+        rows = [
+            tuple(int(v) for v in line.split())
+            for line in log.read_text().splitlines()
+            if line.strip()
+        ]
     rows = [r for r in rows if len(r) == 2][30:]  # the first half second: start-up
     late = _stats([r[0] / 1e3 for r in rows])
     work = _stats([r[1] / 1e3 for r in rows])
-    return {"board": board, "seconds": seconds, "frames": len(rows), "sched": "SCHED_OTHER",
-            "wake_late_us": late, "frame_work_us": work,
-            "real_figure": board == "linux-native"}  # fmt: skip
+    return {
+        "board": board,
+        "seconds": seconds,
+        "frames": len(rows),
+        "sched": "SCHED_OTHER",
+        "wake_late_us": late,
+        "frame_work_us": work,
+        "real_figure": board == "linux-native",
+    }
 
 
 def deploys(clusters: int = 100, seed: int = 3) -> list[dict[str, Any]]:
@@ -604,9 +710,9 @@ def deploys(clusters: int = 100, seed: int = 3) -> list[dict[str, Any]]:
     import json
     import sys
 
-    from rat_hil.hitl_linux import LinuxHitlUnavailable, check_tools
-    from rat_hil.sitl import SitlProcess
-    from rat_hil.sitl_devices import full_off_outside_arm, read_pulse_trace
+    from rat_hil.sim.hitl_linux import LinuxHitlUnavailable, check_tools
+    from rat_hil.sim.sitl import SitlProcess
+    from rat_hil.sim.sitl_devices import full_off_outside_arm, read_pulse_trace
 
     policy = Path(__file__).resolve().parents[1] / "policies" / "randomized" / "plane.onnx"
     runs: list[tuple[str, str, tuple[str, ...]]] = [("sitl --devices", "sitl", ("--devices",))]
@@ -624,22 +730,48 @@ def deploys(clusters: int = 100, seed: int = 3) -> list[dict[str, Any]]:
         Proc.verb = verb
         with tempfile.TemporaryDirectory() as tmp:
             trace = Path(tmp) / "pulses.jsonl"
-            with Proc("plane", *extra, "--pulse-trace", str(trace), "--seed", str(seed),
-                      start_timeout_s=240) as proc:  # fmt: skip
-                r = subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "deploy",
-                                    str(policy), "--port", proc.path, "--clusters",
-                                    str(clusters), "--json"],
-                                   capture_output=True, text=True, timeout=300)  # fmt: skip
+            with Proc(
+                "plane",
+                *extra,
+                "--pulse-trace",
+                str(trace),
+                "--seed",
+                str(seed),
+                start_timeout_s=240,
+            ) as proc:
+                r = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "rat_hil.cli.main",
+                        "deploy",
+                        str(policy),
+                        "--port",
+                        proc.path,
+                        "--clusters",
+                        str(clusters),
+                        "--json",
+                    ],
+                    capture_output=True,
+                    text=True,
+                    timeout=300,
+                )
             rep = json.loads(r.stdout)
             shown = full_off_outside_arm(read_pulse_trace(str(trace)))
-        out.append({
-            "run": name, "command": f"rat-hil {verb} {' '.join(extra)} --seed {seed} "
-            f"--pulse-trace PATH; rat-hil deploy rat_hil/policies/randomized/plane.onnx "
-            f"--port PTY --clusters {clusters}", "exit_code": rep["exit_code"],
-            "termination": rep["termination"], "clusters": rep["clusters"],
-            "forward_distance_m": rep["forward_distance_m"],
-            "late_clusters": rep["timing"]["late_clusters"], "pulse_trace": shown,
-        })  # fmt: skip
+        out.append(
+            {
+                "run": name,
+                "command": f"rat-hil {verb} {' '.join(extra)} --seed {seed} "
+                f"--pulse-trace PATH; rat-hil deploy rat_hil/policies/randomized/plane.onnx "
+                f"--port PTY --clusters {clusters}",
+                "exit_code": rep["exit_code"],
+                "termination": rep["termination"],
+                "clusters": rep["clusters"],
+                "forward_distance_m": rep["forward_distance_m"],
+                "late_clusters": rep["timing"]["late_clusters"],
+                "pulse_trace": shown,
+            }
+        )
     return out
 
 
@@ -737,12 +869,17 @@ def markdown(data: dict[str, Any]) -> str:
             f"random inputs by Adafruit's `AnalogIn.value` and the C driver: {a['mismatches']} "
             f"mismatches; the config words equal: {a['config_words_equal']}.",
         ]
-    lines += ["", "## Fault cases (`faults`)", "",
-              "Each injected into a running, armed board (10 ticks in), max_bad_ticks 15.", "",
-              "| fault | injected | valid samples after | safe after (ticks) | ticks safe, servos"
-              " still driven (with the OE line) | ended: safe, reason, last error |"
-              " servo outputs at the end (with the OE line) |",
-              "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "## Fault cases (`faults`)",
+        "",
+        "Each injected into a running, armed board (10 ticks in), max_bad_ticks 15.",
+        "",
+        "| fault | injected | valid samples after | safe after (ticks) | ticks safe, servos"
+        " still driven (with the OE line) | ended: safe, reason, last error |"
+        " servo outputs at the end (with the OE line) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for c in data["faults"]:
         e, w = c["ended"], c["with_oe_line"]
         lines.append(
@@ -858,31 +995,40 @@ def _ports_markdown(data: dict[str, Any]) -> list[str]:
             f"links, MinSizeRel): the drivers and the board layer add "
             f"{im['drivers_flash_bytes']} bytes of flash and {im['drivers_static_ram_bytes']} "
             "of RAM (the board's state)."
-            + (" Instructions per tick on the Cortex-M4F: the next section."
-               if data.get("cortex_m4_instructions") else
-               " Instructions per tick on the Cortex-M4F: not measured (needs "
-               "qemu-system-arm and arm-none-eabi-gcc)."),
-        ]  # fmt: skip
+            + (
+                " Instructions per tick on the Cortex-M4F: the next section."
+                if data.get("cortex_m4_instructions")
+                else " Instructions per tick on the Cortex-M4F: not measured (needs "
+                "qemu-system-arm and arm-none-eabi-gcc)."
+            ),
+        ]
     lines += _instructions_markdown(data.get("cortex_m4_instructions"))
     lines += ["", "## The Linux port's tick jitter (`linux_port`)", ""]
     for j in data.get("linux_port") or []:
         if j is None:
             continue
         w, k = j["wake_late_us"], j["frame_work_us"]
-        what = ("measured natively (x86-64, this machine, 2 cores shared with other jobs, "
-                "SCHED_OTHER: no --rt)" if j["real_figure"]
-                else "under qemu-aarch64-static: NOT a real figure (user-mode emulation on a "
-                "shared x86-64; it says nothing about a Pi)")  # fmt: skip
+        what = (
+            "measured natively (x86-64, this machine, 2 cores shared with other jobs, "
+            "SCHED_OTHER: no --rt)"
+            if j["real_figure"]
+            else "under qemu-aarch64-static: NOT a real figure (user-mode emulation on a "
+            "shared x86-64; it says nothing about a Pi)"
+        )
         lines.append(
             f"- {j['board']}, {what}: {j['frames']} frames at 60 Hz, timerfd wake-up late by "
             f"p50 {w['p50']:.0f} us, p99 {w['p99']:.0f} us (max {w['max']:.0f}); the frame's "
             f"work (core, drivers over the socket to the models, the twin's tick on the other "
             f"side) p50 {k['p50']:.0f} us, p99 {k['p99']:.0f} us (max {k['max']:.0f})."
         )
-    lines += ["", "## 100-cluster deploys of the deployable plane policy (`deploys`)", "",
-              "| run | exit | clusters | forward m | late clusters | frames before ARM / after"
-              " DISARM | full-off before ARM | full-off after DISARM | pulses while driven us |",
-              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "## 100-cluster deploys of the deployable plane policy (`deploys`)",
+        "",
+        "| run | exit | clusters | forward m | late clusters | frames before ARM / after"
+        " DISARM | full-off before ARM | full-off after DISARM | pulses while driven us |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for d in data.get("deploys") or []:
         t = d["pulse_trace"]
         lo, hi = t.get("pulse_us_range_while_driven") or (0, 0)
@@ -893,8 +1039,12 @@ def _ports_markdown(data: dict[str, Any]) -> list[str]:
             f"{t.get('full_off_before_arm')} | {t.get('full_off_after_disarm')} | "
             f"{lo:.0f}-{hi:.0f} |"
         )
-    lines += ["", "Commands in each row's `command` (board.json); the pulse trace is the PCA9685"
-              " model's output per frame (`--pulse-trace`).", ""]  # fmt: skip
+    lines += [
+        "",
+        "Commands in each row's `command` (board.json); the pulse trace is the PCA9685"
+        " model's output per frame (`--pulse-trace`).",
+        "",
+    ]
     return lines
 
 
@@ -949,10 +1099,12 @@ def main(argv: list[str] | None = None) -> None:
         "cortex_m4": cortex_m4(),
         "cortex_m4_images": cortex_m4_images(),
         "cortex_m4_instructions": cortex_m4_instructions(),
-        "linux_port": [linux_jitter("linux-native", args.jitter_s),
-                       linux_jitter("linux-aarch64", min(args.jitter_s, 10.0))],
+        "linux_port": [
+            linux_jitter("linux-native", args.jitter_s),
+            linux_jitter("linux-aarch64", min(args.jitter_s, 10.0)),
+        ],
         "deploys": deploys(),
-    }  # fmt: skip
+    }
     cmd = "python -m rat_hil.bench.board" + (f" --ticks {args.ticks}" if args.ticks != 240 else "")
     print(write_result("board", cmd, data, markdown(data)))
 

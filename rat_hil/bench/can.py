@@ -55,25 +55,46 @@ def bus_load(n_step: int = 5, tick_hz: float = 60.0) -> dict[str, Any]:
     def entry(cls: type, sender: str, per_cluster: float) -> dict[str, Any]:
         lay = lays[(cls, sender)]
         bits = sum(frame_bits(m.length) for m in lay.segments)
-        return {"message": cls.__name__, "sender": sender, "frames": len(lay.segments),
-                "bytes": sum(m.length for m in lay.segments), "bits": bits,
-                "per_cluster": per_cluster, "ids": f"{lay.ids[0]:#05x}-{lay.ids[-1]:#05x}"}
+        return {
+            "message": cls.__name__,
+            "sender": sender,
+            "frames": len(lay.segments),
+            "bytes": sum(m.length for m in lay.segments),
+            "bits": bits,
+            "per_cluster": per_cluster,
+            "ids": f"{lay.ids[0]:#05x}-{lay.ids[-1]:#05x}",
+        }
 
-    rows = [entry(lm.Action, HOST, 1), entry(lm.ClusterReport, FIRMWARE, 1),
-            entry(lm.SitlTruth, SITL, 1), entry(lm.TickTelemetry, FIRMWARE, n_step)]  # fmt: skip
+    rows = [
+        entry(lm.Action, HOST, 1),
+        entry(lm.ClusterReport, FIRMWARE, 1),
+        entry(lm.SitlTruth, SITL, 1),
+        entry(lm.TickTelemetry, FIRMWARE, n_step),
+    ]
     clusters_hz = tick_hz / n_step
     cases = {
         "robot (action + cluster state)": ["Action", "ClusterReport"],
-        "robot, paired (+ RAT_AUTH, RAT_FW_AUTH)": ["Action", "ClusterReport", "auth",
-                                                     "fw_auth"],
+        "robot, paired (+ RAT_AUTH, RAT_FW_AUTH)": ["Action", "ClusterReport", "auth", "fw_auth"],
         "SITL (+ truth)": ["Action", "ClusterReport", "SitlTruth"],
         "robot + tick telemetry": ["Action", "ClusterReport", "TickTelemetry"],
-        "robot + tick telemetry, paired": ["Action", "ClusterReport", "TickTelemetry", "auth",
-                                           "fw_auth", *["fw_auth"] * n_step],
-        "SITL + truth + telemetry, paired": ["Action", "ClusterReport", "SitlTruth",
-                                             "TickTelemetry", "auth", "fw_auth",
-                                             *["fw_auth"] * n_step],
-    }  # fmt: skip
+        "robot + tick telemetry, paired": [
+            "Action",
+            "ClusterReport",
+            "TickTelemetry",
+            "auth",
+            "fw_auth",
+            *["fw_auth"] * n_step,
+        ],
+        "SITL + truth + telemetry, paired": [
+            "Action",
+            "ClusterReport",
+            "SitlTruth",
+            "TickTelemetry",
+            "auth",
+            "fw_auth",
+            *["fw_auth"] * n_step,
+        ],
+    }
     by_name = {r["message"]: r for r in rows}
     loads = []
     for case, parts in cases.items():
@@ -86,28 +107,58 @@ def bus_load(n_step: int = 5, tick_hz: float = 60.0) -> dict[str, Any]:
                 r = by_name[p]
                 bits += r["bits"] * r["per_cluster"]
                 frames += r["frames"] * r["per_cluster"]
-        loads.append({"case": case, "frames": frames, "bits": bits,
-                      **{f"load_{b // 1000}k": bits * clusters_hz / b for b in BITRATES},
-                      **{f"cluster_state_ms_{b // 1000}k": by_name["ClusterReport"]["bits"]
-                         / b * 1e3 for b in BITRATES}})  # fmt: skip
-    return {"n_step": n_step, "tick_hz": tick_hz, "clusters_hz": clusters_hz, "rows": rows,
-            "auth_bits": auth_bits, "fw_auth_bits": fw_auth_bits, "cases": loads}  # fmt: skip
+        loads.append(
+            {
+                "case": case,
+                "frames": frames,
+                "bits": bits,
+                **{f"load_{b // 1000}k": bits * clusters_hz / b for b in BITRATES},
+                **{
+                    f"cluster_state_ms_{b // 1000}k": by_name["ClusterReport"]["bits"] / b * 1e3
+                    for b in BITRATES
+                },
+            }
+        )
+    return {
+        "n_step": n_step,
+        "tick_hz": tick_hz,
+        "clusters_hz": clusters_hz,
+        "rows": rows,
+        "auth_bits": auth_bits,
+        "fw_auth_bits": fw_auth_bits,
+        "cases": loads,
+    }
 
 
 def deploy_timing(link: str, clusters: int) -> dict[str, Any]:
     """One `rat-hil deploy --gait --lockstep` against a fresh SITL of the link."""
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     args = ("--can",) if link == "slcan" else ()
     with SitlProcess("plane", *args) as sitl:
-        cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", "--gait", "--lockstep",
-               "--port", sitl.port, "--clusters", str(clusters), "--json", "--quiet"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "rat_hil.cli.main",
+            "deploy",
+            "--gait",
+            "--lockstep",
+            "--port",
+            sitl.port,
+            "--clusters",
+            str(clusters),
+            "--json",
+            "--quiet",
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if proc.returncode != 0:
         raise RuntimeError(f"deploy on {link} failed ({proc.returncode}): {proc.stderr}")
     t = json.loads(proc.stdout)["timing"]
-    return {"state_to_action": t["state_to_action"], "roundtrip": t["roundtrip"],
-            "late_clusters": t["late_clusters"]}  # fmt: skip
+    return {
+        "state_to_action": t["state_to_action"],
+        "roundtrip": t["roundtrip"],
+        "late_clusters": t["late_clusters"],
+    }
 
 
 def independent_reader(clusters: int) -> dict[str, Any]:
@@ -115,7 +166,7 @@ def independent_reader(clusters: int) -> dict[str, Any]:
     import can
     import cantools
 
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     db = cantools.database.load_file(str(REPO / "firmware" / "protocol" / "rat_hil.dbc"))
     counts: Counter[str] = Counter()
@@ -141,19 +192,33 @@ def independent_reader(clusters: int) -> dict[str, Any]:
 
             thread = threading.Thread(target=read, daemon=True)
             thread.start()
-            cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", "--gait", "--lockstep",
-                   "--port", sitl.port, "--clusters", str(clusters), "--json", "--quiet"]
+            cmd = [
+                sys.executable,
+                "-m",
+                "rat_hil.cli.main",
+                "deploy",
+                "--gait",
+                "--lockstep",
+                "--port",
+                sitl.port,
+                "--clusters",
+                str(clusters),
+                "--json",
+                "--quiet",
+            ]
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
             time.sleep(0.5)
             stop.set()
             thread.join(2)
             bus.shutdown()
     report = json.loads(proc.stdout) if proc.stdout.strip() else {}
-    return {"frames": dict(sorted(counts.items())), "undecoded": undecoded[0],
-            "deploy_forward_m": report.get("forward_distance_m"),
-            "reader_forward_m": last.get("RAT_SITL_TRUTH_3", {}).get("forward_distance"),
-            "deploy_clusters": report.get("clusters", 0) + report.get("ramp_clusters", 0),
-            }  # fmt: skip
+    return {
+        "frames": dict(sorted(counts.items())),
+        "undecoded": undecoded[0],
+        "deploy_forward_m": report.get("forward_distance_m"),
+        "reader_forward_m": last.get("RAT_SITL_TRUTH_3", {}).get("forward_distance"),
+        "deploy_clusters": report.get("clusters", 0) + report.get("ramp_clusters", 0),
+    }
 
 
 def touched_files() -> tuple[str, list[str]]:
@@ -161,8 +226,9 @@ def touched_files() -> tuple[str, list[str]]:
     first commit of issue 13's CAN work) to HEAD: both halves, firmware and host."""
 
     def git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=REPO, text=True, capture_output=True,
-                              check=True).stdout.strip()  # fmt: skip
+        return subprocess.run(
+            ["git", *args], cwd=REPO, text=True, capture_output=True, check=True
+        ).stdout.strip()
 
     try:
         first = git("log", "--diff-filter=A", "--format=%h", "--", "docs/can.md").split()[-1]
@@ -182,7 +248,8 @@ def markdown(data: dict[str, Any]) -> str:
         "# The CAN link: bus load, latency, an independent reader",
         "",
         "How the numbers are made: rat_hil/bench/can.py (docstring). Design: docs/can.md. "
-        + ", ".join(f"{k} {v}" for k, v in data["can_versions"].items()) + ".",
+        + ", ".join(f"{k} {v}" for k, v in data["can_versions"].items())
+        + ".",
         "",
         f"## Bus load per cluster (N_step {load['n_step']}, {load['tick_hz']:g} Hz: "
         f"{load['clusters_hz']:g} clusters/s)",
@@ -195,52 +262,87 @@ def markdown(data: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for r in load["rows"]:
-        lines.append(f"| {r['message']} | {r['sender']} | {r['ids']} | {r['frames']} | "
-                     f"{r['bytes']} | {r['bits']} | {r['per_cluster']:g} |")
+        lines.append(
+            f"| {r['message']} | {r['sender']} | {r['ids']} | {r['frames']} | "
+            f"{r['bytes']} | {r['bits']} | {r['per_cluster']:g} |"
+        )
     lines.append(f"| RAT_AUTH | HOST | 0x17f | 1 | 8 | {load['auth_bits']} | 1 (paired) |")
-    lines.append(f"| RAT_FW_AUTH | FIRMWARE | 0x2ff | 1 | 8 | {load['fw_auth_bits']} | 1 per "
-                 "firmware message (paired) |")
-    lines += ["", "| traffic | frames/cluster | bits/cluster | load at 500 kbit/s | "
-              "load at 1 Mbit/s |", "|---|---|---|---|---|"]
+    lines.append(
+        f"| RAT_FW_AUTH | FIRMWARE | 0x2ff | 1 | 8 | {load['fw_auth_bits']} | 1 per "
+        "firmware message (paired) |"
+    )
+    lines += [
+        "",
+        "| traffic | frames/cluster | bits/cluster | load at 500 kbit/s | load at 1 Mbit/s |",
+        "|---|---|---|---|---|",
+    ]
     for c in load["cases"]:
-        lines.append(f"| {c['case']} | {c['frames']:g} | {c['bits']:g} | "
-                     f"{100 * c['load_500k']:.1f} % | {100 * c['load_1000k']:.1f} % |")
+        lines.append(
+            f"| {c['case']} | {c['frames']:g} | {c['bits']:g} | "
+            f"{100 * c['load_500k']:.1f} % | {100 * c['load_1000k']:.1f} % |"
+        )
     c0 = load["cases"][0]
-    lines += ["", f"The cluster state alone occupies the bus for {c0['cluster_state_ms_500k']:.2f}"
-              f" ms at 500 kbit/s ({c0['cluster_state_ms_1000k']:.2f} ms at 1 Mbit/s): that "
-              "much of the state -> action budget (one tick, 16.7 ms at 60 Hz, free running) "
-              "is the bus's on a robot. The SITL's bus has no bit timing (docs/can.md), so "
-              "the latency below is the host's and the pty's, not the bus's.", ""]
+    lines += [
+        "",
+        f"The cluster state alone occupies the bus for {c0['cluster_state_ms_500k']:.2f}"
+        f" ms at 500 kbit/s ({c0['cluster_state_ms_1000k']:.2f} ms at 1 Mbit/s): that "
+        "much of the state -> action budget (one tick, 16.7 ms at 60 Hz, free running) "
+        "is the bus's on a robot. The SITL's bus has no bit timing (docs/can.md), so "
+        "the latency below is the host's and the pty's, not the bus's.",
+        "",
+    ]
     lat = data["latency"]
-    lines += ["## State -> action and round trip, slcan vs serial (same run)", "",
-              f"`rat-hil deploy --gait --lockstep --clusters {data['clusters']}` against a "
-              "fresh `rat-hil sitl` (serial) and `rat-hil sitl --can` (slcan://), alternating, "
-              f"{data['rounds']} rounds each. p50 / p99 in ms. 1-min load average "
-              f"{data['loadavg'][0]:g} before, {data['loadavg'][1]:g} after, on "
-              f"{os.cpu_count()} cores" + (": the machine was shared, the p99s are mostly "
-              "scheduling, compare the p50s." if max(data["loadavg"]) > 1.5 else
-              " (this bench's own processes)."), "",
-              "| round | link | state -> action (host) | action -> state (round trip) | late |",
-              "|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "## State -> action and round trip, slcan vs serial (same run)",
+        "",
+        f"`rat-hil deploy --gait --lockstep --clusters {data['clusters']}` against a "
+        "fresh `rat-hil sitl` (serial) and `rat-hil sitl --can` (slcan://), alternating, "
+        f"{data['rounds']} rounds each. p50 / p99 in ms. 1-min load average "
+        f"{data['loadavg'][0]:g} before, {data['loadavg'][1]:g} after, on "
+        f"{os.cpu_count()} cores"
+        + (
+            ": the machine was shared, the p99s are mostly scheduling, compare the p50s."
+            if max(data["loadavg"]) > 1.5
+            else " (this bench's own processes)."
+        ),
+        "",
+        "| round | link | state -> action (host) | action -> state (round trip) | late |",
+        "|---|---|---|---|---|",
+    ]
     for r in lat:
-        lines.append(f"| {r['round']} | {r['link']} | {_ms(r['state_to_action'])} | "
-                     f"{_ms(r['roundtrip'])} | {r['late_clusters']} |")
+        lines.append(
+            f"| {r['round']} | {r['link']} | {_ms(r['state_to_action'])} | "
+            f"{_ms(r['roundtrip'])} | {r['late_clusters']} |"
+        )
     rd = data["reader"]
-    lines += ["", "## An independent reader", "",
-              "python-can's `slcan` interface on a second node of the SITL's bus "
-              "(`rat-hil sitl --can --can-node PATH`) and cantools with "
-              "firmware/protocol/rat_hil.dbc, nothing of rat_hil, during a "
-              f"{rd['deploy_clusters']}-cluster deploy: frames decoded per DBC message "
-              f"({rd['undecoded']} not decodable):", "",
-              "| DBC message | frames |", "|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "## An independent reader",
+        "",
+        "python-can's `slcan` interface on a second node of the SITL's bus "
+        "(`rat-hil sitl --can --can-node PATH`) and cantools with "
+        "firmware/protocol/rat_hil.dbc, nothing of rat_hil, during a "
+        f"{rd['deploy_clusters']}-cluster deploy: frames decoded per DBC message "
+        f"({rd['undecoded']} not decodable):",
+        "",
+        "| DBC message | frames |",
+        "|---|---|",
+    ]
     for name, n in rd["frames"].items():
         lines.append(f"| {name} | {n} |")
-    lines += ["", f"Forward distance: the deploy reported {rd['deploy_forward_m']} m; the "
-              f"reader's last RAT_SITL_TRUTH_3 said {rd['reader_forward_m']} m.", "",
-              "## Files that adding CAN touched", "",
-              f"`git diff --name-status {data['files_base']} HEAD`, from the commit before "
-              "docs/can.md (A added, M modified):",
-              "", *[f"- {f}" for f in data["files"]], ""]  # fmt: skip
+    lines += [
+        "",
+        f"Forward distance: the deploy reported {rd['deploy_forward_m']} m; the "
+        f"reader's last RAT_SITL_TRUTH_3 said {rd['reader_forward_m']} m.",
+        "",
+        "## Files that adding CAN touched",
+        "",
+        f"`git diff --name-status {data['files_base']} HEAD`, from the commit before "
+        "docs/can.md (A added, M modified):",
+        "",
+        *[f"- {f}" for f in data["files"]],
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -257,8 +359,13 @@ def main() -> None:
         for link in ("serial", "slcan"):
             latency.append({"round": k + 1, "link": link, **deploy_timing(link, args.clusters)})
             print(latency[-1], file=sys.stderr)
-    data = {"clusters": args.clusters, "rounds": args.rounds, "bus_load": bus_load(),
-            "latency": latency, "reader": independent_reader(120)}
+    data = {
+        "clusters": args.clusters,
+        "rounds": args.rounds,
+        "bus_load": bus_load(),
+        "latency": latency,
+        "reader": independent_reader(120),
+    }
     data["files_base"], data["files"] = touched_files()
     data["loadavg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     data["can_versions"] = {n: version(n) for n in ("python-can", "cantools", "pyserial")}

@@ -35,7 +35,7 @@ def versions() -> dict[str, str]:
     """The package versions a benchmark's numbers depend on (docs/releases.md)."""
     from importlib.metadata import PackageNotFoundError, version
 
-    from rat_hil.provenance import physics_versions
+    from rat_hil.core.provenance import physics_versions
 
     out = dict(physics_versions())
     for name in ("onnxruntime", "numpy", "torch"):
@@ -48,7 +48,7 @@ def command_line() -> str:
     """The command that runs this bench, as a user types it from the repository: `python -m`
     and the module's dotted name (sys.argv[0] is its file's absolute path), then the
     arguments with any absolute path made portable."""
-    from rat_hil.provenance import portable_arg, portable_path
+    from rat_hil.core.provenance import portable_arg, portable_path
 
     spec = getattr(sys.modules.get("__main__"), "__spec__", None)
     module = spec.name if spec is not None and spec.name else portable_path(sys.argv[0])
@@ -59,8 +59,13 @@ def write_result(name: str, command: str, data: dict[str, Any], markdown: str) -
     """Write docs/results/<name>.json and .md; returns the markdown path."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
-    record = {"command": command, "date": stamp, "machine": machine(), "versions": versions(),
-              **data}  # fmt: skip
+    record = {
+        "command": command,
+        "date": stamp,
+        "machine": machine(),
+        "versions": versions(),
+        **data,
+    }
     (RESULTS_DIR / f"{name}.json").write_text(json.dumps(record, indent=2) + "\n")
     m = record["machine"]
     v = ", ".join(f"{k} {val}" for k, val in record["versions"].items())

@@ -2,7 +2,7 @@
 
     python -m rat_hil.bench.deploy_latency [--clusters 600] [--terrain plane] [--policy P]
 
-Runs the real deploy sequence (rat_hil.deploy.DeploySession, free running, as on a robot)
+Runs the real deploy sequence (rat_hil.deploy.session.DeploySession, free running, as on a robot)
 against `rat-hil sitl --realtime` (the firmware's frames paced at 60 Hz) and reports, per
 cluster, the host's latency from the read that delivered the RAT_CLUSTER_STATE bytes to the
 write of the next RAT_ACTION (decode, state s_t and reward, policy, safety filter; the
@@ -15,7 +15,7 @@ the next action at the following frame, so the host has one tick (16.7 ms at 60 
 link's transfer time, not a whole cluster (83 ms); both are shown.
 
 Policy: the shipped policy of the terrain if present, else a randomly initialised learner
-network exported with export.onnx_export (same architecture and size; needs torch).
+network exported with rat_hil.policy.export (same architecture and size; needs torch).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def _policy(terrain: str, given: str | None, work: Path) -> tuple[Path, str]:
     shipped = shipped_policy(terrain)
     if shipped is not None:
         return shipped, f"shipped {shipped.name}"
-    from rat_hil.policy_export import export_checkpoint
+    from rat_hil.policy.export import export_checkpoint
     from rat_hil.training.stand_in import random_checkpoint
 
     out = work / "random.onnx"
@@ -46,8 +46,8 @@ def _policy(terrain: str, given: str | None, work: Path) -> tuple[Path, str]:
 
 
 def inference_alone(path: Path, n: int = 5000) -> dict[str, Any]:
-    from rat_hil.deploy import _stats_ms
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.deploy.session import _stats_ms
+    from rat_hil.policy.runtime import OnnxPolicy
 
     policy = OnnxPolicy(path)
     states = np.random.default_rng(0).normal(0, 1, (n, 23)).astype(np.float32)
@@ -62,13 +62,19 @@ def inference_alone(path: Path, n: int = 5000) -> dict[str, Any]:
 
 
 def run_deploy(terrain: str, policy: Path, clusters: int, log: Path | None) -> dict[str, Any]:
-    from rat_hil.deploy import DeployOptions, DeploySession
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.deploy.session import DeployOptions, DeploySession
+    from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess(terrain, "--realtime") as sitl:
         # tilt stop off: a random stand-in network may tip the robot over, the timing is the same
-        opt = DeployOptions(policy=policy, port=sitl.path, clusters=clusters, log=log,
-                            progress_s=0.0, tilt_limit_deg=180.0)  # fmt: skip
+        opt = DeployOptions(
+            policy=policy,
+            port=sitl.path,
+            clusters=clusters,
+            log=log,
+            progress_s=0.0,
+            tilt_limit_deg=180.0,
+        )
         session = DeploySession(opt, say=lambda text: None)
         report = session.run()
     if report.exit_code != 0:
@@ -115,10 +121,15 @@ def main() -> None:
         "|---|---|---|---|---|",
         _row("onnxruntime inference alone (OnnxPolicy.act, 1 thread)", alone),
     ]
-    data: dict[str, Any] = {"policy": policy_text, "terrain": args.terrain,
-                            "clusters": args.clusters, "inference_alone": alone,
-                            "tick_budget_ms": tick_ms, "cluster_budget_ms": cluster_ms,
-                            "runs": {}}  # fmt: skip
+    data: dict[str, Any] = {
+        "policy": policy_text,
+        "terrain": args.terrain,
+        "clusters": args.clusters,
+        "inference_alone": alone,
+        "tick_budget_ms": tick_ms,
+        "cluster_budget_ms": cluster_ms,
+        "runs": {},
+    }
     for name, run in runs.items():
         t = run["report"]["timing"]
         lines.append(_row(f"state -> action, {name}", t["state_to_action"]))
@@ -126,20 +137,28 @@ def main() -> None:
         for phase, stats in t["phases"].items():
             lines.append(_row(f"&nbsp;&nbsp;phase {phase}, {name}", stats))
         if t["telemetry_in_wait"]["n"]:
-            lines.append(_row(f"telemetry written while waiting (not in the latency), {name}",
-                              t["telemetry_in_wait"]))  # fmt: skip
+            lines.append(
+                _row(
+                    f"telemetry written while waiting (not in the latency), {name}",
+                    t["telemetry_in_wait"],
+                )
+            )
         data["runs"][name] = {
-            "timing": t, "latency_ms": run["latency_ms"], "firmware": run["report"]["firmware"],
+            "timing": t,
+            "latency_ms": run["latency_ms"],
+            "firmware": run["report"]["firmware"],
             "forward_distance_m": run["report"]["forward_distance_m"],
-        }  # fmt: skip
+        }
     lines.append("")
     lines.append("| run | over tick budget | over cluster budget | late clusters (firmware) |")
     lines.append("|---|---|---|---|")
     for name, run in runs.items():
         t = run["report"]["timing"]
         fw = run["report"]["firmware"].get("late_clusters", "?")
-        lines.append(f"| {name} | {t['over_tick_budget']} | {t['over_cluster_budget']} | "
-                     f"{t['late_clusters']} (firmware counter {fw}) |")  # fmt: skip
+        lines.append(
+            f"| {name} | {t['over_tick_budget']} | {t['over_cluster_budget']} | "
+            f"{t['late_clusters']} (firmware counter {fw}) |"
+        )
     lines.append(
         "\nThe machine is shared (2 cores, training jobs running): the tail (p99, max) is "
         "mostly scheduling delay of the deploy process, not work; the phases show where the "
@@ -150,8 +169,10 @@ def main() -> None:
     markdown = "\n".join(lines)
     print(markdown)
     if not args.no_write:
-        cmd = f"python -m rat_hil.bench.deploy_latency --clusters {args.clusters} " \
-              f"--terrain {args.terrain}" + (f" --policy {args.policy}" if args.policy else "")
+        cmd = (
+            f"python -m rat_hil.bench.deploy_latency --clusters {args.clusters} "
+            f"--terrain {args.terrain}" + (f" --policy {args.policy}" if args.policy else "")
+        )
         print(write_result("deploy_latency", cmd, data, markdown))
 
 

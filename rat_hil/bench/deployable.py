@@ -21,19 +21,23 @@ import json
 from typing import Any
 
 from rat_hil.bench.common import write_result
-from rat_hil.evaluation import DEFAULT_EVAL_SEED
+from rat_hil.sim.evaluation import DEFAULT_EVAL_SEED
 
 
 def row(policy: Any, obs_mode: str, episodes: int, seed: int) -> dict[str, Any]:
-    from rat_hil.evaluation import evaluate
+    from rat_hil.sim.evaluation import evaluate
 
     r = evaluate(policy, "plane", episodes, seed, workers=2, env_kwargs={"obs_mode": obs_mode})
     d = r.as_dict(with_episodes=False)
-    return {"policy": d["policy"], "obs_mode": obs_mode, "success_rate": d["success_rate"],
-            "velocity_cm_s": round(d["mean_forward_velocity_cm_s"], 2),
-            "std_velocity_cm_s": round(d["std_forward_velocity_cm_s"], 2),
-            "reward": round(d["mean_episode_reward"], 1),
-            "terminations": d["terminations"]}  # fmt: skip
+    return {
+        "policy": d["policy"],
+        "obs_mode": obs_mode,
+        "success_rate": d["success_rate"],
+        "velocity_cm_s": round(d["mean_forward_velocity_cm_s"], 2),
+        "std_velocity_cm_s": round(d["std_forward_velocity_cm_s"], 2),
+        "reward": round(d["mean_episode_reward"], 1),
+        "terminations": d["terminations"],
+    }
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -43,24 +47,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     privileged, deployable = shipped_policy("plane"), deployable_policy("plane")
     if privileged is None or deployable is None:
-        raise SystemExit("needs rat_hil/policies/plane.onnx and "
-                         "rat_hil/policies/estimated/plane.onnx")
+        raise SystemExit(
+            "needs rat_hil/policies/plane.onnx and rat_hil/policies/estimated/plane.onnx"
+        )
     meta = {p.key: p.value for p in onnx.load(str(deployable)).metadata_props}
     return {
-        "rows": [row(privileged, "mean", args.episodes, args.seed),
-                 row(privileged, "estimated", args.episodes, args.seed),
-                 row(deployable, "estimated", args.episodes, args.seed)],
-        "training": {"command": meta["training_command"],
-                     "clusters": int(meta["train_clusters"]),
-                     "wall_s": float(meta["train_wall_s"]),
-                     "obs_sources": json.loads(meta["obs_sources"])},
-    }  # fmt: skip
+        "rows": [
+            row(privileged, "mean", args.episodes, args.seed),
+            row(privileged, "estimated", args.episodes, args.seed),
+            row(deployable, "estimated", args.episodes, args.seed),
+        ],
+        "training": {
+            "command": meta["training_command"],
+            "clusters": int(meta["train_clusters"]),
+            "wall_s": float(meta["train_wall_s"]),
+            "obs_sources": json.loads(meta["obs_sources"]),
+        },
+    }
 
 
 def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
-    names = ["shipped plane.onnx, privileged observation (velocimeter, absolute pose)",
-             "shipped plane.onnx, fed the estimated observation",
-             "estimated/plane.onnx (trained with the estimator in the loop), estimated"]
+    names = [
+        "shipped plane.onnx, privileged observation (velocimeter, absolute pose)",
+        "shipped plane.onnx, fed the estimated observation",
+        "estimated/plane.onnx (trained with the estimator in the loop), estimated",
+    ]
     t = r["training"]
     lines = [
         "# The first deployable policy (plane)",
@@ -78,8 +89,10 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
     ]
     for name, x in zip(names, r["rows"], strict=True):
         term = ", ".join(f"{k} {v}" for k, v in x["terminations"].items())
-        lines.append(f"| {name} | {100 * x['success_rate']:.0f} | {x['velocity_cm_s']} "
-                     f"({x['std_velocity_cm_s']}) | {x['reward']} | {term} |")  # fmt: skip
+        lines.append(
+            f"| {name} | {100 * x['success_rate']:.0f} | {x['velocity_cm_s']} "
+            f"({x['std_velocity_cm_s']}) | {x['reward']} | {term} |"
+        )
     lines += [
         "",
         f"Training: `{t['command']}` ({t['clusters']:,} clusters, {t['wall_s'] / 60:.0f} min "
@@ -112,10 +125,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first episode's seed")
     args = p.parse_args(argv)
     command = "python -m rat_hil.bench.deployable" + (
-        f" --episodes {args.episodes}" if args.episodes != 50 else "")
+        f" --episodes {args.episodes}" if args.episodes != 50 else ""
+    )
     result = run(args)
-    path = write_result("deployable_policy", command, {"args": vars(args), **result},
-                        markdown(result, args))  # fmt: skip
+    path = write_result(
+        "deployable_policy", command, {"args": vars(args), **result}, markdown(result, args)
+    )
     print(f"wrote {path}")
     return 0
 

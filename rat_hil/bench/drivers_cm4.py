@@ -5,7 +5,7 @@ drivers and the board layer (firmware/drivers, ports/board) on an I2C ops table 
 the fake chips of the drivers' unit tests (firmware/drivers/tests/fake_chips.c), built with
 the firmware's arm-none-eabi toolchain file and warning flags (MinSizeRel: -Os). QEMU runs it
 on netduinoplus2 with `-icount shift=0` (1 ns of virtual time per guest instruction) and the
-image reads TIM2 (1 GHz) around each call, as the HITL image does (rat_hil/hitl.py).
+image reads TIM2 (1 GHz) around each call, as the HITL image does (rat_hil/sim/hitl.py).
 
 Per tick, for each foot-sensor set-up of the board bench: ratboard_output (the PCA9685's MODE1
 check and its one burst of 8 pulses, armed) and ratboard_input (the MPU-6050's INT_STATUS,
@@ -27,7 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from rat_hil import firmware_lib as fwlib
+from rat_hil.native import ratfw as fwlib
 
 TARGET = "ratdrv_bench"
 QEMU = "qemu-system-arm"
@@ -49,25 +49,51 @@ class ImageUnavailable(RuntimeError):
 def check_tools() -> None:
     missing = [t for t in (QEMU, CROSS_GCC, "cmake") if shutil.which(t) is None]
     if missing:
-        raise ImageUnavailable(f"needs {', '.join(missing)} (apt-get install qemu-system-arm "
-                               "gcc-arm-none-eabi libnewlib-arm-none-eabi cmake)")  # fmt: skip
+        raise ImageUnavailable(
+            f"needs {', '.join(missing)} (apt-get install qemu-system-arm "
+            "gcc-arm-none-eabi libnewlib-arm-none-eabi cmake)"
+        )
 
 
 def build_image() -> Path:
     """Build (incrementally) ratdrv_bench.elf; its path."""
     check_tools()
-    fwlib.cmake_build(BUILD_DIR, build_type="MinSizeRel", tests=False, targets=[TARGET],
-                      extra=["--toolchain", str(TOOLCHAIN_FILE), "-DRATFW_BUILD_HOST=OFF",
-                             "-DRATFW_BUILD_TOOLS=OFF", "-DRATFW_BUILD_QEMU=ON"])  # fmt: skip
+    fwlib.cmake_build(
+        BUILD_DIR,
+        build_type="MinSizeRel",
+        tests=False,
+        targets=[TARGET],
+        extra=[
+            "--toolchain",
+            str(TOOLCHAIN_FILE),
+            "-DRATFW_BUILD_HOST=OFF",
+            "-DRATFW_BUILD_TOOLS=OFF",
+            "-DRATFW_BUILD_QEMU=ON",
+        ],
+    )
     return BUILD_DIR / "ports" / "qemu-netduinoplus2" / f"{TARGET}.elf"
 
 
 def run_image(elf: Path) -> str:
     """The image's output (semihosting SYS_WRITE0 lines; QEMU prints them on stderr)."""
     check_tools()
-    argv = [QEMU, "-M", "netduinoplus2", "-kernel", str(elf), "-display", "none",
-            "-monitor", "none", "-serial", "null", "-icount", "shift=0,sleep=off",
-            "-semihosting-config", "enable=on,target=native"]  # fmt: skip
+    argv = [
+        QEMU,
+        "-M",
+        "netduinoplus2",
+        "-kernel",
+        str(elf),
+        "-display",
+        "none",
+        "-monitor",
+        "none",
+        "-serial",
+        "null",
+        "-icount",
+        "shift=0,sleep=off",
+        "-semihosting-config",
+        "enable=on,target=native",
+    ]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {proc.returncode}:\n{proc.stderr[-2000:]}")
@@ -93,8 +119,11 @@ def parse(text: str) -> dict[str, Any]:
         if not f:
             continue
         if f[0] == "check" and len(f) == 4:
-            check = {"loop_instructions": int(f[1]), "measured": int(f[2]),
-                     "read_overhead": int(f[3])}  # fmt: skip
+            check = {
+                "loop_instructions": int(f[1]),
+                "measured": int(f[2]),
+                "read_overhead": int(f[3]),
+            }
         elif f[0] == "cal" and len(f) == 4:
             cal[f[1]] = {"wrapper_bookkeeping": int(f[2]), "null_leaf_window": int(f[3])}
         elif f[0] == "tick" and len(f) == 11:
@@ -103,11 +132,15 @@ def parse(text: str) -> dict[str, Any]:
             bare.setdefault(f[1], []).append(int(f[3]))
         elif f[0] == "done" and len(f) == 3:
             init_rc[f[1]] = init_rc.get(f[1]) or int(f[2])  # the first failure of both runs
-    failed = {k: v for k, v in init_rc.items()
-              if v != 0 or k not in ticks or len(bare.get(k, ())) != len(ticks[k])}  # fmt: skip
+    failed = {
+        k: v
+        for k, v in init_rc.items()
+        if v != 0 or k not in ticks or len(bare.get(k, ())) != len(ticks[k])
+    }
     if not check or not init_rc or failed or set(cal) != set(LEAVES):
-        raise RuntimeError(f"the image's output is incomplete or an init failed ({failed}): "
-                           f"{text[-1500:]}")  # fmt: skip
+        raise RuntimeError(
+            f"the image's output is incomplete or an init failed ({failed}): {text[-1500:]}"
+        )
     setups = []
     per_call = [cal[k]["wrapper_bookkeeping"] for k in LEAVES]
     for name, rows in ticks.items():
@@ -116,28 +149,33 @@ def parse(text: str) -> dict[str, Any]:
         calls = [r[5:8] for r in rows]
         # the bare run (the fake straight behind the ops, no wrapper) must measure the wrapped
         # tick less exactly the calibrated bookkeeping of each call
-        off = [r[4] - b - sum(n * c for n, c in zip(c3, per_call, strict=True))
-               for r, b, c3 in zip(rows, bare[name], calls, strict=True)]  # fmt: skip
-        setups.append({
-            "feet": name,
-            "ticks": len(rows),
-            "init_rc": init_rc.get(name),
-            "drivers_instructions_per_tick": _stats(drv),
-            "output_instructions_per_tick": _stats([r[1] for r in rows]),
-            "input_instructions_per_tick": _stats([r[2] for r in rows]),
-            "fake_instructions_per_tick": _stats([r[3] for r in rows]),
-            "measured_instructions_per_tick": _stats([r[4] for r in rows]),
-            "transfers_per_tick": sum(c[0] for c in calls) / len(rows),
-            "leaf_calls_per_tick": {k: sum(c[i] for c in calls) / len(rows)
-                                    for i, k in enumerate(LEAVES)},
-            "valid_samples": sum(r[8] for r in rows),
-            "bare_run_ticks_off_calibration": sum(1 for o in off if o != 0),
-            "bare_run_max_abs_off": max(abs(o) for o in off),
-            # what TIM2 measured is drivers + fake + the timing wrapper's bookkeeping
-            "wrapper_instructions_per_tick": _stats([r[4] - r[1] - r[2] - r[3] for r in rows]),
-            "us_at_168mhz_1_cpi": sum(drv) / len(drv) / SYSCLK_HZ * 1e6,
-            "share_of_tick_at_1_5_cpi": 1.5 * max(drv) / SYSCLK_HZ / TICK_S,
-        })  # fmt: skip
+        off = [
+            r[4] - b - sum(n * c for n, c in zip(c3, per_call, strict=True))
+            for r, b, c3 in zip(rows, bare[name], calls, strict=True)
+        ]
+        setups.append(
+            {
+                "feet": name,
+                "ticks": len(rows),
+                "init_rc": init_rc.get(name),
+                "drivers_instructions_per_tick": _stats(drv),
+                "output_instructions_per_tick": _stats([r[1] for r in rows]),
+                "input_instructions_per_tick": _stats([r[2] for r in rows]),
+                "fake_instructions_per_tick": _stats([r[3] for r in rows]),
+                "measured_instructions_per_tick": _stats([r[4] for r in rows]),
+                "transfers_per_tick": sum(c[0] for c in calls) / len(rows),
+                "leaf_calls_per_tick": {
+                    k: sum(c[i] for c in calls) / len(rows) for i, k in enumerate(LEAVES)
+                },
+                "valid_samples": sum(r[8] for r in rows),
+                "bare_run_ticks_off_calibration": sum(1 for o in off if o != 0),
+                "bare_run_max_abs_off": max(abs(o) for o in off),
+                # what TIM2 measured is drivers + fake + the timing wrapper's bookkeeping
+                "wrapper_instructions_per_tick": _stats([r[4] - r[1] - r[2] - r[3] for r in rows]),
+                "us_at_168mhz_1_cpi": sum(drv) / len(drv) / SYSCLK_HZ * 1e6,
+                "share_of_tick_at_1_5_cpi": 1.5 * max(drv) / SYSCLK_HZ / TICK_S,
+            }
+        )
     return {"counter_check": check, "calibration": cal, "setups": setups}
 
 

@@ -37,8 +37,17 @@ from rat_hil.bench.common import write_result
 
 REPO = Path(__file__).resolve().parents[2]
 CORE = REPO / "firmware" / "core"
-M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os",
-            "-ffunction-sections", "-fdata-sections", "-ffp-contract=off", "-std=c99"]  # fmt: skip
+M4_FLAGS = [
+    "-mcpu=cortex-m4",
+    "-mthumb",
+    "-mfpu=fpv4-sp-d16",
+    "-mfloat-abi=hard",
+    "-Os",
+    "-ffunction-sections",
+    "-fdata-sections",
+    "-ffp-contract=off",
+    "-std=c99",
+]
 N_STEP = 5
 
 
@@ -100,9 +109,12 @@ def run_estimators(trace: Any, params: Any = None) -> tuple[np.ndarray, np.ndarr
         if trace.episode_start[t]:
             c.reset()
             py.reset()
-        args = (trace.acc[t].astype(np.float32).astype(float),
-                trace.gyro[t].astype(np.float32).astype(float), trace.contact[t],
-                trace.angles[t].astype(float))  # fmt: skip
+        args = (
+            trace.acc[t].astype(np.float32).astype(float),
+            trace.gyro[t].astype(np.float32).astype(float),
+            trace.contact[t],
+            trace.angles[t].astype(float),
+        )
         a, b = c.step(*args), py.step(*args)
         for k in ("vel", "gyro", "quat", "acc_bias", "gyro_bias"):
             diff = max(diff, float(np.abs(np.asarray(getattr(a, k), float) - getattr(b, k)).max()))
@@ -128,9 +140,11 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
         model = DEFAULT_PARAMS.with_servo_of(PROFILES[profile])
         model_v, _, model_diff = run_estimators(trace, model)
         diff = max(diff, model_diff)
-        servo_model = {"servo_speed_rad_s": round(model.servo_speed, 3),
-                       "servo_latency_ticks": model.servo_latency_ticks,
-                       "joint_tau_s": model.joint_tau}  # fmt: skip
+        servo_model = {
+            "servo_speed_rad_s": round(model.servo_speed, 3),
+            "servo_latency_ticks": model.servo_latency_ticks,
+            "joint_tau_s": model.joint_tau,
+        }
     tilt = tilt_error_deg(est_q, trace.quat)
     since = ticks_since_start(trace.episode_start)
     floor_v = true_feet_velocity(trace)
@@ -145,9 +159,10 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
         "tilt_rmse_deg": round(float(rms(tilt)), 3),
         "tilt_max_deg": round(float(tilt.max()), 2),
         "tilt_rmse_after_reset_cluster_deg": round(float(rms(tilt[since >= INIT_TICKS])), 3),
-        "true_feet_vel_rmse_m_s": [round(float(v), 4) for v in
-                                   rms(cluster_means(floor_v, trace.episode_start) - true_c,
-                                       axis=0)],  # fmt: skip
+        "true_feet_vel_rmse_m_s": [
+            round(float(v), 4)
+            for v in rms(cluster_means(floor_v, trace.episode_start) - true_c, axis=0)
+        ],
         "imufusion_tilt_rmse_deg": None if fusion is None else round(float(rms(fusion)), 3),
         "c_vs_python_max_abs": float(f"{diff:.3g}"),
         "ticks": trace.ticks,
@@ -157,8 +172,9 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
     if servo_model is not None:
         model_c = cluster_means(model_v, trace.episode_start)
         out["servo_model"] = servo_model
-        out["vel_rmse_servo_model_m_s"] = [round(float(v), 4)
-                                           for v in rms(model_c - true_c, axis=0)]  # fmt: skip
+        out["vel_rmse_servo_model_m_s"] = [
+            round(float(v), 4) for v in rms(model_c - true_c, axis=0)
+        ]
     return out
 
 
@@ -201,17 +217,41 @@ def host_instructions(trace: Any) -> dict[str, Any] | None:
         recs.tofile(d / "trace.bin")
         (d / "drv.c").write_text(DRIVER)
         exe = d / "drv"
-        subprocess.run(["cc", "-O2", "-ffp-contract=off", "-std=c99", f"-I{CORE / 'include'}",
-                        str(d / "drv.c"), str(CORE / "src" / "ratfw_estimator.c"), "-lm",
-                        "-o", str(exe)], check=True)  # fmt: skip
+        subprocess.run(
+            [
+                "cc",
+                "-O2",
+                "-ffp-contract=off",
+                "-std=c99",
+                f"-I{CORE / 'include'}",
+                str(d / "drv.c"),
+                str(CORE / "src" / "ratfw_estimator.c"),
+                "-lm",
+                "-o",
+                str(exe),
+            ],
+            check=True,
+        )
         out = d / "cg.out"
-        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
-                        "--toggle-collect=ratfw_est_step", str(exe), str(d / "trace.bin")],
-                       check=True, capture_output=True)  # fmt: skip
+        subprocess.run(
+            [
+                "valgrind",
+                "--tool=callgrind",
+                f"--callgrind-out-file={out}",
+                "--toggle-collect=ratfw_est_step",
+                str(exe),
+                str(d / "trace.bin"),
+            ],
+            check=True,
+            capture_output=True,
+        )
         text = out.read_text()
         total = sum(int(x) for x in re.findall(r"^summary:\s+(\d+)", text, re.M))
-        return {"instructions_per_tick": round(total / len(recs)), "ticks": len(recs),
-                "tool": "valgrind callgrind, x86-64, cc -O2"}  # fmt: skip
+        return {
+            "instructions_per_tick": round(total / len(recs)),
+            "ticks": len(recs),
+            "tool": "valgrind callgrind, x86-64, cc -O2",
+        }
 
 
 def m4_footprint() -> dict[str, Any] | None:
@@ -219,24 +259,56 @@ def m4_footprint() -> dict[str, Any] | None:
         return None
     with tempfile.TemporaryDirectory() as tmp:
         obj = Path(tmp) / "est.o"
-        subprocess.run(["arm-none-eabi-gcc", *M4_FLAGS, f"-I{CORE / 'include'}", "-c",
-                        str(CORE / "src" / "ratfw_estimator.c"), "-o", str(obj)], check=True)
-        size = subprocess.run(["arm-none-eabi-size", "-A", str(obj)], check=True,
-                              capture_output=True, text=True).stdout  # fmt: skip
-        flash = sum(int(m.group(2)) for m in re.finditer(r"^(\.text\S*|\.rodata\S*)\s+(\d+)",
-                                                         size, re.M))  # fmt: skip
+        subprocess.run(
+            [
+                "arm-none-eabi-gcc",
+                *M4_FLAGS,
+                f"-I{CORE / 'include'}",
+                "-c",
+                str(CORE / "src" / "ratfw_estimator.c"),
+                "-o",
+                str(obj),
+            ],
+            check=True,
+        )
+        size = subprocess.run(
+            ["arm-none-eabi-size", "-A", str(obj)], check=True, capture_output=True, text=True
+        ).stdout
+        flash = sum(
+            int(m.group(2)) for m in re.finditer(r"^(\.text\S*|\.rodata\S*)\s+(\d+)", size, re.M)
+        )
         probe = Path(tmp) / "probe.c"
-        probe.write_text('#include "ratfw/ratfw_estimator.h"\n'
-                         "char size_of_est[sizeof(ratfw_est_t)];\n")  # fmt: skip
-        subprocess.run(["arm-none-eabi-gcc", *M4_FLAGS, f"-I{CORE / 'include'}", "-c",
-                        str(probe), "-o", str(Path(tmp) / "probe.o")], check=True)
-        nm = subprocess.run(["arm-none-eabi-nm", "-S", str(Path(tmp) / "probe.o")], check=True,
-                            capture_output=True, text=True).stdout  # fmt: skip
+        probe.write_text(
+            '#include "ratfw/ratfw_estimator.h"\nchar size_of_est[sizeof(ratfw_est_t)];\n'
+        )
+        subprocess.run(
+            [
+                "arm-none-eabi-gcc",
+                *M4_FLAGS,
+                f"-I{CORE / 'include'}",
+                "-c",
+                str(probe),
+                "-o",
+                str(Path(tmp) / "probe.o"),
+            ],
+            check=True,
+        )
+        nm = subprocess.run(
+            ["arm-none-eabi-nm", "-S", str(Path(tmp) / "probe.o")],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
         ram = int(re.search(r"^\S+\s+(\S+)\s+\w\s+size_of_est", nm, re.M).group(1), 16)
-        ver = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True,
-                             text=True).stdout.splitlines()[0]  # fmt: skip
-        return {"flash_bytes": flash, "ram_bytes_state": ram, "compiler": ver,
-                "flags": " ".join(M4_FLAGS)}  # fmt: skip
+        ver = subprocess.run(
+            ["arm-none-eabi-gcc", "--version"], capture_output=True, text=True
+        ).stdout.splitlines()[0]
+        return {
+            "flash_bytes": flash,
+            "ram_bytes_state": ram,
+            "compiler": ver,
+            "flags": " ".join(M4_FLAGS),
+        }
 
 
 # ---- policies -----------------------------------------------------------------------------------
@@ -244,8 +316,8 @@ def policy_success(episodes: int, seed: int, profile: str = "legacy") -> dict[st
     import mujoco_twin
     from mujoco_twin.params import PROFILES
     from rat_hil.estimation.params import DEFAULT_PARAMS
-    from rat_hil.evaluation import evaluate
     from rat_hil.policies import shipped_policy
+    from rat_hil.sim.evaluation import evaluate
 
     out: dict[str, Any] = {}
     for scene in mujoco_twin.SCENES:
@@ -261,9 +333,11 @@ def policy_success(episodes: int, seed: int, profile: str = "legacy") -> dict[st
             if mode == "estimated_servo_model":
                 kw["estimator_params"] = DEFAULT_PARAMS.with_servo_of(PROFILES[profile])
             r = evaluate(path, scene, episodes, seed, env_kwargs=kw)
-            row[mode] = {"success_rate": r.success_rate,
-                         "velocity_cm_s": round(r.mean_forward_velocity_cm_s, 2),
-                         "falls": sum(e.termination == "fall" for e in r.episodes)}  # fmt: skip
+            row[mode] = {
+                "success_rate": r.success_rate,
+                "velocity_cm_s": round(r.mean_forward_velocity_cm_s, 2),
+                "falls": sum(e.termination == "fall" for e in r.episodes),
+            }
         out[scene] = row
     return out
 
@@ -279,11 +353,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episodes", type=int, default=20, help="evaluation episodes per mode")
     ap.add_argument("--seed", type=int, default=10000)
     ap.add_argument("--no-policies", action="store_true")
-    ap.add_argument("--profile", default="legacy", choices=sorted(PROFILES),
-                    help="twin parameter profile (mujoco_twin.params.PROFILES)")  # fmt: skip
+    ap.add_argument(
+        "--profile",
+        default="legacy",
+        choices=sorted(PROFILES),
+        help="twin parameter profile (mujoco_twin.params.PROFILES)",
+    )
     args = ap.parse_args(argv)
-    scenes = {s: scene_accuracy(s, args.ticks, args.seed + k, args.profile)
-              for k, s in enumerate(mujoco_twin.SCENES)}  # fmt: skip
+    scenes = {
+        s: scene_accuracy(s, args.ticks, args.seed + k, args.profile)
+        for k, s in enumerate(mujoco_twin.SCENES)
+    }
     for s, r in scenes.items():
         print(s, r)
     from rat_hil.estimation.traces import record
@@ -292,20 +372,28 @@ def main(argv: list[str] | None = None) -> None:
     if args.profile == "legacy":
         cost = {"cortex_m4f": m4_footprint(), "host": host_instructions(record("plane", 1200, 1))}
         print(cost)
-    policies = (None if args.no_policies
-                else policy_success(args.episodes, args.seed, args.profile))  # fmt: skip
+    policies = None if args.no_policies else policy_success(args.episodes, args.seed, args.profile)
     try:
         import imufusion
 
         fusion_version = getattr(imufusion, "__version__", "installed")
     except ImportError:
         fusion_version = None
-    data = {"profile": args.profile, "scenes": scenes, "cost": cost, "policies": policies,
-            "policy_episodes": args.episodes, "versions": {
-                "mujoco": mujoco.__version__, "imufusion": fusion_version,
-                "twin": mujoco_twin.__version__}}  # fmt: skip
-    cmd = "python -m rat_hil.bench.estimator" + (f" --ticks {args.ticks}" if args.ticks != 3000
-                                                  else "")  # fmt: skip
+    data = {
+        "profile": args.profile,
+        "scenes": scenes,
+        "cost": cost,
+        "policies": policies,
+        "policy_episodes": args.episodes,
+        "versions": {
+            "mujoco": mujoco.__version__,
+            "imufusion": fusion_version,
+            "twin": mujoco_twin.__version__,
+        },
+    }
+    cmd = "python -m rat_hil.bench.estimator" + (
+        f" --ticks {args.ticks}" if args.ticks != 3000 else ""
+    )
     if args.episodes != 20:
         cmd += f" --episodes {args.episodes}"
     if args.no_policies:
@@ -325,11 +413,13 @@ def markdown(d: dict[str, Any]) -> str:
     about = ""
     if profile != "legacy":
         title = f"# State estimator on the {profile} twin (docs/estimation.md)"
-        about = (f"Twin profile `{profile}` (mujoco_twin.params.PROFILES: the MG90S-class servo "
-                 "with torque-speed curve, dead band and one tick of latency, and the leg "
-                 "parts' real collision volumes). The shipped policies were trained on the "
-                 "legacy twin and walk here as they can (the policy table). Legacy numbers: "
-                 "docs/results/estimation.md; the estimator is the same, untuned. ")
+        about = (
+            f"Twin profile `{profile}` (mujoco_twin.params.PROFILES: the MG90S-class servo "
+            "with torque-speed curve, dead band and one tick of latency, and the leg "
+            "parts' real collision volumes). The shipped policies were trained on the "
+            "legacy twin and walk here as they can (the policy table). Legacy numbers: "
+            "docs/results/estimation.md; the estimator is the same, untuned. "
+        )
     lines = [
         title,
         "",
@@ -349,56 +439,77 @@ def markdown(d: dict[str, Any]) -> str:
         "",
         "| scene | vel RMSE x / y / z (m/s) | true feet x / y / z | zeros x / y / z "
         "| true fwd speed | tilt RMSE (max) deg | after reset | imufusion tilt RMSE "
-        "| C vs Python max abs |" + (" with the twin's servo model x / y / z | episodes |"
-                                     if profile != "legacy" else ""),
+        "| C vs Python max abs |"
+        + (" with the twin's servo model x / y / z | episodes |" if profile != "legacy" else ""),
         "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if profile != "legacy" else ""),
     ]
     for s, r in d["scenes"].items():
         f = lambda xs: " / ".join(f"{x:.3f}" for x in xs)  # noqa: E731
-        lines.append(f"| {s} | {f(r['vel_rmse_m_s'])} | {f(r['true_feet_vel_rmse_m_s'])} | "
-                     f"{f(r['zero_baseline_vel_rmse_m_s'])} | "
-                     f"{r['true_forward_speed_m_s']:.3f} | {r['tilt_rmse_deg']:.2f} "
-                     f"({r['tilt_max_deg']:.1f}) | {r['tilt_rmse_after_reset_cluster_deg']:.2f} | "
-                     f"{r['imufusion_tilt_rmse_deg']} | "
-                     f"{r['c_vs_python_max_abs']:.2g} |"
-                     + (f" {f(r['vel_rmse_servo_model_m_s'])} | {r['episodes']} |"
-                        if profile != "legacy" else ""))  # fmt: skip
+        lines.append(
+            f"| {s} | {f(r['vel_rmse_m_s'])} | {f(r['true_feet_vel_rmse_m_s'])} | "
+            f"{f(r['zero_baseline_vel_rmse_m_s'])} | "
+            f"{r['true_forward_speed_m_s']:.3f} | {r['tilt_rmse_deg']:.2f} "
+            f"({r['tilt_max_deg']:.1f}) | {r['tilt_rmse_after_reset_cluster_deg']:.2f} | "
+            f"{r['imufusion_tilt_rmse_deg']} | "
+            f"{r['c_vs_python_max_abs']:.2g} |"
+            + (
+                f" {f(r['vel_rmse_servo_model_m_s'])} | {r['episodes']} |"
+                if profile != "legacy"
+                else ""
+            )
+        )
     if profile != "legacy":
         m = next(iter(d["scenes"].values()))["servo_model"]
-        lines += ["", "'with the twin's servo model': the same C estimator configured with the "
-                  f"servo model of this twin's servo (ratfw_est_set_servo_model: latency "
-                  f"{m['servo_latency_ticks']} tick(s), slew {m['servo_speed_rad_s']} rad/s, "
-                  f"joint lag {1e3 * m['joint_tau_s']:g} ms; EstimatorParams.with_servo_of), "
-                  "as a robot with these servos would be; the other columns are the default "
-                  "(legacy) servo model. 'episodes': trace episodes in the scene's ticks (an "
-                  "episode ends at 2000 ticks, at the end mark or on a fall)."]  # fmt: skip
+        lines += [
+            "",
+            "'with the twin's servo model': the same C estimator configured with the "
+            f"servo model of this twin's servo (ratfw_est_set_servo_model: latency "
+            f"{m['servo_latency_ticks']} tick(s), slew {m['servo_speed_rad_s']} rad/s, "
+            f"joint lag {1e3 * m['joint_tau_s']:g} ms; EstimatorParams.with_servo_of), "
+            "as a robot with these servos would be; the other columns are the default "
+            "(legacy) servo model. 'episodes': trace episodes in the scene's ticks (an "
+            "episode ends at 2000 ticks, at the end mark or on a fall).",
+        ]
     c = d["cost"] or {"cortex_m4f": None, "host": None}
     if d["cost"]:
         lines += ["", "## Cost", ""]
     if c["cortex_m4f"]:
         m = c["cortex_m4f"]
-        lines.append(f"- Cortex-M4F ({m['compiler']}, `{m['flags']}`): ratfw_estimator.c "
-                     f"{m['flash_bytes']} B flash (.text + .rodata), state ratfw_est_t "
-                     f"{m['ram_bytes_state']} B RAM (inside ratfw_t).")  # fmt: skip
+        lines.append(
+            f"- Cortex-M4F ({m['compiler']}, `{m['flags']}`): ratfw_estimator.c "
+            f"{m['flash_bytes']} B flash (.text + .rodata), state ratfw_est_t "
+            f"{m['ram_bytes_state']} B RAM (inside ratfw_t)."
+        )
     if c["host"]:
         h = c["host"]
-        lines.append(f"- Instructions per tick: {h['instructions_per_tick']} ({h['tool']}, "
-                     f"{h['ticks']} ticks of a plane trace): x86-64 instructions. On the "
-                     "Cortex-M4F itself the step is counted exactly in HITL (QEMU, the "
-                     "firmware image): docs/results/hitl.md, `python -m "
-                     "rat_hil.bench.hitl`.")  # fmt: skip
+        lines.append(
+            f"- Instructions per tick: {h['instructions_per_tick']} ({h['tool']}, "
+            f"{h['ticks']} ticks of a plane trace): x86-64 instructions. On the "
+            "Cortex-M4F itself the step is counted exactly in HITL (QEMU, the "
+            "firmware image): docs/results/hitl.md, `python -m "
+            "rat_hil.bench.hitl`."
+        )
     if d["policies"]:
-        lines += ["", f"## Shipped policies, privileged vs estimated observation "
-                      f"({d['policy_episodes']} episodes each, seeds from 10000)", "",
-                  "| scene | privileged success | speed cm/s | estimated success | speed cm/s "
-                  "| falls (est.) |" + (" estimated, the twin's servo model: success | speed "
-                                        "cm/s | falls |" if profile != "legacy" else ""),
-                  "|---|---|---|---|---|---|" + ("---|---|---|" if profile != "legacy"
-                                                 else "")]  # fmt: skip
+        lines += [
+            "",
+            f"## Shipped policies, privileged vs estimated observation "
+            f"({d['policy_episodes']} episodes each, seeds from 10000)",
+            "",
+            "| scene | privileged success | speed cm/s | estimated success | speed cm/s "
+            "| falls (est.) |"
+            + (
+                " estimated, the twin's servo model: success | speed cm/s | falls |"
+                if profile != "legacy"
+                else ""
+            ),
+            "|---|---|---|---|---|---|" + ("---|---|---|" if profile != "legacy" else ""),
+        ]
         for s, r in d["policies"].items():
             a, b = r["mean"], r["estimated"]
-            line = (f"| {s} | {a['success_rate']:.0%} | {a['velocity_cm_s']:.1f} | "
-                    f"{b['success_rate']:.0%} | {b['velocity_cm_s']:.1f} | {b['falls']} |")
+            line = (
+                f"| {s} | {a['success_rate']:.0%} | {a['velocity_cm_s']:.1f} | "
+                f"{b['success_rate']:.0%} | {b['velocity_cm_s']:.1f} | {b['falls']} |"
+            )
             if "estimated_servo_model" in r:
                 m = r["estimated_servo_model"]
                 line += f" {m['success_rate']:.0%} | {m['velocity_cm_s']:.1f} | {m['falls']} |"

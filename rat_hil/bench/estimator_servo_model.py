@@ -37,8 +37,9 @@ def forward_rmse(trace: Any, latency: int, joint_tau: float) -> float:
     from rat_hil.estimation.params import DEFAULT_PARAMS
     from rat_hil.estimation.reference import ReferenceEstimator
 
-    est = ReferenceEstimator(params=replace(DEFAULT_PARAMS, joint_tau=joint_tau,
-                                            servo_latency_ticks=latency))  # fmt: skip
+    est = ReferenceEstimator(
+        params=replace(DEFAULT_PARAMS, joint_tau=joint_tau, servo_latency_ticks=latency)
+    )
     out = []
     for t in range(trace.ticks):
         if trace.episode_start[t]:
@@ -46,7 +47,8 @@ def forward_rmse(trace: Any, latency: int, joint_tau: float) -> float:
         cmd = trace.angles[t].astype(float)
         out.append(est.step(trace.acc[t], trace.gyro[t], trace.contact[t], cmd).vel)
     err = cluster_means(np.array(out), trace.episode_start) - cluster_means(
-        trace.vel, trace.episode_start)
+        trace.vel, trace.episode_start
+    )
     return float(rms(err[:, 0]))
 
 
@@ -55,12 +57,18 @@ def scene_sweep(scene: str, ticks: int, seed: int, profile: str) -> dict[str, An
     from rat_hil.estimation.traces import record
 
     trace = record(scene, ticks, seed, params=None if profile == "legacy" else PROFILES[profile])
-    grid = {f"{lat}:{tau}": round(forward_rmse(trace, lat, tau), 4)
-            for lat in LATENCIES for tau in JOINT_TAUS}  # fmt: skip
+    grid = {
+        f"{lat}:{tau}": round(forward_rmse(trace, lat, tau), 4)
+        for lat in LATENCIES
+        for tau in JOINT_TAUS
+    }
     floor = cluster_means(true_feet_velocity(trace), trace.episode_start)
     true_c = cluster_means(trace.vel, trace.episode_start)
-    return {"grid": grid, "true_feet": round(float(rms(floor[:, 0] - true_c[:, 0])), 4),
-            "shipped": grid[f"0:{JOINT_TAUS[2]}"]}  # fmt: skip
+    return {
+        "grid": grid,
+        "true_feet": round(float(rms(floor[:, 0] - true_c[:, 0])), 4),
+        "shipped": grid[f"0:{JOINT_TAUS[2]}"],
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -78,8 +86,9 @@ def main(argv: list[str] | None = None) -> None:
     for scene in SCENES:
         scenes[scene] = scene_sweep(scene, args.ticks, args.seed, args.profile)
         print(f"{scene}: {scenes[scene]}", flush=True)
-    head = " | ".join(f"lat {lat} / tau {1e3 * tau:g} ms"
-                      for lat in LATENCIES for tau in JOINT_TAUS)  # fmt: skip
+    head = " | ".join(
+        f"lat {lat} / tau {1e3 * tau:g} ms" for lat in LATENCIES for tau in JOINT_TAUS
+    )
     lines = [
         f"# The estimator's servo model on the {args.profile} twin\n",
         "Cluster-mean forward-velocity RMSE (m/s) of the Python reference estimator (the C "
@@ -95,12 +104,23 @@ def main(argv: list[str] | None = None) -> None:
         best = min(r["grid"].values())
         cells = [(f"**{v:.3f}**" if v == best else f"{v:.3f}") for v in r["grid"].values()]
         lines.append(f"| {scene} | " + " | ".join(cells) + f" | {r['true_feet']:.3f} |")
-    command = (f"python -m rat_hil.bench.estimator_servo_model --profile {args.profile} "
-               f"--ticks {args.ticks} --seed {args.seed}")  # fmt: skip
-    path = write_result(f"estimator_servo_model_{args.profile}", command,
-                        {"profile": args.profile, "ticks": args.ticks, "seed": args.seed,
-                         "latencies": list(LATENCIES), "joint_taus": list(JOINT_TAUS),
-                         "scenes": scenes}, "\n".join(lines) + "\n")  # fmt: skip
+    command = (
+        f"python -m rat_hil.bench.estimator_servo_model --profile {args.profile} "
+        f"--ticks {args.ticks} --seed {args.seed}"
+    )
+    path = write_result(
+        f"estimator_servo_model_{args.profile}",
+        command,
+        {
+            "profile": args.profile,
+            "ticks": args.ticks,
+            "seed": args.seed,
+            "latencies": list(LATENCIES),
+            "joint_taus": list(JOINT_TAUS),
+            "scenes": scenes,
+        },
+        "\n".join(lines) + "\n",
+    )
     print(f"written to {path}")
 
 

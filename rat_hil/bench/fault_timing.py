@@ -31,13 +31,16 @@ from rat_hil.bench.common import command_line, write_result
 
 def _stats(x: list[float], scale: float = 1.0) -> dict[str, float]:
     a = np.asarray(x, float) * scale
-    return {"n": int(a.size), "median": round(float(np.median(a)), 4),
-            "max": round(float(a.max()), 4)}  # fmt: skip
+    return {
+        "n": int(a.size),
+        "median": round(float(np.median(a)), 4),
+        "max": round(float(a.max()), 4),
+    }
 
 
 def watchdog_trip(repeats: int) -> list[float]:
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     out = []
     with SitlProcess("plane") as sitl:
@@ -58,7 +61,7 @@ def watchdog_trip(repeats: int) -> list[float]:
 def link_loss(repeats: int) -> list[float]:
     from rat_hil.link.errors import LinkClosed
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     out = []
     for _ in range(repeats):
@@ -115,7 +118,7 @@ class _LossyReads:
 def recovery(clusters: int, seed: int = 11) -> dict[str, Any]:
     from rat_hil.link.transport import transport_for
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess("plane") as sitl:
         transport = _LossyReads(transport_for(sitl.path), 0.0, seed)
@@ -136,7 +139,7 @@ def recovery(clusters: int, seed: int = 11) -> dict[str, Any]:
 
 
 def second_ctrl_c(repeats: int) -> list[float]:
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     def state(e: dict, name: str) -> bool:
         return e["event"] == "state" and e["state"] == name
@@ -145,9 +148,23 @@ def second_ctrl_c(repeats: int) -> list[float]:
     for _ in range(repeats):
         with SitlProcess("plane") as sitl:
             dep = subprocess.Popen(
-                [sys.executable, "-m", "rat_hil.cli.main", "deploy", "--gait", "--port",
-                 sitl.path, "--ramp", "2.0", "--json", "--quiet"],
-                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                [
+                    sys.executable,
+                    "-m",
+                    "rat_hil.cli.main",
+                    "deploy",
+                    "--gait",
+                    "--port",
+                    sitl.path,
+                    "--ramp",
+                    "2.0",
+                    "--json",
+                    "--quiet",
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
             try:
                 sitl.wait_event(lambda e: state(e, "RUNNING"), 30)
                 time.sleep(0.5)  # a run to interrupt (scenario, not synchronisation)

@@ -6,7 +6,7 @@ Builds the `cortex-m4` image with arm-none-eabi-gcc (-mcpu=cortex-m4 -mthumb
 -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os, -ffunction-sections + --gc-sections, newlib nano):
 the core with each choice of host links (RATFW_LINKS: MAVLink + CAN, MAVLink only, CAN only)
 and the core (both links) with an on-board policy (default: the shipped plane policy,
-translated with rat_hil.policy_c). Reports the image's flash (.isr_vector + .text/.rodata +
+translated with rat_hil.policy.to_c). Reports the image's flash (.isr_vector + .text/.rodata +
 .data initialisers) and static RAM (.data + .bss) from `arm-none-eabi-size`, per module from
 the linker map, sizeof(ratfw_t) on the target, and the worst-case stack from GCC's
 -fstack-usage / -fcallgraph-info call graphs (main's deepest path plus the deepest interrupt
@@ -31,8 +31,13 @@ FIRMWARE = REPO / "firmware"
 TOOLCHAIN = FIRMWARE / "cmake" / "arm-none-eabi.cmake"
 #: the ports/cortex-m entry points that a board's interrupt handlers call (an image has those
 #: of its links)
-ISR_ENTRIES = ("ratfw_port_uart_rx_isr", "ratfw_port_uart_tx_isr", "ratfw_port_timer_isr",
-               "ratfw_port_can_rx_isr", "ratfw_port_can_tx_isr")  # fmt: skip
+ISR_ENTRIES = (
+    "ratfw_port_uart_rx_isr",
+    "ratfw_port_uart_tx_isr",
+    "ratfw_port_timer_isr",
+    "ratfw_port_can_rx_isr",
+    "ratfw_port_can_tx_isr",
+)
 #: Cortex-M4F exception entry with the FPU context (lazy stacking reserves it): 26 words
 EXCEPTION_FRAME = 104
 
@@ -40,9 +45,7 @@ EXCEPTION_FRAME = 104
 def _run(cmd: list[str]) -> str:
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise RuntimeError(
-            f"{' '.join(cmd)} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
-        )
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}")
     return proc.stdout
 
 
@@ -57,11 +60,21 @@ def build(build_dir: Path, policy_dir: Path | None = None, links: str = BOTH_LIN
         raise RuntimeError("arm-none-eabi-gcc not found (apt-get install gcc-arm-none-eabi)")
     shutil.rmtree(build_dir, ignore_errors=True)
     cmd = [
-        "cmake", "-S", str(FIRMWARE), "-B", str(build_dir), "--toolchain", str(TOOLCHAIN),
-        "-DCMAKE_BUILD_TYPE=MinSizeRel", "-DRATFW_BUILD_TESTS=OFF", "-DRATFW_BUILD_HOST=OFF",
-        "-DRATFW_BUILD_CORTEX_M=ON", "-DRATFW_STACK_USAGE=ON", f"-DRATFW_LINKS={links}",
+        "cmake",
+        "-S",
+        str(FIRMWARE),
+        "-B",
+        str(build_dir),
+        "--toolchain",
+        str(TOOLCHAIN),
+        "-DCMAKE_BUILD_TYPE=MinSizeRel",
+        "-DRATFW_BUILD_TESTS=OFF",
+        "-DRATFW_BUILD_HOST=OFF",
+        "-DRATFW_BUILD_CORTEX_M=ON",
+        "-DRATFW_STACK_USAGE=ON",
+        f"-DRATFW_LINKS={links}",
         f"-DPython3_EXECUTABLE={sys.executable}",
-    ]  # fmt: skip
+    ]
     if policy_dir is not None:
         cmd += ["-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={policy_dir}"]
     _run(cmd)
@@ -75,9 +88,13 @@ def elf_sizes(elf: Path) -> dict[str, int]:
     flash_code = sum(v for k, v in sec.items() if k in (".isr_vector", ".text", ".ARM.exidx"))
     data, bss = sec.get(".data", 0), sec.get(".bss", 0)
     return {
-        "flash": flash_code + data, "code_rodata": flash_code, "data": data, "bss": bss,
-        "ram_static": data + bss, "stack_reserve": sec.get(".stack_reserve", 0),
-    }  # fmt: skip
+        "flash": flash_code + data,
+        "code_rodata": flash_code,
+        "data": data,
+        "bss": bss,
+        "ram_static": data + bss,
+        "stack_reserve": sec.get(".stack_reserve", 0),
+    }
 
 
 def symbol_size(elf: Path, name: str) -> int | None:
@@ -153,8 +170,9 @@ def call_graph(build_dir: Path) -> tuple[dict[str, int], dict[str, set[str]], di
     # a call through a pointer: the core calls its transport through the link-ops table;
     # each core function's pointer calls go to the slots it names, in the table of every
     # transport built into the image (RATFW_LINKS: one with no function in the graph is not)
-    built = [tb for tb in link_ops_tables()
-             if any(fn in frames or fn in by_name for fn in tb.values())]  # fmt: skip
+    built = [
+        tb for tb in link_ops_tables() if any(fn in frames or fn in by_name for fn in tb.values())
+    ]
     slots = core_slot_calls(built)
     for caller, callees in edges.items():
         if INDIRECT not in callees:
@@ -183,7 +201,7 @@ def link_ops_tables() -> list[dict[str, str]]:
     """Every transport's link-ops table: slot -> function (the positional initialisers of
     `const ratfw_link_ops_t` in firmware/core/src/ratfw_link_*.c, in the struct's order)."""
     api = (_SRC / "ratfw_link_api.h").read_text()
-    struct = api[api.index("struct ratfw_link_ops {"):]
+    struct = api[api.index("struct ratfw_link_ops {") :]
     fields = re.findall(r"\(\s*\*\s*(\w+)\s*\)", struct[: struct.index("}")])
     tables = []
     for src in sorted(_SRC.glob("ratfw_link_*.c")):
@@ -199,13 +217,19 @@ def core_slot_calls(tables: list[dict[str, str]] | None = None) -> dict[str, set
     if tables is None:
         tables = link_ops_tables()
     # a function: its name before "(" at the start of a line, its body up to a "}" line
-    bodies = {m.group(1): m.group(2) for m in re.finditer(
-        r"^[A-Za-z_][\w \*]*?\b(\w+)\([^;{]*\)\s*\{(.*?)^\}", text, re.M | re.S)}
+    bodies = {
+        m.group(1): m.group(2)
+        for m in re.finditer(
+            r"^[A-Za-z_][\w \*]*?\b(\w+)\([^;{]*\)\s*\{(.*?)^\}", text, re.M | re.S
+        )
+    }
     used = {fn: set(re.findall(r"link_ops->(\w+)\s*\(", body)) for fn, body in bodies.items()}
     # GCC inlines the small static senders, so a caller's own node makes their pointer
     # calls: give each function the slots of the core functions it calls, transitively
-    callees = {fn: {c for c in re.findall(r"\b(\w+)\s*\(", body) if c in bodies and c != fn}
-               for fn, body in bodies.items()}  # fmt: skip
+    callees = {
+        fn: {c for c in re.findall(r"\b(\w+)\s*\(", body) if c in bodies and c != fn}
+        for fn, body in bodies.items()
+    }
     changed = True
     while changed:
         changed = False
@@ -214,8 +238,7 @@ def core_slot_calls(tables: list[dict[str, str]] | None = None) -> dict[str, set
             if more:
                 used[fn] |= more
                 changed = True
-    return {fn: {t[slot] for t in tables for slot in slots}
-            for fn, slots in used.items() if slots}  # fmt: skip
+    return {fn: {t[slot] for t in tables for slot in slots} for fn, slots in used.items() if slots}
 
 
 def worst_path(
@@ -261,12 +284,18 @@ def stack(build_dir: Path) -> dict[str, Any]:
     isr_bytes, isr_path = max(isr)
     not_static = sorted(fn for fn, q in qualifiers.items() if q != "static")
     return {
-        "main": main_bytes, "main_path": main_path, "isr": isr_bytes, "isr_path": isr_path,
-        "exception_frame": EXCEPTION_FRAME, "worst": main_bytes + isr_bytes + EXCEPTION_FRAME,
-        "unmeasured_callees": sorted(unknown), "not_static": not_static,
-        "unresolved_pointer_calls": sorted(c.rsplit(":", 1)[-1] for c, v in edges.items()
-                                           if INDIRECT in v),
-    }  # fmt: skip
+        "main": main_bytes,
+        "main_path": main_path,
+        "isr": isr_bytes,
+        "isr_path": isr_path,
+        "exception_frame": EXCEPTION_FRAME,
+        "worst": main_bytes + isr_bytes + EXCEPTION_FRAME,
+        "unmeasured_callees": sorted(unknown),
+        "not_static": not_static,
+        "unresolved_pointer_calls": sorted(
+            c.rsplit(":", 1)[-1] for c, v in edges.items() if INDIRECT in v
+        ),
+    }
 
 
 #: the images without a policy: name, RATFW_LINKS, build directory under firmware/build
@@ -301,7 +330,7 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
         "initialisers; static RAM = .data + .bss (the firmware state `ratfw_t` with its 2 KiB "
         "TX ring, the port's 2 KiB RX and 1 KiB TX rings); the 4 KiB stack reserve of the "
         "linker script is extra. The host links are a build choice, `-DRATFW_LINKS=` "
-        "`\"mavlink;can\"` (the default: `board_link_can()` picks one at boot), `mavlink` or "
+        '`"mavlink;can"` (the default: `board_link_can()` picks one at boot), `mavlink` or '
         "`can` (a board with one host link). Build: `cmake --preset cortex-m4 && cmake "
         "--build --preset cortex-m4` (one link: add `-DRATFW_LINKS=mavlink`; with a policy: "
         "`-DRATFW_WITH_POLICY=ON -DRATFW_POLICY_DIR=DIR`). Limits checked by "
@@ -328,15 +357,20 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
             "",
             "(main.c's RAM is the firmware state `g_fw`, a `ratfw_t`, and the rings.)",
             "",
-            f"Deepest stack path from main ({st['main']} B): " + " -> ".join(st["main_path"])
-            + f"; deepest interrupt entry ({st['isr']} B): " + " -> ".join(st["isr_path"])
+            f"Deepest stack path from main ({st['main']} B): "
+            + " -> ".join(st["main_path"])
+            + f"; deepest interrupt entry ({st['isr']} B): "
+            + " -> ".join(st["isr_path"])
             + ". Callees without a frame in the call graph, counted as 0 B: "
             + (", ".join(st["unmeasured_callees"]) or "none")
             + " (newlib leaf functions"
-            + (" and `__indirect_call`, the pointer calls left in "
-               + ", ".join(st["unresolved_pointer_calls"])
-               + ": MAVLink's accept_unsigned_callback, never set"
-               if st["unresolved_pointer_calls"] else "")
+            + (
+                " and `__indirect_call`, the pointer calls left in "
+                + ", ".join(st["unresolved_pointer_calls"])
+                + ": MAVLink's accept_unsigned_callback, never set"
+                if st["unresolved_pointer_calls"]
+                else ""
+            )
             + "). The core's calls through the link-ops table (`fw->link_ops->SLOT`) count as "
             "the deepest of that slot's functions in the table of every transport in the "
             "image.",
@@ -344,14 +378,17 @@ def _markdown(results: dict[str, Any], policy: str | None) -> str:
         if st["not_static"]:
             lines.append("Functions with a dynamic frame: " + ", ".join(st["not_static"]) + ".")
     if policy:
-        lines += ["", f"Policy: `{policy}` (rat_hil.policy_c, own tanh without libm)."]
+        lines += ["", f"Policy: `{policy}` (rat_hil.policy.to_c, own tanh without libm)."]
     return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--policy", type=Path, help="ONNX policy for the on-board image "
-                   "(default: the shipped plane policy)")  # fmt: skip
+    p.add_argument(
+        "--policy",
+        type=Path,
+        help="ONNX policy for the on-board image (default: the shipped plane policy)",
+    )
     p.add_argument("--no-policy", action="store_true", help="only the core image")
     args = p.parse_args(argv)
     results: dict[str, Any] = {}
@@ -364,7 +401,7 @@ def main(argv: list[str] | None = None) -> int:
 
         onnx = args.policy or shipped_policy("plane")
         if onnx is not None:
-            from rat_hil.policy_c import onnx_to_c
+            from rat_hil.policy.to_c import onnx_to_c
 
             resolved = Path(onnx).resolve()
             policy = str(resolved.relative_to(REPO) if resolved.is_relative_to(REPO) else onnx)
@@ -376,12 +413,18 @@ def main(argv: list[str] | None = None) -> int:
     command = "python -m rat_hil.bench.firmware_footprint" + (
         f" --policy {args.policy}" if args.policy else ""
     )
-    path = write_result("firmware_footprint", command, {"images": results, "policy": policy},
-                        _markdown(results, policy))  # fmt: skip
+    path = write_result(
+        "firmware_footprint",
+        command,
+        {"images": results, "policy": policy},
+        _markdown(results, policy),
+    )
     for name, r in results.items():
         s = r["sizes"]
-        print(f"{name}: flash {s['flash']} B, static RAM {s['ram_static']} B, "
-              f"stack {r['stack']['worst']} B")  # fmt: skip
+        print(
+            f"{name}: flash {s['flash']} B, static RAM {s['ram_static']} B, "
+            f"stack {r['stack']['worst']} B"
+        )
     print(f"wrote {path}")
     return 0
 

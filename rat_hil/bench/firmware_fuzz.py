@@ -25,8 +25,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rat_hil import firmware_lib as fl
 from rat_hil.bench.common import write_result
+from rat_hil.native import ratfw as fl
 
 BUILD = fl.FIRMWARE_DIR / "build"
 #: the run before the partial-frame timeout, repeated-action drop and autonomous mode
@@ -46,32 +46,45 @@ def _fuzz_rx(build_dir: Path, inputs: int, seed: int) -> dict[str, Any]:
         raise RuntimeError(f"{exe} {inputs} {seed} failed:\n{proc.stdout}\n{proc.stderr[-3000:]}")
     line = proc.stdout.strip().splitlines()[-1]
     nums: dict[str, int] = {}
-    for v, k in re.findall(r"(\d+) (inputs|bytes|valid frames accepted|parser errors|"
-                           r"clusters|TX bytes re-parsed|flush bytes)", line):  # fmt: skip
+    for v, k in re.findall(
+        r"(\d+) (inputs|bytes|valid frames accepted|parser errors|"
+        r"clusters|TX bytes re-parsed|flush bytes)",
+        line,
+    ):
         nums.setdefault(k, int(v))  # the first: "... inputs/s" comes last
     return {"output": line, "wall_s": round(wall, 1), **nums}
 
 
 def _libfuzzer(runs: int, seed: int) -> dict[str, Any]:
     build_dir = fl.cmake_build(
-        BUILD / "bench-fuzz", build_type="Debug", sanitize=True, targets=("fuzz_libfuzzer",),
+        BUILD / "bench-fuzz",
+        build_type="Debug",
+        sanitize=True,
+        targets=("fuzz_libfuzzer",),
         extra=("-DCMAKE_C_COMPILER=clang", "-DRATFW_LIBFUZZER=ON"),
-    )  # fmt: skip
+    )
     exe = build_dir / "tests" / "fuzz_libfuzzer"
     with tempfile.TemporaryDirectory() as corpus:
         t0 = time.monotonic()
         proc = subprocess.run(
             [str(exe), f"-runs={runs}", f"-seed={seed}", "-max_len=4096", corpus],
-            capture_output=True, text=True,
-        )  # fmt: skip
+            capture_output=True,
+            text=True,
+        )
         wall = time.monotonic() - t0
         n_corpus = len(list(Path(corpus).iterdir()))
     if proc.returncode != 0:
         raise RuntimeError(f"{exe} failed:\n{proc.stderr[-4000:]}")
     stats = re.findall(r"cov: (\d+) ft: (\d+) corp: (\d+)", proc.stderr)
     cov, ft, _ = stats[-1] if stats else ("?", "?", "?")
-    return {"runs": runs, "seed": seed, "edges": int(cov), "features": int(ft),
-            "corpus": n_corpus, "wall_s": round(wall, 1)}  # fmt: skip
+    return {
+        "runs": runs,
+        "seed": seed,
+        "edges": int(cov),
+        "features": int(ft),
+        "corpus": n_corpus,
+        "wall_s": round(wall, 1),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -82,17 +95,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--libfuzzer-runs", type=int, default=100_000, help="0: skip libFuzzer")
     args = p.parse_args(argv)
 
-    asan = fl.cmake_build(BUILD / "bench-asan", build_type="Debug", sanitize=True,
-                          targets=("fuzz_rx",))  # fmt: skip
-    release = fl.cmake_build(BUILD / "bench-release", build_type="Release",
-                             targets=("fuzz_rx",))  # fmt: skip
+    asan = fl.cmake_build(
+        BUILD / "bench-asan", build_type="Debug", sanitize=True, targets=("fuzz_rx",)
+    )
+    release = fl.cmake_build(BUILD / "bench-release", build_type="Release", targets=("fuzz_rx",))
     rows: list[dict[str, Any]] = []
     r = _fuzz_rx(asan, args.inputs, args.seed_asan)
-    rows.append({"driver": f"fuzz_rx {args.inputs} {args.seed_asan}",
-                 "build": "gcc -O0, ASan + UBSan", **r})  # fmt: skip
+    rows.append(
+        {"driver": f"fuzz_rx {args.inputs} {args.seed_asan}", "build": "gcc -O0, ASan + UBSan", **r}
+    )
     r = _fuzz_rx(release, args.inputs, args.seed_release)
-    rows.append({"driver": f"fuzz_rx {args.inputs} {args.seed_release}",
-                 "build": "gcc -O2", **r})  # fmt: skip
+    rows.append({"driver": f"fuzz_rx {args.inputs} {args.seed_release}", "build": "gcc -O2", **r})
     lib = None
     if args.libfuzzer_runs > 0 and shutil.which("clang"):
         lib = _libfuzzer(args.libfuzzer_runs, 1)
@@ -147,8 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     cmd = "python -m rat_hil.bench.firmware_fuzz" + "".join(
         f" {a}" for a in (argv if argv is not None else sys.argv[1:])
     )
-    path = write_result("firmware_fuzz", cmd, {"fuzz_rx": rows, "libfuzzer": lib},
-                        "\n".join(md) + "\n")  # fmt: skip
+    path = write_result(
+        "firmware_fuzz", cmd, {"fuzz_rx": rows, "libfuzzer": lib}, "\n".join(md) + "\n"
+    )
     print(f"wrote {path}")
     return 0
 

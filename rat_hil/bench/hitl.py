@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from rat_hil.bench.common import write_result
-from rat_hil.cluster import ClusterState
+from rat_hil.core.cluster import ClusterState
 
 RESET_NOISE = "0.02"
 
@@ -44,7 +44,7 @@ RESET_NOISE = "0.02"
 def recorded_episode(robot: Any, act: Any, seed: int, clusters: int) -> list[ClusterState]:
     """`act` (state -> action) driving `robot` through RatEnv seeded with `seed`, up to
     `clusters` steps; the cluster states of its steps."""
-    from rat_hil.env import RatEnv
+    from rat_hil.sim.env import RatEnv
 
     states: list[ClusterState] = []
     step = robot.step
@@ -62,7 +62,7 @@ def recorded_episode(robot: Any, act: Any, seed: int, clusters: int) -> list[Clu
 def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[ClusterState]:
     """An ONNX policy on the host against a firmware on `port` (lockstep, RatEnv seeded with
     `seed`); the cluster states of its steps."""
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.policy.runtime import OnnxPolicy
     from rat_hil.robot.link import LinkRobot
 
     return recorded_episode(LinkRobot(port).connect(), OnnxPolicy(policy).act, seed, clusters)
@@ -71,7 +71,7 @@ def policy_episode(port: str, policy: Path, seed: int, clusters: int) -> list[Cl
 def estimated_episode(port: str, seed: int, clusters: int) -> list[ClusterState]:
     """The open-loop trot against a firmware on `port` configured for the on-board estimator
     (RAT_OBS_MODE_ESTIMATED: the twin sends the IMU model's samples); its cluster states."""
-    from rat_hil.policy import GaitController
+    from rat_hil.policy.runtime import GaitController
     from rat_hil.robot.link import LinkRobot
 
     gait = GaitController()  # starts at t = 0, as after reset()
@@ -94,21 +94,37 @@ def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:
     return {"clusters": [len(a), len(b)], "bitwise_equal": bool(same), "max_abs_diff": worst}
 
 
-def deploy(port: str, policy: Path, clusters: int,
-           env: dict[str, str] | None = None) -> dict[str, Any]:
-    cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", str(policy), "--port", port,
-           "--clusters", str(clusters), "--lockstep", "--json", "--quiet"]  # fmt: skip
+def deploy(
+    port: str, policy: Path, clusters: int, env: dict[str, str] | None = None
+) -> dict[str, Any]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "rat_hil.cli.main",
+        "deploy",
+        str(policy),
+        "--port",
+        port,
+        "--clusters",
+        str(clusters),
+        "--lockstep",
+        "--json",
+        "--quiet",
+    ]
     t0 = time.monotonic()
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     wall = time.monotonic() - t0
     rep = json.loads(proc.stdout) if proc.stdout.strip() else {}
     return {
-        "exit_code": proc.returncode, "termination": rep.get("termination"),
-        "clusters": rep.get("clusters"), "ramp_clusters": rep.get("ramp_clusters"),
-        "forward_distance_m": rep.get("forward_distance_m"), "wall_s": round(wall, 2),
+        "exit_code": proc.returncode,
+        "termination": rep.get("termination"),
+        "clusters": rep.get("clusters"),
+        "ramp_clusters": rep.get("ramp_clusters"),
+        "forward_distance_m": rep.get("forward_distance_m"),
+        "wall_s": round(wall, 2),
         "state_to_action": rep.get("timing", {}).get("state_to_action"),
         "stderr": proc.stderr[-500:] if proc.returncode else "",
-    }  # fmt: skip
+    }
 
 
 def costs_of(proc: Any) -> dict[str, Any]:
@@ -119,12 +135,12 @@ def costs_of(proc: Any) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from rat_hil import hitl
     from rat_hil.bench.firmware_footprint import elf_sizes, symbol_size
+    from rat_hil.deploy.supervise import supervise_run
     from rat_hil.link.keys import DATA_DIR_ENV
-    from rat_hil.link.supervise import supervise_run
     from rat_hil.policies import shipped_policy
-    from rat_hil.sitl import SitlProcess, policy_c_from_onnx
+    from rat_hil.sim import hitl
+    from rat_hil.sim.sitl import SitlProcess, policy_c_from_onnx
 
     hitl.check_tools()
     policy = shipped_policy("plane")
@@ -132,13 +148,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise RuntimeError("no shipped plane policy (rat_hil/policies/plane.onnx)")
     out: dict[str, Any] = {"policy": "rat_hil/policies/plane.onnx"}
     tmp = Path(policy_c_from_onnx(policy))  # firmware/build/policies/<its hash>
-    images = {"core + board": hitl.build_image(), "core + board + plane policy":
-              hitl.build_image(tmp)}  # fmt: skip
-    out["images"] = {name: {**elf_sizes(elf), "ratfw_t": symbol_size(elf, "g_fw")}
-                     for name, elf in images.items()}  # fmt: skip
+    images = {
+        "core + board": hitl.build_image(),
+        "core + board + plane policy": hitl.build_image(tmp),
+    }
+    out["images"] = {
+        name: {**elf_sizes(elf), "ratfw_t": symbol_size(elf, "g_fw")}
+        for name, elf in images.items()
+    }
     qemu = hitl.Qemu(images["core + board"])
-    out["counter_check"] = {"loop_instructions": 2000, "measured": int(qemu.boot.insn_begin),
-                            "read_overhead": int(qemu.boot.insn_end)}  # fmt: skip
+    out["counter_check"] = {
+        "loop_instructions": 2000,
+        "measured": int(qemu.boot.insn_begin),
+        "read_overhead": int(qemu.boot.insn_end),
+    }
     qemu.close()
 
     # parity: the same seeded episodes in the SITL and in the HITL
@@ -148,17 +171,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     for name, cls in (("sitl", SitlProcess), ("hitl", hitl.HitlProcess)):
         with cls("plane", "--reset-noise", RESET_NOISE) as proc:
             t0 = time.monotonic()
-            episodes[name] = {s: policy_episode(proc.path, policy, s, args.parity_clusters)
-                              for s in seeds}  # fmt: skip
+            episodes[name] = {
+                s: policy_episode(proc.path, policy, s, args.parity_clusters) for s in seeds
+            }
             n = sum(len(v) for v in episodes[name].values())
             wall[name] = (time.monotonic() - t0) / max(1, n)
         if name == "hitl":
             out["costs_parity_run"] = costs_of(proc)
     out["parity"] = {
-        "seeds": seeds, "reset_noise": float(RESET_NOISE),
+        "seeds": seeds,
+        "reset_noise": float(RESET_NOISE),
         "per_seed": {s: compare(episodes["sitl"][s], episodes["hitl"][s]) for s in seeds},
         "wall_ms_per_cluster": {k: round(1e3 * v, 2) for k, v in wall.items()},
-    }  # fmt: skip
+    }
 
     # the on-board estimator: the same seeded trot in both, estimated observation mode
     estimated: dict[str, list[ClusterState]] = {}
@@ -182,9 +207,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as keys:
         env = {**os.environ, DATA_DIR_ENV: keys}
         with hitl.HitlProcess("plane") as proc:
-            subprocess.run([sys.executable, "-m", "rat_hil.cli.main", "pair", "--port",
-                            proc.path], env=env, check=True, capture_output=True,
-                           timeout=120)  # fmt: skip
+            subprocess.run(
+                [sys.executable, "-m", "rat_hil.cli.main", "pair", "--port", proc.path],
+                env=env,
+                check=True,
+                capture_output=True,
+                timeout=120,
+            )
             out["deploy_signed"] = deploy(proc.path, policy, args.clusters, env=env)
         out["costs_signed"] = costs_of(proc)
 
@@ -192,10 +221,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with hitl.HitlProcess("plane", "--policy-c", str(tmp)) as proc:
         rep = supervise_run(proc.path, policy, clusters=args.onboard_clusters)
     out["onboard"] = {
-        "exit_code": rep.exit_code, "clusters": rep.clusters,
-        "onboard_vs_onnxruntime": rep.onboard_vs_onnxruntime, "state_vs_host": rep.state_vs_host,
-        "forward_distance_m": rep.forward_distance_m, "costs": costs_of(proc),
-    }  # fmt: skip
+        "exit_code": rep.exit_code,
+        "clusters": rep.clusters,
+        "onboard_vs_onnxruntime": rep.onboard_vs_onnxruntime,
+        "state_vs_host": rep.state_vs_host,
+        "forward_distance_m": rep.forward_distance_m,
+        "costs": costs_of(proc),
+    }
     return out
 
 
@@ -226,7 +258,7 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
     lines = [
         "# HITL: the firmware image on an emulated Cortex-M4F",
         "",
-        "`rat-hil hitl` (rat_hil/hitl.py) runs the image of firmware/ports/qemu-netduinoplus2 "
+        "`rat-hil hitl` (rat_hil/sim/hitl.py) runs the image of firmware/ports/qemu-netduinoplus2 "
         "(the unchanged core + a board whose servo and sensor drivers are the simulator; "
         "arm-none-eabi-gcc `-Os`, `-ffp-contract=off`, `-Werror`) on QEMU's `netduinoplus2` "
         "(STM32F405) and the twin on the host. Host link: USART1 relayed to a pty. Simulator "
@@ -268,8 +300,10 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
     sc = r["costs_signed"]["rx_by_type"]
     for kind in ("RAT_ACTION", "RAT_HEARTBEAT"):
         if kind in sc:
-            lines.append(f"| the same, {kind}, signed (paired robot: SHA-256 and timestamp "
-                         f"checked) | {_s(sc[kind])} |")  # fmt: skip
+            lines.append(
+                f"| the same, {kind}, signed (paired robot: SHA-256 and timestamp "
+                f"checked) | {_s(sc[kind])} |"
+            )
     lines += [
         f"| ratfw_rx per valid host frame, all | {c['rx_per_frame']:,.0f} |",
         "",
@@ -310,8 +344,9 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
     ]
     for seed, v in p["per_seed"].items():
         equal = "yes" if v["bitwise_equal"] else "NO"
-        lines.append(f"| {seed} | {v['clusters'][0]}, {v['clusters'][1]} | {equal} | "
-                     f"{v['max_abs_diff']:g} |")  # fmt: skip
+        lines.append(
+            f"| {seed} | {v['clusters'][0]}, {v['clusters'][1]} | {equal} | {v['max_abs_diff']:g} |"
+        )
     pe = r["parity_estimated"]
     lines += [
         f"| 1, the open-loop trot, estimated observation mode (on-board estimator, IMU model) "
@@ -351,7 +386,7 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         "## On-board policy in HITL",
         "",
         f"`rat-hil hitl --policy-c DIR` (the plane policy compiled into the image), "
-        f"`python -m rat_hil.link.supervise`: exit {o['exit_code']}, {o['clusters']} on-board "
+        f"`python -m rat_hil.deploy.supervise`: exit {o['exit_code']}, {o['clusters']} on-board "
         f"clusters, forward {o['forward_distance_m']:.3f} m, on-board action vs onnxruntime on "
         f"the same states {o['onboard_vs_onnxruntime']:.2g}, on-board state vs the host's "
         f"{o['state_vs_host']:.2g}. Free running: the firmware's frames are paced at 60 Hz by "
@@ -370,10 +405,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--onboard-clusters", type=int, default=60)
     args = p.parse_args(argv)
     results = run(args)
-    command = "python -m rat_hil.bench.hitl" + ("" if argv is None and len(sys.argv) == 1 else
-                                                " " + " ".join(argv or sys.argv[1:]))  # fmt: skip
-    path = write_result("hitl", command, {"args": vars(args), **results},
-                        markdown(results, args))  # fmt: skip
+    command = "python -m rat_hil.bench.hitl" + (
+        "" if argv is None and len(sys.argv) == 1 else " " + " ".join(argv or sys.argv[1:])
+    )
+    path = write_result("hitl", command, {"args": vars(args), **results}, markdown(results, args))
     print(f"wrote {path}")
     return 0
 

@@ -28,8 +28,15 @@ from rat_hil.identify import space
 
 ROBOT = "000000b1"
 #: servo and body parameters (the issue's goal: median relative error <= 15 % each)
-SCORED = ("kp", "stall_torque_nm", "t60_s", "deadband_rad", "mass_scale", "com_shift_x_m",
-          "friction_scale")  # fmt: skip
+SCORED = (
+    "kp",
+    "stall_torque_nm",
+    "t60_s",
+    "deadband_rad",
+    "mass_scale",
+    "com_shift_x_m",
+    "friction_scale",
+)
 GOAL_REL = 0.15
 GOAL_LATENCY = 0.8
 NOT_DONE = [
@@ -40,8 +47,14 @@ NOT_DONE = [
 ]
 
 
-def run_case(seed: int, log_dir: Path, rollouts: int, workers: int,
-             seconds: float | None = None, log: Path | None = None) -> dict[str, Any]:  # fmt: skip
+def run_case(
+    seed: int,
+    log_dir: Path,
+    rollouts: int,
+    workers: int,
+    seconds: float | None = None,
+    log: Path | None = None,
+) -> dict[str, Any]:
     from mujoco_twin import mystery
     from rat_hil.identify import fit, logs
     from rat_hil.identify.excitation import record, sim_robot
@@ -56,15 +69,32 @@ def run_case(seed: int, log_dir: Path, rollouts: int, workers: int,
     res = fit.fit([lg], space.ALL, max_rollouts=rollouts, workers=workers, seed=seed)
     wall = time.monotonic() - t0
     true = space.values_of(mystery.draw(seed))
-    cases = [{"seed": seed, "param": n, "true": true[n], "identified": res.values[n],
-              "uncertainty": res.uncertainty[n], "identifiable": n not in res.not_identifiable,
-              "relative_error": space.relative_error(n, true[n], res.values[n])}
-             for n in space.ALL]  # fmt: skip
-    return {"seed": seed, "log": log, "log_s": lg.seconds(), "wall_s": wall,
-            "rollouts": res.rollouts, "loss": res.residuals.get("total", float("nan")),
-            "residuals": res.residuals, "not_identifiable": res.not_identifiable,
-            "latency_profile": res.latency_profile, "cases": cases, "values": res.values,
-            "logs": [lg]}  # fmt: skip
+    cases = [
+        {
+            "seed": seed,
+            "param": n,
+            "true": true[n],
+            "identified": res.values[n],
+            "uncertainty": res.uncertainty[n],
+            "identifiable": n not in res.not_identifiable,
+            "relative_error": space.relative_error(n, true[n], res.values[n]),
+        }
+        for n in space.ALL
+    ]
+    return {
+        "seed": seed,
+        "log": log,
+        "log_s": lg.seconds(),
+        "wall_s": wall,
+        "rollouts": res.rollouts,
+        "loss": res.residuals.get("total", float("nan")),
+        "residuals": res.residuals,
+        "not_identifiable": res.not_identifiable,
+        "latency_profile": res.latency_profile,
+        "cases": cases,
+        "values": res.values,
+        "logs": [lg],
+    }
 
 
 def median_error(cases: list[dict[str, Any]], names: tuple[str, ...] = SCORED) -> float:
@@ -79,15 +109,20 @@ def plot_length(rows: list[dict[str, Any]], out: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     secs = [r["seconds"] for r in rows]
-    ax.plot(secs, [100 * r["median_rel_error"] for r in rows], "o-",
-            label="median over the servo and body parameters")  # fmt: skip
+    ax.plot(
+        secs,
+        [100 * r["median_rel_error"] for r in rows],
+        "o-",
+        label="median over the servo and body parameters",
+    )
     for n in ("kp", "mass_scale", "stall_torque_nm"):
         ax.plot(secs, [100 * r["per_param"][n] for r in rows], ".--", lw=0.8, label=n)
     ax.axhline(100 * GOAL_REL, color="grey", lw=0.8, ls=":")
     ax.set_xlabel("excitation log length, s")
     ax.set_ylabel("relative error, %")
-    ax.set_title(f"identification error vs log length (mystery seed {rows[0]['seed']})",
-                 fontsize=10)  # fmt: skip
+    ax.set_title(
+        f"identification error vs log length (mystery seed {rows[0]['seed']})", fontsize=10
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out, dpi=90)
@@ -105,8 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--length-seed", type=int, default=0)
     ap.add_argument("--lengths", type=float, nargs="*", default=[10.0, 20.0, 30.0])
     ap.add_argument("--out", default="identify", help="result name in docs/results")
-    ap.add_argument("--render", action="store_true",
-                    help="only rewrite the markdown from the JSON of the last run")
+    ap.add_argument(
+        "--render",
+        action="store_true",
+        help="only rewrite the markdown from the JSON of the last run",
+    )
     args = ap.parse_args(argv)
     if args.render:
         import json
@@ -119,8 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     import sys
 
-    command = " ".join(["python -m rat_hil.bench.identify",
-                        *(argv if argv is not None else sys.argv[1:])])  # fmt: skip
+    command = " ".join(
+        ["python -m rat_hil.bench.identify", *(argv if argv is not None else sys.argv[1:])]
+    )
     import os
 
     load0 = os.getloadavg()
@@ -130,9 +169,12 @@ def main(argv: list[str] | None = None) -> int:
         for seed in args.seeds:
             r = run_case(seed, tmp_dir, args.rollouts, args.workers)
             fits.append(r)
-            print(f"mystery {seed}: {r['rollouts']} rollouts, {r['wall_s']:.0f} s, median "
-                  f"error {100 * median_error(r['cases']):.1f} %, latency "
-                  f"{'exact' if r['cases'][3]['relative_error'] == 0 else 'WRONG'}", flush=True)
+            print(
+                f"mystery {seed}: {r['rollouts']} rollouts, {r['wall_s']:.0f} s, median "
+                f"error {100 * median_error(r['cases']):.1f} %, latency "
+                f"{'exact' if r['cases'][3]['relative_error'] == 0 else 'WRONG'}",
+                flush=True,
+            )
         first = fits[0]
         plot(first["logs"], first["values"], RESULTS_DIR / f"{args.out}_traces.png")
         length_rows: list[dict[str, Any]] = []
@@ -142,22 +184,31 @@ def main(argv: list[str] | None = None) -> int:
             for s in sorted(args.lengths):
                 if s >= base["log_s"]:
                     continue
-                r = run_case(args.length_seed, tmp_dir, args.rollouts, args.workers, s,
-                             base["log"])  # fmt: skip
+                r = run_case(args.length_seed, tmp_dir, args.rollouts, args.workers, s, base["log"])
                 length_rows.append(r)
-                print(f"  {s:g} s of it: median error {100 * median_error(r['cases']):.1f} %",
-                      flush=True)  # fmt: skip
+                print(
+                    f"  {s:g} s of it: median error {100 * median_error(r['cases']):.1f} %",
+                    flush=True,
+                )
             length_rows.append(base)
-    study = [{"seed": r["seed"], "seconds": round(r["log_s"], 2),
-              "median_rel_error": median_error(r["cases"]),
-              "per_param": {c["param"]: c["relative_error"] for c in r["cases"]},
-              "rollouts": r["rollouts"], "wall_s": round(r["wall_s"], 1)}
-             for r in length_rows]  # fmt: skip
+    study = [
+        {
+            "seed": r["seed"],
+            "seconds": round(r["log_s"], 2),
+            "median_rel_error": median_error(r["cases"]),
+            "per_param": {c["param"]: c["relative_error"] for c in r["cases"]},
+            "rollouts": r["rollouts"],
+            "wall_s": round(r["wall_s"], 1),
+        }
+        for r in length_rows
+    ]
     if study:
         plot_length(study, RESULTS_DIR / f"{args.out}_length.png")
     cases = [c for f in fits for c in f["cases"]]
-    per_param = {n: float(statistics.median(c["relative_error"] for c in cases
-                                            if c["param"] == n)) for n in SCORED}  # fmt: skip
+    per_param = {
+        n: float(statistics.median(c["relative_error"] for c in cases if c["param"] == n))
+        for n in SCORED
+    }
     lat = [c for c in cases if c["param"] == "latency_ticks"]
     legs = [c for c in cases if c["param"] == "legs"]
     summary = {
@@ -173,9 +224,22 @@ def main(argv: list[str] | None = None) -> int:
         "cases": cases,
         "closed_loop": [],
         "estimator": [],
-        "fits": [{k: f[k] for k in ("seed", "log_s", "wall_s", "rollouts", "loss", "residuals",
-                                     "not_identifiable")} | {"latency_profile":
-                 {str(k): v for k, v in f["latency_profile"].items()}} for f in fits],  # fmt: skip
+        "fits": [
+            {
+                k: f[k]
+                for k in (
+                    "seed",
+                    "log_s",
+                    "wall_s",
+                    "rollouts",
+                    "loss",
+                    "residuals",
+                    "not_identifiable",
+                )
+            }
+            | {"latency_profile": {str(k): v for k, v in f["latency_profile"].items()}}
+            for f in fits
+        ],
         "length_study": study,
         "summary": summary,
         "not_done": NOT_DONE,
@@ -205,79 +269,125 @@ def reading(data: dict[str, Any]) -> list[str]:
     met = [n for n, ok in s["servo_body_goal_met"].items() if ok]
     missed = [n for n, ok in s["servo_body_goal_met"].items() if not ok]
     out = [f"Goal met for {', '.join(met) or 'none'}; not met for {', '.join(missed) or 'none'}."]
-    flagged = {n: sum(1 for c in data["cases"] if c["param"] == n and not c["identifiable"])
-               for n in space.ALL}  # fmt: skip
+    flagged = {
+        n: sum(1 for c in data["cases"] if c["param"] == n and not c["identifiable"])
+        for n in space.ALL
+    }
     said = [f"{n} on {k} of {len(data['fits'])}" for n, k in flagged.items() if k]
     if said:
-        out.append("The fit said these were not identifiable from the log: " + "; ".join(said)
-                   + " (those values are in the table with (?); `rat-hil identify` writes no "
-                   "profile for such a fit unless --accept-partial).")  # fmt: skip
+        out.append(
+            "The fit said these were not identifiable from the log: "
+            + "; ".join(said)
+            + " (those values are in the table with (?); `rat-hil identify` writes no "
+            "profile for such a fit unless --accept-partial)."
+        )
     bad = [f["seed"] for f in data["fits"] if f["loss"] > BAD_LOSS]
     if bad:
-        out.append(f"On mystery {', '.join(map(str, bad))} the optimiser did not find the "
-                   f"twin: its best loss is above rat_hil.identify.fit.BAD_LOSS = {BAD_LOSS:g} "
-                   "(the truth's, where measured, 0.12-0.16), so `rat-hil identify` says the "
-                   "twin does not reproduce the log and writes no profile; its values are in "
-                   "the medians above all the same.")  # fmt: skip
-    wrong = [c for c in data["cases"] if c["param"] in SCORED and c["identifiable"]
-             and c["relative_error"] > 2 * GOAL_REL and c["seed"] not in bad]  # fmt: skip
+        out.append(
+            f"On mystery {', '.join(map(str, bad))} the optimiser did not find the "
+            f"twin: its best loss is above rat_hil.identify.fit.BAD_LOSS = {BAD_LOSS:g} "
+            "(the truth's, where measured, 0.12-0.16), so `rat-hil identify` says the "
+            "twin does not reproduce the log and writes no profile; its values are in "
+            "the medians above all the same."
+        )
+    wrong = [
+        c
+        for c in data["cases"]
+        if c["param"] in SCORED
+        and c["identifiable"]
+        and c["relative_error"] > 2 * GOAL_REL
+        and c["seed"] not in bad
+    ]
     if wrong:
-        out.append("Confidently wrong (said identifiable, error above 30 %): " + ", ".join(
-            f"{c['param']} of mystery {c['seed']} ({100 * c['relative_error']:.0f} %)"
-            for c in wrong) + ".")  # fmt: skip
+        out.append(
+            "Confidently wrong (said identifiable, error above 30 %): "
+            + ", ".join(
+                f"{c['param']} of mystery {c['seed']} ({100 * c['relative_error']:.0f} %)"
+                for c in wrong
+            )
+            + "."
+        )
     return out
 
 
 def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
     s = data["summary"]
-    out = ["# `rat-hil identify` on mystery twins (issue 30)\n",
-           f"{len(data['fits'])} mystery twins (mujoco_twin/mystery.py, seeds "
-           f"{', '.join(str(f['seed']) for f in data['fits'])}); for each, the full excitation "
-           "(rat_hil/identify/excitation.py) on a SimRobot with the IMU model through deploy's "
-           f"session, then a fit of all {len(space.ALL)} parameters from that one log "
-           f"(CMA-ES, at most {args.rollouts} rollouts, {args.workers} processes). The truth "
-           "scores the fit only. Relative errors as rat_hil.identify.space.relative_error "
-           "defines them (CoM against its 3 cm half-range, the dead band against 1 deg where "
-           "it is smaller, an unlimited servo speed exact when the fit says unlimited).\n",
-           "## Against the goals\n",
-           "| parameter | median relative error | goal <= 15 % |", "|---|---|---|"]  # fmt: skip
+    out = [
+        "# `rat-hil identify` on mystery twins (issue 30)\n",
+        f"{len(data['fits'])} mystery twins (mujoco_twin/mystery.py, seeds "
+        f"{', '.join(str(f['seed']) for f in data['fits'])}); for each, the full excitation "
+        "(rat_hil/identify/excitation.py) on a SimRobot with the IMU model through deploy's "
+        f"session, then a fit of all {len(space.ALL)} parameters from that one log "
+        f"(CMA-ES, at most {args.rollouts} rollouts, {args.workers} processes). The truth "
+        "scores the fit only. Relative errors as rat_hil.identify.space.relative_error "
+        "defines them (CoM against its 3 cm half-range, the dead band against 1 deg where "
+        "it is smaller, an unlimited servo speed exact when the fit says unlimited).\n",
+        "## Against the goals\n",
+        "| parameter | median relative error | goal <= 15 % |",
+        "|---|---|---|",
+    ]
     for n, v in s["median_relative_error"].items():
         out.append(f"| {n} | {100 * v:.1f} % | {'met' if v <= GOAL_REL else 'NOT met'} |")
     out += ["", *reading(data), ""]
-    out += ["", f"Latency exact in {100 * s['latency_exact_share']:.0f} % of the twins (goal >= "
-            f"80 %: {'met' if s['latency_exact_share'] >= GOAL_LATENCY else 'NOT met'}); the leg "
-            f"variant right in {100 * s['legs_exact_share']:.0f} %.\n",
-            "## Cost\n",
-            "| seed | log s | rollouts | wall s (2 processes) | best loss | not identifiable |",
-            "|---|---|---|---|---|---|"]  # fmt: skip
+    out += [
+        "",
+        f"Latency exact in {100 * s['latency_exact_share']:.0f} % of the twins (goal >= "
+        f"80 %: {'met' if s['latency_exact_share'] >= GOAL_LATENCY else 'NOT met'}); the leg "
+        f"variant right in {100 * s['legs_exact_share']:.0f} %.\n",
+        "## Cost\n",
+        "| seed | log s | rollouts | wall s (2 processes) | best loss | not identifiable |",
+        "|---|---|---|---|---|---|",
+    ]
     for f in data["fits"]:
-        out.append(f"| {f['seed']} | {f['log_s']:.1f} | {f['rollouts']} | {f['wall_s']:.0f} | "
-                   f"{f['loss']:.3g} | {', '.join(f['not_identifiable']) or '-'} |")
+        out.append(
+            f"| {f['seed']} | {f['log_s']:.1f} | {f['rollouts']} | {f['wall_s']:.0f} | "
+            f"{f['loss']:.3g} | {', '.join(f['not_identifiable']) or '-'} |"
+        )
     load = data.get("load_average")
-    when = (f"1-minute load average {load[0]:g} at the start, {load[1]:g} at the end" if load
-            else "its load was not recorded in this run")  # fmt: skip
-    out += ["", f"The wall times are on a 2-core machine shared with other jobs ({when}): a "
-            "quiet machine is faster. Goal: <= 10 minutes per log.\n",
-            "## Per twin: true vs identified\n",
-            "| seed | " + " | ".join(space.ALL) + " |",
-            "|---|" + "---|" * len(space.ALL)]  # fmt: skip
+    when = (
+        f"1-minute load average {load[0]:g} at the start, {load[1]:g} at the end"
+        if load
+        else "its load was not recorded in this run"
+    )
+    out += [
+        "",
+        f"The wall times are on a 2-core machine shared with other jobs ({when}): a "
+        "quiet machine is faster. Goal: <= 10 minutes per log.\n",
+        "## Per twin: true vs identified\n",
+        "| seed | " + " | ".join(space.ALL) + " |",
+        "|---|" + "---|" * len(space.ALL),
+    ]
     for f in data["fits"]:
         cs = {c["param"]: c for c in data["cases"] if c["seed"] == f["seed"]}
-        out.append(f"| {f['seed']} true | " + " | ".join(_fmt(n, cs[n]["true"])
-                                                        for n in space.ALL) + " |")  # fmt: skip
-        out.append(f"| {f['seed']} fit | " + " | ".join(
-            _fmt(n, cs[n]["identified"]) + ("" if cs[n]["identifiable"] else " (?)")
-            for n in space.ALL) + " |")  # fmt: skip
-    out += ["", "(?) = the fit said this parameter is not identifiable from the log (its "
-            "probes or its CMA spread; rat_hil/identify/fit.py).\n"]
+        out.append(
+            f"| {f['seed']} true | " + " | ".join(_fmt(n, cs[n]["true"]) for n in space.ALL) + " |"
+        )
+        out.append(
+            f"| {f['seed']} fit | "
+            + " | ".join(
+                _fmt(n, cs[n]["identified"]) + ("" if cs[n]["identifiable"] else " (?)")
+                for n in space.ALL
+            )
+            + " |"
+        )
+    out += [
+        "",
+        "(?) = the fit said this parameter is not identifiable from the log (its "
+        "probes or its CMA spread; rat_hil/identify/fit.py).\n",
+    ]
     if data["length_study"]:
-        out += ["## Error vs log length\n",
-                f"Mystery seed {data['length_study'][0]['seed']}, its log cut to the first N "
-                "seconds (identify_length.png):\n",
-                "| seconds | median relative error | rollouts | wall s |", "|---|---|---|---|"]
+        out += [
+            "## Error vs log length\n",
+            f"Mystery seed {data['length_study'][0]['seed']}, its log cut to the first N "
+            "seconds (identify_length.png):\n",
+            "| seconds | median relative error | rollouts | wall s |",
+            "|---|---|---|---|",
+        ]
         for r in data["length_study"]:
-            out.append(f"| {r['seconds']:.0f} | {100 * r['median_rel_error']:.1f} % | "
-                       f"{r['rollouts']} | {r['wall_s']:.0f} |")  # fmt: skip
+            out.append(
+                f"| {r['seconds']:.0f} | {100 * r['median_rel_error']:.1f} % | "
+                f"{r['rollouts']} | {r['wall_s']:.0f} |"
+            )
         out.append("")
     out += ["![measured vs fitted](identify_traces.png)\n", "## Not done\n"]
     out += [f"- {t}" for t in data["not_done"]]

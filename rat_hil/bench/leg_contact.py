@@ -29,7 +29,7 @@ import numpy as np
 
 from mujoco_twin.params import MG90S_NO_LOAD_SPEED, PROFILES
 from mujoco_twin.twin import TickBlock
-from rat_hil.config import DEFAULT_EVAL_SEED
+from rat_hil.core.config import DEFAULT_EVAL_SEED
 
 DEFAULT_POLICY = Path("rat_hil/policies/plane.onnx")
 
@@ -67,8 +67,9 @@ class _TickRecorder:
         self.twin = twin
         robot = set(np.flatnonzero(m.body_rootid == m.body("trunk").id).tolist())
         self.robot_geom = np.isin(m.geom_bodyid, list(robot))
-        self.hip_dadr = np.array([m.jnt_dofadr[m.joint(f"{leg}_hip").id]
-                                  for leg in ("fl", "fr", "rl", "rr")])  # fmt: skip
+        self.hip_dadr = np.array(
+            [m.jnt_dofadr[m.joint(f"{leg}_hip").id] for leg in ("fl", "fr", "rl", "rr")]
+        )
         self.force_by_geom = np.zeros(m.ngeom)
         self.slip: list[float] = []
         self.hip: list[np.ndarray] = []
@@ -84,9 +85,11 @@ class _TickRecorder:
         for _ in range(n_ticks):
             self.step_tick()
             samples.append(self.twin.read_sample())
-        fields = {f.name: np.array([getattr(r, f.name) for r in samples])
-                  for f in dataclasses.fields(TickBlock)
-                  if getattr(samples[0], f.name) is not None}  # fmt: skip
+        fields = {
+            f.name: np.array([getattr(r, f.name) for r in samples])
+            for f in dataclasses.fields(TickBlock)
+            if getattr(samples[0], f.name) is not None
+        }
         return TickBlock(**fields)
 
     def step_tick(self) -> None:
@@ -122,10 +125,10 @@ def measure(
     profile: str = "legacy",
 ) -> LegContactStats:
     """A policy's gait on the twin profile `profile` with leg geometry `legs`."""
-    from rat_hil.env import RatEnv
-    from rat_hil.evaluation import policy_env_kwargs
-    from rat_hil.policy import OnnxPolicy
-    from rat_hil.runner import run_episode
+    from rat_hil.policy.runtime import OnnxPolicy
+    from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.evaluation import policy_env_kwargs
+    from rat_hil.sim.runner import run_episode
 
     kwargs: dict[str, Any] = policy_env_kwargs(policy)
     if episode_ticks is not None:
@@ -146,12 +149,18 @@ def measure(
     total = float(rec.force_by_geom.sum())
     feet = twin.foot_geoms
     foot = float(rec.force_by_geom[feet].sum())
-    by_geom = {m.geom(g).name: float(rec.force_by_geom[g] / total)
-               for g in np.flatnonzero(rec.force_by_geom > 0)}  # fmt: skip
+    by_geom = {
+        m.geom(g).name: float(rec.force_by_geom[g] / total)
+        for g in np.flatnonzero(rec.force_by_geom > 0)
+    }
     hip = np.concatenate(rec.hip) if rec.hip else np.zeros(1)
     slip = np.array(rec.slip) if rec.slip else np.full(1, math.nan)
     return LegContactStats(
-        profile=profile, legs=legs, episodes=episodes, ticks=rec.ticks, successes=successes,
+        profile=profile,
+        legs=legs,
+        episodes=episodes,
+        ticks=rec.ticks,
+        successes=successes,
         mean_forward_velocity_cm_s=float(np.mean(speeds)),
         non_foot_force_share=1.0 - foot / total if total > 0 else math.nan,
         force_share_by_geom=dict(sorted(by_geom.items(), key=lambda kv: -kv[1])),
@@ -159,7 +168,7 @@ def measure(
         foot_slip_p90_m_s=float(np.percentile(slip, 90)),
         hip_over_rated_share=float(np.mean(hip > MG90S_NO_LOAD_SPEED)),
         hip_speed_p95_rad_s=float(np.percentile(hip, 95)),
-    )  # fmt: skip
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,20 +185,35 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for legs in args.legs.split(","):
         t0 = time.perf_counter()
-        st = measure(args.policy, args.terrain, legs, args.episodes, args.seed,
-                     args.episode_ticks, args.profile)  # fmt: skip
+        st = measure(
+            args.policy,
+            args.terrain,
+            legs,
+            args.episodes,
+            args.seed,
+            args.episode_ticks,
+            args.profile,
+        )
         rows.append(st.as_dict())
-        print(f"profile={args.profile} legs={legs}: {st.successes}/{st.episodes} success, "
-              f"{st.mean_forward_velocity_cm_s:.1f} cm/s, non-foot force "
-              f"{100 * st.non_foot_force_share:.1f} %, foot slip median "
-              f"{100 * st.foot_slip_median_m_s:.1f} cm/s (p90 {100 * st.foot_slip_p90_m_s:.1f}),"
-              f" hips over {MG90S_NO_LOAD_SPEED:.2f} rad/s {100 * st.hip_over_rated_share:.1f} %"
-              f" ({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+        print(
+            f"profile={args.profile} legs={legs}: {st.successes}/{st.episodes} success, "
+            f"{st.mean_forward_velocity_cm_s:.1f} cm/s, non-foot force "
+            f"{100 * st.non_foot_force_share:.1f} %, foot slip median "
+            f"{100 * st.foot_slip_median_m_s:.1f} cm/s (p90 {100 * st.foot_slip_p90_m_s:.1f}),"
+            f" hips over {MG90S_NO_LOAD_SPEED:.2f} rad/s {100 * st.hip_over_rated_share:.1f} %"
+            f" ({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
         top = list(st.force_share_by_geom.items())[:8]
         print("   by geom: " + ", ".join(f"{k} {100 * v:.1f} %" for k, v in top), flush=True)
     if args.json is not None:
-        out = {"policy": str(args.policy), "terrain": args.terrain, "seed": args.seed,
-               "profile": args.profile, "rows": rows}  # fmt: skip
+        out = {
+            "policy": str(args.policy),
+            "terrain": args.terrain,
+            "seed": args.seed,
+            "profile": args.profile,
+            "rows": rows,
+        }
         args.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0
 

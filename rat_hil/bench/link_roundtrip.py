@@ -36,7 +36,7 @@ def _actions(n: int, seed: int = 0) -> np.ndarray:
 
 def measure_link(terrain: str, clusters: int, telemetry: bool = False) -> dict[str, Any]:
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess(terrain) as sitl:
         robot = LinkRobot(sitl.path, telemetry=telemetry).connect()

@@ -25,7 +25,7 @@ from typing import Any
 
 def one_run(terrain: str, clusters: int, work: Path, index: int) -> dict[str, Any]:
     from rat_hil.policies import shipped_policy
-    from rat_hil.sitl import SitlProcess
+    from rat_hil.sim.sitl import SitlProcess
 
     policy = shipped_policy(terrain)
     if policy is None:
@@ -33,8 +33,18 @@ def one_run(terrain: str, clusters: int, work: Path, index: int) -> dict[str, An
     link = work / f"rat{index}"
     t0 = time.perf_counter()
     with SitlProcess(terrain, link=str(link)):
-        cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", str(policy),
-               "--port", str(link), "--clusters", str(clusters), "--json"]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "rat_hil.cli.main",
+            "deploy",
+            str(policy),
+            "--port",
+            str(link),
+            "--clusters",
+            str(clusters),
+            "--json",
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=clusters + 120)
     report = json.loads(proc.stdout) if proc.stdout.strip() else {}
     timing = report.get("timing", {})
@@ -71,8 +81,10 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(one_run(args.terrain, args.clusters, Path(tmp), i))
             progress.advance(task)
     ok = sum(r["exit_code"] == 0 and r["clusters"] == args.clusters for r in rows)
-    command = (f"python -m rat_hil.bench.readme_example --runs {args.runs} "
-               f"--terrain {args.terrain} --clusters {args.clusters}")  # fmt: skip
+    command = (
+        f"python -m rat_hil.bench.readme_example --runs {args.runs} "
+        f"--terrain {args.terrain} --clusters {args.clusters}"
+    )
     lines = [
         f"# The README's no-hardware example, {args.runs} runs\n",
         f"`rat-hil sitl --terrain {args.terrain} --link PATH` + `rat-hil deploy "
@@ -91,9 +103,11 @@ def main(argv: list[str] | None = None) -> int:
             else f"| {r['run']} | {r['exit_code']} | {r['termination']} | | | | | |"
         )
     path = write_result(
-        "readme_example", command,
-        {"mujoco": physics_version(), "ok": ok, "runs": rows}, "\n".join(lines) + "\n",
-    )  # fmt: skip
+        "readme_example",
+        command,
+        {"mujoco": physics_version(), "ok": ok, "runs": rows},
+        "\n".join(lines) + "\n",
+    )
     print(f"{ok}/{args.runs} ok; wrote {path}")
     return 0 if ok == args.runs else 1
 

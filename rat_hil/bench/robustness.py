@@ -9,7 +9,7 @@ Every condition is a TwinParams (mujoco_twin/params.py) derived from the twin pr
 policy was trained on (its metadata's twin_profile; legacy for the shipped policies; --profile
 overrides), applied through the twin's own parameters (Twin.set_params), never by editing
 the policy. Every cell runs the same episode seeds
-(seed, seed+1, ...: rat_hil.evaluation.evaluate), so the conditions differ only in the twin.
+(seed, seed+1, ...: rat_hil.sim.evaluation.evaluate), so the conditions differ only in the twin.
 
 Writes docs/results/robustness_<terrain>.{md,json} (unless --json); the JSON is
 {"rows": [{"condition", "terrain", "episodes", "success_rate", "mean_forward_velocity_cm_s",
@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from mujoco_twin.params import TwinParams
-from rat_hil.config import DEFAULT_EVAL_SEED
+from rat_hil.core.config import DEFAULT_EVAL_SEED
 
 
 @dataclass(frozen=True)
@@ -58,49 +58,108 @@ def _scaled(name: str, k: float) -> Callable[[TwinParams], TwinParams]:
 def _combined(p: TwinParams) -> TwinParams:
     # the issue's "realistic stack": 1-tick latency, a torque-speed curve at the rated
     # 10.47 rad/s (its back-EMF replaces kv), sensor errors x2, mass x1.2, friction x0.7
-    servo = replace(p.servo, latency_ticks=1, no_load_speed_rad_s=math.radians(60.0) / 0.1,
-                    kv=0.0)
-    return replace(p, servo=servo, mass_scale=p.mass_scale * 1.2,
-                   friction_scale=p.friction_scale * 0.7, imu_bias_scale=2.0,
-                   imu_noise_scale=2.0)  # fmt: skip
+    servo = replace(p.servo, latency_ticks=1, no_load_speed_rad_s=math.radians(60.0) / 0.1, kv=0.0)
+    return replace(
+        p,
+        servo=servo,
+        mass_scale=p.mass_scale * 1.2,
+        friction_scale=p.friction_scale * 0.7,
+        imu_bias_scale=2.0,
+        imu_noise_scale=2.0,
+    )
 
 
 PERTURBATIONS: tuple[Perturbation, ...] = (
-    Perturbation("nominal", "the policy's own twin profile, unperturbed", (),
-                 lambda p: p),
-    Perturbation("mass_x0.8", "every robot body's mass and inertia x0.8", ("mass_scale",),
-                 _scaled("mass_scale", 0.8)),
-    Perturbation("mass_x1.5", "every robot body's mass and inertia x1.5", ("mass_scale",),
-                 _scaled("mass_scale", 1.5)),
-    Perturbation("friction_x0.5", "every geom's friction x0.5", ("friction_scale",),
-                 _scaled("friction_scale", 0.5)),
-    Perturbation("friction_x1.5", "every geom's friction x1.5", ("friction_scale",),
-                 _scaled("friction_scale", 1.5)),
-    Perturbation("servo_speed_5", "servo set point slew 5 rad/s (legacy 10.47)",
-                 ("servo.speed_rad_s",), _servo(speed_rad_s=5.0)),
-    Perturbation("stall_x0.5", "servo stall torque x0.5 (0.2 N m)", ("servo.stall_torque_nm",),
-                 _servo_scaled("stall_torque_nm", 0.5)),
-    Perturbation("stiffness_x0.5", "servo position-loop kp x0.5 (2.5 N m/rad)", ("servo.kp",),
-                 _servo_scaled("kp", 0.5)),
-    Perturbation("stiffness_x2", "servo position-loop kp x2 (10 N m/rad)", ("servo.kp",),
-                 _servo_scaled("kp", 2.0)),
-    Perturbation("latency_1", "commands act 1 tick late", ("servo.latency_ticks",),
-                 _servo(latency_ticks=1)),
-    Perturbation("latency_2", "commands act 2 ticks late", ("servo.latency_ticks",),
-                 _servo(latency_ticks=2)),
-    Perturbation("imu_bias_noise", "IMU turn-on offsets, bias walk and noise x3 (BMI088 typ.)",
-                 ("imu_bias_scale", "imu_noise_scale"),
-                 lambda p: replace(p, imu_bias_scale=3.0, imu_noise_scale=3.0)),
-    Perturbation("heading_45", "the robot starts turned 45 deg left of the course",
-                 ("initial_heading_deg",), lambda p: replace(p, initial_heading_deg=45.0)),
-    Perturbation("legs_realistic", "leg collision volumes of the real parts (thigh, shin, knee, "
-                 "sole pad), hip stops at the servo travel", ("legs",),
-                 lambda p: replace(p, legs="realistic")),
-    Perturbation("combined", "latency 1, torque-speed curve (10.47 rad/s no-load), IMU errors "
-                 "x2, mass x1.2, friction x0.7",
-                 ("servo.latency_ticks", "servo.no_load_speed_rad_s", "servo.kv", "mass_scale",
-                  "friction_scale", "imu_bias_scale", "imu_noise_scale"), _combined),
-)  # fmt: skip
+    Perturbation("nominal", "the policy's own twin profile, unperturbed", (), lambda p: p),
+    Perturbation(
+        "mass_x0.8",
+        "every robot body's mass and inertia x0.8",
+        ("mass_scale",),
+        _scaled("mass_scale", 0.8),
+    ),
+    Perturbation(
+        "mass_x1.5",
+        "every robot body's mass and inertia x1.5",
+        ("mass_scale",),
+        _scaled("mass_scale", 1.5),
+    ),
+    Perturbation(
+        "friction_x0.5",
+        "every geom's friction x0.5",
+        ("friction_scale",),
+        _scaled("friction_scale", 0.5),
+    ),
+    Perturbation(
+        "friction_x1.5",
+        "every geom's friction x1.5",
+        ("friction_scale",),
+        _scaled("friction_scale", 1.5),
+    ),
+    Perturbation(
+        "servo_speed_5",
+        "servo set point slew 5 rad/s (legacy 10.47)",
+        ("servo.speed_rad_s",),
+        _servo(speed_rad_s=5.0),
+    ),
+    Perturbation(
+        "stall_x0.5",
+        "servo stall torque x0.5 (0.2 N m)",
+        ("servo.stall_torque_nm",),
+        _servo_scaled("stall_torque_nm", 0.5),
+    ),
+    Perturbation(
+        "stiffness_x0.5",
+        "servo position-loop kp x0.5 (2.5 N m/rad)",
+        ("servo.kp",),
+        _servo_scaled("kp", 0.5),
+    ),
+    Perturbation(
+        "stiffness_x2",
+        "servo position-loop kp x2 (10 N m/rad)",
+        ("servo.kp",),
+        _servo_scaled("kp", 2.0),
+    ),
+    Perturbation(
+        "latency_1", "commands act 1 tick late", ("servo.latency_ticks",), _servo(latency_ticks=1)
+    ),
+    Perturbation(
+        "latency_2", "commands act 2 ticks late", ("servo.latency_ticks",), _servo(latency_ticks=2)
+    ),
+    Perturbation(
+        "imu_bias_noise",
+        "IMU turn-on offsets, bias walk and noise x3 (BMI088 typ.)",
+        ("imu_bias_scale", "imu_noise_scale"),
+        lambda p: replace(p, imu_bias_scale=3.0, imu_noise_scale=3.0),
+    ),
+    Perturbation(
+        "heading_45",
+        "the robot starts turned 45 deg left of the course",
+        ("initial_heading_deg",),
+        lambda p: replace(p, initial_heading_deg=45.0),
+    ),
+    Perturbation(
+        "legs_realistic",
+        "leg collision volumes of the real parts (thigh, shin, knee, "
+        "sole pad), hip stops at the servo travel",
+        ("legs",),
+        lambda p: replace(p, legs="realistic"),
+    ),
+    Perturbation(
+        "combined",
+        "latency 1, torque-speed curve (10.47 rad/s no-load), IMU errors "
+        "x2, mass x1.2, friction x0.7",
+        (
+            "servo.latency_ticks",
+            "servo.no_load_speed_rad_s",
+            "servo.kv",
+            "mass_scale",
+            "friction_scale",
+            "imu_bias_scale",
+            "imu_noise_scale",
+        ),
+        _combined,
+    ),
+)
 BY_NAME: dict[str, Perturbation] = {x.name: x for x in PERTURBATIONS}
 
 
@@ -114,7 +173,7 @@ def condition_params(name: str, base: TwinParams | None = None) -> TwinParams:
 def observes_imu(policy: str | Path) -> bool:
     """Whether the policy's observation comes from the IMU (obs mode "estimated"): the IMU
     rows change nothing for a privileged policy (it reads the twin's velocimeter and pose)."""
-    from rat_hil.evaluation import policy_env_kwargs
+    from rat_hil.sim.evaluation import policy_env_kwargs
 
     return policy_env_kwargs(policy).get("obs_mode") == "estimated"
 
@@ -123,20 +182,29 @@ def base_profile(policy: str | Path) -> str:
     """The twin profile the policy was trained on (its metadata; legacy when absent)."""
     import onnx
 
-    from rat_hil.evaluation import policy_profile
+    from rat_hil.sim.evaluation import policy_profile
 
     model = onnx.load(str(policy), load_external_data=False)
     return policy_profile({m.key: m.value for m in model.metadata_props})
 
 
-def run(policies: list[Path], terrain: str, conditions: list[str], episodes: int, seed: int,
-        *, episode_ticks: int | None = None, workers: int = 1, profile: str | None = None,
-        progress: Any = None) -> list[dict[str, Any]]:  # fmt: skip
+def run(
+    policies: list[Path],
+    terrain: str,
+    conditions: list[str],
+    episodes: int,
+    seed: int,
+    *,
+    episode_ticks: int | None = None,
+    workers: int = 1,
+    profile: str | None = None,
+    progress: Any = None,
+) -> list[dict[str, Any]]:
     """One row per (policy, condition): the same seeds in every cell. The conditions derive
     from `profile` (default: each policy's own twin profile)."""
     from mujoco_twin.params import PROFILES
-    from rat_hil.evaluation import evaluate
-    from rat_hil.provenance import portable_path
+    from rat_hil.core.provenance import portable_path
+    from rat_hil.sim.evaluation import evaluate
 
     rows = []
     for policy in policies:
@@ -148,8 +216,7 @@ def run(policies: list[Path], terrain: str, conditions: list[str], episodes: int
                 env_kwargs["episode_ticks"] = episode_ticks
             task = None
             if progress is not None:
-                task = progress.add_task(f"{Path(policy).stem} {name}", total=episodes,
-                                         status="")  # fmt: skip
+                task = progress.add_task(f"{Path(policy).stem} {name}", total=episodes, status="")
             done = {"n": 0, "ok": 0}
 
             def on_episode(summary: Any, task: Any = task, done: dict[str, int] = done) -> None:
@@ -158,17 +225,30 @@ def run(policies: list[Path], terrain: str, conditions: list[str], episodes: int
                 if progress is not None:
                     progress.update(task, advance=1, status=f"success {done['ok']}/{done['n']}")
 
-            r = evaluate(policy, terrain, episodes, seed, workers=workers,
-                         env_kwargs=env_kwargs, on_episode=on_episode)  # fmt: skip
+            r = evaluate(
+                policy,
+                terrain,
+                episodes,
+                seed,
+                workers=workers,
+                env_kwargs=env_kwargs,
+                on_episode=on_episode,
+            )
             d = r.as_dict(with_episodes=False)
-            rows.append({
-                "condition": name, "terrain": terrain, "episodes": len(r.episodes),
-                "success_rate": d["success_rate"],
-                "mean_forward_velocity_cm_s": round(d["mean_forward_velocity_cm_s"], 2),
-                "std_forward_velocity_cm_s": round(d["std_forward_velocity_cm_s"], 2),
-                "terminations": d["terminations"], "policy": portable_path(policy),
-                "observes_imu": imu, "profile": base,
-            })  # fmt: skip
+            rows.append(
+                {
+                    "condition": name,
+                    "terrain": terrain,
+                    "episodes": len(r.episodes),
+                    "success_rate": d["success_rate"],
+                    "mean_forward_velocity_cm_s": round(d["mean_forward_velocity_cm_s"], 2),
+                    "std_forward_velocity_cm_s": round(d["std_forward_velocity_cm_s"], 2),
+                    "terminations": d["terminations"],
+                    "policy": portable_path(policy),
+                    "observes_imu": imu,
+                    "profile": base,
+                }
+            )
     return rows
 
 
@@ -191,8 +271,9 @@ def markdown(rows: list[dict[str, Any]], args: argparse.Namespace, wall_s: float
         f"The twin, {n} episodes per cell, seeds {args.seed}..{args.seed + n - 1} (the same in "
         "every cell), success = the end mark without a trap or a fall (docs/learning.md). "
         "Every condition is a `TwinParams` (mujoco_twin/params.py) derived from the twin "
-        "profile the policy was trained on (" + ", ".join(
-            f"`{p}`: {profiles[p]}" for p in policies) + "), applied through the twin's own "
+        "profile the policy was trained on ("
+        + ", ".join(f"`{p}`: {profiles[p]}" for p in policies)
+        + "), applied through the twin's own "
         "parameters; the definitions are `rat_hil/bench/robustness.py` `PERTURBATIONS`.",
         "",
         "| condition | what | " + " | ".join(f"`{p}` success % / cm/s" for p in policies) + " |",
@@ -232,8 +313,8 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
     robustness_<scene>.json: (the JSON, the markdown)."""
     from mujoco_twin import SCENES
     from rat_hil.bench.common import RESULTS_DIR
+    from rat_hil.core.provenance import portable_path
     from rat_hil.policies import POLICY_DIR, RANDOMIZED_DIR
-    from rat_hil.provenance import portable_path
 
     folder = results_dir or RESULTS_DIR
     # the rows name each policy relative to the repository the bench ran in
@@ -245,23 +326,28 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
     for t in SCENES:
         path = folder / f"robustness_{t}.json"
         if not path.is_file():
-            raise FileNotFoundError(f"{path} is missing: run python -m rat_hil.bench.robustness "
-                                    f"--terrain {t}")  # fmt: skip
+            raise FileNotFoundError(
+                f"{path} is missing: run python -m rat_hil.bench.robustness --terrain {t}"
+            )
         record = json.loads(path.read_text())
         dates[t] = record.get("date", "?")
         for r in record["rows"]:
             which = {old[t]: "old", new[t]: "new"}.get(r["policy"])
             if which is not None:
                 cells[(t, r["condition"], which)] = r
-    missing = [f"{t} ({w})" for t in SCENES for w in ("old", "new")
-               if (t, "nominal", w) not in cells]  # fmt: skip
+    missing = [
+        f"{t} ({w})" for t in SCENES for w in ("old", "new") if (t, "nominal", w) not in cells
+    ]
     if missing:
         raise ValueError("no nominal row for " + ", ".join(missing) + ": re-run those scenes")
 
     def fmt(t: str, c: str, w: str) -> str:
         r = cells.get((t, c, w))
-        return "" if r is None else (f"{100 * r['success_rate']:.0f} "
-                                     f"({r['mean_forward_velocity_cm_s']:.1f})")  # fmt: skip
+        return (
+            ""
+            if r is None
+            else (f"{100 * r['success_rate']:.0f} ({r['mean_forward_velocity_cm_s']:.1f})")
+        )
 
     lines = [
         "# Robustness: the old and the new policies, every scene",
@@ -282,26 +368,48 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
     ]
     conditions = list(dict.fromkeys(c for (_, c, _) in cells))
     for c in conditions:
-        lines.append(f"| {c} | " + " | ".join(f"{fmt(t, c, 'old')} | {fmt(t, c, 'new')}"
-                                                for t in SCENES) + " |")  # fmt: skip
+        lines.append(
+            f"| {c} | "
+            + " | ".join(f"{fmt(t, c, 'old')} | {fmt(t, c, 'new')}" for t in SCENES)
+            + " |"
+        )
     goals: dict[str, dict[str, Any]] = {}
     for t in SCENES:
-        rows = {c: cells[(t, c, "new")]["success_rate"] for c in conditions
-                if (t, c, "new") in cells}  # fmt: skip
+        rows = {
+            c: cells[(t, c, "new")]["success_rate"] for c in conditions if (t, c, "new") in cells
+        }
         worst = min(rows, key=rows.__getitem__)
-        goals[t] = {"nominal": rows["nominal"], "combined": rows.get("combined"),
-                    "worst_row": worst, "worst": rows[worst],
-                    "met": bool(rows["nominal"] >= GOALS["nominal"]
-                                and rows.get("combined", 0.0) >= GOALS["combined"]
-                                and rows[worst] >= GOALS["every row"])}  # fmt: skip
-    lines += ["", "## The new policies against the goals", "",
-              "| scene | nominal | combined | worst row | goals met |", "|---|---:|---:|---|---|"]
+        goals[t] = {
+            "nominal": rows["nominal"],
+            "combined": rows.get("combined"),
+            "worst_row": worst,
+            "worst": rows[worst],
+            "met": bool(
+                rows["nominal"] >= GOALS["nominal"]
+                and rows.get("combined", 0.0) >= GOALS["combined"]
+                and rows[worst] >= GOALS["every row"]
+            ),
+        }
+    lines += [
+        "",
+        "## The new policies against the goals",
+        "",
+        "| scene | nominal | combined | worst row | goals met |",
+        "|---|---:|---:|---|---|",
+    ]
     for t, g in goals.items():
         comb = "" if g["combined"] is None else f"{100 * g['combined']:.0f} %"
-        lines.append(f"| {t} | {100 * g['nominal']:.0f} % | {comb} | {g['worst_row']} "
-                     f"{100 * g['worst']:.0f} % | {'yes' if g['met'] else 'no'} |")  # fmt: skip
-    lines += ["", "Measured: " + ", ".join(f"{t} {d}" for t, d in dates.items())
-              + " (each scene's command is in its file).", ""]
+        lines.append(
+            f"| {t} | {100 * g['nominal']:.0f} % | {comb} | {g['worst_row']} "
+            f"{100 * g['worst']:.0f} % | {'yes' if g['met'] else 'no'} |"
+        )
+    lines += [
+        "",
+        "Measured: "
+        + ", ".join(f"{t} {d}" for t, d in dates.items())
+        + " (each scene's command is in its file).",
+        "",
+    ]
     rows_out = [cells[k] | {"which": k[2]} for k in sorted(cells)]
     return {"rows": rows_out, "goals": goals}, "\n".join(lines)
 
@@ -317,28 +425,46 @@ def main(argv: list[str] | None = None) -> int:
     from rat_hil.policies import deployable_policy, randomized_policy, shipped_policy
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--policy", action="append", type=Path,
-                   help="ONNX policy (repeatable; default: the terrain's shipped, deployable "
-                   "(where it ships) and randomised policies)")  # fmt: skip
+    p.add_argument(
+        "--policy",
+        action="append",
+        type=Path,
+        help="ONNX policy (repeatable; default: the terrain's shipped, deployable "
+        "(where it ships) and randomised policies)",
+    )
     p.add_argument("--terrain", default="plane")
     p.add_argument("--episodes", type=int, default=50, help="episodes per cell")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="first episode's seed")
-    p.add_argument("--conditions", default=",".join(BY_NAME),
-                   help="comma-separated names (default: all)")  # fmt: skip
-    p.add_argument("--episode-ticks", type=int, default=None,
-                   help="episode length (default: the env's 2000 ticks)")  # fmt: skip
+    p.add_argument(
+        "--conditions", default=",".join(BY_NAME), help="comma-separated names (default: all)"
+    )
+    p.add_argument(
+        "--episode-ticks",
+        type=int,
+        default=None,
+        help="episode length (default: the env's 2000 ticks)",
+    )
     p.add_argument("--workers", type=int, default=1, help="episodes in parallel processes")
-    p.add_argument("--profile", default=None, choices=sorted(PROFILES),
-                   help="base twin of every condition (default: each policy's own profile)")
-    p.add_argument("--json", type=Path, default=None,
-                   help="write the JSON here instead of docs/results/")  # fmt: skip
-    p.add_argument("--summary", action="store_true",
-                   help="write docs/results/robustness.md from the scenes' files and stop")
+    p.add_argument(
+        "--profile",
+        default=None,
+        choices=sorted(PROFILES),
+        help="base twin of every condition (default: each policy's own profile)",
+    )
+    p.add_argument(
+        "--json", type=Path, default=None, help="write the JSON here instead of docs/results/"
+    )
+    p.add_argument(
+        "--summary",
+        action="store_true",
+        help="write docs/results/robustness.md from the scenes' files and stop",
+    )
     args = p.parse_args(argv)
     if args.summary:
         data, text = summary()
-        path = write_result("robustness", "python -m rat_hil.bench.robustness --summary",
-                            data, text)  # fmt: skip
+        path = write_result(
+            "robustness", "python -m rat_hil.bench.robustness --summary", data, text
+        )
         Console(stderr=True).print(f"wrote {path}")
         return 0
     if args.episodes < 1:
@@ -347,34 +473,59 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [c for c in conditions if c not in BY_NAME]
     if unknown:
         p.error(f"unknown condition(s) {', '.join(unknown)}; choose from {', '.join(BY_NAME)}")
-    policies = args.policy or [x for x in (shipped_policy(args.terrain),
-                                           deployable_policy(args.terrain),
-                                           randomized_policy(args.terrain)) if x is not None]
+    policies = args.policy or [
+        x
+        for x in (
+            shipped_policy(args.terrain),
+            deployable_policy(args.terrain),
+            randomized_policy(args.terrain),
+        )
+        if x is not None
+    ]
     if not policies:
         p.error(f"no shipped policy for {args.terrain!r}: pass --policy")
     err = Console(stderr=True)
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(bar_width=20),
-                        MofNCompleteColumn(), TextColumn("{task.fields[status]}"),
-                        TimeElapsedColumn(), console=err)  # fmt: skip
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(bar_width=20),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        console=err,
+    )
     t0 = time.perf_counter()
     with progress:
-        rows = run(policies, args.terrain, conditions, args.episodes, args.seed,
-                   episode_ticks=args.episode_ticks, workers=args.workers,
-                   profile=args.profile, progress=progress)  # fmt: skip
+        rows = run(
+            policies,
+            args.terrain,
+            conditions,
+            args.episodes,
+            args.seed,
+            episode_ticks=args.episode_ticks,
+            workers=args.workers,
+            profile=args.profile,
+            progress=progress,
+        )
     wall = time.perf_counter() - t0
     data = {"rows": rows, "seed": args.seed, "wall_s": round(wall, 1)}
     if args.json is not None:
         args.json.write_text(json.dumps(data, indent=2) + "\n")
         err.print(f"wrote {args.json}")
         return 0
-    from rat_hil.provenance import portable_path
+    from rat_hil.core.provenance import portable_path
 
     command = "python -m rat_hil.bench.robustness"
     for policy in args.policy or []:
         command += f" --policy {portable_path(policy)}"
-    defaults = {"terrain": "plane", "episodes": 50, "seed": DEFAULT_EVAL_SEED,
-                "conditions": ",".join(BY_NAME), "episode_ticks": None, "workers": 1,
-                "profile": None}
+    defaults = {
+        "terrain": "plane",
+        "episodes": 50,
+        "seed": DEFAULT_EVAL_SEED,
+        "conditions": ",".join(BY_NAME),
+        "episode_ticks": None,
+        "workers": 1,
+        "profile": None,
+    }
     for k, default in defaults.items():
         if getattr(args, k) != default:
             command += f" --{k.replace('_', '-')} {getattr(args, k)}"

@@ -46,8 +46,10 @@ def _cpu() -> tuple[float, float, float]:
         busy = (sum(fields[:8]) - fields[3] - fields[4]) / os.sysconf("SC_CLK_TCK")
     except (OSError, ValueError, IndexError):
         pass
-    own = sum(resource.getrusage(who).ru_utime + resource.getrusage(who).ru_stime
-              for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))  # fmt: skip
+    own = sum(
+        resource.getrusage(who).ru_utime + resource.getrusage(who).ru_stime
+        for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+    )
     return time.perf_counter(), busy, own
 
 
@@ -91,8 +93,9 @@ class _Recorder:
         return self.twin.data.qpos.copy()
 
 
-def _replay(recorders: list[_Recorder], finals: list[np.ndarray],
-            scene: str) -> tuple[float, int, float]:  # fmt: skip
+def _replay(
+    recorders: list[_Recorder], finals: list[np.ndarray], scene: str
+) -> tuple[float, int, float]:
     """Bare mj_step along every env's recorded trajectory on one core: (ticks/s, ticks, CPU
     us per tick)."""
     import mujoco
@@ -121,16 +124,33 @@ def _replay(recorders: list[_Recorder], finals: list[np.ndarray],
     return substeps / n_sub / elapsed, ticks, cpu / max(ticks, 1) * 1e6
 
 
-def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_workers: int,
-           threads: int, record: bool, minibatch: int = 64,
-           overlap: bool = False) -> dict[str, Any]:  # fmt: skip
+def _train(
+    name: str,
+    updates: int,
+    obs_mode: str,
+    terrain: str,
+    n_envs: int,
+    n_workers: int,
+    threads: int,
+    record: bool,
+    minibatch: int = 64,
+    overlap: bool = False,
+) -> dict[str, Any]:
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.learner import Trainer
 
-    cfg = TrainConfig(terrain=terrain, obs_mode=obs_mode, seed=0, n_envs=n_envs,
-                      n_workers=n_workers, threads=threads, steps=updates * 2048,
-                      checkpoint_every=10**6, minibatch=minibatch,
-                      overlap=overlap)  # fmt: skip
+    cfg = TrainConfig(
+        terrain=terrain,
+        obs_mode=obs_mode,
+        seed=0,
+        n_envs=n_envs,
+        n_workers=n_workers,
+        threads=threads,
+        steps=updates * 2048,
+        checkpoint_every=10**6,
+        minibatch=minibatch,
+        overlap=overlap,
+    )
     recorders: list[_Recorder] = []
     finals: list[np.ndarray] = []
 
@@ -161,17 +181,29 @@ def _train(name: str, updates: int, obs_mode: str, terrain: str, n_envs: int, n_
     # worker processes is seconds of imports): what a long run's rate converges to
     train_s = tr.wall_s
     result = {
-        "name": name, "n_envs": n_envs, "n_workers": n_workers, "threads": threads,
-        "minibatch": minibatch, "overlap": overlap, "n_step": cfg.n_step,
-        "updates": tr.update, "clusters": tr.clusters, "ticks": ticks, "wall_s": train_s,
-        "wall_with_startup_s": wall, "ticks_per_s": ticks / train_s, "collect_s": collect_s,
+        "name": name,
+        "n_envs": n_envs,
+        "n_workers": n_workers,
+        "threads": threads,
+        "minibatch": minibatch,
+        "overlap": overlap,
+        "n_step": cfg.n_step,
+        "updates": tr.update,
+        "clusters": tr.clusters,
+        "ticks": ticks,
+        "wall_s": train_s,
+        "wall_with_startup_s": wall,
+        "ticks_per_s": ticks / train_s,
+        "collect_s": collect_s,
         "update_s": train_s - collect_s,
-        "collect_ticks_per_s": ticks / collect_s, "load_before": load0, "load_after": load1,
+        "collect_ticks_per_s": ticks / collect_s,
+        "load_before": load0,
+        "load_after": load1,
         "other_work_cores": _others(cpu0, cpu1),
         # this process's CPU time (all its threads, and worker processes once joined) per
         # training tick: what the run costs, whatever else the machine was doing
         "cpu_us_per_tick": (cpu1[2] - cpu0[2]) / ticks * 1e6,
-    }  # fmt: skip
+    }
     if record:
         result["_recorders"], result["_finals"] = recorders, finals
     return result
@@ -184,10 +216,12 @@ def main() -> None:
     parser.add_argument("--terrain", default="plane")
     parser.add_argument("--envs", type=int, default=16)
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
-    parser.add_argument("--repeats", type=int, default=2,
-                        help="runs of each row, interleaved; the best is kept")  # fmt: skip
-    parser.add_argument("--skip-baselines", action="store_true",
-                        help="only the headline run and its replay")  # fmt: skip
+    parser.add_argument(
+        "--repeats", type=int, default=2, help="runs of each row, interleaved; the best is kept"
+    )
+    parser.add_argument(
+        "--skip-baselines", action="store_true", help="only the headline run and its replay"
+    )
     args = parser.parse_args()
     from rat_hil.bench.common import write_result
 
@@ -197,24 +231,42 @@ def main() -> None:
     # paper's learner with its default hyper-parameters, batched on every core
     plan = [(f"threads-{t}", args.envs, 1, t, 64, False)]
     if not args.skip_baselines:
-        plan = [("default", 2, 1, 0, 64, False), ("processes", args.envs, 2, 0, 64, False),
-                ("threads-1", args.envs, 1, 1, 64, False), *plan,
-                (f"threads-{t}, --overlap", args.envs, 1, t, 64, True),
-                (f"threads-{t}, minibatch 512", args.envs, 1, t, 512, False),
-                (f"threads-{t}, minibatch 512, --overlap", args.envs, 1, t, 512, True)]  # fmt: skip
+        plan = [
+            ("default", 2, 1, 0, 64, False),
+            ("processes", args.envs, 2, 0, 64, False),
+            ("threads-1", args.envs, 1, 1, 64, False),
+            *plan,
+            (f"threads-{t}, --overlap", args.envs, 1, t, 64, True),
+            (f"threads-{t}, minibatch 512", args.envs, 1, t, 512, False),
+            (f"threads-{t}, minibatch 512, --overlap", args.envs, 1, t, 512, True),
+        ]
     best: dict[str, dict[str, Any]] = {}
     for _ in range(args.repeats):  # interleaved, so that other work hits every row alike
         for name, n_envs, workers, threads, mb, overlap in plan:
-            run = _train(name, args.updates, args.obs_mode, args.terrain, n_envs, workers,
-                         threads, True, mb, overlap)  # fmt: skip
+            run = _train(
+                name,
+                args.updates,
+                args.obs_mode,
+                args.terrain,
+                n_envs,
+                workers,
+                threads,
+                True,
+                mb,
+                overlap,
+            )
             # every run against bare mj_step along its own trajectory, replayed right after
             # it (worker processes' envs cannot be recorded: that row uses the headline's)
             recorders, finals = run.pop("_recorders"), run.pop("_finals")
             if recorders:
-                (run["raw_mj_step_ticks_per_s"], run["replayed_ticks"],
-                 run["raw_cpu_us_per_tick"]) = _replay(recorders, finals, args.terrain)  # fmt: skip
-            keep = best.setdefault(name, {**run, "all_ticks_per_s": [], "all_raw": [],
-                                          "all_raw_cpu": []})  # fmt: skip
+                (
+                    run["raw_mj_step_ticks_per_s"],
+                    run["replayed_ticks"],
+                    run["raw_cpu_us_per_tick"],
+                ) = _replay(recorders, finals, args.terrain)
+            keep = best.setdefault(
+                name, {**run, "all_ticks_per_s": [], "all_raw": [], "all_raw_cpu": []}
+            )
             keep["all_ticks_per_s"].append(run["ticks_per_s"])
             keep["all_raw"].append(run.get("raw_mj_step_ticks_per_s"))
             keep["all_raw_cpu"].append(run.get("raw_cpu_us_per_tick"))
@@ -239,33 +291,45 @@ def main() -> None:
     ceiling = raw_cluster_us / (raw_cluster_us / cores + update_us)
     cpu_bound = cores * head["raw_cpu_us_per_tick"] / head["cpu_us_per_tick"]
     data = {
-        "ratio": ratio, "goal": 1.5, "terrain": args.terrain, "obs_mode": args.obs_mode,
-        "raw_mj_step_ticks_per_s": raw, "replayed_ticks": replay_ticks,
-        "training_ticks_per_s": head["ticks_per_s"], "runs": runs,
-        "update_us_per_cluster": update_us, "raw_us_per_cluster": raw_cluster_us,
-        "ceiling_ratio_with_serial_updates": ceiling, "cpu_bound_ratio": cpu_bound,
-        "load_average_start": load_start, "load_average_end": load_end,
+        "ratio": ratio,
+        "goal": 1.5,
+        "terrain": args.terrain,
+        "obs_mode": args.obs_mode,
+        "raw_mj_step_ticks_per_s": raw,
+        "replayed_ticks": replay_ticks,
+        "training_ticks_per_s": head["ticks_per_s"],
+        "runs": runs,
+        "update_us_per_cluster": update_us,
+        "raw_us_per_cluster": raw_cluster_us,
+        "ceiling_ratio_with_serial_updates": ceiling,
+        "cpu_bound_ratio": cpu_bound,
+        "load_average_start": load_start,
+        "load_average_end": load_end,
         "other_work_cores": others,
-    }  # fmt: skip
+    }
     shared = (
         f"**Other work (other agents' sessions) was using this machine's cores during the "
         f"measurement**: {others:.2f} of its {cores} cores on average over the whole "
         f"benchmark, per row in the table (the machine's busy CPU time from /proc/stat "
         f"less this benchmark's own). The multi-core rows lose more to it than the "
         f"single-core replay, so these ratios understate an idle machine's."
-        if others > 0.1 else
-        f"Other work used {others:.2f} cores on average: the machine was otherwise idle."
-    )  # fmt: skip
+        if others > 0.1
+        else f"Other work used {others:.2f} cores on average: the machine was otherwise idle."
+    )
     skip = " --skip-baselines" if args.skip_baselines else ""
-    command = (f"python -m rat_hil.bench.train_speed --updates {args.updates} --obs-mode "
-               f"{args.obs_mode} --terrain {args.terrain} --envs {args.envs} --threads "
-               f"{args.threads} --repeats {args.repeats}{skip}")  # fmt: skip
+    command = (
+        f"python -m rat_hil.bench.train_speed --updates {args.updates} --obs-mode "
+        f"{args.obs_mode} --terrain {args.terrain} --envs {args.envs} --threads "
+        f"{args.threads} --repeats {args.repeats}{skip}"
+    )
     rows = "\n".join(
         f"| {r['name']} | {r['n_envs']} | {r['ticks_per_s']:.0f} | {r['collect_ticks_per_s']:.0f} "
         f"| {r['update_s']:.1f} of {r['wall_s']:.1f} | {r['raw_mj_step_ticks_per_s']:.0f} "
         f"{'' if 'replayed_ticks' in r else ' (the headline run' + chr(39) + 's)'} "
         f"| **{r['ratio_over_raw']:.2f}** | "
-        f"{r['cpu_us_per_tick']:.0f} | {r['other_work_cores']:.2f} |" for r in runs)  # fmt: skip
+        f"{r['cpu_us_per_tick']:.0f} | {r['other_work_cores']:.2f} |"
+        for r in runs
+    )
     md = (
         f"# Training speed ({args.terrain}, observation mode {args.obs_mode})\n\n"
         f"The time-cluster learner (default hyper-parameters) for {args.updates} PPO updates "

@@ -53,7 +53,7 @@ def _run_env(env: Any, actions: np.ndarray) -> None:
 
 
 def env_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> float:
-    from rat_hil.env import RatEnv
+    from rat_hil.sim.env import RatEnv
 
     env = RatEnv(terrain, obs_mode=obs_mode)
     actions = _episode_actions(ticks, env.timing.n_step)
@@ -71,7 +71,7 @@ def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tu
     twin steps). Returns (mj_step loop, rollout) ticks per second."""
     import mujoco
 
-    from rat_hil.env import RatEnv
+    from rat_hil.sim.env import RatEnv
 
     env = RatEnv(terrain, obs_mode=obs_mode)
     twin = env.robot.twin
@@ -128,10 +128,18 @@ def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tu
         mujoco.mj_setState(model, data, state, kind)
         for rows in ticks_ctrl[first:end]:
             mujoco.mj_getState(model, data, state0[0], full)
-            real_rollout.rollout([model], [data], state0, rows[None], control_spec=user_spec,
-                                 skip_checks=True, nstep=n_sub,
-                                 initial_warmstart=data.qacc_warmstart[None], state=states,
-                                 sensordata=sensors)  # fmt: skip
+            real_rollout.rollout(
+                [model],
+                [data],
+                state0,
+                rows[None],
+                control_spec=user_spec,
+                skip_checks=True,
+                nstep=n_sub,
+                initial_warmstart=data.qacc_warmstart[None],
+                state=states,
+                sensordata=sensors,
+            )
     rollout_s = time.perf_counter() - t0
     assert np.array_equal(data.qpos, end_qpos), "rollout replay left the env's trajectory"
     env.close()

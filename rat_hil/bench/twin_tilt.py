@@ -8,7 +8,7 @@ def main() -> None:
     import threading
 
     from calibration.refine import twin_model
-    from rat_hil.sitl import Sitl, SitlOptions
+    from rat_hil.sim.sitl import Sitl, SitlOptions
 
     sitl = Sitl(SitlOptions(terrain="plane"))
     path = sitl.open_pty()

@@ -31,20 +31,38 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     from rat_hil.link.transport import DEFAULT_BAUD, PORT_HELP
 
     p.add_argument("--port", required=True, help=PORT_HELP)
-    p.add_argument("--robot-id", required=True, metavar="ID",
-                   help="the robot's id (8 hex digits as `rat-hil deploy --dry-run` prints it; "
-                        "the SITL is 00000000): refused if the firmware reports another")
-    p.add_argument("--only", choices=STEPS, default="servos",
-                   help="the step to run (default servos; imu: gyro bias, accelerometer, mounting; "
-                        "feet: contact thresholds)")
-    p.add_argument("--out", type=Path, metavar="PATH",
-                   help="calibration file to write (default: the robot's own file in the data "
-                        "directory, which deploy --calibration auto reads)")
-    p.add_argument("--no-range", action="store_true",
-                   help="servos: skip the STOP poses (the range is then the policy's +-pi/2)")
-    p.add_argument("--no-tilt-check", action="store_true",
-                   help="servos: skip the IMU's check of the hips' zeros (robot standing, each "
-                        "hip swung +-0.3 rad)")
+    p.add_argument(
+        "--robot-id",
+        required=True,
+        metavar="ID",
+        help="the robot's id (8 hex digits as `rat-hil deploy --dry-run` prints it; "
+        "the SITL is 00000000): refused if the firmware reports another",
+    )
+    p.add_argument(
+        "--only",
+        choices=STEPS,
+        default="servos",
+        help="the step to run (default servos; imu: gyro bias, accelerometer, mounting; "
+        "feet: contact thresholds)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="PATH",
+        help="calibration file to write (default: the robot's own file in the data "
+        "directory, which deploy --calibration auto reads)",
+    )
+    p.add_argument(
+        "--no-range",
+        action="store_true",
+        help="servos: skip the STOP poses (the range is then the policy's +-pi/2)",
+    )
+    p.add_argument(
+        "--no-tilt-check",
+        action="store_true",
+        help="servos: skip the IMU's check of the hips' zeros (robot standing, each "
+        "hip swung +-0.3 rad)",
+    )
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
 
@@ -72,9 +90,9 @@ def _connect(args: argparse.Namespace) -> Any:
     a firmware without an estimator sends its IMU as it is). Raises NotConnected when no
     session came about (connecting never arms)."""
     from rat_hil.link.transport import split_port
-    from rat_hil.ports import dead_link_error, port_error
     from rat_hil.robot.capabilities import FirmwareRefused, LinkError
     from rat_hil.robot.factory import robot_for
+    from rat_hil.robot.ports import dead_link_error, port_error
 
     def connect(**kw: Any) -> Any:
         try:  # a port string no backend takes (e.g. slcan:// without python-can): usage
@@ -87,15 +105,18 @@ def _connect(args: argparse.Namespace) -> Any:
             scheme, path = split_port(args.port)
             dead = dead_link_error(path) if scheme == "serial" else None
             why = dead if dead is not None else port_error(args.port, exc)
-            raise NotConnected(f"could not open the port {args.port!r} ({NOTHING}): {why}",
-                               EXIT_USAGE if dead is not None else EXIT_LINK) from exc  # fmt: skip
+            raise NotConnected(
+                f"could not open the port {args.port!r} ({NOTHING}): {why}",
+                EXIT_USAGE if dead is not None else EXIT_LINK,
+            ) from exc
         try:
             return robot.connect()
         except FirmwareRefused:
             raise
         except LinkError as exc:
-            raise NotConnected(f"no session with a firmware on {args.port!r} ({NOTHING}): "
-                               f"{exc}") from exc  # fmt: skip
+            raise NotConnected(
+                f"no session with a firmware on {args.port!r} ({NOTHING}): {exc}"
+            ) from exc
 
     if args.only == "servos" and args.no_tilt_check:
         return connect()
@@ -126,8 +147,10 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
         robot = _connect(args)
         reported = int(robot.info.robot_id, 16)
         if reported != robot_id:
-            _say(f"error: the firmware on {args.port!r} is robot {reported:08x}, not "
-                 f"{robot_id:08x} (--robot-id): check the port, or give its id")
+            _say(
+                f"error: the firmware on {args.port!r} is robot {reported:08x}, not "
+                f"{robot_id:08x} (--robot-id): check the port, or give its id"
+            )
             return EXIT_USAGE
         previous = None
         if out.exists():
@@ -136,8 +159,16 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
             except CalibrationError as exc:  # its other parts cannot be kept
                 _say(f"warning: {exc}")
         if args.only == "servos":
-            return _servos(robot, op, robot_id, out, previous, args.json,
-                           ranges=not args.no_range, tilt=not args.no_tilt_check)  # fmt: skip
+            return _servos(
+                robot,
+                op,
+                robot_id,
+                out,
+                previous,
+                args.json,
+                ranges=not args.no_range,
+                tilt=not args.no_tilt_check,
+            )
         step = {"imu": _imu, "feet": _feet}[args.only]
         return step(robot, op, robot_id, out, previous, args.json)
     except NotConnected as exc:  # connecting never arms: the robot did not move
@@ -157,43 +188,81 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
             robot.close()  # disarms
 
 
-def _servos(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool,
-            ranges: bool = True, tilt: bool = True) -> int:  # fmt: skip
+def _servos(
+    robot: Any,
+    op: Any,
+    robot_id: int,
+    out: Path,
+    previous: Any,
+    as_json: bool,
+    ranges: bool = True,
+    tilt: bool = True,
+) -> int:
     from calibration.file import Calibration
     from calibration.servos import jog_servos
     from calibration.upload import upload
 
     jogs = jog_servos(robot, op, ranges=ranges, tilt_check=tilt)
-    cal = Calibration(robot_id=robot_id, servos=tuple(j.calibration for j in jogs),
-                      imu=previous.imu if previous else None,
-                      feet=previous.feet if previous else None)  # fmt: skip
+    cal = Calibration(
+        robot_id=robot_id,
+        servos=tuple(j.calibration for j in jogs),
+        imu=previous.imu if previous else None,
+        feet=previous.feet if previous else None,
+    )
     for j in jogs:
         c = j.calibration
-        _say(f"  servo {j.servo} {j.name:8s} neutral {c.neutral_us:6.0f} us  direction "
-             f"{c.direction:+d}  {c.us_per_rad:6.1f} us/rad  range {c.min_rad:+.3f}.."
-             f"{c.max_rad:+.3f} rad, {c.min_us}..{c.max_us} us"
-             + (f" (stops at {j.stops_us[0]} and {j.stops_us[1]} us)" if j.stops_us else ""))
+        _say(
+            f"  servo {j.servo} {j.name:8s} neutral {c.neutral_us:6.0f} us  direction "
+            f"{c.direction:+d}  {c.us_per_rad:6.1f} us/rad  range {c.min_rad:+.3f}.."
+            f"{c.max_rad:+.3f} rad, {c.min_us}..{c.max_us} us"
+            + (f" (stops at {j.stops_us[0]} and {j.stops_us[1]} us)" if j.stops_us else "")
+        )
     flagged = [j.servo for j in jogs if j.tilt_check is not None and j.tilt_check.flagged]
-    warn = (f" The IMU's tilt check flags servo(s) {', '.join(map(str, flagged))}: their zero "
-            "looks off (answer n and calibrate again)." if flagged else "")  # fmt: skip
-    if not op.confirm(f"Upload this servo calibration (hash {cal.firmware_hash():08x}) to "
-                      f"the robot and write {out}?{warn}", robot.idle):  # fmt: skip
+    warn = (
+        f" The IMU's tilt check flags servo(s) {', '.join(map(str, flagged))}: their zero "
+        "looks off (answer n and calibrate again)."
+        if flagged
+        else ""
+    )
+    if not op.confirm(
+        f"Upload this servo calibration (hash {cal.firmware_hash():08x}) to "
+        f"the robot and write {out}?{warn}",
+        robot.idle,
+    ):
         _say("calibrate: not confirmed: nothing was uploaded or written")
         return EXIT_ABORTED
     digest = upload(robot, cal, str(out))
     cal.save(out)
     _say(f"calibrate: robot {robot_id:08x}: calibration {digest} uploaded and written to {out}")
     if as_json:
-        print(json.dumps({
-            "robot_id": f"{robot_id:08x}", "file": str(out), "calibration_hash": digest,
-            "servos": [{"servo": j.servo, "name": j.name, "pulse_us": list(j.pulse_us),
-                        "stops_us": list(j.stops_us) if j.stops_us else None,
-                        "tilt_check": None if j.tilt_check is None else {
-                            "diff_rad": list(j.tilt_check.diff),
-                            "zero_error_rad": j.tilt_check.zero_error_rad,
-                            "flagged": j.tilt_check.flagged},
-                        "keys": j.keys, **vars(j.calibration)} for j in jogs],
-        }, indent=1))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "robot_id": f"{robot_id:08x}",
+                    "file": str(out),
+                    "calibration_hash": digest,
+                    "servos": [
+                        {
+                            "servo": j.servo,
+                            "name": j.name,
+                            "pulse_us": list(j.pulse_us),
+                            "stops_us": list(j.stops_us) if j.stops_us else None,
+                            "tilt_check": None
+                            if j.tilt_check is None
+                            else {
+                                "diff_rad": list(j.tilt_check.diff),
+                                "zero_error_rad": j.tilt_check.zero_error_rad,
+                                "flagged": j.tilt_check.flagged,
+                            },
+                            "keys": j.keys,
+                            **vars(j.calibration),
+                        }
+                        for j in jogs
+                    ],
+                },
+                indent=1,
+            )
+        )
     return EXIT_OK
 
 
@@ -204,35 +273,62 @@ def _imu(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: 
 
     res = measure_imu(robot, op)
     g, a = res.gyro, res.accel
-    _say(f"  gyro bias {[round(b, 5) for b in g.bias]} rad/s (std "
-         f"{[round(s, 5) for s in g.std]} over {g.ticks} ticks, try {g.tries})")
-    _say(f"  accelerometer offset {[round(v, 4) for v in a.offset]} m/s^2, scale "
-         f"{[round(v, 5) for v in a.scale]}")
+    _say(
+        f"  gyro bias {[round(b, 5) for b in g.bias]} rad/s (std "
+        f"{[round(s, 5) for s in g.std]} over {g.ticks} ticks, try {g.tries})"
+    )
+    _say(
+        f"  accelerometer offset {[round(v, 4) for v in a.offset]} m/s^2, scale "
+        f"{[round(v, 5) for v in a.scale]}"
+    )
     _say(f"  mounting {[round(v, 6) for v in a.mounting]} (w x y z): tilt {a.tilt_deg:.2f} deg")
-    imu = ImuCalibration(gyro_bias=g.bias, accel_offset=a.offset, accel_scale=a.scale,
-                         mounting=a.mounting)  # fmt: skip
-    cal = Calibration(robot_id=robot_id, servos=previous.servos if previous else None, imu=imu,
-                      feet=previous.feet if previous else None)  # fmt: skip
+    imu = ImuCalibration(
+        gyro_bias=g.bias, accel_offset=a.offset, accel_scale=a.scale, mounting=a.mounting
+    )
+    cal = Calibration(
+        robot_id=robot_id,
+        servos=previous.servos if previous else None,
+        imu=imu,
+        feet=previous.feet if previous else None,
+    )
     takes = takes_imu(robot)
-    where = (f"upload this IMU calibration (hash {imu_hash(imu):08x}) to the robot and write "
-             f"{out}" if takes else f"write this IMU calibration to {out} (this firmware takes "
-             "no IMU calibration, no RAT_CAP_IMU_CALIBRATION: the file only)")  # fmt: skip
+    where = (
+        f"upload this IMU calibration (hash {imu_hash(imu):08x}) to the robot and write {out}"
+        if takes
+        else f"write this IMU calibration to {out} (this firmware takes "
+        "no IMU calibration, no RAT_CAP_IMU_CALIBRATION: the file only)"
+    )
     if not op.confirm(where[0].upper() + where[1:] + "?", robot.idle):
         _say("calibrate: not confirmed: nothing was uploaded or written")
         return EXIT_ABORTED
     digest = upload_imu(robot, cal, str(out))  # disarmed: measure_imu disarmed at its end
     cal.save(out)
-    _say(f"calibrate: robot {robot_id:08x}: IMU calibration "
-         f"{'uploaded (hash ' + digest + ') and ' if digest else ''}written to {out}")
+    _say(
+        f"calibrate: robot {robot_id:08x}: IMU calibration "
+        f"{'uploaded (hash ' + digest + ') and ' if digest else ''}written to {out}"
+    )
     if as_json:
-        print(json.dumps({"robot_id": f"{robot_id:08x}", "file": str(out),
-                          "imu_calibration_hash": digest,
-                          "imu": {"gyro_bias": list(g.bias), "std": list(g.std),
-                                  "ticks": g.ticks, "tries": g.tries,
-                                  "accel_offset": list(a.offset), "accel_scale": list(a.scale),
-                                  "mounting": list(a.mounting), "tilt_deg": a.tilt_deg,
-                                  "faces": {k: list(v) for k, v in a.faces.items()}}},
-                         indent=1))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "robot_id": f"{robot_id:08x}",
+                    "file": str(out),
+                    "imu_calibration_hash": digest,
+                    "imu": {
+                        "gyro_bias": list(g.bias),
+                        "std": list(g.std),
+                        "ticks": g.ticks,
+                        "tries": g.tries,
+                        "accel_offset": list(a.offset),
+                        "accel_scale": list(a.scale),
+                        "mounting": list(a.mounting),
+                        "tilt_deg": a.tilt_deg,
+                        "faces": {k: list(v) for k, v in a.faces.items()},
+                    },
+                },
+                indent=1,
+            )
+        )
     return EXIT_OK
 
 
@@ -243,27 +339,49 @@ def _feet(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json:
 
     res = measure_feet(robot, op)
     for k, name in enumerate(FOOT_NAMES):
-        _say(f"  foot {name}: lifted {res.unloaded[k]:.3f} N, standing {res.loaded[k]:.3f} N "
-             f"-> threshold {res.threshold[k]:.3f} N")
-    cal = Calibration(robot_id=robot_id, servos=previous.servos if previous else None,
-                      imu=previous.imu if previous else None,
-                      feet=FeetCalibration(res.threshold, res.unloaded, res.loaded))  # fmt: skip
+        _say(
+            f"  foot {name}: lifted {res.unloaded[k]:.3f} N, standing {res.loaded[k]:.3f} N "
+            f"-> threshold {res.threshold[k]:.3f} N"
+        )
+    cal = Calibration(
+        robot_id=robot_id,
+        servos=previous.servos if previous else None,
+        imu=previous.imu if previous else None,
+        feet=FeetCalibration(res.threshold, res.unloaded, res.loaded),
+    )
     assert cal.feet is not None
     takes = takes_feet(robot)
-    where = (f"upload these foot thresholds (hash {feet_hash(cal.feet):08x}) to the robot and "
-             f"write {out}" if takes else f"write these foot thresholds to {out} (this firmware "
-             "takes no foot calibration, no RAT_CAP_FOOT_CALIBRATION: update it to use them)")
+    where = (
+        f"upload these foot thresholds (hash {feet_hash(cal.feet):08x}) to the robot and "
+        f"write {out}"
+        if takes
+        else f"write these foot thresholds to {out} (this firmware "
+        "takes no foot calibration, no RAT_CAP_FOOT_CALIBRATION: update it to use them)"
+    )
     if not op.confirm(where[0].upper() + where[1:] + "?", robot.idle):
         _say("calibrate: not confirmed: nothing was uploaded or written")
         return EXIT_ABORTED
     digest = upload_feet(robot, cal, str(out))  # disarmed: measure_feet disarmed at its end
     cal.save(out)
-    _say(f"calibrate: robot {robot_id:08x}: foot thresholds "
-         f"{'uploaded (hash ' + digest + ') and ' if digest else ''}written to {out}")
+    _say(
+        f"calibrate: robot {robot_id:08x}: foot thresholds "
+        f"{'uploaded (hash ' + digest + ') and ' if digest else ''}written to {out}"
+    )
     if as_json:
-        print(json.dumps({"robot_id": f"{robot_id:08x}", "file": str(out),
-                          "foot_calibration_hash": digest,
-                          "feet": {"threshold": list(res.threshold),
-                                   "unloaded": list(res.unloaded), "loaded": list(res.loaded),
-                                   "noise": list(res.noise)}}, indent=1))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "robot_id": f"{robot_id:08x}",
+                    "file": str(out),
+                    "foot_calibration_hash": digest,
+                    "feet": {
+                        "threshold": list(res.threshold),
+                        "unloaded": list(res.unloaded),
+                        "loaded": list(res.loaded),
+                        "noise": list(res.noise),
+                    },
+                },
+                indent=1,
+            )
+        )
     return EXIT_OK

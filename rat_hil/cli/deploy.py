@@ -1,6 +1,7 @@
 """`rat-hil deploy policy.onnx --port PORT`: run a policy on the robot (or the SITL), safely.
 
-The sequence, the safety chain and the exit codes are in rat_hil/deploy.py and docs/deploy.md.
+The sequence, the safety chain and the exit codes are in rat_hil/deploy/session.py and
+docs/deploy.md.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 
 
 def _epilog() -> str:
-    from rat_hil.deploy import EXIT_CODES
+    from rat_hil.deploy.session import EXIT_CODES
 
     codes = "\n".join(f"  {code:>3}  {text}" for code, text in EXIT_CODES.items())
     return (
@@ -99,61 +100,136 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("policy", nargs="?", type=Path, help="ONNX policy with its contract")
     p.add_argument("--port", required=True, help=PORT_HELP)
     p.add_argument("--baud", type=_baud, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
-    p.add_argument("--clusters", type=_positive_int, metavar="N",
-                   help="stop after N policy clusters (default: run until Ctrl-C)")
-    p.add_argument("--dry-run", action="store_true",
-                   help="every check (port, handshake, version, contract, inference), no arming")
+    p.add_argument(
+        "--clusters",
+        type=_positive_int,
+        metavar="N",
+        help="stop after N policy clusters (default: run until Ctrl-C)",
+    )
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="every check (port, handshake, version, contract, inference), no arming",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--log", type=Path, metavar="PATH", help="telemetry log (MCAP) of the run")
-    p.add_argument("--lockstep", action="store_true",
-                   help="firmware waits for each action (SITL/tests); default: free running")
-    p.add_argument("--gait", action="store_true",
-                   help="deploy the open-loop trot instead of a policy (bring-up)")
-    p.add_argument("--clear-fault", action="store_true",
-                   help="a robot found in FAULT (latched by a host's FAULT or a sensor fault) "
-                        "is cleared in this host's session, and the report says which fault; "
-                        "default: refuse (exit 4) with the fault's text")
-    p.add_argument("--force", action="store_true",
-                   help="run despite a contract mismatch (warned and logged; dangerous)")
-    p.add_argument("--connect-timeout", type=_seconds(0, 600, open_low=True), default=3.0,
-                   metavar="S",
-                   help="handshake timeout (default 3 s)")
-    p.add_argument("--link-timeout", type=_seconds(0, 60, open_low=True), default=0.5, metavar="S",
-                   help="no cluster state for this long while armed = link lost (default 0.5)")
-    p.add_argument("--settle", type=_seconds(0, 60), default=0.5, metavar="S",
-                   help="hold the neutral pose after arming (default 0.5 s)")
-    p.add_argument("--engage", type=_seconds(0, 60), default=0.5, metavar="S",
-                   help="blend from neutral into the policy over this long (default 0.5 s)")
-    p.add_argument("--ramp", type=_seconds(0, 60), default=0.5, metavar="S",
-                   help="exit ramp to the rest pose, at least (default 0.5 s)")
-    p.add_argument("--max-delta-per-tick", type=_seconds(0, 2, open_low=True), metavar="A",
-                   help="largest servo command change per tick, normalised (default 0.2)")
-    p.add_argument("--tilt-limit", type=_seconds(0, 180, open_low=True), metavar="DEG",
-                   help="tilt stop threshold (default 45 deg for 2 clusters; 75 at once)")
-    p.add_argument("--servo-limit", type=_limit, metavar="LOW,HIGH",
-                   help="normalised servo limits for all servos (default -1,1)")
-    p.add_argument("--deadline-ms", type=_seconds(0, 10000, open_low=True), metavar="MS",
-                   help="host deadline, cluster state in -> action out (default one tick)")
-    p.add_argument("--watchdog-ticks", type=_watchdog_ticks, metavar="N",
-                   help="firmware watchdog in ticks, 2..30 (default 15 = 250 ms at 60 Hz, set "
-                        "explicitly in every session); 0 = off, debug firmware only")
-    p.add_argument("--expect-calibration", metavar="HEX",
-                   help="refuse unless the firmware reports this calibration hash")
-    p.add_argument("--calibration", metavar="PATH|auto",
-                   help="the robot's calibration file (auto: its own in the data directory, "
-                        "by robot id); refuse unless the firmware holds its servo table "
-                        "(default: no file check)")
-    p.add_argument("--upload-calibration", action="store_true",
-                   help="with --calibration: upload its servo table (and IMU and feet parts) "
-                        "if the firmware holds another, before arming (default: off, verify "
-                        "only; never in a dry run)")
-    p.add_argument("--no-tick-telemetry", action="store_true",
-                   help="do not ask the firmware for per-tick telemetry (default: on with --log)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="firmware waits for each action (SITL/tests); default: free running",
+    )
+    p.add_argument(
+        "--gait",
+        action="store_true",
+        help="deploy the open-loop trot instead of a policy (bring-up)",
+    )
+    p.add_argument(
+        "--clear-fault",
+        action="store_true",
+        help="a robot found in FAULT (latched by a host's FAULT or a sensor fault) "
+        "is cleared in this host's session, and the report says which fault; "
+        "default: refuse (exit 4) with the fault's text",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="run despite a contract mismatch (warned and logged; dangerous)",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=_seconds(0, 600, open_low=True),
+        default=3.0,
+        metavar="S",
+        help="handshake timeout (default 3 s)",
+    )
+    p.add_argument(
+        "--link-timeout",
+        type=_seconds(0, 60, open_low=True),
+        default=0.5,
+        metavar="S",
+        help="no cluster state for this long while armed = link lost (default 0.5)",
+    )
+    p.add_argument(
+        "--settle",
+        type=_seconds(0, 60),
+        default=0.5,
+        metavar="S",
+        help="hold the neutral pose after arming (default 0.5 s)",
+    )
+    p.add_argument(
+        "--engage",
+        type=_seconds(0, 60),
+        default=0.5,
+        metavar="S",
+        help="blend from neutral into the policy over this long (default 0.5 s)",
+    )
+    p.add_argument(
+        "--ramp",
+        type=_seconds(0, 60),
+        default=0.5,
+        metavar="S",
+        help="exit ramp to the rest pose, at least (default 0.5 s)",
+    )
+    p.add_argument(
+        "--max-delta-per-tick",
+        type=_seconds(0, 2, open_low=True),
+        metavar="A",
+        help="largest servo command change per tick, normalised (default 0.2)",
+    )
+    p.add_argument(
+        "--tilt-limit",
+        type=_seconds(0, 180, open_low=True),
+        metavar="DEG",
+        help="tilt stop threshold (default 45 deg for 2 clusters; 75 at once)",
+    )
+    p.add_argument(
+        "--servo-limit",
+        type=_limit,
+        metavar="LOW,HIGH",
+        help="normalised servo limits for all servos (default -1,1)",
+    )
+    p.add_argument(
+        "--deadline-ms",
+        type=_seconds(0, 10000, open_low=True),
+        metavar="MS",
+        help="host deadline, cluster state in -> action out (default one tick)",
+    )
+    p.add_argument(
+        "--watchdog-ticks",
+        type=_watchdog_ticks,
+        metavar="N",
+        help="firmware watchdog in ticks, 2..30 (default 15 = 250 ms at 60 Hz, set "
+        "explicitly in every session); 0 = off, debug firmware only",
+    )
+    p.add_argument(
+        "--expect-calibration",
+        metavar="HEX",
+        help="refuse unless the firmware reports this calibration hash",
+    )
+    p.add_argument(
+        "--calibration",
+        metavar="PATH|auto",
+        help="the robot's calibration file (auto: its own in the data directory, "
+        "by robot id); refuse unless the firmware holds its servo table "
+        "(default: no file check)",
+    )
+    p.add_argument(
+        "--upload-calibration",
+        action="store_true",
+        help="with --calibration: upload its servo table (and IMU and feet parts) "
+        "if the firmware holds another, before arming (default: off, verify "
+        "only; never in a dry run)",
+    )
+    p.add_argument(
+        "--no-tick-telemetry",
+        action="store_true",
+        help="do not ask the firmware for per-tick telemetry (default: on with --log)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.deploy import (
+    from rat_hil.deploy.session import (
         EXIT_INTERRUPTED,
         EXIT_TERMINATED,
         DeployOptions,
@@ -162,17 +238,32 @@ def main(args: argparse.Namespace) -> int:
     )
 
     options = DeployOptions(
-        policy=args.policy, port=args.port, baud=args.baud, clusters=args.clusters,
-        dry_run=args.dry_run, log=args.log, lockstep=args.lockstep, gait=args.gait,
-        force=args.force, connect_timeout_s=args.connect_timeout,
-        link_timeout_s=args.link_timeout, settle_s=args.settle, engage_s=args.engage,
-        ramp_s=args.ramp, tick_telemetry=False if args.no_tick_telemetry else None,
-        watchdog_ticks=args.watchdog_ticks, expect_calibration=args.expect_calibration,
-        calibration=args.calibration, upload_calibration=args.upload_calibration,
-        max_delta_per_tick=args.max_delta_per_tick, tilt_limit_deg=args.tilt_limit,
-        servo_limit=args.servo_limit, deadline_ms=args.deadline_ms,
-        progress_s=0.0 if args.quiet else 2.0, clear_fault=args.clear_fault,
-    )  # fmt: skip
+        policy=args.policy,
+        port=args.port,
+        baud=args.baud,
+        clusters=args.clusters,
+        dry_run=args.dry_run,
+        log=args.log,
+        lockstep=args.lockstep,
+        gait=args.gait,
+        force=args.force,
+        connect_timeout_s=args.connect_timeout,
+        link_timeout_s=args.link_timeout,
+        settle_s=args.settle,
+        engage_s=args.engage,
+        ramp_s=args.ramp,
+        tick_telemetry=False if args.no_tick_telemetry else None,
+        watchdog_ticks=args.watchdog_ticks,
+        expect_calibration=args.expect_calibration,
+        calibration=args.calibration,
+        upload_calibration=args.upload_calibration,
+        max_delta_per_tick=args.max_delta_per_tick,
+        tilt_limit_deg=args.tilt_limit,
+        servo_limit=args.servo_limit,
+        deadline_ms=args.deadline_ms,
+        progress_s=0.0 if args.quiet else 2.0,
+        clear_fault=args.clear_fault,
+    )
 
     def say(text: str) -> None:
         if not args.quiet or text.startswith(("warning", "error")):
@@ -192,7 +283,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _print_summary(report: object) -> None:
-    from rat_hil.deploy import DeployReport
+    from rat_hil.deploy.session import DeployReport
 
     assert isinstance(report, DeployReport)
     t = report.timing
@@ -202,9 +293,12 @@ def _print_summary(report: object) -> None:
     if report.armed:
         lines.append(
             f"  clusters {report.clusters} + exit ramp {report.ramp_clusters}"
-            + (f", forward {report.forward_distance_m:+.3f} m (SITL ground truth)"
-               if report.forward_distance_m is not None else "")
-        )  # fmt: skip
+            + (
+                f", forward {report.forward_distance_m:+.3f} m (SITL ground truth)"
+                if report.forward_distance_m is not None
+                else ""
+            )
+        )
     if lat.get("n"):
         lines.append(
             f"  state->action p50 {lat['p50_ms']} / p99 {lat['p99_ms']} / max {lat['max_ms']} ms"

@@ -13,7 +13,7 @@ from rat_hil.cli.options import add_profile_argument
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    from rat_hil.config import DEFAULT_EVAL_SEED
+    from rat_hil.core.config import DEFAULT_EVAL_SEED
 
     p.add_argument("policy", type=Path, help="ONNX policy file")
     p.add_argument(
@@ -44,9 +44,9 @@ def main(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from rat_hil.cli.options import DEFAULT_TERRAIN, policy_terrain, resolve_profile
-    from rat_hil.evaluation import DEFAULT_EVAL_SEED, evaluate, policy_profile
     from rat_hil.identify.profile import profile_params
-    from rat_hil.policy import OnnxPolicy, PolicyLoadError
+    from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError
+    from rat_hil.sim.evaluation import DEFAULT_EVAL_SEED, evaluate, policy_profile
 
     err = Console(stderr=True)
     if args.episodes < 1:
@@ -63,8 +63,9 @@ def main(args: argparse.Namespace) -> int:
         args.terrain = policy_terrain(policy) or DEFAULT_TERRAIN
     seed = DEFAULT_EVAL_SEED if args.seed is None else args.seed
     try:
-        profile, note = resolve_profile(args.profile, policy_profile(policy.metadata),
-                                        args.policy.name, args.twin)  # fmt: skip
+        profile, note = resolve_profile(
+            args.profile, policy_profile(policy.metadata), args.policy.name, args.twin
+        )
         twin_params = profile_params(profile)
     except (ValueError, PolicyLoadError) as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
@@ -97,10 +98,14 @@ def main(args: argparse.Namespace) -> int:
         with progress:
             task = progress.add_task("eval", total=args.episodes, status="")
             result = evaluate(
-                args.policy, args.terrain, args.episodes, seed,
-                workers=args.workers, on_episode=on_episode,
+                args.policy,
+                args.terrain,
+                args.episodes,
+                seed,
+                workers=args.workers,
+                on_episode=on_episode,
                 env_kwargs={"twin_params": twin_params} if args.profile or args.twin else None,
-            )  # fmt: skip
+            )
     except PolicyLoadError as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
@@ -116,7 +121,7 @@ def main(args: argparse.Namespace) -> int:
 
 def warn_physics(policy: Path, err: Any) -> None:
     """Say so when the policy's recorded evaluation ran on another MuJoCo release."""
-    from rat_hil.policy import OnnxPolicy, PolicyLoadError
+    from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError
 
     try:
         contract = OnnxPolicy(policy).contract
@@ -131,13 +136,15 @@ def record(policy: Path, evaluation: dict[str, Any], err: Any) -> int:
     """Store the evaluation in the policy's contract (weights unchanged)."""
     import dataclasses
 
-    from rat_hil.contract import write_contract
-    from rat_hil.policy import OnnxPolicy
+    from rat_hil.core.contract import write_contract
+    from rat_hil.policy.runtime import OnnxPolicy
 
     contract = OnnxPolicy(policy).contract
     if contract is None:
-        err.print(f"[red]error:[/red] {policy} has no contract to record into; "
-                  "give it one with `rat-hil export`")  # fmt: skip
+        err.print(
+            f"[red]error:[/red] {policy} has no contract to record into; "
+            "give it one with `rat-hil export`"
+        )
         return 2
     write_contract(policy, dataclasses.replace(contract, evaluation=evaluation))
     err.print(f"recorded the evaluation (MuJoCo {evaluation['mujoco_version']}) in {policy}")

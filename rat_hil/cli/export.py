@@ -3,7 +3,7 @@
 CHECKPOINT is a training checkpoint (rat-hil train's DIR/checkpoint.pt) or an existing ONNX
 policy (re-exported with a full contract; `--c` alone then only generates the C). After the
 export, a quick parity check (torch vs onnxruntime, onnxruntime vs the generated C, on random
-states) runs unless --no-check; the full 10,000-state check is `python -m export.parity`.
+states) runs unless --no-check; the full 10,000-state check is `python -m rat_hil.policy.parity`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from rat_hil.config import OBS_MODES
+from rat_hil.core.config import OBS_MODES
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
@@ -52,9 +52,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.policy import PolicyLoadError
-    from rat_hil.policy_c import UnsupportedGraph, onnx_to_c
-    from rat_hil.policy_export import ExportError, export_checkpoint, export_onnx
+    from rat_hil.policy.export import ExportError, export_checkpoint, export_onnx
+    from rat_hil.policy.runtime import PolicyLoadError
+    from rat_hil.policy.to_c import UnsupportedGraph, onnx_to_c
 
     src: Path = args.checkpoint
     if not src.is_file():
@@ -65,8 +65,9 @@ def main(args: argparse.Namespace) -> int:
         print("error: give -o OUT.onnx (or --c DIR for an existing .onnx)", file=sys.stderr)
         return 2
     if args.terrain is not None and not is_onnx:
-        print("error: --terrain is for an ONNX file; a checkpoint records its scene",
-              file=sys.stderr)  # fmt: skip
+        print(
+            "error: --terrain is for an ONNX file; a checkpoint records its scene", file=sys.stderr
+        )
         return 2
     overwrite = args.out is not None and args.out.exists()
     if overwrite and not args.force:
@@ -81,16 +82,24 @@ def main(args: argparse.Namespace) -> int:
     try:
         out = args.out if args.out is not None else Path(tmp.name) / "policy.onnx"
         overrides = {
-            "n_step": args.n_step, "obs_mode": args.obs_mode, "tick_hz": args.tick_hz,
+            "n_step": args.n_step,
+            "obs_mode": args.obs_mode,
+            "tick_hz": args.tick_hz,
             "terrain": args.terrain,
-        }  # fmt: skip
+        }
         # An overwritten file's evaluation is stale: only an explicit --evaluation goes in.
         if is_onnx:
-            contract = export_onnx(src, out, evaluation=args.evaluation, overrides=overrides,
-                                   keep_evaluation=not overwrite)  # fmt: skip
+            contract = export_onnx(
+                src,
+                out,
+                evaluation=args.evaluation,
+                overrides=overrides,
+                keep_evaluation=not overwrite,
+            )
         else:
-            contract = export_checkpoint(src, out, evaluation=args.evaluation,
-                                         default_evaluation=not overwrite)  # fmt: skip
+            contract = export_checkpoint(
+                src, out, evaluation=args.evaluation, default_evaluation=not overwrite
+            )
         if args.out is not None:
             report["onnx"] = str(out)
         if overwrite:
@@ -121,15 +130,15 @@ def main(args: argparse.Namespace) -> int:
 def _quick_parity(src: Path, out: Path, args: argparse.Namespace, is_onnx: bool) -> dict:
     import numpy as np
 
-    from rat_hil.policy_parity import parity, random_states
+    from rat_hil.policy.parity import parity, random_states
 
     module = None
     if not is_onnx:
-        from rat_hil.policy_export import torch_module
+        from rat_hil.policy.export import torch_module
 
         module = torch_module(src)
-    from rat_hil.config import STATE_SIZE
-    from rat_hil.policy_states import onnx_input_width
+    from rat_hil.core.config import STATE_SIZE
+    from rat_hil.policy.states import onnx_input_width
 
     rows = onnx_input_width(out) // STATE_SIZE  # a policy with history: state + K states
     states = random_states(args.check_states * rows, np.random.default_rng(0))

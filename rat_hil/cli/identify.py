@@ -12,51 +12,101 @@ import argparse
 import sys
 from pathlib import Path
 
-#: exit codes (rat_hil.session's meanings where they overlap)
+#: exit codes (rat_hil.deploy.control's meanings where they overlap)
 EXIT_OK, EXIT_NOT_IDENTIFIABLE, EXIT_USAGE = 0, 1, 2
 #: the profile's not_identifiable entry for a fit whose twin does not reproduce the logs
 WHOLE = "twin"
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("logs", nargs="*", type=Path, metavar="LOG",
-                   help="excitation logs (MCAP) of this robot to fit")  # fmt: skip
-    p.add_argument("--robot-id", required=True, metavar="ID",
-                   help="the robot (hex, as `rat-hil deploy --dry-run` prints it): its logs "
-                   "only, its profile in this host's data dir")  # fmt: skip
+    p.add_argument(
+        "logs",
+        nargs="*",
+        type=Path,
+        metavar="LOG",
+        help="excitation logs (MCAP) of this robot to fit",
+    )
+    p.add_argument(
+        "--robot-id",
+        required=True,
+        metavar="ID",
+        help="the robot (hex, as `rat-hil deploy --dry-run` prints it): its logs "
+        "only, its profile in this host's data dir",
+    )
     rec = p.add_argument_group("recording (--record)")
-    rec.add_argument("--record", action="store_true",
-                     help="run the excitation sequence on the robot and log it instead of "
-                     "fitting (docs/identify.md: stand, servo steps, chirps, open-loop trots; "
-                     "on the floor, through deploy's soft start and safety chain)")  # fmt: skip
+    rec.add_argument(
+        "--record",
+        action="store_true",
+        help="run the excitation sequence on the robot and log it instead of "
+        "fitting (docs/identify.md: stand, servo steps, chirps, open-loop trots; "
+        "on the floor, through deploy's soft start and safety chain)",
+    )
     rec.add_argument("--port", help="the robot's link (as for rat-hil deploy)")
-    rec.add_argument("--sim-mystery", type=int, default=None, metavar="SEED",
-                     help="record on the mystery twin of this seed (a SimRobot, in-process) "
-                     "instead of a robot: tests and the benchmark")  # fmt: skip
-    rec.add_argument("--log", type=Path, default=None,
-                     help="where the excitation log goes (default: excitation-<robot id>.mcap)")
-    rec.add_argument("--lockstep", action="store_true",
-                     help="the firmware waits for the host every cluster (the SITL only, as "
-                     "deploy --lockstep: no late clusters on a loaded machine)")  # fmt: skip
-    rec.add_argument("--length", choices=("full", "short"), default="full",
-                     help="the full sequence (~42 s) or the short one (~14 s, quick checks)")
+    rec.add_argument(
+        "--sim-mystery",
+        type=int,
+        default=None,
+        metavar="SEED",
+        help="record on the mystery twin of this seed (a SimRobot, in-process) "
+        "instead of a robot: tests and the benchmark",
+    )
+    rec.add_argument(
+        "--log",
+        type=Path,
+        default=None,
+        help="where the excitation log goes (default: excitation-<robot id>.mcap)",
+    )
+    rec.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the firmware waits for the host every cluster (the SITL only, as "
+        "deploy --lockstep: no late clusters on a loaded machine)",
+    )
+    rec.add_argument(
+        "--length",
+        choices=("full", "short"),
+        default="full",
+        help="the full sequence (~42 s) or the short one (~14 s, quick checks)",
+    )
     fit = p.add_argument_group("fitting")
-    fit.add_argument("--params", default="all",
-                     help="comma-separated parameters to fit (rat_hil/identify/space.py), or "
-                     "'all'; the others stay at the legacy twin's")  # fmt: skip
-    fit.add_argument("--rollouts", type=int, default=1600,
-                     help="twin rollouts the optimiser may spend (each replays every log)")
+    fit.add_argument(
+        "--params",
+        default="all",
+        help="comma-separated parameters to fit (rat_hil/identify/space.py), or "
+        "'all'; the others stay at the legacy twin's",
+    )
+    fit.add_argument(
+        "--rollouts",
+        type=int,
+        default=1600,
+        help="twin rollouts the optimiser may spend (each replays every log)",
+    )
     fit.add_argument("--workers", type=int, default=2, help="rollout processes")
     fit.add_argument("--seed", type=int, default=0, help="the optimiser's seed")
-    fit.add_argument("--seconds", type=float, default=None,
-                     help="fit only the first this many seconds of each excitation")
-    fit.add_argument("--plot", type=Path, default=None,
-                     help="PNG of measured vs fitted traces (default: identify-<robot id>.png)")
-    fit.add_argument("--out", type=Path, default=None,
-                     help="write the profile here instead of the robot's in the data dir")
-    fit.add_argument("--accept-partial", action="store_true",
-                     help="write the profile even when some parameters are not identifiable "
-                     "(it is marked so); without it such a fit writes nothing")  # fmt: skip
+    fit.add_argument(
+        "--seconds",
+        type=float,
+        default=None,
+        help="fit only the first this many seconds of each excitation",
+    )
+    fit.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        help="PNG of measured vs fitted traces (default: identify-<robot id>.png)",
+    )
+    fit.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="write the profile here instead of the robot's in the data dir",
+    )
+    fit.add_argument(
+        "--accept-partial",
+        action="store_true",
+        help="write the profile even when some parameters are not identifiable "
+        "(it is marked so); without it such a fit writes nothing",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -90,17 +140,33 @@ def _record(args: argparse.Namespace, robot: str) -> int:
     if args.sim_mystery is not None:
         from mujoco_twin import mystery
 
-        rep = record(log, robot=sim_robot(mystery.draw(args.sim_mystery), robot),
-                     length=args.length, say=say, expect_robot=robot)  # fmt: skip
+        rep = record(
+            log,
+            robot=sim_robot(mystery.draw(args.sim_mystery), robot),
+            length=args.length,
+            say=say,
+            expect_robot=robot,
+        )
     else:
-        rep = record(log, port=args.port, length=args.length, say=say, seed=None,
-                     expect_robot=robot, lockstep=args.lockstep)  # fmt: skip
+        rep = record(
+            log,
+            port=args.port,
+            length=args.length,
+            say=say,
+            seed=None,
+            expect_robot=robot,
+            lockstep=args.lockstep,
+        )
     if rep.exit_code != 0:
-        print(f"error: the excitation did not complete ({rep.termination}): {rep.message}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"error: the excitation did not complete ({rep.termination}): {rep.message}",
+            file=sys.stderr,
+        )
         return int(rep.exit_code)
-    print(f"identify: excitation of robot {robot} logged to {log} ({rep.clusters} clusters); "
-          f"fit it with `rat-hil identify {log} --robot-id {robot}`")  # fmt: skip
+    print(
+        f"identify: excitation of robot {robot} logged to {log} ({rep.clusters} clusters); "
+        f"fit it with `rat-hil identify {log} --robot-id {robot}`"
+    )
     return EXIT_OK
 
 
@@ -113,8 +179,9 @@ def _fit(args: argparse.Namespace, robot: str) -> int:
     names = ALL if args.params == "all" else tuple(n.strip() for n in args.params.split(","))
     unknown = [n for n in names if n not in PARAMS]
     if unknown:
-        return _usage(f"--params: unknown {', '.join(unknown)}; the parameters are "
-                      f"{', '.join(ALL)}")  # fmt: skip
+        return _usage(
+            f"--params: unknown {', '.join(unknown)}; the parameters are {', '.join(ALL)}"
+        )
     if args.rollouts < 20:
         return _usage("--rollouts: at least 20")
     loaded = []
@@ -126,14 +193,26 @@ def _fit(args: argparse.Namespace, robot: str) -> int:
         loaded.append(lg)
     if len({lg.tick_hz for lg in loaded}) > 1:
         return _usage("the logs have different tick rates")
-    print(f"identify: fitting {len(names)} parameters of robot {robot} to {len(loaded)} "
-          f"log(s), {sum(lg.seconds() for lg in loaded):.0f} s of excitation, "
-          f"<= {args.rollouts} rollouts on {args.workers} processes", file=sys.stderr)  # fmt: skip
-    res = fitmod.fit(loaded, names, max_rollouts=args.rollouts, workers=args.workers,
-                     seed=args.seed,
-                     on_generation=lambda g, best, n: print(
-                         f"  generation {g}: loss {best:.4g} after {n} rollouts",
-                         file=sys.stderr, flush=True) if g % 5 == 0 else None)  # fmt: skip
+    print(
+        f"identify: fitting {len(names)} parameters of robot {robot} to {len(loaded)} "
+        f"log(s), {sum(lg.seconds() for lg in loaded):.0f} s of excitation, "
+        f"<= {args.rollouts} rollouts on {args.workers} processes",
+        file=sys.stderr,
+    )
+    res = fitmod.fit(
+        loaded,
+        names,
+        max_rollouts=args.rollouts,
+        workers=args.workers,
+        seed=args.seed,
+        on_generation=lambda g, best, n: (
+            print(
+                f"  generation {g}: loss {best:.4g} after {n} rollouts", file=sys.stderr, flush=True
+            )
+            if g % 5 == 0
+            else None
+        ),
+    )
     for n in names:
         p = PARAMS[n]
         tag = "  NOT IDENTIFIABLE" if n in res.not_identifiable else ""
@@ -144,18 +223,26 @@ def _fit(args: argparse.Namespace, robot: str) -> int:
     plot = args.plot or Path(f"identify-{robot}.png")
     fitmod.plot(loaded, res.values, plot)
     print(f"identify: measured vs fitted traces in {plot}")
-    prof = tp.TwinProfile(robot, res.values, uncertainty=res.uncertainty,
-                          residuals=res.residuals, fit=res.fit_table(),
-                          logs=[lg.path.name for lg in loaded],
-                          not_identifiable=[*res.not_identifiable,
-                                            *([WHOLE] if res.notes else [])])  # fmt: skip
+    prof = tp.TwinProfile(
+        robot,
+        res.values,
+        uncertainty=res.uncertainty,
+        residuals=res.residuals,
+        fit=res.fit_table(),
+        logs=[lg.path.name for lg in loaded],
+        not_identifiable=[*res.not_identifiable, *([WHOLE] if res.notes else [])],
+    )
     if not prof.identifiable and not args.accept_partial:
-        what = ", ".join("the twin as a whole (its best loss is too high)" if n == WHOLE else n
-                         for n in prof.not_identifiable)  # fmt: skip
-        print(f"identify: not identifiable from these logs: {what}; no profile written (the "
-              "robot's last one is unchanged). Record a longer excitation (--length full), "
-              "fit fewer --params, or --accept-partial to keep it marked",
-              file=sys.stderr)  # fmt: skip
+        what = ", ".join(
+            "the twin as a whole (its best loss is too high)" if n == WHOLE else n
+            for n in prof.not_identifiable
+        )
+        print(
+            f"identify: not identifiable from these logs: {what}; no profile written (the "
+            "robot's last one is unchanged). Record a longer excitation (--length full), "
+            "fit fewer --params, or --accept-partial to keep it marked",
+            file=sys.stderr,
+        )
         return EXIT_NOT_IDENTIFIABLE
     if args.out is not None:
         prof.write(args.out)

@@ -28,8 +28,9 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
         # whole words only: argparse's textwrap splits at hyphens ("sitl-" / "miscalibration.json")
         import textwrap
 
-        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width,
-                             break_on_hyphens=False)  # fmt: skip
+        return textwrap.wrap(
+            self._whitespace_matcher.sub(" ", text).strip(), width, break_on_hyphens=False
+        )
 
 
 def policy_terrain(policy: Any) -> str:
@@ -44,24 +45,29 @@ def add_profile_argument(p: argparse.ArgumentParser, default_text: str) -> None:
     a robot's own profile fitted by `rat-hil identify` (checked in main, so the CLI starts
     without importing MuJoCo)."""
     p.add_argument(
-        "--profile", default=None, metavar="NAME",
-        help=f"twin profile, legacy or realistic (mujoco_twin/README.md \"Twin parameters\"; "
+        "--profile",
+        default=None,
+        metavar="NAME",
+        help=f'twin profile, legacy or realistic (mujoco_twin/README.md "Twin parameters"; '
         f"default: {default_text})",
-    )  # fmt: skip
+    )
     add_twin_argument(p)
 
 
 def add_twin_argument(p: argparse.ArgumentParser) -> None:
     """--twin ROBOT_ID|FILE: a per-robot twin profile (rat_hil/identify/profile.py)."""
     p.add_argument(
-        "--twin", default=None, metavar="ROBOT_ID|FILE",
+        "--twin",
+        default=None,
+        metavar="ROBOT_ID|FILE",
         help="the twin fitted to a robot by `rat-hil identify`: its robot id (its profile in "
         "this host's data dir) or a twin_profile.toml (docs/identify.md); instead of --profile",
-    )  # fmt: skip
+    )
 
 
-def resolve_profile(asked: str | None, recorded: str, policy: str,
-                    twin: str | None = None) -> tuple[str, str | None]:  # fmt: skip
+def resolve_profile(
+    asked: str | None, recorded: str, policy: str, twin: str | None = None
+) -> tuple[str, str | None]:
     """The profile to simulate and a warning (None: none): `asked` (--profile) or `twin`
     (--twin, a robot's profile: its name robot:<id>@<hash>) if given, else the one the policy
     was trained on (`recorded`). Raises ValueError for an unknown name, a profile that cannot
@@ -80,5 +86,7 @@ def resolve_profile(asked: str | None, recorded: str, policy: str,
         raise ValueError(f"--profile {asked}: one of {', '.join(PROFILES)}")
     if asked == recorded:
         return asked, None
-    return asked, (f"{policy} was trained on the {recorded} twin, simulating the {asked} one "
-                   "(its recorded evaluation does not apply)")  # fmt: skip
+    return asked, (
+        f"{policy} was trained on the {recorded} twin, simulating the {asked} one "
+        "(its recorded evaluation does not apply)"
+    )

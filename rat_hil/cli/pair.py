@@ -9,29 +9,33 @@ import sys
 def add_parser(p: argparse.ArgumentParser) -> None:
     from rat_hil.link.transport import DEFAULT_BAUD, PORT_HELP
 
-    p.epilog = ("exit codes (deploy's for the same port faults):\n"
-                "    0  paired (or unpaired)\n"
-                "    2  a port string no transport takes, a dead SITL link\n"
-                "    3  the port does not open: missing, no permission, busy, not a tty\n"
-                "    4  no answer, or the firmware refused\n\n"
-                "why pair: an unpaired robot obeys any program that can write to its port "
-                "(a stranger's hello mid-run disarms the owner's deploy, and 52 ms later it "
-                "can arm and drive the servos); paired, it obeys only frames signed with the "
-                "key kept here. An interrupted pairing (a lost frame or acknowledgement) "
-                "keeps both keys; running pair (or deploy) again finds the robot's.")  # fmt: skip
+    p.epilog = (
+        "exit codes (deploy's for the same port faults):\n"
+        "    0  paired (or unpaired)\n"
+        "    2  a port string no transport takes, a dead SITL link\n"
+        "    3  the port does not open: missing, no permission, busy, not a tty\n"
+        "    4  no answer, or the firmware refused\n\n"
+        "why pair: an unpaired robot obeys any program that can write to its port "
+        "(a stranger's hello mid-run disarms the owner's deploy, and 52 ms later it "
+        "can arm and drive the servos); paired, it obeys only frames signed with the "
+        "key kept here. An interrupted pairing (a lost frame or acknowledgement) "
+        "keeps both keys; running pair (or deploy) again finds the robot's."
+    )
     p.add_argument("--port", required=True, help=PORT_HELP)
     p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
-    p.add_argument("--unpair", action="store_true",
-                   help="remove the robot's key (needs the current key): it obeys unsigned "
-                        "frames again")  # fmt: skip
+    p.add_argument(
+        "--unpair",
+        action="store_true",
+        help="remove the robot's key (needs the current key): it obeys unsigned frames again",
+    )
     p.add_argument("--timeout", type=float, default=3.0, metavar="S", help="answer timeout")
 
 
 def main(args: argparse.Namespace) -> int:
+    from rat_hil.deploy.control import EXIT_HANDSHAKE, DeployError
     from rat_hil.link.errors import LinkError
     from rat_hil.link.pairing import pair
-    from rat_hil.ports import open_port
-    from rat_hil.session import EXIT_HANDSHAKE, DeployError
+    from rat_hil.robot.ports import open_port
 
     try:  # deploy's port path: the same exit codes and messages on the same port faults
         transport = open_port(args.port, args.baud)
@@ -39,18 +43,31 @@ def main(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
     try:
-        res = pair(args.port, baud=args.baud, unpair=args.unpair, timeout_s=args.timeout,
-                   transport=transport)  # fmt: skip
+        res = pair(
+            args.port,
+            baud=args.baud,
+            unpair=args.unpair,
+            timeout_s=args.timeout,
+            transport=transport,
+        )
     except LinkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_HANDSHAKE
     finally:
         transport.close()
     if res.unpaired:
-        print(f"pair: robot {res.robot_id:08x} unpaired" if res.was_paired
-              else f"pair: robot {res.robot_id:08x} was not paired")  # fmt: skip
+        print(
+            f"pair: robot {res.robot_id:08x} unpaired"
+            if res.was_paired
+            else f"pair: robot {res.robot_id:08x} was not paired"
+        )
     else:
-        what = ("recovered the key of an interrupted pairing" if res.recovered
-                else "re-keyed" if res.was_paired else "paired")
+        what = (
+            "recovered the key of an interrupted pairing"
+            if res.recovered
+            else "re-keyed"
+            if res.was_paired
+            else "paired"
+        )
         print(f"pair: robot {res.robot_id:08x} {what}; key in {res.key_path}")
     return 0

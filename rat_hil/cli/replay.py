@@ -22,9 +22,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.policy import PolicyLoadError
-    from rat_hil.replay import compare_policy, render, summary
-    from rat_hil.telemetry import read_log, recover
+    from rat_hil.deploy.replay import compare_policy, render, summary
+    from rat_hil.deploy.telemetry import read_log, recover
+    from rat_hil.policy.runtime import PolicyLoadError
 
     if not args.log.is_file():
         print(f"error: {args.log} not found", file=sys.stderr)
@@ -55,16 +55,20 @@ def main(args: argparse.Namespace) -> int:
     print(f"{args.log}: {state}; {counts}")
     for i, ep in enumerate(report["episodes"]):
         dist = ep.get("forward_distance_m", float("nan"))
-        print(f"  episode {i + 1}: {ep.get('clusters')} clusters, {dist:.3f} m, "
-              f"{ep.get('termination')}")  # fmt: skip
+        print(
+            f"  episode {i + 1}: {ep.get('clusters')} clusters, {dist:.3f} m, "
+            f"{ep.get('termination')}"
+        )
     for e in report["errors"]:
         print(f"  error: {e}")
     for p in report.get("plots", []):
         print(f"wrote {p}")
     if "policy_comparison" in report:
         c = report["policy_comparison"]
-        print(f"policy {c['policy']} on {c['n']} recorded states: max |diff| {c['max_abs']:.3g}, "
-              f"mean {c['mean_abs']:.3g}")  # fmt: skip
+        print(
+            f"policy {c['policy']} on {c['n']} recorded states: max |diff| {c['max_abs']:.3g}, "
+            f"mean {c['mean_abs']:.3g}"
+        )
         for w in c["warnings"]:
             print(f"  note: {w}")
     if args.recover:

@@ -1,8 +1,8 @@
 """`rat-hil run`: run a policy on a robot backend and summarise the episodes.
 
---backend sim: the twin in-process (RatEnv, rat_hil.runner). --backend link --port PORT: the
+--backend sim: the twin in-process (RatEnv, rat_hil.sim.runner). --backend link --port PORT: the
 firmware (a robot or the SITL); every episode is one run of deploy's control session
-(rat_hil.deploy: checks, soft start, safety filter, tilt/fall stops, exit ramp, disarm)."""
+(rat_hil.deploy.session: checks, soft start, safety filter, tilt/fall stops, exit ramp, disarm)."""
 
 from __future__ import annotations
 
@@ -20,11 +20,16 @@ from rat_hil.cli.options import DEFAULT_TERRAIN, add_profile_argument, policy_te
 
 def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=["sim", "link"], default="sim", help="robot backend")
-    p.add_argument("--port", default=None,
-                   help="--backend link: the robot's or the SITL's port (as deploy's --port; "
-                   "default: none)")  # fmt: skip
-    p.add_argument("--lockstep", action="store_true",
-                   help="--backend link: the SITL waits for each action (tests, a loaded host)")
+    p.add_argument(
+        "--port",
+        default=None,
+        help="--backend link: the robot's or the SITL's port (as deploy's --port; default: none)",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="--backend link: the SITL waits for each action (tests, a loaded host)",
+    )
     p.add_argument(
         "--terrain",
         choices=TERRAINS,
@@ -32,17 +37,14 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds SEED, SEED+1, ...")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    p.add_argument(
-        "--episode-ticks", type=int, default=2000, help="episode length E_ts in ticks"
-    )
+    p.add_argument("--episode-ticks", type=int, default=2000, help="episode length E_ts in ticks")
     p.add_argument(
         "--policy",
         type=Path,
         help="ONNX policy (default: the terrain's shipped policy, else the open-loop gait)",
     )
     p.add_argument("--gait", action="store_true", help="use the open-loop trot gait")
-    add_profile_argument(p, "the profile the --policy was trained on, else legacy; "
-                         "--backend sim")
+    add_profile_argument(p, "the profile the --policy was trained on, else legacy; --backend sim")
     p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
     p.add_argument("--video", type=Path, help="render the run headless to out.mp4 or out.gif")
     p.add_argument(
@@ -62,7 +64,7 @@ def resolve_controller(args: argparse.Namespace) -> Any:
     """The controller of the run; sets args.terrain when it was not given (the --policy's
     training scene, else plane)."""
     from rat_hil.policies import shipped_policy
-    from rat_hil.policy import GaitController, OnnxPolicy
+    from rat_hil.policy.runtime import GaitController, OnnxPolicy
 
     if args.policy is not None and not args.gait:
         policy = OnnxPolicy(args.policy)
@@ -82,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
         print("error: --episodes must be at least 1", file=sys.stderr)
         return 2
     if args.video is not None:
-        from rat_hil.render import VideoTargetError, check_video_target, ensure_headless_gl
+        from rat_hil.sim.render import VideoTargetError, check_video_target, ensure_headless_gl
 
         try:  # before anything is simulated: a run must not end in an unwritable video
             check_video_target(args.video)
@@ -94,9 +96,9 @@ def main(args: argparse.Namespace) -> int:
     from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from rat_hil.env import RatEnv
-    from rat_hil.policy import PolicyLoadError
-    from rat_hil.runner import run_episode
+    from rat_hil.policy.runtime import PolicyLoadError
+    from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.runner import run_episode
 
     err = Console(stderr=True)
     if args.episode_ticks < 5:
@@ -110,19 +112,23 @@ def main(args: argparse.Namespace) -> int:
     if args.backend == "link":
         if args.profile is not None or args.twin is not None:
             which = "--profile" if args.profile is not None else "--twin"
-            print(f"error: {which} needs --backend sim (a link robot is the real one)",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"error: {which} needs --backend sim (a link robot is the real one)",
+                file=sys.stderr,
+            )
             return 2
         return _run_on_link(args, controller)
     from rat_hil.cli.options import resolve_profile
-    from rat_hil.evaluation import policy_profile
     from rat_hil.identify.profile import profile_params
+    from rat_hil.sim.evaluation import policy_profile
 
     try:  # the open-loop gait records nothing: legacy unless asked
         profile, note = resolve_profile(
-            args.profile, policy_profile(getattr(controller, "metadata", {})),
-            Path(controller.name).name, args.twin,
-        )  # fmt: skip
+            args.profile,
+            policy_profile(getattr(controller, "metadata", {})),
+            Path(controller.name).name,
+            args.twin,
+        )
         twin_params = profile_params(profile)
     except (ValueError, PolicyLoadError) as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
@@ -167,7 +173,7 @@ def main(args: argparse.Namespace) -> int:
     if want_viewer:
         import mujoco.viewer
 
-        from rat_hil.render import leg_geomgroup
+        from rat_hil.sim.render import leg_geomgroup
 
         twin = env.robot.twin  # type: ignore[attr-defined]
         viewer = mujoco.viewer.launch_passive(twin.model, twin.data)
@@ -236,13 +242,14 @@ def main(args: argparse.Namespace) -> int:
             writer.close()
 
     if args.video is not None:
-        from rat_hil.render import write_video
+        from rat_hil.sim.render import write_video
 
         fps = env.timing.tick_hz / env.timing.n_step / frame_every
         write_video(args.video, frames, fps=fps)
         # plain print: a path must not be wrapped at the terminal width
-        print(f"wrote {args.video} ({len(frames)} frames, {len(frames) / fps:.1f} s)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"wrote {args.video} ({len(frames)} frames, {len(frames) / fps:.1f} s)", file=sys.stderr
+        )
 
     return _report(args, controller, summaries)
 
@@ -266,40 +273,57 @@ def _run_on_link(args: argparse.Namespace, controller: Any) -> int:
     """--backend link: each episode is one session run (deploy's) of --episode-ticks."""
     import math
 
-    from rat_hil.deploy import EXIT_OK, EXIT_SAFETY, DeployOptions, deploy
-    from rat_hil.runner import EpisodeSummary, is_success
+    from rat_hil.deploy.session import EXIT_OK, EXIT_SAFETY, DeployOptions, deploy
+    from rat_hil.sim.runner import EpisodeSummary, is_success
 
     if args.port is None:
         print("error: --backend link needs --port PORT", file=sys.stderr)
         return 2
     if args.video is not None or args.viewer == "on" or args.log is not None:
-        print("error: --video, --viewer and --log need --backend sim (on a link robot: "
-              "rat-hil deploy --log)", file=sys.stderr)  # fmt: skip
+        print(
+            "error: --video, --viewer and --log need --backend sim (on a link robot: "
+            "rat-hil deploy --log)",
+            file=sys.stderr,
+        )
         return 2
     policy = getattr(controller, "path", None)  # None: the open-loop trot
     contract = getattr(controller, "contract", None)
     n_step = contract.n_step if contract is not None else 5
     summaries = []
     for episode in range(args.episodes):
-        rep = deploy(DeployOptions(policy=policy, gait=policy is None, port=args.port,
-                                   clusters=max(1, args.episode_ticks // n_step),
-                                   seed=args.seed + episode, lockstep=args.lockstep,
-                                   progress_s=0.0),
-                     say=lambda _text: None)  # fmt: skip
+        rep = deploy(
+            DeployOptions(
+                policy=policy,
+                gait=policy is None,
+                port=args.port,
+                clusters=max(1, args.episode_ticks // n_step),
+                seed=args.seed + episode,
+                lockstep=args.lockstep,
+                progress_s=0.0,
+            ),
+            say=lambda _text: None,
+        )
         if rep.exit_code not in (EXIT_OK, EXIT_SAFETY):  # a refusal, a lost link: no episode
-            print(f"error: episode {episode + 1}: {rep.termination}: {rep.message}",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"error: episode {episode + 1}: {rep.termination}: {rep.message}", file=sys.stderr
+            )
             return rep.exit_code
         cluster_s = n_step / float(rep.robot.get("tick_hz", 60.0))
         sim_time = rep.clusters * cluster_s
         distance = rep.forward_distance_m if rep.forward_distance_m is not None else math.nan
         termination = {"clusters": "time_limit"}.get(rep.termination, rep.termination)
-        summaries.append(EpisodeSummary(
-            seed=args.seed + episode, clusters=rep.clusters, sim_time_s=sim_time,
-            episode_reward=rep.reward, forward_distance_m=distance,
-            mean_forward_velocity_cm_s=100.0 * distance / sim_time if sim_time > 0 else 0.0,
-            termination=termination, success=is_success(termination),
-        ))  # fmt: skip
+        summaries.append(
+            EpisodeSummary(
+                seed=args.seed + episode,
+                clusters=rep.clusters,
+                sim_time_s=sim_time,
+                episode_reward=rep.reward,
+                forward_distance_m=distance,
+                mean_forward_velocity_cm_s=100.0 * distance / sim_time if sim_time > 0 else 0.0,
+                termination=termination,
+                success=is_success(termination),
+            )
+        )
     return _report(args, controller, summaries)
 
 
@@ -307,7 +331,7 @@ def _open_log(args: argparse.Namespace, env: Any, controller: Any) -> tuple[Any,
     """The telemetry writer and recorder of `--log`, with the run's context as metadata."""
     import dataclasses
 
-    from rat_hil.telemetry import RunRecorder, open_run_log
+    from rat_hil.deploy.telemetry import RunRecorder, open_run_log
 
     contract = getattr(controller, "contract", None)
     writer = open_run_log(

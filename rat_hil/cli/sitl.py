@@ -193,7 +193,7 @@ def stand_placements() -> dict[str, Any]:
 
 def read_stand(bridge: Any, lines: Any) -> None:
     """--stand: apply each stdin command to the bridge's test stand (TwinBridge.hold)."""
-    from rat_hil.sitl import Fixture
+    from rat_hil.sim.sitl import Fixture
 
     places = stand_placements()
     for line in lines:
@@ -203,8 +203,11 @@ def read_stand(bridge: Any, lines: Any) -> None:
         elif len(words) == 2 and words[0] == "hold" and words[1] in places:
             bridge.hold(Fixture.facing(places[words[1]].up))
         elif words:
-            print(f"stand: unknown command {line.strip()!r}: `hold "
-                  f"{'|'.join(places)}` or `stand`", file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"stand: unknown command {line.strip()!r}: `hold {'|'.join(places)}` or `stand`",
+                file=sys.stderr,
+                flush=True,
+            )
             continue
         else:
             continue
@@ -215,13 +218,15 @@ def write_miscalibration(args: argparse.Namespace) -> None:
     """With --miscalibrate: the injected errors into --miscalibration-file."""
     if args.miscalibrate is None:
         return
-    from rat_hil.sitl import miscalibration
+    from rat_hil.sim.sitl import miscalibration
 
     errors = miscalibration(args.miscalibrate)
     Path(args.miscalibration_file).write_text(json.dumps(errors, indent=1) + "\n")
-    print(f"servo, IMU and foot-sensor errors of seed {args.miscalibrate} in "
-          f"{args.miscalibration_file}",
-          file=sys.stderr)
+    print(
+        f"servo, IMU and foot-sensor errors of seed {args.miscalibrate} in "
+        f"{args.miscalibration_file}",
+        file=sys.stderr,
+    )
 
 
 def link_problem(link: str) -> str:
@@ -268,7 +273,7 @@ def _watchdog_ticks(text: str) -> int:
 
 def main(args: argparse.Namespace) -> int:
     import mujoco_twin
-    from rat_hil.sitl import Sitl, SitlOptions, policy_c_from_onnx
+    from rat_hil.sim.sitl import Sitl, SitlOptions, policy_c_from_onnx
 
     # usage errors first, before the firmware is built or anything opened
     problem = link_problem(args.link) if args.link is not None else ""
@@ -276,7 +281,7 @@ def main(args: argparse.Namespace) -> int:
     if not problem and (args.viewer or args.viewer_png is not None):
         problem = png_problem(args.viewer_png) if args.viewer_png is not None else ""
         if not problem:  # before mujoco is imported: it fixes its GL backend then
-            from rat_hil.sitl_view import make_view
+            from rat_hil.sim.sitl_view import make_view
 
             view, where = make_view(args.viewer_png)
     if not problem:
@@ -312,22 +317,30 @@ def main(args: argparse.Namespace) -> int:
     write_miscalibration(args)
 
     options = SitlOptions(
-        terrain=args.terrain, realtime=args.realtime, tick_hz=args.tick_hz,
-        servo_input=args.servo_input, watchdog_ticks=args.watchdog_ticks,
-        reset_noise=args.reset_noise, seed=args.seed, truth=not args.no_truth,
+        terrain=args.terrain,
+        realtime=args.realtime,
+        tick_hz=args.tick_hz,
+        servo_input=args.servo_input,
+        watchdog_ticks=args.watchdog_ticks,
+        reset_noise=args.reset_noise,
+        seed=args.seed,
+        truth=not args.no_truth,
         policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
-        key_file=args.key_file, miscalibrate=args.miscalibrate,
-        calibration_store=args.calibration_store, can=args.can,
-        can_nodes=tuple(args.can_node), est_servo_latency=args.est_servo_latency,
+        key_file=args.key_file,
+        miscalibrate=args.miscalibrate,
+        calibration_store=args.calibration_store,
+        can=args.can,
+        can_nodes=tuple(args.can_node),
+        est_servo_latency=args.est_servo_latency,
         twin_params=twin_params,
-    )  # fmt: skip
+    )
     what = "firmware (CAN link, slcan adapter)" if args.can else "firmware"
     if args.devices:
         what += " with its drivers against device models"
 
     def make(emit: Callable[[dict[str, Any]], None]) -> Sitl:
         if args.devices:
-            from rat_hil.sitl_devices import DeviceSitl
+            from rat_hil.sim.sitl_devices import DeviceSitl
 
             bridge: Sitl = DeviceSitl(options, on_event=emit, pulse_trace=args.pulse_trace)
         else:
@@ -340,8 +353,12 @@ def main(args: argparse.Namespace) -> int:
     return serve(make, args, "sitl", what)
 
 
-def serve(make: Callable[[Callable[[dict[str, Any]], None]], Any], args: argparse.Namespace,
-          name: str, what: str) -> int:
+def serve(
+    make: Callable[[Callable[[dict[str, Any]], None]], Any],
+    args: argparse.Namespace,
+    name: str,
+    what: str,
+) -> int:
     """Run a TwinBridge (the SITL or the HITL) on its pty until SIGTERM/SIGINT; prints the pty
     path as the first line of stdout, events as JSON lines with --events."""
 

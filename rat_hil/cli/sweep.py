@@ -17,16 +17,25 @@ STORED_CONFIG = "sweep.toml"
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    p.add_argument("config", metavar="CONFIG.toml | report",
-                   help="a sweep config, or the word 'report' followed by a sweep directory")
+    p.add_argument(
+        "config",
+        metavar="CONFIG.toml | report",
+        help="a sweep config, or the word 'report' followed by a sweep directory",
+    )
     p.add_argument("dir", nargs="?", type=Path, help="(report) the sweep directory")
-    p.add_argument("--out", type=Path,
-                   help="sweep directory (default runs/sweep/<config name>); on a cluster a "
-                        "filesystem every node sees")  # fmt: skip
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="sweep directory (default runs/sweep/<config name>); on a cluster a "
+        "filesystem every node sees",
+    )
     p.add_argument("--address", help="join this Ray cluster (e.g. HEAD:6379, or 'auto')")
-    p.add_argument("--resume", action="store_true",
-                   help="continue the sweep in --out: finished trials are skipped, partial "
-                        "ones resume from their checkpoints")  # fmt: skip
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the sweep in --out: finished trials are skipped, partial "
+        "ones resume from their checkpoints",
+    )
     p.add_argument("--cpus", type=int, help="local Ray only: CPUs to use (default: all)")
     p.add_argument("--json", action="store_true", help="(report) print the report as JSON")
 
@@ -39,8 +48,10 @@ def main(args: argparse.Namespace) -> int:
     if args.config == "report":
         return _report(args, err)
     if args.dir is not None:
-        err.print(f"[red]error:[/red] unexpected argument {args.dir}; "
-                  "did you mean 'rat-hil sweep report DIR'?")  # fmt: skip
+        err.print(
+            f"[red]error:[/red] unexpected argument {args.dir}; "
+            "did you mean 'rat-hil sweep report DIR'?"
+        )
         return 2
     from rat_hil.sweep import config as sweep_config
     from rat_hil.sweep.runner import RayMissing, run_sweep
@@ -54,16 +65,22 @@ def main(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / "sweep" / path.stem
     stored = out / STORED_CONFIG
     if stored.is_file() and not args.resume:
-        err.print(f"[red]error:[/red] {out} already holds a sweep; pass --resume to continue "
-                  "it, or choose another --out")  # fmt: skip
+        err.print(
+            f"[red]error:[/red] {out} already holds a sweep; pass --resume to continue "
+            "it, or choose another --out"
+        )
         return 2
     if stored.is_file() and stored.read_text() != path.read_text():
-        err.print(f"[yellow]note:[/yellow] {path} differs from the config {out} was started "
-                  "with; trials whose settings changed refuse their old checkpoints")  # fmt: skip
+        err.print(
+            f"[yellow]note:[/yellow] {path} differs from the config {out} was started "
+            "with; trials whose settings changed refuse their old checkpoints"
+        )
     trials = cfg.trials()
-    err.print(f"sweep {path.name}: {len(trials)} trials "
-              f"({len(cfg.scenes)} scenes x {len(cfg.randomisation)} randomisations x "
-              f"{len(cfg.methods)} methods x {len(cfg.seeds)} seeds) -> {out}")  # fmt: skip
+    err.print(
+        f"sweep {path.name}: {len(trials)} trials "
+        f"({len(cfg.scenes)} scenes x {len(cfg.randomisation)} randomisations x "
+        f"{len(cfg.methods)} methods x {len(cfg.seeds)} seeds) -> {out}"
+    )
     try:
         from rat_hil.sweep.runner import import_ray
 
@@ -74,11 +91,15 @@ def main(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stored.write_text(path.read_text())
     outcome = run_sweep(cfg, out, address=args.address, cpus=args.cpus, console=err)
-    err.print(f"finished {len(outcome.done)}, skipped (finished before) {len(outcome.skipped)}, "
-              f"failed {len(outcome.failed)}")  # fmt: skip
+    err.print(
+        f"finished {len(outcome.done)}, skipped (finished before) {len(outcome.skipped)}, "
+        f"failed {len(outcome.failed)}"
+    )
     for tid, why in outcome.failed.items():
-        err.print(f"  [red]FAILED[/red] {escape(tid)}: {escape(why)} "
-                  f"(traceback: {escape(str(out / tid / 'error.txt'))})")
+        err.print(
+            f"  [red]FAILED[/red] {escape(tid)}: {escape(why)} "
+            f"(traceback: {escape(str(out / tid / 'error.txt'))})"
+        )
     if not outcome.failed:
         err.print(f"report: rat-hil sweep report {out}")
     return outcome.exit_code

@@ -1,7 +1,7 @@
 """ctypes binding of the C device drivers (firmware/drivers, libratdrv.so) with their I2C
 ops calling back into a Python bus (``bus.I2CBus`` and its device models).
 
-The library is built on demand like libratfw (rat_hil.firmware_lib): ``$RATDRV_LIB`` if set,
+The library is built on demand like libratfw (rat_hil.native.ratfw): ``$RATDRV_LIB`` if set,
 else ``<firmware build root>/pylib-drivers/lib/libratdrv.so`` from the firmware's CMake
 (target ratdrv_host, tests off), rebuilt when a driver source is newer. Struct sizes are
 checked against the C ones (``ratdrv_host_sizeof``) before use.
@@ -25,8 +25,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from rat_hil import firmware_lib
 from rat_hil.devices.bus import BusStuck, BusTimeout, I2CBus, I2CError
+from rat_hil.native import ratfw as firmware_lib
 
 DRIVERS_DIR = firmware_lib.FIRMWARE_DIR / "drivers"
 BOARD_DIR = firmware_lib.FIRMWARE_DIR / "ports" / "board"
@@ -36,8 +36,13 @@ LIB_PATH = BUILD_DIR / "lib" / "libratdrv.so"
 # enum ratdrv_err
 OK, E_NACK, E_TIMEOUT, E_BUS_STUCK, E_ARG = 0, -1, -2, -3, -4
 E_WHO_AM_I, E_FIFO_OVERFLOW, E_DEVICE_RESET, E_NO_DATA, E_NOT_READY, E_VERIFY = (
-    -5, -6, -7, -8, -9, -10,
-)  # fmt: skip
+    -5,
+    -6,
+    -7,
+    -8,
+    -9,
+    -10,
+)
 N_ERR = 11
 ERR_NAMES = {
     OK: "ok",
@@ -67,9 +72,14 @@ ADS_SINGLE_SHOT, ADS_CONTINUOUS = 0, 1
 N_SERVOS = 8
 
 XFER_FN = ct.CFUNCTYPE(
-    ct.c_int, ct.c_void_p, ct.c_uint8, ct.POINTER(ct.c_uint8), ct.c_size_t,
-    ct.POINTER(ct.c_uint8), ct.c_size_t,
-)  # fmt: skip
+    ct.c_int,
+    ct.c_void_p,
+    ct.c_uint8,
+    ct.POINTER(ct.c_uint8),
+    ct.c_size_t,
+    ct.POINTER(ct.c_uint8),
+    ct.c_size_t,
+)
 DELAY_FN = ct.CFUNCTYPE(None, ct.c_void_p, ct.c_uint32)
 RECOVER_FN = ct.CFUNCTYPE(ct.c_int, ct.c_void_p)
 GPIO_FN = ct.CFUNCTYPE(ct.c_int, ct.c_void_p, ct.c_uint16)
@@ -257,12 +267,18 @@ def build(quiet: bool = True) -> Path:
     out = subprocess.DEVNULL if quiet else None
     for cmd in (
         [
-            cmake, "-S", str(firmware_lib.FIRMWARE_DIR), "-B", str(BUILD_DIR),
-            "-DCMAKE_BUILD_TYPE=Release", "-DRATFW_BUILD_TESTS=OFF", "-DRATFW_BUILD_TOOLS=OFF",
+            cmake,
+            "-S",
+            str(firmware_lib.FIRMWARE_DIR),
+            "-B",
+            str(BUILD_DIR),
+            "-DCMAKE_BUILD_TYPE=Release",
+            "-DRATFW_BUILD_TESTS=OFF",
+            "-DRATFW_BUILD_TOOLS=OFF",
             f"-DPython3_EXECUTABLE={sys.executable}",
         ],
         [cmake, "--build", str(BUILD_DIR), "--target", "ratdrv_host"],
-    ):  # fmt: skip
+    ):
         proc = subprocess.run(cmd, stdout=out, stderr=subprocess.PIPE, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"building libratdrv failed: {' '.join(cmd)}\n{proc.stderr}")
@@ -473,9 +489,12 @@ class Drivers:
         return rc, s
 
     def init_adc(
-        self, variant: int = ADS1115, schedule: int = ADS_SINGLE_SHOT, pga: int | None = None,
+        self,
+        variant: int = ADS1115,
+        schedule: int = ADS_SINGLE_SHOT,
+        pga: int | None = None,
         dr: int | None = None,
-    ) -> int:  # fmt: skip
+    ) -> int:
         cfg = AdcCfg()
         self.lib.ratdrv_ads1x15_cfg_default(ct.byref(cfg), variant)
         cfg.schedule = schedule
@@ -514,10 +533,15 @@ class Drivers:
             cfg.output_enable = self._oe
         return self._check(
             self.lib.ratdrv_board_init(
-                ct.byref(self.board), ct.byref(cfg), ct.byref(self.i2c), ct.byref(self.pwm),
-                ct.byref(self.imu), ct.byref(self.adc), ct.byref(self.feet),
+                ct.byref(self.board),
+                ct.byref(cfg),
+                ct.byref(self.i2c),
+                ct.byref(self.pwm),
+                ct.byref(self.imu),
+                ct.byref(self.adc),
+                ct.byref(self.feet),
             )
-        )  # fmt: skip
+        )
 
     def output(self, pulse_us: Sequence[int], armed: bool) -> int:
         arr = (ct.c_uint16 * N_SERVOS)(*pulse_us)

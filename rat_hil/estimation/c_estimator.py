@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil import firmware_lib as fwlib
 from rat_hil.estimation.output import EstimatorOutput, contact_array
 from rat_hil.estimation.params import EstimatorParams
+from rat_hil.native import ratfw as fwlib
 
 EstOut = fwlib.EstOut  # the mirror lives with the others; fwlib.load() checks its layout
 
@@ -26,8 +26,9 @@ _F8 = ct.c_float * fwlib.N_SERVOS
 _declared: set[int] = set()
 #: ratfw_est_step with raw pointers, for step_ticks: the rows of numpy arrays go to C as they
 #: are (the declared argtypes take ctypes arrays, one conversion per argument and tick)
-_STEP_RAW = ct.CFUNCTYPE(None, ct.c_void_p, ct.c_void_p, ct.c_void_p, ct.c_uint8, ct.c_void_p,
-                         ct.c_void_p)  # fmt: skip
+_STEP_RAW = ct.CFUNCTYPE(
+    None, ct.c_void_p, ct.c_void_p, ct.c_void_p, ct.c_uint8, ct.c_void_p, ct.c_void_p
+)
 _OUT_FLOATS = ct.sizeof(EstOut) // ct.sizeof(ct.c_float)
 
 
@@ -77,8 +78,9 @@ class CEstimator:
     def reset(self) -> None:
         self._lib.ratfw_est_reset(self._e)
 
-    def step_ticks(self, acc: np.ndarray, gyro: np.ndarray, contacts: np.ndarray,
-                   angles: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    def step_ticks(
+        self, acc: np.ndarray, gyro: np.ndarray, contacts: np.ndarray, angles: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """k ticks of `step` with the same commanded angles (one time cluster): acc, gyro
         (k, 3), contacts (k, 4) bool -> vel (k, 3), gyro (k, 3), quat (k, 4), float32, bit
         for bit k step() calls (the same float32 inputs, the same C function)."""
@@ -97,13 +99,15 @@ class CEstimator:
             step(e, pa + 12 * i, pg + 12 * i, bits[i], pang, po + 4 * _OUT_FLOATS * i)
         return out[:, 0:3], out[:, 3:6], out[:, 6:10]
 
-    def step(self, acc: Any, gyro: Any, contacts: int | Sequence[bool] | np.ndarray,
-             angles: Any) -> EstimatorOutput:  # fmt: skip
+    def step(
+        self, acc: Any, gyro: Any, contacts: int | Sequence[bool] | np.ndarray, angles: Any
+    ) -> EstimatorOutput:
         self._acc[:] = np.asarray(acc, np.float64).tolist()
         self._gyro[:] = np.asarray(gyro, np.float64).tolist()
         self._ang[:] = np.asarray(angles, np.float64).tolist()
-        self._lib.ratfw_est_step(self._e, self._acc, self._gyro, _bits(contacts), self._ang,
-                                 ct.byref(self._out))  # fmt: skip
+        self._lib.ratfw_est_step(
+            self._e, self._acc, self._gyro, _bits(contacts), self._ang, ct.byref(self._out)
+        )
         ab, gb = _F3(), _F3()
         self._lib.ratfw_est_biases(self._e, ab, gb)
         o = self._out

@@ -10,8 +10,7 @@ import numpy as np
 def up_in_body(quat: np.ndarray) -> np.ndarray:
     """World up (R^T e_z) in the trunk frame, per row of (w, x, y, z) quaternions."""
     w, x, y, z = np.asarray(quat, float).T
-    up = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
-                  axis=1)  # fmt: skip
+    up = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z], axis=1)
     return up / np.linalg.norm(up, axis=1, keepdims=True)
 
 
@@ -21,8 +20,13 @@ def tilt_error_deg(quat: np.ndarray, true_quat: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-def imufusion_quats(acc: np.ndarray, gyro: np.ndarray, episode_start: np.ndarray,
-                    tick_hz: float = 60.0, gain: float = 0.5) -> np.ndarray | None:  # fmt: skip
+def imufusion_quats(
+    acc: np.ndarray,
+    gyro: np.ndarray,
+    episode_start: np.ndarray,
+    tick_hz: float = 60.0,
+    gain: float = 0.5,
+) -> np.ndarray | None:
     """x-io's Fusion AHRS (imufusion) on the same IMU samples, restarted with each episode;
     None without imufusion. gyro rad/s, acc m/s^2 (trunk frame). Settings: Fusion's
     defaults for the gain (0.5) and acceleration rejection (10 deg), recovery after 5 s."""

@@ -21,8 +21,12 @@ from rat_hil.estimation.params import (
 
 HEADER = (
     Path(__file__).resolve().parents[2]
-    / "firmware" / "core" / "include" / "ratfw" / "ratfw_estimator_params.h"
-)  # fmt: skip
+    / "firmware"
+    / "core"
+    / "include"
+    / "ratfw"
+    / "ratfw_estimator_params.h"
+)
 
 
 def _f(v: float) -> str:
@@ -74,8 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     text = render()
     if args.check:
         if not HEADER.is_file() or HEADER.read_text() != text:
-            print(f"{HEADER.name} is stale: run python -m rat_hil.estimation.gen_c",
-                  file=sys.stderr)
+            print(
+                f"{HEADER.name} is stale: run python -m rat_hil.estimation.gen_c", file=sys.stderr
+            )
             return 1
         return 0
     HEADER.write_text(text)

@@ -66,8 +66,10 @@ class EstimatorParams:
             raise ValueError(f"servo_speed must be > 0, got {self.servo_speed!r}")
         lat = self.servo_latency_ticks
         if not (isinstance(lat, int) and 0 <= lat <= SERVO_LATENCY_MAX):
-            raise ValueError(f"servo_latency_ticks must be a whole number of ticks 0.."
-                             f"{SERVO_LATENCY_MAX}, got {lat!r}")  # fmt: skip
+            raise ValueError(
+                f"servo_latency_ticks must be a whole number of ticks 0.."
+                f"{SERVO_LATENCY_MAX}, got {lat!r}"
+            )
 
     def with_servo_of(self, twin: TwinParams) -> EstimatorParams:
         """These parameters with the servo model of a twin's servo (what a robot with those
@@ -76,8 +78,9 @@ class EstimatorParams:
         best of the sweep's lags on four of the realistic twin's five scenes:
         docs/results/estimator_servo_model_realistic.md)."""
         servo = twin.servo
-        return replace(self, servo_speed=float(servo.speed_rad_s),
-                       servo_latency_ticks=int(servo.latency_ticks))  # fmt: skip
+        return replace(
+            self, servo_speed=float(servo.speed_rad_s), servo_latency_ticks=int(servo.latency_ticks)
+        )
 
 
 DEFAULT_PARAMS = EstimatorParams()

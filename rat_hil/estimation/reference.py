@@ -50,8 +50,9 @@ def basis(hip: np.ndarray, reel: np.ndarray) -> np.ndarray:
     """Cubic monomials of (hip, reel), the order of ratfw_estimator.c's leg_basis()."""
     h, r = np.asarray(hip, float), np.asarray(reel, float)
     one = np.ones_like(h)
-    return np.stack([one, h, r, h * h, h * r, r * r, h * h * h, h * h * r, h * r * r, r * r * r],
-                    axis=-1)  # fmt: skip
+    return np.stack(
+        [one, h, r, h * h, h * r, r * r, h * h * h, h * h * r, h * r * r, r * r * r], axis=-1
+    )
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -83,7 +84,7 @@ def _kalman_filter(dim_x: int, dim_z: int) -> Any:
     try:
         from filterpy.kalman import KalmanFilter
     except ModuleNotFoundError as e:
-        from rat_hil.extras import install_command
+        from rat_hil.core.extras import install_command
 
         raise ModuleNotFoundError(
             "the Python reference estimator needs filterpy, the [estimation] extra: "
@@ -124,8 +125,9 @@ class ReferenceEstimator:
             out[leg] = self.poly[leg] @ basis(s[2 * leg], s[2 * leg + 1])
         return out
 
-    def step(self, acc: np.ndarray, gyro: np.ndarray, contacts: int | Sequence[bool],
-             angles: np.ndarray) -> EstimatorOutput:  # fmt: skip
+    def step(
+        self, acc: np.ndarray, gyro: np.ndarray, contacts: int | Sequence[bool], angles: np.ndarray
+    ) -> EstimatorOutput:
         p, dt = self.p, self.dt
         acc = np.asarray(acc, float)
         gyro = np.asarray(gyro, float)
@@ -154,12 +156,18 @@ class ReferenceEstimator:
         self.bg = self.bg - p.mahony_ki * dt * e
         omega = gyro - self.bg
         wc = omega + p.mahony_kp * e
-        dq = 0.5 * dt * np.array([
-            -x * wc[0] - y * wc[1] - z * wc[2],
-            w * wc[0] + y * wc[2] - z * wc[1],
-            w * wc[1] - x * wc[2] + z * wc[0],
-            w * wc[2] + x * wc[1] - y * wc[0],
-        ])  # fmt: skip
+        dq = (
+            0.5
+            * dt
+            * np.array(
+                [
+                    -x * wc[0] - y * wc[1] - z * wc[2],
+                    w * wc[0] + y * wc[2] - z * wc[1],
+                    w * wc[1] - x * wc[2] + z * wc[0],
+                    w * wc[2] + x * wc[1] - y * wc[0],
+                ]
+            )
+        )
         q = q + dq
         self.q = q / np.linalg.norm(q)
         rot = quat_to_matrix(self.q)

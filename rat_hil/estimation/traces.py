@@ -40,19 +40,25 @@ class Trace:
         return int(self.acc.shape[0])
 
 
-def record(scene: str, ticks: int, seed: int, driver: str = "policy",
-           episode_ticks: int = 2000, reset_noise: float = 0.02,
-           params: TwinParams | None = None) -> Trace:  # fmt: skip
+def record(
+    scene: str,
+    ticks: int,
+    seed: int,
+    driver: str = "policy",
+    episode_ticks: int = 2000,
+    reset_noise: float = 0.02,
+    params: TwinParams | None = None,
+) -> Trace:
     """`params`: the twin's physical parameters (mujoco_twin.params; None: legacy)."""
     import mujoco_twin
-    from rat_hil.cluster import TimeCluster
-    from rat_hil.config import RewardConfig, TimingConfig
-    from rat_hil.episode import make_state
-    from rat_hil.gait import TrotGait
+    from rat_hil.core.cluster import TimeCluster
+    from rat_hil.core.config import RewardConfig, TimingConfig
+    from rat_hil.core.reward import Reward
     from rat_hil.policies import shipped_policy
-    from rat_hil.policy import OnnxPolicy
-    from rat_hil.reward import Reward
+    from rat_hil.policy.gait import TrotGait
+    from rat_hil.policy.runtime import OnnxPolicy
     from rat_hil.robot.sim import ACTION_TO_RAD, firmware_angles
+    from rat_hil.sim.episode import make_state
 
     if driver not in ("policy", "gait"):
         raise ValueError(f"driver must be 'policy' or 'gait', got {driver!r}")
@@ -67,8 +73,19 @@ def record(scene: str, ticks: int, seed: int, driver: str = "policy",
     d = twin.data
     imu = twin.model.site("imu").id
     tips = twin._tips
-    keys = ("acc", "gyro", "contact", "angles", "setpoints", "feet", "vel", "true_gyro", "quat",
-            "episode_start", "x")  # fmt: skip
+    keys = (
+        "acc",
+        "gyro",
+        "contact",
+        "angles",
+        "setpoints",
+        "feet",
+        "vel",
+        "true_gyro",
+        "quat",
+        "episode_start",
+        "x",
+    )
     out: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     tick = 0
     episode_tick = 0

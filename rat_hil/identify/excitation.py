@@ -12,7 +12,7 @@ foot sensors show while it runs known commands. The sequence, on flat floor, in 
    response's shape and onset);
 3. **chirps**: reels, then pitch, swept sinusoidally 0.5 -> 5 Hz at amplitude 0.1 (the
    trunk's resonance on its legs: stiffness against mass);
-4. **gaits**: the open-loop trot (rat_hil.gait.TrotGait) at 0.6, 1.0 and 1.5 Hz with its
+4. **gaits**: the open-loop trot (rat_hil.policy.gait.TrotGait) at 0.6, 1.0 and 1.5 Hz with its
    amplitudes x0.4, x0.3, x0.25 (contact timing, duty factors, stride frequency: legs,
    friction, mass distribution);
 5. **stand** again.
@@ -21,10 +21,10 @@ The commands are servo angles at the tick rate, held for the robot's N_step tick
 Robot interface holds one action per cluster: on the robot's usual N_step = 5 the sequence
 changes every 83 ms; a SimRobot or a link configured to N_step = 1 follows it tick by tick). No
 change exceeds 0.4 (normalised) from one cluster to the next, below the safety chain's change
-limit (rat_hil/safety.py: 0.2 per tick), and the trunk stays within a few degrees of level, so
-the safety filter passes every command unchanged. It runs only through the Robot interface,
-inside deploy's session (soft start, safety filter, fall stop, exit ramp, disarm, MCAP log as
-`rat-hil deploy --log` writes it): on a SimRobot in-process, on a robot or a SITL over its link.
+limit (rat_hil/deploy/safety.py: 0.2 per tick), and the trunk stays within a few degrees of
+level, so the safety filter passes every command unchanged. It runs only through the Robot
+interface, inside deploy's session (soft start, safety filter, fall stop, exit ramp, disarm, MCAP
+log as `rat-hil deploy --log` writes it): on a SimRobot in-process, on a robot or a SITL over its link.
 The log carries an `excitation` event with the segment table, which `rat-hil identify LOG`
 needs to find the sequence in it.
 """
@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ, N_SERVOS
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ, N_SERVOS
 
 #: the version of the sequence (in the log's excitation event); a fit refuses other versions
 VERSION = 1
@@ -53,13 +53,19 @@ PATTERNS: dict[str, tuple[float, ...]] = {
 }
 #: the small steps (normalised; 0.005 = 0.45 deg): a staircase through the dead bands of
 #: hobby servos (0.45-1 deg) and beyond, finer on the reels
-SMALL_STEPS: dict[str, tuple[float, ...]] = {"reels": (0.005, 0.01, 0.015, 0.02, 0.025, 0.03),
-                                             "pitch": (0.01, 0.02, 0.03)}  # fmt: skip
+SMALL_STEPS: dict[str, tuple[float, ...]] = {
+    "reels": (0.005, 0.01, 0.015, 0.02, 0.025, 0.03),
+    "pitch": (0.01, 0.02, 0.03),
+}
 SHORT_SMALL_STEPS = (0.02, 0.03)
 #: the large steps of each pattern: what tilts the trunk most (hips, roll) steps least, so
 #: that the mystery twins' trunks stay within the session's tilt limit
-LARGE_STEPS: dict[str, tuple[float, ...]] = {"reels": (0.15, 0.4), "pitch": (0.15, 0.4),
-                                             "roll": (0.15, 0.3), "hips": (0.1, 0.15)}  # fmt: skip
+LARGE_STEPS: dict[str, tuple[float, ...]] = {
+    "reels": (0.15, 0.4),
+    "pitch": (0.15, 0.4),
+    "roll": (0.15, 0.3),
+    "hips": (0.1, 0.15),
+}
 CHIRP_HZ = (0.5, 5.0)
 CHIRP_AMPLITUDE = 0.1
 #: (stride frequency Hz, amplitude scale) of the open-loop trots
@@ -98,17 +104,23 @@ class Excitation:
         return self.clusters * self.n_step / self.tick_hz
 
     def event_data(self) -> dict[str, Any]:
-        return {"version": VERSION, "n_step": self.n_step, "tick_hz": self.tick_hz,
-                "length": self.length, "clusters": self.clusters,
-                "segments": [dataclasses.asdict(s) for s in self.segments]}  # fmt: skip
+        return {
+            "version": VERSION,
+            "n_step": self.n_step,
+            "tick_hz": self.tick_hz,
+            "length": self.length,
+            "clusters": self.clusters,
+            "segments": [dataclasses.asdict(s) for s in self.segments],
+        }
 
 
-def excitation(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ,
-               length: str = "full") -> Excitation:  # fmt: skip
+def excitation(
+    n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ, length: str = "full"
+) -> Excitation:
     """The sequence for a robot of this timing. `length` "full" (about 45 s: everything
     above) or "short" (about 12 s: stand, the reels and pitch steps and one trot; for tests
     and quick checks)."""
-    from rat_hil.gait import TrotGait
+    from rat_hil.policy.gait import TrotGait
 
     if length not in ("full", "short"):
         raise ValueError(f"length must be 'full' or 'short', got {length!r}")
@@ -134,13 +146,22 @@ def excitation(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ,
         p = np.array(PATTERNS[pat], float)
         if pat in ("reels", "pitch"):
             for a in SMALL_STEPS[pat] if full else SHORT_SMALL_STEPS:
-                add(f"{pat}_step_{a:g}", "step", np.vstack([hold(a * p, 0.3), hold(zero, 0.3)]),
-                    pattern=pat, amplitude=a)  # fmt: skip
+                add(
+                    f"{pat}_step_{a:g}",
+                    "step",
+                    np.vstack([hold(a * p, 0.3), hold(zero, 0.3)]),
+                    pattern=pat,
+                    amplitude=a,
+                )
         for a in LARGE_STEPS[pat]:
             for sign in (1.0, -1.0):
-                add(f"{pat}_step_{sign * a:+g}", "step",
+                add(
+                    f"{pat}_step_{sign * a:+g}",
+                    "step",
                     np.vstack([hold(sign * a * p, 0.4), hold(zero, 0.4)]),
-                    pattern=pat, amplitude=sign * a)  # fmt: skip
+                    pattern=pat,
+                    amplitude=sign * a,
+                )
     if full:
         for pat in ("reels", "pitch"):
             p = np.array(PATTERNS[pat], float)
@@ -149,21 +170,37 @@ def excitation(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ,
             f0, f1 = CHIRP_HZ
             phase = 2 * math.pi * (f0 * t + (f1 - f0) * t**2 / (2 * t[-1]))  # linear sweep
             env = np.minimum(1.0, np.minimum(t, t[-1] - t) / 0.3)  # fade in and out
-            add(f"{pat}_chirp", "chirp", (CHIRP_AMPLITUDE * env * np.sin(phase))[:, None] * p,
-                pattern=pat, f0=f0, f1=f1)  # fmt: skip
+            add(
+                f"{pat}_chirp",
+                "chirp",
+                (CHIRP_AMPLITUDE * env * np.sin(phase))[:, None] * p,
+                pattern=pat,
+                f0=f0,
+                f1=f1,
+            )
     for freq, scale in GAITS if full else GAITS[:1]:
         base = TrotGait()
         g = dataclasses.replace(
-            base, frequency=freq,
-            **{k: getattr(base, k) * scale for k in (
-                "hip_amplitude_front", "hip_amplitude_rear", "hip_offset_front",
-                "hip_offset_rear", "reel_swing_front", "reel_swing_rear",
-                "reel_stance_front", "reel_stance_rear")},
-        )  # fmt: skip
+            base,
+            frequency=freq,
+            **{
+                k: getattr(base, k) * scale
+                for k in (
+                    "hip_amplitude_front",
+                    "hip_amplitude_rear",
+                    "hip_offset_front",
+                    "hip_offset_rear",
+                    "reel_swing_front",
+                    "reel_swing_rear",
+                    "reel_stance_front",
+                    "reel_stance_rear",
+                )
+            },
+        )
         n = n_of(4.0 if full else 3.0)
         t = np.arange(n) * cluster_s
         block = g.at(t)
-        block[-n_of(0.4):] *= np.linspace(1.0, 0.0, n_of(0.4))[:, None]  # back to neutral
+        block[-n_of(0.4) :] *= np.linspace(1.0, 0.0, n_of(0.4))[:, None]  # back to neutral
         add(f"trot_{freq:g}hz", "gait", block, frequency=freq, scale=scale)
     add("stand_end", "stand", hold(zero, 1.0))
     actions = np.asarray(rows)
@@ -173,7 +210,7 @@ def excitation(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ,
 
 
 class ExcitationPilot:
-    """The session's source of actions (rat_hil.pilot.Pilot): the excitation, cluster by
+    """The session's source of actions (rat_hil.deploy.pilot.Pilot): the excitation, cluster by
     cluster, through the safety filter like a policy's actions."""
 
     def __init__(self, length: str = "full", expect_robot: str | None = None) -> None:
@@ -187,19 +224,24 @@ class ExcitationPilot:
         s.report.policy = f"excitation v{VERSION} ({self.length})"
 
     def check(self, s: Any, info: Any) -> None:
-        from rat_hil.session import EXIT_CONTRACT, DeployError
+        from rat_hil.deploy.control import EXIT_CONTRACT, DeployError
 
         if self.expect_robot is not None and info.robot_id != self.expect_robot:
-            raise DeployError(EXIT_CONTRACT, f"refused before arming: the robot on {s.opt.port} "
-                              f"is robot {info.robot_id or '(no id)'}, not {self.expect_robot}",
-                              "robot mismatch")  # fmt: skip
+            raise DeployError(
+                EXIT_CONTRACT,
+                f"refused before arming: the robot on {s.opt.port} "
+                f"is robot {info.robot_id or '(no id)'}, not {self.expect_robot}",
+                "robot mismatch",
+            )
         self.exc = excitation(int(info.n_step), float(info.tick_hz), self.length)
         s.opt.clusters = self.exc.clusters  # the session ends with the sequence
         s.controller = None
 
     def dry_run(self, s: Any) -> None:
-        s.say(f"identify: dry run: the {self.length} excitation is {self.exc.clusters} "  # type: ignore[union-attr]
-              "clusters; not armed")  # fmt: skip
+        s.say(
+            f"identify: dry run: the {self.length} excitation is {self.exc.clusters} "  # type: ignore[union-attr]
+            "clusters; not armed"
+        )
 
     def warm_up(self, s: Any) -> None:
         pass
@@ -207,19 +249,29 @@ class ExcitationPilot:
     def begin(self, s: Any) -> None:
         assert self.exc is not None
         self._k = 0
-        s._event(EVENT, f"excitation v{VERSION}, {self.exc.clusters} clusters", sync=True,
-                 first_cluster=s.report.clusters + 1, **self.exc.event_data())  # fmt: skip
+        s._event(
+            EVENT,
+            f"excitation v{VERSION}, {self.exc.clusters} clusters",
+            sync=True,
+            first_cluster=s.report.clusters + 1,
+            **self.exc.event_data(),
+        )
 
     def act(self, s: Any, obs: np.ndarray) -> tuple[np.ndarray, float]:
-        from rat_hil.safety import engage_weight
+        from rat_hil.deploy.safety import engage_weight
 
         assert self.exc is not None
         raw = self.exc.actions[min(self._k, self.exc.clusters - 1)]
         self._k += 1
         result = s.filter(raw, s._last_applied, engage_weight(self._k, 0))
         if result.events:  # the sequence is made to pass: say so in the log if it did not
-            s._event("safety", ",".join(sorted(result.events)), cluster=s._k + 1,
-                     raw=raw, applied=result.action)  # fmt: skip
+            s._event(
+                "safety",
+                ",".join(sorted(result.events)),
+                cluster=s._k + 1,
+                raw=raw,
+                applied=result.action,
+            )
         return result.action, 0.0
 
     def after_step(self, s: Any) -> None:
@@ -232,31 +284,52 @@ class ExcitationPilot:
         s.report.extra = {"excitation_clusters": self._k}  # type: ignore[attr-defined]
 
 
-def sim_robot(params: Any = None, robot_id: str = "00000000", *, estimated: bool = True,
-              n_step: int = DEFAULT_N_STEP, seed: int = 0) -> Any:  # fmt: skip
+def sim_robot(
+    params: Any = None,
+    robot_id: str = "00000000",
+    *,
+    estimated: bool = True,
+    n_step: int = DEFAULT_N_STEP,
+    seed: int = 0,
+) -> Any:
     """A SimRobot on the plane with these twin parameters, reporting `robot_id`; with
     `estimated` its ticks carry the IMU model's readings (noise, residual bias), as a robot's
     telemetry does, instead of the twin's exact sensors."""
-    from rat_hil.config import TimingConfig
+    from rat_hil.core.config import TimingConfig
     from rat_hil.robot.sim import SimRobot
 
-    robot = SimRobot("plane", TimingConfig(n_step=n_step,
-                                           obs_mode="estimated" if estimated else "mean"),
-                     twin_params=params)  # fmt: skip
+    robot = SimRobot(
+        "plane",
+        TimingConfig(n_step=n_step, obs_mode="estimated" if estimated else "mean"),
+        twin_params=params,
+    )
     robot._info = dataclasses.replace(robot.info, robot_id=robot_id)
     return robot
 
 
-def record(log: str | Path, *, robot: Any = None, port: str | None = None,
-           length: str = "full", seed: int | None = 0, say: Any = None,
-           expect_robot: str | None = None, **options: Any) -> Any:  # fmt: skip
+def record(
+    log: str | Path,
+    *,
+    robot: Any = None,
+    port: str | None = None,
+    length: str = "full",
+    seed: int | None = 0,
+    say: Any = None,
+    expect_robot: str | None = None,
+    **options: Any,
+) -> Any:
     """Run the excitation through deploy's session on `robot` (in-process, e.g. sim_robot())
     or on the robot behind `port`, logging it to `log`; `expect_robot` (hex): refuse another
     robot before arming. `options`: more DeployOptions. Returns the DeployReport."""
-    from rat_hil.deploy import DeployOptions, DeploySession
+    from rat_hil.deploy.session import DeployOptions, DeploySession
 
-    opt = DeployOptions(policy=None, port=port or "sim", log=Path(log), seed=seed,
-                        engage_s=0.0, **options)  # fmt: skip
-    session = DeploySession(opt, say=say or (lambda text: None), robot=robot,
-                            pilot=ExcitationPilot(length, expect_robot))  # fmt: skip
+    opt = DeployOptions(
+        policy=None, port=port or "sim", log=Path(log), seed=seed, engage_s=0.0, **options
+    )
+    session = DeploySession(
+        opt,
+        say=say or (lambda text: None),
+        robot=robot,
+        pilot=ExcitationPilot(length, expect_robot),
+    )
     return session.run()

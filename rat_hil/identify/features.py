@@ -42,12 +42,24 @@ STEP_WINDOW_S = 0.25
 TRIM = 0.25
 #: the groups' weights in the total: the step responses are the sharp evidence, the shaking
 #: statistics and the contacts the chaotic ones
-WEIGHTS = {"steps": 1.0, "small_steps": 1.0, "stand": 1.0, "window_std": 0.5,
-           "spectra": 0.5, "contacts": 0.3}  # fmt: skip
+WEIGHTS = {
+    "steps": 1.0,
+    "small_steps": 1.0,
+    "stand": 1.0,
+    "window_std": 0.5,
+    "spectra": 0.5,
+    "contacts": 0.3,
+}
 #: floors of each group's scale (the IMU's noise, the contact's resolution): a group whose
 #: measured signal is below its floor is judged against the floor, not against noise
-FLOORS = {"steps": 0.05, "small_steps": 0.02, "stand": 0.05, "window_std": 0.02,
-          "spectra": 0.3, "contacts": 0.1}  # fmt: skip
+FLOORS = {
+    "steps": 0.05,
+    "small_steps": 0.02,
+    "stand": 0.05,
+    "window_std": 0.02,
+    "spectra": 0.3,
+    "contacts": 0.1,
+}
 GROUPS = tuple(FLOORS)
 
 
@@ -74,8 +86,9 @@ def _windows(a: int, b: int, n: int) -> Iterable[tuple[int, int]]:
         yield s, s + n
 
 
-def features(tr: Trace, segments: Iterable[Segment], first: int, n_step: int,
-             tick_hz: float) -> dict[str, list[np.ndarray]]:  # fmt: skip
+def features(
+    tr: Trace, segments: Iterable[Segment], first: int, n_step: int, tick_hz: float
+) -> dict[str, list[np.ndarray]]:
     """The feature items of one trace, by group (the same layout for a log and its replay)."""
     imu = tr.imu
     total = imu.shape[0]
@@ -84,8 +97,10 @@ def features(tr: Trace, segments: Iterable[Segment], first: int, n_step: int,
     ws = max(4, round(SPECTRUM_S * tick_hz))
     freqs = np.fft.rfftfreq(ws, 1.0 / tick_hz)
     hann = np.hanning(ws)
-    band_idx = [np.flatnonzero((freqs >= lo) & (freqs < hi))
-                for lo, hi in zip(BANDS_HZ[:-1], BANDS_HZ[1:], strict=True)]  # fmt: skip
+    band_idx = [
+        np.flatnonzero((freqs >= lo) & (freqs < hi))
+        for lo, hi in zip(BANDS_HZ[:-1], BANDS_HZ[1:], strict=True)
+    ]
     # a band's power never reads below what white noise of NOISE_FLOOR puts in it, so that
     # a quiet band compares the same on a noisy robot and on the noiseless replay
     sigma = np.array([NOISE_FLOOR[0]] * 3 + [NOISE_FLOOR[1]] * 3)
@@ -129,8 +144,12 @@ def _contacts(c: np.ndarray, seg: Segment, tick_hz: float) -> np.ndarray:
     n = c.shape[0]
     theta = 2 * math.pi * f * np.arange(n) / tick_hz
     down = np.maximum(c.sum(axis=0), 1.0)
-    ph = np.concatenate([(c * np.cos(theta)[:, None]).sum(axis=0) / down,
-                         (c * np.sin(theta)[:, None]).sum(axis=0) / down])  # fmt: skip
+    ph = np.concatenate(
+        [
+            (c * np.cos(theta)[:, None]).sum(axis=0) / down,
+            (c * np.sin(theta)[:, None]).sum(axis=0) / down,
+        ]
+    )
     z = c - c.mean(axis=0)
     spec = (np.abs(np.fft.rfft(z * np.hanning(n)[:, None], axis=0)) ** 2).sum(axis=1)
     freqs = np.fft.rfftfreq(n, 1.0 / tick_hz)
@@ -146,14 +165,18 @@ def scales(measured: dict[str, list[np.ndarray]]) -> dict[str, float]:
     out = {}
     for g, items in measured.items():
         v = np.concatenate(items) if items else np.zeros(0)
-        rms = float(np.sqrt(np.mean(v**2))) if v.size and g in ("steps", "small_steps",
-                                                                 "window_std") else 0.0
+        rms = (
+            float(np.sqrt(np.mean(v**2)))
+            if v.size and g in ("steps", "small_steps", "window_std")
+            else 0.0
+        )
         out[g] = max(rms, FLOORS[g])
     return out
 
 
-def group_losses(sim: dict[str, list[np.ndarray]], measured: dict[str, list[np.ndarray]],
-                 scale: dict[str, float]) -> dict[str, float]:  # fmt: skip
+def group_losses(
+    sim: dict[str, list[np.ndarray]], measured: dict[str, list[np.ndarray]], scale: dict[str, float]
+) -> dict[str, float]:
     """Per group: the trimmed mean (TRIM) over its items of their mean squared scaled
     residual, times the group's weight (0 where a group is empty)."""
     out = {}
@@ -165,8 +188,9 @@ def group_losses(sim: dict[str, list[np.ndarray]], measured: dict[str, list[np.n
         if len(s) != len(m) or any(a.shape != b.shape for a, b in zip(s, m, strict=False)):
             out[g] = float("inf")
             continue
-        per = np.sort([float(np.mean(((a - b) / scale[g]) ** 2)) for a, b in zip(s, m,
-                                                                                 strict=True)])
+        per = np.sort(
+            [float(np.mean(((a - b) / scale[g]) ** 2)) for a, b in zip(s, m, strict=True)]
+        )
         keep = max(1, int(math.ceil(len(per) * (1.0 - TRIM))))
         out[g] = WEIGHTS[g] * float(per[:keep].mean())
     return out

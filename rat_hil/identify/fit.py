@@ -57,8 +57,7 @@ class Replayer:
 
         self.logs = list(logs)
         self.twin = mujoco_twin.Twin("plane", tick_hz=self.logs[0].tick_hz, imu=ImuSpec.ideal())
-        self.measured = [self._features(lg, Trace(lg.acc, lg.gyro, lg.contact))
-                         for lg in self.logs]  # fmt: skip
+        self.measured = [self._features(lg, Trace(lg.acc, lg.gyro, lg.contact)) for lg in self.logs]
         self.scales = [scales(m) for m in self.measured]
 
     @staticmethod
@@ -85,8 +84,9 @@ class Replayer:
             acc[i], gyro[i], contact[i] = s.imu_acc, s.imu_gyro, s.contact
         return Trace(acc, gyro, contact)
 
-    def losses(self, values: dict[str, float], base: Any = None,
-               groups: Sequence[str] | None = None) -> dict[str, float]:  # fmt: skip
+    def losses(
+        self, values: dict[str, float], base: Any = None, groups: Sequence[str] | None = None
+    ) -> dict[str, float]:
         """The loss per group (averaged over the logs) and their sum, "total" (over `groups`
         only, when given)."""
         params = space.twin_params(values, base)
@@ -136,14 +136,18 @@ class FitResult:
         import cma
 
         return {
-            "optimiser": f"CMA-ES, cma {cma.__version__}", "rollouts": self.rollouts,
-            "wall_s": round(self.wall_s, 1), "fitted": list(self.fitted),
-            "latency_profile": [float(self.latency_profile.get(k, math.nan))
-                                for k in sorted(self.latency_profile)],
-            "legs_profile": [float(self.legs_profile.get(k, math.nan))
-                             for k in sorted(self.legs_profile)],
+            "optimiser": f"CMA-ES, cma {cma.__version__}",
+            "rollouts": self.rollouts,
+            "wall_s": round(self.wall_s, 1),
+            "fitted": list(self.fitted),
+            "latency_profile": [
+                float(self.latency_profile.get(k, math.nan)) for k in sorted(self.latency_profile)
+            ],
+            "legs_profile": [
+                float(self.legs_profile.get(k, math.nan)) for k in sorted(self.legs_profile)
+            ],
             "notes": list(self.notes),
-        }  # fmt: skip
+        }
 
 
 class _Pool:
@@ -156,15 +160,19 @@ class _Pool:
             import multiprocessing as mp
 
             self.ex: ProcessPoolExecutor | None = ProcessPoolExecutor(
-                workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
-                initargs=(list(logs),))  # fmt: skip
+                workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=_init_worker,
+                initargs=(list(logs),),
+            )
             self.local: Replayer | None = None
         else:
             self.ex = None
             self.local = Replayer(logs)
 
-    def map(self, tasks: list[tuple[dict[str, float], Any]],
-            groups: Sequence[str] | None = None) -> list[dict[str, float]]:  # fmt: skip
+    def map(
+        self, tasks: list[tuple[dict[str, float], Any]], groups: Sequence[str] | None = None
+    ) -> list[dict[str, float]]:
         self.count += len(tasks)
         if self.ex is not None:
             return list(self.ex.map(_evaluate, [(v, b, groups) for v, b in tasks]))
@@ -191,11 +199,21 @@ def _cut_after_steps(lg: ExcitationLog) -> ExcitationLog | None:
     return lg.truncated(end / lg.tick_hz)
 
 
-def _search(pool: _Pool, names: tuple[str, ...], values: dict[str, float], base: Any,
-            sigma0: float, n_init: int, budget: int, seed: int, groups: Sequence[str] | None,
-            history: list[float], on_generation: Callable[[int, float, int], None] | None,
-            popsize: int | None = None, starts: int = 1,
-            ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:  # fmt: skip
+def _search(
+    pool: _Pool,
+    names: tuple[str, ...],
+    values: dict[str, float],
+    base: Any,
+    sigma0: float,
+    n_init: int,
+    budget: int,
+    seed: int,
+    groups: Sequence[str] | None,
+    history: list[float],
+    on_generation: Callable[[int, float, int], None] | None,
+    popsize: int | None = None,
+    starts: int = 1,
+) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
     """`n_init` random twins over the box (and `values`), then CMA-ES from each of the
     `starts` best of them (apart by a fifth of the box at least), all within `budget`
     rollouts of `pool`: the best values, the CMA spread (1 sigma, search units) per
@@ -222,23 +240,33 @@ def _search(pool: _Pool, names: tuple[str, ...], values: dict[str, float], base:
         k = int(np.argmin([q["total"] for q in res]))
         step = float(grid[1] - grid[0]) if grid.size > 1 else 1.0
         if not space.PARAMS[names[0]].integer and budget - n >= 3:
-            fine = np.linspace(max(grid[k] - step, lo[0]), min(grid[k] + step, hi[0]),
-                               min(budget - n, 11))  # fmt: skip
+            fine = np.linspace(
+                max(grid[k] - step, lo[0]), min(grid[k] + step, hi[0]), min(budget - n, 11)
+            )
             res2 = run([np.array([g]) for g in fine])
             grid, res, step = np.concatenate([grid, fine]), res + res2, float(fine[1] - fine[0])
             k = int(np.argmin([q["total"] for q in res]))
         history.append(res[k]["total"])
-        return ({**fixed, names[0]: space.PARAMS[names[0]].from_search(float(grid[k]))},
-                {names[0]: step}, res[k])
+        return (
+            {**fixed, names[0]: space.PARAMS[names[0]].from_search(float(grid[k]))},
+            {names[0]: step},
+            res[k],
+        )
     # a global look first: random twins over the whole box (and the start), so that CMA-ES
     # starts in the basin of the best of them rather than the nearest one to the start (a
     # soft light twin and a stiff heavy one answer a step alike at first sight)
     rng = np.random.default_rng(seed)
     n0 = max(1, min(n_init, budget // 4))
     xs0 = [np.array(x0, float)] + [
-        np.array([rng.integers(int(a), int(b) + 1) if i in ints else rng.uniform(a, b)
-                  for i, (a, b) in enumerate(zip(lo, hi, strict=True))], float)
-        for _ in range(n0 - 1)]  # fmt: skip
+        np.array(
+            [
+                rng.integers(int(a), int(b) + 1) if i in ints else rng.uniform(a, b)
+                for i, (a, b) in enumerate(zip(lo, hi, strict=True))
+            ],
+            float,
+        )
+        for _ in range(n0 - 1)
+    ]
     res0 = run(xs0)
     f0 = np.array([r["total"] for r in res0])
     best, best_x, best_losses = math.inf, np.array(x0, float), res0[0]
@@ -282,8 +310,11 @@ def _search(pool: _Pool, names: tuple[str, ...], values: dict[str, float], base:
                 on_generation(len(history), best, pool.count)
         if run_best <= best:  # this run holds the best: its spread is the uncertainty
             sd = np.asarray(es.sigma * np.sqrt(np.diag(es.C)), float)
-    return ({**fixed, **space.from_search(names, best_x)},
-            {n: float(v) for n, v in zip(names, sd, strict=True)}, best_losses)
+    return (
+        {**fixed, **space.from_search(names, best_x)},
+        {n: float(v) for n, v in zip(names, sd, strict=True)},
+        best_losses,
+    )
 
 
 def fit(
@@ -324,9 +355,20 @@ def fit(
     if first and all(c is not None for c in cut):
         pool = _Pool([c for c in cut if c is not None], workers)
         try:
-            values, spread, _ = _search(pool, first, values, base, sigma0, n_init,
-                                        int(max_rollouts * STAGE1_SHARE), seed, STAGE1_GROUPS,
-                                        history, on_generation, starts=starts)  # fmt: skip
+            values, spread, _ = _search(
+                pool,
+                first,
+                values,
+                base,
+                sigma0,
+                n_init,
+                int(max_rollouts * STAGE1_SHARE),
+                seed,
+                STAGE1_GROUPS,
+                history,
+                on_generation,
+                starts=starts,
+            )
         finally:
             count += pool.count
             pool.close()
@@ -336,9 +378,19 @@ def fit(
     pool = _Pool(logs, workers)
     pool.count = count
     try:
-        values, spread2, best_losses = _search(pool, names, values, base, sigma1, n1,
-                                               max_rollouts - count, seed + 7, None, history,
-                                               on_generation)  # fmt: skip
+        values, spread2, best_losses = _search(
+            pool,
+            names,
+            values,
+            base,
+            sigma1,
+            n1,
+            max_rollouts - count,
+            seed + 7,
+            None,
+            history,
+            on_generation,
+        )
         spread = {**spread, **spread2}
         best = best_losses["total"]
         # profiles of the integer parameters: the best twin at each value
@@ -361,8 +413,15 @@ def fit(
         for n in cont:
             x = space.PARAMS[n].to_search(values[n])
             for d in (-PROBE, PROBE):
-                tasks.append(({**values, n: space.PARAMS[n].from_search(
-                    min(max(x + d, 0.0), space.UNIT))}, base))  # fmt: skip
+                tasks.append(
+                    (
+                        {
+                            **values,
+                            n: space.PARAMS[n].from_search(min(max(x + d, 0.0), space.UNIT)),
+                        },
+                        base,
+                    )
+                )
         res = pool.map(tasks) if tasks else []
         for i, n in enumerate(cont):
             probes[n] = (res[2 * i]["total"], res[2 * i + 1]["total"])
@@ -390,18 +449,30 @@ def fit(
         if not sd <= WIDE or rise < FLAT * max(best, 1e-9):
             not_ident.append(n)
     if best > BAD_LOSS:
-        notes.append(f"the best twin's loss {best:.3g} is above {BAD_LOSS:g}: the twin does not "
-                     "reproduce these logs; the values are not a model of this robot")  # fmt: skip
+        notes.append(
+            f"the best twin's loss {best:.3g} is above {BAD_LOSS:g}: the twin does not "
+            "reproduce these logs; the values are not a model of this robot"
+        )
     residuals = {k: float(v) for k, v in best_losses.items()}
-    return FitResult(values=values, fitted=names, uncertainty=uncertainty, residuals=residuals,
-                     not_identifiable=not_ident, rollouts=pool.count,
-                     wall_s=time.monotonic() - t0, latency_profile=lat_profile,
-                     legs_profile=legs_profile, probes=probes, history=history,
-                     notes=notes)  # fmt: skip
+    return FitResult(
+        values=values,
+        fitted=names,
+        uncertainty=uncertainty,
+        residuals=residuals,
+        not_identifiable=not_ident,
+        rollouts=pool.count,
+        wall_s=time.monotonic() - t0,
+        latency_profile=lat_profile,
+        legs_profile=legs_profile,
+        probes=probes,
+        history=history,
+        notes=notes,
+    )
 
 
-def plot(logs: Sequence[ExcitationLog], values: dict[str, float], out: str | Path,
-         base: Any = None) -> Path:  # fmt: skip
+def plot(
+    logs: Sequence[ExcitationLog], values: dict[str, float], out: str | Path, base: Any = None
+) -> Path:
     """PNG of measured vs fitted traces: gyro pitch and vertical acceleration over the first
     log's steps, and a gait window; the loss groups of the fit in the title."""
     import matplotlib
@@ -424,9 +495,11 @@ def plot(logs: Sequence[ExcitationLog], values: dict[str, float], out: str | Pat
     if gaits:
         a = lg.first_tick + gaits[0].start * lg.n_step
         spans.append(("gait", a, min(a + int(3 * lg.tick_hz), lg.ticks)))
-    chans = [("gyro y (pitch rate), rad/s", lambda x: x.gyro[:, 1]),
-             ("acc z, m/s^2", lambda x: x.acc[:, 2]),
-             ("gyro y, rad/s", lambda x: x.gyro[:, 1])]  # fmt: skip
+    chans = [
+        ("gyro y (pitch rate), rad/s", lambda x: x.gyro[:, 1]),
+        ("acc z, m/s^2", lambda x: x.acc[:, 2]),
+        ("gyro y, rad/s", lambda x: x.gyro[:, 1]),
+    ]
     for ax, (name, a, b), (label, get) in zip(axes, spans, chans, strict=False):
         meas = get(Trace(lg.acc, lg.gyro, lg.contact))
         ax.plot(t[a:b], meas[a:b], lw=0.9, label="robot (log)")

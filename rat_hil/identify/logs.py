@@ -46,11 +46,23 @@ class ExcitationLog:
     def truncated(self, seconds: float) -> ExcitationLog:
         """The log as if the excitation had stopped after `seconds` (error-vs-length study)."""
         n = self.first_tick + int(round(seconds * self.tick_hz))
-        segs = tuple(s for s in self.segments if (s.start + s.clusters) * self.n_step
-                     + self.first_tick <= n)  # fmt: skip
-        return ExcitationLog(self.path, self.robot_id, self.n_step, self.tick_hz,
-                             self.lead_in_ticks, self.targets[:n], self.acc[:n], self.gyro[:n],
-                             self.contact[:n], segs, self.first_tick, self.length)  # fmt: skip
+        segs = tuple(
+            s for s in self.segments if (s.start + s.clusters) * self.n_step + self.first_tick <= n
+        )
+        return ExcitationLog(
+            self.path,
+            self.robot_id,
+            self.n_step,
+            self.tick_hz,
+            self.lead_in_ticks,
+            self.targets[:n],
+            self.acc[:n],
+            self.gyro[:n],
+            self.contact[:n],
+            segs,
+            self.first_tick,
+            self.length,
+        )
 
     def seconds(self) -> float:
         return (self.ticks - self.first_tick) / self.tick_hz
@@ -60,14 +72,15 @@ def _fail(path: Path, what: str) -> LogError:
     return LogError(f"{path}: {what}")
 
 
-def load(path: str | Path, robot_id: str | None = None,
-         seconds: float | None = None) -> ExcitationLog:  # fmt: skip
+def load(
+    path: str | Path, robot_id: str | None = None, seconds: float | None = None
+) -> ExcitationLog:
     """Read and check one excitation log; robot_id (hex): refuse another robot's log;
     seconds: only the excitation's first this many seconds (a truncated log may do)."""
     from mcap.exceptions import McapError
 
     from calibration.file import parse_robot_id
-    from rat_hil.telemetry import read_log
+    from rat_hil.deploy.telemetry import read_log
 
     p = Path(path)
     if not p.is_file():
@@ -82,30 +95,43 @@ def load(path: str | Path, robot_id: str | None = None,
     if robot_id is not None:
         want = f"{parse_robot_id(robot_id):08x}"
         if not logged_id:
-            raise _fail(p, f"the log names no robot id (expected {want}): not a log of "
-                        "`rat-hil identify --record`")  # fmt: skip
+            raise _fail(
+                p,
+                f"the log names no robot id (expected {want}): not a log of "
+                "`rat-hil identify --record`",
+            )
         if f"{parse_robot_id(logged_id):08x}" != want:
             raise _fail(p, f"a log of robot {logged_id}, not of robot {want}")
     events = [e for e in log["/event"] if e.get("kind") == EVENT]
     if not events and log.truncation:
-        raise _fail(p, f"truncated ({log.truncation}) before its excitation sequence began: "
-                    "record it again")  # fmt: skip
+        raise _fail(
+            p, f"truncated ({log.truncation}) before its excitation sequence began: record it again"
+        )
     if not events:
-        raise _fail(p, "no excitation sequence in it (no 'excitation' event: a deploy or run "
-                    "log?); record one with `rat-hil identify --port P --robot-id ID --record`")
+        raise _fail(
+            p,
+            "no excitation sequence in it (no 'excitation' event: a deploy or run "
+            "log?); record one with `rat-hil identify --port P --robot-id ID --record`",
+        )
     data: dict[str, Any] = events[-1].get("data", {})
     if data.get("version") != VERSION:
-        raise _fail(p, f"excitation version {data.get('version')!r}, this rat-hil fits "
-                    f"version {VERSION}; record it again")  # fmt: skip
+        raise _fail(
+            p,
+            f"excitation version {data.get('version')!r}, this rat-hil fits "
+            f"version {VERSION}; record it again",
+        )
     n_step, tick_hz = int(data["n_step"]), float(data["tick_hz"])
     first_cluster = int(data.get("first_cluster", 1))
-    segments = tuple(Segment(s["name"], s["kind"], int(s["start"]), int(s["clusters"]),
-                             dict(s.get("data", {}))) for s in data["segments"])  # fmt: skip
+    segments = tuple(
+        Segment(s["name"], s["kind"], int(s["start"]), int(s["clusters"]), dict(s.get("data", {})))
+        for s in data["segments"]
+    )
     want_clusters = int(data["clusters"])
     if seconds is not None:
         if seconds < MIN_SECONDS:
-            raise _fail(p, f"--seconds {seconds:g} is too short to fit (at least "
-                        f"{MIN_SECONDS:g} s)")  # fmt: skip
+            raise _fail(
+                p, f"--seconds {seconds:g} is too short to fit (at least {MIN_SECONDS:g} s)"
+            )
         want_clusters = min(want_clusters, math.ceil(seconds * tick_hz / n_step - 1e-9))
     ticks = [t for t in log["/tick"] if t.get("episode", 0) == events[-1].get("episode", 0)]
     if not ticks:
@@ -117,25 +143,36 @@ def load(path: str | Path, robot_id: str | None = None,
     gaps = np.flatnonzero(np.diff(uniq) != 1)
     short = uniq[counts != n_step]
     if gaps.size or short.size:
-        where = (f"cluster {uniq[gaps[0]] + 1} is missing" if gaps.size
-                 else f"cluster {short[0]} has {counts[counts != n_step][0]} of {n_step} ticks")
-        raise _fail(p, f"the per-tick telemetry has a gap ({where}): a lossy link? the fit "
-                    "replays every tick")  # fmt: skip
+        where = (
+            f"cluster {uniq[gaps[0]] + 1} is missing"
+            if gaps.size
+            else f"cluster {short[0]} has {counts[counts != n_step][0]} of {n_step} ticks"
+        )
+        raise _fail(
+            p,
+            f"the per-tick telemetry has a gap ({where}): a lossy link? the fit replays every tick",
+        )
     have = int(np.sum((clusters >= first_cluster) & (clusters < first_cluster + want_clusters)))
     have_clusters = have // n_step
     trunc = f"truncated ({log.truncation}): " if log.truncation else ""
     if have_clusters < want_clusters:
         seconds = have_clusters * n_step / tick_hz
-        what = (f"{trunc}the excitation stops after {have_clusters} of its {want_clusters} "
-                f"clusters ({seconds:.1f} s)")  # fmt: skip
+        what = (
+            f"{trunc}the excitation stops after {have_clusters} of its {want_clusters} "
+            f"clusters ({seconds:.1f} s)"
+        )
         if seconds < MIN_SECONDS:
             raise _fail(p, f"{what}: too short to fit (at least {MIN_SECONDS:g} s)")
-        raise _fail(p, f"{what}: record it again (or fit only what it has, with --seconds "
-                    f"{int(seconds)})")  # fmt: skip
+        raise _fail(
+            p, f"{what}: record it again (or fit only what it has, with --seconds {int(seconds)})"
+        )
     first = int(np.flatnonzero(clusters == first_cluster)[0])
     if want_clusters * n_step / tick_hz < MIN_SECONDS:
-        raise _fail(p, f"the excitation is {want_clusters * n_step / tick_hz:.1f} s: too short "
-                    f"to fit (at least {MIN_SECONDS:g} s)")  # fmt: skip
+        raise _fail(
+            p,
+            f"the excitation is {want_clusters * n_step / tick_hz:.1f} s: too short "
+            f"to fit (at least {MIN_SECONDS:g} s)",
+        )
 
     def arr(key: str, n: int) -> np.ndarray:
         a = np.array([t[key] for t in ticks], dtype=float)
@@ -145,9 +182,17 @@ def load(path: str | Path, robot_id: str | None = None,
 
     segs = tuple(Segment(s.name, s.kind, s.start, s.clusters, s.data) for s in segments)
     out = ExcitationLog(
-        path=p, robot_id=logged_id, n_step=n_step, tick_hz=tick_hz,
-        lead_in_ticks=int(ids[0]) * n_step, targets=arr("servo_targets", 8), acc=arr("acc", 3),
-        gyro=arr("gyro", 3), contact=arr("contact", 4), segments=segs, first_tick=first,
+        path=p,
+        robot_id=logged_id,
+        n_step=n_step,
+        tick_hz=tick_hz,
+        lead_in_ticks=int(ids[0]) * n_step,
+        targets=arr("servo_targets", 8),
+        acc=arr("acc", 3),
+        gyro=arr("gyro", 3),
+        contact=arr("contact", 4),
+        segments=segs,
+        first_tick=first,
         length=str(data.get("length", "")),
-    )  # fmt: skip
+    )
     return out if seconds is None else out.truncated(seconds)

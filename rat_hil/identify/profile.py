@@ -21,7 +21,7 @@ The file (TOML, read with tomllib, written with tomli-w):
     [fit]                        # optimiser, rollouts, wall time, the latency profile
 
 A profile is named `robot:<robot id>@<first 8 hex of its hash>`: the name a policy trained on
-it records in its contract (rat_hil.config.PROFILE_KEY), and what `--twin` resolves.
+it records in its contract (rat_hil.core.config.PROFILE_KEY), and what `--twin` resolves.
 """
 
 from __future__ import annotations
@@ -87,15 +87,17 @@ class TwinProfile:
         self.robot_id = _robot_hex(self.robot_id)
         missing = [n for n in ALL if n not in self.values]
         if missing:
-            raise ProfileError(f"twin profile of robot {self.robot_id}: no value for "
-                               f"{', '.join(missing)}")  # fmt: skip
+            raise ProfileError(
+                f"twin profile of robot {self.robot_id}: no value for {', '.join(missing)}"
+            )
         for n, v in self.values.items():
             p = PARAMS.get(n)
             if p is None:
                 raise ProfileError(f"twin profile: unknown parameter {n!r}")
             if not (math.isfinite(v) and p.low <= v <= p.high):
-                raise ProfileError(f"twin profile of robot {self.robot_id}: {n} = {v} is "
-                                   f"outside {p.low}..{p.high}")  # fmt: skip
+                raise ProfileError(
+                    f"twin profile of robot {self.robot_id}: {n} = {v} is outside {p.low}..{p.high}"
+                )
         if not self.date:
             self.date = datetime.now(UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
         if not self.tool_version:
@@ -109,14 +111,19 @@ class TwinProfile:
 
     def content(self) -> dict[str, Any]:
         return {
-            "schema": SCHEMA, "robot_id": self.robot_id, "date": self.date,
-            "tool_version": self.tool_version, "scene": self.scene, "logs": list(self.logs),
-            "identifiable": self.identifiable, "not_identifiable": list(self.not_identifiable),
+            "schema": SCHEMA,
+            "robot_id": self.robot_id,
+            "date": self.date,
+            "tool_version": self.tool_version,
+            "scene": self.scene,
+            "logs": list(self.logs),
+            "identifiable": self.identifiable,
+            "not_identifiable": list(self.not_identifiable),
             "values": {n: float(self.values[n]) for n in ALL},
             "uncertainty": {n: float(v) for n, v in self.uncertainty.items()},
             "residuals": {n: float(v) for n, v in self.residuals.items()},
             "fit": dict(self.fit),
-        }  # fmt: skip
+        }
 
     @property
     def hash(self) -> str:
@@ -136,8 +143,9 @@ class TwinProfile:
 
         data = self.content()
         head = {k: data[k] for k in ("schema", "robot_id", "date", "tool_version")}
-        return tomli_w.dumps({**head, "hash": _hash(data),
-                              **{k: v for k, v in data.items() if k not in head}})  # fmt: skip
+        return tomli_w.dumps(
+            {**head, "hash": _hash(data), **{k: v for k, v in data.items() if k not in head}}
+        )
 
     def write(self, path: str | os.PathLike[str]) -> Path:
         out = Path(path)
@@ -156,22 +164,30 @@ def loads(text: str, path: Path | None = None) -> TwinProfile:
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"{where}: not TOML ({exc})") from None
     if data.get("schema") != SCHEMA:
-        raise ProfileError(f"{where}: schema {data.get('schema')!r}, this rat-hil reads "
-                           f"{SCHEMA}; identify the robot again (rat-hil identify)")  # fmt: skip
+        raise ProfileError(
+            f"{where}: schema {data.get('schema')!r}, this rat-hil reads "
+            f"{SCHEMA}; identify the robot again (rat-hil identify)"
+        )
     if data.get("hash") != _hash(data):
-        raise ProfileError(f"{where}: its hash does not match its content (edited after it "
-                           "was written?); identify the robot again")  # fmt: skip
+        raise ProfileError(
+            f"{where}: its hash does not match its content (edited after it "
+            "was written?); identify the robot again"
+        )
     try:
         date = data["date"]
         prof = TwinProfile(
-            robot_id=data["robot_id"], values=dict(data["values"]),
+            robot_id=data["robot_id"],
+            values=dict(data["values"]),
             uncertainty=dict(data.get("uncertainty", {})),
-            residuals=dict(data.get("residuals", {})), fit=dict(data.get("fit", {})),
-            scene=data.get("scene", "plane"), logs=list(data.get("logs", [])),
+            residuals=dict(data.get("residuals", {})),
+            fit=dict(data.get("fit", {})),
+            scene=data.get("scene", "plane"),
+            logs=list(data.get("logs", [])),
             not_identifiable=list(data.get("not_identifiable", [])),
             date=date if isinstance(date, str) else date.isoformat(),
-            tool_version=data["tool_version"], path=path,
-        )  # fmt: skip
+            tool_version=data["tool_version"],
+            path=path,
+        )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, ProfileError):
             raise
@@ -195,9 +211,11 @@ def load(path: str | os.PathLike[str]) -> TwinProfile:
 def load_for_robot(robot_id: int | str) -> TwinProfile:
     path = profile_path(robot_id)
     if not path.exists():
-        raise ProfileError(f"no twin profile of robot {_robot_hex(robot_id)} on this host "
-                           f"({path}): run `rat-hil identify LOG --robot-id "
-                           f"{_robot_hex(robot_id)}` first")  # fmt: skip
+        raise ProfileError(
+            f"no twin profile of robot {_robot_hex(robot_id)} on this host "
+            f"({path}): run `rat-hil identify LOG --robot-id "
+            f"{_robot_hex(robot_id)}` first"
+        )
     return load(path)
 
 
@@ -231,8 +249,11 @@ def save_for_robot(profile: TwinProfile) -> SaveReport:
             old = load(path)
         except ProfileError:
             old = None  # unreadable: still kept below, byte for byte
-        kept = history / (f"{old.hash.removeprefix('sha256:')[:16]}.toml" if old is not None
-                          else f"unreadable-{datetime.now(UTC):%Y%m%dT%H%M%S}.toml")  # fmt: skip
+        kept = history / (
+            f"{old.hash.removeprefix('sha256:')[:16]}.toml"
+            if old is not None
+            else f"unreadable-{datetime.now(UTC):%Y%m%dT%H%M%S}.toml"
+        )
         history.mkdir(parents=True, exist_ok=True)
         if not kept.exists():
             shutil.copy2(path, kept)
@@ -262,8 +283,9 @@ def resolve(spec: str) -> TwinProfile:
     except ValueError as exc:
         if isinstance(exc, ProfileError):
             raise
-        raise ProfileError(f"--twin {spec}: neither a profile file nor a robot id "
-                           f"({exc})") from None
+        raise ProfileError(
+            f"--twin {spec}: neither a profile file nor a robot id ({exc})"
+        ) from None
 
 
 def remember(profile: TwinProfile) -> TwinProfile:
@@ -294,8 +316,10 @@ def by_name(name: str) -> TwinProfile:
                 continue
             if prof.name == name:
                 return prof
-    raise ProfileError(f"twin profile {name} is not on this host (robot {robot}'s profiles "
-                       f"are in {current.parent}); copy it there or give --twin FILE")  # fmt: skip
+    raise ProfileError(
+        f"twin profile {name} is not on this host (robot {robot}'s profiles "
+        f"are in {current.parent}); copy it there or give --twin FILE"
+    )
 
 
 def is_profile_name(name: str) -> bool:
@@ -311,8 +335,9 @@ def profile_params(name: str) -> Any:
         return PROFILES[name]
     if is_profile_name(name):
         return by_name(name).twin_params()
-    raise ProfileError(f"twin profile {name!r}: one of {', '.join(PROFILES)} or a robot "
-                       "profile robot:<id>@<hash>")  # fmt: skip
+    raise ProfileError(
+        f"twin profile {name!r}: one of {', '.join(PROFILES)} or a robot profile robot:<id>@<hash>"
+    )
 
 
 #: `rat-hil train --randomize FILE --twin ID`: the servo and body ranges become the profile's
@@ -326,13 +351,13 @@ UNLIMITED_SPEED_RAD_S = 100.0
 
 
 def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN) -> Any:
-    """`rand` (a rat_hil.randomization.Randomization) with its servo and body ranges centred
+    """`rand` (a rat_hil.sim.randomization.Randomization) with its servo and body ranges centred
     on the profile: value +- widen x its uncertainty (at least MIN_HALF_WIDTH of the value),
     the latency its fitted value (+-1 tick where it was not identifiable), the legs the
     profile's; the IMU and start ranges stay the file's."""
     from mujoco_twin.params import LEGS, MAX_LATENCY_TICKS
     from rat_hil.identify.space import SIXTY_DEG, UNLIMITED_T60_S
-    from rat_hil.randomization import Randomization, nominal_mass_kg
+    from rat_hil.sim.randomization import Randomization, nominal_mass_kg
 
     v, u = profile.values, profile.uncertainty
 
@@ -344,8 +369,10 @@ def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN)
     stall = around("stall_torque_nm", v["stall_torque_nm"], 0.01)
     t60 = v["t60_s"]
     if t60 < UNLIMITED_T60_S:
-        speed = (UNLIMITED_SPEED_RAD_S * (1 - MIN_HALF_WIDTH),
-                 UNLIMITED_SPEED_RAD_S * (1 + MIN_HALF_WIDTH))  # fmt: skip
+        speed = (
+            UNLIMITED_SPEED_RAD_S * (1 - MIN_HALF_WIDTH),
+            UNLIMITED_SPEED_RAD_S * (1 + MIN_HALF_WIDTH),
+        )
     else:
         lo_t, hi_t = around("t60_s", t60, UNLIMITED_T60_S)
         speed = (SIXTY_DEG / hi_t, SIXTY_DEG / lo_t)
@@ -353,16 +380,23 @@ def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN)
     spread = 1 if "latency_ticks" in profile.not_identifiable else 0
     mass = tuple(x * nominal_mass_kg() for x in around("mass_scale", v["mass_scale"], 0.1))
     com_half = max(widen * float(u.get("com_shift_x_m", 0.0)), 0.005)
-    ranges = {**rand.ranges,
-              "servo": {"kp": kp, "stall_torque_nm": stall, "no_load_speed_rad_s": speed,
-                        "speed_rad_s": speed,
-                        "latency_ticks": (float(max(lat - spread, 0)),
-                                          float(min(lat + spread, MAX_LATENCY_TICKS))),
-                        "deadband_rad": around("deadband_rad", v["deadband_rad"])},
-              "body": {"total_mass_kg": mass,
-                       "com_shift_x_m": (v["com_shift_x_m"] - com_half,
-                                         v["com_shift_x_m"] + com_half),
-                       "friction_scale": around("friction_scale", v["friction_scale"],
-                                                0.05)}}  # fmt: skip
-    return Randomization(ranges, legs=LEGS[int(round(v["legs"]))],
-                         nominal_share=rand.nominal_share)  # fmt: skip
+    ranges = {
+        **rand.ranges,
+        "servo": {
+            "kp": kp,
+            "stall_torque_nm": stall,
+            "no_load_speed_rad_s": speed,
+            "speed_rad_s": speed,
+            "latency_ticks": (
+                float(max(lat - spread, 0)),
+                float(min(lat + spread, MAX_LATENCY_TICKS)),
+            ),
+            "deadband_rad": around("deadband_rad", v["deadband_rad"]),
+        },
+        "body": {
+            "total_mass_kg": mass,
+            "com_shift_x_m": (v["com_shift_x_m"] - com_half, v["com_shift_x_m"] + com_half),
+            "friction_scale": around("friction_scale", v["friction_scale"], 0.05),
+        },
+    }
+    return Randomization(ranges, legs=LEGS[int(round(v["legs"]))], nominal_share=rand.nominal_share)

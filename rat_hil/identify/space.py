@@ -55,38 +55,82 @@ class Param:
         return self.high - self.low if self.integer else UNIT
 
 
-PARAMS: dict[str, Param] = {p.name: p for p in (
-    Param("kp", "N m/rad", 1.0, 250.0, log=True, doc="servo position-loop stiffness (a "
-          "hobby servo at its stall torque beyond 20 deg of error is not one: >= 1)"),
-    Param("stall_torque_nm", "N m", 0.04, 1.0, log=True, doc="servo stall torque"),
-    Param("t60_s", "s", 0.0, 0.3, doc="servo set point time for 60 deg (0: no speed limit); "
-          "the no-load speed is 60 deg / t60"),
-    Param("latency_ticks", "ticks", 0, MAX_LATENCY_TICKS, integer=True,
-          doc="command latency, whole ticks"),
-    Param("deadband_rad", "rad", 0.0, 0.05, doc="servo dead band"),
-    Param("mass_scale", "x", 0.5, 2.0, doc="total mass / the twin's 0.2314 kg"),
-    Param("com_shift_x_m", "m", -0.05, 0.05, doc="trunk centre of mass forward"),
-    Param("friction_scale", "x", 0.2, 3.0, log=True, doc="every geom's friction"),
-    Param("legs", "", 0, len(LEGS) - 1, integer=True,
-          doc="leg collision volumes: 0 legacy, 1 realistic"),
-)}  # fmt: skip
+PARAMS: dict[str, Param] = {
+    p.name: p
+    for p in (
+        Param(
+            "kp",
+            "N m/rad",
+            1.0,
+            250.0,
+            log=True,
+            doc="servo position-loop stiffness (a "
+            "hobby servo at its stall torque beyond 20 deg of error is not one: >= 1)",
+        ),
+        Param("stall_torque_nm", "N m", 0.04, 1.0, log=True, doc="servo stall torque"),
+        Param(
+            "t60_s",
+            "s",
+            0.0,
+            0.3,
+            doc="servo set point time for 60 deg (0: no speed limit); "
+            "the no-load speed is 60 deg / t60",
+        ),
+        Param(
+            "latency_ticks",
+            "ticks",
+            0,
+            MAX_LATENCY_TICKS,
+            integer=True,
+            doc="command latency, whole ticks",
+        ),
+        Param("deadband_rad", "rad", 0.0, 0.05, doc="servo dead band"),
+        Param("mass_scale", "x", 0.5, 2.0, doc="total mass / the twin's 0.2314 kg"),
+        Param("com_shift_x_m", "m", -0.05, 0.05, doc="trunk centre of mass forward"),
+        Param("friction_scale", "x", 0.2, 3.0, log=True, doc="every geom's friction"),
+        Param(
+            "legs",
+            "",
+            0,
+            len(LEGS) - 1,
+            integer=True,
+            doc="leg collision volumes: 0 legacy, 1 realistic",
+        ),
+    )
+}
 ALL = tuple(PARAMS)
 #: the parameters a default test fit frees (the rest stay at the truth or a given base)
-SERVO_BODY = ("kp", "stall_torque_nm", "t60_s", "deadband_rad", "mass_scale", "com_shift_x_m",
-              "friction_scale")  # fmt: skip
+SERVO_BODY = (
+    "kp",
+    "stall_torque_nm",
+    "t60_s",
+    "deadband_rad",
+    "mass_scale",
+    "com_shift_x_m",
+    "friction_scale",
+)
 
 
 def values_of(params: TwinParams) -> dict[str, float]:
     """The fit's view of a twin (what a fit of that twin should find)."""
     sv = params.servo
-    speed = sv.speed_rad_s if sv.no_load_speed_rad_s is None else min(sv.speed_rad_s,
-                                                                      sv.no_load_speed_rad_s)
+    speed = (
+        sv.speed_rad_s
+        if sv.no_load_speed_rad_s is None
+        else min(sv.speed_rad_s, sv.no_load_speed_rad_s)
+    )
     t60 = 0.0 if not math.isfinite(speed) else SIXTY_DEG / speed
-    return {"kp": sv.kp, "stall_torque_nm": sv.stall_torque_nm, "t60_s": t60,
-            "latency_ticks": float(sv.latency_ticks), "deadband_rad": sv.deadband_rad,
-            "mass_scale": params.mass_scale, "com_shift_x_m": params.com_shift_x_m,
-            "friction_scale": params.friction_scale,
-            "legs": float(LEGS.index(params.legs))}  # fmt: skip
+    return {
+        "kp": sv.kp,
+        "stall_torque_nm": sv.stall_torque_nm,
+        "t60_s": t60,
+        "latency_ticks": float(sv.latency_ticks),
+        "deadband_rad": sv.deadband_rad,
+        "mass_scale": params.mass_scale,
+        "com_shift_x_m": params.com_shift_x_m,
+        "friction_scale": params.friction_scale,
+        "legs": float(LEGS.index(params.legs)),
+    }
 
 
 def twin_params(values: Mapping[str, float], base: TwinParams | None = None) -> TwinParams:
@@ -101,15 +145,25 @@ def twin_params(values: Mapping[str, float], base: TwinParams | None = None) -> 
     else:
         speed = no_load = SIXTY_DEG / t60
     keep_curve = "t60_s" in values or b.servo.no_load_speed_rad_s is not None
-    servo = ServoModel(speed_rad_s=speed, stall_torque_nm=v["stall_torque_nm"],
-                       no_load_speed_rad_s=no_load if keep_curve else b.servo.no_load_speed_rad_s,
-                       kp=v["kp"], kv=0.0 if keep_curve else b.servo.kv,
-                       latency_ticks=int(round(v["latency_ticks"])),
-                       deadband_rad=v["deadband_rad"])  # fmt: skip
-    return TwinParams(servo=servo, friction_scale=v["friction_scale"], mass_scale=v["mass_scale"],
-                      com_shift_x_m=v["com_shift_x_m"], legs=LEGS[int(round(v["legs"]))],
-                      imu_bias_scale=b.imu_bias_scale, imu_noise_scale=b.imu_noise_scale,
-                      imu_tilt_deg=b.imu_tilt_deg)  # fmt: skip
+    servo = ServoModel(
+        speed_rad_s=speed,
+        stall_torque_nm=v["stall_torque_nm"],
+        no_load_speed_rad_s=no_load if keep_curve else b.servo.no_load_speed_rad_s,
+        kp=v["kp"],
+        kv=0.0 if keep_curve else b.servo.kv,
+        latency_ticks=int(round(v["latency_ticks"])),
+        deadband_rad=v["deadband_rad"],
+    )
+    return TwinParams(
+        servo=servo,
+        friction_scale=v["friction_scale"],
+        mass_scale=v["mass_scale"],
+        com_shift_x_m=v["com_shift_x_m"],
+        legs=LEGS[int(round(v["legs"]))],
+        imu_bias_scale=b.imu_bias_scale,
+        imu_noise_scale=b.imu_noise_scale,
+        imu_tilt_deg=b.imu_tilt_deg,
+    )
 
 
 def to_search(names: Sequence[str], values: Mapping[str, float]) -> np.ndarray:

@@ -104,8 +104,9 @@ def layouts(db: Any | None = None) -> dict[tuple[type, str], Layout]:
             continue  # RAT_AUTH: not a logical message
         segs.sort(key=lambda m: _attr(m, "RatSegment"))
         if [_attr(m, "RatSegment") for m in segs] != list(range(_attr(segs[0], "RatSegments"))):
-            raise ValueError(f"DBC: {name} from {sender} has segments "
-                             f"{[_attr(m, 'RatSegment') for m in segs]}")  # fmt: skip
+            raise ValueError(
+                f"DBC: {name} from {sender} has segments {[_attr(m, 'RatSegment') for m in segs]}"
+            )
         names = [s.name for m in segs for s in m.signals]
         signals: dict[str, tuple[str, ...]] = {}
         text = set()
@@ -113,8 +114,9 @@ def layouts(db: Any | None = None) -> dict[tuple[type, str], Layout]:
             if f.name in names:
                 signals[f.name] = (f.name,)
                 continue
-            elems = tuple(n for n in names if n.rsplit("_", 1)[0] == f.name
-                          and n.rsplit("_", 1)[1].isdigit())  # fmt: skip
+            elems = tuple(
+                n for n in names if n.rsplit("_", 1)[0] == f.name and n.rsplit("_", 1)[1].isdigit()
+            )
             if elems:
                 signals[f.name] = tuple(sorted(elems, key=lambda n: int(n.rsplit("_", 1)[1])))
                 if f.type == "str" or f.type is str:
@@ -197,8 +199,9 @@ class CanCodec(LinkCodec):
         """The frames of one message (segments, then RAT_AUTH when signing)."""
         lay = self._tx.get(type(msg))
         if lay is None:
-            raise TypeError(f"{type(msg).__name__} is not a message that {self.node} sends on "
-                            "the CAN link")  # fmt: skip
+            raise TypeError(
+                f"{type(msg).__name__} is not a message that {self.node} sends on the CAN link"
+            )
         values: dict[str, Any] = {}
         for f, sigs in lay.signals.items():
             v = getattr(msg, f)
@@ -209,8 +212,9 @@ class CanCodec(LinkCodec):
                 values[f] = v
             else:
                 if len(v) != len(sigs):
-                    raise ValueError(f"{type(msg).__name__}.{f}: {len(v)} values, the DBC has "
-                                     f"{len(sigs)}")  # fmt: skip
+                    raise ValueError(
+                        f"{type(msg).__name__}.{f}: {len(v)} values, the DBC has {len(sigs)}"
+                    )
                 values.update(zip(sigs, v, strict=True))
         out = []
         for seg in lay.segments:
@@ -336,8 +340,11 @@ class CanCodec(LinkCodec):
             return None
         del self._partial[lay.sender]
         msg = self._assemble(lay, partial.data)
-        if msg is not None and self._key is not None and lay.sender == FIRMWARE and isinstance(
-            msg, AUTHENTICATED
+        if (
+            msg is not None
+            and self._key is not None
+            and lay.sender == FIRMWARE
+            and isinstance(msg, AUTHENTICATED)
         ):
             self._held = (lay, partial.data, msg)  # acts when its RAT_FW_AUTH verifies
             return None
@@ -355,8 +362,11 @@ class CanCodec(LinkCodec):
         except Exception:  # noqa: BLE001 - cantools raises several kinds for bad data
             a = None
         segs = [Frame(fid, bytes(d)) for fid, d in zip(lay.ids, data, strict=True)]
-        if (a is None or auth_mac(self._key, segs, int(a["counter"])) != int(a["mac"])
-                or int(a["counter"]) < self.session_floor):  # fmt: skip
+        if (
+            a is None
+            or auth_mac(self._key, segs, int(a["counter"])) != int(a["mac"])
+            or int(a["counter"]) < self.session_floor
+        ):
             self.stats.forged += 1
             return None
         self.stats.fw_auth_ok += 1

@@ -43,10 +43,16 @@ class Frame:
         # an error frame's identifier is its error class (socketcan's CAN_ERR_* bits)
         limit = ID_MASK if self.extended or self.error else STD_ID_MASK
         if not 0 <= self.can_id <= limit:
-            raise ValueError(f"CAN identifier {self.can_id:#x} does not fit "
-                             f"{'29' if self.extended else '11'} bits")  # fmt: skip
-        word = (self.can_id | (FLAG_EXTENDED if self.extended else 0)
-                | (FLAG_ERROR if self.error else 0) | (FLAG_REMOTE if self.remote else 0))
+            raise ValueError(
+                f"CAN identifier {self.can_id:#x} does not fit "
+                f"{'29' if self.extended else '11'} bits"
+            )
+        word = (
+            self.can_id
+            | (FLAG_EXTENDED if self.extended else 0)
+            | (FLAG_ERROR if self.error else 0)
+            | (FLAG_REMOTE if self.remote else 0)
+        )
         return _FMT.pack(word, self.length, bytes(self.data).ljust(8, b"\0"))
 
 

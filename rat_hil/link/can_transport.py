@@ -49,11 +49,16 @@ def parse_can_port(port: str) -> tuple[str, str, int | None]:
     params = {k: v[-1] for k, v in parse_qs(query, keep_blank_values=True).items()}
     unknown = set(params) - _QUERY
     if unknown:
-        raise LinkError(f"{port!r}: unknown option {', '.join(sorted(unknown))} "
-                        f"(a CAN port takes {', '.join(sorted(_QUERY))})")  # fmt: skip
+        raise LinkError(
+            f"{port!r}: unknown option {', '.join(sorted(unknown))} "
+            f"(a CAN port takes {', '.join(sorted(_QUERY))})"
+        )
     if not channel:
-        what = "the adapter's serial device (slcan:///dev/ttyACM0)" if scheme == "slcan" \
+        what = (
+            "the adapter's serial device (slcan:///dev/ttyACM0)"
+            if scheme == "slcan"
             else "the interface name (socketcan://can0)"
+        )
         raise LinkError(f"{port!r} names no CAN channel: give {what}")
     bitrate: int | None = None
     if "bitrate" in params:
@@ -78,9 +83,16 @@ def slcan_bitrates() -> list[int]:
 class CanTransport(Transport):
     """Frame records over a python-can BusABC (made at open(), shut down at close())."""
 
-    def __init__(self, interface: str, channel: str, bitrate: int | None = None, *,
-                 name: str | None = None, write_timeout_s: float = 1.0,
-                 **bus_kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        interface: str,
+        channel: str,
+        bitrate: int | None = None,
+        *,
+        name: str | None = None,
+        write_timeout_s: float = 1.0,
+        **bus_kwargs: Any,
+    ) -> None:
         self.interface = interface
         self.channel = channel
         self.bitrate = bitrate
@@ -99,8 +111,10 @@ class CanTransport(Transport):
         """The transport of a CAN port string (baud: the serial one, unused by CAN)."""
         interface, channel, bitrate = parse_can_port(port)
         if interface == "slcan" and bitrate not in slcan_bitrates():
-            raise LinkError(f"{port!r}: an slcan adapter runs at one of "
-                            f"{', '.join(map(str, slcan_bitrates()))} bit/s, not {bitrate}")
+            raise LinkError(
+                f"{port!r}: an slcan adapter runs at one of "
+                f"{', '.join(map(str, slcan_bitrates()))} bit/s, not {bitrate}"
+            )
         return cls(interface, channel, bitrate, name=port)
 
     def default_codec(self) -> Any:
@@ -152,8 +166,10 @@ class CanTransport(Transport):
     def _open_error(self, exc: BaseException) -> LinkError:
         text = f"{exc} {exc.__cause__ or ''}"
         if "Permission denied" in text:
-            return LinkError(f"permission denied on {self.name!r}: add yourself to the dialout "
-                             "group: sudo usermod -aG dialout $USER, then log in again")
+            return LinkError(
+                f"permission denied on {self.name!r}: add yourself to the dialout "
+                "group: sudo usermod -aG dialout $USER, then log in again"
+            )
         if "No such" in text:
             return LinkClosed(f"no such port or interface for {self.name!r}: {exc}")
         return LinkError(f"cannot open CAN bus {self.name!r}: {exc}")
@@ -224,19 +240,28 @@ class CanTransport(Transport):
             if f.error:  # only a controller signals one (python-can would send a data frame)
                 self.error_frames_refused += 1
                 continue
-            msg = can.Message(arbitration_id=f.can_id, is_extended_id=f.extended,
-                              is_remote_frame=f.remote, is_error_frame=f.error,
-                              dlc=f.length, data=None if f.remote else f.data)  # fmt: skip
+            msg = can.Message(
+                arbitration_id=f.can_id,
+                is_extended_id=f.extended,
+                is_remote_frame=f.remote,
+                is_error_frame=f.error,
+                dlc=f.length,
+                data=None if f.remote else f.data,
+            )
             try:
                 bus.send(msg, timeout=self.write_timeout_s)
             except can.CanOperationError as exc:
                 cause = exc.__cause__
                 if "timeout" in str(exc).lower() or "Timeout" in type(cause).__name__:
-                    raise LinkTimeout(f"write to CAN bus {self.name!r} blocked for "
-                                      f"{self.write_timeout_s} s (bus-off, or nobody "
-                                      "acknowledges frames?)") from exc  # fmt: skip
-                raise LinkClosed(f"CAN bus {self.name!r} closed while writing ({exc}); the "
-                                 "adapter, the robot or the SITL went away") from exc  # fmt: skip
+                    raise LinkTimeout(
+                        f"write to CAN bus {self.name!r} blocked for "
+                        f"{self.write_timeout_s} s (bus-off, or nobody "
+                        "acknowledges frames?)"
+                    ) from exc
+                raise LinkClosed(
+                    f"CAN bus {self.name!r} closed while writing ({exc}); the "
+                    "adapter, the robot or the SITL went away"
+                ) from exc
             except (can.CanError, OSError) as exc:
                 raise LinkClosed(f"CAN bus {self.name!r} failed while writing ({exc})") from exc
             self.frames_out += 1
@@ -293,4 +318,3 @@ def _slcan_bus_class() -> Any:
 def _is_pty(path: str) -> bool:
     real = os.path.realpath(path.split("@", 1)[0])
     return real.startswith("/dev/pts/") or real == "/dev/ptmx"
-

@@ -9,7 +9,7 @@ Field names and meanings are the dialect's (docs/protocol.md); tests/test_link_m
 checks every class against its dialect message, so a field added to the XML and not here (or
 the other way round) fails. Arrays are tuples; fixed-size strings are str.
 
-Not here: the HITL simulator bus (RAT_HIL_SENSOR/SERVO/FRAME/CLOCK, rat_hil/hitl.py), which is
+Not here: the HITL simulator bus (RAT_HIL_SENSOR/SERVO/FRAME/CLOCK, rat_hil/sim/hitl.py), which is
 not the host link, and the standard MAVLink HEARTBEAT (for generic ground stations only).
 """
 
@@ -300,14 +300,50 @@ class SetupSigning:
 
 #: Every logical message of the host link.
 Message = (
-    Heartbeat | Hello | Info | Command | CommandAck | ConfigSet | Config | Action
-    | ClusterReport | TickTelemetry | OnboardAction | StatusText | Status | CalibrationGet
-    | CalibrationSet | Calibration | ImuCalibrationSet | ImuCalibration | FootCalibrationSet
-    | FootCalibration | SitlTruth | SetupSigning
-)  # fmt: skip
+    Heartbeat
+    | Hello
+    | Info
+    | Command
+    | CommandAck
+    | ConfigSet
+    | Config
+    | Action
+    | ClusterReport
+    | TickTelemetry
+    | OnboardAction
+    | StatusText
+    | Status
+    | CalibrationGet
+    | CalibrationSet
+    | Calibration
+    | ImuCalibrationSet
+    | ImuCalibration
+    | FootCalibrationSet
+    | FootCalibration
+    | SitlTruth
+    | SetupSigning
+)
 MESSAGE_TYPES: tuple[type, ...] = (
-    Heartbeat, Hello, Info, Command, CommandAck, ConfigSet, Config, Action, ClusterReport,
-    TickTelemetry, OnboardAction, StatusText, Status, CalibrationGet, CalibrationSet,
-    Calibration, ImuCalibrationSet, ImuCalibration, FootCalibrationSet, FootCalibration,
-    SitlTruth, SetupSigning,
-)  # fmt: skip
+    Heartbeat,
+    Hello,
+    Info,
+    Command,
+    CommandAck,
+    ConfigSet,
+    Config,
+    Action,
+    ClusterReport,
+    TickTelemetry,
+    OnboardAction,
+    StatusText,
+    Status,
+    CalibrationGet,
+    CalibrationSet,
+    Calibration,
+    ImuCalibrationSet,
+    ImuCalibration,
+    FootCalibrationSet,
+    FootCalibration,
+    SitlTruth,
+    SetupSigning,
+)

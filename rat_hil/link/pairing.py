@@ -75,8 +75,9 @@ class _Peer:
             self.send(lm.Hello(nonce=nonce, protocol_version=PROTOCOL_VERSION))
             left = min(0.3, max(0.05, deadline - time.monotonic()))
             try:
-                return self.wait(lambda m, n=nonce: isinstance(m, lm.Info) and m.nonce == n,
-                                 "RAT_INFO", left)  # fmt: skip
+                return self.wait(
+                    lambda m, n=nonce: isinstance(m, lm.Info) and m.nonce == n, "RAT_INFO", left
+                )
             except LinkTimeout:
                 if time.monotonic() >= deadline:
                     raise
@@ -96,16 +97,25 @@ class _Peer:
         return False
 
     def setup_signing(self, key: bytes, timeout_s: float) -> int:
-        self.send(lm.SetupSigning(initial_timestamp=self.codec.initial_freshness(),
-                                  secret_key=tuple(key)))  # fmt: skip
-        ack = self.wait(lambda m: isinstance(m, lm.CommandAck)
-                        and int(m.command) == CMD_SETUP_SIGNING,
-                        "RAT_COMMAND_ACK for RAT_SETUP_SIGNING", timeout_s)  # fmt: skip
+        self.send(
+            lm.SetupSigning(initial_timestamp=self.codec.initial_freshness(), secret_key=tuple(key))
+        )
+        ack = self.wait(
+            lambda m: isinstance(m, lm.CommandAck) and int(m.command) == CMD_SETUP_SIGNING,
+            "RAT_COMMAND_ACK for RAT_SETUP_SIGNING",
+            timeout_s,
+        )
         return int(ack.result)
 
 
-def pair(port: str, *, baud: int = DEFAULT_BAUD, unpair: bool = False,
-         timeout_s: float = 3.0, transport: Transport | None = None) -> PairResult:  # fmt: skip
+def pair(
+    port: str,
+    *,
+    baud: int = DEFAULT_BAUD,
+    unpair: bool = False,
+    timeout_s: float = 3.0,
+    transport: Transport | None = None,
+) -> PairResult:
     """Pair the robot on `port` with a new key (or unpair it); returns where the key is."""
     t = transport or open_transport(port, baud)
     try:
@@ -113,8 +123,10 @@ def pair(port: str, *, baud: int = DEFAULT_BAUD, unpair: bool = False,
         info = peer.hello(timeout_s)
         robot = int(info.robot_id)
         if not int(info.capabilities) & CAP_SIGNING:
-            raise FirmwareRefused(f"firmware on {port!r} has no MAVLink signing "
-                                  "(RAT_CAP_SIGNING): flash a current firmware")  # fmt: skip
+            raise FirmwareRefused(
+                f"firmware on {port!r} has no MAVLink signing "
+                "(RAT_CAP_SIGNING): flash a current firmware"
+            )
         was_paired = bool(int(info.flags) & FLAG_PAIRED)
         old: bytes | None = None
         if was_paired:
@@ -127,8 +139,7 @@ def pair(port: str, *, baud: int = DEFAULT_BAUD, unpair: bool = False,
                     "the board's key erase)"
                 )
             if recovered and not unpair:  # the interrupted pairing's key: the robot has it
-                return PairResult(robot, str(keys.key_path(robot)), was_paired=True,
-                                  recovered=True)  # fmt: skip
+                return PairResult(robot, str(keys.key_path(robot)), was_paired=True, recovered=True)
             peer.codec.setup_signing(old)
         else:
             keys.drop_pending_key(robot)  # a pairing frame that never arrived
@@ -136,8 +147,10 @@ def pair(port: str, *, baud: int = DEFAULT_BAUD, unpair: bool = False,
             if was_paired:
                 result = peer.setup_signing(bytes(keys.KEY_LEN), timeout_s)
                 if result != 0:
-                    raise FirmwareRefused(f"firmware refused to unpair: "
-                                          f"{RESULTS.get(result, result)} (it must be DISARMED)")
+                    raise FirmwareRefused(
+                        f"firmware refused to unpair: "
+                        f"{RESULTS.get(result, result)} (it must be DISARMED)"
+                    )
             keys.key_path(robot).unlink(missing_ok=True)  # (also after a lost acknowledgement)
             return PairResult(robot, "", was_paired=was_paired, unpaired=True)
         new = keys.new_key()
@@ -153,8 +166,10 @@ def pair(port: str, *, baud: int = DEFAULT_BAUD, unpair: bool = False,
         check = _Peer(t, port)
         info = check.hello(timeout_s)
         if not check.session(new, int(info.challenge), timeout_s):
-            raise LinkError(f"robot {robot:08x} acknowledged the new key but refused a hello "
-                            "signed with it; `rat-hil pair` again resolves which key it has")
+            raise LinkError(
+                f"robot {robot:08x} acknowledged the new key but refused a hello "
+                "signed with it; `rat-hil pair` again resolves which key it has"
+            )
         final = keys.commit_pending_key(robot)
         return PairResult(robot, str(final), was_paired=was_paired)
     finally:
@@ -162,8 +177,9 @@ def pair(port: str, *, baud: int = DEFAULT_BAUD, unpair: bool = False,
             t.close()
 
 
-def resolve_key(transport: Transport, port: str, robot: int, challenge: int,
-                timeout_s: float) -> tuple[bytes | None, bool]:  # fmt: skip
+def resolve_key(
+    transport: Transport, port: str, robot: int, challenge: int, timeout_s: float
+) -> tuple[bytes | None, bool]:
     """The key a paired robot has, of this host's current and pending ones (an interrupted
     pairing leaves both), by a signed hello with each: (key, recovered). The other one is
     dropped; recovered: the pending key was the robot's and is now the current one. (None,

@@ -38,8 +38,18 @@ from rat_hil.link.can_record import (
 OK = b"\r"
 ERROR = b"\x07"
 #: S0..S9 -> bit/s (the Lawicel table; S9 is the 83.3 kbit/s extension python-can sends)
-BITRATES = {0: 10_000, 1: 20_000, 2: 50_000, 3: 100_000, 4: 125_000, 5: 250_000,
-            6: 500_000, 7: 750_000, 8: 1_000_000, 9: 83_300}  # fmt: skip
+BITRATES = {
+    0: 10_000,
+    1: 20_000,
+    2: 50_000,
+    3: 100_000,
+    4: 125_000,
+    5: 250_000,
+    6: 500_000,
+    7: 750_000,
+    8: 1_000_000,
+    9: 83_300,
+}
 #: status flag bits of the F command (SJA1000-based adapters)
 STATUS_RX_FULL = 0x01
 STATUS_TX_FULL = 0x02
@@ -69,8 +79,9 @@ class SlcanAdapter:
     """One Lawicel adapter: host bytes in -> (replies, records onto the bus); records from the
     bus -> ASCII lines to the host. No I/O: the SITL moves the bytes."""
 
-    def __init__(self, *, serial_number: str = "RATS", hw_version: int = 1,
-                 sw_version: int = 1) -> None:  # fmt: skip
+    def __init__(
+        self, *, serial_number: str = "RATS", hw_version: int = 1, sw_version: int = 1
+    ) -> None:
         self.serial_number = serial_number
         self.version = f"{hw_version:02d}{sw_version:02d}"
         self.is_open = False
@@ -170,12 +181,18 @@ class SlcanAdapter:
             return self._bad(), b""
         can_id, dlc = int(ident, 16), int(dlc_text)
         remote = cmd in "rR"
-        if (remote and data_hex) or (not remote and (len(data_hex) != 2 * dlc
-                                                     or (data_hex and not _is_hex(data_hex)))):
+        if (remote and data_hex) or (
+            not remote and (len(data_hex) != 2 * dlc or (data_hex and not _is_hex(data_hex)))
+        ):
             return self._bad(), b""
         try:
-            frame = Frame(can_id, b"" if remote else bytes.fromhex(data_hex), extended=extended,
-                          remote=remote, dlc=dlc)  # fmt: skip
+            frame = Frame(
+                can_id,
+                b"" if remote else bytes.fromhex(data_hex),
+                extended=extended,
+                remote=remote,
+                dlc=dlc,
+            )
             record = frame.record()
         except ValueError:  # an identifier out of range
             return self._bad(), b""
@@ -215,8 +232,9 @@ class SlcanAdapter:
         else:
             head = f"{'r' if f.remote else 't'}{f.can_id:03X}{f.length:d}"
         body = "" if f.remote else f.data.hex().upper()
-        stamp = f"{int((time.monotonic() - self._t0) * 1000) % 60000:04X}" if self.timestamps \
-            else ""
+        stamp = (
+            f"{int((time.monotonic() - self._t0) * 1000) % 60000:04X}" if self.timestamps else ""
+        )
         self.stats.to_host += 1
         return f"{head}{body}{stamp}\r".encode()
 

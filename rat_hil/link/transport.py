@@ -215,10 +215,12 @@ def missing_libraries(backend_key: tuple[str, str]) -> str:
     if not missing:
         return ""
     names = {"can": "python-can", "cantools": "cantools"}
-    from rat_hil.extras import install_command
+    from rat_hil.core.extras import install_command
 
-    return (f"the CAN link needs {' and '.join(names.get(m, m) for m in missing)}, which "
-            f"are not installed, the [{extra}] extra: {install_command(extra)}")  # fmt: skip
+    return (
+        f"the CAN link needs {' and '.join(names.get(m, m) for m in missing)}, which "
+        f"are not installed, the [{extra}] extra: {install_command(extra)}"
+    )
 
 
 def split_port(port: str) -> tuple[str, str]:

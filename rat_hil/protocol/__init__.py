@@ -32,6 +32,8 @@ HOST_SYSTEM_ID = 255
 HOST_COMPONENT_ID = 190
 FIRMWARE_SYSTEM_ID = 1
 FIRMWARE_COMPONENT_ID = 1
+
+
 def _enum_names(enum: str, *, lower: bool = False) -> dict[int, str]:
     """value -> name without the enum's prefix, of one dialect enum (its ENUM_END left out)."""
     prefix = enum + "_"
@@ -114,7 +116,7 @@ POLICY_ID_LEN = 16
 
 
 def policy_id(onnx_path: str | os.PathLike[str]) -> str:
-    """The id of a policy file: what rat_hil/policy_c.py writes into policy.h (RATFW_POLICY_ID),
+    """The id of a policy file: what rat_hil/policy/to_c.py writes into policy.h (RATFW_POLICY_ID),
     what a firmware with that on-board policy reports in RAT_INFO.policy_id, and the name of
     its generated C directory. One definition, so the three cannot disagree."""
     return hashlib.sha256(Path(onnx_path).read_bytes()).hexdigest()[:POLICY_ID_LEN]
@@ -138,7 +140,7 @@ HOST_TO_FIRMWARE = (
     "RAT_CALIB_SET",
     "RAT_CALIB_IMU_SET",
     "RAT_CALIB_FEET_SET",
-    "RAT_HIL_CLOCK",  # the HITL simulator's bus only (rat_hil/hitl.py)
+    "RAT_HIL_CLOCK",  # the HITL simulator's bus only (rat_hil/sim/hitl.py)
     "RAT_SETUP_SIGNING",  # rat-hil pair
 )
 FIRMWARE_TO_HOST = (
@@ -214,8 +216,12 @@ def calibration_hash(servos: Iterable[Sequence[float]]) -> int:
     return h
 
 
-def imu_calibration_hash(gyro_bias: Sequence[float], acc_offset: Sequence[float],
-                         acc_scale: Sequence[float], mounting: Sequence[float]) -> int:
+def imu_calibration_hash(
+    gyro_bias: Sequence[float],
+    acc_offset: Sequence[float],
+    acc_scale: Sequence[float],
+    mounting: Sequence[float],
+) -> int:
     """FNV-1a 32 of an IMU calibration, as the firmware computes it (RAT_CALIB_IMU): the 13
     values as little-endian float32, in this order."""
     h = 0x811C9DC5
@@ -228,8 +234,10 @@ def foot_calibration_hash(threshold: Sequence[float]) -> int:
     """FNV-1a 32 of a foot calibration, as the firmware computes it (RAT_CALIB_FEET): the 4
     thresholds as little-endian float32, a NaN (no threshold) as 0x7FC00000."""
     h = 0x811C9DC5
-    words = [0x7FC00000 if math.isnan(t) else struct.unpack("<I", struct.pack("<f", t))[0]
-             for t in threshold]  # fmt: skip
+    words = [
+        0x7FC00000 if math.isnan(t) else struct.unpack("<I", struct.pack("<f", t))[0]
+        for t in threshold
+    ]
     for byte in struct.pack("<4I", *words):
         h = ((h ^ byte) * 16777619) & 0xFFFFFFFF
     return h

@@ -26,9 +26,22 @@ from rat_hil.robot.factory import BACKENDS, robot_for
 # they are built, so that deploy never imports MuJoCo and a simulation never imports pyserial.
 # (rat_hil.robot.factory.robot_for builds either from a port string, importing it then.)
 __all__ = [
-    "BACKENDS", "Autonomous", "CalibrationRobot", "Configurable", "FirmwareCalibration",
-    "FirmwareSession", "Idling", "LinkHealth", "OnboardStep", "Robot", "RobotInfo",
-    "SoftStarting", "TickRecord", "WireTimed", "check_action", "link_health", "offers_truth",
+    "BACKENDS",
+    "Autonomous",
+    "CalibrationRobot",
+    "Configurable",
+    "FirmwareCalibration",
+    "FirmwareSession",
+    "Idling",
+    "LinkHealth",
+    "OnboardStep",
+    "Robot",
+    "RobotInfo",
+    "SoftStarting",
+    "TickRecord",
+    "WireTimed",
+    "check_action",
+    "link_health",
+    "offers_truth",
     "robot_for",
-]  # fmt: skip
-
+]

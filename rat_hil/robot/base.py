@@ -13,8 +13,8 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from rat_hil.cluster import ClusterState
-from rat_hil.config import N_SERVOS
+from rat_hil.core.cluster import ClusterState
+from rat_hil.core.config import N_SERVOS
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from rat_hil.cluster import ClusterState
+from rat_hil.core.cluster import ClusterState
 from rat_hil.link.errors import (  # the interface's errors (a backend raises these)
     FirmwareRefused,
     LinkClosed,
@@ -40,12 +40,31 @@ from rat_hil.link.messages import (  # the calibration parts' values, as the fir
 from rat_hil.robot.base import RobotInfo, TickRecord
 
 __all__ = [
-    "TRUTH_CAPABILITIES", "Autonomous", "CalibrationRobot", "Configurable", "FirmwareCalibration",
-    "FirmwareRefused", "FirmwareSession", "FootCalibration", "FootCalibrationSet", "Idling",
-    "ImuCalibration", "ImuCalibrationSet", "LinkClosed", "LinkError", "LinkTimeout", "OnboardStep",
-    "ServoRow", "SoftStarting", "Status", "VersionMismatch", "WireTimed", "WireTiming",
-    "offers_truth", "robot_dir",
-]  # fmt: skip
+    "TRUTH_CAPABILITIES",
+    "Autonomous",
+    "CalibrationRobot",
+    "Configurable",
+    "FirmwareCalibration",
+    "FirmwareRefused",
+    "FirmwareSession",
+    "FootCalibration",
+    "FootCalibrationSet",
+    "Idling",
+    "ImuCalibration",
+    "ImuCalibrationSet",
+    "LinkClosed",
+    "LinkError",
+    "LinkTimeout",
+    "OnboardStep",
+    "ServoRow",
+    "SoftStarting",
+    "Status",
+    "VersionMismatch",
+    "WireTimed",
+    "WireTiming",
+    "offers_truth",
+    "robot_dir",
+]
 
 #: one servo's calibration as the firmware holds it (rat_hil.protocol.calibration_hash hashes
 #: it): (centre_us, us_per_rad, min_rad, max_rad, min_us, max_us, direction)

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rat_hil.cluster import ClusterState, TimeCluster
-from rat_hil.config import N_SERVOS, TimingConfig
+from rat_hil.core.cluster import ClusterState, TimeCluster
+from rat_hil.core.config import N_SERVOS, TimingConfig
 from rat_hil.robot.base import Robot, RobotInfo, TickRecord, check_action
 
 if TYPE_CHECKING:
@@ -117,15 +117,18 @@ class SimRobot(Robot):
             self._truth_cluster.add_ticks(vel, gyro, quat, ticks.contact)
             acc, gyro = ticks.imu_acc, ticks.imu_gyro
             vel, est_gyro, quat = self._estimator.step_ticks(
-                acc, gyro, ticks.contact, self.commanded_angles(action))
+                acc, gyro, ticks.contact, self.commanded_angles(action)
+            )
             self._cluster.add_ticks(vel, est_gyro, quat, ticks.contact)
         else:
             self._cluster.add_ticks(vel, gyro, quat, ticks.contact)
         cid, t, force, contact = self._cluster_id, ticks.t.tolist(), ticks.foot_force, ticks.contact
         for k in range(n):
             self._ticks.append(
-                TickRecord(cid, t[k], acc[k], gyro[k], vel[k], quat[k], force[k], contact[k],
-                           targets))  # fmt: skip
+                TickRecord(
+                    cid, t[k], acc[k], gyro[k], vel[k], quat[k], force[k], contact[k], targets
+                )
+            )
         state = self._cluster.close(self._cluster_id)
         if self._truth_cluster is not None:
             truth = self._truth_cluster.close(self._cluster_id)
@@ -142,11 +145,12 @@ class SimRobot(Robot):
 def firmware_angles(action: np.ndarray) -> np.ndarray:
     """The servo angles (float32) the firmware commands for an action, default calibration:
     what its estimator gets as leg-kinematics input (ratfw_servo_map)."""
-    from rat_hil import firmware_lib as fwlib
+    from rat_hil.native import ratfw as fwlib
 
     cal = _default_cal()
-    return np.array([fwlib.servo_map(float(a), cal)[0] for a in np.asarray(action, np.float32)],
-                    np.float32)  # fmt: skip
+    return np.array(
+        [fwlib.servo_map(float(a), cal)[0] for a in np.asarray(action, np.float32)], np.float32
+    )
 
 
 _CAL = None
@@ -155,7 +159,7 @@ _CAL = None
 def _default_cal() -> object:
     global _CAL
     if _CAL is None:
-        from rat_hil import firmware_lib as fwlib
+        from rat_hil.native import ratfw as fwlib
 
         _CAL = fwlib.servo_cal()
     return _CAL

@@ -109,8 +109,16 @@ class SweepConfig:
 
     def trials(self) -> list[Trial]:
         return [
-            Trial(scene, seed, method, rnd, self.ticks_for(method), self.eval_episodes,
-                  self.episode_ticks, dict(self.trainer))  # fmt: skip
+            Trial(
+                scene,
+                seed,
+                method,
+                rnd,
+                self.ticks_for(method),
+                self.eval_episodes,
+                self.episode_ticks,
+                dict(self.trainer),
+            )
             for scene in self.scenes
             for rnd in self.randomisation
             for method in self.methods
@@ -128,8 +136,10 @@ def parse(data: dict[str, Any], source: str = "config") -> SweepConfig:
     from rat_hil.training.config import TrainConfig
 
     unknown = set(data) - {"sweep", "budget", "trainer"}
-    _need(not unknown, f"{source}: unknown section(s) {sorted(unknown)}; "
-                       "expected [sweep], [budget], [trainer]")  # fmt: skip
+    _need(
+        not unknown,
+        f"{source}: unknown section(s) {sorted(unknown)}; expected [sweep], [budget], [trainer]",
+    )
     sw = dict(data.get("sweep", {}))
     known = {"scenes", "seeds", "methods", "randomisation", "eval_episodes", "episode_ticks"}
     _need(not set(sw) - known, f"{source}: unknown key(s) in [sweep]: {sorted(set(sw) - known)}")
@@ -137,33 +147,56 @@ def parse(data: dict[str, Any], source: str = "config") -> SweepConfig:
     bad = [s for s in scenes if s not in SCENES]
     _need(not bad, f"{source}: unknown scene(s) {bad}; choose from {list(SCENES)}")
     seeds = sw.get("seeds", [0])
-    _need(isinstance(seeds, list) and seeds and all(isinstance(s, int) for s in seeds),
-          f"{source}: [sweep] seeds must be a non-empty list of integers")  # fmt: skip
+    _need(
+        isinstance(seeds, list) and seeds and all(isinstance(s, int) for s in seeds),
+        f"{source}: [sweep] seeds must be a non-empty list of integers",
+    )
     _need(len(set(seeds)) == len(seeds), f"{source}: duplicate seeds {seeds}")
     methods = list(sw.get("methods", list(METHODS)))
     bad = [m for m in methods if m not in METHODS]
     _need(not bad, f"{source}: unknown method(s) {bad}; choose from {list(METHODS)}")
     rnd = list(sw.get("randomisation", [NO_RANDOMISATION]))
     bad = [r for r in rnd if r not in RANDOMISATIONS]
-    _need(not bad, f"{source}: unknown randomisation config(s) {bad}; this release has "
-                   f"{list(RANDOMISATIONS)} (the twin's nominal physics)")  # fmt: skip
+    _need(
+        not bad,
+        f"{source}: unknown randomisation config(s) {bad}; this release has "
+        f"{list(RANDOMISATIONS)} (the twin's nominal physics)",
+    )
     budget = dict(data.get("budget", {}))
     _need("default" in budget, f"{source}: [budget] needs default = <ticks per trial>")
     bad = [k for k in budget if k != "default" and k not in METHODS]
     _need(not bad, f"{source}: [budget] has unknown method(s) {bad}")
     for k, v in budget.items():
-        _need(isinstance(v, int) and v > 0, f"{source}: [budget] {k} must be a positive "
-                                            f"integer number of ticks, got {v!r}")  # fmt: skip
+        _need(
+            isinstance(v, int) and v > 0,
+            f"{source}: [budget] {k} must be a positive integer number of ticks, got {v!r}",
+        )
     trainer = dict(data.get("trainer", {}))
     allowed = {f.name for f in fields(TrainConfig)} - {
-        "terrain", "steps", "seed", "n_step", "obs_mode", "episode_ticks", "init_from"
+        "terrain",
+        "steps",
+        "seed",
+        "n_step",
+        "obs_mode",
+        "episode_ticks",
+        "init_from",
     }  # the sweep sets these per trial
     bad = sorted(set(trainer) - allowed)
-    _need(not bad, f"{source}: [trainer] key(s) {bad} are not TrainConfig settings a sweep "
-                   f"may change; allowed: {sorted(allowed)}")  # fmt: skip
-    cfg = SweepConfig(scenes, seeds, methods, rnd, budget,
-                      int(sw.get("eval_episodes", 20)), int(sw.get("episode_ticks", 2000)),
-                      trainer)  # fmt: skip
+    _need(
+        not bad,
+        f"{source}: [trainer] key(s) {bad} are not TrainConfig settings a sweep "
+        f"may change; allowed: {sorted(allowed)}",
+    )
+    cfg = SweepConfig(
+        scenes,
+        seeds,
+        methods,
+        rnd,
+        budget,
+        int(sw.get("eval_episodes", 20)),
+        int(sw.get("episode_ticks", 2000)),
+        trainer,
+    )
     _need(cfg.eval_episodes >= 0, f"{source}: eval_episodes must be >= 0")
     _need(cfg.episode_ticks >= CLUSTER_N_STEP, f"{source}: episode_ticks is too small")
     for m in methods:  # a budget below one cluster would train nothing

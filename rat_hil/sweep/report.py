@@ -47,8 +47,9 @@ def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> t
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def mean_ci(values: list[float] | np.ndarray,
-            confidence: float = CONFIDENCE) -> tuple[float, float]:  # fmt: skip
+def mean_ci(
+    values: list[float] | np.ndarray, confidence: float = CONFIDENCE
+) -> tuple[float, float]:
     """Mean and the half-width of its Student-t interval (NaN half-width for one value)."""
     from scipy.stats import t
 
@@ -79,8 +80,11 @@ def band(trials: list[dict[str, Any]], key: str) -> dict[str, list[float]]:
     """A curve on a common simulated-time grid: mean and CI band over seeds."""
     curves = []
     for r in trials:
-        pts = [(row["sim_time_s"], row[key]) for row in r["curve"]
-               if row[key] is not None and not math.isnan(row[key])]  # fmt: skip
+        pts = [
+            (row["sim_time_s"], row[key])
+            for row in r["curve"]
+            if row[key] is not None and not math.isnan(row[key])
+        ]
         if pts:
             curves.append(np.array(pts))
     if not curves:
@@ -92,8 +96,12 @@ def band(trials: list[dict[str, Any]], key: str) -> dict[str, list[float]]:
     stats = [mean_ci(ys[:, i]) for i in range(len(grid))]
     mean = np.array([m for m, _ in stats])
     half = np.nan_to_num(np.array([h for _, h in stats]), nan=0.0)
-    return {"sim_time_s": grid.tolist(), "mean": mean.tolist(), "low": (mean - half).tolist(),
-            "high": (mean + half).tolist()}  # fmt: skip
+    return {
+        "sim_time_s": grid.tolist(),
+        "mean": mean.tolist(),
+        "low": (mean - half).tolist(),
+        "high": (mean + half).tolist(),
+    }
 
 
 def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
@@ -107,28 +115,39 @@ def summarise(trials: list[dict[str, Any]]) -> dict[str, Any]:
             terminations[k] = terminations.get(k, 0) + int(v)
     final_train_v = [
         float(np.nanmean([row["ep_forward_velocity_cm_s"] for row in r["curve"][-3:]]))
-        if r["curve"] else math.nan for r in trials
-    ]  # fmt: skip
+        if r["curve"]
+        else math.nan
+        for r in trials
+    ]
     speed, speed_ci = mean_ci([e["mean_forward_velocity_cm_s"] for e in evals])
     reward, reward_ci = mean_ci([e["mean_episode_reward"] for e in evals])
     train_v, train_v_ci = mean_ci(final_train_v)
     low, high = wilson_interval(successes, n_eps)
     return {
-        "scene": first["scene"], "randomisation": first["randomisation"],
-        "method": first["method"], "label": METHODS.get(first["method"], first["method"]),
-        "seeds": [r["seed"] for r in trials], "budget_ticks": first["ticks"],
+        "scene": first["scene"],
+        "randomisation": first["randomisation"],
+        "method": first["method"],
+        "label": METHODS.get(first["method"], first["method"]),
+        "seeds": [r["seed"] for r in trials],
+        "budget_ticks": first["ticks"],
         "sim_time_s": float(np.mean([r["sim_time_s"] for r in trials])),
         "train_wall_s_mean": float(np.mean([r["train_wall_s"] for r in trials])),
-        "eval_episodes": n_eps, "successes": successes,
+        "eval_episodes": n_eps,
+        "successes": successes,
         "success_rate": successes / n_eps if n_eps else math.nan,
         "success_ci": [low, high],
-        "eval_velocity_cm_s": speed, "eval_velocity_ci": speed_ci,
-        "eval_episode_reward": reward, "eval_episode_reward_ci": reward_ci,
-        "final_train_velocity_cm_s": train_v, "final_train_velocity_ci": train_v_ci,
+        "eval_velocity_cm_s": speed,
+        "eval_velocity_ci": speed_ci,
+        "eval_episode_reward": reward,
+        "eval_episode_reward_ci": reward_ci,
+        "final_train_velocity_cm_s": train_v,
+        "final_train_velocity_ci": train_v_ci,
         "terminations": terminations,
-        "curves": {"velocity": band(trials, "ep_forward_velocity_cm_s"),
-                   "reward": band(trials, "ep_reward")},
-    }  # fmt: skip
+        "curves": {
+            "velocity": band(trials, "ep_forward_velocity_cm_s"),
+            "reward": band(trials, "ep_reward"),
+        },
+    }
 
 
 def _missing(x: float | None) -> bool:
@@ -136,7 +155,7 @@ def _missing(x: float | None) -> bool:
 
 
 def _pm(mean: float | None, half: float | None, digits: int = 2) -> str:
-    """"m ± h"; the report's JSON form has None where a value is undefined (one seed)."""
+    """ "m ± h"; the report's JSON form has None where a value is undefined (one seed)."""
     if _missing(mean):
         return "-"
     return f"{mean:.{digits}f}" if _missing(half) else f"{mean:.{digits}f} ± {half:.{digits}f}"
@@ -154,8 +173,10 @@ def table(summaries: list[dict[str, Any]]) -> str:
         lo, hi = s["success_ci"]
         success = "-"
         if s["eval_episodes"]:
-            success = (f"{100 * s['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}] "
-                       f"({s['successes']}/{s['eval_episodes']})")
+            success = (
+                f"{100 * s['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}] "
+                f"({s['successes']}/{s['eval_episodes']})"
+            )
         terms = ", ".join(f"{k} {v}" for k, v in sorted(s["terminations"].items())) or "-"
         lines.append(
             f"| {scene} | {s['label']} | {len(s['seeds'])} | {s['sim_time_s'] / 60:.1f} | "
@@ -182,10 +203,15 @@ def plot(summaries: list[dict[str, Any]], path: Path) -> None:
                 if not c["sim_time_s"]:
                     continue
                 marker = "o" if len(c["sim_time_s"]) < 4 else None  # a 1-row curve stays visible
-                line = ax.plot(c["sim_time_s"], c["mean"], marker=marker,
-                               label=f"{s['label']} ({len(s['seeds'])} seeds)")  # fmt: skip
-                ax.fill_between(c["sim_time_s"], c["low"], c["high"], alpha=0.2,
-                                color=line[0].get_color())  # fmt: skip
+                line = ax.plot(
+                    c["sim_time_s"],
+                    c["mean"],
+                    marker=marker,
+                    label=f"{s['label']} ({len(s['seeds'])} seeds)",
+                )
+                ax.fill_between(
+                    c["sim_time_s"], c["low"], c["high"], alpha=0.2, color=line[0].get_color()
+                )
         title = scene + ("" if rnd == "none" else f" ({rnd})")
         axes[row][0].set_ylabel(f"{title}: training forward velocity (cm/s)")
         axes[row][1].set_ylabel(f"{title}: training episode reward (N_step=1: / 5)")
@@ -195,9 +221,13 @@ def plot(summaries: list[dict[str, Any]], path: Path) -> None:
             ax.grid(alpha=0.3)
     budgets = {s["method"]: s["budget_ticks"] for s in summaries}
     most = max(budgets.values())
-    budget = ("equal tick budget" if len(set(budgets.values())) == 1 else
-              "tick budget " + ", ".join(f"{m} {b:,}" for m, b in budgets.items() if b != most)
-              + f", the others {most:,}")  # fmt: skip
+    budget = (
+        "equal tick budget"
+        if len(set(budgets.values())) == 1
+        else "tick budget "
+        + ", ".join(f"{m} {b:,}" for m, b in budgets.items() if b != most)
+        + f", the others {most:,}"
+    )
     fig.suptitle(f"mean over seeds, {100 * CONFIDENCE:.0f} % t-interval band; {budget}")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -219,9 +249,12 @@ def report(root: Path) -> dict[str, Any]:
     results = load_results(root)
     summaries = [summarise(g) for g in groups(results)]
     plot(summaries, root / "report.png")
-    md = ("# Sweep report\n\n![curves](report.png)\n\n" + table(summaries)
-          + f"\nIntervals: {100 * CONFIDENCE:.0f} %; success over all evaluation episodes "
-          "of all seeds (Wilson), the others over per-seed means (Student t).\n")  # fmt: skip
+    md = (
+        "# Sweep report\n\n![curves](report.png)\n\n"
+        + table(summaries)
+        + f"\nIntervals: {100 * CONFIDENCE:.0f} %; success over all evaluation episodes "
+        "of all seeds (Wilson), the others over per-seed means (Student t).\n"
+    )
     (root / "report.md").write_text(md)
     record = _json_safe({"confidence": CONFIDENCE, "trials": len(results), "groups": summaries})
     (root / "report.json").write_text(json.dumps(record, indent=2) + "\n")

@@ -20,7 +20,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from rat_hil.extras import install_command
+from rat_hil.core.extras import install_command
 from rat_hil.sweep.config import SweepConfig, Trial
 from rat_hil.sweep.trial import RESULT, is_finished, run_trial
 
@@ -83,13 +83,23 @@ def _init_ray(ray: Any, address: str | None, cpus: int | None) -> None:
         return
     # worker_niceness 0: Ray nices its workers (15) by default, and the trials are the job:
     # behind any other busy process on the machine they would barely run
-    ray.init(num_cpus=cpus or os.cpu_count(), include_dashboard=False,
-             object_store_memory=LOCAL_OBJECT_STORE_BYTES,
-             _system_config={"worker_niceness": 0}, **common)  # fmt: skip
+    ray.init(
+        num_cpus=cpus or os.cpu_count(),
+        include_dashboard=False,
+        object_store_memory=LOCAL_OBJECT_STORE_BYTES,
+        _system_config={"worker_niceness": 0},
+        **common,
+    )
 
 
-def run_sweep(cfg: SweepConfig, root: Path, *, address: str | None = None,
-              cpus: int | None = None, console: Console | None = None) -> SweepOutcome:  # fmt: skip
+def run_sweep(
+    cfg: SweepConfig,
+    root: Path,
+    *,
+    address: str | None = None,
+    cpus: int | None = None,
+    console: Console | None = None,
+) -> SweepOutcome:
     """Run every unfinished trial of `cfg` under `root` on Ray; finished ones are skipped."""
     ray = import_ray()
     console = console or Console(stderr=True)
@@ -111,12 +121,23 @@ def run_sweep(cfg: SweepConfig, root: Path, *, address: str | None = None,
     return outcome
 
 
-def _watch(ray: Any, pending: dict[Any, Trial], board: Any, root: Path, n_trials: int,
-           outcome: SweepOutcome, console: Console) -> None:  # fmt: skip
+def _watch(
+    ray: Any,
+    pending: dict[Any, Trial],
+    board: Any,
+    root: Path,
+    n_trials: int,
+    outcome: SweepOutcome,
+    console: Console,
+) -> None:
     progress = Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[unit]}"), TimeElapsedColumn(), console=console,
-    )  # fmt: skip
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[unit]}"),
+        TimeElapsedColumn(),
+        console=console,
+    )
     header = progress.add_task("", total=n_trials, completed=len(outcome.skipped), unit="trials")
     rows: dict[str, Any] = {}
 
@@ -125,11 +146,12 @@ def _watch(ray: Any, pending: dict[Any, Trial], board: Any, root: Path, n_trials
         running = [tid for tid in snapshot if tid not in ended]
         queued = len(pending) - len(running)  # pending holds the running trials too
         progress.update(
-            header, completed=len(outcome.skipped) + len(ended),
+            header,
+            completed=len(outcome.skipped) + len(ended),
             description=f"[bold]sweep[/] done {len(outcome.done)} · running {len(running)} · "
-                        f"queued {max(queued, 0)} · failed {len(outcome.failed)} · "
-                        f"skipped {len(outcome.skipped)}",
-        )  # fmt: skip
+            f"queued {max(queued, 0)} · failed {len(outcome.failed)} · "
+            f"skipped {len(outcome.skipped)}",
+        )
         for tid, (done, total) in snapshot.items():
             if tid not in rows:
                 rows[tid] = progress.add_task(f"  {tid}", total=total, unit="clusters")

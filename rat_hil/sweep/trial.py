@@ -7,7 +7,7 @@ A trial's directory, DIR/<trial_id>/:
     checkpoint.pt     the time-cluster learner's checkpoint ("ours", "last"), or
     model.zip, sb3_state.json (+ replay_buffer.pkl for SAC)   an SB3 baseline's checkpoint
     policy.onnx       the deterministic policy with its contract (same format for all methods)
-    evaluation.json   rat_hil.evaluation on the trial's scene, seeds from 10000
+    evaluation.json   rat_hil.sim.evaluation on the trial's scene, seeds from 10000
     result.json       written last: the trial is finished (a finished trial is skipped)
     error.txt         the traceback of the last failed attempt
 
@@ -41,10 +41,17 @@ def _train_cluster_learner(trial: Trial, out: Path, progress: Progress) -> dict[
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.learner import Trainer
 
-    cfg = TrainConfig(**{**trial.trainer, "terrain": trial.scene, "seed": trial.seed,
-                         "steps": trial.clusters, "n_step": trial.n_step,
-                         "obs_mode": "mean" if trial.method == "ours" else "last",
-                         "episode_ticks": trial.episode_ticks})  # fmt: skip
+    cfg = TrainConfig(
+        **{
+            **trial.trainer,
+            "terrain": trial.scene,
+            "seed": trial.seed,
+            "steps": trial.clusters,
+            "n_step": trial.n_step,
+            "obs_mode": "mean" if trial.method == "ours" else "last",
+            "episode_ticks": trial.episode_ticks,
+        }
+    )
     trainer = Trainer(cfg, out, command=_command(trial))  # resumes from checkpoint.pt
     total = cfg.n_updates * cfg.buffer_size
     progress(trainer.clusters, total)
@@ -54,9 +61,14 @@ def _train_cluster_learner(trial: Trial, out: Path, progress: Progress) -> dict[
     def finish(evaluation: dict[str, Any] | None) -> None:
         trainer.export_onnx(policy, evaluation=evaluation)
 
-    return {"policy": policy, "finish": finish, "clusters": trainer.clusters,
-            "ticks": trainer.clusters * cfg.n_step, "wall_s": trainer.wall_s,
-            "resumed": trainer.resumed}  # fmt: skip
+    return {
+        "policy": policy,
+        "finish": finish,
+        "clusters": trainer.clusters,
+        "ticks": trainer.clusters * cfg.n_step,
+        "wall_s": trainer.wall_s,
+        "resumed": trainer.resumed,
+    }
 
 
 def _train_sb3(trial: Trial, out: Path, progress: Progress) -> dict[str, Any]:
@@ -73,19 +85,33 @@ def _train_sb3(trial: Trial, out: Path, progress: Progress) -> dict[str, Any]:
     # curve rows at the simulated-time spacing of the cluster learner's updates in this sweep
     buffer = int(trial.trainer.get("buffer_size", TrainConfig.buffer_size))
     window_s = buffer * CLUSTER_N_STEP / TICK_HZ
-    res = train_sb3(method, out, terrain=trial.scene, seed=trial.seed, ticks=trial.ticks,
-                    episode_ticks=trial.episode_ticks, window_s=window_s,
-                    on_progress=on_progress)  # fmt: skip
+    res = train_sb3(
+        method,
+        out,
+        terrain=trial.scene,
+        seed=trial.seed,
+        ticks=trial.ticks,
+        episode_ticks=trial.episode_ticks,
+        window_s=window_s,
+        on_progress=on_progress,
+    )
     write_csv(out / "curve.csv", res["rows"])
     policy = out / "policy.onnx"
 
     def finish(evaluation: dict[str, Any] | None) -> None:
-        export_sb3_onnx(res["model"], policy, seed=trial.seed, command=_command(trial),
-                        evaluation=evaluation)  # fmt: skip
+        export_sb3_onnx(
+            res["model"], policy, seed=trial.seed, command=_command(trial), evaluation=evaluation
+        )
 
     finish(None)
-    return {"policy": policy, "finish": finish, "clusters": res["ticks"], "ticks": res["ticks"],
-            "wall_s": res["wall_s"], "resumed": resumed}  # fmt: skip
+    return {
+        "policy": policy,
+        "finish": finish,
+        "clusters": res["ticks"],
+        "ticks": res["ticks"],
+        "wall_s": res["wall_s"],
+        "resumed": resumed,
+    }
 
 
 def run_trial(trial: Trial, root: str | Path, progress: Progress | None = None) -> dict[str, Any]:
@@ -114,25 +140,34 @@ CURVE_KEYS = ("sim_time_s", "ticks", "wall_s", "ep_reward", "ep_forward_velocity
 
 
 def _run(trial: Trial, out: Path, progress: Progress) -> dict[str, Any]:
-    from rat_hil.evaluation import evaluate
+    from rat_hil.sim.evaluation import evaluate
     from rat_hil.training.curves import read_csv
 
     train = _train_cluster_learner if trial.is_cluster_learner else _train_sb3
     trained = train(trial, out, progress)
     evaluation: dict[str, Any] | None = None
     if trial.eval_episodes > 0:
-        res = evaluate(trained["policy"], trial.scene, trial.eval_episodes, workers=1,
-                       env_kwargs={"episode_ticks": trial.episode_ticks})  # fmt: skip
+        res = evaluate(
+            trained["policy"],
+            trial.scene,
+            trial.eval_episodes,
+            workers=1,
+            env_kwargs={"episode_ticks": trial.episode_ticks},
+        )
         (out / "evaluation.json").write_text(json.dumps(res.as_dict(), indent=2) + "\n")
         evaluation = res.as_dict(with_episodes=False)
         trained["finish"](evaluation)  # the evaluation goes into the policy's metadata too
     result = {
         **trial.as_dict(),
-        "trained_clusters": trained["clusters"], "trained_ticks": trained["ticks"],
-        "sim_time_s": trained["ticks"] / TICK_HZ, "train_wall_s": trained["wall_s"],
-        "resumed": trained["resumed"], "policy": "policy.onnx", "evaluation": evaluation,
+        "trained_clusters": trained["clusters"],
+        "trained_ticks": trained["ticks"],
+        "sim_time_s": trained["ticks"] / TICK_HZ,
+        "train_wall_s": trained["wall_s"],
+        "resumed": trained["resumed"],
+        "policy": "policy.onnx",
+        "evaluation": evaluation,
         "curve": [{k: row[k] for k in CURVE_KEYS} for row in read_csv(out / "curve.csv")],
-    }  # fmt: skip
+    }
     tmp = out / "result.tmp.json"
     tmp.write_text(json.dumps(result, indent=2) + "\n")
     tmp.replace(out / RESULT)  # last: its presence means "finished"

@@ -38,8 +38,10 @@ class _Pool:
         self._go = threading.Barrier(n + 1)
         self._done = threading.Barrier(n + 1)
         self._stop = False
-        self._threads = [threading.Thread(target=self._loop, args=(i,), daemon=True,
-                                          name=f"rat-batch-{i}") for i in range(n)]  # fmt: skip
+        self._threads = [
+            threading.Thread(target=self._loop, args=(i,), daemon=True, name=f"rat-batch-{i}")
+            for i in range(n)
+        ]
         for t in self._threads:
             t.start()
 
@@ -76,8 +78,14 @@ class _Pool:
 class BatchRunner:
     """Steps n_envs envs of this process on `threads` threads (VecRunner's interface)."""
 
-    def __init__(self, env_fn: EnvFn, n_envs: int, threads: int, run_seed: int,
-                 episodes: list[int] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        env_fn: EnvFn,
+        n_envs: int,
+        threads: int,
+        run_seed: int,
+        episodes: list[int] | None = None,
+    ) -> None:
         if threads < 1:
             raise ValueError(f"threads must be at least 1, got {threads}")
         self.n_envs, self.threads = n_envs, min(threads, n_envs)

@@ -25,8 +25,15 @@ class RolloutBuffer:
     def reset(self) -> None:
         self.t = 0
 
-    def add(self, obs: np.ndarray, act: np.ndarray, logp: np.ndarray, rew: np.ndarray,
-            done: np.ndarray, val: np.ndarray) -> None:  # fmt: skip
+    def add(
+        self,
+        obs: np.ndarray,
+        act: np.ndarray,
+        logp: np.ndarray,
+        rew: np.ndarray,
+        done: np.ndarray,
+        val: np.ndarray,
+    ) -> None:
         t = self.t
         self.obs[t], self.act[t], self.logp[t] = obs, act, logp
         self.rew[t], self.done[t], self.val[t] = rew, done, val
@@ -49,7 +56,10 @@ class RolloutBuffer:
     def flat(self) -> dict[str, np.ndarray]:
         n = self.T * self.n
         return {
-            "obs": self.obs.reshape(n, -1), "act": self.act.reshape(n, -1),
-            "logp": self.logp.reshape(n), "adv": self.adv.reshape(n),
-            "ret": self.ret.reshape(n), "val": self.val.reshape(n),
-        }  # fmt: skip
+            "obs": self.obs.reshape(n, -1),
+            "act": self.act.reshape(n, -1),
+            "logp": self.logp.reshape(n),
+            "adv": self.adv.reshape(n),
+            "ret": self.ret.reshape(n),
+            "val": self.val.reshape(n),
+        }

@@ -21,8 +21,9 @@ class TrainConfig:
     tick_hz: float = 60.0
     episode_ticks: int = 2000
     reset_noise: float = 0.02
-    #: K > 0: the policy also observes its last K cluster states, newest first (rat_hil.history;
-    #: the contract's `history`, the ONNX input "history"); 0: s_t alone, the paper's
+    #: K > 0: the policy also observes its last K cluster states, newest first
+    #: (rat_hil.core.history; the contract's `history`, the ONNX input "history"); 0: s_t
+    #: alone, the paper's
     history: int = 0
     #: "time_cluster": the paper's learner on s_t (the default); "teacher": the same learner
     #: on s_t and the twin's truth (rat_hil.training.privileged; never exported); "student":
@@ -59,7 +60,7 @@ class TrainConfig:
     # Bookkeeping
     checkpoint_every: int = 10  # updates
     init_from: str = ""  # checkpoint whose weights (and normaliser) start this run
-    #: domain randomisation ranges as JSON (rat_hil.randomization; "" = off, the legacy twin)
+    #: domain randomisation ranges as JSON (rat_hil.sim.randomization; "" = off, the legacy twin)
     randomization: str = ""
     #: the twin profile (mujoco_twin.params.PROFILES, or a robot's robot:<id>@<hash> from
     #: `rat-hil identify`, rat_hil/identify/profile.py): without randomisation the twin's
@@ -76,8 +77,10 @@ class TrainConfig:
 
             legs = json.loads(self.randomization).get("twin", {}).get("legs", "legacy")
             if legs != params.legs:
-                raise ValueError(f"profile {self.profile} has {params.legs} "
-                                 f"legs, the randomisation [twin] legs = {legs!r}")  # fmt: skip
+                raise ValueError(
+                    f"profile {self.profile} has {params.legs} "
+                    f"legs, the randomisation [twin] legs = {legs!r}"
+                )
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.history < 0:
@@ -100,7 +103,7 @@ class TrainConfig:
     @property
     def n_obs(self) -> int:
         """The learner's observation: s_t and the history ring (STATE_SIZE each)."""
-        from rat_hil.config import STATE_SIZE
+        from rat_hil.core.config import STATE_SIZE
 
         n = STATE_SIZE * (1 + self.history)
         if self.method == "teacher":

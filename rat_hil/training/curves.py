@@ -7,11 +7,24 @@ from pathlib import Path
 from typing import Any
 
 CURVE_FIELDS = (
-    "update", "clusters", "ticks", "sim_time_s", "wall_s", "clusters_per_s", "episodes",
-    "ep_reward", "ep_forward_velocity_cm_s", "ep_clusters", "step_reward", "policy_loss",
+    "update",
+    "clusters",
+    "ticks",
+    "sim_time_s",
+    "wall_s",
+    "clusters_per_s",
+    "episodes",
+    "ep_reward",
+    "ep_forward_velocity_cm_s",
+    "ep_clusters",
+    "step_reward",
+    "policy_loss",
     "value_loss",
-    "entropy", "approx_kl", "clip_frac", "std",
-)  # fmt: skip
+    "entropy",
+    "approx_kl",
+    "clip_frac",
+    "std",
+)
 
 
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -26,8 +39,10 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def read_csv(path: Path) -> list[dict[str, float]]:
     with path.open() as f:
-        return [{k: float(v) if v not in ("", "nan") else float("nan") for k, v in r.items()}
-                for r in csv.DictReader(f)]  # fmt: skip
+        return [
+            {k: float(v) if v not in ("", "nan") else float("nan") for k, v in r.items()}
+            for r in csv.DictReader(f)
+        ]
 
 
 def plot_curve(path: Path, rows: list[dict[str, Any]], title: str) -> None:

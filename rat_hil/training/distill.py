@@ -5,7 +5,7 @@
 The teacher (`rat-hil train --method teacher`) is the time-cluster learner's policy on s_t
 and the twin's truth (rat_hil.training.privileged). The student observes what a robot has:
 s_t of the teacher's observation mode (`estimated` for a deployable one) and the ring of its
-last K states (rat_hil.history). Each DAgger round runs the envs with the student's action
+last K states (rat_hil.core.history). Each DAgger round runs the envs with the student's action
 (the teacher's in the first round, with probability beta, decaying), labels every visited
 state with the teacher's deterministic action, adds them to the data set and fits the
 student's mean network to all of it (mean squared error); the student's observation
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rat_hil.config import N_SERVOS, STATE_SIZE
+from rat_hil.core.config import N_SERVOS, STATE_SIZE
 from rat_hil.training.batch import BatchRunner
 from rat_hil.training.config import TrainConfig
 from rat_hil.training.learner import make_rat_env
@@ -62,8 +62,10 @@ class Teacher:
         d = torch.load(checkpoint, weights_only=False)
         self.cfg = TrainConfig.from_dict(d["config"])
         if self.cfg.method != "teacher":
-            raise ValueError(f"{checkpoint}: not a teacher (method {self.cfg.method!r}); train "
-                             "one with rat-hil train --method teacher")  # fmt: skip
+            raise ValueError(
+                f"{checkpoint}: not a teacher (method {self.cfg.method!r}); train "
+                "one with rat-hil train --method teacher"
+            )
         if self.cfg.history:
             raise ValueError(f"{checkpoint}: a teacher with history is not supported")
         self.model = ActorCritic(self.cfg.n_obs, N_SERVOS, self.cfg.hidden, self.cfg.log_std_init)
@@ -80,8 +82,15 @@ class Teacher:
 
 def student_config(teacher: TrainConfig, history: int, seed: int, steps: int) -> TrainConfig:
     """The student's learner config: the teacher's envs, s_t and a ring of `history`."""
-    return replace(teacher, method="student", history=history, seed=seed, steps=steps,
-                   init_from="", n_workers=1)  # fmt: skip
+    return replace(
+        teacher,
+        method="student",
+        history=history,
+        seed=seed,
+        steps=steps,
+        init_from="",
+        n_workers=1,
+    )
 
 
 def _split(obs: np.ndarray, history: int) -> tuple[np.ndarray, np.ndarray]:
@@ -91,9 +100,18 @@ def _split(obs: np.ndarray, history: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Distiller:
-    def __init__(self, teacher: str | Path, out_dir: str | Path, *, history: int, seed: int = 0,
-                 dcfg: DistillConfig | None = None, n_envs: int = 8, threads: int = 1,
-                 command: str = "") -> None:  # fmt: skip
+    def __init__(
+        self,
+        teacher: str | Path,
+        out_dir: str | Path,
+        *,
+        history: int,
+        seed: int = 0,
+        dcfg: DistillConfig | None = None,
+        n_envs: int = 8,
+        threads: int = 1,
+        command: str = "",
+    ) -> None:
         self.teacher = Teacher(teacher)
         self.teacher_path = str(teacher)
         self.dcfg = dcfg or DistillConfig()
@@ -114,9 +132,19 @@ class Distiller:
         self.wall_s = 0.0
         c = self.cfg
         # the teacher's envs, with the student's ring and the teacher's truth in every row
-        self.env_fn = functools.partial(make_rat_env, c.terrain, c.n_step, c.obs_mode,
-                                        c.tick_hz, c.episode_ticks, c.reset_noise,
-                                        c.randomization, c.profile, history, True)  # fmt: skip
+        self.env_fn = functools.partial(
+            make_rat_env,
+            c.terrain,
+            c.n_step,
+            c.obs_mode,
+            c.tick_hz,
+            c.episode_ticks,
+            c.reset_noise,
+            c.randomization,
+            c.profile,
+            history,
+            True,
+        )
 
     def student_act(self, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(self.rms.normalize(obs, self.cfg.obs_clip), dtype=torch.float32)
@@ -146,8 +174,9 @@ class Distiller:
 
     def _fit(self) -> float:
         d = self.dcfg
-        x = torch.as_tensor(self.rms.normalize(np.concatenate(self.data_x), self.cfg.obs_clip),
-                            dtype=torch.float32)  # fmt: skip
+        x = torch.as_tensor(
+            self.rms.normalize(np.concatenate(self.data_x), self.cfg.obs_clip), dtype=torch.float32
+        )
         y = torch.as_tensor(np.concatenate(self.data_y), dtype=torch.float32)
         loss_sum, count = 0.0, 0
         for _ in range(d.epochs):
@@ -171,52 +200,89 @@ class Distiller:
                 obs, err = self._round(r, runner, obs)
                 loss = self._fit()
                 self.wall_s += time.perf_counter() - t0
-                self.rows.append({"round": r, "clusters": self.clusters, "rollout_mse": err,
-                                  "fit_mse": loss, "data": sum(len(x) for x in self.data_x),
-                                  "wall_s": self.wall_s})  # fmt: skip
+                self.rows.append(
+                    {
+                        "round": r,
+                        "clusters": self.clusters,
+                        "rollout_mse": err,
+                        "fit_mse": loss,
+                        "data": sum(len(x) for x in self.data_x),
+                        "wall_s": self.wall_s,
+                    }
+                )
         finally:
             runner.close()
         self.save_checkpoint()
-        return {"rounds": self.rows, "clusters": self.clusters, "wall_s": self.wall_s,
-                "out": str(self.out)}  # fmt: skip
+        return {
+            "rounds": self.rows,
+            "clusters": self.clusters,
+            "wall_s": self.wall_s,
+            "out": str(self.out),
+        }
 
     def save_checkpoint(self) -> Path:
         """The learner's checkpoint format (config, model, rms, ...): export and --init-from
         read it as a run of the time-cluster learner."""
-        from rat_hil.provenance import portable_path
+        from rat_hil.core.provenance import portable_path
 
         path = self.out / CHECKPOINT
         tmp = path.with_suffix(".tmp")
-        torch.save({
-            "config": self.cfg.as_dict(), "model": self.model.state_dict(),
-            "rms": self.rms.state_dict(), "clusters": self.clusters, "wall_s": self.wall_s,
-            "rows": self.rows, "command": self.command, "update": 0,
-            "distill": {**asdict(self.dcfg), "teacher": portable_path(self.teacher_path)},
-        }, tmp)  # fmt: skip
+        torch.save(
+            {
+                "config": self.cfg.as_dict(),
+                "model": self.model.state_dict(),
+                "rms": self.rms.state_dict(),
+                "clusters": self.clusters,
+                "wall_s": self.wall_s,
+                "rows": self.rows,
+                "command": self.command,
+                "update": 0,
+                "distill": {**asdict(self.dcfg), "teacher": portable_path(self.teacher_path)},
+            },
+            tmp,
+        )
         tmp.replace(path)
         (self.out / "distill.json").write_text(json.dumps(self.rows, indent=2) + "\n")
         return path
 
     def export_onnx(self, path: str | Path | None = None) -> Path:
         """The student as a deployable ONNX policy (with its history input)."""
-        from rat_hil.config import PROFILE_KEY
+        from rat_hil.core.config import PROFILE_KEY
         from rat_hil.training.to_onnx import export_policy
 
         path = Path(path) if path is not None else self.out / "policy.onnx"
-        meta = {"training_command": self.command, "seed": str(self.cfg.seed),
-                "train_config": json.dumps(self.cfg.as_dict()),
-                "train_clusters": str(self.clusters), "train_wall_s": f"{self.wall_s:.1f}",
-                PROFILE_KEY: self.cfg.profile}  # fmt: skip
+        meta = {
+            "training_command": self.command,
+            "seed": str(self.cfg.seed),
+            "train_config": json.dumps(self.cfg.as_dict()),
+            "train_clusters": str(self.clusters),
+            "train_wall_s": f"{self.wall_s:.1f}",
+            PROFILE_KEY: self.cfg.profile,
+        }
         if self.cfg.randomization:
             meta["randomization"] = self.cfg.randomization
-        return export_policy(self.model, self.rms, path, n_step=self.cfg.n_step,
-                             obs_mode=self.cfg.obs_mode, tick_hz=self.cfg.tick_hz,
-                             obs_clip=self.cfg.obs_clip, metadata=meta,
-                             history=self.cfg.history)  # fmt: skip
+        return export_policy(
+            self.model,
+            self.rms,
+            path,
+            n_step=self.cfg.n_step,
+            obs_mode=self.cfg.obs_mode,
+            tick_hz=self.cfg.tick_hz,
+            obs_clip=self.cfg.obs_clip,
+            metadata=meta,
+            history=self.cfg.history,
+        )
 
 
-def action_error(act: Any, teacher: Teacher, env_fn: Any, history: int, seeds: list[int],
-                 clusters: int, noise: float = 0.0) -> dict[str, float]:  # fmt: skip
+def action_error(
+    act: Any,
+    teacher: Teacher,
+    env_fn: Any,
+    history: int,
+    seeds: list[int],
+    clusters: int,
+    noise: float = 0.0,
+) -> dict[str, float]:
     """How far a student's deterministic action (`act`: student observations (n, .) ->
     actions) is from the teacher's on the student's own rollouts from `seeds` (`clusters`
     each, episodes restarted as they end): `mse`, the mean squared difference per action
@@ -242,8 +308,10 @@ def action_error(act: Any, teacher: Teacher, env_fn: Any, history: int, seeds: l
     finally:
         env.close()
     a_s_arr, a_t_arr = np.array(a_s_all), np.array(a_t_all)
-    return {"mse": float(np.mean((a_s_arr - a_t_arr) ** 2)),
-            "teacher_var": float(np.mean(a_t_arr.var(axis=0)))}  # fmt: skip
+    return {
+        "mse": float(np.mean((a_s_arr - a_t_arr) ** 2)),
+        "teacher_var": float(np.mean(a_t_arr.var(axis=0))),
+    }
 
 
 __all__ = ["N_PRIVILEGED", "DistillConfig", "Distiller", "Teacher", "action_error"]

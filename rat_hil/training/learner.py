@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rat_hil.config import N_SERVOS, PROFILE_KEY
+from rat_hil.core.config import N_SERVOS, PROFILE_KEY
 from rat_hil.training.batch import BatchRunner
 from rat_hil.training.buffer import RolloutBuffer
 from rat_hil.training.config import TrainConfig
@@ -31,29 +31,56 @@ from rat_hil.training.vec import EnvFn, EpisodeRecord, VecRunner
 CHECKPOINT = "checkpoint.pt"
 
 
-def make_rat_env(terrain: str, n_step: int, obs_mode: str, tick_hz: float, episode_ticks: int,
-                 reset_noise: float, randomization: str = "", profile: str = "legacy",
-                 history: int = 0, privileged: bool = False) -> Any:  # fmt: skip
+def make_rat_env(
+    terrain: str,
+    n_step: int,
+    obs_mode: str,
+    tick_hz: float,
+    episode_ticks: int,
+    reset_noise: float,
+    randomization: str = "",
+    profile: str = "legacy",
+    history: int = 0,
+    privileged: bool = False,
+) -> Any:
     """Top-level (picklable) factory for worker processes. `randomization`: the ranges as
     JSON (TrainConfig.randomization), "" for none; `profile`: TrainConfig.profile (with
     randomisation the samples carry its legs, TrainConfig checks that)."""
-    from rat_hil.env import RatEnv
     from rat_hil.identify.profile import profile_params
-    from rat_hil.randomization import Randomization
+    from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.randomization import Randomization
 
     rand = Randomization.from_dict(json.loads(randomization)) if randomization else None
     # legacy: None, the env's default twin, exactly as before profiles existed
     params = profile_params(profile) if rand is None and profile != "legacy" else None
-    return RatEnv(terrain, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz,
-                  episode_ticks=episode_ticks, reset_noise=reset_noise,
-                  twin_params=params, randomization=rand, history=history,
-                  privileged=privileged)  # fmt: skip
+    return RatEnv(
+        terrain,
+        n_step=n_step,
+        obs_mode=obs_mode,
+        tick_hz=tick_hz,
+        episode_ticks=episode_ticks,
+        reset_noise=reset_noise,
+        twin_params=params,
+        randomization=rand,
+        history=history,
+        privileged=privileged,
+    )
 
 
 def env_fn_for(cfg: TrainConfig) -> EnvFn:
-    return functools.partial(make_rat_env, cfg.terrain, cfg.n_step, cfg.obs_mode, cfg.tick_hz,
-                             cfg.episode_ticks, cfg.reset_noise, cfg.randomization,
-                             cfg.profile, cfg.history, cfg.method == "teacher")  # fmt: skip
+    return functools.partial(
+        make_rat_env,
+        cfg.terrain,
+        cfg.n_step,
+        cfg.obs_mode,
+        cfg.tick_hz,
+        cfg.episode_ticks,
+        cfg.reset_noise,
+        cfg.randomization,
+        cfg.profile,
+        cfg.history,
+        cfg.method == "teacher",
+    )
 
 
 class ConfigMismatch(ValueError):
@@ -65,12 +92,21 @@ UpdateHook = Callable[[dict[str, Any]], None]
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, out_dir: str | Path, *, env_fn: EnvFn | None = None,
-                 command: str = "", resume: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        out_dir: str | Path,
+        *,
+        env_fn: EnvFn | None = None,
+        command: str = "",
+        resume: bool = True,
+    ) -> None:
         if cfg.method == "student":
-            raise ValueError("a student is distilled from a teacher (rat_hil.training.distill, "
-                             "rat-hil train --method student); fine-tune it with the "
-                             "time-cluster learner: --init-from STUDENT/checkpoint.pt")  # fmt: skip
+            raise ValueError(
+                "a student is distilled from a teacher (rat_hil.training.distill, "
+                "rat-hil train --method student); fine-tune it with the "
+                "time-cluster learner: --init-from STUDENT/checkpoint.pt"
+            )
         self.cfg = cfg
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -98,12 +134,19 @@ class Trainer:
     # ---------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict[str, Any]:
         return {
-            "config": self.cfg.as_dict(), "model": self.model.state_dict(),
-            "opt": self.opt.state_dict(), "rms": self.rms.state_dict(),
-            "np_rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-            "update": self.update, "clusters": self.clusters, "wall_s": self.wall_s,
-            "rows": self.rows, "env_episodes": self.env_episodes, "command": self.command,
-        }  # fmt: skip
+            "config": self.cfg.as_dict(),
+            "model": self.model.state_dict(),
+            "opt": self.opt.state_dict(),
+            "rms": self.rms.state_dict(),
+            "np_rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "update": self.update,
+            "clusters": self.clusters,
+            "wall_s": self.wall_s,
+            "rows": self.rows,
+            "env_episodes": self.env_episodes,
+            "command": self.command,
+        }
 
     def save_checkpoint(self) -> Path:
         path = self.out / CHECKPOINT
@@ -116,9 +159,10 @@ class Trainer:
         d = torch.load(path, weights_only=False)
         saved = TrainConfig.from_dict(d["config"])
         diff = {
-            k: (v, getattr(self.cfg, k)) for k, v in saved.as_dict().items()
+            k: (v, getattr(self.cfg, k))
+            for k, v in saved.as_dict().items()
             if k not in TrainConfig.RESUME_FREE and getattr(self.cfg, k) != v
-        }  # fmt: skip
+        }
         if diff:
             raise ConfigMismatch(
                 f"{path} was trained with different settings (saved, requested): {diff}; "
@@ -151,16 +195,16 @@ class Trainer:
         import onnx
         from onnx import numpy_helper
 
-        weights = {t.name: numpy_helper.to_array(t)
-                   for t in onnx.load(str(path)).graph.initializer}  # fmt: skip
+        weights = {t.name: numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer}
         actor = {k: v for k, v in self.model.state_dict().items() if k.startswith("mu.")}
         missing = [k for k in [*actor, "obs_mean", "obs_std"] if k not in weights]
         if missing:
             raise ValueError(f"{path}: not a policy exported by rat-hil (no {', '.join(missing)})")
         for k, v in actor.items():
             if tuple(weights[k].shape) != tuple(v.shape):
-                raise ValueError(f"{path}: {k} is {weights[k].shape}, the learner's "
-                                 f"{tuple(v.shape)}")  # fmt: skip
+                raise ValueError(
+                    f"{path}: {k} is {weights[k].shape}, the learner's {tuple(v.shape)}"
+                )
         actor_weights = {k: torch.tensor(weights[k].copy()) for k in actor}  # onnx's: read-only
         self.model.load_state_dict(actor_weights, strict=False)
         # the normaliser as exported, weighted as one buffer of states so that it follows
@@ -204,8 +248,13 @@ class Trainer:
             vec.close()
         return self.summary()
 
-    def _train_overlapped(self, vec: VecRunner | BatchRunner, buf: RolloutBuffer,
-                          obs: np.ndarray, on_update: UpdateHook | None) -> None:  # fmt: skip
+    def _train_overlapped(
+        self,
+        vec: VecRunner | BatchRunner,
+        buf: RolloutBuffer,
+        obs: np.ndarray,
+        on_update: UpdateHook | None,
+    ) -> None:
         """cfg.overlap: each update runs on a thread while the next buffer is collected with
         the policy from before that update (a copy): the behaviour policy lags the learner by
         one update, which PPO's ratio to the stored log-probabilities accounts for (as in
@@ -271,14 +320,20 @@ class Trainer:
     def checkpoint(self) -> None:
         self.save_checkpoint()
         write_csv(self.out / "curve.csv", self.rows)
-        plot_curve(self.out / "curve.png", self.rows,
-                   f"{self.cfg.terrain}: N_step={self.cfg.n_step}, obs={self.cfg.obs_mode}, "
-                   f"seed={self.cfg.seed}")  # fmt: skip
+        plot_curve(
+            self.out / "curve.png",
+            self.rows,
+            f"{self.cfg.terrain}: N_step={self.cfg.n_step}, obs={self.cfg.obs_mode}, "
+            f"seed={self.cfg.seed}",
+        )
 
     def _collect(
-        self, vec: VecRunner | BatchRunner, buf: RolloutBuffer, obs: np.ndarray,
+        self,
+        vec: VecRunner | BatchRunner,
+        buf: RolloutBuffer,
+        obs: np.ndarray,
         model: ActorCritic | None = None,
-    ) -> tuple[list[EpisodeRecord], np.ndarray]:  # fmt: skip
+    ) -> tuple[list[EpisodeRecord], np.ndarray]:
         """Fill `buf` acting with `model` (default: the learner's own)."""
         cfg = self.cfg
         model = self.model if model is None else model
@@ -351,11 +406,17 @@ class Trainer:
                 ent + entropy.mean().item(),
             )
             count += 1
-        return {"policy_loss": pl / count, "value_loss": vl / count, "entropy": ent / count,
-                "approx_kl": kl / count, "clip_frac": cf / count}  # fmt: skip
+        return {
+            "policy_loss": pl / count,
+            "value_loss": vl / count,
+            "entropy": ent / count,
+            "approx_kl": kl / count,
+            "clip_frac": cf / count,
+        }
 
-    def _row(self, episodes: list[EpisodeRecord], stats: dict[str, float],
-             clusters_per_s: float) -> dict[str, Any]:  # fmt: skip
+    def _row(
+        self, episodes: list[EpisodeRecord], stats: dict[str, float], clusters_per_s: float
+    ) -> dict[str, Any]:
         cfg = self.cfg
         ticks = self.clusters * cfg.n_step
 
@@ -363,41 +424,55 @@ class Trainer:
             return float(np.mean(xs)) if xs else float("nan")
 
         return {
-            "update": self.update, "clusters": self.clusters, "ticks": ticks,
-            "sim_time_s": ticks / cfg.tick_hz, "wall_s": self.wall_s,
-            "clusters_per_s": clusters_per_s, "episodes": len(episodes),
+            "update": self.update,
+            "clusters": self.clusters,
+            "ticks": ticks,
+            "sim_time_s": ticks / cfg.tick_hz,
+            "wall_s": self.wall_s,
+            "clusters_per_s": clusters_per_s,
+            "episodes": len(episodes),
             "ep_reward": mean([e.reward for e in episodes]),
             "ep_forward_velocity_cm_s": mean([e.forward_velocity_cm_s for e in episodes]),
             "ep_clusters": mean([float(e.clusters) for e in episodes]),
             # Mean reward per cluster of the whole rollout: unlike episode returns it does
             # not depend on where episodes happen to end.
             "step_reward": mean(self._step_rewards),
-            **stats, "std": float(self.model.log_std.detach().exp().mean()),
-        }  # fmt: skip
+            **stats,
+            "std": float(self.model.log_std.detach().exp().mean()),
+        }
 
     def summary(self) -> dict[str, Any]:
         last = [r for r in self.rows[-5:] if not math.isnan(r["ep_reward"])]
         return {
-            "terrain": self.cfg.terrain, "seed": self.cfg.seed, "updates": self.update,
-            "clusters": self.clusters, "ticks": self.clusters * self.cfg.n_step,
+            "terrain": self.cfg.terrain,
+            "seed": self.cfg.seed,
+            "updates": self.update,
+            "clusters": self.clusters,
+            "ticks": self.clusters * self.cfg.n_step,
             "sim_time_s": self.clusters * self.cfg.n_step / self.cfg.tick_hz,
             "wall_s": self.wall_s,
             "final_ep_reward": float(np.mean([r["ep_reward"] for r in last])) if last else None,
             "final_ep_forward_velocity_cm_s": float(
-                np.mean([r["ep_forward_velocity_cm_s"] for r in last])) if last else None,
+                np.mean([r["ep_forward_velocity_cm_s"] for r in last])
+            )
+            if last
+            else None,
             "out": str(self.out),
-        }  # fmt: skip
+        }
 
     # ---------------------------------------------------------------- export
-    def export_onnx(self, path: str | Path | None = None,
-                    evaluation: dict[str, Any] | None = None) -> Path:  # fmt: skip
-        from rat_hil.provenance import portable_path
+    def export_onnx(
+        self, path: str | Path | None = None, evaluation: dict[str, Any] | None = None
+    ) -> Path:
+        from rat_hil.core.provenance import portable_path
         from rat_hil.training.to_onnx import export_policy
 
         if self.cfg.method == "teacher":
-            raise ValueError("a teacher observes the twin's truth (velocimeter, pose, terrain "
-                             "ahead), which no robot has: it is never exported as a policy; "
-                             "distil a student from its checkpoint (--method student)")  # fmt: skip
+            raise ValueError(
+                "a teacher observes the twin's truth (velocimeter, pose, terrain "
+                "ahead), which no robot has: it is never exported as a policy; "
+                "distil a student from its checkpoint (--method student)"
+            )
         path = Path(path) if path is not None else self.out / "policy.onnx"
         cfg = self.cfg.as_dict()
         if cfg.get("init_from"):  # shipped metadata names no path of this machine
@@ -414,15 +489,23 @@ class Trainer:
         meta[PROFILE_KEY] = self.cfg.profile  # what evaluate and run simulate by default
         if evaluation is not None:
             meta["evaluation"] = json.dumps(evaluation)
-        export_policy(self.model, self.rms, path, n_step=self.cfg.n_step,
-                      obs_mode=self.cfg.obs_mode, tick_hz=self.cfg.tick_hz,
-                      obs_clip=self.cfg.obs_clip, metadata=meta,
-                      history=self.cfg.history)  # fmt: skip
+        export_policy(
+            self.model,
+            self.rms,
+            path,
+            n_step=self.cfg.n_step,
+            obs_mode=self.cfg.obs_mode,
+            tick_hz=self.cfg.tick_hz,
+            obs_clip=self.cfg.obs_clip,
+            metadata=meta,
+            history=self.cfg.history,
+        )
         return path
 
 
-def deterministic_action(model: ActorCritic, rms: RunningMeanStd, obs: np.ndarray,
-                         obs_clip: float) -> np.ndarray:  # fmt: skip
+def deterministic_action(
+    model: ActorCritic, rms: RunningMeanStd, obs: np.ndarray, obs_clip: float
+) -> np.ndarray:
     """The Gaussian mean for one raw state, clipped (what the ONNX export computes)."""
     x = torch.as_tensor(rms.normalize(obs, obs_clip), dtype=torch.float32).reshape(1, -1)
     with torch.no_grad():

@@ -11,9 +11,12 @@ from torch import nn
 
 def _mlp(n_in: int, hidden: int, n_out: int, out_gain: float) -> nn.Sequential:
     net = nn.Sequential(
-        nn.Linear(n_in, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(),
+        nn.Linear(n_in, hidden),
+        nn.Tanh(),
+        nn.Linear(hidden, hidden),
+        nn.Tanh(),
         nn.Linear(hidden, n_out),
-    )  # fmt: skip
+    )
     # Orthogonal init as in common PPO practice; a small output gain starts the mean near 0.
     for i, layer in enumerate(m for m in net if isinstance(m, nn.Linear)):
         nn.init.orthogonal_(layer.weight, out_gain if i == 2 else math.sqrt(2))

@@ -16,13 +16,23 @@ import numpy as np
 AHEAD_M = (0.05, 0.10, 0.15, 0.20, 0.25)
 
 PRIVILEGED_LAYOUT: tuple[str, ...] = (
-    "true_vel_x", "true_vel_y", "true_vel_z",  # trunk frame, the velocimeter's cluster mean
-    "true_gyro_x", "true_gyro_y", "true_gyro_z",  # exact, no noise or bias
-    "true_quat_w", "true_quat_x", "true_quat_y", "true_quat_z",  # absolute, heading included
+    "true_vel_x",
+    "true_vel_y",
+    "true_vel_z",  # trunk frame, the velocimeter's cluster mean
+    "true_gyro_x",
+    "true_gyro_y",
+    "true_gyro_z",  # exact, no noise or bias
+    "true_quat_w",
+    "true_quat_x",
+    "true_quat_y",
+    "true_quat_z",  # absolute, heading included
     "trunk_height",  # trunk above the ground under it, m
-    "force_fl", "force_fr", "force_rl", "force_rr",  # foot normal forces, cluster mean, N
+    "force_fl",
+    "force_fr",
+    "force_rl",
+    "force_rr",  # foot normal forces, cluster mean, N
     *(f"terrain_dz_{int(round(d * 100))}cm" for d in AHEAD_M),  # ground z ahead - trunk z, m
-)  # fmt: skip
+)
 N_PRIVILEGED = len(PRIVILEGED_LAYOUT)
 
 
@@ -43,8 +53,14 @@ def privileged_features(env: Any) -> np.ndarray:
     norm = max(float(np.hypot(fx, fy)), 1e-9)
     ahead = np.array([[pos[0] + d * fx / norm, pos[1] + d * fy / norm] for d in AHEAD_M])
     ground = twin.ground_heights(np.vstack([pos[:2], ahead]))
-    out = np.concatenate([
-        np.asarray(vel, np.float64), np.asarray(gyro, np.float64), quat,
-        [pos[2] - ground[0]], np.asarray(t["foot_force"], np.float64), ground[1:] - pos[2],
-    ])  # fmt: skip
+    out = np.concatenate(
+        [
+            np.asarray(vel, np.float64),
+            np.asarray(gyro, np.float64),
+            quat,
+            [pos[2] - ground[0]],
+            np.asarray(t["foot_force"], np.float64),
+            ground[1:] - pos[2],
+        ]
+    )
     return out.astype(np.float32)

@@ -52,8 +52,9 @@ def _algorithm(method: str) -> Any:
 class EpisodeLog:
     """SB3 callback body: finished episodes, summarised per window of simulated time."""
 
-    def __init__(self, n_step: int = 1, wall_offset: float = 0.0,
-                 window_s: float = WINDOW_S) -> None:  # fmt: skip
+    def __init__(
+        self, n_step: int = 1, wall_offset: float = 0.0, window_s: float = WINDOW_S
+    ) -> None:
         self.n_step = n_step
         self.rows: list[dict[str, float]] = []
         self._ret = 0.0
@@ -80,20 +81,30 @@ class EpisodeLog:
             return False
         self._next += self.window_s
         eps, self._eps = self._eps, []
-        self.rows.append({
-            "ticks": ticks, "clusters": num_timesteps, "sim_time_s": sim_total,
-            "wall_s": self.wall_s(), "episodes": len(eps),
-            # The paper's convention: an N_step = 1 episode has 5x the steps, so its
-            # reward is divided by 5 to compare with a cluster episode.
-            "ep_reward": float(np.mean([e[0] for e in eps])) / 5 if eps else math.nan,
-            "ep_forward_velocity_cm_s": float(np.mean([e[1] for e in eps]))
-            if eps else math.nan,
-        })  # fmt: skip
+        self.rows.append(
+            {
+                "ticks": ticks,
+                "clusters": num_timesteps,
+                "sim_time_s": sim_total,
+                "wall_s": self.wall_s(),
+                "episodes": len(eps),
+                # The paper's convention: an N_step = 1 episode has 5x the steps, so its
+                # reward is divided by 5 to compare with a cluster episode.
+                "ep_reward": float(np.mean([e[0] for e in eps])) / 5 if eps else math.nan,
+                "ep_forward_velocity_cm_s": float(np.mean([e[1] for e in eps]))
+                if eps
+                else math.nan,
+            }
+        )
         return True
 
     def state(self) -> dict[str, Any]:
-        return {"rows": self.rows, "next": self._next, "wall_s": self.wall_s(),
-                "window_s": self.window_s}  # fmt: skip
+        return {
+            "rows": self.rows,
+            "next": self._next,
+            "wall_s": self.wall_s(),
+            "window_s": self.window_s,
+        }
 
     @classmethod
     def from_state(cls, d: dict[str, Any], n_step: int = 1) -> EpisodeLog:
@@ -102,10 +113,18 @@ class EpisodeLog:
         return log
 
 
-def train_sb3(method: str, out: str | Path, *, terrain: str = "plane", seed: int = 0,
-              ticks: int, episode_ticks: int = 2000, checkpoint_ticks: int = CHECKPOINT_TICKS,
-              window_s: float = WINDOW_S,
-              on_progress: ProgressHook | None = None) -> dict[str, Any]:  # fmt: skip
+def train_sb3(
+    method: str,
+    out: str | Path,
+    *,
+    terrain: str = "plane",
+    seed: int = 0,
+    ticks: int,
+    episode_ticks: int = 2000,
+    checkpoint_ticks: int = CHECKPOINT_TICKS,
+    window_s: float = WINDOW_S,
+    on_progress: ProgressHook | None = None,
+) -> dict[str, Any]:
     """Train (or resume) one SB3 baseline in `out`; returns its curve rows, wall time, model.
 
     One curve row per `window_s` simulated seconds (default: one update of the time-cluster
@@ -114,7 +133,7 @@ def train_sb3(method: str, out: str | Path, *, terrain: str = "plane", seed: int
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from rat_hil.env import RatEnv
+    from rat_hil.sim.env import RatEnv
 
     torch.set_num_threads(1)  # small MLPs: threads only add overhead on a shared machine
     out = Path(out)
@@ -124,12 +143,18 @@ def train_sb3(method: str, out: str | Path, *, terrain: str = "plane", seed: int
     state_file, model_file = out / STATE, out / MODEL
     if state_file.is_file() and model_file.is_file():
         saved = json.loads(state_file.read_text())
-        wanted = {"method": method, "terrain": terrain, "seed": seed,
-                  "episode_ticks": episode_ticks}  # fmt: skip
+        wanted = {
+            "method": method,
+            "terrain": terrain,
+            "seed": seed,
+            "episode_ticks": episode_ticks,
+        }
         if saved["settings"] != wanted:
             env.close()
-            raise ValueError(f"{out} holds an SB3 run with other settings ({saved['settings']}, "
-                             f"requested {wanted}); use another directory")  # fmt: skip
+            raise ValueError(
+                f"{out} holds an SB3 run with other settings ({saved['settings']}, "
+                f"requested {wanted}); use another directory"
+            )
         model = algo.load(model_file, env=env, device="cpu")
         if (out / REPLAY).is_file() and hasattr(model, "load_replay_buffer"):
             model.load_replay_buffer(out / REPLAY)
@@ -141,8 +166,9 @@ def train_sb3(method: str, out: str | Path, *, terrain: str = "plane", seed: int
     class Callback(BaseCallback):
         def _on_step(self) -> bool:
             loc = self.locals
-            closed = log.on_step(self.num_timesteps, float(loc["rewards"][0]),
-                                 bool(loc["dones"][0]), loc["infos"][0])  # fmt: skip
+            closed = log.on_step(
+                self.num_timesteps, float(loc["rewards"][0]), bool(loc["dones"][0]), loc["infos"][0]
+            )
             if closed and on_progress is not None:
                 on_progress(self.num_timesteps)
             return True
@@ -156,12 +182,18 @@ def train_sb3(method: str, out: str | Path, *, terrain: str = "plane", seed: int
         env.close()
     if on_progress is not None:
         on_progress(model.num_timesteps)
-    return {"rows": log.rows, "wall_s": log.wall_s(), "policy": str(model_file),
-            "ticks": int(model.num_timesteps), "model": model}  # fmt: skip
+    return {
+        "rows": log.rows,
+        "wall_s": log.wall_s(),
+        "policy": str(model_file),
+        "ticks": int(model.num_timesteps),
+        "model": model,
+    }
 
 
-def _save(model: Any, out: Path, log: EpisodeLog, method: str, terrain: str, seed: int,
-          episode_ticks: int) -> None:  # fmt: skip
+def _save(
+    model: Any, out: Path, log: EpisodeLog, method: str, terrain: str, seed: int, episode_ticks: int
+) -> None:
     """Model, replay buffer, then the state file: the state file names a consistent set."""
     tmp = out / "model.tmp.zip"
     model.save(tmp)
@@ -188,11 +220,17 @@ def deterministic_net(model: Any) -> Any:
     return nn.Sequential(policy.mlp_extractor.policy_net, policy.action_net)
 
 
-def export_sb3_onnx(model: Any, path: str | Path, *, seed: int, command: str,
-                    evaluation: dict[str, Any] | None = None,
-                    metadata: dict[str, str] | None = None) -> Path:  # fmt: skip
+def export_sb3_onnx(
+    model: Any,
+    path: str | Path,
+    *,
+    seed: int,
+    command: str,
+    evaluation: dict[str, Any] | None = None,
+    metadata: dict[str, str] | None = None,
+) -> Path:
     """An SB3 policy as an ONNX file with the same contract as the learner's (N_step = 1)."""
-    from rat_hil.config import STATE_SIZE
+    from rat_hil.core.config import STATE_SIZE
     from rat_hil.training.normalizer import RunningMeanStd
     from rat_hil.training.to_onnx import export_policy
 
@@ -201,9 +239,16 @@ def export_sb3_onnx(model: Any, path: str | Path, *, seed: int, command: str,
     meta = {"training_command": command, "seed": str(seed), **(metadata or {})}
     if evaluation is not None:
         meta["evaluation"] = json.dumps(evaluation)
-    return export_policy(SimpleNamespace(mu=deterministic_net(model).eval()), identity, path,
-                         n_step=1, obs_mode="mean", tick_hz=TICK_HZ,
-                         obs_clip=IDENTITY_OBS_CLIP, metadata=meta)  # fmt: skip
+    return export_policy(
+        SimpleNamespace(mu=deterministic_net(model).eval()),
+        identity,
+        path,
+        n_step=1,
+        obs_mode="mean",
+        tick_hz=TICK_HZ,
+        obs_clip=IDENTITY_OBS_CLIP,
+        metadata=meta,
+    )
 
 
 class Sb3Controller:

@@ -5,9 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def random_checkpoint(path: str | Path, *, seed: int = 0, n_step: int = 5,
-                      obs_mode: str = "mean", tick_hz: float = 60.0,
-                      terrain: str = "plane") -> Path:  # fmt: skip
+def random_checkpoint(
+    path: str | Path,
+    *,
+    seed: int = 0,
+    n_step: int = 5,
+    obs_mode: str = "mean",
+    tick_hz: float = 60.0,
+    terrain: str = "plane",
+) -> Path:
     """A checkpoint in rat_hil.training's format with the learner's architecture (ActorCritic,
     hidden 64) and random weights and normaliser statistics.
 
@@ -19,15 +25,14 @@ def random_checkpoint(path: str | Path, *, seed: int = 0, n_step: int = 5,
     import numpy as np
     import torch
 
-    from rat_hil.config import N_SERVOS, STATE_SIZE
+    from rat_hil.core.config import N_SERVOS, STATE_SIZE
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.model import ActorCritic
     from rat_hil.training.normalizer import RunningMeanStd
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    cfg = TrainConfig(terrain=terrain, seed=seed, n_step=n_step, obs_mode=obs_mode,
-                      tick_hz=tick_hz)  # fmt: skip
+    cfg = TrainConfig(terrain=terrain, seed=seed, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz)
     model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
     with torch.no_grad():
         torch.nn.init.normal_(model.mu[-1].weight, 0.0, 0.3)
@@ -37,8 +42,13 @@ def random_checkpoint(path: str | Path, *, seed: int = 0, n_step: int = 5,
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(
-        {"config": cfg.as_dict(), "model": model.state_dict(), "rms": rms.state_dict(),
-         "clusters": 0, "command": f"rat_hil.training.stand_in.random_checkpoint(seed={seed})"},
+        {
+            "config": cfg.as_dict(),
+            "model": model.state_dict(),
+            "rms": rms.state_dict(),
+            "clusters": 0,
+            "command": f"rat_hil.training.stand_in.random_checkpoint(seed={seed})",
+        },
         path,
-    )  # fmt: skip
+    )
     return path

@@ -1,12 +1,13 @@
 """Minimal torch -> ONNX export of a trained time-cluster policy.
 
-    python -m rat_hil.training.to_onnx RUN_DIR/checkpoint.pt OUT.onnx   (or export.to_onnx)
+    python -m rat_hil.training.to_onnx RUN_DIR/checkpoint.pt OUT.onnx
 
 Graph: input "state" (batch, 23) float32, the raw state s_t of eq. 6; the running
 observation normalisation of training is baked in ((s - mean) / std, clipped); output
 "action" (batch, 8) = the deterministic Gaussian mean clipped to [-1, 1]. The contract
 (N_step, obs mode, tick rate, training command, code revision, seed, evaluation result) is
-stored in metadata_props as the full policy contract (rat_hil.contract, docs/policy-contract.md).
+stored in metadata_props as the full policy contract (rat_hil.core.contract,
+docs/policy-contract.md).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import onnx
 import torch
 from torch import nn
 
-from rat_hil.onnx_interface import OPSET, attach_contract
+from rat_hil.policy.onnx_interface import OPSET, attach_contract
 
 
 class _Deployed(nn.Module):
@@ -46,24 +47,37 @@ def code_revision() -> str:
     """git HEAD of the repo this file lives in, or "unknown" outside a checkout."""
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
-            capture_output=True, text=True, timeout=5, check=True,
-        )  # fmt: skip
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
         return out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
 
-def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mode: str,
-                  tick_hz: float, obs_clip: float, metadata: dict[str, str] | None = None,
-                  history: int = 0) -> Path:  # fmt: skip
+def export_policy(
+    model: Any,
+    rms: Any,
+    path: str | Path,
+    *,
+    n_step: int,
+    obs_mode: str,
+    tick_hz: float,
+    obs_clip: float,
+    metadata: dict[str, str] | None = None,
+    history: int = 0,
+) -> Path:
     """Write `model.mu` with `rms` normalisation as ONNX at `path`; returns the path.
     `history`: K > 0 for a policy that observes s_t and the ring of its last K states (the
     graph's second input "history", concatenated after s_t as in training)."""
-    from rat_hil.config import N_SERVOS, STATE_SIZE
-    from rat_hil.contract import SCHEMA, SCHEMA_HISTORY
-    from rat_hil.episode import OBS_LAYOUT
-    from rat_hil.history import HISTORY_INPUT, history_spec
+    from rat_hil.core.config import N_SERVOS, STATE_SIZE
+    from rat_hil.core.contract import SCHEMA, SCHEMA_HISTORY
+    from rat_hil.core.history import HISTORY_INPUT, history_spec
+    from rat_hil.sim.episode import OBS_LAYOUT
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -77,13 +91,18 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the legacy exporter warns that it is legacy
         torch.onnx.export(
-            net, args, buf, input_names=names,
-            output_names=["action"], opset_version=OPSET, dynamo=False,
+            net,
+            args,
+            buf,
+            input_names=names,
+            output_names=["action"],
+            opset_version=OPSET,
+            dynamo=False,
             dynamic_axes={**{n: {0: "batch"} for n in names}, "action": {0: "batch"}},
-        )  # fmt: skip
+        )
     proto = onnx.load_from_string(buf.getvalue())
-    # The full policy contract (rat_hil.contract), the one schema that deploy checks.
-    from rat_hil.contract import PolicyContract, reward_constants, terrain_from_metadata
+    # The full policy contract (rat_hil.core.contract), the one schema that deploy checks.
+    from rat_hil.core.contract import PolicyContract, reward_constants, terrain_from_metadata
 
     extra = dict(metadata or {})
     evaluation = extra.pop("evaluation", None)
@@ -117,10 +136,11 @@ def export_policy(model: Any, rms: Any, path: str | Path, *, n_step: int, obs_mo
     return path
 
 
-def export_checkpoint(checkpoint: str | Path, out: str | Path,
-                      extra: dict[str, str] | None = None) -> Path:  # fmt: skip
+def export_checkpoint(
+    checkpoint: str | Path, out: str | Path, extra: dict[str, str] | None = None
+) -> Path:
     """Export a training checkpoint (rat_hil.training) without re-running training."""
-    from rat_hil.config import N_SERVOS
+    from rat_hil.core.config import N_SERVOS
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.model import ActorCritic
     from rat_hil.training.normalizer import RunningMeanStd
@@ -131,9 +151,13 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path,
     model.load_state_dict(d["model"])
     rms = RunningMeanStd((cfg.n_obs,))
     rms.load_state_dict(d["rms"])
-    meta = {"training_command": d.get("command", ""), "seed": str(cfg.seed),
-            "train_config": json.dumps(cfg.as_dict()), "train_clusters": str(d["clusters"]),
-            **(extra or {})}  # fmt: skip
+    meta = {
+        "training_command": d.get("command", ""),
+        "seed": str(cfg.seed),
+        "train_config": json.dumps(cfg.as_dict()),
+        "train_clusters": str(d["clusters"]),
+        **(extra or {}),
+    }
     return export_policy(
         model,
         rms,

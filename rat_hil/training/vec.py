@@ -67,18 +67,22 @@ class _Slot:
         if term or trunc:
             final = np.asarray(obs, np.float32)
             record = EpisodeRecord(
-                self.index, self.episode, self.ret, self.len,
+                self.index,
+                self.episode,
+                self.ret,
+                self.len,
                 float(info.get("sim_time_s", 0.0)),
                 float(info.get("forward_distance_m", float("nan"))),
                 str(info.get("termination", "")),
-            )  # fmt: skip
+            )
             self.episode += 1
             obs = self.reset()
         return np.asarray(obs, np.float32), float(rew), bool(term), bool(trunc), final, record
 
 
-def _worker(conn: Connection, env_fn: EnvFn, run_seed: int, indices: list[int],
-            episodes: list[int]) -> None:  # fmt: skip
+def _worker(
+    conn: Connection, env_fn: EnvFn, run_seed: int, indices: list[int], episodes: list[int]
+) -> None:
     try:
         import torch
 
@@ -108,8 +112,14 @@ def _worker(conn: Connection, env_fn: EnvFn, run_seed: int, indices: list[int],
 class VecRunner:
     """Steps n_envs envs; n_workers = 1 runs them in this process, otherwise in workers."""
 
-    def __init__(self, env_fn: EnvFn, n_envs: int, n_workers: int, run_seed: int,
-                 episodes: list[int] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        env_fn: EnvFn,
+        n_envs: int,
+        n_workers: int,
+        run_seed: int,
+        episodes: list[int] | None = None,
+    ) -> None:
         self.n_envs, self.n_workers = n_envs, n_workers
         episodes = episodes or [0] * n_envs
         self._slots: list[_Slot] = []
@@ -124,9 +134,10 @@ class VecRunner:
         for group in self._groups:
             parent, child = ctx.Pipe()
             proc = ctx.Process(
-                target=_worker, args=(child, env_fn, run_seed, group, [episodes[i] for i in group]),
+                target=_worker,
+                args=(child, env_fn, run_seed, group, [episodes[i] for i in group]),
                 daemon=True,
-            )  # fmt: skip
+            )
             proc.start()
             child.close()
             self._procs.append(proc)

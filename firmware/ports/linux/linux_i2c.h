@@ -2,7 +2,7 @@
  *
  *   /dev/i2c-N     the kernel's I2C adapter, one I2C_RDWR ioctl per combined transfer
  *   unix:PATH      a Unix stream socket to a server of device models (tests: the twin's
- *                  register models, rat_hil/hitl_linux.py), the protocol below
+ *                  register models, rat_hil/sim/hitl_linux.py), the protocol below
  *
  * Only the leaf differs: the drivers, the board layer and the core are the same binary.
  *

@@ -1,7 +1,7 @@
 # ports/qemu-netduinoplus2: the HITL image, ratfw_hitl.elf - the whole core (+ the on-board
 # policy with RATFW_WITH_POLICY) with a board whose drivers are the simulator, for QEMU's
 # netduinoplus2 machine (STM32F405, Cortex-M4F; the memory map of ports/cortex-m's linker
-# script).  Run by `rat-hil hitl` (rat_hil/hitl.py); build with the `qemu-netduinoplus2`
+# script).  Run by `rat-hil hitl` (rat_hil/sim/hitl.py); build with the `qemu-netduinoplus2`
 # preset or the toolchain file and -DRATFW_BUILD_QEMU=ON.
 if(NOT CMAKE_C_COMPILER_ID STREQUAL "GNU" OR NOT CMAKE_CROSSCOMPILING)
   message(FATAL_ERROR "ports/qemu-netduinoplus2 needs arm-none-eabi-gcc: configure with "

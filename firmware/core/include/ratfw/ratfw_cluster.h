@@ -1,7 +1,7 @@
 /*
  * ratfw_cluster.h - incremental time-cluster filter (paper section 4.2, eq. 5).
  *
- * The C twin of rat_hil/cluster.py.  float32 arithmetic in exactly this order, per component,
+ * The C twin of rat_hil/core/cluster.py.  float32 arithmetic in exactly this order, per component,
  * for tick k = 1..N of a cluster (m starts at 0):
  *
  *     w_old = (float)(k - 1) / (float)k;  w_new = 1.0f / (float)k;  m = w_old * m + w_new * x;

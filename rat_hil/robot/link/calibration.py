@@ -1,0 +1,194 @@
+"""LinkRobot's calibration part: the firmware's servo, IMU and foot tables read back
+(checked against the hashes it reports) and uploaded (disarmed, in our session)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rat_hil.core.config import N_SERVOS
+from rat_hil.link import messages as lm
+from rat_hil.link.errors import (
+    FirmwareRefused,
+    LinkError,
+)
+from rat_hil.native import ratfw as fwlib
+from rat_hil.protocol import (
+    CALIB_ALL_SERVOS,
+    CALIB_FEET,
+    CALIB_IMU,
+    CAP_CALIBRATION,
+    CAP_FOOT_CALIBRATION,
+    CAP_IMU_CALIBRATION,
+    CAP_SESSION,
+    DEFAULT_SERVO_CALIBRATION,
+    RESULT_NAMES,
+    STATE_NAMES,
+    calibration_hash,
+)
+from rat_hil.robot.link.connection import (
+    CalRow,
+    LinkConnection,
+)
+
+#: one servo's calibration as the protocol carries it and rat_hil.protocol.calibration_hash
+#: hashes it: (centre_us, us_per_rad, min_rad, max_rad, min_us, max_us, direction)
+CAL_FIELDS = ("centre_us", "us_per_rad", "min_rad", "max_rad", "min_us", "max_us", "direction")
+
+
+class LinkCalibration(LinkConnection):
+    """The firmware's calibration tables (rat_hil.robot.capabilities.FirmwareCalibration)."""
+
+    # -- calibration ----------------------------------------------------------------------
+    @property
+    def calibration(self) -> tuple[CalRow, ...]:
+        """The firmware's servo calibration, servo 0..7 (CAL_FIELDS each), as last read."""
+        return self._cal_table
+
+    def read_calibration(self) -> tuple[CalRow, ...]:
+        """RAT_CALIB_GET for all servos: the firmware's table, checked against its hash."""
+        self._require_open()
+        self._sync_calibration()
+        return self._cal_table
+
+    def set_calibration(self, servo: int, cal: CalRow) -> CalRow:
+        """RAT_CALIB_SET one servo; returns the values the firmware now holds.
+
+        The firmware takes it only while DISARMED and in our session (FirmwareRefused with its
+        reason otherwise: DENIED while armed, INVALID for values it cannot use).
+        """
+        self._require_open()
+        if not 0 <= int(servo) < N_SERVOS:
+            raise ValueError(f"servo must be 0..{N_SERVOS - 1}, got {servo}")
+        self._reopen_session_if_ended()
+        values = dict(zip(CAL_FIELDS, cal, strict=True))
+        self._send(lm.CalibrationSet(servo=int(servo), **values))
+        msg = self._wait(
+            lambda m: isinstance(m, lm.Calibration) and m.servo == int(servo),
+            f"RAT_CALIB for servo {servo}",
+        )
+        if int(msg.result) != 0:
+            raise self._calibration_refused(
+                f"the calibration of servo {servo} {values}", int(msg.result), "calibration"
+            )
+        self._sync_calibration()  # the whole table and its hash, as the firmware holds them
+        return self._cal_table[int(servo)]
+
+    def imu_calibration(self, values: lm.ImuCalibrationSet | None = None) -> lm.ImuCalibration:
+        """The firmware's IMU calibration (RAT_CALIB_GET servo CALIB_IMU); with values, set it
+        first (RAT_CALIB_IMU_SET: disarmed and in our session only, FirmwareRefused otherwise;
+        a refused set changes nothing). Needs RAT_CAP_IMU_CALIBRATION."""
+        return self._calibration_part(
+            values,
+            CAP_IMU_CALIBRATION,
+            "IMU calibration",
+            "RAT_CAP_IMU_CALIBRATION",
+            CALIB_IMU,
+            lm.ImuCalibration,
+            "RAT_CALIB_IMU",
+        )
+
+    def foot_calibration(self, values: lm.FootCalibrationSet | None = None) -> lm.FootCalibration:
+        """The firmware's foot calibration (RAT_CALIB_GET servo CALIB_FEET); with values, set
+        it first (RAT_CALIB_FEET_SET: disarmed and in our session only, FirmwareRefused
+        otherwise; a refused set changes nothing). Needs RAT_CAP_FOOT_CALIBRATION."""
+        return self._calibration_part(
+            values,
+            CAP_FOOT_CALIBRATION,
+            "foot calibration",
+            "RAT_CAP_FOOT_CALIBRATION",
+            CALIB_FEET,
+            lm.FootCalibration,
+            "RAT_CALIB_FEET",
+        )
+
+    def _calibration_part(
+        self,
+        values: Any,
+        cap: int,
+        kind: str,
+        cap_name: str,
+        get: int,
+        reply: type,
+        reply_name: str,
+    ) -> Any:
+        """Read (RAT_CALIB_GET servo `get`) or set (`values`) one calibration table the
+        firmware announces with `cap`; its reply `reply`, FirmwareRefused if refused."""
+        self._require_open()
+        if not self._fw_caps & cap:
+            raise FirmwareRefused(
+                f"firmware on {self.port!r} takes no {kind} (no {cap_name}): update it"
+            )
+        if values is None:
+            self._send(lm.CalibrationGet(servo=get))
+        else:
+            self._reopen_session_if_ended()
+            self._send(values)
+        msg = self._wait(lambda m: isinstance(m, reply), reply_name)
+        if int(msg.result) != 0:
+            raise self._calibration_refused(f"the {kind} {values}", int(msg.result), kind)
+        return msg
+
+    def _reopen_session_if_ended(self) -> None:
+        if not self._armed and not self._session_fresh and self._fw_caps & CAP_SESSION:
+            self._open_session()  # a disarm ended the last session; a new one never arms
+
+    def _calibration_refused(self, what: str, result: int, kind: str) -> FirmwareRefused:
+        """The error of a refused RAT_CALIB_SET / RAT_CALIB_IMU_SET / RAT_CALIB_FEET_SET
+        (`kind` names the table)."""
+        state = STATE_NAMES.get(self.fw_state, "?") if self.fw_state is not None else "?"
+        why = {
+            1: "the firmware changes its calibration only while DISARMED",
+            2: f"the values are not a valid {kind} (docs/protocol.md section 8)",
+            4: "no session: open one (a new LinkRobot) first",
+        }
+        return FirmwareRefused(
+            f"firmware on {self.port!r} refused {what}: {RESULT_NAMES.get(result, result)} "
+            f"in state {state} ({why.get(result, 'see the firmware text')}); nothing changed"
+        )
+
+    def _sync_calibration(self) -> None:
+        """Read every servo's RAT_CALIB; refuse a table whose hash is not the one reported.
+
+        A firmware without RAT_CAP_CALIBRATION drives its servos with the default table."""
+        if not self._fw_caps & CAP_CALIBRATION:
+            self._set_table((DEFAULT_SERVO_CALIBRATION,) * N_SERVOS)
+            return
+        self._send(lm.CalibrationGet(servo=CALIB_ALL_SERVOS))
+        got: dict[int, lm.Calibration] = {}
+        while len(got) < N_SERVOS:
+            msg = self._wait(
+                lambda m: (
+                    isinstance(m, lm.Calibration)
+                    and 0 <= int(m.servo) < N_SERVOS
+                    and int(m.servo) not in got
+                ),
+                f"RAT_CALIB (servo calibration, {len(got)} of {N_SERVOS} received)",
+            )
+            got[int(msg.servo)] = msg
+        table = tuple(
+            (
+                float(m.centre_us),
+                float(m.us_per_rad),
+                float(m.min_rad),
+                float(m.max_rad),
+                int(m.min_us),
+                int(m.max_us),
+                int(m.direction),
+            )
+            for m in (got[k] for k in range(N_SERVOS))
+        )
+        reported = {int(m.calibration_hash) for m in got.values()}
+        mine = calibration_hash(table)
+        if reported != {mine}:
+            raise LinkError(
+                f"firmware on {self.port!r} sent a servo calibration whose hash is "
+                f"{mine:08x}, but it reports {', '.join(f'{h:08x}' for h in sorted(reported))}: "
+                "it changed while being read, or the link corrupts frames; connect again"
+            )
+        self._set_table(table)
+
+    def _set_table(self, table: tuple[CalRow, ...]) -> None:
+        self._cal_table = table
+        self._cal = [fwlib.servo_cal(*c) for c in table]
+        if self._info is not None:
+            self._info = self._make_info()  # RobotInfo.calibration_hash: what is loaded now
