@@ -153,7 +153,7 @@ def test_shipped_policies_name_their_training_scene(scene: str) -> None:
     from rat_hil.policy.runtime import OnnxPolicy
 
     meta = _meta(POLICIES / f"{scene}.onnx")
-    assert json.loads(meta["rat_hil.core.contract"])["terrain"] == scene  # stored, not derived
+    assert json.loads(meta["rat_hil.contract"])["terrain"] == scene  # stored, not derived
     assert meta["terrain"] == scene
     assert OnnxPolicy(POLICIES / f"{scene}.onnx").contract.terrain == scene
 
@@ -205,7 +205,7 @@ def test_exporter_records_the_training_scene(tmp_path: Path) -> None:
     ckpt = random_checkpoint(tmp_path / "ckpt.pt", seed=2, terrain="stairs")
     contract = export_checkpoint(ckpt, tmp_path / "p.onnx")
     assert contract.terrain == "stairs"
-    assert json.loads(_meta(tmp_path / "p.onnx")["rat_hil.core.contract"])["terrain"] == "stairs"
+    assert json.loads(_meta(tmp_path / "p.onnx")["rat_hil.contract"])["terrain"] == "stairs"
 
 
 def test_run_defaults_to_the_policys_scene() -> None:
@@ -288,7 +288,7 @@ def test_link_robot_learns_the_sitl_scene_and_a_robot_reports_none() -> None:
 def test_export_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     src = tmp_path / "src.onnx"
     shutil.copy(POLICIES / "plane.onnx", src)
-    assert json.loads(_meta(src)["rat_hil.core.contract"])["evaluation"]  # the shipped evaluation
+    assert json.loads(_meta(src)["rat_hil.contract"])["evaluation"]  # the shipped evaluation
     existing = tmp_path / "existing.onnx"
     shutil.copy(POLICIES / "logs.onnx", existing)
     before = existing.read_bytes()
@@ -300,7 +300,7 @@ def test_export_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
     proc = rat_hil("export", str(src), "-o", str(existing), "--no-check", "--force")
     assert proc.returncode == 0, proc.stderr
     assert "evaluation dropped" in proc.stdout
-    contract = json.loads(_meta(existing)["rat_hil.core.contract"])
+    contract = json.loads(_meta(existing)["rat_hil.contract"])
     assert contract["evaluation"] is None and "evaluation" not in _meta(existing)
     assert contract["terrain"] == "plane"
 
@@ -317,12 +317,12 @@ def test_export_refuses_to_overwrite_without_force(tmp_path: Path) -> None:
         str(evaluation),
     )
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(_meta(existing)["rat_hil.core.contract"])["evaluation"]["n_episodes"] == 3
+    assert json.loads(_meta(existing)["rat_hil.contract"])["evaluation"]["n_episodes"] == 3
 
     fresh = tmp_path / "fresh.onnx"  # a new file keeps the source's evaluation
     proc = rat_hil("export", str(src), "-o", str(fresh), "--no-check")
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(_meta(fresh)["rat_hil.core.contract"])["evaluation"]
+    assert json.loads(_meta(fresh)["rat_hil.contract"])["evaluation"]
 
 
 # ---- deploy on the link of a killed SITL ------------------------------------------------------

@@ -109,7 +109,7 @@ def test_onnx_export_matches_torch_and_carries_the_contract(tmp_path: Path) -> N
         assert meta[key]
     assert meta["n_step"] == "5" and meta["obs_mode"] == "mean"
     assert json.loads(meta["evaluation"])["success_rate"] == 0.5
-    assert json.loads(meta["rat_hil.core.contract"])["terrain"] == "plane"  # from the train config
+    assert json.loads(meta["rat_hil.contract"])["terrain"] == "plane"  # from the train config
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     (inp,), (out,) = sess.get_inputs(), sess.get_outputs()
     assert (inp.name, out.name) == ("state", "action")

@@ -7,7 +7,7 @@ came from (training command, code revision, seed, evaluation result). Loading a 
 robot checks the contract against the robot's RobotInfo and refuses a mismatch before
 anything is armed (docs/policy-contract.md).
 
-Storage: one JSON document under the ONNX metadata_props key ``rat_hil.core.contract`` (the
+Storage: one JSON document under the ONNX metadata_props key ``rat_hil.contract`` (the
 source of truth), plus flat, human-readable keys (n_step, tick_hz, ...) for tools such as
 Netron or `python -c "import onnx; ..."`. Files written by the first minimal exporter (which
 stored the string ``rat-hil-policy/0`` under that key and the values as flat keys) are read as
@@ -34,7 +34,7 @@ class PolicyLoadError(Exception):
 
 
 #: metadata_props key of the JSON contract.
-CONTRACT_KEY = "rat_hil.core.contract"
+CONTRACT_KEY = "rat_hil.contract"
 #: Current schema; bump when a field changes meaning.
 SCHEMA = "rat-hil-policy/1"
 #: The schema of a policy with a history input (the `history` field, issue 29): a runtime

@@ -17,7 +17,7 @@ INPUT_NAME = "state"
 OUTPUT_NAME = "action"
 #: Flat keys of the first exporter that the contract supersedes (not copied into `extra`).
 _SUPERSEDED = {
-    "rat_hil.core.contract",
+    "rat_hil.contract",
     "state_layout",
     "state_size",
     "action_size",
