@@ -228,9 +228,9 @@ def _now() -> datetime:
 
 
 def _tool_version() -> str:
-    import rat_hil
+    from rat_hil.core.version import __version__
 
-    return f"rat-hil {rat_hil.__version__}"
+    return f"rat-hil {__version__}"
 
 
 def parse_robot_id(text: str | int) -> int:

@@ -18,7 +18,7 @@ from pathlib import Path
 import onnx
 
 from rat_hil.core.contract import CONTRACT_KEY, SCHEMA_V0, terrain_from_metadata
-from rat_hil.policy.export import ExportError, load_model
+from rat_hil.training.export import ExportError, load_model
 
 
 def fill_terrain(path: str | Path, terrain: str | None = None) -> tuple[str, bool]:

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.policy.parity import HOST_CFLAGS, host_cc
+from rat_hil.training.parity import HOST_CFLAGS, host_cc
 
 ARM_CC = "arm-none-eabi-gcc"
 ARM_FLAGS = [
@@ -174,7 +174,7 @@ def cortex_m4(c_dir: Path, work: Path) -> dict[str, Any]:
 
 def host(c_dir: Path, work: Path, repeats: int = 5) -> dict[str, Any]:
     """Host seconds per call (best and median of `repeats`) and callgrind instructions."""
-    from rat_hil.policy.parity import build_c
+    from rat_hil.training.parity import build_c
 
     lib = build_c(c_dir, workdir=work)
     times = sorted(lib.seconds_per_call(50_000) for _ in range(repeats))
@@ -234,9 +234,9 @@ def main() -> None:
 
     from rat_hil.bench.common import write_result
     from rat_hil.policies import shipped_policy
-    from rat_hil.policy.export import torch_module
-    from rat_hil.policy.parity import parity, random_states, recorded_states
     from rat_hil.policy.to_c import onnx_to_c, parse_mlp
+    from rat_hil.training.export import torch_module
+    from rat_hil.training.parity import parity, random_states, recorded_states
     from rat_hil.training.stand_in import random_checkpoint
 
     with tempfile.TemporaryDirectory(prefix="rat_footprint_") as tmp:
@@ -247,7 +247,7 @@ def main() -> None:
             onnx_path = shipped_policy("plane")
             src_name = "shipped plane policy"
         if onnx_path is None:
-            from rat_hil.policy.export import export_checkpoint
+            from rat_hil.training.export import export_checkpoint
 
             if ckpt is None:
                 ckpt = random_checkpoint(work / "run" / "checkpoint.pt", seed=0)

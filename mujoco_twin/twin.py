@@ -510,7 +510,7 @@ class Twin:
     def ground_heights(self, xy: np.ndarray, top: float = 1.0) -> np.ndarray:
         """The terrain's height (world z) under each of the points xy (n, 2): a ray down
         from z = `top` to the first geom that is not the robot's. What only a simulator
-        knows (a privileged teacher's input, rat_hil.training.privileged)."""
+        knows (a privileged teacher's input, rat_hil.sim.privileged)."""
         m, d = self.model, self.data
         out = np.empty(len(xy))
         down = np.array([0.0, 0.0, -1.0])

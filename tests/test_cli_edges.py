@@ -199,7 +199,7 @@ def test_fill_terrain_changes_the_contract_only(tmp_path: Path) -> None:
 
 
 def test_exporter_records_the_training_scene(tmp_path: Path) -> None:
-    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.training.export import export_checkpoint
     from rat_hil.training.stand_in import random_checkpoint
 
     ckpt = random_checkpoint(tmp_path / "ckpt.pt", seed=2, terrain="stairs")

@@ -230,7 +230,7 @@ def test_dry_run_checks_everything_and_arms_nothing(
 @pytest.fixture(scope="module")
 def random_policy(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A randomly initialised learner network exported with its contract (N_step 5)."""
-    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.training.export import export_checkpoint
     from rat_hil.training.stand_in import random_checkpoint
 
     d = tmp_path_factory.mktemp("policy")

@@ -117,7 +117,7 @@ def shared_sitl(link: str) -> Iterator[SitlProcess]:
 
 
 def _export(d: Path, name: str, n_step: int) -> Path:
-    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.training.export import export_checkpoint
     from rat_hil.training.stand_in import random_checkpoint
 
     export_checkpoint(random_checkpoint(d / f"{name}.pt", seed=1, n_step=n_step), d / name)
@@ -131,8 +131,8 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from onnx import TensorProto, helper
 
     from rat_hil.core.contract import PolicyContract, reward_constants
-    from rat_hil.policy.export import attach_contract
     from rat_hil.sim.env import OBS_LAYOUT
+    from rat_hil.training.export import attach_contract
 
     d = tmp_path_factory.mktemp("policies")
     out = {"n_step_3": _export(d, "n3.onnx", 3)}

@@ -12,10 +12,10 @@ import torch
 
 from rat_hil.core.config import STATE_SIZE
 from rat_hil.sim.env import RatEnv
+from rat_hil.sim.privileged import AHEAD_M, N_PRIVILEGED, PRIVILEGED_LAYOUT
 from rat_hil.training.config import TrainConfig
 from rat_hil.training.distill import DistillConfig, Distiller, Teacher, action_error
 from rat_hil.training.learner import Trainer
-from rat_hil.training.privileged import AHEAD_M, N_PRIVILEGED, PRIVILEGED_LAYOUT
 
 HISTORY = 2
 
@@ -71,8 +71,8 @@ def _teacher(out: Path, seed: int, gain: float = 15.0) -> Path:
 
 
 def test_a_teacher_is_never_exported(tmp_path: Path) -> None:
-    from rat_hil.policy.export import export_checkpoint
     from rat_hil.policy.onnx_interface import ExportError
+    from rat_hil.training.export import export_checkpoint
 
     path = _teacher(tmp_path / "t", 0)
     tr = Trainer(

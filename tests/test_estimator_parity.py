@@ -21,7 +21,7 @@ from rat_hil.estimation.c_estimator import CEstimator
 from rat_hil.estimation.compare import imufusion_quats, tilt_error_deg
 from rat_hil.estimation.params import DEFAULT_PARAMS, SERVO_LATENCY_MAX, EstimatorParams
 from rat_hil.estimation.reference import ReferenceEstimator
-from rat_hil.estimation.traces import Trace, record
+from rat_hil.sim.estimator_traces import Trace, record
 
 pytestmark = pytest.mark.timeout(300)
 

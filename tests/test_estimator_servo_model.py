@@ -16,7 +16,7 @@ from rat_hil.estimation.params import DEFAULT_PARAMS
 @pytest.mark.parametrize("profile, late_is_better", [("realistic", True), ("legacy", False)])
 def test_one_tick_late_commands_match_the_twin_servo(profile, late_is_better):
     from mujoco_twin.params import PROFILES
-    from rat_hil.estimation.traces import record
+    from rat_hil.sim.estimator_traces import record
 
     params = None if profile == "legacy" else PROFILES[profile]
     tau = DEFAULT_PARAMS.joint_tau

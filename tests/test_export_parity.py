@@ -17,8 +17,9 @@ import pytest
 import mujoco_twin
 from rat_hil.cli.main import main as cli
 from rat_hil.policies import shipped_policy
-from rat_hil.policy.export import torch_module
-from rat_hil.policy.parity import (
+from rat_hil.policy.to_c import onnx_to_c
+from rat_hil.training.export import torch_module
+from rat_hil.training.parity import (
     TOLERANCE,
     build_c,
     max_abs,
@@ -27,7 +28,6 @@ from rat_hil.policy.parity import (
     recorded_states,
     torch_run,
 )
-from rat_hil.policy.to_c import onnx_to_c
 from rat_hil.training.stand_in import random_checkpoint
 
 N_STATES, N_RECORDED = 10_000, 2_000

@@ -13,10 +13,10 @@ import pytest
 from rat_hil.core.config import N_SERVOS, STATE_SIZE
 from rat_hil.core.contract import SCHEMA_HISTORY, ContractMismatch, PolicyContract
 from rat_hil.core.history import HISTORY_INPUT, HistoryRing, history_spec
-from rat_hil.policy.parity import TOLERANCE, parity
 from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError, load_policy_for_robot
 from rat_hil.policy.states import ort_run, random_states
 from rat_hil.sim.env import OBS_LAYOUT, RatEnv
+from rat_hil.training.parity import TOLERANCE, parity
 
 K = 3
 
@@ -118,8 +118,8 @@ def test_export_records_the_history(history_run: tuple[Path, Path]) -> None:
 def test_c_equals_onnx_equals_torch_with_history(
     history_run: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    from rat_hil.policy.export import torch_module
     from rat_hil.policy.to_c import onnx_to_c
+    from rat_hil.training.export import torch_module
 
     ckpt, path = history_run
     c_dir = tmp_path / "c"

@@ -10,7 +10,7 @@ import pytest
 from mujoco_twin import Twin, mystery
 from mujoco_twin.params import MAX_LATENCY_TICKS
 from rat_hil.identify import profile as tp
-from rat_hil.identify.space import ALL, PARAMS, twin_params, values_of
+from rat_hil.sim.profile_space import ALL, PARAMS, twin_params, values_of
 
 
 def test_mystery_twins_are_deterministic_and_reach_outside_the_training_ranges() -> None:

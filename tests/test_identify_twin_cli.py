@@ -10,7 +10,7 @@ import pytest
 
 from mujoco_twin import mystery
 from rat_hil.identify import profile as tp
-from rat_hil.identify.space import values_of
+from rat_hil.sim.profile_space import values_of
 
 ROBOT = "0000002a"
 

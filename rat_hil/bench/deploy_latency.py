@@ -15,7 +15,7 @@ the next action at the following frame, so the host has one tick (16.7 ms at 60 
 link's transfer time, not a whole cluster (83 ms); both are shown.
 
 Policy: the shipped policy of the terrain if present, else a randomly initialised learner
-network exported with rat_hil.policy.export (same architecture and size; needs torch).
+network exported with rat_hil.training.export (same architecture and size; needs torch).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def _policy(terrain: str, given: str | None, work: Path) -> tuple[Path, str]:
     shipped = shipped_policy(terrain)
     if shipped is not None:
         return shipped, f"shipped {shipped.name}"
-    from rat_hil.policy.export import export_checkpoint
+    from rat_hil.training.export import export_checkpoint
     from rat_hil.training.stand_in import random_checkpoint
 
     out = work / "random.onnx"

@@ -130,7 +130,7 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
     from rat_hil.estimation.compare import imufusion_quats, tilt_error_deg
     from rat_hil.estimation.params import DEFAULT_PARAMS
     from rat_hil.estimation.reference import INIT_TICKS
-    from rat_hil.estimation.traces import record
+    from rat_hil.sim.estimator_traces import record
 
     # legacy: None, the twin's own default, so the committed legacy traces stay bitwise
     trace = record(scene, ticks, seed, params=None if profile == "legacy" else PROFILES[profile])
@@ -366,7 +366,7 @@ def main(argv: list[str] | None = None) -> None:
     }
     for s, r in scenes.items():
         print(s, r)
-    from rat_hil.estimation.traces import record
+    from rat_hil.sim.estimator_traces import record
 
     cost = None  # the cost is the C code's, the same on every profile: legacy file only
     if args.profile == "legacy":

@@ -54,7 +54,7 @@ def forward_rmse(trace: Any, latency: int, joint_tau: float) -> float:
 
 def scene_sweep(scene: str, ticks: int, seed: int, profile: str) -> dict[str, Any]:
     from mujoco_twin.params import PROFILES
-    from rat_hil.estimation.traces import record
+    from rat_hil.sim.estimator_traces import record
 
     trace = record(scene, ticks, seed, params=None if profile == "legacy" else PROFILES[profile])
     grid = {

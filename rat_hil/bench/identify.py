@@ -319,7 +319,7 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
         "(rat_hil/identify/excitation.py) on a SimRobot with the IMU model through deploy's "
         f"session, then a fit of all {len(space.ALL)} parameters from that one log "
         f"(CMA-ES, at most {args.rollouts} rollouts, {args.workers} processes). The truth "
-        "scores the fit only. Relative errors as rat_hil.identify.space.relative_error "
+        "scores the fit only. Relative errors as rat_hil.sim.profile_space.relative_error "
         "defines them (CoM against its 3 cm half-range, the dead band against 1 deg where "
         "it is smaller, an unlimited servo speed exact when the fit says unlimited).\n",
         "## Against the goals\n",

@@ -31,14 +31,17 @@ END = "<!-- package-graph: end -->"
 #: bottom to top: where each package sits in the picture; a package imports only packages
 #: below it (test_import_rules checks the order is consistent with the graph)
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("mujoco_twin", "rat_hil.protocol", "rat_hil.core"),
-    ("rat_hil.native", "rat_hil.devices", "rat_hil.policies"),
-    ("rat_hil.link", "rat_hil.estimation", "rat_hil.policy"),
+    ("mujoco_twin", "rat_hil.protocol"),
+    ("rat_hil.core",),
+    ("rat_hil.native", "rat_hil.policies"),
+    ("rat_hil.link", "rat_hil.devices", "rat_hil.estimation", "rat_hil.policy"),
     ("rat_hil.robot",),
-    ("rat_hil.sim", "rat_hil.deploy", "calibration"),
-    ("rat_hil.identify", "rat_hil.training", "export"),
-    ("rat_hil.sweep", "rat_hil.bench"),
-    ("rat_hil.cli",),
+    ("calibration",),
+    ("rat_hil.sim", "rat_hil.deploy"),
+    ("rat_hil.identify", "rat_hil.training"),
+    ("rat_hil.sweep",),
+    ("rat_hil.bench",),
+    ("rat_hil.cli", "export"),
     ("rat_hil",),
 )
 
@@ -232,7 +235,7 @@ def mermaid(pkgs: dict[str, dict[str, list[str]]]) -> str:
     lines = ["```mermaid", "flowchart TB"]
     for i, layer in reversed(list(enumerate(LAYERS))):
         present = [p for p in layer if p in pkgs]
-        lines.append(f"  subgraph L{i}[\" \"]")
+        lines.append(f'  subgraph L{i}[" "]')
         lines.append("    direction LR")
         lines.extend(f'    {_node(p)}["{_label(p)}"]' for p in present)
         lines.append("  end")

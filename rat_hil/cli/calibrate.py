@@ -28,7 +28,7 @@ STEPS = ("servos", "imu", "feet")
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    from rat_hil.link.transport import DEFAULT_BAUD, PORT_HELP
+    from rat_hil.robot.factory import DEFAULT_BAUD, PORT_HELP
 
     p.add_argument("--port", required=True, help=PORT_HELP)
     p.add_argument(

@@ -94,7 +94,7 @@ def _baud(text: str) -> int:
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    from rat_hil.link.transport import DEFAULT_BAUD, PORT_HELP
+    from rat_hil.robot.factory import DEFAULT_BAUD, PORT_HELP
 
     p.epilog = _epilog()
     p.add_argument("policy", nargs="?", type=Path, help="ONNX policy with its contract")

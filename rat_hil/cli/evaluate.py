@@ -44,9 +44,9 @@ def main(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from rat_hil.cli.options import DEFAULT_TERRAIN, policy_terrain, resolve_profile
-    from rat_hil.identify.profile import profile_params
     from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError
     from rat_hil.sim.evaluation import DEFAULT_EVAL_SEED, evaluate, policy_profile
+    from rat_hil.sim.profile import profile_params
 
     err = Console(stderr=True)
     if args.episodes < 1:

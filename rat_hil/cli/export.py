@@ -3,7 +3,7 @@
 CHECKPOINT is a training checkpoint (rat-hil train's DIR/checkpoint.pt) or an existing ONNX
 policy (re-exported with a full contract; `--c` alone then only generates the C). After the
 export, a quick parity check (torch vs onnxruntime, onnxruntime vs the generated C, on random
-states) runs unless --no-check; the full 10,000-state check is `python -m rat_hil.policy.parity`.
+states) runs unless --no-check; the full 10,000-state check is `python -m rat_hil.training.parity`.
 """
 
 from __future__ import annotations
@@ -52,9 +52,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.policy.export import ExportError, export_checkpoint, export_onnx
     from rat_hil.policy.runtime import PolicyLoadError
     from rat_hil.policy.to_c import UnsupportedGraph, onnx_to_c
+    from rat_hil.training.export import ExportError, export_checkpoint, export_onnx
 
     src: Path = args.checkpoint
     if not src.is_file():
@@ -130,11 +130,11 @@ def main(args: argparse.Namespace) -> int:
 def _quick_parity(src: Path, out: Path, args: argparse.Namespace, is_onnx: bool) -> dict:
     import numpy as np
 
-    from rat_hil.policy.parity import parity, random_states
+    from rat_hil.training.parity import parity, random_states
 
     module = None
     if not is_onnx:
-        from rat_hil.policy.export import torch_module
+        from rat_hil.training.export import torch_module
 
         module = torch_module(src)
     from rat_hil.core.config import STATE_SIZE

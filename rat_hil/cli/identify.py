@@ -72,7 +72,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     fit.add_argument(
         "--params",
         default="all",
-        help="comma-separated parameters to fit (rat_hil/identify/space.py), or "
+        help="comma-separated parameters to fit (rat_hil/sim/profile_space.py), or "
         "'all'; the others stay at the legacy twin's",
     )
     fit.add_argument(
@@ -174,7 +174,7 @@ def _fit(args: argparse.Namespace, robot: str) -> int:
     from rat_hil.identify import fit as fitmod
     from rat_hil.identify import logs as logmod
     from rat_hil.identify import profile as tp
-    from rat_hil.identify.space import ALL, PARAMS
+    from rat_hil.sim.profile_space import ALL, PARAMS
 
     names = ALL if args.params == "all" else tuple(n.strip() for n in args.params.split(","))
     unknown = [n for n in names if n not in PARAMS]

@@ -25,8 +25,8 @@ VERBS: dict[str, tuple[str, str]] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from rat_hil import __version__
     from rat_hil.cli.options import HelpFormatter
+    from rat_hil.core.version import __version__
 
     parser = argparse.ArgumentParser(
         prog="rat-hil", description="Hardware-in-the-loop toolkit for the rat robot."

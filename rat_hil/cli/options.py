@@ -55,7 +55,7 @@ def add_profile_argument(p: argparse.ArgumentParser, default_text: str) -> None:
 
 
 def add_twin_argument(p: argparse.ArgumentParser) -> None:
-    """--twin ROBOT_ID|FILE: a per-robot twin profile (rat_hil/identify/profile.py)."""
+    """--twin ROBOT_ID|FILE: a per-robot twin profile (rat_hil/sim/profile.py)."""
     p.add_argument(
         "--twin",
         default=None,
@@ -71,13 +71,13 @@ def resolve_profile(
     """The profile to simulate and a warning (None: none): `asked` (--profile) or `twin`
     (--twin, a robot's profile: its name robot:<id>@<hash>) if given, else the one the policy
     was trained on (`recorded`). Raises ValueError for an unknown name, a profile that cannot
-    be read, or both options. The name resolves with rat_hil.identify.profile.profile_params."""
+    be read, or both options. The name resolves with rat_hil.sim.profile.profile_params."""
     from mujoco_twin.params import PROFILES
 
     if twin is not None:
         if asked is not None:
             raise ValueError("give --profile or --twin, not both")
-        from rat_hil.identify.profile import resolve
+        from rat_hil.sim.profile import resolve
 
         asked = resolve(twin).name
     if asked is None:

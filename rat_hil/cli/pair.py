@@ -7,7 +7,7 @@ import sys
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
-    from rat_hil.link.transport import DEFAULT_BAUD, PORT_HELP
+    from rat_hil.robot.factory import DEFAULT_BAUD, PORT_HELP
 
     p.epilog = (
         "exit codes (deploy's for the same port faults):\n"
@@ -32,7 +32,7 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.deploy.control import EXIT_HANDSHAKE, DeployError
+    from rat_hil.core.exits import EXIT_HANDSHAKE, DeployError
     from rat_hil.link.errors import LinkError
     from rat_hil.link.pairing import pair
     from rat_hil.robot.ports import open_port

@@ -119,8 +119,8 @@ def main(args: argparse.Namespace) -> int:
             return 2
         return _run_on_link(args, controller)
     from rat_hil.cli.options import resolve_profile
-    from rat_hil.identify.profile import profile_params
     from rat_hil.sim.evaluation import policy_profile
+    from rat_hil.sim.profile import profile_params
 
     try:  # the open-loop gait records nothing: legacy unless asked
         profile, note = resolve_profile(

@@ -305,7 +305,7 @@ def main(args: argparse.Namespace) -> int:
         problem = "--miscalibrate acts on the pulses: it needs --servo-input pulse"
     twin_params = None
     if not problem and args.twin is not None:
-        from rat_hil.identify.profile import resolve
+        from rat_hil.sim.profile import resolve
 
         try:
             twin_params = resolve(args.twin).twin_params()

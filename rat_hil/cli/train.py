@@ -185,7 +185,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     workers = args.workers if args.workers is not None else 1
     from mujoco_twin.params import PROFILES
-    from rat_hil.identify.profile import profile_params
+    from rat_hil.sim.profile import profile_params
 
     if args.profile is not None and args.profile not in PROFILES:
         err.print(
@@ -219,7 +219,7 @@ def main(args: argparse.Namespace) -> int:
         if args.profile is None and args.twin is None:  # the file's legs name the profile
             profile = rand.legs
         if args.twin is not None:  # its servo and body ranges centred on the robot's twin
-            from rat_hil.identify.profile import centred_randomization, resolve
+            from rat_hil.sim.profile import centred_randomization, resolve
 
             rand = centred_randomization(rand, resolve(args.twin))
         randomization = replace(rand, legs=profile_params(profile).legs).to_json()

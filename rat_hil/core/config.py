@@ -28,6 +28,13 @@ STATE_SIZE = N_SERVOS + 1 + 3 + 3 + 4 + N_FEET
 #: bias-corrected gyro, attitude with yaw relative to the start; rat_hil/estimation,
 #: docs/estimation.md) instead of the twin's velocimeter and true pose. Index = firmware value.
 OBS_MODES = ("mean", "last", "estimated")
+#: The gymnasium id of the twin env (rat_hil.sim.env registers it).
+ENV_ID = "rat_hil/Rat-v0"
+#: Name and version of the robot's state estimator, as policy contracts record it (obs_sources;
+#: rat_hil/estimation is the estimator, the C core's ratfw_estimator.c its on-board twin).
+ESTIMATOR_NAME = "ratfw-leg-kf"
+ESTIMATOR_VERSION = 1
+ESTIMATOR_ID = f"{ESTIMATOR_NAME}@{ESTIMATOR_VERSION}"
 #: Evaluation seeds start here, far from the training runs' reset seeds.
 DEFAULT_EVAL_SEED = 10_000
 #: ONNX metadata key of the twin profile a policy was trained on (mujoco_twin.params.PROFILES;

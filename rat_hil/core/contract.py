@@ -22,11 +22,13 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rat_hil.core.config import N_SERVOS, RewardConfig
-from rat_hil.robot.base import RobotInfo
-from rat_hil.sim.episode import OBS_LAYOUT
+from rat_hil.core.state import OBS_LAYOUT
+
+if TYPE_CHECKING:
+    from rat_hil.robot.base import RobotInfo
 
 
 class PolicyLoadError(Exception):
@@ -71,7 +73,7 @@ PRIVILEGED_SOURCES = frozenset({SRC_VELOCIMETER, SRC_TRUE_POSE, SRC_TWIN_GYRO})
 
 
 def estimator_source(what: str = "") -> str:
-    from rat_hil.estimation.params import ESTIMATOR_ID
+    from rat_hil.core.config import ESTIMATOR_ID
 
     return f"estimator:{ESTIMATOR_ID}" + (f":{what}" if what else "")
 
@@ -305,7 +307,7 @@ class PolicyContract:
         """Human-readable differences between this contract and a robot (empty: it fits).
 
         `obs_layout` is the state layout the runtime builds (default:
-        rat_hil.sim.episode.OBS_LAYOUT); the robot's RobotInfo has no layout of its own because
+        rat_hil.core.state.OBS_LAYOUT); the robot's RobotInfo has no layout of its own because
         the host builds s_t from the cluster state. `history`: the history the runtime feeds the
         policy (a rat_hil.core.history.history_spec, or its length; 0 or None: none, as deploy
         today).

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from rat_hil.core.config import STATE_SIZE
-from rat_hil.sim.episode import OBS_LAYOUT
+from rat_hil.core.state import OBS_LAYOUT
 
 #: the second ONNX input of a policy with history
 HISTORY_INPUT = "history"

@@ -10,12 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.core.config import N_SERVOS
-from rat_hil.deploy.control import (
-    EXIT_CONTRACT,
-    EXIT_HANDSHAKE,
-    EXIT_USAGE,
-    DeployError,
-)
+from rat_hil.core.exits import EXIT_CONTRACT, EXIT_HANDSHAKE, EXIT_USAGE, DeployError
 from rat_hil.deploy.options import CALIBRATION_AUTO
 from rat_hil.deploy.safety import (
     FallDetector,

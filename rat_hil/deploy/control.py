@@ -1,4 +1,4 @@
-"""The control session's parts that do not depend on what drives it: exit codes, the report,
+"""The control session's parts that do not depend on what drives it: the report,
 the timing wrapper of the robot (rat_hil.deploy.session.DeploySession runs them;
 rat_hil.deploy.pilot says where each cluster's action comes from)."""
 
@@ -14,43 +14,9 @@ from typing import Any
 import numpy as np
 
 from rat_hil.core.config import N_SERVOS
+from rat_hil.core.exits import EXIT_ERROR
 from rat_hil.robot.base import Robot, RobotInfo
 from rat_hil.robot.capabilities import SoftStarting, WireTiming
-
-# ---- exit codes (docs/deploy.md, `rat-hil deploy --help`) --------------------------------
-EXIT_OK = 0
-EXIT_ERROR = 1  # unexpected error (a bug or an unhandled condition; see the message)
-EXIT_USAGE = 2  # bad arguments or bad input file (missing, not ONNX, wrong shape)
-EXIT_PORT = 3  # the port cannot be opened: missing, permission, busy
-EXIT_HANDSHAKE = 4  # no/failed handshake, protocol version mismatch, firmware refused
-EXIT_CONTRACT = 5  # policy contract (or calibration) does not fit the robot
-EXIT_LINK_LOST = 6  # the link failed while armed (closed, silent, firmware disarmed)
-EXIT_SAFETY = 7  # safety stop: fall/tilt, repeated non-finite policy output
-EXIT_INTERRUPTED = 130  # SIGINT (Ctrl-C), after the ramp and disarm
-EXIT_TERMINATED = 143  # SIGTERM, after the ramp and disarm
-
-EXIT_CODES: dict[int, str] = {
-    EXIT_OK: "ran the requested clusters (or the dry run passed), ramped to rest, disarmed",
-    EXIT_ERROR: "unexpected error",
-    EXIT_USAGE: "usage error, bad policy file (missing, not ONNX, wrong shape), bad calibration "
-    "file (missing, corrupt, outdated schema), dead SITL link",
-    EXIT_PORT: "port error: missing device, no permission, busy",
-    EXIT_HANDSHAKE: "handshake failed, protocol version mismatch or firmware refused",
-    EXIT_CONTRACT: "policy contract or calibration mismatch (refused before arming)",
-    EXIT_LINK_LOST: "link lost while armed (closed, silent, or the firmware disarmed)",
-    EXIT_SAFETY: "safety stop (fall/tilt, repeated NaN actions); ramped to rest and disarmed",
-    EXIT_INTERRUPTED: "interrupted by Ctrl-C (SIGINT); a second Ctrl-C disarms at once",
-    EXIT_TERMINATED: "terminated by SIGTERM (handled like the first Ctrl-C)",
-}
-
-
-class DeployError(Exception):
-    """A refusal or failure with its exit code; the message says what to do."""
-
-    def __init__(self, code: int, message: str, reason: str = "") -> None:
-        super().__init__(message)
-        self.code = code
-        self.reason = reason or EXIT_CODES.get(code, "error")
 
 
 class _ImmediateDisarm(BaseException):  # noqa: N818 - a control-flow signal, like KeyboardInterrupt

@@ -11,13 +11,8 @@ import sys
 import time
 from functools import partial
 
-from rat_hil.deploy.control import (
-    EXIT_OK,
-    EXIT_SAFETY,
-    DeployError,
-    _ObservedRobot,
-    _stats_ms,
-)
+from rat_hil.core.exits import EXIT_OK, EXIT_SAFETY, DeployError
+from rat_hil.deploy.control import _ObservedRobot, _stats_ms
 from rat_hil.deploy.safety import (
     NEUTRAL_POSE,
 )
@@ -32,7 +27,7 @@ class ControlLoop(SessionState):
 
     # -- log ----------------------------------------------------------------------------------
     def _open_log(self) -> None:
-        from rat_hil.sim.episode import ClusterEpisode
+        from rat_hil.robot.episode import ClusterEpisode
 
         assert self.link is not None
         # one "episode" as long as any run can be: deploy decides when to stop, not the env
@@ -42,7 +37,7 @@ class ControlLoop(SessionState):
             return
         import platform
 
-        from rat_hil import __version__
+        from rat_hil.core.version import __version__
         from rat_hil.deploy.telemetry import RunRecorder, TelemetryWriter
 
         contract = getattr(self.controller, "contract", None)

@@ -27,7 +27,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from rat_hil.core.config import N_SERVOS
-from rat_hil.deploy.control import EXIT_CONTRACT, EXIT_SAFETY, EXIT_USAGE, DeployError
+from rat_hil.core.exits import EXIT_CONTRACT, EXIT_SAFETY, EXIT_USAGE, DeployError
 from rat_hil.deploy.safety import engage_weight
 from rat_hil.protocol import AUTO_FALLEN, AUTO_NAN_ACTION, AUTO_TRAPPED, policy_id
 from rat_hil.robot.base import Robot, RobotInfo
@@ -245,7 +245,7 @@ class _Shadow:
         self.state_diff = 0.0
 
     def check(self, step: Any) -> None:
-        from rat_hil.sim.episode import make_state
+        from rat_hil.core.state import make_state
 
         ort = np.asarray(self.policy.act(step.state), np.float64)
         self.action_diff = max(self.action_diff, float(np.abs(ort - step.action).max()))

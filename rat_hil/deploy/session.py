@@ -22,7 +22,7 @@ Every cluster goes to the telemetry log (RunRecorder) as it happens; events are 
 Where each cluster's action comes from is the session's pilot (rat_hil.deploy.pilot): the host
 policy through the safety filter (HostPilot, deploy) or the firmware's on-board policy
 (OnboardPilot, rat_hil.deploy.supervise); everything else above is the same session.
-Runtime code: no torch, no gymnasium (the state and reward come from rat_hil.sim.episode).
+Runtime code: no torch, no gymnasium (the state and reward come from rat_hil.robot.episode).
 """
 
 from __future__ import annotations
@@ -35,25 +35,16 @@ import traceback
 from collections.abc import Callable
 from types import FrameType
 
-from rat_hil.deploy.checks import PreArmChecks, usb_latency_advice  # noqa: F401
-from rat_hil.deploy.control import (  # noqa: F401 - the session's names, re-exported for callers
-    EXIT_CODES,
-    EXIT_CONTRACT,
+from rat_hil.core.exits import (
     EXIT_ERROR,
     EXIT_HANDSHAKE,
     EXIT_INTERRUPTED,
     EXIT_LINK_LOST,
     EXIT_OK,
-    EXIT_PORT,
-    EXIT_SAFETY,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
     DeployError,
-    DeployReport,
-    _ImmediateDisarm,
-    _ObservedRobot,
-    _stats_ms,
 )
+from rat_hil.deploy.checks import PreArmChecks, usb_latency_advice  # noqa: F401
+from rat_hil.deploy.control import DeployReport, _ImmediateDisarm
 from rat_hil.deploy.loop import ControlLoop
 from rat_hil.deploy.options import CALIBRATION_AUTO, DeployOptions  # noqa: F401
 from rat_hil.deploy.pilot import WARM_UP_INFERENCES, HostPilot, Pilot  # noqa: F401 - re-exported

@@ -7,13 +7,8 @@ import gc
 import math
 from functools import partial
 
-from rat_hil.deploy.control import (
-    EXIT_INTERRUPTED,
-    EXIT_LINK_LOST,
-    EXIT_OK,
-    _ImmediateDisarm,
-    _stats_ms,
-)
+from rat_hil.core.exits import EXIT_INTERRUPTED, EXIT_LINK_LOST, EXIT_OK
+from rat_hil.deploy.control import _ImmediateDisarm, _stats_ms
 from rat_hil.deploy.safety import (
     REST_POSE,
     ramp,

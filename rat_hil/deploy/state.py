@@ -11,14 +11,8 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any
 
-from rat_hil.deploy.control import (
-    EXIT_ERROR,
-    EXIT_INTERRUPTED,
-    EXIT_TERMINATED,
-    DeployError,
-    DeployReport,
-    _ObservedRobot,
-)
+from rat_hil.core.exits import EXIT_ERROR, EXIT_INTERRUPTED, EXIT_TERMINATED, DeployError
+from rat_hil.deploy.control import DeployReport, _ObservedRobot
 from rat_hil.deploy.options import DeployOptions
 from rat_hil.deploy.pilot import HostPilot, Pilot
 from rat_hil.deploy.safety import (

@@ -17,7 +17,8 @@ With POLICY.onnx (the file the firmware's policy was generated from) the run ref
 firmware whose policy id differs (the first 16 hex digits of the file's SHA-256) or whose
 configuration does not fit the contract, and checks every step in the shadow: onnxruntime on
 the firmware's own state s_t against the on-board action, and the state the host builds from
-the cluster state (rat_hil.sim.episode.make_state with rat_hil.core.reward) against the firmware's.
+the cluster state (rat_hil.core.state.make_state with rat_hil.core.reward) against the
+firmware's.
 
 Against the SITL:
     rat-hil sitl --policy rat_hil/policies/plane.onnx --link /tmp/ratlink &
@@ -160,7 +161,7 @@ _FIRMWARE_KEYS = ("rx_errors", "late_clusters", "seq_skipped", "watchdog_trips")
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("policy", nargs="?", type=Path, help="ONNX file of the on-board policy")
-    from rat_hil.link.transport import PORT_HELP
+    from rat_hil.robot.factory import PORT_HELP
 
     p.add_argument("--port", required=True, help=PORT_HELP)
     p.add_argument("--clusters", type=int, default=120)

@@ -567,7 +567,7 @@ def open_run_log(path: str | Path, **metadata: Any) -> TelemetryWriter:
     import platform
     import sys
 
-    from rat_hil import __version__
+    from rat_hil.core.version import __version__
 
     meta = {"argv": sys.argv, "host": platform.node(), "rat_hil_version": __version__, **metadata}
     return TelemetryWriter(path, metadata=meta)

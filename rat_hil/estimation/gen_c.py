@@ -11,13 +11,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from rat_hil.core.config import ESTIMATOR_NAME, ESTIMATOR_VERSION
 from rat_hil.estimation.leg_geometry import LEG_POLY
-from rat_hil.estimation.params import (
-    DEFAULT_PARAMS,
-    ESTIMATOR_NAME,
-    ESTIMATOR_VERSION,
-    SERVO_LATENCY_MAX,
-)
+from rat_hil.estimation.params import DEFAULT_PARAMS, SERVO_LATENCY_MAX
 
 HEADER = (
     Path(__file__).resolve().parents[2]

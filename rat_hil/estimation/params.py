@@ -16,10 +16,6 @@ from mujoco_twin.names import DEFAULT_SERVO_SPEED
 if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
 
-#: Name and version of the estimator, as policy contracts record it (obs_sources).
-ESTIMATOR_NAME = "ratfw-leg-kf"
-ESTIMATOR_VERSION = 1
-ESTIMATOR_ID = f"{ESTIMATOR_NAME}@{ESTIMATOR_VERSION}"
 #: Longest command latency the servo model holds (ticks; the C core's history length).
 SERVO_LATENCY_MAX = 3
 

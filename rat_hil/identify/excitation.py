@@ -24,7 +24,8 @@ change exceeds 0.4 (normalised) from one cluster to the next, below the safety c
 limit (rat_hil/deploy/safety.py: 0.2 per tick), and the trunk stays within a few degrees of
 level, so the safety filter passes every command unchanged. It runs only through the Robot
 interface, inside deploy's session (soft start, safety filter, fall stop, exit ramp, disarm, MCAP
-log as `rat-hil deploy --log` writes it): on a SimRobot in-process, on a robot or a SITL over its link.
+log as `rat-hil deploy --log` writes it): on a SimRobot in-process, on a robot or a SITL over
+its link.
 The log carries an `excitation` event with the segment table, which `rat-hil identify LOG`
 needs to find the sequence in it.
 """
@@ -224,7 +225,7 @@ class ExcitationPilot:
         s.report.policy = f"excitation v{VERSION} ({self.length})"
 
     def check(self, s: Any, info: Any) -> None:
-        from rat_hil.deploy.control import EXIT_CONTRACT, DeployError
+        from rat_hil.core.exits import EXIT_CONTRACT, DeployError
 
         if self.expect_robot is not None and info.robot_id != self.expect_robot:
             raise DeployError(

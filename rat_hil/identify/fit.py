@@ -5,7 +5,7 @@ standing pose, then the unlogged neutral lead-in, then every logged tick's servo
 reads its IMU as the robot's driver does (the mean of the tick's substeps); the loss is the
 sum over the feature groups (rat_hil/identify/features.py) of the mean squared residual, each
 scaled by what the log shows. CMA-ES (the `cma` package) searches the box of
-rat_hil/identify/space.py, latency and leg variant as integer variables, the candidates of
+rat_hil/sim/profile_space.py, latency and leg variant as integer variables, the candidates of
 one generation in parallel over `workers` processes, in two stages: first the servo and body
 on the stand and step segments only (they repeat from standing, so their loss is smooth; the
 log is cut after its last step, half a rollout's cost), starting from the best of a random

@@ -85,7 +85,7 @@ def _build_root() -> Path:
         return FIRMWARE_DIR / "build"
     import platformdirs
 
-    from rat_hil import __version__
+    from rat_hil.core.version import __version__
 
     return Path(platformdirs.user_cache_dir("rat-hil")) / f"firmware-{__version__}"
 

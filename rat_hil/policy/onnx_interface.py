@@ -1,6 +1,6 @@
 """The fixed ONNX policy interface (names, shapes, opset) and attaching its contract; no torch.
 
-Training's exporter (rat_hil.training.to_onnx) and the export tools (rat_hil.policy.export)
+Training's exporter (rat_hil.training.to_onnx) and the export tools (rat_hil.training.export)
 both use it; it lives in rat_hil because the dependency runs export -> rat_hil only.
 """
 

@@ -162,7 +162,7 @@ class OnnxPolicy:
 
 def neutral_state() -> np.ndarray:
     """s_t of a robot standing still in the neutral pose (eq. 6 layout,
-    rat_hil.sim.episode.make_state): action 0, reward 0, velocity and gyro 0, quaternion
+    rat_hil.core.state.make_state): action 0, reward 0, velocity and gyro 0, quaternion
     (1, 0, 0, 0), all feet on the ground."""
     s = np.zeros(STATE_SIZE, np.float32)
     s[N_SERVOS + 1 + 6] = 1.0  # quaternion w

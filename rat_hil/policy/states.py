@@ -1,6 +1,6 @@
 """Policy inputs for checks and their onnxruntime actions (policy_c's test vectors, parity).
 
-A module of its own so that rat_hil.policy.to_c (the generator) and rat_hil.policy.parity
+A module of its own so that rat_hil.policy.to_c (the generator) and rat_hil.training.parity
 (which checks it) both use it without importing each other.
 """
 

@@ -90,6 +90,7 @@ CAP_SIGNING: int = dialect.RAT_CAP_SIGNING
 CAP_ESTIMATOR: int = dialect.RAT_CAP_ESTIMATOR
 CAP_IMU_CALIBRATION: int = dialect.RAT_CAP_IMU_CALIBRATION
 CAP_FOOT_CALIBRATION: int = dialect.RAT_CAP_FOOT_CALIBRATION
+CAP_EST_LEGS: int = dialect.RAT_CAP_EST_LEGS
 CAPABILITY_NAMES: dict[int, str] = _enum_names("RAT_CAP", lower=True)
 #: RAT_FLAG bits (cluster state, ack, heartbeat and RAT_INFO flags)
 FLAG_LATE: int = dialect.RAT_FLAG_LATE
@@ -111,6 +112,13 @@ CALIB_ALL_SERVOS = 255
 CALIB_IMU = 254
 #: RAT_CALIB_GET.servo that asks for the foot calibration (one RAT_CALIB_FEET)
 CALIB_FEET = 253
+#: RAT_CALIB_GET.servo that asks for the estimator's leg table (LEG_TABLE_ROWS RAT_EST_LEGS)
+CALIB_EST_LEGS = 252
+#: the leg table's rows (3 * leg + axis) and coefficients per row (RAT_EST_LEGS_SET)
+LEG_TABLE_ROWS = 12
+LEG_TABLE_TERMS = 10
+#: largest |coefficient| the firmware takes (RATFW_EST_LEG_COEF_MAX)
+LEG_TABLE_COEF_MAX = 1.0
 #: length of RAT_INFO.policy_id: the first hex digits of the policy file's SHA-256
 POLICY_ID_LEN = 16
 
@@ -140,6 +148,7 @@ HOST_TO_FIRMWARE = (
     "RAT_CALIB_SET",
     "RAT_CALIB_IMU_SET",
     "RAT_CALIB_FEET_SET",
+    "RAT_EST_LEGS_SET",
     "RAT_HIL_CLOCK",  # the HITL simulator's bus only (rat_hil/sim/hitl.py)
     "RAT_SETUP_SIGNING",  # rat-hil pair
 )
@@ -159,6 +168,7 @@ FIRMWARE_TO_HOST = (
     "RAT_CALIB",
     "RAT_CALIB_IMU",
     "RAT_CALIB_FEET",
+    "RAT_EST_LEGS",
     "RAT_SITL_TRUTH",  # the SITL only (component 200)
     "RAT_HIL_FRAME",  # the HITL board's simulator bus only
 )
@@ -239,6 +249,20 @@ def foot_calibration_hash(threshold: Sequence[float]) -> int:
         for t in threshold
     ]
     for byte in struct.pack("<4I", *words):
+        h = ((h ^ byte) * 16777619) & 0xFFFFFFFF
+    return h
+
+
+def leg_table_hash(table: Any) -> int:
+    """FNV-1a 32 of the estimator's leg table, as the firmware computes it (RAT_EST_LEGS):
+    the (4, 3, 10) coefficients (leg, axis, term) as little-endian float32, in that order."""
+    import numpy as np
+
+    t = np.asarray(table, dtype="<f4")
+    if t.shape != (LEG_TABLE_ROWS // 3, 3, LEG_TABLE_TERMS):
+        raise ValueError(f"a leg table is (4, 3, {LEG_TABLE_TERMS}), got {t.shape}")
+    h = 0x811C9DC5
+    for byte in t.tobytes():
         h = ((h ^ byte) * 16777619) & 0xFFFFFFFF
     return h
 

@@ -19,14 +19,17 @@ from typing import Any, Protocol
 from rat_hil.link.errors import LinkError
 from rat_hil.link.transport import BACKENDS as _TRANSPORTS
 from rat_hil.link.transport import DEFAULT_BAUD, split_port
+from rat_hil.link.transport import PORT_HELP as _LINK_PORT_HELP
 from rat_hil.robot.base import Robot
 
-__all__ = ["BACKENDS", "DEFAULT_BAUD", "RobotBackend", "backend_for", "robot_for"]
+__all__ = ["BACKENDS", "DEFAULT_BAUD", "PORT_HELP", "RobotBackend", "backend_for", "robot_for"]
 
 _LINK = ("rat_hil.robot.link", "LinkRobot")
 #: port scheme -> (module, Robot class), imported when used (a twin never imports pyserial,
 #: a link never imports MuJoCo). Every transport the link has is the firmware behind it.
 BACKENDS: dict[str, tuple[str, str]] = {scheme: _LINK for scheme in _TRANSPORTS}
+#: what a --port takes: the port strings of every backend in BACKENDS (the CLI's help text)
+PORT_HELP = _LINK_PORT_HELP
 
 
 class RobotBackend(Protocol):

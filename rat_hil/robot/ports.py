@@ -18,7 +18,7 @@ import stat
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from rat_hil.deploy.control import EXIT_PORT, EXIT_USAGE, DeployError
+from rat_hil.core.exits import EXIT_PORT, EXIT_USAGE, DeployError
 from rat_hil.link.errors import LinkError
 from rat_hil.link.transport import DEFAULT_BAUD, Transport, split_port, transport_for
 from rat_hil.robot.base import Robot

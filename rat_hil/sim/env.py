@@ -1,4 +1,4 @@
-"""The gymnasium env "rat_hil/Rat-v0": ClusterEpisode (rat_hil.sim.episode) with gymnasium's API.
+"""The gymnasium env "rat_hil/Rat-v0": ClusterEpisode (rat_hil.robot.episode) with gymnasium's API.
 
 The same class runs on any Robot (the twin or the firmware over a link), so training,
 evaluation and deployment share one observation layout. Importing this module registers the
@@ -12,11 +12,11 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from rat_hil import ENV_ID
-from rat_hil.core.config import N_SERVOS, STATE_SIZE, RewardConfig
+from rat_hil.core.config import ENV_ID, N_SERVOS, STATE_SIZE, RewardConfig
 from rat_hil.core.history import HistoryRing
+from rat_hil.core.state import OBS_LAYOUT, make_state, truth_view
 from rat_hil.robot.base import Robot
-from rat_hil.sim.episode import OBS_LAYOUT, ClusterEpisode, make_state, truth_view
+from rat_hil.robot.episode import ClusterEpisode
 
 if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
@@ -53,7 +53,7 @@ class RatEnv(ClusterEpisode, gym.Env):
         newest first, filled with the first state at reset) to every observation: (K + 1)
         x 23 numbers, s_t first. The ring holds the states as returned, so the history is
         the one OnnxPolicy and the contract's `history` describe. `privileged`: the twin's
-        truth follows (rat_hil.training.privileged: a teacher's observation, never a
+        truth follows (rat_hil.sim.privileged: a teacher's observation, never a
         deployable policy's)."""
         ClusterEpisode.__init__(
             self,
@@ -74,7 +74,7 @@ class RatEnv(ClusterEpisode, gym.Env):
         self.privileged = privileged
         n_obs = STATE_SIZE * (1 + history)
         if privileged:
-            from rat_hil.training.privileged import N_PRIVILEGED
+            from rat_hil.sim.privileged import N_PRIVILEGED
 
             n_obs += N_PRIVILEGED
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
@@ -108,7 +108,7 @@ class RatEnv(ClusterEpisode, gym.Env):
             parts.append(self.history.view(state))
             self.history.push(state)
         if self.privileged:
-            from rat_hil.training.privileged import privileged_features
+            from rat_hil.sim.privileged import privileged_features
 
             parts.append(privileged_features(self))
         return np.concatenate(parts)

@@ -87,8 +87,8 @@ def policy_profile(meta: Mapping[str, str]) -> str:
     """The twin profile an ONNX policy's metadata records (rat-hil train --profile); legacy
     when absent. Raises PolicyLoadError for a name mujoco_twin.params.PROFILES lacks."""
     from mujoco_twin.params import PROFILES
-    from rat_hil.identify.profile import is_profile_name
     from rat_hil.policy.runtime import PolicyLoadError
+    from rat_hil.sim.profile import is_profile_name
 
     profile = meta.get(PROFILE_KEY, "legacy")
     if profile not in PROFILES and not is_profile_name(profile):  # robot:<id>@<hash>: --twin
@@ -101,7 +101,7 @@ def policy_profile(meta: Mapping[str, str]) -> str:
 def profile_env_kwargs(profile: str) -> dict[str, Any]:
     """RatEnv keyword arguments of a twin profile: none for legacy (the env's default twin).
     A robot's profile (robot:<id>@<hash>) comes from this host's store (ProfileError)."""
-    from rat_hil.identify.profile import profile_params
+    from rat_hil.sim.profile import profile_params
 
     return {} if profile == "legacy" else {"twin_params": profile_params(profile)}
 

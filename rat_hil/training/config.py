@@ -26,7 +26,7 @@ class TrainConfig:
     #: alone, the paper's
     history: int = 0
     #: "time_cluster": the paper's learner on s_t (the default); "teacher": the same learner
-    #: on s_t and the twin's truth (rat_hil.training.privileged; never exported); "student":
+    #: on s_t and the twin's truth (rat_hil.sim.privileged; never exported); "student":
     #: a deployable policy distilled from a teacher (rat_hil.training.distill)
     method: str = "time_cluster"
     # Vectorisation: n_envs fixes the data (and so the result); n_workers only the speed.
@@ -63,12 +63,12 @@ class TrainConfig:
     #: domain randomisation ranges as JSON (rat_hil.sim.randomization; "" = off, the legacy twin)
     randomization: str = ""
     #: the twin profile (mujoco_twin.params.PROFILES, or a robot's robot:<id>@<hash> from
-    #: `rat-hil identify`, rat_hil/identify/profile.py): without randomisation the twin's
+    #: `rat-hil identify`, rat_hil/sim/profile.py): without randomisation the twin's
     #: parameters, with it the leg geometry of every sample (its [twin] legs, which must agree)
     profile: str = "legacy"
 
     def __post_init__(self) -> None:
-        from rat_hil.identify.profile import profile_params
+        from rat_hil.sim.profile import profile_params
 
         # a PROFILES name or a robot's fitted twin, robot:<id>@<hash> (ValueError if neither)
         params = profile_params(self.profile)
@@ -107,7 +107,7 @@ class TrainConfig:
 
         n = STATE_SIZE * (1 + self.history)
         if self.method == "teacher":
-            from rat_hil.training.privileged import N_PRIVILEGED
+            from rat_hil.sim.privileged import N_PRIVILEGED
 
             n += N_PRIVILEGED
         return n

@@ -3,7 +3,7 @@
     rat-hil train --method student --teacher TEACHER/checkpoint.pt --history K --out DIR
 
 The teacher (`rat-hil train --method teacher`) is the time-cluster learner's policy on s_t
-and the twin's truth (rat_hil.training.privileged). The student observes what a robot has:
+and the twin's truth (rat_hil.sim.privileged). The student observes what a robot has:
 s_t of the teacher's observation mode (`estimated` for a deployable one) and the ring of its
 last K states (rat_hil.core.history). Each DAgger round runs the envs with the student's action
 (the teacher's in the first round, with probability beta, decaying), labels every visited
@@ -30,12 +30,12 @@ import numpy as np
 import torch
 
 from rat_hil.core.config import N_SERVOS, STATE_SIZE
+from rat_hil.sim.privileged import N_PRIVILEGED
 from rat_hil.training.batch import BatchRunner
 from rat_hil.training.config import TrainConfig
 from rat_hil.training.learner import make_rat_env
 from rat_hil.training.model import ActorCritic
 from rat_hil.training.normalizer import RunningMeanStd
-from rat_hil.training.privileged import N_PRIVILEGED
 
 CHECKPOINT = "checkpoint.pt"
 

@@ -46,8 +46,8 @@ def make_rat_env(
     """Top-level (picklable) factory for worker processes. `randomization`: the ranges as
     JSON (TrainConfig.randomization), "" for none; `profile`: TrainConfig.profile (with
     randomisation the samples carry its legs, TrainConfig checks that)."""
-    from rat_hil.identify.profile import profile_params
     from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.profile import profile_params
     from rat_hil.sim.randomization import Randomization
 
     rand = Randomization.from_dict(json.loads(randomization)) if randomization else None

@@ -77,7 +77,7 @@ def export_policy(
     from rat_hil.core.config import N_SERVOS, STATE_SIZE
     from rat_hil.core.contract import SCHEMA, SCHEMA_HISTORY
     from rat_hil.core.history import HISTORY_INPUT, history_spec
-    from rat_hil.sim.episode import OBS_LAYOUT
+    from rat_hil.core.state import OBS_LAYOUT
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -557,8 +557,10 @@ RAT_CAP_IMU_CALIBRATION = 16384
 enums["RAT_CAP"][16384] = EnumEntry("RAT_CAP_IMU_CALIBRATION", """IMU calibration (RAT_CALIB_IMU_SET, RAT_CALIB_GET servo 254): the firmware corrects every IMU sample before its estimator.""")
 RAT_CAP_FOOT_CALIBRATION = 32768
 enums["RAT_CAP"][32768] = EnumEntry("RAT_CAP_FOOT_CALIBRATION", """Foot calibration (RAT_CALIB_FEET_SET, RAT_CALIB_GET servo 253): the firmware derives each calibrated foot's contact bit from its force reading and threshold.""")
-RAT_CAP_ENUM_END = 32769
-enums["RAT_CAP"][32769] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_EST_LEGS = 65536
+enums["RAT_CAP"][65536] = EnumEntry("RAT_CAP_EST_LEGS", """The estimator's leg table is uploadable (RAT_EST_LEGS_SET, RAT_CALIB_GET servo 252): the robot's own leg geometry for the leg odometry instead of the twin's.""")
+RAT_CAP_ENUM_END = 65537
+enums["RAT_CAP"][65537] = EnumEntry("RAT_CAP_ENUM_END", """""")
 
 # RAT_AUTO
 enums["RAT_AUTO"] = Enum()
@@ -1113,6 +1115,8 @@ MAVLINK_MSG_ID_RAT_CALIB_IMU_SET = 44043
 MAVLINK_MSG_ID_RAT_CALIB_IMU = 44044
 MAVLINK_MSG_ID_RAT_CALIB_FEET_SET = 44045
 MAVLINK_MSG_ID_RAT_CALIB_FEET = 44046
+MAVLINK_MSG_ID_RAT_EST_LEGS_SET = 44047
+MAVLINK_MSG_ID_RAT_EST_LEGS = 44048
 MAVLINK_MSG_ID_RAT_SETUP_SIGNING = 44060
 MAVLINK_MSG_ID_RAT_SITL_TRUTH = 44050
 MAVLINK_MSG_ID_RAT_BOARD_STATUS = 44070
@@ -1908,7 +1912,9 @@ class MAVLink_rat_calib_get_message(MAVLink_message):
     Host -> firmware: request RAT_CALIB for one servo (255 = all
     servos, one RAT_CALIB each; 254 = the IMU calibration, one
     RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
-    calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION).
+    calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION;
+    252 = the estimator's leg table, 12 RAT_EST_LEGS, row 0 first,
+    with RAT_CAP_EST_LEGS).
     """
 
     id = MAVLINK_MSG_ID_RAT_CALIB_GET
@@ -2213,6 +2219,95 @@ class MAVLink_rat_calib_feet_message(MAVLink_message):
 setattr(MAVLink_rat_calib_feet_message, "name", mavlink_msg_deprecated_name_property())
 
 
+class MAVLink_rat_est_legs_set_message(MAVLink_message):
+    """
+    Host -> firmware: set one row of the on-board estimator's leg
+    table: the foot tip of leg row / 3 (FL, FR, RL, RR), axis row % 3
+    (x, y, z; m, trunk frame) as a cubic polynomial in the leg's (hip,
+    reel) servo angles (rad), coefficients of 1, h, r, h^2, hr, r^2,
+    h^3, h^2 r, h r^2, r^3. The robot's legs (rat_hil.sim.fit_legs on
+    its twin profile); the default is the twin's generated table. Only
+    while DISARMED; always answered by RAT_EST_LEGS (the row as the
+    firmware now holds it and the result). The firmware uses each row
+    as it arrives: upload all 12, then check the hash.
+    """
+
+    id = MAVLINK_MSG_ID_RAT_EST_LEGS_SET
+    msgname = "RAT_EST_LEGS_SET"
+    fieldnames = ["coef", "row"]
+    ordered_fieldnames = ["coef", "row"]
+    fieldtypes = ["float", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {}
+    native_format = bytearray(b"<fB")
+    orders = [0, 1]
+    lengths = [10, 1]
+    array_lengths = [10, 0]
+    crc_extra = 158
+    unpacker = struct.Struct("<10fB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, coef: Sequence[float], row: int):
+        MAVLink_message.__init__(self, MAVLink_rat_est_legs_set_message.id, MAVLink_rat_est_legs_set_message.msgname)
+        self._fieldnames = MAVLink_rat_est_legs_set_message.fieldnames
+        self._instance_field = MAVLink_rat_est_legs_set_message.instance_field
+        self._instance_offset = MAVLink_rat_est_legs_set_message.instance_offset
+        self.coef = coef
+        self.row = row
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.coef[0], self.coef[1], self.coef[2], self.coef[3], self.coef[4], self.coef[5], self.coef[6], self.coef[7], self.coef[8], self.coef[9], self.row), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_est_legs_set_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_rat_est_legs_message(MAVLink_message):
+    """
+    Firmware -> host: one row of the estimator's leg table (answer to
+    RAT_EST_LEGS_SET and, 12 of them, to RAT_CALIB_GET servo 252).
+    """
+
+    id = MAVLINK_MSG_ID_RAT_EST_LEGS
+    msgname = "RAT_EST_LEGS"
+    fieldnames = ["leg_table_hash", "coef", "row", "result"]
+    ordered_fieldnames = ["leg_table_hash", "coef", "row", "result"]
+    fieldtypes = ["uint32_t", "float", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"result": "RAT_RESULT"}
+    fieldunits_by_name: Dict[str, str] = {}
+    native_format = bytearray(b"<IfBB")
+    orders = [0, 1, 2, 3]
+    lengths = [1, 10, 1, 1]
+    array_lengths = [0, 10, 0, 0]
+    crc_extra = 113
+    unpacker = struct.Struct("<I10fBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, leg_table_hash: int, coef: Sequence[float], row: int, result: int):
+        MAVLink_message.__init__(self, MAVLink_rat_est_legs_message.id, MAVLink_rat_est_legs_message.msgname)
+        self._fieldnames = MAVLink_rat_est_legs_message.fieldnames
+        self._instance_field = MAVLink_rat_est_legs_message.instance_field
+        self._instance_offset = MAVLink_rat_est_legs_message.instance_offset
+        self.leg_table_hash = leg_table_hash
+        self.coef = coef
+        self.row = row
+        self.result = result
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.leg_table_hash, self.coef[0], self.coef[1], self.coef[2], self.coef[3], self.coef[4], self.coef[5], self.coef[6], self.coef[7], self.coef[8], self.coef[9], self.row, self.result), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_est_legs_message, "name", mavlink_msg_deprecated_name_property())
+
+
 class MAVLink_rat_setup_signing_message(MAVLink_message):
     """
     Host -> firmware (rat-hil pair): set the MAVLink 2 signing key.
@@ -2442,6 +2537,8 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_RAT_CALIB_IMU: MAVLink_rat_calib_imu_message,
     MAVLINK_MSG_ID_RAT_CALIB_FEET_SET: MAVLink_rat_calib_feet_set_message,
     MAVLINK_MSG_ID_RAT_CALIB_FEET: MAVLink_rat_calib_feet_message,
+    MAVLINK_MSG_ID_RAT_EST_LEGS_SET: MAVLink_rat_est_legs_set_message,
+    MAVLINK_MSG_ID_RAT_EST_LEGS: MAVLink_rat_est_legs_message,
     MAVLINK_MSG_ID_RAT_SETUP_SIGNING: MAVLink_rat_setup_signing_message,
     MAVLINK_MSG_ID_RAT_SITL_TRUTH: MAVLink_rat_sitl_truth_message,
     MAVLINK_MSG_ID_RAT_BOARD_STATUS: MAVLink_rat_board_status_message,
@@ -3264,7 +3361,7 @@ class MAVLink(object):
         insn_end                  : Instructions in ratfw_tick_end of this frame. (type:uint32_t)
         insn_rx                   : Instructions in ratfw_rx since the previous report. (type:uint32_t)
         insn_policy               : Instructions in the on-board policy step of this frame. (type:uint32_t)
-        insn_estimator            : Instructions in the on-board state estimator step (ratfw_est_step) of this frame (the core runs it on every tick of a cluster, whatever the observation mode). (type:uint32_t)
+        insn_estimator            : Instructions in the on-board state estimator step (ratfw_est_step) of this frame (the core runs it on every tick from power-up, armed or not, whatever the observation mode). (type:uint32_t)
         rx_frames                 : Valid host frames those ratfw_rx calls parsed. (type:uint16_t)
         flags                     : ratfw_flags() after this phase. (type:uint16_t, values:RAT_FLAG)
         phase                     : 1 after tick_begin, 2 after tick_end, 4 after a feed, 5 booted (the UARTs are on: the simulator may send), 6 the bus moved to semihosting (result 1) or could not (0). (type:uint8_t)
@@ -3294,7 +3391,7 @@ class MAVLink(object):
         insn_end                  : Instructions in ratfw_tick_end of this frame. (type:uint32_t)
         insn_rx                   : Instructions in ratfw_rx since the previous report. (type:uint32_t)
         insn_policy               : Instructions in the on-board policy step of this frame. (type:uint32_t)
-        insn_estimator            : Instructions in the on-board state estimator step (ratfw_est_step) of this frame (the core runs it on every tick of a cluster, whatever the observation mode). (type:uint32_t)
+        insn_estimator            : Instructions in the on-board state estimator step (ratfw_est_step) of this frame (the core runs it on every tick from power-up, armed or not, whatever the observation mode). (type:uint32_t)
         rx_frames                 : Valid host frames those ratfw_rx calls parsed. (type:uint16_t)
         flags                     : ratfw_flags() after this phase. (type:uint16_t, values:RAT_FLAG)
         phase                     : 1 after tick_begin, 2 after tick_end, 4 after a feed, 5 booted (the UARTs are on: the simulator may send), 6 the bus moved to semihosting (result 1) or could not (0). (type:uint8_t)
@@ -3426,9 +3523,10 @@ class MAVLink(object):
         one RAT_CALIB each; 254 = the IMU calibration, one
         RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
         calibration, one RAT_CALIB_FEET, with
-        RAT_CAP_FOOT_CALIBRATION).
+        RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12
+        RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS).
 
-        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU) or 253 (the feet). (type:uint8_t)
+        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet) or 252 (the estimator's leg table). (type:uint8_t)
 
         """
         return MAVLink_rat_calib_get_message(servo)
@@ -3439,9 +3537,10 @@ class MAVLink(object):
         one RAT_CALIB each; 254 = the IMU calibration, one
         RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
         calibration, one RAT_CALIB_FEET, with
-        RAT_CAP_FOOT_CALIBRATION).
+        RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12
+        RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS).
 
-        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU) or 253 (the feet). (type:uint8_t)
+        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet) or 252 (the estimator's leg table). (type:uint8_t)
 
         """
         self.send(self.rat_calib_get_encode(servo), force_mavlink1=force_mavlink1)
@@ -3635,6 +3734,70 @@ class MAVLink(object):
 
         """
         self.send(self.rat_calib_feet_encode(foot_calibration_hash, threshold, result), force_mavlink1=force_mavlink1)
+
+    def rat_est_legs_set_encode(self, coef: Sequence[float], row: int) -> MAVLink_rat_est_legs_set_message:
+        """
+        Host -> firmware: set one row of the on-board estimator's leg table:
+        the foot tip of leg row / 3 (FL, FR, RL, RR), axis row % 3 (x,
+        y, z; m, trunk frame) as a cubic polynomial in the leg's (hip,
+        reel) servo angles (rad), coefficients of 1, h, r, h^2, hr,
+        r^2, h^3, h^2 r, h r^2, r^3. The robot's legs
+        (rat_hil.sim.fit_legs on its twin profile); the default is the
+        twin's generated table. Only while DISARMED; always answered
+        by RAT_EST_LEGS (the row as the firmware now holds it and the
+        result). The firmware uses each row as it arrives: upload all
+        12, then check the hash.
+
+        coef                      : The row's coefficients, each finite with magnitude at most 1. (type:float)
+        row                       : Row 0..11 = 3 * leg + axis. (type:uint8_t)
+
+        """
+        return MAVLink_rat_est_legs_set_message(coef, row)
+
+    def rat_est_legs_set_send(self, coef: Sequence[float], row: int, force_mavlink1: bool = False) -> None:
+        """
+        Host -> firmware: set one row of the on-board estimator's leg table:
+        the foot tip of leg row / 3 (FL, FR, RL, RR), axis row % 3 (x,
+        y, z; m, trunk frame) as a cubic polynomial in the leg's (hip,
+        reel) servo angles (rad), coefficients of 1, h, r, h^2, hr,
+        r^2, h^3, h^2 r, h r^2, r^3. The robot's legs
+        (rat_hil.sim.fit_legs on its twin profile); the default is the
+        twin's generated table. Only while DISARMED; always answered
+        by RAT_EST_LEGS (the row as the firmware now holds it and the
+        result). The firmware uses each row as it arrives: upload all
+        12, then check the hash.
+
+        coef                      : The row's coefficients, each finite with magnitude at most 1. (type:float)
+        row                       : Row 0..11 = 3 * leg + axis. (type:uint8_t)
+
+        """
+        self.send(self.rat_est_legs_set_encode(coef, row), force_mavlink1=force_mavlink1)
+
+    def rat_est_legs_encode(self, leg_table_hash: int, coef: Sequence[float], row: int, result: int) -> MAVLink_rat_est_legs_message:
+        """
+        Firmware -> host: one row of the estimator's leg table (answer to
+        RAT_EST_LEGS_SET and, 12 of them, to RAT_CALIB_GET servo 252).
+
+        leg_table_hash            : FNV-1a 32 of the whole table after this change (120 float32 little-endian, rows 0..11, coefficients in order). (type:uint32_t)
+        coef                      : The row's coefficients (all 0 for an invalid row). (type:float)
+        row                       : Row 0..11. (type:uint8_t)
+        result                    : RAT_RESULT_ACCEPTED, or why a RAT_EST_LEGS_SET was refused (table unchanged). (type:uint8_t, values:RAT_RESULT)
+
+        """
+        return MAVLink_rat_est_legs_message(leg_table_hash, coef, row, result)
+
+    def rat_est_legs_send(self, leg_table_hash: int, coef: Sequence[float], row: int, result: int, force_mavlink1: bool = False) -> None:
+        """
+        Firmware -> host: one row of the estimator's leg table (answer to
+        RAT_EST_LEGS_SET and, 12 of them, to RAT_CALIB_GET servo 252).
+
+        leg_table_hash            : FNV-1a 32 of the whole table after this change (120 float32 little-endian, rows 0..11, coefficients in order). (type:uint32_t)
+        coef                      : The row's coefficients (all 0 for an invalid row). (type:float)
+        row                       : Row 0..11. (type:uint8_t)
+        result                    : RAT_RESULT_ACCEPTED, or why a RAT_EST_LEGS_SET was refused (table unchanged). (type:uint8_t, values:RAT_RESULT)
+
+        """
+        self.send(self.rat_est_legs_encode(leg_table_hash, coef, row, result), force_mavlink1=force_mavlink1)
 
     def rat_setup_signing_encode(self, initial_timestamp: int, secret_key: Sequence[int]) -> MAVLink_rat_setup_signing_message:
         """

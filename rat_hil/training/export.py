@@ -199,6 +199,6 @@ def torch_module(checkpoint: str | Path) -> Any:
 
 
 def _layout() -> tuple[str, ...]:
-    from rat_hil.sim.episode import OBS_LAYOUT
+    from rat_hil.core.state import OBS_LAYOUT
 
     return OBS_LAYOUT

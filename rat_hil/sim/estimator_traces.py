@@ -54,11 +54,11 @@ def record(
     from rat_hil.core.cluster import TimeCluster
     from rat_hil.core.config import RewardConfig, TimingConfig
     from rat_hil.core.reward import Reward
+    from rat_hil.core.state import make_state
     from rat_hil.policies import shipped_policy
     from rat_hil.policy.gait import TrotGait
     from rat_hil.policy.runtime import OnnxPolicy
     from rat_hil.robot.sim import ACTION_TO_RAD, firmware_angles
-    from rat_hil.sim.episode import make_state
 
     if driver not in ("policy", "gait"):
         raise ValueError(f"driver must be 'policy' or 'gait', got {driver!r}")

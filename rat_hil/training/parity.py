@@ -1,6 +1,6 @@
 """Numeric parity of one policy in its three forms: torch, onnxruntime and the generated C.
 
-    python -m rat_hil.policy.parity policy.onnx [--checkpoint checkpoint.pt] [--n 10000]
+    python -m rat_hil.training.parity policy.onnx [--checkpoint checkpoint.pt] [--n 10000]
 
 The C side is the code that `rat_hil.policy.to_c` generates, compiled with the host C compiler into
 a small shared library (with a batch shim) and called through ctypes. States: random ones that
@@ -271,7 +271,7 @@ def main() -> None:
     )
     module = None
     if args.checkpoint is not None:
-        from rat_hil.policy.export import torch_module
+        from rat_hil.training.export import torch_module
 
         module = torch_module(args.checkpoint)
     print(json.dumps(parity(args.onnx, x, torch_module=module), indent=2))

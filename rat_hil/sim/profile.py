@@ -15,7 +15,7 @@ The file (TOML, read with tomllib, written with tomli-w):
     logs = ["excitation.mcap"]   # the fitted logs (file names only)
     identifiable = true          # false: the fit could not pin every fitted parameter
     not_identifiable = []        # the fitted parameters it could not pin
-    [values]                     # every parameter of rat_hil.identify.space, fit units
+    [values]                     # every parameter of rat_hil.sim.profile_space, fit units
     [uncertainty]                # 1 sigma of each fitted parameter (0: held fixed)
     [residuals]                  # the fit's loss per feature group and in total
     [fit]                        # optimiser, rollouts, wall time, the latency profile
@@ -38,7 +38,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from rat_hil.identify.space import ALL, PARAMS, twin_params
+from rat_hil.sim.profile_space import ALL, PARAMS, twin_params
 
 SCHEMA = 1
 FILE_NAME = "twin_profile.toml"
@@ -101,9 +101,9 @@ class TwinProfile:
         if not self.date:
             self.date = datetime.now(UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
         if not self.tool_version:
-            import rat_hil
+            from rat_hil.core.version import __version__
 
-            self.tool_version = f"rat-hil {rat_hil.__version__}"
+            self.tool_version = f"rat-hil {__version__}"
 
     @property
     def identifiable(self) -> bool:
@@ -356,7 +356,7 @@ def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN)
     the latency its fitted value (+-1 tick where it was not identifiable), the legs the
     profile's; the IMU and start ranges stay the file's."""
     from mujoco_twin.params import LEGS, MAX_LATENCY_TICKS
-    from rat_hil.identify.space import SIXTY_DEG, UNLIMITED_T60_S
+    from rat_hil.sim.profile_space import SIXTY_DEG, UNLIMITED_T60_S
     from rat_hil.sim.randomization import Randomization, nominal_mass_kg
 
     v, u = profile.values, profile.uncertainty
