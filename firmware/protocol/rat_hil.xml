@@ -130,6 +130,7 @@
       <entry value="8192" name="RAT_CAP_ESTIMATOR"><description>On-board state estimator (attitude and body velocity from IMU, contacts and servo angles): RAT_OBS_MODE_ESTIMATED.</description></entry>
       <entry value="16384" name="RAT_CAP_IMU_CALIBRATION"><description>IMU calibration (RAT_CALIB_IMU_SET, RAT_CALIB_GET servo 254): the firmware corrects every IMU sample before its estimator.</description></entry>
       <entry value="32768" name="RAT_CAP_FOOT_CALIBRATION"><description>Foot calibration (RAT_CALIB_FEET_SET, RAT_CALIB_GET servo 253): the firmware derives each calibrated foot's contact bit from its force reading and threshold.</description></entry>
+      <entry value="65536" name="RAT_CAP_EST_LEGS"><description>The estimator's leg table is uploadable (RAT_EST_LEGS_SET, RAT_CALIB_GET servo 252): the robot's own leg geometry for the leg odometry instead of the twin's.</description></entry>
       <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
     </enum>
     <enum name="RAT_AUTO" bitmask="true">
@@ -289,7 +290,7 @@
       <field type="uint32_t" name="insn_end">Instructions in ratfw_tick_end of this frame.</field>
       <field type="uint32_t" name="insn_rx">Instructions in ratfw_rx since the previous report.</field>
       <field type="uint32_t" name="insn_policy">Instructions in the on-board policy step of this frame.</field>
-      <field type="uint32_t" name="insn_estimator">Instructions in the on-board state estimator step (ratfw_est_step) of this frame (the core runs it on every tick of a cluster, whatever the observation mode).</field>
+      <field type="uint32_t" name="insn_estimator">Instructions in the on-board state estimator step (ratfw_est_step) of this frame (the core runs it on every tick from power-up, armed or not, whatever the observation mode).</field>
       <field type="uint16_t" name="rx_frames">Valid host frames those ratfw_rx calls parsed.</field>
       <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">ratfw_flags() after this phase.</field>
       <field type="uint8_t" name="phase">1 after tick_begin, 2 after tick_end, 4 after a feed, 5 booted (the UARTs are on: the simulator may send), 6 the bus moved to semihosting (result 1) or could not (0).</field>
@@ -338,8 +339,8 @@
       <field type="uint32_t" name="rx_future">Correctly signed frames refused because their timestamp (CAN: counter) is too far ahead of the newest accepted (not adopted; docs/protocol.md section 13).</field>
     </message>
     <message id="44040" name="RAT_CALIB_GET">
-      <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION).</description>
-      <field type="uint8_t" name="servo">Servo index 0..7, 255 (all servos), 254 (the IMU) or 253 (the feet).</field>
+      <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12 RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS).</description>
+      <field type="uint8_t" name="servo">Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet) or 252 (the estimator's leg table).</field>
     </message>
     <message id="44041" name="RAT_CALIB_SET">
       <description>Host -> firmware: set one servo's calibration. Only while DISARMED; always answered by RAT_CALIB (the effective values and the result).</description>
@@ -390,6 +391,18 @@
       <field type="uint32_t" name="foot_calibration_hash">FNV-1a 32 of the foot calibration (4 float32 little-endian, thresholds FL, FR, RL, RR; a NaN as 0x7FC00000).</field>
       <field type="float[4]" name="threshold" units="N">Contact threshold per foot (FL, FR, RL, RR), NaN = the port's contact bit.</field>
       <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_FEET_SET was refused (values unchanged).</field>
+    </message>
+    <message id="44047" name="RAT_EST_LEGS_SET">
+      <description>Host -> firmware: set one row of the on-board estimator's leg table: the foot tip of leg row / 3 (FL, FR, RL, RR), axis row % 3 (x, y, z; m, trunk frame) as a cubic polynomial in the leg's (hip, reel) servo angles (rad), coefficients of 1, h, r, h^2, hr, r^2, h^3, h^2 r, h r^2, r^3. The robot's legs (rat_hil.sim.fit_legs on its twin profile); the default is the twin's generated table. Only while DISARMED; always answered by RAT_EST_LEGS (the row as the firmware now holds it and the result). The firmware uses each row as it arrives: upload all 12, then check the hash.</description>
+      <field type="float[10]" name="coef">The row's coefficients, each finite with magnitude at most 1.</field>
+      <field type="uint8_t" name="row">Row 0..11 = 3 * leg + axis.</field>
+    </message>
+    <message id="44048" name="RAT_EST_LEGS">
+      <description>Firmware -> host: one row of the estimator's leg table (answer to RAT_EST_LEGS_SET and, 12 of them, to RAT_CALIB_GET servo 252).</description>
+      <field type="uint32_t" name="leg_table_hash">FNV-1a 32 of the whole table after this change (120 float32 little-endian, rows 0..11, coefficients in order).</field>
+      <field type="float[10]" name="coef">The row's coefficients (all 0 for an invalid row).</field>
+      <field type="uint8_t" name="row">Row 0..11.</field>
+      <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_EST_LEGS_SET was refused (table unchanged).</field>
     </message>
     <message id="44060" name="RAT_SETUP_SIGNING">
       <description>Host -> firmware (rat-hil pair): set the MAVLink 2 signing key. Accepted while DISARMED from an unpaired firmware, or signed with the current key; answered by RAT_COMMAND_ACK (command RAT_CMD_SETUP_SIGNING). The port stores the key (SITL: a file, MCU: flash). An all-zero key unpairs (signed with the current key only).</description>

@@ -50,6 +50,8 @@
     X(rat_calib_imu, RAT_CALIB_IMU, 0)                                                       \
     X(rat_calib_feet_set, RAT_CALIB_FEET_SET, 1)                                             \
     X(rat_calib_feet, RAT_CALIB_FEET, 0)                                                     \
+    X(rat_est_legs_set, RAT_EST_LEGS_SET, 1)                                                 \
+    X(rat_est_legs, RAT_EST_LEGS, 0)                                                         \
     X(rat_sitl_truth, RAT_SITL_TRUTH, 0)                                                     \
     X(rat_hil_frame, RAT_HIL_FRAME, 0)                                                       \
     X(rat_hil_clock, RAT_HIL_CLOCK, 1)                                                       \

@@ -1,7 +1,8 @@
 /*
  * ratfw_calib.c - the calibrations: servo (ratfw_servo.c maps with it), IMU, foot contact
- * thresholds and the estimator's servo model; their defaults, upload (only while DISARMED),
- * read-back (RAT_CALIB*, with hashes) and the foot thresholds applied to a sample.
+ * thresholds, the estimator's servo model and its leg table; their defaults, upload (only
+ * while DISARMED), read-back (RAT_CALIB*, RAT_EST_LEGS, with hashes) and the foot thresholds
+ * applied to a sample.
  */
 #include <math.h>
 #include <string.h>
@@ -40,6 +41,19 @@ void core_send_calib_feet(ratfw_t *fw, uint8_t result)
     memcpy(m.threshold, fw->foot_cal.threshold, sizeof m.threshold);
     m.result = result;
     fw->link_ops->send_calib_feet(fw, &m);
+}
+
+void core_send_est_legs(ratfw_t *fw, uint8_t row, uint8_t result)
+{
+    ratfw_msg_est_legs_t m;
+    memset(&m, 0, sizeof m);
+    m.leg_table_hash = ratfw_est_legs_hash(&fw->est.legs);
+    if (row < RATFW_EST_LEG_ROWS) {
+        memcpy(m.coef, fw->est.legs.poly[row / 3u][row % 3u], sizeof m.coef);
+    }
+    m.row = row;
+    m.result = result;
+    fw->link_ops->send_est_legs(fw, &m);
 }
 
 /* ---- defaults ---------------------------------------------------------------------------- */
@@ -179,10 +193,38 @@ int ratfw_set_est_servo_model(ratfw_t *fw, const ratfw_est_servo_model_t *model)
                                                            : (int)RATFW_RESULT_INVALID;
 }
 
+int ratfw_set_est_leg_row(ratfw_t *fw, uint8_t row, const float coef[RATFW_EST_LEG_TERMS])
+{
+    if (fw == NULL || coef == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    return ratfw_est_set_leg_row(&fw->est, row, coef) == 0 ? (int)RATFW_RESULT_ACCEPTED
+                                                           : (int)RATFW_RESULT_INVALID;
+}
+
+int ratfw_set_est_legs(ratfw_t *fw, const ratfw_est_legs_t *legs)
+{
+    if (fw == NULL || legs == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    return ratfw_est_set_legs(&fw->est, legs) == 0 ? (int)RATFW_RESULT_ACCEPTED
+                                                   : (int)RATFW_RESULT_INVALID;
+}
+
 void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo)
 {
     uint8_t i;
-    if (servo == RATFW_CALIB_GET_IMU) {
+    if (servo == RATFW_CALIB_GET_LEGS) {
+        for (i = 0u; i < (uint8_t)RATFW_EST_LEG_ROWS; ++i) {
+            core_send_est_legs(fw, i, (uint8_t)RATFW_RESULT_ACCEPTED);
+        }
+    } else if (servo == RATFW_CALIB_GET_IMU) {
         core_send_calib_imu(fw, (uint8_t)RATFW_RESULT_ACCEPTED);
     } else if (servo == RATFW_CALIB_GET_FEET) {
         core_send_calib_feet(fw, (uint8_t)RATFW_RESULT_ACCEPTED);
@@ -215,6 +257,12 @@ void ratfw_core_on_calib_feet_set(ratfw_t *fw, const float threshold[RATFW_N_FEE
     core_send_calib_feet(fw, (uint8_t)r);
 }
 
+void ratfw_core_on_est_legs_set(ratfw_t *fw, uint8_t row, const float coef[RATFW_EST_LEG_TERMS])
+{
+    int r = ratfw_set_est_leg_row(fw, row, coef);
+    core_send_est_legs(fw, row, (uint8_t)r);
+}
+
 /* ---- read-back ------------------------------------------------------------------------------ */
 
 const ratfw_servo_cal_t *ratfw_calibration(const ratfw_t *fw, uint8_t servo)
@@ -245,4 +293,14 @@ const float *ratfw_foot_calibration(const ratfw_t *fw)
 uint32_t ratfw_foot_calibration_hash(const ratfw_t *fw)
 {
     return ratfw_foot_cal_hash(fw->foot_cal.threshold);
+}
+
+const ratfw_est_legs_t *ratfw_est_legs(const ratfw_t *fw)
+{
+    return &fw->est.legs;
+}
+
+uint32_t ratfw_est_legs_hash_of(const ratfw_t *fw)
+{
+    return ratfw_est_legs_hash(&fw->est.legs);
 }

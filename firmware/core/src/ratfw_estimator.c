@@ -68,8 +68,10 @@ static void quat_from_gravity(const float acc[3], float q[4])
     q[2] /= m;
 }
 
-/* Foot tips (trunk frame) of the servo set points: cubic polynomials in (hip, reel). */
-static void legs(const float s[RATFW_N_SERVOS], float feet[RATFW_N_FEET][3])
+/* Foot tips (trunk frame) of the servo set points: the leg table's cubic polynomials in
+   (hip, reel). */
+static void foot_tips(const ratfw_est_legs_t *t, const float s[RATFW_N_SERVOS],
+                      float feet[RATFW_N_FEET][3])
 {
     uint32_t leg, axis, i;
     for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
@@ -88,11 +90,81 @@ static void legs(const float s[RATFW_N_SERVOS], float feet[RATFW_N_FEET][3])
         for (axis = 0u; axis < 3u; ++axis) {
             float acc = 0.0f;
             for (i = 0u; i < RATFW_EST_LEG_TERMS; ++i) {
-                acc += ratfw_est_leg_poly[leg][axis][i] * b[i];
+                acc += t->poly[leg][axis][i] * b[i];
             }
             feet[leg][axis] = acc;
         }
     }
+}
+
+/* The last tick's foot tips from the modelled joints (after a reset: the neutral pose). */
+static void legs_of(ratfw_est_t *e)
+{
+    foot_tips(&e->legs, e->joint, e->feet);
+}
+
+void ratfw_est_legs_default(ratfw_est_legs_t *legs)
+{
+    memcpy(legs->poly, ratfw_est_leg_poly, sizeof legs->poly);
+}
+
+int ratfw_est_legs_valid(const ratfw_est_legs_t *legs)
+{
+    uint32_t leg, axis, i;
+    if (legs == NULL) {
+        return 0;
+    }
+    for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
+        for (axis = 0u; axis < 3u; ++axis) {
+            for (i = 0u; i < RATFW_EST_LEG_TERMS; ++i) {
+                if (!(fabsf(legs->poly[leg][axis][i]) <= RATFW_EST_LEG_COEF_MAX)) {
+                    return 0; /* also NaN and inf */
+                }
+            }
+        }
+    }
+    return 1;
+}
+
+uint32_t ratfw_est_legs_hash(const ratfw_est_legs_t *legs)
+{
+    uint32_t h = RATFW_FNV1A_BASIS, leg, axis, i;
+    for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
+        for (axis = 0u; axis < 3u; ++axis) {
+            for (i = 0u; i < RATFW_EST_LEG_TERMS; ++i) {
+                uint32_t u;
+                uint8_t b[4];
+                memcpy(&u, &legs->poly[leg][axis][i], sizeof u);
+                b[0] = (uint8_t)(u & 0xFFu);
+                b[1] = (uint8_t)((u >> 8) & 0xFFu);
+                b[2] = (uint8_t)((u >> 16) & 0xFFu);
+                b[3] = (uint8_t)((u >> 24) & 0xFFu);
+                h = ratfw_fnv1a(h, b, 4u);
+            }
+        }
+    }
+    return h;
+}
+
+int ratfw_est_set_legs(ratfw_est_t *e, const ratfw_est_legs_t *legs)
+{
+    if (!ratfw_est_legs_valid(legs)) {
+        return -1;
+    }
+    e->legs = *legs;
+    legs_of(e); /* the last tick's tips with the new table: no velocity from the change */
+    return 0;
+}
+
+int ratfw_est_set_leg_row(ratfw_est_t *e, uint32_t row, const float coef[RATFW_EST_LEG_TERMS])
+{
+    ratfw_est_legs_t t;
+    if (row >= RATFW_EST_LEG_ROWS || coef == NULL) {
+        return -1;
+    }
+    t = e->legs;
+    memcpy(t.poly[row / 3u][row % 3u], coef, sizeof t.poly[0][0]);
+    return ratfw_est_set_legs(e, &t);
 }
 
 void ratfw_est_servo_model_default(ratfw_est_servo_model_t *model)
@@ -107,6 +179,7 @@ void ratfw_est_init(ratfw_est_t *e, float tick_hz)
     memset(e, 0, sizeof *e);
     e->dt = (tick_hz > 0.0f) ? 1.0f / tick_hz : 1.0f / 60.0f;
     ratfw_est_servo_model_default(&e->servo_model);
+    ratfw_est_legs_default(&e->legs);
     ratfw_est_reset(e);
 }
 
@@ -126,15 +199,46 @@ void ratfw_est_reset(ratfw_est_t *e)
 {
     const float dt = e->dt;
     const ratfw_est_servo_model_t model = e->servo_model;
+    const ratfw_est_legs_t table = e->legs;
     uint32_t i;
     memset(e, 0, sizeof *e);
     e->dt = dt;
     e->servo_model = model;
+    e->legs = table;
     e->q[0] = 1.0f;
     for (i = 0u; i < 3u; ++i) {
         e->P[i][i] = RATFW_EST_P0_VEL * RATFW_EST_P0_VEL;
         e->P[i + 3u][i + 3u] = RATFW_EST_P0_ACC_BIAS * RATFW_EST_P0_ACC_BIAS;
     }
+}
+
+void ratfw_est_rearm(ratfw_est_t *e)
+{
+    uint32_t i, j;
+    float n;
+    const float w = e->q[0], x = e->q[1], y = e->q[2], z = e->q[3];
+    if (e->k < RATFW_EST_INIT_TICKS) {
+        return; /* still initialising from gravity: zero yaw, velocity 0 */
+    }
+    /* q = twist about world z (the heading) * swing with no z component (the zero-yaw
+       convention of quat_from_gravity): keep the swing */
+    n = sqrtf(w * w + z * z);
+    if (n >= 1e-6f) {
+        e->q[0] = n;
+        e->q[1] = (w * x + z * y) / n;
+        e->q[2] = (w * y - z * x) / n;
+        e->q[3] = 0.0f;
+    } /* else upside down on a horizontal axis: the heading is undefined, kept */
+    for (i = 0u; i < 3u; ++i) { /* velocity 0 (the robot stands at an arm), biases kept */
+        e->x[i] = 0.0f;
+        for (j = 0u; j < NX; ++j) {
+            e->P[i][j] = 0.0f;
+            e->P[j][i] = 0.0f;
+        }
+        e->P[i][i] = RATFW_EST_P0_VEL * RATFW_EST_P0_VEL;
+    }
+    e->n_hist = 0u;
+    e->legs_restart = 1u;
 }
 
 /* The command the servos act on this tick: the one latency_ticks ago, or the first since
@@ -320,10 +424,17 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
         quat_from_gravity(mean, e->q);
         memcpy(e->servo, cmd, sizeof e->servo);
         memcpy(e->joint, cmd, sizeof e->joint);
-        legs(e->joint, e->feet);
+        legs_of(e);
         e->prev_contacts = contacts;
         output(e, gyro, out);
         return;
+    }
+    if (e->legs_restart) { /* an episode's start (rearm): the leg odometry from here */
+        e->legs_restart = 0u;
+        memcpy(e->servo, cmd, sizeof e->servo);
+        memcpy(e->joint, cmd, sizeof e->joint);
+        legs_of(e);
+        e->prev_contacts = contacts;
     }
     if (e->k < 0xFFFFFFFFu) {
         e->k += 1u;
@@ -335,7 +446,7 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
         e->servo[i] = e->servo[i] + clampf(cmd[i] - e->servo[i], -step, step);
         e->joint[i] = e->joint[i] + alpha * (e->servo[i] - e->joint[i]);
     }
-    legs(e->joint, feet);
+    foot_tips(&e->legs, e->joint, feet);
     for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
         for (i = 0u; i < 3u; ++i) {
             feet_dot[leg][i] = (feet[leg][i] - e->feet[leg][i]) / dt;

@@ -64,6 +64,7 @@ uint8_t core_foot_contacts(const ratfw_foot_cal_t *c, const ratfw_sensor_sample_
 void core_send_calib(ratfw_t *fw, uint8_t servo, uint8_t result);
 void core_send_calib_imu(ratfw_t *fw, uint8_t result);
 void core_send_calib_feet(ratfw_t *fw, uint8_t result);
+void core_send_est_legs(ratfw_t *fw, uint8_t row, uint8_t result);
 
 /* ---- servo outputs (ratfw_outputs.c) -------------------------------------------------------- */
 void core_outputs_follow(ratfw_t *fw);

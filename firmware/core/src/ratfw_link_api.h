@@ -76,6 +76,13 @@ typedef struct ratfw_msg_calib_feet {
     uint8_t result;
 } ratfw_msg_calib_feet_t;
 
+typedef struct ratfw_msg_est_legs {
+    uint32_t leg_table_hash;
+    float coef[RATFW_EST_LEG_TERMS]; /**< all zero for an invalid row */
+    uint8_t row;
+    uint8_t result;
+} ratfw_msg_est_legs_t;
+
 typedef struct ratfw_msg_auto_action {
     uint32_t cluster_id;
     uint32_t tick;
@@ -114,6 +121,7 @@ struct ratfw_link_ops {
     void (*send_calib_imu)(ratfw_t *fw, const ratfw_msg_calib_imu_t *m);
     void (*send_calib_feet)(ratfw_t *fw, const ratfw_msg_calib_feet_t *m);
     void (*send_auto_action)(ratfw_t *fw, const ratfw_msg_auto_action_t *m);
+    void (*send_est_legs)(ratfw_t *fw, const ratfw_msg_est_legs_t *m);
 };
 
 /* ---- implemented by the core, called by the transport ------------------------------------- */
@@ -139,6 +147,7 @@ enum ratfw_msg {
     RATFW_MSG_CALIB_SET,
     RATFW_MSG_CALIB_IMU_SET,
     RATFW_MSG_CALIB_FEET_SET,
+    RATFW_MSG_EST_LEGS_SET,
     RATFW_MSG_OTHER /**< a firmware-to-host message sent to us */
 };
 
@@ -161,7 +170,8 @@ enum ratfw_admit {
 /** May this message act? The session and signing rules of docs/protocol.md sections 12-13:
  *  read-only requests and stops from anyone, a hello opens a session, pairing has its own
  *  rule, everything else only from the session's host. arg: the command of RATFW_MSG_COMMAND,
- *  the servo of RATFW_MSG_CALIB_SET (for the refusal's answer), else 0. */
+ *  the servo of RATFW_MSG_CALIB_SET or the row of RATFW_MSG_EST_LEGS_SET (for the refusal's
+ *  answer), else 0. */
 int ratfw_core_admit(ratfw_t *fw, enum ratfw_msg msg, uint8_t arg, enum ratfw_auth auth,
                      const ratfw_sender_t *from);
 /** The nonce the next session-opening hello must carry (a transport exempts such a hello
@@ -190,7 +200,11 @@ void ratfw_core_on_hil_sensor(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint3
 #define RATFW_CALIB_GET_IMU 254u
 /** RAT_CALIB_GET's servo value that asks for the foot calibration (RAT_CALIB_FEET). */
 #define RATFW_CALIB_GET_FEET 253u
+/** RAT_CALIB_GET's servo value that asks for the estimator's leg table (RATFW_EST_LEG_ROWS
+ *  RAT_EST_LEGS, row 0 first). */
+#define RATFW_CALIB_GET_LEGS 252u
 void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo);
+void ratfw_core_on_est_legs_set(ratfw_t *fw, uint8_t row, const float coef[RATFW_EST_LEG_TERMS]);
 void ratfw_core_on_calib_imu_set(ratfw_t *fw, const ratfw_imu_cal_values_t *v);
 void ratfw_core_on_calib_feet_set(ratfw_t *fw, const float threshold[RATFW_N_FEET]);
 void ratfw_core_on_calib_set(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal);

@@ -32,6 +32,7 @@ RATFW_CAN_SAME(c_cset, ID(RAT_CALIB_SET_0), ID(RAT_CALIB_GET_0) + 1u);
 RATFW_CAN_SAME(c_iset, ID(RAT_CALIB_IMU_SET_0), ID(RAT_CALIB_SET_2) + 1u);
 RATFW_CAN_SAME(c_fset, ID(RAT_CALIB_FEET_SET_0), ID(RAT_CALIB_IMU_SET_6) + 1u);
 RATFW_CAN_SAME(c_sign, ID(RAT_SETUP_SIGNING_0), ID(RAT_CALIB_FEET_SET_1) + 1u);
+RATFW_CAN_SAME(c_legs, ID(RAT_EST_LEGS_SET_0), ID(RAT_SETUP_SIGNING_4) + 1u);
 RATFW_CAN_SAME(c_segs, RATFW_CAN_RX_SEGMENTS, ID(RAT_CALIB_IMU_SET_6) - ID(RAT_CALIB_IMU_SET_0) + 1u);
 RATFW_CAN_SAME(c_tx, RATFW_CAN_TX_SEGMENTS, ID(RAT_AUTO_ACTION_17) - ID(RAT_AUTO_ACTION_0) + 1u);
 
@@ -55,8 +56,9 @@ static const host_msg_t k_host[] = {
     {ID(RAT_CALIB_IMU_SET_0), 7u, (uint8_t)RATFW_MSG_CALIB_IMU_SET},
     {ID(RAT_CALIB_FEET_SET_0), 2u, (uint8_t)RATFW_MSG_CALIB_FEET_SET},
     {ID(RAT_SETUP_SIGNING_0), 5u, (uint8_t)RATFW_MSG_SETUP_SIGNING},
+    {ID(RAT_EST_LEGS_SET_0), 6u, (uint8_t)RATFW_MSG_EST_LEGS_SET},
 };
-RATFW_CAN_SAME(c_last, ID(RAT_SETUP_SIGNING_4), ID(RAT_SETUP_SIGNING_0) + 4u);
+RATFW_CAN_SAME(c_last, ID(RAT_EST_LEGS_SET_5), ID(RAT_EST_LEGS_SET_0) + 5u);
 
 static const host_msg_t *host_msg(uint32_t id)
 {
@@ -582,6 +584,23 @@ static size_t finish(ratfw_t *fw, enum ratfw_auth auth)
         }
         return 1u;
     }
+    case RATFW_MSG_EST_LEGS_SET: {
+        float c[RATFW_EST_LEG_TERMS];
+        UNPACK(0, rat_est_legs_set_0, c[0] = v_.coef_0; c[1] = v_.coef_1);
+        UNPACK(1, rat_est_legs_set_1, c[2] = v_.coef_2; c[3] = v_.coef_3);
+        UNPACK(2, rat_est_legs_set_2, c[4] = v_.coef_4; c[5] = v_.coef_5);
+        UNPACK(3, rat_est_legs_set_3, c[6] = v_.coef_6; c[7] = v_.coef_7);
+        UNPACK(4, rat_est_legs_set_4, c[8] = v_.coef_8; c[9] = v_.coef_9);
+        UNPACK(5, rat_est_legs_set_5, arg = v_.row);
+        if (bad) {
+            break;
+        }
+        fw->cnt.rx_frames++;
+        if (ratfw_core_admit(fw, RATFW_MSG_EST_LEGS_SET, arg, auth, &from) >= 0) {
+            ratfw_core_on_est_legs_set(fw, arg, c);
+        }
+        return 1u;
+    }
     default:
         break;
     }
@@ -768,6 +787,21 @@ static void can_send_calib_feet(ratfw_t *fw, const ratfw_msg_calib_feet_t *m)
     tx_push(fw, 3u);
 }
 
+static void can_send_est_legs(ratfw_t *fw, const ratfw_msg_est_legs_t *m)
+{
+    const float *c = m->coef;
+    PACK(0u, RAT_EST_LEGS_0, rat_est_legs_0, v_.leg_table_hash = m->leg_table_hash;
+         v_.coef_0 = c[0]);
+    PACK(1u, RAT_EST_LEGS_1, rat_est_legs_1, v_.coef_1 = c[1]; v_.coef_2 = c[2]);
+    PACK(2u, RAT_EST_LEGS_2, rat_est_legs_2, v_.coef_3 = c[3]; v_.coef_4 = c[4]);
+    PACK(3u, RAT_EST_LEGS_3, rat_est_legs_3, v_.coef_5 = c[5]; v_.coef_6 = c[6]);
+    PACK(4u, RAT_EST_LEGS_4, rat_est_legs_4, v_.coef_7 = c[7]; v_.coef_8 = c[8]);
+    PACK(5u, RAT_EST_LEGS_5, rat_est_legs_5, v_.coef_9 = c[9]; v_.row = m->row;
+         v_.result = m->result);
+    tx_push(fw, 6u);
+}
+RATFW_CAN_SAME(c_legs_tx, ID(RAT_EST_LEGS_5), ID(RAT_EST_LEGS_0) + 5u);
+
 /* ---- the ops table ------------------------------------------------------------------------- */
 
 const ratfw_link_ops_t ratfw_link_can = {
@@ -777,4 +811,5 @@ const ratfw_link_ops_t ratfw_link_can = {
     can_send_cluster_state, can_send_tick_telemetry, can_send_hil_servo,
     can_send_statustext, can_send_status,     can_send_calib,
     can_send_calib_imu, can_send_calib_feet, can_send_auto_action,
+    can_send_est_legs,
 };

@@ -66,6 +66,9 @@ RATFW_SAME(cap_hil, RATFW_CAP_HIL, RAT_CAP_HIL);
 RATFW_SAME(cap_cal, RATFW_CAP_CALIBRATION, RAT_CAP_CALIBRATION);
 RATFW_SAME(cap_imu_cal, RATFW_CAP_IMU_CALIBRATION, RAT_CAP_IMU_CALIBRATION);
 RATFW_SAME(cap_foot_cal, RATFW_CAP_FOOT_CALIBRATION, RAT_CAP_FOOT_CALIBRATION);
+RATFW_SAME(cap_est_legs, RATFW_CAP_EST_LEGS, RAT_CAP_EST_LEGS);
+RATFW_SAME(legs_terms, sizeof(((mavlink_rat_est_legs_set_t *)0)->coef) / sizeof(float),
+           RATFW_EST_LEG_TERMS);
 RATFW_SAME(cap_last, RATFW_CAP_OBS_LAST, RAT_CAP_OBS_LAST);
 RATFW_SAME(cap_sitl, RATFW_CAP_SITL, RAT_CAP_SITL);
 RATFW_SAME(cap_truth, RATFW_CAP_SITL_TRUTH, RAT_CAP_SITL_TRUTH);
@@ -337,6 +340,18 @@ static void mav_send_calib_feet(ratfw_t *fw, const ratfw_msg_calib_feet_t *c)
     send_msg(fw);
 }
 
+static void mav_send_est_legs(ratfw_t *fw, const ratfw_msg_est_legs_t *c)
+{
+    mavlink_rat_est_legs_t m;
+    memset(&m, 0, sizeof m);
+    m.leg_table_hash = c->leg_table_hash;
+    memcpy(m.coef, c->coef, sizeof m.coef);
+    m.row = c->row;
+    m.result = c->result;
+    (void)mavlink_msg_rat_est_legs_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
 static void mav_send_auto_action(ratfw_t *fw, const ratfw_msg_auto_action_t *a)
 {
     mavlink_rat_auto_action_t m;
@@ -505,6 +520,9 @@ static enum ratfw_msg msg_of(const mavlink_message_t *msg, uint8_t *arg)
         return RATFW_MSG_CALIB_IMU_SET;
     case MAVLINK_MSG_ID_RAT_CALIB_FEET_SET:
         return RATFW_MSG_CALIB_FEET_SET;
+    case MAVLINK_MSG_ID_RAT_EST_LEGS_SET:
+        *arg = mavlink_msg_rat_est_legs_set_get_row(msg);
+        return RATFW_MSG_EST_LEGS_SET;
     default:
         return RATFW_MSG_OTHER;
     }
@@ -637,6 +655,14 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
         mavlink_msg_rat_calib_feet_set_decode(msg, &m);
         memcpy(t, m.threshold, sizeof t);
         ratfw_core_on_calib_feet_set(fw, t);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_EST_LEGS_SET: {
+        mavlink_rat_est_legs_set_t m;
+        float c[RATFW_EST_LEG_TERMS];
+        mavlink_msg_rat_est_legs_set_decode(msg, &m);
+        memcpy(c, m.coef, sizeof c);
+        ratfw_core_on_est_legs_set(fw, m.row, c);
         break;
     }
     default:
@@ -799,4 +825,5 @@ const ratfw_link_ops_t ratfw_link_mavlink = {
     mav_send_cluster_state, mav_send_tick_telemetry, mav_send_hil_servo,
     mav_send_statustext, mav_send_status,     mav_send_calib,
     mav_send_calib_imu, mav_send_calib_feet, mav_send_auto_action,
+    mav_send_est_legs,
 };

@@ -108,9 +108,17 @@ static void take_action(ratfw_t *fw)
         memcpy(fw->action, fw->pend_action, sizeof fw->action);
     }
     if (!fw->have_action) {
-        /* the episode's first cluster (the neutral reset cluster, robot standing): the
-           estimator calibrates on its ticks; yaw 0 is the heading now */
-        ratfw_est_reset(&fw->est);
+        /* the episode's first cluster (the neutral reset cluster, robot standing): yaw 0 is
+           the heading now. A robot's estimator has run since power-up: its attitude and
+           biases are kept, its velocity and leg odometry restart. A simulator (RAT_CAP_SITL:
+           the SITL, the HITL board, the Linux port with --sim) puts the trunk at a drawn
+           start pose at every arm, a jump no IMU sees: there the estimator starts over, its
+           attitude from these ticks' gravity, as SimRobot's does at its reset. */
+        if (fw->cfg.port_caps & (uint32_t)RATFW_CAP_SITL) {
+            ratfw_est_reset(&fw->est);
+        } else {
+            ratfw_est_rearm(&fw->est);
+        }
     }
     fw->action_id = fw->pend_id;
     fw->cur_auto = fw->pend_auto;
@@ -387,14 +395,20 @@ int ratfw_tick_end(ratfw_t *fw, const ratfw_sensor_sample_t *in)
         }
     }
     fw->tick++;
-    if (fw->tick_clustered && fw->state == (uint8_t)RATFW_STATE_RUNNING) {
+    {
+        /* the estimator runs on every tick from power-up, whatever the state (disarmed: the
+           outputs' angles are 0, the neutral pose), so that its attitude and gyro bias have
+           converged when the robot is armed. The IMU calibration corrects what it sees (the
+           telemetry keeps the raw reading, which rat-hil calibrate measures); the other
+           observation modes keep the sample's own acc/gyro/vel/quat (the SITL's exact twin
+           values) */
         const ratfw_sensor_sample_t *s = &fw->last_sample;
         float acc[3], gyro[3];
-        /* the IMU calibration corrects what the estimator sees (the telemetry keeps the raw
-           reading, which rat-hil calibrate measures); the other observation modes keep the
-           sample's own acc/gyro/vel/quat (the SITL's exact twin values) */
         ratfw_imu_cal_apply(&fw->imu_cal, s->acc, s->gyro, acc, gyro);
         ratfw_est_step(&fw->est, acc, gyro, s->contacts, fw->out.angle_rad, &fw->est_out);
+    }
+    if (fw->tick_clustered && fw->state == (uint8_t)RATFW_STATE_RUNNING) {
+        const ratfw_sensor_sample_t *s = &fw->last_sample;
         if (fw->cfg.obs_mode == (uint8_t)RATFW_OBS_ESTIMATED) {
             const ratfw_est_out_t *o = &fw->est_out;
             ratfw_cluster_add(&fw->cluster, o->vel, o->gyro, o->quat, s->contacts);

@@ -85,6 +85,10 @@ static const field_t k_est_servo_model[] = {
     FIELD(ratfw_est_servo_model_t, latency_ticks),
 };
 
+static const field_t k_est_legs[] = {
+    FIELD(ratfw_est_legs_t, poly),
+};
+
 #define N_OF(a) (sizeof(a) / sizeof((a)[0]))
 
 static const field_t *fields_of(int which, size_t *n)
@@ -120,6 +124,9 @@ static const field_t *fields_of(int which, size_t *n)
     case RATFW_HOST_T_EST_SERVO_MODEL:
         *n = N_OF(k_est_servo_model);
         return k_est_servo_model;
+    case RATFW_HOST_T_EST_LEGS:
+        *n = N_OF(k_est_legs);
+        return k_est_legs;
     default:
         *n = 0u;
         return NULL;
@@ -166,6 +173,8 @@ size_t ratfw_host_sizeof(int which)
         return sizeof(ratfw_imu_cal_values_t);
     case RATFW_HOST_T_EST_SERVO_MODEL:
         return sizeof(ratfw_est_servo_model_t);
+    case RATFW_HOST_T_EST_LEGS:
+        return sizeof(ratfw_est_legs_t);
     default:
         return 0u;
     }

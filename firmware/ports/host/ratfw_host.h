@@ -22,7 +22,8 @@ enum ratfw_host_type {
     RATFW_HOST_T_ESTIMATOR = 8,
     RATFW_HOST_T_EST_OUT = 9,
     RATFW_HOST_T_IMU_CAL = 10, /**< ratfw_imu_cal_values_t */
-    RATFW_HOST_T_EST_SERVO_MODEL = 11 /**< ratfw_est_servo_model_t */
+    RATFW_HOST_T_EST_SERVO_MODEL = 11, /**< ratfw_est_servo_model_t */
+    RATFW_HOST_T_EST_LEGS = 12          /**< ratfw_est_legs_t */
 };
 
 /** sizeof of a core type (enum ratfw_host_type), 0 for an unknown one. */

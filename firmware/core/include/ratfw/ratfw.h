@@ -156,14 +156,15 @@ enum ratfw_cap {
     RATFW_CAP_SIGNING = 1u << 12,      /**< MAVLink 2 signing (RAT_SETUP_SIGNING) */
     RATFW_CAP_ESTIMATOR = 1u << 13,    /**< on-board estimator, RATFW_OBS_ESTIMATED */
     RATFW_CAP_IMU_CALIBRATION = 1u << 14, /**< IMU calibration (ratfw_set_imu_calibration) */
-    RATFW_CAP_FOOT_CALIBRATION = 1u << 15 /**< foot thresholds (ratfw_set_foot_calibration) */
+    RATFW_CAP_FOOT_CALIBRATION = 1u << 15, /**< foot thresholds (ratfw_set_foot_calibration) */
+    RATFW_CAP_EST_LEGS = 1u << 16 /**< the estimator's leg table (ratfw_set_est_leg_row) */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
      RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW | RATFW_CAP_RESEND_STATE |  \
      RATFW_CAP_SESSION | RATFW_CAP_SIGNING | RATFW_CAP_ESTIMATOR | RATFW_CAP_IMU_CALIBRATION | \
-     RATFW_CAP_FOOT_CALIBRATION)
+     RATFW_CAP_FOOT_CALIBRATION | RATFW_CAP_EST_LEGS)
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
@@ -296,7 +297,8 @@ typedef struct ratfw {
     ratfw_imu_cal_t imu_cal; /**< corrects each IMU sample before the estimator */
     ratfw_foot_cal_t foot_cal; /**< contact thresholds (none by default) */
     ratfw_cluster_t cluster;
-    ratfw_est_t est;         /**< state estimator, reset at the first action after an arm */
+    ratfw_est_t est;         /**< state estimator: every tick from power-up; rearmed (or, on a
+                                  simulator port, reset) at the first action after an arm */
     ratfw_est_out_t est_out; /**< its output of the last tick */
     ratfw_counters_t cnt;
     ratfw_cluster_state_t last_cluster;
@@ -457,6 +459,15 @@ int ratfw_set_foot_calibration(ratfw_t *fw, const float threshold[RATFW_N_FEET])
  *  message sets it yet).  Only while DISARMED; RATFW_RESULT_INVALID (unchanged) if out of
  *  range.  Returns RATFW_RESULT_*. */
 int ratfw_set_est_servo_model(ratfw_t *fw, const ratfw_est_servo_model_t *model);
+/** RAT_EST_LEGS_SET: one row of the estimator's leg table (row = 3 * leg + axis, the
+ *  RATFW_EST_LEG_TERMS coefficients of ratfw_est_legs_t.poly[leg][axis]).  A property of
+ *  the robot's legs (it survives sessions; a port may store it with the calibration).  Only
+ *  while DISARMED; RATFW_RESULT_INVALID (unchanged) for a row past RATFW_EST_LEG_ROWS or a
+ *  coefficient ratfw_est_legs_valid refuses.  Returns RATFW_RESULT_*. */
+int ratfw_set_est_leg_row(ratfw_t *fw, uint8_t row, const float coef[RATFW_EST_LEG_TERMS]);
+/** The whole leg table at once (a port loading it from its storage), as
+ *  ratfw_set_est_leg_row. Returns RATFW_RESULT_*. */
+int ratfw_set_est_legs(ratfw_t *fw, const ratfw_est_legs_t *legs);
 /** 1 if ratfw_set_foot_calibration would take these thresholds (state aside). */
 int ratfw_foot_cal_valid(const float threshold[RATFW_N_FEET]);
 /** FNV-1a 32 of 4 thresholds as float32 little-endian, a NaN as 0x7FC00000. */
@@ -480,6 +491,10 @@ uint32_t ratfw_imu_calibration_hash(const ratfw_t *fw);
 /** The foot thresholds in use (4, NaN = none) and their hash (RAT_CALIB_FEET). */
 const float *ratfw_foot_calibration(const ratfw_t *fw);
 uint32_t ratfw_foot_calibration_hash(const ratfw_t *fw);
+/** The estimator's leg table in use (the generated default until one is uploaded) and its
+ *  hash (RAT_EST_LEGS.leg_table_hash, ratfw_est_legs_hash). */
+const ratfw_est_legs_t *ratfw_est_legs(const ratfw_t *fw);
+uint32_t ratfw_est_legs_hash_of(const ratfw_t *fw);
 uint32_t ratfw_tick_count(const ratfw_t *fw);
 /** Watchdog frames since the last valid host frame (lockstep ticks inside a cluster do not
  *  count; see docs/protocol.md section 7). */

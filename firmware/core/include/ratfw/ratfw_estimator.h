@@ -6,18 +6,24 @@
  * with filterpy there); docs/estimation.md describes the filter, its states and noises, and
  * where it is wrong.  Per tick, before the time-cluster filter:
  *
- *   0. the first RATFW_EST_INIT_TICKS ticks after a reset (the neutral reset cluster):
- *      attitude from the mean accelerometer (zero yaw), velocity and gyro bias 0;
+ *   0. the first RATFW_EST_INIT_TICKS ticks after a reset (power-up, or a simulator's new
+ *      episode): attitude from the mean accelerometer (zero yaw), velocity and gyro bias 0;
  *   1. servo model (the command of latency_ticks ago, slewed at the servos' speed, then the
  *      joints' first-order lag: ratfw_est_servo_model_t, the robot's) -> foot tips through
- *      the fitted tendon-leg geometry (ratfw_estimator_params.h) -> foot velocities in the
- *      trunk frame;
+ *      the robot's leg table (ratfw_est_legs_t: cubic polynomials fitted to its tendon legs;
+ *      the default is the twin's, generated into ratfw_estimator_params.h) -> foot
+ *      velocities in the trunk frame;
  *   2. attitude: Mahony complementary filter with gyro-bias integral, on the specific force
  *      (not its direction, not gated: its world-frame mean over a gait cycle is g);
  *   3. velocity: linear Kalman filter, x = (v_world[3], accelerometer bias[3]), predicted with
  *      the rotated accelerometer;
  *   4. corrected with the mean stance-foot velocity of the feet in contact this tick and the
  *      last (a touch-down tick is an impact: that foot still moves).
+ *
+ * The firmware steps it on every tick from power-up, armed or not, so that the attitude
+ * filter has converged (gyro bias included) when the robot is armed; an episode's start
+ * (ratfw_est_rearm) zeroes the heading and restarts the velocity filter and leg odometry,
+ * keeping the attitude and the biases.
  *
  * No I/O, no allocation, caller-owned state, float32 (-ffp-contract=off like the core).
  */
@@ -50,6 +56,23 @@ typedef struct ratfw_est_servo_model {
     uint8_t latency_ticks; /**< ticks between a command and the servo acting on it */
 } ratfw_est_servo_model_t;
 
+/** Rows of the leg table: one per leg (FL, FR, RL, RR) and axis (x, y, z). */
+#define RATFW_EST_LEG_ROWS (RATFW_N_FEET * 3u)
+/** Largest |coefficient| of a leg table the estimator takes (m/rad^n; the twin's are < 0.07:
+ *  a foot a metre from the trunk is not this robot). */
+#define RATFW_EST_LEG_COEF_MAX 1.0f
+
+/**
+ * The leg table: the foot tip (m, trunk frame) of leg l, axis a, as a cubic polynomial in the
+ * leg's (hip, reel) angles, poly[l][a][i] the coefficient of the term
+ * 1, h, r, h^2, hr, r^2, h^3, h^2 r, h r^2, r^3 (i = 0..9).  A property of the robot (its leg
+ * geometry, rat_hil.sim.fit_legs): ratfw_est_init() sets the twin's (the generated
+ * table of ratfw_estimator_params.h), a host uploads a robot's (RAT_EST_LEGS_SET).
+ */
+typedef struct ratfw_est_legs {
+    float poly[RATFW_N_FEET][3][RATFW_EST_LEG_TERMS];
+} ratfw_est_legs_t;
+
 /** What the estimator reports for one tick (the cluster filter averages it). */
 typedef struct ratfw_est_out {
     float vel[3];  /**< m/s, trunk frame */
@@ -64,6 +87,7 @@ typedef struct ratfw_est {
     float gyro_bias[3];
     float acc_sum[3];
     ratfw_est_servo_model_t servo_model; /**< kept by ratfw_est_reset */
+    ratfw_est_legs_t legs;               /**< kept by ratfw_est_reset */
     float cmd_hist[RATFW_EST_LATENCY_MAX][RATFW_N_SERVOS]; /**< [j]: the command j+1 ticks ago */
     uint8_t n_hist;                /**< commands in cmd_hist since reset (saturates) */
     float servo[RATFW_N_SERVOS];   /**< modelled servo set points, rad */
@@ -73,12 +97,39 @@ typedef struct ratfw_est {
     float P[RATFW_EST_NX][RATFW_EST_NX];
     uint32_t k;                    /**< ticks since reset (saturates) */
     uint8_t prev_contacts;         /**< contact bits of the last tick */
+    uint8_t legs_restart;          /**< the next step restarts the leg odometry (rearm) */
 } ratfw_est_t;
 
 /** Initialise for a tick rate (Hz); then reset. */
 void ratfw_est_init(ratfw_est_t *e, float tick_hz);
-/** Start over (attitude from the next ticks' gravity, yaw 0): at every episode start. */
+/** Start over as at power-up (attitude from the next ticks' gravity, yaw 0); the servo
+ *  model and the leg table are kept. */
 void ratfw_est_reset(ratfw_est_t *e);
+/**
+ * An episode's start on a robot (the first cluster after an arm): the attitude and the gyro
+ * and accelerometer biases are kept (converged since power-up), the heading is zeroed (the
+ * yaw of the attitude removed, the same zero-yaw convention as the reset's gravity
+ * initialisation), the velocity restarts at 0 with its initial covariance and the leg
+ * odometry from the next tick's command (no foot velocity across the arm).  Within the
+ * reset's first RATFW_EST_INIT_TICKS ticks it changes nothing (the initialisation goes on).
+ */
+void ratfw_est_rearm(ratfw_est_t *e);
+/** The default leg table (the generated ratfw_est_leg_poly: the twin's legs). */
+void ratfw_est_legs_default(ratfw_est_legs_t *legs);
+/** 1 if every coefficient is finite with |c| <= RATFW_EST_LEG_COEF_MAX, else 0. */
+int ratfw_est_legs_valid(const ratfw_est_legs_t *legs);
+/** FNV-1a 32 of the 120 coefficients as float32 little-endian, in the order leg, axis, term
+ *  (RAT_EST_LEGS.leg_table_hash). */
+uint32_t ratfw_est_legs_hash(const ratfw_est_legs_t *legs);
+/**
+ * Set the leg table (kept across resets).  No reset: the last tick's foot tips are
+ * recomputed with the new table, so the next foot velocity is the legs' motion, not the
+ * change of table.  Returns 0, or -1 (table unchanged) if ratfw_est_legs_valid refuses it.
+ */
+int ratfw_est_set_legs(ratfw_est_t *e, const ratfw_est_legs_t *legs);
+/** One row of the table (row = 3 * leg + axis, 0..RATFW_EST_LEG_ROWS-1; the coefficients
+ *  of ratfw_est_legs_t.poly[leg][axis]), as ratfw_est_set_legs.  Returns 0 or -1. */
+int ratfw_est_set_leg_row(ratfw_est_t *e, uint32_t row, const float coef[RATFW_EST_LEG_TERMS]);
 /**
  * Set the servo model (kept across resets) and reset.  Returns 0, or -1 (model unchanged)
  * if a value is out of range: speed not finite and > 0, tau not finite and >= 0, latency
