@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 
 from mujoco_twin import mystery
-from rat_hil.identify import fit, logs, space
+from rat_hil.identify import fit, logs
 from rat_hil.identify.excitation import record, sim_robot
+from rat_hil.sim import profile_space as space
 
 ROBOT = "0000002a"
 #: stated bounds (relative error) with the margin each had when set: mass within 25 % (these
@@ -66,7 +67,7 @@ def test_a_parameter_the_log_cannot_show_is_said_so(
     """The first 8 s of the short excitation stand and step without sliding: the friction
     does not show, so the fit says so and writes no profile; the robot's last profile stays."""
     from rat_hil.cli.main import main
-    from rat_hil.identify import profile as tp
+    from rat_hil.sim import profile as tp
 
     monkeypatch.setenv("RAT_HIL_DATA_DIR", str(tmp_path / "data"))
     lg = _log(tmp_path, 0, "short")

@@ -9,7 +9,7 @@ import pytest
 
 from mujoco_twin import Twin, mystery
 from mujoco_twin.params import MAX_LATENCY_TICKS
-from rat_hil.identify import profile as tp
+from rat_hil.sim import profile as tp
 from rat_hil.sim.profile_space import ALL, PARAMS, twin_params, values_of
 
 

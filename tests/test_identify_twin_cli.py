@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from mujoco_twin import mystery
-from rat_hil.identify import profile as tp
+from rat_hil.sim import profile as tp
 from rat_hil.sim.profile_space import values_of
 
 ROBOT = "0000002a"

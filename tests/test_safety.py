@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rat_hil.core.cluster import ClusterState
+from rat_hil.core.exits import EXIT_PORT
 from rat_hil.deploy.safety import (
     CLAMPED,
     NAN_REPLACED,
@@ -23,11 +24,7 @@ from rat_hil.deploy.safety import (
     engage,
     ramp,
 )
-from rat_hil.deploy.session import (
-    EXIT_PORT,
-    port_error,
-    usb_latency_advice,
-)
+from rat_hil.deploy.session import port_error, usb_latency_advice
 from rat_hil.link.errors import LinkError
 from rat_hil.robot.link.timing import TimedTransport  # the link's wire clock
 

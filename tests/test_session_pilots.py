@@ -15,9 +15,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from rat_hil.core.exits import EXIT_CONTRACT, EXIT_OK, EXIT_SAFETY
 from rat_hil.deploy.pilot import OnboardPilot
 from rat_hil.deploy.safety import REST_POSE, SafetyConfig
-from rat_hil.deploy.session import EXIT_CONTRACT, EXIT_OK, EXIT_SAFETY, DeployOptions, deploy
+from rat_hil.deploy.session import DeployOptions, deploy
 from rat_hil.policy.runtime import GaitController
 from rat_hil.protocol import AUTO_FALLEN
 from rat_hil.robot.base import RobotInfo

@@ -13,14 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rat_hil.deploy.session import (
-    CALIBRATION_AUTO,
-    EXIT_OK,
-    EXIT_SAFETY,
-    EXIT_USAGE,
-    DeployOptions,
-    deploy,
-)
+from rat_hil.core.exits import EXIT_OK, EXIT_SAFETY, EXIT_USAGE
+from rat_hil.deploy.session import CALIBRATION_AUTO, DeployOptions, deploy
 from rat_hil.robot.base import link_health
 from rat_hil.robot.sim import SimRobot
 
@@ -105,7 +99,7 @@ def test_a_calibration_file_needs_a_link_robot() -> None:
 
 
 def test_a_given_link_robot_that_cannot_connect_is_a_handshake_error(tmp_path: Path) -> None:
-    from rat_hil.deploy.session import EXIT_HANDSHAKE
+    from rat_hil.core.exits import EXIT_HANDSHAKE
     from rat_hil.robot.link import LinkRobot
 
     robot = LinkRobot(str(tmp_path / "ttyUSB9"))

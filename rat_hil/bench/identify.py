@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.identify import space
+from rat_hil.sim import profile_space as space
 
 ROBOT = "000000b1"
 #: servo and body parameters (the issue's goal: median relative error <= 15 % each)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 
 def _epilog() -> str:
-    from rat_hil.deploy.session import EXIT_CODES
+    from rat_hil.core.exits import EXIT_CODES
 
     codes = "\n".join(f"  {code:>3}  {text}" for code, text in EXIT_CODES.items())
     return (
@@ -229,13 +229,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.deploy.session import (
-        EXIT_INTERRUPTED,
-        EXIT_TERMINATED,
-        DeployOptions,
-        deploy,
-        report_json,
-    )
+    from rat_hil.core.exits import EXIT_INTERRUPTED, EXIT_TERMINATED
+    from rat_hil.deploy.session import DeployOptions, deploy, report_json
 
     options = DeployOptions(
         policy=args.policy,

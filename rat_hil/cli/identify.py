@@ -173,7 +173,7 @@ def _record(args: argparse.Namespace, robot: str) -> int:
 def _fit(args: argparse.Namespace, robot: str) -> int:
     from rat_hil.identify import fit as fitmod
     from rat_hil.identify import logs as logmod
-    from rat_hil.identify import profile as tp
+    from rat_hil.sim import profile as tp
     from rat_hil.sim.profile_space import ALL, PARAMS
 
     names = ALL if args.params == "all" else tuple(n.strip() for n in args.params.split(","))

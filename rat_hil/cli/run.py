@@ -273,7 +273,8 @@ def _run_on_link(args: argparse.Namespace, controller: Any) -> int:
     """--backend link: each episode is one session run (deploy's) of --episode-ticks."""
     import math
 
-    from rat_hil.deploy.session import EXIT_OK, EXIT_SAFETY, DeployOptions, deploy
+    from rat_hil.core.exits import EXIT_OK, EXIT_SAFETY
+    from rat_hil.deploy.session import DeployOptions, deploy
     from rat_hil.sim.runner import EpisodeSummary, is_success
 
     if args.port is None:

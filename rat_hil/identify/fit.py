@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.identify import space
 from rat_hil.identify.features import Trace, features, group_losses, scales
 from rat_hil.identify.logs import ExcitationLog
+from rat_hil.sim import profile_space as space
 
 #: probe step of the identifiability check, search units (the box is space.UNIT wide)
 PROBE = 1.0
