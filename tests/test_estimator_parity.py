@@ -35,8 +35,10 @@ def traces() -> dict[str, Trace]:
 
 
 def run_both(
-    trace: Trace, servo_model: EstimatorParams | None = None
+    trace: Trace, servo_model: EstimatorParams | None = None, rearm_every: int = 0
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Both estimators over the trace, reset at its episode starts; with rearm_every, also
+    rearmed (an episode's start on a robot) every that many ticks."""
     c = CEstimator(servo_model=servo_model)
     py = ReferenceEstimator(params=servo_model or DEFAULT_PARAMS)
     outs: dict[str, dict[str, list[np.ndarray]]] = {"c": {}, "py": {}}
@@ -44,6 +46,9 @@ def run_both(
         if trace.episode_start[t]:
             c.reset()
             py.reset()
+        elif rearm_every and t % rearm_every == rearm_every // 2:
+            c.rearm()
+            py.rearm()
         acc = trace.acc[t].astype(np.float32)
         gyro = trace.gyro[t].astype(np.float32)
         angles = trace.angles[t].astype(np.float32)
@@ -108,6 +113,38 @@ def test_c_matches_the_python_reference_with_a_servo_model(
             default.reset()
         vel.append(default.step(trace.acc[t], trace.gyro[t], trace.contact[t], trace.angles[t]).vel)
     assert float(np.abs(np.array(vel) - c["vel"]).max()) > 1e-3  # the model is used
+
+
+@pytest.mark.parametrize("scene", ["plane", "stairs"])
+def test_c_matches_the_python_reference_with_a_leg_table_and_rearms(
+    traces: dict[str, Trace], scene: str
+) -> None:
+    """The leg table is the robot's (ratfw_est_set_legs, RAT_EST_LEGS_SET) and episodes start
+    with a rearm (the estimator runs from power-up): C and Python agree."""
+    legs = DEFAULT_PARAMS.leg_table() * 1.08 + 0.002
+    model = DEFAULT_PARAMS.with_legs(legs)
+    c, py = run_both(traces[scene], model, rearm_every=300)
+    worst = {k: float(np.abs(c[k] - py[k]).max()) for k in c}
+    print(f"{scene} leg table, rearms: max |C - Python| = {worst}")
+    for key, diff in worst.items():
+        assert diff <= PARITY_ATOL, f"{scene} {key}: |C - Python| = {diff:.3g} > {PARITY_ATOL}"
+    default, _ = run_both(traces[scene], None, rearm_every=300)
+    assert float(np.abs(default["vel"] - c["vel"]).max()) > 1e-3  # the table is used
+    # a rearm zeroes the heading and the velocity, and keeps the tilt
+    k = 300 + 150
+    assert abs(float(c["quat"][k, 3])) < 0.02 and float(np.abs(c["vel"][k]).max()) < 0.3
+
+
+def test_a_leg_table_out_of_bounds_is_refused() -> None:
+    legs = DEFAULT_PARAMS.leg_table().copy()
+    legs[1, 2, 3] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        DEFAULT_PARAMS.with_legs(legs)
+    with pytest.raises(ValueError, match="shape"):
+        DEFAULT_PARAMS.with_legs(legs[:3])
+    legs[1, 2, 3] = 1.5
+    with pytest.raises(ValueError, match="1.5"):
+        DEFAULT_PARAMS.with_legs(legs)
 
 
 def test_c_refuses_a_servo_model_out_of_range() -> None:

@@ -46,6 +46,10 @@ def _lib() -> Any:
         lib.ratfw_est_biases.restype = None
         lib.ratfw_est_set_servo_model.argtypes = [p, ct.POINTER(fwlib.EstServoModel)]
         lib.ratfw_est_set_servo_model.restype = ct.c_int
+        lib.ratfw_est_set_legs.argtypes = [p, ct.POINTER(fwlib.EstLegs)]
+        lib.ratfw_est_set_legs.restype = ct.c_int
+        lib.ratfw_est_rearm.argtypes = [p]
+        lib.ratfw_est_rearm.restype = None
         _declared.add(id(lib))
     return lib
 
@@ -59,9 +63,9 @@ class CEstimator:
     """The C estimator with Python-side state storage (ratfw_est_t, caller-owned)."""
 
     def __init__(self, tick_hz: float = 60.0, servo_model: EstimatorParams | None = None) -> None:
-        """`servo_model`: the robot's servo model, from these parameters' servo_speed,
-        joint_tau and servo_latency_ticks (the C core's tuning is compiled in; None: the
-        default servo model, the legacy twin's)."""
+        """`servo_model`: the robot's servo model and leg table, from these parameters'
+        servo_speed, joint_tau, servo_latency_ticks and legs (the C core's tuning is compiled
+        in; None: the default servo model and the generated leg table, the legacy twin's)."""
         self._lib = _lib()
         size = int(self._lib.ratfw_host_sizeof(fwlib.HOST_T_ESTIMATOR))  # ratfw_est_t: opaque
         self._buf = ct.create_string_buffer(size)
@@ -74,9 +78,22 @@ class CEstimator:
             m = fwlib.EstServoModel.of(servo_model)
             if self._lib.ratfw_est_set_servo_model(self._e, ct.byref(m)) != 0:
                 raise ValueError(f"the firmware's estimator refused the servo model {m}")
+            if servo_model.legs is not None:
+                legs = fwlib.EstLegs.of(servo_model.legs)
+                if self._lib.ratfw_est_set_legs(self._e, ct.byref(legs)) != 0:
+                    raise ValueError(
+                        "the firmware's estimator refused the leg table (a coefficient not "
+                        "finite or above 1 in magnitude)"
+                    )
 
     def reset(self) -> None:
+        """ratfw_est_reset: start over as at power-up (servo model and leg table kept)."""
         self._lib.ratfw_est_reset(self._e)
+
+    def rearm(self) -> None:
+        """ratfw_est_rearm: an episode's start on a robot (attitude and biases kept, heading
+        zeroed, velocity and leg odometry restarted)."""
+        self._lib.ratfw_est_rearm(self._e)
 
     def step_ticks(
         self, acc: np.ndarray, gyro: np.ndarray, contacts: np.ndarray, angles: Any

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from mujoco_twin.names import DEFAULT_SERVO_SPEED
 
@@ -18,6 +20,28 @@ if TYPE_CHECKING:
 
 #: Longest command latency the servo model holds (ticks; the C core's history length).
 SERVO_LATENCY_MAX = 3
+#: Shape of a leg table (legs FL FR RL RR, axes x y z, the cubic's 10 terms) and the largest
+#: |coefficient| the firmware takes (RATFW_EST_LEG_COEF_MAX)
+LEG_TABLE_SHAPE = (4, 3, 10)
+LEG_COEF_MAX = 1.0
+#: a leg table as EstimatorParams keeps it (hashable)
+LegTable = tuple[tuple[tuple[float, ...], ...], ...]
+
+
+def as_leg_table(coef: Any) -> LegTable:
+    """A (4, 3, 10) array of foot-tip polynomial coefficients as a checked LegTable: every
+    value finite with |c| <= LEG_COEF_MAX, the bounds the firmware holds them to."""
+    a = np.asarray(coef, float)
+    if a.shape != LEG_TABLE_SHAPE:
+        raise ValueError(
+            f"a leg table is {LEG_TABLE_SHAPE} (legs, axes, terms), got shape {a.shape}"
+        )
+    if not (np.isfinite(a).all() and (np.abs(a) <= LEG_COEF_MAX).all()):
+        raise ValueError(
+            f"a leg table's coefficients must be finite with |c| <= {LEG_COEF_MAX} m "
+            f"(the firmware's bound), got up to {float(np.nanmax(np.abs(a))):g}"
+        )
+    return tuple(tuple(tuple(float(v) for v in axis) for axis in leg) for leg in a)
 
 
 @dataclass(frozen=True)
@@ -52,9 +76,14 @@ class EstimatorParams:
     #: ticks between a command and the servo acting on it (the legacy twin's: 0; an MG90S
     #: behind a 50 Hz PWM frame: 1, mujoco_twin.params ServoModel.realistic)
     servo_latency_ticks: int = 0
+    #: the robot's leg table (as_leg_table: foot tip polynomials in leg_geometry's LEG_POLY
+    #: order), uploaded to the firmware (RAT_EST_LEGS_SET); None: the twin's generated one
+    legs: LegTable | None = None
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
+            if name == "legs":
+                continue
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
@@ -66,6 +95,21 @@ class EstimatorParams:
                 f"servo_latency_ticks must be a whole number of ticks 0.."
                 f"{SERVO_LATENCY_MAX}, got {lat!r}"
             )
+        if self.legs is not None:
+            object.__setattr__(self, "legs", as_leg_table(self.legs))
+
+    def leg_table(self) -> np.ndarray:
+        """The leg table in use, (4, 3, 10) float64: `legs`, or the twin's LEG_POLY."""
+        if self.legs is not None:
+            return np.asarray(self.legs, float)
+        from rat_hil.estimation.leg_geometry import LEG_POLY
+
+        return np.asarray(LEG_POLY, float)
+
+    def with_legs(self, coef: Any) -> EstimatorParams:
+        """These parameters with a robot's leg table (e.g. fitted on its twin profile:
+        rat_hil.sim.fit_legs.fit_profile)."""
+        return replace(self, legs=as_leg_table(coef))
 
     def with_servo_of(self, twin: TwinParams) -> EstimatorParams:
         """These parameters with the servo model of a twin's servo (what a robot with those

@@ -14,7 +14,8 @@ trunk frame), the foot contacts and the servo angles the firmware commanded:
    ago (the first since reset while there are fewer);
    s += clip(cmd - s, +-servo_speed * dt) (the servos' slew), then
    the joints' lag behind it: j += alpha (s - j), alpha = dt / (joint_tau + dt);
-   foot tip r_i = poly_i(j_hip, j_reel) (leg_geometry.py), r_dot_i = (r_i - r_i_prev) / dt;
+   foot tip r_i = poly_i(j_hip, j_reel) (the robot's leg table, EstimatorParams.legs; the
+   twin's leg_geometry.py by default), r_dot_i = (r_i - r_i_prev) / dt;
 2. attitude, Mahony on the specific force itself, not its direction, and not gated:
    v = R^T e_z; e = (a / g) x v; b -= ki * e * dt; w = gyro - b;
    q += dt/2 * q x (0, w + kp * e); q /= |q|. Why: over a gait cycle the world-frame mean
@@ -38,7 +39,6 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.estimation.leg_geometry import LEG_POLY
 from rat_hil.estimation.output import EstimatorOutput, contact_array
 from rat_hil.estimation.params import DEFAULT_PARAMS, EstimatorParams
 
@@ -99,7 +99,7 @@ class ReferenceEstimator:
     def __init__(self, tick_hz: float = 60.0, params: EstimatorParams = DEFAULT_PARAMS) -> None:
         self.dt = 1.0 / float(tick_hz)
         self.p = params
-        self.poly = np.asarray(LEG_POLY, float)  # (4, 3, 10)
+        self.poly = params.leg_table()  # (4, 3, 10): the robot's, or the twin's LEG_POLY
         self.kf = _kalman_filter(dim_x=6, dim_z=3)
         self.H = np.hstack([np.eye(3), np.zeros((3, 3))])
         self.reset()
@@ -115,8 +115,27 @@ class ReferenceEstimator:
         self.feet = np.zeros((4, 3))
         self.cmd_hist: deque[np.ndarray] = deque(maxlen=max(p.servo_latency_ticks, 1))
         self.prev_contact = np.zeros(4, bool)
+        self.legs_restart = False
         self.kf.x = np.zeros((6, 1))
         self.kf.P = np.diag([p.p0_vel**2] * 3 + [p.p0_acc_bias**2] * 3)
+
+    def rearm(self) -> None:
+        """An episode's start on a robot (ratfw_est_rearm): attitude and biases kept, the
+        heading zeroed (the swing part of q, z component 0, as quat_from_gravity's), the
+        velocity 0 with its initial covariance (cross terms 0, the bias block kept), the leg
+        odometry restarted from the next tick's command. No-op while initialising."""
+        if self.k < INIT_TICKS:
+            return
+        w, x, y, z = self.q
+        n = float(np.sqrt(w * w + z * z))
+        if n >= 1e-6:
+            self.q = np.array([n, (w * x + z * y) / n, (w * y - z * x) / n, 0.0])
+        self.kf.x[:3] = 0.0
+        self.kf.P[:3, :] = 0.0
+        self.kf.P[:, :3] = 0.0
+        self.kf.P[:3, :3] = np.eye(3) * self.p.p0_vel**2
+        self.cmd_hist.clear()
+        self.legs_restart = True
 
     def legs(self, s: np.ndarray) -> np.ndarray:
         """Foot tips (4, 3) in the trunk frame for servo set points s (8,)."""
@@ -141,6 +160,12 @@ class ReferenceEstimator:
             self.feet = self.legs(self.joint)
             self.prev_contact = contact_array(contacts)
             return self._output(gyro)
+        if self.legs_restart:  # an episode's start (rearm): the leg odometry from here
+            self.legs_restart = False
+            self.servo = cmd.copy()
+            self.joint = cmd.copy()
+            self.feet = self.legs(self.joint)
+            self.prev_contact = contact_array(contacts)
         # 1. servo set points and foot velocities in the trunk frame
         step = p.servo_speed * dt
         self.servo = self.servo + np.clip(cmd - self.servo, -step, step)

@@ -264,10 +264,35 @@ class EstServoModel(ct.Structure):
         return f"{self.speed_rad_s:g} rad/s, {self.joint_tau_s:g} s, {self.latency_ticks} ticks"
 
 
+#: the estimator's leg table: rows (3 * leg + axis) x coefficients (RATFW_EST_LEG_*)
+LEG_ROWS, LEG_TERMS = 12, 10
+
+
+class EstLegs(ct.Structure):
+    """ratfw_est_legs_t: the estimator's leg table, poly[leg][axis][term] (float32)."""
+
+    _fields_ = [("poly", ((ct.c_float * LEG_TERMS) * 3) * N_FEET)]
+
+    @classmethod
+    def of(cls, table: Any) -> EstLegs:
+        """From a (4, 3, 10) array of coefficients (rounded to float32)."""
+        t = np.asarray(table, np.float32)
+        if t.shape != (N_FEET, 3, LEG_TERMS):
+            raise ValueError(f"a leg table is ({N_FEET}, 3, {LEG_TERMS}), got {t.shape}")
+        out = cls()
+        ct.memmove(ct.byref(out), t.tobytes(), ct.sizeof(out))
+        return out
+
+    def array(self) -> Any:
+        """The (4, 3, 10) float32 coefficients."""
+        return np.frombuffer(bytes(self), np.float32).reshape(N_FEET, 3, LEG_TERMS).copy()
+
+
 #: enum ratfw_host_type values of the opaque (size-only) estimator state and its output
 HOST_T_ESTIMATOR, HOST_T_EST_OUT = 8, 9
 HOST_T_IMU_CAL = 10
 HOST_T_EST_SERVO_MODEL = 11
+HOST_T_EST_LEGS = 12
 
 _ABI = {  # enum ratfw_host_type -> mirror
     1: SensorSample,
@@ -280,6 +305,7 @@ _ABI = {  # enum ratfw_host_type -> mirror
     HOST_T_EST_OUT: EstOut,
     HOST_T_IMU_CAL: ImuCal,
     HOST_T_EST_SERVO_MODEL: EstServoModel,
+    HOST_T_EST_LEGS: EstLegs,
 }
 
 
@@ -507,6 +533,12 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_imu_cal_hash": (ct.c_uint32, [ct.POINTER(ImuCal)]),
         "ratfw_set_foot_calibration": (ct.c_int, [p, ct.POINTER(ct.c_float)]),
         "ratfw_set_est_servo_model": (ct.c_int, [p, ct.POINTER(EstServoModel)]),
+        "ratfw_set_est_legs": (ct.c_int, [p, ct.POINTER(EstLegs)]),
+        "ratfw_set_est_leg_row": (ct.c_int, [p, ct.c_uint8, ct.POINTER(ct.c_float)]),
+        "ratfw_est_legs": (ct.POINTER(EstLegs), [p]),
+        "ratfw_est_legs_hash_of": (ct.c_uint32, [p]),
+        "ratfw_est_legs_hash": (ct.c_uint32, [ct.POINTER(EstLegs)]),
+        "ratfw_est_legs_default": (None, [ct.POINTER(EstLegs)]),
         "ratfw_foot_calibration": (ct.POINTER(ct.c_float), [p]),
         "ratfw_foot_calibration_hash": (ct.c_uint32, [p]),
         "ratfw_foot_cal_hash": (ct.c_uint32, [ct.POINTER(ct.c_float)]),
@@ -801,6 +833,19 @@ def foot_calibration_hash(threshold: Sequence[float]) -> int:
     return int(load().ratfw_foot_cal_hash(_f32_array(threshold, N_FEET)))
 
 
+def est_legs_hash(table: Any) -> int:
+    """ratfw_est_legs_hash: what RAT_EST_LEGS.leg_table_hash reports for this (4, 3, 10)
+    table (as float32)."""
+    return int(load().ratfw_est_legs_hash(ct.byref(EstLegs.of(table))))
+
+
+def default_est_legs() -> Any:
+    """ratfw_est_legs_default: the generated leg table (the twin's), (4, 3, 10) float32."""
+    t = EstLegs()
+    load().ratfw_est_legs_default(ct.byref(t))
+    return t.array()
+
+
 # ---- the whole firmware ----------------------------------------------------------------------
 class Firmware:
     """One firmware instance (a caller-owned ratfw_t) driven from Python.
@@ -981,6 +1026,20 @@ class Firmware:
         """ratfw_set_est_servo_model: the robot's servo model for the estimator (the port's
         job at boot; only while DISARMED)."""
         return int(self._lib.ratfw_set_est_servo_model(self._fw, ct.byref(model)))
+
+    def set_est_legs(self, table: Any) -> int:
+        """ratfw_set_est_legs: the estimator's leg table, (4, 3, 10) (a port's job at boot, as
+        from its storage; only while DISARMED)."""
+        return int(self._lib.ratfw_set_est_legs(self._fw, ct.byref(EstLegs.of(table))))
+
+    @property
+    def est_legs(self) -> Any:
+        """The leg table in use, (4, 3, 10) float32."""
+        return self._lib.ratfw_est_legs(self._fw).contents.array()
+
+    @property
+    def est_legs_hash(self) -> int:
+        return int(self._lib.ratfw_est_legs_hash_of(self._fw))
 
     @property
     def foot_calibration(self) -> tuple[float, ...]:
