@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rat_hil.policy.to_c import c_float
+from rat_hil.policy.c_literals import c_float
 
 
 def record(

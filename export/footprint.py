@@ -234,7 +234,8 @@ def main() -> None:
 
     from rat_hil.bench.common import write_result
     from rat_hil.policies import shipped_policy
-    from rat_hil.policy.to_c import onnx_to_c, parse_mlp
+    from rat_hil.policy.c_graph import parse_mlp
+    from rat_hil.policy.to_c import onnx_to_c
     from rat_hil.training.export import torch_module
     from rat_hil.training.parity import parity, random_states, recorded_states
     from rat_hil.training.stand_in import random_checkpoint

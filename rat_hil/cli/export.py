@@ -52,8 +52,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from rat_hil.policy.c_graph import UnsupportedGraph
     from rat_hil.policy.runtime import PolicyLoadError
-    from rat_hil.policy.to_c import UnsupportedGraph, onnx_to_c
+    from rat_hil.policy.to_c import onnx_to_c
     from rat_hil.training.export import ExportError, export_checkpoint, export_onnx
 
     src: Path = args.checkpoint

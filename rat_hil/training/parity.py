@@ -148,7 +148,7 @@ def build_c(
     extra_flags: list[str] | None = None,
 ) -> CPolicy:
     """Compile OUT_DIR/policy.c (+ the batch shim) into a shared library and load it."""
-    from rat_hil.policy.to_c import prefix_to_header
+    from rat_hil.policy.c_header import prefix_to_header
 
     c_dir = Path(c_dir)
     header = prefix_to_header(prefix)
