@@ -53,12 +53,12 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from rat_hil.core.config import N_FEET, N_SERVOS
+
 #: The schema this rat-hil reads and writes. Raise it when a field changes meaning or is
 #: added as required; files of other schemas are refused (calibrate the robot again).
 SCHEMA = 1
 FILE_NAME = "calibration.toml"
-N_SERVOS = 8  # rat_hil.core.config.N_SERVOS (not imported: keeps this module light)
-N_FEET = 4
 #: a stored mounting quaternion must be a rotation to this tolerance on its norm
 QUAT_NORM_TOL = 1e-6
 RECALIBRATE = "calibrate the robot again (rat-hil calibrate --port PORT --robot-id ID)"

@@ -13,7 +13,8 @@ from dataclasses import asdict, dataclass, field
 DEFAULT_TICK_HZ = 60.0
 #: Ticks per time cluster, paper Table 1.
 DEFAULT_N_STEP = 5
-#: Maximum ticks of one episode, paper Table 1 (E_ts).
+#: Maximum ticks of one episode, paper Table 1 (E_ts). `episode_ticks=None` (TimingConfig,
+#: ClusterEpisode) is no episode limit: deploy runs until it is stopped.
 DEFAULT_EPISODE_TICKS = 2000
 #: Number of servos (2 per leg, 4 legs).
 N_SERVOS = 8
@@ -44,12 +45,15 @@ PROFILE_KEY = "twin_profile"
 
 @dataclass(frozen=True)
 class TimingConfig:
-    """Tick rate, cluster length and episode length; converts seconds to counts."""
+    """Tick rate, cluster length and episode length; converts seconds to counts.
+
+    `episode_ticks=None`: no episode limit (episode_clusters is None, nothing truncates).
+    """
 
     tick_hz: float = DEFAULT_TICK_HZ
     n_step: int = DEFAULT_N_STEP
     obs_mode: str = "mean"
-    episode_ticks: int = DEFAULT_EPISODE_TICKS
+    episode_ticks: int | None = DEFAULT_EPISODE_TICKS
 
     def __post_init__(self) -> None:
         if self.tick_hz <= 0:
@@ -58,8 +62,11 @@ class TimingConfig:
             raise ValueError(f"n_step must be >= 1, got {self.n_step}")
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {self.obs_mode!r}")
-        if self.episode_ticks < self.n_step:
-            raise ValueError("episode_ticks must hold at least one cluster")
+        if self.episode_ticks is not None and self.episode_ticks < self.n_step:
+            raise ValueError(
+                f"episode_ticks must hold at least one cluster ({self.n_step} ticks), "
+                f"got {self.episode_ticks}; None means no episode limit"
+            )
 
     @property
     def tick_s(self) -> float:
@@ -70,9 +77,9 @@ class TimingConfig:
         return self.n_step / self.tick_hz
 
     @property
-    def episode_clusters(self) -> int:
-        """Clusters per episode; E_ts ticks rounded down to whole clusters."""
-        return self.episode_ticks // self.n_step
+    def episode_clusters(self) -> int | None:
+        """Clusters per episode; E_ts ticks rounded down to whole clusters (None: no limit)."""
+        return None if self.episode_ticks is None else self.episode_ticks // self.n_step
 
     def seconds_to_ticks(self, seconds: float) -> int:
         return max(1, math.ceil(seconds * self.tick_hz - 1e-9))

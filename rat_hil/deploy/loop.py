@@ -30,9 +30,9 @@ class ControlLoop(SessionState):
         from rat_hil.robot.episode import ClusterEpisode
 
         assert self.link is not None
-        # one "episode" as long as any run can be: deploy decides when to stop, not the env
+        # no episode limit: deploy decides when to stop (clusters, safety, a signal), not the env
         self.robot = _ObservedRobot(self.link, self.transport)
-        self.env = ClusterEpisode(robot=self.robot, episode_ticks=2**62)
+        self.env = ClusterEpisode(robot=self.robot, episode_ticks=None)
         if self.opt.log is None:
             return
         import platform

@@ -39,8 +39,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rat_hil.core.cluster import ClusterState
-from rat_hil.core.config import N_SERVOS
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ, N_SERVOS
 from rat_hil.core.reward import tilt_deg
+from rat_hil.protocol.limits import MAX_DELTA_PER_TICK
 
 #: The neutral pose (what ARMED holds) and the rest pose the exit ramp ends in.
 NEUTRAL_POSE = np.zeros(N_SERVOS)
@@ -60,13 +61,14 @@ WILD_REPLACED = "out_of_range_replaced"
 class SafetyConfig:
     """Limits of the safety chain; build it with for_timing() to get the per-cluster numbers."""
 
-    n_step: int = 5
-    tick_hz: float = 60.0
+    n_step: int = DEFAULT_N_STEP
+    tick_hz: float = DEFAULT_TICK_HZ
     #: per-servo lower and upper limits, normalised (a); default the full range
     low: tuple[float, ...] = (-1.0,) * N_SERVOS
     high: tuple[float, ...] = (1.0,) * N_SERVOS
-    #: largest change of a servo command per tick, normalised (about 2x the servo speed)
-    max_delta_per_tick: float = 0.2
+    #: largest change of a servo command per tick, normalised (about 2x the servo speed);
+    #: default the firmware's own limit, so the host never asks for more than it accepts
+    max_delta_per_tick: float = MAX_DELTA_PER_TICK
     #: stop when the trunk tilts more than this (deg) for `tilt_clusters` clusters in a row
     tilt_limit_deg: float = 45.0
     tilt_clusters: int = 2
@@ -80,7 +82,7 @@ class SafetyConfig:
     #: host deadline per cluster: cluster state in -> next action out (s); default one tick,
     #: because a free-running firmware takes the next action at the next frame (see
     #: docs/deploy.md "Deadlines")
-    deadline_s: float = 1.0 / 60.0
+    deadline_s: float = 1.0 / DEFAULT_TICK_HZ
 
     def __post_init__(self) -> None:
         if self.n_step < 1 or self.tick_hz <= 0:

@@ -25,6 +25,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from rat_hil.core.config import N_SERVOS
 from rat_hil.devices.bus import BusStuck, BusTimeout, I2CBus, I2CError
 from rat_hil.native import ratfw as firmware_lib
 
@@ -69,7 +70,6 @@ REASON_NAMES = {
 FEET_NONE, FEET_ADC, FEET_GPIO = 0, 1, 2
 ADS1015, ADS1115 = 0, 1
 ADS_SINGLE_SHOT, ADS_CONTINUOUS = 0, 1
-N_SERVOS = 8
 
 XFER_FN = ct.CFUNCTYPE(
     ct.c_int,

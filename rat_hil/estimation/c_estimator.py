@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.estimation.output import EstimatorOutput, contact_array
 from rat_hil.estimation.params import EstimatorParams
 from rat_hil.native import ratfw as fwlib
@@ -62,7 +63,9 @@ def _bits(contacts: int | Sequence[bool] | np.ndarray) -> int:
 class CEstimator:
     """The C estimator with Python-side state storage (ratfw_est_t, caller-owned)."""
 
-    def __init__(self, tick_hz: float = 60.0, servo_model: EstimatorParams | None = None) -> None:
+    def __init__(
+        self, tick_hz: float = DEFAULT_TICK_HZ, servo_model: EstimatorParams | None = None
+    ) -> None:
         """`servo_model`: the robot's servo model and leg table, from these parameters'
         servo_speed, joint_tau, servo_latency_ticks and legs (the C core's tuning is compiled
         in; None: the default servo model and the generated leg table, the legacy twin's)."""

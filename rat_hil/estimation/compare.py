@@ -6,6 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_TICK_HZ
+
 
 def up_in_body(quat: np.ndarray) -> np.ndarray:
     """World up (R^T e_z) in the trunk frame, per row of (w, x, y, z) quaternions."""
@@ -24,7 +26,7 @@ def imufusion_quats(
     acc: np.ndarray,
     gyro: np.ndarray,
     episode_start: np.ndarray,
-    tick_hz: float = 60.0,
+    tick_hz: float = DEFAULT_TICK_HZ,
     gain: float = 0.5,
 ) -> np.ndarray | None:
     """x-io's Fusion AHRS (imufusion) on the same IMU samples, restarted with each episode;

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_TICK_HZ, N_SERVOS
 from rat_hil.estimation.output import EstimatorOutput, contact_array
 from rat_hil.estimation.params import DEFAULT_PARAMS, EstimatorParams
 
@@ -96,7 +97,9 @@ def _kalman_filter(dim_x: int, dim_z: int) -> Any:
 class ReferenceEstimator:
     """Attitude (Mahony) + body velocity (linear KF, filterpy) from IMU and leg kinematics."""
 
-    def __init__(self, tick_hz: float = 60.0, params: EstimatorParams = DEFAULT_PARAMS) -> None:
+    def __init__(
+        self, tick_hz: float = DEFAULT_TICK_HZ, params: EstimatorParams = DEFAULT_PARAMS
+    ) -> None:
         self.dt = 1.0 / float(tick_hz)
         self.p = params
         self.poly = params.leg_table()  # (4, 3, 10): the robot's, or the twin's LEG_POLY
@@ -110,8 +113,8 @@ class ReferenceEstimator:
         self.q = np.array([1.0, 0.0, 0.0, 0.0])
         self.bg = np.zeros(3)
         self.acc_sum = np.zeros(3)
-        self.servo = np.zeros(8)
-        self.joint = np.zeros(8)
+        self.servo = np.zeros(N_SERVOS)
+        self.joint = np.zeros(N_SERVOS)
         self.feet = np.zeros((4, 3))
         self.cmd_hist: deque[np.ndarray] = deque(maxlen=max(p.servo_latency_ticks, 1))
         self.prev_contact = np.zeros(4, bool)

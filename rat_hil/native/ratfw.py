@@ -43,6 +43,7 @@ import numpy as np
 
 from rat_hil import protocol as _protocol
 from rat_hil.core.cluster import ClusterState
+from rat_hil.core.config import N_FEET, N_SERVOS  # checked against C: abi_mismatches
 from rat_hil.protocol import (  # noqa: F401 - re-exported: fwlib.CMD_ARM etc.
     CAP_POLICY,
     CAP_SITL,
@@ -93,9 +94,6 @@ def _build_root() -> Path:
 BUILD_ROOT = _build_root()
 BUILD_DIR = BUILD_ROOT / "pylib"
 LIB_PATH = BUILD_DIR / "lib" / "libratfw.so"
-
-N_SERVOS = 8
-N_FEET = 4
 
 # enum values of ratfw.h: the dialect's (rat_hil.protocol owns them on the host; the
 # firmware checks its own against the same XML at compile time)

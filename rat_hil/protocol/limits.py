@@ -13,3 +13,7 @@ WATCHDOG_TICKS_MIN: int = int(_dialect.RAT_WATCHDOG_TICKS_MIN)
 WATCHDOG_TICKS_MAX: int = int(_dialect.RAT_WATCHDOG_TICKS_MAX)
 #: What a session starts with and what the host sets when not told otherwise (250 ms).
 WATCHDOG_TICKS_DEFAULT: int = int(_dialect.RAT_WATCHDOG_TICKS_DEFAULT)
+#: The firmware's change limit of host actions per tick and servo, normalised (0.2: the
+#: dialect says it in thousandths); the host's safety chain defaults to it.
+MAX_DELTA_PER_TICK_MILLI: int = int(_dialect.RAT_MAX_DELTA_PER_TICK_MILLI)
+MAX_DELTA_PER_TICK: float = MAX_DELTA_PER_TICK_MILLI / 1000.0

@@ -12,7 +12,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rat_hil.core.cluster import ClusterState
-from rat_hil.core.config import N_SERVOS, RewardConfig, TimingConfig
+from rat_hil.core.config import (
+    DEFAULT_EPISODE_TICKS,
+    DEFAULT_N_STEP,
+    DEFAULT_TICK_HZ,
+    N_SERVOS,
+    RewardConfig,
+    TimingConfig,
+)
 from rat_hil.core.reward import Reward, RewardTerms
 from rat_hil.core.state import make_state, truth_view
 from rat_hil.robot.base import Robot, check_action
@@ -38,10 +45,10 @@ class ClusterEpisode:
         self,
         terrain: str = "plane",
         *,
-        n_step: int = 5,
+        n_step: int = DEFAULT_N_STEP,
         obs_mode: str = "mean",
-        tick_hz: float = 60.0,
-        episode_ticks: int = 2000,
+        tick_hz: float = DEFAULT_TICK_HZ,
+        episode_ticks: int | None = DEFAULT_EPISODE_TICKS,
         reward_config: RewardConfig | None = None,
         reset_noise: float = 0.02,
         robot: Robot | None = None,
@@ -53,7 +60,8 @@ class ClusterEpisode:
         `randomization`: domain randomisation, new twin parameters drawn at every reset from
         the episode's seed (rat_hil.sim.randomization; None: off). Both need a simulated robot.
         `estimator_params`: the simulated robot's servo model for the estimated observation
-        (SimRobot; None: the default)."""
+        (SimRobot; None: the default). `episode_ticks=None`: no episode limit (never
+        truncated; deploy)."""
         if robot is None:
             from rat_hil.robot.sim import SimRobot
 
@@ -129,7 +137,8 @@ class ClusterEpisode:
         elif reached_end:
             termination = "course_end"
         terminated = bool(termination)
-        truncated = not terminated and self._clusters >= self.timing.episode_clusters
+        limit = self.timing.episode_clusters
+        truncated = not terminated and limit is not None and self._clusters >= limit
         if truncated:
             termination = "time_limit"
         obs = make_state(action, state_reward, cluster)

@@ -12,7 +12,15 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from rat_hil.core.config import ENV_ID, N_SERVOS, STATE_SIZE, RewardConfig
+from rat_hil.core.config import (
+    DEFAULT_EPISODE_TICKS,
+    DEFAULT_N_STEP,
+    DEFAULT_TICK_HZ,
+    ENV_ID,
+    N_SERVOS,
+    STATE_SIZE,
+    RewardConfig,
+)
 from rat_hil.core.history import HistoryRing
 from rat_hil.core.state import OBS_LAYOUT, make_state, truth_view
 from rat_hil.robot.base import Robot
@@ -35,10 +43,10 @@ class RatEnv(ClusterEpisode, gym.Env):
         self,
         terrain: str = "plane",
         *,
-        n_step: int = 5,
+        n_step: int = DEFAULT_N_STEP,
         obs_mode: str = "mean",
-        tick_hz: float = 60.0,
-        episode_ticks: int = 2000,
+        tick_hz: float = DEFAULT_TICK_HZ,
+        episode_ticks: int | None = DEFAULT_EPISODE_TICKS,
         reward_config: RewardConfig | None = None,
         reset_noise: float = 0.02,
         robot: Robot | None = None,

@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_EPISODE_TICKS, N_SERVOS
+
 if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
 
@@ -45,7 +47,7 @@ def record(
     ticks: int,
     seed: int,
     driver: str = "policy",
-    episode_ticks: int = 2000,
+    episode_ticks: int = DEFAULT_EPISODE_TICKS,
     reset_noise: float = 0.02,
     params: TwinParams | None = None,
 ) -> Trace:
@@ -90,20 +92,20 @@ def record(
     tick = 0
     episode_tick = 0
     obs: np.ndarray | None = None
-    prev = np.zeros(8)
+    prev = np.zeros(N_SERVOS)
     start = True
     while tick < ticks:
         if start:
             twin.reset(seed=int(rng.integers(1 << 30)), noise=reset_noise)
             cluster.reset()
-            prev, obs, episode_tick = np.zeros(8), None, 0
+            prev, obs, episode_tick = np.zeros(N_SERVOS), None, 0
         if obs is None:
-            action = np.zeros(8)  # every episode starts with the neutral reset cluster
+            action = np.zeros(N_SERVOS)  # every episode starts with the neutral reset cluster
         elif policy is not None:
             action = np.clip(policy.act(obs), -1, 1)
         else:
             t = episode_tick / timing.tick_hz
-            action = np.clip(gait.at(t) + rng.normal(0, 0.15, 8), -1, 1)
+            action = np.clip(gait.at(t) + rng.normal(0, 0.15, N_SERVOS), -1, 1)
         twin.set_servo_targets(action * ACTION_TO_RAD)
         angles = firmware_angles(action)
         for _ in range(timing.n_step):

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.link.codec import Codec
 from rat_hil.native import ratfw as fwlib
 from rat_hil.sim.sitl import (
@@ -349,9 +350,9 @@ class Hitl(TwinBridge):
         opt = self.opt
         if opt.servo_input != "pulse":
             raise ValueError("HITL drives the twin from the board's pulses (servo_input 'pulse')")
-        if opt.watchdog_ticks is not None or not opt.truth or opt.tick_hz != 60.0:
+        if opt.watchdog_ticks is not None or not opt.truth or opt.tick_hz != DEFAULT_TICK_HZ:
             raise ValueError(
-                "HITL runs the image's defaults: 60 Hz, the firmware's watchdog "
+                f"HITL runs the image's defaults: {DEFAULT_TICK_HZ:g} Hz, the firmware's watchdog "
                 "(the host sets it with RAT_CONFIG_SET), ground truth on"
             )
         self.elf = build_image(opt.policy_c)

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.link.codec import Codec
 from rat_hil.link.messages import SitlTruth, StatusText
 from rat_hil.link.truth import (
@@ -58,6 +59,7 @@ from rat_hil.protocol import (
     STATE_RUNNING,
     policy_id,
 )
+from rat_hil.protocol.limits import MAX_DELTA_PER_TICK_MILLI
 from rat_hil.sim.pty_link import PtyLink
 
 #: A paced frame that starts later than this after its slot moves the frame clock
@@ -315,7 +317,7 @@ class SitlOptions:
     terrain: str = "plane"
     #: pace every tick at the tick rate (a robot's timing); default: lockstep as fast as possible
     realtime: bool = False
-    tick_hz: float = 60.0
+    tick_hz: float = DEFAULT_TICK_HZ
     #: "pulse": the twin gets the angle its servo makes of the pulse width (what a robot does);
     #: "angle": the firmware's float angle, without the 1 us pulse quantisation
     servo_input: str = "pulse"
@@ -1246,7 +1248,7 @@ class FirmwareActionLimit:
     there: clamp to [-1, 1], then to within 0.2 * n_step of the previous cluster's action."""
 
     def __init__(self, n_step: int) -> None:
-        per_tick = np.float32(_dialect().RAT_MAX_DELTA_PER_TICK_MILLI) / np.float32(1000.0)
+        per_tick = np.float32(MAX_DELTA_PER_TICK_MILLI) / np.float32(1000.0)
         self.delta = np.float32(per_tick * np.float32(n_step))
         self.prev = np.zeros(fwlib.N_SERVOS, np.float32)
 
@@ -1258,9 +1260,3 @@ class FirmwareActionLimit:
         a = np.clip(a, self.prev - self.delta, self.prev + self.delta).astype(np.float32)
         self.prev = a
         return a
-
-
-def _dialect() -> Any:
-    from rat_hil.protocol import dialect
-
-    return dialect

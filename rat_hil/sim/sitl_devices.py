@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.devices import driver_lib as dl
 from rat_hil.devices.ads1x15 import ADS1x15
 from rat_hil.devices.bus import I2CBus
@@ -367,7 +368,7 @@ def device_servo_chain(board: DeviceBoard | None = None) -> Callable[[np.ndarray
     """ServoModel.chain with the PCA9685 between firmware and servo: action -> firmware's
     1 us pulse -> the driver's 12-bit count -> the chip's high time -> servo angle. Routing
     SimRobot's targets through it removes the only physical difference of --devices."""
-    board = board or DeviceBoard(1.0 / 60.0, 0.05)
+    board = board or DeviceBoard(1.0 / DEFAULT_TICK_HZ, 0.05)
     servo = ServoModel()
     count_us = board.rig.pca.count_us
 

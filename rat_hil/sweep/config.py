@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from rat_hil.core.config import DEFAULT_EPISODE_TICKS, DEFAULT_N_STEP
+
 #: method -> (learner, what it is). "ours" and "last" are rat_hil.training's time-cluster
 #: learner; the sb3_* baselines run at N_step = 1 (rat_hil.training.sb3).
 METHODS: dict[str, str] = {
@@ -37,8 +39,7 @@ METHODS: dict[str, str] = {
     "sb3_sac": "SB3 SAC (N_step=1)",
 }
 #: the time-cluster learner's N_step for "ours" and "last"
-CLUSTER_N_STEP = 5
-TICK_HZ = 60.0
+CLUSTER_N_STEP = DEFAULT_N_STEP
 #: no randomisation: the twin's nominal physics (the only one this release ships)
 NO_RANDOMISATION = "none"
 RANDOMISATIONS = (NO_RANDOMISATION,)
@@ -101,7 +102,7 @@ class SweepConfig:
     randomisation: list[str]
     budget: dict[str, int]
     eval_episodes: int = 20
-    episode_ticks: int = 2000
+    episode_ticks: int = DEFAULT_EPISODE_TICKS
     trainer: dict[str, Any] = field(default_factory=dict)
 
     def ticks_for(self, method: str) -> int:
@@ -194,7 +195,7 @@ def parse(data: dict[str, Any], source: str = "config") -> SweepConfig:
         rnd,
         budget,
         int(sw.get("eval_episodes", 20)),
-        int(sw.get("episode_ticks", 2000)),
+        int(sw.get("episode_ticks", DEFAULT_EPISODE_TICKS)),
         trainer,
     )
     _need(cfg.eval_episodes >= 0, f"{source}: eval_episodes must be >= 0")

@@ -22,7 +22,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rat_hil.sweep.config import CLUSTER_N_STEP, TICK_HZ, Trial
+from rat_hil.core.config import DEFAULT_TICK_HZ as TICK_HZ
+from rat_hil.sweep.config import CLUSTER_N_STEP, Trial
 
 RESULT = "result.json"
 #: Called with (clusters done, clusters of the budget).

@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+from rat_hil.core.config import DEFAULT_EPISODE_TICKS, DEFAULT_N_STEP, DEFAULT_TICK_HZ
+
 #: what `rat-hil train --method` can train (TrainConfig.method)
 METHODS = ("time_cluster", "teacher", "student")
 
@@ -16,10 +18,10 @@ class TrainConfig:
     steps: int = 250_000
     seed: int = 0
     # Env (the paper's time cluster: N_step = 5 ticks at 60 Hz, mean + OR)
-    n_step: int = 5
+    n_step: int = DEFAULT_N_STEP
     obs_mode: str = "mean"
-    tick_hz: float = 60.0
-    episode_ticks: int = 2000
+    tick_hz: float = DEFAULT_TICK_HZ
+    episode_ticks: int = DEFAULT_EPISODE_TICKS
     reset_noise: float = 0.02
     #: K > 0: the policy also observes its last K cluster states, newest first
     #: (rat_hil.core.history; the contract's `history`, the ONNX input "history"); 0: s_t

@@ -187,7 +187,7 @@ def recorded_states(
     from rat_hil.policy.runtime import GaitController, OnnxPolicy
     from rat_hil.sim.env import RatEnv
 
-    env = RatEnv(terrain, episode_ticks=2000)
+    env = RatEnv(terrain)  # the default episode length (E_ts)
     ctrl: Any = OnnxPolicy(policy) if policy else GaitController(env.timing.cluster_s)
     out: list[np.ndarray] = []
     try:

@@ -22,12 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_EPISODE_TICKS, DEFAULT_N_STEP
+from rat_hil.core.config import DEFAULT_TICK_HZ as TICK_HZ
+
 #: method name -> stable-baselines3 class name
 ALGORITHMS = {"ppo": "PPO", "a2c": "A2C", "sac": "SAC"}
-TICK_HZ = 60.0
 #: rows of an SB3 curve: one per window of this many simulated seconds, the simulated time of
-#: one 2048-transition update of the time-cluster learner (2048 clusters x 5 ticks)
-WINDOW_S = 2048 * 5 / TICK_HZ
+#: one 2048-transition update of the time-cluster learner (2048 clusters x N_step ticks)
+WINDOW_S = 2048 * DEFAULT_N_STEP / TICK_HZ
 #: a multiple of PPO's default rollout (2048 steps) so a chunk never overshoots the budget
 CHECKPOINT_TICKS = 10 * 2048
 MODEL = "model.zip"
@@ -120,7 +122,7 @@ def train_sb3(
     terrain: str = "plane",
     seed: int = 0,
     ticks: int,
-    episode_ticks: int = 2000,
+    episode_ticks: int = DEFAULT_EPISODE_TICKS,
     checkpoint_ticks: int = CHECKPOINT_TICKS,
     window_s: float = WINDOW_S,
     on_progress: ProgressHook | None = None,

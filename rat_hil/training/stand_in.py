@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
+
 
 def random_checkpoint(
     path: str | Path,
     *,
     seed: int = 0,
-    n_step: int = 5,
+    n_step: int = DEFAULT_N_STEP,
     obs_mode: str = "mean",
-    tick_hz: float = 60.0,
+    tick_hz: float = DEFAULT_TICK_HZ,
     terrain: str = "plane",
 ) -> Path:
     """A checkpoint in rat_hil.training's format with the learner's architecture (ActorCritic,
