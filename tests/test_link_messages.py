@@ -22,20 +22,15 @@ from rat_hil.link.codec import MAVLINK_NAMES, LinkCodec, MavlinkCodec
 from rat_hil.link.errors import LinkClosed, LinkError
 from rat_hil.link.transport import BACKENDS, SerialTransport, Transport, transport_for
 from rat_hil.link.truth import SITL_COMPONENT_ID
+from rat_hil.protocol import gen_messages
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(120)
 
-#: dialect messages the host link does not carry (docs: rat_hil/link/messages.py)
-NOT_HOST_LINK = {
-    "HEARTBEAT",
-    "RAT_HIL_SENSOR",
-    "RAT_HIL_SERVO",
-    "RAT_HIL_FRAME",
-    "RAT_HIL_CLOCK",
-    "RAT_BOARD_STATUS",
-}  # the port's diagnostics: rat-hil doctor reads it raw
+#: dialect messages the host link does not carry: the generator's (the simulator buses, the
+#: board's diagnostics) and the standard HEARTBEAT of the included minimal.xml
+NOT_HOST_LINK = gen_messages.NOT_HOST_LINK | {"HEARTBEAT"}
 _INT_RANGE = {
     "uint8_t": (0, 255),
     "int8_t": (-128, 127),

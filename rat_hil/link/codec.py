@@ -373,33 +373,11 @@ def _logical(value: Any) -> Any:
     return value
 
 
-#: logical message class <-> its message of the rat_hil dialect (same field names)
-MAVLINK_NAMES: dict[type, str] = {
-    lm.Heartbeat: "RAT_HEARTBEAT",
-    lm.Hello: "RAT_HELLO",
-    lm.Info: "RAT_INFO",
-    lm.Command: "RAT_COMMAND",
-    lm.CommandAck: "RAT_COMMAND_ACK",
-    lm.ConfigSet: "RAT_CONFIG_SET",
-    lm.Config: "RAT_CONFIG",
-    lm.Action: "RAT_ACTION",
-    lm.ClusterReport: "RAT_CLUSTER_STATE",
-    lm.TickTelemetry: "RAT_TICK_TELEMETRY",
-    lm.OnboardAction: "RAT_AUTO_ACTION",
-    lm.StatusText: "RAT_STATUSTEXT",
-    lm.Status: "RAT_STATUS",
-    lm.CalibrationGet: "RAT_CALIB_GET",
-    lm.CalibrationSet: "RAT_CALIB_SET",
-    lm.Calibration: "RAT_CALIB",
-    lm.ImuCalibrationSet: "RAT_CALIB_IMU_SET",
-    lm.ImuCalibration: "RAT_CALIB_IMU",
-    lm.FootCalibrationSet: "RAT_CALIB_FEET_SET",
-    lm.FootCalibration: "RAT_CALIB_FEET",
-    lm.SitlTruth: "RAT_SITL_TRUTH",
-    lm.SetupSigning: "RAT_SETUP_SIGNING",
-}
+#: logical message class <-> its message of the rat_hil dialect (same field names), generated
+#: with the classes from the XML (rat_hil/protocol/gen_messages.py)
+MAVLINK_NAMES: dict[type, str] = lm.MAVLINK_NAMES
 #: logical fields that MAVLink carries outside the payload (the sender's component id)
-_NOT_IN_PAYLOAD = {"from_sitl"}
+_NOT_IN_PAYLOAD = lm.NOT_IN_PAYLOAD
 #: the SITL's twin sends as this component of the firmware's system (rat_hil.link.truth)
 _SITL_COMPONENT_ID = 200
 

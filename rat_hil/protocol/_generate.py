@@ -2,8 +2,10 @@
 
 The committed module rat_hil/protocol/generated/rat_hil.py is the output of
 ``generate(FIRMWARE_XML, <dir>)``; tests/test_protocol.py regenerates it into a temporary
-directory and fails if the committed file differs (drift between XML and module).
-Regenerate after editing firmware/protocol/rat_hil.xml with:
+directory and fails if the committed file differs (drift between XML and module). The host
+link's message classes (rat_hil/link/messages.py) are generated from the same XML by
+rat_hil/protocol/gen_messages.py (checked by tests/test_link_messages.py). Regenerate both
+after editing firmware/protocol/rat_hil.xml with:
 
     python -m rat_hil.protocol
 """
@@ -57,10 +59,14 @@ def generate(xml: Path, out_dir: Path) -> Path:
 
 
 def regenerate() -> None:
-    """Regenerate the committed module and the package copy of the XML from firmware/."""
+    """Regenerate the committed module, the message classes and the package copy of the XML
+    from firmware/."""
+    from rat_hil.protocol import gen_messages  # it imports this module's paths
+
     if not FIRMWARE_XML.is_file():
         raise FileNotFoundError(f"{FIRMWARE_XML} not found (regenerate from a source tree)")
     generate(FIRMWARE_XML, GENERATED_DIR)
+    gen_messages.write(FIRMWARE_XML)
     shutil.copyfile(FIRMWARE_XML, PACKAGE_XML)
     for name in INCLUDES:
         shutil.copyfile(FIRMWARE_XML.parent / name, PACKAGE_DIR / name)

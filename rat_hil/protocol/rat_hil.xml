@@ -3,7 +3,10 @@
   rat_hil MAVLink 2 dialect: the link between the rat-hil host runtime and the rat robot
   firmware (docs/protocol.md is the specification; this file is the single source of truth
   for the wire format).  C headers and the Python module are generated from this file by
-  pymavlink's mavgen; neither side has a hand-written codec.
+  pymavlink's mavgen; neither side has a hand-written codec.  The host link's message classes
+  (rat_hil/link/messages.py) are generated from it too (rat_hil/protocol/gen_messages.py): a
+  field's default attribute (the MAVLink schema's) is its default there, and a field after
+  <extensions/> defaults to zero.  The CAN DBC is laid out from it by firmware/tools/gen_dbc.py.
 
   Message ids live in the private block 44000..44099, which no dialect shipped with
   pymavlink uses (tests/test_protocol.py checks this).  The dialect includes the standard
@@ -151,10 +154,10 @@
   <messages>
     <message id="44000" name="RAT_HEARTBEAT">
       <description>Liveness, both ways, 1 Hz. Any valid host frame feeds the firmware watchdog; the host treats a firmware silent for longer than its timeout as a fault.</description>
-      <field type="uint32_t" name="tick">Firmware: tick counter. Host: its own counter (informative).</field>
-      <field type="uint16_t" name="flags" enum="RAT_FLAG" display="bitmask">Firmware: current status flags. Host: 0.</field>
-      <field type="uint8_t" name="node" enum="RAT_NODE">Sender.</field>
-      <field type="uint8_t" name="state" enum="RAT_STATE">Firmware: state. Host: 0.</field>
+      <field type="uint32_t" name="tick" default="0">Firmware: tick counter. Host: its own counter (informative).</field>
+      <field type="uint16_t" name="flags" default="0" enum="RAT_FLAG" display="bitmask">Firmware: current status flags. Host: 0.</field>
+      <field type="uint8_t" name="node" default="0" enum="RAT_NODE">Sender.</field>
+      <field type="uint8_t" name="state" default="0" enum="RAT_STATE">Firmware: state. Host: 0.</field>
     </message>
     <message id="44001" name="RAT_HELLO">
       <description>Host -> firmware: start of the handshake. The firmware answers RAT_INFO.</description>
@@ -202,7 +205,7 @@
       <field type="uint8_t" name="obs_mode" enum="RAT_OBS_MODE">Observation mode.</field>
       <field type="uint8_t" name="lockstep">1 = lockstep (wait for each action), 0 = free running (hold and flag).</field>
       <field type="uint8_t" name="telemetry">1 = send RAT_TICK_TELEMETRY every tick, 0 = off.</field>
-      <field type="uint8_t" name="hil">1 = send RAT_HIL_SERVO every tick, 0 = off.</field>
+      <field type="uint8_t" name="hil" default="0">1 = send RAT_HIL_SERVO every tick, 0 = off.</field>
       <extensions/>
       <field type="uint16_t" name="arm_slew_us" units="us">Arm slew: after an arm the pulses move from where they were last commanded to neutral (and to the first actions) by at most this much per tick; 0 = jump (default).</field>
     </message>
@@ -364,7 +367,7 @@
       <field type="uint16_t" name="max_us" units="us">Upper pulse limit.</field>
       <field type="uint8_t" name="servo">Servo index.</field>
       <field type="int8_t" name="direction">+1 or -1.</field>
-      <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_SET was refused (values unchanged).</field>
+      <field type="uint8_t" name="result" default="0" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_SET was refused (values unchanged).</field>
     </message>
     <message id="44043" name="RAT_CALIB_IMU_SET">
       <description>Host -> firmware: set the IMU calibration, applied to every IMU sample before the estimator: gyro - gyro_bias; (acc - acc_offset) / acc_scale; both then rotated by mounting (IMU frame -> trunk frame). Only while DISARMED; always answered by RAT_CALIB_IMU (the effective values and the result). Identity (zeros, ones, quaternion 1 0 0 0) leaves the samples unchanged.</description>
@@ -380,7 +383,7 @@
       <field type="float[3]" name="acc_offset" units="m/s/s">Accelerometer offset, IMU frame.</field>
       <field type="float[3]" name="acc_scale">Accelerometer scale per IMU axis.</field>
       <field type="float[4]" name="mounting">Unit quaternion (w, x, y, z): IMU frame -> trunk frame.</field>
-      <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_IMU_SET was refused (values unchanged).</field>
+      <field type="uint8_t" name="result" default="0" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_IMU_SET was refused (values unchanged).</field>
     </message>
     <message id="44045" name="RAT_CALIB_FEET_SET">
       <description>Host -> firmware: set the foot calibration, a contact threshold per foot: contact bit k = foot_force[k] > threshold[k] (the sample's reading, as RAT_TICK_TELEMETRY reports it) instead of the port's contact bit. NaN = no threshold for that foot (the port's bit, the default). Only while DISARMED; always answered by RAT_CALIB_FEET (the effective values and the result).</description>
@@ -390,7 +393,7 @@
       <description>Firmware -> host: the foot calibration (answer to RAT_CALIB_FEET_SET and to RAT_CALIB_GET servo 253).</description>
       <field type="uint32_t" name="foot_calibration_hash">FNV-1a 32 of the foot calibration (4 float32 little-endian, thresholds FL, FR, RL, RR; a NaN as 0x7FC00000).</field>
       <field type="float[4]" name="threshold" units="N">Contact threshold per foot (FL, FR, RL, RR), NaN = the port's contact bit.</field>
-      <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_FEET_SET was refused (values unchanged).</field>
+      <field type="uint8_t" name="result" default="0" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_CALIB_FEET_SET was refused (values unchanged).</field>
     </message>
     <message id="44047" name="RAT_EST_LEGS_SET">
       <description>Host -> firmware: set one row of the on-board estimator's leg table: the foot tip of leg row / 3 (FL, FR, RL, RR), axis row % 3 (x, y, z; m, trunk frame) as a cubic polynomial in the leg's (hip, reel) servo angles (rad), coefficients of 1, h, r, h^2, hr, r^2, h^3, h^2 r, h r^2, r^3. The robot's legs (rat_hil.sim.fit_legs on its twin profile); the default is the twin's generated table. Only while DISARMED; always answered by RAT_EST_LEGS (the row as the firmware now holds it and the result). The firmware uses each row as it arrives: upload all 12, then check the hash.</description>
@@ -402,7 +405,7 @@
       <field type="uint32_t" name="leg_table_hash">FNV-1a 32 of the whole table after this change (120 float32 little-endian, rows 0..11, coefficients in order).</field>
       <field type="float[10]" name="coef">The row's coefficients (all 0 for an invalid row).</field>
       <field type="uint8_t" name="row">Row 0..11.</field>
-      <field type="uint8_t" name="result" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_EST_LEGS_SET was refused (table unchanged).</field>
+      <field type="uint8_t" name="result" default="0" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_EST_LEGS_SET was refused (table unchanged).</field>
     </message>
     <message id="44060" name="RAT_SETUP_SIGNING">
       <description>Host -> firmware (rat-hil pair): set the MAVLink 2 signing key. Accepted while DISARMED from an unpaired firmware, or signed with the current key; answered by RAT_COMMAND_ACK (command RAT_CMD_SETUP_SIGNING). The port stores the key (SITL: a file, MCU: flash). An all-zero key unpairs (signed with the current key only).</description>

@@ -44,6 +44,7 @@ __all__ = [
     "Autonomous",
     "CalibrationRobot",
     "Configurable",
+    "EstimatorLegTable",
     "FirmwareCalibration",
     "FirmwareRefused",
     "FirmwareSession",
@@ -152,6 +153,20 @@ class FirmwareCalibration(Protocol):
     def imu_calibration(self, values: ImuCalibrationSet | None = None) -> ImuCalibration: ...
 
     def foot_calibration(self, values: FootCalibrationSet | None = None) -> FootCalibration: ...
+
+
+@runtime_checkable
+class EstimatorLegTable(Protocol):
+    """The on-board estimator's leg table (RAT_CAP_EST_LEGS): read back and uploaded
+    (disarmed, in our session), checked against the firmware's hash."""
+
+    port: str
+
+    def leg_table(self) -> np.ndarray:
+        """(4, 3, 10) float32: the table the firmware's leg odometry uses."""
+        ...
+
+    def set_leg_table(self, table: Any) -> np.ndarray: ...
 
 
 @runtime_checkable

@@ -56,6 +56,7 @@ _ANSWERS = (
     lm.OnboardAction,
     lm.ImuCalibration,
     lm.FootCalibration,
+    lm.EstLegs,
 )
 #: one servo's calibration as the protocol carries it (rat_hil.robot.capabilities.ServoRow)
 CalRow = ServoRow
