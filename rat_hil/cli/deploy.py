@@ -221,6 +221,15 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         "only; never in a dry run)",
     )
     p.add_argument(
+        "--twin",
+        default=None,
+        metavar="ROBOT_ID|FILE",
+        help="the robot's twin profile (`rat-hil identify`; a robot id or a "
+        "twin_profile.toml): refuse unless the firmware's estimator holds its leg table "
+        "(the fitted one, else the generated default); with --upload-calibration upload it "
+        "before arming (docs/deploy.md step 4)",
+    )
+    p.add_argument(
         "--no-tick-telemetry",
         action="store_true",
         help="do not ask the firmware for per-tick telemetry (default: on with --log)",
@@ -232,7 +241,24 @@ def main(args: argparse.Namespace) -> int:
     from rat_hil.core.exits import EXIT_INTERRUPTED, EXIT_TERMINATED
     from rat_hil.deploy.session import DeployOptions, deploy, report_json
 
+    leg_table, leg_source, leg_robot = None, "", None
+    if args.twin is not None:
+        from rat_hil.core.exits import EXIT_USAGE
+        from rat_hil.sim.profile import ProfileError, resolve
+
+        try:
+            profile = resolve(args.twin)
+        except ProfileError as exc:
+            print(f"error: --twin: {exc}", file=sys.stderr, flush=True)
+            return EXIT_USAGE
+        leg_table, leg_robot = profile.leg_table(), profile.robot_id
+        leg_source = f"twin profile {profile.name}" + (
+            "" if profile.legs is not None else " (no fitted leg table: the default)"
+        )
     options = DeployOptions(
+        leg_table=leg_table,
+        leg_table_source=leg_source,
+        leg_table_robot_id=leg_robot,
         policy=args.policy,
         port=args.port,
         baud=args.baud,

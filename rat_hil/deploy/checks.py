@@ -21,6 +21,7 @@ from rat_hil.deploy.state import SessionState
 from rat_hil.robot.base import Robot, RobotInfo, link_health
 from rat_hil.robot.capabilities import (
     Configurable,
+    EstimatorLegTable,
     FirmwareCalibration,
     FirmwareSession,
     LinkError,
@@ -75,11 +76,12 @@ class PreArmChecks(SessionState):
         "auto", needs its robot id: read after the handshake)."""
         self._calibration: Any = None
         path = self.opt.calibration
-        if self.opt.upload_calibration and path is None:
+        if self.opt.upload_calibration and path is None and self.opt.leg_table is None:
             raise DeployError(
                 EXIT_USAGE,
-                "--upload-calibration needs --calibration PATH|auto "
-                "(the file whose servo table to upload)",
+                "--upload-calibration needs --calibration PATH|auto (the file whose servo "
+                "table to upload) or --twin ROBOT_ID|FILE (the profile whose estimator leg "
+                "table to upload)",
                 "usage",
             )
         if path is None or path == CALIBRATION_AUTO:
@@ -161,6 +163,7 @@ class PreArmChecks(SessionState):
                     "calibration mismatch",
                 )
         self._check_calibration()
+        self._check_leg_table()
         try:
             self._status0 = self.health.request_status() if self.health is not None else None
         except LinkError:
@@ -293,6 +296,61 @@ class PreArmChecks(SessionState):
             f"{'uploaded' if uploaded else 'matches the firmware'} (servo "
             f"{hashes['servo_hash']}, imu {hashes['imu_hash'] or '-'}, feet "
             f"{hashes['feet_hash'] or '-'})"
+        )
+
+    def _check_leg_table(self) -> None:
+        """Step 4: the robot's estimator must hold its twin profile's leg table (--twin), or
+        get it uploaded (--upload-calibration; disarmed, before anything arms), as the servo
+        table of a calibration file."""
+        from rat_hil.protocol import leg_table_hash
+
+        opt = self.opt
+        if opt.leg_table is None:
+            return
+        link = self.link
+        source = opt.leg_table_source or "the twin profile"
+        if not isinstance(link, EstimatorLegTable):
+            raise DeployError(
+                EXIT_USAGE,
+                f"a twin profile's leg table ({source}) applies to a robot's firmware "
+                f"(a link robot), not to {link.info.backend}",
+                "usage",
+            )
+        if "est_legs" not in link.info.capabilities:
+            raise DeployError(
+                EXIT_CONTRACT,
+                f"refused before arming: the firmware on {opt.port} takes no estimator leg "
+                f"table (no RAT_CAP_EST_LEGS), so it cannot use {source}'s: update it",
+                "leg table mismatch",
+            )
+        robot = int(link.info.robot_id, 16)
+        if opt.leg_table_robot_id is not None and int(opt.leg_table_robot_id, 16) != robot:
+            raise DeployError(
+                EXIT_CONTRACT,
+                f"refused before arming: {source} is robot {opt.leg_table_robot_id}'s, this is "
+                f"robot {link.info.robot_id}: give this robot's profile (--twin "
+                f"{link.info.robot_id})",
+                "leg table mismatch",
+            )
+        want = leg_table_hash(opt.leg_table)
+        got = leg_table_hash(link.leg_table())
+        uploaded = False
+        if got != want:
+            if not opt.upload_calibration or opt.dry_run:  # a dry run changes nothing
+                raise DeployError(
+                    EXIT_CONTRACT,
+                    f"refused before arming: the robot's estimator leg table hashes to "
+                    f"{got:08x}, {source}'s to {want:08x}: upload it (--upload-calibration), "
+                    "or check that this is the robot you meant",
+                    "leg table mismatch",
+                )
+            self.say(f"deploy: uploading the estimator leg table of {source}")
+            got = leg_table_hash(link.set_leg_table(opt.leg_table))
+            uploaded = True
+        self.report.leg_table = {"source": source, "hash": f"{got:08x}", "uploaded": uploaded}
+        self.say(
+            f"deploy: estimator leg table of {source} "
+            f"{'uploaded' if uploaded else 'matches the firmware'} ({got:08x})"
         )
 
     def _on_firmware_text(self, text: str) -> None:

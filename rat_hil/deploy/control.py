@@ -106,6 +106,9 @@ class DeployReport:
     #: {"file", "hash", "uploaded", "servo_hash", "imu_hash", "feet_hash"} when a calibration
     #: file was checked (--calibration); the *_hash are the firmware's (None: no such table)
     calibration: dict[str, Any] = field(default_factory=dict)
+    #: {"source", "hash", "uploaded"} when a twin profile's estimator leg table was checked
+    #: (--twin): the profile's name, the table's hash (the firmware's after the check)
+    leg_table: dict[str, Any] = field(default_factory=dict)
     #: the on-board policy's run (rat_hil.deploy.pilot.OnboardPilot): ids, shadow check, flags
     onboard: dict[str, Any] = field(default_factory=dict)
     log: str | None = None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from rat_hil.robot.factory import DEFAULT_BAUD
 
@@ -39,6 +40,13 @@ class DeployOptions:
     #: file in the data directory (by RAT_INFO.robot_id); the firmware must hold its servo table
     calibration: str | None = None
     upload_calibration: bool = False  # upload the file's servo table if the firmware differs
+    #: the leg table the robot's on-board estimator must hold, (4, 3, 10) (`--twin`: its twin
+    #: profile's, rat_hil.sim.profile.TwinProfile.leg_table); refused before arming if the
+    #: firmware's hash differs, uploaded (RAT_EST_LEGS_SET) with upload_calibration
+    leg_table: Any = None
+    #: where it is from (the profile's name), and that profile's robot (another's is refused)
+    leg_table_source: str = ""
+    leg_table_robot_id: str | None = None
     max_delta_per_tick: float | None = None
     tilt_limit_deg: float | None = None
     servo_limit: tuple[float, float] | None = None

@@ -9,27 +9,39 @@ the shipped policies, all five scenes). Writes rat_hil/estimation/leg_geometry.p
 and prints the residuals:
 
     python -m rat_hil.sim.fit_legs
+
+On a robot's identified twin (issue 30 item 4) the same fit on that twin's physics becomes the
+leg table of its profile (kept beside the old profile, the change reported), which deploy
+uploads to the robot's estimator (RAT_EST_LEGS_SET) and SimRobot's estimator uses:
+
+    python -m rat_hil.sim.fit_legs --twin ROBOT_ID|FILE
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from rat_hil.estimation.reference import basis
 
-OUT = Path(__file__).with_name("leg_geometry.py")
+OUT = Path(__file__).resolve().parents[1] / "estimation" / "leg_geometry.py"
 
 
-def fit(ticks_per_run: int = 6000, seed: int = 0) -> tuple[np.ndarray, dict[str, float]]:
-    """Coefficients (4 legs, 3 axes, 10 terms) and residual statistics (m)."""
+def fit(
+    ticks_per_run: int = 6000, seed: int = 0, params: Any = None
+) -> tuple[np.ndarray, dict[str, float]]:
+    """Coefficients (4 legs, 3 axes, 10 terms) and residual statistics (m). `params`: the
+    twin's physics (a mujoco_twin TwinParams, e.g. a robot profile's; None: the legacy
+    twin)."""
     import mujoco_twin
     from rat_hil.sim.estimator_traces import record
 
     runs = [
-        record(s, ticks_per_run, seed + 17 * k, driver=d)
+        record(s, ticks_per_run, seed + 17 * k, driver=d, params=params)
         for k, (s, d) in enumerate((s, d) for s in mujoco_twin.SCENES for d in ("gait", "policy"))
     ]
     sets = np.concatenate([r.setpoints for r in runs])
@@ -47,6 +59,17 @@ def fit(ticks_per_run: int = 6000, seed: int = 0) -> tuple[np.ndarray, dict[str,
         stats[f"leg{leg}_rms_mm"] = float(np.sqrt((res**2).sum(axis=1).mean()) * 1e3)
         stats[f"leg{leg}_stance_ticks"] = int(stance.sum())
     return coef, stats
+
+
+def fit_profile(profile: Any, ticks_per_run: int = 3000, seed: int = 0) -> Any:
+    """The robot's profile (rat_hil.sim.profile.TwinProfile) with the leg table fitted on its
+    twin: a new profile (its hash changes), to save with save_for_robot."""
+    import dataclasses
+
+    coef, stats = fit(ticks_per_run, seed, params=profile.twin_params())
+    legs_fit = {k: round(float(v), 4) for k, v in stats.items()}
+    legs_fit["ticks_per_run"] = ticks_per_run
+    return dataclasses.replace(profile, legs=coef.tolist(), legs_fit=legs_fit, date="", path=None)
 
 
 def write(coef: np.ndarray, stats: dict[str, float], path: Path = OUT) -> None:
@@ -73,15 +96,47 @@ def write(coef: np.ndarray, stats: dict[str, float], path: Path = OUT) -> None:
     path.write_text(text)
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ticks", type=int, default=6000, help="ticks per scene and driver")
+    ap.add_argument(
+        "--ticks",
+        type=int,
+        default=None,
+        help="ticks per scene and driver (default 6000; with --twin 3000)",
+    )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--twin",
+        default=None,
+        metavar="ROBOT_ID|FILE",
+        help="fit on this robot's identified twin and save the table in its profile "
+        "(instead of rewriting the legacy twin's leg_geometry.py)",
+    )
     args = ap.parse_args(argv)
-    coef, stats = fit(args.ticks, args.seed)
-    write(coef, stats)
-    print({k: round(v, 3) for k, v in stats.items()})
+    if args.twin is None:
+        coef, stats = fit(args.ticks or 6000, args.seed)
+        write(coef, stats)
+        print({k: round(v, 3) for k, v in stats.items()})
+        return 0
+    from rat_hil.protocol import leg_table_hash
+    from rat_hil.sim.profile import ProfileError, resolve, save_for_robot
+
+    try:
+        old = resolve(args.twin)
+    except ProfileError as exc:
+        print(f"fit_legs: {exc}", file=sys.stderr)
+        return 2
+    new = fit_profile(old, args.ticks or 3000, args.seed)
+    report = save_for_robot(new)
+    for line in report.lines():
+        print(line)
+    print(
+        f"leg table {old.leg_table_hash():08x} -> {leg_table_hash(new.leg_table()):08x} "
+        f"(stance residuals {new.legs_fit}); upload it: rat-hil deploy ... --twin "
+        f"{new.robot_id} --upload-calibration"
+    )
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -19,6 +19,9 @@ The file (TOML, read with tomllib, written with tomli-w):
     [uncertainty]                # 1 sigma of each fitted parameter (0: held fixed)
     [residuals]                  # the fit's loss per feature group and in total
     [fit]                        # optimiser, rollouts, wall time, the latency profile
+    [estimator]                  # optional: the estimator's leg table fitted on this twin
+    legs = [[[...10], ...3], ...4]   #   (rat_hil.sim.fit_legs --twin; uploaded by deploy)
+    fit = {...}                      #   its stance residuals
 
 A profile is named `robot:<robot id>@<first 8 hex of its hash>`: the name a policy trained on
 it records in its contract (rat_hil.core.config.PROFILE_KEY), and what `--twin` resolves.
@@ -82,6 +85,12 @@ class TwinProfile:
     date: str = ""
     tool_version: str = ""
     path: Path | None = None
+    #: the estimator's leg table fitted on this twin (rat_hil.sim.fit_legs.fit_profile),
+    #: (4, 3, 10) foot-tip polynomial coefficients; None: not fitted, the robot's estimator
+    #: keeps the generated table (the legacy twin's legs)
+    legs: list[list[list[float]]] | None = None
+    #: that fit's stance residuals (RMS mm per leg) and ticks
+    legs_fit: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.robot_id = _robot_hex(self.robot_id)
@@ -98,6 +107,17 @@ class TwinProfile:
                 raise ProfileError(
                     f"twin profile of robot {self.robot_id}: {n} = {v} is outside {p.low}..{p.high}"
                 )
+        if self.legs is not None:
+            from rat_hil.estimation.params import as_leg_table
+
+            try:
+                table = as_leg_table(self.legs)
+            except ValueError as exc:
+                raise ProfileError(
+                    f"twin profile of robot {self.robot_id}: its estimator leg table: {exc}; "
+                    "fit it again (python -m rat_hil.sim.fit_legs --twin ...)"
+                ) from None
+            self.legs = [[list(axis) for axis in leg] for leg in table]
         if not self.date:
             self.date = datetime.now(UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
         if not self.tool_version:
@@ -108,6 +128,31 @@ class TwinProfile:
     @property
     def identifiable(self) -> bool:
         return not self.not_identifiable
+
+    def leg_table(self) -> Any:
+        """The leg table the robot's estimator should hold: the fitted one, else the
+        generated default (the legacy twin's), (4, 3, 10) float64."""
+        from rat_hil.estimation.params import DEFAULT_PARAMS
+
+        return (
+            DEFAULT_PARAMS.leg_table()
+            if self.legs is None
+            else DEFAULT_PARAMS.with_legs(self.legs).leg_table()
+        )
+
+    def leg_table_hash(self) -> int:
+        """What the firmware reports for that table (RAT_EST_LEGS.leg_table_hash)."""
+        from rat_hil.protocol import leg_table_hash
+
+        return leg_table_hash(self.leg_table())
+
+    def estimator_params(self, base: Any = None) -> Any:
+        """EstimatorParams (base: the defaults) with this profile's leg table, if it has one:
+        what SimRobot's estimated observation uses to be this robot's firmware."""
+        from rat_hil.estimation.params import DEFAULT_PARAMS
+
+        params = DEFAULT_PARAMS if base is None else base
+        return params if self.legs is None else params.with_legs(self.legs)
 
     def content(self) -> dict[str, Any]:
         return {
@@ -123,7 +168,11 @@ class TwinProfile:
             "uncertainty": {n: float(v) for n, v in self.uncertainty.items()},
             "residuals": {n: float(v) for n, v in self.residuals.items()},
             "fit": dict(self.fit),
-        }
+        } | (
+            {}
+            if self.legs is None
+            else {"estimator": {"legs": self.legs, "fit": dict(self.legs_fit)}}
+        )
 
     @property
     def hash(self) -> str:
@@ -187,6 +236,8 @@ def loads(text: str, path: Path | None = None) -> TwinProfile:
             date=date if isinstance(date, str) else date.isoformat(),
             tool_version=data["tool_version"],
             path=path,
+            legs=data["estimator"]["legs"] if "estimator" in data else None,
+            legs_fit=dict(data["estimator"].get("fit", {})) if "estimator" in data else {},
         )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, ProfileError):

@@ -898,6 +898,9 @@ class Sitl(TwinBridge):
                 != fwlib.RESULT_ACCEPTED
             ):
                 raise ValueError(f"feet: the firmware refuses {feet}")
+            legs = data.get("legs")  # absent in an older store: the generated table
+            if legs is not None and self.fw.set_est_legs(legs["table"]) != fwlib.RESULT_ACCEPTED:
+                raise ValueError("legs: the firmware refuses the estimator's leg table")
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(
                 f"--calibration-store {path}: not a SITL calibration store "
@@ -905,12 +908,19 @@ class Sitl(TwinBridge):
             ) from exc
         self._cal_hash = self._hashes()
 
-    def _hashes(self) -> tuple[int, int, int]:
-        return self.fw.calibration_hash, self.fw.imu_calibration_hash, self.fw.foot_calibration_hash
+    def _hashes(self) -> tuple[int, int, int, int]:
+        fw = self.fw
+        return (
+            fw.calibration_hash,
+            fw.imu_calibration_hash,
+            fw.foot_calibration_hash,
+            fw.est_legs_hash,
+        )
 
     def _store_calibration(self) -> None:
-        """Write the table, the IMU and the foot calibration when RAT_CALIB_SET /
-        RAT_CALIB_IMU_SET / RAT_CALIB_FEET_SET changed them (as a robot writes its flash)."""
+        """Write the table, the IMU and the foot calibration and the estimator's leg table
+        when RAT_CALIB_SET / RAT_CALIB_IMU_SET / RAT_CALIB_FEET_SET / RAT_EST_LEGS_SET changed
+        them (as a robot writes its flash)."""
         path = self.opt.calibration_store
         if path is None or self._hashes() == self._cal_hash:
             return
@@ -940,6 +950,8 @@ class Sitl(TwinBridge):
                         ]
                     },
                     "foot_calibration_hash": f"{self._cal_hash[2]:08x}",
+                    "legs": {"table": self.fw.est_legs.astype(float).tolist()},
+                    "leg_table_hash": f"{self._cal_hash[3]:08x}",
                 },
                 indent=1,
             )
@@ -951,6 +963,7 @@ class Sitl(TwinBridge):
             hash=f"{self._cal_hash[0]:08x}",
             imu_hash=f"{self._cal_hash[1]:08x}",
             foot_hash=f"{self._cal_hash[2]:08x}",
+            leg_table_hash=f"{self._cal_hash[3]:08x}",
             frame=self.frames,
         )
 

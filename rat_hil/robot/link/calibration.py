@@ -1,9 +1,12 @@
-"""LinkRobot's calibration part: the firmware's servo, IMU and foot tables read back
-(checked against the hashes it reports) and uploaded (disarmed, in our session)."""
+"""LinkRobot's calibration part: the firmware's servo, IMU and foot tables and its
+estimator's leg table read back (checked against the hashes it reports) and uploaded
+(disarmed, in our session)."""
 
 from __future__ import annotations
 
 from typing import Any
+
+import numpy as np
 
 from rat_hil.core.config import N_SERVOS
 from rat_hil.link import messages as lm
@@ -14,16 +17,21 @@ from rat_hil.link.errors import (
 from rat_hil.native import ratfw as fwlib
 from rat_hil.protocol import (
     CALIB_ALL_SERVOS,
+    CALIB_EST_LEGS,
     CALIB_FEET,
     CALIB_IMU,
     CAP_CALIBRATION,
+    CAP_EST_LEGS,
     CAP_FOOT_CALIBRATION,
     CAP_IMU_CALIBRATION,
     CAP_SESSION,
     DEFAULT_SERVO_CALIBRATION,
+    LEG_TABLE_ROWS,
+    LEG_TABLE_TERMS,
     RESULT_NAMES,
     STATE_NAMES,
     calibration_hash,
+    leg_table_hash,
 )
 from rat_hil.robot.link.connection import (
     CalRow,
@@ -100,6 +108,79 @@ class LinkCalibration(LinkConnection):
             lm.FootCalibration,
             "RAT_CALIB_FEET",
         )
+
+    # -- the estimator's leg table ---------------------------------------------------------
+    def leg_table(self) -> np.ndarray:
+        """The estimator's leg table the firmware uses (RAT_CALIB_GET 252: its 12 rows),
+        (4, 3, 10) float32, checked against the hash it reports (LinkError if they differ).
+        Needs RAT_CAP_EST_LEGS."""
+        self._require_open()
+        self._require_leg_table()
+        return self._read_leg_table()
+
+    def set_leg_table(self, table: Any) -> np.ndarray:
+        """Upload a leg table (4, 3, 10) row by row (RAT_EST_LEGS_SET: disarmed and in our
+        session only, FirmwareRefused with the reason otherwise), then read the whole table
+        back: its hash must be this table's (as float32), else LinkError. Returns the table
+        the firmware now holds."""
+        from rat_hil.estimation.params import as_leg_table
+
+        self._require_open()
+        self._require_leg_table()
+        want = np.asarray(as_leg_table(table), np.float32)  # shape and bounds: ValueError
+        self._reopen_session_if_ended()
+        for row in range(LEG_TABLE_ROWS):
+            coef = tuple(float(v) for v in want[row // 3, row % 3])
+            self._send(lm.EstLegsSet(coef=coef, row=row))
+            msg = self._wait(
+                lambda m, r=row: isinstance(m, lm.EstLegs) and int(m.row) == r,
+                f"RAT_EST_LEGS for row {row}",
+            )
+            if int(msg.result) != 0:
+                raise self._calibration_refused(
+                    f"row {row} of the estimator's leg table", int(msg.result), "leg table"
+                )
+        got = self._read_leg_table()
+        if leg_table_hash(got) != leg_table_hash(want):
+            raise LinkError(
+                f"firmware on {self.port!r} holds a leg table of hash "
+                f"{leg_table_hash(got):08x} after the upload of {leg_table_hash(want):08x}: "
+                "a row was lost or changed on the way; upload it again"
+            )
+        return got
+
+    def _require_leg_table(self) -> None:
+        if not self._fw_caps & CAP_EST_LEGS:
+            raise FirmwareRefused(
+                f"firmware on {self.port!r} takes no estimator leg table "
+                "(no RAT_CAP_EST_LEGS): update it"
+            )
+
+    def _read_leg_table(self) -> np.ndarray:
+        """RAT_CALIB_GET 252: every row; refuse a table whose hash is not the one reported."""
+        self._send(lm.CalibrationGet(servo=CALIB_EST_LEGS))
+        got: dict[int, lm.EstLegs] = {}
+        while len(got) < LEG_TABLE_ROWS:
+            msg = self._wait(
+                lambda m: (
+                    isinstance(m, lm.EstLegs)
+                    and 0 <= int(m.row) < LEG_TABLE_ROWS
+                    and int(m.row) not in got
+                ),
+                f"RAT_EST_LEGS (leg table, {len(got)} of {LEG_TABLE_ROWS} rows received)",
+            )
+            got[int(msg.row)] = msg
+        table = np.array([list(got[r].coef) for r in range(LEG_TABLE_ROWS)], np.float32)
+        table = table.reshape(LEG_TABLE_ROWS // 3, 3, LEG_TABLE_TERMS)
+        reported = {int(m.leg_table_hash) for m in got.values()}
+        mine = leg_table_hash(table)
+        if reported != {mine}:
+            raise LinkError(
+                f"firmware on {self.port!r} sent a leg table whose hash is {mine:08x}, but it "
+                f"reports {', '.join(f'{h:08x}' for h in sorted(reported))}: it changed while "
+                "being read, or the link corrupts frames; connect again"
+            )
+        return table
 
     def _calibration_part(
         self,
