@@ -3,6 +3,8 @@ cost, and how the error falls with the excitation log's length.
 
     python -m rat_hil.bench.identify [--seeds 0 1 2 3 4] [--rollouts 600] [--workers 2]
                                      [--length-seed 0] [--lengths 10 20 30]
+                                     [--closed-loop TERRAIN ...] [--finetune-clusters N]
+                                     [--episodes 20] [--estimator] [--from-record]
 
 For each seed: the full excitation on the mystery twin of that seed (mujoco_twin/mystery.py; a
 SimRobot with the IMU model, through deploy's session, logged as MCAP), then the fit of every
@@ -11,6 +13,12 @@ truth is used only to score the fit. Writes docs/results/identify.md and identif
 (`{"cases": [{"seed", "param", "true", "identified", ...}], "closed_loop": [...],
 "estimator": [...], ...}`), identify_length.png (median relative error vs log length) and
 identify_traces.png (measured vs fitted traces of the first seed).
+
+`--closed-loop` and `--estimator` add what the identified profiles buy on their mystery twins
+(rat_hil/bench/identify_loop.py: a fine-tune of the deployable policies on each profile, the
+estimator's leg table re-fitted on it), cached under runs/bench_identify/ so that a rerun
+resumes. `--from-record` takes the fits from the last docs/results/identify.json instead of
+identifying again (a seed it lacks is identified).
 """
 
 from __future__ import annotations
@@ -39,12 +47,12 @@ SCORED = (
 )
 GOAL_REL = 0.15
 GOAL_LATENCY = 0.8
-NOT_DONE = [
-    "closed_loop: the deployable policies before/after a fine-tune on each identified profile "
-    "(issue 30's stretch goal) was not run",
-    "estimator: the leg table re-fit on the identified twin (fit_legs on the profile) and its "
-    "upload were not built",
-]
+NOT_DONE = {
+    "closed_loop": "closed_loop: the deployable policies before/after a fine-tune on each "
+    "identified profile was not run (--closed-loop TERRAIN ...)",
+    "estimator": "estimator: the leg table re-fit on each identified twin was not measured "
+    "(--estimator)",
+}
 
 
 def run_case(
@@ -141,6 +149,33 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lengths", type=float, nargs="*", default=[10.0, 20.0, 30.0])
     ap.add_argument("--out", default="identify", help="result name in docs/results")
     ap.add_argument(
+        "--closed-loop",
+        nargs="*",
+        default=[],
+        metavar="TERRAIN",
+        help="fine-tune the deployable policy of these scenes on each identified profile",
+    )
+    ap.add_argument(
+        "--closed-loop-seeds",
+        type=int,
+        nargs="*",
+        default=None,
+        help="the mystery twins of the closed loop (default: --seeds)",
+    )
+    ap.add_argument("--finetune-clusters", type=int, default=60_000, help="clusters per fine-tune")
+    ap.add_argument("--episodes", type=int, default=20, help="evaluation episodes per cell")
+    ap.add_argument("--estimator", action="store_true", help="the leg table re-fit per twin")
+    ap.add_argument("--estimator-ticks", type=int, default=3000, help="trace ticks per scene")
+    ap.add_argument("--fit-ticks", type=int, default=3000, help="fit_legs ticks per run")
+    ap.add_argument(
+        "--closed-loop-note", default="", help="why this subset (goes into the markdown)"
+    )
+    ap.add_argument(
+        "--from-record",
+        action="store_true",
+        help="the fits of the last docs/results/<out>.json instead of identifying again",
+    )
+    ap.add_argument(
         "--render",
         action="store_true",
         help="only rewrite the markdown from the JSON of the last run",
@@ -163,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     import os
 
     load0 = os.getloadavg()
+    if args.from_record:
+        return downstream(args, command)
     fits: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp_dir = Path(tmp)
@@ -242,10 +279,73 @@ def main(argv: list[str] | None = None) -> int:
         ],
         "length_study": study,
         "summary": summary,
-        "not_done": NOT_DONE,
         # the machine is shared: the 1-minute load average when the run started and ended
         "load_average": [round(load0[0], 2), round(os.getloadavg()[0], 2)],
     }
+    add_downstream(data, fits, args)
+    write_result(args.out, command, data, markdown(data, args))
+    print(f"wrote {RESULTS_DIR / (args.out + '.md')}")
+    return 0
+
+
+def add_downstream(data: dict[str, Any], fits: list[dict[str, Any]], args: Any) -> None:
+    """The closed loop and the estimator re-fit on the fits' profiles, into `data`."""
+    from rat_hil.bench import identify_loop as loop
+
+    profiles = {f["seed"]: loop.cached_profile(f, data["cases"]) for f in fits}
+    if args.estimator:  # the quicker part first
+        data["estimator"] = loop.estimator(
+            args.seeds, profiles, args.estimator_ticks, args.fit_ticks
+        )
+    if args.closed_loop:
+        seeds = args.closed_loop_seeds if args.closed_loop_seeds is not None else args.seeds
+        data["closed_loop"] = loop.closed_loop(
+            seeds, args.closed_loop, profiles, args.finetune_clusters, args.episodes
+        )
+        data["closed_loop_note"] = args.closed_loop_note
+    data["profiles"] = {str(s): portable(p) for s, p in profiles.items()}
+    data["not_done"] = [t for k, t in NOT_DONE.items() if not data[k]]
+
+
+def portable(path: Path) -> str:
+    from rat_hil.core.provenance import portable_path
+
+    return portable_path(path)
+
+
+def downstream(args: argparse.Namespace, command: str) -> int:
+    """--from-record: the last run's fits (identifying only the seeds it lacks), then the
+    closed loop and the estimator; the identification's own numbers stay those of its run."""
+    import json
+    import os
+
+    from rat_hil.bench.common import RESULTS_DIR, write_result
+
+    rec = json.loads((RESULTS_DIR / f"{args.out}.json").read_text())
+    have = {f["seed"] for f in rec["fits"]}
+    missing = [s for s in args.seeds if s not in have]
+    if missing:
+        with tempfile.TemporaryDirectory() as tmp:
+            for seed in missing:
+                r = run_case(seed, Path(tmp), args.rollouts, args.workers)
+                rec["cases"] += r["cases"]
+                rec["fits"].append(
+                    {k: r[k] for k in ("seed", "log_s", "wall_s", "rollouts", "loss")}
+                    | {
+                        "residuals": r["residuals"],
+                        "not_identifiable": r["not_identifiable"],
+                        "latency_profile": {str(k): v for k, v in r["latency_profile"].items()},
+                    }
+                )
+    data = {k: v for k, v in rec.items() if k not in ("command", "date", "machine", "versions")}
+    data["identification_run"] = {
+        k: rec.get(k) for k in ("command", "date", "machine", "versions")
+    } | dict(rec.get("identification_run", {}))
+    fits = [f for f in rec["fits"] if f["seed"] in args.seeds]
+    load0 = os.getloadavg()
+    add_downstream(data, fits, args)
+    data["downstream_load_average"] = [round(load0[0], 2), round(os.getloadavg()[0], 2)]
+    args.rollouts = rec["summary"]["rollouts_per_log"][0]
     write_result(args.out, command, data, markdown(data, args))
     print(f"wrote {RESULTS_DIR / (args.out + '.md')}")
     return 0
@@ -389,8 +489,22 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
                 f"{r['rollouts']} | {r['wall_s']:.0f} |"
             )
         out.append("")
-    out += ["![measured vs fitted](identify_traces.png)\n", "## Not done\n"]
-    out += [f"- {t}" for t in data["not_done"]]
+    out += ["![measured vs fitted](identify_traces.png)\n"]
+    ident = data.get("identification_run")
+    if ident and (data.get("closed_loop") or data.get("estimator")):
+        out.append(
+            f"The identification above is the run of {ident['date']} (`{ident['command']}`, "
+            f"versions as its record: {', '.join(f'{k} {v}' for k, v in ident['versions'].items())}"
+            "); the sections below were added to its fits by the command in this file's "
+            "header (`--from-record`: the profiles are those fits, written as `rat-hil "
+            "identify --accept-partial` would; runs/bench_identify/profiles/).\n"
+        )
+    from rat_hil.bench import identify_loop as loop
+
+    out += loop.closed_loop_markdown(data.get("closed_loop", []), data.get("closed_loop_note", ""))
+    out += loop.estimator_markdown(data.get("estimator", []))
+    if data.get("not_done"):
+        out += ["## Not done\n", *(f"- {t}" for t in data["not_done"])]
     return "\n".join(out) + "\n"
 
 

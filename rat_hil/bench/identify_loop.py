@@ -1,0 +1,465 @@
+"""Issue 30's downstream checks of `rat-hil identify` (used by rat_hil.bench.identify): what an
+identified twin profile buys on the mystery twin it was fitted to.
+
+- closed loop: a deployable policy (rat_hil/policies/randomized/<terrain>.onnx) evaluated on
+  the mystery twin itself ("before"), then fine-tuned on the twin's *identified* profile
+  (`rat-hil train --init-from <policy> --twin <profile> --randomize <ranges>`: the ranges
+  centred on the profile) and evaluated again on the same mystery twin with the same episode
+  seeds ("after");
+- estimator: the C estimator's forward-velocity RMSE on the mystery twin with the shipped leg
+  table ("before") and with the table re-fitted on the identified profile
+  (rat_hil.sim.fit_legs.fit on the profile's twin, "after"), beside the twin's true-feet floor
+  (the same filter fed the true foot tips: rat_hil.bench.estimator.true_feet_velocity).
+
+The truth (mujoco_twin.mystery) is only what the robot would be: the policies and the leg
+table see the profile alone. Everything is cached under runs/bench_identify/ (profiles, each
+fine-tune's run directory with its checkpoint, each evaluation and estimator result), so an
+interrupted bench resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+CACHE = REPO / "runs" / "bench_identify"
+RANGES = REPO / "rat_hil" / "training" / "randomization.toml"
+#: a mystery twin's robot id (distinct per seed: profiles and policies are per robot)
+ROBOT_BASE = 0xB100
+EVAL_SEED = 10000
+#: issue 30's goals
+GOAL_AFTER = 0.6
+GOAL_FLOOR = 1.25
+
+
+def robot_id(seed: int) -> str:
+    return f"{ROBOT_BASE + int(seed):08x}"
+
+
+def use_cache_data_dir() -> None:
+    """Profiles a bench fine-tune resolves (and its workers) live in the bench's own data
+    dir, not the user's."""
+    from rat_hil.link.keys import DATA_DIR_ENV
+
+    os.environ[DATA_DIR_ENV] = str(CACHE / "data")
+
+
+def profile_from_fit(fit: dict[str, Any], cases: list[dict[str, Any]]) -> Any:
+    """The profile `rat-hil identify --accept-partial` writes for a fit (its values,
+    uncertainties, residuals and not-identifiable list; a fit above BAD_LOSS marked as the
+    whole twin not identifiable, as the CLI does)."""
+    from rat_hil.identify.fit import BAD_LOSS
+    from rat_hil.sim.profile import TwinProfile
+
+    seed = fit["seed"]
+    mine = [c for c in cases if c["seed"] == seed]
+    bad = not math.isfinite(fit["loss"]) or fit["loss"] > BAD_LOSS
+    return TwinProfile(
+        robot_id(seed),
+        {c["param"]: float(c["identified"]) for c in mine},
+        uncertainty={c["param"]: float(c.get("uncertainty", 0.0)) for c in mine},
+        residuals={k: float(v) for k, v in fit.get("residuals", {}).items()},
+        fit={
+            "optimiser": "CMA-ES (rat_hil.identify.fit)",
+            "rollouts": int(fit.get("rollouts", 0)),
+            "wall_s": round(float(fit.get("wall_s", 0.0)), 1),
+            "source": "rat_hil.bench.identify",
+        },
+        logs=[f"mystery{seed}.mcap"],
+        not_identifiable=[*fit.get("not_identifiable", []), *(["twin"] if bad else [])],
+    )
+
+
+def fit_key(fit: dict[str, Any], cases: list[dict[str, Any]]) -> str:
+    """8 hex naming one fit's result (its identified values and flags): the cache key of its
+    profile and of everything computed from it, so that a new identification is not mixed
+    with an old one's fine-tunes."""
+    import hashlib
+
+    mine = sorted((c["param"], c["identified"], c.get("uncertainty", 0.0)) for c in cases)
+    body = json.dumps([fit["seed"], mine, sorted(fit.get("not_identifiable", []))])
+    return hashlib.sha256(body.encode()).hexdigest()[:8]
+
+
+def cached_profile(fit: dict[str, Any], cases: list[dict[str, Any]]) -> Path:
+    """The identified profile of the fit's mystery twin on disk (written once per fit)."""
+    mine = [c for c in cases if c["seed"] == fit["seed"]]
+    path = CACHE / "profiles" / f"mystery{fit['seed']}_{fit_key(fit, mine)}.toml"
+    if not path.exists():
+        profile_from_fit(fit, mine).write(path)
+    return path
+
+
+def _read(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _write(path: Path, data: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def _say(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+# ---- closed loop ------------------------------------------------------------------------------
+def evaluate_on_mystery(policy: Path, terrain: str, seed: int, episodes: int) -> dict[str, Any]:
+    """A policy on mystery twin `seed` (its contract's env, the mystery's physics)."""
+    from mujoco_twin import mystery
+    from rat_hil.sim.evaluation import evaluate
+
+    r = evaluate(
+        policy, terrain, episodes, EVAL_SEED, env_kwargs={"twin_params": mystery.draw(seed)}
+    )
+    return {
+        "success_rate": r.success_rate,
+        "successes": int(sum(e.success for e in r.episodes)),
+        "episodes": len(r.episodes),
+        "velocity_cm_s": round(r.mean_forward_velocity_cm_s, 2),
+        "terminations": r.as_dict(with_episodes=False)["terminations"],
+    }
+
+
+def shipped_on_mystery(seed: int, terrain: str, episodes: int) -> dict[str, Any]:
+    """ "before": the shipped deployable policy on mystery twin `seed` (cached)."""
+    from rat_hil.policies import RANDOMIZED_DIR
+
+    path = CACHE / "closed_loop" / f"mystery{seed}_{terrain}_before_{episodes}.json"
+    before = _read(path)
+    if before is None:
+        before = evaluate_on_mystery(RANDOMIZED_DIR / f"{terrain}.onnx", terrain, seed, episodes)
+        _write(path, before)
+    return before
+
+
+def finetune(seed: int, terrain: str, profile: Path, clusters: int, log: Path) -> Path:
+    """`rat-hil train` from the shipped deployable policy on the identified profile (resumed
+    from its checkpoint when interrupted); the fine-tuned policy's path."""
+    from rat_hil.core.provenance import portable_path
+    from rat_hil.policies import RANDOMIZED_DIR
+
+    out = CACHE / "finetune" / f"{profile.stem}_{terrain}_{clusters}"
+    policy = out / "policy.onnx"
+    if policy.exists():
+        return policy
+    shipped = RANDOMIZED_DIR / f"{terrain}.onnx"
+    cmd = [
+        str(Path(sys.executable).with_name("rat-hil")),
+        "train",
+        "--terrain",
+        terrain,
+        "--obs-mode",
+        "estimated",
+        "--init-from",
+        portable_path(shipped),
+        "--twin",
+        portable_path(profile),
+        "--randomize",
+        portable_path(RANGES),
+        "--steps",
+        str(clusters),
+        "--seed",
+        "0",
+        "--checkpoint-every",
+        "2",
+        "--out",
+        portable_path(out),
+        "--json",
+    ]
+    _say(f"fine-tune mystery {seed} {terrain}: {' '.join(cmd[1:])} (progress in {log})")
+    with log.open("a") as f:
+        subprocess.run(cmd, check=True, cwd=REPO, stdout=f, stderr=subprocess.STDOUT)
+    return policy
+
+
+def closed_loop(
+    seeds: list[int],
+    terrains: list[str],
+    profiles: dict[int, Path],
+    clusters: int,
+    episodes: int,
+) -> list[dict[str, Any]]:
+    """Per (twin, terrain): success before and after the fine-tune (cached per cell)."""
+    use_cache_data_dir()
+    rows = []
+    for terrain in terrains:  # terrain-major: the plane of every twin first
+        for seed in seeds:
+            stem = profiles[seed].stem
+            cell = CACHE / "closed_loop" / f"{stem}_{terrain}_{clusters}_{episodes}.json"
+            row = _read(cell)
+            if row is None:
+                before = shipped_on_mystery(seed, terrain, episodes)
+                _say(f"mystery {seed} {terrain}: before {before['successes']}/{episodes}")
+                t0 = time.monotonic()
+                log = CACHE / "finetune" / f"{stem}_{terrain}_{clusters}.log"
+                log.parent.mkdir(parents=True, exist_ok=True)
+                policy = finetune(seed, terrain, profiles[seed], clusters, log)
+                meta = _policy_meta(policy)
+                after = evaluate_on_mystery(policy, terrain, seed, episodes)
+                row = {
+                    "seed": seed,
+                    "terrain": terrain,
+                    "before": before["success_rate"],
+                    "after": after["success_rate"],
+                    "episodes": episodes,
+                    "before_detail": before,
+                    "after_detail": after,
+                    "finetune_clusters": clusters,
+                    "finetune_wall_s": meta.get("train_wall_s"),
+                    "profile": meta.get("twin_profile"),
+                    "bench_wall_s": round(time.monotonic() - t0, 1),
+                }
+                _write(cell, row)
+            _say(
+                f"mystery {seed} {terrain}: {row['before_detail']['successes']}/{episodes} -> "
+                f"{row['after_detail']['successes']}/{episodes}"
+            )
+            rows.append(row)
+    return rows
+
+
+def _policy_meta(policy: Path) -> dict[str, Any]:
+    import onnx
+
+    meta = {p.key: p.value for p in onnx.load(str(policy), load_external_data=False).metadata_props}
+    out: dict[str, Any] = {"twin_profile": meta.get("twin_profile")}
+    if "train_wall_s" in meta:
+        out["train_wall_s"] = round(float(meta["train_wall_s"]), 1)
+    return out
+
+
+# ---- estimator -------------------------------------------------------------------------------
+def estimator_row(seed: int, profile: Path, ticks: int, fit_ticks: int) -> dict[str, Any]:
+    """Forward RMSE (cluster means, pooled over the five scenes' traces on the mystery twin)
+    of the C estimator with the shipped and the re-fitted leg table, and the true-feet floor."""
+    import mujoco_twin
+    from mujoco_twin import mystery
+    from rat_hil.bench.estimator import cluster_means, rms, true_feet_velocity
+    from rat_hil.estimation.c_estimator import CEstimator
+    from rat_hil.estimation.params import DEFAULT_PARAMS
+    from rat_hil.sim import fit_legs
+    from rat_hil.sim.estimator_traces import record
+    from rat_hil.sim.profile import load
+
+    cell = CACHE / "estimator" / f"{profile.stem}_{ticks}_{fit_ticks}.json"
+    row = _read(cell)
+    if row is not None:
+        return row
+    t0 = time.monotonic()
+    prof = load(profile)
+    table = CACHE / "estimator" / f"{profile.stem}_legs_{fit_ticks}.npy"
+    if table.exists():
+        coef = np.load(table)
+        stats: dict[str, float] = {}
+    else:
+        _say(f"mystery {seed}: fitting the leg table on the identified twin")
+        coef, stats = fit_legs.fit(fit_ticks, 0, params=prof.twin_params())
+        table.parent.mkdir(parents=True, exist_ok=True)
+        np.save(table, coef)
+    refit = DEFAULT_PARAMS.with_legs(coef)
+    # beyond the issue's re-fit: the profile's servo model too (slew, latency), as
+    # with_servo_of configures a robot's estimator; an unlimited servo as the fastest slew
+    # the randomisation knows
+    from dataclasses import replace
+
+    from rat_hil.sim.profile import UNLIMITED_SPEED_RAD_S
+
+    servo = refit.with_servo_of(prof.twin_params())
+    servo = replace(servo, servo_speed=min(servo.servo_speed, UNLIMITED_SPEED_RAD_S))
+    truth = mystery.draw(seed)
+    err: dict[str, list[np.ndarray]] = {"before": [], "after": [], "after_servo": [], "floor": []}
+    per_scene = {}
+    for k, scene in enumerate(mujoco_twin.SCENES):
+        trace = record(scene, ticks, EVAL_SEED + k, params=truth)
+        true_c = cluster_means(trace.vel, trace.episode_start)[:, 0]
+        runs = {
+            "before": _c_velocity(trace, CEstimator()),
+            "after": _c_velocity(trace, CEstimator(servo_model=refit)),
+            "after_servo": _c_velocity(trace, CEstimator(servo_model=servo)),
+            "floor": true_feet_velocity(trace),
+        }
+        scene_rmse = {}
+        for name, v in runs.items():
+            e = cluster_means(v, trace.episode_start)[:, 0] - true_c
+            err[name].append(e)
+            scene_rmse[name] = round(float(rms(e)), 4)
+        per_scene[scene] = scene_rmse
+        _say(f"mystery {seed} {scene}: forward RMSE {scene_rmse}")
+    pooled = {n: round(float(rms(np.concatenate(e))), 4) for n, e in err.items()}
+    row = {
+        "seed": seed,
+        "before_rmse": pooled["before"],
+        "after_rmse": pooled["after"],
+        "floor_rmse": pooled["floor"],
+        "after_servo_model_rmse": pooled["after_servo"],
+        "servo_model": {
+            "servo_speed_rad_s": round(servo.servo_speed, 3),
+            "servo_latency_ticks": servo.servo_latency_ticks,
+        },
+        "per_scene": per_scene,
+        "ticks_per_scene": ticks,
+        "fit_ticks_per_run": fit_ticks,
+        "fit_stats": {k: round(float(v), 3) for k, v in stats.items()},
+        "profile_legs": "legacy" if prof.values["legs"] < 0.5 else "realistic",
+        "true_legs": truth.legs,
+        "wall_s": round(time.monotonic() - t0, 1),
+    }
+    _write(cell, row)
+    return row
+
+
+def _c_velocity(trace: Any, est: Any) -> np.ndarray:
+    out = []
+    for t in range(trace.ticks):
+        if trace.episode_start[t]:
+            est.reset()
+        out.append(
+            est.step(
+                trace.acc[t].astype(np.float32).astype(float),
+                trace.gyro[t].astype(np.float32).astype(float),
+                trace.contact[t],
+                trace.angles[t].astype(float),
+            ).vel
+        )
+    return np.array(out, float)
+
+
+def estimator(
+    seeds: list[int], profiles: dict[int, Path], ticks: int, fit_ticks: int
+) -> list[dict[str, Any]]:
+    rows = []
+    for seed in seeds:
+        r = estimator_row(seed, profiles[seed], ticks, fit_ticks)
+        _say(
+            f"mystery {seed}: estimator forward RMSE {r['before_rmse']:.3f} -> "
+            f"{r['after_rmse']:.3f} m/s (floor {r['floor_rmse']:.3f})"
+        )
+        rows.append(r)
+    return rows
+
+
+# ---- the report ---------------------------------------------------------------------------
+def closed_loop_markdown(rows: list[dict[str, Any]], note: str) -> list[str]:
+    if not rows:
+        return []
+    seeds = sorted({r["seed"] for r in rows})
+    terrains = list(dict.fromkeys(r["terrain"] for r in rows))
+    clusters = sorted({r["finetune_clusters"] for r in rows})
+    episodes = sorted({r["episodes"] for r in rows})
+    out = [
+        "## Closed loop: the deployable policies before and after a fine-tune on the "
+        "identified profile\n",
+        f"Mystery twins {', '.join(map(str, seeds))} on {', '.join(terrains)}. 'before': the "
+        "shipped deployable policy (rat_hil/policies/randomized/<terrain>.onnx, estimated "
+        "observation) on the mystery twin itself, as the robot would run it; 'after': that "
+        f"policy fine-tuned for {'/'.join(map(str, clusters))} clusters with `rat-hil train "
+        "--obs-mode estimated --init-from <that policy> --twin <identified profile> "
+        "--randomize rat_hil/training/randomization.toml --seed 0` (the ranges centred on the "
+        "profile, rat_hil.sim.profile.centred_randomization), evaluated on the same mystery "
+        f"twin with the same {'/'.join(map(str, episodes))} episode seeds (from {EVAL_SEED}). "
+        "The fine-tune sees the profile only. Success as docs/learning.md defines it.\n",
+    ]
+    if note:
+        out.append(note + "\n")
+    out += [
+        "| seed | terrain | before | after | speed before / after cm/s | fine-tune wall s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        b, a = r["before_detail"], r["after_detail"]
+        out.append(
+            f"| {r['seed']} | {r['terrain']} | {b['successes']}/{b['episodes']} | "
+            f"{a['successes']}/{a['episodes']} | {b['velocity_cm_s']:.1f} / "
+            f"{a['velocity_cm_s']:.1f} | {r['finetune_wall_s'] or '-'} |"
+        )
+    out += ["", *closed_loop_reading(rows), ""]
+    return out
+
+
+def closed_loop_reading(rows: list[dict[str, Any]]) -> list[str]:
+    out = []
+    for terrain in dict.fromkeys(r["terrain"] for r in rows):
+        mine = [r for r in rows if r["terrain"] == terrain]
+        b = float(np.mean([r["before"] for r in mine]))
+        a = float(np.mean([r["after"] for r in mine]))
+        better = sum(r["after"] > r["before"] for r in mine)
+        worse = sum(r["after"] < r["before"] for r in mine)
+        out.append(
+            f"- {terrain}: mean success {100 * b:.0f} % before, {100 * a:.0f} % after "
+            f"(better on average: {'met' if a > b else 'NOT met'}; >= 60 % after: "
+            f"{'met' if a >= GOAL_AFTER else 'NOT met'}); better on {better}, worse on "
+            f"{worse} of {len(mine)} twins."
+        )
+    return out
+
+
+def estimator_markdown(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    r0 = rows[0]
+    out = [
+        "## Estimator: the leg table re-fitted on the identified profile\n",
+        "Per mystery twin, the C estimator (libratfw, default tuning) on traces of the "
+        f"mystery twin itself (each scene's privileged shipped policy walking it, "
+        f"{r0['ticks_per_scene']} ticks per scene, trace seeds from {EVAL_SEED}): the RMS "
+        "error of the cluster-mean (5 ticks) forward velocity, pooled over the five scenes. "
+        "'before': the shipped leg table (rat_hil/estimation/leg_geometry.py, our twin's "
+        "legs); 'after': the table re-fitted on the identified profile's twin "
+        f"(rat_hil.sim.fit_legs.fit on the profile, {r0['fit_ticks_per_run']} ticks per "
+        "scene and driver; EstimatorParams.with_legs); 'floor': the same filter fed the "
+        "mystery twin's true foot tips (rat_hil.bench.estimator.true_feet_velocity). Goal: "
+        "after < before on every twin and after <= 1.25 x floor. 'after + servo' (beyond the "
+        "issue's re-fit): the re-fitted table and the profile's servo model (its slew and "
+        "latency, EstimatorParams.with_servo_of), as a robot with those servos would be "
+        "configured.\n",
+        "| seed | legs true / profile | before m/s | after m/s | floor m/s | after / floor "
+        "| lower | within 25 % of floor | after + servo m/s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ratio = r["after_rmse"] / r["floor_rmse"] if r["floor_rmse"] > 0 else math.inf
+        out.append(
+            f"| {r['seed']} | {r['true_legs']} / {r['profile_legs']} | {r['before_rmse']:.3f} | "
+            f"{r['after_rmse']:.3f} | {r['floor_rmse']:.3f} | {ratio:.2f} | "
+            f"{'yes' if r['after_rmse'] < r['before_rmse'] else 'NO'} | "
+            f"{'yes' if ratio <= GOAL_FLOOR else 'NO'} | {r['after_servo_model_rmse']:.3f} |"
+        )
+    lower = sum(r["after_rmse"] < r["before_rmse"] for r in rows)
+    near = sum(r["after_rmse"] <= GOAL_FLOOR * r["floor_rmse"] for r in rows)
+    out += [
+        "",
+        f"Lower after the re-fit on {lower} of {len(rows)} twins (goal: every one: "
+        f"{'met' if lower == len(rows) else 'NOT met'}); within 25 % of the true-feet floor "
+        f"on {near} of {len(rows)} (goal: every one: "
+        f"{'met' if near == len(rows) else 'NOT met'}).",
+        "",
+        "Per scene (forward RMSE m/s, before / after / after + servo / floor):\n",
+        "| seed | " + " | ".join(r0["per_scene"]) + " |",
+        "|---|" + "---|" * len(r0["per_scene"]),
+    ]
+    for r in rows:
+        out.append(
+            f"| {r['seed']} | "
+            + " | ".join(
+                f"{v['before']:.3f} / {v['after']:.3f} / {v['after_servo']:.3f} / {v['floor']:.3f}"
+                for v in r["per_scene"].values()
+            )
+            + " |"
+        )
+    out.append("")
+    return out
