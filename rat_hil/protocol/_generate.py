@@ -59,14 +59,11 @@ def generate(xml: Path, out_dir: Path) -> Path:
 
 
 def regenerate() -> None:
-    """Regenerate the committed module, the message classes and the package copy of the XML
-    from firmware/."""
-    from rat_hil.protocol import gen_messages  # it imports this module's paths
-
+    """Regenerate the committed module and the package copy of the XML from firmware/ (the
+    message classes: gen_messages.write, which ``python -m rat_hil.protocol`` runs after this)."""
     if not FIRMWARE_XML.is_file():
         raise FileNotFoundError(f"{FIRMWARE_XML} not found (regenerate from a source tree)")
     generate(FIRMWARE_XML, GENERATED_DIR)
-    gen_messages.write(FIRMWARE_XML)
     shutil.copyfile(FIRMWARE_XML, PACKAGE_XML)
     for name in INCLUDES:
         shutil.copyfile(FIRMWARE_XML.parent / name, PACKAGE_DIR / name)
