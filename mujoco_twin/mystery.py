@@ -34,9 +34,9 @@ import math
 
 import numpy as np
 
-from mujoco_twin.build_model import SERVO_KP
 from mujoco_twin.names import DEFAULT_SERVO_SPEED
 from mujoco_twin.params import LEGS, MAX_LATENCY_TICKS, ServoModel, TwinParams
+from mujoco_twin.rat_model import SERVO_KP
 
 #: the random stream of the draws (apart from any other use of the same seed)
 STREAM = 30

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from mujoco_twin.build_model import SERVO_FORCE, SERVO_KP, SERVO_KV
 from mujoco_twin.imu import ImuSpec
 from mujoco_twin.names import DEFAULT_SERVO_SPEED
+from mujoco_twin.rat_model import SERVO_FORCE, SERVO_KP, SERVO_KV
 
 #: Tower Pro MG90S datasheet at 4.8 V (the SG90 has the same figures): stall torque
 #: 1.8 kgf cm, operating speed 0.1 s / 60 deg, dead band width 5 us.

@@ -24,7 +24,6 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from mujoco_twin.build_model import REAL_HIP_RANGE
 from mujoco_twin.imu import ImuModel, ImuSpec
 from mujoco_twin.names import (
     ACTUATOR_NAMES,
@@ -34,6 +33,7 @@ from mujoco_twin.names import (
     SERVO_LIMIT_RAD,
 )
 from mujoco_twin.params import TwinParams
+from mujoco_twin.rat_model import REAL_HIP_RANGE
 
 HERE = pathlib.Path(__file__).resolve().parent
 

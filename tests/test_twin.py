@@ -18,6 +18,7 @@ from mujoco_twin import (
     load_model,
     scene_path,
 )
+from mujoco_twin.scenes import END_MARKS
 
 TICK_HZ = 60.0
 
@@ -191,7 +192,7 @@ def test_sample_layout_and_time():
     assert s.contact.dtype == bool and s.contact.shape == (4,)
     twin.step_tick()
     assert twin.time == pytest.approx(1 / 60)
-    assert twin.end_mark_x == pytest.approx(build_model.END_MARKS["logs"])
+    assert twin.end_mark_x == pytest.approx(END_MARKS["logs"])
     assert twin.trunk_position()[0] == pytest.approx(0.0, abs=1e-3)
 
 
@@ -227,7 +228,7 @@ def test_terrain_dimensions(scene, points):
     for x, h in points:
         assert _ground_height(twin, x) == pytest.approx(h, abs=5e-4), (scene, x)
         assert _ground_height(twin, x, 0.3) == pytest.approx(h, abs=5e-4), (scene, x)
-    assert twin.end_mark_x == pytest.approx(build_model.END_MARKS[scene])
+    assert twin.end_mark_x == pytest.approx(END_MARKS[scene])
 
 
 @pytest.mark.parametrize("scene", SCENES)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from mujoco_twin import Twin, load_model
-from mujoco_twin.build_model import REAL_HIP_RANGE
 from mujoco_twin.names import FOOT_NAMES
 from mujoco_twin.params import TwinParams
+from mujoco_twin.rat_model import REAL_HIP_RANGE
 from rat_hil.bench.leg_contact import DEFAULT_POLICY, measure
 
 REALISTIC_LEGS = replace(TwinParams(), legs="realistic")

@@ -49,7 +49,7 @@ def leg_view(twin: Any, view_model: Any) -> None:
     which MuJoCo's default MjvOption does not draw, so a realistic twin's geoms swap groups
     with the legacy segments (and are drawn opaque). The legacy twin's view is the compiled
     model's, so a legacy render is what it always was. A twin without params is legacy."""
-    from mujoco_twin.build_model import REAL_LEG_GROUP
+    from mujoco_twin.rat_model import REAL_LEG_GROUP
 
     params = getattr(twin, "params", None)
     legs = "legacy" if params is None else params.legs
@@ -66,7 +66,7 @@ def leg_view(twin: Any, view_model: Any) -> None:
 def leg_geomgroup(twin: Any, option: Any) -> None:
     """For a view of the twin's own model (mujoco.viewer): turn REAL_LEG_GROUP on in
     `option` (a MjvOption) for a realistic twin. The legacy segments stay drawn there."""
-    from mujoco_twin.build_model import REAL_LEG_GROUP
+    from mujoco_twin.rat_model import REAL_LEG_GROUP
 
     params = getattr(twin, "params", None)
     option.geomgroup[REAL_LEG_GROUP] = params is not None and params.legs != "legacy"
