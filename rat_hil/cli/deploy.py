@@ -94,6 +94,12 @@ def _baud(text: str) -> int:
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
+    from rat_hil.core.config import DEFAULT_TICK_HZ
+    from rat_hil.protocol.limits import (
+        WATCHDOG_TICKS_DEFAULT,
+        WATCHDOG_TICKS_MAX,
+        WATCHDOG_TICKS_MIN,
+    )
     from rat_hil.robot.factory import DEFAULT_BAUD, PORT_HELP
 
     p.epilog = _epilog()
@@ -198,8 +204,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         "--watchdog-ticks",
         type=_watchdog_ticks,
         metavar="N",
-        help="firmware watchdog in ticks, 2..30 (default 15 = 250 ms at 60 Hz, set "
-        "explicitly in every session); 0 = off, debug firmware only",
+        help=f"firmware watchdog in ticks, {WATCHDOG_TICKS_MIN}..{WATCHDOG_TICKS_MAX} (default "
+        f"{WATCHDOG_TICKS_DEFAULT} = {1000 * WATCHDOG_TICKS_DEFAULT / DEFAULT_TICK_HZ:.0f} ms at "
+        f"{DEFAULT_TICK_HZ:g} Hz, set explicitly in every session); 0 = off, debug firmware only",
     )
     p.add_argument(
         "--expect-calibration",

@@ -16,6 +16,7 @@ from typing import Any
 
 from mujoco_twin.names import SCENES as TERRAINS
 from rat_hil.cli.options import DEFAULT_TERRAIN, add_profile_argument, policy_terrain
+from rat_hil.core.config import DEFAULT_EPISODE_TICKS, DEFAULT_N_STEP, DEFAULT_TICK_HZ
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
@@ -37,7 +38,12 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--episodes", type=int, default=1, help="episodes, seeds SEED, SEED+1, ...")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode")
-    p.add_argument("--episode-ticks", type=int, default=2000, help="episode length E_ts in ticks")
+    p.add_argument(
+        "--episode-ticks",
+        type=int,
+        default=DEFAULT_EPISODE_TICKS,
+        help="episode length E_ts in ticks",
+    )
     p.add_argument(
         "--policy",
         type=Path,
@@ -101,8 +107,12 @@ def main(args: argparse.Namespace) -> int:
     from rat_hil.sim.runner import run_episode
 
     err = Console(stderr=True)
-    if args.episode_ticks < 5:
-        print("error: --episode-ticks must hold at least one cluster (5 ticks)", file=sys.stderr)
+    if args.episode_ticks < DEFAULT_N_STEP:
+        print(
+            f"error: --episode-ticks must hold at least one cluster ({DEFAULT_N_STEP} ticks), "
+            f"got {args.episode_ticks}",
+            file=sys.stderr,
+        )
         return 2
     try:
         controller = resolve_controller(args)
@@ -289,7 +299,7 @@ def _run_on_link(args: argparse.Namespace, controller: Any) -> int:
         return 2
     policy = getattr(controller, "path", None)  # None: the open-loop trot
     contract = getattr(controller, "contract", None)
-    n_step = contract.n_step if contract is not None else 5
+    n_step = contract.n_step if contract is not None else DEFAULT_N_STEP
     summaries = []
     for episode in range(args.episodes):
         rep = deploy(
@@ -309,7 +319,7 @@ def _run_on_link(args: argparse.Namespace, controller: Any) -> int:
                 f"error: episode {episode + 1}: {rep.termination}: {rep.message}", file=sys.stderr
             )
             return rep.exit_code
-        cluster_s = n_step / float(rep.robot.get("tick_hz", 60.0))
+        cluster_s = n_step / float(rep.robot.get("tick_hz", DEFAULT_TICK_HZ))
         sim_time = rep.clusters * cluster_s
         distance = rep.forward_distance_m if rep.forward_distance_m is not None else math.nan
         termination = {"clusters": "time_limit"}.get(rep.termination, rep.termination)

@@ -14,6 +14,12 @@ from typing import Any
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
     import mujoco_twin
+    from rat_hil.core.config import DEFAULT_TICK_HZ
+    from rat_hil.protocol.limits import (
+        WATCHDOG_TICKS_DEFAULT,
+        WATCHDOG_TICKS_MAX,
+        WATCHDOG_TICKS_MIN,
+    )
 
     parser.add_argument(
         "--terrain", default="plane", choices=mujoco_twin.SCENES, help="the twin's scene"
@@ -46,10 +52,10 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tick-hz",
         type=float,
-        default=60.0,
+        default=DEFAULT_TICK_HZ,
         metavar="HZ",
         help="servo tick rate; a tick must be a whole number of the twin's physics steps "
-        "(default: 60)",
+        f"(default: {DEFAULT_TICK_HZ:g})",
     )
     parser.add_argument(
         "--servo-input",
@@ -63,8 +69,9 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
         type=_watchdog_ticks,
         default=None,
         metavar="N",
-        help="watchdog every session starts with, 2..30 ticks (default: the firmware's 15, "
-        "250 ms at 60 Hz)",
+        help=f"watchdog every session starts with, {WATCHDOG_TICKS_MIN}..{WATCHDOG_TICKS_MAX} "
+        f"ticks (default: the firmware's {WATCHDOG_TICKS_DEFAULT}, "
+        f"{1000 * WATCHDOG_TICKS_DEFAULT / DEFAULT_TICK_HZ:.0f} ms at {DEFAULT_TICK_HZ:g} Hz)",
     )
     parser.add_argument(
         "--key-file",

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.cli.options import add_profile_argument
-from rat_hil.core.config import OBS_MODES
+from rat_hil.core.config import DEFAULT_EPISODE_TICKS, DEFAULT_N_STEP, DEFAULT_TICK_HZ, OBS_MODES
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
@@ -24,7 +24,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=250_000, help="clusters (RL steps) in total")
     p.add_argument("--seed", type=int, default=0, help="seed of weights, noise and resets")
     p.add_argument("--out", type=Path, required=True, help="run directory (resumed if present)")
-    p.add_argument("--n-step", type=int, default=5, help="ticks per time cluster (N_step)")
+    p.add_argument(
+        "--n-step", type=int, default=DEFAULT_N_STEP, help="ticks per time cluster (N_step)"
+    )
     p.add_argument(
         "--obs-mode",
         choices=list(OBS_MODES),
@@ -33,8 +35,13 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         "pose), last (its last tick, ablation), estimated (the robot's own estimate, "
         "deployable: docs/estimation.md)",
     )
-    p.add_argument("--tick-hz", type=float, default=60.0, help="servo tick rate (Hz)")
-    p.add_argument("--episode-ticks", type=int, default=2000, help="episode length E_ts (ticks)")
+    p.add_argument("--tick-hz", type=float, default=DEFAULT_TICK_HZ, help="servo tick rate (Hz)")
+    p.add_argument(
+        "--episode-ticks",
+        type=int,
+        default=DEFAULT_EPISODE_TICKS,
+        help="episode length E_ts (ticks)",
+    )
     p.add_argument(
         "--history",
         type=int,
