@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_operator import ScriptedOperator, sitl_in_thread, upload_ideal_servos
 
 import mujoco_twin
 from calibration.feet import THRESHOLD_FRACTION, MarginTooSmall, thresholds
 from calibration.file import Calibration, ImuCalibration, load
 from calibration.operator import STANDING
+from rat_hil.bench.calibration.in_sitl import upload_ideal_servos
+from rat_hil.bench.calibration.operator import ScriptedOperator, sitl_in_thread
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.sim.sitl import FootErrors

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_operator import ScriptedOperator, imu_errors, sitl_in_thread
 
 from calibration.file import Calibration, FeetCalibration, ServoCalibration, load
 from calibration.imu import (
@@ -28,6 +27,8 @@ from calibration.imu import (
     solve_six,
 )
 from calibration.operator import STANDING
+from rat_hil.bench.calibration.in_sitl import imu_errors
+from rat_hil.bench.calibration.operator import ScriptedOperator, sitl_in_thread
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION

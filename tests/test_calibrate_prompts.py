@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_operator import ScriptedOperator, sitl_in_thread
 
 from calibration.operator import Pose
 from calibration.poses import COL_MM, LEG_POINTS, leg_of, measure, picture, pose_text
 from calibration.servos import RANGE_MARGIN_RAD, jog_servos
+from rat_hil.bench.calibration.operator import ScriptedOperator, sitl_in_thread
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION

@@ -14,12 +14,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-from calibration_operator import ScriptedOperator, joint_stops, range_truth, sitl_in_thread
 from test_calibrate_servos import RANGE_TOL_RAD, calibrate
 
 from calibration.file import load
 from calibration.limits import action_limits
 from calibration.servos import RANGE_MARGIN_RAD
+from rat_hil.bench.calibration.in_sitl import joint_stops, range_truth
+from rat_hil.bench.calibration.operator import ScriptedOperator, sitl_in_thread
 from rat_hil.cli import calibrate as cli
 from rat_hil.deploy.safety import SafetyConfig, SafetyFilter
 from rat_hil.robot.link import LinkRobot

@@ -1,7 +1,7 @@
 """`rat-hil calibrate --only servos` on a deliberately miscalibrated SITL.
 
 The SITL's servos get known random errors (`--miscalibrate SEED`: zero +-0.3 rad, direction
-flips, scale +-10 %); a scripted operator (tests/calibration_operator.py) that looks at the
+flips, scale +-10 %); a scripted operator (rat_hil/bench/calibration/operator.py) that looks at the
 twin's servos jogs each to the two reference poses and, lifted, to its stops. The recovered
 calibration must match the injected errors (zero to 5 mrad, direction always, scale to 1 %,
 range to RANGE_TOL_RAD of the twin's stops less the margin), and once uploaded the twin's
@@ -18,10 +18,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_operator import ScriptedOperator, joint_stops, range_truth, sitl_in_thread
 
 from calibration.file import load
 from calibration.servos import RANGE_MARGIN_RAD, fit_servo
+from rat_hil.bench.calibration.in_sitl import joint_stops, range_truth
+from rat_hil.bench.calibration.operator import ScriptedOperator, sitl_in_thread
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION

@@ -6,7 +6,7 @@ thresholds are uploaded.
 The firmware is the real C core behind the SITL (its pty); the foot readings are the twin's
 forces with `--miscalibrate`'s injected offset and gain, and the SITL's port gives the
 firmware the contact bits an uncalibrated board makes of them (rat_hil.sim.sitl.FootErrors); the
-truth is the twin's own bits (tests/calibration_operator.py, ContactSitl).
+truth is the twin's own bits (rat_hil/bench/calibration/feet.py, ContactSitl).
 """
 
 from __future__ import annotations
@@ -18,13 +18,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from calibration_operator import (
-    ContactSitl,
-    contact_errors,
-    feet_in_sitl,
-    sitl_in_thread,
-    upload_ideal_servos,
-)
 
 from calibration.file import (
     Calibration,
@@ -34,6 +27,9 @@ from calibration.file import (
     load,
 )
 from calibration.upload import feet_hash, takes_feet, upload, upload_feet, verify
+from rat_hil.bench.calibration.feet import ContactSitl, contact_errors
+from rat_hil.bench.calibration.in_sitl import feet_in_sitl, upload_ideal_servos
+from rat_hil.bench.calibration.operator import sitl_in_thread
 from rat_hil.cli.main import main as cli_main
 from rat_hil.link.errors import FirmwareRefused
 from rat_hil.link.messages import FootCalibrationSet

@@ -193,9 +193,8 @@ def test_servo_calibration_on_the_emulated_chip(tmp_path: Path) -> None:
     """`rat-hil calibrate --only servos` against the firmware image in QEMU with miscalibrated
     twin servos (the scripted operator looks at the HITL's twin): the same recovery as on the
     SITL (tests/test_calibrate_servos.py), through the MCU's servo mapping."""
-    from calibration_operator import ScriptedOperator, sitl_in_thread
-
     from calibration.file import load
+    from rat_hil.bench.calibration.operator import ScriptedOperator, sitl_in_thread
     from rat_hil.cli import calibrate as cli
     from rat_hil.cli.main import build_parser
     from rat_hil.sim.sitl import ServoErrors

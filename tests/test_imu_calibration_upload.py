@@ -4,7 +4,7 @@ deploy and `rat-hil calibrate --only imu` do), refused while armed, deploy's che
 
 The firmware is the real C core behind the SITL (its pty); the IMU is the twin's IMU model
 with `--miscalibrate`'s injected errors; the estimate is compared with the twin's exact
-values (tests/calibration_operator.py, TruthSitl).
+values (rat_hil/bench/calibration/estimator.py, TruthSitl).
 """
 
 from __future__ import annotations
@@ -16,14 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_operator import (
-    IDENTITY_IMU,
-    ScriptedOperator,
-    estimator_errors,
-    imu_in_sitl,
-    truth_sitl,
-    upload_ideal_servos,
-)
 
 from calibration.file import (
     Calibration,
@@ -33,6 +25,9 @@ from calibration.file import (
     load,
 )
 from calibration.upload import imu_hash, takes_imu, upload, upload_imu, verify
+from rat_hil.bench.calibration.estimator import IDENTITY_IMU, estimator_errors, truth_sitl
+from rat_hil.bench.calibration.in_sitl import imu_in_sitl, upload_ideal_servos
+from rat_hil.bench.calibration.operator import ScriptedOperator
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
 from rat_hil.cli.main import main as cli_main

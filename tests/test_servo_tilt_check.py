@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_operator import calibrate_in_sitl, servo_errors, sitl_in_thread
 
 from calibration.file import load
 from calibration.refine import CHECK_RAD, HIPS, TWIN_TILT, twin_model
+from rat_hil.bench.calibration.in_sitl import calibrate_in_sitl, servo_errors
+from rat_hil.bench.calibration.operator import sitl_in_thread
 
 pytestmark = pytest.mark.timeout(300)
 

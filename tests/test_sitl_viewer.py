@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from calibration_operator import sitl_in_thread
 
+from rat_hil.bench.calibration.operator import sitl_in_thread
 from rat_hil.cli.main import build_parser
 from rat_hil.cli.sitl import main as sitl_main
 from rat_hil.robot.link import LinkRobot

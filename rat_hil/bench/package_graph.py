@@ -40,8 +40,11 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("rat_hil.sim", "rat_hil.deploy"),
     ("rat_hil.identify", "rat_hil.training"),
     ("rat_hil.sweep",),
+    ("rat_hil.cli",),
+    # above the CLI: a bench measures the verbs themselves (the calibration report runs
+    # `rat-hil calibrate` in-process with its scripted operator); export writes bench results
     ("rat_hil.bench",),
-    ("rat_hil.cli", "export"),
+    ("export",),
     ("rat_hil",),
 )
 

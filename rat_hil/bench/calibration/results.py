@@ -1,0 +1,39 @@
+"""docs/results/calibration.md: the parameters its runs share and the marked sections that
+`--estimator`, `--feet` and `--servo-range` rewrite (the full run keeps them)."""
+
+from __future__ import annotations
+
+from rat_hil.bench.common import RESULTS_DIR
+
+#: where the reports go unless --out says otherwise
+RESULTS_FILE = RESULTS_DIR / "calibration.md"
+
+#: a seed whose procedure fails (exit code) is run again from the start, at most this often
+SEED_TRIES = 3
+#: the results' careless operator: hips whose reference poses it sees this far off (rad)
+MISJUDGE = {0: 0.05, 2: -0.08, 4: 0.08, 6: -0.15}
+
+#: the section that `--estimator` writes
+EST_BEGIN, EST_END = "<!-- estimator: begin -->", "<!-- estimator: end -->"
+#: the section that `--feet` writes
+FEET_BEGIN, FEET_END = "<!-- foot contacts: begin -->", "<!-- foot contacts: end -->"
+#: the section that `--servo-range` writes
+RANGE_BEGIN, RANGE_END = "<!-- servo range: begin -->", "<!-- servo range: end -->"
+
+
+def section_of(text: str, marks: tuple[str, str] = (EST_BEGIN, EST_END)) -> str:
+    """The section between `marks` of a results file ("" if none; default the estimator's)."""
+    if marks[0] not in text or marks[1] not in text:
+        return ""
+    return text[text.index(marks[0]) : text.index(marks[1]) + len(marks[1])]
+
+
+def with_section(text: str, section: str, marks: tuple[str, str] = (EST_BEGIN, EST_END)) -> str:
+    """text with its section between `marks` replaced by (or, without one, followed by)
+    section."""
+    old = section_of(text, marks)
+    if not section:
+        return text
+    if old:
+        return text.replace(old, section)
+    return text.rstrip("\n") + "\n\n" + section + "\n"
