@@ -21,9 +21,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-#: exit codes: 0 written; 1 declined or aborted (nothing written); 2 usage / wrong robot;
-#: 3 link or firmware error; 130 Ctrl-C (disarmed, nothing written)
-EXIT_OK, EXIT_ABORTED, EXIT_USAGE, EXIT_LINK, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+# exit codes: 0 written; 2 usage / wrong robot; 130 Ctrl-C (disarmed, nothing written) are the
+# shared ones of every verb that drives a robot (core.exits)
+from rat_hil.core.exits import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+
+#: calibrate's own: declined or aborted by the operator (nothing written)
+EXIT_ABORTED = 1
+#: calibrate's own: link or firmware error (deploy tells port, handshake and loss apart)
+EXIT_LINK = 3
 STEPS = ("servos", "imu", "feet")
 
 

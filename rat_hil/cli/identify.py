@@ -12,8 +12,10 @@ import argparse
 import sys
 from pathlib import Path
 
-#: exit codes (rat_hil.deploy.control's meanings where they overlap)
-EXIT_OK, EXIT_NOT_IDENTIFIABLE, EXIT_USAGE = 0, 1, 2
+from rat_hil.core.exits import EXIT_OK, EXIT_USAGE
+
+#: identify's own exit code: the fitted twin does not reproduce the logs (1, as an error)
+EXIT_NOT_IDENTIFIABLE = 1
 #: the profile's not_identifiable entry for a fit whose twin does not reproduce the logs
 WHOLE = "twin"
 
