@@ -5,10 +5,11 @@ One frozen dataclass per message the link carries, named for what it means. A co
 dialect) and CanCodec (its DBC). LinkRobot speaks only these classes; nothing above the codec
 sees a MAVLink type string.
 
-GENERATED from firmware/protocol/rat_hil.xml by rat_hil/protocol/gen_messages.py: do not edit;
-change the XML and run `python -m rat_hil.protocol` (tests/test_link_messages.py fails while
-this file differs from a regeneration). Field names and meanings are the dialect's
-(docs/protocol.md); arrays are tuples, fixed-size strings str.
+GENERATED from firmware/protocol/rat_hil.xml by rat_hil/protocol/gen_messages.py (its rules:
+docs/link.md): do not edit; change the XML and run `python -m rat_hil.protocol`
+(tests/test_link_messages_gen.py fails while this file differs from a regeneration). Field
+names and meanings are the dialect's (docs/protocol.md); arrays are tuples, fixed-size
+strings str.
 
 Not here: the simulator buses (RAT_HIL_SENSOR/SERVO/FRAME/CLOCK, rat_hil/sim/hitl.py) and the
 board's diagnostics (RAT_BOARD_STATUS), which are not the host link, and the standard MAVLink

@@ -4,7 +4,7 @@ The committed module rat_hil/protocol/generated/rat_hil.py is the output of
 ``generate(FIRMWARE_XML, <dir>)``; tests/test_protocol.py regenerates it into a temporary
 directory and fails if the committed file differs (drift between XML and module). The host
 link's message classes (rat_hil/link/messages.py) are generated from the same XML by
-rat_hil/protocol/gen_messages.py (checked by tests/test_link_messages.py). Regenerate both
+rat_hil/protocol/gen_messages.py (checked by tests/test_link_messages_gen.py). Regenerate both
 after editing firmware/protocol/rat_hil.xml with:
 
     python -m rat_hil.protocol

@@ -1,9 +1,9 @@
 """Generation of rat_hil/link/messages.py, the host link's logical message classes, from the
 dialect XML (firmware/protocol/rat_hil.xml), as firmware/tools/gen_dbc.py makes the DBC.
 
-``python -m rat_hil.protocol`` writes it with the pymavlink module (rat_hil/protocol/_generate.py);
-tests/test_link_messages.py regenerates it and fails if the committed file differs. The rules,
-so that a new message is one XML edit:
+``python -m rat_hil.protocol`` writes it after the pymavlink module
+(rat_hil/protocol/_generate.py); tests/test_link_messages_gen.py regenerates it and fails if
+the committed file differs. The rules, so that a new message is one XML edit:
 
 - Which messages: every message of the dialect file itself (not its includes: the standard
   HEARTBEAT) except NOT_HOST_LINK, the simulator buses and the board's diagnostics.
@@ -85,10 +85,11 @@ One frozen dataclass per message the link carries, named for what it means. A co
 dialect) and CanCodec (its DBC). LinkRobot speaks only these classes; nothing above the codec
 sees a MAVLink type string.
 
-GENERATED from firmware/protocol/rat_hil.xml by rat_hil/protocol/gen_messages.py: do not edit;
-change the XML and run `python -m rat_hil.protocol` (tests/test_link_messages.py fails while
-this file differs from a regeneration). Field names and meanings are the dialect's
-(docs/protocol.md); arrays are tuples, fixed-size strings str.
+GENERATED from firmware/protocol/rat_hil.xml by rat_hil/protocol/gen_messages.py (its rules:
+docs/link.md): do not edit; change the XML and run `python -m rat_hil.protocol`
+(tests/test_link_messages_gen.py fails while this file differs from a regeneration). Field
+names and meanings are the dialect's (docs/protocol.md); arrays are tuples, fixed-size
+strings str.
 
 Not here: the simulator buses (RAT_HIL_SENSOR/SERVO/FRAME/CLOCK, rat_hil/sim/hitl.py) and the
 board's diagnostics (RAT_BOARD_STATUS), which are not the host link, and the standard MAVLink
