@@ -28,6 +28,13 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import (
+    DEFAULT_EPISODE_TICKS,
+    DEFAULT_EVAL_SEED,
+    DEFAULT_N_STEP,
+    DEFAULT_TICK_HZ,
+)
+
 METHODS = ("ours", "last", "ppo", "a2c", "sac")
 LABELS = {
     "ours": "ours: time cluster (N_step=5, mean+OR)",
@@ -36,7 +43,7 @@ LABELS = {
     "a2c": "SB3 A2C (N_step=1)",
     "sac": "SB3 SAC (N_step=1)",
 }
-TICK_HZ = 60.0
+TICK_HZ = DEFAULT_TICK_HZ
 
 
 def _run_ours(method: str, seed: int, ticks: int, out: Path, hp: dict[str, Any]) -> dict:
@@ -44,9 +51,9 @@ def _run_ours(method: str, seed: int, ticks: int, out: Path, hp: dict[str, Any])
     from rat_hil.training.learner import Trainer
 
     cfg = TrainConfig(
-        steps=ticks // 5,
+        steps=ticks // DEFAULT_N_STEP,
         seed=seed,
-        n_step=5,
+        n_step=DEFAULT_N_STEP,
         obs_mode="mean" if method == "ours" else "last",
         n_workers=1,
         **hp,
@@ -83,7 +90,9 @@ def _evaluate(method: str, policy: str, episodes: int) -> dict[str, float]:
     from rat_hil.training.sb3 import Sb3Controller
 
     if method in ("ours", "last"):
-        env = RatEnv("plane", n_step=5, obs_mode="mean" if method == "ours" else "last")
+        env = RatEnv(
+            "plane", n_step=DEFAULT_N_STEP, obs_mode="mean" if method == "ours" else "last"
+        )
         ctrl: Any = OnnxPolicy(policy)
     else:
         env = RatEnv("plane", n_step=1)
@@ -235,7 +244,8 @@ def main(argv: list[str] | None = None) -> int:
         f"Budget: {args.ticks} ticks = {args.ticks / TICK_HZ / 60:.0f} simulated minutes per "
         f"run; SAC {args.sac_ticks} ticks ({args.sac_ticks / TICK_HZ / 60:.0f} min) because "
         "of its wall-clock cost. Evaluation: deterministic policy, "
-        f"{args.eval_episodes} episodes of 2000 ticks from seed 10000.\n\n"
+        f"{args.eval_episodes} episodes of {DEFAULT_EPISODE_TICKS} ticks from seed "
+        f"{DEFAULT_EVAL_SEED}.\n\n"
         "![curves](baselines.png)\n\n" + table(results, args.eval_episodes)
     )
     command = "python -m rat_hil.bench.baselines " + " ".join(argv or sys.argv[1:])

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.bench.common import write_result
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 
 BITRATES = (500_000, 1_000_000)
 REPO = Path(__file__).resolve().parents[2]
@@ -43,7 +44,7 @@ def frame_bits(dlc: int) -> int:
     return stuffed + (stuffed - 1) // 4 + 13
 
 
-def bus_load(n_step: int = 5, tick_hz: float = 60.0) -> dict[str, Any]:
+def bus_load(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ) -> dict[str, Any]:
     """Frames and worst-case bits per cluster, and the bus load at each bit rate."""
     from rat_hil.link import messages as lm
     from rat_hil.link.can_codec import AUTH, FIRMWARE, FW_AUTH, HOST, SITL, layouts, load_dbc

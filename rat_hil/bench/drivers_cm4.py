@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.native import ratfw as fwlib
 
 TARGET = "ratdrv_bench"
@@ -37,7 +38,7 @@ BUILD_DIR = fwlib.BUILD_ROOT / "bench-drivers-cm4"
 #: the image runs in well under a second; this only bounds a hung QEMU
 RUN_TIMEOUT_S = 120.0
 SYSCLK_HZ = 168e6
-TICK_S = 1.0 / 60.0
+TICK_S = 1.0 / DEFAULT_TICK_HZ
 #: the leaves behind the ops table, in the image's column order
 LEAVES = ("xfer", "delay", "gpio")
 

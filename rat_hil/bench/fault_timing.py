@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from rat_hil.bench.common import command_line, write_result
+from rat_hil.core.config import DEFAULT_TICK_HZ
+from rat_hil.protocol.limits import WATCHDOG_TICKS_DEFAULT, WATCHDOG_TICKS_MAX
 
 
 def _stats(x: list[float], scale: float = 1.0) -> dict[str, float]:
@@ -122,7 +124,7 @@ def recovery(clusters: int, seed: int = 11) -> dict[str, Any]:
 
     with SitlProcess("plane") as sitl:
         transport = _LossyReads(transport_for(sitl.path), 0.0, seed)
-        robot = LinkRobot(transport, timeout_s=2.0, watchdog_ticks=30).connect()  # type: ignore[arg-type]
+        robot = LinkRobot(transport, timeout_s=2.0, watchdog_ticks=WATCHDOG_TICKS_MAX).connect()  # type: ignore[arg-type]
         rng = np.random.default_rng(seed)
         robot.reset()
         transport.share = 0.05
@@ -194,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     ctrl_c = second_ctrl_c(args.repeats)
     data = {
         "watchdog_trip_s": _stats(wd),
-        "watchdog_expected_s": round(15 / 60, 4),
+        "watchdog_expected_s": round(WATCHDOG_TICKS_DEFAULT / DEFAULT_TICK_HZ, 4),
         "link_loss_s": _stats(loss),
         "recovery_5pc_lossy_reads": rec,
         "second_ctrl_c_to_disarmed_ms": _stats(ctrl_c, 1e3),
@@ -204,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         "The fault tests assert counts, frames and states; these are the same faults in real "
         "time on this machine (serial link, SITL on a pty).\n\n"
         "| fault | median | max | n |\n|---|---|---|---|\n"
-        f"| watchdog trip after the host's last frame (s; 15 ticks = 0.25 s) | "
+        f"| watchdog trip after the host's last frame (s; {WATCHDOG_TICKS_DEFAULT} ticks = "
+        f"{data['watchdog_expected_s']} s) | "
         f"{data['watchdog_trip_s']['median']} | {data['watchdog_trip_s']['max']} | "
         f"{data['watchdog_trip_s']['n']} |\n"
         f"| SITL killed -> LinkClosed (s) | {data['link_loss_s']['median']} | "

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
+
 BAUDS = (115_200, 1_000_000)
 
 
@@ -120,7 +122,7 @@ def main() -> None:
     link = measure_link(args.terrain, args.clusters)
     sim = measure_sim(args.terrain, args.clusters)
     tel = measure_link(args.terrain, args.telemetry_clusters, telemetry=True)
-    n_step, tick_hz = 5, 60.0
+    n_step, tick_hz = DEFAULT_N_STEP, DEFAULT_TICK_HZ  # what the SITL and LinkRobot default to
     tel_ticks = args.telemetry_clusters * n_step
     tel_bytes = {"bytes_per_tick": tel["received"].get("RAT_TICK_TELEMETRY", 0) / tel_ticks}
     b = budget(args.clusters, link["received"], link["sent"], n_step, tick_hz, tel_bytes)

@@ -21,6 +21,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from rat_hil.core.config import DEFAULT_EPISODE_TICKS, DEFAULT_N_STEP
+
 #: ticks per method for the measurement: about one minute each at load average ~4 on 2 cores
 MEASURE_TICKS = {
     "ours": 61_440,
@@ -36,7 +38,9 @@ def measure(method: str, ticks: int) -> dict[str, Any]:
     from rat_hil.sweep.config import Trial
     from rat_hil.sweep.trial import run_trial
 
-    trial = Trial("plane", 0, method, "none", ticks, eval_episodes=0, episode_ticks=2000)
+    trial = Trial(
+        "plane", 0, method, "none", ticks, eval_episodes=0, episode_ticks=DEFAULT_EPISODE_TICKS
+    )
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         res = run_trial(trial, tmp)
@@ -58,7 +62,7 @@ def eval_ticks_per_s(method: str) -> float:
 
     from rat_hil.sim.env import RatEnv
 
-    env = RatEnv("plane", n_step=5 if method in ("ours", "last") else 1)
+    env = RatEnv("plane", n_step=DEFAULT_N_STEP if method in ("ours", "last") else 1)
     env.reset(seed=0)
     t0, ticks = time.perf_counter(), 0
     while time.perf_counter() - t0 < 5.0:

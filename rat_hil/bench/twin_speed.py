@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_TICK_HZ
+
 
 def raw_ticks_per_s(terrain: str, ticks: int) -> tuple[float, int]:
     """Bare mj_step of the standing robot (zero set points)."""
@@ -178,8 +180,8 @@ def main() -> None:
         "ratio_env_over_replayed": env_best / replay_best,
         "ratio_env_over_replayed_rollout": env_best / roll_best,
         "python_us_per_tick": 1e6 / env_best - 1e6 / roll_best,
-        "realtime_factor_env": env_best / 60.0,
-        "realtime_factor_raw": raw_best / 60.0,
+        "realtime_factor_env": env_best / DEFAULT_TICK_HZ,
+        "realtime_factor_raw": raw_best / DEFAULT_TICK_HZ,
     }
     command = (
         f"python -m rat_hil.bench.twin_speed --ticks {args.ticks} "
