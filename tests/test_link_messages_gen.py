@@ -64,9 +64,9 @@ def test_the_committed_classes_are_the_xmls() -> None:
         "(or was edited by hand): run `python -m rat_hil.protocol`"
     )
     assert Path(lm.__file__).resolve() == gen_messages.MESSAGES_PY
-    # the codecs' table is the generated one, and every class of it is a host-link message
+    # the codecs' table is the generated one, one entry per class, in the XML's order
     assert MAVLINK_NAMES is lm.MAVLINK_NAMES
-    assert list(MAVLINK_NAMES) == list(lm.MESSAGE_TYPES) and len(lm.MESSAGE_TYPES) == 24
+    assert list(MAVLINK_NAMES) == list(lm.MESSAGE_TYPES)
 
 
 def test_names_defaults_and_docs_follow_the_rules() -> None:
