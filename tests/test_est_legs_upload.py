@@ -144,8 +144,12 @@ def _deploy(port: str, twin: Path, capsys: pytest.CaptureFixture[str], *extra: s
 
 
 def test_deploy_checks_the_profiles_leg_table_before_arming(
-    sitl: SitlProcess, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    sitl: SitlProcess,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    monkeypatch.setenv("RAT_HIL_DATA_DIR", str(tmp_path / "data"))  # --twin FILE remembers it
     with LinkRobot(sitl.port) as robot:
         robot_id = robot.info.robot_id
     table = other_legs(1.04)
@@ -175,3 +179,26 @@ def test_deploy_checks_the_profiles_leg_table_before_arming(
     foreign = _profile(other_id, table).write(tmp_path / "foreign.toml")
     rc, report = _deploy(sitl.port, foreign, capsys, "--dry-run", "--upload-calibration")
     assert rc == 5 and f"robot {other_id}'s" in report["message"], report
+
+
+def test_simrobot_and_sitl_estimate_alike_with_the_robots_leg_table() -> None:
+    """The leg table uploaded to the SITL's firmware and given to SimRobot (EstimatorParams,
+    as evaluate/train give it a profile's): bitwise the same estimated cluster states, and
+    not those of the default table."""
+    from rat_hil.sim.sitl import sim_robot_with_servo_chain
+
+    table = other_legs(1.12)
+    rng = np.random.default_rng(30)
+    seq = rng.uniform(-1, 1, (40, 8)).astype(np.float32).astype(np.float64)
+    sim = sim_robot_with_servo_chain(
+        "plane", obs_mode="estimated", estimator_params=DEFAULT_PARAMS.with_legs(table)
+    )
+    default = sim_robot_with_servo_chain("plane", obs_mode="estimated")
+    with SitlProcess("plane") as proc, LinkRobot(proc.path, obs_mode="estimated") as link:
+        link.set_leg_table(table)
+        pairs = [(sim.reset(seed=4), link.reset(seed=4), default.reset(seed=4))]
+        pairs += [(sim.step(a), link.step(a), default.step(a)) for a in seq]
+    for k, (s, c, _) in enumerate(pairs):
+        for name in ("vel", "gyro", "quat"):
+            np.testing.assert_array_equal(getattr(s, name), getattr(c, name), f"{k} {name}")
+    assert max(float(np.abs(s.vel - d.vel).max()) for s, _, d in pairs) > 1e-3  # it is used

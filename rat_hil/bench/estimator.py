@@ -19,6 +19,14 @@ leg volumes) the traces and evaluations run on that twin and the results go to
 docs/results/estimation_realistic.{md,json}, without the (profile-independent) cost section.
 The shipped policies were trained on the legacy twin: on another profile they walk as they
 can, which the policy table reports.
+
+The firmware's estimator runs from power-up (issue 30 item 4): every trace episode is preceded
+by `--warmup-s` of the robot standing still at its start pose, disarmed, and the estimator,
+reset at the warm-up's first tick, is rearmed at the episode's first tick (heading zeroed,
+velocity restarted, attitude and biases kept), as on a robot. The columns 'reset at arm' are
+the same estimator started at the episode's first tick on the same trace (the SITL's and
+SimRobot's way, whose twin jumps to its start pose at every arm), which is also how the
+policy table's episodes run.
 """
 
 from __future__ import annotations
@@ -49,6 +57,8 @@ M4_FLAGS = [
     "-std=c99",
 ]
 N_STEP = 5
+#: seconds the robot stands disarmed before each episode (the estimator from power-up)
+WARMUP_S = 20.0
 
 
 def rms(v: np.ndarray, axis: int | None = None) -> Any:
@@ -95,20 +105,34 @@ def true_feet_velocity(trace: Any) -> np.ndarray:
     return np.array(out)
 
 
-def run_estimators(trace: Any, params: Any = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """The C estimator and the Python reference on a trace, both with the servo model of
-    `params` (None: the default): the C one's velocities and quaternions per tick, and the
-    largest |C - Python| over every output."""
+def run_estimators(
+    trace: Any, params: Any = None, power_up: bool = False
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The C estimator and the Python reference on a trace, both with the servo model and leg
+    table of `params` (None: the default): the C one's velocities and quaternions per episode
+    tick, and the largest |C - Python| over every output. Without `power_up` both start at
+    each episode's first tick (its warm-up ticks unseen); with it they are reset at the first
+    warm-up tick, run through the warm-up and are rearmed at the episode's first tick."""
     from rat_hil.estimation.c_estimator import CEstimator
     from rat_hil.estimation.params import DEFAULT_PARAMS
     from rat_hil.estimation.reference import ReferenceEstimator
 
+    warm = trace.warmup if power_up and trace.warmup is not None else None
+    if warm is None:
+        trace = trace.episode_ticks()
     c, py = CEstimator(servo_model=params), ReferenceEstimator(params=params or DEFAULT_PARAMS)
     cv, cq, diff = [], [], 0.0
     for t in range(trace.ticks):
-        if trace.episode_start[t]:
-            c.reset()
+        if warm is not None and warm[t] and (t == 0 or not warm[t - 1]):
+            c.reset()  # a power-up before the episode (the robot put at its start pose)
             py.reset()
+        elif trace.episode_start[t]:
+            if warm is None or t == 0:
+                c.reset()
+                py.reset()
+            else:
+                c.rearm()
+                py.rearm()
         args = (
             trace.acc[t].astype(np.float32).astype(float),
             trace.gyro[t].astype(np.float32).astype(float),
@@ -118,14 +142,18 @@ def run_estimators(trace: Any, params: Any = None) -> tuple[np.ndarray, np.ndarr
         a, b = c.step(*args), py.step(*args)
         for k in ("vel", "gyro", "quat", "acc_bias", "gyro_bias"):
             diff = max(diff, float(np.abs(np.asarray(getattr(a, k), float) - getattr(b, k)).max()))
-        cv.append(a.vel)
-        cq.append(a.quat)
+        if warm is None or not warm[t]:
+            cv.append(a.vel)
+            cq.append(a.quat)
     return np.array(cv, float), np.array(cq, float), diff
 
 
-def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -> dict[str, Any]:
+def scene_accuracy(
+    scene: str, ticks: int, seed: int, profile: str = "legacy", warmup_s: float = WARMUP_S
+) -> dict[str, Any]:
     """On another profile than legacy also with the servo model of that twin's servo
-    (EstimatorParams.with_servo_of: what a robot with those servos is configured with)."""
+    (EstimatorParams.with_servo_of: what a robot with those servos is configured with).
+    The estimator from power-up after `warmup_s` standing, and reset at arm."""
     from mujoco_twin.params import PROFILES
     from rat_hil.estimation.compare import imufusion_quats, tilt_error_deg
     from rat_hil.estimation.params import DEFAULT_PARAMS
@@ -133,12 +161,22 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
     from rat_hil.sim.estimator_traces import record
 
     # legacy: None, the twin's own default, so the committed legacy traces stay bitwise
-    trace = record(scene, ticks, seed, params=None if profile == "legacy" else PROFILES[profile])
-    est_v, est_q, diff = run_estimators(trace)
+    warmup = N_STEP * round(warmup_s * 60.0 / N_STEP)
+    full = record(
+        scene,
+        ticks,
+        seed,
+        params=None if profile == "legacy" else PROFILES[profile],
+        warmup_ticks=warmup,
+    )
+    trace = full.episode_ticks()
+    est_v, est_q, diff = run_estimators(full, power_up=True)
+    arm_v, arm_q, arm_diff = run_estimators(full)
+    diff = max(diff, arm_diff)
     servo_model = None
     if profile != "legacy":
         model = DEFAULT_PARAMS.with_servo_of(PROFILES[profile])
-        model_v, _, model_diff = run_estimators(trace, model)
+        model_v, _, model_diff = run_estimators(full, model, power_up=True)
         diff = max(diff, model_diff)
         servo_model = {
             "servo_speed_rad_s": round(model.servo_speed, 3),
@@ -146,6 +184,7 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
             "joint_tau_s": model.joint_tau,
         }
     tilt = tilt_error_deg(est_q, trace.quat)
+    arm_tilt = tilt_error_deg(arm_q, trace.quat)
     since = ticks_since_start(trace.episode_start)
     floor_v = true_feet_velocity(trace)
     fusion_q = imufusion_quats(trace.acc, trace.gyro, trace.episode_start)
@@ -159,6 +198,18 @@ def scene_accuracy(scene: str, ticks: int, seed: int, profile: str = "legacy") -
         "tilt_rmse_deg": round(float(rms(tilt)), 3),
         "tilt_max_deg": round(float(tilt.max()), 2),
         "tilt_rmse_after_reset_cluster_deg": round(float(rms(tilt[since >= INIT_TICKS])), 3),
+        "warmup_s": round(warmup / 60.0, 3),
+        "reset_at_arm": {
+            "vel_rmse_m_s": [
+                round(float(v), 4)
+                for v in rms(cluster_means(arm_v, trace.episode_start) - true_c, axis=0)
+            ],
+            "tilt_rmse_deg": round(float(rms(arm_tilt)), 3),
+            "tilt_max_deg": round(float(arm_tilt.max()), 2),
+            "tilt_rmse_after_reset_cluster_deg": round(
+                float(rms(arm_tilt[since >= INIT_TICKS])), 3
+            ),
+        },
         "true_feet_vel_rmse_m_s": [
             round(float(v), 4)
             for v in rms(cluster_means(floor_v, trace.episode_start) - true_c, axis=0)
@@ -226,6 +277,7 @@ def host_instructions(trace: Any) -> dict[str, Any] | None:
                 f"-I{CORE / 'include'}",
                 str(d / "drv.c"),
                 str(CORE / "src" / "ratfw_estimator.c"),
+                str(CORE / "src" / "ratfw_servo.c"),  # ratfw_fnv1a, the leg table's hash
                 "-lm",
                 "-o",
                 str(exe),
@@ -359,9 +411,15 @@ def main(argv: list[str] | None = None) -> None:
         choices=sorted(PROFILES),
         help="twin parameter profile (mujoco_twin.params.PROFILES)",
     )
+    ap.add_argument(
+        "--warmup-s",
+        type=float,
+        default=WARMUP_S,
+        help="seconds the robot stands disarmed before each episode, the estimator running",
+    )
     args = ap.parse_args(argv)
     scenes = {
-        s: scene_accuracy(s, args.ticks, args.seed + k, args.profile)
+        s: scene_accuracy(s, args.ticks, args.seed + k, args.profile, args.warmup_s)
         for k, s in enumerate(mujoco_twin.SCENES)
     }
     for s, r in scenes.items():
@@ -398,6 +456,8 @@ def main(argv: list[str] | None = None) -> None:
         cmd += f" --episodes {args.episodes}"
     if args.no_policies:
         cmd += " --no-policies"
+    if args.warmup_s != WARMUP_S:
+        cmd += f" --warmup-s {args.warmup_s:g}"
     name = "estimation"
     if args.profile != "legacy":
         cmd += f" --profile {args.profile}"
@@ -409,6 +469,7 @@ def main(argv: list[str] | None = None) -> None:
 def markdown(d: dict[str, Any]) -> str:
     v = d["versions"]
     profile = d.get("profile", "legacy")
+    warmup_s = next(iter(d["scenes"].values())).get("warmup_s", 0.0)
     title = "# State estimator on twin traces (docs/estimation.md)"
     about = ""
     if profile != "legacy":
@@ -435,13 +496,20 @@ def markdown(d: dict[str, Any]) -> str:
         "angle between estimated and true up direction (of the same tick: the IMU's tick "
         "sample integrates the tick, the truth is its end); 'after reset' leaves out the "
         "5-tick reset cluster in which the attitude is initialised from the settling robot's "
-        "accelerometer.",
+        "accelerometer. The estimator runs from power-up, as the firmware does: each episode "
+        f"follows {warmup_s:g} s of the robot standing disarmed at its start pose, the "
+        "estimator "
+        "reset at its first tick and rearmed at the episode's (attitude and biases kept, "
+        "heading and velocity restarted); 'reset at arm' is the same estimator started at "
+        "the episode's first tick on the same trace (the SITL's and SimRobot's way: their "
+        "twin jumps to its start pose at every arm; the policy table's episodes run so).",
         "",
         "| scene | vel RMSE x / y / z (m/s) | true feet x / y / z | zeros x / y / z "
-        "| true fwd speed | tilt RMSE (max) deg | after reset | imufusion tilt RMSE "
-        "| C vs Python max abs |"
+        "| true fwd speed | tilt RMSE (max) deg | after reset | reset at arm: vel x / y / z "
+        "| tilt RMSE (max) | imufusion tilt RMSE | C vs Python max abs |"
         + (" with the twin's servo model x / y / z | episodes |" if profile != "legacy" else ""),
-        "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if profile != "legacy" else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|"
+        + ("---|---|" if profile != "legacy" else ""),
     ]
     for s, r in d["scenes"].items():
         f = lambda xs: " / ".join(f"{x:.3f}" for x in xs)  # noqa: E731
@@ -450,6 +518,8 @@ def markdown(d: dict[str, Any]) -> str:
             f"{f(r['zero_baseline_vel_rmse_m_s'])} | "
             f"{r['true_forward_speed_m_s']:.3f} | {r['tilt_rmse_deg']:.2f} "
             f"({r['tilt_max_deg']:.1f}) | {r['tilt_rmse_after_reset_cluster_deg']:.2f} | "
+            f"{f(r['reset_at_arm']['vel_rmse_m_s'])} | {r['reset_at_arm']['tilt_rmse_deg']:.2f} "
+            f"({r['reset_at_arm']['tilt_max_deg']:.1f}) | "
             f"{r['imufusion_tilt_rmse_deg']} | "
             f"{r['c_vs_python_max_abs']:.2g} |"
             + (

@@ -100,10 +100,19 @@ def policy_profile(meta: Mapping[str, str]) -> str:
 
 def profile_env_kwargs(profile: str) -> dict[str, Any]:
     """RatEnv keyword arguments of a twin profile: none for legacy (the env's default twin).
-    A robot's profile (robot:<id>@<hash>) comes from this host's store (ProfileError)."""
-    from rat_hil.sim.profile import profile_params
+    A robot's profile (robot:<id>@<hash>) comes from this host's store (ProfileError); one
+    with a fitted leg table also gives the estimated observation that table (the robot's
+    firmware estimator, after deploy --twin uploaded it)."""
+    from rat_hil.sim.profile import by_name, is_profile_name, profile_params
 
-    return {} if profile == "legacy" else {"twin_params": profile_params(profile)}
+    if profile == "legacy":
+        return {}
+    out: dict[str, Any] = {"twin_params": profile_params(profile)}
+    if is_profile_name(profile):
+        prof = by_name(profile)
+        if prof.legs is not None:
+            out["estimator_params"] = prof.estimator_params()
+    return out
 
 
 def policy_env_kwargs(policy_path: str | Path) -> dict[str, Any]:

@@ -1,0 +1,98 @@
+"""A twin profile's estimator leg table (issue 30 item 4): fitted on the profile's twin
+(rat_hil.sim.fit_legs --twin), kept in the profile (its hash, the TOML round trip, the old
+profile kept), bad tables refused with the reason, and reaching the estimated observation
+of evaluate/train through profile_env_kwargs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rat_hil.estimation.params import DEFAULT_PARAMS
+from rat_hil.protocol import leg_table_hash
+from rat_hil.sim import fit_legs
+from rat_hil.sim import profile as tp
+from rat_hil.sim.evaluation import profile_env_kwargs
+from rat_hil.sim.profile_space import values_of
+
+pytestmark = pytest.mark.timeout(300)
+
+ROBOT = "0000002a"
+DEFAULT_HASH = 0xD190C86D  # docs/protocol.md section 8
+
+
+def _profile(legs: np.ndarray | None = None, variant: str = "realistic") -> tp.TwinProfile:
+    from mujoco_twin.params import PROFILES
+
+    values = values_of(PROFILES[variant])
+    return tp.TwinProfile(ROBOT, values, legs=None if legs is None else legs.tolist())
+
+
+def test_a_profile_without_legs_expects_the_generated_table() -> None:
+    prof = _profile()
+    assert prof.legs is None and prof.leg_table_hash() == DEFAULT_HASH
+    assert "estimator" not in prof.content()  # the hash of older profiles is unchanged
+    assert prof.estimator_params() is DEFAULT_PARAMS
+
+
+def test_the_leg_table_round_trips_in_the_profile(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("RAT_HIL_DATA_DIR", str(tmp_path))
+    table = DEFAULT_PARAMS.leg_table() * 1.03
+    plain, fitted = _profile(), _profile(table)
+    assert fitted.hash != plain.hash  # the table is part of what the name pins
+    path = fitted.write(tmp_path / "p.toml")
+    back = tp.load(path)
+    assert back.content() == fitted.content() and back.name == fitted.name
+    np.testing.assert_array_equal(back.leg_table(), table)
+    assert back.leg_table_hash() == leg_table_hash(table) != DEFAULT_HASH
+    params = back.estimator_params()
+    np.testing.assert_array_equal(params.leg_table(), table)
+    # a saved profile with a table reaches the estimated observation of evaluate and train
+    tp.save_for_robot(plain)
+    report = tp.save_for_robot(fitted)
+    assert report.replaced is not None and report.replaced.name == plain.name  # kept
+    kwargs = profile_env_kwargs(fitted.name)
+    assert kwargs["twin_params"] == fitted.twin_params()
+    np.testing.assert_array_equal(kwargs["estimator_params"].leg_table(), table)
+    assert "estimator_params" not in profile_env_kwargs(plain.name)
+
+
+def test_a_bad_table_is_refused_with_the_reason() -> None:
+    bad = DEFAULT_PARAMS.leg_table().copy()
+    bad[0, 2, 1] = 3.0
+    with pytest.raises(tp.ProfileError, match=r"leg table.*\|c\| <= 1.*fit it again"):
+        _profile(bad)
+    with pytest.raises(tp.ProfileError, match="shape"):
+        _profile(bad[:2])
+
+
+def test_fit_legs_on_a_profile_gives_that_twins_legs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """On the realistic twin (other leg volumes and servo) the fit is another table than the
+    legacy twin's, and fits its stance feet to a few millimetres; --twin saves it as a new
+    profile and keeps the old one."""
+    monkeypatch.setenv("RAT_HIL_DATA_DIR", str(tmp_path))
+    old = _profile()
+    tp.save_for_robot(old)
+    new = fit_legs.fit_profile(old, ticks_per_run=300, seed=3)
+    assert new.legs is not None and new.hash != old.hash and new.values == old.values
+    table = new.leg_table()
+    assert float(np.abs(table - DEFAULT_PARAMS.leg_table()).max()) > 1e-3
+    for leg in range(4):
+        assert new.legs_fit[f"leg{leg}_stance_ticks"] > 100
+        assert new.legs_fit[f"leg{leg}_rms_mm"] < 10.0
+    # the CLI: fits, saves (the old one kept, the change reported) and says how to upload
+    assert fit_legs.main(["--twin", ROBOT, "--ticks", "300", "--seed", "3"]) == 0
+    out = capsys.readouterr().out
+    assert f"replaces {old.name}" in out and f"{DEFAULT_HASH:08x} ->" in out
+    assert "--upload-calibration" in out
+    saved = tp.load_for_robot(ROBOT)
+    np.testing.assert_allclose(saved.leg_table(), table)
+    assert fit_legs.main(["--twin", "00000bad"]) == 2  # no profile: one line, exit 2
+    assert "no twin profile of robot 00000bad" in capsys.readouterr().err
