@@ -20,8 +20,16 @@ REPO = pg.REPO
 #: through the interface (rat_hil.robot.base, .capabilities, .episode) and the factory
 #: (.factory, .ports)
 ROBOT_BACKENDS = ("rat_hil.link", "rat_hil.robot.link", "rat_hil.robot.sim")
-#: the control session (deploy) and the calibration procedures
-INTERFACE_ONLY = ("rat_hil.deploy", "calibration")
+#: the control session (deploy), the calibration procedures and the verbs that drive a robot
+#: (bring-up, pairing, calibration, deployment): a robot from the factory, its parts by type
+INTERFACE_ONLY = (
+    "rat_hil.deploy",
+    "calibration",
+    "rat_hil.cli.doctor",
+    "rat_hil.cli.pair",
+    "rat_hil.cli.calibrate",
+    "rat_hil.cli.deploy",
+)
 #: what the core (config, cluster, reward, state, contract, ...) never imports
 CORE_FORBIDDEN = frozenset({"mujoco", "gymnasium", "torch"})
 
@@ -31,7 +39,7 @@ def _within(mod: str, prefixes: tuple[str, ...]) -> bool:
 
 
 def backend_imports(graph: dict[str, set[str]]) -> list[str]:
-    """Every import of a backend by deploy or calibration."""
+    """Every import of a backend by deploy, calibration or a robot-driving verb."""
     return sorted(
         f"{mod} -> {dep}"
         for mod, deps in graph.items()
@@ -115,7 +123,7 @@ def test_the_layer_rule_fails_on_a_deliberate_violation() -> None:
 
 def test_deploy_and_calibration_use_only_the_robot_interface() -> None:
     bad = backend_imports(pg.import_graph())
-    assert bad == [], "deploy/calibration import a robot backend:\n" + "\n".join(bad)
+    assert bad == [], "interface-only modules import a robot backend:\n" + "\n".join(bad)
 
 
 def test_the_interface_rule_fails_on_a_deliberate_violation() -> None:
@@ -125,10 +133,14 @@ def test_the_interface_rule_fails_on_a_deliberate_violation() -> None:
             "rat_hil.deploy.session": "import rat_hil.link.transport\n",
             "calibration.upload": "def f():\n    from rat_hil.robot.link import LinkRobot\n",
             "rat_hil.deploy.pilot": "def g():\n    from rat_hil.robot import link\n",
+            "rat_hil.cli.pair": "def h():\n    from rat_hil.link.pairing import pair\n",
+            "rat_hil.cli.doctor": "def i():\n    from rat_hil.robot.sim import SimRobot\n",
         },
     )
     assert backend_imports(graph) == [
         "calibration.upload -> rat_hil.robot.link",
+        "rat_hil.cli.doctor -> rat_hil.robot.sim",
+        "rat_hil.cli.pair -> rat_hil.link.pairing",
         "rat_hil.deploy.pilot -> rat_hil.robot.link",
         "rat_hil.deploy.session -> rat_hil.link.transport",
     ]

@@ -94,10 +94,9 @@ def _connect(args: argparse.Namespace) -> Any:
     telemetry of the IMU's readings (on the SITL only observation mode "estimated" gets them;
     a firmware without an estimator sends its IMU as it is). Raises NotConnected when no
     session came about (connecting never arms)."""
-    from rat_hil.link.transport import split_port
     from rat_hil.robot.capabilities import FirmwareRefused, LinkError
     from rat_hil.robot.factory import robot_for
-    from rat_hil.robot.ports import dead_link_error, port_error
+    from rat_hil.robot.ports import dead_port_error, port_error
 
     def connect(**kw: Any) -> Any:
         try:  # a port string no backend takes (e.g. slcan:// without python-can): usage
@@ -107,8 +106,7 @@ def _connect(args: argparse.Namespace) -> Any:
         try:
             robot.open()  # apart, so that a port that does not open is said so
         except LinkError as exc:
-            scheme, path = split_port(args.port)
-            dead = dead_link_error(path) if scheme == "serial" else None
+            dead = dead_port_error(args.port)
             why = dead if dead is not None else port_error(args.port, exc)
             raise NotConnected(
                 f"could not open the port {args.port!r} ({NOTHING}): {why}",
@@ -138,7 +136,7 @@ def main(args: argparse.Namespace, operator: object = None) -> int:
     from calibration.file import parse_robot_id as parse
     from calibration.operator import Aborted
     from calibration.servos import TerminalOperator
-    from rat_hil.link.errors import LinkError
+    from rat_hil.robot.capabilities import LinkError
 
     try:
         robot_id = parse(args.robot_id)

@@ -17,8 +17,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rat_hil.robot.capabilities import BoardMessages
 
 #: ratdrv_err names of RAT_BOARD_STATUS.faults[k - 1] (firmware/drivers/ratdrv_i2c.h)
 FAULT_NAMES = (
@@ -62,28 +64,26 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
-def listen(port: str, baud: int, timeout_s: float) -> dict[str, Any]:
-    """The newest RAT_BOARD_STATUS, RAT_HEARTBEAT and RAT_STATUS heard within timeout_s."""
-    from rat_hil.link.codec import Codec
-    from rat_hil.link.transport import transport_for
+def listen(port: str, baud: int, timeout_s: float) -> BoardMessages:
+    """The newest RAT_BOARD_STATUS, RAT_HEARTBEAT and RAT_STATUS heard within timeout_s: the
+    robot's BoardStatus part, its channel opened and never connected (nothing is sent)."""
+    from rat_hil.robot.capabilities import BoardStatus, LinkError
+    from rat_hil.robot.factory import robot_for
 
-    tr = transport_for(port, baud)
-    tr.open()
-    codec = Codec()
-    seen: dict[str, Any] = {}
-    deadline = time.monotonic() + timeout_s
+    robot = robot_for(port, baud=baud)
     try:
-        while time.monotonic() < deadline:
-            for msg in codec.feed(tr.read(min(0.1, max(0.0, deadline - time.monotonic())))):
-                seen[msg.get_type()] = msg
-            if "RAT_BOARD_STATUS" in seen and "RAT_HEARTBEAT" in seen:
-                break
+        if not isinstance(robot, BoardStatus):
+            raise LinkError(
+                f"the {type(robot).__name__} behind {port!r} reports no board status: "
+                "give the port of a firmware with the board drivers"
+            )
+        robot.open()
+        return robot.listen_board(timeout_s)
     finally:
-        tr.close()
-    return seen
+        robot.close()  # (never connected: closes the channel, sends nothing)
 
 
-def report(seen: dict[str, Any]) -> dict[str, Any]:
+def report(seen: BoardMessages) -> dict[str, Any]:
     out: dict[str, Any] = {}
     hb = seen.get("RAT_HEARTBEAT")
     if hb is not None:
@@ -208,7 +208,7 @@ def text(rep: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.link.errors import LinkError
+    from rat_hil.robot.capabilities import LinkError
 
     try:
         seen = listen(args.port, args.baud, args.timeout)

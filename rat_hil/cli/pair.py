@@ -1,4 +1,5 @@
-"""`rat-hil pair --port PORT`: set a robot's MAVLink 2 signing key (rat_hil/link/pairing.py)."""
+"""`rat-hil pair --port PORT`: set a robot's signing key (MAVLink 2 signing, RAT_AUTH on CAN):
+the robot's Pairing part (rat_hil.robot.capabilities; the exchange: rat_hil/link/pairing.py)."""
 
 from __future__ import annotations
 
@@ -32,29 +33,29 @@ def add_parser(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.core.exits import EXIT_HANDSHAKE, DeployError
-    from rat_hil.link.errors import LinkError
-    from rat_hil.link.pairing import pair
-    from rat_hil.robot.ports import open_port
+    from rat_hil.core.exits import EXIT_HANDSHAKE, EXIT_USAGE, DeployError
+    from rat_hil.robot.capabilities import LinkError, Pairing
+    from rat_hil.robot.ports import open_robot
 
     try:  # deploy's port path: the same exit codes and messages on the same port faults
-        transport = open_port(args.port, args.baud)
+        robot = open_robot(args.port, baud=args.baud)
     except DeployError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.code
     try:
-        res = pair(
-            args.port,
-            baud=args.baud,
-            unpair=args.unpair,
-            timeout_s=args.timeout,
-            transport=transport,
-        )
+        if not isinstance(robot, Pairing):
+            print(
+                f"error: the {type(robot).__name__} behind {args.port!r} takes no signing key: "
+                "pair a robot behind a link",
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
+        res = robot.pair(unpair=args.unpair, timeout_s=args.timeout)
     except LinkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_HANDSHAKE
     finally:
-        transport.close()
+        robot.close()  # (never connected: closes the channel; pairing ended its sessions)
     if res.unpaired:
         print(
             f"pair: robot {res.robot_id:08x} unpaired"

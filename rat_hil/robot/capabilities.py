@@ -37,11 +37,14 @@ from rat_hil.link.messages import (  # the calibration parts' values, as the fir
     ImuCalibrationSet,
     Status,
 )
+from rat_hil.link.pairing import PairResult  # what Pairing.pair() returns
 from rat_hil.robot.base import RobotInfo, TickRecord
 
 __all__ = [
     "TRUTH_CAPABILITIES",
     "Autonomous",
+    "BoardMessages",
+    "BoardStatus",
     "CalibrationRobot",
     "Configurable",
     "EstimatorLegTable",
@@ -57,6 +60,8 @@ __all__ = [
     "LinkError",
     "LinkTimeout",
     "OnboardStep",
+    "PairResult",
+    "Pairing",
     "ServoRow",
     "SoftStarting",
     "Status",
@@ -73,6 +78,12 @@ ServoRow = tuple[float, float, float, float, int, int, int]
 #: RobotInfo.capabilities that say a robot's cluster states carry truth (ClusterState.truth):
 #: the twin's own (SimRobot) and the SITL's RAT_SITL_TRUTH (a LinkRobot on the SITL)
 TRUTH_CAPABILITIES = frozenset({"ground_truth", "sitl_truth"})
+
+
+#: what a board-status listen heard: the newest message of each kind by its MAVLink name
+#: (RAT_BOARD_STATUS, RAT_HEARTBEAT, RAT_STATUS), fields as rat_hil/protocol/rat_hil.xml names
+#: them (the board's diagnostics are not logical link messages: only `rat-hil doctor` reads them)
+BoardMessages = dict[str, Any]
 
 
 def offers_truth(info: RobotInfo) -> bool:
@@ -198,6 +209,29 @@ class Autonomous(Protocol):
     def supervise(self) -> OnboardStep: ...
 
     def leave_autonomous(self) -> None: ...
+
+
+@runtime_checkable
+class BoardStatus(Protocol):
+    """A robot whose board layer (firmware/drivers) reports its devices once a second
+    (RAT_BOARD_STATUS): heard before connect(), with no session, sending nothing."""
+
+    def listen_board(self, timeout_s: float) -> BoardMessages:
+        """The newest board status, heartbeat and status heard within timeout_s (the listen
+        ends early once a board status and a heartbeat came); an empty board entry: the
+        port has no board layer. LinkError on a link that cannot carry it."""
+        ...
+
+
+@runtime_checkable
+class Pairing(Protocol):
+    """A robot that takes a signing key from this host (rat_hil.link.pairing: the exchange,
+    its transaction and the recovery of an interrupted one), before connect()."""
+
+    def pair(self, *, unpair: bool = False, timeout_s: float = 3.0) -> PairResult:
+        """Give the robot a new key (kept in rat_hil.link.keys' place) or remove its key;
+        FirmwareRefused / LinkError say why not."""
+        ...
 
 
 class WireTiming(Protocol):

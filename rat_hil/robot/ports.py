@@ -186,11 +186,17 @@ def port_error(port: str, exc: BaseException) -> DeployError:
     return DeployError(EXIT_PORT, f"cannot open port {port!r}: {cause}", "port error")
 
 
+def dead_port_error(port: str) -> DeployError | None:
+    """dead_link_error of a whole --port string: a serial path (bare or serial://) that is a
+    dead SITL link; None for any other port (a URL has no symlink to go dead)."""
+    scheme, path = split_port(port)
+    return dead_link_error(path) if scheme == "serial" else None
+
+
 def _open_checked(port: str, open_channel: Callable[[], None]) -> None:
     """Refuse a dead SITL link (exit 2), then open the channel; a port that does not open is
     port_error's DeployError (exit 3). Shared by open_port and open_robot."""
-    scheme, path = split_port(port)
-    dead = dead_link_error(path) if scheme == "serial" else None
+    dead = dead_port_error(port)
     if dead is not None:
         raise dead
     try:

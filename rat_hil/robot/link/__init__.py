@@ -31,6 +31,7 @@ from rat_hil.protocol import (  # re-exported for callers: the on-board flags, t
     STATE_NAMES,
 )
 from rat_hil.robot.capabilities import OnboardStep
+from rat_hil.robot.link.board import LinkBoard
 from rat_hil.robot.link.calibration import CAL_FIELDS, LinkCalibration
 from rat_hil.robot.link.configuration import LinkConfiguration
 from rat_hil.robot.link.connection import (
@@ -41,6 +42,7 @@ from rat_hil.robot.link.connection import (
     check_reported,
 )
 from rat_hil.robot.link.handshake import LinkHandshake
+from rat_hil.robot.link.pairing import LinkPairing
 from rat_hil.robot.link.stepping import LinkStepping
 from rat_hil.robot.link.telemetry import FLAG_MAP, TRUTH_WAIT_S, LinkTelemetry, map_flags
 
@@ -55,10 +57,12 @@ __all__ = [
     "STATE_NAMES",
     "TRUTH_WAIT_S",
     "CalRow",
+    "LinkBoard",
     "LinkCalibration",
     "LinkConfiguration",
     "LinkConnection",
     "LinkHandshake",
+    "LinkPairing",
     "LinkRobot",
     "LinkStepping",
     "LinkTelemetry",
@@ -68,7 +72,9 @@ __all__ = [
 ]
 
 
-class LinkRobot(LinkStepping, LinkHandshake, LinkConfiguration, LinkCalibration):
+class LinkRobot(
+    LinkStepping, LinkHandshake, LinkConfiguration, LinkCalibration, LinkBoard, LinkPairing
+):
     """The firmware over (transport, codec); construction does no I/O, connect() does.
 
     transport: a Transport, or a port string that names one (transport_for: a device path,
@@ -81,5 +87,5 @@ class LinkRobot(LinkStepping, LinkHandshake, LinkConfiguration, LinkCalibration)
     The parts, one file each (rat_hil/robot/link/): connection (state, transport, receive,
     waits, commands, close), handshake (connect, sessions, signing), configuration,
     calibration, telemetry (cluster states, ticks, truth), stepping (reset, step, idle,
-    autonomous mode).
+    autonomous mode); before a session: board (the board's status), pairing (the key).
     """

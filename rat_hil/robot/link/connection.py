@@ -423,7 +423,9 @@ class LinkConnection(Robot):
     def _close(self) -> None:
         """Disarm (bounded, best effort: the firmware's watchdog covers a dead link)."""
         try:
-            if self.transport.is_open:  # armed or not: the DISARM also ends our session
+            # armed or not: the DISARM also ends our session; without a handshake there is
+            # none, and an unsigned DISARM would end someone else's (pair, doctor: opened only)
+            if self.transport.is_open and self._fw_info is not None:
                 self._command(CMD_DISARM, "DISARM", timeout_s=min(0.5, self.timeout_s))
         except LinkError:
             pass
