@@ -1,7 +1,8 @@
 /* test_port_calib.c - the Cortex-M port's flash calibration record (ports/cortex-m/
    ratfw_port_calib.c), built for the host: a non-default calibration round-trips through an
-   emulated flash page into a fresh ratfw_t (all three tables: servo, IMU, feet); a version 1
-   record (no feet) still loads, feet at their default; flipped bits, truncation, torn writes,
+   emulated flash page into a fresh ratfw_t (all four tables: servo, IMU, feet, the
+   estimator's leg table); a version 1 record (no feet, no legs) and a version 2 record (no
+   legs) still load, the missing tables at their default; flipped bits, truncation, torn writes,
    unknown versions and values the core refuses are rejected and leave the default tables; the
    store trigger waits for the calibration to settle and never fires unless DISARMED. */
 #include <math.h>
@@ -10,11 +11,11 @@
 #include "ratfw_port_calib.h"
 #include "ratfw_test.h"
 
-#define PAGE_LEN 256u /* the board's flash area: larger than the record, erased to 0xFF */
+#define PAGE_LEN 1024u /* the board's flash area: larger than the record, erased to 0xFF */
 
 static ratfw_t src, dst; /* tests only: big structs off the stack */
 static uint8_t page[PAGE_LEN];
-static uint32_t default_hash[3];
+static uint32_t default_hash[4];
 /* non-default thresholds, one foot without (NaN: the port's bit) */
 static const float k_feet[RATFW_N_FEET] = {12.5f, NAN, -3.25f, 40.0f};
 
@@ -32,7 +33,8 @@ static int is_default(const ratfw_t *fw)
 {
     return ratfw_calibration_hash(fw) == default_hash[0] &&
            ratfw_imu_calibration_hash(fw) == default_hash[1] &&
-           ratfw_foot_calibration_hash(fw) == default_hash[2];
+           ratfw_foot_calibration_hash(fw) == default_hash[2] &&
+           ratfw_est_legs_hash_of(fw) == default_hash[3];
 }
 
 /* A calibration unlike the default in every field, accepted by the core. */
@@ -63,6 +65,15 @@ static void calibrate(ratfw_t *fw)
     v.mounting[3] = 0.0f;
     CHECK_EQ_INT(ratfw_set_imu_calibration(fw, &v), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_set_foot_calibration(fw, k_feet), RATFW_RESULT_ACCEPTED);
+    {
+        ratfw_est_legs_t t;
+        float *c = &t.poly[0][0][0];
+        ratfw_est_legs_default(&t);
+        for (i = 0; i < (int)(RATFW_PORT_CALIB_LEGS_LEN / 4u); ++i) {
+            c[i] = c[i] * 1.07f + 0.0005f * (float)(i % 7);
+        }
+        CHECK_EQ_INT(ratfw_set_est_legs(fw, &t), RATFW_RESULT_ACCEPTED);
+    }
 }
 
 static size_t record(uint8_t *rec)
@@ -73,6 +84,15 @@ static size_t record(uint8_t *rec)
     n = ratfw_port_calib_pack(&src, rec, RATFW_PORT_CALIB_MAX_LEN);
     CHECK_EQ_INT(n, RATFW_PORT_CALIB_MAX_LEN);
     return n;
+}
+
+/* Set a record's version and payload length (little-endian u16 each). */
+static void relabel(uint8_t *rec, uint16_t version, uint16_t length)
+{
+    rec[4] = (uint8_t)version;
+    rec[5] = (uint8_t)(version >> 8);
+    rec[6] = (uint8_t)length;
+    rec[7] = (uint8_t)(length >> 8);
 }
 
 /* Rewrite the CRC after an edit, so that only the check under test can reject the record. */
@@ -120,6 +140,8 @@ static void test_round_trip(void)
     CHECK_EQ_INT(ratfw_calibration_hash(&dst), ratfw_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), ratfw_foot_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), ratfw_est_legs_hash_of(&src));
+    CHECK(memcmp(ratfw_est_legs(&dst), ratfw_est_legs(&src), sizeof(ratfw_est_legs_t)) == 0);
     for (i = 0; i < (int)RATFW_N_FEET; ++i) { /* the NaN foot stays "none", the rest exact */
         CHECK_EQ_INT(isnan(ratfw_foot_calibration(&dst)[i]), isnan(k_feet[i]));
         if (!isnan(k_feet[i])) {
@@ -139,28 +161,61 @@ static void test_round_trip(void)
     /* the layout of the header comment: little-endian magic and version, and the sections
        are exactly the bytes the core's hashes cover */
     CHECK(rec[0] == 'R' && rec[1] == 'A' && rec[2] == 'T' && rec[3] == 'C');
-    CHECK_EQ_INT(rec[4] | (rec[5] << 8), 2);
-    CHECK_EQ_INT(rec[6] | (rec[7] << 8), 236);
-    CHECK_EQ_INT(n, 248);
+    CHECK_EQ_INT(rec[4] | (rec[5] << 8), 3);
+    CHECK_EQ_INT(rec[6] | (rec[7] << 8), 716);
+    CHECK_EQ_INT(n, 728);
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 8, 168u), ratfw_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 176, 52u),
                  ratfw_imu_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 228, 16u),
                  ratfw_foot_calibration_hash(&src));
     CHECK(rec[232] == 0x00u && rec[233] == 0x00u && rec[234] == 0xC0u && rec[235] == 0x7Fu);
+    CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 244, 480u), ratfw_est_legs_hash_of(&src));
 }
 
 /* A record the version 1 firmware wrote (its layout: no foot section, the CRC at 228). */
 static size_t v1_record(uint8_t *rec)
 {
     size_t n = record(rec);
-    CHECK_EQ_INT(n, 248);
-    rec[4] = 1u;
-    rec[5] = 0u;
-    rec[6] = 220u;
-    rec[7] = 0u;
+    CHECK_EQ_INT(n, 728);
+    relabel(rec, 1u, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V1);
     reseal(rec);
     return 232u;
+}
+
+/* A record the version 2 firmware wrote (no leg table, the CRC at 244). */
+static size_t v2_record(uint8_t *rec)
+{
+    size_t n = record(rec);
+    CHECK_EQ_INT(n, 728);
+    relabel(rec, 2u, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V2);
+    reseal(rec);
+    return 248u;
+}
+
+static void test_version_2_record(void)
+{
+    uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
+    size_t n = v2_record(rec), k;
+    int short_ok = 0;
+    erase();
+    memcpy(page, rec, n);
+    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+    CHECK_EQ_INT(ratfw_calibration_hash(&dst), ratfw_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), ratfw_foot_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), default_hash[3]); /* legs: the default */
+    CHECK(ratfw_est_legs_hash_of(&src) != default_hash[3]);
+    CHECK_EQ_INT(load(n), RATFW_PORT_CALIB_LOADED); /* exactly its 248 bytes */
+    /* over a firmware with a leg table: the record applies whole, the legs to the default */
+    fresh(&dst);
+    calibrate(&dst);
+    CHECK_EQ_INT(ratfw_port_calib_unpack(&dst, page, PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+    CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), default_hash[3]);
+    for (k = 0u; k < n; ++k) {
+        short_ok += load(k) == RATFW_PORT_CALIB_LOADED;
+    }
+    CHECK_EQ_INT(short_ok, 0);
 }
 
 static void test_version_1_record(void)
@@ -175,6 +230,7 @@ static void test_version_1_record(void)
     CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), default_hash[2]); /* feet: the default */
     CHECK(ratfw_foot_calibration_hash(&src) != default_hash[2]);
+    CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), default_hash[3]); /* and the legs */
     CHECK_EQ_INT(load(n), RATFW_PORT_CALIB_LOADED); /* exactly its 232 bytes */
     /* over a firmware with thresholds: the record applies whole, the feet to the default */
     fresh(&dst);
@@ -256,7 +312,7 @@ static void test_unknown_version(void)
 {
     uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
     size_t n = record(rec);
-    uint16_t versions[3] = {0u, 3u, 0xFFFFu};
+    uint16_t versions[3] = {0u, 4u, 0xFFFFu};
     int i;
     for (i = 0; i < 3; ++i) {
         erase();
@@ -266,23 +322,24 @@ static void test_unknown_version(void)
         reseal(page);
         CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
     }
-    /* each known version with the other's length (a table appended without bumping the
-       version, or a version 2 missing its feet), and version 2 with a longer payload */
-    erase();
-    memcpy(page, rec, n);
-    page[4] = 1u;
-    reseal(page); /* version 1, length 236 */
-    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
-    erase();
-    memcpy(page, rec, n);
-    page[6] = (uint8_t)RATFW_PORT_CALIB_PAYLOAD_V1;
-    reseal(page); /* version 2, length 220 */
-    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
-    erase();
-    memcpy(page, rec, n);
-    page[6] = (uint8_t)(RATFW_PORT_CALIB_PAYLOAD_V2 + 4u);
-    reseal(page); /* version 2, length 240 */
-    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
+    /* each known version with another's length (a table appended without bumping the
+       version, or a version missing a table), and a version with a longer payload */
+    {
+        static const uint16_t bad[][2] = {
+            {1u, RATFW_PORT_CALIB_PAYLOAD_V2}, {1u, RATFW_PORT_CALIB_PAYLOAD_V3},
+            {2u, RATFW_PORT_CALIB_PAYLOAD_V1}, {2u, RATFW_PORT_CALIB_PAYLOAD_V3},
+            {2u, RATFW_PORT_CALIB_PAYLOAD_V2 + 4u}, {3u, RATFW_PORT_CALIB_PAYLOAD_V2},
+            {3u, RATFW_PORT_CALIB_PAYLOAD_V3 - 4u},
+        };
+        size_t k;
+        for (k = 0u; k < sizeof bad / sizeof bad[0]; ++k) {
+            erase();
+            memcpy(page, rec, n);
+            relabel(page, bad[k][0], bad[k][1]);
+            reseal(page);
+            CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_BAD_VERSION);
+        }
+    }
 }
 
 static void put_f32(uint8_t *p, float f)
@@ -333,6 +390,17 @@ static void test_refused_values(void)
         put_f32(page + feet + 12u, bad_feet[i]);
         reseal(page);
         CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
+    }
+    /* a leg coefficient the core refuses (NaN, above 1), the last table: none applied */
+    {
+        const size_t legs = feet + RATFW_PORT_CALIB_FEET_LEN;
+        const float bad_legs[2] = {NAN, 1.5f};
+        for (i = 0; i < 2; ++i) {
+            memcpy(page, rec, n);
+            put_f32(page + legs + 4u * 117u, bad_legs[i]);
+            reseal(page);
+            CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
+        }
     }
     /* a refused record over a calibrated firmware: back to the default table, not half-way */
     fresh(&dst);
@@ -407,6 +475,16 @@ static void test_store_trigger(void)
         ratfw_port_calib_stored(&st);
         CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), 0);
     }
+    /* the leg table alone is a change too */
+    {
+        float row[RATFW_EST_LEG_TERMS];
+        memcpy(row, ratfw_est_legs(&src)->poly[3][2], sizeof row);
+        row[4] += 0.001f;
+        CHECK_EQ_INT(ratfw_set_est_leg_row(&src, 11u, row), RATFW_RESULT_ACCEPTED);
+        CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), settle + 1u);
+        ratfw_port_calib_stored(&st);
+        CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), 0);
+    }
     /* back to the default table is a change too (the flash must not keep the old one) */
     fresh(&dst);
     ratfw_port_calib_store_init(&st, &src);
@@ -419,9 +497,11 @@ int main(void)
     default_hash[0] = ratfw_calibration_hash(&dst);
     default_hash[1] = ratfw_imu_calibration_hash(&dst);
     default_hash[2] = ratfw_foot_calibration_hash(&dst);
+    default_hash[3] = ratfw_est_legs_hash_of(&dst);
     RUN(test_crc32);
     RUN(test_round_trip);
     RUN(test_version_1_record);
+    RUN(test_version_2_record);
     RUN(test_flipped_bits);
     RUN(test_truncated_and_torn);
     RUN(test_unknown_version);

@@ -11,7 +11,7 @@
 #include "host_side.h"
 #include "ratfw_test.h"
 
-#define PAGE_LEN 256u
+#define PAGE_LEN 1024u
 
 static struct {
     uint8_t page[PAGE_LEN]; /* erased: 0xFF */

@@ -177,8 +177,8 @@ static void run_frame(void)
 }
 
 /* After a frame: the calibration to flash if it changed and settled, DISARMED only. Not
-   inlined into the main loop, so that its 232-byte record is not on the stack under
-   ratfw_step (the worst-case stack is the deeper of the two, not their sum). */
+   inlined into the main loop, so that its record (RATFW_PORT_CALIB_MAX_LEN bytes) is not on
+   the stack under ratfw_step (the worst-case stack is the deeper of the two, not their sum). */
 static RATFW_PORT_NOINLINE void store_calibration(void)
 {
     uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];

@@ -69,9 +69,10 @@ static float get_f32(const uint8_t *p)
 
 size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
 {
-    const size_t body = RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V2;
+    const size_t body = RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V3;
     const ratfw_imu_cal_values_t *imu = ratfw_imu_calibration(fw);
     const float *feet = ratfw_foot_calibration(fw);
+    const float *legs = &ratfw_est_legs(fw)->poly[0][0][0];
     uint8_t *p = rec;
     uint8_t s;
     int i;
@@ -80,7 +81,7 @@ size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
     }
     p = put_u32(p, RATFW_PORT_CALIB_MAGIC);
     p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_VERSION);
-    p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V2);
+    p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V3);
     for (s = 0u; s < RATFW_N_SERVOS; ++s) {
         const ratfw_servo_cal_t *c = ratfw_calibration(fw, s);
         p = put_f32(p, c->centre_us);
@@ -105,6 +106,9 @@ size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
     }
     for (i = 0; i < (int)RATFW_N_FEET; ++i) {
         p = isnan(feet[i]) ? put_u32(p, NAN_BITS) : put_f32(p, feet[i]);
+    }
+    for (i = 0; i < (int)(RATFW_PORT_CALIB_LEGS_LEN / 4u); ++i) {
+        p = put_f32(p, legs[i]);
     }
     (void)put_u32(p, ratfw_port_crc32(rec, body));
     return body + 4u;
@@ -143,11 +147,15 @@ static int check(const uint8_t *rec, size_t n)
             return (int)RATFW_PORT_CALIB_LOADED;
         }
         break;
+    case 3u:
+        if (len == RATFW_PORT_CALIB_PAYLOAD_V3) {
+            return (int)RATFW_PORT_CALIB_LOADED;
+        }
+        break;
     default:
         break;
     }
     return (int)RATFW_PORT_CALIB_BAD_VERSION;
-    return (int)RATFW_PORT_CALIB_LOADED;
 }
 
 static const float no_feet[RATFW_N_FEET] = {NAN, NAN, NAN, NAN}; /* the default */
@@ -164,6 +172,11 @@ static void set_defaults(ratfw_t *fw)
     ratfw_imu_cal_values_default(&v);
     (void)ratfw_set_imu_calibration(fw, &v);
     (void)ratfw_set_foot_calibration(fw, no_feet);
+    {
+        ratfw_est_legs_t legs;
+        ratfw_est_legs_default(&legs);
+        (void)ratfw_set_est_legs(fw, &legs);
+    }
 }
 
 int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
@@ -171,10 +184,12 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     ratfw_servo_cal_t cal[RATFW_N_SERVOS];
     ratfw_imu_cal_values_t imu;
     float feet[RATFW_N_FEET];
+    ratfw_est_legs_t legs;
     const uint8_t *p = rec + RATFW_PORT_CALIB_HEADER_LEN;
     int r = check(rec, n);
-    int v2 = r == (int)RATFW_PORT_CALIB_LOADED &&
-             get_u16(rec + OFF_LENGTH) == RATFW_PORT_CALIB_PAYLOAD_V2;
+    uint32_t len = r == (int)RATFW_PORT_CALIB_LOADED ? get_u16(rec + OFF_LENGTH) : 0u;
+    int v2 = len >= RATFW_PORT_CALIB_PAYLOAD_V2; /* check: only the lengths of versions 1-3 */
+    int v3 = len == RATFW_PORT_CALIB_PAYLOAD_V3;
     int ok = 1;
     uint8_t s;
     int i;
@@ -208,12 +223,22 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     for (i = 0; i < (int)RATFW_N_FEET; ++i) {
         feet[i] = v2 ? get_f32(p + 4 * i) : no_feet[i];
     }
+    p += RATFW_PORT_CALIB_FEET_LEN;
+    /* versions 1 and 2 have no leg table: the generated default */
+    ratfw_est_legs_default(&legs);
+    if (v3) {
+        float *c = &legs.poly[0][0][0];
+        for (i = 0; i < (int)(RATFW_PORT_CALIB_LEGS_LEN / 4u); ++i) {
+            c[i] = get_f32(p + 4 * i);
+        }
+    }
     /* checked whole first, so that a refused servo 5 does not leave servos 0-4 applied */
     for (s = 0u; ok && s < RATFW_N_SERVOS; ++s) {
         ok = ratfw_set_calibration(fw, s, &cal[s]) == (int)RATFW_RESULT_ACCEPTED;
     }
     ok = ok && ratfw_set_imu_calibration(fw, &imu) == (int)RATFW_RESULT_ACCEPTED;
     ok = ok && ratfw_set_foot_calibration(fw, feet) == (int)RATFW_RESULT_ACCEPTED;
+    ok = ok && ratfw_set_est_legs(fw, &legs) == (int)RATFW_RESULT_ACCEPTED;
     if (!ok) {
         set_defaults(fw);
         return (int)RATFW_PORT_CALIB_REFUSED;
@@ -221,12 +246,14 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     return (int)RATFW_PORT_CALIB_LOADED;
 }
 
-/* The hashes the record covers: servo table, IMU, feet (ratfw_port_calib_store_t). */
-static void hashes(const ratfw_t *fw, uint32_t h[3])
+/* The hashes the record covers: servo table, IMU, feet, leg table
+   (ratfw_port_calib_store_t). */
+static void hashes(const ratfw_t *fw, uint32_t h[4])
 {
     h[0] = ratfw_calibration_hash(fw);
     h[1] = ratfw_imu_calibration_hash(fw);
     h[2] = ratfw_foot_calibration_hash(fw);
+    h[3] = ratfw_est_legs_hash_of(fw);
 }
 
 void ratfw_port_calib_store_init(ratfw_port_calib_store_t *st, const ratfw_t *fw)
@@ -239,7 +266,7 @@ void ratfw_port_calib_store_init(ratfw_port_calib_store_t *st, const ratfw_t *fw
 size_t ratfw_port_calib_poll(ratfw_port_calib_store_t *st, const ratfw_t *fw, uint8_t *rec,
                              size_t cap)
 {
-    uint32_t h[3];
+    uint32_t h[4];
     hashes(fw, h);
     if (memcmp(h, st->seen, sizeof h) != 0 ||
         ratfw_state(fw) != (uint8_t)RATFW_STATE_DISARMED) {
