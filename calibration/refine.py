@@ -37,6 +37,7 @@ import numpy as np
 from calibration.file import ServoCalibration
 from calibration.imu import record
 from calibration.operator import STANDING, Operator
+from rat_hil.core.config import N_SERVOS
 
 if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that has it)
     from rat_hil.robot.capabilities import CalibrationRobot
@@ -208,7 +209,7 @@ def twin_model(path: str) -> Model:
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
     from rat_hil.robot.factory import robot_for
 
-    fits = [ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)] * 8
+    fits = [ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)] * N_SERVOS
     with robot_for(path, telemetry=True, obs_mode="estimated") as robot:
         robot.reset()
         return measure_model(robot, _Unattended(), fits)  # type: ignore[arg-type]

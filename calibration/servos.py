@@ -43,6 +43,7 @@ import numpy as np
 from calibration.file import ServoCalibration
 from calibration.operator import LIFTED, STANDING, Aborted, Operator, Placement, Pose
 from calibration.poses import REF_RAD, pose_text
+from rat_hil.core.config import N_SERVOS
 
 if TYPE_CHECKING:  # the robot interface a procedure drives (any backend that has it)
     from rat_hil.robot.capabilities import CalibrationRobot
@@ -173,7 +174,7 @@ def range_row(neutral_us: float, direction: int) -> tuple[float, ...]:
 def jog_servos(
     robot: CalibrationRobot,
     operator: Operator,
-    servos: Sequence[int] = range(8),
+    servos: Sequence[int] = range(N_SERVOS),
     ranges: bool = True,
     tilt_check: bool = False,
 ) -> list[ServoJog]:

@@ -35,6 +35,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from rat_hil.core.config import N_SERVOS, STATE_SIZE
+
 #: Profile string of rat-hil logs (MCAP header).
 PROFILE = "rat-hil"
 LIBRARY = "rat-hil telemetry"
@@ -69,7 +71,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "quat": _vec(4, "w, x, y, z"),
             "foot_force": _vec(4, "N, FL FR RL RR"),
             "contact": _vec(4, "0/1"),
-            "servo_targets": _vec(8, "applied servo targets, rad"),
+            "servo_targets": _vec(N_SERVOS, "applied servo targets, rad"),
         },
         "One servo tick: the sensor sample and the applied servo targets.",
     ),
@@ -90,7 +92,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "forward_distance_m": _NUM,
             "position": _vec(3, "trunk position (sim only), m"),
             "termination": {"type": "string"},
-            "state": _vec(23, "s_t after this cluster (eq. 6)"),
+            "state": _vec(STATE_SIZE, "s_t after this cluster (eq. 6)"),
         },
         "One time cluster: what the robot reported for one action.",
     ),
@@ -99,8 +101,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         {
             **_COMMON,
             "cluster": {**_INT, "description": "the cluster this action drives"},
-            "state": _vec(23, "controller input s_t"),
-            "action": _vec(8, "normalised, [-1, 1]"),
+            "state": _vec(STATE_SIZE, "controller input s_t"),
+            "action": _vec(N_SERVOS, "normalised, [-1, 1]"),
             "controller": {"type": "string"},
         },
         "One controller decision: the input state and the returned action.",

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import N_SERVOS
 from rat_hil.identify.features import Trace, features, group_losses, scales
 from rat_hil.identify.logs import ExcitationLog
 from rat_hil.sim import profile_space as space
@@ -68,7 +69,7 @@ class Replayer:
         tw = self.twin
         tw.set_params(params)
         tw.reset(seed=0)
-        zero = np.zeros(8)
+        zero = np.zeros(N_SERVOS)
         tw.set_servo_targets(zero)
         for _ in range(lg.lead_in_ticks):
             tw.step_tick()

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import N_FEET, N_SERVOS
 from rat_hil.identify.excitation import EVENT, VERSION, Segment
 
 #: the fewest excitation seconds a fit takes (the short sequence's steps and trot)
@@ -187,10 +188,10 @@ def load(
         n_step=n_step,
         tick_hz=tick_hz,
         lead_in_ticks=int(ids[0]) * n_step,
-        targets=arr("servo_targets", 8),
+        targets=arr("servo_targets", N_SERVOS),
         acc=arr("acc", 3),
         gyro=arr("gyro", 3),
-        contact=arr("contact", 4),
+        contact=arr("contact", N_FEET),
         segments=segs,
         first_tick=first,
         length=str(data.get("length", "")),

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rat_hil.core.config import N_SERVOS
+
 #: Phase of each leg in cycles (FL, FR, RL, RR): diagonal pairs in phase.
 TROT_PHASES = np.array([0.0, 0.5, 0.5, 0.0])
 
@@ -72,7 +74,7 @@ class TrotGait:
         lift = np.maximum(0.0, np.cos(theta + lead)) ** self.lift_sharpness
         hip = ramp * (off + amp * np.sin(theta))
         reel = ramp * (stance + (swing - stance) * lift)
-        out = np.empty(t.shape + (8,))
+        out = np.empty(t.shape + (N_SERVOS,))
         out[..., 0::2] = hip
         out[..., 1::2] = reel
         return np.clip(out, -1.0, 1.0)

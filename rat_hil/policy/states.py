@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rat_hil.core.config import STATE_SIZE
+from rat_hil.core.config import N_SERVOS, STATE_SIZE
 
 
 def random_states(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -18,8 +18,8 @@ def random_states(n: int, rng: np.random.Generator) -> np.ndarray:
     several times what the twin produces, random unit quaternions, 0/1 contacts; one in ten
     is scaled x20 to drive the normalisation into its clip."""
     x = np.empty((n, STATE_SIZE), np.float32)
-    x[:, 0:8] = rng.uniform(-1, 1, (n, 8))
-    x[:, 8] = rng.normal(0, 3, n)
+    x[:, 0:N_SERVOS] = rng.uniform(-1, 1, (n, N_SERVOS))
+    x[:, N_SERVOS] = rng.normal(0, 3, n)
     x[:, 9:12] = rng.normal(0, 0.5, (n, 3))
     x[:, 12:15] = rng.normal(0, 2, (n, 3))
     q = rng.normal(0, 1, (n, 4))
