@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from rat_hil.bench.common import write_result
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 
 REPO = Path(__file__).resolve().parents[2]
 CORE = REPO / "firmware" / "core"
@@ -56,7 +57,7 @@ M4_FLAGS = [
     "-ffp-contract=off",
     "-std=c99",
 ]
-N_STEP = 5
+N_STEP = DEFAULT_N_STEP
 #: seconds the robot stands disarmed before each episode (the estimator from power-up)
 WARMUP_S = 20.0
 
@@ -161,7 +162,7 @@ def scene_accuracy(
     from rat_hil.sim.estimator_traces import record
 
     # legacy: None, the twin's own default, so the committed legacy traces stay bitwise
-    warmup = N_STEP * round(warmup_s * 60.0 / N_STEP)
+    warmup = N_STEP * round(warmup_s * DEFAULT_TICK_HZ / N_STEP)
     full = record(
         scene,
         ticks,
@@ -198,7 +199,7 @@ def scene_accuracy(
         "tilt_rmse_deg": round(float(rms(tilt)), 3),
         "tilt_max_deg": round(float(tilt.max()), 2),
         "tilt_rmse_after_reset_cluster_deg": round(float(rms(tilt[since >= INIT_TICKS])), 3),
-        "warmup_s": round(warmup / 60.0, 3),
+        "warmup_s": round(warmup / DEFAULT_TICK_HZ, 3),
         "reset_at_arm": {
             "vel_rmse_m_s": [
                 round(float(v), 4)
