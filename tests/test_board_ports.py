@@ -2,7 +2,7 @@
 the twin: `rat-hil sitl --devices` (the board layer through libratdrv.so in the SITL) and
 `rat-hil hitl --board linux-aarch64` (the Linux port cross-compiled, under
 qemu-aarch64-static; skipped without gcc-aarch64-linux-gnu / qemu-user-static), `rat-hil
-doctor` against both, and the parity bound of --devices (rat_hil/sim/sitl_devices.py).
+doctor` against both, and the parity bound of --devices (rat_hil/sim/sitl/devices.py).
 
 The real-time runs assert counts, states and frames, never wall-clock."""
 
@@ -18,13 +18,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sitl_parity import sim_robot_with_servo_chain
 
 from rat_hil.devices import driver_lib
 from rat_hil.devices.mpu6050 import GYRO_LSB_PER_DPS
 from rat_hil.devices.pca9685 import OSC_HZ
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
-from rat_hil.sim.sitl_devices import (
+from rat_hil.sim.sitl import SitlProcess
+from rat_hil.sim.sitl.devices import (
     DeviceBoard,
     device_servo_chain,
     full_off_outside_arm,
@@ -191,7 +192,7 @@ def test_doctor_without_a_board_exits_3() -> None:
 
 def test_a_wrong_who_am_i_leaves_the_board_safe_and_says_so() -> None:
     """The board layer in the SITL's process: an MPU-6500 (0x70) where a 0x68 was expected."""
-    import rat_hil.sim.sitl_devices as sd
+    import rat_hil.sim.sitl.devices as sd
 
     class Wrong(sd.TwinMPU6050):
         def __init__(self) -> None:

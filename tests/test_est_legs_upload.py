@@ -185,7 +185,7 @@ def test_simrobot_and_sitl_estimate_alike_with_the_robots_leg_table() -> None:
     """The leg table uploaded to the SITL's firmware and given to SimRobot (EstimatorParams,
     as evaluate/train give it a profile's): bitwise the same estimated cluster states, and
     not those of the default table."""
-    from rat_hil.sim.sitl import sim_robot_with_servo_chain
+    from sitl_parity import sim_robot_with_servo_chain
 
     table = other_legs(1.12)
     rng = np.random.default_rng(30)

@@ -17,6 +17,7 @@ from collections.abc import Iterator
 import mujoco
 import numpy as np
 import pytest
+from sitl_parity import sim_robot_with_servo_chain
 
 from rat_hil.core.config import TimingConfig
 from rat_hil.core.contract import (
@@ -30,7 +31,7 @@ from rat_hil.robot.base import RobotInfo
 from rat_hil.robot.link import LinkRobot
 from rat_hil.robot.sim import SimRobot
 from rat_hil.sim.env import OBS_LAYOUT, RatEnv
-from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(180)
 

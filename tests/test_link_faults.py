@@ -19,6 +19,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 from links import LINKS, serial_only, sitl_args
+from sitl_parity import sim_robot_with_servo_chain
 
 from rat_hil.core.cluster import ClusterState
 from rat_hil.link.can_codec import CanCodec
@@ -27,7 +28,7 @@ from rat_hil.link.errors import LinkClosed, LinkError, LinkTimeout
 from rat_hil.link.messages import Action, Heartbeat
 from rat_hil.link.transport import codec_for, transport_for
 from rat_hil.robot.link import LinkRobot
-from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(90)
 

@@ -65,7 +65,7 @@ class Twin(Robot):
 
 def board_frame() -> bytes:
     """A RAT_BOARD_STATUS as the board layer frames it (the SITL's --devices board)."""
-    from rat_hil.sim.sitl_devices import DeviceBoard
+    from rat_hil.sim.sitl.devices import DeviceBoard
 
     return DeviceBoard(1 / 60, 0.05).status_frame(7)
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sitl_parity import sim_robot_with_servo_chain
 
 from rat_hil.core.cluster import ClusterState
 from rat_hil.link.errors import (
@@ -32,7 +33,7 @@ from rat_hil.link.errors import (
 from rat_hil.robot.link import LinkRobot
 from rat_hil.robot.sim import SimRobot
 from rat_hil.sim.env import RatEnv
-from rat_hil.sim.sitl import SitlProcess, sim_robot_with_servo_chain
+from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -245,8 +246,9 @@ def test_tick_telemetry_decodes_the_commanded_action_with_the_uploaded_calibrati
     """servo_targets are the angles the firmware commanded: with a non-default calibration
     uploaded (RAT_CALIB_SET), they must equal the executed action * pi/2 to half a
     microsecond; the default decode would be off by up to 0.7 rad here."""
+    from sitl_parity import FirmwareActionLimit
+
     from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, calibration_hash
-    from rat_hil.sim.sitl import FirmwareActionLimit
 
     with SitlProcess("plane") as proc:
         with LinkRobot(proc.path) as robot:

@@ -1,4 +1,4 @@
-"""`rat-hil sitl --viewer` (rat_hil/sim/sitl_view.py): the twin shown while a host drives it.
+"""`rat-hil sitl --viewer` (rat_hil/sim/sitl/view.py): the twin shown while a host drives it.
 
 Headless, the real thing: a SITL process with --viewer under MUJOCO_GL=osmesa (libosmesa6)
 and no display writes a PNG of the robot's two sides that is rewritten as the legs move
@@ -23,7 +23,7 @@ from rat_hil.cli.main import build_parser
 from rat_hil.cli.sitl import main as sitl_main
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sim.sitl import SitlProcess
-from rat_hil.sim.sitl_view import SitlView, make_view
+from rat_hil.sim.sitl.view import SitlView, make_view
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -207,7 +207,7 @@ def test_can_transport_over_the_adapter(pty_adapter: PtyAdapter) -> None:
 def test_the_sitl_bus_reaches_every_node_and_the_firmware() -> None:
     from rat_hil.link import messages as lm
     from rat_hil.link.can_codec import FIRMWARE, CanCodec
-    from rat_hil.sim.sitl_can import BUS_OFF_ERROR_FRAMES, SitlCanBus
+    from rat_hil.sim.sitl.can import BUS_OFF_ERROR_FRAMES, SitlCanBus
 
     bus = SitlCanBus(nodes=2)
     for k in (0, 1):

@@ -26,7 +26,7 @@ target_link_libraries(ratdrv PUBLIC ratdrv_objects)
 # libratdrv.so for ctypes: the drivers against the Python device models
 # (rat_hil/devices/driver_lib.py); lands in <build>/lib/.
 if(RATFW_BUILD_HOST AND NOT CMAKE_CROSSCOMPILING)
-  # with the board layer (ports/board: `rat-hil sitl --devices`, rat_hil/sim/sitl_devices.py)
+  # with the board layer (ports/board: `rat-hil sitl --devices`, rat_hil/sim/sitl/devices.py)
   add_library(ratdrv_host SHARED $<TARGET_OBJECTS:ratdrv_objects>
               $<TARGET_OBJECTS:ratboard_objects> host/ratdrv_host.c)
   target_link_libraries(ratdrv_host PUBLIC ratdrv_objects ratboard_objects)

@@ -288,7 +288,7 @@ def main(args: argparse.Namespace) -> int:
     if not problem and (args.viewer or args.viewer_png is not None):
         problem = png_problem(args.viewer_png) if args.viewer_png is not None else ""
         if not problem:  # before mujoco is imported: it fixes its GL backend then
-            from rat_hil.sim.sitl_view import make_view
+            from rat_hil.sim.sitl.view import make_view
 
             view, where = make_view(args.viewer_png)
     if not problem:
@@ -347,7 +347,7 @@ def main(args: argparse.Namespace) -> int:
 
     def make(emit: Callable[[dict[str, Any]], None]) -> Sitl:
         if args.devices:
-            from rat_hil.sim.sitl_devices import DeviceSitl
+            from rat_hil.sim.sitl.devices import DeviceSitl
 
             bridge: Sitl = DeviceSitl(options, on_event=emit, pulse_trace=args.pulse_trace)
         else:

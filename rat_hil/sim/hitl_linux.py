@@ -9,7 +9,7 @@ The port runs on its own timerfd at the tick rate (wall time, as on the robot); 
 is a Unix socket (ports/linux/linux_i2c.h), the only difference from the robot's binary
 with /dev/i2c-1. At each tick's sample point (outputs written, sensors not yet read) the
 leaf sends a tick marker; this side then reads the PCA9685 model's pulses, runs the twin's
-tick and feeds the MPU-6050 and ADS1115 models with it (rat_hil.sim.sitl_devices.TwinRig, the
+tick and feeds the MPU-6050 and ADS1115 models with it (rat_hil.sim.sitl.devices.TwinRig, the
 clock of `sitl --devices`), and answers, so the port reads this tick's sample.
 
 The host sees the SITL's interface: the port is started with --sim (RAT_CAP_SITL and
@@ -39,7 +39,7 @@ from rat_hil.devices.bus import BusStuck, BusTimeout, I2CError
 from rat_hil.link.codec import Codec
 from rat_hil.native import ratfw as fwlib
 from rat_hil.sim.sitl import STATE_NAMES, Event, SitlOptions, TwinBridge
-from rat_hil.sim.sitl_devices import PulseTrace, TwinRig, board_cfg_default
+from rat_hil.sim.sitl.devices import PulseTrace, TwinRig, board_cfg_default
 
 BOARDS = ("linux-aarch64", "linux-native")
 QEMU_USER = "qemu-aarch64-static"

@@ -15,7 +15,7 @@
  *            per instruction and TIM2 (1 GHz, prescaler 1) counts it: exact instruction counts
  *            of ratfw_tick_begin / ratfw_tick_end / ratfw_rx / the on-board policy step.
  *
- * A frame is the SITL's split tick (rat_hil/sim/sitl.py): ratfw_tick_begin -> RAT_HIL_SERVO -> the
+ * A frame is the SITL's split tick (rat_hil/sim/sitl/): ratfw_tick_begin -> RAT_HIL_SERVO -> the
  * simulator applies the pulses, steps the twin one tick and answers RAT_HIL_SENSOR ->
  * ratfw_tick_end(sample).  The simulator's first RAT_HIL_CLOCK picks the clock:
  *   command 0 (lockstep)     every frame is the simulator's trigger; it carries how many

@@ -19,7 +19,7 @@ from rat_hil.link import messages as lm
 from rat_hil.link.can_codec import FIRMWARE, SITL, CanCodec, layouts
 from rat_hil.link.can_record import RECORD_LEN, Frame, RecordBuffer
 from rat_hil.link.slcan_adapter import SlcanAdapter
-from rat_hil.sim.pty_link import PtyLink
+from rat_hil.sim.sitl.pty_link import PtyLink
 
 #: bytes a node's output may hold before the oldest are dropped (a node that does not read)
 _NODE_BUFFER = 1 << 16
