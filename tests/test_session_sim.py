@@ -124,3 +124,35 @@ def test_the_same_session_on_a_given_link_robot_uses_its_link_health() -> None:
         # the firmware's counters over the run came through LinkHealth.request_status()
         assert rep.firmware["rx_frames"] > 12 and rep.firmware["watchdog_trips"] == 0
         sitl.wait_event(lambda e: e["event"] == "state" and e["state"] == "DISARMED", 5.0)
+
+
+def test_deploy_has_no_episode_limit_and_runs_past_the_training_episode(tmp_path: Path) -> None:
+    """The session's episode is "no episode limit" (ClusterEpisode episode_ticks=None): it
+    runs past the training episode's E_ts (core.config.DEFAULT_EPISODE_TICKS) and stops
+    where it is told; no logged cluster says time_limit (the one at E_ts would, with it)."""
+    from rat_hil.core.config import TimingConfig
+    from rat_hil.deploy.telemetry import read_log
+
+    class StandingSim(CountingSim):
+        """Holds the neutral pose whatever it is told: it neither reaches the course end nor
+        falls, so only an episode limit could end its episode (and say so)."""
+
+        def step(self, action: np.ndarray):  # type: ignore[no-untyped-def]
+            return super().step(np.zeros_like(action))
+
+    training_clusters = TimingConfig().episode_clusters
+    assert training_clusters is not None
+    clusters = training_clusters + 10
+    robot = StandingSim()
+    log = tmp_path / "run.mcap"
+    rep = deploy(
+        options(policy=POLICY, clusters=clusters, settle_s=0.25, ramp_s=0.25, log=log),
+        say=lambda _: None,
+        robot=robot,
+    )
+    assert rep.exit_code == EXIT_OK and rep.termination == "clusters", rep.message
+    assert rep.clusters == clusters
+    assert robot.steps == rep.soft_start_clusters - 1 + clusters + rep.ramp_clusters
+    terminations = [m["termination"] for m in read_log(log)["/cluster"]]
+    assert len(terminations) >= clusters
+    assert set(terminations) == {""}, sorted(set(terminations))
