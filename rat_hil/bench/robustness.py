@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mujoco_twin.params import TwinParams
+from mujoco_twin.params import MG90S_NO_LOAD_SPEED, TwinParams
 from rat_hil.core.config import DEFAULT_EVAL_SEED
 
 
@@ -58,7 +58,7 @@ def _scaled(name: str, k: float) -> Callable[[TwinParams], TwinParams]:
 def _combined(p: TwinParams) -> TwinParams:
     # the "realistic stack": 1-tick latency, a torque-speed curve at the rated
     # 10.47 rad/s (its back-EMF replaces kv), sensor errors x2, mass x1.2, friction x0.7
-    servo = replace(p.servo, latency_ticks=1, no_load_speed_rad_s=math.radians(60.0) / 0.1, kv=0.0)
+    servo = replace(p.servo, latency_ticks=1, no_load_speed_rad_s=MG90S_NO_LOAD_SPEED, kv=0.0)
     return replace(
         p,
         servo=servo,

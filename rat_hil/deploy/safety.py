@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mujoco_twin.names import DEFAULT_SERVO_SPEED
 from rat_hil.core.cluster import ClusterState
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ, N_SERVOS
 from rat_hil.core.reward import tilt_deg
@@ -47,8 +48,8 @@ from rat_hil.protocol.limits import MAX_DELTA_PER_TICK
 NEUTRAL_POSE = np.zeros(N_SERVOS)
 REST_POSE = NEUTRAL_POSE
 
-#: Hobby servo speed (0.1 s per 60 deg) in normalised units per second: (pi/3 / 0.1) / (pi/2).
-SERVO_SPEED_PER_S = (math.pi / 3 / 0.1) / (math.pi / 2)
+#: Hobby servo speed (0.1 s per 60 deg, the twin's) in normalised units per second (a = q / (pi/2)).
+SERVO_SPEED_PER_S = DEFAULT_SERVO_SPEED / (math.pi / 2)
 
 # safety event names (counted in the deploy summary)
 CLAMPED = "clamped"
