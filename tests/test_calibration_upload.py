@@ -12,12 +12,12 @@ import dataclasses
 import json
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from waits import events_before_mark
 
 from calibration.file import Calibration, CalibrationMismatch, ImuCalibration, ServoCalibration
 from calibration.upload import imu_hash, upload, verify
@@ -60,8 +60,8 @@ def sitl() -> Iterator[SitlProcess]:
         yield proc
 
 
-def armed_events(sitl: SitlProcess, after: int) -> list[dict]:
-    return [e for e in sitl.events[after:] if e["event"] == "state" and e["state"] == "ARMED"]
+def armed_events(events: list[dict]) -> list[dict]:
+    return [e for e in events if e["event"] == "state" and e["state"] == "ARMED"]
 
 
 def test_upload_sets_the_table_and_its_hash_and_it_stays(sitl: SitlProcess) -> None:
@@ -117,8 +117,8 @@ def test_deploy_refuses_a_mismatch_before_arming_then_uploads_on_request(
         capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run", "--upload-calibration"
     )
     assert rc == 5, report  # a dry run never uploads
-    time.sleep(0.2)
-    assert not armed_events(sitl, seen)
+    # the refusal and the dry run armed nothing (all the SITL did before a marker session)
+    assert not armed_events(events_before_mark(sitl, seen))
     want = f"{skewed().firmware_hash():08x}"
     rc, report = deploy(
         capsys,

@@ -26,13 +26,13 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from links import LINKS, serial_only, sitl_args
+from waits import events_before_mark, until
 
 from rat_hil.cli.main import main as cli_main
 from rat_hil.deploy.telemetry import read_log
@@ -81,6 +81,16 @@ def state_events(sitl: SitlProcess, state: str, after: int = 0) -> list[dict]:
     return [e for e in sitl.events[after:] if e["event"] == "state" and e["state"] == state]
 
 
+def armed_before_mark(sitl: SitlProcess, after: int) -> list[dict]:
+    """The ARMED events since `after`, all of them: those the SITL reported before a marker
+    session of ours (tests/waits.py), not those that happened to arrive by now."""
+    return [
+        e
+        for e in events_before_mark(sitl, after)
+        if e["event"] == "state" and e["state"] == "ARMED"
+    ]
+
+
 def wait_state(sitl: SitlProcess, state: str, after: int = 0, timeout: float = 20.0) -> dict:
     return sitl.wait_event(
         lambda e: e["event"] == "state" and e["state"] == state, timeout, after=after
@@ -91,6 +101,20 @@ def in_process(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dic
     rc = cli_main(["deploy", *args, "--json", "--quiet"])
     out, err = capsys.readouterr()
     return rc, json.loads(out), err
+
+
+def logged(path: Path, topic: str = "/cluster") -> list[dict]:
+    """What a running deploy's log holds of a topic so far (it flushes every cluster and
+    every event); nothing before its header is on disk."""
+    try:
+        return read_log(path)[topic]
+    except Exception:  # noqa: BLE001 - not written yet (no file, no header)
+        return []
+
+
+def wait_logged(path: Path, clusters: int) -> None:
+    """Wait until the deploy's log holds `clusters` clusters: the run is at least that far."""
+    until(lambda: len(logged(path)) >= clusters, f"{clusters} clusters in {path.name}")
 
 
 def assert_log_consecutive(path: Path, report: dict | None = None) -> int:
@@ -111,7 +135,8 @@ def link(request: pytest.FixtureRequest) -> str:
 
 @pytest.fixture(scope="module")
 def shared_sitl(link: str) -> Iterator[SitlProcess]:
-    """One SITL for the refusals (they must leave it untouched: never armed)."""
+    """One SITL for the refusals (they must leave it untouched: never armed by them; the
+    marker sessions that settle its events arm it, after each refusal)."""
     with SitlProcess("plane", *sitl_args(link)) as proc:
         yield proc
 
@@ -205,7 +230,7 @@ def test_sitl_killed_mid_run(link: str, tmp_path: Path, deploy_procs: list[Deplo
         dep = DeployProcess("--gait", "--port", sitl.port, "--lockstep", "--log", str(log))
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
-        time.sleep(1.0)  # (CAN with the tick telemetry runs about half the clusters a second)
+        wait_logged(log, 11)  # a run to kill: more than 10 clusters in
         sitl.proc.kill()  # type: ignore[union-attr]
         rc, report, err = dep.wait(timeout=15)  # a hang guard
     assert rc == 6, err
@@ -230,7 +255,7 @@ def test_cable_pulled_at_the_robot(
         dep = DeployProcess("--gait", "--port", sitl.port, "--log", str(log))
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
-        time.sleep(0.3)
+        wait_logged(log, 2)  # a run in progress
         seen = len(sitl.events)
         sitl.unplug()
         rc, report, err = dep.wait(timeout=15)  # a hang guard
@@ -250,7 +275,7 @@ def test_host_killed_the_watchdog_disarms(
         dep = DeployProcess("--gait", "--port", sitl.port, "--log", str(log))  # free running
         deploy_procs.append(dep)
         running = wait_state(sitl, "RUNNING")  # the soft start (0.5 s at neutral) runs first
-        time.sleep(1.5)  # (a run to kill: the log holds a few flushed clusters by then)
+        wait_logged(log, 6)  # a run to kill, with a few flushed clusters
         dep.proc.send_signal(signal.SIGKILL)
         dep.proc.wait(10)
         event = wait_state(sitl, "DISARMED", after=sitl.events.index(running), timeout=3)
@@ -283,7 +308,7 @@ def test_wrong_shape_onnx_is_refused_before_arming(
     assert rc == 2 and report["termination"] == "bad policy" and not report["armed"]
     assert "22 inputs" in report["message"] and "23" in report["message"]
     assert "refused before arming" in err
-    assert not state_events(shared_sitl, "ARMED", seen)
+    assert not armed_before_mark(shared_sitl, seen)
 
 
 def test_missing_policy_file_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
@@ -296,12 +321,11 @@ def test_contract_mismatch_is_refused_before_arming(
 ) -> None:
     seen = len(shared_sitl.events)
     rc, report, err = in_process(capsys, str(policies["n_step_3"]), "--port", shared_sitl.port)
-    time.sleep(0.2)  # let any (wrong) state change reach the event stream
     assert rc == 5 and report["termination"] == "contract mismatch", err
     assert "n_step" in report["message"] and "3 ticks" in report["message"]
     assert "runs 5" in report["message"] and not report["armed"]
     assert report["robot"]["n_step"] == 5  # the handshake ran: the check is against the robot
-    assert not state_events(shared_sitl, "ARMED", seen)
+    assert not armed_before_mark(shared_sitl, seen)
 
 
 def test_version_mismatch_is_refused_before_arming(
@@ -310,10 +334,10 @@ def test_version_mismatch_is_refused_before_arming(
     monkeypatch.setattr(LinkRobot, "protocol_version", 99)
     seen = len(shared_sitl.events)
     rc, report, _ = in_process(capsys, "--gait", "--port", shared_sitl.port)
-    time.sleep(0.2)
     assert rc == 4 and report["termination"] == "version mismatch"
     assert "v99" in report["message"] and "v1" in report["message"]
-    assert not state_events(shared_sitl, "ARMED", seen)
+    monkeypatch.undo()  # (the marker's session speaks the real version)
+    assert not armed_before_mark(shared_sitl, seen)
 
 
 def test_calibration_mismatch_is_refused_before_arming(
@@ -324,7 +348,7 @@ def test_calibration_mismatch_is_refused_before_arming(
         capsys, "--gait", "--port", shared_sitl.port, "--expect-calibration", "0x12345678"
     )
     assert rc == 5 and "909f65bd" in report["message"]
-    assert not state_events(shared_sitl, "ARMED", seen)
+    assert not armed_before_mark(shared_sitl, seen)
 
 
 # ---- the port -------------------------------------------------------------------------------
@@ -409,7 +433,7 @@ def test_ctrl_c_ramps_to_rest_and_disarms(
         dep = DeployProcess("--gait", "--port", sitl.port, "--log", str(log))  # free running
         deploy_procs.append(dep)
         wait_state(sitl, "RUNNING")
-        time.sleep(0.5)
+        wait_logged(log, 2)  # a run in progress
         seen = len(sitl.events)
         dep.proc.send_signal(sig)
         rc, report, err = dep.wait(timeout=10)
@@ -425,15 +449,22 @@ def test_ctrl_c_ramps_to_rest_and_disarms(
     assert np.allclose(log_data["/action"][-1]["action"], 0.0)
 
 
-def test_second_ctrl_c_disarms_at_once(link: str, deploy_procs: list[DeployProcess]) -> None:
+def test_second_ctrl_c_disarms_at_once(
+    link: str, tmp_path: Path, deploy_procs: list[DeployProcess]
+) -> None:
+    log = tmp_path / "twice.mcap"  # (where the run shows how far it is)
     with SitlProcess("plane", *sitl_args(link)) as sitl:
-        dep = DeployProcess("--gait", "--port", sitl.port, "--ramp", "2.0")  # a long ramp
-        deploy_procs.append(dep)
+        dep = DeployProcess("--gait", "--port", sitl.port, "--ramp", "2.0", "--log", str(log))
+        deploy_procs.append(dep)  # (a long ramp: 24 clusters)
         wait_state(sitl, "RUNNING")
-        time.sleep(0.5)
+        wait_logged(log, 2)  # a run in progress
         seen = len(sitl.events)
         dep.proc.send_signal(signal.SIGINT)
-        time.sleep(0.3)  # inside the 2 s ramp
+        # inside the 2 s ramp, one of its clusters done: its second action is in the log
+        until(
+            lambda: sum(a["controller"] == "exit-ramp" for a in logged(log, "/action")) >= 2,
+            "two exit-ramp actions in the log",
+        )
         dep.proc.send_signal(signal.SIGINT)
         disarm = wait_state(sitl, "DISARMED", after=seen, timeout=3)
         rc, report, err = dep.wait(timeout=10)
