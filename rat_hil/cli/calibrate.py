@@ -68,7 +68,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         help="servos: skip the IMU's check of the hips' zeros (robot standing, each "
         "hip swung +-0.3 rad)",
     )
-    p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
+    p.add_argument(
+        "--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})"
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
 
 

@@ -105,7 +105,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     p.epilog = _epilog()
     p.add_argument("policy", nargs="?", type=Path, help="ONNX policy with its contract")
     p.add_argument("--port", required=True, help=PORT_HELP)
-    p.add_argument("--baud", type=_baud, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
+    p.add_argument(
+        "--baud", type=_baud, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})"
+    )
     p.add_argument(
         "--clusters",
         type=_positive_int,

@@ -48,12 +48,16 @@ STATE_NAMES = {0: "DISARMED", 1: "ARMED", 2: "RUNNING", 3: "FAULT"}
 
 
 def add_parser(parser: argparse.ArgumentParser) -> None:
+    from rat_hil.robot.factory import DEFAULT_BAUD
+
     parser.add_argument(
         "--port",
         required=True,
         help="the robot's link: a serial device or the SITL's/HITL's pty path",
     )
-    parser.add_argument("--baud", type=int, default=1_000_000, help="baud rate (default 1000000)")
+    parser.add_argument(
+        "--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})"
+    )
     parser.add_argument(
         "--timeout",
         type=float,

@@ -23,7 +23,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         "keeps both keys; running pair (or deploy) again finds the robot's."
     )
     p.add_argument("--port", required=True, help=PORT_HELP)
-    p.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="baud rate (default 1000000)")
+    p.add_argument(
+        "--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})"
+    )
     p.add_argument(
         "--unpair",
         action="store_true",
