@@ -17,7 +17,7 @@ an IMU cannot sample the future), so the FIFO frames the driver reads at the end
 tick n's sample, 8 or 9 of them at 500 Hz. The foot ADC converts during the read, after the
 step: tick n's forces too.
 
-What the sensors change (the parity bound, tests/test_sitl_devices.py): the twin's targets
+What the sensors change (the parity bound, tests/test_board_ports.py): the twin's targets
 come from the PCA9685's 12-bit counts (4.07 us at 60 Hz) instead of 1 us pulses
 (device_servo_chain gives SimRobot the same targets, so the physics stays bitwise equal); the
 IMU sample is the twin's quantised to one LSB (+-16 g: 4.79 mm/s^2, +-2000 deg/s: 1.06
