@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
+
 
 def _policy(terrain: str, given: str | None, work: Path) -> tuple[Path, str]:
     from rat_hil.policies import shipped_policy
@@ -106,7 +108,8 @@ def main() -> None:
             ),
             "without a log": run_deploy(args.terrain, policy, args.clusters, None),
         }
-    tick_ms, cluster_ms = 1e3 / 60, 5e3 / 60
+    # the SITL's and deploy's defaults
+    tick_ms, cluster_ms = 1e3 / DEFAULT_TICK_HZ, DEFAULT_N_STEP * 1e3 / DEFAULT_TICK_HZ
     lines = [
         "# Deploy latency (real-time SITL, free running)\n",
         f"`rat-hil deploy` sequence (DeploySession) against `rat-hil sitl --realtime --terrain "

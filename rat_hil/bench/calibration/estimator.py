@@ -14,6 +14,7 @@ import numpy as np
 from rat_hil.bench.calibration.in_sitl import imu_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
 from rat_hil.bench.calibration.results import EST_BEGIN, EST_END
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 from rat_hil.policies import DEPLOYABLE_DIR
 from rat_hil.sim.sitl import Sitl
 
@@ -219,7 +220,8 @@ def estimator_report(rows: list[dict], a: Any) -> str:
         "with the cluster means of the twin's exact values (TruthSitl; the reset cluster, "
         "where the estimator initialises, left out), standing (neutral actions) and walking "
         f"(rat_hil/policies/estimated/plane.onnx), {a.clusters} clusters "
-        f"({a.clusters * 5 / 60:.0f} s) each. Then `rat-hil calibrate --only imu` runs "
+        f"({a.clusters * DEFAULT_N_STEP / DEFAULT_TICK_HZ:.0f} s) each. Then "
+        "`rat-hil calibrate --only imu` runs "
         "(scripted operator), uploads (RAT_CALIB_IMU_SET; the firmware's RAT_CALIB_IMU hash "
         "checked against the file's) and the same episodes run again.",
         "",

@@ -13,6 +13,7 @@ import numpy as np
 from rat_hil.bench.calibration.in_sitl import feet_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
 from rat_hil.bench.calibration.results import FEET_BEGIN, FEET_END, SEED_TRIES
+from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 from rat_hil.policies import POLICY_DIR
 from rat_hil.sim.sitl import Sitl
 
@@ -175,7 +176,8 @@ def feet_report(rows: list[dict], a: Any) -> str:
         "gives the firmware an uncalibrated board's contact bits, reading > "
         f"{DEFAULT_CONTACT_THRESHOLD} N (the twin's own threshold, which its truth applies to "
         f"the true force). {a.episodes} episodes (seeds 100..) of {a.clusters} clusters "
-        f"({a.clusters * 5 / 60:.0f} s, lockstep, observation mode mean) standing (neutral "
+        f"({a.clusters * DEFAULT_N_STEP / DEFAULT_TICK_HZ:.0f} s, lockstep, observation mode "
+        "mean) standing (neutral "
         "actions) and walking (rat_hil/policies/plane.onnx); every cluster's contact bits as "
         "the firmware reports them (RAT_CLUSTER_STATE.contacts, OR over the cluster) against "
         "the OR of the twin's true bits over the same ticks (ContactSitl; the reset cluster "
