@@ -1,9 +1,10 @@
 """LinkRobot: the Robot interface over a link to the firmware (a robot or the SITL).
 
-Three layers (docs/link.md): a Transport moves bytes (serial today,
+Three layers (docs/link.md): a Transport moves bytes (a serial port, a pty or a CAN bus,
 chosen by the port string: rat_hil.link.transport.transport_for), a LinkCodec turns them into
-the logical messages of rat_hil.link.messages (MavlinkCodec today), and LinkRobot speaks only
-those messages: it dispatches on their classes, never on a wire format's names.
+the logical messages of rat_hil.link.messages (MavlinkCodec over a byte stream, the CAN codec
+over frames), and LinkRobot speaks only those messages: it dispatches on their classes, never
+on a wire format's names.
 
 Construction does no I/O (lerobot style); connect() handshakes and configures: Hello ->
 Info (protocol version checked, a mismatch is refused naming both versions), disarm if a
