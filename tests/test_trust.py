@@ -15,7 +15,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -73,6 +75,17 @@ def signed(key: bytes, timestamp: int, name: str, **fields) -> bytes:
     return c.pack(name, **fields)
 
 
+def status_when(path: str, done: Callable[[Any], bool], timeout_s: float = 20.0) -> Any:
+    """The firmware's counters (status()) once `done` holds of them: the frames written to it
+    before were all taken. At the bound, the last ones read (the assertions say what differs)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        st = status(path)
+        if done(st) or time.monotonic() > deadline:
+            return st
+        time.sleep(0.05)  # (the poll's pace)
+
+
 def kill(sitl: SitlProcess) -> None:
     """A power cut: SIGKILL, no clean exit (the SITL writes nothing more)."""
     assert sitl.proc is not None
@@ -105,8 +118,7 @@ def test_replay_after_a_power_cycle_is_refused(tmp_path: Path, data_dir: Path) -
     assert len(refusable) >= 8
     with SitlProcess("plane", "--key-file", key_file) as again:
         peer(again.path, recorded)
-        time.sleep(0.3)
-        st = status(again.path)
+        st = status_when(again.path, lambda st: st.rx_replayed + st.no_session >= len(refusable))
         assert "ARMED" not in states(again) and "RUNNING" not in states(again)
         assert st.sessions == 0 and st.state == 0
         # the hello: a stale challenge (or an old timestamp); the rest: no session or replayed
@@ -150,12 +162,14 @@ def test_replay_after_a_power_cycle_is_refused_on_can(tmp_path: Path, data_dir: 
         try:
             for f in frames:
                 bus.send(can.Message(arbitration_id=f.can_id, data=f.data, is_extended_id=False))
-                time.sleep(0.002)
         finally:
             bus.shutdown()
-        time.sleep(0.3)
         robot = LinkRobot(again.port).connect()  # the owner, afterwards
+        # (the foreign node's frames and ours cross two ptys: wait until its are all taken)
+        deadline = time.monotonic() + 20.0
         st = robot.request_status()
+        while st.rx_replayed + st.no_session < 8 and time.monotonic() < deadline:
+            st = robot.request_status()
         robot.close()
         armed = [e for e in again.events if e["event"] == "state" and e["state"] == "ARMED"]
         assert not armed  # the owner only connected (no reset): nothing armed at all
@@ -274,8 +288,7 @@ def test_owner_deploys_after_one_future_timestamp_frame(tmp_path: Path, data_dir
                 signed(key, ahead + 1, "rat_command", command=1, param=0),
             ],
         )
-        time.sleep(0.3)
-        st = status(sitl.path)
+        st = status_when(sitl.path, lambda st: st.rx_future >= 2)
         assert st.rx_future == 2 and st.sessions == before.sessions and st.state == 0
         rc, report, err = deploy(sitl.path)
         assert rc == 0, err
@@ -301,7 +314,18 @@ def test_a_host_whose_clock_was_ahead_has_a_keyed_way_back(tmp_path: Path, data_
             assert info is not None
             ahead = keys.signing_timestamp_now() + DAY
             t.write(signed(key, ahead, "rat_hello", nonce=info.challenge, protocol_version=1))
-            time.sleep(0.3)
+            # its answer: the firmware took the hello (and the timestamp with it)
+            answer, deadline = None, time.monotonic() + 3
+            while answer is None and time.monotonic() < deadline:
+                answer = next(
+                    (
+                        m
+                        for m in c.feed(t.read(0.05))
+                        if m.get_type() == "RAT_INFO" and m.nonce == info.challenge
+                    ),
+                    None,
+                )
+            assert answer is not None and answer.session_nonce == info.challenge
         finally:
             t.close()
         st = status(sitl.path)
@@ -391,7 +415,7 @@ class LyingFirmware:
 
     def read(self, timeout_s: float) -> bytes:
         out, self.out = self.out, b""
-        if not out:
+        if not out:  # a read waits (briefly) when nothing came: Transport.read's contract
             time.sleep(min(timeout_s, 0.01))
         return out
 
@@ -460,6 +484,18 @@ def test_free_running_steps_do_not_resend_every_action() -> None:
 
 
 # ---- 5. robot-to-host authentication on CAN ------------------------------------------------------
+def wait_on_bus(bus: Any, frames: list[tuple[int, bytes]], timeout_s: float = 20.0) -> None:
+    """Read a bus node until each of `frames` (id, data) went by."""
+    pending = list(frames)
+    deadline = time.monotonic() + timeout_s
+    while pending:
+        left = deadline - time.monotonic()
+        assert left > 0, f"{len(pending)} of {len(frames)} frames never came by on the bus"
+        m = bus.recv(timeout=min(left, 0.5))
+        if m is not None and (m.arbitration_id, bytes(m.data)) in pending:
+            pending.remove((m.arbitration_id, bytes(m.data)))
+
+
 def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path, data_dir: Path) -> None:
     """A foreign slcan node sends the firmware's RAT_CLUSTER_STATE with a 90 degree roll right
     before each of the host's actions (so it arrives first), without RAT_FW_AUTH, and with one
@@ -472,12 +508,22 @@ def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path, data_
 
     forger = CanCodec(FIRMWARE)  # the firmware's layout, as any node can send it
     roll = (0.7071, 0.7071, 0.0, 0.0)
-    node = tmp_path / "node"
+    node, watch_node = tmp_path / "node", tmp_path / "watch"
     with SitlProcess(
-        "plane", "--can", "--key-file", str(tmp_path / "sitl.key"), "--can-node", str(node)
+        "plane",
+        "--can",
+        "--key-file",
+        str(tmp_path / "sitl.key"),
+        "--can-node",
+        str(node),
+        "--can-node",
+        str(watch_node),  # a reader: it sees the forgery on the bus, as the host's adapter does
     ) as sitl:
         pair(sitl.port)
         bus = can.Bus(interface="slcan", channel=str(node), bitrate=500_000, sleep_after_open=0)
+        watch = can.Bus(
+            interface="slcan", channel=str(watch_node), bitrate=500_000, sleep_after_open=0
+        )
         try:
             robot = LinkRobot(sitl.port).connect()
             robot.reset()
@@ -501,13 +547,16 @@ def test_forged_can_cluster_states_are_refused_and_counted(tmp_path: Path, data_
                     bus.send(
                         can.Message(arbitration_id=f.can_id, data=f.data, is_extended_id=False)
                     )
-                time.sleep(0.01)  # (the forgery is on the bus first)
+                # the forgery is on the bus first: the SITL relays a node's frames to every
+                # other node at once, so once the reader has them the host's adapter has too
+                wait_on_bus(watch, [(f.can_id, bytes(f.data)) for f in frames])
                 quats.append(robot.step(np.zeros(8)).quat)
             forged = robot.codec.stats.forged
             ok = robot.codec.stats.fw_auth_ok
             robot.close()
         finally:
             bus.shutdown()
+            watch.shutdown()
     q = np.array(quats)
     assert np.all(np.abs(q[:, 0]) > 0.95), q  # upright: the firmware's states, not the roll
     assert forged >= 20 and ok >= 20
