@@ -8,8 +8,12 @@ foot readings and the fault counters. docs/hardware.md, "A safe first run", says
 with it.
 
 Exit status: 0 every device up and the board not in its safe state; 1 a device missing or
-the board safe (the report says why); 3 no board status within --timeout (a port without
-the drivers, e.g. the ideal SITL or the QEMU HITL image, or no firmware on the port).
+the board safe (the report says why); 2 the port does not open, or a link that cannot carry
+the board status (CAN: it is MAVLink only); 3 no board status within --timeout (a port
+without the drivers, e.g. the ideal SITL or the QEMU HITL image, or no firmware on the port).
+
+The robot comes from the factory (rat_hil.robot.factory.robot_for) and is only opened, never
+connected; what it hears is its BoardStatus part (rat_hil.robot.capabilities).
 """
 
 from __future__ import annotations
