@@ -5,8 +5,9 @@
 Runs the policy in the twin through rat_hil.sim.env.RatEnv (the host loop) and records, for every
 cluster, what the firmware would see (the cluster state: vel, gyro, quat, contact bits, n_air,
 and whether it is an episode's reset cluster) and what the host computed from it: the state
-s_t (with the reward of eq. 7) and the policy's next action. The C test feeds the cluster
-states to ratfw_auto_step() and compares both.
+s_t (with the reward of eq. 7) and the policy's next action, and for a policy with history the
+host's ring after it acted (rat_hil.core.history.HistoryRing: s_t, s_{t-1}, ...). The C test
+feeds the cluster states to ratfw_auto_step() and compares them all.
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ def record(
         policy = OnnxPolicy(onnx_path)
     env = RatEnv(terrain, episode_ticks=episode_ticks, **policy_env_kwargs(onnx_path))
     rows: dict[str, list] = {
-        k: [] for k in ("vel", "gyro", "quat", "contacts", "n_air", "reset", "state", "next")
+        k: []
+        for k in ("vel", "gyro", "quat", "contacts", "n_air", "reset", "state", "next", "hist")
     }
 
     def add(obs: np.ndarray, n_air: int, reset: bool) -> np.ndarray:
@@ -51,12 +53,15 @@ def record(
         rows["reset"].append(int(reset))
         rows["state"].append(obs)
         rows["next"].append(nxt)
+        if policy.history is not None:
+            rows["hist"].append(policy.history.view())
         return nxt
 
     try:
         episode = 0
         while len(rows["state"]) < clusters:
             obs, info = env.reset(seed=seed + episode)
+            policy.reset()  # as the firmware's ratfw_auto_reset: the ring restarts
             action = add(obs, int(info["n_air"]), True)
             done = False
             while not done and len(rows["state"]) < clusters:
@@ -66,7 +71,7 @@ def record(
             episode += 1
     finally:
         env.close()
-    return {k: np.asarray(v) for k, v in rows.items()}
+    return {k: np.asarray(v) for k, v in rows.items() if v or k != "hist"}
 
 
 def _arr(ctype: str, name: str, a: np.ndarray) -> str:
@@ -96,6 +101,7 @@ def write_header(data: dict[str, np.ndarray], path: str | Path, source: str) -> 
         _arr("uint8_t", "k_av_reset", data["reset"]),
         _arr("float", "k_av_state", data["state"]),
         _arr("float", "k_av_next", data["next"]),
+        *([_arr("float", "k_av_hist", data["hist"])] if "hist" in data else []),
         "#endif",
         "",
     ]

@@ -4,8 +4,6 @@
  */
 #include "ratfw_autonomous.h"
 
-#include "policy.h"
-
 #if !defined(RATFW_POLICY_HAS_REWARD)
 #error "policy.h has no reward constants: export the policy with a full contract (rat-hil export)"
 #endif
@@ -23,6 +21,33 @@ static float absf(float x)
 {
     return x < 0.0f ? -x : x;
 }
+
+#if RATFW_AUTO_HISTORY_LEN > 0
+#if RATFW_POLICY_N_HISTORY != RATFW_AUTO_HISTORY_LEN * RATFW_AUTO_N_STATE
+#error "policy.h's history input is not HISTORY_LEN states of 23"
+#endif
+
+/* rat_hil.core.history.HistoryRing: the oldest slot drops, s becomes slot 0 (or every slot at
+ * an episode's first state).  A shift, not a moving index: the policy reads one array. */
+static void history_push(ratfw_auto_t *a, const float s[RATFW_AUTO_N_STATE], int first)
+{
+    unsigned i, k;
+    if (first) {
+        for (k = 1; k < RATFW_AUTO_HISTORY_LEN; ++k) {
+            for (i = 0; i < RATFW_AUTO_N_STATE; ++i) {
+                a->history[k * RATFW_AUTO_N_STATE + i] = s[i];
+            }
+        }
+    } else {
+        for (i = RATFW_AUTO_HISTORY_LEN * RATFW_AUTO_N_STATE; i-- > RATFW_AUTO_N_STATE;) {
+            a->history[i] = a->history[i - RATFW_AUTO_N_STATE];
+        }
+    }
+    for (i = 0; i < RATFW_AUTO_N_STATE; ++i) {
+        a->history[i] = s[i];
+    }
+}
+#endif
 
 void ratfw_auto_reset(ratfw_auto_t *a)
 {
@@ -112,7 +137,15 @@ unsigned ratfw_auto_step(ratfw_auto_t *a, const ratfw_cluster_state_t *cs,
         s[15 + i] = cs->quat[i];
         s[19 + i] = (cs->contacts >> i) & 1u ? 1.0f : 0.0f;
     }
+#if RATFW_AUTO_HISTORY_LEN > 0
+    if (a->first) { /* s_0 in every slot: the ring s_0 runs on */
+        history_push(a, s, 1);
+    }
+    ratfw_policy_run(s, a->history, next);
+    history_push(a, s, 0);
+#else
     ratfw_policy_run(s, next);
+#endif
     for (i = 0; i < RATFW_AUTO_N_ACTION; ++i) {
         if (!is_finite(next[i])) {
             flags |= RATFW_AUTO_NAN_ACTION;

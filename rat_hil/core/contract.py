@@ -309,8 +309,8 @@ class PolicyContract:
         `obs_layout` is the state layout the runtime builds (default:
         rat_hil.core.state.OBS_LAYOUT); the robot's RobotInfo has no layout of its own because
         the host builds s_t from the cluster state. `history`: the history the runtime feeds the
-        policy (a rat_hil.core.history.history_spec, or its length; 0 or None: none, as deploy
-        today).
+        policy (a rat_hil.core.history.history_spec, or its length; 0 or None: none), or the
+        rings it can feed (rat_hil.core.history.supported_history: deploy, supervise).
         """
         layout = tuple(obs_layout) if obs_layout is not None else default_obs_layout()
         out: list[str] = []
@@ -372,37 +372,75 @@ class PolicyContract:
         return out
 
     def _history_mismatch(self, feed: Mapping[str, Any] | int | None) -> list[str]:
-        """The history the policy takes against the one the runtime feeds."""
+        """The history the policy takes against the one the runtime feeds: one history
+        (a history_spec or its length) or what a runtime supports (supported_history)."""
         from rat_hil.core.history import history_spec
 
         fed = history_spec(feed) if isinstance(feed, int) else (dict(feed) if feed else None)
+        if fed is not None and "max_length" in fed:
+            return self._history_unsupported(fed)
         want = self.history
         if fed == want or (not fed and not want):
             return []
         k_want = int(want["length"]) if want else 0
         k_fed = int(fed["length"]) if fed else 0
-
-        def says(h: Mapping[str, Any] | None) -> str:
-            if not h:
-                return "no history"
-            fill = str(h.get("fill", "")).replace("_", " ")
-            return (
-                f"the last {h['length']} cluster states ({h.get('order')}, filled with "
-                f"the {fill} at reset)"
-            )
-
         if k_want and not k_fed:
             fix = (
                 f"Feed its input {want.get('input', 'history')!r} with a ring of the last "
-                f"{k_want} states (rat_hil.core.history.HistoryRing: OnnxPolicy does it on the "
-                "host in run and evaluate; deploy, the SITL and the on-board policy do not "
-                "yet), or use a policy trained without --history."
+                f"{k_want} states (rat_hil.core.history.HistoryRing: OnnxPolicy keeps one in "
+                "run, evaluate, deploy and supervise; the firmware's autonomous mode keeps "
+                "its own), or use a policy trained without --history."
             )
         elif k_fed and not k_want:
             fix = "Feed it s_t alone, or use a policy trained with that --history."
         else:
-            fix = f"Feed it exactly {says(want)}, or use a policy trained with --history {k_fed}."
-        return [f"history: the policy takes {says(want)}, this runtime feeds {says(fed)}. {fix}"]
+            fix = (
+                f"Feed it exactly {_says_history(want)}, or use a policy trained with "
+                f"--history {k_fed}."
+            )
+        return [
+            f"history: the policy takes {_says_history(want)}, this runtime feeds "
+            f"{_says_history(fed)}. {fix}"
+        ]
+
+    def _history_unsupported(self, runtime: Mapping[str, Any]) -> list[str]:
+        """The policy's history against what a runtime's ring can feed (supported_history)."""
+        want = self.history
+        if not want:  # the ring stays unused
+            return []
+        k, k_max = int(want.get("length", 0)), int(runtime["max_length"])
+        why: list[str] = []
+        if k > k_max:
+            why.append(
+                f"{k} states are more than the {k_max} the firmware's on-board ring holds "
+                f"(rat_hil.core.history.HISTORY_MAX): use a policy trained with --history "
+                f"{k_max} or fewer"
+            )
+        elif k < 1:
+            why.append(f"a history of {k} states is not one")
+        foreign = [
+            f"{key} {want.get(key)!r} is not the ring's {runtime[key]!r}"
+            for key in ("order", "fill")
+            if want.get(key) != runtime[key]
+        ]
+        entry = tuple(want.get("entry", runtime["entry"]))
+        if entry != tuple(runtime["entry"]):
+            diff = _layout_diff(entry, tuple(runtime["entry"]))
+            foreign.append(f"each entry is not laid out as the state ({diff})")
+        if not why and not foreign:
+            return []
+        fix = (
+            " rat-hil's training, export and runtimes all build the ring one way "
+            "(rat_hil.core.history.HistoryRing): train the policy with `rat-hil train "
+            "--history K`, or run it where its own ring is fed."
+            if foreign
+            else ""
+        )
+        why += foreign
+        return [
+            f"history: the policy takes {_says_history(want)}, this runtime feeds "
+            f"{_says_history(runtime)}: " + "; ".join(why) + "." + fix
+        ]
 
     def check_against(
         self,
@@ -437,6 +475,15 @@ def terrain_from_metadata(meta: Mapping[str, str]) -> str:
     except ValueError:
         return ""
     return str(config.get("terrain", "")) if isinstance(config, dict) else ""
+
+
+def _says_history(h: Mapping[str, Any] | None) -> str:
+    """A history (history_spec) or a runtime's ring (supported_history) in words."""
+    if not h:
+        return "no history"
+    fill = str(h.get("fill", "")).replace("_", " ")
+    n = f"1 to {h['max_length']}" if "max_length" in h else str(h["length"])
+    return f"the last {n} cluster states ({h.get('order')}, filled with the {fill} at reset)"
 
 
 def _layout_diff(a: tuple[str, ...], b: tuple[str, ...]) -> str:

@@ -24,6 +24,10 @@ HISTORY_INPUT = "history"
 HISTORY_ORDER = "newest_first"
 #: what the slots hold before K states have passed: the episode's first state
 HISTORY_FILL = "first_state"
+#: the longest ring a runtime feeds: the on-board policy keeps its ring in the firmware's RAM
+#: (K x 23 floats in ratfw_auto_t, 1.5 kB at 16), so the C generator refuses a longer one and
+#: deploy refuses it too, so that a policy deployable from the host also runs on board
+HISTORY_MAX = 16
 
 
 def history_spec(length: int) -> dict[str, Any] | None:
@@ -38,6 +42,18 @@ def history_spec(length: int) -> dict[str, Any] | None:
         "fill": HISTORY_FILL,
         "entry": list(OBS_LAYOUT),
         "input": HISTORY_INPUT,
+    }
+
+
+def supported_history(max_length: int = HISTORY_MAX) -> dict[str, Any]:
+    """What a runtime with a HistoryRing feeds (the contract check's `history`, as opposed to a
+    history_spec: what one policy takes): any length from 1 to `max_length`, in this order
+    and fill rule, each entry laid out as the state. A policy without history fits it too."""
+    return {
+        "max_length": int(max_length),
+        "order": HISTORY_ORDER,
+        "fill": HISTORY_FILL,
+        "entry": list(OBS_LAYOUT),
     }
 
 

@@ -119,6 +119,7 @@ class HostPilot:
 
     def check(self, s: PilotSession, info: RobotInfo) -> None:
         from rat_hil.core.contract import ContractMismatch
+        from rat_hil.core.history import supported_history
         from rat_hil.policy.runtime import GaitController, PolicyLoadError, load_policy_for_robot
 
         if s.opt.gait:
@@ -127,7 +128,10 @@ class HostPilot:
             try:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
-                    s.controller = load_policy_for_robot(s.opt.policy, info, force=s.opt.force)
+                    # OnnxPolicy's ring feeds a history: begin() starts it, act() fills it
+                    s.controller = load_policy_for_robot(
+                        s.opt.policy, info, force=s.opt.force, history=supported_history()
+                    )
                 for w in caught:
                     s.report.warnings.append(str(w.message))
                     s.say(f"warning: {w.message}")
@@ -188,6 +192,9 @@ class HostPilot:
     def begin(self, s: PilotSession) -> None:
         opt = s.opt
         self._engage_n = s.safety.seconds_to_clusters(opt.engage_s) if opt.engage_s > 0 else 0
+        # the episode starts at the state after the soft start, as a training episode at its
+        # reset state: a history ring is filled with it at the first act(), one push a cluster
+        s.controller.reset()
 
     def act(self, s: PilotSession, obs: np.ndarray) -> tuple[np.ndarray, float]:
         t0 = time.perf_counter()
@@ -228,10 +235,12 @@ class _Shadow:
 
     def __init__(self, policy_path: Path, info: RobotInfo) -> None:
         from rat_hil.core.config import RewardConfig, TimingConfig
+        from rat_hil.core.history import supported_history
         from rat_hil.core.reward import Reward
         from rat_hil.policy.runtime import load_policy_for_robot
 
-        self.policy = load_policy_for_robot(policy_path, info)  # refuses a mismatch
+        # refuses a mismatch; its ring is fed the firmware's own states, one per step
+        self.policy = load_policy_for_robot(policy_path, info, history=supported_history())
         contract = self.policy.contract
         reward = dict(contract.reward) if contract is not None and contract.reward else {}
         if "u_dir" in reward:
@@ -243,12 +252,31 @@ class _Shadow:
         self.first = True
         self.action_diff = 0.0
         self.state_diff = 0.0
+        #: on-board steps whose action was not compared: a lost report leaves a hole in the
+        #: host's copy of the firmware's history ring until K more states have passed
+        self.unchecked = 0
+        self._steps = 0  # the firmware's step count of the last report
+        self._blind = 0  # steps left before the host's ring is the firmware's again
+
+    def begin(self) -> None:
+        """Autonomous mode starts an episode on board: the host's ring restarts with it."""
+        self.policy.reset()
+        self._steps = self._blind = 0
+        self.first = True
 
     def check(self, step: Any) -> None:
         from rat_hil.core.state import make_state
 
+        ring = self.policy.history
+        if ring is not None and int(step.steps) != self._steps + 1:
+            self._blind = ring.length
+        self._steps = int(step.steps)
         ort = np.asarray(self.policy.act(step.state), np.float64)
-        self.action_diff = max(self.action_diff, float(np.abs(ort - step.action).max()))
+        if self._blind:
+            self._blind -= 1
+            self.unchecked += 1
+        else:
+            self.action_diff = max(self.action_diff, float(np.abs(ort - step.action).max()))
         # the firmware's reward entry of its reset cluster is 0 (no action before it)
         r = 0.0 if self.first else self.reward(step.cluster, self.executed, self.before).total
         host = make_state(self.executed, r, step.cluster)
@@ -295,6 +323,19 @@ class OnboardPilot:
                     "bad policy",
                 )
             self.policy_file_id = policy_id(self.policy)
+            s.policy_contract = self._read_contract()
+
+    def _read_contract(self) -> Any:
+        """The file's contract: the firmware is configured for its observation mode in step
+        3, as for a host policy (an estimated-state policy needs the estimator's states)."""
+        from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a missing contract is judged in step 4
+                return OnnxPolicy(self.policy).contract  # type: ignore[arg-type]
+        except PolicyLoadError as exc:
+            raise DeployError(EXIT_USAGE, f"refused before arming: {exc}", "bad policy") from exc
 
     def check(self, s: PilotSession, info: RobotInfo) -> None:
         from rat_hil.policy.runtime import PolicyLoadError
@@ -351,6 +392,8 @@ class OnboardPilot:
                 EXIT_CONTRACT, f"the firmware refused autonomous mode: {exc}", "refused"
             ) from exc
         self.last = np.zeros(N_SERVOS)
+        if self.shadow is not None:
+            self.shadow.begin()
         s.robot.stepper = self._supervise
 
     def _supervise(self, action: np.ndarray) -> Any:
@@ -403,4 +446,5 @@ class OnboardPilot:
             "forward_distance_m": self.forward_distance_m,
             "onboard_vs_onnxruntime": self.shadow.action_diff if self.shadow else None,
             "state_vs_host": self.shadow.state_diff if self.shadow else None,
+            "unchecked_steps": self.shadow.unchecked if self.shadow else None,
         }

@@ -16,9 +16,10 @@ start, loop, tilt/fall stops, exit ramp, report, exit codes, Ctrl-C) with the on
 With POLICY.onnx (the file the firmware's policy was generated from) the run refuses a
 firmware whose policy id differs (the first 16 hex digits of the file's SHA-256) or whose
 configuration does not fit the contract, and checks every step in the shadow: onnxruntime on
-the firmware's own state s_t against the on-board action, and the state the host builds from
-the cluster state (rat_hil.core.state.make_state with rat_hil.core.reward) against the
-firmware's.
+the firmware's own state s_t (and, for a policy with history, the ring of the firmware's own
+last K states, rebuilt on the host by the same rule) against the on-board action, and the
+state the host builds from the cluster state (rat_hil.core.state.make_state with
+rat_hil.core.reward) against the firmware's.
 
 Against the SITL:
     rat-hil sitl --policy rat_hil/policies/plane.onnx --link /tmp/ratlink &
@@ -58,6 +59,8 @@ class SuperviseReport:
     onboard_vs_onnxruntime: float | None = None
     #: max |on-board state - host-built state| over all steps (POLICY.onnx given)
     state_vs_host: float | None = None
+    #: on-board steps not compared (POLICY.onnx with history: K steps after a lost report)
+    unchecked_steps: int | None = None
     auto_flags: dict[str, int] = field(default_factory=dict)
     firmware: dict[str, int] = field(default_factory=dict)
     duration_s: float = 0.0
@@ -148,6 +151,7 @@ def supervise_report(rep: Any) -> SuperviseReport:
         max_tilt_deg=rep.max_tilt_deg or 0.0,
         onboard_vs_onnxruntime=onboard.get("onboard_vs_onnxruntime"),
         state_vs_host=onboard.get("state_vs_host"),
+        unchecked_steps=onboard.get("unchecked_steps"),
         auto_flags=dict(onboard.get("auto_flags", {})),
         firmware={k: rep.firmware[k] for k in _FIRMWARE_KEYS if k in rep.firmware},
         duration_s=rep.duration_s,

@@ -93,9 +93,9 @@ class OnnxPolicy:
         """Refuse (ContractMismatch) to run on a robot that the contract does not fit.
 
         Deploy calls this after the handshake and before arming. `history`: what the
-        caller's loop feeds the policy's history input (0: nothing, deploy today; the
-        contract's `history` when the caller runs episodes through act() with reset() at
-        each start, as run and evaluate do: this object's ring then feeds it).
+        caller's loop feeds the policy's history input (0: nothing; the contract's `history`
+        or supported_history() when the caller runs episodes through act() with reset() at
+        each start, as run, evaluate, deploy and supervise do: this object's ring feeds it).
         """
         check_policy_contract(
             self.contract, info, force=force, policy=str(self.path), history=history
@@ -255,8 +255,9 @@ def load_policy_for_robot(
     """Load an ONNX policy and check its contract against `info`: what deploy does after the
     handshake and before arming. Raises PolicyLoadError (ContractMismatch for a mismatch).
     It lives here, not in rat_hil.core.contract, so that the contract never imports the policy.
-    `history`: what the caller feeds a history input (0, deploy today: a policy with history
-    is refused, naming what it needs)."""
+    `history`: what the caller feeds a history input (0: nothing, a policy with history is
+    refused, naming what it needs; rat_hil.core.history.supported_history(): the policy's own
+    ring, as deploy and supervise feed it)."""
     with warnings.catch_warnings():
         # A missing contract is an error here (unless forced), not a warning.
         warnings.simplefilter("ignore")

@@ -33,6 +33,7 @@ import onnx
 
 from rat_hil.core.config import N_SERVOS, STATE_SIZE
 from rat_hil.core.contract import PolicyContract
+from rat_hil.core.history import HISTORY_MAX
 from rat_hil.policy.c_graph import Mlp, UnsupportedGraph, parse_mlp
 from rat_hil.policy.c_header import policy_header, prefix_to_header
 from rat_hil.policy.c_literals import c_array
@@ -89,6 +90,12 @@ def onnx_to_c(
         raise UnsupportedGraph(
             f"{onnx_path}: the graph's history input has {mlp.n_history} floats, its "
             f"contract's history of {k} states needs {k * STATE_SIZE}"
+        )
+    if k > HISTORY_MAX:
+        raise UnsupportedGraph(
+            f"{onnx_path}: a history of {k} states; the firmware's on-board ring holds at most "
+            f"{HISTORY_MAX} (rat_hil.core.history.HISTORY_MAX): train with --history "
+            f"{HISTORY_MAX} or fewer"
         )
     policy_id = file_policy_id(onnx_path)
     header, source = generate_c(

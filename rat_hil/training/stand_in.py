@@ -15,6 +15,7 @@ def random_checkpoint(
     obs_mode: str = "mean",
     tick_hz: float = DEFAULT_TICK_HZ,
     terrain: str = "plane",
+    history: int = 0,
 ) -> Path:
     """A checkpoint in rat_hil.training's format with the learner's architecture (ActorCritic,
     hidden 64) and random weights and normaliser statistics.
@@ -22,7 +23,8 @@ def random_checkpoint(
     The learner's init gives the mean head a gain of 0.01, which would make every action
     ~0 and any parity check trivial; the head is re-drawn with a realistic scale, and the
     normaliser gets non-trivial means and spreads so the baked-in (s - mean) / std and its clip
-    are exercised.
+    are exercised. `history`: K > 0 for a policy that also observes its last K states
+    (rat_hil.core.history; exported with the history input).
     """
     import numpy as np
     import torch
@@ -34,13 +36,23 @@ def random_checkpoint(
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    cfg = TrainConfig(terrain=terrain, seed=seed, n_step=n_step, obs_mode=obs_mode, tick_hz=tick_hz)
-    model = ActorCritic(STATE_SIZE, N_SERVOS, cfg.hidden, cfg.log_std_init)
+    cfg = TrainConfig(
+        terrain=terrain,
+        seed=seed,
+        n_step=n_step,
+        obs_mode=obs_mode,
+        tick_hz=tick_hz,
+        history=history,
+    )
+    n_obs = cfg.n_obs
+    model = ActorCritic(n_obs, N_SERVOS, cfg.hidden, cfg.log_std_init)
     with torch.no_grad():
         torch.nn.init.normal_(model.mu[-1].weight, 0.0, 0.3)
         torch.nn.init.normal_(model.mu[-1].bias, 0.0, 0.1)
-    rms = RunningMeanStd((STATE_SIZE,))
-    rms.update(rng.normal(0.2, 1.0, (256, STATE_SIZE)) * rng.uniform(0.05, 3.0, STATE_SIZE))
+    rms = RunningMeanStd((n_obs,))
+    x = rng.normal(0.2, 1.0, (256, STATE_SIZE)) * rng.uniform(0.05, 3.0, STATE_SIZE)
+    # a ring's entries are the same quantities as s_t: a learner's statistics agree
+    rms.update(np.tile(x, (1, n_obs // STATE_SIZE)))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(
@@ -49,7 +61,8 @@ def random_checkpoint(
             "model": model.state_dict(),
             "rms": rms.state_dict(),
             "clusters": 0,
-            "command": f"rat_hil.training.stand_in.random_checkpoint(seed={seed})",
+            "command": f"rat_hil.training.stand_in.random_checkpoint(seed={seed}"
+            + (f", history={history})" if history else ")"),
         },
         path,
     )
