@@ -412,7 +412,7 @@ def test_hitl_runs_the_history_policy_on_board_and_from_the_host(
         pilot = RecordingPilot()
         host = deploy(options(policy, proc.path, lockstep=True), say=lambda _: None, pilot=pilot)
         check_run(policy, pilot, host)
-        costs = [e for e in proc.events if e["event"] == "costs"][-1]
+    costs = [e for e in proc.events if e["event"] == "costs"][-1]  # (written at the end)
     assert n >= K + 1
     print(
         f"hitl: {n} on-board steps, |a - ort| {rep.onboard_vs_onnxruntime:.2g}; policy step "
