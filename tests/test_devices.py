@@ -11,7 +11,11 @@ import shutil
 import numpy as np
 import pytest
 
-from rat_hil.bench import board as bench
+from rat_hil.bench.board.cortex_m4 import cortex_m4
+from rat_hil.bench.board.faults import faults
+from rat_hil.bench.board.reference import reference
+from rat_hil.bench.board.rig import TickRunner, boot
+from rat_hil.bench.board.traffic import traffic
 from rat_hil.devices import driver_lib as dl
 from rat_hil.devices import mpu6050 as mpu_mod
 from rat_hil.devices import pca9685 as pca_mod
@@ -325,8 +329,8 @@ def test_gpio_feet_debounce() -> None:
 
 
 def test_board_drives_nothing_before_arm_and_switches_off_on_disarm() -> None:
-    rig, drv = bench.boot()
-    run = bench.TickRunner(rig, drv)
+    rig, drv = boot()
+    run = TickRunner(rig, drv)
     for _ in range(5):
         r = run.tick([1500] * 8, armed=False)
         assert r["sample"].valid
@@ -340,8 +344,8 @@ def test_board_drives_nothing_before_arm_and_switches_off_on_disarm() -> None:
 
 
 def test_board_oe_line_enables_outputs_only_while_armed() -> None:
-    rig, drv = bench.boot(oe=True)
-    run = bench.TickRunner(rig, drv)
+    rig, drv = boot(oe=True)
+    run = TickRunner(rig, drv)
     run.tick([1500] * 8, armed=False)
     assert rig.pca.oe_high
     run.tick([1500] * 8, armed=True)
@@ -351,7 +355,7 @@ def test_board_oe_line_enables_outputs_only_while_armed() -> None:
 
 
 def test_fault_cases_end_where_documented() -> None:
-    cases = {c["fault"]: c for c in bench.faults()}
+    cases = {c["fault"]: c for c in faults()}
     assert set(cases) >= {
         "nack_storm",
         "stuck_bus_recoverable",
@@ -391,7 +395,7 @@ def test_fault_cases_end_where_documented() -> None:
 
 
 def test_traffic_per_tick() -> None:
-    rows = {(r["feet"], r["i2c_khz"]): r for r in bench.traffic(ticks=30)}
+    rows = {(r["feet"], r["i2c_khz"]): r for r in traffic(ticks=30)}
     r = rows[("gpio_switches", 400.0)]
     # MODE1 check (4) + one burst (1 + 1 + 32): 38; the MPU-6050: INT_STATUS (4),
     # FIFO_COUNT (5), FIFO (3 + 12 per frame at 500 / 60 frames per tick)
@@ -405,7 +409,7 @@ def test_traffic_per_tick() -> None:
 
 # ---- Adafruit's drivers -----------------------------------------------------------------------
 def test_adafruit_drivers_agree_with_the_models_and_the_c_drivers() -> None:
-    ref = bench.reference(seeds=SEEDS)
+    ref = reference(seeds=SEEDS)
     assert ref["pca9685"]["agree"], ref["pca9685"]
     assert ref["mpu6050"]["agree"], ref["mpu6050"]
     assert ref["ads1x15"]["agree"], ref["ads1x15"]
@@ -442,7 +446,7 @@ def test_adafruit_probe_sees_missing_devices() -> None:
 )
 def test_drivers_build_for_the_cortex_m4f_without_globals() -> None:
     """The firmware's Cortex-M4F toolchain and flags (-Werror): no static RAM, small."""
-    cm = bench.cortex_m4()
+    cm = cortex_m4()
     assert cm is not None
     assert set(cm["objects"]) == {
         "ratdrv_i2c",

@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from rat_hil.bench import drivers_cm4
-from rat_hil.bench.board import FEET_SETUPS
+from rat_hil.bench.board.rig import FEET_SETUPS
 
 HAVE_TOOLS = all(shutil.which(t) for t in ("arm-none-eabi-gcc", "qemu-system-arm", "cmake"))
 #: I2C transfers per tick with conversions that finish at once: PCA9685 MODE1 check + burst,
