@@ -358,7 +358,7 @@ def _vector(table: dict[str, Any], key: str, n: int, where: str) -> tuple[float,
 
 
 def _parse(data: dict[str, Any]) -> Calibration:
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.binding import servo_cal, servo_cal_valid
 
     robot_id = parse_robot_id(str(data["robot_id"]))
     date = data["date"]
@@ -390,7 +390,7 @@ def _parse(data: dict[str, Any]) -> Calibration:
             if not (
                 0 <= s.min_us <= 0xFFFF
                 and 0 <= s.max_us <= 0xFFFF
-                and fwlib.servo_cal_valid(fwlib.servo_cal(*s.firmware_row()))
+                and servo_cal_valid(servo_cal(*s.firmware_row()))
             ):
                 raise ValueError(
                     f"{where} {s} is not a calibration the firmware takes "

@@ -19,13 +19,13 @@ def action_limits(
     """(low, high) per servo, normalised, of a firmware calibration table (rows as
     LinkRobot.calibration: centre_us, us_per_rad, min_rad, max_rad, min_us, max_us, direction).
     """
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.binding import servo_cal, us_to_angle
 
     low, high = [], []
     for row in table:
-        cal = fwlib.servo_cal(*row)
+        cal = servo_cal(*row)
         # the angles at the pulse limits (the firmware's own inverse mapping)
-        q_us = sorted(fwlib.us_to_angle(float(us), cal) for us in (cal.min_us, cal.max_us))
+        q_us = sorted(us_to_angle(float(us), cal) for us in (cal.min_us, cal.max_us))
         lo = max(float(cal.min_rad), q_us[0]) / HALF_PI
         hi = min(float(cal.max_rad), q_us[1]) / HALF_PI
         low.append(max(-1.0, lo))

@@ -80,10 +80,10 @@ def calibrated_action(q_rad: float, fit: ServoCalibration, table_row: Sequence[f
     """The normalised action that makes the robot's current table (table_row) send the pulse
     the fitted calibration `fit` sends for the angle q_rad (the jog's result is not uploaded
     yet: the refinement moves through the robot's table)."""
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.binding import servo_cal, us_to_angle
 
     us = fit.neutral_us + fit.direction * fit.us_per_rad * q_rad
-    q = fwlib.us_to_angle(float(us), fwlib.servo_cal(*table_row))
+    q = us_to_angle(float(us), servo_cal(*table_row))
     return float(np.clip(q / (math.pi / 2), -1.0, 1.0))
 
 

@@ -187,10 +187,10 @@ def jog_servos(
     (robot disarmed by the caller's close) if the operator aborts or declines.
     """
     from rat_hil.core.config import N_SERVOS
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.binding import servo_cal, servo_map
 
     names = _servo_names()
-    table = [fwlib.servo_cal(*row) for row in robot.calibration]  # what the firmware maps with
+    table = [servo_cal(*row) for row in robot.calibration]  # what the firmware maps with
     if not operator.confirm(
         "The robot will be ARMED: all servos go to their current neutral and then move one "
         "at a time. Is it on its stand with the legs free?",
@@ -219,7 +219,7 @@ def jog_servos(
                 table[k],
                 origin_us=pulses[0] if pulses else None,
             )
-            _, us, _ = fwlib.servo_map(float(action[k]), table[k])
+            _, us, _ = servo_map(float(action[k]), table[k])
             actions.append(float(action[k]))
             pulses.append(int(us))
             operator.say(
@@ -284,11 +284,11 @@ def _jog(
     cannot be the pose is refused at once and the jog goes on (nothing before it is lost):
     PLUS at ZERO's pulse `origin_us` (the servo was not moved from ZERO), a STOP pose not
     beyond RANGE_MARGIN_RAD in its sense from the zero (no range would be left inside it)."""
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.binding import MAP_LIMITED, servo_map
 
     n = 0
     while True:
-        q, us, _ = fwlib.servo_map(float(action[k]), cal)
+        q, us, _ = servo_map(float(action[k]), cal)
         operator.say(_command_text(name, pose, us, q, origin_us, fit))
         key = operator.key(k, name, pose, robot.idle)
         if key == OK:
@@ -310,10 +310,10 @@ def _jog(
         new = float(np.float32(np.clip(action[k] + step, -1.0, 1.0)))
         if new == action[k]:
             operator.say(f"servo {k} is at the end of its command range (action {new:+.3f})")
-        elif fwlib.servo_map(new, cal)[2] & fwlib.MAP_LIMITED and not pose.stop:
+        elif servo_map(new, cal)[2] & MAP_LIMITED and not pose.stop:
             operator.say(
                 f"servo {k} is at a limit of the robot's current calibration "
-                f"({fwlib.servo_map(new, cal)[1]} us): if the pose is beyond it, "
+                f"({servo_map(new, cal)[1]} us): if the pose is beyond it, "
                 "upload a wider table (e.g. the default) first"
             )
         action[k] = new
@@ -383,7 +383,7 @@ def _jog_stops(
     while disarmed; the robot's own table is put back at the end, also on failure).
     Returns servo -> ((pulse at min, pulse at max), key presses)."""
     from rat_hil.core.config import N_SERVOS
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.binding import MAP_LIMITED, servo_cal, servo_map
 
     original = tuple(robot.calibration)
     rows = {k: range_row(float(p[0]), 1 if p[1] > p[0] else -1) for k, p in fits}
@@ -397,18 +397,18 @@ def _jog_stops(
         operator.place(LIFTED, robot.idle)
         action = np.zeros(N_SERVOS)
         for i, (k, row) in enumerate(rows.items()):
-            cal = fwlib.servo_cal(*row)
+            cal = servo_cal(*row)
             got, presses = [], 0
             for pose in STOP_POSES:
                 operator.say(f"[range {i + 1}/{len(rows)}] servo {k} ({names[k]}): {pose.text}")
                 presses += _jog(
                     robot, operator, k, names[k], pose, action, cal, fit=fits_by_servo[k]
                 )
-                _, us, bits = fwlib.servo_map(float(action[k]), cal)
+                _, us, bits = servo_map(float(action[k]), cal)
                 got.append(int(us))
                 end = (
                     " (the end of the firmware's pulse range: no stop before it)"
-                    if (bits & fwlib.MAP_LIMITED)
+                    if (bits & MAP_LIMITED)
                     else ""
                 )
                 operator.say(f"servo {k} {pose.name} stop: {us} us{end}")

@@ -263,7 +263,7 @@ if(RATFW_BUILD_TOOLS AND NOT CMAKE_CROSSCOMPILING)
 endif()
 
 if(RATFW_PYTHON_PACKAGE)
-  # rat_hil/native/ratfw.py loads rat_hil/_native/libratfw.so; the sources let an installed
+  # rat_hil/native/build.py finds rat_hil/_native/libratfw.so; the sources let an installed
   # rat-hil build a firmware with an on-board policy into the user's cache directory.
   install(TARGETS ratfw LIBRARY DESTINATION rat_hil/_native)
   install(FILES CMakeLists.txt CMakePresets.json DESTINATION rat_hil/_native/firmware)

@@ -25,7 +25,7 @@ from rat_hil.deploy.supervise import (
     supervise_session,
 )
 from rat_hil.link.errors import FirmwareRefused
-from rat_hil.native import ratfw as fl
+from rat_hil.native.build import FIRMWARE_DIR, cmake_build, ensure_built
 from rat_hil.policies import shipped_policy
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sim.sitl import SitlProcess
@@ -46,13 +46,13 @@ def plane_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     out = tmp_path_factory.mktemp("plane_c")
     onnx_to_c(PLANE, out)
-    fl.ensure_built(policy_dir=out)  # before the SITL starts: it must not build on startup
+    ensure_built(policy_dir=out)  # before the SITL starts: it must not build on startup
     return out
 
 
 def test_firmware_c_test_of_autonomous_mode(plane_c: Path) -> None:
-    build = fl.cmake_build(
-        fl.FIRMWARE_DIR / "build" / "pytest-policy",
+    build = cmake_build(
+        FIRMWARE_DIR / "build" / "pytest-policy",
         build_type="Debug",
         targets=("test_auto_mode",),
         extra=("-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={plane_c}"),
@@ -68,7 +68,7 @@ def test_firmware_c_test_of_autonomous_mode(plane_c: Path) -> None:
 def test_cortex_m_image_with_the_policy(plane_c: Path) -> None:
     from rat_hil.bench.firmware_footprint import build, elf_sizes
 
-    elf = build(fl.FIRMWARE_DIR / "build" / "pytest-cortex-m4-policy", plane_c)
+    elf = build(FIRMWARE_DIR / "build" / "pytest-cortex-m4-policy", plane_c)
     sizes = elf_sizes(elf)
     assert 25_000 < sizes["flash"] < 64 * 1024, sizes  # the MLP's weights are most of it
     syms = subprocess.run(

@@ -16,7 +16,20 @@ import cantools
 import pytest
 
 from rat_hil.link.codec import Codec
-from rat_hil.native import ratfw as fl
+from rat_hil.native.binding import CAN_RECORD_LEN, foot_calibration_hash, servo_cal
+from rat_hil.native.firmware import Firmware
+from rat_hil.protocol import (
+    CMD_ARM,
+    CMD_CLEAR_FAULT,
+    CMD_DISARM,
+    PROTOCOL_VERSION,
+    RESULT_ACCEPTED,
+    RESULT_DENIED,
+    RESULT_NO_HANDSHAKE,
+    STATE_ARMED,
+    STATE_DISARMED,
+    STATE_RUNNING,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 DB = cantools.database.load_file(str(ROOT / "firmware" / "protocol" / "rat_hil.dbc"))
@@ -74,10 +87,10 @@ def signed(name: str, counter: int, key: bytes = KEY, **fields: Any) -> bytes:
 
 def decode(tx: bytes) -> list[tuple[str, dict[str, Any]]]:
     """The firmware's records as logical messages (name, fields with arrays as lists)."""
-    assert len(tx) % fl.CAN_RECORD_LEN == 0
+    assert len(tx) % CAN_RECORD_LEN == 0
     out: list[tuple[str, dict[str, Any]]] = []
     parts: dict[str, Any] = {}
-    for at in range(0, len(tx), fl.CAN_RECORD_LEN):
+    for at in range(0, len(tx), CAN_RECORD_LEN):
         frame_id, dlc = struct.unpack_from("<IB", tx, at)
         m = DB.get_message_by_frame_id(frame_id)
         assert m.senders == ["FIRMWARE"] and dlc == m.length, m.name
@@ -115,33 +128,33 @@ SAMPLE = {
 }
 
 
-def fresh(**config: Any) -> fl.Firmware:
-    fw = fl.Firmware(link="can", **config)
+def fresh(**config: Any) -> Firmware:
+    fw = Firmware(link="can", **config)
     fw.step(SAMPLE)  # the first heartbeat and status
     fw.tx()
     return fw
 
 
 def test_link_is_chosen_and_only_while_disarmed() -> None:
-    fw = fl.Firmware(link="can")
+    fw = Firmware(link="can")
     assert fw.link == "can"
     fw.step(SAMPLE)
     names = [n for n, _ in decode(fw.tx())]
     assert names == ["RAT_HEARTBEAT", "RAT_STATUS"]  # records, not MAVLink bytes
     fw.arm()
-    assert fw.set_link("mavlink") == fl.RESULT_DENIED
+    assert fw.set_link("mavlink") == RESULT_DENIED
     fw.disarm()
-    assert fw.set_link("mavlink") == fl.RESULT_ACCEPTED and fw.link == "mavlink"
+    assert fw.set_link("mavlink") == RESULT_ACCEPTED and fw.link == "mavlink"
     with pytest.raises(ValueError):
-        fl.Firmware(link="usb")
+        Firmware(link="usb")
 
 
 def test_hello_info_config_arm_and_clusters() -> None:
     fw = fresh()
-    assert fw.rx(records("RAT_HELLO", nonce=0xCAFE, protocol_version=fl.PROTOCOL_VERSION)) == 1
+    assert fw.rx(records("RAT_HELLO", nonce=0xCAFE, protocol_version=PROTOCOL_VERSION)) == 1
     info = of(decode(fw.tx()), "RAT_INFO")
     assert len(info) == 1 and info[0]["nonce"] == info[0]["session_nonce"] == 0xCAFE
-    assert info[0]["protocol_version"] == fl.PROTOCOL_VERSION
+    assert info[0]["protocol_version"] == PROTOCOL_VERSION
     assert info[0]["capabilities"] == fw.capabilities and info[0]["servo_count"] == 8
     assert fw.session_open
 
@@ -159,17 +172,17 @@ def test_hello_info_config_arm_and_clusters() -> None:
     )
     msgs = decode(fw.tx())
     assert of(msgs, "RAT_COMMAND_ACK")[0]["command"] == 0
-    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
+    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == RESULT_ACCEPTED
     cfg = of(msgs, "RAT_CONFIG")[0]
     got = (cfg["n_step"], cfg["obs_mode"], cfg["watchdog_ticks"], cfg["telemetry"])
     assert got == (4, 1, 20, 1)
     assert cfg["tick_hz"] == pytest.approx(60.0)
 
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM, param=0))
+    fw.rx(records("RAT_COMMAND", command=CMD_ARM, param=0))
     msgs = decode(fw.tx())
-    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
+    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == RESULT_ACCEPTED
     assert text(of(msgs, "RAT_STATUSTEXT")[0]) == "armed"
-    assert fw.state == fl.STATE_ARMED
+    assert fw.state == STATE_ARMED
 
     action = [0.1, -0.1, 0.05, 0.0, 0.0, 0.0, 0.0, -0.05]
     for cid in (1, 2):
@@ -181,7 +194,7 @@ def test_hello_info_config_arm_and_clusters() -> None:
         assert len(cs) == 1 and cs[0]["cluster_id"] == cid and cs[0]["n_ticks"] == 4
         assert cs[0]["vel"] == [0.25, -0.5, 0.0] and cs[0]["contacts"] == 0b1011
         assert len(of(msgs, "RAT_TICK_TELEMETRY")) == 4  # telemetry on: one per tick
-    assert fw.state == fl.STATE_RUNNING
+    assert fw.state == STATE_RUNNING
     assert fw.counters["rx_errors"] == fw.counters["rx_foreign"] == 0
 
 
@@ -190,18 +203,18 @@ def test_same_logical_messages_as_the_serial_link() -> None:
     codec = Codec()
 
     def run(link: str) -> list[tuple[str, dict[str, Any]]]:
-        fw = fl.Firmware(link=link, robot_id=7)
+        fw = Firmware(link=link, robot_id=7)
         if link == "can":
             send = [
-                records("RAT_HELLO", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
-                records("RAT_COMMAND", command=fl.CMD_ARM),
+                records("RAT_HELLO", nonce=5, protocol_version=PROTOCOL_VERSION),
+                records("RAT_COMMAND", command=CMD_ARM),
                 records("RAT_ACTION", cluster_id=1, action=[0.2] * 8),
                 records("RAT_CALIB_GET", servo=3),
             ]
         else:
             send = [
-                codec.pack("rat_hello", nonce=5, protocol_version=fl.PROTOCOL_VERSION),
-                codec.pack("rat_command", command=fl.CMD_ARM, param=0),
+                codec.pack("rat_hello", nonce=5, protocol_version=PROTOCOL_VERSION),
+                codec.pack("rat_command", command=CMD_ARM, param=0),
                 codec.pack("rat_action", cluster_id=1, action=[0.2] * 8),
                 codec.pack("rat_calib_get", servo=3),
             ]
@@ -247,7 +260,7 @@ def test_paired_good_auth_opens_bad_mac_replay_and_unsigned_are_refused() -> Non
     fw.set_signing_key(KEY, 100)
     assert fw.paired and fw.signing_timestamp == 100
     # unsigned hello while paired: identified (RAT_INFO), no session, counted
-    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=PROTOCOL_VERSION))
     fw.step(SAMPLE)
     fw.step(SAMPLE)  # no RAT_AUTH within the partial-message timeout: unsigned
     info = of(decode(fw.tx()), "RAT_INFO")
@@ -256,49 +269,49 @@ def test_paired_good_auth_opens_bad_mac_replay_and_unsigned_are_refused() -> Non
     # a signed hello with the firmware's challenge (RAT_INFO.challenge) opens the session
     challenge = info[0]["challenge"]
     assert challenge == fw.challenge != 0
-    fw.rx(signed("RAT_HELLO", 101, nonce=challenge, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 101, nonce=challenge, protocol_version=PROTOCOL_VERSION))
     assert fw.session_open and fw.signing_timestamp == 101
     assert of(decode(fw.tx()), "RAT_INFO")[0]["session_nonce"] == challenge
     assert fw.challenge != challenge  # used up
     # ARM with a wrong key: bad signature, refused
-    fw.rx(signed("RAT_COMMAND", 102, key=bytes(32 * [7]), command=fl.CMD_ARM))
-    assert fw.counters["rx_bad_signature"] == 1 and fw.state == fl.STATE_DISARMED
+    fw.rx(signed("RAT_COMMAND", 102, key=bytes(32 * [7]), command=CMD_ARM))
+    assert fw.counters["rx_bad_signature"] == 1 and fw.state == STATE_DISARMED
     # a replayed counter: refused
-    arm = signed("RAT_COMMAND", 101, command=fl.CMD_ARM)
+    arm = signed("RAT_COMMAND", 101, command=CMD_ARM)
     fw.rx(arm)
-    assert fw.counters["rx_replayed"] == 1 and fw.state == fl.STATE_DISARMED
+    assert fw.counters["rx_replayed"] == 1 and fw.state == STATE_DISARMED
     # an altered message after its MAC: bad signature
-    segs = encode("RAT_COMMAND", command=fl.CMD_ARM)
+    segs = encode("RAT_COMMAND", command=CMD_ARM)
     mac = auth(segs, 103)
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_CLEAR_FAULT) + mac)
+    fw.rx(records("RAT_COMMAND", command=CMD_CLEAR_FAULT) + mac)
     assert fw.counters["rx_bad_signature"] == 2
     # missing auth: the next host message arrives first -> the first is unsigned
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    fw.rx(records("RAT_COMMAND", command=CMD_ARM))
     fw.rx(signed("RAT_HEARTBEAT", 104, node=1))
-    assert fw.counters["rx_unsigned"] == 2 and fw.state == fl.STATE_DISARMED
+    assert fw.counters["rx_unsigned"] == 2 and fw.state == STATE_DISARMED
     # the right one acts
-    fw.rx(signed("RAT_COMMAND", 105, command=fl.CMD_ARM))
-    assert fw.state == fl.STATE_ARMED and fw.signing_timestamp == 105
+    fw.rx(signed("RAT_COMMAND", 105, command=CMD_ARM))
+    assert fw.state == STATE_ARMED and fw.signing_timestamp == 105
     fw.tx()
     # the same frames again (a replay of the whole exchange) do nothing more
     fw.disarm()
-    fw.rx(signed("RAT_HELLO", 101, nonce=challenge, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 101, nonce=challenge, protocol_version=PROTOCOL_VERSION))
     assert not fw.session_open and fw.counters["rx_replayed"] == 2  # a hello: counted only
     # a fresh counter but an old challenge: refused as well
-    fw.rx(signed("RAT_HELLO", 106, nonce=challenge, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 106, nonce=challenge, protocol_version=PROTOCOL_VERSION))
     assert not fw.session_open and fw.counters["rx_replayed"] == 3
     # a stop needs no signature (it fails safe)
-    fw.rx(signed("RAT_HELLO", 107, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION))
-    fw.rx(signed("RAT_COMMAND", 108, command=fl.CMD_ARM))
-    assert fw.state == fl.STATE_ARMED
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_DISARM))
+    fw.rx(signed("RAT_HELLO", 107, nonce=fw.challenge, protocol_version=PROTOCOL_VERSION))
+    fw.rx(signed("RAT_COMMAND", 108, command=CMD_ARM))
+    assert fw.state == STATE_ARMED
+    fw.rx(records("RAT_COMMAND", command=CMD_DISARM))
     fw.step(SAMPLE)
     fw.step(SAMPLE)
-    assert fw.state == fl.STATE_DISARMED and fw.counters["unsigned_stops"] == 1
+    assert fw.state == STATE_DISARMED and fw.counters["unsigned_stops"] == 1
     # unpaired, RAT_AUTH frames are ignored
     fw.set_signing_key(bytes(32), 0)
     ignored = fw.counters["rx_ignored"]
-    fw.rx(signed("RAT_HELLO", 1, nonce=9, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 1, nonce=9, protocol_version=PROTOCOL_VERSION))
     assert fw.session_open and fw.counters["rx_ignored"] == ignored + 1
 
 
@@ -306,11 +319,11 @@ def test_pairing_over_can_sets_the_counter() -> None:
     fw = fresh()
     fw.rx(records("RAT_SETUP_SIGNING", initial_timestamp=500, secret_key=list(KEY)))
     msgs = decode(fw.tx())
-    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == fl.RESULT_ACCEPTED
+    assert of(msgs, "RAT_COMMAND_ACK")[0]["result"] == RESULT_ACCEPTED
     assert fw.paired and fw.take_signing_key() == (KEY, 500)
-    fw.rx(signed("RAT_HELLO", 500, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 500, nonce=fw.challenge, protocol_version=PROTOCOL_VERSION))
     assert not fw.session_open and fw.counters["rx_replayed"] == 1  # not newer than 500
-    fw.rx(signed("RAT_HELLO", 501, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_HELLO", 501, nonce=fw.challenge, protocol_version=PROTOCOL_VERSION))
     assert fw.session_open
 
 
@@ -321,34 +334,34 @@ def test_a_counter_far_ahead_is_refused_not_adopted() -> None:
     fw = fresh()
     fw.set_signing_key(KEY, 100)
     fw.set_entropy(1)
-    fw.rx(signed("RAT_COMMAND", 0xFFFF0000, command=fl.CMD_ARM))
-    fw.rx(signed("RAT_HELLO", 0xFFFF0001, nonce=5, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(signed("RAT_COMMAND", 0xFFFF0000, command=CMD_ARM))
+    fw.rx(signed("RAT_HELLO", 0xFFFF0001, nonce=5, protocol_version=PROTOCOL_VERSION))
     assert fw.counters["rx_future"] == 2 and fw.signing_timestamp == 100
     texts = [bytes(m["text"]).rstrip(b"\0").decode() for m in of(decode(fw.tx()), "RAT_STATUSTEXT")]
     assert any("too new, robot at 100" in t for t in texts), texts
-    hello = signed("RAT_HELLO", 101, nonce=fw.challenge, protocol_version=fl.PROTOCOL_VERSION)
+    hello = signed("RAT_HELLO", 101, nonce=fw.challenge, protocol_version=PROTOCOL_VERSION)
     fw.rx(hello)
     assert fw.session_open
-    fw.rx(signed("RAT_COMMAND", 102, command=fl.CMD_ARM))
-    assert fw.state == fl.STATE_ARMED
+    fw.rx(signed("RAT_COMMAND", 102, command=CMD_ARM))
+    assert fw.state == STATE_ARMED
     # a power cycle that lost the stored counter: the recorded hello opens no session
     again = fresh()
     again.set_signing_key(KEY, 100)
     again.set_entropy(2)
-    again.rx(hello + signed("RAT_COMMAND", 102, command=fl.CMD_ARM))
-    assert not again.session_open and again.state == fl.STATE_DISARMED
+    again.rx(hello + signed("RAT_COMMAND", 102, command=CMD_ARM))
+    assert not again.session_open and again.state == STATE_DISARMED
     assert again.counters["rx_replayed"] == 1 and again.counters["no_session"] == 1
     # a hello with the challenge far ahead (the host's counter file was lost): fresh by it
     again.rx(
-        signed("RAT_HELLO", 0xFFFF0000, nonce=again.challenge, protocol_version=fl.PROTOCOL_VERSION)
+        signed("RAT_HELLO", 0xFFFF0000, nonce=again.challenge, protocol_version=PROTOCOL_VERSION)
     )
     assert again.session_open and again.signing_timestamp == 0xFFFF0000
 
 
 def test_foreign_ids_and_error_frames_are_ignored() -> None:
     fw = fresh()
-    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=PROTOCOL_VERSION))
+    fw.rx(records("RAT_COMMAND", command=CMD_ARM))
     fw.tx()
     before = fw.counters
     # another firmware's cluster state, the SITL's truth, an extended id, a low id
@@ -368,18 +381,18 @@ def test_foreign_ids_and_error_frames_are_ignored() -> None:
     assert {k: v for k, v in end.items() if k != "rx_ignored"} == {
         k: v for k, v in after.items() if k != "rx_ignored"
     }
-    assert fw.state == fl.STATE_ARMED and fw.tx() == b""
+    assert fw.state == STATE_ARMED and fw.tx() == b""
     # none of it fed the watchdog: only the host's frames do
     for _ in range(15):  # the default watchdog: 15 frames
         fw.rx(junk)
         fw.step(SAMPLE)
-    assert fw.state == fl.STATE_DISARMED and fw.counters["watchdog_trips"] == 1
+    assert fw.state == STATE_DISARMED and fw.counters["watchdog_trips"] == 1
 
 
 def test_out_of_order_segment_drops_the_message() -> None:
     fw = fresh()
-    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=PROTOCOL_VERSION))
+    fw.rx(records("RAT_COMMAND", command=CMD_ARM))
     segs = [record(i, d) for i, d in encode("RAT_ACTION", cluster_id=1, action=[0.1] * 8)]
     assert len(segs) == 5
     errors = fw.counters["rx_errors"]
@@ -408,22 +421,22 @@ def test_partial_message_times_out() -> None:
 
 def test_short_segment_is_an_error() -> None:
     fw = fresh()
-    ((frame_id, data),) = encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION)
+    ((frame_id, data),) = encode("RAT_HELLO", nonce=1, protocol_version=PROTOCOL_VERSION)
     assert fw.rx(record(frame_id, data[:3])) == 0
     assert not fw.session_open and fw.counters["rx_errors"] == 1
 
 
 def test_heartbeats_keep_the_watchdog_fed() -> None:
     fw = fresh(watchdog_ticks=15)
-    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION))
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    fw.rx(records("RAT_HELLO", nonce=1, protocol_version=PROTOCOL_VERSION))
+    fw.rx(records("RAT_COMMAND", command=CMD_ARM))
     for _ in range(60):
         fw.rx(records("RAT_HEARTBEAT", node=1))
         fw.step(SAMPLE)
-    assert fw.state == fl.STATE_ARMED
+    assert fw.state == STATE_ARMED
     for _ in range(15):
         fw.step(SAMPLE)
-    assert fw.state == fl.STATE_DISARMED and fw.counters["watchdog_trips"] == 1
+    assert fw.state == STATE_DISARMED and fw.counters["watchdog_trips"] == 1
     texts = [text(f) for f in of(decode(fw.tx()), "RAT_STATUSTEXT")]
     assert any(t.startswith("watchdog: no host frame for 15 ticks") for t in texts)
 
@@ -438,11 +451,11 @@ def test_random_records_keep_the_firmware_sane(seed: int) -> None:
     rng = np.random.default_rng(seed)
     fw = fresh()
     key_pairs = [
-        encode("RAT_HELLO", nonce=1, protocol_version=fl.PROTOCOL_VERSION),
-        encode("RAT_COMMAND", command=fl.CMD_ARM),
+        encode("RAT_HELLO", nonce=1, protocol_version=PROTOCOL_VERSION),
+        encode("RAT_COMMAND", command=CMD_ARM),
         encode("RAT_ACTION", cluster_id=1, action=[0.3] * 8),
     ]
-    cal = fl.servo_cal()
+    cal = servo_cal()
     for i in range(3000):
         r = rng.random()
         if r < 0.3:  # a valid message's segments, sometimes cut or shuffled
@@ -463,7 +476,7 @@ def test_random_records_keep_the_firmware_sane(seed: int) -> None:
     fw.step(SAMPLE)
     fw.step(SAMPLE)  # any partial message has timed out
     fw.tx()
-    fw.rx(records("RAT_HELLO", nonce=77, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(records("RAT_HELLO", nonce=77, protocol_version=PROTOCOL_VERSION))
     assert of(decode(fw.tx()), "RAT_INFO")[0]["session_nonce"] == 77
 
 
@@ -474,23 +487,23 @@ def test_foot_calibration_over_can_session_only_disarmed_only() -> None:
     import math
 
     fw = fresh()
-    none = fl.foot_calibration_hash([math.nan] * 4)
+    none = foot_calibration_hash([math.nan] * 4)
     th = [0.25, -0.125, 0.5, math.nan]
     fw.rx(records("RAT_CALIB_FEET_SET", threshold=th))
     (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
-    assert got["result"] == fl.RESULT_NO_HANDSHAKE and got["foot_calibration_hash"] == none
+    assert got["result"] == RESULT_NO_HANDSHAKE and got["foot_calibration_hash"] == none
     assert fw.foot_calibration_hash == none and fw.counters["no_session"] == 1
-    fw.rx(records("RAT_HELLO", nonce=5, protocol_version=fl.PROTOCOL_VERSION))
+    fw.rx(records("RAT_HELLO", nonce=5, protocol_version=PROTOCOL_VERSION))
     fw.rx(records("RAT_CALIB_FEET_SET", threshold=th))
     (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
-    assert got["result"] == fl.RESULT_ACCEPTED
-    assert got["foot_calibration_hash"] == fw.foot_calibration_hash == fl.foot_calibration_hash(th)
+    assert got["result"] == RESULT_ACCEPTED
+    assert got["foot_calibration_hash"] == fw.foot_calibration_hash == foot_calibration_hash(th)
     assert got["threshold"][:3] == th[:3] and math.isnan(got["threshold"][3])
     fw.rx(records("RAT_CALIB_GET", servo=253))
     (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
-    assert got["foot_calibration_hash"] == fl.foot_calibration_hash(th)
-    fw.rx(records("RAT_COMMAND", command=fl.CMD_ARM))
+    assert got["foot_calibration_hash"] == foot_calibration_hash(th)
+    fw.rx(records("RAT_COMMAND", command=CMD_ARM))
     fw.rx(records("RAT_CALIB_FEET_SET", threshold=[1.0] * 4))
     (got,) = of(decode(fw.tx()), "RAT_CALIB_FEET")
-    assert fw.state == fl.STATE_ARMED and got["result"] == fl.RESULT_DENIED
-    assert fw.foot_calibration_hash == fl.foot_calibration_hash(th)
+    assert fw.state == STATE_ARMED and got["result"] == RESULT_DENIED
+    assert fw.foot_calibration_hash == foot_calibration_hash(th)

@@ -24,7 +24,7 @@ from rat_hil.cli.main import main as cli_main
 from rat_hil.estimation.params import DEFAULT_PARAMS
 from rat_hil.link import messages as lm
 from rat_hil.link.errors import FirmwareRefused, LinkError
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import default_est_legs, est_legs_hash
 from rat_hil.protocol import leg_table_hash
 from rat_hil.robot.capabilities import EstimatorLegTable
 from rat_hil.robot.link import LinkRobot
@@ -51,13 +51,13 @@ def sitl(request: pytest.FixtureRequest) -> Iterator[SitlProcess]:
 
 def test_the_default_is_the_generated_table(sitl: SitlProcess) -> None:
     assert leg_table_hash(DEFAULT_PARAMS.leg_table()) == DEFAULT_HASH
-    assert fwlib.est_legs_hash(fwlib.default_est_legs()) == DEFAULT_HASH
+    assert est_legs_hash(default_est_legs()) == DEFAULT_HASH
     with LinkRobot(sitl.port) as robot:
         assert isinstance(robot, EstimatorLegTable) and "est_legs" in robot.info.capabilities
         got = robot.leg_table()
         assert got.shape == (4, 3, 10) and got.dtype == np.float32
         assert leg_table_hash(got) == DEFAULT_HASH
-        np.testing.assert_array_equal(got, fwlib.default_est_legs())
+        np.testing.assert_array_equal(got, default_est_legs())
 
 
 def test_upload_is_read_back_and_hash_checked(

@@ -238,7 +238,7 @@ def test_deploy_refuses_a_privileged_policy_on_a_robot_before_arming() -> None:
     from pathlib import Path
 
     from rat_hil.deploy.session import DeployOptions, deploy
-    from rat_hil.native.ratfw import Firmware
+    from rat_hil.native.firmware import Firmware
     from rat_hil.policies import shipped_policy
     from rat_hil.sim.sitl import Sitl, SitlOptions
 

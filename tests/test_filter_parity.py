@@ -17,7 +17,7 @@ import pytest
 
 import mujoco_twin
 from rat_hil.core.cluster import ClusterState, TimeCluster
-from rat_hil.native.ratfw import CCluster
+from rat_hil.native.binding import CCluster
 from rat_hil.policy.gait import TrotGait
 
 pytestmark = pytest.mark.timeout(180)

@@ -1,5 +1,6 @@
 """The C firmware core: its ctest suite (plain and under ASan/UBSan), and the core through the
-ctypes binding (rat_hil.native.ratfw) against hand-computed values and the Python reference.
+ctypes binding (rat_hil.native.binding, .firmware) against hand-computed values and the Python
+reference.
 """
 
 from __future__ import annotations
@@ -15,8 +16,21 @@ import pytest
 
 from rat_hil import protocol
 from rat_hil.core.cluster import TimeCluster
-from rat_hil.native import ratfw as fl
-from rat_hil.protocol import dialect
+from rat_hil.native.binding import (
+    MAP_ACTION_CLAMPED,
+    MAP_LIMITED,
+    STEP_CLUSTER_DONE,
+    STEP_TICK,
+    STEP_WAITING,
+    CCluster,
+    calibration_hash,
+    servo_cal,
+    servo_map,
+    us_to_angle,
+)
+from rat_hil.native.build import cmake_build
+from rat_hil.native.firmware import Firmware
+from rat_hil.protocol import STATE_ARMED, STATE_DISARMED, STATE_RUNNING, dialect
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "firmware" / "build"
@@ -35,7 +49,7 @@ def _ctest(build_dir: Path) -> str:
 
 
 def test_ctest_suite() -> None:
-    build_dir = fl.cmake_build(BUILD / "pytest-debug", build_type="Debug")
+    build_dir = cmake_build(BUILD / "pytest-debug", build_type="Debug")
     out = _ctest(build_dir)
     assert "100% tests passed" in out
     for name in (
@@ -55,7 +69,7 @@ def test_ctest_suite() -> None:
 
 @pytest.mark.slow
 def test_ctest_suite_asan_ubsan() -> None:
-    build_dir = fl.cmake_build(BUILD / "pytest-asan", build_type="Debug", sanitize=True)
+    build_dir = cmake_build(BUILD / "pytest-asan", build_type="Debug", sanitize=True)
     assert "100% tests passed" in _ctest(build_dir)
 
 
@@ -64,7 +78,7 @@ def test_core_objects_have_no_globals() -> None:
     nm = shutil.which("nm")
     if nm is None:
         pytest.skip("needs nm")
-    build_dir = fl.cmake_build(BUILD / "pytest-debug", build_type="Debug")
+    build_dir = cmake_build(BUILD / "pytest-debug", build_type="Debug")
     core = sorted((build_dir / "CMakeFiles" / "ratfw_objects.dir").rglob("*.o"))
     links = sorted((build_dir / "CMakeFiles" / "ratfw_link_objects.dir").rglob("*.o"))
     assert [o.name.split(".")[0] for o in core] == [
@@ -227,7 +241,7 @@ def _reading(vel, gyro, quat, contact) -> SimpleNamespace:
 
 
 def test_c_filter_hand_values() -> None:
-    c = fl.CCluster("mean")
+    c = CCluster("mean")
     for k in range(1, 5):  # vel x = 1, 2, 3, 4 -> 2.5; contact only on tick 2 (FR)
         c.add(_reading([k, -k, 0], [0, 0, k * k], [1, 0, 0, 0], [0, k == 2, 0, 0]))
     s = c.close(7)
@@ -241,7 +255,7 @@ def test_c_filter_hand_values() -> None:
     assert c.n_air == 0
     with pytest.raises(RuntimeError):
         c.close(9)
-    last = fl.CCluster("last")
+    last = CCluster("last")
     last.add(_reading([1, 1, 1], [2, 2, 2], [1, 0, 0, 0], [1, 1, 1, 1]))
     last.add(_reading([3, 3, 3], [4, 4, 4], [0, 1, 0, 0], [0, 0, 0, 0]))
     s = last.close(1)
@@ -252,7 +266,7 @@ def test_c_filter_hand_values() -> None:
 @pytest.mark.parametrize("mode", ["mean", "last"])
 def test_c_filter_equals_python_reference_bitwise(mode: str) -> None:
     rng = np.random.default_rng(1234)
-    c, py = fl.CCluster(mode), TimeCluster(mode)
+    c, py = CCluster(mode), TimeCluster(mode)
     for cluster_id in range(300):
         n = int(rng.integers(1, 17))
         for _ in range(n):
@@ -273,40 +287,40 @@ def test_c_filter_equals_python_reference_bitwise(mode: str) -> None:
 
 # ---- servo mapping -------------------------------------------------------------------------------
 def test_servo_mapping_defaults_and_inverse() -> None:
-    assert fl.servo_map(0.0)[1:] == (1500, 0)
-    assert fl.servo_map(1.0)[1:] == (2300, 0)
-    assert fl.servo_map(-1.0)[1:] == (700, 0)
-    assert fl.servo_map(0.5)[1] == 1900
-    assert fl.servo_map(2.0)[1:] == (2300, fl.MAP_ACTION_CLAMPED)
-    q, us, bits = fl.servo_map(float("nan"))
-    assert (q, us) == (0.0, 1500) and bits & fl.MAP_LIMITED
-    assert math.isclose(fl.servo_map(1.0)[0], math.pi / 2, rel_tol=1e-7)
-    assert math.isclose(fl.us_to_angle(1900), math.pi / 4, rel_tol=1e-6)
-    cal = fl.servo_cal(centre_us=1480.0, direction=-1, min_rad=-1.0, max_us=2200)
-    assert fl.servo_map(0.0, cal)[1] == 1480
-    q, us, bits = fl.servo_map(-1.0, cal)
+    assert servo_map(0.0)[1:] == (1500, 0)
+    assert servo_map(1.0)[1:] == (2300, 0)
+    assert servo_map(-1.0)[1:] == (700, 0)
+    assert servo_map(0.5)[1] == 1900
+    assert servo_map(2.0)[1:] == (2300, MAP_ACTION_CLAMPED)
+    q, us, bits = servo_map(float("nan"))
+    assert (q, us) == (0.0, 1500) and bits & MAP_LIMITED
+    assert math.isclose(servo_map(1.0)[0], math.pi / 2, rel_tol=1e-7)
+    assert math.isclose(us_to_angle(1900), math.pi / 4, rel_tol=1e-6)
+    cal = servo_cal(centre_us=1480.0, direction=-1, min_rad=-1.0, max_us=2200)
+    assert servo_map(0.0, cal)[1] == 1480
+    q, us, bits = servo_map(-1.0, cal)
     assert q == np.float32(-1.0) and us == round(1480 + 800 / (math.pi / 2)) and bits
     for a in np.linspace(-0.6, 0.6, 25):
-        q, us, _ = fl.servo_map(float(a), cal)
-        assert abs(fl.us_to_angle(us, cal) - q) <= 0.5 / cal.us_per_rad + 1e-6
+        q, us, _ = servo_map(float(a), cal)
+        assert abs(us_to_angle(us, cal) - q) <= 0.5 / cal.us_per_rad + 1e-6
 
 
 def test_calibration_hash_python_equals_c() -> None:
-    cals = [fl.servo_cal() for _ in range(8)]
-    assert fl.calibration_hash(cals) == protocol.calibration_hash(
+    cals = [servo_cal() for _ in range(8)]
+    assert calibration_hash(cals) == protocol.calibration_hash(
         [protocol.DEFAULT_SERVO_CALIBRATION] * 8
     )
-    cals[3] = fl.servo_cal(centre_us=1510.0, direction=-1, us_per_rad=480.0)
+    cals[3] = servo_cal(centre_us=1510.0, direction=-1, us_per_rad=480.0)
     table = [protocol.DEFAULT_SERVO_CALIBRATION] * 8
     table[3] = (1510.0, 480.0, *protocol.DEFAULT_SERVO_CALIBRATION[2:6], -1)
-    assert fl.calibration_hash(cals) == protocol.calibration_hash(table)
+    assert calibration_hash(cals) == protocol.calibration_hash(table)
 
 
 # ---- the whole firmware through ctypes and bytes from pymavlink ----------------------------------
 class Host:
     """pymavlink on the host side of a Firmware's link."""
 
-    def __init__(self, fw: fl.Firmware) -> None:
+    def __init__(self, fw: Firmware) -> None:
         self.fw = fw
         self.mav = protocol.host_mavlink()
         self.rx = dialect.MAVLink(None)
@@ -324,25 +338,25 @@ class Host:
 
 
 def test_firmware_lockstep_over_pymavlink() -> None:
-    fw = fl.Firmware(lockstep=1, n_step=4, watchdog_ticks=0)
+    fw = Firmware(lockstep=1, n_step=4, watchdog_ticks=0)
     host = Host(fw)
     host.send(host.mav.rat_hello_encode(99, protocol.PROTOCOL_VERSION))
     host.send(host.mav.rat_command_encode(dialect.RAT_CMD_ARM))
     msgs = host.recv()
     assert any(m.get_type() == "RAT_INFO" and m.nonce == 99 for m in msgs)
-    assert fw.state == fl.STATE_ARMED
+    assert fw.state == STATE_ARMED
     sample = {"vel": [0.2, 0, 0], "gyro": [0, 0, 0.1], "quat": [1, 0, 0, 0], "contact": 0b0101}
-    assert fw.step(sample)[0] == fl.STEP_WAITING and fw.tick_count == 0
+    assert fw.step(sample)[0] == STEP_WAITING and fw.tick_count == 0
     py = TimeCluster("mean")
     for cid in range(1, 4):
         host.send(host.mav.rat_action_encode(cid, [0.1 * cid] * 8))
         for k in range(4):
             s = dict(sample, vel=[0.2 * k, cid, 0])
             result, out = fw.step(s)
-            assert result == (fl.STEP_CLUSTER_DONE if k == 3 else fl.STEP_TICK)
+            assert result == (STEP_CLUSTER_DONE if k == 3 else STEP_TICK)
             assert out.pulse_us[0] == round(1500 + 800 * 0.1 * cid)
             py.add(_reading(s["vel"], s["gyro"], s["quat"], [1, 0, 1, 0]))
-        assert fw.step(sample)[0] == fl.STEP_WAITING
+        assert fw.step(sample)[0] == STEP_WAITING
         (state,) = [m for m in host.recv() if m.get_type() == "RAT_CLUSTER_STATE"]
         ref = py.close(cid)
         assert state.cluster_id == cid and state.n_ticks == 4 and state.contacts == 0b0101
@@ -351,7 +365,7 @@ def test_firmware_lockstep_over_pymavlink() -> None:
 
 
 def test_firmware_free_running_late_and_watchdog() -> None:
-    fw = fl.Firmware(n_step=5)  # default watchdog: 0.25 s = 15 ticks at 60 Hz
+    fw = Firmware(n_step=5)  # default watchdog: 0.25 s = 15 ticks at 60 Hz
     assert fw.config["watchdog_ticks"] == 15
     host = Host(fw)
     host.send(host.mav.rat_hello_encode(1, protocol.PROTOCOL_VERSION))
@@ -367,17 +381,17 @@ def test_firmware_free_running_late_and_watchdog() -> None:
     assert states[1].flags & dialect.RAT_FLAG_LATE and not states[0].flags & dialect.RAT_FLAG_LATE
     for _ in range(4):  # 5 + 4 silent frames since the heartbeat, then 6 more -> 15
         fw.step({})
-    assert fw.state == fl.STATE_RUNNING
+    assert fw.state == STATE_RUNNING
     for _ in range(6):
         result, out = fw.step({})
-    assert fw.state == fl.STATE_DISARMED and not out.enabled and not out.pulse_us.any()
+    assert fw.state == STATE_DISARMED and not out.enabled and not out.pulse_us.any()
     assert fw.flags & dialect.RAT_FLAG_WATCHDOG and fw.counters["watchdog_trips"] == 1
     msgs = host.recv()
     assert any(m.get_type() == "RAT_STATUSTEXT" and m.text.startswith("watchdog") for m in msgs)
 
 
 def test_firmware_resynchronises_after_garbage() -> None:
-    fw = fl.Firmware()
+    fw = Firmware()
     mav = protocol.host_mavlink()
     rng = np.random.default_rng(7)
     good = 0

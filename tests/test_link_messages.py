@@ -130,7 +130,7 @@ def test_sitl_texts_and_foreign_frames() -> None:
 
 def test_constants_have_one_owner_the_dialect() -> None:
     from rat_hil.link import pairing
-    from rat_hil.native import ratfw as firmware_lib
+    from rat_hil.protocol import CAP_POLICY, CMD_ARM
     from rat_hil.robot import link
     from rat_hil.sim import sitl
 
@@ -141,19 +141,19 @@ def test_constants_have_one_owner_the_dialect() -> None:
     # the modules that used to copy them now hold the same objects
     assert link.STATE_NAMES is protocol.STATE_NAMES is sitl.STATE_NAMES
     assert pairing.RESULTS is protocol.RESULT_NAMES
-    assert firmware_lib.CMD_ARM == d.RAT_CMD_ARM and firmware_lib.CAP_POLICY == d.RAT_CAP_POLICY
+    assert CMD_ARM == d.RAT_CMD_ARM and CAP_POLICY == d.RAT_CAP_POLICY
 
 
 def test_default_servo_calibration_is_the_firmwares() -> None:
-    from rat_hil.native import ratfw as firmware_lib
+    from rat_hil.native.binding import servo_cal
 
-    cal = firmware_lib.servo_cal()  # every field from ratfw_servo_cal_default
+    cal = servo_cal()  # every field from ratfw_servo_cal_default
     row = tuple(
         getattr(cal, f)
         for f in ("centre_us", "us_per_rad", "min_rad", "max_rad", "min_us", "max_us", "direction")
     )
     assert row == protocol.DEFAULT_SERVO_CALIBRATION
-    assert firmware_lib.servo_cal(centre_us=1510.0).centre_us == 1510.0
+    assert servo_cal(centre_us=1510.0).centre_us == 1510.0
 
 
 def test_policy_id_is_the_files_hash(tmp_path) -> None:  # type: ignore[no-untyped-def]

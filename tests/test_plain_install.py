@@ -238,12 +238,12 @@ def test_firmware_builds_from_shipped_can_code_without_cantools(
 
 
 def test_a_build_dir_of_another_source_tree_is_forgotten(tmp_path: Path) -> None:
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.build import FIRMWARE_DIR, forget_other_source
 
     ours, theirs = tmp_path / "ours", tmp_path / "theirs"
-    for d, home in ((ours, fwlib.FIRMWARE_DIR), (theirs, tmp_path / "old-venv" / "firmware")):
+    for d, home in ((ours, FIRMWARE_DIR), (theirs, tmp_path / "old-venv" / "firmware")):
         d.mkdir()
         (d / "CMakeCache.txt").write_text(f"CMAKE_HOME_DIRECTORY:INTERNAL={home}\n")
-    fwlib.forget_other_source(ours)
-    fwlib.forget_other_source(theirs)
+    forget_other_source(ours)
+    forget_other_source(theirs)
     assert (ours / "CMakeCache.txt").is_file() and not theirs.exists()

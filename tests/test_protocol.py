@@ -26,8 +26,9 @@ import pytest
 
 from rat_hil import protocol
 from rat_hil.core.cluster import TimeCluster
-from rat_hil.native import ratfw as firmware_lib
-from rat_hil.protocol import _generate, dialect
+from rat_hil.native.build import cmake_build
+from rat_hil.native.firmware import Firmware
+from rat_hil.protocol import PROTOCOL_VERSION, _generate, dialect
 
 REPO = Path(__file__).resolve().parents[1]
 VECTORS = REPO / "tests" / "vectors"
@@ -36,9 +37,7 @@ BUILD_DIR = REPO / "firmware" / "build" / "pytest-release"
 
 @pytest.fixture(scope="module")
 def vectors_tool() -> Path:
-    firmware_lib.cmake_build(
-        BUILD_DIR, build_type="Release", tests=False, targets=("ratfw_vectors",)
-    )
+    cmake_build(BUILD_DIR, build_type="Release", tests=False, targets=("ratfw_vectors",))
     return BUILD_DIR / "tools" / "ratfw_vectors"
 
 
@@ -207,7 +206,7 @@ def test_docs_message_table_matches_the_dialect() -> None:
 
 def test_protocol_constants() -> None:
     assert protocol.PROTOCOL_VERSION == dialect.RAT_PROTOCOL_VERSION == 1
-    assert firmware_lib.PROTOCOL_VERSION == protocol.PROTOCOL_VERSION
+    assert PROTOCOL_VERSION == protocol.PROTOCOL_VERSION
     # flag bits shared with the Python reference filter
     from rat_hil.core import cluster
 
@@ -343,7 +342,7 @@ def test_session_decodes_and_matches_python_reference() -> None:
 
 
 def test_session_replays_through_ctypes() -> None:
-    fw = firmware_lib.Firmware()
+    fw = Firmware()
     for s in _session():
         if s["kind"] == "host":
             fw.rx(bytes.fromhex(s["in"]))

@@ -28,13 +28,13 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.core.config import DEFAULT_TICK_HZ
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR, cmake_build
 
 TARGET = "ratdrv_bench"
 QEMU = "qemu-system-arm"
 CROSS_GCC = "arm-none-eabi-gcc"
-TOOLCHAIN_FILE = fwlib.FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
-BUILD_DIR = fwlib.BUILD_ROOT / "bench-drivers-cm4"
+TOOLCHAIN_FILE = FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
+BUILD_DIR = BUILD_ROOT / "bench-drivers-cm4"
 #: the image runs in well under a second; this only bounds a hung QEMU
 RUN_TIMEOUT_S = 120.0
 SYSCLK_HZ = 168e6
@@ -59,7 +59,7 @@ def check_tools() -> None:
 def build_image() -> Path:
     """Build (incrementally) ratdrv_bench.elf; its path."""
     check_tools()
-    fwlib.cmake_build(
+    cmake_build(
         BUILD_DIR,
         build_type="MinSizeRel",
         tests=False,

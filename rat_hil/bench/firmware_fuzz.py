@@ -26,9 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.bench.common import write_result
-from rat_hil.native import ratfw as fl
+from rat_hil.native.build import FIRMWARE_DIR, cmake_build
 
-BUILD = fl.FIRMWARE_DIR / "build"
+BUILD = FIRMWARE_DIR / "build"
 #: the run before the partial-frame timeout, repeated-action drop and autonomous mode
 EARLIER = (
     "Earlier libFuzzer run (core at commit 2462d10, before the partial-frame timeout, the "
@@ -56,7 +56,7 @@ def _fuzz_rx(build_dir: Path, inputs: int, seed: int) -> dict[str, Any]:
 
 
 def _libfuzzer(runs: int, seed: int) -> dict[str, Any]:
-    build_dir = fl.cmake_build(
+    build_dir = cmake_build(
         BUILD / "bench-fuzz",
         build_type="Debug",
         sanitize=True,
@@ -95,10 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--libfuzzer-runs", type=int, default=100_000, help="0: skip libFuzzer")
     args = p.parse_args(argv)
 
-    asan = fl.cmake_build(
+    asan = cmake_build(
         BUILD / "bench-asan", build_type="Debug", sanitize=True, targets=("fuzz_rx",)
     )
-    release = fl.cmake_build(BUILD / "bench-release", build_type="Release", targets=("fuzz_rx",))
+    release = cmake_build(BUILD / "bench-release", build_type="Release", targets=("fuzz_rx",))
     rows: list[dict[str, Any]] = []
     r = _fuzz_rx(asan, args.inputs, args.seed_asan)
     rows.append(

@@ -1,7 +1,7 @@
 """ctypes binding of the C device drivers (firmware/drivers, libratdrv.so) with their I2C
 ops calling back into a Python bus (``bus.I2CBus`` and its device models).
 
-The library is built on demand like libratfw (rat_hil.native.ratfw): ``$RATDRV_LIB`` if set,
+The library is built on demand like libratfw (rat_hil.native.build): ``$RATDRV_LIB`` if set,
 else ``<firmware build root>/pylib-drivers/lib/libratdrv.so`` from the firmware's CMake
 (target ratdrv_host, tests off), rebuilt when a driver source is newer. Struct sizes are
 checked against the C ones (``ratdrv_host_sizeof``) before use.
@@ -27,11 +27,11 @@ from pathlib import Path
 
 from rat_hil.core.config import N_SERVOS
 from rat_hil.devices.bus import BusStuck, BusTimeout, I2CBus, I2CError
-from rat_hil.native import ratfw as firmware_lib
+from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR, exclusive_lock
 
-DRIVERS_DIR = firmware_lib.FIRMWARE_DIR / "drivers"
-BOARD_DIR = firmware_lib.FIRMWARE_DIR / "ports" / "board"
-BUILD_DIR = firmware_lib.BUILD_ROOT / "pylib-drivers"
+DRIVERS_DIR = FIRMWARE_DIR / "drivers"
+BOARD_DIR = FIRMWARE_DIR / "ports" / "board"
+BUILD_DIR = BUILD_ROOT / "pylib-drivers"
 LIB_PATH = BUILD_DIR / "lib" / "libratdrv.so"
 
 # enum ratdrv_err
@@ -269,7 +269,7 @@ def build(quiet: bool = True) -> Path:
         [
             cmake,
             "-S",
-            str(firmware_lib.FIRMWARE_DIR),
+            str(FIRMWARE_DIR),
             "-B",
             str(BUILD_DIR),
             "-DCMAKE_BUILD_TYPE=Release",
@@ -289,7 +289,7 @@ def ensure_built(rebuild: bool = False) -> Path:
     env = os.environ.get("RATDRV_LIB")
     if env:
         return Path(env)
-    with firmware_lib.exclusive_lock(BUILD_DIR / ".build.lock"):
+    with exclusive_lock(BUILD_DIR / ".build.lock"):
         built = LIB_PATH.stat().st_mtime if LIB_PATH.is_file() else None
         if rebuild or built is None or any(p.stat().st_mtime > built for p in _sources()):
             build()

@@ -15,15 +15,16 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.core.config import DEFAULT_TICK_HZ
+from rat_hil.core.config import DEFAULT_TICK_HZ, N_SERVOS
 from rat_hil.estimation.output import EstimatorOutput, contact_array
 from rat_hil.estimation.params import EstimatorParams
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import load
 
-EstOut = fwlib.EstOut  # the mirror lives with the others; fwlib.load() checks its layout
+# the mirrors live with the others: load() checks their layout
+from rat_hil.native.structs import HOST_T_ESTIMATOR, EstLegs, EstOut, EstServoModel
 
 _F3 = ct.c_float * 3
-_F8 = ct.c_float * fwlib.N_SERVOS
+_F8 = ct.c_float * N_SERVOS
 _declared: set[int] = set()
 #: ratfw_est_step with raw pointers, for step_ticks: the rows of numpy arrays go to C as they
 #: are (the declared argtypes take ctypes arrays, one conversion per argument and tick)
@@ -34,7 +35,7 @@ _OUT_FLOATS = ct.sizeof(EstOut) // ct.sizeof(ct.c_float)
 
 
 def _lib() -> Any:
-    lib = fwlib.load()
+    lib = load()
     if id(lib) not in _declared:
         p = ct.c_void_p
         lib.ratfw_est_init.argtypes = [p, ct.c_float]
@@ -45,9 +46,9 @@ def _lib() -> Any:
         lib.ratfw_est_step.restype = None
         lib.ratfw_est_biases.argtypes = [p, _F3, _F3]
         lib.ratfw_est_biases.restype = None
-        lib.ratfw_est_set_servo_model.argtypes = [p, ct.POINTER(fwlib.EstServoModel)]
+        lib.ratfw_est_set_servo_model.argtypes = [p, ct.POINTER(EstServoModel)]
         lib.ratfw_est_set_servo_model.restype = ct.c_int
-        lib.ratfw_est_set_legs.argtypes = [p, ct.POINTER(fwlib.EstLegs)]
+        lib.ratfw_est_set_legs.argtypes = [p, ct.POINTER(EstLegs)]
         lib.ratfw_est_set_legs.restype = ct.c_int
         lib.ratfw_est_rearm.argtypes = [p]
         lib.ratfw_est_rearm.restype = None
@@ -70,7 +71,7 @@ class CEstimator:
         servo_speed, joint_tau, servo_latency_ticks and legs (the C core's tuning is compiled
         in; None: the default servo model and the generated leg table, the legacy twin's)."""
         self._lib = _lib()
-        size = int(self._lib.ratfw_host_sizeof(fwlib.HOST_T_ESTIMATOR))  # ratfw_est_t: opaque
+        size = int(self._lib.ratfw_host_sizeof(HOST_T_ESTIMATOR))  # ratfw_est_t: opaque
         self._buf = ct.create_string_buffer(size)
         self._e = ct.cast(self._buf, ct.c_void_p)
         self._out = EstOut()
@@ -78,11 +79,11 @@ class CEstimator:
         self._step_raw: Any = None
         self._lib.ratfw_est_init(self._e, float(tick_hz))
         if servo_model is not None:
-            m = fwlib.EstServoModel.of(servo_model)
+            m = EstServoModel.of(servo_model)
             if self._lib.ratfw_est_set_servo_model(self._e, ct.byref(m)) != 0:
                 raise ValueError(f"the firmware's estimator refused the servo model {m}")
             if servo_model.legs is not None:
-                legs = fwlib.EstLegs.of(servo_model.legs)
+                legs = EstLegs.of(servo_model.legs)
                 if self._lib.ratfw_est_set_legs(self._e, ct.byref(legs)) != 0:
                     raise ValueError(
                         "the firmware's estimator refused the leg table (a coefficient not "

@@ -145,11 +145,11 @@ class SimRobot(Robot):
 def firmware_angles(action: np.ndarray) -> np.ndarray:
     """The servo angles (float32) the firmware commands for an action, default calibration:
     what its estimator gets as leg-kinematics input (ratfw_servo_map)."""
-    from rat_hil.native import ratfw as fwlib
+    from rat_hil.native.binding import servo_map
 
     cal = _default_cal()
     return np.array(
-        [fwlib.servo_map(float(a), cal)[0] for a in np.asarray(action, np.float32)], np.float32
+        [servo_map(float(a), cal)[0] for a in np.asarray(action, np.float32)], np.float32
     )
 
 
@@ -159,7 +159,7 @@ _CAL = None
 def _default_cal() -> object:
     global _CAL
     if _CAL is None:
-        from rat_hil.native import ratfw as fwlib
+        from rat_hil.native.binding import servo_cal
 
-        _CAL = fwlib.servo_cal()
+        _CAL = servo_cal()
     return _CAL

@@ -52,7 +52,20 @@ import numpy as np
 
 from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.link.codec import Codec
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import (
+    OBS_MODES,
+    STEP_CLUSTER_DONE,
+    STEP_OPEN,
+    STEP_WAITING,
+    make_sample,
+)
+from rat_hil.native.build import (
+    BUILD_ROOT,
+    FIRMWARE_DIR,
+    cmake_build,
+    dir_lock,
+    forget_other_source,
+)
 from rat_hil.sim.sitl import (
     STATE_NAMES,
     Event,
@@ -65,14 +78,12 @@ QEMU = "qemu-system-arm"
 QEMU_MACHINE = "netduinoplus2"
 CROSS_GCC = "arm-none-eabi-gcc"
 IMAGE_TARGET = "ratfw_hitl"
-TOOLCHAIN_FILE = fwlib.FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
+TOOLCHAIN_FILE = FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
 #: RAT_HIL_CLOCK.command and RAT_HIL_FRAME.phase
 PHASE_FRAME, PHASE_BEGIN, PHASE_END, PHASE_TIMER, PHASE_FEED, PHASE_BOOT = 0, 1, 2, 3, 4, 5
 PHASE_SEMIHOST = 6
 #: the simulator bus in lockstep: named pipes in QEMU's working directory (hitl_board.c)
 PIPE_TO_BOARD, PIPE_FROM_BOARD = "hitl_to_board", "hitl_from_board"
-#: ratfw_step results (ratfw.h)
-STEP_OPEN, STEP_WAITING, STEP_CLUSTER_DONE = fwlib.STEP_OPEN, fwlib.STEP_WAITING, 2
 FLAG_LOCKSTEP = 64
 #: component id of the simulator on the simulator bus (the host link uses 255/190)
 SIM_COMPONENT_ID = 191
@@ -105,7 +116,7 @@ def check_tools() -> None:
 
 
 def image_build_dir(policy_dir: str | os.PathLike[str] | None = None) -> Path:
-    root = fwlib.BUILD_ROOT  # firmware/build in a checkout, the user's cache when installed
+    root = BUILD_ROOT  # firmware/build in a checkout, the user's cache when installed
     if policy_dir is None:
         return root / "hitl"
     digest = hashlib.sha256(str(Path(policy_dir).resolve()).encode()).hexdigest()[:12]
@@ -120,11 +131,11 @@ def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
         extra += ["-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={Path(policy_dir).resolve()}"]
     build_dir = image_build_dir(policy_dir)
     elf = build_dir / "ports" / "qemu-netduinoplus2" / f"{IMAGE_TARGET}.elf"
-    fwlib.forget_other_source(build_dir)  # else the shortcut below builds the other tree
+    forget_other_source(build_dir)  # else the shortcut below builds the other tree
     if (build_dir / "CMakeCache.txt").is_file():
         # configured: the build alone (it re-runs CMake itself when a CMakeLists changed);
         # a configure under load costs seconds per start
-        with fwlib.dir_lock(build_dir):
+        with dir_lock(build_dir):
             proc = subprocess.run(
                 ["cmake", "--build", str(build_dir), "--target", IMAGE_TARGET],
                 capture_output=True,
@@ -132,7 +143,7 @@ def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
             )
         if proc.returncode == 0:
             return elf
-    fwlib.cmake_build(
+    cmake_build(
         build_dir, build_type="MinSizeRel", tests=False, targets=[IMAGE_TARGET], extra=extra
     )
     return elf
@@ -483,7 +494,7 @@ class Hitl(TwinBridge):
             for msg in self._uart_codec.feed(data):
                 out += msg.get_msgbuf()
                 if msg.get_type() == "RAT_CONFIG":  # the configuration the firmware took
-                    self._fw_estimated = int(msg.obs_mode) == fwlib.OBS_MODES["estimated"]
+                    self._fw_estimated = int(msg.obs_mode) == OBS_MODES["estimated"]
                 if msg.get_type() == "RAT_CLUSTER_STATE":
                     truth = self._truth_by_tick.pop(int(msg.tick), None)
                     if truth is not None:
@@ -507,7 +518,7 @@ class Hitl(TwinBridge):
         servo = self._sim_wait("RAT_HIL_SERVO")
         pulses = np.asarray(servo.servo_us, np.float64)
         in_cluster = int(begin.tick_in_cluster) > 0
-        sample = fwlib.make_sample(
+        sample = make_sample(
             self._physics_tick(bool(np.any(pulses > 0)), pulses, in_cluster=in_cluster)
         )
         self.qemu.send(

@@ -37,14 +37,15 @@ from typing import Any
 
 from rat_hil.devices.bus import BusStuck, BusTimeout, I2CError
 from rat_hil.link.codec import Codec
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import OBS_MODES
+from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR, cmake_build, dir_lock
 from rat_hil.sim.sitl import STATE_NAMES, Event, SitlOptions, TwinBridge
 from rat_hil.sim.sitl.devices import PulseTrace, TwinRig, board_cfg_default
 
 BOARDS = ("linux-aarch64", "linux-native")
 QEMU_USER = "qemu-aarch64-static"
 CROSS_GCC = "aarch64-linux-gnu-gcc"
-TOOLCHAIN_FILE = fwlib.FIRMWARE_DIR / "cmake" / "aarch64-linux-gnu.cmake"
+TOOLCHAIN_FILE = FIRMWARE_DIR / "cmake" / "aarch64-linux-gnu.cmake"
 TARGET = "ratfw_linux"
 #: ratdrv_err of the socket protocol (ports/linux/linux_i2c.h)
 E_NACK, E_TIMEOUT, E_BUS_STUCK = -1, -2, -3
@@ -79,7 +80,7 @@ def check_tools(board: str = "linux-aarch64") -> None:
 
 
 def build_dir(board: str) -> Path:
-    return fwlib.BUILD_ROOT / board
+    return BUILD_ROOT / board
 
 
 def build_port(board: str = "linux-aarch64") -> Path:
@@ -91,13 +92,13 @@ def build_port(board: str = "linux-aarch64") -> Path:
     if board == "linux-aarch64":
         extra += ["--toolchain", str(TOOLCHAIN_FILE)]
     if (out / "CMakeCache.txt").is_file():
-        with fwlib.dir_lock(out):
+        with dir_lock(out):
             proc = subprocess.run(
                 ["cmake", "--build", str(out), "--target", TARGET], capture_output=True, text=True
             )
         if proc.returncode == 0:
             return elf
-    fwlib.cmake_build(out, build_type="Release", tests=False, targets=[TARGET], extra=extra)
+    cmake_build(out, build_type="Release", tests=False, targets=[TARGET], extra=extra)
     return elf
 
 
@@ -332,7 +333,7 @@ class LinuxHitl(TwinBridge):
                 out += msg.get_msgbuf()
                 kind = msg.get_type()
                 if kind == "RAT_CONFIG":
-                    self._fw_estimated = int(msg.obs_mode) == fwlib.OBS_MODES["estimated"]
+                    self._fw_estimated = int(msg.obs_mode) == OBS_MODES["estimated"]
                     self._fw_lockstep = bool(msg.lockstep)
                 elif kind == "RAT_CLUSTER_STATE":
                     truth = self._truth_by_tick.pop(int(msg.tick), None)

@@ -1,4 +1,4 @@
-# ports/host: the core as a shared library for the host (ctypes: rat_hil/native/ratfw.py).
+# ports/host: the core as a shared library for the host (ctypes: rat_hil/native/).
 # The library lands in <build>/lib/libratfw.so.
 add_library(ratfw SHARED $<TARGET_OBJECTS:ratfw_objects> $<TARGET_OBJECTS:ratfw_link_objects>
             ratfw_host.c)

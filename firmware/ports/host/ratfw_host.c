@@ -1,5 +1,5 @@
 /* ratfw_host.c - host-port extras of libratfw: struct sizes and field offsets, so that
- * bindings (ctypes in rat_hil/native/ratfw.py) can check their mirror of the C layout, field by
+ * bindings (ctypes in rat_hil/native/structs.py) can check their mirror of the C layout, field by
  * field, before using it. */
 #include "ratfw_host.h"
 

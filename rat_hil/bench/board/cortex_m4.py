@@ -10,9 +10,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from rat_hil.devices import driver_lib as dl
+from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR
 
-CM4_BUILD = dl.firmware_lib.BUILD_ROOT / "bench-board-cm4"
+CM4_BUILD = BUILD_ROOT / "bench-board-cm4"
 _SIZES_C = """#include "ratdrv/ratdrv_board.h"
 #include <stdint.h>
 extern const uint32_t ratdrv_arm_sizes[7];
@@ -34,7 +34,7 @@ def cortex_m4() -> dict[str, Any] | None:
     tools = {t: shutil.which(f"arm-none-eabi-{t}") for t in ("gcc", "size", "objcopy")}
     if any(v is None for v in tools.values()):
         return None
-    fw = dl.firmware_lib.FIRMWARE_DIR
+    fw = FIRMWARE_DIR
     subprocess.run(
         [
             "cmake",
@@ -128,8 +128,8 @@ def cortex_m4_images() -> dict[str, Any] | None:
     size = shutil.which("arm-none-eabi-size")
     if size is None:
         return None
-    fw = dl.firmware_lib.FIRMWARE_DIR
-    build = dl.firmware_lib.BUILD_ROOT / "bench-board-cm4-images"
+    fw = FIRMWARE_DIR
+    build = BUILD_ROOT / "bench-board-cm4-images"
     subprocess.run(
         [
             "cmake",

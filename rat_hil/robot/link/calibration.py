@@ -14,7 +14,7 @@ from rat_hil.link.errors import (
     FirmwareRefused,
     LinkError,
 )
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import servo_cal
 from rat_hil.protocol import (
     CALIB_ALL_SERVOS,
     CALIB_EST_LEGS,
@@ -270,6 +270,6 @@ class LinkCalibration(LinkConnection):
 
     def _set_table(self, table: tuple[CalRow, ...]) -> None:
         self._cal_table = table
-        self._cal = [fwlib.servo_cal(*c) for c in table]
+        self._cal = [servo_cal(*c) for c in table]
         if self._info is not None:
             self._info = self._make_info()  # RobotInfo.calibration_hash: what is loaded now

@@ -29,7 +29,7 @@ from rat_hil.link.errors import (
 )
 from rat_hil.link.transport import DEFAULT_BAUD, Transport, codec_for, transport_for
 from rat_hil.link.truth import SITL_COMPONENT_ID, TruthTracker, scene_of_text
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.structs import ServoCal
 from rat_hil.protocol import (
     CAP_RX_TIMEOUT,
     CAPABILITY_NAMES,
@@ -171,7 +171,7 @@ class LinkConnection(Robot):
         self.sitl_scene = ""  # the SITL's scene (rat_hil.link.truth.SCENE_TEXT_PREFIX)
         #: the firmware's servo calibration (RAT_CALIB_GET after the handshake; refreshed by
         #: set_calibration and whenever RAT_INFO reports another hash): the telemetry decode
-        self._cal: list[fwlib.ServoCal] = []
+        self._cal: list[ServoCal] = []
         self._cal_table: tuple[CalRow, ...] = ()
         self._info: RobotInfo | None = None
         self._fw_info: lm.Info | None = None  # Info of the handshake

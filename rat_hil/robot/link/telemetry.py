@@ -17,7 +17,7 @@ from rat_hil.core.cluster import (
 )
 from rat_hil.core.config import N_FEET
 from rat_hil.link import messages as lm
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import us_to_angle
 from rat_hil.protocol import FLAG_ACTION_REJECTED as _FW_REJECTED
 from rat_hil.protocol import FLAG_FAULT as _FW_FAULT
 from rat_hil.protocol import (
@@ -92,7 +92,7 @@ class LinkTelemetry(LinkConnection):
         # the servo angles the pulses stand for, with the firmware's calibration (0: output off)
         targets = np.array(
             [
-                fwlib.us_to_angle(float(us), cal) if us > 0 else 0.0
+                us_to_angle(float(us), cal) if us > 0 else 0.0
                 for us, cal in zip(m.servo_us, self._cal, strict=True)
             ]
         )

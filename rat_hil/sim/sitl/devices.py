@@ -50,7 +50,8 @@ from rat_hil.devices.bus import I2CBus
 from rat_hil.devices.mpu6050 import MPU6050
 from rat_hil.devices.pca9685 import PCA9685
 from rat_hil.devices.rig import ADS1X15_ADDR, MPU6050_ADDR, PCA9685_ADDR
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import servo_map
+from rat_hil.native.structs import SensorSample, ServoOut
 from rat_hil.sim.sitl import STATE_NAMES, Event, ServoModel, Sitl, SitlOptions
 
 #: the board's bus speed (docs/hardware.md: 400 kHz, the MPU-6050's maximum)
@@ -127,8 +128,8 @@ def load_board_lib() -> ct.CDLL:
     sigs = {
         "ratboard_cfg_default": (None, [p(BoardCfg)]),
         "ratboard_init": (ct.c_int, [p(Board), p(BoardCfg), p(dl.I2C)]),
-        "ratboard_output": (ct.c_int, [p(Board), p(fwlib.ServoOut)]),
-        "ratboard_input": (ct.c_int, [p(Board), p(fwlib.SensorSample)]),
+        "ratboard_output": (ct.c_int, [p(Board), p(ServoOut)]),
+        "ratboard_input": (ct.c_int, [p(Board), p(SensorSample)]),
         "ratboard_recover": (ct.c_int, [p(Board)]),
         "ratboard_safe_changed": (ct.c_int, [p(Board)]),
         "ratboard_status_frame": (
@@ -212,7 +213,7 @@ class DeviceBoard:
         )
         self.rig.booted()
         self.channels = [int(c) for c in self.cfg.pwm_cal.channel]
-        self._out = fwlib.ServoOut()
+        self._out = ServoOut()
         self._seq = ct.c_uint8(0)
 
     def output(self, enabled: bool, pulse_us: Sequence[int]) -> list[float]:
@@ -225,10 +226,10 @@ class DeviceBoard:
 
     def input(
         self, acc: Sequence[float], gyro: Sequence[float], foot_force: Sequence[float]
-    ) -> fwlib.SensorSample:
+    ) -> SensorSample:
         """Feed the twin's tick to the models and read them through the drivers."""
         self.rig.feed(acc, gyro, foot_force)
-        s = fwlib.SensorSample()
+        s = SensorSample()
         self.drv._check(self.lib.ratboard_input(ct.byref(self.board), ct.byref(s)))
         return s
 
@@ -373,7 +374,7 @@ def device_servo_chain(board: DeviceBoard | None = None) -> Callable[[np.ndarray
     count_us = board.rig.pca.count_us
 
     def chain(action: np.ndarray) -> np.ndarray:
-        pulses = [fwlib.servo_map(float(a), servo.cal)[1] for a in np.asarray(action, np.float32)]
+        pulses = [servo_map(float(a), servo.cal)[1] for a in np.asarray(action, np.float32)]
         return servo.angles([board.counts(us) * count_us for us in pulses])
 
     return chain

@@ -16,11 +16,27 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rat_hil.core.config import N_SERVOS
 from rat_hil.link.codec import Codec
 from rat_hil.link.messages import StatusText
 from rat_hil.link.truth import RAT_INFO_MSGID_BYTES, scene_text
-from rat_hil.native import ratfw as fwlib
+from rat_hil.native.binding import (
+    KEY_LEN,
+    OBS_MODES,
+    STEP_CLUSTER_DONE,
+    STEP_ERROR,
+    STEP_OPEN,
+    STEP_WAITING,
+    imu_cal,
+    servo_cal,
+)
+from rat_hil.native.build import BUILD_ROOT, dir_lock, ensure_built
+from rat_hil.native.firmware import Firmware
+from rat_hil.native.structs import EstServoModel
 from rat_hil.protocol import (
+    CAP_SITL,
+    CAP_SITL_TRUTH,
+    RESULT_ACCEPTED,
     STATE_ARMED,
     STATE_DISARMED,
     STATE_FAULT,
@@ -30,7 +46,7 @@ from rat_hil.protocol import (
 from rat_hil.sim.sitl.bridge import TwinBridge
 from rat_hil.sim.sitl.options import Event, SitlOptions
 
-#: a servo's fields in the SITL's calibration store, in fwlib.servo_cal's argument order
+#: a servo's fields in the SITL's calibration store, in servo_cal's argument order
 STORE_FIELDS = ("centre_us", "us_per_rad", "min_rad", "max_rad", "min_us", "max_us", "direction")
 
 
@@ -46,9 +62,9 @@ class Sitl(TwinBridge):
         if opt.watchdog_ticks is not None:
             config["watchdog_ticks"] = opt.watchdog_ticks
         # RAT_INFO says what this is: the SITL (accepts RAT_CMD_SITL_RESET), with truth or not
-        config["port_caps"] = fwlib.CAP_SITL | (fwlib.CAP_SITL_TRUTH if opt.truth else 0)
-        lib = fwlib.ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
-        self.fw = fwlib.Firmware(lib_path=lib, link="can" if opt.can else "mavlink", **config)
+        config["port_caps"] = CAP_SITL | (CAP_SITL_TRUTH if opt.truth else 0)
+        lib = ensure_built(policy_dir=opt.policy_c) if opt.policy_c else None
+        self.fw = Firmware(lib_path=lib, link="can" if opt.can else "mavlink", **config)
         if opt.est_servo_latency is not None:
             self._set_est_servo_model(opt.est_servo_latency)
         self.can_bus: Any = None  # rat_hil.sim.sitl.can.SitlCanBus with --can
@@ -69,8 +85,8 @@ class Sitl(TwinBridge):
         from rat_hil.estimation.params import DEFAULT_PARAMS
 
         # EstimatorParams checks the range, with the message the CLI shows
-        model = fwlib.EstServoModel.of(replace(DEFAULT_PARAMS, servo_latency_ticks=latency_ticks))
-        if self.fw.set_est_servo_model(model) != fwlib.RESULT_ACCEPTED:
+        model = EstServoModel.of(replace(DEFAULT_PARAMS, servo_latency_ticks=latency_ticks))
+        if self.fw.set_est_servo_model(model) != RESULT_ACCEPTED:
             raise ValueError(f"the firmware refused the servo model {model}")
 
     # -- CAN bus faults (--can; SIGUSR2) ------------------------------------------------------
@@ -107,10 +123,10 @@ class Sitl(TwinBridge):
         if path is None or not os.path.exists(path):
             return
         blob = Path(path).read_bytes()
-        if len(blob) != fwlib.KEY_LEN + 8:
+        if len(blob) != KEY_LEN + 8:
             raise ValueError(f"--key-file {path}: not a SITL key file ({len(blob)} bytes)")
-        ts = int.from_bytes(blob[fwlib.KEY_LEN :], "little")
-        self.fw.set_signing_key(blob[: fwlib.KEY_LEN], ts)
+        ts = int.from_bytes(blob[KEY_LEN:], "little")
+        self.fw.set_signing_key(blob[:KEY_LEN], ts)
 
     def _store_key(self, timestamp_only: bool = False) -> None:
         """Write a key that RAT_SETUP_SIGNING set (or, at exit, the newest timestamp: a
@@ -127,7 +143,7 @@ class Sitl(TwinBridge):
         if new is None and not (timestamp_only and os.path.exists(path)):
             return
         if new is None:
-            key = Path(path).read_bytes()[: fwlib.KEY_LEN]
+            key = Path(path).read_bytes()[:KEY_LEN]
             ts = self.fw.signing_timestamp
             self._key_stored_at = (ts, time.monotonic())
         else:
@@ -148,17 +164,14 @@ class Sitl(TwinBridge):
         try:
             data = json.loads(Path(path).read_text())
             rows = data["servos"]
-            if len(rows) != fwlib.N_SERVOS:
+            if len(rows) != N_SERVOS:
                 raise ValueError(f"{len(rows)} servos")
             for k, row in enumerate(rows):
-                cal = fwlib.servo_cal(*(row[f] for f in STORE_FIELDS))
-                if self.fw.set_calibration(k, cal) != fwlib.RESULT_ACCEPTED:
+                cal = servo_cal(*(row[f] for f in STORE_FIELDS))
+                if self.fw.set_calibration(k, cal) != RESULT_ACCEPTED:
                     raise ValueError(f"servo {k}: the firmware refuses {row}")
             imu = data.get("imu")  # absent in an older store: the identity
-            if (
-                imu is not None
-                and self.fw.set_imu_calibration(fwlib.imu_cal(**imu)) != fwlib.RESULT_ACCEPTED
-            ):
+            if imu is not None and self.fw.set_imu_calibration(imu_cal(**imu)) != RESULT_ACCEPTED:
                 raise ValueError(f"imu: the firmware refuses {imu}")
             feet = data.get("feet")  # absent in an older store: none (null: a foot without)
             if (
@@ -166,11 +179,11 @@ class Sitl(TwinBridge):
                 and self.fw.set_foot_calibration(
                     [math.nan if t is None else float(t) for t in feet["threshold"]]
                 )
-                != fwlib.RESULT_ACCEPTED
+                != RESULT_ACCEPTED
             ):
                 raise ValueError(f"feet: the firmware refuses {feet}")
             legs = data.get("legs")  # absent in an older store: the generated table
-            if legs is not None and self.fw.set_est_legs(legs["table"]) != fwlib.RESULT_ACCEPTED:
+            if legs is not None and self.fw.set_est_legs(legs["table"]) != RESULT_ACCEPTED:
                 raise ValueError("legs: the firmware refuses the estimator's leg table")
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(
@@ -198,7 +211,7 @@ class Sitl(TwinBridge):
         self._cal_hash = self._hashes()
         imu = self.fw.imu_calibration
         rows = []
-        for k in range(fwlib.N_SERVOS):
+        for k in range(N_SERVOS):
             cal = self.fw.calibration(k)
             rows.append({f: getattr(cal, f) for f in STORE_FIELDS})
         tmp = f"{path}.tmp"
@@ -290,7 +303,7 @@ class Sitl(TwinBridge):
             if lockstep != self._fw_lockstep:
                 self._event("mode", lockstep=lockstep, frame=self.frames)
             self._fw_lockstep = lockstep
-            self._fw_estimated = int(config["obs_mode"]) == fwlib.OBS_MODES["estimated"]
+            self._fw_estimated = int(config["obs_mode"]) == OBS_MODES["estimated"]
         self._check_state()
         return frames
 
@@ -335,17 +348,17 @@ class Sitl(TwinBridge):
         fw = self.fw
         result, out = fw.tick_begin()
         self.frames += 1
-        if result != fwlib.STEP_OPEN:
+        if result != STEP_OPEN:
             self._check_state()  # the watchdog trips inside tick_begin
-            if result == fwlib.STEP_WAITING:
+            if result == STEP_WAITING:
                 return "wait"
             raise RuntimeError(f"ratfw_tick_begin returned {result}")
         in_cluster = out.tick_in_cluster > 0
         sample = self._physics_tick(bool(out.enabled), out.pulse_us, out.angle_rad, in_cluster)
         end = fw.tick_end(sample)
-        if end == fwlib.STEP_CLUSTER_DONE and self.opt.truth:
+        if end == STEP_CLUSTER_DONE and self.opt.truth:
             self._send_truth(fw.last_cluster.cluster_id, fw.last_cluster_tick)
-        elif end == fwlib.STEP_ERROR:
+        elif end == STEP_ERROR:
             raise RuntimeError("ratfw_tick_end returned an error")
         self._check_state()
         return "cluster" if in_cluster else "idle"
@@ -356,8 +369,8 @@ def policy_c_from_onnx(onnx_path: str | os.PathLike[str]) -> str:
     (firmware/build in a checkout, the user's cache otherwise); returns the directory (for
     SitlOptions.policy_c). Needs onnx."""
     path = Path(onnx_path)
-    out = fwlib.BUILD_ROOT / "policies" / policy_id(path)
-    with fwlib.dir_lock(out):  # written in place: one generator at a time
+    out = BUILD_ROOT / "policies" / policy_id(path)
+    with dir_lock(out):  # written in place: one generator at a time
         if not (out / "policy.c").is_file() or not (out / "policy.h").is_file():
             from rat_hil.policy.to_c import onnx_to_c  # (onnx: seconds to import; when needed)
 

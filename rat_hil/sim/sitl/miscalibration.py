@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.native import ratfw as fwlib
+from rat_hil.core.config import N_FEET, N_SERVOS
+from rat_hil.native.binding import servo_cal, servo_map, us_to_angle
 
 #: --miscalibrate: the largest injected servo zero error (rad) and scale error (fraction)
 MISCAL_ZERO_RAD = 0.3
@@ -32,7 +33,7 @@ class ServoErrors:
     @classmethod
     def draw(cls, seed: int) -> ServoErrors:
         rng = np.random.default_rng(seed)
-        n = fwlib.N_SERVOS
+        n = N_SERVOS
         zero = rng.uniform(-MISCAL_ZERO_RAD, MISCAL_ZERO_RAD, n)
         direction = rng.choice([-1, 1], n)
         scale = rng.uniform(1.0 - MISCAL_SCALE, 1.0 + MISCAL_SCALE, n)
@@ -44,7 +45,7 @@ class ServoErrors:
         """Per servo, the calibration that makes the commanded angle the servo's angle:
         direction d, us_per_rad = k0 / s, neutral_us = 1500 - z * d * us_per_rad (k0, 1500:
         the default's us per rad and centre)."""
-        nominal = fwlib.servo_cal()
+        nominal = servo_cal()
         out = []
         for z, d, s in zip(self.zero_rad, self.direction, self.scale, strict=True):
             per_rad = float(nominal.us_per_rad) / s
@@ -169,8 +170,8 @@ class FootErrors:
     @classmethod
     def draw(cls, seed: int) -> FootErrors:
         rng = np.random.default_rng([int(seed), 2])
-        offset = rng.uniform(-MISCAL_FOOT_OFFSET_N, MISCAL_FOOT_OFFSET_N, fwlib.N_FEET)
-        gain = rng.uniform(1.0 - MISCAL_FOOT_GAIN, 1.0 + MISCAL_FOOT_GAIN, fwlib.N_FEET)
+        offset = rng.uniform(-MISCAL_FOOT_OFFSET_N, MISCAL_FOOT_OFFSET_N, N_FEET)
+        gain = rng.uniform(1.0 - MISCAL_FOOT_GAIN, 1.0 + MISCAL_FOOT_GAIN, N_FEET)
         return cls(int(seed), tuple(map(float, offset)), tuple(map(float, gain)))
 
     def reading(self, force: np.ndarray) -> np.ndarray:
@@ -202,11 +203,11 @@ class ServoModel:
     """
 
     def __init__(self, errors: ServoErrors | None = None) -> None:
-        self.cal = fwlib.servo_cal()
+        self.cal = servo_cal()
         self.errors = errors
 
     def angles(self, pulse_us: Any) -> np.ndarray:
-        q = np.array([fwlib.us_to_angle(float(us), self.cal) for us in pulse_us])
+        q = np.array([us_to_angle(float(us), self.cal) for us in pulse_us])
         if self.errors is None:
             return q
         e = self.errors
@@ -218,5 +219,5 @@ class ServoModel:
         The twin targets that the SITL applies for an action: with these, SimRobot's physics
         can be made bitwise identical to the SITL's (tests/test_sitl_link.py).
         """
-        pulses = [fwlib.servo_map(float(a), self.cal)[1] for a in np.asarray(action, np.float32)]
+        pulses = [servo_map(float(a), self.cal)[1] for a in np.asarray(action, np.float32)]
         return self.angles(pulses)
