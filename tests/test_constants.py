@@ -21,9 +21,12 @@ from pathlib import Path
 
 import pytest
 
+from rat_hil import protocol
 from rat_hil.core import config, exits
 from rat_hil.link.transport import DEFAULT_BAUD
-from rat_hil.protocol import limits
+from rat_hil.native import binding, structs
+from rat_hil.native.firmware import Firmware
+from rat_hil.protocol import dialect, limits
 
 REPO = Path(__file__).resolve().parents[1]
 SCANNED = ("rat_hil", "calibration", "export")
@@ -292,6 +295,56 @@ def test_the_owner_itself_may_define_its_names() -> None:
     source = (REPO / CONFIG).read_text(encoding="utf-8")
     assert restatements(source, CONFIG) == []
     assert any("N_SERVOS defined" in f for f in restatements(source, "rat_hil/other.py"))
+
+
+# ---- the values the C core owns, read from one Python place and checked against C -----------
+def test_the_firmware_defaults_are_the_owned_ones() -> None:
+    """ratfw_config_default() (RATFW_TICK_HZ_DEFAULT, RATFW_N_STEP_DEFAULT, the watchdog's
+    RATFW_WATCHDOG_TICKS_DEFAULT) is core.config's timing and protocol.limits' watchdog; the
+    servo and foot counts are the struct mirrors' (their C layout: tests/test_firmware_abi.py).
+    The watchdog range and the change limit the C core checks against the dialect at compile
+    time (RATFW_SAME in ratfw_link_mavlink.c); protocol.limits reads the same dialect."""
+    cfg = Firmware().config
+    assert cfg["n_step"] == config.DEFAULT_N_STEP
+    assert cfg["tick_hz"] == pytest.approx(config.DEFAULT_TICK_HZ)
+    assert cfg["watchdog_ticks"] == limits.WATCHDOG_TICKS_DEFAULT
+    assert len(structs.ServoOut().pulse_us) == config.N_SERVOS
+    assert structs.abi_mismatches(binding.load()) == []
+
+
+def _configure_watchdog(ticks: int) -> tuple[int, int]:
+    """RAT_CONFIG_SET with this watchdog from a host in its session: (result, the firmware's
+    watchdog after it); the firmware starts at a value inside the range that no case asks."""
+    start = limits.WATCHDOG_TICKS_MIN + 1
+    fw = Firmware(watchdog_ticks=start)
+    mav = protocol.host_mavlink()
+    for msg in (
+        mav.rat_hello_encode(1, protocol.PROTOCOL_VERSION),
+        mav.rat_config_set_encode(
+            watchdog_ticks=ticks,
+            n_step=config.DEFAULT_N_STEP,
+            obs_mode=0,
+            lockstep=0,
+            telemetry=0,
+            hil=0,
+        ),
+    ):
+        assert fw.rx(msg.pack(mav)) == 1
+        mav.seq = (mav.seq + 1) % 256
+    fw.step({})
+    rx = dialect.MAVLink(None)
+    (ack,) = [m for m in rx.parse_buffer(fw.tx()) or [] if m.get_type() == "RAT_COMMAND_ACK"]
+    return int(ack.result), int(fw.config["watchdog_ticks"])
+
+
+def test_the_firmware_accepts_exactly_the_owned_watchdog_range() -> None:
+    """The range protocol.limits gives is the one the C core enforces on RAT_CONFIG_SET: its
+    ends and the default are taken, one step beyond either end is refused INVALID."""
+    lo, hi = limits.WATCHDOG_TICKS_MIN, limits.WATCHDOG_TICKS_MAX
+    for ticks in (lo, limits.WATCHDOG_TICKS_DEFAULT, hi):
+        assert _configure_watchdog(ticks) == (protocol.RESULT_ACCEPTED, ticks)
+    for ticks in (lo - 1, hi + 1):
+        assert _configure_watchdog(ticks) == (protocol.RESULT_INVALID, lo + 1)
 
 
 # ---- "no episode limit" is said as such ------------------------------------------------------
