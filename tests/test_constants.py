@@ -347,6 +347,17 @@ def test_the_firmware_accepts_exactly_the_owned_watchdog_range() -> None:
         assert _configure_watchdog(ticks) == (protocol.RESULT_INVALID, lo + 1)
 
 
+def test_the_observation_modes_are_indexed_by_their_dialect_values() -> None:
+    """core.config.OBS_MODES' order is the firmware's value of each mode (RAT_OBS_MODE_*; the
+    C core checks its RATFW_OBS_* against the same enum); the binding's map derives from it."""
+    for i, mode in enumerate(config.OBS_MODES):
+        assert getattr(dialect, f"RAT_OBS_MODE_{mode.upper()}") == i, mode
+    assert len(config.OBS_MODES) == dialect.RAT_OBS_MODE_ENUM_END
+    for mode in config.OBS_MODES:  # the binding's names reach the C core as the dialect's values
+        value = getattr(dialect, f"RAT_OBS_MODE_{mode.upper()}")
+        assert Firmware(obs_mode=mode).config["obs_mode"] == value, mode
+
+
 # ---- "no episode limit" is said as such ------------------------------------------------------
 def test_no_episode_limit_is_none_and_an_episode_limit_holds_a_cluster() -> None:
     unlimited = config.TimingConfig(episode_ticks=None)

@@ -19,6 +19,7 @@ import numpy as np
 from rat_hil import protocol as _protocol
 from rat_hil.core.cluster import ClusterState
 from rat_hil.core.config import N_FEET
+from rat_hil.core.config import OBS_MODES as _OBS_MODES
 from rat_hil.native.build import ensure_built
 from rat_hil.native.structs import (
     CClusterFilter,
@@ -39,7 +40,7 @@ from rat_hil.native.structs import (
 STATE_NAMES = {k: v.lower() for k, v in _protocol.STATE_NAMES.items()}
 STEP_ERROR, STEP_IDLE, STEP_TICK, STEP_CLUSTER_DONE = -1, 0, 1, 2
 STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
-OBS_MODES = {"mean": 0, "last": 1, "estimated": 2}
+OBS_MODES = {mode: i for i, mode in enumerate(_OBS_MODES)}  # core.config: index = value
 MAP_ACTION_CLAMPED, MAP_LIMITED = 1, 2
 KEY_LEN = 32  # MAVLink 2 signing key (RATFW_KEY_LEN)
 #: the transports of ratfw_host_set_link (enum ratfw_host_link)
