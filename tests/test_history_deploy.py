@@ -252,6 +252,35 @@ def test_contract_check_of_a_ring(policies: dict[str, Path]) -> None:
     assert any("each entry is not laid out as the state" in p for p in problems), problems
 
 
+def test_the_shadow_skips_k_steps_after_a_lost_report(policies: dict[str, Path]) -> None:
+    """Supervise's shadow rebuilds the firmware's ring from the reported states: a report that
+    never arrived (a gap in RAT_AUTO_ACTION.steps) leaves a hole in it, so the next K steps are
+    counted unchecked instead of compared against a ring the firmware never had."""
+    from rat_hil.core.cluster import ClusterState
+    from rat_hil.deploy.pilot import _Shadow
+    from rat_hil.policy.states import random_states
+    from rat_hil.robot.capabilities import OnboardStep
+
+    robot = SimRobot("plane", TimingConfig(obs_mode="estimated"))
+    info = robot.info
+    robot.close()
+    policy = policies["k3"]
+    n, lost = 16, 6
+    states = random_states(n, np.random.default_rng(5))
+    actions = np.clip(ort_run(policy, _ring_rows(states)), -1.0, 1.0)  # the firmware's
+    cluster = ClusterState(0, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]), np.ones(4), 0, 5)
+    shadow = _Shadow(policy, info)
+    shadow.begin()
+    for t in range(n):
+        if t != lost:
+            shadow.check(OnboardStep(cluster, states[t], actions[t], 0, t + 1))
+    assert shadow.unchecked == K and shadow.action_diff <= TOL
+    # what comparing at once would have said: the host's ring lacks s_6
+    holed = np.delete(states, lost, axis=0)
+    wrong = np.clip(ort_run(policy, _ring_rows(holed)), -1.0, 1.0)[lost : lost + K]
+    assert np.abs(wrong - actions[lost + 1 : lost + 1 + K]).max() > 1e-3
+
+
 # ---- on board --------------------------------------------------------------------------------
 #: on-board action vs onnxruntime on the same state and ring (the C's float32 arithmetic)
 TOL_ONBOARD = 1e-5
