@@ -202,3 +202,17 @@ def test_simrobot_and_sitl_estimate_alike_with_the_robots_leg_table() -> None:
         for name in ("vel", "gyro", "quat"):
             np.testing.assert_array_equal(getattr(s, name), getattr(c, name), f"{k} {name}")
     assert max(float(np.abs(s.vel - d.vel).max()) for s, _, d in pairs) > 1e-3  # it is used
+
+
+def test_a_firmware_without_the_capability_is_told_to_update(sitl: SitlProcess) -> None:
+    """A firmware that does not announce RAT_CAP_EST_LEGS (an older one): one clear error,
+    nothing sent."""
+    from rat_hil.protocol import CAP_EST_LEGS
+
+    with LinkRobot(sitl.port) as robot:
+        robot._fw_caps &= ~CAP_EST_LEGS  # as an older firmware's RAT_INFO says
+        for call in (robot.leg_table, lambda: robot.set_leg_table(other_legs())):
+            with pytest.raises(FirmwareRefused, match="takes no estimator leg table.*update it"):
+                call()
+        robot._fw_caps |= CAP_EST_LEGS
+        assert leg_table_hash(robot.leg_table()) == DEFAULT_HASH  # nothing was uploaded
