@@ -55,7 +55,7 @@ def test_per_tick_limit_becomes_a_per_cluster_limit() -> None:
     assert SafetyConfig.for_timing(3, 60.0).max_delta_per_cluster == pytest.approx(0.6)
     assert cfg.seconds_to_clusters(0.5) == 6
     # the default change limit is about twice the hobby servo's speed (0.1 s / 60 deg)
-    assert 1.5 < 0.2 * 60 / SERVO_SPEED_PER_S < 2.5
+    assert 1.5 < cfg.max_delta_per_cluster / cfg.cluster_s / SERVO_SPEED_PER_S < 2.5
     assert SafetyConfig.for_timing(5, 60.0, tilt_limit_deg=None).tilt_limit_deg == 45.0
 
 
