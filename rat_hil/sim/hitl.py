@@ -59,20 +59,8 @@ from rat_hil.native.binding import (
     STEP_WAITING,
     make_sample,
 )
-from rat_hil.native.build import (
-    BUILD_ROOT,
-    FIRMWARE_DIR,
-    cmake_build,
-    dir_lock,
-    forget_other_source,
-)
-from rat_hil.sim.sitl import (
-    STATE_NAMES,
-    Event,
-    SitlOptions,
-    SitlProcess,
-    TwinBridge,
-)
+from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR
+from rat_hil.sim.sitl import STATE_NAMES, Event, SitlOptions, SitlProcess, TwinBridge
 
 QEMU = "qemu-system-arm"
 QEMU_MACHINE = "netduinoplus2"
@@ -125,6 +113,8 @@ def image_build_dir(policy_dir: str | os.PathLike[str] | None = None) -> Path:
 
 def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
     """Build (incrementally) the HITL image, with an on-board policy if given; its path."""
+    from rat_hil.native.build import cmake_build, dir_lock, forget_other_source
+
     check_tools()
     extra = ["--toolchain", str(TOOLCHAIN_FILE), "-DRATFW_BUILD_HOST=OFF", "-DRATFW_BUILD_QEMU=ON"]
     if policy_dir is not None:
