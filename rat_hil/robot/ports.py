@@ -1,6 +1,6 @@
 """Opening a `--port` and saying why it did not open: one path for every verb that talks to a
-robot (deploy and run --backend link: open_robot; pair: open_port), so a fault gives the same
-exit code and message in each (docs/deploy.md, "Exit codes"):
+robot (deploy, pair and run --backend link: open_robot), so a fault gives the same exit code
+and message in each (docs/deploy.md, "Exit codes"):
 
 - a port string no transport takes, a dead `rat-hil sitl --link` symlink: exit 2;
 - a missing device, no permission, a busy port, a file that is not a tty: exit 3.
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from rat_hil.core.exits import EXIT_PORT, EXIT_USAGE, DeployError
 from rat_hil.link.errors import LinkError
-from rat_hil.link.transport import DEFAULT_BAUD, Transport, split_port, transport_for
+from rat_hil.link.transport import split_port
 from rat_hil.robot.base import Robot
 from rat_hil.robot.factory import robot_for
 
@@ -195,7 +195,7 @@ def dead_port_error(port: str) -> DeployError | None:
 
 def _open_checked(port: str, open_channel: Callable[[], None]) -> None:
     """Refuse a dead SITL link (exit 2), then open the channel; a port that does not open is
-    port_error's DeployError (exit 3). Shared by open_port and open_robot."""
+    port_error's DeployError (exit 3)."""
     dead = dead_port_error(port)
     if dead is not None:
         raise dead
@@ -205,23 +205,11 @@ def _open_checked(port: str, open_channel: Callable[[], None]) -> None:
         raise port_error(port, exc) from exc
 
 
-def open_port(port: str, baud: int = DEFAULT_BAUD) -> Transport:
-    """The opened transport a --port string names, or DeployError with its exit code and the
-    message that says what to do (exit 2: no transport takes the string, a dead SITL link;
-    exit 3: the port does not open)."""
-    try:
-        transport = transport_for(port, baud)  # the port string picks the transport
-    except LinkError as exc:
-        raise DeployError(EXIT_USAGE, str(exc), "usage") from exc
-    _open_checked(port, transport.open)
-    return transport
-
-
 def open_robot(port: str, **options: object) -> Robot:
     """The robot a --port string names (rat_hil.robot.factory.robot_for, `options` to its
-    backend), its channel opened but not yet talked to; or DeployError with the exit code and
-    message of open_port (exit 2: no backend takes the string, bad options, a dead SITL link;
-    exit 3: the port does not open)."""
+    backend), its channel opened but not yet talked to; or DeployError with its exit code and
+    the message that says what to do (exit 2: no backend takes the string, bad options, a dead
+    SITL link; exit 3: the port does not open)."""
     try:
         robot = robot_for(port, **options)  # the port string picks the backend
     except (LinkError, ValueError) as exc:
