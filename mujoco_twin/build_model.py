@@ -19,8 +19,9 @@ import pathlib
 import mujoco
 import numpy as np
 
+from mujoco_twin.names import SCENES
 from mujoco_twin.rat_model import _legs, rat_xml, solve_leg, tendon_lengths_at_neutral
-from mujoco_twin.scenes import SCENE_NAMES, scene_xml
+from mujoco_twin.scenes import scene_xml
 
 HERE = pathlib.Path(__file__).resolve().parent
 
@@ -71,7 +72,7 @@ def build() -> dict[str, str]:
         lmax2[leg.name] = lmax[leg.name] - float(np.mean(st))
     model, data = settle(rat_xml(lmax2, None, ankle_ref), plane)
     files = {"rat.xml": rat_xml(lmax2, home_qpos(data), ankle_ref)}
-    for name in SCENE_NAMES:
+    for name in SCENES:
         files[f"scene_{name}.xml"] = scene_xml(name)
     return files
 

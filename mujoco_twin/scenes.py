@@ -139,6 +139,3 @@ def scene_xml(name: str) -> str:
             f'pos="{fnum(x0 + LANDING / 2)} 0 {fnum(h / 2)}"/>'
         )
     return out + "\n".join(g) + ("\n" if g else "") + SCENE_FOOTER
-
-
-SCENE_NAMES = ("plane", "planks", "uphill", "logs", "stairs")
