@@ -366,3 +366,17 @@ def test_no_episode_limit_is_none_and_an_episode_limit_holds_a_cluster() -> None
     assert limited.episode_clusters == config.DEFAULT_EPISODE_TICKS // config.DEFAULT_N_STEP
     with pytest.raises(ValueError, match="None means no episode limit"):
         config.TimingConfig(episode_ticks=config.DEFAULT_N_STEP - 1)
+
+
+def test_the_signing_key_length_is_the_c_cores() -> None:
+    # KEY_LEN (rat_hil.protocol.limits) sizes every key the host writes, loads and sends; the
+    # C core's RATFW_KEY_LEN sizes the one it keeps
+    import re
+
+    from rat_hil.native.build import FIRMWARE_DIR
+    from rat_hil.protocol.limits import KEY_LEN
+
+    header = (FIRMWARE_DIR / "core" / "include" / "ratfw" / "ratfw.h").read_text()
+    found = re.search(r"#define RATFW_KEY_LEN (\d+)u", header)
+    assert found is not None, "ratfw.h defines RATFW_KEY_LEN"
+    assert int(found.group(1)) == KEY_LEN

@@ -13,8 +13,8 @@ import secrets
 import time
 from pathlib import Path
 
-#: Length of a MAVLink 2 signing key.
-KEY_LEN = 32
+from rat_hil.protocol.limits import KEY_LEN
+
 #: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
 _EPOCH_2015 = 1420070400
 DATA_DIR_ENV = "RAT_HIL_DATA_DIR"

@@ -42,7 +42,6 @@ STEP_ERROR, STEP_IDLE, STEP_TICK, STEP_CLUSTER_DONE = -1, 0, 1, 2
 STEP_WAITING, STEP_OPEN, STEP_NO_SAMPLE = 3, 4, 5
 OBS_MODES = {mode: i for i, mode in enumerate(_OBS_MODES)}  # core.config: index = value
 MAP_ACTION_CLAMPED, MAP_LIMITED = 1, 2
-KEY_LEN = 32  # MAVLink 2 signing key (RATFW_KEY_LEN)
 #: the transports of ratfw_host_set_link (enum ratfw_host_link)
 LINKS = {"mavlink": 0, "can": 1}
 #: bytes of one CAN frame record in ratfw_rx / the TX ring (RATFW_CAN_RECORD_LEN, docs/can.md)

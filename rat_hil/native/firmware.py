@@ -18,7 +18,6 @@ import numpy as np
 from rat_hil.core.cluster import ClusterState
 from rat_hil.core.config import N_FEET, N_SERVOS
 from rat_hil.native.binding import (
-    KEY_LEN,
     LINKS,
     OBS_MODES,
     f32_array,
@@ -37,6 +36,7 @@ from rat_hil.native.structs import (
     ServoOut,
 )
 from rat_hil.protocol import CMD_ARM, CMD_DISARM, PROTOCOL_VERSION, RESULT_ACCEPTED
+from rat_hil.protocol.limits import KEY_LEN
 
 
 @dataclass(frozen=True)

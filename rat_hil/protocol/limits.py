@@ -17,3 +17,6 @@ WATCHDOG_TICKS_DEFAULT: int = int(_dialect.RAT_WATCHDOG_TICKS_DEFAULT)
 #: dialect says it in thousandths); the host's safety chain defaults to it.
 MAX_DELTA_PER_TICK_MILLI: int = int(_dialect.RAT_MAX_DELTA_PER_TICK_MILLI)
 MAX_DELTA_PER_TICK: float = MAX_DELTA_PER_TICK_MILLI / 1000.0
+#: A MAVLink 2 signing key's length in bytes (the MAVLink 2 signing scheme; the C core's
+#: RATFW_KEY_LEN, checked against it by tests/test_constants.py).
+KEY_LEN: int = 32

@@ -21,7 +21,6 @@ from rat_hil.link.codec import Codec
 from rat_hil.link.messages import StatusText
 from rat_hil.link.truth import RAT_INFO_MSGID_BYTES, scene_text
 from rat_hil.native.binding import (
-    KEY_LEN,
     OBS_MODES,
     STEP_CLUSTER_DONE,
     STEP_ERROR,
@@ -43,6 +42,7 @@ from rat_hil.protocol import (
     STATE_NAMES,
     policy_id,
 )
+from rat_hil.protocol.limits import KEY_LEN
 from rat_hil.sim.sitl.bridge import TwinBridge
 from rat_hil.sim.sitl.options import Event, SitlOptions
 
