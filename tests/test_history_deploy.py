@@ -46,6 +46,8 @@ from rat_hil.robot.sim import SimRobot
 pytestmark = pytest.mark.timeout(600)
 
 K = 3
+#: the random checkpoint's seed (see the note at "on board")
+SEED = 12
 CLUSTERS = 40
 #: deploy's action vs onnxruntime on the same state and ring: the same float32 inputs through
 #: the same graph (a batch of rows here, one row in deploy)
@@ -54,15 +56,20 @@ TOL = 1e-6
 
 @pytest.fixture(scope="module")
 def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The K = 3 policy, one with K = HISTORY_MAX + 1, and copies of the first whose contract
-    says another order or fill rule (the graph is the same: only the contract can refuse)."""
+    """The K = 3 policy, one with K = HISTORY_MAX + 1, one of K = 3 on mean states, and copies
+    of the first whose contract says another order or fill rule (the graph is the same: only
+    the contract can refuse)."""
     from rat_hil.training.export import export_checkpoint
     from rat_hil.training.stand_in import random_checkpoint
 
     d = tmp_path_factory.mktemp("history_policies")
     out: dict[str, Path] = {}
-    for name, k in (("k3", K), ("long", HISTORY_MAX + 1)):
-        ckpt = random_checkpoint(d / f"{name}.pt", seed=12, history=k, obs_mode="estimated")
+    for name, k, mode in (
+        ("k3", K, "estimated"),
+        ("long", HISTORY_MAX + 1, "estimated"),
+        ("mean", K, "mean"),
+    ):
+        ckpt = random_checkpoint(d / f"{name}.pt", seed=SEED, history=k, obs_mode=mode)
         export_checkpoint(ckpt, d / f"{name}.onnx")
         out[name] = d / f"{name}.onnx"
     contract = OnnxPolicy(out["k3"]).contract
@@ -284,7 +291,7 @@ def test_the_shadow_skips_k_steps_after_a_lost_report(policies: dict[str, Path])
 # ---- on board --------------------------------------------------------------------------------
 #: on-board action vs onnxruntime on the same state and ring (the C's float32 arithmetic)
 TOL_ONBOARD = 1e-5
-#: SEED's note: a random net's closed loop (its action is the next state's action entry, and
+#: SEED: a random net's closed loop (its action is the next state's action entry, and
 #: the ring holds K more) amplifies the float32 difference between the C and onnxruntime: for
 #: seeds 3, 4 and 11 the host and on-board loops of test_the_c_ring_is_history_ring part by
 #: 2.5e-5 to 2.6e-4 over 200 clusters, seed 12 stays at 2e-6. The ring is bit for bit the same
@@ -359,6 +366,32 @@ def test_the_c_ring_is_history_ring(policies: dict[str, Path], tmp_path: Path) -
         assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), f"step {t}"
     # the on-board states are the host loop's: the C ring is the ring of training too
     assert np.abs(rings - data["hist"]).max() <= TOL_ONBOARD
+
+
+def test_firmware_c_test_of_autonomous_mode_with_history(
+    policies: dict[str, Path], tmp_path: Path
+) -> None:
+    """firmware/policy/tests/test_auto_mode.c in a firmware built with a history policy: the
+    state machine's ring (ratfw_t.autonomous.history) is the one ratfw_auto_step keeps on the
+    same reported cluster states, step by step, besides its actions and states. (The test's
+    synthetic sensors are for a mean-state policy: its fall check reads the pose directly.)"""
+    from rat_hil.native.build import FIRMWARE_DIR, cmake_build
+    from rat_hil.policy.to_c import onnx_to_c
+
+    policy_c = tmp_path / "mean_c"
+    onnx_to_c(policies["mean"], policy_c)
+
+    build = cmake_build(
+        FIRMWARE_DIR / "build" / "pytest-policy-history",
+        build_type="Debug",
+        targets=("test_auto_mode",),
+        extra=("-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={policy_c}"),
+    )
+    proc = subprocess.run(
+        [str(build / "policy" / "test_auto_mode")], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert " 0 failures" in proc.stdout
 
 
 def _ring_rows(states: np.ndarray) -> np.ndarray:

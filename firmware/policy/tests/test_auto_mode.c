@@ -168,6 +168,12 @@ static void test_onboard_loop(void)
             for (i = 0u; i < RATFW_AUTO_N_STATE; ++i) {
                 CHECK_FEQ(a.state[i], shadow.state[i]);
             }
+#if RATFW_AUTO_HISTORY_LEN > 0
+            /* the firmware's ring is the one ratfw_auto_step keeps on the same states */
+            for (i = 0u; i < RATFW_AUTO_HISTORY_LEN * RATFW_AUTO_N_STATE; ++i) {
+                CHECK_FEQ(fw.autonomous.history[i], shadow.history[i]);
+            }
+#endif
             if (clusters == 0) { /* the reset cluster: a = 0, r = 0 */
                 for (i = 0u; i < 9u; ++i) {
                     CHECK_FEQ(a.state[i], 0.0f);
