@@ -18,8 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 # exit codes: 0 written; 2 usage / wrong robot; 130 Ctrl-C (disarmed, nothing written) are the
 # shared ones of every verb that drives a robot (core.exits)
@@ -303,38 +304,20 @@ def _imu(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: 
         else f"write this IMU calibration to {out} (this firmware takes "
         "no IMU calibration, no RAT_CAP_IMU_CALIBRATION: the file only)"
     )
-    if not op.confirm(where[0].upper() + where[1:] + "?", robot.idle):
-        _say("calibrate: not confirmed: nothing was uploaded or written")
-        return EXIT_ABORTED
-    digest = upload_imu(robot, cal, str(out))  # disarmed: measure_imu disarmed at its end
-    cal.save(out)
-    _say(
-        f"calibrate: robot {robot_id:08x}: IMU calibration "
-        f"{'uploaded (hash ' + digest + ') and ' if digest else ''}written to {out}"
-    )
-    if as_json:
-        print(
-            json.dumps(
-                {
-                    "robot_id": f"{robot_id:08x}",
-                    "file": str(out),
-                    "imu_calibration_hash": digest,
-                    "imu": {
-                        "gyro_bias": list(g.bias),
-                        "std": list(g.std),
-                        "ticks": g.ticks,
-                        "tries": g.tries,
-                        "accel_offset": list(a.offset),
-                        "accel_scale": list(a.scale),
-                        "mounting": list(a.mounting),
-                        "tilt_deg": a.tilt_deg,
-                        "faces": {k: list(v) for k, v in a.faces.items()},
-                    },
-                },
-                indent=1,
-            )
-        )
-    return EXIT_OK
+    report = {
+        "gyro_bias": list(g.bias),
+        "std": list(g.std),
+        "ticks": g.ticks,
+        "tries": g.tries,
+        "accel_offset": list(a.offset),
+        "accel_scale": list(a.scale),
+        "mounting": list(a.mounting),
+        "tilt_deg": a.tilt_deg,
+        "faces": {k: list(v) for k, v in a.faces.items()},
+    }
+    # disarmed: measure_imu disarmed at its end
+    part = _Part("IMU calibration", "imu_calibration_hash", "imu", upload_imu)
+    return _confirm_upload(robot, op, robot_id, out, cal, where, part, report, as_json)
 
 
 def _feet(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json: bool) -> int:
@@ -363,13 +346,49 @@ def _feet(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json:
         else f"write these foot thresholds to {out} (this firmware "
         "takes no foot calibration, no RAT_CAP_FOOT_CALIBRATION: update it to use them)"
     )
+    report = {
+        "threshold": list(res.threshold),
+        "unloaded": list(res.unloaded),
+        "loaded": list(res.loaded),
+        "noise": list(res.noise),
+    }
+    # disarmed: measure_feet disarmed at its end
+    part = _Part("foot thresholds", "foot_calibration_hash", "feet", upload_feet)
+    return _confirm_upload(robot, op, robot_id, out, cal, where, part, report, as_json)
+
+
+class _Part(NamedTuple):
+    """What differs between the IMU and the feet steps' confirm-upload-write tail."""
+
+    #: the part as the final message names it
+    name: str
+    #: the JSON report's key of the firmware's hash and of the part's own numbers
+    hash_key: str
+    key: str
+    #: calibration.upload's upload_imu / upload_feet: the firmware's hash, None if not taken
+    upload: Callable[[Any, Any, str], str | None]
+
+
+def _confirm_upload(
+    robot: Any,
+    op: Any,
+    robot_id: int,
+    out: Path,
+    cal: Any,
+    where: str,
+    part: _Part,
+    report: dict[str, Any],
+    as_json: bool,
+) -> int:
+    """Ask `where` (the sentence, uncapitalised), then upload the part (when the firmware
+    takes it), write the file and report."""
     if not op.confirm(where[0].upper() + where[1:] + "?", robot.idle):
         _say("calibrate: not confirmed: nothing was uploaded or written")
         return EXIT_ABORTED
-    digest = upload_feet(robot, cal, str(out))  # disarmed: measure_feet disarmed at its end
+    digest = part.upload(robot, cal, str(out))
     cal.save(out)
     _say(
-        f"calibrate: robot {robot_id:08x}: foot thresholds "
+        f"calibrate: robot {robot_id:08x}: {part.name} "
         f"{'uploaded (hash ' + digest + ') and ' if digest else ''}written to {out}"
     )
     if as_json:
@@ -378,13 +397,8 @@ def _feet(robot: Any, op: Any, robot_id: int, out: Path, previous: Any, as_json:
                 {
                     "robot_id": f"{robot_id:08x}",
                     "file": str(out),
-                    "foot_calibration_hash": digest,
-                    "feet": {
-                        "threshold": list(res.threshold),
-                        "unloaded": list(res.unloaded),
-                        "loaded": list(res.loaded),
-                        "noise": list(res.noise),
-                    },
+                    part.hash_key: digest,
+                    part.key: report,
                 },
                 indent=1,
             )
