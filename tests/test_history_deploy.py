@@ -157,6 +157,32 @@ def test_deploy_feeds_the_ring_on_a_sim_robot(policies: dict[str, Path]) -> None
     print(f"sim: {CLUSTERS} clusters, |deploy - ort(s_t, ring)| max {diff:.2g}")
 
 
+def test_replay_feeds_the_ring_as_deploy_did(policies: dict[str, Path], tmp_path: Path) -> None:
+    """`rat-hil replay --policy` (compare_policy) of a deploy log: the policy's ring is fed
+    from the recorded states, restarted at the episode, so the policy that made the log
+    replays its own actions exactly (where the safety filter left them as they were) and the
+    contract's history draws no warning."""
+    from rat_hil.deploy.replay import compare_policy
+    from rat_hil.deploy.telemetry import read_log
+
+    log = tmp_path / "run.mcap"
+    robot = SimRobot("plane", TimingConfig(obs_mode="estimated"))
+    # no blend-in and a change limit the actions never reach: the logged action is the raw one
+    opt = options(policies["k3"], "sim:plane", log=log, engage_s=0.0, max_delta_per_tick=1.0)
+    rep = deploy(opt, say=lambda _: None, robot=robot)
+    assert rep.exit_code == EXIT_OK, rep.message
+    got = read_log(log)
+    loop = [m["controller"] != "exit-ramp" for m in got["/action"]]
+    assert sum(loop) == CLUSTERS
+    c = compare_policy(got, policies["k3"])
+    assert c.warnings == [] and c.n == len(loop)
+    states, recorded = got.array("/action", "state"), got.array("/action", "action")
+    fresh = OnnxPolicy(policies["k3"])
+    fresh.reset()
+    replayed = np.array([fresh.act(s) for s in states])
+    assert np.abs(replayed - recorded)[np.array(loop)].max() == 0.0
+
+
 @pytest.fixture(scope="module")
 def sitl() -> Any:
     from rat_hil.sim.sitl import SitlProcess

@@ -247,11 +247,21 @@ def compare_policy(
 
         fields = {k: robot[k] for k in RobotInfo.__dataclass_fields__ if k in robot}
         fields["capabilities"] = frozenset(fields.get("capabilities", ()))
-        try:
-            notes += policy.contract.mismatches(RobotInfo(**fields))
+        from rat_hil.core.history import supported_history
+
+        try:  # (its ring is fed below, as deploy fed it)
+            notes += policy.contract.mismatches(RobotInfo(**fields), history=supported_history())
         except TypeError:
             notes.append("the log's robot info is incomplete")
-    replayed = np.array([policy.act(s) for s in states])
+    rows: list[np.ndarray] = []
+    last: int | None = None
+    episodes = [int(m.get("episode", -1)) for m in log["/action"]]
+    for state, episode in zip(states, episodes, strict=True):
+        if episode != last:  # an episode's first state restarts the policy's history ring
+            policy.reset()
+            last = episode
+        rows.append(policy.act(state))
+    replayed = np.array(rows)
     diff = np.abs(replayed - recorded)
     finite = np.isfinite(diff)
     d = np.where(finite, diff, 0.0)
