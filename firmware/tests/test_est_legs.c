@@ -79,6 +79,15 @@ static void test_default_bounds_and_hash(void)
     /* a row: past the last refused, one row changes only its coefficients */
     ratfw_est_init(&e, 60.0f);
     CHECK_EQ_INT(ratfw_est_set_leg_row(&e, RATFW_EST_LEG_ROWS, t.poly[0][0]), -1);
+    {
+        float bad_row[RATFW_EST_LEG_TERMS];
+        memcpy(bad_row, t.poly[1][2], sizeof bad_row);
+        bad_row[9] = -2.0f; /* past RATFW_EST_LEG_COEF_MAX: the row refused, nothing changed */
+        CHECK_EQ_INT(ratfw_est_set_leg_row(&e, 5u, bad_row), -1);
+        bad_row[9] = NAN;
+        CHECK_EQ_INT(ratfw_est_set_leg_row(&e, 5u, bad_row), -1);
+        CHECK(legs_equal(&e.legs, &d));
+    }
     CHECK_EQ_INT(ratfw_est_set_leg_row(&e, 7u, t.poly[2][1]), 0);
     memcpy(d.poly[2][1], t.poly[2][1], sizeof d.poly[2][1]);
     CHECK(legs_equal(&e.legs, &d));
@@ -247,8 +256,12 @@ static void test_upload_rules(void)
     CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_ARM), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_set_est_leg_row(&fw, 0u, d.poly[0][0]), RATFW_RESULT_DENIED);
     CHECK_EQ_INT(ratfw_set_est_legs(&fw, &d), RATFW_RESULT_DENIED);
+    CHECK_EQ_INT(ratfw_set_est_legs_default(&fw), RATFW_RESULT_DENIED);
     CHECK_EQ_INT(ratfw_est_legs_hash_of(&fw), ratfw_est_legs_hash(&t));
     CHECK_EQ_INT(ratfw_command(&fw, RATFW_CMD_DISARM), RATFW_RESULT_ACCEPTED);
+    CHECK_EQ_INT(ratfw_set_est_legs_default(&fw), RATFW_RESULT_ACCEPTED);
+    CHECK_EQ_INT(ratfw_est_legs_hash_of(&fw), h0);
+    CHECK_EQ_INT(ratfw_set_est_legs(&fw, &t), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_set_est_legs(&fw, &d), RATFW_RESULT_ACCEPTED);
     CHECK_EQ_INT(ratfw_est_legs_hash_of(&fw), h0);
 }

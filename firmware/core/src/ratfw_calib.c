@@ -217,6 +217,18 @@ int ratfw_set_est_legs(ratfw_t *fw, const ratfw_est_legs_t *legs)
                                                    : (int)RATFW_RESULT_INVALID;
 }
 
+int ratfw_set_est_legs_default(ratfw_t *fw)
+{
+    if (fw == NULL) {
+        return (int)RATFW_RESULT_INVALID;
+    }
+    if (fw->state != (uint8_t)RATFW_STATE_DISARMED) {
+        return (int)RATFW_RESULT_DENIED;
+    }
+    ratfw_est_set_legs_default(&fw->est);
+    return (int)RATFW_RESULT_ACCEPTED;
+}
+
 void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo)
 {
     uint8_t i;

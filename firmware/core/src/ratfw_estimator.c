@@ -158,13 +158,24 @@ int ratfw_est_set_legs(ratfw_est_t *e, const ratfw_est_legs_t *legs)
 
 int ratfw_est_set_leg_row(ratfw_est_t *e, uint32_t row, const float coef[RATFW_EST_LEG_TERMS])
 {
-    ratfw_est_legs_t t;
+    uint32_t i;
     if (row >= RATFW_EST_LEG_ROWS || coef == NULL) {
         return -1;
     }
-    t = e->legs;
-    memcpy(t.poly[row / 3u][row % 3u], coef, sizeof t.poly[0][0]);
-    return ratfw_est_set_legs(e, &t);
+    for (i = 0u; i < RATFW_EST_LEG_TERMS; ++i) { /* the bounds of ratfw_est_legs_valid */
+        if (!(fabsf(coef[i]) <= RATFW_EST_LEG_COEF_MAX)) {
+            return -1;
+        }
+    }
+    memcpy(e->legs.poly[row / 3u][row % 3u], coef, sizeof e->legs.poly[0][0]);
+    legs_of(e);
+    return 0;
+}
+
+void ratfw_est_set_legs_default(ratfw_est_t *e)
+{
+    ratfw_est_legs_default(&e->legs);
+    legs_of(e);
 }
 
 void ratfw_est_servo_model_default(ratfw_est_servo_model_t *model)

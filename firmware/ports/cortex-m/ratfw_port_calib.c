@@ -172,11 +172,18 @@ static void set_defaults(ratfw_t *fw)
     ratfw_imu_cal_values_default(&v);
     (void)ratfw_set_imu_calibration(fw, &v);
     (void)ratfw_set_foot_calibration(fw, no_feet);
-    {
-        ratfw_est_legs_t legs;
-        ratfw_est_legs_default(&legs);
-        (void)ratfw_set_est_legs(fw, &legs);
+    (void)ratfw_set_est_legs_default(fw);
+}
+
+/* Row r of the record's leg table (at p) into the firmware. */
+static int set_leg_row(ratfw_t *fw, const uint8_t *p, uint8_t r)
+{
+    float coef[RATFW_EST_LEG_TERMS];
+    uint32_t i;
+    for (i = 0u; i < RATFW_EST_LEG_TERMS; ++i) {
+        coef[i] = get_f32(p + 4u * (RATFW_EST_LEG_TERMS * r + i));
     }
+    return ratfw_set_est_leg_row(fw, r, coef) == (int)RATFW_RESULT_ACCEPTED;
 }
 
 int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
@@ -184,7 +191,7 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     ratfw_servo_cal_t cal[RATFW_N_SERVOS];
     ratfw_imu_cal_values_t imu;
     float feet[RATFW_N_FEET];
-    ratfw_est_legs_t legs;
+    const uint8_t *legs = NULL; /* the record's leg table (version 3), NULL: the default */
     const uint8_t *p = rec + RATFW_PORT_CALIB_HEADER_LEN;
     int r = check(rec, n);
     uint32_t len = r == (int)RATFW_PORT_CALIB_LOADED ? get_u16(rec + OFF_LENGTH) : 0u;
@@ -224,12 +231,12 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
         feet[i] = v2 ? get_f32(p + 4 * i) : no_feet[i];
     }
     p += RATFW_PORT_CALIB_FEET_LEN;
-    /* versions 1 and 2 have no leg table: the generated default */
-    ratfw_est_legs_default(&legs);
+    /* versions 1 and 2 have no leg table: the generated default. Read in place, row by row
+       (no 480-byte copy on the boot's stack), checked whole before anything is applied */
     if (v3) {
-        float *c = &legs.poly[0][0][0];
-        for (i = 0; i < (int)(RATFW_PORT_CALIB_LEGS_LEN / 4u); ++i) {
-            c[i] = get_f32(p + 4 * i);
+        legs = p;
+        for (i = 0; ok && i < (int)(RATFW_PORT_CALIB_LEGS_LEN / 4u); ++i) {
+            ok = fabsf(get_f32(p + 4 * i)) <= RATFW_EST_LEG_COEF_MAX; /* also refuses NaN */
         }
     }
     /* checked whole first, so that a refused servo 5 does not leave servos 0-4 applied */
@@ -238,7 +245,12 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     }
     ok = ok && ratfw_set_imu_calibration(fw, &imu) == (int)RATFW_RESULT_ACCEPTED;
     ok = ok && ratfw_set_foot_calibration(fw, feet) == (int)RATFW_RESULT_ACCEPTED;
-    ok = ok && ratfw_set_est_legs(fw, &legs) == (int)RATFW_RESULT_ACCEPTED;
+    if (legs == NULL) {
+        ok = ok && ratfw_set_est_legs_default(fw) == (int)RATFW_RESULT_ACCEPTED;
+    }
+    for (s = 0u; ok && legs != NULL && s < (uint8_t)RATFW_EST_LEG_ROWS; ++s) {
+        ok = set_leg_row(fw, legs, s);
+    }
     if (!ok) {
         set_defaults(fw);
         return (int)RATFW_PORT_CALIB_REFUSED;

@@ -468,6 +468,8 @@ int ratfw_set_est_leg_row(ratfw_t *fw, uint8_t row, const float coef[RATFW_EST_L
 /** The whole leg table at once (a port loading it from its storage), as
  *  ratfw_set_est_leg_row. Returns RATFW_RESULT_*. */
 int ratfw_set_est_legs(ratfw_t *fw, const ratfw_est_legs_t *legs);
+/** Back to the generated default leg table; only while DISARMED. Returns RATFW_RESULT_*. */
+int ratfw_set_est_legs_default(ratfw_t *fw);
 /** 1 if ratfw_set_foot_calibration would take these thresholds (state aside). */
 int ratfw_foot_cal_valid(const float threshold[RATFW_N_FEET]);
 /** FNV-1a 32 of 4 thresholds as float32 little-endian, a NaN as 0x7FC00000. */

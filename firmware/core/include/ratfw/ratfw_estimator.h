@@ -130,6 +130,8 @@ int ratfw_est_set_legs(ratfw_est_t *e, const ratfw_est_legs_t *legs);
 /** One row of the table (row = 3 * leg + axis, 0..RATFW_EST_LEG_ROWS-1; the coefficients
  *  of ratfw_est_legs_t.poly[leg][axis]), as ratfw_est_set_legs.  Returns 0 or -1. */
 int ratfw_est_set_leg_row(ratfw_est_t *e, uint32_t row, const float coef[RATFW_EST_LEG_TERMS]);
+/** Back to the default leg table (as ratfw_est_set_legs with ratfw_est_legs_default's). */
+void ratfw_est_set_legs_default(ratfw_est_t *e);
 /**
  * Set the servo model (kept across resets) and reset.  Returns 0, or -1 (model unchanged)
  * if a value is out of range: speed not finite and > 0, tau not finite and >= 0, latency
