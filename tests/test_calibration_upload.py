@@ -9,19 +9,17 @@ corrupt or missing calibration before anything arms, with the exit codes of docs
 from __future__ import annotations
 
 import dataclasses
-import json
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from calibration_cases import default_servos, deploy
 from waits import events_before_mark
 
 from calibration.file import Calibration, CalibrationMismatch, ImuCalibration, ServoCalibration
 from calibration.upload import imu_hash, upload, verify
-from rat_hil.cli.main import main as cli_main
 from rat_hil.link.errors import FirmwareRefused
 from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION, foot_calibration_hash
 from rat_hil.robot.link import LinkRobot
@@ -49,15 +47,7 @@ def skewed(robot_id: int = 0, shift_us: float = 0.0) -> Calibration:
 
 
 def default_calibration() -> Calibration:
-    row = ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)
-    return Calibration(robot_id=0, servos=(row,) * 8)
-
-
-@pytest.fixture()
-def sitl() -> Iterator[SitlProcess]:
-    """A SITL of its own: these tests change its calibration."""
-    with SitlProcess("plane") as proc:
-        yield proc
+    return Calibration(robot_id=0, servos=default_servos())
 
 
 def armed_events(events: list[dict]) -> list[dict]:
@@ -98,12 +88,6 @@ def test_another_robots_file_is_refused_before_anything_is_sent(sitl: SitlProces
 
 
 # ---- deploy ---------------------------------------------------------------------------------
-def deploy(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict]:
-    rc = cli_main(["deploy", "--gait", *args, "--json", "--quiet"])
-    out, _ = capsys.readouterr()
-    return rc, json.loads(out)
-
-
 def test_deploy_refuses_a_mismatch_before_arming_then_uploads_on_request(
     sitl: SitlProcess, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -14,27 +14,24 @@ from __future__ import annotations
 import json
 import math
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from calibration_cases import default_servos, deploy
 
 from calibration.file import (
     Calibration,
     CalibrationMismatch,
     FeetCalibration,
-    ServoCalibration,
     load,
 )
 from calibration.upload import feet_hash, takes_feet, upload, upload_feet, verify
 from rat_hil.bench.calibration.feet import ContactSitl, contact_errors
 from rat_hil.bench.calibration.in_sitl import feet_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.cli.main import main as cli_main
 from rat_hil.link.errors import FirmwareRefused
 from rat_hil.link.messages import FootCalibrationSet
 from rat_hil.policy.runtime import OnnxPolicy
-from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sim.sitl import FootErrors, SitlProcess
 
@@ -57,15 +54,7 @@ WRONG_WITH = 0.02
 
 
 def with_feet(feet: FeetCalibration | None = FEET) -> Calibration:
-    row = ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)
-    return Calibration(robot_id=0, servos=(row,) * 8, feet=feet)
-
-
-@pytest.fixture()
-def sitl() -> Iterator[SitlProcess]:
-    """A SITL of its own: these tests change its calibration."""
-    with SitlProcess("plane") as proc:
-        yield proc
+    return Calibration(robot_id=0, servos=default_servos(), feet=feet)
 
 
 def test_none_is_the_default_and_hashes_as_documented(sitl: SitlProcess) -> None:
@@ -96,40 +85,21 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
     # deploy goes through calibration.upload: other thresholds are a mismatch (exit 5) ...
     other = FeetCalibration(threshold=(0.2, 0.2, 0.2, 0.2))
     path = with_feet(other).save(tmp_path / "robot.toml")
-    rc = cli_main(
-        [
-            "deploy",
-            "--gait",
-            "--port",
-            sitl.path,
-            "--calibration",
-            str(path),
-            "--json",
-            "--quiet",
-            "--dry-run",
-        ]
-    )
-    report = json.loads(capsys.readouterr()[0])
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run")
     assert rc == 5 and "foot thresholds hash to" in report["message"], report
     assert not report["armed"]
     # ... which --upload-calibration uploads before arming
-    rc = cli_main(
-        [
-            "deploy",
-            "--gait",
-            "--port",
-            sitl.path,
-            "--calibration",
-            str(path),
-            "--json",
-            "--quiet",
-            "--upload-calibration",
-            "--lockstep",
-            "--clusters",
-            "3",
-        ]
+    rc, report = deploy(
+        capsys,
+        "--port",
+        sitl.path,
+        "--calibration",
+        str(path),
+        "--upload-calibration",
+        "--lockstep",
+        "--clusters",
+        "3",
     )
-    report = json.loads(capsys.readouterr()[0])
     assert rc == 0 and report["calibration"]["uploaded"] is True, report
     assert report["calibration"]["feet_hash"] == f"{feet_hash(other):08x}", report
     assert report["calibration"]["feet_hash"] != f"{NONE_HASH:08x}"

@@ -11,17 +11,16 @@ from __future__ import annotations
 
 import json
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from calibration_cases import default_servos, deploy
 
 from calibration.file import (
     Calibration,
     CalibrationMismatch,
     ImuCalibration,
-    ServoCalibration,
     load,
 )
 from calibration.upload import imu_hash, takes_imu, upload, upload_imu, verify
@@ -30,10 +29,8 @@ from rat_hil.bench.calibration.in_sitl import imu_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import ScriptedOperator
 from rat_hil.cli import calibrate as cli
 from rat_hil.cli.main import build_parser
-from rat_hil.cli.main import main as cli_main
 from rat_hil.link.errors import FirmwareRefused
 from rat_hil.link.messages import ImuCalibrationSet
-from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sim.sitl import SitlProcess
 
@@ -50,19 +47,11 @@ IMU = ImuCalibration(
 
 
 def with_imu(imu: ImuCalibration | None = IMU) -> Calibration:
-    row = ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION)
-    return Calibration(robot_id=0, servos=(row,) * 8, imu=imu)
+    return Calibration(robot_id=0, servos=default_servos(), imu=imu)
 
 
 def f32(values: tuple[float, ...]) -> tuple[float, ...]:
     return tuple(float(v) for v in np.asarray(values, np.float32))
-
-
-@pytest.fixture()
-def sitl() -> Iterator[SitlProcess]:
-    """A SITL of its own: these tests change its calibration."""
-    with SitlProcess("plane") as proc:
-        yield proc
 
 
 def test_the_identity_is_the_default_and_hashes_as_documented(sitl: SitlProcess) -> None:
@@ -95,39 +84,20 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
             verify(robot, with_imu(ImuCalibration()))
     # deploy goes through calibration.upload: another [imu] part is a mismatch (exit 5)
     other = with_imu(ImuCalibration(gyro_bias=(0.01, 0.0, 0.0))).save(tmp_path / "robot.toml")
-    rc = cli_main(
-        [
-            "deploy",
-            "--gait",
-            "--port",
-            sitl.path,
-            "--calibration",
-            str(other),
-            "--json",
-            "--quiet",
-            "--dry-run",
-        ]
-    )
-    report = json.loads(capsys.readouterr()[0])
+    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(other), "--dry-run")
     assert rc == 5 and "IMU calibration hashes to" in report["message"], report
     assert not report["armed"]
-    rc = cli_main(
-        [
-            "deploy",
-            "--gait",
-            "--port",
-            sitl.path,
-            "--calibration",
-            str(other),
-            "--json",
-            "--quiet",
-            "--upload-calibration",
-            "--lockstep",
-            "--clusters",
-            "3",
-        ]
+    rc, report = deploy(
+        capsys,
+        "--port",
+        sitl.path,
+        "--calibration",
+        str(other),
+        "--upload-calibration",
+        "--lockstep",
+        "--clusters",
+        "3",
     )
-    report = json.loads(capsys.readouterr()[0])
     assert rc == 0 and report["calibration"]["uploaded"] is True, report
     uploaded = imu_hash(ImuCalibration(gyro_bias=(0.01, 0.0, 0.0)))
     assert uploaded != IDENTITY_HASH

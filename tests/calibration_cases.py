@@ -1,0 +1,25 @@
+"""What the calibration upload tests share: the firmware's default servo rows and deploy run
+in-process with a JSON report (deploy checks and uploads the calibration before arming)."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import pytest
+
+from calibration.file import ServoCalibration
+from rat_hil.cli.main import main as cli_main
+from rat_hil.protocol import DEFAULT_SERVO_CALIBRATION
+
+
+def default_servos() -> tuple[ServoCalibration, ...]:
+    """The servo table the firmware holds before any upload (its hash is docs/protocol.md's)."""
+    return (ServoCalibration.from_firmware_row(DEFAULT_SERVO_CALIBRATION),) * 8
+
+
+def deploy(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, dict[str, Any]]:
+    """`rat-hil deploy --gait ARGS --json --quiet`: its exit code and its report."""
+    rc = cli_main(["deploy", "--gait", *args, "--json", "--quiet"])
+    out, _ = capsys.readouterr()
+    return rc, json.loads(out)
