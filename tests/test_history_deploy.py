@@ -259,6 +259,24 @@ def test_deploy_cli_runs_a_history_policy_on_the_sitl(
     assert rep["clusters"] == 20 and rep["armed"]
 
 
+@pytest.mark.parametrize("verb", ["sitl", "hitl"])
+def test_an_on_board_ring_beyond_the_firmwares_is_a_usage_error(
+    policies: dict[str, Path], tmp_path: Path, verb: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`rat-hil sitl|hitl --policy` of a history longer than the on-board ring: one message,
+    exit 2, before any firmware is built or port opened."""
+    from rat_hil.cli.main import main
+
+    if verb == "hitl" and _hitl_unavailable() is not None:
+        pytest.skip(str(_hitl_unavailable()))
+    link = tmp_path / "link"
+    rc = main([verb, "--policy", str(policies["long"]), "--link", str(link)])
+    err = capsys.readouterr().err
+    assert rc == 2 and not link.exists()
+    assert f"a history of {HISTORY_MAX + 1} states; the firmware's on-board ring holds at " in err
+    assert f"train with --history {HISTORY_MAX} or fewer" in err and "Traceback" not in err
+
+
 def test_contract_check_of_a_ring(policies: dict[str, Path]) -> None:
     """supported_history(): what a runtime's ring feeds. It fits every length up to its
     maximum in its order and fill rule, and a policy without history."""

@@ -80,9 +80,9 @@ def add_parser(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from rat_hil.cli.sitl import serve, write_miscalibration
+    from rat_hil.cli.sitl import policy_c_of, serve, write_miscalibration
     from rat_hil.sim.hitl import Hitl, HitlUnavailable, check_tools
-    from rat_hil.sim.sitl import SitlOptions, policy_c_from_onnx
+    from rat_hil.sim.sitl import SitlOptions
 
     if args.board != "netduinoplus2":
         return main_linux(args)
@@ -94,13 +94,17 @@ def main(args: argparse.Namespace) -> int:
     except HitlUnavailable as exc:
         print(f"rat-hil hitl: {exc}", file=sys.stderr)
         return 2
+    policy_c, problem = policy_c_of(args)
+    if problem:
+        print(f"rat-hil hitl: {problem}", file=sys.stderr)
+        return 2
     write_miscalibration(args)
     options = SitlOptions(
         terrain=args.terrain,
         realtime=args.realtime,
         reset_noise=args.reset_noise,
         seed=args.seed,
-        policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
+        policy_c=policy_c,
         miscalibrate=args.miscalibrate,
     )
     return serve(

@@ -278,9 +278,25 @@ def _watchdog_ticks(text: str) -> int:
     return n
 
 
+def policy_c_of(args: argparse.Namespace) -> tuple[str | None, str]:
+    """The on-board policy's C directory (--policy-c, or generated from --policy) and the
+    problem that refuses it ("" if none): a graph the generator cannot translate (another op,
+    a history beyond the firmware's ring) is a usage error, not a traceback."""
+    if not args.policy:
+        return args.policy_c, ""
+    from rat_hil.core.contract import PolicyLoadError
+    from rat_hil.policy.c_graph import UnsupportedGraph
+    from rat_hil.sim.sitl import policy_c_from_onnx
+
+    try:
+        return policy_c_from_onnx(args.policy), ""
+    except (UnsupportedGraph, PolicyLoadError, OSError) as exc:
+        return None, f"--policy: {exc}"
+
+
 def main(args: argparse.Namespace) -> int:
     import mujoco_twin
-    from rat_hil.sim.sitl import Sitl, SitlOptions, policy_c_from_onnx
+    from rat_hil.sim.sitl import Sitl, SitlOptions
 
     # usage errors first, before the firmware is built or anything opened
     problem = link_problem(args.link) if args.link is not None else ""
@@ -318,6 +334,9 @@ def main(args: argparse.Namespace) -> int:
             twin_params = resolve(args.twin).twin_params()
         except ValueError as exc:
             problem = str(exc)
+    policy_c = None
+    if not problem:
+        policy_c, problem = policy_c_of(args)
     if problem:
         print(f"error: {problem}", file=sys.stderr)
         return 2
@@ -332,7 +351,7 @@ def main(args: argparse.Namespace) -> int:
         reset_noise=args.reset_noise,
         seed=args.seed,
         truth=not args.no_truth,
-        policy_c=policy_c_from_onnx(args.policy) if args.policy else args.policy_c,
+        policy_c=policy_c,
         key_file=args.key_file,
         miscalibrate=args.miscalibrate,
         calibration_store=args.calibration_store,
