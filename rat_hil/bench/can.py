@@ -131,27 +131,33 @@ def bus_load(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ) -> 
     }
 
 
+def gait_deploy(port: str, clusters: int) -> subprocess.CompletedProcess[str]:
+    """`rat-hil deploy --gait --lockstep --json --quiet` on a port, in a process of its own
+    (as on a robot computer), its output captured."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "rat_hil.cli.main",
+        "deploy",
+        "--gait",
+        "--lockstep",
+        "--port",
+        port,
+        "--clusters",
+        str(clusters),
+        "--json",
+        "--quiet",
+    ]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+
+
 def deploy_timing(link: str, clusters: int) -> dict[str, Any]:
     """One `rat-hil deploy --gait --lockstep` against a fresh SITL of the link."""
     from rat_hil.sim.sitl import SitlProcess
 
     args = ("--can",) if link == "slcan" else ()
     with SitlProcess("plane", *args) as sitl:
-        cmd = [
-            sys.executable,
-            "-m",
-            "rat_hil.cli.main",
-            "deploy",
-            "--gait",
-            "--lockstep",
-            "--port",
-            sitl.port,
-            "--clusters",
-            str(clusters),
-            "--json",
-            "--quiet",
-        ]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        proc = gait_deploy(sitl.port, clusters)
     if proc.returncode != 0:
         raise RuntimeError(f"deploy on {link} failed ({proc.returncode}): {proc.stderr}")
     t = json.loads(proc.stdout)["timing"]
@@ -193,21 +199,7 @@ def independent_reader(clusters: int) -> dict[str, Any]:
 
             thread = threading.Thread(target=read, daemon=True)
             thread.start()
-            cmd = [
-                sys.executable,
-                "-m",
-                "rat_hil.cli.main",
-                "deploy",
-                "--gait",
-                "--lockstep",
-                "--port",
-                sitl.port,
-                "--clusters",
-                str(clusters),
-                "--json",
-                "--quiet",
-            ]
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+            proc = gait_deploy(sitl.port, clusters)
             time.sleep(0.5)
             stop.set()
             thread.join(2)
