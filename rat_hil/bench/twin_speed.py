@@ -69,8 +69,8 @@ def env_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> float:
 def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tuple[float, float]:
     """Bare physics along the env's own trajectory: record its per-substep set points
     (untimed), then replay them from the same start states (timed), twice: as a Python loop
-    of mj_step calls, and as one mujoco.rollout call per tick (the substep loop in C, as the
-    twin steps). Returns (mj_step loop, rollout) ticks per second."""
+    of mj_step calls, and as mujoco.rollout calls as the twin made them (the substep loop in C,
+    a tick or a time cluster per call). Returns (mj_step loop, rollout) ticks per second."""
     import mujoco
 
     from rat_hil.sim.env import RatEnv
@@ -119,16 +119,14 @@ def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tu
     loop_s = time.perf_counter() - t0
     # the replay is the env's trajectory: it ends where the env ended, bit for bit
     assert np.array_equal(data.qpos, end_qpos), "mj_step replay left the env's trajectory"
-    n_sub = twin.n_substeps
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.zeros((1, mujoco.mj_stateSize(model, full)))
-    states = np.zeros((1, n_sub, state0.shape[1]))
-    sensors = np.zeros((1, n_sub, model.nsensordata))
     user_spec = int(mujoco.mjtState.mjSTATE_USER)
     t0 = time.perf_counter()
     for (first, state), end in zip(starts, ends, strict=True):
         mujoco.mj_setState(model, data, state, kind)
         for rows in ticks_ctrl[first:end]:
+            # one call per call of the twin's (a tick, or a time cluster's ticks at once)
             mujoco.mj_getState(model, data, state0[0], full)
             real_rollout.rollout(
                 [model],
@@ -137,15 +135,16 @@ def replayed_ticks_per_s(terrain: str, ticks: int, obs_mode: str = "mean") -> tu
                 rows[None],
                 control_spec=user_spec,
                 skip_checks=True,
-                nstep=n_sub,
+                nstep=len(rows),
                 initial_warmstart=data.qacc_warmstart[None],
-                state=states,
-                sensordata=sensors,
+                state=np.zeros((1, len(rows), state0.shape[1])),
+                sensordata=np.zeros((1, len(rows), model.nsensordata)),
             )
     rollout_s = time.perf_counter() - t0
     assert np.array_equal(data.qpos, end_qpos), "rollout replay left the env's trajectory"
     env.close()
-    return len(ticks_ctrl) / loop_s, len(ticks_ctrl) / rollout_s
+    n_ticks = sum(len(rows) for rows in ticks_ctrl) / twin.n_substeps
+    return n_ticks / loop_s, n_ticks / rollout_s
 
 
 def main() -> None:
@@ -199,7 +198,8 @@ def main() -> None:
         f"{raw_best / DEFAULT_TICK_HZ:.0f}x |\n"
         f"| raw `mj_step` loop, the env's trajectory replayed | {replay_best:.0f} | "
         f"{replay_best / DEFAULT_TICK_HZ:.0f}x |\n"
-        f"| `mujoco.rollout` per tick, the env's trajectory replayed | {roll_best:.0f} | "
+        "| `mujoco.rollout` as the twin calls it (a cluster per call), the env's trajectory "
+        f"replayed | {roll_best:.0f} | "
         f"{roll_best / DEFAULT_TICK_HZ:.0f}x |\n"
         f"| `RatEnv.step` (time cluster, reward, env) | {env_best:.0f} | "
         f"{env_best / DEFAULT_TICK_HZ:.0f}x |\n\n"
