@@ -64,14 +64,11 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
     d = tmp_path_factory.mktemp("history_policies")
     out: dict[str, Path] = {}
-    for name, k, mode in (
-        ("k3", K, "estimated"),
-        ("long", HISTORY_MAX + 1, "estimated"),
-        ("mean", K, "mean"),
-    ):
-        ckpt = random_checkpoint(d / f"{name}.pt", seed=SEED, history=k, obs_mode=mode)
+    for name, mode in (("k3", "estimated"), ("mean", "mean")):
+        ckpt = random_checkpoint(d / f"{name}.pt", seed=SEED, history=K, obs_mode=mode)
         export_checkpoint(ckpt, d / f"{name}.onnx")
         out[name] = d / f"{name}.onnx"
+    out["long"] = _long_policy(d / "long.onnx")
     contract = OnnxPolicy(out["k3"]).contract
     assert contract is not None and contract.history == history_spec(K)
     for name, field, value in (("order", "order", "oldest_first"), ("fill", "fill", "zeros")):
@@ -80,6 +77,36 @@ def policies(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         write_contract(path, replace(contract, history={**contract.history, field: value}))
         out[name] = path
     return out
+
+
+def _long_policy(path: Path) -> Path:
+    """A policy with a history of HISTORY_MAX + 1 states, made outside `rat-hil train` (which
+    refuses that --history): the learner's network, exported with the history input."""
+    from rat_hil.training.model import ActorCritic
+    from rat_hil.training.normalizer import RunningMeanStd
+    from rat_hil.training.to_onnx import export_policy
+
+    k = HISTORY_MAX + 1
+    n_obs = STATE_SIZE * (1 + k)
+    timing = TimingConfig(obs_mode="estimated")
+    return export_policy(
+        ActorCritic(n_obs, 8),
+        RunningMeanStd((n_obs,)),
+        path,
+        n_step=timing.n_step,
+        obs_mode=timing.obs_mode,
+        tick_hz=timing.tick_hz,
+        obs_clip=10.0,
+        history=k,
+    )
+
+
+def test_train_refuses_a_history_beyond_the_firmwares_ring() -> None:
+    from rat_hil.training.config import TrainConfig
+
+    with pytest.raises(ValueError, match=f"at most {HISTORY_MAX} clusters.*deploy refuses"):
+        TrainConfig(history=HISTORY_MAX + 1)
+    assert TrainConfig(history=HISTORY_MAX).history == HISTORY_MAX
 
 
 class RecordingPilot(HostPilot):

@@ -48,8 +48,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         default=0,
         metavar="K",
         help="the policy also observes its last K cluster states (a ring, newest "
-        "first; the contract's history, the ONNX input 'history'); default 0: s_t "
-        "alone, the paper's",
+        "first; the contract's history, the ONNX input 'history'), K at most 16 (the "
+        "firmware's on-board ring); default 0: s_t alone, the paper's",
     )
     p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")
     p.add_argument(

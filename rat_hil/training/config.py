@@ -87,6 +87,14 @@ class TrainConfig:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.history < 0:
             raise ValueError(f"history must be >= 0 clusters, got {self.history}")
+        from rat_hil.core.history import HISTORY_MAX
+
+        if self.history > HISTORY_MAX:  # hours of training for a policy deploy refuses
+            raise ValueError(
+                f"history must be at most {HISTORY_MAX} clusters, got {self.history}: the "
+                "firmware's on-board ring holds that many (rat_hil.core.history.HISTORY_MAX) "
+                "and deploy refuses a longer one"
+            )
         if self.buffer_size % self.n_envs:
             raise ValueError("buffer_size must be a multiple of n_envs")
         if self.n_workers < 1 or self.n_workers > self.n_envs:
