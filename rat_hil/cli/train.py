@@ -15,6 +15,7 @@ from typing import Any
 
 from rat_hil.cli.options import add_profile_argument
 from rat_hil.core.config import DEFAULT_EPISODE_TICKS, DEFAULT_N_STEP, DEFAULT_TICK_HZ, OBS_MODES
+from rat_hil.core.history import HISTORY_MAX
 
 
 def add_parser(p: argparse.ArgumentParser) -> None:
@@ -48,8 +49,8 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         default=0,
         metavar="K",
         help="the policy also observes its last K cluster states (a ring, newest "
-        "first; the contract's history, the ONNX input 'history'), K at most 16 (the "
-        "firmware's on-board ring); default 0: s_t alone, the paper's",
+        "first; the contract's history, the ONNX input 'history'), K at most "
+        f"{HISTORY_MAX} (the firmware's on-board ring); default 0: s_t alone, the paper's",
     )
     p.add_argument("--envs", type=int, default=2, help="parallel envs (changes the data)")
     p.add_argument(
