@@ -52,11 +52,16 @@ def load_key(robot_id: int) -> bytes | None:
 
 def save_key(robot_id: int, key: bytes) -> Path:
     """Store a key (owner read/write only), atomically."""
+    path = key_path(robot_id)
+    return _write_key(path, path.with_suffix(".tmp"), key)
+
+
+def _write_key(path: Path, tmp: Path, key: bytes) -> Path:
+    """Write a key to `tmp` (0600: a secret), then rename it onto `path` (atomic: a reader
+    sees the old key or the new one, never half of one)."""
     if len(key) != KEY_LEN:
         raise ValueError(f"a signing key has {KEY_LEN} bytes, got {len(key)}")
-    path = key_path(robot_id)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "wb") as f:
         f.write(key)
@@ -81,16 +86,8 @@ def load_pending_key(robot_id: int) -> bytes | None:
 
 def save_pending_key(robot_id: int, key: bytes) -> Path:
     """Write the pending key (0600, atomically) beside the current one, which stays."""
-    if len(key) != KEY_LEN:
-        raise ValueError(f"a signing key has {KEY_LEN} bytes, got {len(key)}")
     path = pending_key_path(robot_id)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".new.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as f:
-        f.write(key)
-    os.replace(tmp, path)
-    return path
+    return _write_key(path, path.with_suffix(".new.tmp"), key)
 
 
 def commit_pending_key(robot_id: int) -> Path:
