@@ -288,9 +288,9 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         f"| idle tick (disarmed / armed) | {_s(c['idle_tick'])} |",
         f"| on-board policy step (ratfw_auto_step: s_t, reward, MLP) | {_s(pc['policy_step'])} |",
         f"| on-board cluster (policy step included) | {_s(pc['cluster'])} |",
-        f"| on-board estimator step (ratfw_est_step: attitude + velocity KF; in every tick "
-        f"of a cluster, whatever the observation mode), the trot in estimated mode (IMU "
-        f"model samples) | {_s(ec['estimator_step'])} |",
+        f"| on-board estimator step (ratfw_est_step: attitude + velocity KF; on every tick "
+        f"from power-up, disarmed or armed, whatever the observation mode), the trot in "
+        f"estimated mode (IMU model samples) | {_s(ec['estimator_step'])} |",
         f"| the same, the deploy above (mean mode, the twin's exact acc/gyro) | "
         f"{_s(c['estimator_step'])} |",
         f"| cluster in estimated mode (estimator included) | {_s(ec['cluster'])} |",
@@ -315,9 +315,11 @@ def markdown(r: dict[str, Any], args: argparse.Namespace) -> str:
         _signing_text(c, r["costs_signed"], r["deploy_signed"]),
         "",
         f"The state estimator is most of a cluster tick: {c['estimator_step']['mean']:,.0f} of "
-        f"the {c['tick']['mean']:,.0f} instructions (mean) in the deploy; it runs whatever the "
-        "observation mode (ratfw_tick_end), also in the mean mode where nothing reads its "
-        "output: a saving of that size is open for a port that never estimates.",
+        f"the {c['tick']['mean']:,.0f} instructions (mean) in the deploy; it runs on every "
+        "tick from power-up (ratfw_tick_end), disarmed too, so that its attitude has "
+        "converged when the robot is armed (docs/estimation.md), which is most of an idle "
+        "tick, and whatever the observation mode, also in the mean mode where nothing reads "
+        "its output: a saving of that size is open for a port that never estimates.",
         "",
         "## Image size",
         "",
