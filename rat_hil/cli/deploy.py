@@ -7,6 +7,7 @@ docs/deploy.md.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -93,8 +94,25 @@ def _baud(text: str) -> int:
     return n
 
 
+#: the options in seconds: flag, DeployOptions field, upper bound, lower bound excluded, help
+_DURATIONS: tuple[tuple[str, str, float, bool, str], ...] = (
+    ("--connect-timeout", "connect_timeout_s", 600, True, "handshake timeout"),
+    (
+        "--link-timeout",
+        "link_timeout_s",
+        60,
+        True,
+        "no cluster state for this long while armed = link lost",
+    ),
+    ("--settle", "settle_s", 60, False, "hold the neutral pose after arming"),
+    ("--engage", "engage_s", 60, False, "blend from neutral into the policy over this long"),
+    ("--ramp", "ramp_s", 60, False, "exit ramp to the rest pose, at least"),
+)
+
+
 def add_parser(p: argparse.ArgumentParser) -> None:
     from rat_hil.core.config import DEFAULT_TICK_HZ
+    from rat_hil.deploy.options import DeployOptions
     from rat_hil.protocol.limits import (
         WATCHDOG_TICKS_DEFAULT,
         WATCHDOG_TICKS_MAX,
@@ -143,41 +161,17 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run despite a contract mismatch (warned and logged; dangerous)",
     )
-    p.add_argument(
-        "--connect-timeout",
-        type=_seconds(0, 600, open_low=True),
-        default=3.0,
-        metavar="S",
-        help="handshake timeout (default 3 s)",
-    )
-    p.add_argument(
-        "--link-timeout",
-        type=_seconds(0, 60, open_low=True),
-        default=0.5,
-        metavar="S",
-        help="no cluster state for this long while armed = link lost (default 0.5)",
-    )
-    p.add_argument(
-        "--settle",
-        type=_seconds(0, 60),
-        default=0.5,
-        metavar="S",
-        help="hold the neutral pose after arming (default 0.5 s)",
-    )
-    p.add_argument(
-        "--engage",
-        type=_seconds(0, 60),
-        default=0.5,
-        metavar="S",
-        help="blend from neutral into the policy over this long (default 0.5 s)",
-    )
-    p.add_argument(
-        "--ramp",
-        type=_seconds(0, 60),
-        default=0.5,
-        metavar="S",
-        help="exit ramp to the rest pose, at least (default 0.5 s)",
-    )
+    # the durations in seconds: their defaults are DeployOptions' own
+    defaults = {f.name: f.default for f in dataclasses.fields(DeployOptions)}
+    for flag, field, hi, open_low, text in _DURATIONS:
+        default = defaults[field]
+        p.add_argument(
+            flag,
+            type=_seconds(0, hi, open_low=open_low),
+            default=default,
+            metavar="S",
+            help=f"{text} (default {default:g} s)",
+        )
     p.add_argument(
         "--max-delta-per-tick",
         type=_seconds(0, 2, open_low=True),
