@@ -21,10 +21,10 @@ import pytest
 from link_faults import N_STEPS, Reference, record_writes, reference_run, run_with_injection, same
 from links import LINKS, serial_only, sitl_args
 
-from rat_hil.link.can_record import RECORD_LEN
+from rat_hil.bench.fault_timing import CorruptingReads
 from rat_hil.link.errors import LinkClosed, LinkError
 from rat_hil.link.messages import Action, Heartbeat
-from rat_hil.link.transport import codec_for, transport_for
+from rat_hil.link.transport import transport_for
 from rat_hil.robot.link import LinkRobot
 from rat_hil.sim.sitl import SitlProcess
 
@@ -317,51 +317,6 @@ def test_host_parser_rescans_a_burst_of_fake_start_bytes_at_once() -> None:
     assert host.stats.crc_errors > 0
 
 
-class CorruptingTransport:
-    """Delegates to a transport and damages a share of the reads (seeded): lost or damaged
-    cluster states. Serial: one byte flipped, as a noisy cable does. CAN: one frame lost (a
-    corrupted frame never reaches a CAN receiver, its CRC-15 drops it; what an adapter loses
-    in an overrun is gone)."""
-
-    def __init__(self, inner, share: float, seed: int) -> None:
-        from rat_hil.link.can_transport import CanTransport
-
-        self.inner, self.share = inner, share
-        self.rng = np.random.default_rng(seed)
-        self.name = inner.name
-        self.frames = isinstance(inner, CanTransport)
-        self.corrupted = 0
-
-    def default_codec(self):  # type: ignore[no-untyped-def]
-        return codec_for(self.inner)
-
-    def open(self) -> None:
-        self.inner.open()
-
-    def read(self, timeout_s: float) -> bytes:
-        data = self.inner.read(timeout_s)
-        if data and self.rng.random() < self.share:
-            b = bytearray(data)
-            if self.frames:
-                k = int(self.rng.integers(0, len(b) // RECORD_LEN)) * RECORD_LEN
-                del b[k : k + RECORD_LEN]
-            else:
-                b[int(self.rng.integers(0, len(b)))] ^= 0x5A
-            self.corrupted += 1
-            data = bytes(b)
-        return data
-
-    def write(self, data: bytes) -> None:
-        self.inner.write(data)
-
-    def close(self) -> None:
-        self.inner.close()
-
-    @property
-    def is_open(self) -> bool:
-        return self.inner.is_open
-
-
 @pytest.mark.parametrize("seed", [11, 12])
 def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     shared_sitl: SitlProcess, seed: int
@@ -370,7 +325,7 @@ def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     is asked for again (RAT_CMD_RESEND_STATE, the action resent) and the run never hits the
     link timeout."""
     # clean while connecting and reading the counters (a lost ack is not what this is about)
-    transport = CorruptingTransport(transport_for(shared_sitl.port), 0.0, seed)
+    transport = CorruptingReads(transport_for(shared_sitl.port), 0.0, seed)
     # the longest watchdog (0.5 s): this is about lost frames, not about a host starved of CPU
     robot = LinkRobot(
         transport,

@@ -28,6 +28,7 @@ import numpy as np
 
 from rat_hil.bench.common import command_line, write_result
 from rat_hil.core.config import DEFAULT_TICK_HZ
+from rat_hil.link.can_record import RECORD_LEN
 from rat_hil.protocol.limits import WATCHDOG_TICKS_DEFAULT, WATCHDOG_TICKS_MAX
 
 
@@ -83,12 +84,20 @@ def link_loss(repeats: int) -> list[float]:
     return out
 
 
-class _LossyReads:
-    """A transport whose reads lose one byte now and then (seeded): a noisy cable."""
+class CorruptingReads:
+    """Delegates to a transport and damages a share of the reads (seeded): lost or damaged
+    cluster states. Serial: one byte flipped, as a noisy cable does. CAN: one frame lost (a
+    corrupted frame never reaches a CAN receiver, its CRC-15 drops it; what an adapter loses
+    in an overrun is gone). `corrupted` counts the damaged reads."""
 
     def __init__(self, inner: Any, share: float, seed: int) -> None:
-        self.inner, self.share, self.name = inner, share, inner.name
+        from rat_hil.link.can_transport import CanTransport
+
+        self.inner, self.share = inner, share
         self.rng = np.random.default_rng(seed)
+        self.name = inner.name
+        self.frames = isinstance(inner, CanTransport)
+        self.corrupted = 0
 
     def default_codec(self) -> Any:
         from rat_hil.link.transport import codec_for
@@ -102,7 +111,12 @@ class _LossyReads:
         data = self.inner.read(timeout_s)
         if data and self.rng.random() < self.share:
             b = bytearray(data)
-            b[int(self.rng.integers(0, len(b)))] ^= 0x5A
+            if self.frames:
+                k = int(self.rng.integers(0, len(b) // RECORD_LEN)) * RECORD_LEN
+                del b[k : k + RECORD_LEN]
+            else:
+                b[int(self.rng.integers(0, len(b)))] ^= 0x5A
+            self.corrupted += 1
             data = bytes(b)
         return data
 
@@ -123,7 +137,7 @@ def recovery(clusters: int, seed: int = 11) -> dict[str, Any]:
     from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess("plane") as sitl:
-        transport = _LossyReads(transport_for(sitl.path), 0.0, seed)
+        transport = CorruptingReads(transport_for(sitl.path), 0.0, seed)
         robot = LinkRobot(transport, timeout_s=2.0, watchdog_ticks=WATCHDOG_TICKS_MAX).connect()  # type: ignore[arg-type]
         rng = np.random.default_rng(seed)
         robot.reset()
