@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.training.parity import HOST_CFLAGS, host_cc
+from rat_hil.training.parity import C_STRICT_FP, C_WARNINGS, HOST_CFLAGS, host_cc
 
 ARM_CC = "arm-none-eabi-gcc"
 ARM_FLAGS = [
@@ -34,19 +34,8 @@ ARM_FLAGS = [
     "-mfpu=fpv4-sp-d16",
     "-mfloat-abi=hard",
     "-Os",
-    "-ffp-contract=off",
-    "-fno-fast-math",
-    "-Wall",
-    "-Wextra",
-    "-Werror",
-    "-pedantic",
-    "-Wshadow",
-    "-Wconversion",
-    "-Wno-sign-conversion",
-    "-Wstrict-prototypes",
-    "-Wmissing-prototypes",
-    "-Wundef",
-    "-Wdouble-promotion",
+    *C_STRICT_FP,
+    *C_WARNINGS,
 ]
 
 _MAIN = r"""

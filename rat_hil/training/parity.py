@@ -30,13 +30,9 @@ from rat_hil.policy.states import ort_run, random_states  # re-exported for call
 #: The tolerance the issue asks for, on the absolute difference of actions in [-1, 1].
 TOLERANCE = 1e-5
 
-#: Flags for the host build of the generated C: the firmware's warning set, no FMA
-#: contraction (same arithmetic as the MCU build, which uses -ffp-contract=off too).
-HOST_CFLAGS = [
-    "-std=c99",
-    "-O2",
-    "-fPIC",
-    "-shared",
+#: The firmware's warning set (firmware/policy/CMakeLists.txt), errors: the generated C must
+#: build in it on the host and for the MCU (export/footprint.py) alike.
+C_WARNINGS = [
     "-Wall",
     "-Wextra",
     "-Werror",
@@ -48,9 +44,13 @@ HOST_CFLAGS = [
     "-Wmissing-prototypes",
     "-Wundef",
     "-Wdouble-promotion",
-    "-ffp-contract=off",
-    "-fno-fast-math",
 ]
+#: No FMA contraction, no fast math: the host's float arithmetic is the MCU build's.
+C_STRICT_FP = ["-ffp-contract=off", "-fno-fast-math"]
+
+#: Flags for the host build of the generated C: the firmware's warning set, no FMA
+#: contraction (same arithmetic as the MCU build, which uses -ffp-contract=off too).
+HOST_CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", *C_WARNINGS, *C_STRICT_FP]
 
 _SHIM = r"""
 #define _POSIX_C_SOURCE 199309L
