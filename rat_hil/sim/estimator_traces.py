@@ -26,6 +26,22 @@ if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
 
 
+#: a Trace's per-tick arrays (the recorder fills them, a slice keeps them)
+_ARRAYS = (
+    "acc",
+    "gyro",
+    "contact",
+    "angles",
+    "setpoints",
+    "feet",
+    "vel",
+    "true_gyro",
+    "quat",
+    "episode_start",
+    "x",
+)
+
+
 @dataclass
 class Trace:
     scene: str
@@ -95,21 +111,7 @@ def record(
     tips = twin._tips
     if warmup_ticks % timing.n_step:
         raise ValueError(f"warmup_ticks must be a multiple of N_step {timing.n_step}")
-    keys = (
-        "warmup",
-        "acc",
-        "gyro",
-        "contact",
-        "angles",
-        "setpoints",
-        "feet",
-        "vel",
-        "true_gyro",
-        "quat",
-        "episode_start",
-        "x",
-    )
-    out: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("warmup", *_ARRAYS)}
     tick = 0
     episode_tick = 0
     obs: np.ndarray | None = None
@@ -171,18 +173,3 @@ def record(
     arrays = {k: np.array(v[:n]) for k, v in out.items()}
     warmup = arrays.pop("warmup")
     return Trace(scene=scene, driver=driver, warmup=warmup if warmup_ticks else None, **arrays)
-
-
-_ARRAYS = (
-    "acc",
-    "gyro",
-    "contact",
-    "angles",
-    "setpoints",
-    "feet",
-    "vel",
-    "true_gyro",
-    "quat",
-    "episode_start",
-    "x",
-)
