@@ -33,7 +33,7 @@ from rat_hil.core.config import N_SERVOS, STATE_SIZE
 from rat_hil.sim.privileged import N_PRIVILEGED
 from rat_hil.training.batch import BatchRunner
 from rat_hil.training.config import TrainConfig
-from rat_hil.training.learner import make_rat_env
+from rat_hil.training.learner import export_trained, make_rat_env
 from rat_hil.training.model import ActorCritic
 from rat_hil.training.normalizer import RunningMeanStd
 
@@ -247,30 +247,15 @@ class Distiller:
 
     def export_onnx(self, path: str | Path | None = None) -> Path:
         """The student as a deployable ONNX policy (with its history input)."""
-        from rat_hil.core.config import PROFILE_KEY
-        from rat_hil.training.to_onnx import export_policy
-
         path = Path(path) if path is not None else self.out / "policy.onnx"
-        meta = {
-            "training_command": self.command,
-            "seed": str(self.cfg.seed),
-            "train_config": json.dumps(self.cfg.as_dict()),
-            "train_clusters": str(self.clusters),
-            "train_wall_s": f"{self.wall_s:.1f}",
-            PROFILE_KEY: self.cfg.profile,
-        }
-        if self.cfg.randomization:
-            meta["randomization"] = self.cfg.randomization
-        return export_policy(
+        return export_trained(
             self.model,
             self.rms,
+            self.cfg,
             path,
-            n_step=self.cfg.n_step,
-            obs_mode=self.cfg.obs_mode,
-            tick_hz=self.cfg.tick_hz,
-            obs_clip=self.cfg.obs_clip,
-            metadata=meta,
-            history=self.cfg.history,
+            command=self.command,
+            clusters=self.clusters,
+            wall_s=self.wall_s,
         )
 
 

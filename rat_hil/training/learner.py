@@ -464,9 +464,6 @@ class Trainer:
     def export_onnx(
         self, path: str | Path | None = None, evaluation: dict[str, Any] | None = None
     ) -> Path:
-        from rat_hil.core.provenance import portable_path
-        from rat_hil.training.to_onnx import export_policy
-
         if self.cfg.method == "teacher":
             raise ValueError(
                 "a teacher observes the twin's truth (velocimeter, pose, terrain "
@@ -474,33 +471,60 @@ class Trainer:
                 "distil a student from its checkpoint (--method student)"
             )
         path = Path(path) if path is not None else self.out / "policy.onnx"
-        cfg = self.cfg.as_dict()
-        if cfg.get("init_from"):  # shipped metadata names no path of this machine
-            cfg["init_from"] = portable_path(cfg["init_from"])
-        meta = {
-            "training_command": self.command,
-            "seed": str(self.cfg.seed),
-            "train_config": json.dumps(cfg),
-            "train_clusters": str(self.clusters),
-            "train_wall_s": f"{self.wall_s:.1f}",
-        }
-        if self.cfg.randomization:  # the ranges the policy was trained under
-            meta["randomization"] = self.cfg.randomization
-        meta[PROFILE_KEY] = self.cfg.profile  # what evaluate and run simulate by default
-        if evaluation is not None:
-            meta["evaluation"] = json.dumps(evaluation)
-        export_policy(
+        return export_trained(
             self.model,
             self.rms,
+            self.cfg,
             path,
-            n_step=self.cfg.n_step,
-            obs_mode=self.cfg.obs_mode,
-            tick_hz=self.cfg.tick_hz,
-            obs_clip=self.cfg.obs_clip,
-            metadata=meta,
-            history=self.cfg.history,
+            command=self.command,
+            clusters=self.clusters,
+            wall_s=self.wall_s,
+            evaluation=evaluation,
         )
-        return path
+
+
+def export_trained(
+    model: ActorCritic,
+    rms: RunningMeanStd,
+    cfg: TrainConfig,
+    path: Path,
+    *,
+    command: str,
+    clusters: int,
+    wall_s: float,
+    evaluation: dict[str, Any] | None = None,
+) -> Path:
+    """A trained policy as ONNX with its provenance in the metadata (the learner's and the
+    distilled student's alike: evaluate, run and deploy read the same keys)."""
+    from rat_hil.core.provenance import portable_path
+    from rat_hil.training.to_onnx import export_policy
+
+    config = cfg.as_dict()
+    if config.get("init_from"):  # shipped metadata names no path of this machine
+        config["init_from"] = portable_path(config["init_from"])
+    meta = {
+        "training_command": command,
+        "seed": str(cfg.seed),
+        "train_config": json.dumps(config),
+        "train_clusters": str(clusters),
+        "train_wall_s": f"{wall_s:.1f}",
+    }
+    if cfg.randomization:  # the ranges the policy was trained under
+        meta["randomization"] = cfg.randomization
+    meta[PROFILE_KEY] = cfg.profile  # what evaluate and run simulate by default
+    if evaluation is not None:
+        meta["evaluation"] = json.dumps(evaluation)
+    return export_policy(
+        model,
+        rms,
+        path,
+        n_step=cfg.n_step,
+        obs_mode=cfg.obs_mode,
+        tick_hz=cfg.tick_hz,
+        obs_clip=cfg.obs_clip,
+        metadata=meta,
+        history=cfg.history,
+    )
 
 
 def deterministic_action(
