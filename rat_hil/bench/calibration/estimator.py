@@ -5,7 +5,6 @@ estimate on a miscalibrated SITL against the twin's exact attitude and velocity 
 from __future__ import annotations
 
 import contextlib
-import threading
 from collections.abc import Iterable, Iterator
 from typing import Any
 
@@ -14,33 +13,17 @@ import numpy as np
 from rat_hil.bench.calibration.in_sitl import imu_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
 from rat_hil.bench.calibration.results import EST_BEGIN, EST_END
+from rat_hil.bench.calibration.ticks import TickRecordingSitl, lockstep_episodes
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 from rat_hil.policies import DEPLOYABLE_DIR
-from rat_hil.sim.sitl import Sitl
 
 
-class TruthSitl(Sitl):
+class TruthSitl(TickRecordingSitl):
     """The SITL, recording the twin's exact trunk attitude and velocity at every cluster tick:
     the truth the firmware's estimate (from the IMU model's readings) is compared with."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.exact: list[tuple[np.ndarray, np.ndarray]] = []  # (quat, vel) per cluster tick
-        self._exact_lock = threading.Lock()
-
-    def _physics_tick(
-        self, enabled: bool, pulse_us: Any, angle_rad: Any = None, in_cluster: bool = False
-    ) -> Any:
-        sample = super()._physics_tick(enabled, pulse_us, angle_rad, in_cluster)
-        if in_cluster:
-            with self._exact_lock:
-                self.exact.append((np.array(sample.quat, float), np.array(sample.vel, float)))
-        return sample
-
-    def take_exact(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        with self._exact_lock:
-            out, self.exact = self.exact, []
-        return out
+    def record(self, sample: Any) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(sample.quat, float), np.array(sample.vel, float)
 
 
 def estimator_errors(
@@ -53,38 +36,13 @@ def estimator_errors(
     (m/s), and the mean estimated gyro of a robot standing (rad/s, max abs axis)."""
     from rat_hil.estimation.compare import tilt_error_deg
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sim.env import make_state
 
     tilt, dv, gyro = [], [], []
     with LinkRobot(path, obs_mode="estimated", lockstep=True) as robot:
-        n_step = robot.info.n_step
-        for seed in seeds:
-            sitl.take_exact()
-            cs = robot.reset(seed=seed)
-            action = np.zeros(8, np.float32)
-            if policy is not None:
-                policy.reset()
-            states = []
-            for _ in range(clusters):
-                if policy is not None:
-                    action = np.asarray(policy.act(make_state(action, 0.0, cs)), np.float32)
-                cs = robot.step(action)
-                states.append(cs)
-            exact = sitl.take_exact()
-            if len(exact) != n_step * (clusters + 1):
-                raise RuntimeError(f"{len(exact)} cluster ticks for {clusters + 1} clusters")
-            q_true = np.array(
-                [
-                    np.mean([q for q, _ in exact[k * n_step : (k + 1) * n_step]], 0)
-                    for k in range(1, clusters + 1)
-                ]
-            )
-            v_true = np.array(
-                [
-                    np.mean([v for _, v in exact[k * n_step : (k + 1) * n_step]], 0)
-                    for k in range(1, clusters + 1)
-                ]
-            )
+        for all_states, ticks in lockstep_episodes(robot, sitl, seeds, clusters, policy):
+            states = all_states[1:]  # the reset cluster: the estimator initialises there
+            q_true = np.array([np.mean([q for q, _ in t], 0) for t in ticks[1:]])
+            v_true = np.array([np.mean([v for _, v in t], 0) for t in ticks[1:]])
             q_est = np.array([s.quat for s in states], float)
             v_est = np.array([s.vel for s in states], float)
             tilt.append(tilt_error_deg(q_est, q_true))

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterable
 from typing import Any
 
@@ -13,41 +12,23 @@ import numpy as np
 from rat_hil.bench.calibration.in_sitl import feet_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
 from rat_hil.bench.calibration.results import FEET_BEGIN, FEET_END, SEED_TRIES
+from rat_hil.bench.calibration.ticks import TickRecordingSitl, lockstep_episodes
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 from rat_hil.policies import POLICY_DIR
-from rat_hil.sim.sitl import Sitl
 
 
-class ContactSitl(Sitl):
+class ContactSitl(TickRecordingSitl):
     """The SITL, recording the twin's true contact bits (its threshold on the true force) at
     every cluster tick: the truth the firmware's contact bits (from the miscalibrated foot
     readings) are compared with."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.truth: list[np.ndarray] = []  # (4,) bool per cluster tick
-        self._truth_lock = threading.Lock()
-
-    def _physics_tick(
-        self, enabled: bool, pulse_us: Any, angle_rad: Any = None, in_cluster: bool = False
-    ) -> Any:
-        sample = super()._physics_tick(enabled, pulse_us, angle_rad, in_cluster)
-        if in_cluster:
-            contact = np.asarray(sample.contact, bool)
-            e = self.foot_errors
-            if e is not None:  # the reading undone: the true force (exact to ~1e-16 N)
-                force = (np.asarray(sample.foot_force) - np.asarray(e.offset_n)) / np.asarray(
-                    e.gain
-                )
-                contact = force > self.twin.contact_threshold_n
-            with self._truth_lock:
-                self.truth.append(contact)
-        return sample
-
-    def take_truth(self) -> list[np.ndarray]:
-        with self._truth_lock:
-            out, self.truth = self.truth, []
-        return out
+    def record(self, sample: Any) -> np.ndarray:
+        contact = np.asarray(sample.contact, bool)
+        e = self.foot_errors
+        if e is not None:  # the reading undone: the true force (exact to ~1e-16 N)
+            force = (np.asarray(sample.foot_force) - np.asarray(e.offset_n)) / np.asarray(e.gain)
+            contact = force > self.twin.contact_threshold_n
+        return contact  # (4,) bool
 
 
 def contact_errors(
@@ -59,29 +40,12 @@ def contact_errors(
     twin's true bits over the same ticks. Returns the share of (cluster, foot) bits that
     differ, of clusters with any foot differing, and the clusters counted."""
     from rat_hil.robot.link import LinkRobot
-    from rat_hil.sim.env import make_state
 
     wrong_bits = wrong_clusters = total = 0
     with LinkRobot(path, lockstep=True) as robot:
-        n_step = robot.info.n_step
-        for seed in seeds:
-            sitl.take_truth()
-            cs = robot.reset(seed=seed)
-            action = np.zeros(8, np.float32)
-            if policy is not None:
-                policy.reset()
-            states = [cs]
-            for _ in range(clusters):
-                if policy is not None:
-                    action = np.asarray(policy.act(make_state(action, 0.0, cs)), np.float32)
-                cs = robot.step(action)
-                states.append(cs)
-            truth = sitl.take_truth()
-            if len(truth) != n_step * (clusters + 1):
-                raise RuntimeError(f"{len(truth)} cluster ticks for {clusters + 1} clusters")
-            for k, st in enumerate(states):
-                want = np.any(truth[k * n_step : (k + 1) * n_step], axis=0)
-                diff = np.asarray(st.contact, bool) != want
+        for states, ticks in lockstep_episodes(robot, sitl, seeds, clusters, policy):
+            for st, truth in zip(states, ticks, strict=True):
+                diff = np.asarray(st.contact, bool) != np.any(truth, axis=0)
                 wrong_bits += int(diff.sum())
                 wrong_clusters += int(diff.any())
                 total += 1
