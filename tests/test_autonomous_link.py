@@ -154,30 +154,14 @@ def test_autonomous_mode_refusals(plane_c: Path) -> None:
 def test_onboard_policy_path_uses_the_uploaded_calibration(plane_c: Path, tmp_path: Path) -> None:
     """The on-board policy's actions go through the firmware's servo table: on a SITL with
     known servo errors (--miscalibrate) it only walks once the matching table is uploaded."""
-    import math
-
-    from calibration.file import Calibration, ServoCalibration
     from calibration.upload import upload
+    from rat_hil.bench.calibration.in_sitl import ideal_servos
     from rat_hil.sim.sitl import ServoErrors
 
     seed = 2  # the plane policy does not walk with these errors (docs/results/calibration.md)
-    rows = []
-    for k, ideal in enumerate(ServoErrors.draw(seed).ideal_calibration()):
-        c, d, per_rad = ideal["neutral_us"], int(ideal["direction"]), ideal["us_per_rad"]
-        ends = sorted(c + d * per_rad * q for q in (-math.pi / 2, math.pi / 2))
-        rows.append(
-            ServoCalibration(
-                neutral_us=c,
-                direction=d,
-                us_per_rad=per_rad,
-                min_rad=-math.pi / 2,
-                max_rad=math.pi / 2,
-                min_us=max(400, math.floor(ends[0])),
-                max_us=min(2600, math.ceil(ends[1])),
-            )
-        )
-        assert rows[k].min_us <= c <= rows[k].max_us
-    cal = Calibration(robot_id=0, servos=tuple(rows))
+    cal = ideal_servos(seed)
+    for row, ideal in zip(cal.servos, ServoErrors.draw(seed).ideal_calibration(), strict=True):
+        assert row.min_us <= ideal["neutral_us"] <= row.max_us
     with SitlProcess(
         "plane",
         "--policy-c",
