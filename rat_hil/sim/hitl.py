@@ -60,6 +60,7 @@ from rat_hil.native.binding import (
     make_sample,
 )
 from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR
+from rat_hil.sim.child import accept_from, exit_text, stop
 from rat_hil.sim.sitl import STATE_NAMES, Event, SitlOptions, SitlProcess, TwinBridge
 
 QEMU = "qemu-system-arm"
@@ -198,8 +199,8 @@ class Qemu:
             stderr=subprocess.PIPE,
         )
         try:
-            self.uart = self._accept(listeners["uart"])
-            self.sim = self._accept(listeners["sim"])
+            self.uart = accept_from(listeners["uart"], self.proc, 20.0, QEMU)
+            self.sim = accept_from(listeners["sim"], self.proc, 20.0, QEMU)
         except BaseException:
             self.close()
             raise
@@ -236,7 +237,7 @@ class Qemu:
         except BlockingIOError:
             return None
         if not data:
-            raise RuntimeError(f"{QEMU} closed the simulator bus: {self.stderr_text()}")
+            raise RuntimeError(f"{QEMU} closed the simulator bus: {exit_text(self.proc)}")
         return data
 
     def _read_boot(self) -> Any:
@@ -249,23 +250,7 @@ class Qemu:
                     if msg.get_type() == "RAT_HIL_FRAME" and int(msg.phase) == PHASE_BOOT:
                         return msg
         self.close()
-        raise RuntimeError(f"the firmware in {QEMU} did not boot: {self.stderr_text()}")
-
-    def _accept(self, listener: socket.socket) -> socket.socket:
-        deadline = time.monotonic() + 20.0
-        while True:
-            try:
-                conn, _ = listener.accept()
-                return conn
-            except TimeoutError:
-                if self.proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"{QEMU} did not start: {self.stderr_text()}") from None
-
-    def stderr_text(self) -> str:
-        if self.proc.poll() is None or self.proc.stderr is None:
-            return "(still running)"
-        text = self.proc.stderr.read().decode(errors="replace")[-2000:]
-        return text or f"exit {self.proc.returncode}"
+        raise RuntimeError(f"the firmware in {QEMU} did not boot: {exit_text(self.proc)}")
 
     def close(self) -> None:
         for fd in (self.pipe_in, self.pipe_out):
@@ -275,13 +260,7 @@ class Qemu:
             sock = getattr(self, name, None)
             if sock is not None:
                 sock.close()
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
+        stop(self.proc)
         shutil.rmtree(self._dir, ignore_errors=True)
 
 
@@ -439,7 +418,7 @@ class Hitl(TwinBridge):
             if left <= 0 or self.qemu.proc.poll() is not None:
                 raise RuntimeError(
                     f"the firmware in {QEMU} did not answer ({kind} phase {phase}) "
-                    f"within {ANSWER_TIMEOUT_S:g} s: {self.qemu.stderr_text()}"
+                    f"within {ANSWER_TIMEOUT_S:g} s: {exit_text(self.qemu.proc)}"
                 )
             self._sim_recv(left)
 

@@ -39,6 +39,7 @@ from rat_hil.devices.bus import BusStuck, BusTimeout, I2CError
 from rat_hil.link.codec import Codec
 from rat_hil.native.binding import OBS_MODES
 from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR, cmake_build, dir_lock
+from rat_hil.sim.child import accept_from, exit_text, stop
 from rat_hil.sim.sitl import STATE_NAMES, Event, SitlOptions, TwinBridge
 from rat_hil.sim.sitl.devices import PulseTrace, TwinRig, board_cfg_default
 
@@ -182,15 +183,8 @@ class LinuxHitl(TwinBridge):
     # -- the port's process ------------------------------------------------------------------
     def _accept(self) -> None:
         self._listen.settimeout(0.2)
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while True:
-            try:
-                self._bus, _ = self._listen.accept()
-                self._bus.setblocking(False)
-                return
-            except TimeoutError:
-                if self.proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"ratfw-linux did not start: {self.port_stderr()}") from None
+        self._bus = accept_from(self._listen, self.proc, START_TIMEOUT_S, "ratfw-linux")
+        self._bus.setblocking(False)
 
     def _serve_until_booted(self) -> None:
         """The drivers' init runs before the first tick: serve it, then the tick clock starts
@@ -198,17 +192,11 @@ class LinuxHitl(TwinBridge):
         deadline = time.monotonic() + START_TIMEOUT_S
         while self.markers == 0:
             if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"ratfw-linux did not run a frame: {self.port_stderr()}")
+                raise RuntimeError(f"ratfw-linux did not run a frame: {exit_text(self.proc)}")
             assert self._bus is not None
             ready, _, _ = select.select([self._bus], [], [], 0.2)
             if ready:
                 self._serve_bus()
-
-    def port_stderr(self) -> str:
-        if self.proc.poll() is None or self.proc.stderr is None:
-            return "(still running)"
-        text = self.proc.stderr.read().decode(errors="replace")[-2000:]
-        return text or f"exit {self.proc.returncode}"
 
     # -- the bus -------------------------------------------------------------------------------
     def _serve_bus(self) -> None:
@@ -218,7 +206,7 @@ class LinuxHitl(TwinBridge):
         except BlockingIOError:
             return
         if not data:
-            raise RuntimeError(f"ratfw-linux closed the bus: {self.port_stderr()}")
+            raise RuntimeError(f"ratfw-linux closed the bus: {exit_text(self.proc)}")
         self._rx += data
         out = bytearray()
         while self._rx:
@@ -351,7 +339,7 @@ class LinuxHitl(TwinBridge):
             if end_at is not None and time.monotonic() >= end_at:
                 break
             if self.proc.poll() is not None:
-                raise RuntimeError(f"ratfw-linux exited: {self.port_stderr()}")
+                raise RuntimeError(f"ratfw-linux exited: {exit_text(self.proc)}")
             rlist: list[Any] = [self._wake_r, self._bus, self._port_master]
             if self.master is not None:
                 rlist.append(self.master)
@@ -369,13 +357,8 @@ class LinuxHitl(TwinBridge):
             self._pump_tx()
 
     def close(self) -> None:
-        if getattr(self, "proc", None) is not None and self.proc.poll() is None:
-            self.proc.terminate()  # the port switches its outputs off and stores its files
-            try:
-                self.proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
+        if getattr(self, "proc", None) is not None:
+            stop(self.proc)  # the port switches its outputs off and stores its files
         if getattr(self, "_trace", None) is not None:
             self._trace.close()
         for fd in (getattr(self, "_port_master", None), getattr(self, "_port_slave", None)):
