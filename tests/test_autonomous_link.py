@@ -66,11 +66,21 @@ def test_firmware_c_test_of_autonomous_mode(plane_c: Path) -> None:
 
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc")
 def test_cortex_m_image_with_the_policy(plane_c: Path) -> None:
+    import onnx
+    from onnx import numpy_helper
+
     from rat_hil.bench.firmware_footprint import build, elf_sizes
 
     elf = build(FIRMWARE_DIR / "build" / "pytest-cortex-m4-policy", plane_c)
     sizes = elf_sizes(elf)
-    assert 25_000 < sizes["flash"] < 64 * 1024, sizes  # the MLP's weights are most of it
+    # The image is the both-links core and port (test_firmware_core holds them under 48 KiB)
+    # plus the policy: its float32 constants, 4 bytes each, and a few KiB of code (the layers'
+    # loops, tanh, the on-board state and reward); the weights are most of the policy
+    weights = sum(
+        numpy_helper.to_array(init).size * 4 for init in onnx.load(str(PLANE)).graph.initializer
+    )
+    assert weights > 20_000
+    assert weights < sizes["flash"] < 48 * 1024 + weights + 4 * 1024, (sizes, weights)
     syms = subprocess.run(
         ["arm-none-eabi-nm", str(elf)], capture_output=True, text=True, check=True
     ).stdout
