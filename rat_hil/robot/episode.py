@@ -7,7 +7,7 @@ rat_hil.sim.env wraps it, so training, evaluation and deployment share one state
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -28,6 +28,22 @@ if TYPE_CHECKING:
     from mujoco_twin.params import TwinParams
     from rat_hil.estimation.params import EstimatorParams
     from rat_hil.sim.randomization import Randomization
+
+
+class EpisodeOptions(TypedDict, total=False):
+    """ClusterEpisode's keyword options, for a class that takes them and passes them on
+    (rat_hil.sim.env.RatEnv): their defaults and meaning are ClusterEpisode.__init__'s."""
+
+    n_step: int
+    obs_mode: str
+    tick_hz: float
+    episode_ticks: int | None
+    reward_config: RewardConfig | None
+    reset_noise: float
+    robot: Robot | None
+    twin_params: TwinParams | None
+    randomization: Randomization | None
+    estimator_params: EstimatorParams | None
 
 
 class ClusterEpisode:

@@ -7,29 +7,15 @@ env id; deploy uses ClusterEpisode directly and never imports gymnasium.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Unpack
 
 import gymnasium as gym
 import numpy as np
 
-from rat_hil.core.config import (
-    DEFAULT_EPISODE_TICKS,
-    DEFAULT_N_STEP,
-    DEFAULT_TICK_HZ,
-    ENV_ID,
-    N_SERVOS,
-    STATE_SIZE,
-    RewardConfig,
-)
+from rat_hil.core.config import ENV_ID, N_SERVOS, STATE_SIZE
 from rat_hil.core.history import HistoryRing
 from rat_hil.core.state import OBS_LAYOUT, make_state, truth_view
-from rat_hil.robot.base import Robot
-from rat_hil.robot.episode import ClusterEpisode
-
-if TYPE_CHECKING:
-    from mujoco_twin.params import TwinParams
-    from rat_hil.estimation.params import EstimatorParams
-    from rat_hil.sim.randomization import Randomization
+from rat_hil.robot.episode import ClusterEpisode, EpisodeOptions
 
 __all__ = ["ENV_ID", "OBS_LAYOUT", "RatEnv", "make_state", "register", "truth_view"]
 
@@ -43,40 +29,19 @@ class RatEnv(ClusterEpisode, gym.Env):
         self,
         terrain: str = "plane",
         *,
-        n_step: int = DEFAULT_N_STEP,
-        obs_mode: str = "mean",
-        tick_hz: float = DEFAULT_TICK_HZ,
-        episode_ticks: int | None = DEFAULT_EPISODE_TICKS,
-        reward_config: RewardConfig | None = None,
-        reset_noise: float = 0.02,
-        robot: Robot | None = None,
         render_mode: str | None = None,
-        twin_params: TwinParams | None = None,
-        randomization: Randomization | None = None,
-        estimator_params: EstimatorParams | None = None,
         history: int = 0,
         privileged: bool = False,
+        **episode: Unpack[EpisodeOptions],
     ) -> None:
-        """`history`: K > 0 appends the ring of the last K cluster states (rat_hil.core.history,
+        """`episode`: ClusterEpisode's options (n_step, obs_mode, robot, ...), its defaults.
+        `history`: K > 0 appends the ring of the last K cluster states (rat_hil.core.history,
         newest first, filled with the first state at reset) to every observation: (K + 1)
         x 23 numbers, s_t first. The ring holds the states as returned, so the history is
         the one OnnxPolicy and the contract's `history` describe. `privileged`: the twin's
         truth follows (rat_hil.sim.privileged: a teacher's observation, never a
         deployable policy's)."""
-        ClusterEpisode.__init__(
-            self,
-            terrain,
-            n_step=n_step,
-            obs_mode=obs_mode,
-            tick_hz=tick_hz,
-            episode_ticks=episode_ticks,
-            reward_config=reward_config,
-            reset_noise=reset_noise,
-            robot=robot,
-            twin_params=twin_params,
-            randomization=randomization,
-            estimator_params=estimator_params,
-        )
+        ClusterEpisode.__init__(self, terrain, **episode)
         self.render_mode = render_mode
         self.history = HistoryRing(history) if history else None
         self.privileged = privileged
