@@ -153,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
         nargs="*",
         default=[],
         metavar="TERRAIN",
-        help="fine-tune the deployable policy of these scenes on each identified profile",
+        help="fine-tune the deployable policy of these scenes on each identified profile "
+        "(TERRAIN:S,S,...: on those mystery twins only)",
     )
     ap.add_argument(
         "--closed-loop-seeds",
@@ -500,8 +501,20 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
             "identify --accept-partial` would; runs/bench_identify/profiles/).\n"
         )
     from rat_hil.bench import identify_loop as loop
+    from rat_hil.identify.fit import BAD_LOSS
 
-    out += loop.closed_loop_markdown(data.get("closed_loop", []), data.get("closed_loop_note", ""))
+    flags = {
+        f["seed"]: ", ".join(
+            [
+                *f["not_identifiable"],
+                *(["the twin (loss > BAD_LOSS)"] if f["loss"] > BAD_LOSS else []),
+            ]
+        )
+        for f in data["fits"]
+    }
+    out += loop.closed_loop_markdown(
+        data.get("closed_loop", []), data.get("closed_loop_note", ""), flags
+    )
     out += loop.estimator_markdown(data.get("estimator", []))
     if data.get("not_done"):
         out += ["## Not done\n", *(f"- {t}" for t in data["not_done"])]

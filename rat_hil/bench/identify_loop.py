@@ -194,11 +194,13 @@ def closed_loop(
     clusters: int,
     episodes: int,
 ) -> list[dict[str, Any]]:
-    """Per (twin, terrain): success before and after the fine-tune (cached per cell)."""
+    """Per (twin, terrain): success before and after the fine-tune (cached per cell). A
+    terrain given as TERRAIN:S,S,... runs on those twins only."""
     use_cache_data_dir()
     rows = []
-    for terrain in terrains:  # terrain-major: the plane of every twin first
-        for seed in seeds:
+    for spec in terrains:  # terrain-major: the first scene on every twin first
+        terrain, _, only = spec.partition(":")
+        for seed in [int(x) for x in only.split(",")] if only else seeds:
             stem = profiles[seed].stem
             cell = CACHE / "closed_loop" / f"{stem}_{terrain}_{clusters}_{episodes}.json"
             row = _read(cell)
@@ -354,7 +356,11 @@ def estimator(
 
 
 # ---- the report ---------------------------------------------------------------------------
-def closed_loop_markdown(rows: list[dict[str, Any]], note: str) -> list[str]:
+def closed_loop_markdown(
+    rows: list[dict[str, Any]], note: str, flags: dict[int, str] | None = None
+) -> list[str]:
+    """`flags`: per seed, what its fit said it could not identify (the profile column)."""
+    flags = flags or {}
     if not rows:
         return []
     seeds = sorted({r["seed"] for r in rows})
@@ -377,15 +383,17 @@ def closed_loop_markdown(rows: list[dict[str, Any]], note: str) -> list[str]:
     if note:
         out.append(note + "\n")
     out += [
-        "| seed | terrain | before | after | speed before / after cm/s | fine-tune wall s |",
-        "|---|---|---|---|---|---|",
+        "| seed | terrain | before | after | speed before / after cm/s | fine-tune wall s "
+        "| profile: not identifiable |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         b, a = r["before_detail"], r["after_detail"]
         out.append(
             f"| {r['seed']} | {r['terrain']} | {b['successes']}/{b['episodes']} | "
             f"{a['successes']}/{a['episodes']} | {b['velocity_cm_s']:.1f} / "
-            f"{a['velocity_cm_s']:.1f} | {r['finetune_wall_s'] or '-'} |"
+            f"{a['velocity_cm_s']:.1f} | {r['finetune_wall_s'] or '-'} | "
+            f"{flags.get(r['seed'], '-') or '-'} |"
         )
     out += ["", *closed_loop_reading(rows), ""]
     return out
