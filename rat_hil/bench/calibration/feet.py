@@ -11,7 +11,7 @@ import numpy as np
 
 from rat_hil.bench.calibration.in_sitl import feet_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.bench.calibration.results import FEET_BEGIN, FEET_END, SEED_TRIES
+from rat_hil.bench.calibration.results import FEET_BEGIN, FEET_END, run_seed
 from rat_hil.bench.calibration.ticks import TickRecordingSitl, lockstep_episodes
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 from rat_hil.policies import POLICY_DIR
@@ -62,14 +62,7 @@ def feet_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str) -> l
     policy = OnnxPolicy(POLICY_DIR / "plane.onnx")
     rows = []
     for seed in seeds:
-        for attempt in range(1, SEED_TRIES + 1):
-            try:
-                row = feet_row(seed, episodes, clusters, tmp, policy)
-                break
-            except RuntimeError as exc:  # a LinkError: the watchdog on a loaded machine
-                if attempt == SEED_TRIES:
-                    raise
-                print(f"seed {seed}: {exc}; again", flush=True)
+        row = run_seed(seed, lambda seed=seed: feet_row(seed, episodes, clusters, tmp, policy))
         rows.append(row)
         print(
             f"seed {seed}: "

@@ -173,6 +173,27 @@ def servo_errors(
     return out
 
 
+def checked_servo_errors(
+    seed: int,
+    cal: Any,
+    stops: list[tuple[float, float]],
+    checks: dict[int, Any],
+    misjudged: tuple[list[dict[str, float]], dict[int, Any]] | None,
+) -> list[dict[str, Any]]:
+    """servo_errors with the tilt check's: per checked servo its zero error against the
+    truth and its flag, and with a careless operator's calibration (misjudged: its
+    servo_errors and checks) that one's zero, the check's estimate of it and its flag."""
+    errs: list[dict[str, Any]] = list(servo_errors(seed, cal, stops))
+    for k, c in checks.items():
+        errs[k]["check_err"] = c["zero_error_rad"] - errs[k]["zero_rad"]
+        errs[k]["check"] = c["zero_error_rad"]
+        errs[k]["flagged"] = c["flagged"]
+    if misjudged is not None:
+        for k, c in misjudged[1].items():
+            errs[k]["mis"] = (misjudged[0][k]["zero_rad"], c["zero_error_rad"], c["flagged"])
+    return errs
+
+
 def joint_stops(twin: Any) -> list[tuple[float, float]]:
     """Per servo, the joint angles (rad, the twin's servo frame) where its leg stops following:
     the servo's travel (+-pi/2, the twin clips the command) within the joint's range."""

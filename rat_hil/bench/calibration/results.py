@@ -3,13 +3,35 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TypeVar
+
 from rat_hil.bench.common import RESULTS_DIR
+
+T = TypeVar("T")
 
 #: where the reports go unless --out says otherwise
 RESULTS_FILE = RESULTS_DIR / "calibration.md"
 
 #: a seed whose procedure fails (exit code) is run again from the start, at most this often
 SEED_TRIES = 3
+
+
+def run_seed(seed: int, run: Callable[[], T], retried: list[tuple[int, str]] | None = None) -> T:
+    """run() for one seed, again from the start (at most SEED_TRIES in all) when it raises
+    RuntimeError: a step's exit code or a LinkError, the firmware's watchdog (15 ticks)
+    tripped while the SITL was descheduled on a loaded machine. Each retry is printed and
+    added to `retried` as (seed, why)."""
+    for _ in range(SEED_TRIES - 1):
+        try:
+            return run()
+        except RuntimeError as exc:
+            if retried is not None:
+                retried.append((seed, str(exc)))
+            print(f"seed {seed}: {exc}; again", flush=True)
+    return run()  # the last try: its error is the run's
+
+
 #: the results' careless operator: hips whose reference poses it sees this far off (rad)
 MISJUDGE = {0: 0.05, 2: -0.08, 4: 0.08, 6: -0.15}
 

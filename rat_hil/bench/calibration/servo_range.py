@@ -9,9 +9,14 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.bench.calibration.in_sitl import calibrate_in_sitl, joint_stops, servo_errors
+from rat_hil.bench.calibration.in_sitl import (
+    calibrate_in_sitl,
+    checked_servo_errors,
+    joint_stops,
+    servo_errors,
+)
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.bench.calibration.results import MISJUDGE, RANGE_BEGIN, RANGE_END, SEED_TRIES
+from rat_hil.bench.calibration.results import MISJUDGE, RANGE_BEGIN, RANGE_END, run_seed
 
 
 def range_rows(seeds: Iterable[int], check_seeds: int, tmp: str) -> tuple[list, list]:
@@ -20,34 +25,25 @@ def range_rows(seeds: Iterable[int], check_seeds: int, tmp: str) -> tuple[list, 
     seeds <= check_seeds a second calibration by the careless operator (MISJUDGE)."""
     from calibration.file import load
 
-    rows, retried = [], []
+    rows: list[tuple[int, Any, list[dict[str, Any]]]] = []
+    retried: list[tuple[int, str]] = []
     for seed in seeds:
-        for attempt in range(1, SEED_TRIES + 1):
-            try:
+        out = f"{tmp}/cal-{seed}.toml"
+
+        def attempt(seed: int = seed, out: str = out) -> tuple[Any, Any, Any, Any]:
+            with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
+                presses, checks = calibrate_in_sitl(sitl, path, out)
+                stops = joint_stops(sitl.twin)
+            misjudged = None
+            if seed <= check_seeds:  # a robot of its own: from the default table
                 with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
-                    out = f"{tmp}/cal-{seed}.toml"
-                    presses, checks = calibrate_in_sitl(sitl, path, out)
-                    stops = joint_stops(sitl.twin)
-                misjudged = None
-                if seed <= check_seeds:  # a robot of its own: from the default table
-                    with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
-                        mis = f"{tmp}/mis-{seed}.toml"
-                        _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
-                    misjudged = (servo_errors(seed, load(mis)), mis_checks)
-                break
-            except RuntimeError as exc:  # as main(): the watchdog on a loaded machine
-                if attempt == SEED_TRIES:
-                    raise
-                retried.append((seed, str(exc)))
-                print(f"seed {seed}: {exc}; again", flush=True)
-        errs = servo_errors(seed, load(out), stops)
-        for k, c in checks.items():
-            errs[k]["check_err"] = c["zero_error_rad"] - errs[k]["zero_rad"]
-            errs[k]["check"] = c["zero_error_rad"]
-            errs[k]["flagged"] = c["flagged"]
-        if misjudged is not None:
-            for k, c in misjudged[1].items():
-                errs[k]["mis"] = (misjudged[0][k]["zero_rad"], c["zero_error_rad"], c["flagged"])
+                    mis = f"{tmp}/mis-{seed}.toml"
+                    _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
+                misjudged = (servo_errors(seed, load(mis)), mis_checks)
+            return presses, checks, stops, misjudged
+
+        presses, checks, stops, misjudged = run_seed(seed, attempt, retried)
+        errs = checked_servo_errors(seed, load(out), stops, checks, misjudged)
         rows.append((seed, presses, errs))
         print(
             f"seed {seed}: range err {max(e['range_err'] for e in errs):.4f} rad, tilt "

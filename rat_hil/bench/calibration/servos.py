@@ -12,13 +12,14 @@ import numpy as np
 
 from rat_hil.bench.calibration.in_sitl import (
     calibrate_in_sitl,
+    checked_servo_errors,
     feet_in_sitl,
     imu_in_sitl,
     joint_stops,
     servo_errors,
 )
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.bench.calibration.results import MISJUDGE, SEED_TRIES
+from rat_hil.bench.calibration.results import MISJUDGE, run_seed
 from rat_hil.policies import POLICY_DIR
 
 
@@ -47,40 +48,28 @@ def servo_rows(a: Any, tmp: str) -> tuple[list, list, list, list[tuple[int, str]
     for seed in range(1, a.seeds + 1):
         t0 = time.monotonic()
         runs = seed <= a.policy_seeds
-        for attempt in range(1, SEED_TRIES + 1):
-            try:
-                with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
-                    before = policy_episodes(path, a.episodes) if runs else []
-                    out = f"{tmp}/cal-{seed}.toml"
-                    presses, checks = calibrate_in_sitl(sitl, path, out)
-                    stops = joint_stops(sitl.twin)
-                    imu = imu_in_sitl(sitl, path, out)
-                    feet = feet_in_sitl(sitl, path, out)
-                    # the whole calibration uploaded: servos (zero, scale, range), IMU, feet
-                    after = policy_episodes(path, a.episodes) if runs else []
-                    misjudged = None
-                    if seed <= a.check_seeds:  # last: it uploads a misjudged table
-                        mis = f"{tmp}/mis-{seed}.toml"
-                        _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
-                        misjudged = (servo_errors(seed, load(mis)), mis_checks)
-                break
-            except RuntimeError as exc:  # a step's exit code or a LinkError: on a loaded
-                # machine the firmware's watchdog (15 ticks) can trip while descheduled
-                if attempt == SEED_TRIES:
-                    raise
-                retried.append((seed, str(exc)))
-                print(f"seed {seed}: {exc}; again", flush=True)
-        errs = servo_errors(seed, load(out), stops)
-        for k, c in checks.items():
-            errs[k]["check_err"] = c["zero_error_rad"] - errs[k]["zero_rad"]
-            errs[k]["flagged"] = c["flagged"]
-        if misjudged is not None:
-            for k, c in misjudged[1].items():
-                errs[k]["mis"] = (
-                    misjudged[0][k]["zero_rad"],
-                    c["zero_error_rad"],
-                    c["flagged"],
-                )
+        out = f"{tmp}/cal-{seed}.toml"
+
+        def attempt(seed: int = seed, out: str = out, runs: bool = runs) -> tuple[Any, ...]:
+            with sitl_in_thread(miscalibrate=seed, reset_noise=0.02) as (sitl, path, _):
+                before = policy_episodes(path, a.episodes) if runs else []
+                presses, checks = calibrate_in_sitl(sitl, path, out)
+                stops = joint_stops(sitl.twin)
+                imu = imu_in_sitl(sitl, path, out)
+                feet = feet_in_sitl(sitl, path, out)
+                # the whole calibration uploaded: servos (zero, scale, range), IMU, feet
+                after = policy_episodes(path, a.episodes) if runs else []
+                misjudged = None
+                if seed <= a.check_seeds:  # last: it uploads a misjudged table
+                    mis = f"{tmp}/mis-{seed}.toml"
+                    _, mis_checks = calibrate_in_sitl(sitl, path, mis, MISJUDGE)
+                    misjudged = (servo_errors(seed, load(mis)), mis_checks)
+            return before, presses, checks, stops, imu, feet, after, misjudged
+
+        before, presses, checks, stops, imu, feet, after, misjudged = run_seed(
+            seed, attempt, retried
+        )
+        errs = checked_servo_errors(seed, load(out), stops, checks, misjudged)
         errs[0].update(imu)
         errs[0].update(feet)
         rows.append((seed, presses, errs, time.monotonic() - t0))
