@@ -18,7 +18,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -29,10 +28,12 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from rat_hil.bench.common import write_result
+from rat_hil.bench.common import run_deploy, write_result
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 
 BITRATES = (500_000, 1_000_000)
+#: the deploy both measurements run: the open-loop trot, the firmware waiting for each action
+GAIT_DEPLOY = ("--gait", "--lockstep", "--quiet")
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -131,36 +132,16 @@ def bus_load(n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ) -> 
     }
 
 
-def gait_deploy(port: str, clusters: int) -> subprocess.CompletedProcess[str]:
-    """`rat-hil deploy --gait --lockstep --json --quiet` on a port, in a process of its own
-    (as on a robot computer), its output captured."""
-    cmd = [
-        sys.executable,
-        "-m",
-        "rat_hil.cli.main",
-        "deploy",
-        "--gait",
-        "--lockstep",
-        "--port",
-        port,
-        "--clusters",
-        str(clusters),
-        "--json",
-        "--quiet",
-    ]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-
-
 def deploy_timing(link: str, clusters: int) -> dict[str, Any]:
     """One `rat-hil deploy --gait --lockstep` against a fresh SITL of the link."""
     from rat_hil.sim.sitl import SitlProcess
 
     args = ("--can",) if link == "slcan" else ()
     with SitlProcess("plane", *args) as sitl:
-        proc = gait_deploy(sitl.port, clusters)
+        proc, report = run_deploy(sitl.port, clusters, *GAIT_DEPLOY, timeout_s=600)
     if proc.returncode != 0:
         raise RuntimeError(f"deploy on {link} failed ({proc.returncode}): {proc.stderr}")
-    t = json.loads(proc.stdout)["timing"]
+    t = report["timing"]
     return {
         "state_to_action": t["state_to_action"],
         "roundtrip": t["roundtrip"],
@@ -199,12 +180,11 @@ def independent_reader(clusters: int) -> dict[str, Any]:
 
             thread = threading.Thread(target=read, daemon=True)
             thread.start()
-            proc = gait_deploy(sitl.port, clusters)
+            _, report = run_deploy(sitl.port, clusters, *GAIT_DEPLOY, timeout_s=600)
             time.sleep(0.5)
             stop.set()
             thread.join(2)
             bus.shutdown()
-    report = json.loads(proc.stdout) if proc.stdout.strip() else {}
     return {
         "frames": dict(sorted(counts.items())),
         "undecoded": undecoded[0],

@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import platform
+import subprocess
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -53,6 +54,18 @@ def command_line() -> str:
     spec = getattr(sys.modules.get("__main__"), "__spec__", None)
     module = spec.name if spec is not None and spec.name else portable_path(sys.argv[0])
     return " ".join(["python -m", module, *(portable_arg(a) for a in sys.argv[1:])])
+
+
+def run_deploy(
+    port: str, clusters: int, *args: str, timeout_s: float, env: dict[str, str] | None = None
+) -> tuple[subprocess.CompletedProcess[str], dict[str, Any]]:
+    """`rat-hil deploy ARGS --port PORT --clusters N --json` in a process of its own (as on a
+    robot computer), its output captured: the process and its JSON report ({} when it
+    printed none)."""
+    cmd = [sys.executable, "-m", "rat_hil.cli.main", "deploy", *args]
+    cmd += ["--port", port, "--clusters", str(clusters), "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+    return proc, json.loads(proc.stdout) if proc.stdout.strip() else {}
 
 
 def write_result(name: str, command: str, data: dict[str, Any], markdown: str) -> Path:

@@ -24,7 +24,6 @@ Writes docs/results/hitl.{md,json}.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -35,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from rat_hil.bench.common import write_result
+from rat_hil.bench.common import run_deploy, write_result
 from rat_hil.core.cluster import ClusterState
 
 RESET_NOISE = "0.02"
@@ -97,24 +96,11 @@ def compare(a: list[ClusterState], b: list[ClusterState]) -> dict[str, Any]:
 def deploy(
     port: str, policy: Path, clusters: int, env: dict[str, str] | None = None
 ) -> dict[str, Any]:
-    cmd = [
-        sys.executable,
-        "-m",
-        "rat_hil.cli.main",
-        "deploy",
-        str(policy),
-        "--port",
-        port,
-        "--clusters",
-        str(clusters),
-        "--lockstep",
-        "--json",
-        "--quiet",
-    ]
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
+    proc, rep = run_deploy(
+        port, clusters, str(policy), "--lockstep", "--quiet", timeout_s=900, env=env
+    )
     wall = time.monotonic() - t0
-    rep = json.loads(proc.stdout) if proc.stdout.strip() else {}
     return {
         "exit_code": proc.returncode,
         "termination": rep.get("termination"),

@@ -14,13 +14,13 @@ largest trunk tilt. Writes docs/results/readme_example.{md,json}.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from rat_hil.bench.common import run_deploy
 
 
 def one_run(terrain: str, clusters: int, work: Path, index: int) -> dict[str, Any]:
@@ -33,20 +33,7 @@ def one_run(terrain: str, clusters: int, work: Path, index: int) -> dict[str, An
     link = work / f"rat{index}"
     t0 = time.perf_counter()
     with SitlProcess(terrain, link=str(link)):
-        cmd = [
-            sys.executable,
-            "-m",
-            "rat_hil.cli.main",
-            "deploy",
-            str(policy),
-            "--port",
-            str(link),
-            "--clusters",
-            str(clusters),
-            "--json",
-        ]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=clusters + 120)
-    report = json.loads(proc.stdout) if proc.stdout.strip() else {}
+        proc, report = run_deploy(str(link), clusters, str(policy), timeout_s=clusters + 120)
     timing = report.get("timing", {})
     return {
         "run": index,

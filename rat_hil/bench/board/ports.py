@@ -3,7 +3,6 @@ deploys through `sitl --devices` and `hitl --board linux-aarch64` (`deploys`).""
 
 from __future__ import annotations
 
-import subprocess
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -63,9 +62,7 @@ def linux_jitter(board: str = "linux-native", seconds: float = 30.0) -> dict[str
 def deploys(clusters: int = 100, seed: int = 3) -> list[dict[str, Any]]:
     """A `clusters`-cluster `rat-hil deploy` of the deployable plane policy through `sitl
     --devices` and `hitl --board linux-aarch64`, with what the pulse trace shows."""
-    import json
-    import sys
-
+    from rat_hil.bench.common import run_deploy
     from rat_hil.policies import RANDOMIZED_DIR
     from rat_hil.sim.hitl_linux import LinuxHitlUnavailable, check_tools
     from rat_hil.sim.sitl import SitlProcess
@@ -96,24 +93,7 @@ def deploys(clusters: int = 100, seed: int = 3) -> list[dict[str, Any]]:
                 str(seed),
                 start_timeout_s=240,
             ) as proc:
-                r = subprocess.run(
-                    [
-                        sys.executable,
-                        "-m",
-                        "rat_hil.cli.main",
-                        "deploy",
-                        str(policy),
-                        "--port",
-                        proc.path,
-                        "--clusters",
-                        str(clusters),
-                        "--json",
-                    ],
-                    capture_output=True,
-                    text=True,
-                    timeout=300,
-                )
-            rep = json.loads(r.stdout)
+                _, rep = run_deploy(proc.path, clusters, str(policy), timeout_s=300)
             shown = full_off_outside_arm(read_pulse_trace(str(trace)))
         out.append(
             {
