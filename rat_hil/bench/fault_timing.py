@@ -29,6 +29,7 @@ import numpy as np
 from rat_hil.bench.common import command_line, write_result
 from rat_hil.core.config import DEFAULT_TICK_HZ
 from rat_hil.link.can_record import RECORD_LEN
+from rat_hil.link.transport import Transport, TransportWrapper
 from rat_hil.protocol.limits import WATCHDOG_TICKS_DEFAULT, WATCHDOG_TICKS_MAX
 
 
@@ -84,28 +85,20 @@ def link_loss(repeats: int) -> list[float]:
     return out
 
 
-class CorruptingReads:
+class CorruptingReads(TransportWrapper):
     """Delegates to a transport and damages a share of the reads (seeded): lost or damaged
     cluster states. Serial: one byte flipped, as a noisy cable does. CAN: one frame lost (a
     corrupted frame never reaches a CAN receiver, its CRC-15 drops it; what an adapter loses
     in an overrun is gone). `corrupted` counts the damaged reads."""
 
-    def __init__(self, inner: Any, share: float, seed: int) -> None:
+    def __init__(self, inner: Transport, share: float, seed: int) -> None:
         from rat_hil.link.can_transport import CanTransport
 
-        self.inner, self.share = inner, share
+        super().__init__(inner)
+        self.share = share
         self.rng = np.random.default_rng(seed)
-        self.name = inner.name
         self.frames = isinstance(inner, CanTransport)
         self.corrupted = 0
-
-    def default_codec(self) -> Any:
-        from rat_hil.link.transport import codec_for
-
-        return codec_for(self.inner)
-
-    def open(self) -> None:
-        self.inner.open()
 
     def read(self, timeout_s: float) -> bytes:
         data = self.inner.read(timeout_s)
@@ -119,16 +112,6 @@ class CorruptingReads:
             self.corrupted += 1
             data = bytes(b)
         return data
-
-    def write(self, data: bytes) -> None:
-        self.inner.write(data)
-
-    def close(self) -> None:
-        self.inner.close()
-
-    @property
-    def is_open(self) -> bool:
-        return self.inner.is_open
 
 
 def recovery(clusters: int, seed: int = 11) -> dict[str, Any]:

@@ -65,6 +65,35 @@ class Transport(abc.ABC):
         return MavlinkCodec()
 
 
+class TransportWrapper(Transport):
+    """Delegates to another transport (`inner`), for a wrapper that adds to some of its
+    methods (a wire clock, injected faults): the rest pass through, and it carries what the
+    inner one carries (its name, its codec)."""
+
+    def __init__(self, inner: Transport) -> None:
+        self.inner = inner
+        self.name = inner.name
+
+    def open(self) -> None:
+        self.inner.open()
+
+    def read(self, timeout_s: float) -> bytes:
+        return self.inner.read(timeout_s)
+
+    def write(self, data: bytes) -> None:
+        self.inner.write(data)
+
+    def close(self) -> None:
+        self.inner.close()
+
+    @property
+    def is_open(self) -> bool:
+        return self.inner.is_open
+
+    def default_codec(self) -> Any:
+        return codec_for(self.inner)
+
+
 def _is_url(port: str) -> bool:
     return "://" in port
 

@@ -10,10 +10,10 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from rat_hil.link.transport import Transport, codec_for
+from rat_hil.link.transport import Transport, TransportWrapper
 
 
-class TimedTransport(Transport):
+class TimedTransport(TransportWrapper):
     """Delegates to a transport and timestamps reads with data and the first write after
     mark(): the host's side of the deadline (state bytes in -> action bytes out).
 
@@ -23,8 +23,7 @@ class TimedTransport(Transport):
     """
 
     def __init__(self, inner: Transport) -> None:
-        self.inner = inner
-        self.name = inner.name
+        super().__init__(inner)
         self.last_rx = math.nan  # perf_counter of the newest read that returned bytes
         self.first_tx = math.nan  # perf_counter of the first write after mark()
         self._marked = False
@@ -49,9 +48,6 @@ class TimedTransport(Transport):
         self._marked = True
         self.first_tx = math.nan
 
-    def open(self) -> None:
-        self.inner.open()
-
     def read(self, timeout_s: float) -> bytes:
         if self.pending:
             self.run_pending()
@@ -65,13 +61,3 @@ class TimedTransport(Transport):
             self._marked = False
             self.first_tx = time.perf_counter()
         self.inner.write(data)
-
-    def close(self) -> None:
-        self.inner.close()
-
-    @property
-    def is_open(self) -> bool:
-        return self.inner.is_open
-
-    def default_codec(self) -> Any:
-        return codec_for(self.inner)  # what the wrapped transport carries
