@@ -14,7 +14,6 @@ from typing import Any
 
 import onnx
 
-from rat_hil.core.config import N_SERVOS
 from rat_hil.core.contract import (
     SCHEMA,
     SCHEMA_HISTORY,
@@ -181,19 +180,9 @@ def export_onnx(
 def torch_module(checkpoint: str | Path) -> Any:
     """The exact torch module that to_onnx exports (normalisation + mean MLP + clip), in eval
     mode; used by the parity check."""
-    import torch
-
     from rat_hil.training import to_onnx
-    from rat_hil.training.config import TrainConfig
-    from rat_hil.training.model import ActorCritic
-    from rat_hil.training.normalizer import RunningMeanStd
 
-    d = torch.load(checkpoint, weights_only=False)
-    cfg = TrainConfig.from_dict(d["config"])
-    model = ActorCritic(cfg.n_obs, N_SERVOS, cfg.hidden, cfg.log_std_init)
-    model.load_state_dict(d["model"])
-    rms = RunningMeanStd((cfg.n_obs,))
-    rms.load_state_dict(d["rms"])
+    _, cfg, model, rms = to_onnx.load_trained(checkpoint)
     # _Deployed is to_onnx's wrapper; reused so that parity tests the graph that ships.
     return to_onnx._Deployed(model.mu, rms.mean, rms.std, cfg.obs_clip).eval()
 

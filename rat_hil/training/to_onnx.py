@@ -18,7 +18,7 @@ import json
 import subprocess
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import onnx
@@ -26,6 +26,11 @@ import torch
 from torch import nn
 
 from rat_hil.policy.onnx_interface import OPSET, attach_contract
+
+if TYPE_CHECKING:
+    from rat_hil.training.config import TrainConfig
+    from rat_hil.training.model import ActorCritic
+    from rat_hil.training.normalizer import RunningMeanStd
 
 
 class _Deployed(nn.Module):
@@ -136,10 +141,11 @@ def export_policy(
     return path
 
 
-def export_checkpoint(
-    checkpoint: str | Path, out: str | Path, extra: dict[str, str] | None = None
-) -> Path:
-    """Export a training checkpoint (rat_hil.training) without re-running training."""
+def load_trained(
+    checkpoint: str | Path,
+) -> tuple[dict[str, Any], TrainConfig, ActorCritic, RunningMeanStd]:
+    """A training checkpoint (rat_hil.training): its dict, its TrainConfig, and its
+    ActorCritic and RunningMeanStd restored."""
     from rat_hil.core.config import N_SERVOS
     from rat_hil.training.config import TrainConfig
     from rat_hil.training.model import ActorCritic
@@ -151,6 +157,14 @@ def export_checkpoint(
     model.load_state_dict(d["model"])
     rms = RunningMeanStd((cfg.n_obs,))
     rms.load_state_dict(d["rms"])
+    return d, cfg, model, rms
+
+
+def export_checkpoint(
+    checkpoint: str | Path, out: str | Path, extra: dict[str, str] | None = None
+) -> Path:
+    """Export a training checkpoint (rat_hil.training) without re-running training."""
+    d, cfg, model, rms = load_trained(checkpoint)
     meta = {
         "training_command": d.get("command", ""),
         "seed": str(cfg.seed),
