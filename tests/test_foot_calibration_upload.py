@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from calibration_cases import default_servos, deploy
+from calibration_cases import default_servos, deploy_refuses_then_uploads
 
 from calibration.file import (
     Calibration,
@@ -85,24 +85,9 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
     # deploy goes through calibration.upload: other thresholds are a mismatch (exit 5) ...
     other = FeetCalibration(threshold=(0.2, 0.2, 0.2, 0.2))
     path = with_feet(other).save(tmp_path / "robot.toml")
-    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(path), "--dry-run")
-    assert rc == 5 and "foot thresholds hash to" in report["message"], report
-    assert not report["armed"]
     # ... which --upload-calibration uploads before arming
-    rc, report = deploy(
-        capsys,
-        "--port",
-        sitl.path,
-        "--calibration",
-        str(path),
-        "--upload-calibration",
-        "--lockstep",
-        "--clusters",
-        "3",
-    )
-    assert rc == 0 and report["calibration"]["uploaded"] is True, report
-    assert report["calibration"]["feet_hash"] == f"{feet_hash(other):08x}", report
-    assert report["calibration"]["feet_hash"] != f"{NONE_HASH:08x}"
+    report = deploy_refuses_then_uploads(capsys, sitl.path, path, "foot thresholds hash to")
+    assert report["feet_hash"] == f"{feet_hash(other):08x}" != f"{NONE_HASH:08x}", report
     with LinkRobot(sitl.path) as robot:
         assert robot.foot_calibration().foot_calibration_hash == feet_hash(other)
 

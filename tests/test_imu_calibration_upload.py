@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from calibration_cases import default_servos, deploy
+from calibration_cases import default_servos, deploy_refuses_then_uploads
 
 from calibration.file import (
     Calibration,
@@ -84,25 +84,11 @@ def test_upload_and_verify_round_trip_and_deploy_checks_it(
             verify(robot, with_imu(ImuCalibration()))
     # deploy goes through calibration.upload: another [imu] part is a mismatch (exit 5)
     other = with_imu(ImuCalibration(gyro_bias=(0.01, 0.0, 0.0))).save(tmp_path / "robot.toml")
-    rc, report = deploy(capsys, "--port", sitl.path, "--calibration", str(other), "--dry-run")
-    assert rc == 5 and "IMU calibration hashes to" in report["message"], report
-    assert not report["armed"]
-    rc, report = deploy(
-        capsys,
-        "--port",
-        sitl.path,
-        "--calibration",
-        str(other),
-        "--upload-calibration",
-        "--lockstep",
-        "--clusters",
-        "3",
-    )
-    assert rc == 0 and report["calibration"]["uploaded"] is True, report
+    report = deploy_refuses_then_uploads(capsys, sitl.path, other, "IMU calibration hashes to")
     uploaded = imu_hash(ImuCalibration(gyro_bias=(0.01, 0.0, 0.0)))
     assert uploaded != IDENTITY_HASH
-    assert report["calibration"]["imu_hash"] == f"{uploaded:08x}", report
-    assert report["calibration"]["servo_hash"] == report["calibration"]["hash"], report
+    assert report["imu_hash"] == f"{uploaded:08x}", report
+    assert report["servo_hash"] == report["hash"], report
     with LinkRobot(sitl.path) as robot:
         assert robot.imu_calibration().imu_calibration_hash == imu_hash(
             ImuCalibration(gyro_bias=(0.01, 0.0, 0.0))
