@@ -135,6 +135,45 @@ def test_c_matches_the_python_reference_with_a_leg_table_and_rearms(
     assert abs(float(c["quat"][k, 3])) < 0.02 and float(np.abs(c["vel"][k]).max()) < 0.3
 
 
+def test_c_matches_the_python_reference_with_lin_acc_comp(traces: dict[str, Trace]) -> None:
+    """The run-time option lin_acc_comp (ratfw_est_set_lin_acc_comp): the velocity filter's
+    own change over the last tick out of the accelerometer before the Mahony error. C and
+    Python agree with it, with rearms, on every scene; and it lowers the tilt error on these
+    traces: measured 2.49 -> 2.24, 2.78 -> 2.39, 2.82 -> 2.52, 2.20 -> 2.00, 2.46 -> 2.51 deg
+    RMS (plane, planks, uphill, logs, stairs; mean -0.22 deg), held to -0.1 deg on the mean
+    and to at most +0.15 deg on any scene; the forward velocity to the tuned bound and
+    within 0.01 m/s of the default's (measured -0.010 to +0.004 m/s)."""
+    comp = replace(DEFAULT_PARAMS, lin_acc_comp=1.0)
+    gains: list[float] = []
+    for scene, trace in traces.items():
+        c, py = run_both(trace, comp, rearm_every=600)
+        worst = {k: float(np.abs(c[k] - py[k]).max()) for k in c}
+        for key, diff in worst.items():
+            assert diff <= PARITY_ATOL, f"{scene} {key}: |C - Python| = {diff:.3g}"
+        default, _ = run_both(trace, None, rearm_every=600)
+        tilt = float(rms(tilt_error_deg(c["quat"], trace.quat)))
+        tilt0 = float(rms(tilt_error_deg(default["quat"], trace.quat)))
+        true_c = cluster_means(trace.vel, trace.episode_start)[:, 0]
+        fwd, fwd0 = (
+            float(rms(cluster_means(v, trace.episode_start)[:, 0] - true_c))
+            for v in (c["vel"], default["vel"])
+        )
+        print(f"{scene}: tilt {tilt0:.2f} -> {tilt:.2f} deg, forward {fwd0:.3f} -> {fwd:.3f}")
+        gains.append(tilt - tilt0)
+        assert fwd <= 0.10 and fwd <= fwd0 + 0.01
+    assert float(np.mean(gains)) <= -0.1 and max(gains) <= 0.15, gains
+
+
+def test_lin_acc_comp_out_of_range_is_refused() -> None:
+    for bad in (-0.1, 1.5, math.nan):
+        with pytest.raises(ValueError, match="lin_acc_comp"):
+            replace(DEFAULT_PARAMS, lin_acc_comp=bad)
+    c = CEstimator()
+    for bad in (-0.1, 1.5, math.nan, math.inf):
+        assert c._lib.ratfw_est_set_lin_acc_comp(c._e, bad) == -1
+    assert c._lib.ratfw_est_set_lin_acc_comp(c._e, 0.5) == 0
+
+
 def test_a_leg_table_out_of_bounds_is_refused() -> None:
     legs = DEFAULT_PARAMS.leg_table().copy()
     legs[1, 2, 3] = np.nan

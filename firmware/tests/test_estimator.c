@@ -104,6 +104,41 @@ static void test_flight_integrates_the_accelerometer(void)
     CHECK_NEAR(o.vel[0], 0.0f, 1e-4f);
 }
 
+/* lin_acc_comp: refused out of range, kept across resets; a level trunk accelerating forwards
+   (no stance: the velocity filter integrates it) tilts the Mahony attitude without it, and
+   not with it (the filter's own acceleration is taken out of the specific force). */
+static void test_lin_acc_comp(void)
+{
+    ratfw_est_t e;
+    ratfw_est_out_t o;
+    const float rest[3] = {0.0f, 0.0f, G};
+    const float push[3] = {2.0f, 0.0f, G}; /* level, 2 m/s^2 forwards */
+    const float gyro[3] = {0.0f, 0.0f, 0.0f};
+    float tilt[2];
+    int t, k;
+    for (k = 0; k < 2; ++k) {
+        ratfw_est_init(&e, 60.0f);
+        CHECK(e.lin_acc_comp == RATFW_EST_LIN_ACC_COMP);
+        CHECK(ratfw_est_set_lin_acc_comp(&e, -0.1f) == -1);
+        CHECK(ratfw_est_set_lin_acc_comp(&e, 1.5f) == -1);
+        CHECK(ratfw_est_set_lin_acc_comp(&e, NAN) == -1);
+        CHECK(ratfw_est_set_lin_acc_comp(&e, k == 0 ? 0.0f : 1.0f) == 0);
+        ratfw_est_reset(&e);
+        CHECK(e.lin_acc_comp == (k == 0 ? 0.0f : 1.0f));
+        for (t = 0; t < 5; ++t) {
+            ratfw_est_step(&e, rest, gyro, 0x0Fu, zero8, &o);
+        }
+        for (t = 0; t < 60; ++t) { /* 1 s */
+            ratfw_est_step(&e, push, gyro, 0x00u, zero8, &o);
+        }
+        tilt[k] = up_z_error(o.quat, rest);
+    }
+    /* measured 0.109 and 0.0030 rad: with it only the first push tick (before the velocity
+       filter has seen the acceleration) and its gyro-bias integral tilt it */
+    CHECK(tilt[0] > 0.05f);
+    CHECK(tilt[1] < 0.01f);
+}
+
 /* Stance feet at rest relative to the ground pull a drifting velocity back to 0. */
 static void test_stance_corrects_drift(void)
 {
@@ -244,6 +279,7 @@ int main(void)
     RUN(test_initial_tilt_from_gravity);
     RUN(test_gyro_bias_is_learnt);
     RUN(test_flight_integrates_the_accelerometer);
+    RUN(test_lin_acc_comp);
     RUN(test_stance_corrects_drift);
     RUN(test_leg_sweep_gives_forward_velocity);
     RUN(test_servo_model_latency);

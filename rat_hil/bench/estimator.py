@@ -26,7 +26,10 @@ reset at the warm-up's first tick, is rearmed at the episode's first tick (headi
 velocity restarted, attitude and biases kept), as on a robot. The columns 'reset at arm' are
 the same estimator started at the episode's first tick on the same trace (the SITL's and
 SimRobot's way, whose twin jumps to its start pose at every arm), which is also how the
-policy table's episodes run.
+policy table's episodes run. The columns 'lin. acc. compensated' are the same estimator from
+power-up with its run-time option lin_acc_comp = 1 (EstimatorParams.lin_acc_comp,
+ratfw_est_set_lin_acc_comp: the velocity filter's own change over the last tick taken out of
+the accelerometer before the attitude's correction); the default (0) is the shipped tuning.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +64,8 @@ M4_FLAGS = [
 N_STEP = DEFAULT_N_STEP
 #: seconds the robot stands disarmed before each episode (the estimator from power-up)
 WARMUP_S = 20.0
+#: the run-time option the bench also reports (EstimatorParams.lin_acc_comp)
+LIN_ACC_COMP = 1.0
 
 
 def rms(v: np.ndarray, axis: int | None = None) -> Any:
@@ -173,7 +179,9 @@ def scene_accuracy(
     trace = full.episode_ticks()
     est_v, est_q, diff = run_estimators(full, power_up=True)
     arm_v, arm_q, arm_diff = run_estimators(full)
-    diff = max(diff, arm_diff)
+    comp = replace(DEFAULT_PARAMS, lin_acc_comp=LIN_ACC_COMP)
+    comp_v, comp_q, comp_diff = run_estimators(full, comp, power_up=True)
+    diff = max(diff, arm_diff, comp_diff)
     servo_model = None
     if profile != "legacy":
         model = DEFAULT_PARAMS.with_servo_of(PROFILES[profile])
@@ -186,6 +194,7 @@ def scene_accuracy(
         }
     tilt = tilt_error_deg(est_q, trace.quat)
     arm_tilt = tilt_error_deg(arm_q, trace.quat)
+    comp_tilt = tilt_error_deg(comp_q, trace.quat)
     since = ticks_since_start(trace.episode_start)
     floor_v = true_feet_velocity(trace)
     fusion_q = imufusion_quats(trace.acc, trace.gyro, trace.episode_start)
@@ -210,6 +219,15 @@ def scene_accuracy(
             "tilt_rmse_after_reset_cluster_deg": round(
                 float(rms(arm_tilt[since >= INIT_TICKS])), 3
             ),
+        },
+        "lin_acc_comp": {
+            "share": LIN_ACC_COMP,
+            "vel_rmse_m_s": [
+                round(float(v), 4)
+                for v in rms(cluster_means(comp_v, trace.episode_start) - true_c, axis=0)
+            ],
+            "tilt_rmse_deg": round(float(rms(comp_tilt)), 3),
+            "tilt_max_deg": round(float(comp_tilt.max()), 2),
         },
         "true_feet_vel_rmse_m_s": [
             round(float(v), 4)
@@ -503,13 +521,18 @@ def markdown(d: dict[str, Any]) -> str:
         "reset at its first tick and rearmed at the episode's (attitude and biases kept, "
         "heading and velocity restarted); 'reset at arm' is the same estimator started at "
         "the episode's first tick on the same trace (the SITL's and SimRobot's way: their "
-        "twin jumps to its start pose at every arm; the policy table's episodes run so).",
+        "twin jumps to its start pose at every arm; the policy table's episodes run so). "
+        "'lin. acc. compensated': the same estimator from power-up with its run-time option "
+        "lin_acc_comp = 1 (the velocity filter's own change over the last tick taken out of "
+        "the accelerometer before the attitude's correction; off by default, the shipped "
+        "tuning; docs/estimation.md).",
         "",
         "| scene | vel RMSE x / y / z (m/s) | true feet x / y / z | zeros x / y / z "
         "| true fwd speed | tilt RMSE (max) deg | after reset | reset at arm: vel x / y / z "
-        "| tilt RMSE (max) | imufusion tilt RMSE | C vs Python max abs |"
+        "| tilt RMSE (max) | lin. acc. compensated: vel x / y / z | tilt RMSE (max) "
+        "| imufusion tilt RMSE | C vs Python max abs |"
         + (" with the twin's servo model x / y / z | episodes |" if profile != "legacy" else ""),
-        "|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         + ("---|---|" if profile != "legacy" else ""),
     ]
     for s, r in d["scenes"].items():
@@ -521,6 +544,8 @@ def markdown(d: dict[str, Any]) -> str:
             f"({r['tilt_max_deg']:.1f}) | {r['tilt_rmse_after_reset_cluster_deg']:.2f} | "
             f"{f(r['reset_at_arm']['vel_rmse_m_s'])} | {r['reset_at_arm']['tilt_rmse_deg']:.2f} "
             f"({r['reset_at_arm']['tilt_max_deg']:.1f}) | "
+            f"{f(r['lin_acc_comp']['vel_rmse_m_s'])} | {r['lin_acc_comp']['tilt_rmse_deg']:.2f} "
+            f"({r['lin_acc_comp']['tilt_max_deg']:.1f}) | "
             f"{r['imufusion_tilt_rmse_deg']} | "
             f"{r['c_vs_python_max_abs']:.2g} |"
             + (

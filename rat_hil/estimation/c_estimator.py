@@ -50,6 +50,8 @@ def _lib() -> Any:
         lib.ratfw_est_set_servo_model.restype = ct.c_int
         lib.ratfw_est_set_legs.argtypes = [p, ct.POINTER(EstLegs)]
         lib.ratfw_est_set_legs.restype = ct.c_int
+        lib.ratfw_est_set_lin_acc_comp.argtypes = [p, ct.c_float]
+        lib.ratfw_est_set_lin_acc_comp.restype = ct.c_int
         lib.ratfw_est_rearm.argtypes = [p]
         lib.ratfw_est_rearm.restype = None
         _declared.add(id(lib))
@@ -68,8 +70,9 @@ class CEstimator:
         self, tick_hz: float = DEFAULT_TICK_HZ, servo_model: EstimatorParams | None = None
     ) -> None:
         """`servo_model`: the robot's servo model and leg table, from these parameters'
-        servo_speed, joint_tau, servo_latency_ticks and legs (the C core's tuning is compiled
-        in; None: the default servo model and the generated leg table, the legacy twin's)."""
+        servo_speed, joint_tau, servo_latency_ticks and legs, and their lin_acc_comp (the
+        rest of the C core's tuning is compiled in; None: the default servo model, the
+        generated leg table, the legacy twin's, and no linear acceleration compensation)."""
         self._lib = _lib()
         size = int(self._lib.ratfw_host_sizeof(HOST_T_ESTIMATOR))  # ratfw_est_t: opaque
         self._buf = ct.create_string_buffer(size)
@@ -82,6 +85,9 @@ class CEstimator:
             m = EstServoModel.of(servo_model)
             if self._lib.ratfw_est_set_servo_model(self._e, ct.byref(m)) != 0:
                 raise ValueError(f"the firmware's estimator refused the servo model {m}")
+            comp = servo_model.lin_acc_comp
+            if comp and self._lib.ratfw_est_set_lin_acc_comp(self._e, float(comp)) != 0:
+                raise ValueError(f"the firmware's estimator refused lin_acc_comp {comp!r}")
             if servo_model.legs is not None:
                 legs = EstLegs.of(servo_model.legs)
                 if self._lib.ratfw_est_set_legs(self._e, ct.byref(legs)) != 0:

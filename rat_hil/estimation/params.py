@@ -20,6 +20,8 @@ if TYPE_CHECKING:
 
 #: Longest command latency the servo model holds (ticks; the C core's history length).
 SERVO_LATENCY_MAX = 3
+#: Largest share of the linear acceleration compensation (RATFW_EST_LIN_ACC_COMP_MAX)
+LIN_ACC_COMP_MAX = 1.0
 #: Shape of a leg table (legs FL FR RL RR, axes x y z, the cubic's 10 terms) and the largest
 #: |coefficient| the firmware takes (RATFW_EST_LEG_COEF_MAX)
 LEG_TABLE_SHAPE = (4, 3, 10)
@@ -76,6 +78,12 @@ class EstimatorParams:
     #: ticks between a command and the servo acting on it (the legacy twin's: 0; an MG90S
     #: behind a 50 Hz PWM frame: 1, mujoco_twin.params ServoModel.realistic)
     servo_latency_ticks: int = 0
+    #: share of the filter's own linear acceleration (its world velocity's change over the
+    #: last tick, rotated into the trunk frame) taken out of the accelerometer before the
+    #: Mahony error: 0 the shipped tuning (off), 1 all of it (ratfw_est_set_lin_acc_comp; run
+    #: time, so that the shipped estimated policy keeps observing what it was trained on;
+    #: docs/estimation.md "Taking the walk's acceleration out of the tilt")
+    lin_acc_comp: float = 0.0
     #: the robot's leg table (as_leg_table: foot tip polynomials in leg_geometry's LEG_POLY
     #: order), uploaded to the firmware (RAT_EST_LEGS_SET); None: the twin's generated one
     legs: LegTable | None = None
@@ -87,6 +95,10 @@ class EstimatorParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if self.lin_acc_comp > LIN_ACC_COMP_MAX:
+            raise ValueError(
+                f"lin_acc_comp must be in 0..{LIN_ACC_COMP_MAX:g}, got {self.lin_acc_comp!r}"
+            )
         if self.servo_speed <= 0.0:
             raise ValueError(f"servo_speed must be > 0, got {self.servo_speed!r}")
         lat = self.servo_latency_ticks

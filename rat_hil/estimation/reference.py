@@ -17,7 +17,9 @@ trunk frame), the foot contacts and the servo angles the firmware commanded:
    foot tip r_i = poly_i(j_hip, j_reel) (the robot's leg table, EstimatorParams.legs; the
    twin's leg_geometry.py by default), r_dot_i = (r_i - r_i_prev) / dt;
 2. attitude, Mahony on the specific force itself, not its direction, and not gated:
-   v = R^T e_z; e = (a / g) x v; b -= ki * e * dt; w = gyro - b;
+   v = R^T e_z; a' = a - c R^T a_lin with a_lin = (v_world - v_world_prev) / dt the velocity
+   filter's change over the last tick and c = lin_acc_comp (0 by default: a' = a);
+   e = (a' / g) x v; b -= ki * e * dt; w = gyro - b;
    q += dt/2 * q x (0, w + kp * e); q /= |q|. Why: over a gait cycle the world-frame mean
    of the specific force is g exactly (the trunk's mean acceleration is ~0), so weighting by
    |a| keeps the low-passed error unbiased; normalising or gating at |a| ~ g keeps mostly the
@@ -119,6 +121,7 @@ class ReferenceEstimator:
         self.cmd_hist: deque[np.ndarray] = deque(maxlen=max(p.servo_latency_ticks, 1))
         self.prev_contact = np.zeros(4, bool)
         self.legs_restart = False
+        self.lin_acc = np.zeros(3)  # world, the velocity filter's change over the last tick
         self.kf.x = np.zeros((6, 1))
         self.kf.P = np.diag([p.p0_vel**2] * 3 + [p.p0_acc_bias**2] * 3)
 
@@ -137,6 +140,7 @@ class ReferenceEstimator:
         self.kf.P[:3, :] = 0.0
         self.kf.P[:, :3] = 0.0
         self.kf.P[:3, :3] = np.eye(3) * self.p.p0_vel**2
+        self.lin_acc = np.zeros(3)  # the velocity restarts: no acceleration from the jump
         self.cmd_hist.clear()
         self.legs_restart = True
 
@@ -180,7 +184,10 @@ class ReferenceEstimator:
         q = self.q
         w, x, y, z = q
         up = np.array([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z])
-        e = np.cross(acc / p.gravity, up)
+        a_att = acc
+        if p.lin_acc_comp > 0.0:  # the filter's own linear acceleration out of the specific force
+            a_att = acc - p.lin_acc_comp * (quat_to_matrix(q).T @ self.lin_acc)
+        e = np.cross(a_att / p.gravity, up)
         self.bg = self.bg - p.mahony_ki * dt * e
         omega = gyro - self.bg
         wc = omega + p.mahony_kp * e
@@ -205,6 +212,7 @@ class ReferenceEstimator:
         b = np.vstack([np.eye(3) * dt, np.zeros((3, 3))])
         u = (rot @ acc - np.array([0.0, 0.0, p.gravity])).reshape(3, 1)
         qn = np.diag([p.q_vel * dt] * 3 + [p.q_acc_bias * dt] * 3)
+        v_prev = self.kf.x[:3, 0].copy()
         self.kf.predict(u=u, B=b, F=f, Q=qn)
         # 4. stance correction
         now = contact_array(contacts)
@@ -215,6 +223,7 @@ class ReferenceEstimator:
             vb = -(feet_dot[stance] + np.cross(omega, feet[stance]))
             zm = (rot @ vb.mean(axis=0)).reshape(3, 1)
             self.kf.update(zm, R=np.eye(3) * (p.r_leg**2 / n), H=self.H)
+        self.lin_acc = (self.kf.x[:3, 0] - v_prev) / dt
         return self._output(gyro)
 
     def _acting(self, cmd: np.ndarray) -> np.ndarray:

@@ -189,9 +189,19 @@ void ratfw_est_init(ratfw_est_t *e, float tick_hz)
 {
     memset(e, 0, sizeof *e);
     e->dt = (tick_hz > 0.0f) ? 1.0f / tick_hz : 1.0f / 60.0f;
+    e->lin_acc_comp = RATFW_EST_LIN_ACC_COMP;
     ratfw_est_servo_model_default(&e->servo_model);
     ratfw_est_legs_default(&e->legs);
     ratfw_est_reset(e);
+}
+
+int ratfw_est_set_lin_acc_comp(ratfw_est_t *e, float share)
+{
+    if (!(share >= 0.0f && share <= RATFW_EST_LIN_ACC_COMP_MAX)) {
+        return -1; /* also NaN */
+    }
+    e->lin_acc_comp = share;
+    return 0;
 }
 
 int ratfw_est_set_servo_model(ratfw_est_t *e, const ratfw_est_servo_model_t *model)
@@ -211,11 +221,13 @@ void ratfw_est_reset(ratfw_est_t *e)
     const float dt = e->dt;
     const ratfw_est_servo_model_t model = e->servo_model;
     const ratfw_est_legs_t table = e->legs;
+    const float lin_acc_comp = e->lin_acc_comp;
     uint32_t i;
     memset(e, 0, sizeof *e);
     e->dt = dt;
     e->servo_model = model;
     e->legs = table;
+    e->lin_acc_comp = lin_acc_comp;
     e->q[0] = 1.0f;
     for (i = 0u; i < 3u; ++i) {
         e->P[i][i] = RATFW_EST_P0_VEL * RATFW_EST_P0_VEL;
@@ -248,6 +260,7 @@ void ratfw_est_rearm(ratfw_est_t *e)
         }
         e->P[i][i] = RATFW_EST_P0_VEL * RATFW_EST_P0_VEL;
     }
+    e->lin_acc[0] = e->lin_acc[1] = e->lin_acc[2] = 0.0f; /* no acceleration from the restart */
     e->n_hist = 0u;
     e->legs_restart = 1u;
 }
@@ -420,7 +433,7 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
     const float dt = e->dt;
     float feet[RATFW_N_FEET][3], feet_dot[RATFW_N_FEET][3];
     float up[3], err[3], omega[3], wc[3], dq[4], r[3][3], u[3];
-    float qn, step, alpha, acting[RATFW_N_SERVOS];
+    float qn, step, alpha, acting[RATFW_N_SERVOS], v_prev[3];
     uint32_t i, leg, n;
     const float w = e->q[0], x = e->q[1], y = e->q[2], z = e->q[3];
     const float *cmd = servo_command(e, angle, acting); /* what the servos act on now */
@@ -472,8 +485,17 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
     { /* the specific force itself, not its direction: its world-frame mean over a gait
          cycle is g, so the low-passed error stays unbiased (docs/estimation.md) */
         float an[3];
-        for (i = 0u; i < 3u; ++i) {
-            an[i] = acc[i] / RATFW_EST_GRAVITY;
+        if (e->lin_acc_comp > 0.0f) { /* the filter's own linear acceleration taken out */
+            quat_matrix(e->q, r);
+            for (i = 0u; i < 3u; ++i) {
+                const float body =
+                    r[0][i] * e->lin_acc[0] + r[1][i] * e->lin_acc[1] + r[2][i] * e->lin_acc[2];
+                an[i] = (acc[i] - e->lin_acc_comp * body) / RATFW_EST_GRAVITY;
+            }
+        } else {
+            for (i = 0u; i < 3u; ++i) {
+                an[i] = acc[i] / RATFW_EST_GRAVITY;
+            }
         }
         cross3(an, up, err);
         for (i = 0u; i < 3u; ++i) {
@@ -502,6 +524,7 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
         u[i] = r[i][0] * acc[0] + r[i][1] * acc[1] + r[i][2] * acc[2];
     }
     u[2] -= RATFW_EST_GRAVITY;
+    memcpy(v_prev, e->x, sizeof v_prev);
     kf_predict(e, r, u);
 
     /* 4. stance feet: v_trunk = -(r_dot + omega x r), mean over the feet in contact */
@@ -529,6 +552,9 @@ void ratfw_est_step(ratfw_est_t *e, const float acc[3], const float gyro[3], uin
             kf_update(e, zw, RATFW_EST_R_LEG * RATFW_EST_R_LEG / nf);
         }
         e->prev_contacts = contacts;
+    }
+    for (i = 0u; i < 3u; ++i) { /* the velocity's change over this tick, for the next one */
+        e->lin_acc[i] = (e->x[i] - v_prev[i]) / dt;
     }
     output(e, gyro, out);
 }

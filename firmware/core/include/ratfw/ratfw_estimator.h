@@ -14,7 +14,9 @@
  *      the default is the twin's, generated into ratfw_estimator_params.h) -> foot
  *      velocities in the trunk frame;
  *   2. attitude: Mahony complementary filter with gyro-bias integral, on the specific force
- *      (not its direction, not gated: its world-frame mean over a gait cycle is g);
+ *      (not its direction, not gated: its world-frame mean over a gait cycle is g), less a
+ *      share (lin_acc_comp, run time, 0 by default) of the velocity filter's own change over
+ *      the last tick (ratfw_est_set_lin_acc_comp);
  *   3. velocity: linear Kalman filter, x = (v_world[3], accelerometer bias[3]), predicted with
  *      the rotated accelerometer;
  *   4. corrected with the mean stance-foot velocity of the feet in contact this tick and the
@@ -88,6 +90,8 @@ typedef struct ratfw_est {
     float acc_sum[3];
     ratfw_est_servo_model_t servo_model; /**< kept by ratfw_est_reset */
     ratfw_est_legs_t legs;               /**< kept by ratfw_est_reset */
+    float lin_acc_comp;                  /**< kept by ratfw_est_reset */
+    float lin_acc[3]; /**< world, the velocity filter's change over the last tick / dt */
     float cmd_hist[RATFW_EST_LATENCY_MAX][RATFW_N_SERVOS]; /**< [j]: the command j+1 ticks ago */
     uint8_t n_hist;                /**< commands in cmd_hist since reset (saturates) */
     float servo[RATFW_N_SERVOS];   /**< modelled servo set points, rad */
@@ -138,6 +142,14 @@ void ratfw_est_set_legs_default(ratfw_est_t *e);
  * above RATFW_EST_LATENCY_MAX.
  */
 int ratfw_est_set_servo_model(ratfw_est_t *e, const ratfw_est_servo_model_t *model);
+/**
+ * The share (0..RATFW_EST_LIN_ACC_COMP_MAX) of the filter's own linear acceleration (its world
+ * velocity's change over the last tick, rotated into the trunk frame) taken out of the
+ * accelerometer before the attitude's Mahony error; kept across resets, no reset.  0 (the
+ * generated RATFW_EST_LIN_ACC_COMP default) is the shipped tuning.  Returns 0, or -1
+ * (unchanged) if out of range or NaN.
+ */
+int ratfw_est_set_lin_acc_comp(ratfw_est_t *e, float share);
 /** The default servo model (the generated RATFW_EST_SERVO_* values). */
 void ratfw_est_servo_model_default(ratfw_est_servo_model_t *model);
 /**

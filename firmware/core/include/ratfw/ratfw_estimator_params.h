@@ -17,6 +17,8 @@
 #define RATFW_EST_JOINT_TAU 1.700000000e-02f
 #define RATFW_EST_SERVO_LATENCY_TICKS 0u
 #define RATFW_EST_LATENCY_MAX 3u
+#define RATFW_EST_LIN_ACC_COMP 0.000000000e+00f
+#define RATFW_EST_LIN_ACC_COMP_MAX 1.000000000e+00f
 #define RATFW_EST_LEG_TERMS 10u
 
 /* foot tip (m, trunk frame) of leg FL, FR, RL, RR, axis x, y, z: cubic in (hip, reel);
