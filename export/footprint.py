@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from rat_hil.native.build import CROSS_GCC
 from rat_hil.training.parity import C_STRICT_FP, C_WARNINGS, HOST_CFLAGS, host_cc
 
-ARM_CC = "arm-none-eabi-gcc"
 ARM_FLAGS = [
     "-std=c99",
     "-mcpu=cortex-m4",
@@ -82,15 +82,15 @@ def _size(path: Path) -> dict[str, int]:
 
 def cortex_m4(c_dir: Path, work: Path) -> dict[str, Any]:
     """Object-file sizes (own tanh, and with -DRATFW_POLICY_USE_LIBM) and stack use."""
-    if shutil.which(ARM_CC) is None:
+    if shutil.which(CROSS_GCC) is None:
         return {
             "available": False,
-            "note": f"{ARM_CC} not installed (apt install gcc-arm-none-eabi)",
+            "note": f"{CROSS_GCC} not installed (apt install gcc-arm-none-eabi)",
         }
-    version = _run([ARM_CC, "--version"]).stdout.splitlines()[0]
+    version = _run([CROSS_GCC, "--version"]).stdout.splitlines()[0]
     obj = work / "policy.o"
     _run(
-        [ARM_CC, *ARM_FLAGS, "-fstack-usage", "-c", str(c_dir / "policy.c"), "-o", str(obj)],
+        [CROSS_GCC, *ARM_FLAGS, "-fstack-usage", "-c", str(c_dir / "policy.c"), "-o", str(obj)],
         cwd=work,
     )
     sizes = _size(obj)
@@ -112,7 +112,7 @@ def cortex_m4(c_dir: Path, work: Path) -> dict[str, Any]:
         gobj = work / "ratfw_autonomous.o"
         _run(
             [
-                ARM_CC,
+                CROSS_GCC,
                 *ARM_FLAGS,
                 "-I",
                 str(c_dir),
@@ -137,7 +137,7 @@ def cortex_m4(c_dir: Path, work: Path) -> dict[str, Any]:
         try:
             _run(
                 [
-                    ARM_CC,
+                    CROSS_GCC,
                     *ARM_FLAGS,
                     *extra,
                     "-ffunction-sections",

@@ -28,12 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.core.config import DEFAULT_TICK_HZ
-from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR, cmake_build
+from rat_hil.native.build import BUILD_ROOT, CROSS_GCC, QEMU, QEMU_MACHINE, cross_build
 
 TARGET = "ratdrv_bench"
-QEMU = "qemu-system-arm"
-CROSS_GCC = "arm-none-eabi-gcc"
-TOOLCHAIN_FILE = FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
 BUILD_DIR = BUILD_ROOT / "bench-drivers-cm4"
 #: the image runs in well under a second; this only bounds a hung QEMU
 RUN_TIMEOUT_S = 120.0
@@ -59,19 +56,7 @@ def check_tools() -> None:
 def build_image() -> Path:
     """Build (incrementally) ratdrv_bench.elf; its path."""
     check_tools()
-    cmake_build(
-        BUILD_DIR,
-        build_type="MinSizeRel",
-        tests=False,
-        targets=[TARGET],
-        extra=[
-            "--toolchain",
-            str(TOOLCHAIN_FILE),
-            "-DRATFW_BUILD_HOST=OFF",
-            "-DRATFW_BUILD_TOOLS=OFF",
-            "-DRATFW_BUILD_QEMU=ON",
-        ],
-    )
+    cross_build(BUILD_DIR, [TARGET], "-DRATFW_BUILD_QEMU=ON")
     return BUILD_DIR / "ports" / "qemu-netduinoplus2" / f"{TARGET}.elf"
 
 
@@ -81,7 +66,7 @@ def run_image(elf: Path) -> str:
     argv = [
         QEMU,
         "-M",
-        "netduinoplus2",
+        QEMU_MACHINE,
         "-kernel",
         str(elf),
         "-display",

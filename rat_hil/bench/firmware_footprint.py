@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.bench.common import write_result
+from rat_hil.native.build import ARM_TOOLCHAIN_FILE, CROSS_GCC
 
 REPO = Path(__file__).resolve().parents[2]
 FIRMWARE = REPO / "firmware"
-TOOLCHAIN = FIRMWARE / "cmake" / "arm-none-eabi.cmake"
 #: the ports/cortex-m entry points that a board's interrupt handlers call (an image has those
 #: of its links)
 ISR_ENTRIES = (
@@ -56,8 +56,8 @@ BOTH_LINKS = "mavlink;can"
 def build(build_dir: Path, policy_dir: Path | None = None, links: str = BOTH_LINKS) -> Path:
     """Configure and build ratfw_cm4.elf (fresh) with the host links `links` (RATFW_LINKS);
     returns its path."""
-    if shutil.which("arm-none-eabi-gcc") is None:
-        raise RuntimeError("arm-none-eabi-gcc not found (apt-get install gcc-arm-none-eabi)")
+    if shutil.which(CROSS_GCC) is None:
+        raise RuntimeError(f"{CROSS_GCC} not found (apt-get install gcc-arm-none-eabi)")
     shutil.rmtree(build_dir, ignore_errors=True)
     cmd = [
         "cmake",
@@ -66,7 +66,7 @@ def build(build_dir: Path, policy_dir: Path | None = None, links: str = BOTH_LIN
         "-B",
         str(build_dir),
         "--toolchain",
-        str(TOOLCHAIN),
+        str(ARM_TOOLCHAIN_FILE),
         "-DCMAKE_BUILD_TYPE=MinSizeRel",
         "-DRATFW_BUILD_TESTS=OFF",
         "-DRATFW_BUILD_HOST=OFF",

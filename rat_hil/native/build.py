@@ -39,6 +39,12 @@ INSTALLED_LIB = NATIVE_DIR / "libratfw.so"
 #: a source checkout (or an editable install of one) builds from its own firmware/ tree
 SOURCE_CHECKOUT = (REPO_ROOT / "firmware" / "CMakeLists.txt").is_file()
 FIRMWARE_DIR = REPO_ROOT / "firmware" if SOURCE_CHECKOUT else NATIVE_DIR / "firmware"
+#: the Cortex-M4F cross compiler and the firmware's CMake toolchain file for it
+CROSS_GCC = "arm-none-eabi-gcc"
+ARM_TOOLCHAIN_FILE = FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
+#: the emulator of the QEMU board port (ports/qemu-netduinoplus2) and its machine
+QEMU = "qemu-system-arm"
+QEMU_MACHINE = "netduinoplus2"
 
 
 def _build_root() -> Path:
@@ -200,6 +206,24 @@ def cmake_build(
             if proc.returncode != 0:
                 raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
     return build_dir
+
+
+def cross_build(build_dir: Path, targets: Sequence[str], *options: str) -> Path:
+    """cmake_build for the Cortex-M4F: the toolchain file, MinSizeRel (the size the boards
+    ship), no host library, tests or host tools; `options` are further -D settings."""
+    return cmake_build(
+        build_dir,
+        build_type="MinSizeRel",
+        tests=False,
+        targets=targets,
+        extra=[
+            "--toolchain",
+            str(ARM_TOOLCHAIN_FILE),
+            "-DRATFW_BUILD_HOST=OFF",
+            "-DRATFW_BUILD_TOOLS=OFF",
+            *options,
+        ],
+    )
 
 
 def ensure_built(rebuild: bool = False, policy_dir: str | os.PathLike[str] | None = None) -> Path:

@@ -59,15 +59,17 @@ from rat_hil.native.binding import (
     STEP_WAITING,
     make_sample,
 )
-from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR
+from rat_hil.native.build import (
+    ARM_TOOLCHAIN_FILE,
+    BUILD_ROOT,
+    CROSS_GCC,
+    QEMU,
+    QEMU_MACHINE,
+)
 from rat_hil.sim.child import accept_from, exit_text, stop
 from rat_hil.sim.sitl import STATE_NAMES, Event, SitlOptions, SitlProcess, TwinBridge
 
-QEMU = "qemu-system-arm"
-QEMU_MACHINE = "netduinoplus2"
-CROSS_GCC = "arm-none-eabi-gcc"
 IMAGE_TARGET = "ratfw_hitl"
-TOOLCHAIN_FILE = FIRMWARE_DIR / "cmake" / "arm-none-eabi.cmake"
 #: RAT_HIL_CLOCK.command and RAT_HIL_FRAME.phase
 PHASE_FRAME, PHASE_BEGIN, PHASE_END, PHASE_TIMER, PHASE_FEED, PHASE_BOOT = 0, 1, 2, 3, 4, 5
 PHASE_SEMIHOST = 6
@@ -117,7 +119,8 @@ def build_image(policy_dir: str | os.PathLike[str] | None = None) -> Path:
     from rat_hil.native.build import cmake_build, dir_lock, forget_other_source
 
     check_tools()
-    extra = ["--toolchain", str(TOOLCHAIN_FILE), "-DRATFW_BUILD_HOST=OFF", "-DRATFW_BUILD_QEMU=ON"]
+    extra = ["--toolchain", str(ARM_TOOLCHAIN_FILE)]
+    extra += ["-DRATFW_BUILD_HOST=OFF", "-DRATFW_BUILD_QEMU=ON"]
     if policy_dir is not None:
         extra += ["-DRATFW_WITH_POLICY=ON", f"-DRATFW_POLICY_DIR={Path(policy_dir).resolve()}"]
     build_dir = image_build_dir(policy_dir)

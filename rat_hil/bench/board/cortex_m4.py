@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from rat_hil.native.build import BUILD_ROOT, FIRMWARE_DIR
+from rat_hil.native.build import BUILD_ROOT, cross_build
 
 CM4_BUILD = BUILD_ROOT / "bench-board-cm4"
 _SIZES_C = """#include "ratdrv/ratdrv_board.h"
@@ -29,33 +29,11 @@ def cortex_m4() -> dict[str, Any] | None:
     None without arm-none-eabi-gcc."""
     import json
     import shlex
-    import sys
 
     tools = {t: shutil.which(f"arm-none-eabi-{t}") for t in ("gcc", "size", "objcopy")}
     if any(v is None for v in tools.values()):
         return None
-    fw = FIRMWARE_DIR
-    subprocess.run(
-        [
-            "cmake",
-            "-S",
-            str(fw),
-            "-B",
-            str(CM4_BUILD),
-            "--toolchain",
-            str(fw / "cmake" / "arm-none-eabi.cmake"),
-            "-DCMAKE_BUILD_TYPE=MinSizeRel",
-            "-DRATFW_BUILD_TESTS=OFF",
-            "-DRATFW_BUILD_HOST=OFF",
-            "-DRATFW_BUILD_TOOLS=OFF",
-            f"-DPython3_EXECUTABLE={sys.executable}",
-        ],
-        check=True,
-        capture_output=True,
-    )
-    subprocess.run(
-        ["cmake", "--build", str(CM4_BUILD), "--target", "ratdrv"], check=True, capture_output=True
-    )
+    cross_build(CM4_BUILD, ["ratdrv"])
     out: dict[str, Any] = {"objects": {}}
     for obj in sorted((CM4_BUILD / "drivers").rglob("ratdrv_*.c.obj")):
         cols = (
@@ -123,37 +101,12 @@ def cortex_m4() -> dict[str, Any] | None:
 def cortex_m4_images() -> dict[str, Any] | None:
     """ports/cortex-m's image with the drivers behind its board hooks (ratfw_cm4_drivers.elf)
     beside the one without (ratfw_cm4.elf), the same build (MinSizeRel, both links)."""
-    import sys
 
     size = shutil.which("arm-none-eabi-size")
     if size is None:
         return None
-    fw = FIRMWARE_DIR
     build = BUILD_ROOT / "bench-board-cm4-images"
-    subprocess.run(
-        [
-            "cmake",
-            "-S",
-            str(fw),
-            "-B",
-            str(build),
-            "--toolchain",
-            str(fw / "cmake" / "arm-none-eabi.cmake"),
-            "-DCMAKE_BUILD_TYPE=MinSizeRel",
-            "-DRATFW_BUILD_TESTS=OFF",
-            "-DRATFW_BUILD_HOST=OFF",
-            "-DRATFW_BUILD_TOOLS=OFF",
-            "-DRATFW_BUILD_CORTEX_M=ON",
-            f"-DPython3_EXECUTABLE={sys.executable}",
-        ],
-        check=True,
-        capture_output=True,
-    )
-    subprocess.run(
-        ["cmake", "--build", str(build), "--target", "ratfw_cm4", "ratfw_cm4_drivers"],
-        check=True,
-        capture_output=True,
-    )
+    cross_build(build, ["ratfw_cm4", "ratfw_cm4_drivers"], "-DRATFW_BUILD_CORTEX_M=ON")
     out: dict[str, Any] = {}
     for name in ("ratfw_cm4", "ratfw_cm4_drivers"):
         elf = build / "ports" / "cortex-m" / f"{name}.elf"
