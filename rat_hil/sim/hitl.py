@@ -536,17 +536,8 @@ class Hitl(TwinBridge):
         while not self._stop:
             if end_at is not None and time.monotonic() >= end_at:
                 break
-            rlist = [self._wake_r, self.qemu.sim, self.qemu.uart]
-            if self.master is not None:
-                rlist.append(self.master)
-            wlist = [self.master] if self.master is not None and self._out else []
-            readable, _, _ = select.select(rlist, wlist, [], 0.1)
-            if self._wake_r in readable:
-                with contextlib.suppress(BlockingIOError):
-                    os.read(self._wake_r, 64)
-                if self._unplug_requested:
-                    self._unplug_requested = False
-                    self.unplug()
+            readable = self._wait([self.qemu.sim, self.qemu.uart], 0.1)
+            if readable is None:
                 continue
             if self.master is not None and self.master in readable:
                 self._read_rx()

@@ -33,7 +33,6 @@ import time
 import tty
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from rat_hil.devices.bus import BusStuck, BusTimeout, I2CError
 from rat_hil.link.codec import Codec
@@ -340,15 +339,8 @@ class LinuxHitl(TwinBridge):
                 break
             if self.proc.poll() is not None:
                 raise RuntimeError(f"ratfw-linux exited: {exit_text(self.proc)}")
-            rlist: list[Any] = [self._wake_r, self._bus, self._port_master]
-            if self.master is not None:
-                rlist.append(self.master)
-            wlist = [self.master] if self.master is not None and self._out else []
-            readable, _, _ = select.select(rlist, wlist, [], 0.1)
-            if self._wake_r in readable:
-                with contextlib.suppress(BlockingIOError):
-                    os.read(self._wake_r, 64)
-                self._handle_requests()
+            readable = self._wait([self._bus, self._port_master], 0.1)
+            if readable is None:
                 continue
             if self._bus in readable:
                 self._serve_bus()

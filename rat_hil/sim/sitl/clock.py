@@ -126,6 +126,22 @@ class FrameClock:
             self._unplug_requested = False
             self.unplug()
 
+    def _wait(self, extra: list[Any], timeout_s: float) -> list[Any] | None:
+        """select() on the wake pipe, the host's pty (writable too while output waits) and
+        `extra`: what is readable, or None when the wake pipe woke it (other threads'
+        requests handled: the loop looks at its stop flag again)."""
+        rlist = [self._wake_r, *extra]
+        if self.master is not None:
+            rlist.append(self.master)
+        wlist = [self.master] if self.master is not None and self._out else []
+        readable, _, _ = select.select(rlist, wlist, [], timeout_s)
+        if self._wake_r in readable:
+            with contextlib.suppress(BlockingIOError):
+                os.read(self._wake_r, 64)
+            self._handle_requests()
+            return None
+        return readable
+
     def request_unplug(self) -> None:
         """unplug() from a signal handler or another thread: done by the loop, race-free."""
         self._unplug_requested = True
@@ -220,14 +236,10 @@ class FrameClock:
             if end_at is not None and now >= end_at:
                 break
             timeout = 0.0 if eager else max(0.0, next_frame - now)
-            rlist = [self._wake_r] if self.master is None else [self._wake_r, self.master]
-            rlist += [p.master for p in self.side_ports if p.master is not None]
-            wlist = [self.master] if self.master is not None and self._out else []
-            readable, _, _ = select.select(rlist, wlist, [], timeout)
-            if self._wake_r in readable:
-                with contextlib.suppress(BlockingIOError):
-                    os.read(self._wake_r, 64)
-                self._handle_requests()
+            readable = self._wait(
+                [p.master for p in self.side_ports if p.master is not None], timeout
+            )
+            if readable is None:
                 continue
             if (
                 self.master is not None
