@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from rat_hil.core.config import DEFAULT_TICK_HZ
-from rat_hil.native.build import BUILD_ROOT, CROSS_GCC, QEMU, QEMU_MACHINE, cross_build
+from rat_hil.native.build import BUILD_ROOT, CROSS_GCC, QEMU, cross_build, qemu_argv
 
 TARGET = "ratdrv_bench"
 BUILD_DIR = BUILD_ROOT / "bench-drivers-cm4"
@@ -63,23 +63,7 @@ def build_image() -> Path:
 def run_image(elf: Path) -> str:
     """The image's output (semihosting SYS_WRITE0 lines; QEMU prints them on stderr)."""
     check_tools()
-    argv = [
-        QEMU,
-        "-M",
-        QEMU_MACHINE,
-        "-kernel",
-        str(elf),
-        "-display",
-        "none",
-        "-monitor",
-        "none",
-        "-serial",
-        "null",
-        "-icount",
-        "shift=0,sleep=off",
-        "-semihosting-config",
-        "enable=on,target=native",
-    ]
+    argv = [*qemu_argv(elf), "-serial", "null", "-icount", "shift=0,sleep=off"]
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(argv)} exited {proc.returncode}:\n{proc.stderr[-2000:]}")

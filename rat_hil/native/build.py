@@ -208,6 +208,25 @@ def cmake_build(
     return build_dir
 
 
+def qemu_argv(elf: Path) -> list[str]:
+    """QEMU running an image of the board port headless (no display, no monitor) with
+    semihosting, the image's way out (its lines, its exit); the caller adds its serial
+    ports and clock."""
+    return [
+        QEMU,
+        "-M",
+        QEMU_MACHINE,
+        "-kernel",
+        str(elf),
+        "-display",
+        "none",
+        "-monitor",
+        "none",
+        "-semihosting-config",
+        "enable=on,target=native",
+    ]
+
+
 def cross_build(build_dir: Path, targets: Sequence[str], *options: str) -> Path:
     """cmake_build for the Cortex-M4F: the toolchain file, MinSizeRel (the size the boards
     ship), no host library, tests or host tools; `options` are further -D settings."""

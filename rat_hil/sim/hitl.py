@@ -64,7 +64,7 @@ from rat_hil.native.build import (
     BUILD_ROOT,
     CROSS_GCC,
     QEMU,
-    QEMU_MACHINE,
+    qemu_argv,
 )
 from rat_hil.sim.child import accept_from, exit_text, stop
 from rat_hil.sim.sitl import STATE_NAMES, Event, SitlOptions, SitlProcess, TwinBridge
@@ -173,18 +173,8 @@ class Qemu:
             sock.settimeout(0.2)
             listeners[name] = sock
         self.argv = [
-            QEMU,
-            "-M",
-            QEMU_MACHINE,
-            "-kernel",
-            str(elf),
-            "-display",
-            "none",
-            "-monitor",
-            "none",
+            *qemu_argv(elf),
             *(["-icount", icount] if icount else []),
-            "-semihosting-config",
-            "enable=on,target=native",
             "-chardev",
             f"socket,id=uart,path={self._dir}/uart",
             "-chardev",
