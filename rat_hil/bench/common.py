@@ -80,13 +80,18 @@ def write_result(name: str, command: str, data: dict[str, Any], markdown: str) -
         **data,
     }
     (RESULTS_DIR / f"{name}.json").write_text(json.dumps(record, indent=2) + "\n")
+    path = RESULTS_DIR / f"{name}.md"
+    path.write_text(result_header(record) + markdown)
+    return path
+
+
+def result_header(record: dict[str, Any]) -> str:
+    """The lines a result's markdown starts with: the command, date, machine and versions of
+    its JSON record."""
     m = record["machine"]
     v = ", ".join(f"{k} {val}" for k, val in record["versions"].items())
-    header = (
-        f"Command: `{command}`  \nDate: {stamp}  \n"
+    return (
+        f"Command: `{record['command']}`  \nDate: {record['date']}  \n"
         f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, {m['platform']}  \n"
         f"Versions: {v}\n\n"
     )
-    path = RESULTS_DIR / f"{name}.md"
-    path.write_text(header + markdown)
-    return path

@@ -38,22 +38,15 @@ def update_section(key: str) -> Path:
     (the section carries its own command and date)."""
     import json
 
-    from rat_hil.bench.common import RESULTS_DIR
+    from rat_hil.bench.common import RESULTS_DIR, result_header
 
     path = RESULTS_DIR / "board.json"
     record = json.loads(path.read_text())
     if key == "cortex_m4_instructions":
         record[key] = cortex_m4_instructions(f"python -m rat_hil.bench.board --only {key}")
     path.write_text(json.dumps(record, indent=2) + "\n")
-    m = record["machine"]
-    v = ", ".join(f"{k} {val}" for k, val in record["versions"].items())
-    header = (
-        f"Command: `{record['command']}`  \nDate: {record['date']}  \n"
-        f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, {m['platform']}  \n"
-        f"Versions: {v}\n\n"
-    )
     md = RESULTS_DIR / "board.md"
-    md.write_text(header + markdown(record))
+    md.write_text(result_header(record) + markdown(record))
     return md
 
 
