@@ -12,7 +12,7 @@ import numpy as np
 
 from rat_hil.bench.calibration.in_sitl import imu_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.bench.calibration.results import EST_BEGIN, EST_END
+from rat_hil.bench.calibration.results import EST_BEGIN, EST_END, measured_with
 from rat_hil.bench.calibration.ticks import TickRecordingSitl, lockstep_episodes
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 from rat_hil.policies import DEPLOYABLE_DIR
@@ -145,13 +145,6 @@ def _file_imu_hash(cal: Any) -> int:
 
 
 def estimator_report(rows: list[dict], a: Any) -> str:
-    import datetime as _dt
-    import os
-    import platform
-
-    import rat_hil
-    from mujoco_twin import physics_version
-
     def cells(key: str) -> str:
         e = [r[key] for r in rows]
         t = np.array([x["tilt_rms_deg"] for x in e])
@@ -166,11 +159,11 @@ def estimator_report(rows: list[dict], a: Any) -> str:
         EST_BEGIN,
         "## The estimator without and with the uploaded IMU calibration",
         "",
-        f"Measured with `python -m rat_hil.bench.calibration --estimator --seeds {a.seeds} "
-        f"--episodes {a.episodes} --clusters {a.clusters}` on "
-        f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil {rat_hil.__version__}, MuJoCo "
-        f"{physics_version()}, numpy {np.__version__}, Python {platform.python_version()}, "
-        f"{platform.machine()}, {os.cpu_count()} cores). Per miscalibration seed 1..{a.seeds}: "
+        measured_with(
+            f"python -m rat_hil.bench.calibration --estimator --seeds {a.seeds} "
+            f"--episodes {a.episodes} --clusters {a.clusters}"
+        )
+        + f" Per miscalibration seed 1..{a.seeds}: "
         "the servos get their ideal calibration (so only the IMU is miscalibrated: the injected "
         "gyro bias, accelerometer bias and scale, mounting tilt on top of the IMU model's own "
         "turn-on draws), the firmware estimates in observation mode `estimated` (lockstep), "

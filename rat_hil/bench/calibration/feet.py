@@ -11,7 +11,7 @@ import numpy as np
 
 from rat_hil.bench.calibration.in_sitl import feet_in_sitl, upload_ideal_servos
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.bench.calibration.results import FEET_BEGIN, FEET_END, run_seed
+from rat_hil.bench.calibration.results import FEET_BEGIN, FEET_END, measured_with, run_seed
 from rat_hil.bench.calibration.ticks import TickRecordingSitl, lockstep_episodes
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
 from rat_hil.policies import POLICY_DIR
@@ -104,12 +104,7 @@ def _firmware_feet_hash(path: str) -> int:
 
 
 def feet_report(rows: list[dict], a: Any) -> str:
-    import datetime as _dt
-    import os
-    import platform
-
-    import rat_hil
-    from mujoco_twin import DEFAULT_CONTACT_THRESHOLD, physics_version
+    from mujoco_twin import DEFAULT_CONTACT_THRESHOLD
 
     def cells(key: str) -> str:
         b = np.array([r[key]["bits"] for r in rows])
@@ -123,11 +118,12 @@ def feet_report(rows: list[dict], a: Any) -> str:
         FEET_BEGIN,
         "## Foot contacts without and with the uploaded foot calibration",
         "",
-        f"Measured with `python -m rat_hil.bench.calibration --feet --seeds {a.seeds} "
-        f"--episodes {a.episodes} --clusters {a.clusters}` on "
-        f"{_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil {rat_hil.__version__}, MuJoCo "
-        f"{physics_version()}, numpy {np.__version__}, Python {platform.python_version()}, "
-        f"{platform.machine()}, {os.cpu_count()} cores, shared with a training job). Per "
+        measured_with(
+            f"python -m rat_hil.bench.calibration --feet --seeds {a.seeds} "
+            f"--episodes {a.episodes} --clusters {a.clusters}",
+            "shared with a training job",
+        )
+        + " Per "
         f"miscalibration seed 1..{a.seeds}: the servos get their ideal calibration (so only the "
         "foot sensors are miscalibrated: offset up to 0.1 N, gain up to 20 %); the SITL's port "
         "gives the firmware an uncalibrated board's contact bits, reading > "

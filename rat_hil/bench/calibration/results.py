@@ -17,6 +17,27 @@ RESULTS_FILE = RESULTS_DIR / "calibration.md"
 SEED_TRIES = 3
 
 
+def measured_with(command: str, note: str = "") -> str:
+    """A report's first sentence: the command, today's date and the software and machine it
+    ran on (and `note`, e.g. what shared the machine)."""
+    import datetime
+    import os
+    import platform
+
+    import numpy as np
+
+    import rat_hil
+    from mujoco_twin import physics_version
+
+    extra = f", {note}" if note else ""
+    return (
+        f"Measured with `{command}` on {datetime.datetime.now(datetime.UTC):%Y-%m-%d} "
+        f"(rat-hil {rat_hil.__version__}, MuJoCo {physics_version()}, numpy {np.__version__}, "
+        f"Python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} "
+        f"cores{extra})."
+    )
+
+
 def run_seed(seed: int, run: Callable[[], T], retried: list[tuple[int, str]] | None = None) -> T:
     """run() for one seed, again from the start (at most SEED_TRIES in all) when it raises
     RuntimeError: a step's exit code or a LinkError, the firmware's watchdog (15 ticks)

@@ -16,7 +16,13 @@ from rat_hil.bench.calibration.in_sitl import (
     servo_errors,
 )
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.bench.calibration.results import MISJUDGE, RANGE_BEGIN, RANGE_END, run_seed
+from rat_hil.bench.calibration.results import (
+    MISJUDGE,
+    RANGE_BEGIN,
+    RANGE_END,
+    measured_with,
+    run_seed,
+)
 
 
 def range_rows(seeds: Iterable[int], check_seeds: int, tmp: str) -> tuple[list, list]:
@@ -54,14 +60,8 @@ def range_rows(seeds: Iterable[int], check_seeds: int, tmp: str) -> tuple[list, 
 
 
 def range_report(rows: list, retried: list, a: Any) -> str:
-    import datetime as _dt
-    import os
-    import platform
-
-    import rat_hil
     from calibration.refine import CHECK_RAD, DELTA_RAD
     from calibration.servos import RANGE_MARGIN_RAD
-    from mujoco_twin import physics_version
 
     errs = [e for _, _, es in rows for e in es]
     zero = np.array([abs(e["zero_rad"]) for e in errs])
@@ -76,11 +76,12 @@ def range_report(rows: list, retried: list, a: Any) -> str:
         RANGE_BEGIN,
         "## The servo step's range and tilt check",
         "",
-        f"Measured with `python -m rat_hil.bench.calibration --servo-range --seeds {a.seeds} "
-        f"--check-seeds {a.check_seeds}` on {_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil "
-        f"{rat_hil.__version__}, MuJoCo {physics_version()}, numpy {np.__version__}, Python "
-        f"{platform.python_version()}, {platform.machine()}, {os.cpu_count()} cores, shared "
-        f"with other jobs). Per miscalibration seed 1..{a.seeds} (`--miscalibrate SEED`, "
+        measured_with(
+            f"python -m rat_hil.bench.calibration --servo-range --seeds {a.seeds} "
+            f"--check-seeds {a.check_seeds}",
+            "shared with other jobs",
+        )
+        + f" Per miscalibration seed 1..{a.seeds} (`--miscalibrate SEED`, "
         "start pose noise 0.02 rad): `rat-hil calibrate --only servos` with the scripted "
         "operator, which now jogs ZERO and PLUS as before, then, the robot lifted (the SITL's "
         "test stand), each servo's STOP poses (calibration/servos.py: through a table of the "

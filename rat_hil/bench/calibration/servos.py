@@ -19,7 +19,7 @@ from rat_hil.bench.calibration.in_sitl import (
     servo_errors,
 )
 from rat_hil.bench.calibration.operator import sitl_in_thread
-from rat_hil.bench.calibration.results import MISJUDGE, run_seed
+from rat_hil.bench.calibration.results import MISJUDGE, measured_with, run_seed
 from rat_hil.policies import POLICY_DIR
 
 
@@ -94,12 +94,6 @@ def _policy_cells(eps: list[Any]) -> str:
 def report(
     rows: list, policy_rows: list, reference: list, a: Any, retried: list[tuple[int, str]] = ()
 ) -> str:  # type: ignore[assignment]
-    import datetime as _dt
-    import os
-    import platform
-
-    import rat_hil
-    from mujoco_twin import physics_version
 
     zero = np.array([abs(e["zero_rad"]) for _, _, errs, _ in rows for e in errs])
     injected = np.array([abs(e["injected_zero_rad"]) for _, _, errs, _ in rows for e in errs])
@@ -132,12 +126,11 @@ def report(
     lines = [
         "# Calibration on a deliberately miscalibrated SITL",
         "",
-        "Measured with `python -m rat_hil.bench.calibration --seeds "
-        f"{a.seeds} --policy-seeds {a.policy_seeds} --episodes {a.episodes} --check-seeds "
-        f"{a.check_seeds}` "
-        f"on {_dt.datetime.now(_dt.UTC):%Y-%m-%d} (rat-hil {rat_hil.__version__}, MuJoCo "
-        f"{physics_version()}, numpy {np.__version__}, Python {platform.python_version()}, "
-        f"{platform.machine()}, {os.cpu_count()} cores). For each seed the SITL's servos "
+        measured_with(
+            f"python -m rat_hil.bench.calibration --seeds {a.seeds} --policy-seeds "
+            f"{a.policy_seeds} --episodes {a.episodes} --check-seeds {a.check_seeds}"
+        )
+        + " For each seed the SITL's servos "
         "get `rat-hil sitl --miscalibrate SEED`'s errors (zero uniform in +-0.3 rad, direction "
         "flipped with probability 1/2, scale uniform in +-10 %); `rat-hil calibrate --only "
         "servos` then runs with the scripted operator of rat_hil/bench/calibration/operator.py (it "
