@@ -24,18 +24,22 @@ BACKENDS = [
 ]
 
 
-def _env(gl: str | None) -> dict[str, str]:
+def _python(gl: str | None, *args: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
+    """`python ARGS` in a process of its own with MUJOCO_GL=gl (None: unset), its output
+    captured."""
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     if gl is not None:
         env["MUJOCO_GL"] = gl
-    return env
+    return subprocess.run(
+        [sys.executable, *args], env=env, capture_output=True, text=True, timeout=timeout_s
+    )
 
 
 @pytest.mark.parametrize("gl", BACKENDS)
 def test_rat_hil_train_runs_under_each_gl_backend(gl: str | None, tmp_path: Path) -> None:
     out = tmp_path / "run"
-    cmd = [
-        sys.executable,
+    r = _python(
+        gl,
         "-m",
         "rat_hil.cli.main",
         "train",
@@ -45,8 +49,7 @@ def test_rat_hil_train_runs_under_each_gl_backend(gl: str | None, tmp_path: Path
         "1024",
         "--out",
         str(out),
-    ]
-    r = subprocess.run(cmd, env=_env(gl), capture_output=True, text=True, timeout=300)
+    )
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
     assert (out / "policy.onnx").is_file()
 
@@ -58,13 +61,7 @@ def test_sb3_baseline_trains_under_osmesa(tmp_path: Path) -> None:
         f"r = train_sb3('a2c', {str(tmp_path)!r}, ticks=300, window_s=2.0, episode_ticks=200)\n"
         "print('rows', len(r['rows']))\n"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code],
-        env=_env("osmesa"),
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = _python("osmesa", "-c", code)
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
 
 
@@ -81,21 +78,13 @@ def test_osmesa_loads_triton_before_mujoco_and_renders_after() -> None:
         "frame = TwinRenderer(Twin('plane'), width=64, height=48).frame()\n"
         "print(frame.shape, int(frame.std() > 0))\n"
     )
-    r = subprocess.run(
-        [sys.executable, "-c", code],
-        env=_env("osmesa"),
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    r = _python("osmesa", "-c", code)
     assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
     assert r.stdout.split()[-1] == "1", r.stdout  # a picture, not a blank frame
 
 
 def test_without_osmesa_nothing_is_preloaded() -> None:
     code = "import sys, rat_hil; print(int('triton._C.libtriton' in sys.modules))"
-    r = subprocess.run(
-        [sys.executable, "-c", code], env=_env("egl"), capture_output=True, text=True, timeout=120
-    )
+    r = _python("egl", "-c", code, timeout_s=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "0"
