@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from sitl_parity import sim_robot_with_servo_chain
 
+from rat_hil.core.cluster import ClusterState
 from rat_hil.core.config import TimingConfig
 from rat_hil.core.contract import (
     ContractMismatch,
@@ -52,6 +53,23 @@ def actions(seed: int, n: int) -> np.ndarray:
     return rng.uniform(-1, 1, (n, 8)).astype(np.float32).astype(np.float64)
 
 
+def assert_same_estimates(pairs: list[tuple[ClusterState, ClusterState]], label: str = "") -> float:
+    """Each (SimRobot, SITL) cluster state pair's estimated vel, gyro and quat agree within
+    PARITY_ATOL; the largest difference."""
+    worst = 0.0
+    for k, (s, c) in enumerate(pairs):
+        for name in ("vel", "gyro", "quat"):
+            np.testing.assert_allclose(
+                getattr(s, name),
+                getattr(c, name),
+                rtol=0,
+                atol=PARITY_ATOL,
+                err_msg=f"{label}cluster {k} {name}",
+            )
+            worst = max(worst, float(np.abs(getattr(s, name) - getattr(c, name)).max()))
+    return worst
+
+
 def test_simrobot_and_sitl_estimate_the_same_cluster_states(sitl: SitlProcess) -> None:
     seq = actions(3, 120)
     for seed in (7, 8):
@@ -60,18 +78,8 @@ def test_simrobot_and_sitl_estimate_the_same_cluster_states(sitl: SitlProcess) -
             assert link.info.obs_mode == "estimated" and "estimator" in link.info.capabilities
             pairs = [(sim.reset(seed=seed), link.reset(seed=seed))]
             pairs += [(sim.step(a), link.step(a)) for a in seq]
-        worst = 0.0
-        for k, (s, c) in enumerate(pairs):
-            for name in ("vel", "gyro", "quat"):
-                np.testing.assert_allclose(
-                    getattr(s, name),
-                    getattr(c, name),
-                    rtol=0,
-                    atol=PARITY_ATOL,
-                    err_msg=f"seed {seed} cluster {k} {name}",
-                )
-                worst = max(worst, float(np.abs(getattr(s, name) - getattr(c, name)).max()))
-            assert np.array_equal(s.contact, c.contact)
+        worst = assert_same_estimates(pairs, f"seed {seed} ")
+        assert all(np.array_equal(s.contact, c.contact) for s, c in pairs)
         # the estimate is not the truth the twin knows (noise, bias, model error)
         assert not np.allclose(pairs[-1][0].vel, pairs[-1][0].truth["vel"], atol=1e-3)
         print(f"seed {seed}: {len(pairs)} clusters, worst |sim - sitl| = {worst:g}")
@@ -92,15 +100,7 @@ def test_a_servo_model_is_the_same_on_both_paths() -> None:
         with LinkRobot(proc.path, obs_mode="estimated") as link:
             pairs = [(sim.reset(seed=5), link.reset(seed=5), default.reset(seed=5))]
             pairs += [(sim.step(a), link.step(a), default.step(a)) for a in seq]
-    for k, (s, c, _) in enumerate(pairs):
-        for name in ("vel", "gyro", "quat"):
-            np.testing.assert_allclose(
-                getattr(s, name),
-                getattr(c, name),
-                rtol=0,
-                atol=PARITY_ATOL,
-                err_msg=f"cluster {k} {name}",
-            )
+    assert_same_estimates([(s, c) for s, c, _ in pairs])
     assert max(float(np.abs(s.vel - d.vel).max()) for s, _, d in pairs) > 1e-3  # it is used
 
 
