@@ -163,6 +163,30 @@ def test_fit_from_two_pulses() -> None:
         fit_servo(1400, 1150, stops_us=(1400, 1000))  # a "stop" at the zero
 
 
+def calibrate_process(
+    port: str, robot_id: str, out: Path, keys: str, timeout_s: float
+) -> subprocess.CompletedProcess:
+    """`rat-hil calibrate` in a process of its own, the terminal operator typing `keys`."""
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rat_hil.cli.main",
+            "calibrate",
+            "--port",
+            port,
+            "--robot-id",
+            robot_id,
+            "--out",
+            str(out),
+        ],
+        input=keys,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+
+
 def test_cli_terminal_declined_on_stdin_moves_nothing(tmp_path: Path) -> None:
     """The real terminal path: `rat-hil calibrate` reading 'n' from stdin."""
     with SitlProcess(
@@ -176,24 +200,7 @@ def test_cli_terminal_declined_on_stdin_moves_nothing(tmp_path: Path) -> None:
         }
         assert 0 < injected["imu"]["tilt_deg"] <= 5.0
         assert len(injected["servos"]) == 8 and "ideal" in injected["servos"][0]
-        run = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "rat_hil.cli.main",
-                "calibrate",
-                "--port",
-                proc.path,
-                "--robot-id",
-                "00000000",
-                "--out",
-                str(tmp_path / "c.toml"),
-            ],
-            input="n\n",
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        run = calibrate_process(proc.path, "00000000", tmp_path / "c.toml", "n\n", 60)
         assert run.returncode == cli.EXIT_ABORTED, run.stderr
         assert "ARMED" in run.stderr and "nothing was armed" in run.stderr
         assert not (tmp_path / "c.toml").exists()
@@ -210,24 +217,7 @@ def test_cli_terminal_jogs_from_stdin_and_declines_to_write(tmp_path: Path) -> N
     keys = "\n".join(["y", *per_servo * 8, "", *stops * 8, "", "", "n"]) + "\n"
     out = tmp_path / "c.toml"
     with SitlProcess("plane") as proc:
-        run = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "rat_hil.cli.main",
-                "calibrate",
-                "--port",
-                proc.path,
-                "--robot-id",
-                "0",
-                "--out",
-                str(out),
-            ],
-            input=keys,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        run = calibrate_process(proc.path, "0", out, keys, 120)
         states = [e["state"] for e in proc.events if e["event"] == "state"]
     assert run.returncode == cli.EXIT_ABORTED, run.stderr
     assert "nothing was uploaded or written" in run.stderr and not out.exists()
