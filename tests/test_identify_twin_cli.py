@@ -28,6 +28,14 @@ def fitted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> tp.TwinProfile:
     return prof
 
 
+def tiny_train(out: Path, steps: int, *extra: str) -> list[str]:
+    """`rat-hil train` on the fitted twin into out: one update (steps = buffer = minibatch,
+    one epoch) of short episodes."""
+    n = str(steps)
+    sizes = ["--steps", n, "--buffer", n, "--minibatch", n, "--epochs", "1"]
+    return ["train", "--out", str(out), *sizes, "--episode-ticks", "50", "--twin", ROBOT, *extra]
+
+
 def test_twin_reaches_train_the_contract_evaluate_run_and_warns(
     fitted: tp.TwinProfile, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -38,24 +46,7 @@ def test_twin_reaches_train_the_contract_evaluate_run_and_warns(
     from rat_hil.sim.evaluation import policy_env_kwargs
 
     out = tmp_path / "run"
-    args = [
-        "train",
-        "--out",
-        str(out),
-        "--steps",
-        "128",
-        "--buffer",
-        "128",
-        "--minibatch",
-        "128",
-        "--epochs",
-        "1",
-        "--episode-ticks",
-        "50",
-        "--twin",
-        ROBOT,
-    ]
-    assert main(args) == 0
+    assert main(tiny_train(out, 128)) == 0
     policy = out / "policy.onnx"
     meta = {m.key: m.value for m in onnx.load(str(policy)).metadata_props}
     assert meta["twin_profile"] == fitted.name  # the contract names the profile it was trained on
@@ -152,26 +143,7 @@ def test_randomize_centres_its_ranges_on_the_twin(fitted: tp.TwinProfile, tmp_pa
     from rat_hil.sim.randomization import DEFAULT_RANGES, Randomization, nominal_mass_kg
 
     out = tmp_path / "run"
-    args = [
-        "train",
-        "--out",
-        str(out),
-        "--steps",
-        "64",
-        "--buffer",
-        "64",
-        "--minibatch",
-        "64",
-        "--epochs",
-        "1",
-        "--episode-ticks",
-        "50",
-        "--twin",
-        ROBOT,
-        "--randomize",
-        str(DEFAULT_RANGES),
-    ]
-    assert main(args) == 0
+    assert main(tiny_train(out, 64, "--randomize", str(DEFAULT_RANGES))) == 0
     meta = {m.key: m.value for m in onnx.load(str(out / "policy.onnx")).metadata_props}
     assert meta["twin_profile"] == fitted.name
     rand = Randomization.from_dict(json.loads(meta["randomization"]))
