@@ -239,25 +239,18 @@ def test_deploy_warns_when_the_sitl_runs_another_scene() -> None:
     from rat_hil.sim.sitl import SitlProcess
 
     with SitlProcess("plane") as sitl:
-        other = rat_hil(
-            "deploy",
-            str(POLICIES / "logs.onnx"),
-            "--port",
-            sitl.path,
-            "--dry-run",
-            "--json",
-            "--quiet",
-            timeout=120,
-        )
-        same = rat_hil(
-            "deploy",
-            str(POLICIES / "plane.onnx"),
-            "--port",
-            sitl.path,
-            "--dry-run",
-            "--json",
-            "--quiet",
-            timeout=120,
+        other, same = (
+            rat_hil(
+                "deploy",
+                str(POLICIES / f"{scene}.onnx"),
+                "--port",
+                sitl.path,
+                "--dry-run",
+                "--json",
+                "--quiet",
+                timeout=120,
+            )
+            for scene in ("logs", "plane")
         )
     for proc in (other, same):
         assert proc.returncode == 0, proc.stderr
