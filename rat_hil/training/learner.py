@@ -497,7 +497,7 @@ def export_trained(
     """A trained policy as ONNX with its provenance in the metadata (the learner's and the
     distilled student's alike: evaluate, run and deploy read the same keys)."""
     from rat_hil.core.provenance import portable_path
-    from rat_hil.training.to_onnx import export_policy
+    from rat_hil.training.to_onnx import export_trained_policy
 
     config = cfg.as_dict()
     if config.get("init_from"):  # shipped metadata names no path of this machine
@@ -514,17 +514,7 @@ def export_trained(
     meta[PROFILE_KEY] = cfg.profile  # what evaluate and run simulate by default
     if evaluation is not None:
         meta["evaluation"] = json.dumps(evaluation)
-    return export_policy(
-        model,
-        rms,
-        path,
-        n_step=cfg.n_step,
-        obs_mode=cfg.obs_mode,
-        tick_hz=cfg.tick_hz,
-        obs_clip=cfg.obs_clip,
-        metadata=meta,
-        history=cfg.history,
-    )
+    return export_trained_policy(model, rms, path, cfg, meta)
 
 
 def deterministic_action(

@@ -172,15 +172,27 @@ def export_checkpoint(
         "train_clusters": str(d["clusters"]),
         **(extra or {}),
     }
+    return export_trained_policy(model, rms, out, cfg, meta)
+
+
+def export_trained_policy(
+    model: ActorCritic,
+    rms: RunningMeanStd,
+    path: str | Path,
+    cfg: TrainConfig,
+    metadata: dict[str, str],
+) -> Path:
+    """export_policy with the contract's timing, observation and history from the run's
+    TrainConfig."""
     return export_policy(
         model,
         rms,
-        out,
+        path,
         n_step=cfg.n_step,
         obs_mode=cfg.obs_mode,
         tick_hz=cfg.tick_hz,
         obs_clip=cfg.obs_clip,
-        metadata=meta,
+        metadata=metadata,
         history=cfg.history,
     )
 
