@@ -247,16 +247,7 @@ class Distiller:
 
     def export_onnx(self, path: str | Path | None = None) -> Path:
         """The student as a deployable ONNX policy (with its history input)."""
-        path = Path(path) if path is not None else self.out / "policy.onnx"
-        return export_trained(
-            self.model,
-            self.rms,
-            self.cfg,
-            path,
-            command=self.command,
-            clusters=self.clusters,
-            wall_s=self.wall_s,
-        )
+        return export_trained(self, path)
 
 
 def action_error(

@@ -14,7 +14,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -470,51 +470,47 @@ class Trainer:
                 "ahead), which no robot has: it is never exported as a policy; "
                 "distil a student from its checkpoint (--method student)"
             )
-        path = Path(path) if path is not None else self.out / "policy.onnx"
-        return export_trained(
-            self.model,
-            self.rms,
-            self.cfg,
-            path,
-            command=self.command,
-            clusters=self.clusters,
-            wall_s=self.wall_s,
-            evaluation=evaluation,
-        )
+        return export_trained(self, path, evaluation)
+
+
+class TrainedRun(Protocol):
+    """What export_trained reads of a run (Trainer, distill.Distiller)."""
+
+    model: ActorCritic
+    rms: RunningMeanStd
+    cfg: TrainConfig
+    out: Path  # the run's directory: policy.onnx goes there by default
+    command: str
+    clusters: int
+    wall_s: float
 
 
 def export_trained(
-    model: ActorCritic,
-    rms: RunningMeanStd,
-    cfg: TrainConfig,
-    path: Path,
-    *,
-    command: str,
-    clusters: int,
-    wall_s: float,
-    evaluation: dict[str, Any] | None = None,
+    run: TrainedRun, path: str | Path | None = None, evaluation: dict[str, Any] | None = None
 ) -> Path:
     """A trained policy as ONNX with its provenance in the metadata (the learner's and the
     distilled student's alike: evaluate, run and deploy read the same keys)."""
     from rat_hil.core.provenance import portable_path
     from rat_hil.training.to_onnx import export_trained_policy
 
+    path = Path(path) if path is not None else run.out / "policy.onnx"
+    cfg = run.cfg
     config = cfg.as_dict()
     if config.get("init_from"):  # shipped metadata names no path of this machine
         config["init_from"] = portable_path(config["init_from"])
     meta = {
-        "training_command": command,
+        "training_command": run.command,
         "seed": str(cfg.seed),
         "train_config": json.dumps(config),
-        "train_clusters": str(clusters),
-        "train_wall_s": f"{wall_s:.1f}",
+        "train_clusters": str(run.clusters),
+        "train_wall_s": f"{run.wall_s:.1f}",
     }
     if cfg.randomization:  # the ranges the policy was trained under
         meta["randomization"] = cfg.randomization
     meta[PROFILE_KEY] = cfg.profile  # what evaluate and run simulate by default
     if evaluation is not None:
         meta["evaluation"] = json.dumps(evaluation)
-    return export_trained_policy(model, rms, path, cfg, meta)
+    return export_trained_policy(run.model, run.rms, path, cfg, meta)
 
 
 def deterministic_action(
