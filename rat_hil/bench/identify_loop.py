@@ -380,6 +380,27 @@ def closed_loop_markdown(
         f"twin with the same {'/'.join(map(str, episodes))} episode seeds (from {EVAL_SEED}). "
         "The fine-tune sees the profile only. Success as docs/learning.md defines it.\n",
     ]
+    import mujoco_twin
+
+    walls = [r["finetune_wall_s"] for r in rows if r.get("finetune_wall_s")]
+    left = [t for t in mujoco_twin.SCENES if t not in terrains]
+    out.append(
+        f"Subset: twins {', '.join(map(str, seeds))} on {', '.join(terrains)}"
+        + (f" (not run: {', '.join(left)})" if left else " (every scene)")
+        + "; every twin, so that those the shipped policy already walks count if a "
+        f"fine-tune breaks them. One fine-tune per cell, training seed 0, "
+        f"{'/'.join(map(str, clusters))} clusters "
+        f"({'/'.join(str(c // 2048) for c in clusters)} PPO updates of 2048)"
+        + (f", {min(walls):.0f}-{max(walls):.0f} s each on this shared machine" if walls else "")
+        + ": a fraction of the issue's budget of 20 minutes per scene on 2 cores, chosen "
+        "for the compute of the session that ran it; the spread over training seeds is not "
+        "measured. The profiles are the fits written as `rat-hil identify --accept-partial` "
+        "would write them: the CLI writes none for a fit above BAD_LOSS nor, without "
+        "--accept-partial, for one with a parameter it could not identify; they are "
+        "fine-tuned on all the same, with the fit's flags in the last column. The "
+        "fine-tune's estimator keeps the shipped leg table, as 'before' does (the estimator "
+        "section measures the re-fit apart).\n"
+    )
     if note:
         out.append(note + "\n")
     out += [
@@ -413,6 +434,17 @@ def closed_loop_reading(rows: list[dict[str, Any]]) -> list[str]:
             f"{'met' if a >= GOAL_AFTER else 'NOT met'}); better on {better}, worse on "
             f"{worse} of {len(mine)} twins."
         )
+    b = float(np.mean([r["before"] for r in rows]))
+    a = float(np.mean([r["after"] for r in rows]))
+    out.append(
+        f"- all {len(rows)} cells: mean success {100 * b:.0f} % before, {100 * a:.0f} % after "
+        f"(better on average: {'met' if a > b else 'NOT met'}; >= 60 % after: "
+        f"{'met' if a >= GOAL_AFTER else 'NOT met'}); better in "
+        f"{sum(r['after'] > r['before'] for r in rows)}, the same in "
+        f"{sum(r['after'] == r['before'] for r in rows)}, worse in "
+        f"{sum(r['after'] < r['before'] for r in rows)}; >= 60 % after in "
+        f"{sum(r['after'] >= GOAL_AFTER for r in rows)} of {len(rows)} cells."
+    )
     return out
 
 
