@@ -165,6 +165,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--finetune-clusters", type=int, default=60_000, help="clusters per fine-tune")
     ap.add_argument("--episodes", type=int, default=20, help="evaluation episodes per cell")
+    ap.add_argument(
+        "--control",
+        nargs="*",
+        default=None,
+        metavar="TERRAIN",
+        help="also the same fine-tune without a profile on these closed-loop terrains "
+        "(no TERRAIN: all of them)",
+    )
     ap.add_argument("--estimator", action="store_true", help="the leg table re-fit per twin")
     ap.add_argument("--estimator-ticks", type=int, default=3000, help="trace ticks per scene")
     ap.add_argument("--fit-ticks", type=int, default=3000, help="fit_legs ticks per run")
@@ -304,6 +312,13 @@ def add_downstream(data: dict[str, Any], fits: list[dict[str, Any]], args: Any) 
             seeds, args.closed_loop, profiles, args.finetune_clusters, args.episodes
         )
         data["closed_loop_note"] = args.closed_loop_note
+        if args.control is not None:
+            data["closed_loop_control"] = loop.control(
+                data["closed_loop"],
+                args.finetune_clusters,
+                args.episodes,
+                args.control or None,
+            )
     data["profiles"] = {str(s): portable(p) for s, p in profiles.items()}
     data["not_done"] = [t for k, t in NOT_DONE.items() if not data[k]]
 
@@ -513,7 +528,10 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
         for f in data["fits"]
     }
     out += loop.closed_loop_markdown(
-        data.get("closed_loop", []), data.get("closed_loop_note", ""), flags
+        data.get("closed_loop", []),
+        data.get("closed_loop_note", ""),
+        flags,
+        data.get("closed_loop_control"),
     )
     out += loop.estimator_markdown(data.get("estimator", []))
     if data.get("not_done"):

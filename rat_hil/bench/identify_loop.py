@@ -147,13 +147,15 @@ def shipped_on_mystery(seed: int, terrain: str, episodes: int) -> dict[str, Any]
     return before
 
 
-def finetune(seed: int, terrain: str, profile: Path, clusters: int, log: Path) -> Path:
+def finetune(seed: int, terrain: str, profile: Path | None, clusters: int, log: Path) -> Path:
     """`rat-hil train` from the shipped deployable policy on the identified profile (resumed
-    from its checkpoint when interrupted); the fine-tuned policy's path."""
+    from its checkpoint when interrupted); the fine-tuned policy's path. `profile` None: the
+    control, the same fine-tune on the shipped ranges and our twin (no profile)."""
     from rat_hil.core.provenance import portable_path
     from rat_hil.policies import RANDOMIZED_DIR
 
-    out = CACHE / "finetune" / f"{profile.stem}_{terrain}_{clusters}"
+    stem = profile.stem if profile is not None else "control"
+    out = CACHE / "finetune" / f"{stem}_{terrain}_{clusters}"
     policy = out / "policy.onnx"
     if policy.exists():
         return policy
@@ -167,8 +169,7 @@ def finetune(seed: int, terrain: str, profile: Path, clusters: int, log: Path) -
         "estimated",
         "--init-from",
         portable_path(shipped),
-        "--twin",
-        portable_path(profile),
+        *(["--twin", portable_path(profile)] if profile is not None else []),
         "--randomize",
         portable_path(RANGES),
         "--steps",
@@ -181,7 +182,8 @@ def finetune(seed: int, terrain: str, profile: Path, clusters: int, log: Path) -
         portable_path(out),
         "--json",
     ]
-    _say(f"fine-tune mystery {seed} {terrain}: {' '.join(cmd[1:])} (progress in {log})")
+    who = f"mystery {seed}" if profile is not None else "control (no profile)"
+    _say(f"fine-tune {who} {terrain}: {' '.join(cmd[1:])} (progress in {log})")
     with log.open("a") as f:
         subprocess.run(cmd, check=True, cwd=REPO, stdout=f, stderr=subprocess.STDOUT)
     return policy
@@ -233,6 +235,39 @@ def closed_loop(
             )
             rows.append(row)
     return rows
+
+
+def control(
+    rows: list[dict[str, Any]], clusters: int, episodes: int, terrains: list[str] | None = None
+) -> list[dict[str, Any]]:
+    """The like-with-like control of the closed loop: the same fine-tune (clusters, seed,
+    ranges) without a profile, i.e. more of the shipped policy's own training on our twin,
+    evaluated on the closed loop's mystery twins with the same episodes (one fine-tune per
+    terrain: it does not depend on the twin). `terrains`: only these (default: the rows')."""
+    use_cache_data_dir()
+    out = []
+    for terrain in terrains or list(dict.fromkeys(r["terrain"] for r in rows)):
+        log = CACHE / "finetune" / f"control_{terrain}_{clusters}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        policy = finetune(-1, terrain, None, clusters, log)
+        for r in rows:
+            if r["terrain"] != terrain:
+                continue
+            cell = (
+                CACHE
+                / "closed_loop"
+                / f"control_mystery{r['seed']}_{terrain}_{clusters}_{episodes}.json"
+            )
+            res = _read(cell)
+            if res is None:
+                res = evaluate_on_mystery(policy, terrain, r["seed"], episodes)
+                _write(cell, res)
+            _say(f"control mystery {r['seed']} {terrain}: {res['successes']}/{episodes}")
+            out.append(
+                {"seed": r["seed"], "terrain": terrain, "after": res["success_rate"]}
+                | {"detail": res, "finetune_clusters": clusters}
+            )
+    return out
 
 
 def _policy_meta(policy: Path) -> dict[str, Any]:
@@ -357,10 +392,15 @@ def estimator(
 
 # ---- the report ---------------------------------------------------------------------------
 def closed_loop_markdown(
-    rows: list[dict[str, Any]], note: str, flags: dict[int, str] | None = None
+    rows: list[dict[str, Any]],
+    note: str,
+    flags: dict[int, str] | None = None,
+    controls: list[dict[str, Any]] | None = None,
 ) -> list[str]:
-    """`flags`: per seed, what its fit said it could not identify (the profile column)."""
+    """`flags`: per seed, what its fit said it could not identify (the profile column);
+    `controls`: the same fine-tune without a profile (control)."""
     flags = flags or {}
+    ctl = {(c["seed"], c["terrain"]): c for c in controls or []}
     if not rows:
         return []
     seeds = sorted({r["seed"] for r in rows})
@@ -404,20 +444,41 @@ def closed_loop_markdown(
     if note:
         out.append(note + "\n")
     out += [
-        "| seed | terrain | before | after | speed before / after cm/s | fine-tune wall s "
-        "| profile: not identifiable |",
-        "|---|---|---|---|---|---|---|",
+        "| seed | terrain | before | after | control (no profile) | speed before / after cm/s "
+        "| fine-tune wall s | profile: not identifiable |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         b, a = r["before_detail"], r["after_detail"]
         out.append(
             f"| {r['seed']} | {r['terrain']} | {b['successes']}/{b['episodes']} | "
-            f"{a['successes']}/{a['episodes']} | {b['velocity_cm_s']:.1f} / "
+            f"{a['successes']}/{a['episodes']} | {_ctl(ctl.get((r['seed'], r['terrain'])))} | "
+            f"{b['velocity_cm_s']:.1f} / "
             f"{a['velocity_cm_s']:.1f} | {r['finetune_wall_s'] or '-'} | "
             f"{flags.get(r['seed'], '-') or '-'} |"
         )
     out += ["", *closed_loop_reading(rows), ""]
+    if ctl:
+        mine = [r for r in rows if (r["seed"], r["terrain"]) in ctl]
+        a = float(np.mean([r["after"] for r in mine]))
+        c = float(np.mean([ctl[(r["seed"], r["terrain"])]["after"] for r in mine]))
+        b = float(np.mean([r["before"] for r in mine]))
+        beats = sum(r["after"] > ctl[(r["seed"], r["terrain"])]["after"] for r in mine)
+        loses = sum(r["after"] < ctl[(r["seed"], r["terrain"])]["after"] for r in mine)
+        out += [
+            "'control (no profile)': the same fine-tune (clusters, seed 0, the shipped "
+            "ranges of rat_hil/training/randomization.toml) without `--twin`, i.e. more of "
+            "the shipped policy's own training on our twin, one per terrain, evaluated on "
+            f"each mystery twin with the same episodes. On the {len(mine)} cells that have "
+            f"it: before {100 * b:.0f} %, control {100 * c:.0f} %, fine-tuned on the "
+            f"identified profile {100 * a:.0f} %; the profile's fine-tune beats the "
+            f"control in {beats} cells and loses in {loses}.\n",
+        ]
     return out
+
+
+def _ctl(c: dict[str, Any] | None) -> str:
+    return "-" if c is None else f"{c['detail']['successes']}/{c['detail']['episodes']}"
 
 
 def closed_loop_reading(rows: list[dict[str, Any]]) -> list[str]:
