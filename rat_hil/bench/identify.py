@@ -518,6 +518,11 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
     from rat_hil.bench import identify_loop as loop
     from rat_hil.identify.fit import BAD_LOSS
 
+    wrong_legs = {
+        c["seed"]
+        for c in data["cases"]
+        if c["param"] == "legs" and round(c["true"]) != round(c["identified"])
+    }
     flags = {
         f["seed"]: ", ".join(
             [
@@ -525,6 +530,7 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
                 *(["the twin (loss > BAD_LOSS)"] if f["loss"] > BAD_LOSS else []),
             ]
         )
+        + ("; its leg variant is the wrong one" if f["seed"] in wrong_legs else "")
         for f in data["fits"]
     }
     out += loop.closed_loop_markdown(

@@ -474,6 +474,23 @@ def closed_loop_markdown(
             f"identified profile {100 * a:.0f} %; the profile's fine-tune beats the "
             f"control in {beats} cells and loses in {loses}.\n",
         ]
+        for word, sign in (("better", 1), ("worse", -1)):
+            far = [
+                r
+                for r in mine
+                if sign * (r["after"] - ctl[(r["seed"], r["terrain"])]["after"]) >= 0.25
+            ]
+            if far:
+                out.append(
+                    f"The profile's fine-tune {word} than the control by a quarter of the "
+                    "episodes or more: "
+                    + "; ".join(
+                        f"mystery {r['seed']} on {r['terrain']} (its profile: "
+                        f"{flags.get(r['seed']) or 'every parameter identified'})"
+                        for r in far
+                    )
+                    + ".\n"
+                )
     return out
 
 
@@ -548,6 +565,10 @@ def estimator_markdown(rows: list[dict[str, Any]]) -> list[str]:
         f"{'met' if lower == len(rows) else 'NOT met'}); within 25 % of the true-feet floor "
         f"on {near} of {len(rows)} (goal: every one: "
         f"{'met' if near == len(rows) else 'NOT met'}).",
+        "",
+        "Another measurement of the same re-fit, on the plane with the estimator running "
+        "from power-up: `python -m rat_hil.bench.identify_estimator` -> "
+        "identify_estimator.md.",
         "",
         "Per scene (forward RMSE m/s, before / after / after + servo / floor):\n",
         "| seed | " + " | ".join(r0["per_scene"]) + " |",
