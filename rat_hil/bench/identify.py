@@ -36,15 +36,7 @@ from rat_hil.sim import profile_space as space
 
 ROBOT = "000000b1"
 #: servo and body parameters (the issue's goal: median relative error <= 15 % each)
-SCORED = (
-    "kp",
-    "stall_torque_nm",
-    "t60_s",
-    "deadband_rad",
-    "mass_scale",
-    "com_shift_x_m",
-    "friction_scale",
-)
+SCORED = space.SERVO_BODY
 GOAL_REL = 0.15
 GOAL_LATENCY = 0.8
 NOT_DONE = {

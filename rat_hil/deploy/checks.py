@@ -123,21 +123,17 @@ class PreArmChecks(SessionState):
     # -- 3. handshake -------------------------------------------------------------------------
     def _connect(self) -> None:
         assert self.link is not None
-        try:
-            self.link.connect()
-        except VersionMismatch as exc:
-            raise DeployError(
-                EXIT_HANDSHAKE, f"refused before arming: {exc}", "version mismatch"
-            ) from exc
-        except LinkError as exc:
-            raise DeployError(EXIT_HANDSHAKE, f"handshake failed: {exc}", "handshake") from exc
-        self._after_connect()
+        self._handshake(self.link)
 
     def _use_robot(self, robot: Robot) -> None:
         """Step 3 with a robot given by the caller (already connected, or connected here)."""
         self.link = robot  # set first: the exit path closes it whatever fails below
+        self._handshake(robot)
+
+    def _handshake(self, robot: Robot) -> None:
+        """connect() (idempotent) and info, their failures as exit 4, then the checks after."""
         try:
-            robot.connect()  # (idempotent)
+            robot.connect()
             robot.info  # noqa: B018 - a robot that cannot say what it is fails here
         except VersionMismatch as exc:
             raise DeployError(

@@ -71,34 +71,11 @@ def file_policy_id(path: str | Path) -> str:
     return policy_id(path)
 
 
-def supervise_run(
-    port: str,
-    policy: str | Path | None = None,
-    *,
-    clusters: int = 120,
-    settle_clusters: int = 6,
-    ramp_clusters: int = 6,
-    seed: int | None = None,
-    timeout_s: float = 1.0,
-    steps: list[Any] | None = None,
-    say: Any = None,
-) -> SuperviseReport:
-    """Run the firmware's policy for `clusters` clusters under supervision; see the module doc.
-
-    steps: if a list, every OnboardStep is appended to it (tests, analysis).
-    """
-    rep = supervise_session(
-        port,
-        policy,
-        clusters=clusters,
-        settle_clusters=settle_clusters,
-        ramp_clusters=ramp_clusters,
-        seed=seed,
-        timeout_s=timeout_s,
-        steps=steps,
-        say=say,
-    )
-    return supervise_report(rep)
+def supervise_run(port: str, policy: str | Path | None = None, **options: Any) -> SuperviseReport:
+    """Run the firmware's policy under supervision (the module doc) and map the session's
+    report; `options` are supervise_session's (clusters, settle_clusters, ramp_clusters, seed,
+    timeout_s, steps: a list every OnboardStep is appended to, say, log)."""
+    return supervise_report(supervise_session(port, policy, **options))
 
 
 def supervise_session(
