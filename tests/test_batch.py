@@ -21,9 +21,13 @@ from rat_hil.training.vec import VecRunner
 RANDOMIZATION = Path(__file__).resolve().parents[1] / "rat_hil/training/randomization.toml"
 
 
-def _rand_json() -> str:
+def _rand_json(legs: list[str] | None = None) -> str:
+    """The default ranges as JSON; `legs`: [twin] legs drawn per episode from these."""
     with RANDOMIZATION.open("rb") as f:
-        return json.dumps(tomllib.load(f))
+        d = tomllib.load(f)
+    if legs is not None:
+        d["twin"]["legs"] = legs
+    return json.dumps(d)
 
 
 def tick_by_tick_cluster(robot: SimRobot, action: np.ndarray) -> ClusterState:
@@ -97,12 +101,23 @@ def test_time_cluster_add_ticks_is_add() -> None:
         _same_cluster(sa, sb)
 
 
+def _legs(runner: VecRunner | BatchRunner) -> list[tuple[str, bool]]:
+    """Each env's episode legs and whether its twin's model has the realistic soles on."""
+    out = []
+    for env in runner.envs():
+        twin = env.unwrapped.robot.twin
+        sole = twin.model.geom("fl_sole").id
+        out.append((twin.params.legs, bool(twin.model.geom_conaffinity[sole])))
+    return out
+
+
 def _transitions(runner: VecRunner | BatchRunner, steps: int, seed: int) -> list[tuple]:
     rng = np.random.default_rng(seed)
-    out: list[tuple] = [(runner.reset(),)]
+    out: list[tuple] = [(runner.reset(),), tuple(_legs(runner))]
     for _ in range(steps):
         a = rng.uniform(-1, 1, (runner.n_envs, N_SERVOS)).astype(np.float32)
         out.append(tuple(runner.step(a)))
+        out.append(tuple(_legs(runner)))
     out.append((runner.episodes(),))
     runner.close()
     return out
@@ -127,33 +142,34 @@ def _assert_same(x: object, y: object) -> None:
 @pytest.mark.parametrize(
     ("obs_mode", "randomized", "n_envs", "threads", "seed"),
     [
-        ("mean", False, 1, 1, 0),
-        ("mean", False, 3, 2, 1),
-        ("estimated", True, 1, 1, 2),
-        ("estimated", True, 4, 2, 3),
-        ("estimated", False, 5, 3, 4),
+        ("mean", "", 1, 1, 0),
+        ("mean", "", 3, 2, 1),
+        ("estimated", "fixed", 1, 1, 2),
+        ("estimated", "fixed", 4, 2, 3),
+        ("estimated", "", 5, 3, 4),
+        ("estimated", "legs", 4, 2, 5),
+        ("mean", "legs", 3, 2, 6),
     ],
 )
 def test_batched_transitions_are_the_single_envs(
-    obs_mode: str, randomized: bool, n_envs: int, threads: int, seed: int
+    obs_mode: str, randomized: str, n_envs: int, threads: int, seed: int
 ) -> None:
     """Same seeds, same actions: every StepResult (obs, reward, done flags, final obs,
-    episode record) and the episode counters equal VecRunner's, with short episodes so that
-    auto-resets (and, randomised, new twins) happen inside the run."""
+    episode record), each env's legs after every step and the episode counters equal
+    VecRunner's, with short episodes so that auto-resets (and, randomised, new twins) happen
+    inside the run. "legs": the legs drawn per episode too, both variants coming up."""
+    rand = {"": "", "fixed": _rand_json(), "legs": _rand_json(["legacy", "realistic"])}
     env_fn = functools.partial(
-        make_rat_env,
-        "planks",
-        5,
-        obs_mode,
-        60.0,
-        60,
-        0.02,
-        _rand_json() if randomized else "",
-        "legacy",
+        make_rat_env, "planks", 5, obs_mode, 60.0, 60, 0.02, rand[randomized], "legacy"
     )
     ref = _transitions(VecRunner(env_fn, n_envs, 1, seed), 30, seed)
     got = _transitions(BatchRunner(env_fn, n_envs, threads, seed), 30, seed)
     _assert_same(got, ref)
+    seen = {legs for row in ref[1::2] if isinstance(row[0], tuple) for legs in row}
+    # each env's model has the soles on exactly when its episode's legs are realistic
+    assert all(on == (legs == "realistic") for legs, on in seen)
+    if randomized == "legs":
+        assert {legs for legs, _ in seen} == {"legacy", "realistic"}, seen
 
 
 def test_trainer_with_threads_is_the_trainer(tmp_path: Path) -> None:

@@ -63,3 +63,34 @@ def test_cli_refuses_missing_policy(tmp_path: Path) -> None:
     from rat_hil.cli.main import main
 
     assert main(["evaluate", str(tmp_path / "nope.onnx"), "--episodes", "1"]) == 2
+
+
+def test_cli_randomize_draws_a_twin_per_episode(
+    policy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`evaluate --randomize FILE`: each episode on the twin its seed draws from FILE (legs
+    drawn too), the same episodes as evaluate() with that Randomization; refused with
+    --record (the contract keeps the twin's own evaluation) and for a bad file."""
+    from dataclasses import replace
+
+    from rat_hil.cli.main import main
+    from rat_hil.sim.randomization import DEFAULT_RANGES, Randomization
+
+    ranges = tmp_path / "r.toml"
+    ranges.write_text(
+        DEFAULT_RANGES.read_text().replace('legs = "legacy"', 'legs = ["legacy", "realistic"]')
+    )
+    args = ["evaluate", str(policy), "--terrain", "plane", "--episodes", "2", "--seed", "7"]
+    assert main([*args, "--json", "--randomize", str(ranges)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    rand = replace(Randomization.from_toml(), legs=("legacy", "realistic"))
+    assert Randomization.from_dict(d["randomization"]) == rand
+    api = evaluate(policy, "plane", episodes=2, seed=7, env_kwargs={"randomization": rand})
+    nominal = evaluate(policy, "plane", episodes=2, seed=7)
+    assert d["episodes"] == [e.as_dict() for e in api.episodes]
+    assert d["episodes"] != [e.as_dict() for e in nominal.episodes]
+    assert main([*args, "--randomize", str(ranges), "--record"]) == 2
+    assert "--record" in capsys.readouterr().err
+    (tmp_path / "bad.toml").write_text("[servo]\nkp = [1, 2]\n")
+    assert main([*args, "--randomize", str(tmp_path / "bad.toml")]) == 2
+    assert "randomisation sections" in capsys.readouterr().err

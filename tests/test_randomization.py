@@ -4,6 +4,7 @@ off by default, applied through the twin's parameters, recorded in a trained pol
 from __future__ import annotations
 
 import json
+import tomllib
 from dataclasses import asdict
 from pathlib import Path
 
@@ -287,3 +288,108 @@ def test_train_profile_reaches_the_env_the_metadata_and_evaluate(
     assert "trained on the realistic twin" not in capsys.readouterr().err
     assert main(["evaluate", str(policy), "--profile", "legacy", "--record"]) == 2
     assert "--record" in capsys.readouterr().err
+
+
+def test_legs_drawn_per_episode_in_their_share_keeping_the_other_draws() -> None:
+    """[twin] legs = ["legacy", "realistic"]: each episode draws one, each equally likely,
+    from its own stream of the seed, so every other draw is the fixed-legs file's (recorded
+    evaluations stay reproducible); the list round-trips through the metadata JSON and a
+    one-entry list is the fixed legs."""
+    from dataclasses import replace
+
+    fixed = Randomization.from_toml()
+    text = DEFAULT_RANGES.read_text().replace('legs = "legacy"', 'legs = ["legacy", "realistic"]')
+    drawn = Randomization.from_dict(tomllib.loads(text))
+    assert drawn == replace(fixed, legs=("legacy", "realistic"))
+    assert drawn.leg_variants == ("legacy", "realistic") and fixed.leg_variants == ("legacy",)
+    seeds = range(1000)
+    legs = [drawn.sample(s).legs for s in seeds]
+    # the share within 5 sigma of 1000 coins (sigma 1.6 %)
+    assert abs(legs.count("realistic") / len(seeds) - 0.5) < 0.08
+    assert set(legs) == {"legacy", "realistic"}
+    for s in seeds[:100]:  # only the legs differ from the fixed file's sample of the seed
+        p = drawn.sample(s)
+        assert p == drawn.sample(s) and p.legs == drawn.legs_of(s)
+        assert replace(p, legs="legacy") == fixed.sample(s)
+    assert drawn.as_dict()["twin"] == {"legs": ["legacy", "realistic"]}
+    assert Randomization.from_dict(json.loads(drawn.to_json())) == drawn
+    assert replace(fixed, legs=["realistic"]).legs == "realistic"  # a fixed variant
+    # with a nominal share the nominal episodes run the unperturbed twin of their drawn legs
+    mixed = replace(drawn, nominal_share=0.5)
+    nominal = [mixed.sample(s) for s in seeds[:200] if mixed.sample(s).servo == TwinParams().servo]
+    assert {p.legs for p in nominal} == {"legacy", "realistic"}
+    for bad in (["legacy", "legacy"], [], ["stilts"], "legacy,realistic", [1]):
+        with pytest.raises(ValueError, match="twin"):
+            Randomization.from_dict({**fixed.as_dict(), "twin": {"legs": bad}})
+
+
+def test_an_env_reset_on_a_drawn_variant_runs_that_variants_legs() -> None:
+    """Every reset applies the episode's legs to the twin's model: the drawn variant's
+    geoms collide and the other's do not, the foot sensors are its feet, and an episode
+    right after the other variant's is bit for bit a fresh env's (the switch leaves nothing
+    behind), in both directions."""
+    from dataclasses import replace
+
+    from mujoco_twin.names import FOOT_NAMES
+
+    drawn = replace(Randomization.from_toml(), legs=("legacy", "realistic"))
+    env = RatEnv("plane", episode_ticks=50, randomization=drawn)
+    twin = env.robot.twin
+    m = twin.model
+    feet = {"legacy": "tip", "realistic": "sole"}
+    switches: set[tuple[str, str]] = set()
+    prev = None
+    rng = np.random.default_rng(0)
+    for seed in range(16):
+        obs, _ = env.reset(seed=seed)
+        legs = env.twin_params.legs
+        other = "legacy" if legs == "realistic" else "realistic"
+        assert twin.params.legs == legs
+        assert (m.geom_conaffinity[twin.leg_geoms(legs)] != 0).all()
+        assert (m.geom_conaffinity[twin.leg_geoms(other)] == 0).all()
+        assert list(twin.foot_geoms) == [m.geom(f"{f}_{feet[legs]}").id for f in FOOT_NAMES]
+        if prev is not None and prev != legs and (prev, legs) not in switches:
+            switches.add((prev, legs))
+            fresh = RatEnv("plane", episode_ticks=50, randomization=drawn)
+            obs_f, _ = fresh.reset(seed=seed)
+            np.testing.assert_array_equal(obs, obs_f)
+            for _ in range(6):
+                a = rng.uniform(-1, 1, 8).astype(np.float32)
+                np.testing.assert_array_equal(env.step(a)[0], fresh.step(a)[0])
+            fresh.close()
+        prev = legs
+    env.close()
+    assert switches == {("legacy", "realistic"), ("realistic", "legacy")}, switches
+
+
+def test_train_with_drawn_legs_records_the_draw_and_the_first_variants_profile(
+    tmp_path: Path,
+) -> None:
+    """`train --randomize` with legs drawn: the metadata records the list, the profile is
+    the first variant (what evaluate simulates by default), --profile names another drawn
+    variant without replacing the draw; TrainConfig refuses a profile outside fixed legs."""
+    pytest.importorskip("torch")
+    from dataclasses import replace
+
+    import onnx
+
+    from rat_hil.cli.main import main
+    from rat_hil.training.config import TrainConfig
+
+    drawn = replace(Randomization.from_toml(), legs=("legacy", "realistic"))
+    for profile in ("legacy", "realistic"):  # both are among the drawn legs
+        assert TrainConfig(randomization=drawn.to_json(), profile=profile).profile == profile
+    with pytest.raises(ValueError, match="legs"):
+        TrainConfig(randomization=replace(drawn, legs="legacy").to_json(), profile="realistic")
+    ranges = tmp_path / "r.toml"
+    ranges.write_text(
+        DEFAULT_RANGES.read_text().replace('legs = "legacy"', 'legs = ["legacy", "realistic"]')
+    )
+    small = ["--steps", "128", "--buffer", "128", "--minibatch", "128", "--epochs", "1"]
+    for extra, profile in (([], "legacy"), (["--profile", "realistic"], "realistic")):
+        out = tmp_path / f"run_{profile}"
+        args = ["train", "--out", str(out), *small, "--episode-ticks", "100"]
+        assert main([*args, "--randomize", str(ranges), *extra]) == 0
+        meta = {m.key: m.value for m in onnx.load(str(out / "policy.onnx")).metadata_props}
+        assert meta["twin_profile"] == profile
+        assert Randomization.from_dict(json.loads(meta["randomization"])) == drawn

@@ -30,6 +30,15 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, default=1, help="episodes run in parallel processes")
     add_profile_argument(p, "the profile the policy was trained on, legacy if it does not say")
+    p.add_argument(
+        "--randomize",
+        type=Path,
+        default=None,
+        metavar="TOML",
+        help="a new twin every episode, drawn from these ranges with the episode's seed (as "
+        "`train --randomize`: fixed [twin] legs become the profile's, drawn ones stay drawn; "
+        "with --twin centred on the robot's profile); not with --record",
+    )
     p.add_argument("--json", action="store_true", help="machine-readable result on stdout")
     p.add_argument(
         "--record",
@@ -70,6 +79,22 @@ def main(args: argparse.Namespace) -> int:
     except (ValueError, PolicyLoadError) as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
+    rand = None
+    if args.randomize is not None:
+        if args.record:  # the contract's evaluation is the nominal twin's
+            err.print(
+                "[red]error:[/red] --record stores the twin's own evaluation, not with --randomize"
+            )
+            return 2
+        try:
+            rand = randomization_for(args.randomize, profile, args.twin)
+        except (OSError, ValueError) as exc:  # tomllib.TOMLDecodeError is a ValueError
+            msg = f"--randomize {args.randomize}: {exc}"
+            err.print(f"[red]error:[/red] {escape(msg)}", highlight=False)
+            return 2
+    env_kwargs: dict[str, Any] = {"twin_params": twin_params} if args.profile or args.twin else {}
+    if rand is not None:
+        env_kwargs["randomization"] = rand
     if note and args.record:
         err.print(f"[red]error:[/red] --record: {escape(note)}", highlight=False)
         return 2
@@ -104,19 +129,38 @@ def main(args: argparse.Namespace) -> int:
                 seed,
                 workers=args.workers,
                 on_episode=on_episode,
-                env_kwargs={"twin_params": twin_params} if args.profile or args.twin else None,
+                env_kwargs=env_kwargs or None,
             )
     except PolicyLoadError as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
     if args.json:
         # the policy as the user named it (the recorded evaluation keeps the portable path)
-        print(json.dumps({**result.as_dict(), "policy": str(args.policy)}, indent=2))
+        out = {**result.as_dict(), "policy": str(args.policy)}
+        if rand is not None:  # what the episodes drew from
+            out["randomization"] = rand.as_dict()
+        print(json.dumps(out, indent=2))
     else:
         print_table(result.as_dict(with_episodes=False))
     if args.record:
         return record(args.policy, result.as_dict(with_episodes=False), err)
     return 0
+
+
+def randomization_for(path: Path, profile: str, twin: str | None) -> Any:
+    """The ranges of `path` as `rat-hil train --randomize` uses them: centred on the robot's
+    profile with `twin`, fixed legs made the profile's (drawn legs stay drawn)."""
+    from dataclasses import replace
+
+    from rat_hil.sim.profile import centred_randomization, profile_params, resolve
+    from rat_hil.sim.randomization import Randomization
+
+    rand = Randomization.from_toml(path)
+    if twin is not None:
+        rand = centred_randomization(rand, resolve(twin))
+    if isinstance(rand.legs, str):
+        rand = replace(rand, legs=profile_params(profile).legs)
+    return rand
 
 
 def warn_physics(policy: Path, err: Any) -> None:

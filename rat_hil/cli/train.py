@@ -117,8 +117,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
     )
     add_profile_argument(
         p,
-        "legacy, or the --randomize file's [twin] legs; with --randomize "
-        "it sets the samples' legs, the servo being drawn",
+        "legacy, or the --randomize file's [twin] legs (the first, if it draws them); "
+        "with --randomize it sets the samples' legs, the servo being drawn (a file that "
+        "draws the legs keeps its draw, which must include the profile's)",
     )
     p.add_argument(
         "--method",
@@ -224,13 +225,15 @@ def main(args: argparse.Namespace) -> int:
                 highlight=False,
             )
             return 2
-        if args.profile is None and args.twin is None:  # the file's legs name the profile
-            profile = rand.legs
+        if args.profile is None and args.twin is None:  # the file's (first) legs name it
+            profile = rand.leg_variants[0]
         if args.twin is not None:  # its servo and body ranges centred on the robot's twin
             from rat_hil.sim.profile import centred_randomization, resolve
 
             rand = centred_randomization(rand, resolve(args.twin))
-        randomization = replace(rand, legs=profile_params(profile).legs).to_json()
+        if isinstance(rand.legs, str):  # fixed legs: the profile's; drawn ones stay drawn
+            rand = replace(rand, legs=profile_params(profile).legs)
+        randomization = rand.to_json()
     if args.method == "student":
         return _student(args, err)
     try:

@@ -405,7 +405,8 @@ def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN)
     """`rand` (a rat_hil.sim.randomization.Randomization) with its servo and body ranges centred
     on the profile: value +- widen x its uncertainty (at least MIN_HALF_WIDTH of the value),
     the latency its fitted value (+-1 tick where it was not identifiable), the legs the
-    profile's; the IMU and start ranges stay the file's."""
+    profile's (or the file's draw, if it draws them); the IMU and start ranges stay the
+    file's."""
     from mujoco_twin.params import LEGS, MAX_LATENCY_TICKS
     from rat_hil.sim.profile_space import SIXTY_DEG, UNLIMITED_T60_S
     from rat_hil.sim.randomization import Randomization, nominal_mass_kg
@@ -450,4 +451,6 @@ def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN)
             "friction_scale": around("friction_scale", v["friction_scale"], 0.05),
         },
     }
-    return Randomization(ranges, legs=LEGS[int(round(v["legs"]))], nominal_share=rand.nominal_share)
+    # a file that draws the legs per episode keeps its draw (it holds the profile's legs too)
+    legs = rand.legs if not isinstance(rand.legs, str) else LEGS[int(round(v["legs"]))]
+    return Randomization(ranges, legs=legs, nominal_share=rand.nominal_share)

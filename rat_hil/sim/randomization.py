@@ -4,6 +4,7 @@
     params = r.sample(seed)          # a mujoco_twin.params.TwinParams, the same for a seed
     RatEnv("plane", randomization=r)  # a new sample at every reset (off by default)
     replace(r, legs="realistic")      # the same draws on the realistic legs ([twin] legs)
+    replace(r, legs=("legacy", "realistic"))  # each episode on one of them, equally likely
     replace(r, nominal_share=0.3)     # 30 % of the episodes on the unperturbed twin
 
 Every range is [low, high], drawn uniformly (integer parameters: each whole value equally
@@ -51,25 +52,40 @@ TWIN_DEFAULTS: dict[str, Any] = {"legs": "legacy", "nominal_share": 0.0}
 _STREAM = 0xD0_4A1
 #: the nominal-share coin's own stream: with a share, the other draws of a seed stay the same
 _NOMINAL_STREAM = 0xD0_4A2
+#: the leg variant's own stream (legs drawn): a seed's other draws are the fixed-legs file's
+_LEGS_STREAM = 0xD0_4A3
 
 
 @dataclass(frozen=True)
 class Randomization:
     """Ranges {section: {name: (low, high)}}, every SCHEMA entry present, and the [twin]
-    choices: `legs`, the leg geometry of every sample (mujoco_twin.params.LEGS);
-    `nominal_share`, the share of episodes that run the unperturbed twin of those legs (only
-    the start heading drawn), so that training also sees the twin the benchmark's nominal row
-    is (its legacy servo has no torque-speed curve, which every drawn servo has)."""
+    choices: `legs`, the leg geometry of every sample (one of mujoco_twin.params.LEGS), or a
+    tuple of several, each episode drawing one of them, each equally likely (a one-entry list
+    is that one variant, the fixed legs); `nominal_share`, the share of episodes that run the
+    unperturbed twin of their legs (only the start heading drawn), so that training also sees
+    the twin the benchmark's nominal row is (its legacy servo has no torque-speed curve, which
+    every drawn servo has)."""
 
     ranges: dict[str, dict[str, tuple[float, float]]]
-    legs: str = TWIN_DEFAULTS["legs"]
+    legs: str | tuple[str, ...] = TWIN_DEFAULTS["legs"]
     nominal_share: float = TWIN_DEFAULTS["nominal_share"]
 
     def __post_init__(self) -> None:
         from mujoco_twin.params import LEGS  # lazily, like sample: it imports mujoco
 
-        if self.legs not in LEGS:
-            raise ValueError(f"[twin] legs must be one of {', '.join(LEGS)}, got {self.legs!r}")
+        legs = self.legs
+        if isinstance(legs, (list, tuple)):  # a one-entry list is the fixed legs, as before
+            legs = tuple(legs)
+            if len(legs) == 1:
+                legs = legs[0]
+            object.__setattr__(self, "legs", legs)
+        variants = (legs,) if isinstance(legs, str) else legs
+        ok = isinstance(variants, tuple) and len(variants) > 0
+        if not ok or any(v not in LEGS for v in variants) or len(set(variants)) < len(variants):
+            raise ValueError(
+                f"[twin] legs must be one of {', '.join(LEGS)} or a list of them, each at "
+                f"most once, got {self.legs!r}"
+            )
         if not 0.0 <= self.nominal_share <= 1.0:
             raise ValueError(
                 f"[twin] nominal_share is a share of the episodes, 0..1, got {self.nominal_share!r}"
@@ -108,8 +124,9 @@ class Randomization:
             raise ValueError(
                 f"[twin] nominal_share is a number 0..1, got {twin['nominal_share']!r}"
             ) from None
+        legs = twin.get("legs", TWIN_DEFAULTS["legs"])
         return Randomization(
-            ranges, legs=twin.get("legs", TWIN_DEFAULTS["legs"]), nominal_share=share
+            ranges, legs=tuple(legs) if isinstance(legs, list) else legs, nominal_share=share
         )
 
     @staticmethod
@@ -126,7 +143,7 @@ class Randomization:
             sec: {k: [lo, hi] for k, (lo, hi) in v.items()} for sec, v in self.ranges.items()
         }
         twin = {
-            k: getattr(self, k)
+            k: list(v) if isinstance(v := getattr(self, k), tuple) else v
             for k, default in TWIN_DEFAULTS.items()
             if getattr(self, k) != default
         }
@@ -136,6 +153,20 @@ class Randomization:
 
     def to_json(self) -> str:
         return json.dumps(self.as_dict(), sort_keys=True)
+
+    @property
+    def leg_variants(self) -> tuple[str, ...]:
+        """The leg geometries the samples have: one (fixed legs) or the drawn ones, in the
+        file's order (the first names the twin a policy trained on them evaluates on)."""
+        return (self.legs,) if isinstance(self.legs, str) else self.legs
+
+    def legs_of(self, seed: int) -> str:
+        """The leg geometry of the episode with this seed: the fixed one, or a uniform draw
+        from its own stream of the seed (so every other draw is the fixed-legs file's)."""
+        if isinstance(self.legs, str):
+            return self.legs
+        pick = np.random.default_rng([int(seed), _LEGS_STREAM]).integers(len(self.legs))
+        return self.legs[int(pick)]
 
     def sample(self, seed: int) -> Any:
         """The twin parameters of the episode with this seed (a mujoco_twin TwinParams)."""
@@ -153,9 +184,10 @@ class Randomization:
                     draw[sec][name] = (float(rng.uniform(lo, hi)), float(rng.uniform(lo, hi)))
                 else:
                     draw[sec][name] = float(rng.uniform(lo, hi))
+        legs = self.legs_of(seed)
         nominal = np.random.default_rng([int(seed), _NOMINAL_STREAM]).random()
         if nominal < self.nominal_share:
-            return TwinParams(initial_heading_deg=draw["start"]["heading_deg"], legs=self.legs)
+            return TwinParams(initial_heading_deg=draw["start"]["heading_deg"], legs=legs)
         s, b, i = draw["servo"], draw["body"], draw["imu"]
         servo = ServoModel(
             speed_rad_s=s["speed_rad_s"],
@@ -175,7 +207,7 @@ class Randomization:
             imu_noise_scale=i["noise_scale"],
             imu_tilt_deg=i["tilt_deg"],
             initial_heading_deg=draw["start"]["heading_deg"],
-            legs=self.legs,  # not drawn: the same draws for a seed on either leg geometry
+            legs=legs,  # fixed or its own stream: the same draws for a seed on either geometry
         )
 
 

@@ -66,7 +66,8 @@ class TrainConfig:
     randomization: str = ""
     #: the twin profile (mujoco_twin.params.PROFILES, or a robot's robot:<id>@<hash> from
     #: `rat-hil identify`, rat_hil/sim/profile.py): without randomisation the twin's
-    #: parameters, with it the leg geometry of every sample (its [twin] legs, which must agree)
+    #: parameters, with it the leg geometry of every sample (its [twin] legs, which must agree;
+    #: legs drawn per episode must include the profile's)
     profile: str = "legacy"
 
     def __post_init__(self) -> None:
@@ -78,7 +79,8 @@ class TrainConfig:
             import json
 
             legs = json.loads(self.randomization).get("twin", {}).get("legs", "legacy")
-            if legs != params.legs:
+            # fixed legs must be the profile's; drawn ones must include them
+            if params.legs not in ([legs] if isinstance(legs, str) else legs):
                 raise ValueError(
                     f"profile {self.profile} has {params.legs} "
                     f"legs, the randomisation [twin] legs = {legs!r}"
