@@ -393,3 +393,82 @@ def test_train_with_drawn_legs_records_the_draw_and_the_first_variants_profile(
         meta = {m.key: m.value for m in onnx.load(str(out / "policy.onnx")).metadata_props}
         assert meta["twin_profile"] == profile
         assert Randomization.from_dict(json.loads(meta["randomization"])) == drawn
+
+
+DEPLOY_RANGES = DEFAULT_RANGES.with_name("randomization_deploy.toml")
+#: a robustness row's TwinParams field -> the randomisation's (section, name); a mass scale
+#: is compared in kg (x the nominal mass)
+ROW_FIELDS: dict[str, tuple[str, str]] = {
+    "mass_scale": ("body", "total_mass_kg"),
+    "friction_scale": ("body", "friction_scale"),
+    "com_shift_x_m": ("body", "com_shift_x_m"),
+    "servo.kp": ("servo", "kp"),
+    "servo.stall_torque_nm": ("servo", "stall_torque_nm"),
+    "servo.speed_rad_s": ("servo", "speed_rad_s"),
+    "servo.no_load_speed_rad_s": ("servo", "no_load_speed_rad_s"),
+    "servo.latency_ticks": ("servo", "latency_ticks"),
+    "imu_bias_scale": ("imu", "bias_scale"),
+    "imu_noise_scale": ("imu", "noise_scale"),
+}
+#: the rows the deploy file need not hold (the file's header says why)
+NOT_HELD = {"nominal", "combined", "heading_45"}
+
+
+def _outside(r: Randomization, row: str) -> list[str]:
+    """The fields of the robustness row (on the legacy twin, as the bench runs the
+    deployable set) that the ranges do not hold."""
+    from rat_hil.bench.robustness import BY_NAME, condition_params
+
+    p = condition_params(row)
+    out = []
+    for f in BY_NAME[row].fields:
+        if f == "legs":
+            if p.legs not in r.leg_variants:
+                out.append(f"legs {p.legs}")
+            continue
+        sec, name = ROW_FIELDS[f]
+        obj, attr = (p.servo, f[6:]) if f.startswith("servo.") else (p, f)
+        v = float(getattr(obj, attr)) * (nominal_mass_kg() if f == "mass_scale" else 1.0)
+        lo, hi = r.ranges[sec][name]
+        if not lo <= v <= hi:
+            out.append(f"{name} {v:.4g} not in [{lo}, {hi}]")
+    return out
+
+
+def test_deploy_ranges_hold_every_robustness_row_and_widen_no_more() -> None:
+    """randomization_deploy.toml: every robustness row but the three its header names lies
+    inside its ranges (randomization.toml misses some, so the check is not empty), the legs
+    are drawn at even odds, and every range is randomization.toml's or widened only to a
+    row's value (within 1 % of it)."""
+    from rat_hil.bench.robustness import BY_NAME, condition_params
+
+    base, deploy = Randomization.from_toml(), Randomization.from_toml(DEPLOY_RANGES)
+    rows = [n for n in BY_NAME if n not in NOT_HELD]
+    assert {n: _outside(deploy, n) for n in rows} == {n: [] for n in rows}
+    missed = {n for n in rows if _outside(base, n)}
+    assert missed == {"servo_speed_5", "mass_x0.8", "mass_x1.5", "legs_realistic"}, missed
+    assert deploy.leg_variants == ("legacy", "realistic") and deploy.nominal_share == 0.0
+    legs = [deploy.legs_of(s) for s in range(1000)]
+    assert abs(legs.count("realistic") / 1000 - 0.5) < 0.08  # 5 sigma of 1000 coins
+    # the row values each widened bound was widened to
+    values: dict[tuple[str, str], list[float]] = {}
+    for n in rows:
+        p = condition_params(n)
+        for f in BY_NAME[n].fields:
+            if f in ROW_FIELDS:
+                obj, attr = (p.servo, f[6:]) if f.startswith("servo.") else (p, f)
+                k = nominal_mass_kg() if f == "mass_scale" else 1.0
+                values.setdefault(ROW_FIELDS[f], []).append(float(getattr(obj, attr)) * k)
+    for sec, names in base.ranges.items():
+        for name, (lo, hi) in names.items():
+            dlo, dhi = deploy.ranges[sec][name]
+            assert dlo <= lo and dhi >= hi, (sec, name)
+            for new, old in ((dlo, lo), (dhi, hi)):
+                if new != old:  # widened: to a row's value, rounded outwards by < 1 %
+                    near = [v for v in values.get((sec, name), []) if abs(new - v) <= 0.01 * v]
+                    assert near, f"[{sec}] {name}: {new} is no row's value"
+    # each widened entry says so in the file, naming the row it is for
+    lines = DEPLOY_RANGES.read_text().splitlines()
+    widened = " ".join(" ".join(lines[i : i + 2]) for i, x in enumerate(lines) if "widened:" in x)
+    for row in missed - {"legs_realistic"}:
+        assert row in widened, row
