@@ -153,5 +153,6 @@ def test_randomize_centres_its_ranges_on_the_twin(fitted: tp.TwinProfile, tmp_pa
     lo, hi = rand.ranges["body"]["total_mass_kg"]
     assert lo < v["mass_scale"] * nominal_mass_kg() < hi
     assert rand.ranges["servo"]["latency_ticks"] == (v["latency_ticks"],) * 2
-    assert rand.legs == ("legacy", "realistic")[int(v["legs"])]
+    mine = ("legacy", "realistic")[int(v["legs"])]  # drawn, the profile's first
+    assert rand.legs == (mine, *({"legacy", "realistic"} - {mine}))
     assert rand.ranges["imu"] == Randomization.from_toml().ranges["imu"]  # the file's

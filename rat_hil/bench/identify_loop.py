@@ -99,6 +99,19 @@ def cached_profile(fit: dict[str, Any], cases: list[dict[str, Any]]) -> Path:
     return path
 
 
+def run_stem(profile: Path) -> str:
+    """The cache name of a fine-tune on a profile and of its closed-loop cells: the profile's
+    (its fit) and 6 hex of the ranges centred on it, so that a new centring
+    (rat_hil.sim.profile.centred_randomization) is never mixed with an old one's runs."""
+    import hashlib
+
+    from rat_hil.sim import profile as tp
+    from rat_hil.sim.randomization import Randomization
+
+    ranges = tp.centred_randomization(Randomization.from_toml(RANGES), tp.load(profile))
+    return f"{profile.stem}_{hashlib.sha256(ranges.to_json().encode()).hexdigest()[:6]}"
+
+
 def _read(path: Path) -> dict[str, Any] | None:
     try:
         return json.loads(path.read_text())
@@ -154,7 +167,7 @@ def finetune(seed: int, terrain: str, profile: Path | None, clusters: int, log: 
     from rat_hil.core.provenance import portable_path
     from rat_hil.policies import RANDOMIZED_DIR
 
-    stem = profile.stem if profile is not None else "control"
+    stem = run_stem(profile) if profile is not None else "control"
     out = CACHE / "finetune" / f"{stem}_{terrain}_{clusters}"
     policy = out / "policy.onnx"
     if policy.exists():
@@ -203,7 +216,7 @@ def closed_loop(
     for spec in terrains:  # terrain-major: the first scene on every twin first
         terrain, _, only = spec.partition(":")
         for seed in [int(x) for x in only.split(",")] if only else seeds:
-            stem = profiles[seed].stem
+            stem = run_stem(profiles[seed])
             cell = CACHE / "closed_loop" / f"{stem}_{terrain}_{clusters}_{episodes}.json"
             row = _read(cell)
             if row is None:

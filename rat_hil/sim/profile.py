@@ -392,29 +392,54 @@ def profile_params(name: str) -> Any:
 
 
 #: `rat-hil train --randomize FILE --twin ID`: the servo and body ranges become the profile's
-#: value +- this many of its 1-sigma uncertainties (issue 30: "widened by a factor") ...
-WIDEN = 2.0
-#: ... and at least this fraction of the value either side (a fit's sigma can be tiny)
+#: value +- this many of its 1-sigma uncertainties (issue 30: "widened by a factor"). On the
+#: five mystery twins of docs/results/identify.json an identified parameter missed its truth
+#: by up to 3.09 sigma (mystery 0's centre of mass; 2.94 mystery 2's friction): 3.5 holds
+#: every one of them on the sigma alone (tests/test_profile_ranges.py, docs/identify.md) ...
+WIDEN = 3.5
+#: ... a parameter the fit could not pin (its not_identifiable list, every one when the
+#: whole twin is) by up to 10.38 sigma (mystery 4's dead band, a failed fit; 7.60 mystery
+#: 1's stiffness): this many ...
+WIDEN_NOT_IDENTIFIABLE = 12.0
+#: ... and at least this fraction of the value either side (a fit's sigma can be tiny), the
+#: centre of mass at least this many metres (it is 0 on average)
 MIN_HALF_WIDTH = 0.1
+MIN_COM_HALF_WIDTH_M = 0.005
 #: the no-load speed a profile without a speed limit is randomised around, rad/s (the
 #: randomisation's servo always has the DC-motor curve; 100 rad/s is beyond what the legs reach)
 UNLIMITED_SPEED_RAD_S = 100.0
+#: the profile's entry in not_identifiable for a fit whose twin does not reproduce its logs
+#: (what rat_hil.cli.identify.WHOLE writes; tests/test_profile_ranges.py holds them equal)
+WHOLE_TWIN = "twin"
 
 
-def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN) -> Any:
+def centred_randomization(
+    rand: Any,
+    profile: TwinProfile,
+    widen: float = WIDEN,
+    widen_not_identifiable: float = WIDEN_NOT_IDENTIFIABLE,
+) -> Any:
     """`rand` (a rat_hil.sim.randomization.Randomization) with its servo and body ranges centred
-    on the profile: value +- widen x its uncertainty (at least MIN_HALF_WIDTH of the value),
-    the latency its fitted value (+-1 tick where it was not identifiable), the legs the
-    profile's (or the file's draw, if it draws them); the IMU and start ranges stay the
-    file's."""
+    on the profile: value +- widen x its uncertainty (widen_not_identifiable x for a
+    parameter the fit could not pin; at least MIN_HALF_WIDTH of the value), the latency its
+    fitted value (+-1 tick where it was not identifiable); the legs drawn per episode, the
+    profile's first (the fits got them right on 2 of 5 mystery twins, once wrong without
+    saying so: docs/identify.md); the IMU and start ranges stay the file's."""
     from mujoco_twin.params import LEGS, MAX_LATENCY_TICKS
     from rat_hil.sim.profile_space import SIXTY_DEG, UNLIMITED_T60_S
     from rat_hil.sim.randomization import Randomization, nominal_mass_kg
 
     v, u = profile.values, profile.uncertainty
+    unsure = set(profile.not_identifiable)
+
+    def unpinned(name: str) -> bool:
+        return name in unsure or WHOLE_TWIN in unsure
+
+    def factor(name: str) -> float:
+        return widen_not_identifiable if unpinned(name) else widen
 
     def around(name: str, value: float, low: float = 0.0) -> tuple[float, float]:
-        half = max(widen * float(u.get(name, 0.0)), MIN_HALF_WIDTH * abs(value))
+        half = max(factor(name) * float(u.get(name, 0.0)), MIN_HALF_WIDTH * abs(value))
         return (max(value - half, low), value + half)
 
     kp = around("kp", v["kp"], 0.05)
@@ -429,9 +454,10 @@ def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN)
         lo_t, hi_t = around("t60_s", t60, UNLIMITED_T60_S)
         speed = (SIXTY_DEG / hi_t, SIXTY_DEG / lo_t)
     lat = int(round(v["latency_ticks"]))
-    spread = 1 if "latency_ticks" in profile.not_identifiable else 0
+    spread = 1 if unpinned("latency_ticks") else 0
     mass = tuple(x * nominal_mass_kg() for x in around("mass_scale", v["mass_scale"], 0.1))
-    com_half = max(widen * float(u.get("com_shift_x_m", 0.0)), 0.005)
+    com_sigma = float(u.get("com_shift_x_m", 0.0))
+    com_half = max(factor("com_shift_x_m") * com_sigma, MIN_COM_HALF_WIDTH_M)
     ranges = {
         **rand.ranges,
         "servo": {
@@ -451,6 +477,6 @@ def centred_randomization(rand: Any, profile: TwinProfile, widen: float = WIDEN)
             "friction_scale": around("friction_scale", v["friction_scale"], 0.05),
         },
     }
-    # a file that draws the legs per episode keeps its draw (it holds the profile's legs too)
-    legs = rand.legs if not isinstance(rand.legs, str) else LEGS[int(round(v["legs"]))]
+    mine = LEGS[int(round(v["legs"]))]
+    legs = (mine, *(x for x in LEGS if x != mine))
     return Randomization(ranges, legs=legs, nominal_share=rand.nominal_share)
