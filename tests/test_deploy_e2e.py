@@ -18,7 +18,7 @@ from links import LINKS, sitl_args
 
 import mujoco_twin
 from rat_hil.deploy.telemetry import read_log
-from rat_hil.policies import deployable_policy, randomized_policy, shipped_policy
+from rat_hil.policies import estimated_policy, randomized_policy, shipped_policy
 from rat_hil.sim.sitl import SitlProcess
 
 pytestmark = pytest.mark.timeout(180)
@@ -158,7 +158,7 @@ def test_deployable_plane_policy_walks_forward_through_deploy(
     twin; randomized/: with domain randomisation): the SITL's firmware runs the on-board
     estimator on the twin's IMU model (deploy configures the obs mode from the contract), the
     same margin as the privileged policies."""
-    policy = {"estimated": deployable_policy, "randomized": randomized_policy}[which]("plane")
+    policy = {"estimated": estimated_policy, "randomized": randomized_policy}[which]("plane")
     assert policy is not None, f"no rat_hil/policies/{which}/plane.onnx"
     outcomes = []
     with SitlProcess(

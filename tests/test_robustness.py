@@ -229,3 +229,54 @@ def test_bench_smoke_two_conditions(tmp_path: Path) -> None:
         assert 0.0 <= r["success_rate"] <= 1.0
         assert math.isfinite(r["mean_forward_velocity_cm_s"])
     assert set(BY_NAME) >= {r["condition"] for r in rows}
+
+
+def _row(policy: str, condition: str, rate: float) -> dict[str, Any]:
+    return {
+        "condition": condition,
+        "success_rate": rate,
+        "mean_forward_velocity_cm_s": 10.0,
+        "policy": policy,
+    }
+
+
+def test_summary_puts_the_three_sets_side_by_side_and_sets_the_heading_row_aside(
+    tmp_path: Path,
+) -> None:
+    """robustness --summary reads each scene's two files (the privileged and randomised
+    policies', the deployable set's), names each row's set by its policy's path, and judges
+    the goals without the heading row; a scene whose deployable file is missing is named."""
+    from mujoco_twin import SCENES
+
+    def write(name: str, rows: list[dict[str, Any]]) -> None:
+        (tmp_path / f"{name}.json").write_text(json.dumps({"date": "d", "rows": rows}))
+
+    for t in SCENES:
+        write(
+            f"robustness_{t}",
+            [
+                _row(f"rat_hil/policies/{t}.onnx", c, 0.5)
+                for c in ("nominal", "combined", "heading_45")
+            ]
+            + [
+                _row(f"rat_hil/policies/randomized/{t}.onnx", c, 0.6)
+                for c in ("nominal", "combined", "heading_45")
+            ],
+        )
+    with pytest.raises(FileNotFoundError, match="_deployable"):
+        robustness.summary(tmp_path)
+    for t in SCENES:
+        write(
+            f"robustness_{t}_deployable",
+            [_row(f"rat_hil/policies/deployable/{t}.onnx", "nominal", 0.9)]
+            + [_row(f"rat_hil/policies/deployable/{t}.onnx", "combined", 0.85)]
+            + [_row(f"rat_hil/policies/deployable/{t}.onnx", "heading_45", 0.2)],
+        )
+    data, text = robustness.summary(tmp_path)
+    assert len(data["rows"]) == 9 * len(SCENES)
+    assert {r["which"] for r in data["rows"]} == {"old", "randomized", "deployable"}
+    for t in SCENES:
+        dep, rand = data["goals"]["deployable"][t], data["goals"]["randomized"][t]
+        assert dep["worst_row"] == "combined" and dep["met"]  # heading_45's 20 % set aside
+        assert rand["worst"] == 0.6 and not rand["met"]
+    assert "| plane old | plane rand | plane dep |" in text

@@ -43,9 +43,9 @@ def row(policy: Any, obs_mode: str, episodes: int, seed: int) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     import onnx
 
-    from rat_hil.policies import deployable_policy, shipped_policy
+    from rat_hil.policies import estimated_policy, shipped_policy
 
-    privileged, deployable = shipped_policy("plane"), deployable_policy("plane")
+    privileged, deployable = shipped_policy("plane"), estimated_policy("plane")
     if privileged is None or deployable is None:
         raise SystemExit(
             "needs rat_hil/policies/plane.onnx and rat_hil/policies/estimated/plane.onnx"

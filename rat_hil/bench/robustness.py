@@ -304,40 +304,57 @@ def markdown(rows: list[dict[str, Any]], args: argparse.Namespace, wall_s: float
     return "\n".join(lines)
 
 
-#: issue 10's goals for the new policies: nominal and combined success, and every row's
-GOALS = {"nominal": 0.90, "combined": 0.80, "every row": 0.70}
+#: issue 29's goals for the deployable set: combined success, and every row's (the heading rows
+#: aside); the nominal row's goal is Table 2's (docs/results/learning.md)
+GOALS = {"combined": 0.80, "every row": 0.70}
+#: conditions a heading-free policy fails by design: put down across the course, it walks off
+HEADING_ROWS = ("heading_45",)
+
+
+#: the policy sets of the summary: column label -> (policy folder attribute, its file name)
+SETS = ("old", "randomized", "deployable")
+
+
+def _set_dirs() -> dict[str, Path]:
+    from rat_hil.policies import DEPLOYABLE_DIR, POLICY_DIR, RANDOMIZED_DIR
+
+    return {"old": POLICY_DIR, "randomized": RANDOMIZED_DIR, "deployable": DEPLOYABLE_DIR}
 
 
 def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
-    """Old (privileged) beside new (randomised) policies, every scene, from the scenes'
-    robustness_<scene>.json: (the JSON, the markdown)."""
+    """The privileged, randomised and deployable policies, every scene, from the scenes'
+    robustness_<scene>.json and robustness_<scene>_deployable.json: (the JSON, the
+    markdown)."""
     from mujoco_twin import SCENES
     from rat_hil.bench.common import RESULTS_DIR
     from rat_hil.core.provenance import portable_path
-    from rat_hil.policies import POLICY_DIR, RANDOMIZED_DIR
 
     folder = results_dir or RESULTS_DIR
     # the rows name each policy relative to the repository the bench ran in
     repo = RESULTS_DIR.parents[1]
-    old = {t: portable_path(POLICY_DIR / f"{t}.onnx", repo) for t in SCENES}
-    new = {t: portable_path(RANDOMIZED_DIR / f"{t}.onnx", repo) for t in SCENES}
+    dirs = _set_dirs()
+    name = {(t, w): portable_path(dirs[w] / f"{t}.onnx", repo) for t in SCENES for w in SETS}
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
-    dates = {}
+    dates: dict[str, list[str]] = {}
     for t in SCENES:
-        path = folder / f"robustness_{t}.json"
-        if not path.is_file():
-            raise FileNotFoundError(
-                f"{path} is missing: run python -m rat_hil.bench.robustness --terrain {t}"
-            )
-        record = json.loads(path.read_text())
-        dates[t] = record.get("date", "?")
-        for r in record["rows"]:
-            which = {old[t]: "old", new[t]: "new"}.get(r["policy"])
-            if which is not None:
-                cells[(t, r["condition"], which)] = r
-    missing = [
-        f"{t} ({w})" for t in SCENES for w in ("old", "new") if (t, "nominal", w) not in cells
-    ]
+        paths = [folder / f"robustness_{t}.json", folder / f"robustness_{t}_deployable.json"]
+        for path in paths:
+            if not path.is_file():
+                raise FileNotFoundError(
+                    f"{path} is missing: run python -m rat_hil.bench.robustness --terrain {t}"
+                    + (
+                        f" --policy {name[(t, 'deployable')]} --result robustness_{t}_deployable"
+                        if path.stem.endswith("_deployable")
+                        else ""
+                    )
+                )
+            record = json.loads(path.read_text())
+            dates.setdefault(t, []).append(record.get("date", "?"))
+            for r in record["rows"]:
+                for w in SETS:
+                    if r["policy"] == name[(t, w)]:
+                        cells[(t, r["condition"], w)] = r
+    missing = [f"{t} ({w})" for t in SCENES for w in SETS if (t, "nominal", w) not in cells]
     if missing:
         raise ValueError("no nominal row for " + ", ".join(missing) + ": re-run those scenes")
 
@@ -350,64 +367,71 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
         )
 
     lines = [
-        "# Robustness: the old and the new policies, every scene",
+        "# Robustness: the privileged, the randomised and the deployable policies, every scene",
         "",
         "Success % (mean forward velocity, cm/s) under each named perturbation of the twin "
         "(`rat_hil/bench/robustness.py` `PERTURBATIONS`), 50 episodes per cell with the same "
         "seeds in every cell. **old**: the shipped privileged policies "
         "(`rat_hil/policies/<scene>.onnx`: the twin's velocimeter and pose, trained on the "
-        "nominal legacy twin); **new**: the randomised deployable ones "
+        "nominal legacy twin); **rand**: the randomised time-cluster learner "
         "(`rat_hil/policies/randomized/<scene>.onnx`: the on-board estimate, trained with "
-        "rat_hil/training/randomization.toml; docs/results/learning.md). Each scene's own "
-        "file (`robustness_<scene>.md`) has the deployable plane policy too and the "
-        "terminations. Goals (issue 10) for the new: nominal >= 90 %, combined >= 80 %, every "
-        "row >= 70 %; a 50-episode rate's 95 % interval is about +-8 points near 90 %.",
+        "rat_hil/training/randomization.toml); **dep**: the deployable set "
+        "(`rat_hil/policies/deployable/<scene>.onnx`: the on-board estimate and a history of "
+        "3 cluster states, a student of a privileged teacher fine-tuned with "
+        "rat_hil/training/randomization_deploy.toml; docs/results/learning.md). Each scene's "
+        "own files (`robustness_<scene>.md`, `robustness_<scene>_deployable.md`) have the "
+        "terminations. Goals (issue 29) for the deployable set: every row >= 70 %, combined "
+        ">= 80 %, the heading row aside (a policy that observes no heading, put down across "
+        "the course, walks off it by design); a 50-episode rate's 95 % interval is about +-8 "
+        "points near 90 % and +-13 near 70 %.",
         "",
-        "| condition | " + " | ".join(f"{t} old | {t} new" for t in SCENES) + " |",
-        "|---|" + "---:|---:|" * len(SCENES),
+        "| condition | " + " | ".join(f"{t} old | {t} rand | {t} dep" for t in SCENES) + " |",
+        "|---|" + "---:|---:|---:|" * len(SCENES),
     ]
     conditions = list(dict.fromkeys(c for (_, c, _) in cells))
     for c in conditions:
         lines.append(
-            f"| {c} | "
-            + " | ".join(f"{fmt(t, c, 'old')} | {fmt(t, c, 'new')}" for t in SCENES)
-            + " |"
+            f"| {c} | " + " | ".join(" | ".join(fmt(t, c, w) for w in SETS) for t in SCENES) + " |"
         )
-    goals: dict[str, dict[str, Any]] = {}
-    for t in SCENES:
-        rows = {
-            c: cells[(t, c, "new")]["success_rate"] for c in conditions if (t, c, "new") in cells
-        }
-        worst = min(rows, key=rows.__getitem__)
-        goals[t] = {
-            "nominal": rows["nominal"],
-            "combined": rows.get("combined"),
-            "worst_row": worst,
-            "worst": rows[worst],
-            "met": bool(
-                rows["nominal"] >= GOALS["nominal"]
-                and rows.get("combined", 0.0) >= GOALS["combined"]
-                and rows[worst] >= GOALS["every row"]
-            ),
-        }
+    goals: dict[str, dict[str, dict[str, Any]]] = {}
+    for w in ("randomized", "deployable"):
+        goals[w] = {}
+        for t in SCENES:
+            rows = {
+                c: cells[(t, c, w)]["success_rate"]
+                for c in conditions
+                if (t, c, w) in cells and c not in HEADING_ROWS
+            }
+            worst = min(rows, key=rows.__getitem__)
+            goals[w][t] = {
+                "nominal": rows["nominal"],
+                "combined": rows.get("combined"),
+                "worst_row": worst,
+                "worst": rows[worst],
+                "met": bool(
+                    rows.get("combined", 0.0) >= GOALS["combined"]
+                    and rows[worst] >= GOALS["every row"]
+                ),
+            }
     lines += [
         "",
-        "## The new policies against the goals",
+        "## Against the goals (every row but the heading rows >= 70 %, combined >= 80 %)",
         "",
-        "| scene | nominal | combined | worst row | goals met |",
-        "|---|---:|---:|---|---|",
+        "| scene | set | nominal | combined | worst row | goals met |",
+        "|---|---|---:|---:|---|---|",
     ]
-    for t, g in goals.items():
-        comb = "" if g["combined"] is None else f"{100 * g['combined']:.0f} %"
-        lines.append(
-            f"| {t} | {100 * g['nominal']:.0f} % | {comb} | {g['worst_row']} "
-            f"{100 * g['worst']:.0f} % | {'yes' if g['met'] else 'no'} |"
-        )
+    for w, by_scene in goals.items():
+        for t, g in by_scene.items():
+            comb = "" if g["combined"] is None else f"{100 * g['combined']:.0f} %"
+            lines.append(
+                f"| {t} | {w} | {100 * g['nominal']:.0f} % | {comb} | {g['worst_row']} "
+                f"{100 * g['worst']:.0f} % | {'yes' if g['met'] else 'no'} |"
+            )
     lines += [
         "",
         "Measured: "
-        + ", ".join(f"{t} {d}" for t, d in dates.items())
-        + " (each scene's command is in its file).",
+        + ", ".join(f"{t} {' and '.join(d)}" for t, d in dates.items())
+        + " (each scene's command is in its files).",
         "",
     ]
     rows_out = [cells[k] | {"which": k[2]} for k in sorted(cells)]
@@ -422,7 +446,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from mujoco_twin.params import PROFILES
     from rat_hil.bench.common import write_result
-    from rat_hil.policies import deployable_policy, randomized_policy, shipped_policy
+    from rat_hil.policies import estimated_policy, randomized_policy, shipped_policy
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
@@ -455,6 +479,12 @@ def main(argv: list[str] | None = None) -> int:
         "--json", type=Path, default=None, help="write the JSON here instead of docs/results/"
     )
     p.add_argument(
+        "--result",
+        default=None,
+        help="name of the docs/results/ files (default: robustness_<terrain>; the deployable "
+        "set's: robustness_<terrain>_deployable)",
+    )
+    p.add_argument(
         "--summary",
         action="store_true",
         help="write docs/results/robustness.md from the scenes' files and stop",
@@ -477,7 +507,7 @@ def main(argv: list[str] | None = None) -> int:
         x
         for x in (
             shipped_policy(args.terrain),
-            deployable_policy(args.terrain),
+            estimated_policy(args.terrain),
             randomized_policy(args.terrain),
         )
         if x is not None
@@ -529,7 +559,10 @@ def main(argv: list[str] | None = None) -> int:
     for k, default in defaults.items():
         if getattr(args, k) != default:
             command += f" --{k.replace('_', '-')} {getattr(args, k)}"
-    path = write_result(f"robustness_{args.terrain}", command, data, markdown(rows, args, wall))
+    if args.result is not None:
+        command += f" --result {args.result}"
+    name = args.result or f"robustness_{args.terrain}"
+    path = write_result(name, command, data, markdown(rows, args, wall))
     err.print(f"wrote {path}")
     return 0
 

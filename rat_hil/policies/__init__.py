@@ -5,9 +5,13 @@
 - ``estimated/plane.onnx``: the first deployable policy, trained on the robot's own estimate
   (the on-board estimator's velocity, gyro and heading-relative attitude: obs mode
   "estimated", docs/estimation.md) on the nominal twin;
-- ``randomized/<scene>.onnx``: deployable, one per scene, trained on the estimated observation
-  with domain randomisation (rat_hil/training/randomization.toml, recorded in each file's
-  metadata): the ones to take to a robot (docs/results/learning.md, docs/results/robustness.md).
+- ``randomized/<scene>.onnx``: deployable, one per scene, the time-cluster learner on the
+  estimated observation with domain randomisation (rat_hil/training/randomization.toml,
+  recorded in each file's metadata): the baseline of the deployable set;
+- ``deployable/<scene>.onnx``: the deployable set, one per scene: a student with a history of
+  its cluster states, distilled from a privileged teacher and fine-tuned with the time-cluster
+  learner under rat_hil/training/randomization_deploy.toml (issue 29): the ones to take to a
+  robot (docs/results/learning.md, docs/results/robustness.md, docs/deploy.md).
 """
 
 from __future__ import annotations
@@ -15,8 +19,9 @@ from __future__ import annotations
 from pathlib import Path
 
 POLICY_DIR = Path(__file__).resolve().parent
-DEPLOYABLE_DIR = POLICY_DIR / "estimated"
+ESTIMATED_DIR = POLICY_DIR / "estimated"
 RANDOMIZED_DIR = POLICY_DIR / "randomized"
+DEPLOYABLE_DIR = POLICY_DIR / "deployable"
 
 
 def _find(folder: Path, terrain: str) -> Path | None:
@@ -29,9 +34,15 @@ def shipped_policy(terrain: str) -> Path | None:
     return _find(POLICY_DIR, terrain)
 
 
+def estimated_policy(terrain: str) -> Path | None:
+    """The first policy of a terrain trained on the estimated observation (no randomisation),
+    or None if none ships (only the plane's does)."""
+    return _find(ESTIMATED_DIR, terrain)
+
+
 def deployable_policy(terrain: str) -> Path | None:
-    """The shipped policy of a terrain that observes only what a robot has (the estimated
-    observation), or None if none ships yet."""
+    """The policy of a terrain to take to a robot (the deployable set: the robot's own signals
+    and their history), or None if none ships yet."""
     return _find(DEPLOYABLE_DIR, terrain)
 
 

@@ -15,7 +15,7 @@ from rat_hil.bench.calibration.operator import sitl_in_thread
 from rat_hil.bench.calibration.results import EST_BEGIN, EST_END, measured_with
 from rat_hil.bench.calibration.ticks import TickRecordingSitl, lockstep_episodes
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ
-from rat_hil.policies import DEPLOYABLE_DIR
+from rat_hil.policies import ESTIMATED_DIR
 
 
 class TruthSitl(TickRecordingSitl):
@@ -92,7 +92,7 @@ def estimator_rows(seeds: Iterable[int], episodes: int, clusters: int, tmp: str)
     from rat_hil.policy.runtime import OnnxPolicy
     from rat_hil.robot.link import LinkRobot
 
-    policy = OnnxPolicy(DEPLOYABLE_DIR / "plane.onnx")
+    policy = OnnxPolicy(ESTIMATED_DIR / "plane.onnx")
     rows = []
     for seed in seeds:
         new = range(100, 100 + episodes)
