@@ -163,7 +163,7 @@ def test_message_ids_private_and_unique() -> None:
     import pymavlink
 
     ids = {name: i for name, i in protocol.MESSAGE_IDS.items() if name.startswith("RAT_")}
-    assert len(ids) == 29 and len(set(ids.values())) == 29
+    assert len(ids) == 31 and len(set(ids.values())) == 31
     assert all(44000 <= i <= 44099 for i in ids.values())
     # the one standard message, from the included minimal.xml: generic tools see the robot
     assert set(protocol.MESSAGE_IDS) - set(ids) == {"HEARTBEAT"}

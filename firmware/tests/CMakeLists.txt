@@ -16,6 +16,7 @@ ratfw_test(test_link)
 ratfw_test(test_imu_calib)
 ratfw_test(test_foot_calib)
 ratfw_test(test_est_legs)
+ratfw_test(test_est_servo)
 
 # The core without a transport: a recording ops table of the test is its link.
 add_executable(test_nolink test_nolink.c)

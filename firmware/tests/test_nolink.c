@@ -12,6 +12,7 @@ typedef struct {
     int calib_feet;
     int auto_action;
     int est_legs;
+    int est_servo;
     size_t rx_bytes;
     uint64_t key_freshness;
     ratfw_msg_ack_t last_ack;
@@ -145,12 +146,18 @@ static void r_est_legs(ratfw_t *fw, const ratfw_msg_est_legs_t *m)
     (void)m;
     g_rec.est_legs++;
 }
+static void r_est_servo(ratfw_t *fw, const ratfw_msg_est_servo_t *m)
+{
+    (void)fw;
+    (void)m;
+    g_rec.est_servo++;
+}
 
 static const ratfw_link_ops_t k_recording = {
     r_init,      r_set_key, r_freshness, r_rx,   r_on_frame, r_heartbeat,
     r_info,      r_ack,     r_config,    r_cluster, r_telemetry, r_hil,
     r_text,      r_status,  r_calib,     r_calib_imu, r_calib_feet, r_auto,
-    r_est_legs,
+    r_est_legs,  r_est_servo,
 };
 
 static ratfw_sensor_sample_t standing(void)

@@ -1,8 +1,9 @@
 /* test_port_calib.c - the Cortex-M port's flash calibration record (ports/cortex-m/
    ratfw_port_calib.c), built for the host: a non-default calibration round-trips through an
-   emulated flash page into a fresh ratfw_t (all four tables: servo, IMU, feet, the
-   estimator's leg table); a version 1 record (no feet, no legs) and a version 2 record (no
-   legs) still load, the missing tables at their default; flipped bits, truncation, torn writes,
+   emulated flash page into a fresh ratfw_t (all five tables: servo, IMU, feet, the
+   estimator's leg table and servo model); a version 1 record (no feet, no legs), a version 2
+   record (no legs) and a version 3 record (no servo model) still load, the missing tables at
+   their default; flipped bits, truncation, torn writes,
    unknown versions and values the core refuses are rejected and leave the default tables; the
    store trigger waits for the calibration to settle and never fires unless DISARMED. */
 #include <math.h>
@@ -15,7 +16,7 @@
 
 static ratfw_t src, dst; /* tests only: big structs off the stack */
 static uint8_t page[PAGE_LEN];
-static uint32_t default_hash[4];
+static uint32_t default_hash[5];
 /* non-default thresholds, one foot without (NaN: the port's bit) */
 static const float k_feet[RATFW_N_FEET] = {12.5f, NAN, -3.25f, 40.0f};
 
@@ -34,7 +35,8 @@ static int is_default(const ratfw_t *fw)
     return ratfw_calibration_hash(fw) == default_hash[0] &&
            ratfw_imu_calibration_hash(fw) == default_hash[1] &&
            ratfw_foot_calibration_hash(fw) == default_hash[2] &&
-           ratfw_est_legs_hash_of(fw) == default_hash[3];
+           ratfw_est_legs_hash_of(fw) == default_hash[3] &&
+           ratfw_est_servo_model_hash_of(fw) == default_hash[4];
 }
 
 /* A calibration unlike the default in every field, accepted by the core. */
@@ -73,6 +75,13 @@ static void calibrate(ratfw_t *fw)
             c[i] = c[i] * 1.07f + 0.0005f * (float)(i % 7);
         }
         CHECK_EQ_INT(ratfw_set_est_legs(fw, &t), RATFW_RESULT_ACCEPTED);
+    }
+    {
+        ratfw_est_servo_model_t m;
+        m.speed_rad_s = 8.7f;
+        m.joint_tau_s = 0.0125f;
+        m.latency_ticks = 2u;
+        CHECK_EQ_INT(ratfw_set_est_servo_model(fw, &m), RATFW_RESULT_ACCEPTED);
     }
 }
 
@@ -142,6 +151,10 @@ static void test_round_trip(void)
     CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), ratfw_foot_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), ratfw_est_legs_hash_of(&src));
     CHECK(memcmp(ratfw_est_legs(&dst), ratfw_est_legs(&src), sizeof(ratfw_est_legs_t)) == 0);
+    CHECK_EQ_INT(ratfw_est_servo_model_hash_of(&dst), ratfw_est_servo_model_hash_of(&src));
+    CHECK_FEQ(ratfw_est_servo_model(&dst)->speed_rad_s, 8.7f);
+    CHECK_FEQ(ratfw_est_servo_model(&dst)->joint_tau_s, 0.0125f);
+    CHECK_EQ_INT(ratfw_est_servo_model(&dst)->latency_ticks, 2);
     for (i = 0; i < (int)RATFW_N_FEET; ++i) { /* the NaN foot stays "none", the rest exact */
         CHECK_EQ_INT(isnan(ratfw_foot_calibration(&dst)[i]), isnan(k_feet[i]));
         if (!isnan(k_feet[i])) {
@@ -161,9 +174,9 @@ static void test_round_trip(void)
     /* the layout of the header comment: little-endian magic and version, and the sections
        are exactly the bytes the core's hashes cover */
     CHECK(rec[0] == 'R' && rec[1] == 'A' && rec[2] == 'T' && rec[3] == 'C');
-    CHECK_EQ_INT(rec[4] | (rec[5] << 8), 3);
-    CHECK_EQ_INT(rec[6] | (rec[7] << 8), 716);
-    CHECK_EQ_INT(n, 728);
+    CHECK_EQ_INT(rec[4] | (rec[5] << 8), 4);
+    CHECK_EQ_INT(rec[6] | (rec[7] << 8), 725);
+    CHECK_EQ_INT(n, 737);
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 8, 168u), ratfw_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 176, 52u),
                  ratfw_imu_calibration_hash(&src));
@@ -171,13 +184,15 @@ static void test_round_trip(void)
                  ratfw_foot_calibration_hash(&src));
     CHECK(rec[232] == 0x00u && rec[233] == 0x00u && rec[234] == 0xC0u && rec[235] == 0x7Fu);
     CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 244, 480u), ratfw_est_legs_hash_of(&src));
+    CHECK_EQ_INT(ratfw_fnv1a(RATFW_FNV1A_BASIS, rec + 724, 9u),
+                 ratfw_est_servo_model_hash_of(&src));
 }
 
 /* A record the version 1 firmware wrote (its layout: no foot section, the CRC at 228). */
 static size_t v1_record(uint8_t *rec)
 {
     size_t n = record(rec);
-    CHECK_EQ_INT(n, 728);
+    CHECK_EQ_INT(n, 737);
     relabel(rec, 1u, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V1);
     reseal(rec);
     return 232u;
@@ -187,10 +202,60 @@ static size_t v1_record(uint8_t *rec)
 static size_t v2_record(uint8_t *rec)
 {
     size_t n = record(rec);
-    CHECK_EQ_INT(n, 728);
+    CHECK_EQ_INT(n, 737);
     relabel(rec, 2u, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V2);
     reseal(rec);
     return 248u;
+}
+
+/* A record the version 3 firmware wrote (no servo model, the CRC at 724). */
+static size_t v3_record(uint8_t *rec)
+{
+    size_t n = record(rec);
+    CHECK_EQ_INT(n, 737);
+    relabel(rec, 3u, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V3);
+    reseal(rec);
+    return 728u;
+}
+
+static void test_version_3_record(void)
+{
+    uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
+    size_t n = v3_record(rec), k;
+    int short_ok = 0;
+    erase();
+    memcpy(page, rec, n);
+    CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+    CHECK_EQ_INT(ratfw_calibration_hash(&dst), ratfw_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), ratfw_foot_calibration_hash(&src));
+    CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), ratfw_est_legs_hash_of(&src));
+    CHECK_EQ_INT(ratfw_est_servo_model_hash_of(&dst), default_hash[4]); /* the default */
+    CHECK(ratfw_est_servo_model_hash_of(&src) != default_hash[4]);
+    CHECK_EQ_INT(load(n), RATFW_PORT_CALIB_LOADED); /* exactly its 728 bytes */
+    /* over a firmware with a servo model: the record applies whole, the model to default */
+    fresh(&dst);
+    calibrate(&dst);
+    CHECK_EQ_INT(ratfw_port_calib_unpack(&dst, page, PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+    CHECK_EQ_INT(ratfw_est_servo_model_hash_of(&dst), default_hash[4]);
+    CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), ratfw_est_legs_hash_of(&src));
+    for (k = 0u; k < n; ++k) {
+        short_ok += load(k) == RATFW_PORT_CALIB_LOADED;
+    }
+    CHECK_EQ_INT(short_ok, 0);
+    /* the store trigger sees a loaded version 3 record as stored: no rewrite until a change */
+    {
+        ratfw_port_calib_store_t st;
+        uint8_t out[RATFW_PORT_CALIB_MAX_LEN];
+        uint32_t i;
+        size_t m = 0u;
+        CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_LOADED);
+        ratfw_port_calib_store_init(&st, &dst);
+        for (i = 0u; i < 5u * RATFW_PORT_CALIB_SETTLE_FRAMES && m == 0u; ++i) {
+            m = ratfw_port_calib_poll(&st, &dst, out, sizeof out);
+        }
+        CHECK_EQ_INT(m, 0);
+    }
 }
 
 static void test_version_2_record(void)
@@ -205,6 +270,7 @@ static void test_version_2_record(void)
     CHECK_EQ_INT(ratfw_imu_calibration_hash(&dst), ratfw_imu_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), ratfw_foot_calibration_hash(&src));
     CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), default_hash[3]); /* legs: the default */
+    CHECK_EQ_INT(ratfw_est_servo_model_hash_of(&dst), default_hash[4]);
     CHECK(ratfw_est_legs_hash_of(&src) != default_hash[3]);
     CHECK_EQ_INT(load(n), RATFW_PORT_CALIB_LOADED); /* exactly its 248 bytes */
     /* over a firmware with a leg table: the record applies whole, the legs to the default */
@@ -231,6 +297,7 @@ static void test_version_1_record(void)
     CHECK_EQ_INT(ratfw_foot_calibration_hash(&dst), default_hash[2]); /* feet: the default */
     CHECK(ratfw_foot_calibration_hash(&src) != default_hash[2]);
     CHECK_EQ_INT(ratfw_est_legs_hash_of(&dst), default_hash[3]); /* and the legs */
+    CHECK_EQ_INT(ratfw_est_servo_model_hash_of(&dst), default_hash[4]); /* and the servos */
     CHECK_EQ_INT(load(n), RATFW_PORT_CALIB_LOADED); /* exactly its 232 bytes */
     /* over a firmware with thresholds: the record applies whole, the feet to the default */
     fresh(&dst);
@@ -312,7 +379,7 @@ static void test_unknown_version(void)
 {
     uint8_t rec[RATFW_PORT_CALIB_MAX_LEN];
     size_t n = record(rec);
-    uint16_t versions[3] = {0u, 4u, 0xFFFFu};
+    uint16_t versions[3] = {0u, 5u, 0xFFFFu};
     int i;
     for (i = 0; i < 3; ++i) {
         erase();
@@ -329,7 +396,8 @@ static void test_unknown_version(void)
             {1u, RATFW_PORT_CALIB_PAYLOAD_V2}, {1u, RATFW_PORT_CALIB_PAYLOAD_V3},
             {2u, RATFW_PORT_CALIB_PAYLOAD_V1}, {2u, RATFW_PORT_CALIB_PAYLOAD_V3},
             {2u, RATFW_PORT_CALIB_PAYLOAD_V2 + 4u}, {3u, RATFW_PORT_CALIB_PAYLOAD_V2},
-            {3u, RATFW_PORT_CALIB_PAYLOAD_V3 - 4u},
+            {3u, RATFW_PORT_CALIB_PAYLOAD_V3 - 4u}, {3u, RATFW_PORT_CALIB_PAYLOAD_V4},
+            {4u, RATFW_PORT_CALIB_PAYLOAD_V3}, {4u, RATFW_PORT_CALIB_PAYLOAD_V4 - 1u},
         };
         size_t k;
         for (k = 0u; k < sizeof bad / sizeof bad[0]; ++k) {
@@ -401,6 +469,23 @@ static void test_refused_values(void)
             reseal(page);
             CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
         }
+    }
+    /* a servo model the core refuses (speed 0, NaN tau, latency 9), the last table: none
+       applied */
+    {
+        const size_t model = feet + RATFW_PORT_CALIB_FEET_LEN + RATFW_PORT_CALIB_LEGS_LEN;
+        memcpy(page, rec, n);
+        put_f32(page + model, 0.0f);
+        reseal(page);
+        CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
+        memcpy(page, rec, n);
+        put_f32(page + model + 4u, NAN);
+        reseal(page);
+        CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
+        memcpy(page, rec, n);
+        page[model + 8u] = 9u;
+        reseal(page);
+        CHECK_EQ_INT(load(PAGE_LEN), RATFW_PORT_CALIB_REFUSED);
     }
     /* a refused record over a calibrated firmware: back to the default table, not half-way */
     fresh(&dst);
@@ -485,6 +570,15 @@ static void test_store_trigger(void)
         ratfw_port_calib_stored(&st);
         CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), 0);
     }
+    /* the servo model alone is a change too */
+    {
+        ratfw_est_servo_model_t m = *ratfw_est_servo_model(&src);
+        m.joint_tau_s += 0.001f;
+        CHECK_EQ_INT(ratfw_set_est_servo_model(&src, &m), RATFW_RESULT_ACCEPTED);
+        CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), settle + 1u);
+        ratfw_port_calib_stored(&st);
+        CHECK_EQ_INT(polls_until_store(&st, &src, 10u * settle), 0);
+    }
     /* back to the default table is a change too (the flash must not keep the old one) */
     fresh(&dst);
     ratfw_port_calib_store_init(&st, &src);
@@ -498,10 +592,12 @@ int main(void)
     default_hash[1] = ratfw_imu_calibration_hash(&dst);
     default_hash[2] = ratfw_foot_calibration_hash(&dst);
     default_hash[3] = ratfw_est_legs_hash_of(&dst);
+    default_hash[4] = ratfw_est_servo_model_hash_of(&dst);
     RUN(test_crc32);
     RUN(test_round_trip);
     RUN(test_version_1_record);
     RUN(test_version_2_record);
+    RUN(test_version_3_record);
     RUN(test_flipped_bits);
     RUN(test_truncated_and_torn);
     RUN(test_unknown_version);

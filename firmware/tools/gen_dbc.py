@@ -40,6 +40,7 @@ HOST_TO_FW = [
     ("RAT_CALIB_FEET_SET", "RAT_CALIB_FEET_SET", "calibration upload"),
     ("RAT_SETUP_SIGNING", "RAT_SETUP_SIGNING", "rat-hil pair"),
     ("RAT_EST_LEGS_SET", "RAT_EST_LEGS_SET", "leg table upload"),
+    ("RAT_EST_SERVO_SET", "RAT_EST_SERVO_SET", "servo model upload"),
 ]
 FW_TO_HOST = [
     ("RAT_CLUSTER_STATE", "RAT_CLUSTER_STATE", "tick_hz / n_step (12 Hz)"),
@@ -55,6 +56,7 @@ FW_TO_HOST = [
     ("RAT_CALIB_FEET", "RAT_CALIB_FEET", "on demand"),
     ("RAT_TICK_TELEMETRY", "RAT_TICK_TELEMETRY", "tick_hz (60 Hz) when telemetry is on"),
     ("RAT_EST_LEGS", "RAT_EST_LEGS", "on demand"),
+    ("RAT_EST_SERVO", "RAT_EST_SERVO", "on demand"),
 ]
 SITL_TO_HOST = [
     ("RAT_SITL_TRUTH", "RAT_SITL_TRUTH", "12 Hz (SITL only)"),

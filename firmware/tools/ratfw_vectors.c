@@ -52,6 +52,8 @@
     X(rat_calib_feet, RAT_CALIB_FEET, 0)                                                     \
     X(rat_est_legs_set, RAT_EST_LEGS_SET, 1)                                                 \
     X(rat_est_legs, RAT_EST_LEGS, 0)                                                         \
+    X(rat_est_servo_set, RAT_EST_SERVO_SET, 1)                                               \
+    X(rat_est_servo, RAT_EST_SERVO, 0)                                                       \
     X(rat_sitl_truth, RAT_SITL_TRUTH, 0)                                                     \
     X(rat_hil_frame, RAT_HIL_FRAME, 0)                                                       \
     X(rat_hil_clock, RAT_HIL_CLOCK, 1)                                                       \

@@ -13,7 +13,13 @@ from pathlib import Path
 
 from rat_hil.core.config import ESTIMATOR_NAME, ESTIMATOR_VERSION
 from rat_hil.estimation.leg_geometry import LEG_POLY
-from rat_hil.estimation.params import DEFAULT_PARAMS, LIN_ACC_COMP_MAX, SERVO_LATENCY_MAX
+from rat_hil.estimation.params import (
+    DEFAULT_PARAMS,
+    JOINT_TAU_MAX,
+    LIN_ACC_COMP_MAX,
+    SERVO_LATENCY_MAX,
+    SERVO_SPEED_MAX,
+)
 
 HEADER = (
     Path(__file__).resolve().parents[2]
@@ -51,6 +57,8 @@ def render() -> str:
         f"#define RATFW_EST_JOINT_TAU {_f(p.joint_tau)}",
         f"#define RATFW_EST_SERVO_LATENCY_TICKS {p.servo_latency_ticks}u",
         f"#define RATFW_EST_LATENCY_MAX {SERVO_LATENCY_MAX}u",
+        f"#define RATFW_EST_SERVO_SPEED_MAX {_f(SERVO_SPEED_MAX)}",
+        f"#define RATFW_EST_JOINT_TAU_MAX {_f(JOINT_TAU_MAX)}",
         f"#define RATFW_EST_LIN_ACC_COMP {_f(p.lin_acc_comp)}",
         f"#define RATFW_EST_LIN_ACC_COMP_MAX {_f(LIN_ACC_COMP_MAX)}",
         "#define RATFW_EST_LEG_TERMS 10u",

@@ -20,6 +20,11 @@ if TYPE_CHECKING:
 
 #: Longest command latency the servo model holds (ticks; the C core's history length).
 SERVO_LATENCY_MAX = 3
+#: Bounds of the servo model the firmware takes (RATFW_EST_SERVO_SPEED_MAX, rad/s: a 60 degree
+#: move in 1 ms, a slew that never binds, what a servo without a speed limit is configured
+#: with; RATFW_EST_JOINT_TAU_MAX, s: a joint lag of a second is no servo of this robot)
+SERVO_SPEED_MAX = 1000.0
+JOINT_TAU_MAX = 1.0
 #: Largest share of the linear acceleration compensation (RATFW_EST_LIN_ACC_COMP_MAX)
 LIN_ACC_COMP_MAX = 1.0
 #: Shape of a leg table (legs FL FR RL RR, axes x y z, the cubic's 10 terms) and the largest
@@ -99,8 +104,16 @@ class EstimatorParams:
             raise ValueError(
                 f"lin_acc_comp must be in 0..{LIN_ACC_COMP_MAX:g}, got {self.lin_acc_comp!r}"
             )
-        if self.servo_speed <= 0.0:
-            raise ValueError(f"servo_speed must be > 0, got {self.servo_speed!r}")
+        if not 0.0 < self.servo_speed <= SERVO_SPEED_MAX:
+            raise ValueError(
+                f"servo_speed must be in (0, {SERVO_SPEED_MAX:g}] rad/s (the firmware's bound),"
+                f" got {self.servo_speed!r}"
+            )
+        if self.joint_tau > JOINT_TAU_MAX:
+            raise ValueError(
+                f"joint_tau must be in 0..{JOINT_TAU_MAX:g} s (the firmware's bound), got "
+                f"{self.joint_tau!r}"
+            )
         lat = self.servo_latency_ticks
         if not (isinstance(lat, int) and 0 <= lat <= SERVO_LATENCY_MAX):
             raise ValueError(
@@ -128,11 +141,20 @@ class EstimatorParams:
         servos would be configured with): its set point slew and command latency; the joint
         lag stays the one fitted on the legacy twin (with one tick of latency it is also the
         best of the sweep's lags on four of the realistic twin's five scenes:
-        docs/results/estimator_servo_model_realistic.md)."""
+        docs/results/estimator_servo_model_realistic.md). A servo without a speed limit (or
+        one faster than the firmware's bound) slews at SERVO_SPEED_MAX, a slew that never
+        binds."""
         servo = twin.servo
         return replace(
-            self, servo_speed=float(servo.speed_rad_s), servo_latency_ticks=int(servo.latency_ticks)
+            self,
+            servo_speed=min(float(servo.speed_rad_s), SERVO_SPEED_MAX),
+            servo_latency_ticks=int(servo.latency_ticks),
         )
+
+    def servo_model(self) -> tuple[float, float, int]:
+        """(speed rad/s, joint lag s, latency ticks): what RAT_EST_SERVO_SET carries (its hash:
+        rat_hil.protocol.servo_model_hash of these)."""
+        return (self.servo_speed, self.joint_tau, self.servo_latency_ticks)
 
 
 DEFAULT_PARAMS = EstimatorParams()

@@ -333,10 +333,11 @@ class CalibrationGet:
     servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with
     RAT_CAP_IMU_CALIBRATION; 253 = the foot calibration, one RAT_CALIB_FEET, with
     RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12 RAT_EST_LEGS, row 0 first, with
-    RAT_CAP_EST_LEGS)."""
+    RAT_CAP_EST_LEGS; 251 = the estimator's servo model, one RAT_EST_SERVO, with
+    RAT_CAP_EST_SERVO)."""
 
-    #: Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet) or 252 (the estimator's leg
-    #: table). [uint8_t]
+    #: Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet), 252 (the estimator's leg
+    #: table) or 251 (its servo model). [uint8_t]
     servo: int
 
 
@@ -492,6 +493,46 @@ class EstLegs:
 
 
 @dataclass(frozen=True)
+class EstServoSet:
+    """RAT_EST_SERVO_SET (44049). Host -> firmware: set the on-board estimator's servo model, the
+    robot's servos as its leg odometry predicts them from the commands (hobby servos report no
+    angle): each command acts latency_ticks later, its set point slews at speed_rad_s and the
+    joint lags it by joint_tau_s (first order). The robot's servos (EstimatorParams.with_servo_of
+    on its twin profile); the default is the legacy twin's (generated). Only while DISARMED;
+    always answered by RAT_EST_SERVO (the model the firmware now holds and the result). Kept
+    across episodes; the attitude filter is not reset."""
+
+    #: Set point slew speed, finite, above 0 and at most 1000. [float, rad/s]
+    speed_rad_s: float
+    #: Joint lag time constant, finite, 0..1. [float, s]
+    joint_tau_s: float
+    #: Ticks between a command and the servo acting on it, 0..3. [uint8_t]
+    latency_ticks: int
+
+
+@dataclass(frozen=True)
+class EstServo:
+    """RAT_EST_SERVO (44051). Firmware -> host: the estimator's servo model (answer to
+    RAT_EST_SERVO_SET and to RAT_CALIB_GET servo 251)."""
+
+    #: FNV-1a 32 of the model after this change (speed_rad_s and joint_tau_s as float32
+    #: little-endian, then latency_ticks as one byte). [uint32_t]
+    servo_model_hash: int
+    #: Set point slew speed in use. [float, rad/s]
+    speed_rad_s: float
+    #: Joint lag time constant in use. [float, s]
+    joint_tau_s: float
+    #: Command latency in use, ticks. [uint8_t]
+    latency_ticks: int
+    #: RAT_RESULT_ACCEPTED, or why a RAT_EST_SERVO_SET was refused (model unchanged). [uint8_t,
+    #: RAT_RESULT]
+    result: int = 0
+    #: With RAT_RESULT_INVALID, the values out of range: bit 0 speed_rad_s, bit 1 joint_tau_s, bit 2
+    #: latency_ticks; else 0. [uint8_t]
+    refused: int = 0
+
+
+@dataclass(frozen=True)
 class SetupSigning:
     """RAT_SETUP_SIGNING (44060). Host -> firmware (rat-hil pair): set the MAVLink 2 signing key.
     Accepted while DISARMED from an unpaired firmware, or signed with the current key; answered
@@ -548,6 +589,8 @@ Message = (
     | FootCalibration
     | EstLegsSet
     | EstLegs
+    | EstServoSet
+    | EstServo
     | SetupSigning
     | SitlTruth
 )
@@ -574,6 +617,8 @@ MESSAGE_TYPES: tuple[type, ...] = (
     FootCalibration,
     EstLegsSet,
     EstLegs,
+    EstServoSet,
+    EstServo,
     SetupSigning,
     SitlTruth,
 )
@@ -601,6 +646,8 @@ MAVLINK_NAMES: dict[type, str] = {
     FootCalibration: "RAT_CALIB_FEET",
     EstLegsSet: "RAT_EST_LEGS_SET",
     EstLegs: "RAT_EST_LEGS",
+    EstServoSet: "RAT_EST_SERVO_SET",
+    EstServo: "RAT_EST_SERVO",
     SetupSigning: "RAT_SETUP_SIGNING",
     SitlTruth: "RAT_SITL_TRUTH",
 }

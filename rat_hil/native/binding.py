@@ -102,6 +102,10 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_imu_cal_hash": (ct.c_uint32, [ct.POINTER(ImuCal)]),
         "ratfw_set_foot_calibration": (ct.c_int, [p, ct.POINTER(ct.c_float)]),
         "ratfw_set_est_servo_model": (ct.c_int, [p, ct.POINTER(EstServoModel)]),
+        "ratfw_est_servo_model": (ct.POINTER(EstServoModel), [p]),
+        "ratfw_est_servo_model_hash_of": (ct.c_uint32, [p]),
+        "ratfw_est_servo_model_hash": (ct.c_uint32, [ct.POINTER(EstServoModel)]),
+        "ratfw_est_servo_model_check": (ct.c_uint8, [ct.POINTER(EstServoModel)]),
         "ratfw_set_est_legs": (ct.c_int, [p, ct.POINTER(EstLegs)]),
         "ratfw_set_est_leg_row": (ct.c_int, [p, ct.c_uint8, ct.POINTER(ct.c_float)]),
         "ratfw_est_legs": (ct.POINTER(EstLegs), [p]),
@@ -142,6 +146,7 @@ def _declare(lib: ct.CDLL) -> None:
         "ratfw_servo_neutral_us": (ct.c_uint16, [ct.POINTER(ServoCal)]),
         "ratfw_servo_us_to_angle": (ct.c_float, [ct.POINTER(ServoCal), ct.c_float]),
         "ratfw_servo_cal_hash": (ct.c_uint32, [ct.POINTER(ServoCal), ct.c_uint32]),
+        "ratfw_host_servo_map_batch": (None, [ct.POINTER(ServoCal), ct.c_uint32, p, p]),
     }
     for name, (res, args) in sigs.items():
         fn = getattr(lib, name)
@@ -302,6 +307,15 @@ def servo_map(action: float, cal: ServoCal | None = None) -> tuple[float, int, i
     return q.value, us.value, int(bits)
 
 
+def servo_map_batch(actions: Any, cal: ServoCal | None = None) -> np.ndarray:
+    """The applied angles (rad, float32, actions' shape) of servo_map for every action, in
+    one call (ratfw_host_servo_map_batch: ratfw_servo_map on each float32 action)."""
+    a = np.ascontiguousarray(actions, np.float32)
+    out = np.empty_like(a)
+    load().ratfw_host_servo_map_batch(ct.byref(_cal(cal)), a.size, a.ctypes.data, out.ctypes.data)
+    return out
+
+
 def angle_to_us(angle_rad: float, cal: ServoCal | None = None) -> tuple[float, int, int]:
     """Angle -> (applied angle rad, pulse us, bits)."""
     q, us = ct.c_float(), ct.c_uint16()
@@ -349,6 +363,16 @@ def est_legs_hash(table: Any) -> int:
     """ratfw_est_legs_hash: what RAT_EST_LEGS.leg_table_hash reports for this (4, 3, 10)
     table (as float32)."""
     return int(load().ratfw_est_legs_hash(ct.byref(EstLegs.of(table))))
+
+
+def est_servo_model_hash(model: EstServoModel) -> int:
+    """ratfw_est_servo_model_hash: what RAT_EST_SERVO.servo_model_hash reports for it."""
+    return int(load().ratfw_est_servo_model_hash(ct.byref(model)))
+
+
+def est_servo_model_check(model: EstServoModel) -> int:
+    """ratfw_est_servo_model_check: the RAT_EST_SERVO.refused bits of a model (0: valid)."""
+    return int(load().ratfw_est_servo_model_check(ct.byref(model)))
 
 
 def default_est_legs() -> Any:

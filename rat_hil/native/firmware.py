@@ -246,6 +246,16 @@ class Firmware:
         job at boot; only while DISARMED)."""
         return int(self._lib.ratfw_set_est_servo_model(self._fw, ct.byref(model)))
 
+    @property
+    def est_servo_model(self) -> EstServoModel:
+        """The servo model in use (a copy)."""
+        m = self._lib.ratfw_est_servo_model(self._fw).contents
+        return EstServoModel(m.speed_rad_s, m.joint_tau_s, m.latency_ticks)
+
+    @property
+    def est_servo_model_hash(self) -> int:
+        return int(self._lib.ratfw_est_servo_model_hash_of(self._fw))
+
     def set_est_legs(self, table: Any) -> int:
         """ratfw_set_est_legs: the estimator's leg table, (4, 3, 10) (a port's job at boot, as
         from its storage; only while DISARMED)."""

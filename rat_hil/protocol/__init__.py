@@ -91,6 +91,7 @@ CAP_ESTIMATOR: int = dialect.RAT_CAP_ESTIMATOR
 CAP_IMU_CALIBRATION: int = dialect.RAT_CAP_IMU_CALIBRATION
 CAP_FOOT_CALIBRATION: int = dialect.RAT_CAP_FOOT_CALIBRATION
 CAP_EST_LEGS: int = dialect.RAT_CAP_EST_LEGS
+CAP_EST_SERVO: int = dialect.RAT_CAP_EST_SERVO
 CAPABILITY_NAMES: dict[int, str] = _enum_names("RAT_CAP", lower=True)
 #: RAT_FLAG bits (cluster state, ack, heartbeat and RAT_INFO flags)
 FLAG_LATE: int = dialect.RAT_FLAG_LATE
@@ -114,6 +115,14 @@ CALIB_IMU = 254
 CALIB_FEET = 253
 #: RAT_CALIB_GET.servo that asks for the estimator's leg table (LEG_TABLE_ROWS RAT_EST_LEGS)
 CALIB_EST_LEGS = 252
+#: RAT_CALIB_GET.servo that asks for the estimator's servo model (one RAT_EST_SERVO)
+CALIB_EST_SERVO = 251
+#: RAT_EST_SERVO.refused bits: which value of a RAT_EST_SERVO_SET was out of range
+EST_SERVO_REFUSED_NAMES: dict[int, str] = {
+    1: "speed_rad_s",
+    2: "joint_tau_s",
+    4: "latency_ticks",
+}
 #: the leg table's rows (3 * leg + axis) and coefficients per row (RAT_EST_LEGS_SET)
 LEG_TABLE_ROWS = 12
 LEG_TABLE_TERMS = 10
@@ -149,6 +158,7 @@ HOST_TO_FIRMWARE = (
     "RAT_CALIB_IMU_SET",
     "RAT_CALIB_FEET_SET",
     "RAT_EST_LEGS_SET",
+    "RAT_EST_SERVO_SET",
     "RAT_HIL_CLOCK",  # the HITL simulator's bus only (rat_hil/sim/hitl.py)
     "RAT_SETUP_SIGNING",  # rat-hil pair
 )
@@ -169,6 +179,7 @@ FIRMWARE_TO_HOST = (
     "RAT_CALIB_IMU",
     "RAT_CALIB_FEET",
     "RAT_EST_LEGS",
+    "RAT_EST_SERVO",
     "RAT_SITL_TRUTH",  # the SITL only (component 200)
     "RAT_HIL_FRAME",  # the HITL board's simulator bus only
 )
@@ -263,6 +274,15 @@ def leg_table_hash(table: Any) -> int:
         raise ValueError(f"a leg table is (4, 3, {LEG_TABLE_TERMS}), got {t.shape}")
     h = 0x811C9DC5
     for byte in t.tobytes():
+        h = ((h ^ byte) * 16777619) & 0xFFFFFFFF
+    return h
+
+
+def servo_model_hash(speed_rad_s: float, joint_tau_s: float, latency_ticks: int) -> int:
+    """FNV-1a 32 of the estimator's servo model, as the firmware computes it (RAT_EST_SERVO):
+    speed and joint lag as little-endian float32, then the latency as one byte."""
+    h = 0x811C9DC5
+    for byte in struct.pack("<ffB", speed_rad_s, joint_tau_s, latency_ticks):
         h = ((h ^ byte) * 16777619) & 0xFFFFFFFF
     return h
 

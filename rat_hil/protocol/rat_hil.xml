@@ -134,6 +134,7 @@
       <entry value="16384" name="RAT_CAP_IMU_CALIBRATION"><description>IMU calibration (RAT_CALIB_IMU_SET, RAT_CALIB_GET servo 254): the firmware corrects every IMU sample before its estimator.</description></entry>
       <entry value="32768" name="RAT_CAP_FOOT_CALIBRATION"><description>Foot calibration (RAT_CALIB_FEET_SET, RAT_CALIB_GET servo 253): the firmware derives each calibrated foot's contact bit from its force reading and threshold.</description></entry>
       <entry value="65536" name="RAT_CAP_EST_LEGS"><description>The estimator's leg table is uploadable (RAT_EST_LEGS_SET, RAT_CALIB_GET servo 252): the robot's own leg geometry for the leg odometry instead of the twin's.</description></entry>
+      <entry value="131072" name="RAT_CAP_EST_SERVO"><description>The estimator's servo model is uploadable (RAT_EST_SERVO_SET, RAT_CALIB_GET servo 251): the robot's servo latency, slew and joint lag for the leg odometry instead of the twin's.</description></entry>
       <entry value="128" name="RAT_CAP_POLICY"><description>The firmware carries an on-board policy (RAT_INFO.policy_id) and accepts RAT_CMD_AUTO_ENTER.</description></entry>
     </enum>
     <enum name="RAT_AUTO" bitmask="true">
@@ -342,8 +343,8 @@
       <field type="uint32_t" name="rx_future">Correctly signed frames refused because their timestamp (CAN: counter) is too far ahead of the newest accepted (not adopted; docs/protocol.md section 13).</field>
     </message>
     <message id="44040" name="RAT_CALIB_GET">
-      <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12 RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS).</description>
-      <field type="uint8_t" name="servo">Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet) or 252 (the estimator's leg table).</field>
+      <description>Host -> firmware: request RAT_CALIB for one servo (255 = all servos, one RAT_CALIB each; 254 = the IMU calibration, one RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12 RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS; 251 = the estimator's servo model, one RAT_EST_SERVO, with RAT_CAP_EST_SERVO).</description>
+      <field type="uint8_t" name="servo">Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet), 252 (the estimator's leg table) or 251 (its servo model).</field>
     </message>
     <message id="44041" name="RAT_CALIB_SET">
       <description>Host -> firmware: set one servo's calibration. Only while DISARMED; always answered by RAT_CALIB (the effective values and the result).</description>
@@ -406,6 +407,21 @@
       <field type="float[10]" name="coef">The row's coefficients (all 0 for an invalid row).</field>
       <field type="uint8_t" name="row">Row 0..11.</field>
       <field type="uint8_t" name="result" default="0" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_EST_LEGS_SET was refused (table unchanged).</field>
+    </message>
+    <message id="44049" name="RAT_EST_SERVO_SET">
+      <description>Host -> firmware: set the on-board estimator's servo model, the robot's servos as its leg odometry predicts them from the commands (hobby servos report no angle): each command acts latency_ticks later, its set point slews at speed_rad_s and the joint lags it by joint_tau_s (first order). The robot's servos (EstimatorParams.with_servo_of on its twin profile); the default is the legacy twin's (generated). Only while DISARMED; always answered by RAT_EST_SERVO (the model the firmware now holds and the result). Kept across episodes; the attitude filter is not reset.</description>
+      <field type="float" name="speed_rad_s" units="rad/s">Set point slew speed, finite, above 0 and at most 1000.</field>
+      <field type="float" name="joint_tau_s" units="s">Joint lag time constant, finite, 0..1.</field>
+      <field type="uint8_t" name="latency_ticks">Ticks between a command and the servo acting on it, 0..3.</field>
+    </message>
+    <message id="44051" name="RAT_EST_SERVO">
+      <description>Firmware -> host: the estimator's servo model (answer to RAT_EST_SERVO_SET and to RAT_CALIB_GET servo 251).</description>
+      <field type="uint32_t" name="servo_model_hash">FNV-1a 32 of the model after this change (speed_rad_s and joint_tau_s as float32 little-endian, then latency_ticks as one byte).</field>
+      <field type="float" name="speed_rad_s" units="rad/s">Set point slew speed in use.</field>
+      <field type="float" name="joint_tau_s" units="s">Joint lag time constant in use.</field>
+      <field type="uint8_t" name="latency_ticks">Command latency in use, ticks.</field>
+      <field type="uint8_t" name="result" default="0" enum="RAT_RESULT">RAT_RESULT_ACCEPTED, or why a RAT_EST_SERVO_SET was refused (model unchanged).</field>
+      <field type="uint8_t" name="refused" default="0">With RAT_RESULT_INVALID, the values out of range: bit 0 speed_rad_s, bit 1 joint_tau_s, bit 2 latency_ticks; else 0.</field>
     </message>
     <message id="44060" name="RAT_SETUP_SIGNING">
       <description>Host -> firmware (rat-hil pair): set the MAVLink 2 signing key. Accepted while DISARMED from an unpaired firmware, or signed with the current key; answered by RAT_COMMAND_ACK (command RAT_CMD_SETUP_SIGNING). The port stores the key (SITL: a file, MCU: flash). An all-zero key unpairs (signed with the current key only).</description>

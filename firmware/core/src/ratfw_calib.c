@@ -1,7 +1,8 @@
 /*
  * ratfw_calib.c - the calibrations: servo (ratfw_servo.c maps with it), IMU, foot contact
  * thresholds, the estimator's servo model and its leg table; their defaults, upload (only
- * while DISARMED), read-back (RAT_CALIB*, RAT_EST_LEGS, with hashes) and the foot thresholds
+ * while DISARMED), read-back (RAT_CALIB*, RAT_EST_LEGS, RAT_EST_SERVO, with hashes) and the
+ * foot thresholds
  * applied to a sample.
  */
 #include <math.h>
@@ -54,6 +55,17 @@ void core_send_est_legs(ratfw_t *fw, uint8_t row, uint8_t result)
     m.row = row;
     m.result = result;
     fw->link_ops->send_est_legs(fw, &m);
+}
+
+void core_send_est_servo(ratfw_t *fw, uint8_t result, uint8_t refused)
+{
+    ratfw_msg_est_servo_t m;
+    memset(&m, 0, sizeof m);
+    m.servo_model_hash = ratfw_est_servo_model_hash(&fw->est.servo_model);
+    m.model = fw->est.servo_model;
+    m.result = result;
+    m.refused = refused;
+    fw->link_ops->send_est_servo(fw, &m);
 }
 
 /* ---- defaults ---------------------------------------------------------------------------- */
@@ -232,7 +244,9 @@ int ratfw_set_est_legs_default(ratfw_t *fw)
 void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo)
 {
     uint8_t i;
-    if (servo == RATFW_CALIB_GET_LEGS) {
+    if (servo == RATFW_CALIB_GET_SERVO_MODEL) {
+        core_send_est_servo(fw, (uint8_t)RATFW_RESULT_ACCEPTED, 0u);
+    } else if (servo == RATFW_CALIB_GET_LEGS) {
         for (i = 0u; i < (uint8_t)RATFW_EST_LEG_ROWS; ++i) {
             core_send_est_legs(fw, i, (uint8_t)RATFW_RESULT_ACCEPTED);
         }
@@ -267,6 +281,14 @@ void ratfw_core_on_calib_feet_set(ratfw_t *fw, const float threshold[RATFW_N_FEE
 {
     int r = ratfw_set_foot_calibration(fw, threshold);
     core_send_calib_feet(fw, (uint8_t)r);
+}
+
+void ratfw_core_on_est_servo_set(ratfw_t *fw, const ratfw_est_servo_model_t *model)
+{
+    int r = ratfw_set_est_servo_model(fw, model);
+    /* which values are out of range, so that the host can name them (state refusals: 0) */
+    core_send_est_servo(fw, (uint8_t)r,
+                        r == (int)RATFW_RESULT_INVALID ? ratfw_est_servo_model_check(model) : 0u);
 }
 
 void ratfw_core_on_est_legs_set(ratfw_t *fw, uint8_t row, const float coef[RATFW_EST_LEG_TERMS])
@@ -315,4 +337,14 @@ const ratfw_est_legs_t *ratfw_est_legs(const ratfw_t *fw)
 uint32_t ratfw_est_legs_hash_of(const ratfw_t *fw)
 {
     return ratfw_est_legs_hash(&fw->est.legs);
+}
+
+const ratfw_est_servo_model_t *ratfw_est_servo_model(const ratfw_t *fw)
+{
+    return &fw->est.servo_model;
+}
+
+uint32_t ratfw_est_servo_model_hash_of(const ratfw_t *fw)
+{
+    return ratfw_est_servo_model_hash(&fw->est.servo_model);
 }

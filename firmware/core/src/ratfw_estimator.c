@@ -126,20 +126,26 @@ int ratfw_est_legs_valid(const ratfw_est_legs_t *legs)
     return 1;
 }
 
+/* FNV-1a 32 step over one float32, little-endian (the hashes the host recomputes) */
+static uint32_t fnv1a_f32(uint32_t h, float v)
+{
+    uint32_t u;
+    uint8_t b[4];
+    memcpy(&u, &v, sizeof u);
+    b[0] = (uint8_t)(u & 0xFFu);
+    b[1] = (uint8_t)((u >> 8) & 0xFFu);
+    b[2] = (uint8_t)((u >> 16) & 0xFFu);
+    b[3] = (uint8_t)((u >> 24) & 0xFFu);
+    return ratfw_fnv1a(h, b, 4u);
+}
+
 uint32_t ratfw_est_legs_hash(const ratfw_est_legs_t *legs)
 {
     uint32_t h = RATFW_FNV1A_BASIS, leg, axis, i;
     for (leg = 0u; leg < RATFW_N_FEET; ++leg) {
         for (axis = 0u; axis < 3u; ++axis) {
             for (i = 0u; i < RATFW_EST_LEG_TERMS; ++i) {
-                uint32_t u;
-                uint8_t b[4];
-                memcpy(&u, &legs->poly[leg][axis][i], sizeof u);
-                b[0] = (uint8_t)(u & 0xFFu);
-                b[1] = (uint8_t)((u >> 8) & 0xFFu);
-                b[2] = (uint8_t)((u >> 16) & 0xFFu);
-                b[3] = (uint8_t)((u >> 24) & 0xFFu);
-                h = ratfw_fnv1a(h, b, 4u);
+                h = fnv1a_f32(h, legs->poly[leg][axis][i]);
             }
         }
     }
@@ -204,15 +210,40 @@ int ratfw_est_set_lin_acc_comp(ratfw_est_t *e, float share)
     return 0;
 }
 
+uint8_t ratfw_est_servo_model_check(const ratfw_est_servo_model_t *model)
+{
+    uint8_t bad = 0u;
+    if (model == NULL) {
+        return (uint8_t)(RATFW_EST_SERVO_BAD_SPEED | RATFW_EST_SERVO_BAD_TAU |
+                         RATFW_EST_SERVO_BAD_LATENCY);
+    }
+    /* written so that a NaN fails each comparison */
+    if (!(model->speed_rad_s > 0.0f && model->speed_rad_s <= RATFW_EST_SERVO_SPEED_MAX)) {
+        bad |= (uint8_t)RATFW_EST_SERVO_BAD_SPEED;
+    }
+    if (!(model->joint_tau_s >= 0.0f && model->joint_tau_s <= RATFW_EST_JOINT_TAU_MAX)) {
+        bad |= (uint8_t)RATFW_EST_SERVO_BAD_TAU;
+    }
+    if (model->latency_ticks > RATFW_EST_LATENCY_MAX) {
+        bad |= (uint8_t)RATFW_EST_SERVO_BAD_LATENCY;
+    }
+    return bad;
+}
+
+uint32_t ratfw_est_servo_model_hash(const ratfw_est_servo_model_t *model)
+{
+    uint32_t h = fnv1a_f32(RATFW_FNV1A_BASIS, model->speed_rad_s);
+    h = fnv1a_f32(h, model->joint_tau_s);
+    return ratfw_fnv1a(h, &model->latency_ticks, 1u);
+}
+
 int ratfw_est_set_servo_model(ratfw_est_t *e, const ratfw_est_servo_model_t *model)
 {
-    if (model == NULL || !(isfinite(model->speed_rad_s) && model->speed_rad_s > 0.0f) ||
-        !(isfinite(model->joint_tau_s) && model->joint_tau_s >= 0.0f) ||
-        model->latency_ticks > RATFW_EST_LATENCY_MAX) {
+    if (ratfw_est_servo_model_check(model) != 0u) {
         return -1;
     }
     e->servo_model = *model;
-    ratfw_est_reset(e);
+    e->n_hist = 0u; /* the history of another latency is not this model's */
     return 0;
 }
 

@@ -65,6 +65,7 @@ void core_send_calib(ratfw_t *fw, uint8_t servo, uint8_t result);
 void core_send_calib_imu(ratfw_t *fw, uint8_t result);
 void core_send_calib_feet(ratfw_t *fw, uint8_t result);
 void core_send_est_legs(ratfw_t *fw, uint8_t row, uint8_t result);
+void core_send_est_servo(ratfw_t *fw, uint8_t result, uint8_t refused);
 
 /* ---- servo outputs (ratfw_outputs.c) -------------------------------------------------------- */
 void core_outputs_follow(ratfw_t *fw);

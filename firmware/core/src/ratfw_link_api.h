@@ -83,6 +83,13 @@ typedef struct ratfw_msg_est_legs {
     uint8_t result;
 } ratfw_msg_est_legs_t;
 
+typedef struct ratfw_msg_est_servo {
+    uint32_t servo_model_hash;
+    ratfw_est_servo_model_t model; /**< the model in use (after the request) */
+    uint8_t result;
+    uint8_t refused; /**< RATFW_EST_SERVO_BAD_* bits with RATFW_RESULT_INVALID, else 0 */
+} ratfw_msg_est_servo_t;
+
 typedef struct ratfw_msg_auto_action {
     uint32_t cluster_id;
     uint32_t tick;
@@ -122,6 +129,7 @@ struct ratfw_link_ops {
     void (*send_calib_feet)(ratfw_t *fw, const ratfw_msg_calib_feet_t *m);
     void (*send_auto_action)(ratfw_t *fw, const ratfw_msg_auto_action_t *m);
     void (*send_est_legs)(ratfw_t *fw, const ratfw_msg_est_legs_t *m);
+    void (*send_est_servo)(ratfw_t *fw, const ratfw_msg_est_servo_t *m);
 };
 
 /* ---- implemented by the core, called by the transport ------------------------------------- */
@@ -148,6 +156,7 @@ enum ratfw_msg {
     RATFW_MSG_CALIB_IMU_SET,
     RATFW_MSG_CALIB_FEET_SET,
     RATFW_MSG_EST_LEGS_SET,
+    RATFW_MSG_EST_SERVO_SET,
     RATFW_MSG_OTHER /**< a firmware-to-host message sent to us */
 };
 
@@ -203,8 +212,11 @@ void ratfw_core_on_hil_sensor(ratfw_t *fw, const ratfw_sensor_sample_t *s, uint3
 /** RAT_CALIB_GET's servo value that asks for the estimator's leg table (RATFW_EST_LEG_ROWS
  *  RAT_EST_LEGS, row 0 first). */
 #define RATFW_CALIB_GET_LEGS 252u
+/** RAT_CALIB_GET's servo value that asks for the estimator's servo model (RAT_EST_SERVO). */
+#define RATFW_CALIB_GET_SERVO_MODEL 251u
 void ratfw_core_on_calib_get(ratfw_t *fw, uint8_t servo);
 void ratfw_core_on_est_legs_set(ratfw_t *fw, uint8_t row, const float coef[RATFW_EST_LEG_TERMS]);
+void ratfw_core_on_est_servo_set(ratfw_t *fw, const ratfw_est_servo_model_t *model);
 void ratfw_core_on_calib_imu_set(ratfw_t *fw, const ratfw_imu_cal_values_t *v);
 void ratfw_core_on_calib_feet_set(ratfw_t *fw, const float threshold[RATFW_N_FEET]);
 void ratfw_core_on_calib_set(ratfw_t *fw, uint8_t servo, const ratfw_servo_cal_t *cal);

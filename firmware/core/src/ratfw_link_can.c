@@ -33,6 +33,7 @@ RATFW_CAN_SAME(c_iset, ID(RAT_CALIB_IMU_SET_0), ID(RAT_CALIB_SET_2) + 1u);
 RATFW_CAN_SAME(c_fset, ID(RAT_CALIB_FEET_SET_0), ID(RAT_CALIB_IMU_SET_6) + 1u);
 RATFW_CAN_SAME(c_sign, ID(RAT_SETUP_SIGNING_0), ID(RAT_CALIB_FEET_SET_1) + 1u);
 RATFW_CAN_SAME(c_legs, ID(RAT_EST_LEGS_SET_0), ID(RAT_SETUP_SIGNING_4) + 1u);
+RATFW_CAN_SAME(c_servo, ID(RAT_EST_SERVO_SET_0), ID(RAT_EST_LEGS_SET_5) + 1u);
 RATFW_CAN_SAME(c_segs, RATFW_CAN_RX_SEGMENTS, ID(RAT_CALIB_IMU_SET_6) - ID(RAT_CALIB_IMU_SET_0) + 1u);
 RATFW_CAN_SAME(c_tx, RATFW_CAN_TX_SEGMENTS, ID(RAT_AUTO_ACTION_17) - ID(RAT_AUTO_ACTION_0) + 1u);
 
@@ -57,8 +58,9 @@ static const host_msg_t k_host[] = {
     {ID(RAT_CALIB_FEET_SET_0), 2u, (uint8_t)RATFW_MSG_CALIB_FEET_SET},
     {ID(RAT_SETUP_SIGNING_0), 5u, (uint8_t)RATFW_MSG_SETUP_SIGNING},
     {ID(RAT_EST_LEGS_SET_0), 6u, (uint8_t)RATFW_MSG_EST_LEGS_SET},
+    {ID(RAT_EST_SERVO_SET_0), 2u, (uint8_t)RATFW_MSG_EST_SERVO_SET},
 };
-RATFW_CAN_SAME(c_last, ID(RAT_EST_LEGS_SET_5), ID(RAT_EST_LEGS_SET_0) + 5u);
+RATFW_CAN_SAME(c_last, ID(RAT_EST_SERVO_SET_1), ID(RAT_EST_SERVO_SET_0) + 1u);
 
 static const host_msg_t *host_msg(uint32_t id)
 {
@@ -601,6 +603,21 @@ static size_t finish(ratfw_t *fw, enum ratfw_auth auth)
         }
         return 1u;
     }
+    case RATFW_MSG_EST_SERVO_SET: {
+        ratfw_est_servo_model_t m;
+        memset(&m, 0, sizeof m);
+        UNPACK(0, rat_est_servo_set_0, m.speed_rad_s = v_.speed_rad_s;
+               m.joint_tau_s = v_.joint_tau_s);
+        UNPACK(1, rat_est_servo_set_1, m.latency_ticks = v_.latency_ticks);
+        if (bad) {
+            break;
+        }
+        fw->cnt.rx_frames++;
+        if (ratfw_core_admit(fw, RATFW_MSG_EST_SERVO_SET, 0u, auth, &from) >= 0) {
+            ratfw_core_on_est_servo_set(fw, &m);
+        }
+        return 1u;
+    }
     default:
         break;
     }
@@ -802,6 +819,17 @@ static void can_send_est_legs(ratfw_t *fw, const ratfw_msg_est_legs_t *m)
 }
 RATFW_CAN_SAME(c_legs_tx, ID(RAT_EST_LEGS_5), ID(RAT_EST_LEGS_0) + 5u);
 
+static void can_send_est_servo(ratfw_t *fw, const ratfw_msg_est_servo_t *m)
+{
+    PACK(0u, RAT_EST_SERVO_0, rat_est_servo_0, v_.servo_model_hash = m->servo_model_hash;
+         v_.speed_rad_s = m->model.speed_rad_s);
+    PACK(1u, RAT_EST_SERVO_1, rat_est_servo_1, v_.joint_tau_s = m->model.joint_tau_s;
+         v_.latency_ticks = m->model.latency_ticks; v_.result = m->result;
+         v_.refused = m->refused);
+    tx_push(fw, 2u);
+}
+RATFW_CAN_SAME(c_servo_tx, ID(RAT_EST_SERVO_1), ID(RAT_EST_SERVO_0) + 1u);
+
 /* ---- the ops table ------------------------------------------------------------------------- */
 
 const ratfw_link_ops_t ratfw_link_can = {
@@ -811,5 +839,5 @@ const ratfw_link_ops_t ratfw_link_can = {
     can_send_cluster_state, can_send_tick_telemetry, can_send_hil_servo,
     can_send_statustext, can_send_status,     can_send_calib,
     can_send_calib_imu, can_send_calib_feet, can_send_auto_action,
-    can_send_est_legs,
+    can_send_est_legs, can_send_est_servo,
 };

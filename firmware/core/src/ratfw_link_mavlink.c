@@ -67,6 +67,7 @@ RATFW_SAME(cap_cal, RATFW_CAP_CALIBRATION, RAT_CAP_CALIBRATION);
 RATFW_SAME(cap_imu_cal, RATFW_CAP_IMU_CALIBRATION, RAT_CAP_IMU_CALIBRATION);
 RATFW_SAME(cap_foot_cal, RATFW_CAP_FOOT_CALIBRATION, RAT_CAP_FOOT_CALIBRATION);
 RATFW_SAME(cap_est_legs, RATFW_CAP_EST_LEGS, RAT_CAP_EST_LEGS);
+RATFW_SAME(cap_est_servo, RATFW_CAP_EST_SERVO, RAT_CAP_EST_SERVO);
 RATFW_SAME(legs_terms, sizeof(((mavlink_rat_est_legs_set_t *)0)->coef) / sizeof(float),
            RATFW_EST_LEG_TERMS);
 RATFW_SAME(cap_last, RATFW_CAP_OBS_LAST, RAT_CAP_OBS_LAST);
@@ -352,6 +353,20 @@ static void mav_send_est_legs(ratfw_t *fw, const ratfw_msg_est_legs_t *c)
     send_msg(fw);
 }
 
+static void mav_send_est_servo(ratfw_t *fw, const ratfw_msg_est_servo_t *c)
+{
+    mavlink_rat_est_servo_t m;
+    memset(&m, 0, sizeof m);
+    m.servo_model_hash = c->servo_model_hash;
+    m.speed_rad_s = c->model.speed_rad_s;
+    m.joint_tau_s = c->model.joint_tau_s;
+    m.latency_ticks = c->model.latency_ticks;
+    m.result = c->result;
+    m.refused = c->refused;
+    (void)mavlink_msg_rat_est_servo_encode_status(RATFW_IDS(fw), &m);
+    send_msg(fw);
+}
+
 static void mav_send_auto_action(ratfw_t *fw, const ratfw_msg_auto_action_t *a)
 {
     mavlink_rat_auto_action_t m;
@@ -523,6 +538,8 @@ static enum ratfw_msg msg_of(const mavlink_message_t *msg, uint8_t *arg)
     case MAVLINK_MSG_ID_RAT_EST_LEGS_SET:
         *arg = mavlink_msg_rat_est_legs_set_get_row(msg);
         return RATFW_MSG_EST_LEGS_SET;
+    case MAVLINK_MSG_ID_RAT_EST_SERVO_SET:
+        return RATFW_MSG_EST_SERVO_SET;
     default:
         return RATFW_MSG_OTHER;
     }
@@ -663,6 +680,17 @@ static void handle_frame(ratfw_t *fw, const mavlink_message_t *msg)
         mavlink_msg_rat_est_legs_set_decode(msg, &m);
         memcpy(c, m.coef, sizeof c);
         ratfw_core_on_est_legs_set(fw, m.row, c);
+        break;
+    }
+    case MAVLINK_MSG_ID_RAT_EST_SERVO_SET: {
+        mavlink_rat_est_servo_set_t m;
+        ratfw_est_servo_model_t model;
+        mavlink_msg_rat_est_servo_set_decode(msg, &m);
+        memset(&model, 0, sizeof model);
+        model.speed_rad_s = m.speed_rad_s;
+        model.joint_tau_s = m.joint_tau_s;
+        model.latency_ticks = m.latency_ticks;
+        ratfw_core_on_est_servo_set(fw, &model);
         break;
     }
     default:
@@ -825,5 +853,5 @@ const ratfw_link_ops_t ratfw_link_mavlink = {
     mav_send_cluster_state, mav_send_tick_telemetry, mav_send_hil_servo,
     mav_send_statustext, mav_send_status,     mav_send_calib,
     mav_send_calib_imu, mav_send_calib_feet, mav_send_auto_action,
-    mav_send_est_legs,
+    mav_send_est_legs, mav_send_est_servo,
 };

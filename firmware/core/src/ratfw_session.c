@@ -137,6 +137,9 @@ static void refuse_no_session(ratfw_t *fw, enum ratfw_msg msg, uint8_t arg)
     case RATFW_MSG_EST_LEGS_SET:
         core_send_est_legs(fw, arg, (uint8_t)RATFW_RESULT_NO_HANDSHAKE);
         break;
+    case RATFW_MSG_EST_SERVO_SET:
+        core_send_est_servo(fw, (uint8_t)RATFW_RESULT_NO_HANDSHAKE, 0u);
+        break;
     default:
         break;
     }

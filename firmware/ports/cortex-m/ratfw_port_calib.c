@@ -69,10 +69,11 @@ static float get_f32(const uint8_t *p)
 
 size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
 {
-    const size_t body = RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V3;
+    const size_t body = RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V4;
     const ratfw_imu_cal_values_t *imu = ratfw_imu_calibration(fw);
     const float *feet = ratfw_foot_calibration(fw);
     const float *legs = &ratfw_est_legs(fw)->poly[0][0][0];
+    const ratfw_est_servo_model_t *model = ratfw_est_servo_model(fw);
     uint8_t *p = rec;
     uint8_t s;
     int i;
@@ -81,7 +82,7 @@ size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
     }
     p = put_u32(p, RATFW_PORT_CALIB_MAGIC);
     p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_VERSION);
-    p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V3);
+    p = put_u16(p, (uint16_t)RATFW_PORT_CALIB_PAYLOAD_V4);
     for (s = 0u; s < RATFW_N_SERVOS; ++s) {
         const ratfw_servo_cal_t *c = ratfw_calibration(fw, s);
         p = put_f32(p, c->centre_us);
@@ -110,6 +111,9 @@ size_t ratfw_port_calib_pack(const ratfw_t *fw, uint8_t *rec, size_t cap)
     for (i = 0; i < (int)(RATFW_PORT_CALIB_LEGS_LEN / 4u); ++i) {
         p = put_f32(p, legs[i]);
     }
+    p = put_f32(p, model->speed_rad_s);
+    p = put_f32(p, model->joint_tau_s);
+    *p++ = model->latency_ticks;
     (void)put_u32(p, ratfw_port_crc32(rec, body));
     return body + 4u;
 }
@@ -152,6 +156,11 @@ static int check(const uint8_t *rec, size_t n)
             return (int)RATFW_PORT_CALIB_LOADED;
         }
         break;
+    case 4u:
+        if (len == RATFW_PORT_CALIB_PAYLOAD_V4) {
+            return (int)RATFW_PORT_CALIB_LOADED;
+        }
+        break;
     default:
         break;
     }
@@ -173,6 +182,11 @@ static void set_defaults(ratfw_t *fw)
     (void)ratfw_set_imu_calibration(fw, &v);
     (void)ratfw_set_foot_calibration(fw, no_feet);
     (void)ratfw_set_est_legs_default(fw);
+    {
+        ratfw_est_servo_model_t m;
+        ratfw_est_servo_model_default(&m);
+        (void)ratfw_set_est_servo_model(fw, &m);
+    }
 }
 
 /* Row r of the record's leg table (at p) into the firmware. */
@@ -191,12 +205,14 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     ratfw_servo_cal_t cal[RATFW_N_SERVOS];
     ratfw_imu_cal_values_t imu;
     float feet[RATFW_N_FEET];
-    const uint8_t *legs = NULL; /* the record's leg table (version 3), NULL: the default */
+    const uint8_t *legs = NULL; /* the record's leg table (versions 3, 4), NULL: the default */
+    ratfw_est_servo_model_t model;
     const uint8_t *p = rec + RATFW_PORT_CALIB_HEADER_LEN;
     int r = check(rec, n);
     uint32_t len = r == (int)RATFW_PORT_CALIB_LOADED ? get_u16(rec + OFF_LENGTH) : 0u;
-    int v2 = len >= RATFW_PORT_CALIB_PAYLOAD_V2; /* check: only the lengths of versions 1-3 */
-    int v3 = len == RATFW_PORT_CALIB_PAYLOAD_V3;
+    int v2 = len >= RATFW_PORT_CALIB_PAYLOAD_V2; /* check: only the lengths of versions 1-4 */
+    int v3 = len >= RATFW_PORT_CALIB_PAYLOAD_V3;
+    int v4 = len == RATFW_PORT_CALIB_PAYLOAD_V4;
     int ok = 1;
     uint8_t s;
     int i;
@@ -239,6 +255,15 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
             ok = fabsf(get_f32(p + 4 * i)) <= RATFW_EST_LEG_COEF_MAX; /* also refuses NaN */
         }
     }
+    p += RATFW_PORT_CALIB_LEGS_LEN;
+    /* versions 1-3 have no servo model: the generated default */
+    ratfw_est_servo_model_default(&model);
+    if (v4) {
+        model.speed_rad_s = get_f32(p);
+        model.joint_tau_s = get_f32(p + 4);
+        model.latency_ticks = p[8];
+        ok = ok && ratfw_est_servo_model_check(&model) == 0u;
+    }
     /* checked whole first, so that a refused servo 5 does not leave servos 0-4 applied */
     for (s = 0u; ok && s < RATFW_N_SERVOS; ++s) {
         ok = ratfw_set_calibration(fw, s, &cal[s]) == (int)RATFW_RESULT_ACCEPTED;
@@ -251,6 +276,7 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     for (s = 0u; ok && legs != NULL && s < (uint8_t)RATFW_EST_LEG_ROWS; ++s) {
         ok = set_leg_row(fw, legs, s);
     }
+    ok = ok && ratfw_set_est_servo_model(fw, &model) == (int)RATFW_RESULT_ACCEPTED;
     if (!ok) {
         set_defaults(fw);
         return (int)RATFW_PORT_CALIB_REFUSED;
@@ -258,14 +284,15 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n)
     return (int)RATFW_PORT_CALIB_LOADED;
 }
 
-/* The hashes the record covers: servo table, IMU, feet, leg table
+/* The hashes the record covers: servo table, IMU, feet, leg table, servo model
    (ratfw_port_calib_store_t). */
-static void hashes(const ratfw_t *fw, uint32_t h[4])
+static void hashes(const ratfw_t *fw, uint32_t h[5])
 {
     h[0] = ratfw_calibration_hash(fw);
     h[1] = ratfw_imu_calibration_hash(fw);
     h[2] = ratfw_foot_calibration_hash(fw);
     h[3] = ratfw_est_legs_hash_of(fw);
+    h[4] = ratfw_est_servo_model_hash_of(fw);
 }
 
 void ratfw_port_calib_store_init(ratfw_port_calib_store_t *st, const ratfw_t *fw)
@@ -278,7 +305,7 @@ void ratfw_port_calib_store_init(ratfw_port_calib_store_t *st, const ratfw_t *fw
 size_t ratfw_port_calib_poll(ratfw_port_calib_store_t *st, const ratfw_t *fw, uint8_t *rec,
                              size_t cap)
 {
-    uint32_t h[4];
+    uint32_t h[5];
     hashes(fw, h);
     if (memcmp(h, st->seen, sizeof h) != 0 ||
         ratfw_state(fw) != (uint8_t)RATFW_STATE_DISARMED) {

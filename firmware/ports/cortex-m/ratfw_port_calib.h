@@ -18,15 +18,18 @@
  *   228    16  foot thresholds, 4 float32 FL, FR, RL, RR; "none" as the NaN 0x7FC00000 (the
  *              bytes ratfw_foot_cal_hash covers). Versions 2 and 3.
  *   244   480  the estimator's leg table, 120 float32 in the order leg, axis, term (the bytes
- *              ratfw_est_legs_hash covers). Version 3 only.
- *   724     4  CRC-32 (IEEE 802.3, the zlib one) of bytes 0 .. 8 + length - 1 (version 1: at
- *              228, version 2: at 244)
+ *              ratfw_est_legs_hash covers). Versions 3 and 4.
+ *   724     9  the estimator's servo model: speed_rad_s, joint_tau_s (float32), latency_ticks
+ *              (uint8) (the bytes ratfw_est_servo_model_hash covers). Version 4 only.
+ *   733     4  CRC-32 (IEEE 802.3, the zlib one) of bytes 0 .. 8 + length - 1 (version 1: at
+ *              228, version 2: at 244, version 3: at 724)
  *
  * Versions: 1 (length 220, no foot section: the CRC at 228, 232 bytes), 2 (length 236, 248
- * bytes) and 3 (length 716, 728 bytes). Written: version 3. An older record (a previous
- * firmware's) loads with the tables it lacks at their default (feet all NaN, the generated
- * leg table), so a firmware update keeps the servo, IMU and foot calibration.
- * Applied all or nothing: a value the core refuses in any table leaves all four at default.
+ * bytes), 3 (length 716, 728 bytes) and 4 (length 725, 737 bytes). Written: version 4. An
+ * older record (a previous firmware's) loads with the tables it lacks at their default (feet
+ * all NaN, the generated leg table and servo model), so a firmware update keeps the servo,
+ * IMU and foot calibration and the leg table.
+ * Applied all or nothing: a value the core refuses in any table leaves all five at default.
  *
  * A torn write or a foreign page fails the magic, length or CRC check; a record from a newer
  * firmware (a version this one does not know) is refused whole.
@@ -46,7 +49,7 @@
 #include "ratfw/ratfw.h"
 
 #define RATFW_PORT_CALIB_MAGIC 0x43544152u
-#define RATFW_PORT_CALIB_VERSION 3u /**< written; 1 and 2 are still read */
+#define RATFW_PORT_CALIB_VERSION 4u /**< written; 1, 2 and 3 are still read */
 #define RATFW_PORT_CALIB_HEADER_LEN 8u
 #define RATFW_PORT_CALIB_SERVO_LEN 21u /**< bytes per servo */
 #define RATFW_PORT_CALIB_IMU_LEN 52u
@@ -56,12 +59,14 @@
 #define RATFW_PORT_CALIB_PAYLOAD_V2 (RATFW_PORT_CALIB_PAYLOAD_V1 + RATFW_PORT_CALIB_FEET_LEN)
 #define RATFW_PORT_CALIB_LEGS_LEN (RATFW_EST_LEG_ROWS * RATFW_EST_LEG_TERMS * 4u)
 #define RATFW_PORT_CALIB_PAYLOAD_V3 (RATFW_PORT_CALIB_PAYLOAD_V2 + RATFW_PORT_CALIB_LEGS_LEN)
+#define RATFW_PORT_CALIB_SERVO_MODEL_LEN 9u
+#define RATFW_PORT_CALIB_PAYLOAD_V4 (RATFW_PORT_CALIB_PAYLOAD_V3 + RATFW_PORT_CALIB_SERVO_MODEL_LEN)
 /** The largest record this firmware writes or reads: the flash area a board reserves. */
-#define RATFW_PORT_CALIB_MAX_LEN (RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V3 + 4u)
+#define RATFW_PORT_CALIB_MAX_LEN (RATFW_PORT_CALIB_HEADER_LEN + RATFW_PORT_CALIB_PAYLOAD_V4 + 4u)
 
 /** Frames the calibration must stay unchanged (and the firmware DISARMED) before it is
- *  stored: an upload is 8 RAT_CALIB_SET, a RAT_CALIB_IMU_SET, a RAT_CALIB_FEET_SET and 12
- *  RAT_EST_LEGS_SET, one flash erase for all. */
+ *  stored: an upload is 8 RAT_CALIB_SET, a RAT_CALIB_IMU_SET, a RAT_CALIB_FEET_SET, 12
+ *  RAT_EST_LEGS_SET and a RAT_EST_SERVO_SET, one flash erase for all. */
 #ifndef RATFW_PORT_CALIB_SETTLE_FRAMES
 #define RATFW_PORT_CALIB_SETTLE_FRAMES 30u
 #endif
@@ -88,8 +93,9 @@ int ratfw_port_calib_unpack(ratfw_t *fw, const uint8_t *rec, size_t n);
 
 /** When to store: the hashes last stored (or loaded) and the settle count. Caller-owned. */
 typedef struct ratfw_port_calib_store {
-    uint32_t stored[4]; /**< servo, IMU, foot and leg table hashes in flash (at boot: loaded) */
-    uint32_t seen[4];   /**< the hashes at the previous poll */
+    uint32_t stored[5]; /**< servo, IMU, foot, leg table and servo model hashes in flash (at
+                             boot: loaded) */
+    uint32_t seen[5];   /**< the hashes at the previous poll */
     uint32_t settled;   /**< polls the hashes stayed at seen[] while DISARMED */
 } ratfw_port_calib_store_t;
 

@@ -559,8 +559,10 @@ RAT_CAP_FOOT_CALIBRATION = 32768
 enums["RAT_CAP"][32768] = EnumEntry("RAT_CAP_FOOT_CALIBRATION", """Foot calibration (RAT_CALIB_FEET_SET, RAT_CALIB_GET servo 253): the firmware derives each calibrated foot's contact bit from its force reading and threshold.""")
 RAT_CAP_EST_LEGS = 65536
 enums["RAT_CAP"][65536] = EnumEntry("RAT_CAP_EST_LEGS", """The estimator's leg table is uploadable (RAT_EST_LEGS_SET, RAT_CALIB_GET servo 252): the robot's own leg geometry for the leg odometry instead of the twin's.""")
-RAT_CAP_ENUM_END = 65537
-enums["RAT_CAP"][65537] = EnumEntry("RAT_CAP_ENUM_END", """""")
+RAT_CAP_EST_SERVO = 131072
+enums["RAT_CAP"][131072] = EnumEntry("RAT_CAP_EST_SERVO", """The estimator's servo model is uploadable (RAT_EST_SERVO_SET, RAT_CALIB_GET servo 251): the robot's servo latency, slew and joint lag for the leg odometry instead of the twin's.""")
+RAT_CAP_ENUM_END = 131073
+enums["RAT_CAP"][131073] = EnumEntry("RAT_CAP_ENUM_END", """""")
 
 # RAT_AUTO
 enums["RAT_AUTO"] = Enum()
@@ -1117,6 +1119,8 @@ MAVLINK_MSG_ID_RAT_CALIB_FEET_SET = 44045
 MAVLINK_MSG_ID_RAT_CALIB_FEET = 44046
 MAVLINK_MSG_ID_RAT_EST_LEGS_SET = 44047
 MAVLINK_MSG_ID_RAT_EST_LEGS = 44048
+MAVLINK_MSG_ID_RAT_EST_SERVO_SET = 44049
+MAVLINK_MSG_ID_RAT_EST_SERVO = 44051
 MAVLINK_MSG_ID_RAT_SETUP_SIGNING = 44060
 MAVLINK_MSG_ID_RAT_SITL_TRUTH = 44050
 MAVLINK_MSG_ID_RAT_BOARD_STATUS = 44070
@@ -1914,7 +1918,8 @@ class MAVLink_rat_calib_get_message(MAVLink_message):
     RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
     calibration, one RAT_CALIB_FEET, with RAT_CAP_FOOT_CALIBRATION;
     252 = the estimator's leg table, 12 RAT_EST_LEGS, row 0 first,
-    with RAT_CAP_EST_LEGS).
+    with RAT_CAP_EST_LEGS; 251 = the estimator's servo model, one
+    RAT_EST_SERVO, with RAT_CAP_EST_SERVO).
     """
 
     id = MAVLINK_MSG_ID_RAT_CALIB_GET
@@ -2308,6 +2313,99 @@ class MAVLink_rat_est_legs_message(MAVLink_message):
 setattr(MAVLink_rat_est_legs_message, "name", mavlink_msg_deprecated_name_property())
 
 
+class MAVLink_rat_est_servo_set_message(MAVLink_message):
+    """
+    Host -> firmware: set the on-board estimator's servo model, the
+    robot's servos as its leg odometry predicts them from the commands
+    (hobby servos report no angle): each command acts latency_ticks
+    later, its set point slews at speed_rad_s and the joint lags it by
+    joint_tau_s (first order). The robot's servos
+    (EstimatorParams.with_servo_of on its twin profile); the default
+    is the legacy twin's (generated). Only while DISARMED; always
+    answered by RAT_EST_SERVO (the model the firmware now holds and
+    the result). Kept across episodes; the attitude filter is not
+    reset.
+    """
+
+    id = MAVLINK_MSG_ID_RAT_EST_SERVO_SET
+    msgname = "RAT_EST_SERVO_SET"
+    fieldnames = ["speed_rad_s", "joint_tau_s", "latency_ticks"]
+    ordered_fieldnames = ["speed_rad_s", "joint_tau_s", "latency_ticks"]
+    fieldtypes = ["float", "float", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"speed_rad_s": "rad/s", "joint_tau_s": "s"}
+    native_format = bytearray(b"<ffB")
+    orders = [0, 1, 2]
+    lengths = [1, 1, 1]
+    array_lengths = [0, 0, 0]
+    crc_extra = 33
+    unpacker = struct.Struct("<ffB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, speed_rad_s: float, joint_tau_s: float, latency_ticks: int):
+        MAVLink_message.__init__(self, MAVLink_rat_est_servo_set_message.id, MAVLink_rat_est_servo_set_message.msgname)
+        self._fieldnames = MAVLink_rat_est_servo_set_message.fieldnames
+        self._instance_field = MAVLink_rat_est_servo_set_message.instance_field
+        self._instance_offset = MAVLink_rat_est_servo_set_message.instance_offset
+        self.speed_rad_s = speed_rad_s
+        self.joint_tau_s = joint_tau_s
+        self.latency_ticks = latency_ticks
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.speed_rad_s, self.joint_tau_s, self.latency_ticks), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_est_servo_set_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_rat_est_servo_message(MAVLink_message):
+    """
+    Firmware -> host: the estimator's servo model (answer to
+    RAT_EST_SERVO_SET and to RAT_CALIB_GET servo 251).
+    """
+
+    id = MAVLINK_MSG_ID_RAT_EST_SERVO
+    msgname = "RAT_EST_SERVO"
+    fieldnames = ["servo_model_hash", "speed_rad_s", "joint_tau_s", "latency_ticks", "result", "refused"]
+    ordered_fieldnames = ["servo_model_hash", "speed_rad_s", "joint_tau_s", "latency_ticks", "result", "refused"]
+    fieldtypes = ["uint32_t", "float", "float", "uint8_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"result": "RAT_RESULT"}
+    fieldunits_by_name: Dict[str, str] = {"speed_rad_s": "rad/s", "joint_tau_s": "s"}
+    native_format = bytearray(b"<IffBBB")
+    orders = [0, 1, 2, 3, 4, 5]
+    lengths = [1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0]
+    crc_extra = 130
+    unpacker = struct.Struct("<IffBBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, servo_model_hash: int, speed_rad_s: float, joint_tau_s: float, latency_ticks: int, result: int, refused: int):
+        MAVLink_message.__init__(self, MAVLink_rat_est_servo_message.id, MAVLink_rat_est_servo_message.msgname)
+        self._fieldnames = MAVLink_rat_est_servo_message.fieldnames
+        self._instance_field = MAVLink_rat_est_servo_message.instance_field
+        self._instance_offset = MAVLink_rat_est_servo_message.instance_offset
+        self.servo_model_hash = servo_model_hash
+        self.speed_rad_s = speed_rad_s
+        self.joint_tau_s = joint_tau_s
+        self.latency_ticks = latency_ticks
+        self.result = result
+        self.refused = refused
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.servo_model_hash, self.speed_rad_s, self.joint_tau_s, self.latency_ticks, self.result, self.refused), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_rat_est_servo_message, "name", mavlink_msg_deprecated_name_property())
+
+
 class MAVLink_rat_setup_signing_message(MAVLink_message):
     """
     Host -> firmware (rat-hil pair): set the MAVLink 2 signing key.
@@ -2539,6 +2637,8 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_RAT_CALIB_FEET: MAVLink_rat_calib_feet_message,
     MAVLINK_MSG_ID_RAT_EST_LEGS_SET: MAVLink_rat_est_legs_set_message,
     MAVLINK_MSG_ID_RAT_EST_LEGS: MAVLink_rat_est_legs_message,
+    MAVLINK_MSG_ID_RAT_EST_SERVO_SET: MAVLink_rat_est_servo_set_message,
+    MAVLINK_MSG_ID_RAT_EST_SERVO: MAVLink_rat_est_servo_message,
     MAVLINK_MSG_ID_RAT_SETUP_SIGNING: MAVLink_rat_setup_signing_message,
     MAVLINK_MSG_ID_RAT_SITL_TRUTH: MAVLink_rat_sitl_truth_message,
     MAVLINK_MSG_ID_RAT_BOARD_STATUS: MAVLink_rat_board_status_message,
@@ -3524,9 +3624,11 @@ class MAVLink(object):
         RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
         calibration, one RAT_CALIB_FEET, with
         RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12
-        RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS).
+        RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS; 251 = the
+        estimator's servo model, one RAT_EST_SERVO, with
+        RAT_CAP_EST_SERVO).
 
-        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet) or 252 (the estimator's leg table). (type:uint8_t)
+        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet), 252 (the estimator's leg table) or 251 (its servo model). (type:uint8_t)
 
         """
         return MAVLink_rat_calib_get_message(servo)
@@ -3538,9 +3640,11 @@ class MAVLink(object):
         RAT_CALIB_IMU, with RAT_CAP_IMU_CALIBRATION; 253 = the foot
         calibration, one RAT_CALIB_FEET, with
         RAT_CAP_FOOT_CALIBRATION; 252 = the estimator's leg table, 12
-        RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS).
+        RAT_EST_LEGS, row 0 first, with RAT_CAP_EST_LEGS; 251 = the
+        estimator's servo model, one RAT_EST_SERVO, with
+        RAT_CAP_EST_SERVO).
 
-        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet) or 252 (the estimator's leg table). (type:uint8_t)
+        servo                     : Servo index 0..7, 255 (all servos), 254 (the IMU), 253 (the feet), 252 (the estimator's leg table) or 251 (its servo model). (type:uint8_t)
 
         """
         self.send(self.rat_calib_get_encode(servo), force_mavlink1=force_mavlink1)
@@ -3798,6 +3902,76 @@ class MAVLink(object):
 
         """
         self.send(self.rat_est_legs_encode(leg_table_hash, coef, row, result), force_mavlink1=force_mavlink1)
+
+    def rat_est_servo_set_encode(self, speed_rad_s: float, joint_tau_s: float, latency_ticks: int) -> MAVLink_rat_est_servo_set_message:
+        """
+        Host -> firmware: set the on-board estimator's servo model, the
+        robot's servos as its leg odometry predicts them from the
+        commands (hobby servos report no angle): each command acts
+        latency_ticks later, its set point slews at speed_rad_s and
+        the joint lags it by joint_tau_s (first order). The robot's
+        servos (EstimatorParams.with_servo_of on its twin profile);
+        the default is the legacy twin's (generated). Only while
+        DISARMED; always answered by RAT_EST_SERVO (the model the
+        firmware now holds and the result). Kept across episodes; the
+        attitude filter is not reset.
+
+        speed_rad_s               : Set point slew speed, finite, above 0 and at most 1000. [rad/s] (type:float)
+        joint_tau_s               : Joint lag time constant, finite, 0..1. [s] (type:float)
+        latency_ticks             : Ticks between a command and the servo acting on it, 0..3. (type:uint8_t)
+
+        """
+        return MAVLink_rat_est_servo_set_message(speed_rad_s, joint_tau_s, latency_ticks)
+
+    def rat_est_servo_set_send(self, speed_rad_s: float, joint_tau_s: float, latency_ticks: int, force_mavlink1: bool = False) -> None:
+        """
+        Host -> firmware: set the on-board estimator's servo model, the
+        robot's servos as its leg odometry predicts them from the
+        commands (hobby servos report no angle): each command acts
+        latency_ticks later, its set point slews at speed_rad_s and
+        the joint lags it by joint_tau_s (first order). The robot's
+        servos (EstimatorParams.with_servo_of on its twin profile);
+        the default is the legacy twin's (generated). Only while
+        DISARMED; always answered by RAT_EST_SERVO (the model the
+        firmware now holds and the result). Kept across episodes; the
+        attitude filter is not reset.
+
+        speed_rad_s               : Set point slew speed, finite, above 0 and at most 1000. [rad/s] (type:float)
+        joint_tau_s               : Joint lag time constant, finite, 0..1. [s] (type:float)
+        latency_ticks             : Ticks between a command and the servo acting on it, 0..3. (type:uint8_t)
+
+        """
+        self.send(self.rat_est_servo_set_encode(speed_rad_s, joint_tau_s, latency_ticks), force_mavlink1=force_mavlink1)
+
+    def rat_est_servo_encode(self, servo_model_hash: int, speed_rad_s: float, joint_tau_s: float, latency_ticks: int, result: int, refused: int) -> MAVLink_rat_est_servo_message:
+        """
+        Firmware -> host: the estimator's servo model (answer to
+        RAT_EST_SERVO_SET and to RAT_CALIB_GET servo 251).
+
+        servo_model_hash          : FNV-1a 32 of the model after this change (speed_rad_s and joint_tau_s as float32 little-endian, then latency_ticks as one byte). (type:uint32_t)
+        speed_rad_s               : Set point slew speed in use. [rad/s] (type:float)
+        joint_tau_s               : Joint lag time constant in use. [s] (type:float)
+        latency_ticks             : Command latency in use, ticks. (type:uint8_t)
+        result                    : RAT_RESULT_ACCEPTED, or why a RAT_EST_SERVO_SET was refused (model unchanged). (type:uint8_t, values:RAT_RESULT)
+        refused                   : With RAT_RESULT_INVALID, the values out of range: bit 0 speed_rad_s, bit 1 joint_tau_s, bit 2 latency_ticks; else 0. (type:uint8_t)
+
+        """
+        return MAVLink_rat_est_servo_message(servo_model_hash, speed_rad_s, joint_tau_s, latency_ticks, result, refused)
+
+    def rat_est_servo_send(self, servo_model_hash: int, speed_rad_s: float, joint_tau_s: float, latency_ticks: int, result: int, refused: int, force_mavlink1: bool = False) -> None:
+        """
+        Firmware -> host: the estimator's servo model (answer to
+        RAT_EST_SERVO_SET and to RAT_CALIB_GET servo 251).
+
+        servo_model_hash          : FNV-1a 32 of the model after this change (speed_rad_s and joint_tau_s as float32 little-endian, then latency_ticks as one byte). (type:uint32_t)
+        speed_rad_s               : Set point slew speed in use. [rad/s] (type:float)
+        joint_tau_s               : Joint lag time constant in use. [s] (type:float)
+        latency_ticks             : Command latency in use, ticks. (type:uint8_t)
+        result                    : RAT_RESULT_ACCEPTED, or why a RAT_EST_SERVO_SET was refused (model unchanged). (type:uint8_t, values:RAT_RESULT)
+        refused                   : With RAT_RESULT_INVALID, the values out of range: bit 0 speed_rad_s, bit 1 joint_tau_s, bit 2 latency_ticks; else 0. (type:uint8_t)
+
+        """
+        self.send(self.rat_est_servo_encode(servo_model_hash, speed_rad_s, joint_tau_s, latency_ticks, result, refused), force_mavlink1=force_mavlink1)
 
     def rat_setup_signing_encode(self, initial_timestamp: int, secret_key: Sequence[int]) -> MAVLink_rat_setup_signing_message:
         """

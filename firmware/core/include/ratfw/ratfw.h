@@ -157,14 +157,15 @@ enum ratfw_cap {
     RATFW_CAP_ESTIMATOR = 1u << 13,    /**< on-board estimator, RATFW_OBS_ESTIMATED */
     RATFW_CAP_IMU_CALIBRATION = 1u << 14, /**< IMU calibration (ratfw_set_imu_calibration) */
     RATFW_CAP_FOOT_CALIBRATION = 1u << 15, /**< foot thresholds (ratfw_set_foot_calibration) */
-    RATFW_CAP_EST_LEGS = 1u << 16 /**< the estimator's leg table (ratfw_set_est_leg_row) */
+    RATFW_CAP_EST_LEGS = 1u << 16, /**< the estimator's leg table (ratfw_set_est_leg_row) */
+    RATFW_CAP_EST_SERVO = 1u << 17 /**< the estimator's servo model (ratfw_set_est_servo_model) */
 };
 /** Capabilities of the core itself; RAT_INFO adds the port's (ratfw_config_t.port_caps). */
 #define RATFW_CAPABILITIES                                                                  \
     (RATFW_CAP_LOCKSTEP | RATFW_CAP_TELEMETRY | RATFW_CAP_HIL | RATFW_CAP_CALIBRATION |     \
      RATFW_CAP_OBS_LAST | RATFW_CAP_RX_TIMEOUT | RATFW_CAP_ARM_SLEW | RATFW_CAP_RESEND_STATE |  \
      RATFW_CAP_SESSION | RATFW_CAP_SIGNING | RATFW_CAP_ESTIMATOR | RATFW_CAP_IMU_CALIBRATION | \
-     RATFW_CAP_FOOT_CALIBRATION | RATFW_CAP_EST_LEGS)
+     RATFW_CAP_FOOT_CALIBRATION | RATFW_CAP_EST_LEGS | RATFW_CAP_EST_SERVO)
 /** Capability bits a port may announce through ratfw_config_t.port_caps. */
 #define RATFW_PORT_CAPS_MASK (RATFW_CAP_SITL | RATFW_CAP_SITL_TRUTH)
 
@@ -454,10 +455,10 @@ int ratfw_set_imu_calibration(ratfw_t *fw, const ratfw_imu_cal_values_t *v);
 /** RAT_CALIB_FEET_SET; only while DISARMED; each threshold NaN or finite with
  *  |threshold| <= RATFW_FOOT_THRESHOLD_MAX (else RATFW_RESULT_INVALID, unchanged). */
 int ratfw_set_foot_calibration(ratfw_t *fw, const float threshold[RATFW_N_FEET]);
-/** The robot's servo model for the estimator's leg odometry (ratfw_est_set_servo_model): a
- *  property of the port's servos, which the port sets at boot (it survives sessions; no link
- *  message sets it yet).  Only while DISARMED; RATFW_RESULT_INVALID (unchanged) if out of
- *  range.  Returns RATFW_RESULT_*. */
+/** RAT_EST_SERVO_SET: the robot's servo model for the estimator's leg odometry
+ *  (ratfw_est_set_servo_model): a property of the robot's servos (it survives sessions; a
+ *  port may store it with the calibration).  Only while DISARMED; RATFW_RESULT_INVALID
+ *  (unchanged) if ratfw_est_servo_model_check refuses a value.  Returns RATFW_RESULT_*. */
 int ratfw_set_est_servo_model(ratfw_t *fw, const ratfw_est_servo_model_t *model);
 /** RAT_EST_LEGS_SET: one row of the estimator's leg table (row = 3 * leg + axis, the
  *  RATFW_EST_LEG_TERMS coefficients of ratfw_est_legs_t.poly[leg][axis]).  A property of
@@ -497,6 +498,10 @@ uint32_t ratfw_foot_calibration_hash(const ratfw_t *fw);
  *  hash (RAT_EST_LEGS.leg_table_hash, ratfw_est_legs_hash). */
 const ratfw_est_legs_t *ratfw_est_legs(const ratfw_t *fw);
 uint32_t ratfw_est_legs_hash_of(const ratfw_t *fw);
+/** The estimator's servo model in use (the generated default until one is uploaded) and its
+ *  hash (RAT_EST_SERVO.servo_model_hash, ratfw_est_servo_model_hash). */
+const ratfw_est_servo_model_t *ratfw_est_servo_model(const ratfw_t *fw);
+uint32_t ratfw_est_servo_model_hash_of(const ratfw_t *fw);
 uint32_t ratfw_tick_count(const ratfw_t *fw);
 /** Watchdog frames since the last valid host frame (lockstep ticks inside a cluster do not
  *  count; see docs/protocol.md section 7). */

@@ -58,6 +58,12 @@ typedef struct ratfw_est_servo_model {
     uint8_t latency_ticks; /**< ticks between a command and the servo acting on it */
 } ratfw_est_servo_model_t;
 
+/** ratfw_est_servo_model_check's bits: which value of a servo model is out of range
+ *  (RAT_EST_SERVO.refused). */
+#define RATFW_EST_SERVO_BAD_SPEED 1u
+#define RATFW_EST_SERVO_BAD_TAU 2u
+#define RATFW_EST_SERVO_BAD_LATENCY 4u
+
 /** Rows of the leg table: one per leg (FL, FR, RL, RR) and axis (x, y, z). */
 #define RATFW_EST_LEG_ROWS (RATFW_N_FEET * 3u)
 /** Largest |coefficient| of a leg table the estimator takes (m/rad^n; the twin's are < 0.07:
@@ -137,9 +143,20 @@ int ratfw_est_set_leg_row(ratfw_est_t *e, uint32_t row, const float coef[RATFW_E
 /** Back to the default leg table (as ratfw_est_set_legs with ratfw_est_legs_default's). */
 void ratfw_est_set_legs_default(ratfw_est_t *e);
 /**
- * Set the servo model (kept across resets) and reset.  Returns 0, or -1 (model unchanged)
- * if a value is out of range: speed not finite and > 0, tau not finite and >= 0, latency
- * above RATFW_EST_LATENCY_MAX.
+ * Which values of a servo model ratfw_est_set_servo_model refuses (RATFW_EST_SERVO_BAD_*
+ * bits; 0: all in range): speed finite in (0, RATFW_EST_SERVO_SPEED_MAX], tau finite in
+ * [0, RATFW_EST_JOINT_TAU_MAX], latency at most RATFW_EST_LATENCY_MAX.  NULL: all bits.
+ */
+uint8_t ratfw_est_servo_model_check(const ratfw_est_servo_model_t *model);
+/** FNV-1a 32 of speed_rad_s and joint_tau_s as float32 little-endian, then latency_ticks as
+ *  one byte (RAT_EST_SERVO.servo_model_hash). */
+uint32_t ratfw_est_servo_model_hash(const ratfw_est_servo_model_t *model);
+/**
+ * Set the servo model (kept across resets).  No reset: the estimator runs from power-up and a
+ * model uploaded while disarmed must not throw its converged attitude and biases away; the
+ * modelled servo and joint angles go on from where they are, the command history restarts
+ * (the next commands act at once until latency_ticks of them are held).  Returns 0, or -1
+ * (model unchanged) if ratfw_est_servo_model_check refuses a value.
  */
 int ratfw_est_set_servo_model(ratfw_est_t *e, const ratfw_est_servo_model_t *model);
 /**
