@@ -447,7 +447,7 @@ def test_deploy_ranges_hold_every_robustness_row_and_widen_no_more() -> None:
     assert {n: _outside(deploy, n) for n in rows} == {n: [] for n in rows}
     missed = {n for n in rows if _outside(base, n)}
     assert missed == {"servo_speed_5", "mass_x0.8", "mass_x1.5", "legs_realistic"}, missed
-    assert deploy.leg_variants == ("legacy", "realistic") and deploy.nominal_share == 0.0
+    assert deploy.leg_variants == ("legacy", "realistic") and deploy.nominal_share == 0.25
     legs = [deploy.legs_of(s) for s in range(1000)]
     assert abs(legs.count("realistic") / 1000 - 0.5) < 0.08  # 5 sigma of 1000 coins
     # the row values each widened bound was widened to
