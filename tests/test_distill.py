@@ -209,3 +209,20 @@ def test_cli_trains_a_teacher_then_a_student(tmp_path: Path) -> None:
     assert (
         main(["train", "--method", "student", "--steps", "64", "--out", str(tmp_path / "x")]) == 2
     )
+
+
+def test_teacher_eval_runs_a_teacher_like_evaluate_runs_a_policy(tmp_path: Path) -> None:
+    """python -m rat_hil.training.teacher_eval: evaluate's seeds and success definition, the
+    same episodes on 1 or 2 workers, and a checkpoint that is not a teacher refused."""
+    from rat_hil.training.teacher_eval import evaluate_teacher
+
+    path = _teacher(tmp_path / "t", 0)
+    one = evaluate_teacher(path, "plane", episodes=2)
+    two = evaluate_teacher(path, "plane", episodes=2, workers=2)
+    assert [e.seed for e in one.episodes] == [10000, 10001]
+    assert one.as_dict() == two.as_dict()
+    assert all(e.clusters > 0 and e.termination for e in one.episodes)
+    student = Trainer(TrainConfig(terrain="plane", steps=64, buffer_size=64), tmp_path / "p")
+    student.save_checkpoint()
+    with pytest.raises(ValueError, match="not a teacher"):
+        evaluate_teacher(tmp_path / "p" / "checkpoint.pt", "plane", episodes=1)
