@@ -1,7 +1,8 @@
-"""A twin profile's estimator leg table (issue 30 item 4): fitted on the profile's twin
-(rat_hil.sim.fit_legs --twin), kept in the profile (its hash, the TOML round trip, the old
-profile kept), bad tables refused with the reason, and reaching the estimated observation
-of evaluate/train through profile_env_kwargs.
+"""A twin profile's estimator leg table and servo model (issue 30 item 4): fitted on the
+profile's twin (rat_hil.sim.fit_legs --twin, which also records the twin's servo model),
+kept in the profile (its hash, the TOML round trip, the old profile kept), bad tables and
+models refused with the reason, and reaching the estimated observation of evaluate/train
+through profile_env_kwargs.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from rat_hil.estimation.params import DEFAULT_PARAMS
-from rat_hil.protocol import leg_table_hash
+from rat_hil.protocol import leg_table_hash, servo_model_hash
 from rat_hil.sim import fit_legs
 from rat_hil.sim import profile as tp
 from rat_hil.sim.evaluation import profile_env_kwargs
@@ -35,7 +36,12 @@ def test_a_profile_without_legs_expects_the_generated_table() -> None:
     prof = _profile()
     assert prof.legs is None and prof.leg_table_hash() == DEFAULT_HASH
     assert "estimator" not in prof.content()  # the hash of older profiles is unchanged
-    assert prof.estimator_params() is DEFAULT_PARAMS
+    # the servo model: none recorded, that of the profile's servos (the realistic twin's
+    # MG90S behind a 50 Hz frame: one tick of latency), the shipped joint lag
+    want = DEFAULT_PARAMS.with_servo_of(prof.twin_params())
+    assert prof.servo_model() == want.servo_model() and want.servo_latency_ticks == 1
+    assert prof.servo_model_hash() == servo_model_hash(*want.servo_model())
+    assert prof.estimator_params() == want and want.legs is None
 
 
 def test_the_leg_table_round_trips_in_the_profile(
@@ -59,7 +65,10 @@ def test_the_leg_table_round_trips_in_the_profile(
     kwargs = profile_env_kwargs(fitted.name)
     assert kwargs["twin_params"] == fitted.twin_params()
     np.testing.assert_array_equal(kwargs["estimator_params"].leg_table(), table)
-    assert "estimator_params" not in profile_env_kwargs(plain.name)
+    # a profile without a table: its servo model all the same (what deploy uploads)
+    params = profile_env_kwargs(plain.name)["estimator_params"]
+    assert params.legs is None and params.servo_model() == plain.servo_model()
+    assert "estimator_params" not in profile_env_kwargs("realistic")  # a variant: shipped
 
 
 def test_a_bad_table_is_refused_with_the_reason() -> None:
@@ -69,6 +78,33 @@ def test_a_bad_table_is_refused_with_the_reason() -> None:
         _profile(bad)
     with pytest.raises(tp.ProfileError, match="shape"):
         _profile(bad[:2])
+
+
+def test_the_servo_model_round_trips_in_the_profile(tmp_path: Path) -> None:
+    plain = _profile()
+    servo = {"speed_rad_s": 8.5, "joint_tau_s": 0.012, "latency_ticks": 2}
+    recorded = tp.TwinProfile(ROBOT, plain.values, servo=servo)
+    assert recorded.hash != plain.hash and recorded.content()["estimator"] == {"servo": servo}
+    back = tp.load(recorded.write(tmp_path / "p.toml"))
+    assert back.content() == recorded.content() and back.servo == servo
+    assert back.servo_model() == (8.5, 0.012, 2) != plain.servo_model()
+    params = back.estimator_params()
+    assert (params.servo_speed, params.joint_tau, params.servo_latency_ticks) == (8.5, 0.012, 2)
+
+
+@pytest.mark.parametrize(
+    ("servo", "match"),
+    [
+        ({"speed_rad_s": 0.0, "joint_tau_s": 0.01, "latency_ticks": 0}, "servo_speed"),
+        ({"speed_rad_s": 5e3, "joint_tau_s": 0.01, "latency_ticks": 0}, r"servo_speed.*1000"),
+        ({"speed_rad_s": 9.0, "joint_tau_s": 2.0, "latency_ticks": 0}, r"joint_tau.*0\.\.1"),
+        ({"speed_rad_s": 9.0, "joint_tau_s": 0.01, "latency_ticks": 4}, "latency_ticks"),
+        ({"speed_rad_s": 9.0, "joint_tau_s": 0.01}, "keys"),
+    ],
+)
+def test_a_bad_servo_model_is_refused_with_the_reason(servo: dict, match: str) -> None:
+    with pytest.raises(tp.ProfileError, match=rf"servo model.*{match}.*fit_legs --twin"):
+        tp.TwinProfile(ROBOT, _profile().values, servo=servo)
 
 
 def test_fit_legs_on_a_profile_gives_that_twins_legs(
@@ -82,6 +118,9 @@ def test_fit_legs_on_a_profile_gives_that_twins_legs(
     tp.save_for_robot(old)
     new = fit_legs.fit_profile(old, ticks_per_run=300, seed=3)
     assert new.legs is not None and new.hash != old.hash and new.values == old.values
+    # one profile carries both: the servo model of its servos, recorded
+    assert new.servo is not None and new.servo_model() == old.servo_model()
+    assert new.servo["latency_ticks"] == 1
     table = new.leg_table()
     assert float(np.abs(table - DEFAULT_PARAMS.leg_table()).max()) > 1e-3
     for leg in range(4):
@@ -92,6 +131,7 @@ def test_fit_legs_on_a_profile_gives_that_twins_legs(
     out = capsys.readouterr().out
     assert f"replaces {old.name}" in out and f"{DEFAULT_HASH:08x} ->" in out
     assert "--upload-calibration" in out
+    assert f"servo model {old.servo_model_hash():08x} ->" in out and "latency 1 ticks" in out
     saved = tp.load_for_robot(ROBOT)
     np.testing.assert_allclose(saved.leg_table(), table)
     assert fit_legs.main(["--twin", "00000bad"]) == 2  # no profile: one line, exit 2

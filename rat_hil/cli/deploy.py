@@ -229,8 +229,9 @@ def add_parser(p: argparse.ArgumentParser) -> None:
         metavar="ROBOT_ID|FILE",
         help="the robot's twin profile (`rat-hil identify`; a robot id or a "
         "twin_profile.toml): refuse unless the firmware's estimator holds its leg table "
-        "(the fitted one, else the generated default); with --upload-calibration upload it "
-        "before arming (docs/deploy.md step 4)",
+        "(the fitted one, else the generated default) and its servo model (the recorded one, "
+        "else that of the profile's servos); with --upload-calibration upload them before "
+        "arming (docs/deploy.md step 4)",
     )
     p.add_argument(
         "--no-tick-telemetry",
@@ -244,7 +245,7 @@ def main(args: argparse.Namespace) -> int:
     from rat_hil.core.exits import EXIT_INTERRUPTED, EXIT_TERMINATED
     from rat_hil.deploy.session import DeployOptions, deploy, report_json
 
-    leg_table, leg_source, leg_robot = None, "", None
+    leg_table, leg_source, leg_robot, servo_model, servo_source = None, "", None, None, ""
     if args.twin is not None:
         from rat_hil.core.exits import EXIT_USAGE
         from rat_hil.sim.profile import ProfileError, resolve
@@ -255,6 +256,12 @@ def main(args: argparse.Namespace) -> int:
             print(f"error: --twin: {exc}", file=sys.stderr, flush=True)
             return EXIT_USAGE
         leg_table, leg_robot = profile.leg_table(), profile.robot_id
+        servo_model = profile.servo_model()
+        servo_source = f"twin profile {profile.name}" + (
+            ""
+            if profile.servo is not None
+            else " (no recorded servo model: that of its twin's servos)"
+        )
         leg_source = f"twin profile {profile.name}" + (
             "" if profile.legs is not None else " (no fitted leg table: the default)"
         )
@@ -262,6 +269,9 @@ def main(args: argparse.Namespace) -> int:
         leg_table=leg_table,
         leg_table_source=leg_source,
         leg_table_robot_id=leg_robot,
+        servo_model=servo_model,
+        servo_model_source=servo_source,
+        twin=args.twin,
         policy=args.policy,
         port=args.port,
         baud=args.baud,

@@ -22,6 +22,7 @@ from rat_hil.robot.base import Robot, RobotInfo, link_health
 from rat_hil.robot.capabilities import (
     Configurable,
     EstimatorLegTable,
+    EstimatorServoModel,
     FirmwareCalibration,
     FirmwareSession,
     LinkError,
@@ -160,6 +161,7 @@ class PreArmChecks(SessionState):
                 )
         self._check_calibration()
         self._check_leg_table()
+        self._check_servo_model()
         try:
             self._status0 = self.health.request_status() if self.health is not None else None
         except LinkError:
@@ -349,6 +351,60 @@ class PreArmChecks(SessionState):
             f"{'uploaded' if uploaded else 'matches the firmware'} ({got:08x})"
         )
 
+    def _check_servo_model(self) -> None:
+        """Step 4: the robot's estimator must hold its twin profile's servo model (--twin:
+        EstimatorParams.with_servo_of its twin, or the one the profile records), or get it
+        uploaded (--upload-calibration; disarmed, before anything arms), as the leg table."""
+        from rat_hil.protocol import servo_model_hash
+
+        opt = self.opt
+        if opt.servo_model is None:
+            return
+        link = self.link
+        source = opt.servo_model_source or "the twin profile"
+        if not isinstance(link, EstimatorServoModel):
+            raise DeployError(
+                EXIT_USAGE,
+                f"a twin profile's servo model ({source}) applies to a robot's firmware "
+                f"(a link robot), not to {link.info.backend}",
+                "usage",
+            )
+        if "est_servo" not in link.info.capabilities:
+            raise DeployError(
+                EXIT_CONTRACT,
+                f"refused before arming: the firmware on {opt.port} takes no estimator servo "
+                f"model (no RAT_CAP_EST_SERVO), so it cannot use {source}'s: update it",
+                "servo model mismatch",
+            )
+        want = _f32_model(opt.servo_model)
+        got = link.servo_model()
+        uploaded = False
+        if servo_model_hash(*got) != servo_model_hash(*want):
+            if not opt.upload_calibration or opt.dry_run:  # a dry run changes nothing
+                raise DeployError(
+                    EXIT_CONTRACT,
+                    "refused before arming: the robot's estimator servo model differs from "
+                    f"{source}: {_model_diff(got, want)}; upload it (rat-hil deploy ... "
+                    f"--twin {opt.twin or link.info.robot_id} --upload-calibration)",
+                    "servo model mismatch",
+                )
+            self.say(f"deploy: uploading the estimator servo model of {source}")
+            got = link.set_servo_model(want)
+            uploaded = True
+        h = servo_model_hash(*got)
+        self.report.servo_model = {
+            "source": source,
+            "hash": f"{h:08x}",
+            "uploaded": uploaded,
+            "speed_rad_s": got[0],
+            "joint_tau_s": got[1],
+            "latency_ticks": got[2],
+        }
+        self.say(
+            f"deploy: estimator servo model of {source} "
+            f"{'uploaded' if uploaded else 'matches the firmware'} ({_model_text(got)}, {h:08x})"
+        )
+
     def _on_firmware_text(self, text: str) -> None:
         self.event("firmware_text", text)
 
@@ -391,3 +447,28 @@ class PreArmChecks(SessionState):
             raise DeployError(EXIT_USAGE, f"safety limits: {exc}", "usage") from exc
         self.filter = SafetyFilter(self.safety)
         self.fall = FallDetector(self.safety)
+
+
+def _f32_model(model: tuple[float, float, int]) -> tuple[float, float, int]:
+    """A servo model as the firmware holds it (float32 speed and lag)."""
+    import numpy as np
+
+    return (float(np.float32(model[0])), float(np.float32(model[1])), int(model[2]))
+
+
+def _model_text(m: tuple[float, float, int]) -> str:
+    return f"slew {m[0]:.4g} rad/s, joint lag {1e3 * m[1]:.4g} ms, latency {m[2]} ticks"
+
+
+def _model_diff(got: tuple[float, float, int], want: tuple[float, float, int]) -> str:
+    """What differs, robot -> profile: 'latency 0 -> 1 ticks, slew 10.47 -> 8.727 rad/s'."""
+    parts = [
+        f"{name} {a:.4g} -> {b:.4g} {unit}"
+        for name, a, b, unit in (
+            ("latency", got[2], want[2], "ticks"),
+            ("slew", got[0], want[0], "rad/s"),
+            ("joint lag", 1e3 * got[1], 1e3 * want[1], "ms"),
+        )
+        if a != b
+    ]
+    return ", ".join(parts)

@@ -109,6 +109,9 @@ class DeployReport:
     #: {"source", "hash", "uploaded"} when a twin profile's estimator leg table was checked
     #: (--twin): the profile's name, the table's hash (the firmware's after the check)
     leg_table: dict[str, Any] = field(default_factory=dict)
+    #: {"source", "hash", "uploaded", "speed_rad_s", "joint_tau_s", "latency_ticks"} when a
+    #: twin profile's estimator servo model was checked (--twin): the firmware's after it
+    servo_model: dict[str, Any] = field(default_factory=dict)
     #: the on-board policy's run (rat_hil.deploy.pilot.OnboardPilot): ids, shadow check, flags
     onboard: dict[str, Any] = field(default_factory=dict)
     log: str | None = None

@@ -47,6 +47,13 @@ class DeployOptions:
     #: where it is from (the profile's name), and that profile's robot (another's is refused)
     leg_table_source: str = ""
     leg_table_robot_id: str | None = None
+    #: the servo model the robot's on-board estimator must hold, (speed rad/s, joint lag s,
+    #: latency ticks) (`--twin`: TwinProfile.servo_model); refused before arming if the
+    #: firmware's hash differs, uploaded (RAT_EST_SERVO_SET) with upload_calibration
+    servo_model: tuple[float, float, int] | None = None
+    servo_model_source: str = ""
+    #: what --twin named (the refusal's fix repeats it)
+    twin: str | None = None
     max_delta_per_tick: float | None = None
     tilt_limit_deg: float | None = None
     servo_limit: tuple[float, float] | None = None

@@ -181,6 +181,20 @@ class EstimatorLegTable(Protocol):
 
 
 @runtime_checkable
+class EstimatorServoModel(Protocol):
+    """The on-board estimator's servo model (RAT_CAP_EST_SERVO): read back and uploaded
+    (disarmed, in our session), checked against the firmware's hash."""
+
+    port: str
+
+    def servo_model(self) -> tuple[float, float, int]:
+        """(speed rad/s, joint lag s, latency ticks) the firmware's leg odometry uses."""
+        ...
+
+    def set_servo_model(self, model: tuple[float, float, int]) -> tuple[float, float, int]: ...
+
+
+@runtime_checkable
 class CalibrationRobot(FirmwareCalibration, Idling, Protocol):
     """What a calibration procedure (calibration/*.py) drives: the Robot interface, the
     firmware's tables and the waits for the operator."""

@@ -100,18 +100,17 @@ def policy_profile(meta: Mapping[str, str]) -> str:
 
 def profile_env_kwargs(profile: str) -> dict[str, Any]:
     """RatEnv keyword arguments of a twin profile: none for legacy (the env's default twin).
-    A robot's profile (robot:<id>@<hash>) comes from this host's store (ProfileError); one
-    with a fitted leg table also gives the estimated observation that table (the robot's
-    firmware estimator, after deploy --twin uploaded it)."""
+    A robot's profile (robot:<id>@<hash>) comes from this host's store (ProfileError) and
+    also gives the estimated observation its servo model and leg table (if fitted): the
+    robot's firmware estimator once deploy --twin uploaded them (TwinProfile.estimator_params).
+    A twin variant (realistic) keeps the shipped estimator, as a robot without a profile."""
     from rat_hil.sim.profile import by_name, is_profile_name, profile_params
 
     if profile == "legacy":
         return {}
     out: dict[str, Any] = {"twin_params": profile_params(profile)}
     if is_profile_name(profile):
-        prof = by_name(profile)
-        if prof.legs is not None:
-            out["estimator_params"] = prof.estimator_params()
+        out["estimator_params"] = by_name(profile).estimator_params()
     return out
 
 

@@ -11,8 +11,10 @@ and prints the residuals:
     python -m rat_hil.sim.fit_legs
 
 On a robot's identified twin (issue 30 item 4) the same fit on that twin's physics becomes the
-leg table of its profile (kept beside the old profile, the change reported), which deploy
-uploads to the robot's estimator (RAT_EST_LEGS_SET) and SimRobot's estimator uses:
+leg table of its profile (kept beside the old profile, the change reported), with the servo
+model of that twin's servos (EstimatorParams.with_servo_of), so that one profile carries both;
+deploy uploads them to the robot's estimator (RAT_EST_LEGS_SET, RAT_EST_SERVO_SET) and
+SimRobot's estimator uses them:
 
     python -m rat_hil.sim.fit_legs --twin ROBOT_ID|FILE
 """
@@ -63,13 +65,22 @@ def fit(
 
 def fit_profile(profile: Any, ticks_per_run: int = 3000, seed: int = 0) -> Any:
     """The robot's profile (rat_hil.sim.profile.TwinProfile) with the leg table fitted on its
-    twin: a new profile (its hash changes), to save with save_for_robot."""
+    twin and that twin's servo model recorded (EstimatorParams.with_servo_of: its slew and
+    latency, the shipped joint lag): a new profile (its hash changes), to save with
+    save_for_robot."""
     import dataclasses
 
-    coef, stats = fit(ticks_per_run, seed, params=profile.twin_params())
+    from rat_hil.estimation.params import DEFAULT_PARAMS
+
+    twin = profile.twin_params()
+    coef, stats = fit(ticks_per_run, seed, params=twin)
     legs_fit = {k: round(float(v), 4) for k, v in stats.items()}
     legs_fit["ticks_per_run"] = ticks_per_run
-    return dataclasses.replace(profile, legs=coef.tolist(), legs_fit=legs_fit, date="", path=None)
+    speed, tau, latency = DEFAULT_PARAMS.with_servo_of(twin).servo_model()
+    servo = {"speed_rad_s": speed, "joint_tau_s": tau, "latency_ticks": latency}
+    return dataclasses.replace(
+        profile, legs=coef.tolist(), legs_fit=legs_fit, servo=servo, date="", path=None
+    )
 
 
 def write(coef: np.ndarray, stats: dict[str, float], path: Path = OUT) -> None:
@@ -118,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         write(coef, stats)
         print({k: round(v, 3) for k, v in stats.items()})
         return 0
-    from rat_hil.protocol import leg_table_hash
+    from rat_hil.protocol import leg_table_hash, servo_model_hash
     from rat_hil.sim.profile import ProfileError, resolve, save_for_robot
 
     try:
@@ -132,7 +143,13 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     print(
         f"leg table {old.leg_table_hash():08x} -> {leg_table_hash(new.leg_table()):08x} "
-        f"(stance residuals {new.legs_fit}); upload it: rat-hil deploy ... --twin "
+        f"(stance residuals {new.legs_fit})"
+    )
+    speed, tau, latency = new.servo_model()
+    print(
+        f"servo model {old.servo_model_hash():08x} -> "
+        f"{servo_model_hash(speed, tau, latency):08x} (slew {speed:g} rad/s, joint lag "
+        f"{1e3 * tau:g} ms, latency {latency} ticks); upload both: rat-hil deploy ... --twin "
         f"{new.robot_id} --upload-calibration"
     )
     return 0

@@ -22,6 +22,8 @@ The file (TOML, read with tomllib, written with tomli-w):
     [estimator]                  # optional: the estimator's leg table fitted on this twin
     legs = [[[...10], ...3], ...4]   #   (rat_hil.sim.fit_legs --twin; uploaded by deploy)
     fit = {...}                      #   its stance residuals
+    servo = {speed_rad_s, joint_tau_s, latency_ticks}  # its servo model (fit_legs --twin:
+                                     #   EstimatorParams.with_servo_of this twin; uploaded)
 
 A profile is named `robot:<robot id>@<first 8 hex of its hash>`: the name a policy trained on
 it records in its contract (rat_hil.core.config.PROFILE_KEY), and what `--twin` resolves.
@@ -91,6 +93,10 @@ class TwinProfile:
     legs: list[list[list[float]]] | None = None
     #: that fit's stance residuals (RMS mm per leg) and ticks
     legs_fit: dict[str, float] = field(default_factory=dict)
+    #: the estimator's servo model recorded for this twin ({speed_rad_s, joint_tau_s,
+    #: latency_ticks}: rat_hil.sim.fit_legs.fit_profile); None: not recorded, the one of
+    #: EstimatorParams.with_servo_of(this twin) (servo_model)
+    servo: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self.robot_id = _robot_hex(self.robot_id)
@@ -118,6 +124,8 @@ class TwinProfile:
                     "fit it again (python -m rat_hil.sim.fit_legs --twin ...)"
                 ) from None
             self.legs = [[list(axis) for axis in leg] for leg in table]
+        if self.servo is not None:
+            self.servo = _checked_servo(self.robot_id, self.servo)
         if not self.date:
             self.date = datetime.now(UTC).replace(microsecond=0).isoformat().replace("+00:00", "Z")
         if not self.tool_version:
@@ -146,12 +154,38 @@ class TwinProfile:
 
         return leg_table_hash(self.leg_table())
 
-    def estimator_params(self, base: Any = None) -> Any:
-        """EstimatorParams (base: the defaults) with this profile's leg table, if it has one:
-        what SimRobot's estimated observation uses to be this robot's firmware."""
+    def servo_model(self) -> tuple[float, float, int]:
+        """The servo model the robot's estimator should hold, (speed rad/s, joint lag s,
+        latency ticks): the recorded one, else EstimatorParams.with_servo_of this twin (its
+        identified slew and latency, the shipped joint lag)."""
+        if self.servo is not None:
+            s = self.servo
+            return (float(s["speed_rad_s"]), float(s["joint_tau_s"]), int(s["latency_ticks"]))
         from rat_hil.estimation.params import DEFAULT_PARAMS
 
-        params = DEFAULT_PARAMS if base is None else base
+        return DEFAULT_PARAMS.with_servo_of(self.twin_params()).servo_model()
+
+    def servo_model_hash(self) -> int:
+        """What the firmware reports for that model (RAT_EST_SERVO.servo_model_hash)."""
+        from rat_hil.protocol import servo_model_hash
+
+        return servo_model_hash(*self.servo_model())
+
+    def estimator_params(self, base: Any = None) -> Any:
+        """EstimatorParams (base: the defaults) with this profile's servo model and leg table
+        (if it has one): what SimRobot's estimated observation uses to be this robot's
+        firmware once deploy --twin uploaded them."""
+        from dataclasses import replace
+
+        from rat_hil.estimation.params import DEFAULT_PARAMS
+
+        speed, tau, latency = self.servo_model()
+        params = replace(
+            DEFAULT_PARAMS if base is None else base,
+            servo_speed=speed,
+            joint_tau=tau,
+            servo_latency_ticks=latency,
+        )
         return params if self.legs is None else params.with_legs(self.legs)
 
     def content(self) -> dict[str, Any]:
@@ -168,11 +202,16 @@ class TwinProfile:
             "uncertainty": {n: float(v) for n, v in self.uncertainty.items()},
             "residuals": {n: float(v) for n, v in self.residuals.items()},
             "fit": dict(self.fit),
-        } | (
-            {}
-            if self.legs is None
-            else {"estimator": {"legs": self.legs, "fit": dict(self.legs_fit)}}
-        )
+        } | self._estimator_section()
+
+    def _estimator_section(self) -> dict[str, Any]:
+        """[estimator]: only what was fitted (a profile without it hashes as before)."""
+        est: dict[str, Any] = {}
+        if self.legs is not None:
+            est |= {"legs": self.legs, "fit": dict(self.legs_fit)}
+        if self.servo is not None:
+            est["servo"] = dict(self.servo)
+        return {"estimator": est} if est else {}
 
     @property
     def hash(self) -> str:
@@ -206,6 +245,32 @@ class TwinProfile:
         return out
 
 
+def _checked_servo(robot_id: str, servo: Mapping[str, Any]) -> dict[str, Any]:
+    """A recorded servo model as the firmware's bounds take it (EstimatorParams checks them),
+    {speed_rad_s, joint_tau_s, latency_ticks}; ProfileError naming what is wrong."""
+    from rat_hil.estimation.params import EstimatorParams
+
+    keys = ("speed_rad_s", "joint_tau_s", "latency_ticks")
+    try:
+        if set(servo) != set(keys):
+            raise ValueError(f"its keys are {sorted(servo)}, not {list(keys)}")
+        EstimatorParams(
+            servo_speed=float(servo["speed_rad_s"]),
+            joint_tau=float(servo["joint_tau_s"]),
+            servo_latency_ticks=servo["latency_ticks"],
+        )
+    except (TypeError, ValueError) as exc:
+        raise ProfileError(
+            f"twin profile of robot {robot_id}: its estimator servo model: {exc}; record it "
+            "again (python -m rat_hil.sim.fit_legs --twin ...)"
+        ) from None
+    return {
+        "speed_rad_s": float(servo["speed_rad_s"]),
+        "joint_tau_s": float(servo["joint_tau_s"]),
+        "latency_ticks": int(servo["latency_ticks"]),
+    }
+
+
 def loads(text: str, path: Path | None = None) -> TwinProfile:
     where = f"twin profile {path}" if path is not None else "twin profile"
     try:
@@ -236,8 +301,9 @@ def loads(text: str, path: Path | None = None) -> TwinProfile:
             date=date if isinstance(date, str) else date.isoformat(),
             tool_version=data["tool_version"],
             path=path,
-            legs=data["estimator"]["legs"] if "estimator" in data else None,
-            legs_fit=dict(data["estimator"].get("fit", {})) if "estimator" in data else {},
+            legs=data.get("estimator", {}).get("legs"),
+            legs_fit=dict(data.get("estimator", {}).get("fit", {})),
+            servo=data.get("estimator", {}).get("servo"),
         )
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, ProfileError):

@@ -1,6 +1,6 @@
 """LinkRobot's calibration part: the firmware's servo, IMU and foot tables and its
-estimator's leg table read back (checked against the hashes it reports) and uploaded
-(disarmed, in our session)."""
+estimator's leg table and servo model read back (checked against the hashes it reports) and
+uploaded (disarmed, in our session)."""
 
 from __future__ import annotations
 
@@ -18,20 +18,24 @@ from rat_hil.native.binding import servo_cal
 from rat_hil.protocol import (
     CALIB_ALL_SERVOS,
     CALIB_EST_LEGS,
+    CALIB_EST_SERVO,
     CALIB_FEET,
     CALIB_IMU,
     CAP_CALIBRATION,
     CAP_EST_LEGS,
+    CAP_EST_SERVO,
     CAP_FOOT_CALIBRATION,
     CAP_IMU_CALIBRATION,
     CAP_SESSION,
     DEFAULT_SERVO_CALIBRATION,
+    EST_SERVO_REFUSED_NAMES,
     LEG_TABLE_ROWS,
     LEG_TABLE_TERMS,
     RESULT_NAMES,
     STATE_NAMES,
     calibration_hash,
     leg_table_hash,
+    servo_model_hash,
 )
 from rat_hil.robot.link.connection import (
     CalRow,
@@ -181,6 +185,65 @@ class LinkCalibration(LinkConnection):
                 "being read, or the link corrupts frames; connect again"
             )
         return table
+
+    # -- the estimator's servo model -------------------------------------------------------
+    def servo_model(self) -> tuple[float, float, int]:
+        """The estimator's servo model the firmware uses (RAT_CALIB_GET 251), (speed rad/s,
+        joint lag s, latency ticks) as float32 values, checked against the hash it reports
+        (LinkError if they differ). Needs RAT_CAP_EST_SERVO."""
+        self._require_open()
+        self._require_servo_model()
+        self._send(lm.CalibrationGet(servo=CALIB_EST_SERVO))
+        return self._servo_model_of(
+            self._wait(lambda m: isinstance(m, lm.EstServo), "RAT_EST_SERVO (servo model)")
+        )
+
+    def set_servo_model(self, model: tuple[float, float, int]) -> tuple[float, float, int]:
+        """Upload a servo model (speed rad/s, joint lag s, latency ticks) with
+        RAT_EST_SERVO_SET (disarmed and in our session only; FirmwareRefused with the reason,
+        naming the values out of range, otherwise), then read it back: its hash must be this
+        model's (as float32), else LinkError. Returns the model the firmware now holds."""
+        from rat_hil.estimation.params import EstimatorParams
+
+        self._require_open()
+        self._require_servo_model()
+        speed, tau, latency = float(model[0]), float(model[1]), model[2]
+        EstimatorParams(servo_speed=speed, joint_tau=tau, servo_latency_ticks=latency)  # bounds
+        want = servo_model_hash(speed, tau, int(latency))
+        self._reopen_session_if_ended()
+        self._send(lm.EstServoSet(speed_rad_s=speed, joint_tau_s=tau, latency_ticks=latency))
+        msg = self._wait(lambda m: isinstance(m, lm.EstServo), "RAT_EST_SERVO (servo model set)")
+        if int(msg.result) != 0:
+            bad = [n for bit, n in EST_SERVO_REFUSED_NAMES.items() if int(msg.refused) & bit]
+            what = "the estimator's servo model" + (
+                f" ({', '.join(bad)} out of range)" if bad else ""
+            )
+            raise self._calibration_refused(what, int(msg.result), "servo model")
+        got = self.servo_model()
+        if servo_model_hash(*got) != want:
+            raise LinkError(
+                f"firmware on {self.port!r} holds a servo model of hash "
+                f"{servo_model_hash(*got):08x} after the upload of {want:08x}: it changed on "
+                "the way; upload it again"
+            )
+        return got
+
+    def _require_servo_model(self) -> None:
+        if not self._fw_caps & CAP_EST_SERVO:
+            raise FirmwareRefused(
+                f"firmware on {self.port!r} takes no estimator servo model "
+                "(no RAT_CAP_EST_SERVO): update it"
+            )
+
+    def _servo_model_of(self, msg: lm.EstServo) -> tuple[float, float, int]:
+        got = (float(msg.speed_rad_s), float(msg.joint_tau_s), int(msg.latency_ticks))
+        if servo_model_hash(*got) != int(msg.servo_model_hash):
+            raise LinkError(
+                f"firmware on {self.port!r} sent a servo model whose hash is "
+                f"{servo_model_hash(*got):08x}, but it reports {int(msg.servo_model_hash):08x}: "
+                "the link corrupts frames; connect again"
+            )
+        return got
 
     def _calibration_part(
         self,

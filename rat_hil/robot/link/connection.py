@@ -57,6 +57,7 @@ _ANSWERS = (
     lm.ImuCalibration,
     lm.FootCalibration,
     lm.EstLegs,
+    lm.EstServo,
 )
 #: one servo's calibration as the protocol carries it (rat_hil.robot.capabilities.ServoRow)
 CalRow = ServoRow

@@ -185,6 +185,17 @@ class Sitl(TwinBridge):
             legs = data.get("legs")  # absent in an older store: the generated table
             if legs is not None and self.fw.set_est_legs(legs["table"]) != RESULT_ACCEPTED:
                 raise ValueError("legs: the firmware refuses the estimator's leg table")
+            servo = data.get("servo_model")  # absent in an older store: the boot's model
+            if (
+                servo is not None
+                and self.fw.set_est_servo_model(
+                    EstServoModel(
+                        servo["speed_rad_s"], servo["joint_tau_s"], servo["latency_ticks"]
+                    )
+                )
+                != RESULT_ACCEPTED
+            ):
+                raise ValueError(f"servo_model: the firmware refuses {servo}")
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(
                 f"--calibration-store {path}: not a SITL calibration store "
@@ -192,24 +203,26 @@ class Sitl(TwinBridge):
             ) from exc
         self._cal_hash = self._hashes()
 
-    def _hashes(self) -> tuple[int, int, int, int]:
+    def _hashes(self) -> tuple[int, int, int, int, int]:
         fw = self.fw
         return (
             fw.calibration_hash,
             fw.imu_calibration_hash,
             fw.foot_calibration_hash,
             fw.est_legs_hash,
+            fw.est_servo_model_hash,
         )
 
     def _store_calibration(self) -> None:
-        """Write the table, the IMU and the foot calibration and the estimator's leg table
-        when RAT_CALIB_SET / RAT_CALIB_IMU_SET / RAT_CALIB_FEET_SET / RAT_EST_LEGS_SET changed
-        them (as a robot writes its flash)."""
+        """Write the table, the IMU and the foot calibration and the estimator's leg table and
+        servo model when RAT_CALIB_SET / RAT_CALIB_IMU_SET / RAT_CALIB_FEET_SET /
+        RAT_EST_LEGS_SET / RAT_EST_SERVO_SET changed them (as a robot writes its flash)."""
         path = self.opt.calibration_store
         if path is None or self._hashes() == self._cal_hash:
             return
         self._cal_hash = self._hashes()
         imu = self.fw.imu_calibration
+        servo = self.fw.est_servo_model
         rows = []
         for k in range(N_SERVOS):
             cal = self.fw.calibration(k)
@@ -236,6 +249,12 @@ class Sitl(TwinBridge):
                     "foot_calibration_hash": f"{self._cal_hash[2]:08x}",
                     "legs": {"table": self.fw.est_legs.astype(float).tolist()},
                     "leg_table_hash": f"{self._cal_hash[3]:08x}",
+                    "servo_model": {
+                        "speed_rad_s": servo.speed_rad_s,
+                        "joint_tau_s": servo.joint_tau_s,
+                        "latency_ticks": servo.latency_ticks,
+                    },
+                    "servo_model_hash": f"{self._cal_hash[4]:08x}",
                 },
                 indent=1,
             )
@@ -248,6 +267,7 @@ class Sitl(TwinBridge):
             imu_hash=f"{self._cal_hash[1]:08x}",
             foot_hash=f"{self._cal_hash[2]:08x}",
             leg_table_hash=f"{self._cal_hash[3]:08x}",
+            servo_model_hash=f"{self._cal_hash[4]:08x}",
             frame=self.frames,
         )
 
