@@ -245,34 +245,46 @@ def test_summary_puts_the_three_sets_side_by_side_and_sets_the_heading_row_aside
 ) -> None:
     """robustness --summary reads each scene's two files (the privileged and randomised
     policies', the deployable set's), names each row's set by its policy's path, and judges
-    the goals without the heading row; a scene whose deployable file is missing is named."""
+    the goals without the heading row; a deployable policy that ships without its file is
+    named, one that does not ship leaves its column empty."""
     from mujoco_twin import SCENES
+    from rat_hil.policies import POLICY_DIR, RANDOMIZED_DIR
+
+    results, deployable = tmp_path / "results", tmp_path / "deployable"
+    results.mkdir()
+    deployable.mkdir()
+    dirs = {"old": POLICY_DIR, "randomized": RANDOMIZED_DIR, "deployable": deployable}
+    from rat_hil.bench.common import RESULTS_DIR
+    from rat_hil.core.provenance import portable_path
+
+    # the rows name the policies as the bench writes them (portable_path)
+    dep_name = {t: portable_path(deployable / f"{t}.onnx", RESULTS_DIR.parents[1]) for t in SCENES}
 
     def write(name: str, rows: list[dict[str, Any]]) -> None:
-        (tmp_path / f"{name}.json").write_text(json.dumps({"date": "d", "rows": rows}))
+        (results / f"{name}.json").write_text(json.dumps({"date": "d", "rows": rows}))
 
+    conditions = ("nominal", "combined", "heading_45")
     for t in SCENES:
         write(
             f"robustness_{t}",
-            [
-                _row(f"rat_hil/policies/{t}.onnx", c, 0.5)
-                for c in ("nominal", "combined", "heading_45")
-            ]
-            + [
-                _row(f"rat_hil/policies/randomized/{t}.onnx", c, 0.6)
-                for c in ("nominal", "combined", "heading_45")
-            ],
+            [_row(f"rat_hil/policies/{t}.onnx", c, 0.5) for c in conditions]
+            + [_row(f"rat_hil/policies/randomized/{t}.onnx", c, 0.6) for c in conditions],
         )
+    data, text = robustness.summary(results, dirs)  # no deployable policy ships: no column
+    assert {r["which"] for r in data["rows"]} == {"old", "randomized"}
+    assert data["goals"]["deployable"] == {}
+    for t in SCENES:
+        (deployable / f"{t}.onnx").write_bytes(b"")  # it ships: its file must be there
     with pytest.raises(FileNotFoundError, match="_deployable"):
-        robustness.summary(tmp_path)
+        robustness.summary(results, dirs)
     for t in SCENES:
         write(
             f"robustness_{t}_deployable",
-            [_row(f"rat_hil/policies/deployable/{t}.onnx", "nominal", 0.9)]
-            + [_row(f"rat_hil/policies/deployable/{t}.onnx", "combined", 0.85)]
-            + [_row(f"rat_hil/policies/deployable/{t}.onnx", "heading_45", 0.2)],
+            [_row(dep_name[t], "nominal", 0.9)]
+            + [_row(dep_name[t], "combined", 0.85)]
+            + [_row(dep_name[t], "heading_45", 0.2)],
         )
-    data, text = robustness.summary(tmp_path)
+    data, text = robustness.summary(results, dirs)
     assert len(data["rows"]) == 9 * len(SCENES)
     assert {r["which"] for r in data["rows"]} == {"old", "randomized", "deployable"}
     for t in SCENES:

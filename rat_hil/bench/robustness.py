@@ -321,10 +321,13 @@ def _set_dirs() -> dict[str, Path]:
     return {"old": POLICY_DIR, "randomized": RANDOMIZED_DIR, "deployable": DEPLOYABLE_DIR}
 
 
-def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
+def summary(
+    results_dir: Path | None = None, policy_dirs: dict[str, Path] | None = None
+) -> tuple[dict[str, Any], str]:
     """The privileged, randomised and deployable policies, every scene, from the scenes'
     robustness_<scene>.json and robustness_<scene>_deployable.json: (the JSON, the
-    markdown)."""
+    markdown). A scene whose deployable policy does not ship has that column empty.
+    `policy_dirs`: the sets' folders (default: rat_hil/policies')."""
     from mujoco_twin import SCENES
     from rat_hil.bench.common import RESULTS_DIR
     from rat_hil.core.provenance import portable_path
@@ -332,13 +335,18 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
     folder = results_dir or RESULTS_DIR
     # the rows name each policy relative to the repository the bench ran in
     repo = RESULTS_DIR.parents[1]
-    dirs = _set_dirs()
+    dirs = policy_dirs or _set_dirs()
     name = {(t, w): portable_path(dirs[w] / f"{t}.onnx", repo) for t in SCENES for w in SETS}
     cells: dict[tuple[str, str, str], dict[str, Any]] = {}
     dates: dict[str, list[str]] = {}
     for t in SCENES:
         paths = [folder / f"robustness_{t}.json", folder / f"robustness_{t}_deployable.json"]
         for path in paths:
+            if (
+                path.stem.endswith("_deployable")
+                and not (dirs["deployable"] / f"{t}.onnx").is_file()
+            ):
+                continue  # no deployable policy ships for this scene: its column stays empty
             if not path.is_file():
                 raise FileNotFoundError(
                     f"{path} is missing: run python -m rat_hil.bench.robustness --terrain {t}"
@@ -354,7 +362,13 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
                 for w in SETS:
                     if r["policy"] == name[(t, w)]:
                         cells[(t, r["condition"], w)] = r
-    missing = [f"{t} ({w})" for t in SCENES for w in SETS if (t, "nominal", w) not in cells]
+    missing = [
+        f"{t} ({w})"
+        for t in SCENES
+        for w in SETS
+        if (t, "nominal", w) not in cells
+        and (w != "deployable" or (dirs["deployable"] / f"{t}.onnx").is_file())
+    ]
     if missing:
         raise ValueError("no nominal row for " + ", ".join(missing) + ": re-run those scenes")
 
@@ -397,6 +411,8 @@ def summary(results_dir: Path | None = None) -> tuple[dict[str, Any], str]:
     for w in ("randomized", "deployable"):
         goals[w] = {}
         for t in SCENES:
+            if (t, "nominal", w) not in cells:
+                continue
             rows = {
                 c: cells[(t, c, w)]["success_rate"]
                 for c in conditions
