@@ -8,6 +8,7 @@
   (the M4F's FPU without flush-to-zero), and the board feeds the host's bytes between the same
   frames as the SITL (RAT_HIL_CLOCK.host_bytes); the twin and the servo model are the same
   Python objects;
+- the estimator's servo model uploaded to both: bitwise the same estimated cluster states;
 - `rat-hil deploy` against `rat-hil hitl` (separate processes, the pty), and an on-board
   policy episode (the plane policy compiled into the image, autonomous mode);
 - clear errors when QEMU or the cross compiler is missing.
@@ -102,6 +103,31 @@ def test_onboard_policy_episode_in_hitl() -> None:
     costs = [e for e in proc.events if e["event"] == "costs"][-1]
     assert costs["policy_step"]["n"] >= 24
     assert 20_000 < costs["policy_step"]["mean"] < 100_000  # measured 45.4k instructions
+
+
+@needs_hitl
+def test_sitl_and_hitl_estimate_alike_with_the_uploaded_servo_model(image: Path) -> None:
+    """The estimator's servo model uploaded over the link (RAT_EST_SERVO_SET) to the SITL's
+    core and to the MCU's: bitwise the same estimated cluster states (float32 bit patterns),
+    as SimRobot's (tests/test_est_servo_upload.py). (Before the tests that keep a HITL process
+    running: it would share the CPU.)"""
+    from rat_hil.robot.link import LinkRobot
+
+    model = (8.7, 0.025, 1)  # unlike the default in every value
+    seq = np.random.default_rng(32).uniform(-1, 1, (24, 8)).astype(np.float32).astype(float)
+    runs = []
+    for proc in (SitlProcess("plane"), hitl.HitlProcess("plane")):
+        with proc, LinkRobot(proc.path, obs_mode="estimated") as robot:
+            got = robot.set_servo_model(model)
+            runs.append([robot.reset(seed=6)] + [robot.step(a) for a in seq])
+        assert got[2] == 1
+    for k, (a, b) in enumerate(zip(*runs, strict=True)):
+        assert a.cluster_id == b.cluster_id and a.flags == b.flags, k
+        for name in ("vel", "gyro", "quat"):
+            assert np.array_equal(
+                getattr(a, name).view(np.uint32), getattr(b, name).view(np.uint32)
+            ), f"cluster {k}: {name}"
+    assert max(float(np.abs(c.vel).max()) for c in runs[1]) > 1e-3  # an estimate, not zeros
 
 
 @needs_hitl
