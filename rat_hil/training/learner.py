@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from rat_hil.core.config import N_SERVOS, PROFILE_KEY
+from rat_hil.core.config import N_SERVOS, PROFILE_KEY, STATE_SIZE
 from rat_hil.training.batch import BatchRunner
 from rat_hil.training.buffer import RolloutBuffer
 from rat_hil.training.config import TrainConfig
@@ -195,11 +195,14 @@ class Trainer:
         import onnx
         from onnx import numpy_helper
 
-        weights = {t.name: numpy_helper.to_array(t) for t in onnx.load(str(path)).graph.initializer}
+        model = onnx.load(str(path))
+        weights = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
         actor = {k: v for k, v in self.model.state_dict().items() if k.startswith("mu.")}
         missing = [k for k in [*actor, "obs_mean", "obs_std"] if k not in weights]
         if missing:
             raise ValueError(f"{path}: not a policy exported by rat-hil (no {', '.join(missing)})")
+        if weights["obs_mean"].shape != (self.cfg.n_obs,):  # it observes less: by meaning
+            weights.update(self._widened(model, weights, path))
         for k, v in actor.items():
             if tuple(weights[k].shape) != tuple(v.shape):
                 raise ValueError(
@@ -210,6 +213,27 @@ class Trainer:
         # the normaliser as exported, weighted as one buffer of states so that it follows
         # the new scene's states within a few updates
         self.rms.set_mean_std(weights["obs_mean"], weights["obs_std"], self.cfg.buffer_size)
+
+    def _widened(self, model: Any, weights: dict[str, np.ndarray], path: Path) -> dict:
+        """A source observing s_t alone, as this learner's first layer and normaliser
+        (rat_hil.training.init_map)."""
+        from rat_hil.core.contract import PolicyContract
+        from rat_hil.training.init_map import column_sources, widen_first_layer
+
+        contract = PolicyContract.from_metadata({p.key: p.value for p in model.metadata_props})
+        if contract is None or contract.history_len or weights["obs_mean"].shape != (STATE_SIZE,):
+            raise ValueError(
+                f"{path}: observes {weights['obs_mean'].shape[0]} numbers, the learner "
+                f"{self.cfg.n_obs}; only a policy on s_t alone can start a learner that "
+                "observes more"
+            )
+        sources = column_sources(
+            contract.obs_mode, self.cfg.obs_mode, self.cfg.history, self.cfg.method == "teacher"
+        )
+        w, mean, std = widen_first_layer(
+            weights["mu.0.weight"], weights["obs_mean"], weights["obs_std"], sources
+        )
+        return {"mu.0.weight": w, "obs_mean": mean, "obs_std": std}
 
     # ---------------------------------------------------------------- training
     def _norm(self, obs: np.ndarray) -> torch.Tensor:
