@@ -10,10 +10,11 @@ robot measures, from power-up (each episode after 20 s standing), twice: with th
 leg table (the legacy twin's, "before") and with the table fitted on the identified twin
 (rat_hil.sim.fit_legs.fit on its TwinParams, what `fit_legs --twin` writes into the profile and
 deploy uploads, "after"), and with that table and the identified twin's servo model too
-("after, servo model": EstimatorParams.with_servo_of, what a port configures at boot; no link
-message sets it yet). Beside them the same filter fed the true foot tips: the twin's floor of
-leg odometry. Forward RMSE of the cluster-mean velocity against the velocimeter. The issue's
-goal: after < before on every twin, and after within 25 % of the floor. Writes
+("after, servo model": EstimatorParams.with_servo_of, what `fit_legs --twin` records in the
+profile and deploy uploads, RAT_EST_SERVO_SET). Beside them the same filter fed the true foot
+tips: the twin's floor of leg odometry. Forward RMSE of the cluster-mean velocity against the
+velocimeter. The issue's goal: after < before on every twin, and after within 25 % of the
+floor. Writes
 docs/results/identify_estimator.{md,json} (the rows rat_hil.bench.identify's "estimator" key
 takes: seed, before_rmse, after_rmse, floor_rmse).
 """
