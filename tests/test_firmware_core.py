@@ -60,6 +60,7 @@ def test_ctest_suite() -> None:
         "test_imu_calib",
         "test_foot_calib",
         "test_est_legs",
+        "test_est_servo",
         "test_nolink",
         "fuzz_rx_short",
         "fuzz_can_short",
