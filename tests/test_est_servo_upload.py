@@ -187,6 +187,13 @@ def test_deploy_checks_the_profiles_servo_model_before_arming(
     line = report["message"]
     assert "\n" not in line and "servo model" in line and "latency 0 -> 1 ticks" in line, line
     assert "slew" not in line and f"--twin {path} --upload-calibration" in line, line
+    # with a fitted leg table as well, both differ: still one line, naming both
+    legs = (DEFAULT_PARAMS.leg_table() * 1.05 + 0.001).tolist()
+    both = dataclasses.replace(prof, legs=legs, path=None).write(tmp_path / "both.toml")
+    rc, report = _deploy(sitl.port, both, capsys, "--dry-run")
+    line = report["message"]
+    assert rc == 5 and "\n" not in line and "upload them" in line, report
+    assert "leg table hashes to d190c86d" in line and "latency 0 -> 1 ticks" in line, line
     with LinkRobot(sitl.port) as robot:
         assert servo_model_hash(*robot.servo_model()) == DEFAULT_HASH
     # --upload-calibration uploads it before arming, and the run goes on

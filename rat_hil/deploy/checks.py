@@ -26,6 +26,7 @@ from rat_hil.robot.capabilities import (
     FirmwareCalibration,
     FirmwareSession,
     LinkError,
+    ServoModel,
     VersionMismatch,
     WireTimed,
 )
@@ -160,8 +161,7 @@ class PreArmChecks(SessionState):
                     "calibration mismatch",
                 )
         self._check_calibration()
-        self._check_leg_table()
-        self._check_servo_model()
+        self._check_estimator()
         try:
             self._status0 = self.health.request_status() if self.health is not None else None
         except LinkError:
@@ -296,15 +296,80 @@ class PreArmChecks(SessionState):
             f"{hashes['feet_hash'] or '-'})"
         )
 
-    def _check_leg_table(self) -> None:
-        """Step 4: the robot's estimator must hold its twin profile's leg table (--twin), or
-        get it uploaded (--upload-calibration; disarmed, before anything arms), as the servo
-        table of a calibration file."""
+    def _check_estimator(self) -> None:
+        """Step 4: the robot's estimator must hold its twin profile's leg table and servo
+        model (--twin), or get them uploaded (--upload-calibration; disarmed, before anything
+        arms), as the servo table of a calibration file. One refusal names all that differs."""
+        from rat_hil.protocol import leg_table_hash, servo_model_hash
+
+        opt = self.opt
+        legs, servo = self._leg_table_pair(), self._servo_model_pair()
+        legs_differ = legs is not None and legs[0] != legs[1]
+        servo_differ = servo is not None and servo_model_hash(*servo[0]) != servo_model_hash(
+            *servo[1]
+        )
+        differs = []
+        if legs is not None and legs_differ:
+            source = opt.leg_table_source or "the twin profile"
+            differs.append(f"leg table hashes to {legs[0]:08x}, {source}'s to {legs[1]:08x}")
+        if servo is not None and servo_differ:
+            source = opt.servo_model_source or "the twin profile"
+            differs.append(f"servo model differs from {source}: {_model_diff(servo[0], servo[1])}")
+        if differs and (not opt.upload_calibration or opt.dry_run):  # a dry run changes nothing
+            raise DeployError(
+                EXIT_CONTRACT,
+                f"refused before arming: the robot's estimator {', and its '.join(differs)}; "
+                f"upload {'them' if len(differs) > 1 else 'it'} (rat-hil deploy ... --twin "
+                f"{opt.twin or self.link.info.robot_id} --upload-calibration), or check that "
+                "this is the robot you meant",
+                "leg table mismatch" if legs_differ else "servo model mismatch",
+            )
+        link: Any = self.link
+        if legs is not None:
+            source = opt.leg_table_source or "the twin profile"
+            got = legs[0]
+            if legs_differ:
+                self.say(f"deploy: uploading the estimator leg table of {source}")
+                got = leg_table_hash(link.set_leg_table(opt.leg_table))
+            self.report.leg_table = {
+                "source": source,
+                "hash": f"{got:08x}",
+                "uploaded": legs_differ,
+            }
+            self.say(
+                f"deploy: estimator leg table of {source} "
+                f"{'uploaded' if legs_differ else 'matches the firmware'} ({got:08x})"
+            )
+        if servo is not None:
+            source = opt.servo_model_source or "the twin profile"
+            model = servo[0]
+            if servo_differ:
+                self.say(f"deploy: uploading the estimator servo model of {source}")
+                model = link.set_servo_model(servo[1])
+            h = servo_model_hash(*model)
+            self.report.servo_model = {
+                "source": source,
+                "hash": f"{h:08x}",
+                "uploaded": servo_differ,
+                "speed_rad_s": model[0],
+                "joint_tau_s": model[1],
+                "latency_ticks": model[2],
+            }
+            self.say(
+                f"deploy: estimator servo model of {source} "
+                f"{'uploaded' if servo_differ else 'matches the firmware'} "
+                f"({_model_text(model)}, {h:08x})"
+            )
+
+    def _leg_table_pair(self) -> tuple[int, int] | None:
+        """(the firmware's leg table hash, the profile's), after the refusals that no upload
+        mends (not a link robot, no RAT_CAP_EST_LEGS, another robot's profile); None without
+        --twin."""
         from rat_hil.protocol import leg_table_hash
 
         opt = self.opt
         if opt.leg_table is None:
-            return
+            return None
         link = self.link
         source = opt.leg_table_source or "the twin profile"
         if not isinstance(link, EstimatorLegTable):
@@ -330,36 +395,14 @@ class PreArmChecks(SessionState):
                 f"{link.info.robot_id})",
                 "leg table mismatch",
             )
-        want = leg_table_hash(opt.leg_table)
-        got = leg_table_hash(link.leg_table())
-        uploaded = False
-        if got != want:
-            if not opt.upload_calibration or opt.dry_run:  # a dry run changes nothing
-                raise DeployError(
-                    EXIT_CONTRACT,
-                    f"refused before arming: the robot's estimator leg table hashes to "
-                    f"{got:08x}, {source}'s to {want:08x}: upload it (--upload-calibration), "
-                    "or check that this is the robot you meant",
-                    "leg table mismatch",
-                )
-            self.say(f"deploy: uploading the estimator leg table of {source}")
-            got = leg_table_hash(link.set_leg_table(opt.leg_table))
-            uploaded = True
-        self.report.leg_table = {"source": source, "hash": f"{got:08x}", "uploaded": uploaded}
-        self.say(
-            f"deploy: estimator leg table of {source} "
-            f"{'uploaded' if uploaded else 'matches the firmware'} ({got:08x})"
-        )
+        return leg_table_hash(link.leg_table()), leg_table_hash(opt.leg_table)
 
-    def _check_servo_model(self) -> None:
-        """Step 4: the robot's estimator must hold its twin profile's servo model (--twin:
-        EstimatorParams.with_servo_of its twin, or the one the profile records), or get it
-        uploaded (--upload-calibration; disarmed, before anything arms), as the leg table."""
-        from rat_hil.protocol import servo_model_hash
-
+    def _servo_model_pair(self) -> tuple[ServoModel, ServoModel] | None:
+        """(the firmware's servo model, the profile's as float32), after the refusals that no
+        upload mends (not a link robot, no RAT_CAP_EST_SERVO); None without --twin."""
         opt = self.opt
         if opt.servo_model is None:
-            return
+            return None
         link = self.link
         source = opt.servo_model_source or "the twin profile"
         if not isinstance(link, EstimatorServoModel):
@@ -376,34 +419,7 @@ class PreArmChecks(SessionState):
                 f"model (no RAT_CAP_EST_SERVO), so it cannot use {source}'s: update it",
                 "servo model mismatch",
             )
-        want = _f32_model(opt.servo_model)
-        got = link.servo_model()
-        uploaded = False
-        if servo_model_hash(*got) != servo_model_hash(*want):
-            if not opt.upload_calibration or opt.dry_run:  # a dry run changes nothing
-                raise DeployError(
-                    EXIT_CONTRACT,
-                    "refused before arming: the robot's estimator servo model differs from "
-                    f"{source}: {_model_diff(got, want)}; upload it (rat-hil deploy ... "
-                    f"--twin {opt.twin or link.info.robot_id} --upload-calibration)",
-                    "servo model mismatch",
-                )
-            self.say(f"deploy: uploading the estimator servo model of {source}")
-            got = link.set_servo_model(want)
-            uploaded = True
-        h = servo_model_hash(*got)
-        self.report.servo_model = {
-            "source": source,
-            "hash": f"{h:08x}",
-            "uploaded": uploaded,
-            "speed_rad_s": got[0],
-            "joint_tau_s": got[1],
-            "latency_ticks": got[2],
-        }
-        self.say(
-            f"deploy: estimator servo model of {source} "
-            f"{'uploaded' if uploaded else 'matches the firmware'} ({_model_text(got)}, {h:08x})"
-        )
+        return link.servo_model(), _f32_model(opt.servo_model)
 
     def _on_firmware_text(self, text: str) -> None:
         self.event("firmware_text", text)
@@ -449,18 +465,18 @@ class PreArmChecks(SessionState):
         self.fall = FallDetector(self.safety)
 
 
-def _f32_model(model: tuple[float, float, int]) -> tuple[float, float, int]:
+def _f32_model(model: ServoModel) -> ServoModel:
     """A servo model as the firmware holds it (float32 speed and lag)."""
     import numpy as np
 
     return (float(np.float32(model[0])), float(np.float32(model[1])), int(model[2]))
 
 
-def _model_text(m: tuple[float, float, int]) -> str:
+def _model_text(m: ServoModel) -> str:
     return f"slew {m[0]:.4g} rad/s, joint lag {1e3 * m[1]:.4g} ms, latency {m[2]} ticks"
 
 
-def _model_diff(got: tuple[float, float, int], want: tuple[float, float, int]) -> str:
+def _model_diff(got: ServoModel, want: ServoModel) -> str:
     """What differs, robot -> profile: 'latency 0 -> 1 ticks, slew 10.47 -> 8.727 rad/s'."""
     parts = [
         f"{name} {a:.4g} -> {b:.4g} {unit}"

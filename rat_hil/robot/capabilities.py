@@ -180,6 +180,10 @@ class EstimatorLegTable(Protocol):
     def set_leg_table(self, table: Any) -> np.ndarray: ...
 
 
+#: the estimator's servo model: (set point slew rad/s, joint lag s, command latency ticks)
+ServoModel = tuple[float, float, int]
+
+
 @runtime_checkable
 class EstimatorServoModel(Protocol):
     """The on-board estimator's servo model (RAT_CAP_EST_SERVO): read back and uploaded
@@ -187,11 +191,11 @@ class EstimatorServoModel(Protocol):
 
     port: str
 
-    def servo_model(self) -> tuple[float, float, int]:
+    def servo_model(self) -> ServoModel:
         """(speed rad/s, joint lag s, latency ticks) the firmware's leg odometry uses."""
         ...
 
-    def set_servo_model(self, model: tuple[float, float, int]) -> tuple[float, float, int]: ...
+    def set_servo_model(self, model: ServoModel) -> ServoModel: ...
 
 
 @runtime_checkable

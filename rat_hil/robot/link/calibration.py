@@ -37,6 +37,7 @@ from rat_hil.protocol import (
     leg_table_hash,
     servo_model_hash,
 )
+from rat_hil.robot.capabilities import ServoModel
 from rat_hil.robot.link.connection import (
     CalRow,
     LinkConnection,
@@ -187,7 +188,7 @@ class LinkCalibration(LinkConnection):
         return table
 
     # -- the estimator's servo model -------------------------------------------------------
-    def servo_model(self) -> tuple[float, float, int]:
+    def servo_model(self) -> ServoModel:
         """The estimator's servo model the firmware uses (RAT_CALIB_GET 251), (speed rad/s,
         joint lag s, latency ticks) as float32 values, checked against the hash it reports
         (LinkError if they differ). Needs RAT_CAP_EST_SERVO."""
@@ -198,7 +199,7 @@ class LinkCalibration(LinkConnection):
             self._wait(lambda m: isinstance(m, lm.EstServo), "RAT_EST_SERVO (servo model)")
         )
 
-    def set_servo_model(self, model: tuple[float, float, int]) -> tuple[float, float, int]:
+    def set_servo_model(self, model: ServoModel) -> ServoModel:
         """Upload a servo model (speed rad/s, joint lag s, latency ticks) with
         RAT_EST_SERVO_SET (disarmed and in our session only; FirmwareRefused with the reason,
         naming the values out of range, otherwise), then read it back: its hash must be this
@@ -235,7 +236,7 @@ class LinkCalibration(LinkConnection):
                 "(no RAT_CAP_EST_SERVO): update it"
             )
 
-    def _servo_model_of(self, msg: lm.EstServo) -> tuple[float, float, int]:
+    def _servo_model_of(self, msg: lm.EstServo) -> ServoModel:
         got = (float(msg.speed_rad_s), float(msg.joint_tau_s), int(msg.latency_ticks))
         if servo_model_hash(*got) != int(msg.servo_model_hash):
             raise LinkError(
