@@ -136,3 +136,21 @@ def test_fit_legs_on_a_profile_gives_that_twins_legs(
     np.testing.assert_allclose(saved.leg_table(), table)
     assert fit_legs.main(["--twin", "00000bad"]) == 2  # no profile: one line, exit 2
     assert "no twin profile of robot 00000bad" in capsys.readouterr().err
+
+
+def test_an_unlimited_servo_is_configured_at_the_firmwares_bound() -> None:
+    """A twin servo without a speed limit (the identification's t60 = 0) gives a slew that
+    never binds, SERVO_SPEED_MAX, which the firmware takes; a finite one is kept."""
+    import dataclasses
+    import math
+
+    from mujoco_twin.params import TwinParams
+    from rat_hil.estimation.params import SERVO_SPEED_MAX
+
+    legacy = TwinParams()
+    unlimited = dataclasses.replace(
+        legacy, servo=dataclasses.replace(legacy.servo, speed_rad_s=math.inf)
+    )
+    model = DEFAULT_PARAMS.with_servo_of(unlimited).servo_model()
+    assert model == (SERVO_SPEED_MAX, DEFAULT_PARAMS.joint_tau, legacy.servo.latency_ticks)
+    assert DEFAULT_PARAMS.with_servo_of(legacy).servo_speed == legacy.servo.speed_rad_s

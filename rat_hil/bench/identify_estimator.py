@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +33,6 @@ from rat_hil.bench.common import write_result
 REPO = Path(__file__).resolve().parents[2]
 IDENTIFY = REPO / "docs" / "results" / "identify.json"
 GOAL_FLOOR = 0.25  # after within 25 % of the true-feet floor
-#: the servo model's slew for an identified servo without a speed limit (rad/s: never binding)
-UNLIMITED_SPEED = 1000.0
 
 
 def identified_values(cases: list[dict[str, Any]]) -> dict[int, dict[str, float]]:
@@ -81,8 +77,7 @@ def estimator_row(
     before, _, d0 = run_estimators(full, power_up=True)
     after, _, d1 = run_estimators(full, refit, power_up=True)
     model = refit.with_servo_of(identified)
-    if not math.isfinite(identified.servo.speed_rad_s):  # no speed limit: a slew never binding
-        model = replace(model, servo_speed=UNLIMITED_SPEED)
+    # (a servo without a speed limit: with_servo_of's SERVO_SPEED_MAX, a slew never binding)
     servo, _, d2 = run_estimators(full, model, power_up=True)
     floor = true_feet_velocity(trace)
     row = {
