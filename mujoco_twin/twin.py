@@ -427,23 +427,42 @@ class Twin:
         """`n_ticks` ticks of the held target in one mujoco.rollout call: bit for bit
         n_ticks x (step_tick, read_sample) (tests/test_batch.py), with one C call per time
         cluster instead of one per tick. `runner`: the Rollout to call (one per thread when
-        several threads step twins; None: this twin's, on the calling thread)."""
-        m, d, n = self.model, self.data, self.n_substeps
+        several threads step twins; None: this twin's, on the calling thread).
+        mujoco_twin.batch does the same for many twins at once (begin and end vectorised
+        over them, run_block per twin)."""
+        self.begin_block(n_ticks)
+        self.run_block(n_ticks, runner)
+        return self.end_block(n_ticks)
+
+    def block_buffers(self, n_ticks: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(states, sensors, inputs) of step_ticks(n_ticks): (1, n_ticks * n_substeps, .)
+        each, allocated at the first use (mujoco_twin.batch installs views of its own)."""
         bufs = self._block_bufs.get(n_ticks)
         if bufs is None:
+            m, steps = self.model, n_ticks * self.n_substeps
             bufs = (
-                np.zeros((1, n_ticks * n, self._roll_states.shape[2])),
-                np.zeros((1, n_ticks * n, m.nsensordata)),
-                np.zeros((1, n_ticks * n, self._roll_inputs.shape[2])),
+                np.zeros((1, steps, self._roll_states.shape[2])),
+                np.zeros((1, steps, m.nsensordata)),
+                np.zeros((1, steps, self._roll_inputs.shape[2])),
             )
             self._block_bufs[n_ticks] = bufs
-        states, sensors, inputs = bufs
+        return bufs
+
+    def begin_block(self, n_ticks: int) -> None:
+        """step_ticks' inputs: the start state and every substep's user inputs and set points."""
+        m, d, n = self.model, self.data, self.n_substeps
         mujoco.mj_getState(m, d, self._roll_state0[0], _ROLLOUT_STATE)
-        rows = inputs[0]
+        rows = self.block_buffers(n_ticks)[2][0]
         mujoco.mj_getState(m, d, rows[0], _ROLLOUT_CONTROL)
         rows[1:] = rows[0]
         for k in range(n_ticks):
             rows[k * n : (k + 1) * n, : m.nu] = self._setpoints()
+
+    def run_block(self, n_ticks: int, runner: rollout.Rollout | None = None) -> None:
+        """step_ticks' physics: the rollout call from begin_block's inputs (in C, without
+        the GIL), which leaves this twin's data in the block's last state."""
+        m, d = self.model, self.data
+        states, sensors, inputs = self._block_bufs[n_ticks]
         (runner or self._rollout).rollout(
             [m],
             [d],
@@ -451,11 +470,16 @@ class Twin:
             inputs,
             control_spec=_ROLLOUT_CONTROL,
             skip_checks=True,
-            nstep=n_ticks * n,
+            nstep=n_ticks * self.n_substeps,
             initial_warmstart=d.qacc_warmstart[None],
             state=states,
             sensordata=sensors,
         )
+
+    def end_block(self, n_ticks: int) -> TickBlock:
+        """step_ticks' readings of the block run_block ran (the IMU model sampled)."""
+        n = self.n_substeps
+        states, sensors, _ = self._block_bufs[n_ticks]
         # what read_sample sees after each tick: the sensors of its last substep
         ends = sensors[0, n - 1 :: n].copy()
         imu_acc = imu_gyro = None

@@ -149,6 +149,8 @@ def _assert_same(x: object, y: object) -> None:
         ("estimated", "", 5, 3, 4),
         ("estimated", "legs", 4, 2, 5),
         ("mean", "legs", 3, 2, 6),
+        ("last", "fixed", 3, 2, 7),
+        ("estimated", "fixed", 8, 2, 8),  # groups of 4: latency and dead band in each
     ],
 )
 def test_batched_transitions_are_the_single_envs(
@@ -163,13 +165,79 @@ def test_batched_transitions_are_the_single_envs(
         make_rat_env, "planks", 5, obs_mode, 60.0, 60, 0.02, rand[randomized], "legacy"
     )
     ref = _transitions(VecRunner(env_fn, n_envs, 1, seed), 30, seed)
-    got = _transitions(BatchRunner(env_fn, n_envs, threads, seed), 30, seed)
+    runner = BatchRunner(env_fn, n_envs, threads, seed)
+    assert all(b is not None for b in runner._batches)  # vectorised, not env by env
+    got = _transitions(runner, 30, seed)
     _assert_same(got, ref)
     seen = {legs for row in ref[1::2] if isinstance(row[0], tuple) for legs in row}
     # each env's model has the soles on exactly when its episode's legs are realistic
     assert all(on == (legs == "realistic") for legs, on in seen)
     if randomized == "legs":
         assert {legs for legs, _ in seen} == {"legacy", "realistic"}, seen
+
+
+@pytest.mark.parametrize(
+    ("obs_mode", "history", "privileged"),
+    [("estimated", 0, True), ("estimated", 3, False), ("mean", 2, True)],
+)
+def test_batched_history_and_privileged_envs_are_the_single_envs(
+    obs_mode: str, history: int, privileged: bool
+) -> None:
+    """A student's history ring and a teacher's privileged features (both built from the env
+    after its step) through the vectorised step, with the deployable randomisation (its
+    nominal share: unperturbed twins beside drawn ones) on stairs."""
+    with (RANDOMIZATION.parent / "randomization_deploy.toml").open("rb") as f:
+        rand = json.dumps(tomllib.load(f))
+    env_fn = functools.partial(
+        make_rat_env, "stairs", 5, obs_mode, 60.0, 60, 0.02, rand, "legacy", history, privileged
+    )
+    ref = _transitions(VecRunner(env_fn, 4, 1, 9), 40, 9)
+    runner = BatchRunner(env_fn, 4, 2, 9)
+    assert all(b is not None for b in runner._batches)
+    _assert_same(_transitions(runner, 40, 9), ref)
+
+
+def test_envs_the_vectorised_step_cannot_take_are_stepped_one_by_one() -> None:
+    """An env whose robot computes something of its own (here its commanded angles, as the
+    SITL parity harness sets them) is not vectorised: its group steps env by env, and the
+    transitions are still the single env's."""
+    from rat_hil.robot.sim import firmware_angles
+    from rat_hil.sim.batched import batchable
+
+    def env_fn() -> object:
+        env = make_rat_env("planks", 5, "estimated", 60.0, 60, 0.02)
+        env.robot.commanded_angles = lambda a: firmware_angles(np.asarray(a) * 0.5)
+        return env
+
+    runner = BatchRunner(env_fn, 3, 2, 4)
+    assert runner._batches == [None, None]
+    assert not batchable([env_fn()]) and batchable(
+        [make_rat_env("plane", 5, "mean", 60.0, 60, 0.0)]
+    )
+    _assert_same(_transitions(runner, 20, 4), _transitions(VecRunner(env_fn, 3, 1, 4), 20, 4))
+
+
+def test_batched_c_calls_are_the_single_calls() -> None:
+    """ratfw_host_servo_map_batch and ratfw_host_est_step_batch (one C call for a batch)
+    against servo_map per value and CEstimator.step_ticks per estimator."""
+    from rat_hil.estimation.c_estimator import CEstimator, step_ticks_batch
+    from rat_hil.robot.sim import firmware_angles, firmware_angles_batch
+
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-1.3, 1.3, (50, N_SERVOS))
+    want = np.stack([firmware_angles(a) for a in actions])
+    np.testing.assert_array_equal(
+        firmware_angles_batch(actions).view(np.uint32), want.view(np.uint32)
+    )
+    a, b = [CEstimator() for _ in range(5)], [CEstimator() for _ in range(5)]
+    for _ in range(30):
+        acc = rng.normal([0, 0, 9.8], 0.5, (5, 5, 3))
+        gyro, contact = rng.normal(0, 0.3, (5, 5, 3)), rng.random((5, 5, 4)) < 0.5
+        angles = firmware_angles_batch(rng.uniform(-1, 1, (5, N_SERVOS)))
+        got = step_ticks_batch(a, acc, gyro, contact, angles)
+        for i, e in enumerate(b):
+            for x, y in zip(got, e.step_ticks(acc[i], gyro[i], contact[i], angles[i]), strict=True):
+                np.testing.assert_array_equal(x[i].view(np.uint32), y.view(np.uint32))
 
 
 def test_trainer_with_threads_is_the_trainer(tmp_path: Path) -> None:

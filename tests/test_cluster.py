@@ -105,3 +105,26 @@ def test_closing_an_empty_cluster_is_an_error() -> None:
 def test_unknown_mode_is_refused() -> None:
     with pytest.raises(ValueError, match="mode"):
         TimeCluster("median")
+
+
+@pytest.mark.parametrize("mode", ["mean", "last", "estimated"])
+def test_close_clusters_is_add_ticks_and_close_of_each_filter(mode: str) -> None:
+    """The batched envs' time clusters (close_clusters, one row of ticks per filter) against
+    add_ticks and close of each filter: states, n_air and the filters left empty."""
+    from rat_hil.core.cluster import close_clusters
+
+    rng = np.random.default_rng(1)
+    a, b = [TimeCluster(mode) for _ in range(6)], [TimeCluster(mode) for _ in range(6)]
+    for step in range(20):
+        vel, gyro = rng.normal(size=(6, 5, 3)), rng.normal(size=(6, 5, 3)).astype(np.float32)
+        quat, contact = rng.normal(size=(6, 5, 4)), rng.random((6, 5, 4)) < 0.1
+        got = close_clusters(a, [step] * 6, vel, gyro, quat, contact)
+        for f, s, i in zip(b, got, range(6), strict=True):
+            f.add_ticks(vel[i], gyro[i], quat[i], contact[i])
+            want = f.close(step)
+            for k in ("vel", "gyro", "quat", "contact"):
+                np.testing.assert_array_equal(getattr(s, k), getattr(want, k), err_msg=k)
+                assert getattr(s, k).dtype == getattr(want, k).dtype
+            assert (s.n_air, s.n_ticks, s.cluster_id) == (want.n_air, want.n_ticks, step)
+    assert [f.n_air for f in a] == [f.n_air for f in b] and any(f.n_air for f in a)
+    assert all(f.k == 0 for f in a)

@@ -87,3 +87,31 @@ def test_timing_conversions() -> None:
     assert t.cluster_s == pytest.approx(5 / 60)
     with pytest.raises(ValueError):
         TimingConfig(n_step=0)
+
+
+def test_reward_batch_is_the_reward_of_every_row_bit_for_bit() -> None:
+    """reward_batch (the batched envs' reward, rat_hil.sim.batched) against Reward on each
+    row: random clusters, upside-down and tilted ones near the fall threshold, degenerate
+    quaternions (zero, NaN), velocities across T_vel, trapped and not."""
+    from rat_hil.core.reward import reward_batch
+
+    rng = np.random.default_rng(0)
+    g = 4000
+    quat = rng.normal(size=(g, 4)).astype(np.float32)
+    quat[:5] = 0.0  # no attitude: the identity matrix
+    quat[5:8] = np.nan
+    quat[8:200, 1:3] *= 0.2  # near upright: tilts about the 60 degree threshold
+    vel = (rng.normal(size=(g, 3)) * rng.choice([0.05, 0.5, 2.0], size=(g, 1))).astype(np.float32)
+    n_air = rng.integers(0, 15, g)
+    action, prev = rng.uniform(-1, 1, (g, 8)), rng.uniform(-1, 1, (g, 8))
+    batch = reward_batch(REWARD, vel, quat, n_air, action, prev)
+    want = [
+        REWARD(state(vel=vel[i], quat=quat[i], n_air=int(n_air[i])), action[i], prev[i])
+        for i in range(g)
+    ]
+    for name in ("forward", "trap", "energy", "forward_velocity_m_s", "trapped", "fallen"):
+        got = getattr(batch, name)
+        ref = np.array([getattr(w, name) for w in want], dtype=got.dtype)
+        np.testing.assert_array_equal(got, ref, err_msg=name)
+    np.testing.assert_array_equal(batch.total, [w.total for w in want])
+    assert batch.fallen.any() and not batch.fallen.all() and batch.trapped.any()

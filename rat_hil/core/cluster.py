@@ -142,3 +142,40 @@ class TimeCluster:
         )
         self._begin()
         return state
+
+
+def close_clusters(
+    filters: list[TimeCluster],
+    cluster_ids: list[int],
+    vel: np.ndarray,
+    gyro: np.ndarray,
+    quat: np.ndarray,
+    contact: np.ndarray,
+) -> list[ClusterState]:
+    """add_ticks then close on every filter of a batch, each fed its own row of k ticks
+    (vel, gyro (g, k, 3), quat (g, k, 4), contact (g, k, 4)): the same float32 operations,
+    element by element, vectorised over the filters (rat_hil.sim.batched). Every filter must
+    have an empty cluster open and all the same mode."""
+    if not filters or any(f.k or f.mode != filters[0].mode for f in filters):
+        raise ValueError("close_clusters: filters of one mode, each with an empty cluster")
+    xs = np.concatenate((vel, gyro, quat), axis=2, dtype=_F32)  # (g, k, 10)
+    contact = np.asarray(contact, bool)
+    k = xs.shape[1]
+    if filters[0].mode == "last":
+        mean, ors = xs[:, -1].copy(), contact[:, -1].copy()
+    else:
+        mean = np.zeros((len(filters), 10), _F32)
+        for i in range(k):
+            w_old, w_new = _weights(i + 1)
+            mean *= w_old
+            x = xs[:, i]
+            x *= w_new
+            mean += x
+        ors = np.logical_or.reduce(contact, axis=1)
+    states = []
+    for f, cid, m, c in zip(filters, cluster_ids, mean, ors, strict=True):
+        f.n_air = 0 if c.any() else f.n_air + 1
+        # the filter's open cluster stays empty: nothing was added to it
+        vel_, gyro_, quat_ = m[0:3].copy(), m[3:6].copy(), m[6:10].copy()
+        states.append(ClusterState(cid, vel_, gyro_, quat_, c.copy(), f.n_air, k))
+    return states

@@ -90,3 +90,61 @@ class Reward:
             trapped=trapped,
             fallen=fallen,
         )
+
+
+@dataclass(frozen=True)
+class RewardBatch:
+    """RewardTerms of a batch of clusters, one entry per row (Reward.batch)."""
+
+    forward: np.ndarray
+    trap: np.ndarray
+    energy: np.ndarray
+    forward_velocity_m_s: np.ndarray
+    trapped: np.ndarray  # bool
+    fallen: np.ndarray  # bool
+
+    @property
+    def total(self) -> np.ndarray:
+        return self.forward + self.trap + self.energy
+
+
+def reward_batch(
+    reward: Reward,
+    vel: np.ndarray,
+    quat: np.ndarray,
+    n_air: np.ndarray,
+    action: np.ndarray,
+    prev_action: np.ndarray,
+) -> RewardBatch:
+    """Reward.__call__ of g clusters at once (vel (g, 3), quat (g, 4), n_air (g,), actions
+    (g, 8)): the same float64 operations on every row, in the same order (numpy's matmul and
+    dot run the same BLAS call per row as on one matrix, its reductions sum a row as they
+    sum a vector: tests/test_reward.py holds it to the scalar reward bit for bit)."""
+    cfg = reward.config
+    q = np.asarray(quat, np.float64)
+    # quat_to_matrix: the norm as np.linalg.norm takes it (sqrt of the dot product)
+    norm = np.sqrt(np.matmul(q[:, None, :], q[:, :, None])[:, 0, 0])
+    ok = np.isfinite(norm) & (norm >= 1e-9)
+    w, x, y, z = (q / np.where(ok, norm, 1.0)[:, None]).T
+    rot = np.empty((len(q), 3, 3))
+    rot[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    rot[:, 0, 1] = 2 * (x * y - w * z)
+    rot[:, 0, 2] = 2 * (x * z + w * y)
+    rot[:, 1, 0] = 2 * (x * y + w * z)
+    rot[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    rot[:, 1, 2] = 2 * (y * z - w * x)
+    rot[:, 2, 0] = 2 * (x * z - w * y)
+    rot[:, 2, 1] = 2 * (y * z + w * x)
+    rot[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    rot[~ok] = np.eye(3)
+    v_world = np.matmul(rot, np.asarray(vel, np.float64)[:, :, None])[:, :, 0]
+    u = np.asarray(cfg.u_dir, dtype=np.float64)
+    v_fwd = np.matmul(v_world[:, None, :], u[:, None])[:, 0, 0]
+    r_forward = np.where(v_fwd < cfg.t_vel_m_s, cfg.w_vel * v_fwd, -cfg.w_vel)
+    trapped = np.asarray(n_air) >= reward.trap_clusters
+    tilt = np.degrees(np.arccos(np.minimum(np.maximum(rot[:, 2, 2], -1.0), 1.0)))
+    fallen = tilt > cfg.fall_tilt_deg
+    r_trap = np.where(trapped | fallen, -cfg.k_trap, 0.0)
+    change = np.abs(np.asarray(action, np.float64) - np.asarray(prev_action, np.float64))
+    r_energy = -cfg.w_energy * change.sum(axis=1)
+    return RewardBatch(r_forward, r_trap, r_energy, v_fwd, trapped, fallen)

@@ -54,6 +54,8 @@ def _lib() -> Any:
         lib.ratfw_est_set_lin_acc_comp.restype = ct.c_int
         lib.ratfw_est_rearm.argtypes = [p]
         lib.ratfw_est_rearm.restype = None
+        lib.ratfw_host_est_step_batch.argtypes = [p, ct.c_uint32, ct.c_uint32, p, p, p, p, p]
+        lib.ratfw_host_est_step_batch.restype = None
         _declared.add(id(lib))
     return lib
 
@@ -145,3 +147,35 @@ class CEstimator:
             acc_bias=np.frombuffer(ab, np.float32).copy(),
             gyro_bias=np.frombuffer(gb, np.float32).copy(),
         )
+
+
+def step_ticks_batch(
+    estimators: Sequence[CEstimator],
+    acc: np.ndarray,
+    gyro: np.ndarray,
+    contacts: np.ndarray,
+    angles: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CEstimator.step_ticks of g estimators in one C call (ratfw_host_est_step_batch, the
+    same ratfw_est_step per tick, without the GIL): acc, gyro (g, k, 3), contacts (g, k, 4)
+    bool, angles (g, 8) -> vel (g, k, 3), gyro (g, k, 3), quat (g, k, 4), float32."""
+    g, k = acc.shape[:2]
+    a32 = np.ascontiguousarray(acc, np.float32)
+    g32 = np.ascontiguousarray(gyro, np.float32)
+    c8 = np.ascontiguousarray(contacts, np.uint8)
+    ang = np.ascontiguousarray(angles, np.float32)
+    if c8.shape != (g, k, 4) or ang.shape != (g, N_SERVOS) or g32.shape != a32.shape:
+        raise ValueError("step_ticks_batch: shapes (g, k, 3), (g, k, 3), (g, k, 4), (g, 8)")
+    out = np.empty((g, k, _OUT_FLOATS), np.float32)
+    ptrs = (ct.c_void_p * g)(*[e._e.value for e in estimators])
+    _lib().ratfw_host_est_step_batch(
+        ptrs,
+        g,
+        k,
+        a32.ctypes.data,
+        g32.ctypes.data,
+        c8.ctypes.data,
+        ang.ctypes.data,
+        out.ctypes.data,
+    )
+    return out[..., 0:3], out[..., 3:6], out[..., 6:10]

@@ -9,6 +9,7 @@ that estimate; the twin's velocimeter and pose go to `truth` only (rewards, eval
 
 from __future__ import annotations
 
+from collections import deque
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,6 +64,12 @@ class SimRobot(Robot):
             caps.add("estimator")
         self._cluster_id = 0
         self._start = np.zeros(3)
+        #: the tick history (Robot.ticks) as one entry per cluster, its TickRecords made
+        #: only when asked for: (cluster id, times, acc, gyro, vel, quat, force, contact,
+        #: servo targets), the arrays one row per tick
+        self._tick_blocks: deque[tuple[Any, ...]] = deque(
+            maxlen=-(-(self._ticks.maxlen or 1) // self.timing.n_step) + 1
+        )
         #: the mujoco.rollout object the twin's clusters run on (None: the twin's own, on the
         #: calling thread); rat_hil.training.batch gives each stepping thread its own
         self.rollout_runner: Any = None
@@ -88,13 +95,22 @@ class SimRobot(Robot):
             self._truth_cluster.reset()
         if self._estimator is not None:
             self._estimator.reset()  # as the firmware at the first action after arming
-        self._ticks.clear()
+        self._tick_blocks.clear()
         self._cluster_id = 0
         self._start = self.twin.trunk_position().copy()
         return self._run_cluster(np.zeros(N_SERVOS))
 
     def step(self, action: np.ndarray) -> ClusterState:
         return self._run_cluster(check_action(action))
+
+    def ticks(self) -> list[TickRecord]:
+        """Recent per-tick samples, oldest first (Robot.ticks: the last tick_history)."""
+        records = [
+            TickRecord(cid, t, *rows, targets)
+            for cid, ts, *arrays, targets in self._tick_blocks
+            for t, *rows in zip(ts.tolist(), *arrays, strict=True)
+        ]
+        return records[-(self._ticks.maxlen or len(records)) :]
 
     def commanded_angles(self, action: np.ndarray) -> np.ndarray:
         """The servo angles the firmware commands for this action: the estimator's
@@ -122,13 +138,8 @@ class SimRobot(Robot):
             self._cluster.add_ticks(vel, est_gyro, quat, ticks.contact)
         else:
             self._cluster.add_ticks(vel, gyro, quat, ticks.contact)
-        cid, t, force, contact = self._cluster_id, ticks.t.tolist(), ticks.foot_force, ticks.contact
-        for k in range(n):
-            self._ticks.append(
-                TickRecord(
-                    cid, t[k], acc[k], gyro[k], vel[k], quat[k], force[k], contact[k], targets
-                )
-            )
+        block = (acc, gyro, vel, quat, ticks.foot_force, ticks.contact)
+        self._tick_blocks.append((self._cluster_id, ticks.t, *block, targets))
         state = self._cluster.close(self._cluster_id)
         if self._truth_cluster is not None:
             truth = self._truth_cluster.close(self._cluster_id)
@@ -151,6 +162,14 @@ def firmware_angles(action: np.ndarray) -> np.ndarray:
     return np.array(
         [servo_map(float(a), cal)[0] for a in np.asarray(action, np.float32)], np.float32
     )
+
+
+def firmware_angles_batch(actions: np.ndarray) -> np.ndarray:
+    """firmware_angles of every row of actions (g, 8) in one C call (ratfw_servo_map per
+    value, ratfw_host_servo_map_batch), float32 (g, 8)."""
+    from rat_hil.native.binding import servo_map_batch
+
+    return servo_map_batch(actions, _default_cal())
 
 
 _CAL = None

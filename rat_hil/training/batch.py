@@ -2,14 +2,16 @@
 
 BatchRunner is VecRunner's drop-in (same reset / step / episodes / close and the same
 per-env seeds), for `rat-hil train --threads N`. Each env is an ordinary RatEnv from the
-same factory, so resets, randomisation, the time cluster, the estimator and the reward are
-the single env's code, and the transitions are the single env's bit for bit
-(tests/test_batch.py). A time cluster's physics runs as one `mujoco.rollout` call per env
-(Twin.step_ticks), in C without the GIL, so N threads (one per core) step N groups of envs
-at once; the Python between the calls (time cluster, C estimator through ctypes, reward)
-of one thread overlaps the physics of the others. No processes, no pipes: observations and
-actions stay numpy arrays of this process. Policy inference is batched by the learner (one
-forward pass for all envs per step).
+same factory, and the transitions are the single env's bit for bit (tests/test_batch.py).
+The envs are split into N groups, one per thread (one thread per core). A group of plain
+twin envs steps as one computation (rat_hil.sim.batched.BatchedEnvs): the servo set
+points, the IMU model, the time clusters, the reward and the state vectorised over the
+group's envs, the C estimator of all of them in one ctypes call, and each env's physics as
+one `mujoco.rollout` call (Twin.run_block), in C without the GIL; the Python of one thread
+overlaps the physics of the others. Resets (and any env the vectorised step cannot take,
+e.g. a robot with its own commanded angles) run the single env's code. No processes, no
+pipes: observations and actions stay numpy arrays of this process. Policy inference is
+batched by the learner (one forward pass for all envs per step).
 
 Threads rather than worker processes (VecRunner's n_workers): measured on this 2-core
 machine in rat_hil.bench.train_speed (docs/results/train_speed.md).
@@ -24,6 +26,7 @@ from typing import Any
 import numpy as np
 from mujoco import rollout
 
+from rat_hil.sim.batched import BatchedEnvs, batchable
 from rat_hil.training.vec import EnvFn, StepResult, _Slot
 
 
@@ -100,6 +103,12 @@ class BatchRunner:
                 robot = getattr(self._slots[i].env.unwrapped, "robot", None)
                 if robot is not None and hasattr(robot, "rollout_runner"):
                     robot.rollout_runner = self._runners[t]
+        # a group of plain twin envs steps as one vectorised computation (rat_hil.sim.
+        # batched); any other group env by env
+        self._batches: list[BatchedEnvs | None] = []
+        for group in self._groups:
+            envs = [self._slots[i].env for i in group]
+            self._batches.append(BatchedEnvs(envs) if batchable(envs) else None)
         self._pool = _Pool(self.threads) if self.threads > 1 else None
 
     def _each(self, fn: Callable[[_Slot, int], Any]) -> list[Any]:
@@ -120,7 +129,26 @@ class BatchRunner:
         return np.stack(self._each(lambda s, _: s.reset()))
 
     def step(self, actions: np.ndarray) -> list[StepResult]:
-        return self._each(lambda s, i: s.step(actions[i]))
+        out: list[Any] = [None] * self.n_envs
+
+        def group(t: int) -> None:
+            idx, batch = self._groups[t], self._batches[t]
+            if batch is None:
+                for i in idx:
+                    out[i] = self._slots[i].step(actions[i])
+                return
+            batch.begin(actions[idx])
+            runner = self._runners[t]
+            for j in range(len(idx)):  # the physics, one rollout call per env, GIL released
+                batch.run(j, runner)
+            for i, res in zip(idx, batch.end(), strict=True):
+                out[i] = self._slots[i].finish(*res)
+
+        if self._pool is None:
+            group(0)
+        else:
+            self._pool.run(group)
+        return out
 
     def episodes(self) -> list[int]:
         return [s.episode for s in self._slots]

@@ -12,7 +12,7 @@ import functools
 import json
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -26,6 +26,7 @@ from rat_hil.training.config import TrainConfig
 from rat_hil.training.curves import plot_curve, write_csv
 from rat_hil.training.model import ActorCritic
 from rat_hil.training.normalizer import RunningMeanStd
+from rat_hil.training.update import FlatAdam, FlatParams, policy_act, ppo_update
 from rat_hil.training.vec import EnvFn, EpisodeRecord, VecRunner
 
 CHECKPOINT = "checkpoint.pt"
@@ -116,7 +117,9 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         self.model = ActorCritic(cfg.n_obs, N_SERVOS, cfg.hidden, cfg.log_std_init)
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, eps=1e-5)
+        # torch.optim.Adam's numbers on flat buffers (rat_hil.training.update)
+        self.flat = FlatParams(self.model.parameters())
+        self.opt = FlatAdam(self.flat, lr=cfg.lr, eps=1e-5)
         self.rms = RunningMeanStd((cfg.n_obs,))
         self.update = 0
         self.clusters = 0
@@ -365,8 +368,7 @@ class Trainer:
         step_rewards: list[float] = []
         while not buf.full:
             x = self._norm(obs)
-            with torch.no_grad():
-                act, logp, val = model.act(x)
+            act, logp, val = policy_act(model, x)  # ActorCritic.act's numbers and draws
             a = act.numpy()
             results = vec.step(np.clip(a, -1.0, 1.0))  # the env only accepts [-1, 1]
             rew = np.array([r[1] for r in results], np.float32)
@@ -389,54 +391,11 @@ class Trainer:
         self._step_rewards = step_rewards
         return episodes, obs
 
-    def _minibatches(self, n: int) -> Iterator[torch.Tensor]:
-        """Every epoch's minibatch indices in one sequence, each epoch's permutation drawn as
-        that epoch starts: the KL stop in _learn ends the whole update with one break."""
-        for _ in range(self.cfg.epochs):
-            perm = torch.as_tensor(self.rng.permutation(n))
-            for start in range(0, n, self.cfg.minibatch):
-                yield perm[start : start + self.cfg.minibatch]
-
     def _learn(self, buf: RolloutBuffer) -> dict[str, float]:
-        cfg = self.cfg
-        data = {k: torch.as_tensor(v) for k, v in buf.flat().items()}
-        n = data["obs"].shape[0]
-        pl, vl, ent, kl, cf, count = 0.0, 0.0, 0.0, 0.0, 0.0, 0
-        stop = float("inf") if cfg.target_kl is None else 1.5 * cfg.target_kl
-        for idx in self._minibatches(n):
-            adv = data["adv"][idx]
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-            logp, entropy, value = self.model.evaluate(data["obs"][idx], data["act"][idx])
-            log_ratio = logp - data["logp"][idx]
-            ratio = torch.exp(log_ratio)
-            with torch.no_grad():
-                mb_kl = float(((ratio - 1) - log_ratio).mean())
-            if mb_kl > stop and count:  # this minibatch's step would go too far
-                break
-            surr = torch.min(ratio * adv, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv)
-            policy_loss = -surr.mean()
-            value_loss = 0.5 * (data["ret"][idx] - value).pow(2).mean()
-            loss = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy.mean()
-            self.opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm)
-            self.opt.step()
-            kl += mb_kl
-            with torch.no_grad():
-                cf += float(((ratio - 1).abs() > cfg.clip).float().mean())
-            pl, vl, ent = (
-                pl + policy_loss.item(),
-                vl + value_loss.item(),
-                ent + entropy.mean().item(),
-            )
-            count += 1
-        return {
-            "policy_loss": pl / count,
-            "value_loss": vl / count,
-            "entropy": ent / count,
-            "approx_kl": kl / count,
-            "clip_frac": cf / count,
-        }
+        """`epochs` passes of clipped-surrogate minibatch steps over the buffer, each epoch's
+        permutation drawn as it starts; the KL stop (target_kl) ends the whole update
+        (rat_hil.training.update: the same numbers as the update as first written)."""
+        return ppo_update(self.model, self.flat, self.opt, self.cfg, self.rng, buf.flat())
 
     def _row(
         self, episodes: list[EpisodeRecord], stats: dict[str, float], clusters_per_s: float

@@ -60,11 +60,18 @@ class _Slot:
         return np.asarray(obs, np.float32)
 
     def step(self, action: np.ndarray) -> StepResult:
-        obs, rew, term, trunc, info = self.env.step(action)
+        return self.finish(*self.env.step(action))
+
+    def finish(
+        self, obs: np.ndarray, rew: float, term: bool, trunc: bool, info: dict[str, Any] | None
+    ) -> StepResult:
+        """The bookkeeping of one env step (its return, the episode record, the auto-reset);
+        `info` is read only at an episode's end."""
         self.ret += float(rew)
         self.len += 1
         final, record = None, None
         if term or trunc:
+            assert info is not None
             final = np.asarray(obs, np.float32)
             record = EpisodeRecord(
                 self.index,

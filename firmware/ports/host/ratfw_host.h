@@ -38,6 +38,17 @@ int ratfw_host_set_link(ratfw_t *fw, int which);
 /** RATFW_VERSION_U32 of the library. */
 unsigned long ratfw_host_version(void);
 
+/* ratfw_host_batch.c: loops over core calls for the batched training envs. */
+/** ratfw_est_step of k ticks on each of n estimators, every estimator's ticks with its own
+ *  commanded angles: acc and gyro [n][k][3], contacts [n][k][4] (nonzero: foot k on the
+ *  ground, bit k of the call's contacts), angles [n][RATFW_N_SERVOS] -> out [n][k]. */
+void ratfw_host_est_step_batch(ratfw_est_t *const *est, uint32_t n, uint32_t k,
+                               const float *acc, const float *gyro, const uint8_t *contacts,
+                               const float *angles, ratfw_est_out_t *out);
+/** ratfw_servo_map of n actions with one calibration: the applied angles (rad). */
+void ratfw_host_servo_map_batch(const ratfw_servo_cal_t *cal, uint32_t n, const float *actions,
+                                float *angles);
+
 #ifdef __cplusplus
 }
 #endif
