@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +75,8 @@ def evaluate_teacher(
     if workers <= 1:
         result.episodes.extend(map(_episode, tasks))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # spawned, not forked: a fork after torch has run its thread pool here can deadlock
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
             result.episodes.extend(pool.map(_episode, tasks))  # map keeps the seed order
     return result
 
