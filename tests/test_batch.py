@@ -166,7 +166,7 @@ def test_batched_transitions_are_the_single_envs(
     )
     ref = _transitions(VecRunner(env_fn, n_envs, 1, seed), 30, seed)
     runner = BatchRunner(env_fn, n_envs, threads, seed)
-    assert all(b is not None for b in runner._batches)  # vectorised, not env by env
+    assert runner._batch is not None  # vectorised, not env by env
     got = _transitions(runner, 30, seed)
     _assert_same(got, ref)
     seen = {legs for row in ref[1::2] if isinstance(row[0], tuple) for legs in row}
@@ -193,7 +193,7 @@ def test_batched_history_and_privileged_envs_are_the_single_envs(
     )
     ref = _transitions(VecRunner(env_fn, 4, 1, 9), 40, 9)
     runner = BatchRunner(env_fn, 4, 2, 9)
-    assert all(b is not None for b in runner._batches)
+    assert runner._batch is not None
     _assert_same(_transitions(runner, 40, 9), ref)
 
 
@@ -210,7 +210,7 @@ def test_envs_the_vectorised_step_cannot_take_are_stepped_one_by_one() -> None:
         return env
 
     runner = BatchRunner(env_fn, 3, 2, 4)
-    assert runner._batches == [None, None]
+    assert runner._batch is None
     assert not batchable([env_fn()]) and batchable(
         [make_rat_env("plane", 5, "mean", 60.0, 60, 0.0)]
     )

@@ -118,7 +118,7 @@ def test_close_clusters_is_add_ticks_and_close_of_each_filter(mode: str) -> None
     for step in range(20):
         vel, gyro = rng.normal(size=(6, 5, 3)), rng.normal(size=(6, 5, 3)).astype(np.float32)
         quat, contact = rng.normal(size=(6, 5, 4)), rng.random((6, 5, 4)) < 0.1
-        got = close_clusters(a, [step] * 6, vel, gyro, quat, contact)
+        got, mean, ors = close_clusters(a, [step] * 6, vel, gyro, quat, contact)
         for f, s, i in zip(b, got, range(6), strict=True):
             f.add_ticks(vel[i], gyro[i], quat[i], contact[i])
             want = f.close(step)
@@ -126,5 +126,7 @@ def test_close_clusters_is_add_ticks_and_close_of_each_filter(mode: str) -> None
                 np.testing.assert_array_equal(getattr(s, k), getattr(want, k), err_msg=k)
                 assert getattr(s, k).dtype == getattr(want, k).dtype
             assert (s.n_air, s.n_ticks, s.cluster_id) == (want.n_air, want.n_ticks, step)
+        np.testing.assert_array_equal(mean[:, 6:10], np.stack([s.quat for s in got]))
+        np.testing.assert_array_equal(ors, np.stack([s.contact for s in got]))
     assert [f.n_air for f in a] == [f.n_air for f in b] and any(f.n_air for f in a)
     assert all(f.k == 0 for f in a)

@@ -166,7 +166,7 @@ def test_policy_act_is_actor_critic_act() -> None:
     """The collection's policy step: ActorCritic.act's action, log-probability and value
     bit for bit, drawing the same numbers from torch's generator."""
     from rat_hil.training.model import ActorCritic
-    from rat_hil.training.update import policy_act
+    from rat_hil.training.update import PolicyAct, policy_act
 
     model = ActorCritic(23, 8, 64, -1.6)
     x = torch.randn(16, 23, generator=torch.Generator().manual_seed(1))
@@ -179,3 +179,25 @@ def test_policy_act_is_actor_critic_act() -> None:
     assert torch.equal(torch.get_rng_state(), after_ref)
     for a, b in zip(got, ref, strict=True):
         np.testing.assert_array_equal(_bits(a), _bits(b))
+    # a collection's steps with the scale's terms kept: the same as act() at every step
+    act = PolicyAct(model, 16)
+    for seed in (8, 9):
+        torch.manual_seed(seed)
+        with torch.no_grad():
+            ref = model.act(x)
+        torch.manual_seed(seed)
+        for a, b in zip(act(x), ref, strict=True):
+            np.testing.assert_array_equal(_bits(a), _bits(b))
+
+
+def test_a_mean_over_rows_is_each_rows_mean() -> None:
+    """What the update's deferred statistics rely on: the mean of each row of stacked
+    minibatches (dim=1) is that minibatch's own mean, bit for bit (the KL; the clip fraction,
+    a mean of zeros and ones, is exact in any order)."""
+    g = torch.Generator().manual_seed(3)
+    for _ in range(300):
+        scale = 10.0 ** int(torch.randint(-4, 3, (1,), generator=g))
+        rows = torch.randn(32, 64, generator=g) * scale
+        np.testing.assert_array_equal(
+            _bits(rows.mean(dim=1)), _bits(torch.stack([r.mean() for r in rows]))
+        )

@@ -7,14 +7,17 @@ Every configuration is the time-cluster learner (its default hyper-parameters: N
 10 epochs of minibatch 64) from the same seed on the nominal twin:
 - `default`: what `rat-hil train` runs without options (VecRunner, 2 envs, in-process);
 - `processes`: VecRunner with 2 worker processes over --envs envs (pipes);
-- `threads-1`, `threads-N`: rat_hil.training.batch, --envs envs in this process, a time
-  cluster as one mujoco.rollout call per env, on 1 or N threads (`rat-hil train --threads`).
-The headline run (threads-N) records every env's per-substep set points and episode start
-states as it trains (rat_hil.bench.twin_speed's replay, per env); after training they are
-replayed as a Python loop of bare `mj_step` on one core (the raw rate), and the replay must
-end in each env's final state bit for bit. ratio = training ticks/s / raw ticks/s, where a
-training tick is one of a transition's N_step ticks (the reset clusters' physics is replayed
-but not counted as training).
+- `threads-1`, `threads-N`: rat_hil.training.batch, --envs envs in this process stepped as
+  one vectorised computation, each env's time cluster one mujoco.rollout call, the physics
+  on 1 or N threads (`rat-hil train --threads`).
+Every run records every env's per-substep set points and episode start states as it trains
+(its twins' run_block and reset wrapped: rat_hil.bench.twin_speed's replay, per env); after
+training they are replayed as a Python loop of bare `mj_step` on one core (the raw rate),
+and the replay must end in each env's final state bit for bit. ratio = training ticks/s /
+raw ticks/s, where a training tick is one of a transition's N_step ticks (the reset
+clusters' physics is replayed but not counted as training). Beside the wall clock, each run
+reports its CPU time over the learner's clock (all threads), the part of it in the physics
+calls and in the PPO update, which say what 2 idle cores would give on a shared machine.
 """
 
 from __future__ import annotations
@@ -53,14 +56,21 @@ def _cpu() -> tuple[float, float, float]:
     return time.perf_counter(), busy, own
 
 
+def _own_cpu() -> float:
+    """This process's and its waited-for children's CPU s (all their threads), as _cpu()."""
+    return _cpu()[2]
+
+
 def _others(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
     """Cores other work kept busy between two _cpu() snapshots."""
     return max(0.0, ((b[1] - a[1]) - (b[2] - a[2])) / max(b[0] - a[0], 1e-9))
 
 
 class _Recorder:
-    """Wraps a twin's step_ticks and reset: the inputs of every cluster, every episode's
-    start state and the final qpos, as the training ran them."""
+    """Wraps a twin's run_block (the physics of every cluster, Twin.step_ticks' and the
+    batched envs' alike) and reset: the inputs of every cluster, every episode's start state
+    and the final qpos, as the training ran them, and the CPU time of the physics calls (the
+    calling thread's: the rollout runs on it)."""
 
     def __init__(self, twin: Any) -> None:
         import mujoco
@@ -68,13 +78,15 @@ class _Recorder:
         self.twin = twin
         self.rows: list[np.ndarray] = []
         self.starts: list[tuple[int, np.ndarray]] = []
+        self.physics_cpu_s = 0.0
         self.kind = mujoco.mjtState.mjSTATE_INTEGRATION
-        real_ticks, real_reset = twin.step_ticks, twin.reset
+        real_run, real_reset = twin.run_block, twin.reset
 
-        def step_ticks(n_ticks: int, runner: Any = None) -> Any:
-            out = real_ticks(n_ticks, runner)
+        def run_block(n_ticks: int, runner: Any = None) -> None:
+            c0 = time.thread_time()
+            real_run(n_ticks, runner)
+            self.physics_cpu_s += time.thread_time() - c0
             self.rows.append(twin._block_bufs[n_ticks][2][0].copy())
-            return out
 
         def reset(*args: Any, **kwargs: Any) -> None:
             real_reset(*args, **kwargs)
@@ -83,7 +95,7 @@ class _Recorder:
             mujoco.mj_getState(m, d, state, self.kind)
             self.starts.append((len(self.rows), state))
 
-        twin.step_ticks, twin.reset = step_ticks, reset
+        twin.run_block, twin.reset = run_block, reset
         # the state the runner's construction reset left (the first reset was before us)
         state = np.empty(mujoco.mj_stateSize(twin.model, self.kind))
         mujoco.mj_getState(twin.model, twin.data, state, self.kind)
@@ -153,6 +165,10 @@ def _train(
     )
     recorders: list[_Recorder] = []
     finals: list[np.ndarray] = []
+    # this process's CPU time over the learner's clock: from the envs' first reset to the
+    # last update's end (its checkpoint, the curve's plot and the runner's start-up aside),
+    # and the update's (the thread that runs it)
+    clock = {"start": 0.0, "checkpoint": 0.0, "update": 0.0}
 
     class Recording(Trainer):
         def make_runner(self) -> Any:
@@ -166,7 +182,19 @@ def _train(
                     real_close()
 
                 runner.close = close  # type: ignore[method-assign]
+            clock["start"] = _own_cpu()
             return runner
+
+        def _learn(self, buf: Any) -> dict[str, float]:
+            c0 = time.thread_time()
+            out = super()._learn(buf)
+            clock["update"] += time.thread_time() - c0
+            return out
+
+        def checkpoint(self) -> None:
+            c0 = _own_cpu()
+            super().checkpoint()
+            clock["checkpoint"] += _own_cpu() - c0
 
     with tempfile.TemporaryDirectory() as out:
         tr = Recording(cfg, out, resume=False)
@@ -175,6 +203,7 @@ def _train(
         tr.train()
         wall = time.perf_counter() - t0
         load1, cpu1 = _load(), _cpu()
+        train_cpu = cpu1[2] - clock["start"] - clock["checkpoint"]
     ticks = tr.clusters * cfg.n_step
     collect_s = sum(cfg.buffer_size / r["clusters_per_s"] for r in tr.rows)
     # the learner's clock (collection and updates; not the runner's start-up, which for
@@ -201,9 +230,15 @@ def _train(
         "load_after": load1,
         "other_work_cores": _others(cpu0, cpu1),
         # this process's CPU time (all its threads, and worker processes once joined) per
-        # training tick: what the run costs, whatever else the machine was doing
-        "cpu_us_per_tick": (cpu1[2] - cpu0[2]) / ticks * 1e6,
+        # training tick over the learner's clock (the interval training ticks/s counts): what
+        # the run costs, whatever else the machine was doing; and over the whole call, the
+        # runner's start-up, the final checkpoint and its plot included
+        "cpu_us_per_tick": train_cpu / ticks * 1e6,
+        "cpu_us_per_tick_with_startup": (cpu1[2] - cpu0[2]) / ticks * 1e6,
+        "update_cpu_us_per_tick": clock["update"] / ticks * 1e6,
     }
+    if recorders:  # the physics calls' CPU, every cluster's (the reset clusters' too)
+        result["physics_cpu_us_per_tick"] = sum(r.physics_cpu_s for r in recorders) / ticks * 1e6
     if record:
         result["_recorders"], result["_finals"] = recorders, finals
     return result
@@ -290,6 +325,13 @@ def main() -> None:
     # collection perfectly parallel and free, the update serial after it
     ceiling = raw_cluster_us / (raw_cluster_us / cores + update_us)
     cpu_bound = cores * head["raw_cpu_us_per_tick"] / head["cpu_us_per_tick"]
+    # where the headline run's CPU went: its physics calls (on the threads, in parallel),
+    # the update and everything else (on the learner's thread, while the threads wait)
+    phys_cpu, upd_cpu = head["physics_cpu_us_per_tick"], head["update_cpu_us_per_tick"]
+    serial_cpu = head["cpu_us_per_tick"] - phys_cpu
+    design_bound = head["raw_cpu_us_per_tick"] / (phys_cpu / cores + serial_cpu)
+    # what the serial part may cost for the goal, the physics on every core
+    serial_budget = head["raw_cpu_us_per_tick"] / 1.5 - phys_cpu / cores
     data = {
         "ratio": ratio,
         "goal": 1.5,
@@ -303,6 +345,11 @@ def main() -> None:
         "raw_us_per_cluster": raw_cluster_us,
         "ceiling_ratio_with_serial_updates": ceiling,
         "cpu_bound_ratio": cpu_bound,
+        "physics_cpu_us_per_tick": phys_cpu,
+        "update_cpu_us_per_tick": upd_cpu,
+        "serial_cpu_us_per_tick": serial_cpu,
+        "design_bound_ratio": design_bound,
+        "serial_budget_us_per_tick_for_goal": serial_budget,
         "load_average_start": load_start,
         "load_average_end": load_end,
         "other_work_cores": others,
@@ -351,14 +398,28 @@ def main() -> None:
         f"raw `mj_step` ticks/s, its trajectory | ratio over raw | CPU us per training tick | "
         f"other work, cores |\n|---|---|---|---|---|---|---|---|---|\n{rows}\n\n"
         f"**ratio = {ratio:.2f}** (goal >= 1.5).\n\n"
-        f"CPU time does not depend on what else the machine runs: the headline run spent "
-        f"{head['cpu_us_per_tick']:.0f} us of CPU per training tick (all its threads), the "
-        f"raw replay {head['raw_cpu_us_per_tick']:.0f} us of CPU per tick, so on {cores} "
-        f"idle cores, perfectly parallel, the ratio could be at most **{cpu_bound:.2f}** "
-        f"(an upper bound, not a measurement).\n\n"
-        f"The PPO update costs {update_us:.0f} us per cluster, serial (10 epochs x 32 "
-        f"minibatches per 2048 clusters, torch on one thread), against {raw_cluster_us:.0f} us "
-        f"of raw physics per cluster: even with collection perfectly parallel on "
+        f"CPU time depends far less than wall time on what else the machine runs (it still "
+        f"rises under load: shared caches and memory, the hypervisor), and both runs below are "
+        f"measured in the same benchmark: over the learner's clock the headline run spent "
+        f"{head['cpu_us_per_tick']:.0f} us of CPU per training tick (all its threads; "
+        f"{head['cpu_us_per_tick_with_startup']:.0f} with the runner's start-up and the final "
+        f"checkpoint), the raw replay {head['raw_cpu_us_per_tick']:.0f} us of CPU per tick, so "
+        f"on {cores} idle cores, perfectly parallel, the ratio could be at most "
+        f"**{cpu_bound:.2f}** (an upper bound, not a measurement).\n\n"
+        f"Where that CPU went: {phys_cpu:.0f} us per tick in the physics calls (one "
+        f"`mujoco.rollout` per env and cluster, on the {cores} threads; the episodes' reset "
+        f"clusters included), {upd_cpu:.0f} in the PPO update and "
+        f"{serial_cpu - upd_cpu:.0f} in the rest (the vectorised env step around the physics: "
+        f"set points, IMU model, C estimator, time clusters, reward, state; the learner's "
+        f"policy inference, normaliser and buffer), all of it but the physics on one thread "
+        f"while the others wait. With the physics spread over {cores} idle cores and the "
+        f"rest serial, as the runner runs it, the ratio would be about "
+        f"**{design_bound:.2f}**; the goal 1.5 leaves the serial part "
+        f"{serial_budget:.0f} us per tick, against {serial_cpu:.0f} us spent "
+        f"(the update alone {upd_cpu:.0f}).\n\n"
+        f"The PPO update took {update_us:.0f} us of wall time per cluster, serial (10 epochs x "
+        f"32 minibatches per 2048 clusters, torch on one thread), against {raw_cluster_us:.0f} "
+        f"us of raw physics per cluster: even with collection perfectly parallel on "
         f"{cores} cores and free of overhead, serial updates cap the ratio at "
         f"{ceiling:.2f}.\n\n"
         f"Load average (1, 5, 15 min) at the start {load_start}, at the end {load_end}, "

@@ -151,11 +151,13 @@ def close_clusters(
     gyro: np.ndarray,
     quat: np.ndarray,
     contact: np.ndarray,
-) -> list[ClusterState]:
+) -> tuple[list[ClusterState], np.ndarray, np.ndarray]:
     """add_ticks then close on every filter of a batch, each fed its own row of k ticks
     (vel, gyro (g, k, 3), quat (g, k, 4), contact (g, k, 4)): the same float32 operations,
     element by element, vectorised over the filters (rat_hil.sim.batched). Every filter must
-    have an empty cluster open and all the same mode."""
+    have an empty cluster open and all the same mode. Returns the states and, for a caller
+    that works on arrays, their values: (g, 10) float32 (vel, gyro, quat) and the contacts
+    (g, 4); each state's arrays are views of these (new at every call)."""
     if not filters or any(f.k or f.mode != filters[0].mode for f in filters):
         raise ValueError("close_clusters: filters of one mode, each with an empty cluster")
     xs = np.concatenate((vel, gyro, quat), axis=2, dtype=_F32)  # (g, k, 10)
@@ -173,9 +175,22 @@ def close_clusters(
             mean += x
         ors = np.logical_or.reduce(contact, axis=1)
     states = []
-    for f, cid, m, c in zip(filters, cluster_ids, mean, ors, strict=True):
-        f.n_air = 0 if c.any() else f.n_air + 1
-        # the filter's open cluster stays empty: nothing was added to it
-        vel_, gyro_, quat_ = m[0:3].copy(), m[3:6].copy(), m[6:10].copy()
-        states.append(ClusterState(cid, vel_, gyro_, quat_, c.copy(), f.n_air, k))
-    return states
+    airborne = (~ors.any(axis=1)).tolist()
+    for f, cid, m, c, air in zip(filters, cluster_ids, mean, ors, airborne, strict=True):
+        f.n_air = f.n_air + 1 if air else 0
+        # ClusterState(cid, vel, gyro, quat, contact, n_air, k): the same instance, its
+        # fields set directly instead of by the frozen dataclass's object.__setattr__ calls
+        state = object.__new__(ClusterState)
+        state.__dict__.update(
+            cluster_id=cid,
+            vel=m[0:3],
+            gyro=m[3:6],
+            quat=m[6:10],
+            contact=c,
+            n_air=f.n_air,
+            n_ticks=k,
+            flags=0,
+            truth={},
+        )
+        states.append(state)
+    return states, mean, ors

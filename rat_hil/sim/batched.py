@@ -26,7 +26,7 @@ from mujoco_twin.batch import TwinBatch
 from mujoco_twin.batch import batchable as twins_batchable
 from rat_hil.core.cluster import close_clusters
 from rat_hil.core.config import N_SERVOS
-from rat_hil.core.reward import RewardBatch, reward_batch
+from rat_hil.core.reward import reward_batch
 from rat_hil.robot.sim import ACTION_TO_RAD, SimRobot, firmware_angles_batch
 from rat_hil.sim.env import RatEnv
 
@@ -98,9 +98,10 @@ class BatchedEnvs:
         robots = self.robots
         b = self.twins.end()
         ids = [r._cluster_id for r in robots]
+        truth: list[Any] | None = None
         if self.estimated:
             assert b.imu_acc is not None and b.imu_gyro is not None
-            truth = close_clusters(
+            truth, truth_mean, _ = close_clusters(
                 [r._truth_cluster for r in robots],  # type: ignore[misc]
                 ids,
                 b.vel,
@@ -118,61 +119,83 @@ class BatchedEnvs:
                 b.contact,
                 firmware_angles_batch(a),
             )
-            gyro_ = est_gyro
         else:
-            truth = None
             acc, gyro, vel, quat = b.acc, b.gyro, b.vel, b.quat
-            gyro_ = gyro
-        states = close_clusters([r._cluster for r in robots], ids, vel, gyro_, quat, b.contact)
+            est_gyro = gyro
+        states, mean, ors = close_clusters(
+            [r._cluster for r in robots], ids, vel, est_gyro, quat, b.contact
+        )
         force = b.foot_force.mean(axis=1)
+        start = np.stack([r._start for r in robots])
+        position = np.stack([r.twin.data.site_xpos[r.twin._imu] for r in robots])  # trunk_position
+        distance = position[:, 0] - start[:, 0]
         for i, (r, state) in enumerate(zip(robots, states, strict=True)):
             block = (acc[i], gyro[i], vel[i], quat[i], b.foot_force[i], b.contact[i])
             r._tick_blocks.append((ids[i], b.t[i], *block, targets[i]))  # its tick history
-            if truth is not None:
-                state.truth.update(vel=truth[i].vel, gyro=truth[i].gyro, quat=truth[i].quat)
             r._cluster_id += 1
-            position = r.twin.trunk_position().copy()
-            state.truth["position"] = position
-            state.truth["forward_distance"] = np.array(position[0] - r._start[0])
-            state.truth["end_mark_x"] = np.array(r.twin.end_mark_x)
-            state.truth["foot_force"] = force[i]
-        return self._episodes(a, states)
-
-    def _episodes(self, a: np.ndarray, states: list[Any]) -> list[EnvStep]:
-        """ClusterEpisode.step (and RatEnv.step) after the robot's step, for every env."""
-        envs = self.envs
+            t = state.truth
+            if truth is not None:
+                tr = truth[i]
+                t["vel"], t["gyro"], t["quat"] = tr.vel, tr.gyro, tr.quat
+            t["position"] = position[i]
+            t["forward_distance"] = distance[i, ...]  # a 0-d array, as np.array(x - x0)
+            t["end_mark_x"] = np.array(r.twin.end_mark_x)
+            t["foot_force"] = force[i]
+        # ClusterEpisode.step: the reward entry of s_t from the robot's state, the learner's
+        # reward and termination from the twin's truth (estimated), in one reward batch
+        envs, g = self.envs, len(self.envs)
         prev = np.stack([e._prev_action for e in envs])
         n_air = np.array([s.n_air for s in states])
-
-        def rewards(vel: list[np.ndarray], quat: list[np.ndarray]) -> RewardBatch:
-            return reward_batch(envs[0].reward, np.stack(vel), np.stack(quat), n_air, a, prev)
-
-        est = rewards([s.vel for s in states], [s.quat for s in states])
-        terms = est
-        if self.estimated:  # the learner's reward and termination: the twin's truth
-            terms = rewards([s.truth["vel"] for s in states], [s.truth["quat"] for s in states])
-        obs = np.empty((len(envs), 23), np.float32)  # make_state, row by row
+        values = mean if truth is None else np.concatenate([mean, truth_mean])
+        rows = 1 if truth is None else 2
+        terms = reward_batch(
+            envs[0].reward,
+            values[:, 0:3],
+            values[:, 6:10],
+            np.tile(n_air, rows),
+            np.tile(a, (rows, 1)),
+            np.tile(prev, (rows, 1)),
+        )
+        total = terms.total
+        obs = np.empty((g, 23), np.float32)  # make_state
         obs[:, :N_SERVOS] = a
-        obs[:, N_SERVOS] = est.total
-        obs[:, 9:12] = [s.vel for s in states]
-        obs[:, 12:15] = [s.gyro for s in states]
-        obs[:, 15:19] = [s.quat for s in states]
-        obs[:, 19:23] = [s.contact for s in states]
-        total = terms.total.tolist()
-        trapped, fallen = terms.trapped.tolist(), terms.fallen.tolist()
+        obs[:, N_SERVOS] = total[:g]
+        obs[:, 9:19] = mean
+        obs[:, 19:23] = ors
+        learner = total[g:] if truth is not None else total
+        return self._episodes(
+            a,
+            states,
+            obs,
+            learner.tolist(),
+            terms.trapped[-g:].tolist(),
+            terms.fallen[-g:].tolist(),
+            (position[:, 0] >= np.array([r.twin.end_mark_x for r in robots])).tolist(),
+        )
+
+    def _episodes(
+        self,
+        a: np.ndarray,
+        states: list[Any],
+        obs: np.ndarray,
+        reward: list[float],
+        trapped: list[bool],
+        fallen: list[bool],
+        reached_end: list[bool],
+    ) -> list[EnvStep]:
+        """ClusterEpisode.step's bookkeeping (and RatEnv.step's observation) for every env."""
         limit = self.timing.episode_clusters
         out: list[EnvStep] = []
-        for i, (env, state) in enumerate(zip(envs, states, strict=True)):
+        for i, (env, state) in enumerate(zip(self.envs, states, strict=True)):
             env.last_cluster = state
             env._prev_action = a[i]
             env._clusters += 1
-            truth = state.truth
             termination = ""
             if trapped[i]:
                 termination = "trap"
             elif fallen[i]:
                 termination = "fall"
-            elif truth["position"][0] >= float(truth["end_mark_x"]):
+            elif reached_end[i]:
                 termination = "course_end"
             terminated = bool(termination)
             truncated = not terminated and limit is not None and env._clusters >= limit
@@ -187,7 +210,7 @@ class BatchedEnvs:
                     "clusters": env._clusters,
                     "sim_time_s": env._clusters * self.timing.cluster_s,
                     "termination": termination,
-                    "forward_distance_m": float(truth["forward_distance"]),
+                    "forward_distance_m": float(state.truth["forward_distance"]),
                 }
-            out.append((o, float(total[i]), terminated, truncated, info))
+            out.append((o, reward[i], terminated, truncated, info))
         return out

@@ -3,15 +3,18 @@
 BatchRunner is VecRunner's drop-in (same reset / step / episodes / close and the same
 per-env seeds), for `rat-hil train --threads N`. Each env is an ordinary RatEnv from the
 same factory, and the transitions are the single env's bit for bit (tests/test_batch.py).
-The envs are split into N groups, one per thread (one thread per core). A group of plain
-twin envs steps as one computation (rat_hil.sim.batched.BatchedEnvs): the servo set
-points, the IMU model, the time clusters, the reward and the state vectorised over the
-group's envs, the C estimator of all of them in one ctypes call, and each env's physics as
-one `mujoco.rollout` call (Twin.run_block), in C without the GIL; the Python of one thread
-overlaps the physics of the others. Resets (and any env the vectorised step cannot take,
-e.g. a robot with its own commanded angles) run the single env's code. No processes, no
-pipes: observations and actions stay numpy arrays of this process. Policy inference is
-batched by the learner (one forward pass for all envs per step).
+Plain twin envs step as one computation (rat_hil.sim.batched.BatchedEnvs): the servo set
+points, the IMU model, the time clusters, the reward and the state vectorised over all the
+envs, the C estimator of all of them in one ctypes call, on the calling thread; each env's
+physics one `mujoco.rollout` call (Twin.run_block, in C without the GIL), env i on thread
+i % N (one thread per core, each with its own rollout object). One batch of all envs rather
+than one per thread: numpy's cost is mostly per call, not per env, so the Python of one
+batch of 16 costs little more than that of one of 8, and two Python threads would take
+turns at the GIL anyway. Resets (and the envs the vectorised step cannot take, e.g. a robot
+with its own commanded angles, then stepped env by env, each thread its envs) run the single
+env's code. No processes, no pipes: observations and actions stay numpy arrays of this
+process. Policy inference is batched by the learner (one forward pass for all envs per
+step).
 
 Threads rather than worker processes (VecRunner's n_workers): measured on this 2-core
 machine in rat_hil.bench.train_speed (docs/results/train_speed.md).
@@ -95,7 +98,8 @@ class BatchRunner:
         episodes = episodes or [0] * n_envs
         self._slots = [_Slot(env_fn, run_seed, i, episodes[i]) for i in range(n_envs)]
         # env i on thread i % threads, each thread with its own rollout object (nthread 0:
-        # the physics on that thread); one thread needs no pool
+        # the physics on that thread; a reset's cluster runs on the caller's with it, the
+        # threads idle then); one thread needs no pool
         self._groups = [list(range(t, n_envs, self.threads)) for t in range(self.threads)]
         self._runners = [rollout.Rollout(nthread=0) for _ in range(self.threads)]
         for t, group in enumerate(self._groups):
@@ -105,10 +109,10 @@ class BatchRunner:
                     robot.rollout_runner = self._runners[t]
         # a group of plain twin envs steps as one vectorised computation (rat_hil.sim.
         # batched); any other group env by env
-        self._batches: list[BatchedEnvs | None] = []
-        for group in self._groups:
-            envs = [self._slots[i].env for i in group]
-            self._batches.append(BatchedEnvs(envs) if batchable(envs) else None)
+        # plain twin envs step as one vectorised computation (rat_hil.sim.batched), its
+        # physics on the threads; any others env by env, each thread its group
+        envs = [s.env for s in self._slots]
+        self._batch = BatchedEnvs(envs) if batchable(envs) else None
         self._pool = _Pool(self.threads) if self.threads > 1 else None
 
     def _each(self, fn: Callable[[_Slot, int], Any]) -> list[Any]:
@@ -129,26 +133,21 @@ class BatchRunner:
         return np.stack(self._each(lambda s, _: s.reset()))
 
     def step(self, actions: np.ndarray) -> list[StepResult]:
-        out: list[Any] = [None] * self.n_envs
+        batch = self._batch
+        if batch is None:
+            return self._each(lambda s, i: s.step(actions[i]))
+        batch.begin(actions)
 
-        def group(t: int) -> None:
-            idx, batch = self._groups[t], self._batches[t]
-            if batch is None:
-                for i in idx:
-                    out[i] = self._slots[i].step(actions[i])
-                return
-            batch.begin(actions[idx])
+        def physics(t: int) -> None:  # one rollout call per env, without the GIL
             runner = self._runners[t]
-            for j in range(len(idx)):  # the physics, one rollout call per env, GIL released
-                batch.run(j, runner)
-            for i, res in zip(idx, batch.end(), strict=True):
-                out[i] = self._slots[i].finish(*res)
+            for i in self._groups[t]:
+                batch.run(i, runner)
 
         if self._pool is None:
-            group(0)
+            physics(0)
         else:
-            self._pool.run(group)
-        return out
+            self._pool.run(physics)
+        return [s.finish(*r) for s, r in zip(self._slots, batch.end(), strict=True)]
 
     def episodes(self) -> list[int]:
         return [s.episode for s in self._slots]

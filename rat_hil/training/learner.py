@@ -26,7 +26,7 @@ from rat_hil.training.config import TrainConfig
 from rat_hil.training.curves import plot_curve, write_csv
 from rat_hil.training.model import ActorCritic
 from rat_hil.training.normalizer import RunningMeanStd
-from rat_hil.training.update import FlatAdam, FlatParams, policy_act, ppo_update
+from rat_hil.training.update import FlatAdam, FlatParams, PolicyAct, ppo_update
 from rat_hil.training.vec import EnvFn, EpisodeRecord, VecRunner
 
 CHECKPOINT = "checkpoint.pt"
@@ -366,9 +366,10 @@ class Trainer:
         model = self.model if model is None else model
         episodes: list[EpisodeRecord] = []
         step_rewards: list[float] = []
+        policy = PolicyAct(model, cfg.n_envs)  # ActorCritic.act's numbers and draws
         while not buf.full:
             x = self._norm(obs)
-            act, logp, val = policy_act(model, x)  # ActorCritic.act's numbers and draws
+            act, logp, val = policy(x)
             a = act.numpy()
             results = vec.step(np.clip(a, -1.0, 1.0))  # the env only accepts [-1, 1]
             rew = np.array([r[1] for r in results], np.float32)

@@ -150,17 +150,31 @@ def _mlp(net: torch.nn.Sequential, x: torch.Tensor) -> torch.Tensor:
     return F.linear(x, l2.weight, l2.bias)
 
 
-@torch.no_grad()
+class PolicyAct:
+    """ActorCritic.act (a ~ Normal(mu(x), exp(log_std)), its log-probability, the value) for
+    one collection's steps, without the distribution object: the same operations and the
+    same draw from torch's generator (Normal.sample is torch.normal of the mean and the
+    expanded scale), the scale's terms computed once (the policy is fixed while it collects:
+    call again after an update)."""
+
+    @torch.no_grad()
+    def __init__(self, model: ActorCritic, n: int) -> None:
+        self.model = model
+        self.scale = model.log_std.exp().expand(n, -1)
+        self.two_var = 2 * self.scale**2
+        self.log_scale = self.scale.log()
+
+    @torch.no_grad()
+    def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        loc = _mlp(self.model.mu, x)
+        a = torch.normal(loc, self.scale)
+        logp = (-((a - loc) ** 2) / self.two_var - self.log_scale - _LOG_SQRT_2PI).sum(-1)
+        return a, logp, _mlp(self.model.value, x).squeeze(-1)
+
+
 def policy_act(model: ActorCritic, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
-    """ActorCritic.act (a ~ Normal(mu(x), exp(log_std)), its log-probability, the value)
-    without the distribution object: the same operations and the same draw from torch's
-    generator (Normal.sample is torch.normal of the mean and the expanded scale)."""
-    loc = _mlp(model.mu, x)
-    scale = model.log_std.exp().expand(x.shape[0], -1)
-    a = torch.normal(loc, scale)
-    var = scale**2
-    logp = (-((a - loc) ** 2) / (2 * var) - scale.log() - _LOG_SQRT_2PI).sum(-1)
-    return a, logp, _mlp(model.value, x).squeeze(-1)
+    """PolicyAct(model, len(x))(x): ActorCritic.act's numbers for one step."""
+    return PolicyAct(model, x.shape[0])(x)
 
 
 def ppo_update(
@@ -182,19 +196,20 @@ def ppo_update(
     lo, hi = 1 - clip, 1 + clip
     # a slice of an epoch's gathered rows is a 64-byte aligned view if every row block is
     aligned = all(mb * (t[0].numel() if t.dim() > 1 else 1) % ALIGN == 0 for t in data.values())
+    # the KL and clip statistics of all minibatches at once, at the end (a mean over each
+    # row of the stacked minibatches is the minibatch's mean: tests/test_update.py), unless
+    # the KL stop needs each as it comes, or minibatches differ in size
+    deferred = stop == math.inf and n % mb == 0
     log_std = model.log_std
-    kls, cfs, pls, vls, ents = [], [], [], [], []
+    kls, cfs, pls, vls, ents, ratios, log_ratios = [], [], [], [], [], [], []
     count, done = 0, False
     for _ in range(cfg.epochs):
         perm = torch.as_tensor(rng.permutation(n))
-        epoch = {k: v[perm] for k, v in data.items()} if aligned else None
-        for start in range(0, n, mb):
-            if epoch is not None:
-                sl = slice(start, start + mb)
-                obs, act, old_logp, adv, ret = (epoch[k][sl] for k in data)
-            else:
-                idx = perm[start : start + mb]
-                obs, act, old_logp, adv, ret = (data[k][idx] for k in data)
+        if aligned:  # the epoch's rows gathered once, its minibatches views of them
+            batches = zip(*(v[perm].split(mb) for v in data.values()), strict=True)
+        else:
+            batches = (tuple(v[perm[i : i + mb]] for v in data.values()) for i in range(0, n, mb))
+        for obs, act, old_logp, adv, ret in batches:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
             # ActorCritic.evaluate: Normal(mu(obs), exp(log_std)).log_prob(act).sum(-1), ...
             loc = _mlp(model.mu, obs)
@@ -209,11 +224,12 @@ def ppo_update(
             value = _mlp(model.value, obs).squeeze(-1)
             log_ratio = logp - old_logp
             ratio = torch.exp(log_ratio)
-            with torch.no_grad():
-                mb_kl = ((ratio - 1) - log_ratio).mean()
-            if stop < math.inf and float(mb_kl) > stop and count:
-                done = True  # this minibatch's step would go too far
-                break
+            if not deferred:
+                with torch.no_grad():
+                    mb_kl = ((ratio - 1) - log_ratio).mean()
+                if float(mb_kl) > stop and count:
+                    done = True  # this minibatch's step would go too far
+                    break
             surr = torch.min(ratio * adv, ratio.clamp(lo, hi) * adv)
             policy_loss = -surr.mean()
             value_loss = 0.5 * (ret - value).pow(2).mean()
@@ -223,15 +239,23 @@ def ppo_update(
             loss.backward()
             clip_grad_norm(flat, cfg.max_grad_norm)
             opt.flat_step()
-            with torch.no_grad():
-                cfs.append(((ratio - 1).abs() > clip).float().mean())
-            kls.append(mb_kl)
+            if deferred:
+                ratios.append(ratio.detach())
+                log_ratios.append(log_ratio.detach())
+            else:
+                with torch.no_grad():
+                    cfs.append(((ratio - 1).abs() > clip).float().mean())
+                kls.append(mb_kl)
             pls.append(policy_loss.detach())
             vls.append(value_loss.detach())
             ents.append(ent_mean.detach())
             count += 1
         if done:
             break
+    if deferred:
+        ratio, log_ratio = torch.stack(ratios), torch.stack(log_ratios)
+        kls = list(((ratio - 1) - log_ratio).mean(dim=1))
+        cfs = list(((ratio - 1).abs() > clip).float().mean(dim=1))
     # the float32 values the .item() calls read, summed in float64 in minibatch order
     sums = [_sum(xs) for xs in (pls, vls, ents, kls, cfs)]
     keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac")
