@@ -24,7 +24,11 @@ from test_cli_edges import BLOCKED_IMPORT
 
 REPO = Path(__file__).resolve().parents[1]
 POLICIES = REPO / "rat_hil" / "policies"
-DEPLOYABLE = sorted((POLICIES / "randomized").glob("*.onnx")) + [POLICIES / "estimated/plane.onnx"]
+DEPLOYABLE = (
+    sorted((POLICIES / "deployable").glob("*.onnx"))
+    + sorted((POLICIES / "randomized").glob("*.onnx"))
+    + [POLICIES / "estimated/plane.onnx"]
+)
 
 #: the top-level packages of every extra in pyproject.toml (train, video, can, estimation,
 #: sweep, test) and what they pull in: none of them is in the plain install
