@@ -99,3 +99,21 @@ def test_a_history_student_started_from_the_randomized_policy_acts_as_it_does(
         obs_0, *_ = env_0.step(a)
     env_k.close()
     env_0.close()
+
+
+def test_steps_0_saves_the_started_policy_alone(tmp_path: Path) -> None:
+    """`rat-hil train --method teacher --steps 0 --init-from P.onnx` writes the started
+    teacher (P mapped onto its observation) as its checkpoint, to distil from; 0 steps
+    without a policy to start from is refused."""
+    source = shipped_policy("stairs")
+    cfg = TrainConfig(
+        terrain="stairs", obs_mode="estimated", method="teacher", steps=0, init_from=str(source)
+    )
+    tr = Trainer(cfg, tmp_path / "t0")
+    summary = tr.train()
+    assert summary["clusters"] == 0 and summary["updates"] == 0
+    saved = torch.load(tmp_path / "t0" / "checkpoint.pt", weights_only=False)
+    fresh = Trainer(cfg, tmp_path / "again", resume=False)
+    assert all(torch.equal(saved["model"][k], v) for k, v in fresh.model.state_dict().items())
+    with pytest.raises(ValueError, match="0 only with init_from"):
+        TrainConfig(steps=0)

@@ -105,8 +105,10 @@ class TrainConfig:
             raise ValueError(f"threads must be 0 (VecRunner) or positive, got {self.threads}")
         if self.threads and self.n_workers > 1:
             raise ValueError("threads steps the envs in this process: n_workers must be 1")
-        if self.steps < 1:
-            raise ValueError("steps must be positive")
+        if self.steps < 0 or (self.steps == 0 and not self.init_from):
+            # 0 with init_from: the started policy alone (e.g. a teacher that is a shipped
+            # policy mapped onto the teacher's observation, to distil from)
+            raise ValueError("steps must be positive (0 only with init_from)")
         if self.lr_final is not None and not 0.0 <= self.lr_final <= self.lr:
             raise ValueError(f"lr_final must be between 0 and lr ({self.lr}), got {self.lr_final}")
         if self.target_kl is not None and not self.target_kl > 0:

@@ -245,6 +245,8 @@ class Trainer:
     def train(self, on_update: UpdateHook | None = None) -> dict[str, Any]:
         cfg = self.cfg
         if self.update >= cfg.n_updates:
+            if not (self.out / CHECKPOINT).is_file():  # --steps 0: the started policy alone
+                self.save_checkpoint()
             return self.summary()
         buf = RolloutBuffer(cfg.rollout_len, cfg.n_envs, cfg.n_obs, N_SERVOS)
         vec = self.make_runner()
