@@ -39,7 +39,7 @@ def seeds_to_check(outcomes: list[dict]) -> list[dict]:
 
 
 def test_every_shipped_policy_records_its_episodes() -> None:
-    assert len(SHIPPED) == 14  # 5 privileged, 5 randomised, 3 deployable so far, 1 estimated
+    assert len(SHIPPED) == 16  # 5 privileged, 5 randomised, 5 deployable, 1 estimated
     for policy in SHIPPED:
         e = recorded(policy)
         assert len(e["outcomes"]) == e["n_episodes"] == 50, policy

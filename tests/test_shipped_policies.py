@@ -1,5 +1,5 @@
 """Each shipped policy loads, matches the env's shapes and contract, and walks forward; each
-randomised deployable policy also passes a short robustness smoke run."""
+randomised and deployable policy also passes a short robustness smoke run."""
 
 from __future__ import annotations
 
@@ -73,6 +73,44 @@ def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terra
     for condition in SMOKE_CONDITIONS:
         params = condition_params(condition, PROFILES[base_profile(path)])
         # the robustness bench's seeds (10000, ...), a few of them: chaotic physics
+        summaries = evaluate(
+            path,
+            terrain,
+            SMOKE_EPISODES,
+            DEFAULT_EVAL_SEED,
+            env_kwargs={"twin_params": params, "episode_ticks": SMOKE_TICKS},
+        ).episodes
+        ok = [s.forward_distance_m >= SMOKE_MIN_M and s.termination != "fall" for s in summaries]
+        assert sum(ok) >= SMOKE_MIN_OK, (
+            condition,
+            [(s.termination, round(s.forward_distance_m, 3)) for s in summaries],
+        )
+
+
+@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
+def test_deployable_set_observes_what_a_robot_has_with_its_history(terrain: str) -> None:
+    """rat_hil/policies/deployable/: a student of a privileged teacher (issue 29), its
+    history in the contract, trained under randomization_deploy.toml, only the robot's own
+    signals; the same smoke run as the randomised set."""
+    from rat_hil.core.contract import PolicyContract
+    from rat_hil.policies import deployable_policy
+    from rat_hil.sim.randomization import DEFAULT_RANGES
+
+    path = deployable_policy(terrain)
+    assert path is not None, f"no rat_hil/policies/deployable/{terrain}.onnx"
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert "--method student" in meta["training_command"]
+    contract = PolicyContract.from_metadata(meta)
+    assert contract is not None and contract.history_len == 3
+    assert (
+        json.loads(meta["randomization"])
+        == Randomization.from_toml(DEFAULT_RANGES.with_name("randomization_deploy.toml")).as_dict()
+    )
+    sources = json.loads(meta["obs_sources"])
+    assert not any("twin" in v for v in sources.values()), sources  # only what a robot has
+    assert json.loads(meta["evaluation"])["n_episodes"] == 50
+    for condition in SMOKE_CONDITIONS:
+        params = condition_params(condition, PROFILES[base_profile(path)])
         summaries = evaluate(
             path,
             terrain,
