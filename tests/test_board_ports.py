@@ -35,7 +35,7 @@ from rat_hil.sim.sitl.devices import (
 pytestmark = pytest.mark.timeout(300)
 
 ROOT = Path(__file__).resolve().parents[1]
-POLICY = ROOT / "rat_hil" / "policies" / "randomized" / "plane.onnx"
+POLICY = ROOT / "rat_hil" / "policies" / "deployable" / "plane.onnx"
 #: the gyro's LSB at +-2000 deg/s (the driver's range): the device path's quantisation
 GYRO_LSB = math.radians(1.0 / GYRO_LSB_PER_DPS[3])
 #: float32 rounding of a cluster's mean on top of half an LSB (rad/s)
@@ -61,15 +61,19 @@ def deploy(port: str) -> dict:
             port,
             "--clusters",
             str(CLUSTERS),
+            "--lockstep",
             "--json",
         ],
         capture_output=True,
         text=True,
         timeout=240,
     )
-    # Free running in real time, the frames' timing enters the physics: a chaotic walk of 2 m
-    # on a loaded machine can end in a tilt stop (a fresh-clone CI run fell after 1.8 m). That
-    # is the safety chain at work, and the claims below (walks forward, full-off outside ARM)
+    # Lockstep: free running in real time, the frames' timing entered the physics, and on a
+    # loaded machine the chaotic walk of the randomised plane policy ended in a tilt stop
+    # (fresh-clone CI runs fell after 1.8 m and after 14 clusters). In lockstep the run is
+    # the seed's alone; the randomised policy falls on this seed (a fall stop), the
+    # deployable set's plane policy (96 % in Table 2) walks all 100. A tilt stop is still
+    # the safety chain at work, and the claims below (walks forward, full-off outside ARM)
     # hold for it too; any other exit is a failure.
     assert proc.returncode in (0, SAFETY_STOP), proc.stderr[-2000:]
     report = json.loads(proc.stdout)

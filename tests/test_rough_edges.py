@@ -326,4 +326,4 @@ def test_the_docs_say_what_is() -> None:
     assert "when it lands" not in telemetry and "rat-hil deploy" in telemetry.split("##")[0]
     deploy = " ".join((REPO / "docs" / "deploy.md").read_text().split())
     assert "the deployable policies of `rat_hil/policies/estimated/`" not in deploy
-    assert "the deployable policies, `rat_hil/policies/randomized/`" in deploy
+    assert "the deployable set `rat_hil/policies/deployable/`" in deploy
