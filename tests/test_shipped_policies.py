@@ -4,6 +4,7 @@ randomised and deployable policy also passes a short robustness smoke run."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import onnx
@@ -59,17 +60,9 @@ SMOKE_CONDITIONS = ("nominal", "combined")
 SMOKE_EPISODES, SMOKE_MIN_OK, SMOKE_TICKS, SMOKE_MIN_M = 5, 3, 600, 0.20
 
 
-@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
-def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terrain: str) -> None:
-    path = randomized_policy(terrain)
-    assert path is not None, f"no rat_hil/policies/randomized/{terrain}.onnx"
-    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
-    assert "--randomize" in meta["training_command"]
-    # trained on the shipped ranges (rat_hil/training/randomization.toml), recorded
-    assert json.loads(meta["randomization"]) == Randomization.from_toml().as_dict()
-    sources = json.loads(meta["obs_sources"])
-    assert not any("twin" in v for v in sources.values()), sources  # only what a robot has
-    assert json.loads(meta["evaluation"])["n_episodes"] == 50
+def smoke_run(path: Path, terrain: str) -> None:
+    """SMOKE_CONDITIONS on the robustness bench's first seeds (10000, ...): chaotic physics,
+    so SMOKE_MIN_OK of SMOKE_EPISODES must walk SMOKE_MIN_M without a fall."""
     for condition in SMOKE_CONDITIONS:
         params = condition_params(condition, PROFILES[base_profile(path)])
         # the robustness bench's seeds (10000, ...), a few of them: chaotic physics
@@ -85,6 +78,20 @@ def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terra
             condition,
             [(s.termination, round(s.forward_distance_m, 3)) for s in summaries],
         )
+
+
+@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
+def test_randomized_policy_is_deployable_and_passes_a_robustness_smoke_run(terrain: str) -> None:
+    path = randomized_policy(terrain)
+    assert path is not None, f"no rat_hil/policies/randomized/{terrain}.onnx"
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert "--randomize" in meta["training_command"]
+    # trained on the shipped ranges (rat_hil/training/randomization.toml), recorded
+    assert json.loads(meta["randomization"]) == Randomization.from_toml().as_dict()
+    sources = json.loads(meta["obs_sources"])
+    assert not any("twin" in v for v in sources.values()), sources  # only what a robot has
+    assert json.loads(meta["evaluation"])["n_episodes"] == 50
+    smoke_run(path, terrain)
 
 
 @pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
@@ -109,17 +116,4 @@ def test_deployable_set_observes_what_a_robot_has_with_its_history(terrain: str)
     sources = json.loads(meta["obs_sources"])
     assert not any("twin" in v for v in sources.values()), sources  # only what a robot has
     assert json.loads(meta["evaluation"])["n_episodes"] == 50
-    for condition in SMOKE_CONDITIONS:
-        params = condition_params(condition, PROFILES[base_profile(path)])
-        summaries = evaluate(
-            path,
-            terrain,
-            SMOKE_EPISODES,
-            DEFAULT_EVAL_SEED,
-            env_kwargs={"twin_params": params, "episode_ticks": SMOKE_TICKS},
-        ).episodes
-        ok = [s.forward_distance_m >= SMOKE_MIN_M and s.termination != "fall" for s in summaries]
-        assert sum(ok) >= SMOKE_MIN_OK, (
-            condition,
-            [(s.termination, round(s.forward_distance_m, 3)) for s in summaries],
-        )
+    smoke_run(path, terrain)

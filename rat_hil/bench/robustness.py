@@ -311,7 +311,7 @@ GOALS = {"combined": 0.80, "every row": 0.70}
 HEADING_ROWS = ("heading_45",)
 
 
-#: the policy sets of the summary: column label -> (policy folder attribute, its file name)
+#: the policy sets of the summary, in column order (their folders: _set_dirs)
 SETS = ("old", "randomized", "deployable")
 
 

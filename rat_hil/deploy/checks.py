@@ -370,22 +370,8 @@ class PreArmChecks(SessionState):
         opt = self.opt
         if opt.leg_table is None:
             return None
-        link = self.link
         source = opt.leg_table_source or "the twin profile"
-        if not isinstance(link, EstimatorLegTable):
-            raise DeployError(
-                EXIT_USAGE,
-                f"a twin profile's leg table ({source}) applies to a robot's firmware "
-                f"(a link robot), not to {link.info.backend}",
-                "usage",
-            )
-        if "est_legs" not in link.info.capabilities:
-            raise DeployError(
-                EXIT_CONTRACT,
-                f"refused before arming: the firmware on {opt.port} takes no estimator leg "
-                f"table (no RAT_CAP_EST_LEGS), so it cannot use {source}'s: update it",
-                "leg table mismatch",
-            )
+        link = self._estimator_part(EstimatorLegTable, "est_legs", "leg table", source)
         robot = int(link.info.robot_id, 16)
         if opt.leg_table_robot_id is not None and int(opt.leg_table_robot_id, 16) != robot:
             raise DeployError(
@@ -403,23 +389,30 @@ class PreArmChecks(SessionState):
         opt = self.opt
         if opt.servo_model is None:
             return None
-        link = self.link
         source = opt.servo_model_source or "the twin profile"
-        if not isinstance(link, EstimatorServoModel):
+        link = self._estimator_part(EstimatorServoModel, "est_servo", "servo model", source)
+        return link.servo_model(), _f32_model(opt.servo_model)
+
+    def _estimator_part(self, part: type, capability: str, what: str, source: str) -> Any:
+        """The link robot as `part` (EstimatorLegTable, EstimatorServoModel), refused before
+        arming when it is not one or its firmware lacks RAT_CAP_<capability>."""
+        link = self.link
+        if not isinstance(link, part):
             raise DeployError(
                 EXIT_USAGE,
-                f"a twin profile's servo model ({source}) applies to a robot's firmware "
+                f"a twin profile's {what} ({source}) applies to a robot's firmware "
                 f"(a link robot), not to {link.info.backend}",
                 "usage",
             )
-        if "est_servo" not in link.info.capabilities:
+        if capability not in link.info.capabilities:
             raise DeployError(
                 EXIT_CONTRACT,
-                f"refused before arming: the firmware on {opt.port} takes no estimator servo "
-                f"model (no RAT_CAP_EST_SERVO), so it cannot use {source}'s: update it",
-                "servo model mismatch",
+                f"refused before arming: the firmware on {self.opt.port} takes no estimator "
+                f"{what} (no RAT_CAP_{capability.upper()}), so it cannot use {source}'s: "
+                "update it",
+                f"{what} mismatch",
             )
-        return link.servo_model(), _f32_model(opt.servo_model)
+        return link
 
     def _on_firmware_text(self, text: str) -> None:
         self.event("firmware_text", text)

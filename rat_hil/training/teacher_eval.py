@@ -38,22 +38,18 @@ class TeacherController:
         return self.teacher.act(np.asarray(obs, np.float32)[None])[0]
 
 
-def _env(checkpoint: str, terrain: str):  # noqa: ANN202 - a RatEnv
-    from rat_hil.sim.env import RatEnv
-
-    cfg = Teacher(checkpoint).cfg
-    return RatEnv(
-        terrain, n_step=cfg.n_step, obs_mode=cfg.obs_mode, tick_hz=cfg.tick_hz, privileged=True
-    )
-
-
 def _episode(args: tuple[str, str, int]) -> EpisodeSummary:
+    from rat_hil.sim.env import RatEnv
     from rat_hil.sim.runner import run_episode
 
     checkpoint, terrain, seed = args
-    env = _env(checkpoint, terrain)
+    controller = TeacherController(checkpoint)
+    cfg = controller.teacher.cfg
+    env = RatEnv(
+        terrain, n_step=cfg.n_step, obs_mode=cfg.obs_mode, tick_hz=cfg.tick_hz, privileged=True
+    )
     try:
-        return run_episode(env, TeacherController(checkpoint), seed)
+        return run_episode(env, controller, seed)
     finally:
         env.close()
 
