@@ -154,3 +154,59 @@ def test_an_unlimited_servo_is_configured_at_the_firmwares_bound() -> None:
     model = DEFAULT_PARAMS.with_servo_of(unlimited).servo_model()
     assert model == (SERVO_SPEED_MAX, DEFAULT_PARAMS.joint_tau, legacy.servo.latency_ticks)
     assert DEFAULT_PARAMS.with_servo_of(legacy).servo_speed == legacy.servo.speed_rad_s
+
+
+def _first_observations(env: object, seed: int, clusters: int = 4) -> np.ndarray:
+    obs, _ = env.reset(seed=seed)  # type: ignore[attr-defined]
+    rows = [obs]
+    action = np.full(8, 0.5, np.float32)
+    for _ in range(clusters):
+        obs, *_ = env.step(action)  # type: ignore[attr-defined]
+        rows.append(obs)
+    env.close()  # type: ignore[attr-defined]
+    return np.array(rows)
+
+
+def test_training_envs_run_the_robots_estimator(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`rat-hil train --twin`: the envs of a robot's profile observe through the estimator the
+    robot's firmware runs once deploy --twin uploaded the profile's servo model and leg table
+    (as evaluate runs the policy afterwards), with and without randomisation; a twin variant
+    keeps the shipped estimator."""
+    from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.evaluation import twin_env_kwargs
+    from rat_hil.sim.randomization import Randomization
+    from rat_hil.training.learner import make_rat_env
+
+    monkeypatch.setenv("RAT_HIL_DATA_DIR", str(tmp_path))
+    servo = {"speed_rad_s": 8.5, "joint_tau_s": 0.03, "latency_ticks": 2}
+    prof = tp.TwinProfile(
+        ROBOT, _profile().values, legs=(DEFAULT_PARAMS.leg_table() * 1.05).tolist(), servo=servo
+    )
+    tp.save_for_robot(prof)
+    kwargs = twin_env_kwargs(prof.name)
+    assert kwargs["estimator_params"] == prof.estimator_params()
+    assert twin_env_kwargs("realistic")["estimator_params"] is None
+    common = ("plane", 5, "estimated", 60.0, 600, 0.0)
+
+    def env(**kw: object) -> RatEnv:  # make_rat_env's env, its twin and estimator given
+        return RatEnv(
+            "plane", n_step=5, obs_mode="estimated", episode_ticks=600, reset_noise=0.0, **kw
+        )
+
+    robot = _first_observations(make_rat_env(*common, "", prof.name), 7)
+    want = _first_observations(env(**kwargs), 7)
+    np.testing.assert_array_equal(robot, want)
+    # the same twin with the shipped estimator observes other velocities (9:12, vel)
+    shipped = env(twin_params=prof.twin_params())
+    assert np.abs(_first_observations(shipped, 7)[1:, 9:12] - robot[1:, 9:12]).max() > 1e-4
+    # randomised: the samples carry the twin, the estimator stays the robot's
+    ranges = Path(__file__).resolve().parents[1] / "rat_hil/training/randomization.toml"
+    rand = Randomization.from_toml(ranges)
+    drawn = _first_observations(make_rat_env(*common, rand.to_json(), prof.name), 7)
+    est = prof.estimator_params()
+    want = env(randomization=rand, estimator_params=est)
+    np.testing.assert_array_equal(drawn, _first_observations(want, 7))
+    plain = env(randomization=rand)
+    assert np.abs(_first_observations(plain, 7)[1:, 9:12] - drawn[1:, 9:12]).max() > 1e-4

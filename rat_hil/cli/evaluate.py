@@ -54,8 +54,12 @@ def main(args: argparse.Namespace) -> int:
 
     from rat_hil.cli.options import DEFAULT_TERRAIN, policy_terrain, resolve_profile
     from rat_hil.policy.runtime import OnnxPolicy, PolicyLoadError
-    from rat_hil.sim.evaluation import DEFAULT_EVAL_SEED, evaluate, policy_profile
-    from rat_hil.sim.profile import profile_params
+    from rat_hil.sim.evaluation import (
+        DEFAULT_EVAL_SEED,
+        evaluate,
+        policy_profile,
+        twin_env_kwargs,
+    )
 
     err = Console(stderr=True)
     if args.episodes < 1:
@@ -75,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
         profile, note = resolve_profile(
             args.profile, policy_profile(policy.metadata), args.policy.name, args.twin
         )
-        twin_params = profile_params(profile)
+        twin_kwargs = twin_env_kwargs(profile)
     except (ValueError, PolicyLoadError) as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
@@ -92,7 +96,9 @@ def main(args: argparse.Namespace) -> int:
             msg = f"--randomize {args.randomize}: {exc}"
             err.print(f"[red]error:[/red] {escape(msg)}", highlight=False)
             return 2
-    env_kwargs: dict[str, Any] = {"twin_params": twin_params} if args.profile or args.twin else {}
+    # asked for: that twin and its estimator (a robot's servo model and leg table), in place
+    # of the policy's own profile's
+    env_kwargs: dict[str, Any] = twin_kwargs if args.profile or args.twin else {}
     if rand is not None:
         env_kwargs["randomization"] = rand
     if note and args.record:

@@ -129,8 +129,7 @@ def main(args: argparse.Namespace) -> int:
             return 2
         return _run_on_link(args, controller)
     from rat_hil.cli.options import resolve_profile
-    from rat_hil.sim.evaluation import policy_profile
-    from rat_hil.sim.profile import profile_params
+    from rat_hil.sim.evaluation import policy_profile, twin_env_kwargs
 
     try:  # the open-loop gait records nothing: legacy unless asked
         profile, note = resolve_profile(
@@ -139,7 +138,7 @@ def main(args: argparse.Namespace) -> int:
             Path(controller.name).name,
             args.twin,
         )
-        twin_params = profile_params(profile)
+        twin_kwargs = twin_env_kwargs(profile)
     except (ValueError, PolicyLoadError) as exc:
         err.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         return 2
@@ -155,8 +154,9 @@ def main(args: argparse.Namespace) -> int:
         episode_ticks=args.episode_ticks,
         render_mode="rgb_array" if args.video else None,
         **(contract.env_kwargs() if contract is not None else {}),
-        # legacy unasked: None, the env's default twin, as before profiles existed
-        twin_params=twin_params if args.profile or args.twin or profile != "legacy" else None,
+        # legacy unasked: the env's default twin and estimator, as before profiles existed;
+        # a robot's profile: its twin and its estimator's servo model and leg table
+        **(twin_kwargs if args.profile or args.twin or profile != "legacy" else {}),
     )
     if args.video is not None:
         try:  # one frame now: a missing GL library fails here, not after the episodes

@@ -98,19 +98,34 @@ def policy_profile(meta: Mapping[str, str]) -> str:
     return profile
 
 
+def twin_env_kwargs(profile: str) -> dict[str, Any]:
+    """RatEnv's twin_params and estimator_params for a twin profile given on the command line
+    (--profile, --twin) or trained on: both keys set, so that they replace what a policy's
+    own profile gave. A robot's profile (robot:<id>@<hash>) gives the estimated observation
+    its servo model and leg table (the robot's firmware once deploy --twin uploaded them);
+    a twin variant (legacy, realistic) the shipped estimator (None), as a robot without a
+    profile runs it. ProfileError for an unknown one."""
+    from rat_hil.sim.profile import by_name, is_profile_name, profile_params
+
+    return {
+        "twin_params": profile_params(profile),
+        "estimator_params": by_name(profile).estimator_params()
+        if is_profile_name(profile)
+        else None,
+    }
+
+
 def profile_env_kwargs(profile: str) -> dict[str, Any]:
     """RatEnv keyword arguments of a twin profile: none for legacy (the env's default twin).
     A robot's profile (robot:<id>@<hash>) comes from this host's store (ProfileError) and
     also gives the estimated observation its servo model and leg table (if fitted): the
     robot's firmware estimator once deploy --twin uploaded them (TwinProfile.estimator_params).
     A twin variant (realistic) keeps the shipped estimator, as a robot without a profile."""
-    from rat_hil.sim.profile import by_name, is_profile_name, profile_params
-
     if profile == "legacy":
         return {}
-    out: dict[str, Any] = {"twin_params": profile_params(profile)}
-    if is_profile_name(profile):
-        out["estimator_params"] = by_name(profile).estimator_params()
+    out = twin_env_kwargs(profile)
+    if out["estimator_params"] is None:
+        del out["estimator_params"]
     return out
 
 

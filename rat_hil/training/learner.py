@@ -46,14 +46,18 @@ def make_rat_env(
 ) -> Any:
     """Top-level (picklable) factory for worker processes. `randomization`: the ranges as
     JSON (TrainConfig.randomization), "" for none; `profile`: TrainConfig.profile (with
-    randomisation the samples carry its legs, TrainConfig checks that)."""
+    randomisation the samples carry its legs, TrainConfig checks that). A robot's profile
+    also sets the estimated observation's servo model and leg table: its firmware's, once
+    deploy --twin uploaded them (twin_env_kwargs), with or without randomisation."""
     from rat_hil.sim.env import RatEnv
-    from rat_hil.sim.profile import profile_params
+    from rat_hil.sim.evaluation import twin_env_kwargs
     from rat_hil.sim.randomization import Randomization
 
     rand = Randomization.from_dict(json.loads(randomization)) if randomization else None
-    # legacy: None, the env's default twin, exactly as before profiles existed
-    params = profile_params(profile) if rand is None and profile != "legacy" else None
+    # legacy: None, the env's default twin and estimator, exactly as before profiles existed
+    kwargs = twin_env_kwargs(profile) if profile != "legacy" else {}
+    if rand is not None:  # the samples carry the twin; the robot's estimator stays
+        kwargs.pop("twin_params", None)
     return RatEnv(
         terrain,
         n_step=n_step,
@@ -61,10 +65,10 @@ def make_rat_env(
         tick_hz=tick_hz,
         episode_ticks=episode_ticks,
         reset_noise=reset_noise,
-        twin_params=params,
         randomization=rand,
         history=history,
         privileged=privileged,
+        **kwargs,
     )
 
 

@@ -40,13 +40,19 @@ class TeacherController:
 
 def _episode(args: tuple[str, str, int]) -> EpisodeSummary:
     from rat_hil.sim.env import RatEnv
+    from rat_hil.sim.evaluation import profile_env_kwargs
     from rat_hil.sim.runner import run_episode
 
     checkpoint, terrain, seed = args
     controller = TeacherController(checkpoint)
     cfg = controller.teacher.cfg
-    env = RatEnv(
-        terrain, n_step=cfg.n_step, obs_mode=cfg.obs_mode, tick_hz=cfg.tick_hz, privileged=True
+    env = RatEnv(  # on the twin it trained on, as evaluate runs a policy
+        terrain,
+        n_step=cfg.n_step,
+        obs_mode=cfg.obs_mode,
+        tick_hz=cfg.tick_hz,
+        privileged=True,
+        **profile_env_kwargs(cfg.profile),
     )
     try:
         return run_episode(env, controller, seed)
