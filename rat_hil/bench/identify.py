@@ -165,6 +165,14 @@ def main(argv: list[str] | None = None) -> int:
         help="also the same fine-tune without a profile on these closed-loop terrains "
         "(no TERRAIN: all of them)",
     )
+    ap.add_argument(
+        "--policy-set",
+        default="deployable",
+        choices=["deployable", "randomized"],
+        help="the closed loop's shipped policies (rat_hil/policies/<set>/): the deployable "
+        "set, fine-tuned with the estimator re-fitted on the profile, or the earlier "
+        "randomised one",
+    )
     ap.add_argument("--estimator", action="store_true", help="the leg table re-fit per twin")
     ap.add_argument("--estimator-ticks", type=int, default=3000, help="trace ticks per scene")
     ap.add_argument("--fit-ticks", type=int, default=3000, help="fit_legs ticks per run")
@@ -300,16 +308,31 @@ def add_downstream(data: dict[str, Any], fits: list[dict[str, Any]], args: Any) 
         )
     if args.closed_loop:
         seeds = args.closed_loop_seeds if args.closed_loop_seeds is not None else args.seeds
+        earlier = data.get("closed_loop") or []
+        if earlier and earlier[0].get("policy_set", "randomized") != args.policy_set:
+            # another set's closed loop (the record's): kept beside the new one
+            data["closed_loop_earlier"] = {
+                "rows": earlier,
+                "note": data.get("closed_loop_note", ""),
+                "control": data.get("closed_loop_control"),
+            }
         data["closed_loop"] = loop.closed_loop(
-            seeds, args.closed_loop, profiles, args.finetune_clusters, args.episodes
+            seeds,
+            args.closed_loop,
+            profiles,
+            args.finetune_clusters,
+            args.episodes,
+            args.policy_set,
         )
         data["closed_loop_note"] = args.closed_loop_note
+        data.pop("closed_loop_control", None)
         if args.control is not None:
             data["closed_loop_control"] = loop.control(
                 data["closed_loop"],
                 args.finetune_clusters,
                 args.episodes,
                 args.control or None,
+                args.policy_set,
             )
     data["profiles"] = {str(s): portable(p) for s, p in profiles.items()}
     data["not_done"] = [t for k, t in NOT_DONE.items() if not data[k]]
@@ -531,6 +554,11 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
         flags,
         data.get("closed_loop_control"),
     )
+    earlier = data.get("closed_loop_earlier")
+    if earlier:
+        out += loop.closed_loop_markdown(
+            earlier["rows"], earlier["note"], flags, earlier.get("control")
+        )
     out += loop.estimator_markdown(data.get("estimator", []))
     if data.get("not_done"):
         out += ["## Not done\n", *(f"- {t}" for t in data["not_done"])]

@@ -1,11 +1,14 @@
 """Issue 30's downstream checks of `rat-hil identify` (used by rat_hil.bench.identify): what an
 identified twin profile buys on the mystery twin it was fitted to.
 
-- closed loop: a deployable policy (rat_hil/policies/randomized/<terrain>.onnx) evaluated on
-  the mystery twin itself ("before"), then fine-tuned on the twin's *identified* profile
-  (`rat-hil train --init-from <policy> --twin <profile> --randomize <ranges>`: the ranges
-  centred on the profile) and evaluated again on the same mystery twin with the same episode
-  seeds ("after");
+- closed loop: a deployable policy (POLICY_SETS: rat_hil/policies/deployable/<terrain>.onnx,
+  or the earlier randomized/ set) evaluated on the mystery twin itself ("before"), then
+  fine-tuned on the twin's *identified* profile (`rat-hil train --init-from <policy> --twin
+  <profile> --randomize <ranges>`: the ranges centred on the profile) and evaluated again on
+  the same mystery twin with the same episode seeds ("after"). For the deployable set the
+  profile also carries the estimator's leg table re-fitted on it and its servo model (what
+  `python -m rat_hil.sim.fit_legs --twin` adds and deploy --twin uploads), so that the
+  fine-tune and "after" run the estimator the robot would run;
 - estimator: the C estimator's forward-velocity RMSE on the mystery twin with the shipped leg
   table ("before") and with the table re-fitted on the identified profile
   (rat_hil.sim.fit_legs.fit on the profile's twin, "after"), beside the twin's true-feet floor
@@ -33,6 +36,13 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[2]
 CACHE = REPO / "runs" / "bench_identify"
 RANGES = REPO / "rat_hil" / "training" / "randomization.toml"
+RANGES_DEPLOY = REPO / "rat_hil" / "training" / "randomization_deploy.toml"
+#: the closed loop's policy sets: (policy directory under rat_hil/policies, the ranges its
+#: fine-tunes centre on the profile, whether the profile carries the re-fitted estimator)
+POLICY_SETS: dict[str, tuple[str, Path, bool]] = {
+    "deployable": ("deployable", RANGES_DEPLOY, True),
+    "randomized": ("randomized", RANGES, False),
+}
 #: a mystery twin's robot id (distinct per seed: profiles and policies are per robot)
 ROBOT_BASE = 0xB100
 EVAL_SEED = 10000
@@ -99,7 +109,7 @@ def cached_profile(fit: dict[str, Any], cases: list[dict[str, Any]]) -> Path:
     return path
 
 
-def run_stem(profile: Path) -> str:
+def run_stem(profile: Path, ranges_file: Path = RANGES) -> str:
     """The cache name of a fine-tune on a profile and of its closed-loop cells: the profile's
     (its fit) and 6 hex of the ranges centred on it, so that a new centring
     (rat_hil.sim.profile.centred_randomization) is never mixed with an old one's runs."""
@@ -108,8 +118,39 @@ def run_stem(profile: Path) -> str:
     from rat_hil.sim import profile as tp
     from rat_hil.sim.randomization import Randomization
 
-    ranges = tp.centred_randomization(Randomization.from_toml(RANGES), tp.load(profile))
+    ranges = tp.centred_randomization(Randomization.from_toml(ranges_file), tp.load(profile))
     return f"{profile.stem}_{hashlib.sha256(ranges.to_json().encode()).hexdigest()[:6]}"
+
+
+def estimator_profile(profile: Path, fit_ticks: int = 3000) -> Path:
+    """The profile with the estimator fitted on it, as `python -m rat_hil.sim.fit_legs --twin`
+    writes it (rat_hil.sim.fit_legs.fit_profile: the leg table fitted on the profile's twin,
+    its servo model recorded), the leg table shared with the estimator section's cache."""
+    import dataclasses
+
+    from rat_hil.estimation.params import DEFAULT_PARAMS
+    from rat_hil.sim import fit_legs
+    from rat_hil.sim.profile import load
+
+    out = profile.with_name(f"{profile.stem}_est{fit_ticks}.toml")
+    if out.exists():
+        return out
+    prof = load(profile)
+    table = CACHE / "estimator" / f"{profile.stem}_legs_{fit_ticks}.npy"
+    if table.exists():
+        coef = np.load(table)
+    else:
+        _say(f"{profile.stem}: fitting the leg table on the identified twin")
+        coef, _ = fit_legs.fit(fit_ticks, 0, params=prof.twin_params())
+        table.parent.mkdir(parents=True, exist_ok=True)
+        np.save(table, coef)
+    speed, tau, latency = DEFAULT_PARAMS.with_servo_of(prof.twin_params()).servo_model()
+    servo = {"speed_rad_s": speed, "joint_tau_s": tau, "latency_ticks": latency}
+    legs_fit = {"ticks_per_run": fit_ticks}
+    dataclasses.replace(
+        prof, legs=coef.tolist(), legs_fit=legs_fit, servo=servo, date=prof.date, path=None
+    ).write(out)
+    return out
 
 
 def _read(path: Path) -> dict[str, Any] | None:
@@ -148,31 +189,56 @@ def evaluate_on_mystery(policy: Path, terrain: str, seed: int, episodes: int) ->
     }
 
 
-def shipped_on_mystery(seed: int, terrain: str, episodes: int) -> dict[str, Any]:
-    """ "before": the shipped deployable policy on mystery twin `seed` (cached)."""
-    from rat_hil.policies import RANDOMIZED_DIR
+def shipped_policy(policy_set: str, terrain: str) -> Path:
+    from rat_hil.policies import POLICY_DIR
 
-    path = CACHE / "closed_loop" / f"mystery{seed}_{terrain}_before_{episodes}.json"
+    return POLICY_DIR / POLICY_SETS[policy_set][0] / f"{terrain}.onnx"
+
+
+def set_prefix(policy_set: str) -> str:
+    """The cache names' prefix of a policy set (none for the randomised set: its cells were
+    cached before there were two)."""
+    return "" if policy_set == "randomized" else f"{policy_set}_"
+
+
+def shipped_on_mystery(
+    seed: int, terrain: str, episodes: int, policy_set: str = "randomized"
+) -> dict[str, Any]:
+    """ "before": the shipped deployable policy on mystery twin `seed` (cached), with the
+    shipped estimator (a robot without a profile)."""
+    name = f"{set_prefix(policy_set)}mystery{seed}_{terrain}_before_{episodes}.json"
+    path = CACHE / "closed_loop" / name
     before = _read(path)
     if before is None:
-        before = evaluate_on_mystery(RANDOMIZED_DIR / f"{terrain}.onnx", terrain, seed, episodes)
+        before = evaluate_on_mystery(shipped_policy(policy_set, terrain), terrain, seed, episodes)
         _write(path, before)
     return before
 
 
-def finetune(seed: int, terrain: str, profile: Path | None, clusters: int, log: Path) -> Path:
+def finetune(
+    seed: int,
+    terrain: str,
+    profile: Path | None,
+    clusters: int,
+    log: Path,
+    policy_set: str = "randomized",
+) -> Path:
     """`rat-hil train` from the shipped deployable policy on the identified profile (resumed
     from its checkpoint when interrupted); the fine-tuned policy's path. `profile` None: the
     control, the same fine-tune on the shipped ranges and our twin (no profile)."""
+    from rat_hil.core.contract import PolicyContract
     from rat_hil.core.provenance import portable_path
-    from rat_hil.policies import RANDOMIZED_DIR
+    from rat_hil.policy.runtime import OnnxPolicy
 
-    stem = run_stem(profile) if profile is not None else "control"
-    out = CACHE / "finetune" / f"{stem}_{terrain}_{clusters}"
+    ranges = POLICY_SETS[policy_set][1]
+    stem = run_stem(profile, ranges) if profile is not None else "control"
+    out = CACHE / "finetune" / f"{set_prefix(policy_set)}{stem}_{terrain}_{clusters}"
     policy = out / "policy.onnx"
     if policy.exists():
         return policy
-    shipped = RANDOMIZED_DIR / f"{terrain}.onnx"
+    shipped = shipped_policy(policy_set, terrain)
+    contract = OnnxPolicy(shipped).contract
+    history = contract.history_len if isinstance(contract, PolicyContract) else 0
     cmd = [
         str(Path(sys.executable).with_name("rat-hil")),
         "train",
@@ -184,7 +250,10 @@ def finetune(seed: int, terrain: str, profile: Path | None, clusters: int, log: 
         portable_path(shipped),
         *(["--twin", portable_path(profile)] if profile is not None else []),
         "--randomize",
-        portable_path(RANGES),
+        portable_path(ranges),
+        *(["--history", str(history)] if history else []),
+        # the batched envs on both cores (docs/results/train_speed.md), as the set trained
+        *(["--envs", "16", "--threads", "2"] if policy_set != "randomized" else []),
         "--steps",
         str(clusters),
         "--seed",
@@ -208,29 +277,34 @@ def closed_loop(
     profiles: dict[int, Path],
     clusters: int,
     episodes: int,
+    policy_set: str = "randomized",
 ) -> list[dict[str, Any]]:
     """Per (twin, terrain): success before and after the fine-tune (cached per cell). A
-    terrain given as TERRAIN:S,S,... runs on those twins only."""
+    terrain given as TERRAIN:S,S,... runs on those twins only. `policy_set`: POLICY_SETS."""
     use_cache_data_dir()
+    _, ranges, with_estimator = POLICY_SETS[policy_set]
+    prefix = set_prefix(policy_set)
     rows = []
     for spec in terrains:  # terrain-major: the first scene on every twin first
         terrain, _, only = spec.partition(":")
         for seed in [int(x) for x in only.split(",")] if only else seeds:
-            stem = run_stem(profiles[seed])
+            profile = estimator_profile(profiles[seed]) if with_estimator else profiles[seed]
+            stem = prefix + run_stem(profile, ranges)
             cell = CACHE / "closed_loop" / f"{stem}_{terrain}_{clusters}_{episodes}.json"
             row = _read(cell)
             if row is None:
-                before = shipped_on_mystery(seed, terrain, episodes)
+                before = shipped_on_mystery(seed, terrain, episodes, policy_set)
                 _say(f"mystery {seed} {terrain}: before {before['successes']}/{episodes}")
                 t0 = time.monotonic()
                 log = CACHE / "finetune" / f"{stem}_{terrain}_{clusters}.log"
                 log.parent.mkdir(parents=True, exist_ok=True)
-                policy = finetune(seed, terrain, profiles[seed], clusters, log)
+                policy = finetune(seed, terrain, profile, clusters, log, policy_set)
                 meta = _policy_meta(policy)
                 after = evaluate_on_mystery(policy, terrain, seed, episodes)
                 row = {
                     "seed": seed,
                     "terrain": terrain,
+                    "policy_set": policy_set,
                     "before": before["success_rate"],
                     "after": after["success_rate"],
                     "episodes": episodes,
@@ -251,7 +325,11 @@ def closed_loop(
 
 
 def control(
-    rows: list[dict[str, Any]], clusters: int, episodes: int, terrains: list[str] | None = None
+    rows: list[dict[str, Any]],
+    clusters: int,
+    episodes: int,
+    terrains: list[str] | None = None,
+    policy_set: str = "randomized",
 ) -> list[dict[str, Any]]:
     """The like-with-like control of the closed loop: the same fine-tune (clusters, seed,
     ranges) without a profile, i.e. more of the shipped policy's own training on our twin,
@@ -260,16 +338,17 @@ def control(
     use_cache_data_dir()
     out = []
     for terrain in terrains or list(dict.fromkeys(r["terrain"] for r in rows)):
-        log = CACHE / "finetune" / f"control_{terrain}_{clusters}.log"
+        prefix = set_prefix(policy_set)
+        log = CACHE / "finetune" / f"{prefix}control_{terrain}_{clusters}.log"
         log.parent.mkdir(parents=True, exist_ok=True)
-        policy = finetune(-1, terrain, None, clusters, log)
+        policy = finetune(-1, terrain, None, clusters, log, policy_set)
         for r in rows:
             if r["terrain"] != terrain:
                 continue
             cell = (
                 CACHE
                 / "closed_loop"
-                / f"control_mystery{r['seed']}_{terrain}_{clusters}_{episodes}.json"
+                / f"{prefix}control_mystery{r['seed']}_{terrain}_{clusters}_{episodes}.json"
             )
             res = _read(cell)
             if res is None:
@@ -420,15 +499,20 @@ def closed_loop_markdown(
     terrains = list(dict.fromkeys(r["terrain"] for r in rows))
     clusters = sorted({r["finetune_clusters"] for r in rows})
     episodes = sorted({r["episodes"] for r in rows})
+    policy_set = rows[0].get("policy_set", "randomized")
+    directory, ranges, with_estimator = POLICY_SETS[policy_set]
+    ranges_name = f"rat_hil/training/{ranges.name}"
+    history = " --history 3 --envs 16 --threads 2" if policy_set != "randomized" else ""
     out = [
-        "## Closed loop: the deployable policies before and after a fine-tune on the "
+        f"## Closed loop: the {policy_set} set before and after a fine-tune on the "
         "identified profile\n",
         f"Mystery twins {', '.join(map(str, seeds))} on {', '.join(terrains)}. 'before': the "
-        "shipped deployable policy (rat_hil/policies/randomized/<terrain>.onnx, estimated "
-        "observation) on the mystery twin itself, as the robot would run it; 'after': that "
+        f"shipped policy (rat_hil/policies/{directory}/<terrain>.onnx, estimated "
+        "observation, the shipped estimator) on the mystery twin itself, as a robot without "
+        "a profile would run it; 'after': that "
         f"policy fine-tuned for {'/'.join(map(str, clusters))} clusters with `rat-hil train "
         "--obs-mode estimated --init-from <that policy> --twin <identified profile> "
-        "--randomize rat_hil/training/randomization.toml --seed 0` (the ranges centred on the "
+        f"--randomize {ranges_name}{history} --seed 0` (the ranges centred on the "
         "profile, rat_hil.sim.profile.centred_randomization), evaluated on the same mystery "
         f"twin with the same {'/'.join(map(str, episodes))} episode seeds (from {EVAL_SEED}). "
         "The fine-tune sees the profile only. Success as docs/learning.md defines it.\n",
@@ -450,9 +534,20 @@ def closed_loop_markdown(
         "measured. The profiles are the fits written as `rat-hil identify --accept-partial` "
         "would write them: the CLI writes none for a fit above BAD_LOSS nor, without "
         "--accept-partial, for one with a parameter it could not identify; they are "
-        "fine-tuned on all the same, with the fit's flags in the last column. The "
-        "fine-tune's estimator keeps the shipped leg table, as 'before' does (the estimator "
-        "section measures the re-fit apart).\n"
+        "fine-tuned on all the same, with the fit's flags in the last column. "
+        + (
+            "The profile carries the estimator fitted on it (estimator_profile: the leg "
+            "table re-fitted on the profile's twin and its servo model, as `python -m "
+            "rat_hil.sim.fit_legs --twin` writes them and deploy --twin uploads them): the "
+            "fine-tune and 'after' run that estimator, 'before' and the control the shipped "
+            "one.\n"
+            if with_estimator
+            else "These fine-tunes ran before `rat-hil train --twin` gave its envs the "
+            "profile's estimator: they trained with the shipped estimator, while 'after' "
+            "was evaluated with the profile's servo model in the estimator (the policy's "
+            "contract names the profile, and evaluate configures its estimator from it), "
+            "the shipped leg table in both.\n"
+        )
     )
     if note:
         out.append(note + "\n")
@@ -480,7 +575,7 @@ def closed_loop_markdown(
         loses = sum(r["after"] < ctl[(r["seed"], r["terrain"])]["after"] for r in mine)
         out += [
             "'control (no profile)': the same fine-tune (clusters, seed 0, the shipped "
-            "ranges of rat_hil/training/randomization.toml) without `--twin`, i.e. more of "
+            f"ranges of {ranges_name}) without `--twin`, i.e. more of "
             "the shipped policy's own training on our twin, one per terrain, evaluated on "
             f"each mystery twin with the same episodes. On the {len(mine)} cells that have "
             f"it: before {100 * b:.0f} %, control {100 * c:.0f} %, fine-tuned on the "
