@@ -46,6 +46,8 @@ POLICY_SETS: dict[str, tuple[str, Path, bool]] = {
 #: a mystery twin's robot id (distinct per seed: profiles and policies are per robot)
 ROBOT_BASE = 0xB100
 EVAL_SEED = 10000
+#: evaluation processes (the machine's 2 cores)
+EVAL_WORKERS = 2
 #: issue 30's goals
 GOAL_AFTER = 0.6
 GOAL_FLOOR = 1.25
@@ -177,8 +179,13 @@ def evaluate_on_mystery(policy: Path, terrain: str, seed: int, episodes: int) ->
     from mujoco_twin import mystery
     from rat_hil.sim.evaluation import evaluate
 
-    r = evaluate(
-        policy, terrain, episodes, EVAL_SEED, env_kwargs={"twin_params": mystery.draw(seed)}
+    r = evaluate(  # the results do not depend on the workers
+        policy,
+        terrain,
+        episodes,
+        EVAL_SEED,
+        workers=EVAL_WORKERS,
+        env_kwargs={"twin_params": mystery.draw(seed)},
     )
     return {
         "success_rate": r.success_rate,
