@@ -174,10 +174,15 @@ def _say(msg: str) -> None:
 
 
 # ---- closed loop ------------------------------------------------------------------------------
-def evaluate_on_mystery(policy: Path, terrain: str, seed: int, episodes: int) -> dict[str, Any]:
-    """A policy on mystery twin `seed` (its contract's env, the mystery's physics)."""
+def evaluate_on_mystery(
+    policy: Path, terrain: str, seed: int, episodes: int, estimator_params: Any = None
+) -> dict[str, Any]:
+    """A policy on mystery twin `seed` (its contract's env, the mystery's physics;
+    `estimator_params`: the robot's estimator instead of the one the contract implies)."""
     from mujoco_twin import mystery
     from rat_hil.sim.evaluation import evaluate
+
+    extra = {} if estimator_params is None else {"estimator_params": estimator_params}
 
     r = evaluate(  # the results do not depend on the workers
         policy,
@@ -185,7 +190,7 @@ def evaluate_on_mystery(policy: Path, terrain: str, seed: int, episodes: int) ->
         episodes,
         EVAL_SEED,
         workers=EVAL_WORKERS,
-        env_kwargs={"twin_params": mystery.draw(seed)},
+        env_kwargs={"twin_params": mystery.draw(seed), **extra},
     )
     return {
         "success_rate": r.success_rate,
@@ -220,6 +225,23 @@ def shipped_on_mystery(
         before = evaluate_on_mystery(shipped_policy(policy_set, terrain), terrain, seed, episodes)
         _write(path, before)
     return before
+
+
+def estimator_only_on_mystery(
+    seed: int, terrain: str, episodes: int, policy_set: str, profile: Path
+) -> dict[str, Any]:
+    """The shipped policy, not fine-tuned, on mystery twin `seed` with the estimator fitted
+    on its profile (deploy --twin --upload-calibration of the shipped policy; cached)."""
+    from rat_hil.sim.profile import load
+
+    name = f"{set_prefix(policy_set)}{profile.stem}_{terrain}_estimator_only_{episodes}.json"
+    path = CACHE / "closed_loop" / name
+    res = _read(path)
+    if res is None:
+        est = load(profile).estimator_params()
+        res = evaluate_on_mystery(shipped_policy(policy_set, terrain), terrain, seed, episodes, est)
+        _write(path, res)
+    return res
 
 
 def finetune(
@@ -322,6 +344,10 @@ def closed_loop(
                     "profile": meta.get("twin_profile"),
                     "bench_wall_s": round(time.monotonic() - t0, 1),
                 }
+                _write(cell, row)
+            if with_estimator and "estimator_only" not in row:
+                only = estimator_only_on_mystery(seed, terrain, episodes, policy_set, profile)
+                row = {**row, "estimator_only": only["success_rate"], "estimator_only_detail": only}
                 _write(cell, row)
             _say(
                 f"mystery {seed} {terrain}: {row['before_detail']['successes']}/{episodes} -> "
@@ -559,20 +585,34 @@ def closed_loop_markdown(
     if note:
         out.append(note + "\n")
     out += [
-        "| seed | terrain | before | after | control (no profile) | speed before / after cm/s "
-        "| fine-tune wall s | profile: not identifiable |",
-        "|---|---|---|---|---|---|---|---|",
+        "| seed | terrain | before | estimator only | after | control (no profile) | speed "
+        "before / after cm/s | fine-tune wall s | profile: not identifiable |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         b, a = r["before_detail"], r["after_detail"]
+        e = r.get("estimator_only_detail")
+        only = "-" if e is None else f"{e['successes']}/{e['episodes']}"
         out.append(
-            f"| {r['seed']} | {r['terrain']} | {b['successes']}/{b['episodes']} | "
+            f"| {r['seed']} | {r['terrain']} | {b['successes']}/{b['episodes']} | {only} | "
             f"{a['successes']}/{a['episodes']} | {_ctl(ctl.get((r['seed'], r['terrain'])))} | "
             f"{b['velocity_cm_s']:.1f} / "
             f"{a['velocity_cm_s']:.1f} | {r['finetune_wall_s'] or '-'} | "
             f"{flags.get(r['seed'], '-') or '-'} |"
         )
     out += ["", *closed_loop_reading(rows), ""]
+    with_only = [r for r in rows if "estimator_only" in r]
+    if with_only:
+        out.append(
+            "'estimator only': the shipped policy, not fine-tuned, with the estimator fitted "
+            "on the profile (what `rat-hil deploy <shipped policy> --twin <profile> "
+            "--upload-calibration` runs): mean success "
+            f"{100 * float(np.mean([r['estimator_only'] for r in with_only])):.0f} % over "
+            f"{len(with_only)} cells, against "
+            f"{100 * float(np.mean([r['before'] for r in with_only])):.0f} % before and "
+            f"{100 * float(np.mean([r['after'] for r in with_only])):.0f} % after the "
+            "fine-tune.\n"
+        )
     if ctl:
         mine = [r for r in rows if (r["seed"], r["terrain"]) in ctl]
         a = float(np.mean([r["after"] for r in mine]))
