@@ -561,7 +561,11 @@ def closed_loop_markdown(
         f"fine-tune breaks them. One fine-tune per cell, training seed 0, "
         f"{'/'.join(map(str, clusters))} clusters "
         f"({'/'.join(str(c // 2048) for c in clusters)} PPO updates of 2048)"
-        + (f", {min(walls):.0f}-{max(walls):.0f} s each on this shared machine" if walls else "")
+        + (
+            f", {min(walls):.0f}-{max(walls):.0f} s each (this machine; its load in the JSON)"
+            if walls
+            else ""
+        )
         + ": a fraction of the issue's budget of 20 minutes per scene on 2 cores, chosen "
         "for the compute of the session that ran it; the spread over training seeds is not "
         "measured. The profiles are the fits written as `rat-hil identify --accept-partial` "
