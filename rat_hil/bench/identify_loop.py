@@ -128,9 +128,6 @@ def estimator_profile(profile: Path, fit_ticks: int = 3000) -> Path:
     """The profile with the estimator fitted on it, as `python -m rat_hil.sim.fit_legs --twin`
     writes it (rat_hil.sim.fit_legs.fit_profile: the leg table fitted on the profile's twin,
     its servo model recorded), the leg table shared with the estimator section's cache."""
-    import dataclasses
-
-    from rat_hil.estimation.params import DEFAULT_PARAMS
     from rat_hil.sim import fit_legs
     from rat_hil.sim.profile import load
 
@@ -146,12 +143,10 @@ def estimator_profile(profile: Path, fit_ticks: int = 3000) -> Path:
         coef, _ = fit_legs.fit(fit_ticks, 0, params=prof.twin_params())
         table.parent.mkdir(parents=True, exist_ok=True)
         np.save(table, coef)
-    speed, tau, latency = DEFAULT_PARAMS.with_servo_of(prof.twin_params()).servo_model()
-    servo = {"speed_rad_s": speed, "joint_tau_s": tau, "latency_ticks": latency}
-    legs_fit = {"ticks_per_run": fit_ticks}
-    dataclasses.replace(
-        prof, legs=coef.tolist(), legs_fit=legs_fit, servo=servo, date=prof.date, path=None
-    ).write(out)
+    # the fit date kept: the profile's hash, and so its cache names, stay those of the fit
+    new = fit_legs.with_estimator(prof, coef, {"ticks_per_run": fit_ticks})
+    new.date = prof.date
+    new.write(out)
     return out
 
 

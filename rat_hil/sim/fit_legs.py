@@ -68,18 +68,23 @@ def fit_profile(profile: Any, ticks_per_run: int = 3000, seed: int = 0) -> Any:
     twin and that twin's servo model recorded (EstimatorParams.with_servo_of: its slew and
     latency, the shipped joint lag): a new profile (its hash changes), to save with
     save_for_robot."""
+    coef, stats = fit(ticks_per_run, seed, params=profile.twin_params())
+    legs_fit = {k: round(float(v), 4) for k, v in stats.items()}
+    legs_fit["ticks_per_run"] = ticks_per_run
+    return with_estimator(profile, coef, legs_fit)
+
+
+def with_estimator(profile: Any, coef: np.ndarray, legs_fit: dict[str, Any]) -> Any:
+    """The profile with a leg table fitted on its twin (`coef`, its stance residuals
+    `legs_fit`) and that twin's servo model recorded: a new profile (new hash, no date)."""
     import dataclasses
 
     from rat_hil.estimation.params import DEFAULT_PARAMS
 
-    twin = profile.twin_params()
-    coef, stats = fit(ticks_per_run, seed, params=twin)
-    legs_fit = {k: round(float(v), 4) for k, v in stats.items()}
-    legs_fit["ticks_per_run"] = ticks_per_run
-    speed, tau, latency = DEFAULT_PARAMS.with_servo_of(twin).servo_model()
+    speed, tau, latency = DEFAULT_PARAMS.with_servo_of(profile.twin_params()).servo_model()
     servo = {"speed_rad_s": speed, "joint_tau_s": tau, "latency_ticks": latency}
     return dataclasses.replace(
-        profile, legs=coef.tolist(), legs_fit=legs_fit, servo=servo, date="", path=None
+        profile, legs=np.asarray(coef).tolist(), legs_fit=legs_fit, servo=servo, date="", path=None
     )
 
 
