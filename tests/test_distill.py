@@ -226,3 +226,34 @@ def test_teacher_eval_runs_a_teacher_like_evaluate_runs_a_policy(tmp_path: Path)
     student.save_checkpoint()
     with pytest.raises(ValueError, match="not a teacher"):
         evaluate_teacher(tmp_path / "p" / "checkpoint.pt", "plane", episodes=1)
+
+
+def test_student_envs_are_the_teachers_unless_asked(tmp_path: Path) -> None:
+    """`rat-hil train --method student` distils on the teacher's envs; with --profile, --twin
+    or --randomize on the ones asked for (a student for one robot's twin), recorded in its
+    contract, never silently ignored."""
+    import json
+
+    import onnx
+
+    from rat_hil.cli.main import main
+    from rat_hil.core.config import PROFILE_KEY
+    from rat_hil.sim.randomization import Randomization
+
+    teacher = _teacher(tmp_path / "t", 0)  # the nominal legacy twin, no randomisation
+    base = ["train", "--method", "student", "--teacher", str(teacher), "--history", "1"]
+    tiny = ["--steps", "32", "--dagger-rounds", "1", "--envs", "2", "--json"]
+
+    def metadata(out: str, *extra: str) -> dict[str, str]:
+        assert main([*base, *extra, *tiny, "--out", str(tmp_path / out)]) == 0
+        model = onnx.load(str(tmp_path / out / "policy.onnx"), load_external_data=False)
+        return {p.key: p.value for p in model.metadata_props}
+
+    meta = metadata("teachers")
+    assert meta[PROFILE_KEY] == "legacy" and not meta.get("randomization")
+    meta = metadata("realistic", "--profile", "realistic")
+    assert meta[PROFILE_KEY] == "realistic" and not meta.get("randomization")
+    ranges = Path(__file__).resolve().parents[1] / "rat_hil/training/randomization.toml"
+    meta = metadata("drawn", "--randomize", str(ranges))
+    want = json.loads(Randomization.from_toml(ranges).to_json())
+    assert json.loads(meta["randomization"]) == want

@@ -234,8 +234,9 @@ def main(args: argparse.Namespace) -> int:
         if isinstance(rand.legs, str):  # fixed legs: the profile's; drawn ones stay drawn
             rand = replace(rand, legs=profile_params(profile).legs)
         randomization = rand.to_json()
-    if args.method == "student":
-        return _student(args, err)
+    if args.method == "student":  # the teacher's envs unless --randomize/--profile/--twin
+        asked = args.randomize is not None or args.profile is not None or args.twin is not None
+        return _student(args, err, randomization if asked else None, profile if asked else None)
     try:
         cfg = TrainConfig(
             terrain=args.terrain,
@@ -335,9 +336,12 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def _student(args: argparse.Namespace, err: Any) -> int:
+def _student(
+    args: argparse.Namespace, err: Any, randomization: str | None, profile: str | None
+) -> int:
     """--method student: distil --teacher into a deployable student (rat_hil.training.distill)
-    and export it with its history input."""
+    and export it with its history input; `randomization`, `profile`: its envs' (None: the
+    teacher's)."""
     from rat_hil.core.provenance import portable_command, portable_path
     from rat_hil.training.distill import DistillConfig, Distiller
 
@@ -367,6 +371,8 @@ def _student(args: argparse.Namespace, err: Any) -> int:
             n_envs=args.envs,
             threads=max(1, args.threads),
             command=command,
+            randomization=randomization,
+            profile=profile,
         )
     except (ValueError, FileNotFoundError) as exc:
         err.print(f"[red]error:[/red] {exc}")

@@ -111,12 +111,21 @@ class Distiller:
         n_envs: int = 8,
         threads: int = 1,
         command: str = "",
+        randomization: str | None = None,
+        profile: str | None = None,
     ) -> None:
+        """`randomization` (TrainConfig.randomization JSON) and `profile`: the student's envs
+        instead of the teacher's (`rat-hil train --method student --randomize/--twin`: a
+        student distilled for one robot's twin); None: the teacher's."""
         self.teacher = Teacher(teacher)
         self.teacher_path = str(teacher)
         self.dcfg = dcfg or DistillConfig()
         steps = self.dcfg.rounds * self.dcfg.clusters_per_round
         self.cfg = student_config(self.teacher.cfg, history, seed, steps)
+        if randomization is not None:
+            self.cfg = replace(self.cfg, randomization=randomization)
+        if profile is not None:
+            self.cfg = replace(self.cfg, profile=profile)
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         self.n_envs, self.threads, self.command = n_envs, threads, command
