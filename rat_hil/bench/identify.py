@@ -173,6 +173,14 @@ def main(argv: list[str] | None = None) -> int:
         "set, fine-tuned with the estimator re-fitted on the profile, or the earlier "
         "randomised one",
     )
+    ap.add_argument(
+        "--finetune-method",
+        default="ppo",
+        choices=["ppo", "dagger"],
+        help="ppo: the shipped policy fine-tuned with PPO (closed_loop); dagger: the "
+        "deployable set's teacher distilled into a new student on the profile "
+        "(closed_loop_dagger, beside the record's closed_loop)",
+    )
     ap.add_argument("--estimator", action="store_true", help="the leg table re-fit per twin")
     ap.add_argument("--estimator-ticks", type=int, default=3000, help="trace ticks per scene")
     ap.add_argument("--fit-ticks", type=int, default=3000, help="fit_legs ticks per run")
@@ -306,7 +314,18 @@ def add_downstream(data: dict[str, Any], fits: list[dict[str, Any]], args: Any) 
         data["estimator"] = loop.estimator(
             args.seeds, profiles, args.estimator_ticks, args.fit_ticks
         )
-    if args.closed_loop:
+    if args.closed_loop and args.finetune_method == "dagger":
+        seeds = args.closed_loop_seeds if args.closed_loop_seeds is not None else args.seeds
+        data["closed_loop_dagger"] = loop.closed_loop(
+            seeds,
+            args.closed_loop,
+            profiles,
+            args.finetune_clusters,
+            args.episodes,
+            "deployable",
+            "dagger",
+        )
+    elif args.closed_loop:
         seeds = args.closed_loop_seeds if args.closed_loop_seeds is not None else args.seeds
         earlier = data.get("closed_loop") or []
         if earlier and earlier[0].get("policy_set", "randomized") != args.policy_set:
@@ -554,6 +573,7 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
         flags,
         data.get("closed_loop_control"),
     )
+    out += loop.closed_loop_markdown(data.get("closed_loop_dagger", []), "", flags)
     earlier = data.get("closed_loop_earlier")
     if earlier:
         out += loop.closed_loop_markdown(

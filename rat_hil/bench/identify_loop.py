@@ -295,6 +295,58 @@ def finetune(
     return policy
 
 
+#: the deployable set's teachers (docs/results/learning.md): clusters of PPO from the shipped
+#: privileged policy (planks and stairs: none, the shipped policy itself is the teacher)
+TEACHER_CLUSTERS = {"plane": 100_352, "uphill": 100_352, "logs": 100_352, "planks": 0, "stairs": 0}
+
+
+def _train(cmd: list[str], log: Path, what: str) -> None:
+    _say(f"{what}: rat-hil {' '.join(cmd)} (progress in {log})")
+    with log.open("a") as f:
+        subprocess.run(
+            [str(Path(sys.executable).with_name("rat-hil")), *cmd],
+            check=True,
+            cwd=REPO,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+        )
+
+
+def deployable_teacher(terrain: str) -> Path:
+    """The deployable set's teacher of a scene, trained as the set's was (seed 0, cached)."""
+    from rat_hil.core.provenance import portable_path
+    from rat_hil.policies import POLICY_DIR
+
+    out = CACHE / "teachers" / f"teacher_{terrain}_{TEACHER_CLUSTERS[terrain]}"
+    ckpt = out / "checkpoint.pt"
+    if not ckpt.exists():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        cmd = ["train", "--method", "teacher", "--terrain", terrain, "--obs-mode", "estimated"]
+        cmd += ["--randomize", portable_path(RANGES_DEPLOY), "--envs", "16", "--threads", "2"]
+        cmd += ["--steps", str(TEACHER_CLUSTERS[terrain]), "--seed", "0", "--init-from"]
+        cmd += [portable_path(POLICY_DIR / f"{terrain}.onnx"), "--out", portable_path(out)]
+        _train([*cmd, "--eval-episodes", "0"], out.with_suffix(".log"), f"teacher {terrain}")
+    return ckpt
+
+
+def redistill(seed: int, terrain: str, profile: Path, clusters: int, log: Path) -> Path:
+    """The deployable set's recipe again for one robot: its teacher distilled by DAgger into
+    a new student on the ranges centred on the identified profile, with the estimator fitted
+    on it (`rat-hil train --method student --twin`); the student's path (cached)."""
+    from rat_hil.core.provenance import portable_path
+
+    stem = run_stem(profile, RANGES_DEPLOY)
+    out = CACHE / "finetune" / f"deployable_dagger_{stem}_{terrain}_{clusters}"
+    policy = out / "policy.onnx"
+    if not policy.exists():
+        cmd = ["train", "--method", "student", "--teacher"]
+        cmd += [portable_path(deployable_teacher(terrain)), "--twin", portable_path(profile)]
+        cmd += ["--randomize", portable_path(RANGES_DEPLOY), "--history", "3", "--steps"]
+        cmd += [str(clusters), "--dagger-rounds", "6", "--envs", "16", "--threads", "2"]
+        _train([*cmd, "--seed", "0", "--out", portable_path(out), "--json"], log, f"mystery {seed}")
+    return policy
+
+
 def closed_loop(
     seeds: list[int],
     terrains: list[str],
@@ -302,12 +354,14 @@ def closed_loop(
     clusters: int,
     episodes: int,
     policy_set: str = "randomized",
+    method: str = "ppo",
 ) -> list[dict[str, Any]]:
     """Per (twin, terrain): success before and after the fine-tune (cached per cell). A
-    terrain given as TERRAIN:S,S,... runs on those twins only. `policy_set`: POLICY_SETS."""
+    terrain given as TERRAIN:S,S,... runs on those twins only. `policy_set`: POLICY_SETS;
+    `method`: ppo (finetune) or, for the deployable set, dagger (redistill)."""
     use_cache_data_dir()
     _, ranges, with_estimator = POLICY_SETS[policy_set]
-    prefix = set_prefix(policy_set)
+    prefix = set_prefix(policy_set) + ("dagger_" if method == "dagger" else "")
     rows = []
     for spec in terrains:  # terrain-major: the first scene on every twin first
         terrain, _, only = spec.partition(":")
@@ -322,13 +376,17 @@ def closed_loop(
                 t0 = time.monotonic()
                 log = CACHE / "finetune" / f"{stem}_{terrain}_{clusters}.log"
                 log.parent.mkdir(parents=True, exist_ok=True)
-                policy = finetune(seed, terrain, profile, clusters, log, policy_set)
+                if method == "dagger":
+                    policy = redistill(seed, terrain, profile, clusters, log)
+                else:
+                    policy = finetune(seed, terrain, profile, clusters, log, policy_set)
                 meta = _policy_meta(policy)
                 after = evaluate_on_mystery(policy, terrain, seed, episodes)
                 row = {
                     "seed": seed,
                     "terrain": terrain,
                     "policy_set": policy_set,
+                    "finetune_method": method,
                     "before": before["success_rate"],
                     "after": after["success_rate"],
                     "episodes": episodes,
@@ -531,17 +589,32 @@ def closed_loop_markdown(
     directory, ranges, with_estimator = POLICY_SETS[policy_set]
     ranges_name = f"rat_hil/training/{ranges.name}"
     history = " --history 3 --envs 16 --threads 2" if policy_set != "randomized" else ""
+    n = "/".join(map(str, clusters))
+    if rows[0].get("finetune_method") == "dagger":
+        title = "a new student distilled on the identified profile (DAgger)"
+        how = (
+            f"a new student: the set's teacher of the scene distilled by DAgger for {n} "
+            "clusters with `rat-hil train --method student --teacher <the set's teacher> "
+            f"--twin <identified profile> --randomize {ranges_name} --history 3 "
+            "--dagger-rounds 6 --envs 16 --threads 2 --seed 0` (the teacher as the set's: "
+            "deployable_teacher; the ranges centred on the profile). 'before' is this "
+            "method's control too: the shipped student is the same recipe, seed and budget "
+            "without the profile"
+        )
+    else:
+        title = "a fine-tune on the identified profile"
+        how = (
+            f"that policy fine-tuned for {n} clusters with `rat-hil train "
+            "--obs-mode estimated --init-from <that policy> --twin <identified profile> "
+            f"--randomize {ranges_name}{history} --seed 0` (the ranges centred on the "
+            "profile, rat_hil.sim.profile.centred_randomization)"
+        )
     out = [
-        f"## Closed loop: the {policy_set} set before and after a fine-tune on the "
-        "identified profile\n",
+        f"## Closed loop: the {policy_set} set before and after {title}\n",
         f"Mystery twins {', '.join(map(str, seeds))} on {', '.join(terrains)}. 'before': the "
         f"shipped policy (rat_hil/policies/{directory}/<terrain>.onnx, estimated "
         "observation, the shipped estimator) on the mystery twin itself, as a robot without "
-        "a profile would run it; 'after': that "
-        f"policy fine-tuned for {'/'.join(map(str, clusters))} clusters with `rat-hil train "
-        "--obs-mode estimated --init-from <that policy> --twin <identified profile> "
-        f"--randomize {ranges_name}{history} --seed 0` (the ranges centred on the "
-        "profile, rat_hil.sim.profile.centred_randomization), evaluated on the same mystery "
+        f"a profile would run it; 'after': {how}, evaluated on the same mystery "
         f"twin with the same {'/'.join(map(str, episodes))} episode seeds (from {EVAL_SEED}). "
         "The fine-tune sees the profile only. Success as docs/learning.md defines it.\n",
     ]
@@ -555,7 +628,11 @@ def closed_loop_markdown(
         + "; every twin, so that those the shipped policy already walks count if a "
         f"fine-tune breaks them. One fine-tune per cell, training seed 0, "
         f"{'/'.join(map(str, clusters))} clusters "
-        f"({'/'.join(str(c // 2048) for c in clusters)} PPO updates of 2048)"
+        + (
+            "(6 DAgger rounds)"
+            if rows[0].get("finetune_method") == "dagger"
+            else f"({'/'.join(str(c // 2048) for c in clusters)} PPO updates of 2048)"
+        )
         + (
             f", {min(walls):.0f}-{max(walls):.0f} s each (this machine; its load in the JSON)"
             if walls
