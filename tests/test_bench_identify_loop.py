@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from rat_hil.bench import identify_loop as loop
+from rat_hil.bench import identify_report as report
 from rat_hil.sim.profile_space import ALL, PARAMS
 
 
@@ -66,9 +67,9 @@ def _cl(seed: int, before: int, after: int) -> dict[str, Any]:
 
 
 def test_closed_loop_verdicts() -> None:
-    met = loop.closed_loop_reading([_cl(0, 4, 16), _cl(1, 10, 12)])
+    met = report.closed_loop_reading([_cl(0, 4, 16), _cl(1, 10, 12)])
     assert "better on average: met" in met[0] and ">= 60 % after: met" in met[0]
-    missed = loop.closed_loop_reading([_cl(0, 10, 4), _cl(1, 10, 12)])
+    missed = report.closed_loop_reading([_cl(0, 10, 4), _cl(1, 10, 12)])
     assert "better on average: NOT met" in missed[0] and "worse on 1 of 2" in missed[0]
 
 
@@ -85,7 +86,7 @@ def test_estimator_verdicts() -> None:
         "fit_ticks_per_run": 10,
         "per_scene": {"plane": {"before": 0.1, "after": 0.06, "after_servo": 0.055, "floor": 0.05}},
     }
-    text = "\n".join(loop.estimator_markdown([row]))
+    text = "\n".join(report.estimator_markdown([row]))
     assert "on 1 of 1 twins (goal: every one: met)" in text
-    far = "\n".join(loop.estimator_markdown([{**row, "after_rmse": 0.07}]))
+    far = "\n".join(report.estimator_markdown([{**row, "after_rmse": 0.07}]))
     assert "within 25 % of the true-feet floor on 0 of 1 (goal: every one: NOT met)" in far

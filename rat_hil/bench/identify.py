@@ -549,7 +549,7 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
             "header (`--from-record`: the profiles are those fits, written as `rat-hil "
             "identify --accept-partial` would; runs/bench_identify/profiles/).\n"
         )
-    from rat_hil.bench import identify_loop as loop
+    from rat_hil.bench import identify_report as report
     from rat_hil.identify.fit import BAD_LOSS
 
     wrong_legs = {
@@ -567,19 +567,19 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
         + ("; its leg variant is the wrong one" if f["seed"] in wrong_legs else "")
         for f in data["fits"]
     }
-    out += loop.closed_loop_markdown(
+    out += report.closed_loop_markdown(
         data.get("closed_loop", []),
         data.get("closed_loop_note", ""),
         flags,
         data.get("closed_loop_control"),
     )
-    out += loop.closed_loop_markdown(data.get("closed_loop_dagger", []), "", flags)
+    out += report.closed_loop_markdown(data.get("closed_loop_dagger", []), "", flags)
     earlier = data.get("closed_loop_earlier")
     if earlier:
-        out += loop.closed_loop_markdown(
+        out += report.closed_loop_markdown(
             earlier["rows"], earlier["note"], flags, earlier.get("control")
         )
-    out += loop.estimator_markdown(data.get("estimator", []))
+    out += report.estimator_markdown(data.get("estimator", []))
     if data.get("not_done"):
         out += ["## Not done\n", *(f"- {t}" for t in data["not_done"])]
     return "\n".join(out) + "\n"
