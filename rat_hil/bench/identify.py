@@ -314,8 +314,8 @@ def add_downstream(data: dict[str, Any], fits: list[dict[str, Any]], args: Any) 
         data["estimator"] = loop.estimator(
             args.seeds, profiles, args.estimator_ticks, args.fit_ticks
         )
+    seeds = args.closed_loop_seeds if args.closed_loop_seeds is not None else args.seeds
     if args.closed_loop and args.finetune_method == "dagger":
-        seeds = args.closed_loop_seeds if args.closed_loop_seeds is not None else args.seeds
         data["closed_loop_dagger"] = loop.closed_loop(
             seeds,
             args.closed_loop,
@@ -326,7 +326,6 @@ def add_downstream(data: dict[str, Any], fits: list[dict[str, Any]], args: Any) 
             "dagger",
         )
     elif args.closed_loop:
-        seeds = args.closed_loop_seeds if args.closed_loop_seeds is not None else args.seeds
         earlier = data.get("closed_loop") or []
         if earlier and earlier[0].get("policy_set", "randomized") != args.policy_set:
             # another set's closed loop (the record's): kept beside the new one

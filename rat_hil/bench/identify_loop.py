@@ -124,6 +124,22 @@ def run_stem(profile: Path, ranges_file: Path = RANGES) -> str:
     return f"{profile.stem}_{hashlib.sha256(ranges.to_json().encode()).hexdigest()[:6]}"
 
 
+def cached_leg_table(profile: Path, fit_ticks: int) -> tuple[np.ndarray, dict[str, float]]:
+    """The estimator's leg table fitted on a profile's twin (rat_hil.sim.fit_legs.fit, seed
+    0), cached per profile: the table and its fit's stance statistics (empty when cached)."""
+    from rat_hil.sim import fit_legs
+    from rat_hil.sim.profile import load
+
+    table = CACHE / "estimator" / f"{profile.stem}_legs_{fit_ticks}.npy"
+    if table.exists():
+        return np.load(table), {}
+    _say(f"{profile.stem}: fitting the leg table on the identified twin")
+    coef, stats = fit_legs.fit(fit_ticks, 0, params=load(profile).twin_params())
+    table.parent.mkdir(parents=True, exist_ok=True)
+    np.save(table, coef)
+    return coef, stats
+
+
 def estimator_profile(profile: Path, fit_ticks: int = 3000) -> Path:
     """The profile with the estimator fitted on it, as `python -m rat_hil.sim.fit_legs --twin`
     writes it (rat_hil.sim.fit_legs.fit_profile: the leg table fitted on the profile's twin,
@@ -135,14 +151,7 @@ def estimator_profile(profile: Path, fit_ticks: int = 3000) -> Path:
     if out.exists():
         return out
     prof = load(profile)
-    table = CACHE / "estimator" / f"{profile.stem}_legs_{fit_ticks}.npy"
-    if table.exists():
-        coef = np.load(table)
-    else:
-        _say(f"{profile.stem}: fitting the leg table on the identified twin")
-        coef, _ = fit_legs.fit(fit_ticks, 0, params=prof.twin_params())
-        table.parent.mkdir(parents=True, exist_ok=True)
-        np.save(table, coef)
+    coef, _ = cached_leg_table(profile, fit_ticks)
     # the fit date kept: the profile's hash, and so its cache names, stay those of the fit
     new = fit_legs.with_estimator(prof, coef, {"ticks_per_run": fit_ticks})
     new.date = prof.date
@@ -239,6 +248,23 @@ def estimator_only_on_mystery(
     return res
 
 
+#: the deployable set's teachers (docs/results/learning.md): clusters of PPO from the shipped
+#: privileged policy (planks and stairs: none, the shipped policy itself is the teacher)
+TEACHER_CLUSTERS = {"plane": 100_352, "uphill": 100_352, "logs": 100_352, "planks": 0, "stairs": 0}
+
+
+def _train(cmd: list[str], log: Path, what: str) -> None:
+    _say(f"{what}: rat-hil {' '.join(cmd)} (progress in {log})")
+    with log.open("a") as f:
+        subprocess.run(
+            [str(Path(sys.executable).with_name("rat-hil")), *cmd],
+            check=True,
+            cwd=REPO,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+        )
+
+
 def finetune(
     seed: int,
     terrain: str,
@@ -264,7 +290,6 @@ def finetune(
     contract = OnnxPolicy(shipped).contract
     history = contract.history_len if isinstance(contract, PolicyContract) else 0
     cmd = [
-        str(Path(sys.executable).with_name("rat-hil")),
         "train",
         "--terrain",
         terrain,
@@ -289,27 +314,8 @@ def finetune(
         "--json",
     ]
     who = f"mystery {seed}" if profile is not None else "control (no profile)"
-    _say(f"fine-tune {who} {terrain}: {' '.join(cmd[1:])} (progress in {log})")
-    with log.open("a") as f:
-        subprocess.run(cmd, check=True, cwd=REPO, stdout=f, stderr=subprocess.STDOUT)
+    _train(cmd, log, f"fine-tune {who} {terrain}")
     return policy
-
-
-#: the deployable set's teachers (docs/results/learning.md): clusters of PPO from the shipped
-#: privileged policy (planks and stairs: none, the shipped policy itself is the teacher)
-TEACHER_CLUSTERS = {"plane": 100_352, "uphill": 100_352, "logs": 100_352, "planks": 0, "stairs": 0}
-
-
-def _train(cmd: list[str], log: Path, what: str) -> None:
-    _say(f"{what}: rat-hil {' '.join(cmd)} (progress in {log})")
-    with log.open("a") as f:
-        subprocess.run(
-            [str(Path(sys.executable).with_name("rat-hil")), *cmd],
-            check=True,
-            cwd=REPO,
-            stdout=f,
-            stderr=subprocess.STDOUT,
-        )
 
 
 def deployable_teacher(terrain: str) -> Path:
@@ -467,7 +473,6 @@ def estimator_row(seed: int, profile: Path, ticks: int, fit_ticks: int) -> dict[
     from rat_hil.bench.estimator import cluster_means, rms, true_feet_velocity
     from rat_hil.estimation.c_estimator import CEstimator
     from rat_hil.estimation.params import DEFAULT_PARAMS
-    from rat_hil.sim import fit_legs
     from rat_hil.sim.estimator_traces import record
     from rat_hil.sim.profile import load
 
@@ -477,15 +482,7 @@ def estimator_row(seed: int, profile: Path, ticks: int, fit_ticks: int) -> dict[
         return row
     t0 = time.monotonic()
     prof = load(profile)
-    table = CACHE / "estimator" / f"{profile.stem}_legs_{fit_ticks}.npy"
-    if table.exists():
-        coef = np.load(table)
-        stats: dict[str, float] = {}
-    else:
-        _say(f"mystery {seed}: fitting the leg table on the identified twin")
-        coef, stats = fit_legs.fit(fit_ticks, 0, params=prof.twin_params())
-        table.parent.mkdir(parents=True, exist_ok=True)
-        np.save(table, coef)
+    coef, stats = cached_leg_table(profile, fit_ticks)
     refit = DEFAULT_PARAMS.with_legs(coef)
     # beyond the issue's re-fit: the profile's servo model too (slew, latency), as
     # with_servo_of configures a robot's estimator; an unlimited servo as the fastest slew
