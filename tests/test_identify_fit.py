@@ -7,8 +7,10 @@ excitation, every parameter. The truth scores the fit only.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mujoco_twin import mystery
@@ -112,3 +114,31 @@ def test_full_fit_of_every_parameter(seed: int, tmp_path: Path) -> None:
     assert err["latency_ticks"] == 0 and err["legs"] == 0, err
     scored = sorted(err[n] for n in space.SERVO_BODY)
     assert scored[len(scored) // 2] <= 0.25, err  # the median over the servo/body parameters
+
+
+def test_a_small_step_that_alone_moves_the_servo_counts() -> None:
+    """The large steps' loss leaves out its worst quarter (a slip); the small steps' keeps every
+    transition: the dead band shows only in the few that straddle it."""
+    from rat_hil.identify import features as ft
+
+    measured = {g: [np.zeros(6) for _ in range(8)] for g in ("steps", "small_steps")}
+    sim = {g: [np.zeros(6) for _ in range(8)] for g in ("steps", "small_steps")}
+    for g in sim:
+        sim[g][3] = np.full(6, 0.1)  # one transition differs, by twice the scale
+    out = ft.group_losses(sim, measured, {"steps": 0.05, "small_steps": 0.05})
+    assert out["steps"] == 0.0
+    assert out["small_steps"] == pytest.approx(ft.WEIGHTS["small_steps"] * 4.0 / 8)
+
+
+@pytest.mark.parametrize("seed", [0, pytest.param(3, marks=pytest.mark.extended)])
+def test_the_dead_band_is_the_middle_of_its_flat_stretch(seed: int, tmp_path: Path) -> None:
+    """The dead band alone freed (the rest at the truth) on the short excitation: the loss is
+    flat between the small steps' amplitudes, and the fit reports that stretch: the truth lies
+    inside it (its half-width is sqrt(3) x the reported 1 sigma)."""
+    lg = _log(tmp_path, seed, "short")
+    truth = mystery.draw(seed)
+    res = fit.fit([lg], ("deadband_rad",), base=truth, max_rollouts=30, workers=1, seed=seed)
+    found, true = res.values["deadband_rad"], truth.servo.deadband_rad
+    half = math.sqrt(3.0) * res.uncertainty["deadband_rad"]
+    assert half >= fit.DEADBAND_GRID_RAD / 2  # a stretch, never a point
+    assert abs(found - true) <= half + 1e-9, (seed, true, found, half)

@@ -11,7 +11,9 @@ on the stand and step segments only (they repeat from standing, so their loss is
 log is cut after its last step, half a rollout's cost), starting from the best of a random
 sample of the box (a soft light twin and a stiff heavy one answer a step alike at first
 sight); then everything, the friction too, on the whole log from there. The fit then profiles
-the latency (the best twin at each latency) and the leg variant, and probes each continuous
+the latency (the best twin at each latency) and the leg variant, takes the dead band at the
+middle of the flat stretch of lowest loss (a small step moves the servo or not: the loss is a
+staircase in it, and CMA-ES stops anywhere on its best tread), and probes each continuous
 parameter by +-PROBE of its box: one whose loss hardly moves, or whose CMA spread stayed wide,
 is not identifiable from these logs, and the fit says so (rat-hil identify then writes no
 profile unless asked to keep it marked).
@@ -46,6 +48,13 @@ WIDE = 1.5
 #: found them 0.18-0.51, the one that did not 2.7 (set after the benchmark run of
 #: docs/results/identify.md, which had it at 3)
 BAD_LOSS = 1.0
+#: the dead band's profile (rad): a small step moves the servo or not, so the loss is flat
+#: across each stretch between the staircase's amplitudes (0.45 deg apart,
+#: rat_hil/identify/excitation.py) and CMA-ES stops anywhere on the best one; the profile
+#: takes its middle
+DEADBAND_GRID_RAD = 0.0025
+#: the grid points whose loss is within this fraction of the lowest are that stretch
+DEADBAND_FLAT = 0.02
 
 
 # ---- replay -------------------------------------------------------------------------------
@@ -318,6 +327,27 @@ def _search(
     )
 
 
+def _deadband_profile(
+    pool: _Pool, values: dict[str, float], base: Any
+) -> tuple[dict[str, float], tuple[float, float]]:
+    """The dead band at the middle of the flat stretch of lowest loss (DEADBAND_GRID_RAD over
+    its box, the others at `values`, scored on the step and stand groups, which show it
+    without the gaits' chaos), and that stretch's ends."""
+    p = space.PARAMS["deadband_rad"]
+    grid = np.arange(p.low, p.high + DEADBAND_GRID_RAD / 2, DEADBAND_GRID_RAD)
+    res = pool.map([({**values, p.name: float(g)}, base) for g in grid], STAGE1_GROUPS)
+    f = np.array([r["total"] for r in res])
+    k = int(np.argmin(f))
+    flat = f <= f[k] * (1.0 + DEADBAND_FLAT) + 1e-12
+    a = b = k
+    while a > 0 and flat[a - 1]:
+        a -= 1
+    while b < grid.size - 1 and flat[b + 1]:
+        b += 1
+    lo_v, hi_v = float(grid[a]), float(grid[b])
+    return {**values, p.name: (lo_v + hi_v) / 2.0}, (lo_v, hi_v)
+
+
 def fit(
     logs: Sequence[ExcitationLog],
     names: Sequence[str] = space.ALL,
@@ -407,6 +437,11 @@ def fit(
                 prof[v] = r["total"]
                 if r["total"] < best:  # the profile found a better twin: take it
                     best, best_losses, values = r["total"], r, {**values, n: float(v)}
+        deadband_stretch: tuple[float, float] | None = None
+        if "deadband_rad" in names:
+            values, deadband_stretch = _deadband_profile(pool, values, base)
+            best_losses = pool.map([(values, base)])[0]
+            best = best_losses["total"]
         # probes: +-PROBE search units on every continuous parameter
         probes: dict[str, tuple[float, float]] = {}
         cont = [n for n in names if not space.PARAMS[n].integer]
@@ -441,6 +476,13 @@ def fit(
             uncertainty[n] = 0.0 if n not in not_ident else 1.0
             continue
         x = p.to_search(values[n])
+        if n == "deadband_rad" and deadband_stretch is not None:
+            # uniform over the flat stretch (one grid step wider: its edges are that coarse)
+            lo_v, hi_v = deadband_stretch
+            uncertainty[n] = float((hi_v - lo_v + DEADBAND_GRID_RAD) / math.sqrt(12.0))
+            if min(probes[n]) - best < FLAT * max(best, 1e-9):
+                not_ident.append(n)
+            continue
         # 1 sigma in physical units: the CMA spread through the box's map at the estimate
         sd = spread.get(n, math.nan)
         hi_v = p.from_search(min(x + sd, space.UNIT))
