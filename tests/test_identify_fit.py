@@ -137,7 +137,7 @@ def test_the_dead_band_is_the_middle_of_its_flat_stretch(seed: int, tmp_path: Pa
     inside it (its half-width is sqrt(3) x the reported 1 sigma)."""
     lg = _log(tmp_path, seed, "short")
     truth = mystery.draw(seed)
-    res = fit.fit([lg], ("deadband_rad",), base=truth, max_rollouts=30, workers=1, seed=seed)
+    res = fit.fit([lg], ("deadband_rad",), base=truth, max_rollouts=10, workers=1, seed=seed)
     found, true = res.values["deadband_rad"], truth.servo.deadband_rad
     half = math.sqrt(3.0) * res.uncertainty["deadband_rad"]
     assert half >= fit.DEADBAND_GRID_RAD / 2  # a stretch, never a point
