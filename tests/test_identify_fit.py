@@ -117,15 +117,17 @@ def test_full_fit_of_every_parameter(seed: int, tmp_path: Path) -> None:
 
 
 def test_a_small_step_that_alone_moves_the_servo_counts() -> None:
-    """The large steps' loss leaves out its worst quarter (a slip); the small steps' keeps every
-    transition: the dead band shows only in the few that straddle it."""
+    """The steps' losses leave out their worst quarter (a slip); the dead band's profile keeps
+    every small-step transition: the dead band shows only in the few that straddle it."""
     from rat_hil.identify import features as ft
 
     measured = {g: [np.zeros(6) for _ in range(8)] for g in ("steps", "small_steps")}
     sim = {g: [np.zeros(6) for _ in range(8)] for g in ("steps", "small_steps")}
     for g in sim:
         sim[g][3] = np.full(6, 0.1)  # one transition differs, by twice the scale
-    out = ft.group_losses(sim, measured, {"steps": 0.05, "small_steps": 0.05})
+    scale = {"steps": 0.05, "small_steps": 0.05}
+    assert ft.group_losses(sim, measured, scale)["small_steps"] == 0.0
+    out = ft.group_losses(sim, measured, scale, fit.DEADBAND_WHOLE)
     assert out["steps"] == 0.0
     assert out["small_steps"] == pytest.approx(ft.WEIGHTS["small_steps"] * 4.0 / 8)
 

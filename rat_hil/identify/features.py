@@ -40,10 +40,6 @@ STEP_WINDOW_S = 0.25
 #: mean squared scaled residual, leaving out the worst TRIM of them: the few a chaotic contact
 #: (a slip, a stumble) sends elsewhere in one twin and not in the other
 TRIM = 0.25
-#: groups kept whole: a small step moves the trunk by a fraction of a degree from standing (no
-#: foot slips), and the dead band shows only in the few of them that straddle it, which a trim
-#: would leave out (with TRIM every dead band from 0 to 0.015 rad fitted mystery 4's log alike)
-UNTRIMMED = ("small_steps",)
 #: the groups' weights in the total: the step responses are the sharp evidence, the shaking
 #: statistics and the contacts the chaotic ones
 WEIGHTS = {
@@ -179,10 +175,14 @@ def scales(measured: dict[str, list[np.ndarray]]) -> dict[str, float]:
 
 
 def group_losses(
-    sim: dict[str, list[np.ndarray]], measured: dict[str, list[np.ndarray]], scale: dict[str, float]
+    sim: dict[str, list[np.ndarray]],
+    measured: dict[str, list[np.ndarray]],
+    scale: dict[str, float],
+    untrimmed: Iterable[str] = (),
 ) -> dict[str, float]:
-    """Per group: the trimmed mean (TRIM; UNTRIMMED groups: the mean) over its items of their
-    mean squared scaled residual, times the group's weight (0 where a group is empty)."""
+    """Per group: the trimmed mean (TRIM; the `untrimmed` groups: the mean) over its items of
+    their mean squared scaled residual, times the group's weight (0 where a group is empty)."""
+    whole = set(untrimmed)
     out = {}
     for g, m in measured.items():
         s = sim.get(g, [])
@@ -195,7 +195,7 @@ def group_losses(
         per = np.sort(
             [float(np.mean(((a - b) / scale[g]) ** 2)) for a, b in zip(s, m, strict=True)]
         )
-        trim = 0.0 if g in UNTRIMMED else TRIM
+        trim = 0.0 if g in whole else TRIM
         keep = max(1, int(math.ceil(len(per) * (1.0 - trim))))
         out[g] = WEIGHTS[g] * float(per[:keep].mean())
     return out

@@ -55,6 +55,11 @@ BAD_LOSS = 1.0
 DEADBAND_GRID_RAD = 0.0025
 #: the grid points whose loss is within this fraction of the lowest are that stretch
 DEADBAND_FLAT = 0.02
+#: the groups the profile scores untrimmed (features.TRIM): the dead band shows only in the
+#: few small steps that straddle it, which the trim leaves out (with it, every dead band from
+#: 0 to 0.015 rad scored mystery 4's log alike). CMA-ES keeps the trim: its staircase of
+#: jumps, untrimmed, cost the search the stiffness on two of five twins
+DEADBAND_WHOLE = ("small_steps",)
 
 
 # ---- replay -------------------------------------------------------------------------------
@@ -95,14 +100,18 @@ class Replayer:
         return Trace(acc, gyro, contact)
 
     def losses(
-        self, values: dict[str, float], base: Any = None, groups: Sequence[str] | None = None
+        self,
+        values: dict[str, float],
+        base: Any = None,
+        groups: Sequence[str] | None = None,
+        untrimmed: Sequence[str] = (),
     ) -> dict[str, float]:
         """The loss per group (averaged over the logs) and their sum, "total" (over `groups`
-        only, when given)."""
+        only, when given; the `untrimmed` groups without features.TRIM)."""
         params = space.twin_params(values, base)
         total: dict[str, float] = {}
         for lg, m, sc in zip(self.logs, self.measured, self.scales, strict=True):
-            g = group_losses(self._features(lg, self.replay(params, lg)), m, sc)
+            g = group_losses(self._features(lg, self.replay(params, lg)), m, sc, untrimmed)
             for k, v in g.items():
                 if groups is None or k in groups:
                     total[k] = total.get(k, 0.0) + v / len(self.logs)
@@ -121,8 +130,8 @@ def _init_worker(logs: Sequence[ExcitationLog]) -> None:
 
 
 def _evaluate(task: tuple[dict[str, float], Any, Any]) -> dict[str, float]:
-    values, base, groups = task
-    return _WORKER["replayer"].losses(values, base, groups)
+    values, base, groups, untrimmed = task
+    return _WORKER["replayer"].losses(values, base, groups, untrimmed)
 
 
 # ---- the fit ------------------------------------------------------------------------------
@@ -181,13 +190,16 @@ class _Pool:
             self.local = Replayer(logs)
 
     def map(
-        self, tasks: list[tuple[dict[str, float], Any]], groups: Sequence[str] | None = None
+        self,
+        tasks: list[tuple[dict[str, float], Any]],
+        groups: Sequence[str] | None = None,
+        untrimmed: Sequence[str] = (),
     ) -> list[dict[str, float]]:
         self.count += len(tasks)
         if self.ex is not None:
-            return list(self.ex.map(_evaluate, [(v, b, groups) for v, b in tasks]))
+            return list(self.ex.map(_evaluate, [(v, b, groups, untrimmed) for v, b in tasks]))
         assert self.local is not None
-        return [self.local.losses(v, b, groups) for v, b in tasks]
+        return [self.local.losses(v, b, groups, untrimmed) for v, b in tasks]
 
     def close(self) -> None:
         if self.ex is not None:
@@ -332,10 +344,12 @@ def _deadband_profile(
 ) -> tuple[dict[str, float], tuple[float, float]]:
     """The dead band at the middle of the flat stretch of lowest loss (DEADBAND_GRID_RAD over
     its box, the others at `values`, scored on the step and stand groups, which show it
-    without the gaits' chaos), and that stretch's ends."""
+    without the gaits' chaos; the small steps untrimmed), and that stretch's ends."""
     p = space.PARAMS["deadband_rad"]
     grid = np.arange(p.low, p.high + DEADBAND_GRID_RAD / 2, DEADBAND_GRID_RAD)
-    res = pool.map([({**values, p.name: float(g)}, base) for g in grid], STAGE1_GROUPS)
+    res = pool.map(
+        [({**values, p.name: float(g)}, base) for g in grid], STAGE1_GROUPS, DEADBAND_WHOLE
+    )
     f = np.array([r["total"] for r in res])
     k = int(np.argmin(f))
     flat = f <= f[k] * (1.0 + DEADBAND_FLAT) + 1e-12
