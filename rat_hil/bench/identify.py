@@ -528,7 +528,7 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
         out += [
             "## Error vs log length\n",
             f"Mystery seed {data['length_study'][0]['seed']}, its log cut to the first N "
-            "seconds (identify_length.png):\n",
+            f"seconds ({args.out}_length.png):\n",
             "| seconds | median relative error | rollouts | wall s |",
             "|---|---|---|---|",
         ]
@@ -538,7 +538,7 @@ def markdown(data: dict[str, Any], args: argparse.Namespace) -> str:
                 f"{r['rollouts']} | {r['wall_s']:.0f} |"
             )
         out.append("")
-    out += ["![measured vs fitted](identify_traces.png)\n"]
+    out += [f"![measured vs fitted]({args.out}_traces.png)\n"]
     ident = data.get("identification_run")
     if ident and (data.get("closed_loop") or data.get("estimator")):
         out.append(
