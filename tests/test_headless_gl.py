@@ -19,7 +19,8 @@ import pytest
 HAVE_OSMESA = ctypes.util.find_library("OSMesa") is not None
 BACKENDS = [
     pytest.param("osmesa", marks=pytest.mark.skipif(not HAVE_OSMESA, reason="needs libosmesa6")),
-    "egl",
+    # EGL in the extended tier: the crash was OSMesa's, and no backend (a user's default) stays
+    pytest.param("egl", marks=pytest.mark.extended),
     None,
 ]
 

@@ -32,7 +32,7 @@ def _log(tmp: Path, seed: int, length: str) -> logs.ExcitationLog:
     return logs.load(path, ROBOT)
 
 
-@pytest.mark.parametrize("seed", [0, 2, 4])
+@pytest.mark.parametrize("seed", [0, 2, pytest.param(4, marks=pytest.mark.extended)])
 def test_fit_recovers_mass_and_latency_of_a_mystery_twin(seed: int, tmp_path: Path) -> None:
     lg = _log(tmp_path, seed, "short")
     truth = mystery.draw(seed)

@@ -317,7 +317,7 @@ def test_host_parser_rescans_a_burst_of_fake_start_bytes_at_once() -> None:
     assert host.stats.crc_errors > 0
 
 
-@pytest.mark.parametrize("seed", [11, 12])
+@pytest.mark.parametrize("seed", [11, pytest.param(12, marks=pytest.mark.extended)])
 def test_lockstep_recovers_lost_cluster_states_without_timeouts(
     shared_sitl: SitlProcess, seed: int
 ) -> None:

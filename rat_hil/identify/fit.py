@@ -129,7 +129,7 @@ def _init_worker(logs: Sequence[ExcitationLog]) -> None:
     _WORKER["replayer"] = Replayer(logs)
 
 
-def _evaluate(task: tuple[dict[str, float], Any, Any]) -> dict[str, float]:
+def _evaluate(task: tuple[dict[str, float], Any, Any, Sequence[str]]) -> dict[str, float]:
     values, base, groups, untrimmed = task
     return _WORKER["replayer"].losses(values, base, groups, untrimmed)
 
