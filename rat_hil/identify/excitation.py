@@ -6,7 +6,7 @@ foot sensors show while it runs known commands. The sequence, on flat floor, in 
 1. **stand**: neutral pose, still (the IMU's standing reading: the trunk's tilt, the noise);
 2. **steps**: the servos of a pattern step together from neutral and back; patterns "reels"
    (all knees: the trunk bobs), "pitch" (front knees against rear), "roll" (left against
-   right), "hips" (all hips: the trunk surges); small steps (0.0025-0.03, normalised: through
+   right), "hips" (all hips: the trunk surges); small steps (0.005-0.03, normalised: through
    the dead band) on reels and pitch, large ones (reels and pitch +-0.15 and +-0.4, roll up to
    +-0.3, hips up to +-0.15: the servo's stiffness, speed and torque, and the latency, from the
    response's shape and onset);
@@ -121,7 +121,7 @@ class Excitation:
 def excitation(
     n_step: int = DEFAULT_N_STEP, tick_hz: float = DEFAULT_TICK_HZ, length: str = "full"
 ) -> Excitation:
-    """The sequence for a robot of this timing. `length` "full" (about 47 s: everything
+    """The sequence for a robot of this timing. `length` "full" (about 45 s: everything
     above) or "short" (about 12 s: stand, the reels and pitch steps and one trot; for tests
     and quick checks)."""
     from rat_hil.policy.gait import TrotGait
