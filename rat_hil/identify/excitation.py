@@ -43,7 +43,7 @@ import numpy as np
 from rat_hil.core.config import DEFAULT_N_STEP, DEFAULT_TICK_HZ, N_SERVOS
 
 #: the version of the sequence (in the log's excitation event); a fit refuses other versions
-VERSION = 2
+VERSION = 1
 EVENT = "excitation"
 #: the step patterns, normalised per servo (fl_hip, fl_reel, fr_hip, fr_reel, rl_hip, ...)
 PATTERNS: dict[str, tuple[float, ...]] = {
@@ -53,12 +53,9 @@ PATTERNS: dict[str, tuple[float, ...]] = {
     "hips": (1, 0, 1, 0, 1, 0, 1, 0),
 }
 #: the small steps (normalised; 0.005 = 0.45 deg): a staircase through the dead bands of
-#: hobby servos (0.45-1 deg) and beyond, finer on the reels. A step moves the servo or not,
-#: so the fit's loss is flat between two amplitudes and the dead band is known only to the
-#: tread it falls on: v2 halved the reels' treads up to 0.02 (1.8 deg; the mystery twins'
-#: dead bands reach 1.7 deg) from v1's 0.005 (docs/identify.md, "The dead band")
+#: hobby servos (0.45-1 deg) and beyond, finer on the reels
 SMALL_STEPS: dict[str, tuple[float, ...]] = {
-    "reels": (0.0025, 0.005, 0.0075, 0.01, 0.0125, 0.015, 0.0175, 0.02, 0.025, 0.03),
+    "reels": (0.005, 0.01, 0.015, 0.02, 0.025, 0.03),
     "pitch": (0.01, 0.02, 0.03),
 }
 SHORT_SMALL_STEPS = (0.02, 0.03)

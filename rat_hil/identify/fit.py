@@ -49,10 +49,10 @@ WIDE = 1.5
 #: docs/results/identify.md, which had it at 3)
 BAD_LOSS = 1.0
 #: the dead band's profile (rad): a small step moves the servo or not, so the loss is flat
-#: across each stretch between the staircase's amplitudes (0.225 deg = 0.0039 rad apart up to
-#: 1.8 deg, rat_hil/identify/excitation.py) and CMA-ES stops anywhere on the best one; the
-#: profile takes its middle, on a grid of a third of a tread
-DEADBAND_GRID_RAD = 0.00125
+#: across each stretch between the staircase's amplitudes (0.45 deg apart,
+#: rat_hil/identify/excitation.py) and CMA-ES stops anywhere on the best one; the profile
+#: takes its middle
+DEADBAND_GRID_RAD = 0.0025
 #: the grid points whose loss is within this fraction of the lowest are that stretch
 DEADBAND_FLAT = 0.02
 #: the groups the profile scores untrimmed (features.TRIM): the dead band shows only in the
