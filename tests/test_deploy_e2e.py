@@ -149,8 +149,12 @@ def test_shipped_policy_walks_forward_through_deploy(terrain: str, tmp_path: Pat
 
 @pytest.mark.timeout(600)
 # both deployable plane policies, each over one link (the suite's time: deploy's code is the
-# same on both links, which the other tests here cover)
-@pytest.mark.parametrize(("link", "which"), [("serial", "randomized"), ("slcan", "estimated")])
+# same on both links, which the other tests here cover); the estimated one (24 s, the slowest
+# test) in the extended tier
+@pytest.mark.parametrize(
+    ("link", "which"),
+    [("serial", "randomized"), pytest.param("slcan", "estimated", marks=pytest.mark.extended)],
+)
 def test_deployable_plane_policy_walks_forward_through_deploy(
     link: str, which: str, tmp_path: Path
 ) -> None:

@@ -110,7 +110,14 @@ def test_c_vectors_header_matches(exported: tuple[Path, Path, Path]) -> None:
     assert "#define RATFW_POLICY_N_VECTORS 16" in text
 
 
-@pytest.mark.parametrize("terrain", mujoco_twin.SCENES)
+# one architecture for every scene: the plane's in the default run, the others extended
+@pytest.mark.parametrize(
+    "terrain",
+    [
+        t if t == "plane" else pytest.param(t, marks=pytest.mark.extended)
+        for t in mujoco_twin.SCENES
+    ],
+)
 def test_shipped_policy_ort_vs_c(terrain: str, tmp_path: Path) -> None:
     path = shipped_policy(terrain)
     if path is None:

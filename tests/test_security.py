@@ -287,7 +287,7 @@ def test_attack_rewrite_calibration(paired: SitlProcess) -> None:
     check.close()
 
 
-@pytest.mark.parametrize("with_key", [True, False])
+@pytest.mark.parametrize("with_key", [True, pytest.param(False, marks=pytest.mark.extended)])
 def test_attack_keep_the_watchdog_alive_after_the_host_died(
     tmp_path: Path, data_dir: Path, with_key: bool
 ) -> None:

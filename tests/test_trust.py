@@ -364,8 +364,16 @@ class Lossy(SerialTransport):
         return b"" if time.monotonic() < self.deaf_until else data
 
 
-@pytest.mark.parametrize("drop", ["frame", "ack"])
-@pytest.mark.parametrize("first", [True, False])
+# each loss once in the default run (8 s a case), the other two cases in the extended tier
+@pytest.mark.parametrize(
+    ("first", "drop"),
+    [
+        (True, "frame"),
+        (False, "ack"),
+        pytest.param(True, "ack", marks=pytest.mark.extended),
+        pytest.param(False, "frame", marks=pytest.mark.extended),
+    ],
+)
 def test_a_lost_pairing_frame_or_ack_recovers(
     tmp_path: Path, data_dir: Path, drop: str, first: bool
 ) -> None:

@@ -110,9 +110,11 @@ def _assert_same_run(a: Trainer, b: Trainer) -> None:
     "extra",
     [
         {},
-        {"minibatch": 100, "buffer_size": 500},  # not 64-byte aligned: an index per minibatch
+        # not 64-byte aligned: an index per minibatch (5 s a case: in the extended tier)
+        pytest.param({"minibatch": 100, "buffer_size": 500}, marks=pytest.mark.extended),
         {"target_kl": 0.01, "epochs": 4},  # the KL stop ends updates early
-        {"ent_coef": 0.01, "lr_final": 1e-4},  # the entropy in the loss; a decaying rate
+        # the entropy in the loss; a decaying rate
+        pytest.param({"ent_coef": 0.01, "lr_final": 1e-4}, marks=pytest.mark.extended),
     ],
     ids=["default", "unaligned", "target_kl", "ent_coef"],
 )
