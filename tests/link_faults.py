@@ -1,6 +1,6 @@
 """What the link fault tests share (tests/test_link_faults.py, tests/test_link_faults_can.py):
 the reference run, the comparison of cluster states, a run with a fault injected before every
-step, and a record of the host's writes."""
+step, a record of the host's writes, and what a doubled action may leave behind."""
 
 from __future__ import annotations
 
@@ -16,6 +16,13 @@ from rat_hil.sim.sitl import SitlProcess
 N_STEPS = 40
 
 Reference = tuple[np.ndarray, list[ClusterState]]
+
+#: (repeated_actions, rx_timeouts) after the tests' two doubled actions. A doubled write's
+#: second copy is dropped either as a repeat (parsed whole) or, when the pty hands its bytes
+#: over in two reads with the lockstep SITL's eager frames between them (each frame ages a
+#: partial frame: RATFW_RX_PARTIAL_FRAMES), as a partial that timed out; neither moves a
+#: servo. Seen once in a full run; a 3 ms gap inside the copy gives it every time.
+DOUBLED_ACTIONS_DROPPED = ((2, 0), (1, 1))
 
 
 def reference_run() -> Reference:

@@ -18,7 +18,15 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from link_faults import N_STEPS, Reference, record_writes, reference_run, run_with_injection, same
+from link_faults import (
+    DOUBLED_ACTIONS_DROPPED,
+    N_STEPS,
+    Reference,
+    record_writes,
+    reference_run,
+    run_with_injection,
+    same,
+)
 from links import LINKS, serial_only, sitl_args
 
 from rat_hil.bench.fault_timing import CorruptingReads
@@ -168,11 +176,7 @@ def test_repeated_frames_are_counted_and_the_host_stays_in_step(shared_sitl: Sit
     status = robot.request_status()
     robot.close()
     assert status.seq_repeated >= 11
-    # The doubled write's second copy is dropped either as a repeat (parsed whole) or, when
-    # the pty hands its bytes over in two reads with the lockstep SITL's eager frames between
-    # them (each frame ages a partial frame: RATFW_RX_PARTIAL_FRAMES), as a partial that
-    # timed out. Seen once in a full run; a 3 ms gap inside the copy gives it every time.
-    assert (status.repeated_actions, status.rx_timeouts) in ((2, 0), (1, 1)), status
+    assert (status.repeated_actions, status.rx_timeouts) in DOUBLED_ACTIONS_DROPPED, status
 
 
 def test_silent_host_is_disarmed_by_the_watchdog(own_sitl: SitlProcess) -> None:

@@ -14,7 +14,15 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from link_faults import N_STEPS, Reference, record_writes, reference_run, run_with_injection, same
+from link_faults import (
+    DOUBLED_ACTIONS_DROPPED,
+    N_STEPS,
+    Reference,
+    record_writes,
+    reference_run,
+    run_with_injection,
+    same,
+)
 from links import sitl_args
 
 from rat_hil.link.can_codec import CanCodec
@@ -102,11 +110,7 @@ def test_can_repeated_action_is_dropped(shared_sitl: SitlProcess) -> None:
     assert robot.stale_clusters == 0
     status = robot.request_status()
     robot.close()
-    # The doubled write's second copy is dropped either as a repeat (parsed whole) or, when
-    # the pty hands its bytes over in two reads with the lockstep SITL's eager frames between
-    # them (each frame ages a partial frame: RATFW_RX_PARTIAL_FRAMES), as a partial that
-    # timed out. Seen once in a full run; a 3 ms gap inside the copy gives it every time.
-    assert (status.repeated_actions, status.rx_timeouts) in ((2, 0), (1, 1)), status
+    assert (status.repeated_actions, status.rx_timeouts) in DOUBLED_ACTIONS_DROPPED, status
 
 
 def test_can_a_foreign_node_on_the_bus_changes_nothing(tmp_path, reference) -> None:  # type: ignore[no-untyped-def]
